@@ -1,0 +1,1 @@
+"""jaxsim: a pure-functional JAX simulator of floating-base robots (see README.md)."""

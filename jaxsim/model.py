@@ -1,0 +1,146 @@
+"""Conversion of a compiled ``mujoco.MjModel`` into the jaxsim :class:`~jaxsim.types.Model`."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from jaxsim.types import JointType, Level, Model, Topology
+
+
+def _name(mjm, objtype, i: int, prefix: str) -> str:
+    return mujoco.mj_id2name(mjm, objtype, i) or f"{prefix}{i}"
+
+
+def _build_nodes(mjm):
+    """Split bodies into one node per joint (WELD node for jointless bodies) and order the
+    nodes by (depth, joint type, MuJoCo order). Returns per-node lists in the new order."""
+    raw = []  # (body, joint, first, parent_raw_index)
+    body_last = {0: -1}
+    for b in range(1, mjm.nbody):
+        parent_node = body_last[int(mjm.body_parentid[b])]
+        jnts = list(range(mjm.body_jntadr[b], mjm.body_jntadr[b] + mjm.body_jntnum[b]))
+        for i, j in enumerate(jnts or [-1]):
+            raw.append((b, j, i == 0, parent_node))
+            parent_node = len(raw) - 1
+        body_last[b] = parent_node
+    depth = []
+    for _, _, _, p in raw:
+        depth.append(0 if p < 0 else depth[p] + 1)
+    jtype = [int(mjm.jnt_type[j]) if j >= 0 else int(JointType.WELD) for _, j, _, _ in raw]
+    order = sorted(range(len(raw)), key=lambda n: (depth[n], jtype[n], n))
+    new_index = {old: new for new, old in enumerate(order)}
+    node_parent = tuple(new_index[raw[o][3]] if raw[o][3] >= 0 else -1 for o in order)
+    node_body = tuple(raw[o][0] for o in order)
+    node_joint = tuple(raw[o][1] for o in order)
+    node_first = tuple(raw[o][2] for o in order)
+    body_node = tuple([-1] + [new_index[body_last[b]] for b in range(1, mjm.nbody)])
+
+    levels = []
+    n = 0
+    while n < len(order):
+        d = depth[order[n]]
+        start = n
+        groups = []
+        while n < len(order) and depth[order[n]] == d:
+            t, gstart = jtype[order[n]], n
+            while n < len(order) and depth[order[n]] == d and jtype[order[n]] == t:
+                n += 1
+            groups.append((t, gstart, n))
+        levels.append(Level(start, n, tuple(groups)))
+    return node_parent, node_body, node_joint, node_first, body_node, tuple(levels)
+
+
+def _actuator_joints(mjm, source: str) -> tuple[int, ...]:
+    joints = []
+    for a in range(mjm.nu):
+        if mjm.actuator_trntype[a] != mujoco.mjtTrn.mjTRN_JOINT:
+            name = _name(mjm, mujoco.mjtObj.mjOBJ_ACTUATOR, a, "actuator")
+            raise ValueError(f"{source}: actuator {name!r} does not drive a joint directly "
+                             f"(transmission {mujoco.mjtTrn(mjm.actuator_trntype[a]).name}); "
+                             "only joint actuators are supported")
+        joints.append(int(mjm.actuator_trnid[a, 0]))
+    return tuple(joints)
+
+
+def _actuator_force_range(mjm) -> np.ndarray:
+    """Torque bounds per actuator: forcerange where force-limited, else ctrlrange x gear for
+    motors with a limited control, else unbounded."""
+    lo = np.full(mjm.nu, -np.inf)
+    hi = np.full(mjm.nu, np.inf)
+    for a in range(mjm.nu):
+        if mjm.actuator_forcelimited[a]:
+            lo[a], hi[a] = mjm.actuator_forcerange[a]
+        elif mjm.actuator_ctrllimited[a]:
+            g = mjm.actuator_gear[a, 0]
+            lo[a], hi[a] = sorted(mjm.actuator_ctrlrange[a] * g)
+    return np.stack([lo, hi], -1)
+
+
+def from_mjmodel(mjm: mujoco.MjModel, source: str = "<model>") -> Model:
+    """Build a jaxsim :class:`Model` (float64 numpy leaves) from a compiled ``MjModel``.
+
+    ``source`` names the file in error messages. The leaves are numpy arrays; cast with
+    ``model.astype(jnp.float32)`` for fast runs (x64 needs ``jax_enable_x64``)."""
+    node_parent, node_body, node_joint, node_first, body_node, levels = _build_nodes(mjm)
+    dof_node = [0] * mjm.nv
+    for n, j in enumerate(node_joint):
+        if j >= 0:
+            for k in range(JointType(int(mjm.jnt_type[j])).nv):
+                dof_node[mjm.jnt_dofadr[j] + k] = n
+    topo = Topology(
+        nq=int(mjm.nq),
+        nv=int(mjm.nv),
+        nbody=int(mjm.nbody),
+        body_names=tuple(_name(mjm, mujoco.mjtObj.mjOBJ_BODY, b, "body") for b in range(mjm.nbody)),
+        body_parent=tuple(int(p) for p in mjm.body_parentid),
+        body_node=body_node,
+        joint_names=tuple(_name(mjm, mujoco.mjtObj.mjOBJ_JOINT, j, "joint")
+                          for j in range(mjm.njnt)),
+        joint_type=tuple(int(t) for t in mjm.jnt_type),
+        joint_body=tuple(int(b) for b in mjm.jnt_bodyid),
+        joint_qadr=tuple(int(a) for a in mjm.jnt_qposadr),
+        joint_dadr=tuple(int(a) for a in mjm.jnt_dofadr),
+        joint_limited=tuple(bool(x) for x in mjm.jnt_limited),
+        node_parent=node_parent,
+        node_body=node_body,
+        node_joint=node_joint,
+        node_first=node_first,
+        levels=levels,
+        dof_node=tuple(dof_node),
+        dof_joint=tuple(int(j) for j in mjm.dof_jntid),
+        site_names=tuple(_name(mjm, mujoco.mjtObj.mjOBJ_SITE, s, "site") for s in range(mjm.nsite)),
+        site_body=tuple(int(b) for b in mjm.site_bodyid),
+        actuator_names=tuple(_name(mjm, mujoco.mjtObj.mjOBJ_ACTUATOR, a, "actuator")
+                             for a in range(mjm.nu)),
+        actuator_joint=_actuator_joints(mjm, source),
+    )
+    iquat = mjm.body_iquat.copy()
+    rot = np.zeros((mjm.nbody, 3, 3))
+    for b in range(mjm.nbody):
+        mujoco.mju_quat2Mat(rot[b].reshape(9), iquat[b])
+    inertia = np.einsum("bij,bj,bkj->bik", rot, mjm.body_inertia, rot)
+    f64 = lambda x: np.array(x, dtype=np.float64)  # noqa: E731
+    return Model(
+        topo=topo,
+        gravity=f64(mjm.opt.gravity),
+        timestep=f64(mjm.opt.timestep),
+        body_pos=f64(mjm.body_pos),
+        body_quat=f64(mjm.body_quat),
+        body_mass=f64(mjm.body_mass),
+        body_com=f64(mjm.body_ipos),
+        body_inertia=inertia,
+        jnt_pos=f64(mjm.jnt_pos).reshape(mjm.njnt, 3),
+        jnt_axis=f64(mjm.jnt_axis).reshape(mjm.njnt, 3),
+        jnt_stiffness=f64(mjm.jnt_stiffness),
+        jnt_range=f64(mjm.jnt_range).reshape(mjm.njnt, 2),
+        qpos0=f64(mjm.qpos0),
+        qpos_spring=f64(mjm.qpos_spring),
+        dof_armature=f64(mjm.dof_armature),
+        dof_damping=f64(mjm.dof_damping),
+        dof_frictionloss=f64(mjm.dof_frictionloss),
+        site_pos=f64(mjm.site_pos).reshape(mjm.nsite, 3),
+        site_quat=f64(mjm.site_quat).reshape(mjm.nsite, 4),
+        actuator_gear=f64(mjm.actuator_gear[:, 0]),
+        actuator_force_range=_actuator_force_range(mjm),
+    )
