@@ -1,0 +1,292 @@
+"""Time integration: one physics step, and rollouts over ``lax.scan``.
+
+The paper's block diagram (Fig. 3a) is three pure functions wired by :func:`rollout`:
+
+    reference(t) -> ref            any pytree (e.g. ZMP/CoM references)
+    controller(params, ref, sensors, ctrl_state) -> (torques (nu,), ctrl_state)
+    robot step                     :func:`step` (this module)
+
+The controller runs every ``control_every`` physics steps and its torques are held in
+between (zero-order hold, as on a real robot). Integrators:
+
+* ``"euler"``: semi-implicit (symplectic) Euler, ``q̇ += h q̈`` then ``q ⊕= h q̇``; MuJoCo's
+  ``Euler`` with ``eulerdamp`` disabled is the same scheme.
+* ``"rk4"``: classic Runge-Kutta 4 with MJX's stage rule (each stage position is
+  ``q0 ⊕ (a h v)``: quaternions advanced by the exponential map), so it matches
+  ``mjx`` RK4 step for step.
+
+Positions live on the manifold: free and ball joints' quaternions are advanced by
+``q ⊗ exp(ω h)`` with the body-frame angular velocity.
+
+Divergence is detected per rollout (per batch element under ``vmap``): the first step whose
+state is non-finite or exceeds :data:`DIVERGENCE_LIMIT` sets ``diverged`` and
+``first_bad_step``, and the state is frozen at its last good value, so a NaN never spreads
+(through the batch, a loss, or a plot).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxsim import dynamics, kinematics, spatial
+from jaxsim.types import JointType, Model
+
+DIVERGENCE_LIMIT = 1e4
+"""A state component (m, rad, m/s, rad/s) larger than this in magnitude counts as diverged."""
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Scene:
+    """Everything around the rigid bodies; every number a leaf (vmappable, differentiable).
+
+    ``points``/``contact``/``terrain``: contact points, their law's parameters and the
+    environment (:mod:`jaxsim.contact`, :mod:`jaxsim.terrain`); ``None`` for no contact.
+    ``actuator``: motor and joint-friction/limit parameters (:mod:`jaxsim.actuator`);
+    ``None``: commanded torques go straight through ``actuator_gear``.
+    ``shoves``: external pushes on links (:class:`jaxsim.actuator.Shove`) or ``None``."""
+
+    points: Any = None
+    contact: Any = None
+    terrain: Any = None
+    actuator: Any = None
+    shoves: Any = None
+
+    def replace(self, **changes) -> "Scene":
+        return dataclasses.replace(self, **changes)
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class State:
+    """Simulation state: ``qpos`` (nq,), ``qvel`` (nv,) in MuJoCo's layout, ``time`` (s),
+    ``contact`` (the tangential-spring anchors, :class:`jaxsim.contact.ContactState`, or
+    ``None``)."""
+
+    qpos: jax.Array
+    qvel: jax.Array
+    time: jax.Array
+    contact: Any = None
+
+    def replace(self, **changes) -> "State":
+        return dataclasses.replace(self, **changes)
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class StepInfo:
+    """What a step computed on the way: ``qacc`` (nv,), ``contact`` output (forces (P,3),
+    positions (P,3), ...) or ``None``, the applied generalised force ``qfrc`` (nv,)."""
+
+    qacc: jax.Array
+    qfrc: jax.Array
+    contact: Any = None
+
+
+def initial_state(model: Model, scene: Scene, qpos, qvel=None, time=0.0) -> State:
+    """A :class:`State` at ``qpos``/``qvel`` (qvel zero when omitted) with fresh contacts."""
+    dtype = model.body_pos.dtype
+    qpos = jnp.asarray(qpos, dtype)
+    qvel = jnp.zeros(model.topo.nv, dtype) if qvel is None else jnp.asarray(qvel, dtype)
+    cstate = None
+    if scene.points is not None:
+        from jaxsim import contact
+
+        cstate = contact.initial_contact_state(scene.points, dtype=dtype)
+    return State(qpos, qvel, jnp.asarray(time, dtype), cstate)
+
+
+def integrate_positions(model: Model, qpos: jax.Array, qvel: jax.Array, dt) -> jax.Array:
+    """``qpos ⊕ dt·qvel`` on the configuration manifold (MuJoCo's ``mj_integratePos``):
+    hinge/slide add, a free joint's position adds the world linear velocity, quaternions
+    advance by the body-frame angular velocity through the exponential map."""
+    topo = model.topo
+    out = qpos + 0.0
+    rot_q, rot_v = [], []
+    for j, jt in enumerate(topo.joint_type):
+        qa, da = topo.joint_qadr[j], topo.joint_dadr[j]
+        if jt == JointType.FREE:
+            out = out.at[qa:qa + 3].add(dt * qvel[da:da + 3])
+            rot_q.append(qa + 3)
+            rot_v.append(da + 3)
+        elif jt == JointType.BALL:
+            rot_q.append(qa)
+            rot_v.append(da)
+    scalar = [j for j, jt in enumerate(topo.joint_type) if jt in (JointType.HINGE,
+                                                                   JointType.SLIDE)]
+    if scalar:
+        qa = np.array([topo.joint_qadr[j] for j in scalar])
+        da = np.array([topo.joint_dadr[j] for j in scalar])
+        out = out.at[qa].add(dt * qvel[da])
+    if rot_q:
+        qi = np.array(rot_q)[:, None] + np.arange(4)
+        vi = np.array(rot_v)[:, None] + np.arange(3)
+        out = out.at[qi].set(spatial.quat_integrate_local(qpos[qi], qvel[vi], dt))
+    return out
+
+
+def normalize_quaternions(model: Model, qpos: jax.Array) -> jax.Array:
+    """``qpos`` with every free/ball quaternion scaled to unit norm."""
+    idx = [model.topo.joint_qadr[j] + (3 if jt == JointType.FREE else 0)
+           for j, jt in enumerate(model.topo.joint_type)
+           if jt in (JointType.FREE, JointType.BALL)]
+    if not idx:
+        return qpos
+    qi = np.array(idx)[:, None] + np.arange(4)
+    return qpos.at[qi].set(spatial.quat_normalize(qpos[qi]))
+
+
+def accelerations(model: Model, scene: Scene, state: State, ctrl: jax.Array):
+    """Generalised accelerations at ``state`` under motor commands ``ctrl`` (nu,).
+
+    Returns ``(qacc, new_contact_state, StepInfo)``. Forces: actuators (saturated, geared;
+    with joint friction, disturbance and joint-limit forces when ``scene.actuator`` is
+    set), joint springs and dampers, contact forces (``Jᵀ F``) and shoves."""
+    topo = model.topo
+    qpos, qvel = state.qpos, state.qvel
+    kin = kinematics.forward_kinematics(model, qpos)
+    if scene.actuator is not None:
+        from jaxsim import actuator
+
+        qfrc = actuator.joint_forces(model, scene.actuator, qpos, qvel, ctrl, state.time)
+    else:
+        qfrc = jnp.zeros(topo.nv, qvel.dtype)
+        if topo.nu:
+            lo, hi = model.actuator_force_range[:, 0], model.actuator_force_range[:, 1]
+            tau = jnp.clip(ctrl, lo, hi) * model.actuator_gear
+            dofs = np.array([topo.joint_dadr[j] for j in topo.actuator_joint])
+            qfrc = qfrc.at[dofs].add(tau)
+    qfrc = qfrc + dynamics.passive_forces(model, qpos, qvel)
+    cstate, cout = state.contact, None
+    if scene.points is not None:
+        from jaxsim import contact
+
+        qc, cstate, cout = contact.contact_step(model, scene.points, scene.contact,
+                                                scene.terrain, kin, qvel, state.contact)
+        qfrc = qfrc + qc
+    ext = None
+    if scene.shoves is not None:
+        from jaxsim import actuator
+
+        ext = actuator.shove_forces(model, kin, scene.shoves, state.time)
+    qacc = dynamics.forward_dynamics(model, kin, qvel, qfrc, ext)
+    return qacc, cstate, StepInfo(qacc, qfrc, cout)
+
+
+_RK4_A = (0.5, 0.5, 1.0)
+_RK4_B = (1 / 6, 1 / 3, 1 / 3, 1 / 6)
+
+
+def step(model: Model, scene: Scene, state: State, ctrl: jax.Array, dt,
+         integrator: str = "euler") -> tuple[State, StepInfo]:
+    """Advance ``state`` by ``dt`` seconds under motor commands ``ctrl`` (nu,, N m).
+
+    ``integrator`` is ``"euler"`` (semi-implicit) or ``"rk4"`` (static). Contact anchors
+    are updated once per step from the first force evaluation (for RK4 the intermediate
+    stages see the anchors of the step's start)."""
+    qacc, cstate, info = accelerations(model, scene, state, ctrl)
+    if integrator == "euler":
+        qvel = state.qvel + dt * qacc
+        qpos = integrate_positions(model, state.qpos, qvel, dt)
+    elif integrator == "rk4":
+        vel_sum, acc_sum = _RK4_B[0] * state.qvel, _RK4_B[0] * qacc
+        kvel, kacc = state.qvel, qacc
+        for a, b in zip(_RK4_A, _RK4_B[1:]):
+            stage = state.replace(qpos=integrate_positions(model, state.qpos, a * kvel, dt),
+                                  qvel=state.qvel + a * dt * kacc, time=state.time + a * dt)
+            kvel = stage.qvel
+            kacc, _, _ = accelerations(model, scene, stage, ctrl)
+            vel_sum, acc_sum = vel_sum + b * kvel, acc_sum + b * kacc
+        qvel = state.qvel + dt * acc_sum
+        qpos = integrate_positions(model, state.qpos, vel_sum, dt)
+    else:
+        raise ValueError(f"unknown integrator {integrator!r}: use 'euler' or 'rk4'")
+    return State(qpos, qvel, state.time + dt, cstate), info
+
+
+def _is_bad(state: State) -> jax.Array:
+    q = jnp.concatenate([state.qpos, state.qvel])
+    return jnp.logical_not(jnp.all(jnp.isfinite(q))) | jnp.any(jnp.abs(q) > DIVERGENCE_LIMIT)
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Health:
+    """Per-rollout divergence record: ``diverged`` (bool) and ``first_bad_step`` (int,
+    physics steps from the rollout's start; -1 while healthy)."""
+
+    diverged: jax.Array
+    first_bad_step: jax.Array
+
+
+def healthy() -> Health:
+    return Health(jnp.asarray(False), jnp.asarray(-1, jnp.int32))
+
+
+def zero_controller(params, ref, sensors, ctrl_state):
+    """The passive robot: zero torque on every actuator."""
+    return jnp.zeros_like(params), ctrl_state
+
+
+def rollout(model: Model, scene: Scene, state: State, n_control: int, *, dt,
+            integrator: str = "euler", control_every: int = 1, save_every: int = 1,
+            controller: Callable = zero_controller, controller_params: Any = None,
+            controller_state: Any = None, reference: Callable | None = None,
+            sensors: Callable | None = None, log: Callable | None = None,
+            health: Health | None = None, step_offset=0, checkpoint: bool = True):
+    """Simulate ``n_control`` control periods of ``control_every`` physics steps each.
+
+    ``controller(controller_params, ref, sensed, controller_state) -> (ctrl, state)`` is
+    called once per control period with ``ref = reference(t)`` and ``sensed =
+    sensors(model, scene, state, info)`` (``None`` when not given); the default controller
+    applies zero torque (then ``controller_params`` must be a zero (nu,) array or ``None``).
+    Every ``save_every`` control periods ``log(model, scene, state, info)`` (default: the
+    state itself) is recorded. ``n_control`` must be a multiple of ``save_every``.
+
+    Returns ``(state, controller_state, health, logs)`` with ``logs`` stacked along a
+    leading time axis of ``n_control // save_every``. ``jax.checkpoint`` wraps each saved
+    block so reverse-mode gradients of long horizons store only the saved states."""
+    if n_control % save_every:
+        raise ValueError(f"n_control={n_control} is not a multiple of save_every={save_every}")
+    if controller_params is None:
+        controller_params = jnp.zeros(model.topo.nu, state.qvel.dtype)
+    health = healthy() if health is None else health
+    log = log or (lambda m, s, st, info: st)
+
+    def physics(carry, _):
+        st, hl, ctrl, k = carry
+        new, info = step(model, scene, st, ctrl, dt, integrator)
+        bad = _is_bad(new) & ~hl.diverged
+        hl = Health(hl.diverged | bad, jnp.where(bad, k, hl.first_bad_step))
+        new = jax.tree_util.tree_map(lambda a, b: jnp.where(hl.diverged, a, b), st, new)
+        return (new, hl, ctrl, k + 1), info
+
+    def control_period(carry, _):
+        st, cs, hl, k, last_info = carry
+        ref = reference(st.time) if reference is not None else None
+        sensed = sensors(model, scene, st, last_info) if sensors is not None else None
+        ctrl, cs = controller(controller_params, ref, sensed, cs)
+        (st, hl, _, k), infos = jax.lax.scan(physics, (st, hl, ctrl, k), None,
+                                             length=control_every)
+        info = jax.tree_util.tree_map(lambda x: x[-1], infos)
+        return (st, cs, hl, k, info), None
+
+    def block(carry, _):
+        carry, _ = jax.lax.scan(control_period, carry, None, length=save_every)
+        st, _, _, _, info = carry
+        return carry, log(model, scene, st, info)
+
+    if checkpoint:
+        block = jax.checkpoint(block)
+    _, info0 = step(model, scene, state, jnp.zeros(model.topo.nu, state.qvel.dtype), 0.0 * dt,
+                    integrator)
+    k0 = jnp.asarray(step_offset, jnp.int32)
+    carry = (state, controller_state, health, k0, info0)
+    (state, cstate, health, _, _), logs = jax.lax.scan(block, carry, None,
+                                                       length=n_control // save_every)
+    return state, cstate, health, logs
