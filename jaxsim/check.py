@@ -1,0 +1,217 @@
+"""Model certification: our dynamics of *a user's* model against MuJoCo C, MJX and Pinocchio.
+
+``jaxsim check MODEL`` draws random states (joints uniform within their limits, ±π where
+unlimited; free bodies at a random pose with a random unit quaternion; velocities N(0, 1)),
+evaluates mass matrix, bias and gravity forces, CoM Jacobians, CoM and forward kinematics
+with jaxsim and with every available reference, all in float64, and reports per quantity
+the largest relative error ‖ours − theirs‖_F / max(‖theirs‖_F, 1e-9) over states and
+references. ``--trajectory T`` adds a contact-free rollout compared step by step with
+MuJoCo C (semi-implicit Euler; MuJoCo with ``mjDSBL_CONSTRAINT`` and ``eulerdamp`` off) and
+MJX (RK4: MJX and jaxsim share the RK4 stage rule, MuJoCo C's differs by ~1e-6).
+
+Needs ``jax_enable_x64`` (the CLI turns it on before anything else).
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from jaxsim import dynamics, kinematics, mjx_bridge
+from jaxsim.integrate import Scene, initial_state, rollout
+from jaxsim.load import LoadedModel
+from jaxsim.model import from_mjmodel
+from jaxsim.types import Model
+
+QUANTITIES = ("mass_matrix", "bias_forces", "gravity_forces", "jacobian", "com", "fk")
+DEFAULT_TOLERANCE = 1e-9
+TRAJECTORY_TOLERANCE = 1e-8
+
+
+def random_states(mjm: mujoco.MjModel, n: int, seed: int = 0):
+    """``n`` random states (qpos (n, nq), qvel (n, nv)) in MuJoCo's layout (see module doc)."""
+    rng = np.random.default_rng(seed)
+    qpos = np.tile(mjm.qpos0, (n, 1))
+    for j in range(mjm.njnt):
+        a, t = mjm.jnt_qposadr[j], mjm.jnt_type[j]
+        if t == mujoco.mjtJoint.mjJNT_FREE:
+            qpos[:, a:a + 3] = rng.normal(size=(n, 3))
+            quat = rng.normal(size=(n, 4))
+            qpos[:, a + 3:a + 7] = quat / np.linalg.norm(quat, axis=1, keepdims=True)
+        elif t == mujoco.mjtJoint.mjJNT_BALL:
+            quat = rng.normal(size=(n, 4))
+            qpos[:, a:a + 4] = quat / np.linalg.norm(quat, axis=1, keepdims=True)
+        else:
+            lo, hi = mjm.jnt_range[j] if mjm.jnt_limited[j] else (-np.pi, np.pi)
+            qpos[:, a] = rng.uniform(lo, hi, size=n)
+    return qpos, rng.normal(size=(n, mjm.nv))
+
+
+def quantities_fn(model: Model):
+    """A jitted ``(qpos, qvel) -> dict`` of our quantities with the reference keys of
+    :mod:`jaxsim.mjx_bridge` (``fk_pos``/``fk_quat``, CoM Jacobians of bodies 1..)."""
+
+    def one(qpos, qvel):
+        kin = kinematics.forward_kinematics(model, qpos)
+        return {
+            "mass_matrix": dynamics.mass_matrix(model, kin),
+            "bias_forces": dynamics.bias_forces(model, kin, qvel),
+            "gravity_forces": dynamics.gravity_forces(model, kin),
+            "com": kinematics.center_of_mass(model, kin),
+            "fk_pos": kin.body_pos,
+            "fk_quat": kinematics.body_quat(kin),
+            "jacobian": kinematics.body_com_jacobians(model, kin)[1:],
+        }
+
+    return jax.jit(jax.vmap(one))
+
+
+@dataclasses.dataclass
+class CheckReport:
+    """Largest relative error per quantity (``errors``) and per reference
+    (``by_reference[name][quantity]``), the tolerances used and the verdict."""
+
+    errors: dict
+    by_reference: dict
+    tolerance: float
+    trajectory_tolerance: float
+    states: int
+    references: list
+
+    @property
+    def passed(self) -> bool:
+        return all(e <= self.tolerance_for(q) for q, e in self.errors.items())
+
+    def tolerance_for(self, quantity: str) -> float:
+        return self.trajectory_tolerance if quantity == "trajectory" else self.tolerance
+
+    def to_json(self) -> dict:
+        out = dict(self.errors)
+        out["pass"] = self.passed
+        out["by_reference"] = self.by_reference
+        out["tolerance"] = self.tolerance
+        out["trajectory_tolerance"] = self.trajectory_tolerance
+        out["states"] = self.states
+        out["references"] = self.references
+        return out
+
+
+def _merge(errs: dict) -> dict:
+    """Fold fk_pos/fk_quat into ``fk``."""
+    out = {k: v for k, v in errs.items() if not k.startswith("fk_")}
+    out["fk"] = max(errs["fk_pos"], errs["fk_quat"])
+    return out
+
+
+def pinocchio_available() -> bool:
+    try:
+        import pinocchio  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def check_model(loaded: LoadedModel, n_states: int = 20, seed: int = 0,
+                trajectory_seconds: float | None = None, use_mjx: bool = True,
+                use_pinocchio: bool = True, tolerance: float = DEFAULT_TOLERANCE,
+                progress=None) -> CheckReport:
+    """Compare jaxsim with MuJoCo C, MJX and (if installed) Pinocchio on ``loaded``.
+
+    ``progress`` is an optional callable taking a short status string."""
+    mjm = loaded.mjmodel
+    model = from_mjmodel(mjm, loaded.source)
+    qpos, qvel = random_states(mjm, n_states, seed)
+    ours = jax.tree_util.tree_map(np.asarray, quantities_fn(model)(qpos, qvel))
+    refs = {"mujoco": mjx_bridge.mujoco_reference}
+    if use_mjx:
+        refs["mjx"] = mjx_bridge.mjx_reference
+    if use_pinocchio and pinocchio_available():
+        urdf = loaded.source if loaded.kind == "urdf" else None
+        refs["pinocchio"] = lambda m, q, v: mjx_bridge.pinocchio_reference(m, q, v, urdf=urdf)
+    by_ref = {}
+    for name, fn in refs.items():
+        if progress:
+            progress(f"comparing with {name}")
+        worst = {}
+        for i in range(n_states):
+            errs = mjx_bridge.compare({k: v[i] for k, v in ours.items()}, fn(mjm, qpos[i], qvel[i]))
+            for k, e in _merge(errs).items():
+                worst[k] = max(worst.get(k, 0.0), e)
+        by_ref[name] = worst
+    if trajectory_seconds:
+        if progress:
+            progress(f"contact-free trajectory of {trajectory_seconds} s")
+        for name, e in trajectory_errors(loaded, model, trajectory_seconds, seed,
+                                         use_mjx).items():
+            by_ref.setdefault(name, {})["trajectory"] = e
+    errors = {}
+    for worst in by_ref.values():
+        for k, e in worst.items():
+            errors[k] = max(errors.get(k, 0.0), e)
+    return CheckReport(errors, by_ref, tolerance, TRAJECTORY_TOLERANCE, n_states, list(refs))
+
+
+def _contact_free_copy(mjm: mujoco.MjModel, integrator) -> mujoco.MjModel:
+    m = copy.copy(mjm)
+    m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_EULERDAMP)
+    m.opt.integrator = integrator
+    return m
+
+
+def initial_condition(mjm: mujoco.MjModel, seed: int = 0):
+    """First keyframe (or the reference pose) plus N(0, 0.5²) velocities drawn from ``seed``."""
+    qpos = mjm.key_qpos[0].copy() if mjm.nkey else mjm.qpos0.copy()
+    rng = np.random.default_rng(seed)
+    return qpos, 0.5 * rng.normal(size=mjm.nv)
+
+
+def trajectory_errors(loaded: LoadedModel, model: Model, seconds: float, seed: int = 0,
+                      use_mjx: bool = True) -> dict:
+    """Largest relative state error ‖x_ours − x_ref‖ / ‖x_ref‖ over a contact-free rollout of
+    ``seconds`` at the model's timestep, per reference: ``mujoco`` (semi-implicit Euler) and
+    ``mjx`` (RK4, same stage rule as ours; MJX's Euler equals MuJoCo C's to 1e-15). Joint limits and friction are off in ours, constraints off in theirs."""
+    mjm = loaded.mjmodel
+    dt = float(mjm.opt.timestep)
+    n = max(1, int(round(seconds / dt)))
+    q0, v0 = initial_condition(mjm, seed)
+    scene = Scene()
+    out = {}
+
+    def ours(integrator):
+        st = initial_state(model, scene, q0, v0)
+        _, _, _, logs = jax.jit(lambda s: rollout(model, scene, s, n, dt=dt,
+                                                  integrator=integrator))(st)
+        return np.concatenate([np.asarray(logs.qpos), np.asarray(logs.qvel)], 1)
+
+    def rel(a, b):
+        return float(np.max(np.linalg.norm(a - b, axis=1) /
+                            np.maximum(np.linalg.norm(b, axis=1), 1e-9)))
+
+    euler = ours("euler")
+    m_c = _contact_free_copy(mjm, mujoco.mjtIntegrator.mjINT_EULER)
+    d = mujoco.MjData(m_c)
+    d.qpos[:], d.qvel[:] = q0, v0
+    ref = np.zeros_like(euler)
+    for i in range(n):
+        mujoco.mj_step(m_c, d)
+        ref[i] = np.concatenate([d.qpos, d.qvel])
+    out["mujoco"] = rel(euler, ref)
+    if use_mjx:
+        from mujoco import mjx
+
+        rk4 = ours("rk4")
+        mx = mjx.put_model(_contact_free_copy(mjm, mujoco.mjtIntegrator.mjINT_RK4))
+        dx = mjx.make_data(mx).replace(qpos=jnp.asarray(q0), qvel=jnp.asarray(v0))
+        step = jax.jit(mjx.step)
+        ref = np.zeros_like(rk4)
+        for i in range(n):
+            dx = step(mx, dx)
+            ref[i] = np.concatenate([np.asarray(dx.qpos), np.asarray(dx.qvel)])
+        out["mjx"] = rel(rk4, ref)
+    return out
