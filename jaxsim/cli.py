@@ -1,0 +1,156 @@
+"""The ``jaxsim`` command (also ``python -m jaxsim``); see DESIGN.md's command-line contract.
+
+Every user error (missing or malformed model, unsupported element, bad flag value) is one
+line on stderr, exit status 2, no traceback, and nothing written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+class UsageError(Exception):
+    """A bad command line or input: reported as one line, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2 (argparse would print the usage too)
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def _nonneg_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}")
+    if not value >= 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    value = _nonneg_float(text)
+    if value == 0:
+        raise argparse.ArgumentTypeError("expected a number > 0, got 0")
+    return value
+
+
+def _load(source: str):
+    from jaxsim.load import load_mjmodel
+
+    return load_mjmodel(source)
+
+
+def cmd_info(args) -> int:
+    from jaxsim.model import from_mjmodel
+
+    loaded = _load(args.model)
+    model = from_mjmodel(loaded.mjmodel, loaded.source)
+    topo = model.topo
+    info = {
+        "model": loaded.source,
+        "kind": loaded.kind,
+        "nq": topo.nq,
+        "nv": topo.nv,
+        "nu": topo.nu,
+        "bodies": topo.nbody - 1,
+        "joints": topo.njnt,
+        "floating_base": topo.floating_base,
+        "total_mass_kg": float(model.body_mass.sum()),
+        "timestep_s": float(model.timestep),
+        "tree_levels": len(topo.levels),
+    }
+    info.update(_scene_info(loaded, model))
+    if args.json:
+        print(json.dumps(info, indent=2))
+    else:
+        width = max(len(k) for k in info)
+        for k, v in info.items():
+            print(f"{k:<{width}}  {v}")
+    return 0
+
+
+def _scene_info(loaded, model) -> dict:
+    """Contact points and terrain of the model (empty when the contact stage is absent)."""
+    try:
+        from jaxsim import contact, terrain
+    except ImportError:
+        return {}
+    points = contact.contact_points_from_mjmodel(loaded.mjmodel, model)
+    ter = terrain.terrain_from_mjmodel(loaded.mjmodel)
+    return {"contact_points": len(points.body), "terrain": terrain.describe(ter)}
+
+
+def cmd_check(args) -> int:
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    from jaxsim.check import check_model
+
+    loaded = _load(args.model)
+    say = None if args.json else (lambda s: print(f"... {s}", file=sys.stderr))
+    report = check_model(loaded, n_states=args.states, seed=args.seed,
+                         trajectory_seconds=args.trajectory, tolerance=args.tol, progress=say)
+    if args.json:
+        print(json.dumps(report.to_json(), indent=2))
+    else:
+        refs = list(report.by_reference)
+        print(f"jaxsim check {loaded.source}: {report.states} random states, float64, "
+              f"references: {', '.join(report.references)}")
+        print(f"{'quantity':<16}" + "".join(f"{r:>12}" for r in refs) + f"{'tolerance':>12}  ok")
+        for q, worst in report.errors.items():
+            row = "".join(f"{report.by_reference[r].get(q, float('nan')):>12.2e}" for r in refs)
+            ok = "yes" if worst <= report.tolerance_for(q) else "NO"
+            print(f"{q:<16}{row}{report.tolerance_for(q):>12.0e}  {ok}")
+        print("PASS" if report.passed else "FAIL")
+    return 0 if report.passed else 1
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="jaxsim", description="JAX floating-base robot simulator")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    s = sub.add_parser("info", help="DoF, bodies, mass, contact points, terrain of a model")
+    s.add_argument("model", help="MJCF .xml, URDF .urdf, or 'humanoid'")
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=cmd_info)
+
+    s = sub.add_parser("check", help="compare our dynamics with MuJoCo C, MJX and Pinocchio")
+    s.add_argument("model", help="MJCF .xml, URDF .urdf, or 'humanoid'")
+    s.add_argument("--states", type=_positive_int, default=20, help="random states (20)")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--trajectory", type=_positive_float, default=None, metavar="SECONDS",
+                   help="also compare a contact-free rollout of this length")
+    s.add_argument("--tol", type=_positive_float, default=1e-9,
+                   help="relative tolerance for the kinematics/dynamics quantities")
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.set_defaults(func=cmd_check)
+    return p
+
+
+def main(argv=None) -> int:
+    from jaxsim.load import ModelError
+
+    try:
+        args = build_parser().parse_args(argv)
+        return args.func(args)
+    except (UsageError, ModelError, ValueError, FileNotFoundError, KeyError) as e:
+        msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        print(f"jaxsim: error: {msg}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
