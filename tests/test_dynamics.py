@@ -1,0 +1,198 @@
+"""Rigid-body dynamics against MuJoCo C, MJX and Pinocchio, and floating-base laws (float64)."""
+
+import copy
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from jaxsim import check, dynamics, kinematics, spatial
+from jaxsim.model import from_mjmodel
+
+MODELS = ("builtin", "mjx_humanoid", "icub")
+
+
+@pytest.fixture(scope="module")
+def reports(loaded_models):
+    """check_model on every certification model, 20 random states, all three references."""
+    return {name: check.check_model(loaded_models[name], n_states=20, seed=1) for name in MODELS}
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_quantities_match_every_reference(reports, name):
+    report = reports[name]
+    assert set(report.by_reference) == {"mujoco", "mjx", "pinocchio"}
+    for ref, errors in report.by_reference.items():
+        assert set(errors) == set(check.QUANTITIES)
+        for quantity, err in errors.items():
+            assert err <= 1e-9, f"{name}: {quantity} vs {ref}: {err:.2e}"
+    assert report.passed
+
+
+@pytest.fixture(scope="module")
+def jitted(loaded_models):
+    """Per model: Model and a jitted (qpos, qvel) -> (M, c, g, kin)."""
+    out = {}
+    for name in MODELS:
+        model = from_mjmodel(loaded_models[name].mjmodel)
+
+        def fn(qpos, qvel, model=model):
+            kin = kinematics.forward_kinematics(model, qpos)
+            return (dynamics.mass_matrix(model, kin), dynamics.coriolis_forces(model, kin, qvel),
+                    dynamics.gravity_forces(model, kin), kin)
+
+        out[name] = (model, jax.jit(fn))
+    return out
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_mass_matrix_laws(loaded_models, jitted, name):
+    """SPD; top-left 3x3 = total moving mass x identity (eq. 28); base translation leaves M
+    unchanged; bias = Coriolis + gravity."""
+    mjm = loaded_models[name].mjmodel
+    model, fn = jitted[name]
+    qpos, qvel = check.random_states(mjm, 5, seed=3)
+    moving = mjm.body_mass[np.asarray(model.topo.body_dof_mask).any(axis=1)].sum()
+    for q, v in zip(qpos, qvel):
+        M, c, g, _ = fn(q, v)
+        M = np.asarray(M)
+        np.testing.assert_allclose(M, M.T, atol=1e-12 * np.abs(M).max())
+        assert np.linalg.eigvalsh(M).min() > 0
+        np.testing.assert_allclose(M[:3, :3], moving * np.eye(3), rtol=1e-12, atol=1e-12)
+        shifted = q.copy()
+        shifted[:3] += np.array([3.0, -2.0, 0.7])
+        M2, c2, g2, _ = fn(shifted, v)
+        np.testing.assert_allclose(M2, M, rtol=0, atol=1e-9 * np.abs(M).max())
+        np.testing.assert_allclose(g2, g, rtol=0, atol=1e-9 * np.abs(g).max())
+
+
+def test_limb_blocks_zero_when_limbs_share_no_link(jitted, loaded_models):
+    """The built-in humanoid's limbs hang directly off the base: m_ij = 0 for i != j."""
+    model, fn = jitted["builtin"]
+    limbs = model.topo.limb_dofs()
+    assert len(limbs) == 5  # two legs, two arms, head
+    qpos, qvel = check.random_states(loaded_models["builtin"].mjmodel, 3, seed=4)
+    for q in qpos:
+        M = np.asarray(fn(q, qvel[0])[0])
+        for i, (_, di) in enumerate(limbs):
+            for j, (_, dj) in enumerate(limbs):
+                block = M[np.ix_(di, dj)]
+                if i != j:
+                    assert np.abs(block).max() == 0.0
+                else:
+                    assert np.abs(block).max() > 0
+
+
+def test_eq1_blocks(jitted, loaded_models):
+    model, fn = jitted["builtin"]
+    q, v = check.random_states(loaded_models["builtin"].mjmodel, 1, seed=5)
+    M, c, g, _ = fn(q[0], v[0])
+    blocks = dynamics.eq1_blocks(model, M, c, g)
+    np.testing.assert_array_equal(blocks["B_M_L"], np.asarray(blocks["L_M_B"]).T)
+    np.testing.assert_array_equal(blocks["B_M_B"], M[:6, :6])
+    assert blocks["L_M_L"].shape == (model.topo.nv - 6,) * 2
+    assert sorted(k for _, d in blocks["limbs"] for k in d) == list(range(model.topo.nv - 6))
+
+
+SPRINGS = """
+<mujoco>
+  <option gravity="0.3 -0.2 -9.81"/>
+  <worldbody>
+    <body name="a" pos="0 0 1">
+      <freejoint name="root"/>
+      <geom type="box" size="0.1 0.2 0.3" mass="2"/>
+      <body name="b" pos="0.2 0 0" quat="0.9 0.1 0.3 0.2">
+        <joint name="h" type="hinge" axis="0.3 1 0.2" pos="0.05 0 0" stiffness="7"
+               springref="0.3" damping="0.4" ref="0.1"/>
+        <joint name="s" type="slide" axis="1 0 0.5" stiffness="3" damping="0.2"/>
+        <geom type="capsule" size="0.05 0.2" mass="1" pos="0.1 0.05 0"/>
+        <body name="c" pos="0 0.3 0">
+          <joint name="ball" type="ball" stiffness="2" damping="0.3" pos="0 0 0.02"/>
+          <geom type="ellipsoid" size="0.1 0.05 0.07" mass="0.5" pos="0.02 0 0.1"/>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+
+
+@pytest.fixture(scope="module")
+def spring_model():
+    mjm = mujoco.MjModel.from_xml_string(SPRINGS)
+    mjm.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    return mjm, from_mjmodel(mjm)
+
+
+def test_passive_and_forward_dynamics_match_mujoco(spring_model):
+    """Springs + dampers (hinge with ref, slide, ball), multi-joint body, applied
+    generalised forces and body wrenches: qfrc_passive and qacc equal MuJoCo's."""
+    mjm, model = spring_model
+    qpos, qvel = check.random_states(mjm, 5, seed=6)
+    rng = np.random.default_rng(7)
+    d = mujoco.MjData(mjm)
+
+    @jax.jit
+    def ours(q, v, tau, ext):
+        kin = kinematics.forward_kinematics(model, q)
+        passive = dynamics.passive_forces(model, q, v)
+        return passive, dynamics.forward_dynamics(model, kin, v, tau + passive, ext), kin
+
+    for q, v in zip(qpos, qvel):
+        tau = rng.normal(size=mjm.nv)
+        force, torque = rng.normal(size=(mjm.nbody, 3)), rng.normal(size=(mjm.nbody, 3))
+        force[0] = torque[0] = 0
+        d.qpos[:], d.qvel[:], d.qfrc_applied[:] = q, v, tau
+        d.xfrc_applied[:] = np.concatenate([force, torque], 1)
+        mujoco.mj_forward(mjm, d)
+        kin = kinematics.forward_kinematics(model, q)
+        ext = spatial.force_at_point(jnp.asarray(force), kin.body_com, jnp.asarray(torque))
+        passive, qacc, _ = ours(q, v, tau, ext)
+        np.testing.assert_allclose(passive, d.qfrc_passive, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(qacc, d.qacc, rtol=1e-9, atol=1e-9 * np.abs(d.qacc).max())
+
+
+def test_momentum_energy_and_centroidal_matrix(spring_model):
+    """Momentum about the world origin and about the CoM (centroidal momentum matrix) and
+    kinetic energy against MuJoCo's subtree momentum and energy."""
+    mjm, model = spring_model
+    mjm = copy.copy(mjm)
+    mjm.opt.enableflags |= int(mujoco.mjtEnableBit.mjENBL_ENERGY)
+    mjm.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_SPRING)  # no spring energy
+    d = mujoco.MjData(mjm)
+    qpos, qvel = check.random_states(mjm, 3, seed=8)
+    total = mjm.body_mass.sum()
+    for q, v in zip(qpos, qvel):
+        d.qpos[:], d.qvel[:] = q, v
+        mujoco.mj_forward(mjm, d)
+        mujoco.mj_subtreeVel(mjm, d)
+        kin = kinematics.forward_kinematics(model, q)
+        h = np.asarray(dynamics.momentum(model, kin, v))
+        hg = np.asarray(dynamics.centroidal_momentum_matrix(model, kin) @ v)
+        com = d.subtree_com[0]
+        np.testing.assert_allclose(h[:3], total * d.subtree_linvel[0], rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(hg[:3], h[:3], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(hg[3:], d.subtree_angmom[0], rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(h[3:], hg[3:] + np.cross(com, h[:3]), rtol=1e-10, atol=1e-12)
+        ke = float(dynamics.kinetic_energy(model, kin, v))
+        M = np.asarray(dynamics.mass_matrix(model, kin))
+        np.testing.assert_allclose(ke, 0.5 * v @ M @ v, rtol=1e-12)
+        np.testing.assert_allclose(ke, d.energy[1], rtol=1e-10)
+        np.testing.assert_allclose(float(dynamics.potential_energy(model, kin)), d.energy[0],
+                                   rtol=1e-10, atol=1e-10)
+
+
+def test_dynamics_float32_close_to_float64(loaded_models):
+    """float32 (the fast default) stays within float32 accuracy of the float64 result."""
+    mjm = loaded_models["builtin"].mjmodel
+    model = from_mjmodel(mjm)
+    q, v = check.random_states(mjm, 1, seed=9)
+    ref = check.quantities_fn(model)(q, v)
+    low = check.quantities_fn(model.astype(jnp.float32))(q.astype(np.float32),
+                                                          v.astype(np.float32))
+    for key in ("mass_matrix", "bias_forces", "jacobian"):
+        assert low[key].dtype == jnp.float32
+        err = np.linalg.norm(np.asarray(low[key], float) - ref[key]) / np.linalg.norm(ref[key])
+        assert err < 1e-5, (key, err)
