@@ -1,0 +1,325 @@
+"""Model loading: MJCF, URDF or the built-in humanoid, through MuJoCo's own compiler.
+
+Every model is parsed into a ``mujoco.MjSpec``, adjusted there (URDF mesh URIs, URDF free base,
+absolute asset paths) and compiled by ``spec.compile()``. The result is a :class:`LoadedModel`
+holding the compiled ``mujoco.MjModel`` and the MJCF text of that model, so a run file can carry
+its model and be re-loaded with :func:`load_mjmodel_from_xml_string`.
+
+Choices for URDF (MuJoCo's URDF importer defaults differ):
+
+* ``fusestatic = False``: every URDF link with a joint, mass, geometry or child links stays a
+  MuJoCo body with its own name and frame. MuJoCo's URDF default (``True``) welds jointless links
+  into their parents, which loses their frames and -- before a free joint exists -- merges the
+  root link into the world (iCub: 27.97 kg instead of 33.06 kg).
+* Frame-only links (no joint, no mass, no geometry, no children: sensor, skin and sole frames,
+  174 of iCub's 213 links) become sites of the same name and pose on their parent body. They carry
+  no dynamics but would make the tree 5x larger (iCub: 214 bodies instead of 40), which every
+  per-body computation pays for (MJX compiles iCub in ~26 s instead of ~15 s).
+* ``inertiafromgeom = False``: the URDF ``<inertial>`` values are used as given (zero mass for
+  links without one), never recomputed from collision geometry; ``balanceinertia`` and
+  ``boundmass`` stay off.
+* A free joint named ``root`` is added to the root link in the spec before compiling (unless
+  ``fixed_base``); adding one after compiling fails in MuJoCo.
+* ``package://`` / ``model://`` / ``file://`` mesh URIs are resolved offline with
+  ``resolve_robotics_uri_py``; meshes that cannot be found (or that MuJoCo cannot read) are dropped
+  with their geoms, with one warning: the dynamics do not depend on them.
+
+State layout is MuJoCo's: ``qpos`` = [base position (world, m), base quaternion wxyz, joints],
+``qvel`` = [base linear velocity (world, m/s), base angular velocity (local, rad/s), joints].
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import warnings
+from pathlib import Path
+
+import mujoco
+from resolve_robotics_uri_py import resolve_robotics_uri
+
+BUILTIN_MODELS = {"humanoid": Path(__file__).resolve().parents[1] / "assets" / "humanoid.xml"}
+
+_MESH_EXTENSIONS = {".stl", ".obj", ".msh"}
+_URI_SCHEMES = ("package://", "model://", "file://")
+
+
+class ModelError(ValueError):
+    """A model that cannot be loaded or uses something jaxsim does not model (one-line message)."""
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class LoadedModel:
+    """A compiled model and where it came from.
+
+    Attributes:
+      mjmodel: the compiled ``mujoco.MjModel`` (SI units: m, kg, s, rad).
+      xml: MJCF text of the compiled model (``spec.to_xml()``); asset paths in it are absolute.
+      source: the file the model was read from, or ``"<string>"``.
+      kind: ``"mjcf"``, ``"urdf"`` or ``"builtin"``.
+    """
+
+    mjmodel: mujoco.MjModel
+    xml: str
+    source: str
+    kind: str
+
+
+def load_mjmodel(source: str, fixed_base: bool = False) -> LoadedModel:
+    """Load and compile a model from a path to ``.xml`` (MJCF) / ``.urdf``, or ``"humanoid"``.
+
+    Args:
+      source: file path, or the name of a built-in model (``"humanoid"`` is
+        ``<repo>/assets/humanoid.xml``).
+      fixed_base: weld the base to the world. URDF: no free joint is added to the root link.
+        MJCF: the free joint of the first free-floating body is removed, so that body is welded
+        at its model pose; other free bodies stay free.
+
+    Returns:
+      The :class:`LoadedModel`.
+
+    Raises:
+      ModelError: missing or unreadable file, malformed XML, a model MuJoCo refuses to compile,
+        or an element jaxsim does not model (tendons, equality constraints, flexes, mocap bodies,
+        actuators other than plain joint motor/position/general ones, gravity compensation,
+        plugins, fluid forces). The message names the file and the element.
+    """
+    if source in BUILTIN_MODELS:
+        path, kind = BUILTIN_MODELS[source], "builtin"
+        if not path.is_file():
+            raise ModelError(f"built-in model '{source}' is missing: {path} not found")
+    else:
+        path = Path(source)
+        suffix = path.suffix.lower()
+        if suffix not in (".xml", ".urdf"):
+            raise ModelError(
+                f"{source}: unsupported model file type '{path.suffix}' "
+                "(expected .xml for MJCF, .urdf, or a built-in name: "
+                f"{', '.join(sorted(BUILTIN_MODELS))})"
+            )
+        if not path.is_file():
+            raise ModelError(f"model file not found: {source}")
+        kind = "urdf" if suffix == ".urdf" else "mjcf"
+    try:
+        spec = mujoco.MjSpec.from_file(str(path))
+    except ValueError as e:
+        raise ModelError(f"{path}: malformed model file: {_one_line(e)}") from None
+    if kind == "urdf":
+        _prepare_urdf(spec, path, fixed_base)
+    elif fixed_base:
+        _remove_first_free_joint(spec, str(path))
+    return _compile(spec, str(path), kind)
+
+
+def load_mjmodel_from_xml_string(xml: str) -> LoadedModel:
+    """Load and compile MJCF text, e.g. the ``model_xml`` stored in a run file.
+
+    Relative asset paths are taken relative to the current directory. Mesh files that are missing
+    are dropped with one warning when that cannot change the dynamics (bodies with explicit
+    inertials or ``inertiafromgeom="false"``); otherwise MuJoCo's error is raised.
+
+    Raises:
+      ModelError: as :func:`load_mjmodel`, with ``<string>`` as the file name.
+    """
+    try:
+        spec = mujoco.MjSpec.from_string(xml)
+    except ValueError as e:
+        raise ModelError(f"<string>: malformed model: {_one_line(e)}") from None
+    return _compile(spec, "<string>", "mjcf")
+
+
+def _one_line(err: Exception) -> str:
+    return " ".join(str(err).split())
+
+
+def _prepare_urdf(spec: mujoco.MjSpec, path: Path, fixed_base: bool) -> None:
+    """URDF adjustments in the spec before compiling (see the module docstring)."""
+    spec.compiler.fusestatic = False
+    spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
+    spec.compiler.balanceinertia = False
+    spec.compiler.boundmass = 0.0
+    spec.compiler.boundinertia = 0.0
+    for mesh in spec.meshes:
+        if mesh.file.startswith(_URI_SCHEMES):
+            try:
+                mesh.file = str(resolve_robotics_uri(mesh.file))
+            except FileNotFoundError:
+                pass  # left unresolved; dropped below with the other unreadable meshes
+    for body in reversed(spec.bodies[1:]):  # children before parents
+        if not (body.joints or body.bodies or body.geoms or body.sites or body.mass):
+            body.parent.add_site(name=body.name, pos=body.pos, quat=body.quat)
+            spec.delete(body)
+    if not fixed_base:
+        for body in spec.worldbody.bodies:
+            if not body.joints:
+                body.add_freejoint(name="root")
+
+
+def _remove_first_free_joint(spec: mujoco.MjSpec, source: str) -> None:
+    """Delete the first free joint, and its coordinates from every keyframe."""
+    free = [j for j in spec.joints if j.type == mujoco.mjtJoint.mjJNT_FREE]
+    if not free:
+        return
+    mjm = _compile_spec(spec, source)
+    qadr, vadr = mjm.jnt_qposadr[free[0].id], mjm.jnt_dofadr[free[0].id]
+    spec.delete(free[0])
+    for key in spec.keys:
+        if len(key.qpos) == mjm.nq:
+            key.qpos = [*key.qpos[:qadr], *key.qpos[qadr + 7 :]]
+        if len(key.qvel) == mjm.nv:
+            key.qvel = [*key.qvel[:vadr], *key.qvel[vadr + 6 :]]
+
+
+def _asset_path(spec: mujoco.MjSpec, file: str, subdir: str) -> Path:
+    """Absolute path of an asset file as MuJoCo would look it up (model dir / asset dir / file)."""
+    p = Path(file)
+    if p.is_absolute():
+        return p
+    return Path(spec.modelfiledir or os.getcwd()) / subdir / p
+
+
+def _absolutize_assets(spec: mujoco.MjSpec) -> None:
+    """Rewrite mesh, height-field, skin and texture file names as absolute paths.
+
+    This makes ``spec.to_xml()`` loadable from anywhere (e.g. from a run file).
+    """
+    for group, subdir in (
+        (spec.meshes, spec.compiler.meshdir),
+        (spec.hfields, spec.compiler.meshdir),
+        (spec.skins, spec.compiler.meshdir),
+        (spec.textures, spec.compiler.texturedir),
+    ):
+        for asset in group:
+            if asset.file and not asset.file.startswith(_URI_SCHEMES):
+                asset.file = str(_asset_path(spec, asset.file, subdir))
+    spec.compiler.meshdir = ""
+    spec.compiler.texturedir = ""
+
+
+def _drop_unreadable_meshes(spec: mujoco.MjSpec, source: str) -> None:
+    """Drop meshes that cannot be read, with their geoms, when the dynamics cannot depend on them."""
+    bad = [
+        m
+        for m in spec.meshes
+        if m.file
+        and (
+            m.file.startswith(_URI_SCHEMES)
+            or Path(m.file).suffix.lower() not in _MESH_EXTENSIONS
+            or not Path(m.file).is_file()
+        )
+    ]
+    if not bad:
+        return
+    files = {m.name: m.file for m in bad}
+    geoms = [g for g in spec.geoms if g.type == mujoco.mjtGeom.mjGEOM_MESH and g.meshname in files]
+    fromgeom = spec.compiler.inertiafromgeom
+    for g in geoms:
+        body = g.parent
+        uses_geom_inertia = fromgeom == mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_TRUE or (
+            fromgeom == mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_AUTO
+            and not body.explicitinertial
+        )
+        if uses_geom_inertia:
+            raise ModelError(
+                f"{source}: mesh '{g.meshname}' ({files[g.meshname]}) cannot be read and "
+                f"body '{body.name}' takes its inertia from it"
+            )
+    for g in geoms:
+        spec.delete(g)
+    for m in bad:
+        spec.delete(m)
+    warnings.warn(
+        f"{source}: {len(bad)} mesh file(s) not found or unreadable (e.g. {bad[0].file}); "
+        f"loaded without them ({len(geoms)} mesh geoms dropped; dynamics unaffected)",
+        stacklevel=3,
+    )
+
+
+def _compile_spec(spec: mujoco.MjSpec, source: str) -> mujoco.MjModel:
+    try:
+        return spec.compile()
+    except ValueError as e:
+        raise ModelError(f"{source}: MuJoCo cannot compile the model: {_one_line(e)}") from None
+
+
+def _compile(spec: mujoco.MjSpec, source: str, kind: str) -> LoadedModel:
+    _absolutize_assets(spec)
+    _drop_unreadable_meshes(spec, source)
+    mjm = _compile_spec(spec, source)
+    _check_supported(mjm, source)
+    return LoadedModel(mjmodel=mjm, xml=spec.to_xml(), source=source, kind=kind)
+
+
+def _name(mjm: mujoco.MjModel, obj: mujoco.mjtObj, i: int) -> str:
+    name = mujoco.mj_id2name(mjm, obj, i)
+    return f"'{name}'" if name else f"#{i}"
+
+
+def _enum_name(enum, value: int) -> str:
+    """``mjtDyn(1)`` -> ``'integrator'``."""
+    return enum(int(value)).name.split("_", 1)[1].lower()
+
+
+def _unsupported(mjm: mujoco.MjModel) -> list[str]:
+    """Descriptions of every element of a compiled model that jaxsim's dynamics do not model."""
+    found = []
+    for i in range(mjm.ntendon):
+        adr, num = mjm.tendon_adr[i], mjm.tendon_num[i]
+        fixed = all(mjm.wrap_type[adr : adr + num] == mujoco.mjtWrap.mjWRAP_JOINT)
+        found.append(
+            f"tendon {_name(mjm, mujoco.mjtObj.mjOBJ_TENDON, i)} "
+            f"(type {'fixed' if fixed else 'spatial'}): tendons are not supported"
+        )
+    for i in range(mjm.neq):
+        found.append(
+            f"equality {_name(mjm, mujoco.mjtObj.mjOBJ_EQUALITY, i)} "
+            f"(type {_enum_name(mujoco.mjtEq, mjm.eq_type[i])}): "
+            "equality constraints are not supported"
+        )
+    for i in range(mjm.nflex):
+        found.append(
+            f"flex {_name(mjm, mujoco.mjtObj.mjOBJ_FLEX, i)} (dim {mjm.flex_dim[i]}): "
+            "deformables are not supported"
+        )
+    for b in range(mjm.nbody):
+        body = _name(mjm, mujoco.mjtObj.mjOBJ_BODY, b)
+        if mjm.body_mocapid[b] >= 0:
+            found.append(f"body {body} (type mocap): mocap bodies are not supported")
+        if mjm.body_gravcomp[b] != 0:
+            found.append(
+                f"body {body} (gravcomp {mjm.body_gravcomp[b]:g}): "
+                "gravity compensation is not supported"
+            )
+    for i in range(mjm.nu):
+        act = f"actuator {_name(mjm, mujoco.mjtObj.mjOBJ_ACTUATOR, i)}"
+        trn, dyn = int(mjm.actuator_trntype[i]), int(mjm.actuator_dyntype[i])
+        gain, bias = int(mjm.actuator_gaintype[i]), int(mjm.actuator_biastype[i])
+        if trn != mujoco.mjtTrn.mjTRN_JOINT:
+            problem = f"transmission {_enum_name(mujoco.mjtTrn, trn)}"
+        elif dyn != mujoco.mjtDyn.mjDYN_NONE:
+            problem = f"activation dynamics {_enum_name(mujoco.mjtDyn, dyn)}"
+        elif gain != mujoco.mjtGain.mjGAIN_FIXED:
+            problem = f"gain type {_enum_name(mujoco.mjtGain, gain)}"
+        elif bias not in (mujoco.mjtBias.mjBIAS_NONE, mujoco.mjtBias.mjBIAS_AFFINE):
+            problem = f"bias type {_enum_name(mujoco.mjtBias, bias)}"
+        else:
+            continue
+        found.append(
+            f"{act} ({problem}): only joint-transmission motor/position/general actuators "
+            "without activation dynamics (fixed gain, no or affine bias) are supported"
+        )
+    if mjm.nplugin:
+        found.append(f"plugin ({mjm.nplugin} instance(s)): plugins are not supported")
+    if mjm.opt.density or mjm.opt.viscosity:
+        found.append(
+            f"option density={mjm.opt.density:g} viscosity={mjm.opt.viscosity:g}: "
+            "fluid forces are not supported"
+        )
+    return found
+
+
+def _check_supported(mjm: mujoco.MjModel, source: str) -> None:
+    found = _unsupported(mjm)
+    if found:
+        more = f" (and {len(found) - 1} more unsupported element(s))" if len(found) > 1 else ""
+        raise ModelError(f"{source}: unsupported element: {found[0]}{more}")

@@ -1,0 +1,534 @@
+"""Reference dynamics from MuJoCo C, MJX and Pinocchio, layout converters, and comparisons.
+
+Every function here takes one state in MuJoCo's layout and returns float64 numpy arrays:
+
+* ``qpos`` (nq,): per free joint [position (world, m), quaternion wxyz], per ball joint a
+  quaternion wxyz, per hinge / slide joint the angle (rad) / displacement (m).
+* ``qvel`` (nv,): per free joint [linear velocity of the body origin (world, m/s), angular velocity
+  (body frame, rad/s)], per ball joint the angular velocity (body frame), hinge / slide rates.
+
+The reference dictionaries share these keys (MuJoCo layout, SI units, world frame):
+
+* ``mass_matrix`` (nv, nv): joint-space inertia, armature included (kg m², kg m, kg).
+* ``bias_forces`` (nv,): Coriolis + centrifugal + gravity generalized forces, no passive forces.
+* ``gravity_forces`` (nv,): the bias forces at ``qvel = 0``.
+* ``com`` (3,): whole-model centre of mass (world, m).
+* ``fk_pos`` (nbody, 3), ``fk_quat`` (nbody, 4, wxyz): body frames in the world (body 0 = world).
+* ``jacobian`` (nbody - 1, 6, nv): for bodies 1..nbody-1, [linear; angular] Jacobian of the
+  body's centre of mass (MuJoCo's ``xipos``), both rows in world coordinates.
+
+Gravity always comes from ``opt.gravity``: a ``disableflags`` gravity bit in the model does not
+change these references (they are computed on a private copy of the model).
+
+Pinocchio's free-flyer layout differs: configuration [position, quaternion xyzw], velocity
+[linear (body frame), angular (body frame)]; its joint order may differ too (matched by name), and
+hinge / slide coordinates are measured from MuJoCo's ``qpos0``. With ``v_mj = T v_pin``:
+``M_pin = Tᵀ M_mj T``, ``J_pin = J_mj T`` and ``c_pin = Tᵀ (c_mj + M_mj Ṫ v_pin)``.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import weakref
+
+import mujoco
+import numpy as np
+
+_GRAVITY_BIT = int(mujoco.mjtDisableBit.mjDSBL_GRAVITY)
+_FREE, _BALL = int(mujoco.mjtJoint.mjJNT_FREE), int(mujoco.mjtJoint.mjJNT_BALL)
+_SLIDE, _HINGE = int(mujoco.mjtJoint.mjJNT_SLIDE), int(mujoco.mjtJoint.mjJNT_HINGE)
+
+_smooth_models: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_mjx_functions: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_pinocchio_models: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _smooth_model(mjm: mujoco.MjModel) -> mujoco.MjModel:
+    """A cached private copy of ``mjm`` with gravity enabled and collisions and constraints off.
+
+    Neither changes the smooth dynamics (M, bias, FK, Jacobians); the copy keeps ``mjm`` untouched
+    and spares MJX its mesh preprocessing.
+    """
+    if mjm not in _smooth_models:
+        m = copy.deepcopy(mjm)
+        m.opt.disableflags = (m.opt.disableflags & ~_GRAVITY_BIT) | int(
+            mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
+        )
+        m.geom_contype[:] = 0
+        m.geom_conaffinity[:] = 0
+        _smooth_models[mjm] = m
+    return _smooth_models[mjm]
+
+
+def _quat_wxyz(rotation: np.ndarray) -> np.ndarray:
+    """Unit quaternion wxyz of a rotation matrix (3, 3)."""
+    q = np.empty(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(rotation).ravel())
+    return q
+
+
+def _rotation(quat_wxyz: np.ndarray) -> np.ndarray:
+    """Rotation matrix (3, 3) of a quaternion wxyz (normalized first, as MuJoCo does)."""
+    mat = np.empty(9)
+    mujoco.mju_quat2Mat(mat, np.asarray(quat_wxyz, float) / np.linalg.norm(quat_wxyz))
+    return mat.reshape(3, 3)
+
+
+def _skew(w: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+# ---------------------------------------------------------------------------------------------
+# MuJoCo C and MJX
+# ---------------------------------------------------------------------------------------------
+
+
+def mujoco_reference(mjm: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray) -> dict:
+    """Reference quantities (see the module docstring for keys, units and frames) from MuJoCo C.
+
+    ``mass_matrix`` is ``mj_fullM``, ``bias_forces`` is ``qfrc_bias`` after ``mj_forward``,
+    ``jacobian`` stacks ``mj_jac`` at each body's ``xipos``. The model is not modified.
+    """
+    m = _smooth_model(mjm)
+    d = mujoco.MjData(m)
+    d.qpos[:], d.qvel[:] = qpos, qvel
+    mujoco.mj_forward(m, d)
+    mass_matrix = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, mass_matrix)
+    jacobian = np.zeros((m.nbody - 1, 6, m.nv))
+    for b in range(1, m.nbody):
+        jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+        mujoco.mj_jac(m, d, jacp, jacr, d.xipos[b], b)
+        jacobian[b - 1] = np.vstack([jacp, jacr])
+    out = {
+        "mass_matrix": mass_matrix,
+        "bias_forces": d.qfrc_bias.copy(),
+        "com": d.subtree_com[0].copy(),
+        "fk_pos": d.xpos.copy(),
+        "fk_quat": d.xquat.copy(),
+        "jacobian": jacobian,
+    }
+    d.qvel[:] = 0.0
+    mujoco.mj_forward(m, d)
+    out["gravity_forces"] = d.qfrc_bias.copy()
+    return out
+
+
+# A reference is evaluated a few dozen times, so compile time matters more than run time:
+# these options cut XLA's CPU compile time of the MJX pipeline by about 40 %.
+_MJX_COMPILER_OPTIONS = {
+    "xla_backend_optimization_level": 0,
+    "xla_llvm_disable_expensive_passes": True,
+}
+
+
+def _mjx_function(mjm: mujoco.MjModel):
+    """The compiled MJX reference function of ``mjm`` for the current x64 setting (cached)."""
+    import jax
+    import jax.numpy as jnp
+    from mujoco import mjx
+
+    x64 = bool(jax.config.jax_enable_x64)
+    per_model = _mjx_functions.setdefault(mjm, {})
+    if x64 not in per_model:
+        m = mjx.put_model(_smooth_model(mjm))
+        bodies = jnp.arange(1, mjm.nbody)
+
+        def smooth(qpos, qvel):
+            d = mjx.make_data(m).replace(qpos=qpos, qvel=qvel)
+            d = mjx.crb(m, mjx.com_pos(m, mjx.kinematics(m, d)))
+            bias = mjx.rne(m, mjx.com_vel(m, d)).qfrc_bias
+            gravity = mjx.rne(m, mjx.com_vel(m, d.replace(qvel=jnp.zeros_like(qvel)))).qfrc_bias
+
+            def body_jacobian(b):
+                jacp, jacr = mjx.jac(m, d, d.xipos[b], b)
+                return jnp.concatenate([jacp, jacr], axis=1).T
+
+            return {
+                "mass_matrix": mjx.full_m(m, d),
+                "bias_forces": bias,
+                "gravity_forces": gravity,
+                "com": d.subtree_com[0],
+                "fk_pos": d.xpos,
+                "fk_quat": d.xquat,
+                "jacobian": jax.vmap(body_jacobian)(bodies),
+            }
+
+        dtype = jnp.zeros(0).dtype
+        per_model[x64] = (
+            jax.jit(smooth)
+            .lower(jax.ShapeDtypeStruct((mjm.nq,), dtype), jax.ShapeDtypeStruct((mjm.nv,), dtype))
+            .compile(compiler_options=_MJX_COMPILER_OPTIONS)
+        )
+    return per_model[x64]
+
+
+def mjx_reference(mjm: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray) -> dict:
+    """Reference quantities (keys as :func:`mujoco_reference`) from MJX (``mujoco.mjx``).
+
+    Uses ``mjx.kinematics``, ``com_pos``, ``crb``, ``com_vel``, ``rne``, ``full_m`` and ``jac``,
+    jit-compiled once per model (cached by model identity; compiling takes seconds to tens of
+    seconds). For float64 results the caller must enable x64 *before* the first call, with
+    ``jax.config.update('jax_enable_x64', True)``; otherwise MJX runs in float32 (results are
+    still returned as float64 numpy arrays, with float32 accuracy).
+    """
+    import jax.numpy as jnp
+
+    dtype = jnp.zeros(0).dtype
+    out = _mjx_function(mjm)(jnp.asarray(qpos, dtype), jnp.asarray(qvel, dtype))
+    return {k: np.asarray(v, dtype=np.float64) for k, v in out.items()}
+
+
+# ---------------------------------------------------------------------------------------------
+# Pinocchio
+# ---------------------------------------------------------------------------------------------
+
+
+def _joint_name(mjm: mujoco.MjModel, j: int) -> str:
+    return mjm.joint(j).name or f"joint{j}"
+
+
+def pinocchio_model_from_mjmodel(mjm: mujoco.MjModel):
+    """Build a ``pinocchio.Model`` equal to a compiled MuJoCo model, from its arrays.
+
+    Bodies are taken in MuJoCo order. Each MuJoCo joint becomes one Pinocchio joint, named as in
+    MuJoCo (unnamed joint ``j``: ``"joint{j}"``): free -> FreeFlyer, ball -> Spherical, hinge ->
+    RevoluteUnaligned, slide -> PrismaticUnaligned, with its frame at the joint anchor
+    ``jnt_pos`` and the body frame at ``-jnt_pos`` from it, reproducing MuJoCo's rotation about
+    the anchor. Several joints of one body are chained; the intermediate joints carry no inertia.
+    Hinge and slide coordinates are ``q_mj - qpos0`` (MuJoCo rotates / translates by that).
+    The body inertia (``body_mass``, ``body_ipos``, ``body_inertia`` in the ``body_iquat``
+    frame) goes on the body's last joint (on the parent's for jointless bodies), armature into
+    ``model.armature``, gravity from ``opt.gravity``. Every MuJoCo body ``b > 0`` gets a BODY
+    frame with its name (``"body{b}"`` if unnamed) at its MuJoCo body frame.
+    """
+    import pinocchio as pin
+
+    model = pin.Model()
+    model.gravity = pin.Motion(np.concatenate([mjm.opt.gravity, np.zeros(3)]))
+    # per MuJoCo body: the Pinocchio joint it moves with, the body frame in that joint, its frame
+    body_joint, body_placement, body_frame = [0], [pin.SE3.Identity()], [0]
+    for b in range(1, mjm.nbody):
+        parent = mjm.body_parentid[b]
+        placement = body_placement[parent] * pin.SE3(
+            _rotation(mjm.body_quat[b]), mjm.body_pos[b].copy()
+        )
+        joint = body_joint[parent]
+        for j in range(mjm.body_jntadr[b], mjm.body_jntadr[b] + mjm.body_jntnum[b]):
+            jtype, anchor = int(mjm.jnt_type[j]), mjm.jnt_pos[j].copy()
+            if jtype == _FREE:
+                jmodel, anchor = pin.JointModelFreeFlyer(), np.zeros(3)
+                placement = pin.SE3.Identity()  # MuJoCo ignores the body pose of free bodies
+            elif jtype == _BALL:
+                jmodel = pin.JointModelSpherical()
+            elif jtype == _HINGE:
+                jmodel = pin.JointModelRevoluteUnaligned(mjm.jnt_axis[j].copy())
+            else:
+                jmodel = pin.JointModelPrismaticUnaligned(mjm.jnt_axis[j].copy())
+            joint = model.addJoint(
+                joint, jmodel, placement * pin.SE3(np.eye(3), anchor), _joint_name(mjm, j)
+            )
+            placement = pin.SE3(np.eye(3), -anchor)
+        principal = _rotation(mjm.body_iquat[b])
+        inertia_at_com = principal @ np.diag(mjm.body_inertia[b]) @ principal.T
+        model.appendBodyToJoint(
+            joint, pin.Inertia(float(mjm.body_mass[b]), mjm.body_ipos[b].copy(), inertia_at_com),
+            placement,
+        )
+        name = mjm.body(b).name or f"body{b}"
+        frame = model.addBodyFrame(name, joint, placement, body_frame[parent])
+        body_joint.append(joint)
+        body_placement.append(placement)
+        body_frame.append(frame)
+    model.armature = mjm.dof_armature.copy()  # joints were added in MuJoCo's dof order
+    return model
+
+
+@dataclasses.dataclass(frozen=True)
+class _JointMap:
+    kind: int  # MuJoCo joint type
+    mj_q: int  # qpos address (MuJoCo)
+    mj_v: int  # qvel address (MuJoCo)
+    pin_q: int  # configuration address (Pinocchio)
+    pin_v: int  # velocity address (Pinocchio)
+    qpos0: float  # MuJoCo reference position of a hinge / slide
+    unbounded: bool  # Pinocchio stores the hinge angle as (cos, sin)
+
+
+@dataclasses.dataclass(frozen=True)
+class PinocchioLayout:
+    """How a MuJoCo model's coordinates map onto a Pinocchio model's (build with
+    :func:`pinocchio_layout`). ``nq``/``nv`` are MuJoCo's, ``pin_nq``/``pin_nv`` Pinocchio's."""
+
+    nq: int
+    nv: int
+    pin_nq: int
+    pin_nv: int
+    joints: tuple[_JointMap, ...]
+
+
+def pinocchio_layout(mjm: mujoco.MjModel, pin_model) -> PinocchioLayout:
+    """Match the joints of ``mjm`` and ``pin_model``.
+
+    Free joints are matched through the body they move (Pinocchio's URDF root joint is
+    ``root_joint``, MuJoCo's may be named otherwise), every other joint by name.
+
+    Raises:
+      ValueError: a MuJoCo joint has no Pinocchio counterpart of the same kind.
+    """
+    import pinocchio as pin
+
+    joints = []
+    for j in range(mjm.njnt):
+        kind = int(mjm.jnt_type[j])
+        if kind == _FREE:
+            body = mjm.body(mjm.jnt_bodyid[j]).name
+            if not pin_model.existFrame(body, pin.FrameType.BODY):
+                raise ValueError(f"free body '{body}' has no Pinocchio body frame")
+            pid = pin_model.frames[pin_model.getFrameId(body, pin.FrameType.BODY)].parentJoint
+        else:
+            pid = pin_model.getJointId(_joint_name(mjm, j))
+            if pid >= pin_model.njoints:
+                raise ValueError(f"joint '{_joint_name(mjm, j)}' is not in the Pinocchio model")
+        pin_nq, pin_nv = pin_model.nqs[pid], pin_model.nvs[pid]
+        expect = {_FREE: (7, 6), _BALL: (4, 3)}.get(kind, (1, 1))
+        unbounded = kind == _HINGE and (pin_nq, pin_nv) == (2, 1)
+        if (pin_nq, pin_nv) != expect and not unbounded:
+            raise ValueError(
+                f"joint '{_joint_name(mjm, j)}': Pinocchio joint {pin_model.names[pid]} has "
+                f"nq={pin_nq}, nv={pin_nv}, MuJoCo type {mujoco.mjtJoint(kind).name}"
+            )
+        qadr = mjm.jnt_qposadr[j]
+        joints.append(
+            _JointMap(
+                kind=kind,
+                mj_q=int(qadr),
+                mj_v=int(mjm.jnt_dofadr[j]),
+                pin_q=int(pin_model.idx_qs[pid]),
+                pin_v=int(pin_model.idx_vs[pid]),
+                qpos0=float(mjm.qpos0[qadr]) if kind in (_HINGE, _SLIDE) else 0.0,
+                unbounded=unbounded,
+            )
+        )
+    if mjm.nv != pin_model.nv:
+        raise ValueError(f"MuJoCo nv={mjm.nv} but Pinocchio nv={pin_model.nv}")
+    return PinocchioLayout(mjm.nq, mjm.nv, pin_model.nq, pin_model.nv, tuple(joints))
+
+
+def mujoco_to_pinocchio_state(
+    layout: PinocchioLayout, qpos: np.ndarray, qvel: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """MuJoCo (qpos, qvel) -> Pinocchio (q, v).
+
+    Free joints: quaternion wxyz -> xyzw, linear velocity world -> body frame. Ball: quaternion
+    wxyz -> xyzw. Hinge / slide: ``q - qpos0`` (as (cos, sin) for unbounded Pinocchio hinges).
+    """
+    q, v = np.zeros(layout.pin_nq), np.zeros(layout.pin_nv)
+    for jm in layout.joints:
+        a, b, pa, pb = jm.mj_q, jm.mj_v, jm.pin_q, jm.pin_v
+        if jm.kind == _FREE:
+            q[pa : pa + 3] = qpos[a : a + 3]
+            q[pa + 3 : pa + 7] = np.roll(qpos[a + 3 : a + 7], -1)
+            v[pb : pb + 3] = _rotation(qpos[a + 3 : a + 7]).T @ qvel[b : b + 3]
+            v[pb + 3 : pb + 6] = qvel[b + 3 : b + 6]
+        elif jm.kind == _BALL:
+            q[pa : pa + 4] = np.roll(qpos[a : a + 4], -1)
+            v[pb : pb + 3] = qvel[b : b + 3]
+        else:
+            angle = qpos[a] - jm.qpos0
+            if jm.unbounded:
+                q[pa : pa + 2] = np.cos(angle), np.sin(angle)
+            else:
+                q[pa] = angle
+            v[pb] = qvel[b]
+    return q, v
+
+
+def pinocchio_to_mujoco_state(
+    layout: PinocchioLayout, q: np.ndarray, v: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Pinocchio (q, v) -> MuJoCo (qpos, qvel); the inverse of :func:`mujoco_to_pinocchio_state`."""
+    qpos, qvel = np.zeros(layout.nq), np.zeros(layout.nv)
+    for jm in layout.joints:
+        a, b, pa, pb = jm.mj_q, jm.mj_v, jm.pin_q, jm.pin_v
+        if jm.kind == _FREE:
+            qpos[a : a + 3] = q[pa : pa + 3]
+            qpos[a + 3 : a + 7] = np.roll(q[pa + 3 : pa + 7], 1)
+            qvel[b : b + 3] = _rotation(qpos[a + 3 : a + 7]) @ v[pb : pb + 3]
+            qvel[b + 3 : b + 6] = v[pb + 3 : pb + 6]
+        elif jm.kind == _BALL:
+            qpos[a : a + 4] = np.roll(q[pa : pa + 4], 1)
+            qvel[b : b + 3] = v[pb : pb + 3]
+        else:
+            angle = np.arctan2(q[pa + 1], q[pa]) if jm.unbounded else q[pa]
+            qpos[a] = angle + jm.qpos0
+            qvel[b] = v[pb]
+    return qpos, qvel
+
+
+def velocity_map(layout: PinocchioLayout, qpos: np.ndarray) -> np.ndarray:
+    """T (nv, nv) with ``qvel = T v_pin`` at MuJoCo configuration ``qpos``.
+
+    T is a permutation with the base rotation R (body -> world) on each free joint's linear block,
+    hence orthogonal: ``v_pin = Tᵀ qvel``.
+    """
+    t = np.zeros((layout.nv, layout.pin_nv))
+    for jm in layout.joints:
+        a, b, pb = jm.mj_q, jm.mj_v, jm.pin_v
+        if jm.kind == _FREE:
+            t[b : b + 3, pb : pb + 3] = _rotation(qpos[a + 3 : a + 7])
+            t[b + 3 : b + 6, pb + 3 : pb + 6] = np.eye(3)
+        else:
+            n = 3 if jm.kind == _BALL else 1
+            t[b : b + n, pb : pb + n] = np.eye(n)
+    return t
+
+
+def velocity_map_dot(layout: PinocchioLayout, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+    """Ṫ (nv, nv), the time derivative of :func:`velocity_map`: ``R [ω]×`` on each free joint's
+    linear block (ω = the joint's angular velocity, body frame), zero elsewhere."""
+    t_dot = np.zeros((layout.nv, layout.pin_nv))
+    for jm in layout.joints:
+        if jm.kind == _FREE:
+            a, b, pb = jm.mj_q, jm.mj_v, jm.pin_v
+            t_dot[b : b + 3, pb : pb + 3] = _rotation(qpos[a + 3 : a + 7]) @ _skew(
+                qvel[b + 3 : b + 6]
+            )
+    return t_dot
+
+
+def bias_mujoco_to_pinocchio(
+    layout: PinocchioLayout,
+    qpos: np.ndarray,
+    qvel: np.ndarray,
+    bias_mj: np.ndarray,
+    mass_matrix_mj: np.ndarray,
+) -> np.ndarray:
+    """Bias forces (nv,) in MuJoCo's layout -> Pinocchio's: ``c_pin = Tᵀ (c_mj + M_mj Ṫ v_pin)``.
+
+    The Ṫ term is the base's linear acceleration ``R (ω × v_body)`` that the change of velocity
+    coordinates adds; the naive ``Tᵀ c_mj`` misses it. State (qpos, qvel) in MuJoCo's layout.
+    """
+    t = velocity_map(layout, qpos)
+    v_pin = t.T @ qvel
+    return t.T @ (bias_mj + mass_matrix_mj @ velocity_map_dot(layout, qpos, qvel) @ v_pin)
+
+
+def bias_pinocchio_to_mujoco(
+    layout: PinocchioLayout,
+    qpos: np.ndarray,
+    qvel: np.ndarray,
+    bias_pin: np.ndarray,
+    mass_matrix_pin: np.ndarray,
+) -> np.ndarray:
+    """Bias forces (nv,) in Pinocchio's layout -> MuJoCo's: ``c_mj = T c_pin - M_mj Ṫ v_pin``
+    with ``M_mj = T M_pin Tᵀ``; the inverse of :func:`bias_mujoco_to_pinocchio`.
+    State (qpos, qvel) in MuJoCo's layout."""
+    t = velocity_map(layout, qpos)
+    v_pin = t.T @ qvel
+    mass_matrix_mj = t @ mass_matrix_pin @ t.T
+    return t @ bias_pin - mass_matrix_mj @ velocity_map_dot(layout, qpos, qvel) @ v_pin
+
+
+def _pinocchio_setup(mjm: mujoco.MjModel, urdf: str | None):
+    """Cached (model, data, layout, body frame ids) for ``mjm`` and its optional URDF source."""
+    import pinocchio as pin
+
+    per_model = _pinocchio_models.setdefault(mjm, {})
+    if urdf not in per_model:
+        if urdf is None:
+            model = pinocchio_model_from_mjmodel(mjm)
+        else:
+            free = any(int(t) == _FREE for t in mjm.jnt_type)
+            model = (
+                pin.buildModelFromUrdf(urdf, pin.JointModelFreeFlyer())
+                if free
+                else pin.buildModelFromUrdf(urdf)
+            )
+            model.gravity = pin.Motion(np.concatenate([mjm.opt.gravity, np.zeros(3)]))
+        frames = []
+        for b in range(1, mjm.nbody):
+            name = mjm.body(b).name or f"body{b}"
+            if not model.existFrame(name, pin.FrameType.BODY):
+                raise ValueError(f"body '{name}' has no Pinocchio body frame")
+            frames.append(model.getFrameId(name, pin.FrameType.BODY))
+        per_model[urdf] = (model, model.createData(), pinocchio_layout(mjm, model), frames)
+    return per_model[urdf]
+
+
+def pinocchio_reference(
+    mjm: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray, urdf: str | None = None
+) -> dict:
+    """Reference quantities (keys as :func:`mujoco_reference`) from Pinocchio, in MuJoCo's layout.
+
+    Args:
+      mjm: the compiled model; its bodies and joints are matched to Pinocchio's by name.
+      qpos, qvel: the state, MuJoCo layout.
+      urdf: path of the URDF ``mjm`` was loaded from. Given, Pinocchio parses the URDF itself
+        (``buildModelFromUrdf``, with a free-flyer root when ``mjm`` has a free joint), an
+        independent reference; else the Pinocchio model is :func:`pinocchio_model_from_mjmodel`.
+
+    Uses ``crba`` (symmetrized), ``nonLinearEffects``, ``computeGeneralizedGravity``,
+    ``centerOfMass`` (plus any mass fixed to the universe, which MuJoCo's ``subtree_com[0]``
+    counts), body frame placements and ``LOCAL_WORLD_ALIGNED`` frame Jacobians moved to each
+    body's centre of mass at MuJoCo's ``body_ipos`` (the URDF inertial origin for URDF models).
+    """
+    import pinocchio as pin
+
+    model, data, layout, frames = _pinocchio_setup(mjm, urdf)
+    qpos, qvel = np.asarray(qpos, float), np.asarray(qvel, float)
+    q, v = mujoco_to_pinocchio_state(layout, qpos, qvel)
+    t = velocity_map(layout, qpos)
+    mass_matrix_pin = pin.crba(model, data, q)
+    mass_matrix_pin = np.triu(mass_matrix_pin) + np.triu(mass_matrix_pin, 1).T
+    bias_pin = pin.nonLinearEffects(model, data, q, v).copy()
+    gravity_pin = pin.computeGeneralizedGravity(model, data, q).copy()
+
+    com_moving = pin.centerOfMass(model, data, q).copy()
+    mass_moving, fixed = data.mass[0], model.inertias[0]
+    com = (mass_moving * com_moving + fixed.mass * fixed.lever) / (mass_moving + fixed.mass)
+
+    pin.computeJointJacobians(model, data, q)
+    pin.updateFramePlacements(model, data)
+    fk_pos, fk_quat = np.zeros((mjm.nbody, 3)), np.zeros((mjm.nbody, 4))
+    fk_quat[0, 0] = 1.0
+    jacobian = np.zeros((mjm.nbody - 1, 6, mjm.nv))
+    for b, fid in enumerate(frames, start=1):
+        placement = data.oMf[fid]
+        fk_pos[b] = placement.translation
+        fk_quat[b] = _quat_wxyz(placement.rotation)
+        j_frame = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
+        offset = placement.rotation @ mjm.body_ipos[b]
+        j_com = np.vstack([j_frame[:3] - _skew(offset) @ j_frame[3:], j_frame[3:]])
+        jacobian[b - 1] = j_com @ t.T
+    return {
+        "mass_matrix": t @ mass_matrix_pin @ t.T,
+        "bias_forces": bias_pinocchio_to_mujoco(layout, qpos, qvel, bias_pin, mass_matrix_pin),
+        "gravity_forces": t @ gravity_pin,
+        "com": com,
+        "fk_pos": fk_pos,
+        "fk_quat": fk_quat,
+        "jacobian": jacobian,
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+# Comparison
+# ---------------------------------------------------------------------------------------------
+
+
+def compare(ours: dict, theirs: dict) -> dict[str, float]:
+    """Relative error per common key: ‖ours − theirs‖_F / max(‖theirs‖_F, 1e-9).
+
+    Keys ending in ``quat`` hold quaternions (..., 4), compared up to sign: per row the nearer of
+    ``q`` and ``-q`` is used.
+    """
+    errors = {}
+    for key in ours.keys() & theirs.keys():
+        a, b = np.asarray(ours[key], float), np.asarray(theirs[key], float)
+        if key.endswith("quat"):
+            flip = np.linalg.norm(a - b, axis=-1) > np.linalg.norm(a + b, axis=-1)
+            a = np.where(flip[..., None], -a, a)
+        errors[key] = float(np.linalg.norm(a - b) / max(np.linalg.norm(b), 1e-9))
+    return errors
