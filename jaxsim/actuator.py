@@ -1,0 +1,517 @@
+"""Motor dynamics, joint friction, joint limits, disturbances and external shoves.
+
+The paper's motor equation (under eq. 1), ``J_m q̈_m = τ_m − τ_fric − τ_dis``, is folded into
+the joint space of eq. (1) through the gear ratio ``N`` (``q_m = N q``, joint torque
+``N τ_m``):
+
+    (M(q) + diag(N² J_m)) q̈ + c + g = N sat(τ_m) − τ_fric − τ_dis + τ_limit + passive + Jᵀ F
+
+* The rotor inertia reflected through the gear is the joint **armature** ``N² J_m``
+  (:func:`reflected_armature`, :func:`set_rotor_inertia`); it lives in
+  ``Model.dof_armature`` and so is already on the diagonal of
+  :func:`jaxsim.dynamics.mass_matrix` (as in MuJoCo). Nothing here adds inertia.
+* Everything else is a generalized force (nv,) returned by :func:`joint_forces`, to be
+  added to the right-hand side of ``M q̈ + c + g = qfrc + ...``, i.e. passed (together with
+  :func:`jaxsim.dynamics.passive_forces`) as ``qfrc`` to
+  :func:`jaxsim.dynamics.forward_dynamics`. A positive entry accelerates its dof in the
+  positive direction.
+
+Sign conventions of :func:`joint_forces` (all joint-side, per dof, SI: N m for hinges, N for
+slides; rad/s or m/s for velocities):
+
+    qfrc = scatter(gear ⊙ clip(ctrl, lo, hi))            # motors, actuator order -> dofs
+           − (coulomb ⊙ φ(q̇ / width) + viscous ⊙ q̇)      # friction, opposes q̇
+           − τ_dis(t)                                     # disturbance, as in the motor eq.
+           + τ_limit(q, q̇)                                # joint-limit spring-damper
+
+where ``φ = tanh`` when ``width > 0`` (smooth) and ``φ = sign`` when ``width == 0`` (hard),
+and ``τ_dis(t) = dist_const + dist_amp sin(2π dist_freq t + dist_phase)`` (+ an optional
+array passed in). Friction and disturbance parameters are **joint-side** values; a motor-side
+friction torque ``τ_fric,m`` maps to ``N τ_fric,m`` at the joint.
+
+Viscous friction defaults to 0 because MuJoCo's joint ``damping`` (``Model.dof_damping``)
+is already applied by :func:`jaxsim.dynamics.passive_forces`; Coulomb friction defaults to
+MuJoCo's ``frictionloss`` (which :mod:`jaxsim.dynamics` does not apply). Note the difference:
+MuJoCo imposes ``frictionloss`` as a velocity-level constraint that can hold a joint at rest
+(true stiction); here it is a force law of the velocity only, so a joint at rest under a
+small load creeps (smooth) or chatters at the step scale around ``q̇ = 0`` (hard:
+``sign(0) = 0``, the friction switches sign every step while ``|q̇|`` stays at the level of
+``dt · coulomb / inertia``). Prefer the smooth law for gradients and stiff contact; keep
+``width`` large enough for the explicit step (see :func:`joint_stable_timestep`: near zero
+velocity the smooth law acts as a damper of ``coulomb / width``).
+
+Joint limits are one-sided spring-dampers on limited hinge and slide joints only, active
+outside ``Model.jnt_range`` (compared with ``qpos`` directly, as MuJoCo does): below the lower
+limit ``τ = max(0, k (lo − q) − d q̇)``, above the upper limit ``τ = min(0, k (hi − q) − d q̇)``:
+the force only ever pushes back towards the range, and the damper never pulls the joint
+further out while it returns (the same clamp as the contact normal force).
+
+External shoves (:class:`Shove`, :func:`shove_forces`) are world-frame forces on a point of a
+body for a time window, returned as per-body spatial forces for the ``external_forces``
+argument of :mod:`jaxsim.dynamics`.
+
+All parameters are array leaves: ``jit`` specialises only on the model topology, ``vmap`` and
+``grad`` reach every number.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxsim import spatial
+from jaxsim.kinematics import Kinematics, point_jacobian, point_position
+from jaxsim.types import JointType, Model
+
+__all__ = [
+    "ActuatorParams", "actuator_params_from_model", "validate_actuator_params",
+    "reflected_armature", "set_rotor_inertia",
+    "actuator_torques", "actuator_generalized_forces", "friction_forces",
+    "disturbance_torques", "joint_limit_forces", "joint_forces",
+    "effective_joint_inertia", "limit_gains_from_timeconst", "joint_stable_timestep",
+    "Shove", "make_shoves", "shove_forces", "shove_generalized_forces",
+]
+
+
+# --------------------------------------------------------------------------------------
+# Parameters
+# --------------------------------------------------------------------------------------
+_PARAM_FIELDS = (
+    "coulomb", "viscous", "friction_width", "torque_limit",
+    "limit_stiffness", "limit_damping",
+    "dist_const", "dist_amp", "dist_freq", "dist_phase",
+)
+
+
+@functools.partial(jax.tree_util.register_dataclass, data_fields=list(_PARAM_FIELDS),
+                   meta_fields=[])
+@dataclasses.dataclass(frozen=True)
+class ActuatorParams:
+    """Motor, friction, limit and disturbance parameters (all array leaves, SI units).
+
+    Per dof (nv,) — joint side, N m / N for hinge / slide dofs (the free joint's dofs may
+    carry friction or a disturbance too: then they act on the base in MuJoCo's qvel layout):
+
+    * ``coulomb``: Coulomb friction magnitude (N m), ≥ 0.
+    * ``viscous``: extra viscous friction (N m s/rad), ≥ 0, on top of ``Model.dof_damping``.
+    * ``friction_width``: velocity scale of the smooth Coulomb law ``tanh(q̇ / width)``
+      (rad/s or m/s); ``0`` selects the hard law ``sign(q̇)``. A leaf, so smooth and hard
+      runs share one compilation.
+    * ``dist_const``: constant disturbance torque ``τ_dis`` (N m); enters with a minus sign.
+    * ``dist_amp``, ``dist_freq`` (Hz), ``dist_phase`` (rad): sinusoidal part of ``τ_dis``.
+
+    Per actuator (nu, 2):
+
+    * ``torque_limit``: ``[lo, hi]`` bounds of the motor command ``ctrl`` (actuator side,
+      before the gear, same units as ``ctrl``; ``±inf`` for none).
+
+    Per joint (njnt,) — used only on limited hinge / slide joints:
+
+    * ``limit_stiffness`` (N m/rad or N/m) and ``limit_damping`` (N m s/rad or N s/m) of the
+      one-sided joint-limit spring-damper, ≥ 0.
+    """
+
+    coulomb: jax.Array
+    viscous: jax.Array
+    friction_width: jax.Array
+    torque_limit: jax.Array
+    limit_stiffness: jax.Array
+    limit_damping: jax.Array
+    dist_const: jax.Array
+    dist_amp: jax.Array
+    dist_freq: jax.Array
+    dist_phase: jax.Array
+
+    def replace(self, **changes) -> "ActuatorParams":
+        """A copy with some leaves replaced (scalars are broadcast to the leaf's shape)."""
+        return _with_overrides(self, changes)
+
+
+DEFAULT_FRICTION_WIDTH = 0.01  # rad/s
+DEFAULT_LIMIT_STIFFNESS = 1.0e3  # N m/rad (N/m for slides)
+DEFAULT_LIMIT_DAMPING = 10.0  # N m s/rad (N s/m for slides)
+
+
+def _with_overrides(params: ActuatorParams, overrides: dict) -> ActuatorParams:
+    unknown = set(overrides) - set(_PARAM_FIELDS)
+    if unknown:
+        raise TypeError(f"unknown actuator parameter(s) {sorted(unknown)}; "
+                        f"known: {', '.join(_PARAM_FIELDS)}")
+    changes = {}
+    for name, value in overrides.items():
+        old = getattr(params, name)
+        value = jnp.asarray(value, dtype=jnp.result_type(old))
+        if value.shape != old.shape:
+            try:
+                value = jnp.broadcast_to(value, old.shape)
+            except ValueError:
+                raise ValueError(f"actuator parameter {name!r}: shape {value.shape} does not "
+                                 f"broadcast to {old.shape}") from None
+        changes[name] = value
+    return dataclasses.replace(params, **changes)
+
+
+def actuator_params_from_model(model: Model, **overrides) -> ActuatorParams:
+    """Default :class:`ActuatorParams` of ``model``, with keyword ``overrides`` by field name
+    (scalars broadcast, e.g. ``friction_width=0.0`` for the hard Coulomb law).
+
+    Defaults: ``coulomb = model.dof_frictionloss``; ``viscous = 0`` (MuJoCo damping is in
+    :func:`jaxsim.dynamics.passive_forces`); ``friction_width = 0.01`` rad/s;
+    ``torque_limit = model.actuator_force_range``; ``limit_stiffness = 1e3`` N m/rad and
+    ``limit_damping = 10`` N m s/rad per joint (stable with semi-implicit Euler down to an
+    effective joint inertia of ~0.01 kg m² at dt = 1 ms; see :func:`limit_gains_from_timeconst`
+    for gains scaled to each joint's inertia); no disturbance. Leaves take the dtype of
+    ``model.dof_damping``."""
+    topo = model.topo
+    dt = jnp.asarray(model.dof_damping).dtype
+    nv, nu, nj = topo.nv, topo.nu, topo.njnt
+    full = lambda n, v: jnp.full((n,), v, dt)  # noqa: E731
+    params = ActuatorParams(
+        coulomb=jnp.asarray(model.dof_frictionloss, dt),
+        viscous=full(nv, 0.0),
+        friction_width=full(nv, DEFAULT_FRICTION_WIDTH),
+        torque_limit=jnp.asarray(model.actuator_force_range, dt).reshape(nu, 2),
+        limit_stiffness=full(nj, DEFAULT_LIMIT_STIFFNESS),
+        limit_damping=full(nj, DEFAULT_LIMIT_DAMPING),
+        dist_const=full(nv, 0.0),
+        dist_amp=full(nv, 0.0),
+        dist_freq=full(nv, 0.0),
+        dist_phase=full(nv, 0.0),
+    )
+    return _with_overrides(params, overrides)
+
+
+def validate_actuator_params(params: ActuatorParams, model: Model | None = None) -> None:
+    """Raise ``ValueError`` naming the first bad value of ``params`` (concrete arrays only;
+    call outside ``jit``): non-finite entries (``torque_limit`` may be ±inf), negative
+    friction, width, limit stiffness or damping, a torque limit with ``lo > hi``, or, with
+    ``model``, wrong shapes and a limited joint whose ``jnt_range`` has ``lo > hi``."""
+    names = {}
+    if model is not None:
+        topo = model.topo
+        names = {"dof": [f"dof {k} (joint {topo.joint_names[topo.dof_joint[k]]!r})"
+                         for k in range(topo.nv)],
+                 "act": [f"actuator {n!r}" for n in topo.actuator_names],
+                 "jnt": [f"joint {n!r}" for n in topo.joint_names]}
+        shapes = {"coulomb": (topo.nv,), "viscous": (topo.nv,), "friction_width": (topo.nv,),
+                  "dist_const": (topo.nv,), "dist_amp": (topo.nv,), "dist_freq": (topo.nv,),
+                  "dist_phase": (topo.nv,), "torque_limit": (topo.nu, 2),
+                  "limit_stiffness": (topo.njnt,), "limit_damping": (topo.njnt,)}
+        for f, shape in shapes.items():
+            s = np.shape(getattr(params, f))
+            if s != shape:
+                raise ValueError(f"actuator parameter {f!r} has shape {s}, expected {shape}")
+    kind = {"coulomb": "dof", "viscous": "dof", "friction_width": "dof", "dist_const": "dof",
+            "dist_amp": "dof", "dist_freq": "dof", "dist_phase": "dof",
+            "limit_stiffness": "jnt", "limit_damping": "jnt", "torque_limit": "act"}
+
+    def where(f, i):
+        lst = names.get(kind[f])
+        return lst[i] if lst is not None and i < len(lst) else f"index {i}"
+
+    for f in _PARAM_FIELDS:
+        x = np.asarray(getattr(params, f), dtype=np.float64)
+        bad = np.isnan(x) if f == "torque_limit" else ~np.isfinite(x)
+        if bad.any():
+            i = np.argwhere(bad)[0]
+            raise ValueError(f"actuator parameter {f!r} is not finite at {where(f, int(i[0]))}: "
+                             f"{x[tuple(i)]}")
+    for f in ("coulomb", "viscous", "friction_width", "limit_stiffness", "limit_damping"):
+        x = np.asarray(getattr(params, f), dtype=np.float64).reshape(-1)
+        if (x < 0).any():
+            i = int(np.argmax(x < 0))
+            raise ValueError(f"actuator parameter {f!r} must be >= 0; got {x[i]} at "
+                             f"{where(f, i)}")
+    lim = np.asarray(params.torque_limit, dtype=np.float64).reshape(-1, 2)
+    if (lim[:, 0] > lim[:, 1]).any():
+        i = int(np.argmax(lim[:, 0] > lim[:, 1]))
+        raise ValueError(f"actuator parameter 'torque_limit': lower {lim[i, 0]} > upper "
+                         f"{lim[i, 1]} at {where('torque_limit', i)}")
+    if model is not None:
+        rng = np.asarray(model.jnt_range, dtype=np.float64).reshape(-1, 2)
+        for j, limited in enumerate(model.topo.joint_limited):
+            if limited and rng[j, 0] > rng[j, 1]:
+                raise ValueError(f"joint {model.topo.joint_names[j]!r}: range lower "
+                                 f"{rng[j, 0]} > upper {rng[j, 1]}")
+
+
+# --------------------------------------------------------------------------------------
+# Rotor inertia as armature
+# --------------------------------------------------------------------------------------
+def reflected_armature(rotor_inertia, gear_ratio):
+    """Rotor inertia seen at the joint through a gear: ``J_m N²`` (kg m²; ``rotor_inertia``
+    kg m² on the motor shaft, ``gear_ratio`` N = motor turns per joint turn). For a slide
+    driven through a ratio in rad/m the result is in kg."""
+    return jnp.asarray(rotor_inertia) * jnp.asarray(gear_ratio) ** 2
+
+
+def set_rotor_inertia(model: Model, rotor_inertia, gear_ratio=None, *, add: bool = False
+                      ) -> Model:
+    """``model`` with the actuated dofs' armature set to the reflected rotor inertia.
+
+    ``rotor_inertia`` (nu,) or scalar, kg m², on the motor side, per actuator; ``gear_ratio``
+    (nu,) defaults to ``model.actuator_gear``. The value ``J_m N²`` replaces the armature of
+    each actuated dof (``add=True``: is added to it; several actuators on one dof add up).
+    Unactuated dofs keep theirs. Use the returned model everywhere (mass matrix, dynamics):
+    the armature is how the motor equation's ``J_m q̈_m`` enters eq. (1)."""
+    topo = model.topo
+    dt = jnp.asarray(model.dof_armature).dtype
+    gear = model.actuator_gear if gear_ratio is None else gear_ratio
+    arm = jnp.broadcast_to(reflected_armature(jnp.asarray(rotor_inertia, dt),
+                                              jnp.asarray(gear, dt)), (topo.nu,))
+    dofs = _actuator_dofs(model)
+    base = jnp.asarray(model.dof_armature, dt)
+    if not add:
+        base = base.at[dofs].set(0.0)
+    return model.replace(dof_armature=base.at[dofs].add(arm))
+
+
+# --------------------------------------------------------------------------------------
+# Joint-space forces
+# --------------------------------------------------------------------------------------
+def _actuator_dofs(model: Model) -> np.ndarray:
+    topo = model.topo
+    dofs = []
+    for a, j in enumerate(topo.actuator_joint):
+        if topo.joint_type[j] not in (JointType.HINGE, JointType.SLIDE):
+            raise ValueError(f"actuator {topo.actuator_names[a]!r} drives joint "
+                             f"{topo.joint_names[j]!r} of type {JointType(topo.joint_type[j]).name}; "
+                             "only hinge and slide joints can be actuated")
+        dofs.append(topo.joint_dadr[j])
+    return np.asarray(dofs, dtype=np.int32)
+
+
+def _limited_joints(model: Model):
+    """Static (joint ids, qpos addresses, dof addresses) of limited hinge/slide joints."""
+    topo = model.topo
+    js = [j for j in range(topo.njnt) if topo.joint_limited[j]
+          and topo.joint_type[j] in (JointType.HINGE, JointType.SLIDE)]
+    return (np.asarray(js, np.int32), np.asarray([topo.joint_qadr[j] for j in js], np.int32),
+            np.asarray([topo.joint_dadr[j] for j in js], np.int32))
+
+
+def actuator_torques(params: ActuatorParams, ctrl: jax.Array) -> jax.Array:
+    """Motor commands after saturation (nu,): ``clip(ctrl, lo, hi)`` with ``torque_limit``
+    (actuator side, before the gear; N m for torque motors). The gradient is 1 inside the
+    limits and 0 outside."""
+    lo, hi = params.torque_limit[..., 0], params.torque_limit[..., 1]
+    return jnp.clip(ctrl, lo, hi)
+
+
+def actuator_generalized_forces(model: Model, params: ActuatorParams, ctrl: jax.Array
+                                ) -> jax.Array:
+    """Generalized motor forces (nv,): ``gear ⊙ clip(ctrl)`` added onto each actuator's dof
+    (MuJoCo's ``qfrc_actuator`` of a ``motor``)."""
+    tau = actuator_torques(params, ctrl) * model.actuator_gear
+    qfrc = jnp.zeros(model.topo.nv, tau.dtype)
+    if model.topo.nu == 0:
+        return qfrc
+    return qfrc.at[_actuator_dofs(model)].add(tau)
+
+
+def friction_forces(params: ActuatorParams, qvel: jax.Array) -> jax.Array:
+    """Joint friction torque ``τ_fric`` (nv,), N m, with the sign of ``q̇`` (it enters
+    :func:`joint_forces` with a minus sign, so it opposes motion):
+    ``coulomb ⊙ φ(q̇/width) + viscous ⊙ q̇``; ``φ = tanh`` where ``width > 0``, ``sign`` where
+    ``width == 0`` (``sign(0) = 0``: no friction at exactly zero velocity). Its magnitude
+    never exceeds ``coulomb + viscous |q̇|``."""
+    w = params.friction_width
+    smooth = w > 0
+    phi = jnp.where(smooth, jnp.tanh(qvel / jnp.where(smooth, w, 1.0)), jnp.sign(qvel))
+    return params.coulomb * phi + params.viscous * qvel
+
+
+def disturbance_torques(params: ActuatorParams, t) -> jax.Array:
+    """Disturbance torque ``τ_dis(t)`` (nv,), N m, at time ``t`` (s):
+    ``dist_const + dist_amp sin(2π dist_freq t + dist_phase)``. It enters
+    :func:`joint_forces` with a minus sign, as in the motor equation."""
+    t = jnp.asarray(t, params.dist_const.dtype)
+    return params.dist_const + params.dist_amp * jnp.sin(
+        2.0 * jnp.pi * params.dist_freq * t + params.dist_phase)
+
+
+def joint_limit_forces(model: Model, params: ActuatorParams, qpos: jax.Array,
+                       qvel: jax.Array) -> jax.Array:
+    """One-sided joint-limit spring-damper forces (nv,), N m or N.
+
+    Only limited hinge/slide joints, only outside ``model.jnt_range``: below ``lo`` the
+    force is ``max(0, k (lo − q) − d q̇)`` (pushes up), above ``hi`` it is
+    ``min(0, −k (q − hi) − d q̇)`` (pushes down); zero inside the range and zero when the
+    damper would pull the joint further out."""
+    out = jnp.zeros(model.topo.nv, qvel.dtype)
+    js, qa, da = _limited_joints(model)
+    if js.size == 0:
+        return out
+    q, v = qpos[qa], qvel[da]
+    lo, hi = model.jnt_range[js, 0], model.jnt_range[js, 1]
+    k, d = params.limit_stiffness[js], params.limit_damping[js]
+    pen_lo, pen_hi = lo - q, q - hi
+    f_lo = jnp.where(pen_lo > 0, jnp.maximum(k * pen_lo - d * v, 0.0), 0.0)
+    f_hi = jnp.where(pen_hi > 0, jnp.minimum(-k * pen_hi - d * v, 0.0), 0.0)
+    return out.at[da].add(f_lo + f_hi)
+
+
+def joint_forces(model: Model, params: ActuatorParams, qpos: jax.Array, qvel: jax.Array,
+                 ctrl: jax.Array | None, t, disturbance: jax.Array | None = None
+                 ) -> jax.Array:
+    """Generalized actuator-side forces (nv,) for the right-hand side of eq. (1),
+    ``M q̈ + c + g = qfrc + passive + Jᵀ F``, in MuJoCo's qvel layout (N m / N):
+
+    ``qfrc = gear ⊙ clip(ctrl) (scattered to the dofs) − τ_fric(q̇) − τ_dis(t)
+    − disturbance + τ_limit(q, q̇)``.
+
+    ``ctrl`` (nu,): motor commands in actuator order (None: zero); ``t`` (s): time for the
+    disturbance profile; ``disturbance`` (nv,): an optional extra disturbance torque (any
+    time profile computed by the caller), same sign as ``τ_dis``. Springs and MuJoCo damping
+    are not included (:func:`jaxsim.dynamics.passive_forces`); rotor inertia is the model's
+    armature. See the module docstring for the sign conventions."""
+    qfrc = -friction_forces(params, qvel) - disturbance_torques(params, t)
+    qfrc = qfrc + joint_limit_forces(model, params, qpos, qvel)
+    if ctrl is not None:
+        qfrc = qfrc + actuator_generalized_forces(model, params, ctrl)
+    if disturbance is not None:
+        qfrc = qfrc - disturbance
+    return qfrc
+
+
+# --------------------------------------------------------------------------------------
+# Gains and time-step bounds
+# --------------------------------------------------------------------------------------
+def effective_joint_inertia(model: Model, kin: Kinematics) -> jax.Array:
+    """Effective inertia (nv,) each dof feels with all other dofs free: ``1 / (M⁻¹)_kk``
+    (kg m² or kg; armature included). Always ≥ the dof's armature and ≤ ``M_kk``."""
+    from jaxsim.dynamics import mass_matrix
+
+    M = mass_matrix(model, kin)
+    L = jnp.linalg.cholesky(M)
+    Minv = jax.scipy.linalg.cho_solve((L, True), jnp.eye(M.shape[0], dtype=M.dtype))
+    return 1.0 / jnp.diagonal(Minv)
+
+
+def limit_gains_from_timeconst(model: Model, inertia: jax.Array, timeconst=0.02,
+                               dampratio=1.0):
+    """Joint-limit ``(stiffness, damping)`` (njnt,) from a time constant (s) and damping
+    ratio, MuJoCo ``solref``-like: ``k = I / tc²``, ``d = 2 ζ I / tc`` with ``I`` the dof
+    ``inertia`` (nv,) of each joint's first dof (e.g. :func:`effective_joint_inertia`).
+    Pass the result to :func:`actuator_params_from_model` as ``limit_stiffness`` and
+    ``limit_damping``. Non-hinge/slide joints get 0 (they have no limit force here)."""
+    topo = model.topo
+    inertia = jnp.asarray(inertia)
+    dadr = np.asarray(topo.joint_dadr, np.int32)
+    use = np.asarray([t in (JointType.HINGE, JointType.SLIDE) for t in topo.joint_type])
+    I = jnp.where(use, inertia[dadr], 0.0)
+    tc = jnp.asarray(timeconst, I.dtype)
+    return I / tc ** 2, 2.0 * jnp.asarray(dampratio, I.dtype) * I / tc
+
+
+def joint_stable_timestep(model: Model, params: ActuatorParams, inertia: jax.Array
+                          ) -> jax.Array:
+    """Largest stable semi-implicit-Euler step (s) of the joint-space spring-dampers, the
+    minimum over dofs of the bound for ``I ẍ = −k x − b ẋ``:
+
+        dt < (−β + √(β² + 4α)) / α,  α = k/I, β = b/I   (2/β when k = 0)
+
+    with ``k`` the joint-limit stiffness (limited hinge/slide joints, active outside the
+    range), ``b = limit_damping + dof_damping + viscous + coulomb/width`` (the smooth
+    Coulomb law's slope at rest) and ``I`` the dof ``inertia`` (nv,), e.g.
+    :func:`effective_joint_inertia` or, as a conservative floor, ``model.dof_armature``.
+    Returns +inf when nothing bounds the step. The hard Coulomb law (width 0) is not
+    bounded by this (it chatters instead, see the module docstring)."""
+    topo = model.topo
+    inertia = jnp.asarray(inertia)
+    dtype = inertia.dtype
+    k = jnp.zeros(topo.nv, dtype)
+    b = jnp.asarray(model.dof_damping, dtype) + params.viscous
+    w = params.friction_width
+    b = b + jnp.where(w > 0, params.coulomb / jnp.where(w > 0, w, 1.0), 0.0)
+    js, _, da = _limited_joints(model)
+    if js.size:
+        k = k.at[da].set(params.limit_stiffness[js])
+        b = b.at[da].add(params.limit_damping[js])
+    alpha, beta = k / inertia, b / inertia
+    safe_a = jnp.where(alpha > 0, alpha, 1.0)
+    dt_spring = (-beta + jnp.sqrt(beta ** 2 + 4.0 * alpha)) / safe_a
+    dt_damper = 2.0 / jnp.where(beta > 0, beta, 1.0)
+    dt = jnp.where(alpha > 0, dt_spring, jnp.where(beta > 0, dt_damper, jnp.inf))
+    return jnp.min(dt) if topo.nv else jnp.asarray(jnp.inf, dtype)
+
+
+# --------------------------------------------------------------------------------------
+# External shoves
+# --------------------------------------------------------------------------------------
+@functools.partial(jax.tree_util.register_dataclass,
+                   data_fields=["body", "force", "point", "start", "duration"], meta_fields=[])
+@dataclasses.dataclass(frozen=True)
+class Shove:
+    """External pushes: a constant world-frame force on a point of a body for a window.
+
+    Leaves (one shove, or S shoves stacked along a leading axis, see :func:`make_shoves`):
+    ``body`` () or (S,) int body index (a leaf, so a batch may push different bodies
+    without recompiling; take gradients with respect to the other leaves, or use
+    ``allow_int``); ``force`` (..., 3) N, world frame; ``point`` (..., 3) m, application
+    point in the body frame (from the body frame origin); ``start`` (...) s; ``duration``
+    (...) s. Active on ``start ≤ t < start + duration``."""
+
+    body: jax.Array
+    force: jax.Array
+    point: jax.Array
+    start: jax.Array
+    duration: jax.Array
+
+
+def make_shoves(model: Model, *shoves, dtype=None) -> Shove:
+    """Stack shoves given as dicts ``{"body": name|index, "force": (3,), "point": (3,)
+    (default 0), "start": s, "duration": s}`` into one :class:`Shove` with a leading axis
+    (S,). With no shoves, returns S = 0 (no force)."""
+    dtype = dtype or jnp.asarray(model.body_mass).dtype
+    bodies, forces, points, starts, durs = [], [], [], [], []
+    for s in shoves:
+        b = s["body"]
+        bodies.append(model.topo.body_id(b) if isinstance(b, str) else int(b))
+        forces.append(np.broadcast_to(np.asarray(s["force"], float), (3,)))
+        points.append(np.broadcast_to(np.asarray(s.get("point", 0.0), float), (3,)))
+        starts.append(float(s["start"]))
+        durs.append(float(s["duration"]))
+        if durs[-1] < 0:
+            raise ValueError(f"shove on body {b!r}: negative duration {durs[-1]}")
+        if not 0 <= bodies[-1] < model.topo.nbody:
+            raise ValueError(f"shove body index {bodies[-1]} out of range 0..{model.topo.nbody - 1}")
+    n = len(bodies)
+    return Shove(body=jnp.asarray(np.asarray(bodies, np.int32).reshape(n)),
+                 force=jnp.asarray(np.asarray(forces).reshape(n, 3), dtype),
+                 point=jnp.asarray(np.asarray(points).reshape(n, 3), dtype),
+                 start=jnp.asarray(np.asarray(starts).reshape(n), dtype),
+                 duration=jnp.asarray(np.asarray(durs).reshape(n), dtype))
+
+
+def _shove_world(kin: Kinematics, shoves: Shove, t):
+    body = jnp.atleast_1d(shoves.body)
+    force = shoves.force.reshape(-1, 3)
+    point = point_position(kin, body, shoves.point.reshape(-1, 3))
+    start = jnp.atleast_1d(shoves.start)
+    t = jnp.asarray(t, force.dtype)
+    on = (t >= start) & (t < start + jnp.atleast_1d(shoves.duration))
+    return body, jnp.where(on[:, None], force, 0.0), point
+
+
+def shove_forces(model: Model, kin: Kinematics, shoves: Shove, t) -> jax.Array:
+    """Spatial forces (nbody, 6) ``[moment about the world origin; force]`` (N m, N; world)
+    of the shoves active at time ``t`` (s), summed per body; zero outside every window.
+    Pass as ``external_forces`` to :mod:`jaxsim.dynamics` (their generalized force is
+    ``Σ J_pᵀ f``, :func:`shove_generalized_forces`)."""
+    body, force, point = _shove_world(kin, shoves, t)
+    f6 = spatial.force_at_point(force, point)
+    out = jnp.zeros((model.topo.nbody, 6), f6.dtype)
+    return out.at[body].add(f6)
+
+
+def shove_generalized_forces(model: Model, kin: Kinematics, shoves: Shove, t) -> jax.Array:
+    """Generalized force (nv,) of the shoves active at ``t``: ``Σ_s J_{p_s}ᵀ f_s`` with the
+    point Jacobians of :func:`jaxsim.kinematics.point_jacobian` (MuJoCo qvel layout)."""
+    body, force, point = _shove_world(kin, shoves, t)
+    J = point_jacobian(model, kin, body, point)[:, :3]  # (S, 3, nv)
+    return jnp.einsum("sin,si->n", J, force)
