@@ -30,6 +30,7 @@ State layout is MuJoCo's: ``qpos`` = [base position (world, m), base quaternion 
 
 from __future__ import annotations
 
+import ctypes
 import dataclasses
 import os
 import warnings
@@ -105,7 +106,7 @@ def load_mjmodel(source: str, fixed_base: bool = False) -> LoadedModel:
     except ValueError as e:
         raise ModelError(f"{path}: malformed model file: {_one_line(e)}") from None
     if kind == "urdf":
-        _prepare_urdf(spec, path, fixed_base)
+        _prepare_urdf(spec, fixed_base)
     elif fixed_base:
         _remove_first_free_joint(spec, str(path))
     return _compile(spec, str(path), kind)
@@ -132,7 +133,7 @@ def _one_line(err: Exception) -> str:
     return " ".join(str(err).split())
 
 
-def _prepare_urdf(spec: mujoco.MjSpec, path: Path, fixed_base: bool) -> None:
+def _prepare_urdf(spec: mujoco.MjSpec, fixed_base: bool) -> None:
     """URDF adjustments in the spec before compiling (see the module docstring)."""
     spec.compiler.fusestatic = False
     spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
@@ -247,7 +248,30 @@ def _compile(spec: mujoco.MjSpec, source: str, kind: str) -> LoadedModel:
     _drop_unreadable_meshes(spec, source)
     mjm = _compile_spec(spec, source)
     _check_supported(mjm, source)
-    return LoadedModel(mjmodel=mjm, xml=spec.to_xml(), source=source, kind=kind)
+    return LoadedModel(mjmodel=mjm, xml=_to_xml_full_precision(spec), source=source, kind=kind)
+
+
+def _to_xml_full_precision(spec: mujoco.MjSpec) -> str:
+    """``spec.to_xml()`` with 17 significant digits, so the XML re-compiles to the same model.
+
+    MuJoCo writes 6 significant digits by default, which moves compiled inertias, quaternions and
+    keyframes by ~1e-6 (relative). MuJoCo 4.0 has a private, exported switch for its number
+    format (``_mjPRIVATE__set_xml_precision(int)``, used by its own tests); other versions
+    changed that signature, so there the default precision is kept.
+    """
+    libraries = sorted(Path(mujoco.__file__).parent.glob("libmujoco*"))
+    if not mujoco.__version__.startswith("4.0.") or not libraries:
+        return spec.to_xml()
+    lib = ctypes.CDLL(str(libraries[0]))
+    get, set_ = lib._mjPRIVATE__get_xml_precision, lib._mjPRIVATE__set_xml_precision
+    get.restype, get.argtypes = ctypes.c_int, []
+    set_.restype, set_.argtypes = None, [ctypes.c_int]
+    previous = get()
+    set_(17)
+    try:
+        return spec.to_xml()
+    finally:
+        set_(previous)
 
 
 def _name(mjm: mujoco.MjModel, obj: mujoco.mjtObj, i: int) -> str:

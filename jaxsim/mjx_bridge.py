@@ -18,7 +18,7 @@ The reference dictionaries share these keys (MuJoCo layout, SI units, world fram
   body's centre of mass (MuJoCo's ``xipos``), both rows in world coordinates.
 
 Gravity always comes from ``opt.gravity``: a ``disableflags`` gravity bit in the model does not
-change these references (they are computed on a private copy of the model).
+change these references (they are then computed on a copy of the model with gravity on).
 
 Pinocchio's free-flyer layout differs: configuration [position, quaternion xyzw], velocity
 [linear (body frame), angular (body frame)]; its joint order may differ too (matched by name), and
@@ -39,26 +39,17 @@ _GRAVITY_BIT = int(mujoco.mjtDisableBit.mjDSBL_GRAVITY)
 _FREE, _BALL = int(mujoco.mjtJoint.mjJNT_FREE), int(mujoco.mjtJoint.mjJNT_BALL)
 _SLIDE, _HINGE = int(mujoco.mjtJoint.mjJNT_SLIDE), int(mujoco.mjtJoint.mjJNT_HINGE)
 
-_smooth_models: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 _mjx_functions: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 _pinocchio_models: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
-def _smooth_model(mjm: mujoco.MjModel) -> mujoco.MjModel:
-    """A cached private copy of ``mjm`` with gravity enabled and collisions and constraints off.
-
-    Neither changes the smooth dynamics (M, bias, FK, Jacobians); the copy keeps ``mjm`` untouched
-    and spares MJX its mesh preprocessing.
-    """
-    if mjm not in _smooth_models:
-        m = copy.deepcopy(mjm)
-        m.opt.disableflags = (m.opt.disableflags & ~_GRAVITY_BIT) | int(
-            mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
-        )
-        m.geom_contype[:] = 0
-        m.geom_conaffinity[:] = 0
-        _smooth_models[mjm] = m
-    return _smooth_models[mjm]
+def _with_gravity(mjm: mujoco.MjModel) -> mujoco.MjModel:
+    """``mjm`` itself, or a copy with gravity enabled when its ``disableflags`` turn it off."""
+    if not mjm.opt.disableflags & _GRAVITY_BIT:
+        return mjm
+    m = copy.deepcopy(mjm)
+    m.opt.disableflags &= ~_GRAVITY_BIT
+    return m
 
 
 def _quat_wxyz(rotation: np.ndarray) -> np.ndarray:
@@ -88,9 +79,10 @@ def mujoco_reference(mjm: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray) ->
     """Reference quantities (see the module docstring for keys, units and frames) from MuJoCo C.
 
     ``mass_matrix`` is ``mj_fullM``, ``bias_forces`` is ``qfrc_bias`` after ``mj_forward``,
-    ``jacobian`` stacks ``mj_jac`` at each body's ``xipos``. The model is not modified.
+    ``jacobian`` stacks ``mj_jac`` at each body's ``xipos``. The model is not modified (if its
+    ``disableflags`` turn gravity off, a copy with gravity on is used).
     """
-    m = _smooth_model(mjm)
+    m = _with_gravity(mjm)
     d = mujoco.MjData(m)
     d.qpos[:], d.qvel[:] = qpos, qvel
     mujoco.mj_forward(m, d)
@@ -132,7 +124,10 @@ def _mjx_function(mjm: mujoco.MjModel):
     x64 = bool(jax.config.jax_enable_x64)
     per_model = _mjx_functions.setdefault(mjm, {})
     if x64 not in per_model:
-        m = mjx.put_model(_smooth_model(mjm))
+        smooth_model = copy.deepcopy(_with_gravity(mjm))
+        smooth_model.geom_contype[:] = 0  # no collisions: spares MJX's mesh preprocessing
+        smooth_model.geom_conaffinity[:] = 0
+        m = mjx.put_model(smooth_model)
         bodies = jnp.arange(1, mjm.nbody)
 
         def smooth(qpos, qvel):
@@ -168,8 +163,9 @@ def mjx_reference(mjm: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray) -> di
     """Reference quantities (keys as :func:`mujoco_reference`) from MJX (``mujoco.mjx``).
 
     Uses ``mjx.kinematics``, ``com_pos``, ``crb``, ``com_vel``, ``rne``, ``full_m`` and ``jac``,
-    jit-compiled once per model (cached by model identity; compiling takes seconds to tens of
-    seconds). For float64 results the caller must enable x64 *before* the first call, with
+    jit-compiled once per model object (compiling takes seconds to tens of seconds; the model's
+    numbers are baked in, so a model changed after the first call needs a new object, e.g.
+    ``copy.deepcopy``). For float64 results the caller must enable x64 *before* the first call, with
     ``jax.config.update('jax_enable_x64', True)``; otherwise MJX runs in float32 (results are
     still returned as float64 numpy arrays, with float32 accuracy).
     """
@@ -469,7 +465,8 @@ def pinocchio_reference(
         (``buildModelFromUrdf``, with a free-flyer root when ``mjm`` has a free joint), an
         independent reference; else the Pinocchio model is :func:`pinocchio_model_from_mjmodel`.
 
-    Uses ``crba`` (symmetrized), ``nonLinearEffects``, ``computeGeneralizedGravity``,
+    The Pinocchio model is built once per ``mjm`` object and ``urdf`` (cached, like the MJX
+    functions). Uses ``crba`` (symmetrized), ``nonLinearEffects``, ``computeGeneralizedGravity``,
     ``centerOfMass`` (plus any mass fixed to the universe, which MuJoCo's ``subtree_com[0]``
     counts), body frame placements and ``LOCAL_WORLD_ALIGNED`` frame Jacobians moved to each
     body's centre of mass at MuJoCo's ``body_ipos`` (the URDF inertial origin for URDF models).

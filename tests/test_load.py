@@ -1,0 +1,305 @@
+"""Model loading: URDF (iCub) mass and frames, XML round trips, errors for bad or unsupported input."""
+
+import textwrap
+import warnings
+import xml.etree.ElementTree as ET
+
+import mujoco
+import numpy as np
+import pytest
+from conftest import MJX_HUMANOID, icub_urdf
+
+from jaxsim.check import random_states
+from jaxsim.load import BUILTIN_MODELS, ModelError, load_mjmodel, load_mjmodel_from_xml_string
+from jaxsim.mjx_bridge import mujoco_reference
+
+
+def urdf_mass(path: str) -> float:
+    """Sum of the URDF's ``<inertial><mass value>``."""
+    return sum(float(m.get("value")) for m in ET.parse(path).getroot().iter("mass"))
+
+
+@pytest.mark.parametrize("fixed_base", [False, True])
+def test_icub_total_mass_equals_urdf_sum(loaded_models, fixed_base):
+    mjm = (
+        loaded_models["icub"].mjmodel if not fixed_base else load_mjmodel(icub_urdf(), True).mjmodel
+    )
+    total = urdf_mass(icub_urdf())
+    assert abs(total - 33.0616727) < 1e-6
+    assert mjm.body_mass.sum() == pytest.approx(total, rel=1e-12)
+    assert mjm.body_subtreemass[0] == pytest.approx(total, rel=1e-12)
+    assert mjm.nq == (32 if fixed_base else 39)
+
+
+def test_icub_free_root_and_links(loaded_models):
+    loaded, mjm = loaded_models["icub"], loaded_models["icub"].mjmodel
+    assert loaded.kind == "urdf" and loaded.source == icub_urdf()
+    assert mjm.jnt_type[0] == mujoco.mjtJoint.mjJNT_FREE and mjm.joint(0).name == "root"
+    assert mjm.body(mjm.jnt_bodyid[0]).name == "root_link"
+    root = ET.parse(icub_urdf()).getroot()
+    links = {link.get("name") for link in root.iter("link")}
+    bodies = {mjm.body(b).name for b in range(1, mjm.nbody)}
+    sites = {mjm.site(s).name for s in range(mjm.nsite)}
+    assert bodies | sites == links and not bodies & sites
+    massive = {link.get("name") for link in root.iter("link") if link.find("inertial") is not None}
+    assert massive <= bodies  # every link with an inertial stays a body
+    revolute = {j.get("name") for j in root.iter("joint") if j.get("type") == "revolute"}
+    assert {mjm.joint(j).name for j in range(1, mjm.njnt)} == revolute
+
+
+def test_icub_frame_sites_match_pinocchio_frames(loaded_models):
+    """Frame-only links became sites; their world poses equal Pinocchio's link frames."""
+    import pinocchio as pin
+
+    from jaxsim import mjx_bridge
+
+    mjm = loaded_models["icub"].mjmodel
+    model = pin.buildModelFromUrdf(icub_urdf(), pin.JointModelFreeFlyer())
+    data, layout = model.createData(), mjx_bridge.pinocchio_layout(mjm, model)
+    d = mujoco.MjData(mjm)
+    for qpos, qvel in zip(*random_states(mjm, 5, seed=3)):
+        d.qpos[:] = qpos
+        mujoco.mj_kinematics(mjm, d)
+        q, _ = mjx_bridge.mujoco_to_pinocchio_state(layout, qpos, qvel)
+        pin.framesForwardKinematics(model, data, q)
+        for s in range(mjm.nsite):
+            frame = data.oMf[model.getFrameId(mjm.site(s).name, pin.FrameType.BODY)]
+            np.testing.assert_allclose(d.site_xpos[s], frame.translation, atol=1e-12)
+            np.testing.assert_allclose(d.site_xmat[s].reshape(3, 3), frame.rotation, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["builtin", "mjx_humanoid", "icub"])
+def test_xml_round_trip(loaded_models, name, tmp_path, monkeypatch):
+    """``LoadedModel.xml`` re-loads (from a string, and from a file elsewhere) to the same model."""
+    loaded = loaded_models[name]
+    monkeypatch.chdir(tmp_path)
+    path = tmp_path / "copy.xml"
+    path.write_text(loaded.xml)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # asset paths are absolute: nothing may go missing
+        copies = [load_mjmodel_from_xml_string(loaded.xml), load_mjmodel(str(path))]
+    qpos, qvel = random_states(loaded.mjmodel, 1, seed=5)
+    ref = mujoco_reference(loaded.mjmodel, qpos[0], qvel[0])
+    for copy in copies:
+        m = copy.mjmodel
+        assert (m.nq, m.nv, m.nbody, m.njnt, m.ngeom, m.nsite, m.nu, m.nmesh) == (
+            loaded.mjmodel.nq, loaded.mjmodel.nv, loaded.mjmodel.nbody, loaded.mjmodel.njnt,
+            loaded.mjmodel.ngeom, loaded.mjmodel.nsite, loaded.mjmodel.nu, loaded.mjmodel.nmesh,
+        )
+        for field in ("body_mass", "body_inertia", "body_ipos", "body_pos", "jnt_axis",
+                      "jnt_range", "dof_armature", "dof_damping", "qpos0"):
+            np.testing.assert_allclose(getattr(m, field), getattr(loaded.mjmodel, field),
+                                       atol=1e-12, err_msg=field)
+        for key, value in mujoco_reference(m, qpos[0], qvel[0]).items():
+            np.testing.assert_allclose(value, ref[key], atol=1e-10, err_msg=key)
+    assert copies[0].kind == "mjcf" and copies[0].source == "<string>"
+
+
+def test_builtin_humanoid_loads():
+    path = BUILTIN_MODELS["humanoid"]
+    if not path.is_file():
+        pytest.skip(f"built-in model file {path} not written yet")
+    loaded = load_mjmodel("humanoid")
+    assert loaded.kind == "builtin" and loaded.source == str(path)
+    assert loaded.mjmodel.jnt_type[0] == mujoco.mjtJoint.mjJNT_FREE
+
+
+def test_fixed_base_mjcf_drops_free_joint_and_keyframe_coordinates():
+    free = load_mjmodel(str(MJX_HUMANOID)).mjmodel
+    fixed = load_mjmodel(str(MJX_HUMANOID), fixed_base=True).mjmodel
+    assert (fixed.nq, fixed.nv) == (free.nq - 7, free.nv - 6)
+    assert not (fixed.jnt_type == mujoco.mjtJoint.mjJNT_FREE).any()
+    assert fixed.nkey == free.nkey > 0
+    np.testing.assert_array_equal(fixed.key_qpos, free.key_qpos[:, 7:])
+    np.testing.assert_allclose(fixed.body_pos[1], free.body_pos[1])
+
+
+# --- errors ----------------------------------------------------------------------------------
+
+
+def test_missing_file():
+    with pytest.raises(ModelError, match="model file not found: /no/such/robot.urdf"):
+        load_mjmodel("/no/such/robot.urdf")
+    assert issubclass(ModelError, ValueError)
+
+
+def test_unsupported_file_type(tmp_path):
+    path = tmp_path / "robot.sdf"
+    path.write_text("<sdf/>")
+    with pytest.raises(ModelError, match=r"robot\.sdf: unsupported model file type '\.sdf'"):
+        load_mjmodel(str(path))
+
+
+@pytest.mark.parametrize(
+    "suffix, text",
+    [(".xml", "<mujoco><worldbody><body></worldbody></mujoco>"), (".urdf", "<robot name='r'><link")],
+)
+def test_malformed_xml(tmp_path, suffix, text):
+    path = tmp_path / f"broken{suffix}"
+    path.write_text(text)
+    with pytest.raises(ModelError) as err:
+        load_mjmodel(str(path))
+    message = str(err.value)
+    assert message.startswith(f"{path}: malformed model file: ") and "\n" not in message
+
+
+BASE_MJCF = """
+<mujoco>
+  {option}
+  <worldbody>
+    <body name="b" pos="0 0 1" {body}>
+      <freejoint/>
+      <geom type="sphere" size=".1" mass="1"/>
+      <site name="s"/>
+      <body name="b2" pos="0 0 -.3">
+        <joint name="j1" axis="0 1 0"/>
+        <geom type="capsule" fromto="0 0 0 0 0 -.3" size=".05" mass="1"/>
+        {inner}
+      </body>
+    </body>
+    {world}
+  </worldbody>
+  {extra}
+</mujoco>
+"""
+
+
+def write_mjcf(tmp_path, option="", body="", inner="", world="", extra="") -> str:
+    path = tmp_path / "model.xml"
+    path.write_text(BASE_MJCF.format(option=option, body=body, inner=inner, world=world, extra=extra))
+    return str(path)
+
+
+UNSUPPORTED = {
+    "fixed tendon": (
+        {"extra": '<tendon><fixed name="t1"><joint joint="j1" coef="1"/></fixed></tendon>'},
+        "tendon 't1' (type fixed)",
+    ),
+    "spatial tendon": (
+        {"inner": '<site name="s2"/>',
+             "extra": '<tendon><spatial name="t2"><site site="s"/><site site="s2"/></spatial></tendon>'},
+        "tendon 't2' (type spatial)",
+    ),
+    "equality": ({"extra": '<equality><weld name="w" body1="b"/></equality>'},
+                 "equality 'w' (type weld)"),
+    "flex": (
+        {"world": '<flexcomp name="cloth" type="grid" count="3 3 1" spacing=".1 .1 .1" dim="2"'
+                   ' pos="2 0 1" mass=".1"/>'},
+        "flex 'cloth' (dim 2)",
+    ),
+    "mocap": ({"world": '<body name="target" mocap="true"><geom size=".1"/></body>'},
+              "body 'target' (type mocap)"),
+    "gravcomp": ({"body": 'gravcomp="1"'}, "body 'b' (gravcomp 1)"),
+    "site actuator": ({"extra": '<actuator><motor name="m" site="s"/></actuator>'},
+                      "actuator 'm' (transmission site)"),
+    "muscle": ({"extra": '<actuator><muscle name="mu" joint="j1" lengthrange="0 1"/></actuator>'},
+               "actuator 'mu' (activation dynamics muscle)"),
+    "filtered position": (
+        {"extra": '<actuator><position name="p" joint="j1" kp="10" timeconst=".1"/></actuator>'},
+        "actuator 'p' (activation dynamics filterexact)",
+    ),
+    "fluid": ({"option": '<option density="1.2"/>'}, "fluid forces are not supported"),
+}
+
+
+@pytest.mark.parametrize("case", list(UNSUPPORTED))
+def test_unsupported_element(tmp_path, case):
+    parts, expected = UNSUPPORTED[case]
+    path = write_mjcf(tmp_path, **parts)
+    with pytest.raises(ModelError) as err, warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # MuJoCo warns that the flex has no passive forces
+        load_mjmodel(path)
+    message = str(err.value)
+    assert message.startswith(f"{path}: unsupported element: ") and expected in message, message
+
+
+def test_several_unsupported_elements_in_one_message(tmp_path):
+    path = write_mjcf(
+        tmp_path, world='<body name="target" mocap="true"><geom size=".1"/></body>',
+        extra='<equality><weld name="w" body1="b"/></equality>',
+    )
+    with pytest.raises(ModelError, match=r"equality 'w'.*\(and 1 more unsupported element\(s\)\)"):
+        load_mjmodel(path)
+
+
+def test_supported_actuators_load(tmp_path):
+    actuators = """<actuator>
+      <motor joint="j1" gear="2" ctrlrange="-1 1"/>
+      <position joint="j1" kp="50"/>
+      <velocity joint="j1" kv="3"/>
+      <general joint="j1" gainprm="4" biastype="affine" biasprm="0 -1 -.1"/>
+    </actuator>"""
+    assert load_mjmodel(write_mjcf(tmp_path, extra=actuators)).mjmodel.nu == 4
+
+
+def test_free_joint_below_top_level(tmp_path):
+    path = write_mjcf(tmp_path, inner='<body name="c"><freejoint/><geom size=".1"/></body>')
+    with pytest.raises(ModelError, match=r"model\.xml: MuJoCo cannot compile the model: .*free joint"):
+        load_mjmodel(path)
+
+
+# --- meshes ----------------------------------------------------------------------------------
+
+TETRAHEDRON_OBJ = "v 0 0 0\nv .1 0 0\nv 0 .1 0\nv 0 0 .1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n"
+
+
+def test_urdf_missing_meshes_warn_once_and_keep_dynamics(tmp_path):
+    link = """
+      <link name="{name}">
+        <inertial><origin xyz="0 0 .1"/><mass value="{mass}"/>
+          <inertia ixx=".01" ixy="0" ixz="0" iyy=".02" iyz="0" izz=".03"/></inertial>
+        <visual><geometry><mesh filename="package://no_such_package/meshes/{name}.stl"/></geometry></visual>
+        <collision><geometry><mesh filename="package://no_such_package/meshes/{name}.stl"/></geometry></collision>
+      </link>"""
+    path = tmp_path / "robot.urdf"
+    path.write_text(textwrap.dedent(f"""
+        <robot name="r">
+          {link.format(name="base", mass=2.0)}
+          {link.format(name="arm", mass=0.5)}
+          <joint name="shoulder" type="revolute">
+            <parent link="base"/><child link="arm"/><origin xyz="0 0 .2"/><axis xyz="0 1 0"/>
+            <limit lower="-1" upper="1" effort="1" velocity="1"/>
+          </joint>
+        </robot>"""))
+    with pytest.warns(UserWarning) as record:
+        loaded = load_mjmodel(str(path))
+    ours = [w for w in record if "mesh file(s) not found" in str(w.message)]
+    assert len(ours) == 1 and str(path) in str(ours[0].message)
+    mjm = loaded.mjmodel
+    assert mjm.nmesh == 0 and mjm.body_mass.sum() == pytest.approx(2.5)
+    assert mjm.nq == 8 and mjm.joint(0).name == "root"
+    np.testing.assert_allclose(mjm.body_ipos[1:], [[0, 0, 0.1]] * 2, atol=1e-12)
+
+
+def mjcf_with_mesh(tmp_path, inertial: str) -> str:
+    (tmp_path / "meshes").mkdir(exist_ok=True)
+    (tmp_path / "meshes" / "tet.obj").write_text(TETRAHEDRON_OBJ)
+    path = tmp_path / "mesh.xml"
+    path.write_text(f"""
+      <mujoco><compiler meshdir="meshes"/>
+        <asset><mesh name="tet" file="tet.obj"/></asset>
+        <worldbody><body name="b"><freejoint/>{inertial}<geom type="mesh" mesh="tet"/></body></worldbody>
+      </mujoco>""")
+    return str(path)
+
+
+def test_relative_mesh_paths_become_absolute(tmp_path, monkeypatch):
+    loaded = load_mjmodel(mjcf_with_mesh(tmp_path, ""))
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    again = load_mjmodel_from_xml_string(loaded.xml)
+    assert again.mjmodel.nmesh == 1
+    assert again.mjmodel.body_mass[1] == pytest.approx(loaded.mjmodel.body_mass[1])
+
+
+def test_missing_mesh_in_mjcf(tmp_path):
+    explicit = load_mjmodel(mjcf_with_mesh(tmp_path, '<inertial pos="0 0 0" mass="1" diaginertia="1 1 1"/>'))
+    (tmp_path / "meshes" / "tet.obj").unlink()
+    with pytest.warns(UserWarning, match="1 mesh file"):
+        dropped = load_mjmodel_from_xml_string(explicit.xml)
+    assert dropped.mjmodel.nmesh == 0 and dropped.mjmodel.body_mass[1] == 1.0
+    path = mjcf_with_mesh(tmp_path, "")
+    (tmp_path / "meshes" / "tet.obj").unlink()
+    with pytest.raises(ModelError, match=r"mesh 'tet' .* cannot be read and body 'b' takes its inertia"):
+        load_mjmodel(path)
