@@ -1,0 +1,1 @@
+"""Walking control: gait/footstep, ZMP, LIPM and preview-control references (:mod:`.reference`)."""
