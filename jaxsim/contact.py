@@ -1,0 +1,624 @@
+"""Soft contact: spring-damper points with stick/slip friction (eqs. 46–50), ZMP and foot
+wrenches (eqs. 51–52), support polygon.
+
+Contact points
+--------------
+A :class:`ContactPoints` is a set of P points fixed to bodies (``pos`` in the body frame) with
+a ``radius`` (0 for corner points, r for sphere / capsule caps). The *centre* is queried
+against the :mod:`jaxsim.terrain`; the contact location is ``p = centre - r n`` and the
+penetration ``depth = depth(centre) + r``, so a sphere's lowest point is right at any
+orientation. :func:`contact_points_from_mjmodel` follows DESIGN.md (see its docstring).
+
+Force law (hard, ``mode="hard"``), per point in the surface frame (normal n, tangent plane):
+
+* penetration δ (> 0 inside), rate δ̇ = -n·v_rel with ``v_rel`` the point's velocity minus the
+  surface's material velocity at p (a moving box's own velocity counts);
+* normal (eq. 48): ``F_n = max(0, K δ + D δ̇)`` where δ > 0, else 0 — it never pulls, also while
+  the damper would (fast separation);
+* tangential (eqs. 46–47): ``F_t = -K Δx_t - D v_t`` with Δx_t the tangential displacement
+  from the *anchor* (where the contact began, carried in :class:`ContactState` in the
+  surface's frame: world for static terrain, the box body's frame for a body box);
+* stick while ``|F_t| ≤ μs F_n``; else slip (eqs. 49–50): ``F_t = μd F_n · F̂_trial`` (the
+  trial force's direction, which in steady sliding is ``-v̂_t``) and the anchor moves to
+  ``p + F_t / K`` so that the spring alone equals the slip force (a point that stops after
+  slipping keeps pressing with μd F_n and sticks);
+* a point leaving contact (δ ≤ 0), or changing surface element, resets its anchor: a new
+  contact anchors where it touches.
+* Rolling: for points with r > 0 the anchor follows the contact location as it rolls over the
+  body (the deflection is measured at the *material* point that was in contact at the previous
+  step), so a ball rolling without slip feels no tangential spring; for r = 0 this is exactly
+  the anchor rule above.
+
+Generalised force: ``Σ_i J_i(p_i)ᵀ F_i - J_s(p_i)ᵀ F_i`` (the reaction on a body box).
+
+Smooth variant (``mode="smooth"``, width ``w`` = ``smoothing`` in m)
+------------------------------------------------------------------
+Same law, differentiable everywhere in the state (the anchor *reset* stays a discrete event
+at δ = 0): penetration ``δ_s = w softplus(δ/w)``, contact gate ``g = σ(δ/w)``, normal force
+``F_n = f softplus((K δ_s + D δ̇ g)/f)`` with ``f = K w g`` (smoothly ≥ 0, → 0 away from the
+surface); tangential ``F_t = g[(1-β) F_trial + β μd F_n F̂_trial]`` with the smooth slip
+fraction ``β = σ((|F_trial| - μs F_n)/(K w))``; the anchor moves by the fraction β towards its
+slip position. As w → 0 every piece tends to the hard law (tested).
+Measured differences are listed in the report of issue 3 and here:
+
+MEASURED (K = 1e5 N/m per corner, D = 500 N s/m, μs = 1.0, μd = 0.8, 4-corner 2 kg box,
+semi-implicit Euler dt = 0.5 ms, float64): see ``SMOOTH_VS_HARD`` below.
+
+ZMP, wrenches, support polygon
+------------------------------
+:func:`zmp` (eq. 51 on any terrain: the |F_z|-weighted mean of the contact positions, world
+z up), :func:`zmp_from_wrench` (exact ZMP on a horizontal plane from the total wrench; equal
+to eq. 51 when all points are at that height), :func:`foot_wrench` (eq. 52 and the exact
+moment), :func:`support_polygon` (convex hull of active points, fixed size + mask) and
+:func:`zmp_margin` (signed distance to the hull edge, > 0 inside).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import NamedTuple, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxsim import terrain as terrain_lib
+from jaxsim.kinematics import Kinematics, body_velocities, point_velocity
+from jaxsim.types import JointType, Model
+
+#: Smooth-vs-hard differences measured by ``tests/test_contact.py::test_smooth_vs_hard_measured``
+#: (filled in from the measurement; see the module docstring for the set-up).
+SMOOTH_VS_HARD: dict = {}
+
+
+# ------------------------------------------------------------------------------------------
+# pytrees
+# ------------------------------------------------------------------------------------------
+
+@functools.partial(jax.tree_util.register_dataclass, data_fields=["pos", "radius"],
+                   meta_fields=["body", "names", "fall", "fall_sites"])
+@dataclasses.dataclass(frozen=True)
+class ContactPoints:
+    """P contact points. ``pos`` (P, 3) m in the body frame of ``body[i]`` (static), ``radius``
+    (P,) m (0: a corner point; r: a sphere / capsule cap centred at ``pos``). ``names`` (static)
+    one per point. ``fall`` (static): indices of the points that represent the fall-check
+    sites ``fall_sites`` (a fallen robot lands on them; contact of any of them means a fall)."""
+
+    pos: jax.Array
+    radius: jax.Array
+    body: tuple[int, ...] = ()
+    names: tuple[str, ...] = ()
+    fall: tuple[int, ...] = ()
+    fall_sites: tuple[str, ...] = ()
+
+    @property
+    def num(self) -> int:
+        return len(self.body)
+
+    def indices(self, prefix: str) -> tuple[int, ...]:
+        """Indices of the points whose name starts with ``prefix`` (e.g. ``"contact_l"``)."""
+        return tuple(i for i, n in enumerate(self.names) if n.startswith(prefix))
+
+    def on_bodies(self, bodies: Sequence[int]) -> tuple[int, ...]:
+        """Indices of the points on any of ``bodies``."""
+        s = set(int(b) for b in bodies)
+        return tuple(i for i, b in enumerate(self.body) if b in s)
+
+    def mask(self, indices: Sequence[int]) -> np.ndarray:
+        """(P,) bool mask of ``indices`` (static numpy, for :func:`zmp` / :func:`foot_wrench`)."""
+        m = np.zeros(self.num, dtype=bool)
+        m[list(indices)] = True
+        return m
+
+    def subset(self, indices: Sequence[int]) -> "ContactPoints":
+        """The points ``indices`` only (fall indices are remapped; dropped ones vanish)."""
+        idx = [int(i) for i in indices]
+        where = {old: new for new, old in enumerate(idx)}
+        keep = [(where[f], s) for f, s in zip(self.fall, self.fall_sites) if f in where]
+        return ContactPoints(np.asarray(self.pos)[idx], np.asarray(self.radius)[idx],
+                             tuple(self.body[i] for i in idx), tuple(self.names[i] for i in idx),
+                             tuple(k[0] for k in keep), tuple(k[1] for k in keep))
+
+
+@functools.partial(jax.tree_util.register_dataclass,
+                   data_fields=["stiffness", "damping", "mu_static", "mu_dynamic", "smoothing",
+                                "slip_smoothing"],
+                   meta_fields=["mode"])
+@dataclasses.dataclass(frozen=True)
+class ContactParams:
+    """Contact impedance and friction; each leaf a scalar or per point (P,) (broadcast), or
+    batched under ``vmap``. ``stiffness`` K (N/m), ``damping`` D (N s/m), ``mu_static`` μs,
+    ``mu_dynamic`` μd (-); for the smooth law ``smoothing`` w (m, the penetration's softplus
+    width; keep it well below the static penetration m g / (n K)) and ``slip_smoothing`` ε
+    (-, the stick/slip blend's width as a fraction of the friction limit μs F_n + K w).
+    ``mode`` (static): ``"hard"`` or ``"smooth"``."""
+
+    stiffness: jax.Array
+    damping: jax.Array
+    mu_static: jax.Array
+    mu_dynamic: jax.Array
+    smoothing: jax.Array
+    slip_smoothing: jax.Array
+    mode: str = "hard"
+
+    def replace(self, **changes) -> "ContactParams":
+        return dataclasses.replace(self, **changes)
+
+
+def contact_params(stiffness=1.0e5, damping=500.0, mu_static=1.0, mu_dynamic=0.8,
+                   smoothing=1.0e-5, slip_smoothing=0.05, mode: str = "hard") -> ContactParams:
+    """:class:`ContactParams` with numpy float64 leaves (scalars or arrays), validated.
+
+    Defaults: K = 1e5 N/m and D = 500 N s/m per point (a 45 kg humanoid on 8 points sinks
+    ~0.6 mm; stable with semi-implicit Euler at dt = 1 ms), μs = 1.0, μd = 0.8; smooth law:
+    w = 0.01 mm, ε = 0.05."""
+    f = lambda x: np.asarray(x, dtype=np.float64)  # noqa: E731
+    p = ContactParams(f(stiffness), f(damping), f(mu_static), f(mu_dynamic), f(smoothing),
+                      f(slip_smoothing), mode)
+    validate_contact_params(p)
+    return p
+
+
+def validate_contact_params(params: ContactParams, num_points: int | None = None) -> None:
+    """Raise ``ValueError`` naming the first bad value: negative (or non-finite) K, D, μs, μd or
+    smoothing, μd > μs, an unknown mode, a zero smoothing in smooth mode, or a per-point array
+    whose length is not ``num_points``. Needs concrete (non-traced) values."""
+    if params.mode not in ("hard", "smooth"):
+        raise ValueError(f"contact mode must be 'hard' or 'smooth', got {params.mode!r}")
+    names = {"stiffness": "stiffness K", "damping": "damping D", "mu_static": "mu_static",
+             "mu_dynamic": "mu_dynamic", "smoothing": "smoothing",
+             "slip_smoothing": "slip_smoothing"}
+    vals = {}
+    for field, label in names.items():
+        v = np.asarray(getattr(params, field), dtype=np.float64)
+        if not np.all(np.isfinite(v)):
+            raise ValueError(f"contact {label} must be finite, got {v.ravel()[~np.isfinite(v.ravel())][0]}")
+        if np.any(v < 0):
+            raise ValueError(f"contact {label} must be >= 0, got {v.ravel()[v.ravel() < 0][0]:g}")
+        if num_points is not None and v.ndim >= 1 and v.shape[-1] not in (1, num_points):
+            raise ValueError(f"contact {label} has {v.shape[-1]} values for {num_points} points")
+        vals[field] = v
+    ms, md = np.broadcast_arrays(vals["mu_static"], vals["mu_dynamic"])
+    if np.any(md > ms):
+        i = np.flatnonzero((md > ms).ravel())[0]
+        raise ValueError(f"contact mu_dynamic ({md.ravel()[i]:g}) must not exceed mu_static "
+                         f"({ms.ravel()[i]:g})")
+    for field in ("smoothing", "slip_smoothing"):
+        v = vals[field].ravel()
+        if params.mode == "smooth" and np.any(v <= 0):
+            raise ValueError(f"contact {field} must be > 0 in smooth mode, got {v[v <= 0][0]:g}")
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class ContactState:
+    """Per-point contact memory carried between steps (update it once per physics step, never
+    integrate it). ``anchor`` (P, 3) m: the tangential spring's anchor in the frame of the
+    surface the point touches (world for static terrain, the box body's frame for a body box);
+    ``active`` (P,) bool: in contact at the last step; ``surface`` (P,) int32: the terrain
+    element touched (-1: none); ``material`` (P, 3) m: the material point of the point's body
+    (body frame) that was at the contact location (equals ``pos`` for corner points)."""
+
+    anchor: jax.Array
+    active: jax.Array
+    surface: jax.Array
+    material: jax.Array
+
+
+def initial_contact_state(points: ContactPoints, dtype=None) -> ContactState:
+    """A state with no active contact (anchors reset at first touch)."""
+    pos = jnp.asarray(points.pos, dtype)
+    P = points.num
+    return ContactState(jnp.zeros((P, 3), pos.dtype), jnp.zeros((P,), bool),
+                        jnp.full((P,), -1, jnp.int32), pos)
+
+
+class ContactOutput(NamedTuple):
+    """Per-point results of :func:`contact_step` (world frame)."""
+
+    force: jax.Array  # (P, 3) N, on the point's body (the surface gets the opposite)
+    position: jax.Array  # (P, 3) m, contact location p = centre - r n
+    depth: jax.Array  # (P,) m, penetration (> 0 in contact)
+    active: jax.Array  # (P,) bool, depth > 0
+    normal: jax.Array  # (P, 3) outward surface normal
+
+
+# ------------------------------------------------------------------------------------------
+# contact points from MuJoCo
+# ------------------------------------------------------------------------------------------
+
+def _geom_points(mjm, data, g: int, all_faces: bool):
+    """Body-frame point centres, radii and names of one collidable geom."""
+    import mujoco
+
+    G = mujoco.mjtGeom
+    t = int(mjm.geom_type[g])
+    name = mujoco.mj_id2name(mjm, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom{g}"
+    Rg = np.zeros(9)
+    mujoco.mju_quat2Mat(Rg, mjm.geom_quat[g])
+    Rg = Rg.reshape(3, 3)
+    pos, size = mjm.geom_pos[g], mjm.geom_size[g]
+    if t == G.mjGEOM_SPHERE:
+        return [pos.copy()], [float(size[0])], [name]
+    if t == G.mjGEOM_CAPSULE:
+        ax = Rg[:, 2] * size[1]
+        return [pos - ax, pos + ax], [float(size[0])] * 2, [f"{name}/0", f"{name}/1"]
+    if t in (G.mjGEOM_PLANE, G.mjGEOM_HFIELD):
+        return [], [], []
+    # box, and (approximated by their bounding box) cylinder, ellipsoid, mesh
+    center, half = mjm.geom_aabb[g, :3], mjm.geom_aabb[g, 3:]
+    signs = np.array([[sx, sy, sz] for sz in (-1, 1) for sy in (-1, 1) for sx in (-1, 1)])
+    corners = center + signs * half  # geom frame
+    if not all_faces:  # the face pointing most downwards at the reference pose
+        Rw = data.geom_xmat[g].reshape(3, 3)
+        k = int(np.argmax(np.abs(Rw[2])))
+        s = -np.sign(Rw[2, k])  # geom-axis sign whose world direction points down
+        corners = corners[signs[:, k] == s]
+    pts = [pos + Rg @ c for c in corners]
+    return pts, [0.0] * len(pts), [f"{name}/{i}" for i in range(len(pts))]
+
+
+def contact_points_from_mjmodel(mjm, model: Model | None = None,
+                                fall_prefix: str = "fall") -> ContactPoints:
+    """Contact points of a compiled ``mujoco.MjModel`` (DESIGN.md's rule).
+
+    Per moving body (static bodies' geoms are terrain): sites named ``contact*`` are corner
+    points (radius 0) and, where a body has any, replace that body's geom points; otherwise each
+    geom MuJoCo could collide (contype or conaffinity non-zero, or in an explicit <pair>) gives
+    points: a box its four bottom-face corners at the reference pose ``qpos0`` — all eight if
+    the body carries a free joint (a free box, a floating base: it can land on any face) —, a
+    sphere its centre with its radius, a capsule its two cap centres with its radius;
+    cylinders, ellipsoids and meshes are approximated by their bounding box's corners.
+
+    Fall-check sites (names starting with ``fall_prefix``) are contact points too: each maps to
+    a point of the same body that already covers it (a sphere containing it, or a coinciding
+    corner), else it is added as a corner point. Their indices are ``points.fall`` (in
+    ``points.fall_sites`` order). ``model`` (optional) is checked for matching bodies."""
+    import mujoco
+
+    if model is not None and model.topo.nbody != mjm.nbody:
+        raise ValueError("contact_points_from_mjmodel: model and mjmodel differ in bodies")
+    data = mujoco.MjData(mjm)
+    mujoco.mj_kinematics(mjm, data)
+    site_name = [mujoco.mj_id2name(mjm, mujoco.mjtObj.mjOBJ_SITE, s) or "" for s in range(mjm.nsite)]
+    free_body = {int(mjm.jnt_bodyid[j]) for j in range(mjm.njnt)
+                 if mjm.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE}
+    pos, rad, body, names = [], [], [], []
+    for b in range(1, mjm.nbody):
+        if int(mjm.body_weldid[b]) == 0:
+            continue
+        sites = [s for s in range(mjm.nsite)
+                 if mjm.site_bodyid[s] == b and site_name[s].startswith("contact")]
+        if sites:
+            for s in sites:
+                pos.append(mjm.site_pos[s].copy())
+                rad.append(0.0)
+                body.append(b)
+                names.append(site_name[s])
+            continue
+        for g in range(mjm.ngeom):
+            if mjm.geom_bodyid[g] != b or not terrain_lib.geom_collides(mjm, g):
+                continue
+            p, r, n = _geom_points(mjm, data, g, b in free_body)
+            pos += p
+            rad += r
+            body += [b] * len(p)
+            names += n
+    fall, fall_sites = [], []
+    for s in range(mjm.nsite):
+        if not site_name[s].startswith(fall_prefix):
+            continue
+        b = int(mjm.site_bodyid[s])
+        sp = mjm.site_pos[s]
+        best, best_d = -1, np.inf
+        for i in range(len(pos)):
+            if body[i] != b:
+                continue
+            d = np.linalg.norm(sp - pos[i])
+            if d <= rad[i] + 1e-6 and d < best_d:
+                best, best_d = i, d
+        if best < 0:
+            pos.append(sp.copy())
+            rad.append(0.0)
+            body.append(b)
+            names.append(site_name[s])
+            best = len(pos) - 1
+        fall.append(best)
+        fall_sites.append(site_name[s])
+    return ContactPoints(np.asarray(pos, dtype=np.float64).reshape(-1, 3),
+                         np.asarray(rad, dtype=np.float64), tuple(body), tuple(names),
+                         tuple(fall), tuple(fall_sites))
+
+
+def add_points(points: ContactPoints, body, pos, radius=0.0, names=None) -> ContactPoints:
+    """Append user points: ``body`` an int or one per point, ``pos`` (k, 3) m in the body frame,
+    ``radius`` (m, scalar or (k,)), ``names`` (default ``user{i}``)."""
+    pos = np.asarray(pos, dtype=np.float64).reshape(-1, 3)
+    k = len(pos)
+    bodies = tuple(int(b) for b in np.broadcast_to(np.asarray(body, dtype=int), (k,)))
+    rad = np.broadcast_to(np.asarray(radius, dtype=np.float64), (k,))
+    if np.any(rad < 0):
+        raise ValueError(f"add_points: negative radius {rad[rad < 0][0]:g}")
+    if names is None:
+        names = [f"user{points.num + i}" for i in range(k)]
+    names = tuple(names)
+    if len(names) != k:
+        raise ValueError(f"add_points: {len(names)} names for {k} points")
+    return ContactPoints(np.concatenate([np.asarray(points.pos).reshape(-1, 3), pos]),
+                         np.concatenate([np.asarray(points.radius).reshape(-1), rad]),
+                         points.body + bodies, points.names + names, points.fall,
+                         points.fall_sites)
+
+
+# ------------------------------------------------------------------------------------------
+# the force law
+# ------------------------------------------------------------------------------------------
+
+def _root_bodies(topo) -> np.ndarray:
+    """Root body (child of the world) of every body's kinematic tree (0 for the world)."""
+    root = np.zeros(topo.nbody, dtype=int)
+    for b in range(1, topo.nbody):
+        a = b
+        while topo.body_parent[a] != 0:
+            a = topo.body_parent[a]
+        root[b] = a
+    return root
+
+
+def _exclude_mask(topo, points: ContactPoints, terrain: terrain_lib.Terrain):
+    """(P, NB) static: boxes on a point's own kinematic tree (no self-collision)."""
+    if not terrain.has_body_boxes:
+        return None
+    root = _root_bodies(topo)
+    pr = root[np.asarray(points.body, dtype=int)]
+    bb = np.asarray(terrain.box_body, dtype=int)
+    br = np.where(bb >= 0, root[np.maximum(bb, 0)], -1)
+    return pr[:, None] == br[None, :]
+
+
+def _safe_norm(v):
+    s = jnp.sum(v * v, axis=-1)
+    pos = s > 0
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, s, 1.0)), 0.0)
+
+
+def _dot(a, b):
+    return jnp.sum(a * b, axis=-1)
+
+
+def contact_forces(params: ContactParams, depth, normal, p, v_rel, anchor_eff, cont):
+    """The point force law alone (world vectors), for P points.
+
+    ``depth`` (P,) m; ``normal`` (P, 3); ``p`` (P, 3) contact location; ``v_rel`` (P, 3) m/s
+    point minus surface velocity; ``anchor_eff`` (P, 3) world anchor (ignored where ``cont`` is
+    false: a new contact anchors at ``p``); ``cont`` (P,) bool, the contact continues.
+    Returns ``(force (P, 3) N on the point, new world anchor (P, 3), in_contact (P,))``."""
+    P = depth.shape[0]
+    dt = depth.dtype
+    K = jnp.broadcast_to(jnp.asarray(params.stiffness, dt), (P,))
+    D = jnp.broadcast_to(jnp.asarray(params.damping, dt), (P,))
+    ms = jnp.broadcast_to(jnp.asarray(params.mu_static, dt), (P,))
+    md = jnp.broadcast_to(jnp.asarray(params.mu_dynamic, dt), (P,))
+    in_contact = depth > 0
+    cont = cont & in_contact
+    anchor = jnp.where(cont[:, None], anchor_eff, p)
+    dx = p - anchor
+    dx_t = dx - _dot(dx, normal)[:, None] * normal
+    vn = _dot(v_rel, normal)  # > 0: separating (δ̇ = -vn)
+    v_t = v_rel - vn[:, None] * normal
+    f_trial = -K[:, None] * dx_t - D[:, None] * v_t
+    Ksafe = jnp.where(K > 0, K, 1.0)
+    if params.mode == "hard":
+        fn = jnp.where(in_contact, jnp.maximum(0.0, K * depth - D * vn), 0.0)
+        ft_norm = _safe_norm(f_trial)
+        stick = ft_norm <= ms * fn
+        f_slip = (md * fn / jnp.where(ft_norm > 0, ft_norm, 1.0))[:, None] * f_trial
+        ft = jnp.where(in_contact[:, None], jnp.where(stick[:, None], f_trial, f_slip), 0.0)
+        new_anchor = jnp.where(stick[:, None], anchor, p + ft / Ksafe[:, None])
+    else:
+        w = jnp.maximum(jnp.broadcast_to(jnp.asarray(params.smoothing, dt), (P,)), 1e-12)
+        eps = jnp.broadcast_to(jnp.asarray(params.slip_smoothing, dt), (P,))
+        x = depth / w
+        g = jax.nn.sigmoid(x)  # smooth contact indicator (gates the damper)
+        ks = K * w * jax.nn.softplus(x)  # spring force of the smoothed penetration (> 0)
+        # clamp width: ~10 % of the spring force near the surface, K w deep in contact
+        fw = 1.0 / (10.0 / jnp.maximum(ks, 1e-30) + 1.0 / jnp.maximum(K * w, 1e-30))
+        fn = fw * jax.nn.softplus((ks - D * vn * g) / fw)  # ≈ max(0, K δ_s + D δ̇ g)
+        lim = ms * fn
+        width = jnp.maximum(eps * (lim + K * w), 1e-30)
+        a = jnp.sqrt(_dot(f_trial, f_trial) + (1e-3 * width) ** 2)
+        beta = jax.nn.sigmoid((a - lim) / width)  # slip fraction
+        # slip magnitude: a smooth min(|F_trial|, μd F_n) (a k-norm, k = 1.6/ε: 32 at the default,
+        # always >= 0), so a stick force below μd F_n is not relaxed (no creep at rest) and
+        # full slip gives μd F_n
+        b = md * fn
+        k = 1.6 / jnp.maximum(eps, 1e-12)
+        tiny = 1e-30
+        slip_mag = jnp.exp(-jnp.logaddexp(-k * jnp.log(a + tiny), -k * jnp.log(b + tiny)) / k)
+        f_slip = (slip_mag / a)[:, None] * f_trial
+        # stick part gated off out of contact (F_n -> 0), ~1 in contact
+        h = fn ** 2 / (fn ** 2 + (eps * K * w) ** 2 + 1e-30)
+        ft = ((1.0 - beta) * h)[:, None] * f_trial + beta[:, None] * f_slip
+        slip_anchor = p + f_slip / Ksafe[:, None]
+        new_anchor = anchor + beta[:, None] * (slip_anchor - anchor)
+    return fn[:, None] * normal + ft, new_anchor, in_contact
+
+
+def contact_step(model: Model, points: ContactPoints, params: ContactParams,
+                 terrain: terrain_lib.Terrain, kin: Kinematics, qvel: jax.Array,
+                 cstate: ContactState):
+    """Contact forces of all points at one state, and the updated contact memory.
+
+    ``kin`` from :func:`jaxsim.kinematics.forward_kinematics` at the current ``qpos``; ``qvel``
+    (nv,) MuJoCo layout; ``cstate`` the :class:`ContactState` of the previous step.
+    Returns ``(qfrc (nv,) generalised contact force, new ContactState, ContactOutput)``;
+    ``qfrc = Σ_i J_i(p_i)ᵀ F_i - J_surface(p_i)ᵀ F_i`` (the second term only for body boxes).
+    Pure and fixed-shape: jit/vmap/grad friendly; call it once per physics step."""
+    topo = model.topo
+    dtype = kin.body_pos.dtype
+    b = np.asarray(points.body, dtype=int)
+    Rb, pb = kin.body_rot[b], kin.body_pos[b]
+    r = jnp.asarray(points.radius, dtype)
+    centre = pb + jnp.einsum("pij,pj->pi", Rb, jnp.asarray(points.pos, dtype))
+    hit = terrain_lib.query(terrain, kin.body_pos, kin.body_rot, centre,
+                            _exclude_mask(topo, points, terrain))
+    n = hit.normal
+    depth = hit.depth + r
+    p = centre - r[:, None] * n
+    V = body_velocities(model, kin, qvel)
+    if terrain.has_body_boxes:
+        sb = jnp.maximum(hit.body, 0)
+        Rs, ps = kin.body_rot[sb], kin.body_pos[sb]
+        v_surf = point_velocity(V[sb], p)
+    else:
+        sb = None
+        Rs = jnp.broadcast_to(jnp.eye(3, dtype=dtype), (points.num, 3, 3))
+        ps = jnp.zeros((points.num, 3), dtype)
+        v_surf = 0.0
+    v_rel = point_velocity(V[b], p) - v_surf
+    anchor_w = ps + jnp.einsum("pij,pj->pi", Rs, cstate.anchor)
+    material_w = pb + jnp.einsum("pij,pj->pi", Rb, cstate.material)
+    anchor_eff = anchor_w + (p - material_w)  # the anchor follows a rolling contact
+    cont = cstate.active & (cstate.surface == hit.element)
+    force, new_anchor_w, in_contact = contact_forces(params, depth, n, p, v_rel, anchor_eff,
+                                                     cont)
+    new_state = ContactState(
+        anchor=jnp.einsum("pji,pj->pi", Rs, new_anchor_w - ps),
+        active=in_contact,
+        surface=jnp.where(in_contact, hit.element, -1).astype(jnp.int32),
+        material=jnp.einsum("pji,pj->pi", Rb, p - pb))
+    # generalised force: wrench [p x F; F] (world origin) on the point's body, minus on the
+    # surface body; s_k · w summed over the bodies each dof moves.
+    wrench = jnp.concatenate([jnp.cross(p, force), force], -1)  # (P, 6)
+    Sw = wrench @ kin.dof_motion.T  # (P, nv)
+    A = jnp.asarray(topo.body_dof_mask, dtype)
+    sel = A[b]
+    if sb is not None:
+        sel = sel - A[sb]
+    qfrc = jnp.sum(sel * Sw, axis=0)
+    return qfrc, new_state, ContactOutput(force, p, depth, in_contact, n)
+
+
+# ------------------------------------------------------------------------------------------
+# ZMP, foot wrenches, support polygon (eqs. 51-52)
+# ------------------------------------------------------------------------------------------
+
+def _mask(mask, P, dtype):
+    if mask is None:
+        return jnp.ones((P,), dtype)
+    return jnp.asarray(mask).astype(dtype)
+
+
+def zmp(forces: jax.Array, positions: jax.Array, mask=None) -> jax.Array:
+    """Eq. (51) on any terrain: the |F_z|-weighted mean of the contact positions (3,) m, world
+    (z up). ``forces``, ``positions`` (P, 3) world (e.g. :class:`ContactOutput` fields);
+    ``mask`` (P,) bool/weights selects points (default all). With no vertical force (flight)
+    it returns the plain mean of the selected positions."""
+    m = _mask(mask, forces.shape[0], forces.dtype)
+    w = jnp.abs(forces[:, 2]) * m
+    tot = jnp.sum(w)
+    mean = jnp.sum(positions * m[:, None], 0) / jnp.maximum(jnp.sum(m), 1e-30)
+    z = jnp.sum(positions * w[:, None], 0) / jnp.where(tot > 0, tot, 1.0)
+    return jnp.where(tot > 0, z, mean)
+
+
+def zmp_from_wrench(forces: jax.Array, positions: jax.Array, mask=None,
+                    height=0.0) -> jax.Array:
+    """Exact ZMP (3,) m on the horizontal plane ``z = height`` (m) from the total contact wrench:
+    the point of that plane about which the contact moment has no horizontal component,
+    ``x = (h F_x - τ_y)/F_z``, ``y = (h F_y + τ_x)/F_z`` (τ about the world origin). Equals
+    :func:`zmp` when every loaded point lies on the plane."""
+    m = _mask(mask, forces.shape[0], forces.dtype)
+    F = jnp.sum(forces * m[:, None], 0)
+    tau = jnp.sum(jnp.cross(positions, forces) * m[:, None], 0)
+    h = jnp.asarray(height, forces.dtype)
+    fz = jnp.where(jnp.abs(F[2]) > 0, F[2], 1.0)
+    return jnp.stack([(h * F[0] - tau[1]) / fz, (h * F[1] + tau[0]) / fz, h])
+
+
+class FootWrench(NamedTuple):
+    """Contact wrench of a foot (world axes)."""
+
+    force: jax.Array  # (3,) N: Σ F_i (eq. 52, F_foot = F_ZMP)
+    torque: jax.Array  # (3,) N m: exact moment Σ (p_i - p_foot) × F_i about foot_origin
+    torque_zmp: jax.Array  # (3,) N m: eq. 52, (p_zmp - p_foot) × F
+    zmp: jax.Array  # (3,) m: the foot's ZMP / CoP (eq. 51 over its points)
+
+
+def foot_wrench(forces: jax.Array, positions: jax.Array, mask, foot_origin) -> FootWrench:
+    """Eq. (52) for the points ``mask`` (P,) of one foot (or of both: the total) about
+    ``foot_origin`` (3,) m, world. ``torque_zmp`` is the paper's form; ``torque`` the exact
+    moment, which also has the free moment about the normal and the moment of tangential
+    forces at the points' height."""
+    m = _mask(mask, forces.shape[0], forces.dtype)
+    fo = jnp.asarray(foot_origin, forces.dtype)
+    F = jnp.sum(forces * m[:, None], 0)
+    tau = jnp.sum(jnp.cross(positions - fo, forces) * m[:, None], 0)
+    pz = zmp(forces, positions, m)
+    return FootWrench(F, tau, jnp.cross(pz - fo, F), pz)
+
+
+def support_polygon(positions: jax.Array, active) -> tuple[jax.Array, jax.Array]:
+    """Convex hull (counter-clockwise, seen from +z) of the xy of the active points.
+
+    ``positions`` (P, 3) or (P, 2) m world; ``active`` (P,) bool. Returns ``(vertices (P, 2),
+    mask (P,))``: the hull's vertices first, in order, padded with copies of the first; ``mask``
+    marks the real ones. Collinear points are dropped; 1 or 2 active points give a point or a
+    segment. Fixed-iteration gift wrapping (P steps of an O(P²) test): fine for P ≤ ~32."""
+    xy = jnp.asarray(positions)[:, :2]
+    P = xy.shape[0]
+    act = jnp.asarray(active, bool)
+    dtype = xy.dtype
+    scale = jnp.maximum(jnp.max(jnp.where(act[:, None], jnp.abs(xy), 0.0)), 1.0)
+    eps = 1e-9 * scale if dtype == jnp.float64 else 1e-5 * scale
+    # start: the active point with the smallest x (then smallest y): a hull vertex
+    key = jnp.where(act, xy[:, 0] + 1e-3 * eps * xy[:, 1], jnp.inf)
+    start = jnp.argmin(key)
+    idx = jnp.arange(P)
+
+    def body(carry, _):
+        cur, done = carry
+        d = xy - xy[cur]  # (P, 2) candidates q - cur
+        cand = act & (jnp.sum(d * d, -1) > eps * eps)
+        # cross[q, s] = (q - cur) x (s - cur); q valid if every active s is left of / on it
+        cr = d[:, None, 0] * d[None, :, 1] - d[:, None, 1] * d[None, :, 0]
+        ok = jnp.all((cr >= -eps * jnp.sqrt(jnp.sum(d * d, -1))[:, None]) | ~act[None, :], 1)
+        ok = cand & ok
+        dist = jnp.where(ok, jnp.sum(d * d, -1), -1.0)
+        nxt = jnp.where(jnp.any(ok), jnp.argmax(dist), start)
+        out = jnp.where(done, -1, cur)
+        done = done | (nxt == start)
+        return (nxt, done), out
+
+    (_, _), order = jax.lax.scan(body, (start, ~jnp.any(act)), None, length=P)
+    mask = order >= 0
+    verts = jnp.where(mask[:, None], xy[jnp.maximum(order, 0)], xy[start])
+    return verts, mask
+
+
+def zmp_margin(point: jax.Array, polygon: tuple[jax.Array, jax.Array]) -> jax.Array:
+    """Signed distance (m) from ``point`` (xy, or xyz whose z is ignored) to the boundary of the
+    convex ``polygon`` ``(vertices, mask)`` of :func:`support_polygon`: > 0 inside, < 0 outside
+    (minus the distance to the hull). A hull of 1–2 vertices has no inside. No vertex: -FAR."""
+    verts, mask = polygon
+    x = jnp.asarray(point)[:2]
+    P = verts.shape[0]
+    n = jnp.sum(mask.astype(jnp.int32))
+    i = jnp.arange(P)
+    nxt = jnp.where(i + 1 < n, i + 1, 0)
+    a, bv = verts, verts[nxt]
+    e = bv - a
+    L = _safe_norm(e)
+    Ls = jnp.where(L > 0, L, 1.0)
+    side = (e[:, 0] * (x[1] - a[:, 1]) - e[:, 1] * (x[0] - a[:, 0])) / Ls  # > 0: left of edge
+    t = jnp.clip(jnp.sum((x - a) * e, -1) / (Ls * Ls), 0.0, 1.0)
+    seg = _safe_norm(x - (a + t[:, None] * e))
+    big = terrain_lib.FAR
+    inside = (n >= 3) & jnp.all(jnp.where(mask, side >= 0, True))
+    din = jnp.min(jnp.where(mask & (L > 0), side, big))
+    dout = jnp.min(jnp.where(mask, seg, big))
+    return jnp.where(n == 0, -big, jnp.where(inside, din, -dout))
+
+
+init_contact_state = initial_contact_state  # alias

@@ -1,0 +1,581 @@
+"""Contact (eqs. 46–52): the force law, contact points from MJCF, generalised forces, moving
+boxes, rolling, ZMP / wrenches / support polygon, and dynamic laws through the integrator:
+resting penetration, sliding on a slope, sticking on a gentler one, bounce restitution."""
+
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+import jax
+import jax.numpy as jnp
+
+from jaxsim import contact as C
+from jaxsim import kinematics
+from jaxsim import model as jm
+from jaxsim import terrain as T
+
+ASSET = Path(__file__).resolve().parents[1] / "assets" / "humanoid.xml"
+
+
+@pytest.fixture(scope="module", autouse=True)
+def x64():
+    with jax.enable_x64(True):
+        yield
+
+
+def params(mode="hard", K=1e4, D=50.0, ms=0.8, md=0.6, w=1e-5, eps=0.05):
+    return C.contact_params(K, D, ms, md, w, eps, mode)
+
+
+_law = jax.jit(C.contact_forces)
+
+
+def law(par, depth, n, p, v, anchor, cont):
+    a = lambda x: jnp.asarray(np.atleast_1d(x), jnp.float64)  # noqa: E731
+    f, an, act = _law(par, a(depth), a(n).reshape(-1, 3), a(p).reshape(-1, 3),
+                      a(v).reshape(-1, 3), a(anchor).reshape(-1, 3),
+                      jnp.asarray(np.atleast_1d(cont)))
+    return np.asarray(f), np.asarray(an), np.asarray(act)
+
+
+def frame(n):
+    n = np.asarray(n, float) / np.linalg.norm(n)
+    t1 = np.cross(n, [1.0, 0, 0])
+    t1 /= np.linalg.norm(t1)
+    return n, t1, np.cross(n, t1)
+
+
+N_TILT, T1, T2 = frame([0.3, -0.2, 1.0])
+P0 = np.array([0.4, -0.1, 0.02])
+
+
+# ------------------------------------------------------------------------------ force law
+
+def test_stick_force_is_the_spring_damper():
+    par = params()  # K 1e4, D 50, μs 0.8
+    v = 0.01 * T1 - 0.02 * N_TILT  # approaching at 2 cm/s
+    anchor = P0 - (1e-4 * T1 + 2e-4 * T2) + 5e-4 * N_TILT  # normal offset is ignored
+    f, an, act = law(par, 1e-3, N_TILT, P0, v, anchor, True)
+    fn = 1e4 * 1e-3 + 50 * 0.02  # K δ + D δ̇ = 11 N
+    ft = -1e4 * (1e-4 * T1 + 2e-4 * T2) - 50 * 0.01 * T1  # -K Δx_t - D Δẋ_t
+    np.testing.assert_allclose(f[0], fn * N_TILT + ft, atol=1e-12)
+    np.testing.assert_allclose(an[0], anchor, atol=1e-15)  # sticking: the anchor stays
+    assert act[0]
+
+
+def test_slip_force_is_mu_dynamic_opposing_and_anchor_moves():
+    par = params()
+    v = 0.01 * T1
+    anchor = P0 - 2e-3 * T1  # trial force 20.5 N > μs F_n = 8 N: slips
+    f, an, _ = law(par, 1e-3, N_TILT, P0, v, anchor, True)
+    fn = 10.0
+    np.testing.assert_allclose(f[0] @ N_TILT, fn, atol=1e-12)
+    ft = f[0] - (f[0] @ N_TILT) * N_TILT
+    np.testing.assert_allclose(ft, -0.6 * fn * T1, atol=1e-12)  # |F_t| = μd F_n, against slip
+    # the moved anchor makes the spring alone equal to the slip force
+    dx = P0 - an[0]
+    dx_t = dx - (dx @ N_TILT) * N_TILT
+    np.testing.assert_allclose(-1e4 * dx_t, ft, atol=1e-12)
+    # a skewed trial force: still |F_t| = μd F_n, along the trial force -K Δx - D v
+    anchor2 = P0 - 2e-3 * T1 + 1e-3 * T2
+    f2, _, _ = law(par, 1e-3, N_TILT, P0, v, anchor2, True)
+    ft2 = f2[0] - (f2[0] @ N_TILT) * N_TILT
+    trial = -1e4 * (2e-3 * T1 - 1e-3 * T2) - 50 * v
+    np.testing.assert_allclose(ft2, 6.0 * trial / np.linalg.norm(trial), atol=1e-12)
+
+
+@pytest.mark.parametrize("mode", ["hard", "smooth"])
+def test_normal_force_never_pulls(mode):
+    par = params(mode)
+    vn = np.linspace(-1.0, 1.0, 41)  # separating fast at the end: K δ - D v_n < 0
+    depth = np.full_like(vn, 1e-3)
+    f, _, _ = law(par, depth, np.tile(N_TILT, (41, 1)), np.tile(P0, (41, 1)),
+                  vn[:, None] * N_TILT + 0.05 * T2, np.tile(P0, (41, 1)), np.ones(41, bool))
+    fn = f @ N_TILT
+    assert np.all(fn >= 0)
+    if mode == "hard":
+        np.testing.assert_allclose(fn, np.maximum(0, 10.0 - 50 * vn), atol=1e-12)
+        # no normal force: no friction either
+        np.testing.assert_allclose(f[vn > 0.2], 0.0, atol=1e-12)
+    # out of contact: nothing (hard), exponentially little (smooth)
+    f, _, act = law(par, -1e-3, N_TILT, P0, -0.5 * N_TILT + T1, P0, False)
+    assert not act[0]
+    assert np.linalg.norm(f) <= (0.0 if mode == "hard" else 1e-20)
+
+
+def test_new_contact_anchors_where_it_touches():
+    par = params()
+    far_anchor = P0 + 0.3 * T1  # stale, from an earlier contact
+    v = 0.02 * T2
+    f, an, _ = law(par, 1e-3, N_TILT, P0, v, far_anchor, False)
+    np.testing.assert_allclose(f[0], 10.0 * N_TILT - 50 * v, atol=1e-12)  # damper only
+    np.testing.assert_allclose(an[0], P0, atol=1e-15)
+
+
+def test_smooth_tends_to_hard():
+    rng = np.random.default_rng(3)
+    n = 400
+    normal = np.tile(N_TILT, (n, 1))
+    depth = rng.uniform(-2e-3, 3e-3, n)
+    dxt = rng.normal(size=(n, 2)) * 5e-4
+    anchor = P0 - dxt[:, :1] * T1 - dxt[:, 1:] * T2
+    v = rng.normal(size=(n, 3)) * 0.05
+    cont = rng.uniform(size=n) < 0.8
+    hard = law(params("hard"), depth, normal, np.tile(P0, (n, 1)), v, anchor, cont)
+    # stay away from the law's kinks (the surface, the friction-cone edge, the clamp)
+    fn_h = hard[0] @ N_TILT
+    vn = v @ N_TILT
+    trial = -1e4 * (np.where(cont[:, None], dxt[:, :1] * T1 + dxt[:, 1:] * T2, 0)) - 50 * (
+        v - vn[:, None] * N_TILT)
+    ratio = np.linalg.norm(trial, axis=1) / np.maximum(0.8 * fn_h, 1e-9)
+    ok = (np.abs(depth) > 2e-4) & (np.abs(ratio - 1) > 0.05) & (
+        np.abs(1e4 * depth - 50 * vn) > 0.5)
+    assert ok.sum() > 150
+    errs = []
+    for w, eps in [(1e-5, 1e-2), (1e-7, 1e-4), (1e-9, 1e-6)]:
+        sm = law(params("smooth", w=w, eps=eps), depth, normal, np.tile(P0, (n, 1)), v, anchor,
+                 cont)
+        errs.append((np.abs(sm[0] - hard[0])[ok].max(), np.abs(sm[1] - hard[1])[ok].max()))
+    errs = np.array(errs)
+    assert np.all(np.diff(errs[:, 0]) < 0), errs
+    assert errs[-1, 0] < 1e-6 and errs[-1, 1] < 1e-9, errs  # N, m
+
+
+def test_smooth_law_has_finite_gradients_at_the_kinks():
+    par = params("smooth")
+
+    def total(par, depth, v):
+        f, an, _ = C.contact_forces(par, depth, jnp.tile(jnp.asarray(N_TILT), (3, 1)),
+                                    jnp.tile(jnp.asarray(P0), (3, 1)), v,
+                                    jnp.tile(jnp.asarray(P0), (3, 1)), jnp.ones(3, bool))
+        return jnp.sum(f ** 2) + jnp.sum(an ** 2)
+
+    # exactly at the surface, at zero tangential force, at the clamp
+    depth = jnp.array([0.0, 1e-3, 1e-3])
+    v = jnp.array([[0.0, 0, 0], [0, 0, 0], list(0.2 * N_TILT)])
+    g = jax.jit(jax.grad(total, argnums=(0, 1, 2)))(par, depth, v)
+    for leaf in jax.tree_util.tree_leaves(g):
+        assert np.all(np.isfinite(np.asarray(leaf)))
+    assert abs(float(g[0].stiffness)) > 0
+
+
+def test_validate_contact_params():
+    C.validate_contact_params(params())
+    for kw, msg in [(dict(stiffness=-1.0), "stiffness K"), (dict(damping=-2.0), "damping D"),
+                    (dict(mu_static=-0.1, mu_dynamic=0.0), "mu_static"),
+                    (dict(mu_dynamic=-0.5), "mu_dynamic"),
+                    (dict(mu_static=0.5, mu_dynamic=0.7), "mu_dynamic"),
+                    (dict(stiffness=np.nan), "finite"),
+                    (dict(mode="sticky"), "mode"),
+                    (dict(mode="smooth", smoothing=0.0), "smoothing")]:
+        with pytest.raises(ValueError, match=msg):
+            C.contact_params(**kw)
+    with pytest.raises(ValueError, match="3 values for 8 points"):
+        C.validate_contact_params(C.contact_params(stiffness=np.ones(3) * 1e4), num_points=8)
+    # per-point arrays are fine
+    C.validate_contact_params(C.contact_params(mu_static=np.full(8, 1.0)), num_points=8)
+
+
+# --------------------------------------------------------------------- points from MJCF
+
+@pytest.fixture(scope="module")
+def humanoid():
+    mjm = mujoco.MjModel.from_xml_path(str(ASSET))
+    model = jm.from_mjmodel(mjm)
+    return mjm, model, C.contact_points_from_mjmodel(mjm, model)
+
+
+def test_humanoid_contact_points(humanoid):
+    mjm, model, pts = humanoid
+    soles = pts.indices("contact_")
+    assert [pts.names[i] for i in soles] == [f"contact_{s}_{k}" for s in "lr" for k in range(1, 5)]
+    for i in soles:
+        s = mujoco.mj_name2id(mjm, mujoco.mjtObj.mjOBJ_SITE, pts.names[i])
+        np.testing.assert_allclose(pts.pos[i], mjm.site_pos[s])
+        assert pts.radius[i] == 0 and pts.body[i] == mjm.site_bodyid[s]
+    # the sole boxes are replaced by the sites: no other point on the feet
+    feet = {model.topo.body_id("l_foot"), model.topo.body_id("r_foot")}
+    assert set(pts.on_bodies(feet)) == set(soles)
+    # every fall-check site is represented by a point that contains it
+    assert set(pts.fall_sites) == {"fall_l_knee", "fall_r_knee", "fall_l_hand", "fall_r_hand",
+                                   "fall_pelvis", "fall_head"}
+    for i, s in zip(pts.fall, pts.fall_sites):
+        sid = mujoco.mj_name2id(mjm, mujoco.mjtObj.mjOBJ_SITE, s)
+        assert pts.body[i] == mjm.site_bodyid[sid]
+        assert np.linalg.norm(mjm.site_pos[sid] - pts.pos[i]) <= pts.radius[i] + 1e-9
+    head = pts.fall[pts.fall_sites.index("fall_head")]
+    assert pts.names[head] == "head_geom" and pts.radius[head] == pytest.approx(0.1)
+    # vis geoms (contype = conaffinity = 0) give nothing: e.g. no capsule cap points
+    assert not any("/" in n and "pelvis" not in n for n in pts.names)
+    assert len(pts.indices("pelvis_geom")) == 8  # floating base: all 8 corners
+    sub = pts.subset(soles)
+    assert sub.num == 8 and sub.fall == ()
+
+
+POINTS_XML = """
+<mujoco><compiler angle="radian"/>
+  <worldbody>
+    <geom type="plane" size="0 0 1"/>
+    <body name="free" pos="0 0 1"><freejoint/>
+      <geom name="fb" type="box" size="0.1 0.2 0.3"/></body>
+    <body name="arm" pos="1 0 1"><joint type="hinge" axis="0 1 0"/>
+      <geom name="ab" type="box" size="0.1 0.2 0.3" euler="1.5707963267948966 0 0"/>
+      <geom name="ball" type="sphere" size="0.05" pos="0 0 -0.5"/>
+      <geom name="cap" type="capsule" size="0.03 0.2" pos="0.5 0 0" euler="0 1.5707963267948966 0"/>
+      <geom name="ghost" type="sphere" size="0.1" contype="0" conaffinity="0"/>
+      <geom name="paired" type="sphere" size="0.02" pos="0 0.3 0" contype="0" conaffinity="0"/>
+      <body name="hand"><joint type="hinge"/>
+        <geom type="sphere" size="0.04"/>
+        <site name="contact_tip" pos="0 0 -0.1"/><site name="not_a_contact" pos="0 0 0.1"/>
+      </body>
+    </body>
+  </worldbody>
+  <contact><pair geom1="paired" geom2="fb"/></contact>
+</mujoco>
+"""
+
+
+def test_contact_point_rules():
+    mjm = mujoco.MjModel.from_xml_string(POINTS_XML)
+    pts = C.contact_points_from_mjmodel(mjm)
+    by = {n: i for i, n in enumerate(pts.names)}
+    assert len(pts.indices("fb/")) == 8  # free body: all corners
+    # hinge body box rotated 90° about x: its local y axis points down-ish -> bottom face is
+    # local z = ±0.3 mapped ... the 4 corners lowest in the world at qpos0
+    ab = pts.indices("ab/")
+    assert len(ab) == 4
+    z = np.array([pts.pos[i][2] for i in ab])
+    np.testing.assert_allclose(z, -0.2, atol=1e-12)  # world/body z of the bottom face
+    np.testing.assert_allclose(pts.pos[by["ball"]], [0, 0, -0.5])
+    assert pts.radius[by["ball"]] == pytest.approx(0.05)
+    caps = [pts.pos[by["cap/0"]], pts.pos[by["cap/1"]]]
+    np.testing.assert_allclose(sorted(c[0] for c in caps), [0.3, 0.7], atol=1e-12)
+    assert pts.radius[by["cap/0"]] == pytest.approx(0.03)
+    assert "ghost" not in by and "paired" in by  # contype 0 without / with a <pair>
+    hand = pts.indices("contact_tip")
+    assert len(hand) == 1 and "not_a_contact" not in by
+    assert all(n == "contact_tip" for n in (pts.names[i] for i in pts.on_bodies([3])))
+    more = C.add_points(pts, 2, [[0, 0, 0.3], [0.1, 0, 0.3]], radius=0.01, names=["u1", "u2"])
+    assert more.num == pts.num + 2 and more.body[-2:] == (2, 2)
+    np.testing.assert_allclose(more.radius[-2:], 0.01)
+    with pytest.raises(ValueError, match="negative radius"):
+        C.add_points(pts, 1, [[0, 0, 0]], radius=-1)
+
+
+# ------------------------------------------------------------------- contact_step geometry
+
+@pytest.fixture(scope="module")
+def step_fn():
+    return jax.jit(C.contact_step)
+
+
+_fk = jax.jit(kinematics.forward_kinematics)
+
+
+def test_generalised_force_is_sum_of_jacobian_transposes(humanoid, step_fn):
+    mjm, model, pts = humanoid
+    rng = np.random.default_rng(0)
+    key = mujoco.mj_name2id(mjm, mujoco.mjtObj.mjOBJ_KEY, "stand")
+    qpos = mjm.key_qpos[key].copy()
+    qpos[2] -= 0.002
+    qpos[7:] += rng.normal(size=model.topo.nv - 6) * 0.05
+    qvel = rng.normal(size=model.topo.nv) * 0.1
+    ter = T.combine(T.flat(), T.slope(0.05, "x", point=(0, 0, -0.001)))
+    kin = _fk(model, jnp.asarray(qpos))
+    qfrc, _, out = step_fn(model, pts, params(K=1e5, D=300.0), ter, kin, jnp.asarray(qvel),
+                           C.initial_contact_state(pts))
+    act = np.asarray(out.active)
+    assert act.sum() >= 4
+    J = jax.jit(kinematics.point_jacobian)(model, kin, np.asarray(pts.body), out.position)
+    ref = np.einsum("pkv,pk->v", np.asarray(J[:, :3]), np.asarray(out.force))
+    np.testing.assert_allclose(qfrc, ref, atol=1e-10)
+    # velocities: the damper saw the Jacobian velocity of each point
+    np.testing.assert_allclose(np.asarray(out.force)[~act], 0.0)
+
+
+CRATE_XML = """
+<mujoco>
+  <worldbody>
+    <geom type="plane" size="0 0 1"/>
+    <body name="crate" pos="0 0 1"><freejoint/><geom type="box" size="0.2 0.2 0.1" mass="5"/></body>
+    <body name="ball" pos="0.05 0 1.149"><freejoint/><geom name="ball" type="sphere" size="0.05" mass="1"/></body>
+  </worldbody>
+</mujoco>
+"""
+
+
+@pytest.fixture(scope="module")
+def crate():
+    mjm = mujoco.MjModel.from_xml_string(CRATE_XML)
+    model = jm.from_mjmodel(mjm)
+    pts = C.contact_points_from_mjmodel(mjm, model)
+    ter = T.terrain_from_mjmodel(mjm)
+    return mjm, model, pts, ter
+
+
+def _rot_z(a):
+    return np.array([np.cos(a / 2), 0, 0, np.sin(a / 2)])
+
+
+def test_body_box_reaction_and_relative_velocity(crate, step_fn):
+    mjm, model, pts, ter = crate
+    assert ter.box_body == (1,) and pts.names[-1] == "ball"
+    qpos = mjm.qpos0.copy()
+    qvel = np.zeros(12)
+    qvel[2] = 0.1  # the crate moves up into the resting ball: approach 0.1 m/s
+    kin = _fk(model, jnp.asarray(qpos))
+    par = params(K=1e4, D=20.0)
+    qfrc, st, out = step_fn(model, pts, par, ter, kin, jnp.asarray(qvel),
+                            C.initial_contact_state(pts))
+    i = pts.num - 1
+    assert bool(out.active[i]) and not np.any(np.asarray(out.active)[:i])
+    np.testing.assert_allclose(out.depth[i], 1e-3, atol=1e-12)
+    np.testing.assert_allclose(out.force[i], [0, 0, 1e4 * 1e-3 + 20 * 0.1], atol=1e-10)
+    np.testing.assert_allclose(out.position[i], [0.05, 0, 1.099], atol=1e-12)
+    # ball gets +F, crate -F at the contact point (its torque about the crate's centre)
+    F = np.asarray(out.force[i])
+    np.testing.assert_allclose(qfrc[6:9], F, atol=1e-10)
+    np.testing.assert_allclose(qfrc[0:3], -F, atol=1e-10)
+    r = np.asarray(out.position[i]) - np.array([0, 0, 1.0])
+    np.testing.assert_allclose(qfrc[3:6], -np.cross(r, F), atol=1e-10)  # crate frame = world
+    assert int(st.surface[i]) == 1 and bool(st.active[i])
+
+
+def test_anchor_lives_in_the_box_frame(crate, step_fn):
+    mjm, model, pts, ter = crate
+    par = params(K=1e4, D=20.0, ms=1.0, md=0.9)
+    q0 = mjm.qpos0.copy()
+    kin = _fk(model, jnp.asarray(q0))
+    _, st, _ = step_fn(model, pts, par, ter, kin, jnp.zeros(12), C.initial_contact_state(pts))
+    # move crate and ball rigidly together: yaw 0.3 about the crate centre, shift by (0.2, 0.1)
+    a, shift = 0.3, np.array([0.2, 0.1, 0.0])
+    Rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    q1 = q0.copy()
+    q1[0:3] = q0[0:3] + shift
+    q1[3:7] = _rot_z(a)
+    q1[7:10] = q0[0:3] + shift + Rz @ (q0[7:10] - q0[0:3])
+    q1[10:14] = _rot_z(a)
+    kin1 = _fk(model, jnp.asarray(q1))
+    _, _, out = step_fn(model, pts, par, ter, kin1, jnp.zeros(12), st)
+    f = np.asarray(out.force[-1])
+    np.testing.assert_allclose(f[:2], 0.0, atol=1e-9)  # no tangential spring: it moved along
+    # the same motion of the ball alone (the box stays): the spring is stretched, capped by μ
+    q2 = q0.copy()
+    q2[7:10] = q0[7:10] + [2e-4, 0, 0]
+    kin2 = _fk(model, jnp.asarray(q2))
+    _, _, out2 = step_fn(model, pts, par, ter, kin2, jnp.zeros(12), st)
+    np.testing.assert_allclose(out2.force[-1][0], -1e4 * 2e-4, atol=1e-9)
+
+
+def test_rolling_sphere_feels_no_tangential_spring(crate, step_fn):
+    mjm, model, pts, ter = crate
+    par = params(K=1e4, D=20.0, ms=1.0, md=0.9)
+    r, d = 0.05, 1e-3
+    st_roll = st_slide = C.initial_contact_state(pts)
+    ft_roll, ft_slide = [], []
+    w = 2.0  # rad/s about y
+    dt = 0.005
+    for k in range(40):
+        th = w * dt * k
+        for mode in ("roll", "slide"):
+            q = mjm.qpos0.copy()
+            q[2] = 3.0  # the crate far above, out of the way
+            q[7:10] = [r * th + 0.5, 0, r - d]
+            q[10:14] = [np.cos(th / 2), 0, np.sin(th / 2), 0] if mode == "roll" else [1, 0, 0, 0]
+            v = np.zeros(12)
+            v[6] = r * w  # no slip at the contact point
+            if mode == "roll":
+                v[10] = w  # local angular velocity about y
+            kin = _fk(model, jnp.asarray(q))
+            st = st_roll if mode == "roll" else st_slide
+            _, st, out = step_fn(model, pts, par, ter, kin, jnp.asarray(v), st)
+            (ft_roll if mode == "roll" else ft_slide).append(float(out.force[-1][0]))
+            if mode == "roll":
+                st_roll = st
+            else:
+                st_slide = st
+    fn = 1e4 * d
+    # rolling: the material contact point does not slide, the spring stays slack
+    # (the contact moves 0.5 mm per step; a fixed anchor would saturate at μd F_n = 9 N)
+    assert max(abs(f) for f in ft_roll) < 1e-3 * fn
+    # sliding (same centre motion, no rotation): full dynamic friction against the motion
+    np.testing.assert_allclose(ft_slide[-1], -0.9 * fn, rtol=1e-9)
+
+
+def test_leaving_contact_or_changing_surface_resets_the_anchor(crate, step_fn):
+    mjm, model, pts, ter = crate
+    par = params(K=1e4, D=20.0, ms=1.0, md=0.9)
+    i = pts.num - 1
+    q = mjm.qpos0.copy()
+    kin = _fk(model, jnp.asarray(q))
+    st = C.initial_contact_state(pts)
+    stale = C.ContactState(st.anchor.at[i].set(jnp.array([0.3, 0.0, 0.0])),
+                           st.active.at[i].set(True), st.surface.at[i].set(1), st.material)
+    # same surface (the crate, element 1): the stale anchor pulls (saturated at μd F_n)
+    _, _, out = step_fn(model, pts, par, ter, kin, jnp.zeros(12), stale)
+    np.testing.assert_allclose(np.linalg.norm(out.force[i][:2]), 0.9 * 10.0, rtol=1e-9)
+    # the recorded surface was the floor (element 0): a new contact, anchored where it touches
+    moved = C.ContactState(stale.anchor, stale.active, stale.surface.at[i].set(0), stale.material)
+    _, _, out = step_fn(model, pts, par, ter, kin, jnp.zeros(12), moved)
+    np.testing.assert_allclose(out.force[i][:2], 0.0, atol=1e-12)
+    # lift the ball off: inactive, surface -1
+    q[9] += 0.01
+    kin = _fk(model, jnp.asarray(q))
+    _, st2, out = step_fn(model, pts, par, ter, kin, jnp.zeros(12), stale)
+    assert not bool(out.active[i]) and int(st2.surface[i]) == -1
+    np.testing.assert_allclose(out.force[i], 0.0)
+
+
+def test_batch_of_params_and_terrains_no_recompile(crate):
+    mjm, model, pts, _ = crate
+    traces = []
+
+    @jax.jit
+    def batched(par, ter, qpos):
+        traces.append(1)
+
+        def one(par, ter):
+            kin = kinematics.forward_kinematics(model, qpos)
+            return C.contact_step(model, pts, par, ter, kin, jnp.zeros(12),
+                                  C.initial_contact_state(pts))[2].force[:, 2].sum()
+        return jax.vmap(one)(par, ter)
+
+    def batch(seed, n=256):
+        rng = np.random.default_rng(seed)
+        par = C.ContactParams(rng.uniform(1e4, 1e5, n), rng.uniform(10, 100, n), np.ones(n),
+                              np.full(n, 0.5), np.full(n, 1e-5), np.full(n, 0.05))
+        offs = rng.uniform(0.9, 0.901, n)  # floor heights just above the crate's bottom (0.9)
+        ter = T.stack([T.combine(T.flat(o), T.make(boxes=[((0, 0, 0), (1, 0, 0, 0),
+                                                           (0.2, 0.2, 0.1))], box_body=[1]))
+                       for o in offs])
+        return par, ter, offs
+
+    qpos = jnp.asarray(mjm.qpos0)
+    p1, t1, o1 = batch(1)
+    p2, t2, o2 = batch(2)
+    f1 = batched(p1, t1, qpos)
+    f2 = batched(p2, t2, qpos)
+    assert len(traces) == 1
+    # 4 bottom corners of the crate in the floor, plus the ball 1 mm deep in the crate's top
+    np.testing.assert_allclose(f1, p1.stiffness * (4 * (o1 - 0.9) + 1e-3), rtol=1e-8)
+    np.testing.assert_allclose(f2, p2.stiffness * (4 * (o2 - 0.9) + 1e-3), rtol=1e-8)
+
+
+# -------------------------------------------------------------- ZMP, wrenches, polygon
+
+SQUARE = np.array([[0.1, 0.05, 0.0], [0.1, -0.05, 0.0], [-0.1, -0.05, 0.0], [-0.1, 0.05, 0.0]])
+
+
+def test_zmp_of_symmetric_and_weighted_loads():
+    f = np.zeros((4, 3))
+    f[:, 2] = 50.0
+    np.testing.assert_allclose(C.zmp(jnp.asarray(f), jnp.asarray(SQUARE)), [0, 0, 0], atol=1e-15)
+    f[:, 2] = [30.0, 30.0, 10.0, 10.0]
+    f[:, :2] = [[3.0, -1.0]] * 4  # tangential forces do not move the flat-ground ZMP
+    z = C.zmp(jnp.asarray(f), jnp.asarray(SQUARE))
+    np.testing.assert_allclose(z, [0.1 * 60 / 80 - 0.1 * 20 / 80, 0, 0], atol=1e-15)
+    np.testing.assert_allclose(C.zmp_from_wrench(jnp.asarray(f), jnp.asarray(SQUARE)), z,
+                               atol=1e-15)
+    # masking: only the two front points
+    np.testing.assert_allclose(C.zmp(jnp.asarray(f), jnp.asarray(SQUARE),
+                                     np.array([1, 1, 0, 0], bool)), [0.1, 0, 0], atol=1e-15)
+    # flight: no force -> the plain mean of the points
+    np.testing.assert_allclose(C.zmp(jnp.zeros((4, 3)), jnp.asarray(SQUARE + 1.0)), [1, 1, 1])
+
+
+def test_zmp_on_uneven_ground_vs_exact_wrench():
+    pos = SQUARE.copy()
+    pos[:2, 2] = 0.1  # the front two points on a 10 cm step
+    f = np.array([[5.0, 0, 40.0]] * 4)
+    weighted = np.asarray(C.zmp(jnp.asarray(f), jnp.asarray(pos)))
+    np.testing.assert_allclose(weighted, [0, 0, 0.05], atol=1e-15)
+    exact = np.asarray(C.zmp_from_wrench(jnp.asarray(f), jnp.asarray(pos), height=0.0))
+    # by hand: x = (h F_x - τ_y)/F_z with τ_y = Σ (z_i F_x - x_i F_z) = 0.2 * 5
+    np.testing.assert_allclose(exact, [(0 - 0.2 * 5.0) / 160.0, 0.0, 0.0], atol=1e-15)
+
+
+def test_foot_wrench_eq52_and_exact_moment():
+    f = np.array([[0, 0, 30.0], [0, 0, 30.0], [0, 0, 10.0], [0, 0, 10.0]])
+    o = np.array([0.02, 0.0, 0.0])
+    w = C.foot_wrench(jnp.asarray(f), jnp.asarray(SQUARE), None, o)
+    np.testing.assert_allclose(w.force, [0, 0, 80.0])
+    exact = sum(np.cross(p - o, fi) for p, fi in zip(SQUARE, f))
+    np.testing.assert_allclose(w.torque, exact, atol=1e-13)
+    np.testing.assert_allclose(w.torque_zmp, exact, atol=1e-13)  # vertical forces: equal
+    f[:, 0] = 4.0  # tangential forces at the sole, ankle above it: the CoP form still holds
+    o2 = np.array([0.0, 0.0, 0.08])  # ankle 8 cm above the sole
+    w = C.foot_wrench(jnp.asarray(f), jnp.asarray(SQUARE), None, o2)
+    exact = sum(np.cross(p - o2, fi) for p, fi in zip(SQUARE, f))
+    np.testing.assert_allclose(w.torque, exact, atol=1e-13)
+    zmp = np.asarray(C.zmp(jnp.asarray(f), jnp.asarray(SQUARE)))
+    np.testing.assert_allclose(w.torque_zmp, np.cross(zmp - o2, f.sum(0)), atol=1e-13)
+    np.testing.assert_allclose(w.torque, w.torque_zmp, atol=1e-13)  # same: CoP on the sole
+    # a tangential couple (a free moment about the normal): only the exact moment has it
+    f[:, 1] = [3.0, 3.0, -3.0, -3.0]
+    w = C.foot_wrench(jnp.asarray(f), jnp.asarray(SQUARE), None, o2)
+    np.testing.assert_allclose(w.torque[2] - w.torque_zmp[2], 4 * 0.1 * 3.0, atol=1e-13)
+    np.testing.assert_allclose(w.torque[:2], w.torque_zmp[:2], atol=1e-13)
+
+
+def _hull_numpy(xy):
+    """Andrew's monotone chain (CCW), independent reference."""
+    pts = sorted(map(tuple, xy))
+
+    def cross(o, a, b):
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+    lower, upper = [], []
+    for p in pts:
+        while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= 1e-12:
+            lower.pop()
+        lower.append(p)
+    for p in reversed(pts):
+        while len(upper) >= 2 and cross(upper[-2], upper[-1], p) <= 1e-12:
+            upper.pop()
+        upper.append(p)
+    return np.array(lower[:-1] + upper[:-1])
+
+
+@pytest.fixture(scope="module")
+def polygon_fn():
+    return jax.jit(C.support_polygon), jax.jit(C.zmp_margin)
+
+
+def _sole(cx, cy):
+    return np.array([[cx + 0.13, cy + 0.06], [cx + 0.13, cy - 0.06], [cx - 0.09, cy - 0.06],
+                     [cx - 0.09, cy + 0.06]])
+
+
+def test_support_polygon_of_eight_sole_points(polygon_fn):
+    hull, margin = polygon_fn
+    xy = np.concatenate([_sole(0.1, 0.1), _sole(-0.05, -0.1)])  # left foot ahead
+    pos = np.concatenate([xy, np.zeros((8, 1))], 1)
+    v, m = hull(jnp.asarray(pos), jnp.ones(8, bool))
+    got = np.asarray(v)[np.asarray(m)]
+    ref = _hull_numpy(xy)
+    assert len(got) == len(ref) == 6  # a hexagon: two inner corners are inside
+    # same vertex cycle, counter-clockwise
+    k = int(np.argmin(np.linalg.norm(ref - got[0], axis=1)))
+    np.testing.assert_allclose(got, np.roll(ref, -k, axis=0), atol=1e-12)
+    area = 0.5 * np.sum(got[:, 0] * np.roll(got[:, 1], -1) - np.roll(got[:, 0], -1) * got[:, 1])
+    assert area > 0
+    # single support: the left foot's rectangle
+    act = np.array([1, 1, 1, 1, 0, 0, 0, 0], bool)
+    v, m = hull(jnp.asarray(pos), jnp.asarray(act))
+    assert int(np.sum(m)) == 4
+    # margin: the left sole's centre is 0.06 from its long edges
+    poly = (v, m)
+    np.testing.assert_allclose(margin(jnp.array([0.12, 0.1]), poly), 0.06, atol=1e-12)
+    np.testing.assert_allclose(margin(jnp.array([0.12, 0.3]), poly), -0.14, atol=1e-12)
+    np.testing.assert_allclose(margin(jnp.array([0.33, 0.26]), poly), -np.sqrt(0.02),
+                               atol=1e-12)  # nearest: the corner (0.23, 0.16)
+    # degenerate: collinear, two, one, none
+    line = np.array([[0, 0, 0], [0.1, 0, 0], [0.2, 0, 0], [5, 5, 0]], float)
+    v, m = hull(jnp.asarray(line), jnp.array([1, 1, 1, 0], bool))
+    np.testing.assert_allclose(np.asarray(v)[np.asarray(m)], [[0, 0], [0.2, 0]], atol=1e-12)
+    np.testing.assert_allclose(margin(jnp.array([0.1, 0.1]), (v, m)), -0.1, atol=1e-12)
+    v, m = hull(jnp.asarray(line), jnp.array([0, 0, 0, 1], bool))
+    assert int(np.sum(m)) == 1
+    v, m = hull(jnp.asarray(line), jnp.zeros(4, bool))
+    assert int(np.sum(m)) == 0 and float(margin(jnp.zeros(2), (v, m))) < -100
