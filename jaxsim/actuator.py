@@ -68,12 +68,24 @@ from jaxsim.kinematics import Kinematics, point_jacobian, point_position
 from jaxsim.types import JointType, Model
 
 __all__ = [
-    "ActuatorParams", "actuator_params_from_model", "validate_actuator_params",
-    "reflected_armature", "set_rotor_inertia",
-    "actuator_torques", "actuator_generalized_forces", "friction_forces",
-    "disturbance_torques", "joint_limit_forces", "joint_forces",
-    "effective_joint_inertia", "limit_gains_from_timeconst", "joint_stable_timestep",
-    "Shove", "make_shoves", "shove_forces", "shove_generalized_forces",
+    "ActuatorParams",
+    "Shove",
+    "actuator_generalized_forces",
+    "actuator_params_from_model",
+    "actuator_torques",
+    "disturbance_torques",
+    "effective_joint_inertia",
+    "friction_forces",
+    "joint_forces",
+    "joint_limit_forces",
+    "joint_stable_timestep",
+    "limit_gains_from_timeconst",
+    "make_shoves",
+    "reflected_armature",
+    "set_rotor_inertia",
+    "shove_forces",
+    "shove_generalized_forces",
+    "validate_actuator_params",
 ]
 
 
@@ -126,7 +138,7 @@ class ActuatorParams:
     dist_freq: jax.Array
     dist_phase: jax.Array
 
-    def replace(self, **changes) -> "ActuatorParams":
+    def replace(self, **changes) -> ActuatorParams:
         """A copy with some leaves replaced (scalars are broadcast to the leaf's shape)."""
         return _with_overrides(self, changes)
 
@@ -169,7 +181,7 @@ def actuator_params_from_model(model: Model, **overrides) -> ActuatorParams:
     topo = model.topo
     dt = jnp.asarray(model.dof_damping).dtype
     nv, nu, nj = topo.nv, topo.nu, topo.njnt
-    full = lambda n, v: jnp.full((n,), v, dt)  # noqa: E731
+    full = lambda n, v: jnp.full((n,), v, dt)
     params = ActuatorParams(
         coulomb=jnp.asarray(model.dof_frictionloss, dt),
         viscous=full(nv, 0.0),

@@ -271,6 +271,7 @@ def test_stable_timestep_bound(model):
     assert np.all(ieff <= np.diag(M) * (1 + 1e-5))
     assert np.all(ieff >= np.asarray(model.dof_armature) * (1 - 1e-5))
     ks, ds = actuator.limit_gains_from_timeconst(model, ieff, 0.02, 1.0)
+    np.testing.assert_allclose(ds[1], 2.0 * ieff[SH] / 0.02, rtol=1e-5)
     np.testing.assert_allclose(ks[1], ieff[SH] / 4e-4, rtol=1e-5)
     assert float(ks[0]) == 0.0  # the free joint
 
