@@ -416,16 +416,19 @@ def test_delay_line():
 
 
 def test_humanoid_feet_and_imu_site():
-    """The built-in humanoid: its 8 sole sites make two feet of 4 points; the IMU site is on
-    the base. (Topology only: nothing to compile.)"""
+    """The built-in humanoid: its contact points (jaxsim.contact) give two feet of the 4
+    sole sites each; the IMU site is on the base. (Topology only: nothing to compile.)"""
+    from jaxsim import contact
     from jaxsim.load import BUILTIN_MODELS
 
-    m = from_mjmodel(mujoco.MjModel.from_xml_path(str(BUILTIN_MODELS["humanoid"])))
-    names = tuple(f"contact_{s}_{i}" for s in "lr" for i in range(1, 5))
-    pts = Points(body=tuple(m.topo.site_body[m.topo.site_id(n)] for n in names), names=names)
+    mjm = mujoco.MjModel.from_xml_path(str(BUILTIN_MODELS["humanoid"]))
+    m = from_mjmodel(mjm)
+    pts = contact.contact_points_from_mjmodel(mjm, m)
     feet = sensors.feet_from_points(pts, model=m)
-    assert [(f.name, f.points) for f in feet] == [("l_foot", (0, 1, 2, 3)),
-                                                  ("r_foot", (4, 5, 6, 7))]
+    assert [f.name for f in feet] == ["l_foot", "r_foot"]
+    for foot, side in zip(feet, "lr"):
+        assert [pts.names[i] for i in foot.points] == [f"contact_{side}_{i}" for i in
+                                                       range(1, 5)]
     params = sensors.sensor_params_from_model(m, feet, imu_site="imu")
     assert params.imu_body == m.topo.body_id("base") == 1
     sensors.validate_sensor_params(params, m)
