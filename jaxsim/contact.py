@@ -31,18 +31,41 @@ Force law (hard, ``mode="hard"``), per point in the surface frame (normal n, tan
 
 Generalised force: ``Σ_i J_i(p_i)ᵀ F_i - J_s(p_i)ᵀ F_i`` (the reaction on a body box).
 
-Smooth variant (``mode="smooth"``, width ``w`` = ``smoothing`` in m)
-------------------------------------------------------------------
-Same law, differentiable everywhere in the state (the anchor *reset* stays a discrete event
-at δ = 0): penetration ``δ_s = w softplus(δ/w)``, contact gate ``g = σ(δ/w)``, normal force
-``F_n = f softplus((K δ_s + D δ̇ g)/f)`` with ``f = K w g`` (smoothly ≥ 0, → 0 away from the
-surface); tangential ``F_t = g[(1-β) F_trial + β μd F_n F̂_trial]`` with the smooth slip
-fraction ``β = σ((|F_trial| - μs F_n)/(K w))``; the anchor moves by the fraction β towards its
-slip position. As w → 0 every piece tends to the hard law (tested).
-Measured differences are listed in the report of issue 3 and here:
+Smooth variant (``mode="smooth"``; widths ``smoothing`` w in m, ``slip_smoothing`` ε)
+------------------------------------------------------------------------------------
+The same law made differentiable everywhere in the state (only the anchor *reset* at δ = 0
+stays a discrete event): smoothed penetration force ``k_s = K w softplus(δ/w)``, contact gate
+``g = σ(δ/w)`` on the damper, normal force ``F_n = f softplus((k_s + D δ̇ g)/f)`` (a smooth
+``max(0, ·)`` of width ``f``: 10 % of ``k_s`` near the surface, ``K w`` deep in contact, so it
+is ≥ 0 and → 0 away from the surface); slip fraction ``β = σ((|F_trial| - μs F_n)/W)`` with
+``W = ε (μs F_n + K w)``; slip force ``F_slip = smin(|F_trial|, μd F_n) F̂_trial`` (a k-norm
+smooth min, k = 1.6/ε, so a stick force below μd F_n is never relaxed);
+``F_t = (1-β) h F_trial + β F_slip`` (``h = F_n²/(F_n² + (ε K w)²)`` turns the stick part
+off out of contact); the anchor moves by the fraction β towards its slip position. As
+w, ε → 0 every piece tends to the hard law (tested). Differences by construction: a
+contact force of order ``K w`` already within a few w of the surface, so keep
+``w ≪ m g/(n K)`` (the static penetration); creep below the friction limit where
+``|F_t| > μd F_n`` (β > 0 there), none below μd F_n.
 
-MEASURED (K = 1e5 N/m per corner, D = 500 N s/m, μs = 1.0, μd = 0.8, 4-corner 2 kg box,
-semi-implicit Euler dt = 0.5 ms, float64): see ``SMOOTH_VS_HARD`` below.
+Measured (``tests/test_contact.py::test_smooth_vs_hard_measured``; 2 kg 0.2x0.2x0.1 m free
+box, 4 bottom corners of its 8 points touching, K = 1e5 N/m, D = 500 N s/m per point,
+μs = 0.5, μd = 0.4, w = 1e-5 m, ε = 0.05, semi-implicit Euler dt = 0.25 ms, float64):
+
+=================================  ==============  ==============  ===============
+quantity                           hard            smooth          smooth - hard
+=================================  ==============  ==============  ===============
+resting penetration (m g/4K =      4.9050e-05 m    4.8976e-05 m    -0.15 %
+4.905e-5 m)
+slide on 30°: acceleration         1.506716 m/s²   1.506716 m/s²   1e-13 relative
+(g(sin θ - μd cos θ) = 1.506716)
+gentle 20° slope: creep speed      5e-15 m/s       1.6e-6 m/s      creep (smooth)
+drop 0.15 m, ζ = 0.3 (dt 50 µs):   0.4353          0.4382          +0.7 %
+restitution
+=================================  ==============  ==============  ===============
+
+With w = 1e-4 m (2x the static penetration) the smooth box instead floats 4.6e-5 m *above*
+the plane: the width must stay below the penetration. Rollout gradients (800 steps, final
+height w.r.t. K and D) agree with central finite differences to 1e-6 in both modes.
 
 ZMP, wrenches, support polygon
 ------------------------------
@@ -57,7 +80,8 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from typing import NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -65,12 +89,7 @@ import numpy as np
 
 from jaxsim import terrain as terrain_lib
 from jaxsim.kinematics import Kinematics, body_velocities, point_velocity
-from jaxsim.types import JointType, Model
-
-#: Smooth-vs-hard differences measured by ``tests/test_contact.py::test_smooth_vs_hard_measured``
-#: (filled in from the measurement; see the module docstring for the set-up).
-SMOOTH_VS_HARD: dict = {}
-
+from jaxsim.types import Model
 
 # ------------------------------------------------------------------------------------------
 # pytrees
@@ -102,7 +121,7 @@ class ContactPoints:
 
     def on_bodies(self, bodies: Sequence[int]) -> tuple[int, ...]:
         """Indices of the points on any of ``bodies``."""
-        s = set(int(b) for b in bodies)
+        s = {int(b) for b in bodies}
         return tuple(i for i, b in enumerate(self.body) if b in s)
 
     def mask(self, indices: Sequence[int]) -> np.ndarray:
@@ -111,7 +130,7 @@ class ContactPoints:
         m[list(indices)] = True
         return m
 
-    def subset(self, indices: Sequence[int]) -> "ContactPoints":
+    def subset(self, indices: Sequence[int]) -> ContactPoints:
         """The points ``indices`` only (fall indices are remapped; dropped ones vanish)."""
         idx = [int(i) for i in indices]
         where = {old: new for new, old in enumerate(idx)}
@@ -142,7 +161,7 @@ class ContactParams:
     slip_smoothing: jax.Array
     mode: str = "hard"
 
-    def replace(self, **changes) -> "ContactParams":
+    def replace(self, **changes) -> ContactParams:
         return dataclasses.replace(self, **changes)
 
 
@@ -153,7 +172,7 @@ def contact_params(stiffness=1.0e5, damping=500.0, mu_static=1.0, mu_dynamic=0.8
     Defaults: K = 1e5 N/m and D = 500 N s/m per point (a 45 kg humanoid on 8 points sinks
     ~0.6 mm; stable with semi-implicit Euler at dt = 1 ms), μs = 1.0, μd = 0.8; smooth law:
     w = 0.01 mm, ε = 0.05."""
-    f = lambda x: np.asarray(x, dtype=np.float64)  # noqa: E731
+    f = lambda x: np.asarray(x, dtype=np.float64)
     p = ContactParams(f(stiffness), f(damping), f(mu_static), f(mu_dynamic), f(smoothing),
                       f(slip_smoothing), mode)
     validate_contact_params(p)
@@ -575,7 +594,6 @@ def support_polygon(positions: jax.Array, active) -> tuple[jax.Array, jax.Array]
     # start: the active point with the smallest x (then smallest y): a hull vertex
     key = jnp.where(act, xy[:, 0] + 1e-3 * eps * xy[:, 1], jnp.inf)
     start = jnp.argmin(key)
-    idx = jnp.arange(P)
 
     def body(carry, _):
         cur, done = carry

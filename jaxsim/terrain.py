@@ -34,7 +34,8 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from typing import NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -83,10 +84,10 @@ class Terrain:
     def has_body_boxes(self) -> bool:
         return any(b >= 0 for b in self.box_body)
 
-    def replace(self, **changes) -> "Terrain":
+    def replace(self, **changes) -> Terrain:
         return dataclasses.replace(self, **changes)
 
-    def astype(self, dtype) -> "Terrain":
+    def astype(self, dtype) -> Terrain:
         """A copy with every leaf cast to ``dtype``."""
         return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), self)
 
@@ -165,7 +166,7 @@ def combine(*terrains: Terrain) -> Terrain:
     hfs = [t for t in terrains if t.has_hfield]
     if len(hfs) > 1:
         raise ValueError("terrain: combine() supports at most one heightfield")
-    cat = lambda name: np.concatenate([np.asarray(getattr(t, name)) for t in terrains])  # noqa
+    cat = lambda name: np.concatenate([np.asarray(getattr(t, name)) for t in terrains])
     src = hfs[0] if hfs else terrains[0]
     return Terrain(cat("normal"), cat("offset"), cat("box_center"), cat("box_quat"),
                    cat("box_half"), np.asarray(src.hf_origin), np.asarray(src.hf_cell),

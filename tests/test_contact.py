@@ -4,12 +4,11 @@ resting penetration, sliding on a slope, sticking on a gentler one, bounce resti
 
 from pathlib import Path
 
+import jax
+import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
-
-import jax
-import jax.numpy as jnp
 
 from jaxsim import contact as C
 from jaxsim import kinematics
@@ -33,7 +32,7 @@ _law = jax.jit(C.contact_forces)
 
 
 def law(par, depth, n, p, v, anchor, cont):
-    a = lambda x: jnp.asarray(np.atleast_1d(x), jnp.float64)  # noqa: E731
+    a = lambda x: jnp.asarray(np.atleast_1d(x), jnp.float64)
     f, an, act = _law(par, a(depth), a(n).reshape(-1, 3), a(p).reshape(-1, 3),
                       a(v).reshape(-1, 3), a(anchor).reshape(-1, 3),
                       jnp.asarray(np.atleast_1d(cont)))
@@ -163,13 +162,13 @@ def test_smooth_law_has_finite_gradients_at_the_kinks():
 
 def test_validate_contact_params():
     C.validate_contact_params(params())
-    for kw, msg in [(dict(stiffness=-1.0), "stiffness K"), (dict(damping=-2.0), "damping D"),
-                    (dict(mu_static=-0.1, mu_dynamic=0.0), "mu_static"),
-                    (dict(mu_dynamic=-0.5), "mu_dynamic"),
-                    (dict(mu_static=0.5, mu_dynamic=0.7), "mu_dynamic"),
-                    (dict(stiffness=np.nan), "finite"),
-                    (dict(mode="sticky"), "mode"),
-                    (dict(mode="smooth", smoothing=0.0), "smoothing")]:
+    for kw, msg in [({"stiffness": -1.0}, "stiffness K"), ({"damping": -2.0}, "damping D"),
+                    ({"mu_static": -0.1, "mu_dynamic": 0.0}, "mu_static"),
+                    ({"mu_dynamic": -0.5}, "mu_dynamic"),
+                    ({"mu_static": 0.5, "mu_dynamic": 0.7}, "mu_dynamic"),
+                    ({"stiffness": np.nan}, "finite"),
+                    ({"mode": "sticky"}, "mode"),
+                    ({"mode": "smooth", "smoothing": 0.0}, "smoothing")]:
         with pytest.raises(ValueError, match=msg):
             C.contact_params(**kw)
     with pytest.raises(ValueError, match="3 values for 8 points"):
@@ -579,3 +578,139 @@ def test_support_polygon_of_eight_sole_points(polygon_fn):
     assert int(np.sum(m)) == 1
     v, m = hull(jnp.asarray(line), jnp.zeros(4, bool))
     assert int(np.sum(m)) == 0 and float(margin(jnp.zeros(2), (v, m))) < -100
+
+
+# ------------------------------------------------------------ dynamics through integrate
+
+def box_xml(theta=0.0, height=0.0, mass=2.0):
+    """A 0.2 x 0.2 x 0.1 m free box of ``mass`` kg resting on (``height`` m above) a plane
+    tilted by ``theta`` rad about y (its normal (sin θ, 0, cos θ)), box aligned with it."""
+    n = np.array([np.sin(theta), 0.0, np.cos(theta)])
+    c = [float(x) for x in (0.05 + height) * n]
+    theta = float(theta)
+    return f"""<mujoco><compiler angle="radian"/><option gravity="0 0 -9.81"/>
+      <worldbody><geom type="plane" size="0 0 1" euler="0 {theta!r} 0"/>
+        <body name="box" pos="{c[0]!r} {c[1]!r} {c[2]!r}" euler="0 {theta!r} 0"><freejoint/>
+          <geom type="box" size="0.1 0.1 0.05" mass="{mass!r}"/></body></worldbody></mujoco>"""
+
+
+N_STEPS = 4000
+
+
+@pytest.fixture(scope="module")
+def box_rollout():
+    from jaxsim import integrate as I
+
+    def run(model, scene, qpos, dt):
+        st = I.initial_state(model, scene, qpos)
+        log = lambda m, s, st, info: (st.qpos, st.qvel, info.contact.depth)
+        return I.rollout(model, scene, st, N_STEPS, dt=dt, log=log)[3]
+
+    f = jax.jit(run)
+
+    def sim(theta=0.0, height=0.0, dt=2.5e-4, **kw):
+        mjm = mujoco.MjModel.from_xml_string(box_xml(theta, height))
+        model = jm.from_mjmodel(mjm)
+        pts = C.contact_points_from_mjmodel(mjm, model)
+        assert pts.num == 8  # a free box: all corners
+        scene = I.Scene(points=pts, contact=C.contact_params(**kw),
+                        terrain=T.terrain_from_mjmodel(mjm))
+        q, v, d = f(model, scene, jnp.asarray(mjm.qpos0), jnp.asarray(dt))
+        return model, dt * np.arange(1, N_STEPS + 1), np.asarray(q), np.asarray(v), np.asarray(d)
+
+    return sim
+
+
+def test_box_rests_at_weight_over_stiffness(box_rollout):
+    K = 1e5
+    model, _t, q, _v, d = box_rollout(stiffness=K, damping=500.0)
+    m, g = float(model.body_mass[1]), -float(model.gravity[2])
+    np.testing.assert_allclose(d[-1, :4], m * g / (4 * K), rtol=1e-6)  # 4 bottom corners
+    np.testing.assert_allclose(0.05 - q[-1, 2], m * g / (4 * K), rtol=1e-6)
+    assert np.all(d[-1, 4:] < 0)
+
+
+def _downhill(theta):
+    return np.array([np.cos(theta), 0.0, -np.sin(theta)])
+
+
+def test_box_slides_down_a_steep_slope(box_rollout):
+    th, ms, md = np.deg2rad(30.0), 0.5, 0.4  # tan 30° = 0.577 > μs
+    model, t, _q, v, _d = box_rollout(theta=th, stiffness=1e5, damping=500.0, mu_static=ms,
+                                    mu_dynamic=md)
+    vs = v[:, :3] @ _downhill(th)
+    sel = (t > 0.3) & (t < 1.0)
+    a = np.polyfit(t[sel], vs[sel], 1)[0]
+    g = -float(model.gravity[2])
+    np.testing.assert_allclose(a, g * (np.sin(th) - md * np.cos(th)), rtol=0.02)
+
+
+def test_box_sticks_on_a_gentle_slope(box_rollout):
+    th, ms, md, K = np.deg2rad(20.0), 0.5, 0.4, 1e5  # tan 20° = 0.364 < μs
+    model, t, q, _v, _d = box_rollout(theta=th, stiffness=K, damping=500.0, mu_static=ms,
+                                    mu_dynamic=md)
+    s = (q[:, :3] - q[0, :3]) @ _downhill(th)
+    m, g = float(model.body_mass[1]), -float(model.gravity[2])
+    deflection = m * g * np.sin(th) / (4 * K)  # tangential spring stretch per corner
+    assert abs(s[-1]) < 2 * deflection  # settling transient + the spring's stretch
+    half = len(t) // 2
+    assert abs(s[-1] - s[half]) < 1e-6 * deflection  # no creep over the last 0.5 s
+
+
+def _ode_restitution(K, D, m, v_in, g, dt=1e-7):
+    """Semi-implicit Euler of m z'' = -m g + max(0, K δ - D ż) from touchdown (δ = -z)."""
+    z, v = 0.0, -v_in
+    while True:
+        f = max(0.0, -K * z - D * v) if z < 0 else 0.0
+        v += dt * (f / m - g)
+        z += dt * v
+        if z >= 0 and v > 0:
+            return v / v_in
+
+
+def test_bounce_restitution_with_the_unilateral_clamp(box_rollout):
+    m, K, zeta, h0 = 2.0, 1e5, 0.3, 0.15
+    Ktot = 4 * K
+    Dtot = 2 * zeta * np.sqrt(Ktot * m)
+    model, t, _q, v, d = box_rollout(height=h0, dt=5e-5, stiffness=K, damping=Dtot / 4)
+    g = -float(model.gravity[2])
+    dep = d[:, :4].max(1)
+    i0 = int(np.argmax(dep > 0))
+    i1 = i0 + int(np.argmax(dep[i0:] <= 0))
+    assert i0 > 0 and i1 > i0 and i1 < len(t) - 1
+    e_sim = -v[i1, 2] / v[i0 - 1, 2]
+    e_pred = _ode_restitution(Ktot, Dtot, m, np.sqrt(2 * g * h0), g)
+    np.testing.assert_allclose(e_sim, e_pred, rtol=0.02)
+    # the clamp matters: without gravity the 1-DoF law gives 0.451 (not the classic 0.372)
+    e0 = _ode_restitution(Ktot, Dtot, m, 1.0, 0.0, dt=1e-6)
+    np.testing.assert_allclose(e0, 0.451, atol=1e-3)
+    assert e_pred > 1.1 * np.exp(-np.pi * zeta / np.sqrt(1 - zeta ** 2))
+
+
+def test_smooth_vs_hard_measured(box_rollout):
+    """The smooth law against the hard one on a drop and a slide (numbers in contact.py)."""
+    common = {"stiffness": 1e5, "damping": 500.0, "mu_static": 0.5, "mu_dynamic": 0.4}
+    res = {}
+    for mode in ("hard", "smooth"):
+        _, t, q, v, d = box_rollout(height=0.0, mode=mode, **common)
+        res[mode, "rest"] = d[-1, :4].mean()
+        th = np.deg2rad(30.0)
+        _, t, q, v, d = box_rollout(theta=th, mode=mode, **common)
+        sel = (t > 0.3) & (t < 1.0)
+        res[mode, "accel"] = np.polyfit(t[sel], (v[:, :3] @ _downhill(th))[sel], 1)[0]
+        th = np.deg2rad(20.0)
+        _, t, q, v, d = box_rollout(theta=th, mode=mode, **common)
+        s = (q[:, :3] - q[0, :3]) @ _downhill(th)
+        res[mode, "creep"] = (s[-1] - s[len(t) // 2]) / (t[-1] - t[len(t) // 2])
+        Dtot = 2 * 0.3 * np.sqrt(4e5 * 2.0)  # ζ = 0.3
+        _model, t, q, v, d = box_rollout(height=0.15, dt=5e-5, mode=mode,
+                                        **(common | {"damping": Dtot / 4}))
+        dep = d[:, :4].max(1)
+        i0 = int(np.argmax(dep > 0))
+        i1 = i0 + int(np.argmax(dep[i0:] <= 0))
+        res[mode, "restitution"] = -v[i1, 2] / v[i0 - 1, 2]
+    print({k: float(x) for k, x in res.items()})
+    np.testing.assert_allclose(res["smooth", "rest"], res["hard", "rest"], rtol=0.01)
+    np.testing.assert_allclose(res["smooth", "accel"], res["hard", "accel"], rtol=0.01)
+    np.testing.assert_allclose(res["smooth", "restitution"], res["hard", "restitution"], rtol=0.01)
+    assert abs(res["smooth", "creep"]) < 1e-5  # m/s; the hard law: none

@@ -1,12 +1,11 @@
 """Terrain: heights, normals and depths of planes, slopes, steps, heightfields, boxes; MuJoCo
 import; batches of terrains under vmap without recompiling."""
 
+import jax
+import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
-
-import jax
-import jax.numpy as jnp
 
 from jaxsim import terrain as T
 
@@ -209,7 +208,7 @@ def test_terrain_from_mjmodel_matches_mujoco():
     gid = np.zeros(1, np.int32)
     pts = [(0.7, -0.4), (2.0, 0.0), (2.2, 0.1), (0.0, 3.0), (5.3, 0.2), (4.7, -0.5)]
     # heightfield grid nodes (MuJoCo triangulates cells; nodes are exact)
-    nudge = lambda k, n: 1e-9 * (k == 0) - 1e-9 * (k == n - 1)  # noqa: E731  (stay inside)
+    nudge = lambda k, n: 1e-9 * (k == 0) - 1e-9 * (k == n - 1)
     pts += [(-5.5 + 1.0 * j + nudge(j, 4), -0.7 + 1.0 * i + nudge(i, 3))
             for i in range(3) for j in range(4)]
     xy = np.array(pts)
