@@ -104,6 +104,11 @@ class Terrain:
         return ", ".join(parts)
 
 
+def describe(terrain: Terrain) -> str:
+    """One line: counts of each element kind (``jaxsim info``); same as ``terrain.describe()``."""
+    return terrain.describe()
+
+
 class SurfaceHit(NamedTuple):
     """Result of :func:`query` for P points (unpacks as a tuple)."""
 
