@@ -68,6 +68,18 @@ def _state(mjm, seed=0):
 
 SH, EL, SL = 6, 7, 8  # dof indices of shoulder, elbow, slide
 
+# jitted once per module (eager op-by-op dispatch compiles every small op: slow on 2 cores)
+_jf = jax.jit(actuator.joint_forces)
+_ff = jax.jit(actuator.friction_forces)
+_jl = jax.jit(actuator.joint_limit_forces)
+
+
+@jax.jit
+def _inertias(m):
+    """Mass matrix and effective joint inertias at qpos0 (one compilation for the module)."""
+    kin = kinematics.forward_kinematics(m, jnp.asarray(m.qpos0))
+    return dynamics.mass_matrix(m, kin), actuator.effective_joint_inertia(m, kin)
+
 
 def test_defaults_from_model(model, mjm):
     p = actuator.actuator_params_from_model(model)
@@ -87,30 +99,30 @@ def test_friction_opposes_motion_and_saturates(model):
     p = actuator.actuator_params_from_model(model, coulomb=0.7, viscous=0.0,
                                             friction_width=0.05)
     qpos = jnp.asarray(model.qpos0)
-    jf = jax.jit(lambda v: actuator.joint_forces(model, p, qpos, v, None, 0.0))
+    jf = jax.jit(lambda v: _jf(model, p, qpos, v, None, 0.0))
     for v in (-3.0, -0.01, 0.02, 5.0):
         qfrc = jf(jnp.zeros(model.topo.nv).at[EL].set(v))
         assert qfrc[EL] * v < 0  # opposes the motion
         assert abs(float(qfrc[EL])) <= 0.7 + 1e-6  # never more than the Coulomb level
-    fast = actuator.friction_forces(p, jnp.full(model.topo.nv, 10.0))
+    fast = _ff(p, jnp.full(model.topo.nv, 10.0))
     np.testing.assert_allclose(fast, 0.7, rtol=1e-6)  # saturated at |v| >> width
     # viscous adds b*v with the same sign
     pv = p.replace(viscous=2.0)
     qvel = jnp.full(model.topo.nv, 3.0)
-    np.testing.assert_allclose(actuator.friction_forces(pv, qvel) - actuator.friction_forces(
+    np.testing.assert_allclose(_ff(pv, qvel) - _ff(
         p, qvel), 6.0, rtol=1e-6)
 
 
 def test_smooth_tends_to_hard(model):
     p = actuator.actuator_params_from_model(model, coulomb=1.0)
     v = jnp.asarray([0.0, 1e-3, -1e-3, 3e-3, -0.01, 0.1, -0.5, 1.0, 20.0])  # includes 0
-    hard = actuator.friction_forces(p.replace(friction_width=0.0), v)
+    hard = _ff(p.replace(friction_width=0.0), v)
     np.testing.assert_array_equal(hard, np.sign(np.asarray(v)))
-    errs = [float(jnp.max(jnp.abs(actuator.friction_forces(p.replace(friction_width=w), v)
+    errs = [float(jnp.max(jnp.abs(_ff(p.replace(friction_width=w), v)
                                   - hard))) for w in (1e-2, 1e-3, 1e-4)]
     assert errs[0] > errs[1] > errs[2] and errs[2] < 1e-6  # min |v| away from 0 is 1e-3
     # hard law at exactly zero velocity: no friction (documented), gradient finite for smooth
-    g = jax.grad(lambda w: actuator.friction_forces(p.replace(friction_width=w), v).sum())(0.1)
+    g = jax.grad(lambda w: _ff(p.replace(friction_width=w), v).sum())(0.1)
     assert np.isfinite(g)
 
 
@@ -120,9 +132,9 @@ def test_torque_limits_clip_and_gear(model):
     zero = jnp.zeros(model.topo.nv)
     free = p.replace(coulomb=0.0, limit_stiffness=0.0)
     for ctrl, expect_sh in (([10.0, 0.0], 4.0), ([-10.0, 0.0], -5.0), ([1.5, 0.0], 1.5)):
-        qfrc = actuator.joint_forces(model, free, qpos, zero, jnp.asarray(ctrl), 0.0)
+        qfrc = _jf(model, free, qpos, zero, jnp.asarray(ctrl), 0.0)
         np.testing.assert_allclose(qfrc[SH], 2.0 * expect_sh, rtol=1e-6)  # gear 2
-    qfrc = actuator.joint_forces(model, free, qpos, zero, jnp.asarray([0.0, 100.0]), 0.0)
+    qfrc = _jf(model, free, qpos, zero, jnp.asarray([0.0, 100.0]), 0.0)
     np.testing.assert_allclose(qfrc[EL], 300.0, rtol=1e-6)  # unlimited, gear 3
     assert np.all(np.asarray(qfrc)[[0, 1, 2, 3, 4, 5, SH, SL]] == 0)
     np.testing.assert_allclose(actuator.actuator_torques(p, jnp.asarray([9.0, -1e9])),
@@ -140,7 +152,7 @@ def test_joint_limit_spring_pushes_back_only_outside(model):
 
     def lim(q_sh, v_sh=0.0, q_sl=0.0, q_el=0.0):
         qpos = q0.at[qa_sh].set(q_sh).at[qa_sl].set(q_sl).at[qa_el].set(q_el)
-        return actuator.joint_limit_forces(model, p, qpos, zero.at[SH].set(v_sh))
+        return _jl(model, p, qpos, zero.at[SH].set(v_sh))
 
     # inside the range [-0.5, 1.0]: nothing, whatever the velocity
     for q, v in ((0.0, 0.0), (-0.49, -3.0), (0.99, 4.0)):
@@ -168,20 +180,17 @@ def test_disturbance_sign_and_profile(model):
     p = p.replace(dist_const=dist, dist_amp=amp, dist_freq=0.5, dist_phase=0.0)
     q0, zero = jnp.asarray(model.qpos0), jnp.zeros(model.topo.nv)
     t = 0.5  # sin(2π 0.5 0.5) = 1
-    qfrc = actuator.joint_forces(model, p, q0, zero, None, t)
+    qfrc = _jf(model, p, q0, zero, None, t)
     np.testing.assert_allclose(qfrc[EL], -1.5, rtol=1e-6)  # τ_dis > 0 decelerates q̇ > 0
     np.testing.assert_allclose(qfrc[SH], -2.0, rtol=1e-5)
     extra = jnp.zeros(model.topo.nv).at[SL].set(0.25)
-    qfrc2 = actuator.joint_forces(model, p, q0, zero, None, t, disturbance=extra)
+    qfrc2 = _jf(model, p, q0, zero, None, t, disturbance=extra)
     np.testing.assert_allclose(qfrc2 - qfrc, -extra, atol=1e-7)
-    # in the dynamics: a positive disturbance gives a negative acceleration of that dof
-    @jax.jit
-    def qacc(qfrc):
-        kin = kinematics.forward_kinematics(model, q0)
-        return dynamics.forward_dynamics(model, kin, zero, qfrc + dynamics.gravity_forces(
-            model, kin))
-
-    assert float(qacc(qfrc)[EL]) < 0
+    # in the dynamics (at rest, no gravity): a positive disturbance alone decelerates its dof
+    only = _jf(model, p.replace(dist_amp=0.0), q0, zero, None, t)
+    M, _ = _inertias(model)
+    qacc = np.linalg.solve(np.asarray(M, np.float64), np.asarray(only, np.float64))
+    assert qacc[EL] < 0
 
 
 def test_validate(model):
@@ -216,9 +225,7 @@ def test_rotor_inertia_as_armature(model):
     m3 = actuator.set_rotor_inertia(m2, 1e-3, gear_ratio=10.0, add=True)
     np.testing.assert_allclose(np.asarray(m3.dof_armature)[[SH, EL]], [0.104, 0.118],
                                rtol=1e-6)
-    M = jax.jit(lambda m: dynamics.mass_matrix(
-        m, kinematics.forward_kinematics(m, jnp.asarray(m.qpos0))))
-    dM = M(m2) - M(model)
+    dM = _inertias(m2)[0] - _inertias(model)[0]
     np.testing.assert_allclose(np.diag(dM), arm - np.asarray(model.dof_armature), atol=1e-6)
 
 
@@ -228,7 +235,7 @@ def test_jit_vmap_grad_no_recompile(model):
     @jax.jit
     def f(p, qvel, ctrl, t):
         traces.append(1)
-        return actuator.joint_forces(model, p, jnp.asarray(model.qpos0), qvel, ctrl, t)
+        return _jf(model, p, jnp.asarray(model.qpos0), qvel, ctrl, t)
 
     p = actuator.actuator_params_from_model(model)
     qvel = jnp.ones(model.topo.nv)
@@ -249,7 +256,7 @@ def test_stable_timestep_bound(model):
     p = actuator.actuator_params_from_model(model, coulomb=0.0, limit_stiffness=k,
                                             limit_damping=b)
     m0 = model.replace(dof_damping=jnp.zeros(model.topo.nv))
-    dt_max = float(actuator.joint_stable_timestep(m0, p, jnp.full(model.topo.nv, inertia)))
+    dt_max = float(jax.jit(actuator.joint_stable_timestep)(m0, p, jnp.full(model.topo.nv, inertia)))
     alpha, beta = k / inertia, b / inertia
     assert dt_max == pytest.approx((-beta + np.sqrt(beta ** 2 + 4 * alpha)) / alpha, rel=1e-5)
 
@@ -262,15 +269,10 @@ def test_stable_timestep_bound(model):
 
     assert not grows(0.98 * dt_max) and grows(1.02 * dt_max)
     # effective inertia lies between the armature and the mass-matrix diagonal
-    @jax.jit
-    def inertias(m):
-        kin = kinematics.forward_kinematics(m, jnp.asarray(m.qpos0))
-        return actuator.effective_joint_inertia(m, kin), dynamics.mass_matrix(m, kin)
-
-    ieff, M = (np.asarray(x) for x in inertias(model))
+    M, ieff = (np.asarray(x) for x in _inertias(model))
     assert np.all(ieff <= np.diag(M) * (1 + 1e-5))
     assert np.all(ieff >= np.asarray(model.dof_armature) * (1 - 1e-5))
-    ks, ds = actuator.limit_gains_from_timeconst(model, ieff, 0.02, 1.0)
+    ks, ds = jax.jit(actuator.limit_gains_from_timeconst)(model, ieff, 0.02, 1.0)
     np.testing.assert_allclose(ds[1], 2.0 * ieff[SH] / 0.02, rtol=1e-5)
     np.testing.assert_allclose(ks[1], ieff[SH] / 4e-4, rtol=1e-5)
     assert float(ks[0]) == 0.0  # the free joint
