@@ -7,7 +7,8 @@ with jaxsim and with every available reference, all in float64, and reports per 
 the largest relative error ‖ours − theirs‖_F / max(‖theirs‖_F, 1e-9) over states and
 references. ``--trajectory T`` adds a contact-free rollout compared step by step with
 MuJoCo C (semi-implicit Euler; MuJoCo with ``mjDSBL_CONSTRAINT`` and ``eulerdamp`` off) and
-MJX (RK4: MJX and jaxsim share the RK4 stage rule, MuJoCo C's differs by ~1e-6).
+MuJoCo C's RK4 (jaxsim ``rk4``: quaternion rates in the embedding) and MJX's RK4 (jaxsim
+``rk4-mjx``: exponential-map stages); the two RK4 rules differ from each other by ~1e-7.
 
 Needs ``jax_enable_x64`` (the CLI turns it on before anything else).
 """
@@ -174,8 +175,9 @@ def initial_condition(mjm: mujoco.MjModel, seed: int = 0):
 def trajectory_errors(loaded: LoadedModel, model: Model, seconds: float, seed: int = 0,
                       use_mjx: bool = True) -> dict:
     """Largest relative state error ‖x_ours − x_ref‖ / ‖x_ref‖ over a contact-free rollout of
-    ``seconds`` at the model's timestep, per reference: ``mujoco`` (semi-implicit Euler) and
-    ``mjx`` (RK4, same stage rule as ours; MJX's Euler equals MuJoCo C's to 1e-15). Joint limits and friction are off in ours, constraints off in theirs."""
+    ``seconds`` at the model's timestep, per reference: ``mujoco`` (semi-implicit Euler, and
+    ``rk4`` whose stage rule is MuJoCo C's) and ``mjx`` (``rk4-mjx``, MJX's stage rule; MJX's
+    Euler equals MuJoCo C's to 1e-15). Joint limits and friction are off in ours, constraints off in theirs."""
     mjm = loaded.mjmodel
     dt = float(mjm.opt.timestep)
     n = max(1, int(round(seconds / dt)))
@@ -193,25 +195,28 @@ def trajectory_errors(loaded: LoadedModel, model: Model, seconds: float, seed: i
         return float(np.max(np.linalg.norm(a - b, axis=1) /
                             np.maximum(np.linalg.norm(b, axis=1), 1e-9)))
 
-    euler = ours("euler")
-    m_c = _contact_free_copy(mjm, mujoco.mjtIntegrator.mjINT_EULER)
-    d = mujoco.MjData(m_c)
-    d.qpos[:], d.qvel[:] = q0, v0
-    ref = np.zeros_like(euler)
-    for i in range(n):
-        mujoco.mj_step(m_c, d)
-        ref[i] = np.concatenate([d.qpos, d.qvel])
-    out["mujoco"] = rel(euler, ref)
+    def reference_c(integrator):
+        m_c = _contact_free_copy(mjm, integrator)
+        d = mujoco.MjData(m_c)
+        d.qpos[:], d.qvel[:] = q0, v0
+        ref = np.zeros((n, mjm.nq + mjm.nv))
+        for i in range(n):
+            mujoco.mj_step(m_c, d)
+            ref[i] = np.concatenate([d.qpos, d.qvel])
+        return ref
+
+    out["mujoco"] = max(rel(ours("euler"), reference_c(mujoco.mjtIntegrator.mjINT_EULER)),
+                        rel(ours("rk4"), reference_c(mujoco.mjtIntegrator.mjINT_RK4)))
     if use_mjx:
         from mujoco import mjx
 
-        rk4 = ours("rk4")
+        mine = ours("rk4-mjx")
         mx = mjx.put_model(_contact_free_copy(mjm, mujoco.mjtIntegrator.mjINT_RK4))
         dx = mjx.make_data(mx).replace(qpos=jnp.asarray(q0), qvel=jnp.asarray(v0))
         step = jax.jit(mjx.step)
-        ref = np.zeros_like(rk4)
+        ref = np.zeros_like(mine)
         for i in range(n):
             dx = step(mx, dx)
             ref[i] = np.concatenate([np.asarray(dx.qpos), np.asarray(dx.qvel)])
-        out["mjx"] = rel(rk4, ref)
+        out["mjx"] = rel(mine, ref)
     return out

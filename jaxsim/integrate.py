@@ -11,9 +11,13 @@ between (zero-order hold, as on a real robot). Integrators:
 
 * ``"euler"``: semi-implicit (symplectic) Euler, ``q̇ += h q̈`` then ``q ⊕= h q̇``; MuJoCo's
   ``Euler`` with ``eulerdamp`` disabled is the same scheme.
-* ``"rk4"``: classic Runge-Kutta 4 with MJX's stage rule (each stage position is
-  ``q0 ⊕ (a h v)``: quaternions advanced by the exponential map), so it matches
-  ``mjx`` RK4 step for step.
+* ``"rk4"``: classic Runge-Kutta 4 on ``(q, q̇)`` with positions advanced in the embedding
+  (quaternion rate ``½ q ⊗ ω``, renormalised after each stage), fourth order also in the
+  rotations — energy and momentum drift fall 16x per halving of dt.
+* ``"rk4-mjx"``: Runge-Kutta 4 with MJX's stage rule (each stage position is ``q0 ⊕ (a h
+  v)``, quaternions advanced by the exponential map), which matches ``mjx`` RK4 step for
+  step; mixing body-frame angular velocities of different stages makes it second order in
+  the rotations (drift falls 4x per halving of dt).
 
 Positions live on the manifold: free and ball joints' quaternions are advanced by
 ``q ⊗ exp(ω h)`` with the body-frame angular velocity.
@@ -130,6 +134,24 @@ def integrate_positions(model: Model, qpos: jax.Array, qvel: jax.Array, dt) -> j
     return out
 
 
+def position_rate(model: Model, qpos: jax.Array, qvel: jax.Array) -> jax.Array:
+    """Time derivative of ``qpos`` (nq,) at velocity ``qvel``: hinge/slide rates, free-joint
+    position rate = world linear velocity, quaternion rate ``½ q ⊗ (0, ω_body)``."""
+    topo = model.topo
+    rate = jnp.zeros_like(qpos)
+    for j, jt in enumerate(topo.joint_type):
+        qa, da = topo.joint_qadr[j], topo.joint_dadr[j]
+        if jt == JointType.FREE:
+            rate = rate.at[qa:qa + 3].set(qvel[da:da + 3])
+            qa, da = qa + 3, da + 3
+        if jt in (JointType.FREE, JointType.BALL):
+            omega = jnp.concatenate([jnp.zeros(1, qvel.dtype), qvel[da:da + 3]])
+            rate = rate.at[qa:qa + 4].set(0.5 * spatial.quat_mul(qpos[qa:qa + 4], omega))
+        else:
+            rate = rate.at[qa].set(qvel[da])
+    return rate
+
+
 def normalize_quaternions(model: Model, qpos: jax.Array) -> jax.Array:
     """``qpos`` with every free/ball quaternion scaled to unit norm."""
     idx = [model.topo.joint_qadr[j] + (3 if jt == JointType.FREE else 0)
@@ -178,6 +200,8 @@ def accelerations(model: Model, scene: Scene, state: State, ctrl: jax.Array):
     return qacc, cstate, StepInfo(qacc, qfrc, cout)
 
 
+INTEGRATORS = ("euler", "rk4", "rk4-mjx")
+
 _RK4_A = (0.5, 0.5, 1.0)
 _RK4_B = (1 / 6, 1 / 3, 1 / 3, 1 / 6)
 
@@ -186,26 +210,35 @@ def step(model: Model, scene: Scene, state: State, ctrl: jax.Array, dt,
          integrator: str = "euler") -> tuple[State, StepInfo]:
     """Advance ``state`` by ``dt`` seconds under motor commands ``ctrl`` (nu,, N m).
 
-    ``integrator`` is ``"euler"`` (semi-implicit) or ``"rk4"`` (static). Contact anchors
+    ``integrator`` (static) is one of :data:`INTEGRATORS` (see the module docstring). Contact anchors
     are updated once per step from the first force evaluation (for RK4 the intermediate
     stages see the anchors of the step's start)."""
     qacc, cstate, info = accelerations(model, scene, state, ctrl)
     if integrator == "euler":
         qvel = state.qvel + dt * qacc
         qpos = integrate_positions(model, state.qpos, qvel, dt)
-    elif integrator == "rk4":
-        vel_sum, acc_sum = _RK4_B[0] * state.qvel, _RK4_B[0] * qacc
-        kvel, kacc = state.qvel, qacc
+    elif integrator in ("rk4", "rk4-mjx"):
+        # Stage positions: "rk4" takes classic RK4 steps of q̇ = G(q) v in the embedding
+        # (quaternion rate ½ q ⊗ ω, renormalised), which keeps fourth order on the rotation
+        # group; "rk4-mjx" takes q0 ⊕ (a h v) by the exponential map, MJX's rule, which
+        # mixes body-frame velocities of different stages and is second order in rotation.
+        embed = integrator == "rk4"
+        rate = (lambda q, v: position_rate(model, q, v)) if embed else (lambda q, v: v)
+        advance = ((lambda d, h: normalize_quaternions(model, state.qpos + h * d)) if embed
+                   else (lambda d, h: integrate_positions(model, state.qpos, d, h)))
+        krate = rate(state.qpos, state.qvel)
+        rate_sum, acc_sum = _RK4_B[0] * krate, _RK4_B[0] * qacc
+        kacc = qacc
         for a, b in zip(_RK4_A, _RK4_B[1:]):
-            stage = state.replace(qpos=integrate_positions(model, state.qpos, a * kvel, dt),
-                                  qvel=state.qvel + a * dt * kacc, time=state.time + a * dt)
-            kvel = stage.qvel
+            stage = state.replace(qpos=advance(a * krate, dt), qvel=state.qvel + a * dt * kacc,
+                                  time=state.time + a * dt)
+            krate = rate(stage.qpos, stage.qvel)
             kacc, _, _ = accelerations(model, scene, stage, ctrl)
-            vel_sum, acc_sum = vel_sum + b * kvel, acc_sum + b * kacc
+            rate_sum, acc_sum = rate_sum + b * krate, acc_sum + b * kacc
         qvel = state.qvel + dt * acc_sum
-        qpos = integrate_positions(model, state.qpos, vel_sum, dt)
+        qpos = advance(rate_sum, dt)
     else:
-        raise ValueError(f"unknown integrator {integrator!r}: use 'euler' or 'rk4'")
+        raise ValueError(f"unknown integrator {integrator!r}: use one of {INTEGRATORS}")
     return State(qpos, qvel, state.time + dt, cstate), info
 
 

@@ -1,0 +1,115 @@
+"""Integrators and rollouts: MuJoCo C / MJX trajectories, conservation laws, batching,
+divergence flags (float64 unless stated)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxsim import check, dynamics, kinematics
+from jaxsim.integrate import Scene, initial_state, rollout
+from jaxsim.model import from_mjmodel
+
+
+@pytest.mark.parametrize("name", ["builtin", "mjx_humanoid"])
+def test_contact_free_trajectory_matches_mujoco_and_mjx(loaded_models, name):
+    """1 s contact-free: semi-implicit Euler vs MuJoCo C, RK4 vs MJX (same stage rule)."""
+    loaded = loaded_models[name]
+    model = from_mjmodel(loaded.mjmodel)
+    errors = check.trajectory_errors(loaded, model, seconds=1.0, seed=2)
+    assert errors["mujoco"] <= 1e-9, errors
+    assert errors["mjx"] <= 1e-9, errors
+
+
+def _free_flight(model, qpos, qvel, dt, n):
+    scene = Scene()
+
+    def log(m, s, st, info):
+        kin = kinematics.forward_kinematics(m, st.qpos)
+        return (dynamics.momentum(m, kin, st.qvel), dynamics.kinetic_energy(m, kin, st.qvel))
+
+    run = jax.jit(lambda st: rollout(model, scene, st, n, dt=dt, integrator="rk4", log=log))
+    return run(initial_state(model, scene, qpos, qvel))[3]
+
+
+@pytest.fixture(scope="module")
+def free_flyer(loaded_models):
+    """Built-in humanoid without gravity, damping or springs, spinning at ~3.5 rad/s."""
+    mjm = loaded_models["builtin"].mjmodel
+    model = from_mjmodel(mjm)
+    model = model.replace(gravity=np.zeros(3), dof_damping=np.zeros(model.topo.nv),
+                          jnt_stiffness=np.zeros(model.topo.njnt))
+    qpos = mjm.key_qpos[0].copy()
+    rng = np.random.default_rng(0)
+    qvel = 0.5 * rng.normal(size=mjm.nv)
+    qvel[3:6] = np.array([2.0, -2.5, 1.5])
+    return model, qpos, qvel
+
+
+def _drift(model, qpos, qvel, dt, seconds=1.0):
+    n = int(round(seconds / dt))
+    h, e = _free_flight(model, qpos, qvel, dt, n)
+    h, e = np.asarray(h), np.asarray(e)
+    kin = kinematics.forward_kinematics(model, qpos)
+    h0 = np.asarray(dynamics.momentum(model, kin, qvel))
+    e0 = float(dynamics.kinetic_energy(model, kin, qvel))
+    lin = np.abs(h[:, :3] - h0[:3]).max() / np.linalg.norm(h0[:3])
+    ang = np.abs(h[:, 3:] - h0[3:]).max() / np.linalg.norm(h0[3:])
+    return lin, ang, np.abs(e - e0).max() / e0
+
+
+def test_free_flight_conserves_momentum_and_energy(free_flyer):
+    """1000 RK4 steps at 1 ms: momentum and energy conserved to 1e-8; energy drift falls at
+    fourth order as dt halves."""
+    model, qpos, qvel = free_flyer
+    assert np.linalg.norm(qvel[3:6]) > 2
+    lin, ang, energy = _drift(model, qpos, qvel, 1e-3)
+    assert lin <= 1e-8 and ang <= 1e-8 and energy <= 1e-8, (lin, ang, energy)
+    coarse = _drift(model, qpos, qvel, 8e-3)[2]
+    fine = _drift(model, qpos, qvel, 4e-3)[2]
+    order = np.log2(coarse / fine)
+    assert 3.5 < order < 4.6, (coarse, fine, order)
+
+
+def test_batched_rollouts_do_not_recompile(loaded_models):
+    """vmap over initial states and a model leaf (gravity); new values reuse the trace."""
+    mjm = loaded_models["builtin"].mjmodel
+    model = from_mjmodel(mjm).astype(jnp.float32)
+    scene = Scene()
+    traces = []
+
+    def run(gravity, qvel):
+        traces.append(1)
+        m = model.replace(gravity=gravity)
+        st = initial_state(m, scene, mjm.key_qpos[0], qvel)
+        return rollout(m, scene, st, 10, dt=1e-3)[3].qpos[-1]
+
+    batched = jax.jit(jax.vmap(run))
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        g = rng.normal(size=(16, 3)).astype(np.float32)
+        v = rng.normal(size=(16, mjm.nv)).astype(np.float32)
+        out = batched(g, v)
+    assert out.shape == (16, mjm.nq) and out.dtype == jnp.float32
+    assert len(traces) == 1
+
+
+def test_divergence_is_flagged_per_rollout_and_frozen(loaded_models):
+    """One exploding rollout in a batch is flagged with its first bad step; the others
+    are untouched and nothing non-finite leaves the rollout."""
+    mjm = loaded_models["builtin"].mjmodel
+    model = from_mjmodel(mjm)
+    scene = Scene()
+    qvel = np.zeros((3, mjm.nv))
+    qvel[1, 0] = 6e3  # x = 3000, 6000, 9000, 12000 m: past DIVERGENCE_LIMIT at step 3
+
+    def run(v):
+        st = initial_state(model, scene, mjm.key_qpos[0], v)
+        return rollout(model, scene, st, 8, dt=0.5)
+
+    state, _, health, logs = jax.jit(jax.vmap(run))(qvel)
+    assert list(np.asarray(health.diverged)) == [False, True, False]
+    assert int(health.first_bad_step[1]) == 3
+    assert int(health.first_bad_step[0]) == -1
+    assert np.all(np.isfinite(np.asarray(logs.qpos))) and np.all(np.isfinite(state.qpos))
+    np.testing.assert_array_equal(logs.qpos[1, -1], logs.qpos[1, 3])  # frozen
