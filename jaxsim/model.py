@@ -64,16 +64,17 @@ def _actuator_joints(mjm, source: str) -> tuple[int, ...]:
 
 
 def _actuator_force_range(mjm) -> np.ndarray:
-    """Torque bounds per actuator: forcerange where force-limited, else ctrlrange x gear for
-    motors with a limited control, else unbounded."""
+    """Bounds (nu, 2) of each actuator's force before the gear (N m or N): the intersection
+    of ``forcerange`` (where force-limited) and ``ctrlrange × gain`` (where ctrl-limited;
+    MuJoCo motors have force = gain · ctrl), else unbounded."""
     lo = np.full(mjm.nu, -np.inf)
     hi = np.full(mjm.nu, np.inf)
     for a in range(mjm.nu):
         if mjm.actuator_forcelimited[a]:
             lo[a], hi[a] = mjm.actuator_forcerange[a]
-        elif mjm.actuator_ctrllimited[a]:
-            g = mjm.actuator_gear[a, 0]
-            lo[a], hi[a] = sorted(mjm.actuator_ctrlrange[a] * g)
+        if mjm.actuator_ctrllimited[a]:
+            c_lo, c_hi = sorted(mjm.actuator_ctrlrange[a] * mjm.actuator_gainprm[a, 0])
+            lo[a], hi[a] = max(lo[a], c_lo), min(hi[a], c_hi)
     return np.stack([lo, hi], -1)
 
 

@@ -223,8 +223,9 @@ class Model:
     ``jnt_pos`` (anchor) and ``jnt_axis`` are in the frame before the joint (the body frame
     for the body's first joint). ``qpos0`` is the reference configuration of hinges and
     slides (MuJoCo rotates by ``q - qpos0``) and ``qpos_spring`` the spring rest position.
-    ``actuator_gear`` maps actuator effort to joint torque; ``actuator_force_range`` (nu, 2)
-    bounds it (N m or N, ``±inf`` when unlimited).
+    ``actuator_gear`` maps actuator force to joint torque (torque = gear · force);
+    ``actuator_force_range`` (nu, 2) bounds the actuator force before the gear (N m or N,
+    ``±inf`` when unlimited). Motor commands ``ctrl`` are actuator forces (unit gain).
     """
 
     topo: Topology
