@@ -1,0 +1,121 @@
+"""Run files (``RUN.npz``, ``trajectory.npz``): the on-disk record other tools read.
+
+Layout (DESIGN.md; MuJoCo state layout; a leading batch axis B comes before T when batched):
+
+====================  ==================  ==============================================
+key                   shape               meaning
+====================  ==================  ==============================================
+``schema``            ()                  integer format version (:data:`SCHEMA`)
+``model_xml``         ()                  MJCF text of the model that ran (self-contained)
+``time``              (T,)                s
+``qpos``/``qvel``     (T, nq)/(T, nv)     MuJoCo layout
+``com``               (T, 3)              whole-body CoM, m, world
+``momentum``          (T, 6)              linear (kg m/s) then angular about the origin
+``energy``            (T,)                kinetic + gravitational potential, J
+``contact_force``     (T, P, 3)           N, world, on the robot's point
+``contact_pos``       (T, P, 3)           m, world, contact location
+``diverged``          () or (B,)          bool
+``first_bad_step``    () or (B,)          physics step of divergence, -1 if none
+walking runs add ``zmp`` (T, 2), ``zmp_ref`` (T, 2), ``com_ref`` (T, 3), ``footsteps`` (S, 4).
+====================  ==================  ==============================================
+
+Writes are atomic (a temporary file in the same directory, then a rename): a failed run
+leaves nothing half-written.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+SCHEMA = 1
+
+REQUIRED = ("schema", "model_xml", "time", "qpos", "qvel", "com", "momentum", "energy",
+            "contact_force", "contact_pos", "diverged", "first_bad_step")
+WALKING = ("zmp", "zmp_ref", "com_ref", "footsteps")
+
+# trailing shape per per-step key (None: any size, checked for consistency across keys)
+_TRAILING = {"time": (), "qpos": ("nq",), "qvel": ("nv",), "com": (3,), "momentum": (6,),
+             "energy": (), "contact_force": ("P", 3), "contact_pos": ("P", 3),
+             "zmp": (2,), "zmp_ref": (2,), "com_ref": (3,)}
+
+
+class RunFileError(ValueError):
+    """A run file that is missing keys or has inconsistent shapes (message names them)."""
+
+
+def write_run(path, arrays: dict) -> Path:
+    """Validate ``arrays`` (see module table; ``schema`` is filled in) and write them to
+    ``path`` (.npz) atomically. Returns the path."""
+    arrays = dict(arrays)
+    arrays.setdefault("schema", np.asarray(SCHEMA))
+    validate(arrays, source=str(path))
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp.npz")
+    os.close(fd)
+    try:
+        np.savez_compressed(tmp, **{k: np.asarray(v) for k, v in arrays.items()})
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+def read_run(path) -> dict:
+    """Load and validate a run file; returns a dict of numpy arrays (``model_xml`` as str).
+
+    Raises :class:`RunFileError` naming the missing key or the mismatched shape."""
+    path = Path(path)
+    if not path.is_file():
+        raise RunFileError(f"run file not found: {path}")
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            arrays = {k: f[k] for k in f.files}
+    except (OSError, ValueError) as e:
+        raise RunFileError(f"{path}: not a readable .npz run file ({e})") from None
+    validate(arrays, source=str(path))
+    arrays["model_xml"] = str(arrays["model_xml"])
+    return arrays
+
+
+def validate(arrays: dict, source: str = "<run>") -> None:
+    """Check required keys, the schema version and that all per-step arrays agree on the
+    batch and time axes and on nq, nv, P."""
+    missing = [k for k in REQUIRED if k not in arrays]
+    if missing:
+        raise RunFileError(f"{source}: missing key(s) {', '.join(missing)}")
+    schema = int(np.asarray(arrays["schema"]))
+    if schema != SCHEMA:
+        raise RunFileError(f"{source}: schema {schema} is not supported (expected {SCHEMA})")
+    time = np.asarray(arrays["time"])
+    if time.ndim not in (1, 2):
+        raise RunFileError(f"{source}: 'time' must be (T,) or (B, T), got {time.shape}")
+    lead = time.shape
+    sizes: dict = {}
+    for key, trailing in _TRAILING.items():
+        if key not in arrays:
+            continue
+        shape = np.asarray(arrays[key]).shape
+        if shape[:len(lead)] != lead or len(shape) != len(lead) + len(trailing):
+            raise RunFileError(f"{source}: '{key}' has shape {shape}, expected "
+                               f"{lead + tuple(trailing)} (leading axes from 'time')")
+        for dim, want in zip(shape[len(lead):], trailing):
+            if isinstance(want, str):
+                if sizes.setdefault(want, dim) != dim:
+                    raise RunFileError(f"{source}: '{key}' has {want}={dim}, other arrays "
+                                       f"have {want}={sizes[want]}")
+            elif dim != want:
+                raise RunFileError(f"{source}: '{key}' has shape {shape}, expected last "
+                                   f"axes {tuple(trailing)}")
+    batch = lead[:-1]
+    for key in ("diverged", "first_bad_step"):
+        if np.asarray(arrays[key]).shape != batch:
+            raise RunFileError(f"{source}: '{key}' has shape {np.asarray(arrays[key]).shape}, "
+                               f"expected {batch}")
+    if "footsteps" in arrays and np.asarray(arrays["footsteps"]).shape[-1:] != (4,):
+        raise RunFileError(f"{source}: 'footsteps' must be (S, 4): x, y, z, yaw")

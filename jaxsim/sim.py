@@ -1,0 +1,242 @@
+"""Running simulations: scenes from model files, parameter files, long runs in chunks.
+
+A long run is a Python loop over one jitted chunk of :func:`jaxsim.integrate.rollout`
+(same shapes every chunk, so it compiles once); the progress bar, divergence checks and the
+hand-over of state between chunks happen between chunks, never inside a step.
+"""
+
+from __future__ import annotations
+
+import json
+import time as _time
+import warnings
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxsim import actuator, contact, dynamics, kinematics, terrain
+from jaxsim.integrate import INTEGRATORS, Health, Scene, State, healthy, initial_state, rollout
+from jaxsim.types import Model
+
+PARAM_SECTIONS = {
+    "contact": ("stiffness", "damping", "mu_static", "mu_dynamic", "mode", "smoothing",
+                "slip_smoothing"),
+    "actuator": ("coulomb", "viscous", "friction_width", "torque_limit", "limit_stiffness",
+                 "limit_damping", "dist_const", "dist_amp", "dist_freq", "dist_phase"),
+    "controller": None,  # free-form: the walking controller's gains by name
+}
+
+
+def load_params_file(path) -> dict:
+    """Read a parameter file (JSON, as ``jaxsim tune`` writes and users edit): sections
+    ``contact``, ``actuator``, ``controller``, each ``{name: value}``. Unknown sections or
+    names raise ``ValueError`` naming them."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"parameter file not found: {path}")
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path}: malformed JSON parameter file ({e.msg}, line {e.lineno})")
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: expected a JSON object with sections "
+                         f"{', '.join(PARAM_SECTIONS)}")
+    for section, values in data.items():
+        if section not in PARAM_SECTIONS:
+            raise ValueError(f"{path}: unknown section {section!r} "
+                             f"(known: {', '.join(PARAM_SECTIONS)})")
+        if not isinstance(values, dict):
+            raise ValueError(f"{path}: section {section!r} must be an object of name: value")
+        known = PARAM_SECTIONS[section]
+        for name in values:
+            if known is not None and name not in known:
+                raise ValueError(f"{path}: unknown {section} parameter {name!r} "
+                                 f"(known: {', '.join(known)})")
+    return data
+
+
+def build_scene(loaded, model: Model, contact_overrides: dict | None = None,
+                actuator_overrides: dict | None = None) -> Scene:
+    """The model's own contact points and terrain (DESIGN.md rules), the contact law with
+    ``contact_overrides`` (stiffness, damping, mu_static, mu_dynamic, mode, ...) and motor /
+    joint-limit parameters with ``actuator_overrides``. Validates every value (ValueError
+    naming the bad one)."""
+    points = contact.contact_points_from_mjmodel(loaded.mjmodel, model)
+    ter = terrain.terrain_from_mjmodel(loaded.mjmodel)
+    cparams = contact.contact_params(**(contact_overrides or {}))
+    contact.validate_contact_params(cparams, points.num)
+    aparams = actuator.actuator_params_from_model(model, **(actuator_overrides or {}))
+    actuator.validate_actuator_params(aparams, model)
+    dtype = model.body_pos.dtype
+    cast = lambda tree: jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), tree)  # noqa
+    return Scene(points=cast(points) if points.num else None,
+                 contact=cast(cparams) if points.num else None,
+                 terrain=cast(ter) if points.num else None,
+                 actuator=cast(aparams))
+
+
+def start_state(loaded, model: Model, scene: Scene) -> State:
+    """The model's first keyframe (qpos, qvel) when it has one, else its reference pose at
+    rest."""
+    mjm = loaded.mjmodel
+    if mjm.nkey:
+        return initial_state(model, scene, mjm.key_qpos[0], mjm.key_qvel[0])
+    return initial_state(model, scene, mjm.qpos0)
+
+
+def perturbed_states(model: Model, state: State, n: int, sigma: float, seed: int) -> State:
+    """``n`` copies of ``state`` with N(0, sigma²) noise on every position coordinate (in the
+    tangent space: quaternions are rotated by exp of the noise) and every velocity."""
+    from jaxsim.integrate import integrate_positions
+
+    rng = np.random.default_rng(seed)
+    dq = sigma * rng.normal(size=(n, model.topo.nv))
+    dv = sigma * rng.normal(size=(n, model.topo.nv))
+    dtype = state.qvel.dtype
+    qpos = jax.vmap(lambda d: integrate_positions(model, state.qpos, d, 1.0))(
+        jnp.asarray(dq, dtype))
+    batched = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,) + x.shape), state)
+    return batched.replace(qpos=qpos, qvel=state.qvel + jnp.asarray(dv, dtype))
+
+
+def standard_log(model: Model, scene: Scene, state: State, info) -> dict:
+    """The run-file signals of one saved step (see :mod:`jaxsim.runfile`)."""
+    kin = kinematics.forward_kinematics(model, state.qpos)
+    energy = (dynamics.kinetic_energy(model, kin, state.qvel) +
+              dynamics.potential_energy(model, kin))
+    out = {"time": state.time, "qpos": state.qpos, "qvel": state.qvel,
+           "com": kinematics.center_of_mass(model, kin),
+           "momentum": dynamics.momentum(model, kin, state.qvel), "energy": energy}
+    if info.contact is not None:
+        out["contact_force"] = info.contact.force
+        out["contact_pos"] = info.contact.position
+    else:
+        out["contact_force"] = jnp.zeros((0, 3), state.qvel.dtype)
+        out["contact_pos"] = jnp.zeros((0, 3), state.qvel.dtype)
+    return out
+
+
+def stable_timestep(model: Model, scene: Scene, qpos, integrator: str = "euler") -> float:
+    """Largest stable step (s) of the contact springs at configuration ``qpos``.
+
+    Linearising the contact forces of all points at once (as if all touched) gives
+    ``ẍ = -G (K x + D ẋ)`` with ``G = J M⁻¹ Jᵀ`` (3P x 3P, the inverse operational-space
+    inertia of the points; ``J`` stacks their Jacobians). Each eigenvalue λ of ``G`` is a
+    mode ``ω² = K λ``, ``ζ = D √λ / (2 √K)``; the step is stable when the spectral radius of
+    the integrator's one-step map of that mode is ≤ 1 — semi-implicit Euler:
+    ``h ω < 2(√(1+ζ²) − ζ)``; RK4: found by bisection on ``|R(h μ)| ≤ 1``. The stiffest mode
+    (largest λ: the lightest, least-constrained point set, e.g. a foot) sets the bound."""
+    if scene.points is None:
+        return float("inf")
+    P = scene.points.num
+    kin = kinematics.forward_kinematics(model, jnp.asarray(qpos, model.body_pos.dtype))
+    p = kinematics.point_position(kin, np.array(scene.points.body), scene.points.pos)
+    J = kinematics.point_jacobian(model, kin, np.array(scene.points.body), p)[:, :3]
+    J = np.asarray(J, float).reshape(3 * P, model.topo.nv)
+    M = np.asarray(dynamics.mass_matrix(model, kin), float)
+    lam = float(np.linalg.eigvalsh(J @ np.linalg.solve(M, J.T)).max())
+    K = float(np.max(np.asarray(scene.contact.stiffness)))
+    D = float(np.max(np.asarray(scene.contact.damping)))
+    omega, zeta = np.sqrt(K * lam), D * np.sqrt(lam) / (2 * np.sqrt(K))
+    if integrator == "euler":
+        return float(2 * (np.sqrt(1 + zeta ** 2) - zeta) / omega)
+    mu = np.roots([1.0, 2 * zeta * omega, omega ** 2])  # eigenvalues of the mode
+
+    def stable(h):
+        z = h * mu
+        return np.all(np.abs(1 + z + z ** 2 / 2 + z ** 3 / 6 + z ** 4 / 24) <= 1 + 1e-12)
+
+    lo, hi = 0.0, 10.0 / omega
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if stable(mid) else (lo, mid)
+    return lo
+
+
+def warn_if_unstable(model, scene, qpos, dt, integrator) -> float:
+    """Warn (UserWarning naming the bound) when ``dt`` exceeds :func:`stable_timestep`."""
+    bound = stable_timestep(model, scene, qpos, integrator)
+    if dt > bound:
+        warnings.warn(f"dt = {dt:g} s exceeds the stable step {bound:.3g} s of the contact "
+                      f"springs for {integrator} (K = {np.max(scene.contact.stiffness):g} N/m, "
+                      f"D = {np.max(scene.contact.damping):g} N s/m): the run may diverge",
+                      stacklevel=2)
+    return bound
+
+
+def simulate(model: Model, scene: Scene, state: State, duration: float, dt: float,
+             integrator: str = "euler", save_every: int = 1, chunk_steps: int = 2000,
+             batched: bool = False, progress: bool = True, log=standard_log,
+             **rollout_kwargs):
+    """Simulate ``duration`` seconds in jitted chunks of ``chunk_steps`` physics steps.
+
+    ``batched``: ``state`` (and nothing else) has a leading batch axis and rollouts run
+    under ``vmap``. Further keyword arguments go to :func:`jaxsim.integrate.rollout`
+    (controller, reference, sensors, control_every, ...). Returns ``(logs, health,
+    final_state, timing)`` with ``logs`` a dict of numpy arrays stacked along time (after
+    the batch axis), ``timing`` = {``compile_s``, ``run_s``} (first chunk minus a steady
+    chunk estimates compile time)."""
+    if integrator not in INTEGRATORS:
+        raise ValueError(f"unknown integrator {integrator!r}: use one of {INTEGRATORS}")
+    if not dt > 0:
+        raise ValueError(f"dt must be > 0, got {dt}")
+    control_every = rollout_kwargs.pop("control_every", 1)
+    n_total = max(1, int(round(duration / dt)))
+    period = control_every * save_every
+    chunk = max(period, (min(chunk_steps, n_total) // period) * period)
+    n_chunks = -(-n_total // chunk)
+
+    cstate = rollout_kwargs.pop("controller_state", None)
+
+    def run_chunk(st, hl, cs, offset):
+        return rollout(model, scene, st, chunk // control_every, dt=dt, integrator=integrator,
+                       control_every=control_every, save_every=save_every, log=log,
+                       health=hl, step_offset=offset, controller_state=cs, **rollout_kwargs)
+
+    if batched:
+        fn = jax.jit(jax.vmap(run_chunk, in_axes=(0, 0, 0, None)))
+        batch = jax.tree_util.tree_leaves(state)[0].shape[0]
+        health = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (batch,)), healthy())
+    else:
+        fn = jax.jit(run_chunk)
+        health = healthy()
+    bar = None
+    if progress and n_chunks > 1:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n_chunks * chunk * dt, unit="sim-s", desc="simulating",
+                   bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} sim-s [{elapsed}<{remaining}]")
+    logs, times = [], []
+    for c in range(n_chunks):
+        t0 = _time.perf_counter()
+        state, cstate, health, chunk_logs = fn(state, health, cstate, c * chunk)
+        jax.block_until_ready(chunk_logs)
+        times.append(_time.perf_counter() - t0)
+        logs.append(jax.tree_util.tree_map(np.asarray, chunk_logs))
+        if bar is not None:
+            bar.update(chunk * dt)
+            if np.any(np.asarray(health.diverged)):
+                bar.set_postfix_str(f"diverged: {int(np.sum(np.asarray(health.diverged)))}")
+        if np.all(np.asarray(health.diverged)):
+            break
+    if bar is not None:
+        bar.close()
+    axis = 1 if batched else 0
+    keep = n_total // save_every
+    logs = {k: np.concatenate([lg[k] for lg in logs], axis=axis) for k in logs[0]}
+    logs = {k: (v[:, :keep] if batched else v[:keep]) for k, v in logs.items()}
+    steady = float(np.median(times[1:])) if len(times) > 1 else None
+    timing = {"compile_s": times[0] - steady if steady is not None else None,
+              "run_s": float(sum(times)), "chunk_s": steady, "chunks": len(times)}
+    return logs, health, state, timing
+
+
+def run_arrays(loaded, logs: dict, health: Health) -> dict:
+    """Run-file arrays (:mod:`jaxsim.runfile`) from :func:`simulate` output."""
+    out = dict(logs)
+    out["model_xml"] = np.asarray(loaded.xml)
+    out["diverged"] = np.asarray(health.diverged)
+    out["first_bad_step"] = np.asarray(health.first_bad_step)
+    return out
