@@ -118,6 +118,79 @@ def cmd_check(args) -> int:
     return 0 if report.passed else 1
 
 
+def _contact_overrides(args, params: dict) -> dict:
+    """Contact law values: the parameter file's, then the command line's."""
+    out = dict(params.get("contact", {}))
+    for flag, name in (("stiffness", "stiffness"), ("damping", "damping"),
+                       ("mu_static", "mu_static"), ("mu_dynamic", "mu_dynamic")):
+        value = getattr(args, flag, None)
+        if value is not None:
+            out[name] = value
+    return out
+
+
+def cmd_simulate(args) -> int:
+    import warnings
+
+    import jax
+
+    if args.x64:
+        jax.config.update("jax_enable_x64", True)
+    import jax.numpy as jnp
+    import numpy as np
+
+    from jaxsim import runfile, sim
+    from jaxsim.model import from_mjmodel
+
+    out = _check_out_file(args.out, ".npz")
+    params = sim.load_params_file(args.params) if args.params else {}
+    loaded = _load(args.model)
+    model = from_mjmodel(loaded.mjmodel, loaded.source)
+    model = model.astype(jnp.float64 if args.x64 else jnp.float32)
+    if args.no_gravity:
+        model = model.replace(gravity=jnp.zeros_like(model.gravity))
+    scene = sim.build_scene(loaded, model, _contact_overrides(args, params),
+                            params.get("actuator"))
+    dt = args.dt if args.dt is not None else float(model.timestep)
+    state = sim.start_state(loaded, model, scene)
+    if not np.all(np.isfinite(np.asarray(state.qpos))) or not np.all(
+            np.isfinite(np.asarray(state.qvel))):
+        raise ValueError(f"{loaded.source}: the initial state (keyframe 0) is not finite")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        bound = sim.warn_if_unstable(model, scene, state.qpos, dt, args.integrator)
+    for w in caught:
+        print(f"jaxsim: warning: {w.message}", file=sys.stderr)
+    if args.batch > 1 or args.noise > 0:
+        state = sim.perturbed_states(model, state, args.batch, args.noise, args.seed)
+    save_every = max(1, int(round(args.save_dt / dt))) if args.save_dt else 1
+    logs, health, _, timing = sim.simulate(
+        model, scene, state, args.duration, dt, integrator=args.integrator,
+        save_every=save_every, batched=args.batch > 1 or args.noise > 0,
+        progress=not args.quiet)
+    runfile.write_run(out, sim.run_arrays(loaded, logs, health))
+    diverged = np.atleast_1d(np.asarray(health.diverged))
+    steps = int(round(args.duration / dt)) * max(1, args.batch)
+    print(json.dumps({"out": str(out), "rollouts": int(diverged.size),
+                      "diverged": int(diverged.sum()), "dt": dt, "stable_dt_bound": bound,
+                      "integrator": args.integrator, "steps_per_s":
+                      steps / timing["run_s"] if timing["run_s"] else None,
+                      "wall_time_s": timing["run_s"], "compile_s": timing["compile_s"]}))
+    print(f"view it: jaxsim view {out}")
+    return 0
+
+
+def _check_out_file(path: str, suffix: str):
+    from pathlib import Path
+
+    p = Path(path)
+    if p.suffix != suffix:
+        raise UsageError(f"--out must name a {suffix} file, got {path!r}")
+    if p.exists() and p.is_dir():
+        raise UsageError(f"--out {path!r} is a directory")
+    return p
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="jaxsim", description="JAX floating-base robot simulator")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -137,6 +210,30 @@ def build_parser() -> argparse.ArgumentParser:
                    help="relative tolerance for the kinematics/dynamics quantities")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=cmd_check)
+
+    s = sub.add_parser("simulate", help="zero-torque simulation with soft contact")
+    s.add_argument("model", help="MJCF .xml, URDF .urdf, or 'humanoid'")
+    s.add_argument("--duration", type=_positive_float, required=True, metavar="T",
+                   help="simulated time (s)")
+    s.add_argument("--dt", type=_positive_float, default=None,
+                   help="physics step (s; default: the model's timestep)")
+    s.add_argument("--integrator", choices=("euler", "rk4", "rk4-mjx"), default="euler")
+    s.add_argument("--batch", type=_positive_int, default=1, help="rollouts (1)")
+    s.add_argument("--noise", type=_nonneg_float, default=0.0, metavar="SIGMA",
+                   help="Gaussian initial-state noise (rad, m, rad/s, m/s)")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--stiffness", type=_nonneg_float, help="contact K (N/m per point)")
+    s.add_argument("--damping", type=_nonneg_float, help="contact D (N s/m per point)")
+    s.add_argument("--mu-static", type=_nonneg_float, help="static friction coefficient")
+    s.add_argument("--mu-dynamic", type=_nonneg_float, help="dynamic friction coefficient")
+    s.add_argument("--params", metavar="FILE", help="parameter file (JSON) from jaxsim tune")
+    s.add_argument("--no-gravity", action="store_true")
+    s.add_argument("--x64", action="store_true", help="run in float64")
+    s.add_argument("--save-dt", type=_positive_float, default=None,
+                   help="time between saved frames (s; default every step)")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.add_argument("--out", required=True, metavar="RUN.npz")
+    s.set_defaults(func=cmd_simulate)
     return p
 
 
