@@ -1,0 +1,105 @@
+"""The jaxsim command: outputs, and bad input (one line on stderr, exit 2, nothing written)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from jaxsim import runfile
+from jaxsim.cli import main
+
+PENDULUM = """
+<mujoco>
+  <option timestep="0.002"/>
+  <worldbody>
+    <body name="base" pos="0 0 1">
+      <freejoint name="root"/>
+      <geom type="box" size="0.1 0.1 0.1" mass="1"/>
+      <body name="arm" pos="0 0 -0.1">
+        <joint name="hinge" type="hinge" axis="0 1 0" range="-1 1"/>
+        <geom type="capsule" fromto="0 0 0 0 0 -0.3" size="0.03" mass="0.5"/>
+      </body>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_info_json(capsys):
+    code, out, _ = run(capsys, "info", "humanoid", "--json")
+    assert code == 0
+    info = json.loads(out)
+    assert info["nv"] == 29 and info["floating_base"]
+    assert 30 < info["total_mass_kg"] < 60
+    assert info["contact_points"] >= 8
+
+
+def test_check_json_and_trajectory(capsys, tmp_path):
+    model = tmp_path / "pendulum.xml"
+    model.write_text(PENDULUM)
+    code, out, _ = run(capsys, "check", str(model), "--states", "3", "--trajectory", "0.02",
+                       "--json")
+    report = json.loads(out)
+    assert code == 0 and report["pass"] is True
+    for key in ("mass_matrix", "bias_forces", "gravity_forces", "jacobian", "com", "fk",
+                "trajectory"):
+        assert report[key] <= 1e-9, (key, report[key])
+    assert set(report["references"]) >= {"mujoco", "mjx"}
+
+
+def test_simulate_writes_a_run_file(capsys, tmp_path):
+    out = tmp_path / "run.npz"
+    code, stdout, _ = run(capsys, "simulate", "humanoid", "--duration", "0.05", "--batch", "2",
+                          "--noise", "0.01", "--save-dt", "0.01", "--quiet", "--out", str(out))
+    assert code == 0
+    assert f"jaxsim view {out}" in stdout
+    data = runfile.read_run(out)
+    assert data["qpos"].shape == (2, 5, 30)
+    assert data["contact_force"].shape[:2] == (2, 5)
+    assert list(data["diverged"]) == [False, False]
+    assert "<mujoco" in data["model_xml"]
+    assert np.all(np.isfinite(data["qpos"]))
+
+
+def test_simulate_warns_when_dt_exceeds_the_stable_bound(capsys, tmp_path):
+    code, _, err = run(capsys, "simulate", "humanoid", "--duration", "0.02", "--dt", "0.01",
+                       "--quiet", "--out", str(tmp_path / "r.npz"))
+    assert code == 0
+    assert "exceeds the stable step" in err
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["info", "{tmp}/missing.xml"], "not found"),
+    (["info", "{tmp}/bad.xml"], "malformed"),
+    (["info", "{tmp}/tendon.xml"], "tendon"),
+    (["check", "humanoid", "--states", "many"], "--states"),
+    (["simulate", "humanoid", "--duration", "1", "--stiffness", "-5", "--out", "{tmp}/o.npz"],
+     "--stiffness"),
+    (["simulate", "humanoid", "--duration", "1", "--mu-static", "0.2", "--mu-dynamic", "0.5",
+      "--out", "{tmp}/o.npz"], "mu_dynamic"),
+    (["simulate", "humanoid", "--duration", "1", "--dt", "0", "--out", "{tmp}/o.npz"], "--dt"),
+    (["simulate", "humanoid", "--duration", "1", "--params", "{tmp}/bad.json",
+      "--out", "{tmp}/o.npz"], "unknown contact parameter"),
+    (["simulate", "humanoid", "--duration", "1", "--out", "{tmp}/o.txt"], ".npz"),
+    (["frobnicate"], "invalid choice"),
+])
+def test_bad_input_is_one_line_exit_2_nothing_written(capsys, tmp_path, argv, needle):
+    (tmp_path / "bad.xml").write_text("<mujoco><worldbody><body></mujoco>")
+    (tmp_path / "tendon.xml").write_text(
+        "<mujoco><worldbody><body><joint name='j'/><geom size='0.1'/><site name='a'/>"
+        "<site name='b' pos='0 0 1'/></body></worldbody><tendon><spatial name='t'>"
+        "<site site='a'/><site site='b'/></spatial></tendon></mujoco>")
+    (tmp_path / "bad.json").write_text(json.dumps({"contact": {"stiffnes": 1e5}}))
+    code, out, err = run(capsys, *[a.format(tmp=tmp_path) for a in argv])
+    assert code == 2
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("jaxsim: error:"), err
+    assert needle in lines[0], lines[0]
+    assert "Traceback" not in err
+    assert not (tmp_path / "o.npz").exists()
