@@ -23,7 +23,8 @@ $(VENV)/.installed-test: $(VENV)/.base pyproject.toml
 install: $(VENV)/.installed
 
 demo: $(VENV)/.installed
-	$(PY) -m jaxsim demo --out runs/demo
+	$(PY) -m jaxsim check humanoid --states 5
+	$(PY) -m jaxsim simulate humanoid --duration 2 --save-dt 0.01 --out runs/demo/drop.npz
 
 test: $(VENV)/.installed-test
 	$(PY) -m pytest -q
