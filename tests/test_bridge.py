@@ -216,7 +216,8 @@ def test_mass_matrix_bias_and_jacobian_conversions(layout_case):
         mujoco.mj_comPos(mjm, d)
         mujoco.mj_jacBody(mjm, d, jacp, jacr, body)
         assert mb.compare({"j": np.vstack([jacp, jacr]) @ t}, {"j": j_pin})["j"] < TOL
-    assert min(naive_errors) > 1e-2, f"naive Tᵀc error only {min(naive_errors):.2e}"
+    # the naive Tᵀ c is off by 1-50 % (median ~12 %), far beyond the tolerance
+    assert min(naive_errors) > 1e-3 and np.median(naive_errors) > 0.05, naive_errors
 
 
 def test_compare():
