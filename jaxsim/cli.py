@@ -180,6 +180,13 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def cmd_view(args) -> int:
+    from jaxsim.viewer import view_command
+
+    return view_command(args.run, model=args.model, port=args.port, export_path=args.export,
+                        html_path=args.html)
+
+
 def _check_out_file(path: str, suffix: str):
     from pathlib import Path
 
@@ -234,6 +241,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.add_argument("--out", required=True, metavar="RUN.npz")
     s.set_defaults(func=cmd_simulate)
+
+    s = sub.add_parser("view", help="play a run file in the browser (viser), or export it")
+    s.add_argument("run", metavar="RUN.npz", help="run file (or a .viser recording to play)")
+    s.add_argument("--model", help="model overriding the run's model_xml")
+    s.add_argument("--port", type=_positive_int, default=8080, help="HTTP port (8080)")
+    s.add_argument("--export", metavar="FILE.viser", help="write a viser recording and exit")
+    s.add_argument("--html", metavar="FILE.html", help="write an offline HTML player and exit")
+    s.set_defaults(func=cmd_view)
     return p
 
 
