@@ -37,7 +37,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsim import dynamics, kinematics, spatial
+from jaxsim import actuator, contact, dynamics, kinematics, spatial
+from jaxsim import sensors as sensor_lib
 from jaxsim.types import JointType, Model
 
 DIVERGENCE_LIMIT = 1e4
@@ -99,8 +100,6 @@ def initial_state(model: Model, scene: Scene, qpos, qvel=None, time=0.0) -> Stat
     qvel = jnp.zeros(model.topo.nv, dtype) if qvel is None else jnp.asarray(qvel, dtype)
     cstate = None
     if scene.points is not None:
-        from jaxsim import contact
-
         cstate = contact.initial_contact_state(scene.points, dtype=dtype)
     return State(qpos, qvel, jnp.asarray(time, dtype), cstate)
 
@@ -173,8 +172,6 @@ def accelerations(model: Model, scene: Scene, state: State, ctrl: jax.Array):
     qpos, qvel = state.qpos, state.qvel
     kin = kinematics.forward_kinematics(model, qpos)
     if scene.actuator is not None:
-        from jaxsim import actuator
-
         qfrc = actuator.joint_forces(model, scene.actuator, qpos, qvel, ctrl, state.time)
     else:
         qfrc = jnp.zeros(topo.nv, qvel.dtype)
@@ -186,15 +183,11 @@ def accelerations(model: Model, scene: Scene, state: State, ctrl: jax.Array):
     qfrc = qfrc + dynamics.passive_forces(model, qpos, qvel)
     cstate, cout = state.contact, None
     if scene.points is not None:
-        from jaxsim import contact
-
         qc, cstate, cout = contact.contact_step(model, scene.points, scene.contact,
                                                 scene.terrain, kin, qvel, state.contact)
         qfrc = qfrc + qc
     ext = None
     if scene.shoves is not None:
-        from jaxsim import actuator
-
         ext = actuator.shove_forces(model, kin, scene.shoves, state.time)
     qacc = dynamics.forward_dynamics(model, kin, qvel, qfrc, ext)
     return qacc, cstate, StepInfo(qacc, qfrc, cout)
@@ -270,13 +263,17 @@ def rollout(model: Model, scene: Scene, state: State, n_control: int, *, dt,
             integrator: str = "euler", control_every: int = 1, save_every: int = 1,
             controller: Callable = zero_controller, controller_params: Any = None,
             controller_state: Any = None, reference: Callable | None = None,
-            sensors: Callable | None = None, log: Callable | None = None,
-            health: Health | None = None, step_offset=0, checkpoint: bool = True):
+            sensors: Callable | None = None, sensor_delay: int = 0, key=None,
+            log: Callable | None = None, health: Health | None = None, step_offset=0,
+            checkpoint: bool = True):
     """Simulate ``n_control`` control periods of ``control_every`` physics steps each.
 
     ``controller(controller_params, ref, sensed, controller_state) -> (ctrl, state)`` is
     called once per control period with ``ref = reference(t)`` and ``sensed =
-    sensors(model, scene, state, info)`` (``None`` when not given); the default controller
+    sensors(model, scene, state, info, key)`` (``None`` when not given; ``info`` is the
+    :class:`StepInfo` of the last physics step, ``key`` a fresh ``jax.random`` key per
+    period split from ``key``, or ``None``), delayed by ``sensor_delay`` whole control
+    periods (a ring buffer in the carry, filled with the first reading); the default controller
     applies zero torque (then ``controller_params`` must be a zero (nu,) array or ``None``).
     Every ``save_every`` control periods ``log(model, scene, state, info)`` (default: the
     state itself) is recorded. ``n_control`` must be a multiple of ``save_every``.
@@ -299,19 +296,30 @@ def rollout(model: Model, scene: Scene, state: State, n_control: int, *, dt,
         new = jax.tree_util.tree_map(lambda a, b: jnp.where(hl.diverged, a, b), st, new)
         return (new, hl, ctrl, k + 1), info
 
+    def read(st, info, rng):
+        if sensors is None:
+            return None, rng
+        if rng is None:
+            return sensors(model, scene, st, info, None), None
+        rng, sub = jax.random.split(rng)
+        return sensors(model, scene, st, info, sub), rng
+
     def control_period(carry, _):
-        st, cs, hl, k, last_info = carry
+        st, cs, hl, k, last_info, buf, rng = carry
         ref = reference(st.time) if reference is not None else None
-        sensed = sensors(model, scene, st, last_info) if sensors is not None else None
+        sensed, rng = read(st, last_info, rng)
+        if sensor_delay:
+            buf = sensor_lib.push(buf, sensed)
+            sensed = sensor_lib.read(buf, sensor_delay)
         ctrl, cs = controller(controller_params, ref, sensed, cs)
         (st, hl, _, k), infos = jax.lax.scan(physics, (st, hl, ctrl, k), None,
                                              length=control_every)
         info = jax.tree_util.tree_map(lambda x: x[-1], infos)
-        return (st, cs, hl, k, info), None
+        return (st, cs, hl, k, info, buf, rng), None
 
     def block(carry, _):
         carry, _ = jax.lax.scan(control_period, carry, None, length=save_every)
-        st, _, _, _, info = carry
+        st, info = carry[0], carry[4]
         return carry, log(model, scene, st, info)
 
     if checkpoint:
@@ -319,7 +327,10 @@ def rollout(model: Model, scene: Scene, state: State, n_control: int, *, dt,
     _, info0 = step(model, scene, state, jnp.zeros(model.topo.nu, state.qvel.dtype), 0.0 * dt,
                     integrator)
     k0 = jnp.asarray(step_offset, jnp.int32)
-    carry = (state, controller_state, health, k0, info0)
-    (state, cstate, health, _, _), logs = jax.lax.scan(block, carry, None,
-                                                       length=n_control // save_every)
-    return state, cstate, health, logs
+    buf = None
+    if sensor_delay:
+        first, _ = read(state, info0, key)
+        buf = sensor_lib.delay_line(first, sensor_delay)
+    carry = (state, controller_state, health, k0, info0, buf, key)
+    carry, logs = jax.lax.scan(block, carry, None, length=n_control // save_every)
+    return carry[0], carry[1], carry[2], logs

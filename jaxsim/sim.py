@@ -240,3 +240,18 @@ def run_arrays(loaded, logs: dict, health: Health) -> dict:
     out["diverged"] = np.asarray(health.diverged)
     out["first_bad_step"] = np.asarray(health.first_bad_step)
     return out
+
+
+def sensor_readout(params):
+    """A ``sensors`` callable for :func:`jaxsim.integrate.rollout` reading encoders, the base
+    IMU and the sole F/T sensors (:func:`jaxsim.sensors.read_sensors`) with ``params``
+    (:class:`jaxsim.sensors.SensorParams`). The IMU acceleration uses the accelerations of
+    the last physics step (one physics step, e.g. 1 ms, behind the state)."""
+    from jaxsim import sensors
+
+    def read(model, scene, state, info, key):
+        kin = kinematics.forward_kinematics(model, state.qpos)
+        return sensors.read_sensors(model, params, kin, state.qpos, state.qvel, info.qacc,
+                                    info.contact, key)
+
+    return read

@@ -1,0 +1,106 @@
+"""Simulation-level laws: pendulum period, standing robot's sole forces through the sensor
+pipeline (control rate, delay), and the stable-step bound."""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from jaxsim import contact, sensors, sim, terrain
+from jaxsim.integrate import Scene, initial_state, rollout
+from jaxsim.model import from_mjmodel
+
+PENDULUM = """
+<mujoco><option gravity="0 0 -9.81"/>
+  <worldbody><body name="bob" pos="0 0 1">
+    <joint name="pivot" type="hinge" axis="0 1 0"/>
+    <geom type="sphere" pos="0 0 -0.5" size="0.05" mass="2"/>
+  </body></worldbody>
+</mujoco>
+"""
+
+
+def test_pendulum_small_amplitude_period():
+    """Physical pendulum: T = 2π √(I_pivot / (m g l)) at 0.01 rad amplitude (RK4, 1 ms)."""
+    mjm = mujoco.MjModel.from_xml_string(PENDULUM)
+    model = from_mjmodel(mjm)
+    m, l, r = 2.0, 0.5, 0.05
+    period = 2 * np.pi * np.sqrt((m * l ** 2 + 0.4 * m * r ** 2) / (m * 9.81 * l))
+    scene = Scene()
+    st = initial_state(model, scene, np.array([0.01]))
+    logs = jax.jit(lambda s: rollout(model, scene, s, 4000, dt=1e-3, integrator="rk4"))(st)[3]
+    q, t = np.asarray(logs.qpos[:, 0]), np.asarray(logs.time)
+    up = np.flatnonzero((q[:-1] < 0) & (q[1:] >= 0))  # upward zero crossings
+    crossings = t[up] + (t[up + 1] - t[up]) * (-q[up] / (q[up + 1] - q[up]))
+    measured = np.mean(np.diff(crossings))
+    assert abs(measured - period) / period < 1e-4, (measured, period)
+
+
+@pytest.fixture(scope="module")
+def standing(loaded_models):
+    """The built-in humanoid held at its keyframe by a joint PD running every 2 physics
+    steps on encoder readings delayed by one control period."""
+    loaded = loaded_models["builtin"]
+    model = from_mjmodel(loaded.mjmodel).astype(jnp.float32)
+    scene = sim.build_scene(loaded, model)
+    feet = sensors.feet_from_points(scene.points, model=model)
+    params = sensors.sensor_params_from_model(model, feet)
+    q_ref = jnp.asarray(loaded.mjmodel.key_qpos[0][7:], jnp.float32)
+    topo = model.topo
+    dofs = np.array([topo.joint_dadr[j] for j in topo.actuator_joint]) - 6
+    qidx = np.array([topo.joint_qadr[j] for j in topo.actuator_joint]) - 7
+
+    def pd(gains, ref, sensed, cs):
+        kp, kd = gains
+        tau = kp * (q_ref[qidx] - sensed.joint_pos[qidx]) - kd * sensed.joint_vel[dofs]
+        return tau, cs
+
+    readout = sim.sensor_readout(params)
+    st = sim.start_state(loaded, model, scene)
+    run = jax.jit(lambda s: rollout(
+        model, scene, s, 750, dt=1e-3, control_every=2, save_every=50, controller=pd,
+        controller_params=(jnp.float32(1500.0), jnp.float32(10.0)), sensors=readout,
+        sensor_delay=1, log=lambda m, sc, x, info: readout(m, sc, x, info, None)))
+    return model, scene, run(st)
+
+
+def test_standing_sole_forces_equal_weight(standing):
+    """After 1.5 s held still, the two sole F/T sensors carry the robot's weight."""
+    model, scene, (state, _, health, logs) = standing
+    weight = float(model.body_mass.sum() * 9.81)
+    assert not bool(health.diverged)
+    assert abs(float(state.qpos[2]) - 0.807) < 0.01  # the base stays up
+    total = np.asarray(jnp.sum(logs.foot_force[:, :, 2], axis=1))
+    assert np.all(np.abs(total[-3:] - weight) / weight < 0.01), (total[-3:], weight)
+
+
+BOX = """
+<mujoco><worldbody><geom type="plane" size="5 5 0.1"/>
+  <body name="box" pos="0 0 0.1"><freejoint/>
+    <geom type="box" size="0.1 0.1 0.1" mass="1"/></body>
+</worldbody></mujoco>
+"""
+
+
+def test_stable_timestep_bound_separates_settling_from_chatter():
+    """A box resting on its 4 bottom corners (all in contact, as the bound assumes) settles
+    at dt below the bound and does not settle above it."""
+    mjm = mujoco.MjModel.from_xml_string(BOX)
+    model = from_mjmodel(mjm)
+    points = contact.contact_points_from_mjmodel(mjm, model)
+    points = points.subset(np.flatnonzero(np.asarray(points.pos)[:, 2] < 0))  # the 4 resting
+    scene = Scene(points=points, contact=contact.contact_params(stiffness=1e5, damping=20.0),
+                  terrain=terrain.terrain_from_mjmodel(mjm))
+    qpos = np.array([0, 0, 0.1 - 9.81 / 4e5, 1, 0, 0, 0])
+    bound = sim.stable_timestep(model, scene, qpos)
+
+    def final_speed(dt):
+        st = initial_state(model, scene, qpos, np.array([0, 0, -0.05, 0.1, 0.05, 0]))
+        out = rollout(model, scene, st, int(0.5 / dt), dt=dt)
+        return float(np.abs(np.asarray(out[0].qvel)).max()), bool(out[2].diverged)
+
+    below, _ = final_speed(0.9 * bound)
+    above, diverged = final_speed(1.15 * bound)
+    assert below < 1e-3, below
+    assert diverged or above > 100 * max(below, 1e-6), (above, below)
