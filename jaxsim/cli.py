@@ -187,6 +187,12 @@ def cmd_view(args) -> int:
                         html_path=args.html)
 
 
+def cmd_bench(args) -> int:
+    from jaxsim.bench import bench_command
+
+    return bench_command(args)
+
+
 def _check_out_file(path: str, suffix: str):
     from pathlib import Path
 
@@ -249,6 +255,23 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--export", metavar="FILE.viser", help="write a viser recording and exit")
     s.add_argument("--html", metavar="FILE.html", help="write an offline HTML player and exit")
     s.set_defaults(func=cmd_view)
+
+    s = sub.add_parser("bench", help="benchmarks against MJX, MuJoCo C and Pinocchio")
+    s.add_argument("--table", action="append", metavar="NAME",
+                   help="table to run (repeatable; default all, each in its own process)")
+    s.add_argument("--out", default="runs/bench", metavar="DIR",
+                   help="results directory, one JSON per table (runs/bench)")
+    s.add_argument("--batches", help="comma-separated batch sizes (default per table)")
+    s.add_argument("--steps", type=_positive_int, help="physics steps per timed call")
+    s.add_argument("--threads", type=_positive_int, default=1,
+                   help="threads compiling batch sizes at once (contended compile times)")
+    s.add_argument("--budget", type=_positive_float, default=2.0,
+                   help="seconds of repeated calls per measurement (2)")
+    s.add_argument("--timeout", type=_positive_float, help="per-table time limit (s)")
+    s.add_argument("--no-mjx-gradient", action="store_true", help="skip MJX's gradient")
+    s.add_argument("--quick", action="store_true", help="tiny smoke run")
+    s.add_argument("--report", action="store_true", help="print the markdown of --out")
+    s.set_defaults(func=cmd_bench)
     return p
 
 
