@@ -1,0 +1,921 @@
+"""Walking scenarios: reference + whole-body controller + simulation, and their metrics.
+
+The paper's block diagram (Fig. 3a) wired for its three section-V scenarios:
+
+* (a) :func:`run_walk` ``terrain="flat"``, ``wave_hand=True``: walk on even ground while
+  waving the right hand (Figs. 4–5);
+* (b) :func:`run_walk` ``terrain="uneven"``: steps of a few centimetres (footholds follow
+  the terrain height; the DS support polygon is the virtual one of Fig. 1), with the arms
+  moving to suppress the yaw moment (``arm_compensation``) or held (Figs. 6–7);
+* (c) :func:`run_push`: walk to a free box, touch it with the right hand and push it
+  (Fig. 8).
+
+Pieces: the reference is :mod:`jaxsim.control.reference` (footsteps, ZMP, preview-control
+CoM, swing feet) plus the joint references of the arms (:class:`WalkPlan`); every control
+period (5 ms) :func:`command` samples them into a :class:`~jaxsim.control.wbc.WBCCommand`
+and :func:`jaxsim.control.wbc.solve` turns it into motor torques; the physics runs at
+1 ms (semi-implicit Euler). Long runs are a Python loop over one jitted chunk (1 s of
+simulation, compiled once per model/scene structure and reference length and shared by
+every later call), with a tqdm progress bar between chunks.
+
+Everything the controller uses is in ``(gains, plan)``, one pytree of array leaves: a
+batch of rollouts over gains, gait or terrain heights is a ``vmap`` (:func:`batch_rollout`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import math
+import time as _time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxsim import contact as contact_lib
+from jaxsim import integrate, kinematics
+from jaxsim.control import reference as R
+from jaxsim.control import wbc
+from jaxsim.integrate import Health, healthy
+
+DT = 0.001
+"""Physics step (s): semi-implicit Euler."""
+CONTROL_EVERY = 5
+"""Physics steps per control period (5 ms)."""
+CHUNK_STEPS = 1000
+"""Physics steps per jitted chunk (1 s)."""
+REF_DT = 0.005
+"""Sample period of the walking reference grid (s)."""
+FALL_BASE_HEIGHT = 0.45
+"""A base (pelvis) origin lower than this above the ground under it counts as a fall, m."""
+GROUND_NORMAL_Z = 0.7
+"""A fall-check point touches *the ground* where its contact normal has n_z above this
+(a near-vertical normal: floor, step top); contacts on the side of an obstacle (the pushing
+hand on the box) do not count."""
+MARGIN_INSIDE = 0.01
+"""ZMP must be this far inside the support polygon to count as inside, m (issue 4)."""
+
+# --------------------------------------------------------------------------------------
+# Robot description for walking (a small, user-overridable name mapping)
+# --------------------------------------------------------------------------------------
+
+DEFAULT_PARTS = {
+    "feet": ("l_foot", "r_foot"),
+    "hands": ("l_hand", "r_hand"),
+    "sole_prefixes": ("contact_l", "contact_r"),
+    "wave_joints": {"r_shoulder_pitch": -2.7, "r_shoulder_roll": -0.4, "r_elbow": -0.4},
+    "wave_joint": "r_shoulder_roll",
+    "arm_joints": ("l_shoulder_pitch", "l_shoulder_roll", "l_shoulder_yaw", "l_elbow",
+                   "l_wrist_yaw", "r_shoulder_pitch", "r_shoulder_roll", "r_shoulder_yaw",
+                   "r_elbow", "r_wrist_yaw", "neck_yaw"),
+    "swing_arm_joints": ("l_shoulder_pitch", "r_shoulder_pitch", "l_elbow", "r_elbow"),
+}
+"""What the walking layer needs from a humanoid, by name: foot and hand bodies, the sole
+contact-point name prefixes (4 corner sites per sole in the built-in model; without them
+all points on a foot body are its sole), the arm pose of the wave and the joint that
+waves, the arm joints (held / waved / swung), and the joints that swing for yaw
+compensation. Pass a dict with any of these keys to override (``parts=``)."""
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class WalkSetup:
+    """Static set-up of one robot in one environment (Python object, not a pytree).
+
+    ``loaded`` (:class:`jaxsim.load.LoadedModel` of the scene that runs: robot plus any
+    terrain blocks or box added to its MJCF), ``model``, ``scene``, ``rmap``
+    (:class:`~jaxsim.control.wbc.RobotMap`), ``parts`` (:data:`DEFAULT_PARTS` merged),
+    ``state0`` (the start state), ``box_body`` (index of a free box body, or -1)."""
+
+    loaded: object
+    model: object
+    scene: object
+    rmap: wbc.RobotMap
+    parts: dict
+    state0: integrate.State
+    box_body: int = -1
+
+
+def _free_box_qadr(model, body: int) -> int:
+    topo = model.topo
+    for j, b in enumerate(topo.joint_body):
+        if b == body:
+            return int(topo.joint_qadr[j])
+    raise ValueError("box body has no free joint")
+
+
+def make_setup(loaded, params: dict | None = None, parts: dict | None = None,
+               dtype=jnp.float32, box_body_name: str | None = None) -> WalkSetup:
+    """Model (``dtype``), scene (contact points, terrain and actuator limits from the MJCF,
+    with a parameter file's ``contact`` / ``actuator`` overrides), robot map and start state
+    (the first keyframe, else the reference pose; a free box keeps its MJCF pose)."""
+    from jaxsim import sim
+    from jaxsim.model import from_mjmodel
+
+    params = params or {}
+    p = dict(DEFAULT_PARTS)
+    p.update(parts or {})
+    model = from_mjmodel(loaded.mjmodel).astype(dtype)
+    scene = sim.build_scene(loaded, model, params.get("contact"), params.get("actuator"))
+    box = -1
+    if box_body_name is not None:
+        box = model.topo.body_id(box_body_name)
+        scene = scene.replace(contact=_box_friction(scene, box, loaded))
+    rmap = wbc.robot_map(model, scene.points, p["feet"], p["hands"],
+                         sole_prefixes=p.get("sole_prefixes"), dtype=dtype)
+    mjm = loaded.mjmodel
+    qpos = np.array(mjm.key_qpos[0] if mjm.nkey else mjm.qpos0, np.float64)
+    if box >= 0 and mjm.nkey:
+        qa = _free_box_qadr(model, box)
+        qpos[qa:qa + 7] = mjm.qpos0[qa:qa + 7]
+    state0 = integrate.initial_state(model, scene, qpos)
+    return WalkSetup(loaded, model, scene, rmap, p, state0, box)
+
+
+def _box_friction(scene, box: int, loaded):
+    """Per-point friction: the box's points get the box geom's μ (MJCF friction[0])."""
+    import mujoco
+
+    mjm = loaded.mjmodel
+    g = [i for i in range(mjm.ngeom) if mjm.geom_bodyid[i] == box][0]
+    mu = float(mjm.geom_friction[g, 0])
+    cp = scene.contact
+    P = scene.points.num
+    on_box = np.array([b == box for b in scene.points.body])
+    ms = np.where(on_box, mu, np.broadcast_to(np.asarray(cp.mu_static), (P,)))
+    md = np.where(on_box, mu, np.broadcast_to(np.asarray(cp.mu_dynamic), (P,)))
+    dt = jnp.asarray(cp.stiffness).dtype
+    del mujoco
+    return cp.replace(mu_static=jnp.asarray(ms, dt), mu_dynamic=jnp.asarray(md, dt))
+
+
+# --------------------------------------------------------------------------------------
+# Scenes: terrain blocks and a free box, added to the MJCF (so run files are complete)
+# --------------------------------------------------------------------------------------
+
+
+def add_blocks(loaded, blocks) -> object:
+    """The model with static box geoms ``blocks`` = [(x0, x1, y0, y1, height), ...] (m; a
+    block spans z ∈ [-0.05, height]) added to the world body, as terrain."""
+    import mujoco
+
+    from jaxsim.load import load_mjmodel_from_xml_string
+
+    spec = mujoco.MjSpec.from_string(loaded.xml)
+    for i, (x0, x1, y0, y1, hgt) in enumerate(blocks):
+        base = 0.05
+        spec.worldbody.add_geom(
+            name=f"block{i}", type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[(x1 - x0) / 2, (y1 - y0) / 2, (hgt + base) / 2],
+            pos=[(x0 + x1) / 2, (y0 + y1) / 2, (hgt - base) / 2],
+            contype=1, conaffinity=1, rgba=[0.55, 0.5, 0.42, 1])
+    return load_mjmodel_from_xml_string(spec.to_xml())
+
+
+def add_box(loaded, pos=(0.9, -0.1, 0.2), size=0.4, mass=5.0, mu=0.5) -> object:
+    """The model with a free box body ``box`` (cube of edge ``size`` m, ``mass`` kg, friction
+    ``mu`` against the floor) at ``pos`` (centre, m)."""
+    import mujoco
+
+    from jaxsim.load import load_mjmodel_from_xml_string
+
+    spec = mujoco.MjSpec.from_string(loaded.xml)
+    b = spec.worldbody.add_body(name="box", pos=list(pos))
+    b.add_freejoint(name="box_free")
+    hs = size / 2
+    b.add_geom(name="box_geom", type=mujoco.mjtGeom.mjGEOM_BOX, size=[hs, hs, hs],
+               mass=mass, contype=1, conaffinity=1, friction=[mu, 0.005, 0.0001],
+               rgba=[0.8, 0.45, 0.2, 1])
+    # keep the keyframes valid: extend them with the box pose
+    out = load_mjmodel_from_xml_string(spec.to_xml())
+    return out
+
+
+def uneven_blocks(steps: int, step_length: float, x_start: float, y_feet: float,
+                  heights_left=(0.02, 0.04, 0.02, 0.03, 0.01, 0.03),
+                  heights_right=(0.01, 0.03, 0.04, 0.02, 0.0, 0.02)):
+    """Blocks of a few centimetres for a straight walk: one lane per foot (|y| ≤ 0.2,
+    split at y = 0), one block per foothold, its edges halfway between footprints (a
+    foot never straddles an edge); the first half stride and the closing step stay on
+    the block they start. Returns ``[(x0, x1, y0, y1, h), ...]``."""
+    L = step_length
+    blocks = []
+    for side, hs in ((1, heights_left), (-1, heights_right)):
+        # footholds of this foot: left (first) at x_start + L (1, 3, 5, ...), right at 2, 4, ...
+        first = 1 if side > 0 else 2
+        xs = [x_start + k * L for k in range(first, steps + 1, 2)]
+        edges = [x + L for x in xs[:-1]]  # halfway between consecutive same-foot footholds
+        # the block of the first foothold continues back to the start area only if flat
+        j = 0
+        for e0, e1 in zip(edges[:-1], edges[1:]):
+            blocks.append((e0, e1, 0.0 if side > 0 else -0.2, 0.2 if side > 0 else 0.0,
+                           hs[j % len(hs)]))
+            j += 1
+        if edges:
+            blocks.append((edges[-1], edges[-1] + 0.6, 0.0 if side > 0 else -0.2,
+                           0.2 if side > 0 else 0.0, hs[j % len(hs)]))
+    del y_feet
+    return blocks
+
+
+# --------------------------------------------------------------------------------------
+# Smooth schedules (piecewise minimum-jerk between knots)
+# --------------------------------------------------------------------------------------
+
+
+@wbc._dataclass
+class Schedule:
+    """Values ``v (K, D)`` at knot times ``t (K,)`` (s, increasing); in between a
+    minimum-jerk blend (C², zero rate at every knot), constant outside."""
+
+    t: jax.Array
+    v: jax.Array
+
+
+def constant_schedule(value, dtype=jnp.float32) -> Schedule:
+    v = jnp.asarray(value, dtype).reshape(1, -1)
+    return Schedule(jnp.asarray([0.0, 1.0], dtype), jnp.concatenate([v, v], 0))
+
+
+def schedule(times, values, dtype=jnp.float32) -> Schedule:
+    v = jnp.asarray(values, dtype)
+    return Schedule(jnp.asarray(times, dtype), v.reshape(v.shape[0], -1))
+
+
+def evaluate(s: Schedule, t):
+    """``(value (D,), rate (D,), acceleration (D,))`` at time ``t`` (s)."""
+    K = s.t.shape[0]
+    t = jnp.asarray(t, s.v.dtype)
+    k = jnp.clip(jnp.sum(t >= s.t) - 1, 0, K - 2)
+    t0, t1 = s.t[k], s.t[k + 1]
+    T = jnp.maximum(t1 - t0, 1e-6)
+    u = jnp.clip((t - t0) / T, 0.0, 1.0)
+    q, dq, ddq = R._quintic(u)
+    d = s.v[k + 1] - s.v[k]
+    inside = (t > t0) & (t < t1)
+    return s.v[k] + d * q, jnp.where(inside, d * dq / T, 0.0), jnp.where(inside, d * ddq / T ** 2,
+                                                                        0.0)
+
+
+# --------------------------------------------------------------------------------------
+# The plan: everything the controller follows (one pytree of leaves)
+# --------------------------------------------------------------------------------------
+
+
+@wbc._dataclass
+class WalkPlan:
+    """The walking reference and the upper-body references (all leaves, world frame, SI).
+
+    ``ref``: :class:`~jaxsim.control.reference.WalkingReference`. ``com_z0`` (): the
+    robot's CoM height at t = 0; ``com_blend`` (s): the CoM height blends from ``com_z0``
+    to the reference over this time (minimum jerk). ``com_offset``: :class:`Schedule` (3,)
+    added to the CoM reference (e.g. crouching to push). ``q_nominal`` (nj,) posture;
+    ``joint_weight`` (nj,) per-joint weights of the joint task. Wave: ``wave_pose`` (nj,)
+    offset of the raised-arm pose, ``wave_dir`` (nj,) the waving joint (one-hot),
+    ``wave_amp`` (rad), ``wave_freq`` (Hz), ``wave_on`` (0/1), ``wave_t0`` (s, raise
+    starts), ``wave_rise`` (s). ``yaw_compensation`` (0/1). ``torso``: :class:`Schedule` (3,)
+    torso roll/pitch offsets and yaw offset. Hands: ``hand_pos`` :class:`Schedule` (6,)
+    targets of both hand points, ``hand_weight`` :class:`Schedule` (2,), ``hand_force``
+    :class:`Schedule` (6,) force on the environment."""
+
+    ref: R.WalkingReference
+    com_z0: jax.Array
+    com_blend: jax.Array
+    com_offset: Schedule
+    q_nominal: jax.Array
+    joint_weight: jax.Array
+    wave_pose: jax.Array
+    wave_dir: jax.Array
+    wave_amp: jax.Array
+    wave_freq: jax.Array
+    wave_on: jax.Array
+    wave_t0: jax.Array
+    wave_rise: jax.Array
+    yaw_compensation: jax.Array
+    torso: Schedule
+    hand_pos: Schedule
+    hand_weight: Schedule
+    hand_force: Schedule
+
+
+def _joint_reference(plan: WalkPlan, t):
+    """Joint references q(t) (nj,): posture plus the raised, waving right arm."""
+    rise, _, _ = R._quintic(jnp.clip((t - plan.wave_t0) / plan.wave_rise, 0.0, 1.0))
+    t1 = plan.wave_t0 + plan.wave_rise
+    amp_ramp, _, _ = R._quintic(jnp.clip((t - t1) / 0.5, 0.0, 1.0))
+    osc = plan.wave_amp * amp_ramp * jnp.sin(2 * jnp.pi * plan.wave_freq * (t - t1))
+    return plan.q_nominal + plan.wave_on * (rise * plan.wave_pose + osc * plan.wave_dir)
+
+
+def command(rmap: wbc.RobotMap, plan: WalkPlan, t) -> wbc.WBCCommand:
+    """The :class:`~jaxsim.control.wbc.WBCCommand` at time ``t`` (s)."""
+    r = R.sample(plan.ref, t)
+    dt = r.com.dtype
+    t = jnp.asarray(t, dt)
+    # CoM height: blend from the start height to the reference
+    s = jnp.clip(t / plan.com_blend, 0.0, 1.0)
+    q, dq, ddq = R._quintic(s)
+    dz = plan.com_z0 - plan.ref.com[0, 2]
+    inside = s < 1.0
+    ez = jnp.array([0.0, 0.0, 1.0], dt)
+    co, cov, coa = evaluate(plan.com_offset, t)
+    com = r.com + dz * (1.0 - q) * ez + co
+    com_vel = r.com_vel - jnp.where(inside, dz * dq / plan.com_blend, 0.0) * ez + cov
+    com_acc = r.com_acc - jnp.where(inside, dz * ddq / plan.com_blend ** 2, 0.0) * ez + coa
+    feet = jnp.stack([r.left, r.right])
+    fv = jnp.stack([r.left_vel, r.right_vel])
+    fa = jnp.stack([r.left_acc, r.right_acc])
+    yaw = jnp.arctan2(jnp.sin(feet[:, 3]).sum(), jnp.cos(feet[:, 3]).sum())
+    to, tov, _ = evaluate(plan.torso, t)
+    torso = jnp.stack([to[0], to[1], yaw + to[2]])
+    torso_w = jnp.stack([0.0 * yaw, 0.0 * yaw, 0.5 * (fv[0, 3] + fv[1, 3])]) + tov
+    qf = lambda tt: _joint_reference(plan, tt)  # noqa: E731
+    q_ref, qd_ref = jax.jvp(qf, (t,), (jnp.ones((), dt),))
+    qdd_ref = jax.jvp(lambda tt: jax.jvp(qf, (tt,), (jnp.ones((), dt),))[1], (t,),
+                      (jnp.ones((), dt),))[1]
+    hp, hv, ha = evaluate(plan.hand_pos, t)
+    hw, _, _ = evaluate(plan.hand_weight, t)
+    hf, _, _ = evaluate(plan.hand_force, t)
+    return wbc.WBCCommand(
+        com=com, com_vel=com_vel, com_acc=com_acc, dcm_ref=r.dcm, omega=plan.ref.omega,
+        foot_pos=feet[:, :3], foot_vel=fv[:, :3], foot_acc=fa[:, :3], foot_yaw=feet[:, 3],
+        foot_yaw_vel=fv[:, 3], foot_yaw_acc=fa[:, 3], contact=r.contact, torso_rpy=torso,
+        torso_omega=torso_w, q_ref=q_ref, qd_ref=qd_ref, qdd_ref=qdd_ref,
+        joint_weight=plan.joint_weight, yaw_compensation=plan.yaw_compensation,
+        hand_pos=hp.reshape(2, 3), hand_vel=hv.reshape(2, 3), hand_acc=ha.reshape(2, 3),
+        hand_weight=hw, hand_force=hf.reshape(2, 3))
+
+
+# --------------------------------------------------------------------------------------
+# Controller, sensors, log (module-level: jit caches are shared between calls)
+# --------------------------------------------------------------------------------------
+
+
+def _hand_point_idx(points, rmap):
+    return [tuple(i for i, b in enumerate(points.body) if b == hb) for hb in rmap.hand_bodies]
+
+
+def _sole_idx(points, rmap):
+    return tuple(i for i, b in enumerate(points.body) if b in rmap.foot_bodies)
+
+
+def _make_sensors(rmap):
+    def sensors(model, scene, state, info, *_):
+        f = info.contact.force
+        hands = jnp.stack([jnp.sum(f[np.asarray(ix, int)], 0) if ix else jnp.zeros(3, f.dtype)
+                           for ix in _hand_point_idx(scene.points, rmap)])
+        return state.qpos, state.qvel, hands
+    return sensors
+
+
+def _make_controller(model, rmap, iterations):
+    def controller(params, t, sensed, cs):
+        gains, plan = params
+        qpos, qvel, hands = sensed
+        cmd = command(rmap, plan, t)
+        out, cs = wbc.solve(model, rmap, gains, cmd, qpos, qvel, cs, hands,
+                            admm_iterations=iterations)
+        return out.ctrl, cs
+    return controller
+
+
+def _log(model, scene, state, info):
+    """Raw per-period record (derived signals are computed after the run, see
+    :func:`run_arrays`: keeping the jitted chunk small keeps its compile time down)."""
+    c = info.contact
+    return {"time": state.time, "qpos": state.qpos, "qvel": state.qvel,
+            "contact_force": c.force, "contact_pos": c.position, "contact_active": c.active,
+            "contact_normal_z": c.normal[:, 2]}
+
+
+@functools.partial(jax.jit, static_argnames=("n_control", "iterations"))
+def _chunk(model, scene, rmap, gains, plan, state, cstate, health, offset, n_control: int,
+           iterations: int):
+    return integrate.rollout(
+        model, scene, state, n_control, dt=DT, control_every=CONTROL_EVERY, save_every=1,
+        controller=_make_controller(model, rmap, iterations), controller_params=(gains, plan),
+        controller_state=cstate, reference=lambda t: t, sensors=_make_sensors(rmap),
+        log=_log, health=health, step_offset=offset)
+
+
+def simulate(setup: WalkSetup, gains: wbc.WBCGains, plan: WalkPlan, duration: float,
+             progress: bool = True, iterations: int = 40, desc: str = "walking"):
+    """Run ``duration`` s in jitted 1 s chunks. Returns ``(logs: dict of numpy arrays
+    (T, ...), health, timing)``; timing = ``compile_s`` (first chunk minus a steady one),
+    ``run_s`` (all chunks), ``steady_s`` (run time without compilation), ``chunks``."""
+    n_chunks = max(1, math.ceil(duration / (CHUNK_STEPS * DT) - 1e-9))
+    n_control = CHUNK_STEPS // CONTROL_EVERY
+    state = setup.state0
+    cstate = wbc.initial_state(setup.model, setup.rmap)
+    health = healthy()
+    bar = None
+    if progress and n_chunks > 1:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n_chunks * CHUNK_STEPS * DT, unit="sim-s", desc=desc,
+                   bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim-s [{elapsed}<{remaining}]")
+    logs, times = [], []
+    for c in range(n_chunks):
+        t0 = _time.perf_counter()
+        state, cstate, health, lg = _chunk(setup.model, setup.scene, setup.rmap, gains, plan,
+                                           state, cstate, health, c * CHUNK_STEPS,
+                                           n_control=n_control, iterations=iterations)
+        jax.block_until_ready(lg)
+        times.append(_time.perf_counter() - t0)
+        logs.append(jax.tree_util.tree_map(np.asarray, lg))
+        if bar is not None:
+            bar.update(CHUNK_STEPS * DT)
+    if bar is not None:
+        bar.close()
+    out = {k: np.concatenate([lg[k] for lg in logs]) for k in logs[0]}
+    keep = int(round(duration / (DT * CONTROL_EVERY)))
+    out = {k: v[:keep] for k, v in out.items()}
+    steady = float(np.median(times[1:])) if len(times) > 1 else times[0]
+    timing = {"compile_s": max(times[0] - steady, 0.0) if len(times) > 1 else None,
+              "run_s": float(sum(times)), "steady_s": steady * len(times),
+              "chunk_s": steady, "chunks": len(times)}
+    return out, health, timing
+
+
+# --------------------------------------------------------------------------------------
+# Building plans
+# --------------------------------------------------------------------------------------
+
+
+GAIT_KEYS = ("step_length", "step_width", "ss_duration", "ds_duration", "com_height",
+             "swing_clearance", "final_hold")
+
+
+def split_controller_params(values: dict | None):
+    """A parameter file's ``controller`` section split into (gain overrides, gait
+    overrides): gait names are :data:`GAIT_KEYS`, the rest must be
+    :class:`~jaxsim.control.wbc.WBCGains` names."""
+    values = dict(values or {})
+    gait = {k: values.pop(k) for k in list(values) if k in GAIT_KEYS}
+    return values, gait
+
+
+def measured_feet(setup: WalkSetup):
+    """Sole-centre poses (2, 4) (x, y, z, yaw) of the feet at the start state."""
+    m, rm = setup.model, setup.rmap
+    kin = kinematics.forward_kinematics(m, setup.state0.qpos)
+    fb = np.asarray(rm.foot_bodies)
+    Rf = np.asarray(kin.body_rot[fb], np.float64)
+    pc = np.asarray(kin.body_pos[fb], np.float64) + np.einsum(
+        "fij,fj->fi", Rf, np.asarray(rm.sole_centre, np.float64))
+    yaw = np.arctan2(Rf[:, 1, 0], Rf[:, 0, 0])
+    return np.concatenate([pc, yaw[:, None]], 1)
+
+
+def make_plan(setup: WalkSetup, gait: R.GaitParams, *, wave_hand=False,
+              arm_compensation=False, num_samples: int | None = None, terrain_fn=None,
+              torso=None, com_offset=None, hand_pos=None, hand_weight=None, hand_force=None,
+              dtype=jnp.float32) -> WalkPlan:
+    """The :class:`WalkPlan` of a walk from the robot's measured start feet and CoM."""
+    m, rm = setup.model, setup.rmap
+    feet = measured_feet(setup)
+    ground = feet[:, 2].copy()
+    kin = kinematics.forward_kinematics(m, setup.state0.qpos)
+    com = np.asarray(kinematics.center_of_mass(m, kin), np.float64)
+    sl = jnp.asarray(np.concatenate([feet[0, :2], [ground[0], feet[0, 3]]]), dtype)
+    sr = jnp.asarray(np.concatenate([feet[1, :2], [ground[1], feet[1, 3]]]), dtype)
+    fs = R.footstep_plan(gait, sl, sr, terrain_fn)
+    ref = R.walking_reference(gait, fs, REF_DT, num_samples=num_samples,
+                              com0=jnp.asarray(com[:2], dtype))
+    topo = m.topo
+    qa = np.asarray([wbc._qadr_of_dof(topo, d) for d in rm.joint_dofs])
+    q0 = np.asarray(setup.state0.qpos, np.float64)[qa]
+    nj = rm.num_joints
+    parts = setup.parts
+    arm = set(parts["arm_joints"])
+    swing = set(parts["swing_arm_joints"])
+    wj = np.full(nj, 0.02)
+    for i, n in enumerate(rm.joint_names):
+        if n in arm:
+            wj[i] = 0.05 if (arm_compensation and n in swing) else 1.0
+    pose = np.zeros(nj)
+    wdir = np.zeros(nj)
+    if wave_hand:
+        for n, v in parts["wave_joints"].items():
+            i = rm.joint_index(n)
+            pose[i] = v - q0[i]
+            wj[i] = 1.0
+        wdir[rm.joint_index(parts["wave_joint"])] = 1.0
+    f = lambda x: jnp.asarray(x, dtype)  # noqa: E731
+    z6 = np.zeros(6)
+    return WalkPlan(
+        ref=ref, com_z0=f(com[2]), com_blend=f(1.0),
+        com_offset=com_offset if com_offset is not None else constant_schedule(np.zeros(3),
+                                                                                dtype),
+        q_nominal=f(q0), joint_weight=f(wj), wave_pose=f(pose), wave_dir=f(wdir),
+        wave_amp=f(0.35), wave_freq=f(1.0), wave_on=f(1.0 if wave_hand else 0.0),
+        wave_t0=f(0.2), wave_rise=f(1.2), yaw_compensation=f(1.0 if arm_compensation else 0.0),
+        torso=torso if torso is not None else constant_schedule(np.zeros(3), dtype),
+        hand_pos=hand_pos if hand_pos is not None else constant_schedule(z6, dtype),
+        hand_weight=hand_weight if hand_weight is not None else constant_schedule(
+            np.zeros(2), dtype),
+        hand_force=hand_force if hand_force is not None else constant_schedule(z6, dtype))
+
+
+def default_gait(steps: int, **overrides) -> R.GaitParams:
+    """The walking gait of the built-in humanoid: 0.14 m steps, SS 0.7 s, DS 0.15 s, feet
+    0.18 m apart (the hips' spacing), CoM 0.74 m above the support."""
+    kw = dict(step_length=0.14, step_width=0.18, ss_duration=0.7, ds_duration=0.15,
+              com_height=0.74, swing_clearance=0.05, init_hold=1.6, final_hold=1.0)
+    kw.update(overrides)
+    return R.GaitParams(n_steps=int(steps), **kw)
+
+
+# --------------------------------------------------------------------------------------
+# After the run: run-file arrays and metrics
+# --------------------------------------------------------------------------------------
+
+
+@jax.jit
+def _derived(model, qpos, qvel):
+    """CoM (T, 3), momentum (T, 6) and energy (T,) of logged states."""
+    from jaxsim import dynamics
+
+    def one(q, v):
+        kin = kinematics.forward_kinematics(model, q)
+        e = dynamics.kinetic_energy(model, kin, v) + dynamics.potential_energy(model, kin)
+        return (kinematics.center_of_mass(model, kin), dynamics.momentum(model, kin, v), e)
+
+    return jax.vmap(one)(qpos, qvel)
+
+
+@jax.jit
+def _references(rmap, plan, times):
+    """ZMP reference (T, 2), CoM reference (T, 3) (as commanded, height blend and offsets
+    included) at the log times."""
+
+    def one(t):
+        c = command(rmap, plan, t)
+        return R.sample(plan.ref, t).zmp, c.com
+
+    return jax.vmap(one)(times)
+
+
+def _hull(xy: np.ndarray) -> np.ndarray:
+    """Convex hull (counter-clockwise, collinear points dropped) of points (n, 2), float64
+    (Andrew's monotone chain)."""
+    pts = sorted(set(map(tuple, np.round(xy, 12))))
+    if len(pts) <= 2:
+        return np.asarray(pts, np.float64).reshape(-1, 2)
+
+    def cross(o, a, b):
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    lower, upper = [], []
+    for p in pts:
+        while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= 1e-12:
+            lower.pop()
+        lower.append(p)
+    for p in reversed(pts):
+        while len(upper) >= 2 and cross(upper[-2], upper[-1], p) <= 1e-12:
+            upper.pop()
+        upper.append(p)
+    return np.asarray(lower[:-1] + upper[:-1], np.float64)
+
+
+def support_margin(point: np.ndarray, xy: np.ndarray) -> float:
+    """Signed distance (m) of ``point`` (2,) to the convex hull of ``xy`` (n, 2): > 0 inside
+    (distance to the nearest edge), < 0 outside (minus the distance to the hull); a hull of
+    1–2 points has no inside. float64 NumPy (the metrics' reference; ``jaxsim.contact.
+    support_polygon`` is unreliable in float32 when hull edges carry collinear points)."""
+    h = _hull(np.asarray(xy, np.float64))
+    x = np.asarray(point, np.float64)
+    if len(h) == 0:
+        return -np.inf
+    a, b = h, np.roll(h, -1, 0)
+    e = b - a
+    L = np.linalg.norm(e, axis=1)
+    Ls = np.where(L > 0, L, 1.0)
+    side = (e[:, 0] * (x[1] - a[:, 1]) - e[:, 1] * (x[0] - a[:, 0])) / Ls
+    tt = np.clip(np.sum((x - a) * e, 1) / Ls ** 2, 0.0, 1.0)
+    seg = np.linalg.norm(x - (a + tt[:, None] * e), axis=1)
+    if len(h) >= 3 and np.all(side >= 0):
+        return float(side.min())
+    return float(-seg.min()) if len(h) else -np.inf
+
+
+def _margins(zmp, pos, active):
+    """Signed distance (T,) of the ZMP to the support polygon of the active points."""
+    return np.array([support_margin(z, p[a, :2]) if a.any() else -np.inf
+                     for z, p, a in zip(zmp, pos, active)])
+
+
+def run_arrays(setup: WalkSetup, plan: WalkPlan, logs: dict, health: Health) -> dict:
+    """Run-file arrays (DESIGN.md keys plus the walking keys) from :func:`simulate` logs.
+
+    Extra keys: ``zmp_margin`` (T,) m, ``yaw_moment`` (T,) N m (vertical moment of the
+    sole contact forces about the measured ZMP), ``support`` (T,) bool (some sole point
+    carries load), ``fall_ground`` (T, F) bool, ``hand_force`` (T, 2, 3) N (environment
+    on each hand), ``start_feet`` (2, 4), ``footprint`` (2,) sole length and width (m)."""
+    m, rm, pts = setup.model, setup.rmap, setup.scene.points
+    qpos, qvel = logs["qpos"], logs["qvel"]
+    com, mom, energy = (np.asarray(a) for a in _derived(m, jnp.asarray(qpos), jnp.asarray(qvel)))
+    F, P = logs["contact_force"], logs["contact_pos"]
+    sole = np.asarray(_sole_idx(pts, rm), int)
+    fz = np.abs(F[:, sole, 2])
+    loaded = (fz > 0) & logs["contact_active"][:, sole]
+    tot = fz.sum(1)
+    zmp = np.where(tot[:, None] > 0, np.einsum("tp,tpi->ti", fz, P[:, sole, :2])
+                   / np.maximum(tot, 1e-12)[:, None], np.nan)
+    support = loaded.any(1)
+    zmp_fill = np.where(np.isnan(zmp), P[:, sole, :2].mean(1), zmp)
+    margin = _margins(zmp_fill, P[:, sole], loaded)
+    arm = P[:, sole, :2] - zmp_fill[:, None, :]
+    yaw = np.sum(arm[..., 0] * F[:, sole, 1] - arm[..., 1] * F[:, sole, 0], 1)
+    zref, cref = (np.asarray(a) for a in _references(rm, plan, jnp.asarray(logs["time"])))
+    fall = np.asarray(pts.fall, int)
+    fall_ground = (logs["contact_active"][:, fall] & (logs["contact_normal_z"][:, fall]
+                                                      > GROUND_NORMAL_Z)
+                   & (F[:, fall, 2] > 0))
+    hands = np.stack([F[:, list(ix)].sum(1) if ix else np.zeros((len(F), 3))
+                      for ix in _hand_point_idx(pts, rm)], 1)
+    sp = np.asarray(rm.sole_points, np.float64)
+    footprint = np.array([np.ptp(sp[0, :, 0]), np.ptp(sp[0, :, 1])])
+    fs = plan.ref.footsteps
+    start = np.stack([np.asarray(fs.start_left), np.asarray(fs.start_right)])
+    return {
+        "model_xml": np.asarray(setup.loaded.xml), "time": logs["time"], "qpos": qpos,
+        "qvel": qvel, "com": com, "momentum": mom, "energy": energy, "contact_force": F,
+        "contact_pos": P, "diverged": np.asarray(health.diverged),
+        "first_bad_step": np.asarray(health.first_bad_step), "zmp": zmp_fill,
+        "zmp_ref": zref, "com_ref": cref, "footsteps": np.asarray(fs.footholds),
+        "zmp_margin": margin, "yaw_moment": yaw, "support": support,
+        "fall_ground": fall_ground, "hand_force": hands, "start_feet": start,
+        "footprint": footprint}
+
+
+@jax.jit
+def _sole_centres(model, rmap, qpos):
+    def f(q):
+        kin = kinematics.forward_kinematics(model, q)
+        fb = np.asarray(rmap.foot_bodies)
+        return kin.body_pos[fb] + jnp.einsum("fij,fj->fi", kin.body_rot[fb], rmap.sole_centre)
+
+    return jax.vmap(f)(qpos)
+
+
+def _feet_track(setup: WalkSetup, qpos: np.ndarray) -> np.ndarray:
+    """Measured sole centres (T, 2, 3)."""
+    return np.asarray(_sole_centres(setup.model, setup.rmap, jnp.asarray(qpos)))
+
+
+def walk_metrics(setup: WalkSetup, plan: WalkPlan, gait: R.GaitParams, arrays: dict,
+                 timing: dict, wave_hand: bool) -> dict:
+    """The summary of issue 4 (see the module's README section for definitions)."""
+    t = arrays["time"]
+    qpos = arrays["qpos"]
+    feet = _feet_track(setup, qpos)
+    base_h = qpos[:, 2] - feet[:, :, 2].mean(1)
+    fall_t = np.flatnonzero((base_h < FALL_BASE_HEIGHT) | arrays["fall_ground"].any(1)
+                            | ~np.isfinite(base_h))
+    diverged = bool(arrays["diverged"])
+    fell = bool(len(fall_t)) or diverged
+    t_fall = t[fall_t[0]] if len(fall_t) else np.inf
+    ih, ds, ss = float(gait.init_hold), float(gait.ds_duration), float(gait.ss_duration)
+    fs = np.asarray(arrays["footsteps"])
+    n = int(gait.n_steps)
+    lf = bool(gait.left_first)
+    done = 0
+    for k in range(n):
+        t_check = ih + (k + 1) * (ds + ss) + ds  # end of the DS after touchdown k
+        if t_check > t_fall:
+            break
+        i = min(np.searchsorted(t, t_check), len(t) - 1)
+        foot = 0 if ((k % 2 == 0) == lf) else 1
+        if np.linalg.norm(feet[i, foot, :2] - fs[k, :2]) < 0.05:
+            done += 1
+        else:
+            break
+    start = arrays["start_feet"]
+    h0 = np.arctan2(np.sin(start[:, 3]).sum(), np.cos(start[:, 3]).sum())
+    dmid = feet[-1, :, :2].mean(0) - start[:, :2].mean(0)
+    distance = float(dmid @ np.array([np.cos(h0), np.sin(h0)]))
+    up_to = t <= t_fall
+    sup = arrays["support"] & up_to
+    margin = arrays["zmp_margin"]
+    frac = float(np.mean(margin[sup] >= MARGIN_INSIDE)) if sup.any() else 0.0
+    t_walk0, t_walk1 = ih, ih + (n + int(gait.close_feet)) * (ds + ss) + ds
+    walk = (t >= t_walk0) & (t <= t_walk1) & up_to
+    ez = arrays["zmp"] - arrays["zmp_ref"]
+    ec = arrays["com"] - arrays["com_ref"]
+    out = {
+        "fell": fell,
+        "fall_time_s": float(t_fall) if np.isfinite(t_fall) else None,
+        "steps_requested": n,
+        "steps_completed": int(done),
+        "step_length_m": float(gait.step_length),
+        "distance_m": distance,
+        "distance_expected_m": n * float(gait.step_length),
+        "zmp_in_support_fraction": frac,
+        "zmp_margin_min_m": float(margin[sup].min()) if sup.any() else None,
+        "zmp_tracking_rms_m": float(np.sqrt(np.mean(np.sum(ez[up_to] ** 2, -1)))),
+        "com_tracking_rms_m": float(np.sqrt(np.mean(np.sum(ec[up_to] ** 2, -1)))),
+        "yaw_moment_rms_nm": float(np.sqrt(np.mean(arrays["yaw_moment"][walk] ** 2)))
+        if walk.any() else None,
+        "hand_wave_amplitude_rad": None,
+        "sim_time_s": float(t[-1] + DT * CONTROL_EVERY) if len(t) else 0.0,
+        "wall_time_s": float(timing["steady_s"]),
+        "compile_time_s": timing["compile_s"],
+    }
+    out["realtime_factor"] = out["sim_time_s"] / max(out["wall_time_s"], 1e-9)
+    if wave_hand:
+        j = setup.rmap.joint_index(setup.parts["wave_joint"])
+        qa = wbc._qadr_of_dof(setup.model.topo, setup.rmap.joint_dofs[j])
+        w0 = float(plan.wave_t0 + plan.wave_rise) + 0.5
+        sel = (t >= w0) & up_to
+        if sel.any():
+            a = qpos[sel, qa]
+            out["hand_wave_amplitude_rad"] = float((np.percentile(a, 98) - np.percentile(a, 2))
+                                                   / 2)
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# Scenario runners
+# --------------------------------------------------------------------------------------
+
+
+def _params_dict(params) -> dict:
+    if params is None:
+        return {}
+    if isinstance(params, (str, Path)):
+        from jaxsim import sim
+
+        return sim.load_params_file(params)
+    return dict(params)
+
+
+def _terrain_height_fn(scene):
+    from jaxsim import terrain as terrain_lib
+
+    ter = scene.terrain
+
+    def fn(x, y):
+        z, _ = terrain_lib.height(ter, jnp.stack([x, y]))
+        return z
+
+    return fn
+
+
+def walk_setup(loaded, terrain: str = "flat", steps: int = 10, params=None, parts=None,
+               gait: R.GaitParams | None = None):
+    """Set-up, gait and terrain function of a walk (``terrain`` ``"flat"`` or
+    ``"uneven"``: blocks of 1–4 cm added to the MJCF, one per foothold)."""
+    params = _params_dict(params)
+    _, gait_kw = split_controller_params(params.get("controller"))
+    gait = gait or default_gait(steps, **gait_kw)
+    if terrain not in ("flat", "uneven"):
+        raise ValueError(f"terrain must be 'flat' or 'uneven', got {terrain!r}")
+    setup = make_setup(loaded, params, parts)
+    terrain_fn = None
+    if terrain == "uneven":
+        feet = measured_feet(setup)
+        x0 = float(feet[:, 0].mean())
+        blocks = uneven_blocks(int(gait.n_steps), float(gait.step_length), x0,
+                               float(abs(feet[0, 1])))
+        setup = make_setup(add_blocks(loaded, blocks), params, parts)
+        terrain_fn = _terrain_height_fn(setup.scene)
+        gait = gait.replace(swing_clearance=max(float(gait.swing_clearance), 0.07))
+    return setup, gait, terrain_fn
+
+
+def walk_gains(params=None, dtype=jnp.float32) -> wbc.WBCGains:
+    g, _ = split_controller_params(_params_dict(params).get("controller"))
+    return wbc.gains_from_dict(g, dtype)
+
+
+def run_walk(loaded, terrain: str = "flat", steps: int = 10, wave_hand: bool = False,
+             arm_compensation: bool = True, params=None, progress: bool = True,
+             parts: dict | None = None, num_samples: int | None = None):
+    """Scenario (a)/(b): walk ``steps`` steps on ``terrain`` (``"flat"`` / ``"uneven"``),
+    optionally waving the right hand, with or without yaw-compensating arm motion.
+
+    ``loaded``: :class:`jaxsim.load.LoadedModel` (the built-in humanoid or another with
+    the parts of :data:`DEFAULT_PARTS`, overridable by ``parts``). ``params``: a parameter
+    file's dict (or its path): ``contact`` / ``actuator`` overrides, and ``controller``
+    gains (:class:`~jaxsim.control.wbc.WBCGains` names) and gait values
+    (:data:`GAIT_KEYS`). ``num_samples``: pad the reference to this many samples (shares
+    one compilation between walks of different lengths).
+
+    Returns ``(arrays, summary)``: run-file arrays (:func:`run_arrays`) and the metrics
+    (:func:`walk_metrics`)."""
+    setup, gait, terrain_fn = walk_setup(loaded, terrain, steps, params, parts)
+    gains = walk_gains(params)
+    plan = make_plan(setup, gait, wave_hand=wave_hand, arm_compensation=arm_compensation,
+                     terrain_fn=terrain_fn, num_samples=num_samples)
+    duration = float(R.walk_duration(gait))
+    logs, health, timing = simulate(setup, gains, plan, duration, progress=progress,
+                                    desc=f"walk {terrain}")
+    arrays = run_arrays(setup, plan, logs, health)
+    summary = walk_metrics(setup, plan, gait, arrays, timing, wave_hand)
+    summary.update(terrain=terrain, wave_hand=bool(wave_hand),
+                   arm_compensation=bool(arm_compensation))
+    return arrays, summary
+
+
+# --------------------------------------------------------------------------------------
+# Plots (matplotlib, Agg) and output directories
+# --------------------------------------------------------------------------------------
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _footprints(ax, arrays):
+    from matplotlib.patches import Polygon
+
+    L, Wd = np.asarray(arrays.get("footprint", (0.22, 0.12)), float)
+    feet = np.concatenate([np.asarray(arrays["start_feet"]), np.asarray(arrays["footsteps"])])
+    for k, (x, y, _, yaw) in enumerate(feet):
+        c, s = np.cos(yaw), np.sin(yaw)
+        corners = np.array([[L / 2, Wd / 2], [L / 2, -Wd / 2], [-L / 2, -Wd / 2],
+                            [-L / 2, Wd / 2]])
+        pts = corners @ np.array([[c, s], [-s, c]]) + [x, y]
+        ax.add_patch(Polygon(pts, closed=True, fill=False, lw=0.8,
+                             ec="0.5" if k < 2 else "0.25"))
+
+
+def plot_walk(arrays: dict, out_dir) -> list[Path]:
+    """PNG plots of a walk: ``zmp_plane.png`` (the paper's Fig. 5: ZMP reference and
+    measurement in the horizontal plane over the footprints), ``com.png`` (Fig. 7: CoM
+    reference vs measured, x/y/z over time), ``zmp_time.png`` (ZMP x/y over time).
+    Returns the paths."""
+    plt = _plt()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t = np.asarray(arrays["time"])
+    zmp, zref = np.asarray(arrays["zmp"]), np.asarray(arrays["zmp_ref"])
+    com, cref = np.asarray(arrays["com"]), np.asarray(arrays["com_ref"])
+    sup = np.asarray(arrays.get("support", np.ones(len(t), bool)))
+    paths = []
+
+    fig, ax = plt.subplots(figsize=(9, 4.2))
+    _footprints(ax, arrays)
+    ax.plot(zref[:, 0], zref[:, 1], "k--", lw=1.2, label="ZMP reference")
+    zm = np.where(sup[:, None], zmp, np.nan)
+    ax.plot(zm[:, 0], zm[:, 1], "C3", lw=0.9, label="ZMP measured (eq. 51)")
+    ax.plot(com[:, 0], com[:, 1], "C0", lw=0.9, alpha=0.7, label="CoM")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title("ZMP in the horizontal plane (cf. paper Fig. 5)")
+    ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    paths.append(out / "zmp_plane.png")
+    fig.savefig(paths[-1], dpi=130)
+    plt.close(fig)
+
+    fig, axs = plt.subplots(3, 1, figsize=(8, 6.5), sharex=True)
+    for i, lab in enumerate("xyz"):
+        axs[i].plot(t, cref[:, i], "k--", lw=1.2, label="reference")
+        axs[i].plot(t, com[:, i], "C0", lw=1.0, label="measured")
+        axs[i].set_ylabel(f"CoM {lab} [m]")
+    axs[0].legend(fontsize=8)
+    axs[0].set_title("CoM reference vs measured (cf. paper Fig. 7)")
+    axs[-1].set_xlabel("time [s]")
+    fig.tight_layout()
+    paths.append(out / "com.png")
+    fig.savefig(paths[-1], dpi=130)
+    plt.close(fig)
+
+    fig, axs = plt.subplots(2, 1, figsize=(8, 4.8), sharex=True)
+    for i, lab in enumerate("xy"):
+        axs[i].plot(t, zref[:, i], "k--", lw=1.2, label="reference")
+        axs[i].plot(t, np.where(sup, zmp[:, i], np.nan), "C3", lw=0.9, label="measured")
+        axs[i].set_ylabel(f"ZMP {lab} [m]")
+    axs[0].legend(fontsize=8)
+    axs[-1].set_xlabel("time [s]")
+    fig.tight_layout()
+    paths.append(out / "zmp_time.png")
+    fig.savefig(paths[-1], dpi=130)
+    plt.close(fig)
+    return paths
+
+
+def save_run(out_dir, arrays: dict, summary: dict, plot=plot_walk) -> dict:
+    """Write ``trajectory.npz`` (:func:`jaxsim.runfile.write_run`), ``summary.json`` and the
+    plots to ``out_dir``. Returns ``{"trajectory": path, "summary": path, "plots": [...]}``."""
+    from jaxsim import runfile
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    traj = runfile.write_run(out / "trajectory.npz", arrays)
+    plots = plot(arrays, out)
+    sp = out / "summary.json"
+    tmp = sp.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(summary, indent=2) + "\n")
+    tmp.replace(sp)
+    return {"trajectory": traj, "summary": sp, "plots": plots}

@@ -1,0 +1,603 @@
+"""Whole-body controller: task-space inverse dynamics on the floating-base model (the
+paper's "Controller" block, section V).
+
+One weighted least-squares problem per control tick, in the joint accelerations and the
+contact forces at the stance-foot corner points::
+
+    min_{q̈, β}  Σ_tasks w_i ‖J_i q̈ + J̇_i q̇ − a_i*‖² + r_q ‖q̈‖² + r_f ‖G β‖²
+    s.t.        M_B q̈ + h_B = J_Bᵀ (G β) + J_hBᵀ f_hand        (eq. (1), base rows: hard)
+                β ≥ 0  (stance feet),  β = 0  (swing foot)       (friction pyramid)
+
+then ``τ = M_L q̈ + h_L − J_Lᵀ (G β) − J_hLᵀ f_hand`` for the actuated rows, clipped to the
+motor limits.
+
+Tasks (all world frame; PD laws of the form ``a* = a_ref + K_D (v_ref − v) + K_P (x_ref − x)``):
+
+* **CoM** (3 rows): the paper's eq. (54) on each axis.
+* **Feet** (6 rows each, sole centre): a *swing* foot tracks its reference pose (position
+  PD + orientation PD to ``R_z(yaw)``, i.e. a flat sole); a *stance* foot gets zero
+  acceleration plus feedback on its **measured** drift — velocity damping and an
+  orientation PD back to flat — so the sinking / sliding of the soft contact is damped
+  rather than fought against a planned pose. Its weight switches with the contact flag.
+* **Torso** (3 rows): the base link's orientation (roll/pitch/yaw target, world).
+* **Joints** (one row per actuated joint): joint-space PD to a joint reference with a
+  per-joint weight: the arm references (waving, arm swing) and the whole-body posture
+  are this task with different weights.
+* **Centroidal angular momentum** (3 rows): ``L̇_G* = −K_L L_G``; the vertical row (weight
+  ``w_yaw_momentum``, switched by the command's ``yaw_compensation``) makes the arms swing
+  against the legs' yaw moment; the horizontal rows are weak damping.
+* **Hands** (3 rows each, optional): an impedance in acceleration form around a target
+  point; with a measured hand contact force (wrist F/T), an admittance term
+  ``K_F (F_des − F_meas)`` turns it into a force controller, and the measured force enters
+  eq. (1) as a known external force.
+
+Hard equality. The base acceleration is *eliminated* exactly: ``M_BB`` (6x6, SPD) gives
+``q̈_B = M_BB⁻¹ (J_Bᵀ G β + J_hBᵀ f_hand − h_B − M_BL q̈_L)``, so every candidate
+``x = (q̈_L, β)`` satisfies the base rows to round-off and the problem left is a QP with
+simple bounds on β only.
+
+Friction. Each corner point's force is ``f = Σ_e β_e (n + μ t_e)`` over the four edges of
+an inscribed friction pyramid (``n``: the sole normal, ``t_e``: ± the sole's x / y axes;
+``μ = gains.mu``, below the true μs for margin); ``β ≥ 0`` is unilaterality *and* the
+friction cone at once. The swing foot's β have upper bound 0.
+
+Solver. The bound-constrained QP ``min ½ xᵀHx + gᵀx, l ≤ x ≤ u`` is solved by a **fixed
+number** of ADMM iterations (OSQP's splitting with ``A = I``, over-relaxation α = 1.6)
+on the Jacobi-scaled problem (diag H = 1): one Cholesky factorisation of ``H + (σ+ρ) I``
+per tick, then ``admm_iterations`` triangular solves. No data-dependent stop: it jits,
+vmaps and is differentiable (unrolled ``fori_loop`` of fixed length) w.r.t. every gain.
+The ADMM iterates are warm-started from the previous tick (the controller state). The
+returned β is the *projected* iterate, so unilaterality and friction hold exactly; the
+base equation holds exactly by elimination.
+
+``J̇ q̇`` terms come from the RNEA pieces, not from ``jax.jvp``: the spatial bias
+acceleration of each body ``a_b = Σ_k A[b,k] ṡ_k q̇_k`` (:func:`jaxsim.sensors.
+body_accelerations` with ``q̈ = 0``), and for a point ``a_O + α × p + ω × v_p``; the CoM's
+is the mass-weighted sum over the bodies' CoMs. The momentum bias ``Ȧ_G q̇`` is the
+total rate of momentum at ``q̈ = 0`` without gravity, read off the base rows of the
+Coriolis forces (the base dofs move every body): ``f = c_B[0:3]``, moment about the base
+origin ``R c_B[3:6]``, shifted to the CoM.
+
+State estimation. The controller reads the true ``qpos``/``qvel`` (a perfect state
+estimator) and, for the hands, the measured contact forces; nothing else of the physics.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxsim import dynamics, kinematics, spatial
+from jaxsim.sensors import body_accelerations, point_acceleration
+from jaxsim.types import JointType, Model
+
+
+def _dataclass(cls=None, *, meta=()):
+    """Frozen dataclass registered as a pytree; fields named in ``meta`` are static."""
+
+    def wrap(c):
+        c = dataclasses.dataclass(frozen=True)(c)
+        names = [f.name for f in dataclasses.fields(c)]
+        c = jax.tree_util.register_dataclass(
+            c, data_fields=[n for n in names if n not in meta], meta_fields=list(meta))
+        c.replace = lambda self, **kw: dataclasses.replace(self, **kw)
+        return c
+
+    return wrap if cls is None else wrap(cls)
+
+
+# --------------------------------------------------------------------------------------
+# Gains (one pytree: every number a leaf)
+# --------------------------------------------------------------------------------------
+
+
+@_dataclass
+class WBCGains:
+    """All controller numbers (leaves: ``grad``/``vmap`` reach them, new values never
+    recompile). Units: stiffness 1/s², damping 1/s (they multiply errors in m or rad and
+    give accelerations), weights dimensionless per (m/s²)² or (rad/s²)².
+
+    CoM (eq. 54): ``com_kp``, ``com_kd`` (3,) per axis.
+    DCM feedback on the CoM reference: ``dcm_k`` (-) adds ``dcm_k ω (ξ_ref − ξ)`` to the
+    horizontal CoM acceleration, ``ξ = c + ċ/ω`` the measured DCM (0: off).
+    Swing foot: ``swing_kp``/``swing_kd`` (position), ``swing_kp_rot``/``swing_kd_rot``.
+    Stance foot: ``stance_kd`` (damping of the measured sole velocity), ``stance_kp_rot``/
+    ``stance_kd_rot`` (orientation back to flat), ``stance_kp`` (position pull towards the
+    commanded foothold; 0 by default: only the drift *rate* is fought).
+    Torso: ``torso_kp``, ``torso_kd``. Joints: ``joint_kp``, ``joint_kd`` (scalars; the
+    per-joint weights come with the command). Momentum: ``momentum_kd`` (1/s).
+    Hands: ``hand_kp``, ``hand_kd``, ``hand_kf`` (m/s² per N: admittance of the force loop).
+    Weights: ``w_com``, ``w_swing``, ``w_stance``, ``w_torso``, ``w_joint`` (multiplies
+    the command's per-joint weights), ``w_momentum`` (horizontal angular momentum rows),
+    ``w_yaw_momentum`` (vertical row), ``w_hand``; regularisation ``r_qacc`` on ‖q̈‖²,
+    ``r_force`` on ‖f‖² (N⁻², keeps the distribution even).
+    Friction: ``mu`` of the controller's pyramid. Solver: ``admm_rho``, ``admm_sigma``.
+    """
+
+    com_kp: jax.Array = (60.0, 60.0, 100.0)
+    com_kd: jax.Array = (15.0, 15.0, 20.0)
+    dcm_k: float = 0.0
+    swing_kp: float = 600.0
+    swing_kd: float = 50.0
+    swing_kp_rot: float = 400.0
+    swing_kd_rot: float = 40.0
+    stance_kp: float = 0.0
+    stance_kd: float = 30.0
+    stance_kp_rot: float = 100.0
+    stance_kd_rot: float = 20.0
+    torso_kp: float = 200.0
+    torso_kd: float = 30.0
+    joint_kp: float = 100.0
+    joint_kd: float = 20.0
+    momentum_kd: float = 5.0
+    hand_kp: float = 100.0
+    hand_kd: float = 20.0
+    hand_kf: float = 0.0
+    w_com: float = 100.0
+    w_swing: float = 30.0
+    w_stance: float = 1000.0
+    w_torso: float = 10.0
+    w_joint: float = 1.0
+    w_momentum: float = 0.0
+    w_yaw_momentum: float = 10.0
+    w_hand: float = 10.0
+    r_qacc: float = 1e-4
+    r_force: float = 1e-6
+    mu: float = 0.6
+    admm_rho: float = 0.1
+    admm_sigma: float = 1e-6
+
+    def astype(self, dtype) -> "WBCGains":
+        return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), self)
+
+
+def default_gains(dtype=jnp.float32, **overrides) -> WBCGains:
+    """:class:`WBCGains` with array leaves of ``dtype`` (keyword overrides by name)."""
+    g = WBCGains(**overrides)
+    return g.astype(dtype)
+
+
+GAIN_NAMES = tuple(f.name for f in dataclasses.fields(WBCGains))
+
+
+def gains_from_dict(values: dict, dtype=jnp.float32) -> WBCGains:
+    """:class:`WBCGains` from ``{name: value}`` (a parameter file's ``controller``
+    section). Unknown names raise ``ValueError`` naming them."""
+    bad = [k for k in values if k not in GAIN_NAMES]
+    if bad:
+        raise ValueError(f"unknown controller gain(s) {', '.join(map(repr, bad))} "
+                         f"(known: {', '.join(GAIN_NAMES)})")
+    return default_gains(dtype, **values)
+
+
+# --------------------------------------------------------------------------------------
+# The robot as the controller sees it (static indices + geometry leaves)
+# --------------------------------------------------------------------------------------
+
+
+@_dataclass(meta=("foot_bodies", "hand_bodies", "torso_body", "act_dofs", "joint_dofs",
+                  "joint_names"))
+class RobotMap:
+    """Which bodies are feet, hands and torso, and where the sole corners are.
+
+    Leaves: ``sole_points`` (2, C, 3) sole corner points (foot frame, m; the force points);
+    ``sole_centre`` (2, 3) their mean (foot frame, m); ``hand_point`` (2, 3) the hands'
+    contact points (hand frame, m); ``tau_limit`` (nu, 2) joint-torque bounds (N m);
+    ``gear`` (nu,). Static: body indices ``foot_bodies`` ([left, right]), ``hand_bodies``,
+    ``torso_body`` (the floating base), ``act_dofs`` (dof of each actuator),
+    ``joint_dofs`` (the actuated, non-base dofs in qvel order = the joint task's rows),
+    ``joint_names``."""
+
+    sole_points: jax.Array
+    sole_centre: jax.Array
+    hand_point: jax.Array
+    tau_limit: jax.Array
+    gear: jax.Array
+    foot_bodies: tuple[int, int] = (0, 0)
+    hand_bodies: tuple[int, int] = (0, 0)
+    torso_body: int = 1
+    act_dofs: tuple[int, ...] = ()
+    joint_dofs: tuple[int, ...] = ()
+    joint_names: tuple[str, ...] = ()
+
+    @property
+    def num_joints(self) -> int:
+        return len(self.joint_dofs)
+
+    def joint_index(self, name: str) -> int:
+        """Row of joint ``name`` in the joint task / command arrays."""
+        try:
+            return self.joint_names.index(name)
+        except ValueError:
+            raise KeyError(f"no actuated joint {name!r}; joints: {', '.join(self.joint_names)}")
+
+
+def robot_map(model: Model, points, feet: Sequence[str] = ("l_foot", "r_foot"),
+              hands: Sequence[str] = ("l_hand", "r_hand"),
+              hand_points: Sequence[Sequence[float]] | None = None,
+              sole_prefixes: Sequence[str] | None = None, dtype=None) -> RobotMap:
+    """Build the :class:`RobotMap` of a floating-base model.
+
+    ``points``: the scene's :class:`jaxsim.contact.ContactPoints`; a foot's sole corners
+    are its points (those whose name starts with ``sole_prefixes[i]`` when given, e.g.
+    ``("contact_l", "contact_r")``, else all points on the foot body), which must be the
+    same number per foot. ``hand_points`` (2, 3): contact point on each hand body (hand
+    frame, m); default: the centre of the contact point (sphere) on each hand body, else
+    the body origin. ``ValueError`` naming a missing part."""
+    topo = model.topo
+    if not topo.floating_base:
+        raise ValueError("the whole-body controller needs a floating base (free joint on "
+                         "body 1)")
+    dtype = dtype or model.body_pos.dtype
+
+    def bid(name, what):
+        try:
+            return topo.body_id(name)
+        except KeyError:
+            raise ValueError(f"model has no {what} body {name!r}; bodies: "
+                             f"{', '.join(topo.body_names[1:])}") from None
+
+    fb = tuple(bid(n, "foot") for n in feet)
+    hb = tuple(bid(n, "hand") for n in hands)
+    pos = np.asarray(points.pos, np.float64)
+    sole = []
+    for i, b in enumerate(fb):
+        if sole_prefixes is not None:
+            idx = [k for k in points.indices(sole_prefixes[i]) if points.body[k] == b]
+        else:
+            idx = [k for k, pb in enumerate(points.body) if pb == b]
+        if not idx:
+            raise ValueError(f"foot body {feet[i]!r} has no contact points")
+        sole.append(pos[idx])
+    if len({len(s) for s in sole}) != 1:
+        raise ValueError("both feet need the same number of sole contact points")
+    sole = np.stack(sole)
+    if hand_points is None:
+        hp = []
+        for b in hb:
+            idx = [k for k, pb in enumerate(points.body) if pb == b]
+            hp.append(pos[idx[0]] if idx else np.zeros(3))
+        hand_points = np.stack(hp)
+    act_dofs = tuple(int(topo.joint_dadr[j]) for j in topo.actuator_joint)
+    joint_dofs = tuple(sorted(d for d in act_dofs if d >= 6))
+    dof_name = {}
+    for j, jt in enumerate(topo.joint_type):
+        if jt in (JointType.HINGE, JointType.SLIDE):
+            dof_name[int(topo.joint_dadr[j])] = topo.joint_names[j]
+    lim = np.asarray(model.actuator_force_range, np.float64) * np.asarray(
+        model.actuator_gear, np.float64)[:, None]
+    lim = np.sort(lim, axis=1)
+    lim = np.where(np.isfinite(lim), lim, np.sign(lim) * 1e6)
+    f = lambda a: jnp.asarray(a, dtype)  # noqa: E731
+    return RobotMap(f(sole), f(sole.mean(1)), f(np.asarray(hand_points, np.float64)), f(lim),
+                    f(np.asarray(model.actuator_gear)), fb, hb, 1, act_dofs, joint_dofs,
+                    tuple(dof_name.get(d, f"dof{d}") for d in joint_dofs))
+
+
+# --------------------------------------------------------------------------------------
+# Commands (what the walking layer asks for at one tick)
+# --------------------------------------------------------------------------------------
+
+
+@_dataclass
+class WBCCommand:
+    """Desired motion at one control tick (world frame, SI).
+
+    ``com``/``com_vel``/``com_acc`` (3,); ``dcm_ref`` (2,) reference DCM and ``omega`` ()
+    the LIPM ω (for the DCM term). Feet [left, right]: ``foot_pos``/``foot_vel``/
+    ``foot_acc`` (2, 3) sole centre; ``foot_yaw``/``foot_yaw_vel``/``foot_yaw_acc`` (2,);
+    ``contact`` (2,) 1 = stance (forces allowed), 0 = swing. Torso: ``torso_rpy`` (3,)
+    roll, pitch, yaw (rad; R = Rz Ry Rx) and ``torso_omega`` (3,) world rad/s. Joints:
+    ``q_ref``/``qd_ref``/``qdd_ref`` (nj,) and ``joint_weight`` (nj,) per joint.
+    ``yaw_compensation`` () in [0, 1] scales the vertical momentum row. Hands:
+    ``hand_pos``/``hand_vel``/``hand_acc`` (2, 3) targets of the hand points,
+    ``hand_weight`` (2,) (0: no hand task), ``hand_force`` (2, 3) desired force *on the
+    environment* by each hand (N, for the admittance term).
+    """
+
+    com: jax.Array
+    com_vel: jax.Array
+    com_acc: jax.Array
+    dcm_ref: jax.Array
+    omega: jax.Array
+    foot_pos: jax.Array
+    foot_vel: jax.Array
+    foot_acc: jax.Array
+    foot_yaw: jax.Array
+    foot_yaw_vel: jax.Array
+    foot_yaw_acc: jax.Array
+    contact: jax.Array
+    torso_rpy: jax.Array
+    torso_omega: jax.Array
+    q_ref: jax.Array
+    qd_ref: jax.Array
+    qdd_ref: jax.Array
+    joint_weight: jax.Array
+    yaw_compensation: jax.Array
+    hand_pos: jax.Array
+    hand_vel: jax.Array
+    hand_acc: jax.Array
+    hand_weight: jax.Array
+    hand_force: jax.Array
+
+
+@_dataclass
+class WBCState:
+    """Controller memory: ADMM iterates ``z``, ``y`` (scaled variables, warm start)."""
+
+    z: jax.Array
+    y: jax.Array
+
+
+@_dataclass
+class WBCOutput:
+    """One tick's result: ``ctrl`` (nu,) motor commands (actuator force), ``tau`` (nj,)
+    joint torques before clipping, ``qacc`` (nv,) planned accelerations, ``force`` (2, C, 3)
+    planned corner forces (N, world), ``base_residual`` () ‖M_B q̈ + h_B − J_Bᵀ f‖ of
+    the planned solution (≈ 0 by construction), ``qp_residual`` () ‖z − x‖ of the last
+    ADMM step (primal residual, scaled units)."""
+
+    ctrl: jax.Array
+    tau: jax.Array
+    qacc: jax.Array
+    force: jax.Array
+    base_residual: jax.Array
+    qp_residual: jax.Array
+
+
+def num_edges(rmap: RobotMap) -> int:
+    return 2 * rmap.sole_points.shape[1] * 4
+
+
+def initial_state(model: Model, rmap: RobotMap, dtype=None) -> WBCState:
+    """Zero warm start."""
+    dtype = dtype or model.body_pos.dtype
+    n = rmap.num_joints + num_edges(rmap)
+    return WBCState(jnp.zeros(n, dtype), jnp.zeros(n, dtype))
+
+
+def rpy_to_mat(rpy):
+    """R = Rz(yaw) Ry(pitch) Rx(roll) (3, 3) from ``rpy`` (3,) rad."""
+    r, p, y = rpy[0], rpy[1], rpy[2]
+    ex = jnp.array([1.0, 0.0, 0.0], rpy.dtype)
+    ey = jnp.array([0.0, 1.0, 0.0], rpy.dtype)
+    ez = jnp.array([0.0, 0.0, 1.0], rpy.dtype)
+    return (spatial.axis_angle_to_mat(ez, y) @ spatial.axis_angle_to_mat(ey, p)
+            @ spatial.axis_angle_to_mat(ex, r))
+
+
+def rotation_error(R_des, R):
+    """World-frame rotation vector (rad) taking ``R`` to ``R_des``: ``log(R_des Rᵀ)``."""
+    q = spatial.quat_mul(spatial.mat_to_quat(R_des), spatial.quat_conj(spatial.mat_to_quat(R)))
+    return spatial.so3_log_quat(q)
+
+
+# --------------------------------------------------------------------------------------
+# The QP
+# --------------------------------------------------------------------------------------
+
+
+def _admm_box_qp(H, g, lo, hi, z0, y0, rho, sigma, iterations: int, alpha: float = 1.6):
+    """Fixed-iteration ADMM (OSQP splitting, constraint matrix I) for
+    ``min ½ xᵀHx + gᵀx, lo ≤ x ≤ hi`` on Jacobi-scaled variables. Returns
+    ``(x, z, y, residual)`` in *unscaled* x, scaled (z, y) for the warm start."""
+    d = 1.0 / jnp.sqrt(jnp.maximum(jnp.diag(H), 1e-12))
+    Hs = H * d[:, None] * d[None, :]
+    gs = g * d
+    los, his = lo / d, hi / d
+    n = H.shape[0]
+    K = Hs + (sigma + rho) * jnp.eye(n, dtype=H.dtype)
+    L = jnp.linalg.cholesky(K)
+    solve = lambda b: jax.scipy.linalg.cho_solve((L, True), b)  # noqa: E731
+    z0 = jnp.clip(z0, los, his)
+
+    def body(_, carry):
+        x, z, y, _r = carry
+        xt = solve(sigma * x - gs + rho * z - y)
+        xr = alpha * xt + (1.0 - alpha) * z
+        zn = jnp.clip(xr + y / rho, los, his)
+        y = y + rho * (xr - zn)
+        return xt, zn, y, jnp.max(jnp.abs(xt - zn))
+
+    x, z, y, r = jax.lax.fori_loop(0, iterations, body, (z0, z0, y0, jnp.zeros((), H.dtype)))
+    return z * d, z, y, r
+
+
+def solve(model: Model, rmap: RobotMap, gains: WBCGains, cmd: WBCCommand, qpos, qvel,
+          state: WBCState, hand_force_measured=None, admm_iterations: int = 40):
+    """One control tick: the task-space inverse dynamics QP (module docstring).
+
+    ``qpos`` (nq,), ``qvel`` (nv,): the measured (true) state, MuJoCo layout.
+    ``hand_force_measured`` (2, 3) N: contact force *on* each hand from the environment
+    (world; ``None``: zero) — enters eq. (1) as a known external force and closes the hand
+    force loop. ``admm_iterations`` is static. Returns ``(WBCOutput, WBCState)``."""
+    topo = model.topo
+    dt = qvel.dtype
+    nv = topo.nv
+    jd = np.asarray(rmap.joint_dofs)
+    nj = len(jd)
+    C = rmap.sole_points.shape[1]
+    g_ = lambda x: jnp.asarray(x, dt)  # noqa: E731
+
+    kin = kinematics.forward_kinematics(model, qpos)
+    M = dynamics.mass_matrix(model, kin)
+    cor = dynamics.coriolis_forces(model, kin, qvel)
+    Jcom = kinematics.com_jacobian(model, kin)
+    # gravity acts at the body CoMs: g(q) = -Σ m_b J_bᵀ g = -m Jcomᵀ g (no second RNEA)
+    grav = -jnp.sum(model.body_mass) * (Jcom.T @ model.gravity)
+    h = cor + grav - dynamics.passive_forces(model, qpos, qvel)
+    V = kinematics.body_velocities(model, kin, qvel)
+    A0 = body_accelerations(model, kin, qvel, jnp.zeros_like(qvel))  # J̇q̇ pieces
+
+    rows_J, rows_b, rows_w = [], [], []
+
+    def task(J, a_star, bias, w):
+        rows_J.append(J)
+        rows_b.append(a_star - bias)
+        rows_w.append(jnp.broadcast_to(g_(w), (J.shape[0],)))
+
+    # ---- CoM (eq. 54, + optional DCM term)
+    com = kinematics.center_of_mass(model, kin)
+    vcom = Jcom @ qvel
+    mb = model.body_mass
+    acc_bodies = point_acceleration(V, A0, kin.body_com)  # (nbody, 3)
+    com_bias = jnp.einsum("b,bi->i", mb, acc_bodies) / jnp.sum(mb)
+    kp, kd = g_(gains.com_kp), g_(gains.com_kd)
+    a_com = cmd.com_acc + kd * (cmd.com_vel - vcom) + kp * (cmd.com - com)
+    xi = com[:2] + vcom[:2] / cmd.omega
+    a_com = a_com.at[:2].add(gains.dcm_k * cmd.omega * (cmd.dcm_ref - xi))
+    task(Jcom, a_com, com_bias, gains.w_com)
+
+    # ---- feet
+    fb = np.asarray(rmap.foot_bodies)
+    Rf = kin.body_rot[fb]  # (2, 3, 3)
+    pc = kin.body_pos[fb] + jnp.einsum("fij,fj->fi", Rf, rmap.sole_centre)  # (2, 3)
+    Jf = kinematics.point_jacobian(model, kin, fb, pc)  # (2, 6, nv)
+    vf = jnp.einsum("fij,j->fi", Jf, qvel)  # (2, 6) [lin; ang]
+    bias_lin = point_acceleration(V[fb], A0[fb], pc)
+    bias_ang = A0[fb][:, :3]
+    ez = jnp.array([0.0, 0.0, 1.0], dt)
+    R_des = jax.vmap(lambda y: rpy_to_mat(jnp.stack([0.0 * y, 0.0 * y, y])))(cmd.foot_yaw)
+    e_rot = jax.vmap(rotation_error)(R_des, Rf)  # (2, 3)
+    w_des = cmd.foot_yaw_vel[:, None] * ez
+    al_des = cmd.foot_yaw_acc[:, None] * ez
+    a_sw_lin = (cmd.foot_acc + gains.swing_kd * (cmd.foot_vel - vf[:, :3])
+                + gains.swing_kp * (cmd.foot_pos - pc))
+    a_sw_ang = al_des + gains.swing_kd_rot * (w_des - vf[:, 3:]) + gains.swing_kp_rot * e_rot
+    a_st_lin = -gains.stance_kd * vf[:, :3] + gains.stance_kp * (cmd.foot_pos - pc)
+    a_st_ang = -gains.stance_kd_rot * vf[:, 3:] + gains.stance_kp_rot * e_rot
+    c = cmd.contact[:, None]
+    a_lin = c * a_st_lin + (1 - c) * a_sw_lin
+    a_ang = c * a_st_ang + (1 - c) * a_sw_ang
+    w_foot = cmd.contact * gains.w_stance + (1 - cmd.contact) * gains.w_swing
+    for i in range(2):
+        task(Jf[i], jnp.concatenate([a_lin[i], a_ang[i]]),
+             jnp.concatenate([bias_lin[i], bias_ang[i]]), w_foot[i])
+
+    # ---- torso orientation
+    tb = rmap.torso_body
+    Jt = kinematics.point_jacobian(model, kin, tb, kin.body_pos[tb])[3:]
+    wt = Jt @ qvel
+    e_t = rotation_error(rpy_to_mat(cmd.torso_rpy), kin.body_rot[tb])
+    task(Jt, gains.torso_kp * e_t + gains.torso_kd * (cmd.torso_omega - wt), A0[tb][:3],
+         gains.w_torso)
+
+    # ---- joints (arms, posture)
+    qa = np.asarray([_qadr_of_dof(topo, d) for d in jd])
+    Jq = jnp.zeros((nj, nv), dt).at[np.arange(nj), jd].set(1.0)
+    a_q = cmd.qdd_ref + gains.joint_kd * (cmd.qd_ref - qvel[jd]) + gains.joint_kp * (
+        cmd.q_ref - qpos[qa])
+    rows_J.append(Jq)
+    rows_b.append(a_q)
+    rows_w.append(gains.w_joint * cmd.joint_weight)
+
+    # ---- centroidal angular momentum
+    AG = dynamics.centroidal_momentum_matrix(model, kin)[3:]
+    LG = AG @ qvel
+    Rb = kin.body_rot[tb]
+    lin_rate, ang_rate_base = cor[0:3], Rb @ cor[3:6]
+    am_bias = ang_rate_base + jnp.cross(kin.body_pos[tb] - com, lin_rate)
+    w_am = jnp.stack([gains.w_momentum, gains.w_momentum,
+                      gains.w_yaw_momentum * cmd.yaw_compensation])
+    rows_J.append(AG)
+    rows_b.append(-gains.momentum_kd * LG - am_bias)
+    rows_w.append(w_am)
+
+    # ---- hands
+    hb = np.asarray(rmap.hand_bodies)
+    Rh = kin.body_rot[hb]
+    ph = kin.body_pos[hb] + jnp.einsum("hij,hj->hi", Rh, rmap.hand_point)
+    Jh = kinematics.point_jacobian(model, kin, hb, ph)[:, :3]  # (2, 3, nv)
+    vh = jnp.einsum("hij,j->hi", Jh, qvel)
+    hbias = point_acceleration(V[hb], A0[hb], ph)
+    f_meas = (jnp.zeros((2, 3), dt) if hand_force_measured is None
+              else jnp.asarray(hand_force_measured, dt))
+    # admittance: push harder along the desired force when the measured push is short.
+    # f_meas is the force ON the hand; the hand pushes the environment with -f_meas.
+    a_h = (cmd.hand_acc + gains.hand_kd * (cmd.hand_vel - vh) + gains.hand_kp * (
+        cmd.hand_pos - ph) + gains.hand_kf * (cmd.hand_force + f_meas))
+    for i in range(2):
+        task(Jh[i], a_h[i], hbias[i], gains.w_hand * cmd.hand_weight[i])
+
+    J = jnp.concatenate(rows_J, 0)
+    b = jnp.concatenate(rows_b, 0)
+    w = jnp.concatenate(rows_w, 0)
+
+    # ---- contact forces: corner points, pyramid edges
+    pts = kin.body_pos[fb][:, None, :] + jnp.einsum("fij,fcj->fci", Rf, rmap.sole_points)
+    Jp = _corner_jacobians(model, kin, fb, pts).reshape(2 * C * 3, nv)
+    n_f = Rf[:, :, 2]  # sole normals (2, 3)
+    tx, ty = Rf[:, :, 0], Rf[:, :, 1]
+    mu = g_(gains.mu)
+    edges = jnp.stack([n_f + mu * tx, n_f - mu * tx, n_f + mu * ty, n_f - mu * ty], 1)  # (2,4,3)
+    ne = 2 * C * 4
+    B = _force_map(edges, C)  # (2·C·3, ne): β -> corner forces
+    JG = Jp.T @ B  # (nv, ne): generalised force per unit β
+    JhT_f = jnp.einsum("hin,hi->n", Jh, f_meas)  # measured hand forces (known external)
+
+    # ---- eliminate the base: q̈ = E x + e0, x = (q̈_L, β)
+    MBB, MBL = M[:6, :6], M[:6, jd]
+    LB = jnp.linalg.cholesky(MBB)
+    sB = lambda B: jax.scipy.linalg.cho_solve((LB, True), B)  # noqa: E731
+    E = jnp.zeros((nv, nj + ne), dt)
+    E = E.at[:6, :nj].set(-sB(MBL))
+    E = E.at[:6, nj:].set(sB(JG[:6]))
+    E = E.at[jd, np.arange(nj)].set(1.0)
+    e0 = jnp.zeros(nv, dt).at[:6].set(sB(JhT_f[:6] - h[:6]))
+
+    JE = J @ E
+    r = J @ e0 - b
+    Wsq = w[:, None] * JE
+    H = JE.T @ Wsq
+    g = Wsq.T @ r
+    # regularisation: ‖q̈‖² (all dofs) and ‖f‖² (the corner forces)
+    H = H + gains.r_qacc * (E.T @ E)
+    g = g + gains.r_qacc * (E.T @ e0)
+    Fmap = jnp.concatenate([jnp.zeros((2 * C * 3, nj), dt), B], 1)
+    H = H + gains.r_force * (Fmap.T @ Fmap)
+    H = 0.5 * (H + H.T)
+
+    big = g_(1e9)
+    lo = jnp.concatenate([jnp.full(nj, -big, dt), jnp.zeros(ne, dt)])
+    stance = jnp.repeat(cmd.contact, C * 4)
+    hi = jnp.concatenate([jnp.full(nj, big, dt), jnp.where(stance > 0.5, big, 0.0)])
+    x, z, y, res = _admm_box_qp(H, g, lo, hi, state.z, state.y, gains.admm_rho,
+                                gains.admm_sigma, admm_iterations)
+
+    qacc = E @ x + e0
+    beta = x[nj:]
+    fcorner = (Fmap @ x).reshape(2, C, 3)
+    f_gen = JG @ beta + JhT_f
+    tau_full = M @ qacc + h - f_gen
+    base_res = jnp.linalg.norm(tau_full[:6])
+    tau_j = tau_full[jd]
+    # motor commands: actuator order, through the gear, clipped
+    ad = np.asarray(rmap.act_dofs)
+    tau_act = tau_full[ad]
+    ctrl = jnp.clip(tau_act, rmap.tau_limit[:, 0], rmap.tau_limit[:, 1]) / rmap.gear
+    return WBCOutput(ctrl, tau_j, qacc, fcorner, base_res, res), WBCState(z, y)
+
+
+def _corner_jacobians(model, kin, fb, pts):
+    """Linear Jacobians (2, C, 3, nv) of the sole corner points."""
+    C = pts.shape[1]
+    bodies = np.repeat(np.asarray(fb), C)
+    J = kinematics.point_jacobian(model, kin, bodies, pts.reshape(-1, 3))[:, :3]
+    return J.reshape(2, C, 3, -1)
+
+
+def _force_map(edges, C: int):
+    """(2·C·3, 2·C·4) block-diagonal map from edge coefficients β (foot, corner, edge) to
+    corner forces (foot, corner, xyz): every corner of foot f uses that foot's 4 edges."""
+    I2 = jnp.eye(2, dtype=edges.dtype)
+    IC = jnp.eye(C, dtype=edges.dtype)
+    return jnp.einsum("fg,cd,fei->fcigde", I2, IC, edges).reshape(2 * C * 3, 2 * C * 4)
+
+
+def _qadr_of_dof(topo, d: int) -> int:
+    j = topo.dof_joint[d]
+    return int(topo.joint_qadr[j] + (d - topo.joint_dadr[j]))
