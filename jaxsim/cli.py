@@ -268,6 +268,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--budget", type=_positive_float, default=2.0,
                    help="seconds of repeated calls per measurement (2)")
     s.add_argument("--timeout", type=_positive_float, help="per-table time limit (s)")
+    s.add_argument("--total", type=_positive_float, help="time limit of all tables (s)")
     s.add_argument("--no-mjx-gradient", action="store_true", help="skip MJX's gradient")
     s.add_argument("--quick", action="store_true", help="tiny smoke run")
     s.add_argument("--report", action="store_true", help="print the markdown of --out")
