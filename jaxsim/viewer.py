@@ -73,8 +73,17 @@ import numpy as np
 from jaxsim.load import LoadedModel, load_mjmodel, load_mjmodel_from_xml_string
 from jaxsim.runfile import RunFileError, read_run
 
-__all__ = ["load_run", "Viewer", "export", "read_recording", "serve_recording", "view_command",
-           "body_poses", "convex_hull_xy", "rollout_metrics"]
+__all__ = [
+    "Viewer",
+    "body_poses",
+    "convex_hull_xy",
+    "export",
+    "load_run",
+    "read_recording",
+    "rollout_metrics",
+    "serve_recording",
+    "view_command",
+]
 
 _DEFAULT_RGBA = np.array([0.5, 0.5, 0.5, 1.0], dtype=np.float32)
 _HIDDEN_GROUPS_FROM = 3  # MuJoCo's viewer shows geom groups 0, 1, 2 by default
@@ -237,7 +246,7 @@ def _geom_rgba(mjm: mujoco.MjModel, g: int) -> np.ndarray:
 
 
 def _rgb255(rgba) -> tuple[int, int, int]:
-    return tuple(int(round(255 * float(np.clip(c, 0, 1)))) for c in rgba[:3])
+    return tuple(round(255 * float(np.clip(c, 0, 1))) for c in rgba[:3])
 
 
 def _capsule_mesh(radius: float, half_length: float, sections: int = 24):
@@ -250,7 +259,7 @@ def _capsule_mesh(radius: float, half_length: float, sections: int = 24):
     for i in range(1, rings + 1):  # top hemisphere, down to the equator
         phi = 0.5 * np.pi * i / rings
         ring_z.append((radius * np.sin(phi), half_length + radius * np.cos(phi)))
-    for i in range(0, rings):  # bottom hemisphere, from the equator
+    for i in range(rings):  # bottom hemisphere, from the equator
         phi = 0.5 * np.pi * i / rings
         ring_z.append((radius * np.cos(phi), -half_length - radius * np.sin(phi)))
     theta = 2 * np.pi * np.arange(sections) / sections
@@ -297,8 +306,8 @@ def _add_geom(scene, name: str, mjm: mujoco.MjModel, g: int, *, color=None, opac
     rgb = _rgb255(rgba) if color is None else tuple(color)
     if opacity is None:
         opacity = None if rgba[3] >= 0.999 else float(rgba[3])
-    pose = dict(position=np.asarray(mjm.geom_pos[g], np.float64),
-                wxyz=np.asarray(mjm.geom_quat[g], np.float64), visible=visible)
+    pose = {"position": np.asarray(mjm.geom_pos[g], np.float64),
+            "wxyz": np.asarray(mjm.geom_quat[g], np.float64), "visible": visible}
     size = np.asarray(mjm.geom_size[g], np.float64)
     t = int(mjm.geom_type[g])
     G = mujoco.mjtGeom
@@ -306,7 +315,7 @@ def _add_geom(scene, name: str, mjm: mujoco.MjModel, g: int, *, color=None, opac
         inf = size[0] <= 0 or size[1] <= 0
         w, h = (20.0, 20.0) if inf else (2 * size[0], 2 * size[1])
         return scene.add_grid(name, width=w, height=h, plane="xy", infinite_grid=inf,
-                              cell_size=0.25, section_size=1.0, cell_color=(190, 190, 190),
+                              cell_size=0.5, section_size=2.0, cell_color=(190, 190, 190),
                               section_color=(120, 120, 120), plane_color=rgb,
                               plane_opacity=0.5 if opacity is None else opacity,
                               shadow_opacity=0.2, fade_distance=40.0, **pose)
@@ -374,7 +383,7 @@ def _foot_size(mjm: mujoco.MjModel) -> tuple[float, float]:
             continue
         names = (mujoco.mj_id2name(mjm, mujoco.mjtObj.mjOBJ_GEOM, g) or "") + \
             (mujoco.mj_id2name(mjm, mujoco.mjtObj.mjOBJ_BODY, int(mjm.geom_bodyid[g])) or "")
-        if re.search("foot|sole|ankle", names, re.I):
+        if re.search("foot|sole|ankle", names, re.IGNORECASE):
             s = mjm.geom_size[g]
             cand = (2 * float(max(s[0], s[1])), 2 * float(min(s[0], s[1])))
             if best is None or cand[0] * cand[1] > best[0] * best[1]:
@@ -452,6 +461,8 @@ class Viewer:
         (viser moves to the next free port when taken: see :attr:`port`).
       rollout: the rollout shown first (batched runs).
       ghosts: number of other rollouts shown as ghosts at start (batched runs).
+      environment_map: image-based lighting from viser's built-in HDRI (embedded in its client,
+        no download). Off: the default lights only, much cheaper on software WebGL.
 
     Attributes:
       server: the ``viser.ViserServer``.
@@ -462,7 +473,8 @@ class Viewer:
     """
 
     def __init__(self, run: dict, loaded: LoadedModel, *, server=None, host: str = "0.0.0.0",
-                 port: int = 8080, verbose: bool = False, rollout: int = 0, ghosts: int = 0):
+                 port: int = 8080, verbose: bool = False, rollout: int = 0, ghosts: int = 0,
+                 environment_map: bool = True):
         import viser
 
         self.run = run
@@ -498,6 +510,8 @@ class Viewer:
         self._foot = _foot_size(mjm)
 
         self.scene.set_up_direction("+z")
+        if not environment_map:
+            self.scene.configure_environment_map(None)
         self._add_static_scene()
         self._add_robot()
         self._add_overlays()
@@ -563,7 +577,7 @@ class Viewer:
         if not any(mjm.geom_type[g] in (mujoco.mjtGeom.mjGEOM_PLANE, mujoco.mjtGeom.mjGEOM_HFIELD)
                    for g in np.flatnonzero(mjm.geom_bodyid == 0)):
             self.scene.add_grid("/terrain/reference_grid", width=20, height=20, plane="xy",
-                                infinite_grid=True, cell_size=0.25, section_size=1.0)
+                                infinite_grid=True, cell_size=0.5, section_size=2.0)
 
     def _robot_bodies(self) -> list[int]:
         """Bodies (besides the world) with at least one drawable geom."""
@@ -662,9 +676,9 @@ class Viewer:
         pts = d.xpos[0, self._robot_bodies()] if self._robot_bodies() else d.com[:1]
         center = d.com[0] if np.all(np.isfinite(d.com[0])) else pts.mean(axis=0)
         extent = float(np.ptp(pts, axis=0).max()) if len(pts) > 1 else 1.0
-        dist = 2.2 * max(extent, 0.8)
+        dist = 1.5 * max(extent, 0.8)
         self.server.initial_camera.look_at = tuple(center)
-        self.server.initial_camera.position = tuple(center + dist * np.array([0.75, -0.9, 0.45]))
+        self.server.initial_camera.position = tuple(center + dist * np.array([0.8, -1.0, 0.35]))
 
     # -- GUI ------------------------------------------------------------------------------------
 
@@ -781,7 +795,7 @@ class Viewer:
     def _update_overlays(self, d: _Rollout, k: int):
         t = d.time
         dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
-        n_back = int(round(self.trail_seconds / max(dt, 1e-9)))
+        n_back = round(self.trail_seconds / max(dt, 1e-9))
         zg = self._ground_z(d, k)
         com = d.com[k]
         ok = np.all(np.isfinite(com))
@@ -794,7 +808,8 @@ class Viewer:
         self._time_label.text = label
         self._time_label.position = (com[0], com[1], top + 0.35) if ok else (0.0, 0.0, 1.0)
         if self._com_ref is not None:
-            self._com_ref.position = d.com_ref[k]
+            if np.all(np.isfinite(d.com_ref[k])):
+                self._com_ref.position = d.com_ref[k]
             self._com_ref_trail.points = _trail(d.com_ref, k, n_back)
         for marker, xy, trail in ((self._zmp, d.zmp, "_zmp_trail"),
                                   (self._zmp_ref, d.zmp_ref, "_zmp_ref_trail")):
@@ -1002,7 +1017,7 @@ def _free_port() -> int:
 
 def export(run, viser_path=None, html_path=None, *, model: str | None = None,
            rollout: int = 0, ghosts: int | None = None, loaded: LoadedModel | None = None,
-           dark_mode: bool = False) -> dict[str, Path]:
+           dark_mode: bool = False, environment_map: bool = True) -> dict[str, Path]:
     """Record the whole playback of a run: one frame per saved step, in real time.
 
     The scene (geometry, overlays, the first frame) is the recording's start; each later
@@ -1017,6 +1032,7 @@ def export(run, viser_path=None, html_path=None, *, model: str | None = None,
       rollout: the rollout recorded (batched runs).
       ghosts: other rollouts recorded as ghosts (batched runs; default min(B - 1, 7)).
       dark_mode: dark page background for the HTML.
+      environment_map: see :class:`Viewer`.
 
     Returns:
       ``{"viser": path, "html": path}`` for the files written. Files are written atomically.
@@ -1031,7 +1047,7 @@ def export(run, viser_path=None, html_path=None, *, model: str | None = None,
     if ghosts is None:
         ghosts = min(batch - 1, 7) if batch else 0
     viewer = Viewer(run, loaded, host="127.0.0.1", port=_free_port(), rollout=rollout,
-                    ghosts=ghosts)
+                    ghosts=ghosts, environment_map=environment_map)
     try:
         serializers = {}
         with viewer.server.atomic():
@@ -1104,7 +1120,7 @@ def serve_recording(path, host: str = "0.0.0.0", port: int = 8080):
     recording = path.read_bytes()
 
     class Handler(http.server.BaseHTTPRequestHandler):
-        def do_GET(self):  # noqa: N802
+        def do_GET(self):
             route = self.path.split("?", 1)[0]
             if route in ("/", "/index.html"):
                 body, ctype = client, "text/html; charset=utf-8"
@@ -1148,10 +1164,10 @@ def view_command(run, model: str | None = None, port: int = 8080, export_path=No
         print(f"jaxsim view: playing {run} at "
               f"http://localhost:{httpd.server_address[1]}/?playbackPath=/recording.viser "
               "(Ctrl-C to stop)", flush=True)
-        with contextlib.suppress(KeyboardInterrupt):
-            while True:
-                time.sleep(3600)
-        httpd.shutdown()
+        try:
+            _wait_for_interrupt()
+        finally:
+            httpd.shutdown()
         return 0
 
     for p, ext in ((export_path, ".viser"), (html_path, ".html")):
@@ -1168,10 +1184,26 @@ def view_command(run, model: str | None = None, port: int = 8080, export_path=No
     viewer = Viewer(data, loaded, host=host, port=port)
     print(f"jaxsim view: serving {run} at {viewer.url} (Ctrl-C to stop)", flush=True)
     try:
+        _wait_for_interrupt()
+    finally:
+        viewer.stop()
+    return 0
+
+
+def _wait_for_interrupt() -> None:
+    """Block until Ctrl-C or SIGTERM (both end the server cleanly)."""
+    import signal
+
+    def on_term(*_):
+        raise KeyboardInterrupt
+
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, on_term) if main else None
+    try:
         while True:
             time.sleep(3600)
     except KeyboardInterrupt:
         pass
     finally:
-        viewer.stop()
-    return 0
+        if main:
+            signal.signal(signal.SIGTERM, previous)
