@@ -490,3 +490,23 @@ def test_browser_offline_html(browser, humanoid_run_file, tmp_path):
         assert network == [], network
     finally:
         context.close()
+
+
+def test_browser_plays_viser_recording(browser, humanoid_run_file, tmp_path):
+    rec = tmp_path / "humanoid.viser"
+    viewer.export(humanoid_run_file, rec, environment_map=False)
+    httpd = viewer.serve_recording(rec, host="127.0.0.1", port=free_port())
+    base = f"http://127.0.0.1:{httpd.server_address[1]}"
+    page = browser.new_page(viewport=VIEWPORT)
+    requests = []
+    page.on("request", lambda r: requests.append(r.url))
+    try:
+        page.goto(base + "/?playbackPath=/recording.viser")
+        page.wait_for_selector("canvas", timeout=30_000)
+        _assert_not_blank(_wait_for_robot(page))
+        assert base + "/recording.viser" in requests
+        assert all(u.startswith((base, "data:", "blob:")) for u in requests), requests
+    finally:
+        page.close()
+        httpd.shutdown()
+        httpd.server_close()
