@@ -23,7 +23,9 @@ What is shown:
   ground projection and a trail), ``com_ref`` (orange, translucent), ZMP (green disc + trail),
   ``zmp_ref`` (blue, translucent), the support polygon (convex hull of the xy of the contact
   points carrying force, cyan), contact-force arrows (length = force x scale, magenta) and the
-  footstep plan (``footsteps``: x, y, z, yaw rectangles, yellow).
+  footstep plan (``footsteps``: x, y, z, yaw rectangles, yellow; walking runs' optional
+  ``start_feet`` (2, 4) are drawn too and their ``footprint`` (length, width) sizes the
+  rectangles, else the model's largest foot/sole box).
 * batched runs (a leading batch axis): pick a rollout by index, or the min/max of a metric
   (final base height, final CoM height, CoM travel, diverged, first bad step), and show up to
   16 others at once as translucent coloured ghosts spread over that metric's ranking
@@ -508,6 +510,9 @@ class Viewer:
         self._weight = max(total_mass * float(np.linalg.norm(mjm.opt.gravity)), 1e-6)
         self._active_force = 1e-3 * self._weight  # N: a contact point "carries force" above this
         self._foot = _foot_size(mjm)
+        fp = np.asarray(run.get("footprint", ()), np.float64).reshape(-1)
+        if fp.size >= 2 and np.all(np.isfinite(fp[-2:])) and np.all(fp[-2:] > 0):
+            self._foot = (float(fp[-2]), float(fp[-1]))  # walking runs: sole length, width
 
         self.scene.set_up_direction("+z")
         if not environment_map:
@@ -536,9 +541,11 @@ class Viewer:
 
         steps = None
         if "footsteps" in run:
-            steps = np.asarray(run["footsteps"], np.float64)
-            if steps.ndim == 3:
-                steps = steps[b] if self.batch else steps[0]
+            steps = self._per_rollout(run["footsteps"], b)
+            if "start_feet" in run:  # walking runs: the feet's poses before the first swing
+                start = self._per_rollout(run["start_feet"], b)
+                if start.shape[-1:] == (4,):
+                    steps = np.concatenate([start, steps])
         xpos, xquat = body_poses(self.mjm, pick("qpos"))
         data = _Rollout(time=np.asarray(pick("time"), np.float64), xpos=xpos, xquat=xquat,
                         com=np.asarray(pick("com"), np.float64),
@@ -550,6 +557,11 @@ class Viewer:
             self._cache.pop(next(iter(self._cache)))
         self._cache[b] = data
         return data
+
+    def _per_rollout(self, a, b: int) -> np.ndarray:
+        """(S, 4) or (B, S, 4) -> (S, 4) for rollout ``b``."""
+        a = np.asarray(a, np.float64)
+        return a[b if self.batch else 0] if a.ndim == 3 else a.reshape(-1, a.shape[-1])
 
     # -- scene ----------------------------------------------------------------------------------
 

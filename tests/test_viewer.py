@@ -100,7 +100,9 @@ def synthetic_run(mjm, xml, T=30, batch=0, walking=True, P=4):
     if walking:
         run.update(zmp=com[:, :2] + 0.02, zmp_ref=com[:, :2].copy(), com_ref=com + [0, 0, 0.01],
                    footsteps=np.array([[0.0, 0.1, 0, 0], [0.3, -0.1, 0, 0.1],
-                                       [0.6, 0.1, 0, 0.2]]))
+                                       [0.6, 0.1, 0, 0.2]]),
+                   start_feet=np.array([[0.0, 0.1, 0, 0], [0.0, -0.1, 0, 0]]),
+                   footprint=np.array([0.2, 0.1]))
     if batch:
         off = np.linspace(0.0, 1.0, batch)
         for k in ("time", "qpos", "qvel", "com", "momentum", "energy", "contact_force",
@@ -248,7 +250,10 @@ def test_overlays(scene_viewer, scene_model, humanoid_run_file):
     v.show_frame(2)  # two points unloaded: the polygon is their segment
     assert np.asarray(v._support.points).shape[0] == 2
     assert np.asarray(v._forces.points).shape[0] == 2
-    assert np.asarray(v._steps.points).shape == (15, 2, 3)  # 3 steps x (4 edges + heading)
+    steps = np.asarray(v._steps.points)
+    assert steps.shape == (25, 2, 3)  # (2 start feet + 3 steps) x (4 edges + heading)
+    edges = np.linalg.norm(steps[:4, 1] - steps[:4, 0], axis=-1)
+    np.testing.assert_allclose(edges, [0.2, 0.1, 0.2, 0.1], atol=1e-6)  # the footprint
     v.overlay_checkboxes["zmp"].value = False
     assert not v.overlays["zmp"].visible
     v.overlay_checkboxes["zmp"].value = True
