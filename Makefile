@@ -5,7 +5,7 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 
-.PHONY: demo test install clean
+.PHONY: demo test install clean browser
 
 $(VENV)/.base:
 	$(PYTHON) -m venv $(VENV)
@@ -26,8 +26,13 @@ demo: $(VENV)/.installed
 	$(PY) -m jaxsim check humanoid --states 5
 	$(PY) -m jaxsim simulate humanoid --duration 2 --save-dt 0.01 --out runs/demo/drop.npz
 
-test: $(VENV)/.installed-test
-	$(PY) -m pytest -q
+# The viewer's tests drive Debian's chromium headless (playwright, no browser download).
+browser:
+	@command -v chromium >/dev/null 2>&1 || { export DEBIAN_FRONTEND=noninteractive; \
+	  apt-get update -qq && apt-get install -y -qq chromium >/dev/null; }
+
+test: $(VENV)/.installed-test browser
+	JAXSIM_REQUIRE_BROWSER=1 $(PY) -m pytest -q
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache
