@@ -170,6 +170,21 @@ def compile_aot(jobs: list, threads: int = 1) -> list:
     return [one(item) for item in lowered]
 
 
+def time_compiled(fn, args, *, budget_s: float = 2.0, min_repeats: int = 3) -> tuple:
+    """Compile ``fn`` (a ``jax.jit`` function) ahead of time for ``args`` and time it.
+
+    Returns ``(compiled, timing)`` with timing as :func:`time_calls` plus ``lower_compile_s``;
+    ``compile_s`` is ``lower + compile + first execution - steady call``, i.e. the first
+    call minus a steady call of the jitted function, measured with one compilation."""
+    t0 = time.perf_counter()
+    c = fn.lower(*args).compile()
+    lc = time.perf_counter() - t0
+    t = time_calls(c, args, budget_s=budget_s, min_repeats=min_repeats)
+    t["lower_compile_s"] = lc
+    t["compile_s"] = lc + t["first_s"] - t["median_s"]
+    return c, t
+
+
 def cost_of(compiled) -> dict:
     """XLA's flop / byte estimate and the memory plan of a compiled executable."""
     out = {}
@@ -271,6 +286,23 @@ def ours_setup(source: str = "humanoid", *, dtype=None, stiffness: float = DEFAU
     if scene.points is not None:
         state = state.replace(contact=contact.initial_contact_state(scene.points, dtype=dtype))
     return loaded, model, scene, state
+
+
+def _ours_source(name: str):
+    """(model source, points rule) of a throughput model name: ``"humanoid"`` (8 sole
+    points), ``"mjx-humanoid"`` (its foot capsules' points), or a model path (its
+    ``contact_*`` sites when it has any, else all its points)."""
+    if name == "mjx-humanoid":
+        return str(mjx_humanoid_path()), "all"
+    if name == "humanoid":
+        return name, "soles"
+    import mujoco
+
+    from jaxsim.load import load_mjmodel
+
+    mjm = load_mjmodel(name).mjmodel
+    sites = [mujoco.mj_id2name(mjm, mujoco.mjtObj.mjOBJ_SITE, i) or "" for i in range(mjm.nsite)]
+    return name, "soles" if any(n.startswith("contact_") for n in sites) else "all"
 
 
 def ours_batch(model, state, batch: int, sigma: float = DEFAULT_SIGMA, seed: int = 0):
@@ -400,10 +432,9 @@ def table_throughput_ours(batches=None, steps=None, *, dt=DEFAULT_DT, stiffness=
     batches = tuple(batches or (GPU_BATCHES if plat == "gpu" else CPU_BATCHES))
     rows, config = [], {}
     for name in models:
-        source = str(mjx_humanoid_path()) if name == "mjx-humanoid" else name
+        source, points = _ours_source(name)
         loaded, model, scene, st0 = ours_setup(source, dtype=jnp.float32, stiffness=stiffness,
-                                               damping=damping,
-                                               points="soles" if name == "humanoid" else "all")
+                                               damping=damping, points=points)
         bound = sim.stable_timestep(model, scene, st0.qpos, integrator)
         config[name] = {"points": scene.points.num, "point_names": list(scene.points.names),
                         "stiffness": stiffness, "damping": damping, "dt": dt,
@@ -436,14 +467,15 @@ def table_throughput_ours(batches=None, steps=None, *, dt=DEFAULT_DT, stiffness=
 
 
 def table_throughput_mjx(batches=None, steps=None, *, threads: int = 1, budget_s: float = 2.0,
-                         sigma=DEFAULT_SIGMA, variants=("default", "no-constraints")) -> dict:
+                         sigma=DEFAULT_SIGMA, variants=("default", "no-constraints"),
+                         source=None) -> dict:
     """Batched ``mjx.step`` throughput of MJX's humanoid: the file's solver settings, and with
     ``mjDSBL_CONSTRAINT`` (no contacts or limits)."""
     plat = _platform()
     batches = tuple(batches or (GPU_BATCHES if plat == "gpu" else CPU_BATCHES))
     rows, config = [], {}
     for variant in variants:
-        mjm, m, q0, v0 = mjx_setup(constraints=variant == "default")
+        mjm, m, q0, v0 = mjx_setup(constraints=variant == "default", source=source)
         dt = float(mjm.opt.timestep)
         config[variant] = {"dt": dt, "solver": int(mjm.opt.solver),
                            "iterations": int(mjm.opt.iterations),
@@ -716,7 +748,8 @@ def table_kernels(batches=None, *, source: str = "humanoid", dtypes=None,
 def table_compile_grad_ours(batch=None, n_steps: int = 100, *, dt=DEFAULT_DT,
                             stiffness=DEFAULT_K, damping=DEFAULT_D, sigma=DEFAULT_SIGMA,
                             save_every=(100, 10), mode: str = "hard",
-                            budget_s: float = 2.0) -> dict:
+                            budget_s: float = 2.0, source: str = "humanoid",
+                            gradients=("K", "state")) -> dict:
     """Compile times (first call - steady call) of one step, a rollout of ``n_steps`` and its
     reverse-mode gradient; gradient cost = gradient call / forward rollout call; memory.
 
@@ -731,8 +764,9 @@ def table_compile_grad_ours(batch=None, n_steps: int = 100, *, dt=DEFAULT_DT,
 
     plat = _platform()
     batch = batch or (4096 if plat == "gpu" else 64)
-    loaded, model, scene, st0 = ours_setup("humanoid", dtype=jnp.float32, stiffness=stiffness,
-                                           damping=damping, mode=mode)
+    src, points = _ours_source(source)
+    loaded, model, scene, st0 = ours_setup(src, dtype=jnp.float32, stiffness=stiffness,
+                                           damping=damping, mode=mode, points=points)
     states = ours_batch(model, st0, batch, sigma, seed=1)
     K = jnp.asarray(stiffness * (1.0 + 0.1 * np.random.default_rng(2).uniform(size=batch)),
                     jnp.float32)
@@ -741,19 +775,16 @@ def table_compile_grad_ours(batch=None, n_steps: int = 100, *, dt=DEFAULT_DT,
     mem0 = device_memory()
 
     def record(name, fn, args, **extra):
-        t = time_calls(fn, args, budget_s=budget_s)
+        c, t = time_compiled(fn, args, budget_s=budget_s)
         row = {"what": name, "batch": batch, "first_s": t["first_s"], "call_s": t["median_s"],
-               "compile_s": t["compile_s"], "repeats": t["repeats"],
-               "device_memory_after": device_memory()}
+               "compile_s": t["compile_s"], "lower_compile_s": t["lower_compile_s"],
+               "repeats": t["repeats"], "device_memory_after": device_memory(),
+               "cost": cost_of(c)}
         row.update(extra)
-        try:
-            row["cost"] = cost_of(fn.lower(*args).compile())
-        except Exception:  # noqa: BLE001
-            pass
         rows.append(row)
         print(f"ours {name}: call {t['median_s'] * 1e3:.3g} ms, compile {t['compile_s']:.2f} s",
               flush=True)
-        return row
+        return row, c
 
     def one_step(model, scene, st, u):
         return step(model, scene, st, u, dt)[0]
@@ -769,28 +800,35 @@ def table_compile_grad_ours(batch=None, n_steps: int = 100, *, dt=DEFAULT_DT,
 
     fwd = jax.jit(lambda m, s, st, k: jnp.mean(jax.vmap(
         lambda x, kk: run(m, s, x, kk, n_steps), in_axes=(0, 0))(st, k)))
-    f = record("rollout", fwd, (model, scene, states, K), n_steps=n_steps)
-    for every in save_every:
+    f, _ = record("rollout", fwd, (model, scene, states, K), n_steps=n_steps)
+    for i, every in enumerate(save_every if gradients else ()):
         def loss(k, st, m, s, every=every):
             return jnp.mean(jax.vmap(lambda x, kk: run(m, s, x, kk, every))(st, k))
 
         gk = jax.jit(jax.grad(loss, argnums=0))
-        r = record(f"rollout gradient wrt K (checkpoint every {every})", gk,
-                   (K, states, model, scene), n_steps=n_steps, save_every=every)
+        r, c = record(f"rollout gradient wrt K (checkpoint every {every})", gk,
+                      (K, states, model, scene), n_steps=n_steps, save_every=every)
         r["ratio_to_forward"] = r["call_s"] / f["call_s"]
-        g = np.asarray(gk(K, states, model, scene))
+        g = np.asarray(c(K, states, model, scene))
         r["grad_finite"] = bool(np.all(np.isfinite(g)))
         r["grad_abs_mean"] = float(np.mean(np.abs(g)))
+        del c
+        if i != len(save_every) - 1 or "state" not in gradients:
+            continue  # the initial-state gradient only with the finest checkpointing
 
-        def loss_x(st, k, m, s, every=every):
+        def loss_x(qv, st, k, m, s, every=every):
+            st = st.replace(qpos=qv[0], qvel=qv[1])
             return jnp.mean(jax.vmap(lambda x, kk: run(m, s, x, kk, every))(st, k))
 
         gx = jax.jit(jax.grad(loss_x, argnums=0))
-        r = record(f"rollout gradient wrt initial state (checkpoint every {every})", gx,
-                   (states, K, model, scene), n_steps=n_steps, save_every=every)
+        r, c = record(f"rollout gradient wrt initial qpos, qvel (checkpoint every {every})",
+                      gx, ((states.qpos, states.qvel), states, K, model, scene),
+                      n_steps=n_steps, save_every=every)
         r["ratio_to_forward"] = r["call_s"] / f["call_s"]
+        del c
     return {"table": "compile-grad-ours",
-            "config": {"model": "humanoid (8 sole points)", "batch": batch, "n_steps": n_steps,
+            "config": {"model": source, "points": scene.points.num, "batch": batch,
+                       "n_steps": n_steps,
                        "dt": dt, "stiffness": stiffness, "damping": damping,
                        "contact_mode": mode, "dtype": "float32", "loss": "mean final base z",
                        "device_memory_before": mem0},
@@ -814,17 +852,19 @@ def table_compile_grad_mjx(batch=None, n_steps: int = 100, *, sigma=DEFAULT_SIGM
     mem0 = device_memory()
 
     def record(name, fn, args, **extra):
-        t = time_calls(fn, args, budget_s=budget_s, min_repeats=3)
+        c, t = time_compiled(fn, args, budget_s=budget_s)
         row = {"what": name, "batch": batch, "first_s": t["first_s"], "call_s": t["median_s"],
-               "compile_s": t["compile_s"], "repeats": t["repeats"],
-               "device_memory_after": device_memory()}
+               "compile_s": t["compile_s"], "lower_compile_s": t["lower_compile_s"],
+               "repeats": t["repeats"], "device_memory_after": device_memory(),
+               "cost": cost_of(c)}
         row.update(extra)
         rows.append(row)
         print(f"mjx {name}: call {t['median_s'] * 1e3:.3g} ms, compile {t['compile_s']:.2f} s",
               flush=True)
-        return row
+        return row, c
 
     record("step", jax.jit(jax.vmap(mjx.step, in_axes=(None, 0))), (m, d), n_steps=1)
+    # (each record keeps only its row: compiled executables are dropped as it returns)
 
     def run(m, d):
         def body(d, _):
@@ -834,15 +874,15 @@ def table_compile_grad_mjx(batch=None, n_steps: int = 100, *, sigma=DEFAULT_SIGM
         return d.qpos[2]
 
     fwd = jax.jit(lambda m, d: jnp.mean(jax.vmap(run, in_axes=(None, 0))(m, d)))
-    f = record("rollout", fwd, (m, d), n_steps=n_steps)
+    f, _ = record("rollout", fwd, (m, d), n_steps=n_steps)
     if gradient:
         def loss(qvel, m, d):
             return jnp.mean(jax.vmap(run, in_axes=(None, 0))(m, d.replace(qvel=qvel)))
 
         g = jax.jit(jax.grad(loss))
-        r = record("rollout gradient wrt initial qvel", g, (d.qvel, m, d), n_steps=n_steps)
+        r, c = record("rollout gradient wrt initial qvel", g, (d.qvel, m, d), n_steps=n_steps)
         r["ratio_to_forward"] = r["call_s"] / f["call_s"]
-        r["grad_finite"] = bool(np.all(np.isfinite(np.asarray(g(d.qvel, m, d)))))
+        r["grad_finite"] = bool(np.all(np.isfinite(np.asarray(c(d.qvel, m, d)))))
     return {"table": "compile-grad-mjx",
             "config": {"model": "mjx humanoid.xml as shipped", "batch": batch,
                        "n_steps": n_steps, "dt": float(mjm.opt.timestep),
@@ -862,7 +902,7 @@ def cholesky_unrolled(M):
     n = M.shape[-1]
     L = jnp.zeros_like(M)
     for j in range(n):
-        s = M[..., j:, j] - L[..., j:, :j] @ L[..., j, :j]
+        s = M[..., j:, j] - jnp.einsum("...ik,...k->...i", L[..., j:, :j], L[..., j, :j])
         d = jnp.sqrt(s[..., 0])
         L = L.at[..., j, j].set(d)
         L = L.at[..., j + 1:, j].set(s[..., 1:] / d[..., None])
@@ -949,9 +989,32 @@ def fd_unrolled(model, kin, qvel, qfrc):
     return solve_unrolled(cholesky_unrolled(dynamics.mass_matrix(model, kin)), rhs)
 
 
+def device_ceilings(n_bytes: int = 1 << 30, n_mat: int = 8192) -> dict:
+    """Measured ceilings of this device: memory bandwidth of an element-wise pass over
+    ``n_bytes`` of float32 (bytes read + written per second) and float32 matmul rate
+    (``highest`` precision, and the default one)."""
+    import jax
+    import jax.numpy as jnp
+
+    out = {}
+    n = n_bytes // 4
+    x = jax.random.uniform(jax.random.PRNGKey(0), (n,), jnp.float32)
+    f = jax.jit(lambda a: a * 1.0001 + 1e-4)
+    t = time_calls(f, (x,), budget_s=0.5)
+    out["bandwidth_GBps"] = 2 * n * 4 / t["median_s"] / 1e9
+    del x
+    a = jax.random.normal(jax.random.PRNGKey(1), (n_mat, n_mat), jnp.float32)
+    for prec in ("highest", "default"):
+        with jax.default_matmul_precision(prec):
+            g = jax.jit(lambda u: u @ u)
+            t = time_calls(g, (a,), budget_s=0.5)
+        out[f"matmul_f32_{prec}_TFLOPs"] = 2 * n_mat ** 3 / t["median_s"] / 1e12
+    return out
+
+
 def table_profile(batch=None, *, dt=DEFAULT_DT, budget_s: float = 1.0, threads: int = 1,
                   sigma=DEFAULT_SIGMA, precisions=("default", "highest"),
-                  rollout_steps: int = 100) -> dict:
+                  rollout_steps: int = 100, source: str = "humanoid") -> dict:
     """Our step by parts at one batch size: time per call of each part (jit(vmap)), XLA's
     flop and byte estimates, launch counts (fusions, library calls); the full step under
     float32 matmul precisions; a rollout per step for comparison; and the accuracy of
@@ -963,7 +1026,8 @@ def table_profile(batch=None, *, dt=DEFAULT_DT, budget_s: float = 1.0, threads: 
 
     plat = _platform()
     batch = batch or (16384 if plat == "gpu" else 256)
-    loaded, model, scene, st0 = ours_setup("humanoid", dtype=jnp.float32)
+    src, points = _ours_source(source)
+    loaded, model, scene, st0 = ours_setup(src, dtype=jnp.float32, points=points)
     states = ours_batch(model, st0, batch, sigma, seed=5)
     comps = profile_components(model, scene, st0, dt)
     rows = []
@@ -1014,7 +1078,13 @@ def table_profile(batch=None, *, dt=DEFAULT_DT, budget_s: float = 1.0, threads: 
     rel = lambda x, y: float(np.linalg.norm(x - y) / max(np.linalg.norm(y), 1e-30))  # noqa
     acc["qacc default vs highest precision (relative)"] = rel(base, hi)
     acc["contact-free FD: unrolled vs jnp.linalg Cholesky (relative)"] = rel(a, b)
-    return {"table": "profile", "config": {"model": "humanoid (8 sole points)", "batch": batch,
+    try:
+        ceil = device_ceilings() if plat == "gpu" else device_ceilings(1 << 26, 1024)
+    except Exception as e:  # noqa: BLE001
+        ceil = {"error": str(e)}
+    return {"table": "profile", "ceilings": ceil,
+            "config": {"model": source, "points": scene.points.num,
+                                           "batch": batch,
                                            "dt": dt, "dtype": "float32"},
             "rows": rows, "accuracy": acc, "compile_threads": threads}
 
@@ -1029,19 +1099,87 @@ def walking_available() -> str | None:
         import importlib
 
         w = importlib.import_module("jaxsim.control.walking")
-    except ImportError as e:
-        return f"jaxsim.control.walking not importable ({e})"
-    if not hasattr(w, "benchmark_controller"):
-        return "jaxsim.control.walking has no benchmark_controller(model, scene) hook yet"
+    except Exception as e:  # noqa: BLE001
+        return f"jaxsim.control.walking not importable ({type(e).__name__}: {e})"
+    missing = [n for n in ("walk_setup", "walk_gains", "make_plan", "_make_controller",
+                           "_make_sensors", "CONTROL_EVERY", "DT") if not hasattr(w, n)]
+    if missing:
+        return f"jaxsim.control.walking lacks {', '.join(missing)}"
     return None
 
 
-def table_walking(batches=None, **_) -> dict:
-    """Throughput with the walking controller (pending until the controller lands)."""
+def table_walking(batches=None, steps=None, *, threads: int = 1, budget_s: float = 2.0,
+                  sigma: float = 1e-3, iterations: int = 40, walk_steps: int = 4) -> dict:
+    """Physics + the walking controller (:mod:`jaxsim.control.walking`: reference sampling
+    and the whole-body QP every control period) per physics step, next to the same scene
+    with zero torque; flat ground, built-in humanoid, the walking set-up's contact points."""
     why = walking_available()
     if why is not None:
         return {"table": "walking", "pending": why, "rows": []}
-    raise NotImplementedError("walking controller benchmark: wire benchmark_controller here")
+    import jax
+
+    from jaxsim.control import walking as W
+    from jaxsim.control import wbc
+    from jaxsim.integrate import rollout
+    from jaxsim.load import load_mjmodel
+
+    plat = _platform()
+    batches = tuple(batches or ((1, 1024, 4096, 16384) if plat == "gpu" else (1, 128)))
+    loaded = load_mjmodel("humanoid")
+    setup, gait, _ = W.walk_setup(loaded, "flat", walk_steps)
+    gains = W.walk_gains()
+    plan = W.make_plan(setup, gait)
+    controller = W._make_controller(setup.model, setup.rmap, iterations)
+    sensors = W._make_sensors(setup.rmap)
+    cs0 = wbc.initial_state(setup.model, setup.rmap)
+    every = int(W.CONTROL_EVERY)
+    dt = float(W.DT)
+
+    def make(n_steps, walking):
+        n_control = n_steps // every
+
+        def one(model, scene, params, cs, st):
+            kw = {}
+            if walking:
+                kw = dict(controller=controller, controller_params=params,
+                          controller_state=cs, reference=lambda t: t, sensors=sensors)
+            out = rollout(model, scene, st, n_control, dt=dt, control_every=every,
+                          save_every=n_control, log=lambda m, s, x, info: x.qpos[2], **kw)
+            return out[0].qpos, out[2].diverged
+
+        return jax.jit(jax.vmap(one, in_axes=(None, None, None, None, 0)))
+
+    jobs, metas = [], []
+    for walking in (True, False):
+        for b in batches:
+            n = (steps or {}).get(b) or (500 if plat == "gpu" else 100)
+            n = max(every, n // every * every)
+            states = ours_batch(setup.model, setup.state0, b, sigma, seed=b)
+            jobs.append((make(n, walking), (setup.model, setup.scene, (gains, plan), cs0,
+                                            states)))
+            metas.append((b, n, walking))
+    compiled = compile_aot(jobs, threads)
+    rows = []
+    for (b, n, walking), (c, cs), (_, args) in zip(metas, compiled, jobs):
+        def extra(out):
+            q, div = out
+            return {"diverged_fraction": float(np.mean(np.asarray(div))),
+                    "final_base_z_mean": float(np.mean(np.asarray(q)[:, 2]))}
+
+        row = _throughput_row(c, args, b, n, dt, cs, budget_s, extra)
+        row.update({"sim": "ours", "model": "humanoid",
+                    "controller": "walking (WBC, ADMM %d it.)" % iterations if walking
+                    else "zero torque"})
+        rows.append(row)
+        print(f"walking={walking} batch {b}: {row['steps_per_s']:.4g} physics steps/s, "
+              f"compile {cs:.1f} s", flush=True)
+    return {"table": "walking", "rows": rows, "compile_threads": threads,
+            "config": {"points": setup.scene.points.num, "dt": dt, "control_every": every,
+                       "admm_iterations": iterations, "sigma": sigma, "terrain": "flat",
+                       "walk_steps": walk_steps, "contact": {
+                           "stiffness": float(np.max(np.asarray(setup.scene.contact.stiffness))),
+                           "damping": float(np.max(np.asarray(setup.scene.contact.damping))),
+                           "mode": setup.scene.contact.mode}}}
 
 
 # ------------------------------------------------------------------------------------------
@@ -1083,16 +1221,27 @@ def _json_default(x):
 
 
 def run_tables(names, out_dir, extra_args=(), timeout_s: float | None = None,
-               python: str | None = None) -> dict:
+               python: str | None = None, total_s: float | None = None) -> dict:
     """Run each table in its own process (``python -m jaxsim bench --table NAME --out DIR``);
-    a table that fails or times out is reported and the others still run."""
+    a table that fails or times out is reported and the others still run. ``timeout_s``
+    limits each table, ``total_s`` all of them (a table is skipped when under 20 s is
+    left)."""
     status = {}
+    start = time.perf_counter()
     for name in names:
         cmd = [python or sys.executable, "-m", "jaxsim", "bench", "--table", name,
                "--out", str(out_dir), *extra_args]
+        limit = timeout_s
+        if total_s is not None:
+            left = total_s - (time.perf_counter() - start)
+            if left < 20:
+                status[name] = {"rc": "skipped (total time)", "wall_s": 0.0}
+                print(f"== table {name}: skipped, {left:.0f} s left", flush=True)
+                continue
+            limit = left if limit is None else min(limit, left)
         t0 = time.perf_counter()
         try:
-            rc = subprocess.run(cmd, timeout=timeout_s).returncode
+            rc = subprocess.run(cmd, timeout=limit).returncode
         except subprocess.TimeoutExpired:
             rc = "timeout"
         status[name] = {"rc": rc, "wall_s": time.perf_counter() - t0}
@@ -1247,9 +1396,21 @@ def report(results_dir) -> str:
         out.append(f"- {env_line(p['env'])}\n")
         out.append(markdown_profile(p))
         out.append("\nAccuracy: " + json.dumps(p.get("accuracy")))
+        out.append("\nDevice ceilings (measured): " + json.dumps(p.get("ceilings")))
     w = load("walking")
     if w:
-        out.append(f"\n### Walking controller\n\n{w.get('pending') or ''}")
+        out.append("\n### Walking controller\n")
+        if w.get("pending"):
+            out.append(f"pending: {w['pending']}")
+        else:
+            out.append(f"- {env_line(w['env'])}; config {json.dumps(w['config'])}\n")
+            out.append("| controller | batch | physics steps/s | sim-s/s | compile (s) | "
+                       "diverged |")
+            out.append("|---|---|---|---|---|---|")
+            for r in w["rows"]:
+                out.append(f"| {r['controller']} | {r['batch']} | {_fmt(r['steps_per_s'])} | "
+                           f"{_fmt(r['sim_s_per_wall_s'])} | {r['compile_s']:.3g} | "
+                           f"{r['diverged_fraction']:.2f} |")
     return "\n".join(out) + "\n"
 
 
@@ -1259,7 +1420,13 @@ def report(results_dir) -> str:
 
 def _table_kwargs(name: str, args) -> dict:
     """Keyword arguments of table ``name`` from the ``jaxsim bench`` flags."""
-    batches = tuple(int(b) for b in args.batches.split(",")) if args.batches else None
+    try:
+        batches = tuple(int(b) for b in args.batches.split(",")) if args.batches else None
+    except ValueError:
+        batches = ()
+    if batches == () or (batches and min(batches) < 1):
+        raise ValueError(f"--batches must be comma-separated positive integers, "
+                         f"got {args.batches!r}")
     budget = args.budget
     if args.quick:  # smoke run: tiny batches, few steps, one repeat's worth of budget
         batches = batches or (1, 2)
@@ -1283,6 +1450,9 @@ def _table_kwargs(name: str, args) -> dict:
     if name == "compile-grad-mjx":
         return {"batch": first, "n_steps": steps or 100, "budget_s": budget,
                 "gradient": not args.no_mjx_gradient}
+    if name == "walking":
+        return {"batches": batches, "steps": per_batch, "threads": args.threads,
+                "budget_s": budget}
     if name == "profile":
         return {"batch": first, "threads": args.threads, "budget_s": budget,
                 "rollout_steps": steps or 100}
@@ -1314,7 +1484,8 @@ def bench_command(args) -> int:
         passthrough.append("--quick")
     if args.no_mjx_gradient:
         passthrough.append("--no-mjx-gradient")
-    status = run_tables(names, args.out, passthrough, timeout_s=args.timeout)
-    (Path(args.out) / "status.json").write_text(json.dumps(status, indent=1))
+    status = run_tables(names, args.out, passthrough, timeout_s=args.timeout,
+                        total_s=args.total)
+    print("status: " + json.dumps(status))
     print(report(args.out), end="")
     return 0 if all(s["rc"] == 0 for s in status.values()) else 1

@@ -1,0 +1,111 @@
+"""Smoke test of the benchmark code (``jaxsim bench``): tiny model, tiny batch, few steps.
+
+No speed assertions: only that every table function runs, returns finite measurements of
+the documented shape, writes its JSON, and renders in the report. A one-body box (4 sole
+``contact_*`` sites) stands in for the humanoids so that compiling stays in seconds."""
+
+import json
+
+import numpy as np
+import pytest
+
+from jaxsim import bench
+from jaxsim.cli import main
+
+BOX = """<mujoco model="bench-box">
+  <option timestep="0.002"/>
+  <worldbody>
+    <geom name="floor" type="plane" size="5 5 0.1"/>
+    <body name="box" pos="0 0 0.05">
+      <freejoint name="root"/>
+      <geom type="box" size="0.1 0.1 0.05" mass="2"/>
+      <site name="contact_0" pos="-0.1 -0.1 -0.05"/>
+      <site name="contact_1" pos="0.1 -0.1 -0.05"/>
+      <site name="contact_2" pos="-0.1 0.1 -0.05"/>
+      <site name="contact_3" pos="0.1 0.1 -0.05"/>
+      <body name="arm" pos="0.1 0 0.05">
+        <joint name="hinge" type="hinge" axis="0 1 0" range="-1 1" armature="0.01"/>
+        <geom type="capsule" fromto="0 0 0 0.2 0 0" size="0.02" mass="0.2" contype="0"
+              conaffinity="0"/>
+      </body>
+    </body>
+  </worldbody>
+  <actuator><motor joint="hinge" ctrlrange="-1 1"/></actuator>
+  <keyframe><key qpos="0 0 0.0499 1 0 0 0 0.1"/></keyframe>
+</mujoco>
+"""
+
+
+@pytest.fixture(scope="module")
+def box_xml(tmp_path_factory):
+    path = tmp_path_factory.mktemp("bench") / "box.xml"
+    path.write_text(BOX)
+    return str(path)
+
+
+def test_timing_helpers():
+    import jax
+    import jax.numpy as jnp
+
+    f = jax.jit(lambda x: jnp.sin(x) @ x.T)
+    x = jnp.ones((8, 8))
+    t = bench.time_calls(f, (x,), min_repeats=2, budget_s=0.01)
+    assert t["repeats"] >= 2 and t["median_s"] > 0 and t["first_s"] > 0
+    (c, cs), = bench.compile_aot([(f, (x,))])
+    assert cs > 0 and np.allclose(c(x), f(x))
+    assert bench.hlo_kernel_counts(c)["fusion"] >= 0
+    assert "flops" in bench.cost_of(c) or "temp_bytes" in bench.cost_of(c)
+    env = bench.environment("test")
+    assert env["jax"] == jax.__version__ and env["command"] == "test"
+
+
+def test_unrolled_cholesky_matches_linalg():
+    import jax.numpy as jnp
+
+    rng = np.random.default_rng(0)
+    A = rng.normal(size=(3, 7, 7))
+    M = A @ np.swapaxes(A, -1, -2) + 7 * np.eye(7)
+    b = rng.normal(size=(3, 7))
+    L = np.asarray(bench.cholesky_unrolled(jnp.asarray(M)))
+    assert np.allclose(L, np.linalg.cholesky(M), atol=1e-10)
+    x = np.asarray(bench.solve_unrolled(jnp.asarray(L), jnp.asarray(b)))
+    assert np.allclose(x, np.linalg.solve(M, b[..., None])[..., 0], atol=1e-9)
+
+
+def test_tables_run_and_report(box_xml, tmp_path):
+    r = bench.run_table("throughput-ours", tmp_path, models=(box_xml,), batches=(2,),
+                        steps={2: 3}, budget_s=0.01)
+    (row,) = r["rows"]
+    assert row["batch"] == 2 and row["steps_per_call"] == 3 and row["steps_per_s"] > 0
+    assert row["diverged_fraction"] == 0.0
+    assert r["config"][box_xml]["points"] == 4
+    assert (tmp_path / "throughput-ours.json").exists()
+
+    g = bench.run_table("compile-grad-ours", tmp_path, source=box_xml, batch=2, n_steps=2,
+                        save_every=(2,), gradients=("K",), budget_s=0.01)
+    whats = [x["what"] for x in g["rows"]]
+    assert whats == ["step", "rollout", "rollout gradient wrt K (checkpoint every 2)"]
+    assert g["rows"][2]["grad_finite"] and g["rows"][2]["ratio_to_forward"] > 0
+
+    from jaxsim.load import load_mjmodel
+
+    loaded = load_mjmodel(box_xml)
+    rows = bench.ours_kernels(loaded, (2,), ("float32",), budget_s=0.01, kernels=("M", "FD"))
+    rows += bench.pinocchio_kernels(loaded, n=3) + bench.mujoco_kernels(loaded, n=3)
+    assert all(x["per_eval_s"] > 0 for x in rows)
+    assert {x["sim"] for x in rows} >= {"ours", "mujoco"}
+    (tmp_path / "kernels.json").write_text(json.dumps(
+        {"table": "kernels", "env": bench.environment(), "config": {}, "rows": rows}))
+    md = bench.report(tmp_path)
+    assert "Throughput" in md and "Dynamics kernels" in md and "compile-grad-ours" in md
+
+
+def test_cli_bench_errors_and_report(tmp_path, capsys):
+    assert main(["bench", "--table", "nope"]) == 2
+    assert "unknown table" in capsys.readouterr().err
+    assert main(["bench", "--batches", "x,1", "--table", "kernels"]) == 2
+    capsys.readouterr()
+    (tmp_path / "walking.json").write_text(json.dumps(
+        {"table": "walking", "pending": "not yet", "rows": [], "env": bench.environment()}))
+    assert main(["bench", "--report", "--out", str(tmp_path)]) == 0
+    assert "pending: not yet" in capsys.readouterr().out
