@@ -298,6 +298,9 @@ class WalkPlan:
     hand_pos: Schedule
     hand_weight: Schedule
     hand_force: Schedule
+    hand_select: Schedule
+    q_offset: Schedule
+    hand_arm_mask: jax.Array
 
 
 def _joint_reference(plan: WalkPlan, t):
@@ -306,7 +309,8 @@ def _joint_reference(plan: WalkPlan, t):
     t1 = plan.wave_t0 + plan.wave_rise
     amp_ramp, _, _ = R._quintic(jnp.clip((t - t1) / 0.5, 0.0, 1.0))
     osc = plan.wave_amp * amp_ramp * jnp.sin(2 * jnp.pi * plan.wave_freq * (t - t1))
-    return plan.q_nominal + plan.wave_on * (rise * plan.wave_pose + osc * plan.wave_dir)
+    qo, _, _ = evaluate(plan.q_offset, t)
+    return plan.q_nominal + qo + plan.wave_on * (rise * plan.wave_pose + osc * plan.wave_dir)
 
 
 def command(rmap: wbc.RobotMap, plan: WalkPlan, t) -> wbc.WBCCommand:
@@ -338,14 +342,17 @@ def command(rmap: wbc.RobotMap, plan: WalkPlan, t) -> wbc.WBCCommand:
     hp, hv, ha = evaluate(plan.hand_pos, t)
     hw, _, _ = evaluate(plan.hand_weight, t)
     hf, _, _ = evaluate(plan.hand_force, t)
+    hs, _, _ = evaluate(plan.hand_select, t)
+    # an arm whose hand has a task gives up its joint task (hand weight 1: 5 % left)
+    jw = plan.joint_weight * (1.0 - 0.95 * jnp.clip(hw @ plan.hand_arm_mask, 0.0, 1.0))
     return wbc.WBCCommand(
         com=com, com_vel=com_vel, com_acc=com_acc, dcm_ref=r.dcm, omega=plan.ref.omega,
         foot_pos=feet[:, :3], foot_vel=fv[:, :3], foot_acc=fa[:, :3], foot_yaw=feet[:, 3],
         foot_yaw_vel=fv[:, 3], foot_yaw_acc=fa[:, 3], contact=r.contact, torso_rpy=torso,
         torso_omega=torso_w, q_ref=q_ref, qd_ref=qd_ref, qdd_ref=qdd_ref,
-        joint_weight=plan.joint_weight, yaw_compensation=plan.yaw_compensation,
+        joint_weight=jw, yaw_compensation=plan.yaw_compensation,
         hand_pos=hp.reshape(2, 3), hand_vel=hv.reshape(2, 3), hand_acc=ha.reshape(2, 3),
-        hand_weight=hw, hand_force=hf.reshape(2, 3))
+        hand_weight=hw, hand_force=hf.reshape(2, 3), hand_select=hs.reshape(2, 3))
 
 
 # --------------------------------------------------------------------------------------
@@ -472,13 +479,13 @@ def measured_feet(setup: WalkSetup):
 def make_plan(setup: WalkSetup, gait: R.GaitParams, *, wave_hand=False,
               arm_compensation=False, num_samples: int | None = None, terrain_fn=None,
               torso=None, com_offset=None, hand_pos=None, hand_weight=None, hand_force=None,
-              dtype=jnp.float32) -> WalkPlan:
+              hand_select=None, q_offset=None, dtype=jnp.float32) -> WalkPlan:
     """The :class:`WalkPlan` of a walk from the robot's measured start feet and CoM."""
     m, rm = setup.model, setup.rmap
     feet = measured_feet(setup)
     ground = feet[:, 2].copy()
     kin = kinematics.forward_kinematics(m, setup.state0.qpos)
-    com = np.asarray(kinematics.center_of_mass(m, kin), np.float64)
+    com = np.asarray(wbc.robot_com(m, rm, kin)[0], np.float64)
     sl = jnp.asarray(np.concatenate([feet[0, :2], [ground[0], feet[0, 3]]]), dtype)
     sr = jnp.asarray(np.concatenate([feet[1, :2], [ground[1], feet[1, 3]]]), dtype)
     fs = R.footstep_plan(gait, sl, sr, terrain_fn)
@@ -516,7 +523,22 @@ def make_plan(setup: WalkSetup, gait: R.GaitParams, *, wave_hand=False,
         hand_pos=hand_pos if hand_pos is not None else constant_schedule(z6, dtype),
         hand_weight=hand_weight if hand_weight is not None else constant_schedule(
             np.zeros(2), dtype),
-        hand_force=hand_force if hand_force is not None else constant_schedule(z6, dtype))
+        hand_force=hand_force if hand_force is not None else constant_schedule(z6, dtype),
+        hand_select=hand_select if hand_select is not None else constant_schedule(z6, dtype),
+        q_offset=q_offset if q_offset is not None else constant_schedule(np.zeros(nj), dtype),
+        hand_arm_mask=f(hand_arm_mask(setup)))
+
+
+def hand_arm_mask(setup: WalkSetup) -> np.ndarray:
+    """(2, nj) 0/1: the joints of each hand's arm (the dofs moving that hand body, base
+    excluded)."""
+    rm = setup.rmap
+    mask = np.asarray(setup.model.topo.body_dof_mask)
+    out = np.zeros((2, rm.num_joints))
+    for h, b in enumerate(rm.hand_bodies):
+        for i, d in enumerate(rm.joint_dofs):
+            out[h, i] = mask[b, d]
+    return out
 
 
 def default_gait(steps: int, **overrides) -> R.GaitParams:
@@ -534,14 +556,15 @@ def default_gait(steps: int, **overrides) -> R.GaitParams:
 
 
 @jax.jit
-def _derived(model, qpos, qvel):
-    """CoM (T, 3), momentum (T, 6) and energy (T,) of logged states."""
+def _derived(model, rmap, qpos, qvel):
+    """Robot CoM (T, 3), momentum (T, 6) and energy (T,) of logged states (momentum and
+    energy of the whole scene)."""
     from jaxsim import dynamics
 
     def one(q, v):
         kin = kinematics.forward_kinematics(model, q)
         e = dynamics.kinetic_energy(model, kin, v) + dynamics.potential_energy(model, kin)
-        return (kinematics.center_of_mass(model, kin), dynamics.momentum(model, kin, v), e)
+        return (wbc.robot_com(model, rmap, kin)[0], dynamics.momentum(model, kin, v), e)
 
     return jax.vmap(one)(qpos, qvel)
 
@@ -616,7 +639,8 @@ def run_arrays(setup: WalkSetup, plan: WalkPlan, logs: dict, health: Health) -> 
     on each hand), ``start_feet`` (2, 4), ``footprint`` (2,) sole length and width (m)."""
     m, rm, pts = setup.model, setup.rmap, setup.scene.points
     qpos, qvel = logs["qpos"], logs["qvel"]
-    com, mom, energy = (np.asarray(a) for a in _derived(m, jnp.asarray(qpos), jnp.asarray(qvel)))
+    com, mom, energy = (np.asarray(a) for a in _derived(m, rm, jnp.asarray(qpos),
+                                                        jnp.asarray(qvel)))
     F, P = logs["contact_force"], logs["contact_pos"]
     sole = np.asarray(_sole_idx(pts, rm), int)
     fz = np.abs(F[:, sole, 2])
@@ -919,3 +943,188 @@ def save_run(out_dir, arrays: dict, summary: dict, plot=plot_walk) -> dict:
     tmp.write_text(json.dumps(summary, indent=2) + "\n")
     tmp.replace(sp)
     return {"trajectory": traj, "summary": sp, "plots": plots}
+
+
+# --------------------------------------------------------------------------------------
+# Scenario (c): walk to a box and push it with the right hand
+# --------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class PushParams:
+    """Scenario (c) settings (plain numbers; SI).
+
+    The robot walks ``steps`` steps, then (times after the walk's last DS) crouches by
+    ``crouch`` (m of CoM height) and pitches its torso forward to ``pitch`` (rad) over
+    ``t_crouch``, brings the right hand to ``standoff`` behind the box's rear face at
+    height ``hand_z`` by ``t_reach``, then switches the push axis (x) to force control with
+    ``push_force`` (N on the box) and pushes for ``t_push`` while the hand's reference
+    advances ``push_travel`` (m), the torso pitches to ``pitch_end`` and the CoM shifts
+    forward by ``com_shift`` (keeping the ZMP centred against the push reaction); then it
+    lets go, straightens up and stands for ``t_rest``. Box: ``box_size`` (m, cube edge),
+    ``box_mass`` (kg), ``box_mu``, its rear face ``box_gap`` ahead of the toes, centred at
+    ``box_y`` (m)."""
+
+    steps: int = 4
+    crouch: float = 0.20
+    pitch: float = 1.0
+    pitch_end: float = 1.2
+    hand_z: float = 0.36
+    standoff: float = 0.05
+    push_force: float = 35.0
+    push_travel: float = 0.40
+    com_shift: float = 0.08
+    t_crouch: float = 1.5
+    t_reach: float = 2.0
+    t_contact: float = 0.8
+    t_push: float = 4.5
+    t_release: float = 1.0
+    t_rest: float = 1.5
+    box_size: float = 0.4
+    box_mass: float = 5.0
+    box_mu: float = 0.5
+    box_gap: float = 0.03
+    box_y: float = -0.10
+
+
+def push_setup(loaded, pp: PushParams, params=None, parts=None, gait=None):
+    """Set-up with the free box added ahead of where the walk ends, and the gait."""
+    params = _params_dict(params)
+    _, gait_kw = split_controller_params(params.get("controller"))
+    gait = gait or default_gait(pp.steps, **{"final_hold": push_hold(pp), **gait_kw})
+    base = make_setup(loaded, params, parts)
+    feet = measured_feet(base)
+    x_end = float(feet[:, 0].mean()) + int(gait.n_steps) * float(gait.step_length)
+    toes = x_end + 0.5 * float(np.ptp(np.asarray(base.rmap.sole_points)[0, :, 0]))
+    centre = (toes + pp.box_gap + pp.box_size / 2, pp.box_y, pp.box_size / 2)
+    setup = make_setup(add_box(loaded, centre, pp.box_size, pp.box_mass, pp.box_mu), params,
+                       parts, box_body_name="box")
+    return setup, gait, x_end, toes + pp.box_gap
+
+
+def push_hold(pp: PushParams) -> float:
+    """Standing time after the walk that the push phases need, s."""
+    return (pp.t_crouch + pp.t_reach + pp.t_contact + pp.t_push + pp.t_release + 1.5
+            + pp.t_rest)
+
+
+def push_plan(setup: WalkSetup, gait: R.GaitParams, pp: PushParams, face_x: float,
+              dtype=jnp.float32) -> WalkPlan:
+    """The :class:`WalkPlan` of scenario (c): walk, crouch and lean, reach, push, let go,
+    stand up (see :class:`PushParams`). Right hand (index 1)."""
+    m, rm = setup.model, setup.rmap
+    S = R.num_swings(gait)
+    tw = float(gait.init_hold) + S * (float(gait.ss_duration) + float(gait.ds_duration)) + float(
+        gait.ds_duration)
+    feet = measured_feet(setup)
+    walked = int(gait.n_steps) * float(gait.step_length)
+    kin = kinematics.forward_kinematics(m, setup.state0.qpos)
+    hb = rm.hand_bodies[1]
+    h_start = np.asarray(kin.body_pos[hb] + kin.body_rot[hb] @ rm.hand_point[1], np.float64)
+    h0 = h_start + np.array([walked, 0.0, 0.0])  # the hanging hand after the walk (estimate)
+    r_hand = float(np.asarray(setup.scene.points.radius)[
+        _hand_point_idx(setup.scene.points, rm)[1][0]]) if _hand_point_idx(
+            setup.scene.points, rm)[1] else 0.0
+    y_h = float(h_start[1])
+    contact_x = face_x - r_hand
+    pre = np.array([contact_x - pp.standoff, y_h, pp.hand_z])
+    t1 = tw + pp.t_crouch
+    t2 = tw + pp.t_reach
+    t3 = t2 + pp.t_contact
+    t4 = t3 + pp.t_push
+    t5 = t4 + pp.t_release
+    t6 = t5 + 1.5
+    end = pre + np.array([pp.standoff + pp.push_travel, 0.0, 0.0])
+    back = end - np.array([0.12, 0.0, 0.0])
+    z3 = np.zeros(3)
+    cx0 = -0.04
+    com_offset = schedule([tw, t1, t3, t4, t5, t6],
+                          [z3, [cx0, 0, -pp.crouch], [cx0, 0, -pp.crouch],
+                           [cx0 + pp.com_shift, 0, -pp.crouch], [cx0, 0, -pp.crouch], z3],
+                          dtype)
+    torso = schedule([tw, t1, t3, t4, t5, t6],
+                     [z3, [0, pp.pitch, 0], [0, pp.pitch, 0], [0, pp.pitch_end, 0],
+                      [0, pp.pitch, 0], z3], dtype)
+    pad = np.zeros(3)
+    hand_pos = schedule([tw, tw + 0.5, t2, t3, t4, t5, t6],
+                        [np.r_[pad, h0], np.r_[pad, h0], np.r_[pad, pre], np.r_[pad, pre],
+                         np.r_[pad, end], np.r_[pad, back], np.r_[pad, h0]], dtype)
+    hand_weight = schedule([tw + 0.5, tw + 1.5, t5, t6], [[0, 0], [0, 1], [0, 1], [0, 0]],
+                           dtype)
+    fd = np.r_[pad, pp.push_force, 0.0, 0.0]
+    sx = np.r_[pad, 1.0, 0.0, 0.0]
+    hand_force = schedule([t2, t2 + 0.3, t4, t4 + 0.3], [np.zeros(6), fd, fd, np.zeros(6)],
+                          dtype)
+    hand_select = schedule([t2, t2 + 0.3, t4, t4 + 0.3], [np.zeros(6), sx, sx, np.zeros(6)],
+                           dtype)
+    # the free arm (left) moves out and back, away from the box
+    nj = rm.num_joints
+    qo = np.zeros(nj)
+    for n, v in (("l_shoulder_roll", 0.35), ("l_shoulder_pitch", 0.3)):
+        if n in rm.joint_names:
+            qo[rm.joint_index(n)] = v
+    q_offset = schedule([tw, t1, t5, t6], [np.zeros(nj), qo, qo, np.zeros(nj)], dtype)
+    return make_plan(setup, gait, com_offset=com_offset, torso=torso, hand_pos=hand_pos,
+                     hand_weight=hand_weight, hand_force=hand_force, hand_select=hand_select,
+                     q_offset=q_offset, dtype=dtype)
+
+
+def push_metrics(setup: WalkSetup, arrays: dict) -> dict:
+    """Box displacement and right-hand contact force statistics of a push run."""
+    qa = _free_box_qadr(setup.model, setup.box_body)
+    box = arrays["qpos"][:, qa:qa + 3]
+    disp = float(np.linalg.norm(box[-1, :2] - box[0, :2]))
+    f = np.linalg.norm(arrays["hand_force"][:, 1], axis=-1)
+    touching = f > 1.0
+    return {"object_displacement_m": disp, "peak_hand_force_n": float(f.max()),
+            "mean_push_force_n": float(f[touching].mean()) if touching.any() else 0.0,
+            "hand_contact_time_s": float(touching.sum() * DT * CONTROL_EVERY)}
+
+
+def run_push(loaded, params=None, progress: bool = True, push: PushParams | None = None,
+             parts: dict | None = None):
+    """Scenario (c): walk ``push.steps`` steps to a free box (5 kg, 0.4 m cube, μ 0.5),
+    touch its rear face with the right hand and push it (force control along the walking
+    direction, impedance on the other axes), let go and stand up.
+
+    Returns ``(arrays, summary)``; the summary adds ``object_displacement_m``,
+    ``peak_hand_force_n``, ``mean_push_force_n`` to :func:`walk_metrics`' keys. In the fall
+    check the pushing hand touching the box does not count (only near-horizontal contact
+    surfaces are "ground")."""
+    pp = push or PushParams()
+    setup, gait, _, face_x = push_setup(loaded, pp, params, parts)
+    gains = walk_gains(params)
+    plan = push_plan(setup, gait, pp, face_x)
+    duration = float(R.walk_duration(gait))
+    logs, health, timing = simulate(setup, gains, plan, duration, progress=progress,
+                                    desc="push")
+    arrays = run_arrays(setup, plan, logs, health)
+    summary = walk_metrics(setup, plan, gait, arrays, timing, False)
+    summary.update(push_metrics(setup, arrays))
+    summary.update(scenario="push", box_mass_kg=pp.box_mass, box_size_m=pp.box_size,
+                   box_mu=pp.box_mu)
+    return arrays, summary
+
+
+def plot_push(arrays: dict, out_dir) -> list[Path]:
+    """The walk plots plus ``hand_force.png``: right-hand contact force (norm and x) and the
+    box's displacement over time (cf. paper Fig. 8)."""
+    paths = plot_walk(arrays, out_dir)
+    plt = _plt()
+    t = np.asarray(arrays["time"])
+    f = np.asarray(arrays["hand_force"])[:, 1]
+    box = np.asarray(arrays["qpos"])[:, -7:-4]
+    fig, axs = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    axs[0].plot(t, np.linalg.norm(f, axis=-1), "C3", label="|F| on the hand")
+    axs[0].plot(t, -f[:, 0], "C0", lw=0.9, label="push force on the box (x)")
+    axs[0].set_ylabel("hand force [N]")
+    axs[0].legend(fontsize=8)
+    axs[0].set_title("Hand contact force while pushing the box (cf. paper Fig. 8)")
+    axs[1].plot(t, box[:, 0] - box[0, 0], "C2")
+    axs[1].set_ylabel("box x displacement [m]")
+    axs[1].set_xlabel("time [s]")
+    fig.tight_layout()
+    p = Path(out_dir) / "hand_force.png"
+    fig.savefig(p, dpi=130)
+    plt.close(fig)
+    return paths + [p]

@@ -36,6 +36,10 @@ Hard equality. The base acceleration is *eliminated* exactly: ``M_BB`` (6x6, SPD
 ``x = (q̈_L, β)`` satisfies the base rows to round-off and the problem left is a QP with
 simple bounds on β only.
 
+Joint limits. A limited joint's acceleration is bounded so that holding it for
+``limit_horizon`` keeps the joint ``limit_margin`` inside its range (simple bounds on
+``q̈_L``, handled by the same QP; the bound interval is never empty).
+
 Friction. Each corner point's force is ``f = Σ_e β_e (n + μ t_e)`` over the four edges of
 an inscribed friction pyramid (``n``: the sole normal, ``t_e``: ± the sole's x / y axes;
 ``μ = gains.mu``, below the true μs for margin); ``β ≥ 0`` is unilaterality *and* the
@@ -115,7 +119,9 @@ class WBCGains:
     the command's per-joint weights), ``w_momentum`` (horizontal angular momentum rows),
     ``w_yaw_momentum`` (vertical row), ``w_hand``; regularisation ``r_qacc`` on ‖q̈‖²,
     ``r_force`` on ‖f‖² (N⁻², keeps the distribution even).
-    Friction: ``mu`` of the controller's pyramid. Solver: ``admm_rho``, ``admm_sigma``.
+    Friction: ``mu`` of the controller's pyramid. Joint limits: ``limit_horizon`` (s) and
+    ``limit_margin`` (rad) of the acceleration bounds that keep each limited joint inside
+    its range. Solver: ``admm_rho``, ``admm_sigma``.
     """
 
     com_kp: jax.Array = (60.0, 60.0, 100.0)
@@ -136,7 +142,7 @@ class WBCGains:
     momentum_kd: float = 5.0
     hand_kp: float = 100.0
     hand_kd: float = 20.0
-    hand_kf: float = 0.0
+    hand_kf: float = 0.03
     w_com: float = 100.0
     w_swing: float = 30.0
     w_stance: float = 1000.0
@@ -148,6 +154,8 @@ class WBCGains:
     r_qacc: float = 1e-4
     r_force: float = 1e-6
     mu: float = 0.6
+    limit_horizon: float = 0.2
+    limit_margin: float = 0.03
     admm_rho: float = 0.1
     admm_sigma: float = 1e-6
 
@@ -180,7 +188,7 @@ def gains_from_dict(values: dict, dtype=jnp.float32) -> WBCGains:
 
 
 @_dataclass(meta=("foot_bodies", "hand_bodies", "torso_body", "act_dofs", "joint_dofs",
-                  "joint_names"))
+                  "joint_names", "robot_bodies"))
 class RobotMap:
     """Which bodies are feet, hands and torso, and where the sole corners are.
 
@@ -190,7 +198,8 @@ class RobotMap:
     ``gear`` (nu,). Static: body indices ``foot_bodies`` ([left, right]), ``hand_bodies``,
     ``torso_body`` (the floating base), ``act_dofs`` (dof of each actuator),
     ``joint_dofs`` (the actuated, non-base dofs in qvel order = the joint task's rows),
-    ``joint_names``."""
+    ``joint_names``, ``robot_bodies`` (the floating base's subtree: the robot's CoM and
+    momentum leave out other free bodies of the scene, e.g. a box to push)."""
 
     sole_points: jax.Array
     sole_centre: jax.Array
@@ -203,6 +212,7 @@ class RobotMap:
     act_dofs: tuple[int, ...] = ()
     joint_dofs: tuple[int, ...] = ()
     joint_names: tuple[str, ...] = ()
+    robot_bodies: tuple[int, ...] = ()
 
     @property
     def num_joints(self) -> int:
@@ -272,10 +282,11 @@ def robot_map(model: Model, points, feet: Sequence[str] = ("l_foot", "r_foot"),
         model.actuator_gear, np.float64)[:, None]
     lim = np.sort(lim, axis=1)
     lim = np.where(np.isfinite(lim), lim, np.sign(lim) * 1e6)
+    robot = tuple(b for b in range(1, topo.nbody) if topo._is_in_subtree(b, 1))
     f = lambda a: jnp.asarray(a, dtype)  # noqa: E731
     return RobotMap(f(sole), f(sole.mean(1)), f(np.asarray(hand_points, np.float64)), f(lim),
                     f(np.asarray(model.actuator_gear)), fb, hb, 1, act_dofs, joint_dofs,
-                    tuple(dof_name.get(d, f"dof{d}") for d in joint_dofs))
+                    tuple(dof_name.get(d, f"dof{d}") for d in joint_dofs), robot)
 
 
 # --------------------------------------------------------------------------------------
@@ -296,7 +307,9 @@ class WBCCommand:
     ``yaw_compensation`` () in [0, 1] scales the vertical momentum row. Hands:
     ``hand_pos``/``hand_vel``/``hand_acc`` (2, 3) targets of the hand points,
     ``hand_weight`` (2,) (0: no hand task), ``hand_force`` (2, 3) desired force *on the
-    environment* by each hand (N, for the admittance term).
+    environment* by each hand (N), ``hand_select`` (2, 3) in [0, 1] per world axis: 1 makes
+    that axis force-controlled (no position stiffness; admittance on the force error),
+    0 position-controlled.
     """
 
     com: jax.Array
@@ -323,6 +336,7 @@ class WBCCommand:
     hand_acc: jax.Array
     hand_weight: jax.Array
     hand_force: jax.Array
+    hand_select: jax.Array
 
 
 @_dataclass
@@ -358,6 +372,17 @@ def initial_state(model: Model, rmap: RobotMap, dtype=None) -> WBCState:
     dtype = dtype or model.body_pos.dtype
     n = rmap.num_joints + num_edges(rmap)
     return WBCState(jnp.zeros(n, dtype), jnp.zeros(n, dtype))
+
+
+def robot_com(model: Model, rmap: RobotMap, kin) -> tuple[jax.Array, jax.Array]:
+    """The robot's CoM (3,) m and its Jacobian (3, nv) (bodies of ``rmap.robot_bodies``
+    only: other free bodies of the scene are not part of the robot)."""
+    rb = np.asarray(rmap.robot_bodies)
+    m = model.body_mass[rb]
+    M = jnp.sum(m)
+    com = jnp.einsum("b,bi->i", m, kin.body_com[rb]) / M
+    J = kinematics.point_jacobian(model, kin, rb, kin.body_com[rb])[:, :3]
+    return com, jnp.einsum("b,bij->ij", m, J) / M
 
 
 def rpy_to_mat(rpy):
@@ -426,9 +451,12 @@ def solve(model: Model, rmap: RobotMap, gains: WBCGains, cmd: WBCCommand, qpos, 
     kin = kinematics.forward_kinematics(model, qpos)
     M = dynamics.mass_matrix(model, kin)
     cor = dynamics.coriolis_forces(model, kin, qvel)
-    Jcom = kinematics.com_jacobian(model, kin)
-    # gravity acts at the body CoMs: g(q) = -Σ m_b J_bᵀ g = -m Jcomᵀ g (no second RNEA)
-    grav = -jnp.sum(model.body_mass) * (Jcom.T @ model.gravity)
+    com, Jcom = robot_com(model, rmap, kin)
+    rb = np.asarray(rmap.robot_bodies)
+    m_robot = jnp.sum(model.body_mass[rb])
+    # gravity acts at the body CoMs: g(q) = -Σ m_b J_bᵀ g = -m Jcomᵀ g (no second RNEA;
+    # rows of other free bodies are never used)
+    grav = -m_robot * (Jcom.T @ model.gravity)
     h = cor + grav - dynamics.passive_forces(model, qpos, qvel)
     V = kinematics.body_velocities(model, kin, qvel)
     A0 = body_accelerations(model, kin, qvel, jnp.zeros_like(qvel))  # J̇q̇ pieces
@@ -441,11 +469,10 @@ def solve(model: Model, rmap: RobotMap, gains: WBCGains, cmd: WBCCommand, qpos, 
         rows_w.append(jnp.broadcast_to(g_(w), (J.shape[0],)))
 
     # ---- CoM (eq. 54, + optional DCM term)
-    com = kinematics.center_of_mass(model, kin)
     vcom = Jcom @ qvel
-    mb = model.body_mass
-    acc_bodies = point_acceleration(V, A0, kin.body_com)  # (nbody, 3)
-    com_bias = jnp.einsum("b,bi->i", mb, acc_bodies) / jnp.sum(mb)
+    mb = model.body_mass[rb]
+    acc_bodies = point_acceleration(V[rb], A0[rb], kin.body_com[rb])  # (nrobot, 3)
+    com_bias = jnp.einsum("b,bi->i", mb, acc_bodies) / m_robot
     kp, kd = g_(gains.com_kp), g_(gains.com_kd)
     a_com = cmd.com_acc + kd * (cmd.com_vel - vcom) + kp * (cmd.com - com)
     xi = com[:2] + vcom[:2] / cmd.omega
@@ -496,7 +523,12 @@ def solve(model: Model, rmap: RobotMap, gains: WBCGains, cmd: WBCCommand, qpos, 
     rows_w.append(gains.w_joint * cmd.joint_weight)
 
     # ---- centroidal angular momentum
-    AG = dynamics.centroidal_momentum_matrix(model, kin)[3:]
+    AGfull = dynamics.centroidal_momentum_matrix(model, kin)
+    # about the robot's CoM (the scene's CoM differs when other free bodies exist); the
+    # columns of other bodies' dofs never enter (E has no rows for them)
+    c_all = kinematics.center_of_mass(model, kin)
+    AG = AGfull[3:] + jnp.cross(c_all - com, AGfull[:3].T).T
+    AG = AG * jnp.asarray(_robot_dof_mask(topo, rmap), dt)
     LG = AG @ qvel
     Rb = kin.body_rot[tb]
     lin_rate, ang_rate_base = cor[0:3], Rb @ cor[3:6]
@@ -516,10 +548,13 @@ def solve(model: Model, rmap: RobotMap, gains: WBCGains, cmd: WBCCommand, qpos, 
     hbias = point_acceleration(V[hb], A0[hb], ph)
     f_meas = (jnp.zeros((2, 3), dt) if hand_force_measured is None
               else jnp.asarray(hand_force_measured, dt))
-    # admittance: push harder along the desired force when the measured push is short.
-    # f_meas is the force ON the hand; the hand pushes the environment with -f_meas.
-    a_h = (cmd.hand_acc + gains.hand_kd * (cmd.hand_vel - vh) + gains.hand_kp * (
-        cmd.hand_pos - ph) + gains.hand_kf * (cmd.hand_force + f_meas))
+    # hybrid impedance / force law per world axis: position PD on the unselected axes,
+    # admittance K_F (F_des - F_env) on the selected ones (F_env = -f_meas: f_meas is the
+    # force ON the hand), damping towards the reference velocity on all.
+    sel = cmd.hand_select
+    a_h = (cmd.hand_acc + gains.hand_kd * (cmd.hand_vel - vh)
+           + (1.0 - sel) * gains.hand_kp * (cmd.hand_pos - ph)
+           + sel * gains.hand_kf * (cmd.hand_force + f_meas))
     for i in range(2):
         task(Jh[i], a_h[i], hbias[i], gains.w_hand * cmd.hand_weight[i])
 
@@ -562,9 +597,20 @@ def solve(model: Model, rmap: RobotMap, gains: WBCGains, cmd: WBCCommand, qpos, 
     H = 0.5 * (H + H.T)
 
     big = g_(1e9)
-    lo = jnp.concatenate([jnp.full(nj, -big, dt), jnp.zeros(ne, dt)])
+    # joint position limits as acceleration bounds: a constant q̈ over the horizon h keeps
+    # q inside [lo + m, hi - m] (hi_b - lo_b = 2 (range - 2m)/h² > 0: always feasible)
+    hzn, mrg = gains.limit_horizon, gains.limit_margin
+    jl = np.asarray([topo.dof_joint[d] for d in jd])
+    limited = np.asarray([topo.joint_limited[j] for j in jl])
+    rng = model.jnt_range[jl]
+    qj, vj = qpos[qa], qvel[jd]
+    qlo_b = 2.0 * (rng[:, 0] + mrg - qj - vj * hzn) / hzn ** 2
+    qhi_b = 2.0 * (rng[:, 1] - mrg - qj - vj * hzn) / hzn ** 2
+    qlo_b = jnp.where(limited, jnp.maximum(qlo_b, -big), -big)
+    qhi_b = jnp.where(limited, jnp.minimum(qhi_b, big), big)
+    lo = jnp.concatenate([qlo_b, jnp.zeros(ne, dt)])
     stance = jnp.repeat(cmd.contact, C * 4)
-    hi = jnp.concatenate([jnp.full(nj, big, dt), jnp.where(stance > 0.5, big, 0.0)])
+    hi = jnp.concatenate([qhi_b, jnp.where(stance > 0.5, big, 0.0)])
     x, z, y, res = _admm_box_qp(H, g, lo, hi, state.z, state.y, gains.admm_rho,
                                 gains.admm_sigma, admm_iterations)
 
@@ -596,6 +642,12 @@ def _force_map(edges, C: int):
     I2 = jnp.eye(2, dtype=edges.dtype)
     IC = jnp.eye(C, dtype=edges.dtype)
     return jnp.einsum("fg,cd,fei->fcigde", I2, IC, edges).reshape(2 * C * 3, 2 * C * 4)
+
+
+def _robot_dof_mask(topo, rmap: RobotMap) -> np.ndarray:
+    """(nv,) 1 for the dofs that move robot bodies."""
+    mask = np.asarray(topo.body_dof_mask)[np.asarray(rmap.robot_bodies)]
+    return (mask.sum(0) > 0).astype(np.float64)
 
 
 def _qadr_of_dof(topo, d: int) -> int:
