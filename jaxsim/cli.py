@@ -204,6 +204,55 @@ def _check_out_file(path: str, suffix: str):
     return p
 
 
+def _scenario_outputs(out_dir, arrays: dict, summary: dict, plot) -> None:
+    """Write trajectory.npz, summary.json and the plots into ``out_dir``; print the summary
+    and where everything is."""
+    from pathlib import Path
+
+    from jaxsim import runfile
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    traj = runfile.write_run(out / "trajectory.npz", arrays)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    plots = plot(arrays, out)
+    print(json.dumps(summary, indent=2))
+    print(f"trajectory: {traj}")
+    print(f"summary:    {out / 'summary.json'}")
+    for p in plots:
+        print(f"plot:       {p}")
+    print(f"view it: jaxsim view {traj}")
+
+
+def _scenario_params(args) -> dict:
+    from jaxsim import sim
+
+    return sim.load_params_file(args.params) if args.params else {}
+
+
+def cmd_walk(args) -> int:
+    from jaxsim.control import walking
+
+    params = _scenario_params(args)
+    loaded = _load(args.model)
+    arrays, summary = walking.run_walk(loaded, terrain=args.terrain, steps=args.steps,
+                                       wave_hand=args.wave_hand,
+                                       arm_compensation=not args.no_arm_compensation,
+                                       params=params, progress=not args.quiet)
+    _scenario_outputs(args.out, arrays, summary, walking.plot_walk)
+    return 0
+
+
+def cmd_push(args) -> int:
+    from jaxsim.control import walking
+
+    params = _scenario_params(args)
+    loaded = _load(args.model)
+    arrays, summary = walking.run_push(loaded, params=params, progress=not args.quiet)
+    _scenario_outputs(args.out, arrays, summary, walking.plot_push)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="jaxsim", description="JAX floating-base robot simulator")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -247,6 +296,25 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.add_argument("--out", required=True, metavar="RUN.npz")
     s.set_defaults(func=cmd_simulate)
+
+    s = sub.add_parser("walk", help="whole-body walking (paper scenarios a and b)")
+    s.add_argument("--model", default="humanoid", help="humanoid model (default: built-in)")
+    s.add_argument("--terrain", choices=("flat", "uneven"), default="flat")
+    s.add_argument("--steps", type=_positive_int, default=10)
+    s.add_argument("--wave-hand", action="store_true", help="wave the right hand (a)")
+    s.add_argument("--no-arm-compensation", action="store_true",
+                   help="keep the arms still instead of cancelling the legs' yaw moment")
+    s.add_argument("--params", metavar="FILE", help="parameter file (JSON)")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.add_argument("--out", default="runs/walk", metavar="DIR")
+    s.set_defaults(func=cmd_walk)
+
+    s = sub.add_parser("push", help="walk to a free box and push it (paper scenario c)")
+    s.add_argument("--model", default="humanoid", help="humanoid model (default: built-in)")
+    s.add_argument("--params", metavar="FILE", help="parameter file (JSON)")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.add_argument("--out", default="runs/push", metavar="DIR")
+    s.set_defaults(func=cmd_push)
 
     s = sub.add_parser("view", help="play a run file in the browser (viser), or export it")
     s.add_argument("run", metavar="RUN.npz", help="run file (or a .viser recording to play)")
