@@ -383,7 +383,7 @@ def _make_controller(model, rmap, iterations):
         qpos, qvel, hands = sensed
         cmd = command(rmap, plan, t)
         out, cs = wbc.solve(model, rmap, gains, cmd, qpos, qvel, cs, hands,
-                            admm_iterations=iterations)
+                            iterations=iterations)
         return out.ctrl, cs
     return controller
 
@@ -408,7 +408,8 @@ def _chunk(model, scene, rmap, gains, plan, state, cstate, health, offset, n_con
 
 
 def simulate(setup: WalkSetup, gains: wbc.WBCGains, plan: WalkPlan, duration: float,
-             progress: bool = True, iterations: int = 40, desc: str = "walking"):
+             progress: bool = True, iterations: int = wbc.QP_ITERATIONS,
+             desc: str = "walking"):
     """Run ``duration`` s in jitted 1 s chunks. Returns ``(logs: dict of numpy arrays
     (T, ...), health, timing)``; timing = ``compile_s`` (first chunk minus a steady one),
     ``run_s`` (all chunks), ``steady_s`` (run time without compilation), ``chunks``."""
@@ -539,6 +540,32 @@ def hand_arm_mask(setup: WalkSetup) -> np.ndarray:
         for i, d in enumerate(rm.joint_dofs):
             out[h, i] = mask[b, d]
     return out
+
+
+def standing_plan(setup: WalkSetup, like: WalkPlan) -> WalkPlan:
+    """A plan with the shapes of ``like`` that holds the start pose: CoM at its measured
+    position, both feet at their measured sole centres in contact, zero commanded velocity
+    and acceleration everywhere (no height blend, no wave, no hand task)."""
+    m, rm = setup.model, setup.rmap
+    ref = like.ref
+    T = ref.num_samples
+    dt = ref.com.dtype
+    kin = kinematics.forward_kinematics(m, setup.state0.qpos)
+    com = wbc.robot_com(m, rm, kin)[0].astype(dt)
+    feet = jnp.asarray(measured_feet(setup), dt)
+    rep = lambda x: jnp.broadcast_to(jnp.asarray(x, dt), (T,) + jnp.shape(x))  # noqa: E731
+    zero = lambda n: jnp.zeros((T, n), dt)  # noqa: E731
+    mid = 0.5 * (feet[0, :2] + feet[1, :2])
+    ref = ref.replace(zmp=rep(mid), zmp_z=rep(0.5 * (feet[0, 2] + feet[1, 2])), com=rep(com),
+                      com_vel=zero(3), com_acc=zero(3), zmp_cart=rep(com[:2]),
+                      dcm=rep(com[:2]), left=rep(feet[0]), right=rep(feet[1]),
+                      left_vel=zero(4), right_vel=zero(4), left_acc=zero(4),
+                      right_acc=zero(4), contact=jnp.ones((T, 2), dt),
+                      phase=jnp.zeros_like(ref.phase), cycle=jnp.zeros_like(ref.cycle))
+    return like.replace(ref=ref, com_z0=com[2], wave_on=jnp.zeros((), dt),
+                        yaw_compensation=jnp.zeros((), dt),
+                        hand_weight=constant_schedule(np.zeros(2), dt),
+                        hand_select=constant_schedule(np.zeros(6), dt))
 
 
 def default_gait(steps: int, **overrides) -> R.GaitParams:

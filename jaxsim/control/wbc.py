@@ -4,12 +4,13 @@ paper's "Controller" block, section V).
 One weighted least-squares problem per control tick, in the joint accelerations and the
 contact forces at the stance-foot corner points::
 
-    min_{q̈, β}  Σ_tasks w_i ‖J_i q̈ + J̇_i q̇ − a_i*‖² + r_q ‖q̈‖² + r_f ‖G β‖²
+    min_{q̈, β}  Σ_tasks w_i ‖J_i q̈ + J̇_i q̇ − a_i*‖² + r_q ‖q̈‖² + r_f ‖G β‖² + r_β ‖β‖²
     s.t.        M_B q̈ + h_B = J_Bᵀ (G β) + J_hBᵀ f_hand        (eq. (1), base rows: hard)
                 β ≥ 0  (stance feet),  β = 0  (swing foot)       (friction pyramid)
+                q̈_lo(q, q̇) ≤ q̈_L ≤ q̈_hi(q, q̇)                  (joint position limits)
 
 then ``τ = M_L q̈ + h_L − J_Lᵀ (G β) − J_hLᵀ f_hand`` for the actuated rows, clipped to the
-motor limits.
+motor limits (``h`` = Coriolis + gravity − joint springs/dampers).
 
 Tasks (all world frame; PD laws of the form ``a* = a_ref + K_D (v_ref − v) + K_P (x_ref − x)``):
 
@@ -45,14 +46,23 @@ an inscribed friction pyramid (``n``: the sole normal, ``t_e``: ± the sole's x 
 ``μ = gains.mu``, below the true μs for margin); ``β ≥ 0`` is unilaterality *and* the
 friction cone at once. The swing foot's β have upper bound 0.
 
-Solver. The bound-constrained QP ``min ½ xᵀHx + gᵀx, l ≤ x ≤ u`` is solved by a **fixed
-number** of ADMM iterations (OSQP's splitting with ``A = I``, over-relaxation α = 1.6)
-on the Jacobi-scaled problem (diag H = 1): one Cholesky factorisation of ``H + (σ+ρ) I``
-per tick, then ``admm_iterations`` triangular solves. No data-dependent stop: it jits,
-vmaps and is differentiable (unrolled ``fori_loop`` of fixed length) w.r.t. every gain.
-The ADMM iterates are warm-started from the previous tick (the controller state). The
-returned β is the *projected* iterate, so unilaterality and friction hold exactly; the
-base equation holds exactly by elimination.
+Solver. The bound-constrained QP ``min ½ xᵀHx + gᵀx, l ≤ x ≤ u`` (55 variables for the
+built-in humanoid: 23 joint accelerations, 2 feet x 4 corners x 4 edges) is solved by a
+**fixed number** (:data:`QP_ITERATIONS` = 8) of proximal primal-dual active-set
+iterations (:func:`pdas_box_qp`, a semismooth Newton method: each iteration one
+Cholesky factorisation of the masked, Jacobi-scaled ``H + εI``), warm-started from the
+previous tick's solution and active set (the controller state). No data-dependent stop
+and no ``while_loop``: it jits, vmaps and is differentiable (an unrolled ``fori_loop``)
+w.r.t. every gain. The returned x is projected onto the bounds, so unilaterality, friction
+and the swing foot's zero force hold exactly, and the base rows hold exactly by
+elimination. From a cold start 8 iterations give the accelerations to a few per cent
+and the net contact force to a few newtons of the float64 optimum (tests); warm-started
+in a rollout they are closer. What the motion leaves undetermined — in double support
+the inter-foot "squeeze" wrench and, per foot, how its wrench spreads over the corners —
+is fixed only by the small force regularisation; those flat directions converge slowly
+(they keep their warm-started values) and change the joint torques, not the motion.
+(An ADMM/OSQP splitting was tried first: with 40 iterations it was 40–60 % off the
+optimum on cold starts and leaned entirely on the warm start.)
 
 ``J̇ q̇`` terms come from the RNEA pieces, not from ``jax.jvp``: the spatial bias
 acceleration of each body ``a_b = Σ_k A[b,k] ṡ_k q̇_k`` (:func:`jaxsim.sensors.
@@ -121,7 +131,8 @@ class WBCGains:
     ``r_force`` on ‖f‖² (N⁻², keeps the distribution even).
     Friction: ``mu`` of the controller's pyramid. Joint limits: ``limit_horizon`` (s) and
     ``limit_margin`` (rad) of the acceleration bounds that keep each limited joint inside
-    its range. Solver: ``admm_rho``, ``admm_sigma``.
+    its range. Solver: ``qp_prox`` (proximal weight ε of the active-set iterations, in
+    Jacobi-scaled units).
     """
 
     com_kp: jax.Array = (60.0, 60.0, 100.0)
@@ -153,11 +164,11 @@ class WBCGains:
     w_hand: float = 10.0
     r_qacc: float = 1e-4
     r_force: float = 1e-6
+    r_beta: float = 1e-5
     mu: float = 0.6
     limit_horizon: float = 0.2
     limit_margin: float = 0.03
-    admm_rho: float = 0.1
-    admm_sigma: float = 1e-6
+    qp_prox: float = 1e-3
 
     def astype(self, dtype) -> "WBCGains":
         return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), self)
@@ -341,10 +352,11 @@ class WBCCommand:
 
 @_dataclass
 class WBCState:
-    """Controller memory: ADMM iterates ``z``, ``y`` (scaled variables, warm start)."""
+    """Controller memory: the previous tick's QP solution ``x`` and bound multipliers
+    ``mu`` (the warm start: its active set is the first guess)."""
 
-    z: jax.Array
-    y: jax.Array
+    x: jax.Array
+    mu: jax.Array
 
 
 @_dataclass
@@ -352,8 +364,8 @@ class WBCOutput:
     """One tick's result: ``ctrl`` (nu,) motor commands (actuator force), ``tau`` (nj,)
     joint torques before clipping, ``qacc`` (nv,) planned accelerations, ``force`` (2, C, 3)
     planned corner forces (N, world), ``base_residual`` () ‖M_B q̈ + h_B − J_Bᵀ f‖ of
-    the planned solution (≈ 0 by construction), ``qp_residual`` () ‖z − x‖ of the last
-    ADMM step (primal residual, scaled units)."""
+    the planned solution (≈ 0 by construction), ``qp_residual`` () the size of the last
+    active-set step (scaled units; small when converged)."""
 
     ctrl: jax.Array
     tau: jax.Array
@@ -367,8 +379,12 @@ def num_edges(rmap: RobotMap) -> int:
     return 2 * rmap.sole_points.shape[1] * 4
 
 
+QP_ITERATIONS = 8
+"""Fixed number of active-set iterations per tick."""
+
+
 def initial_state(model: Model, rmap: RobotMap, dtype=None) -> WBCState:
-    """Zero warm start."""
+    """Cold start (no active bound)."""
     dtype = dtype or model.body_pos.dtype
     n = rmap.num_joints + num_edges(rmap)
     return WBCState(jnp.zeros(n, dtype), jnp.zeros(n, dtype))
@@ -406,40 +422,109 @@ def rotation_error(R_des, R):
 # --------------------------------------------------------------------------------------
 
 
-def _admm_box_qp(H, g, lo, hi, z0, y0, rho, sigma, iterations: int, alpha: float = 1.6):
-    """Fixed-iteration ADMM (OSQP splitting, constraint matrix I) for
-    ``min ½ xᵀHx + gᵀx, lo ≤ x ≤ hi`` on Jacobi-scaled variables. Returns
-    ``(x, z, y, residual)`` in *unscaled* x, scaled (z, y) for the warm start."""
-    d = 1.0 / jnp.sqrt(jnp.maximum(jnp.diag(H), 1e-12))
+def pdas_box_qp(H, g, lo, hi, x0, mu0, iterations: int, prox=1e-3):
+    """Fixed-iteration proximal primal-dual active-set method for
+    ``min ½ xᵀHx + gᵀx, lo ≤ x ≤ hi`` (H positive semi-definite), Jacobi-scaled.
+
+    Iteration k solves the proximal problem ``min ½ xᵀHx + gᵀx + (ε/2)‖x − x_k‖²`` with
+    the active set predicted from ``(x_k, μ_k)``: lower bound active where
+    ``μ + (lo − x) > 0``, upper where ``−μ + (x − hi) > 0``, variables with ``lo = hi``
+    always; those variables are fixed at their bound, the others solve one Cholesky system
+    of the masked ``H + εI``; then ``μ = H x + g + ε (x − x_k)`` on the active set. Once the
+    active set is right every direction of curvature λ converges by the factor ε/(λ + ε)
+    per iteration (ε = ``prox`` in scaled units: 1e-3 keeps the float32 factorisation
+    well conditioned; flat directions — internal contact forces that move nothing — keep
+    their warm-started value and are drawn to zero by the force regularisation over the
+    following ticks). The result is projected onto the box. Returns ``(x, μ, last step
+    size)``, unscaled."""
+    d = 1.0 / jnp.sqrt(jnp.maximum(jnp.diag(H), 1e-30))
     Hs = H * d[:, None] * d[None, :]
     gs = g * d
     los, his = lo / d, hi / d
+    fixed = los >= his
     n = H.shape[0]
-    K = Hs + (sigma + rho) * jnp.eye(n, dtype=H.dtype)
-    L = jnp.linalg.cholesky(K)
-    solve = lambda b: jax.scipy.linalg.cho_solve((L, True), b)  # noqa: E731
-    z0 = jnp.clip(z0, los, his)
+    Hp = Hs + prox * jnp.eye(n, dtype=H.dtype)
 
     def body(_, carry):
-        x, z, y, _r = carry
-        xt = solve(sigma * x - gs + rho * z - y)
-        xr = alpha * xt + (1.0 - alpha) * z
-        zn = jnp.clip(xr + y / rho, los, his)
-        y = y + rho * (xr - zn)
-        return xt, zn, y, jnp.max(jnp.abs(xt - zn))
+        x, mu, _r = carry
+        act_lo = fixed | ((mu + (los - x)) > 0)
+        act_hi = ~act_lo & ((-mu + (x - his)) > 0)
+        a = act_lo | act_hi
+        xf = jnp.where(act_lo, los, jnp.where(act_hi, his, 0.0))
+        K = jnp.where(a[:, None] | a[None, :], 0.0, Hp) + jnp.diag(a.astype(H.dtype))
+        rhs = jnp.where(a, xf, -gs + prox * x - Hp @ xf)
+        L = jnp.linalg.cholesky(K)
+        xn = jax.scipy.linalg.cho_solve((L, True), rhs)
+        mu = jnp.where(a, Hs @ xn + gs + prox * (xn - x), 0.0)
+        return xn, mu, jnp.max(jnp.abs(xn - x))
 
-    x, z, y, r = jax.lax.fori_loop(0, iterations, body, (z0, z0, y0, jnp.zeros((), H.dtype)))
-    return z * d, z, y, r
+    x0s, mu0s = jnp.clip(x0 / d, los, his), mu0 * d
+    x, mu, r = jax.lax.fori_loop(0, iterations, body, (x0s, mu0s, jnp.zeros((), H.dtype)))
+    xc = jnp.clip(x, los, his)
+    return xc * d, mu / d, r
+
+
+@_dataclass
+class TickQP:
+    """The QP of one tick and what maps its solution back: ``min ½ xᵀHx + gᵀx``,
+    ``lo ≤ x ≤ hi``, ``x = (q̈_L, β)``; ``q̈ = E x + e0``; generalised contact force
+    ``JG β + JhT_f``; ``M``, ``h`` of eq. (1); ``Fmap`` x → corner forces (2·C·3)."""
+
+    H: jax.Array
+    g: jax.Array
+    lo: jax.Array
+    hi: jax.Array
+    E: jax.Array
+    e0: jax.Array
+    M: jax.Array
+    h: jax.Array
+    JG: jax.Array
+    JhT_f: jax.Array
+    Fmap: jax.Array
+    prox: jax.Array
 
 
 def solve(model: Model, rmap: RobotMap, gains: WBCGains, cmd: WBCCommand, qpos, qvel,
-          state: WBCState, hand_force_measured=None, admm_iterations: int = 40):
+          state: WBCState, hand_force_measured=None, iterations: int = QP_ITERATIONS):
     """One control tick: the task-space inverse dynamics QP (module docstring).
 
     ``qpos`` (nq,), ``qvel`` (nv,): the measured (true) state, MuJoCo layout.
     ``hand_force_measured`` (2, 3) N: contact force *on* each hand from the environment
     (world; ``None``: zero) — enters eq. (1) as a known external force and closes the hand
-    force loop. ``admm_iterations`` is static. Returns ``(WBCOutput, WBCState)``."""
+    force loop. ``iterations`` (static): fixed number of QP iterations. Returns
+    ``(WBCOutput, WBCState)``."""
+    qp = build_qp(model, rmap, gains, cmd, qpos, qvel, hand_force_measured)
+    x, new_state, res = solve_qp(qp, state, iterations)
+    return finish(model, rmap, qp, x, res), new_state
+
+
+def solve_qp(qp: TickQP, state: WBCState, iterations: int = QP_ITERATIONS):
+    """The tick's QP by :func:`pdas_box_qp`, warm-started from ``state``. Returns
+    ``(x, new_state, residual)``."""
+    x, mu, res = pdas_box_qp(qp.H, qp.g, qp.lo, qp.hi, state.x, state.mu, iterations,
+                              qp.prox)
+    return x, WBCState(x, mu), res
+
+
+def finish(model: Model, rmap: RobotMap, qp: TickQP, x, res) -> WBCOutput:
+    """Torques from a QP solution ``x``: ``τ = M q̈ + h − Jᵀ f`` on the actuated rows,
+    clipped to the motor limits."""
+    nj = rmap.num_joints
+    C = rmap.sole_points.shape[1]
+    qacc = qp.E @ x + qp.e0
+    beta = x[nj:]
+    fcorner = (qp.Fmap @ x).reshape(2, C, 3)
+    tau_full = qp.M @ qacc + qp.h - (qp.JG @ beta + qp.JhT_f)
+    base_res = jnp.linalg.norm(tau_full[:6])
+    tau_j = tau_full[np.asarray(rmap.joint_dofs)]
+    tau_act = tau_full[np.asarray(rmap.act_dofs)]
+    ctrl = jnp.clip(tau_act, rmap.tau_limit[:, 0], rmap.tau_limit[:, 1]) / rmap.gear
+    return WBCOutput(ctrl, tau_j, qacc, fcorner, base_res, res)
+
+
+def build_qp(model: Model, rmap: RobotMap, gains: WBCGains, cmd: WBCCommand, qpos, qvel,
+             hand_force_measured=None) -> TickQP:
+    """Assemble the tick's QP (tasks, eliminated base rows, bounds): :class:`TickQP`."""
     topo = model.topo
     dt = qvel.dtype
     nv = topo.nv
@@ -594,6 +679,9 @@ def solve(model: Model, rmap: RobotMap, gains: WBCGains, cmd: WBCCommand, qpos, 
     g = g + gains.r_qacc * (E.T @ e0)
     Fmap = jnp.concatenate([jnp.zeros((2 * C * 3, nj), dt), B], 1)
     H = H + gains.r_force * (Fmap.T @ Fmap)
+    # β itself: the 4 edges of a corner span 3-D, so one combination per corner gives no
+    # force; this makes H positive definite (and keeps forces inside the cone)
+    H = H.at[nj:, nj:].add(gains.r_beta * jnp.eye(ne, dtype=dt))
     H = 0.5 * (H + H.T)
 
     big = g_(1e9)
@@ -611,21 +699,7 @@ def solve(model: Model, rmap: RobotMap, gains: WBCGains, cmd: WBCCommand, qpos, 
     lo = jnp.concatenate([qlo_b, jnp.zeros(ne, dt)])
     stance = jnp.repeat(cmd.contact, C * 4)
     hi = jnp.concatenate([qhi_b, jnp.where(stance > 0.5, big, 0.0)])
-    x, z, y, res = _admm_box_qp(H, g, lo, hi, state.z, state.y, gains.admm_rho,
-                                gains.admm_sigma, admm_iterations)
-
-    qacc = E @ x + e0
-    beta = x[nj:]
-    fcorner = (Fmap @ x).reshape(2, C, 3)
-    f_gen = JG @ beta + JhT_f
-    tau_full = M @ qacc + h - f_gen
-    base_res = jnp.linalg.norm(tau_full[:6])
-    tau_j = tau_full[jd]
-    # motor commands: actuator order, through the gear, clipped
-    ad = np.asarray(rmap.act_dofs)
-    tau_act = tau_full[ad]
-    ctrl = jnp.clip(tau_act, rmap.tau_limit[:, 0], rmap.tau_limit[:, 1]) / rmap.gear
-    return WBCOutput(ctrl, tau_j, qacc, fcorner, base_res, res), WBCState(z, y)
+    return TickQP(H, g, lo, hi, E, e0, M, h, JG, JhT_f, Fmap, g_(gains.qp_prox))
 
 
 def _corner_jacobians(model, kin, fb, pts):

@@ -1,0 +1,107 @@
+"""The paper's section-V scenarios at test length (jaxsim.control.walking):
+
+(a) flat ground, waving the right hand: no fall, distance ≈ steps × step length (10 %),
+    measured ZMP ≥ 1 cm inside the support polygon for ≥ 95 % of stance time;
+(b) steps of 1–4 cm: no fall, and arm compensation lowers the yaw moment;
+(c) walk to a free box and push it with the right hand: no fall, the box moves.
+
+A falling robot must be reported as fallen (weak motors). Walks share one compiled chunk
+per scene structure (module-level jit), so the 4-step walks here compile three times in
+all (flat — shared with test_wbc's standing test —, blocks, box).
+"""
+
+import json
+
+import numpy as np
+import pytest
+
+from jaxsim import runfile
+from jaxsim.control import walking as W
+from jaxsim.load import load_mjmodel
+
+STEPS = 4
+
+
+@pytest.fixture(scope="module")
+def loaded():
+    return load_mjmodel("humanoid")
+
+
+@pytest.fixture(scope="module")
+def flat(loaded):
+    return W.run_walk(loaded, "flat", STEPS, wave_hand=True, progress=False)
+
+
+@pytest.fixture(scope="module")
+def uneven(loaded):
+    return {comp: W.run_walk(loaded, "uneven", STEPS, arm_compensation=comp, progress=False)
+            for comp in (True, False)}
+
+
+def _no_fall(arrays, summary):
+    assert not summary["fell"], summary
+    assert not bool(arrays["diverged"])
+    assert not arrays["fall_ground"].any()
+    assert summary["steps_completed"] == summary["steps_requested"]
+
+
+def _distance_ok(summary):
+    expected = summary["steps_requested"] * summary["step_length_m"]
+    assert abs(summary["distance_m"] - expected) <= 0.1 * expected, summary
+
+
+def test_flat_walk_waving(flat):
+    arrays, s = flat
+    _no_fall(arrays, s)
+    _distance_ok(s)
+    assert s["zmp_in_support_fraction"] >= 0.95, s
+    assert s["hand_wave_amplitude_rad"] > 0.2  # the right hand really waves
+    assert s["com_tracking_rms_m"] < 0.02 and s["zmp_tracking_rms_m"] < 0.04
+
+
+def test_flat_walk_outputs(flat, tmp_path):
+    """The run file passes the run-file contract (walking keys included), the summary has
+    issue 4's keys, and the plots are written."""
+    arrays, s = flat
+    keys = ("fell", "steps_completed", "distance_m", "zmp_in_support_fraction",
+            "zmp_margin_min_m", "zmp_tracking_rms_m", "com_tracking_rms_m",
+            "yaw_moment_rms_nm", "hand_wave_amplitude_rad", "sim_time_s", "wall_time_s")
+    assert all(k in s for k in keys)
+    out = W.save_run(tmp_path, arrays, s)
+    back = runfile.read_run(out["trajectory"])
+    for k in runfile.WALKING:
+        assert k in back
+    T = len(back["time"])
+    assert back["zmp"].shape == (T, 2) and back["com_ref"].shape == (T, 3)
+    assert back["footsteps"].shape == (STEPS + 1, 4)
+    assert json.loads(out["summary"].read_text())["steps_completed"] == STEPS
+    assert all(p.is_file() and p.stat().st_size > 1000 for p in out["plots"])
+
+
+def test_uneven_walk_and_arm_compensation(uneven):
+    for comp in (True, False):
+        arrays, s = uneven[comp]
+        _no_fall(arrays, s)
+        _distance_ok(s)
+        # the footholds follow the blocks: the robot ends up on raised ground
+        assert np.ptp(arrays["footsteps"][:, 2]) > 0.01
+    on, off = uneven[True][1], uneven[False][1]
+    assert on["yaw_moment_rms_nm"] < 0.8 * off["yaw_moment_rms_nm"], (on, off)
+
+
+def test_push_box(loaded):
+    push = W.PushParams(steps=2, t_push=3.0, push_travel=0.3, t_rest=0.5)
+    arrays, s = W.run_push(loaded, progress=False, push=push)
+    _no_fall(arrays, s)
+    assert s["object_displacement_m"] > 0.1, s
+    # the box slid: the hand pushed against its friction (μ m g = 24.5 N, less the lift)
+    assert s["peak_hand_force_n"] > 15.0 and s["mean_push_force_n"] > 10.0
+    assert s["zmp_in_support_fraction"] >= 0.9
+
+
+def test_weak_motors_fall_is_reported(loaded):
+    """Motors limited to ±5 N m cannot hold the robot: it must be reported as fallen."""
+    weak = {"actuator": {"torque_limit": [[-5.0, 5.0]] * 23}}
+    arrays, s = W.run_walk(loaded, "flat", STEPS, progress=False, params=weak)
+    assert s["fell"]
+    assert s["steps_completed"] < STEPS
