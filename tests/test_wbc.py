@@ -97,22 +97,21 @@ def setup64(loaded):
     return W.make_setup(loaded, dtype=jnp.float64)
 
 
-def test_fixed_iterations_converge(setup, setup64):
+def test_fixed_iterations_converge(setup, setup64, solve32):
     """8 active-set iterations from a cold start in float32 against the float64 optimum
     (300 iterations, tiny proximal weight) of the same QP, in a moving state: the
     accelerations to 5 %, the net contact force to 1 % of the weight."""
-    out = {}
-    for s, dt, n, prox in ((setup, F32, wbc.QP_ITERATIONS, 1e-3),
-                           (setup64, jnp.float64, 300, 1e-10)):
-        m, rm = s.model, s.rmap
-        st = s.state0
-        qvel = st.qvel.at[6:].set(0.3 * jnp.sin(jnp.arange(m.topo.nv - 6, dtype=dt)))
-        g = wbc.default_gains(dt, qp_prox=prox)
-        cmd = _stand_command(s, dt, contact=(1.0, 0.0))
-        f = jax.jit(lambda q, v, n=n, m=m, rm=rm, g=g, cmd=cmd: wbc.solve(
-            m, rm, g, cmd, q, v, wbc.initial_state(m, rm), iterations=n)[0])
-        out[dt] = f(st.qpos, qvel)
-    a, b = out[F32], out[jnp.float64]
+    moving = lambda s, dt: s.state0.qvel.at[6:].set(  # noqa: E731
+        0.3 * jnp.sin(jnp.arange(s.model.topo.nv - 6, dtype=dt)))
+    st = setup.state0
+    a, _ = solve32(wbc.default_gains(F32), _stand_command(setup, contact=(1.0, 0.0)),
+                   st.qpos, moving(setup, F32), wbc.initial_state(setup.model, setup.rmap))
+    m, rm, st = setup64.model, setup64.rmap, setup64.state0
+    g = wbc.default_gains(jnp.float64, qp_prox=1e-10)
+    cmd = _stand_command(setup64, jnp.float64, contact=(1.0, 0.0))
+    b = jax.jit(lambda q, v: wbc.solve(m, rm, g, cmd, q, v, wbc.initial_state(m, rm),
+                                       iterations=300)[0])(st.qpos, moving(setup64,
+                                                                           jnp.float64))
     qa, qb = np.asarray(a.qacc, np.float64), np.asarray(b.qacc)
     assert np.linalg.norm(qa - qb) <= 0.05 * np.linalg.norm(qb)
     weight = 9.81 * float(np.sum(np.asarray(setup.model.body_mass)))

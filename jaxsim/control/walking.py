@@ -130,6 +130,14 @@ def make_setup(loaded, params: dict | None = None, parts: dict | None = None,
     if box >= 0 and mjm.nkey:
         qa = _free_box_qadr(model, box)
         qpos[qa:qa + 7] = mjm.qpos0[qa:qa + 7]
+    # start in the soft contact's static sink (m g / (n K) over the sole points) rather than
+    # just touching: no free fall and bounce in the first milliseconds
+    n_sole = int(np.prod(np.shape(rmap.sole_points)[:2]))
+    weight = float(np.sum(np.asarray(model.body_mass)[list(rmap.robot_bodies)])) * float(
+        -np.asarray(model.gravity)[2])
+    K = float(np.mean(np.asarray(scene.contact.stiffness)))
+    if K > 0:
+        qpos[2] -= weight / (n_sole * K)
     state0 = integrate.initial_state(model, scene, qpos)
     return WalkSetup(loaded, model, scene, rmap, p, state0, box)
 
@@ -268,9 +276,13 @@ def evaluate(s: Schedule, t):
 class WalkPlan:
     """The walking reference and the upper-body references (all leaves, world frame, SI).
 
-    ``ref``: :class:`~jaxsim.control.reference.WalkingReference`. ``com_z0`` (): the
-    robot's CoM height at t = 0; ``com_blend`` (s): the CoM height blends from ``com_z0``
-    to the reference over this time (minimum jerk). ``com_offset``: :class:`Schedule` (3,)
+    ``ref``: :class:`~jaxsim.control.reference.WalkingReference` (its CoM starts over the
+    start feet's midpoint at the walking height). ``com_start`` (3,): the robot's measured
+    CoM at t = 0; ``com_blend`` (s): the offset ``com_start − ref.com[0]`` is blended out
+    over this time (minimum jerk), so the command starts where the robot is. (Starting the
+    preview controller itself at the measured CoM instead — ``walking_reference(com0=)`` —
+    makes it correct the CoM/ZMP offset at once: a 9 mm offset gave a 3 m/s² CoM
+    acceleration spike in the first samples.) ``com_offset``: :class:`Schedule` (3,)
     added to the CoM reference (e.g. crouching to push). ``q_nominal`` (nj,) posture;
     ``joint_weight`` (nj,) per-joint weights of the joint task. Wave: ``wave_pose`` (nj,)
     offset of the raised-arm pose, ``wave_dir`` (nj,) the waving joint (one-hot),
@@ -281,7 +293,7 @@ class WalkPlan:
     :class:`Schedule` (6,) force on the environment."""
 
     ref: R.WalkingReference
-    com_z0: jax.Array
+    com_start: jax.Array
     com_blend: jax.Array
     com_offset: Schedule
     q_nominal: jax.Array
@@ -321,13 +333,12 @@ def command(rmap: wbc.RobotMap, plan: WalkPlan, t) -> wbc.WBCCommand:
     # CoM height: blend from the start height to the reference
     s = jnp.clip(t / plan.com_blend, 0.0, 1.0)
     q, dq, ddq = R._quintic(s)
-    dz = plan.com_z0 - plan.ref.com[0, 2]
+    dc = plan.com_start - plan.ref.com[0]
     inside = s < 1.0
-    ez = jnp.array([0.0, 0.0, 1.0], dt)
     co, cov, coa = evaluate(plan.com_offset, t)
-    com = r.com + dz * (1.0 - q) * ez + co
-    com_vel = r.com_vel - jnp.where(inside, dz * dq / plan.com_blend, 0.0) * ez + cov
-    com_acc = r.com_acc - jnp.where(inside, dz * ddq / plan.com_blend ** 2, 0.0) * ez + coa
+    com = r.com + dc * (1.0 - q) + co
+    com_vel = r.com_vel - jnp.where(inside, dq / plan.com_blend, 0.0) * dc + cov
+    com_acc = r.com_acc - jnp.where(inside, ddq / plan.com_blend ** 2, 0.0) * dc + coa
     feet = jnp.stack([r.left, r.right])
     fv = jnp.stack([r.left_vel, r.right_vel])
     fa = jnp.stack([r.left_acc, r.right_acc])
@@ -407,6 +418,23 @@ def _chunk(model, scene, rmap, gains, plan, state, cstate, health, offset, n_con
         log=_log, health=health, step_offset=offset)
 
 
+@functools.partial(jax.jit, static_argnames=("iterations",))
+def _initial_qp_state(model, rmap, gains, plan, qpos, qvel, iterations: int):
+    cmd = command(rmap, plan, 0.0)
+    _, cs = wbc.solve(model, rmap, gains, cmd, qpos, qvel, wbc.initial_state(model, rmap),
+                      iterations=iterations)
+    return cs
+
+
+def initial_controller_state(setup: WalkSetup, gains: wbc.WBCGains, plan: WalkPlan,
+                             iterations: int = 60) -> wbc.WBCState:
+    """The controller's warm start for t = 0: the first tick's QP solved with many
+    iterations (afterwards each tick starts from the previous one)."""
+    st = setup.state0
+    return _initial_qp_state(setup.model, setup.rmap, gains, plan, st.qpos, st.qvel,
+                             iterations=iterations)
+
+
 def simulate(setup: WalkSetup, gains: wbc.WBCGains, plan: WalkPlan, duration: float,
              progress: bool = True, iterations: int = wbc.QP_ITERATIONS,
              desc: str = "walking"):
@@ -416,7 +444,7 @@ def simulate(setup: WalkSetup, gains: wbc.WBCGains, plan: WalkPlan, duration: fl
     n_chunks = max(1, math.ceil(duration / (CHUNK_STEPS * DT) - 1e-9))
     n_control = CHUNK_STEPS // CONTROL_EVERY
     state = setup.state0
-    cstate = wbc.initial_state(setup.model, setup.rmap)
+    cstate = initial_controller_state(setup, gains, plan)
     health = healthy()
     bar = None
     if progress and n_chunks > 1:
@@ -443,7 +471,8 @@ def simulate(setup: WalkSetup, gains: wbc.WBCGains, plan: WalkPlan, duration: fl
     steady = float(np.median(times[1:])) if len(times) > 1 else times[0]
     timing = {"compile_s": max(times[0] - steady, 0.0) if len(times) > 1 else None,
               "run_s": float(sum(times)), "steady_s": steady * len(times),
-              "chunk_s": steady, "chunks": len(times)}
+              "chunk_s": steady, "chunks": len(times),
+              "simulated_s": len(times) * CHUNK_STEPS * DT}
     return out, health, timing
 
 
@@ -490,8 +519,7 @@ def make_plan(setup: WalkSetup, gait: R.GaitParams, *, wave_hand=False,
     sl = jnp.asarray(np.concatenate([feet[0, :2], [ground[0], feet[0, 3]]]), dtype)
     sr = jnp.asarray(np.concatenate([feet[1, :2], [ground[1], feet[1, 3]]]), dtype)
     fs = R.footstep_plan(gait, sl, sr, terrain_fn)
-    ref = R.walking_reference(gait, fs, REF_DT, num_samples=num_samples,
-                              com0=jnp.asarray(com[:2], dtype))
+    ref = R.walking_reference(gait, fs, REF_DT, num_samples=num_samples)
     topo = m.topo
     qa = np.asarray([wbc._qadr_of_dof(topo, d) for d in rm.joint_dofs])
     q0 = np.asarray(setup.state0.qpos, np.float64)[qa]
@@ -514,7 +542,7 @@ def make_plan(setup: WalkSetup, gait: R.GaitParams, *, wave_hand=False,
     f = lambda x: jnp.asarray(x, dtype)  # noqa: E731
     z6 = np.zeros(6)
     return WalkPlan(
-        ref=ref, com_z0=f(com[2]), com_blend=f(1.0),
+        ref=ref, com_start=f(com), com_blend=f(1.0),
         com_offset=com_offset if com_offset is not None else constant_schedule(np.zeros(3),
                                                                                 dtype),
         q_nominal=f(q0), joint_weight=f(wj), wave_pose=f(pose), wave_dir=f(wdir),
@@ -562,7 +590,7 @@ def standing_plan(setup: WalkSetup, like: WalkPlan) -> WalkPlan:
                       left_vel=zero(4), right_vel=zero(4), left_acc=zero(4),
                       right_acc=zero(4), contact=jnp.ones((T, 2), dt),
                       phase=jnp.zeros_like(ref.phase), cycle=jnp.zeros_like(ref.cycle))
-    return like.replace(ref=ref, com_z0=com[2], wave_on=jnp.zeros((), dt),
+    return like.replace(ref=ref, com_start=com, wave_on=jnp.zeros((), dt),
                         yaw_compensation=jnp.zeros((), dt),
                         hand_weight=constant_schedule(np.zeros(2), dt),
                         hand_select=constant_schedule(np.zeros(6), dt))
@@ -775,7 +803,9 @@ def walk_metrics(setup: WalkSetup, plan: WalkPlan, gait: R.GaitParams, arrays: d
         "wall_time_s": float(timing["steady_s"]),
         "compile_time_s": timing["compile_s"],
     }
-    out["realtime_factor"] = out["sim_time_s"] / max(out["wall_time_s"], 1e-9)
+    # simulated time of the chunks that ran (the last is padded to 1 s) per wall second
+    out["realtime_factor"] = timing.get("simulated_s", out["sim_time_s"]) / max(
+        out["wall_time_s"], 1e-9)
     if wave_hand:
         j = setup.rmap.joint_index(setup.parts["wave_joint"])
         qa = wbc._qadr_of_dof(setup.model.topo, setup.rmap.joint_dofs[j])
