@@ -67,9 +67,9 @@ def _version(dist: str):
 def _nvidia_smi() -> dict | None:
     try:
         out = subprocess.run(
-            ["nvidia-smi", "--query-gpu=name,driver_version,memory.total,clocks.max.sm,"
-             "power.limit", "--format=csv,noheader"], capture_output=True, text=True,
-            timeout=20)
+            ["nvidia-smi", ("--query-gpu=name,driver_version,memory.total,clocks.max.sm,"
+                            "power.limit"), "--format=csv,noheader"], capture_output=True,
+            text=True, timeout=20, check=False)
     except (OSError, subprocess.TimeoutExpired):
         return None
     if out.returncode != 0:
@@ -95,7 +95,7 @@ def environment(command: str | None = None) -> dict:
 
     dev = jax.devices()[0]
     env = {
-        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         "command": command if command is not None else " ".join(sys.argv),
         "platform": dev.platform,
         "device": getattr(dev, "device_kind", str(dev)),
@@ -250,7 +250,7 @@ def _platform() -> str:
 
 def mjx_humanoid_path() -> Path:
     """MJX's humanoid (``mujoco/mjx/test_data/humanoid/humanoid.xml``)."""
-    import mujoco.mjx as mjx
+    from mujoco import mjx
 
     return Path(mjx.__file__).parent / "test_data" / "humanoid" / "humanoid.xml"
 
@@ -647,9 +647,9 @@ def mujoco_kernels(loaded, n: int = 2000) -> list:
     ``mj_comPos`` + ``mj_crb`` (sparse M; + ``mj_fullM`` in "M dense"), bias = kinematics +
     comPos + ``mj_comVel`` + ``mj_rne``, FD = ``mj_forward`` and RNEA = ``mj_inverse`` with
     contacts and constraints disabled."""
-    import mujoco
-
     import copy
+
+    import mujoco
 
     m = copy.deepcopy(loaded.mjmodel)
     m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT) | int(
@@ -981,9 +981,9 @@ def profile_components(model, scene, st0, dt):
 
 def fd_unrolled(model, kin, qvel, qfrc):
     """Forward dynamics with :func:`cholesky_unrolled` (the profile's proposed variant)."""
-    from jaxsim import dynamics
-
     import jax.numpy as jnp
+
+    from jaxsim import dynamics
 
     rhs = qfrc - dynamics.inverse_dynamics(model, kin, qvel, jnp.zeros_like(qvel))
     return solve_unrolled(cholesky_unrolled(dynamics.mass_matrix(model, kin)), rhs)
@@ -1055,6 +1055,10 @@ def table_profile(batch=None, *, dt=DEFAULT_DT, budget_s: float = 1.0, threads: 
         print(f"profile {name} [{prec}]: {per * 1e3:.3g} ms per call "
               f"({row['per_env_step_ns']:.3g} ns/env), kernels {row['kernels'].get('fusion')}",
               flush=True)
+    try:  # before the accuracy check: cheap, and wanted even if a time limit cuts the rest
+        ceil = device_ceilings() if plat == "gpu" else device_ceilings(1 << 26, 1024)
+    except Exception as e:  # noqa: BLE001
+        ceil = {"error": str(e)}
     # accuracy of the float32 accelerations: default vs 'highest' matmul precision, and the
     # unrolled Cholesky against jnp.linalg's (both float32, same device)
     acc = {}
@@ -1075,13 +1079,9 @@ def table_profile(batch=None, *, dt=DEFAULT_DT, budget_s: float = 1.0, threads: 
                 dynamics.forward_dynamics(model, kin, st.qvel, qfrc))
 
     a, b = (np.asarray(x) for x in jax.jit(jax.vmap(qacc_unrolled))(sub))
-    rel = lambda x, y: float(np.linalg.norm(x - y) / max(np.linalg.norm(y), 1e-30))  # noqa
+    rel = lambda x, y: float(np.linalg.norm(x - y) / max(np.linalg.norm(y), 1e-30))
     acc["qacc default vs highest precision (relative)"] = rel(base, hi)
     acc["contact-free FD: unrolled vs jnp.linalg Cholesky (relative)"] = rel(a, b)
-    try:
-        ceil = device_ceilings() if plat == "gpu" else device_ceilings(1 << 26, 1024)
-    except Exception as e:  # noqa: BLE001
-        ceil = {"error": str(e)}
     return {"table": "profile", "ceilings": ceil,
             "config": {"model": source, "points": scene.points.num,
                                            "batch": batch,
@@ -1109,7 +1109,8 @@ def walking_available() -> str | None:
 
 
 def table_walking(batches=None, steps=None, *, threads: int = 1, budget_s: float = 2.0,
-                  sigma: float = 1e-3, iterations: int = 40, walk_steps: int = 4) -> dict:
+                  sigma: float = 1e-3, iterations: int | None = None,
+                  walk_steps: int = 4) -> dict:
     """Physics + the walking controller (:mod:`jaxsim.control.walking`: reference sampling
     and the whole-body QP every control period) per physics step, next to the same scene
     with zero torque; flat ground, built-in humanoid, the walking set-up's contact points."""
@@ -1125,6 +1126,8 @@ def table_walking(batches=None, steps=None, *, threads: int = 1, budget_s: float
 
     plat = _platform()
     batches = tuple(batches or ((1, 1024, 4096, 16384) if plat == "gpu" else (1, 128)))
+    if iterations is None:
+        iterations = int(getattr(wbc, "QP_ITERATIONS", 40))
     loaded = load_mjmodel("humanoid")
     setup, gait, _ = W.walk_setup(loaded, "flat", walk_steps)
     gains = W.walk_gains()
@@ -1168,14 +1171,14 @@ def table_walking(batches=None, steps=None, *, threads: int = 1, budget_s: float
 
         row = _throughput_row(c, args, b, n, dt, cs, budget_s, extra)
         row.update({"sim": "ours", "model": "humanoid",
-                    "controller": "walking (WBC, ADMM %d it.)" % iterations if walking
+                    "controller": "walking (WBC QP, %d iterations)" % iterations if walking
                     else "zero torque"})
         rows.append(row)
         print(f"walking={walking} batch {b}: {row['steps_per_s']:.4g} physics steps/s, "
               f"compile {cs:.1f} s", flush=True)
     return {"table": "walking", "rows": rows, "compile_threads": threads,
             "config": {"points": setup.scene.points.num, "dt": dt, "control_every": every,
-                       "admm_iterations": iterations, "sigma": sigma, "terrain": "flat",
+                       "qp_iterations": iterations, "sigma": sigma, "terrain": "flat",
                        "walk_steps": walk_steps, "contact": {
                            "stiffness": float(np.max(np.asarray(setup.scene.contact.stiffness))),
                            "damping": float(np.max(np.asarray(setup.scene.contact.damping))),
@@ -1202,8 +1205,10 @@ def run_table(name: str, out_dir=None, command: str | None = None, **kwargs) -> 
     if name not in TABLE_FUNCTIONS:
         raise ValueError(f"unknown table {name!r}: use one of {', '.join(TABLES)}")
     t0 = time.perf_counter()
+    load0 = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     result = TABLE_FUNCTIONS[name](**kwargs)
     result["env"] = environment(command)
+    result["env"]["loadavg_start"] = load0
     result["wall_s"] = time.perf_counter() - t0
     if out_dir is not None:
         out = Path(out_dir)
@@ -1241,7 +1246,7 @@ def run_tables(names, out_dir, extra_args=(), timeout_s: float | None = None,
             limit = left if limit is None else min(limit, left)
         t0 = time.perf_counter()
         try:
-            rc = subprocess.run(cmd, timeout=limit).returncode
+            rc = subprocess.run(cmd, timeout=limit, check=False).returncode
         except subprocess.TimeoutExpired:
             rc = "timeout"
         status[name] = {"rc": rc, "wall_s": time.perf_counter() - t0}
@@ -1263,7 +1268,7 @@ def _fmt(x, digits=3):
     ax = abs(x)
     if ax >= 1e6:
         return f"{x / 1e6:.{digits}g} M"
-    if ax >= 1e4:
+    if ax >= 1e3:
         return f"{x / 1e3:.{digits}g} k"
     return f"{x:.{digits}g}"
 
@@ -1280,8 +1285,8 @@ def env_line(env: dict) -> str:
 
 
 def markdown_throughput(ours: dict | None, mjx: dict | None) -> str:
-    """Throughput table (ours and MJX side by side) with ratios per batch size."""
-    lines = []
+    """Throughput tables (steps/s, then simulated s per wall s): ours and MJX side by side,
+    with the ratios ours / MJX (file solver) and ours / MJX without constraints per batch."""
     rows = (ours or {}).get("rows", []) + (mjx or {}).get("rows", [])
     batches = sorted({r["batch"] for r in rows})
     cols = []
@@ -1289,34 +1294,33 @@ def markdown_throughput(ours: dict | None, mjx: dict | None) -> str:
         key = (r["sim"], r.get("model"), r.get("variant"))
         if key not in cols:
             cols.append(key)
-    label = {("ours", "humanoid", None): "ours, built-in humanoid (8 sole pts)",
-             ("ours", "mjx-humanoid", None): "ours, MJX humanoid (8 capsule pts)",
-             ("mjx", "mjx-humanoid", "default"): "MJX (file solver)",
+    label = {("ours", "humanoid", None): "ours: built-in humanoid",
+             ("ours", "mjx-humanoid", None): "ours: MJX humanoid",
+             ("mjx", "mjx-humanoid", "default"): "MJX",
              ("mjx", "mjx-humanoid", "no-constraints"): "MJX no constraints"}
+    name = lambda c: label.get(c, c[1])
     by = {(r["sim"], r.get("model"), r.get("variant"), r["batch"]): r for r in rows}
-    ref = ("mjx", "mjx-humanoid", "default")
-    head = ["batch"] + [f"{label.get(c, c)} steps/s" for c in cols] + \
-        [f"{label.get(c, c)} sim-s/s" for c in cols]
+    refs = [c for c in cols if c[0] == "mjx"]
     ours_cols = [c for c in cols if c[0] == "ours"]
-    head += [f"ratio {label.get(c, c)} / MJX steps/s" for c in ours_cols]
-    head += [f"ratio {label.get(c, c)} / MJX sim-s/s" for c in ours_cols]
-    lines.append("| " + " | ".join(head) + " |")
-    lines.append("|" + "---|" * len(head))
-    for b in batches:
-        cells = [str(b)]
-        for c in cols:
-            r = by.get(c + (b,))
-            cells.append(_fmt(r["steps_per_s"]) if r else "-")
-        for c in cols:
-            r = by.get(c + (b,))
-            cells.append(_fmt(r["sim_s_per_wall_s"]) if r else "-")
-        m = by.get(ref + (b,))
-        for key in ("steps_per_s", "sim_s_per_wall_s"):
-            for c in ours_cols:
+    out = []
+    for key, title in (("steps_per_s", "steps/s"), ("sim_s_per_wall_s", "simulated s / wall s")):
+        head = ["batch"] + [name(c) for c in cols] + [
+            f"{name(o)} / {name(m)}" for m in refs for o in ours_cols]
+        out.append(f"{title}:\n")
+        out.append("| " + " | ".join(head) + " |")
+        out.append("|" + "---|" * len(head))
+        for b in batches:
+            cells = [str(b)]
+            for c in cols:
                 r = by.get(c + (b,))
-                cells.append(f"{r[key] / m[key]:.2f}" if r and m else "-")
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+                cells.append(_fmt(r[key]) if r else "-")
+            for m in refs:
+                for o in ours_cols:
+                    r, q = by.get(o + (b,)), by.get(m + (b,))
+                    cells.append(f"{r[key] / q[key]:.2f}" if r and q else "-")
+            out.append("| " + " | ".join(cells) + " |")
+        out.append("")
+    return "\n".join(out)
 
 
 def markdown_kernels(k: dict) -> str:
@@ -1332,24 +1336,22 @@ def markdown_kernels(k: dict) -> str:
 
 
 def markdown_compile_grad(t: dict) -> str:
-    lines = ["| what | batch | call (ms) | compile (s) | gradient / forward | peak device "
-             "memory after (GB) | XLA temp buffer (GB) |", "|---|---|---|---|---|---|---|"]
+    lines = [("| what | batch | call (ms) | compile (s) | gradient / forward | peak device "
+              "memory after (GB) | XLA temp buffer (GB) |"), "|---|---|---|---|---|---|---|"]
     for r in t.get("rows", []):
         mem = (r.get("device_memory_after") or {}).get("peak_bytes_in_use")
         tmp = (r.get("cost") or {}).get("temp_bytes")
-        lines.append(f"| {r['what']} | {r['batch']} | {r['call_s'] * 1e3:.4g} | "
-                     f"{r['compile_s']:.3g} | "
-                     f"{r['ratio_to_forward']:.3g}" if "ratio_to_forward" in r else
-                     f"| {r['what']} | {r['batch']} | {r['call_s'] * 1e3:.4g} | "
-                     f"{r['compile_s']:.3g} | -")
-        lines[-1] += (f" | {mem / 1e9:.3g}" if mem else " | -") + \
-            (f" | {tmp / 1e9:.3g} |" if tmp is not None else " | - |")
+        ratio = f"{r['ratio_to_forward']:.3g}" if "ratio_to_forward" in r else "-"
+        cells = [r["what"], str(r["batch"]), f"{r['call_s'] * 1e3:.4g}",
+                 f"{r['compile_s']:.3g}", ratio, f"{mem / 1e9:.3g}" if mem else "-",
+                 f"{tmp / 1e9:.3g}" if tmp is not None else "-"]
+        lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
 def markdown_profile(p: dict) -> str:
-    lines = ["| part | precision | per call (ms) | ns per env | GFLOP per call | GB accessed "
-             "per call | fusions | library calls |", "|---|---|---|---|---|---|---|---|"]
+    lines = [("| part | precision | per call (ms) | ns per env | GFLOP per call | GB accessed "
+              "per call | fusions | library calls |"), "|---|---|---|---|---|---|---|---|"]
     for r in p.get("rows", []):
         c, k = r.get("cost", {}), r.get("kernels", {})
         fl = c.get("flops")
@@ -1369,7 +1371,7 @@ def report(results_dir) -> str:
     """Markdown of every table JSON in ``results_dir``."""
     d = Path(results_dir)
     load = lambda n: json.loads((d / f"{n}.json").read_text()) if (d / f"{n}.json").exists() \
-        else None  # noqa: E731
+        else None
     out = []
     ours, mjx = load("throughput-ours"), load("throughput-mjx")
     if ours or mjx:
