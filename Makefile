@@ -22,9 +22,9 @@ $(VENV)/.installed-test: $(VENV)/.base pyproject.toml
 
 install: $(VENV)/.installed
 
+# The main job: the paper's scenario (a), 10 steps on flat ground waving the right hand.
 demo: $(VENV)/.installed
-	$(PY) -m jaxsim check humanoid --states 5
-	$(PY) -m jaxsim simulate humanoid --duration 2 --save-dt 0.01 --out runs/demo/drop.npz
+	$(PY) -m jaxsim walk --terrain flat --steps 10 --wave-hand --out runs/demo
 
 # The viewer's tests drive Debian's chromium headless (playwright, no browser download).
 browser:
