@@ -180,7 +180,7 @@ def trajectory_errors(loaded: LoadedModel, model: Model, seconds: float, seed: i
     Euler equals MuJoCo C's to 1e-15). Joint limits and friction are off in ours, constraints off in theirs."""
     mjm = loaded.mjmodel
     dt = float(mjm.opt.timestep)
-    n = max(1, int(round(seconds / dt)))
+    n = max(1, round(seconds / dt))
     q0, v0 = initial_condition(mjm, seed)
     scene = Scene()
     out = {}

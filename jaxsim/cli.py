@@ -163,14 +163,14 @@ def cmd_simulate(args) -> int:
         print(f"jaxsim: warning: {w.message}", file=sys.stderr)
     if args.batch > 1 or args.noise > 0:
         state = sim.perturbed_states(model, state, args.batch, args.noise, args.seed)
-    save_every = max(1, int(round(args.save_dt / dt))) if args.save_dt else 1
+    save_every = max(1, round(args.save_dt / dt)) if args.save_dt else 1
     logs, health, _, timing = sim.simulate(
         model, scene, state, args.duration, dt, integrator=args.integrator,
         save_every=save_every, batched=args.batch > 1 or args.noise > 0,
         progress=not args.quiet)
     runfile.write_run(out, sim.run_arrays(loaded, logs, health))
     diverged = np.atleast_1d(np.asarray(health.diverged))
-    steps = int(round(args.duration / dt)) * max(1, args.batch)
+    steps = round(args.duration / dt) * max(1, args.batch)
     print(json.dumps({"out": str(out), "rollouts": int(diverged.size),
                       "diverged": int(diverged.sum()), "dt": dt, "stable_dt_bound": bound,
                       "integrator": args.integrator, "steps_per_s":

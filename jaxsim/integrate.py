@@ -31,7 +31,8 @@ state is non-finite or exceeds :data:`DIVERGENCE_LIMIT` sets ``diverged`` and
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -62,7 +63,7 @@ class Scene:
     actuator: Any = None
     shoves: Any = None
 
-    def replace(self, **changes) -> "Scene":
+    def replace(self, **changes) -> Scene:
         return dataclasses.replace(self, **changes)
 
 
@@ -78,7 +79,7 @@ class State:
     time: jax.Array
     contact: Any = None
 
-    def replace(self, **changes) -> "State":
+    def replace(self, **changes) -> State:
         return dataclasses.replace(self, **changes)
 
 

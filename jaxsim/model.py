@@ -121,7 +121,7 @@ def from_mjmodel(mjm: mujoco.MjModel, source: str = "<model>") -> Model:
     for b in range(mjm.nbody):
         mujoco.mju_quat2Mat(rot[b].reshape(9), iquat[b])
     inertia = np.einsum("bij,bj,bkj->bik", rot, mjm.body_inertia, rot)
-    f64 = lambda x: np.array(x, dtype=np.float64)  # noqa: E731
+    f64 = lambda x: np.array(x, dtype=np.float64)
     return Model(
         topo=topo,
         gravity=f64(mjm.opt.gravity),

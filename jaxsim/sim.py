@@ -41,14 +41,15 @@ def load_params_file(path) -> dict:
     except json.JSONDecodeError as e:
         raise ValueError(f"{path}: malformed JSON parameter file ({e.msg}, line {e.lineno})")
     if not isinstance(data, dict):
-        raise ValueError(f"{path}: expected a JSON object with sections "
+        raise ValueError(f"{path}: expected a JSON object with sections "  # noqa: TRY004
                          f"{', '.join(PARAM_SECTIONS)}")
     for section, values in data.items():
         if section not in PARAM_SECTIONS:
             raise ValueError(f"{path}: unknown section {section!r} "
                              f"(known: {', '.join(PARAM_SECTIONS)})")
         if not isinstance(values, dict):
-            raise ValueError(f"{path}: section {section!r} must be an object of name: value")
+            raise ValueError(  # noqa: TRY004 (a bad file is a ValueError: exit status 2)
+                f"{path}: section {section!r} must be an object of name: value")
         known = PARAM_SECTIONS[section]
         for name in values:
             if known is not None and name not in known:
@@ -70,7 +71,7 @@ def build_scene(loaded, model: Model, contact_overrides: dict | None = None,
     aparams = actuator.actuator_params_from_model(model, **(actuator_overrides or {}))
     actuator.validate_actuator_params(aparams, model)
     dtype = model.body_pos.dtype
-    cast = lambda tree: jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), tree)  # noqa
+    cast = lambda tree: jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), tree)
     return Scene(points=cast(points) if points.num else None,
                  contact=cast(cparams) if points.num else None,
                  terrain=cast(ter) if points.num else None,
@@ -183,7 +184,7 @@ def simulate(model: Model, scene: Scene, state: State, duration: float, dt: floa
     if not dt > 0:
         raise ValueError(f"dt must be > 0, got {dt}")
     control_every = rollout_kwargs.pop("control_every", 1)
-    n_total = max(1, int(round(duration / dt)))
+    n_total = max(1, round(duration / dt))
     period = control_every * save_every
     chunk = max(period, (min(chunk_steps, n_total) // period) * period)
     n_chunks = -(-n_total // chunk)

@@ -250,11 +250,11 @@ class Model:
     actuator_gear: jax.Array  # (nu,)
     actuator_force_range: jax.Array  # (nu, 2)
 
-    def replace(self, **changes) -> "Model":
+    def replace(self, **changes) -> Model:
         """A copy with some leaves replaced (e.g. ``model.replace(body_mass=...)``)."""
         return dataclasses.replace(self, **changes)
 
-    def astype(self, dtype) -> "Model":
+    def astype(self, dtype) -> Model:
         """A copy with every floating leaf cast to ``dtype`` (float32 or float64)."""
         import jax.numpy as jnp
 

@@ -11,9 +11,9 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-import mujoco  # noqa: E402
-import mujoco.mjx  # noqa: E402,F401
-import pytest  # noqa: E402
+import mujoco
+import mujoco.mjx
+import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 MJX_HUMANOID = Path(mujoco.mjx.__file__).parent / "test_data" / "humanoid" / "humanoid.xml"

@@ -96,7 +96,7 @@ def test_bad_input_is_one_line_exit_2_nothing_written(capsys, tmp_path, argv, ne
         "<site name='b' pos='0 0 1'/></body></worldbody><tendon><spatial name='t'>"
         "<site site='a'/><site site='b'/></spatial></tendon></mujoco>")
     (tmp_path / "bad.json").write_text(json.dumps({"contact": {"stiffnes": 1e5}}))
-    code, out, err = run(capsys, *[a.format(tmp=tmp_path) for a in argv])
+    code, _out, err = run(capsys, *[a.format(tmp=tmp_path) for a in argv])
     assert code == 2
     lines = [line for line in err.splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].startswith("jaxsim: error:"), err

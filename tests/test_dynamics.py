@@ -49,8 +49,8 @@ def jitted(loaded_models):
 
 @pytest.mark.parametrize("name", MODELS)
 def test_mass_matrix_laws(loaded_models, jitted, name):
-    """SPD; top-left 3x3 = total moving mass x identity (eq. 28); base translation leaves M
-    unchanged; bias = Coriolis + gravity."""
+    """SPD; top-left 3x3 = total moving mass x identity (eq. 28); translating the base
+    leaves M, c and g unchanged."""
     mjm = loaded_models[name].mjmodel
     model, fn = jitted[name]
     qpos, qvel = check.random_states(mjm, 5, seed=3)
@@ -65,6 +65,7 @@ def test_mass_matrix_laws(loaded_models, jitted, name):
         shifted[:3] += np.array([3.0, -2.0, 0.7])
         M2, c2, g2, _ = fn(shifted, v)
         np.testing.assert_allclose(M2, M, rtol=0, atol=1e-9 * np.abs(M).max())
+        np.testing.assert_allclose(c2, c, rtol=0, atol=1e-9 * np.abs(c).max())
         np.testing.assert_allclose(g2, g, rtol=0, atol=1e-9 * np.abs(g).max())
 
 

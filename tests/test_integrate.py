@@ -47,7 +47,7 @@ def free_flyer(loaded_models):
 
 
 def _drift(model, qpos, qvel, dt, seconds=1.0):
-    n = int(round(seconds / dt))
+    n = round(seconds / dt)
     h, e = _free_flight(model, qpos, qvel, dt, n)
     h, e = np.asarray(h), np.asarray(e)
     kin = kinematics.forward_kinematics(model, qpos)

@@ -67,7 +67,7 @@ def standing(loaded_models):
 
 def test_standing_sole_forces_equal_weight(standing):
     """After 1.5 s held still, the two sole F/T sensors carry the robot's weight."""
-    model, scene, (state, _, health, logs) = standing
+    model, _, (state, _, health, logs) = standing
     weight = float(model.body_mass.sum() * 9.81)
     assert not bool(health.diverged)
     assert abs(float(state.qpos[2]) - 0.807) < 0.01  # the base stays up
