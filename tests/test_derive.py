@@ -10,7 +10,7 @@ import mujoco.mjx  # locates the MJX test model (prints harmless "Failed to impo
 import numpy as np
 import pytest
 
-from jaxsim import derive, dynamics, kinematics, spatial
+from jaxsim import check, derive, dynamics, kinematics, spatial
 from jaxsim.model import from_mjmodel
 
 MJX_HUMANOID = pathlib.Path(mujoco.mjx.__file__).parent / "test_data" / "humanoid" / "humanoid.xml"
@@ -52,23 +52,7 @@ def _rel(a, b):
 
 
 def _random_states(mjm, n, seed):
-    rng = np.random.default_rng(seed)
-    qs = np.tile(mjm.qpos0, (n, 1))
-    for j in range(mjm.njnt):
-        qa = mjm.jnt_qposadr[j]
-        jt = mjm.jnt_type[j]
-        if jt == mujoco.mjtJoint.mjJNT_FREE:
-            qs[:, qa:qa + 3] = rng.normal(size=(n, 3))
-            quat = rng.normal(size=(n, 4))
-            qs[:, qa + 3:qa + 7] = quat / np.linalg.norm(quat, axis=1, keepdims=True)
-        elif jt == mujoco.mjtJoint.mjJNT_BALL:
-            quat = rng.normal(size=(n, 4))
-            qs[:, qa:qa + 4] = quat / np.linalg.norm(quat, axis=1, keepdims=True)
-        else:
-            lo, hi = mjm.jnt_range[j] if mjm.jnt_limited[j] else (-np.pi, np.pi)
-            qs[:, qa] = rng.uniform(lo, hi, size=n)
-    vs = rng.normal(size=(n, mjm.nv))
-    return qs, vs
+    return check.random_states(mjm, n, seed)
 
 
 class Case:

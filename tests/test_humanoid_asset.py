@@ -151,11 +151,11 @@ def test_contact_sites_at_sole_corners(model, stand):
 
 def test_stand_keyframe_height_and_balance(model, stand):
     head = stand.site_xpos[_id(model, mujoco.mjtObj.mjOBJ_SITE, "fall_head")]
-    assert 1.2 <= head[2] <= 1.6
+    assert head[2] >= 1.2 and head[2] <= 1.6
     # no geom pokes above the head top
     top = max(stand.geom_xpos[g][2] + model.geom_rbound[g] for g in range(model.ngeom)
               if model.geom_bodyid[g] != 0)
-    assert 1.2 <= top <= 1.65
+    assert top >= 1.2 and top <= 1.65
     # CoM xy lies inside the support rectangle spanned by the 8 sole corners
     pts = np.array([stand.site_xpos[_id(model, mujoco.mjtObj.mjOBJ_SITE, f"contact_{s}_{i}")]
                     for s in "lr" for i in range(1, 5)])
