@@ -93,7 +93,7 @@ def test_push_box(loaded):
     push = W.PushParams(steps=2, t_push=3.0, push_travel=0.3, t_rest=0.5)
     arrays, s = W.run_push(loaded, progress=False, push=push)
     _no_fall(arrays, s)
-    assert s["object_displacement_m"] > 0.1, s
+    assert s["object_displacement_m"] > 0.15, s
     # the box slid: the hand pushed against its friction (μ m g = 24.5 N, less the lift)
     assert s["peak_hand_force_n"] > 15.0 and s["mean_push_force_n"] > 10.0
     assert s["zmp_in_support_fraction"] >= 0.9
@@ -102,6 +102,6 @@ def test_push_box(loaded):
 def test_weak_motors_fall_is_reported(loaded):
     """Motors limited to ±5 N m cannot hold the robot: it must be reported as fallen."""
     weak = {"actuator": {"torque_limit": [[-5.0, 5.0]] * 23}}
-    arrays, s = W.run_walk(loaded, "flat", STEPS, progress=False, params=weak)
+    _, s = W.run_walk(loaded, "flat", STEPS, progress=False, params=weak)
     assert s["fell"]
     assert s["steps_completed"] < STEPS

@@ -4,28 +4,72 @@ The paper's block diagram (Fig. 3a) wired for its three section-V scenarios:
 
 * (a) :func:`run_walk` ``terrain="flat"``, ``wave_hand=True``: walk on even ground while
   waving the right hand (Figs. 4–5);
-* (b) :func:`run_walk` ``terrain="uneven"``: steps of a few centimetres (footholds follow
-  the terrain height; the DS support polygon is the virtual one of Fig. 1), with the arms
-  moving to suppress the yaw moment (``arm_compensation``) or held (Figs. 6–7);
-* (c) :func:`run_push`: walk to a free box, touch it with the right hand and push it
-  (Fig. 8).
+* (b) :func:`run_walk` ``terrain="uneven"``: blocks of 1–4 cm, one per foothold, added to
+  the MJCF (footholds follow the terrain height; the double-support polygon is the
+  virtual one of Fig. 1), with the arms moving to suppress the yaw moment
+  (``arm_compensation``) or held (Figs. 6–7);
+* (c) :func:`run_push`: walk to a free box (added to the MJCF through ``mujoco.MjSpec``),
+  bend over, touch its rear face with the right hand and push it (Fig. 8).
 
-Pieces: the reference is :mod:`jaxsim.control.reference` (footsteps, ZMP, preview-control
-CoM, swing feet) plus the joint references of the arms (:class:`WalkPlan`); every control
-period (5 ms) :func:`command` samples them into a :class:`~jaxsim.control.wbc.WBCCommand`
-and :func:`jaxsim.control.wbc.solve` turns it into motor torques; the physics runs at
-1 ms (semi-implicit Euler). Long runs are a Python loop over one jitted chunk (1 s of
-simulation, compiled once per model/scene structure and reference length and shared by
-every later call), with a tqdm progress bar between chunks.
+Pieces: the reference is :mod:`jaxsim.control.reference` (footsteps from the robot's
+measured sole centres, ZMP, preview-control CoM, swing feet) plus the joint, torso, CoM
+offset and hand schedules of :class:`WalkPlan`; every control period (5 ms) :func:`command`
+samples them into a :class:`~jaxsim.control.wbc.WBCCommand` and
+:func:`jaxsim.control.wbc.solve` turns it into motor torques; the physics runs at 1 ms
+(semi-implicit Euler), torques held between control ticks. Long runs are a Python loop
+over one jitted chunk (1 s of simulation) that is a *module-level* jit taking model,
+scene and plan as arguments, so it compiles once per model/scene structure and reference
+length and every later call reuses it; a tqdm bar runs between chunks.
 
-Everything the controller uses is in ``(gains, plan)``, one pytree of array leaves: a
-batch of rollouts over gains, gait or terrain heights is a ``vmap`` (:func:`batch_rollout`).
+Everything the controller follows is ``(gains, plan)``, one pytree of array leaves: a
+batch over gains, gait or initial states is one ``vmap`` (:func:`batch_simulate`).
+
+Metrics (:func:`walk_metrics`; all from the logged 200 Hz samples)
+-------------------------------------------------------------------
+* ``fell``: the base origin comes within :data:`FALL_BASE_HEIGHT` of the feet's mean
+  height, or any fall-check point (knees, hands, pelvis, head: the model's ``fall*``
+  sites) is in loaded contact with a near-horizontal surface (normal n_z >
+  :data:`GROUND_NORMAL_Z`: floor or block top; the pushing hand on the box's side does
+  not count), or the state diverged. ``fall_time_s`` is the first such sample.
+* ``steps_completed``: forward steps whose foot, at the end of the double support after
+  its touchdown and before any fall, is within 5 cm of its planned foothold (counted up
+  to the first miss). ``distance_m``: displacement of the measured feet's midpoint from
+  start to end along the start heading (expected ``steps × step_length``).
+* ``zmp_in_support_fraction``: share of the samples with a loaded sole point (stance
+  time) at which the measured ZMP (eq. 51 over the sole points) is at least
+  :data:`MARGIN_INSIDE` (1 cm) inside the convex hull of the loaded sole points;
+  ``zmp_margin_min_m`` its minimum (signed; float64 hull of :func:`support_margin`).
+* ``zmp_tracking_rms_m`` (xy), ``com_tracking_rms_m`` (xyz, the robot's CoM against the
+  commanded CoM reference): RMS up to any fall.
+* ``yaw_moment_rms_nm``: RMS over the walking phase (first DS to last DS) of the
+  vertical moment of the sole contact forces about the measured ZMP,
+  ``Σ ((p_i − p_zmp) × F_i)_z``.
+* ``hand_wave_amplitude_rad``: half the 2–98 % range of the waving joint once the wave is
+  under way. ``sim_time_s``, ``wall_time_s`` (steady run time, compilation excluded),
+  ``compile_time_s`` (first chunk minus a steady one), ``realtime_factor``.
+* push: ``object_displacement_m`` (box xy), ``peak_hand_force_n`` and
+  ``mean_push_force_n`` (norm of the contact force on the pushing hand; mean over the
+  samples above 1 N), ``hand_contact_time_s``.
+
+What a model needs (``parts=``, defaults :data:`DEFAULT_PARTS`)
+----------------------------------------------------------------
+A floating base (a free joint on the first body) whose subtree is the robot; two foot
+bodies with the same number (≥ 3, corners of a flat sole) of contact points each —
+``contact*`` sites, named by ``sole_prefixes``, or box geoms whose bottom corners become
+points; two hand bodies (a contact geom or site on each: the hand point, needed for the
+push); a motor on every non-base joint (torque-controlled: ``motor`` actuators); the
+joint names of the arm, wave and arm-swing joints; ``fall*`` sites for the fall check
+(without them only the base height is checked); a first keyframe standing on flat ground
+(or the reference pose). The gait (:func:`default_gait`: step length, width, CoM
+height) and the gains suit the built-in 45 kg, 1.47 m humanoid; another robot needs its
+own ``controller`` values in the parameter file.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
+import itertools
 import json
 import math
 import time as _time
@@ -35,7 +79,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsim import contact as contact_lib
 from jaxsim import integrate, kinematics
 from jaxsim.control import reference as R
 from jaxsim.control import wbc
@@ -144,10 +187,8 @@ def make_setup(loaded, params: dict | None = None, parts: dict | None = None,
 
 def _box_friction(scene, box: int, loaded):
     """Per-point friction: the box's points get the box geom's μ (MJCF friction[0])."""
-    import mujoco
-
     mjm = loaded.mjmodel
-    g = [i for i in range(mjm.ngeom) if mjm.geom_bodyid[i] == box][0]
+    g = next(i for i in range(mjm.ngeom) if mjm.geom_bodyid[i] == box)
     mu = float(mjm.geom_friction[g, 0])
     cp = scene.contact
     P = scene.points.num
@@ -155,7 +196,6 @@ def _box_friction(scene, box: int, loaded):
     ms = np.where(on_box, mu, np.broadcast_to(np.asarray(cp.mu_static), (P,)))
     md = np.where(on_box, mu, np.broadcast_to(np.asarray(cp.mu_dynamic), (P,)))
     dt = jnp.asarray(cp.stiffness).dtype
-    del mujoco
     return cp.replace(mu_static=jnp.asarray(ms, dt), mu_dynamic=jnp.asarray(md, dt))
 
 
@@ -196,12 +236,10 @@ def add_box(loaded, pos=(0.9, -0.1, 0.2), size=0.4, mass=5.0, mu=0.5) -> object:
     b.add_geom(name="box_geom", type=mujoco.mjtGeom.mjGEOM_BOX, size=[hs, hs, hs],
                mass=mass, contype=1, conaffinity=1, friction=[mu, 0.005, 0.0001],
                rgba=[0.8, 0.45, 0.2, 1])
-    # keep the keyframes valid: extend them with the box pose
-    out = load_mjmodel_from_xml_string(spec.to_xml())
-    return out
+    return load_mjmodel_from_xml_string(spec.to_xml())
 
 
-def uneven_blocks(steps: int, step_length: float, x_start: float, y_feet: float,
+def uneven_blocks(steps: int, step_length: float, x_start: float,
                   heights_left=(0.02, 0.04, 0.02, 0.03, 0.01, 0.03),
                   heights_right=(0.01, 0.03, 0.04, 0.02, 0.0, 0.02)):
     """Blocks of a few centimetres for a straight walk: one lane per foot (|y| ≤ 0.2,
@@ -217,14 +255,13 @@ def uneven_blocks(steps: int, step_length: float, x_start: float, y_feet: float,
         edges = [x + L for x in xs[:-1]]  # halfway between consecutive same-foot footholds
         # the block of the first foothold continues back to the start area only if flat
         j = 0
-        for e0, e1 in zip(edges[:-1], edges[1:]):
+        for e0, e1 in itertools.pairwise(edges):
             blocks.append((e0, e1, 0.0 if side > 0 else -0.2, 0.2 if side > 0 else 0.0,
                            hs[j % len(hs)]))
             j += 1
         if edges:
             blocks.append((edges[-1], edges[-1] + 0.6, 0.0 if side > 0 else -0.2,
                            0.2 if side > 0 else 0.0, hs[j % len(hs)]))
-    del y_feet
     return blocks
 
 
@@ -346,7 +383,7 @@ def command(rmap: wbc.RobotMap, plan: WalkPlan, t) -> wbc.WBCCommand:
     to, tov, _ = evaluate(plan.torso, t)
     torso = jnp.stack([to[0], to[1], yaw + to[2]])
     torso_w = jnp.stack([0.0 * yaw, 0.0 * yaw, 0.5 * (fv[0, 3] + fv[1, 3])]) + tov
-    qf = lambda tt: _joint_reference(plan, tt)  # noqa: E731
+    qf = lambda tt: _joint_reference(plan, tt)
     q_ref, qd_ref = jax.jvp(qf, (t,), (jnp.ones((), dt),))
     qdd_ref = jax.jvp(lambda tt: jax.jvp(qf, (tt,), (jnp.ones((), dt),))[1], (t,),
                       (jnp.ones((), dt),))[1]
@@ -466,13 +503,110 @@ def simulate(setup: WalkSetup, gains: wbc.WBCGains, plan: WalkPlan, duration: fl
     if bar is not None:
         bar.close()
     out = {k: np.concatenate([lg[k] for lg in logs]) for k in logs[0]}
-    keep = int(round(duration / (DT * CONTROL_EVERY)))
+    keep = round(duration / (DT * CONTROL_EVERY))
     out = {k: v[:keep] for k, v in out.items()}
     steady = float(np.median(times[1:])) if len(times) > 1 else times[0]
     timing = {"compile_s": max(times[0] - steady, 0.0) if len(times) > 1 else None,
               "run_s": float(sum(times)), "steady_s": steady * len(times),
               "chunk_s": steady, "chunks": len(times),
               "simulated_s": len(times) * CHUNK_STEPS * DT}
+    return out, health, timing
+
+
+@functools.partial(jax.jit, static_argnames=("n_control", "iterations", "axes"))
+def _batch_chunk(model, scene, rmap, gains, plan, state, cstate, health, offset,
+                 n_control: int, iterations: int, axes: tuple):
+    def one(g, p, st, cs, hl):
+        return integrate.rollout(
+            model, scene, st, n_control, dt=DT, control_every=CONTROL_EVERY, save_every=1,
+            controller=_make_controller(model, rmap, iterations), controller_params=(g, p),
+            controller_state=cs, reference=lambda t: t, sensors=_make_sensors(rmap),
+            log=_batch_log, health=hl, step_offset=offset)
+
+    return jax.vmap(one, in_axes=axes + (0, 0, 0))(gains, plan, state, cstate, health)
+
+
+def _batch_log(model, scene, state, info):
+    """What a batch keeps per period: base position and the fall-check contacts."""
+    c = info.contact
+    fall = np.asarray(scene.points.fall, int)
+    grounded = c.active[fall] & (c.normal[fall, 2] > GROUND_NORMAL_Z) & (c.force[fall, 2] > 0)
+    return {"time": state.time, "base": state.qpos[:3], "fall_ground": jnp.any(grounded)}
+
+
+MAX_VMAP = 128
+"""Widest ``vmap`` :func:`batch_simulate` runs at once on CPU; larger batches run as
+consecutive sub-batches. (With jax/jaxlib 0.10.2 on CPU the walking chunk vmapped 256 wide
+never returned from execution — all threads idle in a futex wait — while 16, 64 and 128
+ran, and the physics alone or one controller tick vmapped 256 wide ran too.)"""
+
+
+def batch_simulate(setup: WalkSetup, gains: wbc.WBCGains, plan: WalkPlan, duration: float,
+                   batch: int, batch_gains: bool = True, batch_plan: bool = False,
+                   qvel_noise: float = 0.0, seed: int = 0, iterations: int = wbc.QP_ITERATIONS,
+                   progress: bool = False, max_vmap: int | None = None):
+    """``batch`` walking rollouts under ``vmap``: ``gains`` (and/or ``plan``) carry a leading
+    batch axis when ``batch_gains`` (``batch_plan``); ``qvel_noise`` (rad/s, m/s) perturbs
+    the initial velocities (seeded). Sub-batches of at most ``max_vmap`` (default
+    :data:`MAX_VMAP` on CPU, the whole batch elsewhere) run one after the other. Returns
+    ``(logs, health, timing)`` with ``logs`` = time (B, T), base position (B, T, 3), fall
+    contact (B, T) and timing as :func:`simulate` plus ``rollouts_per_s`` (steady)."""
+    if max_vmap is None:
+        max_vmap = MAX_VMAP if jax.default_backend() == "cpu" else batch
+    n_chunks = max(1, math.ceil(duration / (CHUNK_STEPS * DT) - 1e-9))
+    n_control = CHUNK_STEPS // CONTROL_EVERY
+    bcast = lambda tree, n: jax.tree_util.tree_map(
+        lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)), tree)
+    st_all = bcast(setup.state0, batch)
+    if qvel_noise > 0:
+        rng = np.random.default_rng(seed)
+        st_all = st_all.replace(qvel=st_all.qvel + jnp.asarray(
+            qvel_noise * rng.normal(size=st_all.qvel.shape), st_all.qvel.dtype))
+    g0 = jax.tree_util.tree_map(lambda x: x[0], gains) if batch_gains else gains
+    p0 = jax.tree_util.tree_map(lambda x: x[0], plan) if batch_plan else plan
+    cs0 = initial_controller_state(setup, g0, p0)
+    axes = (0 if batch_gains else None, 0 if batch_plan else None)
+    take = lambda tree, sl, on: (jax.tree_util.tree_map(lambda x: x[sl], tree)
+                                 if on else tree)
+    subs = [slice(i, min(i + max_vmap, batch)) for i in range(0, batch, max_vmap)]
+    bar = None
+    if progress and n_chunks * len(subs) > 1:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n_chunks * len(subs), unit="chunk", desc=f"batch of {batch}")
+    sub_logs, sub_health, times = [], [], np.zeros((len(subs), n_chunks))
+    for j, sl in enumerate(subs):
+        n = sl.stop - sl.start
+        st = take(st_all, sl, True)
+        cs, hl = bcast(cs0, n), bcast(healthy(), n)
+        g, p = take(gains, sl, batch_gains), take(plan, sl, batch_plan)
+        logs = []
+        for c in range(n_chunks):
+            t0 = _time.perf_counter()
+            st, cs, hl, lg = _batch_chunk(setup.model, setup.scene, setup.rmap, g, p, st, cs,
+                                          hl, c * CHUNK_STEPS, n_control=n_control,
+                                          iterations=iterations, axes=axes)
+            jax.block_until_ready(lg)
+            times[j, c] = _time.perf_counter() - t0
+            logs.append(jax.tree_util.tree_map(np.asarray, lg))
+            if bar is not None:
+                bar.update(1)
+        sub_logs.append({k: np.concatenate([lg[k] for lg in logs], axis=1) for k in logs[0]})
+        sub_health.append(hl)
+    if bar is not None:
+        bar.close()
+    out = {k: np.concatenate([lg[k] for lg in sub_logs]) for k in sub_logs[0]}
+    health = jax.tree_util.tree_map(lambda *x: np.concatenate([np.asarray(a) for a in x]),
+                                    *sub_health)
+    # steady: the median chunk of each sub-batch (the first chunk of the first compiles)
+    steady_chunk = (float(np.median(times[:, 1:], axis=1).sum()) if n_chunks > 1
+                    else float(times.sum()))
+    timing = {"compile_s": max(times[0, 0] - float(np.median(times[0, 1:])), 0.0)
+              if n_chunks > 1 else None,
+              "run_s": float(times.sum()), "steady_s": steady_chunk * n_chunks,
+              "chunk_s": steady_chunk, "chunks": n_chunks, "sub_batches": len(subs),
+              "simulated_s": n_chunks * CHUNK_STEPS * DT}
+    timing["rollouts_per_s"] = batch / timing["steady_s"]
     return out, health, timing
 
 
@@ -539,7 +673,7 @@ def make_plan(setup: WalkSetup, gait: R.GaitParams, *, wave_hand=False,
             pose[i] = v - q0[i]
             wj[i] = 1.0
         wdir[rm.joint_index(parts["wave_joint"])] = 1.0
-    f = lambda x: jnp.asarray(x, dtype)  # noqa: E731
+    f = lambda x: jnp.asarray(x, dtype)
     z6 = np.zeros(6)
     return WalkPlan(
         ref=ref, com_start=f(com), com_blend=f(1.0),
@@ -581,8 +715,8 @@ def standing_plan(setup: WalkSetup, like: WalkPlan) -> WalkPlan:
     kin = kinematics.forward_kinematics(m, setup.state0.qpos)
     com = wbc.robot_com(m, rm, kin)[0].astype(dt)
     feet = jnp.asarray(measured_feet(setup), dt)
-    rep = lambda x: jnp.broadcast_to(jnp.asarray(x, dt), (T,) + jnp.shape(x))  # noqa: E731
-    zero = lambda n: jnp.zeros((T, n), dt)  # noqa: E731
+    rep = lambda x: jnp.broadcast_to(jnp.asarray(x, dt), (T,) + jnp.shape(x))
+    zero = lambda n: jnp.zeros((T, n), dt)
     mid = 0.5 * (feet[0, :2] + feet[1, :2])
     ref = ref.replace(zmp=rep(mid), zmp_z=rep(0.5 * (feet[0, 2] + feet[1, 2])), com=rep(com),
                       com_vel=zero(3), com_acc=zero(3), zmp_cart=rep(com[:2]),
@@ -599,8 +733,8 @@ def standing_plan(setup: WalkSetup, like: WalkPlan) -> WalkPlan:
 def default_gait(steps: int, **overrides) -> R.GaitParams:
     """The walking gait of the built-in humanoid: 0.14 m steps, SS 0.7 s, DS 0.15 s, feet
     0.18 m apart (the hips' spacing), CoM 0.74 m above the support."""
-    kw = dict(step_length=0.14, step_width=0.18, ss_duration=0.7, ds_duration=0.15,
-              com_height=0.74, swing_clearance=0.05, init_hold=1.6, final_hold=1.0)
+    kw = {"step_length": 0.14, "step_width": 0.18, "ss_duration": 0.7, "ds_duration": 0.15,
+          "com_height": 0.74, "swing_clearance": 0.05, "init_hold": 1.6, "final_hold": 1.0}
     kw.update(overrides)
     return R.GaitParams(n_steps=int(steps), **kw)
 
@@ -859,8 +993,7 @@ def walk_setup(loaded, terrain: str = "flat", steps: int = 10, params=None, part
     if terrain == "uneven":
         feet = measured_feet(setup)
         x0 = float(feet[:, 0].mean())
-        blocks = uneven_blocks(int(gait.n_steps), float(gait.step_length), x0,
-                               float(abs(feet[0, 1])))
+        blocks = uneven_blocks(int(gait.n_steps), float(gait.step_length), x0)
         setup = make_setup(add_blocks(loaded, blocks), params, parts)
         terrain_fn = _terrain_height_fn(setup.scene)
         gait = gait.replace(swing_clearance=max(float(gait.swing_clearance), 0.07))
@@ -1011,22 +1144,28 @@ def save_run(out_dir, arrays: dict, summary: dict, plot=plot_walk) -> dict:
 class PushParams:
     """Scenario (c) settings (plain numbers; SI).
 
-    The robot walks ``steps`` steps, then (times after the walk's last DS) crouches by
+    The robot walks ``steps`` steps (CoM ``com_height`` above the feet: straighter knees
+    than the plain walk), then (times after the walk's last DS) crouches by
     ``crouch`` (m of CoM height) and pitches its torso forward to ``pitch`` (rad) over
     ``t_crouch``, brings the right hand to ``standoff`` behind the box's rear face at
-    height ``hand_z`` by ``t_reach``, then switches the push axis (x) to force control with
+    height ``hand_z`` by ``t_reach`` (rising to ``hand_z_end`` — still below the box's
+    top — while pushing, which lengthens the reach), then switches the push axis (x) to force control with
     ``push_force`` (N on the box) and pushes for ``t_push`` while the hand's reference
     advances ``push_travel`` (m), the torso pitches to ``pitch_end`` and the CoM shifts
     forward by ``com_shift`` (keeping the ZMP centred against the push reaction); then it
     lets go, straightens up and stands for ``t_rest``. Box: ``box_size`` (m, cube edge),
     ``box_mass`` (kg), ``box_mu``, its rear face ``box_gap`` ahead of the toes, centred at
-    ``box_y`` (m)."""
+    ``box_y`` (m): beside the right leg's lane, so that the bent knees (which stick out
+    ahead of the toes while walking) cannot touch it and the hand can meet it right at
+    the toes; the right hand pushes at ``hand_y``."""
 
     steps: int = 4
-    crouch: float = 0.20
+    com_height: float = 0.77
+    crouch: float = 0.15
     pitch: float = 1.0
     pitch_end: float = 1.2
     hand_z: float = 0.36
+    hand_z_end: float = 0.39
     standoff: float = 0.05
     push_force: float = 35.0
     push_travel: float = 0.40
@@ -1040,15 +1179,17 @@ class PushParams:
     box_size: float = 0.4
     box_mass: float = 5.0
     box_mu: float = 0.5
-    box_gap: float = 0.03
-    box_y: float = -0.10
+    box_gap: float = 0.0
+    box_y: float = -0.37
+    hand_y: float = -0.30
 
 
 def push_setup(loaded, pp: PushParams, params=None, parts=None, gait=None):
     """Set-up with the free box added ahead of where the walk ends, and the gait."""
     params = _params_dict(params)
     _, gait_kw = split_controller_params(params.get("controller"))
-    gait = gait or default_gait(pp.steps, **{"final_hold": push_hold(pp), **gait_kw})
+    gait = gait or default_gait(pp.steps, **{"final_hold": push_hold(pp),
+                                              "com_height": pp.com_height, **gait_kw})
     base = make_setup(loaded, params, parts)
     feet = measured_feet(base)
     x_end = float(feet[:, 0].mean()) + int(gait.n_steps) * float(gait.step_length)
@@ -1073,7 +1214,6 @@ def push_plan(setup: WalkSetup, gait: R.GaitParams, pp: PushParams, face_x: floa
     S = R.num_swings(gait)
     tw = float(gait.init_hold) + S * (float(gait.ss_duration) + float(gait.ds_duration)) + float(
         gait.ds_duration)
-    feet = measured_feet(setup)
     walked = int(gait.n_steps) * float(gait.step_length)
     kin = kinematics.forward_kinematics(m, setup.state0.qpos)
     hb = rm.hand_bodies[1]
@@ -1082,7 +1222,7 @@ def push_plan(setup: WalkSetup, gait: R.GaitParams, pp: PushParams, face_x: floa
     r_hand = float(np.asarray(setup.scene.points.radius)[
         _hand_point_idx(setup.scene.points, rm)[1][0]]) if _hand_point_idx(
             setup.scene.points, rm)[1] else 0.0
-    y_h = float(h_start[1])
+    y_h = float(pp.hand_y)
     contact_x = face_x - r_hand
     pre = np.array([contact_x - pp.standoff, y_h, pp.hand_z])
     t1 = tw + pp.t_crouch
@@ -1091,7 +1231,7 @@ def push_plan(setup: WalkSetup, gait: R.GaitParams, pp: PushParams, face_x: floa
     t4 = t3 + pp.t_push
     t5 = t4 + pp.t_release
     t6 = t5 + 1.5
-    end = pre + np.array([pp.standoff + pp.push_travel, 0.0, 0.0])
+    end = pre + np.array([pp.standoff + pp.push_travel, 0.0, pp.hand_z_end - pp.hand_z])
     back = end - np.array([0.12, 0.0, 0.0])
     z3 = np.zeros(3)
     cx0 = -0.04
@@ -1112,7 +1252,10 @@ def push_plan(setup: WalkSetup, gait: R.GaitParams, pp: PushParams, face_x: floa
     sx = np.r_[pad, 1.0, 0.0, 0.0]
     hand_force = schedule([t2, t2 + 0.3, t4, t4 + 0.3], [np.zeros(6), fd, fd, np.zeros(6)],
                           dtype)
-    hand_select = schedule([t2, t2 + 0.3, t4, t4 + 0.3], [np.zeros(6), sx, sx, np.zeros(6)],
+    # x stays force-controlled (zero force, reference velocity backwards) until the hand
+    # has let go and handed back to the arm's joint task: a position target on x after
+    # the push would drag the hand (and the box) to wherever the plan guessed it to be
+    hand_select = schedule([t2, t2 + 0.3, t6 - 0.3, t6], [np.zeros(6), sx, sx, np.zeros(6)],
                            dtype)
     # the free arm (left) moves out and back, away from the box
     nj = rm.num_joints

@@ -170,8 +170,10 @@ class WBCGains:
     limit_margin: float = 0.03
     qp_prox: float = 1e-3
 
-    def astype(self, dtype) -> "WBCGains":
-        return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), self)
+    def astype(self, dtype) -> WBCGains:
+        """A copy with every field an array of ``dtype`` (tuples become vectors)."""
+        return dataclasses.replace(self, **{
+            f.name: jnp.asarray(getattr(self, f.name), dtype) for f in dataclasses.fields(self)})
 
 
 def default_gains(dtype=jnp.float32, **overrides) -> WBCGains:
@@ -294,7 +296,7 @@ def robot_map(model: Model, points, feet: Sequence[str] = ("l_foot", "r_foot"),
     lim = np.sort(lim, axis=1)
     lim = np.where(np.isfinite(lim), lim, np.sign(lim) * 1e6)
     robot = tuple(b for b in range(1, topo.nbody) if topo._is_in_subtree(b, 1))
-    f = lambda a: jnp.asarray(a, dtype)  # noqa: E731
+    f = lambda a: jnp.asarray(a, dtype)
     return RobotMap(f(sole), f(sole.mean(1)), f(np.asarray(hand_points, np.float64)), f(lim),
                     f(np.asarray(model.actuator_gear)), fb, hb, 1, act_dofs, joint_dofs,
                     tuple(dof_name.get(d, f"dof{d}") for d in joint_dofs), robot)
@@ -531,7 +533,7 @@ def build_qp(model: Model, rmap: RobotMap, gains: WBCGains, cmd: WBCCommand, qpo
     jd = np.asarray(rmap.joint_dofs)
     nj = len(jd)
     C = rmap.sole_points.shape[1]
-    g_ = lambda x: jnp.asarray(x, dt)  # noqa: E731
+    g_ = lambda x: jnp.asarray(x, dt)
 
     kin = kinematics.forward_kinematics(model, qpos)
     M = dynamics.mass_matrix(model, kin)
@@ -662,7 +664,7 @@ def build_qp(model: Model, rmap: RobotMap, gains: WBCGains, cmd: WBCCommand, qpo
     # ---- eliminate the base: q̈ = E x + e0, x = (q̈_L, β)
     MBB, MBL = M[:6, :6], M[:6, jd]
     LB = jnp.linalg.cholesky(MBB)
-    sB = lambda B: jax.scipy.linalg.cho_solve((LB, True), B)  # noqa: E731
+    sB = lambda B: jax.scipy.linalg.cho_solve((LB, True), B)
     E = jnp.zeros((nv, nj + ne), dt)
     E = E.at[:6, :nj].set(-sB(MBL))
     E = E.at[:6, nj:].set(sB(JG[:6]))
