@@ -218,6 +218,7 @@ def test_slider_moves_links_and_frames_send_only_updates(scene_viewer):
     v.step(-2)
     assert v.frame == 9
     v.speed_slider.value = 1.0
+    v.loop_checkbox.value = False  # 0.4 s of playback must not wrap past the last frame
     v.play()
     time.sleep(0.4)
     v.pause()
