@@ -101,7 +101,7 @@ def test_fixed_iterations_converge(setup, setup64, solve32):
     """8 active-set iterations from a cold start in float32 against the float64 optimum
     (300 iterations, tiny proximal weight) of the same QP, in a moving state: the
     accelerations to 5 %, the net contact force to 1 % of the weight."""
-    moving = lambda s, dt: s.state0.qvel.at[6:].set(  # noqa: E731
+    moving = lambda s, dt: s.state0.qvel.at[6:].set(
         0.3 * jnp.sin(jnp.arange(s.model.topo.nv - 6, dtype=dt)))
     st = setup.state0
     a, _ = solve32(wbc.default_gains(F32), _stand_command(setup, contact=(1.0, 0.0)),
