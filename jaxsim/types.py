@@ -201,6 +201,20 @@ class Topology:
         return False
 
 
+def pytree_dataclass(cls=None, *, meta=()):
+    """Frozen dataclass registered as a pytree; fields named in ``meta`` are static."""
+
+    def wrap(c):
+        c = dataclasses.dataclass(frozen=True)(c)
+        names = [f.name for f in dataclasses.fields(c)]
+        c = jax.tree_util.register_dataclass(
+            c, data_fields=[n for n in names if n not in meta], meta_fields=list(meta))
+        c.replace = lambda self, **kw: dataclasses.replace(self, **kw)
+        return c
+
+    return wrap if cls is None else wrap(cls)
+
+
 _LEAVES = (
     "gravity", "timestep",
     "body_pos", "body_quat", "body_mass", "body_com", "body_inertia",

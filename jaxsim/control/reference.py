@@ -52,7 +52,6 @@ Python ints. No Python branching on traced values, no ``while_loop``.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import math
 from collections.abc import Callable
@@ -60,6 +59,8 @@ from collections.abc import Callable
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from jaxsim.types import pytree_dataclass
 
 DOUBLE_SUPPORT = 0
 """``GaitPhase.phase`` value: both feet on the ground (also the initial/final holds)."""
@@ -69,18 +70,6 @@ RIGHT_STANCE = 2
 """``GaitPhase.phase`` value: single support on the right foot (left foot swinging)."""
 
 
-def _dataclass(cls=None, *, meta=()):
-    """Frozen dataclass registered as a pytree; fields named in ``meta`` are static."""
-
-    def wrap(c):
-        c = dataclasses.dataclass(frozen=True)(c)
-        names = [f.name for f in dataclasses.fields(c)]
-        c = jax.tree_util.register_dataclass(
-            c, data_fields=[n for n in names if n not in meta], meta_fields=list(meta))
-        c.replace = lambda self, **kw: dataclasses.replace(self, **kw)
-        return c
-
-    return wrap if cls is None else wrap(cls)
 
 
 # --------------------------------------------------------------------------------------
@@ -88,7 +77,7 @@ def _dataclass(cls=None, *, meta=()):
 # --------------------------------------------------------------------------------------
 
 
-@_dataclass(meta=("n_steps", "left_first", "close_feet"))
+@pytree_dataclass(meta=("n_steps", "left_first", "close_feet"))
 class GaitParams:
     """Gait description; every number an array leaf, sizes/choices static metadata.
 
@@ -157,7 +146,7 @@ def reference_length(gait: GaitParams, dt: float) -> int:
     return math.floor(dur / float(dt) + 1e-6) + 1
 
 
-@_dataclass(meta=("left_first",))
+@pytree_dataclass(meta=("left_first",))
 class Footsteps:
     """A footstep plan. Poses are ``(x, y, z, yaw)`` of sole centres, world frame (m, rad).
 
@@ -266,7 +255,7 @@ def footstep_plan(gait: GaitParams, start_left=(0.0, 0.1, 0.0, 0.0),
 # --------------------------------------------------------------------------------------
 
 
-@_dataclass
+@pytree_dataclass
 class GaitPhase:
     """Where time ``t`` (any shape ``...``) falls in the walk.
 
@@ -437,7 +426,7 @@ def swing_trajectory(start, end, clearance, duration, s):
     return pos, vel, acc
 
 
-@_dataclass
+@pytree_dataclass
 class FootTrajectories:
     """Foot references at time(s) ``t`` (shape ``...``), sole-centre poses in world frame.
 
@@ -554,7 +543,7 @@ def lipm_piecewise(x0, v0, p_zmp, t_start, omega, t):
 # --------------------------------------------------------------------------------------
 
 
-@_dataclass(meta=("horizon",))
+@pytree_dataclass(meta=("horizon",))
 class PreviewParams:
     """Preview-controller weights of the cost ``Σ_k qe·e_k² + r·u_k²`` (e: ZMP error, m;
     u: CoM jerk, m/s³; only the ratio qe/r matters). Both are leaves; Kajita's classic
@@ -566,7 +555,7 @@ class PreviewParams:
     horizon: float = 1.6
 
 
-@_dataclass
+@pytree_dataclass
 class PreviewGains:
     """Cart-table model and optimal preview gains for one ``(dt, z_c, g, Qe, R)``.
 
@@ -756,7 +745,7 @@ _INTERP_FIELDS = ("zmp", "zmp_z", "com", "com_vel", "com_acc", "zmp_cart", "dcm"
 _NEAREST_FIELDS = ("contact", "phase", "cycle")
 
 
-@_dataclass
+@pytree_dataclass
 class WalkingReference:
     """A walking reference on a uniform time grid ``t_k = k·dt`` (T samples), world frame.
 
@@ -803,7 +792,7 @@ class WalkingReference:
         return self.t.shape[-1]
 
 
-@_dataclass
+@pytree_dataclass
 class ReferenceSample:
     """:class:`WalkingReference` at one time ``t`` (s): the same fields without the T axis
     (continuous ones linearly interpolated, ``contact``/``phase``/``cycle`` from the

@@ -83,6 +83,7 @@ from jaxsim import integrate, kinematics
 from jaxsim.control import reference as R
 from jaxsim.control import wbc
 from jaxsim.integrate import Health, healthy
+from jaxsim.types import pytree_dataclass
 
 DT = 0.001
 """Physics step (s): semi-implicit Euler."""
@@ -270,7 +271,7 @@ def uneven_blocks(steps: int, step_length: float, x_start: float,
 # --------------------------------------------------------------------------------------
 
 
-@wbc._dataclass
+@pytree_dataclass
 class Schedule:
     """Values ``v (K, D)`` at knot times ``t (K,)`` (s, increasing); in between a
     minimum-jerk blend (C², zero rate at every knot), constant outside."""
@@ -309,7 +310,7 @@ def evaluate(s: Schedule, t):
 # --------------------------------------------------------------------------------------
 
 
-@wbc._dataclass
+@pytree_dataclass
 class WalkPlan:
     """The walking reference and the upper-body references (all leaves, world frame, SI).
 

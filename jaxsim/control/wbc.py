@@ -87,29 +87,14 @@ import numpy as np
 
 from jaxsim import dynamics, kinematics, spatial
 from jaxsim.sensors import body_accelerations, point_acceleration
-from jaxsim.types import JointType, Model
-
-
-def _dataclass(cls=None, *, meta=()):
-    """Frozen dataclass registered as a pytree; fields named in ``meta`` are static."""
-
-    def wrap(c):
-        c = dataclasses.dataclass(frozen=True)(c)
-        names = [f.name for f in dataclasses.fields(c)]
-        c = jax.tree_util.register_dataclass(
-            c, data_fields=[n for n in names if n not in meta], meta_fields=list(meta))
-        c.replace = lambda self, **kw: dataclasses.replace(self, **kw)
-        return c
-
-    return wrap if cls is None else wrap(cls)
-
+from jaxsim.types import JointType, Model, pytree_dataclass
 
 # --------------------------------------------------------------------------------------
 # Gains (one pytree: every number a leaf)
 # --------------------------------------------------------------------------------------
 
 
-@_dataclass
+@pytree_dataclass
 class WBCGains:
     """All controller numbers (leaves: ``grad``/``vmap`` reach them, new values never
     recompile). Units: stiffness 1/s², damping 1/s (they multiply errors in m or rad and
@@ -200,7 +185,7 @@ def gains_from_dict(values: dict, dtype=jnp.float32) -> WBCGains:
 # --------------------------------------------------------------------------------------
 
 
-@_dataclass(meta=("foot_bodies", "hand_bodies", "torso_body", "act_dofs", "joint_dofs",
+@pytree_dataclass(meta=("foot_bodies", "hand_bodies", "torso_body", "act_dofs", "joint_dofs",
                   "joint_names", "robot_bodies"))
 class RobotMap:
     """Which bodies are feet, hands and torso, and where the sole corners are.
@@ -307,7 +292,7 @@ def robot_map(model: Model, points, feet: Sequence[str] = ("l_foot", "r_foot"),
 # --------------------------------------------------------------------------------------
 
 
-@_dataclass
+@pytree_dataclass
 class WBCCommand:
     """Desired motion at one control tick (world frame, SI).
 
@@ -352,7 +337,7 @@ class WBCCommand:
     hand_select: jax.Array
 
 
-@_dataclass
+@pytree_dataclass
 class WBCState:
     """Controller memory: the previous tick's QP solution ``x`` and bound multipliers
     ``mu`` (the warm start: its active set is the first guess)."""
@@ -361,7 +346,7 @@ class WBCState:
     mu: jax.Array
 
 
-@_dataclass
+@pytree_dataclass
 class WBCOutput:
     """One tick's result: ``ctrl`` (nu,) motor commands (actuator force), ``tau`` (nj,)
     joint torques before clipping, ``qacc`` (nv,) planned accelerations, ``force`` (2, C, 3)
@@ -466,7 +451,7 @@ def pdas_box_qp(H, g, lo, hi, x0, mu0, iterations: int, prox=1e-3):
     return xc * d, mu / d, r
 
 
-@_dataclass
+@pytree_dataclass
 class TickQP:
     """The QP of one tick and what maps its solution back: ``min ½ xᵀHx + gᵀx``,
     ``lo ≤ x ≤ hi``, ``x = (q̈_L, β)``; ``q̈ = E x + e0``; generalised contact force
