@@ -76,6 +76,7 @@ __all__ = [
     "disturbance_torques",
     "effective_joint_inertia",
     "friction_forces",
+    "joint_force_slopes",
     "joint_forces",
     "joint_limit_forces",
     "joint_stable_timestep",
@@ -388,6 +389,32 @@ def joint_forces(model: Model, params: ActuatorParams, qpos: jax.Array, qvel: ja
     if disturbance is not None:
         qfrc = qfrc - disturbance
     return qfrc
+
+
+def joint_force_slopes(model: Model, params: ActuatorParams, qpos: jax.Array,
+                       qvel: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Local stiffness and damping (nv,) of :func:`joint_forces` per dof:
+    ``(−∂qfrc/∂q, −∂qfrc/∂q̇)`` of the joint-limit spring-dampers (where active and not
+    clamped) and of friction (viscous, plus the smooth Coulomb law's slope
+    ``coulomb / width · (1 − tanh²(q̇/width))``; the hard law has none). N m/rad and
+    N m s/rad (N/m, N s/m for slides). For the implicit integrator."""
+    w = params.friction_width
+    smooth = w > 0
+    ws = jnp.where(smooth, w, 1.0)
+    damping = params.viscous + jnp.where(
+        smooth, params.coulomb / ws * (1.0 - jnp.tanh(qvel / ws) ** 2), 0.0)
+    stiffness = jnp.zeros(model.topo.nv, qvel.dtype)
+    js, qa, da = _limited_joints(model)
+    if js.size:
+        q, v = qpos[qa], qvel[da]
+        lo, hi = model.jnt_range[js, 0], model.jnt_range[js, 1]
+        k, d = params.limit_stiffness[js], params.limit_damping[js]
+        act_lo = (lo - q > 0) & (k * (lo - q) - d * v > 0)
+        act_hi = (q - hi > 0) & (-k * (q - hi) - d * v < 0)
+        on = (act_lo | act_hi).astype(qvel.dtype)
+        stiffness = stiffness.at[da].add(on * k)
+        damping = damping.at[da].add(on * d)
+    return stiffness, damping
 
 
 # --------------------------------------------------------------------------------------

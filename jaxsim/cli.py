@@ -279,7 +279,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="simulated time (s)")
     s.add_argument("--dt", type=_positive_float, default=None,
                    help="physics step (s; default: the model's timestep)")
-    s.add_argument("--integrator", choices=("euler", "rk4", "rk4-mjx"), default="euler")
+    s.add_argument("--integrator", choices=("euler", "implicit", "rk4", "rk4-mjx"),
+                   default="euler")
     s.add_argument("--batch", type=_positive_int, default=1, help="rollouts (1)")
     s.add_argument("--noise", type=_nonneg_float, default=0.0, metavar="SIGMA",
                    help="Gaussian initial-state noise (rad, m, rad/s, m/s)")

@@ -241,6 +241,9 @@ class ContactOutput(NamedTuple):
     depth: jax.Array  # (P,) m, penetration (> 0 in contact)
     active: jax.Array  # (P,) bool, depth > 0
     normal: jax.Array  # (P, 3) outward surface normal
+    normal_gain: jax.Array  # (P,) ∂F_n/∂(K δ + D δ̇): 1 in contact, 0 where F_n is clamped
+    stick_gain: jax.Array  # (P,) share of the tangential spring-damper acting (1 stick, 0 slip)
+    surface_body: jax.Array  # (P,) int32 body whose surface the point touches (-1: world)
 
 
 # ------------------------------------------------------------------------------------------
@@ -412,7 +415,10 @@ def contact_forces(params: ContactParams, depth, normal, p, v_rel, anchor_eff, c
     ``depth`` (P,) m; ``normal`` (P, 3); ``p`` (P, 3) contact location; ``v_rel`` (P, 3) m/s
     point minus surface velocity; ``anchor_eff`` (P, 3) world anchor (ignored where ``cont`` is
     false: a new contact anchors at ``p``); ``cont`` (P,) bool, the contact continues.
-    Returns ``(force (P, 3) N on the point, new world anchor (P, 3), in_contact (P,))``."""
+    Returns ``(force (P, 3) N on the point, new world anchor (P, 3), in_contact (P,),
+    normal_gain (P,), stick_gain (P,))``: the gains are the force law's local slopes that
+    :func:`contact_impedance` turns into stiffness and damping matrices (hard law: 1 or 0 —
+    normal force not clamped at 0, point sticking; smooth law: the blends' weights)."""
     P = depth.shape[0]
     dt = depth.dtype
     K = jnp.broadcast_to(jnp.asarray(params.stiffness, dt), (P,))
@@ -435,6 +441,8 @@ def contact_forces(params: ContactParams, depth, normal, p, v_rel, anchor_eff, c
         f_slip = (md * fn / jnp.where(ft_norm > 0, ft_norm, 1.0))[:, None] * f_trial
         ft = jnp.where(in_contact[:, None], jnp.where(stick[:, None], f_trial, f_slip), 0.0)
         new_anchor = jnp.where(stick[:, None], anchor, p + ft / Ksafe[:, None])
+        normal_gain = (fn > 0).astype(dt)
+        stick_gain = (in_contact & stick & (fn > 0)).astype(dt)
     else:
         w = jnp.maximum(jnp.broadcast_to(jnp.asarray(params.smoothing, dt), (P,)), 1e-12)
         eps = jnp.broadcast_to(jnp.asarray(params.slip_smoothing, dt), (P,))
@@ -461,7 +469,9 @@ def contact_forces(params: ContactParams, depth, normal, p, v_rel, anchor_eff, c
         ft = ((1.0 - beta) * h)[:, None] * f_trial + beta[:, None] * f_slip
         slip_anchor = p + f_slip / Ksafe[:, None]
         new_anchor = anchor + beta[:, None] * (slip_anchor - anchor)
-    return fn[:, None] * normal + ft, new_anchor, in_contact
+        normal_gain = g * jax.nn.sigmoid((ks - D * vn * g) / fw)
+        stick_gain = (1.0 - beta) * h
+    return fn[:, None] * normal + ft, new_anchor, in_contact, normal_gain, stick_gain
 
 
 def contact_step(model: Model, points: ContactPoints, params: ContactParams,
@@ -500,8 +510,8 @@ def contact_step(model: Model, points: ContactPoints, params: ContactParams,
     material_w = pb + jnp.einsum("pij,pj->pi", Rb, cstate.material)
     anchor_eff = anchor_w + (p - material_w)  # the anchor follows a rolling contact
     cont = cstate.active & (cstate.surface == hit.element)
-    force, new_anchor_w, in_contact = contact_forces(params, depth, n, p, v_rel, anchor_eff,
-                                                     cont)
+    force, new_anchor_w, in_contact, gn, gt = contact_forces(params, depth, n, p, v_rel,
+                                                             anchor_eff, cont)
     new_state = ContactState(
         anchor=jnp.einsum("pji,pj->pi", Rs, new_anchor_w - ps),
         active=in_contact,
@@ -516,7 +526,41 @@ def contact_step(model: Model, points: ContactPoints, params: ContactParams,
     if sb is not None:
         sel = sel - A[sb]
     qfrc = jnp.sum(sel * Sw, axis=0)
-    return qfrc, new_state, ContactOutput(force, p, depth, in_contact, n)
+    surface_body = jnp.broadcast_to(jnp.asarray(hit.body, jnp.int32), (points.num,))
+    return qfrc, new_state, ContactOutput(force, p, depth, in_contact, n, gn, gt, surface_body)
+
+
+def contact_jacobians(model: Model, points: ContactPoints, terrain: terrain_lib.Terrain,
+                      kin: Kinematics, out: ContactOutput) -> jax.Array:
+    """Jacobians (P, 3, nv) of the points' relative velocities (point minus surface, m/s,
+    world) at their contact locations ``out.position``: ``v_rel,i = J_i q̇``."""
+    dtype = kin.dof_motion.dtype
+    A = jnp.asarray(model.topo.body_dof_mask, dtype)
+    sel = A[np.asarray(points.body, dtype=int)]  # (P, nv)
+    if terrain.has_body_boxes:
+        sb = out.surface_body
+        sel = sel - jnp.where((sb >= 0)[:, None], A[jnp.maximum(sb, 0)], 0.0)
+    S = kin.dof_motion
+    # dof k moves point p with s_lin,k + s_ang,k × p
+    lin = S[None, :, 3:] + jnp.cross(S[None, :, :3], out.position[:, None, :])  # (P, nv, 3)
+    return jnp.swapaxes(lin * sel[:, :, None], -1, -2)
+
+
+def contact_impedance(params: ContactParams, out: ContactOutput):
+    """Stiffness and damping matrices (P, 3, 3) of the force law about the current state
+    (world, N/m and N s/m): ``K_i = K (g_n n nᵀ + g_t (I − n nᵀ))`` and likewise with D, the
+    gains from :func:`contact_forces` (a slipping point keeps only its normal part, a
+    point out of contact or with a clamped normal force has none). Symmetric positive
+    semi-definite: what the implicit integrator adds to the mass matrix."""
+    n = out.normal
+    dtype = n.dtype
+    P = n.shape[0]
+    nn = n[:, :, None] * n[:, None, :]
+    shape = out.normal_gain[:, None, None] * nn + out.stick_gain[:, None, None] * (
+        jnp.eye(3, dtype=dtype) - nn)
+    K = jnp.broadcast_to(jnp.asarray(params.stiffness, dtype), (P,))
+    D = jnp.broadcast_to(jnp.asarray(params.damping, dtype), (P,))
+    return K[:, None, None] * shape, D[:, None, None] * shape
 
 
 # ------------------------------------------------------------------------------------------

@@ -11,6 +11,12 @@ between (zero-order hold, as on a real robot). Integrators:
 
 * ``"euler"``: semi-implicit (symplectic) Euler, ``q̇ += h q̈`` then ``q ⊕= h q̇``; MuJoCo's
   ``Euler`` with ``eulerdamp`` disabled is the same scheme.
+* ``"implicit"``: linearly implicit Euler (:func:`implicit_velocity_step`): the
+  velocity update solves with ``M + h B + h² K``, the stiffness ``K`` and damping ``B`` of
+  the contact, joint-limit, friction and joint spring-dampers, then positions advance with
+  the new velocity as in ``"euler"``. One factorisation per step, as ``"euler"``; stable for
+  the stiff contact springs at steps (e.g. 5 ms) where explicit schemes diverge; first
+  order, numerically damping oscillations whose period is not much longer than ``h``.
 * ``"rk4"``: classic Runge-Kutta 4 on ``(q, q̇)`` with positions advanced in the embedding
   (quaternion rate ``½ q ⊗ ω``, renormalised after each stage), fourth order also in the
   rotations — energy and momentum drift fall 16x per halving of dt.
@@ -163,15 +169,15 @@ def normalize_quaternions(model: Model, qpos: jax.Array) -> jax.Array:
     return qpos.at[qi].set(spatial.quat_normalize(qpos[qi]))
 
 
-def accelerations(model: Model, scene: Scene, state: State, ctrl: jax.Array):
-    """Generalised accelerations at ``state`` under motor commands ``ctrl`` (nu,).
+def applied_forces(model: Model, scene: Scene, state: State, ctrl: jax.Array, kin):
+    """Every force on the robot at ``state`` except the rigid-body bias ``c + g``.
 
-    Returns ``(qacc, new_contact_state, StepInfo)``. Forces: actuators (saturated, geared;
-    with joint friction, disturbance and joint-limit forces when ``scene.actuator`` is
-    set), joint springs and dampers, contact forces (``Jᵀ F``) and shoves."""
+    Returns ``(qfrc (nv,) generalised force, ext (nbody, 6) body spatial forces or None,
+    new contact state, ContactOutput or None)``: actuators (saturated, geared; with joint
+    friction, disturbance and joint-limit forces when ``scene.actuator`` is set), joint
+    springs and dampers and contact forces (``Jᵀ F``) in ``qfrc``, shoves in ``ext``."""
     topo = model.topo
     qpos, qvel = state.qpos, state.qvel
-    kin = kinematics.forward_kinematics(model, qpos)
     if scene.actuator is not None:
         qfrc = actuator.joint_forces(model, scene.actuator, qpos, qvel, ctrl, state.time)
     else:
@@ -190,11 +196,77 @@ def accelerations(model: Model, scene: Scene, state: State, ctrl: jax.Array):
     ext = None
     if scene.shoves is not None:
         ext = actuator.shove_forces(model, kin, scene.shoves, state.time)
-    qacc = dynamics.forward_dynamics(model, kin, qvel, qfrc, ext)
+    return qfrc, ext, cstate, cout
+
+
+def accelerations(model: Model, scene: Scene, state: State, ctrl: jax.Array):
+    """Generalised accelerations at ``state`` under motor commands ``ctrl`` (nu,).
+
+    Returns ``(qacc, new_contact_state, StepInfo)``; the forces are those of
+    :func:`applied_forces`."""
+    kin = kinematics.forward_kinematics(model, state.qpos)
+    qfrc, ext, cstate, cout = applied_forces(model, scene, state, ctrl, kin)
+    qacc = dynamics.forward_dynamics(model, kin, state.qvel, qfrc, ext)
     return qacc, cstate, StepInfo(qacc, qfrc, cout)
 
 
-INTEGRATORS = ("euler", "rk4", "rk4-mjx")
+def force_slopes(model: Model, scene: Scene, state: State, kin, cout):
+    """Stiffness and damping matrices (nv, nv) of the applied forces about ``state``:
+    ``K ≈ −∂qfrc/∂q``, ``B ≈ −∂qfrc/∂q̇`` (N m/rad, N m s/rad per dof pair; symmetric
+    positive semi-definite). Contacts give ``Σ J_iᵀ K_i J_i`` and ``Σ J_iᵀ D_i J_i``
+    (:func:`jaxsim.contact.contact_impedance`; geometric terms of the Jacobians' own
+    change are left out), joints their springs, ``dof_damping``, friction slopes and
+    active joint-limit spring-dampers on the diagonal. Also returns the contact terms
+    ``(J (P, 3, nv), K_i (P, 3, 3), D_i (P, 3, 3))`` (None without contact points)."""
+    topo = model.topo
+    dtype = state.qvel.dtype
+    k_diag = model.jnt_stiffness[np.asarray(topo.dof_joint, dtype=int)]
+    b_diag = model.dof_damping
+    if scene.actuator is not None:
+        ka, ba = actuator.joint_force_slopes(model, scene.actuator, state.qpos, state.qvel)
+        k_diag, b_diag = k_diag + ka, b_diag + ba
+    K, B = jnp.diag(k_diag).astype(dtype), jnp.diag(b_diag).astype(dtype)
+    terms = None
+    if cout is not None:
+        J = contact.contact_jacobians(model, scene.points, scene.terrain, kin, cout)
+        Kc, Dc = contact.contact_impedance(scene.contact, cout)
+        K = K + jnp.einsum("pai,pab,pbj->ij", J, Kc, J)
+        B = B + jnp.einsum("pai,pab,pbj->ij", J, Dc, J)
+        terms = (J, Kc, Dc)
+    return K, B, terms
+
+
+def implicit_velocity_step(model: Model, scene: Scene, state: State, ctrl: jax.Array, dt):
+    """Velocity update of the linearly implicit Euler step (integrator ``"implicit"``).
+
+    Solves ``(M + h B + h² K) Δq̇ = h (f − c − g − h K q̇)``, the first-order expansion of
+    ``M Δq̇ = h f(q + h q̇⁺, q̇⁺)`` with ``K``, ``B`` from :func:`force_slopes`: the stiff
+    spring-dampers (contacts, joint limits, friction, joint springs and dampers) act at the
+    end of the step, which keeps a linear spring-damper stable at any ``h``; the fixed
+    points (rest under load) are those of the explicit law. Returns ``(Δq̇ (nv,),
+    new contact state, StepInfo)``; ``StepInfo.contact.force`` is the linearised force
+    the step applied, ``F_i − K_i (h J_i q̇⁺) − D_i J_i Δq̇``."""
+    kin = kinematics.forward_kinematics(model, state.qpos)
+    qfrc, ext, cstate, cout = applied_forces(model, scene, state, ctrl, kin)
+    K, B, terms = force_slopes(model, scene, state, kin, cout)
+    h = jnp.asarray(dt, state.qvel.dtype)
+    qvel = state.qvel
+    rhs = qfrc - dynamics.inverse_dynamics(model, kin, qvel, jnp.zeros_like(qvel), ext)
+    M = dynamics.mass_matrix(model, kin) + h * B + h * h * K
+    L = jnp.linalg.cholesky(M)
+    # Δq̇ / h: tends to the explicit M⁻¹ (f − c − g) as h → 0 (the info of a zero step)
+    qacc = jax.scipy.linalg.cho_solve((L, True), rhs - h * (K @ qvel))
+    dv = h * qacc
+    if terms is not None:
+        J, Kc, Dc = terms
+        v_new, dv_pt = J @ (qvel + dv), J @ dv
+        force = cout.force - jnp.einsum("pab,pb->pa", Kc, h * v_new) - jnp.einsum(
+            "pab,pb->pa", Dc, dv_pt)
+        cout = cout._replace(force=force)
+    return dv, cstate, StepInfo(qacc, qfrc, cout)
+
+
+INTEGRATORS = ("euler", "implicit", "rk4", "rk4-mjx")
 
 _RK4_A = (0.5, 0.5, 1.0)
 _RK4_B = (1 / 6, 1 / 3, 1 / 3, 1 / 6)
@@ -207,6 +279,11 @@ def step(model: Model, scene: Scene, state: State, ctrl: jax.Array, dt,
     ``integrator`` (static) is one of :data:`INTEGRATORS` (see the module docstring). Contact anchors
     are updated once per step from the first force evaluation (for RK4 the intermediate
     stages see the anchors of the step's start)."""
+    if integrator == "implicit":
+        dv, cstate, info = implicit_velocity_step(model, scene, state, ctrl, dt)
+        qvel = state.qvel + dv
+        qpos = integrate_positions(model, state.qpos, qvel, dt)
+        return State(qpos, qvel, state.time + dt, cstate), info
     qacc, cstate, info = accelerations(model, scene, state, ctrl)
     if integrator == "euler":
         qvel = state.qvel + dt * qacc

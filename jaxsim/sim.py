@@ -128,8 +128,10 @@ def stable_timestep(model: Model, scene: Scene, qpos, integrator: str = "euler")
     mode ``ω² = K λ``, ``ζ = D √λ / (2 √K)``; the step is stable when the spectral radius of
     the integrator's one-step map of that mode is ≤ 1 — semi-implicit Euler:
     ``h ω < 2(√(1+ζ²) − ζ)``; RK4: found by bisection on ``|R(h μ)| ≤ 1``. The stiffest mode
-    (largest λ: the lightest, least-constrained point set, e.g. a foot) sets the bound."""
-    if scene.points is None:
+    (largest λ: the lightest, least-constrained point set, e.g. a foot) sets the bound.
+    ``"implicit"`` (linearly implicit Euler) is stable for these linear modes at any step:
+    +inf."""
+    if scene.points is None or integrator == "implicit":
         return float("inf")
     P = scene.points.num
     kin = kinematics.forward_kinematics(model, jnp.asarray(qpos, model.body_pos.dtype))

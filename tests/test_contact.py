@@ -2,6 +2,7 @@
 boxes, rolling, ZMP / wrenches / support polygon, and dynamic laws through the integrator:
 resting penetration, sliding on a slope, sticking on a gentler one, bounce restitution."""
 
+import functools
 from pathlib import Path
 
 import jax
@@ -33,9 +34,9 @@ _law = jax.jit(C.contact_forces)
 
 def law(par, depth, n, p, v, anchor, cont):
     a = lambda x: jnp.asarray(np.atleast_1d(x), jnp.float64)
-    f, an, act = _law(par, a(depth), a(n).reshape(-1, 3), a(p).reshape(-1, 3),
-                      a(v).reshape(-1, 3), a(anchor).reshape(-1, 3),
-                      jnp.asarray(np.atleast_1d(cont)))
+    f, an, act, _, _ = _law(par, a(depth), a(n).reshape(-1, 3), a(p).reshape(-1, 3),
+                            a(v).reshape(-1, 3), a(anchor).reshape(-1, 3),
+                            jnp.asarray(np.atleast_1d(cont)))
     return np.asarray(f), np.asarray(an), np.asarray(act)
 
 
@@ -146,9 +147,9 @@ def test_smooth_law_has_finite_gradients_at_the_kinks():
     par = params("smooth")
 
     def total(par, depth, v):
-        f, an, _ = C.contact_forces(par, depth, jnp.tile(jnp.asarray(N_TILT), (3, 1)),
-                                    jnp.tile(jnp.asarray(P0), (3, 1)), v,
-                                    jnp.tile(jnp.asarray(P0), (3, 1)), jnp.ones(3, bool))
+        f, an = C.contact_forces(par, depth, jnp.tile(jnp.asarray(N_TILT), (3, 1)),
+                                 jnp.tile(jnp.asarray(P0), (3, 1)), v,
+                                 jnp.tile(jnp.asarray(P0), (3, 1)), jnp.ones(3, bool))[:2]
         return jnp.sum(f ** 2) + jnp.sum(an ** 2)
 
     # exactly at the surface, at zero tangential force, at the clamp
@@ -597,26 +598,40 @@ def box_xml(theta=0.0, height=0.0, mass=2.0):
 N_STEPS = 4000
 
 
-@pytest.fixture(scope="module")
-def box_rollout():
+def _box_run(model, scene, qpos, qvel, dt, integrator):
     from jaxsim import integrate as I
 
-    def run(model, scene, qpos, dt):
-        st = I.initial_state(model, scene, qpos)
-        log = lambda m, s, st, info: (st.qpos, st.qvel, info.contact.depth)
-        return I.rollout(model, scene, st, N_STEPS, dt=dt, log=log)[3]
+    st = I.initial_state(model, scene, qpos, qvel)
+    log = lambda m, s, st, info: (st.qpos, st.qvel, info.contact.depth, info.contact.force)
+    _, _, health, logs = I.rollout(model, scene, st, N_STEPS, dt=dt, log=log,
+                                   integrator=integrator)
+    return health.diverged, logs
 
-    f = jax.jit(run)
 
-    def sim(theta=0.0, height=0.0, dt=2.5e-4, **kw):
+_box_run_jit = jax.jit(_box_run, static_argnames="integrator")
+
+
+@pytest.fixture(scope="module")
+def box_rollout():
+    """``sim(theta, height, dt, integrator, qvel, full, **contact)``: N_STEPS of the free box;
+    returns ``(model, t, qpos, qvel, depth)`` (``full``: also contact forces and the
+    divergence flag)."""
+    from jaxsim import integrate as I
+
+    def sim(theta=0.0, height=0.0, dt=2.5e-4, integrator="euler", qvel=None, full=False,
+            **kw):
         mjm = mujoco.MjModel.from_xml_string(box_xml(theta, height))
         model = jm.from_mjmodel(mjm)
         pts = C.contact_points_from_mjmodel(mjm, model)
         assert pts.num == 8  # a free box: all corners
         scene = I.Scene(points=pts, contact=C.contact_params(**kw),
                         terrain=T.terrain_from_mjmodel(mjm))
-        q, v, d = f(model, scene, jnp.asarray(mjm.qpos0), jnp.asarray(dt))
-        return model, dt * np.arange(1, N_STEPS + 1), np.asarray(q), np.asarray(v), np.asarray(d)
+        qvel = jnp.zeros(6) if qvel is None else jnp.asarray(qvel, jnp.float64)
+        bad, (q, v, d, f) = _box_run_jit(model, scene, jnp.asarray(mjm.qpos0), qvel,
+                                         jnp.asarray(dt), integrator)
+        out = (model, dt * np.arange(1, N_STEPS + 1), np.asarray(q), np.asarray(v),
+               np.asarray(d))
+        return out + (np.asarray(f), bool(bad)) if full else out
 
     return sim
 
@@ -714,3 +729,107 @@ def test_smooth_vs_hard_measured(box_rollout):
     np.testing.assert_allclose(res["smooth", "accel"], res["hard", "accel"], rtol=0.01)
     np.testing.assert_allclose(res["smooth", "restitution"], res["hard", "restitution"], rtol=0.01)
     assert abs(res["smooth", "creep"]) < 1e-5  # m/s; the hard law: none
+
+
+# ------------------------------------------------- linearly implicit Euler ("implicit")
+# Box: 2 kg on 4 corners, K = 1e5, D = 500 N s/m per corner: ω = 447 rad/s, ζ = 1.12; the
+# explicit (semi-implicit Euler) step is stable below 1.7 ms.
+
+def test_implicit_box_rests_at_weight_over_stiffness_at_5ms(box_rollout):
+    K = 1e5
+    model, _t, q, _v, d, f, bad = box_rollout(stiffness=K, damping=500.0, dt=5e-3,
+                                              integrator="implicit", height=0.02, full=True)
+    m, g = float(model.body_mass[1]), -float(model.gravity[2])
+    assert not bad
+    np.testing.assert_allclose(d[-1, :4], m * g / (4 * K), rtol=1e-9)
+    np.testing.assert_allclose(f[-1].sum(0), [0.0, 0.0, m * g], rtol=1e-9, atol=1e-9)
+    # the explicit step at 5 ms never settles: the unstable contact mode, cut off by the
+    # unilateral clamp (no pulling), throws the box off the floor
+    _m, _t, _q, v_ex, d_ex = box_rollout(stiffness=K, damping=500.0, dt=5e-3, height=0.02)
+    assert np.abs(v_ex[-200:, 2]).max() > 0.01
+
+
+def test_implicit_box_slides_and_sticks_at_5ms(box_rollout):
+    ms, md, K = 0.5, 0.4, 1e5
+    th = np.deg2rad(30.0)
+    model, t, _q, v, _d = box_rollout(theta=th, stiffness=K, damping=500.0, mu_static=ms,
+                                    mu_dynamic=md, dt=5e-3, integrator="implicit")
+    g = -float(model.gravity[2])
+    sel = (t > 0.3) & (t < 3.0)
+    a = np.polyfit(t[sel], (v[:, :3] @ _downhill(th))[sel], 1)[0]
+    np.testing.assert_allclose(a, g * (np.sin(th) - md * np.cos(th)), rtol=1e-3)
+    th = np.deg2rad(20.0)
+    model, t, q, _v, _d = box_rollout(theta=th, stiffness=K, damping=500.0, mu_static=ms,
+                                    mu_dynamic=md, dt=5e-3, integrator="implicit")
+    s = (q[:, :3] - q[0, :3]) @ _downhill(th)
+    m = float(model.body_mass[1])
+    deflection = m * g * np.sin(th) / (4 * K)
+    # the box starts touching the surface (depth 0: no force yet), so its first 5 ms step is
+    # a free fall that moves it downhill by ~ g sin θ dt² before the contact holds it
+    assert abs(s[-1]) < 2 * deflection + g * np.sin(th) * 5e-3 ** 2
+    assert abs(s[-1] - s[len(t) // 2]) < 1e-9 * deflection  # no creep
+
+
+def test_implicit_is_first_order_on_a_linear_contact():
+    """Pressed into the floor at 0.1 m/s, the (overdamped) box never leaves contact: a
+    linear spring-damper ODE, on which the implicit step converges at first order to the
+    fine explicit solution."""
+    from jaxsim import integrate as I
+
+    mjm = mujoco.MjModel.from_xml_string(box_xml())
+    model = jm.from_mjmodel(mjm)
+    scene = I.Scene(points=C.contact_points_from_mjmodel(mjm, model),
+                    contact=C.contact_params(1e5, 500.0), terrain=T.terrain_from_mjmodel(mjm))
+    st = I.initial_state(model, scene, mjm.qpos0, np.array([0, 0, -0.1, 0, 0, 0.0]))
+    T_END = 0.005  # mid-transient (decay time 3.6 ms)
+
+    @functools.partial(jax.jit, static_argnames=("n", "integrator"))
+    def z_end(n, integrator):
+        return I.rollout(model, scene, st, n, dt=T_END / n, integrator=integrator,
+                         save_every=n)[0].qpos[2]
+
+    ref = float(z_end(20000, "euler"))  # 0.25 µs steps
+    err = [abs(float(z_end(n, "implicit")) - ref) for n in (10, 20, 40, 80)]
+    ratios = np.array(err[:-1]) / np.array(err[1:])
+    assert np.all((ratios > 1.7) & (ratios < 2.3)), (err, ratios)
+
+
+def test_implicit_bounce_never_gains_energy(box_rollout):
+    """A stiff (K = 1e6 N/m per corner) bounce at 5 ms: the implicit step only dissipates."""
+    model, t, q, v, d, _f, bad = box_rollout(height=0.05, stiffness=1e6, damping=100.0,
+                                              dt=5e-3, integrator="implicit", full=True)
+    assert not bad
+    m, g = float(model.body_mass[1]), -float(model.gravity[2])
+    energy = 0.5 * m * np.sum(v[:, :3] ** 2, 1) + m * g * q[:, 2]  # rotation stays 0
+    e0 = m * g * (0.05 + 0.05)
+    assert np.all(energy <= e0 + 1e-9), energy.max() - e0
+    assert np.max(d) > 0  # it did hit the floor
+
+
+def test_implicit_damping_matrix_is_the_velocity_jacobian(loaded_models):
+    """B of the implicit step equals −∂qfrc/∂q̇ of all applied forces (contact in stick,
+    joint damping and smooth friction, active joint limits) at a standing pose."""
+    from jaxsim import integrate as I
+    from jaxsim import sim
+
+    loaded = loaded_models["builtin"]
+    model = jm.from_mjmodel(loaded.mjmodel)
+    scene = sim.build_scene(loaded, model, {"stiffness": 1e5, "damping": 500.0})
+    st = sim.start_state(loaded, model, scene)
+    rng = np.random.default_rng(3)
+    st = st.replace(qvel=jnp.asarray(0.01 * rng.normal(size=model.topo.nv)))
+    ctrl = jnp.zeros(model.topo.nu)
+    kin = kinematics.forward_kinematics(model, st.qpos)
+    # press the robot 1 mm into the floor so that its sole points touch and stick
+    st = st.replace(qpos=st.qpos.at[2].add(-1e-3 - float(jnp.min(
+        kinematics.point_position(kin, np.array(scene.points.body), scene.points.pos)[:, 2]))))
+    kin = kinematics.forward_kinematics(model, st.qpos)
+
+    def qfrc_of(v):
+        return I.applied_forces(model, scene, st.replace(qvel=v), ctrl, kin)[0]
+
+    _, _, _, cout = I.applied_forces(model, scene, st, ctrl, kin)
+    assert int(np.sum(np.asarray(cout.stick_gain))) >= 4
+    _, B, _ = I.force_slopes(model, scene, st, kin, cout)
+    B_ad = -jax.jacfwd(qfrc_of)(st.qvel)
+    np.testing.assert_allclose(B, B_ad, rtol=1e-10, atol=1e-9 * float(jnp.max(jnp.abs(B_ad))))
