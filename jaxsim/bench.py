@@ -224,6 +224,47 @@ def hlo_kernel_counts(compiled) -> dict:
             "custom_call_targets": targets}
 
 
+def kernel_profile(fn, args, *, calls: int = 5, top: int = 30) -> dict:
+    """Device-side time by kernel of ``fn(*args)`` (already compiled and warm), from a
+    ``jax.profiler`` trace of ``calls`` calls: for each line of the device planes (GPU:
+    CUDA streams and "XLA Ops"), the ``top`` event names by total time (ns per call) with
+    their launch counts per call, and the line's total. Empty on platforms whose trace has
+    no device plane (CPU)."""
+    import glob
+    import tempfile
+
+    import jax
+
+    d = tempfile.mkdtemp(prefix="jaxsim-trace-")
+    _block(fn(*args))
+    with jax.profiler.trace(d):
+        for _ in range(calls):
+            _block(fn(*args))
+    files = glob.glob(f"{d}/**/*.xplane.pb", recursive=True)
+    if not files:
+        return {}
+    pdata = jax.profiler.ProfileData.from_file(files[0])
+    out = {}
+    for plane in pdata.planes:
+        if not plane.name.startswith("/device:"):
+            continue
+        for line in plane.lines:
+            agg = {}
+            for ev in line.events:
+                t, n = agg.get(ev.name, (0.0, 0))
+                agg[ev.name] = (t + ev.duration_ns, n + 1)
+            if not agg:
+                continue
+            rows = sorted(agg.items(), key=lambda kv: -kv[1][0])
+            total = sum(t for t, _ in agg.values())
+            out[f"{plane.name} {line.name}"] = {
+                "total_ns_per_call": total / calls,
+                "events_per_call": sum(n for _, n in agg.values()) / calls,
+                "top": [{"name": k[:160], "ns_per_call": t / calls, "count_per_call": n / calls}
+                        for k, (t, n) in rows[:top]]}
+    return out
+
+
 def device_memory() -> dict | None:
     """``memory_stats()`` of the first device (None on CPU): bytes in use and peak."""
     import jax
