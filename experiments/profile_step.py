@@ -14,6 +14,7 @@ one line per measurement, then a table.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
 import time
@@ -21,6 +22,18 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+
+def _with_solver(method, fn, *args):
+    """``fn(*args)`` with every mass-matrix solve forced to ``method`` (profiling only)."""
+    from jaxsim import dynamics
+
+    orig = dynamics.solve_mass_matrix
+    dynamics.solve_mass_matrix = lambda model, M, b, m="auto": orig(model, M, b, method)
+    try:
+        return fn(*args)
+    finally:
+        dynamics.solve_mass_matrix = orig
 
 
 def variants(model, scene, dt):
@@ -41,6 +54,8 @@ def variants(model, scene, dt):
 
     out = {
         "step-euler": lambda st: integrate.step(model, scene, st, zero(st), dt, "euler")[0],
+        "step-euler-cholesky": lambda st: _with_solver("cholesky", integrate.step, model,
+                                                       scene, st, zero(st), dt, "euler")[0],
         "step-implicit": lambda st: integrate.step(model, scene, st, zero(st), dt,
                                                    "implicit")[0],
         "fk": fk,
@@ -55,11 +70,10 @@ def variants(model, scene, dt):
             actuator.joint_forces(model, scene.actuator, st.qpos, st.qvel, zero(st), st.time)
             + dynamics.passive_forces(model, st.qpos, st.qvel)),
     }
-    if hasattr(dynamics, "tree_ldl"):
-        def tree(st):
-            L, d = dynamics.tree_ldl(model, M(st))
-            return dynamics.tree_ldl_solve(model, L, d, st.qvel)
-        out["fk+M+tree-ldl"] = tree
+    for method in ("fused", "tree") if jax.default_backend() == "gpu" else ("tree",):
+        out[f"fk+M+{method}"] = functools.partial(
+            lambda st, method: dynamics.solve_mass_matrix(model, M(st), st.qvel, method),
+            method=method)
     return out
 
 

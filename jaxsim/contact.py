@@ -87,6 +87,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxsim import spatial
 from jaxsim import terrain as terrain_lib
 from jaxsim.kinematics import Kinematics, body_velocities, point_velocity
 from jaxsim.types import Model
@@ -489,7 +490,7 @@ def contact_step(model: Model, points: ContactPoints, params: ContactParams,
     b = np.asarray(points.body, dtype=int)
     Rb, pb = kin.body_rot[b], kin.body_pos[b]
     r = jnp.asarray(points.radius, dtype)
-    centre = pb + jnp.einsum("pij,pj->pi", Rb, jnp.asarray(points.pos, dtype))
+    centre = pb + spatial.mv(Rb, jnp.asarray(points.pos, dtype))
     hit = terrain_lib.query(terrain, kin.body_pos, kin.body_rot, centre,
                             _exclude_mask(topo, points, terrain))
     n = hit.normal
@@ -506,21 +507,21 @@ def contact_step(model: Model, points: ContactPoints, params: ContactParams,
         ps = jnp.zeros((points.num, 3), dtype)
         v_surf = 0.0
     v_rel = point_velocity(V[b], p) - v_surf
-    anchor_w = ps + jnp.einsum("pij,pj->pi", Rs, cstate.anchor)
-    material_w = pb + jnp.einsum("pij,pj->pi", Rb, cstate.material)
+    anchor_w = ps + spatial.mv(Rs, cstate.anchor)
+    material_w = pb + spatial.mv(Rb, cstate.material)
     anchor_eff = anchor_w + (p - material_w)  # the anchor follows a rolling contact
     cont = cstate.active & (cstate.surface == hit.element)
     force, new_anchor_w, in_contact, gn, gt = contact_forces(params, depth, n, p, v_rel,
                                                              anchor_eff, cont)
     new_state = ContactState(
-        anchor=jnp.einsum("pji,pj->pi", Rs, new_anchor_w - ps),
+        anchor=spatial.mv(jnp.swapaxes(Rs, -1, -2), new_anchor_w - ps),
         active=in_contact,
         surface=jnp.where(in_contact, hit.element, -1).astype(jnp.int32),
-        material=jnp.einsum("pji,pj->pi", Rb, p - pb))
+        material=spatial.mv(jnp.swapaxes(Rb, -1, -2), p - pb))
     # generalised force: wrench [p x F; F] (world origin) on the point's body, minus on the
     # surface body; s_k · w summed over the bodies each dof moves.
     wrench = jnp.concatenate([jnp.cross(p, force), force], -1)  # (P, 6)
-    Sw = wrench @ kin.dof_motion.T  # (P, nv)
+    Sw = spatial.mm(wrench, kin.dof_motion.T)  # (P, nv)
     A = jnp.asarray(topo.body_dof_mask, dtype)
     sel = A[b]
     if sb is not None:

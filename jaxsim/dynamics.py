@@ -22,10 +22,13 @@ inertia, the motor equation's ``J_m`` through the gear ratio) is part of ``M`` a
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from jaxsim import spatial
+from jaxsim import spatial, spd
 from jaxsim.kinematics import Kinematics, body_velocities
 from jaxsim.types import JointType, Model
 
@@ -33,7 +36,8 @@ from jaxsim.types import JointType, Model
 def world_inertias(model: Model, kin: Kinematics):
     """Per-body mass (nbody,), world CoM (nbody, 3) and world-axes inertia about the CoM
     (nbody, 3, 3)."""
-    Ic = kin.body_rot @ model.body_inertia @ jnp.swapaxes(kin.body_rot, -1, -2)
+    R = kin.body_rot
+    Ic = spatial.mm(spatial.mm(R, model.body_inertia), jnp.swapaxes(R, -1, -2))
     return model.body_mass, kin.body_com, Ic
 
 
@@ -41,7 +45,7 @@ def _bias_accelerations(model: Model, kin: Kinematics, qvel: jax.Array) -> jax.A
     """``ṡ_k q̇_k`` per dof (nv, 6): the velocity-product acceleration each dof adds."""
     P = jnp.asarray(model.topo.dof_pre_velocity_mask, qvel.dtype)
     S = kin.dof_motion
-    V_pre = (P * qvel) @ S
+    V_pre = spatial.mm(P * qvel, S)
     return spatial.cross_motion(V_pre, S) * qvel[:, None]
 
 
@@ -58,7 +62,7 @@ def inverse_dynamics(model: Model, kin: Kinematics, qvel: jax.Array, qacc: jax.A
     A = jnp.asarray(topo.body_dof_mask, dtype)
     S = kin.dof_motion
     V = body_velocities(model, kin, qvel)
-    acc = A @ (S * qacc[:, None] + _bias_accelerations(model, kin, qvel))
+    acc = spatial.mm(A, S * qacc[:, None] + _bias_accelerations(model, kin, qvel))
     if gravity:
         acc = acc + jnp.concatenate([jnp.zeros(3, dtype), -model.gravity])
     m, c, Ic = world_inertias(model, kin)
@@ -66,7 +70,7 @@ def inverse_dynamics(model: Model, kin: Kinematics, qvel: jax.Array, qacc: jax.A
         V, spatial.apply_inertia(m, c, Ic, V))
     if external_forces is not None:
         f = f - external_forces
-    tau = jnp.sum(S * (A.T @ f), axis=-1)
+    tau = jnp.sum(S * spatial.mm(A.T, f), axis=-1)
     return tau + model.dof_armature * qacc
 
 
@@ -91,14 +95,14 @@ def composite_inertias(model: Model, kin: Kinematics) -> jax.Array:
     m, c, Ic = world_inertias(model, kin)
     I6 = spatial.spatial_inertia(m, c, Ic)
     A = jnp.asarray(model.topo.body_dof_mask, I6.dtype)
-    return jnp.einsum("bk,bij->kij", A, I6)
+    return jnp.sum(A.T[:, :, None, None] * I6[None], axis=1)
 
 
 def mass_matrix(model: Model, kin: Kinematics) -> jax.Array:
     """Joint-space inertia matrix ``M(q)`` (nv, nv), armature included (CRBA, dense)."""
     S = kin.dof_motion
-    F = jnp.einsum("kij,kj->ki", composite_inertias(model, kin), S)
-    X = S @ F.T  # X[k, l] = s_k · Ic_l s_l
+    F = spatial.mv(composite_inertias(model, kin), S)
+    X = spatial.mm(S, F.T)  # X[k, l] = s_k · Ic_l s_l
     U = model.topo.dof_ancestor_mask
     M = jnp.where(U, X, jnp.where(U.T, X.T, 0.0))
     return M + jnp.diag(model.dof_armature)
@@ -113,30 +117,37 @@ def passive_forces(model: Model, qpos: jax.Array, qvel: jax.Array) -> jax.Array:
     contact-like forces of the simulation stage)."""
     topo = model.topo
     spring = jnp.zeros(topo.nv, qvel.dtype)
-    for j, jt in enumerate(topo.joint_type):
-        qa, da = topo.joint_qadr[j], topo.joint_dadr[j]
-        k = model.jnt_stiffness[j]
-        if jt in (JointType.HINGE, JointType.SLIDE):
-            spring = spring.at[da].set(-k * (qpos[qa] - model.qpos_spring[qa]))
-        elif jt == JointType.BALL:
-            dq = spatial.quat_difference_local(qpos[qa:qa + 4], model.qpos_spring[qa:qa + 4])
-            spring = spring.at[da:da + 3].set(-k * dq)
-        elif jt == JointType.FREE:
-            spring = spring.at[da:da + 3].set(-k * (qpos[qa:qa + 3] - model.qpos_spring[qa:qa + 3]))
-            dq = spatial.quat_difference_local(qpos[qa + 3:qa + 7],
-                                               model.qpos_spring[qa + 3:qa + 7])
-            spring = spring.at[da + 3:da + 6].set(-k * dq)
+    jt = np.asarray(topo.joint_type, dtype=int)
+    qadr, dadr = np.asarray(topo.joint_qadr, dtype=int), np.asarray(topo.joint_dadr, dtype=int)
+    lin = np.flatnonzero((jt == JointType.HINGE) | (jt == JointType.SLIDE))
+    if lin.size:  # one block for all hinges and slides
+        qa = qadr[lin]
+        spring = spring.at[dadr[lin]].set(
+            -model.jnt_stiffness[lin] * (qpos[qa] - model.qpos_spring[qa]))
+    free = np.flatnonzero(jt == JointType.FREE)
+    if free.size:  # free-joint translation springs
+        qa = qadr[free][:, None] + np.arange(3)
+        spring = spring.at[dadr[free][:, None] + np.arange(3)].set(
+            -model.jnt_stiffness[free][:, None] * (qpos[qa] - model.qpos_spring[qa]))
+    rot = np.flatnonzero((jt == JointType.FREE) | (jt == JointType.BALL))
+    if rot.size:  # ball and free-joint rotation springs, on the rotation vector
+        off = np.where(jt[rot] == JointType.FREE, 3, 0)
+        qa = (qadr[rot] + off)[:, None] + np.arange(4)
+        dq = spatial.quat_difference_local(qpos[qa], model.qpos_spring[qa])
+        spring = spring.at[(dadr[rot] + off)[:, None] + np.arange(3)].set(
+            -model.jnt_stiffness[rot][:, None] * dq)
     return spring - model.dof_damping * qvel
 
 
 def forward_dynamics(model: Model, kin: Kinematics, qvel: jax.Array, qfrc: jax.Array,
-                     external_forces: jax.Array | None = None) -> jax.Array:
+                     external_forces: jax.Array | None = None,
+                     method: str = "auto") -> jax.Array:
     """Accelerations ``q̈`` (nv,) under generalised forces ``qfrc`` (nv,; actuation plus
     passive) and optional body ``external_forces`` (see :func:`inverse_dynamics`):
-    ``M q̈ = qfrc + Σ J_bᵀ f_b - c - g``, solved by Cholesky."""
+    ``M q̈ = qfrc + Σ J_bᵀ f_b - c - g``, solved by :func:`solve_mass_matrix` with
+    ``method`` (default: the fastest Cholesky for the platform)."""
     rhs = qfrc - inverse_dynamics(model, kin, qvel, jnp.zeros_like(qvel), external_forces)
-    L = jnp.linalg.cholesky(mass_matrix(model, kin))
-    return jax.scipy.linalg.cho_solve((L, True), rhs)
+    return solve_mass_matrix(model, mass_matrix(model, kin), rhs, method)
 
 
 def momentum(model: Model, kin: Kinematics, qvel: jax.Array) -> jax.Array:
@@ -185,3 +196,144 @@ def eq1_blocks(model: Model, M: jax.Array, c: jax.Array, g: jax.Array) -> dict:
     return {"B_M_B": M[b, b], "B_M_L": M[b, l], "L_M_B": M[l, b], "L_M_L": M[l, l],
             "c_B": c[b], "c_L": c[l], "g_B": g[b], "g_L": g[l], "limbs": limbs}
 
+
+# ---- tree-sparse LᵀDL factorisation of M ----------------------------------------------
+#
+# M of a kinematic tree has M[i, j] = 0 unless dof i is an ancestor of dof j or vice versa
+# (in the *dof tree*: a multi-dof joint such as the free joint is a chain of its dofs, and
+# the first dof of a joint hangs off the last dof of the nearest ancestor joint). Its LᵀDL
+# factorisation (Featherstone, RBDA §6.5) has no fill-in. Dofs of equal depth in the dof
+# tree are independent (a dof's row is modified only by its descendants), so the
+# factorisation and both triangular solves run one depth at a time: a handful of dense
+# masked element-wise / small-reduction ops per depth, no cuSOLVER, fixed shapes.
+
+
+@functools.lru_cache(maxsize=None)
+def dof_tree(topo) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...]]:
+    """Static dof tree of a :class:`~jaxsim.types.Topology`: ``(parent, strict, levels)``.
+
+    ``parent`` (nv,) int: each dof's parent dof (-1: the root); for a multi-dof joint dof
+    ``i > 0`` of the joint hangs off dof ``i - 1``, dof 0 off the last dof of the nearest
+    ancestor node that has dofs. ``strict`` (nv, nv) bool: ``[k, a]`` true when ``a`` is a
+    strict ancestor of ``k`` (so ``strict | strict.T | I`` is M's sparsity pattern, which
+    is checked against ``topo.dof_ancestor_mask``). ``levels``: the dof indices of each
+    depth, root depth first. MuJoCo's dof order puts parents first, so ``strict`` is lower
+    triangular."""
+    nv = topo.nv
+    # last dof of each node (-1: a WELD node) and the first dof of each joint
+    node_last = {}
+    for k in range(nv):
+        node_last[topo.dof_node[k]] = k
+    parent = np.full(nv, -1, dtype=int)
+    for k in range(nv):
+        j = topo.dof_joint[k]
+        if k > topo.joint_dadr[j]:
+            parent[k] = k - 1
+        else:
+            n = topo.node_parent[topo.dof_node[k]]
+            while n >= 0 and n not in node_last:
+                n = topo.node_parent[n]
+            parent[k] = node_last[n] if n >= 0 else -1
+    if np.any(parent >= np.arange(nv)):
+        raise ValueError("dof order does not put parents first")
+    strict = np.zeros((nv, nv), dtype=bool)
+    depth = np.zeros(nv, dtype=int)
+    for k in range(nv):  # parents first: parent rows are complete
+        p = parent[k]
+        if p >= 0:
+            strict[k] = strict[p]
+            strict[k, p] = True
+            depth[k] = depth[p] + 1
+    pattern = strict | strict.T | np.eye(nv, dtype=bool)
+    mask = np.asarray(topo.dof_ancestor_mask, dtype=bool)
+    if nv and not np.array_equal(pattern, mask | mask.T):
+        raise ValueError("dof tree disagrees with topo.dof_ancestor_mask")
+    levels = tuple(np.flatnonzero(depth == t) for t in range(depth.max() + 1 if nv else 0))
+    return parent, strict, levels
+
+
+def _tree_factor(model: Model, M: jax.Array, b: jax.Array | None = None):
+    """The level-parallel LTDL sweep (deepest depth first) on the pattern-masked,
+    symmetrised ``M``. With ``b`` (nv,) the same sweep also solves ``Lᵀ y = b`` (the
+    ``y_k`` of a depth are final when it is processed; ``y[a] -= L[k, a] y_k``). Returns
+    ``(W, y)``: ``diag(W) = d`` and ``W[k, a] = d_k L[k, a]`` for ``a`` a strict ancestor
+    of ``k``; ``y`` is None without ``b``."""
+    _, strict, levels = dof_tree(model.topo)
+    pattern = strict | strict.T | np.eye(model.topo.nv, dtype=bool)
+    W = jnp.where(pattern, 0.5 * (M + jnp.swapaxes(M, -1, -2)), 0.0)
+    S = jnp.asarray(strict, W.dtype)
+    for K in levels[:0:-1]:  # the root depth updates nothing
+        rows = W[K] * S[K]  # (|K|, nv): d_k L[k, ancestors(k)]
+        lk = rows / W[K, K][:, None]  # L[k, ancestors(k)]
+        # W[a, b] -= Σ_k d_k L[k, a] L[k, b]: element-wise products and a |K|-term sum,
+        # full width (static shapes; cheaper here than slicing to the ancestors' block)
+        W = W - jnp.sum(lk[:, :, None] * rows[:, None, :], axis=0)
+        if b is not None:
+            b = b - jnp.sum(lk * b[K][:, None], axis=0)
+    return W, b
+
+
+def _tree_forward(model: Model, Ls: jax.Array, x: jax.Array) -> jax.Array:
+    """Solve ``L x_out = x`` (x (nv,)) root depth first, given the strict part ``Ls``:
+    each depth pushes ``x[j] -= Σ_{k in K} L[j, k] x_k`` to its descendants ``j``."""
+    _, _, levels = dof_tree(model.topo)
+    for K in levels[:-1]:
+        x = x - jnp.sum(Ls[:, K] * x[K], axis=1)
+    return x
+
+
+def tree_ldl(model: Model, M: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Tree-sparse LᵀDL factorisation ``M = Lᵀ diag(d) L`` of the joint-space inertia.
+
+    ``L`` (nv, nv): unit lower triangular, ``L[k, a] != 0`` only for ``a`` a strict
+    ancestor of dof ``k`` in the dof tree (:func:`dof_tree`), i.e. exactly M's sparsity
+    below the diagonal (no fill-in). ``d`` (nv,): positive for SPD ``M``. The product is
+    ``M[i, j] = Σ_k d_k L[k, i] L[k, j]``. ``M`` is symmetrised, ``(M + Mᵀ)/2``, as
+    ``jnp.linalg.cholesky`` does, and its entries outside the tree pattern are ignored.
+
+    RBDA §6.5's LTDL run one dof depth at a time, deepest first: for the dofs ``K`` of a
+    depth (mutually independent), ``d_k = W[k, k]``, ``L[k, anc] = W[k, anc] / d_k`` and
+    ``W[a, b] -= Σ_{k in K} d_k L[k, a] L[k, b]`` for ancestors ``a, b`` — element-wise ops
+    and small sums only (no cuSOLVER, no loop primitive, fixed shapes; vmap/grad work).
+    Use :func:`tree_ldl_solve` to solve ``M x = b``."""
+    _, strict, _ = dof_tree(model.topo)
+    W, _ = _tree_factor(model, M)
+    d = jnp.diagonal(W)
+    L = jnp.where(strict, W / d[:, None], 0.0) + jnp.eye(model.topo.nv, dtype=M.dtype)
+    return L, d
+
+
+def tree_ldl_solve(model: Model, L: jax.Array, d: jax.Array, b: jax.Array) -> jax.Array:
+    """Solve ``Lᵀ diag(d) L x = b`` for ``x`` (nv,) given :func:`tree_ldl`'s ``(L, d)``.
+
+    Level by level: ``Lᵀ y = b`` deepest depth first (each depth pushes ``L[K]ᵀ y_K`` to
+    its ancestors), ``z = y / d``, then ``L x = z`` root first (each depth pushes
+    ``L[:, K] x_K`` to its descendants). Only the strict lower part of ``L`` is read."""
+    _, strict, levels = dof_tree(model.topo)
+    Ls = jnp.where(strict, L, 0.0)
+    y = b
+    for K in levels[:0:-1]:
+        y = y - jnp.sum(Ls[K] * y[K][:, None], axis=0)
+    return _tree_forward(model, Ls, y / d)
+
+
+def solve_mass_matrix(model: Model, M: jax.Array, b: jax.Array,
+                      method: str = "auto") -> jax.Array:
+    """``M⁻¹ b`` for the joint-space inertia ``M`` (nv, nv) (or any SPD matrix with its
+    pattern) and ``b`` (nv,).
+
+    ``method``: ``"auto"`` (the fused Pallas Cholesky kernel on CUDA GPUs, dense Cholesky
+    elsewhere), ``"cholesky"`` (``jnp.linalg``: LAPACK / cuSOLVER), ``"fused"`` (see
+    :mod:`jaxsim.spd`), or ``"tree"``: the tree-sparse LᵀDL of :func:`tree_ldl` with the
+    ``Lᵀ`` solve done in the factorisation sweep, then ``D`` and the ``L`` solve
+    (:func:`tree_ldl_solve`'s algebra); element-wise ops only, exploiting the tree
+    sparsity that :func:`mass_matrix` has."""
+    if method == "tree":
+        _, strict, _ = dof_tree(model.topo)
+        W, y = _tree_factor(model, M, b)
+        d = jnp.diagonal(W)
+        Ls = jnp.where(strict, W / d[:, None], 0.0)
+        return _tree_forward(model, Ls, y / d)
+    if method not in spd.METHODS:
+        raise ValueError(f"unknown method {method!r}; use one of {spd.METHODS + ('tree',)}")
+    return spd.solve(M, b, method)

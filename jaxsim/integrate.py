@@ -230,8 +230,10 @@ def force_slopes(model: Model, scene: Scene, state: State, kin, cout):
     if cout is not None:
         J = contact.contact_jacobians(model, scene.points, scene.terrain, kin, cout)
         Kc, Dc = contact.contact_impedance(scene.contact, cout)
-        K = K + jnp.einsum("pai,pab,pbj->ij", J, Kc, J)
-        B = B + jnp.einsum("pai,pab,pbj->ij", J, Dc, J)
+        # Σ_i J_iᵀ K_i J_i, contracted as (3P, nv)ᵀ (3P, nv) products
+        Jt = jnp.swapaxes(J, -1, -2)  # (P, nv, 3)
+        K = K + jnp.sum(spatial.mm(Jt, spatial.mm(Kc, J)), axis=0)
+        B = B + jnp.sum(spatial.mm(Jt, spatial.mm(Dc, J)), axis=0)
         terms = (J, Kc, Dc)
     return K, B, terms
 
@@ -253,15 +255,13 @@ def implicit_velocity_step(model: Model, scene: Scene, state: State, ctrl: jax.A
     qvel = state.qvel
     rhs = qfrc - dynamics.inverse_dynamics(model, kin, qvel, jnp.zeros_like(qvel), ext)
     M = dynamics.mass_matrix(model, kin) + h * B + h * h * K
-    L = jnp.linalg.cholesky(M)
     # Δq̇ / h: tends to the explicit M⁻¹ (f − c − g) as h → 0 (the info of a zero step)
-    qacc = jax.scipy.linalg.cho_solve((L, True), rhs - h * (K @ qvel))
+    qacc = dynamics.solve_mass_matrix(model, M, rhs - h * spatial.mv(K, qvel))
     dv = h * qacc
     if terms is not None:
         J, Kc, Dc = terms
-        v_new, dv_pt = J @ (qvel + dv), J @ dv
-        force = cout.force - jnp.einsum("pab,pb->pa", Kc, h * v_new) - jnp.einsum(
-            "pab,pb->pa", Dc, dv_pt)
+        v_new, dv_pt = spatial.mv(J, qvel + dv), spatial.mv(J, dv)
+        force = cout.force - spatial.mv(Kc, h * v_new) - spatial.mv(Dc, dv_pt)
         cout = cout._replace(force=force)
     return dv, cstate, StepInfo(qacc, qfrc, cout)
 

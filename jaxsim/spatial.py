@@ -154,6 +154,20 @@ def cross_force(v: jnp.ndarray, f: jnp.ndarray) -> jnp.ndarray:
     return jnp.concatenate([jnp.cross(w, fn) + jnp.cross(u, ff), jnp.cross(w, ff)], -1)
 
 
+def mm(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
+    """Matrix product ``a @ b`` of small matrices (..., n, k) x (..., k, m) written as a
+    broadcast product and a sum over ``k``. Under ``vmap`` over thousands of environments
+    XLA fuses it with its neighbours into one loop; ``@`` would become a batched GEMM
+    launch with layout transposes around it, slower for per-environment sizes of 3-30."""
+    return jnp.sum(a[..., :, :, None] * b[..., None, :, :], axis=-2)
+
+
+def mv(a: jnp.ndarray, x: jnp.ndarray) -> jnp.ndarray:
+    """Matrix-vector product ``a @ x`` ((..., n, k) x (..., k)) as a product and a sum
+    (see :func:`mm`)."""
+    return jnp.sum(a * x[..., None, :], axis=-1)
+
+
 def spatial_inertia(mass: jnp.ndarray, com: jnp.ndarray, inertia_com: jnp.ndarray) -> jnp.ndarray:
     """6x6 spatial inertia about the origin of the frame in which ``com`` is given.
 
@@ -172,7 +186,7 @@ def apply_inertia(mass, com, inertia_com, v: jnp.ndarray) -> jnp.ndarray:
     the 6x6 matrix; same arguments as :func:`spatial_inertia`, ``v`` motion (..., 6)."""
     w, u = v[..., :3], v[..., 3:]
     lin = mass[..., None] * (u + jnp.cross(w, com))
-    ang = jnp.einsum("...ij,...j->...i", inertia_com, w) + jnp.cross(com, lin)
+    ang = mv(inertia_com, w) + jnp.cross(com, lin)
     return jnp.concatenate([ang, lin], -1)
 
 

@@ -1,0 +1,43 @@
+"""The fused Pallas Cholesky kernel (run by Pallas' interpreter here) against numpy, and
+its custom reverse-mode rule against the derivative of jnp.linalg's Cholesky solve."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxsim import spd
+
+
+def _spd(rng, batch, n):
+    A = rng.normal(size=(batch, n, n))
+    return A @ np.swapaxes(A, 1, 2) + n * np.eye(n), rng.normal(size=(batch, n))
+
+
+@pytest.mark.parametrize("n", [6, 29, 38])  # padded to 16, 32, 64
+def test_fused_solve_matches_numpy(n):
+    rng = np.random.default_rng(n)
+    M, b = _spd(rng, 3, n)
+    x = jax.jit(jax.vmap(lambda M, b: spd.fused_solve(M, b, True)))(M, b)
+    ref = np.linalg.solve(M, b[..., None])[..., 0]
+    np.testing.assert_allclose(np.asarray(x), ref, rtol=1e-12, atol=1e-14)
+
+
+def test_fused_solve_gradient_matches_cholesky():
+    rng = np.random.default_rng(1)
+    M, b = _spd(rng, 1, 29)
+    loss = lambda solve: lambda M, b: jnp.sum(jnp.sin(solve(M, b)))
+    g = jax.grad(loss(lambda M, b: spd.fused_solve(M, b, True)), argnums=(0, 1))(M[0], b[0])
+    ref = jax.grad(loss(spd.cholesky_solve), argnums=(0, 1))(M[0], b[0])
+    for a, r in zip(g, ref):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(r), rtol=1e-10, atol=1e-14)
+
+
+def test_auto_is_cholesky_off_gpu_and_methods_are_checked():
+    rng = np.random.default_rng(2)
+    M, b = _spd(rng, 1, 29)
+    if jax.default_backend() != "gpu":
+        np.testing.assert_array_equal(np.asarray(jax.jit(spd.solve)(M[0], b[0])),
+                                      np.asarray(jax.jit(spd.cholesky_solve)(M[0], b[0])))
+    with pytest.raises(ValueError, match="unknown SPD solve method"):
+        spd.solve(M[0], b[0], "qr")
