@@ -103,8 +103,13 @@ def main(argv=None) -> int:
         states = bench.ours_batch(model, st0, batch, seed=7)
         for name in names:
             t0 = time.perf_counter()
-            compiled, t = bench.time_compiled(jax.jit(jax.vmap(fns[name])), (states,),
-                                              budget_s=args.budget)
+            try:
+                compiled, t = bench.time_compiled(jax.jit(jax.vmap(fns[name])), (states,),
+                                                  budget_s=args.budget)
+            except Exception as e:  # noqa: BLE001 (record it, go on with the others)
+                result["rows"].append({"variant": name, "batch": batch, "error": repr(e)})
+                print(f"{name:>20s} @ {batch:6d}: FAILED {e!r}"[:2000], flush=True)
+                continue
             row = {"variant": name, "batch": batch, "call_s": t["median_s"],
                    "ns_per_env": t["median_s"] / batch * 1e9, "compile_s": t["compile_s"],
                    "kernels": bench.hlo_kernel_counts(compiled), "cost": bench.cost_of(compiled)}

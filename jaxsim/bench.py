@@ -48,6 +48,7 @@ CPU_BATCHES = (1, 1024)
 DEFAULT_K = 1.0e5  # N/m per point
 DEFAULT_D = 500.0  # N s/m per point
 DEFAULT_DT = 1.0e-3  # s
+THROUGHPUT_CONFIGS = (("implicit", 5.0e-3), ("euler", 1.0e-3))  # (integrator, dt s) of ours
 DEFAULT_SIGMA = 0.01  # initial-state noise (m, rad, m/s, rad/s)
 
 
@@ -459,12 +460,14 @@ def _throughput_row(compiled, args, batch, n_steps, dt, compile_s, budget_s, ext
     return row
 
 
-def table_throughput_ours(batches=None, steps=None, *, dt=DEFAULT_DT, stiffness=DEFAULT_K,
-                          damping=DEFAULT_D, models=("humanoid", "mjx-humanoid"),
-                          threads: int = 1, budget_s: float = 2.0, sigma=DEFAULT_SIGMA,
-                          integrator: str = "euler") -> dict:
+def table_throughput_ours(batches=None, steps=None, *, configs=THROUGHPUT_CONFIGS,
+                          stiffness=DEFAULT_K, damping=DEFAULT_D,
+                          models=("humanoid", "mjx-humanoid"), threads: int = 1,
+                          budget_s: float = 2.0, sigma=DEFAULT_SIGMA) -> dict:
     """Batched step throughput of ours (float32): built-in humanoid with its 8 sole points,
-    and MJX's humanoid with its 8 foot-capsule points, semi-implicit Euler."""
+    and MJX's humanoid with its 8 foot-capsule points, for each ``(integrator, dt)`` of
+    ``configs`` (default: linearly implicit Euler at MJX's 5 ms, semi-implicit Euler at
+    1 ms, below its stable bound)."""
     import jax.numpy as jnp
 
     from jaxsim import sim
@@ -476,33 +479,37 @@ def table_throughput_ours(batches=None, steps=None, *, dt=DEFAULT_DT, stiffness=
         source, points = _ours_source(name)
         loaded, model, scene, st0 = ours_setup(source, dtype=jnp.float32, stiffness=stiffness,
                                                damping=damping, points=points)
-        bound = sim.stable_timestep(model, scene, st0.qpos, integrator)
-        config[name] = {"points": scene.points.num, "point_names": list(scene.points.names),
-                        "stiffness": stiffness, "damping": damping, "dt": dt,
-                        "integrator": integrator, "stable_dt_bound": bound,
-                        "mass_kg": float(np.sum(np.asarray(model.body_mass))),
-                        "nv": model.topo.nv, "dtype": "float32", "sigma": sigma,
-                        "contact_mode": scene.contact.mode}
-        jobs, metas = [], []
-        for b in batches:
-            n = (steps or {}).get(b) or default_steps(b, plat, "ours")
-            states = ours_batch(model, st0, b, sigma, seed=b)
-            fn = ours_rollout_fn(n, dt, integrator)
-            jobs.append((fn, (model, scene, states)))
-            metas.append((b, n))
-        compiled = compile_aot(jobs, threads)
-        for (b, n), (c, cs), (_, args) in zip(metas, compiled, jobs):
-            def extra(out):
-                st, div = out
-                return {"diverged_fraction": float(np.mean(np.asarray(div))),
-                        "final_base_z_mean": float(np.mean(np.asarray(st.qpos[:, 2])))}
+        for integrator, dt in configs:
+            variant = f"{integrator} {dt * 1e3:g} ms"
+            bound = sim.stable_timestep(model, scene, st0.qpos, integrator)
+            config[f"{name} {variant}"] = {
+                "points": scene.points.num, "point_names": list(scene.points.names),
+                "stiffness": stiffness, "damping": damping, "dt": dt,
+                "integrator": integrator, "stable_dt_bound": bound,
+                "mass_kg": float(np.sum(np.asarray(model.body_mass))),
+                "nv": model.topo.nv, "dtype": "float32", "sigma": sigma,
+                "contact_mode": scene.contact.mode}
+            jobs, metas = [], []
+            for b in batches:
+                n = (steps or {}).get(b) or default_steps(b, plat, "ours")
+                states = ours_batch(model, st0, b, sigma, seed=b)
+                jobs.append((ours_rollout_fn(n, dt, integrator), (model, scene, states)))
+                metas.append((b, n))
+            compiled = compile_aot(jobs, threads)
+            for (b, n), (c, cs), (_, args) in zip(metas, compiled, jobs):
+                def extra(out):
+                    st, div = out
+                    return {"diverged_fraction": float(np.mean(np.asarray(div))),
+                            "final_base_z_mean": float(np.mean(np.asarray(st.qpos[:, 2])))}
 
-            row = _throughput_row(c, args, b, n, dt, cs, budget_s, extra)
-            row.update({"sim": "ours", "model": name})
-            rows.append(row)
-            print(f"ours {name} batch {b}: {row['steps_per_s']:.4g} steps/s "
-                  f"({row['sim_s_per_wall_s']:.4g} sim-s/s), compile {cs:.1f} s", flush=True)
-            del c
+                row = _throughput_row(c, args, b, n, dt, cs, budget_s, extra)
+                row.update({"sim": "ours", "model": name, "variant": variant,
+                            "integrator": integrator})
+                rows.append(row)
+                print(f"ours {name} {variant} batch {b}: {row['steps_per_s']:.4g} steps/s "
+                      f"({row['sim_s_per_wall_s']:.4g} sim-s/s), compile {cs:.1f} s",
+                      flush=True)
+                del c
     return {"table": "throughput-ours", "config": config, "rows": rows,
             "compile_threads": threads}
 
@@ -786,8 +793,9 @@ def table_kernels(batches=None, *, source: str = "humanoid", dtypes=None,
 # compile times and gradients
 # ------------------------------------------------------------------------------------------
 
-def table_compile_grad_ours(batch=None, n_steps: int = 100, *, dt=DEFAULT_DT,
-                            stiffness=DEFAULT_K, damping=DEFAULT_D, sigma=DEFAULT_SIGMA,
+def table_compile_grad_ours(batch=None, n_steps: int = 100, *,
+                            integrator: str = THROUGHPUT_CONFIGS[0][0],
+                            dt: float = THROUGHPUT_CONFIGS[0][1], stiffness=DEFAULT_K, damping=DEFAULT_D, sigma=DEFAULT_SIGMA,
                             save_every=(100, 10), mode: str = "hard",
                             budget_s: float = 2.0, source: str = "humanoid",
                             gradients=("K", "state")) -> dict:
@@ -814,6 +822,7 @@ def table_compile_grad_ours(batch=None, n_steps: int = 100, *, dt=DEFAULT_DT,
     ctrl = jnp.zeros((batch, model.topo.nu), jnp.float32)
     rows = []
     mem0 = device_memory()
+    step_kw = {"integrator": integrator}
 
     def record(name, fn, args, **extra):
         c, t = time_compiled(fn, args, budget_s=budget_s)
@@ -828,7 +837,7 @@ def table_compile_grad_ours(batch=None, n_steps: int = 100, *, dt=DEFAULT_DT,
         return row, c
 
     def one_step(model, scene, st, u):
-        return step(model, scene, st, u, dt)[0]
+        return step(model, scene, st, u, dt, **step_kw)[0]
 
     record("step", jax.jit(jax.vmap(one_step, in_axes=(None, None, 0, 0))),
            (model, scene, states, ctrl), n_steps=1)
@@ -836,7 +845,7 @@ def table_compile_grad_ours(batch=None, n_steps: int = 100, *, dt=DEFAULT_DT,
     def run(model, scene, st, k, every):
         sc = scene.replace(contact=scene.contact.replace(stiffness=k))
         out = rollout(model, sc, st, n_steps, dt=dt, save_every=every,
-                      log=lambda m, s, x, info: x.qpos[2])
+                      log=lambda m, s, x, info: x.qpos[2], **step_kw)
         return out[0].qpos[2]
 
     fwd = jax.jit(lambda m, s, st, k: jnp.mean(jax.vmap(
@@ -869,7 +878,7 @@ def table_compile_grad_ours(batch=None, n_steps: int = 100, *, dt=DEFAULT_DT,
         del c
     return {"table": "compile-grad-ours",
             "config": {"model": source, "points": scene.points.num, "batch": batch,
-                       "n_steps": n_steps,
+                       "n_steps": n_steps, "integrator": integrator,
                        "dt": dt, "stiffness": stiffness, "damping": damping,
                        "contact_mode": mode, "dtype": "float32", "loss": "mean final base z",
                        "device_memory_before": mem0},
@@ -1339,7 +1348,9 @@ def markdown_throughput(ours: dict | None, mjx: dict | None) -> str:
              ("ours", "mjx-humanoid", None): "ours: MJX humanoid",
              ("mjx", "mjx-humanoid", "default"): "MJX",
              ("mjx", "mjx-humanoid", "no-constraints"): "MJX no constraints"}
-    name = lambda c: label.get(c, c[1])
+    names = {"humanoid": "built-in humanoid", "mjx-humanoid": "MJX humanoid"}
+    name = lambda c: label.get(c, f"ours: {names.get(c[1], c[1])}, {c[2]}" if c[0] == "ours"
+                               else c[1])
     by = {(r["sim"], r.get("model"), r.get("variant"), r["batch"]): r for r in rows}
     refs = [c for c in cols if c[0] == "mjx"]
     ours_cols = [c for c in cols if c[0] == "ours"]

@@ -1,10 +1,12 @@
 """Forward kinematics, Jacobians, centre of mass.
 
-One pass down the tree, level by level (all nodes of a depth at once, one vectorised
-block per joint type), gives every node's world pose and every dof's *motion vector*
-``s_k`` in world Plücker coordinates (see :mod:`jaxsim.spatial`). Everything else here and
-in :mod:`jaxsim.dynamics` is dense algebra on those vectors with static ancestor masks:
-the velocity of body ``b`` is ``Σ_k A[b,k] s_k q̇_k`` and its Jacobian is ``A[b] ⊙ S``.
+Forward kinematics computes every node's pose relative to its parent in one vectorised
+block per joint type over the whole tree, composes them down the tree level by level (all
+nodes of a depth at once), then derives every dof's *motion vector* ``s_k`` in world
+Plücker coordinates (see :mod:`jaxsim.spatial`) from the world poses in one block.
+Everything else here and in :mod:`jaxsim.dynamics` is dense algebra on those vectors with
+static ancestor masks: the velocity of body ``b`` is ``Σ_k A[b,k] s_k q̇_k`` and its
+Jacobian is ``A[b] ⊙ S``.
 
 Motion vectors by joint type (``R_pre``, ``p_pre``: the frame before the joint; ``a``: the
 joint axis in world; ``o``: the anchor in world):
@@ -41,88 +43,144 @@ class Kinematics:
     dof_motion: jax.Array
 
 
-def _joint_group(model: Model, jtype: int, nodes: np.ndarray, R_pre, p_pre, qpos):
-    """Pose after the joints of one type-homogeneous group of nodes, and their dof motion
-    vectors (rows ordered as the nodes, each node's dofs consecutive)."""
+def _mul33(A, B):
+    """Batched 3x3 matrix product ``A @ B`` (..., 3, 3), written as three broadcast
+    multiply-adds so that it fuses with its neighbours (no dot or reduction op)."""
+    return (A[..., :, 0, None] * B[..., None, 0, :] + A[..., :, 1, None] * B[..., None, 1, :]
+            + A[..., :, 2, None] * B[..., None, 2, :])
+
+
+def _mul3(A, v):
+    """Batched matrix-vector product ``A @ v``: (..., 3, 3) x (..., 3) -> (..., 3)."""
+    return (A[..., :, 0] * v[..., 0, None] + A[..., :, 1] * v[..., 1, None]
+            + A[..., :, 2] * v[..., 2, None])
+
+
+def _local_transforms(model: Model, qpos: jax.Array):
+    """Pose ``(R_loc, p_loc)`` ((nnode, 3, 3), (nnode, 3)) of every node in the frame of its
+    parent node (body offset for a body's first node, then the joint), in node order.
+
+    One vectorised block per joint type over the whole tree; these depend on ``qpos`` and
+    the model only. With ``R_o``/``p_o`` the body offset (identity for a body's later
+    nodes) and ``r`` the joint anchor in the frame before the joint:
+    hinge ``R_o Rod(a, q - q0)``, ``p_o + R_o (r - Rod r)``; slide ``R_o``,
+    ``p_o + R_o a (q - q0)``; ball ``R_o R(quat)``, ``p_o + R_o (r - R(quat) r)``; weld the
+    offset. A free joint's pose is its ``qpos`` in the world (offset and parent unused)."""
     topo = model.topo
-    dtype = R_pre.dtype
-    if jtype == JointType.WELD:
-        return R_pre, p_pre, jnp.zeros((0, 6), dtype)
-    joints = np.array([topo.node_joint[n] for n in nodes])
-    qadr = np.array([topo.joint_qadr[j] for j in joints])
-    if jtype == JointType.FREE:
-        pos = qpos[qadr[:, None] + np.arange(3)]
-        R = spatial.quat_to_mat(qpos[qadr[:, None] + np.arange(3, 7)])
-        eye = jnp.broadcast_to(jnp.eye(3, dtype=dtype), R.shape)
-        trans = jnp.concatenate([jnp.zeros_like(eye), eye], -1)  # rows [0; e_j]
-        axes = jnp.swapaxes(R, -1, -2)  # rows R e_j
-        rot = jnp.concatenate([axes, jnp.cross(pos[:, None, :], axes)], -1)
-        motion = jnp.concatenate([trans, rot], 1).reshape(-1, 6)
-        return R, pos, motion
-    anchor = p_pre + jnp.einsum("nij,nj->ni", R_pre, model.jnt_pos[joints])
-    axis = jnp.einsum("nij,nj->ni", R_pre, model.jnt_axis[joints])
-    if jtype == JointType.SLIDE:
-        disp = qpos[qadr] - model.qpos0[qadr]
-        motion = jnp.concatenate([jnp.zeros_like(axis), axis], -1)
-        return R_pre, p_pre + axis * disp[:, None], motion
-    if jtype == JointType.HINGE:
-        angle = qpos[qadr] - model.qpos0[qadr]
-        R = R_pre @ spatial.axis_angle_to_mat(model.jnt_axis[joints], angle)
-        motion = jnp.concatenate([axis, jnp.cross(anchor, axis)], -1)
-    else:  # BALL
-        R = R_pre @ spatial.quat_to_mat(qpos[qadr[:, None] + np.arange(4)])
-        axes = jnp.swapaxes(R, -1, -2)
-        motion = jnp.concatenate([axes, jnp.cross(anchor[:, None, :], axes)], -1).reshape(-1, 6)
-    pos = anchor - jnp.einsum("nij,nj->ni", R, model.jnt_pos[joints])
-    return R, pos, motion
+    dtype = model.body_pos.dtype
+    ntype = np.array([topo.joint_type[j] if j >= 0 else JointType.WELD for j in topo.node_joint])
+    Rs, ps, order = [], [], []
+    for jtype in JointType:
+        nodes = np.flatnonzero(ntype == jtype)
+        if not len(nodes):
+            continue
+        order.append(nodes)
+        if jtype == JointType.FREE:
+            qadr = np.array([topo.joint_qadr[topo.node_joint[n]] for n in nodes])
+            Rs.append(spatial.quat_to_mat(qpos[qadr[:, None] + np.arange(3, 7)]))
+            ps.append(qpos[qadr[:, None] + np.arange(3)])
+            continue
+        body = np.array([topo.node_body[n] for n in nodes])
+        first = np.array([topo.node_first[n] for n in nodes])
+        R_o = jnp.where(first[:, None, None], spatial.quat_to_mat(model.body_quat[body]),
+                        jnp.eye(3, dtype=dtype))
+        p_o = jnp.where(first[:, None], model.body_pos[body], 0.0)
+        if jtype == JointType.WELD:
+            Rs.append(R_o)
+            ps.append(p_o)
+            continue
+        joint = np.array([topo.node_joint[n] for n in nodes])
+        qadr = np.array([topo.joint_qadr[j] for j in joint])
+        axis, r = model.jnt_axis[joint], model.jnt_pos[joint]
+        if jtype == JointType.SLIDE:
+            disp = qpos[qadr] - model.qpos0[qadr]
+            Rs.append(R_o)
+            ps.append(p_o + _mul3(R_o, axis) * disp[:, None])
+        elif jtype == JointType.HINGE:
+            # Rodrigues I + s K + (1 - c) K^2 with K = [a]x, premultiplied by R_o (model only)
+            angle = qpos[qadr] - model.qpos0[qadr]
+            s, c1 = jnp.sin(angle), 1 - jnp.cos(angle)
+            K = spatial.skew(axis)
+            A1 = _mul33(R_o, K)
+            A2 = _mul33(A1, K)
+            Rs.append(R_o + s[:, None, None] * A1 + c1[:, None, None] * A2)
+            # p_o + R_o r - R_o Rod r = p_o - s R_o K r - (1 - c) R_o K^2 r
+            ps.append(p_o - s[:, None] * _mul3(A1, r) - c1[:, None] * _mul3(A2, r))
+        else:  # BALL
+            R = _mul33(R_o, spatial.quat_to_mat(qpos[qadr[:, None] + np.arange(4)]))
+            Rs.append(R)
+            ps.append(p_o + _mul3(R_o, r) - _mul3(R, r))
+    inv = np.argsort(np.concatenate(order))
+    R_loc = jnp.concatenate([jnp.broadcast_to(R, (len(n), 3, 3)) for R, n in zip(Rs, order)])
+    p_loc = jnp.concatenate([jnp.broadcast_to(p, (len(n), 3)) for p, n in zip(ps, order)])
+    return R_loc[inv], p_loc[inv]
+
+
+def _dof_motion(model: Model, node_rot, node_pos) -> jax.Array:
+    """Motion vectors (nv, 6) of all dofs, in dof order, from the world poses of the nodes.
+
+    A joint's axis and anchor are fixed in the frame after it as well as before it, so with
+    ``R``, ``p`` the pose of dof ``k``'s node, ``w_k`` its angular axis and ``r_k`` its
+    anchor in that frame: ``ang = R w_k``, ``o = p + R r_k``, ``lin = o × ang + R l_k +
+    t_k`` (``l_k`` a slide axis, ``t_k`` a free joint's world translation direction)."""
+    topo = model.topo
+    dtype = model.body_pos.dtype
+    if not topo.nv:
+        return jnp.zeros((0, 6), dtype)
+    jt = np.array([topo.joint_type[j] for j in topo.dof_joint])
+    sub = np.arange(topo.nv) - np.array([topo.joint_dadr[j] for j in topo.dof_joint])
+    joint = np.array(topo.dof_joint)
+    eye = np.eye(3)[sub % 3]  # e_j of a ball dof / free dof (translation or rotation)
+    free_rot = (jt == JointType.FREE) & (sub >= 3)
+    hinge, slide = jt == JointType.HINGE, jt == JointType.SLIDE
+    axis, anchor = model.jnt_axis[joint], model.jnt_pos[joint]
+    ball = jt == JointType.BALL
+    w = jnp.where(hinge[:, None], axis, jnp.asarray((ball | free_rot)[:, None] * eye, dtype))
+    r = jnp.where((hinge | ball)[:, None], anchor, 0.0)
+    R, p = node_rot[np.array(topo.dof_node)], node_pos[np.array(topo.dof_node)]
+    ang = _mul3(R, w)
+    lin = jnp.cross(p + _mul3(R, r), ang)
+    if slide.any():
+        lin = lin + _mul3(R, jnp.where(slide[:, None], axis, 0.0))
+    free_trans = (jt == JointType.FREE) & (sub < 3)
+    if free_trans.any():
+        lin = lin + jnp.asarray(free_trans[:, None] * eye, dtype)
+    return jnp.concatenate([ang, lin], -1)
 
 
 def forward_kinematics(model: Model, qpos: jax.Array) -> Kinematics:
     """World poses of all nodes and bodies, body CoMs and dof motion vectors at ``qpos``
-    (MuJoCo layout; quaternions are normalised here)."""
+    (MuJoCo layout; quaternions are normalised here).
+
+    Local transforms of all nodes first (:func:`_local_transforms`), then one composition
+    per tree level with the parents' world poses, ``R = R_parent R_loc``,
+    ``p = p_parent + R_parent p_loc``. Levels are depths, so a node's parent is in the
+    previous level, and the roots (among them every free joint: MuJoCo allows those only
+    on top-level bodies, alone) make up level 0 and keep their local pose."""
     topo = model.topo
     dtype = model.body_pos.dtype
-    nn = topo.nnode
-    node_rot = jnp.zeros((nn, 3, 3), dtype)
-    node_pos = jnp.zeros((nn, 3), dtype)
-    parts, part_dofs = [], []
-    body_rot_off = spatial.quat_to_mat(model.body_quat)
-    for level in topo.levels:
-        nodes = np.arange(level.start, level.end)
-        parent = np.array([topo.node_parent[n] for n in nodes])
-        body = np.array([topo.node_body[n] for n in nodes])
-        first = np.array([topo.node_first[n] for n in nodes])
-        has_parent = (parent >= 0)[:, None, None]
-        Rp = jnp.where(has_parent, node_rot[np.maximum(parent, 0)], jnp.eye(3, dtype=dtype))
-        pp = jnp.where(has_parent[:, :, 0], node_pos[np.maximum(parent, 0)], 0.0)
-        off_R = jnp.where(first[:, None, None], body_rot_off[body], jnp.eye(3, dtype=dtype))
-        off_p = jnp.where(first[:, None], model.body_pos[body], 0.0)
-        R_pre = Rp @ off_R
-        p_pre = pp + jnp.einsum("nij,nj->ni", Rp, off_p)
-        Rs, ps = [], []
-        for jtype, gs, ge in level.groups:
-            sl = slice(gs - level.start, ge - level.start)
-            R, p, motion = _joint_group(model, jtype, nodes[sl], R_pre[sl], p_pre[sl], qpos)
-            Rs.append(R)
-            ps.append(p)
-            parts.append(motion)
-            for n in nodes[sl]:
-                j = topo.node_joint[n]
-                if j >= 0:
-                    d0 = topo.joint_dadr[j]
-                    part_dofs.extend(range(d0, d0 + JointType(topo.joint_type[j]).nv))
-        node_rot = node_rot.at[level.start:level.end].set(jnp.concatenate(Rs))
-        node_pos = node_pos.at[level.start:level.end].set(jnp.concatenate(ps))
-    if topo.nv:
-        order = np.argsort(np.array(part_dofs))
-        dof_motion = jnp.concatenate(parts)[order]
-    else:
-        dof_motion = jnp.zeros((0, 6), dtype)
+    # The barrier makes XLA compute the local transforms once, in one kernel; without it
+    # their sines and quaternion normalisations are recomputed inside every fusion that
+    # reads them (on the GPU this made the function 1.5-2x slower).
+    R_loc, p_loc = jax.lax.optimization_barrier(_local_transforms(model, qpos))
+    Rs, ps = [], []
+    for i, level in enumerate(topo.levels):
+        R, p = R_loc[level.start:level.end], p_loc[level.start:level.end]
+        if i:
+            prev = topo.levels[i - 1]
+            parent = np.array(topo.node_parent[level.start:level.end]) - prev.start
+            Rp, pp = Rs[-1][parent], ps[-1][parent]
+            R, p = _mul33(Rp, R), pp + _mul3(Rp, p)
+        Rs.append(R)
+        ps.append(p)
+    node_rot = jnp.concatenate(Rs)
+    node_pos = jnp.concatenate(ps)
     bn = np.array(topo.body_node[1:])
     body_rot = jnp.concatenate([jnp.eye(3, dtype=dtype)[None], node_rot[bn]])
     body_pos = jnp.concatenate([jnp.zeros((1, 3), dtype), node_pos[bn]])
-    body_com = body_pos + jnp.einsum("bij,bj->bi", body_rot, model.body_com)
-    return Kinematics(node_rot, node_pos, body_rot, body_pos, body_com, dof_motion)
+    body_com = body_pos + _mul3(body_rot, model.body_com)
+    return Kinematics(node_rot, node_pos, body_rot, body_pos, body_com,
+                      _dof_motion(model, node_rot, node_pos))
 
 
 def body_quat(kin: Kinematics) -> jax.Array:

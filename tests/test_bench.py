@@ -75,10 +75,11 @@ def test_unrolled_cholesky_matches_linalg():
 def test_tables_run_and_report(box_xml, tmp_path):
     r = bench.run_table("throughput-ours", tmp_path, models=(box_xml,), batches=(2,),
                         steps={2: 3}, budget_s=0.01)
-    (row,) = r["rows"]
-    assert row["batch"] == 2 and row["steps_per_call"] == 3 and row["steps_per_s"] > 0
-    assert row["diverged_fraction"] == 0.0
-    assert r["config"][box_xml]["points"] == 4
+    assert [row["variant"] for row in r["rows"]] == ["implicit 5 ms", "euler 1 ms"]
+    for row in r["rows"]:
+        assert row["batch"] == 2 and row["steps_per_call"] == 3 and row["steps_per_s"] > 0
+        assert row["diverged_fraction"] == 0.0
+    assert r["config"][f"{box_xml} euler 1 ms"]["points"] == 4
     assert (tmp_path / "throughput-ours.json").exists()
 
     g = bench.run_table("compile-grad-ours", tmp_path, source=box_xml, batch=2, n_steps=2,
