@@ -39,15 +39,10 @@ def _build_nodes(mjm):
     levels = []
     n = 0
     while n < len(order):
-        d = depth[order[n]]
-        start = n
-        groups = []
+        d, start = depth[order[n]], n
         while n < len(order) and depth[order[n]] == d:
-            t, gstart = jtype[order[n]], n
-            while n < len(order) and depth[order[n]] == d and jtype[order[n]] == t:
-                n += 1
-            groups.append((t, gstart, n))
-        levels.append(Level(start, n, tuple(groups)))
+            n += 1
+        levels.append(Level(start, n))
     return node_parent, node_body, node_joint, node_first, body_node, tuple(levels)
 
 

@@ -10,8 +10,9 @@ Kinematic tree representation. MuJoCo bodies may carry several joints; jaxsim sp
 body into a chain of *nodes*, one per joint (a jointless body gets one ``WELD`` node). The
 first node of a body carries the body's offset from its parent (``body_pos``/``body_quat``);
 the last node's frame is the body frame and carries the body's inertia. Nodes are numbered
-level by level (depth in the node tree), and inside a level grouped by joint type, so that
-forward kinematics is one vectorised step per level and per joint type.
+level by level (depth in the node tree; inside a level by joint type), so that forward
+kinematics composes one level at a time after computing every joint's local transform in
+one block per joint type.
 
 Indexing follows MuJoCo: body 0 is the world, ``qpos``/``qvel`` are in MuJoCo's layout.
 """
@@ -46,11 +47,10 @@ class JointType(enum.IntEnum):
 
 @dataclasses.dataclass(frozen=True)
 class Level:
-    """Nodes ``start:end`` share a depth; ``groups`` are ``(joint_type, start, end)`` slices."""
+    """Nodes ``start:end`` share a depth in the node tree."""
 
     start: int
     end: int
-    groups: tuple[tuple[int, int, int], ...]
 
 
 @dataclasses.dataclass(frozen=True)
