@@ -485,7 +485,8 @@ def table_throughput_ours(batches=None, steps=None, *, configs=THROUGHPUT_CONFIG
             config[f"{name} {variant}"] = {
                 "points": scene.points.num, "point_names": list(scene.points.names),
                 "stiffness": stiffness, "damping": damping, "dt": dt,
-                "integrator": integrator, "stable_dt_bound": bound,
+                "integrator": integrator,
+                "stable_dt_bound": bound if np.isfinite(bound) else None,
                 "mass_kg": float(np.sum(np.asarray(model.body_mass))),
                 "nv": model.topo.nv, "dtype": "float32", "sigma": sigma,
                 "contact_mode": scene.contact.mode}

@@ -172,7 +172,8 @@ def cmd_simulate(args) -> int:
     diverged = np.atleast_1d(np.asarray(health.diverged))
     steps = round(args.duration / dt) * max(1, args.batch)
     print(json.dumps({"out": str(out), "rollouts": int(diverged.size),
-                      "diverged": int(diverged.sum()), "dt": dt, "stable_dt_bound": bound,
+                      "diverged": int(diverged.sum()), "dt": dt,
+                      "stable_dt_bound": bound if np.isfinite(bound) else None,
                       "integrator": args.integrator, "steps_per_s":
                       steps / timing["run_s"] if timing["run_s"] else None,
                       "wall_time_s": timing["run_s"], "compile_s": timing["compile_s"]}))
