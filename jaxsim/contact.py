@@ -636,9 +636,11 @@ def support_polygon(positions: jax.Array, active) -> tuple[jax.Array, jax.Array]
     dtype = xy.dtype
     scale = jnp.maximum(jnp.max(jnp.where(act[:, None], jnp.abs(xy), 0.0)), 1.0)
     eps = 1e-9 * scale if dtype == jnp.float64 else 1e-5 * scale
-    # start: the active point with the smallest x (then smallest y): a hull vertex
-    key = jnp.where(act, xy[:, 0] + 1e-3 * eps * xy[:, 1], jnp.inf)
-    start = jnp.argmin(key)
+    # start: the active point with the smallest x, then the smallest y among those within
+    # eps of it (a hull vertex; a weighted key x + c y would lose the tie-break to rounding)
+    xmin = jnp.min(jnp.where(act, xy[:, 0], jnp.inf))
+    leftmost = act & (xy[:, 0] <= xmin + eps)
+    start = jnp.argmin(jnp.where(leftmost, xy[:, 1], jnp.inf))
 
     def body(carry, _):
         cur, done = carry

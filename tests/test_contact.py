@@ -581,6 +581,45 @@ def test_support_polygon_of_eight_sole_points(polygon_fn):
     assert int(np.sum(m)) == 0 and float(margin(jnp.zeros(2), (v, m))) < -100
 
 
+def test_support_polygon_in_float32_with_collinear_sole_corners():
+    """Feet side by side (corners collinear on the hull's edges), some points lifted, far
+    from the origin, float32: the hull and ZMP margin agree with the float64 reference."""
+    rng = np.random.default_rng(7)
+    n = 400
+    xy, act, z = [], [], []
+    for i in range(n):
+        x0 = rng.uniform(-3.0, 3.0)
+        dx = rng.choice([0.0, 0.05, 0.1]) if i % 2 else rng.uniform(-0.2, 0.2)
+        pts = np.concatenate([_sole(x0, 0.1), _sole(x0 + dx, -0.1)])
+        a = rng.uniform(size=8) > 0.2
+        a[0] = True
+        xy.append(pts)
+        act.append(a)
+        z.append(pts[a].mean(0) + 0.05 * rng.normal(size=2))
+    xy, act, z = (np.asarray(x) for x in (xy, act, z))
+    pos = np.concatenate([xy, np.zeros((n, 8, 1))], -1).astype(np.float32)
+    margins = jax.jit(jax.vmap(lambda p, a, q: C.zmp_margin(q, C.support_polygon(p, a))))(
+        jnp.asarray(pos), jnp.asarray(act), jnp.asarray(z, jnp.float32))
+    for i in range(n):
+        h = _hull_numpy(pos[i, act[i], :2].astype(np.float64))
+        ref = _margin_numpy(z[i].astype(np.float32).astype(np.float64), h)
+        np.testing.assert_allclose(float(margins[i]), ref, atol=2e-6, err_msg=f"case {i}")
+
+
+def _margin_numpy(x, h):
+    """Signed distance of x to the hull h (CCW vertices): > 0 inside, < 0 outside."""
+    a, b = h, np.roll(h, -1, 0)
+    e = b - a
+    L = np.linalg.norm(e, axis=1)
+    Ls = np.where(L > 0, L, 1.0)
+    side = (e[:, 0] * (x[1] - a[:, 1]) - e[:, 1] * (x[0] - a[:, 0])) / Ls
+    t = np.clip(np.sum((x - a) * e, 1) / Ls ** 2, 0.0, 1.0)
+    seg = np.linalg.norm(x - (a + t[:, None] * e), axis=1)
+    if len(h) >= 3 and np.all(side >= 0):
+        return float(side[L > 0].min())
+    return float(-seg.min())
+
+
 # ------------------------------------------------------------ dynamics through integrate
 
 def box_xml(theta=0.0, height=0.0, mass=2.0):

@@ -796,8 +796,8 @@ def _hull(xy: np.ndarray) -> np.ndarray:
 def support_margin(point: np.ndarray, xy: np.ndarray) -> float:
     """Signed distance (m) of ``point`` (2,) to the convex hull of ``xy`` (n, 2): > 0 inside
     (distance to the nearest edge), < 0 outside (minus the distance to the hull); a hull of
-    1–2 points has no inside. float64 NumPy (the metrics' reference; ``jaxsim.contact.
-    support_polygon`` is unreliable in float32 when hull edges carry collinear points)."""
+    1–2 points has no inside. float64 NumPy on the host, for the run's metrics (the jitted
+    equivalent is ``jaxsim.contact.zmp_margin`` of ``support_polygon``)."""
     h = _hull(np.asarray(xy, np.float64))
     x = np.asarray(point, np.float64)
     if len(h) == 0:
