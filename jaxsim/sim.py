@@ -7,6 +7,7 @@ hand-over of state between chunks happen between chunks, never inside a step.
 
 from __future__ import annotations
 
+import functools
 import json
 import time as _time
 import warnings
@@ -169,6 +170,28 @@ def warn_if_unstable(model, scene, qpos, dt, integrator) -> float:
     return bound
 
 
+_TRACED_ROLLOUT_ARGS = ("controller_params", "key")
+"""Arguments of :func:`jaxsim.integrate.rollout` that are arrays (traced); the others
+(callables, delays, flags) are static and part of the compilation cache's key."""
+
+
+@functools.partial(jax.jit, static_argnames=("n_control", "dt", "integrator", "control_every",
+                                             "save_every", "log", "batched", "options"))
+def _run_chunk(model, scene, state, health, cstate, offset, arrays, *, n_control, dt,
+               integrator, control_every, save_every, log, batched, options):
+    """One chunk of :func:`simulate` (module level, so repeated runs of the same shapes and
+    options reuse the compiled program)."""
+    def one(st, hl, cs):
+        return rollout(model, scene, st, n_control, dt=dt, integrator=integrator,
+                       control_every=control_every, save_every=save_every, log=log,
+                       health=hl, step_offset=offset, controller_state=cs, **arrays,
+                       **dict(options))
+
+    if batched:
+        return jax.vmap(one)(state, health, cstate)
+    return one(state, health, cstate)
+
+
 def simulate(model: Model, scene: Scene, state: State, duration: float, dt: float,
              integrator: str = "euler", save_every: int = 1, chunk_steps: int = 2000,
              batched: bool = False, progress: bool = True, log=standard_log,
@@ -192,19 +215,19 @@ def simulate(model: Model, scene: Scene, state: State, duration: float, dt: floa
     n_chunks = -(-n_total // chunk)
 
     cstate = rollout_kwargs.pop("controller_state", None)
-
-    def run_chunk(st, hl, cs, offset):
-        return rollout(model, scene, st, chunk // control_every, dt=dt, integrator=integrator,
-                       control_every=control_every, save_every=save_every, log=log,
-                       health=hl, step_offset=offset, controller_state=cs, **rollout_kwargs)
-
+    arrays = {k: rollout_kwargs.pop(k) for k in _TRACED_ROLLOUT_ARGS if k in rollout_kwargs}
+    static = dict(n_control=chunk // control_every, dt=float(dt), integrator=integrator,
+                  control_every=control_every, save_every=save_every, log=log,
+                  batched=batched, options=tuple(sorted(rollout_kwargs.items())))
     if batched:
-        fn = jax.jit(jax.vmap(run_chunk, in_axes=(0, 0, 0, None)))
         batch = jax.tree_util.tree_leaves(state)[0].shape[0]
         health = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (batch,)), healthy())
     else:
-        fn = jax.jit(run_chunk)
         health = healthy()
+
+    def fn(st, hl, cs, offset):
+        return _run_chunk(model, scene, st, hl, cs, offset, arrays, **static)
+
     bar = None
     if progress and n_chunks > 1:
         from tqdm import tqdm

@@ -104,3 +104,22 @@ def test_stable_timestep_bound_separates_settling_from_chatter():
     above, diverged = final_speed(1.15 * bound)
     assert below < 1e-3, below
     assert diverged or above > 100 * max(below, 1e-6), (above, below)
+
+
+def test_simulate_reuses_its_compiled_chunk_and_matches_rollout():
+    """Two runs of the same shapes compile once; the chunked run (3 chunks of 40 steps)
+    equals one rollout of 120 steps."""
+    mjm = mujoco.MjModel.from_xml_string(PENDULUM)
+    model = from_mjmodel(mjm)
+    scene = Scene()
+    st = initial_state(model, scene, np.array([0.3]))
+    logs, health, final, _ = sim.simulate(model, scene, st, 0.12, 1e-3, chunk_steps=40,
+                                          progress=False)
+    size = sim._run_chunk._cache_size()
+    st2 = initial_state(model, scene, np.array([-0.2]))
+    sim.simulate(model, scene, st2, 0.12, 1e-3, chunk_steps=40, progress=False)
+    assert sim._run_chunk._cache_size() == size
+    ref = jax.jit(lambda s: rollout(model, scene, s, 120, dt=1e-3, log=sim.standard_log))(st)
+    np.testing.assert_allclose(logs["qpos"], np.asarray(ref[3]["qpos"]), rtol=1e-12,
+                               atol=1e-15)
+    assert not bool(health.diverged)
