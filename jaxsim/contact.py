@@ -64,8 +64,10 @@ restitution
 =================================  ==============  ==============  ===============
 
 With w = 1e-4 m (2x the static penetration) the smooth box instead floats 4.6e-5 m *above*
-the plane: the width must stay below the penetration. Rollout gradients (800 steps, final
-height w.r.t. K and D) agree with central finite differences to 1e-6 in both modes.
+the plane: the width must stay below the penetration. Rollout gradients of the settled
+height w.r.t. K and D (``tests/test_contact.py::test_rollout_gradient_of_resting_height``,
+both laws, semi-implicit Euler at 0.25 ms and implicit Euler at 5 ms) agree with the static
+law's derivative to 1e-3 and with central finite differences to 1e-4.
 
 ZMP, wrenches, support polygon
 ------------------------------

@@ -121,10 +121,13 @@ def so3_log_quat(q: jnp.ndarray) -> jnp.ndarray:
     """Rotation vector (rad, (..., 3)) of a unit quaternion, in [-pi, pi]: log map of SO(3)."""
     q = jnp.where(q[..., :1] < 0, -q, q)
     w, v = q[..., :1], q[..., 1:]
-    sin_half = jnp.linalg.norm(v, axis=-1, keepdims=True)
-    small = sin_half < 1e-9
+    s2 = jnp.sum(v * v, axis=-1, keepdims=True)
+    small = s2 < 1e-18
+    # the norm only where it is non-zero: its gradient at v = 0 would be NaN (and 0 · NaN
+    # is NaN in a chain rule even where the branch is not taken)
+    sin_half = jnp.sqrt(jnp.where(small, 1.0, s2))
     angle = 2.0 * jnp.arctan2(sin_half, w)
-    scale = jnp.where(small, 2.0 / jnp.maximum(w, 1e-30), angle / jnp.where(small, 1.0, sin_half))
+    scale = jnp.where(small, 2.0 / jnp.maximum(w, 1e-30), angle / sin_half)
     return scale * v
 
 

@@ -872,3 +872,57 @@ def test_implicit_damping_matrix_is_the_velocity_jacobian(loaded_models):
     _, B, _ = I.force_slopes(model, scene, st, kin, cout)
     B_ad = -jax.jacfwd(qfrc_of)(st.qvel)
     np.testing.assert_allclose(B, B_ad, rtol=1e-10, atol=1e-9 * float(jnp.max(jnp.abs(B_ad))))
+
+
+@pytest.mark.parametrize("integrator,dt", [("euler", 2.5e-4), ("implicit", 5e-3)])
+@pytest.mark.parametrize("mode", ["hard", "smooth"])
+def test_rollout_gradient_of_resting_height(integrator, dt, mode):
+    """Reverse-mode gradient of the box's final height through a whole rollout (it lands
+    and settles): d z / d K equals the static law's m g / (4 K²) and central finite
+    differences; d z / d D equals its finite difference (≈ 0 at rest)."""
+    from jaxsim import integrate as I
+
+    mjm = mujoco.MjModel.from_xml_string(box_xml(height=0.002))
+    model = jm.from_mjmodel(mjm)
+    pts = C.contact_points_from_mjmodel(mjm, model)
+    ter = T.terrain_from_mjmodel(mjm)
+    st = I.initial_state(model, I.Scene(points=pts), mjm.qpos0)
+    n = int(round(0.4 / dt))
+
+    @jax.jit
+    def z_final(K, D):
+        scene = I.Scene(points=pts, terrain=ter,
+                        contact=C.contact_params(mode=mode).replace(stiffness=K, damping=D))
+        return I.rollout(model, scene, st, n, dt=dt, integrator=integrator,
+                         save_every=n // 10, log=lambda *a: 0.0)[0].qpos[2]
+
+    K, D = 1e5, 500.0
+    gK, gD = jax.jit(jax.grad(z_final, argnums=(0, 1)))(jnp.float64(K), jnp.float64(D))
+    m, g = float(model.body_mass[1]), -float(model.gravity[2])
+    # the final height is 0.05 m minus the static penetration δ(K) at which each of the 4
+    # corners carries m g / 4: δ = F/K (hard law), or the root of the smooth law's
+    # F_n(δ) = F (bisection in numpy, the law's formula at rest)
+    F = m * g / 4
+    if mode == "hard":
+        dz_dK = F / K ** 2
+    else:
+        w = float(C.contact_params().smoothing)
+
+        def rest_depth(k):
+            def fn(d):
+                ks = k * w * np.logaddexp(0.0, d / w)
+                fw = 1.0 / (10.0 / ks + 1.0 / (k * w))
+                return fw * np.logaddexp(0.0, ks / fw)
+            lo, hi = -1e-3, 1e-2
+            for _ in range(200):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if fn(mid) < F else (lo, mid)
+            return 0.5 * (lo + hi)
+
+        dz_dK = -(rest_depth(K * (1 + 1e-4)) - rest_depth(K * (1 - 1e-4))) / (2e-4 * K)
+    np.testing.assert_allclose(float(gK), dz_dK, rtol=1e-3)
+    hK, hD = 1e-3 * K, 1e-3 * D
+    fdK = (z_final(K + hK, D) - z_final(K - hK, D)) / (2 * hK)
+    fdD = (z_final(K, D + hD) - z_final(K, D - hD)) / (2 * hD)
+    np.testing.assert_allclose(float(gK), float(fdK), rtol=1e-4)
+    assert abs(float(gD) - float(fdD)) < 1e-4 * abs(float(gK)) * K / D
