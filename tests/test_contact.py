@@ -926,3 +926,27 @@ def test_rollout_gradient_of_resting_height(integrator, dt, mode):
     fdD = (z_final(K, D + hD) - z_final(K, D - hD)) / (2 * hD)
     np.testing.assert_allclose(float(gK), float(fdK), rtol=1e-4)
     assert abs(float(gD) - float(fdD)) < 1e-4 * abs(float(gK)) * K / D
+
+
+def test_contact_jacobian_and_damping_with_a_moving_box(crate):
+    """On a body box the implicit step's contact Jacobian is the relative velocity's (point
+    minus box surface) and its contact damping J_iᵀ D_i J_i equals −∂qfrc/∂q̇."""
+    from jaxsim import integrate as I
+
+    mjm, model, pts, ter = crate
+    scene = I.Scene(points=pts, contact=params(K=1e4, D=20.0), terrain=ter)
+    qvel = jnp.asarray(np.random.default_rng(4).normal(size=12) * 0.05)
+    st = I.initial_state(model, scene, mjm.qpos0, qvel)
+    kin = _fk(model, st.qpos)
+    _, _, _, out = I.applied_forces(model, scene, st, jnp.zeros(0), kin)
+    i = pts.num - 1
+    assert bool(out.active[i]) and int(out.surface_body[i]) == 1
+    J = C.contact_jacobians(model, pts, ter, kin, out)
+    # v_rel of the ball's contact point: its velocity minus the crate's at the same point
+    V = kinematics.body_velocities(model, kin, qvel)
+    p = out.position[i]
+    v_rel = kinematics.point_velocity(V[pts.body[i]], p) - kinematics.point_velocity(V[1], p)
+    np.testing.assert_allclose(J[i] @ qvel, v_rel, atol=1e-14)
+    _, B, _ = I.force_slopes(model, scene, st, kin, out)
+    qfrc_of = lambda v: I.applied_forces(model, scene, st.replace(qvel=v), jnp.zeros(0), kin)[0]
+    np.testing.assert_allclose(B, -jax.jacfwd(qfrc_of)(qvel), atol=1e-10)
