@@ -95,7 +95,8 @@ def composite_inertias(model: Model, kin: Kinematics) -> jax.Array:
     m, c, Ic = world_inertias(model, kin)
     I6 = spatial.spatial_inertia(m, c, Ic)
     A = jnp.asarray(model.topo.body_dof_mask, I6.dtype)
-    return jnp.sum(A.T[:, :, None, None] * I6[None], axis=1)
+    nb, nv = A.shape
+    return spatial.mm(A.T, I6.reshape(nb, 36)).reshape(nv, 6, 6)
 
 
 def mass_matrix(model: Model, kin: Kinematics) -> jax.Array:

@@ -13,6 +13,7 @@ Conventions (used everywhere in jaxsim):
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 
@@ -157,18 +158,27 @@ def cross_force(v: jnp.ndarray, f: jnp.ndarray) -> jnp.ndarray:
     return jnp.concatenate([jnp.cross(w, fn) + jnp.cross(u, ff), jnp.cross(w, ff)], -1)
 
 
-def mm(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
-    """Matrix product ``a @ b`` of small matrices (..., n, k) x (..., k, m) written as a
-    broadcast product and a sum over ``k``. Under ``vmap`` over thousands of environments
-    XLA fuses it with its neighbours into one loop; ``@`` would become a batched GEMM
-    launch with layout transposes around it, slower for per-environment sizes of 3-30."""
+def _mm_broadcast(a, b):
     return jnp.sum(a[..., :, :, None] * b[..., None, :, :], axis=-2)
 
 
-def mv(a: jnp.ndarray, x: jnp.ndarray) -> jnp.ndarray:
-    """Matrix-vector product ``a @ x`` ((..., n, k) x (..., k)) as a product and a sum
-    (see :func:`mm`)."""
+def _mv_broadcast(a, x):
     return jnp.sum(a * x[..., None, :], axis=-1)
+
+
+def mm(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
+    """Matrix product ``a @ b`` of small matrices (..., n, k) x (..., k, m), per device:
+    on GPUs a broadcast product and a sum over ``k``, which XLA fuses with its neighbours
+    under ``vmap`` (``@`` becomes a batched GEMM launch with layout transposes around it for
+    per-environment sizes of 3-30); on CPU ``jnp.matmul``, which XLA's CPU dot runs 1.3-1.5x
+    faster there (BENCHMARKS.md)."""
+    return jax.lax.platform_dependent(a, b, cpu=jnp.matmul, default=_mm_broadcast)
+
+
+def mv(a: jnp.ndarray, x: jnp.ndarray) -> jnp.ndarray:
+    """Matrix-vector product ``a @ x`` ((..., n, k) x (..., k)), per device as :func:`mm`."""
+    return jax.lax.platform_dependent(
+        a, x, cpu=lambda a, x: jnp.matmul(a, x[..., None])[..., 0], default=_mv_broadcast)
 
 
 def spatial_inertia(mass: jnp.ndarray, com: jnp.ndarray, inertia_com: jnp.ndarray) -> jnp.ndarray:
