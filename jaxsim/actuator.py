@@ -356,16 +356,23 @@ def joint_limit_forces(model: Model, params: ActuatorParams, qpos: jax.Array,
     ``min(0, −k (q − hi) − d q̇)`` (pushes down); zero inside the range and zero when the
     damper would pull the joint further out."""
     out = jnp.zeros(model.topo.nv, qvel.dtype)
+    da, force, _, _, _ = _limit_terms(model, params, qpos, qvel)
+    return out if da.size == 0 else out.at[da].add(force)
+
+
+def _limit_terms(model: Model, params: ActuatorParams, qpos: jax.Array, qvel: jax.Array):
+    """Per limited hinge/slide joint: ``(dof addresses, force, active, k, d)``; ``active``
+    where the one-sided spring-damper pushes (outside the range, not clamped)."""
     js, qa, da = _limited_joints(model)
     if js.size == 0:
-        return out
+        return da, None, None, None, None
     q, v = qpos[qa], qvel[da]
     lo, hi = model.jnt_range[js, 0], model.jnt_range[js, 1]
     k, d = params.limit_stiffness[js], params.limit_damping[js]
-    pen_lo, pen_hi = lo - q, q - hi
-    f_lo = jnp.where(pen_lo > 0, jnp.maximum(k * pen_lo - d * v, 0.0), 0.0)
-    f_hi = jnp.where(pen_hi > 0, jnp.minimum(-k * pen_hi - d * v, 0.0), 0.0)
-    return out.at[da].add(f_lo + f_hi)
+    trial_lo, trial_hi = k * (lo - q) - d * v, -k * (q - hi) - d * v
+    act_lo, act_hi = (lo - q > 0) & (trial_lo > 0), (q - hi > 0) & (trial_hi < 0)
+    force = jnp.where(act_lo, trial_lo, 0.0) + jnp.where(act_hi, trial_hi, 0.0)
+    return da, force, act_lo | act_hi, k, d
 
 
 def joint_forces(model: Model, params: ActuatorParams, qpos: jax.Array, qvel: jax.Array,
@@ -404,14 +411,9 @@ def joint_force_slopes(model: Model, params: ActuatorParams, qpos: jax.Array,
     damping = params.viscous + jnp.where(
         smooth, params.coulomb / ws * (1.0 - jnp.tanh(qvel / ws) ** 2), 0.0)
     stiffness = jnp.zeros(model.topo.nv, qvel.dtype)
-    js, qa, da = _limited_joints(model)
-    if js.size:
-        q, v = qpos[qa], qvel[da]
-        lo, hi = model.jnt_range[js, 0], model.jnt_range[js, 1]
-        k, d = params.limit_stiffness[js], params.limit_damping[js]
-        act_lo = (lo - q > 0) & (k * (lo - q) - d * v > 0)
-        act_hi = (q - hi > 0) & (-k * (q - hi) - d * v < 0)
-        on = (act_lo | act_hi).astype(qvel.dtype)
+    da, _, active, k, d = _limit_terms(model, params, qpos, qvel)
+    if da.size:
+        on = active.astype(qvel.dtype)
         stiffness = stiffness.at[da].add(on * k)
         damping = damping.at[da].add(on * d)
     return stiffness, damping

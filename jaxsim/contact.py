@@ -91,7 +91,7 @@ import numpy as np
 
 from jaxsim import spatial
 from jaxsim import terrain as terrain_lib
-from jaxsim.kinematics import Kinematics, body_velocities, point_velocity
+from jaxsim.kinematics import Kinematics, body_velocities, point_jacobian, point_velocity
 from jaxsim.types import Model
 
 # ------------------------------------------------------------------------------------------
@@ -537,16 +537,13 @@ def contact_jacobians(model: Model, points: ContactPoints, terrain: terrain_lib.
                       kin: Kinematics, out: ContactOutput) -> jax.Array:
     """Jacobians (P, 3, nv) of the points' relative velocities (point minus surface, m/s,
     world) at their contact locations ``out.position``: ``v_rel,i = J_i q̇``."""
-    dtype = kin.dof_motion.dtype
-    A = jnp.asarray(model.topo.body_dof_mask, dtype)
-    sel = A[np.asarray(points.body, dtype=int)]  # (P, nv)
+    body = np.asarray(points.body, dtype=int)
+    J = point_jacobian(model, kin, body, out.position)[:, :3]
     if terrain.has_body_boxes:
         sb = out.surface_body
-        sel = sel - jnp.where((sb >= 0)[:, None], A[jnp.maximum(sb, 0)], 0.0)
-    S = kin.dof_motion
-    # dof k moves point p with s_lin,k + s_ang,k × p
-    lin = S[None, :, 3:] + jnp.cross(S[None, :, :3], out.position[:, None, :])  # (P, nv, 3)
-    return jnp.swapaxes(lin * sel[:, :, None], -1, -2)
+        Js = point_jacobian(model, kin, jnp.maximum(sb, 0), out.position)[:, :3]
+        J = J - jnp.where((sb >= 0)[:, None, None], Js, 0.0)
+    return J
 
 
 def contact_impedance(params: ContactParams, out: ContactOutput):
