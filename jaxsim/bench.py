@@ -477,7 +477,7 @@ def table_throughput_ours(batches=None, steps=None, *, configs=THROUGHPUT_CONFIG
     rows, config = [], {}
     for name in models:
         source, points = _ours_source(name)
-        loaded, model, scene, st0 = ours_setup(source, dtype=jnp.float32, stiffness=stiffness,
+        _, model, scene, st0 = ours_setup(source, dtype=jnp.float32, stiffness=stiffness,
                                                damping=damping, points=points)
         for integrator, dt in configs:
             variant = f"{integrator} {dt * 1e3:g} ms"
@@ -794,6 +794,21 @@ def table_kernels(batches=None, *, source: str = "humanoid", dtypes=None,
 # compile times and gradients
 # ------------------------------------------------------------------------------------------
 
+def _record_compiled(rows: list, sim_name: str, name: str, fn, args, batch: int,
+                     budget_s: float, **extra):
+    """Compile ``fn`` for ``args``, time it (:func:`time_compiled`), append a row of the
+    compile/gradient tables to ``rows`` and return ``(row, compiled)``."""
+    c, t = time_compiled(fn, args, budget_s=budget_s)
+    row = {"what": name, "batch": batch, "first_s": t["first_s"], "call_s": t["median_s"],
+           "compile_s": t["compile_s"], "lower_compile_s": t["lower_compile_s"],
+           "repeats": t["repeats"], "device_memory_after": device_memory(), "cost": cost_of(c)}
+    row.update(extra)
+    rows.append(row)
+    print(f"{sim_name} {name}: call {t['median_s'] * 1e3:.3g} ms, compile "
+          f"{t['compile_s']:.2f} s", flush=True)
+    return row, c
+
+
 def table_compile_grad_ours(batch=None, n_steps: int = 100, *,
                             integrator: str = THROUGHPUT_CONFIGS[0][0],
                             dt: float = THROUGHPUT_CONFIGS[0][1], stiffness=DEFAULT_K, damping=DEFAULT_D, sigma=DEFAULT_SIGMA,
@@ -823,22 +838,12 @@ def table_compile_grad_ours(batch=None, n_steps: int = 100, *,
     ctrl = jnp.zeros((batch, model.topo.nu), jnp.float32)
     rows = []
     mem0 = device_memory()
-    step_kw = {"integrator": integrator}
 
     def record(name, fn, args, **extra):
-        c, t = time_compiled(fn, args, budget_s=budget_s)
-        row = {"what": name, "batch": batch, "first_s": t["first_s"], "call_s": t["median_s"],
-               "compile_s": t["compile_s"], "lower_compile_s": t["lower_compile_s"],
-               "repeats": t["repeats"], "device_memory_after": device_memory(),
-               "cost": cost_of(c)}
-        row.update(extra)
-        rows.append(row)
-        print(f"ours {name}: call {t['median_s'] * 1e3:.3g} ms, compile {t['compile_s']:.2f} s",
-              flush=True)
-        return row, c
+        return _record_compiled(rows, "ours", name, fn, args, batch, budget_s, **extra)
 
     def one_step(model, scene, st, u):
-        return step(model, scene, st, u, dt, **step_kw)[0]
+        return step(model, scene, st, u, dt, integrator)[0]
 
     record("step", jax.jit(jax.vmap(one_step, in_axes=(None, None, 0, 0))),
            (model, scene, states, ctrl), n_steps=1)
@@ -846,7 +851,7 @@ def table_compile_grad_ours(batch=None, n_steps: int = 100, *,
     def run(model, scene, st, k, every):
         sc = scene.replace(contact=scene.contact.replace(stiffness=k))
         out = rollout(model, sc, st, n_steps, dt=dt, save_every=every,
-                      log=lambda m, s, x, info: x.qpos[2], **step_kw)
+                      log=lambda m, s, x, info: x.qpos[2], integrator=integrator)
         return out[0].qpos[2]
 
     fwd = jax.jit(lambda m, s, st, k: jnp.mean(jax.vmap(
@@ -903,16 +908,7 @@ def table_compile_grad_mjx(batch=None, n_steps: int = 100, *, sigma=DEFAULT_SIGM
     mem0 = device_memory()
 
     def record(name, fn, args, **extra):
-        c, t = time_compiled(fn, args, budget_s=budget_s)
-        row = {"what": name, "batch": batch, "first_s": t["first_s"], "call_s": t["median_s"],
-               "compile_s": t["compile_s"], "lower_compile_s": t["lower_compile_s"],
-               "repeats": t["repeats"], "device_memory_after": device_memory(),
-               "cost": cost_of(c)}
-        row.update(extra)
-        rows.append(row)
-        print(f"mjx {name}: call {t['median_s'] * 1e3:.3g} ms, compile {t['compile_s']:.2f} s",
-              flush=True)
-        return row, c
+        return _record_compiled(rows, "mjx", name, fn, args, batch, budget_s, **extra)
 
     record("step", jax.jit(jax.vmap(mjx.step, in_axes=(None, 0))), (m, d), n_steps=1)
     # (each record keeps only its row: compiled executables are dropped as it returns)

@@ -142,13 +142,18 @@ def passive_forces(model: Model, qpos: jax.Array, qvel: jax.Array) -> jax.Array:
 
 def forward_dynamics(model: Model, kin: Kinematics, qvel: jax.Array, qfrc: jax.Array,
                      external_forces: jax.Array | None = None,
-                     method: str = "auto") -> jax.Array:
+                     method: str = "auto", inertia_shift: jax.Array | None = None
+                     ) -> jax.Array:
     """Accelerations ``q̈`` (nv,) under generalised forces ``qfrc`` (nv,; actuation plus
     passive) and optional body ``external_forces`` (see :func:`inverse_dynamics`):
     ``M q̈ = qfrc + Σ J_bᵀ f_b - c - g``, solved by :func:`solve_mass_matrix` with
-    ``method`` (default: the fastest Cholesky for the platform)."""
+    ``method`` (default: the fastest Cholesky for the platform). ``inertia_shift`` (nv, nv,
+    symmetric PSD) is added to ``M`` (the implicit step's ``h B + h² K``)."""
     rhs = qfrc - inverse_dynamics(model, kin, qvel, jnp.zeros_like(qvel), external_forces)
-    return solve_mass_matrix(model, mass_matrix(model, kin), rhs, method)
+    M = mass_matrix(model, kin)
+    if inertia_shift is not None:
+        M = M + inertia_shift
+    return solve_mass_matrix(model, M, rhs, method)
 
 
 def momentum(model: Model, kin: Kinematics, qvel: jax.Array) -> jax.Array:
@@ -209,7 +214,7 @@ def eq1_blocks(model: Model, M: jax.Array, c: jax.Array, g: jax.Array) -> dict:
 # masked element-wise / small-reduction ops per depth, no cuSOLVER, fixed shapes.
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def dof_tree(topo) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...]]:
     """Static dof tree of a :class:`~jaxsim.types.Topology`: ``(parent, strict, levels)``.
 

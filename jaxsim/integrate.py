@@ -253,10 +253,9 @@ def implicit_velocity_step(model: Model, scene: Scene, state: State, ctrl: jax.A
     K, B, terms = force_slopes(model, scene, state, kin, cout)
     h = jnp.asarray(dt, state.qvel.dtype)
     qvel = state.qvel
-    rhs = qfrc - dynamics.inverse_dynamics(model, kin, qvel, jnp.zeros_like(qvel), ext)
-    M = dynamics.mass_matrix(model, kin) + h * B + h * h * K
     # Δq̇ / h: tends to the explicit M⁻¹ (f − c − g) as h → 0 (the info of a zero step)
-    qacc = dynamics.solve_mass_matrix(model, M, rhs - h * spatial.mv(K, qvel))
+    qacc = dynamics.forward_dynamics(model, kin, qvel, qfrc - h * spatial.mv(K, qvel), ext,
+                                     inertia_shift=h * B + h * h * K)
     dv = h * qacc
     if terms is not None:
         J, Kc, Dc = terms

@@ -216,9 +216,9 @@ def simulate(model: Model, scene: Scene, state: State, duration: float, dt: floa
 
     cstate = rollout_kwargs.pop("controller_state", None)
     arrays = {k: rollout_kwargs.pop(k) for k in _TRACED_ROLLOUT_ARGS if k in rollout_kwargs}
-    static = dict(n_control=chunk // control_every, dt=float(dt), integrator=integrator,
-                  control_every=control_every, save_every=save_every, log=log,
-                  batched=batched, options=tuple(sorted(rollout_kwargs.items())))
+    static = {"n_control": chunk // control_every, "dt": float(dt), "integrator": integrator,
+              "control_every": control_every, "save_every": save_every, "log": log,
+              "batched": batched, "options": tuple(sorted(rollout_kwargs.items()))}
     if batched:
         batch = jax.tree_util.tree_leaves(state)[0].shape[0]
         health = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (batch,)), healthy())

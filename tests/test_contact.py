@@ -776,7 +776,7 @@ def test_smooth_vs_hard_measured(box_rollout):
 
 def test_implicit_box_rests_at_weight_over_stiffness_at_5ms(box_rollout):
     K = 1e5
-    model, _t, q, _v, d, f, bad = box_rollout(stiffness=K, damping=500.0, dt=5e-3,
+    model, _t, _q, _v, d, f, bad = box_rollout(stiffness=K, damping=500.0, dt=5e-3,
                                               integrator="implicit", height=0.02, full=True)
     m, g = float(model.body_mass[1]), -float(model.gravity[2])
     assert not bad
@@ -784,7 +784,7 @@ def test_implicit_box_rests_at_weight_over_stiffness_at_5ms(box_rollout):
     np.testing.assert_allclose(f[-1].sum(0), [0.0, 0.0, m * g], rtol=1e-9, atol=1e-9)
     # the explicit step at 5 ms never settles: the unstable contact mode, cut off by the
     # unilateral clamp (no pulling), throws the box off the floor
-    _m, _t, _q, v_ex, d_ex = box_rollout(stiffness=K, damping=500.0, dt=5e-3, height=0.02)
+    _m, _t, _q, v_ex, _d = box_rollout(stiffness=K, damping=500.0, dt=5e-3, height=0.02)
     assert np.abs(v_ex[-200:, 2]).max() > 0.01
 
 
@@ -835,7 +835,7 @@ def test_implicit_is_first_order_on_a_linear_contact():
 
 def test_implicit_bounce_never_gains_energy(box_rollout):
     """A stiff (K = 1e6 N/m per corner) bounce at 5 ms: the implicit step only dissipates."""
-    model, t, q, v, d, _f, bad = box_rollout(height=0.05, stiffness=1e6, damping=100.0,
+    model, _t, q, v, d, _f, bad = box_rollout(height=0.05, stiffness=1e6, damping=100.0,
                                               dt=5e-3, integrator="implicit", full=True)
     assert not bad
     m, g = float(model.body_mass[1]), -float(model.gravity[2])
@@ -887,7 +887,7 @@ def test_rollout_gradient_of_resting_height(integrator, dt, mode):
     pts = C.contact_points_from_mjmodel(mjm, model)
     ter = T.terrain_from_mjmodel(mjm)
     st = I.initial_state(model, I.Scene(points=pts), mjm.qpos0)
-    n = int(round(0.4 / dt))
+    n = round(0.4 / dt)
 
     @jax.jit
     def z_final(K, D):

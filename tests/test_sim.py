@@ -113,7 +113,7 @@ def test_simulate_reuses_its_compiled_chunk_and_matches_rollout():
     model = from_mjmodel(mjm)
     scene = Scene()
     st = initial_state(model, scene, np.array([0.3]))
-    logs, health, final, _ = sim.simulate(model, scene, st, 0.12, 1e-3, chunk_steps=40,
+    logs, health, _, _ = sim.simulate(model, scene, st, 0.12, 1e-3, chunk_steps=40,
                                           progress=False)
     size = sim._run_chunk._cache_size()
     st2 = initial_state(model, scene, np.array([-0.2]))

@@ -38,7 +38,7 @@ Metrics (:func:`walk_metrics`; all from the logged 200 Hz samples)
 * ``zmp_in_support_fraction``: share of the samples with a loaded sole point (stance
   time) at which the measured ZMP (eq. 51 over the sole points) is at least
   :data:`MARGIN_INSIDE` (1 cm) inside the convex hull of the loaded sole points;
-  ``zmp_margin_min_m`` its minimum (signed; float64 hull of :func:`support_margin`).
+  ``zmp_margin_min_m`` its minimum (signed; :func:`jaxsim.contact.zmp_margin`).
 * ``zmp_tracking_rms_m`` (xy), ``com_tracking_rms_m`` (xyz, the robot's CoM against the
   commanded CoM reference): RMS up to any fall.
 * ``yaw_moment_rms_nm``: RMS over the walking phase (first DS to last DS) of the
@@ -79,7 +79,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsim import integrate, kinematics
+from jaxsim import contact, integrate, kinematics
 from jaxsim.control import reference as R
 from jaxsim.control import wbc
 from jaxsim.integrate import Health, healthy
@@ -771,53 +771,19 @@ def _references(rmap, plan, times):
     return jax.vmap(one)(times)
 
 
-def _hull(xy: np.ndarray) -> np.ndarray:
-    """Convex hull (counter-clockwise, collinear points dropped) of points (n, 2), float64
-    (Andrew's monotone chain)."""
-    pts = sorted(set(map(tuple, np.round(xy, 12))))
-    if len(pts) <= 2:
-        return np.asarray(pts, np.float64).reshape(-1, 2)
-
-    def cross(o, a, b):
-        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
-
-    lower, upper = [], []
-    for p in pts:
-        while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= 1e-12:
-            lower.pop()
-        lower.append(p)
-    for p in reversed(pts):
-        while len(upper) >= 2 and cross(upper[-2], upper[-1], p) <= 1e-12:
-            upper.pop()
-        upper.append(p)
-    return np.asarray(lower[:-1] + upper[:-1], np.float64)
-
-
-def support_margin(point: np.ndarray, xy: np.ndarray) -> float:
-    """Signed distance (m) of ``point`` (2,) to the convex hull of ``xy`` (n, 2): > 0 inside
-    (distance to the nearest edge), < 0 outside (minus the distance to the hull); a hull of
-    1–2 points has no inside. float64 NumPy on the host, for the run's metrics (the jitted
-    equivalent is ``jaxsim.contact.zmp_margin`` of ``support_polygon``)."""
-    h = _hull(np.asarray(xy, np.float64))
-    x = np.asarray(point, np.float64)
-    if len(h) == 0:
-        return -np.inf
-    a, b = h, np.roll(h, -1, 0)
-    e = b - a
-    L = np.linalg.norm(e, axis=1)
-    Ls = np.where(L > 0, L, 1.0)
-    side = (e[:, 0] * (x[1] - a[:, 1]) - e[:, 1] * (x[0] - a[:, 0])) / Ls
-    tt = np.clip(np.sum((x - a) * e, 1) / Ls ** 2, 0.0, 1.0)
-    seg = np.linalg.norm(x - (a + tt[:, None] * e), axis=1)
-    if len(h) >= 3 and np.all(side >= 0):
-        return float(side.min())
-    return float(-seg.min()) if len(h) else -np.inf
+@jax.jit
+def _margin_series(zmp, pos, active):
+    return jax.vmap(lambda z, p, a: contact.zmp_margin(z, contact.support_polygon(p, a)))(
+        zmp, pos, active)
 
 
 def _margins(zmp, pos, active):
-    """Signed distance (T,) of the ZMP to the support polygon of the active points."""
-    return np.array([support_margin(z, p[a, :2]) if a.any() else -np.inf
-                     for z, p, a in zip(zmp, pos, active)])
+    """Signed distance (T,) m of the ZMP (T, 2) to the convex hull of the active points
+    (T, P, 3) (:func:`jaxsim.contact.zmp_margin`): > 0 inside, -inf with no active point."""
+    active = np.asarray(active, bool)
+    m = np.asarray(_margin_series(jnp.asarray(zmp), jnp.asarray(pos), jnp.asarray(active)),
+                   np.float64)
+    return np.where(active.any(axis=1), m, -np.inf)
 
 
 def run_arrays(setup: WalkSetup, plan: WalkPlan, logs: dict, health: Health) -> dict:
