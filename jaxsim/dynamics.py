@@ -12,7 +12,8 @@ Python loop):
   accelerations ``a = a_g + A (S q̈ + Ṡ q̇)``, body forces ``f = I a + V ×* I V - f_ext``,
   joint forces ``τ_k = s_k · Σ_{b below k} f_b``.
 * CRBA (mass matrix): composite inertias ``Ic_k = Σ_{b below k} I_b`` (one product with
-  the mask), ``M_kl = s_k · Ic_l s_l`` for ``k`` above ``l``; armature on the diagonal.
+  the mask, summed as 10 inertia moments per body), ``M_kl = s_k · Ic_l s_l`` for ``k``
+  above ``l``; armature on the diagonal.
 
 ``Ṡ q̇`` uses the velocity of the frame before each joint (the free joint's rotation is
 after its translation), as MuJoCo's ``cdof_dot`` does. Armature (reflected rotor
@@ -90,20 +91,53 @@ def bias_forces(model: Model, kin: Kinematics, qvel: jax.Array) -> jax.Array:
     return inverse_dynamics(model, kin, qvel, jnp.zeros_like(qvel), gravity=True)
 
 
-def composite_inertias(model: Model, kin: Kinematics) -> jax.Array:
-    """(nv, 6, 6): spatial inertia (world origin) of everything each dof moves."""
+def _inertia_moments(model: Model, kin: Kinematics) -> jax.Array:
+    """Each body's inertia about the world origin as 10 moments (nbody, 10): mass ``m``
+    (kg), first moment ``h = m c`` (kg m, world), and the second moment
+    ``Ī = I_c + m (|c|² E − c cᵀ)`` (kg m², world axes) as ``xx, yy, zz, xy, xz, yz``.
+
+    The spatial inertia about the origin, ``[[Ī, [h]×], [[h]×ᵀ, m E]]``, is linear in these
+    moments, so a subtree's inertia is the sum of its bodies' moments (10 numbers per body
+    instead of a 6 x 6 matrix)."""
     m, c, Ic = world_inertias(model, kin)
-    I6 = spatial.spatial_inertia(m, c, Ic)
-    A = jnp.asarray(model.topo.body_dof_mask, I6.dtype)
-    nb, nv = A.shape
-    return spatial.mm(A.T, I6.reshape(nb, 36)).reshape(nv, 6, 6)
+    h = m[:, None] * c
+    cc = jnp.sum(c * c, -1)
+    diag = jnp.diagonal(Ic, axis1=-2, axis2=-1) + m[:, None] * (cc[:, None] - c * c)
+    off = jnp.stack([Ic[:, 0, 1], Ic[:, 0, 2], Ic[:, 1, 2]], -1) - m[:, None] * jnp.stack(
+        [c[:, 0] * c[:, 1], c[:, 0] * c[:, 2], c[:, 1] * c[:, 2]], -1)
+    return jnp.concatenate([m[:, None], h, diag, off], -1)
+
+
+def composite_momenta(model: Model, kin: Kinematics) -> jax.Array:
+    """(nv, 6): ``Ic_k s_k``, the spatial momentum ``[angular about the world origin;
+    linear]`` (world) of everything dof ``k`` moves, per unit ``q̇_k`` — the CRBA's
+    composite inertia applied to the dof's motion vector.
+
+    The composite inertias are summed as inertia moments (:func:`_inertia_moments`), one
+    masked sum over bodies per dof, then applied to ``s_k = [w; u]``:
+    ``[Ī w + h × u; m u − h × w]``."""
+    p = _inertia_moments(model, kin)
+    # materialised once: otherwise XLA recomputes every body's moments inside the masked
+    # sum for each dof that reads them
+    p = jax.lax.optimization_barrier(p)
+    A = jnp.asarray(model.topo.body_dof_mask, p.dtype)
+    P = spatial.mm(A.T, p)  # (nv, 10): composite moments of each dof's subtree
+    m, h = P[:, 0:1], P[:, 1:4]
+    xx, yy, zz, xy, xz, yz = (P[:, i] for i in range(4, 10))
+    S = kin.dof_motion
+    w, u = S[:, :3], S[:, 3:]
+    Iw = jnp.stack([xx * w[:, 0] + xy * w[:, 1] + xz * w[:, 2],
+                    xy * w[:, 0] + yy * w[:, 1] + yz * w[:, 2],
+                    xz * w[:, 0] + yz * w[:, 1] + zz * w[:, 2]], -1)
+    return jnp.concatenate([Iw + jnp.cross(h, u), m * u - jnp.cross(h, w)], -1)
 
 
 def mass_matrix(model: Model, kin: Kinematics) -> jax.Array:
-    """Joint-space inertia matrix ``M(q)`` (nv, nv), armature included (CRBA, dense)."""
+    """Joint-space inertia matrix ``M(q)`` (nv, nv), armature included (CRBA, dense):
+    ``M_kl = s_k · Ic_l s_l`` for dof ``k`` an ancestor of (or on the node of) dof ``l``,
+    symmetric."""
     S = kin.dof_motion
-    F = spatial.mv(composite_inertias(model, kin), S)
-    X = spatial.mm(S, F.T)  # X[k, l] = s_k · Ic_l s_l
+    X = spatial.mm(S, composite_momenta(model, kin).T)  # X[k, l] = s_k · Ic_l s_l
     U = model.topo.dof_ancestor_mask
     M = jnp.where(U, X, jnp.where(U.T, X.T, 0.0))
     return M + jnp.diag(model.dof_armature)
@@ -167,8 +201,7 @@ def momentum(model: Model, kin: Kinematics, qvel: jax.Array) -> jax.Array:
 def centroidal_momentum_matrix(model: Model, kin: Kinematics) -> jax.Array:
     """Centroidal momentum matrix ``A_G`` (6, nv): ``A_G q̇`` = [linear momentum; angular
     momentum about the whole-body CoM] (world axes)."""
-    S = kin.dof_motion
-    F = jnp.einsum("kij,kj->ki", composite_inertias(model, kin), S)  # momentum per unit q̇_k
+    F = composite_momenta(model, kin)  # momentum per unit q̇_k
     m = model.body_mass
     com = jnp.einsum("b,bi->i", m, kin.body_com) / jnp.sum(m)
     lin = F[:, 3:]
