@@ -36,6 +36,52 @@ def _with_solver(method, fn, *args):
         dynamics.solve_mass_matrix = orig
 
 
+def _with_fused(fn, *args, **call_kw):
+    """``fn(*args)`` with the fused SPD kernel called with ``call_kw`` (profiling only)."""
+    from jaxsim import spd
+
+    orig = spd._fused_call
+    spd._fused_call = lambda M, b, interpret: orig(M, b, interpret, **call_kw)
+    try:
+        return fn(*args)
+    finally:
+        spd._fused_call = orig
+
+
+def _fused_kernel_two_sided(m_ref, b_ref, x_ref, *, n: int):
+    """Candidate kernel body for :mod:`jaxsim.spd`: the same right-looking Cholesky, with
+    column ``j`` read twice from the symmetric Schur complement (a row-indexed and a
+    column-indexed copy), so the rank-1 update needs no register-layout conversion."""
+    import jax
+    import jax.numpy as jnp
+
+    A = m_ref[...]
+    y = b_ref[...]
+    N = A.shape[-1]
+    rows = jax.lax.broadcasted_iota(jnp.int32, (N, N), 0)
+    cols = jax.lax.broadcasted_iota(jnp.int32, (N, N), 1)
+    idx = jax.lax.broadcasted_iota(jnp.int32, (N,), 0)
+    zero = jnp.zeros((), A.dtype)
+    Lcols, diag = [], []
+    for j in range(n):
+        colj = jnp.sum(jnp.where(cols == j, A, zero), axis=1)  # A[i, j], row-indexed
+        rowj = jnp.sum(jnp.where(rows == j, A, zero), axis=0)  # A[j, i], column-indexed
+        d = jnp.sqrt(jnp.sum(jnp.where(idx == j, colj, zero)))
+        lj = jnp.where(idx >= j, colj / d, zero)
+        lj_t = jnp.where(idx >= j, rowj / d, zero)
+        Lcols.append(lj)
+        diag.append(d)
+        A = A - lj[:, None] * lj_t[None, :]
+        yj = jnp.sum(jnp.where(idx == j, y, zero)) / d
+        y = jnp.where(idx == j, yj, jnp.where(idx > j, y - lj * yj, y))
+    x = y
+    for j in reversed(range(n)):
+        s = jnp.sum(jnp.where(idx > j, Lcols[j] * x, zero))
+        xj = (jnp.sum(jnp.where(idx == j, x, zero)) - s) / diag[j]
+        x = jnp.where(idx == j, xj, x)
+    x_ref[...] = x
+
+
 def variants(model, scene, dt):
     """name -> function of one State (the parts overlap: each includes FK)."""
     import jax
@@ -74,6 +120,15 @@ def variants(model, scene, dt):
         out[f"fk+M+{method}"] = functools.partial(
             lambda st, method: dynamics.solve_mass_matrix(model, M(st), st.qvel, method),
             method=method)
+    if jax.default_backend() == "gpu":
+        fused = lambda st: dynamics.solve_mass_matrix(model, M(st), st.qvel, "fused")
+        for warps in (2, 4):
+            out[f"fk+M+fused-w{warps}"] = functools.partial(_with_fused, fused,
+                                                            num_warps=warps)
+        out["fk+M+fused-two-sided"] = functools.partial(_with_fused, fused,
+                                                        kernel=_fused_kernel_two_sided)
+        out["step-implicit-two-sided"] = functools.partial(
+            _with_fused, out["step-implicit"], kernel=_fused_kernel_two_sided)
     return out
 
 

@@ -210,32 +210,77 @@ def accelerations(model: Model, scene: Scene, state: State, ctrl: jax.Array):
     return qacc, cstate, StepInfo(qacc, qfrc, cout)
 
 
-def force_slopes(model: Model, scene: Scene, state: State, kin, cout):
-    """Stiffness and damping matrices (nv, nv) of the applied forces about ``state``:
-    ``K ≈ −∂qfrc/∂q``, ``B ≈ −∂qfrc/∂q̇`` (N m/rad, N m s/rad per dof pair; symmetric
-    positive semi-definite). Contacts give ``Σ J_iᵀ K_i J_i`` and ``Σ J_iᵀ D_i J_i``
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class ForceSlopes:
+    """Stiffness ``K ≈ −∂qfrc/∂q`` and damping ``B ≈ −∂qfrc/∂q̇`` of the applied forces
+    (N m/rad, N m s/rad per dof pair; symmetric positive semi-definite), kept factored:
+    the joints' slopes on the diagonal, ``joint_stiffness``/``joint_damping`` (nv,), plus
+    ``Σ_i J_iᵀ K_i J_i`` and ``Σ_i J_iᵀ D_i J_i`` over the contact points with
+    ``jacobian`` (P, 3, nv) and ``contact_stiffness``/``contact_damping`` (P, 3, 3)
+    (``None`` without contact points)."""
+
+    joint_stiffness: jax.Array
+    joint_damping: jax.Array
+    jacobian: Any = None
+    contact_stiffness: Any = None
+    contact_damping: Any = None
+
+    def _contact_sum(self, W: jax.Array) -> jax.Array:
+        """``Σ_i J_iᵀ W_i J_i`` (nv, nv), one (3P, nv)ᵀ (3P, nv) contraction."""
+        J = self.jacobian
+        nv = J.shape[-1]
+        WJ = spatial.mm(W, J).reshape(-1, nv)
+        return spatial.mm(J.reshape(-1, nv).T, WJ)
+
+    def stiffness(self) -> jax.Array:
+        """``K`` (nv, nv)."""
+        K = jnp.diag(self.joint_stiffness)
+        return K if self.jacobian is None else K + self._contact_sum(self.contact_stiffness)
+
+    def damping(self) -> jax.Array:
+        """``B`` (nv, nv)."""
+        B = jnp.diag(self.joint_damping)
+        return B if self.jacobian is None else B + self._contact_sum(self.contact_damping)
+
+    def inertia_shift(self, h) -> jax.Array:
+        """``h B + h² K`` (nv, nv) for step ``h`` (s), with one contact contraction."""
+        shift = jnp.diag(h * self.joint_damping + h * h * self.joint_stiffness)
+        if self.jacobian is None:
+            return shift
+        return shift + self._contact_sum(h * self.contact_damping + h * h * self.contact_stiffness)
+
+    def stiffness_times(self, v: jax.Array) -> jax.Array:
+        """``K v`` (nv,) without forming ``K``."""
+        Kv = self.joint_stiffness * v
+        if self.jacobian is None:
+            return Kv
+        J = self.jacobian
+        f = spatial.mv(self.contact_stiffness, spatial.mv(J, v))  # (P, 3)
+        return Kv + jnp.sum(jnp.swapaxes(J, -1, -2) * f[:, None, :], axis=(0, 2))
+
+
+def force_slopes(model: Model, scene: Scene, state: State, kin, cout) -> ForceSlopes:
+    """Stiffness and damping of the applied forces about ``state`` (:class:`ForceSlopes`).
+
+    Contacts give ``Σ J_iᵀ K_i J_i`` and ``Σ J_iᵀ D_i J_i``
     (:func:`jaxsim.contact.contact_impedance`; geometric terms of the Jacobians' own
     change are left out), joints their springs, ``dof_damping``, friction slopes and
-    active joint-limit spring-dampers on the diagonal. Also returns the contact terms
-    ``(J (P, 3, nv), K_i (P, 3, 3), D_i (P, 3, 3))`` (None without contact points)."""
+    active joint-limit spring-dampers on the diagonal."""
     topo = model.topo
     dtype = state.qvel.dtype
-    k_diag = model.jnt_stiffness[np.asarray(topo.dof_joint, dtype=int)]
-    b_diag = model.dof_damping
+    k_diag = model.jnt_stiffness[np.asarray(topo.dof_joint, dtype=int)].astype(dtype)
+    b_diag = model.dof_damping.astype(dtype)
     if scene.actuator is not None:
         ka, ba = actuator.joint_force_slopes(model, scene.actuator, state.qpos, state.qvel)
         k_diag, b_diag = k_diag + ka, b_diag + ba
-    K, B = jnp.diag(k_diag).astype(dtype), jnp.diag(b_diag).astype(dtype)
-    terms = None
-    if cout is not None:
-        J = contact.contact_jacobians(model, scene.points, scene.terrain, kin, cout)
-        Kc, Dc = contact.contact_impedance(scene.contact, cout)
-        # Σ_i J_iᵀ K_i J_i, contracted as (3P, nv)ᵀ (3P, nv) products
-        Jt = jnp.swapaxes(J, -1, -2)  # (P, nv, 3)
-        K = K + jnp.sum(spatial.mm(Jt, spatial.mm(Kc, J)), axis=0)
-        B = B + jnp.sum(spatial.mm(Jt, spatial.mm(Dc, J)), axis=0)
-        terms = (J, Kc, Dc)
-    return K, B, terms
+    if cout is None:
+        return ForceSlopes(k_diag, b_diag)
+    # materialised once: every entry of the (nv, nv) contact sums reads all of it
+    J = jax.lax.optimization_barrier(
+        contact.contact_jacobians(model, scene.points, scene.terrain, kin, cout))
+    Kc, Dc = contact.contact_impedance(scene.contact, cout)
+    return ForceSlopes(k_diag, b_diag, J, Kc, Dc)
 
 
 def implicit_velocity_step(model: Model, scene: Scene, state: State, ctrl: jax.Array, dt):
@@ -250,15 +295,15 @@ def implicit_velocity_step(model: Model, scene: Scene, state: State, ctrl: jax.A
     the step applied, ``F_i − K_i (h J_i q̇⁺) − D_i J_i Δq̇``."""
     kin = kinematics.forward_kinematics(model, state.qpos)
     qfrc, ext, cstate, cout = applied_forces(model, scene, state, ctrl, kin)
-    K, B, terms = force_slopes(model, scene, state, kin, cout)
+    slopes = force_slopes(model, scene, state, kin, cout)
     h = jnp.asarray(dt, state.qvel.dtype)
     qvel = state.qvel
     # Δq̇ / h: tends to the explicit M⁻¹ (f − c − g) as h → 0 (the info of a zero step)
-    qacc = dynamics.forward_dynamics(model, kin, qvel, qfrc - h * spatial.mv(K, qvel), ext,
-                                     inertia_shift=h * B + h * h * K)
+    qacc = dynamics.forward_dynamics(model, kin, qvel, qfrc - h * slopes.stiffness_times(qvel),
+                                     ext, inertia_shift=slopes.inertia_shift(h))
     dv = h * qacc
-    if terms is not None:
-        J, Kc, Dc = terms
+    if cout is not None:
+        J, Kc, Dc = slopes.jacobian, slopes.contact_stiffness, slopes.contact_damping
         v_new, dv_pt = spatial.mv(J, qvel + dv), spatial.mv(J, dv)
         force = cout.force - spatial.mv(Kc, h * v_new) - spatial.mv(Dc, dv_pt)
         cout = cout._replace(force=force)

@@ -869,7 +869,7 @@ def test_implicit_damping_matrix_is_the_velocity_jacobian(loaded_models):
 
     _, _, _, cout = I.applied_forces(model, scene, st, ctrl, kin)
     assert int(np.sum(np.asarray(cout.stick_gain))) >= 4
-    _, B, _ = I.force_slopes(model, scene, st, kin, cout)
+    B = I.force_slopes(model, scene, st, kin, cout).damping()
     B_ad = -jax.jacfwd(qfrc_of)(st.qvel)
     np.testing.assert_allclose(B, B_ad, rtol=1e-10, atol=1e-9 * float(jnp.max(jnp.abs(B_ad))))
 
@@ -947,6 +947,14 @@ def test_contact_jacobian_and_damping_with_a_moving_box(crate):
     p = out.position[i]
     v_rel = kinematics.point_velocity(V[pts.body[i]], p) - kinematics.point_velocity(V[1], p)
     np.testing.assert_allclose(J[i] @ qvel, v_rel, atol=1e-14)
-    _, B, _ = I.force_slopes(model, scene, st, kin, out)
+    slopes = I.force_slopes(model, scene, st, kin, out)
+    B = slopes.damping()
     qfrc_of = lambda v: I.applied_forces(model, scene, st.replace(qvel=v), jnp.zeros(0), kin)[0]
     np.testing.assert_allclose(B, -jax.jacfwd(qfrc_of)(qvel), atol=1e-10)
+    # the factored forms the implicit step uses agree with the dense matrices
+    K, h = slopes.stiffness(), 5e-3
+    np.testing.assert_allclose(slopes.inertia_shift(h), h * B + h * h * K, rtol=1e-12,
+                               atol=1e-12 * float(jnp.max(jnp.abs(K))))
+    np.testing.assert_allclose(slopes.stiffness_times(qvel), K @ qvel, rtol=1e-12,
+                               atol=1e-12 * float(jnp.max(jnp.abs(K))))
+    assert float(jnp.max(jnp.abs(K))) > 1e3  # the ball's contact is in the sum
