@@ -48,36 +48,33 @@ def _with_fused(fn, *args, **call_kw):
         spd._fused_call = orig
 
 
-def _fused_kernel_two_sided(m_ref, b_ref, x_ref, *, n: int):
-    """Candidate kernel body for :mod:`jaxsim.spd`: the same right-looking Cholesky, with
-    column ``j`` read twice from the symmetric Schur complement (a row-indexed and a
-    column-indexed copy), so the rank-1 update needs no register-layout conversion."""
+def _fused_kernel_in_place(m_ref, b_ref, x_ref, *, n: int):
+    """Candidate kernel body for :mod:`jaxsim.spd`: the factor ``L`` overwrites the
+    matrix column by column (no list of column vectors held in registers through the back
+    substitution, which reads ``L``'s columns back with masked sums)."""
     import jax
     import jax.numpy as jnp
 
     A = m_ref[...]
     y = b_ref[...]
     N = A.shape[-1]
-    rows = jax.lax.broadcasted_iota(jnp.int32, (N, N), 0)
     cols = jax.lax.broadcasted_iota(jnp.int32, (N, N), 1)
     idx = jax.lax.broadcasted_iota(jnp.int32, (N,), 0)
     zero = jnp.zeros((), A.dtype)
-    Lcols, diag = [], []
     for j in range(n):
-        colj = jnp.sum(jnp.where(cols == j, A, zero), axis=1)  # A[i, j], row-indexed
-        rowj = jnp.sum(jnp.where(rows == j, A, zero), axis=0)  # A[j, i], column-indexed
+        colj = jnp.sum(jnp.where(cols == j, A, zero), axis=1)
         d = jnp.sqrt(jnp.sum(jnp.where(idx == j, colj, zero)))
         lj = jnp.where(idx >= j, colj / d, zero)
-        lj_t = jnp.where(idx >= j, rowj / d, zero)
-        Lcols.append(lj)
-        diag.append(d)
-        A = A - lj[:, None] * lj_t[None, :]
+        A = jnp.where(cols == j, lj[:, None],
+                      jnp.where(cols > j, A - lj[:, None] * lj[None, :], A))
         yj = jnp.sum(jnp.where(idx == j, y, zero)) / d
         y = jnp.where(idx == j, yj, jnp.where(idx > j, y - lj * yj, y))
     x = y
     for j in reversed(range(n)):
-        s = jnp.sum(jnp.where(idx > j, Lcols[j] * x, zero))
-        xj = (jnp.sum(jnp.where(idx == j, x, zero)) - s) / diag[j]
+        lj = jnp.sum(jnp.where(cols == j, A, zero), axis=1)
+        s = jnp.sum(jnp.where(idx > j, lj * x, zero))
+        xj = (jnp.sum(jnp.where(idx == j, x, zero)) - s) / jnp.sum(
+            jnp.where(idx == j, lj, zero))
         x = jnp.where(idx == j, xj, x)
     x_ref[...] = x
 
@@ -125,10 +122,11 @@ def variants(model, scene, dt):
         for warps in (2, 4):
             out[f"fk+M+fused-w{warps}"] = functools.partial(_with_fused, fused,
                                                             num_warps=warps)
-        out["fk+M+fused-two-sided"] = functools.partial(_with_fused, fused,
-                                                        kernel=_fused_kernel_two_sided)
-        out["step-implicit-two-sided"] = functools.partial(
-            _with_fused, out["step-implicit"], kernel=_fused_kernel_two_sided)
+        out["fk+M+fused-in-place"] = functools.partial(_with_fused, fused,
+                                                       kernel=_fused_kernel_in_place)
+        for name in ("step-euler", "step-implicit"):
+            out[f"{name}-in-place"] = functools.partial(_with_fused, out[name],
+                                                        kernel=_fused_kernel_in_place)
     return out
 
 
@@ -142,6 +140,9 @@ def main(argv=None) -> int:
     ap.add_argument("--budget", type=float, default=0.5, help="timing budget per row (s)")
     args = ap.parse_args(argv)
 
+    from jaxsim import xla_flags
+
+    xla_flags.apply()
     import jax
     import jax.numpy as jnp
 

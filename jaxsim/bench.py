@@ -113,6 +113,7 @@ def environment(command: str | None = None) -> dict:
         "loadavg": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
         "x64": bool(jax.config.jax_enable_x64),
         "matmul_precision": str(jax.config.jax_default_matmul_precision),
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
     }
     if dev.platform == "gpu":
         env["nvidia_smi"] = _nvidia_smi()

@@ -347,6 +347,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    from jaxsim import xla_flags
+
+    xla_flags.apply()
     from jaxsim.load import ModelError
 
     try:

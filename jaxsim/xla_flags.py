@@ -1,0 +1,43 @@
+"""XLA compiler flags that jaxsim's entry points (the ``jaxsim`` command, the experiment
+scripts) set before JAX starts its backends.
+
+``--xla_gpu_experimental_enable_fusion_autotuner=false``: XLA's GPU fusion autotuner
+compiles some of our small reduction fusions a second way (Triton) to compare, and that
+compilation sometimes takes minutes for one kernel (measured on the H200: a 65536-batch
+step compiled in 113 s with it, in seconds without; BENCHMARKS.md). Without it XLA uses its
+native emitters for those fusions.
+
+The flags are appended to ``XLA_FLAGS`` only where the user has not set them, only for the
+jaxlib versions they were checked with (an unknown flag aborts XLA), and not at all when
+``JAXSIM_XLA_DEFAULTS=0``. Library users who want them call :func:`apply` before their
+first JAX computation.
+"""
+
+from __future__ import annotations
+
+import os
+
+DEFAULT_FLAGS = {"--xla_gpu_experimental_enable_fusion_autotuner": "false"}
+CHECKED_JAXLIB = ("0.10.", "0.11.")
+"""jaxlib version prefixes known to have every flag of :data:`DEFAULT_FLAGS`."""
+
+
+def apply() -> list[str]:
+    """Append :data:`DEFAULT_FLAGS` not already in ``XLA_FLAGS``; returns those added
+    (none when opted out or the installed jaxlib is not one of :data:`CHECKED_JAXLIB`).
+    Takes effect only before JAX initialises its backends."""
+    if os.environ.get("JAXSIM_XLA_DEFAULTS", "1") == "0":
+        return []
+    try:
+        from importlib.metadata import version
+
+        jaxlib = version("jaxlib")
+    except Exception:  # noqa: BLE001 (no jaxlib metadata: leave XLA alone)
+        return []
+    if not jaxlib.startswith(CHECKED_JAXLIB):
+        return []
+    current = os.environ.get("XLA_FLAGS", "")
+    added = [f"{k}={v}" for k, v in DEFAULT_FLAGS.items() if k not in current]
+    if added:
+        os.environ["XLA_FLAGS"] = " ".join([current, *added]).strip()
+    return added
