@@ -63,12 +63,7 @@ def inverse_dynamics(model: Model, kin: Kinematics, qvel: jax.Array, qacc: jax.A
     A = jnp.asarray(topo.body_dof_mask, dtype)
     S = kin.dof_motion
     V = body_velocities(model, kin, qvel)
-    # The operands of the two masked sums over the tree are materialised (barriers): XLA
-    # would otherwise recompute each dof's (body's) share inside the sum for every body
-    # (dof) that reads it.
-    dof_acc = jax.lax.optimization_barrier(S * qacc[:, None]
-                                           + _bias_accelerations(model, kin, qvel))
-    acc = spatial.mm(A, dof_acc)
+    acc = spatial.mm(A, S * qacc[:, None] + _bias_accelerations(model, kin, qvel))
     if gravity:
         acc = acc + jnp.concatenate([jnp.zeros(3, dtype), -model.gravity])
     m, c, Ic = world_inertias(model, kin)
@@ -76,7 +71,7 @@ def inverse_dynamics(model: Model, kin: Kinematics, qvel: jax.Array, qacc: jax.A
         V, spatial.apply_inertia(m, c, Ic, V))
     if external_forces is not None:
         f = f - external_forces
-    tau = jnp.sum(S * spatial.mm(A.T, jax.lax.optimization_barrier(f)), axis=-1)
+    tau = jnp.sum(S * spatial.mm(A.T, f), axis=-1)
     return tau + model.dof_armature * qacc
 
 
@@ -141,11 +136,10 @@ def mass_matrix(model: Model, kin: Kinematics) -> jax.Array:
     """Joint-space inertia matrix ``M(q)`` (nv, nv), armature included (CRBA, dense):
     ``M_kl = s_k · Ic_l s_l`` for dof ``k`` an ancestor of (or on the node of) dof ``l``,
     symmetric."""
-    S, F = kin.dof_motion, composite_momenta(model, kin)
+    S = kin.dof_motion
+    X = spatial.mm(S, composite_momenta(model, kin).T)  # X[k, l] = s_k · Ic_l s_l
     U = model.topo.dof_ancestor_mask
-    # both triangles from their own products (X[k, l] = s_k · F_l above, F_k · s_l below)
-    # rather than one product and its transpose: one pass over the entries on the GPU
-    M = jnp.where(U, spatial.mm(S, F.T), jnp.where(U.T, spatial.mm(F, S.T), 0.0))
+    M = jnp.where(U, X, jnp.where(U.T, X.T, 0.0))
     return M + jnp.diag(model.dof_armature)
 
 

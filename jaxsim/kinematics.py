@@ -236,7 +236,7 @@ def com_jacobian(model: Model, kin: Kinematics) -> jax.Array:
 def body_velocities(model: Model, kin: Kinematics, qvel: jax.Array) -> jax.Array:
     """Spatial velocity (nbody, 6) of every body, ``[angular; linear at origin]``, world."""
     A = jnp.asarray(model.topo.body_dof_mask, qvel.dtype)
-    return spatial.mm(A * qvel, kin.dof_motion)
+    return (A * qvel) @ kin.dof_motion
 
 
 def point_velocity(body_velocity: jax.Array, point_world: jax.Array) -> jax.Array:
