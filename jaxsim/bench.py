@@ -516,8 +516,11 @@ def table_throughput_ours(batches=None, steps=None, *, configs=THROUGHPUT_CONFIG
             "compile_threads": threads}
 
 
+MJX_VARIANTS = ("default", "no-constraints")
+
+
 def table_throughput_mjx(batches=None, steps=None, *, threads: int = 1, budget_s: float = 2.0,
-                         sigma=DEFAULT_SIGMA, variants=("default", "no-constraints"),
+                         sigma=DEFAULT_SIGMA, variants=MJX_VARIANTS,
                          source=None) -> dict:
     """Batched ``mjx.step`` throughput of MJX's humanoid: the file's solver settings, and with
     ``mjDSBL_CONSTRAINT`` (no contacts or limits)."""
@@ -1489,8 +1492,15 @@ def _table_kwargs(name: str, args) -> dict:
     if name in ("throughput-ours", "throughput-mjx"):
         kw = {"batches": batches, "steps": per_batch, "threads": args.threads,
               "budget_s": budget}
-        if name == "throughput-ours" and args.quick:
-            kw["models"] = ("humanoid",)
+        if name == "throughput-ours" and (args.models or args.quick):
+            kw["models"] = tuple(args.models.split(",")) if args.models else ("humanoid",)
+        if name == "throughput-mjx" and args.mjx_variants:
+            variants = tuple(args.mjx_variants.split(","))
+            bad = [v for v in variants if v not in MJX_VARIANTS]
+            if bad:
+                raise ValueError(f"unknown --mjx-variants {', '.join(bad)}: use "
+                                 f"{', '.join(MJX_VARIANTS)}")
+            kw["variants"] = variants
         return kw
     if name == "kernels":
         return {"batches": batches, "budget_s": budget}
@@ -1536,6 +1546,9 @@ def bench_command(args) -> int:
         passthrough.append("--quick")
     if args.no_mjx_gradient:
         passthrough.append("--no-mjx-gradient")
+    for flag, value in (("--models", args.models), ("--mjx-variants", args.mjx_variants)):
+        if value:
+            passthrough += [flag, value]
     status = run_tables(names, args.out, passthrough, timeout_s=args.timeout,
                         total_s=args.total)
     print("status: " + json.dumps(status))

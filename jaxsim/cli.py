@@ -339,6 +339,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="seconds of repeated calls per measurement (2)")
     s.add_argument("--timeout", type=_positive_float, help="per-table time limit (s)")
     s.add_argument("--total", type=_positive_float, help="time limit of all tables (s)")
+    s.add_argument("--models", help="throughput-ours models, comma-separated: humanoid, "
+                   "mjx-humanoid or model paths (default humanoid,mjx-humanoid)")
+    s.add_argument("--mjx-variants", help="throughput-mjx variants, comma-separated: "
+                   "default, no-constraints (default both)")
     s.add_argument("--no-mjx-gradient", action="store_true", help="skip MJX's gradient")
     s.add_argument("--quick", action="store_true", help="tiny smoke run")
     s.add_argument("--report", action="store_true", help="print the markdown of --out")

@@ -110,3 +110,12 @@ def test_cli_bench_errors_and_report(tmp_path, capsys):
         {"table": "walking", "pending": "not yet", "rows": [], "env": bench.environment()}))
     assert main(["bench", "--report", "--out", str(tmp_path)]) == 0
     assert "pending: not yet" in capsys.readouterr().out
+
+
+def test_cli_bench_model_and_variant_flags(box_xml, tmp_path, capsys):
+    assert main(["bench", "--table", "throughput-mjx", "--mjx-variants", "default,nope"]) == 2
+    assert "unknown --mjx-variants nope" in capsys.readouterr().err
+    assert main(["bench", "--table", "throughput-ours", "--models", box_xml, "--batches", "2",
+                 "--steps", "3", "--budget", "0.01", "--out", str(tmp_path)]) == 0
+    rows = json.loads((tmp_path / "throughput-ours.json").read_text())["rows"]
+    assert {r["model"] for r in rows} == {box_xml} and len(rows) == 2
