@@ -181,22 +181,11 @@ def mv(a: jnp.ndarray, x: jnp.ndarray) -> jnp.ndarray:
         a, x, cpu=lambda a, x: jnp.matmul(a, x[..., None])[..., 0], default=_mv_broadcast)
 
 
-def spatial_inertia(mass: jnp.ndarray, com: jnp.ndarray, inertia_com: jnp.ndarray) -> jnp.ndarray:
-    """6x6 spatial inertia about the origin of the frame in which ``com`` is given.
-
-    ``mass`` (...,) kg, ``com`` (..., 3) m, ``inertia_com`` (..., 3, 3) kg m^2 about the CoM,
-    axes of the same frame. Order ``[angular; linear]``: ``[[Ic + m [c][c]^T, m[c]], [m[c]^T, m]]``.
-    """
-    C = skew(com)
-    m = mass[..., None, None]
-    top = jnp.concatenate([inertia_com - m * (C @ C), m * C], -1)
-    bot = jnp.concatenate([-m * C, m * jnp.eye(3, dtype=com.dtype) * jnp.ones_like(m)], -1)
-    return jnp.concatenate([top, bot], -2)
-
-
 def apply_inertia(mass, com, inertia_com, v: jnp.ndarray) -> jnp.ndarray:
     """Spatial momentum ``I v`` (force-like ``[angular about origin; linear]``) without forming
-    the 6x6 matrix; same arguments as :func:`spatial_inertia`, ``v`` motion (..., 6)."""
+    the 6x6 spatial inertia ``[[Ic + m [c][c]ᵀ, m[c]], [m[c]ᵀ, m E]]`` about the frame's
+    origin: ``mass`` (...,) kg, ``com`` (..., 3) m, ``inertia_com`` (..., 3, 3) kg m² about
+    the CoM (axes of the same frame), ``v`` motion ``[w; u]`` (..., 6)."""
     w, u = v[..., :3], v[..., 3:]
     lin = mass[..., None] * (u + jnp.cross(w, com))
     ang = mv(inertia_com, w) + jnp.cross(com, lin)
