@@ -815,7 +815,8 @@ def _record_compiled(rows: list, sim_name: str, name: str, fn, args, batch: int,
 
 def table_compile_grad_ours(batch=None, n_steps: int = 100, *,
                             integrator: str = THROUGHPUT_CONFIGS[0][0],
-                            dt: float = THROUGHPUT_CONFIGS[0][1], stiffness=DEFAULT_K, damping=DEFAULT_D, sigma=DEFAULT_SIGMA,
+                            dt: float = THROUGHPUT_CONFIGS[0][1], stiffness=DEFAULT_K,
+                            damping=DEFAULT_D, sigma=DEFAULT_SIGMA,
                             save_every=(100, 10), mode: str = "hard",
                             budget_s: float = 2.0, source: str = "humanoid",
                             gradients=("K", "state")) -> dict:
