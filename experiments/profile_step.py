@@ -84,7 +84,7 @@ def variants(model, scene, dt):
     import jax
     import jax.numpy as jnp
 
-    from jaxsim import actuator, contact, dynamics, integrate, kinematics
+    from jaxsim import actuator, contact, dynamics, integrate, kinematics, spd
 
     nu = model.topo.nu
     zero = lambda st: jnp.zeros(nu, st.qvel.dtype)
@@ -127,7 +127,22 @@ def variants(model, scene, dt):
         for name in ("step-euler", "step-implicit"):
             out[f"{name}-in-place"] = functools.partial(_with_fused, out[name],
                                                         kernel=_fused_kernel_in_place)
+        out["fk+M-lower+fused"] = lambda st: spd._fused_call(
+            _mass_matrix_lower(model, fk(st)), st.qvel, False)
     return out
+
+
+def _mass_matrix_lower(model, kin):
+    """Candidate: M's lower triangle only (one product ``F Sᵀ``, no transpose pass; the
+    entries of dofs on one node come in both triangles), zeros above; the fused kernel
+    reads nothing above the diagonal, so it solves with this as with M."""
+    import jax.numpy as jnp
+
+    from jaxsim import dynamics, spatial
+
+    S, F = kin.dof_motion, dynamics.composite_momenta(model, kin)
+    lower = jnp.asarray(model.topo.dof_ancestor_mask).T  # [l, k]: k above l
+    return jnp.where(lower, spatial.mm(F, S.T), 0.0) + jnp.diag(model.dof_armature)
 
 
 def main(argv=None) -> int:
