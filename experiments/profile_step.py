@@ -48,37 +48,6 @@ def _with_fused(fn, *args, **call_kw):
         spd._fused_call = orig
 
 
-def _fused_kernel_in_place(m_ref, b_ref, x_ref, *, n: int):
-    """Candidate kernel body for :mod:`jaxsim.spd`: the factor ``L`` overwrites the
-    matrix column by column (no list of column vectors held in registers through the back
-    substitution, which reads ``L``'s columns back with masked sums)."""
-    import jax
-    import jax.numpy as jnp
-
-    A = m_ref[...]
-    y = b_ref[...]
-    N = A.shape[-1]
-    cols = jax.lax.broadcasted_iota(jnp.int32, (N, N), 1)
-    idx = jax.lax.broadcasted_iota(jnp.int32, (N,), 0)
-    zero = jnp.zeros((), A.dtype)
-    for j in range(n):
-        colj = jnp.sum(jnp.where(cols == j, A, zero), axis=1)
-        d = jnp.sqrt(jnp.sum(jnp.where(idx == j, colj, zero)))
-        lj = jnp.where(idx >= j, colj / d, zero)
-        A = jnp.where(cols == j, lj[:, None],
-                      jnp.where(cols > j, A - lj[:, None] * lj[None, :], A))
-        yj = jnp.sum(jnp.where(idx == j, y, zero)) / d
-        y = jnp.where(idx == j, yj, jnp.where(idx > j, y - lj * yj, y))
-    x = y
-    for j in reversed(range(n)):
-        lj = jnp.sum(jnp.where(cols == j, A, zero), axis=1)
-        s = jnp.sum(jnp.where(idx > j, lj * x, zero))
-        xj = (jnp.sum(jnp.where(idx == j, x, zero)) - s) / jnp.sum(
-            jnp.where(idx == j, lj, zero))
-        x = jnp.where(idx == j, xj, x)
-    x_ref[...] = x
-
-
 def variants(model, scene, dt):
     """name -> function of one State (the parts overlap: each includes FK)."""
     import jax
@@ -122,11 +91,6 @@ def variants(model, scene, dt):
         for warps in (2, 4):
             out[f"fk+M+fused-w{warps}"] = functools.partial(_with_fused, fused,
                                                             num_warps=warps)
-        out["fk+M+fused-in-place"] = functools.partial(_with_fused, fused,
-                                                       kernel=_fused_kernel_in_place)
-        for name in ("step-euler", "step-implicit"):
-            out[f"{name}-in-place"] = functools.partial(_with_fused, out[name],
-                                                        kernel=_fused_kernel_in_place)
         out["fk+M-lower+fused"] = lambda st: spd._fused_call(
             _mass_matrix_lower(model, fk(st)), st.qvel, False)
     return out

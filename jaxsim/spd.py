@@ -66,11 +66,11 @@ def _fused_kernel(m_ref, b_ref, x_ref, *, n: int):
     x_ref[...] = x
 
 
-def _fused_call(M: jax.Array, b: jax.Array, interpret: bool, kernel=None,
+def _fused_call(M: jax.Array, b: jax.Array, interpret: bool,
                 num_warps: int | None = None) -> jax.Array:
     """The kernel on one matrix (vmap adds a grid axis: one program per matrix).
-    ``kernel``/``num_warps``: another kernel body of the same signature, Triton's warps per
-    program (default: one per 1024 matrix entries), for profiling alternatives."""
+    ``num_warps``: Triton's warps per program (default: one per 1024 matrix entries; more
+    were measured slower, BENCHMARKS.md)."""
     from jax.experimental import pallas as pl
 
     n = M.shape[-1]
@@ -84,7 +84,7 @@ def _fused_call(M: jax.Array, b: jax.Array, interpret: bool, kernel=None,
 
         kw["compiler_params"] = plgpu.CompilerParams(
             num_warps=num_warps or max(1, N * N // 1024), num_stages=1)
-    x = pl.pallas_call(functools.partial(kernel or _fused_kernel, n=n),
+    x = pl.pallas_call(functools.partial(_fused_kernel, n=n),
                        out_shape=jax.ShapeDtypeStruct((N,), b.dtype),
                        interpret=interpret, **kw)(Mp, bp)
     return x[:n]
