@@ -304,7 +304,9 @@ def implicit_velocity_step(model: Model, scene: Scene, state: State, ctrl: jax.A
     dv = h * qacc
     if cout is not None:
         J, Kc, Dc = slopes.jacobian, slopes.contact_stiffness, slopes.contact_damping
-        v_new, dv_pt = spatial.mv(J, qvel + dv), spatial.mv(J, dv)
+        # J q̇ is the product stiffness_times formed (one after XLA's CSE); J Δq̇ is new
+        dv_pt = spatial.mv(J, dv)
+        v_new = spatial.mv(J, qvel) + dv_pt
         force = cout.force - spatial.mv(Kc, h * v_new) - spatial.mv(Dc, dv_pt)
         cout = cout._replace(force=force)
     return dv, cstate, StepInfo(qacc, qfrc, cout)
