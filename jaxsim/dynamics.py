@@ -28,6 +28,7 @@ import functools
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.custom_derivatives import SymbolicZero
 
 from jaxsim import spatial, spd
 from jaxsim.kinematics import Kinematics, body_velocities
@@ -182,12 +183,68 @@ def forward_dynamics(model: Model, kin: Kinematics, qvel: jax.Array, qfrc: jax.A
     passive) and optional body ``external_forces`` (see :func:`inverse_dynamics`):
     ``M q̈ = qfrc + Σ J_bᵀ f_b - c - g``, solved by :func:`solve_mass_matrix` with
     ``method`` (default: the fastest Cholesky for the platform). ``inertia_shift`` (nv, nv,
-    symmetric PSD) is added to ``M`` (the implicit step's ``h B + h² K``)."""
-    rhs = qfrc - inverse_dynamics(model, kin, qvel, jnp.zeros_like(qvel), external_forces)
+    symmetric PSD) is added to ``M`` (the implicit step's ``h B + h² K``).
+
+    Derivatives (forward and reverse mode) come from the implicit function theorem on the
+    inverse dynamics instead of differentiating the CRBA and the factorisation: ``q̈``
+    solves ``ID(q̈) + S q̈ − qfrc = 0`` with ``ID`` = :func:`inverse_dynamics` (whose
+    ``∂/∂q̈`` is ``M``), so ``dq̈ = (M + S)⁻¹ (dqfrc − dS q̈ − ∂ID|_{q̈ fixed})``: one RNEA
+    linearisation and one more solve with the same matrix (Carpentier and Mansard's
+    result for the derivatives of forward dynamics). Exact, and O(nv) work where
+    differentiating ``M`` is O(nv²)."""
+    return _forward_dynamics(method, model, kin, qvel, qfrc, external_forces, inertia_shift)
+
+
+def _shifted_mass_matrix(model, kin, shift):
     M = mass_matrix(model, kin)
-    if inertia_shift is not None:
-        M = M + inertia_shift
-    return solve_mass_matrix(model, M, rhs, method)
+    return M if shift is None else M + shift
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _forward_dynamics(method, model, kin, qvel, qfrc, ext, shift):
+    rhs = qfrc - inverse_dynamics(model, kin, qvel, jnp.zeros_like(qvel), ext)
+    return solve_mass_matrix(model, _shifted_mass_matrix(model, kin, shift), rhs, method)
+
+
+def _instantiated(tangent):
+    """A tangent pytree with symbolic zeros made arrays, or ``None`` if all are zero."""
+    leaves = jax.tree_util.tree_leaves(tangent)
+    if all(isinstance(t, SymbolicZero) for t in leaves):
+        return None
+    return jax.tree_util.tree_map(
+        lambda t: jnp.zeros(t.aval.shape, t.aval.dtype) if isinstance(t, SymbolicZero) else t,
+        tangent, is_leaf=lambda t: isinstance(t, SymbolicZero))
+
+
+@functools.partial(_forward_dynamics.defjvp, symbolic_zeros=True)
+def _forward_dynamics_jvp(method, primals, tangents):
+    model, kin, qvel, qfrc, ext, shift = primals
+    A = _shifted_mass_matrix(model, kin, shift)
+    rhs = qfrc - inverse_dynamics(model, kin, qvel, jnp.zeros_like(qvel), ext)
+    qacc = solve_mass_matrix(model, A, rhs, method)
+
+    # tangent of the residual ID(model, kin, q̇, q̈, f_ext) + S q̈ − qfrc at q̈ held fixed
+    args = [model, kin, qvel, ext]
+    tans = [_instantiated(t) for t in (tangents[0], tangents[1], tangents[2], tangents[4])]
+    live = [i for i, t in enumerate(tans) if t is not None]
+    d_res = jnp.zeros_like(qacc)
+    if live:
+        def rnea_at_qacc(*xs):
+            full = list(args)
+            for i, x in zip(live, xs):
+                full[i] = x
+            return inverse_dynamics(full[0], full[1], full[2], qacc, full[3])
+
+        _, d_res = jax.jvp(rnea_at_qacc, [args[i] for i in live], [tans[i] for i in live])
+    d_qfrc, d_shift = _instantiated(tangents[3]), _instantiated(tangents[5])
+    if d_qfrc is not None:
+        d_res = d_res - d_qfrc
+    if d_shift is not None:
+        d_res = d_res + d_shift @ qacc
+    d_qacc = jax.lax.custom_linear_solve(
+        lambda x: A @ x, -d_res, lambda _, b: solve_mass_matrix(model, A, b, method),
+        symmetric=True)
+    return qacc, d_qacc
 
 
 def momentum(model: Model, kin: Kinematics, qvel: jax.Array) -> jax.Array:

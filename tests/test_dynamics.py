@@ -197,3 +197,39 @@ def test_dynamics_float32_close_to_float64(loaded_models):
         assert low[key].dtype == jnp.float32
         err = np.linalg.norm(np.asarray(low[key], float) - ref[key]) / np.linalg.norm(ref[key])
         assert err < 1e-5, (key, err)
+
+
+
+def test_forward_dynamics_derivatives_match_finite_differences(spring_model):
+    """The inverse-dynamics derivative rule of ``forward_dynamics`` (forward and reverse
+    mode) against central finite differences along a random direction of every input at
+    once: configuration (q ⊕ δ, through FK), velocity, generalised and body forces, the
+    inertia shift and the body masses."""
+    from jaxsim.integrate import integrate_positions
+
+    mjm, model = spring_model
+    (q,), (v,) = check.random_states(mjm, 1, seed=11)
+    rng = np.random.default_rng(12)
+    nv, nb = mjm.nv, mjm.nbody
+    G = rng.normal(size=(nv, nv))
+    x0 = (np.zeros(nv), v, rng.normal(size=nv), rng.normal(size=(nb, 6)), 0.1 * G @ G.T,
+          np.asarray(model.body_mass))
+    direction = [rng.normal(size=np.shape(a)) for a in x0]
+    direction[4] = direction[4] + direction[4].T  # a symmetric inertia shift
+    direction[5][0] = 0.0  # the world body's mass is not a parameter
+
+    def qacc(delta, qvel, qfrc, ext, shift, mass):
+        m = model.replace(body_mass=mass)
+        kin = kinematics.forward_kinematics(m, integrate_positions(m, jnp.asarray(q), delta, 1.0))
+        return dynamics.forward_dynamics(m, kin, qvel, qfrc, ext, inertia_shift=shift)
+
+    eps = 1e-6
+    plus = qacc(*[a + eps * d for a, d in zip(x0, direction)])
+    minus = qacc(*[a - eps * d for a, d in zip(x0, direction)])
+    fd = (np.asarray(plus) - np.asarray(minus)) / (2 * eps)
+    _, jvp = jax.jvp(qacc, tuple(map(jnp.asarray, x0)), tuple(map(jnp.asarray, direction)))
+    np.testing.assert_allclose(jvp, fd, rtol=1e-6, atol=1e-6 * np.abs(fd).max())
+    w = rng.normal(size=nv)  # reverse mode: <w, J d> = <J^T w, d>
+    _, vjp = jax.vjp(qacc, *map(jnp.asarray, x0))
+    back = sum(float(np.sum(np.asarray(g) * d)) for g, d in zip(vjp(jnp.asarray(w)), direction))
+    np.testing.assert_allclose(back, w @ fd, rtol=1e-6)
