@@ -813,20 +813,29 @@ def _record_compiled(rows: list, sim_name: str, name: str, fn, args, batch: int,
     return row, c
 
 
+GRADIENT_CHECKPOINTS = (("step", 1), ("block", 10), ("none", 1))
+
+
+def _gradient_label(checkpoint: str, every: int) -> str:
+    return {"step": "checkpoint each step", "none": "no checkpoint"}.get(
+        checkpoint, f"checkpoint every {every} steps")
+
+
 def table_compile_grad_ours(batch=None, n_steps: int = 100, *,
                             integrator: str = THROUGHPUT_CONFIGS[0][0],
                             dt: float = THROUGHPUT_CONFIGS[0][1], stiffness=DEFAULT_K,
                             damping=DEFAULT_D, sigma=DEFAULT_SIGMA,
-                            save_every=(100, 10), mode: str = "hard",
+                            checkpoints=GRADIENT_CHECKPOINTS, mode: str = "hard",
                             budget_s: float = 2.0, source: str = "humanoid",
                             gradients=("K", "state")) -> dict:
     """Compile times (first call - steady call) of one step, a rollout of ``n_steps`` and its
     reverse-mode gradient; gradient cost = gradient call / forward rollout call; memory.
 
     The loss is the mean final base height; gradients w.r.t. each environment's contact
-    stiffness K (a batched leaf) and w.r.t. the initial state (qpos, qvel). ``save_every``:
-    rollout blocks of that many steps are ``jax.checkpoint``-ed (100: one block, no
-    recomputation savings; 10: ten blocks, residuals of one block at a time)."""
+    stiffness K (a batched leaf) for each ``(checkpoint, save_every)`` of ``checkpoints``
+    (``integrate.rollout``'s modes: each step rematerialised, blocks of ``save_every``
+    steps rematerialised, or the full tape), and w.r.t. the initial state (qpos, qvel)
+    with the first of them."""
     import jax
     import jax.numpy as jnp
 
@@ -853,39 +862,44 @@ def table_compile_grad_ours(batch=None, n_steps: int = 100, *,
     record("step", jax.jit(jax.vmap(one_step, in_axes=(None, None, 0, 0))),
            (model, scene, states, ctrl), n_steps=1)
 
-    def run(model, scene, st, k, every):
+    def run(model, scene, st, k, checkpoint, every):
         sc = scene.replace(contact=scene.contact.replace(stiffness=k))
-        out = rollout(model, sc, st, n_steps, dt=dt, save_every=every,
+        out = rollout(model, sc, st, n_steps, dt=dt, save_every=every, checkpoint=checkpoint,
                       log=lambda m, s, x, info: x.qpos[2], integrator=integrator)
         return out[0].qpos[2]
 
     fwd = jax.jit(lambda m, s, st, k: jnp.mean(jax.vmap(
-        lambda x, kk: run(m, s, x, kk, n_steps), in_axes=(0, 0))(st, k)))
+        lambda x, kk: run(m, s, x, kk, "none", n_steps), in_axes=(0, 0))(st, k)))
     f, _ = record("rollout", fwd, (model, scene, states, K), n_steps=n_steps)
-    for i, every in enumerate(save_every if gradients else ()):
-        def loss(k, st, m, s, every=every):
-            return jnp.mean(jax.vmap(lambda x, kk: run(m, s, x, kk, every))(st, k))
+    for i, (ckpt, every) in enumerate(checkpoints if gradients else ()):
+        label = _gradient_label(ckpt, every)
 
-        gk = jax.jit(jax.grad(loss, argnums=0))
-        r, c = record(f"rollout gradient wrt K (checkpoint every {every})", gk,
-                      (K, states, model, scene), n_steps=n_steps, save_every=every)
-        r["ratio_to_forward"] = r["call_s"] / f["call_s"]
-        g = np.asarray(c(K, states, model, scene))
-        r["grad_finite"] = bool(np.all(np.isfinite(g)))
-        r["grad_abs_mean"] = float(np.mean(np.abs(g)))
-        del c
-        if i != len(save_every) - 1 or "state" not in gradients:
-            continue  # the initial-state gradient only with the finest checkpointing
+        def loss(k, st, m, s, ckpt=ckpt, every=every):
+            return jnp.mean(jax.vmap(lambda x, kk: run(m, s, x, kk, ckpt, every))(st, k))
 
-        def loss_x(qv, st, k, m, s, every=every):
+        if "K" in gradients:
+            gk = jax.jit(jax.grad(loss, argnums=0))
+            r, c = record(f"rollout gradient wrt K ({label})", gk, (K, states, model, scene),
+                          n_steps=n_steps, checkpoint=ckpt, save_every=every)
+            r["ratio_to_forward"] = r["call_s"] / f["call_s"]
+            g = np.asarray(c(K, states, model, scene))
+            r["grad_finite"] = bool(np.all(np.isfinite(g)))
+            r["grad_abs_mean"] = float(np.mean(np.abs(g)))
+            del c
+        if i or "state" not in gradients:
+            continue  # the initial-state gradient only with the first (default) mode
+
+        def loss_x(qv, st, k, m, s, ckpt=ckpt, every=every):
             st = st.replace(qpos=qv[0], qvel=qv[1])
-            return jnp.mean(jax.vmap(lambda x, kk: run(m, s, x, kk, every))(st, k))
+            return jnp.mean(jax.vmap(lambda x, kk: run(m, s, x, kk, ckpt, every))(st, k))
 
         gx = jax.jit(jax.grad(loss_x, argnums=0))
-        r, c = record(f"rollout gradient wrt initial qpos, qvel (checkpoint every {every})",
+        r, c = record(f"rollout gradient wrt initial qpos, qvel ({label})",
                       gx, ((states.qpos, states.qvel), states, K, model, scene),
-                      n_steps=n_steps, save_every=every)
+                      n_steps=n_steps, checkpoint=ckpt, save_every=every)
         r["ratio_to_forward"] = r["call_s"] / f["call_s"]
+        r["grad_finite"] = bool(np.all(np.isfinite(np.asarray(
+            c((states.qpos, states.qvel), states, K, model, scene)[1]))))
         del c
     return {"table": "compile-grad-ours",
             "config": {"model": source, "points": scene.points.num, "batch": batch,
@@ -1508,7 +1522,7 @@ def _table_kwargs(name: str, args) -> dict:
     if name == "compile-grad-ours":
         kw = {"batch": first, "n_steps": steps or 100, "budget_s": budget}
         if args.quick:
-            kw["save_every"] = (steps, 1)
+            kw["checkpoints"] = (("step", 1), ("block", steps))
         return kw
     if name == "compile-grad-mjx":
         return {"batch": first, "n_steps": steps or 100, "budget_s": budget,

@@ -378,6 +378,9 @@ def healthy() -> Health:
     return Health(jnp.asarray(False), jnp.asarray(-1, jnp.int32))
 
 
+CHECKPOINTS = ("step", "block", "none")
+
+
 def zero_controller(params, ref, sensors, ctrl_state):
     """The passive robot: zero torque on every actuator."""
     return jnp.zeros_like(params), ctrl_state
@@ -389,7 +392,7 @@ def rollout(model: Model, scene: Scene, state: State, n_control: int, *, dt,
             controller_state: Any = None, reference: Callable | None = None,
             sensors: Callable | None = None, sensor_delay: int = 0, key=None,
             log: Callable | None = None, health: Health | None = None, step_offset=0,
-            checkpoint: bool = True):
+            checkpoint: str = "step"):
     """Simulate ``n_control`` control periods of ``control_every`` physics steps each.
 
     ``controller(controller_params, ref, sensed, controller_state) -> (ctrl, state)`` is
@@ -403,8 +406,17 @@ def rollout(model: Model, scene: Scene, state: State, n_control: int, *, dt,
     state itself) is recorded. ``n_control`` must be a multiple of ``save_every``.
 
     Returns ``(state, controller_state, health, logs)`` with ``logs`` stacked along a
-    leading time axis of ``n_control // save_every``. ``jax.checkpoint`` wraps each saved
-    block so reverse-mode gradients of long horizons store only the saved states."""
+    leading time axis of ``n_control // save_every``.
+
+    ``checkpoint`` (static) sets what reverse-mode gradients store, one of
+    :data:`CHECKPOINTS`: ``"step"`` (default) rematerialises each physics step
+    (``jax.checkpoint``), so the tape is the state before each step and the backward pass
+    recomputes one step at a time (measured faster than storing every intermediate, and
+    tens of times less memory); ``"block"`` rematerialises each block of ``save_every``
+    control periods (the tape is the saved states; one more forward pass); ``"none"``
+    stores every intermediate of every step."""
+    if checkpoint not in CHECKPOINTS:
+        raise ValueError(f"unknown checkpoint {checkpoint!r}: use one of {CHECKPOINTS}")
     if n_control % save_every:
         raise ValueError(f"n_control={n_control} is not a multiple of save_every={save_every}")
     if controller_params is None:
@@ -412,9 +424,13 @@ def rollout(model: Model, scene: Scene, state: State, n_control: int, *, dt,
     health = healthy() if health is None else health
     log = log or (lambda m, s, st, info: st)
 
+    one_step = lambda m, s, st, ctrl: step(m, s, st, ctrl, dt, integrator)
+    if checkpoint == "step":
+        one_step = jax.checkpoint(one_step, prevent_cse=False)  # (scan already prevents it)
+
     def physics(carry, _):
         st, hl, ctrl, k = carry
-        new, info = step(model, scene, st, ctrl, dt, integrator)
+        new, info = one_step(model, scene, st, ctrl)
         bad = _is_bad(new) & ~hl.diverged
         hl = Health(hl.diverged | bad, jnp.where(bad, k, hl.first_bad_step))
         new = jax.tree_util.tree_map(lambda a, b: jnp.where(hl.diverged, a, b), st, new)
@@ -446,7 +462,7 @@ def rollout(model: Model, scene: Scene, state: State, n_control: int, *, dt,
         st, info = carry[0], carry[4]
         return carry, log(model, scene, st, info)
 
-    if checkpoint:
+    if checkpoint == "block":
         block = jax.checkpoint(block)
     _, info0 = step(model, scene, state, jnp.zeros(model.topo.nu, state.qvel.dtype), 0.0 * dt,
                     integrator)

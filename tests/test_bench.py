@@ -83,9 +83,13 @@ def test_tables_run_and_report(box_xml, tmp_path):
     assert (tmp_path / "throughput-ours.json").exists()
 
     g = bench.run_table("compile-grad-ours", tmp_path, source=box_xml, batch=2, n_steps=2,
-                        save_every=(2,), gradients=("K",), budget_s=0.01)
+                        checkpoints=(("step", 1), ("block", 2)), gradients=("K",),
+                        budget_s=0.01)
     whats = [x["what"] for x in g["rows"]]
-    assert whats == ["step", "rollout", "rollout gradient wrt K (checkpoint every 2)"]
+    assert whats == ["step", "rollout", "rollout gradient wrt K (checkpoint each step)",
+                     "rollout gradient wrt K (checkpoint every 2 steps)"]
+    np.testing.assert_allclose(g["rows"][2]["grad_abs_mean"], g["rows"][3]["grad_abs_mean"],
+                               rtol=1e-5)
     assert g["rows"][2]["grad_finite"] and g["rows"][2]["ratio_to_forward"] > 0
 
     from jaxsim.load import load_mjmodel

@@ -928,6 +928,34 @@ def test_rollout_gradient_of_resting_height(integrator, dt, mode):
     assert abs(float(gD) - float(fdD)) < 1e-4 * abs(float(gK)) * K / D
 
 
+
+def test_rollout_gradient_is_the_same_for_every_checkpoint_mode():
+    """Rematerialising each step, each block, or nothing changes what is stored, not the
+    gradient: the three modes agree to rounding (a dropping, landing box, implicit step,
+    w.r.t. K and the initial velocity); an unknown mode is refused."""
+    from jaxsim import integrate as I
+
+    mjm = mujoco.MjModel.from_xml_string(box_xml(height=0.01))
+    model = jm.from_mjmodel(mjm)
+    pts = C.contact_points_from_mjmodel(mjm, model)
+    ter = T.terrain_from_mjmodel(mjm)
+    st = I.initial_state(model, I.Scene(points=pts), mjm.qpos0)
+
+    def z_final(K, v0, checkpoint):
+        scene = I.Scene(points=pts, terrain=ter, contact=C.contact_params().replace(stiffness=K))
+        return I.rollout(model, scene, st.replace(qvel=v0), 40, dt=5e-3, integrator="implicit",
+                         save_every=8, checkpoint=checkpoint, log=lambda *a: 0.0)[0].qpos[2]
+
+    v0 = jnp.asarray(np.random.default_rng(3).normal(size=mjm.nv) * 0.1)
+    grads = {c: jax.jit(jax.grad(z_final, argnums=(0, 1)), static_argnums=2)(1e5, v0, c)
+             for c in I.CHECKPOINTS}
+    for c in ("block", "none"):
+        np.testing.assert_allclose(grads[c][0], grads["step"][0], rtol=1e-9)
+        np.testing.assert_allclose(grads[c][1], grads["step"][1], rtol=1e-9, atol=1e-12)
+    assert abs(float(grads["step"][0])) > 0
+    with pytest.raises(ValueError, match="unknown checkpoint"):
+        z_final(1e5, v0, "every")
+
 def test_contact_jacobian_and_damping_with_a_moving_box(crate):
     """On a body box the implicit step's contact Jacobian is the relative velocity's (point
     minus box surface) and its contact damping J_iᵀ D_i J_i equals −∂qfrc/∂q̇."""
