@@ -177,13 +177,14 @@ def passive_forces(model: Model, qpos: jax.Array, qvel: jax.Array) -> jax.Array:
 
 def forward_dynamics(model: Model, kin: Kinematics, qvel: jax.Array, qfrc: jax.Array,
                      external_forces: jax.Array | None = None,
-                     method: str = "auto", inertia_shift: jax.Array | None = None
-                     ) -> jax.Array:
+                     method: str = "auto", inertia_shift=None) -> jax.Array:
     """Accelerations ``q̈`` (nv,) under generalised forces ``qfrc`` (nv,; actuation plus
     passive) and optional body ``external_forces`` (see :func:`inverse_dynamics`):
     ``M q̈ = qfrc + Σ J_bᵀ f_b - c - g``, solved by :func:`solve_mass_matrix` with
     ``method`` (default: the fastest Cholesky for the platform). ``inertia_shift`` (nv, nv,
-    symmetric PSD) is added to ``M`` (the implicit step's ``h B + h² K``).
+    symmetric PSD), or a factored one with ``dense()`` and ``times(x)`` (such as
+    :class:`jaxsim.integrate.InertiaShift`, the implicit step's ``h B + h² K``), is added
+    to ``M``.
 
     Derivatives (forward and reverse mode) come from the implicit function theorem on the
     inverse dynamics instead of differentiating the CRBA and the factorisation: ``q̈``
@@ -197,7 +198,13 @@ def forward_dynamics(model: Model, kin: Kinematics, qvel: jax.Array, qfrc: jax.A
 
 def _shifted_mass_matrix(model, kin, shift):
     M = mass_matrix(model, kin)
-    return M if shift is None else M + shift
+    if shift is None:
+        return M
+    return M + (shift.dense() if hasattr(shift, "dense") else shift)
+
+
+def _shift_times(shift, x):
+    return shift.times(x) if hasattr(shift, "dense") else shift @ x
 
 
 @functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
@@ -239,8 +246,8 @@ def _forward_dynamics_jvp(method, primals, tangents):
     d_qfrc, d_shift = _instantiated(tangents[3]), _instantiated(tangents[5])
     if d_qfrc is not None:
         d_res = d_res - d_qfrc
-    if d_shift is not None:
-        d_res = d_res + d_shift @ qacc
+    if d_shift is not None:  # d(S) q̈, through the factors of a factored S
+        d_res = d_res + jax.jvp(lambda s: _shift_times(s, qacc), (shift,), (d_shift,))[1]
     d_qacc = jax.lax.custom_linear_solve(
         lambda x: A @ x, -d_res, lambda _, b: solve_mass_matrix(model, A, b, method),
         symmetric=True)

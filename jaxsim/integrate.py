@@ -212,6 +212,39 @@ def accelerations(model: Model, scene: Scene, state: State, ctrl: jax.Array):
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
+class InertiaShift:
+    """A symmetric PSD matrix ``diag(joint) + Σ_i J_iᵀ W_i J_i`` (nv, nv) added to ``M``,
+    kept factored: ``joint`` (nv,), ``jacobian`` (P, 3, nv) and ``weight`` (P, 3, 3), or
+    ``None`` for no contact part. :func:`jaxsim.dynamics.forward_dynamics` forms
+    :meth:`dense` for the solve and differentiates :meth:`times` (products with vectors,
+    so the reverse pass forms no (nv, nv) cotangent)."""
+
+    joint: jax.Array
+    jacobian: Any = None
+    weight: Any = None
+
+    def dense(self) -> jax.Array:
+        """The matrix (nv, nv), with one (3P, nv)ᵀ (3P, nv) contact contraction."""
+        S = jnp.diag(self.joint)
+        if self.jacobian is None:
+            return S
+        J = self.jacobian
+        nv = J.shape[-1]
+        WJ = spatial.mm(self.weight, J).reshape(-1, nv)
+        return S + spatial.mm(J.reshape(-1, nv).T, WJ)
+
+    def times(self, x: jax.Array) -> jax.Array:
+        """The matrix times ``x`` (nv,), without forming it."""
+        out = self.joint * x
+        if self.jacobian is None:
+            return out
+        J = self.jacobian
+        f = spatial.mv(self.weight, spatial.mv(J, x))  # (P, 3)
+        return out + jnp.sum(jnp.swapaxes(J, -1, -2) * f[:, None, :], axis=(0, 2))
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
 class ForceSlopes:
     """Stiffness ``K ≈ −∂qfrc/∂q`` and damping ``B ≈ −∂qfrc/∂q̇`` of the applied forces
     (N m/rad, N m s/rad per dof pair; symmetric positive semi-definite), kept factored:
@@ -226,38 +259,25 @@ class ForceSlopes:
     contact_stiffness: Any = None
     contact_damping: Any = None
 
-    def _contact_sum(self, W: jax.Array) -> jax.Array:
-        """``Σ_i J_iᵀ W_i J_i`` (nv, nv), one (3P, nv)ᵀ (3P, nv) contraction."""
-        J = self.jacobian
-        nv = J.shape[-1]
-        WJ = spatial.mm(W, J).reshape(-1, nv)
-        return spatial.mm(J.reshape(-1, nv).T, WJ)
-
     def stiffness(self) -> jax.Array:
         """``K`` (nv, nv)."""
-        K = jnp.diag(self.joint_stiffness)
-        return K if self.jacobian is None else K + self._contact_sum(self.contact_stiffness)
+        return InertiaShift(self.joint_stiffness, self.jacobian, self.contact_stiffness).dense()
 
     def damping(self) -> jax.Array:
         """``B`` (nv, nv)."""
-        B = jnp.diag(self.joint_damping)
-        return B if self.jacobian is None else B + self._contact_sum(self.contact_damping)
+        return InertiaShift(self.joint_damping, self.jacobian, self.contact_damping).dense()
 
-    def inertia_shift(self, h) -> jax.Array:
-        """``h B + h² K`` (nv, nv) for step ``h`` (s), with one contact contraction."""
-        shift = jnp.diag(h * self.joint_damping + h * h * self.joint_stiffness)
-        if self.jacobian is None:
-            return shift
-        return shift + self._contact_sum(h * self.contact_damping + h * h * self.contact_stiffness)
+    def inertia_shift(self, h) -> InertiaShift:
+        """``h B + h² K`` for step ``h`` (s), factored (:class:`InertiaShift`)."""
+        w = None
+        if self.jacobian is not None:
+            w = h * self.contact_damping + h * h * self.contact_stiffness
+        return InertiaShift(h * self.joint_damping + h * h * self.joint_stiffness,
+                            self.jacobian, w)
 
     def stiffness_times(self, v: jax.Array) -> jax.Array:
         """``K v`` (nv,) without forming ``K``."""
-        Kv = self.joint_stiffness * v
-        if self.jacobian is None:
-            return Kv
-        J = self.jacobian
-        f = spatial.mv(self.contact_stiffness, spatial.mv(J, v))  # (P, 3)
-        return Kv + jnp.sum(jnp.swapaxes(J, -1, -2) * f[:, None, :], axis=(0, 2))
+        return InertiaShift(self.joint_stiffness, self.jacobian, self.contact_stiffness).times(v)
 
 
 def force_slopes(model: Model, scene: Scene, state: State, kin, cout) -> ForceSlopes:

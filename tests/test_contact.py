@@ -981,8 +981,10 @@ def test_contact_jacobian_and_damping_with_a_moving_box(crate):
     np.testing.assert_allclose(B, -jax.jacfwd(qfrc_of)(qvel), atol=1e-10)
     # the factored forms the implicit step uses agree with the dense matrices
     K, h = slopes.stiffness(), 5e-3
-    np.testing.assert_allclose(slopes.inertia_shift(h), h * B + h * h * K, rtol=1e-12,
+    np.testing.assert_allclose(slopes.inertia_shift(h).dense(), h * B + h * h * K, rtol=1e-12,
                                atol=1e-12 * float(jnp.max(jnp.abs(K))))
+    np.testing.assert_allclose(slopes.inertia_shift(h).times(qvel), (h * B + h * h * K) @ qvel,
+                               rtol=1e-12, atol=1e-12 * float(jnp.max(jnp.abs(K))))
     np.testing.assert_allclose(slopes.stiffness_times(qvel), K @ qvel, rtol=1e-12,
                                atol=1e-12 * float(jnp.max(jnp.abs(K))))
     assert float(jnp.max(jnp.abs(K))) > 1e3  # the ball's contact is in the sum

@@ -200,36 +200,46 @@ def test_dynamics_float32_close_to_float64(loaded_models):
 
 
 
-def test_forward_dynamics_derivatives_match_finite_differences(spring_model):
+@pytest.mark.parametrize("shift_form", ["dense", "factored"])
+def test_forward_dynamics_derivatives_match_finite_differences(spring_model, shift_form):
     """The inverse-dynamics derivative rule of ``forward_dynamics`` (forward and reverse
     mode) against central finite differences along a random direction of every input at
     once: configuration (q ⊕ δ, through FK), velocity, generalised and body forces, the
-    inertia shift and the body masses."""
-    from jaxsim.integrate import integrate_positions
+    inertia shift (a dense matrix, or factored as ``integrate.InertiaShift``: diagonal,
+    point Jacobians and weights) and the body masses."""
+    from jaxsim.integrate import InertiaShift, integrate_positions
 
     mjm, model = spring_model
     (q,), (v,) = check.random_states(mjm, 1, seed=11)
     rng = np.random.default_rng(12)
-    nv, nb = mjm.nv, mjm.nbody
+    nv, nb, P = mjm.nv, mjm.nbody, 3
     G = rng.normal(size=(nv, nv))
-    x0 = (np.zeros(nv), v, rng.normal(size=nv), rng.normal(size=(nb, 6)), 0.1 * G @ G.T,
+    W = rng.normal(size=(P, 3, 3))
+    shift = (0.1 * G @ G.T if shift_form == "dense" else
+             (rng.uniform(size=nv), rng.normal(size=(P, 3, nv)), W @ W.transpose(0, 2, 1)))
+    x0 = (np.zeros(nv), v, rng.normal(size=nv), rng.normal(size=(nb, 6)), shift,
           np.asarray(model.body_mass))
-    direction = [rng.normal(size=np.shape(a)) for a in x0]
-    direction[4] = direction[4] + direction[4].T  # a symmetric inertia shift
+    direction = list(jax.tree_util.tree_map(lambda a: rng.normal(size=np.shape(a)), x0))
+    sym = lambda a: a + np.swapaxes(a, -1, -2)  # symmetric perturbations of the matrices
+    direction[4] = (sym(direction[4]) if shift_form == "dense" else
+                    (direction[4][0], direction[4][1], sym(direction[4][2])))
     direction[5][0] = 0.0  # the world body's mass is not a parameter
 
     def qacc(delta, qvel, qfrc, ext, shift, mass):
         m = model.replace(body_mass=mass)
         kin = kinematics.forward_kinematics(m, integrate_positions(m, jnp.asarray(q), delta, 1.0))
-        return dynamics.forward_dynamics(m, kin, qvel, qfrc, ext, inertia_shift=shift)
+        S = shift if shift_form == "dense" else InertiaShift(*shift)
+        return dynamics.forward_dynamics(m, kin, qvel, qfrc, ext, inertia_shift=S)
 
     eps = 1e-6
-    plus = qacc(*[a + eps * d for a, d in zip(x0, direction)])
-    minus = qacc(*[a - eps * d for a, d in zip(x0, direction)])
-    fd = (np.asarray(plus) - np.asarray(minus)) / (2 * eps)
-    _, jvp = jax.jvp(qacc, tuple(map(jnp.asarray, x0)), tuple(map(jnp.asarray, direction)))
+    at = lambda t: jax.tree_util.tree_map(lambda a, d: jnp.asarray(a + t * d), list(x0),
+                                          direction)
+    fd = (np.asarray(qacc(*at(eps))) - np.asarray(qacc(*at(-eps)))) / (2 * eps)
+    primals = jax.tree_util.tree_map(jnp.asarray, tuple(x0))
+    _, jvp = jax.jvp(qacc, primals, jax.tree_util.tree_map(jnp.asarray, tuple(direction)))
     np.testing.assert_allclose(jvp, fd, rtol=1e-6, atol=1e-6 * np.abs(fd).max())
     w = rng.normal(size=nv)  # reverse mode: <w, J d> = <J^T w, d>
-    _, vjp = jax.vjp(qacc, *map(jnp.asarray, x0))
-    back = sum(float(np.sum(np.asarray(g) * d)) for g, d in zip(vjp(jnp.asarray(w)), direction))
+    _, vjp = jax.vjp(qacc, *primals)
+    back = sum(float(np.sum(np.asarray(g) * d)) for g, d in zip(
+        jax.tree_util.tree_leaves(vjp(jnp.asarray(w))), jax.tree_util.tree_leaves(direction)))
     np.testing.assert_allclose(back, w @ fd, rtol=1e-6)
