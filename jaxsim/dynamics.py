@@ -190,9 +190,9 @@ def forward_dynamics(model: Model, kin: Kinematics, qvel: jax.Array, qfrc: jax.A
     inverse dynamics instead of differentiating the CRBA and the factorisation: ``q̈``
     solves ``ID(q̈) + S q̈ − qfrc = 0`` with ``ID`` = :func:`inverse_dynamics` (whose
     ``∂/∂q̈`` is ``M``), so ``dq̈ = (M + S)⁻¹ (dqfrc − dS q̈ − ∂ID|_{q̈ fixed})``: one RNEA
-    linearisation and one more solve with the same matrix (Carpentier and Mansard's
-    result for the derivatives of forward dynamics). Exact, and O(nv) work where
-    differentiating ``M`` is O(nv²)."""
+    linearisation and one more solve with the same matrix (the classical identity
+    ``∂FD = −M⁻¹ ∂ID``, e.g. Carpentier and Mansard 2018). Exact; it avoids
+    differentiating the nv² entries of ``M`` and its factorisation."""
     return _forward_dynamics(method, model, kin, qvel, qfrc, external_forces, inertia_shift)
 
 
