@@ -196,21 +196,22 @@ def forward_dynamics(model: Model, kin: Kinematics, qvel: jax.Array, qfrc: jax.A
     return _forward_dynamics(method, model, kin, qvel, qfrc, external_forces, inertia_shift)
 
 
-def _shifted_mass_matrix(model, kin, shift):
-    M = mass_matrix(model, kin)
-    if shift is None:
-        return M
-    return M + (shift.dense() if hasattr(shift, "dense") else shift)
-
-
 def _shift_times(shift, x):
     return shift.times(x) if hasattr(shift, "dense") else shift @ x
 
 
+def _solve_forward_dynamics(method, model, kin, qvel, qfrc, ext, shift):
+    """``(q̈, M + S)``: the primal computation of :func:`forward_dynamics`."""
+    A = mass_matrix(model, kin)
+    if shift is not None:
+        A = A + (shift.dense() if hasattr(shift, "dense") else shift)
+    rhs = qfrc - inverse_dynamics(model, kin, qvel, jnp.zeros_like(qvel), ext)
+    return solve_mass_matrix(model, A, rhs, method), A
+
+
 @functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
 def _forward_dynamics(method, model, kin, qvel, qfrc, ext, shift):
-    rhs = qfrc - inverse_dynamics(model, kin, qvel, jnp.zeros_like(qvel), ext)
-    return solve_mass_matrix(model, _shifted_mass_matrix(model, kin, shift), rhs, method)
+    return _solve_forward_dynamics(method, model, kin, qvel, qfrc, ext, shift)[0]
 
 
 def _instantiated(tangent):
@@ -226,9 +227,7 @@ def _instantiated(tangent):
 @functools.partial(_forward_dynamics.defjvp, symbolic_zeros=True)
 def _forward_dynamics_jvp(method, primals, tangents):
     model, kin, qvel, qfrc, ext, shift = primals
-    A = _shifted_mass_matrix(model, kin, shift)
-    rhs = qfrc - inverse_dynamics(model, kin, qvel, jnp.zeros_like(qvel), ext)
-    qacc = solve_mass_matrix(model, A, rhs, method)
+    qacc, A = _solve_forward_dynamics(method, *primals)
 
     # tangent of the residual ID(model, kin, q̇, q̈, f_ext) + S q̈ − qfrc at q̈ held fixed
     args = [model, kin, qvel, ext]

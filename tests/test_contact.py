@@ -928,7 +928,6 @@ def test_rollout_gradient_of_resting_height(integrator, dt, mode):
     assert abs(float(gD) - float(fdD)) < 1e-4 * abs(float(gK)) * K / D
 
 
-
 def test_rollout_gradient_is_the_same_for_every_checkpoint_mode():
     """Rematerialising each step, each block, or nothing changes what is stored, not the
     gradient: the three modes agree to rounding (a dropping, landing box, implicit step,
@@ -955,6 +954,7 @@ def test_rollout_gradient_is_the_same_for_every_checkpoint_mode():
     assert abs(float(grads["step"][0])) > 0
     with pytest.raises(ValueError, match="unknown checkpoint"):
         z_final(1e5, v0, "every")
+
 
 def test_contact_jacobian_and_damping_with_a_moving_box(crate):
     """On a body box the implicit step's contact Jacobian is the relative velocity's (point

@@ -199,7 +199,6 @@ def test_dynamics_float32_close_to_float64(loaded_models):
         assert err < 1e-5, (key, err)
 
 
-
 @pytest.mark.parametrize("shift_form", ["dense", "factored"])
 def test_forward_dynamics_derivatives_match_finite_differences(spring_model, shift_form):
     """The inverse-dynamics derivative rule of ``forward_dynamics`` (forward and reverse
