@@ -63,7 +63,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsim import spatial
+from jaxsim import indexing, spatial
 from jaxsim.kinematics import Kinematics, point_jacobian, point_position
 from jaxsim.types import JointType, Model
 
@@ -323,7 +323,7 @@ def actuator_generalized_forces(model: Model, params: ActuatorParams, ctrl: jax.
     qfrc = jnp.zeros(model.topo.nv, tau.dtype)
     if model.topo.nu == 0:
         return qfrc
-    return qfrc.at[_actuator_dofs(model)].add(tau)
+    return indexing.put(qfrc, _actuator_dofs(model), tau, add=True)
 
 
 def friction_forces(params: ActuatorParams, qvel: jax.Array) -> jax.Array:
@@ -357,7 +357,7 @@ def joint_limit_forces(model: Model, params: ActuatorParams, qpos: jax.Array,
     damper would pull the joint further out."""
     out = jnp.zeros(model.topo.nv, qvel.dtype)
     da, force, _, _, _ = _limit_terms(model, params, qpos, qvel)
-    return out if da.size == 0 else out.at[da].add(force)
+    return out if da.size == 0 else indexing.put(out, da, force, add=True)
 
 
 def _limit_terms(model: Model, params: ActuatorParams, qpos: jax.Array, qvel: jax.Array):
@@ -366,7 +366,7 @@ def _limit_terms(model: Model, params: ActuatorParams, qpos: jax.Array, qvel: ja
     js, qa, da = _limited_joints(model)
     if js.size == 0:
         return da, None, None, None, None
-    q, v = qpos[qa], qvel[da]
+    q, v = indexing.take(qpos, qa), indexing.take(qvel, da)
     lo, hi = model.jnt_range[js, 0], model.jnt_range[js, 1]
     k, d = params.limit_stiffness[js], params.limit_damping[js]
     trial_lo, trial_hi = k * (lo - q) - d * v, -k * (q - hi) - d * v
@@ -414,8 +414,8 @@ def joint_force_slopes(model: Model, params: ActuatorParams, qpos: jax.Array,
     da, _, active, k, d = _limit_terms(model, params, qpos, qvel)
     if da.size:
         on = active.astype(qvel.dtype)
-        stiffness = stiffness.at[da].add(on * k)
-        damping = damping.at[da].add(on * d)
+        stiffness = indexing.put(stiffness, da, on * k, add=True)
+        damping = indexing.put(damping, da, on * d, add=True)
     return stiffness, damping
 
 

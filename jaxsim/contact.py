@@ -89,7 +89,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsim import spatial
+from jaxsim import indexing, spatial
 from jaxsim import terrain as terrain_lib
 from jaxsim.kinematics import Kinematics, body_velocities, point_jacobian, point_velocity
 from jaxsim.types import Model
@@ -490,7 +490,7 @@ def contact_step(model: Model, points: ContactPoints, params: ContactParams,
     topo = model.topo
     dtype = kin.body_pos.dtype
     b = np.asarray(points.body, dtype=int)
-    Rb, pb = kin.body_rot[b], kin.body_pos[b]
+    Rb, pb = indexing.take(kin.body_rot, b), indexing.take(kin.body_pos, b)
     r = jnp.asarray(points.radius, dtype)
     centre = pb + spatial.mv(Rb, jnp.asarray(points.pos, dtype))
     hit = terrain_lib.query(terrain, kin.body_pos, kin.body_rot, centre,
@@ -508,7 +508,7 @@ def contact_step(model: Model, points: ContactPoints, params: ContactParams,
         Rs = jnp.broadcast_to(jnp.eye(3, dtype=dtype), (points.num, 3, 3))
         ps = jnp.zeros((points.num, 3), dtype)
         v_surf = 0.0
-    v_rel = point_velocity(V[b], p) - v_surf
+    v_rel = point_velocity(indexing.take(V, b), p) - v_surf
     anchor_w = ps + spatial.mv(Rs, cstate.anchor)
     material_w = pb + spatial.mv(Rb, cstate.material)
     anchor_eff = anchor_w + (p - material_w)  # the anchor follows a rolling contact

@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.custom_derivatives import SymbolicZero
 
-from jaxsim import spatial, spd
+from jaxsim import indexing, spatial, spd
 from jaxsim.kinematics import Kinematics, body_velocities
 from jaxsim.types import JointType, Model
 
@@ -152,26 +152,31 @@ def passive_forces(model: Model, qpos: jax.Array, qvel: jax.Array) -> jax.Array:
     translation spring on its position. Joint limits and friction are not here (they are
     contact-like forces of the simulation stage)."""
     topo = model.topo
-    spring = jnp.zeros(topo.nv, qvel.dtype)
+    rows, values = [], []  # dof rows and their spring forces, one block per joint kind
     jt = np.asarray(topo.joint_type, dtype=int)
     qadr, dadr = np.asarray(topo.joint_qadr, dtype=int), np.asarray(topo.joint_dadr, dtype=int)
     lin = np.flatnonzero((jt == JointType.HINGE) | (jt == JointType.SLIDE))
     if lin.size:  # one block for all hinges and slides
         qa = qadr[lin]
-        spring = spring.at[dadr[lin]].set(
-            -model.jnt_stiffness[lin] * (qpos[qa] - model.qpos_spring[qa]))
+        rows.append(dadr[lin])
+        values.append(-model.jnt_stiffness[lin]
+                      * (indexing.take(qpos, qa) - model.qpos_spring[qa]))
     free = np.flatnonzero(jt == JointType.FREE)
     if free.size:  # free-joint translation springs
         qa = qadr[free][:, None] + np.arange(3)
-        spring = spring.at[dadr[free][:, None] + np.arange(3)].set(
-            -model.jnt_stiffness[free][:, None] * (qpos[qa] - model.qpos_spring[qa]))
+        rows.append((dadr[free][:, None] + np.arange(3)).ravel())
+        values.append((-model.jnt_stiffness[free][:, None]
+                       * (indexing.take(qpos, qa) - model.qpos_spring[qa])).ravel())
     rot = np.flatnonzero((jt == JointType.FREE) | (jt == JointType.BALL))
     if rot.size:  # ball and free-joint rotation springs, on the rotation vector
         off = np.where(jt[rot] == JointType.FREE, 3, 0)
         qa = (qadr[rot] + off)[:, None] + np.arange(4)
-        dq = spatial.quat_difference_local(qpos[qa], model.qpos_spring[qa])
-        spring = spring.at[(dadr[rot] + off)[:, None] + np.arange(3)].set(
-            -model.jnt_stiffness[rot][:, None] * dq)
+        dq = spatial.quat_difference_local(indexing.take(qpos, qa), model.qpos_spring[qa])
+        rows.append(((dadr[rot] + off)[:, None] + np.arange(3)).ravel())
+        values.append((-model.jnt_stiffness[rot][:, None] * dq).ravel())
+    spring = jnp.zeros(topo.nv, qvel.dtype)
+    if rows:
+        spring = indexing.put(spring, np.concatenate(rows), jnp.concatenate(values))
     return spring - model.dof_damping * qvel
 
 

@@ -44,7 +44,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsim import actuator, contact, dynamics, kinematics, spatial
+from jaxsim import actuator, contact, dynamics, indexing, kinematics, spatial
 from jaxsim import sensors as sensor_lib
 from jaxsim.types import JointType, Model
 
@@ -116,28 +116,33 @@ def integrate_positions(model: Model, qpos: jax.Array, qvel: jax.Array, dt) -> j
     hinge/slide add, a free joint's position adds the world linear velocity, quaternions
     advance by the body-frame angular velocity through the exponential map."""
     topo = model.topo
-    out = qpos + 0.0
-    rot_q, rot_v = [], []
+    lin_q, lin_v, rot_q, rot_v = [], [], [], []  # coordinates that add, quaternions
     for j, jt in enumerate(topo.joint_type):
         qa, da = topo.joint_qadr[j], topo.joint_dadr[j]
         if jt == JointType.FREE:
-            out = out.at[qa:qa + 3].add(dt * qvel[da:da + 3])
+            lin_q += range(qa, qa + 3)
+            lin_v += range(da, da + 3)
             rot_q.append(qa + 3)
             rot_v.append(da + 3)
         elif jt == JointType.BALL:
             rot_q.append(qa)
             rot_v.append(da)
-    scalar = [j for j, jt in enumerate(topo.joint_type) if jt in (JointType.HINGE,
-                                                                   JointType.SLIDE)]
-    if scalar:
-        qa = np.array([topo.joint_qadr[j] for j in scalar])
-        da = np.array([topo.joint_dadr[j] for j in scalar])
-        out = out.at[qa].add(dt * qvel[da])
+        elif jt in (JointType.HINGE, JointType.SLIDE):
+            lin_q.append(qa)
+            lin_v.append(da)
+    rows, values = [], []
+    if lin_q:
+        rows.append(np.array(lin_q))
+        values.append(indexing.take(qpos, lin_q) + dt * indexing.take(qvel, lin_v))
     if rot_q:
         qi = np.array(rot_q)[:, None] + np.arange(4)
         vi = np.array(rot_v)[:, None] + np.arange(3)
-        out = out.at[qi].set(spatial.quat_integrate_local(qpos[qi], qvel[vi], dt))
-    return out
+        quat = spatial.quat_integrate_local(indexing.take(qpos, qi), indexing.take(qvel, vi), dt)
+        rows.append(qi.ravel())
+        values.append(quat.ravel())
+    if not rows:
+        return qpos
+    return indexing.put(qpos, np.concatenate(rows), jnp.concatenate(values))
 
 
 def position_rate(model: Model, qpos: jax.Array, qvel: jax.Array) -> jax.Array:

@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsim import spatial
+from jaxsim import indexing, spatial
 from jaxsim.types import JointType, Model
 
 
@@ -77,8 +77,8 @@ def _local_transforms(model: Model, qpos: jax.Array):
         order.append(nodes)
         if jtype == JointType.FREE:
             qadr = np.array([topo.joint_qadr[topo.node_joint[n]] for n in nodes])
-            Rs.append(spatial.quat_to_mat(qpos[qadr[:, None] + np.arange(3, 7)]))
-            ps.append(qpos[qadr[:, None] + np.arange(3)])
+            Rs.append(spatial.quat_to_mat(indexing.take(qpos, qadr[:, None] + np.arange(3, 7))))
+            ps.append(indexing.take(qpos, qadr[:, None] + np.arange(3)))
             continue
         body = np.array([topo.node_body[n] for n in nodes])
         first = np.array([topo.node_first[n] for n in nodes])
@@ -93,12 +93,12 @@ def _local_transforms(model: Model, qpos: jax.Array):
         qadr = np.array([topo.joint_qadr[j] for j in joint])
         axis, r = model.jnt_axis[joint], model.jnt_pos[joint]
         if jtype == JointType.SLIDE:
-            disp = qpos[qadr] - model.qpos0[qadr]
+            disp = indexing.take(qpos, qadr) - model.qpos0[qadr]
             Rs.append(R_o)
             ps.append(p_o + _mul3(R_o, axis) * disp[:, None])
         elif jtype == JointType.HINGE:
             # Rodrigues I + s K + (1 - c) K^2 with K = [a]x, premultiplied by R_o (model only)
-            angle = qpos[qadr] - model.qpos0[qadr]
+            angle = indexing.take(qpos, qadr) - model.qpos0[qadr]
             s, c1 = jnp.sin(angle), 1 - jnp.cos(angle)
             K = spatial.skew(axis)
             A1 = _mul33(R_o, K)
@@ -107,13 +107,13 @@ def _local_transforms(model: Model, qpos: jax.Array):
             # p_o + R_o r - R_o Rod r = p_o - s R_o K r - (1 - c) R_o K^2 r
             ps.append(p_o - s[:, None] * _mul3(A1, r) - c1[:, None] * _mul3(A2, r))
         else:  # BALL
-            R = _mul33(R_o, spatial.quat_to_mat(qpos[qadr[:, None] + np.arange(4)]))
+            R = _mul33(R_o, spatial.quat_to_mat(indexing.take(qpos, qadr[:, None] + np.arange(4))))
             Rs.append(R)
             ps.append(p_o + _mul3(R_o, r) - _mul3(R, r))
     inv = np.argsort(np.concatenate(order))
     R_loc = jnp.concatenate([jnp.broadcast_to(R, (len(n), 3, 3)) for R, n in zip(Rs, order)])
     p_loc = jnp.concatenate([jnp.broadcast_to(p, (len(n), 3)) for p, n in zip(ps, order)])
-    return R_loc[inv], p_loc[inv]
+    return indexing.take(R_loc, inv), indexing.take(p_loc, inv)
 
 
 def _dof_motion(model: Model, node_rot, node_pos) -> jax.Array:
@@ -137,7 +137,7 @@ def _dof_motion(model: Model, node_rot, node_pos) -> jax.Array:
     ball = jt == JointType.BALL
     w = jnp.where(hinge[:, None], axis, jnp.asarray((ball | free_rot)[:, None] * eye, dtype))
     r = jnp.where((hinge | ball)[:, None], anchor, 0.0)
-    R, p = node_rot[np.array(topo.dof_node)], node_pos[np.array(topo.dof_node)]
+    R, p = indexing.take(node_rot, topo.dof_node), indexing.take(node_pos, topo.dof_node)
     ang = _mul3(R, w)
     lin = jnp.cross(p + _mul3(R, r), ang)
     if slide.any():
@@ -169,15 +169,15 @@ def forward_kinematics(model: Model, qpos: jax.Array) -> Kinematics:
         if i:
             prev = topo.levels[i - 1]
             parent = np.array(topo.node_parent[level.start:level.end]) - prev.start
-            Rp, pp = Rs[-1][parent], ps[-1][parent]
+            Rp, pp = indexing.take(Rs[-1], parent), indexing.take(ps[-1], parent)
             R, p = _mul33(Rp, R), pp + _mul3(Rp, p)
         Rs.append(R)
         ps.append(p)
     node_rot = jnp.concatenate(Rs)
     node_pos = jnp.concatenate(ps)
     bn = np.array(topo.body_node[1:])
-    body_rot = jnp.concatenate([jnp.eye(3, dtype=dtype)[None], node_rot[bn]])
-    body_pos = jnp.concatenate([jnp.zeros((1, 3), dtype), node_pos[bn]])
+    body_rot = jnp.concatenate([jnp.eye(3, dtype=dtype)[None], indexing.take(node_rot, bn)])
+    body_pos = jnp.concatenate([jnp.zeros((1, 3), dtype), indexing.take(node_pos, bn)])
     body_com = body_pos + _mul3(body_rot, model.body_com)
     return Kinematics(node_rot, node_pos, body_rot, body_pos, body_com,
                       _dof_motion(model, node_rot, node_pos))
