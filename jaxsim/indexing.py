@@ -21,6 +21,13 @@ import jax.numpy as jnp
 import numpy as np
 
 
+MAX_RUNS = 4
+"""Index sets with more runs than this stay one XLA gather: the transpose of a
+concatenation of many pieces is a sum of as many padded copies, which XLA fuses into its
+consumers and recomputes there (a 25-row permutation made the reverse pass of forward
+kinematics ten times slower on the CPU)."""
+
+
 def _runs(idx: np.ndarray) -> list[tuple[int, int, int]]:
     """``idx`` (1-D) as runs ``(start, length, step)``, step 1 (consecutive rows) or 0 (one
     row repeated); a lone index is a run of length 1."""
@@ -51,9 +58,11 @@ def take(x: jax.Array, idx) -> jax.Array:
         out = x
     elif flat.size == 0:
         out = jnp.zeros((0,) + x.shape[1:], x.dtype)
+    elif len(runs := _runs(flat)) > MAX_RUNS:
+        out = x[flat]
     else:
         pieces = []
-        for start, length, step in _runs(flat):
+        for start, length, step in runs:
             row = jax.lax.slice_in_dim(x, start, start + (length if step else 1), axis=0)
             pieces.append(row if step else jnp.broadcast_to(row, (length,) + x.shape[1:]))
         out = pieces[0] if len(pieces) == 1 else jnp.concatenate(pieces, axis=0)
