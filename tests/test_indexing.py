@@ -60,8 +60,9 @@ def test_put_equals_at_set_and_add_with_derivatives(idx, add):
                                jax.jvp(ref, (base, vals), (tb, tv))[1], rtol=1e-12)
 
 
-def test_take_and_put_lower_without_gather_or_scatter_under_vmap_and_grad():
-    idx = INDICES["runs and repeats"]
+def test_few_runs_lower_without_gather_or_scatter_under_vmap_and_grad():
+    idx = np.array([0, 0, 0, 1, 2, 3, 3, 5])  # runs: 0 three times, 1..3, 3, 5
+    assert len(indexing._runs(idx)) <= indexing.MAX_RUNS
 
     def f(x):
         y = indexing.take(x, idx)
@@ -69,6 +70,13 @@ def test_take_and_put_lower_without_gather_or_scatter_under_vmap_and_grad():
 
     hlo = jax.jit(jax.vmap(jax.grad(f))).lower(_x((4, 6, 3))).as_text()
     assert "gather" not in hlo and "scatter" not in hlo
+
+
+def test_many_runs_stay_one_gather():
+    idx = INDICES["permutation"]
+    assert len(indexing._runs(idx)) > indexing.MAX_RUNS
+    hlo = jax.jit(lambda x: indexing.take(x, idx)).lower(_x()).as_text()
+    assert "gather" in hlo
 
 
 def test_out_of_range_index_is_refused():
