@@ -1548,7 +1548,9 @@ def bench_command(args) -> int:
         if n not in TABLE_FUNCTIONS:
             raise ValueError(f"unknown table {n!r}: use one of {', '.join(TABLES)} or all")
     if len(names) == 1:
-        run_table(names[0], args.out, command="jaxsim " + " ".join(sys.argv[1:]),
+        flags = sys.argv[1:]  # after "bench" (jaxsim) or after the script (experiments/bench.py)
+        flags = flags[1:] if flags[:1] == ["bench"] else flags
+        run_table(names[0], args.out, command="jaxsim bench " + " ".join(flags),
                   **_table_kwargs(names[0], args))
         print(f"wrote {Path(args.out) / (names[0] + '.json')}")
         return 0

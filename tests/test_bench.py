@@ -123,3 +123,25 @@ def test_cli_bench_model_and_variant_flags(box_xml, tmp_path, capsys):
                  "--steps", "3", "--budget", "0.01", "--out", str(tmp_path)]) == 0
     rows = json.loads((tmp_path / "throughput-ours.json").read_text())["rows"]
     assert {r["model"] for r in rows} == {box_xml} and len(rows) == 2
+
+
+def test_profile_gradient_experiment_writes_its_rows(box_xml, tmp_path):
+    """``experiments/profile_gradient.py`` on the box: four programs, finite times, the
+    gradient's XLA program larger than the forward's; a bad flag is refused."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "experiments" / "profile_gradient.py"
+    spec = importlib.util.spec_from_file_location("profile_gradient", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    with pytest.raises(SystemExit) as e:
+        mod.main(["--out", str(tmp_path), "--steps", "0"])
+    assert e.value.code == 2
+    assert mod.main(["--out", str(tmp_path), "--batch", "2", "--steps", "2",
+                     "--model", box_xml]) == 0
+    rows = json.loads((tmp_path / "profile-gradient.json").read_text())["rows"]
+    assert [r["program"] for r in rows] == ["forward", "gradient", "step", "step vjp"]
+    assert all(np.isfinite(r["call_s"]) and r["call_s"] > 0 for r in rows)
+    by = {r["program"]: r for r in rows}
+    assert by["gradient"]["fusions"] > by["forward"]["fusions"]

@@ -1,0 +1,113 @@
+"""Profile the reverse-mode rollout gradient against the forward rollout, by kernel.
+
+    python experiments/profile_gradient.py --out DIR [--batch 4096] [--steps 20] [--hlo]
+                                           [--model humanoid]
+
+Built-in humanoid (or ``--model``: a model path or ``mjx-humanoid``), float32, 8 sole points, implicit 5 ms step, each environment with its
+own contact stiffness K (≈ 1e5 N/m); loss = mean final base height. Four programs, each
+``jit`` of a ``vmap`` over the batch, compiled ahead of time and timed after warm-up
+(median, ``jaxsim.bench.time_calls``):
+
+- ``forward``: the rollout of ``--steps`` steps (no checkpointing: nothing is saved);
+- ``gradient``: its gradient w.r.t. K with ``integrate.rollout``'s default checkpointing
+  (each step rematerialised in the backward pass);
+- ``step`` and ``step vjp``: one step, and one step with its pullback applied.
+
+For each, a ``jax.profiler`` trace gives device time and launches per call by kernel
+(``jaxsim.bench.kernel_profile``; GPU only), and XLA's HLO gives the number of fusions.
+Writes ``DIR/profile-gradient.json`` (``--hlo``: also the optimised HLO of the step vjp and
+the gradient) and prints one line per program.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--batch", type=int, default=4096)
+    ap.add_argument("--steps", type=int, default=20)
+    ap.add_argument("--hlo", action="store_true", help="also save the optimised HLO")
+    ap.add_argument("--model", default="humanoid",
+                    help="built-in name, model path or mjx-humanoid (default: humanoid)")
+    args = ap.parse_args(argv)
+    if args.batch < 1 or args.steps < 1:
+        ap.error("--batch and --steps must be positive")
+
+    from jaxsim import xla_flags
+
+    xla_flags.apply()
+    import jax
+    import jax.numpy as jnp
+
+    from jaxsim import bench
+    from jaxsim.integrate import rollout, step
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    dt, n, batch = 5.0e-3, args.steps, args.batch
+    source, points = bench._ours_source(args.model)
+    _, model, scene, st0 = bench.ours_setup(source, dtype=jnp.float32, points=points)
+    states = bench.ours_batch(model, st0, batch, bench.DEFAULT_SIGMA, seed=1)
+    K = bench.DEFAULT_K * (1.0 + 0.1 * jnp.linspace(0.0, 1.0, batch, dtype=jnp.float32))
+    ctrl = jnp.zeros((batch, model.topo.nu), jnp.float32)
+
+    def with_k(k):
+        return scene.replace(contact=scene.contact.replace(stiffness=k))
+
+    def final_height(st, k, checkpoint):
+        o = rollout(model, with_k(k), st, n, dt=dt, save_every=n, checkpoint=checkpoint,
+                    log=lambda m, s, x, info: x.qpos[2], integrator="implicit")
+        return o[0].qpos[2]
+
+    def loss(k, st, checkpoint):
+        return jnp.mean(jax.vmap(lambda x, kk: final_height(x, kk, checkpoint))(st, k))
+
+    step_batch = jax.vmap(lambda st, u, k: step(model, with_k(k), st, u, dt, "implicit")[0])
+
+    def step_vjp(k, st):
+        y, pullback = jax.vjp(lambda x: step_batch(x, ctrl, k), st)
+        return pullback(y)
+
+    programs = {
+        "forward": jax.jit(lambda k, st: loss(k, st, "none")),
+        "gradient": jax.jit(jax.grad(lambda k, st: loss(k, st, "step"))),
+        "step": jax.jit(lambda k, st: step_batch(st, ctrl, k)),
+        "step vjp": jax.jit(step_vjp),
+    }
+    rows = []
+    for name, fn in programs.items():
+        compiled = fn.lower(K, states).compile()
+        t = bench.time_calls(compiled, (K, states), budget_s=0.5)
+        prof = bench.kernel_profile(compiled, (K, states), calls=3, top=25)
+        device = next(iter(prof.values()), {})
+        row = {"program": name, "batch": batch, "steps": n if name in ("forward", "gradient")
+               else 1, "call_s": t["median_s"], "repeats": t["repeats"],
+               "device_s": device.get("total_ns_per_call", float("nan")) / 1e9,
+               "launches": device.get("events_per_call"),
+               "fusions": bench.hlo_kernel_counts(compiled).get("fusion"),
+               "cost": bench.cost_of(compiled), "profile": prof}
+        rows.append(row)
+        trace = (f"device {row['device_s'] * 1e3:.3g} ms, {row['launches']:.0f} launches"
+                 if device else "no device trace")
+        print(f"{name}: {row['call_s'] * 1e3:.3g} ms per call, {trace}, "
+              f"{row['fusions']} fusions", flush=True)
+        if args.hlo and name in ("step vjp", "gradient"):
+            (out / f"hlo-{name.replace(' ', '-')}.txt").write_text(compiled.as_text())
+    report = {"table": "profile-gradient", "environment": bench.environment(" ".join(sys.argv)),
+              "config": {"model": args.model, "points": scene.points.num, "dt": dt,
+                         "integrator": "implicit", "dtype": "float32"}, "rows": rows}
+    (out / "profile-gradient.json").write_text(json.dumps(report, indent=1, default=str))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
