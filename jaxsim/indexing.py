@@ -3,11 +3,12 @@ written as slices, broadcasts and concatenations instead of XLA ``gather``/``sca
 
 ``x[idx]`` with an index array lowers to a ``gather`` whose derivative in reverse mode is
 a ``scatter-add``; ``x.at[idx].add(v)`` lowers to a ``scatter`` in the forward pass too. On
-the GPU every scatter is a kernel of its own that XLA does not fuse with its neighbours, and
-the kernels of a physics step at batch 4096 are so small that their number sets its time.
+the GPU every scatter is a kernel of its own that XLA does not fuse with its neighbours.
 The model's index sets are mostly runs (consecutive dofs of a joint, children of one
 parent), so the same selection is a concatenation of a few contiguous slices and
 broadcasts of single rows. Those transpose into pads, slices and sums, which fuse.
+Measured on an H100 at batch 4096 (BENCHMARKS.md, session 5): the physics step 81 → 68
+kernels and 7 % faster, the forward rollout 14 % faster, its gradient 6 % faster.
 
 Both functions index along axis 0 (under ``vmap`` the batch axis is added in front and
 is left alone). They are exact: the same values and derivatives as ``x[idx]`` and
@@ -19,7 +20,6 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
-
 
 MAX_RUNS = 4
 """Index sets with more runs than this stay one XLA gather: the transpose of a
