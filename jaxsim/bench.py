@@ -827,7 +827,7 @@ def table_compile_grad_ours(batch=None, n_steps: int = 100, *,
                             damping=DEFAULT_D, sigma=DEFAULT_SIGMA,
                             checkpoints=GRADIENT_CHECKPOINTS, mode: str = "hard",
                             budget_s: float = 2.0, source: str = "humanoid",
-                            gradients=("K", "state")) -> dict:
+                            gradients=("K", "state"), forward_mode: bool = True) -> dict:
     """Compile times (first call - steady call) of one step, a rollout of ``n_steps`` and its
     reverse-mode gradient; gradient cost = gradient call / forward rollout call; memory.
 
@@ -835,7 +835,9 @@ def table_compile_grad_ours(batch=None, n_steps: int = 100, *,
     stiffness K (a batched leaf) for each ``(checkpoint, save_every)`` of ``checkpoints``
     (``integrate.rollout``'s modes: each step rematerialised, blocks of ``save_every``
     steps rematerialised, or the full tape), and w.r.t. the initial state (qpos, qvel)
-    with the first of them."""
+    with the first of them. With ``forward_mode`` also the same K-gradient by one
+    forward-mode pass (``jax.jvp``; exact here because each environment's loss term
+    depends on its own K alone), with its largest difference to the reverse-mode one."""
     import jax
     import jax.numpy as jnp
 
@@ -852,6 +854,7 @@ def table_compile_grad_ours(batch=None, n_steps: int = 100, *,
     ctrl = jnp.zeros((batch, model.topo.nu), jnp.float32)
     rows = []
     mem0 = device_memory()
+    reverse_k = None  # the first reverse-mode gradient w.r.t. K, to check forward mode
 
     def record(name, fn, args, **extra):
         return _record_compiled(rows, "ours", name, fn, args, batch, budget_s, **extra)
@@ -885,6 +888,7 @@ def table_compile_grad_ours(batch=None, n_steps: int = 100, *,
             g = np.asarray(c(K, states, model, scene))
             r["grad_finite"] = bool(np.all(np.isfinite(g)))
             r["grad_abs_mean"] = float(np.mean(np.abs(g)))
+            reverse_k = g if reverse_k is None else reverse_k
             del c
         if i or "state" not in gradients:
             continue  # the initial-state gradient only with the first (default) mode
@@ -900,6 +904,29 @@ def table_compile_grad_ours(batch=None, n_steps: int = 100, *,
         r["ratio_to_forward"] = r["call_s"] / f["call_s"]
         r["grad_finite"] = bool(np.all(np.isfinite(np.asarray(
             c((states.qpos, states.qvel), states, K, model, scene)[1]))))
+        del c
+    if "K" in gradients and forward_mode:
+        # Each environment's final height depends on its own K only, so one jvp with the
+        # tangent 1/batch everywhere gives every component of d(mean)/dK at once.
+        def loss_k_jvp(k, st, m, s):
+            def heights(kk):
+                return jax.vmap(lambda x, k1: run(m, s, x, k1, "none", n_steps))(st, kk)
+
+            return jax.jvp(heights, (k,), (jnp.full_like(k, 1.0 / batch),))[1]
+
+        r, c = record("rollout derivative wrt K (forward mode, jvp)", jax.jit(loss_k_jvp),
+                      (K, states, model, scene), n_steps=n_steps)
+        r["ratio_to_forward"] = r["call_s"] / f["call_s"]
+        g_fwd = np.asarray(c(K, states, model, scene))
+        r["grad_finite"] = bool(np.all(np.isfinite(g_fwd)))
+        r["grad_abs_mean"] = float(np.mean(np.abs(g_fwd)))
+        if reverse_k is not None:  # the same numbers as the reverse-mode gradient, up to
+            # float32 rounding (which the rollout's sensitivities can amplify)
+            diff = np.abs(g_fwd - reverse_k)
+            r["max_rel_diff_to_reverse"] = float(
+                np.max(diff) / max(np.max(np.abs(reverse_k)), 1e-30))
+            r["median_rel_diff_to_reverse"] = float(
+                np.median(diff / np.maximum(np.abs(reverse_k), 1e-30)))
         del c
     return {"table": "compile-grad-ours",
             "config": {"model": source, "points": scene.points.num, "batch": batch,

@@ -956,6 +956,32 @@ def test_rollout_gradient_is_the_same_for_every_checkpoint_mode():
         z_final(1e5, v0, "every")
 
 
+def test_humanoid_rollout_derivative_forward_reverse_and_finite_differences_agree():
+    """The built-in humanoid on its 8 sole points, 40 implicit 5 ms steps from a perturbed
+    standing state: d(final base height)/dK by reverse mode (checkpoint each step), by
+    forward mode (jvp) and by central finite differences agree (float64)."""
+    from jaxsim import bench
+    from jaxsim import integrate as I
+
+    _, model, scene, st0 = bench.ours_setup("humanoid", dtype=jnp.float64)
+    st = jax.tree_util.tree_map(lambda x: x[0], bench.ours_batch(model, st0, 1, seed=4))
+
+    @jax.jit
+    def z_final(K):
+        sc = scene.replace(contact=scene.contact.replace(stiffness=K))
+        return I.rollout(model, sc, st, 40, dt=5e-3, integrator="implicit", save_every=40,
+                         log=lambda *a: 0.0)[0].qpos[2]
+
+    K = jnp.float64(1e5)
+    g_rev = float(jax.jit(jax.grad(z_final))(K))
+    g_fwd = float(jax.jit(lambda k: jax.jvp(z_final, (k,), (jnp.ones_like(k),))[1])(K))
+    h = 1e-4 * float(K)
+    fd = (float(z_final(K + h)) - float(z_final(K - h))) / (2 * h)
+    assert abs(g_rev) > 0
+    np.testing.assert_allclose(g_fwd, g_rev, rtol=1e-9)
+    np.testing.assert_allclose(g_rev, fd, rtol=1e-5)
+
+
 def test_contact_jacobian_and_damping_with_a_moving_box(crate):
     """On a body box the implicit step's contact Jacobian is the relative velocity's (point
     minus box surface) and its contact damping J_iᵀ D_i J_i equals −∂qfrc/∂q̇."""
