@@ -837,7 +837,7 @@ def table_compile_grad_ours(batch=None, n_steps: int = 100, *,
     steps rematerialised, or the full tape), and w.r.t. the initial state (qpos, qvel)
     with the first of them. With ``forward_mode`` also the same K-gradient by one
     forward-mode pass (``jax.jvp``; exact here because each environment's loss term
-    depends on its own K alone), with its largest difference to the reverse-mode one."""
+    depends on its own K alone), with its differences to the reverse-mode one."""
     import jax
     import jax.numpy as jnp
 
