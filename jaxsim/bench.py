@@ -854,7 +854,6 @@ def table_compile_grad_ours(batch=None, n_steps: int = 100, *,
     ctrl = jnp.zeros((batch, model.topo.nu), jnp.float32)
     rows = []
     mem0 = device_memory()
-    reverse_k = None  # the first reverse-mode gradient w.r.t. K, to check forward mode
 
     def record(name, fn, args, **extra):
         return _record_compiled(rows, "ours", name, fn, args, batch, budget_s, **extra)
@@ -865,61 +864,59 @@ def table_compile_grad_ours(batch=None, n_steps: int = 100, *,
     record("step", jax.jit(jax.vmap(one_step, in_axes=(None, None, 0, 0))),
            (model, scene, states, ctrl), n_steps=1)
 
-    def run(model, scene, st, k, checkpoint, every):
-        sc = scene.replace(contact=scene.contact.replace(stiffness=k))
-        out = rollout(model, sc, st, n_steps, dt=dt, save_every=every, checkpoint=checkpoint,
-                      log=lambda m, s, x, info: x.qpos[2], integrator=integrator)
-        return out[0].qpos[2]
+    def heights(m, s, st, k, checkpoint="none", every=n_steps):
+        """Every environment's final base height (batch,), each with its own K."""
+        def one(x, kk):
+            sc = s.replace(contact=s.contact.replace(stiffness=kk))
+            out = rollout(m, sc, x, n_steps, dt=dt, save_every=every, checkpoint=checkpoint,
+                          log=lambda m, s, x, info: x.qpos[2], integrator=integrator)
+            return out[0].qpos[2]
 
-    fwd = jax.jit(lambda m, s, st, k: jnp.mean(jax.vmap(
-        lambda x, kk: run(m, s, x, kk, "none", n_steps), in_axes=(0, 0))(st, k)))
+        return jax.vmap(one)(st, k)
+
+    def check(r, g):
+        """Add the gradient's cost ratio and sanity figures to row ``r``."""
+        r["ratio_to_forward"] = r["call_s"] / f["call_s"]
+        r["grad_finite"] = bool(np.all(np.isfinite(g)))
+        r["grad_abs_mean"] = float(np.mean(np.abs(g)))
+
+    fwd = jax.jit(lambda m, s, st, k: jnp.mean(heights(m, s, st, k)))
     f, _ = record("rollout", fwd, (model, scene, states, K), n_steps=n_steps)
+    reverse_k = None  # the first reverse-mode gradient w.r.t. K, to check forward mode
     for i, (ckpt, every) in enumerate(checkpoints if gradients else ()):
         label = _gradient_label(ckpt, every)
-
-        def loss(k, st, m, s, ckpt=ckpt, every=every):
-            return jnp.mean(jax.vmap(lambda x, kk: run(m, s, x, kk, ckpt, every))(st, k))
-
         if "K" in gradients:
-            gk = jax.jit(jax.grad(loss, argnums=0))
+            gk = jax.jit(jax.grad(lambda k, st, m, s, ckpt=ckpt, every=every: jnp.mean(
+                heights(m, s, st, k, ckpt, every))))
             r, c = record(f"rollout gradient wrt K ({label})", gk, (K, states, model, scene),
                           n_steps=n_steps, checkpoint=ckpt, save_every=every)
-            r["ratio_to_forward"] = r["call_s"] / f["call_s"]
             g = np.asarray(c(K, states, model, scene))
-            r["grad_finite"] = bool(np.all(np.isfinite(g)))
-            r["grad_abs_mean"] = float(np.mean(np.abs(g)))
+            check(r, g)
             reverse_k = g if reverse_k is None else reverse_k
             del c
         if i or "state" not in gradients:
             continue  # the initial-state gradient only with the first (default) mode
 
         def loss_x(qv, st, k, m, s, ckpt=ckpt, every=every):
-            st = st.replace(qpos=qv[0], qvel=qv[1])
-            return jnp.mean(jax.vmap(lambda x, kk: run(m, s, x, kk, ckpt, every))(st, k))
+            return jnp.mean(heights(m, s, st.replace(qpos=qv[0], qvel=qv[1]), k, ckpt, every))
 
         gx = jax.jit(jax.grad(loss_x, argnums=0))
         r, c = record(f"rollout gradient wrt initial qpos, qvel ({label})",
                       gx, ((states.qpos, states.qvel), states, K, model, scene),
                       n_steps=n_steps, checkpoint=ckpt, save_every=every)
-        r["ratio_to_forward"] = r["call_s"] / f["call_s"]
-        r["grad_finite"] = bool(np.all(np.isfinite(np.asarray(
-            c((states.qpos, states.qvel), states, K, model, scene)[1]))))
+        check(r, np.asarray(c((states.qpos, states.qvel), states, K, model, scene)[1]))
         del c
     if "K" in gradients and forward_mode:
         # Each environment's final height depends on its own K only, so one jvp with the
         # tangent 1/batch everywhere gives every component of d(mean)/dK at once.
-        def loss_k_jvp(k, st, m, s):
-            def heights(kk):
-                return jax.vmap(lambda x, k1: run(m, s, x, k1, "none", n_steps))(st, kk)
+        def k_jvp(k, st, m, s):
+            return jax.jvp(lambda kk: heights(m, s, st, kk), (k,),
+                           (jnp.full_like(k, 1.0 / batch),))[1]
 
-            return jax.jvp(heights, (k,), (jnp.full_like(k, 1.0 / batch),))[1]
-
-        r, c = record("rollout derivative wrt K (forward mode, jvp)", jax.jit(loss_k_jvp),
+        r, c = record("rollout derivative wrt K (forward mode, jvp)", jax.jit(k_jvp),
                       (K, states, model, scene), n_steps=n_steps)
-        r["ratio_to_forward"] = r["call_s"] / f["call_s"]
         g_fwd = np.asarray(c(K, states, model, scene))
-        r["grad_finite"] = bool(np.all(np.isfinite(g_fwd)))
-        r["grad_abs_mean"] = float(np.mean(np.abs(g_fwd)))
+        check(r, g_fwd)
         if reverse_k is not None:  # the same numbers as the reverse-mode gradient, up to
             # float32 rounding (which the rollout's sensitivities can amplify)
             diff = np.abs(g_fwd - reverse_k)
