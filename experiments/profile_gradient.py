@@ -36,6 +36,10 @@ def main(argv=None) -> int:
     ap.add_argument("--batch", type=int, default=4096)
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--hlo", action="store_true", help="also save the optimised HLO")
+    ap.add_argument("--step-saves", action="append", default=None, metavar="NAMES",
+                    help="comma-separated checkpoint names the per-step checkpoint saves "
+                         "(integrate.STEP_SAVES; '' saves nothing); repeat for one gradient "
+                         "program each (default: integrate.STEP_SAVES)")
     ap.add_argument("--model", default="humanoid",
                     help="built-in name, model path or mjx-humanoid (default: humanoid)")
     args = ap.parse_args(argv)
@@ -48,7 +52,7 @@ def main(argv=None) -> int:
     import jax
     import jax.numpy as jnp
 
-    from jaxsim import bench
+    from jaxsim import bench, integrate
     from jaxsim.integrate import rollout, step
 
     out = Path(args.out)
@@ -77,20 +81,33 @@ def main(argv=None) -> int:
         y, pullback = jax.vjp(lambda x: step_batch(x, ctrl, k), st)
         return pullback(y)
 
-    programs = {
-        "forward": jax.jit(lambda k, st: loss(k, st, "none")),
-        "gradient": jax.jit(jax.grad(lambda k, st: loss(k, st, "step"))),
-        "step": jax.jit(lambda k, st: step_batch(st, ctrl, k)),
-        "step vjp": jax.jit(step_vjp),
-    }
+    def saving(names, fn):
+        """``fn`` traced with ``integrate.STEP_SAVES = names``."""
+        def traced(*a):
+            default, integrate.STEP_SAVES = integrate.STEP_SAVES, names
+            try:
+                return fn(*a)
+            finally:
+                integrate.STEP_SAVES = default
+        return traced
+
+    saves = ([tuple(n for n in v.split(",") if n) for v in args.step_saves]
+             if args.step_saves else [integrate.STEP_SAVES])
+    gradient = jax.grad(lambda k, st: loss(k, st, "step"))
+    programs = {"forward": jax.jit(lambda k, st: loss(k, st, "none"))}
+    for names in saves:
+        label = "gradient" if len(saves) == 1 else f"gradient [{','.join(names) or '-'}]"
+        programs[label] = jax.jit(saving(names, gradient))
+    programs["step"] = jax.jit(lambda k, st: step_batch(st, ctrl, k))
+    programs["step vjp"] = jax.jit(step_vjp)
     rows = []
     for name, fn in programs.items():
         compiled = fn.lower(K, states).compile()
         t = bench.time_calls(compiled, (K, states), budget_s=0.5)
         prof = bench.kernel_profile(compiled, (K, states), calls=3, top=25)
         device = next(iter(prof.values()), {})
-        row = {"program": name, "batch": batch, "steps": n if name in ("forward", "gradient")
-               else 1, "call_s": t["median_s"], "repeats": t["repeats"],
+        row = {"program": name, "batch": batch,
+               "steps": 1 if name.startswith("step") else n, "call_s": t["median_s"], "repeats": t["repeats"],
                "device_s": device.get("total_ns_per_call", float("nan")) / 1e9,
                "launches": device.get("events_per_call"),
                "fusions": bench.hlo_kernel_counts(compiled).get("fusion"),
@@ -100,7 +117,7 @@ def main(argv=None) -> int:
                  if device else "no device trace")
         print(f"{name}: {row['call_s'] * 1e3:.3g} ms per call, {trace}, "
               f"{row['fusions']} fusions", flush=True)
-        if args.hlo and name in ("step vjp", "gradient"):
+        if args.hlo and name.startswith(("step vjp", "gradient")):
             (out / f"hlo-{name.replace(' ', '-')}.txt").write_text(compiled.as_text())
     report = {"table": "profile-gradient", "environment": bench.environment(" ".join(sys.argv)),
               "config": {"model": args.model, "points": scene.points.num, "dt": dt,

@@ -41,7 +41,7 @@ def _with_fused(fn, *args, **call_kw):
     from jaxsim import spd
 
     orig = spd._fused_call
-    spd._fused_call = lambda M, b, interpret: orig(M, b, interpret, **call_kw)
+    spd._fused_call = lambda M, b, interpret, **kw: orig(M, b, interpret, **kw, **call_kw)
     try:
         return fn(*args)
     finally:

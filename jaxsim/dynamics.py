@@ -28,6 +28,7 @@ import functools
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.ad_checkpoint import checkpoint_name
 from jax.custom_derivatives import SymbolicZero
 
 from jaxsim import indexing, spatial, spd
@@ -197,7 +198,9 @@ def forward_dynamics(model: Model, kin: Kinematics, qvel: jax.Array, qfrc: jax.A
     ``∂/∂q̈`` is ``M``), so ``dq̈ = (M + S)⁻¹ (dqfrc − dS q̈ − ∂ID|_{q̈ fixed})``: one RNEA
     linearisation and one more solve with the same matrix (the classical identity
     ``∂FD = −M⁻¹ ∂ID``, e.g. Carpentier and Mansard 2018). Exact; it avoids
-    differentiating the nv² entries of ``M`` and its factorisation."""
+    differentiating the nv² entries of ``M`` and its factorisation. The second solve
+    reuses the primal's Cholesky factor (:func:`jaxsim.spd.factor_solve`), named
+    :data:`FACTOR_NAME` with ``q̈`` as :data:`QACC_NAME` for checkpoint policies."""
     return _forward_dynamics(method, model, kin, qvel, qfrc, external_forces, inertia_shift)
 
 
@@ -205,18 +208,47 @@ def _shift_times(shift, x):
     return shift.times(x) if hasattr(shift, "dense") else shift @ x
 
 
-def _solve_forward_dynamics(method, model, kin, qvel, qfrc, ext, shift):
-    """``(q̈, M + S)``: the primal computation of :func:`forward_dynamics`."""
+QACC_NAME = "qacc"
+FACTOR_NAME = "inertia_factor"
+"""``jax.ad_checkpoint.checkpoint_name`` names of the two values of
+:func:`forward_dynamics` that its derivative rule reuses: the accelerations and the
+factor of ``M + S``. A ``jax.checkpoint`` policy that saves them
+(:func:`jaxsim.integrate.rollout`'s default) spares a rematerialising backward pass the
+mass matrix, the bias forces and the factorisation."""
+
+
+def _factor_solve(model, A, b, method):
+    """``(A⁻¹ b, factor)``: the Cholesky factor for the dense methods, ``A`` for "tree"."""
+    if method == "tree":
+        return solve_mass_matrix(model, A, b, method), A
+    if method not in spd.METHODS:
+        raise ValueError(f"unknown method {method!r}; use one of {spd.METHODS + ('tree',)}")
+    return spd.factor_solve(A, b, method)
+
+
+def _factored_solve(model, factor, b, method):
+    if method == "tree":
+        return solve_mass_matrix(model, factor, b, method)
+    return spd.factored_solve(factor, b, method)
+
+
+def _factor_times(factor, x, method):
+    """``A x`` from :func:`_factor_solve`'s factor."""
+    return factor @ x if method == "tree" else factor @ (factor.T @ x)
+
+
+def _inertia_and_rhs(model, kin, qvel, qfrc, ext, shift):
+    """``(M + S, qfrc + Σ J_bᵀ f_b − c − g)``: the system :func:`forward_dynamics` solves."""
     A = mass_matrix(model, kin)
     if shift is not None:
         A = A + (shift.dense() if hasattr(shift, "dense") else shift)
-    rhs = qfrc - inverse_dynamics(model, kin, qvel, jnp.zeros_like(qvel), ext)
-    return solve_mass_matrix(model, A, rhs, method), A
+    return A, qfrc - inverse_dynamics(model, kin, qvel, jnp.zeros_like(qvel), ext)
 
 
 @functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
 def _forward_dynamics(method, model, kin, qvel, qfrc, ext, shift):
-    return _solve_forward_dynamics(method, model, kin, qvel, qfrc, ext, shift)[0]
+    A, rhs = _inertia_and_rhs(model, kin, qvel, qfrc, ext, shift)
+    return solve_mass_matrix(model, A, rhs, method)
 
 
 def _instantiated(tangent):
@@ -232,7 +264,9 @@ def _instantiated(tangent):
 @functools.partial(_forward_dynamics.defjvp, symbolic_zeros=True)
 def _forward_dynamics_jvp(method, primals, tangents):
     model, kin, qvel, qfrc, ext, shift = primals
-    qacc, A = _solve_forward_dynamics(method, *primals)
+    qacc, factor = _factor_solve(model, *_inertia_and_rhs(*primals), method)
+    qacc = checkpoint_name(qacc, QACC_NAME)
+    factor = checkpoint_name(factor, FACTOR_NAME)
 
     # tangent of the residual ID(model, kin, q̇, q̈, f_ext) + S q̈ − qfrc at q̈ held fixed
     args = [model, kin, qvel, ext]
@@ -253,8 +287,8 @@ def _forward_dynamics_jvp(method, primals, tangents):
     if d_shift is not None:  # d(S) q̈, through the factors of a factored S
         d_res = d_res + jax.jvp(lambda s: _shift_times(s, qacc), (shift,), (d_shift,))[1]
     d_qacc = jax.lax.custom_linear_solve(
-        lambda x: A @ x, -d_res, lambda _, b: solve_mass_matrix(model, A, b, method),
-        symmetric=True)
+        lambda x: _factor_times(factor, x, method), -d_res,
+        lambda _, b: _factored_solve(model, factor, b, method), symmetric=True)
     return qacc, d_qacc
 
 

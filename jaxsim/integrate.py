@@ -405,6 +405,12 @@ def healthy() -> Health:
 
 CHECKPOINTS = ("step", "block", "none")
 
+STEP_SAVES = (dynamics.QACC_NAME, dynamics.FACTOR_NAME)
+"""What the ``"step"`` checkpoint saves of each step besides its input state (names of
+``jax.ad_checkpoint.checkpoint_name``): the accelerations and the factor of the implicit
+step's matrix, which spare the backward pass the mass matrix, the bias forces and the
+factorisation."""
+
 
 def zero_controller(params, ref, sensors, ctrl_state):
     """The passive robot: zero torque on every actuator."""
@@ -435,9 +441,9 @@ def rollout(model: Model, scene: Scene, state: State, n_control: int, *, dt,
 
     ``checkpoint`` (static) sets what reverse-mode gradients store, one of
     :data:`CHECKPOINTS`: ``"step"`` (default) rematerialises each physics step
-    (``jax.checkpoint``), so the tape is the state before each step and the backward pass
-    recomputes one step at a time (measured faster than storing every intermediate, and
-    tens of times less memory); ``"block"`` rematerialises each block of ``save_every``
+    (``jax.checkpoint``), so the tape is the state before each step plus
+    :data:`STEP_SAVES`, and the backward pass recomputes one step at a time (measured
+    faster than storing every intermediate, and tens of times less memory); ``"block"`` rematerialises each block of ``save_every``
     control periods (the tape is the saved states; one more forward pass); ``"none"``
     stores every intermediate of every step."""
     if checkpoint not in CHECKPOINTS:
@@ -451,7 +457,9 @@ def rollout(model: Model, scene: Scene, state: State, n_control: int, *, dt,
 
     one_step = lambda m, s, st, ctrl: step(m, s, st, ctrl, dt, integrator)
     if checkpoint == "step":
-        one_step = jax.checkpoint(one_step, prevent_cse=False)  # (scan already prevents it)
+        one_step = jax.checkpoint(  # (scan already prevents CSE)
+            one_step, prevent_cse=False,
+            policy=jax.checkpoint_policies.save_only_these_names(*STEP_SAVES))
 
     def physics(carry, _):
         st, hl, ctrl, k = carry

@@ -21,9 +21,14 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.ad_checkpoint import checkpoint_name
 
 from jaxsim import indexing, spatial
 from jaxsim.types import JointType, Model
+
+KINEMATICS_NAME = "kinematics"
+"""``jax.ad_checkpoint.checkpoint_name`` of :func:`forward_kinematics`' outputs (for
+checkpoint policies that keep them instead of recomputing them)."""
 
 
 @jax.tree_util.register_dataclass
@@ -179,8 +184,8 @@ def forward_kinematics(model: Model, qpos: jax.Array) -> Kinematics:
     body_rot = jnp.concatenate([jnp.eye(3, dtype=dtype)[None], indexing.take(node_rot, bn)])
     body_pos = jnp.concatenate([jnp.zeros((1, 3), dtype), indexing.take(node_pos, bn)])
     body_com = body_pos + _mul3(body_rot, model.body_com)
-    return Kinematics(node_rot, node_pos, body_rot, body_pos, body_com,
-                      _dof_motion(model, node_rot, node_pos))
+    return checkpoint_name(Kinematics(node_rot, node_pos, body_rot, body_pos, body_com,
+                                      _dof_motion(model, node_rot, node_pos)), KINEMATICS_NAME)
 
 
 def body_quat(kin: Kinematics) -> jax.Array:

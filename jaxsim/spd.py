@@ -38,9 +38,32 @@ def _padded_size(n: int) -> int:
     return max(16, 1 << (n - 1).bit_length())
 
 
-def _fused_kernel(m_ref, b_ref, x_ref, *, n: int):
+def _column(A, j, cols, zero):
+    """Column ``j`` of the (N, N) register block ``A`` as an (N,) vector."""
+    return jnp.sum(jnp.where(cols == j, A, zero), axis=1)
+
+
+def _eliminate(y, lj, j, idx, zero):
+    """One step of forward substitution ``L y = b`` with column ``lj`` of ``L``."""
+    yj = jnp.sum(jnp.where(idx == j, y, zero)) / jnp.sum(jnp.where(idx == j, lj, zero))
+    return jnp.where(idx == j, yj, jnp.where(idx > j, y - lj * yj, y))
+
+
+def _back_substitute(Lcols, x, idx, zero):
+    """Solve ``Lᵀ x_out = x`` given the columns of ``L`` (root column first)."""
+    for j in reversed(range(len(Lcols))):
+        lj = Lcols[j]
+        s = jnp.sum(jnp.where(idx > j, lj * x, zero))
+        xj = (jnp.sum(jnp.where(idx == j, x, zero)) - s) / jnp.sum(
+            jnp.where(idx == j, lj, zero))
+        x = jnp.where(idx == j, xj, x)
+    return x
+
+
+def _fused_kernel(m_ref, b_ref, x_ref, l_ref=None, *, n: int):
     """One program: Cholesky of the (N, N) block in ``m_ref`` (its leading n x n part; the
-    padding is never read past n), forward and back substitution of ``b_ref``."""
+    padding is never read past n), forward and back substitution of ``b_ref``; with
+    ``l_ref`` also writes the factor ``L`` (zero above the diagonal and past n)."""
     A = m_ref[...]
     y = b_ref[...]
     N = A.shape[-1]
@@ -49,44 +72,79 @@ def _fused_kernel(m_ref, b_ref, x_ref, *, n: int):
     zero = jnp.zeros((), A.dtype)
     Lcols = []
     for j in range(n):
-        colj = jnp.sum(jnp.where(cols == j, A, zero), axis=1)  # A[:, j] after j updates
+        colj = _column(A, j, cols, zero)  # A[:, j] after j updates
         d = jnp.sqrt(jnp.sum(jnp.where(idx == j, colj, zero)))
         lj = jnp.where(idx >= j, colj / d, zero)  # column j of L (L[j, j] = d)
         Lcols.append(lj)
         A = A - lj[:, None] * lj[None, :]  # Schur complement (rows/cols <= j unused)
-        yj = jnp.sum(jnp.where(idx == j, y, zero)) / d  # forward substitution L y = b
-        y = jnp.where(idx == j, yj, jnp.where(idx > j, y - lj * yj, y))
-    x = y
-    for j in reversed(range(n)):  # back substitution Lᵀ x = y
-        lj = Lcols[j]
-        s = jnp.sum(jnp.where(idx > j, lj * x, zero))
-        xj = (jnp.sum(jnp.where(idx == j, x, zero)) - s) / jnp.sum(
-            jnp.where(idx == j, lj, zero))
-        x = jnp.where(idx == j, xj, x)
-    x_ref[...] = x
+        y = _eliminate(y, lj, j, idx, zero)  # forward substitution L y = b
+    x_ref[...] = _back_substitute(Lcols, y, idx, zero)
+    if l_ref is not None:
+        L = jnp.zeros((N, N), A.dtype)
+        for j, lj in enumerate(Lcols):
+            L = jnp.where(cols == j, lj[:, None], L)
+        l_ref[...] = L
 
 
-def _fused_call(M: jax.Array, b: jax.Array, interpret: bool,
-                num_warps: int | None = None) -> jax.Array:
-    """The kernel on one matrix (vmap adds a grid axis: one program per matrix).
+def _factored_kernel(l_ref, b_ref, x_ref, *, n: int):
+    """One program: ``L Lᵀ x = b`` by forward and back substitution with the factor in
+    ``l_ref`` (the identity past n)."""
+    L = l_ref[...]
+    y = b_ref[...]
+    N = L.shape[-1]
+    cols = jax.lax.broadcasted_iota(jnp.int32, (N, N), 1)
+    idx = jax.lax.broadcasted_iota(jnp.int32, (N,), 0)
+    zero = jnp.zeros((), L.dtype)
+    Lcols = [_column(L, j, cols, zero) for j in range(n)]
+    for j, lj in enumerate(Lcols):
+        y = _eliminate(y, lj, j, idx, zero)
+    x_ref[...] = _back_substitute(Lcols, y, idx, zero)
+
+
+def _pad_identity(M: jax.Array, N: int) -> jax.Array:
+    """``M`` (n, n) in the top-left corner of an (N, N) identity."""
+    n = M.shape[-1]
+    return jnp.pad(M, ((0, N - n), (0, N - n))) + jnp.diag((jnp.arange(N) >= n).astype(M.dtype))
+
+
+def _pallas(kernel, args, out_shape, interpret: bool, num_warps: int | None = None):
+    """``pallas_call`` of one program (vmap adds a grid axis: one program per matrix).
     ``num_warps``: Triton's warps per program (default: one per 1024 matrix entries; more
     were measured slower, BENCHMARKS.md)."""
     from jax.experimental import pallas as pl
 
-    n = M.shape[-1]
-    N = _padded_size(n)
-    Mp = jnp.pad(M, ((0, N - n), (0, N - n)))
-    Mp = Mp + jnp.diag((jnp.arange(N) >= n).astype(M.dtype))
-    bp = jnp.pad(b, (0, N - n))
     kw = {}
     if not interpret:
         from jax.experimental.pallas import triton as plgpu
 
+        N = args[0].shape[-1]
         kw["compiler_params"] = plgpu.CompilerParams(
             num_warps=num_warps or max(1, N * N // 1024), num_stages=1)
-    x = pl.pallas_call(functools.partial(_fused_kernel, n=n),
-                       out_shape=jax.ShapeDtypeStruct((N,), b.dtype),
-                       interpret=interpret, **kw)(Mp, bp)
+    return pl.pallas_call(kernel, out_shape=out_shape, interpret=interpret, **kw)(*args)
+
+
+def _fused_call(M: jax.Array, b: jax.Array, interpret: bool, factor: bool = False,
+                num_warps: int | None = None):
+    """The factor-and-solve kernel on one matrix: ``x`` (n,), or ``(x, L)`` with
+    ``factor``."""
+    n = M.shape[-1]
+    N = _padded_size(n)
+    args = (_pad_identity(M, N), jnp.pad(b, (0, N - n)))
+    x_shape = jax.ShapeDtypeStruct((N,), b.dtype)
+    if not factor:
+        x = _pallas(functools.partial(_fused_kernel, n=n), args, x_shape, interpret, num_warps)
+        return x[:n]
+    x, L = _pallas(functools.partial(_fused_kernel, n=n), args,
+                   (x_shape, jax.ShapeDtypeStruct((N, N), M.dtype)), interpret, num_warps)
+    return x[:n], L[:n, :n]
+
+
+def _factored_call(L: jax.Array, b: jax.Array, interpret: bool) -> jax.Array:
+    n = L.shape[-1]
+    N = _padded_size(n)
+    x = _pallas(functools.partial(_factored_kernel, n=n),
+                (_pad_identity(L, N), jnp.pad(b, (0, N - n))),
+                jax.ShapeDtypeStruct((N,), b.dtype), interpret)
     return x[:n]
 
 
@@ -112,6 +170,11 @@ def _fused_bwd(interpret, res, g):
 fused_solve.defvjp(_fused_fwd, _fused_bwd)
 
 
+def _check(method: str):
+    if method not in METHODS:
+        raise ValueError(f"unknown SPD solve method {method!r}: use one of {METHODS}")
+
+
 def solve(M: jax.Array, b: jax.Array, method: str = "auto") -> jax.Array:
     """``M⁻¹ b`` for one SPD matrix ``M`` (n, n) and ``b`` (n,) (vmap for batches) by
     ``method`` in :data:`METHODS` (module docstring)."""
@@ -119,6 +182,40 @@ def solve(M: jax.Array, b: jax.Array, method: str = "auto") -> jax.Array:
         return cholesky_solve(M, b)
     if method == "fused":
         return fused_solve(M, b)
-    if method != "auto":
-        raise ValueError(f"unknown SPD solve method {method!r}: use one of {METHODS}")
+    _check(method)
     return jax.lax.platform_dependent(M, b, cuda=fused_solve, default=cholesky_solve)
+
+
+def _cholesky_factor_solve(M, b):
+    L = jnp.linalg.cholesky(M)
+    return jax.scipy.linalg.cho_solve((L, True), b), L
+
+
+def factor_solve(M: jax.Array, b: jax.Array, method: str = "auto",
+                 interpret: bool = False) -> tuple[jax.Array, jax.Array]:
+    """``(M⁻¹ b, L)`` with ``L`` (n, n) the lower Cholesky factor, ``M = L Lᵀ``, for one SPD
+    ``M`` (n, n) and ``b`` (n,), by ``method`` (as :func:`solve`; the fused kernel also
+    writes ``L``). Not differentiable itself: for primal passes whose derivative rule
+    solves again with :func:`factored_solve` (``jaxsim.dynamics.forward_dynamics``).
+    ``interpret``: the fused kernel in Pallas' interpreter (tests)."""
+    _check(method)
+    fused = lambda M, b: _fused_call(M, b, interpret, factor=True)
+    if method == "cholesky":
+        return _cholesky_factor_solve(M, b)
+    if method == "fused":
+        return fused(M, b)
+    return jax.lax.platform_dependent(M, b, cuda=fused, default=_cholesky_factor_solve)
+
+
+def factored_solve(L: jax.Array, b: jax.Array, method: str = "auto",
+                   interpret: bool = False) -> jax.Array:
+    """``(L Lᵀ)⁻¹ b`` (n,) for the Cholesky factor ``L`` (n, n) of :func:`factor_solve`:
+    two triangular solves, no factorisation (the fused method: one Pallas kernel)."""
+    _check(method)
+    fused = lambda L, b: _factored_call(L, b, interpret)
+    cho = lambda L, b: jax.scipy.linalg.cho_solve((L, True), b)
+    if method == "cholesky":
+        return cho(L, b)
+    if method == "fused":
+        return fused(L, b)
+    return jax.lax.platform_dependent(L, b, cuda=fused, default=cho)

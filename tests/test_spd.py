@@ -41,3 +41,17 @@ def test_auto_is_cholesky_off_gpu_and_methods_are_checked():
                                       np.asarray(jax.jit(spd.cholesky_solve)(M[0], b[0])))
     with pytest.raises(ValueError, match="unknown SPD solve method"):
         spd.solve(M[0], b[0], "qr")
+
+
+@pytest.mark.parametrize("method,interpret", [("cholesky", False), ("fused", True)])
+def test_factor_solve_gives_the_cholesky_factor_and_factored_solve_reuses_it(method, interpret):
+    rng = np.random.default_rng(3)
+    M, b = _spd(rng, 2, 29)
+    c = rng.normal(size=b.shape)
+    x, L = jax.jit(jax.vmap(lambda M, b: spd.factor_solve(M, b, method, interpret)))(M, b)
+    y = jax.jit(jax.vmap(lambda L, c: spd.factored_solve(L, c, method, interpret)))(L, c)
+    np.testing.assert_allclose(np.asarray(L), np.linalg.cholesky(M), rtol=1e-12, atol=1e-13)
+    np.testing.assert_allclose(np.asarray(x), np.linalg.solve(M, b[..., None])[..., 0],
+                               rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(np.asarray(y), np.linalg.solve(M, c[..., None])[..., 0],
+                               rtol=1e-12, atol=1e-14)
