@@ -43,6 +43,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.ad_checkpoint import checkpoint_name
 
 from jaxsim import actuator, contact, dynamics, indexing, kinematics, spatial
 from jaxsim import sensors as sensor_lib
@@ -285,6 +286,10 @@ class ForceSlopes:
         return InertiaShift(self.joint_stiffness, self.jacobian, self.contact_stiffness).times(v)
 
 
+CONTACT_JACOBIAN_NAME = "contact_jacobian"
+"""``checkpoint_name`` of the contact points' Jacobians (P, 3, nv) in :func:`force_slopes`."""
+
+
 def force_slopes(model: Model, scene: Scene, state: State, kin, cout) -> ForceSlopes:
     """Stiffness and damping of the applied forces about ``state`` (:class:`ForceSlopes`).
 
@@ -302,8 +307,9 @@ def force_slopes(model: Model, scene: Scene, state: State, kin, cout) -> ForceSl
     if cout is None:
         return ForceSlopes(k_diag, b_diag)
     # materialised once: every entry of the (nv, nv) contact sums reads all of it
-    J = jax.lax.optimization_barrier(
-        contact.contact_jacobians(model, scene.points, scene.terrain, kin, cout))
+    J = checkpoint_name(jax.lax.optimization_barrier(
+        contact.contact_jacobians(model, scene.points, scene.terrain, kin, cout)),
+        CONTACT_JACOBIAN_NAME)
     Kc, Dc = contact.contact_impedance(scene.contact, cout)
     return ForceSlopes(k_diag, b_diag, J, Kc, Dc)
 
@@ -405,11 +411,12 @@ def healthy() -> Health:
 
 CHECKPOINTS = ("step", "block", "none")
 
-STEP_SAVES = (dynamics.QACC_NAME, dynamics.FACTOR_NAME)
+STEP_SAVES = (dynamics.QACC_NAME, dynamics.FACTOR_NAME, kinematics.KINEMATICS_NAME)
 """What the ``"step"`` checkpoint saves of each step besides its input state (names of
 ``jax.ad_checkpoint.checkpoint_name``): the accelerations and the factor of the implicit
 step's matrix, which spare the backward pass the mass matrix, the bias forces and the
-factorisation."""
+factorisation, and the forward kinematics' poses and motion vectors, which leave it only
+the joints' local transforms to recompute."""
 
 
 def zero_controller(params, ref, sensors, ctrl_state):

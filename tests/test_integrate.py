@@ -113,3 +113,21 @@ def test_divergence_is_flagged_per_rollout_and_frozen(loaded_models):
     assert int(health.first_bad_step[0]) == -1
     assert np.all(np.isfinite(np.asarray(logs.qpos))) and np.all(np.isfinite(state.qpos))
     np.testing.assert_array_equal(logs.qpos[1, -1], logs.qpos[1, 3])  # frozen
+
+
+def test_step_checkpoint_saves_the_accelerations_and_the_inertia_factor(capsys):
+    """The per-step checkpoint's policy names values that the traced derivative of a step
+    really produces: the reverse pass of an implicit humanoid step saves ``q̈`` and the
+    (nv, nv) factor of ``M + h B + h² K`` instead of recomputing them (a renamed or
+    removed ``checkpoint_name`` would silently save nothing)."""
+    from jaxsim import bench, integrate
+
+    _, model, scene, st0 = bench.ours_setup("humanoid", dtype=jnp.float64)
+    nv = model.topo.nv
+    policy = jax.checkpoint_policies.save_only_these_names(*integrate.STEP_SAVES)
+    advance = jax.checkpoint(lambda st: integrate.step(
+        model, scene, st, jnp.zeros(model.topo.nu), 5e-3, "implicit")[0].qpos, policy=policy)
+    jax.ad_checkpoint.print_saved_residuals(lambda st: jnp.sum(advance(st)), st0)
+    saved = capsys.readouterr().out
+    assert f"[{nv}] named '{dynamics.QACC_NAME}'" in saved
+    assert f"[{nv},{nv}] named '{dynamics.FACTOR_NAME}'" in saved
