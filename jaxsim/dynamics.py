@@ -266,7 +266,11 @@ def _forward_dynamics_jvp(method, primals, tangents):
     model, kin, qvel, qfrc, ext, shift = primals
     qacc, factor = _factor_solve(model, *_inertia_and_rhs(*primals), method)
     qacc = checkpoint_name(qacc, QACC_NAME)
-    factor = checkpoint_name(factor, FACTOR_NAME)
+    if method == "tree":
+        factor = checkpoint_name(factor, FACTOR_NAME)
+    else:  # saved as its lower triangle
+        factor = spd.unpack_lower(checkpoint_name(spd.pack_lower(factor), FACTOR_NAME),
+                                  factor.shape[-1])
 
     # tangent of the residual ID(model, kin, q̇, q̈, f_ext) + S q̈ − qfrc at q̈ held fixed
     args = [model, kin, qvel, ext]

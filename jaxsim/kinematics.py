@@ -27,8 +27,9 @@ from jaxsim import indexing, spatial
 from jaxsim.types import JointType, Model
 
 KINEMATICS_NAME = "kinematics"
-"""``jax.ad_checkpoint.checkpoint_name`` of :func:`forward_kinematics`' outputs (for
-checkpoint policies that keep them instead of recomputing them)."""
+"""``jax.ad_checkpoint.checkpoint_name`` of :func:`forward_kinematics`' world node poses
+(for checkpoint policies that keep them: the rest of :class:`Kinematics` is a cheap
+function of them)."""
 
 
 @jax.tree_util.register_dataclass
@@ -178,14 +179,14 @@ def forward_kinematics(model: Model, qpos: jax.Array) -> Kinematics:
             R, p = _mul33(Rp, R), pp + _mul3(Rp, p)
         Rs.append(R)
         ps.append(p)
-    node_rot = jnp.concatenate(Rs)
-    node_pos = jnp.concatenate(ps)
+    node_rot, node_pos = checkpoint_name((jnp.concatenate(Rs), jnp.concatenate(ps)),
+                                         KINEMATICS_NAME)
     bn = np.array(topo.body_node[1:])
     body_rot = jnp.concatenate([jnp.eye(3, dtype=dtype)[None], indexing.take(node_rot, bn)])
     body_pos = jnp.concatenate([jnp.zeros((1, 3), dtype), indexing.take(node_pos, bn)])
     body_com = body_pos + _mul3(body_rot, model.body_com)
-    return checkpoint_name(Kinematics(node_rot, node_pos, body_rot, body_pos, body_com,
-                                      _dof_motion(model, node_rot, node_pos)), KINEMATICS_NAME)
+    return Kinematics(node_rot, node_pos, body_rot, body_pos, body_com,
+                      _dof_motion(model, node_rot, node_pos))
 
 
 def body_quat(kin: Kinematics) -> jax.Array:

@@ -24,6 +24,9 @@ import functools
 
 import jax
 import jax.numpy as jnp
+import numpy as np
+
+from jaxsim import indexing
 
 METHODS = ("auto", "cholesky", "fused")
 
@@ -189,6 +192,24 @@ def solve(M: jax.Array, b: jax.Array, method: str = "auto") -> jax.Array:
 def _cholesky_factor_solve(M, b):
     L = jnp.linalg.cholesky(M)
     return jax.scipy.linalg.cho_solve((L, True), b), L
+
+
+def pack_lower(L: jax.Array) -> jax.Array:
+    """The lower triangle of ``L`` (n, n), row by row, as an (n (n + 1) / 2,) vector: a
+    Cholesky factor stored in half the memory (a checkpoint residual)."""
+    n = L.shape[-1]
+    rows, cols = np.tril_indices(n)
+    return indexing.take(L.reshape(n * n), rows * n + cols)
+
+
+def unpack_lower(packed: jax.Array, n: int) -> jax.Array:
+    """The (n, n) lower-triangular matrix of :func:`pack_lower`'s vector (zero above the
+    diagonal)."""
+    rows, cols = np.tril_indices(n)
+    slot = np.full(n * n, rows.size)  # the appended zero
+    slot[rows * n + cols] = np.arange(rows.size)
+    padded = jnp.concatenate([packed, jnp.zeros(1, packed.dtype)])
+    return indexing.take(padded, slot).reshape(n, n)
 
 
 def factor_solve(M: jax.Array, b: jax.Array, method: str = "auto",

@@ -118,8 +118,9 @@ def test_divergence_is_flagged_per_rollout_and_frozen(loaded_models):
 def test_step_checkpoint_saves_the_accelerations_and_the_inertia_factor(capsys):
     """The per-step checkpoint's policy names values that the traced derivative of a step
     really produces: the reverse pass of an implicit humanoid step saves ``q̈`` and the
-    (nv, nv) factor of ``M + h B + h² K`` instead of recomputing them (a renamed or
-    removed ``checkpoint_name`` would silently save nothing)."""
+    factor of ``M + h B + h² K`` (its lower triangle) and the world node poses instead of
+    recomputing them (a renamed or removed ``checkpoint_name`` would silently save
+    nothing)."""
     from jaxsim import bench, integrate
 
     _, model, scene, st0 = bench.ours_setup("humanoid", dtype=jnp.float64)
@@ -130,4 +131,6 @@ def test_step_checkpoint_saves_the_accelerations_and_the_inertia_factor(capsys):
     jax.ad_checkpoint.print_saved_residuals(lambda st: jnp.sum(advance(st)), st0)
     saved = capsys.readouterr().out
     assert f"[{nv}] named '{dynamics.QACC_NAME}'" in saved
-    assert f"[{nv},{nv}] named '{dynamics.FACTOR_NAME}'" in saved
+    assert f"[{nv * (nv + 1) // 2}] named '{dynamics.FACTOR_NAME}'" in saved
+    nnode = len(model.topo.node_parent)
+    assert f"[{nnode},3,3] named '{kinematics.KINEMATICS_NAME}'" in saved

@@ -55,3 +55,10 @@ def test_factor_solve_gives_the_cholesky_factor_and_factored_solve_reuses_it(met
                                rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(np.asarray(y), np.linalg.solve(M, c[..., None])[..., 0],
                                rtol=1e-12, atol=1e-14)
+
+
+def test_pack_lower_round_trip():
+    L = np.tril(np.random.default_rng(4).normal(size=(29, 29)))
+    packed = spd.pack_lower(jnp.asarray(L))
+    assert packed.shape == (29 * 30 // 2,)
+    np.testing.assert_array_equal(np.asarray(spd.unpack_lower(packed, 29)), L)
