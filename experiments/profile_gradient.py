@@ -1,16 +1,20 @@
 """Profile the reverse-mode rollout gradient against the forward rollout, by kernel.
 
     python experiments/profile_gradient.py --out DIR [--batch 4096] [--steps 20] [--hlo]
-                                           [--model humanoid]
+                                           [--model humanoid] [--step-saves NAMES ...]
 
-Built-in humanoid (or ``--model``: a model path or ``mjx-humanoid``), float32, 8 sole points, implicit 5 ms step, each environment with its
-own contact stiffness K (≈ 1e5 N/m); loss = mean final base height. Four programs, each
+Built-in humanoid (or ``--model``: a model path or ``mjx-humanoid``), float32, 8 sole
+points, implicit 5 ms step, each environment with its own contact stiffness K (≈ 1e5 N/m);
+loss = mean final base height. Four programs, each
 ``jit`` of a ``vmap`` over the batch, compiled ahead of time and timed after warm-up
 (median, ``jaxsim.bench.time_calls``):
 
 - ``forward``: the rollout of ``--steps`` steps (no checkpointing: nothing is saved);
 - ``gradient``: its gradient w.r.t. K with ``integrate.rollout``'s default checkpointing
-  (each step rematerialised in the backward pass);
+  (each step rematerialised in the backward pass, less what ``integrate.STEP_SAVES``
+  keeps); with ``--step-saves`` one gradient program per given set of saved names
+  (``--step-saves '' --step-saves qacc,inertia_factor``: recompute everything, then keep
+  the accelerations and the factor), for A/B runs in one process;
 - ``step`` and ``step vjp``: one step, and one step with its pullback applied.
 
 For each, a ``jax.profiler`` trace gives device time and launches per call by kernel
@@ -52,7 +56,7 @@ def main(argv=None) -> int:
     import jax
     import jax.numpy as jnp
 
-    from jaxsim import bench, integrate
+    from jaxsim import bench, dynamics, integrate, kinematics
     from jaxsim.integrate import rollout, step
 
     out = Path(args.out)
@@ -93,6 +97,11 @@ def main(argv=None) -> int:
 
     saves = ([tuple(n for n in v.split(",") if n) for v in args.step_saves]
              if args.step_saves else [integrate.STEP_SAVES])
+    known = (dynamics.QACC_NAME, dynamics.FACTOR_NAME, kinematics.KINEMATICS_NAME,
+             integrate.CONTACT_JACOBIAN_NAME)
+    unknown = sorted({n for names in saves for n in names} - set(known))
+    if unknown:
+        ap.error(f"--step-saves: unknown name(s) {', '.join(unknown)}; known: {', '.join(known)}")
     gradient = jax.grad(lambda k, st: loss(k, st, "step"))
     programs = {"forward": jax.jit(lambda k, st: loss(k, st, "none"))}
     for names in saves:
