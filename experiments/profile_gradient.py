@@ -19,8 +19,10 @@ loss = mean final base height. Four programs, each
 
 For each, a ``jax.profiler`` trace gives device time and launches per call by kernel
 (``jaxsim.bench.kernel_profile``; GPU only), and XLA's HLO gives the number of fusions.
-Writes ``DIR/profile-gradient.json`` (``--hlo``: also the optimised HLO of the step vjp and
-the gradient) and prints one line per program.
+``--interleave R`` then calls the programs round-robin R times and adds each one's median
+(``interleaved_s``), the fair comparison on a shared machine. Writes
+``DIR/profile-gradient.json`` (``--hlo``: also the optimised HLO of the step vjp and the
+gradient) and prints one line per program.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -44,17 +47,22 @@ def main(argv=None) -> int:
                     help="comma-separated checkpoint names the per-step checkpoint saves "
                          "(integrate.STEP_SAVES; '' saves nothing); repeat for one gradient "
                          "program each (default: integrate.STEP_SAVES)")
+    ap.add_argument("--interleave", type=int, default=0, metavar="ROUNDS",
+                    help="after the per-program timings, call every program once per round "
+                         "for ROUNDS rounds and report each one's median (A/B on a noisy "
+                         "machine: all programs see the same load)")
     ap.add_argument("--model", default="humanoid",
                     help="built-in name, model path or mjx-humanoid (default: humanoid)")
     args = ap.parse_args(argv)
-    if args.batch < 1 or args.steps < 1:
-        ap.error("--batch and --steps must be positive")
+    if args.batch < 1 or args.steps < 1 or args.interleave < 0:
+        ap.error("--batch and --steps must be positive, --interleave not negative")
 
     from jaxsim import xla_flags
 
     xla_flags.apply()
     import jax
     import jax.numpy as jnp
+    import numpy as np
 
     from jaxsim import bench, dynamics, integrate, kinematics
     from jaxsim.integrate import rollout, step
@@ -109,9 +117,10 @@ def main(argv=None) -> int:
         programs[label] = jax.jit(saving(names, gradient))
     programs["step"] = jax.jit(lambda k, st: step_batch(st, ctrl, k))
     programs["step vjp"] = jax.jit(step_vjp)
-    rows = []
+    rows, compiled_programs = [], []
     for name, fn in programs.items():
         compiled = fn.lower(K, states).compile()
+        compiled_programs.append(compiled)
         t = bench.time_calls(compiled, (K, states), budget_s=0.5)
         prof = bench.kernel_profile(compiled, (K, states), calls=3, top=25)
         device = next(iter(prof.values()), {})
@@ -128,6 +137,18 @@ def main(argv=None) -> int:
               f"{row['fusions']} fusions", flush=True)
         if args.hlo and name.startswith(("step vjp", "gradient")):
             (out / f"hlo-{name.replace(' ', '-')}.txt").write_text(compiled.as_text())
+    if args.interleave:
+        times = [[] for _ in rows]
+        for _ in range(args.interleave):
+            for i, compiled in enumerate(compiled_programs):
+                start = time.perf_counter()
+                jax.block_until_ready(compiled(K, states))
+                times[i].append(time.perf_counter() - start)
+        for row, t in zip(rows, times):
+            row["interleaved_s"] = float(np.median(t))
+            row["interleaved_repeats"] = len(t)
+            print(f"{row['program']}: {row['interleaved_s'] * 1e3:.3g} ms per call "
+                  f"(median of {len(t)} interleaved)", flush=True)
     report = {"table": "profile-gradient", "environment": bench.environment(" ".join(sys.argv)),
               "config": {"model": args.model, "points": scene.points.num, "dt": dt,
                          "integrator": "implicit", "dtype": "float32"}, "rows": rows}

@@ -411,12 +411,14 @@ def healthy() -> Health:
 
 CHECKPOINTS = ("step", "block", "none")
 
-STEP_SAVES = (dynamics.QACC_NAME, dynamics.FACTOR_NAME, kinematics.KINEMATICS_NAME)
+STEP_SAVES = (dynamics.QACC_NAME, dynamics.FACTOR_NAME)
 """What the ``"step"`` checkpoint saves of each step besides its input state (names of
 ``jax.ad_checkpoint.checkpoint_name``): the accelerations and the factor of the implicit
 step's matrix, which spare the backward pass the mass matrix, the bias forces and the
-factorisation, and the forward kinematics' poses and motion vectors, which leave it only
-the joints' local transforms to recompute."""
+factorisation. Also saving the forward kinematics' node poses
+(:data:`jaxsim.kinematics.KINEMATICS_NAME`) measured no faster on the CPU for 40 % more
+memory (BENCHMARKS.md, session 6); ``experiments/profile_gradient.py --step-saves``
+compares such sets."""
 
 
 def zero_controller(params, ref, sensors, ctrl_state):

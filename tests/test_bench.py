@@ -152,6 +152,8 @@ def test_profile_gradient_experiment_writes_its_rows(box_xml, tmp_path):
         mod.main(["--out", str(tmp_path), "--step-saves", "qacc,velocity"])
     assert e.value.code == 2
     assert mod.main(["--out", str(tmp_path), "--batch", "2", "--steps", "2", "--model",
-                     box_xml, "--step-saves", "", "--step-saves", "qacc,inertia_factor"]) == 0
+                     box_xml, "--step-saves", "", "--step-saves", "qacc,inertia_factor",
+                     "--interleave", "2"]) == 0
     rows = json.loads((tmp_path / "profile-gradient.json").read_text())["rows"]
     assert [r["program"] for r in rows][1:3] == ["gradient [-]", "gradient [qacc,inertia_factor]"]
+    assert all(r["interleaved_repeats"] == 2 and r["interleaved_s"] > 0 for r in rows)

@@ -118,9 +118,9 @@ def test_divergence_is_flagged_per_rollout_and_frozen(loaded_models):
 def test_step_checkpoint_saves_the_accelerations_and_the_inertia_factor(capsys):
     """The per-step checkpoint's policy names values that the traced derivative of a step
     really produces: the reverse pass of an implicit humanoid step saves ``q̈`` and the
-    factor of ``M + h B + h² K`` (its lower triangle) and the world node poses instead of
-    recomputing them (a renamed or removed ``checkpoint_name`` would silently save
-    nothing)."""
+    factor of ``M + h B + h² K`` (its lower triangle) instead of recomputing them, and the
+    kinematics name exists for policies that add it (a renamed or removed
+    ``checkpoint_name`` would silently save nothing)."""
     from jaxsim import bench, integrate
 
     _, model, scene, st0 = bench.ours_setup("humanoid", dtype=jnp.float64)
@@ -132,5 +132,11 @@ def test_step_checkpoint_saves_the_accelerations_and_the_inertia_factor(capsys):
     saved = capsys.readouterr().out
     assert f"[{nv}] named '{dynamics.QACC_NAME}'" in saved
     assert f"[{nv * (nv + 1) // 2}] named '{dynamics.FACTOR_NAME}'" in saved
+    assert kinematics.KINEMATICS_NAME not in saved
+    with_poses = jax.checkpoint_policies.save_only_these_names(
+        *integrate.STEP_SAVES, kinematics.KINEMATICS_NAME)
+    advance = jax.checkpoint(lambda st: integrate.step(
+        model, scene, st, jnp.zeros(model.topo.nu), 5e-3, "implicit")[0].qpos, policy=with_poses)
+    jax.ad_checkpoint.print_saved_residuals(lambda st: jnp.sum(advance(st)), st0)
     nnode = len(model.topo.node_parent)
-    assert f"[{nnode},3,3] named '{kinematics.KINEMATICS_NAME}'" in saved
+    assert f"[{nnode},3,3] named '{kinematics.KINEMATICS_NAME}'" in capsys.readouterr().out
