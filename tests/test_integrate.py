@@ -1,6 +1,8 @@
 """Integrators and rollouts: MuJoCo C / MJX trajectories, conservation laws, batching,
 divergence flags (float64 unless stated)."""
 
+import re
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -140,3 +142,23 @@ def test_step_checkpoint_saves_the_accelerations_and_the_inertia_factor(capsys):
     jax.ad_checkpoint.print_saved_residuals(lambda st: jnp.sum(advance(st)), st0)
     nnode = len(model.topo.node_parent)
     assert f"[{nnode},3,3] named '{kinematics.KINEMATICS_NAME}'" in capsys.readouterr().out
+
+
+def test_gpu_gradient_factors_once_per_step():
+    """The reverse-mode rollout gradient lowered for CUDA (on any machine) launches the
+    fused Cholesky kernel once per step, in the forward pass, and in the backward pass only
+    the factored solve with the saved factor: no second factorisation (session 5's
+    gradient had three per step)."""
+    from jaxsim import bench
+
+    _, model, scene, st0 = bench.ours_setup("humanoid", dtype=jnp.float32)
+
+    def final_height(k):
+        sc = scene.replace(contact=scene.contact.replace(stiffness=k))
+        return rollout(model, sc, st0, 3, dt=5e-3, integrator="implicit")[0].qpos[2]
+
+    text = jax.jit(jax.grad(final_height)).trace(jnp.float32(1e5)).lower(
+        lowering_platforms=("cuda",)).as_text()
+    kernels = re.findall(r'name = "(\w+)"', text)
+    assert sorted(k for k in kernels if k.endswith("_kernel")) == ["_factored_kernel",
+                                                                   "_fused_kernel"]

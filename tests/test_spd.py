@@ -62,3 +62,15 @@ def test_pack_lower_round_trip():
     packed = spd.pack_lower(jnp.asarray(L))
     assert packed.shape == (29 * 30 // 2,)
     np.testing.assert_array_equal(np.asarray(spd.unpack_lower(packed, 29)), L)
+
+
+def test_fused_kernels_lower_to_triton_for_cuda():
+    """The GPU path, lowered on any machine: the factor-and-solve kernel (with and without
+    writing L) and the factored solve become Triton custom calls for CUDA (this checks
+    Pallas' Triton lowering of every op in them; compiling the PTX needs a GPU)."""
+    M = jnp.broadcast_to(jnp.eye(29, dtype=jnp.float32), (4, 29, 29))
+    b = jnp.ones((4, 29), jnp.float32)
+    for f in (lambda M, b: spd.fused_solve(M, b), lambda M, b: spd.factor_solve(M, b, "fused"),
+              lambda M, b: spd.factored_solve(M, b, "fused")):
+        text = jax.jit(jax.vmap(f)).trace(M, b).lower(lowering_platforms=("cuda",)).as_text()
+        assert "__gpu$xla.gpu.triton" in text
