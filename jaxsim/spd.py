@@ -16,6 +16,11 @@ Two implementations of the same Cholesky algorithm:
 ``solve(M, b, method="auto")`` takes ``"fused"`` on CUDA GPUs and ``"cholesky"``
 elsewhere (``jax.lax.platform_dependent``, so one traced program serves both). The fused
 kernel runs on CPU only in Pallas' interpreter (``interpret=True``, for tests).
+
+For a second solve with the same matrix (the derivative rule of
+:func:`jaxsim.dynamics.forward_dynamics`), ``factor_solve`` also returns the factor ``L``
+(the fused kernel writes it out) and ``factored_solve(L, b)`` does only the two triangular
+solves (one more Pallas kernel on the GPU); ``pack_lower`` stores ``L`` in half the memory.
 """
 
 from __future__ import annotations
