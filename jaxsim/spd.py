@@ -46,6 +46,13 @@ def _padded_size(n: int) -> int:
     return max(16, 1 << (n - 1).bit_length())
 
 
+def _lanes(N: int, dtype):
+    """Index grids of an (N, N) register block: column index (N, N), row index (N,), and a
+    zero of ``dtype`` (the masks every kernel step selects with)."""
+    return (jax.lax.broadcasted_iota(jnp.int32, (N, N), 1),
+            jax.lax.broadcasted_iota(jnp.int32, (N,), 0), jnp.zeros((), dtype))
+
+
 def _column(A, j, cols, zero):
     """Column ``j`` of the (N, N) register block ``A`` as an (N,) vector."""
     return jnp.sum(jnp.where(cols == j, A, zero), axis=1)
@@ -75,9 +82,7 @@ def _fused_kernel(m_ref, b_ref, x_ref, l_ref=None, *, n: int):
     A = m_ref[...]
     y = b_ref[...]
     N = A.shape[-1]
-    cols = jax.lax.broadcasted_iota(jnp.int32, (N, N), 1)
-    idx = jax.lax.broadcasted_iota(jnp.int32, (N,), 0)
-    zero = jnp.zeros((), A.dtype)
+    cols, idx, zero = _lanes(N, A.dtype)
     Lcols = []
     for j in range(n):
         colj = _column(A, j, cols, zero)  # A[:, j] after j updates
@@ -99,10 +104,7 @@ def _factored_kernel(l_ref, b_ref, x_ref, *, n: int):
     ``l_ref`` (the identity past n)."""
     L = l_ref[...]
     y = b_ref[...]
-    N = L.shape[-1]
-    cols = jax.lax.broadcasted_iota(jnp.int32, (N, N), 1)
-    idx = jax.lax.broadcasted_iota(jnp.int32, (N,), 0)
-    zero = jnp.zeros((), L.dtype)
+    cols, idx, zero = _lanes(L.shape[-1], L.dtype)
     Lcols = [_column(L, j, cols, zero) for j in range(n)]
     for j, lj in enumerate(Lcols):
         y = _eliminate(y, lj, j, idx, zero)
