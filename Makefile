@@ -31,8 +31,12 @@ browser:
 	@command -v chromium >/dev/null 2>&1 || { export DEBIAN_FRONTEND=noninteractive; \
 	  apt-get update -qq && apt-get install -y -qq chromium >/dev/null; }
 
+# Two pytest-xdist workers, one test file each at a time (a file's fixtures compile once):
+# most of the suite's time is XLA compiling on one thread.
+TEST_WORKERS ?= 2
+
 test: $(VENV)/.installed-test browser
-	JAXSIM_REQUIRE_BROWSER=1 $(PY) -m pytest -q
+	JAXSIM_REQUIRE_BROWSER=1 $(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

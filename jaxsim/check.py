@@ -213,10 +213,12 @@ def trajectory_errors(loaded: LoadedModel, model: Model, seconds: float, seed: i
         mine = ours("rk4-mjx")
         mx = mjx.put_model(_contact_free_copy(mjm, mujoco.mjtIntegrator.mjINT_RK4))
         dx = mjx.make_data(mx).replace(qpos=jnp.asarray(q0), qvel=jnp.asarray(v0))
-        step = jax.jit(mjx.step)
-        ref = np.zeros_like(mine)
-        for i in range(n):
-            dx = step(mx, dx)
-            ref[i] = np.concatenate([np.asarray(dx.qpos), np.asarray(dx.qvel)])
-        out["mjx"] = rel(mine, ref)
+
+        def mjx_step(d, _):
+            d = mjx.step(mx, d)
+            return d, jnp.concatenate([d.qpos, d.qvel])
+
+        # One compiled scan: a Python loop of jitted steps re-sends the model every call.
+        ref = jax.jit(lambda d: jax.lax.scan(mjx_step, d, None, length=n)[1])(dx)
+        out["mjx"] = rel(mine, np.asarray(ref))
     return out

@@ -128,9 +128,10 @@ def test_cli_bench_model_and_variant_flags(box_xml, tmp_path, capsys):
 
 
 def test_profile_gradient_experiment_writes_its_rows(box_xml, tmp_path):
-    """``experiments/profile_gradient.py`` on the box: four programs, finite times, the
-    gradient's XLA program larger than the forward's; one gradient program per
-    ``--step-saves``; a bad flag or an unknown checkpoint name is refused."""
+    """``experiments/profile_gradient.py`` on the box: one gradient program per
+    ``--step-saves`` besides the forward rollout, the step and its vjp, finite times (also
+    interleaved), the gradient's XLA program larger than the forward's; a bad flag or an
+    unknown checkpoint name is refused."""
     import importlib.util
     from pathlib import Path
 
@@ -141,13 +142,6 @@ def test_profile_gradient_experiment_writes_its_rows(box_xml, tmp_path):
     with pytest.raises(SystemExit) as e:
         mod.main(["--out", str(tmp_path), "--steps", "0"])
     assert e.value.code == 2
-    assert mod.main(["--out", str(tmp_path), "--batch", "2", "--steps", "2",
-                     "--model", box_xml]) == 0
-    rows = json.loads((tmp_path / "profile-gradient.json").read_text())["rows"]
-    assert [r["program"] for r in rows] == ["forward", "gradient", "step", "step vjp"]
-    assert all(np.isfinite(r["call_s"]) and r["call_s"] > 0 for r in rows)
-    by = {r["program"]: r for r in rows}
-    assert by["gradient"]["fusions"] > by["forward"]["fusions"]
     with pytest.raises(SystemExit) as e:
         mod.main(["--out", str(tmp_path), "--step-saves", "qacc,velocity"])
     assert e.value.code == 2
@@ -155,5 +149,10 @@ def test_profile_gradient_experiment_writes_its_rows(box_xml, tmp_path):
                      box_xml, "--step-saves", "", "--step-saves", "qacc,inertia_factor",
                      "--interleave", "2"]) == 0
     rows = json.loads((tmp_path / "profile-gradient.json").read_text())["rows"]
-    assert [r["program"] for r in rows][1:3] == ["gradient [-]", "gradient [qacc,inertia_factor]"]
+    assert [r["program"] for r in rows] == ["forward", "gradient [-]",
+                                             "gradient [qacc,inertia_factor]", "step",
+                                             "step vjp"]
+    assert all(np.isfinite(r["call_s"]) and r["call_s"] > 0 for r in rows)
+    by = {r["program"]: r for r in rows}
+    assert by["gradient [-]"]["fusions"] > by["forward"]["fusions"]
     assert all(r["interleaved_repeats"] == 2 and r["interleaved_s"] > 0 for r in rows)
