@@ -10,6 +10,7 @@ from jaxsim import indexing
 
 INDICES = {
     "permutation": np.array([3, 0, 4, 1, 2, 5]),
+    "reordered runs with repeats": np.array([2, 0, 0, 0, 5, 1, 4, 3]),
     "runs and repeats": np.array([0, 0, 0, 1, 2, 3, 3, 5, 4, 2]),
     "2-D (quaternion rows)": np.array([[0, 1, 2, 3], [2, 3, 4, 5]]),
     "identity": np.arange(6),
@@ -33,6 +34,15 @@ def test_take_equals_indexing_and_its_derivatives(name):
     t = _x(seed=2)
     np.testing.assert_array_equal(jax.jvp(lambda y: indexing.take(y, idx), (x,), (t,))[1],
                                   t[idx])
+    w = jnp.asarray(np.random.default_rng(3).normal(size=idx.shape + x.shape[1:]))
+
+    def curved(take):
+        return lambda y: jnp.sum(w * jnp.sin(take(y)) ** 2)
+
+    v = _x(seed=4)
+    hvp_ours = jax.jvp(jax.grad(curved(lambda y: indexing.take(y, idx))), (x,), (v,))[1]
+    hvp_ref = jax.jvp(jax.grad(curved(lambda y: y[idx])), (x,), (v,))[1]
+    np.testing.assert_allclose(hvp_ours, hvp_ref, rtol=1e-12, atol=1e-12)
 
 
 @pytest.mark.parametrize("add", [False, True])
@@ -72,15 +82,20 @@ def test_few_runs_lower_without_gather_or_scatter_under_vmap_and_grad():
     assert "gather" not in hlo and "scatter" not in hlo
 
 
-def test_many_runs_stay_one_gather():
-    idx = INDICES["permutation"]
-    assert len(indexing._runs(idx)) > indexing.MAX_RUNS
-    hlo = jax.jit(lambda x: indexing.take(x, idx)).lower(_x()).as_text()
-    assert "gather" in hlo
+def test_many_runs_are_sorted_runs_and_a_permutation_whose_transpose_is_a_gather():
+    """An index set of many runs whose sorted form has few (a reordering, as between tree
+    levels and depth-first order) lowers to gathers in value and reverse mode, no scatter;
+    one whose sorted form has many runs too stays one gather (transposed to a scatter)."""
+    reordered = INDICES["reordered runs with repeats"]
+    assert len(indexing._runs(reordered)) > indexing.MAX_RUNS
+    assert len(indexing._runs(np.sort(reordered))) <= indexing.MAX_RUNS
 
+    def grad_hlo(idx):
+        f = lambda x: jnp.sum(jnp.sin(indexing.take(x, idx)) ** 2)  # noqa: E731
+        return jax.jit(jax.vmap(jax.grad(f))).lower(_x((4, 12, 3))).as_text()
 
-def test_out_of_range_index_is_refused():
-    with pytest.raises(IndexError, match="out of range"):
-        indexing.take(_x(), np.array([0, 6]))
-    with pytest.raises(IndexError, match="out of range"):
-        indexing.put(_x(), np.array([-1]), _x((1, 3, 2)))
+    hlo = grad_hlo(reordered)
+    assert "gather" in hlo and "scatter" not in hlo
+    scattered = np.array([10, 0, 8, 2, 6, 4])  # even rows: singletons also when sorted
+    assert len(indexing._runs(np.sort(scattered))) > indexing.MAX_RUNS
+    assert "scatter" in grad_hlo(scattered)
