@@ -344,6 +344,17 @@ def _hfield(terrain: Terrain, p):
     return depth[:, None], n[:, None, :]
 
 
+def _pick(values: jax.Array, k: jax.Array) -> jax.Array:
+    """``values[i, k[i]]`` for per-point element choices ``k`` (P,) of ``values`` (P, NE, …),
+    as a masked sum over the few elements: elementwise, so it fuses with its neighbours
+    (a data-dependent gather's reverse-mode derivative is a ``scatter-add``). Exact."""
+    if values.shape[1] == 1:
+        return values[:, 0]
+    chosen = jnp.arange(values.shape[1]) == k[:, None]
+    chosen = chosen.reshape(chosen.shape + (1,) * (values.ndim - 2))
+    return jnp.sum(jnp.where(chosen, values, 0), axis=1)
+
+
 def query(terrain: Terrain, body_pos, body_rot, p: jax.Array, exclude=None) -> SurfaceHit:
     """Deepest terrain surface at world points ``p`` (P, 3) m.
 
@@ -381,9 +392,8 @@ def query(terrain: Terrain, body_pos, body_rot, p: jax.Array, exclude=None) -> S
     k = jnp.argmax(depth, axis=1)
     elem_body = np.array([-1] * terrain.num_planes + list(terrain.box_body)
                          + [-1] * int(terrain.has_hfield), dtype=np.int32)
-    return SurfaceHit(jnp.take_along_axis(depth, k[:, None], 1)[:, 0],
-                      jnp.take_along_axis(normal, k[:, None, None], 1)[:, 0],
-                      jnp.asarray(elem_body)[k], k.astype(jnp.int32))
+    return SurfaceHit(_pick(depth, k), _pick(normal, k), jnp.asarray(elem_body)[k],
+                      k.astype(jnp.int32))
 
 
 def height(terrain: Terrain, xy: jax.Array, body_pos=None, body_rot=None,
@@ -432,8 +442,7 @@ def height(terrain: Terrain, xy: jax.Array, body_pos=None, body_rot=None,
     z = jnp.concatenate(zs, 1)
     n = jnp.concatenate(ns, 1)
     k = jnp.argmax(z, 1)
-    return (jnp.take_along_axis(z, k[:, None], 1)[:, 0].reshape(shape),
-            jnp.take_along_axis(n, k[:, None, None], 1)[:, 0].reshape(shape + (3,)))
+    return _pick(z, k).reshape(shape), _pick(n, k).reshape(shape + (3,))
 
 
 # ------------------------------------------------------------------------------------------

@@ -99,3 +99,10 @@ def test_many_runs_are_sorted_runs_and_a_permutation_whose_transpose_is_a_gather
     scattered = np.array([10, 0, 8, 2, 6, 4])  # even rows: singletons also when sorted
     assert len(indexing._runs(np.sort(scattered))) > indexing.MAX_RUNS
     assert "scatter" in grad_hlo(scattered)
+
+
+def test_out_of_range_index_is_refused():
+    with pytest.raises(IndexError, match="out of range"):
+        indexing.take(_x(), np.array([0, 6]))
+    with pytest.raises(IndexError, match="out of range"):
+        indexing.put(_x(), np.array([-1]), _x((1, 3, 2)))
