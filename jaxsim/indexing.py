@@ -9,9 +9,6 @@ parent), so the same selection is a concatenation of a few contiguous slices and
 broadcasts of single rows. Those transpose into pads, slices and sums, which fuse.
 Measured on an H100 at batch 4096 (BENCHMARKS.md, session 5): the physics step 81 → 68
 kernels and 7 % faster, the forward rollout 14 % faster, its gradient 6 % faster.
-Index sets of many runs are mostly reorderings (tree levels against MuJoCo's depth-first
-order): :func:`take` selects their sorted rows by runs, then reorders them with one gather
-whose reverse-mode transpose is a gather too (:func:`_permute`), so no scatter is left.
 
 Both functions index along axis 0 (under ``vmap`` the batch axis is added in front and
 is left alone). They are exact: the same values and derivatives as ``x[idx]`` and
@@ -25,10 +22,10 @@ import jax.numpy as jnp
 import numpy as np
 
 MAX_RUNS = 4
-"""Index sets with more runs than this are not cut into pieces: the transpose of a
+"""Index sets with more runs than this stay one XLA gather: the transpose of a
 concatenation of many pieces is a sum of as many padded copies, which XLA fuses into its
 consumers and recomputes there (a 25-row permutation made the reverse pass of forward
-kinematics ten times slower on the CPU). :func:`take` sorts them instead (below)."""
+kinematics ten times slower on the CPU)."""
 
 
 def _runs(idx: np.ndarray) -> list[tuple[int, int, int]]:
@@ -62,15 +59,7 @@ def take(x: jax.Array, idx) -> jax.Array:
     elif flat.size == 0:
         out = jnp.zeros((0,) + x.shape[1:], x.dtype)
     elif len(runs := _runs(flat)) > MAX_RUNS:
-        # The model's many-run index sets are mostly reorderings (tree levels against
-        # MuJoCo's depth-first order) of a few runs: take the sorted rows by runs, then
-        # put them in order with a permutation whose transpose is a gather too.
-        order = np.argsort(flat, kind="stable")
-        ascending = flat[order]
-        if jnp.issubdtype(x.dtype, jnp.inexact) and len(_runs(ascending)) <= MAX_RUNS:
-            out = _permute(take(x, ascending), np.argsort(order))
-        else:
-            out = x[flat]
+        out = x[flat]
     else:
         pieces = []
         for start, length, step in runs:
@@ -78,17 +67,6 @@ def take(x: jax.Array, idx) -> jax.Array:
             pieces.append(row if step else jnp.broadcast_to(row, (length,) + x.shape[1:]))
         out = pieces[0] if len(pieces) == 1 else jnp.concatenate(pieces, axis=0)
     return out.reshape(idx.shape + x.shape[1:])
-
-
-def _permute(x: jax.Array, perm: np.ndarray) -> jax.Array:
-    """``x[perm]`` for a permutation ``perm`` of ``range(len(x))``, one XLA gather whose
-    reverse-mode transpose is the inverse permutation, a gather as well (JAX transposes a
-    gather into a ``scatter-add``, which XLA does not fuse). ``lax.custom_linear_solve``
-    states the transpose: ``x[perm]`` is the solution of ``A y = x`` with ``A`` the inverse
-    permutation, and ``A``'s transposed solve is ``ct[argsort(perm)]``."""
-    inv = np.argsort(perm)
-    return jax.lax.custom_linear_solve(lambda y: y[inv], x, lambda _, b: b[perm],
-                                       lambda _, ct: ct[inv])
 
 
 def _inverse(idx: np.ndarray, n: int) -> list[np.ndarray]:

@@ -157,23 +157,3 @@ def test_profile_gradient_experiment_writes_its_rows(box_xml, tmp_path):
     assert by["gradient [-]"]["fusions"] > by["forward"]["fusions"]
     assert all(r["interleaved_repeats"] == 2 and r["interleaved_s"] > 0 for r in rows)
 
-
-def test_gather_transpose_experiment_writes_its_rows(box_xml, tmp_path):
-    """``experiments/ab_gather_transpose.py`` on the box: three programs, both variants
-    timed, ratios finite; a bad flag is refused."""
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "experiments" / "ab_gather_transpose.py"
-    spec = importlib.util.spec_from_file_location("ab_gather_transpose", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    with pytest.raises(SystemExit) as e:
-        mod.main(["--out", str(tmp_path), "--rounds", "0"])
-    assert e.value.code == 2
-    assert mod.main(["--out", str(tmp_path), "--batch", "2", "--steps", "2", "--rounds", "2",
-                     "--model", box_xml]) == 0
-    rows = json.loads((tmp_path / "ab-gather-transpose.json").read_text())["rows"]
-    assert [r["program"] for r in rows] == ["forward", "gradient", "step vjp"]
-    assert all(r["gather_s"] > 0 and r["permute_s"] > 0 and np.isfinite(r["ratio_median"])
-               for r in rows)

@@ -82,23 +82,11 @@ def test_few_runs_lower_without_gather_or_scatter_under_vmap_and_grad():
     assert "gather" not in hlo and "scatter" not in hlo
 
 
-def test_many_runs_are_sorted_runs_and_a_permutation_whose_transpose_is_a_gather():
-    """An index set of many runs whose sorted form has few (a reordering, as between tree
-    levels and depth-first order) lowers to gathers in value and reverse mode, no scatter;
-    one whose sorted form has many runs too stays one gather (transposed to a scatter)."""
-    reordered = INDICES["reordered runs with repeats"]
-    assert len(indexing._runs(reordered)) > indexing.MAX_RUNS
-    assert len(indexing._runs(np.sort(reordered))) <= indexing.MAX_RUNS
-
-    def grad_hlo(idx):
-        f = lambda x: jnp.sum(jnp.sin(indexing.take(x, idx)) ** 2)  # noqa: E731
-        return jax.jit(jax.vmap(jax.grad(f))).lower(_x((4, 12, 3))).as_text()
-
-    hlo = grad_hlo(reordered)
-    assert "gather" in hlo and "scatter" not in hlo
-    scattered = np.array([10, 0, 8, 2, 6, 4])  # even rows: singletons also when sorted
-    assert len(indexing._runs(np.sort(scattered))) > indexing.MAX_RUNS
-    assert "scatter" in grad_hlo(scattered)
+def test_many_runs_stay_one_gather():
+    idx = INDICES["permutation"]
+    assert len(indexing._runs(idx)) > indexing.MAX_RUNS
+    hlo = jax.jit(lambda x: indexing.take(x, idx)).lower(_x()).as_text()
+    assert "gather" in hlo
 
 
 def test_out_of_range_index_is_refused():
