@@ -156,4 +156,3 @@ def test_profile_gradient_experiment_writes_its_rows(box_xml, tmp_path):
     by = {r["program"]: r for r in rows}
     assert by["gradient [-]"]["fusions"] > by["forward"]["fusions"]
     assert all(r["interleaved_repeats"] == 2 and r["interleaved_s"] > 0 for r in rows)
-
