@@ -44,11 +44,13 @@ def world_inertias(model: Model, kin: Kinematics):
     return model.body_mass, kin.body_com, Ic
 
 
-def _bias_accelerations(model: Model, kin: Kinematics, qvel: jax.Array) -> jax.Array:
-    """``ṡ_k q̇_k`` per dof (nv, 6): the velocity-product acceleration each dof adds."""
+def dof_bias_accelerations(model: Model, kin: Kinematics, qvel: jax.Array) -> jax.Array:
+    """``ṡ_k q̇_k`` per dof (nv, 6): the velocity-product acceleration each dof adds, with
+    ``V_pre = P (q̇ ⊙ S)`` the velocity of the frame before each dof (static mask ``P``:
+    no (nv, nv) array per environment in either pass)."""
     P = jnp.asarray(model.topo.dof_pre_velocity_mask, qvel.dtype)
     S = kin.dof_motion
-    V_pre = spatial.mm(P * qvel, S)
+    V_pre = spatial.mm(P, qvel[:, None] * S)
     return spatial.cross_motion(V_pre, S) * qvel[:, None]
 
 
@@ -65,7 +67,7 @@ def inverse_dynamics(model: Model, kin: Kinematics, qvel: jax.Array, qacc: jax.A
     A = jnp.asarray(topo.body_dof_mask, dtype)
     S = kin.dof_motion
     V = body_velocities(model, kin, qvel)
-    acc = spatial.mm(A, S * qacc[:, None] + _bias_accelerations(model, kin, qvel))
+    acc = spatial.mm(A, S * qacc[:, None] + dof_bias_accelerations(model, kin, qvel))
     if gravity:
         acc = acc + jnp.concatenate([jnp.zeros(3, dtype), -model.gravity])
     m, c, Ic = world_inertias(model, kin)

@@ -240,9 +240,11 @@ def com_jacobian(model: Model, kin: Kinematics) -> jax.Array:
 
 
 def body_velocities(model: Model, kin: Kinematics, qvel: jax.Array) -> jax.Array:
-    """Spatial velocity (nbody, 6) of every body, ``[angular; linear at origin]``, world."""
+    """Spatial velocity (nbody, 6) of every body, ``[angular; linear at origin]``, world:
+    ``A (q̇ ⊙ S)`` with the static body-dof mask ``A`` (the mask is never scaled per
+    environment, so neither pass forms an (nbody, nv) array per environment)."""
     A = jnp.asarray(model.topo.body_dof_mask, qvel.dtype)
-    return (A * qvel) @ kin.dof_motion
+    return spatial.mm(A, qvel[:, None] * kin.dof_motion)
 
 
 def point_velocity(body_velocity: jax.Array, point_world: jax.Array) -> jax.Array:

@@ -42,7 +42,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsim import spatial
+from jaxsim import dynamics, spatial
 from jaxsim.kinematics import Kinematics, body_velocities
 from jaxsim.types import JointType, Model
 
@@ -257,11 +257,8 @@ def body_accelerations(model: Model, kin: Kinematics, qvel: jax.Array, qacc: jax
     topo = model.topo
     dtype = qvel.dtype
     A = jnp.asarray(topo.body_dof_mask, dtype)
-    P = jnp.asarray(topo.dof_pre_velocity_mask, dtype)
     S = kin.dof_motion
-    V_pre = (P * qvel) @ S  # velocity of the frame before each dof's joint
-    sdot_qd = spatial.cross_motion(V_pre, S) * qvel[:, None]
-    return A @ (S * qacc[:, None] + sdot_qd)
+    return A @ (S * qacc[:, None] + dynamics.dof_bias_accelerations(model, kin, qvel))
 
 
 def point_acceleration(body_velocity: jax.Array, body_acceleration: jax.Array,
