@@ -22,10 +22,10 @@ import jax.numpy as jnp
 import numpy as np
 
 MAX_RUNS = 4
-"""Index sets with more runs than this stay one XLA gather: the transpose of a
-concatenation of many pieces is a sum of as many padded copies, which XLA fuses into its
-consumers and recomputes there (a 25-row permutation made the reverse pass of forward
-kinematics ten times slower on the CPU)."""
+"""Index sets with more runs than this stay one XLA gather (:func:`_unique_gather`): the
+transpose of a concatenation of many pieces is a sum of as many padded copies, which XLA
+fuses into its consumers and recomputes there (a 25-row permutation made the reverse pass
+of forward kinematics ten times slower on the CPU)."""
 
 
 def _runs(idx: np.ndarray) -> list[tuple[int, int, int]]:
@@ -46,6 +46,25 @@ def _runs(idx: np.ndarray) -> list[tuple[int, int, int]]:
     return runs
 
 
+def _unique_gather(x: jax.Array, flat: np.ndarray) -> jax.Array:
+    """``x[flat]`` as one gather of distinct rows, declared unique (so its transpose is a
+    scatter-add without colliding updates), then, where ``flat`` repeats rows (the dofs of a
+    multi-dof joint share a node), those rows in the repeating pattern (by :func:`take`'s
+    slices when the pattern is a few runs, else one plain gather). Measured on the CPU against one plain gather: forward rollout
+    2.5 % and its gradient 6 % faster (BENCHMARKS.md, session 8)."""
+    rows, first, where = np.unique(flat, return_index=True, return_inverse=True)
+    order = np.argsort(first)  # distinct rows in order of first appearance
+    rows = rows[order]
+    rank = np.empty_like(order)
+    rank[order] = np.arange(order.size)
+    out = x.at[rows].get(unique_indices=True, indices_are_sorted=bool(np.all(np.diff(rows) > 0)),
+                         mode="promise_in_bounds")
+    if rows.size == flat.size:
+        return out
+    pattern = rank[where.reshape(-1)]
+    return take(out, pattern) if len(_runs(pattern)) <= MAX_RUNS else out[pattern]
+
+
 def take(x: jax.Array, idx) -> jax.Array:
     """``x[idx]`` for a static integer array ``idx`` (any shape, values in ``[0, len(x))``),
     shape ``idx.shape + x.shape[1:]``, built from slices and broadcasts of ``x``."""
@@ -59,7 +78,7 @@ def take(x: jax.Array, idx) -> jax.Array:
     elif flat.size == 0:
         out = jnp.zeros((0,) + x.shape[1:], x.dtype)
     elif len(runs := _runs(flat)) > MAX_RUNS:
-        out = x[flat]
+        out = _unique_gather(x, flat)
     else:
         pieces = []
         for start, length, step in runs:

@@ -12,6 +12,7 @@ INDICES = {
     "permutation": np.array([3, 0, 4, 1, 2, 5]),
     "reordered runs with repeats": np.array([2, 0, 0, 0, 5, 1, 4, 3]),
     "runs and repeats": np.array([0, 0, 0, 1, 2, 3, 3, 5, 4, 2]),
+    "repeated pairs out of order": np.array([4, 4, 0, 0, 3, 3, 1, 1, 5, 5, 2, 2]),
     "2-D (quaternion rows)": np.array([[0, 1, 2, 3], [2, 3, 4, 5]]),
     "identity": np.arange(6),
     "empty": np.zeros((0,), dtype=int),
@@ -82,11 +83,16 @@ def test_few_runs_lower_without_gather_or_scatter_under_vmap_and_grad():
     assert "gather" not in hlo and "scatter" not in hlo
 
 
-def test_many_runs_stay_one_gather():
-    idx = INDICES["permutation"]
+@pytest.mark.parametrize("name", ["permutation", "reordered runs with repeats"])
+def test_many_runs_are_one_gather_of_distinct_rows(name):
+    """Many runs: one gather, of each row once (repeats are taken from its result by
+    slices), so the reverse pass scatters without colliding updates."""
+    idx = INDICES[name]
     assert len(indexing._runs(idx)) > indexing.MAX_RUNS
-    hlo = jax.jit(lambda x: indexing.take(x, idx)).lower(_x()).as_text()
-    assert "gather" in hlo
+    hlo = jax.jit(jax.grad(lambda x: jnp.sum(indexing.take(x, idx) ** 3))).lower(
+        _x()).as_text()
+    assert hlo.count('"stablehlo.gather"(') == 1 and hlo.count('"stablehlo.scatter"(') == 1
+    assert "unique_indices = true" in hlo.split('"stablehlo.scatter"(')[1]
 
 
 def test_out_of_range_index_is_refused():
