@@ -8,7 +8,9 @@ The model's index sets are mostly runs (consecutive dofs of a joint, children of
 parent), so the same selection is a concatenation of a few contiguous slices and
 broadcasts of single rows. Those transpose into pads, slices and sums, which fuse.
 Measured on an H100 at batch 4096 (BENCHMARKS.md, session 5): the physics step 81 → 68
-kernels and 7 % faster, the forward rollout 14 % faster, its gradient 6 % faster.
+kernels and 7 % faster, the forward rollout 14 % faster, its gradient 6 % faster. Index
+sets of many runs (tree-level node order against MuJoCo's depth-first order) stay one
+gather, of distinct rows, declared unique (:func:`_unique_gather`).
 
 Both functions index along axis 0 (under ``vmap`` the batch axis is added in front and
 is left alone). They are exact: the same values and derivatives as ``x[idx]`` and
@@ -50,15 +52,16 @@ def _unique_gather(x: jax.Array, flat: np.ndarray) -> jax.Array:
     """``x[flat]`` as one gather of distinct rows, declared unique (so its transpose is a
     scatter-add without colliding updates), then, where ``flat`` repeats rows (the dofs of a
     multi-dof joint share a node), those rows in the repeating pattern (by :func:`take`'s
-    slices when the pattern is a few runs, else one plain gather). Measured on the CPU against one plain gather: forward rollout
-    2.5 % and its gradient 6 % faster (BENCHMARKS.md, session 8)."""
+    slices when the pattern is a few runs, else one plain gather). Measured on the CPU
+    against one plain gather: forward rollout 2.5 % and its gradient 6 % faster
+    (BENCHMARKS.md, session 8)."""
     rows, first, where = np.unique(flat, return_index=True, return_inverse=True)
     order = np.argsort(first)  # distinct rows in order of first appearance
     rows = rows[order]
     rank = np.empty_like(order)
     rank[order] = np.arange(order.size)
-    out = x.at[rows].get(unique_indices=True, indices_are_sorted=bool(np.all(np.diff(rows) > 0)),
-                         mode="promise_in_bounds")
+    out = jnp.asarray(x).at[rows].get(unique_indices=True, mode="promise_in_bounds",
+                                      indices_are_sorted=bool(np.all(np.diff(rows) > 0)))
     if rows.size == flat.size:
         return out
     pattern = rank[where.reshape(-1)]

@@ -156,3 +156,27 @@ def test_profile_gradient_experiment_writes_its_rows(box_xml, tmp_path):
     by = {r["program"]: r for r in rows}
     assert by["gradient [-]"]["fusions"] > by["forward"]["fusions"]
     assert all(r["interleaved_repeats"] == 2 and r["interleaved_s"] > 0 for r in rows)
+
+
+def test_ab_session8_experiment_compares_its_three_versions(box_xml, tmp_path):
+    """``experiments/ab_session8.py`` on the box: both programs of each version compiled
+    and timed, ``head``'s ratio to itself 1, every version's values those of ``head`` to
+    float32 rounding (the versions are the same mathematics)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "experiments" / "ab_session8.py"
+    spec = importlib.util.spec_from_file_location("ab_session8", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    with pytest.raises(SystemExit) as e:
+        mod.main(["--out", str(tmp_path), "--rounds", "0"])
+    assert e.value.code == 2
+    assert mod.main(["--out", str(tmp_path), "--batch", "2", "--steps", "2", "--rounds", "2",
+                     "--model", box_xml]) == 0
+    rows = json.loads((tmp_path / "ab-session8.json").read_text())["rows"]
+    assert sorted(rows) == sorted(f"{v}/{k}" for v in ("session7", "static-masks", "head")
+                                  for k in ("forward", "gradient"))
+    assert all(np.isfinite(r["median_ms"]) and r["median_ms"] > 0 for r in rows.values())
+    assert rows["head/gradient"]["ratio_to_head_quartiles"] == [1.0, 1.0, 1.0]
+    assert all(r["max_diff_to_head"] < 1e-4 for r in rows.values()), rows
