@@ -14,8 +14,8 @@ mean final base height. Two programs per version, each ``jit`` of a ``vmap`` ove
 batch: the forward rollout and its reverse-mode gradient w.r.t. K (default per-step
 checkpointing). All six are compiled first, then called in turn for ``--rounds`` rounds;
 the medians, per-round ratios to ``head`` (quartiles), the largest difference from
-``head``'s values, XLA's cost-model bytes and the number of scatters are printed and
-written to ``DIR/ab-session8.json``.
+``head``'s values (relative to its largest value), XLA's cost-model bytes and the number
+of scatters are printed and written to ``DIR/ab-session8.json``.
 """
 
 from __future__ import annotations
@@ -124,7 +124,7 @@ def main(argv=None) -> int:
         row.update(median_ms=1e3 * float(np.median(t)),
                    ratio_to_head_quartiles=[float(np.quantile(ratio, q)) for q in (.25, .5, .75)],
                    max_diff_to_head=float(np.max(np.abs(values[name, kind] - ref))
-                                          / np.max(np.abs(ref))))
+                                          / (np.max(np.abs(ref)) or 1.0)))
         print(f"{name} {kind}: {row['median_ms']:.4g} ms, / head "
               f"{row['ratio_to_head_quartiles'][1]:.3f} (quartiles "
               f"{row['ratio_to_head_quartiles'][0]:.3f}-{row['ratio_to_head_quartiles'][2]:.3f})")
@@ -132,8 +132,9 @@ def main(argv=None) -> int:
         print(f"{name} gradient / forward: "
               f"{rows[f'{name}/gradient']['median_ms'] / rows[f'{name}/forward']['median_ms']:.3f}")
     report = {"table": "ab-session8", "environment": bench.environment(" ".join(sys.argv)),
-              "config": {"model": args.model, "points": scene.points.num, "batch": batch, "steps": n, "rounds": args.rounds, "dt": dt,
-                         "integrator": "implicit", "dtype": "float32"}, "rows": rows}
+              "config": {"model": args.model, "points": scene.points.num, "batch": batch,
+                         "steps": n, "rounds": args.rounds, "dt": dt, "integrator": "implicit",
+                         "dtype": "float32"}, "rows": rows}
     (out / "ab-session8.json").write_text(json.dumps(report, indent=1, default=str))
     return 0
 

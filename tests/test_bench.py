@@ -172,11 +172,12 @@ def test_ab_session8_experiment_compares_its_three_versions(box_xml, tmp_path):
     with pytest.raises(SystemExit) as e:
         mod.main(["--out", str(tmp_path), "--rounds", "0"])
     assert e.value.code == 2
-    assert mod.main(["--out", str(tmp_path), "--batch", "2", "--steps", "2", "--rounds", "2",
-                     "--model", box_xml]) == 0
+    assert mod.main(["--out", str(tmp_path), "--batch", "2", "--steps", "12", "--rounds", "2",
+                     "--model", box_xml]) == 0  # 60 ms: the box lands (a nonzero gradient)
     rows = json.loads((tmp_path / "ab-session8.json").read_text())["rows"]
     assert sorted(rows) == sorted(f"{v}/{k}" for v in ("session7", "static-masks", "head")
                                   for k in ("forward", "gradient"))
     assert all(np.isfinite(r["median_ms"]) and r["median_ms"] > 0 for r in rows.values())
     assert rows["head/gradient"]["ratio_to_head_quartiles"] == [1.0, 1.0, 1.0]
     assert all(r["max_diff_to_head"] < 1e-4 for r in rows.values()), rows
+    assert all(r["scatters"] == 0 for r in rows.values())  # the box has no many-run gather
