@@ -50,7 +50,6 @@ def main(argv=None) -> int:
     import numpy as np
 
     from jaxsim import bench, contact, dynamics, indexing, kinematics, spatial
-    from jaxsim.integrate import rollout
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -83,15 +82,9 @@ def main(argv=None) -> int:
         dynamics.dof_bias_accelerations = bias_accelerations
         indexing._unique_gather = unique_gather
 
-    def with_k(k):
-        return scene.replace(contact=scene.contact.replace(stiffness=k))
-
     def loss(k, st, checkpoint):
-        def height(x, kk):
-            final = rollout(model, with_k(kk), x, n, dt=dt, save_every=n, checkpoint=checkpoint,
-                            log=lambda m, s, y, info: y.qpos[2], integrator="implicit")[0]
-            return final.qpos[2]
-        return jnp.mean(jax.vmap(height)(st, k))
+        return jnp.mean(bench.final_heights(model, scene, st, k, n, dt=dt,
+                                            checkpoint=checkpoint))
 
     programs, rows = {}, {}
     for name, functions in versions.items():

@@ -65,7 +65,7 @@ def main(argv=None) -> int:
     import numpy as np
 
     from jaxsim import bench, dynamics, integrate, kinematics
-    from jaxsim.integrate import rollout, step
+    from jaxsim.integrate import step
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -79,13 +79,9 @@ def main(argv=None) -> int:
     def with_k(k):
         return scene.replace(contact=scene.contact.replace(stiffness=k))
 
-    def final_height(st, k, checkpoint):
-        o = rollout(model, with_k(k), st, n, dt=dt, save_every=n, checkpoint=checkpoint,
-                    log=lambda m, s, x, info: x.qpos[2], integrator="implicit")
-        return o[0].qpos[2]
-
     def loss(k, st, checkpoint):
-        return jnp.mean(jax.vmap(lambda x, kk: final_height(x, kk, checkpoint))(st, k))
+        return jnp.mean(bench.final_heights(model, scene, st, k, n, dt=dt,
+                                            checkpoint=checkpoint))
 
     step_batch = jax.vmap(lambda st, u, k: step(model, with_k(k), st, u, dt, "implicit")[0])
 

@@ -355,6 +355,28 @@ def ours_batch(model, state, batch: int, sigma: float = DEFAULT_SIGMA, seed: int
     return sim.perturbed_states(model, state, batch, sigma, seed)
 
 
+def final_heights(model, scene, states, stiffness, n_steps: int, *, dt: float,
+                  integrator: str = "implicit", checkpoint: str = "none",
+                  save_every: int | None = None):
+    """Final base height (m, world z) of each environment (batch,) after ``n_steps`` physics
+    steps of ``dt`` s from ``states`` (leading batch axis), each environment with its own
+    contact stiffness ``stiffness`` (batch,; N/m): the loss of the gradient benchmarks.
+    ``checkpoint``/``save_every`` are :func:`jaxsim.integrate.rollout`'s (default: one
+    block of ``n_steps``)."""
+    import jax
+
+    from jaxsim.integrate import rollout
+
+    def one(x, k):
+        sc = scene.replace(contact=scene.contact.replace(stiffness=k))
+        out = rollout(model, sc, x, n_steps, dt=dt, save_every=save_every or n_steps,
+                      checkpoint=checkpoint, log=lambda m, s, y, info: y.qpos[2],
+                      integrator=integrator)
+        return out[0].qpos[2]
+
+    return jax.vmap(one)(states, stiffness)
+
+
 def ours_rollout_fn(n_steps: int, dt: float, integrator: str = "euler", controller=None,
                     controller_params=None, reference=None, sensors=None,
                     control_every: int = 1):
@@ -841,7 +863,7 @@ def table_compile_grad_ours(batch=None, n_steps: int = 100, *,
     import jax
     import jax.numpy as jnp
 
-    from jaxsim.integrate import rollout, step
+    from jaxsim.integrate import step
 
     plat = _platform()
     batch = batch or (4096 if plat == "gpu" else 64)
@@ -865,14 +887,8 @@ def table_compile_grad_ours(batch=None, n_steps: int = 100, *,
            (model, scene, states, ctrl), n_steps=1)
 
     def heights(m, s, st, k, checkpoint="none", every=n_steps):
-        """Every environment's final base height (batch,), each with its own K."""
-        def one(x, kk):
-            sc = s.replace(contact=s.contact.replace(stiffness=kk))
-            out = rollout(m, sc, x, n_steps, dt=dt, save_every=every, checkpoint=checkpoint,
-                          log=lambda m, s, x, info: x.qpos[2], integrator=integrator)
-            return out[0].qpos[2]
-
-        return jax.vmap(one)(st, k)
+        return final_heights(m, s, st, k, n_steps, dt=dt, integrator=integrator,
+                             checkpoint=checkpoint, save_every=every)
 
     def check(r, g):
         """Add the gradient's cost ratio and sanity figures to row ``r``."""

@@ -36,6 +36,18 @@ BOX = """<mujoco model="bench-box">
 """
 
 
+def _experiment(name: str):
+    """The module of ``experiments/<name>.py`` (the scripts are not a package)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "experiments" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
 @pytest.fixture(scope="module")
 def box_xml(tmp_path_factory):
     path = tmp_path_factory.mktemp("bench") / "box.xml"
@@ -132,13 +144,7 @@ def test_profile_gradient_experiment_writes_its_rows(box_xml, tmp_path):
     ``--step-saves`` besides the forward rollout, the step and its vjp, finite times (also
     interleaved), the gradient's XLA program larger than the forward's; a bad flag or an
     unknown checkpoint name is refused."""
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "experiments" / "profile_gradient.py"
-    spec = importlib.util.spec_from_file_location("profile_gradient", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = _experiment("profile_gradient")
     with pytest.raises(SystemExit) as e:
         mod.main(["--out", str(tmp_path), "--steps", "0"])
     assert e.value.code == 2
@@ -162,13 +168,7 @@ def test_ab_session8_experiment_compares_its_three_versions(box_xml, tmp_path):
     """``experiments/ab_session8.py`` on the box: both programs of each version compiled
     and timed, ``head``'s ratio to itself 1, every version's values those of ``head`` to
     float32 rounding (the versions are the same mathematics)."""
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "experiments" / "ab_session8.py"
-    spec = importlib.util.spec_from_file_location("ab_session8", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = _experiment("ab_session8")
     with pytest.raises(SystemExit) as e:
         mod.main(["--out", str(tmp_path), "--rounds", "0"])
     assert e.value.code == 2
