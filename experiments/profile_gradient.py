@@ -70,10 +70,7 @@ def main(argv=None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     dt, n, batch = 5.0e-3, args.steps, args.batch
-    source, points = bench._ours_source(args.model)
-    _, model, scene, st0 = bench.ours_setup(source, dtype=jnp.float32, points=points)
-    states = bench.ours_batch(model, st0, batch, bench.DEFAULT_SIGMA, seed=1)
-    K = bench.DEFAULT_K * (1.0 + 0.1 * jnp.linspace(0.0, 1.0, batch, dtype=jnp.float32))
+    model, scene, states, K = bench.gradient_problem(args.model, batch)
     ctrl = jnp.zeros((batch, model.topo.nu), jnp.float32)
 
     def with_k(k):

@@ -355,6 +355,20 @@ def ours_batch(model, state, batch: int, sigma: float = DEFAULT_SIGMA, seed: int
     return sim.perturbed_states(model, state, batch, sigma, seed)
 
 
+def gradient_problem(name: str, batch: int):
+    """The gradient benchmarks' set-up: ``(model, scene, states, stiffness)`` for the model
+    ``name`` (built-in name, path or ``mjx-humanoid``) in float32 with its sole points,
+    ``batch`` perturbed initial states and a contact stiffness (N/m) per environment,
+    spread over ``DEFAULT_K`` … 1.1 ``DEFAULT_K`` (inputs differ per environment)."""
+    import jax.numpy as jnp
+
+    source, points = _ours_source(name)
+    _, model, scene, st0 = ours_setup(source, dtype=jnp.float32, points=points)
+    states = ours_batch(model, st0, batch, DEFAULT_SIGMA, seed=1)
+    K = DEFAULT_K * (1.0 + 0.1 * jnp.linspace(0.0, 1.0, batch, dtype=jnp.float32))
+    return model, scene, states, K
+
+
 def final_heights(model, scene, states, stiffness, n_steps: int, *, dt: float,
                   integrator: str = "implicit", checkpoint: str = "none",
                   save_every: int | None = None):
