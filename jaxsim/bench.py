@@ -1221,8 +1221,8 @@ def walking_available() -> str | None:
         w = importlib.import_module("jaxsim.control.walking")
     except Exception as e:  # noqa: BLE001
         return f"jaxsim.control.walking not importable ({type(e).__name__}: {e})"
-    missing = [n for n in ("walk_setup", "walk_gains", "make_plan", "_make_controller",
-                           "_make_sensors", "CONTROL_EVERY", "DT") if not hasattr(w, n)]
+    missing = [n for n in ("walk_setup", "walk_gains", "make_plan",
+                           "CONTROL_EVERY", "DT") if not hasattr(w, n)]
     if missing:
         return f"jaxsim.control.walking lacks {', '.join(missing)}"
     return None
@@ -1239,6 +1239,7 @@ def table_walking(batches=None, steps=None, *, threads: int = 1, budget_s: float
         return {"table": "walking", "pending": why, "rows": []}
     import jax
 
+    from jaxsim.control import closed_loop
     from jaxsim.control import walking as W
     from jaxsim.control import wbc
     from jaxsim.integrate import rollout
@@ -1252,8 +1253,8 @@ def table_walking(batches=None, steps=None, *, threads: int = 1, budget_s: float
     setup, gait, _ = W.walk_setup(loaded, "flat", walk_steps)
     gains = W.walk_gains()
     plan = W.make_plan(setup, gait)
-    controller = W._make_controller(setup.model, setup.rmap, iterations)
-    sensors = W._make_sensors(setup.rmap)
+    controller = closed_loop.wbc_controller(setup.model, setup.rmap, iterations)
+    sensors = closed_loop.hand_force_sensors(setup.rmap)
     cs0 = wbc.initial_state(setup.model, setup.rmap)
     every = int(W.CONTROL_EVERY)
     dt = float(W.DT)

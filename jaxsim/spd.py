@@ -17,6 +17,12 @@ Two implementations of the same Cholesky algorithm:
 elsewhere (``jax.lax.platform_dependent``, so one traced program serves both). The fused
 kernel runs on CPU only in Pallas' interpreter (``interpret=True``, for tests).
 
+:func:`implicit_solve` is ``M⁻¹ b`` for problems that differentiate through it (the
+whole-body controller's QP iterations): its derivative is ``dx = M⁻¹ (db − dM x)``, one
+more solve with the primal's factor, in forward and reverse mode, instead of
+differentiating the factorisation (whose reverse pass costs triangular solves with
+matrix right-hand sides).
+
 For a second solve with the same matrix (the derivative rule of
 :func:`jaxsim.dynamics.forward_dynamics`), ``factor_solve`` also returns the factor ``L``
 (the fused kernel writes it out) and ``factored_solve(L, b)`` does only the two triangular
@@ -247,3 +253,22 @@ def factored_solve(L: jax.Array, b: jax.Array, method: str = "auto",
     if method == "fused":
         return fused(L, b)
     return jax.lax.platform_dependent(L, b, cuda=fused, default=cho)
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(2,))
+def implicit_solve(M: jax.Array, b: jax.Array, method: str = "auto") -> jax.Array:
+    """``M⁻¹ b`` (M (n, n) symmetric positive definite, b (n,)) by ``method`` (as
+    :func:`solve`), differentiated implicitly: ``dx = M⁻¹ (db − dM x)`` with the primal's
+    factor (:func:`factor_solve`, :func:`factored_solve`); ``dM`` is taken symmetric."""
+    return factor_solve(M, b, method)[0]
+
+
+@implicit_solve.defjvp
+def _implicit_solve_jvp(method, primals, tangents):
+    M, b = primals
+    dM, db = tangents
+    x, L = factor_solve(M, b, method)
+    dx = jax.lax.custom_linear_solve(
+        lambda v: M @ v, db - dM @ x, lambda _, r: factored_solve(L, r, method),
+        symmetric=True)
+    return x, dx

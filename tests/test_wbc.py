@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from jaxsim import kinematics
+from jaxsim.control import plan as plan_lib
 from jaxsim.control import walking as W
 from jaxsim.control import wbc
 from jaxsim.load import load_mjmodel
@@ -34,7 +35,7 @@ def _stand_command(setup, dtype=F32, contact=(1.0, 1.0)):
     t = 0, i.e. CoM and feet where they are)."""
     gait = W.default_gait(4)
     plan = W.standing_plan(setup, W.make_plan(setup, gait))
-    cmd = W.command(setup.rmap, plan, 0.0)
+    cmd = plan_lib.command(setup.rmap, plan, 0.0)
     cmd = cmd.replace(contact=jnp.asarray(contact, cmd.contact.dtype))
     return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), cmd)
 

@@ -353,7 +353,7 @@ def zmp_height(footsteps: Footsteps, gait: GaitParams, t) -> jax.Array:
     return _zmp_point(footsteps, gait, t)[..., 2]
 
 
-def _quintic(s):
+def min_jerk(s):
     """Minimum-jerk blend 10s³−15s⁴+6s⁵ on s ∈ [0,1] and its 1st/2nd derivatives in s."""
     s2 = s * s
     return (s2 * s * (10.0 - 15.0 * s + 6.0 * s2), 30.0 * s2 * (1.0 - s) ** 2,
@@ -384,7 +384,7 @@ def support_height(footsteps: Footsteps, gait: GaitParams, t):
     k = jnp.clip(jnp.floor(x), 0, S - 1).astype(jnp.int32)
     s = jnp.clip(x - k.astype(x.dtype), 0.0, 1.0)
     inside = (x >= 0) & (x < S)
-    q, dq, ddq = _quintic(s)
+    q, dq, ddq = min_jerk(s)
     dz = level[k + 1] - level[k]
     return (level[k] + dz * q, jnp.where(inside, dz * dq / tc, 0.0),
             jnp.where(inside, dz * ddq / (tc * tc), 0.0))
@@ -416,7 +416,7 @@ def swing_trajectory(start, end, clearance, duration, s):
     s = jnp.clip(jnp.asarray(s, start.dtype), 0.0, 1.0)[..., None]
     d = end - start
     d = d.at[..., 3].set(jnp.arctan2(jnp.sin(d[..., 3]), jnp.cos(d[..., 3])))
-    q, dq, ddq = _quintic(s)
+    q, dq, ddq = min_jerk(s)
     b, db, ddb = _bump(s)
     ez = jnp.zeros(4, start.dtype).at[2].set(1.0)
     T = jnp.asarray(duration, start.dtype)

@@ -80,15 +80,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxsim import contact, integrate, kinematics
+from jaxsim.control import closed_loop, wbc
 from jaxsim.control import reference as R
-from jaxsim.control import wbc
+from jaxsim.control.closed_loop import CONTROL_EVERY, DT
+from jaxsim.control.plan import WalkPlan, command, constant_schedule, schedule
 from jaxsim.integrate import Health, healthy
-from jaxsim.types import pytree_dataclass
 
-DT = 0.001
-"""Physics step (s): semi-implicit Euler."""
-CONTROL_EVERY = 5
-"""Physics steps per control period (5 ms)."""
 CHUNK_STEPS = 1000
 """Physics steps per jitted chunk (1 s)."""
 REF_DT = 0.005
@@ -267,207 +264,25 @@ def uneven_blocks(steps: int, step_length: float, x_start: float,
 
 
 # --------------------------------------------------------------------------------------
-# Smooth schedules (piecewise minimum-jerk between knots)
+# Runs (module-level jits: compiled chunks are shared between calls)
 # --------------------------------------------------------------------------------------
-
-
-@pytree_dataclass
-class Schedule:
-    """Values ``v (K, D)`` at knot times ``t (K,)`` (s, increasing); in between a
-    minimum-jerk blend (C², zero rate at every knot), constant outside."""
-
-    t: jax.Array
-    v: jax.Array
-
-
-def constant_schedule(value, dtype=jnp.float32) -> Schedule:
-    v = jnp.asarray(value, dtype).reshape(1, -1)
-    return Schedule(jnp.asarray([0.0, 1.0], dtype), jnp.concatenate([v, v], 0))
-
-
-def schedule(times, values, dtype=jnp.float32) -> Schedule:
-    v = jnp.asarray(values, dtype)
-    return Schedule(jnp.asarray(times, dtype), v.reshape(v.shape[0], -1))
-
-
-def evaluate(s: Schedule, t):
-    """``(value (D,), rate (D,), acceleration (D,))`` at time ``t`` (s)."""
-    K = s.t.shape[0]
-    t = jnp.asarray(t, s.v.dtype)
-    k = jnp.clip(jnp.sum(t >= s.t) - 1, 0, K - 2)
-    t0, t1 = s.t[k], s.t[k + 1]
-    T = jnp.maximum(t1 - t0, 1e-6)
-    u = jnp.clip((t - t0) / T, 0.0, 1.0)
-    q, dq, ddq = R._quintic(u)
-    d = s.v[k + 1] - s.v[k]
-    inside = (t > t0) & (t < t1)
-    return s.v[k] + d * q, jnp.where(inside, d * dq / T, 0.0), jnp.where(inside, d * ddq / T ** 2,
-                                                                        0.0)
-
-
-# --------------------------------------------------------------------------------------
-# The plan: everything the controller follows (one pytree of leaves)
-# --------------------------------------------------------------------------------------
-
-
-@pytree_dataclass
-class WalkPlan:
-    """The walking reference and the upper-body references (all leaves, world frame, SI).
-
-    ``ref``: :class:`~jaxsim.control.reference.WalkingReference` (its CoM starts over the
-    start feet's midpoint at the walking height). ``com_start`` (3,): the robot's measured
-    CoM at t = 0; ``com_blend`` (s): the offset ``com_start − ref.com[0]`` is blended out
-    over this time (minimum jerk), so the command starts where the robot is. (Starting the
-    preview controller itself at the measured CoM instead — ``walking_reference(com0=)`` —
-    makes it correct the CoM/ZMP offset at once: a 9 mm offset gave a 3 m/s² CoM
-    acceleration spike in the first samples.) ``com_offset``: :class:`Schedule` (3,)
-    added to the CoM reference (e.g. crouching to push). ``q_nominal`` (nj,) posture;
-    ``joint_weight`` (nj,) per-joint weights of the joint task. Wave: ``wave_pose`` (nj,)
-    offset of the raised-arm pose, ``wave_dir`` (nj,) the waving joint (one-hot),
-    ``wave_amp`` (rad), ``wave_freq`` (Hz), ``wave_on`` (0/1), ``wave_t0`` (s, raise
-    starts), ``wave_rise`` (s). ``yaw_compensation`` (0/1). ``torso``: :class:`Schedule` (3,)
-    torso roll/pitch offsets and yaw offset. Hands: ``hand_pos`` :class:`Schedule` (6,)
-    targets of both hand points, ``hand_weight`` :class:`Schedule` (2,), ``hand_force``
-    :class:`Schedule` (6,) force on the environment."""
-
-    ref: R.WalkingReference
-    com_start: jax.Array
-    com_blend: jax.Array
-    com_offset: Schedule
-    q_nominal: jax.Array
-    joint_weight: jax.Array
-    wave_pose: jax.Array
-    wave_dir: jax.Array
-    wave_amp: jax.Array
-    wave_freq: jax.Array
-    wave_on: jax.Array
-    wave_t0: jax.Array
-    wave_rise: jax.Array
-    yaw_compensation: jax.Array
-    torso: Schedule
-    hand_pos: Schedule
-    hand_weight: Schedule
-    hand_force: Schedule
-    hand_select: Schedule
-    q_offset: Schedule
-    hand_arm_mask: jax.Array
-
-
-def _joint_reference(plan: WalkPlan, t):
-    """Joint references q(t) (nj,): posture plus the raised, waving right arm."""
-    rise, _, _ = R._quintic(jnp.clip((t - plan.wave_t0) / plan.wave_rise, 0.0, 1.0))
-    t1 = plan.wave_t0 + plan.wave_rise
-    amp_ramp, _, _ = R._quintic(jnp.clip((t - t1) / 0.5, 0.0, 1.0))
-    osc = plan.wave_amp * amp_ramp * jnp.sin(2 * jnp.pi * plan.wave_freq * (t - t1))
-    qo, _, _ = evaluate(plan.q_offset, t)
-    return plan.q_nominal + qo + plan.wave_on * (rise * plan.wave_pose + osc * plan.wave_dir)
-
-
-def command(rmap: wbc.RobotMap, plan: WalkPlan, t) -> wbc.WBCCommand:
-    """The :class:`~jaxsim.control.wbc.WBCCommand` at time ``t`` (s)."""
-    r = R.sample(plan.ref, t)
-    dt = r.com.dtype
-    t = jnp.asarray(t, dt)
-    # CoM height: blend from the start height to the reference
-    s = jnp.clip(t / plan.com_blend, 0.0, 1.0)
-    q, dq, ddq = R._quintic(s)
-    dc = plan.com_start - plan.ref.com[0]
-    inside = s < 1.0
-    co, cov, coa = evaluate(plan.com_offset, t)
-    com = r.com + dc * (1.0 - q) + co
-    com_vel = r.com_vel - jnp.where(inside, dq / plan.com_blend, 0.0) * dc + cov
-    com_acc = r.com_acc - jnp.where(inside, ddq / plan.com_blend ** 2, 0.0) * dc + coa
-    feet = jnp.stack([r.left, r.right])
-    fv = jnp.stack([r.left_vel, r.right_vel])
-    fa = jnp.stack([r.left_acc, r.right_acc])
-    yaw = jnp.arctan2(jnp.sin(feet[:, 3]).sum(), jnp.cos(feet[:, 3]).sum())
-    to, tov, _ = evaluate(plan.torso, t)
-    torso = jnp.stack([to[0], to[1], yaw + to[2]])
-    torso_w = jnp.stack([0.0 * yaw, 0.0 * yaw, 0.5 * (fv[0, 3] + fv[1, 3])]) + tov
-    qf = lambda tt: _joint_reference(plan, tt)
-    q_ref, qd_ref = jax.jvp(qf, (t,), (jnp.ones((), dt),))
-    qdd_ref = jax.jvp(lambda tt: jax.jvp(qf, (tt,), (jnp.ones((), dt),))[1], (t,),
-                      (jnp.ones((), dt),))[1]
-    hp, hv, ha = evaluate(plan.hand_pos, t)
-    hw, _, _ = evaluate(plan.hand_weight, t)
-    hf, _, _ = evaluate(plan.hand_force, t)
-    hs, _, _ = evaluate(plan.hand_select, t)
-    # an arm whose hand has a task gives up its joint task (hand weight 1: 5 % left)
-    jw = plan.joint_weight * (1.0 - 0.95 * jnp.clip(hw @ plan.hand_arm_mask, 0.0, 1.0))
-    return wbc.WBCCommand(
-        com=com, com_vel=com_vel, com_acc=com_acc, dcm_ref=r.dcm, omega=plan.ref.omega,
-        foot_pos=feet[:, :3], foot_vel=fv[:, :3], foot_acc=fa[:, :3], foot_yaw=feet[:, 3],
-        foot_yaw_vel=fv[:, 3], foot_yaw_acc=fa[:, 3], contact=r.contact, torso_rpy=torso,
-        torso_omega=torso_w, q_ref=q_ref, qd_ref=qd_ref, qdd_ref=qdd_ref,
-        joint_weight=jw, yaw_compensation=plan.yaw_compensation,
-        hand_pos=hp.reshape(2, 3), hand_vel=hv.reshape(2, 3), hand_acc=ha.reshape(2, 3),
-        hand_weight=hw, hand_force=hf.reshape(2, 3), hand_select=hs.reshape(2, 3))
-
-
-# --------------------------------------------------------------------------------------
-# Controller, sensors, log (module-level: jit caches are shared between calls)
-# --------------------------------------------------------------------------------------
-
-
-def _hand_point_idx(points, rmap):
-    return [tuple(i for i, b in enumerate(points.body) if b == hb) for hb in rmap.hand_bodies]
-
-
-def _sole_idx(points, rmap):
-    return tuple(i for i, b in enumerate(points.body) if b in rmap.foot_bodies)
-
-
-def _make_sensors(rmap):
-    def sensors(model, scene, state, info, *_):
-        f = info.contact.force
-        hands = jnp.stack([jnp.sum(f[np.asarray(ix, int)], 0) if ix else jnp.zeros(3, f.dtype)
-                           for ix in _hand_point_idx(scene.points, rmap)])
-        return state.qpos, state.qvel, hands
-    return sensors
-
-
-def _make_controller(model, rmap, iterations):
-    def controller(params, t, sensed, cs):
-        gains, plan = params
-        qpos, qvel, hands = sensed
-        cmd = command(rmap, plan, t)
-        out, cs = wbc.solve(model, rmap, gains, cmd, qpos, qvel, cs, hands,
-                            iterations=iterations)
-        return out.ctrl, cs
-    return controller
-
-
-def _log(model, scene, state, info):
-    """Raw per-period record (derived signals are computed after the run, see
-    :func:`run_arrays`: keeping the jitted chunk small keeps its compile time down)."""
-    c = info.contact
-    return {"time": state.time, "qpos": state.qpos, "qvel": state.qvel,
-            "contact_force": c.force, "contact_pos": c.position, "contact_active": c.active,
-            "contact_normal_z": c.normal[:, 2]}
 
 
 @functools.partial(jax.jit, static_argnames=("n_control", "iterations"))
 def _chunk(model, scene, rmap, gains, plan, state, cstate, health, offset, n_control: int,
            iterations: int):
-    return integrate.rollout(
-        model, scene, state, n_control, dt=DT, control_every=CONTROL_EVERY, save_every=1,
-        controller=_make_controller(model, rmap, iterations), controller_params=(gains, plan),
-        controller_state=cstate, reference=lambda t: t, sensors=_make_sensors(rmap),
-        log=_log, health=health, step_offset=offset)
+    return closed_loop.walk_rollout(model, scene, rmap, gains, plan, state, cstate, n_control,
+                                    health=health, step_offset=offset, iterations=iterations)
 
 
-@functools.partial(jax.jit, static_argnames=("iterations",))
-def _initial_qp_state(model, rmap, gains, plan, qpos, qvel, iterations: int):
-    cmd = command(rmap, plan, 0.0)
-    _, cs = wbc.solve(model, rmap, gains, cmd, qpos, qvel, wbc.initial_state(model, rmap),
-                      iterations=iterations)
-    return cs
+_initial_qp_state = jax.jit(closed_loop.initial_controller_state,
+                            static_argnames=("iterations",))
 
 
 def initial_controller_state(setup: WalkSetup, gains: wbc.WBCGains, plan: WalkPlan,
                              iterations: int = 60) -> wbc.WBCState:
-    """The controller's warm start for t = 0: the first tick's QP solved with many
-    iterations (afterwards each tick starts from the previous one)."""
+    """The controller's warm start for t = 0 at the set-up's start state
+    (:func:`jaxsim.control.closed_loop.initial_controller_state`)."""
     st = setup.state0
     return _initial_qp_state(setup.model, setup.rmap, gains, plan, st.qpos, st.qvel,
                              iterations=iterations)
@@ -518,11 +333,9 @@ def simulate(setup: WalkSetup, gains: wbc.WBCGains, plan: WalkPlan, duration: fl
 def _batch_chunk(model, scene, rmap, gains, plan, state, cstate, health, offset,
                  n_control: int, iterations: int, axes: tuple):
     def one(g, p, st, cs, hl):
-        return integrate.rollout(
-            model, scene, st, n_control, dt=DT, control_every=CONTROL_EVERY, save_every=1,
-            controller=_make_controller(model, rmap, iterations), controller_params=(g, p),
-            controller_state=cs, reference=lambda t: t, sensors=_make_sensors(rmap),
-            log=_batch_log, health=hl, step_offset=offset)
+        return closed_loop.walk_rollout(model, scene, rmap, g, p, st, cs, n_control,
+                                        log=_batch_log, health=hl, step_offset=offset,
+                                        iterations=iterations)
 
     return jax.vmap(one, in_axes=axes + (0, 0, 0))(gains, plan, state, cstate, health)
 
@@ -798,7 +611,7 @@ def run_arrays(setup: WalkSetup, plan: WalkPlan, logs: dict, health: Health) -> 
     com, mom, energy = (np.asarray(a) for a in _derived(m, rm, jnp.asarray(qpos),
                                                         jnp.asarray(qvel)))
     F, P = logs["contact_force"], logs["contact_pos"]
-    sole = np.asarray(_sole_idx(pts, rm), int)
+    sole = np.asarray(closed_loop.sole_indices(pts, rm), int)
     fz = np.abs(F[:, sole, 2])
     loaded = (fz > 0) & logs["contact_active"][:, sole]
     tot = fz.sum(1)
@@ -815,7 +628,7 @@ def run_arrays(setup: WalkSetup, plan: WalkPlan, logs: dict, health: Health) -> 
                                                       > GROUND_NORMAL_Z)
                    & (F[:, fall, 2] > 0))
     hands = np.stack([F[:, list(ix)].sum(1) if ix else np.zeros((len(F), 3))
-                      for ix in _hand_point_idx(pts, rm)], 1)
+                      for ix in closed_loop.hand_point_indices(pts, rm)], 1)
     sp = np.asarray(rm.sole_points, np.float64)
     footprint = np.array([np.ptp(sp[0, :, 0]), np.ptp(sp[0, :, 1])])
     fs = plan.ref.footsteps
@@ -1187,7 +1000,7 @@ def push_plan(setup: WalkSetup, gait: R.GaitParams, pp: PushParams, face_x: floa
     h_start = np.asarray(kin.body_pos[hb] + kin.body_rot[hb] @ rm.hand_point[1], np.float64)
     h0 = h_start + np.array([walked, 0.0, 0.0])  # the hanging hand after the walk (estimate)
     r_hand = float(np.asarray(setup.scene.points.radius)[
-        _hand_point_idx(setup.scene.points, rm)[1][0]]) if _hand_point_idx(
+        closed_loop.hand_point_indices(setup.scene.points, rm)[1][0]]) if closed_loop.hand_point_indices(
             setup.scene.points, rm)[1] else 0.0
     y_h = float(pp.hand_y)
     contact_x = face_x - r_hand

@@ -53,7 +53,9 @@ iterations (:func:`pdas_box_qp`, a semismooth Newton method: each iteration one
 Cholesky factorisation of the masked, Jacobi-scaled ``H + εI``), warm-started from the
 previous tick's solution and active set (the controller state). No data-dependent stop
 and no ``while_loop``: it jits, vmaps and is differentiable (an unrolled ``fori_loop``)
-w.r.t. every gain. The returned x is projected onto the bounds, so unilaterality, friction
+w.r.t. every gain and the state; each iteration's solve is differentiated implicitly
+(:func:`jaxsim.spd.implicit_solve`: one more solve with that iteration's factor), not
+through the factorisation. The returned x is projected onto the bounds, so unilaterality, friction
 and the swing foot's zero force hold exactly, and the base rows hold exactly by
 elimination. From a cold start 8 iterations give the accelerations to a few per cent
 and the net contact force to a few newtons of the float64 optimum (tests); warm-started
@@ -61,8 +63,8 @@ in a rollout they are closer. What the motion leaves undetermined — in double 
 the inter-foot "squeeze" wrench and, per foot, how its wrench spreads over the corners —
 is fixed only by the small force regularisation; those flat directions converge slowly
 (they keep their warm-started values) and change the joint torques, not the motion.
-(An ADMM/OSQP splitting was tried first: with 40 iterations it was 40–60 % off the
-optimum on cold starts and leaned entirely on the warm start.)
+(An ADMM/OSQP splitting with 40 iterations is 40–60 % off the optimum on cold starts and
+leans entirely on the warm start.)
 
 ``J̇ q̇`` terms come from the RNEA pieces, not from ``jax.jvp``: the spatial bias
 acceleration of each body ``a_b = Σ_k A[b,k] ṡ_k q̇_k`` (:func:`jaxsim.sensors.
@@ -85,7 +87,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsim import dynamics, kinematics, spatial
+from jaxsim import dynamics, kinematics, spatial, spd
 from jaxsim.sensors import body_accelerations, point_acceleration
 from jaxsim.types import JointType, Model, pytree_dataclass
 
@@ -440,8 +442,7 @@ def pdas_box_qp(H, g, lo, hi, x0, mu0, iterations: int, prox=1e-3):
         xf = jnp.where(act_lo, los, jnp.where(act_hi, his, 0.0))
         K = jnp.where(a[:, None] | a[None, :], 0.0, Hp) + jnp.diag(a.astype(H.dtype))
         rhs = jnp.where(a, xf, -gs + prox * x - Hp @ xf)
-        L = jnp.linalg.cholesky(K)
-        xn = jax.scipy.linalg.cho_solve((L, True), rhs)
+        xn = spd.implicit_solve(K, rhs)
         mu = jnp.where(a, Hs @ xn + gs + prox * (xn - x), 0.0)
         return xn, mu, jnp.max(jnp.abs(xn - x))
 

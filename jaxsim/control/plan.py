@@ -1,0 +1,153 @@
+"""What the walking controller follows: smooth schedules, the walk plan, the command.
+
+A :class:`WalkPlan` is one pytree of array leaves: the walking reference
+(:mod:`jaxsim.control.reference`: footsteps, ZMP, preview-control CoM, swing feet) plus
+the joint, torso, CoM-offset and hand schedules. :func:`command` samples it at a time into
+the :class:`~jaxsim.control.wbc.WBCCommand` of one control tick. Plans are built from a
+robot's set-up by :func:`jaxsim.control.walking.make_plan`.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from jaxsim.control import reference, wbc
+from jaxsim.types import pytree_dataclass
+
+# --------------------------------------------------------------------------------------
+# Smooth schedules (piecewise minimum-jerk between knots)
+# --------------------------------------------------------------------------------------
+
+
+@pytree_dataclass
+class Schedule:
+    """Values ``v (K, D)`` at knot times ``t (K,)`` (s, increasing); in between a
+    minimum-jerk blend (C², zero rate at every knot), constant outside."""
+
+    t: jax.Array
+    v: jax.Array
+
+
+def constant_schedule(value, dtype=jnp.float32) -> Schedule:
+    v = jnp.asarray(value, dtype).reshape(1, -1)
+    return Schedule(jnp.asarray([0.0, 1.0], dtype), jnp.concatenate([v, v], 0))
+
+
+def schedule(times, values, dtype=jnp.float32) -> Schedule:
+    v = jnp.asarray(values, dtype)
+    return Schedule(jnp.asarray(times, dtype), v.reshape(v.shape[0], -1))
+
+
+def evaluate(s: Schedule, t):
+    """``(value (D,), rate (D,), acceleration (D,))`` at time ``t`` (s)."""
+    K = s.t.shape[0]
+    t = jnp.asarray(t, s.v.dtype)
+    k = jnp.clip(jnp.sum(t >= s.t) - 1, 0, K - 2)
+    t0, t1 = s.t[k], s.t[k + 1]
+    T = jnp.maximum(t1 - t0, 1e-6)
+    u = jnp.clip((t - t0) / T, 0.0, 1.0)
+    q, dq, ddq = reference.min_jerk(u)
+    d = s.v[k + 1] - s.v[k]
+    inside = (t > t0) & (t < t1)
+    return s.v[k] + d * q, jnp.where(inside, d * dq / T, 0.0), jnp.where(inside, d * ddq / T ** 2,
+                                                                        0.0)
+
+
+# --------------------------------------------------------------------------------------
+# The plan: everything the controller follows (one pytree of leaves)
+# --------------------------------------------------------------------------------------
+
+
+@pytree_dataclass
+class WalkPlan:
+    """The walking reference and the upper-body references (all leaves, world frame, SI).
+
+    ``ref``: :class:`~jaxsim.control.reference.WalkingReference` (its CoM starts over the
+    start feet's midpoint at the walking height). ``com_start`` (3,): the robot's measured
+    CoM at t = 0; ``com_blend`` (s): the offset ``com_start − ref.com[0]`` is blended out
+    over this time (minimum jerk), so the command starts where the robot is. (Starting the
+    preview controller itself at the measured CoM instead — ``walking_reference(com0=)`` —
+    makes it correct the CoM/ZMP offset at once: a 9 mm offset gave a 3 m/s² CoM
+    acceleration spike in the first samples.) ``com_offset``: :class:`Schedule` (3,)
+    added to the CoM reference (e.g. crouching to push). ``q_nominal`` (nj,) posture;
+    ``joint_weight`` (nj,) per-joint weights of the joint task. Wave: ``wave_pose`` (nj,)
+    offset of the raised-arm pose, ``wave_dir`` (nj,) the waving joint (one-hot),
+    ``wave_amp`` (rad), ``wave_freq`` (Hz), ``wave_on`` (0/1), ``wave_t0`` (s, raise
+    starts), ``wave_rise`` (s). ``yaw_compensation`` (0/1). ``torso``: :class:`Schedule` (3,)
+    torso roll/pitch offsets and yaw offset. Hands: ``hand_pos`` :class:`Schedule` (6,)
+    targets of both hand points, ``hand_weight`` :class:`Schedule` (2,), ``hand_force``
+    :class:`Schedule` (6,) force on the environment."""
+
+    ref: reference.WalkingReference
+    com_start: jax.Array
+    com_blend: jax.Array
+    com_offset: Schedule
+    q_nominal: jax.Array
+    joint_weight: jax.Array
+    wave_pose: jax.Array
+    wave_dir: jax.Array
+    wave_amp: jax.Array
+    wave_freq: jax.Array
+    wave_on: jax.Array
+    wave_t0: jax.Array
+    wave_rise: jax.Array
+    yaw_compensation: jax.Array
+    torso: Schedule
+    hand_pos: Schedule
+    hand_weight: Schedule
+    hand_force: Schedule
+    hand_select: Schedule
+    q_offset: Schedule
+    hand_arm_mask: jax.Array
+
+
+def _joint_reference(plan: WalkPlan, t):
+    """Joint references q(t) (nj,): posture plus the raised, waving right arm."""
+    rise, _, _ = reference.min_jerk(jnp.clip((t - plan.wave_t0) / plan.wave_rise, 0.0, 1.0))
+    t1 = plan.wave_t0 + plan.wave_rise
+    amp_ramp, _, _ = reference.min_jerk(jnp.clip((t - t1) / 0.5, 0.0, 1.0))
+    osc = plan.wave_amp * amp_ramp * jnp.sin(2 * jnp.pi * plan.wave_freq * (t - t1))
+    qo, _, _ = evaluate(plan.q_offset, t)
+    return plan.q_nominal + qo + plan.wave_on * (rise * plan.wave_pose + osc * plan.wave_dir)
+
+
+def command(rmap: wbc.RobotMap, plan: WalkPlan, t) -> wbc.WBCCommand:
+    """The :class:`~jaxsim.control.wbc.WBCCommand` at time ``t`` (s)."""
+    r = reference.sample(plan.ref, t)
+    dt = r.com.dtype
+    t = jnp.asarray(t, dt)
+    # CoM height: blend from the start height to the reference
+    s = jnp.clip(t / plan.com_blend, 0.0, 1.0)
+    q, dq, ddq = reference.min_jerk(s)
+    dc = plan.com_start - plan.ref.com[0]
+    inside = s < 1.0
+    co, cov, coa = evaluate(plan.com_offset, t)
+    com = r.com + dc * (1.0 - q) + co
+    com_vel = r.com_vel - jnp.where(inside, dq / plan.com_blend, 0.0) * dc + cov
+    com_acc = r.com_acc - jnp.where(inside, ddq / plan.com_blend ** 2, 0.0) * dc + coa
+    feet = jnp.stack([r.left, r.right])
+    fv = jnp.stack([r.left_vel, r.right_vel])
+    fa = jnp.stack([r.left_acc, r.right_acc])
+    yaw = jnp.arctan2(jnp.sin(feet[:, 3]).sum(), jnp.cos(feet[:, 3]).sum())
+    to, tov, _ = evaluate(plan.torso, t)
+    torso = jnp.stack([to[0], to[1], yaw + to[2]])
+    torso_w = jnp.stack([0.0 * yaw, 0.0 * yaw, 0.5 * (fv[0, 3] + fv[1, 3])]) + tov
+    qf = lambda tt: _joint_reference(plan, tt)
+    q_ref, qd_ref = jax.jvp(qf, (t,), (jnp.ones((), dt),))
+    qdd_ref = jax.jvp(lambda tt: jax.jvp(qf, (tt,), (jnp.ones((), dt),))[1], (t,),
+                      (jnp.ones((), dt),))[1]
+    hp, hv, ha = evaluate(plan.hand_pos, t)
+    hw, _, _ = evaluate(plan.hand_weight, t)
+    hf, _, _ = evaluate(plan.hand_force, t)
+    hs, _, _ = evaluate(plan.hand_select, t)
+    # an arm whose hand has a task gives up its joint task (hand weight 1: 5 % left)
+    jw = plan.joint_weight * (1.0 - 0.95 * jnp.clip(hw @ plan.hand_arm_mask, 0.0, 1.0))
+    return wbc.WBCCommand(
+        com=com, com_vel=com_vel, com_acc=com_acc, dcm_ref=r.dcm, omega=plan.ref.omega,
+        foot_pos=feet[:, :3], foot_vel=fv[:, :3], foot_acc=fa[:, :3], foot_yaw=feet[:, 3],
+        foot_yaw_vel=fv[:, 3], foot_yaw_acc=fa[:, 3], contact=r.contact, torso_rpy=torso,
+        torso_omega=torso_w, q_ref=q_ref, qd_ref=qd_ref, qdd_ref=qdd_ref,
+        joint_weight=jw, yaw_compensation=plan.yaw_compensation,
+        hand_pos=hp.reshape(2, 3), hand_vel=hv.reshape(2, 3), hand_acc=ha.reshape(2, 3),
+        hand_weight=hw, hand_force=hf.reshape(2, 3), hand_select=hs.reshape(2, 3))
