@@ -1254,7 +1254,7 @@ def table_walking(batches=None, steps=None, *, threads: int = 1, budget_s: float
     gains = W.walk_gains()
     plan = W.make_plan(setup, gait)
     controller = closed_loop.wbc_controller(setup.model, setup.rmap, iterations)
-    sensors = closed_loop.hand_force_sensors(setup.rmap)
+    sensors = closed_loop.walking_sensors(setup.rmap)
     cs0 = wbc.initial_state(setup.model, setup.rmap)
     every = int(W.CONTROL_EVERY)
     dt = float(W.DT)

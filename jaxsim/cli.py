@@ -151,6 +151,9 @@ def cmd_simulate(args) -> int:
         model = model.replace(gravity=jnp.zeros_like(model.gravity))
     scene = sim.build_scene(loaded, model, _contact_overrides(args, params),
                             params.get("actuator"))
+    if params.get("model"):
+        sim.parameter_names_valid(model, scene, params["model"])
+        model, scene = sim.apply_params(model, scene, params["model"])
     dt = args.dt if args.dt is not None else float(model.timestep)
     state = sim.start_state(loaded, model, scene)
     if not np.all(np.isfinite(np.asarray(state.qpos))) or not np.all(
@@ -254,6 +257,113 @@ def cmd_push(args) -> int:
     return 0
 
 
+def _check_out_dir(path: str):
+    """``--out DIR``: refused (one line) when it is a file, or when it (or, while it does
+    not exist, its nearest existing parent) is not a writable directory; checked before
+    any work starts and creates nothing (the job creates the directory when it writes)."""
+    import os
+    from pathlib import Path
+
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise UsageError(f"--out {path!r} exists and is not a directory")
+    probe = p
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
+        raise UsageError(f"--out {path!r} cannot be written ({probe} is not a writable "
+                         f"directory)")
+    return p
+
+
+def _name_values(items, flag: str) -> dict:
+    """``NAME=VALUE`` flags as {name: float}."""
+    out = {}
+    for item in items or ():
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip():
+            raise UsageError(f"{flag} expects NAME=VALUE, got {item!r}")
+        try:
+            out[name.strip()] = float(value)
+        except ValueError:
+            raise UsageError(f"{flag} {name.strip()}: {value!r} is not a number") from None
+    return out
+
+
+def cmd_tune_impedance(args) -> int:
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    from jaxsim import identify, sim
+
+    settings = identify.FitSettings(integrator=args.integrator, max_dt=args.dt,
+                                    window=args.window, gradient=args.gradient,
+                                    use_force=args.use_force)
+    params = sim.load_params_file(args.params) if args.params else {}
+    init = _name_values(args.init, "--init")
+    fit = identify.parse_fit(args.fit) if args.fit else None
+    if args.synthetic:
+        if args.model or init or args.params:
+            raise UsageError("--synthetic takes no --model, --init or --params (its starts "
+                             "are --start factors of the truth)")
+        cases = identify.SYNTHETIC_CASES if args.case == "all" else (args.case,)
+        starts = _starts(args.start)
+        out = _check_out_dir(args.out)
+        summary = identify.run_synthetic(cases, starts, out, settings=settings, fit=fit,
+                                         iterations=args.iterations, lr=args.lr,
+                                         progress=not args.quiet)
+    else:
+        if args.against:
+            if not args.model:
+                raise UsageError("--against mjx needs --model MODEL")
+            loaded = _load(args.model)
+            out = _check_out_dir(args.out)
+            identify.check_job(loaded, fit or identify.FIT_DEFAULT, settings, init, params)
+            ref = identify.mjx_drop_reference(loaded, args.duration, args.drop_height)
+        else:
+            if args.model:
+                raise UsageError("--reference takes its model from the run file (no --model)")
+            ref = identify.reference_from_run(args.reference)
+            out = _check_out_dir(args.out)
+            identify.check_job(ref.loaded, fit or identify.FIT_DEFAULT, settings, init, params)
+        summary = identify.run_fit(ref, fit or identify.FIT_DEFAULT, settings=settings,
+                                   out_dir=out, init=init, params=params,
+                                   iterations=args.iterations, lr=args.lr,
+                                   progress=not args.quiet)
+    print(json.dumps(summary, indent=2))
+    print(f"summary: {out / 'summary.json'}")
+    return 0
+
+
+def _starts(text: str) -> tuple[float, ...]:
+    try:
+        starts = tuple(float(s) for s in text.split(",") if s.strip())
+    except ValueError:
+        raise UsageError(f"--start expects comma-separated factors, got {text!r}") from None
+    if not starts or any(not (s > 0 and s != float("inf")) for s in starts):
+        raise UsageError(f"--start factors must be > 0, got {text!r}")
+    return starts
+
+
+def cmd_tune_gains(args) -> int:
+    from jaxsim.control import gain_tuning
+
+    params = _scenario_params(args)
+    names = tuple(n.strip() for n in args.gains.split(",") if n.strip()) if args.gains else (
+        gain_tuning.DEFAULT_GAINS)
+    loaded = _load(args.model)
+    out = _check_out_dir(args.out)
+    summary = gain_tuning.run_tuning(loaded, names, out_dir=out, train=args.train,
+                                     heldout=args.heldout, horizon_steps=args.horizon_steps,
+                                     iterations=args.iterations, lr=args.lr, seed=args.seed,
+                                     window=args.window, params=params,
+                                     progress=not args.quiet)
+    print(json.dumps(summary, indent=2))
+    print(f"summary: {out / 'summary.json'}")
+    print(f"walk with it: jaxsim walk --terrain uneven --params {out / 'params.json'}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="jaxsim", description="JAX floating-base robot simulator")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -318,6 +428,68 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", default="runs/push", metavar="DIR")
     s.set_defaults(func=cmd_push)
 
+    s = sub.add_parser("tune", help="identify contact/model parameters, tune walking gains")
+    tsub = s.add_subparsers(dest="job", required=True, parser_class=_Parser)
+    t = tsub.add_parser("impedance", help="fit contact K, D, mu (and joint/mass parameters) "
+                        "to a trajectory")
+    src = t.add_mutually_exclusive_group(required=True)
+    src.add_argument("--synthetic", action="store_true",
+                     help="our own references with known parameters (box, humanoid, slide)")
+    src.add_argument("--reference", metavar="RUN.npz", help="a run file to fit")
+    src.add_argument("--against", choices=("mjx",), help="fit to MJX's drop of --model")
+    t.add_argument("--model", help="MJCF/URDF or 'humanoid' (with --against mjx)")
+    t.add_argument("--duration", type=_positive_float, default=1.0,
+                   help="MJX drop duration (s, 1)")
+    t.add_argument("--drop-height", type=_nonneg_float, default=0.05,
+                   help="MJX drop: free bodies raised by this (m, 0.05)")
+    t.add_argument("--case", choices=("all",) + ("box", "humanoid", "slide"), default="all",
+                   help="synthetic case (all)")
+    t.add_argument("--start", default="0.3,3",
+                   help="synthetic starts as factors of the truth (0.3,3)")
+    t.add_argument("--fit", help="parameters, comma-separated (stiffness,damping; also "
+                   "mu_static, mu_dynamic, armature[:JOINT], joint_damping[:JOINT], "
+                   "frictionloss[:JOINT], mass:BODY)")
+    t.add_argument("--init", action="append", metavar="NAME=VALUE",
+                   help="starting value of a fitted parameter (repeatable)")
+    t.add_argument("--iterations", type=_positive_int, default=20, help="L-BFGS iterations (20)")
+    t.add_argument("--lr", type=_positive_float, default=1.0,
+                   help="largest line-search step in log-parameters (1)")
+    t.add_argument("--params", metavar="FILE", help="parameter file (JSON) of the model")
+    t.add_argument("--integrator", choices=("euler", "implicit", "rk4", "rk4-mjx"),
+                   default="rk4", help="our integrator for the fit (rk4)")
+    t.add_argument("--dt", type=_positive_float, default=2.5e-4,
+                   help="largest physics step of the fit (s, 2.5e-4)")
+    t.add_argument("--window", type=_positive_float, default=0.05,
+                   help="multiple-shooting window (s, 0.05; a huge value: single shooting)")
+    t.add_argument("--gradient", choices=("forward", "reverse"), default="forward",
+                   help="how gradients are taken (forward)")
+    t.add_argument("--use-force", action="store_true",
+                   help="also fit the reference's contact_force")
+    t.add_argument("--quiet", action="store_true", help="no progress bar")
+    t.add_argument("--out", required=True, metavar="DIR")
+    t.set_defaults(func=cmd_tune_impedance)
+
+    t = tsub.add_parser("gains", help="tune the walking controller's gains over perturbed walks")
+    t.add_argument("--model", default="humanoid", help="humanoid model (default: built-in)")
+    t.add_argument("--gains", help="gains to tune, comma-separated (default: com_kp,com_kd,"
+                   "dcm_k,zmp_k,swing_kp,swing_kd,torso_kp,torso_kd,joint_kp,joint_kd,w_com,"
+                   "w_torso)")
+    t.add_argument("--train", type=_positive_int, default=8, help="training conditions (8)")
+    t.add_argument("--heldout", type=_positive_int, default=16,
+                   help="held-out conditions, another seed, never trained on (16)")
+    t.add_argument("--horizon-steps", type=_positive_int, default=2,
+                   help="walking steps per rollout (2)")
+    t.add_argument("--window", type=_positive_float, default=float("inf"),
+                   help="truncation window of the gradient (s; default: the whole horizon)")
+    t.add_argument("--iterations", type=_positive_int, default=40, help="Adam iterations (40)")
+    t.add_argument("--lr", type=_positive_float, default=0.1,
+                   help="Adam step (log-gains; 0.1)")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--params", metavar="FILE", help="parameter file (JSON)")
+    t.add_argument("--quiet", action="store_true", help="no progress bar")
+    t.add_argument("--out", required=True, metavar="DIR")
+    t.set_defaults(func=cmd_tune_gains)
+
     s = sub.add_parser("view", help="play a run file in the browser (viser), or export it")
     s.add_argument("run", metavar="RUN.npz", help="run file (or a .viser recording to play)")
     s.add_argument("--model", help="model overriding the run's model_xml")
@@ -355,11 +527,13 @@ def main(argv=None) -> int:
 
     xla_flags.apply()
     from jaxsim.load import ModelError
+    from jaxsim.tune import TuneDiverged
 
     try:
         args = build_parser().parse_args(argv)
         return args.func(args)
-    except (UsageError, ModelError, ValueError, FileNotFoundError, KeyError) as e:
+    except (UsageError, ModelError, ValueError, FileNotFoundError, KeyError,
+            TuneDiverged) as e:
         msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         print(f"jaxsim: error: {msg}", file=sys.stderr)
         return 2

@@ -94,11 +94,13 @@ class State:
 @dataclasses.dataclass(frozen=True)
 class StepInfo:
     """What a step computed on the way: ``qacc`` (nv,), ``contact`` output (forces (P,3),
-    positions (P,3), ...) or ``None``, the applied generalised force ``qfrc`` (nv,)."""
+    positions (P,3), ...) or ``None``, the applied generalised force ``qfrc`` (nv,), and
+    the motor commands ``ctrl`` (nu,) it applied (set by :func:`step`)."""
 
     qacc: jax.Array
     qfrc: jax.Array
     contact: Any = None
+    ctrl: Any = None
 
 
 def initial_state(model: Model, scene: Scene, qpos, qvel=None, time=0.0) -> State:
@@ -360,8 +362,9 @@ def step(model: Model, scene: Scene, state: State, ctrl: jax.Array, dt,
         dv, cstate, info = implicit_velocity_step(model, scene, state, ctrl, dt)
         qvel = state.qvel + dv
         qpos = integrate_positions(model, state.qpos, qvel, dt)
-        return State(qpos, qvel, state.time + dt, cstate), info
+        return State(qpos, qvel, state.time + dt, cstate), dataclasses.replace(info, ctrl=ctrl)
     qacc, cstate, info = accelerations(model, scene, state, ctrl)
+    info = dataclasses.replace(info, ctrl=ctrl)
     if integrator == "euler":
         qvel = state.qvel + dt * qacc
         qpos = integrate_positions(model, state.qpos, qvel, dt)

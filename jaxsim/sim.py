@@ -27,7 +27,16 @@ PARAM_SECTIONS = {
     "actuator": ("coulomb", "viscous", "friction_width", "torque_limit", "limit_stiffness",
                  "limit_damping", "dist_const", "dist_amp", "dist_freq", "dist_phase"),
     "controller": None,  # free-form: the walking controller's gains by name
+    "model": None,  # model parameters by name (MODEL_PARAMS, ":JOINT" / "mass:BODY" forms)
 }
+
+CONTACT_LAW_PARAMS = ("stiffness", "damping", "mu_static", "mu_dynamic")
+"""Contact-law parameters a tuning job can fit (one value for every point)."""
+JOINT_PARAMS = ("armature", "joint_damping", "frictionloss")
+"""Joint parameters: ``NAME`` sets every hinge and slide dof, ``NAME:JOINT`` one joint's dofs.
+``armature`` (kg m² or kg, ``Model.dof_armature``), ``joint_damping`` (N m s/rad or N s/m,
+``Model.dof_damping``), ``frictionloss`` (N m or N, the Coulomb friction of
+:mod:`jaxsim.actuator`, ``ActuatorParams.coulomb``)."""
 
 
 def load_params_file(path) -> dict:
@@ -56,7 +65,124 @@ def load_params_file(path) -> dict:
             if known is not None and name not in known:
                 raise ValueError(f"{path}: unknown {section} parameter {name!r} "
                                  f"(known: {', '.join(known)})")
+            if section == "model" and not _is_model_param_name(name):
+                raise ValueError(f"{path}: unknown model parameter {name!r} (known: "
+                                 f"{', '.join(JOINT_PARAMS)}, NAME:JOINT, mass:BODY)")
     return data
+
+
+def _is_model_param_name(name: str) -> bool:
+    head, _, tail = name.partition(":")
+    return (head in JOINT_PARAMS) or (head == "mass" and bool(tail))
+
+
+def model_param_dofs(model: Model, name: str) -> np.ndarray:
+    """The dofs (indices into ``qvel``) a joint parameter ``name`` (:data:`JOINT_PARAMS`,
+    optionally ``:JOINT``) sets: every hinge and slide dof, or the named joint's dofs.
+    ``ValueError`` naming an unknown joint or parameter."""
+    from jaxsim.types import JointType
+
+    head, _, joint = name.partition(":")
+    if head not in JOINT_PARAMS:
+        raise ValueError(f"unknown joint parameter {name!r} (known: {', '.join(JOINT_PARAMS)})")
+    topo = model.topo
+    if joint:
+        try:
+            j = topo.joint_id(joint)
+        except KeyError as e:
+            raise ValueError(f"parameter {name!r}: {e.args[0]}") from None
+        jt = JointType(topo.joint_type[j])
+        return np.arange(topo.joint_dadr[j], topo.joint_dadr[j] + jt.nv)
+    dofs = [topo.joint_dadr[j] for j, t in enumerate(topo.joint_type)
+            if t in (JointType.HINGE, JointType.SLIDE)]
+    if not dofs:
+        raise ValueError(f"parameter {name!r}: the model has no hinge or slide joint")
+    return np.asarray(dofs, dtype=int)
+
+
+def parameter_names_valid(model: Model, scene: Scene, names) -> None:
+    """Raise ``ValueError`` naming the first of ``names`` that :func:`apply_params` cannot
+    set on ``model``/``scene``: unknown names, joints or bodies, a contact parameter of a
+    scene without contact points, or ``frictionloss`` without actuator parameters."""
+    for name in names:
+        head, _, tail = name.partition(":")
+        if name in CONTACT_LAW_PARAMS:
+            if scene.contact is None:
+                raise ValueError(f"parameter {name!r}: the model has no contact points")
+        elif head in JOINT_PARAMS:
+            model_param_dofs(model, name)
+            if head == "frictionloss" and scene.actuator is None:
+                raise ValueError(f"parameter {name!r}: the scene has no actuator parameters")
+        elif head == "mass" and tail:
+            try:
+                b = model.topo.body_id(tail)
+            except KeyError as e:
+                raise ValueError(f"parameter {name!r}: {e.args[0]}") from None
+            if b == 0:
+                raise ValueError(f"parameter {name!r}: the world body has no mass")
+        else:
+            raise ValueError(f"unknown parameter {name!r} (known: "
+                             f"{', '.join(CONTACT_LAW_PARAMS + JOINT_PARAMS)}, NAME:JOINT, "
+                             f"mass:BODY)")
+
+
+def parameter_value(model: Model, scene: Scene, name: str) -> float:
+    """The current value of parameter ``name`` (:func:`apply_params`' names) in
+    ``model``/``scene``: a contact value's mean over the points, a joint parameter's mean
+    over its dofs, a body's mass (kg)."""
+    head, _, tail = name.partition(":")
+    if name in CONTACT_LAW_PARAMS:
+        return float(np.mean(np.asarray(getattr(scene.contact, name))))
+    if head in JOINT_PARAMS:
+        dofs = model_param_dofs(model, name)
+        leaf = {"armature": model.dof_armature, "joint_damping": model.dof_damping,
+                "frictionloss": None if scene.actuator is None else scene.actuator.coulomb}[head]
+        return float(np.mean(np.asarray(leaf)[dofs]))
+    return float(np.asarray(model.body_mass)[model.topo.body_id(tail)])
+
+
+def apply_params(model: Model, scene: Scene, values: dict) -> tuple[Model, Scene]:
+    """``(model, scene)`` with parameters set by name (values may be traced: the result is
+    differentiable in them and needs no recompilation):
+
+    * contact law (:data:`CONTACT_LAW_PARAMS`): the value for every contact point;
+    * joints (:data:`JOINT_PARAMS`, ``NAME`` or ``NAME:JOINT``): the value on every hinge
+      and slide dof, or on the named joint's dofs;
+    * ``mass:BODY``: the body's mass (kg), its inertia tensor scaled by the same factor
+      (the body's shape and density distribution stay; its CoM stays).
+
+    Names are checked by :func:`parameter_names_valid`."""
+    contact_changes, armature, damping, coulomb = {}, model.dof_armature, model.dof_damping, None
+    mass, inertia = model.body_mass, model.body_inertia
+    for name, value in values.items():
+        head, _, tail = name.partition(":")
+        if name in CONTACT_LAW_PARAMS:
+            old = getattr(scene.contact, name)
+            contact_changes[name] = jnp.broadcast_to(jnp.asarray(value, jnp.result_type(old)),
+                                                     jnp.shape(old))
+        elif head in JOINT_PARAMS:
+            dofs = model_param_dofs(model, name)
+            if head == "armature":
+                armature = jnp.asarray(armature).at[dofs].set(value)
+            elif head == "joint_damping":
+                damping = jnp.asarray(damping).at[dofs].set(value)
+            else:
+                coulomb = jnp.asarray(scene.actuator.coulomb if coulomb is None else coulomb
+                                      ).at[dofs].set(value)
+        elif head == "mass" and tail:
+            b = model.topo.body_id(tail)
+            ratio = value / jnp.asarray(model.body_mass)[b]
+            mass = jnp.asarray(mass).at[b].set(value)
+            inertia = jnp.asarray(inertia).at[b].multiply(ratio)
+        else:
+            raise ValueError(f"unknown parameter {name!r}")
+    model = model.replace(dof_armature=armature, dof_damping=damping, body_mass=mass,
+                          body_inertia=inertia)
+    if contact_changes:
+        scene = scene.replace(contact=scene.contact.replace(**contact_changes))
+    if coulomb is not None:
+        scene = scene.replace(actuator=scene.actuator.replace(coulomb=coulomb))
+    return model, scene
 
 
 def build_scene(loaded, model: Model, contact_overrides: dict | None = None,

@@ -268,6 +268,7 @@ def _implicit_solve_jvp(method, primals, tangents):
     M, b = primals
     dM, db = tangents
     x, L = factor_solve(M, b, method)
+    dM = 0.5 * (dM + dM.T)
     dx = jax.lax.custom_linear_solve(
         lambda v: M @ v, db - dM @ x, lambda _, r: factored_solve(L, r, method),
         symmetric=True)

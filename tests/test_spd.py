@@ -33,6 +33,23 @@ def test_fused_solve_gradient_matches_cholesky():
         np.testing.assert_allclose(np.asarray(a), np.asarray(r), rtol=1e-10, atol=1e-14)
 
 
+def test_implicit_solve_derivatives_match_the_factorisations():
+    """``implicit_solve``'s derivative (one more solve with the factor) equals the
+    derivative through ``jnp.linalg.cholesky`` in reverse and forward mode."""
+    rng = np.random.default_rng(4)
+    M, b = _spd(rng, 1, 29)
+    dM, db = rng.normal(size=M[0].shape), rng.normal(size=b[0].shape)
+    dM = dM + dM.T
+    loss = lambda solve: lambda M, b: jnp.sum(jnp.sin(solve(M, b)))
+    g = jax.grad(loss(spd.implicit_solve), argnums=(0, 1))(M[0], b[0])
+    ref = jax.grad(loss(spd.cholesky_solve), argnums=(0, 1))(M[0], b[0])
+    for a, r in zip(g, ref):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(r), rtol=1e-10, atol=1e-14)
+    t = jax.jvp(spd.implicit_solve, (M[0], b[0]), (dM, db))[1]
+    t_ref = jax.jvp(spd.cholesky_solve, (M[0], b[0]), (dM, db))[1]
+    np.testing.assert_allclose(np.asarray(t), np.asarray(t_ref), rtol=1e-10, atol=1e-13)
+
+
 def test_auto_is_cholesky_off_gpu_and_methods_are_checked():
     rng = np.random.default_rng(2)
     M, b = _spd(rng, 1, 29)

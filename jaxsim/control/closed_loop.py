@@ -41,29 +41,37 @@ def sole_indices(points, rmap: wbc.RobotMap) -> tuple[int, ...]:
     return tuple(i for i, b in enumerate(points.body) if b in rmap.foot_bodies)
 
 
-def hand_force_sensors(rmap: wbc.RobotMap):
+def walking_sensors(rmap: wbc.RobotMap):
     """A ``sensors`` callable for :func:`jaxsim.integrate.rollout`: the true ``qpos``,
-    ``qvel`` and the contact force on each hand (2, 3) N, world (the wrist F/T sensors),
-    summed over the hand's contact points at the last physics step."""
+    ``qvel``, the contact force on each hand (2, 3) N, world (the wrist F/T sensors),
+    summed over the hand's contact points, and the sole forces' ZMP (2,) m (eq. 51, world
+    xy) with their total vertical force () N (the sole F/T sensors), all at the last
+    physics step."""
     def sensors(model, scene, state, info, *_):
-        f = info.contact.force
+        c = info.contact
+        f = c.force
         hands = jnp.stack([jnp.sum(f[np.asarray(ix, int)], 0) if ix else jnp.zeros(3, f.dtype)
                            for ix in hand_point_indices(scene.points, rmap)])
-        return state.qpos, state.qvel, hands
+        sole = np.asarray(sole_indices(scene.points, rmap), int)
+        fz = jnp.maximum(f[sole, 2], 0.0)
+        total = jnp.sum(fz)
+        zmp = jnp.sum(fz[:, None] * c.position[sole, :2], 0) / jnp.where(total > 0, total, 1.0)
+        return state.qpos, state.qvel, hands, (zmp, total)
     return sensors
 
 
 def wbc_controller(model, rmap: wbc.RobotMap, iterations: int = wbc.QP_ITERATIONS):
     """A ``controller`` callable for :func:`jaxsim.integrate.rollout`: parameters
-    ``(gains, plan)``, reference the time (s), readings from :func:`hand_force_sensors`;
+    ``(gains, plan)``, reference the time (s), readings from :func:`walking_sensors`;
     one whole-body QP tick (:func:`jaxsim.control.wbc.solve`, ``iterations`` active-set
-    iterations) on ``model``, the controller's model of the robot."""
+    iterations) on ``model``, the controller's model of the robot, with the hand forces
+    and the measured ZMP of :func:`walking_sensors`."""
     def controller(params, t, sensed, cs):
         gains, plan = params
-        qpos, qvel, hands = sensed
+        qpos, qvel, hands, zmp = sensed
         cmd = command(rmap, plan, t)
         out, cs = wbc.solve(model, rmap, gains, cmd, qpos, qvel, cs, hands,
-                            iterations=iterations)
+                            iterations=iterations, zmp_measured=zmp)
         return out.ctrl, cs
     return controller
 
@@ -110,5 +118,5 @@ def walk_rollout(model, scene, rmap: wbc.RobotMap, gains: wbc.WBCGains, plan: Wa
         model, scene, state, n_control, dt=DT, control_every=CONTROL_EVERY,
         save_every=save_every, controller=wbc_controller(cm, rmap, iterations),
         controller_params=(gains, plan), controller_state=controller_state,
-        reference=lambda t: t, sensors=hand_force_sensors(rmap), log=log, health=health,
+        reference=lambda t: t, sensors=walking_sensors(rmap), log=log, health=health,
         step_offset=step_offset, checkpoint=checkpoint)

@@ -144,7 +144,8 @@ def command(rmap: wbc.RobotMap, plan: WalkPlan, t) -> wbc.WBCCommand:
     # an arm whose hand has a task gives up its joint task (hand weight 1: 5 % left)
     jw = plan.joint_weight * (1.0 - 0.95 * jnp.clip(hw @ plan.hand_arm_mask, 0.0, 1.0))
     return wbc.WBCCommand(
-        com=com, com_vel=com_vel, com_acc=com_acc, dcm_ref=r.dcm, omega=plan.ref.omega,
+        com=com, com_vel=com_vel, com_acc=com_acc, dcm_ref=r.dcm, zmp_ref=r.zmp,
+        omega=plan.ref.omega,
         foot_pos=feet[:, :3], foot_vel=fv[:, :3], foot_acc=fa[:, :3], foot_yaw=feet[:, 3],
         foot_yaw_vel=fv[:, 3], foot_yaw_acc=fa[:, 3], contact=r.contact, torso_rpy=torso,
         torso_omega=torso_w, q_ref=q_ref, qd_ref=qd_ref, qdd_ref=qdd_ref,

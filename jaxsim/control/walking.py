@@ -456,9 +456,14 @@ def measured_feet(setup: WalkSetup):
 
 def make_plan(setup: WalkSetup, gait: R.GaitParams, *, wave_hand=False,
               arm_compensation=False, num_samples: int | None = None, terrain_fn=None,
-              torso=None, com_offset=None, hand_pos=None, hand_weight=None, hand_force=None,
-              hand_select=None, q_offset=None, dtype=jnp.float32) -> WalkPlan:
-    """The :class:`WalkPlan` of a walk from the robot's measured start feet and CoM."""
+              foothold_heights=None, torso=None, com_offset=None, hand_pos=None,
+              hand_weight=None, hand_force=None, hand_select=None, q_offset=None,
+              dtype=jnp.float32) -> WalkPlan:
+    """The :class:`WalkPlan` of a walk from the robot's measured start feet and CoM.
+
+    Footholds follow ``terrain_fn(x, y) -> z`` (a Python callable: each new one compiles
+    the footstep planner once) or, given instead, ``foothold_heights`` (S,) m (an array:
+    plans of many terrains of one layout share one compilation)."""
     m, rm = setup.model, setup.rmap
     feet = measured_feet(setup)
     ground = feet[:, 2].copy()
@@ -467,6 +472,9 @@ def make_plan(setup: WalkSetup, gait: R.GaitParams, *, wave_hand=False,
     sl = jnp.asarray(np.concatenate([feet[0, :2], [ground[0], feet[0, 3]]]), dtype)
     sr = jnp.asarray(np.concatenate([feet[1, :2], [ground[1], feet[1, 3]]]), dtype)
     fs = R.footstep_plan(gait, sl, sr, terrain_fn)
+    if foothold_heights is not None:
+        fs = fs.replace(footholds=fs.footholds.at[:, 2].set(
+            jnp.asarray(foothold_heights, fs.footholds.dtype)))
     ref = R.walking_reference(gait, fs, REF_DT, num_samples=num_samples)
     topo = m.topo
     qa = np.asarray([wbc._qadr_of_dof(topo, d) for d in rm.joint_dofs])

@@ -14,7 +14,8 @@ motor limits (``h`` = Coriolis + gravity − joint springs/dampers).
 
 Tasks (all world frame; PD laws of the form ``a* = a_ref + K_D (v_ref − v) + K_P (x_ref − x)``):
 
-* **CoM** (3 rows): the paper's eq. (54) on each axis.
+* **CoM** (3 rows): the paper's eq. (54) on each axis, plus optional DCM feedback and
+  measured-ZMP feedback on the horizontal rows (``dcm_k``, ``zmp_k``).
 * **Feet** (6 rows each, sole centre): a *swing* foot tracks its reference pose (position
   PD + orientation PD to ``R_z(yaw)``, i.e. a flat sole); a *stance* foot gets zero
   acceleration plus feedback on its **measured** drift — velocity damping and an
@@ -105,6 +106,11 @@ class WBCGains:
     CoM (eq. 54): ``com_kp``, ``com_kd`` (3,) per axis.
     DCM feedback on the CoM reference: ``dcm_k`` (-) adds ``dcm_k ω (ξ_ref − ξ)`` to the
     horizontal CoM acceleration, ``ξ = c + ċ/ω`` the measured DCM (0: off).
+    ZMP feedback: ``zmp_k`` (-) adds ``zmp_k ω² (p − p_ref)`` to it, ``p`` the measured
+    ZMP of the sole forces (eq. 51) and ``p_ref`` the reference ZMP: in the cart-table
+    model ``p = c − c̈/ω²``, so a ZMP behind its reference means the CoM accelerates less
+    than commanded, and the command is raised by that deficit (0: off; the term fades out
+    as the sole force drops below the robot's weight).
     Swing foot: ``swing_kp``/``swing_kd`` (position), ``swing_kp_rot``/``swing_kd_rot``.
     Stance foot: ``stance_kd`` (damping of the measured sole velocity), ``stance_kp_rot``/
     ``stance_kd_rot`` (orientation back to flat), ``stance_kp`` (position pull towards the
@@ -125,6 +131,7 @@ class WBCGains:
     com_kp: jax.Array = (60.0, 60.0, 100.0)
     com_kd: jax.Array = (15.0, 15.0, 20.0)
     dcm_k: float = 0.0
+    zmp_k: float = 0.0
     swing_kp: float = 600.0
     swing_kd: float = 50.0
     swing_kp_rot: float = 400.0
@@ -298,8 +305,8 @@ def robot_map(model: Model, points, feet: Sequence[str] = ("l_foot", "r_foot"),
 class WBCCommand:
     """Desired motion at one control tick (world frame, SI).
 
-    ``com``/``com_vel``/``com_acc`` (3,); ``dcm_ref`` (2,) reference DCM and ``omega`` ()
-    the LIPM ω (for the DCM term). Feet [left, right]: ``foot_pos``/``foot_vel``/
+    ``com``/``com_vel``/``com_acc`` (3,); ``dcm_ref`` (2,) reference DCM, ``zmp_ref`` (2,)
+    reference ZMP and ``omega`` () the LIPM ω (for the DCM and ZMP terms). Feet [left, right]: ``foot_pos``/``foot_vel``/
     ``foot_acc`` (2, 3) sole centre; ``foot_yaw``/``foot_yaw_vel``/``foot_yaw_acc`` (2,);
     ``contact`` (2,) 1 = stance (forces allowed), 0 = swing. Torso: ``torso_rpy`` (3,)
     roll, pitch, yaw (rad; R = Rz Ry Rx) and ``torso_omega`` (3,) world rad/s. Joints:
@@ -316,6 +323,7 @@ class WBCCommand:
     com_vel: jax.Array
     com_acc: jax.Array
     dcm_ref: jax.Array
+    zmp_ref: jax.Array
     omega: jax.Array
     foot_pos: jax.Array
     foot_vel: jax.Array
@@ -411,7 +419,7 @@ def rotation_error(R_des, R):
 # --------------------------------------------------------------------------------------
 
 
-def pdas_box_qp(H, g, lo, hi, x0, mu0, iterations: int, prox=1e-3):
+def pdas_box_qp(H, g, lo, hi, x0, mu0, iterations: int, prox=1e-3, solve=spd.implicit_solve):
     """Fixed-iteration proximal primal-dual active-set method for
     ``min ½ xᵀHx + gᵀx, lo ≤ x ≤ hi`` (H positive semi-definite), Jacobi-scaled.
 
@@ -425,7 +433,10 @@ def pdas_box_qp(H, g, lo, hi, x0, mu0, iterations: int, prox=1e-3):
     well conditioned; flat directions — internal contact forces that move nothing — keep
     their warm-started value and are drawn to zero by the force regularisation over the
     following ticks). The result is projected onto the box. Returns ``(x, μ, last step
-    size)``, unscaled."""
+    size)``, unscaled. ``solve(K, rhs)`` solves each iteration's SPD system (default
+    :func:`jaxsim.spd.implicit_solve`, whose derivative reuses its factor;
+    :func:`jaxsim.spd.cholesky_solve` differentiates through the factorisation).
+    """
     d = 1.0 / jnp.sqrt(jnp.maximum(jnp.diag(H), 1e-30))
     Hs = H * d[:, None] * d[None, :]
     gs = g * d
@@ -442,7 +453,7 @@ def pdas_box_qp(H, g, lo, hi, x0, mu0, iterations: int, prox=1e-3):
         xf = jnp.where(act_lo, los, jnp.where(act_hi, his, 0.0))
         K = jnp.where(a[:, None] | a[None, :], 0.0, Hp) + jnp.diag(a.astype(H.dtype))
         rhs = jnp.where(a, xf, -gs + prox * x - Hp @ xf)
-        xn = spd.implicit_solve(K, rhs)
+        xn = solve(K, rhs)
         mu = jnp.where(a, Hs @ xn + gs + prox * (xn - x), 0.0)
         return xn, mu, jnp.max(jnp.abs(xn - x))
 
@@ -473,15 +484,17 @@ class TickQP:
 
 
 def solve(model: Model, rmap: RobotMap, gains: WBCGains, cmd: WBCCommand, qpos, qvel,
-          state: WBCState, hand_force_measured=None, iterations: int = QP_ITERATIONS):
+          state: WBCState, hand_force_measured=None, iterations: int = QP_ITERATIONS,
+          zmp_measured=None):
     """One control tick: the task-space inverse dynamics QP (module docstring).
 
     ``qpos`` (nq,), ``qvel`` (nv,): the measured (true) state, MuJoCo layout.
     ``hand_force_measured`` (2, 3) N: contact force *on* each hand from the environment
     (world; ``None``: zero) — enters eq. (1) as a known external force and closes the hand
-    force loop. ``iterations`` (static): fixed number of QP iterations. Returns
-    ``(WBCOutput, WBCState)``."""
-    qp = build_qp(model, rmap, gains, cmd, qpos, qvel, hand_force_measured)
+    force loop. ``zmp_measured``: ``(p (2,) m, F_z () N)``, the measured ZMP of the sole
+    forces and their total vertical force (``None``: no ZMP feedback). ``iterations``
+    (static): fixed number of QP iterations. Returns ``(WBCOutput, WBCState)``."""
+    qp = build_qp(model, rmap, gains, cmd, qpos, qvel, hand_force_measured, zmp_measured)
     x, new_state, res = solve_qp(qp, state, iterations)
     return finish(model, rmap, qp, x, res), new_state
 
@@ -511,7 +524,7 @@ def finish(model: Model, rmap: RobotMap, qp: TickQP, x, res) -> WBCOutput:
 
 
 def build_qp(model: Model, rmap: RobotMap, gains: WBCGains, cmd: WBCCommand, qpos, qvel,
-             hand_force_measured=None) -> TickQP:
+             hand_force_measured=None, zmp_measured=None) -> TickQP:
     """Assemble the tick's QP (tasks, eliminated base rows, bounds): :class:`TickQP`."""
     topo = model.topo
     dt = qvel.dtype
@@ -550,6 +563,10 @@ def build_qp(model: Model, rmap: RobotMap, gains: WBCGains, cmd: WBCCommand, qpo
     a_com = cmd.com_acc + kd * (cmd.com_vel - vcom) + kp * (cmd.com - com)
     xi = com[:2] + vcom[:2] / cmd.omega
     a_com = a_com.at[:2].add(gains.dcm_k * cmd.omega * (cmd.dcm_ref - xi))
+    if zmp_measured is not None:
+        p, fz = zmp_measured
+        load = jnp.clip(fz / (m_robot * jnp.linalg.norm(model.gravity)), 0.0, 1.0)
+        a_com = a_com.at[:2].add(gains.zmp_k * load * cmd.omega ** 2 * (p - cmd.zmp_ref))
     task(Jcom, a_com, com_bias, gains.w_com)
 
     # ---- feet

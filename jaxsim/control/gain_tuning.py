@@ -1,0 +1,527 @@
+"""Tuning the walking controller's gains by gradient over perturbed walks (``jaxsim tune gains``).
+
+A tuning task walks the built-in humanoid (or another with the walking parts) over blocks
+of random heights under a batch of perturbed **conditions** (:class:`Conditions`):
+
+* terrain: every foothold's block 0 to ``block_height`` high (m), the footholds following
+  it (plans of one layout, one compilation);
+* a shove on the torso: a horizontal force of up to ``shove_force`` N in a random
+  direction for ``shove_duration`` s at a random time of the walk;
+* link-mass errors: every link's mass (and inertia) scaled by 1 ± ``mass_error`` in the
+  physics, while the controller plans with the nominal model;
+* contact spread: the contact stiffness scaled log-uniformly in ``stiffness_scale`` and
+  μs uniform in ``mu_static`` (μd = 0.8 μs);
+* initial-state noise: N(0, ``noise``²) on every velocity at the start of the horizon.
+
+Each rollout starts at ``t0`` (the last 0.4 s of the standing phase before the first
+step), from the state the default controller reaches there under that condition
+(simulated once, no gradient: the standing phase is the same for every gain set worth
+keeping and costs 1.2 s of simulation per rollout), and walks ``horizon_steps`` steps.
+The loss of a condition (:func:`condition_losses`) is, over the horizon's control periods,
+
+    L = w_zmp  e_zmp  / e_zmp⁰  +  w_com  e_com / e_com⁰  +  w_effort  e_τ / e_τ⁰  +  w_fall  F
+
+with ``e_zmp`` the support-weighted mean squared ZMP tracking error (measured eq. 51 ZMP
+against the reference), ``e_com`` the mean squared CoM tracking error (against the
+commanded CoM), ``e_τ`` the mean squared motor command relative to its limit, the ``⁰``
+values those of the default gains on the training conditions (so the default gains score
+``w_zmp + w_com + w_effort`` plus their fall penalty), and ``F`` a differentiable fall
+penalty: the mean over periods of ``softplus((h_fall − h)/w) w / w`` with ``h`` the base
+height above the feet, ``h_fall`` = :data:`FALL_MARGIN_HEIGHT`. The task's loss is the
+mean over conditions. Gains are tuned in log space (one scale per named gain, vectors
+scaled as a whole) except those whose default is 0 (``dcm_k``), tuned as values.
+
+Truncation: ``window`` splits the horizon into windows between which the gradient is
+stopped (the state carries on); ``inf`` differentiates the whole horizon.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxsim import actuator, kinematics
+from jaxsim import terrain as terrain_lib
+from jaxsim.control import closed_loop, walking, wbc
+from jaxsim.control import reference as ref_lib
+from jaxsim.control.plan import command
+from jaxsim.tune import TuneInputError
+from jaxsim.types import pytree_dataclass
+
+DEFAULT_GAINS = ("com_kp", "com_kd", "dcm_k", "zmp_k", "swing_kp", "swing_kd", "torso_kp",
+                 "torso_kd", "joint_kp", "joint_kd", "w_com", "w_torso")
+"""The gains ``jaxsim tune gains`` tunes by default."""
+LOSS_WEIGHTS = {"zmp": 1.0, "com": 1.0, "effort": 0.1, "fall": 10.0}
+FALL_MARGIN_HEIGHT = 0.55
+"""Base height above the feet (m) below which the fall penalty grows (the fall check's
+threshold is :data:`jaxsim.control.walking.FALL_BASE_HEIGHT`, 0.45 m)."""
+FALL_WIDTH = 0.02
+SUPPORT_FORCE = 20.0
+"""Vertical sole force (N) above which a period counts for the ZMP error (a smooth step of
+width 5 N)."""
+T0_BEFORE_STEP = 0.4
+"""The horizon starts this long (s) before the first double support begins to shift."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Spread:
+    """Ranges of the perturbed conditions (see the module docstring; SI units)."""
+
+    block_height: float = 0.04
+    shove_force: float = 60.0
+    shove_duration: float = 0.1
+    mass_error: float = 0.10
+    stiffness_scale: tuple[float, float] = (0.6, 1.5)
+    mu_static: tuple[float, float] = (0.6, 1.0)
+    noise: float = 0.03
+
+
+@pytree_dataclass
+class Conditions:
+    """A batch of B perturbed conditions (array leaves with a leading axis B).
+
+    Attributes:
+      mass_scale: (B, nbody) factor on each body's mass and inertia (physics only).
+      stiffness_scale: (B,) factor on the contact stiffness.
+      mu_static: (B,) static friction (μd = 0.8 μs).
+      block_height: (B, NB) m, the height of each terrain block.
+      shove_force: (B, 3) N, world, on the torso origin.
+      shove_start: (B,) s.
+      qvel_noise: (B, nv) added to the start velocity.
+    """
+
+    mass_scale: jax.Array
+    stiffness_scale: jax.Array
+    mu_static: jax.Array
+    block_height: jax.Array
+    shove_force: jax.Array
+    shove_start: jax.Array
+    qvel_noise: jax.Array
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Task:
+    """A tuning task: the scene, the gait, the horizon and the batched conditions.
+
+    Attributes:
+      loaded: the robot's model alone; blocks: the blocks' layout ``[(x0, x1, y0, y1,
+        h), ...]`` (:func:`jaxsim.control.walking.uneven_blocks`; heights per condition).
+      setup: :class:`jaxsim.control.walking.WalkSetup` of the robot on the blocks.
+      gait: the walk's :class:`~jaxsim.control.reference.GaitParams`.
+      spread: :class:`Spread`. t0: start of the horizon (s); n_control: its periods.
+      window: periods per truncation window (``n_control``: none).
+      train, heldout: :class:`Prepared` condition batches.
+    """
+
+    loaded: object
+    blocks: tuple
+    setup: walking.WalkSetup
+    gait: ref_lib.GaitParams
+    spread: Spread
+    t0: float
+    n_control: int
+    window: int
+    train: Prepared
+    heldout: Prepared
+
+
+@pytree_dataclass
+class Prepared:
+    """A batch of conditions ready to roll out from ``t0``: ``conditions``, their plans
+    (batched :class:`~jaxsim.control.plan.WalkPlan`), start states and QP warm starts."""
+
+    conditions: Conditions
+    plans: object
+    states: object
+    controller_states: object
+
+
+def _block_terrain(terrain, heights):
+    """The terrain with its world boxes (the blocks, z ∈ [−0.05, h]) at ``heights``."""
+    base = 0.05
+    centre = terrain.box_center.at[:, 2].set(0.5 * (heights - base))
+    half = terrain.box_half.at[:, 2].set(0.5 * (heights + base))
+    return terrain.replace(box_center=centre, box_half=half)
+
+
+def physics_of(setup: walking.WalkSetup, cond: Conditions, spread: Spread):
+    """``(model, scene)`` of the physics under one condition (unbatched leaves)."""
+    model, scene = setup.model, setup.scene
+    m = model.replace(body_mass=model.body_mass * cond.mass_scale,
+                      body_inertia=model.body_inertia * cond.mass_scale[:, None, None])
+    c = scene.contact
+    dt = jnp.asarray(c.stiffness).dtype
+    c = c.replace(stiffness=c.stiffness * cond.stiffness_scale,
+                  mu_static=jnp.broadcast_to(cond.mu_static, jnp.shape(c.mu_static)).astype(dt),
+                  mu_dynamic=jnp.broadcast_to(0.8 * cond.mu_static,
+                                              jnp.shape(c.mu_dynamic)).astype(dt))
+    torso = setup.rmap.torso_body
+    shove = actuator.Shove(body=jnp.asarray([torso], jnp.int32),
+                           force=cond.shove_force[None].astype(dt),
+                           point=jnp.zeros((1, 3), dt), start=cond.shove_start[None],
+                           duration=jnp.full((1,), spread.shove_duration, dt))
+    return m, scene.replace(contact=c, terrain=_block_terrain(scene.terrain, cond.block_height),
+                            shoves=shove)
+
+
+def sample_conditions(setup: walking.WalkSetup, spread: Spread, n: int, seed: int,
+                      shove_window: tuple[float, float]) -> Conditions:
+    """``n`` conditions drawn from ``spread`` (numpy ``default_rng(seed)``); shove times
+    uniform in ``shove_window`` (s)."""
+    rng = np.random.default_rng(seed)
+    topo = setup.model.topo
+    nb = setup.scene.terrain.num_boxes
+    dt = np.asarray(setup.model.body_mass).dtype
+    mass = 1.0 + spread.mass_error * rng.uniform(-1.0, 1.0, size=(n, topo.nbody))
+    mass[:, [b for b in range(topo.nbody) if b not in setup.rmap.robot_bodies]] = 1.0
+    lo, hi = np.log(spread.stiffness_scale)
+    ang = rng.uniform(0.0, 2 * np.pi, size=n)
+    mag = spread.shove_force * rng.uniform(0.0, 1.0, size=n)
+    force = np.stack([mag * np.cos(ang), mag * np.sin(ang), np.zeros(n)], -1)
+    return Conditions(
+        mass_scale=jnp.asarray(mass, dt),
+        stiffness_scale=jnp.asarray(np.exp(rng.uniform(lo, hi, size=n)), dt),
+        mu_static=jnp.asarray(rng.uniform(*spread.mu_static, size=n), dt),
+        block_height=jnp.asarray(rng.uniform(0.0, spread.block_height, size=(n, nb)), dt),
+        shove_force=jnp.asarray(force, dt),
+        shove_start=jnp.asarray(rng.uniform(*shove_window, size=n), dt),
+        qvel_noise=jnp.asarray(spread.noise * rng.normal(size=(n, topo.nv)), dt))
+
+
+@jax.jit
+def _foothold_heights(terrain, xy):
+    return jax.vmap(lambda p: terrain_lib.height(terrain, p)[0])(xy)
+
+
+# ------------------------------------------------------------------------------------------
+# rollouts and losses
+# ------------------------------------------------------------------------------------------
+
+
+def tuning_log(rmap: wbc.RobotMap):
+    """A per-period ``log`` for :func:`jaxsim.control.closed_loop.walk_rollout` with what
+    the loss and the fall check need: time (s), measured ZMP (2,) m (eq. 51 over the sole
+    points) and total sole force z (N), robot CoM (3,) m, base height above the feet
+    (m), mean squared motor command relative to its limit, whether a fall-check point is
+    in loaded contact with the ground, and :func:`jaxsim.control.closed_loop.contact_log`'s
+    state and contact record (for run files)."""
+    def log(model, scene, state, info):
+        c = info.contact
+        sole = np.asarray(closed_loop.sole_indices(scene.points, rmap), int)
+        fz = jnp.maximum(c.force[sole, 2], 0.0)
+        total = jnp.sum(fz)
+        safe = jnp.where(total > 1e-6, total, 1.0)
+        zmp = jnp.sum(fz[:, None] * c.position[sole, :2], 0) / safe
+        kin = kinematics.forward_kinematics(model, state.qpos)
+        com, _ = wbc.robot_com(model, rmap, kin)
+        fb = np.asarray(rmap.foot_bodies)
+        soles = kin.body_pos[fb] + jnp.einsum("fij,fj->fi", kin.body_rot[fb], rmap.sole_centre)
+        base_h = state.qpos[2] - jnp.mean(soles[:, 2])
+        limit = jnp.maximum(jnp.abs(rmap.tau_limit[:, 1]), 1e-9) / rmap.gear
+        effort = jnp.mean((info.ctrl / limit) ** 2)
+        fall = np.asarray(scene.points.fall, int)
+        grounded = jnp.any(c.active[fall] & (c.normal[fall, 2] > walking.GROUND_NORMAL_Z)
+                           & (c.force[fall, 2] > 0))
+        out = closed_loop.contact_log(model, scene, state, info)
+        out.update(zmp=zmp, support=total, com=com, base_height=base_h, effort=effort,
+                   fall_ground=grounded)
+        return out
+    return log
+
+
+def rollout_terms(task: Task, gains: wbc.WBCGains, cond: Conditions, plan, state, cstate):
+    """Per-period signals of one condition's horizon (dict of (n_control, ...) arrays) and
+    its health, with the gradient stopped between truncation windows."""
+    setup = task.setup
+    model, scene = physics_of(setup, cond, task.spread)
+    log = tuning_log(setup.rmap)
+    n_win = task.n_control // task.window
+
+    def window(carry, _):
+        st, cs, hl = jax.lax.stop_gradient(carry) if n_win > 1 else carry
+        st, cs, hl, logs = closed_loop.walk_rollout(model, scene, setup.rmap, gains, plan, st,
+                                                    cs, task.window, controller_model=setup.model,
+                                                    log=log, health=hl)
+        return (st, cs, hl), logs
+
+    from jaxsim.integrate import healthy
+
+    (st, cs, hl), logs = jax.lax.scan(window, (state, cstate, healthy()), None, length=n_win)
+    logs = jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]), logs)
+    rmap = setup.rmap
+    zref, cref = jax.vmap(lambda t: (ref_lib.sample(plan.ref, t).zmp,
+                                     command(rmap, plan, t).com))(logs["time"])
+    logs["zmp_ref"], logs["com_ref"] = zref, cref
+    return logs, hl
+
+
+def condition_losses(logs: dict) -> dict:
+    """Unnormalised loss terms of one condition from :func:`rollout_terms`' signals:
+    ``zmp`` (m²), ``com`` (m²), ``effort`` (-), ``fall`` (-)."""
+    w = jax.nn.sigmoid((logs["support"] - SUPPORT_FORCE) / 5.0)
+    ez = jnp.sum((logs["zmp"] - logs["zmp_ref"]) ** 2, -1)
+    ec = jnp.sum((logs["com"] - logs["com_ref"]) ** 2, -1)
+    fall = jax.nn.softplus((FALL_MARGIN_HEIGHT - logs["base_height"]) / FALL_WIDTH)
+    return {"zmp": jnp.sum(w * ez) / jnp.maximum(jnp.sum(w), 1.0), "com": jnp.mean(ec),
+            "effort": jnp.mean(logs["effort"]), "fall": jnp.mean(fall)}
+
+
+def fell(logs: dict, health) -> jax.Array:
+    """The walking fall check on a horizon: base within
+    :data:`~jaxsim.control.walking.FALL_BASE_HEIGHT` of the feet, a fall-check point on
+    the ground, or divergence (bool)."""
+    return (jnp.any(logs["base_height"] < walking.FALL_BASE_HEIGHT)
+            | jnp.any(logs["fall_ground"]) | health.diverged)
+
+
+def batch_terms(task: Task, gains: wbc.WBCGains, prepared: Prepared, keep_logs: bool = False):
+    """Loss terms (dict of (B,)) and fall flags (B,) of every condition of ``prepared``;
+    with ``keep_logs`` also the per-period signals (dict of (B, n_control, ...))."""
+    def one(cond, plan, st, cs):
+        logs, hl = rollout_terms(task, gains, cond, plan, st, cs)
+        out = (condition_losses(logs), fell(logs, hl))
+        return out + ((logs, hl) if keep_logs else ())
+
+    return jax.vmap(one)(prepared.conditions, prepared.plans, prepared.states,
+                         prepared.controller_states)
+
+
+evaluate = jax.jit(batch_terms, static_argnums=(0, 3))
+"""Jitted :func:`batch_terms` (the task and ``keep_logs`` static): batches of the same
+size share one compilation."""
+
+
+def total_loss(terms: dict, scales: dict) -> jax.Array:
+    """The task loss (mean over conditions) from :func:`batch_terms`' terms and the
+    default gains' ``scales`` of the normalised terms (module docstring)."""
+    out = 0.0
+    for k, w in LOSS_WEIGHTS.items():
+        out = out + w * jnp.mean(terms[k]) / (scales[k] if k in scales else 1.0)
+    return out
+
+
+# ------------------------------------------------------------------------------------------
+# building a task
+# ------------------------------------------------------------------------------------------
+
+
+def gain_parameters(names, defaults: wbc.WBCGains):
+    """``(to_gains, x0, log_scaled)``: ``to_gains(x)`` the gains with the named ones set
+    from ``x`` (n,) — ``default · exp(x)`` for gains with a non-zero default, ``x``
+    itself for those whose default is zero — and ``x0`` the defaults' coordinates."""
+    bad = [n for n in names if n not in wbc.GAIN_NAMES]
+    if bad:
+        raise TuneInputError(f"unknown controller gain {bad[0]!r} (known: "
+                             f"{', '.join(wbc.GAIN_NAMES)})")
+    log_scaled = tuple(bool(np.any(np.asarray(getattr(defaults, n)) != 0)) for n in names)
+    x0 = np.array([0.0 if ls else float(np.mean(np.asarray(getattr(defaults, n))))
+                   for n, ls in zip(names, log_scaled)])
+
+    def to_gains(x):
+        changes = {}
+        for i, (n, ls) in enumerate(zip(names, log_scaled)):
+            d = jnp.asarray(getattr(defaults, n))
+            changes[n] = (d * jnp.exp(x[i]) if ls else jnp.broadcast_to(x[i], d.shape)
+                          ).astype(d.dtype)
+        return defaults.replace(**changes)
+
+    return to_gains, x0, log_scaled
+
+
+@functools.partial(jax.jit, static_argnames=("n_control",))
+def _warm_start(setup_model, scene, rmap, gains, plan, state, cstate, n_control: int):
+    st, cs, hl, _ = closed_loop.walk_rollout(setup_model, scene, rmap, gains, plan, state,
+                                             cstate, n_control, log=lambda *a: ())
+    return st, cs, hl
+
+
+def prepare(task_setup: walking.WalkSetup, gait, spread: Spread, conds: Conditions, t0: float,
+            gains: wbc.WBCGains, seed: int) -> Prepared:
+    """Plans (footholds on each condition's blocks), start states at ``t0`` (the default
+    ``gains`` walked there under each condition, then velocity noise) and QP warm
+    starts."""
+    setup = task_setup
+    S = ref_lib.num_swings(gait)
+    plan0 = walking.make_plan(setup, gait)
+    xy = plan0.ref.footsteps.footholds[:, :2]
+    plans, states, cstates = [], [], []
+    n0 = round(t0 / closed_loop.DT / closed_loop.CONTROL_EVERY)
+    B = conds.stiffness_scale.shape[0]
+    for b in range(B):
+        cond = jax.tree_util.tree_map(lambda x: x[b], conds)
+        model, scene = physics_of(setup, cond, spread)
+        h = _foothold_heights(scene.terrain, xy)
+        assert h.shape[0] == S
+        plan = walking.make_plan(setup, gait, foothold_heights=h)
+        cs0 = walking.initial_controller_state(setup, gains, plan)
+        st, cs, hl = _warm_start(model, scene, setup.rmap, gains, plan, setup.state0, cs0,
+                                 n_control=n0)
+        if bool(hl.diverged):
+            raise RuntimeError("a condition's standing phase diverged")
+        st = st.replace(qvel=st.qvel + cond.qvel_noise)
+        plans.append(plan)
+        states.append(st)
+        cstates.append(cs)
+    stack = lambda xs: jax.tree_util.tree_map(lambda *a: jnp.stack(a), *xs)
+    return Prepared(conds, stack(plans), stack(states), stack(cstates))
+
+
+def make_task(loaded, *, horizon_steps: int = 2, train: int = 8, heldout: int = 16,
+              seed: int = 0, spread: Spread | None = None, window: float = math.inf,
+              params: dict | None = None) -> Task:
+    """A :class:`Task`: ``loaded`` (a humanoid with the walking parts) walking
+    ``horizon_steps`` steps over blocks, ``train`` training conditions from ``seed`` and
+    ``heldout`` others from another seed (``seed + 1``), never trained on. ``params``: a
+    parameter file's dict (contact / actuator / controller values of the set-up)."""
+    if horizon_steps < 1 or train < 1 or heldout < 1:
+        raise TuneInputError("--horizon-steps, --train and --heldout must be >= 1")
+    spread = spread or Spread()
+    params = params or {}
+    _, gait_kw = walking.split_controller_params(params.get("controller"))
+    gait = walking.default_gait(horizon_steps, **gait_kw)
+    gait = gait.replace(swing_clearance=max(float(gait.swing_clearance), 0.07))
+    base = walking.make_setup(loaded, params)
+    x0 = float(walking.measured_feet(base)[:, 0].mean())
+    blocks = walking.uneven_blocks(horizon_steps, float(gait.step_length), x0)
+    setup = walking.make_setup(walking.add_blocks(loaded, blocks), params)
+    if setup.scene.terrain.num_boxes != len(blocks):
+        raise TuneInputError("the model's own world boxes would be moved as blocks: gain "
+                             "tuning needs a model whose only world boxes are the blocks")
+    t_first = float(gait.init_hold)
+    t0 = t_first - T0_BEFORE_STEP
+    t_end = t_first + horizon_steps * (float(gait.ss_duration) + float(gait.ds_duration)) + float(
+        gait.ds_duration)
+    period = closed_loop.DT * closed_loop.CONTROL_EVERY
+    n_control = round((t_end - t0) / period)
+    win = n_control if not np.isfinite(window) else max(1, round(window / period))
+    n_control = -(-n_control // win) * win
+    gains = walking.walk_gains(params)
+    shove_window = (t_first, t_end - 0.3)
+    tr = sample_conditions(setup, spread, train, seed, shove_window)
+    ho = sample_conditions(setup, spread, heldout, seed + 1, shove_window)
+    return Task(loaded, tuple(blocks), setup, gait, spread, t0, n_control, win,
+                prepare(setup, gait, spread, tr, t0, gains, seed),
+                prepare(setup, gait, spread, ho, t0, gains, seed + 1))
+
+
+# ------------------------------------------------------------------------------------------
+# the job
+# ------------------------------------------------------------------------------------------
+
+
+def _gain_values(gains: wbc.WBCGains, names) -> dict:
+    """{name: float or list} of the named gains (JSON-able, the parameter-file format)."""
+    out = {}
+    for n in names:
+        v = np.asarray(getattr(gains, n), np.float64)
+        out[n] = v.tolist() if v.ndim else float(v)
+    return out
+
+
+def heldout_report(task: Task, gains: wbc.WBCGains, scales: dict) -> tuple[dict, dict]:
+    """Loss, loss terms (normalised) and fall rate of ``gains`` on the held-out
+    conditions, and the run-file arrays of the first held-out condition."""
+    terms, falls, logs, health = evaluate(task, gains, task.heldout, True)
+    per = sum(w * np.asarray(terms[k]) / scales.get(k, 1.0) for k, w in LOSS_WEIGHTS.items())
+    report = {"loss": float(total_loss(terms, scales)),
+              "terms": {k: float(jnp.mean(v) / scales.get(k, 1.0)) for k, v in terms.items()},
+              "fall_rate": float(np.mean(np.asarray(falls))),
+              "condition_losses": np.asarray(per, np.float64).tolist()}
+    return report, _run_arrays(task, logs, health)
+
+
+def run_tuning(loaded, names=DEFAULT_GAINS, *, out_dir, train: int = 8, heldout: int = 16,
+               horizon_steps: int = 2, iterations: int = 40, lr: float = 0.1, seed: int = 0,
+               window: float = math.inf, params: dict | None = None,
+               progress: bool = True) -> dict:
+    """``jaxsim tune gains``: Adam on the task loss (module docstring) over ``train``
+    conditions, the held-out loss and fall rate before and after, and the outputs in
+    ``out_dir``: ``summary.json``, ``params.json`` (the given ``params`` with the tuned
+    gains in ``controller``), ``loss.png``, ``trajectory.npz`` (the tuned walk on the
+    first held-out condition) and ``checkpoint.npz`` (resumed by a rerun)."""
+    import time as _time
+    from pathlib import Path
+
+    from jaxsim import runfile, tune
+
+    out = Path(out_dir)
+    params = {k: dict(v) for k, v in (params or {}).items()}
+    defaults = walking.walk_gains(params)
+    to_gains, x0, log_scaled = gain_parameters(tuple(names), defaults)
+    t_start = _time.perf_counter()
+    task = make_task(loaded, horizon_steps=horizon_steps, train=train, heldout=heldout,
+                     seed=seed, window=window, params=params)
+    build_s = _time.perf_counter() - t_start
+    dtype = jnp.asarray(defaults.w_com).dtype
+
+    base_terms, _ = evaluate(task, defaults, task.train, False)
+    scales = {k: float(jnp.mean(base_terms[k])) for k in ("zmp", "com", "effort")}
+
+    def loss(x):
+        terms, _ = batch_terms(task, to_gains(x), task.train)
+        return total_loss(terms, scales)
+
+    value_and_grad = jax.jit(jax.value_and_grad(loss))
+    problem = tune.Problem(tuple(names), np.asarray(x0), lambda x: value_and_grad(
+        jnp.asarray(x, dtype)), loss, lambda x: _gain_values(to_gains(jnp.asarray(x, dtype)),
+                                                             names))
+    definition = {"job": "gains", "model": loaded.source, "gains": list(names),
+                  "train": train, "heldout": heldout, "horizon_steps": horizon_steps,
+                  "iterations": iterations, "lr": lr, "seed": seed, "window": window,
+                  "params": params}
+    before, _ = heldout_report(task, defaults, scales)
+    history = tune.optimise(problem, optimizer="adam", iterations=iterations, lr=lr,
+                            out_dir=out, definition=definition, progress=progress,
+                            desc="tuning gains")
+    best = int(np.argmin(history.losses))
+    tuned = to_gains(jnp.asarray(history.xs[best], dtype))
+    after, arrays = heldout_report(task, tuned, scales)
+    summary = {
+        "job": "gains", "model": loaded.source, "gains": list(names),
+        "log_scaled": dict(zip(names, log_scaled)), "optimizer": "adam", "lr": lr,
+        "train": train, "heldout": heldout, "horizon_steps": horizon_steps,
+        "horizon_s": task.n_control * closed_loop.DT * closed_loop.CONTROL_EVERY,
+        "horizon_start_s": task.t0, "window_s": None if not np.isfinite(window) else window,
+        "loss_initial": float(history.losses[0]), "loss_final": float(history.losses[best]),
+        "loss_final_iteration": best,
+        "heldout_loss_initial": before["loss"], "heldout_loss_final": after["loss"],
+        "heldout_terms_initial": before["terms"], "heldout_terms_final": after["terms"],
+        "fall_rate_initial": before["fall_rate"], "fall_rate_final": after["fall_rate"],
+        "heldout_condition_losses_initial": before["condition_losses"],
+        "heldout_condition_losses_final": after["condition_losses"],
+        "params_initial": _gain_values(defaults, names),
+        "params_final": _gain_values(tuned, names),
+        "loss_scales": scales, "loss_weights": LOSS_WEIGHTS,
+        "iterations": int(history.iterations), "wall_time_s": float(history.wall_time_s),
+        "task_build_s": build_s, "grad_norms": history.grad_norms.tolist(),
+        "losses": history.losses.tolist(),
+    }
+    controller = dict(params.get("controller", {}))
+    controller.update(_gain_values(tuned, names))
+    tune.write_json(out / "params.json", {**params, "controller": controller})
+    tune.plot_losses(out / "loss.png", {"training loss": (np.arange(len(history.losses)),
+                                                          history.losses)},
+                     "gain tuning", "loss (default gains: 2.1 + fall penalty)")
+    runfile.write_run(out / "trajectory.npz", arrays)
+    tune.write_json(out / "summary.json", summary)
+    return summary
+
+
+def _run_arrays(task: Task, logs: dict, health) -> dict:
+    """Run-file arrays of the first condition of a held-out evaluation (its ``model_xml``
+    has that condition's block heights and the nominal link masses)."""
+    setup = task.setup
+    pick = lambda tree: jax.tree_util.tree_map(lambda x: np.asarray(x[0]), tree)
+    cond, plan = pick(task.heldout.conditions), pick(task.heldout.plans)
+    model, scene = physics_of(setup, cond, task.spread)
+    keys = ("time", "qpos", "qvel", "contact_force", "contact_pos", "contact_active",
+            "contact_normal_z")
+    blocks = [b[:4] + (float(h),) for b, h in zip(task.blocks, cond.block_height)]
+    shown = dataclasses.replace(setup, loaded=walking.add_blocks(task.loaded, blocks),
+                                model=model, scene=scene)
+    return walking.run_arrays(shown, plan, {k: pick(logs)[k] for k in keys}, pick(health))

@@ -1,0 +1,913 @@
+"""Identification: fit contact and model parameters so that our trajectory matches a reference.
+
+A :class:`Reference` is a recorded motion of a model: sample times, ``qpos``/``qvel`` in
+MuJoCo's layout, optionally the actuator commands ``ctrl`` applied between samples
+(zero-order hold) and the contact forces. It comes from a run file
+(:func:`reference_from_run`: ours, a user's measured data in the same layout, or MJX's
+through :func:`mjx_drop_reference`), or from :func:`synthetic_reference`.
+
+The fit (:func:`make_problem`, run by :func:`jaxsim.tune.optimise`) minimises
+
+    loss(x) = mean_i r_i(x)² / σ²,   σ = 1 mm,   parameters θ = exp(x) (positive)
+
+with the residual ``r`` of **multiple shooting**: the reference is cut into windows of
+``window`` seconds; each window is simulated from the reference's own state at its start
+(fresh contact anchors) with the window's recorded commands, and compared with the
+reference's samples in it: base/free-body positions (m), orientations (rotation vector,
+rad, times :data:`ANGLE_LENGTH`), joint positions (rad or m, times :data:`ANGLE_LENGTH`),
+and optionally the total contact force (N, divided by the model's weight, times
+:data:`FORCE_LENGTH`). Short windows keep an impact trajectory's loss well posed: a
+wrong stiffness shifts the bounce times of a single long rollout, so later bounces
+compare out of phase and the loss has minima at wrong values; restarted windows compare
+each impact from its own start (``experiments/identification_well_posed.py`` measures
+both). All windows run as one ``vmap``.
+
+Gradients are exact: forward mode (``jax.jacfwd`` of the residual, one batched pass for a
+few parameters) gives the residual Jacobian ``J`` and ``∇loss = 2 Jᵀ r / (m σ²)``;
+``gradient="reverse"`` takes ``jax.grad`` through the rollouts instead
+(``experiments/identification_gradient_cost.py`` times both). At the optimum the
+Gauss–Newton covariance of the log-parameters ``s² (JᵀJ)⁻¹``, ``s² = ‖r‖²/(m − p)``,
+gives each parameter's 95 % confidence half-width ``1.96 θ √Cov_ii`` (delta method) and
+the parameters' correlation matrix: a parameter the motion does not determine (μs on a
+drop) shows a huge interval or a correlation near ±1.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxsim import dynamics, integrate, kinematics, runfile, sim, spatial
+from jaxsim import terrain as terrain_lib
+from jaxsim.load import LoadedModel, load_mjmodel, load_mjmodel_from_xml_string
+from jaxsim.model import from_mjmodel
+from jaxsim.tune import Problem, TuneInputError
+from jaxsim.types import JointType
+
+SIGMA = 1e-3
+"""Residual scale of the loss (m): the loss is the mean squared residual in units of σ²."""
+ANGLE_LENGTH = 0.1
+"""Lever arm (m per rad) turning orientation and joint-angle errors into lengths."""
+FORCE_LENGTH = 0.01
+"""Length (m) of a contact-force error equal to the model's weight."""
+DEFAULT_WINDOW = 0.05
+"""Multiple-shooting window (s)."""
+DEFAULT_MAX_DT = 2.5e-4
+"""Largest physics step of the fit (s): the sample interval is divided into equal steps."""
+FIT_DEFAULT = ("stiffness", "damping")
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Reference:
+    """A recorded motion to fit (numpy arrays, MuJoCo layout, SI units).
+
+    Attributes:
+      loaded: the model that moved (:class:`jaxsim.load.LoadedModel`).
+      time: (T,) s, uniformly spaced.
+      qpos: (T, nq); qvel: (T, nv).
+      ctrl: (T, nu) actuator commands applied from each sample to the next, or ``None``
+        (no actuation).
+      contact_force: (T, P, 3) N, world, on the model's contact points, or ``None``.
+      source: where it came from (a path, ``"synthetic:<case>"``, ``"mjx:<model>"``).
+    """
+
+    loaded: LoadedModel
+    time: np.ndarray
+    qpos: np.ndarray
+    qvel: np.ndarray
+    ctrl: np.ndarray | None = None
+    contact_force: np.ndarray | None = None
+    source: str = "<reference>"
+
+    @property
+    def sample_dt(self) -> float:
+        return float(self.time[1] - self.time[0])
+
+    def run_arrays(self) -> dict:
+        """The reference as run-file arrays (:mod:`jaxsim.runfile`)."""
+        model = from_mjmodel(self.loaded.mjmodel)
+        kin = jax.vmap(lambda q: kinematics.forward_kinematics(model, q))(
+            jnp.asarray(self.qpos))
+        energy = jax.vmap(lambda k, v: dynamics.kinetic_energy(model, k, v)
+                          + dynamics.potential_energy(model, k))(kin, jnp.asarray(self.qvel))
+        out = {"model_xml": np.asarray(self.loaded.xml), "time": self.time,
+               "qpos": self.qpos, "qvel": self.qvel,
+               "com": np.asarray(jax.vmap(lambda k: kinematics.center_of_mass(model, k))(kin)),
+               "momentum": np.asarray(jax.vmap(lambda k, v: dynamics.momentum(model, k, v))(
+                   kin, jnp.asarray(self.qvel))),
+               "energy": np.asarray(energy), "diverged": np.asarray(False),
+               "first_bad_step": np.asarray(-1)}
+        P = 0 if self.contact_force is None else self.contact_force.shape[1]
+        out["contact_force"] = (np.zeros((len(self.time), 0, 3)) if self.contact_force is None
+                                else self.contact_force)
+        out["contact_pos"] = np.zeros((len(self.time), P, 3))
+        if self.ctrl is not None:
+            out["ctrl"] = self.ctrl
+        return out
+
+
+def _check_reference(ref: Reference) -> None:
+    T = len(ref.time)
+    if T < 3:
+        raise TuneInputError(f"{ref.source}: a reference needs at least 3 samples, got {T}")
+    dt = np.diff(ref.time)
+    if not np.all(dt > 0) or np.ptp(dt) > 1e-6 * max(dt.mean(), 1e-12) + 1e-12:
+        raise TuneInputError(f"{ref.source}: 'time' must be uniformly spaced and increasing")
+    for name, arr in (("qpos", ref.qpos), ("qvel", ref.qvel), ("ctrl", ref.ctrl),
+                      ("contact_force", ref.contact_force)):
+        if arr is not None and not np.all(np.isfinite(arr)):
+            raise TuneInputError(f"{ref.source}: '{name}' has non-finite values")
+    mjm = ref.loaded.mjmodel
+    if ref.qpos.shape != (T, mjm.nq) or ref.qvel.shape != (T, mjm.nv):
+        raise TuneInputError(f"{ref.source}: qpos/qvel shapes {ref.qpos.shape}/"
+                             f"{ref.qvel.shape} do not match the model (nq={mjm.nq}, "
+                             f"nv={mjm.nv}) over {T} samples")
+    if ref.ctrl is not None and ref.ctrl.shape != (T, mjm.nu):
+        raise TuneInputError(f"{ref.source}: 'ctrl' has shape {ref.ctrl.shape}, expected "
+                             f"{(T, mjm.nu)}")
+
+
+def reference_from_run(path) -> Reference:
+    """A :class:`Reference` from a run file (:mod:`jaxsim.runfile` layout): the model is
+    its ``model_xml``, the time base its ``time``; ``ctrl`` (T, nu) and ``contact_force``
+    are used when present. Only ``model_xml``, ``time``, ``qpos`` and ``qvel`` are
+    required. :class:`TuneInputError` naming what is missing or malformed."""
+    path = Path(path)
+    if not path.is_file():
+        raise TuneInputError(f"reference run file not found: {path}")
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            arrays = {k: f[k] for k in f.files}
+    except (OSError, ValueError) as e:
+        raise TuneInputError(f"{path}: not a readable .npz run file ({e})") from None
+    missing = [k for k in ("model_xml", "time", "qpos", "qvel") if k not in arrays]
+    if missing:
+        raise TuneInputError(f"{path}: the reference has no {', '.join(missing)}")
+    if np.asarray(arrays["time"]).ndim != 1:
+        raise TuneInputError(f"{path}: a batched run file (time {arrays['time'].shape}); "
+                             f"fit one rollout at a time")
+    try:
+        loaded = load_mjmodel_from_xml_string(str(arrays["model_xml"]))
+    except ValueError as e:
+        raise TuneInputError(f"{path}: its model_xml does not load ({e})") from None
+    force = arrays.get("contact_force")
+    if force is not None and (force.ndim != 3 or force.shape[1] == 0):
+        force = None
+    ref = Reference(loaded, np.asarray(arrays["time"], np.float64),
+                    np.asarray(arrays["qpos"], np.float64), np.asarray(arrays["qvel"],
+                                                                     np.float64),
+                    None if "ctrl" not in arrays else np.asarray(arrays["ctrl"], np.float64),
+                    None if force is None else np.asarray(force, np.float64), str(path))
+    _check_reference(ref)
+    return ref
+
+
+# ------------------------------------------------------------------------------------------
+# the fit
+# ------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class FitSettings:
+    """How the fit simulates and compares.
+
+    Attributes:
+      integrator: our integrator (:data:`jaxsim.integrate.INTEGRATORS`).
+      max_dt: largest physics step (s); the step is the sample interval divided into
+        ``ceil(sample_dt / max_dt)`` equal steps.
+      window: multiple-shooting window (s); ``inf``: one window (single shooting).
+      gradient: ``"forward"`` (Jacobian by ``jax.jacfwd``) or ``"reverse"``.
+      use_force: also fit the reference's total contact force.
+      contact_mode: ``"hard"`` or ``"smooth"`` contact law for the fit.
+    """
+
+    integrator: str = "rk4"
+    max_dt: float = DEFAULT_MAX_DT
+    window: float = DEFAULT_WINDOW
+    gradient: str = "forward"
+    use_force: bool = False
+    contact_mode: str = "hard"
+
+    def steps_per_sample(self, sample_dt: float) -> int:
+        return max(1, math.ceil(sample_dt / self.max_dt - 1e-9))
+
+    def window_samples(self, ref: Reference) -> int:
+        n = len(ref.time) - 1
+        if not np.isfinite(self.window):
+            return n
+        return int(min(n, max(1, round(self.window / ref.sample_dt))))
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Setup:
+    """The fit's model, scene and what the residual compares (built by :func:`setup_fit`).
+
+    Attributes:
+      model, scene: float64 model and scene the parameters are applied to.
+      names: fitted parameter names.
+      settings: :class:`FitSettings`.
+      dt: physics step (s); ``substeps``: steps per reference sample.
+      length: samples per window (windows start every ``length`` samples).
+      lin_q, rot_q, hinge_q: qpos indices of free-body positions (k, 3), free/ball
+        quaternions (r, 4) and hinge/slide coordinates (h,).
+      weight: the model's weight (N), the contact-force scale.
+    """
+
+    model: object
+    scene: object
+    names: tuple[str, ...]
+    settings: FitSettings
+    dt: float
+    substeps: int
+    length: int
+    lin_q: np.ndarray
+    rot_q: np.ndarray
+    hinge_q: np.ndarray
+    weight: float
+
+
+def _coordinate_groups(model):
+    topo = model.topo
+    lin, rot, hinge = [], [], []
+    for j, jt in enumerate(topo.joint_type):
+        qa = topo.joint_qadr[j]
+        if jt == JointType.FREE:
+            lin.append(list(range(qa, qa + 3)))
+            rot.append(list(range(qa + 3, qa + 7)))
+        elif jt == JointType.BALL:
+            rot.append(list(range(qa, qa + 4)))
+        else:
+            hinge.append(qa)
+    return (np.asarray(lin, int).reshape(-1, 3), np.asarray(rot, int).reshape(-1, 4),
+            np.asarray(hinge, int))
+
+
+def parse_fit(text: str) -> tuple[str, ...]:
+    """Parameter names from ``--fit`` (comma separated, no repeats)."""
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    if not names:
+        raise TuneInputError("--fit names no parameter")
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise TuneInputError(f"--fit names {dup[0]!r} twice")
+    return names
+
+
+def base_scene(loaded: LoadedModel, params: dict | None = None, contact_mode: str = "hard"):
+    """Float64 model and scene of ``loaded`` with a parameter file's ``contact``,
+    ``actuator`` and ``model`` sections applied."""
+    params = params or {}
+    model = from_mjmodel(loaded.mjmodel, loaded.source).astype(jnp.float64)
+    overrides = dict(params.get("contact", {}))
+    overrides.setdefault("mode", contact_mode)
+    scene = sim.build_scene(loaded, model, overrides, params.get("actuator"))
+    if params.get("model"):
+        sim.parameter_names_valid(model, scene, params["model"])
+        model, scene = sim.apply_params(model, scene, params["model"])
+    return model, scene
+
+
+def fit_model(loaded: LoadedModel, names, settings: FitSettings, params: dict | None = None):
+    """The float64 ``(model, scene)`` a fit of ``names`` runs on, after checking the names
+    and settings (:class:`TuneInputError` naming the problem)."""
+    if settings.integrator not in integrate.INTEGRATORS:
+        raise TuneInputError(f"unknown integrator {settings.integrator!r}: use one of "
+                             f"{', '.join(integrate.INTEGRATORS)}")
+    if settings.gradient not in ("forward", "reverse"):
+        raise TuneInputError(f"unknown gradient mode {settings.gradient!r}: use forward or "
+                             f"reverse")
+    if not settings.max_dt > 0 or not settings.window > 0:
+        raise TuneInputError("the physics step and the window must be > 0")
+    try:
+        model, scene = base_scene(loaded, params, settings.contact_mode)
+        sim.parameter_names_valid(model, scene, names)
+    except ValueError as e:
+        raise TuneInputError(f"{loaded.source}: {e}") from None
+    return model, scene
+
+
+def check_job(loaded: LoadedModel, names, settings: FitSettings, init: dict | None = None,
+              params: dict | None = None) -> dict:
+    """Check a fit before any work (names, settings, starting values); returns the
+    starting values (:func:`starting_values`)."""
+    model, scene = fit_model(loaded, names, settings, params)
+    return _starting_values(model, scene, tuple(names), init or {})
+
+
+def setup_fit(ref: Reference, names, settings: FitSettings, params: dict | None = None
+              ) -> Setup:
+    """The :class:`Setup` of fitting ``names`` to ``ref`` (validated:
+    :class:`TuneInputError` naming the problem)."""
+    _check_reference(ref)
+    model, scene = fit_model(ref.loaded, names, settings, params)
+    if settings.use_force and ref.contact_force is None:
+        raise TuneInputError(f"{ref.source}: --use-force needs the reference's contact_force")
+    if settings.use_force and ref.contact_force.shape[1] != scene.points.num:
+        raise TuneInputError(f"{ref.source}: contact_force has {ref.contact_force.shape[1]} "
+                             f"points, the model {scene.points.num}")
+    sub = settings.steps_per_sample(ref.sample_dt)
+    W = settings.window_samples(ref)
+    lin, rot, hinge = _coordinate_groups(model)
+    weight = float(np.sum(np.asarray(model.body_mass)) * np.linalg.norm(
+        np.asarray(model.gravity)))
+    return Setup(model, scene, tuple(names), settings, ref.sample_dt / sub, sub, W,
+                 lin, rot, hinge, max(weight, 1e-9))
+
+
+def _replay_controller(params, ref, sensed, k):
+    """Open-loop commands: ``params`` (n, nu) per control period, ``k`` the period."""
+    return params[k], k + 1
+
+
+def _window_rollout(setup: Setup, model, scene, qpos0, qvel0, ctrl, n_samples: int):
+    """Positions (n, nq) and total contact force (n, 3) at the ``n_samples`` samples after
+    a start state, the recorded commands held per sample."""
+    st = integrate.initial_state(model, scene, qpos0, qvel0)
+
+    def log(m, s, state, info):
+        if info.contact is None:
+            return state.qpos, jnp.zeros(3, state.qpos.dtype)
+        return state.qpos, jnp.sum(info.contact.force, axis=0)
+
+    kw = {}
+    if ctrl is not None:
+        kw = dict(controller=_replay_controller, controller_params=ctrl,
+                  controller_state=jnp.zeros((), jnp.int32))
+    _, _, _, (q, f) = integrate.rollout(model, scene, st, n_samples, dt=setup.dt,
+                                        integrator=setup.settings.integrator,
+                                        control_every=setup.substeps, log=log, **kw)
+    return q, f
+
+
+def _pose_residual(setup: Setup, q, q_ref):
+    """Residual (…, n_res) m of positions ``q`` against ``q_ref`` (…, nq)."""
+    parts = []
+    if setup.lin_q.size:
+        parts.append((q[..., setup.lin_q] - q_ref[..., setup.lin_q]).reshape(*q.shape[:-1], -1))
+    for idx in setup.rot_q:
+        dq = spatial.quat_mul(spatial.quat_conj(q_ref[..., idx]), q[..., idx])
+        parts.append(ANGLE_LENGTH * spatial.so3_log_quat(dq))
+    if setup.hinge_q.size:
+        parts.append(ANGLE_LENGTH * (q[..., setup.hinge_q] - q_ref[..., setup.hinge_q]))
+    return jnp.concatenate(parts, axis=-1)
+
+
+def _references(refs) -> list[Reference]:
+    refs = [refs] if isinstance(refs, Reference) else list(refs)
+    if not refs:
+        raise TuneInputError("no reference to fit")
+    first = refs[0]
+    for r in refs[1:]:
+        if r.loaded.xml != first.loaded.xml or abs(r.sample_dt - first.sample_dt) > 1e-12:
+            raise TuneInputError(f"{r.source}: every reference must have the same model and "
+                                 f"sample interval as {first.source}")
+        if (r.ctrl is None) != (first.ctrl is None):
+            raise TuneInputError(f"{r.source}: either every reference has 'ctrl' or none")
+    return refs
+
+
+def _windows(setup: Setup, refs):
+    """Start states, commands and compared samples of the windows of every reference
+    (numpy, windows stacked along the first axis)."""
+    W = setup.length
+    parts = []
+    for ref in _references(refs):
+        s = np.arange(0, len(ref.time) - W, W)
+        idx = s[:, None] + np.arange(1, W + 1)[None, :]
+        ctrl = None if ref.ctrl is None else ref.ctrl[s[:, None] + np.arange(W)[None, :]]
+        force = None
+        if ref.contact_force is not None and setup.settings.use_force:
+            force = ref.contact_force.sum(axis=1)[idx]
+        parts.append((ref.qpos[s], ref.qvel[s], ctrl, ref.qpos[idx], force))
+    return tuple(None if parts[0][i] is None else np.concatenate([p[i] for p in parts])
+                 for i in range(5))
+
+
+def residual_fn(setup: Setup, refs):
+    """``x (p,) -> r (m,)``: the multiple-shooting residual (module docstring), in m, at
+    log-parameters ``x``, over the windows of ``refs`` (a :class:`Reference` or a list of
+    them: one ``vmap`` over all their windows); jit- and differentiation-ready."""
+    q0, v0, ctrl, q_ref, f_ref = (None if a is None else jnp.asarray(a)
+                                  for a in _windows(setup, refs))
+    W = setup.length
+
+    def residual(x):
+        values = dict(zip(setup.names, jnp.exp(x)))
+        model, scene = sim.apply_params(setup.model, setup.scene, values)
+        run = lambda q, v, u: _window_rollout(setup, model, scene, q, v, u, W)
+        if ctrl is None:
+            q, f = jax.vmap(lambda q, v: run(q, v, None))(q0, v0)
+        else:
+            q, f = jax.vmap(run)(q0, v0, ctrl)
+        r = [_pose_residual(setup, q, q_ref).reshape(-1)]
+        if f_ref is not None:
+            r.append((FORCE_LENGTH / setup.weight) * (f - f_ref).reshape(-1))
+        return jnp.concatenate(r)
+
+    return residual
+
+
+def make_problem(setup: Setup, refs, x0) -> Problem:
+    """The :class:`jaxsim.tune.Problem` of fitting ``refs`` (one :class:`Reference` or a
+    list) from log-parameters ``x0``."""
+    residual = residual_fn(setup, refs)
+    scale = 1.0 / SIGMA ** 2
+
+    def loss_of(r):
+        return scale * jnp.mean(r * r)
+
+    if setup.settings.gradient == "forward":
+        @jax.custom_vjp
+        def loss(x):
+            return loss_of(residual(x))
+
+        def fwd(x):
+            r, J = residual(x), jax.jacfwd(residual)(x)
+            return loss_of(r), 2.0 * scale * (J.T @ r) / r.shape[0]
+
+        loss.defvjp(fwd, lambda g, ct: (ct * g,))
+    else:
+        def loss(x):
+            return loss_of(residual(x))
+
+    value_and_grad = jax.jit(jax.value_and_grad(loss))
+    return Problem(setup.names, np.asarray(x0, np.float64), value_and_grad, loss,
+                   lambda x: dict(zip(setup.names, np.exp(np.asarray(x, np.float64)).tolist())))
+
+
+def uncertainty(setup: Setup, refs, x) -> dict:
+    """Gauss–Newton statistics at log-parameters ``x``: ``ci95`` {name: 95 % half-width in
+    the parameter's units}, ``correlation`` (p, p) nested lists, ``residual_rms_m``, and
+    ``determined`` {name: bool} (a half-width below the value)."""
+    residual = residual_fn(setup, refs)
+    x = jnp.asarray(x)
+    r = np.asarray(jax.jit(residual)(x), np.float64)
+    J = np.asarray(jax.jit(jax.jacfwd(residual))(x), np.float64)
+    m, p = J.shape
+    s2 = float(r @ r) / max(m - p, 1)
+    JtJ = J.T @ J
+    cov = s2 * np.linalg.pinv(JtJ, rcond=1e-12)
+    sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    theta = np.exp(np.asarray(x, np.float64))
+    half = 1.96 * sd * theta
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(sd, sd)
+    corr = np.where(np.isfinite(corr), corr, 0.0)
+    unseen = np.diag(JtJ) <= 1e-12 * max(float(np.max(np.diag(JtJ))), 1e-300)
+    half = np.where(unseen, np.inf, half)
+    return {"ci95": {n: float(h) for n, h in zip(setup.names, half)},
+            "correlation": corr.round(6).tolist(),
+            "residual_rms_m": float(np.sqrt(np.mean(r * r))),
+            "determined": {n: bool(h < t) for n, h, t in zip(setup.names, half, theta)}}
+
+
+# ------------------------------------------------------------------------------------------
+# whole-trajectory comparison (for reports and run files)
+# ------------------------------------------------------------------------------------------
+
+
+def simulate_reference(setup: Setup, ref: Reference, values: dict) -> dict:
+    """Our whole trajectory (single shooting) from the reference's first sample with the
+    parameters ``values``: run-file arrays (:func:`jaxsim.sim.run_arrays`) at the
+    reference's sample times, plus ``depth`` (T, P) m, the contact points' penetration."""
+    model, scene = sim.apply_params(setup.model, setup.scene,
+                                    {k: jnp.asarray(v) for k, v in values.items()})
+    n = len(ref.time) - 1
+    st = integrate.initial_state(model, scene, ref.qpos[0], ref.qvel[0], ref.time[0])
+
+    def log(m, s, state, info):
+        out = sim.standard_log(m, s, state, info)
+        out["depth"] = (jnp.zeros((0,), state.qpos.dtype) if info.contact is None
+                        else info.contact.depth)
+        return out
+
+    kw = {}
+    if ref.ctrl is not None:
+        kw = dict(controller=_replay_controller, controller_params=jnp.asarray(ref.ctrl[:-1]),
+                  controller_state=jnp.zeros((), jnp.int32))
+    run = jax.jit(lambda s: integrate.rollout(model, scene, s, n, dt=setup.dt,
+                                              integrator=setup.settings.integrator,
+                                              control_every=setup.substeps, log=log, **kw))
+    _, _, health, logs = run(st)
+    logs = {k: np.asarray(v) for k, v in logs.items()}
+    first = {k: np.asarray(v) for k, v in jax.jit(lambda s: log(
+        model, scene, s, integrate.step(model, scene, s, jnp.zeros(model.topo.nu), 0.0,
+                                        setup.settings.integrator)[1]))(st).items()}
+    logs = {k: np.concatenate([first[k][None], logs[k]], 0) for k in logs}
+    depth = logs.pop("depth")
+    arrays = sim.run_arrays(ref.loaded, logs, health)
+    arrays["depth"] = depth
+    if ref.ctrl is not None:
+        arrays["ctrl"] = ref.ctrl
+    return arrays
+
+
+def reference_depth(setup: Setup, ref: Reference) -> np.ndarray:
+    """Penetration (T, P) m of our contact points at the reference's configurations."""
+    model, scene = setup.model, setup.scene
+    pts = scene.points
+
+    def depth(q):
+        kin = kinematics.forward_kinematics(model, q)
+        b = np.asarray(pts.body, int)
+        centre = kin.body_pos[b] + spatial.mv(kin.body_rot[b], jnp.asarray(pts.pos))
+        hit = terrain_lib.query(scene.terrain, kin.body_pos, kin.body_rot, centre)
+        return hit.depth + jnp.asarray(pts.radius)
+
+    return np.asarray(jax.jit(jax.vmap(depth))(jnp.asarray(ref.qpos)))
+
+
+def settle_time(time, height, tol: float = 1e-3) -> float:
+    """First time after which ``height`` stays within ``tol`` (m) of its final value (s)."""
+    off = np.flatnonzero(np.abs(height - height[-1]) > tol)
+    return float(time[0] if not len(off) else time[min(off[-1] + 1, len(time) - 1)])
+
+
+def mismatch(setup: Setup, ref: Reference, ours: dict) -> dict:
+    """Whole-trajectory differences of ``ours`` (:func:`simulate_reference`) from the
+    reference: base height RMS (m), base orientation RMS (rad), joint RMS (rad), peak
+    penetration of each (m) and settle time of the base height of each (s)."""
+    q, qr = ours["qpos"], ref.qpos
+    out = {}
+    if setup.lin_q.size:
+        z = setup.lin_q[0, 2]
+        out["base_height_rms_m"] = float(np.sqrt(np.mean((q[:, z] - qr[:, z]) ** 2)))
+        out["settle_time_s"] = settle_time(ref.time, q[:, z])
+        out["settle_time_reference_s"] = settle_time(ref.time, qr[:, z])
+    if setup.rot_q.size:
+        i = setup.rot_q[0]
+        dq = spatial.quat_mul(spatial.quat_conj(jnp.asarray(qr[:, i])), jnp.asarray(q[:, i]))
+        ang = np.linalg.norm(np.asarray(jax.vmap(spatial.so3_log_quat)(dq)), axis=-1)
+        out["base_orientation_rms_rad"] = float(np.sqrt(np.mean(ang ** 2)))
+    if setup.hinge_q.size:
+        h = setup.hinge_q
+        out["joint_rms_rad"] = float(np.sqrt(np.mean((q[:, h] - qr[:, h]) ** 2)))
+    if setup.scene.points is not None:
+        out["peak_penetration_m"] = float(np.max(ours["depth"]))
+        out["peak_penetration_reference_m"] = float(np.max(reference_depth(setup, ref)))
+    return out
+
+
+# ------------------------------------------------------------------------------------------
+# synthetic references
+# ------------------------------------------------------------------------------------------
+
+_BOX_XML = """
+<mujoco model="box_drop">
+  <option timestep="0.001" gravity="0 0 -9.81"/>
+  <worldbody>
+    <geom name="floor" type="plane" size="3 3 0.1" {floor}/>
+    <body name="box" pos="0 0 0.2">
+      <freejoint name="box_free"/>
+      <geom name="box_geom" type="box" size="0.1 0.08 0.05" mass="1"/>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+
+SYNTHETIC_CASES = ("box", "humanoid", "slide")
+"""The ``--synthetic`` cases: a box dropped 5–10 cm that bounces and settles; the
+built-in humanoid dropped 3 cm onto its feet, its joints held by a PD controller; a box
+released on a 30° slope steeper than its friction angle, so it slides (this reveals μd)."""
+
+SYNTHETIC_TRUTH = {
+    "box": {"stiffness": 1.5e4, "damping": 20.0},
+    "humanoid": {"stiffness": 6.0e4, "damping": 700.0},
+    "slide": {"stiffness": 2.0e4, "damping": 60.0, "mu_dynamic": 0.35},
+}
+"""Parameter values the synthetic references are generated with (per contact point)."""
+SYNTHETIC_FIXED = {"slide": {"mu_static": 0.5}, "box": {"mu_static": 0.8, "mu_dynamic": 0.6},
+                   "humanoid": {"mu_static": 1.0, "mu_dynamic": 0.8}}
+"""Contact values the synthetic cases hold fixed (not fitted)."""
+
+REFERENCE_INTEGRATOR = "rk4"
+REFERENCE_DT = 1e-4
+"""The synthetic references are simulated with RK4 at 0.1 ms and sampled every 1 ms: not
+the step of the fit (RK4 at 0.25 ms by default). The fit's own discretisation error shows
+as a bias of the fitted values; ``experiments/identification_step_bias.py`` measures it
+per step and integrator."""
+SAMPLE_DT = 1e-3
+HOLD_KP, HOLD_KD = 400.0, 8.0
+"""The humanoid case's joint PD (N m/rad, N m s/rad) holding the keyframe pose."""
+
+
+def synthetic_model(case: str) -> LoadedModel:
+    """The model of a synthetic case (the box on a floor or on a 30° slope, or the built-in
+    humanoid)."""
+    if case == "humanoid":
+        return load_mjmodel("humanoid")
+    floor = 'euler="0 30 0"' if case == "slide" else ""
+    return load_mjmodel_from_xml_string(_BOX_XML.format(floor=floor))
+
+
+def _synthetic_start(case: str, loaded: LoadedModel, variant: int):
+    mjm = loaded.mjmodel
+    if case == "humanoid":
+        q = np.array(mjm.key_qpos[0], np.float64)
+        q[2] += (0.03, 0.05)[variant]
+        v = np.zeros(mjm.nv)
+        v[3:6] = ((0.0, 0.0, 0.0), (0.1, -0.15, 0.05))[variant]
+        return q, v
+    q = np.array(mjm.qpos0, np.float64)
+    if case == "box":
+        height, tilt = ((0.06, 0.0), (0.1, 0.25))[variant]
+        q[2] = 0.05 + height
+        q[3:7] = [np.cos(tilt / 2), np.sin(tilt / 2) * 0.6, np.sin(tilt / 2) * 0.8, 0.0]
+        v = np.zeros(mjm.nv)
+        v[0] = (0.0, 0.3)[variant]
+        return q, v
+    # slide: resting on the 30° plane (normal (sin θ, 0, cos θ)), 1 mm above it
+    th = np.pi / 6
+    n = np.array([np.sin(th), 0.0, np.cos(th)])
+    centre = np.array([(0.0, 0.2)[variant], 0.0, 0.0]) + (0.05 + 1e-3) * n
+    centre[2] -= np.tan(th) * centre[0]
+    q[:3] = centre
+    q[3:7] = [np.cos(th / 2), 0.0, np.sin(th / 2), 0.0]
+    v = np.zeros(mjm.nv)
+    v[:3] = (0.0, -0.4)[variant] * np.array([np.cos(th), 0.0, -np.sin(th)])
+    return q, v
+
+
+def _hold_commands(model, q_hold, qpos, qvel):
+    """The humanoid case's joint PD commands (T, nu) at states (T, nq)/(T, nv)."""
+    topo = model.topo
+    qa = np.array([topo.joint_qadr[j] for j in topo.actuator_joint])
+    da = np.array([topo.joint_dadr[j] for j in topo.actuator_joint])
+    tau = HOLD_KP * (q_hold[qa] - qpos[..., qa]) - HOLD_KD * qvel[..., da]
+    return tau / np.asarray(model.actuator_gear)
+
+
+def synthetic_reference(case: str, duration: float | None = None, variant: int = 0
+                        ) -> Reference:
+    """The reference of a synthetic ``case`` (:data:`SYNTHETIC_CASES`) with the contact law
+    :data:`SYNTHETIC_TRUTH`, simulated by :data:`REFERENCE_INTEGRATOR` at
+    :data:`REFERENCE_DT` and sampled every :data:`SAMPLE_DT`. ``variant`` 1 is a held-out
+    start (higher drop, tilt, spin, initial speed) for checking a fit on a motion it did
+    not see."""
+    if case not in SYNTHETIC_CASES:
+        raise TuneInputError(f"unknown synthetic case {case!r}: use one of "
+                             f"{', '.join(SYNTHETIC_CASES)}")
+    loaded = synthetic_model(case)
+    duration = duration or {"box": 0.8, "humanoid": 0.6, "slide": 0.5}[case]
+    params = {"contact": {**SYNTHETIC_TRUTH[case], **SYNTHETIC_FIXED[case]}}
+    model, scene = base_scene(loaded, params)
+    q0, v0 = _synthetic_start(case, loaded, variant)
+    sub = round(SAMPLE_DT / REFERENCE_DT)
+    n = round(duration / SAMPLE_DT)
+    st = integrate.initial_state(model, scene, q0, v0)
+    kw = {}
+    if case == "humanoid":
+        q_hold = np.asarray(loaded.mjmodel.key_qpos[0], np.float64)
+
+        def hold(params, ref, sensed, cs):
+            qpos, qvel = sensed
+            return jnp.asarray(_hold_commands(model, q_hold, qpos, qvel)), cs
+
+        kw = dict(controller=hold, sensors=lambda m, s, state, info, key: (state.qpos,
+                                                                          state.qvel))
+
+    def log(m, s, state, info):
+        return state.qpos, state.qvel, info.contact.force
+
+    run = jax.jit(lambda s: integrate.rollout(model, scene, s, n, dt=REFERENCE_DT,
+                                              integrator=REFERENCE_INTEGRATOR,
+                                              control_every=sub, log=log, **kw))
+    _, _, health, (q, v, f) = run(st)
+    if bool(health.diverged):
+        raise RuntimeError(f"the synthetic {case} reference diverged")
+    qpos = np.concatenate([q0[None], np.asarray(q)], 0)
+    qvel = np.concatenate([v0[None], np.asarray(v)], 0)
+    f = np.asarray(f)
+    force = np.concatenate([f[:1], f], 0)
+    ctrl = None
+    if case == "humanoid":
+        ctrl = np.asarray(_hold_commands(model, np.asarray(loaded.mjmodel.key_qpos[0]),
+                                         qpos, qvel))
+    return Reference(loaded, np.arange(n + 1) * SAMPLE_DT, qpos, qvel, ctrl, force,
+                     f"synthetic:{case}")
+
+
+# ------------------------------------------------------------------------------------------
+# MJX references
+# ------------------------------------------------------------------------------------------
+
+
+def mjx_drop_reference(loaded: LoadedModel, duration: float = 1.0, drop_height: float = 0.05
+                       ) -> Reference:
+    """MJX's passive drop of ``loaded`` (its soft-constraint contact as the model sets it,
+    its own integrator and timestep): from the first keyframe (else ``qpos0``) with every
+    free body raised by ``drop_height`` (m), at rest, for ``duration`` s, sampled every
+    step."""
+    import mujoco
+    from mujoco import mjx
+
+    mjm = loaded.mjmodel
+    q0 = np.array(mjm.key_qpos[0] if mjm.nkey else mjm.qpos0, np.float64)
+    for j in range(mjm.njnt):
+        if mjm.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE:
+            q0[mjm.jnt_qposadr[j] + 2] += drop_height
+    v0 = np.zeros(mjm.nv)
+    dt = float(mjm.opt.timestep)
+    n = max(2, round(duration / dt))
+    mx = mjx.put_model(mjm)
+    dx = mjx.make_data(mx).replace(qpos=jnp.asarray(q0), qvel=jnp.asarray(v0))
+
+    def body(d, _):
+        d = mjx.step(mx, d)
+        return d, (d.qpos, d.qvel)
+
+    _, (q, v) = jax.jit(lambda d: jax.lax.scan(body, d, None, length=n))(dx)
+    qpos = np.concatenate([q0[None], np.asarray(q, np.float64)], 0)
+    qvel = np.concatenate([v0[None], np.asarray(v, np.float64)], 0)
+    if not (np.all(np.isfinite(qpos)) and np.all(np.isfinite(qvel))):
+        raise RuntimeError("MJX's reference drop diverged")
+    return Reference(loaded, np.arange(n + 1) * dt, qpos, qvel, None, None,
+                     f"mjx:{loaded.source}")
+
+
+# ------------------------------------------------------------------------------------------
+# the job: fit, statistics, outputs
+# ------------------------------------------------------------------------------------------
+
+
+def starting_values(setup: Setup, init: dict) -> dict:
+    """Each fitted parameter's starting value: ``init`` where given, else the model's or
+    scene's current value. :class:`TuneInputError` for a non-positive (or non-finite)
+    start (log-space parameters) or an ``init`` name that is not fitted."""
+    return _starting_values(setup.model, setup.scene, setup.names, init)
+
+
+def _starting_values(model, scene, names, init: dict) -> dict:
+    extra = sorted(set(init) - set(names))
+    if extra:
+        raise TuneInputError(f"--init {extra[0]}: not a fitted parameter (--fit "
+                             f"{','.join(names)})")
+    out = {}
+    for n in names:
+        v = float(init[n]) if n in init else sim.parameter_value(model, scene, n)
+        if not (np.isfinite(v) and v > 0):
+            raise TuneInputError(f"parameter {n!r} starts at {v:g}: fitted parameters must "
+                                 f"start > 0 (give --init {n}=VALUE)")
+        out[n] = v
+    return out
+
+
+def _plot_fit(path, ref: Reference, runs: dict, setup: Setup):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = 1 + int(setup.rot_q.size > 0) + int(setup.hinge_q.size > 0)
+    fig, axs = plt.subplots(rows, 1, figsize=(8, 2.6 * rows), sharex=True, squeeze=False)
+    axs = axs[:, 0]
+    t = ref.time
+    ax = axs[0]
+    if setup.lin_q.size:
+        z = setup.lin_q[0, 2]
+        ax.plot(t, ref.qpos[:, z], "k", lw=1.6, label="reference")
+        for (label, arr), style in zip(runs.items(), ("C3--", "C0")):
+            ax.plot(t, arr["qpos"][:, z], style, lw=1.0, label=label)
+        ax.set_ylabel("base height [m]")
+    ax.legend(fontsize=8)
+    k = 1
+    if setup.rot_q.size:
+        i = setup.rot_q[0]
+        for (label, arr), style in zip(runs.items(), ("C3--", "C0")):
+            dq = spatial.quat_mul(spatial.quat_conj(jnp.asarray(ref.qpos[:, i])),
+                                  jnp.asarray(arr["qpos"][:, i]))
+            axs[k].plot(t, np.degrees(np.linalg.norm(np.asarray(
+                jax.vmap(spatial.so3_log_quat)(dq)), axis=-1)), style, lw=1.0, label=label)
+        axs[k].set_ylabel("orientation error [deg]")
+        k += 1
+    if setup.hinge_q.size:
+        h = setup.hinge_q
+        for (label, arr), style in zip(runs.items(), ("C3--", "C0")):
+            axs[k].plot(t, np.degrees(np.sqrt(np.mean((arr["qpos"][:, h] - ref.qpos[:, h]) ** 2,
+                                                      axis=1))), style, lw=1.0, label=label)
+        axs[k].set_ylabel("joint RMS error [deg]")
+    axs[-1].set_xlabel("time [s]")
+    axs[0].set_title(f"reference vs fit: {ref.source}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)
+
+
+def run_fit(ref: Reference, names, *, settings: FitSettings, out_dir, init: dict | None = None,
+            params: dict | None = None, iterations: int = 30, lr: float = 1.0,
+            truth: dict | None = None, heldout: Reference | None = None,
+            progress: bool = True, desc: str = "identifying") -> dict:
+    """Fit ``names`` to ``ref`` and write the job's outputs into ``out_dir``:
+    ``summary.json``, ``params.json`` (the ``--params`` format: the given ``params`` with
+    the fitted values), ``loss.png``, ``fit.png`` (reference, start and fit),
+    ``trajectory.npz`` (our fitted trajectory), ``reference.npz`` and ``checkpoint.npz``
+    (resumed by a rerun). ``truth`` (synthetic references) adds ``rel_error``; ``heldout``
+    (a motion the fit did not see) adds its mismatch before and after. Returns the
+    summary."""
+    from jaxsim import tune
+
+    out = Path(out_dir)
+    init = dict(init or {})
+    setup = setup_fit(ref, names, settings, params)
+    start = starting_values(setup, init)
+    x0 = np.log([start[n] for n in setup.names])
+    definition = {"job": "impedance", "reference": ref.source, "fit": list(setup.names),
+                  "start": start, "settings": dataclasses.asdict(settings),
+                  "params": params or {}, "iterations": iterations, "lr": lr,
+                  "samples": len(ref.time), "qpos_sum": float(np.sum(ref.qpos))}
+    problem = make_problem(setup, ref, x0)
+    history = tune.optimise(problem, optimizer="lbfgs", iterations=iterations, lr=lr,
+                            out_dir=out, definition=definition, progress=progress, desc=desc)
+    final = problem.to_values(history.x)
+    stats = uncertainty(setup, ref, history.x)
+    runs = {"start": simulate_reference(setup, ref, start),
+            "fit": simulate_reference(setup, ref, final)}
+    summary = {
+        "job": "impedance", "reference": ref.source, "fit": list(setup.names),
+        "optimizer": "lbfgs", "gradient": settings.gradient,
+        "settings": {**dataclasses.asdict(settings), "dt": setup.dt,
+                     "window_samples": setup.length},
+        "loss_initial": float(history.losses[0]), "loss_final": float(history.losses[-1]),
+        "params_initial": start, "params_final": final,
+        "iterations": int(history.iterations), "wall_time_s": float(history.wall_time_s),
+        "ci95": stats["ci95"], "determined": stats["determined"],
+        "correlation": {"names": list(setup.names), "matrix": stats["correlation"]},
+        "residual_rms_m": stats["residual_rms_m"],
+        "mismatch_initial": mismatch(setup, ref, runs["start"]),
+        "mismatch_final": mismatch(setup, ref, runs["fit"]),
+    }
+    if truth is not None:
+        summary["truth"] = {n: float(truth[n]) for n in setup.names}
+        summary["rel_error"] = {n: float(final[n] / truth[n] - 1.0) for n in setup.names}
+    if heldout is not None:
+        hs = setup_fit(heldout, names, settings, params)
+        summary["heldout"] = heldout.source
+        summary["heldout_mismatch_initial"] = mismatch(hs, heldout, simulate_reference(
+            hs, heldout, start))
+        summary["heldout_mismatch_final"] = mismatch(hs, heldout, simulate_reference(
+            hs, heldout, final))
+    fitted = {k: dict(v) for k, v in (params or {}).items()}
+    for n, v in final.items():
+        fitted.setdefault("contact" if n in sim.CONTACT_LAW_PARAMS else "model", {})[n] = v
+    tune.write_json(out / "params.json", fitted)
+    tune.plot_losses(out / "loss.png", {"training loss": (np.arange(len(history.losses)),
+                                                          history.losses)},
+                     f"identification of {', '.join(setup.names)}", "loss (mean r² / 1 mm²)")
+    _plot_fit(out / "fit.png", ref, runs, setup)
+    arrays = dict(runs["fit"])
+    arrays.pop("depth")
+    runfile.write_run(out / "trajectory.npz", arrays)
+    runfile.write_run(out / "reference.npz", ref.run_arrays())
+    tune.write_json(out / "summary.json", summary)
+    return summary
+
+
+def run_synthetic(cases, starts, out_dir, *, settings: FitSettings, fit=None,
+                  iterations: int = 30, lr: float = 1.0, progress: bool = True) -> dict:
+    """``jaxsim tune impedance --synthetic``: for every case (:data:`SYNTHETIC_CASES`) and
+    start (a factor on every true value), fit the case's parameters (default: those of
+    :data:`SYNTHETIC_TRUTH`; ``fit`` names a subset) to its reference and check the fit on
+    the case's held-out motion (variant 1). One fit writes :func:`run_fit`'s outputs into
+    ``out_dir``; several write them into ``out_dir/<case>-<start>x/`` and a summary of all
+    into ``out_dir/summary.json`` (``max_abs_rel_error``, per fit ``rel_error``,
+    ``ci95``, losses, iterations, times, held-out mismatch)."""
+    from jaxsim import tune
+
+    jobs = [(c, s) for c in cases for s in starts]
+    for case in cases:
+        truth = SYNTHETIC_TRUTH[case]
+        bad = [n for n in (fit or ()) if n not in truth]
+        if bad:
+            raise TuneInputError(f"--fit {bad[0]}: the synthetic {case} case fits "
+                                 f"{', '.join(truth)}")
+    fits = {}
+    for case, factor in jobs:
+        truth = SYNTHETIC_TRUTH[case]
+        names = tuple(fit) if fit else tuple(truth)
+        label = f"{case}-{factor:g}x"
+        sub = Path(out_dir) if len(jobs) == 1 else Path(out_dir) / label
+        ref = synthetic_reference(case)
+        held = synthetic_reference(case, variant=1)
+        fixed = {n: v for n, v in {**truth, **SYNTHETIC_FIXED[case]}.items() if n not in names}
+        s = run_fit(ref, names, settings=settings, out_dir=sub,
+                    init={n: factor * truth[n] for n in names}, params={"contact": fixed},
+                    iterations=iterations, lr=lr, truth=truth, heldout=held,
+                    progress=progress, desc=label)
+        if len(jobs) == 1:
+            return s
+        fits[label] = {k: s[k] for k in ("rel_error", "params_initial", "params_final",
+                                         "truth", "ci95", "loss_initial", "loss_final",
+                                         "iterations", "wall_time_s", "mismatch_final",
+                                         "heldout_mismatch_initial", "heldout_mismatch_final")}
+    worst = max(abs(e) for f in fits.values() for e in f["rel_error"].values())
+    summary = {"job": "impedance", "reference": "synthetic", "cases": list(cases),
+               "starts": list(starts), "max_abs_rel_error": worst,
+               "settings": dataclasses.asdict(settings), "fits": fits}
+    tune.write_json(Path(out_dir) / "summary.json", summary)
+    return summary

@@ -1,0 +1,268 @@
+"""The optimisation loop shared by ``jaxsim tune impedance`` and ``jaxsim tune gains``.
+
+A tuning job is a :class:`Problem`: named parameters, a starting point ``x0`` in
+*optimisation coordinates* (the jobs use logarithms, so that every parameter stays
+positive), a jitted ``value_and_grad(x) -> (loss, gradient)`` and the map back to
+parameter values. :func:`optimise` runs an optax optimiser on it for a fixed number of
+iterations:
+
+* ``"lbfgs"`` (:func:`optax.lbfgs`, zoom line search): for smooth, deterministic losses of
+  a few parameters (identification), where curvature information and a line search that
+  guarantees decrease matter more than the cost per iteration;
+* ``"adam"`` (:func:`optax.adam`): for losses averaged over sampled conditions (gain
+  tuning), whose gradients are noisy and whose scale changes over the run.
+
+After every iteration the loop writes ``checkpoint.npz`` in the output directory
+atomically (parameters, optimiser state, the loss and gradient-norm history and the job's
+definition). Rerunning the same command resumes from it and, since each iteration is a
+deterministic function of the checkpoint, ends with the same result as an uninterrupted
+run; a checkpoint written by a different definition is refused (:class:`TuneInputError`).
+A non-finite loss or gradient stops the loop with :class:`TuneDiverged` naming the
+iteration and the parameter; the last good checkpoint stays and no non-finite parameter
+is ever written.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import tempfile
+import time as _time
+from collections.abc import Callable
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+OPTIMIZERS = ("lbfgs", "adam")
+CHECKPOINT = "checkpoint.npz"
+
+
+class TuneInputError(ValueError):
+    """Bad input to a tuning job (one line naming the problem; exit status 2)."""
+
+
+class TuneDiverged(RuntimeError):
+    """A non-finite loss or gradient (the message names the iteration and parameter)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Problem:
+    """A tuning job's parameters and loss.
+
+    Attributes:
+      names: parameter names, one per entry of ``x0``.
+      x0: (n,) starting point in optimisation coordinates.
+      value_and_grad: ``x (n,) -> (loss (), gradient (n,))``, jitted; ``loss`` is the
+        job's objective (dimensionless).
+      value: ``x -> loss`` (the L-BFGS line search evaluates it; same function as the
+        first output of ``value_and_grad``), traceable.
+      to_values: ``x (n,) numpy -> {name: value}`` in the parameters' own units.
+    """
+
+    names: tuple[str, ...]
+    x0: np.ndarray
+    value_and_grad: Callable
+    value: Callable
+    to_values: Callable
+
+
+@dataclasses.dataclass
+class History:
+    """What :func:`optimise` returns.
+
+    Attributes:
+      x: (n,) the final point (optimisation coordinates).
+      losses: (k + 1,) loss at the start of each iteration and at the final point.
+      grad_norms: (k + 1,) gradient norm at the same points.
+      xs: (k + 1, n) the points.
+      iterations: k, the iterations run.
+      wall_time_s: seconds spent in iterations (this process and the resumed ones).
+      resumed_from: the iteration a checkpoint resumed from (0 for a fresh start).
+    """
+
+    x: np.ndarray
+    losses: np.ndarray
+    grad_norms: np.ndarray
+    xs: np.ndarray
+    iterations: int
+    wall_time_s: float
+    resumed_from: int = 0
+
+
+def make_optimizer(name: str, lr: float) -> optax.GradientTransformationExtraArgs:
+    """The optax optimiser ``name`` (:data:`OPTIMIZERS`) with step ``lr``: Adam's learning
+    rate, or L-BFGS's largest line-search step (its first trial step is 1 in the scaled
+    quasi-Newton direction)."""
+    if name == "adam":
+        return optax.adam(lr)
+    if name == "lbfgs":
+        return optax.lbfgs(linesearch=optax.scale_by_zoom_linesearch(
+            max_linesearch_steps=20, max_learning_rate=lr))
+    raise TuneInputError(f"unknown optimizer {name!r}: use one of {', '.join(OPTIMIZERS)}")
+
+
+def _atomic_savez(path: Path, **arrays) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp.npz")
+    os.close(fd)
+    try:
+        np.savez(tmp, **arrays)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def write_json(path, data) -> Path:
+    """Write ``data`` as indented JSON to ``path`` atomically (temporary file, rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp.json")
+    with os.fdopen(fd, "w") as f:
+        f.write(json.dumps(data, indent=2) + "\n")
+    os.replace(tmp, path)
+    return path
+
+
+def _canonical(definition: dict) -> str:
+    return json.dumps(definition, sort_keys=True, default=str)
+
+
+def load_checkpoint(out_dir, definition: dict) -> dict | None:
+    """The checkpoint in ``out_dir`` as a dict of arrays, or ``None`` if there is none.
+    Raises :class:`TuneInputError` when it was written by a different ``definition``."""
+    path = Path(out_dir) / CHECKPOINT
+    if not path.is_file():
+        return None
+    with np.load(path, allow_pickle=False) as f:
+        data = {k: f[k] for k in f.files}
+    if str(data["definition"]) != _canonical(definition):
+        raise TuneInputError(
+            f"{path} belongs to a different tuning run; use another --out directory "
+            f"(or delete it) to start a new one")
+    return data
+
+
+def optimise(problem: Problem, *, optimizer: str, iterations: int, lr: float, out_dir,
+             definition: dict, progress: bool = True, desc: str = "tuning") -> History:
+    """Run ``iterations`` steps of ``optimizer`` on ``problem``, checkpointing into
+    ``out_dir`` after each one and resuming from a checkpoint of the same ``definition``
+    (a JSON-able dict of everything that defines the job). See the module docstring.
+
+    Raises :class:`TuneDiverged` on a non-finite loss or gradient (the checkpoint of the
+    last good iteration stays in ``out_dir``)."""
+    opt = make_optimizer(optimizer, lr)
+    x = jnp.asarray(problem.x0)
+    state = opt.init(x)
+    treedef = jax.tree_util.tree_structure(state)
+    losses, gnorms, xs, wall, start = [], [], [], 0.0, 0
+    ck = load_checkpoint(out_dir, definition)
+    if ck is not None:
+        start = int(ck["iteration"])
+        x = jnp.asarray(ck["x"], x.dtype)
+        leaves = [jnp.asarray(ck[f"opt_{i}"]) for i in range(treedef.num_leaves)]
+        state = jax.tree_util.tree_unflatten(treedef, leaves)
+        losses, gnorms = list(ck["losses"]), list(ck["grad_norms"])
+        xs, wall = list(ck["xs"]), float(ck["wall_time_s"])
+
+    def value_fn(z):
+        return problem.value(z)
+
+    @jax.jit
+    def update(z, st, value, grad):
+        if optimizer == "lbfgs":
+            upd, st = opt.update(grad, st, z, value=value, grad=grad, value_fn=value_fn)
+        else:
+            upd, st = opt.update(grad, st, z)
+        return optax.apply_updates(z, upd), st
+
+    def evaluate(z, k):
+        value, grad = problem.value_and_grad(z)
+        value, grad = float(value), np.asarray(grad, np.float64)
+        if not np.isfinite(value):
+            raise TuneDiverged(f"non-finite loss at iteration {k}; the last good "
+                               f"parameters are in {Path(out_dir) / CHECKPOINT}")
+        bad = np.flatnonzero(~np.isfinite(grad))
+        if len(bad):
+            raise TuneDiverged(f"non-finite gradient at iteration {k} for parameter "
+                               f"{problem.names[bad[0]]!r}; the last good parameters are "
+                               f"in {Path(out_dir) / CHECKPOINT}")
+        return value, grad
+
+    def save(k):
+        _atomic_savez(Path(out_dir) / CHECKPOINT, iteration=np.asarray(k), x=np.asarray(x),
+                      losses=np.asarray(losses), grad_norms=np.asarray(gnorms),
+                      xs=np.asarray(xs).reshape(len(xs), -1), wall_time_s=np.asarray(wall),
+                      definition=np.asarray(_canonical(definition)),
+                      **{f"opt_{i}": np.asarray(leaf)
+                         for i, leaf in enumerate(jax.tree_util.tree_leaves(state))})
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=iterations, initial=start, desc=desc, unit="it")
+    t_last = _time.perf_counter()
+    try:
+        for k in range(start, iterations):
+            t0 = _time.perf_counter()
+            value, grad = evaluate(x, k)
+            if len(losses) == k:  # not yet recorded by a resumed run
+                losses.append(value)
+                gnorms.append(float(np.linalg.norm(grad)))
+                xs.append(np.asarray(x, np.float64))
+            x_new, state_new = update(x, state, jnp.asarray(value, x.dtype),
+                                      jnp.asarray(grad, x.dtype))
+            x_np = np.asarray(x_new)
+            if not np.all(np.isfinite(x_np)):
+                i = int(np.flatnonzero(~np.isfinite(x_np))[0])
+                raise TuneDiverged(f"the update at iteration {k} made parameter "
+                                   f"{problem.names[i]!r} non-finite")
+            x, state = x_new, state_new
+            wall += _time.perf_counter() - t0
+            save(k + 1)
+            if bar is not None:
+                now = _time.perf_counter()
+                bar.set_postfix(loss=f"{value:.4g}", grad=f"{gnorms[k]:.3g}",
+                                its=f"{1.0 / max(now - t_last, 1e-9):.2f}")
+                t_last = now
+                bar.update(1)
+        if len(losses) == iterations:  # the final point's loss
+            t0 = _time.perf_counter()
+            value, grad = evaluate(x, iterations)
+            losses.append(value)
+            gnorms.append(float(np.linalg.norm(grad)))
+            xs.append(np.asarray(x, np.float64))
+            wall += _time.perf_counter() - t0
+            save(iterations)
+    finally:
+        if bar is not None:
+            bar.close()
+    return History(np.asarray(x, np.float64), np.asarray(losses), np.asarray(gnorms),
+                   np.asarray(xs).reshape(len(xs), -1), iterations, wall, start)
+
+
+def plot_losses(path, curves: dict, title: str, ylabel: str = "loss") -> Path:
+    """A loss-curve PNG: ``curves`` = {label: (iterations (k,), values (k,))}, log scale."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    for label, (it, val) in curves.items():
+        ax.semilogy(it, val, marker="o", ms=3, label=label)
+    ax.set_xlabel("iteration")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

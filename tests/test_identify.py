@@ -1,0 +1,209 @@
+"""Identification (jaxsim.identify, jaxsim.tune, ``jaxsim tune impedance``).
+
+* a short synthetic identification recovers the contact law's K and D from 0.3x the truth
+  within 5 %: the reference is RK4 at 0.1 ms sampled every 1 ms, the fit RK4 at 1 ms (not
+  the settings that generated it);
+* the Gauss-Newton statistics flag a parameter the motion does not determine (μs on a
+  vertical drop: no tangential load) and determine K and D;
+* the optimisation loop resumes after an interrupt and ends with the same parameters as
+  an uninterrupted run; a checkpoint of another definition is refused; a non-finite
+  gradient stops with the iteration and the parameter named and keeps the last good
+  checkpoint;
+* bad input to ``jaxsim tune impedance`` (unknown parameter, non-positive start, a run file
+  without qpos or model_xml, a model without contact points) is one line, exit status 2,
+  and nothing is written; ``--synthetic`` and ``--against mjx`` write their outputs.
+"""
+
+import json
+import subprocess
+import sys
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxsim import identify, runfile, tune
+
+SETTINGS = identify.FitSettings(integrator="rk4", max_dt=1e-3, window=0.05)
+
+
+@pytest.fixture(scope="module")
+def box_ref():
+    return identify.synthetic_reference("box", duration=0.3)
+
+
+@pytest.fixture(scope="module")
+def box_fit(box_ref):
+    fixed = {"contact": identify.SYNTHETIC_FIXED["box"]}
+    setup = identify.setup_fit(box_ref, ("stiffness", "damping"), SETTINGS, fixed)
+    truth = identify.SYNTHETIC_TRUTH["box"]
+    x0 = np.log([0.3 * truth["stiffness"], 0.3 * truth["damping"]])
+    return setup, identify.make_problem(setup, box_ref, x0), truth
+
+
+def test_short_identification_recovers_stiffness_and_damping(box_fit, tmp_path):
+    setup, problem, truth = box_fit
+    h = tune.optimise(problem, optimizer="lbfgs", iterations=15, lr=1.0, out_dir=tmp_path,
+                      definition={"test": "recover"}, progress=False)
+    values = problem.to_values(h.x)
+    for n in ("stiffness", "damping"):
+        assert abs(values[n] / truth[n] - 1) < 0.05, (n, values[n], truth[n])
+    assert h.losses[-1] < 1e-2 * h.losses[0]
+    assert np.all(np.diff(h.losses) <= 1e-12 * h.losses[0])  # the line search never rises
+
+
+def test_uncertainty_flags_what_a_drop_does_not_determine(box_ref):
+    names = ("stiffness", "damping", "mu_static")
+    setup = identify.setup_fit(box_ref, names, SETTINGS, {"contact": {"mu_dynamic": 0.6}})
+    truth = {**identify.SYNTHETIC_TRUTH["box"], "mu_static": 0.8}
+    stats = identify.uncertainty(setup, box_ref, np.log([truth[n] for n in names]))
+    assert stats["determined"]["stiffness"] and stats["determined"]["damping"]
+    assert not stats["determined"]["mu_static"]
+    assert stats["ci95"]["stiffness"] < 0.05 * truth["stiffness"]
+
+
+def _interrupted(problem, after: int):
+    calls = {"n": 0}
+
+    def value_and_grad(x):
+        calls["n"] += 1
+        if calls["n"] > after:
+            raise KeyboardInterrupt
+        return problem.value_and_grad(x)
+
+    return tune.Problem(problem.names, problem.x0, value_and_grad, problem.value,
+                        problem.to_values)
+
+
+def test_resume_after_interrupt_gives_the_same_parameters(box_fit, tmp_path):
+    _, problem, _ = box_fit
+    kw = dict(optimizer="lbfgs", iterations=6, lr=1.0, definition={"test": "resume"},
+              progress=False)
+    whole = tune.optimise(problem, out_dir=tmp_path / "whole", **kw)
+    with pytest.raises(KeyboardInterrupt):
+        tune.optimise(_interrupted(problem, 3), out_dir=tmp_path / "cut", **kw)
+    with np.load(tmp_path / "cut" / tune.CHECKPOINT) as ck:
+        assert int(ck["iteration"]) == 3
+    resumed = tune.optimise(problem, out_dir=tmp_path / "cut", **kw)
+    assert resumed.resumed_from == 3
+    np.testing.assert_array_equal(resumed.x, whole.x)
+    np.testing.assert_array_equal(resumed.losses, whole.losses)
+    with pytest.raises(tune.TuneInputError, match="different tuning run"):
+        tune.optimise(problem, out_dir=tmp_path / "cut", **{**kw, "iterations": 7})
+
+
+def test_nonfinite_gradient_stops_naming_iteration_and_parameter(tmp_path):
+    names = ("alpha", "beta")
+
+    def value(x):
+        return jnp.sum((x - 1.0) ** 2)
+
+    state = {"n": 0}
+
+    def value_and_grad(x):
+        state["n"] += 1
+        v, g = 2.0 * jnp.sum((x - 1.0) ** 2), 2.0 * (x - 1.0)
+        return (v, g.at[1].set(jnp.nan)) if state["n"] == 3 else (v, g)
+
+    problem = tune.Problem(names, np.zeros(2), value_and_grad, value, lambda x: dict(
+        zip(names, np.asarray(x).tolist())))
+    with pytest.raises(tune.TuneDiverged, match=r"iteration 2 for parameter 'beta'"):
+        tune.optimise(problem, optimizer="adam", iterations=5, lr=0.1, out_dir=tmp_path,
+                      definition={"test": "nan"}, progress=False)
+    with np.load(tmp_path / tune.CHECKPOINT) as ck:
+        assert int(ck["iteration"]) == 2
+        assert np.all(np.isfinite(ck["x"]))
+
+
+def _cli(*args, cwd=None):
+    r = subprocess.run([sys.executable, "-m", "jaxsim", *args], capture_output=True,
+                       text=True, cwd=cwd, timeout=900)
+    return r.returncode, r.stdout, r.stderr
+
+
+def _pendulum_run(path):
+    """A run file of a model without contact points (a pendulum, no floor)."""
+    from jaxsim.load import load_mjmodel_from_xml_string
+
+    xml = """<mujoco><worldbody><body name="link"><joint name="hinge" type="hinge"
+      axis="0 1 0"/><geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.02" mass="1"
+      contype="0" conaffinity="0"/></body></worldbody></mujoco>"""
+    loaded = load_mjmodel_from_xml_string(xml)
+    T = 5
+    np.savez(path, model_xml=np.asarray(loaded.xml), time=np.arange(T) * 1e-3,
+             qpos=np.zeros((T, 1)), qvel=np.zeros((T, 1)))
+
+
+@pytest.mark.parametrize("case", ["unknown_param", "nonpositive_init", "no_qpos",
+                                  "no_model_xml", "no_contact_points", "mu_on_box_sweep"])
+def test_bad_input_is_one_line_exit_2_nothing_written(case, tmp_path, box_ref):
+    ref_path = tmp_path / "ref.npz"
+    runfile.write_run(ref_path, box_ref.run_arrays())
+    args = ["tune", "impedance", "--reference", str(ref_path)]
+    want = {"unknown_param": "'foo'", "nonpositive_init": "must start > 0",
+            "no_qpos": "no qpos", "no_model_xml": "no model_xml",
+            "no_contact_points": "no contact points", "mu_on_box_sweep": "fits"}[case]
+    if case == "unknown_param":
+        args += ["--fit", "stiffness,foo"]
+    elif case == "nonpositive_init":
+        args += ["--init", "stiffness=-5"]
+    elif case in ("no_qpos", "no_model_xml"):
+        arrays = dict(np.load(ref_path))
+        arrays.pop("qpos" if case == "no_qpos" else "model_xml")
+        np.savez(ref_path, **arrays)
+    elif case == "no_contact_points":
+        _pendulum_run(ref_path)
+    else:
+        args = ["tune", "impedance", "--synthetic", "--case", "box", "--fit", "mu_dynamic"]
+    out = tmp_path / "out"
+    code, stdout, stderr = _cli(*args, "--out", str(out))
+    assert code == 2, (stdout, stderr)
+    lines = [ln for ln in stderr.splitlines() if ln.startswith("jaxsim: error")]
+    assert len(lines) == 1 and want in lines[0], stderr
+    assert "Traceback" not in stderr
+    assert not out.exists()
+
+
+def _read(out):
+    summary = json.loads((out / "summary.json").read_text())
+    for name in ("params.json", "loss.png", "fit.png", "trajectory.npz", "reference.npz",
+                 "checkpoint.npz"):
+        assert (out / name).is_file(), name
+    runfile.read_run(out / "trajectory.npz")
+    return summary
+
+
+def test_cli_synthetic_writes_the_outputs_and_the_params_run(tmp_path):
+    out = tmp_path / "box"
+    code, stdout, stderr = _cli("tune", "impedance", "--synthetic", "--case", "box",
+                                "--start", "0.3", "--iterations", "3", "--dt", "1e-3",
+                                "--quiet", "--out", str(out))
+    assert code == 0, stderr
+    s = _read(out)
+    for key in ("loss_initial", "loss_final", "params_initial", "params_final", "iterations",
+                "wall_time_s", "ci95", "rel_error", "heldout_mismatch_final"):
+        assert key in s, key
+    assert s["loss_final"] < s["loss_initial"]
+    params = json.loads((out / "params.json").read_text())
+    assert params["contact"]["stiffness"] == pytest.approx(s["params_final"]["stiffness"])
+    # the parameter file runs as it is
+    xml = tmp_path / "box.xml"
+    xml.write_text(identify.synthetic_model("box").xml)
+    code, _, stderr = _cli("simulate", str(xml), "--duration", "0.01", "--params",
+                           str(out / "params.json"), "--quiet", "--out",
+                           str(tmp_path / "again.npz"))
+    assert code == 0, stderr
+
+
+def test_cli_against_mjx_reports_mismatch_before_and_after(tmp_path):
+    xml = tmp_path / "box.xml"
+    xml.write_text(identify.synthetic_model("box").xml)
+    out = tmp_path / "mjx"
+    code, stdout, stderr = _cli("tune", "impedance", "--against", "mjx", "--model", str(xml),
+                                "--duration", "0.3", "--iterations", "3", "--dt", "1e-3",
+                                "--quiet", "--out", str(out))
+    assert code == 0, stderr
+    s = _read(out)
+    before, after = s["mismatch_initial"], s["mismatch_final"]
+    assert after["base_height_rms_m"] < before["base_height_rms_m"]
+    assert s["reference"].startswith("mjx:")
