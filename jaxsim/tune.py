@@ -9,8 +9,9 @@ iterations:
 * ``"lbfgs"`` (:func:`optax.lbfgs`, zoom line search): for smooth, deterministic losses of
   a few parameters (identification), where curvature information and a line search that
   guarantees decrease matter more than the cost per iteration;
-* ``"adam"`` (:func:`optax.adam`): for losses averaged over sampled conditions (gain
-  tuning), whose gradients are noisy and whose scale changes over the run.
+* ``"adam"`` (:func:`optax.adam`, cosine-decayed rate): for losses averaged over sampled
+  conditions (gain tuning), whose gradients are noisy, whose scale changes over the run
+  and whose curvature a few dozen iterations cannot estimate.
 
 After every iteration the loop writes ``checkpoint.npz`` in the output directory
 atomically (parameters, optimiser state, the loss and gradient-norm history and the job's
@@ -93,12 +94,14 @@ class History:
     resumed_from: int = 0
 
 
-def make_optimizer(name: str, lr: float) -> optax.GradientTransformationExtraArgs:
+def make_optimizer(name: str, lr: float,
+                   iterations: int) -> optax.GradientTransformationExtraArgs:
     """The optax optimiser ``name`` (:data:`OPTIMIZERS`) with step ``lr``: Adam's learning
-    rate, or L-BFGS's largest line-search step (its first trial step is 1 in the scaled
-    quasi-Newton direction)."""
+    rate, decayed over ``iterations`` to a tenth by a cosine schedule (large early steps,
+    small ones where a constant rate would overshoot), or L-BFGS's largest line-search step
+    (its first trial step is 1 in the scaled quasi-Newton direction)."""
     if name == "adam":
-        return optax.adam(lr)
+        return optax.adam(optax.cosine_decay_schedule(lr, max(iterations, 1), alpha=0.1))
     if name == "lbfgs":
         return optax.lbfgs(linesearch=optax.scale_by_zoom_linesearch(
             max_linesearch_steps=20, max_learning_rate=lr))
@@ -155,7 +158,7 @@ def optimise(problem: Problem, *, optimizer: str, iterations: int, lr: float, ou
 
     Raises :class:`TuneDiverged` on a non-finite loss or gradient (the checkpoint of the
     last good iteration stays in ``out_dir``)."""
-    opt = make_optimizer(optimizer, lr)
+    opt = make_optimizer(optimizer, lr, iterations)
     x = jnp.asarray(problem.x0)
     state = opt.init(x)
     treedef = jax.tree_util.tree_structure(state)

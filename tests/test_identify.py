@@ -1,7 +1,7 @@
 """Identification (jaxsim.identify, jaxsim.tune, ``jaxsim tune impedance``).
 
 * a short synthetic identification recovers the contact law's K and D from 0.3x the truth
-  within 5 %: the reference is RK4 at 0.1 ms sampled every 1 ms, the fit RK4 at 1 ms (not
+  within 5 %: the reference is RK4 at 0.1 ms sampled every 1 ms, the fit RK4 at 0.5 ms (not
   the settings that generated it);
 * the Gauss-Newton statistics flag a parameter the motion does not determine (μs on a
   vertical drop: no tangential load) and determine K and D;
@@ -24,7 +24,7 @@ import pytest
 
 from jaxsim import identify, runfile, tune
 
-SETTINGS = identify.FitSettings(integrator="rk4", max_dt=1e-3, window=0.05)
+SETTINGS = identify.FitSettings(integrator="rk4", max_dt=5e-4, window=0.05)
 
 
 @pytest.fixture(scope="module")

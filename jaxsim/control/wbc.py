@@ -306,16 +306,16 @@ class WBCCommand:
     """Desired motion at one control tick (world frame, SI).
 
     ``com``/``com_vel``/``com_acc`` (3,); ``dcm_ref`` (2,) reference DCM, ``zmp_ref`` (2,)
-    reference ZMP and ``omega`` () the LIPM ω (for the DCM and ZMP terms). Feet [left, right]: ``foot_pos``/``foot_vel``/
-    ``foot_acc`` (2, 3) sole centre; ``foot_yaw``/``foot_yaw_vel``/``foot_yaw_acc`` (2,);
-    ``contact`` (2,) 1 = stance (forces allowed), 0 = swing. Torso: ``torso_rpy`` (3,)
-    roll, pitch, yaw (rad; R = Rz Ry Rx) and ``torso_omega`` (3,) world rad/s. Joints:
-    ``q_ref``/``qd_ref``/``qdd_ref`` (nj,) and ``joint_weight`` (nj,) per joint.
-    ``yaw_compensation`` () in [0, 1] scales the vertical momentum row. Hands:
-    ``hand_pos``/``hand_vel``/``hand_acc`` (2, 3) targets of the hand points,
-    ``hand_weight`` (2,) (0: no hand task), ``hand_force`` (2, 3) desired force *on the
-    environment* by each hand (N), ``hand_select`` (2, 3) in [0, 1] per world axis: 1 makes
-    that axis force-controlled (no position stiffness; admittance on the force error),
+    reference ZMP and ``omega`` () the LIPM ω (for the DCM and ZMP terms). Feet [left,
+    right]: ``foot_pos``/``foot_vel``/``foot_acc`` (2, 3) sole centre;
+    ``foot_yaw``/``foot_yaw_vel``/``foot_yaw_acc`` (2,); ``contact`` (2,) 1 = stance (forces
+    allowed), 0 = swing. Torso: ``torso_rpy`` (3,) roll, pitch, yaw (rad; R = Rz Ry Rx) and
+    ``torso_omega`` (3,) world rad/s. Joints: ``q_ref``/``qd_ref``/``qdd_ref`` (nj,) and
+    ``joint_weight`` (nj,) per joint. ``yaw_compensation`` () in [0, 1] scales the vertical
+    momentum row. Hands: ``hand_pos``/``hand_vel``/``hand_acc`` (2, 3) targets of the hand
+    points, ``hand_weight`` (2,) (0: no hand task), ``hand_force`` (2, 3) desired force *on
+    the environment* by each hand (N), ``hand_select`` (2, 3) in [0, 1] per world axis: 1
+    makes that axis force-controlled (no position stiffness; admittance on the force error),
     0 position-controlled.
     """
 
