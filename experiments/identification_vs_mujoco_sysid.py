@@ -50,11 +50,12 @@ Tools (the stopping budget is ``--iterations`` for all three):
   ``jacobian=``): the same optimiser with exact instead of finite-difference Jacobians.
 
 Timing: ``wall_s`` of every fit excludes our compilation. ``tune.optimise`` compiles its
-L-BFGS update inside every call (twice: at iterations 0 and 1); the per-iteration clock
-(timestamps at each ``value_and_grad`` call, the line-search step counts read from the
-checkpoint it writes after each iteration) replaces those two iterations' update time by
-``steps x`` the median update time per line-search step of the later iterations and
-reports the rest as ``compile_s``; ``loop_s`` is the whole call. ``time_to_tol_s`` is the
+L-BFGS update (whose line search contains the loss) at the first iteration of the first
+call on a loss; the per-iteration clock (timestamps at each ``value_and_grad`` call, the
+line-search step counts read from the checkpoint it writes after each iteration)
+replaces the first two iterations' update time by ``steps x`` the median update time per
+line-search step of the later iterations and reports the rest as ``compile_s`` (about
+zero in the repeats after the first); ``loop_s`` is the whole call. ``time_to_tol_s`` is the
 compile-free time until a parameter vector within ``TOL`` (relative, every parameter) of
 the truth has been evaluated. The machine's cores are shared by MuJoCo's rollout threads
 (``os.cpu_count()``) and XLA's.
@@ -443,16 +444,12 @@ def mujoco_trajectory(model, ref):
 # ------------------------------------------------------------------------------------------
 
 
-def lbfgs_leaf_indices(x0, iterations: int) -> dict:
+def lbfgs_leaf_indices(x0) -> dict:
     """Indices, among the L-BFGS state's leaves (as ``tune.optimise`` checkpoints them), of
     the line search's step count and of its accepted step size."""
-    import inspect
-
     from jaxsim import tune
 
-    extra = ({"iterations": iterations}
-             if "iterations" in inspect.signature(tune.make_optimizer).parameters else {})
-    state = tune.make_optimizer("lbfgs", 1.0, **extra).init(jnp.asarray(x0))
+    state = tune.make_optimizer("lbfgs", 1.0).init(jnp.asarray(x0))
     out = {}
     for i, (path, _) in enumerate(jax.tree_util.tree_flatten_with_path(state)[0]):
         key = jax.tree_util.keystr(path)
@@ -468,7 +465,7 @@ def run_ours_lbfgs(problem, iterations: int, definition: dict, truth_log=None) -
     """One ``tune.optimise`` (L-BFGS, lr 1.0) with a per-iteration clock (module docstring)."""
     from jaxsim import tune
 
-    leaf = lbfgs_leaf_indices(problem.x0, iterations)
+    leaf = lbfgs_leaf_indices(problem.x0)
     out_dir = Path(tempfile.mkdtemp(prefix="id-vs-sysid-"))
     ck = out_dir / tune.CHECKPOINT
     calls = []

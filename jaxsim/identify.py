@@ -25,16 +25,17 @@ both). All windows run as one ``vmap``.
 Gradients are exact: forward mode (``jax.jacfwd`` of the residual, one batched pass for a
 few parameters) gives the residual Jacobian ``J`` and ``∇loss = 2 Jᵀ r / (m σ²)``;
 ``gradient="reverse"`` takes ``jax.grad`` through the rollouts instead
-(``experiments/identification_gradient_cost.py`` times both). At the optimum the
-Gauss–Newton covariance of the log-parameters ``s² (JᵀJ)⁻¹``, ``s² = ‖r‖²/(m − p)``,
-gives each parameter's 95 % confidence half-width ``1.96 θ √Cov_ii`` (delta method) and
-the parameters' correlation matrix: a parameter the motion does not determine (μs on a
-drop) shows a huge interval or a correlation near ±1.
+(``experiments/tuning_gradient_cost.py --job drop --mode forward|reverse`` times both).
+At the optimum the Gauss–Newton covariance of the log-parameters ``s² (JᵀJ)⁻¹``, ``s² =
+‖r‖²/(m − p)``, gives each parameter's 95 % confidence half-width ``1.96 θ √Cov_ii`` (delta
+method) and the parameters' correlation matrix: a parameter the motion does not determine
+(μs on a drop) shows a huge interval or a correlation near ±1.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from pathlib import Path
 
@@ -446,8 +447,13 @@ def uncertainty(setup: Setup, refs, x) -> dict:
     ``determined`` {name: bool} (a half-width below the value)."""
     residual = residual_fn(setup, refs)
     x = jnp.asarray(x)
-    r = np.asarray(jax.jit(residual)(x), np.float64)
-    J = np.asarray(jax.jit(jax.jacfwd(residual))(x), np.float64)
+
+    def residual_and_jacobian(z):  # one program: a tangent per parameter, r computed once
+        jvp = lambda t: jax.jvp(residual, (z,), (t,))
+        return jax.vmap(jvp, out_axes=(None, 1))(jnp.eye(z.shape[0], dtype=z.dtype))
+
+    r, J = jax.jit(residual_and_jacobian)(x)
+    r, J = np.asarray(r, np.float64), np.asarray(J, np.float64)
     m, p = J.shape
     s2 = float(r @ r) / max(m - p, 1)
     JtJ = J.T @ J
@@ -471,33 +477,45 @@ def uncertainty(setup: Setup, refs, x) -> dict:
 # ------------------------------------------------------------------------------------------
 
 
+def _log_with_depth(model, scene, state, info):
+    out = sim.standard_log(model, scene, state, info)
+    out["depth"] = (jnp.zeros((0,), state.qpos.dtype) if info.contact is None
+                    else info.contact.depth)
+    return out
+
+
+@functools.partial(jax.jit, static_argnames=("n", "dt", "integrator", "control_every"))
+def _single_shooting(model, scene, state, ctrl, *, n: int, dt: float, integrator: str,
+                     control_every: int):
+    """The log at ``state`` and ``(health, logs)`` of ``n`` samples of ``control_every``
+    steps from it, the commands ``ctrl`` (n, nu) held per sample (``None``: none). One
+    program per shape: the parameters are the model's and scene's leaves."""
+    kw = {}
+    if ctrl is not None:
+        kw = dict(controller=_replay_controller, controller_params=ctrl,
+                  controller_state=jnp.zeros((), jnp.int32))
+    _, info = integrate.step(model, scene, state, jnp.zeros(model.topo.nu), 0.0, integrator)
+    first = _log_with_depth(model, scene, state, info)
+    _, _, health, logs = integrate.rollout(model, scene, state, n, dt=dt,
+                                           integrator=integrator,
+                                           control_every=control_every,
+                                           log=_log_with_depth, **kw)
+    return first, health, logs
+
+
 def simulate_reference(setup: Setup, ref: Reference, values: dict) -> dict:
     """Our whole trajectory (single shooting) from the reference's first sample with the
     parameters ``values``: run-file arrays (:func:`jaxsim.sim.run_arrays`) at the
     reference's sample times, plus ``depth`` (T, P) m, the contact points' penetration."""
     model, scene = sim.apply_params(setup.model, setup.scene,
                                     {k: jnp.asarray(v) for k, v in values.items()})
-    n = len(ref.time) - 1
     st = integrate.initial_state(model, scene, ref.qpos[0], ref.qvel[0], ref.time[0])
-
-    def log(m, s, state, info):
-        out = sim.standard_log(m, s, state, info)
-        out["depth"] = (jnp.zeros((0,), state.qpos.dtype) if info.contact is None
-                        else info.contact.depth)
-        return out
-
-    kw = {}
-    if ref.ctrl is not None:
-        kw = dict(controller=_replay_controller, controller_params=jnp.asarray(ref.ctrl[:-1]),
-                  controller_state=jnp.zeros((), jnp.int32))
-    run = jax.jit(lambda s: integrate.rollout(model, scene, s, n, dt=setup.dt,
-                                              integrator=setup.settings.integrator,
-                                              control_every=setup.substeps, log=log, **kw))
-    _, _, health, logs = run(st)
+    ctrl = None if ref.ctrl is None else jnp.asarray(ref.ctrl[:-1])
+    first, health, logs = _single_shooting(model, scene, st, ctrl, n=len(ref.time) - 1,
+                                           dt=setup.dt, integrator=setup.settings.integrator,
+                                           control_every=setup.substeps)
+    first = {k: np.asarray(v) for k, v in first.items()}
     logs = {k: np.asarray(v) for k, v in logs.items()}
-    first = {k: np.asarray(v) for k, v in jax.jit(lambda s: log(
-        model, scene, s, integrate.step(model, scene, s, jnp.zeros(model.topo.nu), 0.0,
-                                        setup.settings.integrator)[1]))(st).items()}
     logs = {k: np.concatenate([first[k][None], logs[k]], 0) for k in logs}
     depth = logs.pop("depth")
     arrays = sim.run_arrays(ref.loaded, logs, health)
@@ -573,7 +591,8 @@ _BOX_XML = """
 SYNTHETIC_CASES = ("box", "humanoid", "slide")
 """The ``--synthetic`` cases: a box dropped 5–10 cm that bounces and settles; the
 built-in humanoid dropped 3 cm onto its feet, its joints held by a PD controller; a box
-released on a 30° slope steeper than its friction angle, so it slides (this reveals μd)."""
+launched along a 30° slope, down it at 0.3 m/s (held-out: up it at 0.4 m/s), sliding on
+μd (this reveals μd; μs is held at 1.1, above every start of μd up to 3x the truth)."""
 
 SYNTHETIC_TRUTH = {
     "box": {"stiffness": 1.5e4, "damping": 20.0},
@@ -581,7 +600,7 @@ SYNTHETIC_TRUTH = {
     "slide": {"stiffness": 2.0e4, "damping": 60.0, "mu_dynamic": 0.35},
 }
 """Parameter values the synthetic references are generated with (per contact point)."""
-SYNTHETIC_FIXED = {"slide": {"mu_static": 0.5}, "box": {"mu_static": 0.8, "mu_dynamic": 0.6},
+SYNTHETIC_FIXED = {"slide": {"mu_static": 1.1}, "box": {"mu_static": 0.8, "mu_dynamic": 0.6},
                    "humanoid": {"mu_static": 1.0, "mu_dynamic": 0.8}}
 """Contact values the synthetic cases hold fixed (not fitted)."""
 
@@ -621,7 +640,8 @@ def _synthetic_start(case: str, loaded: LoadedModel, variant: int):
         v = np.zeros(mjm.nv)
         v[0] = (0.0, 0.3)[variant]
         return q, v
-    # slide: resting on the 30° plane (normal (sin θ, 0, cos θ)), 1 mm above it
+    # slide: on the 30° plane (normal (sin θ, 0, cos θ)), 1 mm above it, moving along it
+    # (down-slope direction (cos θ, 0, -sin θ))
     th = np.pi / 6
     n = np.array([np.sin(th), 0.0, np.cos(th)])
     centre = np.array([(0.0, 0.2)[variant], 0.0, 0.0]) + (0.05 + 1e-3) * n
@@ -629,7 +649,7 @@ def _synthetic_start(case: str, loaded: LoadedModel, variant: int):
     q[:3] = centre
     q[3:7] = [np.cos(th / 2), 0.0, np.sin(th / 2), 0.0]
     v = np.zeros(mjm.nv)
-    v[:3] = (0.0, -0.4)[variant] * np.array([np.cos(th), 0.0, -np.sin(th)])
+    v[:3] = (0.3, -0.4)[variant] * np.array([np.cos(th), 0.0, -np.sin(th)])
     return q, v
 
 
@@ -802,26 +822,30 @@ def _plot_fit(path, ref: Reference, runs: dict, setup: Setup):
 def run_fit(ref: Reference, names, *, settings: FitSettings, out_dir, init: dict | None = None,
             params: dict | None = None, iterations: int = 30, lr: float = 1.0,
             truth: dict | None = None, heldout: Reference | None = None,
-            progress: bool = True, desc: str = "identifying") -> dict:
+            progress: bool = True, desc: str = "identifying",
+            prepared: tuple[Setup, Problem] | None = None) -> dict:
     """Fit ``names`` to ``ref`` and write the job's outputs into ``out_dir``:
     ``summary.json``, ``params.json`` (the ``--params`` format: the given ``params`` with
     the fitted values), ``loss.png``, ``fit.png`` (reference, start and fit),
     ``trajectory.npz`` (our fitted trajectory), ``reference.npz`` and ``checkpoint.npz``
     (resumed by a rerun). ``truth`` (synthetic references) adds ``rel_error``; ``heldout``
-    (a motion the fit did not see) adds its mismatch before and after. Returns the
+    (a motion the fit did not see) adds its mismatch before and after. ``prepared``: the
+    ``(setup, problem)`` of this ``ref``, ``names``, ``settings`` and ``params`` built
+    earlier (fits from several starts then share their compiled programs). Returns the
     summary."""
     from jaxsim import tune
 
     out = Path(out_dir)
     init = dict(init or {})
-    setup = setup_fit(ref, names, settings, params)
+    setup = prepared[0] if prepared else setup_fit(ref, names, settings, params)
     start = starting_values(setup, init)
     x0 = np.log([start[n] for n in setup.names])
     definition = {"job": "impedance", "reference": ref.source, "fit": list(setup.names),
                   "start": start, "settings": dataclasses.asdict(settings),
                   "params": params or {}, "iterations": iterations, "lr": lr,
                   "samples": len(ref.time), "qpos_sum": float(np.sum(ref.qpos))}
-    problem = make_problem(setup, ref, x0)
+    problem = (dataclasses.replace(prepared[1], x0=np.asarray(x0, np.float64)) if prepared
+               else make_problem(setup, ref, x0))
     history = tune.optimise(problem, optimizer="lbfgs", iterations=iterations, lr=lr,
                             out_dir=out, definition=definition, progress=progress, desc=desc)
     final = problem.to_values(history.x)
@@ -886,19 +910,23 @@ def run_synthetic(cases, starts, out_dir, *, settings: FitSettings, fit=None,
         if bad:
             raise TuneInputError(f"--fit {bad[0]}: the synthetic {case} case fits "
                                  f"{', '.join(truth)}")
-    fits = {}
+    fits, prepared = {}, {}
     for case, factor in jobs:
         truth = SYNTHETIC_TRUTH[case]
         names = tuple(fit) if fit else tuple(truth)
         label = f"{case}-{factor:g}x"
         sub = Path(out_dir) if len(jobs) == 1 else Path(out_dir) / label
-        ref = synthetic_reference(case)
-        held = synthetic_reference(case, variant=1)
         fixed = {n: v for n, v in {**truth, **SYNTHETIC_FIXED[case]}.items() if n not in names}
+        if case not in prepared:  # one reference and one compiled problem per case
+            ref = synthetic_reference(case)
+            setup = setup_fit(ref, names, settings, {"contact": fixed})
+            prepared[case] = (ref, synthetic_reference(case, variant=1),
+                              (setup, make_problem(setup, ref, np.zeros(len(names)))))
+        ref, held, setup_problem = prepared[case]
         s = run_fit(ref, names, settings=settings, out_dir=sub,
                     init={n: factor * truth[n] for n in names}, params={"contact": fixed},
                     iterations=iterations, lr=lr, truth=truth, heldout=held,
-                    progress=progress, desc=label)
+                    progress=progress, desc=label, prepared=setup_problem)
         if len(jobs) == 1:
             return s
         fits[label] = {k: s[k] for k in ("rel_error", "params_initial", "params_final",

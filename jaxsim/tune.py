@@ -9,7 +9,7 @@ iterations:
 * ``"lbfgs"`` (:func:`optax.lbfgs`, zoom line search): for smooth, deterministic losses of
   a few parameters (identification), where curvature information and a line search that
   guarantees decrease matter more than the cost per iteration;
-* ``"adam"`` (:func:`optax.adam`, cosine-decayed rate): for losses averaged over sampled
+* ``"adam"`` (:func:`optax.adam`, constant rate): for losses averaged over sampled
   conditions (gain tuning), whose gradients are noisy, whose scale changes over the run
   and whose curvature a few dozen iterations cannot estimate.
 
@@ -30,6 +30,7 @@ import json
 import os
 import tempfile
 import time as _time
+import weakref
 from collections.abc import Callable
 from pathlib import Path
 
@@ -94,14 +95,12 @@ class History:
     resumed_from: int = 0
 
 
-def make_optimizer(name: str, lr: float,
-                   iterations: int) -> optax.GradientTransformationExtraArgs:
+def make_optimizer(name: str, lr: float) -> optax.GradientTransformationExtraArgs:
     """The optax optimiser ``name`` (:data:`OPTIMIZERS`) with step ``lr``: Adam's learning
-    rate, decayed over ``iterations`` to a tenth by a cosine schedule (large early steps,
-    small ones where a constant rate would overshoot), or L-BFGS's largest line-search step
-    (its first trial step is 1 in the scaled quasi-Newton direction)."""
+    rate, or L-BFGS's largest line-search step (its first trial step is 1 in the scaled
+    quasi-Newton direction)."""
     if name == "adam":
-        return optax.adam(optax.cosine_decay_schedule(lr, max(iterations, 1), alpha=0.1))
+        return optax.adam(lr)
     if name == "lbfgs":
         return optax.lbfgs(linesearch=optax.scale_by_zoom_linesearch(
             max_linesearch_steps=20, max_learning_rate=lr))
@@ -150,6 +149,39 @@ def load_checkpoint(out_dir, definition: dict) -> dict | None:
     return data
 
 
+_UPDATES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _strong(tree):
+    """``tree`` with every leaf a committed, strongly typed array (as a checkpoint reads
+    back), so the update compiles once for a fresh start, its later iterations and a
+    resume alike."""
+    return jax.tree_util.tree_map(lambda a: jnp.asarray(np.asarray(a)), tree)
+
+
+def _compiled_update(optimizer: str, lr: float, value: Callable):
+    """``(opt, update)``: the optimiser and its jitted step ``(x, state, loss, grad) ->
+    (x, state)`` for the loss ``value``, built once per (loss, optimiser, rate) so that a resumed or repeated run reuses the compilation (L-BFGS's line search
+    evaluates the loss inside the step, so the step's program contains the rollout)."""
+    per_loss = _UPDATES.setdefault(value, {})
+    key = (optimizer, float(lr))
+    if key not in per_loss:
+        opt = make_optimizer(optimizer, lr)
+        value_ref = weakref.ref(value)  # the cache must not keep the loss alive
+
+        @jax.jit
+        def update(z, st, loss, grad):
+            if optimizer == "lbfgs":
+                upd, st = opt.update(grad, st, z, value=loss, grad=grad,
+                                     value_fn=value_ref())
+            else:
+                upd, st = opt.update(grad, st, z)
+            return optax.apply_updates(z, upd), st
+
+        per_loss[key] = (opt, update)
+    return per_loss[key]
+
+
 def optimise(problem: Problem, *, optimizer: str, iterations: int, lr: float, out_dir,
              definition: dict, progress: bool = True, desc: str = "tuning") -> History:
     """Run ``iterations`` steps of ``optimizer`` on ``problem``, checkpointing into
@@ -158,9 +190,9 @@ def optimise(problem: Problem, *, optimizer: str, iterations: int, lr: float, ou
 
     Raises :class:`TuneDiverged` on a non-finite loss or gradient (the checkpoint of the
     last good iteration stays in ``out_dir``)."""
-    opt = make_optimizer(optimizer, lr, iterations)
+    opt, update = _compiled_update(optimizer, lr, problem.value)
     x = jnp.asarray(problem.x0)
-    state = opt.init(x)
+    state = _strong(opt.init(x))
     treedef = jax.tree_util.tree_structure(state)
     losses, gnorms, xs, wall, start = [], [], [], 0.0, 0
     ck = load_checkpoint(out_dir, definition)
@@ -171,17 +203,6 @@ def optimise(problem: Problem, *, optimizer: str, iterations: int, lr: float, ou
         state = jax.tree_util.tree_unflatten(treedef, leaves)
         losses, gnorms = list(ck["losses"]), list(ck["grad_norms"])
         xs, wall = list(ck["xs"]), float(ck["wall_time_s"])
-
-    def value_fn(z):
-        return problem.value(z)
-
-    @jax.jit
-    def update(z, st, value, grad):
-        if optimizer == "lbfgs":
-            upd, st = opt.update(grad, st, z, value=value, grad=grad, value_fn=value_fn)
-        else:
-            upd, st = opt.update(grad, st, z)
-        return optax.apply_updates(z, upd), st
 
     def evaluate(z, k):
         value, grad = problem.value_and_grad(z)

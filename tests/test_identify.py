@@ -1,12 +1,14 @@
 """Identification (jaxsim.identify, jaxsim.tune, ``jaxsim tune impedance``).
 
 * a short synthetic identification recovers the contact law's K and D from 0.3x the truth
-  within 5 %: the reference is RK4 at 0.1 ms sampled every 1 ms, the fit RK4 at 0.5 ms (not
-  the settings that generated it);
+  within 5 %: the reference is RK4 at 0.1 ms sampled every 1 ms, the fit semi-implicit
+  Euler at 0.25 ms (not the settings that generated it; its program compiles in about half
+  the time of RK4's);
 * the Gauss-Newton statistics flag a parameter the motion does not determine (μs on a
   vertical drop: no tangential load) and determine K and D;
-* the optimisation loop resumes after an interrupt and ends with the same parameters as
-  an uninterrupted run; a checkpoint of another definition is refused; a non-finite
+* the optimisation loop (both optimisers, on a cheap loss: the loop is the part both jobs
+  share) resumes after an interrupt and ends with the same parameters as an
+  uninterrupted run; a checkpoint of another definition is refused; a non-finite
   gradient stops with the iteration and the parameter named and keeps the last good
   checkpoint;
 * bad input to ``jaxsim tune impedance`` (unknown parameter, non-positive start, a run file
@@ -18,13 +20,14 @@ import json
 import subprocess
 import sys
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from jaxsim import identify, runfile, tune
 
-SETTINGS = identify.FitSettings(integrator="rk4", max_dt=5e-4, window=0.05)
+SETTINGS = identify.FitSettings(integrator="euler", max_dt=2.5e-4, window=0.05)
 
 
 @pytest.fixture(scope="module")
@@ -75,11 +78,28 @@ def _interrupted(problem, after: int):
                         problem.to_values)
 
 
-def test_resume_after_interrupt_gives_the_same_parameters(box_fit, tmp_path):
-    _, problem, _ = box_fit
-    kw = dict(optimizer="lbfgs", iterations=6, lr=1.0, definition={"test": "resume"},
-              progress=False)
+def _rosenbrock_problem():
+    """A curved valley (minimum at (1, 1)) on which L-BFGS and Adam both take steps of
+    changing length and direction, so that a resume must restore the optimiser's state,
+    not only the point."""
+
+    def value(x):
+        return (1.0 - x[0]) ** 2 + 10.0 * (x[1] - x[0] ** 2) ** 2
+
+    return tune.Problem(("a", "b"), np.array([-1.2, 1.0]), jax.jit(jax.value_and_grad(value)),
+                        jax.jit(value), lambda x: {"a": float(x[0]), "b": float(x[1])})
+
+
+@pytest.mark.parametrize("optimizer", tune.OPTIMIZERS)
+def test_resume_after_interrupt_gives_the_same_parameters(optimizer, tmp_path):
+    """The loop is the same for both jobs, so it is tested on a cheap loss: cut after 3 of
+    6 iterations, the rerun resumes at 3 and ends bit for bit where an uninterrupted run
+    does; a checkpoint of another definition is refused."""
+    problem = _rosenbrock_problem()
+    kw = dict(optimizer=optimizer, iterations=6, lr=0.5 if optimizer == "adam" else 1.0,
+              definition={"test": "resume"}, progress=False)
     whole = tune.optimise(problem, out_dir=tmp_path / "whole", **kw)
+    assert whole.losses[-1] < whole.losses[0]
     with pytest.raises(KeyboardInterrupt):
         tune.optimise(_interrupted(problem, 3), out_dir=tmp_path / "cut", **kw)
     with np.load(tmp_path / "cut" / tune.CHECKPOINT) as ck:
@@ -89,7 +109,7 @@ def test_resume_after_interrupt_gives_the_same_parameters(box_fit, tmp_path):
     np.testing.assert_array_equal(resumed.x, whole.x)
     np.testing.assert_array_equal(resumed.losses, whole.losses)
     with pytest.raises(tune.TuneInputError, match="different tuning run"):
-        tune.optimise(problem, out_dir=tmp_path / "cut", **{**kw, "iterations": 7})
+        tune.optimise(problem, out_dir=tmp_path / "cut", **{**kw, "definition": {"test": "x"}})
 
 
 def test_nonfinite_gradient_stops_naming_iteration_and_parameter(tmp_path):
@@ -176,7 +196,8 @@ def _read(out):
 def test_cli_synthetic_writes_the_outputs_and_the_params_run(tmp_path):
     out = tmp_path / "box"
     code, stdout, stderr = _cli("tune", "impedance", "--synthetic", "--case", "box",
-                                "--start", "0.3", "--iterations", "3", "--dt", "1e-3",
+                                "--start", "0.3", "--iterations", "3", "--integrator", "euler",
+                                "--dt", "2.5e-4",
                                 "--quiet", "--out", str(out))
     assert code == 0, stderr
     s = _read(out)
@@ -200,7 +221,8 @@ def test_cli_against_mjx_reports_mismatch_before_and_after(tmp_path):
     xml.write_text(identify.synthetic_model("box").xml)
     out = tmp_path / "mjx"
     code, stdout, stderr = _cli("tune", "impedance", "--against", "mjx", "--model", str(xml),
-                                "--duration", "0.3", "--iterations", "3", "--dt", "1e-3",
+                                "--duration", "0.3", "--iterations", "3", "--integrator",
+                                "euler", "--dt", "2.5e-4",
                                 "--quiet", "--out", str(out))
     assert code == 0, stderr
     s = _read(out)

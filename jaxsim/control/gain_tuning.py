@@ -29,8 +29,7 @@ values those of the default gains on the training conditions (so the default gai
 penalty: the mean over periods of ``softplus((h_fall − h)/w) w / w`` with ``h`` the base
 height above the feet, ``h_fall`` = :data:`FALL_MARGIN_HEIGHT`. The task's loss is the
 mean over conditions. Gains are tuned in log space (one scale per named gain, vectors
-scaled as a whole) except those whose default is 0 (``dcm_k``, ``zmp_k``), tuned as values
-kept ≥ 0.
+scaled as a whole) except those whose default is 0 (``dcm_k``, ``zmp_k``), tuned as values.
 
 Truncation: ``window`` splits the horizon into windows between which the gradient is
 stopped (the state carries on); ``inf`` differentiates the whole horizon.
@@ -313,9 +312,8 @@ def total_loss(terms: dict, scales: dict) -> jax.Array:
 
 def gain_parameters(names, defaults: wbc.WBCGains):
     """``(to_gains, x0, log_scaled)``: ``to_gains(x)`` the gains with the named ones set
-    from ``x`` (n,) — ``default · exp(x)`` for gains with a non-zero default, ``max(x, 0)``
-    for those whose default is zero (feedback gains that are off by default and must not
-    turn negative) — and ``x0`` the defaults' coordinates."""
+    from ``x`` (n,) — ``default · exp(x)`` for gains with a non-zero default, ``x``
+    itself for those whose default is zero — and ``x0`` the defaults' coordinates."""
     bad = [n for n in names if n not in wbc.GAIN_NAMES]
     if bad:
         raise TuneInputError(f"unknown controller gain {bad[0]!r} (known: "
@@ -328,8 +326,8 @@ def gain_parameters(names, defaults: wbc.WBCGains):
         changes = {}
         for i, (n, ls) in enumerate(zip(names, log_scaled)):
             d = jnp.asarray(getattr(defaults, n))
-            changes[n] = (d * jnp.exp(x[i]) if ls else jnp.broadcast_to(
-                jnp.maximum(x[i], 0.0), d.shape)).astype(d.dtype)
+            changes[n] = (d * jnp.exp(x[i]) if ls else jnp.broadcast_to(x[i], d.shape)
+                          ).astype(d.dtype)
         return defaults.replace(**changes)
 
     return to_gains, x0, log_scaled
