@@ -161,8 +161,9 @@ def _strong(tree):
 
 def _compiled_update(optimizer: str, lr: float, value: Callable):
     """``(opt, update)``: the optimiser and its jitted step ``(x, state, loss, grad) ->
-    (x, state)`` for the loss ``value``, built once per (loss, optimiser, rate) so that a resumed or repeated run reuses the compilation (L-BFGS's line search
-    evaluates the loss inside the step, so the step's program contains the rollout)."""
+    (x, state)`` for the loss ``value``, built once per (loss, optimiser, rate) so that a
+    resumed or repeated run reuses the compilation (L-BFGS's line search evaluates the loss
+    inside the step, so the step's program contains the rollout)."""
     per_loss = _UPDATES.setdefault(value, {})
     key = (optimizer, float(lr))
     if key not in per_loss:
