@@ -591,8 +591,9 @@ _BOX_XML = """
 SYNTHETIC_CASES = ("box", "humanoid", "slide")
 """The ``--synthetic`` cases: a box dropped 5–10 cm that bounces and settles; the
 built-in humanoid dropped 3 cm onto its feet, its joints held by a PD controller; a box
-launched along a 30° slope, down it at 0.3 m/s (held-out: up it at 0.4 m/s), sliding on
-μd (this reveals μd; μs is held at 1.1, above every start of μd up to 3x the truth)."""
+set 1 mm above a 30° slope and launched down it at 0.3 m/s, sliding on μd all the way
+(this reveals μd; μs is held at 1.1, above every start of μd up to 3x the truth); its
+held-out motion is launched up the slope at 0.4 m/s, stops within 0.06 s and sticks."""
 
 SYNTHETIC_TRUTH = {
     "box": {"stiffness": 1.5e4, "damping": 20.0},
@@ -624,7 +625,10 @@ def synthetic_model(case: str) -> LoadedModel:
     return load_mjmodel_from_xml_string(_BOX_XML.format(floor=floor))
 
 
-def _synthetic_start(case: str, loaded: LoadedModel, variant: int):
+def synthetic_start(case: str, loaded: LoadedModel, variant: int = 0):
+    """Start state ``(qpos (nq,), qvel (nv,))`` of a synthetic case's reference (variant 0)
+    or held-out motion (variant 1); the box and the slide start 1 mm or more above the
+    ground, the box on the slope with its bottom parallel to it."""
     mjm = loaded.mjmodel
     if case == "humanoid":
         q = np.array(mjm.key_qpos[0], np.float64)
@@ -644,9 +648,9 @@ def _synthetic_start(case: str, loaded: LoadedModel, variant: int):
     # (down-slope direction (cos θ, 0, -sin θ))
     th = np.pi / 6
     n = np.array([np.sin(th), 0.0, np.cos(th)])
-    centre = np.array([(0.0, 0.2)[variant], 0.0, 0.0]) + (0.05 + 1e-3) * n
-    centre[2] -= np.tan(th) * centre[0]
-    q[:3] = centre
+    x = (0.0, 0.2)[variant]
+    on_plane = np.array([x, 0.0, -np.tan(th) * x])
+    q[:3] = on_plane + (0.05 + 1e-3) * n
     q[3:7] = [np.cos(th / 2), 0.0, np.sin(th / 2), 0.0]
     v = np.zeros(mjm.nv)
     v[:3] = (0.3, -0.4)[variant] * np.array([np.cos(th), 0.0, -np.sin(th)])
@@ -676,7 +680,7 @@ def synthetic_reference(case: str, duration: float | None = None, variant: int =
     duration = duration or {"box": 0.8, "humanoid": 0.6, "slide": 0.5}[case]
     params = {"contact": {**SYNTHETIC_TRUTH[case], **SYNTHETIC_FIXED[case]}}
     model, scene = base_scene(loaded, params)
-    q0, v0 = _synthetic_start(case, loaded, variant)
+    q0, v0 = synthetic_start(case, loaded, variant)
     sub = round(SAMPLE_DT / REFERENCE_DT)
     n = round(duration / SAMPLE_DT)
     st = integrate.initial_state(model, scene, q0, v0)

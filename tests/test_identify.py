@@ -65,6 +65,26 @@ def test_uncertainty_flags_what_a_drop_does_not_determine(box_ref):
     assert stats["ci95"]["stiffness"] < 0.05 * truth["stiffness"]
 
 
+@pytest.mark.parametrize("case", identify.SYNTHETIC_CASES)
+def test_synthetic_starts_are_clear_of_the_ground(case):
+    """Every synthetic motion starts above the ground: the box 6 cm or 10 cm, the
+    humanoid 3 cm or 5 cm, the slide's box 1 mm above the slope with its bottom parallel to
+    it (all four bottom corners at the same distance)."""
+    loaded = identify.synthetic_model(case)
+    want = {"box": (0.06, 0.1), "humanoid": (0.03, 0.05), "slide": (1e-3, 1e-3)}[case]
+    for variant, clearance in enumerate(want):
+        q0, v0 = identify.synthetic_start(case, loaded, variant)
+        start = identify.Reference(loaded, np.arange(3) * 1e-3, np.stack([q0] * 3),
+                                   np.stack([v0] * 3))
+        setup = identify.setup_fit(start, ("stiffness",), SETTINGS)
+        depth = identify.reference_depth(setup, start)[0]
+        assert depth.max() < 0, (variant, depth.max())
+        if case == "slide":
+            np.testing.assert_allclose(np.sort(depth)[-4:], -clearance, atol=1e-12)
+        elif case == "box" and variant == 0:
+            np.testing.assert_allclose(depth.max(), -clearance, atol=1e-12)
+
+
 def _interrupted(problem, after: int):
     calls = {"n": 0}
 
