@@ -364,6 +364,12 @@ def cmd_tune_gains(args) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    from jaxsim.sweep import sweep_command
+
+    return sweep_command(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="jaxsim", description="JAX floating-base robot simulator")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -489,6 +495,44 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.add_argument("--out", required=True, metavar="DIR")
     t.set_defaults(func=cmd_tune_gains)
+
+    s = sub.add_parser("sweep", help="batched parameter sweeps of drop, walk and push "
+                       "(sharded over devices and processes, resumable)")
+    s.add_argument("--list-params", action="store_true",
+                   help="list the sweepable parameters (name, unit, default, scenarios)")
+    s.add_argument("--scenario", choices=("drop", "walk", "push"))
+    s.add_argument("--model", help="MJCF/URDF or 'humanoid' (default: built-in)")
+    s.add_argument("--grid", action="append", metavar="NAME=LO:HI:N",
+                   help="N values from LO to HI (repeatable: full product)")
+    s.add_argument("--log", action="append", metavar="NAME", help="log-spaced grid NAME")
+    s.add_argument("--random", type=_positive_int, metavar="N",
+                   help="N random points in the grids' LO:HI boxes instead of the product")
+    s.add_argument("--lhs", action="store_true", help="Latin hypercube with --random")
+    s.add_argument("--seed", type=int, help="seed of --random and of the noise draws (0)")
+    s.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="a fixed value for every rollout (repeatable)")
+    s.add_argument("--params", metavar="FILE", help="parameter file (JSON)")
+    s.add_argument("--config", metavar="FILE.toml",
+                   help="the same settings in TOML (the command line wins)")
+    h = s.add_mutually_exclusive_group()
+    h.add_argument("--duration", type=_positive_float, metavar="T", help="horizon (s)")
+    h.add_argument("--steps", type=_positive_int, metavar="S",
+                   help="walking steps (walk, push; the horizon is the whole walk)")
+    s.add_argument("--terrain", choices=("flat", "uneven"), help="walk terrain (flat)")
+    s.add_argument("--save-trajectories", type=int, metavar="K",
+                   help="run files of K rollouts (best, worst, random)")
+    s.add_argument("--chunk-size", type=_positive_int, metavar="N",
+                   help="rollouts per chunk (default: from the memory estimate)")
+    s.add_argument("--overwrite", action="store_true",
+                   help="replace another sweep's results in --out")
+    s.add_argument("--coordinator", metavar="HOST:PORT",
+                   help="jax.distributed coordinator (or JAXSIM_COORDINATOR)")
+    s.add_argument("--num-processes", type=_positive_int,
+                   help="processes of a multi-process sweep (or JAXSIM_NUM_PROCESSES)")
+    s.add_argument("--process-id", type=int, help="this process (or JAXSIM_PROCESS_ID)")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.add_argument("--out", metavar="DIR")
+    s.set_defaults(func=cmd_sweep)
 
     s = sub.add_parser("view", help="play a run file in the browser (viser), or export it")
     s.add_argument("run", metavar="RUN.npz", help="run file (or a .viser recording to play)")

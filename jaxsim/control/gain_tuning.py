@@ -141,8 +141,9 @@ class Prepared:
     controller_states: object
 
 
-def _block_terrain(terrain, heights):
-    """The terrain with its world boxes (the blocks, z ∈ [−0.05, h]) at ``heights``."""
+def block_terrain(terrain, heights):
+    """The terrain with its world boxes (the blocks of :func:`jaxsim.control.walking.
+    add_blocks`, z ∈ [−0.05, h] world) at ``heights`` (NB,) m; traceable in ``heights``."""
     base = 0.05
     centre = terrain.box_center.at[:, 2].set(0.5 * (heights - base))
     half = terrain.box_half.at[:, 2].set(0.5 * (heights + base))
@@ -165,7 +166,7 @@ def physics_of(setup: walking.WalkSetup, cond: Conditions, spread: Spread):
                            force=cond.shove_force[None].astype(dt),
                            point=jnp.zeros((1, 3), dt), start=cond.shove_start[None],
                            duration=jnp.full((1,), spread.shove_duration, dt))
-    return m, scene.replace(contact=c, terrain=_block_terrain(scene.terrain, cond.block_height),
+    return m, scene.replace(contact=c, terrain=block_terrain(scene.terrain, cond.block_height),
                             shoves=shove)
 
 
@@ -194,7 +195,9 @@ def sample_conditions(setup: walking.WalkSetup, spread: Spread, n: int, seed: in
 
 
 @jax.jit
-def _foothold_heights(terrain, xy):
+def foothold_heights(terrain, xy):
+    """Terrain height (S,) m, world z, under the footholds ``xy`` (S, 2) m (vertical rays,
+    :func:`jaxsim.terrain.height`)."""
     return jax.vmap(lambda p: terrain_lib.height(terrain, p)[0])(xy)
 
 
@@ -355,7 +358,7 @@ def prepare(task_setup: walking.WalkSetup, gait, spread: Spread, conds: Conditio
     for b in range(B):
         cond = jax.tree_util.tree_map(lambda x: x[b], conds)
         model, scene = physics_of(setup, cond, spread)
-        h = _foothold_heights(scene.terrain, xy)
+        h = foothold_heights(scene.terrain, xy)
         assert h.shape[0] == S
         plan = walking.make_plan(setup, gait, foothold_heights=h)
         cs0 = walking.initial_controller_state(setup, gains, plan)

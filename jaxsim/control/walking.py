@@ -139,7 +139,9 @@ class WalkSetup:
     box_body: int = -1
 
 
-def _free_box_qadr(model, body: int) -> int:
+def free_box_qadr(model, body: int) -> int:
+    """Index in ``qpos`` of the free joint of ``body`` (its position x, y, z, then the
+    quaternion); ``ValueError`` when the body has none."""
     topo = model.topo
     for j, b in enumerate(topo.joint_body):
         if b == body:
@@ -169,7 +171,7 @@ def make_setup(loaded, params: dict | None = None, parts: dict | None = None,
     mjm = loaded.mjmodel
     qpos = np.array(mjm.key_qpos[0] if mjm.nkey else mjm.qpos0, np.float64)
     if box >= 0 and mjm.nkey:
-        qa = _free_box_qadr(model, box)
+        qa = free_box_qadr(model, box)
         qpos[qa:qa + 7] = mjm.qpos0[qa:qa + 7]
     # start in the soft contact's static sink (m g / (n K) over the sole points) rather than
     # just touching: no free fall and bounce in the first milliseconds
@@ -1059,7 +1061,7 @@ def push_plan(setup: WalkSetup, gait: R.GaitParams, pp: PushParams, face_x: floa
 
 def push_metrics(setup: WalkSetup, arrays: dict) -> dict:
     """Box displacement and right-hand contact force statistics of a push run."""
-    qa = _free_box_qadr(setup.model, setup.box_body)
+    qa = free_box_qadr(setup.model, setup.box_body)
     box = arrays["qpos"][:, qa:qa + 3]
     disp = float(np.linalg.norm(box[-1, :2] - box[0, :2]))
     f = np.linalg.norm(arrays["hand_force"][:, 1], axis=-1)
