@@ -323,6 +323,7 @@ class Program:
     sim_seconds: float
     bytes_per_rollout: int
     max_chunk: int | None
+    compiled: dict = dataclasses.field(default_factory=dict)
 
 
 def _robot_mass_scale(model, robot_bodies, names, v):
@@ -366,11 +367,10 @@ def _physics(model, scene, names, v, robot_bodies):
     return model, scene.replace(shoves=sh)
 
 
-def _with_defaults(names, values, fixed: dict, defaults: dict):
-    """{name: value}: the swept ``values`` (P,) by ``names``, then ``fixed``, then
-    ``defaults`` for the names the scenario always reads."""
+def _with_defaults(names, values, defaults: dict):
+    """{name: value}: one rollout's ``values`` (P,) by ``names``, and ``defaults`` for the
+    other names the scenario always reads."""
     v = dict(defaults)
-    v.update(fixed)
     v.update({n: values[i] for i, n in enumerate(names)})
     return v
 
@@ -385,7 +385,7 @@ def _one_shove(model, body: int, dtype):
                           duration=jnp.full((1,), SHOVE_DURATION, dtype))
 
 
-def drop_program(loaded, defn: dict, names: tuple) -> Program:
+def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Program:
     """The ``drop`` scenario (module docstring): zero torque from the model's start state
     (first keyframe, else its reference pose) with every free body raised by
     ``drop_height``, for ``duration`` s (default 1) at the model's timestep, float32."""
@@ -412,7 +412,6 @@ def drop_program(loaded, defn: dict, names: tuple) -> Program:
     dt = float(model.timestep)
     duration = float(defn["duration"] or 1.0)
     n_steps = max(2, round(duration / dt))
-    fixed = {k: v for k, v in defn["set"].items()}
     defaults = {"drop_height": 0.05, "shove_force": 0.0, "shove_time": 0.0,
                 "shove_direction": 0.5 * np.pi, "noise": 0.0}
     robot = tuple(range(1, topo.nbody))
@@ -426,7 +425,7 @@ def drop_program(loaded, defn: dict, names: tuple) -> Program:
                 "force": jnp.linalg.norm(jnp.sum(c.force, 0)), "depth": jnp.max(c.depth)}
 
     def inputs(base, values, eps):
-        v = _with_defaults(names, values, fixed, defaults)
+        v = _with_defaults(names, values, defaults)
         m, s = _physics(base["model"], base["scene"], names, v, robot)
         st = base["state"]
         st = st.replace(qpos=st.qpos + v["drop_height"] * lift_j,
@@ -472,7 +471,7 @@ def drop_program(loaded, defn: dict, names: tuple) -> Program:
     return Program("drop", names, base, rollout, trajectory, topo.nv, n_steps * dt, per, None)
 
 
-def walk_program(loaded, defn: dict, names: tuple) -> Program:
+def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Program:
     """The ``walk`` and ``push`` scenarios (module docstring): ``jaxsim walk``'s set-up
     (gains and gait from the parameter file, arm yaw compensation on) or ``jaxsim push``'s,
     from t = 0 (the standing phase included) for ``duration`` s or the whole walk of
@@ -491,7 +490,6 @@ def walk_program(loaded, defn: dict, names: tuple) -> Program:
     dtype = jnp.float32
     scenario = defn["scenario"]
     params = defn["params"]
-    fixed = dict(defn["set"])
     _, gait_kw = walking.split_controller_params(params.get("controller"))
     push = scenario == "push"
     period = closed_loop.DT * closed_loop.CONTROL_EVERY
@@ -521,10 +519,9 @@ def walk_program(loaded, defn: dict, names: tuple) -> Program:
     gait0 = gait.replace(**{k: jnp.asarray(getattr(gait, k), dtype) for k in walking.GAIT_KEYS})
     rmap = setup.rmap
     scene0 = setup.scene.replace(shoves=_one_shove(setup.model, rmap.torso_body, dtype))
-    names_v, values_v = defn["_points"]
     gait_max = gait
     for k in ("ss_duration", "ds_duration", "final_hold"):
-        col = _column(names_v, values_v, fixed, k, float(getattr(gait, k)))
+        col = _column(names, values, {}, k, float(getattr(gait, k)))
         gait_max = gait_max.replace(**{k: float(col.max())})
     horizon = (defn["duration"] if defn["duration"] is not None
                else float(R.walk_duration(gait_max)))
@@ -542,8 +539,21 @@ def walk_program(loaded, defn: dict, names: tuple) -> Program:
     heading = np.arctan2(np.sin(feet0[:, 3]).sum(), np.cos(feet0[:, 3]).sum())
     fwd = jnp.asarray([np.cos(heading), np.sin(heading)], dtype)
     mid0 = jnp.asarray(feet0[:, :2].mean(0), dtype)
-    plan0 = plan_push if push else walking.make_plan(setup, gait0, arm_compensation=True,
-                                                     num_samples=num_samples)
+    feet_start = (jnp.asarray(np.r_[feet0[0, :3], feet0[0, 3]], dtype),
+                  jnp.asarray(np.r_[feet0[1, :3], feet0[1, 3]], dtype))
+
+    def plan_on(gait_v, terrain):
+        """The walk's plan for the gait ``gait_v`` on ``terrain`` (footholds at its height)."""
+        fs = R.footstep_plan(gait_v, *feet_start, None)
+        h = gain_tuning.foothold_heights(terrain, fs.footholds[:, :2])
+        with jax.ensure_compile_time_eval():  # the set-up's own numbers stay concrete
+            return walking.make_plan(setup, gait_v, arm_compensation=True, foothold_heights=h,
+                                     num_samples=num_samples)
+
+    plan0 = plan_push if push else plan_on(gait0, scene0.terrain)
+    # the plan is built per rollout only where a swept value changes it
+    plan_varies = not push and any(k in names for k in (*walking.GAIT_KEYS, "block_height",
+                                                        "slope"))
     cs0 = walking.initial_controller_state(setup, gains0, plan0)
     box_q = walking.free_box_qadr(setup.model, setup.box_body) if push else None
     hands = closed_loop.hand_point_indices(setup.scene.points, rmap)
@@ -570,25 +580,19 @@ def walk_program(loaded, defn: dict, names: tuple) -> Program:
         return keep
 
     def inputs(base, values, eps):
-        v = _with_defaults(names, values, fixed, defaults)
+        v = _with_defaults(names, values, defaults)
         m, s = _physics(base["model"], base["scene"], names, v, rmap.robot_bodies)
         gains = base["gains"].replace(**{
             k: jnp.broadcast_to(v[k], jnp.shape(getattr(base["gains"], k))).astype(dtype)
             for k in wbc.GAIN_NAMES if k in v})
-        if push:
-            plan = base["plan"]
-        else:
-            gait_v = base["gait"].replace(**{k: jnp.asarray(v[k], dtype)
-                                             for k in walking.GAIT_KEYS if k in v})
-            if len(blocks):
-                s = s.replace(terrain=gain_tuning.block_terrain(
-                    s.terrain, (v["block_height"] * jnp.asarray(pattern)).astype(dtype)))
-            fs = R.footstep_plan(gait_v, plan0.ref.footsteps.start_left,
-                                 plan0.ref.footsteps.start_right, None)
-            h = gain_tuning.foothold_heights(s.terrain, fs.footholds[:, :2])
-            with jax.ensure_compile_time_eval():  # the set-up's own numbers stay concrete
-                plan = walking.make_plan(setup, gait_v, arm_compensation=True,
-                                         foothold_heights=h, num_samples=num_samples)
+        if len(blocks):
+            s = s.replace(terrain=gain_tuning.block_terrain(
+                s.terrain, (v["block_height"] * jnp.asarray(pattern)).astype(dtype)))
+        plan = base["plan"]
+        if plan_varies:
+            plan = plan_on(base["gait"].replace(**{k: jnp.asarray(v[k], dtype)
+                                                   for k in walking.GAIT_KEYS if k in v}),
+                           s.terrain)
         st = base["state"]
         st = st.replace(qvel=st.qvel + (v["noise"] * eps).astype(dtype))
         return m, s, gains, plan, st
@@ -666,13 +670,34 @@ def walk_program(loaded, defn: dict, names: tuple) -> Program:
                    walking.MAX_VMAP)
 
 
-def build_program(loaded, defn: dict) -> Program:
-    """The :class:`Program` of a checked definition (compiled on its first chunk)."""
+_PROGRAMS: dict = {}
+
+
+def program_values(defn: dict) -> tuple[tuple[str, ...], np.ndarray]:
+    """The names and values (N, P) a program reads per rollout: the swept parameters,
+    then the ``set`` ones (every value a leaf: neither recompiles)."""
     names, values = sweep_points(defn)
-    defn = dict(defn, _points=(names, values))
-    if defn["scenario"] == "drop":
-        return drop_program(loaded, defn, names)
-    return walk_program(loaded, defn, names)
+    fixed = sorted(defn["set"])
+    cols = np.concatenate([values, np.tile([defn["set"][k] for k in fixed], (len(values), 1))],
+                          1)
+    return names + tuple(fixed), cols
+
+
+def build_program(loaded, defn: dict) -> Program:
+    """The :class:`Program` of a checked definition, shared by every sweep of the same
+    scenario, model, parameter file, horizon, terrain and parameter names (and, for the
+    walk, the same longest gait phases, which size the reference): new values reuse it."""
+    names, values = program_values(defn)
+    key_parts = {k: defn[k] for k in ("scenario", "model", "params", "duration", "steps",
+                                      "terrain")}
+    key_parts["names"] = names
+    key_parts["longest"] = {k: float(values[:, names.index(k)].max()) for k in
+                            ("ss_duration", "ds_duration", "final_hold") if k in names}
+    key = json.dumps(key_parts, sort_keys=True)
+    if key not in _PROGRAMS:
+        build = drop_program if defn["scenario"] == "drop" else walk_program
+        _PROGRAMS[key] = build(loaded, dict(defn, set={}), names, values)
+    return _PROGRAMS[key]
 
 
 # ------------------------------------------------------------------------------------------
@@ -736,14 +761,19 @@ def process_share(chunks: list, process_index: int, process_count: int) -> list:
 
 
 def _compiled(program: Program, mesh):
-    """The chunk program: ``vmap`` of the rollout, the batch axis sharded over ``mesh``."""
+    """The chunk program: ``vmap`` of the rollout, the batch axis sharded over ``mesh``
+    (one per program and mesh)."""
     import jax
     from jax.sharding import NamedSharding, PartitionSpec
 
-    batch = NamedSharding(mesh, PartitionSpec("batch"))
-    whole = NamedSharding(mesh, PartitionSpec())
-    return jax.jit(jax.vmap(program.rollout, in_axes=(None, 0, 0)),
-                   in_shardings=(whole, batch, batch), out_shardings=batch)
+    key = tuple(d.id for d in mesh.devices.ravel())
+    if key not in program.compiled:
+        batch = NamedSharding(mesh, PartitionSpec("batch"))
+        whole = NamedSharding(mesh, PartitionSpec())
+        program.compiled[key] = jax.jit(jax.vmap(program.rollout, in_axes=(None, 0, 0)),
+                                        in_shardings=(whole, batch, batch),
+                                        out_shardings=batch)
+    return program.compiled[key]
 
 
 def rollout_noise(seed: int, start: int, stop: int, nv: int) -> np.ndarray:
@@ -826,6 +856,7 @@ def run_sweep(loaded, defn: dict, out_dir, *, overwrite: bool = False, progress:
     else:
         _wait_for(lambda: (out / DEFINITION_FILE).exists(), "the definition")
     names, values = sweep_points(defn)
+    _, program_rows = program_values(defn)
     n = len(values)
     program = build_program(loaded, defn)
     metrics = METRICS[defn["scenario"]]
@@ -852,7 +883,7 @@ def run_sweep(loaded, defn: dict, out_dir, *, overwrite: bool = False, progress:
     for a, b in mine:
         t0 = _time.perf_counter()
         pad = size - (b - a)
-        vals = np.concatenate([values[a:b], np.repeat(values[b - 1:b], pad, 0)])
+        vals = np.concatenate([program_rows[a:b], np.repeat(program_rows[b - 1:b], pad, 0)])
         eps = rollout_noise(defn["seed"], a, b, program.nv)
         eps = np.concatenate([eps, np.repeat(eps[-1:], pad, 0)])
         res = fn(base, jnp.asarray(vals, jnp.float32), jnp.asarray(eps, jnp.float32))
@@ -880,7 +911,7 @@ def run_sweep(loaded, defn: dict, out_dir, *, overwrite: bool = False, progress:
               "devices": [str(d) for d in jax.devices()], "device_count": jax.device_count(),
               "processes": pcount}
     summary = summarize(defn, names, values, results, status, timing)
-    saved = save_trajectories(program, defn, names, values, results, status, out)
+    saved = save_trajectories(program, defn, program_rows, results, status, out)
     summary["trajectories"] = [str(p) for p in saved]
     summary["plots"] = [str(p) for p in plot_sweep(names, values, results, status, out,
                                                    defn["scenario"])]
@@ -963,13 +994,13 @@ def _ranked(results, status, scenario) -> np.ndarray:
     return np.lexsort((np.nan_to_num(key, nan=np.inf), rank))
 
 
-def save_trajectories(program, defn, names, values, results, status, out: Path) -> list:
+def save_trajectories(program, defn, rows, results, status, out: Path) -> list:
     """Run files of ``save_trajectories`` rollouts, rerun with full logs: the best, the
     worst and (beyond two) random others, as ``trajectories/rollout-NNNNNNN.npz``
     (``jaxsim view`` opens each)."""
     from jaxsim import runfile
 
-    k = min(defn["save_trajectories"], len(values))
+    k = min(defn["save_trajectories"], len(rows))
     if k == 0:
         return []
     order = _ranked(results, status, defn["scenario"])
@@ -979,11 +1010,9 @@ def save_trajectories(program, defn, names, values, results, status, out: Path) 
     picks += [int(i) for i in rng.choice(rest, size=k - len(picks), replace=False)] if k > 2 \
         else []
     paths = []
-    full_names = program.names
     for i in picks:
-        vals = values[i, [names.index(nm) for nm in full_names]]
         eps = rollout_noise(defn["seed"], i, i + 1, program.nv)[0]
-        arrays = program.trajectory(vals, eps)
+        arrays = program.trajectory(rows[i], eps)
         paths.append(runfile.write_run(out / "trajectories" / f"rollout-{i:07d}.npz", arrays))
     return paths
 
