@@ -365,9 +365,36 @@ def cmd_tune_gains(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from jaxsim.sweep import sweep_command
+    import mujoco
 
-    return sweep_command(args)
+    from jaxsim import sweep
+
+    if args.list_params:
+        print(sweep.list_params())
+        return 0
+    loaded = {}
+
+    def body_names_of(model: str) -> list[str]:
+        if model not in loaded:
+            loaded[model] = _load(model)
+        mjm = loaded[model].mjmodel
+        return [mujoco.mj_id2name(mjm, mujoco.mjtObj.mjOBJ_BODY, i) for i in range(mjm.nbody)]
+
+    defn, opts = sweep.definition_from_args(args, body_names_of)
+    out = _check_out_dir(opts["out"])
+    sweep.check_out_dir_holds(out, defn, args.overwrite)
+    sweep.initialize_processes(args)
+    summary = sweep.run_sweep(loaded[defn["model"]], defn, out, overwrite=args.overwrite,
+                              progress=not args.quiet, chunk=opts["chunk_size"])
+    if summary is not None:
+        print(json.dumps({k: summary[k] for k in ("rollouts", "counts", "fall_rate",
+                                                   "divergence_rate", "rollouts_per_s",
+                                                   "simulated_s_per_wall_s")}, indent=2))
+        print(f"results: {out / 'results.csv'}")
+        print(f"summary: {out / 'summary.json'}")
+        for p in summary["plots"] + summary["trajectories"]:
+            print(f"wrote:   {p}")
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:

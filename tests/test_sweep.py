@@ -211,15 +211,12 @@ def test_grids_random_lhs_and_config(tmp_path):
 
 
 def test_chunks_and_process_shares_cover_every_rollout_once():
-    done = np.zeros(23, bool)
-    done[4:8] = True
-    todo = [int(i) for i in np.flatnonzero(~done)]
-    chunks = sweep.chunks_of(todo, 4)
-    assert chunks[:2] == [(0, 4), (8, 12)] and chunks[-1] == (20, 23)
-    for count in (1, 2, 3):
+    chunks = sweep.chunks_of(23, 4)
+    assert chunks[:2] == [(0, 4), (4, 8)] and chunks[-1] == (20, 23) and len(chunks) == 6
+    for count in (1, 2, 3, 4):
         shares = [sweep.process_share(chunks, p, count) for p in range(count)]
         covered = sorted(i for s in shares for a, b in s for i in range(a, b))
-        assert covered == todo
+        assert covered == list(range(23))
         assert max(map(len, shares)) - min(map(len, shares)) <= 1
 
 

@@ -1,0 +1,53 @@
+"""Batched parameter sweeps (``jaxsim sweep``): drop, walk and push over many rollouts.
+
+A sweep is a **definition** (:func:`make_definition`: scenario, model, grids or random
+samples over named parameters, fixed values, horizon, terrain) that expands into N
+parameter **points** (:func:`sweep_points`, the order of ``results.csv``). Every point is
+one rollout of one compiled program: the parameter values enter as an array leaf (one row
+per rollout), so a new value never recompiles (:data:`TRACES` counts the traces).
+
+Parameters (:func:`parameters`, ``jaxsim sweep --list-params``): the contact law
+(``stiffness`` N/m, ``damping`` N s/m, ``mu_static``, ``mu_dynamic``: the value on every
+point, as ``jaxsim simulate``'s flags), every :class:`~jaxsim.control.wbc.WBCGains` field
+by name (walk, push; a vector gain gets the value on every axis), the gait
+(:data:`jaxsim.control.walking.GAIT_KEYS`, walk), ``mass_scale`` (every robot link's mass
+and inertia, physics only: the controller plans with the nominal model) and
+``mass_scale:BODY`` (one body), ``block_height`` (m, the highest of the uneven blocks; the
+others keep their ratios), ``slope`` (rad, the floor plane tilted about world y, rising
+along +x), a shove on the torso (``shove_force`` N, horizontal, for
+:data:`SHOVE_DURATION` s from ``shove_time`` s, towards ``shove_direction`` rad from +x),
+initial-velocity ``noise`` (rad/s, m/s: σ of a per-rollout standard normal draw seeded by
+the sweep's seed and the rollout's index), and for ``drop`` the release ``drop_height`` (m).
+
+Scenarios: ``drop`` (the model at rest released ``drop_height`` above its start, zero
+torque, its own timestep; logged every physics step), ``walk`` (the walking controller of
+:mod:`jaxsim.control.walking`, ``jaxsim walk``'s gait and gains, flat or uneven terrain,
+200 Hz logs) and ``push`` (``jaxsim push``'s walk to a free box and push). Metrics per
+rollout (:data:`METRICS`) are computed inside the program from the logs, so only scalars
+leave the device; a rollout whose state turns non-finite or huge is ``diverged``
+(:func:`jaxsim.integrate.rollout` freezes it at its last good state).
+
+Execution: rollouts run in chunks (``vmap``), the batch axis of each chunk sharded over
+the local devices (a 1-D ``Mesh``, ``NamedSharding``); every finished chunk is written to
+``DIR/chunks/`` atomically, so a rerun skips it; with several processes
+(``jax.distributed``) each takes every ``process_count``-th chunk and process 0 merges.
+
+Modules: :mod:`~jaxsim.sweep.definition` (parameters, grids, checks, configs),
+:mod:`~jaxsim.sweep.scenarios` (the traced rollouts and their metrics),
+:mod:`~jaxsim.sweep.execution` (chunks, devices, processes, resuming) and
+:mod:`~jaxsim.sweep.outputs` (table, summary, plots, run files).
+"""
+
+from jaxsim.sweep.definition import (CHUNK_DIR, DEFINITION_FILE, METRICS, SCENARIOS,
+                                     WALK_METRICS, SweepInputError, definition_from_args,
+                                     list_params, make_definition, parameters, sweep_points)
+from jaxsim.sweep.execution import (check_out_dir_holds, chunk_size, chunks_of,
+                                    initialize_processes, prepare_out_dir, process_share,
+                                    run_sweep)
+from jaxsim.sweep.scenarios import TRACES, build_program
+
+__all__ = ["CHUNK_DIR", "DEFINITION_FILE", "METRICS", "SCENARIOS", "TRACES", "WALK_METRICS",
+           "SweepInputError", "build_program", "check_out_dir_holds", "chunk_size",
+           "chunks_of", "definition_from_args", "initialize_processes", "list_params",
+           "make_definition", "parameters", "prepare_out_dir", "process_share", "run_sweep",
+           "sweep_points"]

@@ -1,0 +1,334 @@
+"""Sweep definitions: the sweepable parameters, grids and random samples, checks, TOML
+configs (``jaxsim sweep``'s arguments), and the metric columns of each scenario."""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+from pathlib import Path
+
+import numpy as np
+
+SCENARIOS = ("drop", "walk", "push")
+SHOVE_DURATION = 0.1
+"""Length of the torso shove (s)."""
+SETTLE_SPEED = 0.05
+"""A drop has settled once every velocity component stays below this (m/s, rad/s)."""
+DEFINITION_FILE = "sweep.json"
+CHUNK_DIR = "chunks"
+
+WALK_METRICS = ("fell", "fall_time", "diverged", "distance", "zmp_in_support_fraction",
+                "zmp_margin_min", "zmp_tracking_rms", "com_tracking_rms", "yaw_moment_rms",
+                "peak_contact_force", "max_penetration")
+METRICS = {
+    "drop": ("diverged", "settle_time", "rebound_height", "peak_contact_force",
+             "max_penetration"),
+    "walk": WALK_METRICS,
+    "push": WALK_METRICS + ("box_displacement", "peak_hand_force"),
+}
+"""Columns of ``results.csv`` per scenario (after the swept parameters and ``status``).
+Units: s, m, N, N m; ``fell``/``diverged`` 0/1; an undefined value (no fall time, never
+settled) is an empty cell."""
+UNITS = {"fall_time": "s", "distance": "m", "zmp_in_support_fraction": "-",
+         "zmp_margin_min": "m", "zmp_tracking_rms": "m", "com_tracking_rms": "m",
+         "yaw_moment_rms": "N m", "peak_contact_force": "N", "max_penetration": "m",
+         "settle_time": "s", "rebound_height": "m", "box_displacement": "m",
+         "peak_hand_force": "N", "fell": "0/1", "diverged": "0/1"}
+HIGHER_IS_BETTER = ("distance", "zmp_in_support_fraction", "zmp_margin_min",
+                    "box_displacement")
+
+
+class SweepInputError(ValueError):
+    """A bad sweep definition: one line, exit status 2, found before anything runs."""
+
+
+# ------------------------------------------------------------------------------------------
+# parameters
+# ------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class Param:
+    """A sweepable parameter: ``unit``, ``default`` (its value when neither swept nor set;
+    text), the ``scenarios`` it applies to, the smallest allowed value ``minimum``
+    (``None``: any) and whether it must be strictly above it (``strict``)."""
+
+    name: str
+    unit: str
+    default: str
+    scenarios: tuple
+    minimum: float | None = 0.0
+    strict: bool = False
+
+
+def parameters() -> dict:
+    """``{name: Param}`` of every sweepable parameter (``mass_scale:BODY`` is a pattern)."""
+    from jaxsim.control import walking, wbc
+
+    allsc, legged = SCENARIOS, ("walk", "push")
+    out = [Param("stiffness", "N/m", "1e5", allsc), Param("damping", "N s/m", "500", allsc),
+           Param("mu_static", "-", "1.0", allsc), Param("mu_dynamic", "-", "0.8", allsc),
+           Param("mass_scale", "-", "1", allsc, 0.0, True),
+           Param("mass_scale:BODY", "-", "1", allsc, 0.0, True),
+           Param("slope", "rad", "0", ("drop", "walk"), -0.3),
+           Param("block_height", "m", "0.04 (--terrain uneven)", ("walk",)),
+           Param("shove_force", "N", "0", allsc), Param("shove_time", "s", "2.1", allsc),
+           Param("shove_direction", "rad", "1.5708 (+y)", allsc, None),
+           Param("noise", "rad/s, m/s", "0", allsc), Param("drop_height", "m", "0.05", ("drop",))]
+    gait = walking.default_gait(1)
+    for k in walking.GAIT_KEYS:
+        unit = "s" if k.endswith(("duration", "hold")) else "m"
+        out.append(Param(k, unit, f"{float(getattr(gait, k)):g}", ("walk",), 0.0,
+                         k in ("ss_duration", "ds_duration", "com_height")))
+    g = wbc.WBCGains()
+    for k in wbc.GAIN_NAMES:
+        v = np.atleast_1d(np.asarray(getattr(g, k), float))
+        out.append(Param(k, "gain", ",".join(f"{x:g}" for x in v), legged))
+    return {p.name: p for p in out}
+
+
+def list_params() -> str:
+    """The table of ``jaxsim sweep --list-params``: name, unit, default, scenarios."""
+    rows = [(p.name, p.unit, p.default, ",".join(p.scenarios)) for p in parameters().values()]
+    w = [max(len(r[i]) for r in rows + [("name", "unit", "default", "scenarios")])
+         for i in range(4)]
+    lines = ["  ".join(h.ljust(w[i]) for i, h in enumerate(("name", "unit", "default",
+                                                           "scenarios")))]
+    lines += ["  ".join(c.ljust(w[i]) for i, c in enumerate(r)) for r in rows]
+    return "\n".join(lines)
+
+
+def _param_spec(name: str, scenario: str, body_names=None) -> Param:
+    table = parameters()
+    head, sep, body = name.partition(":")
+    key = "mass_scale:BODY" if head == "mass_scale" and sep else name
+    if key not in table:
+        raise SweepInputError(f"unknown parameter {name!r} (jaxsim sweep --list-params "
+                              f"lists them)")
+    p = table[key]
+    if scenario not in p.scenarios:
+        raise SweepInputError(f"parameter {name!r} does not apply to the {scenario} scenario "
+                              f"(it applies to: {', '.join(p.scenarios)})")
+    if sep and body_names is not None and body not in body_names:
+        raise SweepInputError(f"parameter {name!r}: the model has no body {body!r}")
+    return p
+
+
+def _check_value(p: Param, name: str, value: float, what: str) -> None:
+    if not np.isfinite(value):
+        raise SweepInputError(f"{what} {name}: {value} is not a finite number")
+    if p.minimum is not None and (value < p.minimum or (p.strict and value == p.minimum)):
+        rel = ">" if p.strict else ">="
+        raise SweepInputError(f"{what} {name}: {value:g} is not allowed ({name} must be "
+                              f"{rel} {p.minimum:g} {p.unit})")
+
+
+# ------------------------------------------------------------------------------------------
+# definitions and points
+# ------------------------------------------------------------------------------------------
+
+
+def parse_grid(text: str) -> tuple[str, float, float, int]:
+    """``NAME=LO:HI:N`` -> ``(name, lo, hi, n)``."""
+    name, sep, rng = text.partition("=")
+    parts = rng.split(":")
+    if not sep or not name.strip() or len(parts) != 3:
+        raise SweepInputError(f"--grid expects NAME=LO:HI:N, got {text!r}")
+    try:
+        lo, hi, n = float(parts[0]), float(parts[1]), int(parts[2])
+    except ValueError:
+        raise SweepInputError(f"--grid {name.strip()}: {rng!r} is not LO:HI:N (numbers, N "
+                              f"an integer)") from None
+    return name.strip(), lo, hi, n
+
+
+def make_definition(scenario: str, grids, *, model: str = "humanoid", log=(), random=None,
+                    lhs: bool = False, seed: int = 0, fixed=None, params=None,
+                    duration=None, steps=None, terrain: str = "flat",
+                    save_trajectories: int = 0, body_names=None) -> dict:
+    """The checked, JSON-able definition of a sweep (what ``DIR/sweep.json`` stores).
+
+    ``grids``: ``[(name, lo, hi, n), ...]``; ``log``: names gridded or sampled in log
+    space; ``random``: draw this many points in the grids' boxes instead (``lhs``: Latin
+    hypercube; ``seed``); ``fixed``: ``{name: value}`` for every rollout; ``params``: a
+    parameter file's dict; ``duration`` (s) or ``steps`` (walking steps) the horizon;
+    ``body_names``: the model's bodies (checks ``mass_scale:BODY``). Raises
+    :class:`SweepInputError` naming the first problem."""
+    if scenario not in SCENARIOS:
+        raise SweepInputError(f"unknown scenario {scenario!r} (known: {', '.join(SCENARIOS)})")
+    grids = [tuple(g) for g in grids]
+    if not grids:
+        raise SweepInputError("a sweep needs at least one --grid NAME=LO:HI:N")
+    fixed = dict(fixed or {})
+    seen = set()
+    for name, lo, hi, n in grids:
+        p = _param_spec(name, scenario, body_names)
+        if name in seen or name in fixed:
+            raise SweepInputError(f"parameter {name!r} is given twice")
+        seen.add(name)
+        if n < 1:
+            raise SweepInputError(f"--grid {name}: N must be >= 1, got {n}")
+        if lo > hi:
+            raise SweepInputError(f"--grid {name}: reversed range {lo:g}:{hi:g} (LO > HI)")
+        if lo == hi and (n > 1 or random):
+            raise SweepInputError(f"--grid {name}: empty range {lo:g}:{hi:g} (use --set "
+                                  f"{name}={lo:g} for one value)")
+        for v in (lo, hi):
+            _check_value(p, name, v, "--grid")
+        if name in log and lo <= 0:
+            raise SweepInputError(f"--log {name}: a log grid needs LO > 0, got {lo:g}:{hi:g}")
+    for name in log:
+        if name not in seen:
+            raise SweepInputError(f"--log {name}: {name!r} is not a --grid parameter")
+    for name, v in fixed.items():
+        _check_value(_param_spec(name, scenario, body_names), name, float(v), "--set")
+    if random is not None and random < 1:
+        raise SweepInputError(f"--random N must be >= 1, got {random}")
+    if lhs and random is None:
+        raise SweepInputError("--lhs needs --random N")
+    if duration is not None and steps is not None:
+        raise SweepInputError("give --duration or --steps, not both")
+    if duration is not None and not (duration > 0 and np.isfinite(duration)):
+        raise SweepInputError(f"--duration must be > 0, got {duration}")
+    if steps is not None and (steps < 1 or scenario == "drop"):
+        raise SweepInputError("--steps counts walking steps (walk, push; >= 1)"
+                              if scenario != "drop" else "drop has no walking steps: use "
+                              "--duration")
+    if terrain not in ("flat", "uneven"):
+        raise SweepInputError(f"--terrain must be flat or uneven, got {terrain!r}")
+    if terrain == "uneven" and scenario != "walk":
+        raise SweepInputError(f"--terrain uneven is a walk terrain (not {scenario})")
+    if ("block_height" in seen or "block_height" in fixed) and terrain != "uneven":
+        raise SweepInputError("block_height needs --terrain uneven")
+    if save_trajectories < 0:
+        raise SweepInputError("--save-trajectories must be >= 0")
+    defn = {"scenario": scenario, "model": model, "grid": [list(g) for g in grids],
+            "log": sorted(log), "random": random, "lhs": bool(lhs), "seed": int(seed),
+            "set": {k: float(v) for k, v in sorted(fixed.items())}, "params": params or {},
+            "duration": duration, "steps": steps, "terrain": terrain,
+            "save_trajectories": int(save_trajectories)}
+    names, values = sweep_points(defn)
+    _check_friction(defn, names, values)
+    return defn
+
+
+def sweep_points(defn: dict) -> tuple[tuple[str, ...], np.ndarray]:
+    """The swept names and their values (N, P) float64 in the sweep's order: the grids'
+    full product (the first grid outermost), or ``random`` draws in their boxes (uniform
+    or Latin hypercube, log-uniform for ``log`` names; ``numpy.random.default_rng(seed)``)."""
+    grids, log = defn["grid"], set(defn["log"])
+    names = tuple(g[0] for g in grids)
+    if defn["random"] is None:
+        axes = []
+        for name, lo, hi, n in grids:
+            axes.append(np.geomspace(lo, hi, n) if name in log else np.linspace(lo, hi, n))
+        values = np.array(list(itertools.product(*axes)), np.float64).reshape(-1, len(names))
+        return names, values
+    n = int(defn["random"])
+    rng = np.random.default_rng(defn["seed"])
+    if defn["lhs"]:
+        strata = np.stack([rng.permutation(n) for _ in grids], 1)
+        u = (strata + rng.uniform(size=(n, len(grids)))) / n
+    else:
+        u = rng.uniform(size=(n, len(grids)))
+    cols = []
+    for j, (name, lo, hi, _) in enumerate(grids):
+        if name in log:
+            cols.append(np.exp(np.log(lo) + u[:, j] * (np.log(hi) - np.log(lo))))
+        else:
+            cols.append(lo + u[:, j] * (hi - lo))
+    return names, np.stack(cols, 1)
+
+
+def _check_friction(defn, names, values) -> None:
+    """μd ≤ μs in every rollout (the contact law's rule)."""
+    law = defn["params"].get("contact", {})
+    ms = column_values(names, values, defn["set"], "mu_static", float(law.get("mu_static", 1.0)))
+    md = column_values(names, values, defn["set"], "mu_dynamic",
+                       float(law.get("mu_dynamic", 0.8)))
+    bad = np.flatnonzero(md > ms)
+    if bad.size:
+        i = int(bad[0])
+        raise SweepInputError(f"rollout {i}: mu_dynamic {md[i]:g} exceeds mu_static {ms[i]:g} "
+                              f"(sweep or --set mu_dynamic too)")
+
+
+def column_values(names, values, fixed, name, default) -> np.ndarray:
+    """(N,) values of parameter ``name``: its column of ``values`` (N, P) by ``names``, else
+    its ``fixed`` value, else ``default``."""
+    if name in names:
+        return values[:, names.index(name)]
+    return np.full(len(values), float(fixed.get(name, default)))
+
+
+# ------------------------------------------------------------------------------------------
+# the command line and its TOML config
+# ------------------------------------------------------------------------------------------
+
+
+def _read_config(path) -> dict:
+    import tomllib
+
+    p = Path(path)
+    if not p.is_file():
+        raise SweepInputError(f"--config {path}: no such file")
+    try:
+        data = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise SweepInputError(f"--config {path}: malformed TOML ({e})") from None
+    known = {"scenario", "model", "grid", "log", "random", "lhs", "seed", "set", "params",
+             "duration", "steps", "terrain", "save_trajectories", "out", "chunk_size"}
+    bad = sorted(set(data) - known)
+    if bad:
+        raise SweepInputError(f"--config {path}: unknown key {bad[0]!r} (known: "
+                              f"{', '.join(sorted(known))})")
+    return data
+
+
+def definition_from_args(args, body_names_of=None) -> tuple[dict, dict]:
+    """``(definition, options)`` from ``jaxsim sweep``'s arguments merged over its
+    ``--config`` TOML (the command line wins; grids and ``set`` values by name).
+    ``options``: ``out``, ``chunk_size``. ``body_names_of(model)`` lists a model's bodies
+    (checks ``mass_scale:BODY``)."""
+    from jaxsim import sim
+
+    cfg = _read_config(args.config) if args.config else {}
+    pick = lambda key, default=None: (getattr(args, key) if getattr(args, key) is not None
+                                      else cfg.get(key, default))
+    grids = {}
+    cg = cfg.get("grid", {})
+    if isinstance(cg, dict):  # [grid] NAME = [LO, HI, N]
+        for name, spec in cg.items():
+            if not (isinstance(spec, list) and len(spec) == 3):
+                raise SweepInputError(f"--config grid.{name}: expected [LO, HI, N]")
+            grids[name] = (name, float(spec[0]), float(spec[1]), int(spec[2]))
+    else:  # grid = ["NAME=LO:HI:N", ...]
+        grids.update((g[0], g) for g in map(parse_grid, cg))
+    grids.update((g[0], g) for g in map(parse_grid, args.grid or ()))
+    fixed = {k: float(v) for k, v in cfg.get("set", {}).items()}
+    for item in args.set or ():
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip():
+            raise SweepInputError(f"--set expects NAME=VALUE, got {item!r}")
+        try:
+            fixed[name.strip()] = float(value)
+        except ValueError:
+            raise SweepInputError(f"--set {name.strip()}: {value!r} is not a number") from None
+    params_path = pick("params")
+    params = sim.load_params_file(params_path) if params_path else {}
+    scenario = pick("scenario")
+    if scenario is None:
+        raise SweepInputError("--scenario drop|walk|push is required")
+    model = pick("model", "humanoid")
+    out = pick("out")
+    if out is None:
+        raise SweepInputError("--out DIR is required")
+    defn = make_definition(
+        scenario, list(grids.values()), model=model, log=tuple(args.log or cfg.get("log", ())),
+        random=pick("random"), lhs=bool(args.lhs or cfg.get("lhs", False)),
+        seed=int(pick("seed", 0)), fixed=fixed, params=params, duration=pick("duration"),
+        steps=pick("steps"), terrain=pick("terrain", "flat"),
+        save_trajectories=int(pick("save_trajectories", 0)),
+        body_names=None if body_names_of is None else
+        body_names_of(model) + (["box"] if scenario == "push" else []))  # push adds "box"
+    return defn, {"out": out, "chunk_size": pick("chunk_size")}

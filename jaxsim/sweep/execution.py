@@ -1,0 +1,268 @@
+"""Running a sweep: chunks sized from the memory per rollout, sharded over the local devices,
+written atomically (a rerun skips them), shared between processes (``jax.distributed``)."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import tempfile
+import time as _time
+from pathlib import Path
+
+import numpy as np
+
+from jaxsim.sweep import outputs
+from jaxsim.sweep.definition import (CHUNK_DIR, DEFINITION_FILE, METRICS, SweepInputError,
+                                     sweep_points)
+from jaxsim.sweep.scenarios import Program, build_program, program_values, rollout_noise
+
+
+
+def device_mesh():
+    """A 1-D ``Mesh`` named ``"batch"`` over this process's devices."""
+    import jax
+    from jax.sharding import Mesh
+
+    return Mesh(np.asarray(jax.local_devices()), ("batch",))
+
+
+def chunk_size(program: Program, n_rollouts: int, n_devices: int, backend: str,
+               memory_bytes: int, requested: int | None = None) -> tuple[int, str]:
+    """Rollouts per chunk and why: ``requested``, else as many as a quarter of
+    ``memory_bytes`` holds at the program's estimate per rollout, at most ``n_rollouts``
+    and (CPU) the program's cap; a multiple of ``n_devices`` (the shards are equal)."""
+    if requested is not None:
+        n, why = requested, "--chunk-size"
+    else:
+        fit = max(1, memory_bytes // 4 // max(program.bytes_per_rollout, 1))
+        n, why = min(fit, n_rollouts), (f"~{program.bytes_per_rollout / 1e6:.2f} MB per "
+                                        f"rollout, a quarter of {memory_bytes / 1e9:.1f} GB")
+        if n == n_rollouts and n < fit:
+            why += f"; all {n_rollouts} rollouts fit"
+        if backend == "cpu" and program.max_chunk is not None and n > program.max_chunk:
+            n, why = program.max_chunk, (f"the CPU cap of the walking program "
+                                         f"(walking.MAX_VMAP = {program.max_chunk})")
+    n = max(n_devices, -(-n // n_devices) * n_devices)
+    return n, why
+
+
+def _memory_bytes(device) -> int:
+    stats = device.memory_stats() if hasattr(device, "memory_stats") else None
+    if stats and stats.get("bytes_limit"):
+        return int(stats["bytes_limit"])
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return 4 << 30
+
+
+def chunks_of(n: int, size: int) -> list[tuple[int, int]]:
+    """Rollouts ``0..n-1`` as consecutive ``(start, stop)`` ranges of ``size`` (the last
+    one shorter)."""
+    return [(a, min(a + size, n)) for a in range(0, n, size)]
+
+
+def process_share(chunks: list, process_index: int, process_count: int) -> list:
+    """The chunks process ``process_index`` of ``process_count`` runs: every
+    ``process_count``-th, starting at its index (together they cover every chunk once)."""
+    return chunks[process_index::process_count]
+
+
+def _compiled(program: Program, mesh):
+    """The chunk program: ``vmap`` of the rollout, the batch axis sharded over ``mesh``
+    (one per program and mesh)."""
+    import jax
+    from jax.sharding import NamedSharding, PartitionSpec
+
+    key = tuple(d.id for d in mesh.devices.ravel())
+    if key not in program.compiled:
+        batch = NamedSharding(mesh, PartitionSpec("batch"))
+        whole = NamedSharding(mesh, PartitionSpec())
+        program.compiled[key] = jax.jit(jax.vmap(program.rollout, in_axes=(None, 0, 0)),
+                                        in_shardings=(whole, batch, batch),
+                                        out_shardings=batch)
+    return program.compiled[key]
+
+
+def _chunk_path(out: Path, start: int, stop: int) -> Path:
+    return out / CHUNK_DIR / f"rollouts-{start:07d}-{stop:07d}.npz"
+
+
+def _atomic_write(path: Path, write) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def _save_npz(path, arrays: dict) -> None:
+    with open(path, "wb") as f:
+        np.savez(f, **arrays)
+
+
+def _done(out: Path, n: int) -> np.ndarray:
+    """(n,) bool: rollouts whose chunk file exists."""
+    done = np.zeros(n, bool)
+    for p in (out / CHUNK_DIR).glob("rollouts-*-*.npz"):
+        a, b = (int(x) for x in p.stem.split("-")[1:3])
+        done[a:b] = True
+    return done
+
+
+def _load_results(out: Path, n: int, metrics) -> dict:
+    res = {k: np.full(n, np.nan) for k in metrics}
+    for p in sorted((out / CHUNK_DIR).glob("rollouts-*-*.npz")):
+        a, b = (int(x) for x in p.stem.split("-")[1:3])
+        with np.load(p) as f:
+            for k in metrics:
+                res[k][a:b] = f[k]
+    return res
+
+
+def definition_text(defn: dict) -> str:
+    """The definition as ``sweep.json`` stores it (sorted keys: equal sweeps, equal text)."""
+    return json.dumps(defn, indent=2, sort_keys=True) + "\n"
+
+
+def check_out_dir_holds(out: Path, defn: dict, overwrite: bool) -> bool:
+    """Whether ``out`` holds another sweep (a ``sweep.json`` of another definition); raises
+    :class:`SweepInputError` for one unless ``overwrite``. Writes nothing."""
+    path = Path(out) / DEFINITION_FILE
+    other = path.exists() and path.read_text() != definition_text(defn)
+    if other and not overwrite:
+        raise SweepInputError(f"{out} holds another sweep (its {DEFINITION_FILE} differs "
+                              f"from these arguments): use another --out or --overwrite")
+    return other
+
+
+def prepare_out_dir(out: Path, defn: dict, overwrite: bool) -> None:
+    """Store the definition in ``out`` (``sweep.json``); refuse another sweep's directory
+    unless ``overwrite``, which removes its chunks, table, summary and run files."""
+    if check_out_dir_holds(out, defn, overwrite):
+        for sub in (CHUNK_DIR, "trajectories"):
+            for p in (out / sub).glob("*"):
+                p.unlink()
+        for name in ("results.csv", "summary.json"):
+            (out / name).unlink(missing_ok=True)
+    out.mkdir(parents=True, exist_ok=True)
+    text = definition_text(defn)
+    _atomic_write(out / DEFINITION_FILE, lambda tmp: Path(tmp).write_text(text))
+
+
+def run_sweep(loaded, defn: dict, out_dir, *, overwrite: bool = False, progress: bool = True,
+              chunk: int | None = None, after_chunk=None, say=None) -> dict | None:
+    """Run a checked definition into ``out_dir``: the chunks not yet there (this process's
+    share), then (process 0) ``results.csv``, ``summary.json``, plots and the saved
+    trajectories. ``chunk``: rollouts per chunk (default :func:`chunk_size`);
+    ``after_chunk(start, stop)`` is called after each chunk is written; ``say`` prints a
+    line (default stderr). Returns the summary (``None`` on processes other than 0)."""
+    import jax
+    import jax.numpy as jnp
+
+    say = say or (lambda s: print(s, file=sys.stderr))
+    out = Path(out_dir)
+    pid, pcount = jax.process_index(), jax.process_count()
+    if pid == 0:
+        prepare_out_dir(out, defn, overwrite)
+    else:
+        _wait_for(lambda: (out / DEFINITION_FILE).exists(), "process 0's sweep.json", say)
+    names, values = sweep_points(defn)
+    _, program_rows = program_values(defn)
+    n = len(values)
+    program = build_program(loaded, defn)
+    metrics = METRICS[defn["scenario"]]
+    mesh = device_mesh()
+    ndev = mesh.devices.size
+    size, why = chunk_size(program, n, ndev, jax.default_backend(),
+                           _memory_bytes(jax.local_devices()[0]), chunk)
+    # every process splits all rollouts the same way, then skips what is already written
+    done = _done(out, n)
+    mine = [(a, b) for a, b in process_share(chunks_of(n, size), pid, pcount)
+            if not done[a:b].all()]
+    say(f"sweep: {n} rollouts of {defn['scenario']}, {int(done.sum())} done before; chunks of "
+        f"{size} ({why}) over {ndev} device(s), process {pid} of {pcount} runs "
+        f"{len(mine)} chunk(s)")
+    fn = _compiled(program, mesh)
+    base = jax.device_put(program.base, jax.sharding.NamedSharding(
+        mesh, jax.sharding.PartitionSpec()))
+    bar = None
+    if progress and mine:
+        from tqdm import tqdm
+
+        bar = tqdm(total=sum(b - a for a, b in mine), unit="rollout", desc="sweep",
+                   file=sys.stderr)
+    t_start = _time.perf_counter()
+    ran, first = 0, None
+    for a, b in mine:
+        t0 = _time.perf_counter()
+        pad = size - (b - a)
+        vals = np.concatenate([program_rows[a:b], np.repeat(program_rows[b - 1:b], pad, 0)])
+        eps = rollout_noise(defn["seed"], a, b, program.nv)
+        eps = np.concatenate([eps, np.repeat(eps[-1:], pad, 0)])
+        res = fn(base, jnp.asarray(vals, jnp.float32), jnp.asarray(eps, jnp.float32))
+        res = {k: np.asarray(v, np.float32)[:b - a] for k, v in res.items()}
+        _atomic_write(_chunk_path(out, a, b), lambda tmp: _save_npz(tmp, res))
+        ran += b - a
+        if first is None:
+            first = (b - a, _time.perf_counter() - t0)
+        if bar is not None:
+            bar.update(b - a)
+        if after_chunk is not None:
+            after_chunk(a, b)
+    if bar is not None:
+        bar.close()
+    wall = _time.perf_counter() - t_start
+    if pid != 0:
+        return None
+    _wait_for(lambda: _done(out, n).all(), "the other processes' chunks", say)
+    results = _load_results(out, n, metrics)
+    status = outputs.rollout_status(results)
+    table = outputs.results_csv(names, values, results, status)
+    _atomic_write(out / "results.csv", lambda tmp: Path(tmp).write_text(table))
+    steady = (ran - first[0]) / (wall - first[1]) if first and ran > first[0] else None
+    timing = {"wall_time_s": wall, "rollouts_run": ran,
+              "first_chunk_s": first[1] if first else None,
+              "rollouts_per_s_after_first_chunk": steady,
+              "chunk_size": size, "chunk_size_reason": why, "sim_seconds": program.sim_seconds,
+              "devices": [str(d) for d in jax.devices()], "device_count": jax.device_count(),
+              "processes": pcount}
+    summary = outputs.summarize(defn, names, values, results, status, timing)
+    saved = outputs.save_trajectories(program, defn, program_rows, results, status, out)
+    summary["trajectories"] = [str(p) for p in saved]
+    plots = outputs.plot_sweep(names, values, results, status, out, defn["scenario"])
+    summary["plots"] = [str(p) for p in plots]
+    _atomic_write(out / "summary.json",
+                  lambda tmp: Path(tmp).write_text(json.dumps(summary, indent=2) + "\n"))
+    return summary
+
+
+def _wait_for(ready, what: str, say, poll_s: float = 1.0) -> None:
+    """Poll ``ready()`` every ``poll_s`` s (saying once what it waits for)."""
+    if not ready():
+        say(f"sweep: waiting for {what}")
+    while not ready():
+        _time.sleep(poll_s)
+
+
+def initialize_processes(args) -> None:
+    """``jax.distributed.initialize`` when a coordinator is given (``--coordinator`` /
+    ``JAXSIM_COORDINATOR``, ``--num-processes`` / ``JAXSIM_NUM_PROCESSES``,
+    ``--process-id`` / ``JAXSIM_PROCESS_ID``); nothing for one process."""
+    addr = args.coordinator or os.environ.get("JAXSIM_COORDINATOR")
+    if not addr:
+        return
+    import jax
+
+    count = args.num_processes or int(os.environ.get("JAXSIM_NUM_PROCESSES", "0"))
+    pid = args.process_id if args.process_id is not None else int(
+        os.environ.get("JAXSIM_PROCESS_ID", "-1"))
+    if count < 1 or not 0 <= pid < count:
+        raise SweepInputError("--coordinator needs --num-processes N >= 1 and --process-id "
+                              "in 0..N-1")
+    jax.distributed.initialize(coordinator_address=addr, num_processes=count, process_id=pid)

@@ -1,0 +1,178 @@
+"""Sweep outputs: ``results.csv``, ``summary.json``, plots and the saved run files."""
+
+from __future__ import annotations
+
+import csv
+import io
+from pathlib import Path
+
+import numpy as np
+
+from jaxsim.sweep.definition import HIGHER_IS_BETTER, UNITS
+from jaxsim.sweep.scenarios import Program, rollout_noise
+
+
+
+def rollout_status(results: dict) -> np.ndarray:
+    """``diverged``, else ``fell`` (walk, push), else ``ok``, per rollout."""
+    n = len(next(iter(results.values())))
+    status = np.full(n, "ok", dtype=object)
+    if "fell" in results:
+        status[results["fell"] > 0.5] = "fell"
+    status[results["diverged"] > 0.5] = "diverged"
+    return status
+
+
+def _fmt(x: float) -> str:
+    return "" if not np.isfinite(x) else f"{float(np.float32(x)):.9g}"
+
+
+def results_csv(names, values, results: dict, status) -> str:
+    """``results.csv``: ``rollout``, the swept parameters, ``status``, the metrics; one
+    row per rollout in the sweep's order (floats with 9 significant digits; an undefined
+    value is empty)."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["rollout", *names, "status", *results])
+    for i in range(len(values)):
+        w.writerow([i, *(f"{v:.10g}" for v in values[i]), status[i],
+                    *(_fmt(results[k][i]) for k in results)])
+    return buf.getvalue()
+
+
+def summarize(defn, names, values, results, status, timing) -> dict:
+    """``summary.json``: counts, fall and divergence rates, the best rollout per metric
+    (lowest, or highest for :data:`HIGHER_IS_BETTER`; among rollouts that neither fell nor
+    diverged), timing (this run's wall time, rollouts/s and simulated s per wall s over
+    the rollouts it ran), devices and processes."""
+    n = len(values)
+    counts = {s: int(np.sum(status == s)) for s in ("ok", "fell", "diverged")}
+    best = {}
+    good = status == "ok"
+    for k, v in results.items():
+        if k in ("fell", "diverged", "fall_time"):
+            continue
+        ok = good & np.isfinite(v)
+        if not ok.any():
+            continue
+        idx = np.flatnonzero(ok)
+        i = int(idx[np.argmax(v[ok]) if k in HIGHER_IS_BETTER else np.argmin(v[ok])])
+        best[k] = {"value": float(v[i]), "rollout": i,
+                   "params": {nm: float(values[i, j]) for j, nm in enumerate(names)}}
+    wall, ran = timing["wall_time_s"], timing["rollouts_run"]
+    return {"scenario": defn["scenario"], "model": defn["model"], "rollouts": n,
+            "swept": list(names), "set": defn["set"], "counts": counts,
+            "fall_rate": counts["fell"] / n, "divergence_rate": counts["diverged"] / n,
+            "best": best, **timing,
+            "rollouts_per_s": ran / wall if ran and wall > 0 else None,
+            "simulated_s_per_wall_s": ran * timing["sim_seconds"] / wall if ran and wall > 0
+            else None}
+
+
+def _ranked(results, status, scenario) -> np.ndarray:
+    """Rollout indices best first: ok before fell before diverged, then by
+    ``com_tracking_rms`` (walk, push) or ``max_penetration`` (drop)."""
+    key = results["max_penetration" if scenario == "drop" else "com_tracking_rms"]
+    rank = np.select([status == "ok", status == "fell"], [0, 1], 2)
+    return np.lexsort((np.nan_to_num(key, nan=np.inf), rank))
+
+
+def save_trajectories(program: Program, defn, rows, results, status, out: Path) -> list:
+    """Run files of ``save_trajectories`` rollouts, rerun with full logs: the best, the
+    worst and (beyond two) random others, as ``trajectories/rollout-NNNNNNN.npz``
+    (``jaxsim view`` opens each)."""
+    from jaxsim import runfile
+
+    k = min(defn["save_trajectories"], len(rows))
+    if k == 0:
+        return []
+    order = _ranked(results, status, defn["scenario"])
+    picks = [int(order[0])] + ([int(order[-1])] if k > 1 else [])
+    rest = [i for i in order if i not in picks]
+    rng = np.random.default_rng(defn["seed"])
+    picks += [int(i) for i in rng.choice(rest, size=k - len(picks), replace=False)] if k > 2 \
+        else []
+    paths = []
+    for i in picks:
+        eps = rollout_noise(defn["seed"], i, i + 1, program.nv)[0]
+        arrays = program.trajectory(rows[i], eps)
+        paths.append(runfile.write_run(out / "trajectories" / f"rollout-{i:07d}.npz", arrays))
+    return paths
+
+
+def plot_sweep(names, values, results, status, out: Path, scenario: str) -> list:
+    """PNG plots: one swept parameter: every metric against it (``metrics.png``); two:
+    heatmaps (grid) or scatter maps (random) of the fall rate (walk, push; the divergence
+    rate for drop) and of a tracking metric (``map_<metric>.png``); more: each metric's
+    mean in bins of each parameter (``marginals.png``)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    shown = [k for k in results if k not in ("diverged",)]
+    x = values
+    if len(names) == 1:
+        order = np.argsort(x[:, 0], kind="stable")
+        cols = 3
+        rows = -(-len(shown) // cols)
+        fig, axs = plt.subplots(rows, cols, figsize=(4 * cols, 2.6 * rows), squeeze=False)
+        for ax, k in zip(axs.ravel(), shown):
+            ax.plot(x[order, 0], results[k][order], "o-", ms=3)
+            ax.set_xlabel(names[0])
+            ax.set_ylabel(f"{k} [{UNITS.get(k, '')}]")
+        for ax in axs.ravel()[len(shown):]:
+            ax.axis("off")
+        fig.tight_layout()
+        paths.append(out / "metrics.png")
+        fig.savefig(paths[-1], dpi=110)
+        plt.close(fig)
+        return paths
+    if len(names) == 2:
+        rate = (status == "diverged") if scenario == "drop" else (status != "ok")
+        track = "max_penetration" if scenario == "drop" else "com_tracking_rms"
+        for label, z in (("fall_rate" if scenario != "drop" else "divergence_rate",
+                          rate.astype(float)), (track, results[track])):
+            fig, ax = plt.subplots(figsize=(5.5, 4.5))
+            ux, uy = np.unique(x[:, 0]), np.unique(x[:, 1])
+            if len(ux) * len(uy) <= len(x) and len(ux) > 1 and len(uy) > 1:
+                grid = np.full((len(uy), len(ux)), np.nan)
+                for a in range(len(ux)):
+                    for b in range(len(uy)):
+                        sel = (x[:, 0] == ux[a]) & (x[:, 1] == uy[b])
+                        if sel.any():
+                            grid[b, a] = np.nanmean(z[sel])
+                im = ax.pcolormesh(ux, uy, grid, shading="nearest")
+            else:
+                im = ax.scatter(x[:, 0], x[:, 1], c=z, s=18)
+            fig.colorbar(im, ax=ax, label=label)
+            ax.set_xlabel(names[0])
+            ax.set_ylabel(names[1])
+            ax.set_title(label)
+            fig.tight_layout()
+            paths.append(out / f"map_{label}.png")
+            fig.savefig(paths[-1], dpi=110)
+            plt.close(fig)
+        return paths
+    fig, axs = plt.subplots(len(shown), len(names), figsize=(3.2 * len(names),
+                                                             2.2 * len(shown)), squeeze=False)
+    for j, nm in enumerate(names):
+        edges = np.unique(np.quantile(x[:, j], np.linspace(0, 1, 9)))
+        which = np.clip(np.searchsorted(edges, x[:, j], side="right") - 1, 0,
+                        max(len(edges) - 2, 0))
+        centres = [x[which == b, j].mean() for b in range(max(len(edges) - 1, 1))
+                   if (which == b).any()]
+        for r, k in enumerate(shown):
+            means = [np.nanmean(results[k][which == b]) for b in range(max(len(edges) - 1, 1))
+                     if (which == b).any()]
+            axs[r, j].plot(centres, means, "o-", ms=3)
+            axs[r, j].set_xlabel(nm)
+            if j == 0:
+                axs[r, j].set_ylabel(k)
+    fig.tight_layout()
+    paths.append(out / "marginals.png")
+    fig.savefig(paths[-1], dpi=100)
+    plt.close(fig)
+    return paths
+

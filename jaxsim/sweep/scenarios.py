@@ -1,0 +1,421 @@
+"""Sweep scenarios: one traced rollout (``drop``, ``walk``, ``push``) from a row of parameter
+values, its metrics computed in the program, and the programs shared between sweeps."""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import json
+import math
+
+import numpy as np
+
+from jaxsim.sweep import definition
+from jaxsim.sweep.definition import SHOVE_DURATION, SETTLE_SPEED, SweepInputError
+
+TRACES = collections.Counter()
+"""Times each scenario's rollout program was traced (a Python side effect of tracing):
+sweeps of new values through the same program leave it unchanged."""
+
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Program:
+    """A scenario ready to run: ``base`` (array leaves shared by every rollout),
+    ``rollout(base, values, eps) -> metrics`` (one rollout, traceable; ``values`` (P,)
+    in the order of ``names``, ``eps`` (nv,) the rollout's standard normal draw),
+    ``trajectory(values, eps) -> run-file arrays``, the horizon ``sim_seconds``, the
+    estimated ``bytes_per_rollout`` and the chunk-size cap ``max_chunk`` (None: none)."""
+
+    scenario: str
+    names: tuple
+    base: object
+    rollout: object
+    trajectory: object
+    nv: int
+    sim_seconds: float
+    bytes_per_rollout: int
+    max_chunk: int | None
+    compiled: dict = dataclasses.field(default_factory=dict)
+
+
+def _robot_mass_scale(model, robot_bodies, names, v):
+    """(nbody,) mass factor: ``mass_scale`` on the robot's bodies, ``mass_scale:BODY``."""
+    import jax.numpy as jnp
+
+    dt = model.body_mass.dtype
+    scale = jnp.ones(model.topo.nbody, dt)
+    if "mass_scale" in names:
+        robot = np.zeros(model.topo.nbody, bool)
+        robot[list(robot_bodies)] = True
+        scale = jnp.where(robot, v["mass_scale"], scale)
+    for n in names:
+        if n.startswith("mass_scale:"):
+            scale = scale.at[model.topo.body_id(n.partition(":")[2])].multiply(v[n])
+    return scale
+
+
+def _physics(model, scene, names, v, robot_bodies):
+    """``(model, scene)`` with the contact law, link masses, floor slope and shove of one
+    rollout's values ``v`` ({name: traced scalar})."""
+    import jax.numpy as jnp
+
+    s = _robot_mass_scale(model, robot_bodies, names, v)
+    model = model.replace(body_mass=model.body_mass * s,
+                          body_inertia=model.body_inertia * s[:, None, None])
+    c = scene.contact
+    changes = {k: jnp.broadcast_to(v[k], jnp.shape(getattr(c, k))).astype(c.stiffness.dtype)
+               for k in ("stiffness", "damping", "mu_static", "mu_dynamic") if k in v}
+    scene = scene.replace(contact=c.replace(**changes))
+    if "slope" in v:
+        t = scene.terrain
+        n0 = jnp.stack([-jnp.sin(v["slope"]), 0.0 * v["slope"], jnp.cos(v["slope"])])
+        scene = scene.replace(terrain=t.replace(normal=t.normal.at[0].set(n0.astype(
+            t.normal.dtype))))
+    sh = scene.shoves
+    mag, ang = v["shove_force"], v["shove_direction"]
+    force = jnp.stack([mag * jnp.cos(ang), mag * jnp.sin(ang), 0.0 * mag])
+    sh = dataclasses.replace(sh, force=force[None].astype(sh.force.dtype),
+                             start=jnp.reshape(v["shove_time"], (1,)).astype(sh.start.dtype))
+    return model, scene.replace(shoves=sh)
+
+
+def _with_defaults(names, values, defaults: dict):
+    """{name: value}: one rollout's ``values`` (P,) by ``names``, and ``defaults`` for the
+    other names the scenario always reads."""
+    v = dict(defaults)
+    v.update({n: values[i] for i, n in enumerate(names)})
+    return v
+
+
+def _one_shove(model, body: int, dtype):
+    import jax.numpy as jnp
+
+    from jaxsim import actuator
+
+    return actuator.Shove(body=jnp.asarray([body], jnp.int32), force=jnp.zeros((1, 3), dtype),
+                          point=jnp.zeros((1, 3), dtype), start=jnp.zeros((1,), dtype),
+                          duration=jnp.full((1,), SHOVE_DURATION, dtype))
+
+
+def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Program:
+    """The ``drop`` scenario (module docstring): zero torque from the model's start state
+    (first keyframe, else its reference pose) with every free body raised by
+    ``drop_height``, for ``duration`` s (default 1) at the model's timestep, float32."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxsim import integrate, kinematics, runfile, sim
+    from jaxsim.model import from_mjmodel
+    from jaxsim.types import JointType
+
+    dtype = jnp.float32
+    params = defn["params"]
+    model = from_mjmodel(loaded.mjmodel, loaded.source).astype(dtype)
+    scene = sim.build_scene(loaded, model, params.get("contact"), params.get("actuator"))
+    if scene.points is None:
+        raise SweepInputError(f"{loaded.source}: the model has no contact points to drop on")
+    scene = scene.replace(shoves=_one_shove(model, 1, dtype))
+    state0 = sim.start_state(loaded, model, scene)
+    topo = model.topo
+    lift = np.zeros(topo.nq)
+    for j, t in enumerate(topo.joint_type):
+        if t == JointType.FREE:
+            lift[topo.joint_qadr[j] + 2] = 1.0
+    dt = float(model.timestep)
+    duration = float(defn["duration"] or 1.0)
+    n_steps = max(2, round(duration / dt))
+    defaults = {"drop_height": 0.05, "shove_force": 0.0, "shove_time": 0.0,
+                "shove_direction": 0.5 * np.pi, "noise": 0.0}
+    robot = tuple(range(1, topo.nbody))
+    lift_j = jnp.asarray(lift, dtype)
+
+    def log(m, s, st, info):
+        kin = kinematics.forward_kinematics(m, st.qpos)
+        c = info.contact
+        return {"com_z": kinematics.center_of_mass(m, kin)[2],
+                "speed": jnp.max(jnp.abs(st.qvel)),
+                "force": jnp.linalg.norm(jnp.sum(c.force, 0)), "depth": jnp.max(c.depth)}
+
+    def inputs(base, values, eps):
+        v = _with_defaults(names, values, defaults)
+        m, s = _physics(base["model"], base["scene"], names, v, robot)
+        st = base["state"]
+        st = st.replace(qpos=st.qpos + v["drop_height"] * lift_j,
+                        qvel=st.qvel + v["noise"] * eps)
+        return m, s, st
+
+    def rollout(base, values, eps):
+        TRACES["drop"] += 1
+        m, s, st = inputs(base, values, eps)
+        _, _, health, lg = integrate.rollout(m, s, st, n_steps, dt=dt, log=log)
+        t = (jnp.arange(n_steps, dtype=dtype) + 1) * jnp.asarray(dt, dtype)
+        touched = lg["force"] > 0
+        first = jnp.where(jnp.any(touched), jnp.argmax(touched), n_steps - 1)
+        k = jnp.arange(n_steps)
+        vz = jnp.diff(lg["com_z"], prepend=lg["com_z"][:1])
+        up = (vz > 0) & (k > first)
+        low = jnp.where(jnp.any(up), jnp.argmax(up) - 1, n_steps - 1)
+        rebound = jnp.max(jnp.where(k >= low, lg["com_z"], -jnp.inf)) - lg["com_z"][low]
+        moving = lg["speed"] >= SETTLE_SPEED
+        last = jnp.max(jnp.where(moving, k, -1))
+        settle = jnp.where(last < n_steps - 1, jnp.where(last < 0, 0.0, t[last]), jnp.nan)
+        out = {"diverged": health.diverged, "settle_time": settle, "rebound_height": rebound,
+               "peak_contact_force": jnp.max(lg["force"]),
+               "max_penetration": jnp.maximum(jnp.max(lg["depth"]), 0.0)}
+        return {k: jnp.asarray(x, dtype) for k, x in out.items()}
+
+    base = {"model": model, "scene": scene, "state": state0}
+
+    @jax.jit
+    def full_run(base, values, eps):
+        m, s, st = inputs(base, values, eps)
+        _, _, health, lg = integrate.rollout(m, s, st, n_steps, dt=dt, log=sim.standard_log)
+        return lg, health
+
+    def trajectory(values, eps):
+        lg, health = full_run(base, jnp.asarray(values, dtype), jnp.asarray(eps, dtype))
+        lg = jax.tree_util.tree_map(np.asarray, lg)
+        arrays = sim.run_arrays(loaded, lg, health)
+        runfile.validate(dict(arrays, schema=np.asarray(runfile.SCHEMA)))
+        return arrays
+
+    per = 4 * n_steps * 8 + 4 * 40 * (topo.nq + topo.nv + 10 * scene.points.num)
+    return Program("drop", names, base, rollout, trajectory, topo.nv, n_steps * dt, per, None)
+
+
+def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Program:
+    """The ``walk`` and ``push`` scenarios (module docstring): ``jaxsim walk``'s set-up
+    (gains and gait from the parameter file, arm yaw compensation on) or ``jaxsim push``'s,
+    from t = 0 (the standing phase included) for ``duration`` s or the whole walk of
+    ``steps`` steps (walk default 2; push: :class:`~jaxsim.control.walking.PushParams`'
+    steps); the physics sees the swept values, the controller plans with the nominal
+    model; each rollout's plan is built in the program from its gait values and the
+    terrain under its footholds."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxsim import contact, runfile
+    from jaxsim.control import closed_loop, gain_tuning, walking, wbc
+    from jaxsim.control import reference as R
+    from jaxsim.control.plan import command
+
+    dtype = jnp.float32
+    scenario = defn["scenario"]
+    params = defn["params"]
+    _, gait_kw = walking.split_controller_params(params.get("controller"))
+    push = scenario == "push"
+    period = closed_loop.DT * closed_loop.CONTROL_EVERY
+    if push:
+        pp = walking.PushParams(steps=defn["steps"] or walking.PushParams.steps)
+        setup, gait, _, face_x = walking.push_setup(loaded, pp, params)
+        plan_push = walking.push_plan(setup, gait, pp, face_x)
+        blocks = []
+    else:
+        steps = defn["steps"] or 2
+        gait = walking.default_gait(steps, **gait_kw)
+        if defn["duration"] is not None:
+            fit = (defn["duration"] - float(gait.init_hold) - float(gait.ds_duration)) / (
+                float(gait.ss_duration) + float(gait.ds_duration))
+            gait = gait.replace(n_steps=max(1, math.floor(fit)))
+        setup, gait, _ = walking.walk_setup(loaded, defn["terrain"], int(gait.n_steps), params,
+                                            gait=gait)
+        blocks = []
+        if defn["terrain"] == "uneven":
+            base_setup = walking.make_setup(loaded, params)
+            x0 = float(walking.measured_feet(base_setup)[:, 0].mean())
+            blocks = walking.uneven_blocks(int(gait.n_steps), float(gait.step_length), x0)
+            if setup.scene.terrain.num_boxes != len(blocks):
+                raise SweepInputError("--terrain uneven needs a model without world boxes of "
+                                      "its own (they would be moved as blocks)")
+    gains0 = walking.walk_gains(params)
+    gait0 = gait.replace(**{k: jnp.asarray(getattr(gait, k), dtype) for k in walking.GAIT_KEYS})
+    rmap = setup.rmap
+    scene0 = setup.scene.replace(shoves=_one_shove(setup.model, rmap.torso_body, dtype))
+    gait_max = gait
+    for k in ("ss_duration", "ds_duration", "final_hold"):
+        col = definition.column_values(names, values, {}, k, float(getattr(gait, k)))
+        gait_max = gait_max.replace(**{k: float(col.max())})
+    horizon = (defn["duration"] if defn["duration"] is not None
+               else float(R.walk_duration(gait_max)))
+    n_control = max(1, round(horizon / period))
+    num_samples = max(R.reference_length(gait_max, walking.REF_DT),
+                      math.floor(horizon / walking.REF_DT) + 2)
+    if push:
+        num_samples = plan_push.ref.num_samples
+    t_first = float(gait.init_hold) + float(gait.ds_duration) + 0.5 * float(gait.ss_duration)
+    defaults = {"shove_force": 0.0, "shove_time": t_first, "shove_direction": 0.5 * np.pi,
+                "noise": 0.0, "block_height": 0.04}
+    pattern = np.asarray([b[4] for b in blocks], np.float64)
+    pattern = pattern / max(pattern.max(), 1e-9) if len(blocks) else pattern
+    feet0 = walking.measured_feet(setup)
+    heading = np.arctan2(np.sin(feet0[:, 3]).sum(), np.cos(feet0[:, 3]).sum())
+    fwd = jnp.asarray([np.cos(heading), np.sin(heading)], dtype)
+    mid0 = jnp.asarray(feet0[:, :2].mean(0), dtype)
+    feet_start = (jnp.asarray(np.r_[feet0[0, :3], feet0[0, 3]], dtype),
+                  jnp.asarray(np.r_[feet0[1, :3], feet0[1, 3]], dtype))
+
+    def plan_on(gait_v, terrain):
+        """The walk's plan for the gait ``gait_v`` on ``terrain`` (footholds at its height)."""
+        fs = R.footstep_plan(gait_v, *feet_start, None)
+        h = gain_tuning.foothold_heights(terrain, fs.footholds[:, :2])
+        with jax.ensure_compile_time_eval():  # the set-up's own numbers stay concrete
+            return walking.make_plan(setup, gait_v, arm_compensation=True, foothold_heights=h,
+                                     num_samples=num_samples)
+
+    plan0 = plan_push if push else plan_on(gait0, scene0.terrain)
+    # the plan is built per rollout only where a swept value changes it
+    plan_varies = not push and any(k in names for k in (*walking.GAIT_KEYS, "block_height",
+                                                        "slope"))
+    cs0 = walking.initial_controller_state(setup, gains0, plan0)
+    box_q = walking.free_box_qadr(setup.model, setup.box_body) if push else None
+    hands = closed_loop.hand_point_indices(setup.scene.points, rmap)
+    sole = np.asarray(closed_loop.sole_indices(setup.scene.points, rmap), int)
+    tuning_log = gain_tuning.tuning_log(rmap)
+    walk_end = float(gait.init_hold) + (int(gait.n_steps) + int(gait.close_feet)) * (
+        float(gait.ss_duration) + float(gait.ds_duration)) + float(gait.ds_duration)
+
+    def log(m, s, st, info):
+        out = tuning_log(m, s, st, info)
+        c = info.contact
+        f, p = c.force[sole], c.position[sole]
+        loaded_pts = (f[:, 2] > 0) & c.active[sole]
+        margin = contact.zmp_margin(out["zmp"], contact.support_polygon(p, loaded_pts))
+        arm = p[:, :2] - out["zmp"][None]
+        kin_feet = p[:, :2].mean(0)
+        keep = {k: out[k] for k in ("time", "zmp", "support", "com", "base_height",
+                                    "fall_ground", "qpos")}
+        keep.update(margin=margin, loaded=jnp.any(loaded_pts), feet_mid=kin_feet,
+                    yaw=jnp.sum(arm[:, 0] * f[:, 1] - arm[:, 1] * f[:, 0]),
+                    force=jnp.linalg.norm(jnp.sum(c.force, 0)), depth=jnp.max(c.depth),
+                    hand=jnp.linalg.norm(jnp.sum(c.force[np.asarray(hands[1], int)], 0))
+                    if hands[1] else jnp.zeros((), dtype))
+        return keep
+
+    def inputs(base, values, eps):
+        v = _with_defaults(names, values, defaults)
+        m, s = _physics(base["model"], base["scene"], names, v, rmap.robot_bodies)
+        gains = base["gains"].replace(**{
+            k: jnp.broadcast_to(v[k], jnp.shape(getattr(base["gains"], k))).astype(dtype)
+            for k in wbc.GAIN_NAMES if k in v})
+        if len(blocks):
+            s = s.replace(terrain=gain_tuning.block_terrain(
+                s.terrain, (v["block_height"] * jnp.asarray(pattern)).astype(dtype)))
+        plan = base["plan"]
+        if plan_varies:
+            plan = plan_on(base["gait"].replace(**{k: jnp.asarray(v[k], dtype)
+                                                   for k in walking.GAIT_KEYS if k in v}),
+                           s.terrain)
+        st = base["state"]
+        st = st.replace(qvel=st.qvel + (v["noise"] * eps).astype(dtype))
+        return m, s, gains, plan, st
+
+    def rollout(base, values, eps):
+        TRACES[scenario] += 1
+        m, s, gains, plan, st = inputs(base, values, eps)
+        _, _, health, lg = closed_loop.walk_rollout(m, s, rmap, gains, plan, st, base["cs"],
+                                                    n_control, controller_model=setup.model,
+                                                    log=log)
+        fell = gain_tuning.fell(lg, health)
+        bad = (lg["base_height"] < walking.FALL_BASE_HEIGHT) | lg["fall_ground"]
+        t = lg["time"]
+        t_fall = jnp.where(jnp.any(bad), t[jnp.argmax(bad)],
+                           jnp.where(health.diverged, 0.0, jnp.inf))
+        up_to = t <= t_fall
+        zref, cref = jax.vmap(lambda tt: (R.sample(plan.ref, tt).zmp,
+                                          command(rmap, plan, tt).com))(t)
+        sup = lg["loaded"] & up_to
+        nsup = jnp.maximum(jnp.sum(sup), 1)
+        margin = lg["margin"]
+        walk = (t >= float(gait.init_hold)) & (t <= walk_end) & up_to
+        rms = lambda e, w: jnp.sqrt(jnp.sum(jnp.where(w, e, 0.0)) / jnp.maximum(jnp.sum(w), 1))
+        nan = jnp.asarray(jnp.nan, dtype)
+        out = {
+            "fell": fell.astype(dtype),
+            "fall_time": jnp.where(jnp.isfinite(t_fall), t_fall, nan),
+            "diverged": health.diverged.astype(dtype),
+            "distance": (lg["feet_mid"][-1] - mid0) @ fwd,
+            "zmp_in_support_fraction": jnp.where(
+                jnp.any(sup), jnp.sum(sup & (margin >= walking.MARGIN_INSIDE)) / nsup, 0.0),
+            "zmp_margin_min": jnp.where(jnp.any(sup), jnp.min(jnp.where(sup, margin, jnp.inf)),
+                                        nan),
+            "zmp_tracking_rms": rms(jnp.sum((lg["zmp"] - zref) ** 2, -1), up_to),
+            "com_tracking_rms": rms(jnp.sum((lg["com"] - cref) ** 2, -1), up_to),
+            "yaw_moment_rms": jnp.where(jnp.any(walk), rms(lg["yaw"] ** 2, walk), nan),
+            "peak_contact_force": jnp.max(lg["force"]),
+            "max_penetration": jnp.maximum(jnp.max(lg["depth"]), 0.0),
+        }
+        if push:
+            box = lg["qpos"][:, box_q:box_q + 2]
+            out["box_displacement"] = jnp.linalg.norm(box[-1] - base["state"].qpos[
+                box_q:box_q + 2])
+            out["peak_hand_force"] = jnp.max(lg["hand"])
+        return {k: jnp.asarray(x, dtype) for k, x in out.items()}
+
+    base = {"model": setup.model, "scene": scene0, "gains": gains0, "gait": gait0,
+            "state": setup.state0, "cs": cs0, "plan": plan0}
+
+    @jax.jit
+    def full_run(base, values, eps):
+        m, s, gains, plan, st = inputs(base, values, eps)
+        _, _, health, lg = closed_loop.walk_rollout(m, s, rmap, gains, plan, st, base["cs"],
+                                                    n_control, controller_model=setup.model)
+        return lg, health, plan, m, s
+
+    def trajectory(values, eps):
+        lg, health, plan, m, s = full_run(base, jnp.asarray(values, dtype),
+                                          jnp.asarray(eps, dtype))
+        lg = jax.tree_util.tree_map(np.asarray, lg)
+        shown = dataclasses.replace(setup, model=m, scene=s)
+        if len(blocks):
+            heights = np.asarray(s.terrain.box_center[:, 2] + s.terrain.box_half[:, 2])
+            shown = dataclasses.replace(shown, loaded=walking.add_blocks(
+                loaded, [b[:4] + (float(h),) for b, h in zip(blocks, heights)]))
+        arrays = walking.run_arrays(shown, plan, lg, health)
+        runfile.validate(dict(arrays, schema=np.asarray(runfile.SCHEMA)))
+        return arrays
+
+    P = setup.scene.points.num
+    nq, nv = setup.model.topo.nq, setup.model.topo.nv
+    per_period = 4 * (nq + 3 * 2 + 12 + 2)
+    per = n_control * per_period + 4 * (40 * (nq + nv + 10 * P) + 4 * num_samples * 60)
+    return Program(scenario, names, base, rollout, trajectory, nv, n_control * period, per,
+                   walking.MAX_VMAP)
+
+
+def rollout_noise(seed: int, start: int, stop: int, nv: int) -> np.ndarray:
+    """Standard normal draws (stop − start, nv) of rollouts ``start..stop-1``, each from
+    ``default_rng([seed, index])`` (independent of how rollouts are chunked)."""
+    return np.stack([np.random.default_rng([seed, i]).normal(size=nv)
+                     for i in range(start, stop)])
+
+
+_PROGRAMS: dict = {}
+
+
+def program_values(defn: dict) -> tuple[tuple[str, ...], np.ndarray]:
+    """The names and values (N, P) a program reads per rollout: the swept parameters,
+    then the ``set`` ones (every value a leaf: neither recompiles)."""
+    names, values = definition.sweep_points(defn)
+    fixed = sorted(defn["set"])
+    cols = np.concatenate([values, np.tile([defn["set"][k] for k in fixed], (len(values), 1))],
+                          1)
+    return names + tuple(fixed), cols
+
+
+def build_program(loaded, defn: dict) -> Program:
+    """The :class:`Program` of a checked definition, shared by every sweep of the same
+    scenario, model, parameter file, horizon, terrain and parameter names (and, for the
+    walk, the same longest gait phases, which size the reference): new values reuse it."""
+    names, values = program_values(defn)
+    key_parts = {k: defn[k] for k in ("scenario", "model", "params", "duration", "steps",
+                                      "terrain")}
+    key_parts["names"] = names
+    key_parts["longest"] = {k: float(values[:, names.index(k)].max()) for k in
+                            ("ss_duration", "ds_duration", "final_hold") if k in names}
+    key = json.dumps(key_parts, sort_keys=True)
+    if key not in _PROGRAMS:
+        build = drop_program if defn["scenario"] == "drop" else walk_program
+        _PROGRAMS[key] = build(loaded, dict(defn, set={}), names, values)
+    return _PROGRAMS[key]
+
