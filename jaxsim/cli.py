@@ -311,7 +311,7 @@ def cmd_tune_impedance(args) -> int:
         out = _check_out_dir(args.out)
         summary = identify.run_synthetic(cases, starts, out, settings=settings, fit=fit,
                                          iterations=args.iterations, lr=args.lr,
-                                         progress=not args.quiet)
+                                         duration=args.duration, progress=not args.quiet)
     else:
         if args.against:
             if not args.model:
@@ -319,7 +319,7 @@ def cmd_tune_impedance(args) -> int:
             loaded = _load(args.model)
             out = _check_out_dir(args.out)
             identify.check_job(loaded, fit or identify.FIT_DEFAULT, settings, init, params)
-            ref = identify.mjx_drop_reference(loaded, args.duration, args.drop_height)
+            ref = identify.mjx_drop_reference(loaded, args.duration or 1.0, args.drop_height)
         else:
             if args.model:
                 raise UsageError("--reference takes its model from the run file (no --model)")
@@ -471,8 +471,9 @@ def build_parser() -> argparse.ArgumentParser:
     src.add_argument("--reference", metavar="RUN.npz", help="a run file to fit")
     src.add_argument("--against", choices=("mjx",), help="fit to MJX's drop of --model")
     t.add_argument("--model", help="MJCF/URDF or 'humanoid' (with --against mjx)")
-    t.add_argument("--duration", type=_positive_float, default=1.0,
-                   help="MJX drop duration (s, 1)")
+    t.add_argument("--duration", type=_positive_float,
+                   help="duration of the MJX drop (s, 1) or of the synthetic references "
+                   "(s; box 0.8, humanoid 0.6, slide 0.5)")
     t.add_argument("--drop-height", type=_nonneg_float, default=0.05,
                    help="MJX drop: free bodies raised by this (m, 0.05)")
     t.add_argument("--case", choices=("all",) + ("box", "humanoid", "slide"), default="all",

@@ -897,14 +897,16 @@ def run_fit(ref: Reference, names, *, settings: FitSettings, out_dir, init: dict
 
 
 def run_synthetic(cases, starts, out_dir, *, settings: FitSettings, fit=None,
-                  iterations: int = 30, lr: float = 1.0, progress: bool = True) -> dict:
+                  iterations: int = 30, lr: float = 1.0, duration: float | None = None,
+                  progress: bool = True) -> dict:
     """``jaxsim tune impedance --synthetic``: for every case (:data:`SYNTHETIC_CASES`) and
     start (a factor on every true value), fit the case's parameters (default: those of
     :data:`SYNTHETIC_TRUTH`; ``fit`` names a subset) to its reference and check the fit on
     the case's held-out motion (variant 1). One fit writes :func:`run_fit`'s outputs into
     ``out_dir``; several write them into ``out_dir/<case>-<start>x/`` and a summary of all
     into ``out_dir/summary.json`` (``max_abs_rel_error``, per fit ``rel_error``,
-    ``ci95``, losses, iterations, times, held-out mismatch)."""
+    ``ci95``, losses, iterations, times, held-out mismatch). ``duration``: the references'
+    length (s; ``None``: each case's own, :func:`synthetic_reference`)."""
     from jaxsim import tune
 
     jobs = [(c, s) for c in cases for s in starts]
@@ -922,9 +924,9 @@ def run_synthetic(cases, starts, out_dir, *, settings: FitSettings, fit=None,
         sub = Path(out_dir) if len(jobs) == 1 else Path(out_dir) / label
         fixed = {n: v for n, v in {**truth, **SYNTHETIC_FIXED[case]}.items() if n not in names}
         if case not in prepared:  # one reference and one compiled problem per case
-            ref = synthetic_reference(case)
+            ref = synthetic_reference(case, duration)
             setup = setup_fit(ref, names, settings, {"contact": fixed})
-            prepared[case] = (ref, synthetic_reference(case, variant=1),
+            prepared[case] = (ref, synthetic_reference(case, duration, variant=1),
                               (setup, make_problem(setup, ref, np.zeros(len(names)))))
         ref, held, setup_problem = prepared[case]
         s = run_fit(ref, names, settings=settings, out_dir=sub,

@@ -35,3 +35,19 @@ def loaded_models():
         "mjx_humanoid": load_mjmodel(str(MJX_HUMANOID)),
         "icub": load_mjmodel(icub_urdf()),
     }
+
+
+FAST_COMPILE = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
+"""XLA flags for the tests that run a whole command in a subprocess: those compile a dozen
+short-lived programs each, and at these flags XLA's CPU backend compiles them in a fraction
+of the time (the programs compute the same thing; only their speed differs)."""
+
+
+@pytest.fixture
+def fast_compile_env():
+    """The environment for a subprocess with :data:`FAST_COMPILE` added to ``XLA_FLAGS``."""
+    import os
+
+    env = dict(os.environ)
+    env["XLA_FLAGS"] = f"{env.get('XLA_FLAGS', '')} {FAST_COMPILE}".strip()
+    return env

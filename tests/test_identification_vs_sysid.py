@@ -9,21 +9,17 @@ update)."""
 
 import json
 import math
-import os
 import subprocess
 import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "experiments" / "identification_vs_mujoco_sysid.py"
-FAST_COMPILE = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
 
 
-def test_quick_run_recovers_the_truth_with_every_tool(tmp_path):
-    env = dict(os.environ)
-    env["XLA_FLAGS"] = f"{env.get('XLA_FLAGS', '')} {FAST_COMPILE}".strip()
+def test_quick_run_recovers_the_truth_with_every_tool(tmp_path, fast_compile_env):
     proc = subprocess.run([sys.executable, str(SCRIPT), "--out", str(tmp_path), "--quick"],
-                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=900,
+                          cwd=ROOT, env=fast_compile_env, capture_output=True, text=True, timeout=900,
                           check=False)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-4000:]
     data = json.loads((tmp_path / "identification_vs_sysid.json").read_text())
