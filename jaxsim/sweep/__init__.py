@@ -39,14 +39,14 @@ Modules: :mod:`~jaxsim.sweep.definition` (parameters, grids, checks, configs),
 """
 
 from jaxsim.sweep.definition import (CHUNK_DIR, DEFINITION_FILE, METRICS, SCENARIOS,
-                                     WALK_METRICS, SweepInputError, definition_from_args,
+                                     METRIC_COLUMNS, SweepInputError, definition_from_args,
                                      list_params, make_definition, parameters, sweep_points)
 from jaxsim.sweep.execution import (check_out_dir_holds, chunk_size, chunks_of,
                                     initialize_processes, prepare_out_dir, process_share,
                                     run_sweep)
 from jaxsim.sweep.scenarios import TRACES, build_program
 
-__all__ = ["CHUNK_DIR", "DEFINITION_FILE", "METRICS", "SCENARIOS", "TRACES", "WALK_METRICS",
+__all__ = ["CHUNK_DIR", "DEFINITION_FILE", "METRICS", "SCENARIOS", "TRACES", "METRIC_COLUMNS",
            "SweepInputError", "build_program", "check_out_dir_holds", "chunk_size",
            "chunks_of", "definition_from_args", "initialize_processes", "list_params",
            "make_definition", "parameters", "prepare_out_dir", "process_share", "run_sweep",

@@ -17,18 +17,18 @@ SETTLE_SPEED = 0.05
 DEFINITION_FILE = "sweep.json"
 CHUNK_DIR = "chunks"
 
-WALK_METRICS = ("fell", "fall_time", "diverged", "distance", "zmp_in_support_fraction",
-                "zmp_margin_min", "zmp_tracking_rms", "com_tracking_rms", "yaw_moment_rms",
-                "peak_contact_force", "max_penetration")
+METRIC_COLUMNS = ("fell", "fall_time", "diverged", "distance", "zmp_in_support_fraction",
+                  "zmp_margin_min", "zmp_tracking_rms", "com_tracking_rms", "yaw_moment_rms",
+                  "peak_contact_force", "max_penetration")
+"""The metric columns of every scenario's ``results.csv``, in this order (DESIGN.md)."""
 METRICS = {
-    "drop": ("diverged", "settle_time", "rebound_height", "peak_contact_force",
-             "max_penetration"),
-    "walk": WALK_METRICS,
-    "push": WALK_METRICS + ("box_displacement", "peak_hand_force"),
+    "drop": METRIC_COLUMNS + ("settle_time", "rebound_height"),
+    "walk": METRIC_COLUMNS,
+    "push": METRIC_COLUMNS + ("box_displacement", "peak_hand_force"),
 }
 """Columns of ``results.csv`` per scenario (after the swept parameters and ``status``).
 Units: s, m, N, N m; ``fell``/``diverged`` 0/1; an undefined value (no fall time, never
-settled) is an empty cell."""
+settled, no reference to track in a drop) is an empty cell."""
 UNITS = {"fall_time": "s", "distance": "m", "zmp_in_support_fraction": "-",
          "zmp_margin_min": "m", "zmp_tracking_rms": "m", "com_tracking_rms": "m",
          "yaw_moment_rms": "N m", "peak_contact_force": "N", "max_penetration": "m",

@@ -101,11 +101,22 @@ def _one_shove(model, body: int, dtype):
 def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Program:
     """The ``drop`` scenario (module docstring): zero torque from the model's start state
     (first keyframe, else its reference pose) with every free body raised by
-    ``drop_height``, for ``duration`` s (default 1) at the model's timestep, float32."""
+    ``drop_height``, for ``duration`` s (default 1) at the model's timestep, float32.
+
+    Metrics over every physics step: ``fell`` a fall-check point (the model's ``fall*``
+    sites) in loaded contact with a near-horizontal surface, or divergence; ``fall_time``
+    its first step (s); ``distance`` the horizontal CoM travel from the release (m);
+    ``zmp_*`` and ``yaw_moment_rms`` from the centre of pressure of the vertical contact
+    forces (eq. 51 over all contact points) against the hull of the loaded points, as the
+    walk's; no reference to track (``zmp_tracking_rms``, ``com_tracking_rms`` empty);
+    ``settle_time`` the last step with a velocity component at or above
+    :data:`~jaxsim.sweep.definition.SETTLE_SPEED` (empty: still moving at the end);
+    ``rebound_height`` the CoM's rise after its first low point past the first touch (m)."""
     import jax
     import jax.numpy as jnp
 
-    from jaxsim import integrate, kinematics, runfile, sim
+    from jaxsim import contact, integrate, kinematics, runfile, sim
+    from jaxsim.control import walking
     from jaxsim.model import from_mjmodel
     from jaxsim.types import JointType
 
@@ -130,12 +141,24 @@ def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
     robot = tuple(range(1, topo.nbody))
     lift_j = jnp.asarray(lift, dtype)
 
+    fall_pts = np.asarray(scene.points.fall, int)
+
     def log(m, s, st, info):
         kin = kinematics.forward_kinematics(m, st.qpos)
         c = info.contact
-        return {"com_z": kinematics.center_of_mass(m, kin)[2],
-                "speed": jnp.max(jnp.abs(st.qvel)),
-                "force": jnp.linalg.norm(jnp.sum(c.force, 0)), "depth": jnp.max(c.depth)}
+        fz = jnp.maximum(c.force[:, 2], 0.0)
+        loaded = c.active & (fz > 0)
+        total = jnp.sum(fz)
+        cop = jnp.sum(fz[:, None] * c.position[:, :2], 0) / jnp.where(total > 0, total, 1.0)
+        arm = c.position[:, :2] - cop[None]
+        grounded = (c.active[fall_pts] & (c.normal[fall_pts, 2] > walking.GROUND_NORMAL_Z)
+                    & (c.force[fall_pts, 2] > 0))
+        return {"com": kinematics.center_of_mass(m, kin), "speed": jnp.max(jnp.abs(st.qvel)),
+                "force": jnp.linalg.norm(jnp.sum(c.force, 0)), "depth": jnp.max(c.depth),
+                "loaded": jnp.any(loaded),
+                "margin": contact.zmp_margin(cop, contact.support_polygon(c.position, loaded)),
+                "yaw": jnp.sum(arm[:, 0] * c.force[:, 1] - arm[:, 1] * c.force[:, 0]),
+                "fall_ground": jnp.any(grounded)}
 
     def inputs(base, values, eps):
         v = _with_defaults(names, values, defaults)
@@ -150,19 +173,36 @@ def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
         m, s, st = inputs(base, values, eps)
         _, _, health, lg = integrate.rollout(m, s, st, n_steps, dt=dt, log=log)
         t = (jnp.arange(n_steps, dtype=dtype) + 1) * jnp.asarray(dt, dtype)
+        com_z = lg["com"][:, 2]
         touched = lg["force"] > 0
         first = jnp.where(jnp.any(touched), jnp.argmax(touched), n_steps - 1)
         k = jnp.arange(n_steps)
-        vz = jnp.diff(lg["com_z"], prepend=lg["com_z"][:1])
+        vz = jnp.diff(com_z, prepend=com_z[:1])
         up = (vz > 0) & (k > first)
         low = jnp.where(jnp.any(up), jnp.argmax(up) - 1, n_steps - 1)
-        rebound = jnp.max(jnp.where(k >= low, lg["com_z"], -jnp.inf)) - lg["com_z"][low]
+        rebound = jnp.max(jnp.where(k >= low, com_z, -jnp.inf)) - com_z[low]
         moving = lg["speed"] >= SETTLE_SPEED
         last = jnp.max(jnp.where(moving, k, -1))
         settle = jnp.where(last < n_steps - 1, jnp.where(last < 0, 0.0, t[last]), jnp.nan)
-        out = {"diverged": health.diverged, "settle_time": settle, "rebound_height": rebound,
+        nan = jnp.asarray(jnp.nan, dtype)
+        fall_t = jnp.where(jnp.any(lg["fall_ground"]), t[jnp.argmax(lg["fall_ground"])], nan)
+        sup = lg["loaded"]
+        nsup = jnp.maximum(jnp.sum(sup), 1)
+        com0 = kinematics.center_of_mass(m, kinematics.forward_kinematics(m, st.qpos))
+        out = {"fell": (jnp.any(lg["fall_ground"]) | health.diverged),
+               "fall_time": fall_t, "diverged": health.diverged,
+               "distance": jnp.linalg.norm(lg["com"][-1, :2] - com0[:2]),
+               "zmp_in_support_fraction": jnp.where(
+                   jnp.any(sup), jnp.sum(sup & (lg["margin"] >= walking.MARGIN_INSIDE)) / nsup,
+                   0.0),
+               "zmp_margin_min": jnp.where(jnp.any(sup),
+                                           jnp.min(jnp.where(sup, lg["margin"], jnp.inf)), nan),
+               "zmp_tracking_rms": nan, "com_tracking_rms": nan,
+               "yaw_moment_rms": jnp.where(jnp.any(sup), jnp.sqrt(
+                   jnp.sum(jnp.where(sup, lg["yaw"] ** 2, 0.0)) / nsup), nan),
                "peak_contact_force": jnp.max(lg["force"]),
-               "max_penetration": jnp.maximum(jnp.max(lg["depth"]), 0.0)}
+               "max_penetration": jnp.maximum(jnp.max(lg["depth"]), 0.0),
+               "settle_time": settle, "rebound_height": rebound}
         return {k: jnp.asarray(x, dtype) for k, x in out.items()}
 
     base = {"model": model, "scene": scene, "state": state0}
@@ -180,7 +220,7 @@ def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
         runfile.validate(dict(arrays, schema=np.asarray(runfile.SCHEMA)))
         return arrays
 
-    per = 4 * n_steps * 8 + 4 * 40 * (topo.nq + topo.nv + 10 * scene.points.num)
+    per = 4 * n_steps * 20 + 4 * 40 * (topo.nq + topo.nv + 10 * scene.points.num)
     return Program("drop", names, base, rollout, trajectory, topo.nv, n_steps * dt, per, None)
 
 
