@@ -1,17 +1,21 @@
 """Parameter sweeps (jaxsim.sweep, ``jaxsim sweep``).
 
-One small drop sweep (stiffness x noise, 6 rollouts in chunks of 4: a ragged, padded last
-chunk) is run once in this process and once in a subprocess with four host devices; an
-interrupted copy resumes to the same table; new values reuse the compiled program; a short
-walk shows a shove reaching the physics. Bad definitions exit 2 before anything is
-written. The suite runs in float64; the sweep programs are float32 (as on the command
-line), so the subprocess and this process run the same program.
+One small drop sweep (stiffness x noise, 21 rollouts in chunks of 4: a ragged, padded last
+chunk; every other drop parameter is a ``--set`` leaf of the same program) is run once in
+this process and once as two ``jax.distributed`` processes of four host devices each; an
+interrupted copy resumes to the same table; new values, of every parameter, reuse the
+compiled program; a short walk shows larger shoves falling more often. Bad definitions
+exit 2 before anything is written. The suite runs in float64; the sweep programs are
+float32 (as on the command line), so the subprocesses and this process run the same
+program.
 """
 
 import csv
+import dataclasses
 import io
 import json
 import os
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -21,10 +25,17 @@ import pytest
 
 from jaxsim import cli, runfile, sweep
 from jaxsim.load import load_mjmodel
+from jaxsim.sweep import outputs
 
 REPO = Path(__file__).resolve().parents[1]
+# on a 0.2 rad slope with a 50 N shove as the feet land, so that friction, slope and the
+# shove's time and direction all act within 0.15 s
+DROP_SET = {"damping": 500.0, "mu_static": 1.0, "mu_dynamic": 0.8, "mass_scale": 1.0,
+            "mass_scale:base": 1.0, "slope": 0.2, "shove_force": 50.0, "shove_time": 0.11,
+            "shove_direction": 1.5708, "drop_height": 0.05}
 DROP = ["sweep", "--scenario", "drop", "--grid", "stiffness=2e4:2e5:3", "--log", "stiffness",
-        "--grid", "noise=0:0.3:2", "--duration", "0.15", "--chunk-size", "4", "--quiet"]
+        "--grid", "noise=0:0.3:7", "--duration", "0.15", "--chunk-size", "4", "--quiet",
+        *(a for k, v in DROP_SET.items() for a in ("--set", f"{k}={v:g}"))]
 
 
 def table(path) -> list[dict]:
@@ -45,55 +56,116 @@ def drop_run(tmp_path_factory):
 
 def test_stiffer_contact_penetrates_less(drop_run):
     rows = table(drop_run / "results.csv")
-    assert [r["rollout"] for r in rows] == [str(i) for i in range(6)]
+    assert [r["rollout"] for r in rows] == [str(i) for i in range(21)]
+    assert list(rows[0])[4:] == list(sweep.METRIC_COLUMNS) + ["settle_time", "rebound_height"]
     assert all(r["status"] == "ok" for r in rows)
-    for noise in ("0", "0.3"):
-        sel = [r for r in rows if r["noise"] == noise]
-        k = [float(r["stiffness"]) for r in sel]
-        depth = [float(r["max_penetration"]) for r in sel]
-        assert k == sorted(k) and np.allclose(k, [2e4, 2e4 * 10 ** 0.5, 2e5])
-        assert depth[0] > depth[1] > depth[2] > 0, depth
-        # a static sink m g / (n K) of a few mm is the floor of the dynamic peak
-        assert 1e-4 < depth[2] < 0.05
+    depth = np.array([float(r["max_penetration"]) for r in rows]).reshape(3, 7)
+    k = np.array([float(r["stiffness"]) for r in rows]).reshape(3, 7)
+    assert np.allclose(k[:, 0], [2e4, 2e4 * 10 ** 0.5, 2e5]) and np.all(k.T == k[:, 0])
+    # the same start (noise 0): stiffer, shallower; every rollout draws its own noise, so
+    # over the noisy starts the law holds on average
+    assert depth[0, 0] > depth[1, 0] > depth[2, 0] > 0, depth[:, 0]
+    mean = depth.mean(1)
+    assert mean[0] > mean[1] > mean[2], mean
+    # a static sink m g / (n K) of a few mm is the floor of the dynamic peak
+    assert np.all((1e-4 < depth) & (depth < 0.05))
     # noise reaches the start state: same stiffness, other peak force
     assert rows[0]["peak_contact_force"] != rows[1]["peak_contact_force"]
+    # nothing to track in a drop
+    assert {r["com_tracking_rms"] for r in rows} == {r["zmp_tracking_rms"] for r in rows} == {""}
 
 
 def test_summary_and_plots(drop_run):
     s = json.loads((drop_run / "summary.json").read_text())
-    assert s["rollouts"] == 6 and s["counts"] == {"ok": 6, "fell": 0, "diverged": 0}
-    assert s["divergence_rate"] == 0.0 and s["chunk_size"] == 4
-    assert s["best"]["max_penetration"]["params"]["stiffness"] == pytest.approx(2e5)
+    assert s["rollouts"] == 21 and s["counts"] == {"ok": 21, "fell": 0, "diverged": 0}
+    assert s["divergence_rate"] == 0.0 and s["fall_rate"] == 0.0 and s["chunk_size"] == 4
+    depth = [float(r["max_penetration"]) for r in table(drop_run / "results.csv")]
+    best = s["best"]["max_penetration"]
+    assert best["rollout"] == int(np.argmin(depth)) and best["value"] == pytest.approx(min(depth))
+    assert s["best"]["distance"]["value"] > 0  # higher is better: the farthest
+    assert s["rollouts_run"] == 21
     assert s["rollouts_per_s"] > 0 and s["simulated_s_per_wall_s"] > 0
     assert s["processes"] == 1 and s["device_count"] == 1
-    for name in ("map_divergence_rate.png", "map_max_penetration.png"):
+    for name in ("map_fall_rate.png", "map_max_penetration.png"):
         assert (drop_run / name).stat().st_size > 1000
     assert json.loads((drop_run / "sweep.json").read_text())["grid"][0][0] == "stiffness"
 
 
-def test_sharded_over_four_devices_gives_the_same_table(drop_run, tmp_path):
+def test_every_drop_parameter_reaches_the_physics_without_recompiling(drop_run):
+    """One rollout per parameter, each with that parameter moved off the fixture's
+    values, through the fixture's compiled chunk: each changes the metrics, none
+    recompiles."""
+    defn = definition(DROP + ["--out", "x"])
+    program = sweep.build_program(load_mjmodel("humanoid"), defn)
+    names, rows = sweep.program_values(defn)
+    traces = sweep.TRACES["drop"]
+    moved = {"stiffness": 5e4, "noise": 0.1, "damping": 1500.0, "mu_static": 0.85,
+             "mu_dynamic": 0.3, "mass_scale": 1.3, "mass_scale:base": 1.5, "slope": 0.1,
+             "shove_force": 300.0, "shove_time": 0.13, "shove_direction": 0.0,
+             "drop_height": 0.08}
+    assert set(moved) == set(names)
+    drop_params = {k for k, p in sweep.parameters().items() if "drop" in p.scenarios}
+    assert drop_params == set(names) - {"mass_scale:base"} | {"mass_scale:BODY"}
+    base = rows[10]  # stiffness 6.3e4 N/m, noise 0.15
+    batch = [base]
+    for k, v in moved.items():
+        batch.append(base.copy())
+        batch[-1][names.index(k)] = v
+    eps = np.repeat(sweep.rollout_noise(0, 0, 1, program.nv), len(batch), 0)
+    res = {}
+    for a in range(0, len(batch), 4):
+        part = sweep.run_rows(program, np.array(batch[a:a + 4]), eps[a:a + 4], 4)
+        for k, v in part.items():
+            res.setdefault(k, []).extend(v)
+    assert sweep.TRACES["drop"] == traces
+    first = {k: v[0] for k, v in res.items()}
+    for i, k in enumerate(moved, 1):
+        changed = [m for m in ("distance", "peak_contact_force", "max_penetration")
+                   if res[m][i] != first[m]]
+        assert changed, k
+
+
+def test_two_processes_of_four_devices_give_the_same_table(drop_run, tmp_path):
+    """``jax.distributed`` on this machine: two CPU processes (no cross-process collective
+    is needed: each runs its chunks on its own devices, files carry the results), each
+    with four forced host devices; process 0 merges into the same ``results.csv``."""
     out = tmp_path / "sharded"
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
                PYTHONPATH=str(REPO))
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
     # chunks of 16 over 4 devices: 4 rollouts per device, as in the unsharded chunks of 4
-    # (XLA's CPU code for another per-device batch rounds float32 differently)
+    # (XLA's CPU code for another per-device batch rounds float32 differently); 21
+    # rollouts: process 0 runs rollouts 0-15, process 1 rollouts 16-20 (padded)
     argv = ["16" if a == "4" else a for a in DROP]
-    r = subprocess.run([sys.executable, "-m", "jaxsim", *argv, "--save-trajectories", "2",
-                        "--out", str(out)], capture_output=True, text=True, env=env,
-                       cwd=tmp_path)
-    assert r.returncode == 0, r.stderr[-2000:]
-    assert "chunks of 16 (--chunk-size) over 4 device(s)" in r.stderr
+    procs = []
+    for pid in (0, 1):
+        extra = ["--save-trajectories", "2"] + (["--quiet"] if pid else [])
+        cmd = [sys.executable, "-m", "jaxsim", *[a for a in argv if a != "--quiet"], *extra,
+               "--out", str(out), "--coordinator", f"127.0.0.1:{port}",
+               "--num-processes", "2", "--process-id", str(pid)]
+        procs.append(subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                      text=True, env=env, cwd=tmp_path))
+    logs = [p.communicate(timeout=300) for p in procs]
+    for p, (_, err) in zip(procs, logs):
+        assert p.returncode == 0, err[-2000:]
+    err0, err1 = logs[0][1], logs[1][1]
+    assert "chunks of 16 (--chunk-size) over 4 device(s), process 0 of 2 runs 1" in err0
+    assert "process 1 of 2 runs 1 chunk(s)" in err1
+    assert "rollout/s" in err0 and "left" in err0  # the progress bar: rate and time left
     assert (out / "results.csv").read_bytes() == (drop_run / "results.csv").read_bytes()
     s = json.loads((out / "summary.json").read_text())
-    assert s["device_count"] == 4 and len(s["trajectories"]) == 2
+    assert s["device_count"] == 8 and s["processes"] == 2 and s["rollouts_run"] == 21
+    assert len(s["trajectories"]) == 2
     rows = table(out / "results.csv")
     for path in s["trajectories"]:
         run = runfile.read_run(path)
         i = int(Path(path).stem.split("-")[1])
         assert not bool(run["diverged"]) and run["qpos"].shape[0] == 150
-        # the run file is the rollout of its row: the same deepest contact
-        depth = np.max(-np.minimum(run["contact_pos"][..., 2], 0.0))
-        assert float(rows[i]["max_penetration"]) == pytest.approx(depth, rel=0.05, abs=2e-4)
+        # the run file is the rollout of its row: the same peak total contact force
+        peak = np.max(np.linalg.norm(run["contact_force"].sum(1), axis=-1))
+        assert float(rows[i]["peak_contact_force"]) == pytest.approx(peak, rel=0.05)
 
 
 def test_interrupted_sweep_resumes_to_the_same_table(drop_run, tmp_path):
@@ -115,9 +187,10 @@ def test_interrupted_sweep_resumes_to_the_same_table(drop_run, tmp_path):
     assert not (out / "results.csv").exists()
     stamp = first[0].stat().st_mtime_ns
     ran = []
-    sweep.run_sweep(loaded, defn, out, chunk=4, progress=False,
-                    after_chunk=lambda a, b: ran.append((a, b)))
-    assert ran == [(4, 6)] and first[0].stat().st_mtime_ns == stamp
+    s = sweep.run_sweep(loaded, defn, out, chunk=4, progress=False,
+                        after_chunk=lambda a, b: ran.append((a, b)))
+    assert ran == [(4, 8), (8, 12), (12, 16), (16, 20), (20, 21)]
+    assert first[0].stat().st_mtime_ns == stamp and s["rollouts_run"] == 17
     assert (out / "results.csv").read_bytes() == (drop_run / "results.csv").read_bytes()
     assert sweep.TRACES["drop"] == traces  # the fixture's compiled program, reused
 
@@ -161,7 +234,7 @@ def test_unwritable_out_and_another_sweeps_dir_are_refused(drop_run, tmp_path, c
     rc = cli.main(DROP + ["--out", str(blocker / "sub")])
     assert rc == 2 and "cannot be written" in capsys.readouterr().err
     before = (drop_run / "results.csv").read_bytes()
-    argv = [a.replace("noise=0:0.3:2", "noise=0:0.1:2") for a in DROP]
+    argv = [a.replace("noise=0:0.3:7", "noise=0:0.1:7") for a in DROP]
     rc = cli.main(argv + ["--out", str(drop_run)])
     err = capsys.readouterr().err
     assert rc == 2 and "holds another sweep" in err and "--overwrite" in err
@@ -220,6 +293,31 @@ def test_chunks_and_process_shares_cover_every_rollout_once():
         assert max(map(len, shares)) - min(map(len, shares)) <= 1
 
 
+def test_chunk_size_from_the_memory_estimate(drop_run):
+    program = sweep.build_program(load_mjmodel("humanoid"), definition(DROP + ["--out", "x"]))
+    p = dataclasses.replace(program, bytes_per_rollout=10**6, max_chunk=128)
+    n, why = sweep.chunk_size(p, 10_000, 4, "gpu", 4 * 10**9)
+    assert n == 1000 and why == "~1.00 MB per rollout, a quarter of 4.0 GB"
+    n, why = sweep.chunk_size(p, 10_000, 4, "cpu", 4 * 10**9)
+    assert n == 128 and "CPU cap" in why
+    n, why = sweep.chunk_size(p, 10, 4, "gpu", 4 * 10**9)
+    assert n == 12 and why.endswith("all 10 rollouts fit")  # a multiple of the devices
+    assert sweep.chunk_size(p, 10, 4, "cpu", 4 * 10**9, requested=6) == (8, "--chunk-size")
+
+
+def test_plots_of_one_and_of_three_parameters(tmp_path):
+    rng = np.random.default_rng(0)
+    res = {k: rng.uniform(size=12) for k in sweep.METRIC_COLUMNS}
+    res["fell"], res["diverged"] = (res["fell"] > 0.5).astype(float), np.zeros(12)
+    status = outputs.rollout_status(res)
+    one = outputs.plot_sweep(("stiffness",), rng.uniform(size=(12, 1)), res, status,
+                             tmp_path, "walk")
+    three = outputs.plot_sweep(("stiffness", "com_kp", "noise"), rng.uniform(size=(12, 3)),
+                               res, status, tmp_path, "walk")
+    assert [q.name for q in one + three] == ["metrics.png", "marginals.png", "parallel.png"]
+    assert all(q.stat().st_size > 1000 for q in one + three)
+
+
 def test_list_params(capsys):
     assert cli.main(["sweep", "--list-params"]) == 0
     out = capsys.readouterr().out
@@ -228,18 +326,32 @@ def test_list_params(capsys):
         assert f"\n{name} " in out
 
 
-def test_a_shove_reaches_the_walk(tmp_path):
-    """Two walks, 2.6 s (standing, then the first step): a 250 N shove sideways for
-    0.1 s in the first single support moves the CoM off its reference."""
+def test_larger_shoves_fall_more_often(tmp_path):
+    """Four walks, 3.5 s (standing, then a step and a half): a shove of 0, 150, 300 or
+    450 N sideways for 0.1 s in the first single support. The harder the shove, the
+    earlier the fall (the two hardest fall) and the more the CoM leaves its reference. A
+    softer swing foot (``swing_kp``, a ``--set`` leaf) changes the walks without
+    recompiling."""
+    loaded = load_mjmodel("humanoid")
+    argv = ["sweep", "--scenario", "walk", "--grid", "shove_force=0:450:4", "--duration",
+            "3.5", "--set", "swing_kp=600"]
     out = tmp_path / "walk"
-    d = definition(["sweep", "--scenario", "walk", "--grid", "shove_force=0:250:2",
-                    "--duration", "2.6", "--out", str(out)])
-    s = sweep.run_sweep(load_mjmodel("humanoid"), d, out, progress=False)
+    s = sweep.run_sweep(loaded, definition(argv + ["--out", str(out)]), out, progress=False)
     rows = table(out / "results.csv")
-    calm, shoved = rows
-    assert calm["status"] == "ok" and calm["fell"] == "0"
+    assert list(rows[0])[3:] == list(sweep.METRIC_COLUMNS)
+    fell = [int(r["fell"]) for r in rows]
+    assert fell == sorted(fell) and fell[0] == 0 and fell[-1] == 1
+    assert s["counts"]["diverged"] == 0 and s["fall_rate"] == np.mean(fell)
+    t_fall = [float(r["fall_time"]) for r in rows if r["fell"] == "1"]
+    assert t_fall == sorted(t_fall, reverse=True) and len(t_fall) >= 2
+    calm = rows[0]
+    assert calm["status"] == "ok" and calm["fall_time"] == ""
     assert float(calm["zmp_in_support_fraction"]) > 0.5
-    assert float(shoved["com_tracking_rms"]) > 1.5 * float(calm["com_tracking_rms"])
-    assert s["counts"]["diverged"] == 0
-    for k in sweep.WALK_METRICS:
-        assert k in calm
+    track = [float(r["com_tracking_rms"]) for r in rows]
+    assert track[1] > 1.5 * track[0] and track[-1] > track[1]
+    traces = sweep.TRACES["walk"]
+    soft = tmp_path / "soft"
+    sweep.run_sweep(loaded, definition([a.replace("=600", "=300") for a in argv]
+                                       + ["--out", str(soft)]), soft, progress=False)
+    assert sweep.TRACES["walk"] == traces
+    assert table(soft / "results.csv")[0]["com_tracking_rms"] != calm["com_tracking_rms"]

@@ -444,10 +444,15 @@ def split_controller_params(values: dict | None):
     return values, gait
 
 
+_start_kinematics = jax.jit(kinematics.forward_kinematics)
+"""Forward kinematics of a set-up's start state as one compiled program (called op by op,
+each of its hundreds of operations would be compiled on its own at first use)."""
+
+
 def measured_feet(setup: WalkSetup):
     """Sole-centre poses (2, 4) (x, y, z, yaw) of the feet at the start state."""
     m, rm = setup.model, setup.rmap
-    kin = kinematics.forward_kinematics(m, setup.state0.qpos)
+    kin = _start_kinematics(m, setup.state0.qpos)
     fb = np.asarray(rm.foot_bodies)
     Rf = np.asarray(kin.body_rot[fb], np.float64)
     pc = np.asarray(kin.body_pos[fb], np.float64) + np.einsum(
@@ -469,7 +474,7 @@ def make_plan(setup: WalkSetup, gait: R.GaitParams, *, wave_hand=False,
     m, rm = setup.model, setup.rmap
     feet = measured_feet(setup)
     ground = feet[:, 2].copy()
-    kin = kinematics.forward_kinematics(m, setup.state0.qpos)
+    kin = _start_kinematics(m, setup.state0.qpos)
     com = np.asarray(wbc.robot_com(m, rm, kin)[0], np.float64)
     sl = jnp.asarray(np.concatenate([feet[0, :2], [ground[0], feet[0, 3]]]), dtype)
     sr = jnp.asarray(np.concatenate([feet[1, :2], [ground[1], feet[1, 3]]]), dtype)
@@ -536,7 +541,7 @@ def standing_plan(setup: WalkSetup, like: WalkPlan) -> WalkPlan:
     ref = like.ref
     T = ref.num_samples
     dt = ref.com.dtype
-    kin = kinematics.forward_kinematics(m, setup.state0.qpos)
+    kin = _start_kinematics(m, setup.state0.qpos)
     com = wbc.robot_com(m, rm, kin)[0].astype(dt)
     feet = jnp.asarray(measured_feet(setup), dt)
     rep = lambda x: jnp.broadcast_to(jnp.asarray(x, dt), (T,) + jnp.shape(x))
@@ -1005,7 +1010,7 @@ def push_plan(setup: WalkSetup, gait: R.GaitParams, pp: PushParams, face_x: floa
     tw = float(gait.init_hold) + S * (float(gait.ss_duration) + float(gait.ds_duration)) + float(
         gait.ds_duration)
     walked = int(gait.n_steps) * float(gait.step_length)
-    kin = kinematics.forward_kinematics(m, setup.state0.qpos)
+    kin = _start_kinematics(m, setup.state0.qpos)
     hb = rm.hand_bodies[1]
     h_start = np.asarray(kin.body_pos[hb] + kin.body_rot[hb] @ rm.hand_point[1], np.float64)
     h0 = h_start + np.array([walked, 0.0, 0.0])  # the hanging hand after the walk (estimate)

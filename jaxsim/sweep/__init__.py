@@ -43,11 +43,11 @@ from jaxsim.sweep.definition import (CHUNK_DIR, DEFINITION_FILE, METRICS, SCENAR
                                      list_params, make_definition, parameters, sweep_points)
 from jaxsim.sweep.execution import (check_out_dir_holds, chunk_size, chunks_of,
                                     initialize_processes, prepare_out_dir, process_share,
-                                    run_sweep)
-from jaxsim.sweep.scenarios import TRACES, build_program
+                                    run_rows, run_sweep)
+from jaxsim.sweep.scenarios import TRACES, build_program, program_values, rollout_noise
 
-__all__ = ["CHUNK_DIR", "DEFINITION_FILE", "METRICS", "SCENARIOS", "TRACES", "METRIC_COLUMNS",
+__all__ = ["CHUNK_DIR", "DEFINITION_FILE", "METRICS", "METRIC_COLUMNS", "SCENARIOS", "TRACES",
            "SweepInputError", "build_program", "check_out_dir_holds", "chunk_size",
            "chunks_of", "definition_from_args", "initialize_processes", "list_params",
-           "make_definition", "parameters", "prepare_out_dir", "process_share", "run_sweep",
-           "sweep_points"]
+           "make_definition", "parameters", "prepare_out_dir", "process_share",
+           "program_values", "rollout_noise", "run_rows", "run_sweep", "sweep_points"]

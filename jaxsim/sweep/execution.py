@@ -85,6 +85,31 @@ def _compiled(program: Program, mesh):
     return program.compiled[key]
 
 
+def run_rows(program: Program, rows: np.ndarray, eps: np.ndarray, size: int,
+             mesh=None) -> dict:
+    """Metrics ``{name: (n,) float32}`` of ``n <= size`` rollouts: ``rows`` (n, P) their
+    parameter values in the program's order (:func:`~jaxsim.sweep.scenarios.program_values`),
+    ``eps`` (n, nv) their standard normal draws; one chunk of ``size`` rollouts (padded
+    with copies of the last, dropped from the result) through the program's compiled
+    chunk, its batch axis sharded over ``mesh`` (default :func:`device_mesh`). Chunks of
+    one size and mesh reuse one compilation."""
+    import jax
+    import jax.numpy as jnp
+    from jax.sharding import NamedSharding, PartitionSpec
+
+    mesh = device_mesh() if mesh is None else mesh
+    n = len(rows)
+    if not 0 < n <= size:
+        raise ValueError(f"run_rows: {n} rows for a chunk of {size}")
+    pad = size - n
+    vals = np.concatenate([rows, np.repeat(rows[-1:], pad, 0)])
+    eps = np.concatenate([eps, np.repeat(eps[-1:], pad, 0)])
+    base = jax.device_put(program.base, NamedSharding(mesh, PartitionSpec()))
+    res = _compiled(program, mesh)(base, jnp.asarray(vals, jnp.float32),
+                                   jnp.asarray(eps, jnp.float32))
+    return {k: np.asarray(v, np.float32)[:n] for k, v in res.items()}
+
+
 def _chunk_path(out: Path, start: int, stop: int) -> Path:
     return out / CHUNK_DIR / f"rollouts-{start:07d}-{stop:07d}.npz"
 
@@ -163,15 +188,17 @@ def run_sweep(loaded, defn: dict, out_dir, *, overwrite: bool = False, progress:
     ``after_chunk(start, stop)`` is called after each chunk is written; ``say`` prints a
     line (default stderr). Returns the summary (``None`` on processes other than 0)."""
     import jax
-    import jax.numpy as jnp
 
     say = say or (lambda s: print(s, file=sys.stderr))
     out = Path(out_dir)
     pid, pcount = jax.process_index(), jax.process_count()
+    text = definition_text(defn)
     if pid == 0:
         prepare_out_dir(out, defn, overwrite)
-    else:
-        _wait_for(lambda: (out / DEFINITION_FILE).exists(), "process 0's sweep.json", say)
+    else:  # process 0 clears another sweep's chunks before it writes this definition
+        path = out / DEFINITION_FILE
+        _wait_for(lambda: path.exists() and path.read_text() == text,
+                  f"process 0 to write this sweep's {DEFINITION_FILE}", say)
     names, values = sweep_points(defn)
     _, program_rows = program_values(defn)
     n = len(values)
@@ -188,27 +215,20 @@ def run_sweep(loaded, defn: dict, out_dir, *, overwrite: bool = False, progress:
     say(f"sweep: {n} rollouts of {defn['scenario']}, {int(done.sum())} done before; chunks of "
         f"{size} ({why}) over {ndev} device(s), process {pid} of {pcount} runs "
         f"{len(mine)} chunk(s)")
-    fn = _compiled(program, mesh)
-    base = jax.device_put(program.base, jax.sharding.NamedSharding(
-        mesh, jax.sharding.PartitionSpec()))
     bar = None
     if progress and mine:
         from tqdm import tqdm
 
         bar = tqdm(total=sum(b - a for a, b in mine), unit="rollout", desc="sweep",
-                   file=sys.stderr)
+                   file=sys.stderr, bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} "
+                   "[{elapsed}<{remaining} left, {rate_noinv_fmt}]")
     t_start = _time.perf_counter()
-    ran, first = 0, None
+    first = None
     for a, b in mine:
         t0 = _time.perf_counter()
-        pad = size - (b - a)
-        vals = np.concatenate([program_rows[a:b], np.repeat(program_rows[b - 1:b], pad, 0)])
         eps = rollout_noise(defn["seed"], a, b, program.nv)
-        eps = np.concatenate([eps, np.repeat(eps[-1:], pad, 0)])
-        res = fn(base, jnp.asarray(vals, jnp.float32), jnp.asarray(eps, jnp.float32))
-        res = {k: np.asarray(v, np.float32)[:b - a] for k, v in res.items()}
+        res = run_rows(program, program_rows[a:b], eps, size, mesh)
         _atomic_write(_chunk_path(out, a, b), lambda tmp: _save_npz(tmp, res))
-        ran += b - a
         if first is None:
             first = (b - a, _time.perf_counter() - t0)
         if bar is not None:
@@ -217,18 +237,21 @@ def run_sweep(loaded, defn: dict, out_dir, *, overwrite: bool = False, progress:
             after_chunk(a, b)
     if bar is not None:
         bar.close()
-    wall = _time.perf_counter() - t_start
+    own_wall = _time.perf_counter() - t_start
     if pid != 0:
         return None
     _wait_for(lambda: _done(out, n).all(), "the other processes' chunks", say)
+    wall = _time.perf_counter() - t_start
+    ran = n - int(done.sum())  # by every process
     results = _load_results(out, n, metrics)
     status = outputs.rollout_status(results)
     table = outputs.results_csv(names, values, results, status)
     _atomic_write(out / "results.csv", lambda tmp: Path(tmp).write_text(table))
-    steady = (ran - first[0]) / (wall - first[1]) if first and ran > first[0] else None
+    own = sum(b - a for a, b in mine)
+    steady = (own - first[0]) / (own_wall - first[1]) if first and own > first[0] else None
     timing = {"wall_time_s": wall, "rollouts_run": ran,
               "first_chunk_s": first[1] if first else None,
-              "rollouts_per_s_after_first_chunk": steady,
+              "process0_rollouts_per_s_after_first_chunk": steady,
               "chunk_size": size, "chunk_size_reason": why, "sim_seconds": program.sim_seconds,
               "devices": [str(d) for d in jax.devices()], "device_count": jax.device_count(),
               "processes": pcount}

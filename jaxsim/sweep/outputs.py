@@ -43,8 +43,10 @@ def results_csv(names, values, results: dict, status) -> str:
 def summarize(defn, names, values, results, status, timing) -> dict:
     """``summary.json``: counts, fall and divergence rates, the best rollout per metric
     (lowest, or highest for :data:`HIGHER_IS_BETTER`; among rollouts that neither fell nor
-    diverged), timing (this run's wall time, rollouts/s and simulated s per wall s over
-    the rollouts it ran), devices and processes."""
+    diverged), timing (``wall_time_s``: this run's, from its first chunk to the last
+    chunk of any process, compilation included; ``rollouts_per_s`` and
+    ``simulated_s_per_wall_s`` over the ``rollouts_run`` that no earlier run had
+    written), devices and processes."""
     n = len(values)
     counts = {s: int(np.sum(status == s)) for s in ("ok", "fell", "diverged")}
     best = {}
@@ -102,9 +104,11 @@ def save_trajectories(program: Program, defn, rows, results, status, out: Path) 
 
 def plot_sweep(names, values, results, status, out: Path, scenario: str) -> list:
     """PNG plots: one swept parameter: every metric against it (``metrics.png``); two:
-    heatmaps (grid) or scatter maps (random) of the fall rate (walk, push; the divergence
-    rate for drop) and of a tracking metric (``map_<metric>.png``); more: each metric's
-    mean in bins of each parameter (``marginals.png``)."""
+    heatmaps (grid) or scatter maps (random) of the fall rate (the share of rollouts that
+    fell or diverged) and of a tracking metric (``max_penetration`` for drop) (``map_<metric>.png``); more: each metric's
+    mean in bins of each parameter (``marginals.png``) and parallel coordinates
+    (``parallel.png``: one line per rollout through its parameters, each axis scaled to
+    its range, and the tracking metric, coloured by status)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -130,10 +134,9 @@ def plot_sweep(names, values, results, status, out: Path, scenario: str) -> list
         plt.close(fig)
         return paths
     if len(names) == 2:
-        rate = (status == "diverged") if scenario == "drop" else (status != "ok")
         track = "max_penetration" if scenario == "drop" else "com_tracking_rms"
-        for label, z in (("fall_rate" if scenario != "drop" else "divergence_rate",
-                          rate.astype(float)), (track, results[track])):
+        for label, z in (("fall_rate", (status != "ok").astype(float)),
+                         (track, results[track])):
             fig, ax = plt.subplots(figsize=(5.5, 4.5))
             ux, uy = np.unique(x[:, 0]), np.unique(x[:, 1])
             if len(ux) * len(uy) <= len(x) and len(ux) > 1 and len(uy) > 1:
@@ -174,5 +177,34 @@ def plot_sweep(names, values, results, status, out: Path, scenario: str) -> list
     paths.append(out / "marginals.png")
     fig.savefig(paths[-1], dpi=100)
     plt.close(fig)
+    paths.append(_parallel_coordinates(plt, names, x, results, status, out, scenario))
     return paths
+
+
+def _parallel_coordinates(plt, names, x, results, status, out: Path, scenario: str) -> Path:
+    track = "max_penetration" if scenario == "drop" else "com_tracking_rms"
+    cols = np.concatenate([x, results[track][:, None]], 1)
+    lo, hi = np.nanmin(cols, 0), np.nanmax(cols, 0)
+    scaled = (cols - lo) / np.where(hi > lo, hi - lo, 1.0)
+    fig, ax = plt.subplots(figsize=(1.6 * cols.shape[1] + 2, 4.5))
+    colour = {"ok": "tab:green", "fell": "tab:orange", "diverged": "tab:red"}
+    alpha = min(1.0, max(0.05, 30.0 / len(x)))
+    for st in ("ok", "fell", "diverged"):
+        sel = status == st
+        if sel.any():
+            ax.plot(np.arange(cols.shape[1]), scaled[sel].T, color=colour[st], alpha=alpha,
+                    lw=0.8)
+            ax.plot([], [], color=colour[st], label=f"{st} ({int(sel.sum())})")
+    labels = [*names, f"{track} [{UNITS[track]}]"]
+    ax.set_xticks(np.arange(cols.shape[1]),
+                  [f"{k}\n{a:.3g}..{b:.3g}" for k, a, b in zip(labels, lo, hi)], fontsize=7)
+    ax.set_yticks([0, 1], ["low", "high"])
+    for j in range(cols.shape[1]):
+        ax.axvline(j, color="0.6", lw=0.6)
+    ax.legend(loc="upper right", fontsize=7)
+    fig.tight_layout()
+    path = out / "parallel.png"
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
 
