@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jaxsim import cli, runfile, sweep
+from jaxsim import cli, sweep, viewer
 from jaxsim.load import load_mjmodel
 from jaxsim.sweep import outputs
 
@@ -160,7 +160,7 @@ def test_two_processes_of_four_devices_give_the_same_table(drop_run, tmp_path):
     assert len(s["trajectories"]) == 2
     rows = table(out / "results.csv")
     for path in s["trajectories"]:
-        run = runfile.read_run(path)
+        run, _ = viewer.load_run(path)  # what ``jaxsim view`` opens
         i = int(Path(path).stem.split("-")[1])
         assert not bool(run["diverged"]) and run["qpos"].shape[0] == 150
         # the run file is the rollout of its row: the same peak total contact force
@@ -187,10 +187,12 @@ def test_interrupted_sweep_resumes_to_the_same_table(drop_run, tmp_path):
     assert not (out / "results.csv").exists()
     stamp = first[0].stat().st_mtime_ns
     ran = []
-    s = sweep.run_sweep(loaded, defn, out, chunk=4, progress=False,
+    # without --chunk-size the rerun takes the chunk size recorded by the first run
+    s = sweep.run_sweep(loaded, defn, out, progress=False,
                         after_chunk=lambda a, b: ran.append((a, b)))
     assert ran == [(4, 8), (8, 12), (12, 16), (16, 20), (20, 21)]
     assert first[0].stat().st_mtime_ns == stamp and s["rollouts_run"] == 17
+    assert s["chunk_size"] == 4 and s["chunk_size_reason"].endswith("recorded in chunks.json")
     assert (out / "results.csv").read_bytes() == (drop_run / "results.csv").read_bytes()
     assert sweep.TRACES["drop"] == traces  # the fixture's compiled program, reused
 
@@ -302,7 +304,6 @@ def test_chunk_size_from_the_memory_estimate(drop_run):
     assert n == 128 and "CPU cap" in why
     n, why = sweep.chunk_size(p, 10, 4, "gpu", 4 * 10**9)
     assert n == 12 and why.endswith("all 10 rollouts fit")  # a multiple of the devices
-    assert sweep.chunk_size(p, 10, 4, "cpu", 4 * 10**9, requested=6) == (8, "--chunk-size")
 
 
 def test_plots_of_one_and_of_three_parameters(tmp_path):

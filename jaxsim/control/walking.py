@@ -351,10 +351,13 @@ def _batch_log(model, scene, state, info):
 
 
 MAX_VMAP = 128
-"""Widest ``vmap`` :func:`batch_simulate` runs at once on CPU; larger batches run as
-consecutive sub-batches. (With jax/jaxlib 0.10.2 on CPU the walking chunk vmapped 256 wide
-never returned from execution — all threads idle in a futex wait — while 16, 64 and 128
-ran, and the physics alone or one controller tick vmapped 256 wide ran too.)"""
+"""Widest ``vmap`` of the walking chunk run at once on the CPU (:func:`batch_simulate`, the
+walk and push sweeps); larger batches run as consecutive sub-batches, and other backends
+take the whole batch. Above a batch of 128, jaxlib's (0.10) LAPACK kernel of the QP's
+batched triangular solves (``lapack_strsm_ffi``) splits the batch into tasks on XLA's
+CPU thread pool and blocks the pool thread running it until they finish; with several
+independent solves in flight every pool thread can block so, and the program never
+returns (``experiments/cpu_vmap_hang_batched_solve.py`` reproduces it in a dozen lines)."""
 
 
 def batch_simulate(setup: WalkSetup, gains: wbc.WBCGains, plan: WalkPlan, duration: float,

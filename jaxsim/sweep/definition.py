@@ -16,6 +16,7 @@ SETTLE_SPEED = 0.05
 """A drop has settled once every velocity component stays below this (m/s, rad/s)."""
 DEFINITION_FILE = "sweep.json"
 CHUNK_DIR = "chunks"
+CHUNKING_FILE = "chunks.json"
 
 METRIC_COLUMNS = ("fell", "fall_time", "diverged", "distance", "zmp_in_support_fraction",
                   "zmp_margin_min", "zmp_tracking_rms", "com_tracking_rms", "yaw_moment_rms",

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from jaxsim.sweep import outputs
-from jaxsim.sweep.definition import (CHUNK_DIR, DEFINITION_FILE, METRICS, SweepInputError,
-                                     sweep_points)
+from jaxsim.sweep.definition import (CHUNK_DIR, CHUNKING_FILE, DEFINITION_FILE, METRICS,
+                                     SweepInputError, sweep_points)
 from jaxsim.sweep.scenarios import Program, build_program, program_values, rollout_noise
 
 
@@ -28,23 +28,20 @@ def device_mesh():
 
 
 def chunk_size(program: Program, n_rollouts: int, n_devices: int, backend: str,
-               memory_bytes: int, requested: int | None = None) -> tuple[int, str]:
-    """Rollouts per chunk and why: ``requested``, else as many as a quarter of
-    ``memory_bytes`` holds at the program's estimate per rollout, at most ``n_rollouts``
-    and (CPU) the program's cap; a multiple of ``n_devices`` (the shards are equal)."""
-    if requested is not None:
-        n, why = requested, "--chunk-size"
-    else:
-        fit = max(1, memory_bytes // 4 // max(program.bytes_per_rollout, 1))
-        n, why = min(fit, n_rollouts), (f"~{program.bytes_per_rollout / 1e6:.2f} MB per "
-                                        f"rollout, a quarter of {memory_bytes / 1e9:.1f} GB")
-        if n == n_rollouts and n < fit:
-            why += f"; all {n_rollouts} rollouts fit"
-        if backend == "cpu" and program.max_chunk is not None and n > program.max_chunk:
-            n, why = program.max_chunk, (f"the CPU cap of the walking program "
-                                         f"(walking.MAX_VMAP = {program.max_chunk})")
-    n = max(n_devices, -(-n // n_devices) * n_devices)
-    return n, why
+               memory_bytes: int) -> tuple[int, str]:
+    """Rollouts per chunk and why: as many as a quarter of ``memory_bytes`` holds at the
+    program's estimate per rollout, at most ``n_rollouts`` and, on the CPU only
+    (``backend == "cpu"``), the program's cap ``max_chunk``; a multiple of ``n_devices``
+    (the shards are equal)."""
+    fit = max(1, memory_bytes // 4 // max(program.bytes_per_rollout, 1))
+    n, why = min(fit, n_rollouts), (f"~{program.bytes_per_rollout / 1e6:.2f} MB per "
+                                    f"rollout, a quarter of {memory_bytes / 1e9:.1f} GB")
+    if n == n_rollouts and n < fit:
+        why += f"; all {n_rollouts} rollouts fit"
+    if backend == "cpu" and program.max_chunk is not None and n > program.max_chunk:
+        n, why = program.max_chunk, (f"the CPU cap of the walking program "
+                                     f"(walking.MAX_VMAP = {program.max_chunk})")
+    return max(n_devices, -(-n // n_devices) * n_devices), why
 
 
 def _memory_bytes(device) -> int:
@@ -168,23 +165,50 @@ def check_out_dir_holds(out: Path, defn: dict, overwrite: bool) -> bool:
 
 def prepare_out_dir(out: Path, defn: dict, overwrite: bool) -> None:
     """Store the definition in ``out`` (``sweep.json``); refuse another sweep's directory
-    unless ``overwrite``, which removes its chunks, table, summary and run files."""
+    unless ``overwrite``, which removes its chunks, chunk size, table, summary and run
+    files."""
     if check_out_dir_holds(out, defn, overwrite):
         for sub in (CHUNK_DIR, "trajectories"):
             for p in (out / sub).glob("*"):
                 p.unlink()
-        for name in ("results.csv", "summary.json"):
+        for name in ("results.csv", "summary.json", CHUNKING_FILE):
             (out / name).unlink(missing_ok=True)
     out.mkdir(parents=True, exist_ok=True)
     text = definition_text(defn)
     _atomic_write(out / DEFINITION_FILE, lambda tmp: Path(tmp).write_text(text))
 
 
+def _chunking(out: Path, pid: int, requested: int | None, estimate, say) -> tuple[int, str]:
+    """The sweep's chunk size and why, the same in every process and every rerun:
+    ``requested`` where given (the same command line everywhere); else process 0's
+    ``estimate()``, or the size recorded in ``DIR/chunks.json`` by an earlier run of this
+    sweep (so that a resumed sweep computes the same chunks), recorded there for the
+    other processes, which wait for it."""
+    path = out / CHUNKING_FILE
+    if requested is not None:
+        size, why = requested, "--chunk-size"
+    elif pid != 0:
+        _wait_for(path.exists, f"process 0 to write {CHUNKING_FILE}", say)
+        rec = json.loads(path.read_text())
+        return rec["chunk_size"], rec["reason"]
+    elif path.exists():
+        rec = json.loads(path.read_text())
+        return rec["chunk_size"], f"{rec['reason']}; recorded in {CHUNKING_FILE}"
+    else:
+        size, why = estimate()
+    if pid == 0:
+        text = json.dumps({"chunk_size": size, "reason": why}) + "\n"
+        _atomic_write(path, lambda tmp: Path(tmp).write_text(text))
+    return size, why
+
+
 def run_sweep(loaded, defn: dict, out_dir, *, overwrite: bool = False, progress: bool = True,
               chunk: int | None = None, after_chunk=None, say=None) -> dict | None:
     """Run a checked definition into ``out_dir``: the chunks not yet there (this process's
     share), then (process 0) ``results.csv``, ``summary.json``, plots and the saved
-    trajectories. ``chunk``: rollouts per chunk (default :func:`chunk_size`);
+    trajectories. ``chunk``: rollouts per chunk (default: the size an earlier run of this
+    sweep recorded in ``chunks.json``, else process 0's :func:`chunk_size`; each device
+    count pads a chunk to a multiple of itself);
     ``after_chunk(start, stop)`` is called after each chunk is written; ``say`` prints a
     line (default stderr). Returns the summary (``None`` on processes other than 0)."""
     import jax
@@ -206,8 +230,8 @@ def run_sweep(loaded, defn: dict, out_dir, *, overwrite: bool = False, progress:
     metrics = METRICS[defn["scenario"]]
     mesh = device_mesh()
     ndev = mesh.devices.size
-    size, why = chunk_size(program, n, ndev, jax.default_backend(),
-                           _memory_bytes(jax.local_devices()[0]), chunk)
+    size, why = _chunking(out, pid, chunk, lambda: chunk_size(
+        program, n, ndev, jax.default_backend(), _memory_bytes(jax.local_devices()[0])), say)
     # every process splits all rollouts the same way, then skips what is already written
     done = _done(out, n)
     mine = [(a, b) for a, b in process_share(chunks_of(n, size), pid, pcount)
@@ -227,7 +251,7 @@ def run_sweep(loaded, defn: dict, out_dir, *, overwrite: bool = False, progress:
     for a, b in mine:
         t0 = _time.perf_counter()
         eps = rollout_noise(defn["seed"], a, b, program.nv)
-        res = run_rows(program, program_rows[a:b], eps, size, mesh)
+        res = run_rows(program, program_rows[a:b], eps, -(-size // ndev) * ndev, mesh)
         _atomic_write(_chunk_path(out, a, b), lambda tmp: _save_npz(tmp, res))
         if first is None:
             first = (b - a, _time.perf_counter() - t0)

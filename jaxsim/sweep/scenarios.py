@@ -25,7 +25,8 @@ class Program:
     ``rollout(base, values, eps) -> metrics`` (one rollout, traceable; ``values`` (P,)
     in the order of ``names``, ``eps`` (nv,) the rollout's standard normal draw),
     ``trajectory(values, eps) -> run-file arrays``, the horizon ``sim_seconds``, the
-    estimated ``bytes_per_rollout`` and the chunk-size cap ``max_chunk`` (None: none)."""
+    estimated ``bytes_per_rollout`` and the chunk-size cap ``max_chunk`` on the CPU (None:
+    none; the walk's is :data:`jaxsim.control.walking.MAX_VMAP`, other backends ignore it)."""
 
     scenario: str
     names: tuple
