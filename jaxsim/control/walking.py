@@ -353,11 +353,13 @@ def _batch_log(model, scene, state, info):
 MAX_VMAP = 128
 """Widest ``vmap`` of the walking chunk run at once on the CPU (:func:`batch_simulate`, the
 walk and push sweeps); larger batches run as consecutive sub-batches, and other backends
-take the whole batch. Above a batch of 128, jaxlib's (0.10) LAPACK kernel of the QP's
-batched triangular solves (``lapack_strsm_ffi``) splits the batch into tasks on XLA's
-CPU thread pool and blocks the pool thread running it until they finish; with several
-independent solves in flight every pool thread can block so, and the program never
-returns (``experiments/cpu_vmap_hang_batched_solve.py`` reproduces it in a dozen lines)."""
+take the whole batch. Above a batch of 128, jaxlib's (0.10) LAPACK kernel of a batched
+triangular solve (``lapack_strsm_ffi``, of :mod:`jaxsim.spd`'s Cholesky solves on the
+CPU) splits the batch into tasks on XLA's CPU thread pool and blocks the pool thread
+running it until they finish. The controller's QP has several independent solves in
+flight at once, so every pool thread can block so, and the program never returns
+(``experiments/cpu_vmap_hang_batched_solve.py`` reproduces it in a dozen lines); the
+physics alone solves one at a time, and a drop chunk of 512 returns."""
 
 
 def batch_simulate(setup: WalkSetup, gains: wbc.WBCGains, plan: WalkPlan, duration: float,
