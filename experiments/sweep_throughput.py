@@ -7,22 +7,25 @@ sweep?
         [--chunk-size N] [--only walk|drop]
 
 Each workload is one sweep definition (:func:`jaxsim.sweep.make_definition`) of random
-points (``--random N``, seed 0) run ``1 + --repeats`` times through :func:`jaxsim.sweep.run_sweep`,
-each time into a fresh directory under ``DIR/work/``: the first run compiles, the others
-reuse its compiled program (checked: the trace count stays put) and measure the steady
-throughput. walk: the built-in humanoid's walk of ``--walk-steps`` steps on flat ground
-(the whole walk, standing phase included) over a sideways shove of 0-150 N and the swing
-foot gain ``swing_kp`` 300-900; drop: a drop of ``--drop-duration`` s over contact
-stiffness 1e4-1e6 N/m (log) and damping 100-2000 N s/m. Chunk sizes are the sweep's own
-estimate unless ``--chunk-size``. Writes ``DIR/sweep-throughput.json``: every run's wall
-time, rollouts/s and simulated s per wall s (its ``summary.json`` timing), the medians of
-the warm runs, the definitions, the command, versions and device.
+points (``--random N``, seed 0) run ``1 + --repeats`` times through
+:func:`jaxsim.sweep.run_sweep`, each time into an emptied directory under ``DIR/work/``:
+the first run compiles, the others reuse its compiled program (checked: the trace count
+stays put) and measure the steady throughput. walk: the built-in humanoid's walk of
+``--walk-steps`` steps on flat ground (the whole walk, standing phase included) over a
+sideways shove of 0-150 N and the swing foot gain ``swing_kp`` 300-900; drop: a drop of
+``--drop-duration`` s over contact stiffness 1e4-1e6 N/m (log) and damping 100-2000
+N s/m. Chunk sizes are the sweep's own estimate unless ``--chunk-size``. Writes
+``DIR/sweep-throughput.json`` (with ``--only NAME``: ``sweep-throughput-NAME.json``):
+every run's wall time, rollouts/s and simulated s per wall s (its ``summary.json``
+timing), the medians of the warm runs, the definitions, the command, versions and
+device.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import statistics
 import sys
 from pathlib import Path
@@ -77,8 +80,10 @@ def main(argv=None) -> int:
         runs = []
         traces = None
         for rep in range(1 + args.repeats):
-            summary = sweep.run_sweep(loaded, defn, out_dir / "work" / f"{scenario}-{rep}",
-                                      overwrite=True, progress=False, chunk=args.chunk_size)
+            work = out_dir / "work" / f"{scenario}-{rep}"
+            shutil.rmtree(work, ignore_errors=True)  # a run of its own, not a resumed one
+            summary = sweep.run_sweep(loaded, defn, work, progress=False,
+                                      chunk=args.chunk_size)
             run = {k: summary[k] for k in TIMING_KEYS}
             run["compiled_in_this_run"] = traces is None or sweep.TRACES[scenario] != traces
             traces = sweep.TRACES[scenario]
@@ -97,7 +102,8 @@ def main(argv=None) -> int:
     report = {"question": "rollouts/s and simulated s per wall s of jaxsim sweep (walk, drop)",
               "results": results,
               "environment": environment(" ".join(["python"] + sys.argv))}
-    path = out_dir / "sweep-throughput.json"
+    path = out_dir / (f"sweep-throughput-{args.only}.json" if args.only else
+                      "sweep-throughput.json")
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(report, indent=2) + "\n")
     print(f"wrote {path}")

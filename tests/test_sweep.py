@@ -125,6 +125,21 @@ def test_every_drop_parameter_reaches_the_physics_without_recompiling(drop_run):
         assert changed, k
 
 
+def test_diverging_rollouts_are_recorded_not_dropped(drop_run):
+    """A contact far too stiff for the 1 ms step diverges; its chunk still returns every
+    rollout, the others unharmed, and the table calls it diverged."""
+    defn = definition(DROP + ["--out", "x"])
+    program = sweep.build_program(load_mjmodel("humanoid"), defn)
+    names, rows = sweep.program_values(defn)
+    batch = np.repeat(rows[:1], 4, 0)
+    batch[1, names.index("stiffness")] = 1e12
+    eps = sweep.rollout_noise(0, 0, 4, program.nv)
+    res = sweep.run_rows(program, batch, eps, 4)
+    assert res["diverged"].tolist() == [0, 1, 0, 0]
+    assert np.all(np.isfinite(res["max_penetration"][[0, 2, 3]]))
+    assert outputs.rollout_status(res).tolist() == ["ok", "diverged", "ok", "ok"]
+
+
 def test_two_processes_of_four_devices_give_the_same_table(drop_run, tmp_path):
     """``jax.distributed`` on this machine: two CPU processes (no cross-process collective
     is needed: each runs its chunks on its own devices, files carry the results), each

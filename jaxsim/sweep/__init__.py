@@ -23,14 +23,17 @@ Scenarios: ``drop`` (the model at rest released ``drop_height`` above its start,
 torque, its own timestep; logged every physics step), ``walk`` (the walking controller of
 :mod:`jaxsim.control.walking`, ``jaxsim walk``'s gait and gains, flat or uneven terrain,
 200 Hz logs) and ``push`` (``jaxsim push``'s walk to a free box and push). Metrics per
-rollout (:data:`METRICS`) are computed inside the program from the logs, so only scalars
-leave the device; a rollout whose state turns non-finite or huge is ``diverged``
-(:func:`jaxsim.integrate.rollout` freezes it at its last good state).
+rollout (:data:`METRICS`: DESIGN.md's :data:`METRIC_COLUMNS` in every scenario, then the
+scenario's own) are computed inside the program from the logs, so only scalars leave the
+device; a rollout whose state turns non-finite or huge is ``diverged``
+(:func:`jaxsim.integrate.rollout` freezes it at its last good state) and its chunk goes on.
 
-Execution: rollouts run in chunks (``vmap``), the batch axis of each chunk sharded over
-the local devices (a 1-D ``Mesh``, ``NamedSharding``); every finished chunk is written to
-``DIR/chunks/`` atomically, so a rerun skips it; with several processes
-(``jax.distributed``) each takes every ``process_count``-th chunk and process 0 merges.
+Execution: rollouts run in chunks (``vmap``; :func:`run_rows` runs one), the batch axis of
+each chunk sharded over the local devices (a 1-D ``Mesh``, ``NamedSharding``); the chunk
+size (process 0's estimate, or ``--chunk-size``) is recorded in ``DIR/chunks.json`` and
+every finished chunk is written to ``DIR/chunks/`` atomically, so a rerun splits alike
+and skips what is there; with several processes (``jax.distributed``) each takes every
+``process_count``-th chunk on its own devices and process 0 merges.
 
 Modules: :mod:`~jaxsim.sweep.definition` (parameters, grids, checks, configs),
 :mod:`~jaxsim.sweep.scenarios` (the traced rollouts and their metrics),
