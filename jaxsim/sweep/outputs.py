@@ -103,10 +103,11 @@ def save_trajectories(program: Program, defn, rows, results, status, out: Path) 
 
 
 def plot_sweep(names, values, results, status, out: Path, scenario: str) -> list:
-    """PNG plots: one swept parameter: every metric against it (``metrics.png``); two:
-    heatmaps (grid) or scatter maps (random) of the fall rate (the share of rollouts that
-    fell or diverged) and of a tracking metric (``max_penetration`` for drop) (``map_<metric>.png``); more: each metric's
-    mean in bins of each parameter (``marginals.png``) and parallel coordinates
+    """PNG plots (metrics with no defined value left out). One swept parameter: every
+    metric against it (``metrics.png``). Two: heatmaps (grid) or scatter maps (random) of
+    the fall rate (the share of rollouts that fell or diverged) and of a tracking metric
+    (``com_tracking_rms``; ``max_penetration`` for drop), ``map_<metric>.png``. More: each
+    metric's mean in bins of each parameter (``marginals.png``) and parallel coordinates
     (``parallel.png``: one line per rollout through its parameters, each axis scaled to
     its range, and the tracking metric, coloured by status)."""
     import matplotlib
@@ -115,7 +116,7 @@ def plot_sweep(names, values, results, status, out: Path, scenario: str) -> list
     import matplotlib.pyplot as plt
 
     paths = []
-    shown = [k for k in results if k not in ("diverged",)]
+    shown = [k for k in results if k != "diverged" and np.isfinite(results[k]).any()]
     x = values
     if len(names) == 1:
         order = np.argsort(x[:, 0], kind="stable")
@@ -167,8 +168,9 @@ def plot_sweep(names, values, results, status, out: Path, scenario: str) -> list
         centres = [x[which == b, j].mean() for b in range(max(len(edges) - 1, 1))
                    if (which == b).any()]
         for r, k in enumerate(shown):
-            means = [np.nanmean(results[k][which == b]) for b in range(max(len(edges) - 1, 1))
-                     if (which == b).any()]
+            means = [np.mean(results[k][(which == b) & np.isfinite(results[k])])
+                     if np.isfinite(results[k][which == b]).any() else np.nan
+                     for b in range(max(len(edges) - 1, 1)) if (which == b).any()]
             axs[r, j].plot(centres, means, "o-", ms=3)
             axs[r, j].set_xlabel(nm)
             if j == 0:
@@ -192,8 +194,8 @@ def _parallel_coordinates(plt, names, x, results, status, out: Path, scenario: s
     for st in ("ok", "fell", "diverged"):
         sel = status == st
         if sel.any():
-            ax.plot(np.arange(cols.shape[1]), scaled[sel].T, color=colour[st], alpha=alpha,
-                    lw=0.8)
+            ax.plot(np.arange(cols.shape[1]), scaled[sel].T, color=colour[st],
+                    alpha=alpha if st == "ok" else max(alpha, 0.5), lw=0.8)
             ax.plot([], [], color=colour[st], label=f"{st} ({int(sel.sum())})")
     labels = [*names, f"{track} [{UNITS[track]}]"]
     ax.set_xticks(np.arange(cols.shape[1]),
