@@ -201,6 +201,8 @@ def test_interrupted_sweep_resumes_to_the_same_table(drop_run, tmp_path):
     assert [p.name for p in first] == ["rollouts-0000000-0000004.npz"]
     assert not (out / "results.csv").exists()
     stamp = first[0].stat().st_mtime_ns
+    with pytest.raises(sweep.SweepInputError, match="holds chunks of 4 rollouts"):
+        sweep.run_sweep(loaded, defn, out, chunk=8, progress=False)
     ran = []
     # without --chunk-size the rerun takes the chunk size recorded by the first run
     s = sweep.run_sweep(loaded, defn, out, progress=False,

@@ -183,9 +183,16 @@ def _chunking(out: Path, pid: int, requested: int | None, estimate, say) -> tupl
     ``requested`` where given (the same command line everywhere); else process 0's
     ``estimate()``, or the size recorded in ``DIR/chunks.json`` by an earlier run of this
     sweep (so that a resumed sweep computes the same chunks), recorded there for the
-    other processes, which wait for it."""
+    other processes, which wait for it. A ``requested`` size other than that of the
+    chunks already written is refused (:class:`SweepInputError`)."""
     path = out / CHUNKING_FILE
     if requested is not None:
+        if path.exists() and any((out / CHUNK_DIR).glob("rollouts-*-*.npz")):
+            had = json.loads(path.read_text())["chunk_size"]
+            if had != requested:
+                raise SweepInputError(f"{out} holds chunks of {had} rollouts of this sweep: "
+                                      f"resume with --chunk-size {had} (or without it), or "
+                                      f"use another --out")
         size, why = requested, "--chunk-size"
     elif pid != 0:
         _wait_for(path.exists, f"process 0 to write {CHUNKING_FILE}", say)
