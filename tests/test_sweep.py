@@ -247,6 +247,17 @@ def test_bad_definitions_exit_2_and_write_nothing(extra, message, tmp_path, caps
     assert not out.exists()
 
 
+def test_block_height_without_blocks_is_refused(tmp_path, capsys):
+    """A 2-step walk's uneven terrain has no blocks: sweeping their height is an error
+    found before the walk is set up or anything written."""
+    out = tmp_path / "out"
+    rc = cli.main(["sweep", "--scenario", "walk", "--terrain", "uneven", "--grid",
+                   "block_height=0:0.04:2", "--steps", "2", "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "has no blocks" in err[0] and "--steps 3" in err[0]
+    assert not out.exists()
+
+
 def test_unwritable_out_and_another_sweeps_dir_are_refused(drop_run, tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("x")

@@ -12,8 +12,8 @@ point, as ``jaxsim simulate``'s flags), every :class:`~jaxsim.control.wbc.WBCGai
 by name (walk, push; a vector gain gets the value on every axis), the gait
 (:data:`jaxsim.control.walking.GAIT_KEYS`, walk), ``mass_scale`` (every robot link's mass
 and inertia, physics only: the controller plans with the nominal model) and
-``mass_scale:BODY`` (one body), ``block_height`` (m, the highest of the uneven blocks; the
-others keep their ratios), ``slope`` (rad, the floor plane tilted about world y, rising
+``mass_scale:BODY`` (one body), ``block_height`` (m, the highest of the uneven blocks, which start
+under the third step; the others keep their ratios), ``slope`` (rad, the floor plane tilted about world y, rising
 along +x), a shove on the torso (``shove_force`` N, horizontal, for
 :data:`SHOVE_DURATION` s from ``shove_time`` s, towards ``shove_direction`` rad from +x),
 initial-velocity ``noise`` (rad/s, m/s: σ of a per-rollout standard normal draw seeded by

@@ -223,6 +223,7 @@ def run_sweep(loaded, defn: dict, out_dir, *, overwrite: bool = False, progress:
     say = say or (lambda s: print(s, file=sys.stderr))
     out = Path(out_dir)
     pid, pcount = jax.process_index(), jax.process_count()
+    program = build_program(loaded, defn)  # (its input errors before anything is written)
     text = definition_text(defn)
     if pid == 0:
         prepare_out_dir(out, defn, overwrite)
@@ -233,7 +234,6 @@ def run_sweep(loaded, defn: dict, out_dir, *, overwrite: bool = False, progress:
     names, values = sweep_points(defn)
     _, program_rows = program_values(defn)
     n = len(values)
-    program = build_program(loaded, defn)
     metrics = METRICS[defn["scenario"]]
     mesh = device_mesh()
     ndev = mesh.devices.size

@@ -259,6 +259,12 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
             fit = (defn["duration"] - float(gait.init_hold) - float(gait.ds_duration)) / (
                 float(gait.ss_duration) + float(gait.ds_duration))
             gait = gait.replace(n_steps=max(1, math.floor(fit)))
+        n = int(gait.n_steps)
+        if ("block_height" in names and defn["terrain"] == "uneven"
+                and not walking.uneven_blocks(n, float(gait.step_length), 0.0)):
+            raise SweepInputError(f"block_height: the uneven terrain of a {n}-step walk has "
+                                  f"no blocks (the first is under the third step): use "
+                                  f"--steps 3 or more")
         setup, gait, _ = walking.walk_setup(loaded, defn["terrain"], int(gait.n_steps), params,
                                             gait=gait)
         blocks = []
