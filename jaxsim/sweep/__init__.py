@@ -12,8 +12,8 @@ point, as ``jaxsim simulate``'s flags), every :class:`~jaxsim.control.wbc.WBCGai
 by name (walk, push; a vector gain gets the value on every axis), the gait
 (:data:`jaxsim.control.walking.GAIT_KEYS`, walk), ``mass_scale`` (every robot link's mass
 and inertia, physics only: the controller plans with the nominal model) and
-``mass_scale:BODY`` (one body), ``block_height`` (m, the highest of the uneven blocks; the
-others keep their ratios), ``slope`` (rad, the floor plane tilted about world y, rising
+``mass_scale:BODY`` (one body), ``block_height`` (m, the highest of the uneven blocks, which start
+under the third step; the others keep their ratios), ``slope`` (rad, the floor plane tilted about world y, rising
 along +x), a shove on the torso (``shove_force`` N, horizontal, for
 :data:`SHOVE_DURATION` s from ``shove_time`` s, towards ``shove_direction`` rad from +x),
 initial-velocity ``noise`` (rad/s, m/s: σ of a per-rollout standard normal draw seeded by
@@ -23,14 +23,17 @@ Scenarios: ``drop`` (the model at rest released ``drop_height`` above its start,
 torque, its own timestep; logged every physics step), ``walk`` (the walking controller of
 :mod:`jaxsim.control.walking`, ``jaxsim walk``'s gait and gains, flat or uneven terrain,
 200 Hz logs) and ``push`` (``jaxsim push``'s walk to a free box and push). Metrics per
-rollout (:data:`METRICS`) are computed inside the program from the logs, so only scalars
-leave the device; a rollout whose state turns non-finite or huge is ``diverged``
-(:func:`jaxsim.integrate.rollout` freezes it at its last good state).
+rollout (:data:`METRICS`: DESIGN.md's :data:`METRIC_COLUMNS` in every scenario, then the
+scenario's own) are computed inside the program from the logs, so only scalars leave the
+device; a rollout whose state turns non-finite or huge is ``diverged``
+(:func:`jaxsim.integrate.rollout` freezes it at its last good state) and its chunk goes on.
 
-Execution: rollouts run in chunks (``vmap``), the batch axis of each chunk sharded over
-the local devices (a 1-D ``Mesh``, ``NamedSharding``); every finished chunk is written to
-``DIR/chunks/`` atomically, so a rerun skips it; with several processes
-(``jax.distributed``) each takes every ``process_count``-th chunk and process 0 merges.
+Execution: rollouts run in chunks (``vmap``; :func:`run_rows` runs one), the batch axis of
+each chunk sharded over the local devices (a 1-D ``Mesh``, ``NamedSharding``); the chunk
+size (process 0's estimate, or ``--chunk-size``) is recorded in ``DIR/chunks.json`` and
+every finished chunk is written to ``DIR/chunks/`` atomically, so a rerun splits alike
+and skips what is there; with several processes (``jax.distributed``) each takes every
+``process_count``-th chunk on its own devices and process 0 merges.
 
 Modules: :mod:`~jaxsim.sweep.definition` (parameters, grids, checks, configs),
 :mod:`~jaxsim.sweep.scenarios` (the traced rollouts and their metrics),
@@ -39,15 +42,15 @@ Modules: :mod:`~jaxsim.sweep.definition` (parameters, grids, checks, configs),
 """
 
 from jaxsim.sweep.definition import (CHUNK_DIR, DEFINITION_FILE, METRICS, SCENARIOS,
-                                     WALK_METRICS, SweepInputError, definition_from_args,
+                                     METRIC_COLUMNS, SweepInputError, definition_from_args,
                                      list_params, make_definition, parameters, sweep_points)
 from jaxsim.sweep.execution import (check_out_dir_holds, chunk_size, chunks_of,
                                     initialize_processes, prepare_out_dir, process_share,
-                                    run_sweep)
-from jaxsim.sweep.scenarios import TRACES, build_program
+                                    run_rows, run_sweep)
+from jaxsim.sweep.scenarios import TRACES, build_program, program_values, rollout_noise
 
-__all__ = ["CHUNK_DIR", "DEFINITION_FILE", "METRICS", "SCENARIOS", "TRACES", "WALK_METRICS",
+__all__ = ["CHUNK_DIR", "DEFINITION_FILE", "METRICS", "METRIC_COLUMNS", "SCENARIOS", "TRACES",
            "SweepInputError", "build_program", "check_out_dir_holds", "chunk_size",
            "chunks_of", "definition_from_args", "initialize_processes", "list_params",
-           "make_definition", "parameters", "prepare_out_dir", "process_share", "run_sweep",
-           "sweep_points"]
+           "make_definition", "parameters", "prepare_out_dir", "process_share",
+           "program_values", "rollout_noise", "run_rows", "run_sweep", "sweep_points"]

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from jaxsim.sweep import outputs
-from jaxsim.sweep.definition import (CHUNK_DIR, DEFINITION_FILE, METRICS, SweepInputError,
-                                     sweep_points)
+from jaxsim.sweep.definition import (CHUNK_DIR, CHUNKING_FILE, DEFINITION_FILE, METRICS,
+                                     SweepInputError, sweep_points)
 from jaxsim.sweep.scenarios import Program, build_program, program_values, rollout_noise
 
 
@@ -28,23 +28,20 @@ def device_mesh():
 
 
 def chunk_size(program: Program, n_rollouts: int, n_devices: int, backend: str,
-               memory_bytes: int, requested: int | None = None) -> tuple[int, str]:
-    """Rollouts per chunk and why: ``requested``, else as many as a quarter of
-    ``memory_bytes`` holds at the program's estimate per rollout, at most ``n_rollouts``
-    and (CPU) the program's cap; a multiple of ``n_devices`` (the shards are equal)."""
-    if requested is not None:
-        n, why = requested, "--chunk-size"
-    else:
-        fit = max(1, memory_bytes // 4 // max(program.bytes_per_rollout, 1))
-        n, why = min(fit, n_rollouts), (f"~{program.bytes_per_rollout / 1e6:.2f} MB per "
-                                        f"rollout, a quarter of {memory_bytes / 1e9:.1f} GB")
-        if n == n_rollouts and n < fit:
-            why += f"; all {n_rollouts} rollouts fit"
-        if backend == "cpu" and program.max_chunk is not None and n > program.max_chunk:
-            n, why = program.max_chunk, (f"the CPU cap of the walking program "
-                                         f"(walking.MAX_VMAP = {program.max_chunk})")
-    n = max(n_devices, -(-n // n_devices) * n_devices)
-    return n, why
+               memory_bytes: int) -> tuple[int, str]:
+    """Rollouts per chunk and why: as many as a quarter of ``memory_bytes`` holds at the
+    program's estimate per rollout, at most ``n_rollouts`` and, on the CPU only
+    (``backend == "cpu"``), the program's cap ``max_chunk``; a multiple of ``n_devices``
+    (the shards are equal)."""
+    fit = max(1, memory_bytes // 4 // max(program.bytes_per_rollout, 1))
+    n, why = min(fit, n_rollouts), (f"~{program.bytes_per_rollout / 1e6:.2f} MB per "
+                                    f"rollout, a quarter of {memory_bytes / 1e9:.1f} GB")
+    if n == n_rollouts and n < fit:
+        why += f"; all {n_rollouts} rollouts fit"
+    if backend == "cpu" and program.max_chunk is not None and n > program.max_chunk:
+        n, why = program.max_chunk, (f"the CPU cap of the walking program "
+                                     f"(walking.MAX_VMAP = {program.max_chunk})")
+    return max(n_devices, -(-n // n_devices) * n_devices), why
 
 
 def _memory_bytes(device) -> int:
@@ -83,6 +80,31 @@ def _compiled(program: Program, mesh):
                                         in_shardings=(whole, batch, batch),
                                         out_shardings=batch)
     return program.compiled[key]
+
+
+def run_rows(program: Program, rows: np.ndarray, eps: np.ndarray, size: int,
+             mesh=None) -> dict:
+    """Metrics ``{name: (n,) float32}`` of ``n <= size`` rollouts: ``rows`` (n, P) their
+    parameter values in the program's order (:func:`~jaxsim.sweep.scenarios.program_values`),
+    ``eps`` (n, nv) their standard normal draws; one chunk of ``size`` rollouts (padded
+    with copies of the last, dropped from the result) through the program's compiled
+    chunk, its batch axis sharded over ``mesh`` (default :func:`device_mesh`). Chunks of
+    one size and mesh reuse one compilation."""
+    import jax
+    import jax.numpy as jnp
+    from jax.sharding import NamedSharding, PartitionSpec
+
+    mesh = device_mesh() if mesh is None else mesh
+    n = len(rows)
+    if not 0 < n <= size:
+        raise ValueError(f"run_rows: {n} rows for a chunk of {size}")
+    pad = size - n
+    vals = np.concatenate([rows, np.repeat(rows[-1:], pad, 0)])
+    eps = np.concatenate([eps, np.repeat(eps[-1:], pad, 0)])
+    base = jax.device_put(program.base, NamedSharding(mesh, PartitionSpec()))
+    res = _compiled(program, mesh)(base, jnp.asarray(vals, jnp.float32),
+                                   jnp.asarray(eps, jnp.float32))
+    return {k: np.asarray(v, np.float32)[:n] for k, v in res.items()}
 
 
 def _chunk_path(out: Path, start: int, stop: int) -> Path:
@@ -143,44 +165,80 @@ def check_out_dir_holds(out: Path, defn: dict, overwrite: bool) -> bool:
 
 def prepare_out_dir(out: Path, defn: dict, overwrite: bool) -> None:
     """Store the definition in ``out`` (``sweep.json``); refuse another sweep's directory
-    unless ``overwrite``, which removes its chunks, table, summary and run files."""
+    unless ``overwrite``, which removes its chunks, chunk size, table, summary and run
+    files."""
     if check_out_dir_holds(out, defn, overwrite):
         for sub in (CHUNK_DIR, "trajectories"):
             for p in (out / sub).glob("*"):
                 p.unlink()
-        for name in ("results.csv", "summary.json"):
+        for name in ("results.csv", "summary.json", CHUNKING_FILE):
             (out / name).unlink(missing_ok=True)
     out.mkdir(parents=True, exist_ok=True)
     text = definition_text(defn)
     _atomic_write(out / DEFINITION_FILE, lambda tmp: Path(tmp).write_text(text))
 
 
+def _chunking(out: Path, pid: int, requested: int | None, estimate, say) -> tuple[int, str]:
+    """The sweep's chunk size and why, the same in every process and every rerun:
+    ``requested`` where given (the same command line everywhere); else process 0's
+    ``estimate()``, or the size recorded in ``DIR/chunks.json`` by an earlier run of this
+    sweep (so that a resumed sweep computes the same chunks), recorded there for the
+    other processes, which wait for it. A ``requested`` size other than that of the
+    chunks already written is refused (:class:`SweepInputError`)."""
+    path = out / CHUNKING_FILE
+    if requested is not None:
+        if path.exists() and any((out / CHUNK_DIR).glob("rollouts-*-*.npz")):
+            had = json.loads(path.read_text())["chunk_size"]
+            if had != requested:
+                raise SweepInputError(f"{out} holds chunks of {had} rollouts of this sweep: "
+                                      f"resume with --chunk-size {had} (or without it), or "
+                                      f"use another --out")
+        size, why = requested, "--chunk-size"
+    elif pid != 0:
+        _wait_for(path.exists, f"process 0 to write {CHUNKING_FILE}", say)
+        rec = json.loads(path.read_text())
+        return rec["chunk_size"], rec["reason"]
+    elif path.exists():
+        rec = json.loads(path.read_text())
+        return rec["chunk_size"], f"{rec['reason']}; recorded in {CHUNKING_FILE}"
+    else:
+        size, why = estimate()
+    if pid == 0:
+        text = json.dumps({"chunk_size": size, "reason": why}) + "\n"
+        _atomic_write(path, lambda tmp: Path(tmp).write_text(text))
+    return size, why
+
+
 def run_sweep(loaded, defn: dict, out_dir, *, overwrite: bool = False, progress: bool = True,
               chunk: int | None = None, after_chunk=None, say=None) -> dict | None:
     """Run a checked definition into ``out_dir``: the chunks not yet there (this process's
     share), then (process 0) ``results.csv``, ``summary.json``, plots and the saved
-    trajectories. ``chunk``: rollouts per chunk (default :func:`chunk_size`);
+    trajectories. ``chunk``: rollouts per chunk (default: the size an earlier run of this
+    sweep recorded in ``chunks.json``, else process 0's :func:`chunk_size`; each device
+    count pads a chunk to a multiple of itself);
     ``after_chunk(start, stop)`` is called after each chunk is written; ``say`` prints a
     line (default stderr). Returns the summary (``None`` on processes other than 0)."""
     import jax
-    import jax.numpy as jnp
 
     say = say or (lambda s: print(s, file=sys.stderr))
     out = Path(out_dir)
     pid, pcount = jax.process_index(), jax.process_count()
+    program = build_program(loaded, defn)  # (its input errors before anything is written)
+    text = definition_text(defn)
     if pid == 0:
         prepare_out_dir(out, defn, overwrite)
-    else:
-        _wait_for(lambda: (out / DEFINITION_FILE).exists(), "process 0's sweep.json", say)
+    else:  # process 0 clears another sweep's chunks before it writes this definition
+        path = out / DEFINITION_FILE
+        _wait_for(lambda: path.exists() and path.read_text() == text,
+                  f"process 0 to write this sweep's {DEFINITION_FILE}", say)
     names, values = sweep_points(defn)
     _, program_rows = program_values(defn)
     n = len(values)
-    program = build_program(loaded, defn)
     metrics = METRICS[defn["scenario"]]
     mesh = device_mesh()
     ndev = mesh.devices.size
-    size, why = chunk_size(program, n, ndev, jax.default_backend(),
-                           _memory_bytes(jax.local_devices()[0]), chunk)
+    size, why = _chunking(out, pid, chunk, lambda: chunk_size(
+        program, n, ndev, jax.default_backend(), _memory_bytes(jax.local_devices()[0])), say)
     # every process splits all rollouts the same way, then skips what is already written
     done = _done(out, n)
     mine = [(a, b) for a, b in process_share(chunks_of(n, size), pid, pcount)
@@ -188,27 +246,20 @@ def run_sweep(loaded, defn: dict, out_dir, *, overwrite: bool = False, progress:
     say(f"sweep: {n} rollouts of {defn['scenario']}, {int(done.sum())} done before; chunks of "
         f"{size} ({why}) over {ndev} device(s), process {pid} of {pcount} runs "
         f"{len(mine)} chunk(s)")
-    fn = _compiled(program, mesh)
-    base = jax.device_put(program.base, jax.sharding.NamedSharding(
-        mesh, jax.sharding.PartitionSpec()))
     bar = None
     if progress and mine:
         from tqdm import tqdm
 
         bar = tqdm(total=sum(b - a for a, b in mine), unit="rollout", desc="sweep",
-                   file=sys.stderr)
+                   file=sys.stderr, bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} "
+                   "[{elapsed}<{remaining} left, {rate_noinv_fmt}]")
     t_start = _time.perf_counter()
-    ran, first = 0, None
+    first = None
     for a, b in mine:
         t0 = _time.perf_counter()
-        pad = size - (b - a)
-        vals = np.concatenate([program_rows[a:b], np.repeat(program_rows[b - 1:b], pad, 0)])
         eps = rollout_noise(defn["seed"], a, b, program.nv)
-        eps = np.concatenate([eps, np.repeat(eps[-1:], pad, 0)])
-        res = fn(base, jnp.asarray(vals, jnp.float32), jnp.asarray(eps, jnp.float32))
-        res = {k: np.asarray(v, np.float32)[:b - a] for k, v in res.items()}
+        res = run_rows(program, program_rows[a:b], eps, -(-size // ndev) * ndev, mesh)
         _atomic_write(_chunk_path(out, a, b), lambda tmp: _save_npz(tmp, res))
-        ran += b - a
         if first is None:
             first = (b - a, _time.perf_counter() - t0)
         if bar is not None:
@@ -217,18 +268,21 @@ def run_sweep(loaded, defn: dict, out_dir, *, overwrite: bool = False, progress:
             after_chunk(a, b)
     if bar is not None:
         bar.close()
-    wall = _time.perf_counter() - t_start
+    own_wall = _time.perf_counter() - t_start
     if pid != 0:
         return None
     _wait_for(lambda: _done(out, n).all(), "the other processes' chunks", say)
+    wall = _time.perf_counter() - t_start
+    ran = n - int(done.sum())  # by every process
     results = _load_results(out, n, metrics)
     status = outputs.rollout_status(results)
     table = outputs.results_csv(names, values, results, status)
     _atomic_write(out / "results.csv", lambda tmp: Path(tmp).write_text(table))
-    steady = (ran - first[0]) / (wall - first[1]) if first and ran > first[0] else None
+    own = sum(b - a for a, b in mine)
+    steady = (own - first[0]) / (own_wall - first[1]) if first and own > first[0] else None
     timing = {"wall_time_s": wall, "rollouts_run": ran,
               "first_chunk_s": first[1] if first else None,
-              "rollouts_per_s_after_first_chunk": steady,
+              "process0_rollouts_per_s_after_first_chunk": steady,
               "chunk_size": size, "chunk_size_reason": why, "sim_seconds": program.sim_seconds,
               "devices": [str(d) for d in jax.devices()], "device_count": jax.device_count(),
               "processes": pcount}
