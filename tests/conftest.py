@@ -1,13 +1,22 @@
 """Shared fixtures. The whole test session runs with float64 enabled (checks need it);
 tests that exercise float32 cast explicitly (``model.astype(jnp.float32)``).
 
+The session (and every command a test runs in a subprocess, which inherits the
+environment) compiles with XLA's fast CPU flags, :data:`FAST_COMPILE`: the tests run
+hundreds of short-lived programs, most of whose time is XLA's optimising compilation; at
+these flags the programs compute the same thing and compile in a fraction of the time.
+
 Models are loaded once per session: the MuJoCo/MJX/Pinocchio reference functions in
 ``jaxsim.mjx_bridge`` are cached per ``MjModel`` object, so sharing these objects shares the
 (slow) MJX compilations between test modules."""
 
+import os
 from pathlib import Path
 
-import jax
+FAST_COMPILE = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
+os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {FAST_COMPILE}".strip()
+
+import jax  # noqa: E402 (after XLA_FLAGS: XLA reads them when its backend starts)
 
 jax.config.update("jax_enable_x64", True)
 
@@ -36,18 +45,3 @@ def loaded_models():
         "icub": load_mjmodel(icub_urdf()),
     }
 
-
-FAST_COMPILE = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
-"""XLA flags for the tests that run a whole command in a subprocess: those compile a dozen
-short-lived programs each, and at these flags XLA's CPU backend compiles them in a fraction
-of the time (the programs compute the same thing; only their speed differs)."""
-
-
-@pytest.fixture
-def fast_compile_env():
-    """The environment for a subprocess with :data:`FAST_COMPILE` added to ``XLA_FLAGS``."""
-    import os
-
-    env = dict(os.environ)
-    env["XLA_FLAGS"] = f"{env.get('XLA_FLAGS', '')} {FAST_COMPILE}".strip()
-    return env

@@ -3,9 +3,9 @@ arm, mass and joint damping from 2x / 0.5x the truth, one 0.3 s MuJoCo C traject
 repeat of each tool) recovers the truth with mujoco.sysid, with our L-BFGS and with our
 exact Jacobian in MuJoCo's Levenberg–Marquardt, and writes every key the report reads.
 
-The script runs in a subprocess (it configures JAX globally); the XLA flags only shorten
-its compilations (about 70 s on 2 cores, most of it compiling ``tune.optimise``'s L-BFGS
-update)."""
+The script runs in a subprocess (it configures JAX globally) and inherits the session's
+fast-compile XLA flags (``conftest.py``); most of its time is compiling
+``tune.optimise``'s L-BFGS update."""
 
 import json
 import math
@@ -17,9 +17,9 @@ ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "experiments" / "identification_vs_mujoco_sysid.py"
 
 
-def test_quick_run_recovers_the_truth_with_every_tool(tmp_path, fast_compile_env):
+def test_quick_run_recovers_the_truth_with_every_tool(tmp_path):
     proc = subprocess.run([sys.executable, str(SCRIPT), "--out", str(tmp_path), "--quick"],
-                          cwd=ROOT, env=fast_compile_env, capture_output=True, text=True, timeout=900,
+                          cwd=ROOT, capture_output=True, text=True, timeout=900,
                           check=False)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-4000:]
     data = json.loads((tmp_path / "identification_vs_sysid.json").read_text())

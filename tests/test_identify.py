@@ -155,9 +155,9 @@ def test_nonfinite_gradient_stops_naming_iteration_and_parameter(tmp_path):
         assert np.all(np.isfinite(ck["x"]))
 
 
-def _cli(*args, env=None):
+def _cli(*args):
     r = subprocess.run([sys.executable, "-m", "jaxsim", *args], capture_output=True,
-                       text=True, env=env, timeout=900)
+                       text=True, timeout=900)
     return r.returncode, r.stdout, r.stderr
 
 
@@ -213,12 +213,12 @@ def _read(out):
     return summary
 
 
-def test_cli_synthetic_writes_the_outputs_and_the_params_run(tmp_path, fast_compile_env):
+def test_cli_synthetic_writes_the_outputs_and_the_params_run(tmp_path):
     out = tmp_path / "box"
     code, stdout, stderr = _cli("tune", "impedance", "--synthetic", "--case", "box",
                                 "--start", "0.3", "--duration", "0.3", "--iterations", "3",
                                 "--integrator", "euler", "--dt", "2.5e-4",
-                                "--quiet", "--out", str(out), env=fast_compile_env)
+                                "--quiet", "--out", str(out))
     assert code == 0, stderr
     s = _read(out)
     for key in ("loss_initial", "loss_final", "params_initial", "params_final", "iterations",
@@ -232,18 +232,18 @@ def test_cli_synthetic_writes_the_outputs_and_the_params_run(tmp_path, fast_comp
     xml.write_text(identify.synthetic_model("box").xml)
     code, _, stderr = _cli("simulate", str(xml), "--duration", "0.01", "--params",
                            str(out / "params.json"), "--quiet", "--out",
-                           str(tmp_path / "again.npz"), env=fast_compile_env)
+                           str(tmp_path / "again.npz"))
     assert code == 0, stderr
 
 
-def test_cli_against_mjx_reports_mismatch_before_and_after(tmp_path, fast_compile_env):
+def test_cli_against_mjx_reports_mismatch_before_and_after(tmp_path):
     xml = tmp_path / "box.xml"
     xml.write_text(identify.synthetic_model("box").xml)
     out = tmp_path / "mjx"
     code, stdout, stderr = _cli("tune", "impedance", "--against", "mjx", "--model", str(xml),
                                 "--duration", "0.3", "--iterations", "3", "--integrator",
                                 "euler", "--dt", "2.5e-4",
-                                "--quiet", "--out", str(out), env=fast_compile_env)
+                                "--quiet", "--out", str(out))
     assert code == 0, stderr
     s = _read(out)
     before, after = s["mismatch_initial"], s["mismatch_final"]

@@ -145,8 +145,8 @@ def test_two_processes_of_four_devices_give_the_same_table(drop_run, tmp_path):
     is needed: each runs its chunks on its own devices, files carry the results), each
     with four forced host devices; process 0 merges into the same ``results.csv``."""
     out = tmp_path / "sharded"
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
-               PYTHONPATH=str(REPO))
+    flags = f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=4"
+    env = dict(os.environ, XLA_FLAGS=flags.strip(), PYTHONPATH=str(REPO))
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
         port = sock.getsockname()[1]

@@ -462,17 +462,24 @@ def run_tuning(loaded, names=DEFAULT_GAINS, *, out_dir, train: int = 8, heldout:
     build_s = _time.perf_counter() - t_start
     dtype = jnp.asarray(defaults.w_com).dtype
 
-    base_terms, _ = evaluate(task, defaults, task.train, False)
-    scales = {k: float(jnp.mean(base_terms[k])) for k in ("zmp", "com", "effort")}
-
-    def loss(x):
+    def loss_and_terms(x, scales):
         terms, _ = batch_terms(task, to_gains(x), task.train)
-        return total_loss(terms, scales)
+        return total_loss(terms, scales), terms
 
-    value_and_grad = jax.jit(jax.value_and_grad(loss))
-    problem = tune.Problem(tuple(names), np.asarray(x0), lambda x: value_and_grad(
-        jnp.asarray(x, dtype)), loss, lambda x: _gain_values(to_gains(jnp.asarray(x, dtype)),
-                                                             names))
+    # the default gains' terms come from the program that takes the gradient, so that the
+    # default gains score exactly the weights plus their fall penalty
+    loss_terms_grad = jax.jit(jax.value_and_grad(loss_and_terms, has_aux=True))
+    unit = {k: 1.0 for k in ("zmp", "com", "effort")}
+    (_, base_terms), _ = loss_terms_grad(jnp.asarray(x0, dtype), unit)
+    scales = {k: float(jnp.mean(base_terms[k])) for k in unit}
+
+    def value_and_grad(x):
+        (value, _), grad = loss_terms_grad(jnp.asarray(x, dtype), scales)
+        return value, grad
+
+    problem = tune.Problem(tuple(names), np.asarray(x0), value_and_grad,
+                           lambda x: loss_and_terms(x, scales)[0],
+                           lambda x: _gain_values(to_gains(jnp.asarray(x, dtype)), names))
     definition = {"job": "gains", "model": loaded.source, "gains": list(names),
                   "train": train, "heldout": heldout, "horizon_steps": horizon_steps,
                   "iterations": iterations, "lr": lr, "seed": seed, "window": window,
