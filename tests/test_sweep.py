@@ -384,3 +384,23 @@ def test_larger_shoves_fall_more_often(tmp_path):
                                        + ["--out", str(soft)]), soft, progress=False)
     assert sweep.TRACES["walk"] == traces
     assert table(soft / "results.csv")[0]["com_tracking_rms"] != calm["com_tracking_rms"]
+
+
+def test_a_gait_value_reaches_the_walk_plan_without_recompiling(tmp_path):
+    """Two-step walks of step length 0.10 m and 0.16 m: the plan is built inside the
+    program from the swept gait value, and each walk travels in proportion to its step
+    length (two steps of length L: about 2 L); other lengths run in the same program."""
+    loaded = load_mjmodel("humanoid")
+    argv = ["sweep", "--scenario", "walk", "--grid", "step_length=0.10:0.16:2", "--steps", "2"]
+    out = tmp_path / "gait"
+    s = sweep.run_sweep(loaded, definition(argv + ["--out", str(out)]), out, progress=False)
+    rows = table(out / "results.csv")
+    assert s["counts"]["ok"] == 2
+    for r in rows:
+        assert abs(float(r["distance"]) / (2 * float(r["step_length"])) - 1) < 0.05, r
+    traces = sweep.TRACES["walk"]
+    other = tmp_path / "other"
+    sweep.run_sweep(loaded, definition(["sweep", "--scenario", "walk", "--grid",
+                                        "step_length=0.13:0.14:2", "--steps", "2",
+                                        "--out", str(other)]), other, progress=False)
+    assert sweep.TRACES["walk"] == traces
