@@ -487,7 +487,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="starting value of a fitted parameter (repeatable)")
     t.add_argument("--iterations", type=_positive_int, default=20, help="L-BFGS iterations (20)")
     t.add_argument("--lr", type=_positive_float, default=1.0,
-                   help="largest line-search step in log-parameters (1)")
+                   help="largest L-BFGS line-search step, a multiple of its direction "
+                   "(the first direction is the gradient in log-parameters) (1)")
     t.add_argument("--params", metavar="FILE", help="parameter file (JSON) of the model")
     t.add_argument("--integrator", choices=("euler", "implicit", "rk4", "rk4-mjx"),
                    default="rk4", help="our integrator for the fit (rk4)")
