@@ -296,6 +296,10 @@ def cmd_tune_impedance(args) -> int:
     jax.config.update("jax_enable_x64", True)
     from jaxsim import identify, sim
 
+    if args.optimizer == "lm" and (args.lr is not None or args.gradient != "forward"):
+        raise UsageError("--lr and --gradient reverse go with --optimizer lbfgs "
+                         "(Levenberg-Marquardt has no rate and uses the forward Jacobian)")
+    lr = 1.0 if args.lr is None else args.lr
     settings = identify.FitSettings(integrator=args.integrator, max_dt=args.dt,
                                     window=args.window, gradient=args.gradient,
                                     use_force=args.use_force)
@@ -310,8 +314,9 @@ def cmd_tune_impedance(args) -> int:
         starts = _starts(args.start)
         out = _check_out_dir(args.out)
         summary = identify.run_synthetic(cases, starts, out, settings=settings, fit=fit,
-                                         iterations=args.iterations, lr=args.lr,
-                                         duration=args.duration, progress=not args.quiet)
+                                         iterations=args.iterations, lr=lr,
+                                         duration=args.duration, progress=not args.quiet,
+                                         optimizer=args.optimizer)
     else:
         if args.against:
             if not args.model:
@@ -328,8 +333,8 @@ def cmd_tune_impedance(args) -> int:
             identify.check_job(ref.loaded, fit or identify.FIT_DEFAULT, settings, init, params)
         summary = identify.run_fit(ref, fit or identify.FIT_DEFAULT, settings=settings,
                                    out_dir=out, init=init, params=params,
-                                   iterations=args.iterations, lr=args.lr,
-                                   progress=not args.quiet)
+                                   iterations=args.iterations, lr=lr,
+                                   progress=not args.quiet, optimizer=args.optimizer)
     print(json.dumps(summary, indent=2))
     print(f"summary: {out / 'summary.json'}")
     return 0
@@ -485,10 +490,15 @@ def build_parser() -> argparse.ArgumentParser:
                    "frictionloss[:JOINT], mass:BODY)")
     t.add_argument("--init", action="append", metavar="NAME=VALUE",
                    help="starting value of a fitted parameter (repeatable)")
-    t.add_argument("--iterations", type=_positive_int, default=20, help="L-BFGS iterations (20)")
-    t.add_argument("--lr", type=_positive_float, default=1.0,
-                   help="largest L-BFGS line-search step, a multiple of its direction "
-                   "(the first direction is the gradient in log-parameters) (1)")
+    t.add_argument("--optimizer", choices=("lm", "lbfgs"), default="lm",
+                   help="lm: Levenberg-Marquardt on the residual with its exact Jacobian; "
+                   "lbfgs: optax L-BFGS on the loss (lm)")
+    t.add_argument("--iterations", type=_positive_int, default=20,
+                   help="most iterations (20; lm stops early once no step lowers the loss)")
+    t.add_argument("--lr", type=_positive_float, default=None,
+                   help="with --optimizer lbfgs: its largest line-search step, a multiple "
+                   "of its direction (the first direction is the gradient in "
+                   "log-parameters) (1)")
     t.add_argument("--params", metavar="FILE", help="parameter file (JSON) of the model")
     t.add_argument("--integrator", choices=("euler", "implicit", "rk4", "rk4-mjx"),
                    default="rk4", help="our integrator for the fit (rk4)")
@@ -497,7 +507,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--window", type=_positive_float, default=0.05,
                    help="multiple-shooting window (s, 0.05; a huge value: single shooting)")
     t.add_argument("--gradient", choices=("forward", "reverse"), default="forward",
-                   help="how gradients are taken (forward)")
+                   help="with --optimizer lbfgs: how its gradient is taken (forward; lm "
+                   "always uses the forward-mode Jacobian)")
     t.add_argument("--use-force", action="store_true",
                    help="also fit the reference's contact_force")
     t.add_argument("--quiet", action="store_true", help="no progress bar")

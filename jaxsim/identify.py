@@ -26,6 +26,11 @@ Gradients are exact: forward mode (``jax.jacfwd`` of the residual, one batched p
 few parameters) gives the residual Jacobian ``J`` and ``∇loss = 2 Jᵀ r / (m σ²)``;
 ``gradient="reverse"`` takes ``jax.grad`` through the rollouts instead
 (``experiments/tuning_gradient_cost.py --job drop --mode forward|reverse`` times both).
+The default optimiser is Levenberg–Marquardt on ``r`` with that ``J``
+(:func:`jaxsim.tune.levenberg_marquardt_step`): the problem is a small nonlinear least
+squares, and the damped Gauss–Newton step is scaled right from the first iteration, where
+L-BFGS's first step is the bare gradient (``optimizer="lbfgs"`` keeps it, with
+``gradient`` choosing how its gradient is taken).
 At the optimum the Gauss–Newton covariance of the log-parameters ``s² (JᵀJ)⁻¹``, ``s² =
 ‖r‖²/(m − p)``, gives each parameter's 95 % confidence half-width ``1.96 θ √Cov_ii`` (delta
 method) and the parameters' correlation matrix: a parameter the motion does not determine
@@ -47,7 +52,7 @@ from jaxsim import dynamics, integrate, kinematics, runfile, sim, spatial
 from jaxsim import terrain as terrain_lib
 from jaxsim.load import LoadedModel, load_mjmodel, load_mjmodel_from_xml_string
 from jaxsim.model import from_mjmodel
-from jaxsim.tune import Problem, TuneInputError
+from jaxsim.tune import LeastSquares, Problem, TuneInputError
 from jaxsim.types import JointType
 
 SIGMA = 1e-3
@@ -413,9 +418,22 @@ def residual_fn(setup: Setup, refs):
     return residual
 
 
+def residual_and_jacobian_fn(residual):
+    """``x (p,) -> (r (m,), J (m, p))`` of a residual function: one forward-mode program,
+    a tangent per parameter (``vmap`` of ``jax.jvp``), the residual computed once."""
+
+    def residual_and_jacobian(x):
+        jvp = lambda t: jax.jvp(residual, (x,), (t,))
+        return jax.vmap(jvp, out_axes=(None, 1))(jnp.eye(x.shape[0], dtype=x.dtype))
+
+    return residual_and_jacobian
+
+
 def make_problem(setup: Setup, refs, x0) -> Problem:
     """The :class:`jaxsim.tune.Problem` of fitting ``refs`` (one :class:`Reference` or a
-    list) from log-parameters ``x0``."""
+    list) from log-parameters ``x0``, with its residual and exact Jacobian
+    (:class:`jaxsim.tune.LeastSquares`) for Levenberg–Marquardt and the gradient of
+    ``settings.gradient`` for L-BFGS."""
     residual = residual_fn(setup, refs)
     scale = 1.0 / SIGMA ** 2
 
@@ -437,22 +455,22 @@ def make_problem(setup: Setup, refs, x0) -> Problem:
             return loss_of(residual(x))
 
     value_and_grad = jax.jit(jax.value_and_grad(loss))
+    least_squares = LeastSquares(jax.jit(residual),
+                                 jax.jit(residual_and_jacobian_fn(residual)), scale)
     return Problem(setup.names, np.asarray(x0, np.float64), value_and_grad, loss,
-                   lambda x: dict(zip(setup.names, np.exp(np.asarray(x, np.float64)).tolist())))
+                   lambda x: dict(zip(setup.names, np.exp(np.asarray(x, np.float64)).tolist())),
+                   least_squares)
 
 
-def uncertainty(setup: Setup, refs, x) -> dict:
+def uncertainty(setup: Setup, refs, x, residual_and_jacobian=None) -> dict:
     """Gauss–Newton statistics at log-parameters ``x``: ``ci95`` {name: 95 % half-width in
     the parameter's units}, ``correlation`` (p, p) nested lists, ``residual_rms_m``, and
-    ``determined`` {name: bool} (a half-width below the value)."""
-    residual = residual_fn(setup, refs)
-    x = jnp.asarray(x)
-
-    def residual_and_jacobian(z):  # one program: a tangent per parameter, r computed once
-        jvp = lambda t: jax.jvp(residual, (z,), (t,))
-        return jax.vmap(jvp, out_axes=(None, 1))(jnp.eye(z.shape[0], dtype=z.dtype))
-
-    r, J = jax.jit(residual_and_jacobian)(x)
+    ``determined`` {name: bool} (a half-width below the value). ``residual_and_jacobian``:
+    the jitted ``x -> (r, J)`` of these ``refs`` if compiled already (a problem's
+    :class:`jaxsim.tune.LeastSquares`)."""
+    if residual_and_jacobian is None:
+        residual_and_jacobian = jax.jit(residual_and_jacobian_fn(residual_fn(setup, refs)))
+    r, J = residual_and_jacobian(jnp.asarray(x))
     r, J = np.asarray(r, np.float64), np.asarray(J, np.float64)
     m, p = J.shape
     s2 = float(r @ r) / max(m - p, 1)
@@ -827,7 +845,7 @@ def run_fit(ref: Reference, names, *, settings: FitSettings, out_dir, init: dict
             params: dict | None = None, iterations: int = 30, lr: float = 1.0,
             truth: dict | None = None, heldout: Reference | None = None,
             progress: bool = True, desc: str = "identifying",
-            prepared: tuple[Setup, Problem] | None = None) -> dict:
+            prepared: tuple[Setup, Problem] | None = None, optimizer: str = "lm") -> dict:
     """Fit ``names`` to ``ref`` and write the job's outputs into ``out_dir``:
     ``summary.json``, ``params.json`` (the ``--params`` format: the given ``params`` with
     the fitted values), ``loss.png``, ``fit.png`` (reference, start and fit),
@@ -835,8 +853,9 @@ def run_fit(ref: Reference, names, *, settings: FitSettings, out_dir, init: dict
     (resumed by a rerun). ``truth`` (synthetic references) adds ``rel_error``; ``heldout``
     (a motion the fit did not see) adds its mismatch before and after. ``prepared``: the
     ``(setup, problem)`` of this ``ref``, ``names``, ``settings`` and ``params`` built
-    earlier (fits from several starts then share their compiled programs). Returns the
-    summary."""
+    earlier (fits from several starts then share their compiled programs). ``optimizer``:
+    ``"lm"`` (Levenberg–Marquardt on the residual, ``lr`` unused) or ``"lbfgs"`` (``lr``
+    its largest step), :mod:`jaxsim.tune`. Returns the summary."""
     from jaxsim import tune
 
     out = Path(out_dir)
@@ -846,24 +865,26 @@ def run_fit(ref: Reference, names, *, settings: FitSettings, out_dir, init: dict
     x0 = np.log([start[n] for n in setup.names])
     definition = {"job": "impedance", "reference": ref.source, "fit": list(setup.names),
                   "start": start, "settings": dataclasses.asdict(settings),
-                  "params": params or {}, "iterations": iterations, "lr": lr,
+                  "params": params or {}, "iterations": iterations, "optimizer": optimizer,
+                  "lr": None if optimizer == "lm" else lr,
                   "samples": len(ref.time), "qpos_sum": float(np.sum(ref.qpos))}
     problem = (dataclasses.replace(prepared[1], x0=np.asarray(x0, np.float64)) if prepared
                else make_problem(setup, ref, x0))
-    history = tune.optimise(problem, optimizer="lbfgs", iterations=iterations, lr=lr,
+    history = tune.optimise(problem, optimizer=optimizer, iterations=iterations, lr=lr,
                             out_dir=out, definition=definition, progress=progress, desc=desc)
     final = problem.to_values(history.x)
-    stats = uncertainty(setup, ref, history.x)
+    stats = uncertainty(setup, ref, history.x, problem.least_squares.residual_and_jacobian)
     runs = {"start": simulate_reference(setup, ref, start),
             "fit": simulate_reference(setup, ref, final)}
     summary = {
         "job": "impedance", "reference": ref.source, "fit": list(setup.names),
-        "optimizer": "lbfgs", "gradient": settings.gradient,
+        "optimizer": optimizer, "gradient": "forward" if optimizer == "lm" else settings.gradient,
         "settings": {**dataclasses.asdict(settings), "dt": setup.dt,
                      "window_samples": setup.length},
         "loss_initial": float(history.losses[0]), "loss_final": float(history.losses[-1]),
         "params_initial": start, "params_final": final,
-        "iterations": int(history.iterations), "wall_time_s": float(history.wall_time_s),
+        "iterations": int(history.iterations), "converged": bool(history.converged),
+        "wall_time_s": float(history.wall_time_s),
         "ci95": stats["ci95"], "determined": stats["determined"],
         "correlation": {"names": list(setup.names), "matrix": stats["correlation"]},
         "residual_rms_m": stats["residual_rms_m"],
@@ -898,7 +919,7 @@ def run_fit(ref: Reference, names, *, settings: FitSettings, out_dir, init: dict
 
 def run_synthetic(cases, starts, out_dir, *, settings: FitSettings, fit=None,
                   iterations: int = 30, lr: float = 1.0, duration: float | None = None,
-                  progress: bool = True) -> dict:
+                  progress: bool = True, optimizer: str = "lm") -> dict:
     """``jaxsim tune impedance --synthetic``: for every case (:data:`SYNTHETIC_CASES`) and
     start (a factor on every true value), fit the case's parameters (default: those of
     :data:`SYNTHETIC_TRUTH`; ``fit`` names a subset) to its reference and check the fit on
@@ -906,7 +927,8 @@ def run_synthetic(cases, starts, out_dir, *, settings: FitSettings, fit=None,
     ``out_dir``; several write them into ``out_dir/<case>-<start>x/`` and a summary of all
     into ``out_dir/summary.json`` (``max_abs_rel_error``, per fit ``rel_error``,
     ``ci95``, losses, iterations, times, held-out mismatch). ``duration``: the references'
-    length (s; ``None``: each case's own, :func:`synthetic_reference`)."""
+    length (s; ``None``: each case's own, :func:`synthetic_reference`); ``optimizer`` as
+    in :func:`run_fit`."""
     from jaxsim import tune
 
     jobs = [(c, s) for c in cases for s in starts]
@@ -932,16 +954,18 @@ def run_synthetic(cases, starts, out_dir, *, settings: FitSettings, fit=None,
         s = run_fit(ref, names, settings=settings, out_dir=sub,
                     init={n: factor * truth[n] for n in names}, params={"contact": fixed},
                     iterations=iterations, lr=lr, truth=truth, heldout=held,
-                    progress=progress, desc=label, prepared=setup_problem)
+                    progress=progress, desc=label, prepared=setup_problem,
+                    optimizer=optimizer)
         if len(jobs) == 1:
             return s
         fits[label] = {k: s[k] for k in ("rel_error", "params_initial", "params_final",
                                          "truth", "ci95", "loss_initial", "loss_final",
-                                         "iterations", "wall_time_s", "mismatch_final",
+                                         "iterations", "converged", "wall_time_s",
+                                         "mismatch_final",
                                          "heldout_mismatch_initial", "heldout_mismatch_final")}
     worst = max(abs(e) for f in fits.values() for e in f["rel_error"].values())
     summary = {"job": "impedance", "reference": "synthetic", "cases": list(cases),
-               "starts": list(starts), "max_abs_rel_error": worst,
+               "starts": list(starts), "optimizer": optimizer, "max_abs_rel_error": worst,
                "settings": dataclasses.asdict(settings), "fits": fits}
     tune.write_json(Path(out_dir) / "summary.json", summary)
     return summary

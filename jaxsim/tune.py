@@ -2,13 +2,21 @@
 
 A tuning job is a :class:`Problem`: named parameters, a starting point ``x0`` in
 *optimisation coordinates* (the jobs use logarithms, so that every parameter stays
-positive), a jitted ``value_and_grad(x) -> (loss, gradient)`` and the map back to
-parameter values. :func:`optimise` runs an optax optimiser on it for a fixed number of
-iterations:
+positive), a jitted ``value_and_grad(x) -> (loss, gradient)``, the map back to parameter
+values and, for a least-squares loss, its residual and exact Jacobian
+(:class:`LeastSquares`). :func:`optimise` runs one of three optimisers on it:
 
-* ``"lbfgs"`` (:func:`optax.lbfgs`, zoom line search): for smooth, deterministic losses of
-  a few parameters (identification), where curvature information and a line search that
-  guarantees decrease matter more than the cost per iteration;
+* ``"lm"`` (Levenberg–Marquardt, :func:`levenberg_marquardt_step`): for least-squares
+  losses of a few parameters (identification). Each step solves the damped Gauss–Newton
+  system with the exact Jacobian, so its length and direction follow the residual's
+  curvature from the first iteration; it stops early once no step lowers the loss. Optax
+  has no least-squares solver, so this one is ours (Nielsen's damping update, Marquardt's
+  diagonal scaling).
+* ``"lbfgs"`` (:func:`optax.lbfgs`, zoom line search): for smooth, deterministic losses
+  that are not sums of squares. On the identification losses it needs a good first step:
+  its first direction is the bare gradient, and where that is short (the slide case's
+  0.3x start) the line search, capped at ``lr``, cannot meet its curvature condition and
+  the curvature pairs it stores mislead the later steps;
 * ``"adam"`` (:func:`optax.adam`, constant rate): for losses averaged over sampled
   conditions (gain tuning), whose gradients are noisy, whose scale changes over the run
   and whose curvature a few dozen iterations cannot estimate.
@@ -39,7 +47,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-OPTIMIZERS = ("lbfgs", "adam")
+OPTIMIZERS = ("lm", "lbfgs", "adam")
 CHECKPOINT = "checkpoint.npz"
 
 
@@ -49,6 +57,23 @@ class TuneInputError(ValueError):
 
 class TuneDiverged(RuntimeError):
     """A non-finite loss or gradient (the message names the iteration and parameter)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class LeastSquares:
+    """A loss that is a scaled mean of squared residuals, ``loss(x) = scale · mean_i
+    r_i(x)²``.
+
+    Attributes:
+      residual: ``x (n,) -> r (m,)``, jitted (the Levenberg–Marquardt trial steps).
+      residual_and_jacobian: ``x (n,) -> (r (m,), J (m, n))``, jitted, ``J = ∂r/∂x``
+        exact.
+      scale: the factor on the mean square (1 / residual unit²).
+    """
+
+    residual: Callable
+    residual_and_jacobian: Callable
+    scale: float
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,6 +88,8 @@ class Problem:
       value: ``x -> loss`` (the L-BFGS line search evaluates it; same function as the
         first output of ``value_and_grad``), traceable.
       to_values: ``x (n,) numpy -> {name: value}`` in the parameters' own units.
+      least_squares: the loss as residuals (:class:`LeastSquares`; needed by ``"lm"``),
+        or ``None``.
     """
 
     names: tuple[str, ...]
@@ -70,6 +97,7 @@ class Problem:
     value_and_grad: Callable
     value: Callable
     to_values: Callable
+    least_squares: LeastSquares | None = None
 
 
 @dataclasses.dataclass
@@ -84,6 +112,8 @@ class History:
       iterations: k, the iterations run.
       wall_time_s: seconds spent in iterations (this process and the resumed ones).
       resumed_from: the iteration a checkpoint resumed from (0 for a fresh start).
+      converged: ``"lm"`` stopped before ``iterations`` because no step lowered the loss
+        further (:func:`levenberg_marquardt_step`).
     """
 
     x: np.ndarray
@@ -93,12 +123,61 @@ class History:
     iterations: int
     wall_time_s: float
     resumed_from: int = 0
+    converged: bool = False
+
+
+LM_INITIAL_DAMPING = 1e-3
+"""Levenberg–Marquardt's starting damping λ, relative to diag(JᵀJ)."""
+LM_MAX_DAMPING = 1e16
+"""Damping at which Levenberg–Marquardt gives up: no step of any length lowers the loss."""
+LM_STEP_TOL = 1e-10
+"""An accepted step that changes no coordinate by more than this ends the run (converged)."""
+
+
+def levenberg_marquardt_step(residual: Callable, x, r, J, damping: float, factor: float):
+    """One Levenberg–Marquardt iteration on ``0.5 ‖r(x)‖²``.
+
+    Solves ``(JᵀJ + λ D) δ = −Jᵀr`` (``D = diag(JᵀJ)``, floored so that a parameter the
+    residual does not see cannot make the system singular), evaluates ``r(x + δ)`` and
+    accepts the step when the loss falls; the gain ratio ρ of actual to predicted
+    decrease then sets ``λ ← λ max(1/3, 1 − (2ρ − 1)³)`` (Nielsen). A rejected step (a
+    rise, or a non-finite residual) multiplies λ by ``factor`` and doubles ``factor`` and
+    is tried again, until a step is accepted or λ exceeds :data:`LM_MAX_DAMPING`.
+
+    Args:
+      residual: ``x (n,) -> r (m,)``.
+      x: (n,) current point; ``r`` (m,) and ``J`` (m, n) the residual and Jacobian there.
+      damping, factor: λ and its growth factor from the previous iteration (start:
+        :data:`LM_INITIAL_DAMPING`, 2).
+
+    Returns:
+      ``(x_new, damping, factor, converged)``: ``converged`` when no step lowered the loss
+      (``x_new = x``) or the accepted step is below :data:`LM_STEP_TOL`.
+    """
+    x, r, J = (np.asarray(a, np.float64) for a in (x, r, J))
+    A, g = J.T @ J, J.T @ r
+    d = np.diag(A)
+    d = np.maximum(d, 1e-12 * max(float(np.max(d, initial=0.0)), 1e-300))
+    cost = 0.5 * float(r @ r)
+    while damping <= LM_MAX_DAMPING:
+        step = np.linalg.solve(A + damping * np.diag(d), -g)
+        predicted = 0.5 * float(step @ (damping * d * step - g))
+        r_new = np.asarray(residual(jnp.asarray(x + step)), np.float64)
+        actual = cost - 0.5 * float(r_new @ r_new) if np.all(np.isfinite(r_new)) else -np.inf
+        if actual > 0.0 and predicted > 0.0:
+            rho = actual / predicted
+            damping *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+            return x + step, damping, 2.0, bool(np.max(np.abs(step)) < LM_STEP_TOL)
+        damping *= factor
+        factor *= 2.0
+    return x, damping, factor, True
 
 
 def make_optimizer(name: str, lr: float) -> optax.GradientTransformationExtraArgs:
-    """The optax optimiser ``name`` (:data:`OPTIMIZERS`) with step ``lr``: Adam's learning
-    rate, or L-BFGS's largest line-search step (its first trial step is 1 in the scaled
-    quasi-Newton direction)."""
+    """The optax optimiser ``name`` (``"lbfgs"`` or ``"adam"``) with step ``lr``: Adam's
+    learning rate, or L-BFGS's largest line-search step (its first trial step is 1 in the
+    scaled quasi-Newton direction). ``"lm"`` is not an optax optimiser
+    (:func:`levenberg_marquardt_step`)."""
     if name == "adam":
         return optax.adam(lr)
     if name == "lbfgs":
@@ -185,29 +264,49 @@ def _compiled_update(optimizer: str, lr: float, value: Callable):
 
 def optimise(problem: Problem, *, optimizer: str, iterations: int, lr: float, out_dir,
              definition: dict, progress: bool = True, desc: str = "tuning") -> History:
-    """Run ``iterations`` steps of ``optimizer`` on ``problem``, checkpointing into
-    ``out_dir`` after each one and resuming from a checkpoint of the same ``definition``
-    (a JSON-able dict of everything that defines the job). See the module docstring.
+    """Run up to ``iterations`` steps of ``optimizer`` (:data:`OPTIMIZERS`) on ``problem``,
+    checkpointing into ``out_dir`` after each one and resuming from a checkpoint of the
+    same ``definition`` (a JSON-able dict of everything that defines the job). ``lr``:
+    Adam's rate or L-BFGS's largest step (``"lm"`` has none: its damping adapts). See the
+    module docstring.
 
-    Raises :class:`TuneDiverged` on a non-finite loss or gradient (the checkpoint of the
-    last good iteration stays in ``out_dir``)."""
-    opt, update = _compiled_update(optimizer, lr, problem.value)
+    Raises :class:`TuneInputError` for an unknown optimiser or ``"lm"`` on a problem
+    without residuals, and :class:`TuneDiverged` on a non-finite loss or gradient (the
+    checkpoint of the last good iteration stays in ``out_dir``)."""
+    ls = problem.least_squares
+    if optimizer == "lm":
+        if ls is None:
+            raise TuneInputError("the Levenberg-Marquardt optimizer needs a least-squares "
+                                 "loss; use lbfgs or adam")
+        state = (np.asarray(LM_INITIAL_DAMPING), np.asarray(2.0))
+    else:
+        opt, update = _compiled_update(optimizer, lr, problem.value)
+        state = _strong(opt.init(jnp.asarray(problem.x0)))
     x = jnp.asarray(problem.x0)
-    state = _strong(opt.init(x))
     treedef = jax.tree_util.tree_structure(state)
-    losses, gnorms, xs, wall, start = [], [], [], 0.0, 0
+    losses, gnorms, xs, wall, start, converged = [], [], [], 0.0, 0, False
     ck = load_checkpoint(out_dir, definition)
     if ck is not None:
         start = int(ck["iteration"])
         x = jnp.asarray(ck["x"], x.dtype)
-        leaves = [jnp.asarray(ck[f"opt_{i}"]) for i in range(treedef.num_leaves)]
+        leaves = [(np.asarray if optimizer == "lm" else jnp.asarray)(ck[f"opt_{i}"])
+                  for i in range(treedef.num_leaves)]
         state = jax.tree_util.tree_unflatten(treedef, leaves)
         losses, gnorms = list(ck["losses"]), list(ck["grad_norms"])
         xs, wall = list(ck["xs"]), float(ck["wall_time_s"])
+        converged = bool(ck["converged"])
 
     def evaluate(z, k):
-        value, grad = problem.value_and_grad(z)
-        value, grad = float(value), np.asarray(grad, np.float64)
+        """Loss, gradient and (for ``"lm"``) the residual and Jacobian at ``z``."""
+        aux = None
+        if optimizer == "lm":
+            r, J = (np.asarray(a, np.float64) for a in ls.residual_and_jacobian(z))
+            value = ls.scale * float(np.mean(r * r))
+            grad = 2.0 * ls.scale * (J.T @ r) / r.shape[0]
+            aux = (r, J)
+        else:
+            value, grad = problem.value_and_grad(z)
+            value, grad = float(value), np.asarray(grad, np.float64)
         if not np.isfinite(value):
             raise TuneDiverged(f"non-finite loss at iteration {k}; the last good "
                                f"parameters are in {Path(out_dir) / CHECKPOINT}")
@@ -216,12 +315,21 @@ def optimise(problem: Problem, *, optimizer: str, iterations: int, lr: float, ou
             raise TuneDiverged(f"non-finite gradient at iteration {k} for parameter "
                                f"{problem.names[bad[0]]!r}; the last good parameters are "
                                f"in {Path(out_dir) / CHECKPOINT}")
-        return value, grad
+        return value, grad, aux
+
+    def step(z, st, value, grad, aux):
+        if optimizer == "lm":
+            z_new, damping, factor, done = levenberg_marquardt_step(
+                ls.residual, z, *aux, float(st[0]), float(st[1]))
+            return jnp.asarray(z_new, z.dtype), (np.asarray(damping), np.asarray(factor)), done
+        z_new, st_new = update(z, st, jnp.asarray(value, z.dtype), jnp.asarray(grad, z.dtype))
+        return z_new, st_new, False
 
     def save(k):
         _atomic_savez(Path(out_dir) / CHECKPOINT, iteration=np.asarray(k), x=np.asarray(x),
                       losses=np.asarray(losses), grad_norms=np.asarray(gnorms),
                       xs=np.asarray(xs).reshape(len(xs), -1), wall_time_s=np.asarray(wall),
+                      converged=np.asarray(converged),
                       definition=np.asarray(_canonical(definition)),
                       **{f"opt_{i}": np.asarray(leaf)
                          for i, leaf in enumerate(jax.tree_util.tree_leaves(state))})
@@ -232,22 +340,24 @@ def optimise(problem: Problem, *, optimizer: str, iterations: int, lr: float, ou
 
         bar = tqdm(total=iterations, initial=start, desc=desc, unit="it")
     t_last = _time.perf_counter()
+    done = start
     try:
         for k in range(start, iterations):
+            if converged:
+                break
             t0 = _time.perf_counter()
-            value, grad = evaluate(x, k)
+            value, grad, aux = evaluate(x, k)
             if len(losses) == k:  # not yet recorded by a resumed run
                 losses.append(value)
                 gnorms.append(float(np.linalg.norm(grad)))
                 xs.append(np.asarray(x, np.float64))
-            x_new, state_new = update(x, state, jnp.asarray(value, x.dtype),
-                                      jnp.asarray(grad, x.dtype))
+            x_new, state_new, converged = step(x, state, value, grad, aux)
             x_np = np.asarray(x_new)
             if not np.all(np.isfinite(x_np)):
                 i = int(np.flatnonzero(~np.isfinite(x_np))[0])
                 raise TuneDiverged(f"the update at iteration {k} made parameter "
                                    f"{problem.names[i]!r} non-finite")
-            x, state = x_new, state_new
+            x, state, done = x_new, state_new, k + 1
             wall += _time.perf_counter() - t0
             save(k + 1)
             if bar is not None:
@@ -256,19 +366,19 @@ def optimise(problem: Problem, *, optimizer: str, iterations: int, lr: float, ou
                                 its=f"{1.0 / max(now - t_last, 1e-9):.2f}")
                 t_last = now
                 bar.update(1)
-        if len(losses) == iterations:  # the final point's loss
+        if len(losses) == done:  # the final point's loss
             t0 = _time.perf_counter()
-            value, grad = evaluate(x, iterations)
+            value, grad, _ = evaluate(x, done)
             losses.append(value)
             gnorms.append(float(np.linalg.norm(grad)))
             xs.append(np.asarray(x, np.float64))
             wall += _time.perf_counter() - t0
-            save(iterations)
+            save(done)
     finally:
         if bar is not None:
             bar.close()
     return History(np.asarray(x, np.float64), np.asarray(losses), np.asarray(gnorms),
-                   np.asarray(xs).reshape(len(xs), -1), iterations, wall, start)
+                   np.asarray(xs).reshape(len(xs), -1), done, wall, start, converged)
 
 
 def plot_losses(path, curves: dict, title: str, ylabel: str = "loss") -> Path:

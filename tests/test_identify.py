@@ -6,7 +6,7 @@
   the time of RK4's);
 * the Gauss-Newton statistics flag a parameter the motion does not determine (μs on a
   vertical drop: no tangential load) and determine K and D;
-* the optimisation loop (both optimisers, on a cheap loss: the loop is the part both jobs
+* the optimisation loop (every optimiser, on a cheap loss: the loop is the part both jobs
   share) resumes after an interrupt and ends with the same parameters as an
   uninterrupted run; a checkpoint of another definition is refused; a non-finite
   gradient stops with the iteration and the parameter named and keeps the last good
@@ -46,14 +46,16 @@ def box_fit(box_ref):
 
 
 def test_short_identification_recovers_stiffness_and_damping(box_fit, tmp_path):
+    """Levenberg-Marquardt (the command's default) from 0.3x: every accepted step lowers
+    the loss, and the fit ends within 5 % of the truth."""
     setup, problem, truth = box_fit
-    h = tune.optimise(problem, optimizer="lbfgs", iterations=15, lr=1.0, out_dir=tmp_path,
+    h = tune.optimise(problem, optimizer="lm", iterations=15, lr=1.0, out_dir=tmp_path,
                       definition={"test": "recover"}, progress=False)
     values = problem.to_values(h.x)
     for n in ("stiffness", "damping"):
         assert abs(values[n] / truth[n] - 1) < 0.05, (n, values[n], truth[n])
     assert h.losses[-1] < 1e-2 * h.losses[0]
-    assert np.all(np.diff(h.losses) <= 1e-12 * h.losses[0])  # the line search never rises
+    assert np.all(np.diff(h.losses) <= 0.0)
 
 
 def test_uncertainty_flags_what_a_drop_does_not_determine(box_ref):
@@ -95,25 +97,38 @@ def _interrupted(problem, after: int):
             raise KeyboardInterrupt
         return problem.value_and_grad(x)
 
-    return dataclasses.replace(problem, value_and_grad=value_and_grad)
+    def residual_and_jacobian(x):
+        calls["n"] += 1
+        if calls["n"] > after:
+            raise KeyboardInterrupt
+        return problem.least_squares.residual_and_jacobian(x)
+
+    ls = dataclasses.replace(problem.least_squares, residual_and_jacobian=residual_and_jacobian)
+    return dataclasses.replace(problem, value_and_grad=value_and_grad, least_squares=ls)
 
 
 def _rosenbrock_problem():
-    """A curved valley (minimum at (1, 1)) on which L-BFGS and Adam both take steps of
-    changing length and direction, so that a resume must restore the optimiser's state,
-    not only the point."""
+    """A curved valley (minimum at (1, 1)) on which every optimiser takes steps of changing
+    length and direction (Levenberg-Marquardt's damping changes too), so that a resume must
+    restore the optimiser's state, not only the point. As least squares: r = (1 - a,
+    √10 (b - a²)), loss = r₁² + r₂² = 2 mean(r²)."""
+
+    def residual(x):
+        return jnp.stack([1.0 - x[0], jnp.sqrt(10.0) * (x[1] - x[0] ** 2)])
 
     def value(x):
-        return (1.0 - x[0]) ** 2 + 10.0 * (x[1] - x[0] ** 2) ** 2
+        return jnp.sum(residual(x) ** 2)
 
+    ls = tune.LeastSquares(jax.jit(residual), jax.jit(
+        lambda x: (residual(x), jax.jacfwd(residual)(x))), 2.0)
     return tune.Problem(("a", "b"), np.array([-1.2, 1.0]), jax.jit(jax.value_and_grad(value)),
-                        jax.jit(value), lambda x: {"a": float(x[0]), "b": float(x[1])})
+                        jax.jit(value), lambda x: {"a": float(x[0]), "b": float(x[1])}, ls)
 
 
 @pytest.mark.parametrize("optimizer", tune.OPTIMIZERS)
 def test_resume_after_interrupt_gives_the_same_parameters(optimizer, tmp_path):
     """The loop is the same for both jobs, so it is tested on a cheap loss: cut after 3 of
-    6 iterations, the rerun resumes at 3 and ends bit for bit where an uninterrupted run
+    6 iterations (Levenberg-Marquardt does not converge on it in 6), the rerun resumes at 3 and ends bit for bit where an uninterrupted run
     does; a checkpoint of another definition is refused."""
     problem = _rosenbrock_problem()
     kw = dict(optimizer=optimizer, iterations=6, lr=0.5 if optimizer == "adam" else 1.0,
@@ -175,14 +190,16 @@ def _pendulum_run(path):
 
 
 @pytest.mark.parametrize("case", ["unknown_param", "nonpositive_init", "no_qpos",
-                                  "no_model_xml", "no_contact_points", "mu_on_box_sweep"])
+                                  "no_model_xml", "no_contact_points", "mu_on_box_sweep",
+                                  "lr_with_lm"])
 def test_bad_input_is_one_line_exit_2_nothing_written(case, tmp_path, box_ref):
     ref_path = tmp_path / "ref.npz"
     runfile.write_run(ref_path, box_ref.run_arrays())
     args = ["tune", "impedance", "--reference", str(ref_path)]
     want = {"unknown_param": "'foo'", "nonpositive_init": "must start > 0",
             "no_qpos": "no qpos", "no_model_xml": "no model_xml",
-            "no_contact_points": "no contact points", "mu_on_box_sweep": "fits"}[case]
+            "no_contact_points": "no contact points", "mu_on_box_sweep": "fits",
+            "lr_with_lm": "--optimizer lbfgs"}[case]
     if case == "unknown_param":
         args += ["--fit", "stiffness,foo"]
     elif case == "nonpositive_init":
@@ -193,6 +210,8 @@ def test_bad_input_is_one_line_exit_2_nothing_written(case, tmp_path, box_ref):
         np.savez(ref_path, **arrays)
     elif case == "no_contact_points":
         _pendulum_run(ref_path)
+    elif case == "lr_with_lm":
+        args += ["--lr", "0.5"]
     else:
         args = ["tune", "impedance", "--synthetic", "--case", "box", "--fit", "mu_dynamic"]
     out = tmp_path / "out"
