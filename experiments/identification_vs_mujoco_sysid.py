@@ -35,16 +35,22 @@ state at its start), from the same starting values, with the same iteration budg
   measure is the whole drop simulated from its first sample with each tool's fit:
   box-centre position RMS and orientation RMS.
 
-Tools (the stopping budget is ``--iterations`` for all three):
+Tools (the stopping budget is ``--iterations`` for all four):
 
 * ``sysid``: ``mujoco.sysid.optimize`` with its default backend (MuJoCo's
   Levenberg–Marquardt, ``mujoco.minimize.least_squares``, forward finite differences; it
   also stops on its own default tolerances), bounds 0.1x–10x the truth, its default
   residual (observed minus predicted positions, each column divided by its norm over the
   window); confidence intervals by ``sysid.calculate_intervals`` at the optimum.
+* ``ours``: what ``jaxsim tune impedance`` runs: ``jaxsim.identify.make_problem`` +
+  ``jaxsim.tune.optimise`` with its Levenberg–Marquardt (``optimizer="lm"``: exact
+  forward-mode Jacobians, stops once no step lowers the loss); log-parameters, all windows
+  of all trajectories in one ``vmap``; intervals by ``identify.uncertainty`` at its
+  optimum. Its residual and Jacobian programs are compiled before the clock starts
+  (``ours_lm_compile_s``).
 * ``ours_lbfgs``: ``jaxsim.identify.make_problem`` + ``jaxsim.tune.optimise`` (L-BFGS,
   ``lr`` 1.0, fixed iteration count), log-parameters, forward-mode Jacobians, all windows
-  of all trajectories in one ``vmap``; intervals by ``identify.uncertainty``.
+  of all trajectories in one ``vmap``.
 * ``ours_lm``: our residual and its exact Jacobian (``jax.jacfwd``, jitted) handed to the
   same Levenberg–Marquardt that sysid uses (``mujoco.minimize.least_squares`` with
   ``jacobian=``): the same optimiser with exact instead of finite-difference Jacobians.
@@ -522,6 +528,51 @@ def run_ours_lbfgs(problem, iterations: int, definition: dict, truth_log=None) -
     return out
 
 
+def run_ours(problem, iterations: int, definition: dict, truth_log=None) -> dict:
+    """One ``tune.optimise`` with ``optimizer="lm"`` (compiled beforehand), every residual
+    and Jacobian evaluation timestamped."""
+    from jaxsim import tune
+
+    ls = problem.least_squares
+    calls = []
+
+    def timed(fn, kind):
+        def call(x):
+            t0 = time.perf_counter()
+            out = jax.block_until_ready(fn(x))
+            calls.append((kind, np.asarray(x, np.float64).copy(), t0, time.perf_counter()))
+            return out
+        return call
+
+    timed_ls = dataclasses.replace(ls, residual=timed(ls.residual, "res"),
+                                   residual_and_jacobian=timed(ls.residual_and_jacobian, "jac"))
+    out_dir = Path(tempfile.mkdtemp(prefix="id-vs-sysid-"))
+    t0 = time.perf_counter()
+    try:
+        hist = tune.optimise(dataclasses.replace(problem, least_squares=timed_ls),
+                             optimizer="lm", iterations=iterations, lr=1.0, out_dir=out_dir,
+                             definition=definition, progress=False)
+    finally:
+        wall = time.perf_counter() - t0
+        shutil.rmtree(out_dir, ignore_errors=True)
+    out = {"x": np.exp(hist.x).tolist(), "wall_s": wall, "iterations": int(hist.iterations),
+           "converged": bool(hist.converged), "losses": hist.losses.tolist(),
+           "params_per_iteration": np.exp(np.asarray(hist.xs)).tolist(),
+           "residual_evals": sum(k == "res" for k, *_ in calls),
+           "jacobian_evals": sum(k == "jac" for k, *_ in calls),
+           "time_in_residual_s": float(sum(e - s for k, _, s, e in calls if k == "res")),
+           "time_in_jacobian_s": float(sum(e - s for k, _, s, e in calls if k == "jac"))}
+    if truth_log is not None:
+        err = lambda v: float(np.max(np.abs(np.exp(np.asarray(v) - truth_log) - 1.0)))
+        out["param_rel_error"] = np.abs(np.exp(hist.x - truth_log) - 1.0).tolist()
+        out["max_rel_error"] = err(hist.x)
+        hit = [k for k, v in enumerate(hist.xs) if err(v) < TOL]
+        out["iterations_to_tol"] = hit[0] if hit else None
+        hit_t = [e - t0 for _, v, _, e in calls if err(v) < TOL]
+        out["time_to_tol_s"] = hit_t[0] if hit_t else None
+    return out
+
+
 def run_ours_lm(res_j, jac_j, x0, sigma, iterations: int, truth_log=None) -> dict:
     """Our residual (divided by σ, as in our loss) and exact Jacobian in the
     Levenberg–Marquardt sysid uses (``mujoco.minimize.least_squares``, its defaults)."""
@@ -612,8 +663,16 @@ def fit_configuration(cfg: dict, refs, sys_case: SysidCase, settings, names, x0_
                   "names": list(names)}
     rec["ours_lbfgs"] = [run_ours_lbfgs(problem, args.iterations, definition, truth_log)
                          for _ in range(args.repeats)]
+    ls = problem.least_squares
     t0 = time.perf_counter()
-    unc = identify.uncertainty(setup, refs, np.log(rec["ours_lbfgs"][-1]["x"]))
+    jax.block_until_ready(ls.residual(jnp.asarray(x0_ours)))
+    jax.block_until_ready(ls.residual_and_jacobian(jnp.asarray(x0_ours)))
+    rec["ours_lm_compile_s"] = time.perf_counter() - t0
+    rec["ours"] = [run_ours(problem, args.iterations, {**definition, "optimizer": "lm"},
+                            truth_log) for _ in range(args.repeats)]
+    t0 = time.perf_counter()
+    unc = identify.uncertainty(setup, refs, np.log(rec["ours"][-1]["x"]),
+                               ls.residual_and_jacobian)
     rec["ours_uncertainty"] = {**unc, "wall_s_incl_compile": time.perf_counter() - t0}
     # --- ours in sysid's Levenberg-Marquardt
     residual = identify.residual_fn(setup, refs)
@@ -704,6 +763,7 @@ def arm_case(args, sysid, emit) -> None:
                     "start": {"ours": ours(np.exp(x0)), "mujoco": mj(sys_case.start)},
                     "truth": {"ours": ours(np.exp(truth_log)), "mujoco": mj(sys_case.truth)},
                     "sysid": mj(rec["sysid"][-1]["x"]),
+                    "ours": ours(rec["ours"][-1]["x"]),
                     "ours_lbfgs": ours(rec["ours_lbfgs"][-1]["x"]),
                     "ours_lm": ours(rec["ours_lm"][-1]["x"])}
 
@@ -723,12 +783,13 @@ def noisy_summary(rec, names, truth) -> dict:
     t = np.array([truth[k] for k in names])
     out = {}
     for tool, ci in (("sysid", rec["sysid"][-1]["ci95"]),
-                     ("ours_lbfgs", [rec["ours_uncertainty"]["ci95"][k] for k in names])):
+                     ("ours", [rec["ours_uncertainty"]["ci95"][k] for k in names])):
         x = np.asarray(rec[tool][-1]["x"])
         out[tool] = {"x": x.tolist(), "rel_error": (x / t - 1).tolist(), "ci95": list(ci),
                      "truth_within_ci95": (np.abs(x - t) <= np.asarray(ci)).tolist()}
-    x = np.asarray(rec["ours_lm"][-1]["x"])
-    out["ours_lm"] = {"x": x.tolist(), "rel_error": (x / t - 1).tolist()}
+    for tool in ("ours_lbfgs", "ours_lm"):
+        x = np.asarray(rec[tool][-1]["x"])
+        out[tool] = {"x": x.tolist(), "rel_error": (x / t - 1).tolist()}
     return out
 
 
@@ -773,6 +834,7 @@ def drop_case(args, sysid, emit) -> None:
                     "start": {"ours": ours(start), "mujoco": mj(sys_case.start)},
                     "truth": {"mujoco": mj(sys_case.truth)},
                     "sysid": mj(rec["sysid"][-1]["x"]),
+                    "ours": ours(dict(zip(names, rec["ours"][-1]["x"]))),
                     "ours_lbfgs": ours(dict(zip(names, rec["ours_lbfgs"][-1]["x"]))),
                     "ours_lm": ours(dict(zip(names, rec["ours_lm"][-1]["x"])))}
 
@@ -800,7 +862,7 @@ def pose_errors(q, q_ref) -> dict:
 def summarize(rec) -> None:
     med = lambda tool, key: np.median([r[key] for r in rec[tool]])
     line = [f"  {rec['config']['name']}:"]
-    for tool in ("sysid", "ours_lbfgs", "ours_lm"):
+    for tool in ("sysid", "ours", "ours_lbfgs", "ours_lm"):
         err = rec[tool][-1].get("max_rel_error")
         line.append(f"{tool} {med(tool, 'wall_s'):.3g} s, {rec[tool][-1]['iterations']} it"
                     + ("" if err is None else f", err {err:.2g}"))

@@ -1,7 +1,8 @@
 """Smoke test of ``experiments/identification_vs_mujoco_sysid.py``: its ``--quick`` run (the
 arm, mass and joint damping from 2x / 0.5x the truth, one 0.3 s MuJoCo C trajectory, one
-repeat of each tool) recovers the truth with mujoco.sysid, with our L-BFGS and with our
-exact Jacobian in MuJoCo's Levenberg–Marquardt, and writes every key the report reads.
+repeat of each tool) recovers the truth with mujoco.sysid, with ``tune impedance``'s
+Levenberg–Marquardt, with our L-BFGS and with our exact Jacobian in MuJoCo's
+Levenberg–Marquardt, and writes every key the report reads.
 
 The script runs in a subprocess (it configures JAX globally) and inherits the session's
 fast-compile XLA flags (``conftest.py``); most of its time is compiling
@@ -38,7 +39,7 @@ def test_quick_run_recovers_the_truth_with_every_tool(tmp_path):
     assert rec["trajectory_error"]["truth"]["mujoco"] < 1e-9
     assert rec["trajectory_error"]["start"]["ours"] > 1e-3
 
-    for tool in ("sysid", "ours_lbfgs", "ours_lm"):
+    for tool in ("sysid", "ours", "ours_lbfgs", "ours_lm"):
         (run,) = rec[tool]
         assert 1 <= run["iterations"] <= data["settings"]["iterations"], tool
         assert run["wall_s"] > 0, tool
@@ -46,6 +47,8 @@ def test_quick_run_recovers_the_truth_with_every_tool(tmp_path):
         assert rec["trajectory_error"][tool] < 1e-5, tool
     assert rec["sysid"][0]["max_rel_error"] < 1e-8
     assert rec["ours_lm"][0]["max_rel_error"] < 1e-8
+    assert rec["ours"][0]["max_rel_error"] < 1e-8 and rec["ours"][0]["converged"]
+    assert rec["ours"][0]["jacobian_evals"] == rec["ours"][0]["iterations"] + 1
     assert rec["ours_lbfgs"][0]["max_rel_error"] < 1e-4
     assert rec["sysid"][0]["time_to_tol_s"] is not None
     assert rec["ours_lm"][0]["iterations_to_tol"] is not None
