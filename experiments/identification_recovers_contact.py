@@ -2,17 +2,20 @@
 spring-damper get to MJX's soft contact?
 
     python experiments/identification_recovers_contact.py --out DIR [--mjx-model PATH]
-        [--cases box,humanoid,slide,mjx] [--jobs 1]
+        [--cases box,humanoid,slide,mjx,mjx-whole] [--jobs 1]
 
 Runs ``jaxsim tune impedance --synthetic --case C`` for each synthetic case C (the box
 drop, the humanoid drop and the slide, each fitted from 0.3x and from 3x the truth, then
 checked on a held-out motion) into ``DIR/synthetic-C``, and ``jaxsim tune impedance
---against mjx --model M`` (M: MJX's own humanoid test model by default) into ``DIR/mjx``;
+--against mjx --model M`` (M: MJX's own humanoid test model by default) into ``DIR/mjx``
+(50 ms windows, the default) and, with ``--window inf`` (single shooting over the whole
+drop), into ``DIR/mjx-whole``;
 ``--jobs`` of these commands run at a time, as separate processes. Each command resumes
 from the checkpoint in its directory, so the experiment rerun after an interruption goes on
-where it stopped. Writes ``DIR/identification-recovers-contact.json``: the commands, their
-wall times, every fit's relative errors, intervals, losses, iterations and times, the MJX
-mismatch before and after, versions and machine.
+where it stopped. Writes ``DIR/identification-recovers-contact.json``: per case, its
+command, wall time, exit status, versions and machine, and its ``summary.json`` (every
+fit's relative errors, intervals, losses, iterations and times; the MJX mismatch before and
+after). A rerun of some cases into the same ``DIR`` keeps the others' entries.
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-CASES = ("box", "humanoid", "slide", "mjx")
+CASES = ("box", "humanoid", "slide", "mjx", "mjx-whole")
 
 
 def main(argv=None) -> int:
@@ -51,6 +54,9 @@ def main(argv=None) -> int:
     for c in cases:
         if c == "mjx":
             commands[c] = py + ["--against", "mjx", "--model", model, "--out", str(out / c)]
+        elif c == "mjx-whole":  # the same fit by single shooting over the whole drop
+            commands[c] = py + ["--against", "mjx", "--model", model, "--window", "inf",
+                                "--out", str(out / c)]
         else:
             commands[c] = py + ["--synthetic", "--case", c, "--out",
                                 str(out / f"synthetic-{c}")]
@@ -68,14 +74,18 @@ def main(argv=None) -> int:
                 del running[k]
     from jaxsim.bench import environment
 
-    result = {"question": "does the fit recover a known contact law; how close to MJX?",
-              "commands": {k: " ".join(c) for k, c in commands.items()},
-              "command_wall_s": wall, "exit_status": status,
-              "environment": environment(" ".join(["python"] + sys.argv))}
-    for k in commands:
-        summary = out / ("mjx" if k == "mjx" else f"synthetic-{k}") / "summary.json"
-        result[k] = json.loads(summary.read_text()) if summary.exists() else None
     path = out / "identification-recovers-contact.json"
+    result = {"question": "does the fit recover a known contact law; how close to MJX?",
+              "cases": {}}
+    if path.exists():  # a rerun of some cases keeps the others
+        result["cases"] = json.loads(path.read_text()).get("cases", {})
+    env = environment(" ".join(["python"] + sys.argv))
+    for k in commands:
+        summary = out / (k if k.startswith("mjx") else f"synthetic-{k}") / "summary.json"
+        result["cases"][k] = {
+            "command": " ".join(commands[k]), "wall_s": wall[k], "exit_status": status[k],
+            "environment": env,
+            "summary": json.loads(summary.read_text()) if summary.exists() else None}
     path.write_text(json.dumps(result, indent=2) + "\n")
     print(f"wrote {path}")
     return 0 if all(s == 0 for s in status.values()) else 1

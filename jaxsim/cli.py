@@ -47,6 +47,13 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _window_length(text: str) -> float:
+    """A window length (s): a number > 0, or ``inf`` for one window over everything."""
+    if text.strip().lower() in ("inf", "infinity"):
+        return float("inf")
+    return _positive_float(text)
+
+
 def _load(source: str):
     from jaxsim.load import load_mjmodel
 
@@ -504,8 +511,8 @@ def build_parser() -> argparse.ArgumentParser:
                    default="rk4", help="our integrator for the fit (rk4)")
     t.add_argument("--dt", type=_positive_float, default=2.5e-4,
                    help="largest physics step of the fit (s, 2.5e-4)")
-    t.add_argument("--window", type=_positive_float, default=0.05,
-                   help="multiple-shooting window (s, 0.05; a huge value: single shooting)")
+    t.add_argument("--window", type=_window_length, default=0.05,
+                   help="multiple-shooting window (s, 0.05; inf: single shooting)")
     t.add_argument("--gradient", choices=("forward", "reverse"), default="forward",
                    help="with --optimizer lbfgs: how its gradient is taken (forward; lm "
                    "always uses the forward-mode Jacobian)")
@@ -525,8 +532,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="held-out conditions, another seed, never trained on (16)")
     t.add_argument("--horizon-steps", type=_positive_int, default=2,
                    help="walking steps per rollout (2)")
-    t.add_argument("--window", type=_positive_float, default=float("inf"),
-                   help="truncation window of the gradient (s; default: the whole horizon)")
+    t.add_argument("--window", type=_window_length, default=float("inf"),
+                   help="truncation window of the gradient (s; inf, the default: the whole "
+                   "horizon)")
     t.add_argument("--iterations", type=_positive_int, default=40, help="Adam iterations (40)")
     t.add_argument("--lr", type=_positive_float, default=0.1,
                    help="Adam step (log-gains; 0.1)")

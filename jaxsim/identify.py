@@ -589,6 +589,29 @@ def mismatch(setup: Setup, ref: Reference, ours: dict) -> dict:
     return out
 
 
+def window_mismatch(setup: Setup, r) -> dict:
+    """The fit's own measure of the difference, from its residual ``r`` (m,)
+    (:func:`residual_fn`): RMS over every window sample of the base height (m), base
+    orientation (rad) and joints (rad), each window simulated from the reference's state at
+    its start. Unlike :func:`mismatch`, errors do not compound over the whole motion (a
+    falling humanoid amplifies a small early difference into a different fall)."""
+    k, nr, nh = setup.lin_q.shape[0], setup.rot_q.shape[0], setup.hinge_q.size
+    width = 3 * k + 3 * nr + nh
+    r = np.asarray(r, np.float64)
+    samples = r.size // (width + 3 * setup.settings.use_force)  # force (3 each) follows
+    pose = r[: samples * width].reshape(samples, width)
+    rms = lambda a: float(np.sqrt(np.mean(a ** 2)))
+    out = {}
+    if k:
+        out["base_height_rms_m"] = rms(pose[:, 2])
+    if nr:
+        out["base_orientation_rms_rad"] = rms(np.linalg.norm(
+            pose[:, 3 * k:3 * k + 3], axis=1) / ANGLE_LENGTH)
+    if nh:
+        out["joint_rms_rad"] = rms(pose[:, 3 * k + 3 * nr:] / ANGLE_LENGTH)
+    return out
+
+
 # ------------------------------------------------------------------------------------------
 # synthetic references
 # ------------------------------------------------------------------------------------------
@@ -873,6 +896,7 @@ def run_fit(ref: Reference, names, *, settings: FitSettings, out_dir, init: dict
     history = tune.optimise(problem, optimizer=optimizer, iterations=iterations, lr=lr,
                             out_dir=out, definition=definition, progress=progress, desc=desc)
     final = problem.to_values(history.x)
+    residual = problem.least_squares.residual
     stats = uncertainty(setup, ref, history.x, problem.least_squares.residual_and_jacobian)
     runs = {"start": simulate_reference(setup, ref, start),
             "fit": simulate_reference(setup, ref, final)}
@@ -890,6 +914,8 @@ def run_fit(ref: Reference, names, *, settings: FitSettings, out_dir, init: dict
         "residual_rms_m": stats["residual_rms_m"],
         "mismatch_initial": mismatch(setup, ref, runs["start"]),
         "mismatch_final": mismatch(setup, ref, runs["fit"]),
+        "window_mismatch_initial": window_mismatch(setup, residual(x0)),
+        "window_mismatch_final": window_mismatch(setup, residual(history.x)),
     }
     if truth is not None:
         summary["truth"] = {n: float(truth[n]) for n in setup.names}

@@ -68,6 +68,28 @@ def test_uncertainty_flags_what_a_drop_does_not_determine(box_ref):
     assert stats["ci95"]["stiffness"] < 0.05 * truth["stiffness"]
 
 
+def test_window_mismatch_reads_the_residual_layout():
+    """With one window (single shooting) the fit's windowed mismatch, read from the
+    residual vector, equals the whole-trajectory mismatch of an independent rollout
+    (:func:`identify.simulate_reference`) over the same samples (the first, the start,
+    has no error): RMS² x n = RMS² x (n + 1). The tilted, moving box drop (the held-out
+    variant) moves every coordinate."""
+    box_ref = identify.synthetic_reference("box", duration=0.2, variant=1)
+    single = dataclasses.replace(SETTINGS, window=float("inf"))
+    setup = identify.setup_fit(box_ref, ("stiffness", "damping"), single,
+                               {"contact": identify.SYNTHETIC_FIXED["box"]})
+    values = {"stiffness": 9000.0, "damping": 30.0}
+    r = jax.jit(identify.residual_fn(setup, box_ref))(jnp.log(jnp.asarray(
+        [values["stiffness"], values["damping"]])))
+    win = identify.window_mismatch(setup, r)
+    whole = identify.mismatch(setup, box_ref, identify.simulate_reference(setup, box_ref,
+                                                                         values))
+    n = len(box_ref.time) - 1
+    for key in ("base_height_rms_m", "base_orientation_rms_rad"):
+        assert whole[key] > 1e-4
+        np.testing.assert_allclose(win[key] ** 2 * n, whole[key] ** 2 * (n + 1), rtol=1e-6)
+
+
 @pytest.mark.parametrize("case", identify.SYNTHETIC_CASES)
 def test_synthetic_starts_are_clear_of_the_ground(case):
     """Every synthetic motion starts above the ground: the box 6 cm or 10 cm, the
@@ -267,4 +289,6 @@ def test_cli_against_mjx_reports_mismatch_before_and_after(tmp_path):
     s = _read(out)
     before, after = s["mismatch_initial"], s["mismatch_final"]
     assert after["base_height_rms_m"] < before["base_height_rms_m"]
+    w0, w1 = s["window_mismatch_initial"], s["window_mismatch_final"]
+    assert w1["base_height_rms_m"] < w0["base_height_rms_m"]
     assert s["reference"].startswith("mjx:")
