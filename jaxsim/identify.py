@@ -589,27 +589,50 @@ def mismatch(setup: Setup, ref: Reference, ours: dict) -> dict:
     return out
 
 
-def window_mismatch(setup: Setup, r) -> dict:
+def window_mismatch(setup: Setup, r, contact_free=None) -> dict:
     """The fit's own measure of the difference, from its residual ``r`` (m,)
     (:func:`residual_fn`): RMS over every window sample of the base height (m), base
     orientation (rad) and joints (rad), each window simulated from the reference's state at
     its start. Unlike :func:`mismatch`, errors do not compound over the whole motion (a
-    falling humanoid amplifies a small early difference into a different fall)."""
+    falling humanoid amplifies a small early difference into a different fall).
+
+    ``contact_free``: (windows,) bool, the windows in which no contact point of the
+    reference touches (:func:`contact_free_windows`); adds the same figures over those
+    windows alone (``contact_free``, with their count ``windows``): the part of the
+    mismatch that no contact law can explain."""
     k, nr, nh = setup.lin_q.shape[0], setup.rot_q.shape[0], setup.hinge_q.size
     width = 3 * k + 3 * nr + nh
     r = np.asarray(r, np.float64)
     samples = r.size // (width + 3 * setup.settings.use_force)  # force (3 each) follows
     pose = r[: samples * width].reshape(samples, width)
     rms = lambda a: float(np.sqrt(np.mean(a ** 2)))
-    out = {}
-    if k:
-        out["base_height_rms_m"] = rms(pose[:, 2])
-    if nr:
-        out["base_orientation_rms_rad"] = rms(np.linalg.norm(
-            pose[:, 3 * k:3 * k + 3], axis=1) / ANGLE_LENGTH)
-    if nh:
-        out["joint_rms_rad"] = rms(pose[:, 3 * k + 3 * nr:] / ANGLE_LENGTH)
+
+    def figures(rows):
+        out = {}
+        if k:
+            out["base_height_rms_m"] = rms(rows[:, 2])
+        if nr:
+            out["base_orientation_rms_rad"] = rms(np.linalg.norm(
+                rows[:, 3 * k:3 * k + 3], axis=1) / ANGLE_LENGTH)
+        if nh:
+            out["joint_rms_rad"] = rms(rows[:, 3 * k + 3 * nr:] / ANGLE_LENGTH)
+        return out
+
+    out = figures(pose)
+    if contact_free is not None:
+        free = np.repeat(np.asarray(contact_free, bool), setup.length)
+        out["contact_free"] = {"windows": int(np.sum(contact_free)),
+                               **(figures(pose[free]) if free.any() else {})}
     return out
+
+
+def contact_free_windows(setup: Setup, ref: Reference) -> np.ndarray:
+    """(windows,) bool: the fit's windows of ``ref`` (:func:`residual_fn`, one reference)
+    in whose samples, start included, no contact point of the reference penetrates."""
+    W = setup.length
+    touching = np.max(reference_depth(setup, ref), axis=1) > 0.0
+    starts = np.arange(0, len(ref.time) - W, W)
+    return np.asarray([not touching[s:s + W + 1].any() for s in starts], bool)
 
 
 # ------------------------------------------------------------------------------------------
@@ -897,6 +920,7 @@ def run_fit(ref: Reference, names, *, settings: FitSettings, out_dir, init: dict
                             out_dir=out, definition=definition, progress=progress, desc=desc)
     final = problem.to_values(history.x)
     residual = problem.least_squares.residual
+    free = contact_free_windows(setup, ref)
     stats = uncertainty(setup, ref, history.x, problem.least_squares.residual_and_jacobian)
     runs = {"start": simulate_reference(setup, ref, start),
             "fit": simulate_reference(setup, ref, final)}
@@ -914,8 +938,8 @@ def run_fit(ref: Reference, names, *, settings: FitSettings, out_dir, init: dict
         "residual_rms_m": stats["residual_rms_m"],
         "mismatch_initial": mismatch(setup, ref, runs["start"]),
         "mismatch_final": mismatch(setup, ref, runs["fit"]),
-        "window_mismatch_initial": window_mismatch(setup, residual(x0)),
-        "window_mismatch_final": window_mismatch(setup, residual(history.x)),
+        "window_mismatch_initial": window_mismatch(setup, residual(x0), free),
+        "window_mismatch_final": window_mismatch(setup, residual(history.x), free),
     }
     if truth is not None:
         summary["truth"] = {n: float(truth[n]) for n in setup.names}
