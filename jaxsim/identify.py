@@ -596,10 +596,11 @@ def window_mismatch(setup: Setup, r, contact_free=None) -> dict:
     its start. Unlike :func:`mismatch`, errors do not compound over the whole motion (a
     falling humanoid amplifies a small early difference into a different fall).
 
-    ``contact_free``: (windows,) bool, the windows in which no contact point of the
-    reference touches (:func:`contact_free_windows`); adds the same figures over those
-    windows alone (``contact_free``, with their count ``windows``): the part of the
-    mismatch that no contact law can explain."""
+    ``contact_free``: (windows, samples per window) bool, the compared samples reached
+    without any contact point of the reference touching since their window's start
+    (:func:`contact_free_samples`); adds the same figures over those samples alone
+    (``contact_free``, with their count ``samples``): the part of the mismatch that no
+    contact law can explain."""
     k, nr, nh = setup.lin_q.shape[0], setup.rot_q.shape[0], setup.hinge_q.size
     width = 3 * k + 3 * nr + nh
     r = np.asarray(r, np.float64)
@@ -620,19 +621,20 @@ def window_mismatch(setup: Setup, r, contact_free=None) -> dict:
 
     out = figures(pose)
     if contact_free is not None:
-        free = np.repeat(np.asarray(contact_free, bool), setup.length)
-        out["contact_free"] = {"windows": int(np.sum(contact_free)),
+        free = np.asarray(contact_free, bool).reshape(-1)
+        out["contact_free"] = {"samples": int(free.sum()),
                                **(figures(pose[free]) if free.any() else {})}
     return out
 
 
-def contact_free_windows(setup: Setup, ref: Reference) -> np.ndarray:
-    """(windows,) bool: the fit's windows of ``ref`` (:func:`residual_fn`, one reference)
-    in whose samples, start included, no contact point of the reference penetrates."""
+def contact_free_samples(setup: Setup, ref: Reference) -> np.ndarray:
+    """(windows, W) bool for the fit's windows of ``ref`` (:func:`residual_fn`, one
+    reference; W samples compared per window): whether no contact point of the reference
+    has penetrated from the window's start up to and including that sample."""
     W = setup.length
     touching = np.max(reference_depth(setup, ref), axis=1) > 0.0
     starts = np.arange(0, len(ref.time) - W, W)
-    return np.asarray([not touching[s:s + W + 1].any() for s in starts], bool)
+    return np.stack([~np.cumsum(touching[s:s + W + 1])[1:].astype(bool) for s in starts])
 
 
 # ------------------------------------------------------------------------------------------
@@ -920,7 +922,7 @@ def run_fit(ref: Reference, names, *, settings: FitSettings, out_dir, init: dict
                             out_dir=out, definition=definition, progress=progress, desc=desc)
     final = problem.to_values(history.x)
     residual = problem.least_squares.residual
-    free = contact_free_windows(setup, ref)
+    free = contact_free_samples(setup, ref)
     stats = uncertainty(setup, ref, history.x, problem.least_squares.residual_and_jacobian)
     runs = {"start": simulate_reference(setup, ref, start),
             "fit": simulate_reference(setup, ref, final)}

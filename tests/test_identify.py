@@ -91,21 +91,22 @@ def test_window_mismatch_reads_the_residual_layout():
 
 
 
-def test_contact_free_windows_are_the_windows_in_the_air(box_ref):
-    """The box drop stays flat (its start has no tilt or spin), so a window is free of
-    contact exactly when the box's centre stays above its half-height (0.05 m: its bottom
-    corners, of zero radius, above the floor) in every sample of it; the drop and a
-    bounce give windows of both kinds."""
+def test_contact_free_samples_are_those_in_the_air(box_ref):
+    """The box drop stays flat (its start has no tilt or spin), so a compared sample is
+    free of contact exactly when the box's centre has stayed above its half-height
+    (0.05 m: its bottom corners, of zero radius, above the floor) from its window's start
+    through that sample; the drop and a bounce give samples of both kinds."""
     setup = identify.setup_fit(box_ref, ("stiffness",), SETTINGS)
-    free = identify.contact_free_windows(setup, box_ref)
+    free = identify.contact_free_samples(setup, box_ref)
     W, z = setup.length, box_ref.qpos[:, 2]
     assert np.max(np.abs(box_ref.qpos[:, 3] - 1.0)) < 1e-12
-    want = [bool(np.all(z[s:s + W + 1] > 0.05)) for s in range(0, len(z) - W, W)]
+    want = [[bool(np.all(z[s:s + i + 2] > 0.05)) for i in range(W)]
+            for s in range(0, len(z) - W, W)]
     np.testing.assert_array_equal(free, want)
     assert free.any() and not free.all()
-    r = np.ones(len(free) * setup.length * 6)
+    r = np.ones(free.size * 6)
     win = identify.window_mismatch(setup, r, free)
-    assert win["contact_free"]["windows"] == int(free.sum())
+    assert win["contact_free"]["samples"] == int(free.sum())
     assert win["contact_free"]["base_height_rms_m"] == pytest.approx(1.0)
 
 
