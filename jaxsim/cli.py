@@ -303,10 +303,9 @@ def cmd_tune_impedance(args) -> int:
     jax.config.update("jax_enable_x64", True)
     from jaxsim import identify, sim
 
-    if args.optimizer == "lm" and (args.lr is not None or args.gradient != "forward"):
-        raise UsageError("--lr and --gradient reverse go with --optimizer lbfgs "
-                         "(Levenberg-Marquardt has no rate and uses the forward Jacobian)")
-    lr = 1.0 if args.lr is None else args.lr
+    if args.optimizer == "lm" and args.gradient != "forward":
+        raise UsageError("--gradient reverse goes with --optimizer lbfgs "
+                         "(Levenberg-Marquardt uses the forward-mode Jacobian)")
     settings = identify.FitSettings(integrator=args.integrator, max_dt=args.dt,
                                     window=args.window, gradient=args.gradient,
                                     use_force=args.use_force)
@@ -321,7 +320,7 @@ def cmd_tune_impedance(args) -> int:
         starts = _starts(args.start)
         out = _check_out_dir(args.out)
         summary = identify.run_synthetic(cases, starts, out, settings=settings, fit=fit,
-                                         iterations=args.iterations, lr=lr,
+                                         iterations=args.iterations, lr=args.lr,
                                          duration=args.duration, progress=not args.quiet,
                                          optimizer=args.optimizer)
     else:
@@ -340,7 +339,7 @@ def cmd_tune_impedance(args) -> int:
             identify.check_job(ref.loaded, fit or identify.FIT_DEFAULT, settings, init, params)
         summary = identify.run_fit(ref, fit or identify.FIT_DEFAULT, settings=settings,
                                    out_dir=out, init=init, params=params,
-                                   iterations=args.iterations, lr=lr,
+                                   iterations=args.iterations, lr=args.lr,
                                    progress=not args.quiet, optimizer=args.optimizer)
     print(json.dumps(summary, indent=2))
     print(f"summary: {out / 'summary.json'}")
@@ -502,10 +501,11 @@ def build_parser() -> argparse.ArgumentParser:
                    "lbfgs: optax L-BFGS on the loss (lm)")
     t.add_argument("--iterations", type=_positive_int, default=20,
                    help="most iterations (20; lm stops early once no step lowers the loss)")
-    t.add_argument("--lr", type=_positive_float, default=None,
-                   help="with --optimizer lbfgs: its largest line-search step, a multiple "
-                   "of its direction (the first direction is the gradient in "
-                   "log-parameters) (1)")
+    t.add_argument("--lr", type=_window_length, default=None,
+                   help="lm: the largest change of a log-parameter per step (default inf: "
+                   "no limit); lbfgs: the largest line-search step, a multiple of its "
+                   "direction, the first of which is the gradient in log-parameters "
+                   "(default 1)")
     t.add_argument("--params", metavar="FILE", help="parameter file (JSON) of the model")
     t.add_argument("--integrator", choices=("euler", "implicit", "rk4", "rk4-mjx"),
                    default="rk4", help="our integrator for the fit (rk4)")

@@ -890,7 +890,7 @@ def _plot_fit(path, ref: Reference, runs: dict, setup: Setup):
 
 
 def run_fit(ref: Reference, names, *, settings: FitSettings, out_dir, init: dict | None = None,
-            params: dict | None = None, iterations: int = 30, lr: float = 1.0,
+            params: dict | None = None, iterations: int = 30, lr: float | None = None,
             truth: dict | None = None, heldout: Reference | None = None,
             progress: bool = True, desc: str = "identifying",
             prepared: tuple[Setup, Problem] | None = None, optimizer: str = "lm") -> dict:
@@ -902,11 +902,14 @@ def run_fit(ref: Reference, names, *, settings: FitSettings, out_dir, init: dict
     (a motion the fit did not see) adds its mismatch before and after. ``prepared``: the
     ``(setup, problem)`` of this ``ref``, ``names``, ``settings`` and ``params`` built
     earlier (fits from several starts then share their compiled programs). ``optimizer``:
-    ``"lm"`` (Levenberg–Marquardt on the residual, ``lr`` unused) or ``"lbfgs"`` (``lr``
-    its largest step), :mod:`jaxsim.tune`. Returns the summary."""
+    ``"lm"`` (Levenberg–Marquardt on the residual, ``lr`` its largest change of a
+    log-parameter per step, default ``inf``: none) or ``"lbfgs"`` (``lr`` its largest
+    line-search step, default 1), :mod:`jaxsim.tune`. Returns the summary."""
     from jaxsim import tune
 
     out = Path(out_dir)
+    if lr is None:
+        lr = math.inf if optimizer == "lm" else 1.0
     init = dict(init or {})
     setup = prepared[0] if prepared else setup_fit(ref, names, settings, params)
     start = starting_values(setup, init)
@@ -914,7 +917,7 @@ def run_fit(ref: Reference, names, *, settings: FitSettings, out_dir, init: dict
     definition = {"job": "impedance", "reference": ref.source, "fit": list(setup.names),
                   "start": start, "settings": dataclasses.asdict(settings),
                   "params": params or {}, "iterations": iterations, "optimizer": optimizer,
-                  "lr": None if optimizer == "lm" else lr,
+                  "lr": lr,
                   "samples": len(ref.time), "qpos_sum": float(np.sum(ref.qpos))}
     problem = (dataclasses.replace(prepared[1], x0=np.asarray(x0, np.float64)) if prepared
                else make_problem(setup, ref, x0))
@@ -970,7 +973,8 @@ def run_fit(ref: Reference, names, *, settings: FitSettings, out_dir, init: dict
 
 
 def run_synthetic(cases, starts, out_dir, *, settings: FitSettings, fit=None,
-                  iterations: int = 30, lr: float = 1.0, duration: float | None = None,
+                  iterations: int = 30, lr: float | None = None,
+                  duration: float | None = None,
                   progress: bool = True, optimizer: str = "lm") -> dict:
     """``jaxsim tune impedance --synthetic``: for every case (:data:`SYNTHETIC_CASES`) and
     start (a factor on every true value), fit the case's parameters (default: those of

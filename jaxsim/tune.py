@@ -134,21 +134,24 @@ LM_STEP_TOL = 1e-10
 """An accepted step that changes no coordinate by more than this ends the run (converged)."""
 
 
-def levenberg_marquardt_step(residual: Callable, x, r, J, damping: float, factor: float):
+def levenberg_marquardt_step(residual: Callable, x, r, J, damping: float, factor: float,
+                             max_step: float = np.inf):
     """One Levenberg–Marquardt iteration on ``0.5 ‖r(x)‖²``.
 
     Solves ``(JᵀJ + λ D) δ = −Jᵀr`` (``D = diag(JᵀJ)``, floored so that a parameter the
-    residual does not see cannot make the system singular), evaluates ``r(x + δ)`` and
-    accepts the step when the loss falls; the gain ratio ρ of actual to predicted
-    decrease then sets ``λ ← λ max(1/3, 1 − (2ρ − 1)³)`` (Nielsen). A rejected step (a
-    rise, or a non-finite residual) multiplies λ by ``factor`` and doubles ``factor`` and
-    is tried again, until a step is accepted or λ exceeds :data:`LM_MAX_DAMPING`.
+    residual does not see cannot make the system singular), shortens δ to ``max_step`` in
+    its largest coordinate, evaluates ``r(x + δ)`` and accepts the step when the loss
+    falls; the gain ratio ρ of actual to predicted (Gauss–Newton model) decrease then
+    sets ``λ ← λ max(1/3, 1 − (2ρ − 1)³)`` (Nielsen). A rejected step (a rise, or a
+    non-finite residual) multiplies λ by ``factor`` and doubles ``factor`` and is tried
+    again, until a step is accepted or λ exceeds :data:`LM_MAX_DAMPING`.
 
     Args:
       residual: ``x (n,) -> r (m,)``.
       x: (n,) current point; ``r`` (m,) and ``J`` (m, n) the residual and Jacobian there.
       damping, factor: λ and its growth factor from the previous iteration (start:
         :data:`LM_INITIAL_DAMPING`, 2).
+      max_step: the largest change of any coordinate in one step (``inf``: no limit).
 
     Returns:
       ``(x_new, damping, factor, converged)``: ``converged`` when no step lowered the loss
@@ -161,7 +164,8 @@ def levenberg_marquardt_step(residual: Callable, x, r, J, damping: float, factor
     cost = 0.5 * float(r @ r)
     while damping <= LM_MAX_DAMPING:
         step = np.linalg.solve(A + damping * np.diag(d), -g)
-        predicted = 0.5 * float(step @ (damping * d * step - g))
+        step *= min(1.0, max_step / max(float(np.max(np.abs(step))), 1e-300))
+        predicted = -float(step @ g) - 0.5 * float(step @ A @ step)
         r_new = np.asarray(residual(jnp.asarray(x + step)), np.float64)
         actual = cost - 0.5 * float(r_new @ r_new) if np.all(np.isfinite(r_new)) else -np.inf
         if actual > 0.0 and predicted > 0.0:
@@ -267,8 +271,9 @@ def optimise(problem: Problem, *, optimizer: str, iterations: int, lr: float, ou
     """Run up to ``iterations`` steps of ``optimizer`` (:data:`OPTIMIZERS`) on ``problem``,
     checkpointing into ``out_dir`` after each one and resuming from a checkpoint of the
     same ``definition`` (a JSON-able dict of everything that defines the job). ``lr``:
-    Adam's rate or L-BFGS's largest step (``"lm"`` has none: its damping adapts). See the
-    module docstring.
+    Adam's rate, L-BFGS's largest line-search step, or Levenberg–Marquardt's largest change
+    of a coordinate per step (``inf``: none; its damping sets the step). See the module
+    docstring.
 
     Raises :class:`TuneInputError` for an unknown optimiser or ``"lm"`` on a problem
     without residuals, and :class:`TuneDiverged` on a non-finite loss or gradient (the
@@ -320,7 +325,7 @@ def optimise(problem: Problem, *, optimizer: str, iterations: int, lr: float, ou
     def step(z, st, value, grad, aux):
         if optimizer == "lm":
             z_new, damping, factor, done = levenberg_marquardt_step(
-                ls.residual, z, *aux, float(st[0]), float(st[1]))
+                ls.residual, z, *aux, float(st[0]), float(st[1]), lr)
             return jnp.asarray(z_new, z.dtype), (np.asarray(damping), np.asarray(factor)), done
         z_new, st_new = update(z, st, jnp.asarray(value, z.dtype), jnp.asarray(grad, z.dtype))
         return z_new, st_new, False

@@ -189,6 +189,25 @@ def test_resume_after_interrupt_gives_the_same_parameters(optimizer, tmp_path):
         tune.optimise(problem, out_dir=tmp_path / "cut", **{**kw, "definition": {"test": "x"}})
 
 
+def test_levenberg_marquardt_step_lowers_the_loss_within_its_step_limit():
+    """From Rosenbrock's start, an accepted step lowers 0.5 ‖r‖² and, with a step limit,
+    changes no coordinate by more than it; at the minimum no step lowers the loss
+    (converged, the point kept)."""
+    ls = _rosenbrock_problem().least_squares
+    x = np.array([-1.2, 1.0])
+    r, J = (np.asarray(a) for a in ls.residual_and_jacobian(x))
+    for limit in (np.inf, 0.05):
+        x1, damping, factor, done = tune.levenberg_marquardt_step(
+            ls.residual, x, r, J, tune.LM_INITIAL_DAMPING, 2.0, limit)
+        r1 = np.asarray(ls.residual(x1))
+        assert r1 @ r1 < r @ r and not done
+        assert np.max(np.abs(x1 - x)) <= limit * (1 + 1e-12)
+    x_min = np.array([1.0, 1.0])
+    r, J = (np.asarray(a) for a in ls.residual_and_jacobian(x_min))
+    x1, _, _, done = tune.levenberg_marquardt_step(ls.residual, x_min, r, J, 1e-3, 2.0)
+    assert done and np.array_equal(x1, x_min)
+
+
 def test_nonfinite_gradient_stops_naming_iteration_and_parameter(tmp_path):
     names = ("alpha", "beta")
 
@@ -233,7 +252,7 @@ def _pendulum_run(path):
 
 @pytest.mark.parametrize("case", ["unknown_param", "nonpositive_init", "no_qpos",
                                   "no_model_xml", "no_contact_points", "mu_on_box_sweep",
-                                  "lr_with_lm"])
+                                  "reverse_with_lm"])
 def test_bad_input_is_one_line_exit_2_nothing_written(case, tmp_path, box_ref):
     ref_path = tmp_path / "ref.npz"
     runfile.write_run(ref_path, box_ref.run_arrays())
@@ -241,7 +260,7 @@ def test_bad_input_is_one_line_exit_2_nothing_written(case, tmp_path, box_ref):
     want = {"unknown_param": "'foo'", "nonpositive_init": "must start > 0",
             "no_qpos": "no qpos", "no_model_xml": "no model_xml",
             "no_contact_points": "no contact points", "mu_on_box_sweep": "fits",
-            "lr_with_lm": "--optimizer lbfgs"}[case]
+            "reverse_with_lm": "--optimizer lbfgs"}[case]
     if case == "unknown_param":
         args += ["--fit", "stiffness,foo"]
     elif case == "nonpositive_init":
@@ -252,8 +271,8 @@ def test_bad_input_is_one_line_exit_2_nothing_written(case, tmp_path, box_ref):
         np.savez(ref_path, **arrays)
     elif case == "no_contact_points":
         _pendulum_run(ref_path)
-    elif case == "lr_with_lm":
-        args += ["--lr", "0.5"]
+    elif case == "reverse_with_lm":
+        args += ["--gradient", "reverse"]
     else:
         args = ["tune", "impedance", "--synthetic", "--case", "box", "--fit", "mu_dynamic"]
     out = tmp_path / "out"
