@@ -45,3 +45,31 @@ def loaded_models():
         "icub": load_mjmodel(icub_urdf()),
     }
 
+
+
+@pytest.fixture(scope="session")
+def humanoid_on_soles():
+    """``dtype -> (model, scene, state)``: the built-in humanoid with only its 8 sole
+    points (``contact_*`` sites), the hard contact law at K = 1e5 N/m and D = 500 N s/m
+    per point, standing in its keyframe with fresh contacts."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxsim import contact, sim
+    from jaxsim.load import load_mjmodel
+    from jaxsim.model import from_mjmodel
+
+    loaded = load_mjmodel("humanoid")
+
+    def build(dtype):
+        model = from_mjmodel(loaded.mjmodel, loaded.source).astype(dtype)
+        scene = sim.build_scene(loaded, model, {"stiffness": 1e5, "damping": 500.0,
+                                                "mode": "hard"})
+        pts = scene.points.subset(scene.points.indices("contact_"))
+        scene = scene.replace(points=jax.tree_util.tree_map(
+            lambda x: jnp.asarray(x, dtype), pts))
+        state = sim.start_state(loaded, model, scene)
+        return model, scene, state.replace(
+            contact=contact.initial_contact_state(scene.points, dtype=dtype))
+
+    return build

@@ -956,15 +956,17 @@ def test_rollout_gradient_is_the_same_for_every_checkpoint_mode():
         z_final(1e5, v0, "every")
 
 
-def test_humanoid_rollout_derivative_forward_reverse_and_finite_differences_agree():
+def test_humanoid_rollout_derivative_forward_reverse_and_finite_differences_agree(
+        humanoid_on_soles):
     """The built-in humanoid on its 8 sole points, 40 implicit 5 ms steps from a perturbed
     standing state: d(final base height)/dK by reverse mode (checkpoint each step), by
     forward mode (jvp) and by central finite differences agree (float64)."""
-    from jaxsim import bench
     from jaxsim import integrate as I
+    from jaxsim import sim
 
-    _, model, scene, st0 = bench.ours_setup("humanoid", dtype=jnp.float64)
-    st = jax.tree_util.tree_map(lambda x: x[0], bench.ours_batch(model, st0, 1, seed=4))
+    model, scene, st0 = humanoid_on_soles(jnp.float64)
+    st = jax.tree_util.tree_map(lambda x: x[0], sim.perturbed_states(model, st0, 1, 0.01,
+                                                                      seed=4))
 
     @jax.jit
     def z_final(K):

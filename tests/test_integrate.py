@@ -117,15 +117,16 @@ def test_divergence_is_flagged_per_rollout_and_frozen(loaded_models):
     np.testing.assert_array_equal(logs.qpos[1, -1], logs.qpos[1, 3])  # frozen
 
 
-def test_step_checkpoint_saves_the_accelerations_and_the_inertia_factor(capsys):
+def test_step_checkpoint_saves_the_accelerations_and_the_inertia_factor(capsys,
+                                                                        humanoid_on_soles):
     """The per-step checkpoint's policy names values that the traced derivative of a step
     really produces: the reverse pass of an implicit humanoid step saves ``q̈`` and the
     factor of ``M + h B + h² K`` (its lower triangle) instead of recomputing them, and the
     kinematics name exists for policies that add it (a renamed or removed
     ``checkpoint_name`` would silently save nothing)."""
-    from jaxsim import bench, integrate
+    from jaxsim import integrate
 
-    _, model, scene, st0 = bench.ours_setup("humanoid", dtype=jnp.float64)
+    model, scene, st0 = humanoid_on_soles(jnp.float64)
     nv = model.topo.nv
     policy = jax.checkpoint_policies.save_only_these_names(*integrate.STEP_SAVES)
     advance = jax.checkpoint(lambda st: integrate.step(
@@ -144,14 +145,11 @@ def test_step_checkpoint_saves_the_accelerations_and_the_inertia_factor(capsys):
     assert f"[{nnode},3,3] named '{kinematics.KINEMATICS_NAME}'" in capsys.readouterr().out
 
 
-def test_gpu_gradient_factors_once_per_step():
+def test_gpu_gradient_factors_once_per_step(humanoid_on_soles):
     """The reverse-mode rollout gradient lowered for CUDA (on any machine) launches the
     fused Cholesky kernel once per step, in the forward pass, and in the backward pass only
-    the factored solve with the saved factor: no second factorisation (session 5's
-    gradient had three per step)."""
-    from jaxsim import bench
-
-    _, model, scene, st0 = bench.ours_setup("humanoid", dtype=jnp.float32)
+    the factored solve with the saved factor: no second factorisation."""
+    model, scene, st0 = humanoid_on_soles(jnp.float32)
 
     def final_height(k):
         sc = scene.replace(contact=scene.contact.replace(stiffness=k))
