@@ -597,14 +597,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="results directory, one JSON per table (runs/bench)")
     s.add_argument("--batches", help="comma-separated batch sizes (default per table)")
     s.add_argument("--steps", type=_positive_int, help="physics steps per timed call")
+    s.add_argument("--seconds", type=_positive_float,
+                   help="standing: simulated seconds per timed call, the same at every "
+                   "batch (1)")
     s.add_argument("--threads", type=_positive_int, default=1,
                    help="threads compiling batch sizes at once (contended compile times)")
     s.add_argument("--budget", type=_positive_float, default=2.0,
                    help="seconds of repeated calls per measurement (2)")
     s.add_argument("--timeout", type=_positive_float, help="per-table time limit (s)")
     s.add_argument("--total", type=_positive_float, help="time limit of all tables (s)")
-    s.add_argument("--models", help="throughput-ours models, comma-separated: humanoid, "
-                   "mjx-humanoid or model paths (default humanoid,mjx-humanoid)")
+    s.add_argument("--models", help="throughput-ours and standing models, comma-separated: "
+                   "humanoid, mjx-humanoid or model paths (default humanoid,mjx-humanoid)")
     s.add_argument("--mjx-variants", help="throughput-mjx variants, comma-separated: "
                    "default, no-constraints (default both)")
     s.add_argument("--no-mjx-gradient", action="store_true", help="skip MJX's gradient")

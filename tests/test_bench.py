@@ -181,3 +181,58 @@ def test_ab_session8_experiment_compares_its_three_versions(box_xml, tmp_path):
     assert rows["head/gradient"]["ratio_to_head_quartiles"] == [1.0, 1.0, 1.0]
     assert all(r["max_diff_to_head"] < 1e-4 for r in rows.values()), rows
     assert all(r["scatters"] == 0 for r in rows.values())  # the box has no many-run gather
+
+
+def test_standing_table_runs_both_simulators_on_the_same_model(box_xml, tmp_path):
+    """The standing workload on the box (its hinge held at the keyframe by the PD, its body
+    on the floor): our two steps and MJX's, the same steps per call at each batch and the
+    long call, every repeat's time, the robots standing, the rows valid and rendered."""
+    from jaxsim.bench import standing
+
+    r = bench.run_table("standing", tmp_path, batches=(2,), seconds=0.02, long_seconds=0.04,
+                        models=(box_xml,), budget_s=0.01)
+    rows = r["rows"]
+    assert [(x["sim"], x["integrator"], x["seconds_per_call"]) for x in rows] == [
+        ("jaxsim", "implicit", 0.02), ("jaxsim", "euler", 0.02), ("mjx", "mjx", 0.02),
+        ("jaxsim", "implicit", 0.04), ("jaxsim", "euler", 0.04), ("mjx", "mjx", 0.04)]
+    for x in rows:
+        assert x["steps_per_call"] == round(x["seconds_per_call"] / x["dt"])
+        assert len(x["times_s"]) == x["repeats"] >= 3
+        assert x["standing_fraction"] == 1.0 and x["diverged"] == 0 and x["valid"], x
+        assert x["sim_s_per_wall_s"] == pytest.approx(
+            x["batch"] * x["seconds_per_call"] / x["wall_s"])
+    md = bench.report(tmp_path)
+    assert "Standing" in md and "not a benchmark" not in md
+    assert standing.STANDING_FRACTION == 0.8
+
+
+def test_standing_row_is_no_benchmark_when_a_robot_falls_or_diverges():
+    from jaxsim.bench import standing
+
+    timing = {"median_s": 0.5, "times_s": [0.5, 0.5, 0.5], "repeats": 3, "compile_s": 1.0}
+    q0 = np.zeros((4, 8))
+    q0[:, 2] = 1.0
+    q = q0.copy()
+    q[1, 2] = 0.7  # below 0.8 of its start: fell
+    q[2, 3] = np.nan  # not finite: diverged
+    row = standing.result_row("jaxsim", "m", "euler", 1e-3, 4, 1.0, timing, q0,
+                              (q, np.array([False, False, False, True])))
+    assert row["standing_fraction"] == 0.25  # a diverged rollout does not stand
+    assert row["diverged"] == 2 and not row["valid"]
+    assert row["steps_per_s"] == pytest.approx(4 * 1000 / 0.5)
+
+
+def test_standing_pd_is_the_documented_law(box_xml):
+    """ctrl = clip((kp (q_key - q) - kd qdot) / gear, ctrlrange) on the box's hinge (gear 1,
+    range ±1; keyframe angle 0.1)."""
+    from jaxsim.bench import standing
+    from jaxsim.load import load_mjmodel
+
+    mjm = load_mjmodel(box_xml).mjmodel
+    pd = standing.pd_controller(mjm, kp=2.0, kd=0.5)
+    q = np.array([0, 0, 0.05, 1, 0, 0, 0, 0.3])
+    for qd, want in ((0.0, 2.0 * (0.1 - 0.3)), (0.4, 2.0 * (0.1 - 0.3) - 0.5 * 0.4),
+                     (-9.0, 1.0)):
+        v = np.zeros(7)
+        v[6] = qd
+        np.testing.assert_allclose(np.asarray(pd(q, v)), [want], atol=1e-12)

@@ -5,7 +5,7 @@ The harness sits outside the simulator: nothing in ``jaxsim`` imports it except 
 environment record), :mod:`~jaxsim.bench.workloads` (what is simulated, ours and MJX's),
 one per kind of table (:mod:`~jaxsim.bench.throughput`, :mod:`~jaxsim.bench.kernels`,
 :mod:`~jaxsim.bench.gradients`, :mod:`~jaxsim.bench.profile`),
-:mod:`~jaxsim.bench.report` (the markdown) and :mod:`~jaxsim.bench.driver` (running
+:mod:`~jaxsim.bench.markdown` (the markdown) and :mod:`~jaxsim.bench.driver` (running
 tables and the command).
 
 Every ``table_*`` function measures one table in the current process and returns a JSON-able
@@ -35,7 +35,7 @@ Measurement rules (all tables):
 from jaxsim.bench.driver import TABLE_FUNCTIONS, TABLES, bench_command, run_table, run_tables
 from jaxsim.bench.kernels import mujoco_kernels, ours_kernels, pinocchio_kernels
 from jaxsim.bench.profile import cholesky_unrolled, solve_unrolled
-from jaxsim.bench.report import report
+from jaxsim.bench.markdown import report
 from jaxsim.bench.timing import (compile_aot, cost_of, environment, hlo_kernel_counts,
                                  kernel_profile, time_calls, time_compiled)
 from jaxsim.bench.workloads import final_heights, gradient_problem, ours_batch, ours_setup

@@ -16,15 +16,17 @@ from jaxsim.bench.timing import environment
 from jaxsim.bench.gradients import table_compile_grad_mjx, table_compile_grad_ours
 from jaxsim.bench.kernels import table_kernels
 from jaxsim.bench.profile import table_profile
-from jaxsim.bench.report import report
+from jaxsim.bench.markdown import report
+from jaxsim.bench.standing import table_standing
 from jaxsim.bench.throughput import (MJX_VARIANTS, table_throughput_mjx,
                                      table_throughput_ours, table_walking)
 
-TABLES = ("throughput-ours", "throughput-mjx", "kernels", "compile-grad-ours",
+TABLES = ("standing", "throughput-ours", "throughput-mjx", "kernels", "compile-grad-ours",
           "compile-grad-mjx", "profile", "walking")
 
 
 TABLE_FUNCTIONS = {
+    "standing": table_standing,
     "throughput-ours": table_throughput_ours,
     "throughput-mjx": table_throughput_mjx,
     "kernels": table_kernels,
@@ -120,6 +122,13 @@ def _table_kwargs(name: str, args) -> dict:
         return kw
     if name == "kernels":
         return {"batches": batches, "budget_s": budget}
+    if name == "standing":
+        seconds = args.seconds or (0.02 if args.quick else 1.0)
+        kw = {"batches": batches, "budget_s": budget, "seconds": seconds,
+              "long_seconds": 2 * seconds if args.quick else 10 * seconds}
+        if args.models:
+            kw["models"] = tuple(args.models.split(","))
+        return kw
     if name == "compile-grad-ours":
         kw = {"batch": first, "n_steps": steps or 100, "budget_s": budget}
         if args.quick:
@@ -157,7 +166,8 @@ def bench_command(args) -> int:
         return 0
     passthrough = []
     for flag, value in (("--batches", args.batches), ("--steps", args.steps),
-                        ("--threads", args.threads), ("--budget", args.budget)):
+                        ("--threads", args.threads), ("--budget", args.budget),
+                        ("--seconds", args.seconds)):
         if value is not None:
             passthrough += [flag, str(value)]
     if args.quick:

@@ -117,12 +117,41 @@ def markdown_profile(p: dict) -> str:
     return "\n".join(lines)
 
 
+def markdown_standing(t: dict) -> str:
+    """The standing table: simulated seconds per wall second first (the headline), then
+    steps/s, with each row's standing fraction and divergences; a row where a robot fell or
+    diverged is marked as no benchmark."""
+    out = ["| model | simulator | step | batch | s per call | **sim s / wall s** | steps/s | "
+           "standing | diverged | compile (s) | |",
+           "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in t["rows"]:
+        if "unsupported" in r:
+            out.append(f"| {r['model']} | {r['sim']} | | {r['batch']} | "
+                       f"{r['seconds_per_call']:g} | | | | | | unsupported: "
+                       f"{r['unsupported']} |")
+            continue
+        step = f"{r['integrator']} {r['dt'] * 1e3:g} ms"
+        flag = "" if r["valid"] else "**not a benchmark: robots fell or diverged**"
+        out.append(f"| {r['model']} | {r['sim']} | {step} | {r['batch']} | "
+                   f"{r['seconds_per_call']:g} | "
+                   f"**{_fmt(r['sim_s_per_wall_s'])}** | {_fmt(r['steps_per_s'])} | "
+                   f"{r['standing_fraction']:.2f} | {r['diverged']} | {r['compile_s']:.3g} | "
+                   f"{flag} |")
+    return "\n".join(out)
+
+
 def report(results_dir) -> str:
     """Markdown of every table JSON in ``results_dir``."""
     d = Path(results_dir)
     load = lambda n: json.loads((d / f"{n}.json").read_text()) if (d / f"{n}.json").exists() \
         else None
     out = []
+    st = load("standing")
+    if st:
+        out.append("### Standing: the same workload in both simulators\n")
+        out.append(f"- {env_line(st['env'])}; config {json.dumps(st['config'])}\n")
+        out.append(markdown_standing(st))
+        out.append("")
     ours, mjx = load("throughput-ours"), load("throughput-mjx")
     if ours or mjx:
         out.append("### Throughput\n")

@@ -1,0 +1,221 @@
+"""The standing benchmark: the same workload in both simulators, the robot on its feet.
+
+Every environment of a batch holds the model's first keyframe (MJX's humanoid: ``squat``;
+the built-in humanoid: ``stand``) under the same joint PD controller, computed every
+physics step from the measured joint positions and velocities and applied through the
+model's own motors:
+
+    ctrl = clip((kp (q_key − q) − kd q̇) / gear, ctrlrange)
+
+(``kp`` in N m/rad, ``kd`` in N m s/rad: the same torques in both simulators, clipped at
+the same motor limits). The batch starts from the same perturbed states in both
+simulators (N(0, σ²) on every velocity and, in the tangent space, every joint position;
+the floating base's pose unperturbed, so no foot starts inside the floor), generated once
+with MuJoCo's ``mj_integratePos``. A call simulates ``seconds`` of simulated time: the same
+number of steps per call at every batch. After the timed calls the final states are
+checked: an environment *stands* when its base height stays above
+:data:`STANDING_FRACTION` of its start, and *diverged* when its state is not finite (ours
+also counts the rollout's own divergence flag). A row where any environment fell or
+diverged is marked ``valid: false``: it is not a benchmark.
+
+Rows: ours with the semi-implicit step at 5 ms (``implicit``) and with semi-implicit Euler
+at 1 ms (``euler``), MJX as the model file sets it (MJX's humanoid: Euler at 5 ms, one
+solver iteration). Simulated seconds per wall second = batch × seconds / wall time.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from jaxsim.bench.timing import platform_kind, time_compiled
+from jaxsim.bench.workloads import DEFAULT_D, DEFAULT_K, DEFAULT_SIGMA
+
+STANDING_FRACTION = 0.8
+"""An environment stands when its final base height is above this fraction of its start."""
+DEFAULT_KP, DEFAULT_KD = 200.0, 5.0
+"""The joint PD gains (N m/rad, N m s/rad), the same in both simulators."""
+OURS_CONFIGS = (("implicit", 5.0e-3), ("euler", 1.0e-3))
+"""(integrator, step s) of our rows."""
+MODELS = ("mjx-humanoid", "humanoid")
+
+
+def start_states(mjm, batch: int, sigma: float = DEFAULT_SIGMA, seed: int = 0):
+    """``(qpos (B, nq), qvel (B, nv))`` float64: the first keyframe with N(0, σ²) noise on
+    every joint position (tangent space, ``mj_integratePos``) and every velocity; the free
+    joint's position and orientation are left at the keyframe's."""
+    import mujoco
+
+    rng = np.random.default_rng(seed)
+    key_q = np.array(mjm.key_qpos[0] if mjm.nkey else mjm.qpos0, np.float64)
+    key_v = np.array(mjm.key_qvel[0] if mjm.nkey else np.zeros(mjm.nv), np.float64)
+    free = np.zeros(mjm.nv, bool)
+    for j in range(mjm.njnt):
+        if int(mjm.jnt_type[j]) == int(mujoco.mjtJoint.mjJNT_FREE):
+            free[mjm.jnt_dofadr[j]:mjm.jnt_dofadr[j] + 6] = True
+    qpos = np.empty((batch, mjm.nq))
+    for i in range(batch):
+        q = key_q.copy()
+        dq = sigma * rng.normal(size=mjm.nv)
+        dq[free] = 0.0
+        mujoco.mj_integratePos(mjm, q, dq, 1.0)
+        qpos[i] = q
+    return qpos, key_v + sigma * rng.normal(size=(batch, mjm.nv))
+
+
+def pd_controller(mjm, kp: float = DEFAULT_KP, kd: float = DEFAULT_KD):
+    """``(qpos, qvel) -> ctrl (nu,)``: the PD toward the first keyframe through the motors
+    (module docstring); every actuator must drive a hinge or slide joint."""
+    import jax.numpy as jnp
+    import mujoco
+
+    key_q = np.array(mjm.key_qpos[0] if mjm.nkey else mjm.qpos0, np.float64)
+    qa, da = [], []
+    for i in range(mjm.nu):
+        j = mjm.actuator_trnid[i, 0]
+        if (int(mjm.actuator_trntype[i]) != int(mujoco.mjtTrn.mjTRN_JOINT)
+                or int(mjm.jnt_type[j]) not in (int(mujoco.mjtJoint.mjJNT_HINGE),
+                                                int(mujoco.mjtJoint.mjJNT_SLIDE))):
+            raise ValueError(f"actuator {i} does not drive a hinge or slide joint")
+        qa.append(mjm.jnt_qposadr[j])
+        da.append(mjm.jnt_dofadr[j])
+    qa, da = np.asarray(qa), np.asarray(da)
+    gear = np.asarray(mjm.actuator_gear[:, 0])
+    limited = np.asarray(mjm.actuator_ctrllimited, bool)
+    lo = np.where(limited, mjm.actuator_ctrlrange[:, 0], -np.inf)
+    hi = np.where(limited, mjm.actuator_ctrlrange[:, 1], np.inf)
+
+    def ctrl(qpos, qvel):
+        tau = kp * (key_q[qa] - qpos[..., qa]) - kd * qvel[..., da]
+        return jnp.clip(tau / gear, lo, hi).astype(qpos.dtype)
+
+    return ctrl
+
+
+def ours_standing_fn(model, scene, pd, n_steps: int, dt: float, integrator: str):
+    """``jit(vmap((qpos, qvel) -> (final qpos, diverged)))``: ``n_steps`` of our rollout
+    under ``pd`` (applied every step)."""
+    import jax
+
+    from jaxsim import integrate
+
+    def one(qpos, qvel):
+        st = integrate.initial_state(model, scene, qpos, qvel)
+        out = integrate.rollout(model, scene, st, n_steps, dt=dt, integrator=integrator,
+                                controller=lambda p, ref, sensed, cs: (pd(*sensed), cs),
+                                sensors=lambda m, s, x, info, key: (x.qpos, x.qvel),
+                                save_every=n_steps, log=lambda *a: 0.0)
+        return out[0].qpos, out[2].diverged
+
+    return jax.jit(jax.vmap(one))
+
+
+def mjx_standing_fn(mx, pd, n_steps: int):
+    """``jit(vmap((qpos, qvel) -> (final qpos, diverged)))``: ``n_steps`` of ``mjx.step``,
+    ``ctrl`` from ``pd`` before each step."""
+    import jax
+    import jax.numpy as jnp
+    from mujoco import mjx
+
+    def one(qpos, qvel):
+        d = mjx.make_data(mx)
+        d = d.replace(qpos=qpos.astype(d.qpos.dtype), qvel=qvel.astype(d.qvel.dtype))
+
+        def body(d, _):
+            return mjx.step(mx, d.replace(ctrl=pd(d.qpos, d.qvel))), None
+
+        d, _ = jax.lax.scan(body, d, None, length=n_steps)
+        return d.qpos, ~(jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel)))
+
+    return jax.jit(jax.vmap(one))
+
+
+def result_row(sim_name, model_name, integrator, dt, batch, seconds, timing, qpos0, out
+               ) -> dict:
+    """One row of the table from a timed call's ``timing`` (:func:`time_compiled`), the
+    start positions ``qpos0`` (B, nq) and the call's output ``(final qpos (B, nq),
+    diverged (B,))``: rates, the fraction standing, divergences and ``valid``."""
+    qpos, diverged = (np.asarray(a) for a in out)
+    z0, z = qpos0[:, 2], qpos[:, 2]
+    finite = np.all(np.isfinite(qpos), axis=1)
+    bad = diverged.astype(bool) | ~finite
+    standing = ~bad & (z > STANDING_FRACTION * z0)
+    wall = timing["median_s"]
+    n_steps = round(seconds / dt)
+    return {"sim": sim_name, "model": model_name, "integrator": integrator, "dt": dt,
+            "batch": batch, "seconds_per_call": seconds, "steps_per_call": n_steps,
+            "wall_s": wall, "times_s": timing["times_s"], "repeats": timing["repeats"],
+            "compile_s": timing["compile_s"],
+            "steps_per_s": batch * n_steps / wall, "sim_s_per_wall_s": batch * seconds / wall,
+            "standing_fraction": float(np.mean(standing)),
+            "diverged": int(np.sum(bad)),
+            "final_base_z_mean": float(np.nanmean(np.where(finite, z, np.nan)))
+            if finite.any() else None,
+            "valid": bool(standing.all())}
+
+
+def table_standing(batches=None, *, seconds: float = 1.0, long_seconds: float = 10.0,
+                   long_batch: int | None = None, models=MODELS,
+                   configs=OURS_CONFIGS, mjx: bool = True, kp: float = DEFAULT_KP,
+                   kd: float = DEFAULT_KD, sigma: float = DEFAULT_SIGMA,
+                   stiffness: float = DEFAULT_K, damping: float = DEFAULT_D,
+                   budget_s: float = 2.0, threads: int = 1) -> dict:
+    """The standing table (module docstring): for every model and batch, our rows
+    (``configs``) and MJX's (``mjx``; on the model file's own step),
+    each timed on calls of ``seconds`` simulated seconds, then the same rows at
+    ``long_batch`` (default: the largest batch, at most 1024) on calls of ``long_seconds``
+    (0: none). Float32 in both. ``threads`` is accepted for the command line's uniformity
+    (each program is compiled on its own)."""
+    import jax.numpy as jnp
+    from mujoco import mjx as mjx_lib
+
+    from jaxsim.bench.workloads import ours_setup, ours_source
+    from jaxsim.load import load_mjmodel
+
+    plat = platform_kind()
+    batches = tuple(batches or ((1, 1024, 4096, 16384) if plat == "gpu" else (1, 64)))
+    runs = [(b, seconds) for b in batches]
+    if long_seconds:
+        runs.append((long_batch or min(max(batches), 1024), long_seconds))
+    rows = []
+    for name in models:
+        source, points = ours_source(name)
+        mjm = load_mjmodel(source).mjmodel
+        pd = pd_controller(mjm, kp, kd)
+        _, model, scene, _ = ours_setup(source, dtype=jnp.float32, stiffness=stiffness,
+                                        damping=damping, points=points)
+        for batch, secs in runs:
+            qpos0, qvel0 = start_states(mjm, batch, sigma, seed=batch)
+            args = (jnp.asarray(qpos0, jnp.float32), jnp.asarray(qvel0, jnp.float32))
+            for integrator, dt in configs:
+                fn = ours_standing_fn(model, scene, pd, round(secs / dt), dt, integrator)
+                compiled, timing = time_compiled(fn, args, budget_s=budget_s)
+                rows.append(result_row("jaxsim", name, integrator, dt, batch, secs, timing,
+                                 qpos0, compiled(*args)))
+                print(_line(rows[-1]), flush=True)
+            if mjx:
+                dt = float(mjm.opt.timestep)
+                try:
+                    mx = mjx_lib.put_model(mjm)
+                except NotImplementedError as e:  # a geom pair MJX does not collide
+                    rows.append({"sim": "mjx", "model": name, "batch": batch,
+                                 "seconds_per_call": secs, "unsupported": str(e)})
+                    continue
+                fn = mjx_standing_fn(mx, pd, round(secs / dt))
+                compiled, timing = time_compiled(fn, args, budget_s=budget_s)
+                rows.append(result_row("mjx", name, "mjx", dt, batch, secs, timing, qpos0,
+                                 compiled(*args)))
+                print(_line(rows[-1]), flush=True)
+    return {"table": "standing", "rows": rows,
+            "config": {"seconds_per_call": seconds, "long_seconds_per_call": long_seconds,
+                       "kp": kp, "kd": kd, "sigma": sigma,
+                       "stiffness": stiffness, "damping": damping, "contact": "hard",
+                       "standing_fraction_threshold": STANDING_FRACTION, "dtype": "float32",
+                       "points": {n: ours_source(n)[1] for n in models},
+                       "scene": "jaxsim.sim.build_scene (joint-limit springs, motor friction)"}}
+
+
+def _line(r: dict) -> str:
+    return (f"  {r['sim']:6s} {r['model']:12s} {r['integrator']:8s} dt {r['dt'] * 1e3:g} ms "
+            f"batch {r['batch']:6d}: {r['sim_s_per_wall_s']:.3g} sim s/s, "
+            f"{r['steps_per_s']:.3g} steps/s, standing {r['standing_fraction']:.2f}, "
+            f"diverged {r['diverged']}, compile {r['compile_s']:.0f} s")
