@@ -95,16 +95,19 @@ def test_tables_run_and_report(box_xml, tmp_path):
     assert (tmp_path / "throughput-ours.json").exists()
 
     g = bench.run_table("compile-grad-ours", tmp_path, source=box_xml, batch=2, n_steps=2,
-                        checkpoints=(("step", 1), ("block", 2)), gradients=("K",),
+                        checkpoints=(("step", 1), ("block", 2)), gradients=("K", "qvel"),
                         budget_s=0.01)
     whats = [x["what"] for x in g["rows"]]
     assert whats == ["step", "rollout", "rollout gradient wrt K (checkpoint each step)",
+                     "rollout gradient wrt initial qvel (checkpoint each step)",
                      "rollout gradient wrt K (checkpoint every 2 steps)",
                      "rollout derivative wrt K (forward mode, jvp)"]
-    np.testing.assert_allclose(g["rows"][2]["grad_abs_mean"], g["rows"][3]["grad_abs_mean"],
+    np.testing.assert_allclose(g["rows"][2]["grad_abs_mean"], g["rows"][4]["grad_abs_mean"],
                                rtol=1e-5)
-    assert g["rows"][4]["grad_finite"] and g["rows"][4]["max_rel_diff_to_reverse"] < 1e-4
+    assert g["rows"][5]["grad_finite"] and g["rows"][5]["max_rel_diff_to_reverse"] < 1e-4
     assert g["rows"][2]["grad_finite"] and g["rows"][2]["ratio_to_forward"] > 0
+    assert g["rows"][3]["grad_finite"] and g["rows"][3]["grad_abs_mean"] > 0
+    assert all(len(x["times_s"]) == x["repeats"] for x in g["rows"])
 
     from jaxsim.load import load_mjmodel
 

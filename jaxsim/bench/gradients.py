@@ -19,7 +19,8 @@ def _record_compiled(rows: list, sim_name: str, name: str, fn, args, batch: int,
     c, t = time_compiled(fn, args, budget_s=budget_s)
     row = {"what": name, "batch": batch, "first_s": t["first_s"], "call_s": t["median_s"],
            "compile_s": t["compile_s"], "lower_compile_s": t["lower_compile_s"],
-           "repeats": t["repeats"], "device_memory_after": device_memory(), "cost": cost_of(c)}
+           "repeats": t["repeats"], "times_s": t["times_s"],
+           "device_memory_after": device_memory(), "cost": cost_of(c)}
     row.update(extra)
     rows.append(row)
     print(f"{sim_name} {name}: call {t['median_s'] * 1e3:.3g} ms, compile "
@@ -40,18 +41,21 @@ def table_compile_grad_ours(batch=None, n_steps: int = 100, *,
                             dt: float = THROUGHPUT_CONFIGS[0][1], stiffness=DEFAULT_K,
                             damping=DEFAULT_D, sigma=DEFAULT_SIGMA,
                             checkpoints=GRADIENT_CHECKPOINTS, mode: str = "hard",
-                            budget_s: float = 2.0, source: str = "humanoid",
-                            gradients=("K", "state"), forward_mode: bool = True) -> dict:
+                            budget_s: float = 2.0, source: str = "mjx-humanoid",
+                            gradients=("K", "qvel"), forward_mode: bool = True) -> dict:
     """Compile times (first call - steady call) of one step, a rollout of ``n_steps`` and its
     reverse-mode gradient; gradient cost = gradient call / forward rollout call; memory.
 
     The loss is the mean final base height; gradients w.r.t. each environment's contact
     stiffness K (a batched leaf) for each ``(checkpoint, save_every)`` of ``checkpoints``
     (``integrate.rollout``'s modes: each step rematerialised, blocks of ``save_every``
-    steps rematerialised, or the full tape), and w.r.t. the initial state (qpos, qvel)
-    with the first of them. With ``forward_mode`` also the same K-gradient by one
-    forward-mode pass (``jax.jvp``; exact here because each environment's loss term
-    depends on its own K alone), with its differences to the reverse-mode one."""
+    steps rematerialised, or the full tape), and w.r.t. the initial qvel (the quantity of
+    :func:`table_compile_grad_mjx`) with each step rematerialised and with the full tape,
+    the two policies MJX's table has too. The default model is MJX's humanoid at the
+    implicit 5 ms step: MJX's own model and step. With ``forward_mode`` also the same
+    K-gradient by one forward-mode pass (``jax.jvp``; exact here because each
+    environment's loss term depends on its own K alone), with its differences to the
+    reverse-mode one."""
     import jax
     import jax.numpy as jnp
 
@@ -102,17 +106,17 @@ def table_compile_grad_ours(batch=None, n_steps: int = 100, *,
             check(r, g)
             reverse_k = g if reverse_k is None else reverse_k
             del c
-        if i or "state" not in gradients:
-            continue  # the initial-state gradient only with the first (default) mode
+        if "qvel" not in gradients or (ckpt, every) not in (("step", 1), ("none", 1)):
+            continue  # the initial-qvel gradient under MJX's table's two policies
 
-        def loss_x(qv, st, k, m, s, ckpt=ckpt, every=every):
-            return jnp.mean(heights(m, s, st.replace(qpos=qv[0], qvel=qv[1]), k, ckpt, every))
+        def loss_v(qvel, st, k, m, s, ckpt=ckpt, every=every):
+            return jnp.mean(heights(m, s, st.replace(qvel=qvel), k, ckpt, every))
 
-        gx = jax.jit(jax.grad(loss_x, argnums=0))
-        r, c = record(f"rollout gradient wrt initial qpos, qvel ({label})",
-                      gx, ((states.qpos, states.qvel), states, K, model, scene),
+        gv = jax.jit(jax.grad(loss_v))
+        r, c = record(f"rollout gradient wrt initial qvel ({label})",
+                      gv, (states.qvel, states, K, model, scene),
                       n_steps=n_steps, checkpoint=ckpt, save_every=every)
-        check(r, np.asarray(c((states.qpos, states.qvel), states, K, model, scene)[1]))
+        check(r, np.asarray(c(states.qvel, states, K, model, scene)))
         del c
     if "K" in gradients and forward_mode:
         # Each environment's final height depends on its own K only, so one jvp with the
@@ -143,10 +147,13 @@ def table_compile_grad_ours(batch=None, n_steps: int = 100, *,
 
 
 def table_compile_grad_mjx(batch=None, n_steps: int = 100, *, sigma=DEFAULT_SIGMA,
-                           budget_s: float = 2.0, gradient: bool = True) -> dict:
+                           budget_s: float = 2.0, gradient: bool = True,
+                           checkpoints=("none", "step")) -> dict:
     """MJX's humanoid (file settings): compile times of ``mjx.step``, a rollout of
     ``n_steps`` and its reverse-mode gradient (mean final base height w.r.t. the initial
-    qvel), gradient / forward time, memory."""
+    qvel) with the full tape (``"none"``) and with each step rematerialised (``"step"``:
+    ``jax.checkpoint`` around the step in the scan, as our per-step policy), gradient /
+    forward time, memory."""
     import jax
     import jax.numpy as jnp
     from mujoco import mjx
@@ -164,23 +171,29 @@ def table_compile_grad_mjx(batch=None, n_steps: int = 100, *, sigma=DEFAULT_SIGM
     record("step", jax.jit(jax.vmap(mjx.step, in_axes=(None, 0))), (m, d), n_steps=1)
     # (each record keeps only its row: compiled executables are dropped as it returns)
 
-    def run(m, d):
+    def run(m, d, checkpoint="none"):
+        advance = mjx.step if checkpoint == "none" else jax.checkpoint(mjx.step)
+
         def body(d, _):
-            return mjx.step(m, d), None
+            return advance(m, d), None
 
         d, _ = jax.lax.scan(body, d, None, length=n_steps)
         return d.qpos[2]
 
     fwd = jax.jit(lambda m, d: jnp.mean(jax.vmap(run, in_axes=(None, 0))(m, d)))
     f, _ = record("rollout", fwd, (m, d), n_steps=n_steps)
-    if gradient:
-        def loss(qvel, m, d):
-            return jnp.mean(jax.vmap(run, in_axes=(None, 0))(m, d.replace(qvel=qvel)))
+    for ckpt in checkpoints if gradient else ():
+        def loss(qvel, m, d, ckpt=ckpt):
+            return jnp.mean(jax.vmap(lambda mm, dd: run(mm, dd, ckpt), in_axes=(None, 0))(
+                m, d.replace(qvel=qvel)))
 
+        label = _gradient_label(ckpt, 1)
         g = jax.jit(jax.grad(loss))
-        r, c = record("rollout gradient wrt initial qvel", g, (d.qvel, m, d), n_steps=n_steps)
+        r, c = record(f"rollout gradient wrt initial qvel ({label})", g, (d.qvel, m, d),
+                      n_steps=n_steps, checkpoint=ckpt)
         r["ratio_to_forward"] = r["call_s"] / f["call_s"]
         r["grad_finite"] = bool(np.all(np.isfinite(np.asarray(c(d.qvel, m, d)))))
+        del c
     return {"table": "compile-grad-mjx",
             "config": {"model": "mjx humanoid.xml as shipped", "batch": batch,
                        "n_steps": n_steps, "dt": float(mjm.opt.timestep),
