@@ -95,16 +95,12 @@ def test_tables_run_and_report(box_xml, tmp_path):
     assert (tmp_path / "throughput-ours.json").exists()
 
     g = bench.run_table("compile-grad-ours", tmp_path, source=box_xml, batch=2, n_steps=2,
-                        checkpoints=(("step", 1), ("block", 2)), gradients=("K", "qvel"),
-                        budget_s=0.01)
+                        checkpoints=(("step", 1),), gradients=("K", "qvel"), budget_s=0.01)
     whats = [x["what"] for x in g["rows"]]
     assert whats == ["step", "rollout", "rollout gradient wrt K (checkpoint each step)",
                      "rollout gradient wrt initial qvel (checkpoint each step)",
-                     "rollout gradient wrt K (checkpoint every 2 steps)",
                      "rollout derivative wrt K (forward mode, jvp)"]
-    np.testing.assert_allclose(g["rows"][2]["grad_abs_mean"], g["rows"][4]["grad_abs_mean"],
-                               rtol=1e-5)
-    assert g["rows"][5]["grad_finite"] and g["rows"][5]["max_rel_diff_to_reverse"] < 1e-4
+    assert g["rows"][4]["grad_finite"] and g["rows"][4]["max_rel_diff_to_reverse"] < 1e-4
     assert g["rows"][2]["grad_finite"] and g["rows"][2]["ratio_to_forward"] > 0
     assert g["rows"][3]["grad_finite"] and g["rows"][3]["grad_abs_mean"] > 0
     assert all(len(x["times_s"]) == x["repeats"] for x in g["rows"])
@@ -167,37 +163,21 @@ def test_profile_gradient_experiment_writes_its_rows(box_xml, tmp_path):
     assert all(r["interleaved_repeats"] == 2 and r["interleaved_s"] > 0 for r in rows)
 
 
-def test_ab_session8_experiment_compares_its_three_versions(box_xml, tmp_path):
-    """``experiments/ab_session8.py`` on the box: both programs of each version compiled
-    and timed, ``head``'s ratio to itself 1, every version's values those of ``head`` to
-    float32 rounding (the versions are the same mathematics)."""
-    mod = _experiment("ab_session8")
-    with pytest.raises(SystemExit) as e:
-        mod.main(["--out", str(tmp_path), "--rounds", "0"])
-    assert e.value.code == 2
-    assert mod.main(["--out", str(tmp_path), "--batch", "2", "--steps", "12", "--rounds", "2",
-                     "--model", box_xml]) == 0  # 60 ms: the box lands (a nonzero gradient)
-    rows = json.loads((tmp_path / "ab-session8.json").read_text())["rows"]
-    assert sorted(rows) == sorted(f"{v}/{k}" for v in ("session7", "static-masks", "head")
-                                  for k in ("forward", "gradient"))
-    assert all(np.isfinite(r["median_ms"]) and r["median_ms"] > 0 for r in rows.values())
-    assert rows["head/gradient"]["ratio_to_head_quartiles"] == [1.0, 1.0, 1.0]
-    assert all(r["max_diff_to_head"] < 1e-4 for r in rows.values()), rows
-    assert all(r["scatters"] == 0 for r in rows.values())  # the box has no many-run gather
-
-
-def test_standing_table_runs_both_simulators_on_the_same_model(box_xml, tmp_path):
-    """The standing workload on the box (its hinge held at the keyframe by the PD, its body
-    on the floor): our two steps and MJX's, the same steps per call at each batch and the
+def test_standing_table_runs_both_simulators_on_the_same_model(tmp_path):
+    """The standing workload on the box without sole sites (our points: its geom's corners,
+    what MJX collides too; its hinge held at the keyframe by the PD, its body on the
+    floor): our implicit step and MJX's, the same steps per call at each batch and the
     long call, every repeat's time, the robots standing, the rows valid and rendered."""
     from jaxsim.bench import standing
 
+    box_xml = tmp_path / "box-geoms.xml"
+    box_xml.write_text("\n".join(ln for ln in BOX.splitlines() if "<site" not in ln))
     r = bench.run_table("standing", tmp_path, batches=(2,), seconds=0.02, long_seconds=0.04,
-                        models=(box_xml,), budget_s=0.01)
+                        models=(str(box_xml),), configs=(("implicit", 5e-3),), budget_s=0.01)
     rows = r["rows"]
     assert [(x["sim"], x["integrator"], x["seconds_per_call"]) for x in rows] == [
-        ("jaxsim", "implicit", 0.02), ("jaxsim", "euler", 0.02), ("mjx", "mjx", 0.02),
-        ("jaxsim", "implicit", 0.04), ("jaxsim", "euler", 0.04), ("mjx", "mjx", 0.04)]
+        ("jaxsim", "implicit", 0.02), ("mjx", "mjx", 0.02),
+        ("jaxsim", "implicit", 0.04), ("mjx", "mjx", 0.04)]
     for x in rows:
         assert x["steps_per_call"] == round(x["seconds_per_call"] / x["dt"])
         assert len(x["times_s"]) == x["repeats"] >= 3

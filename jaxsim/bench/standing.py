@@ -20,7 +20,8 @@ diverged is marked ``valid: false``: it is not a benchmark.
 
 Rows: ours with the semi-implicit step at 5 ms (``implicit``) and with semi-implicit Euler
 at 1 ms (``euler``), MJX as the model file sets it (MJX's humanoid: Euler at 5 ms, one
-solver iteration). Simulated seconds per wall second = batch × seconds / wall time.
+solver iteration), on MJX's humanoid (our points: its foot capsules' end spheres, the
+geoms MJX collides); the built-in humanoid (8 sole points) is ours only. Simulated seconds per wall second = batch × seconds / wall time.
 """
 
 from __future__ import annotations
@@ -160,7 +161,9 @@ def table_standing(batches=None, *, seconds: float = 1.0, long_seconds: float = 
                    stiffness: float = DEFAULT_K, damping: float = DEFAULT_D,
                    budget_s: float = 2.0, threads: int = 1) -> dict:
     """The standing table (module docstring): for every model and batch, our rows
-    (``configs``) and MJX's (``mjx``; on the model file's own step),
+    (``configs``) and MJX's (``mjx``; on the model file's own step; only where our contact
+    points are all the model's collision geoms, as on MJX's humanoid: on the built-in
+    humanoid MJX would collide every geom where we use 8 sole points),
     each timed on calls of ``seconds`` simulated seconds, then the same rows at
     ``long_batch`` (default: the largest batch, at most 1024) on calls of ``long_seconds``
     (0: none). Float32 in both. ``threads`` is accepted for the command line's uniformity
@@ -192,7 +195,7 @@ def table_standing(batches=None, *, seconds: float = 1.0, long_seconds: float = 
                 rows.append(result_row("jaxsim", name, integrator, dt, batch, secs, timing,
                                  qpos0, compiled(*args)))
                 print(_line(rows[-1]), flush=True)
-            if mjx:
+            if mjx and (name == "mjx-humanoid" or points == "all"):
                 dt = float(mjm.opt.timestep)
                 try:
                     mx = mjx_lib.put_model(mjm)
