@@ -435,6 +435,7 @@ def make_problem(setup: Setup, refs, x0) -> Problem:
     (:class:`jaxsim.tune.LeastSquares`) for Levenberg–Marquardt and the gradient of
     ``settings.gradient`` for L-BFGS."""
     residual = residual_fn(setup, refs)
+    residual_and_jacobian = residual_and_jacobian_fn(residual)
     scale = 1.0 / SIGMA ** 2
 
     def loss_of(r):
@@ -446,7 +447,7 @@ def make_problem(setup: Setup, refs, x0) -> Problem:
             return loss_of(residual(x))
 
         def fwd(x):
-            r, J = residual(x), jax.jacfwd(residual)(x)
+            r, J = residual_and_jacobian(x)
             return loss_of(r), 2.0 * scale * (J.T @ r) / r.shape[0]
 
         loss.defvjp(fwd, lambda g, ct: (ct * g,))
@@ -455,8 +456,7 @@ def make_problem(setup: Setup, refs, x0) -> Problem:
             return loss_of(residual(x))
 
     value_and_grad = jax.jit(jax.value_and_grad(loss))
-    least_squares = LeastSquares(jax.jit(residual),
-                                 jax.jit(residual_and_jacobian_fn(residual)), scale)
+    least_squares = LeastSquares(jax.jit(residual), jax.jit(residual_and_jacobian), scale)
     return Problem(setup.names, np.asarray(x0, np.float64), value_and_grad, loss,
                    lambda x: dict(zip(setup.names, np.exp(np.asarray(x, np.float64)).tolist())),
                    least_squares)

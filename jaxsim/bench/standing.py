@@ -159,15 +159,14 @@ def table_standing(batches=None, *, seconds: float = 1.0, long_seconds: float = 
                    configs=OURS_CONFIGS, mjx: bool = True, kp: float = DEFAULT_KP,
                    kd: float = DEFAULT_KD, sigma: float = DEFAULT_SIGMA,
                    stiffness: float = DEFAULT_K, damping: float = DEFAULT_D,
-                   budget_s: float = 2.0, threads: int = 1) -> dict:
+                   budget_s: float = 2.0) -> dict:
     """The standing table (module docstring): for every model and batch, our rows
     (``configs``) and MJX's (``mjx``; on the model file's own step; only where our contact
     points are all the model's collision geoms, as on MJX's humanoid: on the built-in
     humanoid MJX would collide every geom where we use 8 sole points),
     each timed on calls of ``seconds`` simulated seconds, then the same rows at
     ``long_batch`` (default: the largest batch, at most 1024) on calls of ``long_seconds``
-    (0: none). Float32 in both. ``threads`` is accepted for the command line's uniformity
-    (each program is compiled on its own)."""
+    (0: none). Float32 in both; each program is compiled on its own."""
     import jax.numpy as jnp
     from mujoco import mjx as mjx_lib
 
