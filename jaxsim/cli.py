@@ -612,7 +612,10 @@ def build_parser() -> argparse.ArgumentParser:
                    "default, no-constraints (default both)")
     s.add_argument("--no-mjx-gradient", action="store_true", help="skip MJX's gradient")
     s.add_argument("--quick", action="store_true", help="tiny smoke run")
-    s.add_argument("--report", action="store_true", help="print the markdown of --out")
+    s.add_argument("--report", nargs="?", const=True, default=None, metavar="FILE.md",
+                   help="print the markdown of --out's JSON; with a markdown file (e.g. "
+                   "BENCHMARKS.md), re-render its marked tables in place from the JSON "
+                   "they name (paths relative to the current folder)")
     s.set_defaults(func=cmd_bench)
     return p
 

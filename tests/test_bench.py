@@ -78,9 +78,10 @@ def test_unrolled_cholesky_matches_linalg():
     A = rng.normal(size=(3, 7, 7))
     M = A @ np.swapaxes(A, -1, -2) + 7 * np.eye(7)
     b = rng.normal(size=(3, 7))
-    L = np.asarray(bench.cholesky_unrolled(jnp.asarray(M)))
+    profile = _experiment("profile_step")
+    L = np.asarray(profile.cholesky_unrolled(jnp.asarray(M)))
     assert np.allclose(L, np.linalg.cholesky(M), atol=1e-10)
-    x = np.asarray(bench.solve_unrolled(jnp.asarray(L), jnp.asarray(b)))
+    x = np.asarray(profile.solve_unrolled(jnp.asarray(L), jnp.asarray(b)))
     assert np.allclose(x, np.linalg.solve(M, b[..., None])[..., 0], atol=1e-9)
 
 
@@ -95,14 +96,16 @@ def test_tables_run_and_report(box_xml, tmp_path):
     assert (tmp_path / "throughput-ours.json").exists()
 
     g = bench.run_table("compile-grad-ours", tmp_path, source=box_xml, batch=2, n_steps=2,
-                        checkpoints=(("step", 1),), gradients=("K", "qvel"), budget_s=0.01)
+                        checkpoints=("step",), budget_s=0.01)
     whats = [x["what"] for x in g["rows"]]
-    assert whats == ["step", "rollout", "rollout gradient wrt K (checkpoint each step)",
+    assert whats == ["step", "rollout",
                      "rollout gradient wrt initial qvel (checkpoint each step)",
+                     "rollout gradient wrt K (checkpoint each step)",
                      "rollout derivative wrt K (forward mode, jvp)"]
     assert g["rows"][4]["grad_finite"] and g["rows"][4]["max_rel_diff_to_reverse"] < 1e-4
-    assert g["rows"][2]["grad_finite"] and g["rows"][2]["ratio_to_forward"] > 0
-    assert g["rows"][3]["grad_finite"] and g["rows"][3]["grad_abs_mean"] > 0
+    assert g["rows"][3]["grad_finite"] and g["rows"][3]["ratio_to_forward"] > 0
+    assert g["rows"][2]["grad_finite"] and g["rows"][2]["grad_abs_mean"] > 0
+    assert g["config"]["standing"]["valid"] and g["config"]["workload"].startswith("standing")
     assert all(len(x["times_s"]) == x["repeats"] for x in g["rows"])
 
     from jaxsim.load import load_mjmodel

@@ -15,14 +15,13 @@ import numpy as np
 from jaxsim.bench.timing import environment
 from jaxsim.bench.gradients import table_compile_grad_mjx, table_compile_grad_ours
 from jaxsim.bench.kernels import table_kernels
-from jaxsim.bench.profile import table_profile
-from jaxsim.bench.markdown import report
+from jaxsim.bench.markdown import blocks, report, rerender
 from jaxsim.bench.standing import table_standing
 from jaxsim.bench.throughput import (MJX_VARIANTS, table_throughput_mjx,
                                      table_throughput_ours, table_walking)
 
 TABLES = ("standing", "throughput-ours", "throughput-mjx", "kernels", "compile-grad-ours",
-          "compile-grad-mjx", "profile", "walking")
+          "compile-grad-mjx", "walking")
 
 
 TABLE_FUNCTIONS = {
@@ -32,7 +31,6 @@ TABLE_FUNCTIONS = {
     "kernels": table_kernels,
     "compile-grad-ours": table_compile_grad_ours,
     "compile-grad-mjx": table_compile_grad_mjx,
-    "profile": table_profile,
     "walking": table_walking,
 }
 
@@ -132,7 +130,7 @@ def _table_kwargs(name: str, args) -> dict:
     if name == "compile-grad-ours":
         kw = {"batch": first, "n_steps": steps or 100, "budget_s": budget}
         if args.quick:
-            kw["checkpoints"] = (("step", 1), ("block", steps))
+            kw["checkpoints"] = ("step",)
         return kw
     if name == "compile-grad-mjx":
         return {"batch": first, "n_steps": steps or 100, "budget_s": budget,
@@ -140,17 +138,36 @@ def _table_kwargs(name: str, args) -> dict:
     if name == "walking":
         return {"batches": batches, "steps": per_batch, "threads": args.threads,
                 "budget_s": budget}
-    if name == "profile":
-        return {"batch": first, "threads": args.threads, "budget_s": budget,
-                "rollout_steps": steps or 100}
     return {}
+
+
+def report_into(doc: Path) -> int:
+    """Re-render the marked tables of the markdown file ``doc`` in place (:func:`rerender`,
+    JSON paths relative to the current folder); print which blocks changed."""
+    if not doc.is_file():
+        raise ValueError(f"--report: no such markdown file: {doc}")
+    text = doc.read_text()
+    found = blocks(text)
+    if not found:
+        raise ValueError(f"--report: {doc} has no marked tables")
+    missing = [p for _, paths, _ in found for p in paths if not Path(p).is_file()]
+    if missing:
+        raise ValueError(f"--report: {doc} names JSON that does not exist: {missing[0]}")
+    new = rerender(text)
+    changed = sum(a[2] != b[2] for a, b in zip(found, blocks(new)))
+    if new != text:
+        doc.write_text(new)
+    print(f"{doc}: {len(found)} tables, {changed} re-rendered with changes")
+    return 0
 
 
 def bench_command(args) -> int:
     """``jaxsim bench``: one table in this process, several each in its own process."""
-    if args.report:
+    if args.report is True:
         print(report(args.out), end="")
         return 0
+    if args.report:
+        return report_into(Path(args.report))
     names = args.table or ["all"]
     if "all" in names:
         names = [t for t in TABLES]
@@ -158,7 +175,7 @@ def bench_command(args) -> int:
         if n not in TABLE_FUNCTIONS:
             raise ValueError(f"unknown table {n!r}: use one of {', '.join(TABLES)} or all")
     if len(names) == 1:
-        flags = sys.argv[1:]  # after "bench" (jaxsim) or after the script (experiments/bench.py)
+        flags = sys.argv[1:]  # after "bench" (jaxsim) or after the program's name
         flags = flags[1:] if flags[:1] == ["bench"] else flags
         run_table(names[0], args.out, command="jaxsim bench " + " ".join(flags),
                   **_table_kwargs(names[0], args))

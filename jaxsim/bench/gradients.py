@@ -1,16 +1,16 @@
-"""Compile times and rollout gradients: ours (w.r.t. K, under each checkpoint policy) and
-MJX's."""
+"""Compile times and rollout gradients on the standing workload (:mod:`jaxsim.bench.standing`):
+ours (w.r.t. the initial qvel and the contact stiffness K) and MJX's (w.r.t. the initial
+qvel), each with the full tape and with each step rematerialised."""
 
 from __future__ import annotations
 
 
 import numpy as np
 
+from jaxsim.bench.standing import (DEFAULT_KD, DEFAULT_KP, STANDING_FRACTION, mjx_standing,
+                                   ours_standing, pd_controller, start_states)
 from jaxsim.bench.timing import cost_of, device_memory, platform_kind, time_compiled
-from jaxsim.bench.workloads import (DEFAULT_D, DEFAULT_K, DEFAULT_SIGMA, final_heights,
-                                    mjx_batch, mjx_setup, ours_batch, ours_setup,
-                                    ours_source)
-from jaxsim.bench.throughput import THROUGHPUT_CONFIGS
+from jaxsim.bench.workloads import DEFAULT_D, DEFAULT_K, DEFAULT_SIGMA, ours_setup, ours_source
 
 def _record_compiled(rows: list, sim_name: str, name: str, fn, args, batch: int,
                      budget_s: float, **extra):
@@ -28,63 +28,78 @@ def _record_compiled(rows: list, sim_name: str, name: str, fn, args, batch: int,
     return row, c
 
 
-GRADIENT_CHECKPOINTS = (("step", 1), ("block", 10), ("none", 1))
+GRADIENT_CHECKPOINTS = ("step", "none")
+"""The checkpoint policies of both tables: each step rematerialised, the full tape."""
 
 
-def _gradient_label(checkpoint: str, every: int) -> str:
-    return {"step": "checkpoint each step", "none": "no checkpoint"}.get(
-        checkpoint, f"checkpoint every {every} steps")
+def _gradient_label(checkpoint: str) -> str:
+    return {"step": "checkpoint each step", "none": "no checkpoint"}[checkpoint]
 
 
-def table_compile_grad_ours(batch=None, n_steps: int = 100, *,
-                            integrator: str = THROUGHPUT_CONFIGS[0][0],
-                            dt: float = THROUGHPUT_CONFIGS[0][1], stiffness=DEFAULT_K,
-                            damping=DEFAULT_D, sigma=DEFAULT_SIGMA,
-                            checkpoints=GRADIENT_CHECKPOINTS, mode: str = "hard",
+def _standing_check(qpos0, qpos, diverged) -> dict:
+    """The forward rollout's final state against the standing criterion of
+    :mod:`jaxsim.bench.standing`: ``standing_fraction``, ``diverged`` and ``valid``."""
+    qpos, diverged = np.asarray(qpos), np.asarray(diverged).astype(bool)
+    bad = diverged | ~np.all(np.isfinite(qpos), axis=1)
+    standing = ~bad & (qpos[:, 2] > STANDING_FRACTION * qpos0[:, 2])
+    return {"standing_fraction": float(np.mean(standing)), "diverged": int(bad.sum()),
+            "valid": bool(standing.all())}
+
+
+def table_compile_grad_ours(batch=None, n_steps: int = 100, *, integrator: str = "implicit",
+                            dt: float = 5.0e-3, stiffness=DEFAULT_K, damping=DEFAULT_D,
+                            sigma=DEFAULT_SIGMA, kp: float = DEFAULT_KP,
+                            kd: float = DEFAULT_KD, checkpoints=GRADIENT_CHECKPOINTS,
                             budget_s: float = 2.0, source: str = "mjx-humanoid",
-                            gradients=("K", "qvel"), forward_mode: bool = True) -> dict:
-    """Compile times (first call - steady call) of one step, a rollout of ``n_steps`` and its
-    reverse-mode gradient; gradient cost = gradient call / forward rollout call; memory.
+                            gradients=("qvel", "K"), forward_mode: bool = True) -> dict:
+    """Compile times (first call − steady call) of one step, a standing rollout of
+    ``n_steps`` (the standing benchmark's PD hold from its perturbed start states; default:
+    MJX's humanoid at the implicit 5 ms step, MJX's model and step) and its reverse-mode
+    gradients; gradient cost = gradient call / forward rollout call; memory.
 
-    The loss is the mean final base height; gradients w.r.t. each environment's contact
-    stiffness K (a batched leaf) for each ``(checkpoint, save_every)`` of ``checkpoints``
-    (``integrate.rollout``'s modes: each step rematerialised, blocks of ``save_every``
-    steps rematerialised, or the full tape), and w.r.t. the initial qvel (the quantity of
-    :func:`table_compile_grad_mjx`) with each step rematerialised and with the full tape,
-    the two policies MJX's table has too. The default model is MJX's humanoid at the
-    implicit 5 ms step: MJX's own model and step. With ``forward_mode`` also the same
-    K-gradient by one forward-mode pass (``jax.jvp``; exact here because each
+    The loss is the mean final base height (m); gradients w.r.t. the initial qvel (the
+    quantity of :func:`table_compile_grad_mjx`) and w.r.t. each environment's contact
+    stiffness K (a batched leaf, N/m), each under every policy of ``checkpoints``
+    (:func:`jaxsim.integrate.rollout`'s ``"step"`` and ``"none"``). With ``forward_mode``
+    also the K-gradient by one forward-mode pass (``jax.jvp``; exact here because each
     environment's loss term depends on its own K alone), with its differences to the
-    reverse-mode one."""
+    reverse-mode one. The forward rollout's final state is checked against the standing
+    criterion (``config["standing"]``)."""
     import jax
     import jax.numpy as jnp
 
     from jaxsim.integrate import step
+    from jaxsim.load import load_mjmodel
 
     plat = platform_kind()
     batch = batch or (4096 if plat == "gpu" else 64)
     src, points = ours_source(source)
-    loaded, model, scene, st0 = ours_setup(src, dtype=jnp.float32, stiffness=stiffness,
-                                           damping=damping, mode=mode, points=points)
-    states = ours_batch(model, st0, batch, sigma, seed=1)
+    mjm = load_mjmodel(src).mjmodel
+    pd = pd_controller(mjm, kp, kd)
+    _, model, scene, _ = ours_setup(src, dtype=jnp.float32, stiffness=stiffness,
+                                    damping=damping, points=points)
+    qpos0, qvel0 = start_states(mjm, batch, sigma, seed=batch)
+    qpos, qvel = jnp.asarray(qpos0, jnp.float32), jnp.asarray(qvel0, jnp.float32)
     K = jnp.asarray(stiffness * (1.0 + 0.1 * np.random.default_rng(2).uniform(size=batch)),
                     jnp.float32)
-    ctrl = jnp.zeros((batch, model.topo.nu), jnp.float32)
     rows = []
     mem0 = device_memory()
 
     def record(name, fn, args, **extra):
         return _record_compiled(rows, "ours", name, fn, args, batch, budget_s, **extra)
 
-    def one_step(model, scene, st, u):
+    def run(q, v, k, checkpoint="step"):
+        """(B,) final base heights and the (B, nq) final positions, (B,) divergence."""
+        one = ours_standing(model, scene, pd, n_steps, dt, integrator, checkpoint)
+        qf, div = jax.vmap(one)(q, v, k)
+        return qf[:, 2], qf, div
+
+    def one_step(st, u):
         return step(model, scene, st, u, dt, integrator)[0]
 
-    record("step", jax.jit(jax.vmap(one_step, in_axes=(None, None, 0, 0))),
-           (model, scene, states, ctrl), n_steps=1)
-
-    def heights(m, s, st, k, checkpoint="none", every=n_steps):
-        return final_heights(m, s, st, k, n_steps, dt=dt, integrator=integrator,
-                             checkpoint=checkpoint, save_every=every)
+    from jaxsim import integrate
+    states = jax.vmap(lambda q, v: integrate.initial_state(model, scene, q, v))(qpos, qvel)
+    record("step", jax.jit(jax.vmap(one_step)), (states, jax.vmap(pd)(qpos, qvel)), n_steps=1)
 
     def check(r, g):
         """Add the gradient's cost ratio and sanity figures to row ``r``."""
@@ -92,42 +107,37 @@ def table_compile_grad_ours(batch=None, n_steps: int = 100, *,
         r["grad_finite"] = bool(np.all(np.isfinite(g)))
         r["grad_abs_mean"] = float(np.mean(np.abs(g)))
 
-    fwd = jax.jit(lambda m, s, st, k: jnp.mean(heights(m, s, st, k)))
-    f, _ = record("rollout", fwd, (model, scene, states, K), n_steps=n_steps)
+    f, c = record("rollout", jax.jit(lambda q, v, k: run(q, v, k)[1:]), (qpos, qvel, K),
+                  n_steps=n_steps)
+    standing = _standing_check(qpos0, *c(qpos, qvel, K))
+    del c
     reverse_k = None  # the first reverse-mode gradient w.r.t. K, to check forward mode
-    for i, (ckpt, every) in enumerate(checkpoints if gradients else ()):
-        label = _gradient_label(ckpt, every)
+    for ckpt in checkpoints if gradients else ():
+        label = _gradient_label(ckpt)
+        if "qvel" in gradients:
+            gv = jax.jit(jax.grad(lambda v, q, k, ckpt=ckpt: jnp.mean(run(q, v, k, ckpt)[0])))
+            r, c = record(f"rollout gradient wrt initial qvel ({label})", gv, (qvel, qpos, K),
+                          n_steps=n_steps, checkpoint=ckpt)
+            check(r, np.asarray(c(qvel, qpos, K)))
+            del c
         if "K" in gradients:
-            gk = jax.jit(jax.grad(lambda k, st, m, s, ckpt=ckpt, every=every: jnp.mean(
-                heights(m, s, st, k, ckpt, every))))
-            r, c = record(f"rollout gradient wrt K ({label})", gk, (K, states, model, scene),
-                          n_steps=n_steps, checkpoint=ckpt, save_every=every)
-            g = np.asarray(c(K, states, model, scene))
+            gk = jax.jit(jax.grad(lambda k, q, v, ckpt=ckpt: jnp.mean(run(q, v, k, ckpt)[0])))
+            r, c = record(f"rollout gradient wrt K ({label})", gk, (K, qpos, qvel),
+                          n_steps=n_steps, checkpoint=ckpt)
+            g = np.asarray(c(K, qpos, qvel))
             check(r, g)
             reverse_k = g if reverse_k is None else reverse_k
             del c
-        if "qvel" not in gradients or (ckpt, every) not in (("step", 1), ("none", 1)):
-            continue  # the initial-qvel gradient under MJX's table's two policies
-
-        def loss_v(qvel, st, k, m, s, ckpt=ckpt, every=every):
-            return jnp.mean(heights(m, s, st.replace(qvel=qvel), k, ckpt, every))
-
-        gv = jax.jit(jax.grad(loss_v))
-        r, c = record(f"rollout gradient wrt initial qvel ({label})",
-                      gv, (states.qvel, states, K, model, scene),
-                      n_steps=n_steps, checkpoint=ckpt, save_every=every)
-        check(r, np.asarray(c(states.qvel, states, K, model, scene)))
-        del c
     if "K" in gradients and forward_mode:
         # Each environment's final height depends on its own K only, so one jvp with the
         # tangent 1/batch everywhere gives every component of d(mean)/dK at once.
-        def k_jvp(k, st, m, s):
-            return jax.jvp(lambda kk: heights(m, s, st, kk), (k,),
+        def k_jvp(k, q, v):
+            return jax.jvp(lambda kk: run(q, v, kk)[0], (k,),
                            (jnp.full_like(k, 1.0 / batch),))[1]
 
         r, c = record("rollout derivative wrt K (forward mode, jvp)", jax.jit(k_jvp),
-                      (K, states, model, scene), n_steps=n_steps)
-        g_fwd = np.asarray(c(K, states, model, scene))
+                      (K, qpos, qvel), n_steps=n_steps)
+        g_fwd = np.asarray(c(K, qpos, qvel))
         check(r, g_fwd)
         if reverse_k is not None:  # the same numbers as the reverse-mode gradient, up to
             # float32 rounding (which the rollout's sensitivities can amplify)
@@ -139,63 +149,73 @@ def table_compile_grad_ours(batch=None, n_steps: int = 100, *,
         del c
     return {"table": "compile-grad-ours",
             "config": {"model": source, "points": scene.points.num, "batch": batch,
-                       "n_steps": n_steps, "integrator": integrator,
-                       "dt": dt, "stiffness": stiffness, "damping": damping,
-                       "contact_mode": mode, "dtype": "float32", "loss": "mean final base z",
+                       "n_steps": n_steps, "integrator": integrator, "dt": dt,
+                       "stiffness": stiffness, "damping": damping, "kp": kp, "kd": kd,
+                       "sigma": sigma, "contact_mode": "hard", "dtype": "float32",
+                       "workload": "standing (PD hold of the first keyframe)",
+                       "loss": "mean final base z", "standing": standing,
                        "device_memory_before": mem0},
             "rows": rows}
 
 
 def table_compile_grad_mjx(batch=None, n_steps: int = 100, *, sigma=DEFAULT_SIGMA,
+                           kp: float = DEFAULT_KP, kd: float = DEFAULT_KD,
                            budget_s: float = 2.0, gradient: bool = True,
-                           checkpoints=("none", "step")) -> dict:
-    """MJX's humanoid (file settings): compile times of ``mjx.step``, a rollout of
-    ``n_steps`` and its reverse-mode gradient (mean final base height w.r.t. the initial
-    qvel) with the full tape (``"none"``) and with each step rematerialised (``"step"``:
-    ``jax.checkpoint`` around the step in the scan, as our per-step policy), gradient /
-    forward time, memory."""
+                           checkpoints=GRADIENT_CHECKPOINTS) -> dict:
+    """MJX's humanoid (file settings: Euler at 5 ms): compile times of ``mjx.step``, a
+    standing rollout of ``n_steps`` (the standing benchmark's PD hold from its perturbed
+    start states, as :func:`table_compile_grad_ours`) and its reverse-mode gradient (mean
+    final base height, m, w.r.t. the initial qvel) with each policy of ``checkpoints``:
+    the full tape (``"none"``) and each step rematerialised (``"step"``: ``jax.checkpoint``
+    around the step in the scan, as our per-step policy); gradient / forward time, memory.
+    """
     import jax
     import jax.numpy as jnp
     from mujoco import mjx
 
+    from jaxsim.bench.workloads import ours_source
+    from jaxsim.load import load_mjmodel
+
     plat = platform_kind()
     batch = batch or (4096 if plat == "gpu" else 64)
-    mjm, m, q0, v0 = mjx_setup(constraints=True)
-    d = mjx_batch(mjm, m, q0, v0, batch, sigma, seed=1)
+    mjm = load_mjmodel(ours_source("mjx-humanoid")[0]).mjmodel
+    mx = mjx.put_model(mjm)
+    pd = pd_controller(mjm, kp, kd)
+    qpos0, qvel0 = start_states(mjm, batch, sigma, seed=batch)
+    qpos, qvel = jnp.asarray(qpos0, jnp.float32), jnp.asarray(qvel0, jnp.float32)
     rows = []
     mem0 = device_memory()
 
     def record(name, fn, args, **extra):
         return _record_compiled(rows, "mjx", name, fn, args, batch, budget_s, **extra)
 
-    record("step", jax.jit(jax.vmap(mjx.step, in_axes=(None, 0))), (m, d), n_steps=1)
-    # (each record keeps only its row: compiled executables are dropped as it returns)
+    def data(q, v):
+        d = mjx.make_data(mx)
+        return d.replace(qpos=q, qvel=v, ctrl=pd(q, v))
 
-    def run(m, d, checkpoint="none"):
-        advance = mjx.step if checkpoint == "none" else jax.checkpoint(mjx.step)
+    d = jax.vmap(data)(qpos, qvel)
+    record("step", jax.jit(jax.vmap(mjx.step, in_axes=(None, 0))), (mx, d), n_steps=1)
 
-        def body(d, _):
-            return advance(m, d), None
+    def run(q, v, checkpoint="none"):
+        return jax.vmap(mjx_standing(mx, pd, n_steps, checkpoint))(q, v)
 
-        d, _ = jax.lax.scan(body, d, None, length=n_steps)
-        return d.qpos[2]
-
-    fwd = jax.jit(lambda m, d: jnp.mean(jax.vmap(run, in_axes=(None, 0))(m, d)))
-    f, _ = record("rollout", fwd, (m, d), n_steps=n_steps)
+    f, c = record("rollout", jax.jit(run), (qpos, qvel), n_steps=n_steps)
+    standing = _standing_check(qpos0, *c(qpos, qvel))
+    del c
     for ckpt in checkpoints if gradient else ():
-        def loss(qvel, m, d, ckpt=ckpt):
-            return jnp.mean(jax.vmap(lambda mm, dd: run(mm, dd, ckpt), in_axes=(None, 0))(
-                m, d.replace(qvel=qvel)))
-
-        label = _gradient_label(ckpt, 1)
-        g = jax.jit(jax.grad(loss))
-        r, c = record(f"rollout gradient wrt initial qvel ({label})", g, (d.qvel, m, d),
-                      n_steps=n_steps, checkpoint=ckpt)
+        g = jax.jit(jax.grad(lambda v, q, ckpt=ckpt: jnp.mean(run(q, v, ckpt)[0][:, 2])))
+        r, c = record(f"rollout gradient wrt initial qvel ({_gradient_label(ckpt)})", g,
+                      (qvel, qpos), n_steps=n_steps, checkpoint=ckpt)
         r["ratio_to_forward"] = r["call_s"] / f["call_s"]
-        r["grad_finite"] = bool(np.all(np.isfinite(np.asarray(c(d.qvel, m, d)))))
+        gv = np.asarray(c(qvel, qpos))
+        r["grad_finite"] = bool(np.all(np.isfinite(gv)))
+        r["grad_abs_mean"] = float(np.mean(np.abs(gv)))
         del c
     return {"table": "compile-grad-mjx",
             "config": {"model": "mjx humanoid.xml as shipped", "batch": batch,
-                       "n_steps": n_steps, "dt": float(mjm.opt.timestep),
-                       "loss": "mean final base z", "device_memory_before": mem0},
+                       "n_steps": n_steps, "dt": float(mjm.opt.timestep), "kp": kp, "kd": kd,
+                       "sigma": sigma, "dtype": "float32",
+                       "workload": "standing (PD hold of the first keyframe)",
+                       "loss": "mean final base z", "standing": standing,
+                       "device_memory_before": mem0},
             "rows": rows}

@@ -1,9 +1,24 @@
-"""Markdown tables of BENCHMARKS.md rendered from the tables' JSON (``jaxsim bench
---report``)."""
+"""Markdown tables of BENCHMARKS.md rendered from committed JSON (``jaxsim bench
+--report``).
+
+Two uses. ``report(DIR)`` renders every ``jaxsim bench`` table JSON in a results folder.
+``rerender(text, root)`` re-renders the *marked* tables of a markdown document: each table
+of BENCHMARKS.md sits between
+
+    <!-- table: RENDERER PATH [PATH ...] -->
+    ...
+    <!-- end table -->
+
+where ``RENDERER`` names one of :data:`RENDERERS` and each ``PATH`` (relative to ``root``,
+the repository) is a JSON it reads; ``jaxsim bench --report BENCHMARKS.md`` rewrites the
+blocks in place and the test suite checks that the committed text equals the rendering.
+"""
 
 from __future__ import annotations
 
 import json
+import re
+import statistics
 from pathlib import Path
 
 def _fmt(x, digits=3):
@@ -85,38 +100,6 @@ def markdown_kernels(k: dict) -> str:
     return "\n".join(lines)
 
 
-def markdown_compile_grad(t: dict) -> str:
-    lines = [("| what | batch | call (ms) | compile (s) | gradient / forward | peak device "
-              "memory after (GB) | XLA temp buffer (GB) |"), "|---|---|---|---|---|---|---|"]
-    for r in t.get("rows", []):
-        mem = (r.get("device_memory_after") or {}).get("peak_bytes_in_use")
-        tmp = (r.get("cost") or {}).get("temp_bytes")
-        ratio = f"{r['ratio_to_forward']:.3g}" if "ratio_to_forward" in r else "-"
-        cells = [r["what"], str(r["batch"]), f"{r['call_s'] * 1e3:.4g}",
-                 f"{r['compile_s']:.3g}", ratio, f"{mem / 1e9:.3g}" if mem else "-",
-                 f"{tmp / 1e9:.3g}" if tmp is not None else "-"]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)
-
-
-def markdown_profile(p: dict) -> str:
-    lines = [("| part | precision | per call (ms) | ns per env | GFLOP per call | GB accessed "
-              "per call | fusions | library calls |"), "|---|---|---|---|---|---|---|---|"]
-    for r in p.get("rows", []):
-        c, k = r.get("cost", {}), r.get("kernels", {})
-        fl = c.get("flops")
-        by = c.get("bytes_accessed")
-        lines.append(f"| {r['part']} | {r['precision']} | {r['per_step_s'] * 1e3:.3g} | "
-                     f"{r['per_env_step_ns']:.3g} | "
-                     f"{fl / 1e9:.3g} | {by / 1e9:.3g} | {k.get('fusion', '-')} | "
-                     f"{k.get('custom_call', '-')} ({', '.join(k.get('custom_call_targets', []))}) |"
-                     if fl is not None and by is not None else
-                     f"| {r['part']} | {r['precision']} | {r['per_step_s'] * 1e3:.3g} | "
-                     f"{r['per_env_step_ns']:.3g} | - | - | {k.get('fusion', '-')} | "
-                     f"{k.get('custom_call', '-')} |")
-    return "\n".join(lines)
-
-
 def markdown_standing(t: dict) -> str:
     """The standing table: simulated seconds per wall second first (the headline), then
     steps/s, with each row's standing fraction and divergences; a row where a robot fell or
@@ -140,8 +123,289 @@ def markdown_standing(t: dict) -> str:
     return "\n".join(out)
 
 
+def markdown_walking(w: dict) -> str:
+    """The walking table: our whole-body controller's physics steps/s and simulated s per
+    wall s per batch, beside the same scene with zero torque."""
+    lines = ["| controller | batch | steps per call | **sim s / wall s** | physics steps/s | "
+             "repeats | compile (s) | diverged | final base height, mean (m) |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in w["rows"]:
+        lines.append(f"| {r['controller']} | {r['batch']} | {r['steps_per_call']} | "
+                     f"**{_fmt(r['sim_s_per_wall_s'])}** | {_fmt(r['steps_per_s'])} | "
+                     f"{r['repeats']} | {r['compile_s']:.3g} | "
+                     f"{r['diverged_fraction']:.2f} | {r['final_base_z_mean']:.3f} |")
+    return "\n".join(lines)
+
+
+def _median_range(xs, digits=3) -> str:
+    """``median (min–max)`` of ``xs``."""
+    return (f"{statistics.median(xs):.{digits}g} ({min(xs):.{digits}g}–"
+            f"{max(xs):.{digits}g})")
+
+
+def _pct(x, digits=1) -> str:
+    """A fraction as a signed percentage."""
+    return f"{100.0 * x:+.{digits}f} %"
+
+
+PARAM_SYMBOL = {"stiffness": "K", "damping": "D", "mu_static": "μs", "mu_dynamic": "μd"}
+
+
+def markdown_compile_grads(*tables: dict) -> str:
+    """The gradient tables of ``jaxsim bench --table compile-grad-ours/-mjx`` side by side:
+    one row per program, the simulator first, each gradient's cost against its own
+    simulator's forward rollout."""
+    lines = [("| simulator | what | batch | call (ms) | repeats | compile (s) | gradient / "
+              "forward | peak device memory after (GB) | XLA temporaries (GB) | standing |"),
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for t in tables:
+        sim = "jaxsim" if t["table"] == "compile-grad-ours" else "mjx"
+        st = t["config"].get("standing")
+        for r in t["rows"]:
+            standing = (f"{st['standing_fraction']:.2f}" + ("" if st["valid"] else
+                        " **not a benchmark: robots fell or diverged**")
+                        if st and r["what"] == "rollout" else "")
+            mem = (r.get("device_memory_after") or {}).get("peak_bytes_in_use")
+            tmp = (r.get("cost") or {}).get("temp_bytes")
+            ratio = f"**{r['ratio_to_forward']:.3g}**" if "ratio_to_forward" in r else "-"
+            lines.append(
+                f"| {sim} | {r['what']} | {r['batch']} | {r['call_s'] * 1e3:.4g} | "
+                f"{r['repeats']} | {r['compile_s']:.3g} | {ratio} | "
+                f"{f'{mem / 1e9:.3g}' if mem else '-'} | "
+                f"{f'{tmp / 1e9:.3g}' if tmp is not None else '-'} | {standing} |")
+    return "\n".join(lines)
+
+
+def markdown_tuned_gains(d: dict) -> str:
+    """``experiments/tuned_gains_on_uneven_ground.py``: losses and fall rates of the default
+    and tuned gains on the training and held-out conditions, then the uneven walk's
+    metrics with each."""
+    t, w = d["tuning"], d["walk_uneven"]
+    change = lambda a, b: _pct(b / a - 1.0) if a else ""
+    lines = ["| | default gains | tuned gains | change |", "|---|---|---|---|",
+             f"| training loss ({t['train']} conditions) | {t['loss_initial']:.3f} | "
+             f"{t['loss_final']:.3f} | {change(t['loss_initial'], t['loss_final'])} |",
+             f"| **held-out loss ({t['heldout']} other conditions)** | "
+             f"{t['heldout_loss_initial']:.3f} | {t['heldout_loss_final']:.3f} | "
+             f"**{change(t['heldout_loss_initial'], t['heldout_loss_final'])}** |",
+             f"| held-out fall rate | {100 * t['fall_rate_initial']:.0f} % | "
+             f"{100 * t['fall_rate_final']:.0f} % | |"]
+    a, b = w["default"], w["tuned"]
+    for key, name, scale, unit in (
+            ("zmp_tracking_rms_m", "ZMP tracking RMS", 1e3, "mm"),
+            ("com_tracking_rms_m", "CoM tracking RMS", 1e3, "mm"),
+            ("yaw_moment_rms_nm", "yaw moment RMS", 1.0, "N m"),
+            ("zmp_margin_min_m", "smallest ZMP margin", 1e3, "mm")):
+        lines.append(f"| uneven walk: {name} ({unit}) | {a[key] * scale:.3g} | "
+                     f"{b[key] * scale:.3g} | {change(a[key], b[key])} |")
+    fell = lambda r: f"{'yes' if r['fell'] else 'no'} / {r['steps_completed']}"
+    lines.append(f"| uneven walk: fell / steps completed | {fell(a)} | {fell(b)} | |")
+    return "\n".join(lines)
+
+
+def markdown_gain_gradient_variance(d: dict) -> str:
+    """``experiments/gain_gradient_variance.py``: per gain the mean, spread and
+    signal-to-noise ratio of the per-condition gradients, whole horizon and windowed."""
+    keys = list(d["results"])
+    head = " | ".join(
+        f"{'whole horizon' if k == 'inf' else f'{float(k):g} s windows'}: mean | std | SNR"
+        for k in keys)
+    lines = [f"| gain | {head} |", "|---|" + "---|---|---|" * len(keys)]
+    for i, g in enumerate(d["gains"]):
+        cells = []
+        for k in keys:
+            r = d["results"][k]
+            cells += [f"{r['mean'][i]:+.3g}", f"{r['std'][i]:.3g}",
+                      f"{r['snr_of_batch_mean'][i]:.2g}"]
+        lines.append(f"| {g} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def markdown_identification_synthetic(d: dict) -> str:
+    """``experiments/identification_recovers_contact.py``, synthetic cases: per case and
+    start the values found against the truth, errors, intervals, iterations, and the
+    held-out base-height mismatch before and after the fit."""
+    lines = ["| case | start | fitted | found (truth) | rel. error | 95 % half-width | "
+             "iterations | fit wall (s) | held-out base-height RMS before → after |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for case, entry in d["cases"].items():
+        fits = entry["summary"].get("fits")
+        if not fits:
+            continue
+        for name, f in fits.items():
+            params = list(f["truth"])
+            start = name[len(case) + 1:]
+            h0 = f["heldout_mismatch_initial"]["base_height_rms_m"] * 1e3
+            h1 = f["heldout_mismatch_final"]["base_height_rms_m"] * 1e3
+            lines.append(
+                f"| {case} | {start} | {', '.join(PARAM_SYMBOL.get(p, p) for p in params)} | "
+                + " / ".join(f"{f['params_final'][p]:.5g} ({f['truth'][p]:.5g})"
+                             for p in params) + " | "
+                + " / ".join(_pct(f["rel_error"][p], 3) for p in params) + " | "
+                + " / ".join(f"{f['ci95'][p]:.3g}" for p in params) + " | "
+                f"{f['iterations']} | {f['wall_time_s']:.1f} | {h0:.3g} → {h1:.3g} mm |")
+    return "\n".join(lines)
+
+
+def _mismatch(m: dict, star: str = "") -> str:
+    return (f"{m['base_height_rms_m'] * 1e3:.3g} mm{star} / "
+            f"{m['base_orientation_rms_rad'] * 1e3:.3g} mrad{star} / "
+            f"{m['joint_rms_rad'] * 1e3:.3g} mrad{star}")
+
+
+def markdown_identification_mjx(d: dict) -> str:
+    """``experiments/identification_recovers_contact.py``, cases against MJX: the start and
+    each fit's K, D (± the 95 % half-width), loss, windowed and whole-trajectory mismatch
+    (base height / orientation / joints), peak penetration; then the windowed mismatch
+    before any contact point touches (``contact_free``), the part no contact law changes.
+    A fit whose window is the whole trajectory (single shooting) has its windowed figures
+    starred: its one window is the whole trajectory."""
+    fits = [(c, e["summary"]) for c, e in d["cases"].items()
+            if e["summary"].get("reference", "").startswith("mjx")]
+    first = fits[0][1]
+    ref_pen = first["mismatch_initial"]["peak_penetration_reference_m"] * 1e3
+    lines = ["| fit | K found (N/m) | D found (N s/m) | loss before → after | windowed base "
+             "height / orientation / joints | whole base height / orientation / joints | "
+             f"peak penetration (MJX {ref_pen:.3g} mm) |", "|---|---|---|---|---|---|---|"]
+    p0 = first["params_initial"]
+    lines.append(f"| start (every fit) | {p0['stiffness']:.0f} | {p0['damping']:.0f} | | "
+                 f"{_mismatch(first['window_mismatch_initial'])} | "
+                 f"{_mismatch(first['mismatch_initial'])} | "
+                 f"{first['mismatch_initial']['peak_penetration_m'] * 1e3:.3g} mm |")
+    for case, s in fits:
+        window = s["settings"]["window"]
+        single = window is None or window == float("inf")
+        label = "single shooting" if single else f"{window * 1e3:g} ms windows"
+        pf, ci = s["params_final"], s["ci95"]
+        star = "\\*" if single else ""
+        lines.append(
+            f"| {label} | {pf['stiffness']:.0f} ± {ci['stiffness']:.0f} | "
+            f"{pf['damping']:.0f} ± {ci['damping']:.0f} | "
+            f"{s['loss_initial']:.3g} → {s['loss_final']:.3g} | "
+            f"{_mismatch(s['window_mismatch_final'], star)} | "
+            f"{_mismatch(s['mismatch_final'])} | "
+            f"{s['mismatch_final']['peak_penetration_m'] * 1e3:.3g} mm |")
+    free = first["window_mismatch_final"]["contact_free"]
+    lines.append(f"| before contact ({free['samples']} samples, every fit) | | | | "
+                 f"{_mismatch(free)} | | |")
+    return "\n".join(lines)
+
+
+SYSID_TOOLS = ("sysid", "ours", "ours_lm", "ours_lbfgs")
+
+
+def markdown_identification_vs_sysid(d: dict) -> str:
+    """``experiments/identification_vs_mujoco_sysid.py``: per noise-free arm problem
+    (parameters, trajectories) and tool, iterations, the time to reach the tolerance of the
+    truth and the whole fit's wall time (median of the repeats, min–max), the final
+    largest relative error."""
+    tol = d["tol"]
+    lines = [f"| parameters | trajectories | tool | iterations | time to {tol:g} of the truth "
+             "(s) | wall of the whole fit (s) | final max rel. error |",
+             "|---|---|---|---|---|---|---|"]
+    for c in d["arm"]:
+        cfg = c["config"]
+        if cfg["noise"]:
+            continue
+        for tool in SYSID_TOOLS:
+            reps = c[tool]
+            err = max(r["max_rel_error"] for r in reps)
+            tto = [r["time_to_tol_s"] for r in reps if r.get("time_to_tol_s") is not None]
+            lines.append(
+                f"| {cfg['p']} | {cfg['n_traj']} | `{tool}` | "
+                f"{statistics.median(r['iterations'] for r in reps):g} | "
+                f"{_median_range(tto) if len(tto) == len(reps) else 'not reached'} | "
+                f"{statistics.median(r['wall_s'] for r in reps):.3g} | "
+                f"{'0' if err == 0 else f'{err:.0e}'} |")
+    return "\n".join(lines)
+
+
+def markdown_gradient_cost(*runs: dict) -> str:
+    """``experiments/tuning_gradient_cost.py``: per run (job, batch, horizon, mode, the QP's
+    solve, OpenBLAS threads) the median forward and gradient times of alternated rounds,
+    their ratio, compile times, the gradient's XLA temporaries and the peak RSS."""
+    lines = ["| job | batch | horizon (s) | mode | QP solves | OpenBLAS threads | forward (s) | "
+             "gradient (s) | gradient / forward | compile forward / gradient (s) | XLA "
+             "temporaries of the gradient | peak RSS (GB) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in runs:
+        p = r["programs"]
+        tmp = p["gradient"]["memory_bytes"]["temporaries"]
+        lines.append(
+            f"| {r['job']} | {r['batch']} | {r['horizon_s']:g} | {r['mode']} | "
+            f"{r.get('qp_solve', '-')} | {r.get('openblas_threads') or 'its default'} | "
+            f"{r['median_s']['forward']:.3g} | {r['median_s']['gradient']:.3g} | "
+            f"**{r['gradient_over_forward']:.3g}** | {p['forward']['compile_s']:.0f} / "
+            f"{p['gradient']['compile_s']:.0f} | {tmp / 1e6:.3g} MB | "
+            f"{r['peak_rss_bytes'] / 1e9:.3g} |")
+    return "\n".join(lines)
+
+
+def markdown_sweep_throughput(d: dict) -> str:
+    """``experiments/sweep_throughput.py``: every run of each scenario (the first compiles),
+    then the median of the warm runs."""
+    lines = ["| scenario | rollouts | run | wall (s) | rollouts/s | simulated s per wall s | "
+             "first chunk (s) |", "|---|---|---|---|---|---|---|"]
+    for name, r in d["results"].items():
+        warm = []
+        for i, run in enumerate(r["runs"]):
+            label = "compiles" if run.get("compiled_in_this_run") else f"warm {len(warm) + 1}"
+            if not run.get("compiled_in_this_run"):
+                warm.append(run)
+            lines.append(f"| {name} | {r['rollouts']} | {label} | {run['wall_time_s']:.1f} | "
+                         f"{run['rollouts_per_s']:.3g} | {run['simulated_s_per_wall_s']:.3g} "
+                         f"| {run['first_chunk_s']:.1f} |")
+        if len(warm) > 1:
+            lines.append(
+                f"| {name} | {r['rollouts']} | **warm, median of {len(warm)}** | "
+                f"{_median_range([x['wall_time_s'] for x in warm], 4)} | "
+                f"**{statistics.median(x['rollouts_per_s'] for x in warm):.3g}** | "
+                f"**{statistics.median(x['simulated_s_per_wall_s'] for x in warm):.3g}** | |")
+    return "\n".join(lines)
+
+
+RENDERERS = {
+    "standing": markdown_standing,
+    "compile-grad": markdown_compile_grads,
+    "walking": markdown_walking,
+    "tuned-gains": markdown_tuned_gains,
+    "gain-gradient-variance": markdown_gain_gradient_variance,
+    "identification-synthetic": markdown_identification_synthetic,
+    "identification-mjx": markdown_identification_mjx,
+    "identification-vs-sysid": markdown_identification_vs_sysid,
+    "gradient-cost": markdown_gradient_cost,
+    "sweep-throughput": markdown_sweep_throughput,
+}
+"""Renderer name (as a BENCHMARKS.md block names it) -> ``f(*json_documents) -> markdown``."""
+
+BLOCK = re.compile(r"(<!-- table: (\S+)((?: \S+)+) -->\n)(.*?)(<!-- end table -->)", re.S)
+"""A marked table: its opening comment (renderer, JSON paths), body and closing comment."""
+
+
+def render(renderer: str, paths, root=".") -> str:
+    """The markdown table that ``renderer`` (:data:`RENDERERS`) makes of the JSON files
+    ``paths`` (relative to ``root``)."""
+    if renderer not in RENDERERS:
+        raise ValueError(f"unknown table renderer {renderer!r}: use one of "
+                         f"{', '.join(RENDERERS)}")
+    docs = [json.loads((Path(root) / p).read_text()) for p in paths]
+    return RENDERERS[renderer](*docs)
+
+
+def rerender(text: str, root=".") -> str:
+    """``text`` with the body of every marked table (module docstring) replaced by its
+    rendering from the JSON it names."""
+    return BLOCK.sub(lambda m: m.group(1) + render(m.group(2), m.group(3).split(), root)
+                     + "\n" + m.group(5), text)
+
+
+def blocks(text: str) -> list:
+    """``(renderer, paths, body)`` of every marked table of ``text``."""
+    return [(m.group(2), m.group(3).split(), m.group(4)) for m in BLOCK.finditer(text)]
+
+
 def report(results_dir) -> str:
-    """Markdown of every table JSON in ``results_dir``."""
+    """Markdown of every ``jaxsim bench`` table JSON in ``results_dir``."""
     d = Path(results_dir)
     load = lambda n: json.loads((d / f"{n}.json").read_text()) if (d / f"{n}.json").exists() \
         else None
@@ -165,31 +429,17 @@ def report(results_dir) -> str:
         out.append("\n### Dynamics kernels\n")
         out.append(f"- {env_line(k['env'])}\n")
         out.append(markdown_kernels(k))
-    for n in ("compile-grad-ours", "compile-grad-mjx"):
-        t = load(n)
-        if t:
-            out.append(f"\n### {n}\n")
-            out.append(f"- {env_line(t['env'])}; config {json.dumps(t['config'])}\n")
-            out.append(markdown_compile_grad(t))
-    p = load("profile")
-    if p:
-        out.append("\n### Profile of our step\n")
-        out.append(f"- {env_line(p['env'])}\n")
-        out.append(markdown_profile(p))
-        out.append("\nAccuracy: " + json.dumps(p.get("accuracy")))
-        out.append("\nDevice ceilings (measured): " + json.dumps(p.get("ceilings")))
+    grads = [t for t in (load("compile-grad-ours"), load("compile-grad-mjx")) if t]
+    if grads:
+        out.append("\n### Compile times and gradients\n")
+        for t in grads:
+            out.append(f"- {t['table']}: {env_line(t['env'])}; config "
+                       f"{json.dumps(t['config'])}")
+        out.append("")
+        out.append(markdown_compile_grads(*grads))
     w = load("walking")
     if w:
         out.append("\n### Walking controller\n")
-        if w.get("pending"):
-            out.append(f"pending: {w['pending']}")
-        else:
-            out.append(f"- {env_line(w['env'])}; config {json.dumps(w['config'])}\n")
-            out.append("| controller | batch | physics steps/s | sim-s/s | compile (s) | "
-                       "diverged |")
-            out.append("|---|---|---|---|---|---|")
-            for r in w["rows"]:
-                out.append(f"| {r['controller']} | {r['batch']} | {_fmt(r['steps_per_s'])} | "
-                           f"{_fmt(r['sim_s_per_wall_s'])} | {r['compile_s']:.3g} | "
-                           f"{r['diverged_fraction']:.2f} |")
+        out.append(f"- {env_line(w['env'])}; config {json.dumps(w['config'])}\n")
+        out.append(markdown_walking(w))
     return "\n".join(out) + "\n"

@@ -92,42 +92,66 @@ def pd_controller(mjm, kp: float = DEFAULT_KP, kd: float = DEFAULT_KD):
     return ctrl
 
 
-def ours_standing_fn(model, scene, pd, n_steps: int, dt: float, integrator: str):
-    """``jit(vmap((qpos, qvel) -> (final qpos, diverged)))``: ``n_steps`` of our rollout
-    under ``pd`` (applied every step)."""
-    import jax
-
+def ours_standing(model, scene, pd, n_steps: int, dt: float, integrator: str,
+                  checkpoint: str = "step"):
+    """``(qpos, qvel, stiffness) -> (final qpos, diverged)`` of one environment: ``n_steps``
+    of our rollout under ``pd`` (applied every step) with contact stiffness ``stiffness``
+    (N/m; ``None``: the scene's); ``checkpoint`` is :func:`jaxsim.integrate.rollout`'s
+    (what a reverse-mode gradient stores)."""
     from jaxsim import integrate
 
-    def one(qpos, qvel):
-        st = integrate.initial_state(model, scene, qpos, qvel)
-        out = integrate.rollout(model, scene, st, n_steps, dt=dt, integrator=integrator,
+    def one(qpos, qvel, stiffness=None):
+        sc = scene if stiffness is None else scene.replace(
+            contact=scene.contact.replace(stiffness=stiffness))
+        st = integrate.initial_state(model, sc, qpos, qvel)
+        out = integrate.rollout(model, sc, st, n_steps, dt=dt, integrator=integrator,
                                 controller=lambda p, ref, sensed, cs: (pd(*sensed), cs),
                                 sensors=lambda m, s, x, info, key: (x.qpos, x.qvel),
-                                save_every=n_steps, log=lambda *a: 0.0)
+                                save_every=n_steps, log=lambda *a: 0.0,
+                                checkpoint=checkpoint)
         return out[0].qpos, out[2].diverged
 
-    return jax.jit(jax.vmap(one))
+    return one
 
 
-def mjx_standing_fn(mx, pd, n_steps: int):
-    """``jit(vmap((qpos, qvel) -> (final qpos, diverged)))``: ``n_steps`` of ``mjx.step``,
-    ``ctrl`` from ``pd`` before each step."""
+def ours_standing_fn(model, scene, pd, n_steps: int, dt: float, integrator: str):
+    """``jit(vmap((qpos, qvel) -> (final qpos, diverged)))`` of :func:`ours_standing`."""
+    import jax
+
+    one = ours_standing(model, scene, pd, n_steps, dt, integrator)
+    return jax.jit(jax.vmap(lambda q, v: one(q, v)))
+
+
+def mjx_standing(mx, pd, n_steps: int, checkpoint: str = "none"):
+    """``(qpos, qvel) -> (final qpos, diverged)`` of one environment: ``n_steps`` of
+    ``mjx.step``, ``ctrl`` from ``pd`` before each step; ``checkpoint="step"`` wraps the
+    step in ``jax.checkpoint`` (a reverse-mode gradient then stores the state before each
+    step and recomputes the step, as our ``"step"`` policy), ``"none"`` stores its every
+    intermediate."""
     import jax
     import jax.numpy as jnp
     from mujoco import mjx
+
+    advance = jax.checkpoint(mjx.step) if checkpoint == "step" else mjx.step
 
     def one(qpos, qvel):
         d = mjx.make_data(mx)
         d = d.replace(qpos=qpos.astype(d.qpos.dtype), qvel=qvel.astype(d.qvel.dtype))
 
         def body(d, _):
-            return mjx.step(mx, d.replace(ctrl=pd(d.qpos, d.qvel))), None
+            return advance(mx, d.replace(ctrl=pd(d.qpos, d.qvel))), None
 
         d, _ = jax.lax.scan(body, d, None, length=n_steps)
         return d.qpos, ~(jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel)))
 
-    return jax.jit(jax.vmap(one))
+    return one
+
+
+def mjx_standing_fn(mx, pd, n_steps: int):
+    """``jit(vmap((qpos, qvel) -> (final qpos, diverged)))`` of :func:`mjx_standing`."""
+    import jax
+
+    return jax.jit(jax.vmap(mjx_standing(mx, pd, n_steps)))
 
 
 def result_row(sim_name, model_name, integrator, dt, batch, seconds, timing, qpos0, out

@@ -20,7 +20,8 @@ def _throughput_row(compiled, args, batch, n_steps, dt, compile_s, budget_s, ext
     out = compiled(*args)
     sps = batch * n_steps / t["median_s"]
     row = {"batch": batch, "steps_per_call": n_steps, "dt": dt, "call_s": t["median_s"],
-           "call_min_s": t["min_s"], "repeats": t["repeats"], "steps_per_s": sps,
+           "call_min_s": t["min_s"], "repeats": t["repeats"], "times_s": t["times_s"],
+           "steps_per_s": sps,
            "sim_s_per_wall_s": sps * dt, "compile_s": compile_s, "cost": cost_of(compiled)}
     row.update(extra(out) if extra else {})
     return row

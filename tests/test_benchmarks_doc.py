@@ -1,0 +1,59 @@
+"""BENCHMARKS.md is what its committed JSON says: every table is a marked block, each block
+equals its re-rendering (``jaxsim bench --report BENCHMARKS.md``) from the JSON it names,
+and the re-rendering command rewrites a stale block and refuses bad input."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from jaxsim.bench import markdown
+
+ROOT = Path(__file__).resolve().parents[1]
+DOC = ROOT / "BENCHMARKS.md"
+
+
+def test_every_table_of_benchmarks_md_is_rendered_from_its_json():
+    text = DOC.read_text()
+    found = markdown.blocks(text)
+    assert found, "BENCHMARKS.md has no marked tables"
+    for renderer, paths, body in found:
+        assert renderer in markdown.RENDERERS
+        for p in paths:
+            assert (ROOT / p).is_file(), p
+        assert body == markdown.render(renderer, paths, ROOT) + "\n", (
+            f"the {renderer} table of {paths} differs from its JSON: run "
+            f"`python -m jaxsim bench --report BENCHMARKS.md`")
+    outside = markdown.BLOCK.sub("", text)
+    stray = [ln for ln in outside.splitlines() if ln.startswith("|")]
+    assert not stray, f"a table of BENCHMARKS.md is not rendered from JSON: {stray[0]!r}"
+
+
+def test_report_rewrites_a_stale_block_in_place(tmp_path, monkeypatch, capsys):
+    from jaxsim.cli import main
+
+    src = ROOT / "experiments/results/cpu/standing.json"
+    (tmp_path / "r").mkdir()
+    shutil.copy(src, tmp_path / "r/standing.json")
+    doc = tmp_path / "doc.md"
+    doc.write_text("# t\n\n<!-- table: standing r/standing.json -->\n| stale |\n"
+                   "<!-- end table -->\n\nafter\n")
+    monkeypatch.chdir(tmp_path)
+    assert main(["bench", "--report", "doc.md"]) == 0
+    new = doc.read_text()
+    assert "| stale |" not in new and new.endswith("<!-- end table -->\n\nafter\n")
+    rows = json.loads(src.read_text())["rows"]
+    assert new.count("| mjx-humanoid |") == sum(r["model"] == "mjx-humanoid" for r in rows)
+    assert "1 re-rendered" in capsys.readouterr().out
+    assert main(["bench", "--report", "doc.md"]) == 0  # now current: nothing changes
+    assert doc.read_text() == new and "0 re-rendered" in capsys.readouterr().out
+
+    doc.write_text("<!-- table: standing r/missing.json -->\n<!-- end table -->\n")
+    assert main(["bench", "--report", "doc.md"]) == 2
+    assert "missing.json" in capsys.readouterr().err
+    assert main(["bench", "--report", "absent.md"]) == 2
+    with pytest.raises(ValueError, match="unknown table renderer"):
+        markdown.render("no-such", [])
