@@ -3,10 +3,14 @@
     python experiments/tuning_gradient_cost.py --job walk|drop --out DIR [--batch B]
         [--horizon SECONDS] [--rounds R] [--mode reverse|forward]
         [--qp-solve implicit|factorisation] [--openblas-threads N]
+        [--sub-batch N] [--remat-sub-batches]
 
 * ``walk`` (``jaxsim tune gains``' gradient): the built-in humanoid walks 2 steps on flat
   ground under the whole-body controller (5 ms control period, 1 ms semi-implicit Euler
-  physics), ``B`` rollouts from velocity-perturbed starts (σ 0.01); loss = mean squared
+  physics), ``B`` rollouts from velocity-perturbed starts (σ 0.01), on the CPU in
+  sub-batches of at most ``walking.MAX_VMAP`` under one ``vmap`` (``--sub-batch``; with
+  ``--remat-sub-batches`` the backward pass recomputes each sub-batch's forward and keeps
+  one sub-batch's tape at a time); loss = mean squared
   base displacement over the horizon; gradient w.r.t. a log-scale on each of
   ``gain_tuning.DEFAULT_GAINS`` (reverse mode, per-step checkpointing). ``--qp-solve
   factorisation`` differentiates the QP's solves through their Cholesky factorisation
@@ -18,7 +22,9 @@
 
 Forward and gradient programs are compiled ahead of time (compile seconds recorded), then
 called in turn ``R`` rounds (every call's time kept). XLA's memory analysis of each
-program (argument, output and temporary bytes) and the process's peak RSS are recorded.
+program (argument, output and temporary bytes) and the process's peak RSS are recorded; a
+program whose temporaries exceed the memory this machine has free is not run (it would be
+killed) and the JSON says so under ``not_run``.
 ``--openblas-threads`` sets ``OPENBLAS_NUM_THREADS`` for this process before anything loads
 (the default 1 is what importing jaxsim sets; 0 leaves OpenBLAS its own default). Writes
 ``DIR/tuning-gradient-cost-<job>-<tag>.json`` with the exact command, versions and machine.
@@ -48,6 +54,11 @@ def main(argv=None) -> int:
     ap.add_argument("--mode", choices=("reverse", "forward"), default="reverse")
     ap.add_argument("--qp-solve", choices=("implicit", "factorisation"), default="implicit")
     ap.add_argument("--openblas-threads", type=int, default=1)
+    ap.add_argument("--sub-batch", type=int, help="walk: rollouts under one vmap (default "
+                    "the batch, at most walking.MAX_VMAP on the CPU)")
+    ap.add_argument("--remat-sub-batches", action="store_true",
+                    help="walk: rematerialise each sub-batch in the backward pass (its tape "
+                    "is kept one sub-batch at a time, for one more forward pass)")
     args = ap.parse_args(argv)
     if args.batch < 1 or args.rounds < 1 or not args.horizon > 0:
         ap.error("--batch and --rounds must be >= 1, --horizon > 0")
@@ -80,31 +91,57 @@ def main(argv=None) -> int:
         rows[name]["memory_bytes"] = None if mem is None else {
             "arguments": int(mem.argument_size_in_bytes), "outputs": int(mem.output_size_in_bytes),
             "temporaries": int(mem.temp_size_in_bytes)}
-        jax.block_until_ready(compiled(*inputs))  # warm-up
+    # a program whose temporaries exceed the memory this machine has free is not run: it
+    # would be killed (the record says so, with XLA's figure)
+    available = _available_memory_bytes()
+    too_big = [n for n, r in rows.items() if r["memory_bytes"] and available
+               and r["memory_bytes"]["temporaries"] > available]
+    for name in rows:
+        if name not in too_big:
+            jax.block_until_ready(rows[name]["compiled"](*inputs))  # warm-up
     for _ in range(args.rounds):
         for name in ("forward", "gradient"):
+            if name in too_big:
+                continue
             t0 = time.perf_counter()
             jax.block_until_ready(rows[name]["compiled"](*inputs))
             rows[name]["times_s"].append(time.perf_counter() - t0)
     out = {name: {k: v for k, v in r.items() if k != "compiled"} for name, r in rows.items()}
-    med = {n: float(np.median(r["times_s"])) for n, r in out.items()}
-    tag = f"{args.mode}-{args.qp_solve}-blas{args.openblas_threads}-b{args.batch}"
+    med = {n: float(np.median(r["times_s"])) if r["times_s"] else None for n, r in out.items()}
+    tag = f"{args.mode}-{args.qp_solve}-blas{args.openblas_threads}-b{args.batch}" + (
+        f"-remat{meta['sub_batch']}" if args.remat_sub_batches else "")
+    ratio = med["gradient"] / med["forward"] if None not in med.values() else None
     result = {
         "question": "gradient cost / forward rollout cost of a tuning job",
         "job": args.job, "batch": args.batch, "horizon_s": args.horizon, "mode": args.mode,
         "qp_solve": args.qp_solve, "openblas_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
-        "programs": out, "median_s": med, "gradient_over_forward": med["gradient"] / med["forward"],
+        "programs": out, "median_s": med, "gradient_over_forward": ratio,
+        "not_run": {n: f"XLA's temporaries {rows[n]['memory_bytes']['temporaries'] / 1e9:.1f} "
+                       f"GB exceed the {available / 1e9:.1f} GB available"
+                    for n in too_big},
+        "available_memory_bytes": available,
         "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
         "setup": meta, "environment": environment(" ".join(["python"] + sys.argv)),
     }
     path = Path(args.out) / f"tuning-gradient-cost-{args.job}-{tag}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"{args.job} batch {args.batch} {args.horizon} s {tag}: forward {med['forward']:.3f} s, "
-          f"gradient {med['gradient']:.3f} s, ratio {result['gradient_over_forward']:.2f}, "
-          f"compile {out['forward']['compile_s']:.0f}/{out['gradient']['compile_s']:.0f} s")
+    print(f"{args.job} batch {args.batch} {args.horizon} s {tag}: median s {med}, ratio "
+          f"{ratio}, compile {out['forward']['compile_s']:.0f}/"
+          f"{out['gradient']['compile_s']:.0f} s, not run: {result['not_run'] or 'none'}")
     print(f"wrote {path}")
     return 0
+
+
+def _available_memory_bytes() -> int | None:
+    """MemAvailable of /proc/meminfo (bytes), or None where there is none."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        return None
+    return None
 
 
 def _walk(args):
@@ -155,12 +192,26 @@ def _walk(args):
                 log=lambda m, sc, state, info: state.qpos[:3])
             return jnp.mean(jnp.sum((base - s.qpos[:3]) ** 2, -1))
 
-        return jnp.mean(jax.vmap(one)(st))
+        # lax.map runs the sub-batches one after the other; each under one vmap
+        body = jax.vmap(one)
+        if args.remat_sub_batches:  # the backward pass keeps one sub-batch's tape at a time
+            body = jax.checkpoint(body)
+        subs = jax.tree_util.tree_map(
+            lambda a: a.reshape((args.batch // width, width) + a.shape[1:]), st)
+        return jnp.mean(jax.lax.map(body, subs))
+
+    # at most walking.MAX_VMAP rollouts under one vmap on the CPU (wider hangs there: see
+    # its docstring)
+    width = args.sub_batch or (args.batch if jax.default_backend() != "cpu"
+                               else min(args.batch, walking.MAX_VMAP))
+    if args.batch % width or width > args.batch:
+        raise SystemExit(f"--batch {args.batch} is not a multiple of the sub-batch {width}")
 
     x = jnp.asarray(x0, jnp.float32)
     meta = {"model": "humanoid (built-in)", "walk_steps": 2, "n_control": n_control,
             "dt": closed_loop.DT, "control_every": closed_loop.CONTROL_EVERY,
-            "gains": list(names), "qp_iterations": wbc.QP_ITERATIONS}
+            "gains": list(names), "qp_iterations": wbc.QP_ITERATIONS, "sub_batch": width,
+            "remat_sub_batches": bool(args.remat_sub_batches)}
     return loss, jax.grad(loss), (x, states), meta
 
 

@@ -66,6 +66,7 @@ import numpy as np
 from jaxsim import indexing, spatial
 from jaxsim.kinematics import Kinematics, point_jacobian, point_position
 from jaxsim.types import JointType, Model
+from jaxsim.errors import InputError
 
 __all__ = [
     "ActuatorParams",
@@ -162,7 +163,7 @@ def _with_overrides(params: ActuatorParams, overrides: dict) -> ActuatorParams:
             try:
                 value = jnp.broadcast_to(value, old.shape)
             except ValueError:
-                raise ValueError(f"actuator parameter {name!r}: shape {value.shape} does not "
+                raise InputError(f"actuator parameter {name!r}: shape {value.shape} does not "
                                  f"broadcast to {old.shape}") from None
         changes[name] = value
     return dataclasses.replace(params, **changes)
@@ -199,7 +200,7 @@ def actuator_params_from_model(model: Model, **overrides) -> ActuatorParams:
 
 
 def validate_actuator_params(params: ActuatorParams, model: Model | None = None) -> None:
-    """Raise ``ValueError`` naming the first bad value of ``params`` (concrete arrays only;
+    """Raise ``InputError`` naming the first bad value of ``params`` (concrete arrays only;
     call outside ``jit``): non-finite entries (``torque_limit`` may be ±inf), negative
     friction, width, limit stiffness or damping, a torque limit with ``lo > hi``, or, with
     ``model``, wrong shapes and a limited joint whose ``jnt_range`` has ``lo > hi``."""
@@ -217,7 +218,7 @@ def validate_actuator_params(params: ActuatorParams, model: Model | None = None)
         for f, shape in shapes.items():
             s = np.shape(getattr(params, f))
             if s != shape:
-                raise ValueError(f"actuator parameter {f!r} has shape {s}, expected {shape}")
+                raise InputError(f"actuator parameter {f!r} has shape {s}, expected {shape}")
     kind = {"coulomb": "dof", "viscous": "dof", "friction_width": "dof", "dist_const": "dof",
             "dist_amp": "dof", "dist_freq": "dof", "dist_phase": "dof",
             "limit_stiffness": "jnt", "limit_damping": "jnt", "torque_limit": "act"}
@@ -231,24 +232,24 @@ def validate_actuator_params(params: ActuatorParams, model: Model | None = None)
         bad = np.isnan(x) if f == "torque_limit" else ~np.isfinite(x)
         if bad.any():
             i = np.argwhere(bad)[0]
-            raise ValueError(f"actuator parameter {f!r} is not finite at {where(f, int(i[0]))}: "
+            raise InputError(f"actuator parameter {f!r} is not finite at {where(f, int(i[0]))}: "
                              f"{x[tuple(i)]}")
     for f in ("coulomb", "viscous", "friction_width", "limit_stiffness", "limit_damping"):
         x = np.asarray(getattr(params, f), dtype=np.float64).reshape(-1)
         if (x < 0).any():
             i = int(np.argmax(x < 0))
-            raise ValueError(f"actuator parameter {f!r} must be >= 0; got {x[i]} at "
+            raise InputError(f"actuator parameter {f!r} must be >= 0; got {x[i]} at "
                              f"{where(f, i)}")
     lim = np.asarray(params.torque_limit, dtype=np.float64).reshape(-1, 2)
     if (lim[:, 0] > lim[:, 1]).any():
         i = int(np.argmax(lim[:, 0] > lim[:, 1]))
-        raise ValueError(f"actuator parameter 'torque_limit': lower {lim[i, 0]} > upper "
+        raise InputError(f"actuator parameter 'torque_limit': lower {lim[i, 0]} > upper "
                          f"{lim[i, 1]} at {where('torque_limit', i)}")
     if model is not None:
         rng = np.asarray(model.jnt_range, dtype=np.float64).reshape(-1, 2)
         for j, limited in enumerate(model.topo.joint_limited):
             if limited and rng[j, 0] > rng[j, 1]:
-                raise ValueError(f"joint {model.topo.joint_names[j]!r}: range lower "
+                raise InputError(f"joint {model.topo.joint_names[j]!r}: range lower "
                                  f"{rng[j, 0]} > upper {rng[j, 1]}")
 
 
@@ -291,7 +292,7 @@ def _actuator_dofs(model: Model) -> np.ndarray:
     dofs = []
     for a, j in enumerate(topo.actuator_joint):
         if topo.joint_type[j] not in (JointType.HINGE, JointType.SLIDE):
-            raise ValueError(f"actuator {topo.actuator_names[a]!r} drives joint "
+            raise InputError(f"actuator {topo.actuator_names[a]!r} drives joint "
                              f"{topo.joint_names[j]!r} of type {JointType(topo.joint_type[j]).name}; "
                              "only hinge and slide joints can be actuated")
         dofs.append(topo.joint_dadr[j])
@@ -518,9 +519,9 @@ def make_shoves(model: Model, *shoves, dtype=None) -> Shove:
         starts.append(float(s["start"]))
         durs.append(float(s["duration"]))
         if durs[-1] < 0:
-            raise ValueError(f"shove on body {b!r}: negative duration {durs[-1]}")
+            raise InputError(f"shove on body {b!r}: negative duration {durs[-1]}")
         if not 0 <= bodies[-1] < model.topo.nbody:
-            raise ValueError(f"shove body index {bodies[-1]} out of range 0..{model.topo.nbody - 1}")
+            raise InputError(f"shove body index {bodies[-1]} out of range 0..{model.topo.nbody - 1}")
     n = len(bodies)
     return Shove(body=jnp.asarray(np.asarray(bodies, np.int32).reshape(n)),
                  force=jnp.asarray(np.asarray(forces).reshape(n, 3), dtype),

@@ -1,17 +1,22 @@
 """The ``jaxsim`` command (also ``python -m jaxsim``); see DESIGN.md's command-line contract.
 
-Every user error (missing or malformed model, unsupported element, bad flag value) is one
-line on stderr, exit status 2, no traceback, and nothing written.
+Every user error (missing or malformed model, unsupported element, bad flag value, an
+output path that cannot be written) is a :class:`jaxsim.errors.InputError`, found before
+the work starts: one line on stderr, exit status 2, no traceback, and nothing written.
+Any other exception is a bug and propagates (a traceback, exit status 1).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 
+from jaxsim.errors import InputError
 
-class UsageError(Exception):
+
+class UsageError(InputError):
     """A bad command line or input: reported as one line, exit status 2."""
 
 
@@ -41,9 +46,12 @@ def _nonneg_float(text: str) -> float:
 
 
 def _positive_float(text: str) -> float:
-    value = _nonneg_float(text)
-    if value == 0:
-        raise argparse.ArgumentTypeError("expected a number > 0, got 0")
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}")
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text}")
     return value
 
 
@@ -165,7 +173,7 @@ def cmd_simulate(args) -> int:
     state = sim.start_state(loaded, model, scene)
     if not np.all(np.isfinite(np.asarray(state.qpos))) or not np.all(
             np.isfinite(np.asarray(state.qvel))):
-        raise ValueError(f"{loaded.source}: the initial state (keyframe 0) is not finite")
+        raise InputError(f"{loaded.source}: the initial state (keyframe 0) is not finite")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         bound = sim.warn_if_unstable(model, scene, state.qpos, dt, args.integrator)
@@ -205,6 +213,10 @@ def cmd_bench(args) -> int:
 
 
 def _check_out_file(path: str, suffix: str):
+    """``--out FILE``: refused (one line) unless it names a ``suffix`` file that is not a
+    directory and whose folder (or, while that does not exist, its nearest existing parent)
+    is writable; checked before any work starts."""
+    import os
     from pathlib import Path
 
     p = Path(path)
@@ -212,6 +224,14 @@ def _check_out_file(path: str, suffix: str):
         raise UsageError(f"--out must name a {suffix} file, got {path!r}")
     if p.exists() and p.is_dir():
         raise UsageError(f"--out {path!r} is a directory")
+    probe = p.parent
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
+        raise UsageError(f"--out {path!r} cannot be written ({probe} is not a writable "
+                         f"directory)")
+    if p.exists() and not os.access(p, os.W_OK):
+        raise UsageError(f"--out {path!r} cannot be written (no write permission)")
     return p
 
 
@@ -244,6 +264,7 @@ def _scenario_params(args) -> dict:
 def cmd_walk(args) -> int:
     from jaxsim.control import walking
 
+    _check_out_dir(args.out)
     params = _scenario_params(args)
     loaded = _load(args.model)
     arrays, summary = walking.run_walk(loaded, terrain=args.terrain, steps=args.steps,
@@ -257,6 +278,7 @@ def cmd_walk(args) -> int:
 def cmd_push(args) -> int:
     from jaxsim.control import walking
 
+    _check_out_dir(args.out)
     params = _scenario_params(args)
     loaded = _load(args.model)
     arrays, summary = walking.run_push(loaded, params=params, progress=not args.quiet)
@@ -620,18 +642,34 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|infinity|nan)$", re.I)
+
+
+def _negative_values(argv: list) -> list:
+    """``--flag -1e5`` as ``--flag=-1e5``: argparse takes a token that starts with ``-`` and
+    is not a plain decimal (``-1e5``, ``-inf``) for an option, so a negative number given
+    as a flag's value would be refused as a missing argument instead of by the flag's own
+    check (which names the flag and the value)."""
+    out = []
+    for tok in argv:
+        if (out and _NUMBER.match(tok) and out[-1].startswith("--") and "=" not in out[-1]):
+            out[-1] = f"{out[-1]}={tok}"
+        else:
+            out.append(tok)
+    return out
+
+
 def main(argv=None) -> int:
     from jaxsim import xla_flags
 
     xla_flags.apply()
-    from jaxsim.load import ModelError
     from jaxsim.tune import TuneDiverged
 
     try:
-        args = build_parser().parse_args(argv)
+        args = build_parser().parse_args(_negative_values(
+            sys.argv[1:] if argv is None else list(argv)))
         return args.func(args)
-    except (UsageError, ModelError, ValueError, FileNotFoundError, KeyError,
-            TuneDiverged) as e:
+    except (InputError, TuneDiverged) as e:
         msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         print(f"jaxsim: error: {msg}", file=sys.stderr)
         return 2

@@ -93,6 +93,7 @@ from jaxsim import indexing, spatial
 from jaxsim import terrain as terrain_lib
 from jaxsim.kinematics import Kinematics, body_velocities, point_jacobian, point_velocity
 from jaxsim.types import Model
+from jaxsim.errors import InputError
 
 # ------------------------------------------------------------------------------------------
 # pytrees
@@ -183,11 +184,11 @@ def contact_params(stiffness=1.0e5, damping=500.0, mu_static=1.0, mu_dynamic=0.8
 
 
 def validate_contact_params(params: ContactParams, num_points: int | None = None) -> None:
-    """Raise ``ValueError`` naming the first bad value: negative (or non-finite) K, D, μs, μd or
+    """Raise ``InputError`` naming the first bad value: negative (or non-finite) K, D, μs, μd or
     smoothing, μd > μs, an unknown mode, a zero smoothing in smooth mode, or a per-point array
     whose length is not ``num_points``. Needs concrete (non-traced) values."""
     if params.mode not in ("hard", "smooth"):
-        raise ValueError(f"contact mode must be 'hard' or 'smooth', got {params.mode!r}")
+        raise InputError(f"contact mode must be 'hard' or 'smooth', got {params.mode!r}")
     names = {"stiffness": "stiffness K", "damping": "damping D", "mu_static": "mu_static",
              "mu_dynamic": "mu_dynamic", "smoothing": "smoothing",
              "slip_smoothing": "slip_smoothing"}
@@ -195,21 +196,21 @@ def validate_contact_params(params: ContactParams, num_points: int | None = None
     for field, label in names.items():
         v = np.asarray(getattr(params, field), dtype=np.float64)
         if not np.all(np.isfinite(v)):
-            raise ValueError(f"contact {label} must be finite, got {v.ravel()[~np.isfinite(v.ravel())][0]}")
+            raise InputError(f"contact {label} must be finite, got {v.ravel()[~np.isfinite(v.ravel())][0]}")
         if np.any(v < 0):
-            raise ValueError(f"contact {label} must be >= 0, got {v.ravel()[v.ravel() < 0][0]:g}")
+            raise InputError(f"contact {label} must be >= 0, got {v.ravel()[v.ravel() < 0][0]:g}")
         if num_points is not None and v.ndim >= 1 and v.shape[-1] not in (1, num_points):
-            raise ValueError(f"contact {label} has {v.shape[-1]} values for {num_points} points")
+            raise InputError(f"contact {label} has {v.shape[-1]} values for {num_points} points")
         vals[field] = v
     ms, md = np.broadcast_arrays(vals["mu_static"], vals["mu_dynamic"])
     if np.any(md > ms):
         i = np.flatnonzero((md > ms).ravel())[0]
-        raise ValueError(f"contact mu_dynamic ({md.ravel()[i]:g}) must not exceed mu_static "
+        raise InputError(f"contact mu_dynamic ({md.ravel()[i]:g}) must not exceed mu_static "
                          f"({ms.ravel()[i]:g})")
     for field in ("smoothing", "slip_smoothing"):
         v = vals[field].ravel()
         if params.mode == "smooth" and np.any(v <= 0):
-            raise ValueError(f"contact {field} must be > 0 in smooth mode, got {v[v <= 0][0]:g}")
+            raise InputError(f"contact {field} must be > 0 in smooth mode, got {v[v <= 0][0]:g}")
 
 
 @jax.tree_util.register_dataclass
@@ -364,12 +365,12 @@ def add_points(points: ContactPoints, body, pos, radius=0.0, names=None) -> Cont
     bodies = tuple(int(b) for b in np.broadcast_to(np.asarray(body, dtype=int), (k,)))
     rad = np.broadcast_to(np.asarray(radius, dtype=np.float64), (k,))
     if np.any(rad < 0):
-        raise ValueError(f"add_points: negative radius {rad[rad < 0][0]:g}")
+        raise InputError(f"add_points: negative radius {rad[rad < 0][0]:g}")
     if names is None:
         names = [f"user{points.num + i}" for i in range(k)]
     names = tuple(names)
     if len(names) != k:
-        raise ValueError(f"add_points: {len(names)} names for {k} points")
+        raise InputError(f"add_points: {len(names)} names for {k} points")
     return ContactPoints(np.concatenate([np.asarray(points.pos).reshape(-1, 3), pos]),
                          np.concatenate([np.asarray(points.radius).reshape(-1), rad]),
                          points.body + bodies, points.names + names, points.fall,

@@ -85,6 +85,7 @@ import numpy as np
 from jaxsim import dynamics, spatial
 from jaxsim.kinematics import Kinematics, body_com_jacobians, forward_kinematics
 from jaxsim.types import JointType, Model, Topology
+from jaxsim.errors import InputError
 
 __all__ = [
     "analytical_blocks",
@@ -191,7 +192,7 @@ def numerical_jacobian(model: Model, qpos: jax.Array, body, point_local: jax.Arr
 
 def _require_floating(topo: Topology) -> None:
     if not topo.floating_base:
-        raise ValueError("the paper's base blocks need a floating base (a free joint on body 1)")
+        raise InputError("the paper's base blocks need a floating base (a free joint on body 1)")
 
 
 def _robot_weights(model: Model, dtype) -> jax.Array:

@@ -34,6 +34,7 @@ from jax.custom_derivatives import SymbolicZero
 from jaxsim import indexing, spatial, spd
 from jaxsim.kinematics import Kinematics, body_velocities
 from jaxsim.types import JointType, Model
+from jaxsim.errors import InputError
 
 
 def world_inertias(model: Model, kin: Kinematics):
@@ -54,6 +55,16 @@ def dof_bias_accelerations(model: Model, kin: Kinematics, qvel: jax.Array) -> ja
     return spatial.cross_motion(V_pre, S) * qvel[:, None]
 
 
+def body_accelerations(model: Model, kin: Kinematics, qvel: jax.Array, qacc: jax.Array
+                       ) -> jax.Array:
+    """Spatial accelerations (nbody, 6) ``[α; a_O]`` of every body (world Plücker
+    coordinates at the world origin; rad/s², m/s²), gravity *not* included:
+    ``a_b = Σ_k A[b,k] (s_k q̈_k + ṡ_k q̇_k)``, the acceleration pass of the RNEA."""
+    A = jnp.asarray(model.topo.body_dof_mask, qvel.dtype)
+    S = kin.dof_motion
+    return spatial.mm(A, S * qacc[:, None] + dof_bias_accelerations(model, kin, qvel))
+
+
 def inverse_dynamics(model: Model, kin: Kinematics, qvel: jax.Array, qacc: jax.Array,
                      external_forces: jax.Array | None = None,
                      gravity: bool = True) -> jax.Array:
@@ -62,12 +73,11 @@ def inverse_dynamics(model: Model, kin: Kinematics, qvel: jax.Array, qacc: jax.A
     ``external_forces`` (nbody, 6): spatial forces ``[moment about world origin; force]``
     (N m, N; world) acting on each body (:func:`jaxsim.spatial.force_at_point` builds them).
     ``gravity=False`` drops the gravity term (the paper's eq. 19 with g = 0)."""
-    topo = model.topo
     dtype = qvel.dtype
-    A = jnp.asarray(topo.body_dof_mask, dtype)
+    A = jnp.asarray(model.topo.body_dof_mask, dtype)
     S = kin.dof_motion
     V = body_velocities(model, kin, qvel)
-    acc = spatial.mm(A, S * qacc[:, None] + dof_bias_accelerations(model, kin, qvel))
+    acc = body_accelerations(model, kin, qvel, qacc)
     if gravity:
         acc = acc + jnp.concatenate([jnp.zeros(3, dtype), -model.gravity])
     m, c, Ic = world_inertias(model, kin)
@@ -336,7 +346,7 @@ def eq1_blocks(model: Model, M: jax.Array, c: jax.Array, g: jax.Array) -> dict:
     ``g_B``, ``g_L``, and ``limbs``: (name, dof indices into x_L) per limb. Base rows are
     [linear (world), angular (base frame)], MuJoCo's layout."""
     if not model.topo.floating_base:
-        raise ValueError("eq. (1) blocks need a floating base (a free joint on body 1)")
+        raise InputError("eq. (1) blocks need a floating base (a free joint on body 1)")
     b, l = slice(0, 6), slice(6, None)
     limbs = tuple((name, tuple(int(k) - 6 for k in dofs))
                   for name, dofs in model.topo.limb_dofs())

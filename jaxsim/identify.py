@@ -144,13 +144,10 @@ def reference_from_run(path) -> Reference:
     are used when present. Only ``model_xml``, ``time``, ``qpos`` and ``qvel`` are
     required. :class:`TuneInputError` naming what is missing or malformed."""
     path = Path(path)
-    if not path.is_file():
-        raise TuneInputError(f"reference run file not found: {path}")
     try:
-        with np.load(path, allow_pickle=False) as f:
-            arrays = {k: f[k] for k in f.files}
-    except (OSError, ValueError) as e:
-        raise TuneInputError(f"{path}: not a readable .npz run file ({e})") from None
+        arrays = runfile.read_arrays(path)
+    except runfile.RunFileError as e:
+        raise TuneInputError(f"reference: {e}") from None
     missing = [k for k in ("model_xml", "time", "qpos", "qvel") if k not in arrays]
     if missing:
         raise TuneInputError(f"{path}: the reference has no {', '.join(missing)}")

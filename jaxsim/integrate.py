@@ -48,6 +48,7 @@ from jax.ad_checkpoint import checkpoint_name
 from jaxsim import actuator, contact, dynamics, indexing, kinematics, spatial
 from jaxsim import sensors as sensor_lib
 from jaxsim.types import JointType, Model
+from jaxsim.errors import InputError
 
 DIVERGENCE_LIMIT = 1e4
 """A state component (m, rad, m/s, rad/s) larger than this in magnitude counts as diverged."""
@@ -389,7 +390,7 @@ def step(model: Model, scene: Scene, state: State, ctrl: jax.Array, dt,
         qvel = state.qvel + dt * acc_sum
         qpos = advance(rate_sum, dt)
     else:
-        raise ValueError(f"unknown integrator {integrator!r}: use one of {INTEGRATORS}")
+        raise InputError(f"unknown integrator {integrator!r}: use one of {INTEGRATORS}")
     return State(qpos, qvel, state.time + dt, cstate), info
 
 

@@ -251,3 +251,14 @@ def point_velocity(body_velocity: jax.Array, point_world: jax.Array) -> jax.Arra
     """Linear velocity (m/s, world) of a world point moving with a body of spatial velocity
     ``body_velocity`` ([w; v_O])."""
     return body_velocity[..., 3:] + jnp.cross(body_velocity[..., :3], point_world)
+
+
+def point_acceleration(body_velocity: jax.Array, body_acceleration: jax.Array,
+                       point_world: jax.Array) -> jax.Array:
+    """Classical linear acceleration (m/s², world) of a point fixed to a body, from the
+    body's spatial velocity ``[ω; v_O]`` and spatial acceleration ``[α; a_O]``:
+    ``a_O + α × p + ω × v_p`` with ``v_p = v_O + ω × p`` (this is ``J q̈ + J̇ q̇``)."""
+    w = body_velocity[..., :3]
+    v_p = body_velocity[..., 3:] + jnp.cross(w, point_world)
+    return (body_acceleration[..., 3:] + jnp.cross(body_acceleration[..., :3], point_world)
+            + jnp.cross(w, v_p))

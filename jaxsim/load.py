@@ -38,6 +38,7 @@ from pathlib import Path
 
 import mujoco
 from resolve_robotics_uri_py import resolve_robotics_uri
+from jaxsim.errors import InputError
 
 BUILTIN_MODELS = {"humanoid": Path(__file__).resolve().parents[1] / "assets" / "humanoid.xml"}
 
@@ -45,7 +46,7 @@ _MESH_EXTENSIONS = {".stl", ".obj", ".msh"}
 _URI_SCHEMES = ("package://", "model://", "file://")
 
 
-class ModelError(ValueError):
+class ModelError(InputError):
     """A model that cannot be loaded or uses something jaxsim does not model (one-line message)."""
 
 

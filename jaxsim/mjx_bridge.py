@@ -34,6 +34,7 @@ import weakref
 
 import mujoco
 import numpy as np
+from jaxsim.errors import InputError
 
 _GRAVITY_BIT = int(mujoco.mjtDisableBit.mjDSBL_GRAVITY)
 _FREE, _BALL = int(mujoco.mjtJoint.mjJNT_FREE), int(mujoco.mjtJoint.mjJNT_BALL)
@@ -281,17 +282,17 @@ def pinocchio_layout(mjm: mujoco.MjModel, pin_model) -> PinocchioLayout:
         if kind == _FREE:
             body = mjm.body(mjm.jnt_bodyid[j]).name
             if not pin_model.existFrame(body, pin.FrameType.BODY):
-                raise ValueError(f"free body '{body}' has no Pinocchio body frame")
+                raise InputError(f"free body '{body}' has no Pinocchio body frame")
             pid = pin_model.frames[pin_model.getFrameId(body, pin.FrameType.BODY)].parentJoint
         else:
             pid = pin_model.getJointId(_joint_name(mjm, j))
             if pid >= pin_model.njoints:
-                raise ValueError(f"joint '{_joint_name(mjm, j)}' is not in the Pinocchio model")
+                raise InputError(f"joint '{_joint_name(mjm, j)}' is not in the Pinocchio model")
         pin_nq, pin_nv = pin_model.nqs[pid], pin_model.nvs[pid]
         expect = {_FREE: (7, 6), _BALL: (4, 3)}.get(kind, (1, 1))
         unbounded = kind == _HINGE and (pin_nq, pin_nv) == (2, 1)
         if (pin_nq, pin_nv) != expect and not unbounded:
-            raise ValueError(
+            raise InputError(
                 f"joint '{_joint_name(mjm, j)}': Pinocchio joint {pin_model.names[pid]} has "
                 f"nq={pin_nq}, nv={pin_nv}, MuJoCo type {mujoco.mjtJoint(kind).name}"
             )
@@ -308,7 +309,7 @@ def pinocchio_layout(mjm: mujoco.MjModel, pin_model) -> PinocchioLayout:
             )
         )
     if mjm.nv != pin_model.nv:
-        raise ValueError(f"MuJoCo nv={mjm.nv} but Pinocchio nv={pin_model.nv}")
+        raise InputError(f"MuJoCo nv={mjm.nv} but Pinocchio nv={pin_model.nv}")
     return PinocchioLayout(mjm.nq, mjm.nv, pin_model.nq, pin_model.nv, tuple(joints))
 
 
@@ -447,7 +448,7 @@ def _pinocchio_setup(mjm: mujoco.MjModel, urdf: str | None):
         for b in range(1, mjm.nbody):
             name = mjm.body(b).name or f"body{b}"
             if not model.existFrame(name, pin.FrameType.BODY):
-                raise ValueError(f"body '{name}' has no Pinocchio body frame")
+                raise InputError(f"body '{name}' has no Pinocchio body frame")
             frames.append(model.getFrameId(name, pin.FrameType.BODY))
         per_model[urdf] = (model, model.createData(), pinocchio_layout(mjm, model), frames)
     return per_model[urdf]

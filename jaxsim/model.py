@@ -6,6 +6,7 @@ import mujoco
 import numpy as np
 
 from jaxsim.types import JointType, Level, Model, Topology
+from jaxsim.errors import InputError
 
 
 def _name(mjm, objtype, i: int, prefix: str) -> str:
@@ -51,7 +52,7 @@ def _actuator_joints(mjm, source: str) -> tuple[int, ...]:
     for a in range(mjm.nu):
         if mjm.actuator_trntype[a] != mujoco.mjtTrn.mjTRN_JOINT:
             name = _name(mjm, mujoco.mjtObj.mjOBJ_ACTUATOR, a, "actuator")
-            raise ValueError(f"{source}: actuator {name!r} does not drive a joint directly "
+            raise InputError(f"{source}: actuator {name!r} does not drive a joint directly "
                              f"(transmission {mujoco.mjtTrn(mjm.actuator_trntype[a]).name}); "
                              "only joint actuators are supported")
         joints.append(int(mjm.actuator_trnid[a, 0]))

@@ -27,9 +27,12 @@ from __future__ import annotations
 
 import os
 import tempfile
+import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
+from jaxsim.errors import InputError
 
 SCHEMA = 1
 
@@ -43,7 +46,7 @@ _TRAILING = {"time": (), "qpos": ("nq",), "qvel": ("nv",), "com": (3,), "momentu
              "zmp": (2,), "zmp_ref": (2,), "com_ref": (3,)}
 
 
-class RunFileError(ValueError):
+class RunFileError(InputError):
     """A run file that is missing keys or has inconsistent shapes (message names them)."""
 
 
@@ -53,12 +56,24 @@ def write_run(path, arrays: dict) -> Path:
     arrays = dict(arrays)
     arrays.setdefault("schema", np.asarray(SCHEMA))
     validate(arrays, source=str(path))
+    return atomic_write(path, lambda tmp: np.savez_compressed(
+        tmp, **{k: np.asarray(v) for k, v in arrays.items()}))
+
+
+def atomic_write(path, write) -> Path:
+    """Write ``path`` whole or not at all: ``write(tmp)`` fills a temporary file in the same
+    folder (its name ends with ``path``'s suffix), which then replaces ``path``. The file
+    gets the mode of any newly created file under the user's umask (0666 & ~umask), not
+    the temporary file's 0600. Returns ``path``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp.npz")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp" + path.suffix)
     os.close(fd)
     try:
-        np.savez_compressed(tmp, **{k: np.asarray(v) for k, v in arrays.items()})
+        write(tmp)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
@@ -70,16 +85,29 @@ def read_run(path) -> dict:
     """Load and validate a run file; returns a dict of numpy arrays (``model_xml`` as str).
 
     Raises :class:`RunFileError` naming the missing key or the mismatched shape."""
+    arrays = read_arrays(path)
+    validate(arrays, source=str(path))
+    arrays["model_xml"] = str(arrays["model_xml"])
+    return arrays
+
+
+def read_arrays(path) -> dict:
+    """Every array of the ``.npz`` file ``path`` (no pickled objects), without checking the
+    layout; :class:`RunFileError` when the file is missing, not a zip archive, damaged or
+    truncated."""
     path = Path(path)
     if not path.is_file():
         raise RunFileError(f"run file not found: {path}")
+    with open(path, "rb") as f:
+        magic = f.read(4)
+    if magic not in (b"PK\x03\x04", b"PK\x05\x06"):  # a zip archive (empty or not)
+        raise RunFileError(f"{path}: not an .npz run file (not a zip archive)")
     try:
         with np.load(path, allow_pickle=False) as f:
             arrays = {k: f[k] for k in f.files}
-    except (OSError, ValueError) as e:
-        raise RunFileError(f"{path}: not a readable .npz run file ({e})") from None
-    validate(arrays, source=str(path))
-    arrays["model_xml"] = str(arrays["model_xml"])
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as e:
+        raise RunFileError(f"{path}: not a readable .npz run file (damaged or truncated: "
+                           f"{e})") from None
     return arrays
 
 

@@ -42,21 +42,20 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsim import dynamics, spatial
+from jaxsim import dynamics, kinematics, spatial
 from jaxsim.kinematics import Kinematics, body_velocities
 from jaxsim.types import JointType, Model
+from jaxsim.errors import InputError
 
 __all__ = [
     "DelayLine",
     "Foot",
     "SensorParams",
     "Sensors",
-    "body_accelerations",
     "delay_line",
     "feet_from_points",
     "foot_wrenches",
     "imu_frame",
-    "point_acceleration",
     "push",
     "read",
     "read_sensors",
@@ -83,7 +82,7 @@ def feet_from_points(points: Any, body_names=("l_foot", "r_foot"), model: Model 
     """One :class:`Foot` per name in ``body_names``, collecting the contact points on that
     body. ``points`` is a ContactPoints-like object with a ``body`` tuple (a body index or a
     body name per point) and a ``names`` tuple. Body indices need ``model`` to resolve the
-    foot names (or ``points.body_names``). ``ValueError`` when a foot has no point."""
+    foot names (or ``points.body_names``). ``InputError`` when a foot has no point."""
     bodies = tuple(points.body)
     names = tuple(getattr(points, "names", ()))
     table = None
@@ -98,15 +97,15 @@ def feet_from_points(points: Any, body_names=("l_foot", "r_foot"), model: Model 
             body = table.index(foot) if table is not None and foot in table else -1
         else:
             if table is None:
-                raise ValueError("feet_from_points: contact points name bodies by index; "
+                raise InputError("feet_from_points: contact points name bodies by index; "
                                  "pass model= to resolve the foot body names")
             if foot not in table:
-                raise ValueError(f"feet_from_points: no body named {foot!r}; bodies: "
+                raise InputError(f"feet_from_points: no body named {foot!r}; bodies: "
                                  f"{', '.join(table)}")
             body = table.index(foot)
             idx = tuple(i for i, b in enumerate(bodies) if int(b) == body)
         if not idx:
-            raise ValueError(f"feet_from_points: no contact point on body {foot!r} "
+            raise InputError(f"feet_from_points: no contact point on body {foot!r} "
                              f"(points: {', '.join(names) or len(bodies)})")
         feet.append(Foot(name=foot, body=int(body), points=idx))
     return tuple(feet)
@@ -175,7 +174,7 @@ def sensor_params_from_model(model: Model, feet: tuple[Foot, ...] = (), *,
     else:
         if imu_body is None:
             if topo.nbody < 2:
-                raise ValueError("the model has no body for an IMU")
+                raise InputError("the model has no body for an IMU")
             body = 1
         else:
             body = topo.body_id(imu_body) if isinstance(imu_body, str) else int(imu_body)
@@ -193,26 +192,26 @@ def sensor_params_from_model(model: Model, feet: tuple[Foot, ...] = (), *,
 
 
 def validate_sensor_params(params: SensorParams, model: Model | None = None) -> None:
-    """Raise ``ValueError`` naming a bad value: negative or non-finite std or resolution,
+    """Raise ``InputError`` naming a bad value: negative or non-finite std or resolution,
     non-finite bias or IMU pose, a zero IMU quaternion, or (with ``model``) an IMU body or
     foot body / point index out of range. Concrete arrays only (call outside ``jit``)."""
     for f in _SENSOR_LEAVES:
         x = np.asarray(getattr(params, f), dtype=np.float64)
         if not np.all(np.isfinite(x)):
-            raise ValueError(f"sensor parameter {f!r} is not finite: {x}")
+            raise InputError(f"sensor parameter {f!r} is not finite: {x}")
         if (f.endswith("_std") or f == "encoder_resolution") and (x < 0).any():
-            raise ValueError(f"sensor parameter {f!r} must be >= 0; got {x.min()}")
+            raise InputError(f"sensor parameter {f!r} must be >= 0; got {x.min()}")
     if np.linalg.norm(np.asarray(params.imu_quat, np.float64)) == 0:
-        raise ValueError("sensor parameter 'imu_quat' is the zero quaternion")
+        raise InputError("sensor parameter 'imu_quat' is the zero quaternion")
     if model is not None:
         nb = model.topo.nbody
         if not 0 < params.imu_body < nb:
-            raise ValueError(f"IMU body index {params.imu_body} out of range 1..{nb - 1}")
+            raise InputError(f"IMU body index {params.imu_body} out of range 1..{nb - 1}")
         for foot in params.feet:
             if not 0 < foot.body < nb:
-                raise ValueError(f"foot {foot.name!r}: body index {foot.body} out of range")
+                raise InputError(f"foot {foot.name!r}: body index {foot.body} out of range")
             if not foot.points or min(foot.points) < 0:
-                raise ValueError(f"foot {foot.name!r}: bad contact point indices {foot.points}")
+                raise InputError(f"foot {foot.name!r}: bad contact point indices {foot.points}")
 
 
 # --------------------------------------------------------------------------------------
@@ -247,29 +246,6 @@ def _encoder_indices(model: Model):
         qi.extend(range(topo.joint_qadr[j], topo.joint_qadr[j] + JointType(jt).nq))
         vi.extend(range(topo.joint_dadr[j], topo.joint_dadr[j] + JointType(jt).nv))
     return np.asarray(qi, np.int32), np.asarray(vi, np.int32)
-
-
-def body_accelerations(model: Model, kin: Kinematics, qvel: jax.Array, qacc: jax.Array
-                       ) -> jax.Array:
-    """Spatial accelerations (nbody, 6) ``[α; a_O]`` of every body (world Plücker
-    coordinates at the world origin; rad/s², m/s²), gravity *not* included:
-    ``a_b = Σ_k A[b,k] (s_k q̈_k + ṡ_k q̇_k)``, the acceleration pass of the RNEA."""
-    topo = model.topo
-    dtype = qvel.dtype
-    A = jnp.asarray(topo.body_dof_mask, dtype)
-    S = kin.dof_motion
-    return A @ (S * qacc[:, None] + dynamics.dof_bias_accelerations(model, kin, qvel))
-
-
-def point_acceleration(body_velocity: jax.Array, body_acceleration: jax.Array,
-                       point_world: jax.Array) -> jax.Array:
-    """Classical linear acceleration (m/s², world) of a point fixed to a body, from the
-    body's spatial velocity ``[ω; v_O]`` and spatial acceleration ``[α; a_O]``:
-    ``a_O + α × p + ω × v_p`` with ``v_p = v_O + ω × p`` (this is ``J q̈ + J̇ q̇``)."""
-    w = body_velocity[..., :3]
-    v_p = body_velocity[..., 3:] + jnp.cross(w, point_world)
-    return (body_acceleration[..., 3:] + jnp.cross(body_acceleration[..., :3], point_world)
-            + jnp.cross(w, v_p))
 
 
 def imu_frame(model: Model, params: SensorParams, kin: Kinematics):
@@ -321,8 +297,8 @@ def read_sensors(model: Model, params: SensorParams, kin: Kinematics, qpos: jax.
 
     pos, R = imu_frame(model, params, kin)
     V = body_velocities(model, kin, qvel)[params.imu_body]
-    Acc = body_accelerations(model, kin, qvel, qacc)[params.imu_body]
-    a_world = point_acceleration(V, Acc, pos) - jnp.asarray(model.gravity, dtype)
+    Acc = dynamics.body_accelerations(model, kin, qvel, qacc)[params.imu_body]
+    a_world = kinematics.point_acceleration(V, Acc, pos) - jnp.asarray(model.gravity, dtype)
     acc = R.T @ a_world + params.accel_bias
     gyro = R.T @ V[:3] + params.gyro_bias
     quat = spatial.mat_to_quat(R)
@@ -380,7 +356,7 @@ def delay_line(reading: Any, max_delay: int) -> DelayLine:
     """A :class:`DelayLine` of length ``max_delay + 1`` with every slot filled with
     ``reading`` (so reads before enough pushes return the initial reading)."""
     if max_delay < 0:
-        raise ValueError(f"max_delay must be >= 0, got {max_delay}")
+        raise InputError(f"max_delay must be >= 0, got {max_delay}")
     L = int(max_delay) + 1
     data = jax.tree_util.tree_map(
         lambda x: jnp.broadcast_to(jnp.asarray(x), (L,) + jnp.shape(x)), reading)

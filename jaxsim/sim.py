@@ -20,6 +20,7 @@ import numpy as np
 from jaxsim import actuator, contact, dynamics, kinematics, terrain
 from jaxsim.integrate import INTEGRATORS, Health, Scene, State, healthy, initial_state, rollout
 from jaxsim.types import Model
+from jaxsim.errors import InputError
 
 PARAM_SECTIONS = {
     "contact": ("stiffness", "damping", "mu_static", "mu_dynamic", "mode", "smoothing",
@@ -42,31 +43,31 @@ JOINT_PARAMS = ("armature", "joint_damping", "frictionloss")
 def load_params_file(path) -> dict:
     """Read a parameter file (JSON, as ``jaxsim tune`` writes and users edit): sections
     ``contact``, ``actuator``, ``controller``, each ``{name: value}``. Unknown sections or
-    names raise ``ValueError`` naming them."""
+    names raise ``InputError`` naming them."""
     path = Path(path)
     if not path.is_file():
-        raise ValueError(f"parameter file not found: {path}")
+        raise InputError(f"parameter file not found: {path}")
     try:
         data = json.loads(path.read_text())
     except json.JSONDecodeError as e:
-        raise ValueError(f"{path}: malformed JSON parameter file ({e.msg}, line {e.lineno})")
+        raise InputError(f"{path}: malformed JSON parameter file ({e.msg}, line {e.lineno})")
     if not isinstance(data, dict):
-        raise ValueError(f"{path}: expected a JSON object with sections "  # noqa: TRY004
+        raise InputError(f"{path}: expected a JSON object with sections "  # noqa: TRY004
                          f"{', '.join(PARAM_SECTIONS)}")
     for section, values in data.items():
         if section not in PARAM_SECTIONS:
-            raise ValueError(f"{path}: unknown section {section!r} "
+            raise InputError(f"{path}: unknown section {section!r} "
                              f"(known: {', '.join(PARAM_SECTIONS)})")
         if not isinstance(values, dict):
-            raise ValueError(  # noqa: TRY004 (a bad file is a ValueError: exit status 2)
+            raise InputError(  # noqa: TRY004 (a bad file is a ValueError: exit status 2)
                 f"{path}: section {section!r} must be an object of name: value")
         known = PARAM_SECTIONS[section]
         for name in values:
             if known is not None and name not in known:
-                raise ValueError(f"{path}: unknown {section} parameter {name!r} "
+                raise InputError(f"{path}: unknown {section} parameter {name!r} "
                                  f"(known: {', '.join(known)})")
             if section == "model" and not _is_model_param_name(name):
-                raise ValueError(f"{path}: unknown model parameter {name!r} (known: "
+                raise InputError(f"{path}: unknown model parameter {name!r} (known: "
                                  f"{', '.join(JOINT_PARAMS)}, NAME:JOINT, mass:BODY)")
     return data
 
@@ -79,49 +80,49 @@ def _is_model_param_name(name: str) -> bool:
 def model_param_dofs(model: Model, name: str) -> np.ndarray:
     """The dofs (indices into ``qvel``) a joint parameter ``name`` (:data:`JOINT_PARAMS`,
     optionally ``:JOINT``) sets: every hinge and slide dof, or the named joint's dofs.
-    ``ValueError`` naming an unknown joint or parameter."""
+    ``InputError`` naming an unknown joint or parameter."""
     from jaxsim.types import JointType
 
     head, _, joint = name.partition(":")
     if head not in JOINT_PARAMS:
-        raise ValueError(f"unknown joint parameter {name!r} (known: {', '.join(JOINT_PARAMS)})")
+        raise InputError(f"unknown joint parameter {name!r} (known: {', '.join(JOINT_PARAMS)})")
     topo = model.topo
     if joint:
         try:
             j = topo.joint_id(joint)
         except KeyError as e:
-            raise ValueError(f"parameter {name!r}: {e.args[0]}") from None
+            raise InputError(f"parameter {name!r}: {e.args[0]}") from None
         jt = JointType(topo.joint_type[j])
         return np.arange(topo.joint_dadr[j], topo.joint_dadr[j] + jt.nv)
     dofs = [topo.joint_dadr[j] for j, t in enumerate(topo.joint_type)
             if t in (JointType.HINGE, JointType.SLIDE)]
     if not dofs:
-        raise ValueError(f"parameter {name!r}: the model has no hinge or slide joint")
+        raise InputError(f"parameter {name!r}: the model has no hinge or slide joint")
     return np.asarray(dofs, dtype=int)
 
 
 def parameter_names_valid(model: Model, scene: Scene, names) -> None:
-    """Raise ``ValueError`` naming the first of ``names`` that :func:`apply_params` cannot
+    """Raise ``InputError`` naming the first of ``names`` that :func:`apply_params` cannot
     set on ``model``/``scene``: unknown names, joints or bodies, a contact parameter of a
     scene without contact points, or ``frictionloss`` without actuator parameters."""
     for name in names:
         head, _, tail = name.partition(":")
         if name in CONTACT_LAW_PARAMS:
             if scene.contact is None:
-                raise ValueError(f"parameter {name!r}: the model has no contact points")
+                raise InputError(f"parameter {name!r}: the model has no contact points")
         elif head in JOINT_PARAMS:
             model_param_dofs(model, name)
             if head == "frictionloss" and scene.actuator is None:
-                raise ValueError(f"parameter {name!r}: the scene has no actuator parameters")
+                raise InputError(f"parameter {name!r}: the scene has no actuator parameters")
         elif head == "mass" and tail:
             try:
                 b = model.topo.body_id(tail)
             except KeyError as e:
-                raise ValueError(f"parameter {name!r}: {e.args[0]}") from None
+                raise InputError(f"parameter {name!r}: {e.args[0]}") from None
             if b == 0:
-                raise ValueError(f"parameter {name!r}: the world body has no mass")
+                raise InputError(f"parameter {name!r}: the world body has no mass")
         else:
-            raise ValueError(f"unknown parameter {name!r} (known: "
+            raise InputError(f"unknown parameter {name!r} (known: "
                              f"{', '.join(CONTACT_LAW_PARAMS + JOINT_PARAMS)}, NAME:JOINT, "
                              f"mass:BODY)")
 
@@ -175,7 +176,7 @@ def apply_params(model: Model, scene: Scene, values: dict) -> tuple[Model, Scene
             mass = jnp.asarray(mass).at[b].set(value)
             inertia = jnp.asarray(inertia).at[b].multiply(ratio)
         else:
-            raise ValueError(f"unknown parameter {name!r}")
+            raise InputError(f"unknown parameter {name!r}")
     model = model.replace(dof_armature=armature, dof_damping=damping, body_mass=mass,
                           body_inertia=inertia)
     if contact_changes:
@@ -328,12 +329,12 @@ def simulate(model: Model, scene: Scene, state: State, duration: float, dt: floa
     under ``vmap``. Further keyword arguments go to :func:`jaxsim.integrate.rollout`
     (controller, reference, sensors, control_every, ...). Returns ``(logs, health,
     final_state, timing)`` with ``logs`` a dict of numpy arrays stacked along time (after
-    the batch axis), ``timing`` = {``compile_s``, ``run_s``} (first chunk minus a steady
-    chunk estimates compile time)."""
+    the batch axis) and ``timing`` :func:`run_chunks`'; stops early once every rollout has
+    diverged."""
     if integrator not in INTEGRATORS:
-        raise ValueError(f"unknown integrator {integrator!r}: use one of {INTEGRATORS}")
+        raise InputError(f"unknown integrator {integrator!r}: use one of {INTEGRATORS}")
     if not dt > 0:
-        raise ValueError(f"dt must be > 0, got {dt}")
+        raise InputError(f"dt must be > 0, got {dt}")
     control_every = rollout_kwargs.pop("control_every", 1)
     n_total = max(1, round(duration / dt))
     period = control_every * save_every
@@ -351,38 +352,67 @@ def simulate(model: Model, scene: Scene, state: State, duration: float, dt: floa
     else:
         health = healthy()
 
-    def fn(st, hl, cs, offset):
-        return _run_chunk(model, scene, st, hl, cs, offset, arrays, **static)
+    def chunk_fn(carry, c):
+        st, hl, cs = carry
+        st, cs, hl, lg = _run_chunk(model, scene, st, hl, cs, c * chunk, arrays, **static)
+        return (st, hl, cs), lg
 
+    (state, health, cstate), logs, timing = run_chunks(
+        chunk_fn, (state, health, cstate), n_chunks, chunk * dt, progress=progress,
+        desc="simulating", time_axis=1 if batched else 0,
+        stop=lambda carry: bool(np.all(np.asarray(carry[1].diverged))),
+        status=lambda carry: _diverged_status(carry[1]))
+    keep = n_total // save_every
+    logs = {k: (v[:, :keep] if batched else v[:keep]) for k, v in logs.items()}
+    return logs, health, state, timing
+
+
+def _diverged_status(health: Health) -> str:
+    n = int(np.sum(np.asarray(health.diverged)))
+    return f"diverged: {n}" if n else ""
+
+
+def run_chunks(chunk_fn, carry, n_chunks: int, sim_s_per_chunk: float, *,
+               progress: bool = True, desc: str = "simulating", time_axis: int = 0,
+               stop=None, status=None):
+    """The long-run loop every simulation shares: ``n_chunks`` calls of a jitted chunk
+    ``chunk_fn(carry, c) -> (carry, logs)`` (``c`` the chunk's index, ``logs`` a dict of
+    arrays with time along ``time_axis``), each finished (``block_until_ready``) and timed,
+    with a tqdm bar in simulated seconds when ``progress`` and there is more than one chunk
+    (``status(carry)`` its postfix); ends early once ``stop(carry)`` is true.
+
+    Returns ``(carry, logs, timing)``: the logs as numpy arrays concatenated along
+    ``time_axis``; timing = ``compile_s`` (the first chunk minus a steady one; ``None``
+    with one chunk), ``run_s`` (all chunks), ``chunk_s`` (the median later chunk, the
+    first when alone), ``steady_s`` (``chunk_s`` × chunks run), ``chunks`` (run) and
+    ``simulated_s`` (chunks run × ``sim_s_per_chunk``)."""
     bar = None
     if progress and n_chunks > 1:
         from tqdm import tqdm
 
-        bar = tqdm(total=n_chunks * chunk * dt, unit="sim-s", desc="simulating",
+        bar = tqdm(total=n_chunks * sim_s_per_chunk, unit="sim-s", desc=desc,
                    bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} sim-s [{elapsed}<{remaining}]")
     logs, times = [], []
     for c in range(n_chunks):
         t0 = _time.perf_counter()
-        state, cstate, health, chunk_logs = fn(state, health, cstate, c * chunk)
+        carry, chunk_logs = chunk_fn(carry, c)
         jax.block_until_ready(chunk_logs)
         times.append(_time.perf_counter() - t0)
         logs.append(jax.tree_util.tree_map(np.asarray, chunk_logs))
         if bar is not None:
-            bar.update(chunk * dt)
-            if np.any(np.asarray(health.diverged)):
-                bar.set_postfix_str(f"diverged: {int(np.sum(np.asarray(health.diverged)))}")
-        if np.all(np.asarray(health.diverged)):
+            bar.update(sim_s_per_chunk)
+            if status is not None and status(carry):
+                bar.set_postfix_str(status(carry))
+        if stop is not None and stop(carry):
             break
     if bar is not None:
         bar.close()
-    axis = 1 if batched else 0
-    keep = n_total // save_every
-    logs = {k: np.concatenate([lg[k] for lg in logs], axis=axis) for k in logs[0]}
-    logs = {k: (v[:, :keep] if batched else v[:keep]) for k, v in logs.items()}
-    steady = float(np.median(times[1:])) if len(times) > 1 else None
-    timing = {"compile_s": times[0] - steady if steady is not None else None,
-              "run_s": float(sum(times)), "chunk_s": steady, "chunks": len(times)}
-    return logs, health, state, timing
+    logs = {k: np.concatenate([lg[k] for lg in logs], axis=time_axis) for k in logs[0]}
+    steady = float(np.median(times[1:])) if len(times) > 1 else times[0]
+    timing = {"compile_s": max(times[0] - steady, 0.0) if len(times) > 1 else None,
+              "run_s": float(sum(times)), "chunk_s": steady, "steady_s": steady * len(times),
+              "chunks": len(times), "simulated_s": len(times) * sim_s_per_chunk}
+    return carry, logs, timing
 
 
 def run_arrays(loaded, logs: dict, health: Health) -> dict:

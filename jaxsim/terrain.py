@@ -42,6 +42,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxsim import spatial
+from jaxsim.errors import InputError
 
 #: depth (m) reported where an element is absent (no element, outside the heightfield).
 FAR = 1.0e3
@@ -139,7 +140,7 @@ def make(planes: Sequence[tuple] = (), boxes: Sequence[tuple] = (), heightfield=
     if len(n):
         nn = np.linalg.norm(n, axis=1, keepdims=True)
         if np.any(nn == 0):
-            raise ValueError("terrain: a plane normal is zero")
+            raise InputError("terrain: a plane normal is zero")
         n = n / nn
     off = np.array([p[1] for p in planes], dtype=np.float64).reshape(-1)
     bc = np.array([b[0] for b in boxes], dtype=np.float64).reshape(-1, 3)
@@ -148,21 +149,21 @@ def make(planes: Sequence[tuple] = (), boxes: Sequence[tuple] = (), heightfield=
         bq = bq / np.linalg.norm(bq, axis=1, keepdims=True)
     bh = np.array([b[2] for b in boxes], dtype=np.float64).reshape(-1, 3)
     if np.any(bh < 0):
-        raise ValueError(f"terrain: negative box half-size {bh[bh < 0][0]}")
+        raise InputError(f"terrain: negative box half-size {bh[bh < 0][0]}")
     bb = tuple(int(b) for b in (box_body if box_body is not None else [-1] * len(boxes)))
     if len(bb) != len(boxes):
-        raise ValueError(f"terrain: box_body has {len(bb)} entries for {len(boxes)} boxes")
+        raise InputError(f"terrain: box_body has {len(bb)} entries for {len(boxes)} boxes")
     if heightfield is None:
         hf = (np.zeros(0), np.zeros(0), np.zeros((0, 0)))
     else:
         o, c, h = heightfield
         hf = (_arr(o, ()), _arr(c, ()), np.asarray(h, dtype=np.float64))
         if hf[0].shape != (2,) or hf[1].shape != (2,) or hf[2].ndim != 2:
-            raise ValueError("terrain: heightfield needs origin (2,), cell (2,), heights (H, W)")
+            raise InputError("terrain: heightfield needs origin (2,), cell (2,), heights (H, W)")
         if min(hf[2].shape) < 2:
-            raise ValueError(f"terrain: heightfield grid {hf[2].shape} needs >= 2x2 nodes")
+            raise InputError(f"terrain: heightfield grid {hf[2].shape} needs >= 2x2 nodes")
         if np.any(hf[1] <= 0):
-            raise ValueError(f"terrain: heightfield cell size {hf[1]} must be > 0")
+            raise InputError(f"terrain: heightfield cell size {hf[1]} must be > 0")
     return Terrain(n, off, bc, bq, bh, *hf, box_body=bb, has_hfield=heightfield is not None)
 
 
@@ -170,7 +171,7 @@ def combine(*terrains: Terrain) -> Terrain:
     """Union of terrains (planes and boxes concatenated; at most one may have a heightfield)."""
     hfs = [t for t in terrains if t.has_hfield]
     if len(hfs) > 1:
-        raise ValueError("terrain: combine() supports at most one heightfield")
+        raise InputError("terrain: combine() supports at most one heightfield")
     cat = lambda name: np.concatenate([np.asarray(getattr(t, name)) for t in terrains])
     src = hfs[0] if hfs else terrains[0]
     return Terrain(cat("normal"), cat("offset"), cat("box_center"), cat("box_quat"),
@@ -216,7 +217,7 @@ def steps(heights: Sequence[float], length: float | Sequence[float] = 0.3, width
     h = np.asarray(heights, dtype=np.float64).reshape(-1)
     L = np.broadcast_to(np.asarray(length, dtype=np.float64), h.shape)
     if np.any(L <= 0) or width <= 0:
-        raise ValueError("terrain.steps: lengths and width must be > 0")
+        raise InputError("terrain.steps: lengths and width must be > 0")
     x0 = start + np.concatenate([[0.0], np.cumsum(L)[:-1]])
     c, s = np.cos(yaw), np.sin(yaw)
     q = np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
@@ -287,7 +288,7 @@ def box_world_poses(terrain: Terrain, body_pos=None, body_rot=None):
     c = terrain.box_center
     if terrain.has_body_boxes:
         if body_pos is None or body_rot is None:
-            raise ValueError("terrain has boxes on bodies: pass body_pos and body_rot")
+            raise InputError("terrain has boxes on bodies: pass body_pos and body_rot")
         b = np.maximum(np.asarray(terrain.box_body, dtype=int), 0)
         isb = (np.asarray(terrain.box_body) >= 0)
         Rb = jnp.where(isb[:, None, None], body_rot[b], jnp.eye(3, dtype=R.dtype))
@@ -507,9 +508,9 @@ def terrain_from_mjmodel(mjm, qpos=None) -> Terrain:
                 box_body.append(-1)
             elif t == G.mjGEOM_HFIELD:
                 if hf is not None:
-                    raise ValueError("terrain_from_mjmodel: more than one heightfield geom")
+                    raise InputError("terrain_from_mjmodel: more than one heightfield geom")
                 if not np.allclose(R, np.eye(3), atol=1e-9):
-                    raise ValueError("terrain_from_mjmodel: rotated heightfield geoms are not "
+                    raise InputError("terrain_from_mjmodel: rotated heightfield geoms are not "
                                      "supported")
                 h = int(mjm.geom_dataid[g])
                 nr, nc = int(mjm.hfield_nrow[h]), int(mjm.hfield_ncol[h])

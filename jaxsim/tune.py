@@ -35,8 +35,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
-import tempfile
 import time as _time
 import weakref
 from collections.abc import Callable
@@ -46,12 +44,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+from jaxsim import runfile
+from jaxsim.errors import InputError
 
 OPTIMIZERS = ("lm", "lbfgs", "adam")
 CHECKPOINT = "checkpoint.npz"
 
 
-class TuneInputError(ValueError):
+class TuneInputError(InputError):
     """Bad input to a tuning job (one line naming the problem; exit status 2)."""
 
 
@@ -191,26 +191,13 @@ def make_optimizer(name: str, lr: float) -> optax.GradientTransformationExtraArg
 
 
 def _atomic_savez(path: Path, **arrays) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp.npz")
-    os.close(fd)
-    try:
-        np.savez(tmp, **arrays)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    runfile.atomic_write(path, lambda tmp: np.savez(tmp, **arrays))
 
 
 def write_json(path, data) -> Path:
-    """Write ``data`` as indented JSON to ``path`` atomically (temporary file, rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp.json")
-    with os.fdopen(fd, "w") as f:
-        f.write(json.dumps(data, indent=2) + "\n")
-    os.replace(tmp, path)
-    return path
+    """Write ``data`` as indented JSON to ``path`` atomically; returns the path."""
+    return runfile.atomic_write(
+        path, lambda tmp: Path(tmp).write_text(json.dumps(data, indent=2) + "\n"))
 
 
 def _canonical(definition: dict) -> str:

@@ -25,6 +25,7 @@ import functools
 
 import jax
 import numpy as np
+from jaxsim.errors import UnknownNameError
 
 
 class JointType(enum.IntEnum):
@@ -107,19 +108,19 @@ class Topology:
         try:
             return self.body_names.index(name)
         except ValueError:
-            raise KeyError(f"no body named {name!r}; bodies: {', '.join(self.body_names)}")
+            raise UnknownNameError(f"no body named {name!r}; bodies: {', '.join(self.body_names)}")
 
     def joint_id(self, name: str) -> int:
         try:
             return self.joint_names.index(name)
         except ValueError:
-            raise KeyError(f"no joint named {name!r}; joints: {', '.join(self.joint_names)}")
+            raise UnknownNameError(f"no joint named {name!r}; joints: {', '.join(self.joint_names)}")
 
     def site_id(self, name: str) -> int:
         try:
             return self.site_names.index(name)
         except ValueError:
-            raise KeyError(f"no site named {name!r}; sites: {', '.join(self.site_names)}")
+            raise UnknownNameError(f"no site named {name!r}; sites: {', '.join(self.site_names)}")
 
     # ---- static masks (numpy, cached per topology) -------------------------------------
     @functools.cached_property

@@ -64,7 +64,6 @@ import http.server
 import io
 import os
 import re
-import tempfile
 import threading
 import time
 from pathlib import Path
@@ -73,7 +72,8 @@ import mujoco
 import numpy as np
 
 from jaxsim.load import LoadedModel, load_mjmodel, load_mjmodel_from_xml_string
-from jaxsim.runfile import RunFileError, read_run
+from jaxsim.runfile import RunFileError, atomic_write, read_run
+from jaxsim.errors import InputError
 
 __all__ = [
     "Viewer",
@@ -1006,17 +1006,8 @@ class Viewer:
 
 
 def _atomic_write(path: Path, data: bytes | str) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp" + path.suffix)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data.encode() if isinstance(data, str) else data)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+    payload = data.encode() if isinstance(data, str) else data
+    return atomic_write(path, lambda tmp: Path(tmp).write_bytes(payload))
 
 
 def _free_port() -> int:
@@ -1050,7 +1041,7 @@ def export(run, viser_path=None, html_path=None, *, model: str | None = None,
       ``{"viser": path, "html": path}`` for the files written. Files are written atomically.
     """
     if viser_path is None and html_path is None:
-        raise ValueError("export: give viser_path and/or html_path")
+        raise InputError("export: give viser_path and/or html_path")
     if isinstance(run, (str, os.PathLike)):
         run, loaded = load_run(run, model)
     elif loaded is None:
@@ -1100,7 +1091,7 @@ def read_recording(source) -> dict:
         if path.suffix.lower() in (".html", ".htm"):
             m = re.search(r'__VISER_EMBED_DATA__="([A-Za-z0-9+/=]+)"', path.read_text())
             if not m:
-                raise ValueError(f"{path}: no embedded viser recording found")
+                raise InputError(f"{path}: no embedded viser recording found")
             data = base64.b64decode(m.group(1))
         else:
             data = path.read_bytes()

@@ -6,12 +6,24 @@ environment) compiles with XLA's fast CPU flags, :data:`FAST_COMPILE`: the tests
 hundreds of short-lived programs, most of whose time is XLA's optimising compilation; at
 these flags the programs compute the same thing and compile in a fraction of the time.
 
+Programs compiled once are kept for the session in a persistent XLA cache (a temporary
+folder made by the first process of the session, shared by the xdist workers and every
+subprocess through ``JAX_COMPILATION_CACHE_DIR``, removed at the end): a program that a
+command run in a subprocess, or another worker, compiled again is read back instead.
+
 Models are loaded once per session: the MuJoCo/MJX/Pinocchio reference functions in
 ``jaxsim.mjx_bridge`` are cached per ``MjModel`` object, so sharing these objects shares the
 (slow) MJX compilations between test modules."""
 
 import os
+import shutil
+import tempfile
 from pathlib import Path
+
+if "JAXSIM_TEST_XLA_CACHE" not in os.environ:  # the session's first process makes it
+    os.environ["JAXSIM_TEST_XLA_CACHE"] = tempfile.mkdtemp(prefix="jaxsim-test-xla-cache-")
+    os.environ["JAXSIM_TEST_XLA_CACHE_OWNER"] = str(os.getpid())
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.environ["JAXSIM_TEST_XLA_CACHE"])
 
 FAST_COMPILE = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
 os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {FAST_COMPILE}".strip()
@@ -73,3 +85,9 @@ def humanoid_on_soles():
             contact=contact.initial_contact_state(scene.points, dtype=dtype))
 
     return build
+
+
+def pytest_unconfigure(config):
+    """The process that made the session's compilation cache removes it."""
+    if os.environ.get("JAXSIM_TEST_XLA_CACHE_OWNER") == str(os.getpid()):
+        shutil.rmtree(os.environ["JAXSIM_TEST_XLA_CACHE"], ignore_errors=True)

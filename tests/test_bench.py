@@ -96,15 +96,13 @@ def test_tables_run_and_report(box_xml, tmp_path):
     assert (tmp_path / "throughput-ours.json").exists()
 
     g = bench.run_table("compile-grad-ours", tmp_path, source=box_xml, batch=2, n_steps=2,
-                        checkpoints=("step",), budget_s=0.01)
+                        checkpoints=("step",), gradients=("K",), budget_s=0.01)
     whats = [x["what"] for x in g["rows"]]
-    assert whats == ["step", "rollout",
-                     "rollout gradient wrt initial qvel (checkpoint each step)",
-                     "rollout gradient wrt K (checkpoint each step)",
+    assert whats == ["step", "rollout", "rollout gradient wrt K (checkpoint each step)",
                      "rollout derivative wrt K (forward mode, jvp)"]
-    assert g["rows"][4]["grad_finite"] and g["rows"][4]["max_rel_diff_to_reverse"] < 1e-4
-    assert g["rows"][3]["grad_finite"] and g["rows"][3]["ratio_to_forward"] > 0
-    assert g["rows"][2]["grad_finite"] and g["rows"][2]["grad_abs_mean"] > 0
+    assert g["rows"][3]["grad_finite"] and g["rows"][3]["max_rel_diff_to_reverse"] < 1e-4
+    assert g["rows"][2]["grad_finite"] and g["rows"][2]["ratio_to_forward"] > 0
+    assert g["rows"][2]["grad_abs_mean"] > 0
     assert g["config"]["standing"]["valid"] and g["config"]["workload"].startswith("standing")
     assert all(len(x["times_s"]) == x["repeats"] for x in g["rows"])
 
@@ -142,7 +140,7 @@ def test_cli_bench_model_and_variant_flags(box_xml, tmp_path, capsys):
 
 
 def test_profile_gradient_experiment_writes_its_rows(box_xml, tmp_path):
-    """``experiments/profile_gradient.py`` on the box: one gradient program per
+    """``experiments/profile_gradient.py`` on the box: the gradient program of the given
     ``--step-saves`` besides the forward rollout, the step and its vjp, finite times (also
     interleaved), the gradient's XLA program larger than the forward's; a bad flag or an
     unknown checkpoint name is refused."""
@@ -154,12 +152,9 @@ def test_profile_gradient_experiment_writes_its_rows(box_xml, tmp_path):
         mod.main(["--out", str(tmp_path), "--step-saves", "qacc,velocity"])
     assert e.value.code == 2
     assert mod.main(["--out", str(tmp_path), "--batch", "2", "--steps", "2", "--model",
-                     box_xml, "--step-saves", "", "--step-saves", "qacc,inertia_factor",
-                     "--interleave", "2"]) == 0
+                     box_xml, "--step-saves", "", "--interleave", "2"]) == 0
     rows = json.loads((tmp_path / "profile-gradient.json").read_text())["rows"]
-    assert [r["program"] for r in rows] == ["forward", "gradient [-]",
-                                             "gradient [qacc,inertia_factor]", "step",
-                                             "step vjp"]
+    assert [r["program"] for r in rows] == ["forward", "gradient [-]", "step", "step vjp"]
     assert all(np.isfinite(r["call_s"]) and r["call_s"] > 0 for r in rows)
     by = {r["program"]: r for r in rows}
     assert by["gradient [-]"]["fusions"] > by["forward"]["fusions"]

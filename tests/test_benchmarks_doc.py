@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from jaxsim.bench import markdown
+from jaxsim.errors import InputError
 
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / "BENCHMARKS.md"
@@ -55,5 +56,5 @@ def test_report_rewrites_a_stale_block_in_place(tmp_path, monkeypatch, capsys):
     assert main(["bench", "--report", "doc.md"]) == 2
     assert "missing.json" in capsys.readouterr().err
     assert main(["bench", "--report", "absent.md"]) == 2
-    with pytest.raises(ValueError, match="unknown table renderer"):
+    with pytest.raises(InputError, match="unknown table renderer"):
         markdown.render("no-such", [])

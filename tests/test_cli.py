@@ -87,6 +87,24 @@ def test_simulate_warns_when_dt_exceeds_the_stable_bound(capsys, tmp_path):
     (["simulate", "humanoid", "--duration", "1", "--params", "{tmp}/bad.json",
       "--out", "{tmp}/o.npz"], "unknown contact parameter"),
     (["simulate", "humanoid", "--duration", "1", "--out", "{tmp}/o.txt"], ".npz"),
+    (["simulate", "humanoid", "--duration", "1", "--stiffness", "-1e5", "--out",
+      "{tmp}/o.npz"], "--stiffness: expected a finite number >= 0, got -1e5"),
+    (["simulate", "humanoid", "--duration", "1", "--dt", "-0.001", "--out", "{tmp}/o.npz"],
+     "--dt: expected a finite number > 0, got -0.001"),
+    (["simulate", "humanoid", "--duration", "1", "--dt", "0", "--out", "{tmp}/o.npz"],
+     "--dt: expected a finite number > 0, got 0"),
+    (["simulate", "humanoid", "--duration", "1", "--out", "{tmp}/file.txt/o.npz"],
+     "cannot be written"),
+    (["walk", "--steps", "1", "--out", "{tmp}/file.txt"], "exists and is not a directory"),
+    (["push", "--out", "{tmp}/file.txt"], "exists and is not a directory"),
+    (["walk", "--steps", "1", "--params", "{tmp}/missing.json", "--out", "{tmp}/w"],
+     "parameter file not found"),
+    (["walk", "--steps", "1", "--model", "{tmp}/pendulum.xml", "--out", "{tmp}/w"], "body"),
+    (["push", "--params", "{tmp}/bad.json", "--out", "{tmp}/w"], "unknown contact parameter"),
+    (["walk", "--steps", "0", "--out", "{tmp}/w"], "--steps"),
+    (["view", "{tmp}/text.npz"], "not a zip archive"),
+    (["view", "{tmp}/truncated.npz"], "damaged or truncated"),
+    (["view", "{tmp}/missing.npz"], "not found"),
     (["frobnicate"], "invalid choice"),
 ])
 def test_bad_input_is_one_line_exit_2_nothing_written(capsys, tmp_path, argv, needle):
@@ -96,10 +114,50 @@ def test_bad_input_is_one_line_exit_2_nothing_written(capsys, tmp_path, argv, ne
         "<site name='b' pos='0 0 1'/></body></worldbody><tendon><spatial name='t'>"
         "<site site='a'/><site site='b'/></spatial></tendon></mujoco>")
     (tmp_path / "bad.json").write_text(json.dumps({"contact": {"stiffnes": 1e5}}))
+    (tmp_path / "pendulum.xml").write_text(PENDULUM)
+    (tmp_path / "file.txt").write_text("a file, not a folder")
+    (tmp_path / "text.npz").write_text("time,qpos\n0,1\n")
+    good = runfile.write_run(tmp_path / "good.npz", _small_run())
+    (tmp_path / "truncated.npz").write_bytes(good.read_bytes()[:200])
+    before = sorted(p.name for p in tmp_path.iterdir())
     code, _out, err = run(capsys, *[a.format(tmp=tmp_path) for a in argv])
     assert code == 2
     lines = [line for line in err.splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].startswith("jaxsim: error:"), err
     assert needle in lines[0], lines[0]
     assert "Traceback" not in err
-    assert not (tmp_path / "o.npz").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == before  # nothing written
+
+
+def _small_run() -> dict:
+    """A valid two-sample run file of the pendulum (the layout :mod:`jaxsim.runfile`
+    checks)."""
+    t = 2
+    return {"time": np.array([0.0, 0.01]), "qpos": np.zeros((t, 8)), "qvel": np.zeros((t, 7)),
+            "com": np.zeros((t, 3)), "momentum": np.zeros((t, 6)), "energy": np.zeros(t),
+            "contact_force": np.zeros((t, 0, 3)), "contact_pos": np.zeros((t, 0, 3)),
+            "diverged": np.asarray(False), "first_bad_step": np.asarray(-1),
+            "model_xml": np.asarray(PENDULUM)}
+
+
+def test_an_internal_error_is_a_traceback_not_a_usage_line(monkeypatch):
+    """A ValueError that is not bad input (a bug) propagates: exit 1 with a traceback."""
+    from jaxsim import cli
+
+    def broken(args):
+        raise ValueError("an internal inconsistency")
+
+    monkeypatch.setattr(cli, "cmd_info", broken)
+    with pytest.raises(ValueError, match="internal inconsistency"):
+        main(["info", "humanoid"])
+
+
+def test_written_files_follow_the_umask(tmp_path):
+    import os
+
+    old = os.umask(0o022)
+    try:
+        path = runfile.write_run(tmp_path / "r.npz", _small_run())
+    finally:
+        os.umask(old)
+    assert path.stat().st_mode & 0o777 == 0o644

@@ -9,7 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from jaxsim import kinematics, sensors, spatial
+from jaxsim import dynamics, kinematics, sensors, spatial
 from jaxsim.model import from_mjmodel
 
 XML = """
@@ -195,9 +195,9 @@ def test_point_acceleration_equals_jvp_of_point_velocity(mjm, model64):
         _, a_jvp = jax.jvp(v_point, (qpos, qvel), (_qpos_dot(qpos, qvel), qacc))
         kin = kinematics.forward_kinematics(m, qpos)
         V = kinematics.body_velocities(m, kin, qvel)[body]
-        A = sensors.body_accelerations(m, kin, qvel, qacc)[body]
+        A = dynamics.body_accelerations(m, kin, qvel, qacc)[body]
         p = kinematics.point_position(kin, body, m.site_pos[site])
-        return a_jvp, sensors.point_acceleration(V, A, p)
+        return a_jvp, kinematics.point_acceleration(V, A, p)
 
     d = _random_state(mjm, 7)
     a_jvp, a_rnea = both(*(jnp.asarray(x) for x in (d.qpos, d.qvel, d.qacc)))

@@ -158,7 +158,7 @@ def test_standing_holds_still_for_5_s(setup):
     """Zero commanded accelerations: the base does not drift over 5 s."""
     gait = W.default_gait(4)
     plan = W.standing_plan(setup, W.make_plan(setup, gait))
-    logs, health, _ = W.simulate(setup, wbc.default_gains(F32), plan, 5.0, progress=False)
+    logs, health, _ = W.simulate_walk(setup, wbc.default_gains(F32), plan, 5.0, progress=False)
     q = logs["qpos"]
     assert not bool(health.diverged)
     drift = np.linalg.norm(q[-1, :3] - np.asarray(setup.state0.qpos[:3]))

@@ -19,6 +19,7 @@ from jaxsim.bench.markdown import blocks, report, rerender
 from jaxsim.bench.standing import table_standing
 from jaxsim.bench.throughput import (MJX_VARIANTS, table_throughput_mjx,
                                      table_throughput_ours, table_walking)
+from jaxsim.errors import InputError
 
 TABLES = ("standing", "throughput-ours", "throughput-mjx", "kernels", "compile-grad-ours",
           "compile-grad-mjx", "walking")
@@ -38,7 +39,7 @@ TABLE_FUNCTIONS = {
 def run_table(name: str, out_dir=None, command: str | None = None, **kwargs) -> dict:
     """Run one table in this process; add the environment; write ``out_dir/NAME.json``."""
     if name not in TABLE_FUNCTIONS:
-        raise ValueError(f"unknown table {name!r}: use one of {', '.join(TABLES)}")
+        raise InputError(f"unknown table {name!r}: use one of {', '.join(TABLES)}")
     t0 = time.perf_counter()
     load0 = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     result = TABLE_FUNCTIONS[name](**kwargs)
@@ -96,7 +97,7 @@ def _table_kwargs(name: str, args) -> dict:
     except ValueError:
         batches = ()
     if batches == () or (batches and min(batches) < 1):
-        raise ValueError(f"--batches must be comma-separated positive integers, "
+        raise InputError(f"--batches must be comma-separated positive integers, "
                          f"got {args.batches!r}")
     budget = args.budget
     if args.quick:  # smoke run: tiny batches, few steps, one repeat's worth of budget
@@ -114,7 +115,7 @@ def _table_kwargs(name: str, args) -> dict:
             variants = tuple(args.mjx_variants.split(","))
             bad = [v for v in variants if v not in MJX_VARIANTS]
             if bad:
-                raise ValueError(f"unknown --mjx-variants {', '.join(bad)}: use "
+                raise InputError(f"unknown --mjx-variants {', '.join(bad)}: use "
                                  f"{', '.join(MJX_VARIANTS)}")
             kw["variants"] = variants
         return kw
@@ -145,14 +146,14 @@ def report_into(doc: Path) -> int:
     """Re-render the marked tables of the markdown file ``doc`` in place (:func:`rerender`,
     JSON paths relative to the current folder); print which blocks changed."""
     if not doc.is_file():
-        raise ValueError(f"--report: no such markdown file: {doc}")
+        raise InputError(f"--report: no such markdown file: {doc}")
     text = doc.read_text()
     found = blocks(text)
     if not found:
-        raise ValueError(f"--report: {doc} has no marked tables")
+        raise InputError(f"--report: {doc} has no marked tables")
     missing = [p for _, paths, _ in found for p in paths if not Path(p).is_file()]
     if missing:
-        raise ValueError(f"--report: {doc} names JSON that does not exist: {missing[0]}")
+        raise InputError(f"--report: {doc} names JSON that does not exist: {missing[0]}")
     new = rerender(text)
     changed = sum(a[2] != b[2] for a, b in zip(found, blocks(new)))
     if new != text:
@@ -173,7 +174,7 @@ def bench_command(args) -> int:
         names = [t for t in TABLES]
     for n in names:
         if n not in TABLE_FUNCTIONS:
-            raise ValueError(f"unknown table {n!r}: use one of {', '.join(TABLES)} or all")
+            raise InputError(f"unknown table {n!r}: use one of {', '.join(TABLES)} or all")
     if len(names) == 1:
         flags = sys.argv[1:]  # after "bench" (jaxsim) or after the program's name
         flags = flags[1:] if flags[:1] == ["bench"] else flags

@@ -20,6 +20,7 @@ import json
 import re
 import statistics
 from pathlib import Path
+from jaxsim.errors import InputError
 
 def _fmt(x, digits=3):
     if x is None:
@@ -141,6 +142,11 @@ def _median_range(xs, digits=3) -> str:
     """``median (min–max)`` of ``xs``."""
     return (f"{statistics.median(xs):.{digits}g} ({min(xs):.{digits}g}–"
             f"{max(xs):.{digits}g})")
+
+
+def _bytes(n: int) -> str:
+    """A byte count in MB below a GB, else in GB (3 significant digits)."""
+    return f"{n / 1e6:.3g} MB" if n < 1e9 else f"{n / 1e9:.3g} GB"
 
 
 def _pct(x, digits=1) -> str:
@@ -321,23 +327,27 @@ def markdown_identification_vs_sysid(d: dict) -> str:
 
 
 def markdown_gradient_cost(*runs: dict) -> str:
-    """``experiments/tuning_gradient_cost.py``: per run (job, batch, horizon, mode, the QP's
-    solve, OpenBLAS threads) the median forward and gradient times of alternated rounds,
-    their ratio, compile times, the gradient's XLA temporaries and the peak RSS."""
+    """``experiments/tuning_gradient_cost.py``: per run (job, batch, horizon, mode, the walk
+    QP's solve, OpenBLAS threads) the median forward and gradient times of alternated
+    rounds (or why a program was not run), their ratio, compile times, the gradient's XLA
+    temporaries and the peak RSS."""
     lines = ["| job | batch | horizon (s) | mode | QP solves | OpenBLAS threads | forward (s) | "
              "gradient (s) | gradient / forward | compile forward / gradient (s) | XLA "
              "temporaries of the gradient | peak RSS (GB) |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in runs:
-        p = r["programs"]
+        p, med = r["programs"], r["median_s"]
         tmp = p["gradient"]["memory_bytes"]["temporaries"]
+        not_run = r.get("not_run") or {}
+        cell = lambda n: f"not run: {not_run[n]}" if n in not_run else f"{med[n]:.3g}"
+        ratio = r["gradient_over_forward"]
         lines.append(
             f"| {r['job']} | {r['batch']} | {r['horizon_s']:g} | {r['mode']} | "
-            f"{r.get('qp_solve', '-')} | {r.get('openblas_threads') or 'its default'} | "
-            f"{r['median_s']['forward']:.3g} | {r['median_s']['gradient']:.3g} | "
-            f"**{r['gradient_over_forward']:.3g}** | {p['forward']['compile_s']:.0f} / "
-            f"{p['gradient']['compile_s']:.0f} | {tmp / 1e6:.3g} MB | "
-            f"{r['peak_rss_bytes'] / 1e9:.3g} |")
+            f"{r.get('qp_solve', '-') if r['job'] == 'walk' else '-'} | "
+            f"{r.get('openblas_threads') or 'its default'} | {cell('forward')} | {cell('gradient')} | "
+            f"{f'**{ratio:.3g}**' if ratio is not None else '-'} | "
+            f"{p['forward']['compile_s']:.0f} / {p['gradient']['compile_s']:.0f} | "
+            f"{_bytes(tmp)} | {r['peak_rss_bytes'] / 1e9:.3g} |")
     return "\n".join(lines)
 
 
@@ -386,7 +396,7 @@ def render(renderer: str, paths, root=".") -> str:
     """The markdown table that ``renderer`` (:data:`RENDERERS`) makes of the JSON files
     ``paths`` (relative to ``root``)."""
     if renderer not in RENDERERS:
-        raise ValueError(f"unknown table renderer {renderer!r}: use one of "
+        raise InputError(f"unknown table renderer {renderer!r}: use one of "
                          f"{', '.join(RENDERERS)}")
     docs = [json.loads((Path(root) / p).read_text()) for p in paths]
     return RENDERERS[renderer](*docs)
@@ -440,6 +450,9 @@ def report(results_dir) -> str:
     w = load("walking")
     if w:
         out.append("\n### Walking controller\n")
-        out.append(f"- {env_line(w['env'])}; config {json.dumps(w['config'])}\n")
-        out.append(markdown_walking(w))
+        if w.get("pending"):
+            out.append(f"pending: {w['pending']}")
+        else:
+            out.append(f"- {env_line(w['env'])}; config {json.dumps(w['config'])}\n")
+            out.append(markdown_walking(w))
     return "\n".join(out) + "\n"

@@ -30,6 +30,7 @@ import numpy as np
 
 from jaxsim.bench.timing import platform_kind, time_compiled
 from jaxsim.bench.workloads import DEFAULT_D, DEFAULT_K, DEFAULT_SIGMA
+from jaxsim.errors import InputError
 
 STANDING_FRACTION = 0.8
 """An environment stands when its final base height is above this fraction of its start."""
@@ -76,7 +77,7 @@ def pd_controller(mjm, kp: float = DEFAULT_KP, kd: float = DEFAULT_KD):
         if (int(mjm.actuator_trntype[i]) != int(mujoco.mjtTrn.mjTRN_JOINT)
                 or int(mjm.jnt_type[j]) not in (int(mujoco.mjtJoint.mjJNT_HINGE),
                                                 int(mujoco.mjtJoint.mjJNT_SLIDE))):
-            raise ValueError(f"actuator {i} does not drive a hinge or slide joint")
+            raise InputError(f"actuator {i} does not drive a hinge or slide joint")
         qa.append(mjm.jnt_qposadr[j])
         da.append(mjm.jnt_dofadr[j])
     qa, da = np.asarray(qa), np.asarray(da)

@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from jaxsim.errors import InputError
 
 
 DEFAULT_K = 1.0e5  # N/m per point
@@ -43,7 +44,7 @@ def ours_setup(source: str = "humanoid", *, dtype=None, stiffness: float = DEFAU
     if points == "soles":
         idx = scene.points.indices("contact_")
         if len(idx) == 0:
-            raise ValueError(f"{source}: no contact_* sole points")
+            raise InputError(f"{source}: no contact_* sole points")
         pts = scene.points.subset(idx)
         pts = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), pts)
         scene = scene.replace(points=pts)

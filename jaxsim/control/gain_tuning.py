@@ -534,4 +534,4 @@ def _run_arrays(task: Task, logs: dict, health) -> dict:
     blocks = [b[:4] + (float(h),) for b, h in zip(task.blocks, cond.block_height)]
     shown = dataclasses.replace(setup, loaded=walking.add_blocks(task.loaded, blocks),
                                 model=model, scene=scene)
-    return walking.run_arrays(shown, plan, {k: pick(logs)[k] for k in keys}, pick(health))
+    return walking.walk_run_arrays(shown, plan, {k: pick(logs)[k] for k in keys}, pick(health))

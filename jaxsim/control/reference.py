@@ -61,6 +61,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxsim.types import pytree_dataclass
+from jaxsim.errors import InputError
 
 DOUBLE_SUPPORT = 0
 """``GaitPhase.phase`` value: both feet on the ground (also the initial/final holds)."""
@@ -188,7 +189,7 @@ def _pose4(p, terrain_height_fn):
         p = p.astype(jnp.result_type(float))
     n = p.shape[-1]
     if n < 2 or n > 4:
-        raise ValueError("a foot pose is (x, y[, z[, yaw]])")
+        raise InputError("a foot pose is (x, y[, z[, yaw]])")
     if n == 2:
         z = terrain_height_fn(p[0], p[1]) if terrain_height_fn is not None else 0.0
         p = jnp.concatenate([p, jnp.reshape(jnp.asarray(z, p.dtype), (1,))])
@@ -223,7 +224,7 @@ def footstep_plan(gait: GaitParams, start_left=(0.0, 0.1, 0.0, 0.0),
     dtype = sl.dtype
     n, S = int(gait.n_steps), num_swings(gait)
     if S < 1:
-        raise ValueError("a walk needs at least one swing (n_steps >= 1 or close_feet)")
+        raise InputError("a walk needs at least one swing (n_steps >= 1 or close_feet)")
     L = jnp.asarray(gait.step_length, dtype)
     w = jnp.asarray(gait.step_width, dtype)
     th = jnp.asarray(gait.turn_per_step, dtype)

@@ -22,7 +22,8 @@ scene and plan as arguments, so it compiles once per model/scene structure and r
 length and every later call reuses it; a tqdm bar runs between chunks.
 
 Everything the controller follows is ``(gains, plan)``, one pytree of array leaves: a
-batch over gains, gait or initial states is one ``vmap`` (:func:`batch_simulate`).
+batch over gains, gait or initial states is one ``vmap`` (the walk sweeps of
+:mod:`jaxsim.sweep.scenarios`).
 
 Metrics (:func:`walk_metrics`; all from the logged 200 Hz samples)
 -------------------------------------------------------------------
@@ -72,19 +73,19 @@ import functools
 import itertools
 import json
 import math
-import time as _time
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsim import contact, integrate, kinematics
+from jaxsim import contact, integrate, kinematics, sim
 from jaxsim.control import closed_loop, wbc
 from jaxsim.control import reference as R
 from jaxsim.control.closed_loop import CONTROL_EVERY, DT
 from jaxsim.control.plan import WalkPlan, command, constant_schedule, schedule
 from jaxsim.integrate import Health, healthy
+from jaxsim.errors import InputError
 
 CHUNK_STEPS = 1000
 """Physics steps per jitted chunk (1 s)."""
@@ -141,12 +142,12 @@ class WalkSetup:
 
 def free_box_qadr(model, body: int) -> int:
     """Index in ``qpos`` of the free joint of ``body`` (its position x, y, z, then the
-    quaternion); ``ValueError`` when the body has none."""
+    quaternion); ``InputError`` when the body has none."""
     topo = model.topo
     for j, b in enumerate(topo.joint_body):
         if b == body:
             return int(topo.joint_qadr[j])
-    raise ValueError("box body has no free joint")
+    raise InputError("box body has no free joint")
 
 
 def make_setup(loaded, params: dict | None = None, parts: dict | None = None,
@@ -290,69 +291,31 @@ def initial_controller_state(setup: WalkSetup, gains: wbc.WBCGains, plan: WalkPl
                              iterations=iterations)
 
 
-def simulate(setup: WalkSetup, gains: wbc.WBCGains, plan: WalkPlan, duration: float,
-             progress: bool = True, iterations: int = wbc.QP_ITERATIONS,
-             desc: str = "walking"):
-    """Run ``duration`` s in jitted 1 s chunks. Returns ``(logs: dict of numpy arrays
-    (T, ...), health, timing)``; timing = ``compile_s`` (first chunk minus a steady one),
-    ``run_s`` (all chunks), ``steady_s`` (run time without compilation), ``chunks``."""
+def simulate_walk(setup: WalkSetup, gains: wbc.WBCGains, plan: WalkPlan, duration: float,
+                  progress: bool = True, iterations: int = wbc.QP_ITERATIONS,
+                  desc: str = "walking"):
+    """Run the closed-loop walk for ``duration`` s in jitted 1 s chunks
+    (:func:`jaxsim.sim.run_chunks`). Returns ``(logs: dict of numpy arrays (T, ...),
+    health, timing)``, timing as :func:`jaxsim.sim.run_chunks`'."""
     n_chunks = max(1, math.ceil(duration / (CHUNK_STEPS * DT) - 1e-9))
     n_control = CHUNK_STEPS // CONTROL_EVERY
-    state = setup.state0
-    cstate = initial_controller_state(setup, gains, plan)
-    health = healthy()
-    bar = None
-    if progress and n_chunks > 1:
-        from tqdm import tqdm
 
-        bar = tqdm(total=n_chunks * CHUNK_STEPS * DT, unit="sim-s", desc=desc,
-                   bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim-s [{elapsed}<{remaining}]")
-    logs, times = [], []
-    for c in range(n_chunks):
-        t0 = _time.perf_counter()
+    def chunk(carry, c):
+        state, cstate, health = carry
         state, cstate, health, lg = _chunk(setup.model, setup.scene, setup.rmap, gains, plan,
                                            state, cstate, health, c * CHUNK_STEPS,
                                            n_control=n_control, iterations=iterations)
-        jax.block_until_ready(lg)
-        times.append(_time.perf_counter() - t0)
-        logs.append(jax.tree_util.tree_map(np.asarray, lg))
-        if bar is not None:
-            bar.update(CHUNK_STEPS * DT)
-    if bar is not None:
-        bar.close()
-    out = {k: np.concatenate([lg[k] for lg in logs]) for k in logs[0]}
+        return (state, cstate, health), lg
+
+    carry = (setup.state0, initial_controller_state(setup, gains, plan), healthy())
+    (_, _, health), logs, timing = sim.run_chunks(
+        chunk, carry, n_chunks, CHUNK_STEPS * DT, progress=progress, desc=desc)
     keep = round(duration / (DT * CONTROL_EVERY))
-    out = {k: v[:keep] for k, v in out.items()}
-    steady = float(np.median(times[1:])) if len(times) > 1 else times[0]
-    timing = {"compile_s": max(times[0] - steady, 0.0) if len(times) > 1 else None,
-              "run_s": float(sum(times)), "steady_s": steady * len(times),
-              "chunk_s": steady, "chunks": len(times),
-              "simulated_s": len(times) * CHUNK_STEPS * DT}
-    return out, health, timing
-
-
-@functools.partial(jax.jit, static_argnames=("n_control", "iterations", "axes"))
-def _batch_chunk(model, scene, rmap, gains, plan, state, cstate, health, offset,
-                 n_control: int, iterations: int, axes: tuple):
-    def one(g, p, st, cs, hl):
-        return closed_loop.walk_rollout(model, scene, rmap, g, p, st, cs, n_control,
-                                        log=_batch_log, health=hl, step_offset=offset,
-                                        iterations=iterations)
-
-    return jax.vmap(one, in_axes=axes + (0, 0, 0))(gains, plan, state, cstate, health)
-
-
-def _batch_log(model, scene, state, info):
-    """What a batch keeps per period: base position and the fall-check contacts."""
-    c = info.contact
-    fall = np.asarray(scene.points.fall, int)
-    grounded = c.active[fall] & (c.normal[fall, 2] > GROUND_NORMAL_Z) & (c.force[fall, 2] > 0)
-    return {"time": state.time, "base": state.qpos[:3], "fall_ground": jnp.any(grounded)}
+    return {k: v[:keep] for k, v in logs.items()}, health, timing
 
 
 MAX_VMAP = 128
-"""Widest ``vmap`` of the walking chunk run at once on the CPU (:func:`batch_simulate`, the
-walk and push sweeps); larger batches run as consecutive sub-batches, and other backends
+"""Widest ``vmap`` of the walking chunk run at once on the CPU (the walk and push sweeps); larger batches run as consecutive sub-batches, and other backends
 take the whole batch. Above a batch of 128, jaxlib's (0.10) LAPACK kernel of a batched
 triangular solve (``lapack_strsm_ffi``, of :mod:`jaxsim.spd`'s Cholesky solves on the
 CPU) splits the batch into tasks on XLA's CPU thread pool and blocks the pool thread
@@ -360,75 +323,6 @@ running it until they finish. The controller's QP has several independent solves
 flight at once, so every pool thread can block so, and the program never returns
 (``experiments/cpu_vmap_hang_batched_solve.py`` reproduces it in a dozen lines); the
 physics alone solves one at a time, and a drop chunk of 512 returns."""
-
-
-def batch_simulate(setup: WalkSetup, gains: wbc.WBCGains, plan: WalkPlan, duration: float,
-                   batch: int, batch_gains: bool = True, batch_plan: bool = False,
-                   qvel_noise: float = 0.0, seed: int = 0, iterations: int = wbc.QP_ITERATIONS,
-                   progress: bool = False, max_vmap: int | None = None):
-    """``batch`` walking rollouts under ``vmap``: ``gains`` (and/or ``plan``) carry a leading
-    batch axis when ``batch_gains`` (``batch_plan``); ``qvel_noise`` (rad/s, m/s) perturbs
-    the initial velocities (seeded). Sub-batches of at most ``max_vmap`` (default
-    :data:`MAX_VMAP` on CPU, the whole batch elsewhere) run one after the other. Returns
-    ``(logs, health, timing)`` with ``logs`` = time (B, T), base position (B, T, 3), fall
-    contact (B, T) and timing as :func:`simulate` plus ``rollouts_per_s`` (steady)."""
-    if max_vmap is None:
-        max_vmap = MAX_VMAP if jax.default_backend() == "cpu" else batch
-    n_chunks = max(1, math.ceil(duration / (CHUNK_STEPS * DT) - 1e-9))
-    n_control = CHUNK_STEPS // CONTROL_EVERY
-    bcast = lambda tree, n: jax.tree_util.tree_map(
-        lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)), tree)
-    st_all = bcast(setup.state0, batch)
-    if qvel_noise > 0:
-        rng = np.random.default_rng(seed)
-        st_all = st_all.replace(qvel=st_all.qvel + jnp.asarray(
-            qvel_noise * rng.normal(size=st_all.qvel.shape), st_all.qvel.dtype))
-    g0 = jax.tree_util.tree_map(lambda x: x[0], gains) if batch_gains else gains
-    p0 = jax.tree_util.tree_map(lambda x: x[0], plan) if batch_plan else plan
-    cs0 = initial_controller_state(setup, g0, p0)
-    axes = (0 if batch_gains else None, 0 if batch_plan else None)
-    take = lambda tree, sl, on: (jax.tree_util.tree_map(lambda x: x[sl], tree)
-                                 if on else tree)
-    subs = [slice(i, min(i + max_vmap, batch)) for i in range(0, batch, max_vmap)]
-    bar = None
-    if progress and n_chunks * len(subs) > 1:
-        from tqdm import tqdm
-
-        bar = tqdm(total=n_chunks * len(subs), unit="chunk", desc=f"batch of {batch}")
-    sub_logs, sub_health, times = [], [], np.zeros((len(subs), n_chunks))
-    for j, sl in enumerate(subs):
-        n = sl.stop - sl.start
-        st = take(st_all, sl, True)
-        cs, hl = bcast(cs0, n), bcast(healthy(), n)
-        g, p = take(gains, sl, batch_gains), take(plan, sl, batch_plan)
-        logs = []
-        for c in range(n_chunks):
-            t0 = _time.perf_counter()
-            st, cs, hl, lg = _batch_chunk(setup.model, setup.scene, setup.rmap, g, p, st, cs,
-                                          hl, c * CHUNK_STEPS, n_control=n_control,
-                                          iterations=iterations, axes=axes)
-            jax.block_until_ready(lg)
-            times[j, c] = _time.perf_counter() - t0
-            logs.append(jax.tree_util.tree_map(np.asarray, lg))
-            if bar is not None:
-                bar.update(1)
-        sub_logs.append({k: np.concatenate([lg[k] for lg in logs], axis=1) for k in logs[0]})
-        sub_health.append(hl)
-    if bar is not None:
-        bar.close()
-    out = {k: np.concatenate([lg[k] for lg in sub_logs]) for k in sub_logs[0]}
-    health = jax.tree_util.tree_map(lambda *x: np.concatenate([np.asarray(a) for a in x]),
-                                    *sub_health)
-    # steady: the median chunk of each sub-batch (the first chunk of the first compiles)
-    steady_chunk = (float(np.median(times[:, 1:], axis=1).sum()) if n_chunks > 1
-                    else float(times.sum()))
-    timing = {"compile_s": max(times[0, 0] - float(np.median(times[0, 1:])), 0.0)
-              if n_chunks > 1 else None,
-              "run_s": float(times.sum()), "steady_s": steady_chunk * n_chunks,
-              "chunk_s": steady_chunk, "chunks": n_chunks, "sub_batches": len(subs),
-              "simulated_s": n_chunks * CHUNK_STEPS * DT}
-    timing["rollouts_per_s"] = batch / timing["steady_s"]
-    return out, health, timing
 
 
 # --------------------------------------------------------------------------------------
@@ -619,8 +513,8 @@ def _margins(zmp, pos, active):
     return np.where(active.any(axis=1), m, -np.inf)
 
 
-def run_arrays(setup: WalkSetup, plan: WalkPlan, logs: dict, health: Health) -> dict:
-    """Run-file arrays (DESIGN.md keys plus the walking keys) from :func:`simulate` logs.
+def walk_run_arrays(setup: WalkSetup, plan: WalkPlan, logs: dict, health: Health) -> dict:
+    """Run-file arrays (DESIGN.md keys plus the walking keys) from :func:`simulate_walk` logs.
 
     Extra keys: ``zmp_margin`` (T,) m, ``yaw_moment`` (T,) N m (vertical moment of the
     sole contact forces about the measured ZMP), ``support`` (T,) bool (some sole point
@@ -787,7 +681,7 @@ def walk_setup(loaded, terrain: str = "flat", steps: int = 10, params=None, part
     _, gait_kw = split_controller_params(params.get("controller"))
     gait = gait or default_gait(steps, **gait_kw)
     if terrain not in ("flat", "uneven"):
-        raise ValueError(f"terrain must be 'flat' or 'uneven', got {terrain!r}")
+        raise InputError(f"terrain must be 'flat' or 'uneven', got {terrain!r}")
     setup = make_setup(loaded, params, parts)
     terrain_fn = None
     if terrain == "uneven":
@@ -818,16 +712,16 @@ def run_walk(loaded, terrain: str = "flat", steps: int = 10, wave_hand: bool = F
     (:data:`GAIT_KEYS`). ``num_samples``: pad the reference to this many samples (shares
     one compilation between walks of different lengths).
 
-    Returns ``(arrays, summary)``: run-file arrays (:func:`run_arrays`) and the metrics
+    Returns ``(arrays, summary)``: run-file arrays (:func:`walk_run_arrays`) and the metrics
     (:func:`walk_metrics`)."""
     setup, gait, terrain_fn = walk_setup(loaded, terrain, steps, params, parts)
     gains = walk_gains(params)
     plan = make_plan(setup, gait, wave_hand=wave_hand, arm_compensation=arm_compensation,
                      terrain_fn=terrain_fn, num_samples=num_samples)
     duration = float(R.walk_duration(gait))
-    logs, health, timing = simulate(setup, gains, plan, duration, progress=progress,
+    logs, health, timing = simulate_walk(setup, gains, plan, duration, progress=progress,
                                     desc=f"walk {terrain}")
-    arrays = run_arrays(setup, plan, logs, health)
+    arrays = walk_run_arrays(setup, plan, logs, health)
     summary = walk_metrics(setup, plan, gait, arrays, timing, wave_hand)
     summary.update(terrain=terrain, wave_hand=bool(wave_hand),
                    arm_compensation=bool(arm_compensation))
@@ -1096,9 +990,9 @@ def run_push(loaded, params=None, progress: bool = True, push: PushParams | None
     gains = walk_gains(params)
     plan = push_plan(setup, gait, pp, face_x)
     duration = float(R.walk_duration(gait))
-    logs, health, timing = simulate(setup, gains, plan, duration, progress=progress,
+    logs, health, timing = simulate_walk(setup, gains, plan, duration, progress=progress,
                                     desc="push")
-    arrays = run_arrays(setup, plan, logs, health)
+    arrays = walk_run_arrays(setup, plan, logs, health)
     summary = walk_metrics(setup, plan, gait, arrays, timing, False)
     summary.update(push_metrics(setup, arrays))
     summary.update(scenario="push", box_mass_kg=pp.box_mass, box_size_m=pp.box_size,

@@ -68,7 +68,7 @@ is fixed only by the small force regularisation; those flat directions converge 
 leans entirely on the warm start.)
 
 ``J̇ q̇`` terms come from the RNEA pieces, not from ``jax.jvp``: the spatial bias
-acceleration of each body ``a_b = Σ_k A[b,k] ṡ_k q̇_k`` (:func:`jaxsim.sensors.
+acceleration of each body ``a_b = Σ_k A[b,k] ṡ_k q̇_k`` (:func:`jaxsim.dynamics.
 body_accelerations` with ``q̈ = 0``), and for a point ``a_O + α × p + ω × v_p``; the CoM's
 is the mass-weighted sum over the bodies' CoMs. The momentum bias ``Ȧ_G q̇`` is the
 total rate of momentum at ``q̈ = 0`` without gravity, read off the base rows of the
@@ -89,8 +89,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxsim import dynamics, kinematics, spatial, spd
-from jaxsim.sensors import body_accelerations, point_acceleration
+from jaxsim.dynamics import body_accelerations
+from jaxsim.kinematics import point_acceleration
 from jaxsim.types import JointType, Model, pytree_dataclass
+from jaxsim.errors import InputError, UnknownNameError
 
 # --------------------------------------------------------------------------------------
 # Gains (one pytree: every number a leaf)
@@ -181,10 +183,10 @@ GAIN_NAMES = tuple(f.name for f in dataclasses.fields(WBCGains))
 
 def gains_from_dict(values: dict, dtype=jnp.float32) -> WBCGains:
     """:class:`WBCGains` from ``{name: value}`` (a parameter file's ``controller``
-    section). Unknown names raise ``ValueError`` naming them."""
+    section). Unknown names raise ``InputError`` naming them."""
     bad = [k for k in values if k not in GAIN_NAMES]
     if bad:
-        raise ValueError(f"unknown controller gain(s) {', '.join(map(repr, bad))} "
+        raise InputError(f"unknown controller gain(s) {', '.join(map(repr, bad))} "
                          f"(known: {', '.join(GAIN_NAMES)})")
     return default_gains(dtype, **values)
 
@@ -230,7 +232,7 @@ class RobotMap:
         try:
             return self.joint_names.index(name)
         except ValueError:
-            raise KeyError(f"no actuated joint {name!r}; joints: {', '.join(self.joint_names)}")
+            raise UnknownNameError(f"no actuated joint {name!r}; joints: {', '.join(self.joint_names)}")
 
 
 def robot_map(model: Model, points, feet: Sequence[str] = ("l_foot", "r_foot"),
@@ -244,10 +246,10 @@ def robot_map(model: Model, points, feet: Sequence[str] = ("l_foot", "r_foot"),
     ``("contact_l", "contact_r")``, else all points on the foot body), which must be the
     same number per foot. ``hand_points`` (2, 3): contact point on each hand body (hand
     frame, m); default: the centre of the contact point (sphere) on each hand body, else
-    the body origin. ``ValueError`` naming a missing part."""
+    the body origin. ``InputError`` naming a missing part."""
     topo = model.topo
     if not topo.floating_base:
-        raise ValueError("the whole-body controller needs a floating base (free joint on "
+        raise InputError("the whole-body controller needs a floating base (free joint on "
                          "body 1)")
     dtype = dtype or model.body_pos.dtype
 
@@ -255,7 +257,7 @@ def robot_map(model: Model, points, feet: Sequence[str] = ("l_foot", "r_foot"),
         try:
             return topo.body_id(name)
         except KeyError:
-            raise ValueError(f"model has no {what} body {name!r}; bodies: "
+            raise InputError(f"model has no {what} body {name!r}; bodies: "
                              f"{', '.join(topo.body_names[1:])}") from None
 
     fb = tuple(bid(n, "foot") for n in feet)
@@ -268,10 +270,10 @@ def robot_map(model: Model, points, feet: Sequence[str] = ("l_foot", "r_foot"),
         else:
             idx = [k for k, pb in enumerate(points.body) if pb == b]
         if not idx:
-            raise ValueError(f"foot body {feet[i]!r} has no contact points")
+            raise InputError(f"foot body {feet[i]!r} has no contact points")
         sole.append(pos[idx])
     if len({len(s) for s in sole}) != 1:
-        raise ValueError("both feet need the same number of sole contact points")
+        raise InputError("both feet need the same number of sole contact points")
     sole = np.stack(sole)
     if hand_points is None:
         hp = []

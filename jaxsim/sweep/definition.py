@@ -8,6 +8,7 @@ import itertools
 from pathlib import Path
 
 import numpy as np
+from jaxsim.errors import InputError
 
 SCENARIOS = ("drop", "walk", "push")
 SHOVE_DURATION = 0.1
@@ -39,7 +40,7 @@ HIGHER_IS_BETTER = ("distance", "zmp_in_support_fraction", "zmp_margin_min",
                     "box_displacement")
 
 
-class SweepInputError(ValueError):
+class SweepInputError(InputError):
     """A bad sweep definition: one line, exit status 2, found before anything runs."""
 
 
@@ -267,6 +268,13 @@ def column_values(names, values, fixed, name, default) -> np.ndarray:
 # ------------------------------------------------------------------------------------------
 
 
+def _number(value, where: str) -> float:
+    """A number of the ``--config`` file (``where`` names its key)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise SweepInputError(f"--config {where}: {value!r} is not a number")
+    return float(value)
+
+
 def _read_config(path) -> dict:
     import tomllib
 
@@ -302,11 +310,13 @@ def definition_from_args(args, body_names_of=None) -> tuple[dict, dict]:
         for name, spec in cg.items():
             if not (isinstance(spec, list) and len(spec) == 3):
                 raise SweepInputError(f"--config grid.{name}: expected [LO, HI, N]")
-            grids[name] = (name, float(spec[0]), float(spec[1]), int(spec[2]))
+            grids[name] = (name, _number(spec[0], f"grid.{name}"),
+                           _number(spec[1], f"grid.{name}"), int(_number(spec[2],
+                                                                         f"grid.{name}")))
     else:  # grid = ["NAME=LO:HI:N", ...]
         grids.update((g[0], g) for g in map(parse_grid, cg))
     grids.update((g[0], g) for g in map(parse_grid, args.grid or ()))
-    fixed = {k: float(v) for k, v in cfg.get("set", {}).items()}
+    fixed = {k: _number(v, f"set.{k}") for k, v in cfg.get("set", {}).items()}
     for item in args.set or ():
         name, sep, value = item.partition("=")
         if not sep or not name.strip():

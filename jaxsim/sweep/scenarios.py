@@ -418,7 +418,7 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
             heights = np.asarray(s.terrain.box_center[:, 2] + s.terrain.box_half[:, 2])
             shown = dataclasses.replace(shown, loaded=walking.add_blocks(
                 loaded, [b[:4] + (float(h),) for b, h in zip(blocks, heights)]))
-        arrays = walking.run_arrays(shown, plan, lg, health)
+        arrays = walking.walk_run_arrays(shown, plan, lg, health)
         runfile.validate(dict(arrays, schema=np.asarray(runfile.SCHEMA)))
         return arrays
 
