@@ -154,10 +154,10 @@ def test_profile_gradient_experiment_writes_its_rows(box_xml, tmp_path):
     assert mod.main(["--out", str(tmp_path), "--batch", "2", "--steps", "2", "--model",
                      box_xml, "--step-saves", "", "--interleave", "2"]) == 0
     rows = json.loads((tmp_path / "profile-gradient.json").read_text())["rows"]
-    assert [r["program"] for r in rows] == ["forward", "gradient [-]", "step", "step vjp"]
+    assert [r["program"] for r in rows] == ["forward", "gradient", "step", "step vjp"]
     assert all(np.isfinite(r["call_s"]) and r["call_s"] > 0 for r in rows)
     by = {r["program"]: r for r in rows}
-    assert by["gradient [-]"]["fusions"] > by["forward"]["fusions"]
+    assert by["gradient"]["fusions"] > by["forward"]["fusions"]
     assert all(r["interleaved_repeats"] == 2 and r["interleaved_s"] > 0 for r in rows)
 
 

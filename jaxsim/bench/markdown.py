@@ -331,10 +331,10 @@ def markdown_gradient_cost(*runs: dict) -> str:
     QP's solve, OpenBLAS threads) the median forward and gradient times of alternated
     rounds (or why a program was not run), their ratio, compile times, the gradient's XLA
     temporaries and the peak RSS."""
-    lines = ["| job | batch | horizon (s) | mode | QP solves | OpenBLAS threads | forward (s) | "
-             "gradient (s) | gradient / forward | compile forward / gradient (s) | XLA "
-             "temporaries of the gradient | peak RSS (GB) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| job | batch | horizon (s) | mode | what reverse mode keeps | QP solves | OpenBLAS "
+             "threads | forward (s) | gradient (s) | gradient / forward | compile forward / "
+             "gradient (s) | XLA temporaries of the gradient | peak RSS (GB) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in runs:
         p, med = r["programs"], r["median_s"]
         tmp = p["gradient"]["memory_bytes"]["temporaries"]
@@ -343,12 +343,23 @@ def markdown_gradient_cost(*runs: dict) -> str:
         ratio = r["gradient_over_forward"]
         lines.append(
             f"| {r['job']} | {r['batch']} | {r['horizon_s']:g} | {r['mode']} | "
-            f"{r.get('qp_solve', '-') if r['job'] == 'walk' else '-'} | "
+            f"{_tape(r)} | {r.get('qp_solve', '-') if r['job'] == 'walk' else '-'} | "
             f"{r.get('openblas_threads') or 'its default'} | {cell('forward')} | {cell('gradient')} | "
             f"{f'**{ratio:.3g}**' if ratio is not None else '-'} | "
             f"{p['forward']['compile_s']:.0f} / {p['gradient']['compile_s']:.0f} | "
             f"{_bytes(tmp)} | {r['peak_rss_bytes'] / 1e9:.3g} |")
     return "\n".join(lines)
+
+
+def _tape(r: dict) -> str:
+    """What a tuning-cost run's reverse-mode gradient stores (``-`` in forward mode)."""
+    if r["mode"] != "reverse":
+        return "-"
+    setup = r.get("setup", {})
+    if setup.get("remat_sub_batches"):
+        return (f"each step rematerialised; one sub-batch of {setup['sub_batch']} at a time "
+                "(recomputed)")
+    return "each step rematerialised; the whole batch"
 
 
 def markdown_sweep_throughput(d: dict) -> str:
