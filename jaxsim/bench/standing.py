@@ -36,6 +36,10 @@ STANDING_FRACTION = 0.8
 """An environment stands when its final base height is above this fraction of its start."""
 DEFAULT_KP, DEFAULT_KD = 200.0, 5.0
 """The joint PD gains (N m/rad, N m s/rad), the same in both simulators."""
+MODEL_GAINS = {"mjx-humanoid": (DEFAULT_KP, DEFAULT_KD), "humanoid": (600.0, 20.0)}
+"""Per model the PD gains that hold it standing for the long calls (N m/rad, N m s/rad):
+the built-in humanoid (45 kg, only its 8 sole points collide) tips over within 10 s under
+the default gains; other models get the defaults."""
 OURS_CONFIGS = (("implicit", 5.0e-3), ("euler", 1.0e-3))
 """(integrator, step s) of our rows."""
 MODELS = ("mjx-humanoid", "humanoid")
@@ -181,8 +185,8 @@ def result_row(sim_name, model_name, integrator, dt, batch, seconds, timing, qpo
 
 def table_standing(batches=None, *, seconds: float = 1.0, long_seconds: float = 10.0,
                    long_batch: int | None = None, models=MODELS,
-                   configs=OURS_CONFIGS, mjx: bool = True, kp: float = DEFAULT_KP,
-                   kd: float = DEFAULT_KD, sigma: float = DEFAULT_SIGMA,
+                   configs=OURS_CONFIGS, mjx: bool = True, kp: float | None = None,
+                   kd: float | None = None, sigma: float = DEFAULT_SIGMA,
                    stiffness: float = DEFAULT_K, damping: float = DEFAULT_D,
                    budget_s: float = 2.0) -> dict:
     """The standing table (module docstring): for every model and batch, our rows
@@ -191,7 +195,8 @@ def table_standing(batches=None, *, seconds: float = 1.0, long_seconds: float = 
     humanoid MJX would collide every geom where we use 8 sole points),
     each timed on calls of ``seconds`` simulated seconds, then the same rows at
     ``long_batch`` (default: the largest batch, at most 1024) on calls of ``long_seconds``
-    (0: none). Float32 in both; each program is compiled on its own."""
+    (0: none). PD gains ``kp``, ``kd`` (default: :data:`MODEL_GAINS` per model). Float32
+    in both; each program is compiled on its own."""
     import jax.numpy as jnp
     from mujoco import mjx as mjx_lib
 
@@ -203,11 +208,13 @@ def table_standing(batches=None, *, seconds: float = 1.0, long_seconds: float = 
     runs = [(b, seconds) for b in batches]
     if long_seconds:
         runs.append((long_batch or min(max(batches), 1024), long_seconds))
-    rows = []
+    rows, gains = [], {}
     for name in models:
         source, points = ours_source(name)
         mjm = load_mjmodel(source).mjmodel
-        pd = pd_controller(mjm, kp, kd)
+        gains[name] = (kp if kp is not None else MODEL_GAINS.get(name, (DEFAULT_KP,))[0],
+                       kd if kd is not None else MODEL_GAINS.get(name, (0, DEFAULT_KD))[1])
+        pd = pd_controller(mjm, *gains[name])
         _, model, scene, _ = ours_setup(source, dtype=jnp.float32, stiffness=stiffness,
                                         damping=damping, points=points)
         for batch, secs in runs:
@@ -234,7 +241,7 @@ def table_standing(batches=None, *, seconds: float = 1.0, long_seconds: float = 
                 print(_line(rows[-1]), flush=True)
     return {"table": "standing", "rows": rows,
             "config": {"seconds_per_call": seconds, "long_seconds_per_call": long_seconds,
-                       "kp": kp, "kd": kd, "sigma": sigma,
+                       "pd_gains_kp_kd": gains, "sigma": sigma,
                        "stiffness": stiffness, "damping": damping, "contact": "hard",
                        "standing_fraction_threshold": STANDING_FRACTION, "dtype": "float32",
                        "points": {n: ours_source(n)[1] for n in models},
