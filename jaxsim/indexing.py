@@ -6,9 +6,7 @@ a ``scatter-add``; ``x.at[idx].add(v)`` lowers to a ``scatter`` in the forward p
 the GPU every scatter is a kernel of its own that XLA does not fuse with its neighbours.
 The model's index sets are mostly runs (consecutive dofs of a joint, children of one
 parent), so the same selection is a concatenation of a few contiguous slices and
-broadcasts of single rows. Those transpose into pads, slices and sums, which fuse.
-Measured on an H100 at batch 4096 (BENCHMARKS.md, session 5): the physics step 81 → 68
-kernels and 7 % faster, the forward rollout 14 % faster, its gradient 6 % faster. Index
+broadcasts of single rows. Those transpose into pads, slices and sums, which fuse. Index
 sets of many runs (tree-level node order against MuJoCo's depth-first order) stay one
 gather, of distinct rows, declared unique (:func:`_unique_gather`).
 
@@ -52,9 +50,8 @@ def _unique_gather(x: jax.Array, flat: np.ndarray) -> jax.Array:
     """``x[flat]`` as one gather of distinct rows, declared unique (so its transpose is a
     scatter-add without colliding updates), then, where ``flat`` repeats rows (the dofs of a
     multi-dof joint share a node), those rows in the repeating pattern (by :func:`take`'s
-    slices when the pattern is a few runs, else one plain gather). Measured on the CPU
-    against one plain gather: forward rollout 2.5 % and its gradient 6 % faster
-    (BENCHMARKS.md, session 8)."""
+    slices when the pattern is a few runs, else one plain gather), so that the backward
+    pass needs no scatter of colliding rows."""
     rows, first, where = np.unique(flat, return_index=True, return_inverse=True)
     order = np.argsort(first)  # distinct rows in order of first appearance
     rows = rows[order]

@@ -419,10 +419,9 @@ STEP_SAVES = (dynamics.QACC_NAME, dynamics.FACTOR_NAME)
 """What the ``"step"`` checkpoint saves of each step besides its input state (names of
 ``jax.ad_checkpoint.checkpoint_name``): the accelerations and the factor of the implicit
 step's matrix, which spare the backward pass the mass matrix, the bias forces and the
-factorisation. Also saving the forward kinematics' node poses
-(:data:`jaxsim.kinematics.KINEMATICS_NAME`) measured no faster on the CPU for 40 % more
-memory (BENCHMARKS.md, session 6); ``experiments/profile_gradient.py --step-saves``
-compares such sets."""
+factorisation. Other sets (the forward kinematics' node poses,
+:data:`jaxsim.kinematics.KINEMATICS_NAME`, too) are compared by
+``experiments/profile_gradient.py --step-saves``."""
 
 
 def zero_controller(params, ref, sensors, ctrl_state):

@@ -170,8 +170,8 @@ def mm(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
     """Matrix product ``a @ b`` of small matrices (..., n, k) x (..., k, m), per device:
     on GPUs a broadcast product and a sum over ``k``, which XLA fuses with its neighbours
     under ``vmap`` (``@`` becomes a batched GEMM launch with layout transposes around it for
-    per-environment sizes of 3-30); on CPU ``jnp.matmul``, which XLA's CPU dot runs 1.3-1.5x
-    faster there (BENCHMARKS.md)."""
+    per-environment sizes of 3-30); on CPU ``jnp.matmul``, which XLA's CPU dot runs faster
+    there."""
     return jax.lax.platform_dependent(a, b, cpu=jnp.matmul, default=_mm_broadcast)
 
 

@@ -125,8 +125,7 @@ def _pad_identity(M: jax.Array, N: int) -> jax.Array:
 
 def _pallas(kernel, args, out_shape, interpret: bool, num_warps: int | None = None):
     """``pallas_call`` of one program (vmap adds a grid axis: one program per matrix).
-    ``num_warps``: Triton's warps per program (default: one per 1024 matrix entries; more
-    were measured slower, BENCHMARKS.md)."""
+    ``num_warps``: Triton's warps per program (default: one per 1024 matrix entries)."""
     from jax.experimental import pallas as pl
 
     kw = {}

@@ -3,9 +3,8 @@ scripts) set before JAX starts its backends.
 
 ``--xla_gpu_experimental_enable_fusion_autotuner=false``: XLA's GPU fusion autotuner
 compiles some of our small reduction fusions a second way (Triton) to compare, and that
-compilation sometimes takes minutes for one kernel (measured on the H200: a 65536-batch
-step compiled in 113 s with it, in seconds without; BENCHMARKS.md). Without it XLA uses its
-native emitters for those fusions.
+compilation sometimes takes minutes for one kernel, where the step otherwise compiles in
+seconds. Without it XLA uses its native emitters for those fusions.
 
 The flags are appended to ``XLA_FLAGS`` only where the user has not set them, only for the
 jaxlib versions they were checked with (an unknown flag aborts XLA), and not at all when
