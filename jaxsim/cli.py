@@ -214,8 +214,8 @@ def cmd_bench(args) -> int:
 
 def _check_out_file(path: str, suffix: str):
     """``--out FILE``: refused (one line) unless it names a ``suffix`` file that is not a
-    directory and whose folder (or, while that does not exist, its nearest existing parent)
-    is writable; checked before any work starts."""
+    directory, in a writable folder (:func:`_check_writable_folder`), and is writable when
+    it exists; checked before any work starts."""
     import os
     from pathlib import Path
 
@@ -224,15 +224,23 @@ def _check_out_file(path: str, suffix: str):
         raise UsageError(f"--out must name a {suffix} file, got {path!r}")
     if p.exists() and p.is_dir():
         raise UsageError(f"--out {path!r} is a directory")
-    probe = p.parent
+    _check_writable_folder(p.parent, path)
+    if p.exists() and not os.access(p, os.W_OK):
+        raise UsageError(f"--out {path!r} cannot be written (no write permission)")
+    return p
+
+
+def _check_writable_folder(folder, path: str) -> None:
+    """Refuse ``--out path`` (one line) unless ``folder`` (or, while it does not exist, its
+    nearest existing parent) is a writable directory; creates nothing."""
+    import os
+
+    probe = folder
     while not probe.exists():
         probe = probe.parent
     if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
         raise UsageError(f"--out {path!r} cannot be written ({probe} is not a writable "
                          f"directory)")
-    if p.exists() and not os.access(p, os.W_OK):
-        raise UsageError(f"--out {path!r} cannot be written (no write permission)")
-    return p
 
 
 def _scenario_outputs(out_dir, arrays: dict, summary: dict, plot) -> None:
@@ -290,18 +298,12 @@ def _check_out_dir(path: str):
     """``--out DIR``: refused (one line) when it is a file, or when it (or, while it does
     not exist, its nearest existing parent) is not a writable directory; checked before
     any work starts and creates nothing (the job creates the directory when it writes)."""
-    import os
     from pathlib import Path
 
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise UsageError(f"--out {path!r} exists and is not a directory")
-    probe = p
-    while not probe.exists():
-        probe = probe.parent
-    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
-        raise UsageError(f"--out {path!r} cannot be written ({probe} is not a writable "
-                         f"directory)")
+    _check_writable_folder(p, path)
     return p
 
 
