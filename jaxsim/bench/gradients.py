@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from jaxsim.bench.standing import (DEFAULT_KD, DEFAULT_KP, STANDING_FRACTION, mjx_standing,
-                                   ours_standing, pd_controller, start_states)
+from jaxsim.bench.standing import (DEFAULT_KD, DEFAULT_KP, mjx_standing, ours_standing,
+                                   pd_controller, standing_status, start_states)
 from jaxsim.bench.timing import cost_of, device_memory, platform_kind, time_compiled
 from jaxsim.bench.workloads import DEFAULT_D, DEFAULT_K, DEFAULT_SIGMA, ours_setup, ours_source
 
@@ -34,16 +34,6 @@ GRADIENT_CHECKPOINTS = ("step", "none")
 
 def _gradient_label(checkpoint: str) -> str:
     return {"step": "checkpoint each step", "none": "no checkpoint"}[checkpoint]
-
-
-def _standing_check(qpos0, qpos, diverged) -> dict:
-    """The forward rollout's final state against the standing criterion of
-    :mod:`jaxsim.bench.standing`: ``standing_fraction``, ``diverged`` and ``valid``."""
-    qpos, diverged = np.asarray(qpos), np.asarray(diverged).astype(bool)
-    bad = diverged | ~np.all(np.isfinite(qpos), axis=1)
-    standing = ~bad & (qpos[:, 2] > STANDING_FRACTION * qpos0[:, 2])
-    return {"standing_fraction": float(np.mean(standing)), "diverged": int(bad.sum()),
-            "valid": bool(standing.all())}
 
 
 def table_compile_grad_ours(batch=None, n_steps: int = 100, *, integrator: str = "implicit",
@@ -109,7 +99,7 @@ def table_compile_grad_ours(batch=None, n_steps: int = 100, *, integrator: str =
 
     f, c = record("rollout", jax.jit(lambda q, v, k: run(q, v, k)[1:]), (qpos, qvel, K),
                   n_steps=n_steps)
-    standing = _standing_check(qpos0, *c(qpos, qvel, K))
+    standing = standing_status(qpos0, *c(qpos, qvel, K))
     del c
     reverse_k = None  # the first reverse-mode gradient w.r.t. K, to check forward mode
     for ckpt in checkpoints if gradients else ():
@@ -200,7 +190,7 @@ def table_compile_grad_mjx(batch=None, n_steps: int = 100, *, sigma=DEFAULT_SIGM
         return jax.vmap(mjx_standing(mx, pd, n_steps, checkpoint))(q, v)
 
     f, c = record("rollout", jax.jit(run), (qpos, qvel), n_steps=n_steps)
-    standing = _standing_check(qpos0, *c(qpos, qvel))
+    standing = standing_status(qpos0, *c(qpos, qvel))
     del c
     for ckpt in checkpoints if gradient else ():
         g = jax.jit(jax.grad(lambda v, q, ckpt=ckpt: jnp.mean(run(q, v, ckpt)[0][:, 2])))

@@ -22,6 +22,10 @@ import statistics
 from pathlib import Path
 from jaxsim.errors import InputError
 
+NOT_A_BENCHMARK = "**not a benchmark: robots fell or diverged**"
+"""The mark of a row whose robots did not all stand to the end."""
+
+
 def _fmt(x, digits=3):
     if x is None:
         return "-"
@@ -115,7 +119,7 @@ def markdown_standing(t: dict) -> str:
                        f"{r['unsupported']} |")
             continue
         step = f"{r['integrator']} {r['dt'] * 1e3:g} ms"
-        flag = "" if r["valid"] else "**not a benchmark: robots fell or diverged**"
+        flag = "" if r["valid"] else NOT_A_BENCHMARK
         out.append(f"| {r['model']} | {r['sim']} | {step} | {r['batch']} | "
                    f"{r['seconds_per_call']:g} | "
                    f"**{_fmt(r['sim_s_per_wall_s'])}** | {_fmt(r['steps_per_s'])} | "
@@ -169,7 +173,7 @@ def markdown_compile_grads(*tables: dict) -> str:
         st = t["config"].get("standing")
         for r in t["rows"]:
             standing = (f"{st['standing_fraction']:.2f}" + ("" if st["valid"] else
-                        " **not a benchmark: robots fell or diverged**")
+                        " " + NOT_A_BENCHMARK)
                         if st and r["what"] == "rollout" else "")
             mem = (r.get("device_memory_after") or {}).get("peak_bytes_in_use")
             tmp = (r.get("cost") or {}).get("temp_bytes")

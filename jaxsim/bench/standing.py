@@ -159,16 +159,26 @@ def mjx_standing_fn(mx, pd, n_steps: int):
     return jax.jit(jax.vmap(mjx_standing(mx, pd, n_steps)))
 
 
+def standing_status(qpos0, qpos, diverged) -> dict:
+    """The standing criterion (module docstring) of final positions ``qpos`` (B, nq) from
+    starts ``qpos0`` (B, nq), with the rollouts' divergence flags ``diverged`` (B,):
+    ``standing_fraction``, ``diverged`` (count, non-finite states included) and ``valid``
+    (every environment standing)."""
+    qpos, diverged = np.asarray(qpos), np.asarray(diverged).astype(bool)
+    bad = diverged | ~np.all(np.isfinite(qpos), axis=1)
+    standing = ~bad & (qpos[:, 2] > STANDING_FRACTION * qpos0[:, 2])
+    return {"standing_fraction": float(np.mean(standing)), "diverged": int(bad.sum()),
+            "valid": bool(standing.all())}
+
+
 def result_row(sim_name, model_name, integrator, dt, batch, seconds, timing, qpos0, out
                ) -> dict:
     """One row of the table from a timed call's ``timing`` (:func:`time_compiled`), the
     start positions ``qpos0`` (B, nq) and the call's output ``(final qpos (B, nq),
     diverged (B,))``: rates, the fraction standing, divergences and ``valid``."""
-    qpos, diverged = (np.asarray(a) for a in out)
-    z0, z = qpos0[:, 2], qpos[:, 2]
+    qpos = np.asarray(out[0])
     finite = np.all(np.isfinite(qpos), axis=1)
-    bad = diverged.astype(bool) | ~finite
-    standing = ~bad & (z > STANDING_FRACTION * z0)
+    z = qpos[:, 2]
     wall = timing["median_s"]
     n_steps = round(seconds / dt)
     return {"sim": sim_name, "model": model_name, "integrator": integrator, "dt": dt,
@@ -176,11 +186,9 @@ def result_row(sim_name, model_name, integrator, dt, batch, seconds, timing, qpo
             "wall_s": wall, "times_s": timing["times_s"], "repeats": timing["repeats"],
             "compile_s": timing["compile_s"],
             "steps_per_s": batch * n_steps / wall, "sim_s_per_wall_s": batch * seconds / wall,
-            "standing_fraction": float(np.mean(standing)),
-            "diverged": int(np.sum(bad)),
+            **standing_status(qpos0, *out),
             "final_base_z_mean": float(np.nanmean(np.where(finite, z, np.nan)))
-            if finite.any() else None,
-            "valid": bool(standing.all())}
+            if finite.any() else None}
 
 
 def table_standing(batches=None, *, seconds: float = 1.0, long_seconds: float = 10.0,
