@@ -26,10 +26,17 @@ install: $(VENV)/.installed
 demo: $(VENV)/.installed
 	$(PY) -m jaxsim walk --terrain flat --steps 10 --wave-hand --out runs/demo
 
-# The viewer's tests drive Debian's chromium headless (playwright, no browser download).
+# The viewer's tests drive a headless chromium through playwright (no browser download):
+# $(JAXSIM_CHROMIUM), `chromium` or `chromium-browser` on PATH. Root without one gets
+# Debian's chromium installed (the CI path); any other user gets one line saying what to
+# install, and the suite still runs, with the browser tests failing by name.
 browser:
-	@command -v chromium >/dev/null 2>&1 || { export DEBIAN_FRONTEND=noninteractive; \
-	  apt-get update -qq && apt-get install -y -qq chromium >/dev/null; }
+	@if [ -n "$$JAXSIM_CHROMIUM" ] || command -v chromium >/dev/null 2>&1 || \
+	    command -v chromium-browser >/dev/null 2>&1; then :; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	  export DEBIAN_FRONTEND=noninteractive; \
+	  apt-get update -qq && apt-get install -y -qq chromium >/dev/null; \
+	else echo "make browser: no chromium found; install chromium (or set JAXSIM_CHROMIUM=/path/to/chromium) to run the viewer's browser tests" >&2; fi
 
 # Two pytest-xdist workers, one test file each at a time (a file's fixtures compile once):
 # most of the suite's time is XLA compiling on one thread.

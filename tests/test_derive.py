@@ -144,8 +144,6 @@ _CACHE = {}
 def _case(name):
     if name not in _CACHE:
         path = {"mjx_humanoid": MJX_HUMANOID, "builtin": BUILTIN, "mixed": MIXED_XML}[name]
-        if isinstance(path, pathlib.Path) and not path.exists():
-            pytest.skip(f"{path} not present")
         _CACHE[name] = Case(path, seed={"mjx_humanoid": 7, "builtin": 11, "mixed": 13}[name])
     return _CACHE[name]
 

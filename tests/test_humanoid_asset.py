@@ -52,7 +52,7 @@ def test_compiles_and_options(model):
 
 
 def test_loads_in_mjx(model):
-    mjx = pytest.importorskip("mujoco.mjx")
+    from mujoco import mjx
     mx = mjx.put_model(model)
     assert mx.nv == model.nv
 

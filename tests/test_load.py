@@ -97,8 +97,6 @@ def test_xml_round_trip(loaded_models, name, tmp_path, monkeypatch):
 
 def test_builtin_humanoid_loads():
     path = BUILTIN_MODELS["humanoid"]
-    if not path.is_file():
-        pytest.skip(f"built-in model file {path} not written yet")
     loaded = load_mjmodel("humanoid")
     assert loaded.kind == "builtin" and loaded.source == str(path)
     assert loaded.mjmodel.jnt_type[0] == mujoco.mjtJoint.mjJNT_FREE
