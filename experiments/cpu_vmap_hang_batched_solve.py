@@ -1,4 +1,4 @@
-"""Why does the walking chunk vmapped wider than 128 hang on the CPU (``walking.MAX_VMAP``)?
+"""Why does the walking chunk vmapped wider than 128 hang on the CPU (``jaxsim.control.run.MAX_VMAP``)?
 
     python experiments/cpu_vmap_hang_batched_solve.py [--batches 128,129,256] [--timeout 60]
         [--out DIR]

@@ -43,11 +43,11 @@ def main(argv=None) -> int:
 
     from jaxsim.bench import environment
     from jaxsim.control import gain_tuning as G
-    from jaxsim.control import walking
+    from jaxsim.control.run import walk_gains
     from jaxsim.load import load_mjmodel
 
     loaded = load_mjmodel("humanoid")
-    defaults = walking.walk_gains()
+    defaults = walk_gains()
     names = G.DEFAULT_GAINS
     to_gains, x0, _ = G.gain_parameters(names, defaults)
     x0 = jnp.asarray(x0, jnp.float32)

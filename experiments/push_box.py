@@ -16,13 +16,14 @@ def main(argv=None):
     p.add_argument("--mu", type=float, default=0.5, help="box-floor friction")
     p.add_argument("--force", type=float, default=35.0, help="commanded push force, N")
     a = p.parse_args(argv)
-    from jaxsim.control import walking as W
+    from jaxsim.control.plots import plot_push, save_run
+    from jaxsim.control.push import PushParams, run_push
 
-    push = W.PushParams(steps=a.steps, box_mass=a.mass, box_size=a.size, box_mu=a.mu,
-                        push_force=a.force)
-    arrays, summary = W.run_push(load(a.model), params=a.params,
-                                 progress=not a.no_progress, push=push)
-    report(W.save_run(a.out, arrays, summary, W.plot_push), summary)
+    push = PushParams(steps=a.steps, box_mass=a.mass, box_size=a.size, box_mu=a.mu,
+                      push_force=a.force)
+    arrays, summary = run_push(load(a.model), params=a.params,
+                               progress=not a.no_progress, push=push)
+    report(save_run(a.out, arrays, summary, plot_push), summary)
     return 1 if summary["fell"] else 0
 
 

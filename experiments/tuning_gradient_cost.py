@@ -8,7 +8,7 @@
 * ``walk`` (``jaxsim tune gains``' gradient): the built-in humanoid walks 2 steps on flat
   ground under the whole-body controller (5 ms control period, 1 ms semi-implicit Euler
   physics), ``B`` rollouts from velocity-perturbed starts (σ 0.01), on the CPU in
-  sub-batches of at most ``walking.MAX_VMAP`` under one ``vmap`` (``--sub-batch``; with
+  sub-batches of at most ``jaxsim.control.run.MAX_VMAP`` under one ``vmap`` (``--sub-batch``; with
   ``--remat-sub-batches`` the backward pass recomputes each sub-batch's forward and keeps
   one sub-batch's tape at a time); loss = mean squared
   base displacement over the horizon; gradient w.r.t. a log-scale on each of
@@ -55,7 +55,7 @@ def main(argv=None) -> int:
     ap.add_argument("--qp-solve", choices=("implicit", "factorisation"), default="implicit")
     ap.add_argument("--openblas-threads", type=int, default=1)
     ap.add_argument("--sub-batch", type=int, help="walk: rollouts under one vmap (default "
-                    "the batch, at most walking.MAX_VMAP on the CPU)")
+                    "the batch, at most jaxsim.control.run.MAX_VMAP on the CPU)")
     ap.add_argument("--remat-sub-batches", action="store_true",
                     help="walk: rematerialise each sub-batch in the backward pass (its tape "
                     "is kept one sub-batch at a time, for one more forward pass)")
@@ -150,15 +150,18 @@ def _walk(args):
     import numpy as np
 
     from jaxsim import spd
-    from jaxsim.control import closed_loop, gain_tuning, walking, wbc
+    from jaxsim.control import closed_loop, gain_tuning, wbc
+    from jaxsim.control.plan import make_plan
+    from jaxsim.control.run import (MAX_VMAP, initial_controller_state, walk_gains,
+                                    walk_setup)
     from jaxsim.control.plan import command
     from jaxsim.load import load_mjmodel
     from jaxsim.sim import perturbed_states
 
-    setup, gait, _ = walking.walk_setup(load_mjmodel("humanoid"), "flat", 2)
-    gains = walking.walk_gains()
-    plan = walking.make_plan(setup, gait)
-    cs0 = walking.initial_controller_state(setup, gains, plan)
+    setup, gait, _ = walk_setup(load_mjmodel("humanoid"), "flat", 2)
+    gains = walk_gains()
+    plan = make_plan(setup, gait)
+    cs0 = initial_controller_state(setup, gains, plan)
     names = gain_tuning.DEFAULT_GAINS
     to_gains, x0, _ = gain_tuning.gain_parameters(names, gains)
     n_control = round(args.horizon / (closed_loop.DT * closed_loop.CONTROL_EVERY))
@@ -200,10 +203,10 @@ def _walk(args):
             lambda a: a.reshape((args.batch // width, width) + a.shape[1:]), st)
         return jnp.mean(jax.lax.map(body, subs))
 
-    # at most walking.MAX_VMAP rollouts under one vmap on the CPU (wider hangs there: see
+    # at most MAX_VMAP rollouts under one vmap on the CPU (wider hangs there: see
     # its docstring)
     width = args.sub_batch or (args.batch if jax.default_backend() != "cpu"
-                               else min(args.batch, walking.MAX_VMAP))
+                               else min(args.batch, MAX_VMAP))
     if args.batch % width or width > args.batch:
         raise SystemExit(f"--batch {args.batch} is not a multiple of the sub-batch {width}")
 

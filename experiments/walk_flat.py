@@ -13,12 +13,13 @@ def main(argv=None):
     p.add_argument("--no-wave", action="store_true", help="keep the right arm down")
     p.add_argument("--no-arm-compensation", action="store_true")
     a = p.parse_args(argv)
-    from jaxsim.control import walking as W
+    from jaxsim.control.plots import save_run
+    from jaxsim.control.run import run_walk
 
-    arrays, summary = W.run_walk(load(a.model), "flat", a.steps, wave_hand=not a.no_wave,
-                                 arm_compensation=not a.no_arm_compensation,
-                                 params=a.params, progress=not a.no_progress)
-    report(W.save_run(a.out, arrays, summary), summary)
+    arrays, summary = run_walk(load(a.model), "flat", a.steps, wave_hand=not a.no_wave,
+                               arm_compensation=not a.no_arm_compensation,
+                               params=a.params, progress=not a.no_progress)
+    report(save_run(a.out, arrays, summary), summary)
     return 1 if summary["fell"] else 0
 
 

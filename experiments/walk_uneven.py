@@ -18,16 +18,17 @@ def main(argv=None):
     p.add_argument("--only-one", action="store_true",
                    help="run only the selected arm mode (no comparison run)")
     a = p.parse_args(argv)
-    from jaxsim.control import walking as W
+    from jaxsim.control.plots import save_run
+    from jaxsim.control.run import run_walk
 
     loaded = load(a.model)
     modes = [not a.no_arm_compensation] if a.only_one else [True, False]
     results = {}
     for comp in modes:
-        arrays, summary = W.run_walk(loaded, "uneven", a.steps, arm_compensation=comp,
-                                     params=a.params, progress=not a.no_progress)
+        arrays, summary = run_walk(loaded, "uneven", a.steps, arm_compensation=comp,
+                                   params=a.params, progress=not a.no_progress)
         name = "arm_compensation" if comp else "no_arm_compensation"
-        report(W.save_run(Path(a.out) / name, arrays, summary), summary)
+        report(save_run(Path(a.out) / name, arrays, summary), summary)
         results[name] = summary
     if len(results) == 2:
         on, off = results["arm_compensation"], results["no_arm_compensation"]

@@ -270,27 +270,29 @@ def _scenario_params(args) -> dict:
 
 
 def cmd_walk(args) -> int:
-    from jaxsim.control import walking
+    from jaxsim.control.plots import plot_walk
+    from jaxsim.control.run import run_walk
 
     _check_out_dir(args.out)
     params = _scenario_params(args)
     loaded = _load(args.model)
-    arrays, summary = walking.run_walk(loaded, terrain=args.terrain, steps=args.steps,
-                                       wave_hand=args.wave_hand,
-                                       arm_compensation=not args.no_arm_compensation,
-                                       params=params, progress=not args.quiet)
-    _scenario_outputs(args.out, arrays, summary, walking.plot_walk)
+    arrays, summary = run_walk(loaded, terrain=args.terrain, steps=args.steps,
+                               wave_hand=args.wave_hand,
+                               arm_compensation=not args.no_arm_compensation,
+                               params=params, progress=not args.quiet)
+    _scenario_outputs(args.out, arrays, summary, plot_walk)
     return 0
 
 
 def cmd_push(args) -> int:
-    from jaxsim.control import walking
+    from jaxsim.control.plots import plot_push
+    from jaxsim.control.push import run_push
 
     _check_out_dir(args.out)
     params = _scenario_params(args)
     loaded = _load(args.model)
-    arrays, summary = walking.run_push(loaded, params=params, progress=not args.quiet)
-    _scenario_outputs(args.out, arrays, summary, walking.plot_push)
+    arrays, summary = run_push(loaded, params=params, progress=not args.quiet)
+    _scenario_outputs(args.out, arrays, summary, plot_push)
     return 0
 
 

@@ -187,19 +187,27 @@ class Topology:
         mask = self.body_dof_mask
         limbs = []
         for root in self.subtree_roots:
-            bodies = [b for b in range(self.nbody) if self._is_in_subtree(b, root)]
+            bodies = [b for b in range(self.nbody) if self.is_in_subtree(b, root)]
             dofs = sorted({int(k) for b in bodies for k in np.flatnonzero(mask[b])} -
                           set(range(6 if self.floating_base else 0)))
             if dofs:
                 limbs.append((self.body_names[root], tuple(dofs)))
         return tuple(limbs)
 
-    def _is_in_subtree(self, b: int, root: int) -> bool:
+    def is_in_subtree(self, b: int, root: int) -> bool:
+        """Whether body ``b`` is ``root`` or one of its descendants."""
         while b > 0:
             if b == root:
                 return True
             b = self.body_parent[b]
         return False
+
+    def dof_qpos_index(self, d: int) -> int:
+        """Index in ``qpos`` of the coordinate that velocity dof ``d`` moves (a hinge or
+        slide joint's only one; for a free or ball joint, the position / quaternion slot
+        at the same offset from the joint's first address)."""
+        j = self.dof_joint[d]
+        return int(self.joint_qadr[j] + (d - self.joint_dadr[j]))
 
 
 def pytree_dataclass(cls=None, *, meta=()):

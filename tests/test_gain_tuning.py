@@ -16,7 +16,7 @@ import pytest
 
 from jaxsim import runfile
 from jaxsim.control import gain_tuning as G
-from jaxsim.control import walking
+from jaxsim.control.run import walk_gains
 from jaxsim.load import load_mjmodel
 
 GAINS = ("com_kp", "w_com", "zmp_k")
@@ -52,7 +52,7 @@ def test_tuning_outputs(tuned):
     run = runfile.read_run(out / "trajectory.npz")
     assert run["qpos"].shape[0] == len(run["time"]) > 100
     assert (out / "loss.png").stat().st_size > 1000
-    g = walking.walk_gains(str(out / "params.json"))
+    g = walk_gains(str(out / "params.json"))
     assert float(g.zmp_k) == pytest.approx(s["params_final"]["zmp_k"], rel=1e-6)
 
 

@@ -1,4 +1,4 @@
-"""The paper's section-V scenarios at test length (jaxsim.control.walking):
+"""The paper's section-V scenarios at test length (jaxsim.control.run, jaxsim.control.push):
 
 (a) flat ground, waving the right hand: no fall, distance ≈ steps × step length (10 %),
     measured ZMP ≥ 1 cm inside the support polygon for ≥ 95 % of stance time;
@@ -16,7 +16,9 @@ import numpy as np
 import pytest
 
 from jaxsim import runfile
-from jaxsim.control import walking as W
+from jaxsim.control.plots import save_run
+from jaxsim.control.push import PushParams, run_push
+from jaxsim.control.run import run_walk
 from jaxsim.load import load_mjmodel
 
 STEPS = 4
@@ -29,12 +31,12 @@ def loaded():
 
 @pytest.fixture(scope="module")
 def flat(loaded):
-    return W.run_walk(loaded, "flat", STEPS, wave_hand=True, progress=False)
+    return run_walk(loaded, "flat", STEPS, wave_hand=True, progress=False)
 
 
 @pytest.fixture(scope="module")
 def uneven(loaded):
-    return {comp: W.run_walk(loaded, "uneven", STEPS, arm_compensation=comp, progress=False)
+    return {comp: run_walk(loaded, "uneven", STEPS, arm_compensation=comp, progress=False)
             for comp in (True, False)}
 
 
@@ -67,7 +69,7 @@ def test_flat_walk_outputs(flat, tmp_path):
             "zmp_margin_min_m", "zmp_tracking_rms_m", "com_tracking_rms_m",
             "yaw_moment_rms_nm", "hand_wave_amplitude_rad", "sim_time_s", "wall_time_s")
     assert all(k in s for k in keys)
-    out = W.save_run(tmp_path, arrays, s)
+    out = save_run(tmp_path, arrays, s)
     back = runfile.read_run(out["trajectory"])
     for k in runfile.WALKING:
         assert k in back
@@ -90,8 +92,8 @@ def test_uneven_walk_and_arm_compensation(uneven):
 
 
 def test_push_box(loaded):
-    push = W.PushParams(steps=2, t_push=3.0, push_travel=0.3, t_rest=0.5)
-    arrays, s = W.run_push(loaded, progress=False, push=push)
+    push = PushParams(steps=2, t_push=3.0, push_travel=0.3, t_rest=0.5)
+    arrays, s = run_push(loaded, progress=False, push=push)
     _no_fall(arrays, s)
     assert s["object_displacement_m"] > 0.15, s
     # the box slid: the hand pushed against its friction (μ m g = 24.5 N, less the lift)
@@ -102,6 +104,6 @@ def test_push_box(loaded):
 def test_weak_motors_fall_is_reported(loaded):
     """Motors limited to ±5 N m cannot hold the robot: it must be reported as fallen."""
     weak = {"actuator": {"torque_limit": [[-5.0, 5.0]] * 23}}
-    _, s = W.run_walk(loaded, "flat", STEPS, progress=False, params=weak)
+    _, s = run_walk(loaded, "flat", STEPS, progress=False, params=weak)
     assert s["fell"]
     assert s["steps_completed"] < STEPS

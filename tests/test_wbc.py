@@ -13,7 +13,9 @@ import pytest
 
 from jaxsim import kinematics
 from jaxsim.control import plan as plan_lib
-from jaxsim.control import walking as W
+from jaxsim.control.plan import default_gait, make_plan, standing_plan
+from jaxsim.control.robot_scene import make_setup
+from jaxsim.control.run import simulate_walk
 from jaxsim.control import wbc
 from jaxsim.load import load_mjmodel
 
@@ -27,14 +29,14 @@ def loaded():
 
 @pytest.fixture(scope="module")
 def setup(loaded):
-    return W.make_setup(loaded)
+    return make_setup(loaded)
 
 
 def _stand_command(setup, dtype=F32, contact=(1.0, 1.0)):
     """Zero commanded accelerations at the start pose (the walking layer's standing plan at
     t = 0, i.e. CoM and feet where they are)."""
-    gait = W.default_gait(4)
-    plan = W.standing_plan(setup, W.make_plan(setup, gait))
+    gait = default_gait(4)
+    plan = standing_plan(setup, make_plan(setup, gait))
     cmd = plan_lib.command(setup.rmap, plan, 0.0)
     cmd = cmd.replace(contact=jnp.asarray(contact, cmd.contact.dtype))
     return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), cmd)
@@ -95,7 +97,7 @@ def test_swing_foot_carries_no_force(setup, solve32):
 
 @pytest.fixture(scope="module")
 def setup64(loaded):
-    return W.make_setup(loaded, dtype=jnp.float64)
+    return make_setup(loaded, dtype=jnp.float64)
 
 
 def test_fixed_iterations_converge(setup, setup64, solve32):
@@ -156,9 +158,9 @@ def test_gradients_reach_the_gains(setup64):
 
 def test_standing_holds_still_for_5_s(setup):
     """Zero commanded accelerations: the base does not drift over 5 s."""
-    gait = W.default_gait(4)
-    plan = W.standing_plan(setup, W.make_plan(setup, gait))
-    logs, health, _ = W.simulate_walk(setup, wbc.default_gains(F32), plan, 5.0, progress=False)
+    gait = default_gait(4)
+    plan = standing_plan(setup, make_plan(setup, gait))
+    logs, health, _ = simulate_walk(setup, wbc.default_gains(F32), plan, 5.0, progress=False)
     q = logs["qpos"]
     assert not bool(health.diverged)
     drift = np.linalg.norm(q[-1, :3] - np.asarray(setup.state0.qpos[:3]))

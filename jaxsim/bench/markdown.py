@@ -465,9 +465,6 @@ def report(results_dir) -> str:
     w = load("walking")
     if w:
         out.append("\n### Walking controller\n")
-        if w.get("pending"):
-            out.append(f"pending: {w['pending']}")
-        else:
-            out.append(f"- {env_line(w['env'])}; config {json.dumps(w['config'])}\n")
-            out.append(markdown_walking(w))
+        out.append(f"- {env_line(w['env'])}; config {json.dumps(w['config'])}\n")
+        out.append(markdown_walking(w))
     return "\n".join(out) + "\n"

@@ -127,51 +127,33 @@ def table_throughput_mjx(batches=None, steps=None, *, threads: int = 1, budget_s
             "compile_threads": threads}
 
 
-def walking_available() -> str | None:
-    """None if ``jaxsim.control.walking`` offers a runnable controller, else why not."""
-    try:
-        import importlib
-
-        w = importlib.import_module("jaxsim.control.walking")
-    except Exception as e:  # noqa: BLE001
-        return f"jaxsim.control.walking not importable ({type(e).__name__}: {e})"
-    missing = [n for n in ("walk_setup", "walk_gains", "make_plan",
-                           "CONTROL_EVERY", "DT") if not hasattr(w, n)]
-    if missing:
-        return f"jaxsim.control.walking lacks {', '.join(missing)}"
-    return None
-
-
 def table_walking(batches=None, steps=None, *, threads: int = 1, budget_s: float = 2.0,
                   sigma: float = 1e-3, iterations: int | None = None,
                   walk_steps: int = 4) -> dict:
-    """Physics + the walking controller (:mod:`jaxsim.control.walking`: reference sampling
+    """Physics + the walking controller (:mod:`jaxsim.control.closed_loop`: reference sampling
     and the whole-body QP every control period) per physics step, next to the same scene
     with zero torque; flat ground, built-in humanoid, the walking set-up's contact points."""
-    why = walking_available()
-    if why is not None:
-        return {"table": "walking", "pending": why, "rows": []}
     import jax
 
-    from jaxsim.control import closed_loop
-    from jaxsim.control import walking as W
-    from jaxsim.control import wbc
+    from jaxsim.control import closed_loop, wbc
+    from jaxsim.control.plan import make_plan
+    from jaxsim.control.run import walk_gains, walk_setup
     from jaxsim.integrate import rollout
     from jaxsim.load import load_mjmodel
 
     plat = platform_kind()
     batches = tuple(batches or ((1, 1024, 4096, 16384) if plat == "gpu" else (1, 128)))
     if iterations is None:
-        iterations = int(getattr(wbc, "QP_ITERATIONS", 40))
+        iterations = wbc.QP_ITERATIONS
     loaded = load_mjmodel("humanoid")
-    setup, gait, _ = W.walk_setup(loaded, "flat", walk_steps)
-    gains = W.walk_gains()
-    plan = W.make_plan(setup, gait)
+    setup, gait, _ = walk_setup(loaded, "flat", walk_steps)
+    gains = walk_gains()
+    plan = make_plan(setup, gait)
     controller = closed_loop.wbc_controller(setup.model, setup.rmap, iterations)
     sensors = closed_loop.walking_sensors(setup.rmap)
     cs0 = wbc.initial_state(setup.model, setup.rmap)
-    every = int(W.CONTROL_EVERY)
-    dt = float(W.DT)
+    every = closed_loop.CONTROL_EVERY
+    dt = closed_loop.DT
 
     def make(n_steps, walking):
         n_control = n_steps // every

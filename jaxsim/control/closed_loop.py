@@ -2,12 +2,12 @@
 
 :func:`walk_rollout` is ``(gains, plan, scene, initial state) -> (final state, logs)``:
 every control period (:data:`CONTROL_EVERY` physics steps of :data:`DT`) the plan is
-sampled into a :class:`~jaxsim.control.wbc.WBCCommand` (:func:`jaxsim.control.walking.
+sampled into a :class:`~jaxsim.control.wbc.WBCCommand` (:func:`jaxsim.control.plan.
 command`), the whole-body QP turns it into motor torques, and the physics runs with the
 torques held. It is a pure function of array leaves: ``jax.vmap`` over gains, plans,
 scenes (terrain, contact law, shoves), models (link masses) or states runs a batch, and
 ``jax.grad`` / ``jax.jvp`` reach every one of them. The walking scenarios
-(:mod:`jaxsim.control.walking`), gain tuning (:mod:`jaxsim.control.gain_tuning`) and
+(:mod:`jaxsim.control.run`, :mod:`jaxsim.control.push`), gain tuning (:mod:`jaxsim.control.gain_tuning`) and
 sweeps call it.
 
 The controller may see another model than the physics (``controller_model``): a link

@@ -47,7 +47,12 @@ import numpy as np
 
 from jaxsim import actuator, kinematics
 from jaxsim import terrain as terrain_lib
-from jaxsim.control import closed_loop, walking, wbc
+from jaxsim.control import closed_loop, wbc
+from jaxsim.control.metrics import FALL_BASE_HEIGHT, GROUND_NORMAL_Z, walk_run_arrays
+from jaxsim.control.plan import default_gait, make_plan, split_controller_params
+from jaxsim.control.robot_scene import (WalkSetup, add_blocks, make_setup, measured_feet,
+                                        uneven_blocks)
+from jaxsim.control.run import initial_controller_state, walk_gains
 from jaxsim.control import reference as ref_lib
 from jaxsim.control.plan import command
 from jaxsim.tune import TuneInputError
@@ -59,7 +64,7 @@ DEFAULT_GAINS = ("com_kp", "com_kd", "dcm_k", "zmp_k", "swing_kp", "swing_kd", "
 LOSS_WEIGHTS = {"zmp": 1.0, "com": 1.0, "effort": 0.1, "fall": 10.0}
 FALL_MARGIN_HEIGHT = 0.55
 """Base height above the feet (m) below which the fall penalty grows (the fall check's
-threshold is :data:`jaxsim.control.walking.FALL_BASE_HEIGHT`, 0.45 m)."""
+threshold is :data:`jaxsim.control.FALL_BASE_HEIGHT`, 0.45 m)."""
 FALL_WIDTH = 0.02
 SUPPORT_FORCE = 20.0
 """Vertical sole force (N) above which a period counts for the ZMP error (a smooth step of
@@ -110,8 +115,8 @@ class Task:
 
     Attributes:
       loaded: the robot's model alone; blocks: the blocks' layout ``[(x0, x1, y0, y1,
-        h), ...]`` (:func:`jaxsim.control.walking.uneven_blocks`; heights per condition).
-      setup: :class:`jaxsim.control.walking.WalkSetup` of the robot on the blocks.
+        h), ...]`` (:func:`jaxsim.control.uneven_blocks`; heights per condition).
+      setup: :class:`jaxsim.control.WalkSetup` of the robot on the blocks.
       gait: the walk's :class:`~jaxsim.control.reference.GaitParams`.
       spread: :class:`Spread`. t0: start of the horizon (s); n_control: its periods.
       window: periods per truncation window (``n_control``: none).
@@ -120,7 +125,7 @@ class Task:
 
     loaded: object
     blocks: tuple
-    setup: walking.WalkSetup
+    setup: WalkSetup
     gait: ref_lib.GaitParams
     spread: Spread
     t0: float
@@ -142,15 +147,15 @@ class Prepared:
 
 
 def block_terrain(terrain, heights):
-    """The terrain with its world boxes (the blocks of :func:`jaxsim.control.walking.
-    add_blocks`, z ∈ [−0.05, h] world) at ``heights`` (NB,) m; traceable in ``heights``."""
+    """The terrain with its world boxes (the blocks of
+    :func:`jaxsim.control.robot_scene.add_blocks`, z ∈ [−0.05, h] world) at ``heights`` (NB,) m; traceable in ``heights``."""
     base = 0.05
     centre = terrain.box_center.at[:, 2].set(0.5 * (heights - base))
     half = terrain.box_half.at[:, 2].set(0.5 * (heights + base))
     return terrain.replace(box_center=centre, box_half=half)
 
 
-def physics_of(setup: walking.WalkSetup, cond: Conditions, spread: Spread):
+def physics_of(setup: WalkSetup, cond: Conditions, spread: Spread):
     """``(model, scene)`` of the physics under one condition (unbatched leaves)."""
     model, scene = setup.model, setup.scene
     m = model.replace(body_mass=model.body_mass * cond.mass_scale,
@@ -170,7 +175,7 @@ def physics_of(setup: walking.WalkSetup, cond: Conditions, spread: Spread):
                             shoves=shove)
 
 
-def sample_conditions(setup: walking.WalkSetup, spread: Spread, n: int, seed: int,
+def sample_conditions(setup: WalkSetup, spread: Spread, n: int, seed: int,
                       shove_window: tuple[float, float]) -> Conditions:
     """``n`` conditions drawn from ``spread`` (numpy ``default_rng(seed)``); shove times
     uniform in ``shove_window`` (s)."""
@@ -228,7 +233,7 @@ def tuning_log(rmap: wbc.RobotMap):
         limit = jnp.maximum(jnp.abs(rmap.tau_limit[:, 1]), 1e-9) / rmap.gear
         effort = jnp.mean((info.ctrl / limit) ** 2)
         fall = np.asarray(scene.points.fall, int)
-        grounded = jnp.any(c.active[fall] & (c.normal[fall, 2] > walking.GROUND_NORMAL_Z)
+        grounded = jnp.any(c.active[fall] & (c.normal[fall, 2] > GROUND_NORMAL_Z)
                            & (c.force[fall, 2] > 0))
         out = closed_loop.contact_log(model, scene, state, info)
         out.update(zmp=zmp, support=total, com=com, base_height=base_h, effort=effort,
@@ -276,9 +281,9 @@ def condition_losses(logs: dict) -> dict:
 
 def fell(logs: dict, health) -> jax.Array:
     """The walking fall check on a horizon: base within
-    :data:`~jaxsim.control.walking.FALL_BASE_HEIGHT` of the feet, a fall-check point on
+    :data:`~jaxsim.control.FALL_BASE_HEIGHT` of the feet, a fall-check point on
     the ground, or divergence (bool)."""
-    return (jnp.any(logs["base_height"] < walking.FALL_BASE_HEIGHT)
+    return (jnp.any(logs["base_height"] < FALL_BASE_HEIGHT)
             | jnp.any(logs["fall_ground"]) | health.diverged)
 
 
@@ -343,14 +348,14 @@ def _warm_start(setup_model, scene, rmap, gains, plan, state, cstate, n_control:
     return st, cs, hl
 
 
-def prepare(task_setup: walking.WalkSetup, gait, spread: Spread, conds: Conditions, t0: float,
+def prepare(task_setup: WalkSetup, gait, spread: Spread, conds: Conditions, t0: float,
             gains: wbc.WBCGains, seed: int) -> Prepared:
     """Plans (footholds on each condition's blocks), start states at ``t0`` (the default
     ``gains`` walked there under each condition, then velocity noise) and QP warm
     starts."""
     setup = task_setup
     S = ref_lib.num_swings(gait)
-    plan0 = walking.make_plan(setup, gait)
+    plan0 = make_plan(setup, gait)
     xy = plan0.ref.footsteps.footholds[:, :2]
     plans, states, cstates = [], [], []
     n0 = round(t0 / closed_loop.DT / closed_loop.CONTROL_EVERY)
@@ -360,8 +365,8 @@ def prepare(task_setup: walking.WalkSetup, gait, spread: Spread, conds: Conditio
         model, scene = physics_of(setup, cond, spread)
         h = foothold_heights(scene.terrain, xy)
         assert h.shape[0] == S
-        plan = walking.make_plan(setup, gait, foothold_heights=h)
-        cs0 = walking.initial_controller_state(setup, gains, plan)
+        plan = make_plan(setup, gait, foothold_heights=h)
+        cs0 = initial_controller_state(setup, gains, plan)
         st, cs, hl = _warm_start(model, scene, setup.rmap, gains, plan, setup.state0, cs0,
                                  n_control=n0)
         if bool(hl.diverged):
@@ -385,13 +390,13 @@ def make_task(loaded, *, horizon_steps: int = 2, train: int = 8, heldout: int = 
         raise TuneInputError("--horizon-steps, --train and --heldout must be >= 1")
     spread = spread or Spread()
     params = params or {}
-    _, gait_kw = walking.split_controller_params(params.get("controller"))
-    gait = walking.default_gait(horizon_steps, **gait_kw)
+    _, gait_kw = split_controller_params(params.get("controller"))
+    gait = default_gait(horizon_steps, **gait_kw)
     gait = gait.replace(swing_clearance=max(float(gait.swing_clearance), 0.07))
-    base = walking.make_setup(loaded, params)
-    x0 = float(walking.measured_feet(base)[:, 0].mean())
-    blocks = walking.uneven_blocks(horizon_steps, float(gait.step_length), x0)
-    setup = walking.make_setup(walking.add_blocks(loaded, blocks), params)
+    base = make_setup(loaded, params)
+    x0 = float(measured_feet(base)[:, 0].mean())
+    blocks = uneven_blocks(horizon_steps, float(gait.step_length), x0)
+    setup = make_setup(add_blocks(loaded, blocks), params)
     if setup.scene.terrain.num_boxes != len(blocks):
         raise TuneInputError("the model's own world boxes would be moved as blocks: gain "
                              "tuning needs a model whose only world boxes are the blocks")
@@ -403,7 +408,7 @@ def make_task(loaded, *, horizon_steps: int = 2, train: int = 8, heldout: int = 
     n_control = round((t_end - t0) / period)
     win = n_control if not np.isfinite(window) else max(1, round(window / period))
     n_control = -(-n_control // win) * win
-    gains = walking.walk_gains(params)
+    gains = walk_gains(params)
     shove_window = (t_first, t_end - 0.3)
     tr = sample_conditions(setup, spread, train, seed, shove_window)
     ho = sample_conditions(setup, spread, heldout, seed + 1, shove_window)
@@ -454,7 +459,7 @@ def run_tuning(loaded, names=DEFAULT_GAINS, *, out_dir, train: int = 8, heldout:
 
     out = Path(out_dir)
     params = {k: dict(v) for k, v in (params or {}).items()}
-    defaults = walking.walk_gains(params)
+    defaults = walk_gains(params)
     to_gains, x0, log_scaled = gain_parameters(tuple(names), defaults)
     t_start = _time.perf_counter()
     task = make_task(loaded, horizon_steps=horizon_steps, train=train, heldout=heldout,
@@ -532,6 +537,6 @@ def _run_arrays(task: Task, logs: dict, health) -> dict:
     keys = ("time", "qpos", "qvel", "contact_force", "contact_pos", "contact_active",
             "contact_normal_z")
     blocks = [b[:4] + (float(h),) for b, h in zip(task.blocks, cond.block_height)]
-    shown = dataclasses.replace(setup, loaded=walking.add_blocks(task.loaded, blocks),
+    shown = dataclasses.replace(setup, loaded=add_blocks(task.loaded, blocks),
                                 model=model, scene=scene)
-    return walking.walk_run_arrays(shown, plan, {k: pick(logs)[k] for k in keys}, pick(health))
+    return walk_run_arrays(shown, plan, {k: pick(logs)[k] for k in keys}, pick(health))

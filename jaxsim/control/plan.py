@@ -4,15 +4,18 @@ A :class:`WalkPlan` is one pytree of array leaves: the walking reference
 (:mod:`jaxsim.control.reference`: footsteps, ZMP, preview-control CoM, swing feet) plus
 the joint, torso, CoM-offset and hand schedules. :func:`command` samples it at a time into
 the :class:`~jaxsim.control.wbc.WBCCommand` of one control tick. Plans are built from a
-robot's set-up by :func:`jaxsim.control.walking.make_plan`.
+robot's set-up by :func:`make_plan` (a walk) and :func:`standing_plan` (standing still);
+:func:`default_gait` is the built-in humanoid's gait.
 """
 
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxsim.control import reference, wbc
+from jaxsim.control.robot_scene import WalkSetup, hand_arm_mask, measured_feet, start_kinematics
 from jaxsim.types import pytree_dataclass
 
 # --------------------------------------------------------------------------------------
@@ -152,3 +155,118 @@ def command(rmap: wbc.RobotMap, plan: WalkPlan, t) -> wbc.WBCCommand:
         joint_weight=jw, yaw_compensation=plan.yaw_compensation,
         hand_pos=hp.reshape(2, 3), hand_vel=hv.reshape(2, 3), hand_acc=ha.reshape(2, 3),
         hand_weight=hw, hand_force=hf.reshape(2, 3), hand_select=hs.reshape(2, 3))
+
+
+# --------------------------------------------------------------------------------------
+# Building plans from a robot's set-up
+# --------------------------------------------------------------------------------------
+
+REF_DT = 0.005
+"""Sample period of the walking reference grid (s)."""
+
+GAIT_KEYS = ("step_length", "step_width", "ss_duration", "ds_duration", "com_height",
+             "swing_clearance", "final_hold")
+
+
+def split_controller_params(values: dict | None):
+    """A parameter file's ``controller`` section split into (gain overrides, gait
+    overrides): gait names are :data:`GAIT_KEYS`, the rest must be
+    :class:`~jaxsim.control.wbc.WBCGains` names."""
+    values = dict(values or {})
+    gait = {k: values.pop(k) for k in list(values) if k in GAIT_KEYS}
+    return values, gait
+
+
+def make_plan(setup: WalkSetup, gait: reference.GaitParams, *, wave_hand=False,
+              arm_compensation=False, num_samples: int | None = None, terrain_fn=None,
+              foothold_heights=None, torso=None, com_offset=None, hand_pos=None,
+              hand_weight=None, hand_force=None, hand_select=None, q_offset=None,
+              dtype=jnp.float32) -> WalkPlan:
+    """The :class:`WalkPlan` of a walk from the robot's measured start feet and CoM.
+
+    Footholds follow ``terrain_fn(x, y) -> z`` (a Python callable: each new one compiles
+    the footstep planner once) or, given instead, ``foothold_heights`` (S,) m (an array:
+    plans of many terrains of one layout share one compilation)."""
+    m, rm = setup.model, setup.rmap
+    feet = measured_feet(setup)
+    ground = feet[:, 2].copy()
+    kin = start_kinematics(setup)
+    com = np.asarray(wbc.robot_com(m, rm, kin)[0], np.float64)
+    sl = jnp.asarray(np.concatenate([feet[0, :2], [ground[0], feet[0, 3]]]), dtype)
+    sr = jnp.asarray(np.concatenate([feet[1, :2], [ground[1], feet[1, 3]]]), dtype)
+    fs = reference.footstep_plan(gait, sl, sr, terrain_fn)
+    if foothold_heights is not None:
+        fs = fs.replace(footholds=fs.footholds.at[:, 2].set(
+            jnp.asarray(foothold_heights, fs.footholds.dtype)))
+    ref = reference.walking_reference(gait, fs, REF_DT, num_samples=num_samples)
+    topo = m.topo
+    qa = np.asarray([topo.dof_qpos_index(d) for d in rm.joint_dofs])
+    q0 = np.asarray(setup.state0.qpos, np.float64)[qa]
+    nj = rm.num_joints
+    parts = setup.parts
+    arm = set(parts["arm_joints"])
+    swing = set(parts["swing_arm_joints"])
+    wj = np.full(nj, 0.02)
+    for i, n in enumerate(rm.joint_names):
+        if n in arm:
+            wj[i] = 0.05 if (arm_compensation and n in swing) else 1.0
+    pose = np.zeros(nj)
+    wdir = np.zeros(nj)
+    if wave_hand:
+        for n, v in parts["wave_joints"].items():
+            i = rm.joint_index(n)
+            pose[i] = v - q0[i]
+            wj[i] = 1.0
+        wdir[rm.joint_index(parts["wave_joint"])] = 1.0
+    f = lambda x: jnp.asarray(x, dtype)
+    z6 = np.zeros(6)
+    return WalkPlan(
+        ref=ref, com_start=f(com), com_blend=f(1.0),
+        com_offset=com_offset if com_offset is not None else constant_schedule(np.zeros(3),
+                                                                                dtype),
+        q_nominal=f(q0), joint_weight=f(wj), wave_pose=f(pose), wave_dir=f(wdir),
+        wave_amp=f(0.35), wave_freq=f(1.0), wave_on=f(1.0 if wave_hand else 0.0),
+        wave_t0=f(0.2), wave_rise=f(1.2), yaw_compensation=f(1.0 if arm_compensation else 0.0),
+        torso=torso if torso is not None else constant_schedule(np.zeros(3), dtype),
+        hand_pos=hand_pos if hand_pos is not None else constant_schedule(z6, dtype),
+        hand_weight=hand_weight if hand_weight is not None else constant_schedule(
+            np.zeros(2), dtype),
+        hand_force=hand_force if hand_force is not None else constant_schedule(z6, dtype),
+        hand_select=hand_select if hand_select is not None else constant_schedule(z6, dtype),
+        q_offset=q_offset if q_offset is not None else constant_schedule(np.zeros(nj), dtype),
+        hand_arm_mask=f(hand_arm_mask(setup)))
+
+
+def standing_plan(setup: WalkSetup, like: WalkPlan) -> WalkPlan:
+    """A plan with the shapes of ``like`` that holds the start pose: CoM at its measured
+    position, both feet at their measured sole centres in contact, zero commanded velocity
+    and acceleration everywhere (no height blend, no wave, no hand task)."""
+    m, rm = setup.model, setup.rmap
+    ref = like.ref
+    T = ref.num_samples
+    dt = ref.com.dtype
+    kin = start_kinematics(setup)
+    com = wbc.robot_com(m, rm, kin)[0].astype(dt)
+    feet = jnp.asarray(measured_feet(setup), dt)
+    rep = lambda x: jnp.broadcast_to(jnp.asarray(x, dt), (T,) + jnp.shape(x))
+    zero = lambda n: jnp.zeros((T, n), dt)
+    mid = 0.5 * (feet[0, :2] + feet[1, :2])
+    ref = ref.replace(zmp=rep(mid), zmp_z=rep(0.5 * (feet[0, 2] + feet[1, 2])), com=rep(com),
+                      com_vel=zero(3), com_acc=zero(3), zmp_cart=rep(com[:2]),
+                      dcm=rep(com[:2]), left=rep(feet[0]), right=rep(feet[1]),
+                      left_vel=zero(4), right_vel=zero(4), left_acc=zero(4),
+                      right_acc=zero(4), contact=jnp.ones((T, 2), dt),
+                      phase=jnp.zeros_like(ref.phase), cycle=jnp.zeros_like(ref.cycle))
+    return like.replace(ref=ref, com_start=com, wave_on=jnp.zeros((), dt),
+                        yaw_compensation=jnp.zeros((), dt),
+                        hand_weight=constant_schedule(np.zeros(2), dt),
+                        hand_select=constant_schedule(np.zeros(6), dt))
+
+
+def default_gait(steps: int, **overrides) -> reference.GaitParams:
+    """The walking gait of the built-in humanoid: 0.14 m steps, SS 0.7 s, DS 0.15 s, feet
+    0.18 m apart (the hips' spacing), CoM 0.74 m above the support."""
+    kw = {"step_length": 0.14, "step_width": 0.18, "ss_duration": 0.7, "ds_duration": 0.15,
+          "com_height": 0.74, "swing_clearance": 0.05, "init_hold": 1.6, "final_hold": 1.0}
+    kw.update(overrides)
+    return reference.GaitParams(n_steps=int(steps), **kw)

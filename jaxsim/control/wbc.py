@@ -291,7 +291,7 @@ def robot_map(model: Model, points, feet: Sequence[str] = ("l_foot", "r_foot"),
         model.actuator_gear, np.float64)[:, None]
     lim = np.sort(lim, axis=1)
     lim = np.where(np.isfinite(lim), lim, np.sign(lim) * 1e6)
-    robot = tuple(b for b in range(1, topo.nbody) if topo._is_in_subtree(b, 1))
+    robot = tuple(b for b in range(1, topo.nbody) if topo.is_in_subtree(b, 1))
     f = lambda a: jnp.asarray(a, dtype)
     return RobotMap(f(sole), f(sole.mean(1)), f(np.asarray(hand_points, np.float64)), f(lim),
                     f(np.asarray(model.actuator_gear)), fb, hb, 1, act_dofs, joint_dofs,
@@ -606,7 +606,7 @@ def build_qp(model: Model, rmap: RobotMap, gains: WBCGains, cmd: WBCCommand, qpo
          gains.w_torso)
 
     # ---- joints (arms, posture)
-    qa = np.asarray([_qadr_of_dof(topo, d) for d in jd])
+    qa = np.asarray([topo.dof_qpos_index(d) for d in jd])
     Jq = jnp.zeros((nj, nv), dt).at[np.arange(nj), jd].set(1.0)
     a_q = cmd.qdd_ref + gains.joint_kd * (cmd.qd_ref - qvel[jd]) + gains.joint_kp * (
         cmd.q_ref - qpos[qa])
@@ -730,7 +730,3 @@ def _robot_dof_mask(topo, rmap: RobotMap) -> np.ndarray:
     mask = np.asarray(topo.body_dof_mask)[np.asarray(rmap.robot_bodies)]
     return (mask.sum(0) > 0).astype(np.float64)
 
-
-def _qadr_of_dof(topo, d: int) -> int:
-    j = topo.dof_joint[d]
-    return int(topo.joint_qadr[j] + (d - topo.joint_dadr[j]))

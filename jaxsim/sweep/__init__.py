@@ -10,7 +10,7 @@ Parameters (:func:`parameters`, ``jaxsim sweep --list-params``): the contact law
 (``stiffness`` N/m, ``damping`` N s/m, ``mu_static``, ``mu_dynamic``: the value on every
 point, as ``jaxsim simulate``'s flags), every :class:`~jaxsim.control.wbc.WBCGains` field
 by name (walk, push; a vector gain gets the value on every axis), the gait
-(:data:`jaxsim.control.walking.GAIT_KEYS`, walk), ``mass_scale`` (every robot link's mass
+(:data:`jaxsim.control.plan.GAIT_KEYS`, walk), ``mass_scale`` (every robot link's mass
 and inertia, physics only: the controller plans with the nominal model) and
 ``mass_scale:BODY`` (one body), ``block_height`` (m, the highest of the uneven blocks, which start
 under the third step; the others keep their ratios), ``slope`` (rad, the floor plane tilted about world y, rising
@@ -21,7 +21,7 @@ the sweep's seed and the rollout's index), and for ``drop`` the release ``drop_h
 
 Scenarios: ``drop`` (the model at rest released ``drop_height`` above its start, zero
 torque, its own timestep; logged every physics step), ``walk`` (the walking controller of
-:mod:`jaxsim.control.walking`, ``jaxsim walk``'s gait and gains, flat or uneven terrain,
+:mod:`jaxsim.control.run`, ``jaxsim walk``'s gait and gains, flat or uneven terrain,
 200 Hz logs) and ``push`` (``jaxsim push``'s walk to a free box and push). Metrics per
 rollout (:data:`METRICS`: DESIGN.md's :data:`METRIC_COLUMNS` in every scenario, then the
 scenario's own) are computed inside the program from the logs, so only scalars leave the

@@ -65,7 +65,8 @@ class Param:
 
 def parameters() -> dict:
     """``{name: Param}`` of every sweepable parameter (``mass_scale:BODY`` is a pattern)."""
-    from jaxsim.control import walking, wbc
+    from jaxsim.control import wbc
+    from jaxsim.control.plan import GAIT_KEYS, default_gait
 
     allsc, legged = SCENARIOS, ("walk", "push")
     out = [Param("stiffness", "N/m", "1e5", allsc), Param("damping", "N s/m", "500", allsc),
@@ -77,8 +78,8 @@ def parameters() -> dict:
            Param("shove_force", "N", "0", allsc), Param("shove_time", "s", "2.1", allsc),
            Param("shove_direction", "rad", "1.5708 (+y)", allsc, None),
            Param("noise", "rad/s, m/s", "0", allsc), Param("drop_height", "m", "0.05", ("drop",))]
-    gait = walking.default_gait(1)
-    for k in walking.GAIT_KEYS:
+    gait = default_gait(1)
+    for k in GAIT_KEYS:
         unit = "s" if k.endswith(("duration", "hold")) else "m"
         out.append(Param(k, unit, f"{float(getattr(gait, k)):g}", ("walk",), 0.0,
                          k in ("ss_duration", "ds_duration", "com_height")))

@@ -40,7 +40,7 @@ def chunk_size(program: Program, n_rollouts: int, n_devices: int, backend: str,
         why += f"; all {n_rollouts} rollouts fit"
     if backend == "cpu" and program.max_chunk is not None and n > program.max_chunk:
         n, why = program.max_chunk, (f"the CPU cap of the walking program "
-                                     f"(walking.MAX_VMAP = {program.max_chunk})")
+                                     f"(jaxsim.control.run.MAX_VMAP = {program.max_chunk})")
     return max(n_devices, -(-n // n_devices) * n_devices), why
 
 

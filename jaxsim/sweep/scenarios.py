@@ -26,7 +26,7 @@ class Program:
     in the order of ``names``, ``eps`` (nv,) the rollout's standard normal draw),
     ``trajectory(values, eps) -> run-file arrays``, the horizon ``sim_seconds``, the
     estimated ``bytes_per_rollout`` and the chunk-size cap ``max_chunk`` on the CPU (None:
-    none; the walk's is :data:`jaxsim.control.walking.MAX_VMAP`, other backends ignore it)."""
+    none; the walk's is :data:`jaxsim.control.run.MAX_VMAP`, other backends ignore it)."""
 
     scenario: str
     names: tuple
@@ -117,7 +117,7 @@ def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
     import jax.numpy as jnp
 
     from jaxsim import contact, integrate, kinematics, runfile, sim
-    from jaxsim.control import walking
+    from jaxsim.control.metrics import GROUND_NORMAL_Z, MARGIN_INSIDE
     from jaxsim.model import from_mjmodel
     from jaxsim.types import JointType
 
@@ -152,7 +152,7 @@ def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
         total = jnp.sum(fz)
         cop = jnp.sum(fz[:, None] * c.position[:, :2], 0) / jnp.where(total > 0, total, 1.0)
         arm = c.position[:, :2] - cop[None]
-        grounded = (c.active[fall_pts] & (c.normal[fall_pts, 2] > walking.GROUND_NORMAL_Z)
+        grounded = (c.active[fall_pts] & (c.normal[fall_pts, 2] > GROUND_NORMAL_Z)
                     & (c.force[fall_pts, 2] > 0))
         return {"com": kinematics.center_of_mass(m, kin), "speed": jnp.max(jnp.abs(st.qvel)),
                 "force": jnp.linalg.norm(jnp.sum(c.force, 0)), "depth": jnp.max(c.depth),
@@ -194,7 +194,7 @@ def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
                "fall_time": fall_t, "diverged": health.diverged,
                "distance": jnp.linalg.norm(lg["com"][-1, :2] - com0[:2]),
                "zmp_in_support_fraction": jnp.where(
-                   jnp.any(sup), jnp.sum(sup & (lg["margin"] >= walking.MARGIN_INSIDE)) / nsup,
+                   jnp.any(sup), jnp.sum(sup & (lg["margin"] >= MARGIN_INSIDE)) / nsup,
                    0.0),
                "zmp_margin_min": jnp.where(jnp.any(sup),
                                            jnp.min(jnp.where(sup, lg["margin"], jnp.inf)), nan),
@@ -229,7 +229,7 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
     """The ``walk`` and ``push`` scenarios (module docstring): ``jaxsim walk``'s set-up
     (gains and gait from the parameter file, arm yaw compensation on) or ``jaxsim push``'s,
     from t = 0 (the standing phase included) for ``duration`` s or the whole walk of
-    ``steps`` steps (walk default 2; push: :class:`~jaxsim.control.walking.PushParams`'
+    ``steps`` steps (walk default 2; push: :class:`~jaxsim.control.push.PushParams`'
     steps); the physics sees the swept values, the controller plans with the nominal
     model; each rollout's plan is built in the program from its gait values and the
     terrain under its footholds."""
@@ -237,46 +237,52 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
     import jax.numpy as jnp
 
     from jaxsim import contact, runfile
-    from jaxsim.control import closed_loop, gain_tuning, walking, wbc
-    from jaxsim.control import reference as R
-    from jaxsim.control.plan import command
+    from jaxsim.control import closed_loop, gain_tuning, reference, wbc
+    from jaxsim.control.metrics import FALL_BASE_HEIGHT, MARGIN_INSIDE, walk_run_arrays
+    from jaxsim.control.plan import (GAIT_KEYS, REF_DT, command, default_gait, make_plan,
+                                     split_controller_params)
+    from jaxsim.control.push import PushParams, push_plan, push_setup
+    from jaxsim.control.robot_scene import (add_blocks, free_box_qadr, make_setup,
+                                            measured_feet, uneven_blocks)
+    from jaxsim.control.run import (MAX_VMAP, initial_controller_state, walk_gains,
+                                    walk_setup)
 
     dtype = jnp.float32
     scenario = defn["scenario"]
     params = defn["params"]
-    _, gait_kw = walking.split_controller_params(params.get("controller"))
+    _, gait_kw = split_controller_params(params.get("controller"))
     push = scenario == "push"
     period = closed_loop.DT * closed_loop.CONTROL_EVERY
     if push:
-        pp = walking.PushParams(steps=defn["steps"] or walking.PushParams.steps)
-        setup, gait, _, face_x = walking.push_setup(loaded, pp, params)
-        plan_push = walking.push_plan(setup, gait, pp, face_x)
+        pp = PushParams(steps=defn["steps"] or PushParams.steps)
+        setup, gait, _, face_x = push_setup(loaded, pp, params)
+        plan_push = push_plan(setup, gait, pp, face_x)
         blocks = []
     else:
         steps = defn["steps"] or 2
-        gait = walking.default_gait(steps, **gait_kw)
+        gait = default_gait(steps, **gait_kw)
         if defn["duration"] is not None:
             fit = (defn["duration"] - float(gait.init_hold) - float(gait.ds_duration)) / (
                 float(gait.ss_duration) + float(gait.ds_duration))
             gait = gait.replace(n_steps=max(1, math.floor(fit)))
         n = int(gait.n_steps)
         if ("block_height" in names and defn["terrain"] == "uneven"
-                and not walking.uneven_blocks(n, float(gait.step_length), 0.0)):
+                and not uneven_blocks(n, float(gait.step_length), 0.0)):
             raise SweepInputError(f"block_height: the uneven terrain of a {n}-step walk has "
                                   f"no blocks (the first is under the third step): use "
                                   f"--steps 3 or more")
-        setup, gait, _ = walking.walk_setup(loaded, defn["terrain"], int(gait.n_steps), params,
-                                            gait=gait)
+        setup, gait, _ = walk_setup(loaded, defn["terrain"], int(gait.n_steps), params,
+                                    gait=gait)
         blocks = []
         if defn["terrain"] == "uneven":
-            base_setup = walking.make_setup(loaded, params)
-            x0 = float(walking.measured_feet(base_setup)[:, 0].mean())
-            blocks = walking.uneven_blocks(int(gait.n_steps), float(gait.step_length), x0)
+            base_setup = make_setup(loaded, params)
+            x0 = float(measured_feet(base_setup)[:, 0].mean())
+            blocks = uneven_blocks(int(gait.n_steps), float(gait.step_length), x0)
             if setup.scene.terrain.num_boxes != len(blocks):
                 raise SweepInputError("--terrain uneven needs a model without world boxes of "
                                       "its own (they would be moved as blocks)")
-    gains0 = walking.walk_gains(params)
-    gait0 = gait.replace(**{k: jnp.asarray(getattr(gait, k), dtype) for k in walking.GAIT_KEYS})
+    gains0 = walk_gains(params)
+    gait0 = gait.replace(**{k: jnp.asarray(getattr(gait, k), dtype) for k in GAIT_KEYS})
     rmap = setup.rmap
     scene0 = setup.scene.replace(shoves=_one_shove(setup.model, rmap.torso_body, dtype))
     gait_max = gait
@@ -284,10 +290,10 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
         col = definition.column_values(names, values, {}, k, float(getattr(gait, k)))
         gait_max = gait_max.replace(**{k: float(col.max())})
     horizon = (defn["duration"] if defn["duration"] is not None
-               else float(R.walk_duration(gait_max)))
+               else float(reference.walk_duration(gait_max)))
     n_control = max(1, round(horizon / period))
-    num_samples = max(R.reference_length(gait_max, walking.REF_DT),
-                      math.floor(horizon / walking.REF_DT) + 2)
+    num_samples = max(reference.reference_length(gait_max, REF_DT),
+                      math.floor(horizon / REF_DT) + 2)
     if push:
         num_samples = plan_push.ref.num_samples
     t_first = float(gait.init_hold) + float(gait.ds_duration) + 0.5 * float(gait.ss_duration)
@@ -295,7 +301,7 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
                 "noise": 0.0, "block_height": 0.04}
     pattern = np.asarray([b[4] for b in blocks], np.float64)
     pattern = pattern / max(pattern.max(), 1e-9) if len(blocks) else pattern
-    feet0 = walking.measured_feet(setup)
+    feet0 = measured_feet(setup)
     heading = np.arctan2(np.sin(feet0[:, 3]).sum(), np.cos(feet0[:, 3]).sum())
     fwd = jnp.asarray([np.cos(heading), np.sin(heading)], dtype)
     mid0 = jnp.asarray(feet0[:, :2].mean(0), dtype)
@@ -304,18 +310,18 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
 
     def plan_on(gait_v, terrain):
         """The walk's plan for the gait ``gait_v`` on ``terrain`` (footholds at its height)."""
-        fs = R.footstep_plan(gait_v, *feet_start, None)
+        fs = reference.footstep_plan(gait_v, *feet_start, None)
         h = gain_tuning.foothold_heights(terrain, fs.footholds[:, :2])
         with jax.ensure_compile_time_eval():  # the set-up's own numbers stay concrete
-            return walking.make_plan(setup, gait_v, arm_compensation=True, foothold_heights=h,
-                                     num_samples=num_samples)
+            return make_plan(setup, gait_v, arm_compensation=True, foothold_heights=h,
+                             num_samples=num_samples)
 
     plan0 = plan_push if push else plan_on(gait0, scene0.terrain)
     # the plan is built per rollout only where a swept value changes it
-    plan_varies = not push and any(k in names for k in (*walking.GAIT_KEYS, "block_height",
+    plan_varies = not push and any(k in names for k in (*GAIT_KEYS, "block_height",
                                                         "slope"))
-    cs0 = walking.initial_controller_state(setup, gains0, plan0)
-    box_q = walking.free_box_qadr(setup.model, setup.box_body) if push else None
+    cs0 = initial_controller_state(setup, gains0, plan0)
+    box_q = free_box_qadr(setup.model, setup.box_body) if push else None
     hands = closed_loop.hand_point_indices(setup.scene.points, rmap)
     sole = np.asarray(closed_loop.sole_indices(setup.scene.points, rmap), int)
     tuning_log = gain_tuning.tuning_log(rmap)
@@ -351,7 +357,7 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
         plan = base["plan"]
         if plan_varies:
             plan = plan_on(base["gait"].replace(**{k: jnp.asarray(v[k], dtype)
-                                                   for k in walking.GAIT_KEYS if k in v}),
+                                                   for k in GAIT_KEYS if k in v}),
                            s.terrain)
         st = base["state"]
         st = st.replace(qvel=st.qvel + (v["noise"] * eps).astype(dtype))
@@ -364,12 +370,12 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
                                                     n_control, controller_model=setup.model,
                                                     log=log)
         fell = gain_tuning.fell(lg, health)
-        bad = (lg["base_height"] < walking.FALL_BASE_HEIGHT) | lg["fall_ground"]
+        bad = (lg["base_height"] < FALL_BASE_HEIGHT) | lg["fall_ground"]
         t = lg["time"]
         t_fall = jnp.where(jnp.any(bad), t[jnp.argmax(bad)],
                            jnp.where(health.diverged, 0.0, jnp.inf))
         up_to = t <= t_fall
-        zref, cref = jax.vmap(lambda tt: (R.sample(plan.ref, tt).zmp,
+        zref, cref = jax.vmap(lambda tt: (reference.sample(plan.ref, tt).zmp,
                                           command(rmap, plan, tt).com))(t)
         sup = lg["loaded"] & up_to
         nsup = jnp.maximum(jnp.sum(sup), 1)
@@ -383,7 +389,7 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
             "diverged": health.diverged.astype(dtype),
             "distance": (lg["feet_mid"][-1] - mid0) @ fwd,
             "zmp_in_support_fraction": jnp.where(
-                jnp.any(sup), jnp.sum(sup & (margin >= walking.MARGIN_INSIDE)) / nsup, 0.0),
+                jnp.any(sup), jnp.sum(sup & (margin >= MARGIN_INSIDE)) / nsup, 0.0),
             "zmp_margin_min": jnp.where(jnp.any(sup), jnp.min(jnp.where(sup, margin, jnp.inf)),
                                         nan),
             "zmp_tracking_rms": rms(jnp.sum((lg["zmp"] - zref) ** 2, -1), up_to),
@@ -416,9 +422,9 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
         shown = dataclasses.replace(setup, model=m, scene=s)
         if len(blocks):
             heights = np.asarray(s.terrain.box_center[:, 2] + s.terrain.box_half[:, 2])
-            shown = dataclasses.replace(shown, loaded=walking.add_blocks(
+            shown = dataclasses.replace(shown, loaded=add_blocks(
                 loaded, [b[:4] + (float(h),) for b, h in zip(blocks, heights)]))
-        arrays = walking.walk_run_arrays(shown, plan, lg, health)
+        arrays = walk_run_arrays(shown, plan, lg, health)
         runfile.validate(dict(arrays, schema=np.asarray(runfile.SCHEMA)))
         return arrays
 
@@ -427,7 +433,7 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
     per_period = 4 * (nq + 3 * 2 + 12 + 2)
     per = n_control * per_period + 4 * (40 * (nq + nv + 10 * P) + 4 * num_samples * 60)
     return Program(scenario, names, base, rollout, trajectory, nv, n_control * period, per,
-                   walking.MAX_VMAP)
+                   MAX_VMAP)
 
 
 def rollout_noise(seed: int, start: int, stop: int, nv: int) -> np.ndarray:

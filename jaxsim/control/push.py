@@ -1,0 +1,193 @@
+"""Scenario (c) of the paper (Fig. 8): walk to a free box, bend over, touch its rear
+face with the right hand and push it, let go and stand up.
+
+The box is a free body added to the MJCF (:func:`jaxsim.control.robot_scene.add_box`)
+ahead of where the walk ends; the plan (:func:`push_plan`) adds CoM-offset, torso, hand
+and arm schedules to a plain walk's, and the hand's push axis switches to force control
+while it pushes. :func:`run_push` runs it like a walk (:func:`jaxsim.control.run.
+simulate_walk`) and adds the box's displacement and the hand's contact force to the
+walk's metrics.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax.numpy as jnp
+import numpy as np
+
+from jaxsim.control import closed_loop, reference
+from jaxsim.control.closed_loop import CONTROL_EVERY, DT
+from jaxsim.control.metrics import walk_metrics, walk_run_arrays
+from jaxsim.control.plan import (WalkPlan, default_gait, make_plan, schedule,
+                                 split_controller_params)
+from jaxsim.control.robot_scene import (WalkSetup, add_box, free_box_qadr, make_setup,
+                                        measured_feet, start_kinematics)
+from jaxsim.control.run import load_params, simulate_walk, walk_gains
+
+
+@dataclasses.dataclass(frozen=True)
+class PushParams:
+    """Scenario (c) settings (plain numbers; SI).
+
+    The robot walks ``steps`` steps (CoM ``com_height`` above the feet: straighter knees
+    than the plain walk), then (times after the walk's last DS) crouches by
+    ``crouch`` (m of CoM height) and pitches its torso forward to ``pitch`` (rad) over
+    ``t_crouch``, brings the right hand to ``standoff`` behind the box's rear face at
+    height ``hand_z`` by ``t_reach`` (rising to ``hand_z_end`` — still below the box's
+    top — while pushing, which lengthens the reach), then switches the push axis (x) to force control with
+    ``push_force`` (N on the box) and pushes for ``t_push`` while the hand's reference
+    advances ``push_travel`` (m), the torso pitches to ``pitch_end`` and the CoM shifts
+    forward by ``com_shift`` (keeping the ZMP centred against the push reaction); then it
+    lets go, straightens up and stands for ``t_rest``. Box: ``box_size`` (m, cube edge),
+    ``box_mass`` (kg), ``box_mu``, its rear face ``box_gap`` ahead of the toes, centred at
+    ``box_y`` (m): beside the right leg's lane, so that the bent knees (which stick out
+    ahead of the toes while walking) cannot touch it and the hand can meet it right at
+    the toes; the right hand pushes at ``hand_y``."""
+
+    steps: int = 4
+    com_height: float = 0.77
+    crouch: float = 0.15
+    pitch: float = 1.0
+    pitch_end: float = 1.2
+    hand_z: float = 0.36
+    hand_z_end: float = 0.39
+    standoff: float = 0.05
+    push_force: float = 35.0
+    push_travel: float = 0.40
+    com_shift: float = 0.08
+    t_crouch: float = 1.5
+    t_reach: float = 2.0
+    t_contact: float = 0.8
+    t_push: float = 4.5
+    t_release: float = 1.0
+    t_rest: float = 1.5
+    box_size: float = 0.4
+    box_mass: float = 5.0
+    box_mu: float = 0.5
+    box_gap: float = 0.0
+    box_y: float = -0.37
+    hand_y: float = -0.30
+
+
+def push_setup(loaded, pp: PushParams, params=None, parts=None, gait=None):
+    """Set-up with the free box added ahead of where the walk ends, and the gait."""
+    params = load_params(params)
+    _, gait_kw = split_controller_params(params.get("controller"))
+    gait = gait or default_gait(pp.steps, **{"final_hold": push_hold(pp),
+                                              "com_height": pp.com_height, **gait_kw})
+    base = make_setup(loaded, params, parts)
+    feet = measured_feet(base)
+    x_end = float(feet[:, 0].mean()) + int(gait.n_steps) * float(gait.step_length)
+    toes = x_end + 0.5 * float(np.ptp(np.asarray(base.rmap.sole_points)[0, :, 0]))
+    centre = (toes + pp.box_gap + pp.box_size / 2, pp.box_y, pp.box_size / 2)
+    setup = make_setup(add_box(loaded, centre, pp.box_size, pp.box_mass, pp.box_mu), params,
+                       parts, box_body_name="box")
+    return setup, gait, x_end, toes + pp.box_gap
+
+
+def push_hold(pp: PushParams) -> float:
+    """Standing time after the walk that the push phases need, s."""
+    return (pp.t_crouch + pp.t_reach + pp.t_contact + pp.t_push + pp.t_release + 1.5
+            + pp.t_rest)
+
+
+def push_plan(setup: WalkSetup, gait: reference.GaitParams, pp: PushParams, face_x: float,
+              dtype=jnp.float32) -> WalkPlan:
+    """The :class:`~jaxsim.control.plan.WalkPlan` of scenario (c): walk, crouch and lean, reach, push, let go,
+    stand up (see :class:`PushParams`). Right hand (index 1)."""
+    rm = setup.rmap
+    S = reference.num_swings(gait)
+    tw = float(gait.init_hold) + S * (float(gait.ss_duration) + float(gait.ds_duration)) + float(
+        gait.ds_duration)
+    walked = int(gait.n_steps) * float(gait.step_length)
+    kin = start_kinematics(setup)
+    hb = rm.hand_bodies[1]
+    h_start = np.asarray(kin.body_pos[hb] + kin.body_rot[hb] @ rm.hand_point[1], np.float64)
+    h0 = h_start + np.array([walked, 0.0, 0.0])  # the hanging hand after the walk (estimate)
+    r_hand = float(np.asarray(setup.scene.points.radius)[
+        closed_loop.hand_point_indices(setup.scene.points, rm)[1][0]]) if closed_loop.hand_point_indices(
+            setup.scene.points, rm)[1] else 0.0
+    y_h = float(pp.hand_y)
+    contact_x = face_x - r_hand
+    pre = np.array([contact_x - pp.standoff, y_h, pp.hand_z])
+    t1 = tw + pp.t_crouch
+    t2 = tw + pp.t_reach
+    t3 = t2 + pp.t_contact
+    t4 = t3 + pp.t_push
+    t5 = t4 + pp.t_release
+    t6 = t5 + 1.5
+    end = pre + np.array([pp.standoff + pp.push_travel, 0.0, pp.hand_z_end - pp.hand_z])
+    back = end - np.array([0.12, 0.0, 0.0])
+    z3 = np.zeros(3)
+    cx0 = -0.04
+    com_offset = schedule([tw, t1, t3, t4, t5, t6],
+                          [z3, [cx0, 0, -pp.crouch], [cx0, 0, -pp.crouch],
+                           [cx0 + pp.com_shift, 0, -pp.crouch], [cx0, 0, -pp.crouch], z3],
+                          dtype)
+    torso = schedule([tw, t1, t3, t4, t5, t6],
+                     [z3, [0, pp.pitch, 0], [0, pp.pitch, 0], [0, pp.pitch_end, 0],
+                      [0, pp.pitch, 0], z3], dtype)
+    pad = np.zeros(3)
+    hand_pos = schedule([tw, tw + 0.5, t2, t3, t4, t5, t6],
+                        [np.r_[pad, h0], np.r_[pad, h0], np.r_[pad, pre], np.r_[pad, pre],
+                         np.r_[pad, end], np.r_[pad, back], np.r_[pad, h0]], dtype)
+    hand_weight = schedule([tw + 0.5, tw + 1.5, t5, t6], [[0, 0], [0, 1], [0, 1], [0, 0]],
+                           dtype)
+    fd = np.r_[pad, pp.push_force, 0.0, 0.0]
+    sx = np.r_[pad, 1.0, 0.0, 0.0]
+    hand_force = schedule([t2, t2 + 0.3, t4, t4 + 0.3], [np.zeros(6), fd, fd, np.zeros(6)],
+                          dtype)
+    # x stays force-controlled (zero force, reference velocity backwards) until the hand
+    # has let go and handed back to the arm's joint task: a position target on x after
+    # the push would drag the hand (and the box) to wherever the plan guessed it to be
+    hand_select = schedule([t2, t2 + 0.3, t6 - 0.3, t6], [np.zeros(6), sx, sx, np.zeros(6)],
+                           dtype)
+    # the free arm (left) moves out and back, away from the box
+    nj = rm.num_joints
+    qo = np.zeros(nj)
+    for n, v in (("l_shoulder_roll", 0.35), ("l_shoulder_pitch", 0.3)):
+        if n in rm.joint_names:
+            qo[rm.joint_index(n)] = v
+    q_offset = schedule([tw, t1, t5, t6], [np.zeros(nj), qo, qo, np.zeros(nj)], dtype)
+    return make_plan(setup, gait, com_offset=com_offset, torso=torso, hand_pos=hand_pos,
+                     hand_weight=hand_weight, hand_force=hand_force, hand_select=hand_select,
+                     q_offset=q_offset, dtype=dtype)
+
+
+def push_metrics(setup: WalkSetup, arrays: dict) -> dict:
+    """Box displacement and right-hand contact force statistics of a push run."""
+    qa = free_box_qadr(setup.model, setup.box_body)
+    box = arrays["qpos"][:, qa:qa + 3]
+    disp = float(np.linalg.norm(box[-1, :2] - box[0, :2]))
+    f = np.linalg.norm(arrays["hand_force"][:, 1], axis=-1)
+    touching = f > 1.0
+    return {"object_displacement_m": disp, "peak_hand_force_n": float(f.max()),
+            "mean_push_force_n": float(f[touching].mean()) if touching.any() else 0.0,
+            "hand_contact_time_s": float(touching.sum() * DT * CONTROL_EVERY)}
+
+
+def run_push(loaded, params=None, progress: bool = True, push: PushParams | None = None,
+             parts: dict | None = None):
+    """Scenario (c): walk ``push.steps`` steps to a free box (5 kg, 0.4 m cube, μ 0.5),
+    touch its rear face with the right hand and push it (force control along the walking
+    direction, impedance on the other axes), let go and stand up.
+
+    Returns ``(arrays, summary)``; the summary adds ``object_displacement_m``,
+    ``peak_hand_force_n``, ``mean_push_force_n`` to
+    :func:`~jaxsim.control.metrics.walk_metrics`' keys. In the fall
+    check the pushing hand touching the box does not count (only near-horizontal contact
+    surfaces are "ground")."""
+    pp = push or PushParams()
+    setup, gait, _, face_x = push_setup(loaded, pp, params, parts)
+    gains = walk_gains(params)
+    plan = push_plan(setup, gait, pp, face_x)
+    duration = float(reference.walk_duration(gait))
+    logs, health, timing = simulate_walk(setup, gains, plan, duration, progress=progress,
+                                         desc="push")
+    arrays = walk_run_arrays(setup, plan, logs, health)
+    summary = walk_metrics(setup, plan, gait, arrays, timing, False)
+    summary.update(push_metrics(setup, arrays))
+    summary.update(scenario="push", box_mass_kg=pp.box_mass, box_size_m=pp.box_size,
+                   box_mu=pp.box_mu)
+    return arrays, summary

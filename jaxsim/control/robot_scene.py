@@ -1,0 +1,228 @@
+"""A robot set up for walking: its parts by name, the scene it walks in, its start state.
+
+:func:`make_setup` turns a loaded model into a :class:`WalkSetup` (model, scene with the
+contact points and terrain of the MJCF, the controller's robot map, the start state);
+:func:`add_blocks` and :func:`add_box` edit the MJCF itself (terrain blocks, a free box)
+so that a run file holds the complete scene; :func:`measured_feet` and
+:func:`start_kinematics` are what the planners read from the start state.
+
+What a model needs (``parts=``, defaults :data:`DEFAULT_PARTS`)
+----------------------------------------------------------------
+A floating base (a free joint on the first body) whose subtree is the robot; two foot
+bodies with the same number (≥ 3, corners of a flat sole) of contact points each —
+``contact*`` sites, named by ``sole_prefixes``, or box geoms whose bottom corners become
+points; two hand bodies (a contact geom or site on each: the hand point, needed for the
+push); a motor on every non-base joint (torque-controlled: ``motor`` actuators); the
+joint names of the arm, wave and arm-swing joints; ``fall*`` sites for the fall check
+(without them only the base height is checked); a first keyframe standing on flat ground
+(or the reference pose). The gait (:func:`jaxsim.control.plan.default_gait`: step length, width, CoM
+height) and the gains suit the built-in 45 kg, 1.47 m humanoid; another robot needs its
+own ``controller`` values in the parameter file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from jaxsim import integrate, kinematics, sim
+from jaxsim.control import wbc
+from jaxsim.errors import InputError
+from jaxsim.load import LoadedModel, load_mjmodel_from_xml_string
+from jaxsim.model import from_mjmodel
+from jaxsim.types import Model
+
+# --------------------------------------------------------------------------------------
+# Robot description for walking (a small, user-overridable name mapping)
+# --------------------------------------------------------------------------------------
+
+DEFAULT_PARTS = {
+    "feet": ("l_foot", "r_foot"),
+    "hands": ("l_hand", "r_hand"),
+    "sole_prefixes": ("contact_l", "contact_r"),
+    "wave_joints": {"r_shoulder_pitch": -2.7, "r_shoulder_roll": -0.4, "r_elbow": -0.4},
+    "wave_joint": "r_shoulder_roll",
+    "arm_joints": ("l_shoulder_pitch", "l_shoulder_roll", "l_shoulder_yaw", "l_elbow",
+                   "l_wrist_yaw", "r_shoulder_pitch", "r_shoulder_roll", "r_shoulder_yaw",
+                   "r_elbow", "r_wrist_yaw", "neck_yaw"),
+    "swing_arm_joints": ("l_shoulder_pitch", "r_shoulder_pitch", "l_elbow", "r_elbow"),
+}
+"""What the walking layer needs from a humanoid, by name: foot and hand bodies, the sole
+contact-point name prefixes (4 corner sites per sole in the built-in model; without them
+all points on a foot body are its sole), the arm pose of the wave and the joint that
+waves, the arm joints (held / waved / swung), and the joints that swing for yaw
+compensation. Pass a dict with any of these keys to override (``parts=``)."""
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class WalkSetup:
+    """Static set-up of one robot in one environment (Python object, not a pytree).
+
+    ``loaded`` (:class:`jaxsim.load.LoadedModel` of the scene that runs: robot plus any
+    terrain blocks or box added to its MJCF), ``model``, ``scene``, ``rmap``
+    (:class:`~jaxsim.control.wbc.RobotMap`), ``parts`` (:data:`DEFAULT_PARTS` merged),
+    ``state0`` (the start state), ``box_body`` (index of a free box body, or -1)."""
+
+    loaded: LoadedModel
+    model: Model
+    scene: integrate.Scene
+    rmap: wbc.RobotMap
+    parts: dict
+    state0: integrate.State
+    box_body: int = -1
+
+
+def free_box_qadr(model, body: int) -> int:
+    """Index in ``qpos`` of the free joint of ``body`` (its position x, y, z, then the
+    quaternion); ``InputError`` when the body has none."""
+    topo = model.topo
+    for j, b in enumerate(topo.joint_body):
+        if b == body:
+            return int(topo.joint_qadr[j])
+    raise InputError("box body has no free joint")
+
+
+def make_setup(loaded: LoadedModel, params: dict | None = None, parts: dict | None = None,
+               dtype=jnp.float32, box_body_name: str | None = None) -> WalkSetup:
+    """Model (``dtype``), scene (contact points, terrain and actuator limits from the MJCF,
+    with a parameter file's ``contact`` / ``actuator`` overrides), robot map and start state
+    (the first keyframe, else the reference pose; a free box keeps its MJCF pose)."""
+    params = params or {}
+    p = dict(DEFAULT_PARTS)
+    p.update(parts or {})
+    model = from_mjmodel(loaded.mjmodel).astype(dtype)
+    scene = sim.build_scene(loaded, model, params.get("contact"), params.get("actuator"))
+    box = -1
+    if box_body_name is not None:
+        box = model.topo.body_id(box_body_name)
+        scene = scene.replace(contact=_box_friction(scene, box, loaded))
+    rmap = wbc.robot_map(model, scene.points, p["feet"], p["hands"],
+                         sole_prefixes=p.get("sole_prefixes"), dtype=dtype)
+    mjm = loaded.mjmodel
+    qpos = np.array(mjm.key_qpos[0] if mjm.nkey else mjm.qpos0, np.float64)
+    if box >= 0 and mjm.nkey:
+        qa = free_box_qadr(model, box)
+        qpos[qa:qa + 7] = mjm.qpos0[qa:qa + 7]
+    # start in the soft contact's static sink (m g / (n K) over the sole points) rather than
+    # just touching: no free fall and bounce in the first milliseconds
+    n_sole = int(np.prod(np.shape(rmap.sole_points)[:2]))
+    weight = float(np.sum(np.asarray(model.body_mass)[list(rmap.robot_bodies)])) * float(
+        -np.asarray(model.gravity)[2])
+    K = float(np.mean(np.asarray(scene.contact.stiffness)))
+    if K > 0:
+        qpos[2] -= weight / (n_sole * K)
+    state0 = integrate.initial_state(model, scene, qpos)
+    return WalkSetup(loaded, model, scene, rmap, p, state0, box)
+
+
+def _box_friction(scene, box: int, loaded):
+    """Per-point friction: the box's points get the box geom's μ (MJCF friction[0])."""
+    mjm = loaded.mjmodel
+    g = next(i for i in range(mjm.ngeom) if mjm.geom_bodyid[i] == box)
+    mu = float(mjm.geom_friction[g, 0])
+    cp = scene.contact
+    P = scene.points.num
+    on_box = np.array([b == box for b in scene.points.body])
+    ms = np.where(on_box, mu, np.broadcast_to(np.asarray(cp.mu_static), (P,)))
+    md = np.where(on_box, mu, np.broadcast_to(np.asarray(cp.mu_dynamic), (P,)))
+    dt = jnp.asarray(cp.stiffness).dtype
+    return cp.replace(mu_static=jnp.asarray(ms, dt), mu_dynamic=jnp.asarray(md, dt))
+
+
+# --------------------------------------------------------------------------------------
+# Scenes: terrain blocks and a free box, added to the MJCF (so run files are complete)
+# --------------------------------------------------------------------------------------
+
+
+def add_blocks(loaded: LoadedModel, blocks) -> LoadedModel:
+    """The model with static box geoms ``blocks`` = [(x0, x1, y0, y1, height), ...] (m; a
+    block spans z ∈ [-0.05, height]) added to the world body, as terrain."""
+    spec = mujoco.MjSpec.from_string(loaded.xml)
+    for i, (x0, x1, y0, y1, hgt) in enumerate(blocks):
+        base = 0.05
+        spec.worldbody.add_geom(
+            name=f"block{i}", type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[(x1 - x0) / 2, (y1 - y0) / 2, (hgt + base) / 2],
+            pos=[(x0 + x1) / 2, (y0 + y1) / 2, (hgt - base) / 2],
+            contype=1, conaffinity=1, rgba=[0.55, 0.5, 0.42, 1])
+    return load_mjmodel_from_xml_string(spec.to_xml())
+
+
+def add_box(loaded: LoadedModel, pos=(0.9, -0.1, 0.2), size=0.4, mass=5.0,
+            mu=0.5) -> LoadedModel:
+    """The model with a free box body ``box`` (cube of edge ``size`` m, ``mass`` kg, friction
+    ``mu`` against the floor) at ``pos`` (centre, m)."""
+    spec = mujoco.MjSpec.from_string(loaded.xml)
+    b = spec.worldbody.add_body(name="box", pos=list(pos))
+    b.add_freejoint(name="box_free")
+    hs = size / 2
+    b.add_geom(name="box_geom", type=mujoco.mjtGeom.mjGEOM_BOX, size=[hs, hs, hs],
+               mass=mass, contype=1, conaffinity=1, friction=[mu, 0.005, 0.0001],
+               rgba=[0.8, 0.45, 0.2, 1])
+    return load_mjmodel_from_xml_string(spec.to_xml())
+
+
+def uneven_blocks(steps: int, step_length: float, x_start: float,
+                  heights_left=(0.02, 0.04, 0.02, 0.03, 0.01, 0.03),
+                  heights_right=(0.01, 0.03, 0.04, 0.02, 0.0, 0.02)):
+    """Blocks of a few centimetres for a straight walk: one lane per foot (|y| ≤ 0.2,
+    split at y = 0), one block per foothold, its edges halfway between footprints (a
+    foot never straddles an edge); the first half stride and the closing step stay on
+    the block they start. Returns ``[(x0, x1, y0, y1, h), ...]``."""
+    L = step_length
+    blocks = []
+    for side, hs in ((1, heights_left), (-1, heights_right)):
+        # footholds of this foot: left (first) at x_start + L (1, 3, 5, ...), right at 2, 4, ...
+        first = 1 if side > 0 else 2
+        xs = [x_start + k * L for k in range(first, steps + 1, 2)]
+        edges = [x + L for x in xs[:-1]]  # halfway between consecutive same-foot footholds
+        # the block of the first foothold continues back to the start area only if flat
+        j = 0
+        for e0, e1 in itertools.pairwise(edges):
+            blocks.append((e0, e1, 0.0 if side > 0 else -0.2, 0.2 if side > 0 else 0.0,
+                           hs[j % len(hs)]))
+            j += 1
+        if edges:
+            blocks.append((edges[-1], edges[-1] + 0.6, 0.0 if side > 0 else -0.2,
+                           0.2 if side > 0 else 0.0, hs[j % len(hs)]))
+    return blocks
+
+
+_start_fk = jax.jit(kinematics.forward_kinematics)
+
+
+def start_kinematics(setup: WalkSetup) -> kinematics.Kinematics:
+    """Forward kinematics (world frame) of the set-up's start state, as one compiled
+    program (called op by op, each of its hundreds of operations would be compiled on its
+    own at first use)."""
+    return _start_fk(setup.model, setup.state0.qpos)
+
+
+def measured_feet(setup: WalkSetup):
+    """Sole-centre poses (2, 4) of the feet at the start state: world x, y, z (m) and yaw
+    (rad)."""
+    rm = setup.rmap
+    kin = start_kinematics(setup)
+    fb = np.asarray(rm.foot_bodies)
+    Rf = np.asarray(kin.body_rot[fb], np.float64)
+    pc = np.asarray(kin.body_pos[fb], np.float64) + np.einsum(
+        "fij,fj->fi", Rf, np.asarray(rm.sole_centre, np.float64))
+    yaw = np.arctan2(Rf[:, 1, 0], Rf[:, 0, 0])
+    return np.concatenate([pc, yaw[:, None]], 1)
+
+
+def hand_arm_mask(setup: WalkSetup) -> np.ndarray:
+    """(2, nj) 0/1: the joints of each hand's arm (the dofs moving that hand body, base
+    excluded)."""
+    rm = setup.rmap
+    mask = np.asarray(setup.model.topo.body_dof_mask)
+    out = np.zeros((2, rm.num_joints))
+    for h, b in enumerate(rm.hand_bodies):
+        for i, d in enumerate(rm.joint_dofs):
+            out[h, i] = mask[b, d]
+    return out

@@ -1,0 +1,180 @@
+"""Walking runs: the closed loop run in jitted chunks, and scenarios (a) and (b) of the paper.
+
+* (a) :func:`run_walk` ``terrain="flat"``, ``wave_hand=True``: walk on even ground while
+  waving the right hand (Figs. 4–5);
+* (b) :func:`run_walk` ``terrain="uneven"``: blocks of 1–4 cm, one per foothold, added to
+  the MJCF (footholds follow the terrain height; the double-support polygon is the
+  virtual one of Fig. 1), with the arms moving to suppress the yaw moment
+  (``arm_compensation``) or held (Figs. 6–7);
+* (c), the push, is :mod:`jaxsim.control.push`.
+
+Pieces: the reference is :mod:`jaxsim.control.reference` (footsteps from the robot's
+measured sole centres, ZMP, preview-control CoM, swing feet) plus the joint, torso, CoM
+offset and hand schedules of a :class:`~jaxsim.control.plan.WalkPlan`; every control
+period (5 ms) :func:`jaxsim.control.plan.command` samples them into a :class:`~jaxsim.control.wbc.WBCCommand` and
+:func:`jaxsim.control.wbc.solve` turns it into motor torques; the physics runs at 1 ms
+(semi-implicit Euler), torques held between control ticks. Long runs are a Python loop
+over one jitted chunk (1 s of simulation) that is a *module-level* jit taking model,
+scene and plan as arguments, so it compiles once per model/scene structure and reference
+length and every later call reuses it; a tqdm bar runs between chunks.
+
+Everything the controller follows is ``(gains, plan)``, one pytree of array leaves: a
+batch over gains, gait or initial states is one ``vmap`` (the walk sweeps of
+:mod:`jaxsim.sweep.scenarios`).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+
+from jaxsim import sim
+from jaxsim import terrain as terrain_lib
+from jaxsim.control import closed_loop, reference, wbc
+from jaxsim.control.closed_loop import CONTROL_EVERY, DT
+from jaxsim.control.metrics import walk_metrics, walk_run_arrays
+from jaxsim.control.plan import WalkPlan, default_gait, make_plan, split_controller_params
+from jaxsim.control.robot_scene import (WalkSetup, add_blocks, make_setup, measured_feet,
+                                        uneven_blocks)
+from jaxsim.errors import InputError
+from jaxsim.integrate import healthy
+
+CHUNK_STEPS = 1000
+"""Physics steps per jitted chunk (1 s)."""
+
+
+@functools.partial(jax.jit, static_argnames=("n_control", "iterations"))
+def _chunk(model, scene, rmap, gains, plan, state, cstate, health, offset, n_control: int,
+           iterations: int):
+    return closed_loop.walk_rollout(model, scene, rmap, gains, plan, state, cstate, n_control,
+                                    health=health, step_offset=offset, iterations=iterations)
+
+
+_initial_qp_state = jax.jit(closed_loop.initial_controller_state,
+                            static_argnames=("iterations",))
+
+
+def initial_controller_state(setup: WalkSetup, gains: wbc.WBCGains, plan: WalkPlan,
+                             iterations: int = 60) -> wbc.WBCState:
+    """The controller's warm start for t = 0 at the set-up's start state
+    (:func:`jaxsim.control.closed_loop.initial_controller_state`)."""
+    st = setup.state0
+    return _initial_qp_state(setup.model, setup.rmap, gains, plan, st.qpos, st.qvel,
+                             iterations=iterations)
+
+
+def simulate_walk(setup: WalkSetup, gains: wbc.WBCGains, plan: WalkPlan, duration: float,
+                  progress: bool = True, iterations: int = wbc.QP_ITERATIONS,
+                  desc: str = "walking"):
+    """Run the closed-loop walk for ``duration`` s in jitted 1 s chunks
+    (:func:`jaxsim.sim.run_chunks`). Returns ``(logs: dict of numpy arrays (T, ...),
+    health, timing)``, timing as :func:`jaxsim.sim.run_chunks`'."""
+    n_chunks = max(1, math.ceil(duration / (CHUNK_STEPS * DT) - 1e-9))
+    n_control = CHUNK_STEPS // CONTROL_EVERY
+
+    def chunk(carry, c):
+        state, cstate, health = carry
+        state, cstate, health, lg = _chunk(setup.model, setup.scene, setup.rmap, gains, plan,
+                                           state, cstate, health, c * CHUNK_STEPS,
+                                           n_control=n_control, iterations=iterations)
+        return (state, cstate, health), lg
+
+    carry = (setup.state0, initial_controller_state(setup, gains, plan), healthy())
+    (_, _, health), logs, timing = sim.run_chunks(
+        chunk, carry, n_chunks, CHUNK_STEPS * DT, progress=progress, desc=desc)
+    keep = round(duration / (DT * CONTROL_EVERY))
+    return {k: v[:keep] for k, v in logs.items()}, health, timing
+
+
+MAX_VMAP = 128
+"""Widest ``vmap`` of the walking chunk run at once on the CPU (the walk and push
+sweeps); larger batches run as consecutive sub-batches, and other backends take the whole
+batch. Above a batch of 128, jaxlib's (0.10) LAPACK kernel of a batched
+triangular solve (``lapack_strsm_ffi``, of :mod:`jaxsim.spd`'s Cholesky solves on the
+CPU) splits the batch into tasks on XLA's CPU thread pool and blocks the pool thread
+running it until they finish. The controller's QP has several independent solves in
+flight at once, so every pool thread can block so, and the program never returns
+(``experiments/cpu_vmap_hang_batched_solve.py`` reproduces it in a dozen lines); the
+physics alone solves one at a time, and a drop chunk of 512 returns."""
+
+
+def load_params(params) -> dict:
+    """A parameter file's dict: ``params`` itself (a dict), the file at that path (read by
+    :func:`jaxsim.sim.load_params_file`), or ``{}`` for None."""
+    if params is None:
+        return {}
+    if isinstance(params, (str, Path)):
+        return sim.load_params_file(params)
+    return dict(params)
+
+
+def _terrain_height_fn(scene):
+    ter = scene.terrain
+
+    def fn(x, y):
+        z, _ = terrain_lib.height(ter, jnp.stack([x, y]))
+        return z
+
+    return fn
+
+
+def walk_setup(loaded, terrain: str = "flat", steps: int = 10, params=None, parts=None,
+               gait: reference.GaitParams | None = None):
+    """Set-up, gait and terrain function of a walk (``terrain`` ``"flat"`` or
+    ``"uneven"``: blocks of 1–4 cm added to the MJCF, one per foothold)."""
+    params = load_params(params)
+    _, gait_kw = split_controller_params(params.get("controller"))
+    gait = gait or default_gait(steps, **gait_kw)
+    if terrain not in ("flat", "uneven"):
+        raise InputError(f"terrain must be 'flat' or 'uneven', got {terrain!r}")
+    setup = make_setup(loaded, params, parts)
+    terrain_fn = None
+    if terrain == "uneven":
+        feet = measured_feet(setup)
+        x0 = float(feet[:, 0].mean())
+        blocks = uneven_blocks(int(gait.n_steps), float(gait.step_length), x0)
+        setup = make_setup(add_blocks(loaded, blocks), params, parts)
+        terrain_fn = _terrain_height_fn(setup.scene)
+        gait = gait.replace(swing_clearance=max(float(gait.swing_clearance), 0.07))
+    return setup, gait, terrain_fn
+
+
+def walk_gains(params=None, dtype=jnp.float32) -> wbc.WBCGains:
+    """The controller's gains: :class:`~jaxsim.control.wbc.WBCGains` defaults with the
+    parameter file's ``controller`` gain values (gait values are :func:`walk_setup`'s)."""
+    g, _ = split_controller_params(load_params(params).get("controller"))
+    return wbc.gains_from_dict(g, dtype)
+
+
+def run_walk(loaded, terrain: str = "flat", steps: int = 10, wave_hand: bool = False,
+             arm_compensation: bool = True, params=None, progress: bool = True,
+             parts: dict | None = None, num_samples: int | None = None):
+    """Scenario (a)/(b): walk ``steps`` steps on ``terrain`` (``"flat"`` / ``"uneven"``),
+    optionally waving the right hand, with or without yaw-compensating arm motion.
+
+    ``loaded``: :class:`jaxsim.load.LoadedModel` (the built-in humanoid or another with
+    the parts of :data:`~jaxsim.control.robot_scene.DEFAULT_PARTS`, overridable by ``parts``). ``params``: a parameter
+    file's dict (or its path): ``contact`` / ``actuator`` overrides, and ``controller``
+    gains (:class:`~jaxsim.control.wbc.WBCGains` names) and gait values
+    (:data:`~jaxsim.control.plan.GAIT_KEYS`). ``num_samples``: pad the reference to this many samples (shares
+    one compilation between walks of different lengths).
+
+    Returns ``(arrays, summary)``: run-file arrays
+    (:func:`~jaxsim.control.metrics.walk_run_arrays`) and the metrics
+    (:func:`~jaxsim.control.metrics.walk_metrics`)."""
+    setup, gait, terrain_fn = walk_setup(loaded, terrain, steps, params, parts)
+    gains = walk_gains(params)
+    plan = make_plan(setup, gait, wave_hand=wave_hand, arm_compensation=arm_compensation,
+                     terrain_fn=terrain_fn, num_samples=num_samples)
+    duration = float(reference.walk_duration(gait))
+    logs, health, timing = simulate_walk(setup, gains, plan, duration, progress=progress,
+                                         desc=f"walk {terrain}")
+    arrays = walk_run_arrays(setup, plan, logs, health)
+    summary = walk_metrics(setup, plan, gait, arrays, timing, wave_hand)
+    summary.update(terrain=terrain, wave_hand=bool(wave_hand),
+                   arm_compensation=bool(arm_compensation))
+    return arrays, summary
