@@ -56,8 +56,6 @@ All parameters are array leaves: ``jit`` specialises only on the model topology,
 
 from __future__ import annotations
 
-import dataclasses
-import functools
 
 import jax
 import jax.numpy as jnp
@@ -65,8 +63,8 @@ import numpy as np
 
 from jaxsim import indexing, spatial
 from jaxsim.kinematics import Kinematics, point_jacobian, point_position
-from jaxsim.types import JointType, Model
 from jaxsim.errors import InputError
+from jaxsim.types import ACTUATOR_FIELDS, ActuatorParams, JointType, Model, Shove
 
 __all__ = [
     "ActuatorParams",
@@ -94,79 +92,9 @@ __all__ = [
 # --------------------------------------------------------------------------------------
 # Parameters
 # --------------------------------------------------------------------------------------
-_PARAM_FIELDS = (
-    "coulomb", "viscous", "friction_width", "torque_limit",
-    "limit_stiffness", "limit_damping",
-    "dist_const", "dist_amp", "dist_freq", "dist_phase",
-)
-
-
-@functools.partial(jax.tree_util.register_dataclass, data_fields=list(_PARAM_FIELDS),
-                   meta_fields=[])
-@dataclasses.dataclass(frozen=True)
-class ActuatorParams:
-    """Motor, friction, limit and disturbance parameters (all array leaves, SI units).
-
-    Per dof (nv,) — joint side, N m / N for hinge / slide dofs (the free joint's dofs may
-    carry friction or a disturbance too: then they act on the base in MuJoCo's qvel layout):
-
-    * ``coulomb``: Coulomb friction magnitude (N m), ≥ 0.
-    * ``viscous``: extra viscous friction (N m s/rad), ≥ 0, on top of ``Model.dof_damping``.
-    * ``friction_width``: velocity scale of the smooth Coulomb law ``tanh(q̇ / width)``
-      (rad/s or m/s); ``0`` selects the hard law ``sign(q̇)``. A leaf, so smooth and hard
-      runs share one compilation.
-    * ``dist_const``: constant disturbance torque ``τ_dis`` (N m); enters with a minus sign.
-    * ``dist_amp``, ``dist_freq`` (Hz), ``dist_phase`` (rad): sinusoidal part of ``τ_dis``.
-
-    Per actuator (nu, 2):
-
-    * ``torque_limit``: ``[lo, hi]`` bounds of the motor command ``ctrl`` (actuator side,
-      before the gear, same units as ``ctrl``; ``±inf`` for none).
-
-    Per joint (njnt,) — used only on limited hinge / slide joints:
-
-    * ``limit_stiffness`` (N m/rad or N/m) and ``limit_damping`` (N m s/rad or N s/m) of the
-      one-sided joint-limit spring-damper, ≥ 0.
-    """
-
-    coulomb: jax.Array
-    viscous: jax.Array
-    friction_width: jax.Array
-    torque_limit: jax.Array
-    limit_stiffness: jax.Array
-    limit_damping: jax.Array
-    dist_const: jax.Array
-    dist_amp: jax.Array
-    dist_freq: jax.Array
-    dist_phase: jax.Array
-
-    def replace(self, **changes) -> ActuatorParams:
-        """A copy with some leaves replaced (scalars are broadcast to the leaf's shape)."""
-        return _with_overrides(self, changes)
-
-
 DEFAULT_FRICTION_WIDTH = 0.01  # rad/s
 DEFAULT_LIMIT_STIFFNESS = 1.0e3  # N m/rad (N/m for slides)
 DEFAULT_LIMIT_DAMPING = 10.0  # N m s/rad (N s/m for slides)
-
-
-def _with_overrides(params: ActuatorParams, overrides: dict) -> ActuatorParams:
-    unknown = set(overrides) - set(_PARAM_FIELDS)
-    if unknown:
-        raise TypeError(f"unknown actuator parameter(s) {sorted(unknown)}; "
-                        f"known: {', '.join(_PARAM_FIELDS)}")
-    changes = {}
-    for name, value in overrides.items():
-        old = getattr(params, name)
-        value = jnp.asarray(value, dtype=jnp.result_type(old))
-        if value.shape != old.shape:
-            try:
-                value = jnp.broadcast_to(value, old.shape)
-            except ValueError:
-                raise InputError(f"actuator parameter {name!r}: shape {value.shape} does not "
-                                 f"broadcast to {old.shape}") from None
-        changes[name] = value
-    return dataclasses.replace(params, **changes)
 
 
 def actuator_params_from_model(model: Model, **overrides) -> ActuatorParams:
@@ -196,7 +124,7 @@ def actuator_params_from_model(model: Model, **overrides) -> ActuatorParams:
         dist_freq=full(nv, 0.0),
         dist_phase=full(nv, 0.0),
     )
-    return _with_overrides(params, overrides)
+    return params.replace(**overrides)
 
 
 def validate_actuator_params(params: ActuatorParams, model: Model | None = None) -> None:
@@ -227,7 +155,7 @@ def validate_actuator_params(params: ActuatorParams, model: Model | None = None)
         lst = names.get(kind[f])
         return lst[i] if lst is not None and i < len(lst) else f"index {i}"
 
-    for f in _PARAM_FIELDS:
+    for f in ACTUATOR_FIELDS:
         x = np.asarray(getattr(params, f), dtype=np.float64)
         bad = np.isnan(x) if f == "torque_limit" else ~np.isfinite(x)
         if bad.any():
@@ -485,26 +413,6 @@ def joint_stable_timestep(model: Model, params: ActuatorParams, inertia: jax.Arr
 # --------------------------------------------------------------------------------------
 # External shoves
 # --------------------------------------------------------------------------------------
-@functools.partial(jax.tree_util.register_dataclass,
-                   data_fields=["body", "force", "point", "start", "duration"], meta_fields=[])
-@dataclasses.dataclass(frozen=True)
-class Shove:
-    """External pushes: a constant world-frame force on a point of a body for a window.
-
-    Leaves (one shove, or S shoves stacked along a leading axis, see :func:`make_shoves`):
-    ``body`` () or (S,) int body index (a leaf, so a batch may push different bodies
-    without recompiling; take gradients with respect to the other leaves, or use
-    ``allow_int``); ``force`` (..., 3) N, world frame; ``point`` (..., 3) m, application
-    point in the body frame (from the body frame origin); ``start`` (...) s; ``duration``
-    (...) s. Active on ``start ≤ t < start + duration``."""
-
-    body: jax.Array
-    force: jax.Array
-    point: jax.Array
-    start: jax.Array
-    duration: jax.Array
-
-
 def make_shoves(model: Model, *shoves, dtype=None) -> Shove:
     """Stack shoves given as dicts ``{"body": name|index, "force": (3,), "point": (3,)
     (default 0), "start": s, "duration": s}`` into one :class:`Shove` with a leading axis

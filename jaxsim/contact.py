@@ -80,10 +80,6 @@ moment), :func:`support_polygon` (convex hull of active points, fixed size + mas
 
 from __future__ import annotations
 
-import dataclasses
-import functools
-from collections.abc import Sequence
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -92,82 +88,14 @@ import numpy as np
 from jaxsim import indexing, spatial
 from jaxsim import terrain as terrain_lib
 from jaxsim.kinematics import Kinematics, body_velocities, point_jacobian, point_velocity
-from jaxsim.types import Model
 from jaxsim.errors import InputError
+from jaxsim.pytree import PyTreeNode
+from jaxsim.types import (ContactOutput, ContactParams, ContactPoints, ContactState, Model,
+                          Terrain)
 
 # ------------------------------------------------------------------------------------------
 # pytrees
 # ------------------------------------------------------------------------------------------
-
-@functools.partial(jax.tree_util.register_dataclass, data_fields=["pos", "radius"],
-                   meta_fields=["body", "names", "fall", "fall_sites"])
-@dataclasses.dataclass(frozen=True)
-class ContactPoints:
-    """P contact points. ``pos`` (P, 3) m in the body frame of ``body[i]`` (static), ``radius``
-    (P,) m (0: a corner point; r: a sphere / capsule cap centred at ``pos``). ``names`` (static)
-    one per point. ``fall`` (static): indices of the points that represent the fall-check
-    sites ``fall_sites`` (a fallen robot lands on them; contact of any of them means a fall)."""
-
-    pos: jax.Array
-    radius: jax.Array
-    body: tuple[int, ...] = ()
-    names: tuple[str, ...] = ()
-    fall: tuple[int, ...] = ()
-    fall_sites: tuple[str, ...] = ()
-
-    @property
-    def num(self) -> int:
-        return len(self.body)
-
-    def indices(self, prefix: str) -> tuple[int, ...]:
-        """Indices of the points whose name starts with ``prefix`` (e.g. ``"contact_l"``)."""
-        return tuple(i for i, n in enumerate(self.names) if n.startswith(prefix))
-
-    def on_bodies(self, bodies: Sequence[int]) -> tuple[int, ...]:
-        """Indices of the points on any of ``bodies``."""
-        s = {int(b) for b in bodies}
-        return tuple(i for i, b in enumerate(self.body) if b in s)
-
-    def mask(self, indices: Sequence[int]) -> np.ndarray:
-        """(P,) bool mask of ``indices`` (static numpy, for :func:`zmp` / :func:`foot_wrench`)."""
-        m = np.zeros(self.num, dtype=bool)
-        m[list(indices)] = True
-        return m
-
-    def subset(self, indices: Sequence[int]) -> ContactPoints:
-        """The points ``indices`` only (fall indices are remapped; dropped ones vanish)."""
-        idx = [int(i) for i in indices]
-        where = {old: new for new, old in enumerate(idx)}
-        keep = [(where[f], s) for f, s in zip(self.fall, self.fall_sites) if f in where]
-        return ContactPoints(np.asarray(self.pos)[idx], np.asarray(self.radius)[idx],
-                             tuple(self.body[i] for i in idx), tuple(self.names[i] for i in idx),
-                             tuple(k[0] for k in keep), tuple(k[1] for k in keep))
-
-
-@functools.partial(jax.tree_util.register_dataclass,
-                   data_fields=["stiffness", "damping", "mu_static", "mu_dynamic", "smoothing",
-                                "slip_smoothing"],
-                   meta_fields=["mode"])
-@dataclasses.dataclass(frozen=True)
-class ContactParams:
-    """Contact impedance and friction; each leaf a scalar or per point (P,) (broadcast), or
-    batched under ``vmap``. ``stiffness`` K (N/m), ``damping`` D (N s/m), ``mu_static`` μs,
-    ``mu_dynamic`` μd (-); for the smooth law ``smoothing`` w (m, the penetration's softplus
-    width; keep it well below the static penetration m g / (n K)) and ``slip_smoothing`` ε
-    (-, the stick/slip blend's width as a fraction of the friction limit μs F_n + K w).
-    ``mode`` (static): ``"hard"`` or ``"smooth"``."""
-
-    stiffness: jax.Array
-    damping: jax.Array
-    mu_static: jax.Array
-    mu_dynamic: jax.Array
-    smoothing: jax.Array
-    slip_smoothing: jax.Array
-    mode: str = "hard"
-
-    def replace(self, **changes) -> ContactParams:
-        return dataclasses.replace(self, **changes)
-
 
 def contact_params(stiffness=1.0e5, damping=500.0, mu_static=1.0, mu_dynamic=0.8,
                    smoothing=1.0e-5, slip_smoothing=0.05, mode: str = "hard") -> ContactParams:
@@ -213,41 +141,12 @@ def validate_contact_params(params: ContactParams, num_points: int | None = None
             raise InputError(f"contact {field} must be > 0 in smooth mode, got {v[v <= 0][0]:g}")
 
 
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class ContactState:
-    """Per-point contact memory carried between steps (update it once per physics step, never
-    integrate it). ``anchor`` (P, 3) m: the tangential spring's anchor in the frame of the
-    surface the point touches (world for static terrain, the box body's frame for a body box);
-    ``active`` (P,) bool: in contact at the last step; ``surface`` (P,) int32: the terrain
-    element touched (-1: none); ``material`` (P, 3) m: the material point of the point's body
-    (body frame) that was at the contact location (equals ``pos`` for corner points)."""
-
-    anchor: jax.Array
-    active: jax.Array
-    surface: jax.Array
-    material: jax.Array
-
-
 def initial_contact_state(points: ContactPoints, dtype=None) -> ContactState:
     """A state with no active contact (anchors reset at first touch)."""
     pos = jnp.asarray(points.pos, dtype)
     P = points.num
     return ContactState(jnp.zeros((P, 3), pos.dtype), jnp.zeros((P,), bool),
                         jnp.full((P,), -1, jnp.int32), pos)
-
-
-class ContactOutput(NamedTuple):
-    """Per-point results of :func:`contact_step` (world frame)."""
-
-    force: jax.Array  # (P, 3) N, on the point's body (the surface gets the opposite)
-    position: jax.Array  # (P, 3) m, contact location p = centre - r n
-    depth: jax.Array  # (P,) m, penetration (> 0 in contact)
-    active: jax.Array  # (P,) bool, depth > 0
-    normal: jax.Array  # (P, 3) outward surface normal
-    normal_gain: jax.Array  # (P,) ∂F_n/∂(K δ + D δ̇): 1 in contact, 0 where F_n is clamped
-    stick_gain: jax.Array  # (P,) share of the tangential spring-damper acting (1 stick, 0 slip)
-    surface_body: jax.Array  # (P,) int32 body whose surface the point touches (-1: world)
 
 
 # ------------------------------------------------------------------------------------------
@@ -392,7 +291,7 @@ def _root_bodies(topo) -> np.ndarray:
     return root
 
 
-def _exclude_mask(topo, points: ContactPoints, terrain: terrain_lib.Terrain):
+def _exclude_mask(topo, points: ContactPoints, terrain: Terrain):
     """(P, NB) static: boxes on a point's own kinematic tree (no self-collision)."""
     if not terrain.has_body_boxes:
         return None
@@ -479,7 +378,7 @@ def contact_forces(params: ContactParams, depth, normal, p, v_rel, anchor_eff, c
 
 
 def contact_step(model: Model, points: ContactPoints, params: ContactParams,
-                 terrain: terrain_lib.Terrain, kin: Kinematics, qvel: jax.Array,
+                 terrain: Terrain, kin: Kinematics, qvel: jax.Array,
                  cstate: ContactState):
     """Contact forces of all points at one state, and the updated contact memory.
 
@@ -534,7 +433,7 @@ def contact_step(model: Model, points: ContactPoints, params: ContactParams,
     return qfrc, new_state, ContactOutput(force, p, depth, in_contact, n, gn, gt, surface_body)
 
 
-def contact_jacobians(model: Model, points: ContactPoints, terrain: terrain_lib.Terrain,
+def contact_jacobians(model: Model, points: ContactPoints, terrain: Terrain,
                       kin: Kinematics, out: ContactOutput) -> jax.Array:
     """Jacobians (P, 3, nv) of the points' relative velocities (point minus surface, m/s,
     world) at their contact locations ``out.position``: ``v_rel,i = J_i q̇``."""
@@ -601,13 +500,20 @@ def zmp_from_wrench(forces: jax.Array, positions: jax.Array, mask=None,
     return jnp.stack([(h * F[0] - tau[1]) / fz, (h * F[1] + tau[0]) / fz, h])
 
 
-class FootWrench(NamedTuple):
-    """Contact wrench of a foot (world axes)."""
+class FootWrench(PyTreeNode):
+    """Contact wrench of a foot (world axes).
 
-    force: jax.Array  # (3,) N: Σ F_i (eq. 52, F_foot = F_ZMP)
-    torque: jax.Array  # (3,) N m: exact moment Σ (p_i - p_foot) × F_i about foot_origin
-    torque_zmp: jax.Array  # (3,) N m: eq. 52, (p_zmp - p_foot) × F
-    zmp: jax.Array  # (3,) m: the foot's ZMP / CoP (eq. 51 over its points)
+    Attributes:
+      force: (3,) N, Σ F_i (eq. 52, F_foot = F_ZMP).
+      torque: (3,) N m, the exact moment Σ (p_i − p_foot) × F_i about the foot origin.
+      torque_zmp: (3,) N m, eq. 52's (p_zmp − p_foot) × F.
+      zmp: (3,) m, the foot's ZMP / CoP (eq. 51 over its points).
+    """
+
+    force: jax.Array
+    torque: jax.Array
+    torque_zmp: jax.Array
+    zmp: jax.Array
 
 
 def foot_wrench(forces: jax.Array, positions: jax.Array, mask, foot_origin) -> FootWrench:

@@ -47,61 +47,12 @@ from jax.ad_checkpoint import checkpoint_name
 
 from jaxsim import actuator, contact, dynamics, indexing, kinematics, spatial
 from jaxsim import sensors as sensor_lib
-from jaxsim.types import JointType, Model
 from jaxsim.errors import InputError
+from jaxsim.pytree import PyTreeNode
+from jaxsim.types import Health, JointType, Model, Scene, State, StepInfo
 
 DIVERGENCE_LIMIT = 1e4
 """A state component (m, rad, m/s, rad/s) larger than this in magnitude counts as diverged."""
-
-
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class Scene:
-    """Everything around the rigid bodies; every number a leaf (vmappable, differentiable).
-
-    ``points``/``contact``/``terrain``: contact points, their law's parameters and the
-    environment (:mod:`jaxsim.contact`, :mod:`jaxsim.terrain`); ``None`` for no contact.
-    ``actuator``: motor and joint-friction/limit parameters (:mod:`jaxsim.actuator`);
-    ``None``: commanded torques go straight through ``actuator_gear``.
-    ``shoves``: external pushes on links (:class:`jaxsim.actuator.Shove`) or ``None``."""
-
-    points: Any = None
-    contact: Any = None
-    terrain: Any = None
-    actuator: Any = None
-    shoves: Any = None
-
-    def replace(self, **changes) -> Scene:
-        return dataclasses.replace(self, **changes)
-
-
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class State:
-    """Simulation state: ``qpos`` (nq,), ``qvel`` (nv,) in MuJoCo's layout, ``time`` (s),
-    ``contact`` (the tangential-spring anchors, :class:`jaxsim.contact.ContactState`, or
-    ``None``)."""
-
-    qpos: jax.Array
-    qvel: jax.Array
-    time: jax.Array
-    contact: Any = None
-
-    def replace(self, **changes) -> State:
-        return dataclasses.replace(self, **changes)
-
-
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class StepInfo:
-    """What a step computed on the way: ``qacc`` (nv,), ``contact`` output (forces (P,3),
-    positions (P,3), ...) or ``None``, the applied generalised force ``qfrc`` (nv,), and
-    the motor commands ``ctrl`` (nu,) it applied (set by :func:`step`)."""
-
-    qacc: jax.Array
-    qfrc: jax.Array
-    contact: Any = None
-    ctrl: Any = None
 
 
 def initial_state(model: Model, scene: Scene, qpos, qvel=None, time=0.0) -> State:
@@ -219,9 +170,7 @@ def accelerations(model: Model, scene: Scene, state: State, ctrl: jax.Array):
     return qacc, cstate, StepInfo(qacc, qfrc, cout)
 
 
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class InertiaShift:
+class InertiaShift(PyTreeNode):
     """A symmetric PSD matrix ``diag(joint) + Σ_i J_iᵀ W_i J_i`` (nv, nv) added to ``M``,
     kept factored: ``joint`` (nv,), ``jacobian`` (P, 3, nv) and ``weight`` (P, 3, 3), or
     ``None`` for no contact part. :func:`jaxsim.dynamics.forward_dynamics` forms
@@ -229,8 +178,8 @@ class InertiaShift:
     so the reverse pass forms no (nv, nv) cotangent)."""
 
     joint: jax.Array
-    jacobian: Any = None
-    weight: Any = None
+    jacobian: jax.Array | None = None
+    weight: jax.Array | None = None
 
     def dense(self) -> jax.Array:
         """The matrix (nv, nv), with one (3P, nv)ᵀ (3P, nv) contact contraction."""
@@ -252,9 +201,7 @@ class InertiaShift:
         return out + jnp.sum(jnp.swapaxes(J, -1, -2) * f[:, None, :], axis=(0, 2))
 
 
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class ForceSlopes:
+class ForceSlopes(PyTreeNode):
     """Stiffness ``K ≈ −∂qfrc/∂q`` and damping ``B ≈ −∂qfrc/∂q̇`` of the applied forces
     (N m/rad, N m s/rad per dof pair; symmetric positive semi-definite), kept factored:
     the joints' slopes on the diagonal, ``joint_stiffness``/``joint_damping`` (nv,), plus
@@ -264,9 +211,9 @@ class ForceSlopes:
 
     joint_stiffness: jax.Array
     joint_damping: jax.Array
-    jacobian: Any = None
-    contact_stiffness: Any = None
-    contact_damping: Any = None
+    jacobian: jax.Array | None = None
+    contact_stiffness: jax.Array | None = None
+    contact_damping: jax.Array | None = None
 
     def stiffness(self) -> jax.Array:
         """``K`` (nv, nv)."""
@@ -342,7 +289,7 @@ def implicit_velocity_step(model: Model, scene: Scene, state: State, ctrl: jax.A
         dv_pt = spatial.mv(J, dv)
         v_new = spatial.mv(J, qvel) + dv_pt
         force = cout.force - spatial.mv(Kc, h * v_new) - spatial.mv(Dc, dv_pt)
-        cout = cout._replace(force=force)
+        cout = cout.replace(force=force)
     return dv, cstate, StepInfo(qacc, qfrc, cout)
 
 
@@ -397,16 +344,6 @@ def step(model: Model, scene: Scene, state: State, ctrl: jax.Array, dt,
 def _is_bad(state: State) -> jax.Array:
     q = jnp.concatenate([state.qpos, state.qvel])
     return jnp.logical_not(jnp.all(jnp.isfinite(q))) | jnp.any(jnp.abs(q) > DIVERGENCE_LIMIT)
-
-
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class Health:
-    """Per-rollout divergence record: ``diverged`` (bool) and ``first_bad_step`` (int,
-    physics steps from the rollout's start; -1 while healthy)."""
-
-    diverged: jax.Array
-    first_bad_step: jax.Array
 
 
 def healthy() -> Health:

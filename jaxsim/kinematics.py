@@ -16,7 +16,6 @@ free: translation ``[0; e_j]`` (world linear velocity), rotation ``[R e_j; p × 
 
 from __future__ import annotations
 
-import dataclasses
 
 import jax
 import jax.numpy as jnp
@@ -24,6 +23,7 @@ import numpy as np
 from jax.ad_checkpoint import checkpoint_name
 
 from jaxsim import indexing, spatial
+from jaxsim.pytree import PyTreeNode
 from jaxsim.types import JointType, Model
 
 KINEMATICS_NAME = "kinematics"
@@ -32,9 +32,7 @@ KINEMATICS_NAME = "kinematics"
 function of them)."""
 
 
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class Kinematics:
+class Kinematics(PyTreeNode):
     """World poses and dof motion vectors at one configuration (all world frame, SI).
 
     ``node_rot``/``node_pos`` (nnode, 3, 3)/(nnode, 3); ``body_rot``/``body_pos``

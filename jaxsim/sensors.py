@@ -35,7 +35,6 @@ standard deviations are array leaves of :class:`SensorParams` (zero: that channe
 from __future__ import annotations
 
 import dataclasses
-import functools
 from typing import Any
 
 import jax
@@ -44,6 +43,7 @@ import numpy as np
 
 from jaxsim import dynamics, kinematics, spatial
 from jaxsim.kinematics import Kinematics, body_velocities
+from jaxsim.pytree import PyTreeNode, static_field
 from jaxsim.types import JointType, Model
 from jaxsim.errors import InputError
 
@@ -119,10 +119,7 @@ _NOISE_FIELDS = ("encoder_pos_std", "encoder_vel_std", "encoder_resolution", "or
 _SENSOR_LEAVES = _NOISE_FIELDS + ("imu_pos", "imu_quat")
 
 
-@functools.partial(jax.tree_util.register_dataclass, data_fields=list(_SENSOR_LEAVES),
-                   meta_fields=["imu_body", "feet"])
-@dataclasses.dataclass(frozen=True)
-class SensorParams:
+class SensorParams(PyTreeNode):
     """Sensor configuration. Leaves (arrays; scalars broadcast over their channel):
 
     * ``encoder_pos_std`` (rad or m), ``encoder_vel_std`` (rad/s or m/s): encoder noise std;
@@ -147,12 +144,9 @@ class SensorParams:
     accel_bias: jax.Array
     imu_pos: jax.Array
     imu_quat: jax.Array
-    imu_body: int = 1
-    feet: tuple[Foot, ...] = ()
+    imu_body: int = static_field(default=1)
+    feet: tuple[Foot, ...] = static_field(default=())
 
-    def replace(self, **changes) -> SensorParams:
-        """A copy with some fields replaced."""
-        return dataclasses.replace(self, **changes)
 
 
 def sensor_params_from_model(model: Model, feet: tuple[Foot, ...] = (), *,
@@ -217,9 +211,7 @@ def validate_sensor_params(params: SensorParams, model: Model | None = None) -> 
 # --------------------------------------------------------------------------------------
 # Readings
 # --------------------------------------------------------------------------------------
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class Sensors:
+class Sensors(PyTreeNode):
     """One sensor reading (SI units).
 
     ``joint_pos`` (nq_j,) and ``joint_vel`` (nv_j,): encoders of the non-free joints, in
@@ -337,9 +329,7 @@ def read_sensors(model: Model, params: SensorParams, kin: Kinematics, qpos: jax.
 # --------------------------------------------------------------------------------------
 # Delay line
 # --------------------------------------------------------------------------------------
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class DelayLine:
+class DelayLine(PyTreeNode):
     """Ring buffer of the last ``L`` readings: ``data`` a pytree like one reading with a
     leading axis (L, ...); ``head`` () int32, the slot of the newest reading. ``L`` (the
     leading size) is static; it bounds the delay: ``0 ≤ k ≤ L − 1``."""

@@ -32,10 +32,7 @@ distance to the local tangent plane, ``(h(x, y) - z) n_z``. :func:`height` casts
 
 from __future__ import annotations
 
-import dataclasses
-import functools
 from collections.abc import Sequence
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -43,80 +40,15 @@ import numpy as np
 
 from jaxsim import spatial
 from jaxsim.errors import InputError
+from jaxsim.types import SurfaceHit, Terrain
 
 #: depth (m) reported where an element is absent (no element, outside the heightfield).
 FAR = 1.0e3
 
 
-@functools.partial(
-    jax.tree_util.register_dataclass,
-    data_fields=["normal", "offset", "box_center", "box_quat", "box_half",
-                 "hf_origin", "hf_cell", "hf_heights"],
-    meta_fields=["box_body", "has_hfield"])
-@dataclasses.dataclass(frozen=True)
-class Terrain:
-    """Planes, boxes and an optional heightfield (see the module docstring for frames/units)."""
-
-    normal: jax.Array  # (NP, 3) unit outward normals, world
-    offset: jax.Array  # (NP,) m: n·x = offset on the surface
-    box_center: jax.Array  # (NB, 3) m, in the frame of box_body
-    box_quat: jax.Array  # (NB, 4) wxyz, in the frame of box_body
-    box_half: jax.Array  # (NB, 3) m, half-sizes along the box axes
-    hf_origin: jax.Array  # (2,) m, world xy of node [0, 0]   ((0,) when absent)
-    hf_cell: jax.Array  # (2,) m, node spacing (dx, dy)       ((0,) when absent)
-    hf_heights: jax.Array  # (H, W) m, world z of the nodes   ((0, 0) when absent)
-    box_body: tuple[int, ...] = ()  # static: body index per box, -1 = world
-    has_hfield: bool = False  # static
-
-    @property
-    def num_planes(self) -> int:
-        return self.normal.shape[-2]
-
-    @property
-    def num_boxes(self) -> int:
-        return len(self.box_body)
-
-    @property
-    def num_elements(self) -> int:
-        """Planes, then boxes, then the heightfield (the ``element`` index of :func:`query`)."""
-        return self.num_planes + self.num_boxes + int(self.has_hfield)
-
-    @property
-    def has_body_boxes(self) -> bool:
-        return any(b >= 0 for b in self.box_body)
-
-    def replace(self, **changes) -> Terrain:
-        return dataclasses.replace(self, **changes)
-
-    def astype(self, dtype) -> Terrain:
-        """A copy with every leaf cast to ``dtype``."""
-        return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), self)
-
-    def describe(self) -> str:
-        """One line: counts of each element kind (for ``jaxsim info``)."""
-        nw = sum(b < 0 for b in self.box_body)
-        parts = [f"{self.num_planes} plane(s)", f"{nw} box(es)"]
-        if self.has_body_boxes:
-            parts.append(f"{self.num_boxes - nw} box(es) on bodies "
-                         f"{sorted({b for b in self.box_body if b >= 0})}")
-        if self.has_hfield:
-            h, w = np.shape(self.hf_heights)[-2:]
-            parts.append(f"heightfield {h}x{w}")
-        return ", ".join(parts)
-
-
 def describe(terrain: Terrain) -> str:
     """One line: counts of each element kind (``jaxsim info``); same as ``terrain.describe()``."""
     return terrain.describe()
-
-
-class SurfaceHit(NamedTuple):
-    """Result of :func:`query` for P points (unpacks as a tuple)."""
-
-    depth: jax.Array  # (P,) m, > 0 inside the solid (penetration), < 0 outside (clearance)
-    normal: jax.Array  # (P, 3) outward unit normal of the chosen surface, world
-    body: jax.Array  # (P,) int32, body the surface belongs to (-1: world, static terrain)
-    element: jax.Array  # (P,) int32, element index: planes, then boxes, then the heightfield
 
 
 # ------------------------------------------------------------------------------------------

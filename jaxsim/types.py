@@ -1,4 +1,12 @@
-"""The Model pytree: static topology plus array parameters.
+"""The simulator's shared types: the model, the scene, the state and what a step reports.
+
+Every type here is plain data (:class:`jaxsim.pytree.PyTreeNode`, fields documented under
+"Attributes:"); the physics that reads them lives in the stage modules
+(:mod:`jaxsim.kinematics`, :mod:`jaxsim.dynamics`, :mod:`jaxsim.contact`,
+:mod:`jaxsim.terrain`, :mod:`jaxsim.actuator`, :mod:`jaxsim.integrate`), which import this
+module and nothing here imports them.
+
+The model: static topology plus array parameters.
 
 Everything jit must specialise on (tree structure, joint types, name tables) lives in
 :class:`Topology`, a frozen, hashable dataclass stored as pytree *metadata*. Every number
@@ -22,10 +30,14 @@ from __future__ import annotations
 import dataclasses
 import enum
 import functools
+from collections.abc import Sequence
 
 import jax
+import jax.numpy as jnp
 import numpy as np
-from jaxsim.errors import UnknownNameError
+
+from jaxsim.errors import InputError, UnknownNameError
+from jaxsim.pytree import PyTreeNode, static_field
 
 
 class JointType(enum.IntEnum):
@@ -210,35 +222,7 @@ class Topology:
         return int(self.joint_qadr[j] + (d - self.joint_dadr[j]))
 
 
-def pytree_dataclass(cls=None, *, meta=()):
-    """Frozen dataclass registered as a pytree; fields named in ``meta`` are static."""
-
-    def wrap(c):
-        c = dataclasses.dataclass(frozen=True)(c)
-        names = [f.name for f in dataclasses.fields(c)]
-        c = jax.tree_util.register_dataclass(
-            c, data_fields=[n for n in names if n not in meta], meta_fields=list(meta))
-        c.replace = lambda self, **kw: dataclasses.replace(self, **kw)
-        return c
-
-    return wrap if cls is None else wrap(cls)
-
-
-_LEAVES = (
-    "gravity", "timestep",
-    "body_pos", "body_quat", "body_mass", "body_com", "body_inertia",
-    "jnt_pos", "jnt_axis", "jnt_stiffness", "jnt_range",
-    "qpos0", "qpos_spring",
-    "dof_armature", "dof_damping", "dof_frictionloss",
-    "site_pos", "site_quat",
-    "actuator_gear", "actuator_force_range",
-)
-
-
-@functools.partial(jax.tree_util.register_dataclass, data_fields=list(_LEAVES),
-                   meta_fields=["topo"])
-@dataclasses.dataclass(frozen=True)
-class Model:
+class Model(PyTreeNode):
     """Robot (or scene) model: :class:`Topology` plus array parameters (SI units).
 
     Frames: ``body_pos``/``body_quat`` place each body frame in its parent's frame;
@@ -251,7 +235,7 @@ class Model:
     ``±inf`` when unlimited). Motor commands ``ctrl`` are actuator forces (unit gain).
     """
 
-    topo: Topology
+    topo: Topology = static_field()
     gravity: jax.Array  # (3,) m/s^2, world
     timestep: jax.Array  # () s, the model file's default step
     body_pos: jax.Array  # (nbody, 3) m
@@ -273,16 +257,381 @@ class Model:
     actuator_gear: jax.Array  # (nu,)
     actuator_force_range: jax.Array  # (nu, 2)
 
-    def replace(self, **changes) -> Model:
-        """A copy with some leaves replaced (e.g. ``model.replace(body_mass=...)``)."""
-        return dataclasses.replace(self, **changes)
-
     def astype(self, dtype) -> Model:
         """A copy with every floating leaf cast to ``dtype`` (float32 or float64)."""
-        import jax.numpy as jnp
-
         return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=dtype), self)
 
     @property
     def total_mass(self):
         return self.body_mass.sum()
+
+
+# --------------------------------------------------------------------------------------
+# Contact (the laws are :mod:`jaxsim.contact`)
+# --------------------------------------------------------------------------------------
+
+
+class ContactPoints(PyTreeNode):
+    """P contact points fixed to bodies.
+
+    Attributes:
+      pos: (P, 3) m, each point's centre in the body frame of ``body[i]``.
+      radius: (P,) m; 0 for a corner point, r for a sphere / capsule cap centred at ``pos``.
+      body: (static) body index of each point.
+      names: (static) one name per point.
+      fall: (static) indices of the points that stand for the fall-check sites
+        ``fall_sites`` (a fallen robot lands on them; their contact means a fall).
+      fall_sites: (static) the site names of ``fall``.
+    """
+
+    pos: jax.Array
+    radius: jax.Array
+    body: tuple[int, ...] = static_field(default=())
+    names: tuple[str, ...] = static_field(default=())
+    fall: tuple[int, ...] = static_field(default=())
+    fall_sites: tuple[str, ...] = static_field(default=())
+
+    @property
+    def num(self) -> int:
+        """Number of points P."""
+        return len(self.body)
+
+    def indices(self, prefix: str) -> tuple[int, ...]:
+        """Indices of the points whose name starts with ``prefix`` (e.g. ``"contact_l"``)."""
+        return tuple(i for i, n in enumerate(self.names) if n.startswith(prefix))
+
+    def on_bodies(self, bodies: Sequence[int]) -> tuple[int, ...]:
+        """Indices of the points on any of ``bodies``."""
+        s = {int(b) for b in bodies}
+        return tuple(i for i, b in enumerate(self.body) if b in s)
+
+    def mask(self, indices: Sequence[int]) -> np.ndarray:
+        """(P,) bool mask of ``indices`` (static numpy)."""
+        m = np.zeros(self.num, dtype=bool)
+        m[list(indices)] = True
+        return m
+
+    def subset(self, indices: Sequence[int]) -> ContactPoints:
+        """The points ``indices`` only (fall indices are remapped; dropped ones vanish)."""
+        idx = [int(i) for i in indices]
+        where = {old: new for new, old in enumerate(idx)}
+        keep = [(where[f], s) for f, s in zip(self.fall, self.fall_sites) if f in where]
+        return ContactPoints(np.asarray(self.pos)[idx], np.asarray(self.radius)[idx],
+                             tuple(self.body[i] for i in idx), tuple(self.names[i] for i in idx),
+                             tuple(k[0] for k in keep), tuple(k[1] for k in keep))
+
+
+class ContactParams(PyTreeNode):
+    """Contact impedance and friction; each leaf a scalar or per point (P,) (broadcast), or
+    batched under ``vmap``.
+
+    Attributes:
+      stiffness: K, N/m, normal and tangential spring.
+      damping: D, N s/m.
+      mu_static: μs, static friction coefficient (-).
+      mu_dynamic: μd, dynamic friction coefficient (-), ≤ μs.
+      smoothing: w, m, the smooth law's softplus width of the penetration (keep it well
+        below the static penetration m g / (n K)).
+      slip_smoothing: ε (-), the smooth law's stick/slip blend width as a fraction of the
+        friction limit μs F_n + K w.
+      mode: (static) ``"hard"`` or ``"smooth"``.
+    """
+
+    stiffness: jax.Array
+    damping: jax.Array
+    mu_static: jax.Array
+    mu_dynamic: jax.Array
+    smoothing: jax.Array
+    slip_smoothing: jax.Array
+    mode: str = static_field(default="hard")
+
+
+class ContactState(PyTreeNode):
+    """Per-point contact memory carried between steps (updated once per physics step,
+    never integrated).
+
+    Attributes:
+      anchor: (P, 3) m, the tangential spring's anchor in the frame of the surface the point
+        touches (world for static terrain, the box body's frame for a box on a body).
+      active: (P,) bool, in contact at the last step.
+      surface: (P,) int32, the terrain element touched (-1: none).
+      material: (P, 3) m, the material point of the point's body (body frame) that was at
+        the contact location (``pos`` for corner points).
+    """
+
+    anchor: jax.Array
+    active: jax.Array
+    surface: jax.Array
+    material: jax.Array
+
+
+class ContactOutput(PyTreeNode):
+    """Per-point results of one contact evaluation (world frame).
+
+    Attributes:
+      force: (P, 3) N, on the point's body (the surface gets the opposite).
+      position: (P, 3) m, contact location p = centre − r n.
+      depth: (P,) m, penetration (> 0 in contact).
+      active: (P,) bool, depth > 0.
+      normal: (P, 3) outward unit surface normal.
+      normal_gain: (P,) ∂F_n/∂(K δ + D δ̇): 1 in contact, 0 where F_n is clamped.
+      stick_gain: (P,) share of the tangential spring-damper acting (1 stick, 0 slip).
+      surface_body: (P,) int32, body whose surface the point touches (-1: world).
+    """
+
+    force: jax.Array
+    position: jax.Array
+    depth: jax.Array
+    active: jax.Array
+    normal: jax.Array
+    normal_gain: jax.Array
+    stick_gain: jax.Array
+    surface_body: jax.Array
+
+
+# --------------------------------------------------------------------------------------
+# Terrain (queries are :mod:`jaxsim.terrain`)
+# --------------------------------------------------------------------------------------
+
+
+class Terrain(PyTreeNode):
+    """Planes, boxes and an optional heightfield (SI units; world frame, z up, unless a box
+    is on a body). See :mod:`jaxsim.terrain` for the surfaces' rules.
+
+    Attributes:
+      normal: (NP, 3) unit outward plane normals, world.
+      offset: (NP,) m, ``n·x = offset`` on each plane; the solid is ``n·x < offset``.
+      box_center: (NB, 3) m, in the frame of ``box_body``.
+      box_quat: (NB, 4) wxyz, in the frame of ``box_body``.
+      box_half: (NB, 3) m, half-sizes along the box axes (all zero: an absent box).
+      hf_origin: (2,) m, world xy of heightfield node [0, 0] ((0,) when absent).
+      hf_cell: (2,) m, node spacing (dx, dy) ((0,) when absent).
+      hf_heights: (H, W) m, world z of the nodes, rows along y ((0, 0) when absent).
+      box_body: (static) body index of each box, -1 for the world.
+      has_hfield: (static) whether the heightfield is present.
+    """
+
+    normal: jax.Array
+    offset: jax.Array
+    box_center: jax.Array
+    box_quat: jax.Array
+    box_half: jax.Array
+    hf_origin: jax.Array
+    hf_cell: jax.Array
+    hf_heights: jax.Array
+    box_body: tuple[int, ...] = static_field(default=())
+    has_hfield: bool = static_field(default=False)
+
+    @property
+    def num_planes(self) -> int:
+        """Number of planes NP."""
+        return self.normal.shape[-2]
+
+    @property
+    def num_boxes(self) -> int:
+        """Number of boxes NB."""
+        return len(self.box_body)
+
+    @property
+    def num_elements(self) -> int:
+        """Planes, then boxes, then the heightfield (the ``element`` index of queries)."""
+        return self.num_planes + self.num_boxes + int(self.has_hfield)
+
+    @property
+    def has_body_boxes(self) -> bool:
+        """Whether any box is fixed to a body (a moving obstacle)."""
+        return any(b >= 0 for b in self.box_body)
+
+    def astype(self, dtype) -> Terrain:
+        """A copy with every leaf cast to ``dtype``."""
+        return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), self)
+
+    def describe(self) -> str:
+        """One line: counts of each element kind (for ``jaxsim info``)."""
+        nw = sum(b < 0 for b in self.box_body)
+        parts = [f"{self.num_planes} plane(s)", f"{nw} box(es)"]
+        if self.has_body_boxes:
+            parts.append(f"{self.num_boxes - nw} box(es) on bodies "
+                         f"{sorted({b for b in self.box_body if b >= 0})}")
+        if self.has_hfield:
+            h, w = np.shape(self.hf_heights)[-2:]
+            parts.append(f"heightfield {h}x{w}")
+        return ", ".join(parts)
+
+
+class SurfaceHit(PyTreeNode):
+    """The surface under P world points (one surface per point: the deepest).
+
+    Attributes:
+      depth: (P,) m, > 0 inside the solid (penetration), < 0 outside (clearance).
+      normal: (P, 3) outward unit normal of the chosen surface, world.
+      body: (P,) int32, body the surface belongs to (-1: world, static terrain).
+      element: (P,) int32, element index: planes, then boxes, then the heightfield.
+    """
+
+    depth: jax.Array
+    normal: jax.Array
+    body: jax.Array
+    element: jax.Array
+
+
+# --------------------------------------------------------------------------------------
+# Actuation (the laws are :mod:`jaxsim.actuator`)
+# --------------------------------------------------------------------------------------
+
+ACTUATOR_FIELDS = (
+    "coulomb", "viscous", "friction_width", "torque_limit",
+    "limit_stiffness", "limit_damping",
+    "dist_const", "dist_amp", "dist_freq", "dist_phase",
+)
+"""The fields of :class:`ActuatorParams`, in order (the names a parameter file may set)."""
+
+
+class ActuatorParams(PyTreeNode):
+    """Motor, friction, limit and disturbance parameters (array leaves, SI units).
+
+    Attributes:
+      coulomb: (nv,) Coulomb friction magnitude per dof, N m (N for slides), ≥ 0; the free
+        joint's dofs may carry friction too (acting on the base, MuJoCo's qvel layout).
+      viscous: (nv,) extra viscous friction, N m s/rad, ≥ 0, on top of
+        ``Model.dof_damping``.
+      friction_width: (nv,) velocity scale of the smooth Coulomb law ``tanh(q̇ / width)``,
+        rad/s or m/s; 0 selects the hard law ``sign(q̇)`` (a leaf: both laws share one
+        compilation).
+      torque_limit: (nu, 2) ``[lo, hi]`` bounds of the motor command ``ctrl`` (actuator
+        side, before the gear, the units of ``ctrl``; ±inf for none).
+      limit_stiffness: (njnt,) joint-limit spring, N m/rad or N/m, ≥ 0 (limited hinge and
+        slide joints only).
+      limit_damping: (njnt,) joint-limit damper, N m s/rad or N s/m, ≥ 0.
+      dist_const: (nv,) constant disturbance torque τ_dis, N m (enters with a minus sign).
+      dist_amp: (nv,) amplitude of the sinusoidal part of τ_dis, N m.
+      dist_freq: (nv,) its frequency, Hz.
+      dist_phase: (nv,) its phase, rad.
+    """
+
+    coulomb: jax.Array
+    viscous: jax.Array
+    friction_width: jax.Array
+    torque_limit: jax.Array
+    limit_stiffness: jax.Array
+    limit_damping: jax.Array
+    dist_const: jax.Array
+    dist_amp: jax.Array
+    dist_freq: jax.Array
+    dist_phase: jax.Array
+
+    def replace(self, **changes) -> ActuatorParams:
+        """A copy with some leaves replaced; a scalar or smaller array is broadcast to the
+        leaf's shape (``InputError`` where it does not broadcast, ``TypeError`` for a name
+        that is not a field)."""
+        unknown = set(changes) - set(ACTUATOR_FIELDS)
+        if unknown:
+            raise TypeError(f"unknown actuator parameter(s) {sorted(unknown)}; "
+                            f"known: {', '.join(ACTUATOR_FIELDS)}")
+        new = {}
+        for name, value in changes.items():
+            old = getattr(self, name)
+            value = jnp.asarray(value, dtype=jnp.result_type(old))
+            if value.shape != old.shape:
+                try:
+                    value = jnp.broadcast_to(value, old.shape)
+                except ValueError:
+                    raise InputError(f"actuator parameter {name!r}: shape {value.shape} "
+                                     f"does not broadcast to {old.shape}") from None
+            new[name] = value
+        return dataclasses.replace(self, **new)
+
+
+class Shove(PyTreeNode):
+    """External pushes: a constant world-frame force on a point of a body for a window,
+    active on ``start ≤ t < start + duration``. One shove, or S shoves stacked along a
+    leading axis (:func:`jaxsim.actuator.make_shoves`).
+
+    Attributes:
+      body: () or (S,) int, body index (a leaf: a batch may push different bodies without
+        recompiling; take gradients with respect to the other leaves, or use
+        ``allow_int``).
+      force: (..., 3) N, world frame.
+      point: (..., 3) m, application point in the body frame.
+      start: (...) s.
+      duration: (...) s.
+    """
+
+    body: jax.Array
+    force: jax.Array
+    point: jax.Array
+    start: jax.Array
+    duration: jax.Array
+
+
+# --------------------------------------------------------------------------------------
+# Simulation (the step is :mod:`jaxsim.integrate`)
+# --------------------------------------------------------------------------------------
+
+
+class Scene(PyTreeNode):
+    """Everything around the rigid bodies; every number a leaf (vmappable,
+    differentiable).
+
+    Attributes:
+      points: the contact points, or None for no contact.
+      contact: their law's parameters (None with ``points``).
+      terrain: the environment the points touch (None with ``points``).
+      actuator: motor and joint friction / limit parameters; None: commanded torques go
+        straight through ``Model.actuator_gear``.
+      shoves: external pushes on links, or None.
+    """
+
+    points: ContactPoints | None = None
+    contact: ContactParams | None = None
+    terrain: Terrain | None = None
+    actuator: ActuatorParams | None = None
+    shoves: Shove | None = None
+
+
+class State(PyTreeNode):
+    """Simulation state.
+
+    Attributes:
+      qpos: (nq,) generalised positions in MuJoCo's layout and conventions (m, rad; a
+        free joint's world position and wxyz quaternion).
+      qvel: (nv,) generalised velocities in MuJoCo's layout and conventions (m/s, rad/s).
+      time: () s.
+      contact: the tangential-spring anchors, or None without contact points.
+    """
+
+    qpos: jax.Array
+    qvel: jax.Array
+    time: jax.Array
+    contact: ContactState | None = None
+
+
+class StepInfo(PyTreeNode):
+    """What a step computed on the way.
+
+    Attributes:
+      qacc: (nv,) generalised accelerations.
+      qfrc: (nv,) the applied generalised force, N m or N: actuation, joint friction,
+        limits, springs and dampers, and the contact forces (Jᵀ F); shoves act as body
+        wrenches besides it.
+      contact: the contact output, or None without contact points.
+      ctrl: (nu,) the motor commands applied (set by the step), or None.
+    """
+
+    qacc: jax.Array
+    qfrc: jax.Array
+    contact: ContactOutput | None = None
+    ctrl: jax.Array | None = None
+
+
+class Health(PyTreeNode):
+    """Per-rollout divergence record.
+
+    Attributes:
+      diverged: () bool, the state left the finite, bounded region.
+      first_bad_step: () int32, physics steps from the rollout's start to the first
+        diverged state; -1 while healthy.
+    """
+
+    diverged: jax.Array
+    first_bad_step: jax.Array

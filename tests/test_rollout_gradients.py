@@ -309,7 +309,10 @@ def test_no_nan_gradient_in_the_geometry_at_zero():
     on_slope = np.array([2.0, 0.3, -1.0]) - 0.1 * np.cross(n, [0.0, 1.0, 0.0])
     pts = jnp.asarray([[0.0, 0.0, 0.1], [0.1, 0.0, 0.1], [0.1, 0.1, 0.1], [0.0, 0.1, 0.05],
                        on_slope])
-    surface = lambda p, t: terrain.query(t, None, None, p)[:2]
+    def surface(p, t):
+        hit = terrain.query(t, None, None, p)
+        return hit.depth, hit.normal
+
     value_and_jacobian = jax.jit(lambda p, t: (surface(p, t)[0],
                                                jax.jacrev(surface, argnums=(0, 1))(p, t)))
     depth, J = value_and_jacobian(pts, ter)

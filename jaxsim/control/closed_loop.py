@@ -24,6 +24,7 @@ import numpy as np
 from jaxsim import integrate
 from jaxsim.control import wbc
 from jaxsim.control.plan import WalkPlan, command
+from jaxsim.types import Health, State
 
 DT = 0.001
 """Physics step (s): semi-implicit Euler."""
@@ -96,9 +97,9 @@ def contact_log(model, scene, state, info) -> dict:
 
 
 def walk_rollout(model, scene, rmap: wbc.RobotMap, gains: wbc.WBCGains, plan: WalkPlan,
-                 state: integrate.State, controller_state: wbc.WBCState, n_control: int, *,
+                 state: State, controller_state: wbc.WBCState, n_control: int, *,
                  controller_model=None, log=contact_log, save_every: int = 1,
-                 health: integrate.Health | None = None, step_offset=0,
+                 health: Health | None = None, step_offset=0,
                  iterations: int = wbc.QP_ITERATIONS, checkpoint: str = "step"):
     """Walk ``n_control`` control periods (5 ms each, 1 ms semi-implicit Euler physics).
 

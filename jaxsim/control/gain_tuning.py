@@ -45,18 +45,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsim import actuator, kinematics
+from jaxsim import kinematics
 from jaxsim import terrain as terrain_lib
-from jaxsim.control import closed_loop, wbc
+from jaxsim.control import closed_loop, reference, wbc
 from jaxsim.control.metrics import FALL_BASE_HEIGHT, GROUND_NORMAL_Z, walk_run_arrays
-from jaxsim.control.plan import default_gait, make_plan, split_controller_params
+from jaxsim.control.plan import command, default_gait, make_plan, split_controller_params
 from jaxsim.control.robot_scene import (WalkSetup, add_blocks, make_setup, measured_feet,
                                         uneven_blocks)
 from jaxsim.control.run import initial_controller_state, walk_gains
-from jaxsim.control import reference as ref_lib
-from jaxsim.control.plan import command
+from jaxsim.pytree import PyTreeNode
 from jaxsim.tune import TuneInputError
-from jaxsim.types import pytree_dataclass
+from jaxsim.types import Shove
 
 DEFAULT_GAINS = ("com_kp", "com_kd", "dcm_k", "zmp_k", "swing_kp", "swing_kd", "torso_kp",
                  "torso_kd", "joint_kp", "joint_kd", "w_com", "w_torso")
@@ -86,8 +85,7 @@ class Spread:
     noise: float = 0.03
 
 
-@pytree_dataclass
-class Conditions:
+class Conditions(PyTreeNode):
     """A batch of B perturbed conditions (array leaves with a leading axis B).
 
     Attributes:
@@ -126,7 +124,7 @@ class Task:
     loaded: object
     blocks: tuple
     setup: WalkSetup
-    gait: ref_lib.GaitParams
+    gait: reference.GaitParams
     spread: Spread
     t0: float
     n_control: int
@@ -135,8 +133,7 @@ class Task:
     heldout: Prepared
 
 
-@pytree_dataclass
-class Prepared:
+class Prepared(PyTreeNode):
     """A batch of conditions ready to roll out from ``t0``: ``conditions``, their plans
     (batched :class:`~jaxsim.control.plan.WalkPlan`), start states and QP warm starts."""
 
@@ -167,7 +164,7 @@ def physics_of(setup: WalkSetup, cond: Conditions, spread: Spread):
                   mu_dynamic=jnp.broadcast_to(0.8 * cond.mu_static,
                                               jnp.shape(c.mu_dynamic)).astype(dt))
     torso = setup.rmap.torso_body
-    shove = actuator.Shove(body=jnp.asarray([torso], jnp.int32),
+    shove = Shove(body=jnp.asarray([torso], jnp.int32),
                            force=cond.shove_force[None].astype(dt),
                            point=jnp.zeros((1, 3), dt), start=cond.shove_start[None],
                            duration=jnp.full((1,), spread.shove_duration, dt))
@@ -262,7 +259,7 @@ def rollout_terms(task: Task, gains: wbc.WBCGains, cond: Conditions, plan, state
     (st, cs, hl), logs = jax.lax.scan(window, (state, cstate, healthy()), None, length=n_win)
     logs = jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]), logs)
     rmap = setup.rmap
-    zref, cref = jax.vmap(lambda t: (ref_lib.sample(plan.ref, t).zmp,
+    zref, cref = jax.vmap(lambda t: (reference.sample(plan.ref, t).zmp,
                                      command(rmap, plan, t).com))(logs["time"])
     logs["zmp_ref"], logs["com_ref"] = zref, cref
     return logs, hl
@@ -354,7 +351,7 @@ def prepare(task_setup: WalkSetup, gait, spread: Spread, conds: Conditions, t0: 
     ``gains`` walked there under each condition, then velocity noise) and QP warm
     starts."""
     setup = task_setup
-    S = ref_lib.num_swings(gait)
+    S = reference.num_swings(gait)
     plan0 = make_plan(setup, gait)
     xy = plan0.ref.footsteps.footholds[:, :2]
     plans, states, cstates = [], [], []

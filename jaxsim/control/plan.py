@@ -16,15 +16,14 @@ import numpy as np
 
 from jaxsim.control import reference, wbc
 from jaxsim.control.robot_scene import WalkSetup, hand_arm_mask, measured_feet, start_kinematics
-from jaxsim.types import pytree_dataclass
+from jaxsim.pytree import PyTreeNode
 
 # --------------------------------------------------------------------------------------
 # Smooth schedules (piecewise minimum-jerk between knots)
 # --------------------------------------------------------------------------------------
 
 
-@pytree_dataclass
-class Schedule:
+class Schedule(PyTreeNode):
     """Values ``v (K, D)`` at knot times ``t (K,)`` (s, increasing); in between a
     minimum-jerk blend (C², zero rate at every knot), constant outside."""
 
@@ -62,8 +61,7 @@ def evaluate(s: Schedule, t):
 # --------------------------------------------------------------------------------------
 
 
-@pytree_dataclass
-class WalkPlan:
+class WalkPlan(PyTreeNode):
     """The walking reference and the upper-body references (all leaves, world frame, SI).
 
     ``ref``: :class:`~jaxsim.control.reference.WalkingReference` (its CoM starts over the

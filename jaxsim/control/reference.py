@@ -60,7 +60,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsim.types import pytree_dataclass
+from jaxsim.pytree import PyTreeNode, static_field
 from jaxsim.errors import InputError
 
 DOUBLE_SUPPORT = 0
@@ -78,8 +78,7 @@ RIGHT_STANCE = 2
 # --------------------------------------------------------------------------------------
 
 
-@pytree_dataclass(meta=("n_steps", "left_first", "close_feet"))
-class GaitParams:
+class GaitParams(PyTreeNode):
     """Gait description; every number an array leaf, sizes/choices static metadata.
 
     Defaults suit a ~1.45 m, 45 kg humanoid with 0.22 x 0.12 m soles starting at
@@ -116,9 +115,9 @@ class GaitParams:
     init_hold: float = 1.6
     final_hold: float = 1.0
     gravity: float = 9.81
-    n_steps: int = 10
-    left_first: bool = True
-    close_feet: bool = True
+    n_steps: int = static_field(default=10)
+    left_first: bool = static_field(default=True)
+    close_feet: bool = static_field(default=True)
 
 
 def num_swings(gait: GaitParams) -> int:
@@ -147,8 +146,7 @@ def reference_length(gait: GaitParams, dt: float) -> int:
     return math.floor(dur / float(dt) + 1e-6) + 1
 
 
-@pytree_dataclass(meta=("left_first",))
-class Footsteps:
+class Footsteps(PyTreeNode):
     """A footstep plan. Poses are ``(x, y, z, yaw)`` of sole centres, world frame (m, rad).
 
     Attributes:
@@ -161,7 +159,7 @@ class Footsteps:
     footholds: jax.Array
     start_left: jax.Array
     start_right: jax.Array
-    left_first: bool = True
+    left_first: bool = static_field(default=True)
 
     @property
     def num_swings(self) -> int:
@@ -256,8 +254,7 @@ def footstep_plan(gait: GaitParams, start_left=(0.0, 0.1, 0.0, 0.0),
 # --------------------------------------------------------------------------------------
 
 
-@pytree_dataclass
-class GaitPhase:
+class GaitPhase(PyTreeNode):
     """Where time ``t`` (any shape ``...``) falls in the walk.
 
     Attributes:
@@ -427,8 +424,7 @@ def swing_trajectory(start, end, clearance, duration, s):
     return pos, vel, acc
 
 
-@pytree_dataclass
-class FootTrajectories:
+class FootTrajectories(PyTreeNode):
     """Foot references at time(s) ``t`` (shape ``...``), sole-centre poses in world frame.
 
     ``left``/``right``: (..., 4) pose (x, y, z, yaw) (m, rad); ``*_vel`` (m/s, rad/s),
@@ -544,8 +540,7 @@ def lipm_piecewise(x0, v0, p_zmp, t_start, omega, t):
 # --------------------------------------------------------------------------------------
 
 
-@pytree_dataclass(meta=("horizon",))
-class PreviewParams:
+class PreviewParams(PyTreeNode):
     """Preview-controller weights of the cost ``Σ_k qe·e_k² + r·u_k²`` (e: ZMP error, m;
     u: CoM jerk, m/s³; only the ratio qe/r matters). Both are leaves; Kajita's classic
     setting is Qe = 1, R = 1e-6. ``horizon``: preview length, s (static: it fixes the
@@ -553,11 +548,10 @@ class PreviewParams:
 
     qe: float = 1.0
     r: float = 1e-6
-    horizon: float = 1.6
+    horizon: float = static_field(default=1.6)
 
 
-@pytree_dataclass
-class PreviewGains:
+class PreviewGains(PyTreeNode):
     """Cart-table model and optimal preview gains for one ``(dt, z_c, g, Qe, R)``.
 
     State ``x = (c, ċ, c̈)`` per horizontal axis, input jerk ``u``, output cart-table ZMP
@@ -746,8 +740,7 @@ _INTERP_FIELDS = ("zmp", "zmp_z", "com", "com_vel", "com_acc", "zmp_cart", "dcm"
 _NEAREST_FIELDS = ("contact", "phase", "cycle")
 
 
-@pytree_dataclass
-class WalkingReference:
+class WalkingReference(PyTreeNode):
     """A walking reference on a uniform time grid ``t_k = k·dt`` (T samples), world frame.
 
     Attributes:
@@ -793,8 +786,7 @@ class WalkingReference:
         return self.t.shape[-1]
 
 
-@pytree_dataclass
-class ReferenceSample:
+class ReferenceSample(PyTreeNode):
     """:class:`WalkingReference` at one time ``t`` (s): the same fields without the T axis
     (continuous ones linearly interpolated, ``contact``/``phase``/``cycle`` from the
     nearest sample)."""

@@ -35,7 +35,7 @@ from jaxsim.control import wbc
 from jaxsim.errors import InputError
 from jaxsim.load import LoadedModel, load_mjmodel_from_xml_string
 from jaxsim.model import from_mjmodel
-from jaxsim.types import Model
+from jaxsim.types import Model, Scene, State
 
 # --------------------------------------------------------------------------------------
 # Robot description for walking (a small, user-overridable name mapping)
@@ -70,10 +70,10 @@ class WalkSetup:
 
     loaded: LoadedModel
     model: Model
-    scene: integrate.Scene
+    scene: Scene
     rmap: wbc.RobotMap
     parts: dict
-    state0: integrate.State
+    state0: State
     box_body: int = -1
 
 

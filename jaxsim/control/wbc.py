@@ -91,7 +91,8 @@ import numpy as np
 from jaxsim import dynamics, kinematics, spatial, spd
 from jaxsim.dynamics import body_accelerations
 from jaxsim.kinematics import point_acceleration
-from jaxsim.types import JointType, Model, pytree_dataclass
+from jaxsim.pytree import PyTreeNode, static_field
+from jaxsim.types import JointType, Model
 from jaxsim.errors import InputError, UnknownNameError
 
 # --------------------------------------------------------------------------------------
@@ -99,8 +100,7 @@ from jaxsim.errors import InputError, UnknownNameError
 # --------------------------------------------------------------------------------------
 
 
-@pytree_dataclass
-class WBCGains:
+class WBCGains(PyTreeNode):
     """All controller numbers (leaves: ``grad``/``vmap`` reach them, new values never
     recompile). Units: stiffness 1/s², damping 1/s (they multiply errors in m or rad and
     give accelerations), weights dimensionless per (m/s²)² or (rad/s²)².
@@ -196,9 +196,7 @@ def gains_from_dict(values: dict, dtype=jnp.float32) -> WBCGains:
 # --------------------------------------------------------------------------------------
 
 
-@pytree_dataclass(meta=("foot_bodies", "hand_bodies", "torso_body", "act_dofs", "joint_dofs",
-                  "joint_names", "robot_bodies"))
-class RobotMap:
+class RobotMap(PyTreeNode):
     """Which bodies are feet, hands and torso, and where the sole corners are.
 
     Leaves: ``sole_points`` (2, C, 3) sole corner points (foot frame, m; the force points);
@@ -215,13 +213,13 @@ class RobotMap:
     hand_point: jax.Array
     tau_limit: jax.Array
     gear: jax.Array
-    foot_bodies: tuple[int, int] = (0, 0)
-    hand_bodies: tuple[int, int] = (0, 0)
-    torso_body: int = 1
-    act_dofs: tuple[int, ...] = ()
-    joint_dofs: tuple[int, ...] = ()
-    joint_names: tuple[str, ...] = ()
-    robot_bodies: tuple[int, ...] = ()
+    foot_bodies: tuple[int, int] = static_field(default=(0, 0))
+    hand_bodies: tuple[int, int] = static_field(default=(0, 0))
+    torso_body: int = static_field(default=1)
+    act_dofs: tuple[int, ...] = static_field(default=())
+    joint_dofs: tuple[int, ...] = static_field(default=())
+    joint_names: tuple[str, ...] = static_field(default=())
+    robot_bodies: tuple[int, ...] = static_field(default=())
 
     @property
     def num_joints(self) -> int:
@@ -241,7 +239,7 @@ def robot_map(model: Model, points, feet: Sequence[str] = ("l_foot", "r_foot"),
               sole_prefixes: Sequence[str] | None = None, dtype=None) -> RobotMap:
     """Build the :class:`RobotMap` of a floating-base model.
 
-    ``points``: the scene's :class:`jaxsim.contact.ContactPoints`; a foot's sole corners
+    ``points``: the scene's :class:`jaxsim.types.ContactPoints`; a foot's sole corners
     are its points (those whose name starts with ``sole_prefixes[i]`` when given, e.g.
     ``("contact_l", "contact_r")``, else all points on the foot body), which must be the
     same number per foot. ``hand_points`` (2, 3): contact point on each hand body (hand
@@ -303,8 +301,7 @@ def robot_map(model: Model, points, feet: Sequence[str] = ("l_foot", "r_foot"),
 # --------------------------------------------------------------------------------------
 
 
-@pytree_dataclass
-class WBCCommand:
+class WBCCommand(PyTreeNode):
     """Desired motion at one control tick (world frame, SI).
 
     ``com``/``com_vel``/``com_acc`` (3,); ``dcm_ref`` (2,) reference DCM, ``zmp_ref`` (2,)
@@ -349,8 +346,7 @@ class WBCCommand:
     hand_select: jax.Array
 
 
-@pytree_dataclass
-class WBCState:
+class WBCState(PyTreeNode):
     """Controller memory: the previous tick's QP solution ``x`` and bound multipliers
     ``mu`` (the warm start: its active set is the first guess)."""
 
@@ -358,8 +354,7 @@ class WBCState:
     mu: jax.Array
 
 
-@pytree_dataclass
-class WBCOutput:
+class WBCOutput(PyTreeNode):
     """One tick's result: ``ctrl`` (nu,) motor commands (actuator force), ``tau`` (nj,)
     joint torques before clipping, ``qacc`` (nv,) planned accelerations, ``force`` (2, C, 3)
     planned corner forces (N, world), ``base_residual`` () ‖M_B q̈ + h_B − J_Bᵀ f‖ of
@@ -465,8 +460,7 @@ def pdas_box_qp(H, g, lo, hi, x0, mu0, iterations: int, prox=1e-3, solve=spd.imp
     return xc * d, mu / d, r
 
 
-@pytree_dataclass
-class TickQP:
+class TickQP(PyTreeNode):
     """The QP of one tick and what maps its solution back: ``min ½ xᵀHx + gᵀx``,
     ``lo ≤ x ≤ hi``, ``x = (q̈_L, β)``; ``q̈ = E x + e0``; generalised contact force
     ``JG β + JhT_f``; ``M``, ``h`` of eq. (1); ``Fmap`` x → corner forces (2·C·3)."""

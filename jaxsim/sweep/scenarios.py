@@ -92,9 +92,9 @@ def _with_defaults(names, values, defaults: dict):
 def _one_shove(model, body: int, dtype):
     import jax.numpy as jnp
 
-    from jaxsim import actuator
+    from jaxsim.types import Shove
 
-    return actuator.Shove(body=jnp.asarray([body], jnp.int32), force=jnp.zeros((1, 3), dtype),
+    return Shove(body=jnp.asarray([body], jnp.int32), force=jnp.zeros((1, 3), dtype),
                           point=jnp.zeros((1, 3), dtype), start=jnp.zeros((1,), dtype),
                           duration=jnp.full((1,), SHOVE_DURATION, dtype))
 
