@@ -168,8 +168,8 @@ def test_scene_has_every_geom_once_and_terrain(scene_viewer, scene_model):
     kinds = {}
     for g in range(mjm.ngeom):
         b = int(mjm.geom_bodyid[g])
-        parent = "/terrain" if b == 0 else f"/robot/{viewer._body_node(mjm, b)}"
-        h = node(v, f"{parent}/{viewer._geom_node(mjm, g)}")
+        parent = "/terrain" if b == 0 else f"/robot/{viewer.body_node_name(mjm, b)}"
+        h = node(v, f"{parent}/{viewer.geom_node_name(mjm, g)}")
         if mjm.geom_rgba[g, 3] == 0:
             assert h is None  # fully transparent geoms are not drawn
             continue
@@ -182,25 +182,25 @@ def test_scene_has_every_geom_once_and_terrain(scene_viewer, scene_model):
                      "thigh": "CylinderHandle", "foot_mesh": "MeshHandle", "sole": "BoxHandle",
                      "pushed_box": "BoxHandle"}
     # model colours: material (torso) and geom rgba (head)
-    torso = node(v, f"/robot/{viewer._body_node(mjm, 1)}/"
-                    f"{viewer._geom_node(mjm, mjm.geom('torso').id)}")
+    torso = node(v, f"/robot/{viewer.body_node_name(mjm, 1)}/"
+                    f"{viewer.geom_node_name(mjm, mjm.geom('torso').id)}")
     np.testing.assert_allclose(torso.color, (25.5, 76.5, 229.5), atol=0.6)
     # the mesh geom carries the model's own vertices (no Draco, no GLB)
-    foot = node(v, f"/robot/{viewer._body_node(mjm, 3)}/"
-                   f"{viewer._geom_node(mjm, mjm.geom('foot_mesh').id)}")
+    foot = node(v, f"/robot/{viewer.body_node_name(mjm, 3)}/"
+                   f"{viewer.geom_node_name(mjm, mjm.geom('foot_mesh').id)}")
     assert np.asarray(foot.vertices).shape == (4, 3)
 
 
 def test_slider_moves_links_and_frames_send_only_updates(scene_viewer):
     v = scene_viewer
-    v.frame_slider.value = 0
+    v.gui.frame_slider.value = 0
     base0, arm0 = v.bodies["robot"].position.copy(), v.bodies["arm"].wxyz.copy()
     box0 = v.bodies["obstacle"].position.copy()
     serializer = v.server.get_scene_serializer()
     n_before = len(serializer._messages)
-    v.frame_slider.value = 25  # the server-side GUI value, as a browser would set it
-    assert v.frame == 25 and v.time_text.value == f"{0.02 * 26:.3f}"
-    d = v._data(0)
+    v.gui.frame_slider.value = 25  # the server-side GUI value, as a browser would set it
+    assert v.frame == 25 and v.gui.time_text.value == f"{0.02 * 26:.3f}"
+    d = v.rollout_data(0)
     np.testing.assert_allclose(v.bodies["robot"].position, d.xpos[25, 1])
     assert np.linalg.norm(v.bodies["robot"].position - base0) > 0.2
     assert not np.allclose(v.bodies["arm"].wxyz, arm0)
@@ -212,13 +212,13 @@ def test_slider_moves_links_and_frames_send_only_updates(scene_viewer):
     assert types <= {"SetPositionMessage", "SetOrientationMessage", "SceneNodeUpdateMessage",
                      "SetSceneNodeVisibilityMessage"}, types  # never geometry per frame
     # step buttons and real-time playback
-    v.frame_slider.value = 10
+    v.gui.frame_slider.value = 10
     v.step(1)
     assert v.frame == 11
     v.step(-2)
     assert v.frame == 9
-    v.speed_slider.value = 1.0
-    v.loop_checkbox.value = False  # 0.4 s of playback must not wrap past the last frame
+    v.gui.speed_slider.value = 1.0
+    v.gui.loop_checkbox.value = False  # 0.4 s of playback must not wrap past the last frame
     v.play()
     time.sleep(0.4)
     v.pause()
@@ -227,44 +227,85 @@ def test_slider_moves_links_and_frames_send_only_updates(scene_viewer):
 
 def test_overlays(scene_viewer, scene_model, humanoid_run_file):
     v = scene_viewer
-    assert set(v.overlays) == {"com", "com_ref", "zmp", "zmp_ref", "support", "forces",
-                               "footsteps"}
+    assert set(v.overlays.groups) == {"com", "com_ref", "zmp", "zmp_ref", "support",
+                                      "forces", "footsteps"}
     v.show_frame(20)
-    d = v._data(0)
-    np.testing.assert_allclose(v._com.position, d.com[20])
-    np.testing.assert_allclose(v._com_ref.position, d.com_ref[20])
-    np.testing.assert_allclose(v._zmp.position[:2], d.zmp[20])
+    d = v.rollout_data(0)
+    np.testing.assert_allclose(v.overlays.com_marker.position, d.com[20])
+    np.testing.assert_allclose(v.overlays.com_ref_marker.position, d.com_ref[20])
+    np.testing.assert_allclose(v.overlays.zmp_marker.position[:2], d.zmp[20])
     # support polygon: the 4 loaded contact points; arrows: pos -> pos + f * scale
-    support = np.asarray(v._support.points)
+    support = np.asarray(v.overlays.support_polygon.points)
     assert support.shape == (4, 2, 3)
     hull, pts = support[:, 0, :2], d.contact_pos[20, :, :2]
     np.testing.assert_allclose(hull[np.lexsort(hull.T[::-1])], pts[np.lexsort(pts.T[::-1])],
                                atol=1e-6)
     np.testing.assert_allclose(support[:, 1], np.roll(support[:, 0], -1, axis=0))  # closed
-    arrows = np.asarray(v._forces.points)
+    arrows = np.asarray(v.overlays.force_arrows.points)
     np.testing.assert_allclose(arrows[:, 1] - arrows[:, 0],
-                               d.contact_force[20] * v.force_scale, rtol=1e-5)
-    v.force_slider.value = 2.0  # mm/N
-    arrows = np.asarray(v._forces.points)
+                               d.contact_force[20] * v.overlays.force_scale, rtol=1e-5)
+    v.gui.force_slider.value = 2.0  # mm/N
+    arrows = np.asarray(v.overlays.force_arrows.points)
     np.testing.assert_allclose(arrows[:, 1] - arrows[:, 0], d.contact_force[20] * 2e-3,
                                rtol=1e-5)
     v.show_frame(2)  # two points unloaded: the polygon is their segment
-    assert np.asarray(v._support.points).shape[0] == 2
-    assert np.asarray(v._forces.points).shape[0] == 2
-    steps = np.asarray(v._steps.points)
+    assert np.asarray(v.overlays.support_polygon.points).shape[0] == 2
+    assert np.asarray(v.overlays.force_arrows.points).shape[0] == 2
+    steps = np.asarray(v.overlays.footstep_plan.points)
     assert steps.shape == (25, 2, 3)  # (2 start feet + 3 steps) x (4 edges + heading)
     edges = np.linalg.norm(steps[:4, 1] - steps[:4, 0], axis=-1)
     np.testing.assert_allclose(edges, [0.2, 0.1, 0.2, 0.1], atol=1e-6)  # the footprint
-    v.overlay_checkboxes["zmp"].value = False
-    assert not v.overlays["zmp"].visible
-    v.overlay_checkboxes["zmp"].value = True
+    v.gui.overlay_checkboxes["zmp"].value = False
+    assert not v.overlays.groups["zmp"].visible
+    v.gui.overlay_checkboxes["zmp"].value = True
     # a run without walking keys has no walking overlays
     run, loaded = viewer.load_run(humanoid_run_file)
     h = viewer.Viewer(run, loaded, host="127.0.0.1", port=free_port())
     try:
-        assert set(h.overlays) == {"com", "support", "forces"}
+        assert set(h.overlays.groups) == {"com", "support", "forces"}
     finally:
         h.stop()
+
+
+def test_com_marker_label_and_ground_projection(scene_viewer, scene_model):
+    v = scene_viewer
+    v.show_frame(20)
+    com = v.rollout_data(0).com[20]
+    ov = v.overlays
+    np.testing.assert_allclose(ov.com_marker.position, com)
+    np.testing.assert_allclose(ov.com_label.position, com)  # drawn over the robot's geometry
+    assert ov.com_label.depth_test is False and ov.com_label.text == "CoM"
+    # the ground projection: CoM xy on the floor (z = 0), a vertical line up to the CoM
+    np.testing.assert_allclose(ov.com_ground.position, (com[0], com[1], 0.0), atol=1e-9)
+    plumb = np.asarray(ov.com_plumb.points).reshape(-1, 2, 3)
+    np.testing.assert_allclose(plumb, [[[0, 0, 0], [0, 0, com[2]]]], atol=1e-3)
+    assert node(v, "/overlay/com/ground/disc") is not None
+    # over the first step (top z = 0.1) the projection sits on the step
+    run = synthetic_run(scene_model.mjmodel, scene_model.xml)
+    run["com"][:, 0] += 1.5
+    s = viewer.Viewer(run, scene_model, host="127.0.0.1", port=free_port())
+    try:
+        s.show_frame(20)
+        com = s.rollout_data(0).com[20]
+        assert 1.2 < com[0] < 1.8
+        np.testing.assert_allclose(s.overlays.com_marker.position, com)
+        np.testing.assert_allclose(s.overlays.com_ground.position, (com[0], com[1], 0.1),
+                                   atol=1e-9)
+        plumb = np.asarray(s.overlays.com_plumb.points).reshape(-1, 2, 3)
+        np.testing.assert_allclose(plumb[0, 1], (0, 0, com[2] - 0.1), atol=1e-3)
+    finally:
+        s.stop()
+
+
+def test_ground_height_under_terrain(scene_model):
+    from jaxsim.viewer.scene import Ground
+
+    ground = Ground(scene_model.mjmodel)
+    z = ground.height([[0.0, 0.0], [1.5, 0.2], [2.1, -0.3], [-2.0, 0.0], [50.0, 50.0],
+                       [np.nan, 0.0]])
+    np.testing.assert_allclose(z[:3], [0.0, 0.1, 0.2], atol=1e-9)  # floor, step1, step2
+    assert 0.0 < z[3] <= 0.15  # the height field's surface (elevation x 0.15 m)
+    assert z[4] == 0.0 and np.isnan(z[5])  # the infinite floor; no point
 
 
 def test_convex_hull_xy():
@@ -283,24 +324,24 @@ def test_batched_rollouts_metrics_and_ghosts(scene_model):
         assert np.argmin(m["final base height"]) == 0
         assert v.pick("final base height", "max") == 4 and v.rollout == 4
         assert v.pick("diverged", "max") == 2
-        d2 = v._data(2)  # diverged from frame 20: the last finite pose is held
+        d2 = v.rollout_data(2)  # diverged from frame 20: the last finite pose is held
         np.testing.assert_allclose(d2.xpos[29], d2.xpos[19])
-        v.rollout_slider.value = 1
+        v.gui.rollout_slider.value = 1
         assert v.rollout == 1
         v.show_frame(10)
-        np.testing.assert_allclose(v.bodies["robot"].position, v._data(1).xpos[10, 1])
-        v.ghost_slider.value = 3
-        assert len(v._ghost_ids) == 3 and 1 not in v._ghost_ids
-        roots = [g["root"] for g in v._ghost_nodes]
-        for g in v._ghost_nodes:
-            b = g["rollout"]
-            np.testing.assert_allclose(g["bodies"][1].position, v._data(b).xpos[10, 1])
+        np.testing.assert_allclose(v.bodies["robot"].position, v.rollout_data(1).xpos[10, 1])
+        v.gui.ghost_slider.value = 3
+        assert len(v.ghosts.rollouts) == 3 and 1 not in v.ghosts.rollouts
+        roots = [g.root for g in v.ghosts.nodes]
+        for g in v.ghosts.nodes:
+            b = g.rollout
+            np.testing.assert_allclose(g.bodies[1].position, v.rollout_data(b).xpos[10, 1])
         v.set_ghosts([0, 4])
-        assert v._ghost_ids == [0, 4]
+        assert v.ghosts.rollouts == [0, 4]
         assert all(node(v, r) is None for r in roots if r not in
-                   [g["root"] for g in v._ghost_nodes])
+                   [g.root for g in v.ghosts.nodes])
         v.set_ghosts(0)
-        assert v._ghost_nodes == [] and node(v, roots[0]) is None
+        assert v.ghosts.nodes == [] and node(v, roots[0]) is None
     finally:
         v.stop()
 
@@ -325,13 +366,53 @@ def test_export_viser_and_html_one_frame_per_step(scene_run_file, tmp_path, caps
     creations = {m["type"] for t, m in rec["messages"] if t > 0} & {
         "MeshMessage", "BoxMessage", "IcosphereMessage", "CylinderMessage", "GridMessage"}
     assert not creations  # geometry only in the initial scene
-    base = "/robot/" + viewer._body_node(load_mjmodel_from_xml_string(SCENE_XML).mjmodel, 1)
+    base = "/robot/" + viewer.body_node_name(load_mjmodel_from_xml_string(SCENE_XML).mjmodel, 1)
     moves = [t for t, m in rec["messages"]
              if m["type"] == "SetPositionMessage" and m["name"] == base]
     assert len(set(moves)) == T
     html = html_path.read_text()
     assert "__VISER_EMBED_DATA__" in html and "<script" in html
     assert len(viewer.read_recording(html_path)["frames"]) == T
+
+
+def test_recorded_frames_hold_one_step_each(scene_run_file, scene_model, tmp_path):
+    """At each recorded frame the time label, the robot and the overlays are those of one saved
+    step (the synthetic run's CoM is its base position, its contacts are at base x +- 0.1)."""
+    written = viewer.export(scene_run_file, tmp_path / "s.viser", tmp_path / "s.html")
+    run = runfile.read_run(scene_run_file)
+    t, T = run["time"], len(run["time"])
+    mjm = scene_model.mjmodel
+    xpos, _ = viewer.body_poses(mjm, run["qpos"])
+    base = "/robot/" + viewer.body_node_name(mjm, 1)
+    rec, page = viewer.read_recording(written["viser"]), viewer.read_recording(written["html"])
+    assert rec["frames"] == page["frames"] and len(rec["frames"]) == T
+    for k in (0, 1, 7, T // 3 + 1, T - 1):
+        s = viewer.scene_at(rec, rec["frames"][k])
+        assert s["/overlay/time"]["text"] == f"t = {t[k]:.3f} s"
+        pose = s[base]["position"]
+        np.testing.assert_allclose(pose, xpos[k, 1])
+        np.testing.assert_allclose(s["/overlay/com/marker"]["position"], pose)  # CoM = base
+        np.testing.assert_allclose(s["/overlay/com/label"]["position"], pose)
+        np.testing.assert_allclose(s["/overlay/com/ground"]["position"][:2], pose[:2])
+        np.testing.assert_allclose(s["/overlay/time"]["position"][:2], pose[:2])
+        # support polygon and force arrows: the loaded contacts of step k, around the base
+        loaded = np.linalg.norm(run["contact_force"][k], axis=-1) > 0
+        pts = run["contact_pos"][k, loaded]
+        support = np.asarray(s["/overlay/support/polygon"]["points"]).reshape(-1, 2, 3)
+        assert len(support) == (4 if k > T // 3 else 2)
+        hull = support[:, 0, :2]
+        np.testing.assert_allclose(hull[np.lexsort(hull.T[::-1])],
+                                   pts[np.lexsort(pts[:, :2].T[::-1]), :2], atol=1e-6)
+        np.testing.assert_allclose(hull[:, 0].min() + 0.1, pose[0], atol=1e-6)
+        np.testing.assert_allclose(hull[:, 0].max() - 0.1, pose[0], atol=1e-6)
+        arrows = np.asarray(s["/overlay/forces/arrows"]["points"]).reshape(-1, 2, 3)
+        np.testing.assert_allclose(np.sort(arrows[:, 0, 0]), np.sort(pts[:, 0]), atol=1e-6)
+        # the offline page's recording holds the same frame
+        p = viewer.scene_at(page, page["frames"][k])
+        assert p["/overlay/time"]["text"] == s["/overlay/time"]["text"]
+        np.testing.assert_allclose(p[base]["position"], pose)
+        np.testing.assert_array_equal(p["/overlay/support/polygon"]["points"],
+                                      s["/overlay/support/polygon"]["points"])
 
 
 def test_serve_recording_over_http(scene_run_file, tmp_path):
@@ -454,7 +535,7 @@ def test_browser_live_viewer(browser, humanoid_run_file, humanoid):
     try:
         mjm = humanoid.mjmodel
         for b in range(1, mjm.nbody):  # the robot's nodes on the server
-            assert node(v, f"/robot/{viewer._body_node(mjm, b)}") is not None
+            assert node(v, f"/robot/{viewer.body_node_name(mjm, b)}") is not None
         page.goto(v.url)
         page.wait_for_selector("canvas", timeout=30_000)
         deadline = time.time() + 30
@@ -465,7 +546,7 @@ def test_browser_live_viewer(browser, humanoid_run_file, humanoid):
         _assert_not_blank(png)
         shank = v.bodies["l_shank"]
         before = shank.position.copy()
-        v.frame_slider.value = v.num_frames - 1
+        v.gui.frame_slider.value = v.num_frames - 1
         assert np.linalg.norm(shank.position - before) > 0.1
         assert all(u.startswith((v.url, "data:", "blob:")) for u in requests), \
             [u for u in requests if not u.startswith(v.url)]
