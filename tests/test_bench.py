@@ -125,9 +125,11 @@ def test_cli_bench_errors_and_report(tmp_path, capsys):
     assert main(["bench", "--batches", "x,1", "--table", "kernels"]) == 2
     capsys.readouterr()
     (tmp_path / "walking.json").write_text(json.dumps(
-        {"table": "walking", "pending": "not yet", "rows": [], "env": bench.environment()}))
+        {"table": "walking", "rows": [], "env": bench.environment(),
+         "config": {"points": 8, "dt": 0.001}}))
     assert main(["bench", "--report", "--out", str(tmp_path)]) == 0
-    assert "pending: not yet" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "### Walking controller" in out and '"points": 8' in out
 
 
 def test_cli_bench_model_and_variant_flags(box_xml, tmp_path, capsys):
