@@ -83,6 +83,10 @@ class CheckReport:
     trajectory_tolerance: float
     states: int
     references: list
+    notes: dict = dataclasses.field(default_factory=dict)
+    """Per reference skipped or limited, why (e.g. a model MJX cannot take)."""
+    inertia_repaired: tuple = ()
+    """Bodies whose inertias the loader repaired (both sides compare the repaired model)."""
 
     @property
     def passed(self) -> bool:
@@ -99,6 +103,8 @@ class CheckReport:
         out["trajectory_tolerance"] = self.trajectory_tolerance
         out["states"] = self.states
         out["references"] = self.references
+        out["notes"] = self.notes
+        out["inertia_repaired"] = list(self.inertia_repaired)
         return out
 
 
@@ -133,34 +139,52 @@ def check_model(loaded: LoadedModel, n_states: int = 20, seed: int = 0,
         refs["mjx"] = mjx_bridge.mjx_reference
     if use_pinocchio and pinocchio_available():
         urdf = loaded.source if loaded.kind == "urdf" else None
-        refs["pinocchio"] = lambda m, q, v: mjx_bridge.pinocchio_reference(m, q, v, urdf=urdf)
-    by_ref = {}
+        refs["pinocchio"] = lambda m, q, v: mjx_bridge.pinocchio_reference(
+            m, q, v, urdf=urdf, repaired=loaded.repaired)
+    by_ref, notes = {}, {}
     for name, fn in refs.items():
         if progress:
             progress(f"comparing with {name}")
         worst = {}
         for i in range(n_states):
-            errs = mjx_bridge.compare({k: v[i] for k, v in ours.items()}, fn(mjm, qpos[i], qvel[i]))
+            try:
+                theirs = fn(mjm, qpos[i], qvel[i])
+            except NotImplementedError as e:  # MJX lacks a feature of this model
+                notes[name] = f"skipped: {name} cannot take this model: {e}"
+                break
+            errs = mjx_bridge.compare({k: v[i] for k, v in ours.items()}, theirs)
             for k, e in _merge(errs).items():
                 worst[k] = max(worst.get(k, 0.0), e)
-        by_ref[name] = worst
+        if worst:
+            by_ref[name] = worst
     if trajectory_seconds:
         if progress:
             progress(f"contact-free trajectory of {trajectory_seconds} s")
-        for name, e in trajectory_errors(loaded, model, trajectory_seconds, seed,
-                                         use_mjx).items():
+        traj = trajectory_errors(loaded, model, trajectory_seconds, seed,
+                                 use_mjx and "mjx" not in notes)
+        if "mjx_note" in traj:
+            notes["mjx"] = "trajectory " + traj.pop("mjx_note")
+        for name, e in traj.items():
             by_ref.setdefault(name, {})["trajectory"] = e
     errors = {}
     for worst in by_ref.values():
         for k, e in worst.items():
             errors[k] = max(errors.get(k, 0.0), e)
-    return CheckReport(errors, by_ref, tolerance, TRAJECTORY_TOLERANCE, n_states, list(refs))
+    return CheckReport(errors, by_ref, tolerance, TRAJECTORY_TOLERANCE, n_states,
+                       [r for r in refs if r in by_ref], notes, loaded.repaired)
 
 
 def _contact_free_copy(mjm: mujoco.MjModel, integrator) -> mujoco.MjModel:
-    m = copy.copy(mjm)
+    """The system our passive rollout simulates, as a MuJoCo model: constraints (contacts,
+    joint limits, equalities) and actuation off (a position servo pushes at ctrl = 0; our
+    rollout applies no command), no collision geometry (MJX need not support its pairs),
+    Euler damping off, the given integrator."""
+    m = copy.deepcopy(mjm)
     m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
     m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_EULERDAMP)
+    m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ACTUATION)
+    m.geom_contype[:] = 0
+    m.geom_conaffinity[:] = 0
     m.opt.integrator = integrator
     return m
 
@@ -177,7 +201,10 @@ def trajectory_errors(loaded: LoadedModel, model: Model, seconds: float, seed: i
     """Largest relative state error ‖x_ours − x_ref‖ / ‖x_ref‖ over a contact-free rollout of
     ``seconds`` at the model's timestep, per reference: ``mujoco`` (semi-implicit Euler, and
     ``rk4`` whose stage rule is MuJoCo C's) and ``mjx`` (``rk4-mjx``, MJX's stage rule; MJX's
-    Euler equals MuJoCo C's to 1e-15). Joint limits and friction are off in ours, constraints off in theirs."""
+    Euler equals MuJoCo C's to 1e-15). The same passive system in all three: joint limits,
+    friction and actuation off in ours, constraints and actuation off in theirs
+    (:func:`_contact_free_copy`). A model MJX cannot take gets ``mjx_note`` (why) instead
+    of an ``mjx`` error."""
     mjm = loaded.mjmodel
     dt = float(mjm.opt.timestep)
     n = max(1, round(seconds / dt))
@@ -208,10 +235,14 @@ def trajectory_errors(loaded: LoadedModel, model: Model, seconds: float, seed: i
     out["mujoco"] = max(rel(ours("euler"), reference_c(mujoco.mjtIntegrator.mjINT_EULER)),
                         rel(ours("rk4"), reference_c(mujoco.mjtIntegrator.mjINT_RK4)))
     if use_mjx:
-        from mujoco import mjx
+        mjx = mjx_bridge.import_mjx()
 
+        try:
+            mx = mjx.put_model(_contact_free_copy(mjm, mujoco.mjtIntegrator.mjINT_RK4))
+        except (NotImplementedError, ValueError) as e:
+            out["mjx_note"] = f"MJX cannot take this model: {type(e).__name__}: {e}"
+            return out
         mine = ours("rk4-mjx")
-        mx = mjx.put_model(_contact_free_copy(mjm, mujoco.mjtIntegrator.mjINT_RK4))
         dx = mjx.make_data(mx).replace(qpos=jnp.asarray(q0), qvel=jnp.asarray(v0))
 
         def mjx_step(d, _):

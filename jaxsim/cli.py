@@ -62,16 +62,35 @@ def _window_length(text: str) -> float:
     return _positive_float(text)
 
 
-def _load(source: str):
+def _load(source: str, args=None):
+    """The model ``source`` with the loading options of ``args`` (:func:`_model_options`)."""
     from jaxsim.load import load_mjmodel
 
-    return load_mjmodel(source)
+    return load_mjmodel(source, fixed_base=getattr(args, "fixed_base", False),
+                        package_dirs=getattr(args, "package_path", None) or (),
+                        repair_inertia=not getattr(args, "no_inertia_repair", False),
+                        floor=getattr(args, "floor", None))
+
+
+def _model_options(s, *, fixed_base: bool = True, floor: bool = False) -> None:
+    """The loading options a command that reads a robot model takes."""
+    s.add_argument("--package-path", action="append", metavar="DIR",
+                   help="folder holding package://NAME/... URDF assets as DIR/NAME/... "
+                        "(repeatable; searched before ROS_PACKAGE_PATH)")
+    s.add_argument("--no-inertia-repair", action="store_true",
+                   help="refuse degenerate inertias instead of repairing them")
+    if fixed_base:
+        s.add_argument("--fixed-base", action="store_true",
+                       help="weld the model's base to the world (arms)")
+    if floor:
+        s.add_argument("--floor", type=float, nargs="?", const=0.0, default=None,
+                       metavar="HEIGHT", help="add a ground plane at this height (m; 0)")
 
 
 def cmd_info(args) -> int:
     from jaxsim.model import from_mjmodel
 
-    loaded = _load(args.model)
+    loaded = _load(args.model, args)
     model = from_mjmodel(loaded.mjmodel, loaded.source)
     topo = model.topo
     info = {
@@ -114,7 +133,7 @@ def cmd_check(args) -> int:
     jax.config.update("jax_enable_x64", True)
     from jaxsim.check import check_model
 
-    loaded = _load(args.model)
+    loaded = _load(args.model, args)
     say = None if args.json else (lambda s: print(f"... {s}", file=sys.stderr))
     report = check_model(loaded, n_states=args.states, seed=args.seed,
                          trajectory_seconds=args.trajectory, tolerance=args.tol, progress=say)
@@ -129,6 +148,11 @@ def cmd_check(args) -> int:
             row = "".join(f"{report.by_reference[r].get(q, float('nan')):>12.2e}" for r in refs)
             ok = "yes" if worst <= report.tolerance_for(q) else "NO"
             print(f"{q:<16}{row}{report.tolerance_for(q):>12.0e}  {ok}")
+        for ref, note in report.notes.items():
+            print(f"note ({ref}): {note}")
+        if report.inertia_repaired:
+            print(f"inertias repaired on {len(report.inertia_repaired)} body(ies), compared "
+                  f"as repaired: {', '.join(report.inertia_repaired)}")
         print("PASS" if report.passed else "FAIL")
     return 0 if report.passed else 1
 
@@ -159,7 +183,7 @@ def cmd_simulate(args) -> int:
 
     out = _check_out_file(args.out, ".npz")
     params = sim.load_params_file(args.params) if args.params else {}
-    loaded = _load(args.model)
+    loaded = _load(args.model, args)
     model = from_mjmodel(loaded.mjmodel, loaded.source)
     model = model.astype(jnp.float64 if args.x64 else jnp.float32)
     if args.no_gravity:
@@ -182,10 +206,14 @@ def cmd_simulate(args) -> int:
     if args.batch > 1 or args.noise > 0:
         state = sim.perturbed_states(model, state, args.batch, args.noise, args.seed)
     save_every = max(1, round(args.save_dt / dt)) if args.save_dt else 1
-    logs, health, _, timing = sim.simulate(
-        model, scene, state, args.duration, dt, integrator=args.integrator,
-        save_every=save_every, batched=args.batch > 1 or args.noise > 0,
-        progress=not args.quiet)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        logs, health, _, timing = sim.simulate(
+            model, scene, state, args.duration, dt, integrator=args.integrator,
+            save_every=save_every, batched=args.batch > 1 or args.noise > 0,
+            progress=not args.quiet)
+    for w in caught:
+        print(f"jaxsim: warning: {w.message}", file=sys.stderr)
     runfile.write_run(out, sim.run_arrays(loaded, logs, health))
     diverged = np.atleast_1d(np.asarray(health.diverged))
     steps = round(args.duration / dt) * max(1, args.batch)
@@ -275,7 +303,7 @@ def cmd_walk(args) -> int:
 
     _check_out_dir(args.out)
     params = _scenario_params(args)
-    loaded = _load(args.model)
+    loaded = _load(args.model, args)
     arrays, summary = run_walk(loaded, terrain=args.terrain, steps=args.steps,
                                wave_hand=args.wave_hand,
                                arm_compensation=not args.no_arm_compensation,
@@ -290,7 +318,7 @@ def cmd_push(args) -> int:
 
     _check_out_dir(args.out)
     params = _scenario_params(args)
-    loaded = _load(args.model)
+    loaded = _load(args.model, args)
     arrays, summary = run_push(loaded, params=params, progress=not args.quiet)
     _scenario_outputs(args.out, arrays, summary, plot_push)
     return 0
@@ -353,7 +381,7 @@ def cmd_tune_impedance(args) -> int:
         if args.against:
             if not args.model:
                 raise UsageError("--against mjx needs --model MODEL")
-            loaded = _load(args.model)
+            loaded = _load(args.model, args)
             out = _check_out_dir(args.out)
             identify.check_job(loaded, fit or identify.FIT_DEFAULT, settings, init, params)
             ref = identify.mjx_drop_reference(loaded, args.duration or 1.0, args.drop_height)
@@ -388,7 +416,7 @@ def cmd_tune_gains(args) -> int:
     params = _scenario_params(args)
     names = tuple(n.strip() for n in args.gains.split(",") if n.strip()) if args.gains else (
         gain_tuning.DEFAULT_GAINS)
-    loaded = _load(args.model)
+    loaded = _load(args.model, args)
     out = _check_out_dir(args.out)
     summary = gain_tuning.run_tuning(loaded, names, out_dir=out, train=args.train,
                                      heldout=args.heldout, horizon_steps=args.horizon_steps,
@@ -413,7 +441,7 @@ def cmd_sweep(args) -> int:
 
     def body_names_of(model: str) -> list[str]:
         if model not in loaded:
-            loaded[model] = _load(model)
+            loaded[model] = _load(model, args)
         mjm = loaded[model].mjmodel
         return [mujoco.mj_id2name(mjm, mujoco.mjtObj.mjOBJ_BODY, i) for i in range(mjm.nbody)]
 
@@ -441,6 +469,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("info", help="DoF, bodies, mass, contact points, terrain of a model")
     s.add_argument("model", help="MJCF .xml, URDF .urdf, or 'humanoid'")
     s.add_argument("--json", action="store_true")
+    _model_options(s, floor=True)
     s.set_defaults(func=cmd_info)
 
     s = sub.add_parser("check", help="compare our dynamics with MuJoCo C, MJX and Pinocchio")
@@ -452,6 +481,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--tol", type=_positive_float, default=1e-9,
                    help="relative tolerance for the kinematics/dynamics quantities")
     s.add_argument("--json", action="store_true", help="print one JSON object")
+    _model_options(s)
     s.set_defaults(func=cmd_check)
 
     s = sub.add_parser("simulate", help="zero-torque simulation with soft contact")
@@ -461,7 +491,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--dt", type=_positive_float, default=None,
                    help="physics step (s; default: the model's timestep)")
     s.add_argument("--integrator", choices=("euler", "implicit", "rk4", "rk4-mjx"),
-                   default="euler")
+                   default="implicit",
+                   help="implicit (default: stable at a model's own step with stiff "
+                        "contact), euler, rk4 or rk4-mjx")
     s.add_argument("--batch", type=_positive_int, default=1, help="rollouts (1)")
     s.add_argument("--noise", type=_nonneg_float, default=0.0, metavar="SIGMA",
                    help="Gaussian initial-state noise (rad, m, rad/s, m/s)")
@@ -477,6 +509,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="time between saved frames (s; default every step)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.add_argument("--out", required=True, metavar="RUN.npz")
+    _model_options(s, floor=True)
     s.set_defaults(func=cmd_simulate)
 
     s = sub.add_parser("walk", help="whole-body walking (paper scenarios a and b)")
@@ -489,6 +522,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--params", metavar="FILE", help="parameter file (JSON)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.add_argument("--out", default="runs/walk", metavar="DIR")
+    _model_options(s, fixed_base=False)
     s.set_defaults(func=cmd_walk)
 
     s = sub.add_parser("push", help="walk to a free box and push it (paper scenario c)")
@@ -496,6 +530,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--params", metavar="FILE", help="parameter file (JSON)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.add_argument("--out", default="runs/push", metavar="DIR")
+    _model_options(s, fixed_base=False)
     s.set_defaults(func=cmd_push)
 
     s = sub.add_parser("tune", help="identify contact/model parameters, tune walking gains")
@@ -546,6 +581,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also fit the reference's contact_force")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.add_argument("--out", required=True, metavar="DIR")
+    _model_options(t, fixed_base=False)
     t.set_defaults(func=cmd_tune_impedance)
 
     t = tsub.add_parser("gains", help="tune the walking controller's gains over perturbed walks")
@@ -568,6 +604,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--params", metavar="FILE", help="parameter file (JSON)")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.add_argument("--out", required=True, metavar="DIR")
+    _model_options(t, fixed_base=False)
     t.set_defaults(func=cmd_tune_gains)
 
     s = sub.add_parser("sweep", help="batched parameter sweeps of drop, walk and push "
@@ -606,6 +643,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--process-id", type=int, help="this process (or JAXSIM_PROCESS_ID)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.add_argument("--out", metavar="DIR")
+    _model_options(s, fixed_base=False)
     s.set_defaults(func=cmd_sweep)
 
     s = sub.add_parser("view", help="play a run file in the browser (viser), or export it")

@@ -48,7 +48,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsim import dynamics, integrate, kinematics, runfile, sim, spatial
+from jaxsim import dynamics, integrate, kinematics, mjx_bridge, runfile, sim, spatial
 from jaxsim import terrain as terrain_lib
 from jaxsim.load import LoadedModel, load_mjmodel, load_mjmodel_from_xml_string
 from jaxsim.model import from_mjmodel
@@ -791,7 +791,7 @@ def mjx_drop_reference(loaded: LoadedModel, duration: float = 1.0, drop_height: 
     free body raised by ``drop_height`` (m), at rest, for ``duration`` s, sampled every
     step."""
     import mujoco
-    from mujoco import mjx
+    mjx = mjx_bridge.import_mjx()
 
     mjm = loaded.mjmodel
     q0 = np.array(mjm.key_qpos[0] if mjm.nkey else mjm.qpos0, np.float64)

@@ -16,13 +16,25 @@ Choices for URDF (MuJoCo's URDF importer defaults differ):
   no dynamics but would make the tree 5x larger (iCub: 214 bodies instead of 40), which every
   per-body computation pays for (MJX compiles iCub in ~26 s instead of ~15 s).
 * ``inertiafromgeom = False``: the URDF ``<inertial>`` values are used as given (zero mass for
-  links without one), never recomputed from collision geometry; ``balanceinertia`` and
-  ``boundmass`` stay off.
+  links without one), never recomputed from collision geometry. The file's own
+  ``<mujoco><compiler .../></mujoco>`` settings (``balanceinertia``, ``boundmass``,
+  ``boundinertia``) are honoured.
 * A free joint named ``root`` is added to the root link in the spec before compiling (unless
   ``fixed_base``); adding one after compiling fails in MuJoCo.
 * ``package://`` / ``model://`` / ``file://`` mesh URIs are resolved offline with
-  ``resolve_robotics_uri_py``; meshes that cannot be found (or that MuJoCo cannot read) are dropped
+  ``resolve_robotics_uri_py`` (``ROS_PACKAGE_PATH`` and the other ROS / Gazebo variables, the
+  Python prefixes, and ``package_dirs``: ``package://NAME/x.stl`` is ``DIR/NAME/x.stl``); meshes that cannot be found (or that MuJoCo cannot read) are dropped
   with their geoms, with one warning: the dynamics do not depend on them.
+
+Degenerate inertias (both formats), which MuJoCo's compiler refuses as written and
+Pinocchio accepts: dummy links of 1e-6 kg or none, zero inertia tensors, tensors whose
+eigenvalues are negative by rounding, principal moments violating the triangle inequality
+by rounding. With ``repair_inertia`` (the default) a tensor negative only by rounding is
+rotated to its principal axes with those eigenvalues set to 0, and, where MuJoCo still
+refuses the model, its own remedies apply for every setting the file leaves at MuJoCo's
+default: ``balanceinertia`` and the bounds :data:`REPAIR_BOUNDMASS`,
+:data:`REPAIR_BOUNDINERTIA`. One warning names each link that changed and how
+(:attr:`LoadedModel.repaired`); a tensor that is negative beyond rounding is refused.
 
 State layout is MuJoCo's: ``qpos`` = [base position (world, m), base quaternion wxyz, joints],
 ``qvel`` = [base linear velocity (world, m/s), base angular velocity (local, rad/s), joints].
@@ -37,10 +49,21 @@ import warnings
 from pathlib import Path
 
 import mujoco
+import numpy as np
 from resolve_robotics_uri_py import resolve_robotics_uri
+
 from jaxsim.errors import InputError
 
 BUILTIN_MODELS = {"humanoid": Path(__file__).resolve().parents[1] / "assets" / "humanoid.xml"}
+
+REPAIR_BOUNDMASS = 1e-4
+"""Least body mass (kg) of a repaired model (MuJoCo's ``boundmass``): 0.1 g."""
+REPAIR_BOUNDINERTIA = 1e-9
+"""Least principal moment (kg m²) of a repaired model (MuJoCo's ``boundinertia``): a
+0.1 g sphere of 5 mm radius."""
+ROUNDING_EIGENVALUE = 1e-9
+"""A negative eigenvalue of an inertia tensor is rounding (clipped to 0 by a repair) when
+its magnitude is below this (kg m²) or 1e-6 of the largest one."""
 
 _MESH_EXTENSIONS = {".stl", ".obj", ".msh"}
 _URI_SCHEMES = ("package://", "model://", "file://")
@@ -59,15 +82,19 @@ class LoadedModel:
       xml: MJCF text of the compiled model (``spec.to_xml()``); asset paths in it are absolute.
       source: the file the model was read from, or ``"<string>"``.
       kind: ``"mjcf"``, ``"urdf"`` or ``"builtin"``.
+      repaired: names of the bodies whose mass or inertia the inertia repair changed (see
+        the module docstring), in body order.
     """
 
     mjmodel: mujoco.MjModel
     xml: str
     source: str
     kind: str
+    repaired: tuple[str, ...] = ()
 
 
-def load_mjmodel(source: str, fixed_base: bool = False) -> LoadedModel:
+def load_mjmodel(source: str, fixed_base: bool = False, *, package_dirs=(),
+                 repair_inertia: bool = True, floor: float | None = None) -> LoadedModel:
     """Load and compile a model from a path to ``.xml`` (MJCF) / ``.urdf``, or ``"humanoid"``.
 
     Args:
@@ -76,6 +103,11 @@ def load_mjmodel(source: str, fixed_base: bool = False) -> LoadedModel:
       fixed_base: weld the base to the world. URDF: no free joint is added to the root link.
         MJCF: the free joint of the first free-floating body is removed, so that body is welded
         at its model pose; other free bodies stay free.
+      package_dirs: folders searched for ``package://NAME/...`` mesh URIs (URDF), before the
+        environment's ROS / Gazebo paths.
+      repair_inertia: repair degenerate inertias (module docstring); False: MuJoCo's
+        compiler error is raised as is.
+      floor: add a ground plane (geom ``floor``, normal +z) at this world height (m).
 
     Returns:
       The :class:`LoadedModel`.
@@ -103,14 +135,16 @@ def load_mjmodel(source: str, fixed_base: bool = False) -> LoadedModel:
             raise ModelError(f"model file not found: {source}")
         kind = "urdf" if suffix == ".urdf" else "mjcf"
     try:
-        spec = mujoco.MjSpec.from_file(str(path))
+        spec = mujoco.MjSpec.from_file(str(path.absolute()))
     except ValueError as e:
         raise ModelError(f"{path}: malformed model file: {_one_line(e)}") from None
     if kind == "urdf":
-        _prepare_urdf(spec, fixed_base)
+        _prepare_urdf(spec, fixed_base, [str(d) for d in package_dirs])
     elif fixed_base:
         _remove_first_free_joint(spec, str(path))
-    return _compile(spec, str(path), kind)
+    if floor is not None:
+        _add_floor(spec, float(floor), str(path))
+    return _compile(spec, str(path), kind, repair_inertia)
 
 
 def load_mjmodel_from_xml_string(xml: str) -> LoadedModel:
@@ -134,17 +168,14 @@ def _one_line(err: Exception) -> str:
     return " ".join(str(err).split())
 
 
-def _prepare_urdf(spec: mujoco.MjSpec, fixed_base: bool) -> None:
+def _prepare_urdf(spec: mujoco.MjSpec, fixed_base: bool, package_dirs: list[str]) -> None:
     """URDF adjustments in the spec before compiling (see the module docstring)."""
     spec.compiler.fusestatic = False
     spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
-    spec.compiler.balanceinertia = False
-    spec.compiler.boundmass = 0.0
-    spec.compiler.boundinertia = 0.0
     for mesh in spec.meshes:
         if mesh.file.startswith(_URI_SCHEMES):
             try:
-                mesh.file = str(resolve_robotics_uri(mesh.file))
+                mesh.file = str(resolve_robotics_uri(mesh.file, package_dirs=package_dirs))
             except FileNotFoundError:
                 pass  # left unresolved; dropped below with the other unreadable meshes
     for body in reversed(spec.bodies[1:]):  # children before parents
@@ -177,7 +208,7 @@ def _asset_path(spec: mujoco.MjSpec, file: str, subdir: str) -> Path:
     p = Path(file)
     if p.is_absolute():
         return p
-    return Path(spec.modelfiledir or os.getcwd()) / subdir / p
+    return (Path(spec.modelfiledir or os.getcwd()) / subdir / p).absolute()
 
 
 def _absolutize_assets(spec: mujoco.MjSpec) -> None:
@@ -244,12 +275,111 @@ def _compile_spec(spec: mujoco.MjSpec, source: str) -> mujoco.MjModel:
         raise ModelError(f"{source}: MuJoCo cannot compile the model: {_one_line(e)}") from None
 
 
-def _compile(spec: mujoco.MjSpec, source: str, kind: str) -> LoadedModel:
+def _compile(spec: mujoco.MjSpec, source: str, kind: str,
+             repair_inertia: bool = False) -> LoadedModel:
     _absolutize_assets(spec)
     _drop_unreadable_meshes(spec, source)
-    mjm = _compile_spec(spec, source)
-    _check_supported(mjm, source)
-    return LoadedModel(mjmodel=mjm, xml=_to_xml_full_precision(spec), source=source, kind=kind)
+    if repair_inertia:
+        mjm, repaired = _compile_repairing_inertia(spec, source)
+    else:
+        mjm, repaired = _compile_spec(spec, source), ()
+    _check_supported(mjm, source, kind)
+    return LoadedModel(mjmodel=mjm, xml=_to_xml_full_precision(spec), source=source, kind=kind,
+                       repaired=repaired)
+
+
+def _add_floor(spec: mujoco.MjSpec, height: float, source: str) -> None:
+    """A ground plane ``floor`` (normal +z, at world height ``height`` m) in the world body."""
+    if any(g.name == "floor" for g in spec.geoms):
+        raise ModelError(f"{source}: the model already has a geom named 'floor'")
+    spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 1],
+                            pos=[0, 0, height], rgba=[0.8, 0.8, 0.8, 1])
+
+
+def _principal(body) -> tuple[np.ndarray, np.ndarray]:
+    """A spec body's declared principal moments (3,) kg m² (ascending) and the rotation
+    (3, 3) from its principal axes to its inertial frame."""
+    full = np.asarray(body.fullinertia, float)
+    if np.all(np.isfinite(full)):
+        a, b, c, ab, ac, bc = full
+        return np.linalg.eigh(np.array([[a, ab, ac], [ab, b, bc], [ac, bc, c]]))
+    order = np.argsort(body.inertia)
+    return np.asarray(body.inertia, float)[order], np.eye(3)[:, order]
+
+
+def _clip_rounding_eigenvalues(spec: mujoco.MjSpec, source: str) -> dict:
+    """Rotate each full inertia tensor with an eigenvalue ≤ 0 to its principal axes, with
+    the eigenvalues that are negative by rounding set to 0. Returns {body name: principal
+    moments before}; a tensor negative beyond rounding is refused."""
+    changed = {}
+    for body in spec.bodies[1:]:
+        full = np.asarray(body.fullinertia, float)
+        if not (body.explicitinertial and np.all(np.isfinite(full))):
+            continue
+        lam, axes = _principal(body)
+        if lam[0] > 0:
+            continue
+        if lam[0] < -max(ROUNDING_EIGENVALUE, 1e-6 * abs(lam[-1])):
+            raise ModelError(f"{source}: body '{body.name}' has an inertia tensor with a "
+                             f"negative principal moment ({lam[0]:.3g} kg m^2)")
+        if np.linalg.det(axes) < 0:
+            axes[:, 0] = -axes[:, 0]
+        q_axes = np.zeros(4)
+        mujoco.mju_mat2Quat(q_axes, axes.ravel())
+        q = np.zeros(4)
+        mujoco.mju_mulQuat(q, np.asarray(body.iquat, float), q_axes)
+        body.fullinertia = [np.nan] * 6
+        body.inertia = np.maximum(lam, 0.0)
+        body.iquat = q
+        changed[body.name] = lam
+    return changed
+
+
+def _compile_repairing_inertia(spec: mujoco.MjSpec, source: str):
+    """Compile with the inertia repair of the module docstring; (model, repaired names)."""
+    declared = {b.name: (float(b.mass), _principal(b)[0]) for b in spec.bodies[1:]
+                if b.explicitinertial}
+    clipped = _clip_rounding_eigenvalues(spec, source)
+    remedies = []
+    try:
+        mjm = spec.compile()
+    except ValueError as e:
+        if "inertia" not in str(e) and "mass" not in str(e):
+            raise ModelError(f"{source}: MuJoCo cannot compile the model: {_one_line(e)}") \
+                from None
+        c = spec.compiler
+        if not c.balanceinertia:
+            c.balanceinertia = True
+            remedies.append("balanceinertia")
+        if c.boundmass == 0:
+            c.boundmass = REPAIR_BOUNDMASS
+            remedies.append(f"boundmass {REPAIR_BOUNDMASS:g} kg")
+        if c.boundinertia == 0:
+            c.boundinertia = REPAIR_BOUNDINERTIA
+            remedies.append(f"boundinertia {REPAIR_BOUNDINERTIA:g} kg m^2")
+        mjm = _compile_spec(spec, source)
+    notes = []
+    for b in range(1, mjm.nbody):
+        name = mjm.body(b).name
+        if name not in declared:
+            continue
+        mass, lam = declared[name]
+        new_lam = np.sort(mjm.body_inertia[b])
+        what = []
+        if not np.isclose(mjm.body_mass[b], mass, rtol=1e-12, atol=0):
+            what.append(f"mass {mass:.3g} -> {mjm.body_mass[b]:.3g} kg")
+        if name in clipped or not np.allclose(new_lam, lam, rtol=1e-9, atol=1e-300):
+            what.append(f"principal inertia {np.array2string(lam, precision=3)} -> "
+                        f"{np.array2string(new_lam, precision=3)} kg m^2")
+        if what:
+            notes.append((name, ", ".join(what)))
+    if notes:
+        how = "; ".join(["negative-by-rounding eigenvalues set to 0"] * bool(clipped)
+                        + remedies)
+        warnings.warn(f"{source}: degenerate inertias repaired ({how}) on {len(notes)} "
+                      f"body(ies): " + "; ".join(f"'{n}' {w}" for n, w in notes)
+                      + " (jaxsim check compares the repaired model)", stacklevel=4)
+    return mjm, tuple(n for n, _ in notes)
 
 
 def _to_xml_full_precision(spec: mujoco.MjSpec) -> str:
@@ -285,20 +415,28 @@ def _enum_name(enum, value: int) -> str:
     return enum(int(value)).name.split("_", 1)[1].lower()
 
 
-def _unsupported(mjm: mujoco.MjModel) -> list[str]:
-    """Descriptions of every element of a compiled model that jaxsim's dynamics do not model."""
+def _unsupported(mjm: mujoco.MjModel, kind: str = "mjcf") -> list[str]:
+    """Descriptions of every element of a compiled model that jaxsim's dynamics do not model,
+    named as the file writes them (``kind``: ``"urdf"`` or an MJCF kind)."""
     found = []
     for i in range(mjm.ntendon):
         adr, num = mjm.tendon_adr[i], mjm.tendon_num[i]
         fixed = all(mjm.wrap_type[adr : adr + num] == mujoco.mjtWrap.mjWRAP_JOINT)
         found.append(
-            f"tendon {_name(mjm, mujoco.mjtObj.mjOBJ_TENDON, i)} "
-            f"(type {'fixed' if fixed else 'spatial'}): tendons are not supported"
+            f"<tendon><{'fixed' if fixed else 'spatial'}> "
+            f"{_name(mjm, mujoco.mjtObj.mjOBJ_TENDON, i)}: tendons are not supported"
         )
     for i in range(mjm.neq):
+        joints = int(mjm.eq_type[i]) == mujoco.mjtEq.mjEQ_JOINT
+        if joints and kind == "urdf":
+            follower = _name(mjm, mujoco.mjtObj.mjOBJ_JOINT, mjm.eq_obj1id[i])
+            leader = _name(mjm, mujoco.mjtObj.mjOBJ_JOINT, mjm.eq_obj2id[i])
+            found.append(f"<mimic> on joint {follower} (follows {leader}): mimic joints are "
+                         "not supported")
+            continue
         found.append(
-            f"equality {_name(mjm, mujoco.mjtObj.mjOBJ_EQUALITY, i)} "
-            f"(type {_enum_name(mujoco.mjtEq, mjm.eq_type[i])}): "
+            f"<equality><{_enum_name(mujoco.mjtEq, mjm.eq_type[i])}> "
+            f"{_name(mjm, mujoco.mjtObj.mjOBJ_EQUALITY, i)}: "
             "equality constraints are not supported"
         )
     for i in range(mjm.nflex):
@@ -343,8 +481,8 @@ def _unsupported(mjm: mujoco.MjModel) -> list[str]:
     return found
 
 
-def _check_supported(mjm: mujoco.MjModel, source: str) -> None:
-    found = _unsupported(mjm)
+def _check_supported(mjm: mujoco.MjModel, source: str, kind: str) -> None:
+    found = _unsupported(mjm, kind)
     if found:
         more = f" (and {len(found) - 1} more unsupported element(s))" if len(found) > 1 else ""
         raise ModelError(f"{source}: unsupported element: {found[0]}{more}")

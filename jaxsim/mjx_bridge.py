@@ -116,12 +116,24 @@ _MJX_COMPILER_OPTIONS = {
 }
 
 
+def import_mjx():
+    """``mujoco.mjx``, imported with whatever it prints while importing sent to stderr (its
+    optional warp backend reports a missing package on stdout), so that a command's stdout
+    holds only its own output (``--json``)."""
+    import contextlib
+    import sys
+
+    with contextlib.redirect_stdout(sys.stderr):
+        from mujoco import mjx
+    return mjx
+
+
 def _mjx_function(mjm: mujoco.MjModel):
     """The compiled MJX reference function of ``mjm`` for the current x64 setting (cached)."""
     import jax
     import jax.numpy as jnp
-    from mujoco import mjx
 
+    mjx = import_mjx()
     x64 = bool(jax.config.jax_enable_x64)
     per_model = _mjx_functions.setdefault(mjm, {})
     if x64 not in per_model:
@@ -428,21 +440,51 @@ def bias_pinocchio_to_mujoco(
     return t @ bias_pin - mass_matrix_mj @ velocity_map_dot(layout, qpos, qvel) @ v_pin
 
 
-def _pinocchio_setup(mjm: mujoco.MjModel, urdf: str | None):
-    """Cached (model, data, layout, body frame ids) for ``mjm`` and its optional URDF source."""
+def urdf_with_inertias(urdf: str, mjm: mujoco.MjModel, links) -> str:
+    """The URDF text of the file ``urdf`` with the ``<inertial>`` of each link in ``links``
+    replaced by the compiled model's body of that name (mass kg, CoM and tensor in the link
+    frame, kg m²): the URDF of a model whose inertias :func:`jaxsim.load.load_mjmodel`
+    repaired, for a reference that parses URDF itself."""
+    import xml.etree.ElementTree as ET
+
+    tree = ET.parse(urdf)
+    by_name = {link.get("name"): link for link in tree.getroot().iter("link")}
+    for name in links:
+        b = mjm.body(name).id
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, mjm.body_iquat[b])
+        rot = rot.reshape(3, 3)
+        tensor = rot @ np.diag(mjm.body_inertia[b]) @ rot.T
+        link = by_name[name]
+        for old in link.findall("inertial"):
+            link.remove(old)
+        inertial = ET.SubElement(link, "inertial")
+        ET.SubElement(inertial, "origin", xyz=" ".join(repr(float(x)) for x in mjm.body_ipos[b]),
+                      rpy="0 0 0")
+        ET.SubElement(inertial, "mass", value=repr(float(mjm.body_mass[b])))
+        ET.SubElement(inertial, "inertia", **{
+            k: repr(float(tensor[i, j])) for k, (i, j) in (
+                ("ixx", (0, 0)), ("ixy", (0, 1)), ("ixz", (0, 2)), ("iyy", (1, 1)),
+                ("iyz", (1, 2)), ("izz", (2, 2)))})
+    return ET.tostring(tree.getroot(), encoding="unicode")
+
+
+def _pinocchio_setup(mjm: mujoco.MjModel, urdf: str | None, repaired=()):
+    """Cached (model, data, layout, body frame ids) for ``mjm`` and its optional URDF source
+    (with the inertias of the ``repaired`` links taken from ``mjm``)."""
     import pinocchio as pin
 
     per_model = _pinocchio_models.setdefault(mjm, {})
-    if urdf not in per_model:
+    key = (urdf, tuple(repaired))
+    if key not in per_model:
         if urdf is None:
             model = pinocchio_model_from_mjmodel(mjm)
         else:
             free = any(int(t) == _FREE for t in mjm.jnt_type)
-            model = (
-                pin.buildModelFromUrdf(urdf, pin.JointModelFreeFlyer())
-                if free
-                else pin.buildModelFromUrdf(urdf)
-            )
+            text = urdf_with_inertias(urdf, mjm, repaired) if repaired else None
+            build = (lambda *a: pin.buildModelFromXML(text, *a)) if text else (
+                lambda *a: pin.buildModelFromUrdf(urdf, *a))
+            model = build(pin.JointModelFreeFlyer()) if free else build()
             model.gravity = pin.Motion(np.concatenate([mjm.opt.gravity, np.zeros(3)]))
         frames = []
         for b in range(1, mjm.nbody):
@@ -450,12 +492,13 @@ def _pinocchio_setup(mjm: mujoco.MjModel, urdf: str | None):
             if not model.existFrame(name, pin.FrameType.BODY):
                 raise InputError(f"body '{name}' has no Pinocchio body frame")
             frames.append(model.getFrameId(name, pin.FrameType.BODY))
-        per_model[urdf] = (model, model.createData(), pinocchio_layout(mjm, model), frames)
-    return per_model[urdf]
+        per_model[key] = (model, model.createData(), pinocchio_layout(mjm, model), frames)
+    return per_model[key]
 
 
 def pinocchio_reference(
-    mjm: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray, urdf: str | None = None
+    mjm: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray, urdf: str | None = None,
+    repaired=(),
 ) -> dict:
     """Reference quantities (keys as :func:`mujoco_reference`) from Pinocchio, in MuJoCo's layout.
 
@@ -465,6 +508,10 @@ def pinocchio_reference(
       urdf: path of the URDF ``mjm`` was loaded from. Given, Pinocchio parses the URDF itself
         (``buildModelFromUrdf``, with a free-flyer root when ``mjm`` has a free joint), an
         independent reference; else the Pinocchio model is :func:`pinocchio_model_from_mjmodel`.
+      repaired: links of the URDF whose inertias the loader repaired
+        (:attr:`jaxsim.load.LoadedModel.repaired`): Pinocchio parses the URDF with those
+        links' inertials replaced by ``mjm``'s (:func:`urdf_with_inertias`), so that both
+        sides model the same bodies.
 
     The Pinocchio model is built once per ``mjm`` object and ``urdf`` (cached, like the MJX
     functions). Uses ``crba`` (symmetrized), ``nonLinearEffects``, ``computeGeneralizedGravity``,
@@ -474,7 +521,7 @@ def pinocchio_reference(
     """
     import pinocchio as pin
 
-    model, data, layout, frames = _pinocchio_setup(mjm, urdf)
+    model, data, layout, frames = _pinocchio_setup(mjm, urdf, repaired)
     qpos, qvel = np.asarray(qpos, float), np.asarray(qvel, float)
     q, v = mujoco_to_pinocchio_state(layout, qpos, qvel)
     t = velocity_map(layout, qpos)

@@ -16,6 +16,7 @@ key                   shape               meaning
 ``contact_pos``       (T, P, 3)           m, world, contact location
 ``diverged``          () or (B,)          bool
 ``first_bad_step``    () or (B,)          physics step of divergence, -1 if none
+``diverged_reason``   () or (B,)          optional: why (``jaxsim.sim.DIVERGED_REASONS``)
 walking runs add ``zmp`` (T, 2), ``zmp_ref`` (T, 2), ``com_ref`` (T, 3), ``footsteps`` (S, 4).
 ====================  ==================  ==============================================
 

@@ -325,6 +325,11 @@ def simulate(model: Model, scene: Scene, state: State, duration: float, dt: floa
              **rollout_kwargs):
     """Simulate ``duration`` seconds in jitted chunks of ``chunk_steps`` physics steps.
 
+    A passive run (no controller, no shoves, no disturbance torques) whose energy grows or
+    whose velocities pass a physical bound is marked diverged like a non-finite one
+    (:func:`blowup_check`), with a warning; ``logs["diverged_reason"]`` (shaped like
+    ``health.diverged``) says why (:data:`DIVERGED_REASONS`).
+
     ``batched``: ``state`` (and nothing else) has a leading batch axis and rollouts run
     under ``vmap``. Further keyword arguments go to :func:`jaxsim.integrate.rollout`
     (controller, reference, sensors, control_every, ...). Returns ``(logs, health,
@@ -364,7 +369,86 @@ def simulate(model: Model, scene: Scene, state: State, duration: float, dt: floa
         status=lambda carry: _diverged_status(carry[1]))
     keep = n_total // save_every
     logs = {k: (v[:, :keep] if batched else v[:keep]) for k, v in logs.items()}
+    passive = ("controller" not in rollout_kwargs and scene.shoves is None
+               and _undisturbed(scene.actuator))
+    health, reasons = blowup_check(model, logs, health, save_every, passive)
+    logs["diverged_reason"] = reasons
+    bad = np.atleast_1d(reasons)
+    if np.any(bad != ""):
+        kinds = ", ".join(f"{int(np.sum(bad == r))} {r}" for r in DIVERGED_REASONS[1:]
+                          if np.any(bad == r))
+        warnings.warn(f"{int(np.sum(bad != ''))} of {bad.size} rollout(s) diverged ({kinds}; "
+                      f"see sim.blowup_check)", stacklevel=2)
     return logs, health, state, timing
+
+
+DIVERGED_REASONS = ("", "nonfinite", "energy_growth", "velocity_bound")
+"""Why a rollout counts as diverged (``diverged_reason`` of a run file; "" healthy):
+``nonfinite``: a state component became non-finite or exceeded
+:data:`jaxsim.integrate.DIVERGENCE_LIMIT` (found in the loop, which freezes the state);
+``energy_growth``: a passive system's energy rose by more than :data:`ENERGY_GROWTH`;
+``velocity_bound``: a passive system's velocity exceeded :data:`VELOCITY_BOUND`."""
+ENERGY_GROWTH = (0.02, 0.01)
+"""``(fraction, J)``: a passive system (no controller, no shoves, no disturbance torques)
+whose energy (kinetic + gravitational + joint springs) exceeds its initial value by more
+than ``fraction · M g · 1 m + J`` (M the total mass) gained energy it cannot have: the
+integrator is unstable at this step (contact springs and damping only take energy)."""
+VELOCITY_BOUND = 200.0
+"""A passive system with a generalised velocity above this (m/s or rad/s) diverged."""
+
+
+def _undisturbed(params) -> bool:
+    """Whether actuator parameters apply no disturbance torque."""
+    if params is None:
+        return True
+    return all(not np.any(np.asarray(getattr(params, k)))
+               for k in ("dist_const", "dist_amp"))
+
+
+def blowup_check(model: Model, logs: dict, health: Health, steps_per_save: int,
+                 passive: bool) -> tuple[Health, np.ndarray]:
+    """The divergence record of :func:`simulate`'s logs with the blow-ups that stay finite
+    added (for a ``passive`` system; :data:`DIVERGED_REASONS`).
+
+    ``logs`` hold ``qpos``, ``qvel`` and ``energy`` (J) saved every ``steps_per_save``
+    physics steps, time after any batch axis. Returns the updated :class:`Health`
+    (``first_bad_step``: the physics step of the first saved state past the bound) and the
+    reasons, shaped like ``health.diverged``."""
+    diverged = np.asarray(health.diverged)
+    first = np.asarray(health.first_bad_step).copy()
+    reasons = np.where(diverged, "nonfinite", "").astype(object)
+    if passive and all(k in logs for k in ("qpos", "qvel", "energy")) and np.size(
+            logs["energy"]):
+        qpos, qvel = np.asarray(logs["qpos"], float), np.asarray(logs["qvel"], float)
+        energy = np.asarray(logs["energy"], float) + _spring_energy(model, qpos)
+        mass = float(np.sum(np.asarray(model.body_mass)))
+        g = float(np.linalg.norm(np.asarray(model.gravity)))
+        frac, joules = ENERGY_GROWTH
+        grew = energy - energy[..., :1] > frac * mass * g + joules
+        fast = np.max(np.abs(qvel), axis=-1) > VELOCITY_BOUND
+        for flag, why in ((grew, "energy_growth"), (fast, "velocity_bound")):
+            hit = np.any(flag, axis=-1) & (reasons == "")
+            at = (np.argmax(flag, axis=-1) + 1) * steps_per_save
+            reasons = np.where(hit, why, reasons)
+            first = np.where(hit, at, first)
+    flagged = reasons != ""
+    return (Health(jnp.asarray(flagged), jnp.asarray(first, jnp.int32)),
+            np.asarray(reasons, dtype=str))
+
+
+def _spring_energy(model: Model, qpos: np.ndarray) -> np.ndarray:
+    """½ Σ k (q − q_spring)² of the hinge and slide joint springs (J), per saved state."""
+    from jaxsim.types import JointType
+
+    topo = model.topo
+    k = np.asarray(model.jnt_stiffness, float)
+    spring = np.asarray(model.qpos_spring, float)
+    total = np.zeros(qpos.shape[:-1])
+    for j, jt in enumerate(topo.joint_type):
+        if jt in (JointType.HINGE, JointType.SLIDE) and k[j]:
+            a = topo.joint_qadr[j]
+            total = total + 0.5 * k[j] * (qpos[..., a] - spring[a]) ** 2
+    return total
 
 
 def _diverged_status(health: Health) -> str:

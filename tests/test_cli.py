@@ -53,6 +53,54 @@ def test_check_json_and_trajectory(capsys, tmp_path):
     assert set(report["references"]) >= {"mujoco", "mjx"}
 
 
+def test_check_json_stdout_is_only_json(tmp_path):
+    """In a fresh process (where mujoco.mjx is imported for the first time, and its optional
+    backend reports itself missing on stdout) ``check --json`` prints one JSON object."""
+    import subprocess
+    import sys
+
+    model = tmp_path / "pendulum.xml"
+    model.write_text(PENDULUM)
+    r = subprocess.run([sys.executable, "-m", "jaxsim", "check", str(model), "--states", "2",
+                        "--json"], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["pass"] is True
+
+
+ACTUATED_CYLINDERS = """
+<mujoco>
+  <worldbody>
+    <geom name="ground" type="box" size="2 2 0.1" pos="0 0 -0.1"/>
+    <body name="base" pos="0 0 1">
+      <freejoint/>
+      <geom type="cylinder" size="0.1 0.2" mass="2"/>
+      <body name="leg" pos="0 0 -0.2">
+        <joint name="knee" axis="0 1 0" range="-1 1"/>
+        <geom type="cylinder" fromto="0 0 0 0 0 -0.4" size="0.04" mass="0.5"/>
+      </body>
+    </body>
+  </worldbody>
+  <actuator><position joint="knee" kp="200"/></actuator>
+  <keyframe><key qpos="0 0 1 1 0 0 0 0.4"/></keyframe>
+</mujoco>
+"""
+
+
+def test_check_trajectory_compares_the_same_passive_system(capsys, tmp_path):
+    """Cylinder collision geoms (a pair MJX does not collide) and a position servo that
+    pushes at ctrl = 0 from a bent knee: the trajectory check turns collisions and
+    actuation off in MuJoCo C and MJX as in our passive rollout, and passes."""
+    model = tmp_path / "cylinders.xml"
+    model.write_text(ACTUATED_CYLINDERS)
+    code, out, _ = run(capsys, "check", str(model), "--states", "2", "--trajectory", "0.05",
+                       "--json")
+    report = json.loads(out)
+    assert code == 0 and report["pass"] is True, report
+    assert report["by_reference"]["mjx"]["trajectory"] <= 1e-8
+    assert report["by_reference"]["mujoco"]["trajectory"] <= 1e-8
+    assert report["notes"] == {}
+
+
 def test_simulate_writes_a_run_file(capsys, tmp_path):
     out = tmp_path / "run.npz"
     code, stdout, _ = run(capsys, "simulate", "humanoid", "--duration", "0.05", "--batch", "2",
@@ -69,7 +117,7 @@ def test_simulate_writes_a_run_file(capsys, tmp_path):
 
 def test_simulate_warns_when_dt_exceeds_the_stable_bound(capsys, tmp_path):
     code, _, err = run(capsys, "simulate", "humanoid", "--duration", "0.02", "--dt", "0.01",
-                       "--quiet", "--out", str(tmp_path / "r.npz"))
+                       "--integrator", "euler", "--quiet", "--out", str(tmp_path / "r.npz"))
     assert code == 0
     assert "exceeds the stable step" in err
 

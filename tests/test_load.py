@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from conftest import MJX_HUMANOID, icub_urdf
 
+from jaxsim import load
 from jaxsim.check import random_states
 from jaxsim.load import BUILTIN_MODELS, ModelError, load_mjmodel, load_mjmodel_from_xml_string
 from jaxsim.mjx_bridge import mujoco_reference
@@ -171,15 +172,15 @@ def write_mjcf(tmp_path, option="", body="", inner="", world="", extra="") -> st
 UNSUPPORTED = {
     "fixed tendon": (
         {"extra": '<tendon><fixed name="t1"><joint joint="j1" coef="1"/></fixed></tendon>'},
-        "tendon 't1' (type fixed)",
+        "<tendon><fixed> 't1'",
     ),
     "spatial tendon": (
         {"inner": '<site name="s2"/>',
              "extra": '<tendon><spatial name="t2"><site site="s"/><site site="s2"/></spatial></tendon>'},
-        "tendon 't2' (type spatial)",
+        "<tendon><spatial> 't2'",
     ),
     "equality": ({"extra": '<equality><weld name="w" body1="b"/></equality>'},
-                 "equality 'w' (type weld)"),
+                 "<equality><weld> 'w'"),
     "flex": (
         {"world": '<flexcomp name="cloth" type="grid" count="3 3 1" spacing=".1 .1 .1" dim="2"'
                    ' pos="2 0 1" mass=".1"/>'},
@@ -216,7 +217,7 @@ def test_several_unsupported_elements_in_one_message(tmp_path):
         tmp_path, world='<body name="target" mocap="true"><geom size=".1"/></body>',
         extra='<equality><weld name="w" body1="b"/></equality>',
     )
-    with pytest.raises(ModelError, match=r"equality 'w'.*\(and 1 more unsupported element\(s\)\)"):
+    with pytest.raises(ModelError, match=r"<equality><weld> 'w'.*\(and 1 more unsupported element\(s\)\)"):
         load_mjmodel(path)
 
 
@@ -301,3 +302,130 @@ def test_missing_mesh_in_mjcf(tmp_path):
     (tmp_path / "meshes" / "tet.obj").unlink()
     with pytest.raises(ModelError, match=r"mesh 'tet' .* cannot be read and body 'b' takes its inertia"):
         load_mjmodel(path)
+
+
+def test_relative_model_path_with_relative_meshdir(tmp_path, monkeypatch):
+    """A model given by a relative path loads as ``mujoco.MjModel.from_xml_path`` loads it:
+    its mesh directory is relative to the model file, wherever the command runs."""
+    (tmp_path / "robot").mkdir()
+    path = mjcf_with_mesh(tmp_path / "robot", "")
+    monkeypatch.chdir(tmp_path)
+    loaded = load_mjmodel("robot/mesh.xml")
+    reference = mujoco.MjModel.from_xml_path("robot/mesh.xml")
+    assert loaded.mjmodel.nmesh == 1 and loaded.source == "robot/mesh.xml"
+    np.testing.assert_allclose(loaded.mjmodel.body_mass, reference.body_mass, rtol=1e-12)
+    np.testing.assert_allclose(loaded.mjmodel.body_inertia, reference.body_inertia, rtol=1e-9)
+    assert path.endswith("mesh.xml")
+
+
+def _inertial(mass, ixx, iyy, izz, ixy=0.0, xyz="0 0 0"):
+    return (f'<inertial><origin xyz="{xyz}"/><mass value="{mass}"/>'
+            f'<inertia ixx="{ixx}" ixy="{ixy}" ixz="0" iyy="{iyy}" iyz="0" izz="{izz}"/>'
+            f'</inertial>')
+
+
+def _urdf(tmp_path, base: str, arm: str, hand: str = "", compiler: str = "") -> str:
+    hand_link = hand and f"""
+      <link name="hand">{hand}</link>
+      <joint name="wrist" type="revolute"><parent link="arm"/><child link="hand"/>
+        <origin xyz="0 0 .3"/><axis xyz="1 0 0"/>
+        <limit lower="-1" upper="1" effort="1" velocity="1"/></joint>"""
+    path = tmp_path / "robot.urdf"
+    path.write_text(f"""<robot name="r">
+      {compiler and f'<mujoco><compiler {compiler}/></mujoco>'}
+      <link name="base">{base}</link>
+      <link name="arm">{arm}</link>
+      <joint name="shoulder" type="revolute"><parent link="base"/><child link="arm"/>
+        <origin xyz="0 0 .2"/><axis xyz="0 1 0"/>
+        <limit lower="-1" upper="1" effort="1" velocity="1"/></joint>{hand_link}
+    </robot>""")
+    return str(path)
+
+
+def test_degenerate_urdf_inertias_are_repaired_with_one_warning(tmp_path):
+    """A massless, inertia-less link on a joint, a tensor negative by rounding and one that
+    breaks the triangle inequality by rounding: MuJoCo refuses the file as written; the
+    repair loads it, names each changed link in one warning, and leaves the rest as given."""
+    path = _urdf(tmp_path,
+                 base=_inertial(2.0, 0.01, 0.02, 0.03, ixy=1e-17),
+                 arm=_inertial(0.5, 0.001, 0.001, 0.0020000001),
+                 hand=_inertial(0.0, 0.0, 0.0, 0.0))
+    spec = mujoco.MjSpec.from_file(path)
+    spec.compiler.fusestatic = False
+    with pytest.raises(ValueError):
+        spec.compile()
+    with pytest.raises(ModelError, match="MuJoCo cannot compile"):
+        load_mjmodel(path, repair_inertia=False)
+    with pytest.warns(UserWarning, match="degenerate inertias repaired") as record:
+        loaded = load_mjmodel(path)
+    repairs = [w for w in record if "degenerate inertias" in str(w.message)]
+    assert len(repairs) == 1
+    message = str(repairs[0].message)
+    assert "'arm'" in message and "'hand'" in message and "'base'" not in message
+    assert set(loaded.repaired) == {"arm", "hand"}
+    mjm = loaded.mjmodel
+    base, arm, hand = (mjm.body(n).id for n in ("base", "arm", "hand"))
+    assert mjm.body_mass[base] == 2.0
+    np.testing.assert_allclose(np.sort(mjm.body_inertia[base]), [0.01, 0.02, 0.03], rtol=1e-12)
+    assert mjm.body_mass[hand] == load.REPAIR_BOUNDMASS
+    assert np.all(mjm.body_inertia[hand] >= load.REPAIR_BOUNDINERTIA)
+    i = np.sort(mjm.body_inertia[arm])
+    assert i[0] + i[1] >= i[2] * (1 - 1e-12)
+    # the run file's XML re-compiles to the repaired model, without another repair
+    again = load_mjmodel_from_xml_string(loaded.xml)
+    np.testing.assert_allclose(again.mjmodel.body_inertia, mjm.body_inertia, rtol=1e-12)
+    assert again.repaired == ()
+
+
+def test_urdf_compiler_settings_are_honoured(tmp_path):
+    """The file's own ``<mujoco><compiler boundmass=... balanceinertia="true"/>``: its values
+    are the ones applied."""
+    path = _urdf(tmp_path, base=_inertial(2.0, 0.01, 0.02, 0.03),
+                 arm=_inertial(0.0, 0.0, 0.0, 0.0),
+                 compiler='boundmass="0.01" boundinertia="1e-5" balanceinertia="true"')
+    loaded = load_mjmodel(path, repair_inertia=False)
+    arm = loaded.mjmodel.body("arm").id
+    assert loaded.mjmodel.body_mass[arm] == 0.01
+    np.testing.assert_allclose(loaded.mjmodel.body_inertia[arm], 1e-5)
+
+
+def test_inertia_negative_beyond_rounding_is_refused(tmp_path):
+    path = _urdf(tmp_path, base=_inertial(2.0, 0.01, 0.02, 0.03),
+                 arm=_inertial(0.5, 0.01, 0.01, 0.01, ixy=0.02))
+    with pytest.raises(ModelError, match=r"body 'arm' has an inertia tensor with a negative "
+                                         r"principal moment"):
+        load_mjmodel(path)
+
+
+def test_mimic_joint_is_refused_naming_the_urdf_element(tmp_path):
+    path = _urdf(tmp_path, base=_inertial(2.0, 0.01, 0.02, 0.03),
+                 arm=_inertial(0.5, 0.01, 0.01, 0.01), hand=_inertial(0.1, 1e-3, 1e-3, 1e-3))
+    text = open(path).read().replace('<axis xyz="1 0 0"/>',
+                                     '<axis xyz="1 0 0"/><mimic joint="shoulder"/>')
+    open(path, "w").write(text)
+    with pytest.raises(ModelError, match=r"<mimic> on joint 'wrist' \(follows 'shoulder'\)"):
+        load_mjmodel(path)
+
+
+def test_package_dirs_resolve_package_uris(tmp_path):
+    (tmp_path / "share" / "my_robot" / "meshes").mkdir(parents=True)
+    (tmp_path / "share" / "my_robot" / "meshes" / "tet.obj").write_text(TETRAHEDRON_OBJ)
+    mesh = '<collision><geometry><mesh filename="package://my_robot/meshes/tet.obj"/>' \
+           '</geometry></collision>'
+    path = _urdf(tmp_path, base=_inertial(2.0, 0.01, 0.02, 0.03) + mesh,
+                 arm=_inertial(0.5, 0.01, 0.01, 0.01))
+    with pytest.warns(UserWarning, match="1 mesh file"):
+        assert load_mjmodel(path).mjmodel.nmesh == 0
+    found = load_mjmodel(path, package_dirs=[tmp_path / "share"])
+    assert found.mjmodel.nmesh == 1
+
+
+def test_floor_adds_a_ground_plane(tmp_path):
+    path = _urdf(tmp_path, base=_inertial(2.0, 0.01, 0.02, 0.03),
+                 arm=_inertial(0.5, 0.01, 0.01, 0.01))
+    mjm = load_mjmodel(path, floor=-0.25).mjmodel
+    g = mjm.geom("floor").id
+    assert mjm.geom_type[g] == mujoco.mjtGeom.mjGEOM_PLANE and mjm.geom_bodyid[g] == 0
+    np.testing.assert_allclose(mjm.geom_pos[g], [0, 0, -0.25])
+    with pytest.raises(ModelError, match="already has a geom named 'floor'"):
+        load_mjmodel("humanoid", floor=0.0)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from jaxsim import contact, sensors, sim, terrain
-from jaxsim.integrate import Scene, initial_state, rollout
+from jaxsim.integrate import Scene, healthy, initial_state, rollout
 from jaxsim.model import from_mjmodel
 
 PENDULUM = """
@@ -123,3 +123,38 @@ def test_simulate_reuses_its_compiled_chunk_and_matches_rollout():
     np.testing.assert_allclose(logs["qpos"], np.asarray(ref[3]["qpos"]), rtol=1e-12,
                                atol=1e-15)
     assert not bool(health.diverged)
+
+
+def test_a_passive_blow_up_is_flagged_while_still_finite():
+    """The resting box of the stable-step test at twice the semi-implicit Euler bound
+    bounces higher and higher (every number finite): its energy rises above the start,
+    which a passive system cannot do, and the run is marked diverged with the reason and a
+    warning; below the bound the same run is healthy. A controller (not passive) is never
+    judged by energy; a velocity past :data:`jaxsim.sim.VELOCITY_BOUND` is."""
+    mjm = mujoco.MjModel.from_xml_string(BOX)
+    model = from_mjmodel(mjm)
+    points = contact.contact_points_from_mjmodel(mjm, model)
+    points = points.subset(np.flatnonzero(np.asarray(points.pos)[:, 2] < 0))
+    scene = Scene(points=points, contact=contact.contact_params(stiffness=1e5, damping=20.0),
+                  terrain=terrain.terrain_from_mjmodel(mjm))
+    qpos = np.array([0, 0, 0.1 - 9.81 / 4e5, 1, 0, 0, 0])
+    bound = sim.stable_timestep(model, scene, qpos)
+    st = initial_state(model, scene, qpos, np.array([0, 0, -0.05, 0.1, 0.05, 0]))
+    logs, health, _, _ = sim.simulate(model, scene, st, 0.3, 0.9 * bound, progress=False)
+    assert str(logs["diverged_reason"]) == "" and not bool(health.diverged)
+    with pytest.warns(UserWarning, match="1 of 1 rollout.*energy_growth"):
+        logs, health, _, _ = sim.simulate(model, scene, st, 0.3, 2.0 * bound, progress=False)
+    assert str(logs["diverged_reason"]) == "energy_growth" and bool(health.diverged)
+    assert np.all(np.isfinite(logs["qpos"])) and np.all(np.isfinite(logs["qvel"]))
+    k = int(health.first_bad_step)
+    assert 0 < k <= len(logs["time"])
+    assert logs["energy"][k - 1] - logs["energy"][0] > sim.ENERGY_GROWTH[0] * 9.81 * float(
+        np.sum(mjm.body_mass))
+    same = {key: logs[key] for key in ("qpos", "qvel", "energy")}
+    active, _ = sim.blowup_check(model, same, healthy(), 1, passive=False)
+    assert not bool(active.diverged)
+    fast = dict(same, qvel=np.where(np.arange(len(logs["time"]))[:, None] == 3,
+                                    2 * sim.VELOCITY_BOUND, 0.0) * np.ones_like(same["qvel"]))
+    fast["energy"] = np.zeros_like(same["energy"])
+    h, why = sim.blowup_check(model, fast, healthy(), 1, passive=True)
+    assert str(why) == "velocity_bound" and int(h.first_bad_step) == 4
