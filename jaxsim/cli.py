@@ -194,12 +194,12 @@ def cmd_simulate(args) -> int:
         sim.parameter_names_valid(model, scene, params["model"])
         model, scene = sim.apply_params(model, scene, params["model"])
     dt = args.dt if args.dt is not None else float(model.timestep)
-    state = sim.start_state(loaded, model, scene)
-    if not np.all(np.isfinite(np.asarray(state.qpos))) or not np.all(
-            np.isfinite(np.asarray(state.qvel))):
-        raise InputError(f"{loaded.source}: the initial state (keyframe 0) is not finite")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
+        state = sim.start_state(loaded, model, scene, clamp_to_range=args.clamp_initial_pose)
+        if not np.all(np.isfinite(np.asarray(state.qpos))) or not np.all(
+                np.isfinite(np.asarray(state.qvel))):
+            raise InputError(f"{loaded.source}: the initial state (keyframe 0) is not finite")
         bound = sim.warn_if_unstable(model, scene, state.qpos, dt, args.integrator)
     for w in caught:
         print(f"jaxsim: warning: {w.message}", file=sys.stderr)
@@ -508,6 +508,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--save-dt", type=_positive_float, default=None,
                    help="time between saved frames (s; default every step)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.add_argument("--clamp-initial-pose", action="store_true",
+                   help="move joints that start outside their range onto it")
     s.add_argument("--out", required=True, metavar="RUN.npz")
     _model_options(s, floor=True)
     s.set_defaults(func=cmd_simulate)

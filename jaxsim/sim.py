@@ -19,7 +19,7 @@ import numpy as np
 
 from jaxsim import actuator, contact, dynamics, kinematics, terrain
 from jaxsim.integrate import INTEGRATORS, Health, Scene, State, healthy, initial_state, rollout
-from jaxsim.types import Model
+from jaxsim.types import JointType, Model
 from jaxsim.errors import InputError
 
 PARAM_SECTIONS = {
@@ -81,7 +81,6 @@ def model_param_dofs(model: Model, name: str) -> np.ndarray:
     """The dofs (indices into ``qvel``) a joint parameter ``name`` (:data:`JOINT_PARAMS`,
     optionally ``:JOINT``) sets: every hinge and slide dof, or the named joint's dofs.
     ``InputError`` naming an unknown joint or parameter."""
-    from jaxsim.types import JointType
 
     head, _, joint = name.partition(":")
     if head not in JOINT_PARAMS:
@@ -206,13 +205,50 @@ def build_scene(loaded, model: Model, contact_overrides: dict | None = None,
                  actuator=cast(aparams))
 
 
-def start_state(loaded, model: Model, scene: Scene) -> State:
+def start_state(loaded, model: Model, scene: Scene, clamp_to_range: bool = False) -> State:
     """The model's first keyframe (qpos, qvel) when it has one, else its reference pose at
-    rest."""
+    rest. A limited joint outside its range there (its limit spring would throw it back at
+    the first step) is warned about, naming the joints (:func:`joints_out_of_range`), and
+    with ``clamp_to_range`` moved onto the range."""
     mjm = loaded.mjmodel
-    if mjm.nkey:
-        return initial_state(model, scene, mjm.key_qpos[0], mjm.key_qvel[0])
-    return initial_state(model, scene, mjm.qpos0)
+    qpos = np.array(mjm.key_qpos[0] if mjm.nkey else mjm.qpos0, np.float64)
+    qvel = np.array(mjm.key_qvel[0]) if mjm.nkey else None
+    outside = joints_out_of_range(model, qpos)
+    if outside:
+        listed = "; ".join(f"'{n}' at {q:.3g} outside [{lo:.3g}, {hi:.3g}]"
+                           for n, q, lo, hi in outside[:5])
+        more = f" and {len(outside) - 5} more" if len(outside) > 5 else ""
+        what = "clamped onto the range" if clamp_to_range else (
+            "its limit spring acts at the first step; clamp it with --clamp-initial-pose")
+        warnings.warn(f"{loaded.source}: the initial pose has {len(outside)} joint(s) outside "
+                      f"their range ({listed}{more}): {what}", stacklevel=2)
+        if clamp_to_range:
+            topo = model.topo
+            rng = np.asarray(model.jnt_range, float)
+            for j in _limited_joint_ids(model):
+                a = topo.joint_qadr[j]
+                qpos[a] = np.clip(qpos[a], rng[j, 0], rng[j, 1])
+    return initial_state(model, scene, qpos, qvel)
+
+
+def _limited_joint_ids(model: Model) -> list[int]:
+    topo = model.topo
+    return [j for j in range(topo.njnt) if topo.joint_limited[j]
+            and topo.joint_type[j] in (JointType.HINGE, JointType.SLIDE)]
+
+
+def joints_out_of_range(model: Model, qpos) -> list[tuple[str, float, float, float]]:
+    """``(name, q, lo, hi)`` of each limited hinge or slide joint whose coordinate in
+    ``qpos`` (rad or m) lies outside its range by more than 1e-9."""
+    topo = model.topo
+    rng = np.asarray(model.jnt_range, float)
+    q = np.asarray(qpos, float)
+    out = []
+    for j in _limited_joint_ids(model):
+        v = float(q[topo.joint_qadr[j]])
+        if v < rng[j, 0] - 1e-9 or v > rng[j, 1] + 1e-9:
+            out.append((topo.joint_names[j], v, float(rng[j, 0]), float(rng[j, 1])))
+    return out
 
 
 def perturbed_states(model: Model, state: State, n: int, sigma: float, seed: int) -> State:
@@ -248,6 +284,32 @@ def standard_log(model: Model, scene: Scene, state: State, info) -> dict:
 
 
 def stable_timestep(model: Model, scene: Scene, qpos, integrator: str = "euler") -> float:
+    """Largest stable step (s) of an explicit ``integrator`` at configuration ``qpos``: the
+    smaller of :func:`contact_stable_timestep` and, with actuator parameters, the joints'
+    (:func:`jaxsim.actuator.joint_stable_timestep`: joint-limit springs, joint damping,
+    viscous and smooth Coulomb friction, each dof with its effective inertia; Euler's
+    bound, conservative for RK4). ``"implicit"``: +inf (it takes these springs and dampers
+    at the end of the step). These are the bounds of the linear (two-sided) springs: a
+    one-sided spring (a joint limit, a contact) run at more than about half of its bound
+    can gain energy at every impact, which :func:`blowup_check` flags."""
+    if integrator == "implicit":
+        return float("inf")
+    return min(contact_stable_timestep(model, scene, qpos, integrator),
+               joint_stable_timestep(model, scene, qpos))
+
+
+def joint_stable_timestep(model: Model, scene: Scene, qpos) -> float:
+    """Semi-implicit Euler's stable step (s) of the joint-space spring-dampers of
+    ``scene.actuator`` at ``qpos`` (+inf without actuator parameters)."""
+    if scene.actuator is None or not model.topo.nv:
+        return float("inf")
+    kin = kinematics.forward_kinematics(model, jnp.asarray(qpos, model.body_pos.dtype))
+    inertia = actuator.effective_joint_inertia(model, kin)
+    return float(actuator.joint_stable_timestep(model, scene.actuator, inertia))
+
+
+def contact_stable_timestep(model: Model, scene: Scene, qpos,
+                            integrator: str = "euler") -> float:
     """Largest stable step (s) of the contact springs at configuration ``qpos``.
 
     Linearising the contact forces of all points at once (as if all touched) gives
@@ -259,8 +321,9 @@ def stable_timestep(model: Model, scene: Scene, qpos, integrator: str = "euler")
     (largest λ: the lightest, least-constrained point set, e.g. a foot) sets the bound.
     ``"implicit"`` (linearly implicit Euler) is stable for these linear modes at any step:
     +inf."""
-    if scene.points is None or integrator == "implicit":
-        return float("inf")
+    if (scene.points is None or integrator == "implicit" or scene.terrain is None
+            or scene.terrain.num_elements == 0):
+        return float("inf")  # no contact possible without terrain
     P = scene.points.num
     kin = kinematics.forward_kinematics(model, jnp.asarray(qpos, model.body_pos.dtype))
     p = kinematics.point_position(kin, np.array(scene.points.body), scene.points.pos)
@@ -287,13 +350,20 @@ def stable_timestep(model: Model, scene: Scene, qpos, integrator: str = "euler")
 
 
 def warn_if_unstable(model, scene, qpos, dt, integrator) -> float:
-    """Warn (UserWarning naming the bound) when ``dt`` exceeds :func:`stable_timestep`."""
-    bound = stable_timestep(model, scene, qpos, integrator)
+    """Warn (UserWarning naming the bound and what sets it) when ``dt`` exceeds
+    :func:`stable_timestep`; returns the bound."""
+    if integrator == "implicit":
+        return float("inf")
+    by_contact = contact_stable_timestep(model, scene, qpos, integrator)
+    by_joints = joint_stable_timestep(model, scene, qpos)
+    bound = min(by_contact, by_joints)
     if dt > bound:
-        warnings.warn(f"dt = {dt:g} s exceeds the stable step {bound:.3g} s of the contact "
-                      f"springs for {integrator} (K = {np.max(scene.contact.stiffness):g} N/m, "
-                      f"D = {np.max(scene.contact.damping):g} N s/m): the run may diverge",
-                      stacklevel=2)
+        what = (f"the contact springs (K = {np.max(scene.contact.stiffness):g} N/m, "
+                f"D = {np.max(scene.contact.damping):g} N s/m)" if by_contact <= by_joints
+                else "the joint-limit springs and joint dampers")
+        warnings.warn(f"dt = {dt:g} s exceeds the stable step {bound:.3g} s of {what} for "
+                      f"{integrator}: the run may diverge (--integrator implicit has no such "
+                      f"bound)", stacklevel=2)
     return bound
 
 
@@ -371,7 +441,7 @@ def simulate(model: Model, scene: Scene, state: State, duration: float, dt: floa
     logs = {k: (v[:, :keep] if batched else v[:keep]) for k, v in logs.items()}
     passive = ("controller" not in rollout_kwargs and scene.shoves is None
                and _undisturbed(scene.actuator))
-    health, reasons = blowup_check(model, logs, health, save_every, passive)
+    health, reasons = blowup_check(model, logs, health, save_every, passive, scene.actuator)
     logs["diverged_reason"] = reasons
     bad = np.atleast_1d(reasons)
     if np.any(bad != ""):
@@ -390,9 +460,12 @@ DIVERGED_REASONS = ("", "nonfinite", "energy_growth", "velocity_bound")
 ``velocity_bound``: a passive system's velocity exceeded :data:`VELOCITY_BOUND`."""
 ENERGY_GROWTH = (0.02, 0.01)
 """``(fraction, J)``: a passive system (no controller, no shoves, no disturbance torques)
-whose energy (kinetic + gravitational + joint springs) exceeds its initial value by more
-than ``fraction · M g · 1 m + J`` (M the total mass) gained energy it cannot have: the
-integrator is unstable at this step (contact springs and damping only take energy)."""
+cannot gain energy; an explicit step beyond its stable bound makes the energy (kinetic +
+gravitational + joint and joint-limit springs) grow without bound. A run counts as growing
+when its energy above the run's minimum exceeds twice its largest value over the first
+tenth of the run plus ``fraction · M g · 1 m + J`` (M the total mass): a stable
+semi-implicit Euler run, whose energy oscillates within a fixed envelope (wide near the
+bound), is not flagged; a drop, whose energy only falls, is not either."""
 VELOCITY_BOUND = 200.0
 """A passive system with a generalised velocity above this (m/s or rad/s) diverged."""
 
@@ -406,25 +479,30 @@ def _undisturbed(params) -> bool:
 
 
 def blowup_check(model: Model, logs: dict, health: Health, steps_per_save: int,
-                 passive: bool) -> tuple[Health, np.ndarray]:
+                 passive: bool, actuator_params=None) -> tuple[Health, np.ndarray]:
     """The divergence record of :func:`simulate`'s logs with the blow-ups that stay finite
     added (for a ``passive`` system; :data:`DIVERGED_REASONS`).
 
     ``logs`` hold ``qpos``, ``qvel`` and ``energy`` (J) saved every ``steps_per_save``
     physics steps, time after any batch axis. Returns the updated :class:`Health`
     (``first_bad_step``: the physics step of the first saved state past the bound) and the
-    reasons, shaped like ``health.diverged``."""
+    reasons, shaped like ``health.diverged``. The energy counts the joint springs and, with
+    ``actuator_params``, the joint-limit springs."""
     diverged = np.asarray(health.diverged)
     first = np.asarray(health.first_bad_step).copy()
     reasons = np.where(diverged, "nonfinite", "").astype(object)
     if passive and all(k in logs for k in ("qpos", "qvel", "energy")) and np.size(
             logs["energy"]):
         qpos, qvel = np.asarray(logs["qpos"], float), np.asarray(logs["qvel"], float)
-        energy = np.asarray(logs["energy"], float) + _spring_energy(model, qpos)
+        energy = np.asarray(logs["energy"], float) + _spring_energy(model, qpos,
+                                                                    actuator_params)
         mass = float(np.sum(np.asarray(model.body_mass)))
         g = float(np.linalg.norm(np.asarray(model.gravity)))
         frac, joules = ENERGY_GROWTH
-        grew = energy - energy[..., :1] > frac * mass * g + joules
+        above = energy - np.min(energy, axis=-1, keepdims=True)
+        n_early = max(1, above.shape[-1] // 10)
+        early = np.max(above[..., :n_early], axis=-1, keepdims=True)
+        grew = above > 2 * early + frac * mass * g + joules
         fast = np.max(np.abs(qvel), axis=-1) > VELOCITY_BOUND
         for flag, why in ((grew, "energy_growth"), (fast, "velocity_bound")):
             hit = np.any(flag, axis=-1) & (reasons == "")
@@ -436,10 +514,9 @@ def blowup_check(model: Model, logs: dict, health: Health, steps_per_save: int,
             np.asarray(reasons, dtype=str))
 
 
-def _spring_energy(model: Model, qpos: np.ndarray) -> np.ndarray:
-    """½ Σ k (q − q_spring)² of the hinge and slide joint springs (J), per saved state."""
-    from jaxsim.types import JointType
-
+def _spring_energy(model: Model, qpos: np.ndarray, actuator_params=None) -> np.ndarray:
+    """Energy (J) per saved state of the hinge and slide joint springs, ½ k (q − q_spring)²,
+    and with ``actuator_params`` of the joint-limit springs, ½ k_limit (past the limit)²."""
     topo = model.topo
     k = np.asarray(model.jnt_stiffness, float)
     spring = np.asarray(model.qpos_spring, float)
@@ -448,6 +525,13 @@ def _spring_energy(model: Model, qpos: np.ndarray) -> np.ndarray:
         if jt in (JointType.HINGE, JointType.SLIDE) and k[j]:
             a = topo.joint_qadr[j]
             total = total + 0.5 * k[j] * (qpos[..., a] - spring[a]) ** 2
+    if actuator_params is not None:
+        rng = np.asarray(model.jnt_range, float)
+        k_lim = np.asarray(actuator_params.limit_stiffness, float)
+        for j in _limited_joint_ids(model):
+            q = qpos[..., topo.joint_qadr[j]]
+            past = np.maximum(rng[j, 0] - q, 0.0) + np.maximum(q - rng[j, 1], 0.0)
+            total = total + 0.5 * k_lim[j] * past ** 2
     return total
 
 

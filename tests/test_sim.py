@@ -158,3 +158,62 @@ def test_a_passive_blow_up_is_flagged_while_still_finite():
     fast["energy"] = np.zeros_like(same["energy"])
     h, why = sim.blowup_check(model, fast, healthy(), 1, passive=True)
     assert str(why) == "velocity_bound" and int(h.first_bad_step) == 4
+
+
+ARM_OUTSIDE_ITS_RANGE = """
+<mujoco><compiler angle="radian"/><option gravity="0 0 0"/>
+  <worldbody><body name="arm">
+    <joint name="elbow" type="hinge" axis="0 1 0" range="-0.5 0.5"/>
+    <geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.02" mass="0.2"/>
+  </body></worldbody>
+  <keyframe><key qpos="0.8"/></keyframe>
+</mujoco>
+"""
+
+
+def test_a_start_outside_the_joint_range_is_named_and_clamped_on_request():
+    from jaxsim.load import load_mjmodel_from_xml_string
+
+    loaded = load_mjmodel_from_xml_string(ARM_OUTSIDE_ITS_RANGE)
+    model = from_mjmodel(loaded.mjmodel)
+    scene = sim.build_scene(loaded, model)
+    assert sim.joints_out_of_range(model, [0.8]) == [("elbow", 0.8, -0.5, 0.5)]
+    with pytest.warns(UserWarning, match=r"1 joint\(s\) outside their range \('elbow' at 0.8"):
+        st = sim.start_state(loaded, model, scene)
+    assert float(st.qpos[0]) == 0.8
+    with pytest.warns(UserWarning, match="clamped onto the range"):
+        st = sim.start_state(loaded, model, scene, clamp_to_range=True)
+    assert float(st.qpos[0]) == 0.5 and sim.joints_out_of_range(model, st.qpos) == []
+
+
+def test_stable_timestep_includes_the_joint_limit_spring():
+    """An arm pressed 0.3 rad into its limit spring (k = 100 N m/rad, no damping): the
+    bound of the step is the spring's, 2 √(I / k) for semi-implicit Euler. At half the
+    bound the arm bounces between its limits at a constant speed; above it the run blows
+    up and is flagged. (At 0.9 of the bound the one-sided spring gains energy at every
+    bounce, and the run is flagged too: the bound is the linear spring's.)"""
+    from jaxsim.load import load_mjmodel_from_xml_string
+
+    loaded = load_mjmodel_from_xml_string(ARM_OUTSIDE_ITS_RANGE)
+    model = from_mjmodel(loaded.mjmodel)
+    scene = sim.build_scene(loaded, model, actuator_overrides={"limit_stiffness": 100.0,
+                                                               "limit_damping": 0.0})
+    bound = sim.stable_timestep(model, scene, np.array([0.8]))
+    d = mujoco.MjData(loaded.mjmodel)
+    mujoco.mj_forward(loaded.mjmodel, d)
+    inertia = np.zeros(1)
+    mujoco.mj_mulM(loaded.mjmodel, d, inertia, np.ones(1))  # M e_1: MuJoCo's joint inertia
+    np.testing.assert_allclose(bound, 2 * np.sqrt(inertia[0] / 100.0), rtol=1e-9)
+    assert sim.stable_timestep(model, scene, np.array([0.8]), "implicit") == np.inf
+    st = initial_state(model, scene, np.array([0.8]))
+    below, h_below, _, _ = sim.simulate(model, scene, st, 2.0, 0.5 * bound, progress=False)
+    assert not bool(h_below.diverged)
+    assert np.max(np.abs(below["qpos"][:, 0])) < 0.81
+    speed = np.abs(below["qvel"][:, 0])
+    assert np.max(speed) < 1.1 * np.sqrt(100.0 / inertia[0]) * 0.3
+    with pytest.warns(UserWarning, match="diverged"):
+        _, h_near, _, _ = sim.simulate(model, scene, st, 2.0, 0.9 * bound, progress=False)
+    assert bool(h_near.diverged)
+    with pytest.warns(UserWarning, match="diverged"):
+        _, h_above, _, _ = sim.simulate(model, scene, st, 2.0, 1.1 * bound, progress=False)
+    assert bool(h_above.diverged)
