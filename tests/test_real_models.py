@@ -1,0 +1,48 @@
+"""Public robot descriptions as users have them (the example-robot-data package, a test
+extra): URDFs with dummy base links, zero inertias and tensors off by rounding load with a
+repair, their dynamics agree with MuJoCo C and Pinocchio (given the same repaired
+inertias) to machine precision, and an element jaxsim does not model is refused naming the
+URDF's own element."""
+
+import importlib.metadata
+import warnings
+
+import pytest
+
+from jaxsim.check import check_model
+from jaxsim.load import ModelError, load_mjmodel
+
+ROBOTS = importlib.metadata.distribution("example-robot-data").locate_file(
+    "cmeel.prefix/share/example-robot-data/robots")
+
+REPAIRED = {
+    # 1e-6 kg dummy base with a rounding-negative tensor, zero-mass camera links
+    "go1": "go1_description/urdf/go1.urdf",
+    # finger links whose principal moments break the triangle inequality by rounding
+    "allegro": "allegro_hand_description/urdf/allegro_left_hand.urdf",
+}
+
+
+@pytest.mark.parametrize("name", list(REPAIRED))
+def test_repaired_urdf_passes_the_check(name):
+    path = str(ROBOTS / REPAIRED[name])
+    with pytest.raises(ModelError, match="MuJoCo cannot compile"), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        load_mjmodel(path, repair_inertia=False)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        loaded = load_mjmodel(path, package_dirs=[ROBOTS.parent])
+    repairs = [w for w in caught if "degenerate inertias repaired" in str(w.message)]
+    assert len(repairs) == 1 and loaded.repaired
+    assert all(f"'{b}'" in str(repairs[0].message) for b in loaded.repaired)
+    report = check_model(loaded, n_states=4, use_mjx=False)
+    assert report.passed and set(report.references) == {"mujoco", "pinocchio"}, report.errors
+    assert max(report.errors.values()) <= 1e-12, report.errors
+    assert report.to_json()["inertia_repaired"] == list(loaded.repaired)
+
+
+def test_urdf_mimic_joint_is_refused_naming_it():
+    with pytest.raises(ModelError, match=r"<mimic> on joint 'panda_finger_joint2' \(follows "
+                                         r"'panda_finger_joint1'\)"), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        load_mjmodel(str(ROBOTS / "panda_description/urdf/panda.urdf"))
