@@ -13,6 +13,7 @@ from jaxsim import bench
 from jaxsim.cli import main
 
 BOX = """<mujoco model="bench-box">
+  <compiler angle="radian"/>
   <option timestep="0.002"/>
   <worldbody>
     <geom name="floor" type="plane" size="5 5 0.1"/>
