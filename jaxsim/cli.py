@@ -84,7 +84,8 @@ def _model_options(s, *, fixed_base: bool = True, floor: bool = False) -> None:
                        help="weld the model's base to the world (arms)")
     if floor:
         s.add_argument("--floor", type=float, nargs="?", const=0.0, default=None,
-                       metavar="HEIGHT", help="add a ground plane at this height (m; 0)")
+                       metavar="HEIGHT", help="add a ground plane at this height (m; 0); "
+                       "simulate starts a floating model standing on it")
 
 
 def cmd_info(args) -> int:
@@ -197,6 +198,8 @@ def cmd_simulate(args) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         state = sim.start_state(loaded, model, scene, clamp_to_range=args.clamp_initial_pose)
+        if args.floor is not None:
+            state = sim.place_on_floor(model, scene, state, args.floor)
         if not np.all(np.isfinite(np.asarray(state.qpos))) or not np.all(
                 np.isfinite(np.asarray(state.qvel))):
             raise InputError(f"{loaded.source}: the initial state (keyframe 0) is not finite")

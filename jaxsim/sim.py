@@ -231,6 +231,19 @@ def start_state(loaded, model: Model, scene: Scene, clamp_to_range: bool = False
     return initial_state(model, scene, qpos, qvel)
 
 
+def place_on_floor(model: Model, scene: Scene, state: State, height: float = 0.0) -> State:
+    """``state`` with the floating base moved vertically so that its lowest contact point
+    (sphere or capsule points by their surface) is at world height ``height`` (m): a
+    standing start for a model whose pose is given in its own frame (a URDF). Unchanged
+    for a fixed-base model or one without contact points."""
+    if not model.topo.floating_base or scene.points is None or not scene.points.num:
+        return state
+    kin = kinematics.forward_kinematics(model, state.qpos)
+    p = kinematics.point_position(kin, np.array(scene.points.body), scene.points.pos)
+    lowest = float(np.min(np.asarray(p)[:, 2] - np.asarray(scene.points.radius)))
+    return state.replace(qpos=state.qpos.at[2].add(height - lowest))
+
+
 def _limited_joint_ids(model: Model) -> list[int]:
     topo = model.topo
     return [j for j in range(topo.njnt) if topo.joint_limited[j]

@@ -209,3 +209,27 @@ def test_written_files_follow_the_umask(tmp_path):
     finally:
         os.umask(old)
     assert path.stat().st_mode & 0o777 == 0o644
+
+
+FLOATING_BOX = """
+<mujoco>
+  <worldbody>
+    <body name="box" pos="0.3 0 1.5"><freejoint/><geom type="box" size="0.1 0.1 0.1" mass="1"/></body>
+  </worldbody>
+</mujoco>
+"""
+
+
+def test_simulate_on_an_added_floor_starts_standing_on_it(capsys, tmp_path):
+    """A model without a floor: ``--floor 0.2`` adds a plane at 0.2 m and the box starts with
+    its bottom on it (not 1.3 m above), then rests there (implicit, its own 2 ms step)."""
+    model = tmp_path / "box.xml"
+    model.write_text(FLOATING_BOX)
+    out = tmp_path / "box.npz"
+    code, stdout, _ = run(capsys, "simulate", str(model), "--floor", "0.2", "--duration", "0.3",
+                          "--quiet", "--out", str(out))
+    assert code == 0 and json.loads(stdout.splitlines()[0])["diverged"] == 0
+    data = runfile.read_run(out)
+    z = data["qpos"][:, 2]
+    assert abs(z[0] - 0.3) < 1e-3 and abs(z[-1] - 0.3) < 1e-3, (z[0], z[-1])
+    assert "floor" in data["model_xml"]
