@@ -20,7 +20,8 @@ Choices for URDF (MuJoCo's URDF importer defaults differ):
   ``<mujoco><compiler .../></mujoco>`` settings (``balanceinertia``, ``boundmass``,
   ``boundinertia``) are honoured.
 * A free joint named ``root`` is added to the root link in the spec before compiling (unless
-  ``fixed_base``); adding one after compiling fails in MuJoCo.
+  ``fixed_base``, or the root link is named ``world``: the URDF way of fixing a robot to the
+  world); adding one after compiling fails in MuJoCo.
 * ``package://`` / ``model://`` / ``file://`` mesh URIs are resolved offline with
   ``resolve_robotics_uri_py`` (``ROS_PACKAGE_PATH`` and the other ROS / Gazebo variables, the
   Python prefixes, and ``package_dirs``: ``package://NAME/x.stl`` is ``DIR/NAME/x.stl``); meshes that cannot be found (or that MuJoCo cannot read) are dropped
@@ -139,7 +140,8 @@ def load_mjmodel(source: str, fixed_base: bool = False, *, package_dirs=(),
     except ValueError as e:
         raise ModelError(f"{path}: malformed model file: {_one_line(e)}") from None
     if kind == "urdf":
-        _prepare_urdf(spec, fixed_base, [str(d) for d in package_dirs])
+        _prepare_urdf(spec, fixed_base or _urdf_root_is_world(path),
+                      [str(d) for d in package_dirs])
     elif fixed_base:
         _remove_first_free_joint(spec, str(path))
     if floor is not None:
@@ -186,6 +188,20 @@ def _prepare_urdf(spec: mujoco.MjSpec, fixed_base: bool, package_dirs: list[str]
         for body in spec.worldbody.bodies:
             if not body.joints:
                 body.add_freejoint(name="root")
+
+
+def _urdf_root_is_world(path: Path) -> bool:
+    """Whether the URDF's root link is named ``world`` (the URDF way of fixing a robot to the
+    world: MuJoCo merges that link into its world body, so the model has a fixed base)."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError:
+        return False
+    children = {c.get("link") for c in root.iter("child")}
+    roots = [link.get("name") for link in root.findall("link") if link.get("name") not in children]
+    return roots == ["world"]
 
 
 def _remove_first_free_joint(spec: mujoco.MjSpec, source: str) -> None:
@@ -337,8 +353,11 @@ def _clip_rounding_eigenvalues(spec: mujoco.MjSpec, source: str) -> dict:
 
 def _compile_repairing_inertia(spec: mujoco.MjSpec, source: str):
     """Compile with the inertia repair of the module docstring; (model, repaired names)."""
-    declared = {b.name: (float(b.mass), _principal(b)[0]) for b in spec.bodies[1:]
-                if b.explicitinertial}
+    no_geom_inertia = (spec.compiler.inertiafromgeom
+                       == mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE)
+    declared = {b.name: (float(b.mass), _principal(b)[0]) if b.explicitinertial
+                else (0.0, np.zeros(3))  # no <inertial>: massless as written
+                for b in spec.bodies[1:] if b.explicitinertial or no_geom_inertia}
     clipped = _clip_rounding_eigenvalues(spec, source)
     remedies = []
     try:

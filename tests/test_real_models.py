@@ -20,6 +20,8 @@ REPAIRED = {
     "go1": "go1_description/urdf/go1.urdf",
     # finger links whose principal moments break the triangle inequality by rounding
     "allegro": "allegro_hand_description/urdf/allegro_left_hand.urdf",
+    # sensor-frame links without any <inertial>, bounded like the rest
+    "anymal_c": "anymal_c_simple_description/urdf/anymal.urdf",
 }
 
 
@@ -46,3 +48,14 @@ def test_urdf_mimic_joint_is_refused_naming_it():
                                          r"'panda_finger_joint1'\)"), warnings.catch_warnings():
         warnings.simplefilter("ignore")
         load_mjmodel(str(ROBOTS / "panda_description/urdf/panda.urdf"))
+
+
+def test_a_urdf_rooted_at_a_world_link_has_a_fixed_base():
+    """The URDF way of fixing a robot: a root link named ``world``. MuJoCo merges it into its
+    world body, Pinocchio builds a fixed base: no free joint is added, and the check agrees."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        loaded = load_mjmodel(str(ROBOTS / "asr_twodof_description/urdf/TwoDofs.urdf"))
+    assert loaded.mjmodel.nv == 2 and loaded.mjmodel.njnt == 2
+    report = check_model(loaded, n_states=4, use_mjx=False)
+    assert report.passed and max(report.errors.values()) <= 1e-12, report.errors
