@@ -1,4 +1,4 @@
-"""The ``jaxsim`` command (also ``python -m jaxsim``); see DESIGN.md's command-line contract.
+"""The ``jaxsim`` command (also ``python -m jaxsim``): the subcommands, their flags and outputs.
 
 Every user error (missing or malformed model, unsupported element, bad flag value, an
 output path that cannot be written) is a :class:`jaxsim.errors.InputError`, found before

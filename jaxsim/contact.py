@@ -7,7 +7,7 @@ A :class:`ContactPoints` is a set of P points fixed to bodies (``pos`` in the bo
 a ``radius`` (0 for corner points, r for sphere / capsule caps). The *centre* is queried
 against the :mod:`jaxsim.terrain`; the contact location is ``p = centre - r n`` and the
 penetration ``depth = depth(centre) + r``, so a sphere's lowest point is right at any
-orientation. :func:`contact_points_from_mjmodel` follows DESIGN.md (see its docstring).
+orientation. :func:`contact_points_from_mjmodel` says which points a model gets.
 
 Force law (hard, ``mode="hard"``), per point in the surface frame (normal n, tangent plane):
 
@@ -186,7 +186,7 @@ def _geom_points(mjm, data, g: int, all_faces: bool):
 
 def contact_points_from_mjmodel(mjm, model: Model | None = None,
                                 fall_prefix: str = "fall") -> ContactPoints:
-    """Contact points of a compiled ``mujoco.MjModel`` (DESIGN.md's rule).
+    """Contact points of a compiled ``mujoco.MjModel``.
 
     Per moving body (static bodies' geoms are terrain): sites named ``contact*`` are corner
     points (radius 0) and, where a body has any, replace that body's geom points; otherwise each

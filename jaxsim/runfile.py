@@ -1,6 +1,6 @@
 """Run files (``RUN.npz``, ``trajectory.npz``): the on-disk record other tools read.
 
-Layout (DESIGN.md; MuJoCo state layout; a leading batch axis B comes before T when batched):
+Layout (MuJoCo state layout; a leading batch axis B comes before T when batched):
 
 ====================  ==================  ==============================================
 key                   shape               meaning

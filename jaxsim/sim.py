@@ -187,7 +187,9 @@ def apply_params(model: Model, scene: Scene, values: dict) -> tuple[Model, Scene
 
 def build_scene(loaded, model: Model, contact_overrides: dict | None = None,
                 actuator_overrides: dict | None = None) -> Scene:
-    """The model's own contact points and terrain (DESIGN.md rules), the contact law with
+    """The model's own contact points and terrain
+    (:func:`jaxsim.contact.contact_points_from_mjmodel`,
+    :func:`jaxsim.terrain.terrain_from_mjmodel`), the contact law with
     ``contact_overrides`` (stiffness, damping, mu_static, mu_dynamic, mode, ...) and motor /
     joint-limit parameters with ``actuator_overrides``. Validates every value (ValueError
     naming the bad one)."""

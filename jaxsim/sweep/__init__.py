@@ -23,7 +23,7 @@ Scenarios: ``drop`` (the model at rest released ``drop_height`` above its start,
 torque, its own timestep; logged every physics step), ``walk`` (the walking controller of
 :mod:`jaxsim.control.run`, ``jaxsim walk``'s gait and gains, flat or uneven terrain,
 200 Hz logs) and ``push`` (``jaxsim push``'s walk to a free box and push). Metrics per
-rollout (:data:`METRICS`: DESIGN.md's :data:`METRIC_COLUMNS` in every scenario, then the
+rollout (:data:`METRICS`: :data:`METRIC_COLUMNS` in every scenario, then the
 scenario's own) are computed inside the program from the logs, so only scalars leave the
 device; a rollout whose state turns non-finite or huge is ``diverged``
 (:func:`jaxsim.integrate.rollout` freezes it at its last good state) and its chunk goes on.

@@ -22,7 +22,7 @@ CHUNKING_FILE = "chunks.json"
 METRIC_COLUMNS = ("fell", "fall_time", "diverged", "distance", "zmp_in_support_fraction",
                   "zmp_margin_min", "zmp_tracking_rms", "com_tracking_rms", "yaw_moment_rms",
                   "peak_contact_force", "max_penetration")
-"""The metric columns of every scenario's ``results.csv``, in this order (DESIGN.md)."""
+"""The metric columns of every scenario's ``results.csv``, in this order (the columns other tools read)."""
 METRICS = {
     "drop": METRIC_COLUMNS + ("settle_time", "rebound_height"),
     "walk": METRIC_COLUMNS,
