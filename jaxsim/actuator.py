@@ -80,6 +80,7 @@ __all__ = [
     "joint_limit_forces",
     "joint_stable_timestep",
     "limit_gains_from_timeconst",
+    "limited_joints",
     "make_shoves",
     "reflected_armature",
     "set_rotor_inertia",
@@ -227,7 +228,7 @@ def _actuator_dofs(model: Model) -> np.ndarray:
     return np.asarray(dofs, dtype=np.int32)
 
 
-def _limited_joints(model: Model):
+def limited_joints(model: Model):
     """Static (joint ids, qpos addresses, dof addresses) of limited hinge/slide joints."""
     topo = model.topo
     js = [j for j in range(topo.njnt) if topo.joint_limited[j]
@@ -292,7 +293,7 @@ def joint_limit_forces(model: Model, params: ActuatorParams, qpos: jax.Array,
 def _limit_terms(model: Model, params: ActuatorParams, qpos: jax.Array, qvel: jax.Array):
     """Per limited hinge/slide joint: ``(dof addresses, force, active, k, d)``; ``active``
     where the one-sided spring-damper pushes (outside the range, not clamped)."""
-    js, qa, da = _limited_joints(model)
+    js, qa, da = limited_joints(model)
     if js.size == 0:
         return da, None, None, None, None
     q, v = indexing.take(qpos, qa), indexing.take(qvel, da)
@@ -398,7 +399,7 @@ def joint_stable_timestep(model: Model, params: ActuatorParams, inertia: jax.Arr
     b = jnp.asarray(model.dof_damping, dtype) + params.viscous
     w = params.friction_width
     b = b + jnp.where(w > 0, params.coulomb / jnp.where(w > 0, w, 1.0), 0.0)
-    js, _, da = _limited_joints(model)
+    js, _, da = limited_joints(model)
     if js.size:
         k = k.at[da].set(params.limit_stiffness[js])
         b = b.at[da].add(params.limit_damping[js])

@@ -227,7 +227,7 @@ def start_state(loaded, model: Model, scene: Scene, clamp_to_range: bool = False
         if clamp_to_range:
             topo = model.topo
             rng = np.asarray(model.jnt_range, float)
-            for j in _limited_joint_ids(model):
+            for j in actuator.limited_joints(model)[0]:
                 a = topo.joint_qadr[j]
                 qpos[a] = np.clip(qpos[a], rng[j, 0], rng[j, 1])
     return initial_state(model, scene, qpos, qvel)
@@ -246,12 +246,6 @@ def place_on_floor(model: Model, scene: Scene, state: State, height: float = 0.0
     return state.replace(qpos=state.qpos.at[2].add(height - lowest))
 
 
-def _limited_joint_ids(model: Model) -> list[int]:
-    topo = model.topo
-    return [j for j in range(topo.njnt) if topo.joint_limited[j]
-            and topo.joint_type[j] in (JointType.HINGE, JointType.SLIDE)]
-
-
 def joints_out_of_range(model: Model, qpos) -> list[tuple[str, float, float, float]]:
     """``(name, q, lo, hi)`` of each limited hinge or slide joint whose coordinate in
     ``qpos`` (rad or m) lies outside its range by more than 1e-9."""
@@ -259,7 +253,7 @@ def joints_out_of_range(model: Model, qpos) -> list[tuple[str, float, float, flo
     rng = np.asarray(model.jnt_range, float)
     q = np.asarray(qpos, float)
     out = []
-    for j in _limited_joint_ids(model):
+    for j in actuator.limited_joints(model)[0]:
         v = float(q[topo.joint_qadr[j]])
         if v < rng[j, 0] - 1e-9 or v > rng[j, 1] + 1e-9:
             out.append((topo.joint_names[j], v, float(rng[j, 0]), float(rng[j, 1])))
@@ -543,7 +537,7 @@ def _spring_energy(model: Model, qpos: np.ndarray, actuator_params=None) -> np.n
     if actuator_params is not None:
         rng = np.asarray(model.jnt_range, float)
         k_lim = np.asarray(actuator_params.limit_stiffness, float)
-        for j in _limited_joint_ids(model):
+        for j in actuator.limited_joints(model)[0]:
             q = qpos[..., topo.joint_qadr[j]]
             past = np.maximum(rng[j, 0] - q, 0.0) + np.maximum(q - rng[j, 1], 0.0)
             total = total + 0.5 * k_lim[j] * past ** 2
