@@ -35,6 +35,7 @@ import weakref
 import mujoco
 import numpy as np
 from jaxsim.errors import InputError
+from jaxsim.model import inertial_frames
 
 _GRAVITY_BIT = int(mujoco.mjtDisableBit.mjDSBL_GRAVITY)
 _FREE, _BALL = int(mujoco.mjtJoint.mjJNT_FREE), int(mujoco.mjtJoint.mjJNT_BALL)
@@ -215,6 +216,7 @@ def pinocchio_model_from_mjmodel(mjm: mujoco.MjModel):
     import pinocchio as pin
 
     model = pin.Model()
+    ipos, iquat = inertial_frames(mjm)
     model.gravity = pin.Motion(np.concatenate([mjm.opt.gravity, np.zeros(3)]))
     # per MuJoCo body: the Pinocchio joint it moves with, the body frame in that joint, its frame
     body_joint, body_placement, body_frame = [0], [pin.SE3.Identity()], [0]
@@ -239,10 +241,10 @@ def pinocchio_model_from_mjmodel(mjm: mujoco.MjModel):
                 joint, jmodel, placement * pin.SE3(np.eye(3), anchor), _joint_name(mjm, j)
             )
             placement = pin.SE3(np.eye(3), -anchor)
-        principal = _rotation(mjm.body_iquat[b])
+        principal = _rotation(iquat[b])
         inertia_at_com = principal @ np.diag(mjm.body_inertia[b]) @ principal.T
         model.appendBodyToJoint(
-            joint, pin.Inertia(float(mjm.body_mass[b]), mjm.body_ipos[b].copy(), inertia_at_com),
+            joint, pin.Inertia(float(mjm.body_mass[b]), ipos[b].copy(), inertia_at_com),
             placement,
         )
         name = mjm.body(b).name or f"body{b}"
@@ -449,17 +451,18 @@ def urdf_with_inertias(urdf: str, mjm: mujoco.MjModel, links) -> str:
 
     tree = ET.parse(urdf)
     by_name = {link.get("name"): link for link in tree.getroot().iter("link")}
+    ipos, iquat = inertial_frames(mjm)
     for name in links:
         b = mjm.body(name).id
         rot = np.zeros(9)
-        mujoco.mju_quat2Mat(rot, mjm.body_iquat[b])
+        mujoco.mju_quat2Mat(rot, iquat[b])
         rot = rot.reshape(3, 3)
         tensor = rot @ np.diag(mjm.body_inertia[b]) @ rot.T
         link = by_name[name]
         for old in link.findall("inertial"):
             link.remove(old)
         inertial = ET.SubElement(link, "inertial")
-        ET.SubElement(inertial, "origin", xyz=" ".join(repr(float(x)) for x in mjm.body_ipos[b]),
+        ET.SubElement(inertial, "origin", xyz=" ".join(repr(float(x)) for x in ipos[b]),
                       rpy="0 0 0")
         ET.SubElement(inertial, "mass", value=repr(float(mjm.body_mass[b])))
         ET.SubElement(inertial, "inertia", **{
@@ -517,11 +520,12 @@ def pinocchio_reference(
     functions). Uses ``crba`` (symmetrized), ``nonLinearEffects``, ``computeGeneralizedGravity``,
     ``centerOfMass`` (plus any mass fixed to the universe, which MuJoCo's ``subtree_com[0]``
     counts), body frame placements and ``LOCAL_WORLD_ALIGNED`` frame Jacobians moved to each
-    body's centre of mass at MuJoCo's ``body_ipos`` (the URDF inertial origin for URDF models).
+    body's centre of mass as MuJoCo places it (:func:`jaxsim.model.inertial_frames`).
     """
     import pinocchio as pin
 
     model, data, layout, frames = _pinocchio_setup(mjm, urdf, repaired)
+    ipos, _ = inertial_frames(mjm)
     qpos, qvel = np.asarray(qpos, float), np.asarray(qvel, float)
     q, v = mujoco_to_pinocchio_state(layout, qpos, qvel)
     t = velocity_map(layout, qpos)
@@ -544,7 +548,7 @@ def pinocchio_reference(
         fk_pos[b] = placement.translation
         fk_quat[b] = _quat_wxyz(placement.rotation)
         j_frame = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
-        offset = placement.rotation @ mjm.body_ipos[b]
+        offset = placement.rotation @ ipos[b]
         j_com = np.vstack([j_frame[:3] - _skew(offset) @ j_frame[3:], j_frame[3:]])
         jacobian[b - 1] = j_com @ t.T
     return {

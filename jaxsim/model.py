@@ -112,7 +112,7 @@ def from_mjmodel(mjm: mujoco.MjModel, source: str = "<model>") -> Model:
                              for a in range(mjm.nu)),
         actuator_joint=_actuator_joints(mjm, source),
     )
-    iquat = mjm.body_iquat.copy()
+    ipos, iquat = inertial_frames(mjm)
     rot = np.zeros((mjm.nbody, 3, 3))
     for b in range(mjm.nbody):
         mujoco.mju_quat2Mat(rot[b].reshape(9), iquat[b])
@@ -125,7 +125,7 @@ def from_mjmodel(mjm: mujoco.MjModel, source: str = "<model>") -> Model:
         body_pos=f64(mjm.body_pos),
         body_quat=f64(mjm.body_quat),
         body_mass=f64(mjm.body_mass),
-        body_com=f64(mjm.body_ipos),
+        body_com=f64(ipos),
         body_inertia=inertia,
         jnt_pos=f64(mjm.jnt_pos).reshape(mjm.njnt, 3),
         jnt_axis=f64(mjm.jnt_axis).reshape(mjm.njnt, 3),
@@ -141,3 +141,19 @@ def from_mjmodel(mjm: mujoco.MjModel, source: str = "<model>") -> Model:
         actuator_gear=f64(mjm.actuator_gear[:, 0]),
         actuator_force_range=_actuator_force_range(mjm),
     )
+
+
+def inertial_frames(mjm: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
+    """Each body's inertial frame in its body frame as MuJoCo's dynamics use it: ``ipos``
+    (nbody, 3) m and ``iquat`` (nbody, 4) wxyz, with the compiler's ``body_sameframe``
+    applied (a body whose inertial frame the compiler found to coincide with its frame,
+    within its tolerance, is computed with exactly the body frame: ``ipos`` 0 and
+    ``iquat`` identity; one with the same axes only gets the identity ``iquat``). A mesh
+    body's CoM can sit 1e-9 m off its frame in ``body_ipos`` and still be "the same"."""
+    ipos, iquat = np.array(mjm.body_ipos, np.float64), np.array(mjm.body_iquat, np.float64)
+    same = np.asarray(mjm.body_sameframe)
+    body = same == int(mujoco.mjtSameFrame.mjSAMEFRAME_BODY)
+    axes = body | (same == int(mujoco.mjtSameFrame.mjSAMEFRAME_BODYROT))
+    ipos[body] = 0.0
+    iquat[axes] = (1.0, 0.0, 0.0, 0.0)
+    return ipos, iquat

@@ -242,3 +242,33 @@ def test_forward_dynamics_derivatives_match_finite_differences(spring_model, shi
     back = sum(float(np.sum(np.asarray(g) * d)) for g, d in zip(
         jax.tree_util.tree_leaves(vjp(jnp.asarray(w))), jax.tree_util.tree_leaves(direction)))
     np.testing.assert_allclose(back, w @ fd, rtol=1e-6)
+
+
+def test_inertial_frames_follow_mujocos_sameframe():
+    """MJX's convex-mesh model: the dodecahedron's compiled CoM sits 2.4e-9 m off its body
+    frame, which MuJoCo's compiler declares the same frame (``body_sameframe``) and its
+    dynamics use as such. Ours take the same frames, so the mass matrix, bias and CoM equal
+    MuJoCo C's to rounding (raw ``body_ipos`` would put them 3e-9 apart)."""
+    from pathlib import Path
+
+    from jaxsim.mjx_bridge import mujoco_reference
+    from jaxsim.model import inertial_frames
+
+    path = Path(mujoco.mjx.__file__).parent / "test_data" / "convex.xml"
+    mjm = mujoco.MjModel.from_xml_path(str(path))
+    ipos, iquat = inertial_frames(mjm)
+    dodecahedron = mjm.body("dodecahedron").id
+    assert 1e-9 < np.linalg.norm(mjm.body_ipos[dodecahedron]) < 1e-8
+    assert np.all(ipos[dodecahedron] == 0.0)
+    model = from_mjmodel(mjm)
+    qpos, qvel = check.random_states(mjm, 3, 0)
+    for q, v in zip(qpos, qvel):
+        kin = kinematics.forward_kinematics(model, q)
+        ref = mujoco_reference(mjm, q, v)
+        M = np.asarray(dynamics.mass_matrix(model, kin))
+        np.testing.assert_allclose(M, ref["mass_matrix"], rtol=0, atol=1e-13 * np.abs(M).max())
+        c = np.asarray(dynamics.bias_forces(model, kin, v))
+        np.testing.assert_allclose(c, ref["bias_forces"], rtol=0,
+                                   atol=1e-13 * np.abs(ref["bias_forces"]).max())
+        np.testing.assert_allclose(kinematics.center_of_mass(model, kin), ref["com"],
+                                   rtol=0, atol=1e-13)
