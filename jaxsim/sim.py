@@ -465,7 +465,8 @@ DIVERGED_REASONS = ("", "nonfinite", "energy_growth", "velocity_bound")
 """Why a rollout counts as diverged (``diverged_reason`` of a run file; "" healthy):
 ``nonfinite``: a state component became non-finite or exceeded
 :data:`jaxsim.integrate.DIVERGENCE_LIMIT` (found in the loop, which freezes the state);
-``energy_growth``: a passive system's energy rose by more than :data:`ENERGY_GROWTH`;
+``energy_growth``: a passive system's energy grew past its early envelope
+(:data:`ENERGY_GROWTH`);
 ``velocity_bound``: a passive system's velocity exceeded :data:`VELOCITY_BOUND`."""
 ENERGY_GROWTH = (0.02, 0.01)
 """``(fraction, J)``: a passive system (no controller, no shoves, no disturbance torques)

@@ -19,6 +19,31 @@ def _plt():
     return plt
 
 
+def _save(plt, fig, path: Path) -> Path:
+    """Lay out, write (PNG, 130 dpi) and close ``fig``; returns ``path``."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path
+
+
+def _reference_vs_measured(plt, t, ref, measured, axes: str, quantity: str, path: Path,
+                           title: str | None = None, figsize=(8, 4.8)) -> Path:
+    """One panel per axis (``axes``, e.g. ``"xyz"``) of ``ref`` (dashed) and ``measured``
+    (T, len(axes)) m over time ``t`` (T,) s, written to ``path``."""
+    fig, axs = plt.subplots(len(axes), 1, figsize=figsize, sharex=True)
+    for i, lab in enumerate(axes):
+        axs[i].plot(t, ref[:, i], "k--", lw=1.2, label="reference")
+        axs[i].plot(t, measured[:, i], "C0" if quantity == "CoM" else "C3", lw=1.0,
+                    label="measured")
+        axs[i].set_ylabel(f"{quantity} {lab} [m]")
+    axs[0].legend(fontsize=8)
+    if title:
+        axs[0].set_title(title)
+    axs[-1].set_xlabel("time [s]")
+    return _save(plt, fig, path)
+
+
 def _footprints(ax, arrays):
     from matplotlib.patches import Polygon
 
@@ -45,7 +70,6 @@ def plot_walk(arrays: dict, out_dir) -> list[Path]:
     zmp, zref = np.asarray(arrays["zmp"]), np.asarray(arrays["zmp_ref"])
     com, cref = np.asarray(arrays["com"]), np.asarray(arrays["com_ref"])
     sup = np.asarray(arrays.get("support", np.ones(len(t), bool)))
-    paths = []
 
     fig, ax = plt.subplots(figsize=(9, 4.2))
     _footprints(ax, arrays)
@@ -58,36 +82,10 @@ def plot_walk(arrays: dict, out_dir) -> list[Path]:
     ax.set_ylabel("y [m]")
     ax.set_title("ZMP in the horizontal plane (cf. paper Fig. 5)")
     ax.legend(loc="upper left", fontsize=8)
-    fig.tight_layout()
-    paths.append(out / "zmp_plane.png")
-    fig.savefig(paths[-1], dpi=130)
-    plt.close(fig)
-
-    fig, axs = plt.subplots(3, 1, figsize=(8, 6.5), sharex=True)
-    for i, lab in enumerate("xyz"):
-        axs[i].plot(t, cref[:, i], "k--", lw=1.2, label="reference")
-        axs[i].plot(t, com[:, i], "C0", lw=1.0, label="measured")
-        axs[i].set_ylabel(f"CoM {lab} [m]")
-    axs[0].legend(fontsize=8)
-    axs[0].set_title("CoM reference vs measured (cf. paper Fig. 7)")
-    axs[-1].set_xlabel("time [s]")
-    fig.tight_layout()
-    paths.append(out / "com.png")
-    fig.savefig(paths[-1], dpi=130)
-    plt.close(fig)
-
-    fig, axs = plt.subplots(2, 1, figsize=(8, 4.8), sharex=True)
-    for i, lab in enumerate("xy"):
-        axs[i].plot(t, zref[:, i], "k--", lw=1.2, label="reference")
-        axs[i].plot(t, np.where(sup, zmp[:, i], np.nan), "C3", lw=0.9, label="measured")
-        axs[i].set_ylabel(f"ZMP {lab} [m]")
-    axs[0].legend(fontsize=8)
-    axs[-1].set_xlabel("time [s]")
-    fig.tight_layout()
-    paths.append(out / "zmp_time.png")
-    fig.savefig(paths[-1], dpi=130)
-    plt.close(fig)
-    return paths
+    return [_save(plt, fig, out / "zmp_plane.png"),
+            _reference_vs_measured(plt, t, cref, com, "xyz", "CoM", out / "com.png",
+                                   "CoM reference vs measured (cf. paper Fig. 7)", (8, 6.5)),
+            _reference_vs_measured(plt, t, zref, zm, "xy", "ZMP", out / "zmp_time.png")]
 
 
 def save_run(out_dir, arrays: dict, summary: dict, plot=plot_walk) -> dict:
@@ -97,10 +95,8 @@ def save_run(out_dir, arrays: dict, summary: dict, plot=plot_walk) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     traj = runfile.write_run(out / "trajectory.npz", arrays)
     plots = plot(arrays, out)
-    sp = out / "summary.json"
-    tmp = sp.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(summary, indent=2) + "\n")
-    tmp.replace(sp)
+    sp = runfile.atomic_write(out / "summary.json", lambda tmp: Path(tmp).write_text(
+        json.dumps(summary, indent=2) + "\n"))
     return {"trajectory": traj, "summary": sp, "plots": plots}
 
 
@@ -121,8 +117,4 @@ def plot_push(arrays: dict, out_dir) -> list[Path]:
     axs[1].plot(t, box[:, 0] - box[0, 0], "C2")
     axs[1].set_ylabel("box x displacement [m]")
     axs[1].set_xlabel("time [s]")
-    fig.tight_layout()
-    p = Path(out_dir) / "hand_force.png"
-    fig.savefig(p, dpi=130)
-    plt.close(fig)
-    return paths + [p]
+    return paths + [_save(plt, fig, Path(out_dir) / "hand_force.png")]
