@@ -10,6 +10,12 @@ MuJoCo C (semi-implicit Euler; MuJoCo with ``mjDSBL_CONSTRAINT`` and ``eulerdamp
 MuJoCo C's RK4 (jaxsim ``rk4``: quaternion rates in the embedding) and MJX's RK4 (jaxsim
 ``rk4-mjx``: exponential-map stages); the two RK4 rules differ from each other by ~1e-7.
 
+A model with joint couplings (:mod:`jaxsim.coupling`) is also compared on the couplings
+(residuals, Jacobians, and the accelerations with the couplings held exactly, against the
+saddle-point system built from MuJoCo's quantities: :func:`jaxsim.mjx_bridge.mujoco_coupling_reference`);
+its trajectory is compared with :func:`jaxsim.mjx_bridge.mujoco_coupled_euler` (MuJoCo's
+dynamics, couplings exact), and not with MJX, whose equality constraints are soft.
+
 Needs ``jax_enable_x64`` (the CLI turns it on before anything else).
 """
 
@@ -23,7 +29,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from jaxsim import dynamics, kinematics, mjx_bridge
+from jaxsim import coupling, dynamics, kinematics, mjx_bridge
 from jaxsim.integrate import Scene, initial_state, rollout
 from jaxsim.load import LoadedModel
 from jaxsim.model import from_mjmodel
@@ -59,7 +65,7 @@ def quantities_fn(model: Model):
 
     def one(qpos, qvel):
         kin = kinematics.forward_kinematics(model, qpos)
-        return {
+        out = {
             "mass_matrix": dynamics.mass_matrix(model, kin),
             "bias_forces": dynamics.bias_forces(model, kin, qvel),
             "gravity_forces": dynamics.gravity_forces(model, kin),
@@ -68,6 +74,13 @@ def quantities_fn(model: Model):
             "fk_quat": kinematics.body_quat(kin),
             "jacobian": kinematics.body_com_jacobians(model, kin)[1:],
         }
+        if model.topo.ncoupling:
+            rows = coupling.rows(model, qpos, qvel)
+            out["coupling_residual"] = coupling.residual(model, qpos)
+            out["coupling_jacobian"] = rows.jacobian
+            out["coupled_qacc"] = dynamics.forward_dynamics(
+                model, kin, qvel, dynamics.passive_forces(model, qpos, qvel), coupling=rows)
+        return out
 
     return jax.jit(jax.vmap(one))
 
@@ -134,7 +147,8 @@ def check_model(loaded: LoadedModel, n_states: int = 20, seed: int = 0,
     model = from_mjmodel(mjm, loaded.source)
     qpos, qvel = random_states(mjm, n_states, seed)
     ours = jax.tree_util.tree_map(np.asarray, quantities_fn(model)(qpos, qvel))
-    refs = {"mujoco": mjx_bridge.mujoco_reference}
+    refs = {"mujoco": lambda m, q, v: {**mjx_bridge.mujoco_reference(m, q, v),
+                                       **mjx_bridge.mujoco_coupling_reference(m, q, v)}}
     if use_mjx:
         refs["mjx"] = mjx_bridge.mjx_reference
     if use_pinocchio and pinocchio_available():
@@ -209,6 +223,7 @@ def trajectory_errors(loaded: LoadedModel, model: Model, seconds: float, seed: i
     dt = float(mjm.opt.timestep)
     n = max(1, round(seconds / dt))
     q0, v0 = initial_condition(mjm, seed)
+    q0, v0 = (np.asarray(x) for x in coupling.project(model, jnp.asarray(q0), jnp.asarray(v0)))
     scene = Scene()
     out = {}
 
@@ -232,6 +247,14 @@ def trajectory_errors(loaded: LoadedModel, model: Model, seconds: float, seed: i
             ref[i] = np.concatenate([d.qpos, d.qvel])
         return ref
 
+    if model.topo.ncoupling:  # MuJoCo's equalities are soft: its dynamics, couplings exact
+        ref = mjx_bridge.mujoco_coupled_euler(
+            _contact_free_copy(mjm, mujoco.mjtIntegrator.mjINT_EULER), q0, v0, n)
+        out["mujoco"] = rel(ours("euler"), ref)
+        if use_mjx:
+            out["mjx_note"] = ("skipped: MJX holds joint couplings as soft constraints "
+                               "(jaxsim holds them exactly)")
+        return out
     out["mujoco"] = max(rel(ours("euler"), reference_c(mujoco.mjtIntegrator.mjINT_EULER)),
                         rel(ours("rk4"), reference_c(mujoco.mjtIntegrator.mjINT_RK4)))
     if use_mjx:

@@ -33,7 +33,7 @@ from jax.custom_derivatives import SymbolicZero
 
 from jaxsim import indexing, spatial, spd
 from jaxsim.kinematics import Kinematics, body_velocities
-from jaxsim.types import JointType, Model
+from jaxsim.types import CouplingRows, JointType, Model
 from jaxsim.errors import InputError
 
 
@@ -195,7 +195,8 @@ def passive_forces(model: Model, qpos: jax.Array, qvel: jax.Array) -> jax.Array:
 
 def forward_dynamics(model: Model, kin: Kinematics, qvel: jax.Array, qfrc: jax.Array,
                      external_forces: jax.Array | None = None,
-                     method: str = "auto", inertia_shift=None) -> jax.Array:
+                     method: str = "auto", inertia_shift=None,
+                     coupling: CouplingRows | None = None) -> jax.Array:
     """Accelerations ``q̈`` (nv,) under generalised forces ``qfrc`` (nv,; actuation plus
     passive) and optional body ``external_forces`` (see :func:`inverse_dynamics`):
     ``M q̈ = qfrc + Σ J_bᵀ f_b - c - g``, solved by :func:`solve_mass_matrix` with
@@ -212,8 +213,15 @@ def forward_dynamics(model: Model, kin: Kinematics, qvel: jax.Array, qfrc: jax.A
     ``∂FD = −M⁻¹ ∂ID``, e.g. Carpentier and Mansard 2018). Exact; it avoids
     differentiating the nv² entries of ``M`` and its factorisation. The second solve
     reuses the primal's Cholesky factor (:func:`jaxsim.spd.factor_solve`), named
-    :data:`FACTOR_NAME` with ``q̈`` as :data:`QACC_NAME` for checkpoint policies."""
-    return _forward_dynamics(method, model, kin, qvel, qfrc, external_forces, inertia_shift)
+    :data:`FACTOR_NAME` with ``q̈`` as :data:`QACC_NAME` for checkpoint policies.
+
+    ``coupling`` (:func:`jaxsim.coupling.rows`) adds the joint couplings ``G q̈ = b`` as
+    exact constraints: ``A q̈ = rhs + Gᵀ λ`` with ``A = M + S``, solved with the same
+    factor (``Y = A⁻¹ Gᵀ``, ``λ = (G Y)⁻¹ (b − G A⁻¹ rhs)``, ``q̈ = A⁻¹ rhs + Y λ``; the
+    (ncoupling, ncoupling) ``G Y`` by Cholesky); the derivative rule differentiates the
+    same saddle-point system implicitly."""
+    return _forward_dynamics(method, model, kin, qvel, qfrc, external_forces, inertia_shift,
+                             coupling)
 
 
 def _shift_times(shift, x):
@@ -257,10 +265,22 @@ def _inertia_and_rhs(model, kin, qvel, qfrc, ext, shift):
     return A, qfrc - inverse_dynamics(model, kin, qvel, jnp.zeros_like(qvel), ext)
 
 
+def _coupled(model, factor, qacc_free, coupling, method):
+    """``(q̈, λ, Y, chol(G Y))``: the unconstrained ``q̈`` corrected so that ``G q̈ = b``."""
+    G = coupling.jacobian
+    Y = jax.vmap(lambda g: _factored_solve(model, factor, g, method), out_axes=1)(G)
+    GY = jax.scipy.linalg.cho_factor(G @ Y, lower=True)
+    lam = jax.scipy.linalg.cho_solve(GY, coupling.bias - G @ qacc_free)
+    return qacc_free + Y @ lam, lam, Y, GY
+
+
 @functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
-def _forward_dynamics(method, model, kin, qvel, qfrc, ext, shift):
+def _forward_dynamics(method, model, kin, qvel, qfrc, ext, shift, coupling):
     A, rhs = _inertia_and_rhs(model, kin, qvel, qfrc, ext, shift)
-    return solve_mass_matrix(model, A, rhs, method)
+    if coupling is None:
+        return solve_mass_matrix(model, A, rhs, method)
+    qacc, factor = _factor_solve(model, A, rhs, method)
+    return _coupled(model, factor, qacc, coupling, method)[0]
 
 
 def _instantiated(tangent):
@@ -275,14 +295,16 @@ def _instantiated(tangent):
 
 @functools.partial(_forward_dynamics.defjvp, symbolic_zeros=True)
 def _forward_dynamics_jvp(method, primals, tangents):
-    model, kin, qvel, qfrc, ext, shift = primals
-    qacc, factor = _factor_solve(model, *_inertia_and_rhs(*primals), method)
-    qacc = checkpoint_name(qacc, QACC_NAME)
+    model, kin, qvel, qfrc, ext, shift, coupling = primals
+    qacc, factor = _factor_solve(model, *_inertia_and_rhs(*primals[:6]), method)
     if method == "tree":
         factor = checkpoint_name(factor, FACTOR_NAME)
     else:  # saved as its lower triangle
         factor = spd.unpack_lower(checkpoint_name(spd.pack_lower(factor), FACTOR_NAME),
                                   factor.shape[-1])
+    if coupling is not None:
+        qacc, lam, Y, GY = _coupled(model, factor, qacc, coupling, method)
+    qacc = checkpoint_name(qacc, QACC_NAME)
 
     # tangent of the residual ID(model, kin, q̇, q̈, f_ext) + S q̈ − qfrc at q̈ held fixed
     args = [model, kin, qvel, ext]
@@ -302,9 +324,18 @@ def _forward_dynamics_jvp(method, primals, tangents):
         d_res = d_res - d_qfrc
     if d_shift is not None:  # d(S) q̈, through the factors of a factored S
         d_res = d_res + jax.jvp(lambda s: _shift_times(s, qacc), (shift,), (d_shift,))[1]
+    d_coupling = None if coupling is None else _instantiated(tangents[6])
+    if d_coupling is not None:  # the constraint force Gᵀ λ moves with G
+        d_res = d_res - d_coupling.jacobian.T @ lam
     d_qacc = jax.lax.custom_linear_solve(
         lambda x: _factor_times(factor, x, method), -d_res,
         lambda _, b: _factored_solve(model, factor, b, method), symmetric=True)
+    if coupling is not None:
+        # saddle point [A −Gᵀ; G 0] [dq̈; dλ] = [−d_res; db − dG q̈]: dq̈ = A⁻¹(−d_res) + Y dλ
+        d_rows = -coupling.jacobian @ d_qacc
+        if d_coupling is not None:
+            d_rows = d_rows + d_coupling.bias - d_coupling.jacobian @ qacc
+        d_qacc = d_qacc + Y @ jax.scipy.linalg.cho_solve(GY, d_rows)
     return qacc, d_qacc
 
 

@@ -45,7 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.ad_checkpoint import checkpoint_name
 
-from jaxsim import actuator, contact, dynamics, indexing, kinematics, spatial
+from jaxsim import actuator, contact, coupling, dynamics, indexing, kinematics, spatial
 from jaxsim import sensors as sensor_lib
 from jaxsim.errors import InputError
 from jaxsim.pytree import PyTreeNode
@@ -56,10 +56,12 @@ DIVERGENCE_LIMIT = 1e4
 
 
 def initial_state(model: Model, scene: Scene, qpos, qvel=None, time=0.0) -> State:
-    """A :class:`State` at ``qpos``/``qvel`` (qvel zero when omitted) with fresh contacts."""
+    """A :class:`State` at ``qpos``/``qvel`` (qvel zero when omitted) with fresh contacts;
+    coupled joints (:mod:`jaxsim.coupling`) are set from their leaders."""
     dtype = model.body_pos.dtype
     qpos = jnp.asarray(qpos, dtype)
     qvel = jnp.zeros(model.topo.nv, dtype) if qvel is None else jnp.asarray(qvel, dtype)
+    qpos, qvel = coupling.project(model, qpos, qvel)
     cstate = None
     if scene.points is not None:
         cstate = contact.initial_contact_state(scene.points, dtype=dtype)
@@ -166,7 +168,8 @@ def accelerations(model: Model, scene: Scene, state: State, ctrl: jax.Array):
     :func:`applied_forces`."""
     kin = kinematics.forward_kinematics(model, state.qpos)
     qfrc, ext, cstate, cout = applied_forces(model, scene, state, ctrl, kin)
-    qacc = dynamics.forward_dynamics(model, kin, state.qvel, qfrc, ext)
+    qacc = dynamics.forward_dynamics(model, kin, state.qvel, qfrc, ext,
+                                     coupling=coupling.rows(model, state.qpos, state.qvel))
     return qacc, cstate, StepInfo(qacc, qfrc, cout)
 
 
@@ -281,7 +284,8 @@ def implicit_velocity_step(model: Model, scene: Scene, state: State, ctrl: jax.A
     qvel = state.qvel
     # Δq̇ / h: tends to the explicit M⁻¹ (f − c − g) as h → 0 (the info of a zero step)
     qacc = dynamics.forward_dynamics(model, kin, qvel, qfrc - h * slopes.stiffness_times(qvel),
-                                     ext, inertia_shift=slopes.inertia_shift(h))
+                                     ext, inertia_shift=slopes.inertia_shift(h),
+                                     coupling=coupling.rows(model, state.qpos, qvel))
     dv = h * qacc
     if cout is not None:
         J, Kc, Dc = slopes.jacobian, slopes.contact_stiffness, slopes.contact_damping
@@ -309,7 +313,8 @@ def step(model: Model, scene: Scene, state: State, ctrl: jax.Array, dt,
     if integrator == "implicit":
         dv, cstate, info = implicit_velocity_step(model, scene, state, ctrl, dt)
         qvel = state.qvel + dv
-        qpos = integrate_positions(model, state.qpos, qvel, dt)
+        qpos, qvel = coupling.project(model, integrate_positions(model, state.qpos, qvel, dt),
+                                      qvel)
         return State(qpos, qvel, state.time + dt, cstate), dataclasses.replace(info, ctrl=ctrl)
     qacc, cstate, info = accelerations(model, scene, state, ctrl)
     info = dataclasses.replace(info, ctrl=ctrl)
@@ -338,6 +343,7 @@ def step(model: Model, scene: Scene, state: State, ctrl: jax.Array, dt,
         qpos = advance(rate_sum, dt)
     else:
         raise InputError(f"unknown integrator {integrator!r}: use one of {INTEGRATORS}")
+    qpos, qvel = coupling.project(model, qpos, qvel)
     return State(qpos, qvel, state.time + dt, cstate), info
 
 

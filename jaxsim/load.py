@@ -37,6 +37,10 @@ default: ``balanceinertia`` and the bounds :data:`REPAIR_BOUNDMASS`,
 :data:`REPAIR_BOUNDINERTIA`. One warning names each link that changed and how
 (:attr:`LoadedModel.repaired`); a tensor that is negative beyond rounding is refused.
 
+Joint couplings (a URDF's ``<mimic>``, MuJoCo's ``<equality><joint>``) are held exactly
+(:mod:`jaxsim.coupling`); an equality that starts inactive (``active="false"``) is off, as
+in MuJoCo until a program switches it on, and is not simulated.
+
 State layout is MuJoCo's: ``qpos`` = [base position (world, m), base quaternion wxyz, joints],
 ``qvel`` = [base linear velocity (world, m/s), base angular velocity (local, rad/s), joints].
 """
@@ -115,7 +119,8 @@ def load_mjmodel(source: str, fixed_base: bool = False, *, package_dirs=(),
 
     Raises:
       ModelError: missing or unreadable file, malformed XML, a model MuJoCo refuses to compile,
-        or an element jaxsim does not model (tendons, equality constraints, flexes, mocap bodies,
+        or an element jaxsim does not model (tendons, equality constraints other than joint
+        couplings (:mod:`jaxsim.coupling`), joints following two joints, flexes, mocap bodies,
         actuators other than plain joint motor/position/general ones, gravity compensation,
         plugins, fluid forces). The message names the file and the element.
     """
@@ -445,13 +450,9 @@ def _unsupported(mjm: mujoco.MjModel, kind: str = "mjcf") -> list[str]:
             f"<tendon><{'fixed' if fixed else 'spatial'}> "
             f"{_name(mjm, mujoco.mjtObj.mjOBJ_TENDON, i)}: tendons are not supported"
         )
+    found += _unsupported_couplings(mjm, kind)
     for i in range(mjm.neq):
-        joints = int(mjm.eq_type[i]) == mujoco.mjtEq.mjEQ_JOINT
-        if joints and kind == "urdf":
-            follower = _name(mjm, mujoco.mjtObj.mjOBJ_JOINT, mjm.eq_obj1id[i])
-            leader = _name(mjm, mujoco.mjtObj.mjOBJ_JOINT, mjm.eq_obj2id[i])
-            found.append(f"<mimic> on joint {follower} (follows {leader}): mimic joints are "
-                         "not supported")
+        if int(mjm.eq_type[i]) == mujoco.mjtEq.mjEQ_JOINT:
             continue
         found.append(
             f"<equality><{_enum_name(mujoco.mjtEq, mjm.eq_type[i])}> "
@@ -497,6 +498,40 @@ def _unsupported(mjm: mujoco.MjModel, kind: str = "mjcf") -> list[str]:
             f"option density={mjm.opt.density:g} viscosity={mjm.opt.viscosity:g}: "
             "fluid forces are not supported"
         )
+    return found
+
+
+def _unsupported_couplings(mjm: mujoco.MjModel, kind: str) -> list[str]:
+    """The joint couplings (active joint equalities, URDF ``<mimic>``) that
+    :mod:`jaxsim.coupling` cannot hold: a joint that follows two joints, and cycles."""
+    joint = lambda j: _name(mjm, mujoco.mjtObj.mjOBJ_JOINT, j)
+
+    def element(i):
+        f, lead = int(mjm.eq_obj1id[i]), int(mjm.eq_obj2id[i])
+        if kind == "urdf":
+            return f"<mimic> on joint {joint(f)} (follows {joint(lead)})"
+        follows = f"follows {joint(lead)}" if lead >= 0 else "held at a constant"
+        return (f"<equality><joint> {_name(mjm, mujoco.mjtObj.mjOBJ_EQUALITY, i)} "
+                f"(joint {joint(f)} {follows})")
+
+    found, leader_of = [], {}
+    for i in range(mjm.neq):
+        if int(mjm.eq_type[i]) != mujoco.mjtEq.mjEQ_JOINT or not mjm.eq_active0[i]:
+            continue
+        f = int(mjm.eq_obj1id[i])
+        if f in leader_of:
+            found.append(f"{element(i)}: joint {joint(f)} already follows another joint; "
+                         "a joint can follow one joint only")
+            continue
+        leader_of[f] = (int(mjm.eq_obj2id[i]), i)
+    for f, (lead, i) in leader_of.items():
+        seen = {f}
+        while lead in leader_of:
+            if lead in seen:
+                found.append(f"{element(i)}: the coupled joints form a cycle")
+                break
+            seen.add(lead)
+            lead = leader_of[lead][0]
     return found
 
 

@@ -35,7 +35,7 @@ import weakref
 import mujoco
 import numpy as np
 from jaxsim.errors import InputError
-from jaxsim.model import inertial_frames
+from jaxsim.model import inertial_frames, joint_couplings
 
 _GRAVITY_BIT = int(mujoco.mjtDisableBit.mjDSBL_GRAVITY)
 _FREE, _BALL = int(mujoco.mjtJoint.mjJNT_FREE), int(mujoco.mjtJoint.mjJNT_BALL)
@@ -106,6 +106,92 @@ def mujoco_reference(mjm: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray) ->
     d.qvel[:] = 0.0
     mujoco.mj_forward(m, d)
     out["gravity_forces"] = d.qfrc_bias.copy()
+    return out
+
+
+def mujoco_coupling_reference(mjm: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray) -> dict:
+    """The joint couplings (:mod:`jaxsim.coupling`) from MuJoCo C, in the order of
+    :func:`jaxsim.model.joint_couplings` (empty for a model without them):
+
+    * ``coupling_residual`` (ncoupling,): MuJoCo's ``efc_pos`` of the joint-equality rows;
+    * ``coupling_jacobian`` (ncoupling, nv): their ``efc_J`` (dense);
+    * ``coupled_qacc`` (nv,): the accelerations with the couplings held exactly, from
+      MuJoCo's ``M``, ``qfrc_bias`` and ``qfrc_passive`` (constraints off) and those rows:
+      the saddle-point system ``M q̈ − Gᵀ λ = qfrc_passive − qfrc_bias``, ``G q̈ = b``
+      (``b = p''(x) q̇_l²``, from ``eq_data``), solved by ``numpy.linalg.solve``.
+
+    MuJoCo's own equality constraint is soft (``solref``/``solimp``) and leaves out ``b``, so
+    its ``qacc`` is not this; it tends to it as the impedance tends to 1 for linear
+    couplings."""
+    ids = joint_couplings(mjm)
+    if not ids:
+        return {}
+    m = copy.deepcopy(_with_gravity(mjm))
+    m.opt.jacobian = mujoco.mjtJacobian.mjJAC_DENSE
+    free = copy.deepcopy(m)
+    free.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    d = mujoco.MjData(m)
+    d.qpos[:], d.qvel[:] = qpos, qvel
+    return _coupled_dynamics(m, free, d, ids)
+
+
+def _coupled_dynamics(m, free, d, ids) -> dict:
+    """:func:`mujoco_coupling_reference`'s quantities at ``d``'s state: ``m`` with dense
+    constraint Jacobians, ``free`` the same with constraints off."""
+    mujoco.mj_forward(m, d)
+    rows = {int(d.efc_id[r]): r for r in range(d.nefc)
+            if d.efc_type[r] == mujoco.mjtConstraint.mjCNSTR_EQUALITY}
+    rows = [rows[i] for i in ids]
+    G = d.efc_J.reshape(d.nefc, m.nv)[rows].copy()
+    residual = d.efc_pos[rows].copy()
+    mujoco.mj_forward(free, d)
+    M = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(free, d, M)
+    b = np.zeros(len(ids))
+    for k, i in enumerate(ids):
+        j2 = int(m.eq_obj2id[i])
+        if j2 >= 0:
+            x = d.qpos[m.jnt_qposadr[j2]] - m.qpos0[m.jnt_qposadr[j2]]
+            c = m.eq_data[i]
+            b[k] = (2 * c[2] + 6 * c[3] * x + 12 * c[4] * x * x) * d.qvel[m.jnt_dofadr[j2]] ** 2
+    n = len(ids)
+    kkt = np.block([[M, -G.T], [G, np.zeros((n, n))]])
+    sol = np.linalg.solve(kkt, np.concatenate([d.qfrc_passive - d.qfrc_bias, b]))
+    return {"coupling_residual": residual, "coupling_jacobian": G, "coupled_qacc": sol[:m.nv]}
+
+
+def mujoco_coupled_euler(mjm: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray,
+                         steps: int) -> np.ndarray:
+    """A passive semi-implicit Euler rollout of ``mjm`` (as given: the caller turns off what
+    it does not want, e.g. actuation) with its joint couplings held exactly: each step
+    ``q̇ += h q̈`` with :func:`mujoco_coupling_reference`'s ``coupled_qacc``, ``q ⊕= h q̇``
+    (``mj_integratePos``), then every follower set from its leader (``q_f = q0_f + p(x)``,
+    ``q̇_f = p'(x) q̇_l``). Returns the states (steps, nq + nv) after each step."""
+    ids = joint_couplings(mjm)
+    m = copy.deepcopy(mjm)
+    m.opt.jacobian = mujoco.mjtJacobian.mjJAC_DENSE
+    m.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    free = copy.deepcopy(m)
+    free.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    d = mujoco.MjData(m)
+    d.qpos[:], d.qvel[:] = qpos, qvel
+    h = float(m.opt.timestep)
+    out = np.zeros((steps, m.nq + m.nv))
+    for s in range(steps):
+        d.qvel[:] += h * _coupled_dynamics(m, free, d, ids)["coupled_qacc"]
+        mujoco.mj_integratePos(m, d.qpos, d.qvel, h)
+        for i in ids:
+            f, j2 = int(m.eq_obj1id[i]), int(m.eq_obj2id[i])
+            c = m.eq_data[i]
+            qf, vf = m.jnt_qposadr[f], m.jnt_dofadr[f]
+            if j2 < 0:
+                d.qpos[qf], d.qvel[vf] = m.qpos0[qf] + c[0], 0.0
+                continue
+            x = d.qpos[m.jnt_qposadr[j2]] - m.qpos0[m.jnt_qposadr[j2]]
+            d.qpos[qf] = m.qpos0[qf] + c[0] + c[1] * x + c[2] * x**2 + c[3] * x**3 + c[4] * x**4
+            d.qvel[vf] = (c[1] + 2 * c[2] * x + 3 * c[3] * x**2 + 4 * c[4] * x**3) * \
+                d.qvel[m.jnt_dofadr[j2]]
+        out[s] = np.concatenate([d.qpos, d.qvel])
     return out
 
 

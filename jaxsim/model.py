@@ -74,12 +74,32 @@ def _actuator_force_range(mjm) -> np.ndarray:
     return np.stack([lo, hi], -1)
 
 
+def joint_couplings(mjm) -> list[int]:
+    """MuJoCo ids of the active joint equalities (``<equality><joint>``, a URDF's
+    ``<mimic>``) in the order of :attr:`Topology.coupling_follower`: each one after the
+    coupling that sets its leader joint (if any).
+    :mod:`jaxsim.load` has refused cycles and joints following two others."""
+    eqs = [i for i in range(mjm.neq)
+           if mjm.eq_type[i] == mujoco.mjtEq.mjEQ_JOINT and mjm.eq_active0[i]]
+    sets = {int(mjm.eq_obj1id[i]): i for i in eqs}
+    depth = {}
+
+    def depth_of(i):
+        if i not in depth:
+            leader = int(mjm.eq_obj2id[i])
+            depth[i] = 1 + depth_of(sets[leader]) if leader in sets else 0
+        return depth[i]
+
+    return sorted(eqs, key=lambda i: (depth_of(i), i))
+
+
 def from_mjmodel(mjm: mujoco.MjModel, source: str = "<model>") -> Model:
     """Build a jaxsim :class:`Model` (float64 numpy leaves) from a compiled ``MjModel``.
 
     ``source`` names the file in error messages. The leaves are numpy arrays; cast with
     ``model.astype(jnp.float32)`` for fast runs (x64 needs ``jax_enable_x64``)."""
     node_parent, node_body, node_joint, node_first, body_node, levels = _build_nodes(mjm)
+    couplings = joint_couplings(mjm)
     dof_node = [0] * mjm.nv
     for n, j in enumerate(node_joint):
         if j >= 0:
@@ -111,6 +131,10 @@ def from_mjmodel(mjm: mujoco.MjModel, source: str = "<model>") -> Model:
         actuator_names=tuple(_name(mjm, mujoco.mjtObj.mjOBJ_ACTUATOR, a, "actuator")
                              for a in range(mjm.nu)),
         actuator_joint=_actuator_joints(mjm, source),
+        coupling_names=tuple(_name(mjm, mujoco.mjtObj.mjOBJ_EQUALITY, i, "equality")
+                             for i in couplings),
+        coupling_follower=tuple(int(mjm.eq_obj1id[i]) for i in couplings),
+        coupling_leader=tuple(int(mjm.eq_obj2id[i]) for i in couplings),
     )
     ipos, iquat = inertial_frames(mjm)
     rot = np.zeros((mjm.nbody, 3, 3))
@@ -140,6 +164,7 @@ def from_mjmodel(mjm: mujoco.MjModel, source: str = "<model>") -> Model:
         site_quat=f64(mjm.site_quat).reshape(mjm.nsite, 4),
         actuator_gear=f64(mjm.actuator_gear[:, 0]),
         actuator_force_range=_actuator_force_range(mjm),
+        coupling_polycoef=f64(mjm.eq_data[couplings, :5]).reshape(len(couplings), 5),
     )
 
 

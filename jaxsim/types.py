@@ -93,6 +93,10 @@ class Topology:
     site_body: tuple[int, ...]
     actuator_names: tuple[str, ...]
     actuator_joint: tuple[int, ...]
+    # joint couplings (:mod:`jaxsim.coupling`), each follower after its leader's own coupling
+    coupling_names: tuple[str, ...] = ()
+    coupling_follower: tuple[int, ...] = ()  # joint whose coordinate is determined
+    coupling_leader: tuple[int, ...] = ()  # joint it follows (-1: held at a constant)
 
     @property
     def nnode(self) -> int:
@@ -109,6 +113,10 @@ class Topology:
     @property
     def nu(self) -> int:
         return len(self.actuator_joint)
+
+    @property
+    def ncoupling(self) -> int:
+        return len(self.coupling_follower)
 
     @property
     def floating_base(self) -> bool:
@@ -233,6 +241,8 @@ class Model(PyTreeNode):
     ``actuator_gear`` maps actuator force to joint torque (torque = gear · force);
     ``actuator_force_range`` (nu, 2) bounds the actuator force before the gear (N m or N,
     ``±inf`` when unlimited). Motor commands ``ctrl`` are actuator forces (unit gain).
+    ``coupling_polycoef`` (ncoupling, 5) holds each joint coupling's polynomial
+    ``q_f − q0_f = Σ_k c_k (q_l − q0_l)^k`` (:mod:`jaxsim.coupling`; rad or m).
     """
 
     topo: Topology = static_field()
@@ -256,6 +266,7 @@ class Model(PyTreeNode):
     site_quat: jax.Array  # (nsite, 4) wxyz, body frame
     actuator_gear: jax.Array  # (nu,)
     actuator_force_range: jax.Array  # (nu, 2)
+    coupling_polycoef: jax.Array  # (ncoupling, 5)
 
     def astype(self, dtype) -> Model:
         """A copy with every floating leaf cast to ``dtype`` (float32 or float64)."""
@@ -622,6 +633,20 @@ class StepInfo(PyTreeNode):
     qfrc: jax.Array
     contact: ContactOutput | None = None
     ctrl: jax.Array | None = None
+
+
+class CouplingRows(PyTreeNode):
+    """The joint couplings at one state, as rows of ``G q̈ = b`` (:mod:`jaxsim.coupling`).
+
+    Attributes:
+      jacobian: (ncoupling, nv) ``G = ∂r/∂q`` of the coupling residuals ``r`` (1 at the
+        follower's dof, ``−p'`` at the leader's).
+      bias: (ncoupling,) ``b = p'' q̇_l²`` (rad/s² or m/s²): what ``G q̈`` must equal for
+        the residual to stay zero.
+    """
+
+    jacobian: jax.Array
+    bias: jax.Array
 
 
 class Health(PyTreeNode):

@@ -13,6 +13,7 @@ from jaxsim import load
 from jaxsim.check import random_states
 from jaxsim.load import BUILTIN_MODELS, ModelError, load_mjmodel, load_mjmodel_from_xml_string
 from jaxsim.mjx_bridge import mujoco_reference
+from jaxsim.model import from_mjmodel
 
 
 def urdf_mass(path: str) -> float:
@@ -397,14 +398,38 @@ def test_inertia_negative_beyond_rounding_is_refused(tmp_path):
         load_mjmodel(path)
 
 
-def test_mimic_joint_is_refused_naming_the_urdf_element(tmp_path):
+def _mimic_urdf(tmp_path, mimic):
     path = _urdf(tmp_path, base=_inertial(2.0, 0.01, 0.02, 0.03),
                  arm=_inertial(0.5, 0.01, 0.01, 0.01), hand=_inertial(0.1, 1e-3, 1e-3, 1e-3))
-    text = open(path).read().replace('<axis xyz="1 0 0"/>',
-                                     '<axis xyz="1 0 0"/><mimic joint="shoulder"/>')
+    text = open(path).read().replace('<axis xyz="1 0 0"/>', f'<axis xyz="1 0 0"/>{mimic}')
     open(path, "w").write(text)
-    with pytest.raises(ModelError, match=r"<mimic> on joint 'wrist' \(follows 'shoulder'\)"):
-        load_mjmodel(path)
+    return path
+
+
+def test_mimic_joint_loads_as_a_coupling(tmp_path):
+    """A URDF ``<mimic multiplier offset>`` becomes the coupling q_f = offset + multiplier q_l."""
+    path = _mimic_urdf(tmp_path, '<mimic joint="shoulder" multiplier="-0.5" offset="0.1"/>')
+    mjm = load_mjmodel(path).mjmodel
+    model = from_mjmodel(mjm)
+    wrist, shoulder = mjm.joint("wrist").id, mjm.joint("shoulder").id
+    assert model.topo.coupling_follower == (wrist,) and model.topo.coupling_leader == (shoulder,)
+    np.testing.assert_array_equal(model.coupling_polycoef, [[0.1, -0.5, 0.0, 0.0, 0.0]])
+
+
+def test_joint_following_two_joints_is_refused_naming_both_elements():
+    xml = """<mujoco><worldbody><body><joint name="a" axis="0 1 0"/><geom size=".1"/>
+      <body pos="0 0 -.5"><joint name="b" axis="0 1 0"/><geom size=".1"/>
+      <body pos="0 0 -.5"><joint name="c" axis="0 1 0"/><geom size=".1"/>
+      </body></body></body></worldbody>
+      <equality><joint name="e1" joint1="c" joint2="a"/><joint name="e2" joint1="c" joint2="b"/>
+      </equality></mujoco>"""
+    with pytest.raises(ModelError, match=r"<equality><joint> 'e2' \(joint 'c' follows 'b'\): "
+                                         r"joint 'c' already follows another joint"):
+        load_mjmodel_from_xml_string(xml)
+    cycle = xml.replace('joint1="c" joint2="b"', 'joint1="a" joint2="c"')
+    with pytest.raises(ModelError, match=r"'e1' \(joint 'c' follows 'a'\): the coupled joints "
+                                         r"form a cycle"):
+        load_mjmodel_from_xml_string(cycle)
 
 
 def test_package_dirs_resolve_package_uris(tmp_path):

@@ -1,8 +1,7 @@
 """Public robot descriptions as users have them (the example-robot-data package, a test
 extra): URDFs with dummy base links, zero inertias and tensors off by rounding load with a
 repair, their dynamics agree with MuJoCo C and Pinocchio (given the same repaired
-inertias) to machine precision, and an element jaxsim does not model is refused naming the
-URDF's own element."""
+inertias) to machine precision, mimic joints included."""
 
 import importlib.metadata
 import warnings
@@ -43,11 +42,19 @@ def test_repaired_urdf_passes_the_check(name):
     assert report.to_json()["inertia_repaired"] == list(loaded.repaired)
 
 
-def test_urdf_mimic_joint_is_refused_naming_it():
-    with pytest.raises(ModelError, match=r"<mimic> on joint 'panda_finger_joint2' \(follows "
-                                         r"'panda_finger_joint1'\)"), warnings.catch_warnings():
+def test_urdf_with_mimic_joints_passes_the_check():
+    """The panda's second finger mimics the first: held as an exact coupling, checked on the
+    coupling's residual and Jacobian against MuJoCo's equality rows and on the coupled
+    accelerations against the saddle-point system of MuJoCo's own dynamics, and over a
+    short trajectory."""
+    with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        load_mjmodel(str(ROBOTS / "panda_description/urdf/panda.urdf"))
+        loaded = load_mjmodel(str(ROBOTS / "panda_description/urdf/panda.urdf"),
+                              package_dirs=[ROBOTS.parent])
+    report = check_model(loaded, n_states=4, use_mjx=False, trajectory_seconds=0.05)
+    assert report.passed and set(report.references) == {"mujoco", "pinocchio"}, report.errors
+    assert {"coupling_residual", "coupling_jacobian", "coupled_qacc"} <= set(report.errors)
+    assert max(report.errors.values()) <= 1e-12, report.errors
 
 
 def test_a_urdf_rooted_at_a_world_link_has_a_fixed_base():
