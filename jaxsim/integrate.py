@@ -26,7 +26,10 @@ between (zero-order hold, as on a real robot). Integrators:
   the rotations (drift falls 4x per halving of dt).
 
 Positions live on the manifold: free and ball joints' quaternions are advanced by
-``q ⊗ exp(ω h)`` with the body-frame angular velocity.
+``q ⊗ exp(ω h)`` with the body-frame angular velocity. Joint couplings
+(:mod:`jaxsim.coupling`) hold in every integrator: the accelerations are solved with them
+and each step ends by setting the followers from their leaders (RK4's inner stages use
+the accelerations only).
 
 Divergence is detected per rollout (per batch element under ``vmap``): the first step whose
 state is non-finite or exceeds :data:`DIVERGENCE_LIMIT` sets ``diverged`` and
