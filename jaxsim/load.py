@@ -35,7 +35,9 @@ rotated to its principal axes with those eigenvalues set to 0, and, where MuJoCo
 refuses the model, its own remedies apply for every setting the file leaves at MuJoCo's
 default: ``balanceinertia`` and the bounds :data:`REPAIR_BOUNDMASS`,
 :data:`REPAIR_BOUNDINERTIA`. One warning names each link that changed and how
-(:attr:`LoadedModel.repaired`); a tensor that is negative beyond rounding is refused.
+(:attr:`LoadedModel.repaired`). A tensor that is negative beyond rounding is refused, except
+on a dummy link (mass below :data:`REPAIR_BOUNDMASS`: a frame placeholder whose tensor is
+noise), where it is repaired the same way.
 
 Joint couplings (a URDF's ``<mimic>``, MuJoCo's ``<equality><joint>``) are held exactly
 (:mod:`jaxsim.coupling`); an equality that starts inactive (``active="false"``) is off, as
@@ -331,7 +333,8 @@ def _principal(body) -> tuple[np.ndarray, np.ndarray]:
 def _clip_rounding_eigenvalues(spec: mujoco.MjSpec, source: str) -> dict:
     """Rotate each full inertia tensor with an eigenvalue ≤ 0 to its principal axes, with
     the eigenvalues that are negative by rounding set to 0. Returns {body name: principal
-    moments before}; a tensor negative beyond rounding is refused."""
+    moments before}; a tensor negative beyond rounding is refused unless its body is a
+    dummy link (mass below :data:`REPAIR_BOUNDMASS`)."""
     changed = {}
     for body in spec.bodies[1:]:
         full = np.asarray(body.fullinertia, float)
@@ -340,7 +343,8 @@ def _clip_rounding_eigenvalues(spec: mujoco.MjSpec, source: str) -> dict:
         lam, axes = _principal(body)
         if lam[0] > 0:
             continue
-        if lam[0] < -max(ROUNDING_EIGENVALUE, 1e-6 * abs(lam[-1])):
+        rounding = lam[0] >= -max(ROUNDING_EIGENVALUE, 1e-6 * abs(lam[-1]))
+        if not rounding and body.mass >= REPAIR_BOUNDMASS:
             raise ModelError(f"{source}: body '{body.name}' has an inertia tensor with a "
                              f"negative principal moment ({lam[0]:.3g} kg m^2)")
         if np.linalg.det(axes) < 0:
@@ -398,7 +402,7 @@ def _compile_repairing_inertia(spec: mujoco.MjSpec, source: str):
         if what:
             notes.append((name, ", ".join(what)))
     if notes:
-        how = "; ".join(["negative-by-rounding eigenvalues set to 0"] * bool(clipped)
+        how = "; ".join(["negative eigenvalues set to 0"] * bool(clipped)
                         + remedies)
         warnings.warn(f"{source}: degenerate inertias repaired ({how}) on {len(notes)} "
                       f"body(ies): " + "; ".join(f"'{n}' {w}" for n, w in notes)

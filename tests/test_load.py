@@ -10,7 +10,7 @@ import pytest
 from conftest import MJX_HUMANOID, icub_urdf
 
 from jaxsim import load
-from jaxsim.check import random_states
+from jaxsim.check import check_model, random_states
 from jaxsim.load import BUILTIN_MODELS, ModelError, load_mjmodel, load_mjmodel_from_xml_string
 from jaxsim.mjx_bridge import mujoco_reference
 from jaxsim.model import from_mjmodel
@@ -396,6 +396,20 @@ def test_inertia_negative_beyond_rounding_is_refused(tmp_path):
     with pytest.raises(ModelError, match=r"body 'arm' has an inertia tensor with a negative "
                                          r"principal moment"):
         load_mjmodel(path)
+
+
+def test_dummy_link_with_an_invalid_tensor_is_repaired(tmp_path):
+    """A 1 mg frame placeholder whose tensor is not positive semi-definite (products of
+    inertia larger than the moments, as in a public robot's antenna link) is repaired like
+    a rounding error, and the check compares the repaired model on both sides."""
+    path = _urdf(tmp_path, base=_inertial(2.0, 0.01, 0.02, 0.03),
+                 arm=_inertial(0.5, 0.01, 0.01, 0.01),
+                 hand=_inertial(1e-6, 2.4e-8, 2.8e-8, 3.8e-8, ixy=6.1e-8))
+    with pytest.warns(UserWarning, match=r"degenerate inertias repaired .*'hand'"):
+        loaded = load_mjmodel(path)
+    assert "hand" in loaded.repaired
+    report = check_model(loaded, n_states=3, use_mjx=False)
+    assert report.passed, report.errors
 
 
 def _mimic_urdf(tmp_path, mimic):
