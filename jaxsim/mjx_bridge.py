@@ -633,7 +633,8 @@ def pinocchio_reference(
         placement = data.oMf[fid]
         fk_pos[b] = placement.translation
         fk_quat[b] = _quat_wxyz(placement.rotation)
-        j_frame = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
+        # (6, nv); Pinocchio's Python binding returns a one-dof model's Jacobian as (6,)
+        j_frame = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED).reshape(6, -1)
         offset = placement.rotation @ ipos[b]
         j_com = np.vstack([j_frame[:3] - _skew(offset) @ j_frame[3:], j_frame[3:]])
         jacobian[b - 1] = j_com @ t.T

@@ -228,3 +228,16 @@ def test_compare():
                         {"a": np.array([1.0, 1.0]), "z": np.zeros(2)})
     assert errors == {"a": pytest.approx(1 / np.sqrt(2)), "z": 0.0}
     assert mb.compare({"q": -q}, {"q": q})["q"] > 1  # sign matters for other keys
+
+
+def test_one_dof_model_agrees_with_pinocchio():
+    """A single pendulum: Pinocchio's binding gives a one-dof Jacobian as a vector; the
+    reference still compares it as (6, nv)."""
+    mjm = load_mjmodel_from_xml_string("""<mujoco><worldbody><body pos="0 0 1">
+        <joint axis="0 1 0"/><geom type="capsule" fromto="0 0 0 0 0 -.5" size=".05"/>
+        </body></worldbody></mujoco>""").mjmodel
+    qpos, qvel = random_states(mjm, 2, seed=0)
+    for q, v in zip(qpos, qvel):
+        errors = mb.compare(mb.pinocchio_reference(mjm, q, v), mb.mujoco_reference(mjm, q, v))
+        assert set(errors) >= {"jacobian", "mass_matrix", "bias_forces"}
+        assert max(errors.values()) < 1e-12, errors
