@@ -19,12 +19,14 @@ the joint space of eq. (1) through the gear ratio ``N`` (``q_m = N q``, joint to
 Sign conventions of :func:`joint_forces` (all joint-side, per dof, SI: N m for hinges, N for
 slides; rad/s or m/s for velocities):
 
-    qfrc = scatter(gear ⊙ clip(ctrl, lo, hi))            # motors, actuator order -> dofs
+    qfrc = mᵀ (gear ⊙ clip(ctrl, lo, hi))                # motors: onto dofs, or tendons
            − (coulomb ⊙ φ(q̇ / width) + viscous ⊙ q̇)      # friction, opposes q̇
            − τ_dis(t)                                     # disturbance, as in the motor eq.
            + τ_limit(q, q̇)                                # joint-limit spring-damper
 
-where ``φ = tanh`` when ``width > 0`` (smooth) and ``φ = sign`` when ``width == 0`` (hard),
+with ``m`` the actuators' moment arms (:func:`actuator_moments`: a joint actuator's dof, a
+tendon actuator's tendon Jacobian row, :mod:`jaxsim.tendon`), where ``φ = tanh`` when
+``width > 0`` (smooth) and ``φ = sign`` when ``width == 0`` (hard),
 and ``τ_dis(t) = dist_const + dist_amp sin(2π dist_freq t + dist_phase)`` (+ an optional
 array passed in). Friction and disturbance parameters are **joint-side** values; a motor-side
 friction torque ``τ_fric,m`` maps to ``N τ_fric,m`` at the joint.
@@ -61,7 +63,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsim import indexing, spatial
+from jaxsim import indexing, spatial, tendon
 from jaxsim.kinematics import Kinematics, point_jacobian, point_position
 from jaxsim.errors import InputError
 from jaxsim.types import ACTUATOR_FIELDS, ActuatorParams, JointType, Model, Shove
@@ -70,6 +72,7 @@ __all__ = [
     "ActuatorParams",
     "Shove",
     "actuator_generalized_forces",
+    "actuator_moments",
     "actuator_params_from_model",
     "actuator_torques",
     "disturbance_torques",
@@ -86,6 +89,7 @@ __all__ = [
     "set_rotor_inertia",
     "shove_forces",
     "shove_generalized_forces",
+    "transmitted_forces",
     "validate_actuator_params",
 ]
 
@@ -199,14 +203,20 @@ def set_rotor_inertia(model: Model, rotor_inertia, gear_ratio=None, *, add: bool
     ``rotor_inertia`` (nu,) or scalar, kg m², on the motor side, per actuator; ``gear_ratio``
     (nu,) defaults to ``model.actuator_gear``. The value ``J_m N²`` replaces the armature of
     each actuated dof (``add=True``: is added to it; several actuators on one dof add up).
-    Unactuated dofs keep theirs. Use the returned model everywhere (mass matrix, dynamics):
+    Unactuated dofs keep theirs; a model with tendon actuators is refused (``InputError``).
+    Use the returned model everywhere (mass matrix, dynamics):
     the armature is how the motor equation's ``J_m q̈_m`` enters eq. (1)."""
     topo = model.topo
+    ta, tendons = _tendon_actuators(model)
+    if ta.size:
+        raise InputError(f"actuator {topo.actuator_names[ta[0]]!r} pulls tendon "
+                         f"{topo.tendon_names[tendons[0]]!r}: a rotor behind a tendon is tendon "
+                         "armature, which jaxsim does not model")
     dt = jnp.asarray(model.dof_armature).dtype
     gear = model.actuator_gear if gear_ratio is None else gear_ratio
     arm = jnp.broadcast_to(reflected_armature(jnp.asarray(rotor_inertia, dt),
                                               jnp.asarray(gear, dt)), (topo.nu,))
-    dofs = _actuator_dofs(model)
+    _, dofs = _joint_actuators(model)
     base = jnp.asarray(model.dof_armature, dt)
     if not add:
         base = base.at[dofs].set(0.0)
@@ -216,16 +226,52 @@ def set_rotor_inertia(model: Model, rotor_inertia, gear_ratio=None, *, add: bool
 # --------------------------------------------------------------------------------------
 # Joint-space forces
 # --------------------------------------------------------------------------------------
-def _actuator_dofs(model: Model) -> np.ndarray:
+def _joint_actuators(model: Model) -> tuple[np.ndarray, np.ndarray]:
+    """Static (actuator ids, dof addresses) of the actuators that drive a joint."""
     topo = model.topo
-    dofs = []
+    ids, dofs = [], []
     for a, j in enumerate(topo.actuator_joint):
+        if topo.actuator_drives_tendon(a):
+            continue
         if topo.joint_type[j] not in (JointType.HINGE, JointType.SLIDE):
             raise InputError(f"actuator {topo.actuator_names[a]!r} drives joint "
                              f"{topo.joint_names[j]!r} of type {JointType(topo.joint_type[j]).name}; "
                              "only hinge and slide joints can be actuated")
+        ids.append(a)
         dofs.append(topo.joint_dadr[j])
-    return np.asarray(dofs, dtype=np.int32)
+    return np.asarray(ids, dtype=np.int32), np.asarray(dofs, dtype=np.int32)
+
+
+def _tendon_actuators(model: Model) -> tuple[np.ndarray, np.ndarray]:
+    """Static (actuator ids, tendon ids) of the actuators that pull a tendon."""
+    topo = model.topo
+    ids = [a for a in range(topo.nu) if topo.actuator_drives_tendon(a)]
+    return (np.asarray(ids, dtype=np.int32),
+            np.asarray([topo.actuator_tendon[a] for a in ids], dtype=np.int32))
+
+
+def transmitted_forces(model: Model, force: jax.Array) -> jax.Array:
+    """Generalized force (nv,) of actuator forces ``force`` (nu,) (after saturation, before
+    the gear; N m or N): ``Σ_a gear_a force_a m_a`` with ``m_a`` the unit vector of a joint
+    actuator's dof or the Jacobian row of a tendon actuator's tendon
+    (:func:`jaxsim.tendon.tendon_jacobian`); MuJoCo's ``actuator_momentᵀ force``."""
+    tau = force * model.actuator_gear
+    qfrc = jnp.zeros(model.topo.nv, tau.dtype)
+    ja, dofs = _joint_actuators(model)
+    if ja.size:
+        qfrc = indexing.put(qfrc, dofs, indexing.take(tau, ja), add=True)
+    ta, tendons = _tendon_actuators(model)
+    if ta.size:
+        pull = jnp.zeros(model.topo.ntendon, tau.dtype).at[tendons].add(tau[ta])
+        qfrc = qfrc + tendon.tendon_jacobian(model).T @ pull
+    return qfrc
+
+
+def actuator_moments(model: Model) -> jax.Array:
+    """Actuator moment arms (nu, nv): row ``a`` is the generalized force of a unit force of
+    actuator ``a`` (:func:`transmitted_forces`), MuJoCo's ``actuator_moment``."""
+    dtype = jnp.asarray(model.actuator_gear).dtype
+    return jax.vmap(lambda f: transmitted_forces(model, f))(jnp.eye(model.topo.nu, dtype=dtype))
 
 
 def limited_joints(model: Model):
@@ -247,13 +293,10 @@ def actuator_torques(params: ActuatorParams, ctrl: jax.Array) -> jax.Array:
 
 def actuator_generalized_forces(model: Model, params: ActuatorParams, ctrl: jax.Array
                                 ) -> jax.Array:
-    """Generalized motor forces (nv,): ``gear ⊙ clip(ctrl)`` added onto each actuator's dof
-    (MuJoCo's ``qfrc_actuator`` of a ``motor``)."""
-    tau = actuator_torques(params, ctrl) * model.actuator_gear
-    qfrc = jnp.zeros(model.topo.nv, tau.dtype)
-    if model.topo.nu == 0:
-        return qfrc
-    return indexing.put(qfrc, _actuator_dofs(model), tau, add=True)
+    """Generalized motor forces (nv,): ``gear ⊙ clip(ctrl)`` through each actuator's
+    transmission (:func:`transmitted_forces`: onto its dof, or along its tendon; MuJoCo's
+    ``qfrc_actuator`` of a ``motor``)."""
+    return transmitted_forces(model, actuator_torques(params, ctrl))
 
 
 def friction_forces(params: ActuatorParams, qvel: jax.Array) -> jax.Array:

@@ -31,7 +31,7 @@ import numpy as np
 from jax.ad_checkpoint import checkpoint_name
 from jax.custom_derivatives import SymbolicZero
 
-from jaxsim import indexing, spatial, spd
+from jaxsim import indexing, spatial, spd, tendon
 from jaxsim.kinematics import Kinematics, body_velocities
 from jaxsim.types import JointType, Model
 from jaxsim.errors import InputError
@@ -158,7 +158,9 @@ def mass_matrix(model: Model, kin: Kinematics) -> jax.Array:
 
 
 def passive_forces(model: Model, qpos: jax.Array, qvel: jax.Array) -> jax.Array:
-    """Joint spring and damper forces (nv,): ``-k (q - q_spring) - d q̇``.
+    """Spring and damper forces (nv,) of the joints, ``-k (q - q_spring) - d q̇``, and of
+    the fixed tendons, ``Jᵀ f`` (:func:`jaxsim.tendon.passive_forces`): MuJoCo's
+    ``qfrc_passive``.
 
     Hinge/slide springs act on the coordinate; ball and free-joint rotational springs on
     the rotation vector ``log(q_spring⁻¹ q)`` (MuJoCo's ``qfrc_spring``); a free joint's
@@ -190,7 +192,7 @@ def passive_forces(model: Model, qpos: jax.Array, qvel: jax.Array) -> jax.Array:
     spring = jnp.zeros(topo.nv, qvel.dtype)
     if rows:
         spring = indexing.put(spring, np.concatenate(rows), jnp.concatenate(values))
-    return spring - model.dof_damping * qvel
+    return spring - model.dof_damping * qvel + tendon.passive_forces(model, qpos, qvel)
 
 
 def forward_dynamics(model: Model, kin: Kinematics, qvel: jax.Array, qfrc: jax.Array,

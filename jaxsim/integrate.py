@@ -13,8 +13,8 @@ between (zero-order hold, as on a real robot). Integrators:
   ``Euler`` with ``eulerdamp`` disabled is the same scheme.
 * ``"implicit"``: linearly implicit Euler (:func:`implicit_velocity_step`): the
   velocity update solves with ``M + h B + h² K``, the stiffness ``K`` and damping ``B`` of
-  the contact, joint-limit, friction and joint spring-dampers, then positions advance with
-  the new velocity as in ``"euler"``. One factorisation per step, as ``"euler"``; stable for
+  the contact, joint-limit, friction, joint and tendon spring-dampers, then positions
+  advance with the new velocity as in ``"euler"``. One factorisation per step, as ``"euler"``; stable for
   the stiff contact springs at steps (e.g. 5 ms) where explicit schemes diverge; first
   order, numerically damping oscillations whose period is not much longer than ``h``.
 * ``"rk4"``: classic Runge-Kutta 4 on ``(q, q̇)`` with positions advanced in the embedding
@@ -45,7 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.ad_checkpoint import checkpoint_name
 
-from jaxsim import actuator, contact, dynamics, indexing, kinematics, spatial
+from jaxsim import actuator, contact, dynamics, indexing, kinematics, spatial, tendon
 from jaxsim import sensors as sensor_lib
 from jaxsim.errors import InputError
 from jaxsim.pytree import PyTreeNode
@@ -133,20 +133,17 @@ def applied_forces(model: Model, scene: Scene, state: State, ctrl: jax.Array, ki
     """Every force on the robot at ``state`` except the rigid-body bias ``c + g``.
 
     Returns ``(qfrc (nv,) generalised force, ext (nbody, 6) body spatial forces or None,
-    new contact state, ContactOutput or None)``: actuators (saturated, geared; with joint
-    friction, disturbance and joint-limit forces when ``scene.actuator`` is set), joint
-    springs and dampers and contact forces (``Jᵀ F``) in ``qfrc``, shoves in ``ext``."""
-    topo = model.topo
+    new contact state, ContactOutput or None)``: actuators (saturated, geared, through
+    their joints or tendons; with joint friction, disturbance and joint-limit forces when
+    ``scene.actuator`` is set), joint and tendon springs and dampers
+    (:func:`jaxsim.dynamics.passive_forces`) and contact forces (``Jᵀ F``) in ``qfrc``,
+    shoves in ``ext``."""
     qpos, qvel = state.qpos, state.qvel
     if scene.actuator is not None:
         qfrc = actuator.joint_forces(model, scene.actuator, qpos, qvel, ctrl, state.time)
     else:
-        qfrc = jnp.zeros(topo.nv, qvel.dtype)
-        if topo.nu:
-            lo, hi = model.actuator_force_range[:, 0], model.actuator_force_range[:, 1]
-            tau = jnp.clip(ctrl, lo, hi) * model.actuator_gear
-            dofs = np.array([topo.joint_dadr[j] for j in topo.actuator_joint])
-            qfrc = qfrc.at[dofs].add(tau)
+        lo, hi = model.actuator_force_range[:, 0], model.actuator_force_range[:, 1]
+        qfrc = actuator.transmitted_forces(model, jnp.clip(ctrl, lo, hi))
     qfrc = qfrc + dynamics.passive_forces(model, qpos, qvel)
     cstate, cout = state.contact, None
     if scene.points is not None:
@@ -171,34 +168,44 @@ def accelerations(model: Model, scene: Scene, state: State, ctrl: jax.Array):
 
 
 class InertiaShift(PyTreeNode):
-    """A symmetric PSD matrix ``diag(joint) + Σ_i J_iᵀ W_i J_i`` (nv, nv) added to ``M``,
-    kept factored: ``joint`` (nv,), ``jacobian`` (P, 3, nv) and ``weight`` (P, 3, 3), or
-    ``None`` for no contact part. :func:`jaxsim.dynamics.forward_dynamics` forms
-    :meth:`dense` for the solve and differentiates :meth:`times` (products with vectors,
-    so the reverse pass forms no (nv, nv) cotangent)."""
+    """A symmetric PSD matrix ``diag(joint) + Σ_i J_iᵀ W_i J_i + Tᵀ diag(w) T`` (nv, nv)
+    added to ``M``, kept factored: ``joint`` (nv,); the contact points' ``jacobian``
+    (P, 3, nv) and ``weight`` (P, 3, 3), or ``None`` for no contact part; the tendons'
+    ``tendon_jacobian`` T (ntendon, nv) and ``tendon_weight`` w (ntendon,), or ``None``.
+    :func:`jaxsim.dynamics.forward_dynamics` forms :meth:`dense` for the solve and
+    differentiates :meth:`times` (products with vectors, so the reverse pass forms no
+    (nv, nv) cotangent)."""
 
     joint: jax.Array
     jacobian: jax.Array | None = None
     weight: jax.Array | None = None
+    tendon_jacobian: jax.Array | None = None
+    tendon_weight: jax.Array | None = None
 
     def dense(self) -> jax.Array:
         """The matrix (nv, nv), with one (3P, nv)ᵀ (3P, nv) contact contraction."""
         S = jnp.diag(self.joint)
-        if self.jacobian is None:
-            return S
-        J = self.jacobian
-        nv = J.shape[-1]
-        WJ = spatial.mm(self.weight, J).reshape(-1, nv)
-        return S + spatial.mm(J.reshape(-1, nv).T, WJ)
+        if self.jacobian is not None:
+            J = self.jacobian
+            nv = J.shape[-1]
+            WJ = spatial.mm(self.weight, J).reshape(-1, nv)
+            S = S + spatial.mm(J.reshape(-1, nv).T, WJ)
+        if self.tendon_jacobian is not None:
+            T = self.tendon_jacobian
+            S = S + T.T @ (self.tendon_weight[:, None] * T)
+        return S
 
     def times(self, x: jax.Array) -> jax.Array:
         """The matrix times ``x`` (nv,), without forming it."""
         out = self.joint * x
-        if self.jacobian is None:
-            return out
-        J = self.jacobian
-        f = spatial.mv(self.weight, spatial.mv(J, x))  # (P, 3)
-        return out + jnp.sum(jnp.swapaxes(J, -1, -2) * f[:, None, :], axis=(0, 2))
+        if self.jacobian is not None:
+            J = self.jacobian
+            f = spatial.mv(self.weight, spatial.mv(J, x))  # (P, 3)
+            out = out + jnp.sum(jnp.swapaxes(J, -1, -2) * f[:, None, :], axis=(0, 2))
+        if self.tendon_jacobian is not None:
+            T = self.tendon_jacobian
+            out = out + T.T @ (self.tendon_weight * (T @ x))
+        return out
 
 
 class ForceSlopes(PyTreeNode):
@@ -207,33 +214,45 @@ class ForceSlopes(PyTreeNode):
     the joints' slopes on the diagonal, ``joint_stiffness``/``joint_damping`` (nv,), plus
     ``Σ_i J_iᵀ K_i J_i`` and ``Σ_i J_iᵀ D_i J_i`` over the contact points with
     ``jacobian`` (P, 3, nv) and ``contact_stiffness``/``contact_damping`` (P, 3, 3)
-    (``None`` without contact points)."""
+    (``None`` without contact points), plus ``Tᵀ diag(k) T`` and ``Tᵀ diag(b) T`` over the
+    tendons with ``tendon_jacobian`` T (ntendon, nv) and ``tendon_stiffness``/
+    ``tendon_damping`` (ntendon,) (``None`` without tendons)."""
 
     joint_stiffness: jax.Array
     joint_damping: jax.Array
     jacobian: jax.Array | None = None
     contact_stiffness: jax.Array | None = None
     contact_damping: jax.Array | None = None
+    tendon_jacobian: jax.Array | None = None
+    tendon_stiffness: jax.Array | None = None
+    tendon_damping: jax.Array | None = None
+
+    def _stiffness_shift(self) -> InertiaShift:
+        return InertiaShift(self.joint_stiffness, self.jacobian, self.contact_stiffness,
+                            self.tendon_jacobian, self.tendon_stiffness)
 
     def stiffness(self) -> jax.Array:
         """``K`` (nv, nv)."""
-        return InertiaShift(self.joint_stiffness, self.jacobian, self.contact_stiffness).dense()
+        return self._stiffness_shift().dense()
 
     def damping(self) -> jax.Array:
         """``B`` (nv, nv)."""
-        return InertiaShift(self.joint_damping, self.jacobian, self.contact_damping).dense()
+        return InertiaShift(self.joint_damping, self.jacobian, self.contact_damping,
+                            self.tendon_jacobian, self.tendon_damping).dense()
 
     def inertia_shift(self, h) -> InertiaShift:
         """``h B + h² K`` for step ``h`` (s), factored (:class:`InertiaShift`)."""
-        w = None
+        w = wt = None
         if self.jacobian is not None:
             w = h * self.contact_damping + h * h * self.contact_stiffness
+        if self.tendon_jacobian is not None:
+            wt = h * self.tendon_damping + h * h * self.tendon_stiffness
         return InertiaShift(h * self.joint_damping + h * h * self.joint_stiffness,
-                            self.jacobian, w)
+                            self.jacobian, w, self.tendon_jacobian, wt)
 
     def stiffness_times(self, v: jax.Array) -> jax.Array:
         """``K v`` (nv,) without forming ``K``."""
-        return InertiaShift(self.joint_stiffness, self.jacobian, self.contact_stiffness).times(v)
+        return self._stiffness_shift().times(v)
 
 
 CONTACT_JACOBIAN_NAME = "contact_jacobian"
@@ -245,8 +264,10 @@ def force_slopes(model: Model, scene: Scene, state: State, kin, cout) -> ForceSl
 
     Contacts give ``Σ J_iᵀ K_i J_i`` and ``Σ J_iᵀ D_i J_i``
     (:func:`jaxsim.contact.contact_impedance`; geometric terms of the Jacobians' own
-    change are left out), joints their springs, ``dof_damping``, friction slopes and
-    active joint-limit spring-dampers on the diagonal."""
+    change are left out), tendons ``Tᵀ diag(k) T`` and ``Tᵀ diag(b) T`` (their springs
+    where stretched outside the dead band, :func:`jaxsim.tendon.dead_band_slopes`, and
+    dampers), joints their springs, ``dof_damping``, friction slopes and active
+    joint-limit spring-dampers on the diagonal."""
     topo = model.topo
     dtype = state.qvel.dtype
     k_diag = model.jnt_stiffness[np.asarray(topo.dof_joint, dtype=int)].astype(dtype)
@@ -254,14 +275,19 @@ def force_slopes(model: Model, scene: Scene, state: State, kin, cout) -> ForceSl
     if scene.actuator is not None:
         ka, ba = actuator.joint_force_slopes(model, scene.actuator, state.qpos, state.qvel)
         k_diag, b_diag = k_diag + ka, b_diag + ba
+    tendons = {}
+    if topo.ntendon:
+        tendons = {"tendon_jacobian": tendon.tendon_jacobian(model).astype(dtype),
+                   "tendon_stiffness": tendon.dead_band_slopes(model, state.qpos),
+                   "tendon_damping": model.tendon_damping.astype(dtype)}
     if cout is None:
-        return ForceSlopes(k_diag, b_diag)
+        return ForceSlopes(k_diag, b_diag, **tendons)
     # materialised once: every entry of the (nv, nv) contact sums reads all of it
     J = checkpoint_name(jax.lax.optimization_barrier(
         contact.contact_jacobians(model, scene.points, scene.terrain, kin, cout)),
         CONTACT_JACOBIAN_NAME)
     Kc, Dc = contact.contact_impedance(scene.contact, cout)
-    return ForceSlopes(k_diag, b_diag, J, Kc, Dc)
+    return ForceSlopes(k_diag, b_diag, J, Kc, Dc, **tendons)
 
 
 def implicit_velocity_step(model: Model, scene: Scene, state: State, ctrl: jax.Array, dt):
@@ -269,7 +295,8 @@ def implicit_velocity_step(model: Model, scene: Scene, state: State, ctrl: jax.A
 
     Solves ``(M + h B + h² K) Δq̇ = h (f − c − g − h K q̇)``, the first-order expansion of
     ``M Δq̇ = h f(q + h q̇⁺, q̇⁺)`` with ``K``, ``B`` from :func:`force_slopes`: the stiff
-    spring-dampers (contacts, joint limits, friction, joint springs and dampers) act at the
+    spring-dampers (contacts, joint limits, friction, joint and tendon springs and
+    dampers) act at the
     end of the step, which keeps a linear spring-damper stable at any ``h``; the fixed
     points (rest under load) are those of the explicit law. Returns ``(Δq̇ (nv,),
     new contact state, StepInfo)``; ``StepInfo.contact.force`` is the linearised force

@@ -47,16 +47,42 @@ def _build_nodes(mjm):
     return node_parent, node_body, node_joint, node_first, body_node, tuple(levels)
 
 
-def _actuator_joints(mjm, source: str) -> tuple[int, ...]:
-    joints = []
+def _actuator_transmissions(mjm, source: str) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """Per actuator, ``(joint, tendon)``: the joint it drives and -1, or -1 and the fixed
+    tendon it pulls. Other transmissions are refused."""
+    joints, tendons = [], []
     for a in range(mjm.nu):
-        if mjm.actuator_trntype[a] != mujoco.mjtTrn.mjTRN_JOINT:
+        trn, target = int(mjm.actuator_trntype[a]), int(mjm.actuator_trnid[a, 0])
+        if trn == mujoco.mjtTrn.mjTRN_JOINT:
+            joints.append(target)
+            tendons.append(-1)
+        elif trn == mujoco.mjtTrn.mjTRN_TENDON and _is_fixed_tendon(mjm, target):
+            joints.append(-1)
+            tendons.append(target)
+        else:
             name = _name(mjm, mujoco.mjtObj.mjOBJ_ACTUATOR, a, "actuator")
-            raise InputError(f"{source}: actuator {name!r} does not drive a joint directly "
-                             f"(transmission {mujoco.mjtTrn(mjm.actuator_trntype[a]).name}); "
-                             "only joint actuators are supported")
-        joints.append(int(mjm.actuator_trnid[a, 0]))
-    return tuple(joints)
+            raise InputError(f"{source}: actuator {name!r} drives neither a joint nor a fixed "
+                             f"tendon (transmission {mujoco.mjtTrn(trn).name}); only joint "
+                             "and fixed-tendon actuators are supported")
+    return tuple(joints), tuple(tendons)
+
+
+def _is_fixed_tendon(mjm, t: int) -> bool:
+    adr, num = mjm.tendon_adr[t], mjm.tendon_num[t]
+    return bool(np.all(mjm.wrap_type[adr:adr + num] == mujoco.mjtWrap.mjWRAP_JOINT))
+
+
+def _fixed_tendons(mjm, source: str) -> tuple[tuple[int, ...], ...]:
+    """The joints of each tendon's terms (in ``wrap`` order); a spatial tendon is refused."""
+    out = []
+    for t in range(mjm.ntendon):
+        if not _is_fixed_tendon(mjm, t):
+            name = _name(mjm, mujoco.mjtObj.mjOBJ_TENDON, t, "tendon")
+            raise InputError(f"{source}: tendon {name!r} is spatial; only fixed tendons are "
+                             "supported")
+        adr, num = mjm.tendon_adr[t], mjm.tendon_num[t]
+        out.append(tuple(int(j) for j in mjm.wrap_objid[adr:adr + num]))
+    return tuple(out)
 
 
 def _actuator_force_range(mjm) -> np.ndarray:
@@ -85,6 +111,10 @@ def from_mjmodel(mjm: mujoco.MjModel, source: str = "<model>") -> Model:
         if j >= 0:
             for k in range(JointType(int(mjm.jnt_type[j])).nv):
                 dof_node[mjm.jnt_dofadr[j] + k] = n
+    actuator_joint, actuator_tendon = _actuator_transmissions(mjm, source)
+    tendon_joint = _fixed_tendons(mjm, source)
+    terms = np.concatenate([np.arange(mjm.tendon_adr[t], mjm.tendon_adr[t] + mjm.tendon_num[t])
+                            for t in range(mjm.ntendon)] or [np.zeros(0, int)])
     topo = Topology(
         nq=int(mjm.nq),
         nv=int(mjm.nv),
@@ -110,7 +140,12 @@ def from_mjmodel(mjm: mujoco.MjModel, source: str = "<model>") -> Model:
         site_body=tuple(int(b) for b in mjm.site_bodyid),
         actuator_names=tuple(_name(mjm, mujoco.mjtObj.mjOBJ_ACTUATOR, a, "actuator")
                              for a in range(mjm.nu)),
-        actuator_joint=_actuator_joints(mjm, source),
+        actuator_joint=actuator_joint,
+        actuator_tendon=actuator_tendon,
+        tendon_names=tuple(_name(mjm, mujoco.mjtObj.mjOBJ_TENDON, t, "tendon")
+                           for t in range(mjm.ntendon)),
+        tendon_joint=tendon_joint,
+        tendon_limited=tuple(bool(x) for x in mjm.tendon_limited),
     )
     ipos, iquat = inertial_frames(mjm)
     rot = np.zeros((mjm.nbody, 3, 3))
@@ -140,6 +175,11 @@ def from_mjmodel(mjm: mujoco.MjModel, source: str = "<model>") -> Model:
         site_quat=f64(mjm.site_quat).reshape(mjm.nsite, 4),
         actuator_gear=f64(mjm.actuator_gear[:, 0]),
         actuator_force_range=_actuator_force_range(mjm),
+        tendon_coef=f64(mjm.wrap_prm[terms]),
+        tendon_stiffness=f64(mjm.tendon_stiffness),
+        tendon_damping=f64(mjm.tendon_damping),
+        tendon_lengthspring=f64(mjm.tendon_lengthspring).reshape(mjm.ntendon, 2),
+        tendon_range=f64(mjm.tendon_range).reshape(mjm.ntendon, 2),
     )
 
 

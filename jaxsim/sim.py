@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsim import actuator, contact, dynamics, kinematics, terrain
+from jaxsim import actuator, contact, dynamics, kinematics, tendon, terrain
 from jaxsim.integrate import INTEGRATORS, Health, Scene, State, healthy, initial_state, rollout
 from jaxsim.types import JointType, Model
 from jaxsim.errors import InputError
@@ -471,9 +471,9 @@ DIVERGED_REASONS = ("", "nonfinite", "energy_growth", "velocity_bound")
 ENERGY_GROWTH = (0.02, 0.01)
 """``(fraction, J)``: a passive system (no controller, no shoves, no disturbance torques)
 cannot gain energy; an explicit step beyond its stable bound makes the energy (kinetic +
-gravitational + joint and joint-limit springs) grow without bound. A run counts as growing
-when its energy above the run's minimum exceeds twice its largest value over the first
-tenth of the run plus ``fraction · M g · 1 m + J`` (M the total mass): a stable
+gravitational + joint, tendon and joint-limit springs) grow without bound. A run counts as
+growing when its energy above the run's minimum exceeds twice its largest value over the
+first tenth of the run plus ``fraction · M g · 1 m + J`` (M the total mass): a stable
 semi-implicit Euler run, whose energy oscillates within a fixed envelope (wide near the
 bound), is not flagged; a drop, whose energy only falls, is not either."""
 VELOCITY_BOUND = 200.0
@@ -496,8 +496,8 @@ def blowup_check(model: Model, logs: dict, health: Health, steps_per_save: int,
     ``logs`` hold ``qpos``, ``qvel`` and ``energy`` (J) saved every ``steps_per_save``
     physics steps, time after any batch axis. Returns the updated :class:`Health`
     (``first_bad_step``: the physics step of the first saved state past the bound) and the
-    reasons, shaped like ``health.diverged``. The energy counts the joint springs and, with
-    ``actuator_params``, the joint-limit springs."""
+    reasons, shaped like ``health.diverged``. The energy counts the joint and tendon springs
+    and, with ``actuator_params``, the joint-limit springs."""
     diverged = np.asarray(health.diverged)
     first = np.asarray(health.first_bad_step).copy()
     reasons = np.where(diverged, "nonfinite", "").astype(object)
@@ -526,11 +526,12 @@ def blowup_check(model: Model, logs: dict, health: Health, steps_per_save: int,
 
 def _spring_energy(model: Model, qpos: np.ndarray, actuator_params=None) -> np.ndarray:
     """Energy (J) per saved state of the hinge and slide joint springs, ½ k (q − q_spring)²,
-    and with ``actuator_params`` of the joint-limit springs, ½ k_limit (past the limit)²."""
+    of the tendon springs (:func:`jaxsim.tendon.spring_energy`), and with
+    ``actuator_params`` of the joint-limit springs, ½ k_limit (past the limit)²."""
     topo = model.topo
     k = np.asarray(model.jnt_stiffness, float)
     spring = np.asarray(model.qpos_spring, float)
-    total = np.zeros(qpos.shape[:-1])
+    total = tendon.spring_energy(model, qpos)
     for j, jt in enumerate(topo.joint_type):
         if jt in (JointType.HINGE, JointType.SLIDE) and k[j]:
             a = topo.joint_qadr[j]

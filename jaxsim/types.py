@@ -92,7 +92,11 @@ class Topology:
     site_names: tuple[str, ...]
     site_body: tuple[int, ...]
     actuator_names: tuple[str, ...]
-    actuator_joint: tuple[int, ...]
+    actuator_joint: tuple[int, ...]  # -1: the actuator drives a tendon
+    actuator_tendon: tuple[int, ...]  # -1: the actuator drives a joint
+    tendon_names: tuple[str, ...]
+    tendon_joint: tuple[tuple[int, ...], ...]  # per fixed tendon, the joints of its terms
+    tendon_limited: tuple[bool, ...]
 
     @property
     def nnode(self) -> int:
@@ -109,6 +113,14 @@ class Topology:
     @property
     def nu(self) -> int:
         return len(self.actuator_joint)
+
+    @property
+    def ntendon(self) -> int:
+        return len(self.tendon_joint)
+
+    def actuator_drives_tendon(self, a: int) -> bool:
+        """Whether actuator ``a`` acts through a tendon (else it drives ``actuator_joint[a]``)."""
+        return self.actuator_tendon[a] >= 0
 
     @property
     def floating_base(self) -> bool:
@@ -233,6 +245,12 @@ class Model(PyTreeNode):
     ``actuator_gear`` maps actuator force to joint torque (torque = gear · force);
     ``actuator_force_range`` (nu, 2) bounds the actuator force before the gear (N m or N,
     ``±inf`` when unlimited). Motor commands ``ctrl`` are actuator forces (unit gain).
+    An actuator on a tendon (``Topology.actuator_tendon``) pulls with ``gear · force``
+    along it. Fixed tendons (:mod:`jaxsim.tendon`): ``tendon_coef`` holds each tendon's
+    joint coefficients, tendon after tendon in ``Topology.tendon_joint`` order (length
+    ``L = Σ coef q``, "m"); ``tendon_stiffness`` (N/m) and ``tendon_damping`` (N s/m) act
+    outside the dead band ``tendon_lengthspring`` (ntendon, 2) m; ``tendon_range``
+    (ntendon, 2) m bounds the length of a limited tendon.
     """
 
     topo: Topology = static_field()
@@ -256,6 +274,11 @@ class Model(PyTreeNode):
     site_quat: jax.Array  # (nsite, 4) wxyz, body frame
     actuator_gear: jax.Array  # (nu,)
     actuator_force_range: jax.Array  # (nu, 2)
+    tendon_coef: jax.Array  # (nterm,) m/rad or m/m, the terms of every tendon in turn
+    tendon_stiffness: jax.Array  # (ntendon,) N/m
+    tendon_damping: jax.Array  # (ntendon,) N s/m
+    tendon_lengthspring: jax.Array  # (ntendon, 2) m, the spring's dead band [lo, hi]
+    tendon_range: jax.Array  # (ntendon, 2) m, limits of a limited tendon
 
     def astype(self, dtype) -> Model:
         """A copy with every floating leaf cast to ``dtype`` (float32 or float64)."""

@@ -244,11 +244,15 @@ def robot_map(model: Model, points, feet: Sequence[str] = ("l_foot", "r_foot"),
     ``("contact_l", "contact_r")``, else all points on the foot body), which must be the
     same number per foot. ``hand_points`` (2, 3): contact point on each hand body (hand
     frame, m); default: the centre of the contact point (sphere) on each hand body, else
-    the body origin. ``InputError`` naming a missing part."""
+    the body origin. ``InputError`` naming a missing part or a tendon actuator."""
     topo = model.topo
     if not topo.floating_base:
         raise InputError("the whole-body controller needs a floating base (free joint on "
                          "body 1)")
+    pulling = [a for a in range(topo.nu) if topo.actuator_drives_tendon(a)]
+    if pulling:
+        raise InputError(f"actuator {topo.actuator_names[pulling[0]]!r} pulls a tendon; the "
+                         "whole-body controller allocates torques to joint actuators only")
     dtype = dtype or model.body_pos.dtype
 
     def bid(name, what):
