@@ -3,6 +3,8 @@
 ``jaxsim check MODEL`` draws random states (joints uniform within their limits, ±π where
 unlimited; free bodies at a random pose with a random unit quaternion; velocities N(0, 1)),
 evaluates mass matrix, bias and gravity forces, CoM Jacobians, CoM and forward kinematics
+(with fixed tendons also tendon lengths, Jacobians and velocities, passive forces and
+actuator moments, :data:`TENDON_QUANTITIES`, against MuJoCo C and MJX)
 with jaxsim and with every available reference, all in float64, and reports per quantity
 the largest relative error ‖ours − theirs‖_F / max(‖theirs‖_F, 1e-9) over states and
 references. ``--trajectory T`` adds a contact-free rollout compared step by step with
@@ -23,13 +25,16 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from jaxsim import dynamics, kinematics, mjx_bridge
+from jaxsim import actuator, dynamics, kinematics, mjx_bridge, tendon
 from jaxsim.integrate import Scene, initial_state, rollout
 from jaxsim.load import LoadedModel
 from jaxsim.model import from_mjmodel
 from jaxsim.types import Model
 
 QUANTITIES = ("mass_matrix", "bias_forces", "gravity_forces", "jacobian", "com", "fk")
+TENDON_QUANTITIES = mjx_bridge.TENDON_KEYS
+"""Compared too on a model with tendons (with MuJoCo C and MJX; ``actuator_moment`` only
+with actuators)."""
 DEFAULT_TOLERANCE = 1e-9
 TRAJECTORY_TOLERANCE = 1e-8
 
@@ -55,11 +60,13 @@ def random_states(mjm: mujoco.MjModel, n: int, seed: int = 0):
 
 def quantities_fn(model: Model):
     """A jitted ``(qpos, qvel) -> dict`` of our quantities with the reference keys of
-    :mod:`jaxsim.mjx_bridge` (``fk_pos``/``fk_quat``, CoM Jacobians of bodies 1..)."""
+    :mod:`jaxsim.mjx_bridge` (``fk_pos``/``fk_quat``, CoM Jacobians of bodies 1..; with
+    tendons also :data:`TENDON_QUANTITIES`)."""
+    topo = model.topo
 
     def one(qpos, qvel):
         kin = kinematics.forward_kinematics(model, qpos)
-        return {
+        out = {
             "mass_matrix": dynamics.mass_matrix(model, kin),
             "bias_forces": dynamics.bias_forces(model, kin, qvel),
             "gravity_forces": dynamics.gravity_forces(model, kin),
@@ -68,6 +75,14 @@ def quantities_fn(model: Model):
             "fk_quat": kinematics.body_quat(kin),
             "jacobian": kinematics.body_com_jacobians(model, kin)[1:],
         }
+        if topo.ntendon:
+            out["tendon_length"] = tendon.tendon_lengths(model, qpos)
+            out["tendon_jacobian"] = tendon.tendon_jacobian(model)
+            out["tendon_velocity"] = tendon.tendon_velocities(model, qvel)
+            out["passive_forces"] = dynamics.passive_forces(model, qpos, qvel)
+            if topo.nu:
+                out["actuator_moment"] = actuator.actuator_moments(model)
+        return out
 
     return jax.jit(jax.vmap(one))
 
@@ -178,7 +193,8 @@ def _contact_free_copy(mjm: mujoco.MjModel, integrator) -> mujoco.MjModel:
     """The system our passive rollout simulates, as a MuJoCo model: constraints (contacts,
     joint limits, equalities) and actuation off (a position servo pushes at ctrl = 0; our
     rollout applies no command), no collision geometry (MJX need not support its pairs),
-    Euler damping off, the given integrator."""
+    Euler damping off, the given integrator. Joint and tendon springs and dampers stay on
+    in both."""
     m = copy.deepcopy(mjm)
     m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
     m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_EULERDAMP)
@@ -244,6 +260,10 @@ def trajectory_errors(loaded: LoadedModel, model: Model, seconds: float, seed: i
             return out
         mine = ours("rk4-mjx")
         dx = mjx.make_data(mx).replace(qpos=jnp.asarray(q0), qvel=jnp.asarray(v0))
+        # the scan's carry takes the step's own dtypes: under x64 MJX's step returns the
+        # tendon wrap indices as int64, which make_data gives as int32
+        step_types = jax.eval_shape(lambda d: mjx.step(mx, d), dx)
+        dx = jax.tree_util.tree_map(lambda x, t: jnp.asarray(x, t.dtype), dx, step_types)
 
         def mjx_step(d, _):
             d = mjx.step(mx, d)

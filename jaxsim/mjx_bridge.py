@@ -17,6 +17,12 @@ The reference dictionaries share these keys (MuJoCo layout, SI units, world fram
 * ``jacobian`` (nbody - 1, 6, nv): for bodies 1..nbody-1, [linear; angular] Jacobian of the
   body's centre of mass (MuJoCo's ``xipos``), both rows in world coordinates.
 
+Models with tendons get more keys from MuJoCo C and MJX (:data:`TENDON_KEYS`; Pinocchio has
+no tendons): ``tendon_length`` (ntendon,) ``ten_length``, ``tendon_jacobian`` (ntendon, nv)
+``ten_J`` dense, ``tendon_velocity`` (ntendon,) ``ten_velocity``, ``passive_forces`` (nv,)
+``qfrc_passive`` (joint and tendon springs and dampers) and, with actuators,
+``actuator_moment`` (nu, nv) dense.
+
 Gravity always comes from ``opt.gravity``: a ``disableflags`` gravity bit in the model does not
 change these references (they are then computed on a copy of the model with gravity on).
 
@@ -77,6 +83,19 @@ def _skew(w: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------
 
 
+TENDON_KEYS = ("tendon_length", "tendon_jacobian", "tendon_velocity", "passive_forces",
+               "actuator_moment")
+"""The reference keys of a model with tendons (``actuator_moment`` only with actuators)."""
+
+
+def _sparse_rows(values, rownnz, rowadr, colind, shape) -> np.ndarray:
+    """A dense (rows, nv) array from MuJoCo's compressed-row storage."""
+    out = np.zeros(shape)
+    if out.size:
+        mujoco.mju_sparse2dense(out, np.asarray(values, float), rownnz, rowadr, colind)
+    return out
+
+
 def mujoco_reference(mjm: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray) -> dict:
     """Reference quantities (see the module docstring for keys, units and frames) from MuJoCo C.
 
@@ -103,6 +122,16 @@ def mujoco_reference(mjm: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray) ->
         "fk_quat": d.xquat.copy(),
         "jacobian": jacobian,
     }
+    if m.ntendon:
+        out["tendon_length"] = d.ten_length.copy()
+        out["tendon_jacobian"] = _sparse_rows(d.ten_J, m.ten_J_rownnz, m.ten_J_rowadr,
+                                              m.ten_J_colind, (m.ntendon, m.nv))
+        out["tendon_velocity"] = d.ten_velocity.copy()
+        out["passive_forces"] = d.qfrc_passive.copy()
+        if m.nu:
+            out["actuator_moment"] = _sparse_rows(d.actuator_moment, d.moment_rownnz,
+                                                  d.moment_rowadr, d.moment_colind,
+                                                  (m.nu, m.nv))
     d.qvel[:] = 0.0
     mujoco.mj_forward(m, d)
     out["gravity_forces"] = d.qfrc_bias.copy()
@@ -154,7 +183,7 @@ def _mjx_function(mjm: mujoco.MjModel):
                 jacp, jacr = mjx.jac(m, d, d.xipos[b], b)
                 return jnp.concatenate([jacp, jacr], axis=1).T
 
-            return {
+            out = {
                 "mass_matrix": mjx.full_m(m, d),
                 "bias_forces": bias,
                 "gravity_forces": gravity,
@@ -163,6 +192,17 @@ def _mjx_function(mjm: mujoco.MjModel):
                 "fk_quat": d.xquat,
                 "jacobian": jax.vmap(body_jacobian)(bodies),
             }
+            if mjm.ntendon:
+                t = mjx.transmission(m, mjx.tendon(m, d))
+                ten_J = t._impl.ten_J
+                t = t.tree_replace({"_impl.ten_velocity": ten_J @ qvel})
+                out["tendon_length"] = t.ten_length
+                out["tendon_jacobian"] = ten_J
+                out["tendon_velocity"] = t._impl.ten_velocity
+                out["passive_forces"] = mjx.passive(m, mjx.com_vel(m, t)).qfrc_passive
+                if mjm.nu:
+                    out["actuator_moment"] = t._impl.actuator_moment
+            return out
 
         dtype = jnp.zeros(0).dtype
         per_model[x64] = (
@@ -176,7 +216,8 @@ def _mjx_function(mjm: mujoco.MjModel):
 def mjx_reference(mjm: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray) -> dict:
     """Reference quantities (keys as :func:`mujoco_reference`) from MJX (``mujoco.mjx``).
 
-    Uses ``mjx.kinematics``, ``com_pos``, ``crb``, ``com_vel``, ``rne``, ``full_m`` and ``jac``,
+    Uses ``mjx.kinematics``, ``com_pos``, ``crb``, ``com_vel``, ``rne``, ``full_m`` and ``jac``
+    (with tendons also ``tendon``, ``transmission`` and ``passive``),
     jit-compiled once per model object (compiling takes seconds to tens of seconds; the model's
     numbers are baked in, so a model changed after the first call needs a new object, e.g.
     ``copy.deepcopy``). For float64 results the caller must enable x64 *before* the first call, with
