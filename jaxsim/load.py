@@ -115,9 +115,11 @@ def load_mjmodel(source: str, fixed_base: bool = False, *, package_dirs=(),
 
     Raises:
       ModelError: missing or unreadable file, malformed XML, a model MuJoCo refuses to compile,
-        or an element jaxsim does not model (tendons, equality constraints, flexes, mocap bodies,
-        actuators other than plain joint motor/position/general ones, gravity compensation,
-        plugins, fluid forces). The message names the file and the element.
+        or an element jaxsim does not model (spatial tendons, fixed tendons with limits,
+        friction, armature, nonlinear or plastic springs or an actuator force range,
+        equality constraints, flexes, mocap bodies, actuators other than plain joint or
+        tendon motor/position/general ones, gravity compensation, plugins, fluid forces).
+        The message names the file and the element.
     """
     if source in BUILTIN_MODELS:
         path, kind = BUILTIN_MODELS[source], "builtin"
@@ -434,6 +436,19 @@ def _enum_name(enum, value: int) -> str:
     return enum(int(value)).name.split("_", 1)[1].lower()
 
 
+_UNSUPPORTED_TENDON_PROPERTIES = {
+    "limited": lambda m, i: bool(m.tendon_limited[i]),
+    "frictionloss": lambda m, i: m.tendon_frictionloss[i] != 0,
+    "armature": lambda m, i: m.tendon_armature[i] != 0,
+    "nonlinear stiffness": lambda m, i: np.any(m.tendon_stiffnesspoly[i] != 0),
+    "nonlinear damping": lambda m, i: np.any(m.tendon_dampingpoly[i] != 0),
+    "springyield": lambda m, i: m.tendon_springyield[i] != 0 or m.tendon_plasticadr[i] >= 0,
+    "actuatorfrcrange": lambda m, i: bool(m.tendon_actfrclimited[i]),
+}
+"""What jaxsim does not model of a fixed tendon, as the file's attribute (or its effect)
+names it: its test on the compiled model (``MjModel``, tendon index)."""
+
+
 def _unsupported(mjm: mujoco.MjModel, kind: str = "mjcf") -> list[str]:
     """Descriptions of every element of a compiled model that jaxsim's dynamics do not model,
     named as the file writes them (``kind``: ``"urdf"`` or an MJCF kind)."""
@@ -441,10 +456,15 @@ def _unsupported(mjm: mujoco.MjModel, kind: str = "mjcf") -> list[str]:
     for i in range(mjm.ntendon):
         adr, num = mjm.tendon_adr[i], mjm.tendon_num[i]
         fixed = all(mjm.wrap_type[adr : adr + num] == mujoco.mjtWrap.mjWRAP_JOINT)
-        found.append(
-            f"<tendon><{'fixed' if fixed else 'spatial'}> "
-            f"{_name(mjm, mujoco.mjtObj.mjOBJ_TENDON, i)}: tendons are not supported"
-        )
+        tendon = (f"<tendon><{'fixed' if fixed else 'spatial'}> "
+                  f"{_name(mjm, mujoco.mjtObj.mjOBJ_TENDON, i)}")
+        if not fixed:
+            found.append(f"{tendon}: spatial tendons are not supported")
+            continue
+        for what, present in _UNSUPPORTED_TENDON_PROPERTIES.items():
+            if present(mjm, i):
+                found.append(f"{tendon} ({what}): fixed tendons are supported with stiffness, "
+                             "damping and springlength only")
     for i in range(mjm.neq):
         joints = int(mjm.eq_type[i]) == mujoco.mjtEq.mjEQ_JOINT
         if joints and kind == "urdf":
@@ -476,7 +496,7 @@ def _unsupported(mjm: mujoco.MjModel, kind: str = "mjcf") -> list[str]:
         act = f"actuator {_name(mjm, mujoco.mjtObj.mjOBJ_ACTUATOR, i)}"
         trn, dyn = int(mjm.actuator_trntype[i]), int(mjm.actuator_dyntype[i])
         gain, bias = int(mjm.actuator_gaintype[i]), int(mjm.actuator_biastype[i])
-        if trn != mujoco.mjtTrn.mjTRN_JOINT:
+        if trn not in (mujoco.mjtTrn.mjTRN_JOINT, mujoco.mjtTrn.mjTRN_TENDON):
             problem = f"transmission {_enum_name(mujoco.mjtTrn, trn)}"
         elif dyn != mujoco.mjtDyn.mjDYN_NONE:
             problem = f"activation dynamics {_enum_name(mujoco.mjtDyn, dyn)}"
@@ -487,8 +507,8 @@ def _unsupported(mjm: mujoco.MjModel, kind: str = "mjcf") -> list[str]:
         else:
             continue
         found.append(
-            f"{act} ({problem}): only joint-transmission motor/position/general actuators "
-            "without activation dynamics (fixed gain, no or affine bias) are supported"
+            f"{act} ({problem}): only joint- and tendon-transmission motor/position/general "
+            "actuators without activation dynamics (fixed gain, no or affine bias) are supported"
         )
     if mjm.nplugin:
         found.append(f"plugin ({mjm.nplugin} instance(s)): plugins are not supported")

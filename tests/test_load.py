@@ -170,9 +170,10 @@ def write_mjcf(tmp_path, option="", body="", inner="", world="", extra="") -> st
 
 
 UNSUPPORTED = {
-    "fixed tendon": (
-        {"extra": '<tendon><fixed name="t1"><joint joint="j1" coef="1"/></fixed></tendon>'},
-        "<tendon><fixed> 't1'",
+    "fixed tendon with friction": (
+        {"extra": '<tendon><fixed name="t1" frictionloss="0.1"><joint joint="j1" coef="1"/>'
+                  '</fixed></tendon>'},
+        "<tendon><fixed> 't1' (frictionloss)",
     ),
     "spatial tendon": (
         {"inner": '<site name="s2"/>',
@@ -229,6 +230,14 @@ def test_supported_actuators_load(tmp_path):
       <general joint="j1" gainprm="4" biastype="affine" biasprm="0 -1 -.1"/>
     </actuator>"""
     assert load_mjmodel(write_mjcf(tmp_path, extra=actuators)).mjmodel.nu == 4
+
+
+def test_fixed_tendon_and_its_actuator_load(tmp_path):
+    extra = """<tendon><fixed name="t" stiffness="5" damping="1" springlength="0 .2">
+      <joint joint="j1" coef="2"/></fixed></tendon>
+      <actuator><motor tendon="t" gear="2"/></actuator>"""
+    mjm = load_mjmodel(write_mjcf(tmp_path, extra=extra)).mjmodel
+    assert (mjm.ntendon, mjm.nu) == (1, 1)
 
 
 def test_free_joint_below_top_level(tmp_path):

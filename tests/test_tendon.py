@@ -1,0 +1,242 @@
+"""Fixed tendons (:mod:`jaxsim.tendon`) against MuJoCo C: lengths, Jacobians, passive and
+actuator forces, accelerations, a passive rollout, the implicit step with a stiff tendon,
+gradients, ``jaxsim check`` and what the loader still refuses (float64)."""
+
+import copy
+import re
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from jaxsim import actuator, check, dynamics, integrate, kinematics, tendon
+from jaxsim.integrate import Scene, initial_state, rollout
+from jaxsim.load import ModelError, load_mjmodel_from_xml_string
+from jaxsim.model import from_mjmodel
+
+# A 4-joint tree: a hinge-hinge-slide chain and a hinge on a second branch. Tendon ``band``
+# has a dead band [0.1, 0.4] and a damper; ``cross`` couples the two branches and rests at
+# its length at the joints' springref (the default springlength); one motor pulls ``band``
+# (ctrl-limited), one drives joint ``j1``.
+XML = """
+<mujoco>
+  <option timestep="0.002"/>
+  <worldbody>
+    <body name="a" pos="0 0 1">
+      <joint name="j0" type="hinge" axis="0 1 0" damping="0.1"/>
+      <geom type="capsule" fromto="0 0 0 0 0 -0.4" size="0.04" mass="1"/>
+      <body name="b" pos="0 0 -0.4">
+        <joint name="j1" type="hinge" axis="1 0 0" ref="10"/>
+        <geom type="capsule" fromto="0 0 0 0.3 0 -0.3" size="0.03" mass="0.7"/>
+        <body name="c" pos="0.3 0 -0.3">
+          <joint name="j2" type="slide" axis="1 0 1" ref="0.05"/>
+          <geom type="box" size="0.05 0.04 0.03" mass="0.4"/>
+        </body>
+      </body>
+    </body>
+    <body name="d" pos="0.5 0 1">
+      <joint name="j3" type="hinge" axis="0 0 1" springref="30"/>
+      <geom type="box" size="0.2 0.05 0.05" pos="0.1 0 0" mass="0.5"/>
+    </body>
+  </worldbody>
+  <tendon>
+    <fixed name="band" stiffness="{k}" damping="1.5" springlength="0.1 0.4">
+      <joint joint="j0" coef="1"/>
+      <joint joint="j1" coef="-0.5"/>
+      <joint joint="j2" coef="2"/>
+    </fixed>
+    <fixed name="cross" stiffness="20" damping="0.3">
+      <joint joint="j1" coef="0.7"/>
+      <joint joint="j3" coef="-1.2"/>
+    </fixed>
+  </tendon>
+  <actuator>
+    <motor name="pull" tendon="band" gear="3" ctrlrange="-1 1"/>
+    <motor name="m1" joint="j1" gear="2"/>
+  </actuator>
+</mujoco>
+"""
+
+
+def tendon_xml(stiffness=40.0) -> str:
+    return XML.replace("{k}", repr(float(stiffness)))
+
+
+@pytest.fixture(scope="module")
+def loaded():
+    return load_mjmodel_from_xml_string(tendon_xml())
+
+
+@pytest.fixture(scope="module")
+def model(loaded):
+    return from_mjmodel(loaded.mjmodel, loaded.source)
+
+
+def _states(mjm, n, seed):
+    rng = np.random.default_rng(seed)
+    return (rng.uniform(-1.0, 1.0, (n, mjm.nq)), rng.normal(size=(n, mjm.nv)),
+            rng.uniform(-1.5, 1.5, (n, mjm.nu)))
+
+
+@pytest.fixture(scope="module")
+def ours(model):
+    """Jitted (qpos, qvel, ctrl) -> our tendon quantities and accelerations."""
+    scene = Scene()
+
+    def fn(qpos, qvel, ctrl):
+        state = initial_state(model, scene, qpos, qvel)
+        kin = kinematics.forward_kinematics(model, qpos)
+        qfrc, _, _, _ = integrate.applied_forces(model, scene, state, ctrl, kin)
+        lo, hi = model.actuator_force_range[:, 0], model.actuator_force_range[:, 1]
+        return {"length": tendon.tendon_lengths(model, qpos),
+                "jacobian": tendon.tendon_jacobian(model),
+                "velocity": tendon.tendon_velocities(model, qvel),
+                "passive": dynamics.passive_forces(model, qpos, qvel),
+                "actuator": actuator.transmitted_forces(model, jnp.clip(ctrl, lo, hi)),
+                "moment": actuator.actuator_moments(model),
+                "qacc": dynamics.forward_dynamics(model, kin, qvel, qfrc)}
+
+    return jax.jit(fn)
+
+
+def test_matches_mujoco_at_random_states(loaded, ours):
+    """Length, Jacobian, velocity, passive and actuator forces, moments and the
+    constraint-free accelerations of ``mj_forward`` to rounding."""
+    mjm = copy.deepcopy(loaded.mjmodel)
+    mjm.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    d = mujoco.MjData(mjm)
+    band = np.asarray(mjm.tendon_lengthspring[0])
+    seen = set()
+    for qpos, qvel, ctrl in zip(*_states(mjm, 12, seed=0)):
+        d.qpos[:], d.qvel[:], d.ctrl[:] = qpos, qvel, ctrl
+        mujoco.mj_forward(mjm, d)
+        seen.add(int(np.searchsorted(band, d.ten_length[0])))  # below, inside, above
+        J = np.zeros((mjm.ntendon, mjm.nv))
+        mujoco.mju_sparse2dense(J, d.ten_J, mjm.ten_J_rownnz, mjm.ten_J_rowadr,
+                                mjm.ten_J_colind)
+        moment = np.zeros((mjm.nu, mjm.nv))
+        mujoco.mju_sparse2dense(moment, d.actuator_moment, d.moment_rownnz, d.moment_rowadr,
+                                d.moment_colind)
+        out = jax.tree_util.tree_map(np.asarray, ours(qpos, qvel, ctrl))
+        for key, ref in (("length", d.ten_length), ("jacobian", J),
+                         ("velocity", d.ten_velocity), ("passive", d.qfrc_passive),
+                         ("actuator", d.qfrc_actuator), ("moment", moment),
+                         ("qacc", d.qacc)):
+            np.testing.assert_allclose(out[key], ref, rtol=1e-12, atol=1e-12, err_msg=key)
+    assert seen == {0, 1, 2}, "the states should cover both springs and the dead band"
+
+
+def test_actuator_params_path_matches(model, loaded):
+    """With actuator parameters (friction, limits, disturbance off) the motors give
+    MuJoCo's ``qfrc_actuator`` through the tendon too."""
+    params = actuator.actuator_params_from_model(model, coulomb=0.0)
+    qpos, qvel, ctrl = (x[0] for x in _states(loaded.mjmodel, 1, seed=5))
+    d = mujoco.MjData(loaded.mjmodel)
+    d.qpos[:], d.qvel[:], d.ctrl[:] = qpos, qvel, ctrl
+    mujoco.mj_forward(loaded.mjmodel, d)
+    got = actuator.actuator_generalized_forces(model, params, jnp.asarray(ctrl))
+    np.testing.assert_allclose(got, d.qfrc_actuator, rtol=1e-12, atol=1e-12)
+
+
+def test_force_slopes_are_the_force_derivatives(model):
+    """The tendons' ``Jᵀ k J`` (outside the dead band) and ``Jᵀ b J`` in
+    :func:`integrate.force_slopes` are ``−∂qfrc/∂q`` and ``−∂qfrc/∂q̇`` of the passive
+    forces; inside the dead band the band tendon's spring drops out."""
+    scene = Scene()
+    qvel = jnp.asarray([0.3, -0.2, 0.1, 0.4])
+    for qpos in (jnp.asarray([0.9, -0.4, 0.2, 0.3]), jnp.asarray([0.2, 0.0, 0.05, 0.0])):
+        state = initial_state(model, scene, qpos, qvel)
+        kin = kinematics.forward_kinematics(model, qpos)
+        slopes = integrate.force_slopes(model, scene, state, kin, None)
+        K = -jax.jacfwd(lambda q: dynamics.passive_forces(model, q, qvel))(qpos)
+        B = -jax.jacfwd(lambda v: dynamics.passive_forces(model, qpos, v))(qvel)
+        np.testing.assert_allclose(slopes.stiffness(), K, atol=1e-12)
+        np.testing.assert_allclose(slopes.damping(), B, atol=1e-12)
+        h = 0.01
+        x = jnp.asarray([1.0, 2.0, -1.0, 0.5])
+        np.testing.assert_allclose(slopes.inertia_shift(h).times(x),
+                                   (h * B + h * h * K) @ x, atol=1e-12)
+    assert float(tendon.dead_band_slopes(model, qpos)[0]) == 0.0  # last qpos: inside
+
+
+def test_passive_rollout_matches_mujoco(loaded, model):
+    """0.2 s of the passive system (tendon springs and dampers on in both) against MuJoCo
+    C's Euler and RK4 step by step."""
+    errors = check.trajectory_errors(loaded, model, 0.2, seed=2, use_mjx=False)
+    assert errors["mujoco"] < 1e-10, errors
+
+
+def _final_state(model, integrator, dt, n):
+    scene = Scene()
+    q0 = jnp.asarray([0.6, -0.3, 0.2, 0.4])
+    st = initial_state(model, scene, q0)
+    final, _, health, _ = rollout(model, scene, st, n, dt=dt, integrator=integrator,
+                                  save_every=n)
+    return final, health
+
+
+def test_implicit_step_is_stable_with_a_stiff_tendon():
+    """A 1e6 N/m tendon spring at a 5 ms step: semi-implicit Euler diverges, the implicit
+    step stays bounded and settles the tendon inside its dead band."""
+    stiff = load_mjmodel_from_xml_string(tendon_xml(1e6))
+    model = from_mjmodel(stiff.mjmodel, stiff.source)
+    _, euler = _final_state(model, "euler", 0.005, 200)
+    assert bool(euler.diverged)
+    final, health = _final_state(model, "implicit", 0.005, 200)
+    assert not bool(health.diverged)
+    assert float(jnp.max(jnp.abs(final.qvel))) < 10.0
+    L = float(tendon.tendon_lengths(model, final.qpos)[0])
+    lo, hi = np.asarray(model.tendon_lengthspring[0])
+    assert lo - 1e-3 < L < hi + 1e-3
+
+
+def test_rollout_gradient_wrt_tendon_gains_matches_finite_differences(model):
+    """d/dk and d/db of a rollout loss (100 Euler steps) by reverse mode and by central
+    differences."""
+    scene = Scene()
+    st = initial_state(model, scene, jnp.asarray([0.9, -0.4, 0.2, 0.3]))
+
+    def loss(k, b):
+        m = model.replace(tendon_stiffness=k, tendon_damping=b)
+        final, _, _, _ = rollout(m, scene, st, 100, dt=0.002, save_every=100)
+        return jnp.sum(final.qpos ** 2) + 0.1 * jnp.sum(final.qvel ** 2)
+
+    k, b = jnp.asarray(model.tendon_stiffness), jnp.asarray(model.tendon_damping)
+    f = jax.jit(loss)
+    gk, gb = jax.jit(jax.grad(loss, argnums=(0, 1)))(k, b)
+    eps = 1e-5
+    for i in range(model.topo.ntendon):
+        e = jnp.zeros_like(k).at[i].set(1.0)
+        fd_k = (f(k + eps * e * k[i], b) - f(k - eps * e * k[i], b)) / (2 * eps * k[i])
+        fd_b = (f(k, b + eps * e * b[i]) - f(k, b - eps * e * b[i])) / (2 * eps * b[i])
+        np.testing.assert_allclose(gk[i], fd_k, rtol=1e-6)
+        np.testing.assert_allclose(gb[i], fd_b, rtol=1e-6)
+
+
+def test_check_passes_with_tendon_quantities(loaded):
+    """``jaxsim check`` compares the tendon quantities with MuJoCo C and MJX (Pinocchio
+    has no tendons) and passes, trajectory included."""
+    report = check.check_model(loaded, n_states=4, seed=1, trajectory_seconds=0.05,
+                               use_pinocchio=False)
+    assert report.passed, report.errors
+    for ref in ("mujoco", "mjx"):
+        assert set(check.TENDON_QUANTITIES) <= set(report.by_reference[ref]), ref
+    assert report.errors["passive_forces"] < 1e-12
+
+
+@pytest.mark.parametrize("attrs, what", [
+    ('limited="true" range="0 1"', "(limited)"),
+    ('frictionloss="0.1"', "(frictionloss)"),
+    ('armature="0.1"', "(armature)"),
+    ('stiffness="1 2"', "(nonlinear stiffness)"),
+    ('springyield="0.5"', "(springyield)"),
+    ('actuatorfrcrange="-1 1"', "(actuatorfrcrange)"),
+])
+def test_refused_fixed_tendon_properties_are_named(attrs, what):
+    xml = ("<mujoco><worldbody><body><joint name='j' type='hinge'/><geom size='.1'/></body>"
+           f"</worldbody><tendon><fixed name='t' {attrs}><joint joint='j' coef='1'/></fixed>"
+           "</tendon></mujoco>")
+    with pytest.raises(ModelError, match=re.escape(f"<tendon><fixed> 't' {what}")):
+        load_mjmodel_from_xml_string(xml)
