@@ -46,7 +46,10 @@ Joint limits are one-sided spring-dampers on limited hinge and slide joints only
 outside ``Model.jnt_range`` (compared with ``qpos`` directly, as MuJoCo does): below the lower
 limit ``τ = max(0, k (lo − q) − d q̇)``, above the upper limit ``τ = min(0, k (hi − q) − d q̇)``:
 the force only ever pushes back towards the range, and the damper never pulls the joint
-further out while it returns (the same clamp as the contact normal force).
+further out while it returns (the same clamp as the contact normal force). A limited fixed
+tendon gets the same law on its length ``L`` against ``Model.tendon_range`` (gains
+``tendon_limit_stiffness``/``tendon_limit_damping``), a force ``f`` along the tendon applied
+as ``Jᵀ f`` (:mod:`jaxsim.tendon`); MuJoCo makes both limits constraints.
 
 External shoves (:class:`Shove`, :func:`shove_forces`) are world-frame forces on a point of a
 body for a time window, returned as per-body spatial forces for the ``external_forces``
@@ -77,6 +80,7 @@ __all__ = [
     "actuator_torques",
     "disturbance_torques",
     "effective_joint_inertia",
+    "effective_tendon_inertia",
     "friction_forces",
     "joint_force_slopes",
     "joint_forces",
@@ -84,11 +88,15 @@ __all__ = [
     "joint_stable_timestep",
     "limit_gains_from_timeconst",
     "limited_joints",
+    "limited_tendons",
     "make_shoves",
     "reflected_armature",
     "set_rotor_inertia",
     "shove_forces",
     "shove_generalized_forces",
+    "tendon_limit_forces",
+    "tendon_limit_slopes",
+    "tendon_stable_timestep",
     "transmitted_forces",
     "validate_actuator_params",
 ]
@@ -111,7 +119,8 @@ def actuator_params_from_model(model: Model, **overrides) -> ActuatorParams:
     ``torque_limit = model.actuator_force_range``; ``limit_stiffness = 1e3`` N m/rad and
     ``limit_damping = 10`` N m s/rad per joint (stable with semi-implicit Euler down to an
     effective joint inertia of ~0.01 kg m² at dt = 1 ms; see :func:`limit_gains_from_timeconst`
-    for gains scaled to each joint's inertia); no disturbance. Leaves take the dtype of
+    for gains scaled to each joint's inertia) and the same numbers (N/m, N s/m) per tendon
+    in ``tendon_limit_stiffness``/``tendon_limit_damping``; no disturbance. Leaves take the dtype of
     ``model.dof_damping``."""
     topo = model.topo
     dt = jnp.asarray(model.dof_damping).dtype
@@ -124,6 +133,8 @@ def actuator_params_from_model(model: Model, **overrides) -> ActuatorParams:
         torque_limit=jnp.asarray(model.actuator_force_range, dt).reshape(nu, 2),
         limit_stiffness=full(nj, DEFAULT_LIMIT_STIFFNESS),
         limit_damping=full(nj, DEFAULT_LIMIT_DAMPING),
+        tendon_limit_stiffness=full(topo.ntendon, DEFAULT_LIMIT_STIFFNESS),
+        tendon_limit_damping=full(topo.ntendon, DEFAULT_LIMIT_DAMPING),
         dist_const=full(nv, 0.0),
         dist_amp=full(nv, 0.0),
         dist_freq=full(nv, 0.0),
@@ -136,25 +147,30 @@ def validate_actuator_params(params: ActuatorParams, model: Model | None = None)
     """Raise ``InputError`` naming the first bad value of ``params`` (concrete arrays only;
     call outside ``jit``): non-finite entries (``torque_limit`` may be ±inf), negative
     friction, width, limit stiffness or damping, a torque limit with ``lo > hi``, or, with
-    ``model``, wrong shapes and a limited joint whose ``jnt_range`` has ``lo > hi``."""
+    ``model``, wrong shapes and a limited joint (tendon) whose ``jnt_range``
+    (``tendon_range``) has ``lo > hi``."""
     names = {}
     if model is not None:
         topo = model.topo
         names = {"dof": [f"dof {k} (joint {topo.joint_names[topo.dof_joint[k]]!r})"
                          for k in range(topo.nv)],
                  "act": [f"actuator {n!r}" for n in topo.actuator_names],
-                 "jnt": [f"joint {n!r}" for n in topo.joint_names]}
+                 "jnt": [f"joint {n!r}" for n in topo.joint_names],
+                 "ten": [f"tendon {n!r}" for n in topo.tendon_names]}
         shapes = {"coulomb": (topo.nv,), "viscous": (topo.nv,), "friction_width": (topo.nv,),
                   "dist_const": (topo.nv,), "dist_amp": (topo.nv,), "dist_freq": (topo.nv,),
                   "dist_phase": (topo.nv,), "torque_limit": (topo.nu, 2),
-                  "limit_stiffness": (topo.njnt,), "limit_damping": (topo.njnt,)}
+                  "limit_stiffness": (topo.njnt,), "limit_damping": (topo.njnt,),
+                  "tendon_limit_stiffness": (topo.ntendon,),
+                  "tendon_limit_damping": (topo.ntendon,)}
         for f, shape in shapes.items():
             s = np.shape(getattr(params, f))
             if s != shape:
                 raise InputError(f"actuator parameter {f!r} has shape {s}, expected {shape}")
     kind = {"coulomb": "dof", "viscous": "dof", "friction_width": "dof", "dist_const": "dof",
             "dist_amp": "dof", "dist_freq": "dof", "dist_phase": "dof",
-            "limit_stiffness": "jnt", "limit_damping": "jnt", "torque_limit": "act"}
+            "limit_stiffness": "jnt", "limit_damping": "jnt", "torque_limit": "act",
+            "tendon_limit_stiffness": "ten", "tendon_limit_damping": "ten"}
 
     def where(f, i):
         lst = names.get(kind[f])
@@ -167,7 +183,8 @@ def validate_actuator_params(params: ActuatorParams, model: Model | None = None)
             i = np.argwhere(bad)[0]
             raise InputError(f"actuator parameter {f!r} is not finite at {where(f, int(i[0]))}: "
                              f"{x[tuple(i)]}")
-    for f in ("coulomb", "viscous", "friction_width", "limit_stiffness", "limit_damping"):
+    for f in ("coulomb", "viscous", "friction_width", "limit_stiffness", "limit_damping",
+              "tendon_limit_stiffness", "tendon_limit_damping"):
         x = np.asarray(getattr(params, f), dtype=np.float64).reshape(-1)
         if (x < 0).any():
             i = int(np.argmax(x < 0))
@@ -184,6 +201,11 @@ def validate_actuator_params(params: ActuatorParams, model: Model | None = None)
             if limited and rng[j, 0] > rng[j, 1]:
                 raise InputError(f"joint {model.topo.joint_names[j]!r}: range lower "
                                  f"{rng[j, 0]} > upper {rng[j, 1]}")
+        rng = np.asarray(model.tendon_range, dtype=np.float64).reshape(-1, 2)
+        for t, limited in enumerate(model.topo.tendon_limited):
+            if limited and rng[t, 0] > rng[t, 1]:
+                raise InputError(f"tendon {model.topo.tendon_names[t]!r}: range lower "
+                                 f"{rng[t, 0]} > upper {rng[t, 1]}")
 
 
 # --------------------------------------------------------------------------------------
@@ -320,6 +342,63 @@ def disturbance_torques(params: ActuatorParams, t) -> jax.Array:
         2.0 * jnp.pi * params.dist_freq * t + params.dist_phase)
 
 
+def limited_tendons(model: Model) -> np.ndarray:
+    """Static ids of the limited fixed tendons."""
+    return np.asarray([t for t, on in enumerate(model.topo.tendon_limited) if on], np.int32)
+
+
+def _one_sided(lo, hi, x, v, k, d):
+    """The one-sided limit spring-damper on a coordinate ``x`` (velocity ``v``) with range
+    ``[lo, hi]``: ``(force, active)`` (module docstring)."""
+    trial_lo, trial_hi = k * (lo - x) - d * v, -k * (x - hi) - d * v
+    act_lo, act_hi = (lo - x > 0) & (trial_lo > 0), (x - hi > 0) & (trial_hi < 0)
+    force = jnp.where(act_lo, trial_lo, 0.0) + jnp.where(act_hi, trial_hi, 0.0)
+    return force, act_lo | act_hi
+
+
+def _tendon_limit_terms(model: Model, params: ActuatorParams, qpos: jax.Array,
+                        qvel: jax.Array):
+    """Per limited tendon: ``(tendon ids, force (N), active, k, d)`` of its one-sided
+    spring-damper on the tendon length (None entries without limited tendons)."""
+    ts = limited_tendons(model)
+    if ts.size == 0:
+        return ts, None, None, None, None
+    L = indexing.take(tendon.tendon_lengths(model, qpos), ts)
+    v = indexing.take(tendon.tendon_velocities(model, qvel), ts)
+    lo, hi = model.tendon_range[ts, 0], model.tendon_range[ts, 1]
+    k, d = params.tendon_limit_stiffness[ts], params.tendon_limit_damping[ts]
+    force, active = _one_sided(lo, hi, L, v, k, d)
+    return ts, force, active, k, d
+
+
+def tendon_limit_forces(model: Model, params: ActuatorParams, qpos: jax.Array,
+                        qvel: jax.Array) -> jax.Array:
+    """One-sided tendon-limit spring-damper forces (nv,), N m or N: the joint-limit law of
+    :func:`joint_limit_forces` on the length ``L`` of each limited fixed tendon against
+    ``model.tendon_range`` (N along the tendon), applied as ``Jᵀ f``
+    (:mod:`jaxsim.tendon`)."""
+    out = jnp.zeros(model.topo.nv, qvel.dtype)
+    ts, force, _, _, _ = _tendon_limit_terms(model, params, qpos, qvel)
+    if ts.size == 0:
+        return out
+    f = jnp.zeros(model.topo.ntendon, qvel.dtype).at[ts].set(force)
+    return out + tendon.tendon_jacobian(model).T @ f
+
+
+def tendon_limit_slopes(model: Model, params: ActuatorParams, qpos: jax.Array,
+                        qvel: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Local stiffness and damping (ntendon,) of :func:`tendon_limit_forces` along each
+    tendon, N/m and N s/m: the limit gains where the one-sided spring-damper pushes, else
+    0. ``Jᵀ diag(·) J`` is their part of ``(−∂qfrc/∂q, −∂qfrc/∂q̇)``."""
+    k_out = jnp.zeros(model.topo.ntendon, qvel.dtype)
+    d_out = jnp.zeros(model.topo.ntendon, qvel.dtype)
+    ts, _, active, k, d = _tendon_limit_terms(model, params, qpos, qvel)
+    if ts.size == 0:
+        return k_out, d_out
+    on = active.astype(qvel.dtype)
+    return k_out.at[ts].set(on * k), d_out.at[ts].set(on * d)
+
+
 def joint_limit_forces(model: Model, params: ActuatorParams, qpos: jax.Array,
                        qvel: jax.Array) -> jax.Array:
     """One-sided joint-limit spring-damper forces (nv,), N m or N.
@@ -342,10 +421,8 @@ def _limit_terms(model: Model, params: ActuatorParams, qpos: jax.Array, qvel: ja
     q, v = indexing.take(qpos, qa), indexing.take(qvel, da)
     lo, hi = model.jnt_range[js, 0], model.jnt_range[js, 1]
     k, d = params.limit_stiffness[js], params.limit_damping[js]
-    trial_lo, trial_hi = k * (lo - q) - d * v, -k * (q - hi) - d * v
-    act_lo, act_hi = (lo - q > 0) & (trial_lo > 0), (q - hi > 0) & (trial_hi < 0)
-    force = jnp.where(act_lo, trial_lo, 0.0) + jnp.where(act_hi, trial_hi, 0.0)
-    return da, force, act_lo | act_hi, k, d
+    force, active = _one_sided(lo, hi, q, v, k, d)
+    return da, force, active, k, d
 
 
 def joint_forces(model: Model, params: ActuatorParams, qpos: jax.Array, qvel: jax.Array,
@@ -354,8 +431,9 @@ def joint_forces(model: Model, params: ActuatorParams, qpos: jax.Array, qvel: ja
     """Generalized actuator-side forces (nv,) for the right-hand side of eq. (1),
     ``M q̈ + c + g = qfrc + passive + Jᵀ F``, in MuJoCo's qvel layout (N m / N):
 
-    ``qfrc = gear ⊙ clip(ctrl) (scattered to the dofs) − τ_fric(q̇) − τ_dis(t)
-    − disturbance + τ_limit(q, q̇)``.
+    ``qfrc = mᵀ (gear ⊙ clip(ctrl)) − τ_fric(q̇) − τ_dis(t) − disturbance + τ_limit(q, q̇)``
+    with the joint and tendon limits (:func:`joint_limit_forces`,
+    :func:`tendon_limit_forces`) in ``τ_limit``.
 
     ``ctrl`` (nu,): motor commands in actuator order (None: zero); ``t`` (s): time for the
     disturbance profile; ``disturbance`` (nv,): an optional extra disturbance torque (any
@@ -364,6 +442,7 @@ def joint_forces(model: Model, params: ActuatorParams, qpos: jax.Array, qvel: ja
     armature. See the module docstring for the sign conventions."""
     qfrc = -friction_forces(params, qvel) - disturbance_torques(params, t)
     qfrc = qfrc + joint_limit_forces(model, params, qpos, qvel)
+    qfrc = qfrc + tendon_limit_forces(model, params, qpos, qvel)
     if ctrl is not None:
         qfrc = qfrc + actuator_generalized_forces(model, params, ctrl)
     if disturbance is not None:
@@ -446,12 +525,46 @@ def joint_stable_timestep(model: Model, params: ActuatorParams, inertia: jax.Arr
     if js.size:
         k = k.at[da].set(params.limit_stiffness[js])
         b = b.at[da].add(params.limit_damping[js])
+    return _euler_stable_timestep(k, b, inertia)
+
+
+def _euler_stable_timestep(k, b, inertia):
+    """Semi-implicit Euler's stable step (s) of ``I ẍ = −k x − b ẋ``, the minimum over the
+    entries (module functions' docstrings); +inf for none."""
     alpha, beta = k / inertia, b / inertia
     safe_a = jnp.where(alpha > 0, alpha, 1.0)
     dt_spring = (-beta + jnp.sqrt(beta ** 2 + 4.0 * alpha)) / safe_a
     dt_damper = 2.0 / jnp.where(beta > 0, beta, 1.0)
     dt = jnp.where(alpha > 0, dt_spring, jnp.where(beta > 0, dt_damper, jnp.inf))
-    return jnp.min(dt) if topo.nv else jnp.asarray(jnp.inf, dtype)
+    return jnp.min(dt) if dt.size else jnp.asarray(jnp.inf, inertia.dtype)
+
+
+def effective_tendon_inertia(model: Model, kin: Kinematics) -> jax.Array:
+    """Effective inertia (ntendon,) along each tendon with every dof free:
+    ``1 / (J M⁻¹ Jᵀ)_tt`` (kg, for a tendon length in m), the mass its force accelerates."""
+    from jaxsim.dynamics import mass_matrix
+
+    M = mass_matrix(model, kin)
+    J = tendon.tendon_jacobian(model).astype(M.dtype)
+    MinvJt = jax.scipy.linalg.cho_solve((jnp.linalg.cholesky(M), True), J.T)
+    return 1.0 / jnp.sum(J * MinvJt.T, axis=-1)
+
+
+def tendon_stable_timestep(model: Model, params: ActuatorParams, inertia: jax.Array
+                           ) -> jax.Array:
+    """Largest stable semi-implicit-Euler step (s) of the tendon spring-dampers, the bound
+    of :func:`joint_stable_timestep` per tendon with ``k = tendon_stiffness`` (plus
+    ``tendon_limit_stiffness`` on a limited tendon: both may pull at once),
+    ``b = tendon_damping`` (plus ``tendon_limit_damping``) and ``I`` the tendon's
+    ``inertia`` (ntendon,) (:func:`effective_tendon_inertia`). +inf without tendons."""
+    inertia = jnp.asarray(inertia)
+    k = jnp.asarray(model.tendon_stiffness, inertia.dtype)
+    b = jnp.asarray(model.tendon_damping, inertia.dtype)
+    ts = limited_tendons(model)
+    if ts.size:
+        k = k.at[ts].add(params.tendon_limit_stiffness[ts])
+        b = b.at[ts].add(params.tendon_limit_damping[ts])
+    return _euler_stable_timestep(k, b, inertia)
 
 
 # --------------------------------------------------------------------------------------

@@ -265,8 +265,8 @@ def force_slopes(model: Model, scene: Scene, state: State, kin, cout) -> ForceSl
     Contacts give ``Σ J_iᵀ K_i J_i`` and ``Σ J_iᵀ D_i J_i``
     (:func:`jaxsim.contact.contact_impedance`; geometric terms of the Jacobians' own
     change are left out), tendons ``Tᵀ diag(k) T`` and ``Tᵀ diag(b) T`` (their springs
-    where stretched outside the dead band, :func:`jaxsim.tendon.dead_band_slopes`, and
-    dampers), joints their springs, ``dof_damping``, friction slopes and active
+    where stretched outside the dead band, :func:`jaxsim.tendon.dead_band_slopes`, their
+    dampers and active limit spring-dampers), joints their springs, ``dof_damping``, friction slopes and active
     joint-limit spring-dampers on the diagonal."""
     topo = model.topo
     dtype = state.qvel.dtype
@@ -277,9 +277,13 @@ def force_slopes(model: Model, scene: Scene, state: State, kin, cout) -> ForceSl
         k_diag, b_diag = k_diag + ka, b_diag + ba
     tendons = {}
     if topo.ntendon:
+        k_ten = tendon.dead_band_slopes(model, state.qpos).astype(dtype)
+        b_ten = model.tendon_damping.astype(dtype)
+        if scene.actuator is not None:
+            kl, bl = actuator.tendon_limit_slopes(model, scene.actuator, state.qpos, state.qvel)
+            k_ten, b_ten = k_ten + kl, b_ten + bl
         tendons = {"tendon_jacobian": tendon.tendon_jacobian(model).astype(dtype),
-                   "tendon_stiffness": tendon.dead_band_slopes(model, state.qpos),
-                   "tendon_damping": model.tendon_damping.astype(dtype)}
+                   "tendon_stiffness": k_ten, "tendon_damping": b_ten}
     if cout is None:
         return ForceSlopes(k_diag, b_diag, **tendons)
     # materialised once: every entry of the (nv, nv) contact sums reads all of it

@@ -115,8 +115,8 @@ def load_mjmodel(source: str, fixed_base: bool = False, *, package_dirs=(),
 
     Raises:
       ModelError: missing or unreadable file, malformed XML, a model MuJoCo refuses to compile,
-        or an element jaxsim does not model (spatial tendons, fixed tendons with limits,
-        friction, armature, nonlinear or plastic springs or an actuator force range,
+        or an element jaxsim does not model (spatial tendons, fixed tendons with friction,
+        armature, nonlinear or plastic springs or an actuator force range,
         equality constraints, flexes, mocap bodies, actuators other than plain joint or
         tendon motor/position/general ones, gravity compensation, plugins, fluid forces).
         The message names the file and the element.
@@ -437,7 +437,6 @@ def _enum_name(enum, value: int) -> str:
 
 
 _UNSUPPORTED_TENDON_PROPERTIES = {
-    "limited": lambda m, i: bool(m.tendon_limited[i]),
     "frictionloss": lambda m, i: m.tendon_frictionloss[i] != 0,
     "armature": lambda m, i: m.tendon_armature[i] != 0,
     "nonlinear stiffness": lambda m, i: np.any(m.tendon_stiffnesspoly[i] != 0),
@@ -464,7 +463,7 @@ def _unsupported(mjm: mujoco.MjModel, kind: str = "mjcf") -> list[str]:
         for what, present in _UNSUPPORTED_TENDON_PROPERTIES.items():
             if present(mjm, i):
                 found.append(f"{tendon} ({what}): fixed tendons are supported with stiffness, "
-                             "damping and springlength only")
+                             "damping, springlength and limits only")
     for i in range(mjm.neq):
         joints = int(mjm.eq_type[i]) == mujoco.mjtEq.mjEQ_JOINT
         if joints and kind == "urdf":

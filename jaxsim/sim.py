@@ -26,7 +26,8 @@ PARAM_SECTIONS = {
     "contact": ("stiffness", "damping", "mu_static", "mu_dynamic", "mode", "smoothing",
                 "slip_smoothing"),
     "actuator": ("coulomb", "viscous", "friction_width", "torque_limit", "limit_stiffness",
-                 "limit_damping", "dist_const", "dist_amp", "dist_freq", "dist_phase"),
+                 "limit_damping", "tendon_limit_stiffness", "tendon_limit_damping",
+                 "dist_const", "dist_amp", "dist_freq", "dist_phase"),
     "controller": None,  # free-form: the walking controller's gains by name
     "model": None,  # model parameters by name (MODEL_PARAMS, ":JOINT" / "mass:BODY" forms)
 }
@@ -296,7 +297,8 @@ def stable_timestep(model: Model, scene: Scene, qpos, integrator: str = "euler")
     """Largest stable step (s) of an explicit ``integrator`` at configuration ``qpos``: the
     smaller of :func:`contact_stable_timestep` and, with actuator parameters, the joints'
     (:func:`jaxsim.actuator.joint_stable_timestep`: joint-limit springs, joint damping,
-    viscous and smooth Coulomb friction, each dof with its effective inertia; Euler's
+    viscous and smooth Coulomb friction, each dof with its effective inertia; tendon
+    springs, dampers and limits along each tendon; Euler's
     bound, conservative for RK4). ``"implicit"``: +inf (it takes these springs and dampers
     at the end of the step). These are the bounds of the linear (two-sided) springs: a
     one-sided spring (a joint limit, a contact) run at more than about half of its bound
@@ -309,12 +311,17 @@ def stable_timestep(model: Model, scene: Scene, qpos, integrator: str = "euler")
 
 def joint_stable_timestep(model: Model, scene: Scene, qpos) -> float:
     """Semi-implicit Euler's stable step (s) of the joint-space spring-dampers of
-    ``scene.actuator`` at ``qpos`` (+inf without actuator parameters)."""
+    ``scene.actuator`` at ``qpos``, and of the tendon springs, dampers and limits
+    (:func:`jaxsim.actuator.tendon_stable_timestep`) (+inf without actuator parameters)."""
     if scene.actuator is None or not model.topo.nv:
         return float("inf")
     kin = kinematics.forward_kinematics(model, jnp.asarray(qpos, model.body_pos.dtype))
     inertia = actuator.effective_joint_inertia(model, kin)
-    return float(actuator.joint_stable_timestep(model, scene.actuator, inertia))
+    dt = float(actuator.joint_stable_timestep(model, scene.actuator, inertia))
+    if model.topo.ntendon:
+        along = actuator.effective_tendon_inertia(model, kin)
+        dt = min(dt, float(actuator.tendon_stable_timestep(model, scene.actuator, along)))
+    return dt
 
 
 def contact_stable_timestep(model: Model, scene: Scene, qpos,
@@ -527,7 +534,8 @@ def blowup_check(model: Model, logs: dict, health: Health, steps_per_save: int,
 def _spring_energy(model: Model, qpos: np.ndarray, actuator_params=None) -> np.ndarray:
     """Energy (J) per saved state of the hinge and slide joint springs, ½ k (q − q_spring)²,
     of the tendon springs (:func:`jaxsim.tendon.spring_energy`), and with
-    ``actuator_params`` of the joint-limit springs, ½ k_limit (past the limit)²."""
+    ``actuator_params`` of the joint- and tendon-limit springs, ½ k_limit (past the
+    limit)²."""
     topo = model.topo
     k = np.asarray(model.jnt_stiffness, float)
     spring = np.asarray(model.qpos_spring, float)
@@ -543,6 +551,13 @@ def _spring_energy(model: Model, qpos: np.ndarray, actuator_params=None) -> np.n
             q = qpos[..., topo.joint_qadr[j]]
             past = np.maximum(rng[j, 0] - q, 0.0) + np.maximum(q - rng[j, 1], 0.0)
             total = total + 0.5 * k_lim[j] * past ** 2
+        ts = actuator.limited_tendons(model)
+        if ts.size:
+            L = np.asarray(tendon.tendon_lengths(model, qpos), float)[..., ts]
+            rng = np.asarray(model.tendon_range, float)[ts]
+            past = np.maximum(rng[:, 0] - L, 0.0) + np.maximum(L - rng[:, 1], 0.0)
+            k_ten = np.asarray(actuator_params.tendon_limit_stiffness, float)[ts]
+            total = total + np.sum(0.5 * k_ten * past ** 2, axis=-1)
     return total
 
 

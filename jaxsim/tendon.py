@@ -66,10 +66,12 @@ def tendon_jacobian(model: Model) -> jax.Array:
 
 
 def tendon_lengths(model: Model, qpos: jax.Array) -> jax.Array:
-    """Tendon lengths ``L = Σ_j c_j qpos_j`` (ntendon,), m; MuJoCo's ``ten_length``."""
+    """Tendon lengths ``L = Σ_j c_j qpos_j`` (..., ntendon), m, of ``qpos`` (..., nq) (any
+    leading batch axes); MuJoCo's ``ten_length``."""
     rows, qadr, _ = _terms(model)
-    L = jnp.zeros(model.topo.ntendon, qpos.dtype)
-    return L if rows.size == 0 else L.at[rows].add(model.tendon_coef * qpos[qadr])
+    qpos = jnp.asarray(qpos)
+    L = jnp.zeros(qpos.shape[:-1] + (model.topo.ntendon,), qpos.dtype)
+    return L if rows.size == 0 else L.at[..., rows].add(model.tendon_coef * qpos[..., qadr])
 
 
 def tendon_velocities(model: Model, qvel: jax.Array) -> jax.Array:
@@ -117,12 +119,7 @@ def dead_band_slopes(model: Model, qpos: jax.Array) -> jax.Array:
 def spring_energy(model: Model, qpos) -> np.ndarray:
     """Energy (J) stored in the tendon springs at ``qpos`` (..., nq) (numpy, any leading
     batch axes): ``Σ ½ k (L − clip(L, lo, hi))²``."""
-    qpos = np.asarray(qpos, float)
-    rows, qadr, _ = _terms(model)
-    coef = np.asarray(model.tendon_coef, float)
-    L = np.zeros(qpos.shape[:-1] + (model.topo.ntendon,))
-    for i, (t, a) in enumerate(zip(rows, qadr)):
-        L[..., t] += coef[i] * qpos[..., a]
+    L = np.asarray(tendon_lengths(model, qpos), float)
     band = np.asarray(model.tendon_lengthspring, float)
     stretch = L - np.clip(L, band[:, 0], band[:, 1])
     return np.sum(0.5 * np.asarray(model.tendon_stiffness, float) * stretch ** 2, axis=-1)

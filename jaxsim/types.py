@@ -504,7 +504,7 @@ class SurfaceHit(PyTreeNode):
 
 ACTUATOR_FIELDS = (
     "coulomb", "viscous", "friction_width", "torque_limit",
-    "limit_stiffness", "limit_damping",
+    "limit_stiffness", "limit_damping", "tendon_limit_stiffness", "tendon_limit_damping",
     "dist_const", "dist_amp", "dist_freq", "dist_phase",
 )
 """The fields of :class:`ActuatorParams`, in order (the names a parameter file may set)."""
@@ -526,6 +526,9 @@ class ActuatorParams(PyTreeNode):
       limit_stiffness: (njnt,) joint-limit spring, N m/rad or N/m, ≥ 0 (limited hinge and
         slide joints only).
       limit_damping: (njnt,) joint-limit damper, N m s/rad or N s/m, ≥ 0.
+      tendon_limit_stiffness: (ntendon,) tendon-limit spring, N/m, ≥ 0 (limited fixed
+        tendons only).
+      tendon_limit_damping: (ntendon,) tendon-limit damper, N s/m, ≥ 0.
       dist_const: (nv,) constant disturbance torque τ_dis, N m (enters with a minus sign).
       dist_amp: (nv,) amplitude of the sinusoidal part of τ_dis, N m.
       dist_freq: (nv,) its frequency, Hz.
@@ -538,6 +541,8 @@ class ActuatorParams(PyTreeNode):
     torque_limit: jax.Array
     limit_stiffness: jax.Array
     limit_damping: jax.Array
+    tendon_limit_stiffness: jax.Array
+    tendon_limit_damping: jax.Array
     dist_const: jax.Array
     dist_amp: jax.Array
     dist_freq: jax.Array

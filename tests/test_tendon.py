@@ -11,7 +11,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from jaxsim import actuator, check, dynamics, integrate, kinematics, tendon
+from jaxsim import actuator, check, dynamics, integrate, kinematics, sim, tendon
 from jaxsim.integrate import Scene, initial_state, rollout
 from jaxsim.load import ModelError, load_mjmodel_from_xml_string
 from jaxsim.model import from_mjmodel
@@ -42,7 +42,7 @@ XML = """
     </body>
   </worldbody>
   <tendon>
-    <fixed name="band" stiffness="{k}" damping="1.5" springlength="0.1 0.4">
+    <fixed name="band" stiffness="{k}" damping="1.5" springlength="0.1 0.4" {limits}>
       <joint joint="j0" coef="1"/>
       <joint joint="j1" coef="-0.5"/>
       <joint joint="j2" coef="2"/>
@@ -60,8 +60,8 @@ XML = """
 """
 
 
-def tendon_xml(stiffness=40.0) -> str:
-    return XML.replace("{k}", repr(float(stiffness)))
+def tendon_xml(stiffness=40.0, limits="") -> str:
+    return XML.replace("{k}", repr(float(stiffness))).replace("{limits}", limits)
 
 
 @pytest.fixture(scope="module")
@@ -192,6 +192,83 @@ def test_implicit_step_is_stable_with_a_stiff_tendon():
     assert lo - 1e-3 < L < hi + 1e-3
 
 
+def test_stable_timestep_bounds_the_stiff_tendon():
+    """``sim.stable_timestep`` counts the tendon spring along the tendon: the bound is
+    below the 5 ms that diverges, and Euler at less than half of it (the dead band makes the
+    spring one-sided: see ``sim.stable_timestep``) stays bounded."""
+    stiff = load_mjmodel_from_xml_string(tendon_xml(1e6))
+    model = from_mjmodel(stiff.mjmodel, stiff.source)
+    scene = Scene(actuator=actuator.actuator_params_from_model(model))
+    q0 = np.asarray([0.6, -0.3, 0.2, 0.4])
+    bound = sim.stable_timestep(model, scene, q0)
+    assert bound < 0.005
+    kin = kinematics.forward_kinematics(model, jnp.asarray(q0))
+    along = actuator.effective_tendon_inertia(model, kin)[0]
+    omega = np.sqrt(1e6 / along)
+    assert bound <= 2.0 / omega  # the undamped spring's bound
+    _, health = _final_state(model, "euler", 0.4 * bound, 200)
+    assert not bool(health.diverged)
+
+
+@pytest.fixture(scope="module")
+def limited():
+    """The model with tendon ``band`` limited to [-0.2, 0.5] and its actuator parameters
+    (no friction)."""
+    loaded = load_mjmodel_from_xml_string(tendon_xml(limits='limited="true" range="-0.2 0.5"'))
+    model = from_mjmodel(loaded.mjmodel, loaded.source)
+    params = actuator.actuator_params_from_model(model, coulomb=0.0,
+                                                 tendon_limit_stiffness=[500.0, 0.0],
+                                                 tendon_limit_damping=[7.0, 0.0])
+    return model, params
+
+
+def test_tendon_limit_is_a_one_sided_spring_damper(limited):
+    """Below the range the limit pushes the length up, above it down, inside it nothing;
+    the damper never pulls the tendon further out; it acts as ``Jᵀ f``."""
+    model, params = limited
+    J = np.asarray(tendon.tendon_jacobian(model))
+    lo, hi = np.asarray(model.tendon_range[0])
+    force = jax.jit(lambda q, v: actuator.tendon_limit_forces(model, params, q, v))
+    rng = np.random.default_rng(3)
+    cases = set()
+    for _ in range(30):
+        q, v = rng.uniform(-0.8, 0.8, 4), rng.normal(size=4)
+        L, Ld = J[0] @ q, J[0] @ v
+        f = 0.0
+        if L < lo:
+            f = max(0.0, 500.0 * (lo - L) - 7.0 * Ld)
+        elif L > hi:
+            f = min(0.0, -500.0 * (L - hi) - 7.0 * Ld)
+        cases.add((L < lo, L > hi, f != 0.0))
+        np.testing.assert_allclose(force(q, v), J[0] * f, atol=1e-12)
+    assert {(True, False, True), (False, True, True), (False, False, False)} <= cases
+
+
+def test_limit_slopes_and_implicit_step(limited):
+    """Past the limit, ``force_slopes`` holds ``−∂qfrc/∂q`` and ``−∂qfrc/∂q̇`` of all the
+    applied forces (tendon springs, dampers and limit); the implicit step pushes a tendon
+    started past its limit back into the range."""
+    model, params = limited
+    scene = Scene(actuator=params)
+    qpos = jnp.asarray([0.9, -0.4, 0.2, 0.3])  # band length 1.5 > 0.5
+    qvel = jnp.asarray([-0.1, 0.2, 0.1, 0.4])
+    ctrl = jnp.zeros(model.topo.nu)
+
+    def qfrc(q, v):
+        st = initial_state(model, scene, q, v)
+        kin = kinematics.forward_kinematics(model, q)
+        return integrate.applied_forces(model, scene, st, ctrl, kin)[0]
+
+    st = initial_state(model, scene, qpos, qvel)
+    slopes = integrate.force_slopes(model, scene, st, None, None)
+    np.testing.assert_allclose(slopes.stiffness(), -jax.jacfwd(qfrc, 0)(qpos, qvel), atol=1e-10)
+    np.testing.assert_allclose(slopes.damping(), -jax.jacfwd(qfrc, 1)(qpos, qvel), atol=1e-10)
+    final, _, health, _ = rollout(model, scene, st, 400, dt=0.005, integrator="implicit",
+                                  save_every=400)
+    assert not bool(health.diverged)
+    assert float(tendon.tendon_lengths(model, final.qpos)[0]) < 0.5 + 0.05
+
+
 def test_rollout_gradient_wrt_tendon_gains_matches_finite_differences(model):
     """d/dk and d/db of a rollout loss (100 Euler steps) by reverse mode and by central
     differences."""
@@ -227,7 +304,6 @@ def test_check_passes_with_tendon_quantities(loaded):
 
 
 @pytest.mark.parametrize("attrs, what", [
-    ('limited="true" range="0 1"', "(limited)"),
     ('frictionloss="0.1"', "(frictionloss)"),
     ('armature="0.1"', "(armature)"),
     ('stiffness="1 2"', "(nonlinear stiffness)"),
