@@ -22,7 +22,7 @@ slides; rad/s or m/s for velocities):
     qfrc = mᵀ (gear ⊙ clip(ctrl, lo, hi))                # motors: onto dofs, or tendons
            − (coulomb ⊙ φ(q̇ / width) + viscous ⊙ q̇)      # friction, opposes q̇
            − τ_dis(t)                                     # disturbance, as in the motor eq.
-           + τ_limit(q, q̇)                                # joint-limit spring-damper
+           + τ_limit(q, q̇)                                # joint/tendon-limit spring-damper
 
 with ``m`` the actuators' moment arms (:func:`actuator_moments`: a joint actuator's dof, a
 tendon actuator's tendon Jacobian row, :mod:`jaxsim.tendon`), where ``φ = tanh`` when
@@ -120,8 +120,8 @@ def actuator_params_from_model(model: Model, **overrides) -> ActuatorParams:
     ``limit_damping = 10`` N m s/rad per joint (stable with semi-implicit Euler down to an
     effective joint inertia of ~0.01 kg m² at dt = 1 ms; see :func:`limit_gains_from_timeconst`
     for gains scaled to each joint's inertia) and the same numbers (N/m, N s/m) per tendon
-    in ``tendon_limit_stiffness``/``tendon_limit_damping``; no disturbance. Leaves take the dtype of
-    ``model.dof_damping``."""
+    in ``tendon_limit_stiffness``/``tendon_limit_damping``; no disturbance. Leaves take the
+    dtype of ``model.dof_damping``."""
     topo = model.topo
     dt = jnp.asarray(model.dof_damping).dtype
     nv, nu, nj = topo.nv, topo.nu, topo.njnt
@@ -226,8 +226,8 @@ def set_rotor_inertia(model: Model, rotor_inertia, gear_ratio=None, *, add: bool
     (nu,) defaults to ``model.actuator_gear``. The value ``J_m N²`` replaces the armature of
     each actuated dof (``add=True``: is added to it; several actuators on one dof add up).
     Unactuated dofs keep theirs; a model with tendon actuators is refused (``InputError``).
-    Use the returned model everywhere (mass matrix, dynamics):
-    the armature is how the motor equation's ``J_m q̈_m`` enters eq. (1)."""
+    Use the returned model everywhere (mass matrix, dynamics): the armature is how the
+    motor equation's ``J_m q̈_m`` enters eq. (1)."""
     topo = model.topo
     ta, tendons = _tendon_actuators(model)
     if ta.size:
@@ -530,7 +530,8 @@ def joint_stable_timestep(model: Model, params: ActuatorParams, inertia: jax.Arr
 
 def _euler_stable_timestep(k, b, inertia):
     """Semi-implicit Euler's stable step (s) of ``I ẍ = −k x − b ẋ``, the minimum over the
-    entries (module functions' docstrings); +inf for none."""
+    entries of ``(−β + √(β² + 4α)) / α`` (``2/β`` where ``k = 0``), ``α = k/I``,
+    ``β = b/I``; +inf where nothing bounds it."""
     alpha, beta = k / inertia, b / inertia
     safe_a = jnp.where(alpha > 0, alpha, 1.0)
     dt_spring = (-beta + jnp.sqrt(beta ** 2 + 4.0 * alpha)) / safe_a

@@ -102,6 +102,7 @@ def cmd_info(args) -> int:
         "nu": topo.nu,
         "bodies": topo.nbody - 1,
         "joints": topo.njnt,
+        "tendons": topo.ntendon,
         "floating_base": topo.floating_base,
         "total_mass_kg": float(model.body_mass.sum()),
         "timestep_s": float(model.timestep),

@@ -13,10 +13,11 @@ between (zero-order hold, as on a real robot). Integrators:
   ``Euler`` with ``eulerdamp`` disabled is the same scheme.
 * ``"implicit"``: linearly implicit Euler (:func:`implicit_velocity_step`): the
   velocity update solves with ``M + h B + h² K``, the stiffness ``K`` and damping ``B`` of
-  the contact, joint-limit, friction, joint and tendon spring-dampers, then positions
-  advance with the new velocity as in ``"euler"``. One factorisation per step, as ``"euler"``; stable for
-  the stiff contact springs at steps (e.g. 5 ms) where explicit schemes diverge; first
-  order, numerically damping oscillations whose period is not much longer than ``h``.
+  the contact, joint-limit, tendon-limit, friction, joint and tendon spring-dampers, then
+  positions advance with the new velocity as in ``"euler"``. One factorisation per step,
+  as ``"euler"``; stable for the stiff contact springs at steps (e.g. 5 ms) where explicit
+  schemes diverge; first order, numerically damping oscillations whose period is not much
+  longer than ``h``.
 * ``"rk4"``: classic Runge-Kutta 4 on ``(q, q̇)`` with positions advanced in the embedding
   (quaternion rate ``½ q ⊗ ω``, renormalised after each stage), fourth order also in the
   rotations — energy and momentum drift fall 16x per halving of dt.
@@ -266,8 +267,8 @@ def force_slopes(model: Model, scene: Scene, state: State, kin, cout) -> ForceSl
     (:func:`jaxsim.contact.contact_impedance`; geometric terms of the Jacobians' own
     change are left out), tendons ``Tᵀ diag(k) T`` and ``Tᵀ diag(b) T`` (their springs
     where stretched outside the dead band, :func:`jaxsim.tendon.dead_band_slopes`, their
-    dampers and active limit spring-dampers), joints their springs, ``dof_damping``, friction slopes and active
-    joint-limit spring-dampers on the diagonal."""
+    dampers and active limit spring-dampers), joints their springs, ``dof_damping``,
+    friction slopes and active joint-limit spring-dampers on the diagonal."""
     topo = model.topo
     dtype = state.qvel.dtype
     k_diag = model.jnt_stiffness[np.asarray(topo.dof_joint, dtype=int)].astype(dtype)
@@ -299,12 +300,11 @@ def implicit_velocity_step(model: Model, scene: Scene, state: State, ctrl: jax.A
 
     Solves ``(M + h B + h² K) Δq̇ = h (f − c − g − h K q̇)``, the first-order expansion of
     ``M Δq̇ = h f(q + h q̇⁺, q̇⁺)`` with ``K``, ``B`` from :func:`force_slopes`: the stiff
-    spring-dampers (contacts, joint limits, friction, joint and tendon springs and
-    dampers) act at the
-    end of the step, which keeps a linear spring-damper stable at any ``h``; the fixed
-    points (rest under load) are those of the explicit law. Returns ``(Δq̇ (nv,),
-    new contact state, StepInfo)``; ``StepInfo.contact.force`` is the linearised force
-    the step applied, ``F_i − K_i (h J_i q̇⁺) − D_i J_i Δq̇``."""
+    spring-dampers (contacts, joint and tendon limits, friction, joint and tendon springs
+    and dampers) act at the end of the step, which keeps a linear spring-damper stable at
+    any ``h``; the fixed points (rest under load) are those of the explicit law. Returns
+    ``(Δq̇ (nv,), new contact state, StepInfo)``; ``StepInfo.contact.force`` is the
+    linearised force the step applied, ``F_i − K_i (h J_i q̇⁺) − D_i J_i Δq̇``."""
     kin = kinematics.forward_kinematics(model, state.qpos)
     qfrc, ext, cstate, cout = applied_forces(model, scene, state, ctrl, kin)
     slopes = force_slopes(model, scene, state, kin, cout)

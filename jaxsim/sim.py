@@ -478,7 +478,7 @@ DIVERGED_REASONS = ("", "nonfinite", "energy_growth", "velocity_bound")
 ENERGY_GROWTH = (0.02, 0.01)
 """``(fraction, J)``: a passive system (no controller, no shoves, no disturbance torques)
 cannot gain energy; an explicit step beyond its stable bound makes the energy (kinetic +
-gravitational + joint, tendon and joint-limit springs) grow without bound. A run counts as
+gravitational + joint, tendon and limit springs) grow without bound. A run counts as
 growing when its energy above the run's minimum exceeds twice its largest value over the
 first tenth of the run plus ``fraction · M g · 1 m + J`` (M the total mass): a stable
 semi-implicit Euler run, whose energy oscillates within a fixed envelope (wide near the
@@ -504,7 +504,7 @@ def blowup_check(model: Model, logs: dict, health: Health, steps_per_save: int,
     physics steps, time after any batch axis. Returns the updated :class:`Health`
     (``first_bad_step``: the physics step of the first saved state past the bound) and the
     reasons, shaped like ``health.diverged``. The energy counts the joint and tendon springs
-    and, with ``actuator_params``, the joint-limit springs."""
+    and, with ``actuator_params``, the joint- and tendon-limit springs."""
     diverged = np.asarray(health.diverged)
     first = np.asarray(health.first_bad_step).copy()
     reasons = np.where(diverged, "nonfinite", "").astype(object)

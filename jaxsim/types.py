@@ -248,9 +248,9 @@ class Model(PyTreeNode):
     An actuator on a tendon (``Topology.actuator_tendon``) pulls with ``gear · force``
     along it. Fixed tendons (:mod:`jaxsim.tendon`): ``tendon_coef`` holds each tendon's
     joint coefficients, tendon after tendon in ``Topology.tendon_joint`` order (length
-    ``L = Σ coef q``, "m"); ``tendon_stiffness`` (N/m) and ``tendon_damping`` (N s/m) act
-    outside the dead band ``tendon_lengthspring`` (ntendon, 2) m; ``tendon_range``
-    (ntendon, 2) m bounds the length of a limited tendon.
+    ``L = Σ coef q``, "m"); ``tendon_stiffness`` (N/m) pulls outside the dead band
+    ``tendon_lengthspring`` (ntendon, 2) m, ``tendon_damping`` (N s/m) damps ``L̇``
+    everywhere; ``tendon_range`` (ntendon, 2) m bounds the length of a limited tendon.
     """
 
     topo: Topology = static_field()
