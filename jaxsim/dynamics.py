@@ -214,7 +214,16 @@ def forward_dynamics(model: Model, kin: Kinematics, qvel: jax.Array, qfrc: jax.A
     ``∂FD = −M⁻¹ ∂ID``, e.g. Carpentier and Mansard 2018). Exact; it avoids
     differentiating the nv² entries of ``M`` and its factorisation. The second solve
     reuses the primal's Cholesky factor (:func:`jaxsim.spd.factor_solve`), named
-    :data:`FACTOR_NAME` with ``q̈`` as :data:`QACC_NAME` for checkpoint policies."""
+    :data:`FACTOR_NAME` with ``q̈`` as :data:`QACC_NAME` for checkpoint policies.
+
+    ``method="tree"`` reads only M's tree pattern: a factored shift with a tendon part
+    (``tendon_jacobian``) on a model whose tendons couple dofs of different branches
+    (:func:`jaxsim.tendon.couples_branches`) is refused (``InputError``)."""
+    if (method == "tree" and getattr(inertia_shift, "tendon_jacobian", None) is not None
+            and tendon.couples_branches(model)):
+        raise InputError("method 'tree' cannot solve with this model's tendon slopes: a "
+                         "tendon couples dofs of different branches, outside M's tree "
+                         "pattern; use a dense method")
     return _forward_dynamics(method, model, kin, qvel, qfrc, external_forces, inertia_shift)
 
 

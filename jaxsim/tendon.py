@@ -32,6 +32,7 @@ import numpy as np
 from jaxsim.types import Model
 
 __all__ = [
+    "couples_branches",
     "dead_band_slopes",
     "passive_forces",
     "spring_energy",
@@ -114,6 +115,18 @@ def dead_band_slopes(model: Model, qpos: jax.Array) -> jax.Array:
     tendons' part of ``−∂qfrc/∂q``."""
     outside = _stretch(model, tendon_lengths(model, qpos)) != 0
     return jnp.where(outside, model.tendon_stiffness, 0.0)
+
+
+def couples_branches(model: Model) -> bool:
+    """Whether a tendon spans two dofs neither of which is an ancestor of the other (its
+    ``Jᵀ k J`` then has entries outside the tree pattern of the mass matrix)."""
+    anc = np.asarray(model.topo.dof_ancestor_mask, dtype=bool)
+    rows, _, dadr = _terms(model)
+    for t in range(model.topo.ntendon):
+        dofs = dadr[rows == t]
+        if not np.all((anc | anc.T)[np.ix_(dofs, dofs)]):
+            return True
+    return False
 
 
 def spring_energy(model: Model, qpos) -> np.ndarray:

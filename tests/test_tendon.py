@@ -1,6 +1,7 @@
 """Fixed tendons (:mod:`jaxsim.tendon`) against MuJoCo C: lengths, Jacobians, passive and
-actuator forces, accelerations, a passive rollout, the implicit step with a stiff tendon,
-gradients, ``jaxsim check`` and what the loader still refuses (float64)."""
+actuator forces, accelerations, a passive rollout; the implicit step and the stable step
+with a stiff tendon; tendon limits (one-sided spring-dampers); gradients; ``jaxsim check``
+and what the loader still refuses (float64)."""
 
 import copy
 import re
@@ -13,6 +14,7 @@ import pytest
 
 from jaxsim import actuator, check, dynamics, integrate, kinematics, sim, tendon
 from jaxsim.integrate import Scene, initial_state, rollout
+from jaxsim.errors import InputError
 from jaxsim.load import ModelError, load_mjmodel_from_xml_string
 from jaxsim.model import from_mjmodel
 
@@ -316,3 +318,17 @@ def test_refused_fixed_tendon_properties_are_named(attrs, what):
            "</tendon></mujoco>")
     with pytest.raises(ModelError, match=re.escape(f"<tendon><fixed> 't' {what}")):
         load_mjmodel_from_xml_string(xml)
+
+
+def test_tree_solve_refuses_a_tendon_across_branches(model):
+    """Tendon ``cross`` couples the two branches: the tree-pattern solve cannot take its
+    slopes, the dense one can."""
+    assert tendon.couples_branches(model)
+    scene = Scene()
+    st = initial_state(model, scene, jnp.zeros(4))
+    kin = kinematics.forward_kinematics(model, st.qpos)
+    shift = integrate.force_slopes(model, scene, st, kin, None).inertia_shift(0.01)
+    z = jnp.zeros(4)
+    with pytest.raises(InputError, match="tree"):
+        dynamics.forward_dynamics(model, kin, z, z, method="tree", inertia_shift=shift)
+    dynamics.forward_dynamics(model, kin, z, z, method="cholesky", inertia_shift=shift)
