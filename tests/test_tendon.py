@@ -148,12 +148,11 @@ def test_force_slopes_are_the_force_derivatives(model):
     forces; inside the dead band the band tendon's spring drops out."""
     scene = Scene()
     qvel = jnp.asarray([0.3, -0.2, 0.1, 0.4])
+    slopes_of = jax.jit(jax.jacfwd(lambda q, v: dynamics.passive_forces(model, q, v), (0, 1)))
     for qpos in (jnp.asarray([0.9, -0.4, 0.2, 0.3]), jnp.asarray([0.2, 0.0, 0.05, 0.0])):
         state = initial_state(model, scene, qpos, qvel)
-        kin = kinematics.forward_kinematics(model, qpos)
-        slopes = integrate.force_slopes(model, scene, state, kin, None)
-        K = -jax.jacfwd(lambda q: dynamics.passive_forces(model, q, qvel))(qpos)
-        B = -jax.jacfwd(lambda v: dynamics.passive_forces(model, qpos, v))(qvel)
+        slopes = integrate.force_slopes(model, scene, state, None, None)
+        K, B = (-x for x in slopes_of(qpos, qvel))
         np.testing.assert_allclose(slopes.stiffness(), K, atol=1e-12)
         np.testing.assert_allclose(slopes.damping(), B, atol=1e-12)
         h = 0.01
@@ -174,8 +173,8 @@ def _final_state(model, integrator, dt, n):
     scene = Scene()
     q0 = jnp.asarray([0.6, -0.3, 0.2, 0.4])
     st = initial_state(model, scene, q0)
-    final, _, health, _ = rollout(model, scene, st, n, dt=dt, integrator=integrator,
-                                  save_every=n)
+    final, _, health, _ = jax.jit(lambda s: rollout(model, scene, s, n, dt=dt,
+                                                    integrator=integrator, save_every=n))(st)
     return final, health
 
 
@@ -262,11 +261,12 @@ def test_limit_slopes_and_implicit_step(limited):
         return integrate.applied_forces(model, scene, st, ctrl, kin)[0]
 
     st = initial_state(model, scene, qpos, qvel)
-    slopes = integrate.force_slopes(model, scene, st, None, None)
-    np.testing.assert_allclose(slopes.stiffness(), -jax.jacfwd(qfrc, 0)(qpos, qvel), atol=1e-10)
-    np.testing.assert_allclose(slopes.damping(), -jax.jacfwd(qfrc, 1)(qpos, qvel), atol=1e-10)
-    final, _, health, _ = rollout(model, scene, st, 400, dt=0.005, integrator="implicit",
-                                  save_every=400)
+    slopes = jax.jit(lambda s: integrate.force_slopes(model, scene, s, None, None))(st)
+    K, B = jax.jit(jax.jacfwd(qfrc, (0, 1)))(qpos, qvel)
+    np.testing.assert_allclose(slopes.stiffness(), -K, atol=1e-10)
+    np.testing.assert_allclose(slopes.damping(), -B, atol=1e-10)
+    final, _, health, _ = jax.jit(lambda s: rollout(model, scene, s, 400, dt=0.005,
+                                                    integrator="implicit", save_every=400))(st)
     assert not bool(health.diverged)
     assert float(tendon.tendon_lengths(model, final.qpos)[0]) < 0.5 + 0.05
 
