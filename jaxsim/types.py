@@ -92,7 +92,11 @@ class Topology:
     site_names: tuple[str, ...]
     site_body: tuple[int, ...]
     actuator_names: tuple[str, ...]
-    actuator_joint: tuple[int, ...]
+    actuator_joint: tuple[int, ...]  # -1: the actuator drives a tendon
+    actuator_tendon: tuple[int, ...]  # -1: the actuator drives a joint
+    tendon_names: tuple[str, ...]
+    tendon_joint: tuple[tuple[int, ...], ...]  # per fixed tendon, the joints of its terms
+    tendon_limited: tuple[bool, ...]
     # joint couplings (:mod:`jaxsim.coupling`), each follower after its leader's own coupling
     coupling_names: tuple[str, ...] = ()
     coupling_follower: tuple[int, ...] = ()  # joint whose coordinate is determined
@@ -117,6 +121,14 @@ class Topology:
     @property
     def ncoupling(self) -> int:
         return len(self.coupling_follower)
+
+    @property
+    def ntendon(self) -> int:
+        return len(self.tendon_joint)
+
+    def actuator_drives_tendon(self, a: int) -> bool:
+        """Whether actuator ``a`` acts through a tendon (else it drives ``actuator_joint[a]``)."""
+        return self.actuator_tendon[a] >= 0
 
     @property
     def floating_base(self) -> bool:
@@ -243,6 +255,12 @@ class Model(PyTreeNode):
     ``±inf`` when unlimited). Motor commands ``ctrl`` are actuator forces (unit gain).
     ``coupling_polycoef`` (ncoupling, 5) holds each joint coupling's polynomial
     ``q_f − q0_f = Σ_k c_k (q_l − q0_l)^k`` (:mod:`jaxsim.coupling`; rad or m).
+    An actuator on a tendon (``Topology.actuator_tendon``) pulls with ``gear · force``
+    along it. Fixed tendons (:mod:`jaxsim.tendon`): ``tendon_coef`` holds each tendon's
+    joint coefficients, tendon after tendon in ``Topology.tendon_joint`` order (length
+    ``L = Σ coef q``, "m"); ``tendon_stiffness`` (N/m) pulls outside the dead band
+    ``tendon_lengthspring`` (ntendon, 2) m, ``tendon_damping`` (N s/m) damps ``L̇``
+    everywhere; ``tendon_range`` (ntendon, 2) m bounds the length of a limited tendon.
     """
 
     topo: Topology = static_field()
@@ -267,6 +285,11 @@ class Model(PyTreeNode):
     actuator_gear: jax.Array  # (nu,)
     actuator_force_range: jax.Array  # (nu, 2)
     coupling_polycoef: jax.Array  # (ncoupling, 5)
+    tendon_coef: jax.Array  # (nterm,) m/rad or m/m, the terms of every tendon in turn
+    tendon_stiffness: jax.Array  # (ntendon,) N/m
+    tendon_damping: jax.Array  # (ntendon,) N s/m
+    tendon_lengthspring: jax.Array  # (ntendon, 2) m, the spring's dead band [lo, hi]
+    tendon_range: jax.Array  # (ntendon, 2) m, limits of a limited tendon
 
     def astype(self, dtype) -> Model:
         """A copy with every floating leaf cast to ``dtype`` (float32 or float64)."""
@@ -492,7 +515,7 @@ class SurfaceHit(PyTreeNode):
 
 ACTUATOR_FIELDS = (
     "coulomb", "viscous", "friction_width", "torque_limit",
-    "limit_stiffness", "limit_damping",
+    "limit_stiffness", "limit_damping", "tendon_limit_stiffness", "tendon_limit_damping",
     "dist_const", "dist_amp", "dist_freq", "dist_phase",
 )
 """The fields of :class:`ActuatorParams`, in order (the names a parameter file may set)."""
@@ -514,6 +537,9 @@ class ActuatorParams(PyTreeNode):
       limit_stiffness: (njnt,) joint-limit spring, N m/rad or N/m, ≥ 0 (limited hinge and
         slide joints only).
       limit_damping: (njnt,) joint-limit damper, N m s/rad or N s/m, ≥ 0.
+      tendon_limit_stiffness: (ntendon,) tendon-limit spring, N/m, ≥ 0 (limited fixed
+        tendons only).
+      tendon_limit_damping: (ntendon,) tendon-limit damper, N s/m, ≥ 0.
       dist_const: (nv,) constant disturbance torque τ_dis, N m (enters with a minus sign).
       dist_amp: (nv,) amplitude of the sinusoidal part of τ_dis, N m.
       dist_freq: (nv,) its frequency, Hz.
@@ -526,6 +552,8 @@ class ActuatorParams(PyTreeNode):
     torque_limit: jax.Array
     limit_stiffness: jax.Array
     limit_damping: jax.Array
+    tendon_limit_stiffness: jax.Array
+    tendon_limit_damping: jax.Array
     dist_const: jax.Array
     dist_amp: jax.Array
     dist_freq: jax.Array
