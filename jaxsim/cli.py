@@ -205,6 +205,7 @@ def cmd_simulate(args) -> int:
         if not np.all(np.isfinite(np.asarray(state.qpos))) or not np.all(
                 np.isfinite(np.asarray(state.qvel))):
             raise InputError(f"{loaded.source}: the initial state (keyframe 0) is not finite")
+        sim.warn_if_penetrating(loaded.source, model, scene, state)
         bound = sim.warn_if_unstable(model, scene, state.qpos, dt, args.integrator)
     for w in caught:
         print(f"jaxsim: warning: {w.message}", file=sys.stderr)

@@ -247,6 +247,31 @@ def place_on_floor(model: Model, scene: Scene, state: State, height: float = 0.0
     return state.replace(qpos=state.qpos.at[2].add(height - lowest))
 
 
+def penetrating_points(model: Model, scene: Scene, state: State) -> list[tuple[str, float]]:
+    """``(name, depth)`` (m) of each contact point that ``state`` puts more than 1 mm into
+    the terrain: its contact spring holds ``½ K d²`` that the first steps release."""
+    from jaxsim.integrate import accelerations
+
+    if scene.points is None:
+        return []
+    _, _, info = accelerations(model, scene, state, jnp.zeros(model.topo.nu, state.qvel.dtype))
+    depth = np.asarray(info.contact.depth, float)
+    names = scene.points.names or tuple(f"point {i}" for i in range(depth.size))
+    return [(names[i], float(depth[i])) for i in np.flatnonzero(depth > 1e-3)]
+
+
+def warn_if_penetrating(source: str, model: Model, scene: Scene, state: State) -> None:
+    """Warn, naming the deepest points, when the start has contact points in the terrain
+    (:func:`penetrating_points`): the robot is thrown out by its contact springs."""
+    deep = sorted(penetrating_points(model, scene, state), key=lambda p: -p[1])
+    if deep:
+        listed = "; ".join(f"{n} {1e3 * d:.1f} mm" for n, d in deep[:3])
+        more = f" and {len(deep) - 3} more" if len(deep) > 3 else ""
+        warnings.warn(f"{source}: the initial pose has {len(deep)} contact point(s) in the "
+                      f"ground ({listed}{more}): their contact springs push the robot out at "
+                      "the first steps", stacklevel=2)
+
+
 def joints_out_of_range(model: Model, qpos) -> list[tuple[str, float, float, float]]:
     """``(name, q, lo, hi)`` of each limited hinge or slide joint whose coordinate in
     ``qpos`` (rad or m) lies outside its range by more than 1e-9."""
@@ -514,7 +539,7 @@ def blowup_check(model: Model, logs: dict, health: Health, steps_per_save: int,
     if passive and all(k in logs for k in ("qpos", "qvel", "energy")) and np.size(
             logs["energy"]):
         qpos, qvel = np.asarray(logs["qpos"], float), np.asarray(logs["qvel"], float)
-        energy = np.asarray(logs["energy"], float) + _spring_energy(model, qpos,
+        energy = np.asarray(logs["energy"], float) + spring_energy(model, qpos,
                                                                     actuator_params)
         mass = float(np.sum(np.asarray(model.body_mass)))
         g = float(np.linalg.norm(np.asarray(model.gravity)))
@@ -534,7 +559,7 @@ def blowup_check(model: Model, logs: dict, health: Health, steps_per_save: int,
             np.asarray(reasons, dtype=str))
 
 
-def _spring_energy(model: Model, qpos: np.ndarray, actuator_params=None) -> np.ndarray:
+def spring_energy(model: Model, qpos: np.ndarray, actuator_params=None) -> np.ndarray:
     """Energy (J) per saved state of the hinge and slide joint springs, ½ k (q − q_spring)²,
     of the tendon springs (:func:`jaxsim.tendon.spring_energy`), and with
     ``actuator_params`` of the joint- and tendon-limit springs, ½ k_limit (past the

@@ -217,3 +217,20 @@ def test_stable_timestep_includes_the_joint_limit_spring():
     with pytest.warns(UserWarning, match="diverged"):
         _, h_above, _, _ = sim.simulate(model, scene, st, 2.0, 1.1 * bound, progress=False)
     assert bool(h_above.diverged)
+
+
+def test_a_start_in_the_ground_is_named():
+    """The box's bottom corners 2 cm into the floor: four points named with their depth;
+    resting on the floor: none."""
+    from jaxsim.load import load_mjmodel_from_xml_string
+
+    loaded = load_mjmodel_from_xml_string(BOX.replace('pos="0 0 0.1"', 'pos="0 0 0.08"'))
+    model = from_mjmodel(loaded.mjmodel)
+    scene = sim.build_scene(loaded, model)
+    st = sim.start_state(loaded, model, scene)
+    deep = sim.penetrating_points(model, scene, st)
+    assert len(deep) == 4 and np.allclose([d for _, d in deep], 0.02, atol=1e-9)
+    with pytest.warns(UserWarning, match=r"4 contact point\(s\) in the ground \(\S+ 20.0 mm"):
+        sim.warn_if_penetrating("box", model, scene, st)
+    on_floor = st.replace(qpos=st.qpos.at[2].set(0.1))
+    assert sim.penetrating_points(model, scene, on_floor) == []
