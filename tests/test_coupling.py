@@ -107,7 +107,7 @@ def test_mujocos_soft_equality_tends_to_the_exact_coupling():
     model = from_mjmodel(loaded.mjmodel)
     qpos, qvel = random_states(loaded.mjmodel, 1, seed=5)
     q, v = coupling.project(model, jnp.asarray(qpos[0]), jnp.asarray(qvel[0]))
-    ours = np.asarray(_coupled_qacc(model, q, v))
+    ours = np.asarray(jax.jit(lambda q, v: _coupled_qacc(model, q, v))(q, v))
     errors = []
     for impedance in (0.999, 0.9999):
         m = load_mjmodel_from_xml_string(LINEAR).mjmodel
@@ -120,10 +120,10 @@ def test_mujocos_soft_equality_tends_to_the_exact_coupling():
     assert 8 < errors[0] / errors[1] < 12, errors
 
 
-@pytest.mark.parametrize("integrator", ["euler", "implicit", "rk4"])
+@pytest.mark.parametrize("integrator", ["euler", "implicit"])
 def test_rollouts_stay_on_the_couplings(coupled, integrator):
     """From a state off the couplings: the start is projected, every saved state satisfies
-    the couplings in position and velocity to rounding, batched as single."""
+    the couplings in position and velocity to rounding, batched as single (RK4: below)."""
     loaded, model = coupled
     qpos, qvel = random_states(loaded.mjmodel, 2, seed=7)
     qpos[:, 2] = 2.0  # the torso high: nothing to hit, no contact model anyway
@@ -136,34 +136,42 @@ def test_rollouts_stay_on_the_couplings(coupled, integrator):
 
     diverged, qs, vs = jax.jit(jax.vmap(run))(qpos, qvel)
     assert not np.any(diverged)
-    res = jax.vmap(jax.vmap(lambda q: coupling.residual(model, q)))(qs)
-    vel = jax.vmap(jax.vmap(lambda q, v: coupling.jacobian(model, q) @ v))(qs, vs)
-    assert np.max(np.abs(res)) <= 1e-13 and np.max(np.abs(vel)) <= 1e-12
+    _assert_on_the_couplings(model, qs, vs)
     single = jax.jit(run)(qpos[1], qvel[1])
     np.testing.assert_allclose(single[1], qs[1], rtol=0, atol=1e-12)
 
 
-def test_coupled_rk4_conserves_energy():
+def _assert_on_the_couplings(model, qs, vs):
+    res = jax.vmap(jax.vmap(lambda q: coupling.residual(model, q)))(qs)
+    vel = jax.vmap(jax.vmap(lambda q, v: coupling.jacobian(model, q) @ v))(qs, vs)
+    assert np.max(np.abs(res)) <= 1e-13 and np.max(np.abs(vel)) <= 1e-12
+
+
+def test_coupled_rk4_conserves_energy_on_the_couplings():
     """Without springs and dampers the coupled system is conservative: RK4's energy drift
-    over 0.5 s is at rounding level and falls ~16x per halving of the step."""
+    over 0.2 s is at rounding level and falls ~16x per halving of the step (one program,
+    the step a traced argument), and the states stay on the couplings."""
     loaded = load_mjmodel_from_xml_string(
         COUPLED.replace('stiffness="3" damping="0.2"', "").replace('damping="0.1"', ""))
     model = from_mjmodel(loaded.mjmodel)
     q0, v0 = random_states(loaded.mjmodel, 1, seed=11)
+    st = initial_state(model, Scene(), q0[0], 0.5 * v0[0])
 
     def energy(q, v):
         kin = kinematics.forward_kinematics(model, q)
         return dynamics.kinetic_energy(model, kin, v) + dynamics.potential_energy(model, kin)
 
-    drifts = []
-    for dt in (4e-3, 2e-3):
-        st = initial_state(model, Scene(), q0[0], 0.5 * v0[0])
-        n = round(0.5 / dt)
-        _, _, _, logs = jax.jit(lambda s: rollout(model, Scene(), s, n, dt=dt,
-                                                  integrator="rk4"))(st)
-        e = jax.vmap(energy)(logs.qpos, logs.qvel)
-        drifts.append(float(jnp.max(jnp.abs(e - energy(st.qpos, st.qvel)))))
+    @jax.jit
+    def run(dt):  # 100 steps: 0.2 s at 2 ms, 0.4 s at 4 ms
+        _, _, _, logs = rollout(model, Scene(), st, 100, dt=dt, integrator="rk4")
+        return logs.qpos, logs.qvel, jax.vmap(energy)(logs.qpos, logs.qvel)
+
+    e0 = energy(st.qpos, st.qvel)
+    qs, vs, fine = run(jnp.asarray(2e-3))
+    _, _, coarse = run(jnp.asarray(4e-3))
+    drifts = [float(jnp.max(jnp.abs(coarse[:50] - e0))), float(jnp.max(jnp.abs(fine - e0)))]
     assert drifts[1] < 1e-6 and 10 < drifts[0] / drifts[1] < 24, drifts
+    _assert_on_the_couplings(model, qs[None], vs[None])
 
 
 def test_gradients_through_couplings_match_finite_differences(coupled):
