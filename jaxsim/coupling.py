@@ -66,15 +66,18 @@ def residual(model: Model, qpos: jax.Array) -> jax.Array:
     return qpos[fq] - model.qpos0[fq] - p
 
 
+def _jacobian(model: Model, dp: jax.Array, dtype) -> jax.Array:
+    _, fd, _, ld, has = _addresses(model)
+    rows = np.arange(model.topo.ncoupling)
+    G = jnp.zeros((model.topo.ncoupling, model.topo.nv), dtype).at[rows, fd].set(1.0)
+    return G.at[rows, ld].add(jnp.where(has, -dp, 0.0))
+
+
 def jacobian(model: Model, qpos: jax.Array) -> jax.Array:
     """``G = ∂r/∂q`` (ncoupling, nv) in velocity coordinates (MuJoCo's ``efc_J`` rows of the
     joint equalities): 1 at the follower's dof, ``−p'(x)`` at the leader's."""
-    _, fd, _, ld, has = _addresses(model)
     _, dp, _ = polynomial(model.coupling_polycoef, _leader_offsets(model, qpos))
-    rows = np.arange(model.topo.ncoupling)
-    G = jnp.zeros((model.topo.ncoupling, model.topo.nv), qpos.dtype)
-    G = G.at[rows, fd].set(1.0)
-    return G.at[rows, ld].add(jnp.where(has, -dp, 0.0))
+    return _jacobian(model, dp, qpos.dtype)
 
 
 def rows(model: Model, qpos: jax.Array, qvel: jax.Array) -> CouplingRows | None:
@@ -84,9 +87,9 @@ def rows(model: Model, qpos: jax.Array, qvel: jax.Array) -> CouplingRows | None:
     if not model.topo.ncoupling:
         return None
     _, _, _, ld, has = _addresses(model)
-    _, _, ddp = polynomial(model.coupling_polycoef, _leader_offsets(model, qpos))
+    _, dp, ddp = polynomial(model.coupling_polycoef, _leader_offsets(model, qpos))
     bias = jnp.where(has, ddp * qvel[ld] ** 2, 0.0)
-    return CouplingRows(jacobian(model, qpos), bias)
+    return CouplingRows(_jacobian(model, dp, qpos.dtype), bias)
 
 
 def project(model: Model, qpos: jax.Array, qvel: jax.Array) -> tuple[jax.Array, jax.Array]:
