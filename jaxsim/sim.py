@@ -212,7 +212,8 @@ def start_state(loaded, model: Model, scene: Scene, clamp_to_range: bool = False
     """The model's first keyframe (qpos, qvel) when it has one, else its reference pose at
     rest. A limited joint outside its range there (its limit spring would throw it back at
     the first step) is warned about, naming the joints (:func:`joints_out_of_range`), and
-    with ``clamp_to_range`` moved onto the range."""
+    with ``clamp_to_range`` moved onto the range; so is a limited tendon outside its range
+    (:func:`tendons_out_of_range`; not clamped: its joints' share is not defined)."""
     mjm = loaded.mjmodel
     qpos = np.array(mjm.key_qpos[0] if mjm.nkey else mjm.qpos0, np.float64)
     qvel = np.array(mjm.key_qvel[0]) if mjm.nkey else None
@@ -231,7 +232,26 @@ def start_state(loaded, model: Model, scene: Scene, clamp_to_range: bool = False
             for j in actuator.limited_joints(model)[0]:
                 a = topo.joint_qadr[j]
                 qpos[a] = np.clip(qpos[a], rng[j, 0], rng[j, 1])
+    long = tendons_out_of_range(model, qpos)
+    if long:
+        listed = "; ".join(f"'{n}' at {x:.3g} outside [{lo:.3g}, {hi:.3g}]"
+                           for n, x, lo, hi in long[:5])
+        warnings.warn(f"{loaded.source}: the initial pose has {len(long)} limited tendon(s) "
+                      f"outside their range ({listed}): the tendon-limit spring acts at the "
+                      "first step", stacklevel=2)
     return initial_state(model, scene, qpos, qvel)
+
+
+def tendons_out_of_range(model: Model, qpos) -> list[tuple[str, float, float, float]]:
+    """``(name, L, lo, hi)`` of each limited fixed tendon whose length at ``qpos`` (m)
+    lies outside its range by more than 1e-9."""
+    ts = actuator.limited_tendons(model)
+    if not ts.size:
+        return []
+    L = np.asarray(tendon.tendon_lengths(model, jnp.asarray(qpos)), float)
+    rng = np.asarray(model.tendon_range, float)
+    return [(model.topo.tendon_names[t], float(L[t]), float(rng[t, 0]), float(rng[t, 1]))
+            for t in ts if L[t] < rng[t, 0] - 1e-9 or L[t] > rng[t, 1] + 1e-9]
 
 
 def place_on_floor(model: Model, scene: Scene, state: State, height: float = 0.0) -> State:

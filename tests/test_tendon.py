@@ -332,3 +332,16 @@ def test_tree_solve_refuses_a_tendon_across_branches(model):
     with pytest.raises(InputError, match="tree"):
         dynamics.forward_dynamics(model, kin, z, z, method="tree", inertia_shift=shift)
     dynamics.forward_dynamics(model, kin, z, z, method="cholesky", inertia_shift=shift)
+
+
+def test_a_start_with_a_tendon_outside_its_range_is_named():
+    """``band`` is 0.013 m long at the reference pose, below its range [0.1, 0.5]."""
+    from jaxsim import sim
+
+    loaded = load_mjmodel_from_xml_string(tendon_xml(limits='limited="true" range="0.1 0.5"'))
+    model = from_mjmodel(loaded.mjmodel, loaded.source)
+    (name, length, lo, hi), = sim.tendons_out_of_range(model, loaded.mjmodel.qpos0)
+    assert name == "band" and (lo, hi) == (0.1, 0.5)
+    assert length == pytest.approx(float(loaded.mjmodel.tendon_length0[0]), abs=1e-12)
+    with pytest.warns(UserWarning, match=r"1 limited tendon\(s\) outside their range \('band'"):
+        sim.start_state(loaded, model, sim.build_scene(loaded, model))
