@@ -155,13 +155,32 @@ def mujoco_coupling_reference(mjm: mujoco.MjModel, qpos: np.ndarray, qvel: np.nd
     ids = joint_couplings(mjm)
     if not ids:
         return {}
-    m = copy.deepcopy(_with_gravity(mjm))
-    m.opt.jacobian = mujoco.mjtJacobian.mjJAC_DENSE
-    free = copy.deepcopy(m)
-    free.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    m, free = _coupling_models(_with_gravity(mjm))
     d = mujoco.MjData(m)
     d.qpos[:], d.qvel[:] = qpos, qvel
     return _coupled_dynamics(m, free, d, ids)
+
+
+def _coupling_models(mjm: mujoco.MjModel):
+    """Copies of ``mjm``: with constraints on and dense constraint Jacobians (for the
+    equality rows), and the same with constraints off (for ``M`` and the forces)."""
+    m = copy.deepcopy(mjm)
+    m.opt.jacobian = mujoco.mjtJacobian.mjJAC_DENSE
+    m.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    free = copy.deepcopy(m)
+    free.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    return m, free
+
+
+def _equality_polynomial(m: mujoco.MjModel, i: int, qpos: np.ndarray):
+    """``(p, p', p'')`` of joint equality ``i``'s quartic at its leader's ``x = q − q0``
+    (all 0 but ``p = c0`` without a leader), by ``numpy.polynomial``."""
+    c, j2 = np.asarray(m.eq_data[i, :5], float), int(m.eq_obj2id[i])
+    if j2 < 0:
+        return c[0], 0.0, 0.0
+    x = qpos[m.jnt_qposadr[j2]] - m.qpos0[m.jnt_qposadr[j2]]
+    P = np.polynomial.Polynomial(c)
+    return P(x), P.deriv(1)(x), P.deriv(2)(x)
 
 
 def _coupled_dynamics(m, free, d, ids) -> dict:
@@ -180,9 +199,7 @@ def _coupled_dynamics(m, free, d, ids) -> dict:
     for k, i in enumerate(ids):
         j2 = int(m.eq_obj2id[i])
         if j2 >= 0:
-            x = d.qpos[m.jnt_qposadr[j2]] - m.qpos0[m.jnt_qposadr[j2]]
-            c = m.eq_data[i]
-            b[k] = (2 * c[2] + 6 * c[3] * x + 12 * c[4] * x * x) * d.qvel[m.jnt_dofadr[j2]] ** 2
+            b[k] = _equality_polynomial(m, i, d.qpos)[2] * d.qvel[m.jnt_dofadr[j2]] ** 2
     n = len(ids)
     kkt = np.block([[M, -G.T], [G, np.zeros((n, n))]])
     sol = np.linalg.solve(kkt, np.concatenate([d.qfrc_passive - d.qfrc_bias, b]))
@@ -197,11 +214,7 @@ def mujoco_coupled_euler(mjm: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray
     (``mj_integratePos``), then every follower set from its leader (``q_f = q0_f + p(x)``,
     ``q̇_f = p'(x) q̇_l``). Returns the states (steps, nq + nv) after each step."""
     ids = joint_couplings(mjm)
-    m = copy.deepcopy(mjm)
-    m.opt.jacobian = mujoco.mjtJacobian.mjJAC_DENSE
-    m.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
-    free = copy.deepcopy(m)
-    free.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    m, free = _coupling_models(mjm)
     d = mujoco.MjData(m)
     d.qpos[:], d.qvel[:] = qpos, qvel
     h = float(m.opt.timestep)
@@ -211,15 +224,9 @@ def mujoco_coupled_euler(mjm: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray
         mujoco.mj_integratePos(m, d.qpos, d.qvel, h)
         for i in ids:
             f, j2 = int(m.eq_obj1id[i]), int(m.eq_obj2id[i])
-            c = m.eq_data[i]
-            qf, vf = m.jnt_qposadr[f], m.jnt_dofadr[f]
-            if j2 < 0:
-                d.qpos[qf], d.qvel[vf] = m.qpos0[qf] + c[0], 0.0
-                continue
-            x = d.qpos[m.jnt_qposadr[j2]] - m.qpos0[m.jnt_qposadr[j2]]
-            d.qpos[qf] = m.qpos0[qf] + c[0] + c[1] * x + c[2] * x**2 + c[3] * x**3 + c[4] * x**4
-            d.qvel[vf] = (c[1] + 2 * c[2] * x + 3 * c[3] * x**2 + 4 * c[4] * x**3) * \
-                d.qvel[m.jnt_dofadr[j2]]
+            p, dp, _ = _equality_polynomial(m, i, d.qpos)
+            d.qpos[m.jnt_qposadr[f]] = m.qpos0[m.jnt_qposadr[f]] + p
+            d.qvel[m.jnt_dofadr[f]] = dp * d.qvel[m.jnt_dofadr[j2]] if j2 >= 0 else 0.0
         out[s] = np.concatenate([d.qpos, d.qvel])
     return out
 
