@@ -69,19 +69,28 @@ import numpy as np
 from jaxsim import indexing, spatial, tendon
 from jaxsim.kinematics import Kinematics, point_jacobian, point_position
 from jaxsim.errors import InputError
-from jaxsim.types import ACTUATOR_FIELDS, ActuatorParams, JointType, Model, Shove
+from jaxsim.types import (ACTUATOR_FIELDS, ActuatorDynamics, ActuatorParams, JointType, Model,
+                          Shove)
 
 __all__ = [
     "ActuatorParams",
     "Shove",
+    "activation_rates",
+    "actuator_force_slopes",
+    "actuator_forces",
     "actuator_generalized_forces",
+    "actuator_lengths",
     "actuator_moments",
     "actuator_params_from_model",
     "actuator_torques",
+    "actuator_velocities",
+    "clamped_controls",
     "disturbance_torques",
     "effective_joint_inertia",
     "effective_tendon_inertia",
     "friction_forces",
+    "joint_actuator_forces",
+    "joint_actuators",
     "joint_force_slopes",
     "joint_forces",
     "joint_limit_forces",
@@ -90,10 +99,12 @@ __all__ = [
     "limited_joints",
     "limited_tendons",
     "make_shoves",
+    "next_activations",
     "reflected_armature",
     "set_rotor_inertia",
     "shove_forces",
     "shove_generalized_forces",
+    "tendon_actuators",
     "tendon_limit_forces",
     "tendon_limit_slopes",
     "tendon_stable_timestep",
@@ -229,7 +240,7 @@ def set_rotor_inertia(model: Model, rotor_inertia, gear_ratio=None, *, add: bool
     Use the returned model everywhere (mass matrix, dynamics): the armature is how the
     motor equation's ``J_m q̈_m`` enters eq. (1)."""
     topo = model.topo
-    ta, tendons = _tendon_actuators(model)
+    ta, tendons = tendon_actuators(model)
     if ta.size:
         raise InputError(f"actuator {topo.actuator_names[ta[0]]!r} pulls tendon "
                          f"{topo.tendon_names[tendons[0]]!r}: a rotor behind a tendon is tendon "
@@ -238,7 +249,7 @@ def set_rotor_inertia(model: Model, rotor_inertia, gear_ratio=None, *, add: bool
     gear = model.actuator_gear if gear_ratio is None else gear_ratio
     arm = jnp.broadcast_to(reflected_armature(jnp.asarray(rotor_inertia, dt),
                                               jnp.asarray(gear, dt)), (topo.nu,))
-    _, dofs = _joint_actuators(model)
+    _, dofs = joint_actuators(model)
     base = jnp.asarray(model.dof_armature, dt)
     if not add:
         base = base.at[dofs].set(0.0)
@@ -248,7 +259,7 @@ def set_rotor_inertia(model: Model, rotor_inertia, gear_ratio=None, *, add: bool
 # --------------------------------------------------------------------------------------
 # Joint-space forces
 # --------------------------------------------------------------------------------------
-def _joint_actuators(model: Model) -> tuple[np.ndarray, np.ndarray]:
+def joint_actuators(model: Model) -> tuple[np.ndarray, np.ndarray]:
     """Static (actuator ids, dof addresses) of the actuators that drive a joint."""
     topo = model.topo
     ids, dofs = [], []
@@ -264,7 +275,7 @@ def _joint_actuators(model: Model) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(ids, dtype=np.int32), np.asarray(dofs, dtype=np.int32)
 
 
-def _tendon_actuators(model: Model) -> tuple[np.ndarray, np.ndarray]:
+def tendon_actuators(model: Model) -> tuple[np.ndarray, np.ndarray]:
     """Static (actuator ids, tendon ids) of the actuators that pull a tendon."""
     topo = model.topo
     ids = [a for a in range(topo.nu) if topo.actuator_drives_tendon(a)]
@@ -279,10 +290,10 @@ def transmitted_forces(model: Model, force: jax.Array) -> jax.Array:
     (:func:`jaxsim.tendon.tendon_jacobian`); MuJoCo's ``actuator_momentᵀ force``."""
     tau = force * model.actuator_gear
     qfrc = jnp.zeros(model.topo.nv, tau.dtype)
-    ja, dofs = _joint_actuators(model)
+    ja, dofs = joint_actuators(model)
     if ja.size:
         qfrc = indexing.put(qfrc, dofs, indexing.take(tau, ja), add=True)
-    ta, tendons = _tendon_actuators(model)
+    ta, tendons = tendon_actuators(model)
     if ta.size:
         pull = jnp.zeros(model.topo.ntendon, tau.dtype).at[tendons].add(tau[ta])
         qfrc = qfrc + tendon.tendon_jacobian(model).T @ pull
@@ -305,20 +316,202 @@ def limited_joints(model: Model):
             np.asarray([topo.joint_dadr[j] for j in js], np.int32))
 
 
-def actuator_torques(params: ActuatorParams, ctrl: jax.Array) -> jax.Array:
-    """Motor commands after saturation (nu,): ``clip(ctrl, lo, hi)`` with ``torque_limit``
-    (actuator side, before the gear; N m for torque motors). The gradient is 1 inside the
-    limits and 0 outside."""
+MIN_TIMECONST = 1e-15
+"""Least filter time constant (s) the activation rate divides by (MuJoCo's ``mjMINVAL``)."""
+
+
+def _joint_actuator_qadr(model: Model) -> np.ndarray:
+    """Static qpos addresses of the joints that the joint actuators (in
+    :func:`joint_actuators` order) drive."""
+    topo = model.topo
+    ja, _ = joint_actuators(model)
+    return np.asarray([topo.joint_qadr[topo.actuator_joint[a]] for a in ja], np.int32)
+
+
+def _along_actuators(model: Model, joint_values: jax.Array, tendon_values) -> jax.Array:
+    """Per actuator (nu,): ``gear ·`` the joint coordinate it drives (``joint_values``,
+    one per joint actuator) or its tendon's value (``tendon_values()``, (ntendon,))."""
+    topo = model.topo
+    out = jnp.zeros(topo.nu, joint_values.dtype)
+    ja, _ = joint_actuators(model)
+    if ja.size:
+        out = indexing.put(out, ja, joint_values)
+    ta, tendons = tendon_actuators(model)
+    if ta.size:
+        out = indexing.put(out, ta, indexing.take(tendon_values(), tendons))
+    return out * model.actuator_gear
+
+
+def actuator_lengths(model: Model, qpos: jax.Array) -> jax.Array:
+    """MuJoCo's ``actuator_length`` (nu,): ``gear · q`` of a joint actuator's hinge or
+    slide coordinate (rad or m; ``qpos`` itself, not ``qpos − qpos0``), ``gear · L`` of a
+    tendon actuator's tendon length (:func:`jaxsim.tendon.tendon_lengths`)."""
+    return _along_actuators(model, indexing.take(qpos, _joint_actuator_qadr(model)),
+                            lambda: tendon.tendon_lengths(model, qpos))
+
+
+def actuator_velocities(model: Model, qvel: jax.Array) -> jax.Array:
+    """MuJoCo's ``actuator_velocity`` (nu,): the rate of :func:`actuator_lengths`,
+    ``actuator_moments(model) @ qvel`` (rad/s or m/s times the gear)."""
+    _, dofs = joint_actuators(model)
+    return _along_actuators(model, indexing.take(qvel, dofs),
+                            lambda: tendon.tendon_velocities(model, qvel))
+
+
+def clamped_controls(model: Model, ctrl: jax.Array) -> jax.Array:
+    """``ctrl`` (nu,) clamped to ``model.actuator_ctrlrange`` (MuJoCo's ``ctrlrange`` where
+    ``ctrllimited``; unbounded elsewhere)."""
+    return jnp.clip(ctrl, model.actuator_ctrlrange[:, 0], model.actuator_ctrlrange[:, 1])
+
+
+def _stateful(model: Model) -> tuple[np.ndarray, tuple[int, ...]]:
+    """Static (ids, dynamics types) of the actuators with an activation, in ``act`` order."""
+    ids = [a for a, d in enumerate(model.topo.actuator_dyntype) if d != ActuatorDynamics.NONE]
+    return np.asarray(ids, np.int32), tuple(model.topo.actuator_dyntype[a] for a in ids)
+
+
+def activation_rates(model: Model, ctrl: jax.Array, act: jax.Array) -> jax.Array:
+    """MuJoCo's ``act_dot`` (na,) at activations ``act`` (na,) under ``ctrl`` (nu,, clamped
+    to the ctrl range here): ``ctrl`` for an integrator, ``(ctrl − act) / τ`` for a filter
+    (``τ = actuator_timeconst``, at least :data:`MIN_TIMECONST`)."""
+    ids, dyn = _stateful(model)
+    if not ids.size:
+        return jnp.zeros(0, ctrl.dtype)
+    c = indexing.take(clamped_controls(model, ctrl), ids)
+    tau = jnp.maximum(indexing.take(model.actuator_timeconst, ids), MIN_TIMECONST)
+    integrator = np.asarray([d == ActuatorDynamics.INTEGRATOR for d in dyn])
+    return jnp.where(integrator, c, (c - act) / tau)
+
+
+def next_activations(model: Model, act: jax.Array, act_dot: jax.Array, dt) -> jax.Array:
+    """The activations (na,) after a step of ``dt`` (s) at rate ``act_dot`` (na,), MuJoCo's
+    ``mj_nextActivation``: ``act + dt · act_dot``, for ``filterexact`` the exact step of
+    the filter at constant ctrl ``act + τ (1 − exp(−dt/τ)) act_dot``; then clamped to
+    ``actuator_actrange``."""
+    ids, dyn = _stateful(model)
+    if not ids.size:
+        return act
+    dt = jnp.asarray(dt, act.dtype)
+    tau = jnp.maximum(indexing.take(model.actuator_timeconst, ids), MIN_TIMECONST)
+    exact = np.asarray([d == ActuatorDynamics.FILTEREXACT for d in dyn])
+    h = jnp.where(exact, tau * -jnp.expm1(-dt / tau), dt)
+    rng = indexing.take(model.actuator_actrange, ids)
+    return jnp.clip(act + h * act_dot, rng[:, 0], rng[:, 1])
+
+
+def _actuator_inputs(model: Model, ctrl: jax.Array, act, dt) -> jax.Array:
+    """What each actuator's gain multiplies (nu,): the clamped ctrl, or its activation
+    (with ``actearly`` the activation at the end of a step of ``dt``)."""
+    u = clamped_controls(model, ctrl)
+    ids, _ = _stateful(model)
+    if not ids.size:
+        return u
+    if act is None:
+        raise ValueError("the model has activation dynamics: pass the activations `act`")
+    early = np.asarray([model.topo.actuator_actearly[a] for a in ids])
+    if early.any():
+        dt = model.timestep if dt is None else dt
+        act = jnp.where(early, next_activations(model, act, activation_rates(model, ctrl, act),
+                                                dt), act)
+    return indexing.put(u, ids, act)
+
+
+def actuator_forces(model: Model, qpos: jax.Array, qvel: jax.Array, ctrl: jax.Array,
+                    act: jax.Array | None = None, dt=None, torque_limit=None) -> jax.Array:
+    """MuJoCo's ``actuator_force`` (nu,), N m or N before the gear:
+
+        force = clip(gain · u + b0 + b1 · L + b2 · L̇, forcerange)
+
+    with ``u`` the ctrl clamped to its range, or the actuator's activation (``act``
+    (na,); with ``actearly``, :func:`next_activations` over ``dt`` s, default
+    ``model.timestep``), ``L``/``L̇`` from :func:`actuator_lengths` and
+    :func:`actuator_velocities`, gain and bias ``model.actuator_gain`` and
+    ``model.actuator_bias`` (affine-bias actuators only). ``torque_limit`` (nu, 2)
+    (:attr:`ActuatorParams.torque_limit`), when given, clamps the result once more."""
+    force = model.actuator_gain * _actuator_inputs(model, ctrl, act, dt)
+    biased = np.flatnonzero(np.asarray(model.topo.actuator_biased, bool))
+    if biased.size:
+        b = indexing.take(model.actuator_bias, biased)
+        L = indexing.take(actuator_lengths(model, qpos), biased)
+        V = indexing.take(actuator_velocities(model, qvel), biased)
+        force = indexing.put(force, biased, b[:, 0] + b[:, 1] * L + b[:, 2] * V, add=True)
+    force = jnp.clip(force, model.actuator_forcerange[:, 0], model.actuator_forcerange[:, 1])
+    if torque_limit is not None:
+        force = jnp.clip(force, torque_limit[..., 0], torque_limit[..., 1])
+    return force
+
+
+def actuator_torques(params: ActuatorParams, force: jax.Array) -> jax.Array:
+    """The motor saturation (nu,): actuator forces ``clip(force, lo, hi)`` with
+    ``torque_limit`` (actuator side, before the gear; N m for torque motors; for a
+    unit-gain motor, bounds on ``ctrl``). The gradient is 1 inside the limits and 0
+    outside."""
     lo, hi = params.torque_limit[..., 0], params.torque_limit[..., 1]
-    return jnp.clip(ctrl, lo, hi)
+    return jnp.clip(force, lo, hi)
 
 
-def actuator_generalized_forces(model: Model, params: ActuatorParams, ctrl: jax.Array
-                                ) -> jax.Array:
-    """Generalized motor forces (nv,): ``gear ⊙ clip(ctrl)`` through each actuator's
-    transmission (:func:`transmitted_forces`: onto its dof, or along its tendon; MuJoCo's
-    ``qfrc_actuator`` of a ``motor``)."""
-    return transmitted_forces(model, actuator_torques(params, ctrl))
+def joint_actuator_forces(model: Model, force: jax.Array) -> jax.Array:
+    """MuJoCo's ``qfrc_actuator`` (nv,) of actuator forces ``force`` (nu,):
+    :func:`transmitted_forces`, clamped per dof to its joint's ``jnt_actfrcrange``
+    (``actuatorfrcrange``, unbounded where the joint sets none)."""
+    qfrc = transmitted_forces(model, force)
+    _, dofs = joint_actuators(model)
+    dofs = np.unique(np.concatenate([dofs] + [
+        np.asarray([model.topo.joint_dadr[j] for j in js], np.int32)
+        for js in model.topo.tendon_joint]).astype(np.int32))
+    if not dofs.size:
+        return qfrc
+    rng = indexing.take(model.jnt_actfrcrange,
+                        np.asarray([model.topo.dof_joint[d] for d in dofs], np.int32))
+    return indexing.put(qfrc, dofs, jnp.clip(indexing.take(qfrc, dofs), rng[:, 0], rng[:, 1]))
+
+
+def actuator_generalized_forces(model: Model, params: ActuatorParams | None, qpos: jax.Array,
+                                qvel: jax.Array, ctrl: jax.Array, act: jax.Array | None = None,
+                                dt=None) -> jax.Array:
+    """Generalized actuator forces (nv,), MuJoCo's ``qfrc_actuator``: the forces of
+    :func:`actuator_forces` (saturated by ``params.torque_limit`` when ``params`` is
+    given) through each actuator's transmission (onto its dof, or along its tendon),
+    clamped by the joints' actuator force ranges (:func:`joint_actuator_forces`)."""
+    limit = None if params is None else params.torque_limit
+    return joint_actuator_forces(
+        model, actuator_forces(model, qpos, qvel, ctrl, act, dt, torque_limit=limit))
+
+
+def actuator_force_slopes(model: Model, params: ActuatorParams | None, qpos: jax.Array,
+                          qvel: jax.Array, ctrl: jax.Array, act: jax.Array | None = None,
+                          dt=None) -> tuple[jax.Array, jax.Array]:
+    """Stiffness and damping (nu,) of each actuator along its length:
+    ``(max(−b1, 0), max(−b2, 0))`` (N m per unit length, per unit length rate) of the
+    affine-bias actuators whose force is not clamped (by ``forcerange`` or the torque
+    limit, or, for a joint actuator, by its joint's ``actuatorfrcrange``: a clamped force
+    has no slope, as in MuJoCo's ``implicitfast``), 0 elsewhere. With the actuators' moment arms ``m``
+    (:func:`actuator_moments`), ``mᵀ diag(·) m`` is their part of ``(−∂qfrc/∂q,
+    −∂qfrc/∂q̇)``; only restoring (non-negative) slopes are kept, so the implicit step's
+    matrix stays positive definite."""
+    dtype = qvel.dtype
+    zero = jnp.zeros(model.topo.nu, dtype)
+    biased = np.flatnonzero(np.asarray(model.topo.actuator_biased, bool))
+    if not biased.size:
+        return zero, zero
+    limit = None if params is None else params.torque_limit
+    raw = actuator_forces(model, qpos, qvel, ctrl, act, dt)
+    lo, hi = model.actuator_forcerange[:, 0], model.actuator_forcerange[:, 1]
+    if limit is not None:
+        lo, hi = jnp.maximum(lo, limit[..., 0]), jnp.minimum(hi, limit[..., 1])
+    free = (raw > lo) & (raw < hi)
+    ja, dofs = joint_actuators(model)
+    if ja.size:  # a joint whose actuator force its actuatorfrcrange clamps
+        qfrc = indexing.take(transmitted_forces(model, jnp.clip(raw, lo, hi)), dofs)
+        rng = indexing.take(model.jnt_actfrcrange,
+                            np.asarray([model.topo.dof_joint[d] for d in dofs], np.int32))
+        inside = (qfrc > rng[:, 0]) & (qfrc < rng[:, 1])
+        free = indexing.put(free, ja, indexing.take(free, ja) & inside)
+    b = model.actuator_bias
+    on = lambda x: jnp.where(free, jnp.maximum(x, 0.0), 0.0)
+    mask = np.zeros(model.topo.nu, bool)
+    mask[biased] = True
+    return jnp.where(mask, on(-b[:, 1]), 0.0), jnp.where(mask, on(-b[:, 2]), 0.0)
 
 
 def friction_forces(params: ActuatorParams, qvel: jax.Array) -> jax.Array:
@@ -426,16 +619,19 @@ def _limit_terms(model: Model, params: ActuatorParams, qpos: jax.Array, qvel: ja
 
 
 def joint_forces(model: Model, params: ActuatorParams, qpos: jax.Array, qvel: jax.Array,
-                 ctrl: jax.Array | None, t, disturbance: jax.Array | None = None
-                 ) -> jax.Array:
+                 ctrl: jax.Array | None, t, disturbance: jax.Array | None = None,
+                 act: jax.Array | None = None, dt=None) -> jax.Array:
     """Generalized actuator-side forces (nv,) for the right-hand side of eq. (1),
     ``M q̈ + c + g = qfrc + passive + Jᵀ F``, in MuJoCo's qvel layout (N m / N):
 
-    ``qfrc = mᵀ (gear ⊙ clip(ctrl)) − τ_fric(q̇) − τ_dis(t) − disturbance + τ_limit(q, q̇)``
-    with the joint and tendon limits (:func:`joint_limit_forces`,
+    ``qfrc = qfrc_actuator − τ_fric(q̇) − τ_dis(t) − disturbance + τ_limit(q, q̇)``
+    with MuJoCo's actuator law saturated by ``torque_limit`` in ``qfrc_actuator``
+    (:func:`actuator_generalized_forces`; ``act`` (na,) the activations, ``dt`` (s) the
+    step for ``actearly``) and the joint and tendon limits (:func:`joint_limit_forces`,
     :func:`tendon_limit_forces`) in ``τ_limit``.
 
-    ``ctrl`` (nu,): motor commands in actuator order (None: zero); ``t`` (s): time for the
+    ``ctrl`` (nu,): actuator commands in actuator order (None: zero; N m for a unit-gain
+    motor, the target position for a position servo); ``t`` (s): time for the
     disturbance profile; ``disturbance`` (nv,): an optional extra disturbance torque (any
     time profile computed by the caller), same sign as ``τ_dis``. Springs and MuJoCo damping
     are not included (:func:`jaxsim.dynamics.passive_forces`); rotor inertia is the model's
@@ -443,8 +639,9 @@ def joint_forces(model: Model, params: ActuatorParams, qpos: jax.Array, qvel: ja
     qfrc = -friction_forces(params, qvel) - disturbance_torques(params, t)
     qfrc = qfrc + joint_limit_forces(model, params, qpos, qvel)
     qfrc = qfrc + tendon_limit_forces(model, params, qpos, qvel)
-    if ctrl is not None:
-        qfrc = qfrc + actuator_generalized_forces(model, params, ctrl)
+    if ctrl is None:
+        ctrl = jnp.zeros(model.topo.nu, qvel.dtype)
+    qfrc = qfrc + actuator_generalized_forces(model, params, qpos, qvel, ctrl, act, dt)
     if disturbance is not None:
         qfrc = qfrc - disturbance
     return qfrc

@@ -60,8 +60,9 @@ DIVERGENCE_LIMIT = 1e4
 """A state component (m, rad, m/s, rad/s) larger than this in magnitude counts as diverged."""
 
 
-def initial_state(model: Model, scene: Scene, qpos, qvel=None, time=0.0) -> State:
-    """A :class:`State` at ``qpos``/``qvel`` (qvel zero when omitted) with fresh contacts;
+def initial_state(model: Model, scene: Scene, qpos, qvel=None, time=0.0, act=None) -> State:
+    """A :class:`State` at ``qpos``/``qvel`` (qvel zero when omitted) with fresh contacts
+    and activations ``act`` (na,) (zero when omitted; None when the model has none);
     coupled joints (:mod:`jaxsim.coupling`) are set from their leaders."""
     dtype = model.body_pos.dtype
     qpos = jnp.asarray(qpos, dtype)
@@ -70,7 +71,10 @@ def initial_state(model: Model, scene: Scene, qpos, qvel=None, time=0.0) -> Stat
     cstate = None
     if scene.points is not None:
         cstate = contact.initial_contact_state(scene.points, dtype=dtype)
-    return State(qpos, qvel, jnp.asarray(time, dtype), cstate)
+    na = model.topo.na
+    act = (None if not na else jnp.zeros(na, dtype) if act is None
+           else jnp.asarray(act, dtype).reshape(na))
+    return State(qpos, qvel, jnp.asarray(time, dtype), cstate, act)
 
 
 def integrate_positions(model: Model, qpos: jax.Array, qvel: jax.Array, dt) -> jax.Array:
@@ -136,21 +140,25 @@ def normalize_quaternions(model: Model, qpos: jax.Array) -> jax.Array:
     return qpos.at[qi].set(spatial.quat_normalize(qpos[qi]))
 
 
-def applied_forces(model: Model, scene: Scene, state: State, ctrl: jax.Array, kin):
+def applied_forces(model: Model, scene: Scene, state: State, ctrl: jax.Array, kin, dt=None):
     """Every force on the robot at ``state`` except the rigid-body bias ``c + g``.
 
     Returns ``(qfrc (nv,) generalised force, ext (nbody, 6) body spatial forces or None,
-    new contact state, ContactOutput or None)``: actuators (saturated, geared, through
-    their joints or tendons; with joint friction, disturbance and joint-limit forces when
+    new contact state, ContactOutput or None)``: actuators (MuJoCo's gain/bias law on
+    ``ctrl`` or ``state.act``, saturated, geared, through their joints or tendons,
+    :func:`jaxsim.actuator.actuator_generalized_forces`; ``dt`` (s, default the model's
+    timestep) is the step an ``actearly`` actuator looks ahead by; with the motor
+    saturation, joint friction, disturbance and joint-limit forces when
     ``scene.actuator`` is set), joint and tendon springs and dampers
     (:func:`jaxsim.dynamics.passive_forces`) and contact forces (``Jᵀ F``) in ``qfrc``,
     shoves in ``ext``."""
     qpos, qvel = state.qpos, state.qvel
     if scene.actuator is not None:
-        qfrc = actuator.joint_forces(model, scene.actuator, qpos, qvel, ctrl, state.time)
+        qfrc = actuator.joint_forces(model, scene.actuator, qpos, qvel, ctrl, state.time,
+                                     act=state.act, dt=dt)
     else:
-        lo, hi = model.actuator_force_range[:, 0], model.actuator_force_range[:, 1]
-        qfrc = actuator.transmitted_forces(model, jnp.clip(ctrl, lo, hi))
+        qfrc = actuator.actuator_generalized_forces(model, None, qpos, qvel, ctrl, state.act,
+                                                    dt)
     qfrc = qfrc + dynamics.passive_forces(model, qpos, qvel)
     cstate, cout = state.contact, None
     if scene.points is not None:
@@ -163,13 +171,13 @@ def applied_forces(model: Model, scene: Scene, state: State, ctrl: jax.Array, ki
     return qfrc, ext, cstate, cout
 
 
-def accelerations(model: Model, scene: Scene, state: State, ctrl: jax.Array):
-    """Generalised accelerations at ``state`` under motor commands ``ctrl`` (nu,).
+def accelerations(model: Model, scene: Scene, state: State, ctrl: jax.Array, dt=None):
+    """Generalised accelerations at ``state`` under actuator commands ``ctrl`` (nu,).
 
     Returns ``(qacc, new_contact_state, StepInfo)``; the forces are those of
-    :func:`applied_forces`."""
+    :func:`applied_forces` (``dt``: the step, for ``actearly`` actuators)."""
     kin = kinematics.forward_kinematics(model, state.qpos)
-    qfrc, ext, cstate, cout = applied_forces(model, scene, state, ctrl, kin)
+    qfrc, ext, cstate, cout = applied_forces(model, scene, state, ctrl, kin, dt)
     qacc = dynamics.forward_dynamics(model, kin, state.qvel, qfrc, ext,
                                      coupling=coupling.rows(model, state.qpos, state.qvel))
     return qacc, cstate, StepInfo(qacc, qfrc, cout)
@@ -267,7 +275,8 @@ CONTACT_JACOBIAN_NAME = "contact_jacobian"
 """``checkpoint_name`` of the contact points' Jacobians (P, 3, nv) in :func:`force_slopes`."""
 
 
-def force_slopes(model: Model, scene: Scene, state: State, kin, cout) -> ForceSlopes:
+def force_slopes(model: Model, scene: Scene, state: State, kin, cout, ctrl=None,
+                 dt=None) -> ForceSlopes:
     """Stiffness and damping of the applied forces about ``state`` (:class:`ForceSlopes`).
 
     Contacts give ``Σ J_iᵀ K_i J_i`` and ``Σ J_iᵀ D_i J_i``
@@ -275,7 +284,11 @@ def force_slopes(model: Model, scene: Scene, state: State, kin, cout) -> ForceSl
     change are left out), tendons ``Tᵀ diag(k) T`` and ``Tᵀ diag(b) T`` (their springs
     where stretched outside the dead band, :func:`jaxsim.tendon.dead_band_slopes`, their
     dampers and active limit spring-dampers), joints their springs, ``dof_damping``,
-    friction slopes and active joint-limit spring-dampers on the diagonal."""
+    friction slopes and active joint-limit spring-dampers on the diagonal. Affine-bias
+    actuators under ``ctrl`` (nu,, default zero; ``dt`` the step for ``actearly``) add
+    their position and velocity slopes ``gear² (−b1, −b2)``
+    (:func:`jaxsim.actuator.actuator_force_slopes`: restoring, unclamped ones) on their
+    dof's diagonal, or along their tendon (``gear² Tᵀ diag(·) T``)."""
     topo = model.topo
     dtype = state.qvel.dtype
     k_diag = model.jnt_stiffness[np.asarray(topo.dof_joint, dtype=int)].astype(dtype)
@@ -283,6 +296,17 @@ def force_slopes(model: Model, scene: Scene, state: State, kin, cout) -> ForceSl
     if scene.actuator is not None:
         ka, ba = actuator.joint_force_slopes(model, scene.actuator, state.qpos, state.qvel)
         k_diag, b_diag = k_diag + ka, b_diag + ba
+    servo = None
+    if any(topo.actuator_biased):
+        ctrl = jnp.zeros(topo.nu, dtype) if ctrl is None else ctrl
+        k_act, b_act = actuator.actuator_force_slopes(model, scene.actuator, state.qpos,
+                                                      state.qvel, ctrl, state.act, dt)
+        g2 = model.actuator_gear.astype(dtype) ** 2
+        servo = (g2 * k_act, g2 * b_act)
+        ja, dofs = actuator.joint_actuators(model)
+        if ja.size:
+            k_diag = indexing.put(k_diag, dofs, indexing.take(servo[0], ja), add=True)
+            b_diag = indexing.put(b_diag, dofs, indexing.take(servo[1], ja), add=True)
     tendons = {}
     if topo.ntendon:
         k_ten = tendon.dead_band_slopes(model, state.qpos).astype(dtype)
@@ -290,6 +314,10 @@ def force_slopes(model: Model, scene: Scene, state: State, kin, cout) -> ForceSl
         if scene.actuator is not None:
             kl, bl = actuator.tendon_limit_slopes(model, scene.actuator, state.qpos, state.qvel)
             k_ten, b_ten = k_ten + kl, b_ten + bl
+        ta, pulled = actuator.tendon_actuators(model)
+        if servo is not None and ta.size:
+            k_ten = jnp.asarray(k_ten).at[pulled].add(indexing.take(servo[0], ta))
+            b_ten = jnp.asarray(b_ten).at[pulled].add(indexing.take(servo[1], ta))
         tendons = {"tendon_jacobian": tendon.tendon_jacobian(model).astype(dtype),
                    "tendon_stiffness": k_ten, "tendon_damping": b_ten}
     if cout is None:
@@ -309,12 +337,22 @@ def implicit_velocity_step(model: Model, scene: Scene, state: State, ctrl: jax.A
     ``M Δq̇ = h f(q + h q̇⁺, q̇⁺)`` with ``K``, ``B`` from :func:`force_slopes`: the stiff
     spring-dampers (contacts, joint and tendon limits, friction, joint and tendon springs
     and dampers) act at the end of the step, which keeps a linear spring-damper stable at
-    any ``h``; the fixed points (rest under load) are those of the explicit law. Returns
-    ``(Δq̇ (nv,), new contact state, StepInfo)``; ``StepInfo.contact.force`` is the
+    any ``h``; the fixed points (rest under load) are those of the explicit law.
+
+    Actuators: an affine-bias actuator's velocity term ``b2 L̇`` enters ``B`` as
+    ``gear² (−b2)`` through its moment arm (a joint's diagonal, or ``Tᵀ T`` of its
+    tendon), as MuJoCo's ``implicitfast`` does (which also skips an actuator whose force
+    is clamped by ``forcerange``). Its position term ``b1 L`` (a position servo's
+    ``−kp``) enters ``K`` as ``gear² (−b1)`` too, as the joint springs do: the servo then
+    acts at the end of the step, stable for any ``kp`` at any ``h``, where MuJoCo's
+    ``implicitfast`` takes velocity derivatives only (a stiff servo's explicit spring
+    bounds its step). The step therefore equals MuJoCo's ``implicitfast`` with each
+    servo's ``b2`` replaced by ``b2 + h b1`` (and without joint springs, which both
+    schemes treat differently). Returns ``(Δq̇ (nv,), new contact state, StepInfo)``; ``StepInfo.contact.force`` is the
     linearised force the step applied, ``F_i − K_i (h J_i q̇⁺) − D_i J_i Δq̇``."""
     kin = kinematics.forward_kinematics(model, state.qpos)
-    qfrc, ext, cstate, cout = applied_forces(model, scene, state, ctrl, kin)
-    slopes = force_slopes(model, scene, state, kin, cout)
+    qfrc, ext, cstate, cout = applied_forces(model, scene, state, ctrl, kin, dt)
+    slopes = force_slopes(model, scene, state, kin, cout, ctrl, dt)
     h = jnp.asarray(dt, state.qvel.dtype)
     qvel = state.qvel
     # Δq̇ / h: tends to the explicit M⁻¹ (f − c − g) as h → 0 (the info of a zero step)
@@ -338,20 +376,39 @@ _RK4_A = (0.5, 0.5, 1.0)
 _RK4_B = (1 / 6, 1 / 3, 1 / 3, 1 / 6)
 
 
+def _advance_activations(model: Model, state: State, act_dot, dt):
+    """The activations after the step (:func:`jaxsim.actuator.next_activations`), None
+    without any."""
+    if state.act is None:
+        return None
+    return actuator.next_activations(model, state.act, act_dot, dt)
+
+
+def _activation_rates(model: Model, state: State, ctrl):
+    return None if state.act is None else actuator.activation_rates(model, ctrl, state.act)
+
+
 def step(model: Model, scene: Scene, state: State, ctrl: jax.Array, dt,
          integrator: str = "euler") -> tuple[State, StepInfo]:
-    """Advance ``state`` by ``dt`` seconds under motor commands ``ctrl`` (nu,, N m).
+    """Advance ``state`` by ``dt`` seconds under actuator commands ``ctrl`` (nu,; N m for a
+    unit-gain motor).
 
     ``integrator`` (static) is one of :data:`INTEGRATORS` (see the module docstring). Contact anchors
     are updated once per step from the first force evaluation (for RK4 the intermediate
-    stages see the anchors of the step's start)."""
+    stages see the anchors of the step's start). Activations (``state.act``) advance as
+    MuJoCo advances them: by :func:`jaxsim.actuator.next_activations` at the rate of the
+    step's start (``"euler"``, ``"implicit"``) or at RK4's combined rate (the stages see
+    ``act + a h act_dot`` of the previous stage, unclamped)."""
+    act_dot = _activation_rates(model, state, ctrl)
     if integrator == "implicit":
         dv, cstate, info = implicit_velocity_step(model, scene, state, ctrl, dt)
         qvel = state.qvel + dv
         qpos, qvel = coupling.project(model, integrate_positions(model, state.qpos, qvel, dt),
                                       qvel)
-        return State(qpos, qvel, state.time + dt, cstate), dataclasses.replace(info, ctrl=ctrl)
-    qacc, cstate, info = accelerations(model, scene, state, ctrl)
+        return (State(qpos, qvel, state.time + dt, cstate,
+                      _advance_activations(model, state, act_dot, dt)),
+                dataclasses.replace(info, ctrl=ctrl))
+    qacc, cstate, info = accelerations(model, scene, state, ctrl, dt)
     info = dataclasses.replace(info, ctrl=ctrl)
     if integrator == "euler":
         qvel = state.qvel + dt * qacc
@@ -367,19 +424,26 @@ def step(model: Model, scene: Scene, state: State, ctrl: jax.Array, dt,
                    else (lambda d, h: integrate_positions(model, state.qpos, d, h)))
         krate = rate(state.qpos, state.qvel)
         rate_sum, acc_sum = _RK4_B[0] * krate, _RK4_B[0] * qacc
-        kacc = qacc
+        kacc, kact = qacc, act_dot
+        act_sum = None if act_dot is None else _RK4_B[0] * act_dot
         for a, b in zip(_RK4_A, _RK4_B[1:]):
             stage = state.replace(qpos=advance(a * krate, dt), qvel=state.qvel + a * dt * kacc,
                                   time=state.time + a * dt)
+            if kact is not None:
+                stage = stage.replace(act=state.act + a * dt * kact)
+                kact = _activation_rates(model, stage, ctrl)
+                act_sum = act_sum + b * kact
             krate = rate(stage.qpos, stage.qvel)
-            kacc, _, _ = accelerations(model, scene, stage, ctrl)
+            kacc, _, _ = accelerations(model, scene, stage, ctrl, dt)
             rate_sum, acc_sum = rate_sum + b * krate, acc_sum + b * kacc
         qvel = state.qvel + dt * acc_sum
         qpos = advance(rate_sum, dt)
+        act_dot = act_sum
     else:
         raise InputError(f"unknown integrator {integrator!r}: use one of {INTEGRATORS}")
     qpos, qvel = coupling.project(model, qpos, qvel)
-    return State(qpos, qvel, state.time + dt, cstate), info
+    return (State(qpos, qvel, state.time + dt, cstate,
+                  _advance_activations(model, state, act_dot, dt)), info)
 
 
 def _is_bad(state: State) -> jax.Array:

@@ -124,8 +124,10 @@ def load_mjmodel(source: str, fixed_base: bool = False, *, package_dirs=(),
         or an element jaxsim does not model (spatial tendons, fixed tendons with friction,
         armature, nonlinear or plastic springs or an actuator force range, equality
         constraints other than joint couplings (:mod:`jaxsim.coupling`), joints following
-        two joints, flexes, mocap bodies, actuators other than plain joint or tendon
-        motor/position/general ones, gravity compensation, plugins, fluid forces). The
+        two joints, flexes, mocap bodies, actuators other than joint or tendon ones with
+        fixed gain, no or affine bias and no, integrator or filter dynamics (muscles and
+        user dynamics, gains and biases are refused), gravity compensation, plugins, fluid
+        forces). The
         message names the file and the element.
     """
     if source in BUILTIN_MODELS:
@@ -496,24 +498,7 @@ def _unsupported(mjm: mujoco.MjModel, kind: str = "mjcf") -> list[str]:
                 f"body {body} (gravcomp {mjm.body_gravcomp[b]:g}): "
                 "gravity compensation is not supported"
             )
-    for i in range(mjm.nu):
-        act = f"actuator {_name(mjm, mujoco.mjtObj.mjOBJ_ACTUATOR, i)}"
-        trn, dyn = int(mjm.actuator_trntype[i]), int(mjm.actuator_dyntype[i])
-        gain, bias = int(mjm.actuator_gaintype[i]), int(mjm.actuator_biastype[i])
-        if trn not in (mujoco.mjtTrn.mjTRN_JOINT, mujoco.mjtTrn.mjTRN_TENDON):
-            problem = f"transmission {_enum_name(mujoco.mjtTrn, trn)}"
-        elif dyn != mujoco.mjtDyn.mjDYN_NONE:
-            problem = f"activation dynamics {_enum_name(mujoco.mjtDyn, dyn)}"
-        elif gain != mujoco.mjtGain.mjGAIN_FIXED:
-            problem = f"gain type {_enum_name(mujoco.mjtGain, gain)}"
-        elif bias not in (mujoco.mjtBias.mjBIAS_NONE, mujoco.mjtBias.mjBIAS_AFFINE):
-            problem = f"bias type {_enum_name(mujoco.mjtBias, bias)}"
-        else:
-            continue
-        found.append(
-            f"{act} ({problem}): only joint- and tendon-transmission motor/position/general "
-            "actuators without activation dynamics (fixed gain, no or affine bias) are supported"
-        )
+    found += _unsupported_actuators(mjm)
     if mjm.nplugin:
         found.append(f"plugin ({mjm.nplugin} instance(s)): plugins are not supported")
     if mjm.opt.density or mjm.opt.viscosity:
@@ -521,6 +506,56 @@ def _unsupported(mjm: mujoco.MjModel, kind: str = "mjcf") -> list[str]:
             f"option density={mjm.opt.density:g} viscosity={mjm.opt.viscosity:g}: "
             "fluid forces are not supported"
         )
+    return found
+
+
+_SUPPORTED_DYNAMICS = (mujoco.mjtDyn.mjDYN_NONE, mujoco.mjtDyn.mjDYN_INTEGRATOR,
+                       mujoco.mjtDyn.mjDYN_FILTER, mujoco.mjtDyn.mjDYN_FILTEREXACT)
+
+_UNSUPPORTED_ACTUATOR_PROPERTIES = {
+    "damping": lambda m, i: m.actuator_damping[i] != 0,
+    "dampingpoly": lambda m, i: np.any(m.actuator_dampingpoly[i] != 0),
+    "armature": lambda m, i: m.actuator_armature[i] != 0,
+    "delay": lambda m, i: m.actuator_delay[i] != 0 or m.actuator_historyadr[i] >= 0,
+    "controls per actuator": lambda m, i: m.actuator_ctrlnum[i] != 1,
+    "outputs per actuator": lambda m, i: m.actuator_outnum[i] != 1,
+    "actdim": lambda m, i: m.actuator_actnum[i] > 1,
+    "group disabled by option actuatorgroupdisable":
+        lambda m, i: bool(m.opt.disableactuator & (1 << int(m.actuator_group[i])))
+        if 0 <= m.actuator_group[i] < 31 else False,
+}
+"""What jaxsim does not model of an actuator besides its type, as the file's attribute
+names it: its test on the compiled model (``MjModel``, actuator index)."""
+
+
+def _unsupported_actuators(mjm: mujoco.MjModel) -> list[str]:
+    """The actuators :mod:`jaxsim.actuator` cannot run, each named with what is unsupported:
+    transmissions other than joint and tendon, activation dynamics other than
+    integrator/filter/filterexact (muscle, user, ...), gains other than fixed, biases other
+    than none/affine, and the attributes of :data:`_UNSUPPORTED_ACTUATOR_PROPERTIES`."""
+    found = []
+    supported = ("only joint- and tendon-transmission actuators with fixed gain, no or affine "
+                 "bias and no, integrator, filter or filterexact dynamics (motor, position, "
+                 "velocity, intvelocity, general) are supported")
+    if mjm.nu and mjm.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_ACTUATION:
+        found.append('option <flag actuation="disable">: disabled actuation is not supported')
+    for i in range(mjm.nu):
+        act = f"actuator {_name(mjm, mujoco.mjtObj.mjOBJ_ACTUATOR, i)}"
+        trn, dyn = int(mjm.actuator_trntype[i]), int(mjm.actuator_dyntype[i])
+        gain, bias = int(mjm.actuator_gaintype[i]), int(mjm.actuator_biastype[i])
+        problems = []
+        if trn not in (mujoco.mjtTrn.mjTRN_JOINT, mujoco.mjtTrn.mjTRN_TENDON):
+            problems.append(f"transmission {_enum_name(mujoco.mjtTrn, trn)}")
+        if dyn not in _SUPPORTED_DYNAMICS:
+            problems.append(f"activation dynamics {_enum_name(mujoco.mjtDyn, dyn)}")
+        if gain != mujoco.mjtGain.mjGAIN_FIXED:
+            problems.append(f"gain type {_enum_name(mujoco.mjtGain, gain)}")
+        if bias not in (mujoco.mjtBias.mjBIAS_NONE, mujoco.mjtBias.mjBIAS_AFFINE):
+            problems.append(f"bias type {_enum_name(mujoco.mjtBias, bias)}")
+        problems += [what for what, present in _UNSUPPORTED_ACTUATOR_PROPERTIES.items()
+                     if present(mjm, i)]
+        if problems:
+            found.append(f"{act} ({', '.join(problems)}): {supported}")
     return found
 
 

@@ -85,19 +85,43 @@ def _fixed_tendons(mjm, source: str) -> tuple[tuple[int, ...], ...]:
     return tuple(out)
 
 
+def _limited_range(limited, rng) -> np.ndarray:
+    """``rng`` (n, 2) where ``limited``, else ``[-inf, inf]``."""
+    rng = np.array(rng, dtype=np.float64).reshape(-1, 2)
+    rng[~np.asarray(limited, bool)] = (-np.inf, np.inf)
+    return rng
+
+
+def actuator_ctrlrange(mjm) -> np.ndarray:
+    """The bounds (nu, 2) MuJoCo clamps ``ctrl`` to: ``ctrlrange`` where ``ctrllimited``
+    and the model does not disable clamping (``<flag clampctrl="disable"/>``), else
+    unbounded."""
+    if mjm.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CLAMPCTRL:
+        return _limited_range(np.zeros(mjm.nu, bool), mjm.actuator_ctrlrange)
+    return _limited_range(mjm.actuator_ctrllimited, mjm.actuator_ctrlrange)
+
+
+def _actuator_bias(mjm) -> np.ndarray:
+    """``biasprm[:, 0:3]`` (nu, 3) of the affine-bias actuators, 0 for the others (MuJoCo
+    ignores ``biasprm`` without a bias type)."""
+    affine = np.asarray(mjm.actuator_biastype) == mujoco.mjtBias.mjBIAS_AFFINE
+    return np.array(mjm.actuator_biasprm[:, :3], np.float64).reshape(mjm.nu, 3) * affine[:, None]
+
+
 def _actuator_force_range(mjm) -> np.ndarray:
-    """Bounds (nu, 2) of each actuator's force before the gear (N m or N): the intersection
-    of ``forcerange`` (where force-limited) and ``ctrlrange × gain`` (where ctrl-limited;
-    MuJoCo motors have force = gain · ctrl), else unbounded."""
-    lo = np.full(mjm.nu, -np.inf)
-    hi = np.full(mjm.nu, np.inf)
+    """Bounds (nu, 2) of each actuator's force before the gear (N m or N) that its ranges
+    imply: ``forcerange`` (where force-limited), intersected, for a motor (no activation
+    dynamics, no bias: force = gain · ctrl), with ``gain × ctrlrange`` (where
+    ctrl-limited); else unbounded."""
+    rng = _limited_range(mjm.actuator_forcelimited, mjm.actuator_forcerange)
+    ctrl = actuator_ctrlrange(mjm)
     for a in range(mjm.nu):
-        if mjm.actuator_forcelimited[a]:
-            lo[a], hi[a] = mjm.actuator_forcerange[a]
-        if mjm.actuator_ctrllimited[a]:
-            c_lo, c_hi = sorted(mjm.actuator_ctrlrange[a] * mjm.actuator_gainprm[a, 0])
-            lo[a], hi[a] = max(lo[a], c_lo), min(hi[a], c_hi)
-    return np.stack([lo, hi], -1)
+        motor = (mjm.actuator_dyntype[a] == mujoco.mjtDyn.mjDYN_NONE
+                 and not np.any(_actuator_bias(mjm)[a]))
+        if motor and np.all(np.isfinite(ctrl[a])):
+            c_lo, c_hi = sorted(ctrl[a] * mjm.actuator_gainprm[a, 0])
+            rng[a] = max(rng[a, 0], c_lo), min(rng[a, 1], c_hi)
+    return rng
 
 
 def joint_couplings(mjm) -> list[int]:
@@ -170,6 +194,10 @@ def from_mjmodel(mjm: mujoco.MjModel, source: str = "<model>") -> Model:
                              for i in couplings),
         coupling_follower=tuple(int(mjm.eq_obj1id[i]) for i in couplings),
         coupling_leader=tuple(int(mjm.eq_obj2id[i]) for i in couplings),
+        actuator_dyntype=tuple(int(d) for d in mjm.actuator_dyntype),
+        actuator_actearly=tuple(bool(x) for x in mjm.actuator_actearly),
+        actuator_biased=tuple(int(b) == mujoco.mjtBias.mjBIAS_AFFINE
+                              for b in mjm.actuator_biastype),
     )
     ipos, iquat = inertial_frames(mjm)
     rot = np.zeros((mjm.nbody, 3, 3))
@@ -205,6 +233,13 @@ def from_mjmodel(mjm: mujoco.MjModel, source: str = "<model>") -> Model:
         tendon_lengthspring=f64(mjm.tendon_lengthspring).reshape(mjm.ntendon, 2),
         tendon_range=f64(mjm.tendon_range).reshape(mjm.ntendon, 2),
         coupling_polycoef=f64(mjm.eq_data[couplings, :5]).reshape(len(couplings), 5),
+        actuator_gain=f64(mjm.actuator_gainprm[:, 0]),
+        actuator_bias=_actuator_bias(mjm),
+        actuator_timeconst=f64(mjm.actuator_dynprm[:, 0]),
+        actuator_ctrlrange=actuator_ctrlrange(mjm),
+        actuator_forcerange=_limited_range(mjm.actuator_forcelimited, mjm.actuator_forcerange),
+        actuator_actrange=_limited_range(mjm.actuator_actlimited, mjm.actuator_actrange),
+        jnt_actfrcrange=_limited_range(mjm.jnt_actfrclimited, mjm.jnt_actfrcrange),
     )
 
 

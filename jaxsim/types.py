@@ -58,6 +58,19 @@ class JointType(enum.IntEnum):
         return {0: 6, 1: 3, 2: 1, 3: 1, -1: 0}[int(self)]
 
 
+class ActuatorDynamics(enum.IntEnum):
+    """Activation dynamics of an actuator; values match ``mujoco.mjtDyn``
+    (:mod:`jaxsim.actuator`): ``NONE`` is stateless (the force reads ``ctrl``), the others
+    carry one activation ``act`` whose rate is ``ctrl`` (``INTEGRATOR``) or
+    ``(ctrl − act) / τ`` (``FILTER``: integrated like the positions; ``FILTEREXACT``:
+    integrated exactly over the step for constant ``ctrl``)."""
+
+    NONE = 0
+    INTEGRATOR = 1
+    FILTER = 2
+    FILTEREXACT = 3
+
+
 @dataclasses.dataclass(frozen=True)
 class Level:
     """Nodes ``start:end`` share a depth in the node tree."""
@@ -101,6 +114,11 @@ class Topology:
     coupling_names: tuple[str, ...] = ()
     coupling_follower: tuple[int, ...] = ()  # joint whose coordinate is determined
     coupling_leader: tuple[int, ...] = ()  # joint it follows (-1: held at a constant)
+    # actuator dynamics (:mod:`jaxsim.actuator`): ActuatorDynamics value per actuator, and
+    # MuJoCo's ``actearly`` (the force reads the activation at the end of the step)
+    actuator_dyntype: tuple[int, ...] = ()
+    actuator_actearly: tuple[bool, ...] = ()
+    actuator_biased: tuple[bool, ...] = ()  # MuJoCo biastype affine (else none)
 
     @property
     def nnode(self) -> int:
@@ -117,6 +135,20 @@ class Topology:
     @property
     def nu(self) -> int:
         return len(self.actuator_joint)
+
+    @property
+    def na(self) -> int:
+        """Number of activations (one per actuator with activation dynamics)."""
+        return sum(1 for d in self.actuator_dyntype if d != ActuatorDynamics.NONE)
+
+    @property
+    def actuator_actadr(self) -> tuple[int, ...]:
+        """Per actuator, the index of its activation in ``State.act`` (-1: stateless)."""
+        out, k = [], 0
+        for d in self.actuator_dyntype:
+            out.append(k if d != ActuatorDynamics.NONE else -1)
+            k += d != ActuatorDynamics.NONE
+        return tuple(out)
 
     @property
     def ncoupling(self) -> int:
@@ -250,9 +282,18 @@ class Model(PyTreeNode):
     ``jnt_pos`` (anchor) and ``jnt_axis`` are in the frame before the joint (the body frame
     for the body's first joint). ``qpos0`` is the reference configuration of hinges and
     slides (MuJoCo rotates by ``q - qpos0``) and ``qpos_spring`` the spring rest position.
-    ``actuator_gear`` maps actuator force to joint torque (torque = gear · force);
-    ``actuator_force_range`` (nu, 2) bounds the actuator force before the gear (N m or N,
-    ``±inf`` when unlimited). Motor commands ``ctrl`` are actuator forces (unit gain).
+    ``actuator_gear`` maps actuator force to joint torque (torque = gear · force) and
+    joint coordinate to actuator length (L = gear · q, or gear · tendon length).
+    MuJoCo's actuator law (:func:`jaxsim.actuator.actuator_forces`): force =
+    ``actuator_gain`` · (ctrl, or the activation) + ``actuator_bias`` · (1, L, L̇), ctrl
+    clamped to ``actuator_ctrlrange``, the force to ``actuator_forcerange``, activations to
+    ``actuator_actrange`` (all (nu, 2), ``±inf`` where the file sets no limit), the
+    generalized actuator force of each joint to ``jnt_actfrcrange`` (njnt, 2);
+    ``actuator_timeconst`` (nu,) s is a filter's time constant. ``actuator_force_range``
+    (nu, 2) is the bound of the actuator force before the gear that the file's ranges
+    imply (N m or N, ``±inf`` when unlimited): ``forcerange``, intersected with
+    ``gain × ctrlrange`` for a motor (stateless, no bias: force = gain · ctrl); it is the
+    default motor saturation :attr:`ActuatorParams.torque_limit`.
     ``coupling_polycoef`` (ncoupling, 5) holds each joint coupling's polynomial
     ``q_f − q0_f = Σ_k c_k (q_l − q0_l)^k`` (:mod:`jaxsim.coupling`; rad or m).
     An actuator on a tendon (``Topology.actuator_tendon``) pulls with ``gear · force``
@@ -290,6 +331,13 @@ class Model(PyTreeNode):
     tendon_damping: jax.Array  # (ntendon,) N s/m
     tendon_lengthspring: jax.Array  # (ntendon, 2) m, the spring's dead band [lo, hi]
     tendon_range: jax.Array  # (ntendon, 2) m, limits of a limited tendon
+    actuator_gain: jax.Array  # (nu,) N m (N) per unit ctrl or activation (gainprm[0])
+    actuator_bias: jax.Array  # (nu, 3) biasprm[0:3]: N m, N m per unit L, per unit L̇
+    actuator_timeconst: jax.Array  # (nu,) s, filter time constant (dynprm[0])
+    actuator_ctrlrange: jax.Array  # (nu, 2) units of ctrl, ±inf unlimited
+    actuator_forcerange: jax.Array  # (nu, 2) N m or N, ±inf unlimited
+    actuator_actrange: jax.Array  # (nu, 2) units of act, ±inf unlimited (stateless: unused)
+    jnt_actfrcrange: jax.Array  # (njnt, 2) N m or N, bound of the joint's actuator force
 
     def astype(self, dtype) -> Model:
         """A copy with every floating leaf cast to ``dtype`` (float32 or float64)."""
@@ -532,8 +580,10 @@ class ActuatorParams(PyTreeNode):
       friction_width: (nv,) velocity scale of the smooth Coulomb law ``tanh(q̇ / width)``,
         rad/s or m/s; 0 selects the hard law ``sign(q̇)`` (a leaf: both laws share one
         compilation).
-      torque_limit: (nu, 2) ``[lo, hi]`` bounds of the motor command ``ctrl`` (actuator
-        side, before the gear, the units of ``ctrl``; ±inf for none).
+      torque_limit: (nu, 2) ``[lo, hi]`` saturation of the motor: bounds of each actuator's
+        force (actuator side, before the gear, N m or N; ±inf for none), applied after
+        MuJoCo's actuator law and its ``forcerange``. For a unit-gain motor this is a bound
+        on ``ctrl``.
       limit_stiffness: (njnt,) joint-limit spring, N m/rad or N/m, ≥ 0 (limited hinge and
         slide joints only).
       limit_damping: (njnt,) joint-limit damper, N m s/rad or N s/m, ≥ 0.
@@ -637,12 +687,15 @@ class State(PyTreeNode):
       qvel: (nv,) generalised velocities in MuJoCo's layout and conventions (m/s, rad/s).
       time: () s.
       contact: the tangential-spring anchors, or None without contact points.
+      act: (na,) actuator activations (MuJoCo's ``act``, in actuator order of the actuators
+        with activation dynamics, :attr:`Topology.actuator_actadr`), or None when na = 0.
     """
 
     qpos: jax.Array
     qvel: jax.Array
     time: jax.Array
     contact: ContactState | None = None
+    act: jax.Array | None = None
 
 
 class StepInfo(PyTreeNode):

@@ -195,9 +195,13 @@ UNSUPPORTED = {
                       "actuator 'm' (transmission site)"),
     "muscle": ({"extra": '<actuator><muscle name="mu" joint="j1" lengthrange="0 1"/></actuator>'},
                "actuator 'mu' (activation dynamics muscle)"),
-    "filtered position": (
-        {"extra": '<actuator><position name="p" joint="j1" kp="10" timeconst=".1"/></actuator>'},
-        "actuator 'p' (activation dynamics filterexact)",
+    "user dynamics": (
+        {"extra": '<actuator><general name="u" joint="j1" dyntype="user"/></actuator>'},
+        "actuator 'u' (activation dynamics user)",
+    ),
+    "user gain": (
+        {"extra": '<actuator><general name="g" joint="j1" gaintype="user"/></actuator>'},
+        "actuator 'g' (gain type user)",
     ),
     "fluid": ({"option": '<option density="1.2"/>'}, "fluid forces are not supported"),
 }
