@@ -194,7 +194,7 @@ UNSUPPORTED = {
     "site actuator": ({"extra": '<actuator><motor name="m" site="s"/></actuator>'},
                       "actuator 'm' (transmission site)"),
     "muscle": ({"extra": '<actuator><muscle name="mu" joint="j1" lengthrange="0 1"/></actuator>'},
-               "actuator 'mu' (activation dynamics muscle)"),
+               "actuator 'mu' (activation dynamics muscle, gain type muscle, bias type muscle)"),
     "user dynamics": (
         {"extra": '<actuator><general name="u" joint="j1" dyntype="user"/></actuator>'},
         "actuator 'u' (activation dynamics user)",

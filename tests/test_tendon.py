@@ -138,7 +138,8 @@ def test_actuator_params_path_matches(model, loaded):
     d = mujoco.MjData(loaded.mjmodel)
     d.qpos[:], d.qvel[:], d.ctrl[:] = qpos, qvel, ctrl
     mujoco.mj_forward(loaded.mjmodel, d)
-    got = actuator.actuator_generalized_forces(model, params, jnp.asarray(ctrl))
+    got = actuator.actuator_generalized_forces(model, params, jnp.asarray(qpos),
+                                               jnp.asarray(qvel), jnp.asarray(ctrl))
     np.testing.assert_allclose(got, d.qfrc_actuator, rtol=1e-12, atol=1e-12)
 
 
