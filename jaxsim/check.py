@@ -12,6 +12,14 @@ MuJoCo C (semi-implicit Euler; MuJoCo with ``mjDSBL_CONSTRAINT`` and ``eulerdamp
 MuJoCo C's RK4 (jaxsim ``rk4``: quaternion rates in the embedding) and MJX's RK4 (jaxsim
 ``rk4-mjx``: exponential-map stages); the two RK4 rules differ from each other by ~1e-7.
 
+A model with actuators is also compared on actuation (:data:`ACTUATION_QUANTITIES`:
+``actuator_force`` (nu,) and ``qfrc_actuator`` (nv,)) at the random states with random
+controls and activations (:func:`random_controls`) against MuJoCo C and MJX (MJX does not
+implement ``actearly``: a model with it is compared with MuJoCo C only), and
+``--trajectory`` adds ``actuated_trajectory``: the same contact-free rollouts (and
+references) under a random constant control within the ctrl ranges, with the activations
+in the compared state. Both trajectories use :data:`TRAJECTORY_TOLERANCE`.
+
 A model with joint couplings (:mod:`jaxsim.coupling`) is also compared on the couplings
 (residuals, Jacobians, and the accelerations with the couplings held exactly, against the
 saddle-point system built from MuJoCo's quantities: :func:`jaxsim.mjx_bridge.mujoco_coupling_reference`);
@@ -41,6 +49,9 @@ QUANTITIES = ("mass_matrix", "bias_forces", "gravity_forces", "jacobian", "com",
 TENDON_QUANTITIES = mjx_bridge.TENDON_KEYS
 """Compared too on a model with tendons (with MuJoCo C and MJX; ``actuator_moment`` only
 with actuators)."""
+ACTUATION_QUANTITIES = mjx_bridge.ACTUATION_KEYS
+"""Compared too on a model with actuators (with MuJoCo C and MJX)."""
+TRAJECTORY_QUANTITIES = ("trajectory", "actuated_trajectory")
 DEFAULT_TOLERANCE = 1e-9
 TRAJECTORY_TOLERANCE = 1e-8
 
@@ -62,6 +73,47 @@ def random_states(mjm: mujoco.MjModel, n: int, seed: int = 0):
             lo, hi = mjm.jnt_range[j] if mjm.jnt_limited[j] else (-np.pi, np.pi)
             qpos[:, a] = rng.uniform(lo, hi, size=n)
     return qpos, rng.normal(size=(n, mjm.nv))
+
+
+def _widened(lo, hi, n, rng):
+    """``n`` draws uniform on ``[lo, hi]`` widened by a fifth of its width on each side,
+    or N(0, 1) where the range is unbounded."""
+    if np.isfinite(lo) and np.isfinite(hi):
+        w = hi - lo
+        return rng.uniform(lo - 0.2 * w, hi + 0.2 * w, size=n)
+    return rng.normal(size=n)
+
+
+def random_controls(mjm: mujoco.MjModel, n: int, seed: int = 0):
+    """``n`` random controls (n, nu) and activations (n, na): uniform over each limited
+    ctrl (act) range widened by 20 % on both sides (so that the clamps act), N(0, 1) where
+    unlimited. Drawn from their own stream of ``seed``."""
+    rng = np.random.default_rng([seed, 1])
+    ctrl = np.zeros((n, mjm.nu))
+    act = np.zeros((n, mjm.na))
+    for a in range(mjm.nu):
+        lo, hi = mjm.actuator_ctrlrange[a] if mjm.actuator_ctrllimited[a] else (-np.inf, np.inf)
+        ctrl[:, a] = _widened(lo, hi, n, rng)
+        if mjm.actuator_actadr[a] >= 0:
+            lo, hi = (mjm.actuator_actrange[a] if mjm.actuator_actlimited[a]
+                      else (-np.inf, np.inf))
+            act[:, mjm.actuator_actadr[a]] = _widened(lo, hi, n, rng)
+    return ctrl, act
+
+
+def actuation_fn(model: Model):
+    """A jitted ``(qpos, qvel, ctrl, act) -> dict`` (batched) of our
+    :data:`ACTUATION_QUANTITIES` (:func:`jaxsim.actuator.actuator_forces`,
+    :func:`jaxsim.actuator.actuator_generalized_forces`)."""
+    na = model.topo.na
+
+    def one(qpos, qvel, ctrl, act):
+        act = act if na else None
+        return {"actuator_force": actuator.actuator_forces(model, qpos, qvel, ctrl, act),
+                "qfrc_actuator": actuator.actuator_generalized_forces(model, None, qpos, qvel,
+                                                                      ctrl, act)}
+
+    return jax.jit(jax.vmap(one))
 
 
 def quantities_fn(model: Model):
@@ -120,7 +172,8 @@ class CheckReport:
         return all(e <= self.tolerance_for(q) for q, e in self.errors.items())
 
     def tolerance_for(self, quantity: str) -> float:
-        return self.trajectory_tolerance if quantity == "trajectory" else self.tolerance
+        return (self.trajectory_tolerance if quantity in TRAJECTORY_QUANTITIES
+                else self.tolerance)
 
     def to_json(self) -> dict:
         out = dict(self.errors)
@@ -185,15 +238,40 @@ def check_model(loaded: LoadedModel, n_states: int = 20, seed: int = 0,
                 worst[k] = max(worst.get(k, 0.0), e)
         if worst:
             by_ref[name] = worst
+    mjx_usable = use_mjx and "mjx" not in notes
+    if mjm.nu:
+        ctrl, act = random_controls(mjm, n_states, seed)
+        mine = jax.tree_util.tree_map(np.asarray, actuation_fn(model)(qpos, qvel, ctrl, act))
+        act_refs = {"mujoco": mjx_bridge.mujoco_actuation_reference}
+        if mjx_usable:
+            act_refs["mjx"] = mjx_bridge.mjx_actuation_reference
+        for name, fn in act_refs.items():
+            if progress:
+                progress(f"comparing actuation with {name}")
+            for i in range(n_states):
+                try:
+                    theirs = fn(mjm, qpos[i], qvel[i], ctrl[i], act[i])
+                except NotImplementedError as e:
+                    notes[name] = f"actuation skipped: {e}"
+                    break
+                errs = mjx_bridge.compare({k: v[i] for k, v in mine.items()}, theirs)
+                worst = by_ref.setdefault(name, {})
+                for k, e in errs.items():
+                    worst[k] = max(worst.get(k, 0.0), e)
     if trajectory_seconds:
-        if progress:
-            progress(f"contact-free trajectory of {trajectory_seconds} s")
-        traj = trajectory_errors(loaded, model, trajectory_seconds, seed,
-                                 use_mjx and "mjx" not in notes)
-        if "mjx_note" in traj:
-            notes["mjx"] = "trajectory " + traj.pop("mjx_note")
-        for name, e in traj.items():
-            by_ref.setdefault(name, {})["trajectory"] = e
+        runs = [("trajectory", False)] + ([("actuated_trajectory", True)] if mjm.nu else [])
+        for key, actuated in runs:
+            if progress:
+                progress(f"contact-free {'actuated ' * actuated}trajectory of "
+                         f"{trajectory_seconds} s")
+            traj = trajectory_errors(loaded, model, trajectory_seconds, seed, mjx_usable,
+                                     actuated=actuated)
+            for name in ("mjx", "mujoco"):
+                if f"{name}_note" in traj:
+                    note = key.replace("_", " ") + " " + traj.pop(f"{name}_note")
+                    notes[name] = f"{notes[name]}; {note}" if name in notes else note
+            for name, e in traj.items():
+                by_ref.setdefault(name, {})[key] = e
     errors = {}
     for worst in by_ref.values():
         for k, e in worst.items():
@@ -202,16 +280,19 @@ def check_model(loaded: LoadedModel, n_states: int = 20, seed: int = 0,
                        [r for r in refs if r in by_ref], notes, loaded.repaired)
 
 
-def _contact_free_copy(mjm: mujoco.MjModel, integrator) -> mujoco.MjModel:
-    """The system our passive rollout simulates, as a MuJoCo model: constraints (contacts,
-    joint limits, equalities) and actuation off (a position servo pushes at ctrl = 0; our
-    rollout applies no command), no collision geometry (MJX need not support its pairs),
-    Euler damping off, the given integrator. Joint and tendon springs and dampers stay on
-    in both."""
+def _contact_free_copy(mjm: mujoco.MjModel, integrator, actuated: bool = False
+                       ) -> mujoco.MjModel:
+    """The system our contact-free rollout simulates, as a MuJoCo model: constraints
+    (contacts, joint limits, equalities) off, actuation off unless ``actuated`` (a position
+    servo pushes at ctrl = 0; our passive rollout applies no command), no collision
+    geometry (MJX need not support its pairs), Euler damping off (MuJoCo's Euler takes
+    ``dof_damping`` implicitly; ours explicitly), the given integrator. Joint and tendon
+    springs and dampers stay on in both."""
     m = copy.deepcopy(mjm)
     m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
     m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_EULERDAMP)
-    m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ACTUATION)
+    if not actuated:
+        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ACTUATION)
     m.geom_contype[:] = 0
     m.geom_conaffinity[:] = 0
     m.opt.integrator = integrator
@@ -225,44 +306,71 @@ def initial_condition(mjm: mujoco.MjModel, seed: int = 0):
     return qpos, 0.5 * rng.normal(size=mjm.nv)
 
 
+def trajectory_controls(mjm: mujoco.MjModel, seed: int = 0):
+    """The actuated trajectory's constant control (nu,): uniform within each limited ctrl
+    range, N(0, 1) where unlimited (its own stream of ``seed``); and its initial
+    activations (na,): the first keyframe's, else zero."""
+    rng = np.random.default_rng([seed, 2])
+    ctrl = np.array([rng.uniform(*mjm.actuator_ctrlrange[a]) if mjm.actuator_ctrllimited[a]
+                     else rng.normal() for a in range(mjm.nu)])
+    act = mjm.key_act[0].copy() if mjm.nkey else np.zeros(mjm.na)
+    return ctrl, act
+
+
 def trajectory_errors(loaded: LoadedModel, model: Model, seconds: float, seed: int = 0,
-                      use_mjx: bool = True) -> dict:
+                      use_mjx: bool = True, actuated: bool = False) -> dict:
     """Largest relative state error ‖x_ours − x_ref‖ / ‖x_ref‖ over a contact-free rollout of
     ``seconds`` at the model's timestep, per reference: ``mujoco`` (semi-implicit Euler, and
     ``rk4`` whose stage rule is MuJoCo C's) and ``mjx`` (``rk4-mjx``, MJX's stage rule; MJX's
-    Euler equals MuJoCo C's to 1e-15). The same passive system in all three: joint limits,
+    Euler equals MuJoCo C's to 1e-15). The same system in all three: joint limits,
     friction and actuation off in ours, constraints and actuation off in theirs
-    (:func:`_contact_free_copy`). A model MJX cannot take gets ``mjx_note`` (why) instead
-    of an ``mjx`` error."""
+    (:func:`_contact_free_copy`); with ``actuated``, actuation on in both under the
+    constant control of :func:`trajectory_controls`, the state compared being
+    ``(qpos, qvel, act)``. A model MJX cannot take gets ``mjx_note`` (why) instead
+    of an ``mjx`` error (so does one with ``actearly``, which MJX does not implement); an
+    actuated model with joint couplings gets ``mujoco_note`` (its coupled reference is
+    passive)."""
     mjm = loaded.mjmodel
     dt = float(mjm.opt.timestep)
     n = max(1, round(seconds / dt))
     q0, v0 = initial_condition(mjm, seed)
     q0, v0 = (np.asarray(x) for x in coupling.project(model, jnp.asarray(q0), jnp.asarray(v0)))
+    ctrl, act0 = trajectory_controls(mjm, seed) if actuated else (np.zeros(mjm.nu),
+                                                                  np.zeros(mjm.na))
     scene = Scene()
     out = {}
+    if not actuated:  # no actuator force at all, as MuJoCo with actuation disabled
+        nu = model.topo.nu
+        model = model.replace(actuator_gain=np.zeros(nu), actuator_bias=np.zeros((nu, 3)),
+                              actuator_forcerange=np.tile([-np.inf, np.inf], (nu, 1)))
 
     def ours(integrator):
-        st = initial_state(model, scene, q0, v0)
-        _, _, _, logs = jax.jit(lambda s: rollout(model, scene, s, n, dt=dt,
-                                                  integrator=integrator))(st)
-        return np.concatenate([np.asarray(logs.qpos), np.asarray(logs.qvel)], 1)
+        st = initial_state(model, scene, q0, v0, act=act0)
+        run = jax.jit(lambda s, c: rollout(model, scene, s, n, dt=dt, integrator=integrator,
+                                           controller=lambda p, r, x, cs: (p, cs),
+                                           controller_params=c))
+        _, _, _, logs = run(st, jnp.asarray(ctrl, st.qvel.dtype))
+        parts = [logs.qpos, logs.qvel] + ([logs.act] if actuated and mjm.na else [])
+        return np.concatenate([np.asarray(x) for x in parts], 1)
 
     def rel(a, b):
         return float(np.max(np.linalg.norm(a - b, axis=1) /
                             np.maximum(np.linalg.norm(b, axis=1), 1e-9)))
 
     def reference_c(integrator):
-        m_c = _contact_free_copy(mjm, integrator)
+        m_c = _contact_free_copy(mjm, integrator, actuated)
         d = mujoco.MjData(m_c)
-        d.qpos[:], d.qvel[:] = q0, v0
-        ref = np.zeros((n, mjm.nq + mjm.nv))
+        d.qpos[:], d.qvel[:], d.ctrl[:], d.act[:] = q0, v0, ctrl, act0
+        width = mjm.nq + mjm.nv + (mjm.na if actuated else 0)
+        ref = np.zeros((n, width))
         for i in range(n):
             mujoco.mj_step(m_c, d)
-            ref[i] = np.concatenate([d.qpos, d.qvel])
+            ref[i] = np.concatenate([d.qpos, d.qvel] + ([d.act] if actuated else []))
         return ref
 
     if model.topo.ncoupling:  # MuJoCo's equalities are soft: its dynamics, couplings exact
+        if actuated:
+            return {"mujoco_note": "skipped: the coupled reference rollout is passive"}
         ref = mjx_bridge.mujoco_coupled_euler(
             _contact_free_copy(mjm, mujoco.mjtIntegrator.mjINT_EULER), q0, v0, n)
         out["mujoco"] = rel(ours("euler"), ref)
@@ -272,16 +380,20 @@ def trajectory_errors(loaded: LoadedModel, model: Model, seconds: float, seed: i
         return out
     out["mujoco"] = max(rel(ours("euler"), reference_c(mujoco.mjtIntegrator.mjINT_EULER)),
                         rel(ours("rk4"), reference_c(mujoco.mjtIntegrator.mjINT_RK4)))
-    if use_mjx:
+    if use_mjx and actuated and np.any(mjm.actuator_actearly):
+        out["mjx_note"] = "skipped: MJX does not implement actuator actearly"
+    elif use_mjx:
         mjx = mjx_bridge.import_mjx()
 
         try:
-            mx = mjx.put_model(_contact_free_copy(mjm, mujoco.mjtIntegrator.mjINT_RK4))
+            mx = mjx.put_model(_contact_free_copy(mjm, mujoco.mjtIntegrator.mjINT_RK4,
+                                                  actuated))
         except (NotImplementedError, ValueError) as e:
             out["mjx_note"] = f"MJX cannot take this model: {type(e).__name__}: {e}"
             return out
         mine = ours("rk4-mjx")
-        dx = mjx.make_data(mx).replace(qpos=jnp.asarray(q0), qvel=jnp.asarray(v0))
+        dx = mjx.make_data(mx).replace(qpos=jnp.asarray(q0), qvel=jnp.asarray(v0),
+                                       ctrl=jnp.asarray(ctrl), act=jnp.asarray(act0))
         # the scan's carry takes the step's own dtypes: under x64 MJX's step returns the
         # tendon wrap indices as int64, which make_data gives as int32
         step_types = jax.eval_shape(lambda d: mjx.step(mx, d), dx)
@@ -289,7 +401,7 @@ def trajectory_errors(loaded: LoadedModel, model: Model, seconds: float, seed: i
 
         def mjx_step(d, _):
             d = mjx.step(mx, d)
-            return d, jnp.concatenate([d.qpos, d.qvel])
+            return d, jnp.concatenate([d.qpos, d.qvel] + ([d.act] if actuated else []))
 
         # One compiled scan: a Python loop of jitted steps re-sends the model every call.
         ref = jax.jit(lambda d: jax.lax.scan(mjx_step, d, None, length=n)[1])(dx)

@@ -23,6 +23,11 @@ no tendons): ``tendon_length`` (ntendon,) ``ten_length``, ``tendon_jacobian`` (n
 ``qfrc_passive`` (joint and tendon springs and dampers) and, with actuators,
 ``actuator_moment`` (nu, nv) dense.
 
+The actuation references (:func:`mujoco_actuation_reference`,
+:func:`mjx_actuation_reference`) take a control ``ctrl`` (nu,) and activations ``act`` (na,)
+too and return :data:`ACTUATION_KEYS`: ``actuator_force`` (nu,) (N m or N before the gear)
+and ``qfrc_actuator`` (nv,).
+
 Gravity always comes from ``opt.gravity``: a ``disableflags`` gravity bit in the model does not
 change these references (they are then computed on a copy of the model with gravity on).
 
@@ -48,6 +53,7 @@ _FREE, _BALL = int(mujoco.mjtJoint.mjJNT_FREE), int(mujoco.mjtJoint.mjJNT_BALL)
 _SLIDE, _HINGE = int(mujoco.mjtJoint.mjJNT_SLIDE), int(mujoco.mjtJoint.mjJNT_HINGE)
 
 _mjx_functions: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_mjx_actuation_functions: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 _pinocchio_models: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
@@ -321,6 +327,54 @@ def mjx_reference(mjm: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray) -> di
 
     dtype = jnp.zeros(0).dtype
     out = _mjx_function(mjm)(jnp.asarray(qpos, dtype), jnp.asarray(qvel, dtype))
+    return {k: np.asarray(v, dtype=np.float64) for k, v in out.items()}
+
+
+ACTUATION_KEYS = ("actuator_force", "qfrc_actuator")
+"""The keys of the actuation references."""
+
+
+def mujoco_actuation_reference(mjm: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray,
+                               ctrl: np.ndarray, act: np.ndarray) -> dict:
+    """MuJoCo C's ``actuator_force`` and ``qfrc_actuator`` after ``mj_forward`` at
+    (``qpos``, ``qvel``, ``ctrl``, ``act``)."""
+    d = mujoco.MjData(mjm)
+    d.qpos[:], d.qvel[:], d.ctrl[:], d.act[:] = qpos, qvel, ctrl, act
+    mujoco.mj_forward(mjm, d)
+    return {"actuator_force": d.actuator_force.copy(), "qfrc_actuator": d.qfrc_actuator.copy()}
+
+
+def mjx_actuation_reference(mjm: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray,
+                            ctrl: np.ndarray, act: np.ndarray) -> dict:
+    """MJX's ``actuator_force`` and ``qfrc_actuator`` (``mjx.fwd_position``,
+    ``fwd_velocity``, ``fwd_actuation``; collisions off), jit-compiled once per model object
+    and x64 setting as :func:`mjx_reference`. MJX does not implement ``actearly``: a model
+    with it raises ``NotImplementedError``."""
+    import jax
+    import jax.numpy as jnp
+
+    if np.any(mjm.actuator_actearly):
+        raise NotImplementedError("MJX does not implement actuator actearly")
+    mjx = import_mjx()
+    x64 = bool(jax.config.jax_enable_x64)
+    per_model = _mjx_actuation_functions.setdefault(mjm, {})
+    if x64 not in per_model:
+        m_copy = copy.deepcopy(mjm)
+        m_copy.geom_contype[:] = 0
+        m_copy.geom_conaffinity[:] = 0
+        m = mjx.put_model(m_copy)
+
+        def forces(qpos, qvel, ctrl, act):
+            d = mjx.make_data(m).replace(qpos=qpos, qvel=qvel, ctrl=ctrl, act=act)
+            d = mjx.fwd_actuation(m, mjx.fwd_velocity(m, mjx.fwd_position(m, d)))
+            return {"actuator_force": d.actuator_force, "qfrc_actuator": d.qfrc_actuator}
+
+        dtype = jnp.zeros(0).dtype
+        shapes = [jax.ShapeDtypeStruct((n,), dtype) for n in (mjm.nq, mjm.nv, mjm.nu, mjm.na)]
+        per_model[x64] = (jax.jit(forces).lower(*shapes)
+                          .compile(compiler_options=_MJX_COMPILER_OPTIONS))
+    dtype = jnp.zeros(0).dtype
+    out = per_model[x64](*(jnp.asarray(x, dtype) for x in (qpos, qvel, ctrl, act)))
     return {k: np.asarray(v, dtype=np.float64) for k, v in out.items()}
 
 

@@ -9,6 +9,7 @@ key                   shape               meaning
 ``model_xml``         ()                  MJCF text of the model that ran (self-contained)
 ``time``              (T,)                s
 ``qpos``/``qvel``     (T, nq)/(T, nv)     MuJoCo layout
+``act``               (T, na)             optional: actuator activations (MuJoCo ``act``)
 ``com``               (T, 3)              whole-body CoM, m, world
 ``momentum``          (T, 6)              linear (kg m/s) then angular about the origin
 ``energy``            (T,)                kinetic + gravitational potential, J
@@ -42,8 +43,8 @@ REQUIRED = ("schema", "model_xml", "time", "qpos", "qvel", "com", "momentum", "e
 WALKING = ("zmp", "zmp_ref", "com_ref", "footsteps")
 
 # trailing shape per per-step key (None: any size, checked for consistency across keys)
-_TRAILING = {"time": (), "qpos": ("nq",), "qvel": ("nv",), "com": (3,), "momentum": (6,),
-             "energy": (), "contact_force": ("P", 3), "contact_pos": ("P", 3),
+_TRAILING = {"time": (), "qpos": ("nq",), "qvel": ("nv",), "act": ("na",), "com": (3,),
+             "momentum": (6,), "energy": (), "contact_force": ("P", 3), "contact_pos": ("P", 3),
              "zmp": (2,), "zmp_ref": (2,), "com_ref": (3,)}
 
 

@@ -209,14 +209,15 @@ def build_scene(loaded, model: Model, contact_overrides: dict | None = None,
 
 
 def start_state(loaded, model: Model, scene: Scene, clamp_to_range: bool = False) -> State:
-    """The model's first keyframe (qpos, qvel) when it has one, else its reference pose at
-    rest. A limited joint outside its range there (its limit spring would throw it back at
+    """The model's first keyframe (qpos, qvel, act) when it has one, else its reference pose
+    at rest (activations zero). A limited joint outside its range there (its limit spring would throw it back at
     the first step) is warned about, naming the joints (:func:`joints_out_of_range`), and
     with ``clamp_to_range`` moved onto the range; so is a limited tendon outside its range
     (:func:`tendons_out_of_range`; not clamped: its joints' share is not defined)."""
     mjm = loaded.mjmodel
     qpos = np.array(mjm.key_qpos[0] if mjm.nkey else mjm.qpos0, np.float64)
     qvel = np.array(mjm.key_qvel[0]) if mjm.nkey else None
+    act = np.array(mjm.key_act[0]) if mjm.nkey and mjm.na else None
     outside = joints_out_of_range(model, qpos)
     if outside:
         listed = "; ".join(f"'{n}' at {q:.3g} outside [{lo:.3g}, {hi:.3g}]"
@@ -239,7 +240,7 @@ def start_state(loaded, model: Model, scene: Scene, clamp_to_range: bool = False
         warnings.warn(f"{loaded.source}: the initial pose has {len(long)} limited tendon(s) "
                       f"outside their range ({listed}): the tendon-limit spring acts at the "
                       "first step", stacklevel=2)
-    return initial_state(model, scene, qpos, qvel)
+    return initial_state(model, scene, qpos, qvel, act=act)
 
 
 def tendons_out_of_range(model: Model, qpos) -> list[tuple[str, float, float, float]]:
@@ -332,6 +333,8 @@ def standard_log(model: Model, scene: Scene, state: State, info) -> dict:
     out = {"time": state.time, "qpos": state.qpos, "qvel": state.qvel,
            "com": kinematics.center_of_mass(model, kin),
            "momentum": dynamics.momentum(model, kin, state.qvel), "energy": energy}
+    if state.act is not None:
+        out["act"] = state.act
     if info.contact is not None:
         out["contact_force"] = info.contact.force
         out["contact_pos"] = info.contact.position

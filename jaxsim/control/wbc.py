@@ -244,7 +244,9 @@ def robot_map(model: Model, points, feet: Sequence[str] = ("l_foot", "r_foot"),
     ``("contact_l", "contact_r")``, else all points on the foot body), which must be the
     same number per foot. ``hand_points`` (2, 3): contact point on each hand body (hand
     frame, m); default: the centre of the contact point (sphere) on each hand body, else
-    the body origin. ``InputError`` naming a missing part or a tendon actuator."""
+    the body origin. ``InputError`` naming a missing part, a tendon actuator, or an
+    actuator that is not a unit-gain torque motor (a servo, activation dynamics): the
+    controller's commands are joint torques (``ctrl = τ / gear``)."""
     topo = model.topo
     if not topo.floating_base:
         raise InputError("the whole-body controller needs a floating base (free joint on "
@@ -253,6 +255,15 @@ def robot_map(model: Model, points, feet: Sequence[str] = ("l_foot", "r_foot"),
     if pulling:
         raise InputError(f"actuator {topo.actuator_names[pulling[0]]!r} pulls a tendon; the "
                          "whole-body controller allocates torques to joint actuators only")
+    gain = np.asarray(model.actuator_gain, np.float64)
+    bias = np.asarray(model.actuator_bias, np.float64)
+    for a in range(topo.nu):
+        if (topo.actuator_dyntype[a] or topo.actuator_biased[a] and np.any(bias[a])
+                or gain[a] != 1.0):
+            raise InputError(f"actuator {topo.actuator_names[a]!r} is not a unit-gain motor "
+                             f"(gain {gain[a]:g}, bias {bias[a].tolist()}, dynamics "
+                             f"{'none' if not topo.actuator_dyntype[a] else 'on'}); the "
+                             "whole-body controller commands joint torques to motors only")
     dtype = dtype or model.body_pos.dtype
 
     def bid(name, what):

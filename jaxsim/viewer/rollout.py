@@ -63,6 +63,10 @@ def load_run(path, model: str | None = None) -> tuple[dict, LoadedModel]:
         which = f"model {model}" if model else "its model_xml"
         raise RunFileError(f"{path}: 'qpos'/'qvel' have nq={nq}, nv={nv} but {which} has "
                            f"nq={mjm.nq}, nv={mjm.nv}")
+    na = np.shape(run["act"])[-1] if "act" in run else mjm.na
+    if na != mjm.na:
+        which = f"model {model}" if model else "its model_xml"
+        raise RunFileError(f"{path}: 'act' has na={na} but {which} has na={mjm.na}")
     return run, loaded
 
 
