@@ -1,4 +1,34 @@
-"""Motor dynamics, joint friction, joint limits, disturbances and external shoves.
+"""Actuators (MuJoCo's gain/bias law), motor dynamics, joint friction, joint limits,
+disturbances and external shoves.
+
+**MuJoCo's actuator model** computes every actuator's force, always (with or without
+:class:`ActuatorParams`): for actuator ``a`` with length ``L = gear · q`` (a joint's hinge
+or slide coordinate, or ``gear ·`` its fixed tendon's length) and velocity ``L̇``,
+
+    force = clip(gain · u + b0 + b1 · L + b2 · L̇, forcerange)   (:func:`actuator_forces`)
+    qfrc_actuator = clip(Σ_a m_a force_a, jnt_actfrcrange)        (:func:`actuator_generalized_forces`)
+
+with ``u`` the control clamped to ``ctrlrange``, or, for an actuator with activation
+dynamics, its activation ``act`` (``State.act``; with ``actearly`` the activation at the
+end of the step, :func:`next_activations`). The activation's rate is ``ctrl``
+(``integrator``) or ``(ctrl − act) / τ`` (``filter``, ``filterexact``;
+:func:`activation_rates`); every integrator advances it as MuJoCo does (clamped to
+``actrange``; ``filterexact`` by the exact exponential step). ``motor`` (gain 1 or
+``gear``-scaled, no bias), ``position`` (gain kp, bias ``(0, −kp, −kv)``), ``velocity``
+(gain kv, bias ``(0, 0, −kv)``), ``intvelocity`` (a position servo on an integrator's
+activation) and ``general`` actuators with fixed gain and no or affine bias are this law;
+:mod:`jaxsim.load` refuses muscles and user dynamics, gains and biases by name. All its
+numbers are array leaves of :class:`~jaxsim.types.Model` (``actuator_gain``,
+``actuator_bias``, ``actuator_timeconst``, ``actuator_ctrlrange``,
+``actuator_forcerange``, ``actuator_actrange``, ``jnt_actfrcrange``); the servo gains are
+named parameters of :func:`jaxsim.sim.apply_params` (``kp:ACTUATOR``, ``kv:ACTUATOR``).
+
+**The paper's motor model** adds to it, when a scene has :class:`ActuatorParams`: its
+saturation ``torque_limit`` clamps each actuator's force after ``forcerange`` (default
+:attr:`~jaxsim.types.Model.actuator_force_range`, which for a motor is
+``forcerange ∩ gain × ctrlrange``: for a unit-gain motor the old bound on ``ctrl``, so
+nothing changes there), and the friction, disturbance and limit forces below are added
+to ``qfrc_actuator``. Without :class:`ActuatorParams` MuJoCo's law alone applies.
 
 The paper's motor equation (under eq. 1), ``J_m q̈_m = τ_m − τ_fric − τ_dis``, is folded into
 the joint space of eq. (1) through the gear ratio ``N`` (``q_m = N q``, joint torque
@@ -19,7 +49,7 @@ the joint space of eq. (1) through the gear ratio ``N`` (``q_m = N q``, joint to
 Sign conventions of :func:`joint_forces` (all joint-side, per dof, SI: N m for hinges, N for
 slides; rad/s or m/s for velocities):
 
-    qfrc = mᵀ (gear ⊙ clip(ctrl, lo, hi))                # motors: onto dofs, or tendons
+    qfrc = qfrc_actuator (with sat = torque_limit)        # MuJoCo's law: dofs, or tendons
            − (coulomb ⊙ φ(q̇ / width) + viscous ⊙ q̇)      # friction, opposes q̇
            − τ_dis(t)                                     # disturbance, as in the motor eq.
            + τ_limit(q, q̇)                                # joint/tendon-limit spring-damper

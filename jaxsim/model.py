@@ -108,6 +108,23 @@ def _actuator_bias(mjm) -> np.ndarray:
     return np.array(mjm.actuator_biasprm[:, :3], np.float64).reshape(mjm.nu, 3) * affine[:, None]
 
 
+def actuator_kind(mjm, a: int) -> str:
+    """What actuator ``a`` of ``mjm`` is, read from its compiled gain, bias and dynamics
+    (MuJoCo compiles its shortcuts into these): ``"position"`` (gain kp, bias
+    ``(0, −kp, −kv)``; any dynamics but an integrator), ``"intvelocity"`` (the same on an
+    integrator's activation), ``"velocity"`` (gain kv, bias ``(0, 0, −kv)``), ``"motor"``
+    (no bias, no dynamics), else ``"general"``."""
+    gain, (b0, b1, b2) = float(mjm.actuator_gainprm[a, 0]), _actuator_bias(mjm)[a]
+    dyn = int(mjm.actuator_dyntype[a])
+    if b0 == 0 and b1 != 0 and gain == -b1:
+        return "intvelocity" if dyn == mujoco.mjtDyn.mjDYN_INTEGRATOR else "position"
+    if dyn == mujoco.mjtDyn.mjDYN_NONE and b0 == 0 and b1 == 0 and b2 != 0 and gain == -b2:
+        return "velocity"
+    if dyn == mujoco.mjtDyn.mjDYN_NONE and b0 == b1 == b2 == 0:
+        return "motor"
+    return "general"
+
+
 def _actuator_force_range(mjm) -> np.ndarray:
     """Bounds (nu, 2) of each actuator's force before the gear (N m or N) that its ranges
     imply: ``forcerange`` (where force-limited), intersected, for a motor (no activation
@@ -198,6 +215,7 @@ def from_mjmodel(mjm: mujoco.MjModel, source: str = "<model>") -> Model:
         actuator_actearly=tuple(bool(x) for x in mjm.actuator_actearly),
         actuator_biased=tuple(int(b) == mujoco.mjtBias.mjBIAS_AFFINE
                               for b in mjm.actuator_biastype),
+        actuator_kind=tuple(actuator_kind(mjm, a) for a in range(mjm.nu)),
     )
     ipos, iquat = inertial_frames(mjm)
     rot = np.zeros((mjm.nbody, 3, 3))

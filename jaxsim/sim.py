@@ -34,6 +34,13 @@ PARAM_SECTIONS = {
 
 CONTACT_LAW_PARAMS = ("stiffness", "damping", "mu_static", "mu_dynamic")
 """Contact-law parameters a tuning job can fit (one value for every point)."""
+ACTUATOR_GAINS = ("kp", "kv")
+"""Servo gains by actuator, ``kp:ACTUATOR`` and ``kv:ACTUATOR`` (:func:`apply_params`):
+``kp`` (N m/rad or N/m per unit of the actuator length) of a ``position`` or
+``intvelocity`` actuator sets its gain to kp and its bias ``b1`` to −kp; ``kv``
+(N m s/rad or N s/m) of a ``velocity`` actuator sets its gain to kv and ``b2`` to −kv,
+of a ``position`` or ``intvelocity`` actuator ``b2`` to −kv (its damping)."""
+KP_KINDS, KV_KINDS = ("position", "intvelocity"), ("velocity", "position", "intvelocity")
 JOINT_PARAMS = ("armature", "joint_damping", "frictionloss")
 """Joint parameters: ``NAME`` sets every hinge and slide dof, ``NAME:JOINT`` one joint's dofs.
 ``armature`` (kg m² or kg, ``Model.dof_armature``), ``joint_damping`` (N m s/rad or N s/m,
@@ -69,13 +76,31 @@ def load_params_file(path) -> dict:
                                  f"(known: {', '.join(known)})")
             if section == "model" and not _is_model_param_name(name):
                 raise InputError(f"{path}: unknown model parameter {name!r} (known: "
-                                 f"{', '.join(JOINT_PARAMS)}, NAME:JOINT, mass:BODY)")
+                                 f"{', '.join(JOINT_PARAMS)}, NAME:JOINT, mass:BODY, "
+                                 "kp:ACTUATOR, kv:ACTUATOR)")
     return data
 
 
 def _is_model_param_name(name: str) -> bool:
     head, _, tail = name.partition(":")
-    return (head in JOINT_PARAMS) or (head == "mass" and bool(tail))
+    return (head in JOINT_PARAMS) or (head in ("mass",) + ACTUATOR_GAINS and bool(tail))
+
+
+def actuator_gain_target(model: Model, name: str) -> int:
+    """The actuator a servo gain ``kp:ACTUATOR`` / ``kv:ACTUATOR`` (:data:`ACTUATOR_GAINS`)
+    sets; ``InputError`` naming an unknown actuator or one of another kind
+    (:attr:`jaxsim.types.Topology.actuator_kind`)."""
+    head, _, tail = name.partition(":")
+    topo = model.topo
+    if tail not in topo.actuator_names:
+        raise InputError(f"parameter {name!r}: no actuator named {tail!r}; actuators: "
+                         f"{', '.join(topo.actuator_names) or 'none'}")
+    a = topo.actuator_names.index(tail)
+    kinds = KP_KINDS if head == "kp" else KV_KINDS
+    if topo.actuator_kind[a] not in kinds:
+        raise InputError(f"parameter {name!r}: actuator {tail!r} is a {topo.actuator_kind[a]} "
+                         f"actuator; {head} applies to {', '.join(kinds)} actuators")
+    return a
 
 
 def model_param_dofs(model: Model, name: str) -> np.ndarray:
@@ -103,8 +128,9 @@ def model_param_dofs(model: Model, name: str) -> np.ndarray:
 
 def parameter_names_valid(model: Model, scene: Scene, names) -> None:
     """Raise ``InputError`` naming the first of ``names`` that :func:`apply_params` cannot
-    set on ``model``/``scene``: unknown names, joints or bodies, a contact parameter of a
-    scene without contact points, or ``frictionloss`` without actuator parameters."""
+    set on ``model``/``scene``: unknown names, joints, bodies or actuators, a contact
+    parameter of a scene without contact points, ``frictionloss`` without actuator
+    parameters, or a servo gain of an actuator it does not apply to."""
     for name in names:
         head, _, tail = name.partition(":")
         if name in CONTACT_LAW_PARAMS:
@@ -121,17 +147,24 @@ def parameter_names_valid(model: Model, scene: Scene, names) -> None:
                 raise InputError(f"parameter {name!r}: {e.args[0]}") from None
             if b == 0:
                 raise InputError(f"parameter {name!r}: the world body has no mass")
+        elif head in ACTUATOR_GAINS and tail:
+            actuator_gain_target(model, name)
         else:
             raise InputError(f"unknown parameter {name!r} (known: "
                              f"{', '.join(CONTACT_LAW_PARAMS + JOINT_PARAMS)}, NAME:JOINT, "
-                             f"mass:BODY)")
+                             f"mass:BODY, kp:ACTUATOR, kv:ACTUATOR)")
 
 
 def parameter_value(model: Model, scene: Scene, name: str) -> float:
     """The current value of parameter ``name`` (:func:`apply_params`' names) in
     ``model``/``scene``: a contact value's mean over the points, a joint parameter's mean
-    over its dofs, a body's mass (kg)."""
+    over its dofs, a body's mass (kg), a servo gain."""
     head, _, tail = name.partition(":")
+    if head in ACTUATOR_GAINS and tail:
+        a = actuator_gain_target(model, name)
+        if head == "kp" or model.topo.actuator_kind[a] == "velocity":
+            return float(np.asarray(model.actuator_gain)[a])
+        return float(-np.asarray(model.actuator_bias)[a, 2])
     if name in CONTACT_LAW_PARAMS:
         return float(np.mean(np.asarray(getattr(scene.contact, name))))
     if head in JOINT_PARAMS:
@@ -150,11 +183,13 @@ def apply_params(model: Model, scene: Scene, values: dict) -> tuple[Model, Scene
     * joints (:data:`JOINT_PARAMS`, ``NAME`` or ``NAME:JOINT``): the value on every hinge
       and slide dof, or on the named joint's dofs;
     * ``mass:BODY``: the body's mass (kg), its inertia tensor scaled by the same factor
-      (the body's shape and density distribution stay; its CoM stays).
+      (the body's shape and density distribution stay; its CoM stays);
+    * ``kp:ACTUATOR``, ``kv:ACTUATOR``: servo gains (:data:`ACTUATOR_GAINS`).
 
     Names are checked by :func:`parameter_names_valid`."""
     contact_changes, armature, damping, coulomb = {}, model.dof_armature, model.dof_damping, None
     mass, inertia = model.body_mass, model.body_inertia
+    gain, bias = model.actuator_gain, model.actuator_bias
     for name, value in values.items():
         head, _, tail = name.partition(":")
         if name in CONTACT_LAW_PARAMS:
@@ -175,10 +210,15 @@ def apply_params(model: Model, scene: Scene, values: dict) -> tuple[Model, Scene
             ratio = value / jnp.asarray(model.body_mass)[b]
             mass = jnp.asarray(mass).at[b].set(value)
             inertia = jnp.asarray(inertia).at[b].multiply(ratio)
+        elif head in ACTUATOR_GAINS and tail:
+            a = actuator_gain_target(model, name)
+            if head == "kp" or model.topo.actuator_kind[a] == "velocity":
+                gain = jnp.asarray(gain).at[a].set(value)
+            bias = jnp.asarray(bias).at[a, 1 if head == "kp" else 2].set(-value)
         else:
             raise InputError(f"unknown parameter {name!r}")
     model = model.replace(dof_armature=armature, dof_damping=damping, body_mass=mass,
-                          body_inertia=inertia)
+                          body_inertia=inertia, actuator_gain=gain, actuator_bias=bias)
     if contact_changes:
         scene = scene.replace(contact=scene.contact.replace(**contact_changes))
     if coulomb is not None:

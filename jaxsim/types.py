@@ -119,6 +119,9 @@ class Topology:
     actuator_dyntype: tuple[int, ...] = ()
     actuator_actearly: tuple[bool, ...] = ()
     actuator_biased: tuple[bool, ...] = ()  # MuJoCo biastype affine (else none)
+    # what each actuator is as the file declares it: "motor", "position", "velocity",
+    # "intvelocity" or "general" (:func:`jaxsim.model.actuator_kind`); names kp/kv params
+    actuator_kind: tuple[str, ...] = ()
 
     @property
     def nnode(self) -> int:

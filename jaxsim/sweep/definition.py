@@ -64,7 +64,10 @@ class Param:
 
 
 def parameters() -> dict:
-    """``{name: Param}`` of every sweepable parameter (``mass_scale:BODY`` is a pattern)."""
+    """``{name: Param}`` of every sweepable parameter (``mass_scale:BODY``,
+    ``kp:ACTUATOR`` and ``kv:ACTUATOR`` are patterns: a servo's gains,
+    :data:`jaxsim.sim.ACTUATOR_GAINS`, checked against the model when the scenario is
+    built)."""
     from jaxsim.control import wbc
     from jaxsim.control.plan import GAIT_KEYS, default_gait
 
@@ -77,7 +80,9 @@ def parameters() -> dict:
            Param("block_height", "m", "0.04 (--terrain uneven)", ("walk",)),
            Param("shove_force", "N", "0", allsc), Param("shove_time", "s", "2.1", allsc),
            Param("shove_direction", "rad", "1.5708 (+y)", allsc, None),
-           Param("noise", "rad/s, m/s", "0", allsc), Param("drop_height", "m", "0.05", ("drop",))]
+           Param("noise", "rad/s, m/s", "0", allsc), Param("drop_height", "m", "0.05", ("drop",)),
+           Param("kp:ACTUATOR", "N m/rad", "the model's", ("drop",)),
+           Param("kv:ACTUATOR", "N m s/rad", "the model's", ("drop",))]
     gait = default_gait(1)
     for k in GAIT_KEYS:
         unit = "s" if k.endswith(("duration", "hold")) else "m"
@@ -104,7 +109,8 @@ def list_params() -> str:
 def _param_spec(name: str, scenario: str, body_names=None) -> Param:
     table = parameters()
     head, sep, body = name.partition(":")
-    key = "mass_scale:BODY" if head == "mass_scale" and sep else name
+    patterns = {"mass_scale": "mass_scale:BODY", "kp": "kp:ACTUATOR", "kv": "kv:ACTUATOR"}
+    key = patterns[head] if head in patterns and sep else name
     if key not in table:
         raise SweepInputError(f"unknown parameter {name!r} (jaxsim sweep --list-params "
                               f"lists them)")
@@ -112,7 +118,7 @@ def _param_spec(name: str, scenario: str, body_names=None) -> Param:
     if scenario not in p.scenarios:
         raise SweepInputError(f"parameter {name!r} does not apply to the {scenario} scenario "
                               f"(it applies to: {', '.join(p.scenarios)})")
-    if sep and body_names is not None and body not in body_names:
+    if head == "mass_scale" and sep and body_names is not None and body not in body_names:
         raise SweepInputError(f"parameter {name!r}: the model has no body {body!r}")
     return p
 

@@ -56,11 +56,23 @@ def _robot_mass_scale(model, robot_bodies, names, v):
     return scale
 
 
+def _servo_gains(names) -> tuple:
+    """The servo-gain names (``kp:ACTUATOR``, ``kv:ACTUATOR``) among ``names``."""
+    from jaxsim import sim
+
+    return tuple(n for n in names if n.partition(":")[0] in sim.ACTUATOR_GAINS)
+
+
 def _physics(model, scene, names, v, robot_bodies):
-    """``(model, scene)`` with the contact law, link masses, floor slope and shove of one
-    rollout's values ``v`` ({name: traced scalar})."""
+    """``(model, scene)`` with the contact law, link masses, servo gains, floor slope and
+    shove of one rollout's values ``v`` ({name: traced scalar})."""
     import jax.numpy as jnp
 
+    from jaxsim import sim
+
+    gains = _servo_gains(names)
+    if gains:
+        model, scene = sim.apply_params(model, scene, {n: v[n] for n in gains})
     s = _robot_mass_scale(model, robot_bodies, names, v)
     model = model.replace(body_mass=model.body_mass * s,
                           body_inertia=model.body_inertia * s[:, None, None])
@@ -128,6 +140,10 @@ def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
     if scene.points is None:
         raise SweepInputError(f"{loaded.source}: the model has no contact points to drop on")
     scene = scene.replace(shoves=_one_shove(model, 1, dtype))
+    try:
+        sim.parameter_names_valid(model, scene, _servo_gains(names))
+    except ValueError as e:
+        raise SweepInputError(f"{loaded.source}: {e}") from None
     state0 = sim.start_state(loaded, model, scene)
     topo = model.topo
     lift = np.zeros(topo.nq)
