@@ -737,7 +737,9 @@ def joint_stable_timestep(model: Model, params: ActuatorParams, inertia: jax.Arr
 
     with ``k`` the joint-limit stiffness (limited hinge/slide joints, active outside the
     range), ``b = limit_damping + dof_damping + viscous + coulomb/width`` (the smooth
-    Coulomb law's slope at rest) and ``I`` the dof ``inertia`` (nv,), e.g.
+    Coulomb law's slope at rest), both plus the servo gains ``gear² (−b1, −b2)`` of the
+    affine-bias joint actuators (:func:`actuator_force_slopes`, unclamped), and ``I`` the
+    dof ``inertia`` (nv,), e.g.
     :func:`effective_joint_inertia` or, as a conservative floor, ``model.dof_armature``.
     Returns +inf when nothing bounds the step. The hard Coulomb law (width 0) is not
     bounded by this (it chatters instead, see the module docstring)."""
@@ -752,7 +754,20 @@ def joint_stable_timestep(model: Model, params: ActuatorParams, inertia: jax.Arr
     if js.size:
         k = k.at[da].set(params.limit_stiffness[js])
         b = b.at[da].add(params.limit_damping[js])
+    ja, dofs = joint_actuators(model)
+    servo = np.asarray([model.topo.actuator_biased[a] for a in ja], bool)
+    if servo.any():
+        ks, bs = _servo_gains(model, ja[servo], dtype)
+        k, b = k.at[dofs[servo]].add(ks), b.at[dofs[servo]].add(bs)
     return _euler_stable_timestep(k, b, inertia)
+
+
+def _servo_gains(model: Model, ids: np.ndarray, dtype):
+    """Restoring stiffness and damping ``gear² (max(−b1, 0), max(−b2, 0))`` of actuators
+    ``ids`` along their joint or tendon."""
+    g2 = jnp.asarray(model.actuator_gear, dtype)[ids] ** 2
+    bias = jnp.asarray(model.actuator_bias, dtype)[ids]
+    return g2 * jnp.maximum(-bias[:, 1], 0.0), g2 * jnp.maximum(-bias[:, 2], 0.0)
 
 
 def _euler_stable_timestep(k, b, inertia):
@@ -783,8 +798,9 @@ def tendon_stable_timestep(model: Model, params: ActuatorParams, inertia: jax.Ar
     """Largest stable semi-implicit-Euler step (s) of the tendon spring-dampers, the bound
     of :func:`joint_stable_timestep` per tendon with ``k = tendon_stiffness`` (plus
     ``tendon_limit_stiffness`` on a limited tendon: both may pull at once),
-    ``b = tendon_damping`` (plus ``tendon_limit_damping``) and ``I`` the tendon's
-    ``inertia`` (ntendon,) (:func:`effective_tendon_inertia`). +inf without tendons."""
+    ``b = tendon_damping`` (plus ``tendon_limit_damping``), both plus the servo gains of
+    the affine-bias actuators pulling it, and ``I`` the tendon's ``inertia`` (ntendon,)
+    (:func:`effective_tendon_inertia`). +inf without tendons."""
     inertia = jnp.asarray(inertia)
     k = jnp.asarray(model.tendon_stiffness, inertia.dtype)
     b = jnp.asarray(model.tendon_damping, inertia.dtype)
@@ -792,6 +808,11 @@ def tendon_stable_timestep(model: Model, params: ActuatorParams, inertia: jax.Ar
     if ts.size:
         k = k.at[ts].add(params.tendon_limit_stiffness[ts])
         b = b.at[ts].add(params.tendon_limit_damping[ts])
+    ta, pulled = tendon_actuators(model)
+    servo = np.asarray([model.topo.actuator_biased[a] for a in ta], bool)
+    if servo.any():
+        ks, bs = _servo_gains(model, ta[servo], inertia.dtype)
+        k, b = k.at[pulled[servo]].add(ks), b.at[pulled[servo]].add(bs)
     return _euler_stable_timestep(k, b, inertia)
 
 

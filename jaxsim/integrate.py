@@ -26,6 +26,9 @@ between (zero-order hold, as on a real robot). Integrators:
   step; mixing body-frame angular velocities of different stages makes it second order in
   the rotations (drift falls 4x per halving of dt).
 
+Actuator activations (``State.act``, :mod:`jaxsim.actuator`) are part of the state and
+advance in every integrator as MuJoCo advances them (:func:`step`).
+
 Positions live on the manifold: free and ball joints' quaternions are advanced by
 ``q ⊗ exp(ω h)`` with the body-frame angular velocity. Joint couplings
 (:mod:`jaxsim.coupling`) hold in every integrator: the accelerations are solved with them

@@ -388,7 +388,7 @@ def stable_timestep(model: Model, scene: Scene, qpos, integrator: str = "euler")
     """Largest stable step (s) of an explicit ``integrator`` at configuration ``qpos``: the
     smaller of :func:`contact_stable_timestep` and, with actuator parameters, the joints'
     (:func:`jaxsim.actuator.joint_stable_timestep`: joint-limit springs, joint damping,
-    viscous and smooth Coulomb friction, each dof with its effective inertia; tendon
+    viscous and smooth Coulomb friction, servo gains, each dof with its effective inertia; tendon
     springs, dampers and limits along each tendon; Euler's
     bound, conservative for RK4). ``"implicit"``: +inf (it takes these springs and dampers
     at the end of the step). These are the bounds of the linear (two-sided) springs: a
@@ -502,7 +502,8 @@ def simulate(model: Model, scene: Scene, state: State, duration: float, dt: floa
              **rollout_kwargs):
     """Simulate ``duration`` seconds in jitted chunks of ``chunk_steps`` physics steps.
 
-    A passive run (no controller, no shoves, no disturbance torques) whose energy grows or
+    A passive run (no controller, no shoves, no disturbance torques, no actuator with a
+    bias or activation: a servo pushes at zero ctrl) whose energy grows or
     whose velocities pass a physical bound is marked diverged like a non-finite one
     (:func:`blowup_check`), with a warning; ``logs["diverged_reason"]`` (shaped like
     ``health.diverged``) says why (:data:`DIVERGED_REASONS`).
@@ -546,8 +547,9 @@ def simulate(model: Model, scene: Scene, state: State, duration: float, dt: floa
         status=lambda carry: _diverged_status(carry[1]))
     keep = n_total // save_every
     logs = {k: (v[:, :keep] if batched else v[:keep]) for k, v in logs.items()}
+    servos = any(model.topo.actuator_biased) or model.topo.na > 0  # push at zero ctrl
     passive = ("controller" not in rollout_kwargs and scene.shoves is None
-               and _undisturbed(scene.actuator))
+               and _undisturbed(scene.actuator) and not servos)
     health, reasons = blowup_check(model, logs, health, save_every, passive, scene.actuator)
     logs["diverged_reason"] = reasons
     bad = np.atleast_1d(reasons)

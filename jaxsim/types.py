@@ -669,8 +669,8 @@ class Scene(PyTreeNode):
       points: the contact points, or None for no contact.
       contact: their law's parameters (None with ``points``).
       terrain: the environment the points touch (None with ``points``).
-      actuator: motor and joint friction / limit parameters; None: commanded torques go
-        straight through ``Model.actuator_gear``.
+      actuator: motor saturation and joint friction / limit parameters; None: MuJoCo's
+        actuator law alone (:mod:`jaxsim.actuator`) through ``Model.actuator_gear``.
       shoves: external pushes on links, or None.
     """
 

@@ -14,7 +14,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from jaxsim import actuator, check, mjx_bridge, sim
+from jaxsim import actuator, check, kinematics, mjx_bridge, sim
 from jaxsim.cli import main
 from jaxsim.integrate import Scene, initial_state, rollout, step
 from jaxsim.load import ModelError, load_mjmodel
@@ -327,6 +327,12 @@ def test_stiff_servo_is_stable_with_the_implicit_step(tmp_path):
     torque = 3000 * (target - q) - 0.3 * 9.81 * 0.1 * np.sin(q)  # kp (target − q) − m g l sin q
     assert abs(torque) < 1e-6 and abs(float(final.qvel[0])) < 1e-6
     assert bool(run("euler")[2].diverged)
+    inertia = actuator.effective_joint_inertia(model, kinematics.forward_kinematics(
+        model, jnp.zeros(1)))
+    bound = float(actuator.joint_stable_timestep(
+        model, actuator.actuator_params_from_model(model), inertia))
+    np.testing.assert_allclose(bound, 2.0 / np.sqrt(3000 / float(inertia[0])), rtol=1e-12)
+    assert bound < 0.005 / 2  # the explicit step's bound names the servo
     m = copy.deepcopy(mjm)
     m.opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     d = mujoco.MjData(m)
@@ -396,6 +402,54 @@ def test_servo_gains_by_name(chain):
 
     table = definition.list_params()
     assert "kp:ACTUATOR" in table and "kv:ACTUATOR" in table
+
+
+DROP_SERVO = """
+<mujoco>
+  <compiler angle="radian"/>
+  <option timestep="0.002"/>
+  <worldbody>
+    <geom name="floor" type="plane" size="5 5 0.1"/>
+    <body name="base" pos="0 0 0.06">
+      <freejoint name="root"/>
+      <geom type="box" size="0.1 0.1 0.05" mass="2"/>
+      <body name="arm" pos="0.1 0 0">
+        <joint name="shoulder" type="hinge" axis="0 1 0"/>
+        <geom type="capsule" fromto="0 0 0 0.2 0 0" size="0.03" mass="0.5"/>
+      </body>
+    </body>
+  </worldbody>
+  <actuator><position name="arm" joint="shoulder" kp="20" kv="1"/></actuator>
+  <keyframe><key qpos="0 0 0.06 1 0 0 0 0.8"/></keyframe>
+</mujoco>
+"""
+
+
+def test_drop_sweep_takes_servo_gains(tmp_path):
+    """``kp:ACTUATOR``/``kv:ACTUATOR`` are sweep parameters of the drop scenario: new gains
+    reach the physics through the same compiled program; a motor's name is refused."""
+    from jaxsim import cli, sweep
+
+    path = tmp_path / "drop_servo.xml"
+    path.write_text(DROP_SERVO)
+    argv = ["sweep", "--scenario", "drop", "--model", str(path), "--grid", "kp:arm=5:200:2",
+            "--set", "kv:arm=0.5", "--duration", "0.15", "--chunk-size", "2", "--quiet",
+            "--out", str(tmp_path / "out")]
+    defn = sweep.definition_from_args(cli.build_parser().parse_args(argv))[0]
+    loaded = load_mjmodel(str(path))
+    program = sweep.build_program(loaded, defn)
+    names, rows = sweep.program_values(defn)
+    assert names == ("kp:arm", "kv:arm")
+    eps = np.zeros((2, program.nv))
+    first = sweep.run_rows(program, rows, eps, 2)
+    traces = sweep.TRACES["drop"]
+    again = sweep.run_rows(program, rows * [[1.5, 4.0]], eps, 2)
+    assert sweep.TRACES["drop"] == traces
+    assert first["distance"][0] != first["distance"][1]
+    assert again["distance"][1] != first["distance"][1]
+    bad = dict(defn, grid=[["kp:nothing", 1.0, 2.0, 2]])
+    with pytest.raises(ValueError, match="no actuator named 'nothing'"):
+        sweep.build_program(loaded, bad)
 
 
 @pytest.mark.parametrize("element, expected", [

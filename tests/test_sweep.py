@@ -105,7 +105,9 @@ def test_every_drop_parameter_reaches_the_physics_without_recompiling(drop_run):
              "drop_height": 0.08}
     assert set(moved) == set(names)
     drop_params = {k for k, p in sweep.parameters().items() if "drop" in p.scenarios}
-    assert drop_params == set(names) - {"mass_scale:base"} | {"mass_scale:BODY"}
+    servo_gains = {"kp:ACTUATOR", "kv:ACTUATOR"}  # the humanoid has motors only: see
+    # test_actuators_mujoco.py's drop sweep of a servo model
+    assert drop_params - servo_gains == set(names) - {"mass_scale:base"} | {"mass_scale:BODY"}
     base = rows[10]  # stiffness 6.3e4 N/m, noise 0.15
     batch = [base]
     for k, v in moved.items():
