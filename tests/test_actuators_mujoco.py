@@ -469,6 +469,35 @@ def test_unsupported_actuators_are_refused_by_name(tmp_path, element, expected):
     assert expected in str(err.value), str(err.value)
 
 
+def test_run_file_holds_the_activations(tmp_path, capsys):
+    """``jaxsim simulate`` of a model with activation dynamics writes ``act`` (T, na), which
+    follows MuJoCo C's activations at ctrl 0 from the keyframe's (filters decay)."""
+    from jaxsim import runfile
+    from jaxsim.viewer.rollout import load_run
+
+    xml = SERVO_CHECK.replace("</actuator>", '</actuator><keyframe><key act="0.7"/></keyframe>')
+    path = tmp_path / "filtered.xml"
+    path.write_text(xml)
+    out = tmp_path / "run.npz"
+    assert main(["simulate", str(path), "--duration", "0.02", "--x64", "--out", str(out)]) == 0
+    run, loaded = load_run(out)
+    mjm = loaded.mjmodel
+    assert run["act"].shape == (len(run["time"]), mjm.na) == (10, 1)
+    m = copy.deepcopy(mjm)
+    m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    acts = []
+    for _ in range(10):
+        mujoco.mj_step(m, d)
+        acts.append(d.act.copy())
+    np.testing.assert_allclose(run["act"], acts, rtol=1e-12)
+    assert run["act"][-1, 0] < 0.7 * 0.9
+    runfile.validate(dict(run, act=run["act"][:, :0]))  # any na; shapes must agree
+    with pytest.raises(runfile.RunFileError, match="'act' has shape"):
+        runfile.validate(dict(run, act=run["act"][:3]))
+
+
 SERVO_CHECK = """
 <mujoco>
   <option timestep="0.002"/>

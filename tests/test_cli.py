@@ -98,7 +98,8 @@ def test_check_trajectory_compares_the_same_passive_system(capsys, tmp_path):
     assert code == 0 and report["pass"] is True, report
     assert report["by_reference"]["mjx"]["trajectory"] <= 1e-8
     assert report["by_reference"]["mujoco"]["trajectory"] <= 1e-8
-    assert report["notes"] == {}
+    assert set(report["notes"]) <= {"mujoco"}  # the actuated RK4 is compared with MJX only
+    assert report["by_reference"]["mjx"]["actuated_trajectory"] <= 1e-8
 
 
 def test_simulate_writes_a_run_file(capsys, tmp_path):
