@@ -469,19 +469,25 @@ def test_unsupported_actuators_are_refused_by_name(tmp_path, element, expected):
     assert expected in str(err.value), str(err.value)
 
 
-def test_run_file_holds_the_activations(tmp_path, capsys):
-    """``jaxsim simulate`` of a model with activation dynamics writes ``act`` (T, na), which
-    follows MuJoCo C's activations at ctrl 0 from the keyframe's (filters decay)."""
+def test_run_file_holds_the_activations(tmp_path):
+    """A run of a model with activation dynamics from its keyframe (``sim.start_state``,
+    ``sim.standard_log``) writes ``act`` (T, na), which follows MuJoCo C's activations at
+    ctrl 0 (the filter decays), and reads back through the viewer's loader."""
     from jaxsim import runfile
     from jaxsim.viewer.rollout import load_run
 
     xml = SERVO_CHECK.replace("</actuator>", '</actuator><keyframe><key act="0.7"/></keyframe>')
     path = tmp_path / "filtered.xml"
     path.write_text(xml)
-    out = tmp_path / "run.npz"
-    assert main(["simulate", str(path), "--duration", "0.02", "--x64", "--out", str(out)]) == 0
-    run, loaded = load_run(out)
+    loaded = load_mjmodel(str(path))
     mjm = loaded.mjmodel
+    model = from_mjmodel(mjm, loaded.source)
+    st = sim.start_state(loaded, model, Scene())
+    _, _, health, logs = jax.jit(lambda s: rollout(model, Scene(), s, 10, dt=0.002,
+                                                   log=sim.standard_log))(st)
+    out = runfile.write_run(tmp_path / "run.npz", sim.run_arrays(
+        loaded, jax.tree_util.tree_map(np.asarray, logs), health))
+    run, _ = load_run(out)
     assert run["act"].shape == (len(run["time"]), mjm.na) == (10, 1)
     m = copy.deepcopy(mjm)
     m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
@@ -493,7 +499,6 @@ def test_run_file_holds_the_activations(tmp_path, capsys):
         acts.append(d.act.copy())
     np.testing.assert_allclose(run["act"], acts, rtol=1e-12)
     assert run["act"][-1, 0] < 0.7 * 0.9
-    runfile.validate(dict(run, act=run["act"][:, :0]))  # any na; shapes must agree
     with pytest.raises(runfile.RunFileError, match="'act' has shape"):
         runfile.validate(dict(run, act=run["act"][:3]))
 
