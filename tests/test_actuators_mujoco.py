@@ -16,7 +16,7 @@ import pytest
 
 from jaxsim import actuator, check, kinematics, mjx_bridge, sim
 from jaxsim.cli import main
-from jaxsim.integrate import Scene, initial_state, rollout, step
+from jaxsim.integrate import Scene, initial_state, rollout
 from jaxsim.load import ModelError, load_mjmodel
 from jaxsim.model import from_mjmodel
 
