@@ -447,7 +447,7 @@ def _actuator_inputs(model: Model, ctrl: jax.Array, act, dt) -> jax.Array:
 
 
 def actuator_forces(model: Model, qpos: jax.Array, qvel: jax.Array, ctrl: jax.Array,
-                    act: jax.Array | None = None, dt=None, torque_limit=None) -> jax.Array:
+                    act: jax.Array | None = None, dt=None) -> jax.Array:
     """MuJoCo's ``actuator_force`` (nu,), N m or N before the gear:
 
         force = clip(gain · u + b0 + b1 · L + b2 · L̇, forcerange)
@@ -456,8 +456,7 @@ def actuator_forces(model: Model, qpos: jax.Array, qvel: jax.Array, ctrl: jax.Ar
     (na,); with ``actearly``, :func:`next_activations` over ``dt`` s, default
     ``model.timestep``), ``L``/``L̇`` from :func:`actuator_lengths` and
     :func:`actuator_velocities`, gain and bias ``model.actuator_gain`` and
-    ``model.actuator_bias`` (affine-bias actuators only). ``torque_limit`` (nu, 2)
-    (:attr:`ActuatorParams.torque_limit`), when given, clamps the result once more."""
+    ``model.actuator_bias`` (affine-bias actuators only)."""
     force = model.actuator_gain * _actuator_inputs(model, ctrl, act, dt)
     biased = np.flatnonzero(np.asarray(model.topo.actuator_biased, bool))
     if biased.size:
@@ -465,10 +464,7 @@ def actuator_forces(model: Model, qpos: jax.Array, qvel: jax.Array, ctrl: jax.Ar
         L = indexing.take(actuator_lengths(model, qpos), biased)
         V = indexing.take(actuator_velocities(model, qvel), biased)
         force = indexing.put(force, biased, b[:, 0] + b[:, 1] * L + b[:, 2] * V, add=True)
-    force = jnp.clip(force, model.actuator_forcerange[:, 0], model.actuator_forcerange[:, 1])
-    if torque_limit is not None:
-        force = jnp.clip(force, torque_limit[..., 0], torque_limit[..., 1])
-    return force
+    return jnp.clip(force, model.actuator_forcerange[:, 0], model.actuator_forcerange[:, 1])
 
 
 def actuator_torques(params: ActuatorParams, force: jax.Array) -> jax.Array:
@@ -503,9 +499,10 @@ def actuator_generalized_forces(model: Model, params: ActuatorParams | None, qpo
     :func:`actuator_forces` (saturated by ``params.torque_limit`` when ``params`` is
     given) through each actuator's transmission (onto its dof, or along its tendon),
     clamped by the joints' actuator force ranges (:func:`joint_actuator_forces`)."""
-    limit = None if params is None else params.torque_limit
-    return joint_actuator_forces(
-        model, actuator_forces(model, qpos, qvel, ctrl, act, dt, torque_limit=limit))
+    force = actuator_forces(model, qpos, qvel, ctrl, act, dt)
+    if params is not None:
+        force = actuator_torques(params, force)
+    return joint_actuator_forces(model, force)
 
 
 def actuator_force_slopes(model: Model, params: ActuatorParams | None, qpos: jax.Array,
