@@ -506,6 +506,7 @@ def simulate(model: Model, scene: Scene, state: State, duration: float, dt: floa
     passive = ("controller" not in rollout_kwargs and scene.shoves is None
                and _undisturbed(scene.actuator))
     health, reasons = blowup_check(model, logs, health, save_every, passive, scene.actuator)
+    logs = freeze_after_divergence(logs, health, reasons, save_every, batched)
     logs["diverged_reason"] = reasons
     bad = np.atleast_1d(reasons)
     if np.any(bad != ""):
@@ -577,6 +578,45 @@ def blowup_check(model: Model, logs: dict, health: Health, steps_per_save: int,
     flagged = reasons != ""
     return (Health(jnp.asarray(flagged), jnp.asarray(first, jnp.int32)),
             np.asarray(reasons, dtype=str))
+
+
+def freeze_after_divergence(logs: dict, health: Health, reasons, steps_per_save: int,
+                            batched: bool) -> dict:
+    """``logs`` with every rollout flagged after the run stopped where it was flagged: each
+    saved sample after the one that holds physics step ``health.first_bad_step`` repeats
+    that sample (every key with a time axis: the state, energy, contact forces, time).
+
+    ``reasons`` (:data:`DIVERGED_REASONS`, shaped like ``health.diverged``) says which
+    rollouts: a blow-up that stays finite (:func:`blowup_check`) is found after the run,
+    and without this its saved trajectory would go on past the flag; a ``nonfinite`` one is
+    left as it is (the loop has frozen it at its last finite state,
+    :func:`jaxsim.integrate.rollout`). ``logs`` hold samples every ``steps_per_save``
+    physics steps, time after the batch axis when ``batched``. Returns a new dict (numpy)."""
+    first = np.atleast_1d(np.asarray(health.first_bad_step))
+    why = np.atleast_1d(np.asarray(reasons, dtype=str))
+    diverged = (why != "") & (why != "nonfinite")
+    if not np.any(diverged):
+        return logs
+    lengths = [np.shape(v)[1 if batched else 0] for v in logs.values()
+               if np.ndim(v) > int(batched)]
+    if not lengths:
+        return logs
+    T = max(lengths)
+    stop = np.where(diverged, np.clip(first // steps_per_save - 1, 0, T - 1), T - 1)
+    out = {}
+    for key, value in logs.items():
+        v = np.asarray(value)
+        axis = 1 if batched else 0
+        if v.ndim <= axis or v.shape[axis] != T:
+            out[key] = value
+            continue
+        t = np.minimum(np.arange(T)[None, :], stop[:, None])  # (B, T) sample to show
+        if batched:
+            out[key] = np.take_along_axis(
+                v, t.reshape(t.shape + (1,) * (v.ndim - 2)), axis=1)
+        else:
+            out[key] = v[t[0]]
+    return out
 
 
 def spring_energy(model: Model, qpos: np.ndarray, actuator_params=None) -> np.ndarray:

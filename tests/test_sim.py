@@ -150,6 +150,9 @@ def test_a_passive_blow_up_is_flagged_while_still_finite():
     assert 0 < k <= len(logs["time"])
     assert logs["energy"][k - 1] - logs["energy"][0] > sim.ENERGY_GROWTH[0] * 9.81 * float(
         np.sum(mjm.body_mass))
+    for key in ("time", "qpos", "qvel", "energy", "contact_force"):  # stopped at the flag
+        assert np.all(logs[key][k:] == logs[key][k - 1]), key
+    assert k < len(logs["time"]) and logs["time"][-1] == logs["time"][k - 1]
     same = {key: logs[key] for key in ("qpos", "qvel", "energy")}
     active, _ = sim.blowup_check(model, same, healthy(), 1, passive=False)
     assert not bool(active.diverged)
@@ -158,6 +161,24 @@ def test_a_passive_blow_up_is_flagged_while_still_finite():
     fast["energy"] = np.zeros_like(same["energy"])
     h, why = sim.blowup_check(model, fast, healthy(), 1, passive=True)
     assert str(why) == "velocity_bound" and int(h.first_bad_step) == 4
+
+
+def test_batched_logs_stop_where_each_rollout_was_flagged():
+    """Three rollouts saved every 2 steps: one healthy, one flagged after the run at
+    physics step 6 (saved sample 2), one non-finite (frozen by the loop, left alone)."""
+    from jaxsim.types import Health
+
+    T = 6
+    base = np.arange(3 * T, dtype=float).reshape(3, T)
+    logs = {"time": base.copy(), "qpos": np.stack([base, -base], -1), "model_like": np.ones(3)}
+    health = Health(np.array([False, True, True]), np.array([-1, 6, 3], np.int32))
+    out = sim.freeze_after_divergence(logs, health, np.array(["", "energy_growth", "nonfinite"]),
+                                      2, batched=True)
+    np.testing.assert_array_equal(out["time"][0], base[0])
+    np.testing.assert_array_equal(out["time"][1], [6, 7, 8, 8, 8, 8])
+    np.testing.assert_array_equal(out["qpos"][1, :, 1], -np.array([6, 7, 8, 8, 8, 8]))
+    np.testing.assert_array_equal(out["time"][2], base[2])
+    np.testing.assert_array_equal(out["model_like"], logs["model_like"])
 
 
 ARM_OUTSIDE_ITS_RANGE = """
