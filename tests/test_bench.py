@@ -125,6 +125,9 @@ def test_cli_bench_errors_and_report(tmp_path, capsys):
     assert "unknown table" in capsys.readouterr().err
     assert main(["bench", "--batches", "x,1", "--table", "kernels"]) == 2
     capsys.readouterr()
+    assert main(["bench", "--batches", "abc", "--out", str(tmp_path / "all")]) == 2
+    err = capsys.readouterr().err  # all tables: refused once, before any table process
+    assert err.count("--batches must be") == 1 and not (tmp_path / "all").exists()
     (tmp_path / "walking.json").write_text(json.dumps(
         {"table": "walking", "rows": [], "env": bench.environment(),
          "config": {"points": 8, "dt": 0.001}}))

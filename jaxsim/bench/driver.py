@@ -175,6 +175,8 @@ def bench_command(args) -> int:
     for n in names:
         if n not in TABLE_FUNCTIONS:
             raise InputError(f"unknown table {n!r}: use one of {', '.join(TABLES)} or all")
+    for n in names:  # every table's flags checked here, before any table starts
+        _table_kwargs(n, args)
     if len(names) == 1:
         flags = sys.argv[1:]  # after "bench" (jaxsim) or after the program's name
         flags = flags[1:] if flags[:1] == ["bench"] else flags
