@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import re
 import sys
 
@@ -32,6 +33,24 @@ def _positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
     if value <= 0:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def _port(text: str) -> int:
+    """A TCP port number, 1-65535."""
+    value = _positive_int(text)
+    if value > 65535:
+        raise argparse.ArgumentTypeError(f"expected a port number 1-65535, got {value}")
+    return value
+
+
+def _finite_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}")
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text}")
     return value
 
 
@@ -83,7 +102,7 @@ def _model_options(s, *, fixed_base: bool = True, floor: bool = False) -> None:
         s.add_argument("--fixed-base", action="store_true",
                        help="weld the model's base to the world (arms)")
     if floor:
-        s.add_argument("--floor", type=float, nargs="?", const=0.0, default=None,
+        s.add_argument("--floor", type=_finite_float, nargs="?", const=0.0, default=None,
                        metavar="HEIGHT", help="add a ground plane at this height (m; 0); "
                        "simulate starts a floating model standing on it")
 
@@ -657,7 +676,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("view", help="play a run file in the browser (viser), or export it")
     s.add_argument("run", metavar="RUN.npz", help="run file (or a .viser recording to play)")
     s.add_argument("--model", help="model overriding the run's model_xml")
-    s.add_argument("--port", type=_positive_int, default=8080, help="HTTP port (8080)")
+    s.add_argument("--port", type=_port, default=8080, help="HTTP port (8080)")
     s.add_argument("--export", metavar="FILE.viser", help="write a viser recording and exit")
     s.add_argument("--html", metavar="FILE.html", help="write an offline HTML player and exit")
     s.set_defaults(func=cmd_view)

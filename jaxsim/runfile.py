@@ -118,7 +118,11 @@ def validate(arrays: dict, source: str = "<run>") -> None:
     missing = [k for k in REQUIRED if k not in arrays]
     if missing:
         raise RunFileError(f"{source}: missing key(s) {', '.join(missing)}")
-    schema = int(np.asarray(arrays["schema"]))
+    schema = np.asarray(arrays["schema"])
+    if schema.shape != () or schema.dtype.kind not in "iu":
+        raise RunFileError(f"{source}: 'schema' must be an integer version, got "
+                           f"{schema.dtype} {schema.shape}")
+    schema = int(schema)
     if schema != SCHEMA:
         raise RunFileError(f"{source}: schema {schema} is not supported (expected {SCHEMA})")
     time = np.asarray(arrays["time"])

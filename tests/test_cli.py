@@ -153,6 +153,9 @@ def test_simulate_warns_when_dt_exceeds_the_stable_bound(capsys, tmp_path):
     (["view", "{tmp}/text.npz"], "not a zip archive"),
     (["view", "{tmp}/truncated.npz"], "damaged or truncated"),
     (["view", "{tmp}/missing.npz"], "not found"),
+    (["view", "{tmp}/good.npz", "--port", "99999"], "port number 1-65535"),
+    (["view", "{tmp}/bad_schema.npz", "--export", "{tmp}/x.viser"], "'schema' must be"),
+    (["info", "humanoid", "--floor", "nan"], "--floor: expected a finite number"),
     (["frobnicate"], "invalid choice"),
 ])
 def test_bad_input_is_one_line_exit_2_nothing_written(capsys, tmp_path, argv, needle):
@@ -167,6 +170,7 @@ def test_bad_input_is_one_line_exit_2_nothing_written(capsys, tmp_path, argv, ne
     (tmp_path / "text.npz").write_text("time,qpos\n0,1\n")
     good = runfile.write_run(tmp_path / "good.npz", _small_run())
     (tmp_path / "truncated.npz").write_bytes(good.read_bytes()[:200])
+    np.savez(tmp_path / "bad_schema.npz", **dict(_small_run(), schema=np.asarray("one")))
     before = sorted(p.name for p in tmp_path.iterdir())
     code, _out, err = run(capsys, *[a.format(tmp=tmp_path) for a in argv])
     assert code == 2
