@@ -15,6 +15,7 @@ import dataclasses
 import io
 import json
 import os
+import re
 import socket
 import subprocess
 import sys
@@ -238,6 +239,8 @@ def test_new_values_do_not_recompile(drop_run, tmp_path):
     (["--grid", "mass_scale:nobody=0.9:1.1:2"], "no body 'nobody'"),
     (["--grid", "stiffness"], "expects NAME=LO:HI:N"),
     (["--grid", "block_height=0:0.04:2"], "does not apply to the drop"),
+    (["--grid", "stiffness=1e4:2e4:2", "--grid", "stiffness=3e4:4e4:2"],
+     "--grid stiffness: given twice"),
 ])
 def test_bad_definitions_exit_2_and_write_nothing(extra, message, tmp_path, capsys):
     out = tmp_path / "out"
@@ -311,6 +314,15 @@ def test_grids_random_lhs_and_config(tmp_path):
                     "--seed", "9"])
     assert d["grid"] == [["stiffness", 5e4, 6e4, 2], ["damping", 100.0, 200.0, 2]]
     assert d["seed"] == 9 and d["duration"] == 0.5 and d["set"] == {"mu_static": 0.9}
+    for line, message in (('random = "ten"', "random must be an integer, got str"),
+                          ("lhs = 1", "lhs must be true or false, got int"),
+                          ("duration = true", "duration must be a number (s), got bool"),
+                          ('log = ["stiffness", 3]', "log must be a list of names"),
+                          ("grid = 5", "grid must be a table")):
+        cfg.write_text(f'scenario = "drop"\n{line}\n')
+        with pytest.raises(sweep.SweepInputError, match=re.escape(message)):
+            definition(["sweep", "--config", str(cfg), "--grid", "stiffness=1:2:2",
+                        "--out", "x"])
 
 
 def test_chunks_and_process_shares_cover_every_rollout_once():

@@ -286,13 +286,44 @@ def _read_config(path) -> dict:
         data = tomllib.loads(p.read_text())
     except tomllib.TOMLDecodeError as e:
         raise SweepInputError(f"--config {path}: malformed TOML ({e})") from None
-    known = {"scenario", "model", "grid", "log", "random", "lhs", "seed", "set", "params",
-             "duration", "steps", "terrain", "save_trajectories", "out", "chunk_size"}
-    bad = sorted(set(data) - known)
+    bad = sorted(set(data) - set(CONFIG_TYPES))
     if bad:
         raise SweepInputError(f"--config {path}: unknown key {bad[0]!r} (known: "
-                              f"{', '.join(sorted(known))})")
+                              f"{', '.join(sorted(CONFIG_TYPES))})")
+    for key, value in data.items():
+        types, what = CONFIG_TYPES[key]
+        if not isinstance(value, types) or (isinstance(value, bool) and bool not in types):
+            raise SweepInputError(f"--config {path}: {key} must be {what}, got "
+                                  f"{type(value).__name__} {value!r}")
+    for key in ("log",):
+        if key in data and not all(isinstance(v, str) for v in data[key]):
+            raise SweepInputError(f"--config {path}: {key} must be a list of names")
     return data
+
+
+CONFIG_TYPES = {
+    "scenario": ((str,), "a string"), "model": ((str,), "a string"),
+    "grid": ((dict, list), "a table NAME = [LO, HI, N] or a list of \"NAME=LO:HI:N\""),
+    "log": ((list,), "a list of names"), "random": ((int,), "an integer"),
+    "lhs": ((bool,), "true or false"), "seed": ((int,), "an integer"),
+    "set": ((dict,), "a table NAME = VALUE"), "params": ((str,), "a file path"),
+    "duration": ((int, float), "a number (s)"), "steps": ((int,), "an integer"),
+    "terrain": ((str,), "a string"), "save_trajectories": ((int,), "an integer"),
+    "out": ((str,), "a folder path"), "chunk_size": ((int,), "an integer"),
+}
+"""The keys a ``--config`` TOML may hold: ``(accepted Python types, what to write)``
+(TOML integers are accepted where a number is; booleans only where true/false is)."""
+
+
+def _unique_grids(grids, where: str) -> list:
+    """``grids`` as a list, refusing a name given twice in one place (the command line
+    overrides a ``--config`` grid of the same name, but two ``--grid NAME`` are a mistake)."""
+    grids, seen = list(grids), set()
+    for g in grids:
+        if g[0] in seen:
+            raise SweepInputError(f"{where} {g[0]}: given twice")
+        seen.add(g[0])
+    return grids
 
 
 def definition_from_args(args, body_names_of=None) -> tuple[dict, dict]:
@@ -315,8 +346,8 @@ def definition_from_args(args, body_names_of=None) -> tuple[dict, dict]:
                            _number(spec[1], f"grid.{name}"), int(_number(spec[2],
                                                                          f"grid.{name}")))
     else:  # grid = ["NAME=LO:HI:N", ...]
-        grids.update((g[0], g) for g in map(parse_grid, cg))
-    grids.update((g[0], g) for g in map(parse_grid, args.grid or ()))
+        grids.update((g[0], g) for g in _unique_grids(map(parse_grid, cg), "--config grid"))
+    grids.update((g[0], g) for g in _unique_grids(map(parse_grid, args.grid or ()), "--grid"))
     fixed = {k: _number(v, f"set.{k}") for k, v in cfg.get("set", {}).items()}
     for item in args.set or ():
         name, sep, value = item.partition("=")
