@@ -37,6 +37,8 @@ import dataclasses
 import json
 import time as _time
 import weakref
+import zipfile
+import zlib
 from collections.abc import Callable
 from pathlib import Path
 
@@ -210,8 +212,15 @@ def load_checkpoint(out_dir, definition: dict) -> dict | None:
     path = Path(out_dir) / CHECKPOINT
     if not path.is_file():
         return None
-    with np.load(path, allow_pickle=False) as f:
-        data = {k: f[k] for k in f.files}
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            data = {k: f[k] for k in f.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as e:
+        raise TuneInputError(f"{path}: the checkpoint is damaged or truncated "
+                             f"({type(e).__name__}); delete it to start again") from None
+    if "definition" not in data:
+        raise TuneInputError(f"{path}: not a jaxsim tuning checkpoint (no 'definition'); "
+                             f"delete it to start again")
     if str(data["definition"]) != _canonical(definition):
         raise TuneInputError(
             f"{path} belongs to a different tuning run; use another --out directory "

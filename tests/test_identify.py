@@ -187,6 +187,10 @@ def test_resume_after_interrupt_gives_the_same_parameters(optimizer, tmp_path):
     np.testing.assert_array_equal(resumed.losses, whole.losses)
     with pytest.raises(tune.TuneInputError, match="different tuning run"):
         tune.optimise(problem, out_dir=tmp_path / "cut", **{**kw, "definition": {"test": "x"}})
+    ck = tmp_path / "cut" / tune.CHECKPOINT
+    ck.write_bytes(ck.read_bytes()[:150])
+    with pytest.raises(tune.TuneInputError, match="checkpoint is damaged or truncated"):
+        tune.optimise(problem, out_dir=tmp_path / "cut", **kw)
 
 
 def test_levenberg_marquardt_step_lowers_the_loss_within_its_step_limit():

@@ -213,6 +213,12 @@ def test_interrupted_sweep_resumes_to_the_same_table(drop_run, tmp_path):
     assert s["chunk_size"] == 4 and s["chunk_size_reason"].endswith("recorded in chunks.json")
     assert (out / "results.csv").read_bytes() == (drop_run / "results.csv").read_bytes()
     assert sweep.TRACES["drop"] == traces  # the fixture's compiled program, reused
+    damaged = out / sweep.CHUNK_DIR / "rollouts-0000004-0000008.npz"
+    damaged.write_bytes(damaged.read_bytes()[:100])  # a truncated chunk is named and rerun
+    ran.clear()
+    sweep.run_sweep(loaded, defn, out, progress=False, after_chunk=lambda a, b: ran.append((a, b)))
+    assert ran == [(4, 8)]
+    assert (out / "results.csv").read_bytes() == (drop_run / "results.csv").read_bytes()
 
 
 def test_new_values_do_not_recompile(drop_run, tmp_path):

@@ -8,6 +8,8 @@ import os
 import sys
 import tempfile
 import time as _time
+import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -129,10 +131,21 @@ def _save_npz(path, arrays: dict) -> None:
 
 
 def _done(out: Path, n: int) -> np.ndarray:
-    """(n,) bool: rollouts whose chunk file exists."""
+    """(n,) bool: rollouts whose chunk file exists and reads back whole. A damaged chunk
+    file (truncated, not an archive, unreadable) is named on stderr and removed, so its
+    rollouts are run again."""
     done = np.zeros(n, bool)
     for p in (out / CHUNK_DIR).glob("rollouts-*-*.npz"):
         a, b = (int(x) for x in p.stem.split("-")[1:3])
+        try:
+            with np.load(p, allow_pickle=False) as f:
+                for k in f.files:
+                    f[k]
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as e:
+            print(f"sweep: chunk file {p} is damaged ({type(e).__name__}: {e}); its "
+                  f"rollouts {a}-{b} run again", file=sys.stderr)
+            p.unlink(missing_ok=True)
+            continue
         done[a:b] = True
     return done
 
