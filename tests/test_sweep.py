@@ -284,6 +284,29 @@ def test_unwritable_out_and_another_sweeps_dir_are_refused(drop_run, tmp_path, c
     assert rc == 2 and "not allowed with argument" in capsys.readouterr().err
 
 
+def test_a_folder_another_live_sweep_writes_is_refused(drop_run, tmp_path, capsys):
+    """A sweep holds ``sweep.lock`` (its pid) while it writes: a second sweep into the same
+    folder is refused while that process lives, and takes a lock left by a process that is
+    gone over; the lock is gone after a run."""
+    assert not (drop_run / sweep.LOCK_FILE).exists()
+    lock = drop_run / sweep.LOCK_FILE
+    lock.write_text(json.dumps({"pid": os.getpid(), "host": socket.gethostname()}))
+    before = (drop_run / "results.csv").read_bytes()
+    rc = cli.main(DROP + ["--out", str(drop_run)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "being written by another sweep" in err[0], err
+    assert (drop_run / "results.csv").read_bytes() == before and lock.exists()
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()
+    lock.write_text(json.dumps({"pid": gone.pid, "host": socket.gethostname()}))
+    taken = sweep.acquire_sweep_lock(drop_run)
+    assert json.loads(taken.read_text())["pid"] == os.getpid()
+    assert "which is gone; taking it over" in capsys.readouterr().err
+    taken.unlink()
+    fresh = sweep.acquire_sweep_lock(tmp_path / "new")
+    assert fresh.parent.is_dir() and fresh.exists()
+
+
 def test_overwrite_clears_the_other_sweep(tmp_path):
     a = definition(DROP + ["--out", str(tmp_path)])
     b = dict(a, seed=7)

@@ -44,13 +44,14 @@ Modules: :mod:`~jaxsim.sweep.definition` (parameters, grids, checks, configs),
 from jaxsim.sweep.definition import (CHUNK_DIR, DEFINITION_FILE, METRICS, SCENARIOS,
                                      METRIC_COLUMNS, SweepInputError, definition_from_args,
                                      list_params, make_definition, parameters, sweep_points)
-from jaxsim.sweep.execution import (check_out_dir_holds, chunk_size, chunks_of,
+from jaxsim.sweep.execution import (LOCK_FILE, acquire_sweep_lock, check_out_dir_holds,
+                                    chunk_size, chunks_of,
                                     initialize_processes, prepare_out_dir, process_share,
                                     run_rows, run_sweep)
 from jaxsim.sweep.scenarios import TRACES, build_program, program_values, rollout_noise
 
-__all__ = ["CHUNK_DIR", "DEFINITION_FILE", "METRICS", "METRIC_COLUMNS", "SCENARIOS", "TRACES",
-           "SweepInputError", "build_program", "check_out_dir_holds", "chunk_size",
+__all__ = ["CHUNK_DIR", "DEFINITION_FILE", "LOCK_FILE", "METRICS", "METRIC_COLUMNS", "SCENARIOS", "TRACES",
+           "SweepInputError", "acquire_sweep_lock", "build_program", "check_out_dir_holds", "chunk_size",
            "chunks_of", "definition_from_args", "initialize_processes", "list_params",
            "make_definition", "parameters", "prepare_out_dir", "process_share",
            "program_values", "rollout_noise", "run_rows", "run_sweep", "sweep_points"]

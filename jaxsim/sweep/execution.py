@@ -235,8 +235,79 @@ def run_sweep(loaded, defn: dict, out_dir, *, overwrite: bool = False, progress:
 
     say = say or (lambda s: print(s, file=sys.stderr))
     out = Path(out_dir)
-    pid, pcount = jax.process_index(), jax.process_count()
+    pid = jax.process_index()
     program = build_program(loaded, defn)  # (its input errors before anything is written)
+    if pid != 0:
+        return _run_sweep(program, defn, out, overwrite, progress, chunk, after_chunk, say)
+    check_out_dir_holds(out, defn, overwrite)
+    lock = acquire_sweep_lock(out)
+    try:
+        return _run_sweep(program, defn, out, overwrite, progress, chunk, after_chunk, say)
+    finally:
+        lock.unlink(missing_ok=True)
+
+
+LOCK_FILE = "sweep.lock"
+"""The file a sweep's process 0 holds in its ``--out`` folder while it writes there: JSON
+``{"pid": ..., "host": ...}`` of its owner."""
+
+
+def acquire_sweep_lock(out: Path) -> Path:
+    """Create ``out/sweep.lock`` for this process (``out`` is made if missing); returns its
+    path. Refuses (:class:`SweepInputError`, naming the owner) a folder whose lock belongs
+    to a live process on this host, or to a process on another host (which cannot be
+    checked from here); a lock left by a process of this host that is gone is taken over,
+    with one line saying so."""
+    import socket
+
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / LOCK_FILE
+    me = json.dumps({"pid": os.getpid(), "host": socket.gethostname()})
+    for _ in range(2):
+        try:
+            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            try:
+                owner = json.loads(path.read_text())
+                pid, host = int(owner["pid"]), str(owner["host"])
+            except (OSError, ValueError, KeyError, TypeError):
+                pid, host = None, None
+            if host is not None and host != socket.gethostname():
+                raise SweepInputError(f"{out} is being written by process {pid} on {host} "
+                                      f"({LOCK_FILE}); wait for it, use another --out, or "
+                                      f"delete {path} if that sweep is gone") from None
+            if pid is not None and _alive(pid):
+                raise SweepInputError(f"{out} is being written by another sweep (process "
+                                      f"{pid}, {LOCK_FILE}); wait for it or use another "
+                                      f"--out") from None
+            print(f"sweep: {path} was left by process {pid}, which is gone; taking it over",
+                  file=sys.stderr)
+            path.unlink(missing_ok=True)
+            continue
+        with os.fdopen(fd, "w") as f:
+            f.write(me + "\n")
+        return path
+    raise SweepInputError(f"{out}: could not take {LOCK_FILE} (another sweep is starting "
+                          f"there)")
+
+
+def _alive(pid: int) -> bool:
+    """Whether a process ``pid`` exists on this host."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _run_sweep(program, defn: dict, out: Path, overwrite: bool, progress: bool, chunk,
+               after_chunk, say) -> dict | None:
+    """:func:`run_sweep` after its checks (process 0 holds the folder's lock)."""
+    import jax
+
+    pid, pcount = jax.process_index(), jax.process_count()
     text = definition_text(defn)
     if pid == 0:
         prepare_out_dir(out, defn, overwrite)
