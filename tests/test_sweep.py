@@ -247,6 +247,8 @@ def test_new_values_do_not_recompile(drop_run, tmp_path):
     (["--grid", "block_height=0:0.04:2"], "does not apply to the drop"),
     (["--grid", "stiffness=1e4:2e4:2", "--grid", "stiffness=3e4:4e4:2"],
      "--grid stiffness: given twice"),
+    (["--grid", "stiffness=1e4:2e4:100000", "--grid", "damping=100:200:100000"],
+     "a sweep of 1e+10 rollouts needs ~"),
 ])
 def test_bad_definitions_exit_2_and_write_nothing(extra, message, tmp_path, capsys):
     out = tmp_path / "out"

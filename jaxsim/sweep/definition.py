@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import os
 from pathlib import Path
 
 import numpy as np
@@ -205,6 +206,16 @@ def make_definition(scenario: str, grids, *, model: str = "humanoid", log=(), ra
         raise SweepInputError("block_height needs --terrain uneven")
     if save_trajectories < 0:
         raise SweepInputError("--save-trajectories must be >= 0")
+    n_rollouts = int(random) if random is not None else int(np.prod([g[3] for g in grids],
+                                                                     dtype=object))
+    need = host_bytes_estimate(n_rollouts, len(grids) + len(fixed), len(METRICS[scenario]))
+    have = available_host_bytes()
+    if need > have // 2:
+        raise SweepInputError(
+            f"a sweep of {n_rollouts:.3g} rollouts needs ~{need / 1e9:.3g} GB of host memory "
+            f"for its tables (points, program rows, results, results.csv); half of the "
+            f"{have / 1e9:.3g} GB available here is the limit: use fewer grid points or "
+            f"--random N")
     defn = {"scenario": scenario, "model": model, "grid": [list(g) for g in grids],
             "log": sorted(log), "random": random, "lhs": bool(lhs), "seed": int(seed),
             "set": {k: float(v) for k, v in sorted(fixed.items())}, "params": params or {},
@@ -213,6 +224,22 @@ def make_definition(scenario: str, grids, *, model: str = "humanoid", log=(), ra
     names, values = sweep_points(defn)
     _check_friction(defn, names, values)
     return defn
+
+
+def host_bytes_estimate(n_rollouts: int, n_params: int, n_metrics: int) -> int:
+    """Bytes of host memory a sweep's tables take at once (float64): the points table and
+    the program's rows (each N × parameters), the results (N × metrics), the status, and
+    ``results.csv`` (~24 characters a cell, built as text), for ``n_rollouts`` N."""
+    cells = n_params + n_metrics + 1
+    return int(n_rollouts) * (8 * (2 * n_params + n_metrics + 1) + 24 * cells)
+
+
+def available_host_bytes() -> int:
+    """Physical memory available now (bytes; 4 GiB when the system does not say)."""
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return 4 << 30
 
 
 def sweep_points(defn: dict) -> tuple[tuple[str, ...], np.ndarray]:
