@@ -729,9 +729,10 @@ def _negative_values(argv: list) -> list:
 
 
 def main(argv=None) -> int:
-    from jaxsim import xla_flags
+    from jaxsim import compile_cache, xla_flags
 
     xla_flags.apply()
+    compile_cache.enable()
     from jaxsim.tune import TuneDiverged
 
     try:
