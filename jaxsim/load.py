@@ -24,8 +24,16 @@ Choices for URDF (MuJoCo's URDF importer defaults differ):
   world); adding one after compiling fails in MuJoCo.
 * ``package://`` / ``model://`` / ``file://`` mesh URIs are resolved offline with
   ``resolve_robotics_uri_py`` (``ROS_PACKAGE_PATH`` and the other ROS / Gazebo variables, the
-  Python prefixes, and ``package_dirs``: ``package://NAME/x.stl`` is ``DIR/NAME/x.stl``); meshes that cannot be found (or that MuJoCo cannot read) are dropped
-  with their geoms, with one warning: the dynamics do not depend on them.
+  Python prefixes, and ``package_dirs``: ``package://NAME/x.stl`` is ``DIR/NAME/x.stl``).
+
+Missing assets (both formats): meshes that cannot be found (or that MuJoCo cannot read) are
+dropped with their geoms, with one warning. The rigid-body dynamics do not depend on them
+(a body that takes its inertia from such a mesh is refused), but contact does: the warning
+names every body that loses collision geometry (``all`` of it, or how many of its collision
+geoms), and with ``require_contact`` a lost collision geom is an error
+(:attr:`LoadedModel.contact_lost`). Visual-only meshes (contype = conaffinity = 0, in no
+``<pair>``) are dropped silently apart from that warning. Texture files that are missing are
+dropped too (the materials using them lose that texture): they only colour the viewer.
 
 Degenerate inertias (both formats), which MuJoCo's compiler refuses as written and
 Pinocchio accepts: dummy links of 1e-6 kg or none, zero inertia tensors, tensors whose
@@ -91,6 +99,9 @@ class LoadedModel:
       kind: ``"mjcf"``, ``"urdf"`` or ``"builtin"``.
       repaired: names of the bodies whose mass or inertia the inertia repair changed (see
         the module docstring), in body order.
+      contact_lost: names of the bodies that lost collision geoms with a missing mesh.
+      mesh_points: contact points per collision mesh that scenes built from this model use
+        (:data:`jaxsim.contact.MESH_POINTS` unless the loader was told otherwise).
     """
 
     mjmodel: mujoco.MjModel
@@ -98,10 +109,13 @@ class LoadedModel:
     source: str
     kind: str
     repaired: tuple[str, ...] = ()
+    contact_lost: tuple[str, ...] = ()
+    mesh_points: int | None = None
 
 
 def load_mjmodel(source: str, fixed_base: bool = False, *, package_dirs=(),
-                 repair_inertia: bool = True, floor: float | None = None) -> LoadedModel:
+                 repair_inertia: bool = True, floor: float | None = None,
+                 require_contact: bool = False, mesh_points: int | None = None) -> LoadedModel:
     """Load and compile a model from a path to ``.xml`` (MJCF) / ``.urdf``, or ``"humanoid"``.
 
     Args:
@@ -115,6 +129,10 @@ def load_mjmodel(source: str, fixed_base: bool = False, *, package_dirs=(),
       repair_inertia: repair degenerate inertias (module docstring); False: MuJoCo's
         compiler error is raised as is.
       floor: add a ground plane (geom ``floor``, normal +z) at this world height (m).
+      require_contact: refuse (``ModelError``) a model whose collision mesh is missing
+        instead of loading it without (module docstring).
+      mesh_points: contact points per collision mesh (:attr:`LoadedModel.mesh_points`);
+        ``None``: :data:`jaxsim.contact.MESH_POINTS`. Must be >= 1.
 
     Returns:
       The :class:`LoadedModel`.
@@ -148,22 +166,27 @@ def load_mjmodel(source: str, fixed_base: bool = False, *, package_dirs=(),
         spec = mujoco.MjSpec.from_file(str(path.absolute()))
     except ValueError as e:
         raise ModelError(f"{path}: malformed model file: {_one_line(e)}") from None
+    if mesh_points is not None and (int(mesh_points) != mesh_points or mesh_points < 1):
+        raise ModelError(f"mesh points per mesh must be an integer >= 1, got {mesh_points}")
     if kind == "urdf":
         _prepare_urdf(spec, fixed_base or _urdf_root_is_world(path),
                       [str(d) for d in package_dirs])
-    elif fixed_base:
+    lost = _prepare_assets(spec, str(path), require_contact)
+    if kind != "urdf" and fixed_base:
         _remove_first_free_joint(spec, str(path))
     if floor is not None:
         _add_floor(spec, float(floor), str(path))
-    return _compile(spec, str(path), kind, repair_inertia)
+    loaded = _compile(spec, str(path), kind, repair_inertia)
+    return dataclasses.replace(loaded, contact_lost=lost,
+                               mesh_points=None if mesh_points is None else int(mesh_points))
 
 
 def load_mjmodel_from_xml_string(xml: str) -> LoadedModel:
     """Load and compile MJCF text, e.g. the ``model_xml`` stored in a run file.
 
-    Relative asset paths are taken relative to the current directory. Mesh files that are missing
-    are dropped with one warning when that cannot change the dynamics (bodies with explicit
-    inertials or ``inertiafromgeom="false"``); otherwise MuJoCo's error is raised.
+    Relative asset paths are taken relative to the current directory. Missing mesh and
+    texture files are dropped as by :func:`load_mjmodel` (one warning naming the bodies that
+    lose collision geometry).
 
     Raises:
       ModelError: as :func:`load_mjmodel`, with ``<string>`` as the file name.
@@ -172,7 +195,8 @@ def load_mjmodel_from_xml_string(xml: str) -> LoadedModel:
         spec = mujoco.MjSpec.from_string(xml)
     except ValueError as e:
         raise ModelError(f"<string>: malformed model: {_one_line(e)}") from None
-    return _compile(spec, "<string>", "mjcf")
+    lost = _prepare_assets(spec, "<string>", False)
+    return dataclasses.replace(_compile(spec, "<string>", "mjcf"), contact_lost=lost)
 
 
 def _one_line(err: Exception) -> str:
@@ -214,7 +238,8 @@ def _urdf_root_is_world(path: Path) -> bool:
 
 
 def _remove_first_free_joint(spec: mujoco.MjSpec, source: str) -> None:
-    """Delete the first free joint, and its coordinates from every keyframe."""
+    """Delete the first free joint, and its coordinates from every keyframe (the spec's
+    assets already prepared by :func:`_prepare_assets`: it is compiled once here)."""
     free = [j for j in spec.joints if j.type == mujoco.mjtJoint.mjJNT_FREE]
     if not free:
         return
@@ -254,8 +279,37 @@ def _absolutize_assets(spec: mujoco.MjSpec) -> None:
     spec.compiler.texturedir = ""
 
 
-def _drop_unreadable_meshes(spec: mujoco.MjSpec, source: str) -> None:
-    """Drop meshes that cannot be read, with their geoms, when the dynamics cannot depend on them."""
+def _prepare_assets(spec: mujoco.MjSpec, source: str, require_contact: bool) -> tuple[str, ...]:
+    """Absolute asset paths, then missing meshes and textures dropped (module docstring).
+    Returns the names of the bodies that lost collision geoms."""
+    _absolutize_assets(spec)
+    lost = _drop_unreadable_meshes(spec, source, require_contact)
+    _drop_missing_textures(spec)
+    return lost
+
+
+def _drop_missing_textures(spec: mujoco.MjSpec) -> None:
+    """Delete textures whose file is missing, and their use by materials."""
+    bad = {t.name for t in spec.textures if t.file and not Path(t.file).is_file()}
+    if not bad:
+        return
+    for mat in spec.materials:
+        mat.textures = ["" if name in bad else name for name in mat.textures]
+    for t in [t for t in spec.textures if t.name in bad]:
+        spec.delete(t)
+
+
+def _geom_is_collision(spec: mujoco.MjSpec, geom) -> bool:
+    """Whether MuJoCo could collide a spec geom: contype or conaffinity non-zero, or a
+    geom of an explicit ``<pair>``."""
+    paired = {p.geomname1 for p in spec.pairs} | {p.geomname2 for p in spec.pairs}
+    return bool(geom.contype or geom.conaffinity) or (bool(geom.name) and geom.name in paired)
+
+
+def _drop_unreadable_meshes(spec: mujoco.MjSpec, source: str,
+                            require_contact: bool = False) -> tuple[str, ...]:
+    """Drop meshes that cannot be read, with their geoms (module docstring); returns the
+    names of the bodies that lost collision geoms."""
     bad = [
         m
         for m in spec.meshes
@@ -267,7 +321,7 @@ def _drop_unreadable_meshes(spec: mujoco.MjSpec, source: str) -> None:
         )
     ]
     if not bad:
-        return
+        return ()
     files = {m.name: m.file for m in bad}
     geoms = [g for g in spec.geoms if g.type == mujoco.mjtGeom.mjGEOM_MESH and g.meshname in files]
     fromgeom = spec.compiler.inertiafromgeom
@@ -282,15 +336,44 @@ def _drop_unreadable_meshes(spec: mujoco.MjSpec, source: str) -> None:
                 f"{source}: mesh '{g.meshname}' ({files[g.meshname]}) cannot be read and "
                 f"body '{body.name}' takes its inertia from it"
             )
+    # bodies losing collision geometry: how many of their collision geoms go
+    losing: dict[str, tuple[int, int]] = {}
+    for g in geoms:
+        if not _geom_is_collision(spec, g):
+            continue
+        body = g.parent
+        if any(s.name.startswith("contact") for s in body.sites):
+            continue  # its contact* sites replace its geoms' points
+        name = body.name or f"body of mesh '{g.meshname}'"
+        if name not in losing:
+            losing[name] = (0, sum(1 for o in body.geoms if _geom_is_collision(spec, o)))
+        losing[name] = (losing[name][0] + 1, losing[name][1])
+    if losing and require_contact:
+        name, (n, _) = next(iter(losing.items()))
+        raise ModelError(f"{source}: body '{name}' loses {n} collision geom(s) with the "
+                         f"missing mesh file(s) (e.g. {bad[0].file}); a collision mesh is "
+                         "required (--require-contact)")
     for g in geoms:
         spec.delete(g)
     for m in bad:
         spec.delete(m)
+
+    def what(n, total):
+        return "all its collision geometry: no contact" if n == total else (
+            f"{n} of its {total} collision geoms")
+
+    if losing:
+        effect = ("collision geometry lost by " + "; ".join(
+            f"'{b}' ({what(n, t)})" for b, (n, t) in losing.items())
+            + " (--require-contact refuses this)")
+    else:
+        effect = "all of them visual only: contact and dynamics unaffected"
     warnings.warn(
         f"{source}: {len(bad)} mesh file(s) not found or unreadable (e.g. {bad[0].file}); "
-        f"loaded without them ({len(geoms)} mesh geoms dropped; dynamics unaffected)",
-        stacklevel=3,
+        f"loaded without them ({len(geoms)} mesh geoms dropped; {effect})",
+        stacklevel=4,
     )
+    return tuple(losing)
 
 
 def _compile_spec(spec: mujoco.MjSpec, source: str) -> mujoco.MjModel:
@@ -302,8 +385,6 @@ def _compile_spec(spec: mujoco.MjSpec, source: str) -> mujoco.MjModel:
 
 def _compile(spec: mujoco.MjSpec, source: str, kind: str,
              repair_inertia: bool = False) -> LoadedModel:
-    _absolutize_assets(spec)
-    _drop_unreadable_meshes(spec, source)
     if repair_inertia:
         mjm, repaired = _compile_repairing_inertia(spec, source)
     else:
