@@ -69,7 +69,9 @@ def _load(source: str, args=None):
     return load_mjmodel(source, fixed_base=getattr(args, "fixed_base", False),
                         package_dirs=getattr(args, "package_path", None) or (),
                         repair_inertia=not getattr(args, "no_inertia_repair", False),
-                        floor=getattr(args, "floor", None))
+                        floor=getattr(args, "floor", None),
+                        require_contact=getattr(args, "require_contact", False),
+                        mesh_points=getattr(args, "mesh_points", None))
 
 
 def _model_options(s, *, fixed_base: bool = True, floor: bool = False) -> None:
@@ -79,6 +81,12 @@ def _model_options(s, *, fixed_base: bool = True, floor: bool = False) -> None:
                         "(repeatable; searched before ROS_PACKAGE_PATH)")
     s.add_argument("--no-inertia-repair", action="store_true",
                    help="refuse degenerate inertias instead of repairing them")
+    s.add_argument("--require-contact", action="store_true",
+                   help="refuse a model whose collision mesh file is missing (default: a "
+                        "warning naming the bodies that lose contact)")
+    s.add_argument("--mesh-points", type=_positive_int, default=None, metavar="N",
+                   help="contact points per collision mesh: its convex hull's vertices, "
+                        "farthest-point subsampled to N (16)")
     if fixed_base:
         s.add_argument("--fixed-base", action="store_true",
                        help="weld the model's base to the world (arms)")
@@ -120,14 +128,23 @@ def cmd_info(args) -> int:
 
 
 def _scene_info(loaded, model) -> dict:
-    """Contact points and terrain of the model (empty when the contact stage is absent)."""
-    try:
-        from jaxsim import contact, terrain
-    except ImportError:
-        return {}
-    points = contact.contact_points_from_mjmodel(loaded.mjmodel, model)
-    ter = terrain.terrain_from_mjmodel(loaded.mjmodel)
-    return {"contact_points": len(points.body), "terrain": terrain.describe(ter)}
+    """Contact points (in all and per body) and terrain of the model, and the moving bodies
+    without any contact point."""
+    from jaxsim import contact, terrain
+
+    points = contact.contact_points_from_mjmodel(
+        loaded.mjmodel, model, mesh_points=loaded.mesh_points or contact.MESH_POINTS)
+    topo = model.topo
+    bodies = points.body
+    per_body = {}
+    for b in bodies:
+        per_body[topo.body_names[b]] = per_body.get(topo.body_names[b], 0) + 1
+    weld = loaded.mjmodel.body_weldid
+    without = [topo.body_names[b] for b in range(1, topo.nbody)
+               if weld[b] != 0 and b not in set(bodies)]
+    return {"contact_points": len(bodies), "contact_points_per_body": per_body,
+            "bodies_without_contact": without,
+            "terrain": terrain.describe(terrain.terrain_from_mjmodel(loaded.mjmodel))}
 
 
 def cmd_check(args) -> int:
@@ -199,7 +216,8 @@ def cmd_simulate(args) -> int:
     dt = args.dt if args.dt is not None else float(model.timestep)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        state = sim.start_state(loaded, model, scene, clamp_to_range=args.clamp_initial_pose)
+        state = sim.start_state(loaded, model, scene, clamp_to_range=args.clamp_initial_pose,
+                                keep_pose=args.keep_initial_pose or args.floor is not None)
         if args.floor is not None:
             state = sim.place_on_floor(model, scene, state, args.floor)
         if not np.all(np.isfinite(np.asarray(state.qpos))) or not np.all(
@@ -516,6 +534,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.add_argument("--clamp-initial-pose", action="store_true",
                    help="move joints that start outside their range onto it")
+    s.add_argument("--keep-initial-pose", action="store_true",
+                   help="start a floating base whose contact points are in the ground where "
+                        "it is (default: lifted onto the ground, with a warning)")
     s.add_argument("--out", required=True, metavar="RUN.npz")
     _model_options(s, floor=True)
     s.set_defaults(func=cmd_simulate)

@@ -153,62 +153,150 @@ def initial_contact_state(points: ContactPoints, dtype=None) -> ContactState:
 # contact points from MuJoCo
 # ------------------------------------------------------------------------------------------
 
-def _geom_points(mjm, data, g: int, all_faces: bool):
-    """Body-frame point centres, radii and names of one collidable geom."""
+MESH_POINTS = 16
+"""Default contact points per collision mesh: its convex hull's vertices, farthest-point
+subsampled to this many (``--mesh-points``)."""
+CYLINDER_RIM_POINTS = 8
+"""Points on each cap rim of a cylinder (2x this per cylinder)."""
+CAPSULE_AXIS_POINTS = 7
+"""Most sphere centres a capsule gets between its two cap centres (spaced at most one
+radius apart up to that count)."""
+
+
+def _farthest_point_subset(v: np.ndarray, k: int) -> np.ndarray:
+    """Indices of ``k`` of the points ``v`` (n, 3) picked by farthest-point sampling: first
+    the point farthest from their centroid, then repeatedly the one farthest from those
+    picked (all of them when n <= k). Deterministic."""
+    n = len(v)
+    if n <= k:
+        return np.arange(n)
+    chosen = [int(np.argmax(np.linalg.norm(v - v.mean(0), axis=1)))]
+    d = np.linalg.norm(v - v[chosen[0]], axis=1)
+    for _ in range(k - 1):
+        i = int(np.argmax(d))
+        chosen.append(i)
+        d = np.minimum(d, np.linalg.norm(v - v[i], axis=1))
+    return np.asarray(chosen)
+
+
+def mesh_hull_vertices(mjm, mesh: int) -> np.ndarray:
+    """Vertices (n, 3) m of the convex hull MuJoCo computed for mesh ``mesh`` of a compiled
+    ``MjModel``, in the mesh's (= its geoms') frame (``mesh_graph``; all the mesh's vertices
+    where MuJoCo kept no hull)."""
+    adr, num = int(mjm.mesh_vertadr[mesh]), int(mjm.mesh_vertnum[mesh])
+    verts = np.asarray(mjm.mesh_vert[adr:adr + num], dtype=np.float64)
+    gadr = int(mjm.mesh_graphadr[mesh])
+    if gadr < 0:
+        return verts
+    nv = int(mjm.mesh_graph[gadr])
+    ids = np.asarray(mjm.mesh_graph[gadr + 2 + nv:gadr + 2 + 2 * nv], dtype=int)
+    return verts[ids]
+
+
+def _geom_points(mjm, g: int, mesh_points: int):
+    """Body-frame point centres (k, 3), radii (k,) and names of one collision geom (the
+    point sets of :func:`contact_points_from_mjmodel`)."""
     import mujoco
 
     G = mujoco.mjtGeom
     t = int(mjm.geom_type[g])
     name = mujoco.mj_id2name(mjm, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom{g}"
+    size = np.asarray(mjm.geom_size[g], dtype=np.float64)
+    r = 0.0
+    if t == G.mjGEOM_SPHERE:
+        local, r = np.zeros((1, 3)), size[0]
+    elif t == G.mjGEOM_CAPSULE:
+        r, h = size[0], size[1]
+        inner = min(CAPSULE_AXIS_POINTS, max(0, int(np.ceil(2 * h / r)) - 1)) if r > 0 else 0
+        z = np.linspace(-h, h, 2 + inner)
+        local = np.stack([np.zeros_like(z), np.zeros_like(z), z], 1)
+    elif t == G.mjGEOM_BOX:
+        signs = np.array([[sx, sy, sz] for sz in (-1, 1) for sy in (-1, 1) for sx in (-1, 1)])
+        local = signs * size
+    elif t == G.mjGEOM_CYLINDER:
+        a = 2 * np.pi * np.arange(CYLINDER_RIM_POINTS) / CYLINDER_RIM_POINTS
+        rim = np.stack([size[0] * np.cos(a), size[0] * np.sin(a)], 1)
+        local = np.concatenate([np.column_stack([rim, np.full(len(a), z)])
+                                for z in (-size[1], size[1])])
+    elif t == G.mjGEOM_ELLIPSOID:
+        tips = np.concatenate([np.diag(size), -np.diag(size)])
+        signs = np.array([[sx, sy, sz] for sz in (-1, 1) for sy in (-1, 1) for sx in (-1, 1)])
+        local = np.concatenate([tips, signs * size / np.sqrt(3.0)])
+    elif t == G.mjGEOM_MESH:
+        hull = mesh_hull_vertices(mjm, int(mjm.geom_dataid[g]))
+        local = hull[_farthest_point_subset(hull, mesh_points)]
+    else:  # plane, heightfield, sdf on a moving body: no points
+        return np.zeros((0, 3)), np.zeros(0), []
     Rg = np.zeros(9)
     mujoco.mju_quat2Mat(Rg, mjm.geom_quat[g])
-    Rg = Rg.reshape(3, 3)
-    pos, size = mjm.geom_pos[g], mjm.geom_size[g]
-    if t == G.mjGEOM_SPHERE:
-        return [pos.copy()], [float(size[0])], [name]
-    if t == G.mjGEOM_CAPSULE:
-        ax = Rg[:, 2] * size[1]
-        return [pos - ax, pos + ax], [float(size[0])] * 2, [f"{name}/0", f"{name}/1"]
-    if t in (G.mjGEOM_PLANE, G.mjGEOM_HFIELD):
-        return [], [], []
-    # box, and (approximated by their bounding box) cylinder, ellipsoid, mesh
-    center, half = mjm.geom_aabb[g, :3], mjm.geom_aabb[g, 3:]
-    signs = np.array([[sx, sy, sz] for sz in (-1, 1) for sy in (-1, 1) for sx in (-1, 1)])
-    corners = center + signs * half  # geom frame
-    if not all_faces:  # the face pointing most downwards at the reference pose
-        Rw = data.geom_xmat[g].reshape(3, 3)
-        k = int(np.argmax(np.abs(Rw[2])))
-        s = -np.sign(Rw[2, k])  # geom-axis sign whose world direction points down
-        corners = corners[signs[:, k] == s]
-    pts = [pos + Rg @ c for c in corners]
-    return pts, [0.0] * len(pts), [f"{name}/{i}" for i in range(len(pts))]
+    pos = mjm.geom_pos[g] + local @ Rg.reshape(3, 3).T
+    names = [name] if len(pos) == 1 else [f"{name}/{i}" for i in range(len(pos))]
+    return pos, np.full(len(pos), float(r)), names
+
+
+def geom_touches_terrain(mjm, g: int, terrain_geoms=None) -> bool:
+    """Whether geom ``g`` (on a moving body) of a compiled ``MjModel`` could touch the
+    model's terrain: MuJoCo would collide it (:func:`jaxsim.terrain.geoms_collide`:
+    ``<pair>``, ``<exclude>``, contype/conaffinity, parent filter) with at least one terrain
+    geom (:func:`jaxsim.terrain.terrain_geoms`) that is not on its own kinematic tree. A model
+    without terrain geoms (a terrain given later) keeps every geom MuJoCo could collide at
+    all (:func:`jaxsim.terrain.geom_collides`)."""
+    tg = terrain_lib.terrain_geoms(mjm) if terrain_geoms is None else terrain_geoms
+    if not tg:
+        return terrain_lib.geom_collides(mjm, g)
+    root = np.asarray(mjm.body_rootid)
+    own = root[mjm.geom_bodyid[g]]
+    return any(terrain_lib.geoms_collide(mjm, g, t) for t in tg
+               if root[mjm.geom_bodyid[t]] != own)
 
 
 def contact_points_from_mjmodel(mjm, model: Model | None = None,
-                                fall_prefix: str = "fall") -> ContactPoints:
+                                fall_prefix: str = "fall",
+                                mesh_points: int = MESH_POINTS) -> ContactPoints:
     """Contact points of a compiled ``mujoco.MjModel``.
 
     Per moving body (static bodies' geoms are terrain): sites named ``contact*`` are corner
-    points (radius 0) and, where a body has any, replace that body's geom points; otherwise each
-    geom MuJoCo could collide (contype or conaffinity non-zero, or in an explicit <pair>) gives
-    points: a box its four bottom-face corners at the reference pose ``qpos0`` — all eight if
-    the body carries a free joint (a free box, a floating base: it can land on any face) —, a
-    sphere its centre with its radius, a capsule its two cap centres with its radius;
-    cylinders, ellipsoids and meshes are approximated by their bounding box's corners.
+    points (radius 0) and, where a body has any, replace that body's geom points; otherwise
+    every geom that could touch the terrain (:func:`geom_touches_terrain`: MuJoCo's
+    contype/conaffinity, ``<pair>``, ``<exclude>`` and parent filters against the terrain
+    geoms) gives points, in the body frame:
 
-    Fall-check sites (names starting with ``fall_prefix``) are contact points too: each maps to
-    a point of the same body that already covers it (a sphere containing it, or a coinciding
-    corner), else it is added as a corner point. Their indices are ``points.fall`` (in
-    ``points.fall_sites`` order). ``model`` (optional) is checked for matching bodies."""
+    ==========  ====================================================================
+    sphere      its centre, with its radius: exact on any terrain
+    capsule     its two cap centres with its radius (the segment's lowest point against a
+                plane is then exact), and between them up to :data:`CAPSULE_AXIS_POINTS`
+                more sphere centres at most one radius apart. A capsule lying across a box
+                edge or a heightfield ridge rests on the sphere nearest the edge: it sinks
+                at most r (1 - cos 30°) = 0.134 r below its true surface there (spacing
+                <= r; longer than 8 r the spacing and the sag grow)
+    box         its 8 corners (any face can land)
+    cylinder    :data:`CYLINDER_RIM_POINTS` points on each cap's rim: exact standing on a
+                cap; lying on its side it rests on a rim polygon, at most
+                r (1 - cos(pi/8)) = 0.076 r low (0 when a rim point is at the bottom)
+    ellipsoid   its 6 semi-axis tips and the 8 surface points (±a, ±b, ±c)/√3: exact
+                resting on a tip (its rest pose on a plane, shortest axis vertical); at
+                other orientations it may sink by up to ~(1 - 1/√3) of the largest semi-axis
+    mesh        the vertices of MuJoCo's convex hull of it (:func:`mesh_hull_vertices`),
+                farthest-point subsampled to ``mesh_points`` (default
+                :data:`MESH_POINTS`): exact on a plane while the hull has at most that many
+                vertices; beyond, the hull's extreme vertices come first, and a face
+                resting between left-out vertices is represented by the picked ones
+    plane etc.  none (a plane, heightfield or sdf on a moving body)
+    ==========  ====================================================================
+
+    All points but sphere and capsule centres have radius 0. Fall-check sites (names
+    starting with ``fall_prefix``) are contact points too: each maps to a point of the same
+    body that already covers it (a sphere containing it, or a coinciding corner), else it is
+    added as a corner point. Their indices are ``points.fall`` (in ``points.fall_sites``
+    order). ``model`` (optional) is checked for matching bodies."""
     import mujoco
 
     if model is not None and model.topo.nbody != mjm.nbody:
         raise ValueError("contact_points_from_mjmodel: model and mjmodel differ in bodies")
-    data = mujoco.MjData(mjm)
-    mujoco.mj_kinematics(mjm, data)
+    if int(mesh_points) != mesh_points or mesh_points < 1:
+        raise InputError(f"mesh points per mesh must be an integer >= 1, got {mesh_points}")
     site_name = [mujoco.mj_id2name(mjm, mujoco.mjtObj.mjOBJ_SITE, s) or "" for s in range(mjm.nsite)]
-    free_body = {int(mjm.jnt_bodyid[j]) for j in range(mjm.njnt)
-                 if mjm.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE}
+    tgeoms = terrain_lib.terrain_geoms(mjm)
     pos, rad, body, names = [], [], [], []
     for b in range(1, mjm.nbody):
         if int(mjm.body_weldid[b]) == 0:
@@ -223,11 +311,11 @@ def contact_points_from_mjmodel(mjm, model: Model | None = None,
                 names.append(site_name[s])
             continue
         for g in range(mjm.ngeom):
-            if mjm.geom_bodyid[g] != b or not terrain_lib.geom_collides(mjm, g):
+            if mjm.geom_bodyid[g] != b or not geom_touches_terrain(mjm, g, tgeoms):
                 continue
-            p, r, n = _geom_points(mjm, data, g, b in free_body)
-            pos += p
-            rad += r
+            p, r, n = _geom_points(mjm, g, int(mesh_points))
+            pos += list(p)
+            rad += list(r)
             body += [b] * len(p)
             names += n
     fall, fall_sites = [], []
@@ -375,6 +463,20 @@ def contact_forces(params: ContactParams, depth, normal, p, v_rel, anchor_eff, c
         normal_gain = g * jax.nn.sigmoid((ks - D * vn * g) / fw)
         stick_gain = (1.0 - beta) * h
     return fn[:, None] * normal + ft, new_anchor, in_contact, normal_gain, stick_gain
+
+
+def penetration_depths(model: Model, points: ContactPoints, terrain: Terrain,
+                       kin: Kinematics) -> jax.Array:
+    """Penetration depth (P,) m of each point into the terrain (> 0 inside; spheres by their
+    surface: ``depth(centre) + r``), at the configuration of ``kin``
+    (:func:`jaxsim.kinematics.forward_kinematics`); the depth :func:`contact_step` uses."""
+    dtype = kin.body_pos.dtype
+    b = np.asarray(points.body, dtype=int)
+    centre = indexing.take(kin.body_pos, b) + spatial.mv(indexing.take(kin.body_rot, b),
+                                                         jnp.asarray(points.pos, dtype))
+    hit = terrain_lib.query(terrain, kin.body_pos, kin.body_rot, centre,
+                            _exclude_mask(model.topo, points, terrain))
+    return hit.depth + jnp.asarray(points.radius, dtype)
 
 
 def contact_step(model: Model, points: ContactPoints, params: ContactParams,

@@ -187,14 +187,19 @@ def apply_params(model: Model, scene: Scene, values: dict) -> tuple[Model, Scene
 
 
 def build_scene(loaded, model: Model, contact_overrides: dict | None = None,
-                actuator_overrides: dict | None = None) -> Scene:
+                actuator_overrides: dict | None = None,
+                mesh_points: int | None = None) -> Scene:
     """The model's own contact points and terrain
-    (:func:`jaxsim.contact.contact_points_from_mjmodel`,
-    :func:`jaxsim.terrain.terrain_from_mjmodel`), the contact law with
-    ``contact_overrides`` (stiffness, damping, mu_static, mu_dynamic, mode, ...) and motor /
-    joint-limit parameters with ``actuator_overrides``. Validates every value (ValueError
-    naming the bad one)."""
-    points = contact.contact_points_from_mjmodel(loaded.mjmodel, model)
+    (:func:`jaxsim.contact.contact_points_from_mjmodel`, with ``mesh_points`` points per
+    collision mesh: default ``loaded.mesh_points``, else
+    :data:`jaxsim.contact.MESH_POINTS`; :func:`jaxsim.terrain.terrain_from_mjmodel`), the
+    contact law with ``contact_overrides`` (stiffness, damping, mu_static, mu_dynamic, mode,
+    ...) and motor / joint-limit parameters with ``actuator_overrides``. Validates every
+    value (ValueError naming the bad one)."""
+    if mesh_points is None:
+        mesh_points = getattr(loaded, "mesh_points", None) or contact.MESH_POINTS
+    points = contact.contact_points_from_mjmodel(loaded.mjmodel, model,
+                                                 mesh_points=mesh_points)
     ter = terrain.terrain_from_mjmodel(loaded.mjmodel)
     cparams = contact.contact_params(**(contact_overrides or {}))
     contact.validate_contact_params(cparams, points.num)
@@ -208,12 +213,16 @@ def build_scene(loaded, model: Model, contact_overrides: dict | None = None,
                  actuator=cast(aparams))
 
 
-def start_state(loaded, model: Model, scene: Scene, clamp_to_range: bool = False) -> State:
+def start_state(loaded, model: Model, scene: Scene, clamp_to_range: bool = False,
+                keep_pose: bool = False) -> State:
     """The model's first keyframe (qpos, qvel) when it has one, else its reference pose at
     rest. A limited joint outside its range there (its limit spring would throw it back at
     the first step) is warned about, naming the joints (:func:`joints_out_of_range`), and
     with ``clamp_to_range`` moved onto the range; so is a limited tendon outside its range
-    (:func:`tendons_out_of_range`; not clamped: its joints' share is not defined)."""
+    (:func:`tendons_out_of_range`; not clamped: its joints' share is not defined). A
+    floating base whose contact points start more than :data:`START_PENETRATION` in the
+    ground is lifted onto it (:func:`lift_out_of_ground`, one warning saying by how much)
+    unless ``keep_pose``."""
     mjm = loaded.mjmodel
     qpos = np.array(mjm.key_qpos[0] if mjm.nkey else mjm.qpos0, np.float64)
     qvel = np.array(mjm.key_qvel[0]) if mjm.nkey else None
@@ -239,7 +248,56 @@ def start_state(loaded, model: Model, scene: Scene, clamp_to_range: bool = False
         warnings.warn(f"{loaded.source}: the initial pose has {len(long)} limited tendon(s) "
                       f"outside their range ({listed}): the tendon-limit spring acts at the "
                       "first step", stacklevel=2)
-    return initial_state(model, scene, qpos, qvel)
+    state = initial_state(model, scene, qpos, qvel)
+    if not keep_pose:
+        deepest = float(np.max(contact_depths(model, scene, state.qpos), initial=0.0))
+        state, lift = lift_out_of_ground(model, scene, state)
+        if lift > 0:
+            warnings.warn(f"{loaded.source}: the initial pose has contact points up to "
+                          f"{1e3 * deepest:.1f} mm in the ground: the floating base is lifted "
+                          f"by {1e3 * lift:.1f} mm onto it (--keep-initial-pose keeps the "
+                          "pose)", stacklevel=2)
+    return state
+
+
+START_PENETRATION = 1e-3
+"""Depth (m) of a contact point in the ground at the start beyond which
+:func:`start_state` lifts a floating base out (and :func:`penetrating_points` names the
+point): a resting soft contact holds a fraction of a millimetre (``m g / (n K)``: 0.6 mm for
+the built-in humanoid on 8 points at K = 1e5 N/m)."""
+
+
+def contact_depths(model: Model, scene: Scene, qpos) -> np.ndarray:
+    """Penetration depth (P,) m of each contact point into the terrain at ``qpos``
+    (:func:`jaxsim.contact.penetration_depths`; empty without contact points)."""
+    if scene.points is None or scene.terrain is None:
+        return np.zeros(0)
+    kin = kinematics.forward_kinematics(model, jnp.asarray(qpos))
+    return np.asarray(contact.penetration_depths(model, scene.points, scene.terrain, kin),
+                      float)
+
+
+def lift_out_of_ground(model: Model, scene: Scene, state: State,
+                       tolerance: float = START_PENETRATION) -> tuple[State, float]:
+    """``state`` with its floating base moved up until no contact point is deeper than
+    ``tolerance`` (m) in the terrain, and the lift (m; 0 when nothing was that deep, for a
+    fixed base, or without contact points). The lift puts the deepest point on the surface:
+    exact on a horizontal plane in one move, repeated (at most 8 moves) on slopes, boxes and
+    heightfields, where a point's depth changes with height by its surface normal's z."""
+    if not model.topo.floating_base:
+        return state, 0.0
+    depth = contact_depths(model, scene, state.qpos)
+    if not depth.size or depth.max() <= tolerance:
+        return state, 0.0
+    total = 0.0
+    qpos = state.qpos
+    for _ in range(8):
+        if depth.max() <= 1e-9:
+            break
+        total += float(depth.max())
+        qpos = qpos.at[2].add(float(depth.max()))
+        depth = contact_depths(model, scene, qpos)
+    return state.replace(qpos=qpos), total
 
 
 def tendons_out_of_range(model: Model, qpos) -> list[tuple[str, float, float, float]]:
@@ -268,16 +326,14 @@ def place_on_floor(model: Model, scene: Scene, state: State, height: float = 0.0
 
 
 def penetrating_points(model: Model, scene: Scene, state: State) -> list[tuple[str, float]]:
-    """``(name, depth)`` (m) of each contact point that ``state`` puts more than 1 mm into
-    the terrain: its contact spring holds ``½ K d²`` that the first steps release."""
-    from jaxsim.integrate import accelerations
-
-    if scene.points is None:
+    """``(name, depth)`` (m) of each contact point that ``state`` puts more than
+    :data:`START_PENETRATION` into the terrain: its contact spring holds ``½ K d²`` that the
+    first steps release."""
+    depth = contact_depths(model, scene, state.qpos)
+    if not depth.size:
         return []
-    _, _, info = accelerations(model, scene, state, jnp.zeros(model.topo.nu, state.qvel.dtype))
-    depth = np.asarray(info.contact.depth, float)
     names = scene.points.names or tuple(f"point {i}" for i in range(depth.size))
-    return [(names[i], float(depth[i])) for i in np.flatnonzero(depth > 1e-3)]
+    return [(names[i], float(depth[i])) for i in np.flatnonzero(depth > START_PENETRATION)]
 
 
 def warn_if_penetrating(source: str, model: Model, scene: Scene, state: State) -> None:
@@ -335,9 +391,11 @@ def standard_log(model: Model, scene: Scene, state: State, info) -> dict:
     if info.contact is not None:
         out["contact_force"] = info.contact.force
         out["contact_pos"] = info.contact.position
+        out["max_penetration"] = jnp.max(info.contact.depth, initial=0.0)
     else:
         out["contact_force"] = jnp.zeros((0, 3), state.qvel.dtype)
         out["contact_pos"] = jnp.zeros((0, 3), state.qvel.dtype)
+        out["max_penetration"] = jnp.zeros((), state.qvel.dtype)
     return out
 
 
@@ -460,8 +518,9 @@ def simulate(model: Model, scene: Scene, state: State, duration: float, dt: floa
     """Simulate ``duration`` seconds in jitted chunks of ``chunk_steps`` physics steps.
 
     A passive run (no controller, no shoves, no disturbance torques) whose energy grows or
-    whose velocities pass a physical bound is marked diverged like a non-finite one
-    (:func:`blowup_check`), with a warning; ``logs["diverged_reason"]`` (shaped like
+    whose velocities pass a physical bound, and any run whose contact points sink deeper than
+    :data:`SINK_DEPTH`, is marked diverged like a non-finite one (:func:`blowup_check`),
+    with a warning; ``logs["diverged_reason"]`` (shaped like
     ``health.diverged``) says why (:data:`DIVERGED_REASONS`).
 
     ``batched``: ``state`` (and nothing else) has a leading batch axis and rollouts run
@@ -516,13 +575,21 @@ def simulate(model: Model, scene: Scene, state: State, duration: float, dt: floa
     return logs, health, state, timing
 
 
-DIVERGED_REASONS = ("", "nonfinite", "energy_growth", "velocity_bound")
+DIVERGED_REASONS = ("", "nonfinite", "energy_growth", "velocity_bound", "sank")
 """Why a rollout counts as diverged (``diverged_reason`` of a run file; "" healthy):
 ``nonfinite``: a state component became non-finite or exceeded
 :data:`jaxsim.integrate.DIVERGENCE_LIMIT` (found in the loop, which freezes the state);
 ``energy_growth``: a passive system's energy grew past its early envelope
 (:data:`ENERGY_GROWTH`);
-``velocity_bound``: a passive system's velocity exceeded :data:`VELOCITY_BOUND`."""
+``velocity_bound``: a passive system's velocity exceeded :data:`VELOCITY_BOUND`;
+``sank``: a contact point went deeper than :data:`SINK_DEPTH` into the terrain (any run)."""
+SINK_DEPTH = 0.05
+"""Penetration (m) of a contact point beyond which a run has sunk into the ground: a
+soft-contact point this deep pushes K · 5 cm (5 kN at the default K = 1e5 N/m, ten times
+the weight of a 50 kg robot on one point), far beyond any resting or landing contact of a
+stable run (the built-in humanoid walks within about a millimetre), while geometry that
+passes through the terrain (soft springs, an explicit step past its bound, a body
+falling through its points) goes deeper. Contact spheres count by their surface."""
 ENERGY_GROWTH = (0.02, 0.01)
 """``(fraction, J)``: a passive system (no controller, no shoves, no disturbance torques)
 cannot gain energy; an explicit step beyond its stable bound makes the energy (kinetic +
@@ -546,10 +613,12 @@ def _undisturbed(params) -> bool:
 def blowup_check(model: Model, logs: dict, health: Health, steps_per_save: int,
                  passive: bool, actuator_params=None) -> tuple[Health, np.ndarray]:
     """The divergence record of :func:`simulate`'s logs with the blow-ups that stay finite
-    added (for a ``passive`` system; :data:`DIVERGED_REASONS`).
+    added (energy growth and velocity for a ``passive`` system, sinking for any;
+    :data:`DIVERGED_REASONS`).
 
-    ``logs`` hold ``qpos``, ``qvel`` and ``energy`` (J) saved every ``steps_per_save``
-    physics steps, time after any batch axis. Returns the updated :class:`Health`
+    ``logs`` hold ``qpos``, ``qvel`` and ``energy`` (J), and ``max_penetration`` (m, the
+    deepest contact point; checked against :data:`SINK_DEPTH` where present), saved every
+    ``steps_per_save`` physics steps, time after any batch axis. Returns the updated :class:`Health`
     (``first_bad_step``: the physics step of the first saved state past the bound) and the
     reasons, shaped like ``health.diverged``. The energy counts the joint and tendon springs
     and, with ``actuator_params``, the joint- and tendon-limit springs."""
@@ -574,6 +643,12 @@ def blowup_check(model: Model, logs: dict, health: Health, steps_per_save: int,
             at = (np.argmax(flag, axis=-1) + 1) * steps_per_save
             reasons = np.where(hit, why, reasons)
             first = np.where(hit, at, first)
+    if "max_penetration" in logs and np.size(logs["max_penetration"]):
+        sank = np.asarray(logs["max_penetration"], float) > SINK_DEPTH
+        hit = np.any(sank, axis=-1) & (reasons == "")
+        at = (np.argmax(sank, axis=-1) + 1) * steps_per_save
+        reasons = np.where(hit, "sank", reasons)
+        first = np.where(hit, at, first)
     flagged = reasons != ""
     return (Health(jnp.asarray(flagged), jnp.asarray(first, jnp.int32)),
             np.asarray(reasons, dtype=str))

@@ -391,14 +391,58 @@ def geom_collides(mjm, g: int) -> bool:
     return bool(mjm.geom_contype[g] or mjm.geom_conaffinity[g]) or g in _pair_geoms(mjm)
 
 
-def _geoms_compatible(mjm, a: int, b: int) -> bool:
-    """MuJoCo's contype/conaffinity filter, or an explicit <pair> of the two geoms."""
-    if (mjm.geom_contype[a] & mjm.geom_conaffinity[b]) or (mjm.geom_contype[b] & mjm.geom_conaffinity[a]):
-        return True
+def geoms_collide(mjm, a: int, b: int) -> bool:
+    """Whether MuJoCo collides geoms ``a`` and ``b`` of a compiled ``MjModel``: an explicit
+    ``<contact><pair>`` of the two always; otherwise (MuJoCo's dynamic pairs, as MJX's
+    ``collision_driver``) not when their bodies are an ``<exclude>``d pair, are welded
+    together (the same ``body_weldid``), or are parent and child (``filterparent`` on, neither
+    welded to the world), nor for two planes or a plane and a heightfield; else when
+    ``(contype_a & conaffinity_b) | (contype_b & conaffinity_a)`` is non-zero."""
+    import mujoco
+
     for g1, g2 in zip(mjm.pair_geom1, mjm.pair_geom2):
         if {int(g1), int(g2)} == {a, b}:
             return True
-    return False
+    b1, b2 = sorted((int(mjm.geom_bodyid[a]), int(mjm.geom_bodyid[b])))
+    if mjm.nexclude and ((b1 << 16) + b2) in set(int(x) for x in mjm.exclude_signature):
+        return False
+    w1, w2 = int(mjm.body_weldid[b1]), int(mjm.body_weldid[b2])
+    if w1 == w2:
+        return False
+    filterparent = not (mjm.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_FILTERPARENT)
+    p1 = int(mjm.body_weldid[mjm.body_parentid[w1]])
+    p2 = int(mjm.body_weldid[mjm.body_parentid[w2]])
+    if filterparent and w1 != 0 and w2 != 0 and (w1 == p2 or w2 == p1):
+        return False
+    G = mujoco.mjtGeom
+    types = {int(mjm.geom_type[a]), int(mjm.geom_type[b])}
+    if types <= {G.mjGEOM_PLANE, G.mjGEOM_HFIELD} and G.mjGEOM_PLANE in types:
+        return False
+    return bool((mjm.geom_contype[a] & mjm.geom_conaffinity[b])
+                or (mjm.geom_contype[b] & mjm.geom_conaffinity[a]))
+
+
+def terrain_geoms(mjm) -> list[int]:
+    """The geoms of a compiled ``MjModel`` that :func:`terrain_from_mjmodel` turns into
+    terrain elements, in element order within each kind (see there)."""
+    import mujoco
+
+    G = mujoco.mjtGeom
+    collidable = [g for g in range(mjm.ngeom) if geom_collides(mjm, g)]
+    root = np.asarray(mjm.body_rootid)
+    out = []
+    for g in collidable:
+        b = int(mjm.geom_bodyid[g])
+        t = int(mjm.geom_type[g])
+        if int(mjm.body_weldid[b]) == 0:
+            if t in (G.mjGEOM_PLANE, G.mjGEOM_BOX, G.mjGEOM_HFIELD):
+                out.append(g)
+        elif t == G.mjGEOM_BOX:
+            others = [o for o in collidable if root[mjm.geom_bodyid[o]] != root[b]
+                      and mjm.geom_bodyid[o] != 0 and mjm.body_weldid[mjm.geom_bodyid[o]] != 0]
+            if any(geoms_collide(mjm, g, o) for o in others) or _has_site_points(mjm, root, b):
+                out.append(g)
+    return out
 
 
 def terrain_from_mjmodel(mjm, qpos=None) -> Terrain:
@@ -408,11 +452,11 @@ def terrain_from_mjmodel(mjm, qpos=None) -> Terrain:
     planes (normal = the geom's z axis), boxes, and at most one heightfield (axis-aligned; its
     heights are ``pos_z + data * size[2]``, MuJoCo's layout). Box geoms on moving bodies become
     *body boxes* (their pose in the body frame) when some collidable geom of another kinematic
-    tree could touch them (contype/conaffinity or a <pair>): a free box on the floor becomes an
-    obstacle a hand can push, while the robot's own sole and pelvis boxes stay out of the
-    terrain of a robot alone (self-collision is out of scope). Other static geom types
-    (spheres, capsules, meshes, …) are ignored. ``qpos`` (default ``qpos0``) only matters for
-    static bodies' poses, which do not depend on it."""
+    tree could touch them (:func:`geoms_collide`) or another tree has ``contact*`` sites: a
+    free box on the floor becomes an obstacle a hand can push, while the robot's own sole and
+    pelvis boxes stay out of the terrain of a robot alone (self-collision is out of scope).
+    Other static geom types (spheres, capsules, meshes, …) are ignored. ``qpos`` (default
+    ``qpos0``) only matters for static bodies' poses, which do not depend on it."""
     import mujoco
 
     data = mujoco.MjData(mjm)
@@ -421,44 +465,37 @@ def terrain_from_mjmodel(mjm, qpos=None) -> Terrain:
     mujoco.mj_kinematics(mjm, data)
     G = mujoco.mjtGeom
     planes, boxes, box_body, hf = [], [], [], None
-    collidable = [g for g in range(mjm.ngeom) if geom_collides(mjm, g)]
-    root = np.asarray(mjm.body_rootid)
-    for g in collidable:
+    for g in terrain_geoms(mjm):
         b = int(mjm.geom_bodyid[g])
         t = int(mjm.geom_type[g])
-        static = int(mjm.body_weldid[b]) == 0
         R = data.geom_xmat[g].reshape(3, 3)
         pos = data.geom_xpos[g].copy()
-        if static:
-            if t == G.mjGEOM_PLANE:
-                n = R[:, 2]
-                planes.append((n, float(n @ pos)))
-            elif t == G.mjGEOM_BOX:
-                q = np.zeros(4)
-                mujoco.mju_mat2Quat(q, R.reshape(9))
-                boxes.append((pos, q, mjm.geom_size[g].copy()))
-                box_body.append(-1)
-            elif t == G.mjGEOM_HFIELD:
-                if hf is not None:
-                    raise InputError("terrain_from_mjmodel: more than one heightfield geom")
-                if not np.allclose(R, np.eye(3), atol=1e-9):
-                    raise InputError("terrain_from_mjmodel: rotated heightfield geoms are not "
-                                     "supported")
-                h = int(mjm.geom_dataid[g])
-                nr, nc = int(mjm.hfield_nrow[h]), int(mjm.hfield_ncol[h])
-                rx, ry, ez, _ = mjm.hfield_size[h]
-                adr = int(mjm.hfield_adr[h])
-                data_h = np.asarray(mjm.hfield_data[adr:adr + nr * nc]).reshape(nr, nc)
-                hf = (pos[:2] - np.array([rx, ry]),
-                      np.array([2 * rx / (nc - 1), 2 * ry / (nr - 1)]),
-                      pos[2] + ez * data_h)
+        if int(mjm.body_weldid[b]) != 0:
+            boxes.append((mjm.geom_pos[g].copy(), mjm.geom_quat[g].copy(),
+                          mjm.geom_size[g].copy()))
+            box_body.append(b)
+        elif t == G.mjGEOM_PLANE:
+            n = R[:, 2]
+            planes.append((n, float(n @ pos)))
         elif t == G.mjGEOM_BOX:
-            others = [o for o in collidable if root[mjm.geom_bodyid[o]] != root[b]
-                      and mjm.geom_bodyid[o] != 0 and mjm.body_weldid[mjm.geom_bodyid[o]] != 0]
-            if any(_geoms_compatible(mjm, g, o) for o in others) or _has_site_points(mjm, root, b):
-                boxes.append((mjm.geom_pos[g].copy(), mjm.geom_quat[g].copy(),
-                              mjm.geom_size[g].copy()))
-                box_body.append(b)
+            q = np.zeros(4)
+            mujoco.mju_mat2Quat(q, R.reshape(9))
+            boxes.append((pos, q, mjm.geom_size[g].copy()))
+            box_body.append(-1)
+        else:
+            if hf is not None:
+                raise InputError("terrain_from_mjmodel: more than one heightfield geom")
+            if not np.allclose(R, np.eye(3), atol=1e-9):
+                raise InputError("terrain_from_mjmodel: rotated heightfield geoms are not "
+                                 "supported")
+            h = int(mjm.geom_dataid[g])
+            nr, nc = int(mjm.hfield_nrow[h]), int(mjm.hfield_ncol[h])
+            rx, ry, ez, _ = mjm.hfield_size[h]
+            adr = int(mjm.hfield_adr[h])
+            data_h = np.asarray(mjm.hfield_data[adr:adr + nr * nc]).reshape(nr, nc)
+            hf = (pos[:2] - np.array([rx, ry]),
+                  np.array([2 * rx / (nc - 1), 2 * ry / (nr - 1)]),
+                  pos[2] + ez * data_h)
     return make(planes, boxes, hf, box_body)
 
 
