@@ -26,9 +26,12 @@
   parallel-axis theorem (base 19.5 kg, thigh 3.5, shank 2.2, foot 1.2, upper arm 1.2, forearm 0.8,
   head 3.2 kg; 45.5 kg in all). Edit masses and inertias together.
 
-  Collisions: only the soles, knee spheres, hand spheres, the head sphere and the pelvis box
-  (class "col": contype 1, conaffinity 0) touch the floor (contype 1, conaffinity 1); robot
-  geoms never collide with each other, and all other geoms (class "vis") collide with nothing.
+  Collisions: only the soles, knee spheres, hand spheres, the head sphere, the pelvis box and
+  the torso box (class "col": contype 1, conaffinity 0) touch the floor (contype 1,
+  conaffinity 1); robot geoms never collide with each other, and all other geoms (class "vis")
+  collide with nothing. jaxsim's contact points: the soles' contact_* sites (the paper's
+  points, which replace the sole boxes' corners), the pelvis and torso box corners, and the
+  knee, hand and head spheres: a fallen robot lands on its body, not through the floor.
   Kept to what MJX supports: plane/box/sphere/capsule geoms, hinge + free joints, motors.
 -->
 <mujoco model="jaxsim_humanoid">
@@ -93,7 +96,7 @@
       <freejoint name="root"/>
       <inertial pos="0 0 0.160256" mass="19.5" diaginertia="0.560065 0.475565 0.181867"/>
       <geom name="pelvis_geom" class="col" type="box" size="0.08 0.13 0.07" pos="0 0 0" material="pelvis"/>
-      <geom name="torso_geom" class="vis" type="box" size="0.09 0.15 0.18" pos="0 0 0.25" material="torso"/>
+      <geom name="torso_geom" class="col" type="box" size="0.09 0.15 0.18" pos="0 0 0.25" material="torso"/>
       <site name="fall_pelvis" class="fall" pos="0 0 -0.07" size="0.012"/>
       <site name="imu" class="fall" pos="0 0 0" size="0.01" rgba="0.1 0.9 0.1 1"/>
       <!-- left leg -->

@@ -14,6 +14,7 @@ key                   shape               meaning
 ``energy``            (T,)                kinetic + gravitational potential, J
 ``contact_force``     (T, P, 3)           N, world, on the robot's point
 ``contact_pos``       (T, P, 3)           m, world, contact location
+``max_penetration``   (T,)                optional: the deepest contact point, m (>= 0)
 ``diverged``          () or (B,)          bool
 ``first_bad_step``    () or (B,)          physics step of divergence, -1 if none
 ``diverged_reason``   () or (B,)          optional: why (``jaxsim.sim.DIVERGED_REASONS``)
@@ -44,6 +45,7 @@ WALKING = ("zmp", "zmp_ref", "com_ref", "footsteps")
 # trailing shape per per-step key (None: any size, checked for consistency across keys)
 _TRAILING = {"time": (), "qpos": ("nq",), "qvel": ("nv",), "com": (3,), "momentum": (6,),
              "energy": (), "contact_force": ("P", 3), "contact_pos": ("P", 3),
+             "max_penetration": (),
              "zmp": (2,), "zmp_ref": (2,), "com_ref": (3,)}
 
 
