@@ -80,6 +80,7 @@ moment), :func:`support_polygon` (convex hull of active points, fixed size + mas
 
 from __future__ import annotations
 
+import itertools
 
 import jax
 import jax.numpy as jnp
@@ -163,6 +164,11 @@ CAPSULE_AXIS_POINTS = 7
 radius apart up to that count)."""
 
 
+_ELLIPSOID_DIRECTIONS = np.array([np.asarray(u) / np.linalg.norm(u) for u in
+                                  itertools.product((-1, 0, 1), repeat=3) if any(u)])
+"""The 26 unit directions towards the faces, edges and corners of a cube."""
+
+
 def _farthest_point_subset(v: np.ndarray, k: int) -> np.ndarray:
     """Indices of ``k`` of the points ``v`` (n, 3) picked by farthest-point sampling: first
     the point farthest from their centroid, then repeatedly the one farthest from those
@@ -214,14 +220,20 @@ def _geom_points(mjm, g: int, mesh_points: int):
         signs = np.array([[sx, sy, sz] for sz in (-1, 1) for sy in (-1, 1) for sx in (-1, 1)])
         local = signs * size
     elif t == G.mjGEOM_CYLINDER:
+        rc, h = size[0], size[1]
         a = 2 * np.pi * np.arange(CYLINDER_RIM_POINTS) / CYLINDER_RIM_POINTS
-        rim = np.stack([size[0] * np.cos(a), size[0] * np.sin(a)], 1)
-        local = np.concatenate([np.column_stack([rim, np.full(len(a), z)])
-                                for z in (-size[1], size[1])])
+        rim = np.stack([rc * np.cos(a), rc * np.sin(a)], 1)
+        rim = np.concatenate([np.column_stack([rim, np.full(len(a), z)]) for z in (-h, h)])
+        # inscribed spheres touching the side (and the caps' centres): exact on the side
+        rs, zs = min(rc, h), max(h - rc, 0.0)
+        centres = np.array([[0.0, 0.0, -zs], [0.0, 0.0, zs]]) if zs > 0 else np.zeros((1, 3))
+        local = np.concatenate([rim, centres])
+        radii = np.concatenate([np.zeros(len(rim)), np.full(len(centres), rs)])
     elif t == G.mjGEOM_ELLIPSOID:
-        tips = np.concatenate([np.diag(size), -np.diag(size)])
-        signs = np.array([[sx, sy, sz] for sz in (-1, 1) for sy in (-1, 1) for sx in (-1, 1)])
-        local = np.concatenate([tips, signs * size / np.sqrt(3.0)])
+        # the inscribed sphere (radius: the shortest semi-axis), then the surface points
+        # a ⊙ u of the 26 unit directions u of the cube's faces, edges and corners
+        local = np.concatenate([np.zeros((1, 3)), size * _ELLIPSOID_DIRECTIONS])
+        radii = np.concatenate([[size.min()], np.zeros(len(local) - 1)])
     elif t == G.mjGEOM_MESH:
         hull = mesh_hull_vertices(mjm, int(mjm.geom_dataid[g]))
         local = hull[_farthest_point_subset(hull, mesh_points)]
@@ -231,7 +243,9 @@ def _geom_points(mjm, g: int, mesh_points: int):
     mujoco.mju_quat2Mat(Rg, mjm.geom_quat[g])
     pos = mjm.geom_pos[g] + local @ Rg.reshape(3, 3).T
     names = [name] if len(pos) == 1 else [f"{name}/{i}" for i in range(len(pos))]
-    return pos, np.full(len(pos), float(r)), names
+    if t not in (G.mjGEOM_CYLINDER, G.mjGEOM_ELLIPSOID):
+        radii = np.full(len(pos), float(r))
+    return pos, radii, names
 
 
 def geom_touches_terrain(mjm, g: int, terrain_geoms=None) -> bool:
@@ -270,12 +284,18 @@ def contact_points_from_mjmodel(mjm, model: Model | None = None,
                 at most r (1 - cos 30°) = 0.134 r below its true surface there (spacing
                 <= r; longer than 8 r the spacing and the sag grow)
     box         its 8 corners (any face can land)
-    cylinder    :data:`CYLINDER_RIM_POINTS` points on each cap's rim: exact standing on a
-                cap; lying on its side it rests on a rim polygon, at most
-                r (1 - cos(pi/8)) = 0.076 r low (0 when a rim point is at the bottom)
-    ellipsoid   its 6 semi-axis tips and the 8 surface points (±a, ±b, ±c)/√3: exact
-                resting on a tip (its rest pose on a plane, shortest axis vertical); at
-                other orientations it may sink by up to ~(1 - 1/√3) of the largest semi-axis
+    cylinder    :data:`CYLINDER_RIM_POINTS` points on each cap's rim, and inscribed spheres
+                of its radius r on the axis at ±(h - r) (one sphere of radius h at the
+                centre when h < r): exact standing on a cap and lying on its side; resting
+                tilted on a rim edge the lowest rim point may be missed by up to
+                r (1 - cos(pi/8)) = 0.076 r times the sine of the tilt
+    ellipsoid   its inscribed sphere (radius: the shortest semi-axis c) and the 26
+                surface points (a, b, c) ⊙ u of the unit directions u to a cube's faces,
+                edges and corners: exact resting on its shortest axis (its rest pose on a
+                plane) and standing on any tip; between those orientations the points lie
+                inside the surface: its support height above a plane falls short by at most
+                11.3 % (1 - cos of the 26 directions' covering angle: the affine image keeps
+                the ratio, so it holds for any semi-axes; 200 000 random orientations)
     mesh        the vertices of MuJoCo's convex hull of it (:func:`mesh_hull_vertices`),
                 farthest-point subsampled to ``mesh_points`` (default
                 :data:`MESH_POINTS`): exact on a plane while the hull has at most that many
