@@ -208,8 +208,10 @@ def test_humanoid_contact_points(humanoid):
     head = pts.fall[pts.fall_sites.index("fall_head")]
     assert pts.names[head] == "head_geom" and pts.radius[head] == pytest.approx(0.1)
     # vis geoms (contype = conaffinity = 0) give nothing: e.g. no capsule cap points
-    assert not any("/" in n and "pelvis" not in n for n in pts.names)
-    assert len(pts.indices("pelvis_geom")) == 8  # floating base: all 8 corners
+    assert not any("/" in n and not n.startswith(("pelvis_geom/", "torso_geom/"))
+                   for n in pts.names)
+    assert len(pts.indices("pelvis_geom/")) == 8  # boxes: all 8 corners
+    assert len(pts.indices("torso_geom/")) == 8  # a fallen robot lands on its torso
     sub = pts.subset(soles)
     assert sub.num == 8 and sub.fall == ()
 
@@ -242,16 +244,20 @@ def test_contact_point_rules():
     pts = C.contact_points_from_mjmodel(mjm)
     by = {n: i for i, n in enumerate(pts.names)}
     assert len(pts.indices("fb/")) == 8  # free body: all corners
-    # hinge body box rotated 90° about x: its local y axis points down-ish -> bottom face is
-    # local z = ±0.3 mapped ... the 4 corners lowest in the world at qpos0
+    # a box on a hinge body gets its 8 corners too (any face can land): rotated 90° about
+    # x, its corners are at body (±0.1, ±0.3, ±0.2)
     ab = pts.indices("ab/")
-    assert len(ab) == 4
-    z = np.array([pts.pos[i][2] for i in ab])
-    np.testing.assert_allclose(z, -0.2, atol=1e-12)  # world/body z of the bottom face
+    assert len(ab) == 8
+    corners = np.array([pts.pos[i] for i in ab])
+    np.testing.assert_allclose(np.abs(corners), np.tile([0.1, 0.3, 0.2], (8, 1)), atol=1e-12)
+    assert len({tuple(np.sign(c)) for c in corners}) == 8
     np.testing.assert_allclose(pts.pos[by["ball"]], [0, 0, -0.5])
     assert pts.radius[by["ball"]] == pytest.approx(0.05)
-    caps = [pts.pos[by["cap/0"]], pts.pos[by["cap/1"]]]
-    np.testing.assert_allclose(sorted(c[0] for c in caps), [0.3, 0.7], atol=1e-12)
+    # the capsule: sphere centres along its axis (body x from 0.3 to 0.7), cap to cap
+    caps = np.array([pts.pos[i] for i in pts.indices("cap/")])
+    assert len(caps) == 2 + C.CAPSULE_AXIS_POINTS
+    np.testing.assert_allclose([caps[:, 0].min(), caps[:, 0].max()], [0.3, 0.7], atol=1e-12)
+    np.testing.assert_allclose(caps[:, 1:], 0, atol=1e-12)
     assert pts.radius[by["cap/0"]] == pytest.approx(0.03)
     assert "ghost" not in by and "paired" in by  # contype 0 without / with a <pair>
     hand = pts.indices("contact_tip")
