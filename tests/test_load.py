@@ -314,6 +314,65 @@ def test_missing_mesh_in_mjcf(tmp_path):
         load_mjmodel(path)
 
 
+MISSING_FOOT = """
+  <mujoco>
+    <asset><texture name="skin" type="2d" file="no_such_texture.png"/>
+      <material name="skin" texture="skin"/>
+      <mesh name="foot" file="no_such_foot.stl"/><mesh name="shell" file="no_such_shell.stl"/></asset>
+    <worldbody><geom name="floor" type="plane" size="0 0 1"/>
+      <body name="pelvis" pos="0 0 1"><freejoint/>
+        <inertial pos="0 0 0" mass="5" diaginertia="1 1 1"/>
+        <geom type="box" size=".1 .1 .1" material="skin"/>
+        <geom type="mesh" mesh="shell" contype="0" conaffinity="0"/>
+        <body name="shin"><joint type="hinge"/><inertial pos="0 0 -.2" mass="1" diaginertia=".1 .1 .1"/>
+          <geom type="capsule" size=".03" fromto="0 0 0 0 0 -.4"/>
+          <body name="foot" pos="0 0 -.45"><joint type="hinge"/>
+            <inertial pos="0 0 0" mass=".5" diaginertia=".01 .01 .01"/>
+            <geom type="mesh" mesh="foot"/></body></body></body>
+    </worldbody>
+    <keyframe><key name="k" qpos="0 0 1 1 0 0 0 0.1 0.2"/></keyframe>
+  </mujoco>"""
+
+
+def test_missing_collision_mesh_names_the_body_that_loses_contact(tmp_path):
+    """The foot's only collision geom is a missing mesh: the warning names 'foot' as losing
+    all its collision geometry (the visual-only shell is not a contact loss); the model loads
+    (a missing texture too), and with require_contact it is refused, naming the body."""
+    path = tmp_path / "robot.xml"
+    path.write_text(MISSING_FOOT)
+    with pytest.warns(UserWarning) as record:
+        loaded = load_mjmodel(str(path))
+    msgs = [str(w.message) for w in record if "mesh file(s) not found" in str(w.message)]
+    assert len(msgs) == 1
+    assert "'foot' (all its collision geometry: no contact)" in msgs[0]
+    assert "pelvis" not in msgs[0] and "dynamics unaffected" not in msgs[0]
+    assert loaded.contact_lost == ("foot",)
+    assert loaded.mjmodel.nmesh == 0 and loaded.mjmodel.ntex == 0
+    with pytest.raises(ModelError, match=r"body 'foot' loses 1 collision geom.*--require-contact"):
+        load_mjmodel(str(path), require_contact=True)
+
+
+def test_fixed_base_with_a_missing_mesh(tmp_path):
+    """--fixed-base compiles the model once before removing the free joint: with the mesh
+    dropped first, a model with a missing mesh loads welded (its keyframe shortened)."""
+    path = tmp_path / "robot.xml"
+    path.write_text(MISSING_FOOT)
+    with pytest.warns(UserWarning, match="mesh file"):
+        loaded = load_mjmodel(str(path), fixed_base=True)
+    mjm = loaded.mjmodel
+    assert (mjm.nq, mjm.njnt) == (2, 2)
+    np.testing.assert_allclose(mjm.key_qpos[0], [0.1, 0.2])
+
+
+def test_visual_only_missing_mesh_is_not_a_contact_loss(tmp_path):
+    path = tmp_path / "robot.xml"
+    path.write_text(MISSING_FOOT.replace('<geom type="mesh" mesh="foot"/>',
+                                         '<geom type="sphere" size=".05"/>'))
+    with pytest.warns(UserWarning, match="visual only: contact and dynamics unaffected"):
+        loaded = load_mjmodel(str(path), require_contact=True)
+    assert loaded.contact_lost == ()
+
+
 def test_relative_model_path_with_relative_meshdir(tmp_path, monkeypatch):
     """A model given by a relative path loads as ``mujoco.MjModel.from_xml_path`` loads it:
     its mesh directory is relative to the model file, wherever the command runs."""
