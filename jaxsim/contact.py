@@ -486,9 +486,10 @@ def contact_forces(params: ContactParams, depth, normal, p, v_rel, anchor_eff, c
 
 
 def penetration_depths(model: Model, points: ContactPoints, terrain: Terrain,
-                       kin: Kinematics) -> jax.Array:
+                       kin: Kinematics) -> tuple[jax.Array, jax.Array]:
     """Penetration depth (P,) m of each point into the terrain (> 0 inside; spheres by their
-    surface: ``depth(centre) + r``), at the configuration of ``kin``
+    surface: ``depth(centre) + r``) and the outward unit normal (P, 3) of the surface it is
+    measured to, at the configuration of ``kin``
     (:func:`jaxsim.kinematics.forward_kinematics`); the depth :func:`contact_step` uses."""
     dtype = kin.body_pos.dtype
     b = np.asarray(points.body, dtype=int)
@@ -496,7 +497,7 @@ def penetration_depths(model: Model, points: ContactPoints, terrain: Terrain,
                                                          jnp.asarray(points.pos, dtype))
     hit = terrain_lib.query(terrain, kin.body_pos, kin.body_rot, centre,
                             _exclude_mask(model.topo, points, terrain))
-    return hit.depth + jnp.asarray(points.radius, dtype)
+    return hit.depth + jnp.asarray(points.radius, dtype), hit.normal
 
 
 def contact_step(model: Model, points: ContactPoints, params: ContactParams,

@@ -267,36 +267,39 @@ point): a resting soft contact holds a fraction of a millimetre (``m g / (n K)``
 the built-in humanoid on 8 points at K = 1e5 N/m)."""
 
 
-def contact_depths(model: Model, scene: Scene, qpos) -> np.ndarray:
+def contact_depths(model: Model, scene: Scene, qpos, with_normals: bool = False):
     """Penetration depth (P,) m of each contact point into the terrain at ``qpos``
-    (:func:`jaxsim.contact.penetration_depths`; empty without contact points)."""
+    (:func:`jaxsim.contact.penetration_depths`; empty without contact points), and with
+    ``with_normals`` the surface normals (P, 3) too."""
     if scene.points is None or scene.terrain is None:
-        return np.zeros(0)
+        return (np.zeros(0), np.zeros((0, 3))) if with_normals else np.zeros(0)
     kin = kinematics.forward_kinematics(model, jnp.asarray(qpos))
-    return np.asarray(contact.penetration_depths(model, scene.points, scene.terrain, kin),
-                      float)
+    depth, normal = contact.penetration_depths(model, scene.points, scene.terrain, kin)
+    depth = np.asarray(depth, float)
+    return (depth, np.asarray(normal, float)) if with_normals else depth
 
 
 def lift_out_of_ground(model: Model, scene: Scene, state: State,
                        tolerance: float = START_PENETRATION) -> tuple[State, float]:
-    """``state`` with its floating base moved up until no contact point is deeper than
-    ``tolerance`` (m) in the terrain, and the lift (m; 0 when nothing was that deep, for a
-    fixed base, or without contact points). The lift puts the deepest point on the surface:
-    exact on a horizontal plane in one move, repeated (at most 8 moves) on slopes, boxes and
-    heightfields, where a point's depth changes with height by its surface normal's z."""
+    """``state`` with its floating base moved straight up until no contact point is deeper
+    than ``tolerance`` (m) in the terrain, and the lift (m; 0 when nothing was that deep,
+    for a fixed base, or without contact points). Each move lifts the deepest point by
+    ``depth / n_z`` (n its surface's normal): onto a plane exactly; repeated (at most 8
+    moves) while another point is still deeper than 1e-9 m (a box edge, a heightfield)."""
     if not model.topo.floating_base:
         return state, 0.0
-    depth = contact_depths(model, scene, state.qpos)
+    depth, normal = contact_depths(model, scene, state.qpos, with_normals=True)
     if not depth.size or depth.max() <= tolerance:
         return state, 0.0
-    total = 0.0
-    qpos = state.qpos
+    qpos, total = state.qpos, 0.0
     for _ in range(8):
-        if depth.max() <= 1e-9:
+        i = int(np.argmax(depth))
+        if depth[i] <= 1e-9:
             break
-        total += float(depth.max())
-        qpos = qpos.at[2].add(float(depth.max()))
-        depth = contact_depths(model, scene, qpos)
+        up = float(depth[i] / max(normal[i, 2], 0.1))
+        total += up
+        qpos = qpos.at[2].add(up)
+        depth, normal = contact_depths(model, scene, qpos, with_normals=True)
     return state.replace(qpos=qpos), total
 
 

@@ -220,17 +220,106 @@ def test_stable_timestep_includes_the_joint_limit_spring():
 
 
 def test_a_start_in_the_ground_is_named():
-    """The box's bottom corners 2 cm into the floor: four points named with their depth;
-    resting on the floor: none."""
+    """The box's bottom corners 2 cm into the floor (the pose kept): four points named with
+    their depth; resting on the floor: none."""
     from jaxsim.load import load_mjmodel_from_xml_string
 
     loaded = load_mjmodel_from_xml_string(BOX.replace('pos="0 0 0.1"', 'pos="0 0 0.08"'))
     model = from_mjmodel(loaded.mjmodel)
     scene = sim.build_scene(loaded, model)
-    st = sim.start_state(loaded, model, scene)
+    st = sim.start_state(loaded, model, scene, keep_pose=True)
     deep = sim.penetrating_points(model, scene, st)
     assert len(deep) == 4 and np.allclose([d for _, d in deep], 0.02, atol=1e-9)
     with pytest.warns(UserWarning, match=r"4 contact point\(s\) in the ground \(\S+ 20.0 mm"):
         sim.warn_if_penetrating("box", model, scene, st)
     on_floor = st.replace(qpos=st.qpos.at[2].set(0.1))
     assert sim.penetrating_points(model, scene, on_floor) == []
+
+
+TILTED_BOX_IN_SLOPE = """
+<mujoco><worldbody>
+  <geom type="plane" size="5 5 0.1" euler="0 20 0"/>
+  <body name="box" pos="-0.3 0 0.02" euler="10 5 0"><freejoint/>
+    <geom type="box" size="0.1 0.08 0.05" mass="1"/>
+    <body name="lid" pos="0 0 0.05"><joint type="hinge" axis="1 0 0"/>
+      <geom type="sphere" size="0.03" mass="0.1"/></body></body>
+</worldbody></mujoco>
+"""
+
+
+def test_a_start_in_the_ground_is_lifted_onto_it(tmp_path):
+    """A tilted box (and the sphere on its hinge) started deep in a 20° slope: the floating
+    base is lifted, by one warning's stated amount, until its deepest point touches the
+    slope (depth 0 to 1e-9 m; by 8 moves at most, each exact for a plane point); keep_pose
+    keeps the start; a fixed base is never moved."""
+    from jaxsim.load import load_mjmodel_from_xml_string
+
+    loaded = load_mjmodel_from_xml_string(TILTED_BOX_IN_SLOPE)
+    model = from_mjmodel(loaded.mjmodel)
+    scene = sim.build_scene(loaded, model)
+    kept = sim.start_state(loaded, model, scene, keep_pose=True)
+    before = sim.contact_depths(model, scene, kept.qpos)
+    assert before.max() > 0.05
+    with pytest.warns(UserWarning, match=r"up to (\S+) mm in the ground: the floating base is "
+                      r"lifted by (\S+) mm") as record:
+        st = sim.start_state(loaded, model, scene)
+    after = sim.contact_depths(model, scene, st.qpos)
+    assert abs(after.max()) <= 1e-9
+    lift = float(st.qpos[2] - kept.qpos[2])
+    np.testing.assert_allclose(np.asarray(st.qpos)[[0, 1]], np.asarray(kept.qpos)[[0, 1]])
+    np.testing.assert_allclose(np.asarray(st.qpos)[3:], np.asarray(kept.qpos)[3:])
+    # a point of depth d on a plane of normal n rises out by d / n_z: exact
+    deepest = int(np.argmax(before))
+    assert lift == pytest.approx(before[deepest] / np.cos(np.radians(20)), rel=1e-9)
+    said = [w for w in record if "lifted by" in str(w.message)][0]
+    assert f"lifted by {1e3 * lift:.1f} mm" in str(said.message)
+    assert f"up to {1e3 * before.max():.1f} mm" in str(said.message)
+    assert np.all(np.asarray(st.qpos) == np.asarray(sim.lift_out_of_ground(model, scene, st)[0].qpos))
+    from jaxsim.load import load_mjmodel
+
+    path = tmp_path / "box.xml"
+    path.write_text(TILTED_BOX_IN_SLOPE)
+    fixed = load_mjmodel(str(path), fixed_base=True)
+    fmodel = from_mjmodel(fixed.mjmodel)
+    fscene = sim.build_scene(fixed, fmodel)
+    fst = sim.start_state(fixed, fmodel, fscene)
+    assert sim.lift_out_of_ground(fmodel, fscene, fst)[1] == 0.0
+
+
+SINKING_BALL = """
+<mujoco><worldbody><geom type="plane" size="5 5 0.1"/>
+  <body name="ball" pos="0 0 0.1"><freejoint/>
+    <geom type="sphere" size="0.1" mass="2"/></body>
+</worldbody></mujoco>
+"""
+
+
+def test_sinking_is_a_failure():
+    """A 2 kg ball on one contact point: with K = 1e5 N/m it rests m g / K = 0.2 mm deep
+    (healthy); with K = 200 N/m its rest is m g / K = 9.8 cm deep, past
+    :data:`jaxsim.sim.SINK_DEPTH`: the run is marked diverged with reason ``sank`` at the
+    first saved state past the bound (checked against the logged depth), with a warning.
+    Both runs share one compiled chunk (K is an array leaf)."""
+    from jaxsim.load import load_mjmodel_from_xml_string
+
+    loaded = load_mjmodel_from_xml_string(SINKING_BALL)
+    model = from_mjmodel(loaded.mjmodel)
+    firm = sim.build_scene(loaded, model, {"stiffness": 1e5, "damping": 500.0})
+    soft = sim.build_scene(loaded, model, {"stiffness": 200.0, "damping": 20.0})
+    st = sim.start_state(loaded, model, firm)
+    logs, health, _, _ = sim.simulate(model, firm, st, 1.0, 1e-3, integrator="implicit",
+                                      save_every=10, progress=False)
+    assert str(logs["diverged_reason"]) == "" and not bool(health.diverged)
+    assert logs["max_penetration"][-1] == pytest.approx(2 * 9.81 / 1e5, rel=1e-3)
+    with pytest.warns(UserWarning, match=r"1 of 1 rollout\(s\) diverged \(1 sank"):
+        logs, health, _, _ = sim.simulate(model, soft, st, 1.0, 1e-3, integrator="implicit",
+                                          progress=False)
+    assert str(logs["diverged_reason"]) == "sank" and bool(health.diverged)
+    depth = logs["max_penetration"]
+    k = int(np.argmax(depth > sim.SINK_DEPTH))
+    assert depth[k] > sim.SINK_DEPTH and np.all(depth[:k] <= sim.SINK_DEPTH)
+    assert int(health.first_bad_step) == k + 1
+    # the depth logged with a step is the ball's at the step's start: its radius minus its
+    # centre height at the saved state before
+    z = logs["qpos"][:, 2]
+    np.testing.assert_allclose(depth[1:], np.maximum(0.1 - z[:-1], 0.0), atol=1e-12)
