@@ -233,3 +233,70 @@ def test_simulate_on_an_added_floor_starts_standing_on_it(capsys, tmp_path):
     z = data["qpos"][:, 2]
     assert abs(z[0] - 0.3) < 1e-3 and abs(z[-1] - 0.3) < 1e-3, (z[0], z[-1])
     assert "floor" in data["model_xml"]
+
+
+FEET_MODEL = """
+<mujoco>
+  <asset><mesh name="foot" file="{foot}"/></asset>
+  <worldbody><geom name="floor" type="plane" size="0 0 1"/>
+    <body name="base" pos="0 0 {z}"><freejoint/>
+      <geom type="box" size="0.1 0.1 0.05" mass="2"/>
+      <body name="leg" pos="0 0 -0.05"><joint type="hinge" axis="0 1 0"/>
+        <geom type="capsule" fromto="0 0 0 0 0 -0.2" size="0.02" mass="0.5"
+              contype="0" conaffinity="0"/>
+        <body name="foot" pos="0 0 -0.25"><joint type="hinge" axis="0 1 0"/>
+          <inertial pos="0 0 0" mass="0.3" diaginertia="1e-3 1e-3 1e-3"/>
+          <geom type="mesh" mesh="foot"/></body></body></body>
+  </worldbody>
+</mujoco>
+"""
+FOOT_OBJ = ("v -0.05 -0.03 -0.02\nv 0.05 -0.03 -0.02\nv 0.05 0.03 -0.02\nv -0.05 0.03 -0.02\n"
+            "v 0 0 0.02\nf 1 3 2\nf 1 4 3\nf 1 2 5\nf 2 3 5\nf 3 4 5\nf 4 1 5\n")
+
+
+def test_info_lists_points_per_body_and_bodies_without_contact(capsys, tmp_path):
+    """The foot mesh's 5 hull vertices, the base box's 8 corners; the leg's capsule never
+    collides (contype = conaffinity = 0): the leg is named as a body without contact. With
+    the mesh file missing, the foot loses its contact (a warning names it) and
+    --require-contact refuses the model (one line, exit 2)."""
+    (tmp_path / "foot.obj").write_text(FOOT_OBJ)
+    model = tmp_path / "robot.xml"
+    model.write_text(FEET_MODEL.format(foot=tmp_path / "foot.obj", z=0.6))
+    code, out, _ = run(capsys, "info", str(model), "--json")
+    info = json.loads(out)
+    assert code == 0 and info["contact_points"] == 13
+    assert info["contact_points_per_body"] == {"base": 8, "foot": 5}
+    assert info["bodies_without_contact"] == ["leg"]
+    code, out, _ = run(capsys, "info", str(model), "--json", "--mesh-points", "3")
+    assert json.loads(out)["contact_points_per_body"] == {"base": 8, "foot": 3}
+    (tmp_path / "foot.obj").unlink()
+    with pytest.warns(UserWarning, match=r"'foot' \(all its collision geometry: no contact\)"):
+        code, out, _ = run(capsys, "info", str(model), "--json")
+    assert code == 0 and json.loads(out)["bodies_without_contact"] == ["leg", "foot"]
+    code, out, err = run(capsys, "info", str(model), "--require-contact")
+    assert code == 2 and out == ""
+    assert err.count("\n") == 1 and "body 'foot' loses 1 collision geom" in err
+    with pytest.warns(UserWarning, match="'foot'"):
+        code, _, err = run(capsys, "info", str(model), "--fixed-base")
+    assert code == 0
+
+
+def test_simulate_lifts_a_start_in_the_ground_unless_kept(capsys, tmp_path):
+    """The robot's pose (no keyframe) puts its foot 3 cm into the floor: simulate lifts the
+    base by 30 mm (one warning line saying so) and the run starts with the foot on the
+    floor (the base 0.32 m up after one 2 ms step of falling, 20 µm); --keep-initial-pose
+    starts it where it is (the penetration named instead)."""
+    (tmp_path / "foot.obj").write_text(FOOT_OBJ)
+    model = tmp_path / "robot.xml"
+    model.write_text(FEET_MODEL.format(foot=tmp_path / "foot.obj", z=0.29))
+    lifted, kept = tmp_path / "lifted.npz", tmp_path / "kept.npz"
+    code, _, err = run(capsys, "simulate", str(model), "--duration", "0.004", "--quiet",
+                       "--out", str(lifted))
+    assert code == 0 and "lifted by 30.0 mm" in err
+    code, _, err = run(capsys, "simulate", str(model), "--duration", "0.004", "--quiet",
+                       "--keep-initial-pose", "--out", str(kept))
+    assert code == 0 and "lifted" not in err and "in the ground" in err
+    # the depth logged with the first step is the start's
+    assert runfile.read_run(lifted)["max_penetration"][0] < 1e-6
+    assert runfile.read_run(kept)["max_penetration"][0] == pytest.approx(0.03, abs=1e-6)
+    assert runfile.read_run(lifted)["qpos"][0, 2] == pytest.approx(0.32, abs=1e-4)
