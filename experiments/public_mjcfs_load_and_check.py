@@ -6,7 +6,9 @@ the installed ``mujoco.mjx`` package): loaded as ``jaxsim check`` loads it, chec
 MuJoCo C and Pinocchio (and MJX with ``--mjx``) at ``--states`` random states, and, for a
 floating-base model with a ground plane, simulated passively for 1 s with the command
 line's defaults (``jaxsim simulate MODEL --duration 1``: implicit integrator, the model's
-own step, its keyframe or reference pose). A drop is *plausible* when the base stays
+own step, its keyframe or reference pose, lifted out of the ground where it starts in
+it). A drop is *plausible* when no contact point (every collision geom has some) goes more
+than 5 cm into the ground (the run file's ``max_penetration``), the base stays
 between the floor (less 5 cm) and its start height (plus 5 cm, plus the lift ``E_s / (M g)``
 that the start's stored spring energy ``E_s`` allows) and the mechanical energy
 never exceeds what the start holds by more than 2 % of ``M g · 1 m``: kinetic +
@@ -71,6 +73,7 @@ def _drop(path: Path, loaded, model) -> dict | None:
             return {"verdict": "refused", "exit_status": rc}
         run = np.load(out)
         qpos, z = np.asarray(run["qpos"], float), run["qpos"][:, 2]
+        deepest = float(np.max(run["max_penetration"], initial=0.0))
         diverged, reason = bool(np.any(run["diverged"])), str(run["diverged_reason"])
     scene = sim.build_scene(loaded, model)
     energy = run["energy"] + sim.spring_energy(model, qpos, scene.actuator)
@@ -83,13 +86,15 @@ def _drop(path: Path, loaded, model) -> dict | None:
     e0 = float(dynamics.kinetic_energy(model, kin, start.qvel)
                + dynamics.potential_energy(model, kin)) + stored
     scale = float(model.body_mass.sum() * np.linalg.norm(model.gravity))
-    plausible = (float(np.min(z)) >= floor - PLAUSIBLE_MARGIN
+    plausible = (deepest <= PLAUSIBLE_MARGIN and float(np.min(z)) >= floor - PLAUSIBLE_MARGIN
                  and float(np.max(z)) <= z0 + PLAUSIBLE_MARGIN + stored / scale
                  and float(np.max(energy)) <= e0 + ENERGY_MARGIN * scale)
     verdict = "flagged" if diverged else ("plausible" if plausible else "implausible")
     return {"verdict": verdict, "diverged_reason": reason, "floor": floor,
             "base_start": z0, "base_min": float(np.min(z)), "base_max": float(np.max(z)),
             "base_end": float(z[-1]), "start_depth": float(np.max(depth)),
+            "max_penetration": deepest,
+            "contact_points": 0 if scene.points is None else scene.points.num,
             "contact_energy_start": contact0, "energy_start": e0,
             "energy_max": float(np.max(energy)),
             "energy_end": float(energy[-1]), "timestep": float(model.timestep)}

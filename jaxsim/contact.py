@@ -4,7 +4,7 @@ wrenches (eqs. 51–52), support polygon.
 Contact points
 --------------
 A :class:`ContactPoints` is a set of P points fixed to bodies (``pos`` in the body frame) with
-a ``radius`` (0 for corner points, r for sphere / capsule caps). The *centre* is queried
+a ``radius`` (0 for corner points, r for sphere centres). The *centre* is queried
 against the :mod:`jaxsim.terrain`; the contact location is ``p = centre - r n`` and the
 penetration ``depth = depth(centre) + r``, so a sphere's lowest point is right at any
 orientation. :func:`contact_points_from_mjmodel` says which points a model gets.

@@ -310,7 +310,8 @@ class ContactPoints(PyTreeNode):
 
     Attributes:
       pos: (P, 3) m, each point's centre in the body frame of ``body[i]``.
-      radius: (P,) m; 0 for a corner point, r for a sphere / capsule cap centred at ``pos``.
+      radius: (P,) m; 0 for a corner point, r for a sphere centred at ``pos`` (a sphere geom,
+        a capsule's axis spheres, a cylinder's or an ellipsoid's inscribed spheres).
       body: (static) body index of each point.
       names: (static) one name per point.
       fall: (static) indices of the points that stand for the fall-check sites
