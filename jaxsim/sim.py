@@ -589,10 +589,12 @@ DIVERGED_REASONS = ("", "nonfinite", "energy_growth", "velocity_bound", "sank")
 SINK_DEPTH = 0.05
 """Penetration (m) of a contact point beyond which a run has sunk into the ground: a
 soft-contact point this deep pushes K · 5 cm (5 kN at the default K = 1e5 N/m, ten times
-the weight of a 50 kg robot on one point), far beyond any resting or landing contact of a
-stable run (the built-in humanoid walks within about a millimetre), while geometry that
-passes through the terrain (soft springs, an explicit step past its bound, a body
-falling through its points) goes deeper. Contact spheres count by their surface."""
+the weight of a 50 kg robot on one point), far beyond a resting contact (m g / (n K): the
+built-in humanoid walks within about a millimetre); a landing this deep means the contact
+is too soft for the body's mass and speed (raise the stiffness), and geometry that passes
+through the terrain (soft springs, an explicit step past its bound) goes deeper still.
+5 cm is also less than the size of a typical foot or link, so a body cannot pass wholly
+under the surface unflagged. Contact spheres count by their surface."""
 ENERGY_GROWTH = (0.02, 0.01)
 """``(fraction, J)``: a passive system (no controller, no shoves, no disturbance torques)
 cannot gain energy; an explicit step beyond its stable bound makes the energy (kinetic +
@@ -621,9 +623,9 @@ def blowup_check(model: Model, logs: dict, health: Health, steps_per_save: int,
 
     ``logs`` hold ``qpos``, ``qvel`` and ``energy`` (J), and ``max_penetration`` (m, the
     deepest contact point; checked against :data:`SINK_DEPTH` where present), saved every
-    ``steps_per_save`` physics steps, time after any batch axis. Returns the updated :class:`Health`
-    (``first_bad_step``: the physics step of the first saved state past the bound) and the
-    reasons, shaped like ``health.diverged``. The energy counts the joint and tendon springs
+    ``steps_per_save`` physics steps, time after any batch axis. Returns the updated
+    :class:`Health` (``first_bad_step``: the physics step of the first saved state past
+    the bound) and the reasons, shaped like ``health.diverged``. The energy counts the joint and tendon springs
     and, with ``actuator_params``, the joint- and tendon-limit springs."""
     diverged = np.asarray(health.diverged)
     first = np.asarray(health.first_bad_step).copy()

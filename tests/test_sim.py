@@ -274,7 +274,7 @@ def test_a_start_in_the_ground_is_lifted_onto_it(tmp_path):
     said = [w for w in record if "lifted by" in str(w.message)][0]
     assert f"lifted by {1e3 * lift:.1f} mm" in str(said.message)
     assert f"up to {1e3 * before.max():.1f} mm" in str(said.message)
-    assert np.all(np.asarray(st.qpos) == np.asarray(sim.lift_out_of_ground(model, scene, st)[0].qpos))
+    assert sim.lift_out_of_ground(model, scene, st)[1] == 0.0  # on the ground: no lift
     from jaxsim.load import load_mjmodel
 
     path = tmp_path / "box.xml"
