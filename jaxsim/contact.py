@@ -159,9 +159,6 @@ MESH_POINTS = 16
 subsampled to this many (``--mesh-points``)."""
 CYLINDER_RIM_POINTS = 8
 """Points on each cap rim of a cylinder (2x this per cylinder)."""
-CAPSULE_AXIS_POINTS = 7
-"""Most sphere centres a capsule gets between its two cap centres (spaced at most one
-radius apart up to that count)."""
 
 
 _ELLIPSOID_DIRECTIONS = np.array([np.asarray(u) / np.linalg.norm(u) for u in
@@ -199,7 +196,7 @@ def mesh_hull_vertices(mjm, mesh: int) -> np.ndarray:
     return verts[ids]
 
 
-def _geom_points(mjm, g: int, mesh_points: int):
+def _geom_points(mjm, g: int, mesh_points: int, capsule_spacing: float | None):
     """Body-frame point centres (k, 3), radii (k,) and names of one collision geom (the
     point sets of :func:`contact_points_from_mjmodel`)."""
     import mujoco
@@ -213,7 +210,8 @@ def _geom_points(mjm, g: int, mesh_points: int):
         local, r = np.zeros((1, 3)), size[0]
     elif t == G.mjGEOM_CAPSULE:
         r, h = size[0], size[1]
-        inner = min(CAPSULE_AXIS_POINTS, max(0, int(np.ceil(2 * h / r)) - 1)) if r > 0 else 0
+        inner = (max(0, int(np.ceil(2 * h / (capsule_spacing * r))) - 1)
+                 if capsule_spacing and r > 0 else 0)
         z = np.linspace(-h, h, 2 + inner)
         local = np.stack([np.zeros_like(z), np.zeros_like(z), z], 1)
     elif t == G.mjGEOM_BOX:
@@ -266,7 +264,8 @@ def geom_touches_terrain(mjm, g: int, terrain_geoms=None) -> bool:
 
 def contact_points_from_mjmodel(mjm, model: Model | None = None,
                                 fall_prefix: str = "fall",
-                                mesh_points: int = MESH_POINTS) -> ContactPoints:
+                                mesh_points: int = MESH_POINTS,
+                                capsule_spacing: float | None = None) -> ContactPoints:
     """Contact points of a compiled ``mujoco.MjModel``.
 
     Per moving body (static bodies' geoms are terrain): sites named ``contact*`` are corner
@@ -277,12 +276,15 @@ def contact_points_from_mjmodel(mjm, model: Model | None = None,
 
     ==========  ====================================================================
     sphere      its centre, with its radius: exact on any terrain
-    capsule     its two cap centres with its radius (the segment's lowest point against a
-                plane is then exact), and between them up to :data:`CAPSULE_AXIS_POINTS`
-                more sphere centres at most one radius apart. A capsule lying across a box
-                edge or a heightfield ridge rests on the sphere nearest the edge: it sinks
-                at most r (1 - cos 30°) = 0.134 r below its true surface there (spacing
-                <= r; longer than 8 r the spacing and the sag grow)
+    capsule     its two cap centres with its radius: the segment's lowest point against a
+                plane is then exact, and so is a capsule whose end rests on a box face or
+                edge. Where its middle is what touches (lying across a ridge, a step edge
+                under its middle with both ends free, a heightfield bump between its ends)
+                the cap spheres do not see it and the capsule sinks onto whatever its ends
+                reach. ``capsule_spacing`` s adds sphere centres along the axis at most
+                s r apart: then it sinks at most r (1 - √(1 - s²/4)) below its true surface
+                there (0.134 r at s = 1). Off by default: the force law's K and D are per
+                point, so more points make a capsule lying flat stiffer
     box         its 8 corners (any face can land)
     cylinder    :data:`CYLINDER_RIM_POINTS` points on each cap's rim, and inscribed spheres
                 of its radius r on the axis at ±(h - r) (one sphere of radius h at the
@@ -315,6 +317,8 @@ def contact_points_from_mjmodel(mjm, model: Model | None = None,
         raise ValueError("contact_points_from_mjmodel: model and mjmodel differ in bodies")
     if int(mesh_points) != mesh_points or mesh_points < 1:
         raise InputError(f"mesh points per mesh must be an integer >= 1, got {mesh_points}")
+    if capsule_spacing is not None and not capsule_spacing > 0:
+        raise InputError(f"capsule spacing must be > 0 radii, got {capsule_spacing}")
     site_name = [mujoco.mj_id2name(mjm, mujoco.mjtObj.mjOBJ_SITE, s) or "" for s in range(mjm.nsite)]
     tgeoms = terrain_lib.terrain_geoms(mjm)
     pos, rad, body, names = [], [], [], []
@@ -333,7 +337,7 @@ def contact_points_from_mjmodel(mjm, model: Model | None = None,
         for g in range(mjm.ngeom):
             if mjm.geom_bodyid[g] != b or not geom_touches_terrain(mjm, g, tgeoms):
                 continue
-            p, r, n = _geom_points(mjm, g, int(mesh_points))
+            p, r, n = _geom_points(mjm, g, int(mesh_points), capsule_spacing)
             pos += list(p)
             rad += list(r)
             body += [b] * len(p)

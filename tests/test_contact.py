@@ -253,11 +253,8 @@ def test_contact_point_rules():
     assert len({tuple(np.sign(c)) for c in corners}) == 8
     np.testing.assert_allclose(pts.pos[by["ball"]], [0, 0, -0.5])
     assert pts.radius[by["ball"]] == pytest.approx(0.05)
-    # the capsule: sphere centres along its axis (body x from 0.3 to 0.7), cap to cap
-    caps = np.array([pts.pos[i] for i in pts.indices("cap/")])
-    assert len(caps) == 2 + C.CAPSULE_AXIS_POINTS
-    np.testing.assert_allclose([caps[:, 0].min(), caps[:, 0].max()], [0.3, 0.7], atol=1e-12)
-    np.testing.assert_allclose(caps[:, 1:], 0, atol=1e-12)
+    caps = [pts.pos[by["cap/0"]], pts.pos[by["cap/1"]]]
+    np.testing.assert_allclose(sorted(c[0] for c in caps), [0.3, 0.7], atol=1e-12)
     assert pts.radius[by["cap/0"]] == pytest.approx(0.03)
     assert "ghost" not in by and "paired" in by  # contype 0 without / with a <pair>
     hand = pts.indices("contact_tip")

@@ -261,23 +261,23 @@ def test_no_terrain_geoms_keeps_every_collidable_geom():
 
 
 def test_capsule_and_cylinder_point_sets():
-    """Capsule: sphere centres along the axis from cap to cap, at most one radius apart
-    (up to CAPSULE_AXIS_POINTS inside), all with its radius. Cylinder: rim points on both
+    """Capsule: its two cap centres with its radius; with ``capsule_spacing`` s, sphere
+    centres along the axis from cap to cap at most s r apart. Cylinder: rim points on both
     caps (radius 0) and inscribed spheres of its radius touching the side."""
     mjm = mujoco.MjModel.from_xml_string(f"""<mujoco><worldbody>
       <geom type="plane" size="0 0 1"/>
       <body><freejoint/><geom name="short" type="capsule" size="0.05 0.1"/>
-      <geom name="long" type="capsule" size="0.01 0.5" pos="1 0 0"/>
       <geom name="cyl" type="cylinder" size="{R_CYL} {H_CYL}" pos="2 0 0"/></body>
       </worldbody></mujoco>""")
     pts = contact.contact_points_from_mjmodel(mjm)
     pos, rad = np.asarray(pts.pos), np.asarray(pts.radius)
-    short = pts.indices("short/")
-    z = np.sort(pos[list(short), 2])
+    short = list(pts.indices("short/"))
+    np.testing.assert_allclose(np.sort(pos[short, 2]), [-0.1, 0.1])
+    np.testing.assert_allclose(rad[short], 0.05)
+    dense = contact.contact_points_from_mjmodel(mjm, capsule_spacing=0.7)
+    z = np.sort(np.asarray(dense.pos)[list(dense.indices("short/")), 2])
     assert z[0] == pytest.approx(-0.1) and z[-1] == pytest.approx(0.1)
-    assert np.diff(z).max() <= 0.05 + 1e-12 and np.allclose(rad[list(short)], 0.05)
-    long = pts.indices("long/")
-    assert len(long) == 2 + contact.CAPSULE_AXIS_POINTS
+    assert len(z) == 7 and np.diff(z).max() <= 0.7 * 0.05 + 1e-12  # ceil(0.2/0.035) = 6 gaps
     cyl = list(pts.indices("cyl/"))
     rim = [i for i in cyl if rad[i] == 0]
     spheres = [i for i in cyl if rad[i] > 0]
@@ -287,3 +287,33 @@ def test_capsule_and_cylinder_point_sets():
     np.testing.assert_allclose(np.abs(local[:, 2]), H_CYL)
     np.testing.assert_allclose(rad[spheres], R_CYL)
     np.testing.assert_allclose(np.abs(pos[spheres, 2]) + R_CYL, H_CYL)  # touch the caps
+
+
+RIDGE_XML = """<mujoco><worldbody>
+  <geom type="plane" size="0 0 1"/>
+  <geom name="ridge" type="box" size="0.002 1 0.05" pos="0 0 0.05"/>
+  <body name="cap" pos="{x} 0 {z}"><freejoint/>
+    <geom type="capsule" size="{r} 0.15" euler="0 90 0"/></body>
+</worldbody></mujoco>"""
+
+
+def test_capsule_across_a_ridge():
+    """A capsule (r = 3 cm, half-length 15 cm) lying across a 4 mm wide ridge, its true
+    surface touching the ridge's top 12 mm from its centre: its cap spheres, far beyond the
+    ridge, are 10 cm above the floor (nothing holds it); with capsule_spacing 1 the sphere
+    nearest the ridge is d = 1 cm from the ridge's edge, and its depth is the analytic
+    r - √(d² + r²) = -1.6 mm (the box's signed distance to the edge), within the stated
+    sag r (1 - √(1 - 1/4))."""
+    from jaxsim import kinematics, terrain
+    from jaxsim.model import from_mjmodel
+
+    r = 0.03
+    mjm = mujoco.MjModel.from_xml_string(RIDGE_XML.format(x=0.012, z=0.1 + r, r=r))
+    model = from_mjmodel(mjm)
+    ter = terrain.terrain_from_mjmodel(mjm)
+    kin = kinematics.forward_kinematics(model, jnp.asarray(mjm.qpos0))
+    for spacing, want in ((None, r - 0.1 - r), (1.0, r - np.hypot(0.01, r))):
+        pts = contact.contact_points_from_mjmodel(mjm, capsule_spacing=spacing)
+        depth, _ = contact.penetration_depths(model, pts, ter, kin)
+        assert float(np.max(depth)) == pytest.approx(want, abs=1e-12), spacing
+    assert want >= -r * (1 - np.sqrt(0.75))
