@@ -88,6 +88,9 @@ def _problem(mode: str, integrator: str):
     if mode == "smooth":
         overrides.update(SMOOTH)
     scene = build_scene(loaded, model, overrides)
+    # the box's 4 bottom corners (the face it slides on; its top corners never touch here)
+    bottom = np.flatnonzero(np.asarray(scene.points.pos)[:, 2] < 0)
+    scene = scene.replace(points=scene.points.subset(bottom))
     dt, n = STEPS[integrator]
     mass = jnp.asarray(model.body_mass)
 
