@@ -4,7 +4,7 @@ wrenches (eqs. 51–52), support polygon.
 Contact points
 --------------
 A :class:`ContactPoints` is a set of P points fixed to bodies (``pos`` in the body frame) with
-a ``radius`` (0 for corner points, r for sphere / capsule caps). The *centre* is queried
+a ``radius`` (0 for corner points, r for sphere centres). The *centre* is queried
 against the :mod:`jaxsim.terrain`; the contact location is ``p = centre - r n`` and the
 penetration ``depth = depth(centre) + r``, so a sphere's lowest point is right at any
 orientation. :func:`contact_points_from_mjmodel` says which points a model gets.
@@ -80,6 +80,7 @@ moment), :func:`support_polygon` (convex hull of active points, fixed size + mas
 
 from __future__ import annotations
 
+import itertools
 
 import jax
 import jax.numpy as jnp
@@ -153,62 +154,173 @@ def initial_contact_state(points: ContactPoints, dtype=None) -> ContactState:
 # contact points from MuJoCo
 # ------------------------------------------------------------------------------------------
 
-def _geom_points(mjm, data, g: int, all_faces: bool):
-    """Body-frame point centres, radii and names of one collidable geom."""
+MESH_POINTS = 16
+"""Default contact points per collision mesh: its convex hull's vertices, farthest-point
+subsampled to this many (``--mesh-points``)."""
+CYLINDER_RIM_POINTS = 8
+"""Points on each cap rim of a cylinder (2x this per cylinder)."""
+
+
+_ELLIPSOID_DIRECTIONS = np.array([np.asarray(u) / np.linalg.norm(u) for u in
+                                  itertools.product((-1, 0, 1), repeat=3) if any(u)])
+"""The 26 unit directions towards the faces, edges and corners of a cube."""
+
+
+def _farthest_point_subset(v: np.ndarray, k: int) -> np.ndarray:
+    """Indices of ``k`` of the points ``v`` (n, 3) picked by farthest-point sampling: first
+    the point farthest from their centroid, then repeatedly the one farthest from those
+    picked (all of them when n <= k). Deterministic."""
+    n = len(v)
+    if n <= k:
+        return np.arange(n)
+    chosen = [int(np.argmax(np.linalg.norm(v - v.mean(0), axis=1)))]
+    d = np.linalg.norm(v - v[chosen[0]], axis=1)
+    for _ in range(k - 1):
+        i = int(np.argmax(d))
+        chosen.append(i)
+        d = np.minimum(d, np.linalg.norm(v - v[i], axis=1))
+    return np.asarray(chosen)
+
+
+def mesh_hull_vertices(mjm, mesh: int) -> np.ndarray:
+    """Vertices (n, 3) m of the convex hull MuJoCo computed for mesh ``mesh`` of a compiled
+    ``MjModel``, in the mesh's (= its geoms') frame (``mesh_graph``; all the mesh's vertices
+    where MuJoCo kept no hull)."""
+    adr, num = int(mjm.mesh_vertadr[mesh]), int(mjm.mesh_vertnum[mesh])
+    verts = np.asarray(mjm.mesh_vert[adr:adr + num], dtype=np.float64)
+    gadr = int(mjm.mesh_graphadr[mesh])
+    if gadr < 0:
+        return verts
+    nv = int(mjm.mesh_graph[gadr])
+    ids = np.asarray(mjm.mesh_graph[gadr + 2 + nv:gadr + 2 + 2 * nv], dtype=int)
+    return verts[ids]
+
+
+def _geom_points(mjm, g: int, mesh_points: int, capsule_spacing: float | None):
+    """Body-frame point centres (k, 3), radii (k,) and names of one collision geom (the
+    point sets of :func:`contact_points_from_mjmodel`)."""
     import mujoco
 
     G = mujoco.mjtGeom
     t = int(mjm.geom_type[g])
     name = mujoco.mj_id2name(mjm, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom{g}"
+    size = np.asarray(mjm.geom_size[g], dtype=np.float64)
+    r = 0.0
+    if t == G.mjGEOM_SPHERE:
+        local, r = np.zeros((1, 3)), size[0]
+    elif t == G.mjGEOM_CAPSULE:
+        r, h = size[0], size[1]
+        inner = (max(0, int(np.ceil(2 * h / (capsule_spacing * r))) - 1)
+                 if capsule_spacing and r > 0 else 0)
+        z = np.linspace(-h, h, 2 + inner)
+        local = np.stack([np.zeros_like(z), np.zeros_like(z), z], 1)
+    elif t == G.mjGEOM_BOX:
+        signs = np.array([[sx, sy, sz] for sz in (-1, 1) for sy in (-1, 1) for sx in (-1, 1)])
+        local = signs * size
+    elif t == G.mjGEOM_CYLINDER:
+        rc, h = size[0], size[1]
+        a = 2 * np.pi * np.arange(CYLINDER_RIM_POINTS) / CYLINDER_RIM_POINTS
+        rim = np.stack([rc * np.cos(a), rc * np.sin(a)], 1)
+        rim = np.concatenate([np.column_stack([rim, np.full(len(a), z)]) for z in (-h, h)])
+        # inscribed spheres touching the side (and the caps' centres): exact on the side
+        rs, zs = min(rc, h), max(h - rc, 0.0)
+        centres = np.array([[0.0, 0.0, -zs], [0.0, 0.0, zs]]) if zs > 0 else np.zeros((1, 3))
+        local = np.concatenate([rim, centres])
+        radii = np.concatenate([np.zeros(len(rim)), np.full(len(centres), rs)])
+    elif t == G.mjGEOM_ELLIPSOID:
+        # the inscribed sphere (radius: the shortest semi-axis), then the surface points
+        # a ⊙ u of the 26 unit directions u of the cube's faces, edges and corners
+        local = np.concatenate([np.zeros((1, 3)), size * _ELLIPSOID_DIRECTIONS])
+        radii = np.concatenate([[size.min()], np.zeros(len(local) - 1)])
+    elif t == G.mjGEOM_MESH:
+        hull = mesh_hull_vertices(mjm, int(mjm.geom_dataid[g]))
+        local = hull[_farthest_point_subset(hull, mesh_points)]
+    else:  # plane, heightfield, sdf on a moving body: no points
+        return np.zeros((0, 3)), np.zeros(0), []
     Rg = np.zeros(9)
     mujoco.mju_quat2Mat(Rg, mjm.geom_quat[g])
-    Rg = Rg.reshape(3, 3)
-    pos, size = mjm.geom_pos[g], mjm.geom_size[g]
-    if t == G.mjGEOM_SPHERE:
-        return [pos.copy()], [float(size[0])], [name]
-    if t == G.mjGEOM_CAPSULE:
-        ax = Rg[:, 2] * size[1]
-        return [pos - ax, pos + ax], [float(size[0])] * 2, [f"{name}/0", f"{name}/1"]
-    if t in (G.mjGEOM_PLANE, G.mjGEOM_HFIELD):
-        return [], [], []
-    # box, and (approximated by their bounding box) cylinder, ellipsoid, mesh
-    center, half = mjm.geom_aabb[g, :3], mjm.geom_aabb[g, 3:]
-    signs = np.array([[sx, sy, sz] for sz in (-1, 1) for sy in (-1, 1) for sx in (-1, 1)])
-    corners = center + signs * half  # geom frame
-    if not all_faces:  # the face pointing most downwards at the reference pose
-        Rw = data.geom_xmat[g].reshape(3, 3)
-        k = int(np.argmax(np.abs(Rw[2])))
-        s = -np.sign(Rw[2, k])  # geom-axis sign whose world direction points down
-        corners = corners[signs[:, k] == s]
-    pts = [pos + Rg @ c for c in corners]
-    return pts, [0.0] * len(pts), [f"{name}/{i}" for i in range(len(pts))]
+    pos = mjm.geom_pos[g] + local @ Rg.reshape(3, 3).T
+    names = [name] if len(pos) == 1 else [f"{name}/{i}" for i in range(len(pos))]
+    if t not in (G.mjGEOM_CYLINDER, G.mjGEOM_ELLIPSOID):
+        radii = np.full(len(pos), float(r))
+    return pos, radii, names
+
+
+def geom_touches_terrain(mjm, g: int, terrain_geoms=None) -> bool:
+    """Whether geom ``g`` (on a moving body) of a compiled ``MjModel`` could touch the
+    model's terrain: MuJoCo would collide it (:func:`jaxsim.terrain.geoms_collide`:
+    ``<pair>``, ``<exclude>``, contype/conaffinity, parent filter) with at least one terrain
+    geom (:func:`jaxsim.terrain.terrain_geoms`) that is not on its own kinematic tree. A model
+    without terrain geoms (a terrain given later) keeps every geom MuJoCo could collide at
+    all (:func:`jaxsim.terrain.geom_collides`)."""
+    tg = terrain_lib.terrain_geoms(mjm) if terrain_geoms is None else terrain_geoms
+    if not tg:
+        return terrain_lib.geom_collides(mjm, g)
+    root = np.asarray(mjm.body_rootid)
+    own = root[mjm.geom_bodyid[g]]
+    return any(terrain_lib.geoms_collide(mjm, g, t) for t in tg
+               if root[mjm.geom_bodyid[t]] != own)
 
 
 def contact_points_from_mjmodel(mjm, model: Model | None = None,
-                                fall_prefix: str = "fall") -> ContactPoints:
+                                fall_prefix: str = "fall",
+                                mesh_points: int = MESH_POINTS,
+                                capsule_spacing: float | None = None) -> ContactPoints:
     """Contact points of a compiled ``mujoco.MjModel``.
 
     Per moving body (static bodies' geoms are terrain): sites named ``contact*`` are corner
-    points (radius 0) and, where a body has any, replace that body's geom points; otherwise each
-    geom MuJoCo could collide (contype or conaffinity non-zero, or in an explicit <pair>) gives
-    points: a box its four bottom-face corners at the reference pose ``qpos0`` — all eight if
-    the body carries a free joint (a free box, a floating base: it can land on any face) —, a
-    sphere its centre with its radius, a capsule its two cap centres with its radius;
-    cylinders, ellipsoids and meshes are approximated by their bounding box's corners.
+    points (radius 0) and, where a body has any, replace that body's geom points; otherwise
+    every geom that could touch the terrain (:func:`geom_touches_terrain`: MuJoCo's
+    contype/conaffinity, ``<pair>``, ``<exclude>`` and parent filters against the terrain
+    geoms) gives points, in the body frame:
 
-    Fall-check sites (names starting with ``fall_prefix``) are contact points too: each maps to
-    a point of the same body that already covers it (a sphere containing it, or a coinciding
-    corner), else it is added as a corner point. Their indices are ``points.fall`` (in
-    ``points.fall_sites`` order). ``model`` (optional) is checked for matching bodies."""
+    ==========  ====================================================================
+    sphere      its centre, with its radius: exact on any terrain
+    capsule     its two cap centres with its radius: the segment's lowest point against a
+                plane is then exact, and so is a capsule whose end rests on a box face or
+                edge. Where its middle is what touches (lying across a ridge, a step edge
+                under its middle with both ends free, a heightfield bump between its ends)
+                the cap spheres do not see it and the capsule sinks onto whatever its ends
+                reach. ``capsule_spacing`` s adds sphere centres along the axis at most
+                s r apart: then it sinks at most r (1 - √(1 - s²/4)) below its true surface
+                there (0.134 r at s = 1). Off by default: the force law's K and D are per
+                point, so more points make a capsule lying flat stiffer
+    box         its 8 corners (any face can land)
+    cylinder    :data:`CYLINDER_RIM_POINTS` points on each cap's rim, and inscribed spheres
+                of its radius r on the axis at ±(h - r) (one sphere of radius h at the
+                centre when h < r): exact standing on a cap and lying on its side; resting
+                tilted on a rim edge the lowest rim point may be missed by up to
+                r (1 - cos(pi/8)) = 0.076 r times the sine of the tilt
+    ellipsoid   its inscribed sphere (radius: the shortest semi-axis c) and the 26
+                surface points (a, b, c) ⊙ u of the unit directions u to a cube's faces,
+                edges and corners: exact resting on its shortest axis (its rest pose on a
+                plane) and standing on any tip; between those orientations the points lie
+                inside the surface: its support height above a plane falls short by at most
+                11.3 % (1 - cos of the 26 directions' covering angle: the affine image keeps
+                the ratio, so it holds for any semi-axes; 200 000 random orientations)
+    mesh        the vertices of MuJoCo's convex hull of it (:func:`mesh_hull_vertices`),
+                farthest-point subsampled to ``mesh_points`` (default
+                :data:`MESH_POINTS`): exact on a plane while the hull has at most that many
+                vertices; beyond, the hull's extreme vertices come first, and a face
+                resting between left-out vertices is represented by the picked ones
+    plane etc.  none (a plane, heightfield or sdf on a moving body)
+    ==========  ====================================================================
+
+    All points but sphere and capsule centres have radius 0. Fall-check sites (names
+    starting with ``fall_prefix``) are contact points too: each maps to a point of the same
+    body that already covers it (a sphere containing it, or a coinciding corner), else it is
+    added as a corner point. Their indices are ``points.fall`` (in ``points.fall_sites``
+    order). ``model`` (optional) is checked for matching bodies."""
     import mujoco
 
     if model is not None and model.topo.nbody != mjm.nbody:
         raise ValueError("contact_points_from_mjmodel: model and mjmodel differ in bodies")
-    data = mujoco.MjData(mjm)
-    mujoco.mj_kinematics(mjm, data)
+    if int(mesh_points) != mesh_points or mesh_points < 1:
+        raise InputError(f"mesh points per mesh must be an integer >= 1, got {mesh_points}")
+    if capsule_spacing is not None and not capsule_spacing > 0:
+        raise InputError(f"capsule spacing must be > 0 radii, got {capsule_spacing}")
     site_name = [mujoco.mj_id2name(mjm, mujoco.mjtObj.mjOBJ_SITE, s) or "" for s in range(mjm.nsite)]
-    free_body = {int(mjm.jnt_bodyid[j]) for j in range(mjm.njnt)
-                 if mjm.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE}
+    tgeoms = terrain_lib.terrain_geoms(mjm)
     pos, rad, body, names = [], [], [], []
     for b in range(1, mjm.nbody):
         if int(mjm.body_weldid[b]) == 0:
@@ -223,11 +335,11 @@ def contact_points_from_mjmodel(mjm, model: Model | None = None,
                 names.append(site_name[s])
             continue
         for g in range(mjm.ngeom):
-            if mjm.geom_bodyid[g] != b or not terrain_lib.geom_collides(mjm, g):
+            if mjm.geom_bodyid[g] != b or not geom_touches_terrain(mjm, g, tgeoms):
                 continue
-            p, r, n = _geom_points(mjm, data, g, b in free_body)
-            pos += p
-            rad += r
+            p, r, n = _geom_points(mjm, g, int(mesh_points), capsule_spacing)
+            pos += list(p)
+            rad += list(r)
             body += [b] * len(p)
             names += n
     fall, fall_sites = [], []
@@ -375,6 +487,21 @@ def contact_forces(params: ContactParams, depth, normal, p, v_rel, anchor_eff, c
         normal_gain = g * jax.nn.sigmoid((ks - D * vn * g) / fw)
         stick_gain = (1.0 - beta) * h
     return fn[:, None] * normal + ft, new_anchor, in_contact, normal_gain, stick_gain
+
+
+def penetration_depths(model: Model, points: ContactPoints, terrain: Terrain,
+                       kin: Kinematics) -> tuple[jax.Array, jax.Array]:
+    """Penetration depth (P,) m of each point into the terrain (> 0 inside; spheres by their
+    surface: ``depth(centre) + r``) and the outward unit normal (P, 3) of the surface it is
+    measured to, at the configuration of ``kin``
+    (:func:`jaxsim.kinematics.forward_kinematics`); the depth :func:`contact_step` uses."""
+    dtype = kin.body_pos.dtype
+    b = np.asarray(points.body, dtype=int)
+    centre = indexing.take(kin.body_pos, b) + spatial.mv(indexing.take(kin.body_rot, b),
+                                                         jnp.asarray(points.pos, dtype))
+    hit = terrain_lib.query(terrain, kin.body_pos, kin.body_rot, centre,
+                            _exclude_mask(model.topo, points, terrain))
+    return hit.depth + jnp.asarray(points.radius, dtype), hit.normal
 
 
 def contact_step(model: Model, points: ContactPoints, params: ContactParams,
