@@ -343,4 +343,6 @@ def test_sinking_is_a_failure():
     # the depth logged with a step is the ball's at the step's start: its radius minus its
     # centre height at the saved state before
     z = logs["qpos"][:, 2]
-    np.testing.assert_allclose(depth[1:], np.maximum(0.1 - z[:-1], 0.0), atol=1e-12)
+    np.testing.assert_allclose(depth[1:k + 1], np.maximum(0.1 - z[:k], 0.0), atol=1e-12)
+    # and the run stops there: every later saved sample repeats the flagged one
+    assert np.all(depth[k:] == depth[k]) and np.all(logs["qpos"][k:] == logs["qpos"][k])
