@@ -37,13 +37,17 @@ STANDING_FRACTION = 0.8
 """An environment stands when its final base height is above this fraction of its start."""
 DEFAULT_KP, DEFAULT_KD = 200.0, 5.0
 """The joint PD gains (N m/rad, N m s/rad), the same in both simulators."""
-MODEL_GAINS = {"mjx-humanoid": (DEFAULT_KP, DEFAULT_KD), "humanoid": (600.0, 20.0)}
+MODEL_GAINS = {"mjx-humanoid": (DEFAULT_KP, DEFAULT_KD), "humanoid": (600.0, 20.0),
+               "humanoid-all": (600.0, 20.0)}
 """Per model the PD gains that hold it standing for the long calls (N m/rad, N m s/rad):
 the built-in humanoid (45 kg, only its 8 sole points collide) tips over within 10 s under
 the default gains; other models get the defaults."""
 OURS_CONFIGS = (("implicit", 5.0e-3), ("euler", 1.0e-3))
 """(integrator, step s) of our rows."""
-MODELS = ("mjx-humanoid", "humanoid")
+MODELS = ("mjx-humanoid", "humanoid", "humanoid-all")
+"""The standing table's models: ``humanoid-all`` is the built-in humanoid with every
+contact point its model gives (:func:`jaxsim.bench.workloads.ours_source`), beside its 8
+sole points: what the extra points cost."""
 
 
 def start_states(mjm, batch: int, sigma: float = DEFAULT_SIGMA, seed: int = 0):

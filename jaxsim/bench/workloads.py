@@ -57,12 +57,16 @@ def ours_setup(source: str = "humanoid", *, dtype=None, stiffness: float = DEFAU
 
 def ours_source(name: str):
     """(model source, points rule) of a throughput model name: ``"humanoid"`` (8 sole
-    points), ``"mjx-humanoid"`` (its foot capsules' points), or a model path (its
-    ``contact_*`` sites when it has any, else all its points)."""
+    points), ``"humanoid-all"`` (the built-in humanoid with every point it gets from its
+    model: the soles, and the limbs' and torso's collision geoms a fallen robot lands on),
+    ``"mjx-humanoid"`` (its foot capsules' points), or a model path (its ``contact_*`` sites
+    when it has any, else all its points)."""
     if name == "mjx-humanoid":
         return str(mjx_humanoid_path()), "all"
     if name == "humanoid":
         return name, "soles"
+    if name == "humanoid-all":
+        return "humanoid", "all"
     import mujoco
 
     from jaxsim.load import load_mjmodel
