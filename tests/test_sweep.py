@@ -15,6 +15,7 @@ import dataclasses
 import io
 import json
 import os
+import re
 import socket
 import subprocess
 import sys
@@ -214,6 +215,12 @@ def test_interrupted_sweep_resumes_to_the_same_table(drop_run, tmp_path):
     assert s["chunk_size"] == 4 and s["chunk_size_reason"].endswith("recorded in chunks.json")
     assert (out / "results.csv").read_bytes() == (drop_run / "results.csv").read_bytes()
     assert sweep.TRACES["drop"] == traces  # the fixture's compiled program, reused
+    damaged = out / sweep.CHUNK_DIR / "rollouts-0000004-0000008.npz"
+    damaged.write_bytes(damaged.read_bytes()[:100])  # a truncated chunk is named and rerun
+    ran.clear()
+    sweep.run_sweep(loaded, defn, out, progress=False, after_chunk=lambda a, b: ran.append((a, b)))
+    assert ran == [(4, 8)]
+    assert (out / "results.csv").read_bytes() == (drop_run / "results.csv").read_bytes()
 
 
 def test_new_values_do_not_recompile(drop_run, tmp_path):
@@ -240,6 +247,10 @@ def test_new_values_do_not_recompile(drop_run, tmp_path):
     (["--grid", "mass_scale:nobody=0.9:1.1:2"], "no body 'nobody'"),
     (["--grid", "stiffness"], "expects NAME=LO:HI:N"),
     (["--grid", "block_height=0:0.04:2"], "does not apply to the drop"),
+    (["--grid", "stiffness=1e4:2e4:2", "--grid", "stiffness=3e4:4e4:2"],
+     "--grid stiffness: given twice"),
+    (["--grid", "stiffness=1e4:2e4:100000", "--grid", "damping=100:200:100000"],
+     "a sweep of 1e+10 rollouts needs ~"),
 ])
 def test_bad_definitions_exit_2_and_write_nothing(extra, message, tmp_path, capsys):
     out = tmp_path / "out"
@@ -275,6 +286,29 @@ def test_unwritable_out_and_another_sweeps_dir_are_refused(drop_run, tmp_path, c
                    "--terrain", "uneven", "--steps", "1", "--duration", "2", "--out",
                    str(tmp_path / "w")])
     assert rc == 2 and "not allowed with argument" in capsys.readouterr().err
+
+
+def test_a_folder_another_live_sweep_writes_is_refused(drop_run, tmp_path, capsys):
+    """A sweep holds ``sweep.lock`` (its pid) while it writes: a second sweep into the same
+    folder is refused while that process lives, and takes a lock left by a process that is
+    gone over; the lock is gone after a run."""
+    assert not (drop_run / sweep.LOCK_FILE).exists()
+    lock = drop_run / sweep.LOCK_FILE
+    lock.write_text(json.dumps({"pid": os.getpid(), "host": socket.gethostname()}))
+    before = (drop_run / "results.csv").read_bytes()
+    rc = cli.main(DROP + ["--out", str(drop_run)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "being written by another sweep" in err[0], err
+    assert (drop_run / "results.csv").read_bytes() == before and lock.exists()
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()
+    lock.write_text(json.dumps({"pid": gone.pid, "host": socket.gethostname()}))
+    taken = sweep.acquire_sweep_lock(drop_run)
+    assert json.loads(taken.read_text())["pid"] == os.getpid()
+    assert "which is gone; taking it over" in capsys.readouterr().err
+    taken.unlink()
+    fresh = sweep.acquire_sweep_lock(tmp_path / "new")
+    assert fresh.parent.is_dir() and fresh.exists()
 
 
 def test_overwrite_clears_the_other_sweep(tmp_path):
@@ -313,6 +347,15 @@ def test_grids_random_lhs_and_config(tmp_path):
                     "--seed", "9"])
     assert d["grid"] == [["stiffness", 5e4, 6e4, 2], ["damping", 100.0, 200.0, 2]]
     assert d["seed"] == 9 and d["duration"] == 0.5 and d["set"] == {"mu_static": 0.9}
+    for line, message in (('random = "ten"', "random must be an integer, got str"),
+                          ("lhs = 1", "lhs must be true or false, got int"),
+                          ("duration = true", "duration must be a number (s), got bool"),
+                          ('log = ["stiffness", 3]', "log must be a list of names"),
+                          ("grid = 5", "grid must be a table")):
+        cfg.write_text(f'scenario = "drop"\n{line}\n')
+        with pytest.raises(sweep.SweepInputError, match=re.escape(message)):
+            definition(["sweep", "--config", str(cfg), "--grid", "stiffness=1:2:2",
+                        "--out", "x"])
 
 
 def test_chunks_and_process_shares_cover_every_rollout_once():

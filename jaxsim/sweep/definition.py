@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import os
 from pathlib import Path
 
 import numpy as np
@@ -211,6 +212,16 @@ def make_definition(scenario: str, grids, *, model: str = "humanoid", log=(), ra
         raise SweepInputError("block_height needs --terrain uneven")
     if save_trajectories < 0:
         raise SweepInputError("--save-trajectories must be >= 0")
+    n_rollouts = int(random) if random is not None else int(np.prod([g[3] for g in grids],
+                                                                     dtype=object))
+    need = host_bytes_estimate(n_rollouts, len(grids) + len(fixed), len(METRICS[scenario]))
+    have = available_host_bytes()
+    if need > have // 2:
+        raise SweepInputError(
+            f"a sweep of {n_rollouts:.3g} rollouts needs ~{need / 1e9:.3g} GB of host memory "
+            f"for its tables (points, program rows, results, results.csv); half of the "
+            f"{have / 1e9:.3g} GB available here is the limit: use fewer grid points or "
+            f"--random N")
     defn = {"scenario": scenario, "model": model, "grid": [list(g) for g in grids],
             "log": sorted(log), "random": random, "lhs": bool(lhs), "seed": int(seed),
             "set": {k: float(v) for k, v in sorted(fixed.items())}, "params": params or {},
@@ -219,6 +230,22 @@ def make_definition(scenario: str, grids, *, model: str = "humanoid", log=(), ra
     names, values = sweep_points(defn)
     _check_friction(defn, names, values)
     return defn
+
+
+def host_bytes_estimate(n_rollouts: int, n_params: int, n_metrics: int) -> int:
+    """Bytes of host memory a sweep's tables take at once (float64): the points table and
+    the program's rows (each N × parameters), the results (N × metrics), the status, and
+    ``results.csv`` (~24 characters a cell, built as text), for ``n_rollouts`` N."""
+    cells = n_params + n_metrics + 1
+    return int(n_rollouts) * (8 * (2 * n_params + n_metrics + 1) + 24 * cells)
+
+
+def available_host_bytes() -> int:
+    """Physical memory available now (bytes; 4 GiB when the system does not say)."""
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return 4 << 30
 
 
 def sweep_points(defn: dict) -> tuple[tuple[str, ...], np.ndarray]:
@@ -292,13 +319,44 @@ def _read_config(path) -> dict:
         data = tomllib.loads(p.read_text())
     except tomllib.TOMLDecodeError as e:
         raise SweepInputError(f"--config {path}: malformed TOML ({e})") from None
-    known = {"scenario", "model", "grid", "log", "random", "lhs", "seed", "set", "params",
-             "duration", "steps", "terrain", "save_trajectories", "out", "chunk_size"}
-    bad = sorted(set(data) - known)
+    bad = sorted(set(data) - set(CONFIG_TYPES))
     if bad:
         raise SweepInputError(f"--config {path}: unknown key {bad[0]!r} (known: "
-                              f"{', '.join(sorted(known))})")
+                              f"{', '.join(sorted(CONFIG_TYPES))})")
+    for key, value in data.items():
+        types, what = CONFIG_TYPES[key]
+        if not isinstance(value, types) or (isinstance(value, bool) and bool not in types):
+            raise SweepInputError(f"--config {path}: {key} must be {what}, got "
+                                  f"{type(value).__name__} {value!r}")
+    for key in ("log",):
+        if key in data and not all(isinstance(v, str) for v in data[key]):
+            raise SweepInputError(f"--config {path}: {key} must be a list of names")
     return data
+
+
+CONFIG_TYPES = {
+    "scenario": ((str,), "a string"), "model": ((str,), "a string"),
+    "grid": ((dict, list), "a table NAME = [LO, HI, N] or a list of \"NAME=LO:HI:N\""),
+    "log": ((list,), "a list of names"), "random": ((int,), "an integer"),
+    "lhs": ((bool,), "true or false"), "seed": ((int,), "an integer"),
+    "set": ((dict,), "a table NAME = VALUE"), "params": ((str,), "a file path"),
+    "duration": ((int, float), "a number (s)"), "steps": ((int,), "an integer"),
+    "terrain": ((str,), "a string"), "save_trajectories": ((int,), "an integer"),
+    "out": ((str,), "a folder path"), "chunk_size": ((int,), "an integer"),
+}
+"""The keys a ``--config`` TOML may hold: ``(accepted Python types, what to write)``
+(TOML integers are accepted where a number is; booleans only where true/false is)."""
+
+
+def _unique_grids(grids, where: str) -> list:
+    """``grids`` as a list, refusing a name given twice in one place (the command line
+    overrides a ``--config`` grid of the same name, but two ``--grid NAME`` are a mistake)."""
+    grids, seen = list(grids), set()
+    for g in grids:
+        if g[0] in seen:
+            raise SweepInputError(f"{where} {g[0]}: given twice")
+        seen.add(g[0])
+    return grids
 
 
 def definition_from_args(args, body_names_of=None) -> tuple[dict, dict]:
@@ -321,8 +379,8 @@ def definition_from_args(args, body_names_of=None) -> tuple[dict, dict]:
                            _number(spec[1], f"grid.{name}"), int(_number(spec[2],
                                                                          f"grid.{name}")))
     else:  # grid = ["NAME=LO:HI:N", ...]
-        grids.update((g[0], g) for g in map(parse_grid, cg))
-    grids.update((g[0], g) for g in map(parse_grid, args.grid or ()))
+        grids.update((g[0], g) for g in _unique_grids(map(parse_grid, cg), "--config grid"))
+    grids.update((g[0], g) for g in _unique_grids(map(parse_grid, args.grid or ()), "--grid"))
     fixed = {k: _number(v, f"set.{k}") for k, v in cfg.get("set", {}).items()}
     for item in args.set or ():
         name, sep, value = item.partition("=")
