@@ -420,7 +420,7 @@ DROP_SERVO = """
     </body>
   </worldbody>
   <actuator><position name="arm" joint="shoulder" kp="20" kv="1"/></actuator>
-  <keyframe><key qpos="0 0 0.06 1 0 0 0 0.8"/></keyframe>
+  <keyframe><key qpos="0 0 0.06 1 0 0 0 -0.8"/></keyframe>
 </mujoco>
 """
 
