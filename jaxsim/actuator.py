@@ -13,8 +13,8 @@ dynamics, its activation ``act`` (``State.act``; with ``actearly`` the activatio
 end of the step, :func:`next_activations`). The activation's rate is ``ctrl``
 (``integrator``) or ``(ctrl − act) / τ`` (``filter``, ``filterexact``;
 :func:`activation_rates`); every integrator advances it as MuJoCo does (clamped to
-``actrange``; ``filterexact`` by the exact exponential step). ``motor`` (gain 1 or
-``gear``-scaled, no bias), ``position`` (gain kp, bias ``(0, −kp, −kv)``), ``velocity``
+``actrange``; ``filterexact`` by the exact exponential step). ``motor`` (gain 1, no
+bias), ``position`` (gain kp, bias ``(0, −kp, −kv)``), ``velocity``
 (gain kv, bias ``(0, 0, −kv)``), ``intvelocity`` (a position servo on an integrator's
 activation) and ``general`` actuators with fixed gain and no or affine bias are this law;
 :mod:`jaxsim.load` refuses muscles and user dynamics, gains and biases by name. All its
