@@ -12,11 +12,14 @@ MuJoCo C (semi-implicit Euler; MuJoCo with ``mjDSBL_CONSTRAINT`` and ``eulerdamp
 MuJoCo C's RK4 (jaxsim ``rk4``: quaternion rates in the embedding) and MJX's RK4 (jaxsim
 ``rk4-mjx``: exponential-map stages); the two RK4 rules differ from each other by ~1e-7.
 
-A model with joint couplings (:mod:`jaxsim.coupling`) is also compared on the couplings
-(residuals, Jacobians, and the accelerations with the couplings held exactly, against the
-saddle-point system built from MuJoCo's quantities: :func:`jaxsim.mjx_bridge.mujoco_coupling_reference`);
-its trajectory is compared with :func:`jaxsim.mjx_bridge.mujoco_coupled_euler` (MuJoCo's
-dynamics, couplings exact), and not with MJX, whose equality constraints are soft.
+A model with joint couplings (:mod:`jaxsim.coupling`) or loop-closing equalities
+(:mod:`jaxsim.equality`: connect, weld, tendon) is also compared on them (residuals and
+Jacobians against MuJoCo's ``efc_pos``/``efc_J`` equality rows, ``coupling_*`` and
+``equality_*``, and the accelerations with all of them held exactly, ``coupled_qacc``,
+against the saddle-point system built from MuJoCo's quantities:
+:func:`jaxsim.mjx_bridge.mujoco_coupling_reference`); its trajectory is compared with
+:func:`jaxsim.mjx_bridge.mujoco_coupled_euler` (MuJoCo's dynamics, equalities exact), and
+not with MJX, whose equality constraints are soft.
 
 Needs ``jax_enable_x64`` (the CLI turns it on before anything else).
 """
@@ -31,7 +34,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from jaxsim import actuator, coupling, dynamics, kinematics, mjx_bridge, tendon
+from jaxsim import actuator, coupling, dynamics, equality, kinematics, mjx_bridge, tendon
 from jaxsim.integrate import Scene, initial_state, rollout
 from jaxsim.load import LoadedModel
 from jaxsim.model import from_mjmodel
@@ -82,11 +85,15 @@ def quantities_fn(model: Model):
             "jacobian": kinematics.body_com_jacobians(model, kin)[1:],
         }
         if model.topo.ncoupling:
-            rows = coupling.rows(model, qpos, qvel)
             out["coupling_residual"] = coupling.residual(model, qpos)
-            out["coupling_jacobian"] = rows.jacobian
+            out["coupling_jacobian"] = coupling.jacobian(model, qpos)
+        if model.topo.nequality:
+            out["equality_residual"] = equality.closure_residual(model, qpos)
+            out["equality_jacobian"] = equality.closure_jacobian(model, qpos)
+        if model.topo.ncoupling or model.topo.nequality:
             out["coupled_qacc"] = dynamics.forward_dynamics(
-                model, kin, qvel, dynamics.passive_forces(model, qpos, qvel), coupling=rows)
+                model, kin, qvel, dynamics.passive_forces(model, qpos, qvel),
+                coupling=equality.rows(model, qpos, qvel))
         if topo.ntendon:
             out["tendon_length"] = tendon.tendon_lengths(model, qpos)
             out["tendon_jacobian"] = tendon.tendon_jacobian(model)
@@ -238,7 +245,8 @@ def trajectory_errors(loaded: LoadedModel, model: Model, seconds: float, seed: i
     dt = float(mjm.opt.timestep)
     n = max(1, round(seconds / dt))
     q0, v0 = initial_condition(mjm, seed)
-    q0, v0 = (np.asarray(x) for x in coupling.project(model, jnp.asarray(q0), jnp.asarray(v0)))
+    q0, v0 = (np.asarray(x) for x in equality.project(
+        model, jnp.asarray(q0), jnp.asarray(v0), equality.START_ITERATIONS))
     scene = Scene()
     out = {}
 
@@ -262,12 +270,13 @@ def trajectory_errors(loaded: LoadedModel, model: Model, seconds: float, seed: i
             ref[i] = np.concatenate([d.qpos, d.qvel])
         return ref
 
-    if model.topo.ncoupling:  # MuJoCo's equalities are soft: its dynamics, couplings exact
+    if model.topo.ncoupling or model.topo.nequality:
+        # MuJoCo's equalities are soft: its dynamics, with the equalities held exactly
         ref = mjx_bridge.mujoco_coupled_euler(
             _contact_free_copy(mjm, mujoco.mjtIntegrator.mjINT_EULER), q0, v0, n)
         out["mujoco"] = rel(ours("euler"), ref)
         if use_mjx:
-            out["mjx_note"] = ("skipped: MJX holds joint couplings as soft constraints "
+            out["mjx_note"] = ("skipped: MJX holds equality constraints as soft constraints "
                                "(jaxsim holds them exactly)")
         return out
     out["mujoco"] = max(rel(ours("euler"), reference_c(mujoco.mjtIntegrator.mjINT_EULER)),

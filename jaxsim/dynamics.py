@@ -31,7 +31,7 @@ import numpy as np
 from jax.ad_checkpoint import checkpoint_name
 from jax.custom_derivatives import SymbolicZero
 
-from jaxsim import indexing, spatial, spd, tendon
+from jaxsim import equality, indexing, spatial, spd, tendon
 from jaxsim.kinematics import Kinematics, body_velocities
 from jaxsim.types import CouplingRows, JointType, Model
 from jaxsim.errors import InputError
@@ -217,11 +217,12 @@ def forward_dynamics(model: Model, kin: Kinematics, qvel: jax.Array, qfrc: jax.A
     reuses the primal's Cholesky factor (:func:`jaxsim.spd.factor_solve`), named
     :data:`FACTOR_NAME` with ``q̈`` as :data:`QACC_NAME` for checkpoint policies.
 
-    ``coupling`` (:func:`jaxsim.coupling.rows`) adds the joint couplings ``G q̈ = b`` as
-    exact constraints: ``A q̈ = rhs + Gᵀ λ`` with ``A = M + S``, solved with the same
-    factor (``Y = A⁻¹ Gᵀ``, ``λ = (G Y)⁻¹ (b − G A⁻¹ rhs)``, ``q̈ = A⁻¹ rhs + Y λ``; the
-    (ncoupling, ncoupling) ``G Y`` by Cholesky); the derivative rule differentiates the
-    same saddle-point system implicitly.
+    ``coupling`` (:func:`jaxsim.equality.rows`) adds the equalities (joint couplings, loop
+    closures) ``G q̈ = b`` as exact constraints: ``A q̈ = rhs + Gᵀ λ`` with ``A = M + S``,
+    solved with the same factor (``Y = A⁻¹ Gᵀ``, ``λ = (G Y)⁻¹ (b − G A⁻¹ rhs)``,
+    ``q̈ = A⁻¹ rhs + Y λ``; the (nrows, nrows) ``G Y`` by Cholesky, or its pseudo-inverse
+    where the rows may be dependent, :func:`jaxsim.equality.row_solver`); the derivative
+    rule differentiates the same saddle-point system implicitly.
 
     ``method="tree"`` reads only M's tree pattern: a factored shift with a tendon part
     (``tendon_jacobian``) on a model whose tendons couple dofs of different branches
@@ -277,12 +278,13 @@ def _inertia_and_rhs(model, kin, qvel, qfrc, ext, shift):
 
 
 def _coupled(model, factor, qacc_free, coupling, method):
-    """``(q̈, λ, Y, chol(G Y))``: the unconstrained ``q̈`` corrected so that ``G q̈ = b``."""
+    """``(q̈, λ, Y, solve)``: the unconstrained ``q̈`` corrected so that ``G q̈ = b``;
+    ``solve(c)`` solves ``G Y λ = c`` (:func:`jaxsim.equality.row_solver`)."""
     G = coupling.jacobian
     Y = jax.vmap(lambda g: _factored_solve(model, factor, g, method), out_axes=1)(G)
-    GY = jax.scipy.linalg.cho_factor(G @ Y, lower=True)
-    lam = jax.scipy.linalg.cho_solve(GY, coupling.bias - G @ qacc_free)
-    return qacc_free + Y @ lam, lam, Y, GY
+    solve = equality.row_solver(G @ Y, coupling.redundant)
+    lam = solve(coupling.bias - G @ qacc_free)
+    return qacc_free + Y @ lam, lam, Y, solve
 
 
 @functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
@@ -314,7 +316,7 @@ def _forward_dynamics_jvp(method, primals, tangents):
         factor = spd.unpack_lower(checkpoint_name(spd.pack_lower(factor), FACTOR_NAME),
                                   factor.shape[-1])
     if coupling is not None:
-        qacc, lam, Y, GY = _coupled(model, factor, qacc, coupling, method)
+        qacc, lam, Y, solve_rows = _coupled(model, factor, qacc, coupling, method)
     qacc = checkpoint_name(qacc, QACC_NAME)
 
     # tangent of the residual ID(model, kin, q̇, q̈, f_ext) + S q̈ − qfrc at q̈ held fixed
@@ -346,7 +348,7 @@ def _forward_dynamics_jvp(method, primals, tangents):
         d_rows = -coupling.jacobian @ d_qacc
         if d_coupling is not None:
             d_rows = d_rows + d_coupling.bias - d_coupling.jacobian @ qacc
-        d_qacc = d_qacc + Y @ jax.scipy.linalg.cho_solve(GY, d_rows)
+        d_qacc = d_qacc + Y @ solve_rows(d_rows)
     return qacc, d_qacc
 
 

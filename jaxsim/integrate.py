@@ -28,8 +28,10 @@ between (zero-order hold, as on a real robot). Integrators:
 
 Positions live on the manifold: free and ball joints' quaternions are advanced by
 ``q ⊗ exp(ω h)`` with the body-frame angular velocity. Joint couplings
-(:mod:`jaxsim.coupling`) hold in every integrator: the accelerations are solved with them
-and each step ends by setting the followers from their leaders (RK4's inner stages use
+(:mod:`jaxsim.coupling`) and loop-closing equalities (:mod:`jaxsim.equality`: connect,
+weld, tendon) hold in every integrator: the accelerations are solved with them and each
+step ends by projecting the state onto them (:func:`jaxsim.equality.project`: Gauss–Newton
+steps for the loop closures, the followers set from their leaders; RK4's inner stages use
 the accelerations only).
 
 Divergence is detected per rollout (per batch element under ``vmap``): the first step whose
@@ -49,8 +51,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax.ad_checkpoint import checkpoint_name
 
-from jaxsim import (actuator, contact, coupling, dynamics, indexing, kinematics, spatial,
+from jaxsim import (actuator, contact, dynamics, equality, kinematics, spatial,
                     tendon)
+from jaxsim.configuration import integrate_positions, normalize_quaternions, position_rate
 from jaxsim import sensors as sensor_lib
 from jaxsim.errors import InputError
 from jaxsim.pytree import PyTreeNode
@@ -61,79 +64,17 @@ DIVERGENCE_LIMIT = 1e4
 
 
 def initial_state(model: Model, scene: Scene, qpos, qvel=None, time=0.0) -> State:
-    """A :class:`State` at ``qpos``/``qvel`` (qvel zero when omitted) with fresh contacts;
-    coupled joints (:mod:`jaxsim.coupling`) are set from their leaders."""
+    """A :class:`State` at ``qpos``/``qvel`` (qvel zero when omitted) with fresh contacts,
+    projected onto the equalities (:func:`jaxsim.equality.project`: loop closures closed,
+    coupled joints set from their leaders)."""
     dtype = model.body_pos.dtype
     qpos = jnp.asarray(qpos, dtype)
     qvel = jnp.zeros(model.topo.nv, dtype) if qvel is None else jnp.asarray(qvel, dtype)
-    qpos, qvel = coupling.project(model, qpos, qvel)
+    qpos, qvel = equality.project(model, qpos, qvel, equality.START_ITERATIONS)
     cstate = None
     if scene.points is not None:
         cstate = contact.initial_contact_state(scene.points, dtype=dtype)
     return State(qpos, qvel, jnp.asarray(time, dtype), cstate)
-
-
-def integrate_positions(model: Model, qpos: jax.Array, qvel: jax.Array, dt) -> jax.Array:
-    """``qpos ⊕ dt·qvel`` on the configuration manifold (MuJoCo's ``mj_integratePos``):
-    hinge/slide add, a free joint's position adds the world linear velocity, quaternions
-    advance by the body-frame angular velocity through the exponential map."""
-    topo = model.topo
-    lin_q, lin_v, rot_q, rot_v = [], [], [], []  # coordinates that add, quaternions
-    for j, jt in enumerate(topo.joint_type):
-        qa, da = topo.joint_qadr[j], topo.joint_dadr[j]
-        if jt == JointType.FREE:
-            lin_q += range(qa, qa + 3)
-            lin_v += range(da, da + 3)
-            rot_q.append(qa + 3)
-            rot_v.append(da + 3)
-        elif jt == JointType.BALL:
-            rot_q.append(qa)
-            rot_v.append(da)
-        elif jt in (JointType.HINGE, JointType.SLIDE):
-            lin_q.append(qa)
-            lin_v.append(da)
-    rows, values = [], []
-    if lin_q:
-        rows.append(np.array(lin_q))
-        values.append(indexing.take(qpos, lin_q) + dt * indexing.take(qvel, lin_v))
-    if rot_q:
-        qi = np.array(rot_q)[:, None] + np.arange(4)
-        vi = np.array(rot_v)[:, None] + np.arange(3)
-        quat = spatial.quat_integrate_local(indexing.take(qpos, qi), indexing.take(qvel, vi), dt)
-        rows.append(qi.ravel())
-        values.append(quat.ravel())
-    if not rows:
-        return qpos
-    return indexing.put(qpos, np.concatenate(rows), jnp.concatenate(values))
-
-
-def position_rate(model: Model, qpos: jax.Array, qvel: jax.Array) -> jax.Array:
-    """Time derivative of ``qpos`` (nq,) at velocity ``qvel``: hinge/slide rates, free-joint
-    position rate = world linear velocity, quaternion rate ``½ q ⊗ (0, ω_body)``."""
-    topo = model.topo
-    rate = jnp.zeros_like(qpos)
-    for j, jt in enumerate(topo.joint_type):
-        qa, da = topo.joint_qadr[j], topo.joint_dadr[j]
-        if jt == JointType.FREE:
-            rate = rate.at[qa:qa + 3].set(qvel[da:da + 3])
-            qa, da = qa + 3, da + 3
-        if jt in (JointType.FREE, JointType.BALL):
-            omega = jnp.concatenate([jnp.zeros(1, qvel.dtype), qvel[da:da + 3]])
-            rate = rate.at[qa:qa + 4].set(0.5 * spatial.quat_mul(qpos[qa:qa + 4], omega))
-        else:
-            rate = rate.at[qa].set(qvel[da])
-    return rate
-
-
-def normalize_quaternions(model: Model, qpos: jax.Array) -> jax.Array:
-    """``qpos`` with every free/ball quaternion scaled to unit norm."""
-    idx = [model.topo.joint_qadr[j] + (3 if jt == JointType.FREE else 0)
-           for j, jt in enumerate(model.topo.joint_type)
-           if jt in (JointType.FREE, JointType.BALL)]
-    if not idx:
-        return qpos
-    qi = np.array(idx)[:, None] + np.arange(4)
-    return qpos.at[qi].set(spatial.quat_normalize(qpos[qi]))
 
 
 def applied_forces(model: Model, scene: Scene, state: State, ctrl: jax.Array, kin):
@@ -171,7 +112,7 @@ def accelerations(model: Model, scene: Scene, state: State, ctrl: jax.Array):
     kin = kinematics.forward_kinematics(model, state.qpos)
     qfrc, ext, cstate, cout = applied_forces(model, scene, state, ctrl, kin)
     qacc = dynamics.forward_dynamics(model, kin, state.qvel, qfrc, ext,
-                                     coupling=coupling.rows(model, state.qpos, state.qvel))
+                                     coupling=equality.rows(model, state.qpos, state.qvel))
     return qacc, cstate, StepInfo(qacc, qfrc, cout)
 
 
@@ -320,7 +261,7 @@ def implicit_velocity_step(model: Model, scene: Scene, state: State, ctrl: jax.A
     # Δq̇ / h: tends to the explicit M⁻¹ (f − c − g) as h → 0 (the info of a zero step)
     qacc = dynamics.forward_dynamics(model, kin, qvel, qfrc - h * slopes.stiffness_times(qvel),
                                      ext, inertia_shift=slopes.inertia_shift(h),
-                                     coupling=coupling.rows(model, state.qpos, qvel))
+                                     coupling=equality.rows(model, state.qpos, qvel))
     dv = h * qacc
     if cout is not None:
         J, Kc, Dc = slopes.jacobian, slopes.contact_stiffness, slopes.contact_damping
@@ -348,7 +289,7 @@ def step(model: Model, scene: Scene, state: State, ctrl: jax.Array, dt,
     if integrator == "implicit":
         dv, cstate, info = implicit_velocity_step(model, scene, state, ctrl, dt)
         qvel = state.qvel + dv
-        qpos, qvel = coupling.project(model, integrate_positions(model, state.qpos, qvel, dt),
+        qpos, qvel = equality.project(model, integrate_positions(model, state.qpos, qvel, dt),
                                       qvel)
         return State(qpos, qvel, state.time + dt, cstate), dataclasses.replace(info, ctrl=ctrl)
     qacc, cstate, info = accelerations(model, scene, state, ctrl)
@@ -378,7 +319,7 @@ def step(model: Model, scene: Scene, state: State, ctrl: jax.Array, dt,
         qpos = advance(rate_sum, dt)
     else:
         raise InputError(f"unknown integrator {integrator!r}: use one of {INTEGRATORS}")
-    qpos, qvel = coupling.project(model, qpos, qvel)
+    qpos, qvel = equality.project(model, qpos, qvel)
     return State(qpos, qvel, state.time + dt, cstate), info
 
 

@@ -40,8 +40,10 @@ on a dummy link (mass below :data:`REPAIR_BOUNDMASS`: a frame placeholder whose 
 noise), where it is repaired the same way.
 
 Joint couplings (a URDF's ``<mimic>``, MuJoCo's ``<equality><joint>``) are held exactly
-(:mod:`jaxsim.coupling`); an equality that starts inactive (``active="false"``) is off, as
-in MuJoCo until a program switches it on, and is not simulated.
+(:mod:`jaxsim.coupling`), and so are the loop closures ``<equality><connect>``, ``<weld>``
+and ``<tendon>`` on fixed tendons (:mod:`jaxsim.equality`); flex and distance equalities are
+refused by name. An equality that starts inactive (``active="false"``) is off, as in
+MuJoCo until a program switches it on, and is not simulated.
 
 State layout is MuJoCo's: ``qpos`` = [base position (world, m), base quaternion wxyz, joints],
 ``qvel`` = [base linear velocity (world, m/s), base angular velocity (local, rad/s), joints].
@@ -123,7 +125,8 @@ def load_mjmodel(source: str, fixed_base: bool = False, *, package_dirs=(),
       ModelError: missing or unreadable file, malformed XML, a model MuJoCo refuses to compile,
         or an element jaxsim does not model (spatial tendons, fixed tendons with friction,
         armature, nonlinear or plastic springs or an actuator force range, equality
-        constraints other than joint couplings (:mod:`jaxsim.coupling`), joints following
+        constraints other than joint couplings (:mod:`jaxsim.coupling`) and connect, weld
+        and fixed-tendon equalities (:mod:`jaxsim.equality`), joints following
         two joints, flexes, mocap bodies, actuators other than plain joint or tendon
         motor/position/general ones, gravity compensation, plugins, fluid forces). The
         message names the file and the element.
@@ -475,13 +478,21 @@ def _unsupported(mjm: mujoco.MjModel, kind: str = "mjcf") -> list[str]:
                              "damping, springlength and limits only")
     found += _unsupported_couplings(mjm, kind)
     for i in range(mjm.neq):
-        if int(mjm.eq_type[i]) == mujoco.mjtEq.mjEQ_JOINT:
+        eq_type = int(mjm.eq_type[i])
+        element = (f"<equality><{_enum_name(mujoco.mjtEq, eq_type)}> "
+                   f"{_name(mjm, mujoco.mjtObj.mjOBJ_EQUALITY, i)}")
+        if eq_type in (mujoco.mjtEq.mjEQ_JOINT, mujoco.mjtEq.mjEQ_CONNECT, mujoco.mjtEq.mjEQ_WELD):
             continue
-        found.append(
-            f"<equality><{_enum_name(mujoco.mjtEq, mjm.eq_type[i])}> "
-            f"{_name(mjm, mujoco.mjtObj.mjOBJ_EQUALITY, i)}: "
-            "equality constraints are not supported"
-        )
+        if eq_type == mujoco.mjtEq.mjEQ_TENDON:
+            for t in (int(mjm.eq_obj1id[i]), int(mjm.eq_obj2id[i])):
+                adr, num = (mjm.tendon_adr[t], mjm.tendon_num[t]) if t >= 0 else (0, 0)
+                if num and not all(mjm.wrap_type[adr : adr + num] == mujoco.mjtWrap.mjWRAP_JOINT):
+                    found.append(f"{element} (on spatial tendon "
+                                 f"{_name(mjm, mujoco.mjtObj.mjOBJ_TENDON, t)}): tendon "
+                                 "equalities are supported on fixed tendons only")
+            continue
+        found.append(f"{element}: only joint, connect, weld and fixed-tendon equality "
+                     "constraints are supported")
     for i in range(mjm.nflex):
         found.append(
             f"flex {_name(mjm, mujoco.mjtObj.mjOBJ_FLEX, i)} (dim {mjm.flex_dim[i]}): "

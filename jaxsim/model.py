@@ -119,6 +119,30 @@ def joint_couplings(mjm) -> list[int]:
     return sorted(eqs, key=lambda i: (depth_of(i), i))
 
 
+CLOSURE_TYPES = tuple(int(t) for t in (mujoco.mjtEq.mjEQ_CONNECT, mujoco.mjtEq.mjEQ_WELD,
+                                      mujoco.mjtEq.mjEQ_TENDON))
+"""The equality types :mod:`jaxsim.equality` holds (loop closures)."""
+
+
+def loop_closures(mjm) -> list[int]:
+    """MuJoCo ids of the active connect, weld and tendon equalities, in the file's order
+    (:attr:`Topology.equality_type`; :mod:`jaxsim.equality`)."""
+    return [i for i in range(mjm.neq) if int(mjm.eq_type[i]) in CLOSURE_TYPES and mjm.eq_active0[i]]
+
+
+def _equality_objects(mjm, ids):
+    """Per loop closure ``(obj1, obj2, site1, site2)``: bodies (a site's body) or tendons,
+    and the site ids (-1 where the equality names bodies or tendons)."""
+    out = []
+    for i in ids:
+        o1, o2 = int(mjm.eq_obj1id[i]), int(mjm.eq_obj2id[i])
+        if mjm.eq_objtype[i] == mujoco.mjtObj.mjOBJ_SITE:
+            out.append((int(mjm.site_bodyid[o1]), int(mjm.site_bodyid[o2]), o1, o2))
+        else:
+            out.append((o1, o2, -1, -1))
+    return out
+
+
 def from_mjmodel(mjm: mujoco.MjModel, source: str = "<model>") -> Model:
     """Build a jaxsim :class:`Model` (float64 numpy leaves) from a compiled ``MjModel``.
 
@@ -126,6 +150,8 @@ def from_mjmodel(mjm: mujoco.MjModel, source: str = "<model>") -> Model:
     ``model.astype(jnp.float32)`` for fast runs (x64 needs ``jax_enable_x64``)."""
     node_parent, node_body, node_joint, node_first, body_node, levels = _build_nodes(mjm)
     couplings = joint_couplings(mjm)
+    closures = loop_closures(mjm)
+    objects = _equality_objects(mjm, closures)
     dof_node = [0] * mjm.nv
     for n, j in enumerate(node_joint):
         if j >= 0:
@@ -170,6 +196,13 @@ def from_mjmodel(mjm: mujoco.MjModel, source: str = "<model>") -> Model:
                              for i in couplings),
         coupling_follower=tuple(int(mjm.eq_obj1id[i]) for i in couplings),
         coupling_leader=tuple(int(mjm.eq_obj2id[i]) for i in couplings),
+        equality_names=tuple(_name(mjm, mujoco.mjtObj.mjOBJ_EQUALITY, i, "equality")
+                             for i in closures),
+        equality_type=tuple(int(mjm.eq_type[i]) for i in closures),
+        equality_obj1=tuple(o[0] for o in objects),
+        equality_obj2=tuple(o[1] for o in objects),
+        equality_site1=tuple(o[2] for o in objects),
+        equality_site2=tuple(o[3] for o in objects),
     )
     ipos, iquat = inertial_frames(mjm)
     rot = np.zeros((mjm.nbody, 3, 3))
@@ -205,6 +238,7 @@ def from_mjmodel(mjm: mujoco.MjModel, source: str = "<model>") -> Model:
         tendon_lengthspring=f64(mjm.tendon_lengthspring).reshape(mjm.ntendon, 2),
         tendon_range=f64(mjm.tendon_range).reshape(mjm.ntendon, 2),
         coupling_polycoef=f64(mjm.eq_data[couplings, :5]).reshape(len(couplings), 5),
+        equality_data=f64(mjm.eq_data[closures, :11]).reshape(len(closures), 11),
     )
 
 

@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsim import actuator, contact, coupling, dynamics, kinematics, tendon, terrain
+from jaxsim import actuator, contact, dynamics, equality, kinematics, tendon, terrain
 from jaxsim.integrate import INTEGRATORS, Health, Scene, State, healthy, initial_state, rollout
 from jaxsim.types import JointType, Model
 from jaxsim.errors import InputError
@@ -308,9 +308,11 @@ def joints_out_of_range(model: Model, qpos) -> list[tuple[str, float, float, flo
 
 def perturbed_states(model: Model, state: State, n: int, sigma: float, seed: int) -> State:
     """``n`` copies of ``state`` with N(0, sigma²) noise on every position coordinate (in the
-    tangent space: quaternions are rotated by exp of the noise) and every velocity; coupled
-    joints (:mod:`jaxsim.coupling`) are then set from their leaders."""
-    from jaxsim.integrate import integrate_positions
+    tangent space: quaternions are rotated by exp of the noise) and every velocity, then
+    projected onto the equalities (:func:`jaxsim.equality.project` with
+    :data:`jaxsim.equality.START_ITERATIONS`: loop closures closed, coupled joints set
+    from their leaders)."""
+    from jaxsim.configuration import integrate_positions
 
     rng = np.random.default_rng(seed)
     dq = sigma * rng.normal(size=(n, model.topo.nv))
@@ -318,7 +320,8 @@ def perturbed_states(model: Model, state: State, n: int, sigma: float, seed: int
     dtype = state.qvel.dtype
     qpos = jax.vmap(lambda d: integrate_positions(model, state.qpos, d, 1.0))(
         jnp.asarray(dq, dtype))
-    qpos, qvel = jax.vmap(lambda q, v: coupling.project(model, q, v))(
+    qpos, qvel = jax.vmap(
+        lambda q, v: equality.project(model, q, v, equality.START_ITERATIONS))(
         qpos, state.qvel + jnp.asarray(dv, dtype))
     batched = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,) + x.shape), state)
     return batched.replace(qpos=qpos, qvel=qvel)

@@ -58,6 +58,18 @@ class JointType(enum.IntEnum):
         return {0: 6, 1: 3, 2: 1, 3: 1, -1: 0}[int(self)]
 
 
+class EqualityType(enum.IntEnum):
+    """Loop-closing equality types; values match ``mujoco.mjtEq``."""
+
+    CONNECT = 0
+    WELD = 1
+    TENDON = 3
+
+    @property
+    def nrows(self) -> int:
+        return {0: 3, 1: 6, 3: 1}[int(self)]
+
+
 @dataclasses.dataclass(frozen=True)
 class Level:
     """Nodes ``start:end`` share a depth in the node tree."""
@@ -101,6 +113,13 @@ class Topology:
     coupling_names: tuple[str, ...] = ()
     coupling_follower: tuple[int, ...] = ()  # joint whose coordinate is determined
     coupling_leader: tuple[int, ...] = ()  # joint it follows (-1: held at a constant)
+    # loop-closing equalities (:mod:`jaxsim.equality`), in the model file's order
+    equality_names: tuple[str, ...] = ()
+    equality_type: tuple[int, ...] = ()  # EqualityType: CONNECT, WELD or TENDON
+    equality_obj1: tuple[int, ...] = ()  # body (a site's body) or tendon
+    equality_obj2: tuple[int, ...] = ()  # body (0: the world) or tendon (-1: none)
+    equality_site1: tuple[int, ...] = ()  # site on obj1 (-1: the equality names bodies)
+    equality_site2: tuple[int, ...] = ()  # site on obj2 (-1: the equality names bodies)
 
     @property
     def nnode(self) -> int:
@@ -125,6 +144,16 @@ class Topology:
     @property
     def ntendon(self) -> int:
         return len(self.tendon_joint)
+
+    @property
+    def nequality(self) -> int:
+        """Number of loop-closing equalities (connect, weld, tendon)."""
+        return len(self.equality_type)
+
+    @property
+    def equality_nrows(self) -> tuple[int, ...]:
+        """Constraint rows of each loop-closing equality: 3 (connect), 6 (weld), 1 (tendon)."""
+        return tuple(EqualityType(t).nrows for t in self.equality_type)
 
     def actuator_drives_tendon(self, a: int) -> bool:
         """Whether actuator ``a`` acts through a tendon (else it drives ``actuator_joint[a]``)."""
@@ -261,6 +290,9 @@ class Model(PyTreeNode):
     ``L = Σ coef q``, "m"); ``tendon_stiffness`` (N/m) pulls outside the dead band
     ``tendon_lengthspring`` (ntendon, 2) m, ``tendon_damping`` (N s/m) damps ``L̇``
     everywhere; ``tendon_range`` (ntendon, 2) m bounds the length of a limited tendon.
+    ``equality_data`` (nequality, 11) holds each loop-closing equality's numbers as
+    MuJoCo's ``eq_data`` (anchors m, relative pose, torque scale; a tendon equality's
+    polynomial; :mod:`jaxsim.equality`).
     """
 
     topo: Topology = static_field()
@@ -290,6 +322,7 @@ class Model(PyTreeNode):
     tendon_damping: jax.Array  # (ntendon,) N s/m
     tendon_lengthspring: jax.Array  # (ntendon, 2) m, the spring's dead band [lo, hi]
     tendon_range: jax.Array  # (ntendon, 2) m, limits of a limited tendon
+    equality_data: jax.Array  # (nequality, 11) MuJoCo's eq_data (jaxsim.equality)
 
     def astype(self, dtype) -> Model:
         """A copy with every floating leaf cast to ``dtype`` (float32 or float64)."""
@@ -664,17 +697,22 @@ class StepInfo(PyTreeNode):
 
 
 class CouplingRows(PyTreeNode):
-    """The joint couplings at one state, as rows of ``G q̈ = b`` (:mod:`jaxsim.coupling`).
+    """Equality constraints at one state, as rows of ``G q̈ = b``: the joint couplings
+    (:mod:`jaxsim.coupling`), then the loop-closing equalities (:mod:`jaxsim.equality`).
 
     Attributes:
-      jacobian: (ncoupling, nv) ``G = ∂r/∂q`` of the coupling residuals ``r`` (1 at the
-        follower's dof, ``−p'`` at the leader's).
-      bias: (ncoupling,) ``b = p'' q̇_l²`` (rad/s² or m/s²): what ``G q̈`` must equal for
-        the residual to stay zero.
+      jacobian: (nrows, nv) ``G = ∂r/∂q`` of the residuals ``r`` in velocity coordinates
+        (a coupling: 1 at the follower's dof, ``−p'`` at the leader's).
+      bias: (nrows,) ``b = −Ġ q̇`` (a coupling: ``p'' q̇_l²``; rad/s², m/s²): what
+        ``G q̈`` must equal for the residuals to keep ``r̈ = 0``.
+      redundant: (static) the rows may be linearly dependent (a loop closure's, e.g. a
+        planar linkage's out-of-plane rows): the solve takes the pseudo-inverse of
+        ``G Y`` (:func:`jaxsim.equality.row_solver`). Joint couplings alone are independent.
     """
 
     jacobian: jax.Array
     bias: jax.Array
+    redundant: bool = static_field(default=False)
 
 
 class Health(PyTreeNode):

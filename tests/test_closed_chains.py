@@ -1,0 +1,296 @@
+"""Closed chains held exactly: MuJoCo's ``<equality><connect>``, ``<weld>`` and ``<tendon>``.
+
+References: MuJoCo's own equality rows (``efc_pos``, ``efc_J``), the saddle-point system
+built from MuJoCo's mass matrix, bias and passive forces with those rows, MuJoCo's dynamics
+stepped with the equalities exact, MuJoCo's soft equality constraint in its stiff limit,
+conservation of energy, and central differences."""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from jaxsim import dynamics, equality, kinematics, sim
+from jaxsim.check import check_model
+from jaxsim.integrate import initial_state, rollout
+from jaxsim.load import ModelError, load_mjmodel_from_xml_string
+from jaxsim.model import from_mjmodel
+from jaxsim.types import Scene
+
+# A planar crank-rocker four-bar (Grashof: 0.15 + 0.5 < 0.45 + 0.4): ground pivots at x = 0
+# and x = 0.5, the rocker's tip pinned to the second one by a connect. All hinges turn
+# about y, so the connect's y row is identically zero: three rows, two independent.
+FOURBAR = """
+<mujoco><option timestep="0.002"><flag contact="disable"/></option>
+  <worldbody>
+    <body name="crank">
+      <joint name="crank" axis="0 1 0" damping="0.02"/>
+      <geom type="capsule" fromto="0 0 0 0 0 .15" size=".015" mass=".3"/>
+      <body name="coupler" pos="0 0 .15">
+        <joint name="coupler" axis="0 1 0"/>
+        <geom type="capsule" fromto="0 0 0 .38493 0 .23309" size=".015" mass=".8"/>
+        <body name="rocker" pos=".38493 0 .23309">
+          <joint name="rocker" axis="0 1 0"/>
+          <geom type="capsule" fromto="0 0 0 .11507 0 -.38309" size=".015" mass=".6"/>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+  <equality>
+    <connect name="pin" body1="rocker" body2="world" anchor=".11507 0 -.38309"/>
+  </equality>
+</mujoco>
+"""
+
+# A floating torso with a leg whose knee is driven by a parallel rod (hip-mounted hinge,
+# ball at its end) pinned to the shin by a connect; two arms whose hands are welded
+# together (sites with rotated frames, torquescale 0.5); a tail whose twist tendon follows
+# its bend tendon through a quadratic, and an elbow held by a one-tendon equality.
+LEG = """
+<mujoco><option timestep="0.002"><flag contact="disable"/></option>
+  <worldbody>
+    <body name="torso" pos="0 0 1"><freejoint/><geom type="box" size=".1 .15 .2" mass="6"/>
+      <body name="thigh" pos="0 0 -.2">
+        <joint name="hip" axis="0 1 0" damping="0.2" stiffness="2"/>
+        <geom type="capsule" fromto="0 0 0 0 0 -.4" size=".04" mass="2"/>
+        <body name="shin" pos="0 0 -.4">
+          <joint name="knee" axis="0 1 0" damping="0.1"/>
+          <geom type="capsule" fromto="0 0 0 .05 0 -.4" size=".035" mass="1.5"/>
+        </body>
+      </body>
+      <body name="rod" pos=".06 .05 -.2">
+        <joint name="rod_hinge" axis="0 1 0"/>
+        <geom type="capsule" fromto="0 0 0 .03 0 -.35" size=".015" mass=".3"/>
+        <body name="rod_end" pos=".03 0 -.35">
+          <joint name="rod_ball" type="ball"/>
+          <geom type="capsule" fromto="0 0 0 -.01 0 -.1" size=".01" mass=".1"/>
+        </body>
+      </body>
+      <body name="arm_a" pos="0 .2 .1">
+        <joint name="shoulder_a" type="ball"/>
+        <geom type="capsule" fromto="0 0 0 .2 0 -.1" size=".02" mass=".4"/>
+        <body name="forearm_a" pos=".2 0 -.1">
+          <joint name="elbow_a" axis="0 0 1"/>
+          <joint name="elbow_a2" axis="0 1 0"/>
+          <geom type="capsule" fromto="0 0 0 .15 -.2 0" size=".02" mass=".3"/>
+          <site name="hand_a" pos=".15 -.2 0" quat="0.8 0.2 0.4 0.4"/>
+        </body>
+      </body>
+      <body name="arm_b" pos="0 -.2 .1">
+        <joint name="shoulder_b" type="ball"/>
+        <geom type="capsule" fromto="0 0 0 .2 0 -.1" size=".02" mass=".4"/>
+        <body name="forearm_b" pos=".2 0 -.1">
+          <joint name="elbow_b" axis="0 0 1"/>
+          <geom type="capsule" fromto="0 0 0 .15 .2 0" size=".02" mass=".3"/>
+          <site name="hand_b" pos=".15 .2 0" quat="0.8 0.2 0.4 0.4"/>
+        </body>
+      </body>
+      <body name="tail1" pos="-.1 0 0">
+        <joint name="t1" axis="0 1 0" damping=".05"/>
+        <geom type="capsule" fromto="0 0 0 -.2 0 0" size=".02" mass=".2"/>
+        <body name="tail2" pos="-.2 0 0">
+          <joint name="t2" axis="0 1 0"/>
+          <geom type="capsule" fromto="0 0 0 -.2 0 0" size=".02" mass=".2"/>
+          <body name="tail3" pos="-.2 0 0">
+            <joint name="t3" axis="0 0 1"/>
+            <geom type="capsule" fromto="0 0 0 -.2 0 0" size=".02" mass=".2"/>
+          </body>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+  <tendon>
+    <fixed name="tail_bend"><joint joint="t1" coef="1"/><joint joint="t2" coef=".5"/></fixed>
+    <fixed name="tail_twist"><joint joint="t3" coef="1"/><joint joint="t2" coef="-.3"/></fixed>
+    <fixed name="elbow"><joint joint="elbow_a2" coef="1"/></fixed>
+  </tendon>
+  <equality>
+    <connect name="knee_linkage" body1="rod_end" body2="shin" anchor="-.01 0 -.1"/>
+    <weld name="hands" site1="hand_a" site2="hand_b" torquescale="0.5"/>
+    <tendon name="tail_coupling" tendon1="tail_twist" tendon2="tail_bend" polycoef="0 .8 .6 0 0"/>
+    <tendon name="elbow_held" tendon1="elbow"/>
+  </equality>
+</mujoco>
+"""
+
+ROW_TOLERANCE = 1e-13  # relative, residuals and Jacobians against MuJoCo's efc rows
+QACC_TOLERANCE = 1e-10  # relative; the reference's bias is a five-point difference (~1e-12)
+ON_CONSTRAINT = 1e-13  # m (rotation rows: dimensionless), every saved state of a rollout
+
+
+@pytest.fixture(scope="module")
+def fourbar():
+    loaded = load_mjmodel_from_xml_string(FOURBAR)
+    return loaded, from_mjmodel(loaded.mjmodel)
+
+
+@pytest.fixture(scope="module")
+def leg():
+    loaded = load_mjmodel_from_xml_string(LEG)
+    return loaded, from_mjmodel(loaded.mjmodel)
+
+
+def _energy(model, q, v):
+    kin = kinematics.forward_kinematics(model, q)
+    return dynamics.kinetic_energy(model, kin, v) + dynamics.potential_energy(model, kin)
+
+
+def test_topology_lists_the_closures(leg):
+    _, model = leg
+    assert model.topo.equality_names == ("knee_linkage", "hands", "tail_coupling", "elbow_held")
+    assert model.topo.equality_nrows == (3, 6, 1, 1)
+
+
+@pytest.mark.parametrize("name", ["fourbar", "leg"])
+def test_the_check_compares_the_closures_with_mujoco(name, request):
+    """``jaxsim check`` (random states, off the constraints too): the rows are MuJoCo's
+    ``efc_pos``/``efc_J``; the accelerations solve the saddle-point system of MuJoCo's
+    dynamics with those rows; a 0.1 s Euler rollout follows MuJoCo's dynamics stepped with
+    the equalities exact."""
+    loaded, _ = request.getfixturevalue(name)
+    report = check_model(loaded, n_states=4, seed=2, use_mjx=False, use_pinocchio=False,
+                         trajectory_seconds=0.1)
+    err = report.by_reference["mujoco"]
+    assert err["equality_residual"] <= ROW_TOLERANCE and err["equality_jacobian"] <= ROW_TOLERANCE
+    assert err["coupled_qacc"] <= QACC_TOLERANCE, err
+    assert report.passed, report.errors
+
+
+def test_fourbar_rows_are_dependent_and_held(fourbar):
+    """The planar four-bar's connect gives a zero out-of-plane row (rank 2 of 3); the solve
+    still holds ``G q̈ = b`` to rounding on the constraint, and ``b = −Ġ q̇`` keeps
+    ``r̈ = 0``: the residual of a state moved along the constrained motion grows only as
+    t³."""
+    _, model = fourbar
+    st = initial_state(model, Scene(), jnp.array([0.3, -0.2, 0.1]), jnp.array([2.0, 0.0, 0.0]))
+
+    @jax.jit
+    def rows_and_qacc(q, v):
+        rows = equality.rows(model, q, v)
+        kin = kinematics.forward_kinematics(model, q)
+        qacc = dynamics.forward_dynamics(model, kin, v, dynamics.passive_forces(model, q, v),
+                                         coupling=rows)
+        return rows.jacobian, rows.bias, qacc
+
+    G, b, qacc = rows_and_qacc(st.qpos, st.qvel)
+    assert np.linalg.matrix_rank(np.asarray(G)) == 2 and np.all(np.asarray(G[1]) == 0)
+    assert np.max(np.abs(G @ qacc - b)) <= 1e-12 * np.max(np.abs(b))
+    assert np.max(np.abs(G @ st.qvel)) <= 1e-14
+    # second-order Taylor step along the constrained motion: r = O(t³)
+    res = [float(jnp.max(jnp.abs(equality.residual(
+        model, st.qpos + t * st.qvel + 0.5 * t * t * qacc)))) for t in (1e-2, 5e-3)]
+    assert 6 < res[0] / res[1] < 10, res
+
+
+def test_rollouts_stay_on_the_closures(leg):
+    """Starts perturbed off the constraints (``sim.perturbed_states``) are projected onto
+    them; every saved state of euler, implicit and RK4 rollouts (0.4 s at 2 ms) satisfies
+    every row to ``ON_CONSTRAINT`` in position and velocity."""
+    loaded, model = leg
+    st0 = initial_state(model, Scene(), loaded.mjmodel.qpos0)
+    starts = sim.perturbed_states(model, st0, 2, 0.05, seed=3)
+
+    @jax.jit
+    def run(st):
+        out = []
+        for integrator in ("euler", "implicit", "rk4"):
+            _, _, health, logs = rollout(model, Scene(), st, 200, dt=2e-3,
+                                         integrator=integrator, save_every=20)
+            out.append((health.diverged, logs.qpos, logs.qvel))
+        return out
+
+    for k in range(2):
+        st = jax.tree_util.tree_map(lambda x: x[k], starts)
+        assert np.max(np.abs(equality.residual(model, st.qpos))) <= ON_CONSTRAINT
+        for diverged, qs, vs in run(st):
+            assert not diverged
+            res = jax.vmap(lambda q: equality.residual(model, q))(qs)
+            vel = jax.vmap(lambda q, v: equality.jacobian(model, q) @ v)(qs, vs)
+            assert np.max(np.abs(res)) <= ON_CONSTRAINT and np.max(np.abs(vel)) <= ON_CONSTRAINT
+
+
+def test_rk4_conserves_energy_on_a_passive_fourbar():
+    """Without damping the four-bar is conservative: RK4's energy drift over 0.4 s is at
+    rounding level and falls ~16x per halving of the step (one program, the step traced),
+    the projection onto the closure after every step included."""
+    loaded = load_mjmodel_from_xml_string(FOURBAR.replace(' damping="0.02"', ""))
+    model = from_mjmodel(loaded.mjmodel)
+    st = initial_state(model, Scene(), jnp.zeros(3), jnp.array([6.0, 0.0, 0.0]))
+
+    @jax.jit
+    def run(dt):  # 100 steps: 0.4 s at 4 ms, 0.2 s at 2 ms
+        _, _, _, logs = rollout(model, Scene(), st, 100, dt=dt, integrator="rk4")
+        return jax.vmap(lambda q, v: _energy(model, q, v))(logs.qpos, logs.qvel)
+
+    e0 = _energy(model, st.qpos, st.qvel)
+    coarse, fine = run(jnp.asarray(4e-3)), run(jnp.asarray(2e-3))
+    drifts = [float(jnp.max(jnp.abs(coarse[:50] - e0))), float(jnp.max(jnp.abs(fine - e0)))]
+    assert drifts[1] < 1e-6 and 10 < drifts[0] / drifts[1] < 24, drifts
+
+
+def test_gradients_through_closures_match_finite_differences(fourbar):
+    """Reverse-mode gradients of a four-bar Euler rollout (start projected onto the
+    closure, 30 steps) with respect to the connect's anchor on the world and the start
+    velocity, against central differences."""
+    _, model = fourbar
+
+    @jax.jit
+    def loss(data, v0):
+        m = model.replace(equality_data=data)
+        st = initial_state(m, Scene(), jnp.array([0.2, 0.0, 0.0]), v0)
+        st, _, _, _ = rollout(m, Scene(), st, 30, dt=2e-3)
+        return jnp.sum(jnp.sin(st.qpos)) + jnp.sum(st.qvel ** 2)
+
+    data, v0 = jnp.asarray(model.equality_data), jnp.array([1.5, -0.5, 0.3])
+    g_data, g_v = jax.jit(jax.grad(loss, argnums=(0, 1)))(data, v0)
+    eps = 1e-6
+    for idx in [(0, 3), (0, 5)]:
+        e = jnp.zeros_like(data).at[idx].set(eps)
+        fd = (loss(data + e, v0) - loss(data - e, v0)) / (2 * eps)
+        assert abs(g_data[idx] - fd) <= 1e-6 * max(1.0, abs(fd)), (idx, g_data[idx], fd)
+    for k in range(3):
+        e = jnp.zeros_like(v0).at[k].set(eps)
+        fd = (loss(data, v0 + e) - loss(data, v0 - e)) / (2 * eps)
+        assert abs(g_v[k] - fd) <= 1e-6 * max(1.0, abs(fd)), (k, g_v[k], fd)
+
+
+def test_mujocos_soft_equalities_tend_to_the_exact_closures(leg):
+    """MuJoCo's connect, weld and tendon equalities are soft; at rest on the constraints
+    (where ``b = 0`` and MuJoCo's reference acceleration is zero) its accelerations approach
+    ours linearly in 1 − impedance (10x closer per decade)."""
+    loaded, model = leg
+    st = jax.tree_util.tree_map(lambda x: x[0], sim.perturbed_states(
+        model, initial_state(model, Scene(), loaded.mjmodel.qpos0), 1, 0.1, seed=5))
+    q = np.asarray(st.qpos)
+    v = jnp.zeros(model.topo.nv)
+    kin = kinematics.forward_kinematics(model, st.qpos)
+    ours = np.asarray(dynamics.forward_dynamics(
+        model, kin, v, dynamics.passive_forces(model, st.qpos, v),
+        coupling=equality.rows(model, st.qpos, v)))
+    errors = []
+    for impedance in (0.999, 0.9999):
+        m = load_mjmodel_from_xml_string(LEG).mjmodel
+        m.eq_solimp[:, :2] = impedance
+        m.opt.tolerance, m.opt.iterations = 1e-14, 1000
+        d = mujoco.MjData(m)
+        d.qpos[:] = q
+        mujoco.mj_forward(m, d)
+        errors.append(np.linalg.norm(d.qacc - ours) / np.linalg.norm(ours))
+    assert errors[1] < 1e-3
+    assert 8 < errors[0] / errors[1] < 12, errors
+
+
+def test_unmodelled_equalities_are_refused_by_name():
+    """A flex equality is named (its element as the file writes it)."""
+    xml = FOURBAR.replace("  </worldbody>", '    <flexcomp name="cloth" type="grid" count="3 3 1" '
+                          'spacing=".1 .1 .1" dim="2" pos="2 0 1" mass=".1"/>\n  </worldbody>')
+    xml = xml.replace("</equality>", '<flex name="fe" flex="cloth"/></equality>')
+    with pytest.raises(ModelError, match="unsupported element: <equality><flex> 'fe'"):
+        load_mjmodel_from_xml_string(xml)
+
+
+def test_an_inactive_closure_is_off():
+    """``active="false"``: MuJoCo starts with the equality off; jaxsim does not simulate it."""
+    loaded = load_mjmodel_from_xml_string(FOURBAR.replace('name="pin"', 'name="pin" active="false"'))
+    assert from_mjmodel(loaded.mjmodel).topo.nequality == 0
