@@ -329,10 +329,11 @@ def mujoco_coupled_euler(mjm: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray
     return out
 
 
-# A reference is evaluated a few dozen times, so compile time matters more than run time:
-# these options cut XLA's CPU compile time of the MJX pipeline by about 40 %.
+# A reference is evaluated a few dozen times, so compile time matters more than run time,
+# but not at any price: XLA's backend optimisation level 0 makes some models' MJX pipeline
+# run 100x slower (example-robot-data's panda, a 9-body chain: 63 s per state instead of
+# 0.65 s, while compiling no faster), so only LLVM's expensive passes are skipped.
 _MJX_COMPILER_OPTIONS = {
-    "xla_backend_optimization_level": 0,
     "xla_llvm_disable_expensive_passes": True,
 }
 

@@ -181,8 +181,12 @@ UNSUPPORTED = {
              "extra": '<tendon><spatial name="t2"><site site="s"/><site site="s2"/></spatial></tendon>'},
         "<tendon><spatial> 't2'",
     ),
-    "equality": ({"extra": '<equality><weld name="w" body1="b"/></equality>'},
-                 "<equality><weld> 'w'"),
+    "flex equality": (
+        {"world": '<flexcomp name="cloth" type="grid" count="3 3 1" spacing=".1 .1 .1" dim="2"'
+                   ' pos="2 0 1" mass=".1"/>',
+         "extra": '<equality><flex name="fe" flex="cloth"/></equality>'},
+        "<equality><flex> 'fe'",
+    ),
     "flex": (
         {"world": '<flexcomp name="cloth" type="grid" count="3 3 1" spacing=".1 .1 .1" dim="2"'
                    ' pos="2 0 1" mass=".1"/>'},
@@ -217,9 +221,9 @@ def test_unsupported_element(tmp_path, case):
 def test_several_unsupported_elements_in_one_message(tmp_path):
     path = write_mjcf(
         tmp_path, world='<body name="target" mocap="true"><geom size=".1"/></body>',
-        extra='<equality><weld name="w" body1="b"/></equality>',
+        option='<option density="1.2"/>',
     )
-    with pytest.raises(ModelError, match=r"<equality><weld> 'w'.*\(and 1 more unsupported element\(s\)\)"):
+    with pytest.raises(ModelError, match=r"body 'target' \(type mocap\).*\(and 1 more unsupported element\(s\)\)"):
         load_mjmodel(path)
 
 
