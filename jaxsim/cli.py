@@ -103,6 +103,7 @@ def cmd_info(args) -> int:
         "bodies": topo.nbody - 1,
         "joints": topo.njnt,
         "coupled_joints": topo.ncoupling,
+        "loop_closures": topo.nequality,
         "tendons": topo.ntendon,
         "floating_base": topo.floating_base,
         "total_mass_kg": float(model.body_mass.sum()),

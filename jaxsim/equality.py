@@ -52,9 +52,10 @@ from jaxsim.configuration import integrate_positions, position_rate
 from jaxsim.types import CouplingRows, EqualityType, Model
 
 PROJECTION_ITERATIONS = 2
-"""Gauss–Newton iterations of :func:`project` per step. After one step of a 2 ms Euler
-rollout the loop-closure residual is ~1e-7 m; one iteration leaves ~1e-14, two leave
-rounding (tests/test_closed_chains.py measures it)."""
+"""Gauss–Newton iterations of :func:`project` per step. Over a 1 s Euler rollout of
+tests/test_closed_chains.py's leg (connect, weld, two tendon equalities; unit start
+velocities) the largest residual after a step is 1.6e-6 (2 ms steps; 8.7e-6 at 5 ms); one
+iteration leaves 4.4e-13 (1.3e-11), two 8.9e-16 (3.6e-15): rounding."""
 
 VELOCITY_PASSES = 2
 """Passes of the velocity projection: one leaves ``G q̇`` at the regularisation's
@@ -62,8 +63,9 @@ relative ``ε / σ`` of its size (~1e-11 on a unit velocity), two at rounding.""
 
 START_ITERATIONS = 8
 """Gauss–Newton iterations for a start (:func:`jaxsim.integrate.initial_state`,
-:func:`jaxsim.sim.perturbed_states`), which may lie far from the constraint: Newton's
-quadratic convergence reaches rounding from ~0.1 m / 0.3 rad in about 5."""
+:func:`jaxsim.sim.perturbed_states`), which may lie far from the constraint: on
+tests/test_closed_chains.py's models, from coordinates perturbed by N(0, 0.1²) (residuals
+up to 0.17) rounding is reached after 5 iterations, from N(0, 0.3²) (0.47) after 6."""
 
 
 def rank_tolerance(dtype) -> float:
@@ -199,25 +201,28 @@ def closure_jacobian(model: Model, qpos: jax.Array) -> jax.Array:
     return _closure(model, qpos)[1]
 
 
+def _stacked(model: Model, qpos: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """``(r, G)`` of every equality: the joint couplings, then the loop closures (one
+    forward kinematics for the closures)."""
+    r = [coupling.residual(model, qpos)] if model.topo.ncoupling else []
+    G = [coupling.jacobian(model, qpos)] if model.topo.ncoupling else []
+    if model.topo.nequality:
+        rc, Gc = _closure(model, qpos)
+        r, G = r + [rc], G + [Gc]
+    if not r:
+        return jnp.zeros(0, qpos.dtype), jnp.zeros((0, model.topo.nv), qpos.dtype)
+    return jnp.concatenate(r), jnp.concatenate(G)
+
+
 def residual(model: Model, qpos: jax.Array) -> jax.Array:
     """All equality residuals (ncoupling + nrows,): the joint couplings
     (:func:`jaxsim.coupling.residual`) then the loop closures."""
-    parts = []
-    if model.topo.ncoupling:
-        parts.append(coupling.residual(model, qpos))
-    if model.topo.nequality:
-        parts.append(closure_residual(model, qpos))
-    return jnp.concatenate(parts) if parts else jnp.zeros(0, qpos.dtype)
+    return _stacked(model, qpos)[0]
 
 
 def jacobian(model: Model, qpos: jax.Array) -> jax.Array:
     """``∂r/∂q`` (ncoupling + nrows, nv) of :func:`residual`, velocity coordinates."""
-    parts = []
-    if model.topo.ncoupling:
-        parts.append(coupling.jacobian(model, qpos))
-    if model.topo.nequality:
-        parts.append(closure_jacobian(model, qpos))
-    return jnp.concatenate(parts) if parts else jnp.zeros((0, model.topo.nv), qpos.dtype)
+    return _stacked(model, qpos)[1]
 
 
 def rows(model: Model, qpos: jax.Array, qvel: jax.Array) -> CouplingRows | None:
@@ -258,8 +263,8 @@ def project(model: Model, qpos: jax.Array, qvel: jax.Array,
     leaders (:func:`jaxsim.coupling.project`). Without loop closures only the last."""
     if model.topo.nequality:
         for _ in range(iterations):
-            step = _min_norm(jacobian(model, qpos), residual(model, qpos))
-            qpos = integrate_positions(model, qpos, -step, 1.0)
+            r, G = _stacked(model, qpos)
+            qpos = integrate_positions(model, qpos, -_min_norm(G, r), 1.0)
         G = jacobian(model, qpos)
         for _ in range(VELOCITY_PASSES):
             qvel = qvel - _min_norm(G, G @ qvel)

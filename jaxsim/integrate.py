@@ -57,7 +57,7 @@ from jaxsim.configuration import integrate_positions, normalize_quaternions, pos
 from jaxsim import sensors as sensor_lib
 from jaxsim.errors import InputError
 from jaxsim.pytree import PyTreeNode
-from jaxsim.types import Health, JointType, Model, Scene, State, StepInfo
+from jaxsim.types import Health, Model, Scene, State, StepInfo
 
 DIVERGENCE_LIMIT = 1e4
 """A state component (m, rad, m/s, rad/s) larger than this in magnitude counts as diverged."""

@@ -16,7 +16,7 @@ from jaxsim.check import check_model
 from jaxsim.integrate import initial_state, rollout
 from jaxsim.load import ModelError, load_mjmodel_from_xml_string
 from jaxsim.model import from_mjmodel
-from jaxsim.types import Scene
+from jaxsim.types import Scene, State
 
 # A planar crank-rocker four-bar (Grashof: 0.15 + 0.5 < 0.45 + 0.4): ground pivots at x = 0
 # and x = 0.5, the rocker's tip pinned to the second one by a connect. All hinges turn
@@ -238,16 +238,15 @@ def test_rk4_conserves_energy_on_a_passive_fourbar():
 
 
 def test_gradients_through_closures_match_finite_differences(fourbar):
-    """Reverse-mode gradients of a four-bar Euler rollout (start projected onto the
-    closure, 30 steps) with respect to the connect's anchor on the world and the start
-    velocity, against central differences."""
+    """Reverse-mode gradients of a four-bar Euler rollout (30 steps, each projected onto
+    the closure) with respect to the connect's anchor on the world and the start velocity,
+    against central differences."""
     _, model = fourbar
+    q0 = initial_state(model, Scene(), jnp.array([0.2, 0.0, 0.0])).qpos
 
-    @jax.jit
     def loss(data, v0):
         m = model.replace(equality_data=data)
-        st = initial_state(m, Scene(), jnp.array([0.2, 0.0, 0.0]), v0)
-        st, _, _, _ = rollout(m, Scene(), st, 30, dt=2e-3)
+        st, _, _, _ = rollout(m, Scene(), State(q0, v0, jnp.zeros(())), 30, dt=2e-3)
         return jnp.sum(jnp.sin(st.qpos)) + jnp.sum(st.qvel ** 2)
 
     value_and_grad = jax.jit(jax.value_and_grad(loss, argnums=(0, 1)))  # one program
