@@ -147,11 +147,11 @@ def cmd_check(args) -> int:
         refs = list(report.by_reference)
         print(f"jaxsim check {loaded.source}: {report.states} random states, float64, "
               f"references: {', '.join(report.references)}")
-        print(f"{'quantity':<16}" + "".join(f"{r:>12}" for r in refs) + f"{'tolerance':>12}  ok")
+        print(f"{'quantity':<18}" + "".join(f"{r:>12}" for r in refs) + f"{'tolerance':>12}  ok")
         for q, worst in report.errors.items():
             row = "".join(f"{report.by_reference[r].get(q, float('nan')):>12.2e}" for r in refs)
             ok = "yes" if worst <= report.tolerance_for(q) else "NO"
-            print(f"{q:<16}{row}{report.tolerance_for(q):>12.0e}  {ok}")
+            print(f"{q:<18}{row}{report.tolerance_for(q):>12.0e}  {ok}")
         for ref, note in report.notes.items():
             print(f"note ({ref}): {note}")
         if report.inertia_repaired:
