@@ -46,7 +46,8 @@ FOURBAR = """
 # A floating torso with a leg whose knee is driven by a parallel rod (hip-mounted hinge,
 # ball at its end) pinned to the shin by a connect; two arms whose hands are welded
 # together (sites with rotated frames, torquescale 0.5); a tail whose twist tendon follows
-# its bend tendon through a quadratic, and an elbow held by a one-tendon equality.
+# its bend tendon through a quadratic (with a joint coupling on the twist's joint: a
+# coupling inside a closure), and an elbow held by a one-tendon equality.
 LEG = """
 <mujoco><option timestep="0.002"><flag contact="disable"/></option>
   <worldbody>
@@ -110,6 +111,7 @@ LEG = """
     <weld name="hands" site1="hand_a" site2="hand_b" torquescale="0.5"/>
     <tendon name="tail_coupling" tendon1="tail_twist" tendon2="tail_bend" polycoef="0 .8 .6 0 0"/>
     <tendon name="elbow_held" tendon1="elbow"/>
+    <joint name="tail_tip_follows" joint1="t3" joint2="t1" polycoef="0 .5 .2 0 0"/>
   </equality>
 </mujoco>
 """
@@ -140,6 +142,7 @@ def test_topology_lists_the_closures(leg):
     _, model = leg
     assert model.topo.equality_names == ("knee_linkage", "hands", "tail_coupling", "elbow_held")
     assert model.topo.equality_nrows == (3, 6, 1, 1)
+    assert model.topo.coupling_names == ("tail_tip_follows",)
 
 
 @pytest.mark.parametrize("name", ["fourbar", "leg"])
