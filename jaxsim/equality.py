@@ -52,10 +52,13 @@ from jaxsim.configuration import integrate_positions, position_rate
 from jaxsim.types import CouplingRows, EqualityType, Model
 
 PROJECTION_ITERATIONS = 2
-"""Gauss–Newton iterations of :func:`project` per step. Over a 1 s Euler rollout of
-tests/test_closed_chains.py's leg (connect, weld, two tendon equalities; unit start
-velocities) the largest residual after a step is 1.6e-6 (2 ms steps; 8.7e-6 at 5 ms); one
-iteration leaves 4.4e-13 (1.3e-11), two 8.9e-16 (3.6e-15): rounding."""
+"""Gauss–Newton iterations of :func:`project` per step, from
+``experiments/closed_chain_projection.py`` (1 s Euler rollouts from unit random
+velocities of tests/test_closed_chains.py's leg and four-bar; largest residual of a step
+before projection -> after 1 -> after 2 iterations): leg 2.1e-6 -> 7.9e-13 -> 4.4e-16
+(2 ms steps), 1.0e-5 -> 1.7e-11 -> 6.7e-16 (5 ms); four-bar 8.0e-5 -> 6.5e-9 -> 3.1e-16
+(2 ms), 5.2e-4 -> 2.7e-7 -> 3.8e-14 (5 ms; a third iteration reaches 1.4e-16). Two reach
+rounding, or 4e-14 at the four-bar's largest steps."""
 
 VELOCITY_PASSES = 2
 """Passes of the velocity projection: one leaves ``G q̇`` at the regularisation's
@@ -65,7 +68,8 @@ START_ITERATIONS = 8
 """Gauss–Newton iterations for a start (:func:`jaxsim.integrate.initial_state`,
 :func:`jaxsim.sim.perturbed_states`), which may lie far from the constraint: on
 tests/test_closed_chains.py's models, from coordinates perturbed by N(0, 0.1²) (residuals
-up to 0.17) rounding is reached after 5 iterations, from N(0, 0.3²) (0.47) after 6."""
+up to 0.15) rounding is reached after 5 iterations, from N(0, 0.3²) (0.47) after 6
+(``experiments/closed_chain_projection.py``)."""
 
 
 def rank_tolerance(dtype) -> float:
