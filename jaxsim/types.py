@@ -71,6 +71,18 @@ class ActuatorDynamics(enum.IntEnum):
     FILTEREXACT = 3
 
 
+class EqualityType(enum.IntEnum):
+    """Loop-closing equality types; values match ``mujoco.mjtEq``."""
+
+    CONNECT = 0
+    WELD = 1
+    TENDON = 3
+
+    @property
+    def nrows(self) -> int:
+        return {0: 3, 1: 6, 3: 1}[int(self)]
+
+
 @dataclasses.dataclass(frozen=True)
 class Level:
     """Nodes ``start:end`` share a depth in the node tree."""
@@ -122,6 +134,13 @@ class Topology:
     # what each actuator is as the file declares it: "motor", "position", "velocity",
     # "intvelocity" or "general" (:func:`jaxsim.model.actuator_kind`); names kp/kv params
     actuator_kind: tuple[str, ...] = ()
+    # loop-closing equalities (:mod:`jaxsim.equality`), in the model file's order
+    equality_names: tuple[str, ...] = ()
+    equality_type: tuple[int, ...] = ()  # EqualityType: CONNECT, WELD or TENDON
+    equality_obj1: tuple[int, ...] = ()  # body (a site's body) or tendon
+    equality_obj2: tuple[int, ...] = ()  # body (0: the world) or tendon (-1: none)
+    equality_site1: tuple[int, ...] = ()  # site on obj1 (-1: the equality names bodies)
+    equality_site2: tuple[int, ...] = ()  # site on obj2 (-1: the equality names bodies)
 
     @property
     def nnode(self) -> int:
@@ -160,6 +179,16 @@ class Topology:
     @property
     def ntendon(self) -> int:
         return len(self.tendon_joint)
+
+    @property
+    def nequality(self) -> int:
+        """Number of loop-closing equalities (connect, weld, tendon)."""
+        return len(self.equality_type)
+
+    @property
+    def equality_nrows(self) -> tuple[int, ...]:
+        """Constraint rows of each loop-closing equality: 3 (connect), 6 (weld), 1 (tendon)."""
+        return tuple(EqualityType(t).nrows for t in self.equality_type)
 
     def actuator_drives_tendon(self, a: int) -> bool:
         """Whether actuator ``a`` acts through a tendon (else it drives ``actuator_joint[a]``)."""
@@ -305,6 +334,9 @@ class Model(PyTreeNode):
     ``L = Σ coef q``, "m"); ``tendon_stiffness`` (N/m) pulls outside the dead band
     ``tendon_lengthspring`` (ntendon, 2) m, ``tendon_damping`` (N s/m) damps ``L̇``
     everywhere; ``tendon_range`` (ntendon, 2) m bounds the length of a limited tendon.
+    ``equality_data`` (nequality, 11) holds each loop-closing equality's numbers as
+    MuJoCo's ``eq_data`` (anchors m, relative pose, torque scale; a tendon equality's
+    polynomial; :mod:`jaxsim.equality`).
     """
 
     topo: Topology = static_field()
@@ -341,6 +373,7 @@ class Model(PyTreeNode):
     actuator_forcerange: jax.Array  # (nu, 2) N m or N, ±inf unlimited
     actuator_actrange: jax.Array  # (nu, 2) units of act, ±inf unlimited (stateless: unused)
     jnt_actfrcrange: jax.Array  # (njnt, 2) N m or N, bound of the joint's actuator force
+    equality_data: jax.Array  # (nequality, 11) MuJoCo's eq_data (jaxsim.equality)
 
     def astype(self, dtype) -> Model:
         """A copy with every floating leaf cast to ``dtype`` (float32 or float64)."""
@@ -721,17 +754,22 @@ class StepInfo(PyTreeNode):
 
 
 class CouplingRows(PyTreeNode):
-    """The joint couplings at one state, as rows of ``G q̈ = b`` (:mod:`jaxsim.coupling`).
+    """Equality constraints at one state, as rows of ``G q̈ = b``: the joint couplings
+    (:mod:`jaxsim.coupling`), then the loop-closing equalities (:mod:`jaxsim.equality`).
 
     Attributes:
-      jacobian: (ncoupling, nv) ``G = ∂r/∂q`` of the coupling residuals ``r`` (1 at the
-        follower's dof, ``−p'`` at the leader's).
-      bias: (ncoupling,) ``b = p'' q̇_l²`` (rad/s² or m/s²): what ``G q̈`` must equal for
-        the residual to stay zero.
+      jacobian: (nrows, nv) ``G = ∂r/∂q`` of the residuals ``r`` in velocity coordinates
+        (a coupling: 1 at the follower's dof, ``−p'`` at the leader's).
+      bias: (nrows,) ``b = −Ġ q̇`` (a coupling: ``p'' q̇_l²``; rad/s², m/s²): what
+        ``G q̈`` must equal for the residuals to keep ``r̈ = 0``.
+      redundant: (static) the rows may be linearly dependent (a loop closure's, e.g. a
+        planar linkage's out-of-plane rows): the solve takes the pseudo-inverse of
+        ``G Y`` (:func:`jaxsim.equality.row_solver`). Joint couplings alone are independent.
     """
 
     jacobian: jax.Array
     bias: jax.Array
+    redundant: bool = static_field(default=False)
 
 
 class Health(PyTreeNode):
