@@ -3,7 +3,9 @@ with the defaults stay plausible?
 
 Every MJCF under the given folders (default: the models MJX ships for its own tests, in
 the installed ``mujoco.mjx`` package): loaded as ``jaxsim check`` loads it, checked against
-MuJoCo C and Pinocchio (and MJX with ``--mjx``) at ``--states`` random states, and, for a
+MuJoCo C and Pinocchio (and MJX with ``--mjx``) at ``--states`` random states (with
+actuators also their forces under random controls and activations, with couplings and
+loop closures also their rows and the constrained accelerations), and, for a
 floating-base model with a ground plane, simulated passively for 1 s with the command
 line's defaults (``jaxsim simulate MODEL --duration 1``: implicit integrator, the model's
 own step, its keyframe or reference pose, lifted out of the ground where it starts in
@@ -135,7 +137,8 @@ def main(argv=None) -> int:
                 continue
             model = from_mjmodel(loaded.mjmodel, loaded.source)
             row.update(nv=int(loaded.mjmodel.nv), couplings=model.topo.ncoupling,
-                       repaired=list(loaded.repaired))
+                       closures=model.topo.nequality, actuators=int(loaded.mjmodel.nu),
+                       activations=int(loaded.mjmodel.na), repaired=list(loaded.repaired))
             if loaded.mjmodel.nv == 0:
                 row["status"] = "no joints"
             else:
@@ -152,6 +155,10 @@ def main(argv=None) -> int:
                "mujoco_refuses": sum(r["status"] == "mujoco refuses" for r in rows),
                "loaded": sum(r["status"] not in ("refused", "mujoco refuses") for r in rows),
                "pass": sum(r["status"] == "pass" for r in rows),
+               "pass_with_actuation": sum(r["status"] == "pass" and "actuator_force" in
+                                          r["errors"] for r in rows),
+               "pass_with_closures": sum(r["status"] == "pass" and r.get("closures", 0) > 0
+                                         for r in rows),
                "fail": sum(r["status"] == "fail" for r in rows),
                "refused": sum(r["status"] == "refused" for r in rows),
                "drops": len(drops),

@@ -21,11 +21,14 @@ def reports(loaded_models):
 
 
 @pytest.mark.parametrize("name", MODELS)
-def test_quantities_match_every_reference(reports, name):
+def test_quantities_match_every_reference(reports, loaded_models, name):
     report = reports[name]
     assert set(report.by_reference) == {"mujoco", "mjx", "pinocchio"}
+    actuated = set(check.ACTUATION_QUANTITIES) if loaded_models[name].mjmodel.nu else set()
     for ref, errors in report.by_reference.items():
-        assert set(errors) == set(check.QUANTITIES)
+        # MuJoCo C and MJX also compare the actuator forces (Pinocchio has no actuators)
+        want = set(check.QUANTITIES) | (actuated if ref != "pinocchio" else set())
+        assert set(errors) == want, ref
         for quantity, err in errors.items():
             assert err <= 1e-9, f"{name}: {quantity} vs {ref}: {err:.2e}"
     assert report.passed
