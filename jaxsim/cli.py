@@ -754,12 +754,13 @@ def main(argv=None) -> int:
     from jaxsim import compile_cache, xla_flags
 
     xla_flags.apply()
-    compile_cache.enable()
     from jaxsim.tune import TuneDiverged
 
     try:
         args = build_parser().parse_args(_negative_values(
             sys.argv[1:] if argv is None else list(argv)))
+        if args.func is not cmd_bench:  # benchmarks time the compilation itself
+            compile_cache.enable()
         return args.func(args)
     except (InputError, TuneDiverged) as e:
         msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__

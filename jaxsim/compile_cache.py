@@ -9,8 +9,9 @@ and never reads a stale program.
 Where: ``JAX_COMPILATION_CACHE_DIR`` when the user sets it (JAX reads it itself), else
 ``$XDG_CACHE_HOME/jaxsim/xla`` (``~/.cache/jaxsim/xla``). Off with ``JAXSIM_COMPILE_CACHE=0``.
 Only programs that took at least :data:`MIN_COMPILE_S` to compile are stored; the folder is
-not pruned (deleting it is always safe: programs are then compiled again). Library users
-call :func:`enable` themselves (importing jaxsim changes no JAX setting).
+not pruned (deleting it is always safe: programs are then compiled again). ``jaxsim bench``
+leaves the cache off (its tables time the compilation). Library users call :func:`enable`
+themselves (importing jaxsim changes no JAX setting).
 """
 
 from __future__ import annotations

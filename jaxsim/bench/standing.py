@@ -44,6 +44,10 @@ the built-in humanoid (45 kg, only its 8 sole points collide) tips over within 1
 the default gains; other models get the defaults."""
 OURS_CONFIGS = (("implicit", 5.0e-3), ("euler", 1.0e-3))
 """(integrator, step s) of our rows."""
+OURS_ONLY = ("humanoid", "humanoid-all")
+"""Models without an MJX row: the built-in humanoid's geoms collide with each other and
+with the floor in MJX (a self-collision workload, at its file's 1 ms step), not the same
+work as our points against the floor."""
 MODELS = ("mjx-humanoid", "humanoid", "humanoid-all")
 """The standing table's models: ``humanoid-all`` is the built-in humanoid with every
 contact point its model gives (:func:`jaxsim.bench.workloads.ours_source`), beside its 8
@@ -239,7 +243,7 @@ def table_standing(batches=None, *, seconds: float = 1.0, long_seconds: float = 
                 rows.append(result_row("jaxsim", name, integrator, dt, batch, secs, timing,
                                  qpos0, compiled(*args)))
                 print(_line(rows[-1]), flush=True)
-            if mjx and (name == "mjx-humanoid" or points == "all"):
+            if mjx and name not in OURS_ONLY and (name == "mjx-humanoid" or points == "all"):
                 dt = float(mjm.opt.timestep)
                 try:
                     mx = mjx_lib.put_model(mjm)
