@@ -12,8 +12,9 @@ own step, its keyframe or reference pose, lifted out of the ground where it star
 it). A drop is *plausible* when no contact point (every collision geom has some) goes more
 than 5 cm into the ground (the run file's ``max_penetration``), the base stays
 between the floor (less 5 cm) and its start height (plus 5 cm, plus the lift ``E_s / (M g)``
-that the start's stored spring energy ``E_s`` allows) and the mechanical energy
-never exceeds what the start holds by more than 2 % of ``M g · 1 m``: kinetic +
+that the start's stored spring energy ``E_s`` allows) and, for a model without servos, the
+mechanical energy never exceeds what the start holds by more than 2 % of ``M g · 1 m``
+(a position servo at ctrl 0 is a spring towards its target, not a passive part): kinetic +
 gravitational + the springs the simulation stores energy in (joint, tendon and limit
 springs, :func:`jaxsim.sim.spring_energy`), with the contact springs' ``½ K d²`` of a start
 that penetrates the ground added to the start. A run the simulator marked diverged is
@@ -88,14 +89,18 @@ def _drop(path: Path, loaded, model) -> dict | None:
     e0 = float(dynamics.kinetic_energy(model, kin, start.qvel)
                + dynamics.potential_energy(model, kin)) + stored
     scale = float(model.body_mass.sum() * np.linalg.norm(model.gravity))
+    # servos (affine-bias actuators) push at ctrl 0 like springs towards their targets:
+    # they are no passive system, and their stored energy is not in ``energy``
+    servos = any(model.topo.actuator_biased)
+    energy_ok = servos or float(np.max(energy)) <= e0 + ENERGY_MARGIN * scale
     plausible = (deepest <= PLAUSIBLE_MARGIN and float(np.min(z)) >= floor - PLAUSIBLE_MARGIN
-                 and float(np.max(z)) <= z0 + PLAUSIBLE_MARGIN + stored / scale
-                 and float(np.max(energy)) <= e0 + ENERGY_MARGIN * scale)
+                 and float(np.max(z)) <= z0 + PLAUSIBLE_MARGIN + stored / scale and energy_ok)
     verdict = "flagged" if diverged else ("plausible" if plausible else "implausible")
     return {"verdict": verdict, "diverged_reason": reason, "floor": floor,
             "base_start": z0, "base_min": float(np.min(z)), "base_max": float(np.max(z)),
             "base_end": float(z[-1]), "start_depth": float(np.max(depth)),
             "max_penetration": deepest,
+            "energy_check": "skipped: servos act at ctrl 0" if servos else "passive",
             "contact_points": 0 if scene.points is None else scene.points.num,
             "contact_energy_start": contact0, "energy_start": e0,
             "energy_max": float(np.max(energy)),
