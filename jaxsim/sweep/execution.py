@@ -16,7 +16,7 @@ import numpy as np
 
 from jaxsim.sweep import outputs
 from jaxsim.sweep.definition import (CHUNK_DIR, CHUNKING_FILE, DEFINITION_FILE, METRICS,
-                                     SweepInputError, sweep_points)
+                                     SweepInputError, available_host_bytes, sweep_points)
 from jaxsim.sweep.scenarios import Program, build_program, program_values, rollout_noise
 
 
@@ -47,13 +47,12 @@ def chunk_size(program: Program, n_rollouts: int, n_devices: int, backend: str,
 
 
 def _memory_bytes(device) -> int:
+    """The device's memory limit (bytes), or the host's available memory for a device
+    that does not say (the CPU)."""
     stats = device.memory_stats() if hasattr(device, "memory_stats") else None
     if stats and stats.get("bytes_limit"):
         return int(stats["bytes_limit"])
-    try:
-        return int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
-    except (ValueError, OSError, AttributeError):
-        return 4 << 30
+    return available_host_bytes()
 
 
 def chunks_of(n: int, size: int) -> list[tuple[int, int]]:
