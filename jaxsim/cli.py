@@ -236,9 +236,11 @@ def cmd_simulate(args) -> int:
         bound = sim.warn_if_unstable(model, scene, state.qpos, dt, args.integrator)
     for w in caught:
         print(f"jaxsim: warning: {w.message}", file=sys.stderr)
+    save_every = max(1, round(args.save_dt / dt)) if args.save_dt else 1
+    sim.check_run_fits(model, scene, args.batch, max(1, round(args.duration / dt)) // save_every,
+                       8 if args.x64 else 4)
     if args.batch > 1 or args.noise > 0:
         state = sim.perturbed_states(model, state, args.batch, args.noise, args.seed)
-    save_every = max(1, round(args.save_dt / dt)) if args.save_dt else 1
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         logs, health, _, timing = sim.simulate(

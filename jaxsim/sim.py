@@ -708,6 +708,35 @@ def blowup_check(model: Model, logs: dict, health: Health, steps_per_save: int,
             np.asarray(reasons, dtype=str))
 
 
+def available_host_bytes() -> int:
+    """Physical memory available now (bytes; 4 GiB when the system does not say)."""
+    import os
+
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return 4 << 30
+
+
+def check_run_fits(model: Model, scene: Scene, batch: int, n_saved: int, itemsize: int) -> None:
+    """Refuse (``InputError``, naming the estimate and the limit) a run whose logs cannot fit
+    in half the host memory available: ``batch`` rollouts × ``n_saved`` saved samples of
+    :func:`standard_log`'s signals (qpos, qvel, act, CoM, momentum, energy, time, the
+    deepest penetration, and each contact point's force and position), ``itemsize`` bytes
+    a number, held three times over (the device's logs, their host copy, the run file's
+    arrays)."""
+    topo = model.topo
+    points = 0 if scene.points is None else scene.points.num
+    per_sample = topo.nq + topo.nv + topo.na + 3 + 6 + 3 + 6 * points
+    need = 3 * int(batch) * int(n_saved) * per_sample * int(itemsize)
+    have = available_host_bytes()
+    if need > have // 2:
+        raise InputError(f"a run of {batch} rollout(s) x {n_saved} saved steps needs ~"
+                         f"{need / 1e9:.3g} GB of host memory for its logs; half of the "
+                         f"{have / 1e9:.3g} GB available here is the limit: use a smaller "
+                         f"--batch, a shorter --duration or a larger --save-dt")
+
+
 def freeze_after_divergence(logs: dict, health: Health, reasons, steps_per_save: int,
                             batched: bool) -> dict:
     """``logs`` with every rollout flagged after the run stopped where it was flagged: each

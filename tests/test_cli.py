@@ -157,6 +157,8 @@ def test_simulate_warns_when_dt_exceeds_the_stable_bound(capsys, tmp_path):
     (["view", "{tmp}/good.npz", "--port", "99999"], "port number 1-65535"),
     (["view", "{tmp}/bad_schema.npz", "--export", "{tmp}/x.viser"], "'schema' must be"),
     (["info", "humanoid", "--floor", "nan"], "--floor: expected a finite number"),
+    (["simulate", "humanoid", "--duration", "1", "--batch", "1000000000000", "--out",
+      "{tmp}/o.npz"], "GB of host memory for its logs"),
     (["frobnicate"], "invalid choice"),
 ])
 def test_bad_input_is_one_line_exit_2_nothing_written(capsys, tmp_path, argv, needle):

@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import os
 from pathlib import Path
 
 import numpy as np
 from jaxsim.errors import InputError
+from jaxsim.sim import available_host_bytes
 
 SCENARIOS = ("drop", "walk", "push")
 SHOVE_DURATION = 0.1
@@ -238,14 +238,6 @@ def host_bytes_estimate(n_rollouts: int, n_params: int, n_metrics: int) -> int:
     ``results.csv`` (~24 characters a cell, built as text), for ``n_rollouts`` N."""
     cells = n_params + n_metrics + 1
     return int(n_rollouts) * (8 * (2 * n_params + n_metrics + 1) + 24 * cells)
-
-
-def available_host_bytes() -> int:
-    """Physical memory available now (bytes; 4 GiB when the system does not say)."""
-    try:
-        return int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
-    except (ValueError, OSError, AttributeError):
-        return 4 << 30
 
 
 def sweep_points(defn: dict) -> tuple[tuple[str, ...], np.ndarray]:
