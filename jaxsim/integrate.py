@@ -489,7 +489,10 @@ def rollout(model: Model, scene: Scene, state: State, n_control: int, *, dt,
         return (st, cs, hl, k, info, buf, rng), None
 
     def block(carry, _):
-        carry, _ = jax.lax.scan(control_period, carry, None, length=save_every)
+        if save_every == 1:  # no length-1 scan: each nested scan adds to tracing and AD
+            carry, _ = control_period(carry, None)
+        else:
+            carry, _ = jax.lax.scan(control_period, carry, None, length=save_every)
         st, info = carry[0], carry[4]
         return carry, log(model, scene, st, info)
 

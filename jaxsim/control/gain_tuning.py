@@ -55,7 +55,7 @@ from jaxsim.control.robot_scene import (WalkSetup, add_blocks, make_setup, measu
 from jaxsim.control.run import initial_controller_state, walk_gains
 from jaxsim.pytree import PyTreeNode
 from jaxsim.tune import TuneInputError
-from jaxsim.types import Shove
+from jaxsim.types import Health, Shove
 
 DEFAULT_GAINS = ("com_kp", "com_kd", "dcm_k", "zmp_k", "swing_kp", "swing_kd", "torso_kp",
                  "torso_kd", "joint_kp", "joint_kd", "w_com", "w_torso")
@@ -239,9 +239,14 @@ def tuning_log(rmap: wbc.RobotMap):
     return log
 
 
-def rollout_terms(task: Task, gains: wbc.WBCGains, cond: Conditions, plan, state, cstate):
+def rollout_terms(task: Task, gains: wbc.WBCGains, cond: Conditions, plan, state, cstate,
+                  health=None):
     """Per-period signals of one condition's horizon (dict of (n_control, ...) arrays) and
-    its health, with the gradient stopped between truncation windows."""
+    its health, with the gradient stopped between truncation windows. ``health``: the
+    start's record (default healthy; :func:`batch_terms` passes a batched one, so that
+    the rollout's scans see their health carry batched from the start under ``vmap``)."""
+    from jaxsim.integrate import healthy
+
     setup = task.setup
     model, scene = physics_of(setup, cond, task.spread)
     log = tuning_log(setup.rmap)
@@ -254,10 +259,12 @@ def rollout_terms(task: Task, gains: wbc.WBCGains, cond: Conditions, plan, state
                                                     log=log, health=hl)
         return (st, cs, hl), logs
 
-    from jaxsim.integrate import healthy
-
-    (st, cs, hl), logs = jax.lax.scan(window, (state, cstate, healthy()), None, length=n_win)
-    logs = jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]), logs)
+    carry = (state, cstate, healthy() if health is None else health)
+    if n_win == 1:  # one window: no scan around it (each nested scan adds to tracing)
+        (st, cs, hl), logs = window(carry, None)
+    else:
+        (st, cs, hl), logs = jax.lax.scan(window, carry, None, length=n_win)
+        logs = jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]), logs)
     rmap = setup.rmap
     zref, cref = jax.vmap(lambda t: (reference.sample(plan.ref, t).zmp,
                                      command(rmap, plan, t).com))(logs["time"])
@@ -287,13 +294,17 @@ def fell(logs: dict, health) -> jax.Array:
 def batch_terms(task: Task, gains: wbc.WBCGains, prepared: Prepared, keep_logs: bool = False):
     """Loss terms (dict of (B,)) and fall flags (B,) of every condition of ``prepared``;
     with ``keep_logs`` also the per-period signals (dict of (B, n_control, ...))."""
-    def one(cond, plan, st, cs):
-        logs, hl = rollout_terms(task, gains, cond, plan, st, cs)
+    def one(cond, plan, st, cs, hl):
+        logs, hl = rollout_terms(task, gains, cond, plan, st, cs, hl)
         out = (condition_losses(logs), fell(logs, hl))
         return out + ((logs, hl) if keep_logs else ())
 
+    B = prepared.conditions.stiffness_scale.shape[0]
+    # the start's health as a batched input: an unbatched one would make every scan of the
+    # rollout trace its body twice under vmap (batched-carry fixed point)
+    start = Health(jnp.zeros((B,), bool), jnp.full((B,), -1, jnp.int32))
     return jax.vmap(one)(prepared.conditions, prepared.plans, prepared.states,
-                         prepared.controller_states)
+                         prepared.controller_states, start)
 
 
 evaluate = jax.jit(batch_terms, static_argnums=(0, 3))
