@@ -71,15 +71,18 @@ def _window_length(text: str) -> float:
 
 
 def _load(source: str, args=None):
-    """The model ``source`` with the loading options of ``args`` (:func:`_model_options`)."""
-    from jaxsim.load import load_mjmodel
+    """The model ``source`` with the loading options of ``args`` (:func:`_model_options`,
+    :func:`jaxsim.settings.load`)."""
+    from jaxsim import settings
 
-    return load_mjmodel(source, fixed_base=getattr(args, "fixed_base", False),
-                        package_dirs=getattr(args, "package_path", None) or (),
-                        repair_inertia=not getattr(args, "no_inertia_repair", False),
-                        floor=getattr(args, "floor", None),
-                        require_contact=getattr(args, "require_contact", False),
-                        mesh_points=getattr(args, "mesh_points", None))
+    return settings.load(_settings(args), source)
+
+
+def _settings(args):
+    """The :class:`jaxsim.settings.RunSettings` of the parsed command line ``args``."""
+    from jaxsim import settings
+
+    return settings.from_args(args if args is not None else argparse.Namespace())
 
 
 def _model_options(s, *, fixed_base: bool = True, floor: bool = False) -> None:
@@ -102,6 +105,43 @@ def _model_options(s, *, fixed_base: bool = True, floor: bool = False) -> None:
         s.add_argument("--floor", type=_finite_float, nargs="?", const=0.0, default=None,
                        metavar="HEIGHT", help="add a ground plane at this height (m; 0); "
                        "simulate starts a floating model standing on it")
+
+
+def _settings_options(s, *, physics: bool, start_pose: bool, fixed_base: bool) -> None:
+    """The flags of :class:`jaxsim.settings.RunSettings` (one set, shared by every command
+    that simulates): the parameter file and contact values always; with ``physics`` the
+    integrator, step, saved-frame interval, precision and gravity; with ``start_pose`` the
+    floor and the start-pose options; with ``fixed_base`` the base weld; and the model's
+    loading options (:func:`_model_options`)."""
+    from jaxsim import settings
+
+    s.add_argument("--params", metavar="FILE", help="parameter file (JSON) from jaxsim tune")
+    s.add_argument("--stiffness", type=_nonneg_float, help="contact K (N/m per point)")
+    s.add_argument("--damping", type=_nonneg_float, help="contact D (N s/m per point)")
+    s.add_argument("--mu-static", type=_nonneg_float, help="static friction coefficient")
+    s.add_argument("--mu-dynamic", type=_nonneg_float, help="dynamic friction coefficient")
+    if physics:
+        s.add_argument("--integrator", choices=INTEGRATOR_CHOICES, default=None,
+                       help=f"{settings.DEFAULT_INTEGRATOR} (default: stable at a model's own "
+                            "step with stiff contact), euler, rk4 or rk4-mjx")
+        s.add_argument("--dt", type=_positive_float, default=None,
+                       help="physics step (s; default: the model's timestep)")
+        s.add_argument("--save-dt", type=_positive_float, default=None,
+                       help="time between saved frames (s; default every step)")
+        s.add_argument("--x64", action="store_true", help="run in float64")
+        s.add_argument("--no-gravity", action="store_true")
+    if start_pose:
+        s.add_argument("--clamp-initial-pose", action="store_true",
+                       help="move joints that start outside their range onto it")
+        s.add_argument("--keep-initial-pose", action="store_true",
+                       help="start a floating base whose contact points are in the ground "
+                            "where it is (default: lifted onto the ground, with a warning)")
+    _model_options(s, fixed_base=fixed_base, floor=start_pose)
+
+
+INTEGRATOR_CHOICES = ("euler", "implicit", "rk4", "rk4-mjx")
+"""The ``--integrator`` choices (:data:`jaxsim.integrate.INTEGRATORS`, listed here so that
+building the parser imports no JAX)."""
 
 
 def cmd_info(args) -> int:
@@ -186,17 +226,6 @@ def cmd_check(args) -> int:
     return 0 if report.passed else 1
 
 
-def _contact_overrides(args, params: dict) -> dict:
-    """Contact law values: the parameter file's, then the command line's."""
-    out = dict(params.get("contact", {}))
-    for flag, name in (("stiffness", "stiffness"), ("damping", "damping"),
-                       ("mu_static", "mu_static"), ("mu_dynamic", "mu_dynamic")):
-        value = getattr(args, flag, None)
-        if value is not None:
-            out[name] = value
-    return out
-
-
 def cmd_simulate(args) -> int:
     import warnings
 
@@ -204,39 +233,17 @@ def cmd_simulate(args) -> int:
 
     if args.x64:
         jax.config.update("jax_enable_x64", True)
-    import jax.numpy as jnp
     import numpy as np
 
-    from jaxsim import runfile, sim
-    from jaxsim.model import from_mjmodel
+    from jaxsim import runfile, settings, sim
 
     out = _check_out_file(args.out, ".npz")
-    params = sim.load_params_file(args.params) if args.params else {}
-    loaded = _load(args.model, args)
-    model = from_mjmodel(loaded.mjmodel, loaded.source)
-    model = model.astype(jnp.float64 if args.x64 else jnp.float32)
-    if args.no_gravity:
-        model = model.replace(gravity=jnp.zeros_like(model.gravity))
-    scene = sim.build_scene(loaded, model, _contact_overrides(args, params),
-                            params.get("actuator"))
-    if params.get("model"):
-        sim.parameter_names_valid(model, scene, params["model"])
-        model, scene = sim.apply_params(model, scene, params["model"])
-    dt = args.dt if args.dt is not None else float(model.timestep)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        state = sim.start_state(loaded, model, scene, clamp_to_range=args.clamp_initial_pose,
-                                keep_pose=args.keep_initial_pose or args.floor is not None)
-        if args.floor is not None:
-            state = sim.place_on_floor(model, scene, state, args.floor)
-        if not np.all(np.isfinite(np.asarray(state.qpos))) or not np.all(
-                np.isfinite(np.asarray(state.qvel))):
-            raise InputError(f"{loaded.source}: the initial state (keyframe 0) is not finite")
-        sim.warn_if_penetrating(loaded.source, model, scene, state)
-        bound = sim.warn_if_unstable(model, scene, state.qpos, dt, args.integrator)
-    for w in caught:
-        print(f"jaxsim: warning: {w.message}", file=sys.stderr)
-    save_every = max(1, round(args.save_dt / dt)) if args.save_dt else 1
+    run = _settings(args)
+    loaded = settings.load(run, args.model)
+    model, scene = settings.model_and_scene(run, loaded)
+    dt = run.timestep(loaded)
+    state, bound = settings.checked_start(run, loaded, model, scene, dt)
+    save_every = run.steps_per_save(dt)
     sim.check_run_fits(model, scene, args.batch, max(1, round(args.duration / dt)) // save_every,
                        8 if args.x64 else 4)
     if args.batch > 1 or args.noise > 0:
@@ -244,18 +251,23 @@ def cmd_simulate(args) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         logs, health, _, timing = sim.simulate(
-            model, scene, state, args.duration, dt, integrator=args.integrator,
+            model, scene, state, args.duration, dt, integrator=run.integrator,
             save_every=save_every, batched=args.batch > 1 or args.noise > 0,
             progress=not args.quiet)
-    for w in caught:
-        print(f"jaxsim: warning: {w.message}", file=sys.stderr)
-    runfile.write_run(out, sim.run_arrays(loaded, logs, health))
+    settings.warnings_to_stderr(caught)
+    arrays = sim.run_arrays(loaded, logs, health)
+    arrays["time"] = np.broadcast_to(settings.exact_time(
+        float(np.asarray(state.time).reshape(-1)[0]), arrays["time"].shape[-1], dt,
+        save_every), arrays["time"].shape)
+    arrays[settings.RECORD_KEY] = settings.record_json(settings.record_of(
+        run, "simulate", loaded, model, dt))
+    runfile.write_run(out, arrays)
     diverged = np.atleast_1d(np.asarray(health.diverged))
     steps = round(args.duration / dt) * max(1, args.batch)
     print(json.dumps({"out": str(out), "rollouts": int(diverged.size),
                       "diverged": int(diverged.sum()), "dt": dt,
                       "stable_dt_bound": bound if np.isfinite(bound) else None,
-                      "integrator": args.integrator, "steps_per_s":
+                      "integrator": run.integrator, "steps_per_s":
                       steps / timing["run_s"] if timing["run_s"] else None,
                       "wall_time_s": timing["run_s"], "compile_s": timing["compile_s"]}))
     print(f"view it: jaxsim view {out}")
@@ -327,9 +339,8 @@ def _scenario_outputs(out_dir, arrays: dict, summary: dict, plot) -> None:
 
 
 def _scenario_params(args) -> dict:
-    from jaxsim import sim
-
-    return sim.load_params_file(args.params) if args.params else {}
+    """The parameter-file sections of a scenario command, the contact flags merged in."""
+    return _settings(args).params
 
 
 def cmd_walk(args) -> int:
@@ -523,33 +534,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("model", help="MJCF .xml, URDF .urdf, or 'humanoid'")
     s.add_argument("--duration", type=_positive_float, required=True, metavar="T",
                    help="simulated time (s)")
-    s.add_argument("--dt", type=_positive_float, default=None,
-                   help="physics step (s; default: the model's timestep)")
-    s.add_argument("--integrator", choices=("euler", "implicit", "rk4", "rk4-mjx"),
-                   default="implicit",
-                   help="implicit (default: stable at a model's own step with stiff "
-                        "contact), euler, rk4 or rk4-mjx")
     s.add_argument("--batch", type=_positive_int, default=1, help="rollouts (1)")
     s.add_argument("--noise", type=_nonneg_float, default=0.0, metavar="SIGMA",
                    help="Gaussian initial-state noise (rad, m, rad/s, m/s)")
     s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--stiffness", type=_nonneg_float, help="contact K (N/m per point)")
-    s.add_argument("--damping", type=_nonneg_float, help="contact D (N s/m per point)")
-    s.add_argument("--mu-static", type=_nonneg_float, help="static friction coefficient")
-    s.add_argument("--mu-dynamic", type=_nonneg_float, help="dynamic friction coefficient")
-    s.add_argument("--params", metavar="FILE", help="parameter file (JSON) from jaxsim tune")
-    s.add_argument("--no-gravity", action="store_true")
-    s.add_argument("--x64", action="store_true", help="run in float64")
-    s.add_argument("--save-dt", type=_positive_float, default=None,
-                   help="time between saved frames (s; default every step)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
-    s.add_argument("--clamp-initial-pose", action="store_true",
-                   help="move joints that start outside their range onto it")
-    s.add_argument("--keep-initial-pose", action="store_true",
-                   help="start a floating base whose contact points are in the ground where "
-                        "it is (default: lifted onto the ground, with a warning)")
     s.add_argument("--out", required=True, metavar="RUN.npz")
-    _model_options(s, floor=True)
+    _settings_options(s, physics=True, start_pose=True, fixed_base=True)
     s.set_defaults(func=cmd_simulate)
 
     s = sub.add_parser("walk", help="whole-body walking (paper scenarios a and b)")
@@ -559,18 +550,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--wave-hand", action="store_true", help="wave the right hand (a)")
     s.add_argument("--no-arm-compensation", action="store_true",
                    help="keep the arms still instead of cancelling the legs' yaw moment")
-    s.add_argument("--params", metavar="FILE", help="parameter file (JSON)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.add_argument("--out", default="runs/walk", metavar="DIR")
-    _model_options(s, fixed_base=False)
+    _settings_options(s, physics=False, start_pose=False, fixed_base=False)
     s.set_defaults(func=cmd_walk)
 
     s = sub.add_parser("push", help="walk to a free box and push it (paper scenario c)")
     s.add_argument("--model", default="humanoid", help="humanoid model (default: built-in)")
-    s.add_argument("--params", metavar="FILE", help="parameter file (JSON)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.add_argument("--out", default="runs/push", metavar="DIR")
-    _model_options(s, fixed_base=False)
+    _settings_options(s, physics=False, start_pose=False, fixed_base=False)
     s.set_defaults(func=cmd_push)
 
     s = sub.add_parser("tune", help="identify contact/model parameters, tune walking gains")
@@ -641,10 +630,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--lr", type=_positive_float, default=0.1,
                    help="Adam step (log-gains; 0.1)")
     t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--params", metavar="FILE", help="parameter file (JSON)")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.add_argument("--out", required=True, metavar="DIR")
-    _model_options(t, fixed_base=False)
+    _settings_options(t, physics=False, start_pose=False, fixed_base=False)
     t.set_defaults(func=cmd_tune_gains)
 
     s = sub.add_parser("sweep", help="batched parameter sweeps of drop, walk and push "

@@ -7,8 +7,12 @@ key                   shape               meaning
 ====================  ==================  ==============================================
 ``schema``            ()                  integer format version (:data:`SCHEMA`)
 ``model_xml``         ()                  MJCF text of the model that ran (self-contained)
-``time``              (T,)                s
+``settings``          ()                  optional: how the run was made, JSON
+                                          (:func:`jaxsim.settings.record`)
+``time``              (T,)                s, float64, exact: start + step index × dt
 ``qpos``/``qvel``     (T, nq)/(T, nv)     MuJoCo layout
+``ctrl``              (T, nu)             optional: actuator commands held from each sample
+                                          to the next
 ``act``               (T, na)             optional: actuator activations (MuJoCo ``act``)
 ``com``               (T, 3)              whole-body CoM, m, world
 ``momentum``          (T, 6)              linear (kg m/s) then angular about the origin
@@ -28,6 +32,7 @@ leaves nothing half-written.
 
 from __future__ import annotations
 
+import json
 import os
 import tempfile
 import zipfile
@@ -44,7 +49,8 @@ REQUIRED = ("schema", "model_xml", "time", "qpos", "qvel", "com", "momentum", "e
 WALKING = ("zmp", "zmp_ref", "com_ref", "footsteps")
 
 # trailing shape per per-step key (None: any size, checked for consistency across keys)
-_TRAILING = {"time": (), "qpos": ("nq",), "qvel": ("nv",), "act": ("na",), "com": (3,),
+_TRAILING = {"time": (), "qpos": ("nq",), "qvel": ("nv",), "ctrl": ("nu",), "act": ("na",),
+             "com": (3,),
              "momentum": (6,), "energy": (), "contact_force": ("P", 3), "contact_pos": ("P", 3),
              "max_penetration": (),
              "zmp": (2,), "zmp_ref": (2,), "com_ref": (3,)}
@@ -153,5 +159,26 @@ def validate(arrays: dict, source: str = "<run>") -> None:
         if np.asarray(arrays[key]).shape != batch:
             raise RunFileError(f"{source}: '{key}' has shape {np.asarray(arrays[key]).shape}, "
                                f"expected {batch}")
+    if "settings" in arrays:
+        settings_of(arrays, source)
     if "footsteps" in arrays and np.asarray(arrays["footsteps"]).shape[-1:] != (4,):
         raise RunFileError(f"{source}: 'footsteps' must be (S, 4): x, y, z, yaw")
+
+
+def settings_of(arrays: dict, source: str = "<run>") -> dict | None:
+    """The run's settings record (:func:`jaxsim.settings.record`) from its ``settings``
+    key, or ``None`` when the file does not record them; :class:`RunFileError` when the
+    key is not a JSON object."""
+    if "settings" not in arrays:
+        return None
+    raw = np.asarray(arrays["settings"])
+    if raw.shape != () or raw.dtype.kind not in "US":
+        raise RunFileError(f"{source}: 'settings' must be a JSON string, got {raw.dtype} "
+                           f"{raw.shape}")
+    try:
+        record = json.loads(str(raw))
+    except json.JSONDecodeError as e:
+        raise RunFileError(f"{source}: 'settings' is not valid JSON ({e})") from None
+    if not isinstance(record, dict):
+        raise RunFileError(f"{source}: 'settings' must be a JSON object")
+    return record

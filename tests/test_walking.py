@@ -12,10 +12,11 @@ all (flat — shared with test_wbc's standing test —, blocks, box).
 
 import json
 
+import jax
 import numpy as np
 import pytest
 
-from jaxsim import runfile
+from jaxsim import identify, runfile
 from jaxsim.control.plots import save_run
 from jaxsim.control.push import PushParams, run_push
 from jaxsim.control.run import run_walk
@@ -80,6 +81,36 @@ def test_flat_walk_outputs(flat, tmp_path):
     assert all(p.is_file() and p.stat().st_size > 1000 for p in out["plots"])
 
 
+def _replay_windows(path):
+    """The run file at ``path`` as a fit reference (:func:`identify.reference_from_run`),
+    and the fit's multiple-shooting residual at the run's own parameters, replayed with the
+    settings the file records (float64: the test session's precision)."""
+    ref = identify.reference_from_run(path)
+    rec = runfile.settings_of(runfile.read_arrays(path))
+    fit = identify.FitSettings(integrator=rec["integrator"], max_dt=rec["dt"], window=0.05)
+    setup = identify.setup_fit(ref, ("stiffness",), fit, rec["params"])
+    x = np.log([identify.starting_values(setup, {})["stiffness"]])
+    r = identify.residual_fn(setup, ref)(jax.numpy.asarray(x))
+    return ref, rec, setup, identify.window_mismatch(setup, r)
+
+
+def test_walk_run_file_is_a_replayable_reference(flat, tmp_path):
+    """A walk's run file says how it was made (the controller's 1 ms Euler, a sample per
+    5 ms control period, float32), its time is exact, and it carries the commands: replayed
+    open loop with those settings, 50 ms windows from the recorded states follow the
+    recording to within a tenth of a millimetre / milliradian (float32 run, float64
+    replay; the contact anchors restart at each window)."""
+    arrays, s = flat
+    path = runfile.write_run(tmp_path / "walk.npz", arrays)
+    ref, rec, setup, err = _replay_windows(path)
+    assert (rec["command"], rec["integrator"], rec["precision"]) == ("walk", "euler",
+                                                                      "float32")
+    assert rec["dt"] == 1e-3 and rec["save_dt"] == 5e-3 and setup.substeps == 5
+    np.testing.assert_allclose(np.diff(ref.time), 5e-3, rtol=1e-12, atol=0)  # float64, exact
+    assert ref.ctrl is not None and np.abs(ref.ctrl).max() > 1.0
+    assert err["base_height_rms_m"] < 1e-4 and err["joint_rms_rad"] < 1e-3, err
+
+
 def test_uneven_walk_and_arm_compensation(uneven):
     for comp in (True, False):
         arrays, s = uneven[comp]
@@ -91,9 +122,13 @@ def test_uneven_walk_and_arm_compensation(uneven):
     assert on["yaw_moment_rms_nm"] < 0.8 * off["yaw_moment_rms_nm"], (on, off)
 
 
-def test_push_box(loaded):
+def test_push_box(loaded, tmp_path):
     push = PushParams(steps=2, t_push=3.0, push_travel=0.3, t_rest=0.5)
     arrays, s = run_push(loaded, progress=False, push=push)
+    # the run file is a reference a fit replays: the box's free joint included
+    ref, rec, setup, err = _replay_windows(runfile.write_run(tmp_path / "push.npz", arrays))
+    assert rec["command"] == "push" and ref.qpos.shape[1] == loaded.mjmodel.nq + 7
+    assert err["base_height_rms_m"] < 1e-4 and err["joint_rms_rad"] < 1e-3, err
     _no_fall(arrays, s)
     assert s["object_displacement_m"] > 0.15, s
     # the box slid: the hand pushed against its friction (μ m g = 24.5 N, less the lift)

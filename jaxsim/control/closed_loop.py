@@ -88,10 +88,11 @@ def initial_controller_state(model, rmap: wbc.RobotMap, gains: wbc.WBCGains, pla
 
 
 def contact_log(model, scene, state, info) -> dict:
-    """Per-period record of a walk: time (s), ``qpos``, ``qvel`` and the contact points'
-    force (P, 3) N, location (P, 3) m, active flag (P,) and normal's z component (P,)."""
+    """Per-period record of a walk: time (s), ``qpos``, ``qvel``, the actuator commands
+    ``ctrl`` (nu,) applied during the period that ends here, and the contact points' force
+    (P, 3) N, location (P, 3) m, active flag (P,) and normal's z component (P,)."""
     c = info.contact
-    return {"time": state.time, "qpos": state.qpos, "qvel": state.qvel,
+    return {"time": state.time, "qpos": state.qpos, "qvel": state.qvel, "ctrl": info.ctrl,
             "contact_force": c.force, "contact_pos": c.position, "contact_active": c.active,
             "contact_normal_z": c.normal[:, 2]}
 

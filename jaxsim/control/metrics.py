@@ -97,7 +97,9 @@ def walk_run_arrays(setup: WalkSetup, plan: WalkPlan, logs: dict, health: Health
     Extra keys: ``zmp_margin`` (T,) m, ``yaw_moment`` (T,) N m (vertical moment of the
     sole contact forces about the measured ZMP), ``support`` (T,) bool (some sole point
     carries load), ``fall_ground`` (T, F) bool, ``hand_force`` (T, 2, 3) N (environment
-    on each hand), ``start_feet`` (2, 4), ``footprint`` (2,) sole length and width (m)."""
+    on each hand), ``start_feet`` (2, 4), ``footprint`` (2,) sole length and width (m);
+    ``ctrl`` (T, nu) is the command applied from each sample to the next (the last row
+    repeats), as a replay (:mod:`jaxsim.identify`) reads it."""
     m, rm, pts = setup.model, setup.rmap, setup.scene.points
     qpos, qvel = logs["qpos"], logs["qvel"]
     com, mom, energy = (np.asarray(a) for a in _derived(m, rm, jnp.asarray(qpos),
@@ -129,7 +131,8 @@ def walk_run_arrays(setup: WalkSetup, plan: WalkPlan, logs: dict, health: Health
         "model_xml": np.asarray(setup.loaded.xml), "time": logs["time"], "qpos": qpos,
         "qvel": qvel, "com": com, "momentum": mom, "energy": energy, "contact_force": F,
         "contact_pos": P, "diverged": np.asarray(health.diverged),
-        "first_bad_step": np.asarray(health.first_bad_step), "zmp": zmp_fill,
+        "first_bad_step": np.asarray(health.first_bad_step),
+        "ctrl": np.concatenate([logs["ctrl"][1:], logs["ctrl"][-1:]]), "zmp": zmp_fill,
         "zmp_ref": zref, "com_ref": cref, "footsteps": np.asarray(fs.footholds),
         "zmp_margin": margin, "yaw_moment": yaw, "support": support,
         "fall_ground": fall_ground, "hand_force": hands, "start_feet": start,

@@ -16,6 +16,7 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 
+from jaxsim import settings
 from jaxsim.control import closed_loop, reference
 from jaxsim.control.closed_loop import CONTROL_EVERY, DT
 from jaxsim.control.metrics import walk_metrics, walk_run_arrays
@@ -23,7 +24,7 @@ from jaxsim.control.plan import (WalkPlan, default_gait, make_plan, schedule,
                                  split_controller_params)
 from jaxsim.control.robot_scene import (WalkSetup, add_box, free_box_qadr, make_setup,
                                         measured_feet, start_kinematics)
-from jaxsim.control.run import load_params, simulate_walk, walk_gains
+from jaxsim.control.run import load_params, simulate_walk, walk_gains, walk_record
 
 
 @dataclasses.dataclass(frozen=True)
@@ -186,6 +187,8 @@ def run_push(loaded, params=None, progress: bool = True, push: PushParams | None
     logs, health, timing = simulate_walk(setup, gains, plan, duration, progress=progress,
                                          desc="push")
     arrays = walk_run_arrays(setup, plan, logs, health)
+    arrays[settings.RECORD_KEY] = settings.record_json(walk_record(setup, load_params(params),
+                                                                   "push"))
     summary = walk_metrics(setup, plan, gait, arrays, timing, False)
     summary.update(push_metrics(setup, arrays))
     summary.update(scenario="push", box_mass_kg=pp.box_mass, box_size_m=pp.box_size,

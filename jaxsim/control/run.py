@@ -31,8 +31,9 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from jaxsim import sim
+from jaxsim import settings, sim
 from jaxsim import terrain as terrain_lib
 from jaxsim.control import closed_loop, reference, wbc
 from jaxsim.control.closed_loop import CONTROL_EVERY, DT
@@ -87,7 +88,20 @@ def simulate_walk(setup: WalkSetup, gains: wbc.WBCGains, plan: WalkPlan, duratio
     (_, _, health), logs, timing = sim.run_chunks(
         chunk, carry, n_chunks, CHUNK_STEPS * DT, progress=progress, desc=desc)
     keep = round(duration / (DT * CONTROL_EVERY))
-    return {k: v[:keep] for k, v in logs.items()}, health, timing
+    logs = {k: v[:keep] for k, v in logs.items()}
+    logs["time"] = settings.exact_time(float(setup.state0.time), len(logs["time"]), DT,
+                                       CONTROL_EVERY)
+    return logs, health, timing
+
+
+def walk_record(setup: WalkSetup, params: dict, command: str) -> dict:
+    """The run file's settings record (:func:`jaxsim.settings.record`) of a walk: the
+    controller's physics (:data:`DT` semi-implicit Euler, a sample per control period) and
+    the parameter-file sections ``params`` it ran with."""
+    return settings.record(command, setup.loaded, integrator="euler", dt=DT,
+                           save_dt=DT * CONTROL_EVERY,
+                           precision=str(np.asarray(setup.model.body_mass).dtype),
+                           gravity=setup.loaded.mjmodel.opt.gravity, params=params)
 
 
 MAX_VMAP = 128
@@ -174,6 +188,8 @@ def run_walk(loaded, terrain: str = "flat", steps: int = 10, wave_hand: bool = F
     logs, health, timing = simulate_walk(setup, gains, plan, duration, progress=progress,
                                          desc=f"walk {terrain}")
     arrays = walk_run_arrays(setup, plan, logs, health)
+    arrays[settings.RECORD_KEY] = settings.record_json(walk_record(setup, load_params(params),
+                                                                   "walk"))
     summary = walk_metrics(setup, plan, gait, arrays, timing, wave_hand)
     summary.update(terrain=terrain, wave_hand=bool(wave_hand),
                    arm_compensation=bool(arm_compensation))
