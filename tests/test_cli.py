@@ -114,6 +114,32 @@ def test_simulate_writes_a_run_file(capsys, tmp_path):
     assert list(data["diverged"]) == [False, False]
     assert "<mujoco" in data["model_xml"]
     assert np.all(np.isfinite(data["qpos"]))
+    # the file says how it was made, and its time is the step index times dt in float64
+    rec = runfile.settings_of(data)
+    assert {k: rec[k] for k in ("integrator", "dt", "save_dt", "precision", "command")} == {
+        "integrator": "implicit", "dt": 0.001, "save_dt": 0.01, "precision": "float32",
+        "command": "simulate"}
+    assert rec["params"] == {} and rec["floor"] is None and rec["jaxsim_version"]
+    assert data["time"].dtype == np.float64
+    np.testing.assert_array_equal(data["time"], np.broadcast_to(
+        np.arange(1, 6) * 0.01, (2, 5)))
+
+
+def test_run_file_records_the_parameter_file_and_contact_flags(capsys, tmp_path):
+    """The record holds the values the run applied: the parameter file's sections with the
+    command line's contact flags on top."""
+    params = tmp_path / "p.json"
+    params.write_text(json.dumps({"contact": {"stiffness": 3e4, "damping": 80.0},
+                                  "actuator": {"viscous": 0.5}}))
+    out = tmp_path / "run.npz"
+    code, _, _ = run(capsys, "simulate", "humanoid", "--duration", "0.004", "--params",
+                     str(params), "--damping", "120", "--integrator", "rk4", "--dt", "0.002",
+                     "--x64", "--quiet", "--out", str(out))
+    assert code == 0
+    rec = runfile.settings_of(runfile.read_run(out))
+    assert rec["params"] == {"contact": {"stiffness": 3e4, "damping": 120.0},
+                             "actuator": {"viscous": 0.5}}
+    assert (rec["integrator"], rec["dt"], rec["precision"]) == ("rk4", 0.002, "float64")
 
 
 def test_simulate_warns_when_dt_exceeds_the_stable_bound(capsys, tmp_path):
@@ -156,6 +182,8 @@ def test_simulate_warns_when_dt_exceeds_the_stable_bound(capsys, tmp_path):
     (["view", "{tmp}/missing.npz"], "not found"),
     (["view", "{tmp}/good.npz", "--port", "99999"], "port number 1-65535"),
     (["view", "{tmp}/bad_schema.npz", "--export", "{tmp}/x.viser"], "'schema' must be"),
+    (["view", "{tmp}/bad_settings.npz", "--export", "{tmp}/x.viser"],
+     "'settings' is not valid JSON"),
     (["info", "humanoid", "--floor", "nan"], "--floor: expected a finite number"),
     (["simulate", "humanoid", "--duration", "1", "--batch", "1000000000000", "--out",
       "{tmp}/o.npz"], "GB of host memory for its logs"),
@@ -174,6 +202,8 @@ def test_bad_input_is_one_line_exit_2_nothing_written(capsys, tmp_path, argv, ne
     good = runfile.write_run(tmp_path / "good.npz", _small_run())
     (tmp_path / "truncated.npz").write_bytes(good.read_bytes()[:200])
     np.savez(tmp_path / "bad_schema.npz", **dict(_small_run(), schema=np.asarray("one")))
+    np.savez(tmp_path / "bad_settings.npz", **dict(_small_run(), schema=np.asarray(1),
+                                                     settings=np.asarray("{dt:")))
     before = sorted(p.name for p in tmp_path.iterdir())
     code, _out, err = run(capsys, *[a.format(tmp=tmp_path) for a in argv])
     assert code == 2
