@@ -192,14 +192,6 @@ def body_quat(kin: Kinematics) -> jax.Array:
     return spatial.mat_to_quat(kin.body_rot)
 
 
-def site_poses(model: Model, kin: Kinematics):
-    """World position (nsite, 3) and rotation (nsite, 3, 3) of every site."""
-    b = np.array(model.topo.site_body, dtype=int)
-    R = kin.body_rot[b]
-    pos = kin.body_pos[b] + jnp.einsum("sij,sj->si", R, model.site_pos)
-    return pos, R @ spatial.quat_to_mat(model.site_quat)
-
-
 def point_position(kin: Kinematics, body, point_local: jax.Array) -> jax.Array:
     """World position (m) of ``point_local`` (m, in the body frame) on ``body``."""
     return kin.body_pos[body] + jnp.einsum("...ij,...j->...i", kin.body_rot[body], point_local)
@@ -229,12 +221,6 @@ def center_of_mass(model: Model, kin: Kinematics) -> jax.Array:
     """Whole-model centre of mass (m, world), MuJoCo's ``subtree_com[0]``."""
     m = model.body_mass
     return jnp.einsum("b,bi->i", m, kin.body_com) / jnp.sum(m)
-
-
-def com_jacobian(model: Model, kin: Kinematics) -> jax.Array:
-    """Jacobian (3, nv) of the whole-model CoM: ``Σ m_b J_b / M`` (eq. 36 summed)."""
-    J = body_com_jacobians(model, kin)[:, :3]
-    return jnp.einsum("b,bij->ij", model.body_mass, J) / jnp.sum(model.body_mass)
 
 
 def body_velocities(model: Model, kin: Kinematics, qvel: jax.Array) -> jax.Array:

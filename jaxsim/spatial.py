@@ -91,11 +91,6 @@ def mat_to_quat(R: jnp.ndarray) -> jnp.ndarray:
     return jnp.where(q[..., :1] < 0, -q, q)
 
 
-def quat_rotate(q: jnp.ndarray, v: jnp.ndarray) -> jnp.ndarray:
-    """Rotate 3-vectors ``v`` by the unit quaternion ``q`` (wxyz)."""
-    return jnp.einsum("...ij,...j->...i", quat_to_mat(q), v)
-
-
 def axis_angle_to_mat(axis: jnp.ndarray, angle: jnp.ndarray) -> jnp.ndarray:
     """Rotation matrix of ``angle`` (rad) about the unit ``axis`` (Rodrigues); (..., 3, 3)."""
     K = skew(axis)
@@ -190,11 +185,6 @@ def apply_inertia(mass, com, inertia_com, v: jnp.ndarray) -> jnp.ndarray:
     lin = mass[..., None] * (u + jnp.cross(w, com))
     ang = mv(inertia_com, w) + jnp.cross(com, lin)
     return jnp.concatenate([ang, lin], -1)
-
-
-def shift_force(f: jnp.ndarray, point: jnp.ndarray) -> jnp.ndarray:
-    """Re-express a spatial force ``[n_O; f]`` about ``point`` instead of the origin."""
-    return jnp.concatenate([f[..., :3] - jnp.cross(point, f[..., 3:]), f[..., 3:]], -1)
 
 
 def force_at_point(force: jnp.ndarray, point: jnp.ndarray, torque=None) -> jnp.ndarray:

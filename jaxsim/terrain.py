@@ -172,20 +172,6 @@ def stairs(num_steps: int = 5, rise: float = 0.05, run: float = 0.3, width: floa
     return steps(heights, lengths, width=width, start=start, **kw)
 
 
-def random_heights(shape: tuple[int, int], amplitude: float, seed: int = 0,
-                   smooth: int = 2) -> np.ndarray:
-    """Random heights (m) in ``[0, amplitude]`` on a grid ``shape`` (rows = y), box-filtered
-    ``smooth`` times for gentle bumps (numpy, seeded)."""
-    rng = np.random.default_rng(seed)
-    h = rng.uniform(size=shape)
-    for _ in range(smooth):
-        p = np.pad(h, 1, mode="edge")
-        h = sum(p[1 + di:1 + di + shape[0], 1 + dj:1 + dj + shape[1]]
-                for di in (-1, 0, 1) for dj in (-1, 0, 1)) / 9.0
-    h = h - h.min()
-    return amplitude * h / max(h.max(), 1e-12)
-
-
 def rough(heights, cell: float | Sequence[float] = 0.1, origin=None,
           floor: float | None | str = "min") -> Terrain:
     """Heightfield terrain: ``heights`` (H, W) m on nodes spaced ``cell`` (m; one value or

@@ -66,7 +66,7 @@ def test_timing_helpers():
     assert t["repeats"] >= 2 and t["median_s"] > 0 and t["first_s"] > 0
     (c, cs), = bench.compile_aot([(f, (x,))])
     assert cs > 0 and np.allclose(c(x), f(x))
-    assert bench.hlo_kernel_counts(c)["fusion"] >= 0
+    assert bench.hlo_kernel_counts(c)["fusion"] >= 1  # sin is one fused loop
     assert "flops" in bench.cost_of(c) or "temp_bytes" in bench.cost_of(c)
     env = bench.environment("test")
     assert env["jax"] == jax.__version__ and env["command"] == "test"
