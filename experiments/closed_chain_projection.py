@@ -17,12 +17,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests"))
 
 
 def main() -> None:
@@ -41,7 +38,8 @@ def main() -> None:
     from jaxsim.load import load_mjmodel_from_xml_string
     from jaxsim.model import from_mjmodel
     from jaxsim.types import Scene
-    from test_closed_chains import FOURBAR, LEG
+    FOURBAR = (ROOT / "assets" / "closed_chains" / "fourbar.xml").read_text()
+    LEG = (ROOT / "assets" / "closed_chains" / "floating_leg.xml").read_text()
 
     out = {}
     for name, xml in (("leg", LEG), ("fourbar", FOURBAR)):

@@ -15,12 +15,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 OPTIONS = {
     "opt_level_0_and_no_expensive_llvm": {"xla_backend_optimization_level": 0,

@@ -33,8 +33,6 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 
 def main(argv=None) -> int:
@@ -76,25 +74,15 @@ def main(argv=None) -> int:
     def with_k(k):
         return scene.replace(contact=scene.contact.replace(stiffness=k))
 
-    def loss(k, st, checkpoint):
+    def loss(k, st, checkpoint, step_saves=None):
         return jnp.mean(bench.final_heights(model, scene, st, k, n, dt=dt,
-                                            checkpoint=checkpoint))
+                                            checkpoint=checkpoint, step_saves=step_saves))
 
     step_batch = jax.vmap(lambda st, u, k: step(model, with_k(k), st, u, dt, "implicit")[0])
 
     def step_vjp(k, st):
         y, pullback = jax.vjp(lambda x: step_batch(x, ctrl, k), st)
         return pullback(y)
-
-    def saving(names, fn):
-        """``fn`` traced with ``integrate.STEP_SAVES = names``."""
-        def traced(*a):
-            default, integrate.STEP_SAVES = integrate.STEP_SAVES, names
-            try:
-                return fn(*a)
-            finally:
-                integrate.STEP_SAVES = default
-        return traced
 
     saves = ([tuple(n for n in v.split(",") if n) for v in args.step_saves]
              if args.step_saves else [integrate.STEP_SAVES])
@@ -103,11 +91,11 @@ def main(argv=None) -> int:
     unknown = sorted({n for names in saves for n in names} - set(known))
     if unknown:
         ap.error(f"--step-saves: unknown name(s) {', '.join(unknown)}; known: {', '.join(known)}")
-    gradient = jax.grad(lambda k, st: loss(k, st, "step"))
     programs = {"forward": jax.jit(lambda k, st: loss(k, st, "none"))}
     for names in saves:
         label = "gradient" if len(saves) == 1 else f"gradient [{','.join(names) or '-'}]"
-        programs[label] = jax.jit(saving(names, gradient))
+        programs[label] = jax.jit(jax.grad(
+            lambda k, st, names=names: loss(k, st, "step", names)))
     programs["step"] = jax.jit(lambda k, st: step_batch(st, ctrl, k))
     programs["step vjp"] = jax.jit(step_vjp)
     rows, compiled_programs = [], []

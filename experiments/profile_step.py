@@ -22,7 +22,6 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from jaxsim.bench.timing import (compile_aot, cost_of, hlo_kernel_counts, platform_kind,
                                  time_calls)

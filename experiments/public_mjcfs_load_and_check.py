@@ -42,7 +42,6 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 PLAUSIBLE_MARGIN = 0.05  # m, above the start and below the floor
 ENERGY_MARGIN = 0.02  # of M g · 1 m

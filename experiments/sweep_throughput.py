@@ -30,8 +30,6 @@ import statistics
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 TIMING_KEYS = ("wall_time_s", "rollouts_run", "rollouts_per_s", "simulated_s_per_wall_s",
                "first_chunk_s", "process0_rollouts_per_s_after_first_chunk", "chunk_size",

@@ -21,7 +21,6 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 KEYS = ("loss_initial", "loss_final", "heldout_loss_initial", "heldout_loss_final",
         "heldout_terms_initial", "heldout_terms_final", "fall_rate_initial",

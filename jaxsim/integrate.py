@@ -421,7 +421,7 @@ def rollout(model: Model, scene: Scene, state: State, n_control: int, *, dt,
             controller_state: Any = None, reference: Callable | None = None,
             sensors: Callable | None = None, sensor_delay: int = 0, key=None,
             log: Callable | None = None, health: Health | None = None, step_offset=0,
-            checkpoint: str = "step"):
+            checkpoint: str = "step", step_saves: tuple = STEP_SAVES):
     """Simulate ``n_control`` control periods of ``control_every`` physics steps each.
 
     ``controller(controller_params, ref, sensed, controller_state) -> (ctrl, state)`` is
@@ -440,10 +440,11 @@ def rollout(model: Model, scene: Scene, state: State, n_control: int, *, dt,
     ``checkpoint`` (static) sets what reverse-mode gradients store, one of
     :data:`CHECKPOINTS`: ``"step"`` (default) rematerialises each physics step
     (``jax.checkpoint``), so the tape is the state before each step plus
-    :data:`STEP_SAVES`, and the backward pass recomputes one step at a time (measured
-    faster than storing every intermediate, and tens of times less memory); ``"block"`` rematerialises each block of ``save_every``
-    control periods (the tape is the saved states; one more forward pass); ``"none"``
-    stores every intermediate of every step."""
+    ``step_saves`` (static; default :data:`STEP_SAVES`), and the backward pass recomputes
+    one step at a time (measured faster than storing every intermediate, and tens of times
+    less memory); ``"block"`` rematerialises each block of ``save_every`` control periods
+    (the tape is the saved states; one more forward pass); ``"none"`` stores every
+    intermediate of every step."""
     if checkpoint not in CHECKPOINTS:
         raise ValueError(f"unknown checkpoint {checkpoint!r}: use one of {CHECKPOINTS}")
     if n_control % save_every:
@@ -457,7 +458,7 @@ def rollout(model: Model, scene: Scene, state: State, n_control: int, *, dt,
     if checkpoint == "step":
         one_step = jax.checkpoint(  # (scan already prevents CSE)
             one_step, prevent_cse=False,
-            policy=jax.checkpoint_policies.save_only_these_names(*STEP_SAVES))
+            policy=jax.checkpoint_policies.save_only_these_names(*step_saves))
 
     def physics(carry, _):
         st, hl, ctrl, k = carry

@@ -99,21 +99,22 @@ def gradient_problem(name: str, batch: int):
 
 def final_heights(model, scene, states, stiffness, n_steps: int, *, dt: float,
                   integrator: str = "implicit", checkpoint: str = "none",
-                  save_every: int | None = None):
+                  save_every: int | None = None, step_saves: tuple | None = None):
     """Final base height (m, world z) of each environment (batch,) after ``n_steps`` physics
     steps of ``dt`` s from ``states`` (leading batch axis), each environment with its own
     contact stiffness ``stiffness`` (batch,; N/m): the loss of the gradient benchmarks.
-    ``checkpoint``/``save_every`` are :func:`jaxsim.integrate.rollout`'s (default: one
-    block of ``n_steps``)."""
+    ``checkpoint``/``save_every``/``step_saves`` are :func:`jaxsim.integrate.rollout`'s
+    (default: one block of ``n_steps``; the rollout's own saves)."""
     import jax
 
-    from jaxsim.integrate import rollout
+    from jaxsim.integrate import STEP_SAVES, rollout
 
     def one(x, k):
         sc = scene.replace(contact=scene.contact.replace(stiffness=k))
         out = rollout(model, sc, x, n_steps, dt=dt, save_every=save_every or n_steps,
                       checkpoint=checkpoint, log=lambda m, s, y, info: y.qpos[2],
-                      integrator=integrator)
+                      integrator=integrator,
+                      step_saves=STEP_SAVES if step_saves is None else step_saves)
         return out[0].qpos[2]
 
     return jax.vmap(one)(states, stiffness)
