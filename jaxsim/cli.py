@@ -395,12 +395,17 @@ def cmd_tune_impedance(args) -> int:
     if args.optimizer == "lm" and args.gradient != "forward":
         raise UsageError("--gradient reverse goes with --optimizer lbfgs "
                          "(Levenberg-Marquardt uses the forward-mode Jacobian)")
-    settings = identify.FitSettings(integrator=args.integrator, max_dt=args.dt,
+    if args.heldout and not args.reference:
+        raise UsageError("--heldout goes with --reference (the synthetic cases and the MJX "
+                         "drop bring their own)")
+    settings = identify.FitSettings(integrator=args.integrator or "rk4",
+                                    max_dt=args.dt or identify.DEFAULT_MAX_DT,
                                     window=args.window, gradient=args.gradient,
                                     use_force=args.use_force)
     params = sim.load_params_file(args.params) if args.params else {}
     init = _name_values(args.init, "--init")
     fit = identify.parse_fit(args.fit) if args.fit else None
+    names = fit or identify.FIT_DEFAULT
     if args.synthetic:
         if args.model or init or args.params:
             raise UsageError("--synthetic takes no --model, --init or --params (its starts "
@@ -412,24 +417,39 @@ def cmd_tune_impedance(args) -> int:
                                          iterations=args.iterations, lr=args.lr,
                                          duration=args.duration, progress=not args.quiet,
                                          optimizer=args.optimizer)
-    else:
-        if args.against:
-            if not args.model:
-                raise UsageError("--against mjx needs --model MODEL")
-            loaded = _load(args.model, args)
-            out = _check_out_dir(args.out)
-            identify.check_job(loaded, fit or identify.FIT_DEFAULT, settings, init, params)
-            ref = identify.mjx_drop_reference(loaded, args.duration or 1.0, args.drop_height)
-        else:
-            if args.model:
-                raise UsageError("--reference takes its model from the run file (no --model)")
-            ref = identify.reference_from_run(args.reference)
-            out = _check_out_dir(args.out)
-            identify.check_job(ref.loaded, fit or identify.FIT_DEFAULT, settings, init, params)
-        summary = identify.run_fit(ref, fit or identify.FIT_DEFAULT, settings=settings,
-                                   out_dir=out, init=init, params=params,
-                                   iterations=args.iterations, lr=args.lr,
+    elif args.against:
+        if not args.model:
+            raise UsageError("--against mjx needs --model MODEL")
+        loaded = _load(args.model, args)
+        out = _check_out_dir(args.out)
+        identify.check_job(loaded, names, settings, init, params)
+        ref = identify.mjx_drop_reference(loaded, args.duration or 1.0, args.drop_height)
+        summary = identify.run_fit(ref, names, settings=settings, out_dir=out, init=init,
+                                   params=params, iterations=args.iterations, lr=args.lr,
                                    progress=not args.quiet, optimizer=args.optimizer)
+    else:
+        loaded = _load(args.model, args) if args.model else None
+        refs = [identify.reference_from_run(path, loaded) for path in args.reference]
+        loaded = loaded or refs[0].loaded
+        # held-out motions replay the fit's model (their own model_xml must match its sizes)
+        heldout = [identify.reference_from_run(path, loaded) for path in args.heldout or ()]
+        replay = identify.plan_replay(refs, names, settings, args.integrator, args.dt)
+        # the fitted parameters start from the model's values (or --init), never from a
+        # recorded value: the start is taken before the recorded params are applied
+        start = identify.check_job(loaded, names, replay.settings, init, params)
+        fit_params = identify.merge_params(replay.params, params)
+        identify.check_job(loaded, names, replay.settings, start, fit_params)
+        for r in refs + heldout:
+            identify.setup_fit(r, names, replay.settings, fit_params)
+        out = _check_out_dir(args.out)
+        print(f"jaxsim: {replay.note}", file=sys.stderr)
+        if replay.warning:
+            print(f"jaxsim: warning: {replay.warning}", file=sys.stderr)
+        summary = identify.run_fit(refs, names, settings=replay.settings, out_dir=out,
+                                   init=start, params=fit_params,
+                                   iterations=args.iterations, lr=args.lr, heldout=heldout,
+                                   progress=not args.quiet, optimizer=args.optimizer,
+                                   replay=replay)
     print(json.dumps(summary, indent=2))
     print(f"summary: {out / 'summary.json'}")
     return 0
@@ -580,9 +600,16 @@ def build_parser() -> argparse.ArgumentParser:
     src = t.add_mutually_exclusive_group(required=True)
     src.add_argument("--synthetic", action="store_true",
                      help="our own references with known parameters (box, humanoid, slide)")
-    src.add_argument("--reference", metavar="RUN.npz", help="a run file to fit")
+    src.add_argument("--reference", metavar="FILE", action="append",
+                     help="a recording to fit: a run file, or an .npz (time, qpos[, qvel, "
+                     "ctrl]) or .csv (time,qpos_0,...[,qvel_0,...][,ctrl_0,...]) in MuJoCo's "
+                     "layout with --model (repeatable: one fit of all)")
     src.add_argument("--against", choices=("mjx",), help="fit to MJX's drop of --model")
-    t.add_argument("--model", help="MJCF/URDF or 'humanoid' (with --against mjx)")
+    t.add_argument("--model", help="MJCF/URDF or 'humanoid': the model of --against mjx, or "
+                   "of --reference files (default: the run file's model_xml)")
+    t.add_argument("--heldout", metavar="FILE", action="append",
+                   help="with --reference: a recording of the same model the fit does not "
+                   "see, its replay error reported before and after (repeatable)")
     t.add_argument("--duration", type=_positive_float,
                    help="duration of the MJX drop (s, 1) or of the synthetic references "
                    "(s; box 0.8, humanoid 0.6, slide 0.5)")
@@ -609,9 +636,11 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default 1)")
     t.add_argument("--params", metavar="FILE", help="parameter file (JSON) of the model")
     t.add_argument("--integrator", choices=("euler", "implicit", "rk4", "rk4-mjx"),
-                   default="rk4", help="our integrator for the fit (rk4)")
-    t.add_argument("--dt", type=_positive_float, default=2.5e-4,
-                   help="largest physics step of the fit (s, 2.5e-4)")
+                   default=None, help="our integrator for the fit (default: the one the "
+                   "reference records, else rk4)")
+    t.add_argument("--dt", type=_positive_float, default=None,
+                   help="largest physics step of the fit (s; default: the step the "
+                   "reference records, else 2.5e-4)")
     t.add_argument("--window", type=_window_length, default=0.05,
                    help="multiple-shooting window (s, 0.05; inf: single shooting)")
     t.add_argument("--gradient", choices=("forward", "reverse"), default="forward",

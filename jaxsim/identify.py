@@ -48,8 +48,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsim import dynamics, integrate, kinematics, mjx_bridge, runfile, sim, spatial
+from jaxsim import integrate, kinematics, mjx_bridge, recording, runfile, sim, spatial
 from jaxsim import terrain as terrain_lib
+from jaxsim.recording import RecordedSettings, Reference, check_reference
 from jaxsim.load import LoadedModel, load_mjmodel, load_mjmodel_from_xml_string
 from jaxsim.model import from_mjmodel
 from jaxsim.tune import LeastSquares, Problem, TuneInputError
@@ -68,106 +69,12 @@ DEFAULT_MAX_DT = 2.5e-4
 FIT_DEFAULT = ("stiffness", "damping")
 
 
-@dataclasses.dataclass(frozen=True, eq=False)
-class Reference:
-    """A recorded motion to fit (numpy arrays, MuJoCo layout, SI units).
-
-    Attributes:
-      loaded: the model that moved (:class:`jaxsim.load.LoadedModel`).
-      time: (T,) s, uniformly spaced.
-      qpos: (T, nq); qvel: (T, nv).
-      ctrl: (T, nu) actuator commands applied from each sample to the next, or ``None``
-        (no actuation).
-      contact_force: (T, P, 3) N, world, on the model's contact points, or ``None``.
-      source: where it came from (a path, ``"synthetic:<case>"``, ``"mjx:<model>"``).
-    """
-
-    loaded: LoadedModel
-    time: np.ndarray
-    qpos: np.ndarray
-    qvel: np.ndarray
-    ctrl: np.ndarray | None = None
-    contact_force: np.ndarray | None = None
-    source: str = "<reference>"
-
-    @property
-    def sample_dt(self) -> float:
-        return float(self.time[1] - self.time[0])
-
-    def run_arrays(self) -> dict:
-        """The reference as run-file arrays (:mod:`jaxsim.runfile`)."""
-        model = from_mjmodel(self.loaded.mjmodel)
-        kin = jax.vmap(lambda q: kinematics.forward_kinematics(model, q))(
-            jnp.asarray(self.qpos))
-        energy = jax.vmap(lambda k, v: dynamics.kinetic_energy(model, k, v)
-                          + dynamics.potential_energy(model, k))(kin, jnp.asarray(self.qvel))
-        out = {"model_xml": np.asarray(self.loaded.xml), "time": self.time,
-               "qpos": self.qpos, "qvel": self.qvel,
-               "com": np.asarray(jax.vmap(lambda k: kinematics.center_of_mass(model, k))(kin)),
-               "momentum": np.asarray(jax.vmap(lambda k, v: dynamics.momentum(model, k, v))(
-                   kin, jnp.asarray(self.qvel))),
-               "energy": np.asarray(energy), "diverged": np.asarray(False),
-               "first_bad_step": np.asarray(-1)}
-        P = 0 if self.contact_force is None else self.contact_force.shape[1]
-        out["contact_force"] = (np.zeros((len(self.time), 0, 3)) if self.contact_force is None
-                                else self.contact_force)
-        out["contact_pos"] = np.zeros((len(self.time), P, 3))
-        if self.ctrl is not None:
-            out["ctrl"] = self.ctrl
-        return out
-
-
-def _check_reference(ref: Reference) -> None:
-    T = len(ref.time)
-    if T < 3:
-        raise TuneInputError(f"{ref.source}: a reference needs at least 3 samples, got {T}")
-    dt = np.diff(ref.time)
-    if not np.all(dt > 0) or np.ptp(dt) > 1e-6 * max(dt.mean(), 1e-12) + 1e-12:
-        raise TuneInputError(f"{ref.source}: 'time' must be uniformly spaced and increasing")
-    for name, arr in (("qpos", ref.qpos), ("qvel", ref.qvel), ("ctrl", ref.ctrl),
-                      ("contact_force", ref.contact_force)):
-        if arr is not None and not np.all(np.isfinite(arr)):
-            raise TuneInputError(f"{ref.source}: '{name}' has non-finite values")
-    mjm = ref.loaded.mjmodel
-    if ref.qpos.shape != (T, mjm.nq) or ref.qvel.shape != (T, mjm.nv):
-        raise TuneInputError(f"{ref.source}: qpos/qvel shapes {ref.qpos.shape}/"
-                             f"{ref.qvel.shape} do not match the model (nq={mjm.nq}, "
-                             f"nv={mjm.nv}) over {T} samples")
-    if ref.ctrl is not None and ref.ctrl.shape != (T, mjm.nu):
-        raise TuneInputError(f"{ref.source}: 'ctrl' has shape {ref.ctrl.shape}, expected "
-                             f"{(T, mjm.nu)}")
-
-
-def reference_from_run(path) -> Reference:
-    """A :class:`Reference` from a run file (:mod:`jaxsim.runfile` layout): the model is
-    its ``model_xml``, the time base its ``time``; ``ctrl`` (T, nu) and ``contact_force``
-    are used when present. Only ``model_xml``, ``time``, ``qpos`` and ``qvel`` are
-    required. :class:`TuneInputError` naming what is missing or malformed."""
-    path = Path(path)
-    try:
-        arrays = runfile.read_arrays(path)
-    except runfile.RunFileError as e:
-        raise TuneInputError(f"reference: {e}") from None
-    missing = [k for k in ("model_xml", "time", "qpos", "qvel") if k not in arrays]
-    if missing:
-        raise TuneInputError(f"{path}: the reference has no {', '.join(missing)}")
-    if np.asarray(arrays["time"]).ndim != 1:
-        raise TuneInputError(f"{path}: a batched run file (time {arrays['time'].shape}); "
-                             f"fit one rollout at a time")
-    try:
-        loaded = load_mjmodel_from_xml_string(str(arrays["model_xml"]))
-    except ValueError as e:
-        raise TuneInputError(f"{path}: its model_xml does not load ({e})") from None
-    force = arrays.get("contact_force")
-    if force is not None and (force.ndim != 3 or force.shape[1] == 0):
-        force = None
-    ref = Reference(loaded, np.asarray(arrays["time"], np.float64),
-                    np.asarray(arrays["qpos"], np.float64), np.asarray(arrays["qvel"],
-                                                                     np.float64),
-                    None if "ctrl" not in arrays else np.asarray(arrays["ctrl"], np.float64),
-                    None if force is None else np.asarray(force, np.float64), str(path))
-    _check_reference(ref)
-    return ref
+def reference_from_run(path, loaded: LoadedModel | None = None) -> Reference:
+    """A :class:`Reference` from a recording file: a run file (:mod:`jaxsim.runfile`
+    layout), or a user's ``.npz`` / ``.csv`` (:func:`jaxsim.recording.read_reference`).
+    ``loaded``: the model (``--model``); ``None`` takes the file's ``model_xml``.
+    :class:`TuneInputError` naming what is missing or malformed."""
+    return recording.read_reference(path, loaded)
 
 
 # ------------------------------------------------------------------------------------------
@@ -187,6 +94,9 @@ class FitSettings:
       gradient: ``"forward"`` (Jacobian by ``jax.jacfwd``) or ``"reverse"``.
       use_force: also fit the reference's total contact force.
       contact_mode: ``"hard"`` or ``"smooth"`` contact law for the fit.
+      exact_dt: ``max_dt`` is the physics step itself (a replay of a recorded step): the
+        sample interval must be an integer multiple of it.
+      gravity: (3,) m/s², world, of the fit's model; ``None``: the model's own.
     """
 
     integrator: str = "rk4"
@@ -195,8 +105,21 @@ class FitSettings:
     gradient: str = "forward"
     use_force: bool = False
     contact_mode: str = "hard"
+    exact_dt: bool = False
+    gravity: tuple | None = None
 
     def steps_per_sample(self, sample_dt: float) -> int:
+        """Physics steps per sample interval ``sample_dt`` (s); with ``exact_dt``
+        :class:`TuneInputError` when ``sample_dt`` is not an integer multiple of
+        ``max_dt``."""
+        if self.exact_dt:
+            n = round(sample_dt / self.max_dt)
+            if n < 1 or abs(n * self.max_dt - sample_dt) > 1e-6 * sample_dt:
+                raise TuneInputError(
+                    f"the reference's sample interval {sample_dt:.9g} s is not an integer "
+                    f"multiple of its recorded physics step {self.max_dt:.9g} s: pass --dt "
+                    f"to choose the fit's step")
+            return n
         return max(1, math.ceil(sample_dt / self.max_dt - 1e-9))
 
     def window_samples(self, ref: Reference) -> int:
@@ -291,6 +214,8 @@ def fit_model(loaded: LoadedModel, names, settings: FitSettings, params: dict | 
         sim.parameter_names_valid(model, scene, names)
     except ValueError as e:
         raise TuneInputError(f"{loaded.source}: {e}") from None
+    if settings.gravity is not None:
+        model = model.replace(gravity=jnp.asarray(settings.gravity, jnp.float64))
     return model, scene
 
 
@@ -306,7 +231,7 @@ def setup_fit(ref: Reference, names, settings: FitSettings, params: dict | None 
               ) -> Setup:
     """The :class:`Setup` of fitting ``names`` to ``ref`` (validated:
     :class:`TuneInputError` naming the problem)."""
-    _check_reference(ref)
+    check_reference(ref)
     model, scene = fit_model(ref.loaded, names, settings, params)
     if settings.use_force and ref.contact_force is None:
         raise TuneInputError(f"{ref.source}: --use-force needs the reference's contact_force")
@@ -318,8 +243,138 @@ def setup_fit(ref: Reference, names, settings: FitSettings, params: dict | None 
     lin, rot, hinge = _coordinate_groups(model)
     weight = float(np.sum(np.asarray(model.body_mass)) * np.linalg.norm(
         np.asarray(model.gravity)))
-    return Setup(model, scene, tuple(names), settings, ref.sample_dt / sub, sub, W,
+    dt = settings.max_dt if settings.exact_dt else ref.sample_dt / sub
+    return Setup(model, scene, tuple(names), settings, dt, sub, W,
                  lin, rot, hinge, max(weight, 1e-9))
+
+
+# ------------------------------------------------------------------------------------------
+# replaying a recording's settings
+# ------------------------------------------------------------------------------------------
+
+OTHER_SETTINGS_BIAS = ("a fit that replays other settings than the recording's is biased "
+                       "(experiments/results/cpu/identification-step-bias.json: {figure})")
+"""The warning's rule; ``{figure}`` is :data:`OTHER_SETTINGS_BIAS_FIGURE`."""
+OTHER_SETTINGS_BIAS_FIGURE = "TBD"
+
+
+@dataclasses.dataclass(frozen=True)
+class Replay:
+    """How a fit replays its references (:func:`plan_replay`).
+
+    Attributes:
+      settings: the fit's :class:`FitSettings` (integrator, physics step, gravity).
+      params: the recorded parameter sections applied to what is not fitted (the
+        fitted names removed), {} when none recorded.
+      source: ``"recorded"`` (the references' own integrator and physics step) or
+        ``"chosen"`` (the defaults or the user's ``--integrator``/``--dt``).
+      recorded: the references' :class:`RecordedSettings`, or ``None``.
+      note: the line saying how the fit replays; warning: a line when the fit replays
+        other settings than the recorded ones, else ``None``.
+    """
+
+    settings: FitSettings
+    params: dict
+    source: str
+    recorded: RecordedSettings | None
+    note: str
+    warning: str | None
+
+    def summary(self, setup: Setup) -> dict:
+        """The ``replay`` entry of ``summary.json``."""
+        return {"source": self.source, "integrator": setup.settings.integrator,
+                "dt": setup.dt, "substeps": setup.substeps,
+                "gravity": np.asarray(setup.model.gravity).tolist(),
+                "recorded_params_applied": self.params,
+                "recorded": None if self.recorded is None else self.recorded.raw}
+
+
+def recorded_settings(refs) -> RecordedSettings | None:
+    """The recorded settings shared by ``refs`` (``None`` when none records them);
+    :class:`TuneInputError` when two references record different physics (integrator,
+    dt, params, gravity) or only some record it."""
+    refs = _references(refs)
+    first = refs[0].settings
+    for r in refs[1:]:
+        a = None if first is None else first.physics()
+        b = None if r.settings is None else r.settings.physics()
+        if a != b:
+            raise TuneInputError(f"{r.source}: records other settings than {refs[0].source} "
+                                 f"({b} vs {a}); fit them separately")
+    return first
+
+
+def _without_fitted(params: dict, names) -> dict:
+    return {section: {k: v for k, v in values.items() if k not in names}
+            for section, values in params.items() if section in ("contact", "actuator",
+                                                                  "model")}
+
+
+def plan_replay(refs, names, base: FitSettings, integrator: str | None = None,
+                dt: float | None = None) -> Replay:
+    """How the fit of ``names`` replays ``refs``: when they record their settings
+    (:func:`recorded_settings`) the fit uses the recorded integrator, the recorded physics
+    step exactly (``exact_dt``), the recorded gravity, and the recorded ``params`` for
+    every parameter it does not fit; ``integrator``/``dt`` (the user's ``--integrator``,
+    ``--dt`` as the largest physics step; ``None``: not given) override the record, and a
+    warning names both. Without a record: ``integrator`` or ``"rk4"``, ``dt`` or
+    :data:`DEFAULT_MAX_DT`. ``base`` gives the rest (window, gradient, ...).
+    :class:`TuneInputError` when the recorded save_dt is not an integer multiple of the
+    recorded dt."""
+    refs = _references(refs)
+    rec = recorded_settings(refs)
+    sample_dt = refs[0].sample_dt
+    if rec is None or (rec.integrator is None and rec.dt is None):
+        settings = dataclasses.replace(base, integrator=integrator or "rk4",
+                                       max_dt=dt or DEFAULT_MAX_DT, exact_dt=False,
+                                       gravity=None if rec is None else rec.gravity)
+        step = sample_dt / settings.steps_per_sample(sample_dt)
+        note = (f"the reference does not record its integrator and step: fitting with "
+                f"{settings.integrator}, dt {step:.6g} s")
+        return Replay(settings, {} if rec is None else _without_fitted(rec.params, names),
+                      "chosen", rec, note, None)
+    if rec.dt is not None and rec.save_dt is not None:
+        n = round(rec.save_dt / rec.dt)
+        if n < 1 or abs(n * rec.dt - rec.save_dt) > 1e-6 * rec.save_dt:
+            raise TuneInputError(f"{refs[0].source}: the recorded save_dt {rec.save_dt:g} s is "
+                                 f"not an integer multiple of its dt {rec.dt:g} s: pass --dt "
+                                 f"to choose the fit's step")
+    chosen_integrator = integrator or rec.integrator or "rk4"
+    if dt is not None:
+        settings = dataclasses.replace(base, integrator=chosen_integrator, max_dt=dt,
+                                       exact_dt=False, gravity=rec.gravity)
+    elif rec.dt is not None:
+        settings = dataclasses.replace(base, integrator=chosen_integrator, max_dt=rec.dt,
+                                       exact_dt=True, gravity=rec.gravity)
+    else:
+        settings = dataclasses.replace(base, integrator=chosen_integrator,
+                                       max_dt=DEFAULT_MAX_DT, exact_dt=False,
+                                       gravity=rec.gravity)
+    step = (settings.max_dt if settings.exact_dt
+            else sample_dt / settings.steps_per_sample(sample_dt))
+    same_step = rec.dt is not None and abs(step - rec.dt) <= 1e-9 * rec.dt
+    same = chosen_integrator == rec.integrator and same_step
+    made = (f"{rec.integrator or 'an unrecorded integrator'}, dt "
+            + (f"{rec.dt:g} s" if rec.dt is not None else "unrecorded"))
+    precision = f", {rec.precision} run (fit in float64)" if rec.precision else ""
+    warning = None
+    if same:
+        note = f"replaying the reference's settings: {made}{precision}"
+    else:
+        note = f"fitting with {chosen_integrator}, dt {step:.6g} s (the reference: {made})"
+        warning = (f"the fit replays {chosen_integrator} at dt {step:.6g} s, the reference "
+                   f"was made by {made}: "
+                   + OTHER_SETTINGS_BIAS.format(figure=OTHER_SETTINGS_BIAS_FIGURE))
+    return Replay(settings, _without_fitted(rec.params, names),
+                  "recorded" if same else "chosen", rec, note, warning)
+
+
+def merge_params(recorded: dict, user: dict | None) -> dict:
+    """Parameter sections: ``recorded`` with the user's (``--params``) on top, by name."""
+    out = {k: dict(v) for k, v in recorded.items()}
+    for section, values in (user or {}).items():
+        out.setdefault(section, {}).update(values)
+    return {k: v for k, v in out.items() if v}
 
 
 def _replay_controller(params, ref, sensed, k):
@@ -624,14 +679,22 @@ def window_mismatch(setup: Setup, r, contact_free=None) -> dict:
     return out
 
 
-def contact_free_samples(setup: Setup, ref: Reference) -> np.ndarray:
-    """(windows, W) bool for the fit's windows of ``ref`` (:func:`residual_fn`, one
-    reference; W samples compared per window): whether no contact point of the reference
-    has penetrated from the window's start up to and including that sample."""
+def contact_free_samples(setup: Setup, refs) -> np.ndarray:
+    """(windows, W) bool for the fit's windows of ``refs`` (a :class:`Reference` or a
+    list, windows in :func:`residual_fn`'s order; W samples compared per window): whether
+    no contact point of the reference has penetrated from the window's start up to and
+    including that sample (all ``True`` for a model without contact points)."""
     W = setup.length
-    touching = np.max(reference_depth(setup, ref), axis=1) > 0.0
-    starts = np.arange(0, len(ref.time) - W, W)
-    return np.stack([~np.cumsum(touching[s:s + W + 1])[1:].astype(bool) for s in starts])
+    parts = []
+    for ref in _references(refs):
+        starts = np.arange(0, len(ref.time) - W, W)
+        if setup.scene.points is None:
+            parts.append(np.ones((len(starts), W), bool))
+            continue
+        touching = np.max(reference_depth(setup, ref), axis=1) > 0.0
+        parts.append(np.stack([~np.cumsum(touching[s:s + W + 1])[1:].astype(bool)
+                               for s in starts]))
+    return np.concatenate(parts)
 
 
 # ------------------------------------------------------------------------------------------
@@ -776,7 +839,7 @@ def synthetic_reference(case: str, duration: float | None = None, variant: int =
         ctrl = np.asarray(_hold_commands(model, np.asarray(loaded.mjmodel.key_qpos[0]),
                                          qpos, qvel))
     return Reference(loaded, np.arange(n + 1) * SAMPLE_DT, qpos, qvel, ctrl, force,
-                     f"synthetic:{case}")
+                     f"synthetic:{case}" + (f":variant{variant}" if variant else ""))
 
 
 # ------------------------------------------------------------------------------------------
@@ -850,19 +913,20 @@ def _plot_fit(path, ref: Reference, runs: dict, setup: Setup):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = 1 + int(setup.rot_q.size > 0) + int(setup.hinge_q.size > 0)
-    fig, axs = plt.subplots(rows, 1, figsize=(8, 2.6 * rows), sharex=True, squeeze=False)
+    rows = (int(setup.lin_q.size > 0) + int(setup.rot_q.size > 0)
+            + int(setup.hinge_q.size > 0))
+    fig, axs = plt.subplots(max(rows, 1), 1, figsize=(8, 2.6 * max(rows, 1)), sharex=True,
+                            squeeze=False)
     axs = axs[:, 0]
     t = ref.time
-    ax = axs[0]
+    k = 0
     if setup.lin_q.size:
         z = setup.lin_q[0, 2]
-        ax.plot(t, ref.qpos[:, z], "k", lw=1.6, label="reference")
+        axs[k].plot(t, ref.qpos[:, z], "k", lw=1.6, label="reference")
         for (label, arr), style in zip(runs.items(), ("C3--", "C0")):
-            ax.plot(t, arr["qpos"][:, z], style, lw=1.0, label=label)
-        ax.set_ylabel("base height [m]")
-    ax.legend(fontsize=8)
-    k = 1
+            axs[k].plot(t, arr["qpos"][:, z], style, lw=1.0, label=label)
+        axs[k].set_ylabel("base height [m]")
+        k += 1
     if setup.rot_q.size:
         i = setup.rot_q[0]
         for (label, arr), style in zip(runs.items(), ("C3--", "C0")):
@@ -878,6 +942,7 @@ def _plot_fit(path, ref: Reference, runs: dict, setup: Setup):
             axs[k].plot(t, np.degrees(np.sqrt(np.mean((arr["qpos"][:, h] - ref.qpos[:, h]) ** 2,
                                                       axis=1))), style, lw=1.0, label=label)
         axs[k].set_ylabel("joint RMS error [deg]")
+    axs[0].legend(fontsize=8)
     axs[-1].set_xlabel("time [s]")
     axs[0].set_title(f"reference vs fit: {ref.source}")
     fig.tight_layout()
@@ -886,24 +951,71 @@ def _plot_fit(path, ref: Reference, runs: dict, setup: Setup):
     return Path(path)
 
 
-def run_fit(ref: Reference, names, *, settings: FitSettings, out_dir, init: dict | None = None,
+def _by_source(refs, values) -> dict:
+    """{source: value} (a repeated source gets ``#2``, ``#3``... appended)."""
+    out = {}
+    for r, v in zip(refs, values):
+        key, k = r.source, 2
+        while key in out:
+            key, k = f"{r.source}#{k}", k + 1
+        out[key] = v
+    return out
+
+
+def heldout_report(heldout, names, settings: FitSettings, params: dict | None,
+                   start: dict, final: dict) -> dict:
+    """How well the start and the fitted values ``final`` replay motions the fit did not
+    see (``heldout``: :class:`Reference` list): per file (by source) the whole-trajectory
+    :func:`mismatch`, the windowed mismatch (:func:`window_mismatch`) and the windowed loss
+    (the fit's own loss, mean r²/σ², on that file's windows), each before and after."""
+    out = {k: [] for k in ("heldout_mismatch_initial", "heldout_mismatch_final",
+                           "heldout_window_mismatch_initial", "heldout_window_mismatch_final",
+                           "heldout_loss_initial", "heldout_loss_final")}
+    x0 = np.log([start[n] for n in names])
+    x1 = np.log([final[n] for n in names])
+    for h in heldout:
+        hs = setup_fit(h, names, settings, params)
+        res = jax.jit(residual_fn(hs, h))
+        free = contact_free_samples(hs, h)
+        for tag, x, values in (("initial", x0, start), ("final", x1, final)):
+            r = np.asarray(res(jnp.asarray(x)))
+            out[f"heldout_mismatch_{tag}"].append(
+                mismatch(hs, h, simulate_reference(hs, h, values)))
+            out[f"heldout_window_mismatch_{tag}"].append(window_mismatch(hs, r, free))
+            out[f"heldout_loss_{tag}"].append(float(np.mean(r * r)) / SIGMA ** 2)
+    return {"heldout": [h.source for h in heldout],
+            **{k: _by_source(heldout, v) for k, v in out.items()}}
+
+
+def run_fit(refs, names, *, settings: FitSettings, out_dir, init: dict | None = None,
             params: dict | None = None, iterations: int = 30, lr: float | None = None,
-            truth: dict | None = None, heldout: Reference | None = None,
+            truth: dict | None = None, heldout=None,
             progress: bool = True, desc: str = "identifying",
-            prepared: tuple[Setup, Problem] | None = None, optimizer: str = "lm") -> dict:
-    """Fit ``names`` to ``ref`` and write the job's outputs into ``out_dir``:
-    ``summary.json``, ``params.json`` (the ``--params`` format: the given ``params`` with
-    the fitted values), ``loss.png``, ``fit.png`` (reference, start and fit),
-    ``trajectory.npz`` (our fitted trajectory), ``reference.npz`` and ``checkpoint.npz``
-    (resumed by a rerun). ``truth`` (synthetic references) adds ``rel_error``; ``heldout``
-    (a motion the fit did not see) adds its mismatch before and after. ``prepared``: the
-    ``(setup, problem)`` of this ``ref``, ``names``, ``settings`` and ``params`` built
-    earlier (fits from several starts then share their compiled programs). ``optimizer``:
-    ``"lm"`` (Levenberg–Marquardt on the residual, ``lr`` its largest change of a
-    log-parameter per step, default ``inf``: none) or ``"lbfgs"`` (``lr`` its largest
-    line-search step, default 1), :mod:`jaxsim.tune`. Returns the summary."""
+            prepared: tuple[Setup, Problem] | None = None, optimizer: str = "lm",
+            replay: Replay | None = None) -> dict:
+    """Fit ``names`` to ``refs`` (a :class:`Reference` or a list of them: same model and
+    sample interval, all their windows in one residual) and write the job's outputs into
+    ``out_dir``: ``summary.json``, ``params.json`` (the ``--params`` format: the given
+    ``params`` with the fitted values), ``loss.png``, ``fit.png`` (reference, start and
+    fit), ``trajectory.npz`` (our fitted trajectory), ``reference.npz`` (these two and
+    the plot of the first reference) and ``checkpoint.npz`` (resumed by a rerun).
+    ``truth`` (synthetic references) adds ``rel_error``; ``heldout`` (a
+    :class:`Reference` or a list: motions the fit does not see) adds
+    :func:`heldout_report`'s entries; ``replay`` (:func:`plan_replay`) adds ``replay``.
+    With one reference ``reference``, ``mismatch_*`` and ``window_mismatch_*`` are its
+    own; with several ``reference`` is the list of sources and each ``mismatch_*`` a
+    {source: mismatch}. ``prepared``: the ``(setup, problem)`` of these ``refs``,
+    ``names``, ``settings`` and ``params`` built earlier (fits from several starts then
+    share their compiled programs). ``optimizer``: ``"lm"`` (Levenberg–Marquardt on the
+    residual, ``lr`` its largest change of a log-parameter per step, default ``inf``:
+    none) or ``"lbfgs"`` (``lr`` its largest line-search step, default 1),
+    :mod:`jaxsim.tune`. Returns the summary."""
     from jaxsim import tune
 
+    refs = _references(refs)
+    ref = refs[0]
+    heldout = [] if heldout is None else ([heldout] if isinstance(heldout, Reference)
+                                          else list(heldout))
     out = Path(out_dir)
     if lr is None:
         lr = math.inf if optimizer == "lm" else 1.0
@@ -911,23 +1023,28 @@ def run_fit(ref: Reference, names, *, settings: FitSettings, out_dir, init: dict
     setup = prepared[0] if prepared else setup_fit(ref, names, settings, params)
     start = starting_values(setup, init)
     x0 = np.log([start[n] for n in setup.names])
-    definition = {"job": "impedance", "reference": ref.source, "fit": list(setup.names),
+    sources = [r.source for r in refs]
+    definition = {"job": "impedance", "reference": ref.source if len(refs) == 1 else sources,
+                  "fit": list(setup.names),
                   "start": start, "settings": dataclasses.asdict(settings),
                   "params": params or {}, "iterations": iterations, "optimizer": optimizer,
                   "lr": lr,
-                  "samples": len(ref.time), "qpos_sum": float(np.sum(ref.qpos))}
+                  "samples": sum(len(r.time) for r in refs),
+                  "qpos_sum": float(sum(np.sum(r.qpos) for r in refs))}
     problem = (dataclasses.replace(prepared[1], x0=np.asarray(x0, np.float64)) if prepared
-               else make_problem(setup, ref, x0))
+               else make_problem(setup, refs, x0))
     history = tune.optimise(problem, optimizer=optimizer, iterations=iterations, lr=lr,
                             out_dir=out, definition=definition, progress=progress, desc=desc)
     final = problem.to_values(history.x)
     residual = problem.least_squares.residual
-    free = contact_free_samples(setup, ref)
-    stats = uncertainty(setup, ref, history.x, problem.least_squares.residual_and_jacobian)
-    runs = {"start": simulate_reference(setup, ref, start),
-            "fit": simulate_reference(setup, ref, final)}
+    free = contact_free_samples(setup, refs)
+    stats = uncertainty(setup, refs, history.x, problem.least_squares.residual_and_jacobian)
+    runs = [{"start": simulate_reference(setup, r, start),
+             "fit": simulate_reference(setup, r, final)} for r in refs]
+    one = lambda v: v[0] if len(refs) == 1 else _by_source(refs, v)
     summary = {
-        "job": "impedance", "reference": ref.source, "fit": list(setup.names),
+        "job": "impedance", "reference": ref.source if len(refs) == 1 else sources,
+        "fit": list(setup.names),
         "optimizer": optimizer, "gradient": "forward" if optimizer == "lm" else settings.gradient,
         "settings": {**dataclasses.asdict(settings), "dt": setup.dt,
                      "window_samples": setup.length},
@@ -938,21 +1055,18 @@ def run_fit(ref: Reference, names, *, settings: FitSettings, out_dir, init: dict
         "ci95": stats["ci95"], "determined": stats["determined"],
         "correlation": {"names": list(setup.names), "matrix": stats["correlation"]},
         "residual_rms_m": stats["residual_rms_m"],
-        "mismatch_initial": mismatch(setup, ref, runs["start"]),
-        "mismatch_final": mismatch(setup, ref, runs["fit"]),
+        "mismatch_initial": one([mismatch(setup, r, x["start"]) for r, x in zip(refs, runs)]),
+        "mismatch_final": one([mismatch(setup, r, x["fit"]) for r, x in zip(refs, runs)]),
         "window_mismatch_initial": window_mismatch(setup, residual(x0), free),
         "window_mismatch_final": window_mismatch(setup, residual(history.x), free),
     }
+    if replay is not None:
+        summary["replay"] = replay.summary(setup)
     if truth is not None:
         summary["truth"] = {n: float(truth[n]) for n in setup.names}
         summary["rel_error"] = {n: float(final[n] / truth[n] - 1.0) for n in setup.names}
-    if heldout is not None:
-        hs = setup_fit(heldout, names, settings, params)
-        summary["heldout"] = heldout.source
-        summary["heldout_mismatch_initial"] = mismatch(hs, heldout, simulate_reference(
-            hs, heldout, start))
-        summary["heldout_mismatch_final"] = mismatch(hs, heldout, simulate_reference(
-            hs, heldout, final))
+    if heldout:
+        summary.update(heldout_report(heldout, setup.names, settings, params, start, final))
     fitted = {k: dict(v) for k, v in (params or {}).items()}
     for n, v in final.items():
         fitted.setdefault("contact" if n in sim.CONTACT_LAW_PARAMS else "model", {})[n] = v
@@ -960,8 +1074,8 @@ def run_fit(ref: Reference, names, *, settings: FitSettings, out_dir, init: dict
     tune.plot_losses(out / "loss.png", {"training loss": (np.arange(len(history.losses)),
                                                           history.losses)},
                      f"identification of {', '.join(setup.names)}", "loss (mean r² / 1 mm²)")
-    _plot_fit(out / "fit.png", ref, runs, setup)
-    arrays = dict(runs["fit"])
+    _plot_fit(out / "fit.png", ref, runs[0], setup)
+    arrays = dict(runs[0]["fit"])
     arrays.pop("depth")
     runfile.write_run(out / "trajectory.npz", arrays)
     runfile.write_run(out / "reference.npz", ref.run_arrays())
@@ -1014,8 +1128,9 @@ def run_synthetic(cases, starts, out_dir, *, settings: FitSettings, fit=None,
         fits[label] = {k: s[k] for k in ("rel_error", "params_initial", "params_final",
                                          "truth", "ci95", "loss_initial", "loss_final",
                                          "iterations", "converged", "wall_time_s",
-                                         "mismatch_final",
-                                         "heldout_mismatch_initial", "heldout_mismatch_final")}
+                                         "mismatch_final")}
+        for k in ("heldout_mismatch_initial", "heldout_mismatch_final"):
+            fits[label][k] = s[k][held.source]
     worst = max(abs(e) for f in fits.values() for e in f["rel_error"].values())
     summary = {"job": "impedance", "reference": "synthetic", "cases": list(cases),
                "starts": list(starts), "optimizer": optimizer, "max_abs_rel_error": worst,

@@ -51,7 +51,7 @@ JOINT_PARAMS = ("armature", "joint_damping", "frictionloss")
 def load_params_file(path) -> dict:
     """Read a parameter file (JSON, as ``jaxsim tune`` writes and users edit): sections
     ``contact``, ``actuator``, ``controller``, each ``{name: value}``. Unknown sections or
-    names raise ``InputError`` naming them."""
+    names raise ``InputError`` naming them (:func:`check_params`)."""
     path = Path(path)
     if not path.is_file():
         raise InputError(f"parameter file not found: {path}")
@@ -59,26 +59,33 @@ def load_params_file(path) -> dict:
         data = json.loads(path.read_text())
     except json.JSONDecodeError as e:
         raise InputError(f"{path}: malformed JSON parameter file ({e.msg}, line {e.lineno})")
+    check_params(data, str(path))
+    return data
+
+
+def check_params(data, source: str) -> None:
+    """Check a parameter set in the parameter-file format (:func:`load_params_file`):
+    a dict of :data:`PARAM_SECTIONS`, each ``{name: value}`` with known names.
+    ``InputError`` naming ``source`` and the first unknown section or name."""
     if not isinstance(data, dict):
-        raise InputError(f"{path}: expected a JSON object with sections "  # noqa: TRY004
+        raise InputError(f"{source}: expected a JSON object with sections "  # noqa: TRY004
                          f"{', '.join(PARAM_SECTIONS)}")
     for section, values in data.items():
         if section not in PARAM_SECTIONS:
-            raise InputError(f"{path}: unknown section {section!r} "
+            raise InputError(f"{source}: unknown section {section!r} "
                              f"(known: {', '.join(PARAM_SECTIONS)})")
         if not isinstance(values, dict):
             raise InputError(  # noqa: TRY004 (a bad file is a ValueError: exit status 2)
-                f"{path}: section {section!r} must be an object of name: value")
+                f"{source}: section {section!r} must be an object of name: value")
         known = PARAM_SECTIONS[section]
         for name in values:
             if known is not None and name not in known:
-                raise InputError(f"{path}: unknown {section} parameter {name!r} "
+                raise InputError(f"{source}: unknown {section} parameter {name!r} "
                                  f"(known: {', '.join(known)})")
             if section == "model" and not _is_model_param_name(name):
-                raise InputError(f"{path}: unknown model parameter {name!r} (known: "
+                raise InputError(f"{source}: unknown model parameter {name!r} (known: "
                                  f"{', '.join(JOINT_PARAMS)}, NAME:JOINT, mass:BODY, "
                                  "kp:ACTUATOR, kv:ACTUATOR)")
-    return data
 
 
 def _is_model_param_name(name: str) -> bool:
