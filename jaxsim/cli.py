@@ -235,7 +235,7 @@ def cmd_simulate(args) -> int:
         jax.config.update("jax_enable_x64", True)
     import numpy as np
 
-    from jaxsim import runfile, settings, sim
+    from jaxsim import compile_cache, runfile, settings, sim
 
     out = _check_out_file(args.out, ".npz")
     run = _settings(args)
@@ -269,7 +269,7 @@ def cmd_simulate(args) -> int:
                       "stable_dt_bound": bound if np.isfinite(bound) else None,
                       "integrator": run.integrator, "steps_per_s":
                       steps / timing["run_s"] if timing["run_s"] else None,
-                      "wall_time_s": timing["run_s"], "compile_s": timing["compile_s"]}))
+                      "wall_time_s": timing["run_s"], **compile_cache.timings()}))
     print(f"view it: jaxsim view {out}")
     return 0
 
@@ -323,10 +323,11 @@ def _scenario_outputs(out_dir, arrays: dict, summary: dict, plot) -> None:
     and where everything is."""
     from pathlib import Path
 
-    from jaxsim import runfile
+    from jaxsim import compile_cache, runfile
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    summary = {**summary, **compile_cache.timings()}
     traj = runfile.write_run(out / "trajectory.npz", arrays)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     plots = plot(arrays, out)
@@ -401,7 +402,7 @@ def cmd_tune_impedance(args) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    from jaxsim import identify, sim
+    from jaxsim import compile_cache, identify, sim
 
     if args.optimizer == "lm" and args.gradient != "forward":
         raise UsageError("--gradient reverse goes with --optimizer lbfgs "
@@ -461,6 +462,7 @@ def cmd_tune_impedance(args) -> int:
                                    iterations=args.iterations, lr=args.lr, heldout=heldout,
                                    progress=not args.quiet, optimizer=args.optimizer,
                                    replay=replay)
+    summary = compile_cache.add_timings(out / "summary.json")
     print(json.dumps(summary, indent=2))
     print(f"summary: {out / 'summary.json'}")
     return 0
@@ -530,6 +532,10 @@ def cmd_sweep(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="jaxsim", description="JAX floating-base robot simulator")
+    p.add_argument("--no-compile-cache", action="store_true",
+                   help="compile every program afresh and store none (the persistent "
+                   "compilation cache, by default in ~/.cache/jaxsim/xla or "
+                   "$JAXSIM_COMPILE_CACHE, is otherwise on)")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     s = sub.add_parser("info", help="DoF, bodies, mass, contact points, terrain of a model")
@@ -768,7 +774,9 @@ def main(argv=None) -> int:
         args = build_parser().parse_args(_negative_values(
             sys.argv[1:] if argv is None else list(argv)))
         if args.func is not cmd_bench:  # benchmarks time the compilation itself
-            compile_cache.enable()
+            if not args.no_compile_cache:
+                compile_cache.enable()
+            compile_cache.start_clock()
         return args.func(args)
     except (InputError, TuneDiverged) as e:
         msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__

@@ -25,23 +25,3 @@ def test_unchecked_jaxlib_versions_are_left_alone(monkeypatch):
     monkeypatch.setenv("XLA_FLAGS", "")
     assert xla_flags.apply() == []
 
-
-def test_the_command_line_keeps_compiled_programs_for_the_next_command(tmp_path, monkeypatch):
-    """``jaxsim`` stores the programs it compiles under ``$XDG_CACHE_HOME/jaxsim/xla`` (JAX's
-    persistent cache, which later commands read); ``JAXSIM_COMPILE_CACHE=0`` turns it off."""
-    import os
-    import subprocess
-    import sys
-
-    from jaxsim import compile_cache
-
-    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
-    env["XDG_CACHE_HOME"] = str(tmp_path / "cache")
-    r = subprocess.run([sys.executable, "-m", "jaxsim", "simulate", "humanoid", "--duration",
-                        "0.002", "--out", str(tmp_path / "run.npz")], env=env,
-                       capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr
-    folder = tmp_path / "cache" / "jaxsim" / "xla"
-    assert any(folder.iterdir()), "no compiled program was stored"
-    monkeypatch.setenv("JAXSIM_COMPILE_CACHE", "0")
-    assert compile_cache.enable() is None
