@@ -37,6 +37,7 @@ stopped (the state carries on); ``inf`` differentiates the whole horizon.
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import functools
 import math
@@ -368,8 +369,11 @@ def prepare(task_setup: WalkSetup, gait, spread: Spread, conds: Conditions, t0: 
     plans, states, cstates = [], [], []
     n0 = round(t0 / closed_loop.DT / closed_loop.CONTROL_EVERY)
     B = conds.stiffness_scale.shape[0]
+    # conditions sliced and batches stacked on the host: as JAX operations each leaf's shape
+    # would compile its own small program
+    host = jax.tree_util.tree_map(np.asarray, conds)
     for b in range(B):
-        cond = jax.tree_util.tree_map(lambda x: x[b], conds)
+        cond = jax.tree_util.tree_map(lambda x: x[b], host)
         model, scene = physics_of(setup, cond, spread)
         h = foothold_heights(scene.terrain, xy)
         assert h.shape[0] == S
@@ -383,7 +387,7 @@ def prepare(task_setup: WalkSetup, gait, spread: Spread, conds: Conditions, t0: 
         plans.append(plan)
         states.append(st)
         cstates.append(cs)
-    stack = lambda xs: jax.tree_util.tree_map(lambda *a: jnp.stack(a), *xs)
+    stack = lambda xs: jax.tree_util.tree_map(lambda *a: jnp.asarray(np.stack(a)), *xs)
     return Prepared(conds, stack(plans), stack(states), stack(cstates))
 
 
@@ -439,16 +443,27 @@ def _gain_values(gains: wbc.WBCGains, names) -> dict:
     return out
 
 
-def heldout_report(task: Task, gains: wbc.WBCGains, scales: dict) -> tuple[dict, dict]:
+def heldout_report(task: Task, gains: wbc.WBCGains, scales: dict,
+                   program=None) -> tuple[dict, dict]:
     """Loss, loss terms (normalised) and fall rate of ``gains`` on the held-out
-    conditions, and the run-file arrays of the first held-out condition."""
-    terms, falls, logs, health = evaluate(task, gains, task.heldout, True)
+    conditions, and the run-file arrays of the first held-out condition. ``program``:
+    :func:`heldout_program`'s compiled evaluation (default: :data:`evaluate`)."""
+    if program is None:
+        terms, falls, logs, health = evaluate(task, gains, task.heldout, True)
+    else:
+        terms, falls, logs, health = program(gains, task.heldout)
     per = sum(w * np.asarray(terms[k]) / scales.get(k, 1.0) for k, w in LOSS_WEIGHTS.items())
     report = {"loss": float(total_loss(terms, scales)),
               "terms": {k: float(jnp.mean(v) / scales.get(k, 1.0)) for k, v in terms.items()},
               "fall_rate": float(np.mean(np.asarray(falls))),
               "condition_losses": np.asarray(per, np.float64).tolist()}
     return report, _run_arrays(task, logs, health)
+
+
+def heldout_program(task: Task, gains: wbc.WBCGains):
+    """:data:`evaluate` of the held-out conditions with logs, compiled ahead of time for
+    gains shaped like ``gains``: called as ``program(gains, task.heldout)``."""
+    return evaluate.lower(task, gains, task.heldout, True).compile()
 
 
 def run_tuning(loaded, names=DEFAULT_GAINS, *, out_dir, train: int = 8, heldout: int = 16,
@@ -463,7 +478,7 @@ def run_tuning(loaded, names=DEFAULT_GAINS, *, out_dir, train: int = 8, heldout:
     import time as _time
     from pathlib import Path
 
-    from jaxsim import runfile, tune
+    from jaxsim import compile_cache, runfile, tune
 
     out = Path(out_dir)
     params = {k: dict(v) for k, v in (params or {}).items()}
@@ -479,11 +494,17 @@ def run_tuning(loaded, names=DEFAULT_GAINS, *, out_dir, train: int = 8, heldout:
         terms, _ = batch_terms(task, to_gains(x), task.train)
         return total_loss(terms, scales), terms
 
-    # the default gains' terms come from the program that takes the gradient, so that the
-    # default gains score exactly the weights plus their fall penalty
-    loss_terms_grad = jax.jit(jax.value_and_grad(loss_and_terms, has_aux=True))
-    unit = {k: 1.0 for k in ("zmp", "com", "effort")}
-    (_, base_terms), _ = loss_terms_grad(jnp.asarray(x0, dtype), unit)
+    # the held-out evaluation compiles in a thread while the gradient program compiles in
+    # this one (XLA compiles without holding Python's lock): the two longest compilations
+    # of the job overlap
+    with concurrent.futures.ThreadPoolExecutor(1) as pool:
+        heldout_eval = pool.submit(heldout_program, task, defaults)
+        # the default gains' terms come from the program that takes the gradient, so that
+        # the default gains score exactly the weights plus their fall penalty
+        loss_terms_grad = jax.jit(jax.value_and_grad(loss_and_terms, has_aux=True))
+        unit = {k: 1.0 for k in ("zmp", "com", "effort")}
+        (_, base_terms), _ = loss_terms_grad(jnp.asarray(x0, dtype), unit)
+        heldout_eval = heldout_eval.result()
     scales = {k: float(jnp.mean(base_terms[k])) for k in unit}
 
     def value_and_grad(x):
@@ -497,13 +518,13 @@ def run_tuning(loaded, names=DEFAULT_GAINS, *, out_dir, train: int = 8, heldout:
                   "train": train, "heldout": heldout, "horizon_steps": horizon_steps,
                   "iterations": iterations, "lr": lr, "seed": seed, "window": window,
                   "params": params}
-    before, _ = heldout_report(task, defaults, scales)
+    before, _ = heldout_report(task, defaults, scales, heldout_eval)
     history = tune.optimise(problem, optimizer="adam", iterations=iterations, lr=lr,
                             out_dir=out, definition=definition, progress=progress,
                             desc="tuning gains")
     best = int(np.argmin(history.losses))
     tuned = to_gains(jnp.asarray(history.xs[best], dtype))
-    after, arrays = heldout_report(task, tuned, scales)
+    after, arrays = heldout_report(task, tuned, scales, heldout_eval)
     summary = {
         "job": "gains", "model": loaded.source, "gains": list(names),
         "log_scaled": dict(zip(names, log_scaled)), "optimizer": "adam", "lr": lr,
@@ -531,6 +552,7 @@ def run_tuning(loaded, names=DEFAULT_GAINS, *, out_dir, train: int = 8, heldout:
                                                           history.losses)},
                      "gain tuning", "loss (default gains: 2.1 + fall penalty)")
     runfile.write_run(out / "trajectory.npz", arrays)
+    summary.update(compile_cache.timings())
     tune.write_json(out / "summary.json", summary)
     return summary
 
@@ -542,7 +564,7 @@ def _run_arrays(task: Task, logs: dict, health) -> dict:
     pick = lambda tree: jax.tree_util.tree_map(lambda x: np.asarray(x[0]), tree)
     cond, plan = pick(task.heldout.conditions), pick(task.heldout.plans)
     model, scene = physics_of(setup, cond, task.spread)
-    keys = ("time", "qpos", "qvel", "contact_force", "contact_pos", "contact_active",
+    keys = ("time", "qpos", "qvel", "ctrl", "contact_force", "contact_pos", "contact_active",
             "contact_normal_z")
     blocks = [b[:4] + (float(h),) for b, h in zip(task.blocks, cond.block_height)]
     shown = dataclasses.replace(setup, loaded=add_blocks(task.loaded, blocks),
