@@ -3,6 +3,7 @@ cache, and which programs does it compile, how often, for how long?
 
     python -m experiments.tune_gains_compile_time [--repeats 3] [--checkout DIR]
         [--label NAME] [--note TEXT] [--cold-only] [--out experiments/results/cpu]
+    python -m experiments.tune_gains_compile_time --from-log STDERR.txt --label NAME --note TEXT
 
 Each repeat runs, in a subprocess, exactly
 
@@ -19,7 +20,8 @@ and ``run_s`` (absent from checkouts that do not write them), the training and h
 losses (a fixed seed: every repeat must give the same ones) and ``os.getloadavg()`` before
 and after (the machine may be shared) are kept for every repeat. ``--checkout DIR`` times
 another checkout of jaxsim (its folder goes first on ``PYTHONPATH``), e.g. an older commit
-for a before/after comparison.
+for a before/after comparison; ``--from-log`` keeps the compile table of a saved stderr of
+the command instead of running it.
 
 Writes ``OUT/tune-gains-compile-time.json``: one entry per ``--label`` (default
 ``current``; an existing file keeps its other labels), each with the exact command, the
@@ -105,7 +107,14 @@ def main(argv=None) -> int:
     ap.add_argument("--note", default="", help="what the checkout is (kept in the JSON)")
     ap.add_argument("--cold-only", action="store_true")
     ap.add_argument("--out", default="experiments/results/cpu")
+    ap.add_argument("--from-log", metavar="FILE", help="instead of running, keep the compile "
+                    "table of a saved JAX_LOG_COMPILES=1 stderr of the command (with --note "
+                    "saying how it was made)")
     args = ap.parse_args(argv)
+    if args.from_log:
+        return keep(args.out, args.label, {
+            "command": "python " + " ".join(COMMAND) + " --out DIR", "note": args.note,
+            "compile_table": compile_table(Path(args.from_log).read_text())})
     checkout = Path(args.checkout).resolve()
     env = {k: v for k, v in os.environ.items()
            if k not in ("JAX_COMPILATION_CACHE_DIR", "XLA_FLAGS", "JAXSIM_COMPILE_CACHE")}
@@ -138,14 +147,21 @@ def main(argv=None) -> int:
         runs = [r[kind] for r in repeats if kind in r]
         entry[kind] = {q: mean_sd([r.get(q) for r in runs]) for q in ("wall_s", "compile_s",
                                                                       "run_s")}
-    out = Path(args.out)
+    keep(args.out, args.label, entry)
+    return 0 if all(r[k]["returncode"] == 0 for r in repeats for k in r) else 1
+
+
+def keep(out_dir, label: str, entry: dict) -> int:
+    """Store ``entry`` under ``label`` in ``out_dir/tune-gains-compile-time.json`` (other
+    labels kept)."""
+    out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "tune-gains-compile-time.json"
     data = json.loads(path.read_text()) if path.exists() else {}
-    data[args.label] = entry
+    data[label] = entry
     path.write_text(json.dumps(data, indent=2) + "\n")
     print(f"wrote {path}")
-    return 0 if all(r[k]["returncode"] == 0 for r in repeats for k in r) else 1
+    return 0
 
 
 if __name__ == "__main__":

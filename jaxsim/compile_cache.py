@@ -35,8 +35,11 @@ from pathlib import Path
 
 MIN_COMPILE_S = 0.5
 """Programs compiled faster than this (s) are not written to the cache."""
-ANNOUNCE_AFTER_S = 2.0
-"""A compilation still running after this long (s) is announced on stderr."""
+ANNOUNCE_AFTER_S = 5.0
+"""A compilation still running after this long (s) is announced on stderr. Reading a
+program back from the cache takes less (the largest, ``tune gains``' gradient program, is
+read in a few seconds on a busy 2-core CPU: ``experiments/tune_gains_compile_time.py``);
+the compilations worth announcing take tens of seconds to minutes there."""
 
 _TRACE_EVENT = "/jax/core/compile/jaxpr_trace_duration"
 _LOWER_EVENT = "/jax/core/compile/jaxpr_to_mlir_module_duration"
