@@ -483,15 +483,21 @@ def cmd_sweep(args) -> int:
     if args.list_params:
         print(sweep.list_params())
         return 0
+    from jaxsim import settings
+
     loaded = {}
 
-    def body_names_of(model: str) -> list[str]:
+    def body_names_of(model: str, run) -> list[str]:
         if model not in loaded:
-            loaded[model] = _load(model, args)
+            loaded[model] = settings.load(run, model)
         mjm = loaded[model].mjmodel
         return [mujoco.mj_id2name(mjm, mujoco.mjtObj.mjOBJ_BODY, i) for i in range(mjm.nbody)]
 
     defn, opts = sweep.definition_from_args(args, body_names_of)
+    if opts["settings"].x64:
+        import jax
+
+        jax.config.update("jax_enable_x64", True)
     out = _check_out_dir(opts["out"])
     sweep.check_out_dir_holds(out, defn, args.overwrite)
     sweep.initialize_processes(args)
@@ -650,7 +656,6 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, help="seed of --random and of the noise draws (0)")
     s.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="a fixed value for every rollout (repeatable)")
-    s.add_argument("--params", metavar="FILE", help="parameter file (JSON)")
     s.add_argument("--config", metavar="FILE.toml",
                    help="the same settings in TOML (the command line wins)")
     h = s.add_mutually_exclusive_group()
@@ -671,7 +676,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--process-id", type=int, help="this process (or JAXSIM_PROCESS_ID)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.add_argument("--out", metavar="DIR")
-    _model_options(s, fixed_base=False)
+    _settings_options(s, physics=True, start_pose=True, fixed_base=True)
     s.set_defaults(func=cmd_sweep)
 
     s = sub.add_parser("view", help="play a run file in the browser (viser), or export it")

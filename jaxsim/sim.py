@@ -612,9 +612,7 @@ def simulate(model: Model, scene: Scene, state: State, duration: float, dt: floa
         status=lambda carry: _diverged_status(carry[1]))
     keep = n_total // save_every
     logs = {k: (v[:, :keep] if batched else v[:keep]) for k, v in logs.items()}
-    servos = any(model.topo.actuator_biased) or model.topo.na > 0  # push at zero ctrl
-    passive = ("controller" not in rollout_kwargs and scene.shoves is None
-               and _undisturbed(scene.actuator) and not servos)
+    passive = "controller" not in rollout_kwargs and is_passive(model, scene)
     health, reasons = blowup_check(model, logs, health, save_every, passive, scene.actuator)
     logs = freeze_after_divergence(logs, health, reasons, save_every, batched)
     logs["diverged_reason"] = reasons
@@ -656,6 +654,39 @@ VELOCITY_BOUND = 200.0
 """A passive system with a generalised velocity above this (m/s or rad/s) diverged."""
 
 
+def is_passive(model: Model, scene: Scene) -> bool:
+    """Whether ``model`` in ``scene`` run at zero ctrl without a controller is a passive
+    system (no shoves, no disturbance torques, no actuator with a bias or activation: a
+    servo pushes at zero ctrl), whose energy cannot grow (:data:`ENERGY_GROWTH`)."""
+    servos = any(model.topo.actuator_biased) or model.topo.na > 0
+    return scene.shoves is None and _undisturbed(scene.actuator) and not servos
+
+
+def energy_growth_limit(early_rise, mass, gravity_norm):
+    """The energy rise (J) above a run's minimum past which a passive system's energy grew
+    (:data:`ENERGY_GROWTH`): twice ``early_rise`` (J, the largest rise over the first
+    tenth of the run) plus ``fraction · mass · gravity_norm · 1 m + J`` (kg, m/s²).
+    Traceable (numpy or JAX values)."""
+    frac, joules = ENERGY_GROWTH
+    return 2 * early_rise + frac * mass * gravity_norm + joules
+
+
+def divergence_reason(nonfinite, energy_rise, early_rise, speed_max, depth_max, mass,
+                      gravity_norm, passive):
+    """Index into :data:`DIVERGED_REASONS` of a run from its reductions (traceable, any
+    shapes that broadcast): ``nonfinite`` the integrator's own flag; ``energy_rise`` (J)
+    the largest energy above the run's minimum and ``early_rise`` (J) the largest over its
+    first tenth (:func:`energy_growth_limit`, with the total ``mass`` kg and
+    ``gravity_norm`` m/s²); ``speed_max`` the largest |qvel| (m/s, rad/s) against
+    :data:`VELOCITY_BOUND`; ``depth_max`` (m) the deepest contact point against
+    :data:`SINK_DEPTH`. Energy and velocity count only for a ``passive`` system
+    (:func:`is_passive`); the first reason in :data:`DIVERGED_REASONS`' order wins."""
+    grew = passive & (energy_rise > energy_growth_limit(early_rise, mass, gravity_norm))
+    fast = passive & (speed_max > VELOCITY_BOUND)
+    sank = depth_max > SINK_DEPTH
+    return jnp.select([nonfinite, grew, fast, sank], [1, 2, 3, 4], 0)
+
+
 def _undisturbed(params) -> bool:
     """Whether actuator parameters apply no disturbance torque."""
     if params is None:
@@ -678,31 +709,34 @@ def blowup_check(model: Model, logs: dict, health: Health, steps_per_save: int,
     and, with ``actuator_params``, the joint- and tendon-limit springs."""
     diverged = np.asarray(health.diverged)
     first = np.asarray(health.first_bad_step).copy()
-    reasons = np.where(diverged, "nonfinite", "").astype(object)
-    if passive and all(k in logs for k in ("qpos", "qvel", "energy")) and np.size(
-            logs["energy"]):
+    checks = {}  # reason -> per-sample flag (..., T), for the step it first holds
+    passive = bool(passive and all(k in logs for k in ("qpos", "qvel", "energy"))
+                   and np.size(logs["energy"]))
+    energy_rise = early_rise = speed_max = depth_max = np.zeros(diverged.shape)
+    mass = float(np.sum(np.asarray(model.body_mass)))
+    g = float(np.linalg.norm(np.asarray(model.gravity)))
+    if passive:
         qpos, qvel = np.asarray(logs["qpos"], float), np.asarray(logs["qvel"], float)
-        energy = np.asarray(logs["energy"], float) + spring_energy(model, qpos,
-                                                                    actuator_params)
-        mass = float(np.sum(np.asarray(model.body_mass)))
-        g = float(np.linalg.norm(np.asarray(model.gravity)))
-        frac, joules = ENERGY_GROWTH
+        energy = np.asarray(logs["energy"], float) + np.asarray(
+            spring_energy(model, qpos, actuator_params), float)
         above = energy - np.min(energy, axis=-1, keepdims=True)
         n_early = max(1, above.shape[-1] // 10)
         early = np.max(above[..., :n_early], axis=-1, keepdims=True)
-        grew = above > 2 * early + frac * mass * g + joules
-        fast = np.max(np.abs(qvel), axis=-1) > VELOCITY_BOUND
-        for flag, why in ((grew, "energy_growth"), (fast, "velocity_bound")):
-            hit = np.any(flag, axis=-1) & (reasons == "")
-            at = (np.argmax(flag, axis=-1) + 1) * steps_per_save
-            reasons = np.where(hit, why, reasons)
-            first = np.where(hit, at, first)
+        energy_rise, early_rise = np.max(above, axis=-1), early[..., 0]
+        speed = np.max(np.abs(qvel), axis=-1)
+        speed_max = np.max(speed, axis=-1)
+        checks["energy_growth"] = above > energy_growth_limit(early, mass, g)
+        checks["velocity_bound"] = speed > VELOCITY_BOUND
     if "max_penetration" in logs and np.size(logs["max_penetration"]):
-        sank = np.asarray(logs["max_penetration"], float) > SINK_DEPTH
-        hit = np.any(sank, axis=-1) & (reasons == "")
-        at = (np.argmax(sank, axis=-1) + 1) * steps_per_save
-        reasons = np.where(hit, "sank", reasons)
-        first = np.where(hit, at, first)
+        depth = np.asarray(logs["max_penetration"], float)
+        depth_max = np.max(depth, axis=-1)
+        checks["sank"] = depth > SINK_DEPTH
+    code = np.asarray(divergence_reason(diverged, energy_rise, early_rise, speed_max,
+                                        depth_max, mass, g, passive))
+    reasons = np.asarray(DIVERGED_REASONS, dtype=object)[code]
+    for why, flag in checks.items():
+        hit = reasons == why
+        first = np.where(hit, (np.argmax(flag, axis=-1) + 1) * steps_per_save, first)
     flagged = reasons != ""
     return (Health(jnp.asarray(flagged), jnp.asarray(first, jnp.int32)),
             np.asarray(reasons, dtype=str))
@@ -794,15 +828,15 @@ def spring_energy(model: Model, qpos: np.ndarray, actuator_params=None) -> np.nd
         k_lim = np.asarray(actuator_params.limit_stiffness, float)
         for j in actuator.limited_joints(model)[0]:
             q = qpos[..., topo.joint_qadr[j]]
-            past = np.maximum(rng[j, 0] - q, 0.0) + np.maximum(q - rng[j, 1], 0.0)
+            past = jnp.maximum(rng[j, 0] - q, 0.0) + jnp.maximum(q - rng[j, 1], 0.0)
             total = total + 0.5 * k_lim[j] * past ** 2
         ts = actuator.limited_tendons(model)
         if ts.size:
-            L = np.asarray(tendon.tendon_lengths(model, qpos), float)[..., ts]
+            L = tendon.tendon_lengths(model, qpos)[..., ts]
             rng = np.asarray(model.tendon_range, float)[ts]
-            past = np.maximum(rng[:, 0] - L, 0.0) + np.maximum(L - rng[:, 1], 0.0)
+            past = jnp.maximum(rng[:, 0] - L, 0.0) + jnp.maximum(L - rng[:, 1], 0.0)
             k_ten = np.asarray(actuator_params.tendon_limit_stiffness, float)[ts]
-            total = total + np.sum(0.5 * k_ten * past ** 2, axis=-1)
+            total = total + jnp.sum(0.5 * k_ten * past ** 2, axis=-1)
     return total
 
 

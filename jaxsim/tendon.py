@@ -130,9 +130,9 @@ def couples_branches(model: Model) -> bool:
 
 
 def spring_energy(model: Model, qpos) -> np.ndarray:
-    """Energy (J) stored in the tendon springs at ``qpos`` (..., nq) (numpy, any leading
-    batch axes): ``Σ ½ k (L − clip(L, lo, hi))²``."""
-    L = np.asarray(tendon_lengths(model, qpos), float)
+    """Energy (J) stored in the tendon springs at ``qpos`` (..., nq) (numpy or traced, any
+    leading batch axes): ``Σ ½ k (L − clip(L, lo, hi))²``."""
+    L = tendon_lengths(model, qpos)
     band = np.asarray(model.tendon_lengthspring, float)
-    stretch = L - np.clip(L, band[:, 0], band[:, 1])
-    return np.sum(0.5 * np.asarray(model.tendon_stiffness, float) * stretch ** 2, axis=-1)
+    stretch = L - jnp.clip(L, band[:, 0], band[:, 1])
+    return jnp.sum(0.5 * np.asarray(model.tendon_stiffness, float) * stretch ** 2, axis=-1)

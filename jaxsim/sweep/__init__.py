@@ -41,16 +41,18 @@ Modules: :mod:`~jaxsim.sweep.definition` (parameters, grids, checks, configs),
 :mod:`~jaxsim.sweep.outputs` (table, summary, plots, run files).
 """
 
-from jaxsim.sweep.definition import (CHUNK_DIR, DEFINITION_FILE, METRICS, SCENARIOS,
-                                     METRIC_COLUMNS, SweepInputError, definition_from_args,
-                                     list_params, make_definition, parameters, sweep_points)
+from jaxsim.sweep.definition import (CHUNK_DIR, DEFINITION_FILE, DROP_COLUMNS, METRICS,
+                                     METRIC_COLUMNS, REASON_COLUMN, SCENARIOS,
+                                     SweepInputError, definition_from_args, list_params,
+                                     make_definition, parameters, run_settings, sweep_points)
 from jaxsim.sweep.execution import (LOCK_FILE, acquire_sweep_lock, check_out_dir_holds,
                                     chunk_size, chunks_of,
                                     initialize_processes, prepare_out_dir, process_share,
                                     run_rows, run_sweep)
 from jaxsim.sweep.scenarios import TRACES, build_program, program_values, rollout_noise
 
-__all__ = ["CHUNK_DIR", "DEFINITION_FILE", "LOCK_FILE", "METRICS", "METRIC_COLUMNS", "SCENARIOS", "TRACES",
+__all__ = ["CHUNK_DIR", "DEFINITION_FILE", "DROP_COLUMNS", "LOCK_FILE", "METRICS",
+           "METRIC_COLUMNS", "REASON_COLUMN", "SCENARIOS", "TRACES", "run_settings",
            "SweepInputError", "acquire_sweep_lock", "build_program", "check_out_dir_holds", "chunk_size",
            "chunks_of", "definition_from_args", "initialize_processes", "list_params",
            "make_definition", "parameters", "prepare_out_dir", "process_share",

@@ -23,26 +23,121 @@ CHUNKING_FILE = "chunks.json"
 METRIC_COLUMNS = ("fell", "fall_time", "diverged", "distance", "zmp_in_support_fraction",
                   "zmp_margin_min", "zmp_tracking_rms", "com_tracking_rms", "yaw_moment_rms",
                   "peak_contact_force", "max_penetration")
-"""The metric columns of every scenario's ``results.csv``, in this order (the columns other tools read)."""
+"""The metric columns of a walking scenario's (walk, push) ``results.csv``, in this order
+(the columns other tools read)."""
+DROP_COLUMNS = ("fell", "fall_time", "diverged", "peak_contact_force", "max_penetration",
+                "settle_time", "rebound_height")
+"""The metric columns of a drop: no gait, so no travel, ZMP, tracking or yaw moment."""
 METRICS = {
-    "drop": METRIC_COLUMNS + ("settle_time", "rebound_height"),
+    "drop": DROP_COLUMNS,
     "walk": METRIC_COLUMNS,
     "push": METRIC_COLUMNS + ("box_displacement", "peak_hand_force"),
 }
-"""Columns of ``results.csv`` per scenario (after the swept parameters and ``status``).
-Units: s, m, N, N m; ``fell``/``diverged`` 0/1; an undefined value (no fall time, never
-settled, no reference to track in a drop) is an empty cell."""
+"""Columns of ``results.csv`` per scenario (after the swept parameters, ``status`` and
+``diverged_reason``). Units: :data:`UNITS`; ``fell``/``diverged`` 0/1; an undefined value
+(no fall time, never settled) is an empty cell."""
+REASON_COLUMN = "diverged_reason"
+"""The ``results.csv`` column saying why a rollout diverged (:data:`jaxsim.sim.DIVERGED_REASONS`;
+empty when it did not)."""
+REASON_CODE = "diverged_code"
+"""The chunk files' key of :data:`REASON_COLUMN`: an index into
+:data:`jaxsim.sim.DIVERGED_REASONS`."""
 UNITS = {"fall_time": "s", "distance": "m", "zmp_in_support_fraction": "-",
          "zmp_margin_min": "m", "zmp_tracking_rms": "m", "com_tracking_rms": "m",
          "yaw_moment_rms": "N m", "peak_contact_force": "N", "max_penetration": "m",
          "settle_time": "s", "rebound_height": "m", "box_displacement": "m",
          "peak_hand_force": "N", "fell": "0/1", "diverged": "0/1"}
+UNITS["fall_rate"] = "share of rollouts"
+
+
+def param_unit(name: str) -> str:
+    """The unit of sweep parameter ``name`` (``mass_scale:BODY``, ``kp:ACTUATOR`` and
+    ``kv:ACTUATOR`` by their pattern; "" for an unknown name)."""
+    table = parameters()
+    head, sep, _ = name.partition(":")
+    patterns = {"mass_scale": "mass_scale:BODY", "kp": "kp:ACTUATOR", "kv": "kv:ACTUATOR"}
+    p = table.get(patterns[head] if head in patterns and sep else name)
+    return p.unit if p is not None else ""
+
+
 HIGHER_IS_BETTER = ("distance", "zmp_in_support_fraction", "zmp_margin_min",
                     "box_displacement")
 
 
 class SweepInputError(InputError):
     """A bad sweep definition: one line, exit status 2, found before anything runs."""
+
+
+# ------------------------------------------------------------------------------------------
+# run settings (jaxsim.settings)
+# ------------------------------------------------------------------------------------------
+
+SETTINGS_FLAGS = ("integrator", "dt", "save_dt", "x64", "no_gravity", "floor", "fixed_base",
+                  "clamp_initial_pose", "keep_initial_pose", "stiffness", "damping",
+                  "mu_static", "mu_dynamic", "package_path", "no_inertia_repair",
+                  "require_contact", "mesh_points")
+"""The :class:`jaxsim.settings.RunSettings` flags ``jaxsim sweep`` takes (as ``jaxsim
+simulate``), by their ``argparse`` names; a ``--config`` TOML may hold each as a key."""
+WALKING_PHYSICS_ONLY = ("integrator", "dt", "save_dt", "x64", "no_gravity", "floor",
+                        "fixed_base", "clamp_initial_pose", "keep_initial_pose")
+"""Settings that the walk and push scenarios refuse: they run the walking controller's
+physics and start (1 ms semi-implicit Euler, float32, its standing pose on its terrain)."""
+RECORDED_SETTINGS = ("integrator", "dt", "save_dt", "x64", "no_gravity", "floor",
+                     "fixed_base", "clamp_initial_pose", "keep_initial_pose", "package_path",
+                     "repair_inertia", "require_contact", "mesh_points")
+"""The :class:`~jaxsim.settings.RunSettings` fields a definition records (``settings``;
+the parameter file's sections with the contact flags are its ``params``)."""
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def _walking_physics_refused(scenario: str, name: str) -> SweepInputError:
+    from jaxsim.control.closed_loop import DT
+
+    return SweepInputError(
+        f"{_flag(name)}: the {scenario} scenario runs the walking controller's physics "
+        f"({DT * 1e3:g} ms semi-implicit Euler, float32, jaxsim.control.closed_loop.DT, from "
+        f"its standing pose); {_flag(name)} applies to the drop scenario only")
+
+
+def _check_walking_settings(scenario: str, run) -> None:
+    """Refuse, for walk and push, a :class:`~jaxsim.settings.RunSettings` that asks for
+    other physics or another start than the walking controller's."""
+    from jaxsim.settings import RunSettings
+
+    if scenario == "drop":
+        return
+    default = RunSettings()
+    for name in WALKING_PHYSICS_ONLY:
+        if getattr(run, name) != getattr(default, name):
+            raise _walking_physics_refused(scenario, name)
+
+
+def settings_record(scenario: str, run) -> dict:
+    """The ``settings`` a definition records (JSON-able): :data:`RECORDED_SETTINGS` of
+    ``run``; for walk and push the integrator and step are the walking controller's
+    (``euler``, :data:`jaxsim.control.closed_loop.DT`)."""
+    out = {k: getattr(run, k) for k in RECORDED_SETTINGS}
+    out["package_path"] = list(out["package_path"])
+    if scenario != "drop":
+        from jaxsim.control.closed_loop import DT
+
+        out.update(integrator="euler", dt=DT)
+    return out
+
+
+def run_settings(defn: dict):
+    """The :class:`jaxsim.settings.RunSettings` of a definition (its ``settings`` and
+    ``params``)."""
+    from jaxsim.settings import RunSettings
+
+    rec = dict(defn["settings"])
+    rec["package_path"] = tuple(rec["package_path"])
+    if defn["scenario"] != "drop":
+        rec.update(integrator=RunSettings.integrator, dt=None)
+    return RunSettings(params=defn["params"], **rec)
 
 
 # ------------------------------------------------------------------------------------------
@@ -155,15 +250,23 @@ def parse_grid(text: str) -> tuple[str, float, float, int]:
 def make_definition(scenario: str, grids, *, model: str = "humanoid", log=(), random=None,
                     lhs: bool = False, seed: int = 0, fixed=None, params=None,
                     duration=None, steps=None, terrain: str = "flat",
-                    save_trajectories: int = 0, body_names=None) -> dict:
+                    save_trajectories: int = 0, body_names=None, settings=None) -> dict:
     """The checked, JSON-able definition of a sweep (what ``DIR/sweep.json`` stores).
 
     ``grids``: ``[(name, lo, hi, n), ...]``; ``log``: names gridded or sampled in log
     space; ``random``: draw this many points in the grids' boxes instead (``lhs``: Latin
     hypercube; ``seed``); ``fixed``: ``{name: value}`` for every rollout; ``params``: a
     parameter file's dict; ``duration`` (s) or ``steps`` (walking steps) the horizon;
-    ``body_names``: the model's bodies (checks ``mass_scale:BODY``). Raises
-    :class:`SweepInputError` naming the first problem."""
+    ``body_names``: the model's bodies (checks ``mass_scale:BODY``); ``settings``: the
+    :class:`jaxsim.settings.RunSettings` (default: ``jaxsim simulate``'s defaults with
+    ``params``; its ``params`` replace ``params``; walk and push refuse other physics,
+    :data:`WALKING_PHYSICS_ONLY`). Raises :class:`SweepInputError` naming the first
+    problem."""
+    from jaxsim.settings import RunSettings
+
+    if settings is None:
+        settings = RunSettings(params=params or {})
+    params = settings.params
     if scenario not in SCENARIOS:
         raise SweepInputError(f"unknown scenario {scenario!r} (known: {', '.join(SCENARIOS)})")
     grids = [tuple(g) for g in grids]
@@ -204,6 +307,7 @@ def make_definition(scenario: str, grids, *, model: str = "humanoid", log=(), ra
         raise SweepInputError("--steps counts walking steps (walk, push; >= 1)"
                               if scenario != "drop" else "drop has no walking steps: use "
                               "--duration")
+    _check_walking_settings(scenario, settings)
     if terrain not in ("flat", "uneven"):
         raise SweepInputError(f"--terrain must be flat or uneven, got {terrain!r}")
     if terrain == "uneven" and scenario != "walk":
@@ -226,7 +330,8 @@ def make_definition(scenario: str, grids, *, model: str = "humanoid", log=(), ra
             "log": sorted(log), "random": random, "lhs": bool(lhs), "seed": int(seed),
             "set": {k: float(v) for k, v in sorted(fixed.items())}, "params": params or {},
             "duration": duration, "steps": steps, "terrain": terrain,
-            "save_trajectories": int(save_trajectories)}
+            "save_trajectories": int(save_trajectories),
+            "settings": settings_record(scenario, settings)}
     names, values = sweep_points(defn)
     _check_friction(defn, names, values)
     return defn
@@ -320,10 +425,44 @@ def _read_config(path) -> dict:
         if not isinstance(value, types) or (isinstance(value, bool) and bool not in types):
             raise SweepInputError(f"--config {path}: {key} must be {what}, got "
                                   f"{type(value).__name__} {value!r}")
-    for key in ("log",):
+    for key, what in (("log", "a list of names"), ("package_path", "a list of folder paths")):
         if key in data and not all(isinstance(v, str) for v in data[key]):
-            raise SweepInputError(f"--config {path}: {key} must be a list of names")
+            raise SweepInputError(f"--config {path}: {key} must be {what}")
     return data
+
+
+def _given(value) -> bool:
+    """Whether a flag's parsed value says it was given (``None``/``False``: not)."""
+    return value is not None and value is not False
+
+
+def _settings_from(args, cfg: dict, scenario: str):
+    """The :class:`jaxsim.settings.RunSettings` of the command line over the ``--config``
+    keys (a flag given wins; an on/off flag is on when either turns it on), checked
+    (:func:`jaxsim.settings.from_args`); walk and push refuse :data:`WALKING_PHYSICS_ONLY`
+    by the flag or key that asked."""
+    import argparse
+
+    from jaxsim import settings
+
+    merged = {}
+    for name in SETTINGS_FLAGS + ("params",):
+        given = getattr(args, name, None)
+        merged[name] = given if _given(given) else cfg.get(name, given)
+    if scenario != "drop":
+        for name in WALKING_PHYSICS_ONLY:
+            if _given(merged[name]):
+                raise _walking_physics_refused(scenario, name)
+    for name in ("stiffness", "damping", "mu_static", "mu_dynamic", "floor"):
+        value = merged[name]
+        if value is not None and not (np.isfinite(value) and (name == "floor" or value >= 0)):
+            raise SweepInputError(f"{_flag(name)} must be a finite number"
+                                  f"{'' if name == 'floor' else ' >= 0'}, got {value!r}")
+    if merged["mesh_points"] is not None and merged["mesh_points"] < 1:
+        raise SweepInputError(f"--mesh-points must be >= 1, got {merged['mesh_points']}")
+    if merged["integrator"] is not None and not isinstance(merged["integrator"], str):
+        raise SweepInputError(f"--integrator must be a name, got {merged['integrator']!r}")
+    return settings.from_args(argparse.Namespace(**merged))
 
 
 CONFIG_TYPES = {
@@ -335,6 +474,17 @@ CONFIG_TYPES = {
     "duration": ((int, float), "a number (s)"), "steps": ((int,), "an integer"),
     "terrain": ((str,), "a string"), "save_trajectories": ((int,), "an integer"),
     "out": ((str,), "a folder path"), "chunk_size": ((int,), "an integer"),
+    "integrator": ((str,), "a string"), "dt": ((int, float), "a number (s)"),
+    "save_dt": ((int, float), "a number (s)"), "x64": ((bool,), "true or false"),
+    "no_gravity": ((bool,), "true or false"), "floor": ((int, float), "a number (m)"),
+    "fixed_base": ((bool,), "true or false"),
+    "clamp_initial_pose": ((bool,), "true or false"),
+    "keep_initial_pose": ((bool,), "true or false"),
+    "stiffness": ((int, float), "a number (N/m)"), "damping": ((int, float), "a number (N s/m)"),
+    "mu_static": ((int, float), "a number"), "mu_dynamic": ((int, float), "a number"),
+    "package_path": ((list,), "a list of folder paths"),
+    "no_inertia_repair": ((bool,), "true or false"),
+    "require_contact": ((bool,), "true or false"), "mesh_points": ((int,), "an integer"),
 }
 """The keys a ``--config`` TOML may hold: ``(accepted Python types, what to write)``
 (TOML integers are accepted where a number is; booleans only where true/false is)."""
@@ -354,10 +504,10 @@ def _unique_grids(grids, where: str) -> list:
 def definition_from_args(args, body_names_of=None) -> tuple[dict, dict]:
     """``(definition, options)`` from ``jaxsim sweep``'s arguments merged over its
     ``--config`` TOML (the command line wins; grids and ``set`` values by name).
-    ``options``: ``out``, ``chunk_size``. ``body_names_of(model)`` lists a model's bodies
-    (checks ``mass_scale:BODY``)."""
-    from jaxsim import sim
-
+    ``options``: ``out``, ``chunk_size`` and ``settings`` (the
+    :class:`jaxsim.settings.RunSettings`, as ``jaxsim simulate`` reads the same flags).
+    ``body_names_of(model, settings)`` lists the bodies of a model loaded with those
+    settings (checks ``mass_scale:BODY``)."""
     cfg = _read_config(args.config) if args.config else {}
     pick = lambda key, default=None: (getattr(args, key) if getattr(args, key) is not None
                                       else cfg.get(key, default))
@@ -382,11 +532,12 @@ def definition_from_args(args, body_names_of=None) -> tuple[dict, dict]:
             fixed[name.strip()] = float(value)
         except ValueError:
             raise SweepInputError(f"--set {name.strip()}: {value!r} is not a number") from None
-    params_path = pick("params")
-    params = sim.load_params_file(params_path) if params_path else {}
     scenario = pick("scenario")
     if scenario is None:
         raise SweepInputError("--scenario drop|walk|push is required")
+    if scenario not in SCENARIOS:
+        raise SweepInputError(f"unknown scenario {scenario!r} (known: {', '.join(SCENARIOS)})")
+    run = _settings_from(args, cfg, scenario)
     model = pick("model", "humanoid")
     out = pick("out")
     if out is None:
@@ -394,9 +545,9 @@ def definition_from_args(args, body_names_of=None) -> tuple[dict, dict]:
     defn = make_definition(
         scenario, list(grids.values()), model=model, log=tuple(args.log or cfg.get("log", ())),
         random=pick("random"), lhs=bool(args.lhs or cfg.get("lhs", False)),
-        seed=int(pick("seed", 0)), fixed=fixed, params=params, duration=pick("duration"),
+        seed=int(pick("seed", 0)), fixed=fixed, duration=pick("duration"),
         steps=pick("steps"), terrain=pick("terrain", "flat"),
-        save_trajectories=int(pick("save_trajectories", 0)),
+        save_trajectories=int(pick("save_trajectories", 0)), settings=run,
         body_names=None if body_names_of is None else
-        body_names_of(model) + (["box"] if scenario == "push" else []))  # push adds "box"
-    return defn, {"out": out, "chunk_size": pick("chunk_size")}
+        body_names_of(model, run) + (["box"] if scenario == "push" else []))  # push adds "box"
+    return defn, {"out": out, "chunk_size": pick("chunk_size"), "settings": run}

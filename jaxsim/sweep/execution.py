@@ -16,7 +16,7 @@ import numpy as np
 
 from jaxsim.sweep import outputs
 from jaxsim.sweep.definition import (CHUNK_DIR, CHUNKING_FILE, DEFINITION_FILE, METRICS,
-                                     SweepInputError, available_host_bytes, sweep_points)
+                                     REASON_CODE, SweepInputError, available_host_bytes, sweep_points)
 from jaxsim.sweep.scenarios import Program, build_program, program_values, rollout_noise
 
 
@@ -85,7 +85,8 @@ def _compiled(program: Program, mesh):
 
 def run_rows(program: Program, rows: np.ndarray, eps: np.ndarray, size: int,
              mesh=None) -> dict:
-    """Metrics ``{name: (n,) float32}`` of ``n <= size`` rollouts: ``rows`` (n, P) their
+    """Metrics ``{name: (n,) float32}`` (and the divergence reason's index,
+    :data:`~jaxsim.sweep.definition.REASON_CODE`) of ``n <= size`` rollouts: ``rows`` (n, P) their
     parameter values in the program's order (:func:`~jaxsim.sweep.scenarios.program_values`),
     ``eps`` (n, nv) their standard normal draws; one chunk of ``size`` rollouts (padded
     with copies of the last, dropped from the result) through the program's compiled
@@ -103,8 +104,8 @@ def run_rows(program: Program, rows: np.ndarray, eps: np.ndarray, size: int,
     vals = np.concatenate([rows, np.repeat(rows[-1:], pad, 0)])
     eps = np.concatenate([eps, np.repeat(eps[-1:], pad, 0)])
     base = jax.device_put(program.base, NamedSharding(mesh, PartitionSpec()))
-    res = _compiled(program, mesh)(base, jnp.asarray(vals, jnp.float32),
-                                   jnp.asarray(eps, jnp.float32))
+    res = _compiled(program, mesh)(base, jnp.asarray(vals, program.dtype),
+                                   jnp.asarray(eps, program.dtype))
     return {k: np.asarray(v, np.float32)[:n] for k, v in res.items()}
 
 
@@ -317,7 +318,9 @@ def _run_sweep(program, defn: dict, out: Path, overwrite: bool, progress: bool, 
     names, values = sweep_points(defn)
     _, program_rows = program_values(defn)
     n = len(values)
-    metrics = METRICS[defn["scenario"]]
+    metrics = METRICS[defn["scenario"]] + (REASON_CODE,)
+    for note in program.notes:
+        say(f"jaxsim: warning: {note}")
     mesh = device_mesh()
     ndev = mesh.devices.size
     size, why = _chunking(out, pid, chunk, lambda: chunk_size(
@@ -372,7 +375,8 @@ def _run_sweep(program, defn: dict, out: Path, overwrite: bool, progress: bool, 
     summary = outputs.summarize(defn, names, values, results, status, timing)
     saved = outputs.save_trajectories(program, defn, program_rows, results, status, out)
     summary["trajectories"] = [str(p) for p in saved]
-    plots = outputs.plot_sweep(names, values, results, status, out, defn["scenario"])
+    plots = outputs.plot_sweep(names, values, results, status, out, defn["scenario"],
+                               log=defn["log"])
     summary["plots"] = [str(p) for p in plots]
     _atomic_write(out / "summary.json",
                   lambda tmp: Path(tmp).write_text(json.dumps(summary, indent=2) + "\n"))

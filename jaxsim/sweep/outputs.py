@@ -8,9 +8,26 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxsim.sweep.definition import HIGHER_IS_BETTER, UNITS
+from jaxsim.sweep.definition import (HIGHER_IS_BETTER, REASON_CODE, REASON_COLUMN, UNITS,
+                                     param_unit)
 from jaxsim.sweep.scenarios import Program, rollout_noise
 
+
+def diverged_reasons(results: dict) -> np.ndarray:
+    """(N,) why each rollout diverged (:data:`jaxsim.sim.DIVERGED_REASONS`; "" when it did
+    not) from the results' :data:`~jaxsim.sweep.definition.REASON_CODE`; results without
+    it: ``nonfinite`` where ``diverged``."""
+    from jaxsim.sim import DIVERGED_REASONS
+
+    if REASON_CODE in results:
+        code = np.nan_to_num(np.asarray(results[REASON_CODE], float), nan=0.0)
+        return np.asarray(DIVERGED_REASONS, dtype=object)[code.astype(int)]
+    return np.where(np.asarray(results["diverged"]) > 0.5, "nonfinite", "").astype(object)
+
+
+def metric_columns(results: dict) -> list:
+    """The metric names of ``results`` in their order (the reason's index left out)."""
+    return [k for k in results if k != REASON_CODE]
 
 
 def rollout_status(results: dict) -> np.ndarray:
@@ -28,20 +45,23 @@ def _fmt(x: float) -> str:
 
 
 def results_csv(names, values, results: dict, status) -> str:
-    """``results.csv``: ``rollout``, the swept parameters, ``status``, the metrics; one
-    row per rollout in the sweep's order (floats with 9 significant digits; an undefined
-    value is empty)."""
+    """``results.csv``: ``rollout``, the swept parameters, ``status``, ``diverged_reason``
+    (:func:`diverged_reasons`), the metrics; one row per rollout in the sweep's order
+    (floats with 9 significant digits; an undefined value is empty)."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["rollout", *names, "status", *results])
+    metrics = metric_columns(results)
+    reasons = diverged_reasons(results)
+    w.writerow(["rollout", *names, "status", REASON_COLUMN, *metrics])
     for i in range(len(values)):
-        w.writerow([i, *(f"{v:.10g}" for v in values[i]), status[i],
-                    *(_fmt(results[k][i]) for k in results)])
+        w.writerow([i, *(f"{v:.10g}" for v in values[i]), status[i], reasons[i],
+                    *(_fmt(results[k][i]) for k in metrics)])
     return buf.getvalue()
 
 
 def summarize(defn, names, values, results, status, timing) -> dict:
-    """``summary.json``: counts, fall and divergence rates, the best rollout per metric
+    """``summary.json``: the settings, the scenario's metric names, counts (and of the
+    diverged, per reason), fall and divergence rates, the best rollout per metric
     (lowest, or highest for :data:`HIGHER_IS_BETTER`; among rollouts that neither fell nor
     diverged), timing (``wall_time_s``: this run's, from its first chunk to the last
     chunk of any process, compilation included; ``rollouts_per_s`` and
@@ -52,7 +72,7 @@ def summarize(defn, names, values, results, status, timing) -> dict:
     best = {}
     good = status == "ok"
     for k, v in results.items():
-        if k in ("fell", "diverged", "fall_time"):
+        if k in ("fell", "diverged", "fall_time", REASON_CODE):
             continue
         ok = good & np.isfinite(v)
         if not ok.any():
@@ -62,8 +82,12 @@ def summarize(defn, names, values, results, status, timing) -> dict:
         best[k] = {"value": float(v[i]), "rollout": i,
                    "params": {nm: float(values[i, j]) for j, nm in enumerate(names)}}
     wall, ran = timing["wall_time_s"], timing["rollouts_run"]
+    reasons = diverged_reasons(results)
     return {"scenario": defn["scenario"], "model": defn["model"], "rollouts": n,
-            "swept": list(names), "set": defn["set"], "counts": counts,
+            "swept": list(names), "set": defn["set"], "settings": defn["settings"],
+            "metrics": metric_columns(results), "counts": counts,
+            "diverged_reasons": {r: int(np.sum(reasons == r)) for r in sorted(set(reasons))
+                                 if r},
             "fall_rate": counts["fell"] / n, "divergence_rate": counts["diverged"] / n,
             "best": best, **timing,
             "rollouts_per_s": ran / wall if ran and wall > 0 else None,
@@ -102,22 +126,47 @@ def save_trajectories(program: Program, defn, rows, results, status, out: Path) 
     return paths
 
 
-def plot_sweep(names, values, results, status, out: Path, scenario: str) -> list:
-    """PNG plots (metrics with no defined value left out). One swept parameter: every
+def _axis_label(name: str, unit: str) -> str:
+    return f"{name} [{unit}]" if unit else name
+
+
+def _colour_bar(fig, ax, im, z, label: str, unit: str) -> None:
+    """The map's colour bar, labelled with its unit; a map of one value says so (one tick,
+    "constant: VALUE UNIT") instead of spanning a range it does not have."""
+    finite = np.asarray(z, float)[np.isfinite(z)]
+    bar = fig.colorbar(im, ax=ax, label=_axis_label(label, unit))
+    if finite.size and finite.min() == finite.max():
+        c = float(finite[0])
+        im.set_clim(c - max(abs(c), 1.0), c + max(abs(c), 1.0))
+        bar.set_ticks([c])
+        bar.set_ticklabels([f"constant: {c:.3g} {unit}".strip()])
+    elif not finite.size:
+        bar.set_ticks([])
+        bar.set_label(f"{_axis_label(label, unit)}: no defined value")
+
+
+def plot_sweep(names, values, results, status, out: Path, scenario: str, log=()) -> list:
+    """PNG plots (metrics with no defined value left out; every axis and colour bar with
+    its unit, :data:`~jaxsim.sweep.definition.UNITS` and the parameters' units; a log axis
+    for each parameter in ``log``, the log-spaced grids). One swept parameter: every
     metric against it (``metrics.png``). Two: heatmaps (grid) or scatter maps (random) of
     the fall rate (the share of rollouts that fell or diverged) and of a tracking metric
-    (``com_tracking_rms``; ``max_penetration`` for drop), ``map_<metric>.png``. More: each
-    metric's mean in bins of each parameter (``marginals.png``) and parallel coordinates
-    (``parallel.png``: one line per rollout through its parameters, each axis scaled to
-    its range, and the tracking metric, coloured by status)."""
+    (``com_tracking_rms``; ``max_penetration`` for drop), ``map_<metric>.png``; a map of
+    one value says so on its colour bar. More: each metric's mean in bins of each
+    parameter (``marginals.png``) and parallel coordinates (``parallel.png``: one line
+    per rollout through its parameters, each axis scaled to its range (log for ``log``
+    parameters), and the tracking metric, coloured by status)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    log = set(log)
     paths = []
-    shown = [k for k in results if k != "diverged" and np.isfinite(results[k]).any()]
+    shown = [k for k in metric_columns(results)
+             if k != "diverged" and np.isfinite(results[k]).any()]
     x = values
+    xlabel = [_axis_label(n, param_unit(n)) for n in names]
     if len(names) == 1:
         order = np.argsort(x[:, 0], kind="stable")
         cols = 3
@@ -125,8 +174,10 @@ def plot_sweep(names, values, results, status, out: Path, scenario: str) -> list
         fig, axs = plt.subplots(rows, cols, figsize=(4 * cols, 2.6 * rows), squeeze=False)
         for ax, k in zip(axs.ravel(), shown):
             ax.plot(x[order, 0], results[k][order], "o-", ms=3)
-            ax.set_xlabel(names[0])
-            ax.set_ylabel(f"{k} [{UNITS.get(k, '')}]")
+            ax.set_xlabel(xlabel[0])
+            ax.set_ylabel(_axis_label(k, UNITS.get(k, "")))
+            if names[0] in log:
+                ax.set_xscale("log")
         for ax in axs.ravel()[len(shown):]:
             ax.axis("off")
         fig.tight_layout()
@@ -146,13 +197,18 @@ def plot_sweep(names, values, results, status, out: Path, scenario: str) -> list
                     for b in range(len(uy)):
                         sel = (x[:, 0] == ux[a]) & (x[:, 1] == uy[b])
                         if sel.any():
-                            grid[b, a] = np.nanmean(z[sel])
+                            grid[b, a] = np.nanmean(z[sel]) if np.isfinite(z[sel]).any() \
+                                else np.nan
                 im = ax.pcolormesh(ux, uy, grid, shading="nearest")
             else:
                 im = ax.scatter(x[:, 0], x[:, 1], c=z, s=18)
-            fig.colorbar(im, ax=ax, label=label)
-            ax.set_xlabel(names[0])
-            ax.set_ylabel(names[1])
+            _colour_bar(fig, ax, im, z, label, UNITS.get(label, ""))
+            ax.set_xlabel(xlabel[0])
+            ax.set_ylabel(xlabel[1])
+            if names[0] in log:
+                ax.set_xscale("log")
+            if names[1] in log:
+                ax.set_yscale("log")
             ax.set_title(label)
             fig.tight_layout()
             paths.append(out / f"map_{label}.png")
@@ -172,22 +228,27 @@ def plot_sweep(names, values, results, status, out: Path, scenario: str) -> list
                      if np.isfinite(results[k][which == b]).any() else np.nan
                      for b in range(max(len(edges) - 1, 1)) if (which == b).any()]
             axs[r, j].plot(centres, means, "o-", ms=3)
-            axs[r, j].set_xlabel(nm)
+            axs[r, j].set_xlabel(xlabel[j])
+            if nm in log:
+                axs[r, j].set_xscale("log")
             if j == 0:
-                axs[r, j].set_ylabel(k)
+                axs[r, j].set_ylabel(_axis_label(k, UNITS.get(k, "")))
     fig.tight_layout()
     paths.append(out / "marginals.png")
     fig.savefig(paths[-1], dpi=100)
     plt.close(fig)
-    paths.append(_parallel_coordinates(plt, names, x, results, status, out, scenario))
+    paths.append(_parallel_coordinates(plt, names, x, results, status, out, scenario, log))
     return paths
 
 
-def _parallel_coordinates(plt, names, x, results, status, out: Path, scenario: str) -> Path:
+def _parallel_coordinates(plt, names, x, results, status, out: Path, scenario: str,
+                          log) -> Path:
     track = "max_penetration" if scenario == "drop" else "com_tracking_rms"
     cols = np.concatenate([x, results[track][:, None]], 1)
-    lo, hi = np.nanmin(cols, 0), np.nanmax(cols, 0)
-    scaled = (cols - lo) / np.where(hi > lo, hi - lo, 1.0)
+    is_log = np.array([n in log for n in names] + [False])
+    axes = np.where(is_log, np.log10(np.where(is_log, cols, 1.0)), cols)
+    lo, hi = np.nanmin(axes, 0), np.nanmax(axes, 0)
+    scaled = (axes - lo) / np.where(hi > lo, hi - lo, 1.0)
     fig, ax = plt.subplots(figsize=(1.6 * cols.shape[1] + 2, 4.5))
     colour = {"ok": "tab:green", "fell": "tab:orange", "diverged": "tab:red"}
     alpha = min(1.0, max(0.05, 30.0 / len(x)))
@@ -197,9 +258,13 @@ def _parallel_coordinates(plt, names, x, results, status, out: Path, scenario: s
             ax.plot(np.arange(cols.shape[1]), scaled[sel].T, color=colour[st],
                     alpha=alpha if st == "ok" else max(alpha, 0.5), lw=0.8)
             ax.plot([], [], color=colour[st], label=f"{st} ({int(sel.sum())})")
-    labels = [*names, f"{track} [{UNITS[track]}]"]
+    labels = [_axis_label(n, param_unit(n)) for n in names] + [
+        _axis_label(track, UNITS[track])]
+    span = [(10 ** a, 10 ** b, " (log)") if lg else (a, b, "")
+            for a, b, lg in zip(lo, hi, is_log)]
     ax.set_xticks(np.arange(cols.shape[1]),
-                  [f"{k}\n{a:.3g}..{b:.3g}" for k, a, b in zip(labels, lo, hi)], fontsize=7)
+                  [f"{k}\n{a:.3g}..{b:.3g}{tag}" for k, (a, b, tag) in zip(labels, span)],
+                  fontsize=7)
     ax.set_yticks([0, 1], ["low", "high"])
     for j in range(cols.shape[1]):
         ax.axvline(j, color="0.6", lw=0.6)
@@ -209,4 +274,3 @@ def _parallel_coordinates(plt, names, x, results, status, out: Path, scenario: s
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
-

@@ -25,8 +25,11 @@ class Program:
     ``rollout(base, values, eps) -> metrics`` (one rollout, traceable; ``values`` (P,)
     in the order of ``names``, ``eps`` (nv,) the rollout's standard normal draw),
     ``trajectory(values, eps) -> run-file arrays``, the horizon ``sim_seconds``, the
-    estimated ``bytes_per_rollout`` and the chunk-size cap ``max_chunk`` on the CPU (None:
-    none; the walk's is :data:`jaxsim.control.run.MAX_VMAP`, other backends ignore it)."""
+    estimated ``bytes_per_rollout``, the chunk-size cap ``max_chunk`` on the CPU (None:
+    none; the walk's is :data:`jaxsim.control.run.MAX_VMAP`, other backends ignore it),
+    the float ``dtype`` of its values and metrics, and ``notes``: warnings about the
+    set-up (the stable-step warning of :func:`jaxsim.sim.warn_if_unstable`, a start in
+    the ground), which every sweep through it prints before it starts."""
 
     scenario: str
     names: tuple
@@ -37,6 +40,8 @@ class Program:
     sim_seconds: float
     bytes_per_rollout: int
     max_chunk: int | None
+    dtype: np.dtype = np.dtype(np.float32)
+    notes: tuple = ()
     compiled: dict = dataclasses.field(default_factory=dict)
 
 
@@ -111,71 +116,111 @@ def _one_shove(model, body: int, dtype):
                           duration=jnp.full((1,), SHOVE_DURATION, dtype))
 
 
+def rollout_params(params: dict, model, robot_bodies, v: dict) -> dict:
+    """The parameter-file sections (:func:`jaxsim.sim.load_params_file` format) of one
+    rollout: the sweep's ``params`` with its contact values, servo gains and link masses
+    (``mass:BODY`` in kg: ``model``'s nominal mass times ``mass_scale`` on
+    ``robot_bodies`` and ``mass_scale:BODY``) from the rollout's values ``v``
+    ({name: number}); for a run file's settings record."""
+    out = json.loads(json.dumps(params))
+    contact = dict(out.get("contact", {}))
+    contact.update({k: float(v[k]) for k in CONTACT_VALUES if k in v})
+    if contact:
+        out["contact"] = contact
+    section = dict(out.get("model", {}))
+    section.update({n: float(v[n]) for n in _servo_gains(tuple(v))})
+    topo = model.topo
+    mass = np.asarray(model.body_mass, np.float64)
+    scale = np.ones(topo.nbody)
+    if "mass_scale" in v:
+        scale[list(robot_bodies)] = float(v["mass_scale"])
+    for n in v:
+        if n.startswith("mass_scale:"):
+            scale[topo.body_id(n.partition(":")[2])] *= float(v[n])
+    for b in np.flatnonzero((scale != 1.0) & (mass > 0)):
+        section[f"mass:{topo.body_names[b]}"] = float(mass[b] * scale[b])
+    if section:
+        out["model"] = section
+    return out
+
+
+CONTACT_VALUES = ("stiffness", "damping", "mu_static", "mu_dynamic")
+"""The sweep parameters that set the contact law on every point."""
+
+
 def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Program:
-    """The ``drop`` scenario (module docstring): zero torque from the model's start state
-    (first keyframe, else its reference pose) with every free body raised by
-    ``drop_height``, for ``duration`` s (default 1) at the model's timestep, float32.
+    """The ``drop`` scenario (module docstring): zero torque from the start state of
+    ``jaxsim simulate`` (:func:`jaxsim.settings.start`: the first keyframe, else the
+    reference pose; clamped, kept or stood on an added floor as the definition's
+    settings say) with every free body raised by ``drop_height``, for ``duration`` s
+    (default 1) with the settings' integrator (default ``implicit``), step (default the
+    model's timestep) and precision (default float32).
 
     Metrics over every physics step: ``fell`` a fall-check point (the model's ``fall*``
     sites) in loaded contact with a near-horizontal surface, or divergence; ``fall_time``
-    its first step (s); ``distance`` the horizontal CoM travel from the release (m);
-    ``zmp_*`` and ``yaw_moment_rms`` from the centre of pressure of the vertical contact
-    forces (eq. 51 over all contact points) against the hull of the loaded points, as the
-    walk's; no reference to track (``zmp_tracking_rms``, ``com_tracking_rms`` empty);
-    ``settle_time`` the last step with a velocity component at or above
-    :data:`~jaxsim.sweep.definition.SETTLE_SPEED` (empty: still moving at the end);
-    ``rebound_height`` the CoM's rise after its first low point past the first touch (m)."""
+    its first step (s); ``settle_time`` the last step with a velocity component at or
+    above :data:`~jaxsim.sweep.definition.SETTLE_SPEED` (empty: still moving at the end);
+    ``rebound_height`` the CoM's rise after its first low point past the first touch (m);
+    ``peak_contact_force`` (N) and ``max_penetration`` (m). ``diverged``: the health test
+    of :func:`jaxsim.sim.blowup_check` from the rollout's reductions
+    (:func:`jaxsim.sim.divergence_reason`: non-finite; for a passive drop, no shove and no
+    servo (:func:`jaxsim.sim.is_passive`), energy growth (kinetic + gravitational +
+    spring) and the velocity bound; a contact point sunk past the sink depth), its
+    reason under :data:`~jaxsim.sweep.definition.REASON_CODE`."""
+    import warnings
+
     import jax
     import jax.numpy as jnp
 
-    from jaxsim import contact, integrate, kinematics, runfile, sim
-    from jaxsim.control.metrics import GROUND_NORMAL_Z, MARGIN_INSIDE
-    from jaxsim.model import from_mjmodel
+    from jaxsim import dynamics, integrate, kinematics, runfile, settings, sim
+    from jaxsim.control.metrics import GROUND_NORMAL_Z
     from jaxsim.types import JointType
 
-    dtype = jnp.float32
-    params = defn["params"]
-    model = from_mjmodel(loaded.mjmodel, loaded.source).astype(dtype)
-    scene = sim.build_scene(loaded, model, params.get("contact"), params.get("actuator"))
+    run = definition.run_settings(defn)
+    try:
+        model, scene = settings.model_and_scene(run, loaded)
+    except ValueError as e:
+        raise SweepInputError(f"{loaded.source}: {e}") from None
+    dtype = model.body_mass.dtype
     if scene.points is None:
         raise SweepInputError(f"{loaded.source}: the model has no contact points to drop on")
-    scene = scene.replace(shoves=_one_shove(model, 1, dtype))
     try:
         sim.parameter_names_valid(model, scene, _servo_gains(names))
     except ValueError as e:
         raise SweepInputError(f"{loaded.source}: {e}") from None
-    state0 = sim.start_state(loaded, model, scene)
+    dt = run.timestep(loaded)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        state0 = settings.start(run, loaded, model, scene)
+        sim.warn_if_unstable(model, scene, state0.qpos, dt, run.integrator)
+    notes = tuple(str(w.message) for w in caught)
+    passive_at_rest = sim.is_passive(model, scene)  # the drop's own shove is a parameter
+    actuator0 = scene.actuator
+    scene = scene.replace(shoves=_one_shove(model, 1, dtype))
     topo = model.topo
     lift = np.zeros(topo.nq)
     for j, t in enumerate(topo.joint_type):
         if t == JointType.FREE:
             lift[topo.joint_qadr[j] + 2] = 1.0
-    dt = float(model.timestep)
     duration = float(defn["duration"] or 1.0)
     n_steps = max(2, round(duration / dt))
+    n_early = max(1, n_steps // 10)  # blowup_check's early envelope: a tenth of the run
     defaults = {"drop_height": 0.05, "shove_force": 0.0, "shove_time": 0.0,
                 "shove_direction": 0.5 * np.pi, "noise": 0.0}
     robot = tuple(range(1, topo.nbody))
     lift_j = jnp.asarray(lift, dtype)
-
     fall_pts = np.asarray(scene.points.fall, int)
 
     def log(m, s, st, info):
         kin = kinematics.forward_kinematics(m, st.qpos)
         c = info.contact
-        fz = jnp.maximum(c.force[:, 2], 0.0)
-        loaded = c.active & (fz > 0)
-        total = jnp.sum(fz)
-        cop = jnp.sum(fz[:, None] * c.position[:, :2], 0) / jnp.where(total > 0, total, 1.0)
-        arm = c.position[:, :2] - cop[None]
         grounded = (c.active[fall_pts] & (c.normal[fall_pts, 2] > GROUND_NORMAL_Z)
                     & (c.force[fall_pts, 2] > 0))
+        energy = (dynamics.kinetic_energy(m, kin, st.qvel) + dynamics.potential_energy(m, kin)
+                  + sim.spring_energy(model, st.qpos, actuator0))
         return {"com": kinematics.center_of_mass(m, kin), "speed": jnp.max(jnp.abs(st.qvel)),
                 "force": jnp.linalg.norm(jnp.sum(c.force, 0)), "depth": jnp.max(c.depth),
-                "loaded": jnp.any(loaded),
-                "margin": contact.zmp_margin(cop, contact.support_polygon(c.position, loaded)),
-                "yaw": jnp.sum(arm[:, 0] * c.force[:, 1] - arm[:, 1] * c.force[:, 0]),
-                "fall_ground": jnp.any(grounded)}
+                "energy": energy, "fall_ground": jnp.any(grounded)}
 
     def inputs(base, values, eps):
         v = _with_defaults(names, values, defaults)
@@ -183,12 +228,13 @@ def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
         st = base["state"]
         st = st.replace(qpos=st.qpos + v["drop_height"] * lift_j,
                         qvel=st.qvel + v["noise"] * eps)
-        return m, s, st
+        return m, s, st, passive_at_rest & (v["shove_force"] == 0)
 
     def rollout(base, values, eps):
         TRACES["drop"] += 1
-        m, s, st = inputs(base, values, eps)
-        _, _, health, lg = integrate.rollout(m, s, st, n_steps, dt=dt, log=log)
+        m, s, st, passive = inputs(base, values, eps)
+        _, _, health, lg = integrate.rollout(m, s, st, n_steps, dt=dt,
+                                             integrator=run.integrator, log=log)
         t = (jnp.arange(n_steps, dtype=dtype) + 1) * jnp.asarray(dt, dtype)
         com_z = lg["com"][:, 2]
         touched = lg["force"] > 0
@@ -203,42 +249,58 @@ def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
         settle = jnp.where(last < n_steps - 1, jnp.where(last < 0, 0.0, t[last]), jnp.nan)
         nan = jnp.asarray(jnp.nan, dtype)
         fall_t = jnp.where(jnp.any(lg["fall_ground"]), t[jnp.argmax(lg["fall_ground"])], nan)
-        sup = lg["loaded"]
-        nsup = jnp.maximum(jnp.sum(sup), 1)
-        com0 = kinematics.center_of_mass(m, kinematics.forward_kinematics(m, st.qpos))
-        out = {"fell": (jnp.any(lg["fall_ground"]) | health.diverged),
-               "fall_time": fall_t, "diverged": health.diverged,
-               "distance": jnp.linalg.norm(lg["com"][-1, :2] - com0[:2]),
-               "zmp_in_support_fraction": jnp.where(
-                   jnp.any(sup), jnp.sum(sup & (lg["margin"] >= MARGIN_INSIDE)) / nsup,
-                   0.0),
-               "zmp_margin_min": jnp.where(jnp.any(sup),
-                                           jnp.min(jnp.where(sup, lg["margin"], jnp.inf)), nan),
-               "zmp_tracking_rms": nan, "com_tracking_rms": nan,
-               "yaw_moment_rms": jnp.where(jnp.any(sup), jnp.sqrt(
-                   jnp.sum(jnp.where(sup, lg["yaw"] ** 2, 0.0)) / nsup), nan),
-               "peak_contact_force": jnp.max(lg["force"]),
-               "max_penetration": jnp.maximum(jnp.max(lg["depth"]), 0.0),
-               "settle_time": settle, "rebound_height": rebound}
+        above = lg["energy"] - jnp.min(lg["energy"])
+        depth = jnp.maximum(jnp.max(lg["depth"]), 0.0)
+        code = sim.divergence_reason(health.diverged, jnp.max(above), jnp.max(above[:n_early]),
+                                     jnp.max(lg["speed"]), depth, jnp.sum(m.body_mass),
+                                     jnp.linalg.norm(m.gravity), passive)
+        diverged = code > 0
+        out = {"fell": jnp.any(lg["fall_ground"]) | diverged,
+               "fall_time": fall_t, "diverged": diverged,
+               "peak_contact_force": jnp.max(lg["force"]), "max_penetration": depth,
+               "settle_time": settle, "rebound_height": rebound,
+               definition.REASON_CODE: code}
         return {k: jnp.asarray(x, dtype) for k, x in out.items()}
 
     base = {"model": model, "scene": scene, "state": state0}
+    save_every = run.steps_per_save(dt)
+    n_saved = max(1, n_steps // save_every)
 
     @jax.jit
     def full_run(base, values, eps):
-        m, s, st = inputs(base, values, eps)
-        _, _, health, lg = integrate.rollout(m, s, st, n_steps, dt=dt, log=sim.standard_log)
-        return lg, health
+        m, s, st, _ = inputs(base, values, eps)
+        _, _, health, lg = integrate.rollout(m, s, st, n_saved * save_every, dt=dt,
+                                             integrator=run.integrator, save_every=save_every,
+                                             log=sim.standard_log)
+        return lg, health, m
 
     def trajectory(values, eps):
-        lg, health = full_run(base, jnp.asarray(values, dtype), jnp.asarray(eps, dtype))
+        lg, health, m = full_run(base, jnp.asarray(values, dtype), jnp.asarray(eps, dtype))
         lg = jax.tree_util.tree_map(np.asarray, lg)
+        v = {n: float(x) for n, x in zip(names, np.asarray(values, np.float64))}
+        passive = passive_at_rest and _with_defaults(names, values, defaults)[
+            "shove_force"] == 0
+        health, reasons = sim.blowup_check(m, lg, health, save_every, bool(passive),
+                                           actuator0)
+        lg = sim.freeze_after_divergence(lg, health, reasons, save_every, False)
+        lg["diverged_reason"] = reasons
         arrays = sim.run_arrays(loaded, lg, health)
+        arrays["time"] = settings.exact_time(float(state0.time), len(arrays["time"]), dt,
+                                             save_every)
+        record = settings.record(
+            "sweep", loaded, integrator=run.integrator, dt=dt, save_dt=dt * save_every,
+            precision=str(np.dtype(dtype)), gravity=np.asarray(m.gravity),
+            params=rollout_params(run.params, model, robot, v), floor=run.floor,
+            fixed_base=run.fixed_base)
+        record["sweep_values"] = v
+        arrays[settings.RECORD_KEY] = settings.record_json(record)
         runfile.validate(dict(arrays, schema=np.asarray(runfile.SCHEMA)))
         return arrays
 
-    per = 4 * n_steps * 20 + 4 * 40 * (topo.nq + topo.nv + 10 * scene.points.num)
-    return Program("drop", names, base, rollout, trajectory, topo.nv, n_steps * dt, per, None)
+    item = np.dtype(dtype).itemsize
+    per = item * n_steps * 20 + item * 40 * (topo.nq + topo.nv + 10 * scene.points.num)
+    return Program("drop", names, base, rollout, trajectory, topo.nv, n_steps * dt, per, None,
+                   dtype=np.dtype(dtype), notes=notes)
 
 
 def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Program:
@@ -252,7 +314,7 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
     import jax
     import jax.numpy as jnp
 
-    from jaxsim import contact, runfile
+    from jaxsim import contact, runfile, settings, sim
     from jaxsim.control import closed_loop, gain_tuning, reference, wbc
     from jaxsim.control.metrics import FALL_BASE_HEIGHT, MARGIN_INSIDE, walk_run_arrays
     from jaxsim.control.plan import (GAIT_KEYS, REF_DT, command, default_gait, make_plan,
@@ -261,7 +323,7 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
     from jaxsim.control.robot_scene import (add_blocks, free_box_qadr, make_setup,
                                             measured_feet, uneven_blocks)
     from jaxsim.control.run import (MAX_VMAP, initial_controller_state, walk_gains,
-                                    walk_setup)
+                                    walk_record, walk_setup)
 
     dtype = jnp.float32
     scenario = defn["scenario"]
@@ -385,7 +447,12 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
         _, _, health, lg = closed_loop.walk_rollout(m, s, rmap, gains, plan, st, base["cs"],
                                                     n_control, controller_model=setup.model,
                                                     log=log)
-        fell = gain_tuning.fell(lg, health)
+        # the walk is driven: only the integrator's flag and sinking are tests of health
+        zero = jnp.zeros((), dtype)
+        code = sim.divergence_reason(health.diverged, zero, zero, zero,
+                                     jnp.maximum(jnp.max(lg["depth"]), 0.0), zero, zero, False)
+        diverged = code > 0
+        fell = gain_tuning.fell(lg, health) | diverged
         bad = (lg["base_height"] < FALL_BASE_HEIGHT) | lg["fall_ground"]
         t = lg["time"]
         t_fall = jnp.where(jnp.any(bad), t[jnp.argmax(bad)],
@@ -402,7 +469,7 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
         out = {
             "fell": fell.astype(dtype),
             "fall_time": jnp.where(jnp.isfinite(t_fall), t_fall, nan),
-            "diverged": health.diverged.astype(dtype),
+            "diverged": diverged.astype(dtype), definition.REASON_CODE: code,
             "distance": (lg["feet_mid"][-1] - mid0) @ fwd,
             "zmp_in_support_fraction": jnp.where(
                 jnp.any(sup), jnp.sum(sup & (margin >= MARGIN_INSIDE)) / nsup, 0.0),
@@ -441,6 +508,13 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
             shown = dataclasses.replace(shown, loaded=add_blocks(
                 loaded, [b[:4] + (float(h),) for b, h in zip(blocks, heights)]))
         arrays = walk_run_arrays(shown, plan, lg, health)
+        arrays["time"] = settings.exact_time(float(setup.state0.time), len(arrays["time"]),
+                                             closed_loop.DT, closed_loop.CONTROL_EVERY)
+        v = {n: float(x) for n, x in zip(names, np.asarray(values, np.float64))}
+        record = walk_record(shown, rollout_params(params, setup.model, rmap.robot_bodies, v),
+                             "sweep")
+        record["sweep_values"] = v
+        arrays[settings.RECORD_KEY] = settings.record_json(record)
         runfile.validate(dict(arrays, schema=np.asarray(runfile.SCHEMA)))
         return arrays
 
@@ -478,7 +552,7 @@ def build_program(loaded, defn: dict) -> Program:
     walk, the same longest gait phases, which size the reference): new values reuse it."""
     names, values = program_values(defn)
     key_parts = {k: defn[k] for k in ("scenario", "model", "params", "duration", "steps",
-                                      "terrain")}
+                                      "terrain", "settings")}
     key_parts["names"] = names
     key_parts["longest"] = {k: float(values[:, names.index(k)].max()) for k in
                             ("ss_duration", "ds_duration", "final_hold") if k in names}
