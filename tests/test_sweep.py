@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jaxsim import cli, sweep, viewer
+from jaxsim import cli, sim, sweep, viewer
 from jaxsim.load import load_mjmodel
 from jaxsim.sweep import outputs
 
@@ -58,8 +58,8 @@ def drop_run(tmp_path_factory):
 def test_stiffer_contact_penetrates_less(drop_run):
     rows = table(drop_run / "results.csv")
     assert [r["rollout"] for r in rows] == [str(i) for i in range(21)]
-    assert list(rows[0])[4:] == list(sweep.METRIC_COLUMNS) + ["settle_time", "rebound_height"]
-    assert all(r["status"] == "ok" for r in rows)
+    assert list(rows[0])[3:] == ["status", "diverged_reason", *sweep.METRICS["drop"]]
+    assert all(r["status"] == "ok" and r["diverged_reason"] == "" for r in rows)
     depth = np.array([float(r["max_penetration"]) for r in rows]).reshape(3, 7)
     k = np.array([float(r["stiffness"]) for r in rows]).reshape(3, 7)
     assert np.allclose(k[:, 0], [2e4, 2e4 * 10 ** 0.5, 2e5]) and np.all(k.T == k[:, 0])
@@ -72,8 +72,9 @@ def test_stiffer_contact_penetrates_less(drop_run):
     assert np.all((1e-4 < depth) & (depth < 0.05))
     # noise reaches the start state: same stiffness, other peak force
     assert rows[0]["peak_contact_force"] != rows[1]["peak_contact_force"]
-    # nothing to track in a drop
-    assert {r["com_tracking_rms"] for r in rows} == {r["zmp_tracking_rms"] for r in rows} == {""}
+    # a drop has no gait: no ZMP, tracking or yaw-moment columns
+    assert not {"com_tracking_rms", "zmp_tracking_rms", "zmp_margin_min",
+                "yaw_moment_rms"} & set(rows[0])
 
 
 def test_summary_and_plots(drop_run):
@@ -83,7 +84,15 @@ def test_summary_and_plots(drop_run):
     depth = [float(r["max_penetration"]) for r in table(drop_run / "results.csv")]
     best = s["best"]["max_penetration"]
     assert best["rollout"] == int(np.argmin(depth)) and best["value"] == pytest.approx(min(depth))
-    assert s["best"]["distance"]["value"] > 0  # higher is better: the farthest
+    slide = [float(r["distance"]) for r in table(drop_run / "results.csv")]
+    assert s["best"]["distance"]["value"] == pytest.approx(min(slide))  # a drop: the least
+    assert s["metrics"] == list(sweep.METRICS["drop"]) and s["diverged_reasons"] == {}
+    # the settings record of the run files: simulate's defaults (implicit, the model's step)
+    assert s["settings"]["integrator"] == "implicit" and s["settings"]["dt"] == 1e-3
+    assert s["settings"]["command"] == "sweep" and s["settings"]["precision"] == "float32"
+    chunking = json.loads((drop_run / "chunks.json").read_text())
+    assert chunking["chunk_size"] == 4 and chunking["device_count"] == 1
+    assert chunking["settings"] == s["settings"]
     assert s["rollouts_run"] == 21
     assert s["rollouts_per_s"] > 0 and s["simulated_s_per_wall_s"] > 0
     assert s["processes"] == 1 and s["device_count"] == 1
@@ -128,19 +137,30 @@ def test_every_drop_parameter_reaches_the_physics_without_recompiling(drop_run):
         assert changed, k
 
 
-def test_diverging_rollouts_are_recorded_not_dropped(drop_run):
-    """A contact far too stiff for the 1 ms step diverges; its chunk still returns every
-    rollout, the others unharmed, and the table calls it diverged."""
+def test_diverging_rollouts_are_recorded_not_dropped(drop_run, tmp_path):
+    """Two rollouts of a chunk go wrong in different ways, through the fixture's compiled
+    program: one without contact (no stiffness, no damping) falls through the floor
+    (``sank``), one started at 1e4 rad/s leaves the integrator's range (``nonfinite``); the
+    chunk still returns every rollout, the others unharmed, and the table calls them
+    diverged with their reasons."""
     defn = definition(DROP + ["--out", "x"])
     program = sweep.build_program(load_mjmodel("humanoid"), defn)
     names, rows = sweep.program_values(defn)
+    traces = sweep.TRACES["drop"]
     batch = np.repeat(rows[:1], 4, 0)
-    batch[1, names.index("stiffness")] = 1e12
+    for k in ("stiffness", "damping", "drop_height"):
+        batch[1, names.index(k)] = 0.0
+    batch[2, names.index("noise")] = 1e4
     eps = sweep.rollout_noise(0, 0, 4, program.nv)
     res = sweep.run_rows(program, batch, eps, 4)
-    assert res["diverged"].tolist() == [0, 1, 0, 0]
+    assert sweep.TRACES["drop"] == traces
+    assert res["diverged"].tolist() == [0, 1, 1, 0]
+    assert res["max_penetration"][1] > sim.SINK_DEPTH
     assert np.all(np.isfinite(res["max_penetration"][[0, 2, 3]]))
-    assert outputs.rollout_status(res).tolist() == ["ok", "diverged", "ok", "ok"]
+    assert outputs.rollout_status(res).tolist() == ["ok", "diverged", "diverged", "ok"]
+    text = outputs.results_csv(names, rows[:4], res, outputs.rollout_status(res))
+    reasons = [r["diverged_reason"] for r in csv.DictReader(io.StringIO(text))]
+    assert reasons == ["", "sank", "nonfinite", ""]
 
 
 def test_two_processes_of_four_devices_give_the_same_table(drop_run, tmp_path):

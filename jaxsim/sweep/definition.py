@@ -25,9 +25,10 @@ METRIC_COLUMNS = ("fell", "fall_time", "diverged", "distance", "zmp_in_support_f
                   "peak_contact_force", "max_penetration")
 """The metric columns of a walking scenario's (walk, push) ``results.csv``, in this order
 (the columns other tools read)."""
-DROP_COLUMNS = ("fell", "fall_time", "diverged", "peak_contact_force", "max_penetration",
-                "settle_time", "rebound_height")
-"""The metric columns of a drop: no gait, so no travel, ZMP, tracking or yaw moment."""
+DROP_COLUMNS = ("fell", "fall_time", "diverged", "distance", "peak_contact_force",
+                "max_penetration", "settle_time", "rebound_height", "energy_change")
+"""The metric columns of a drop (:func:`jaxsim.sweep.scenarios.drop_program`): no gait, so
+no ZMP, tracking or yaw moment; ``distance`` is the CoM's horizontal displacement."""
 METRICS = {
     "drop": DROP_COLUMNS,
     "walk": METRIC_COLUMNS,
@@ -46,8 +47,8 @@ UNITS = {"fall_time": "s", "distance": "m", "zmp_in_support_fraction": "-",
          "zmp_margin_min": "m", "zmp_tracking_rms": "m", "com_tracking_rms": "m",
          "yaw_moment_rms": "N m", "peak_contact_force": "N", "max_penetration": "m",
          "settle_time": "s", "rebound_height": "m", "box_displacement": "m",
-         "peak_hand_force": "N", "fell": "0/1", "diverged": "0/1"}
-UNITS["fall_rate"] = "share of rollouts"
+         "peak_hand_force": "N", "fell": "0/1", "diverged": "0/1", "energy_change": "J",
+         "fall_rate": "share of rollouts"}
 
 
 def param_unit(name: str) -> str:
@@ -60,8 +61,12 @@ def param_unit(name: str) -> str:
     return p.unit if p is not None else ""
 
 
-HIGHER_IS_BETTER = ("distance", "zmp_in_support_fraction", "zmp_margin_min",
-                    "box_displacement")
+HIGHER_IS_BETTER = {"walk": ("distance", "zmp_in_support_fraction", "zmp_margin_min"),
+                    "push": ("distance", "zmp_in_support_fraction", "zmp_margin_min",
+                             "box_displacement"),
+                    "drop": ()}
+"""Per scenario, the metrics whose best rollout is the highest (the others': the lowest;
+a drop's best slides least, rebounds least, penetrates least)."""
 
 
 class SweepInputError(InputError):

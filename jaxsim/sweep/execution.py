@@ -16,9 +16,9 @@ import numpy as np
 
 from jaxsim.sweep import outputs
 from jaxsim.sweep.definition import (CHUNK_DIR, CHUNKING_FILE, DEFINITION_FILE, METRICS,
-                                     REASON_CODE, SweepInputError, available_host_bytes, sweep_points)
+                                     REASON_CODE, SweepInputError, available_host_bytes,
+                                     host_bytes_estimate, sweep_points)
 from jaxsim.sweep.scenarios import Program, build_program, program_values, rollout_noise
-
 
 
 def device_mesh():
@@ -85,13 +85,14 @@ def _compiled(program: Program, mesh):
 
 def run_rows(program: Program, rows: np.ndarray, eps: np.ndarray, size: int,
              mesh=None) -> dict:
-    """Metrics ``{name: (n,) float32}`` (and the divergence reason's index,
-    :data:`~jaxsim.sweep.definition.REASON_CODE`) of ``n <= size`` rollouts: ``rows`` (n, P) their
-    parameter values in the program's order (:func:`~jaxsim.sweep.scenarios.program_values`),
-    ``eps`` (n, nv) their standard normal draws; one chunk of ``size`` rollouts (padded
-    with copies of the last, dropped from the result) through the program's compiled
-    chunk, its batch axis sharded over ``mesh`` (default :func:`device_mesh`). Chunks of
-    one size and mesh reuse one compilation."""
+    """Metrics ``{name: (n,)}`` in the program's precision (and the divergence reason's
+    index, :data:`~jaxsim.sweep.definition.REASON_CODE`) of ``n <= size`` rollouts:
+    ``rows`` (n, P) their parameter values in the program's order
+    (:func:`~jaxsim.sweep.scenarios.program_values`), ``eps`` (n, nv) their standard
+    normal draws; one chunk of ``size`` rollouts (padded with copies of the last, dropped
+    from the result) through the program's compiled chunk, its batch axis sharded over
+    ``mesh`` (default :func:`device_mesh`). Chunks of one size and mesh reuse one
+    compilation."""
     import jax
     import jax.numpy as jnp
     from jax.sharding import NamedSharding, PartitionSpec
@@ -106,7 +107,7 @@ def run_rows(program: Program, rows: np.ndarray, eps: np.ndarray, size: int,
     base = jax.device_put(program.base, NamedSharding(mesh, PartitionSpec()))
     res = _compiled(program, mesh)(base, jnp.asarray(vals, program.dtype),
                                    jnp.asarray(eps, program.dtype))
-    return {k: np.asarray(v, np.float32)[:n] for k, v in res.items()}
+    return {k: np.asarray(v, program.dtype)[:n] for k, v in res.items()}
 
 
 def _chunk_path(out: Path, start: int, stop: int) -> Path:
@@ -130,17 +131,20 @@ def _save_npz(path, arrays: dict) -> None:
         np.savez(f, **arrays)
 
 
-def _done(out: Path, n: int) -> np.ndarray:
-    """(n,) bool: rollouts whose chunk file exists and reads back whole. A damaged chunk
-    file (truncated, not an archive, unreadable) is named on stderr and removed, so its
+def _done(out: Path, n: int, metrics) -> np.ndarray:
+    """(n,) bool: rollouts whose chunk file exists and reads back whole, with every one of
+    ``metrics`` for each of its rollouts. A damaged chunk file (truncated, not an archive,
+    unreadable, a metric missing or short) is named on stderr and removed, so its
     rollouts are run again."""
     done = np.zeros(n, bool)
     for p in (out / CHUNK_DIR).glob("rollouts-*-*.npz"):
         a, b = (int(x) for x in p.stem.split("-")[1:3])
         try:
             with np.load(p, allow_pickle=False) as f:
-                for k in f.files:
-                    f[k]
+                arrays = {k: f[k] for k in f.files}
+            short = [k for k in metrics if k not in arrays or arrays[k].shape != (b - a,)]
+            if short:
+                raise ValueError(f"no {b - a} values of {short[0]!r}")
         except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as e:
             print(f"sweep: chunk file {p} is damaged ({type(e).__name__}: {e}); its "
                   f"rollouts {a}-{b} run again", file=sys.stderr)
@@ -191,13 +195,15 @@ def prepare_out_dir(out: Path, defn: dict, overwrite: bool) -> None:
     _atomic_write(out / DEFINITION_FILE, lambda tmp: Path(tmp).write_text(text))
 
 
-def _chunking(out: Path, pid: int, requested: int | None, estimate, say) -> tuple[int, str]:
+def _chunking(out: Path, pid: int, requested: int | None, estimate, say,
+              facts: dict) -> tuple[int, str]:
     """The sweep's chunk size and why, the same in every process and every rerun:
     ``requested`` where given (the same command line everywhere); else process 0's
     ``estimate()``, or the size recorded in ``DIR/chunks.json`` by an earlier run of this
     sweep (so that a resumed sweep computes the same chunks), recorded there for the
-    other processes, which wait for it. A ``requested`` size other than that of the
-    chunks already written is refused (:class:`SweepInputError`)."""
+    other processes, which wait for it, with ``facts`` (the device count, precision and
+    settings record: what else the rows' rounding depends on). A ``requested`` size other
+    than that of the chunks already written is refused (:class:`SweepInputError`)."""
     path = out / CHUNKING_FILE
     if requested is not None:
         if path.exists() and any((out / CHUNK_DIR).glob("rollouts-*-*.npz")):
@@ -217,7 +223,7 @@ def _chunking(out: Path, pid: int, requested: int | None, estimate, say) -> tupl
     else:
         size, why = estimate()
     if pid == 0:
-        text = json.dumps({"chunk_size": size, "reason": why}) + "\n"
+        text = json.dumps({"chunk_size": size, "reason": why, **facts}, indent=2) + "\n"
         _atomic_write(path, lambda tmp: Path(tmp).write_text(text))
     return size, why
 
@@ -237,6 +243,8 @@ def run_sweep(loaded, defn: dict, out_dir, *, overwrite: bool = False, progress:
     out = Path(out_dir)
     pid = jax.process_index()
     program = build_program(loaded, defn)  # (its input errors before anything is written)
+    check_sweep_fits(program, defn, out, chunk, jax.default_backend(),
+                     _memory_bytes(jax.local_devices()[0]))
     if pid != 0:
         return _run_sweep(program, defn, out, overwrite, progress, chunk, after_chunk, say)
     check_out_dir_holds(out, defn, overwrite)
@@ -245,6 +253,58 @@ def run_sweep(loaded, defn: dict, out_dir, *, overwrite: bool = False, progress:
         return _run_sweep(program, defn, out, overwrite, progress, chunk, after_chunk, say)
     finally:
         lock.unlink(missing_ok=True)
+
+
+def memory_estimate(program: Program, defn: dict, chunk: int | None) -> dict:
+    """Bytes a sweep takes (estimates) before it allocates them: ``tables`` on the host
+    (points, program rows, results, ``results.csv``:
+    :func:`~jaxsim.sweep.definition.host_bytes_estimate`), ``trajectory`` (the host
+    arrays of one saved trajectory, made one at a time; 0 without
+    ``--save-trajectories``), ``trajectory_files`` (the disk of all of them) and ``chunk``
+    (the device memory of a ``chunk`` of rollouts, 0 when the size is left to
+    :func:`chunk_size`)."""
+    names, _ = program_values(defn)
+    n = len(sweep_points(defn)[1])
+    k = min(defn["save_trajectories"], n)
+    return {"tables": host_bytes_estimate(n, len(names), len(METRICS[defn["scenario"]]) + 1),
+            "trajectory": program.trajectory_bytes if k else 0,
+            "trajectory_files": k * program.trajectory_bytes,
+            "chunk": (chunk or 0) * program.bytes_per_rollout}
+
+
+def check_sweep_fits(program: Program, defn: dict, out: Path, chunk: int | None,
+                     backend: str, device_bytes: int) -> None:
+    """Refuse (:class:`SweepInputError`, naming the estimate and the limit) a sweep whose
+    :func:`memory_estimate` does not fit before anything is written: its host parts (and,
+    on the CPU, its chunk) above half the host memory available
+    (:func:`jaxsim.sim.available_host_bytes`), a requested ``chunk`` above half the
+    device's memory ``device_bytes``, or its trajectory files above the free disk of
+    ``out``."""
+    import shutil
+
+    need = memory_estimate(program, defn, chunk)
+    host = need["tables"] + need["trajectory"] + (need["chunk"] if backend == "cpu" else 0)
+    have = available_host_bytes()
+    gb = lambda b: f"{b / 1e9:.3g} GB"
+    if host > have // 2:
+        raise SweepInputError(
+            f"this sweep needs ~{gb(host)} of host memory (tables {gb(need['tables'])}, one "
+            f"saved trajectory {gb(need['trajectory'])}, chunk "
+            f"{gb(need['chunk'] if backend == 'cpu' else 0)}); the limit is half of the "
+            f"{gb(have)} available here: use fewer rollouts, a shorter --duration, a smaller "
+            f"--chunk-size or fewer --save-trajectories")
+    if backend != "cpu" and need["chunk"] > device_bytes // 2:
+        raise SweepInputError(
+            f"--chunk-size {chunk}: ~{gb(need['chunk'])} of device memory; the limit is half "
+            f"of the device's {gb(device_bytes)}: use a smaller --chunk-size or leave it out")
+    folder = Path(out)
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    free = shutil.disk_usage(folder).free
+    if need["trajectory_files"] > free:
+        raise SweepInputError(
+            f"--save-trajectories {defn['save_trajectories']}: ~"
+            f"{gb(need['trajectory_files'])} of run files; {folder} has {gb(free)} free")
 
 
 LOCK_FILE = "sweep.lock"
@@ -323,10 +383,14 @@ def _run_sweep(program, defn: dict, out: Path, overwrite: bool, progress: bool, 
         say(f"jaxsim: warning: {note}")
     mesh = device_mesh()
     ndev = mesh.devices.size
+    facts = {"device_count": ndev, "process_count": pcount,
+             "precision": str(np.dtype(program.dtype)), "settings": program.record}
     size, why = _chunking(out, pid, chunk, lambda: chunk_size(
-        program, n, ndev, jax.default_backend(), _memory_bytes(jax.local_devices()[0])), say)
+        program, n, ndev, jax.default_backend(), _memory_bytes(jax.local_devices()[0])), say,
+        facts)
+    settings_text = np.asarray(json.dumps(program.record))
     # every process splits all rollouts the same way, then skips what is already written
-    done = _done(out, n)
+    done = _done(out, n, metrics)
     mine = [(a, b) for a, b in process_share(chunks_of(n, size), pid, pcount)
             if not done[a:b].all()]
     say(f"sweep: {n} rollouts of {defn['scenario']}, {int(done.sum())} done before; chunks of "
@@ -345,7 +409,8 @@ def _run_sweep(program, defn: dict, out: Path, overwrite: bool, progress: bool, 
         t0 = _time.perf_counter()
         eps = rollout_noise(defn["seed"], a, b, program.nv)
         res = run_rows(program, program_rows[a:b], eps, -(-size // ndev) * ndev, mesh)
-        _atomic_write(_chunk_path(out, a, b), lambda tmp: _save_npz(tmp, res))
+        _atomic_write(_chunk_path(out, a, b),
+                      lambda tmp: _save_npz(tmp, dict(res, settings=settings_text)))
         if first is None:
             first = (b - a, _time.perf_counter() - t0)
         if bar is not None:
@@ -357,12 +422,13 @@ def _run_sweep(program, defn: dict, out: Path, overwrite: bool, progress: bool, 
     own_wall = _time.perf_counter() - t_start
     if pid != 0:
         return None
-    _wait_for(lambda: _done(out, n).all(), "the other processes' chunks", say)
+    _wait_for(lambda: _done(out, n, metrics).all(), "the other processes' chunks", say)
     wall = _time.perf_counter() - t_start
     ran = n - int(done.sum())  # by every process
     results = _load_results(out, n, metrics)
     status = outputs.rollout_status(results)
-    table = outputs.results_csv(names, values, results, status)
+    table = outputs.results_csv(names, values, results, status,
+                                float64=np.dtype(program.dtype) == np.float64)
     _atomic_write(out / "results.csv", lambda tmp: Path(tmp).write_text(table))
     own = sum(b - a for a, b in mine)
     steady = (own - first[0]) / (own_wall - first[1]) if first and own > first[0] else None
@@ -372,7 +438,8 @@ def _run_sweep(program, defn: dict, out: Path, overwrite: bool, progress: bool, 
               "chunk_size": size, "chunk_size_reason": why, "sim_seconds": program.sim_seconds,
               "devices": [str(d) for d in jax.devices()], "device_count": jax.device_count(),
               "processes": pcount}
-    summary = outputs.summarize(defn, names, values, results, status, timing)
+    summary = outputs.summarize(defn, names, values, results, status, timing,
+                                record=program.record)
     saved = outputs.save_trajectories(program, defn, program_rows, results, status, out)
     summary["trajectories"] = [str(p) for p in saved]
     plots = outputs.plot_sweep(names, values, results, status, out, defn["scenario"],

@@ -40,14 +40,19 @@ def rollout_status(results: dict) -> np.ndarray:
     return status
 
 
-def _fmt(x: float) -> str:
-    return "" if not np.isfinite(x) else f"{float(np.float32(x)):.9g}"
+def _fmt(x: float, float64: bool) -> str:
+    """A metric's cell: every digit of its precision (17 significant digits of a float64,
+    9 of a float32, which read back to the same number); empty when undefined."""
+    if not np.isfinite(x):
+        return ""
+    return f"{float(x):.17g}" if float64 else f"{float(np.float32(x)):.9g}"
 
 
-def results_csv(names, values, results: dict, status) -> str:
+def results_csv(names, values, results: dict, status, float64: bool = False) -> str:
     """``results.csv``: ``rollout``, the swept parameters, ``status``, ``diverged_reason``
     (:func:`diverged_reasons`), the metrics; one row per rollout in the sweep's order
-    (floats with 9 significant digits; an undefined value is empty)."""
+    (metrics with every digit of the sweep's precision, 17 significant digits with
+    ``float64``, else 9; an undefined value is empty)."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     metrics = metric_columns(results)
@@ -55,18 +60,19 @@ def results_csv(names, values, results: dict, status) -> str:
     w.writerow(["rollout", *names, "status", REASON_COLUMN, *metrics])
     for i in range(len(values)):
         w.writerow([i, *(f"{v:.10g}" for v in values[i]), status[i], reasons[i],
-                    *(_fmt(results[k][i]) for k in metrics)])
+                    *(_fmt(results[k][i], float64) for k in metrics)])
     return buf.getvalue()
 
 
-def summarize(defn, names, values, results, status, timing) -> dict:
-    """``summary.json``: the settings, the scenario's metric names, counts (and of the
-    diverged, per reason), fall and divergence rates, the best rollout per metric
-    (lowest, or highest for :data:`HIGHER_IS_BETTER`; among rollouts that neither fell nor
-    diverged), timing (``wall_time_s``: this run's, from its first chunk to the last
-    chunk of any process, compilation included; ``rollouts_per_s`` and
-    ``simulated_s_per_wall_s`` over the ``rollouts_run`` that no earlier run had
-    written), devices and processes."""
+def summarize(defn, names, values, results, status, timing, record=None) -> dict:
+    """``summary.json``: the settings (``record``, the run files' settings record of the
+    sweep's physics, :func:`jaxsim.settings.record`; else the definition's), the
+    scenario's metric names, counts (and of the diverged, per reason), fall and
+    divergence rates, the best rollout per metric (lowest, or highest for the scenario's
+    :data:`HIGHER_IS_BETTER`; among rollouts that neither fell nor diverged), timing
+    (``wall_time_s``: this run's, from its first chunk to the last chunk of any process,
+    compilation included; ``rollouts_per_s`` and ``simulated_s_per_wall_s`` over the
+    ``rollouts_run`` that no earlier run had written), devices and processes."""
     n = len(values)
     counts = {s: int(np.sum(status == s)) for s in ("ok", "fell", "diverged")}
     best = {}
@@ -78,13 +84,14 @@ def summarize(defn, names, values, results, status, timing) -> dict:
         if not ok.any():
             continue
         idx = np.flatnonzero(ok)
-        i = int(idx[np.argmax(v[ok]) if k in HIGHER_IS_BETTER else np.argmin(v[ok])])
+        higher = k in HIGHER_IS_BETTER[defn["scenario"]]
+        i = int(idx[np.argmax(v[ok]) if higher else np.argmin(v[ok])])
         best[k] = {"value": float(v[i]), "rollout": i,
                    "params": {nm: float(values[i, j]) for j, nm in enumerate(names)}}
     wall, ran = timing["wall_time_s"], timing["rollouts_run"]
     reasons = diverged_reasons(results)
     return {"scenario": defn["scenario"], "model": defn["model"], "rollouts": n,
-            "swept": list(names), "set": defn["set"], "settings": defn["settings"],
+            "swept": list(names), "set": defn["set"], "settings": record or defn["settings"],
             "metrics": metric_columns(results), "counts": counts,
             "diverged_reasons": {r: int(np.sum(reasons == r)) for r in sorted(set(reasons))
                                  if r},
@@ -145,6 +152,53 @@ def _colour_bar(fig, ax, im, z, label: str, unit: str) -> None:
         bar.set_label(f"{_axis_label(label, unit)}: no defined value")
 
 
+def _cell_edges(centres: np.ndarray, log: bool) -> np.ndarray:
+    """Edges of the map cells around sorted grid ``centres``: midway between neighbours
+    (geometrically on a log axis), the outer cells as wide as their neighbours."""
+    c = np.log10(centres) if log else np.asarray(centres, float)
+    mid = 0.5 * (c[1:] + c[:-1])
+    edges = np.concatenate([[2 * c[0] - mid[0]], mid, [2 * c[-1] - mid[-1]]])
+    return 10 ** edges if log else edges
+
+
+def map_figure(names, values, z, label: str, log=()):
+    """The map of metric ``z`` (N,) over two swept parameters ``names`` (values (N, 2)):
+    a heatmap of cells around the grid points (the mean over repeats) when the values
+    form a grid, else a scatter; the axes and the colour bar labelled with their units, a
+    log axis for each name in ``log``, and a colour bar that says "constant: VALUE UNIT"
+    for a map of one value. Returns the matplotlib figure."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    x, z = np.asarray(values, float), np.asarray(z, float)
+    is_log = [n in set(log) for n in names]
+    fig, ax = plt.subplots(figsize=(5.5, 4.5))
+    ux, uy = np.unique(x[:, 0]), np.unique(x[:, 1])
+    if len(ux) * len(uy) <= len(x) and len(ux) > 1 and len(uy) > 1:
+        grid = np.full((len(uy), len(ux)), np.nan)
+        for a in range(len(ux)):
+            for b in range(len(uy)):
+                sel = (x[:, 0] == ux[a]) & (x[:, 1] == uy[b]) & np.isfinite(z)
+                if sel.any():
+                    grid[b, a] = np.mean(z[sel])
+        im = ax.pcolormesh(_cell_edges(ux, is_log[0]), _cell_edges(uy, is_log[1]), grid,
+                           shading="flat")
+    else:
+        im = ax.scatter(x[:, 0], x[:, 1], c=z, s=18)
+    _colour_bar(fig, ax, im, z, label, UNITS.get(label, ""))
+    ax.set_xlabel(_axis_label(names[0], param_unit(names[0])))
+    ax.set_ylabel(_axis_label(names[1], param_unit(names[1])))
+    if is_log[0]:
+        ax.set_xscale("log")
+    if is_log[1]:
+        ax.set_yscale("log")
+    ax.set_title(label)
+    fig.tight_layout()
+    return fig
+
+
 def plot_sweep(names, values, results, status, out: Path, scenario: str, log=()) -> list:
     """PNG plots (metrics with no defined value left out; every axis and colour bar with
     its unit, :data:`~jaxsim.sweep.definition.UNITS` and the parameters' units; a log axis
@@ -189,28 +243,7 @@ def plot_sweep(names, values, results, status, out: Path, scenario: str, log=())
         track = "max_penetration" if scenario == "drop" else "com_tracking_rms"
         for label, z in (("fall_rate", (status != "ok").astype(float)),
                          (track, results[track])):
-            fig, ax = plt.subplots(figsize=(5.5, 4.5))
-            ux, uy = np.unique(x[:, 0]), np.unique(x[:, 1])
-            if len(ux) * len(uy) <= len(x) and len(ux) > 1 and len(uy) > 1:
-                grid = np.full((len(uy), len(ux)), np.nan)
-                for a in range(len(ux)):
-                    for b in range(len(uy)):
-                        sel = (x[:, 0] == ux[a]) & (x[:, 1] == uy[b])
-                        if sel.any():
-                            grid[b, a] = np.nanmean(z[sel]) if np.isfinite(z[sel]).any() \
-                                else np.nan
-                im = ax.pcolormesh(ux, uy, grid, shading="nearest")
-            else:
-                im = ax.scatter(x[:, 0], x[:, 1], c=z, s=18)
-            _colour_bar(fig, ax, im, z, label, UNITS.get(label, ""))
-            ax.set_xlabel(xlabel[0])
-            ax.set_ylabel(xlabel[1])
-            if names[0] in log:
-                ax.set_xscale("log")
-            if names[1] in log:
-                ax.set_yscale("log")
-            ax.set_title(label)
-            fig.tight_layout()
+            fig = map_figure(names, x, z, label, log)
             paths.append(out / f"map_{label}.png")
             fig.savefig(paths[-1], dpi=110)
             plt.close(fig)

@@ -29,7 +29,11 @@ class Program:
     none; the walk's is :data:`jaxsim.control.run.MAX_VMAP`, other backends ignore it),
     the float ``dtype`` of its values and metrics, and ``notes``: warnings about the
     set-up (the stable-step warning of :func:`jaxsim.sim.warn_if_unstable`, a start in
-    the ground), which every sweep through it prints before it starts."""
+    the ground), which every sweep through it prints before it starts; ``record``: the
+    settings record of its physics (:func:`jaxsim.settings.record`: integrator, step,
+    precision, parameter file, gravity, ...), which the chunks, ``chunks.json`` and
+    ``summary.json`` carry; ``trajectory_bytes``: the host memory of one saved trajectory
+    (:func:`trajectory_bytes`)."""
 
     scenario: str
     names: tuple
@@ -42,6 +46,8 @@ class Program:
     max_chunk: int | None
     dtype: np.dtype = np.dtype(np.float32)
     notes: tuple = ()
+    record: dict = dataclasses.field(default_factory=dict)
+    trajectory_bytes: int = 0
     compiled: dict = dataclasses.field(default_factory=dict)
 
 
@@ -161,7 +167,11 @@ def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
     its first step (s); ``settle_time`` the last step with a velocity component at or
     above :data:`~jaxsim.sweep.definition.SETTLE_SPEED` (empty: still moving at the end);
     ``rebound_height`` the CoM's rise after its first low point past the first touch (m);
-    ``peak_contact_force`` (N) and ``max_penetration`` (m). ``diverged``: the health test
+    ``distance`` the CoM's horizontal displacement from the start to the end (m: a slide
+    down a slope, a shove's push); ``peak_contact_force`` (N) and ``max_penetration`` (m);
+    ``energy_change`` the mechanical energy (kinetic + gravitational + springs, J) at the
+    end less at the start (negative: dissipated; a passive drop cannot gain energy). No
+    gait, so no ZMP, tracking or yaw-moment metrics. ``diverged``: the health test
     of :func:`jaxsim.sim.blowup_check` from the rollout's reductions
     (:func:`jaxsim.sim.divergence_reason`: non-finite; for a passive drop, no shove and no
     servo (:func:`jaxsim.sim.is_passive`), energy growth (kinetic + gravitational +
@@ -211,16 +221,19 @@ def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
     lift_j = jnp.asarray(lift, dtype)
     fall_pts = np.asarray(scene.points.fall, int)
 
+    def energy(m, kin, st):
+        """Mechanical energy (J): kinetic + gravitational + joint, tendon and limit springs."""
+        return (dynamics.kinetic_energy(m, kin, st.qvel) + dynamics.potential_energy(m, kin)
+                + sim.spring_energy(model, st.qpos, actuator0))
+
     def log(m, s, st, info):
         kin = kinematics.forward_kinematics(m, st.qpos)
         c = info.contact
         grounded = (c.active[fall_pts] & (c.normal[fall_pts, 2] > GROUND_NORMAL_Z)
                     & (c.force[fall_pts, 2] > 0))
-        energy = (dynamics.kinetic_energy(m, kin, st.qvel) + dynamics.potential_energy(m, kin)
-                  + sim.spring_energy(model, st.qpos, actuator0))
         return {"com": kinematics.center_of_mass(m, kin), "speed": jnp.max(jnp.abs(st.qvel)),
                 "force": jnp.linalg.norm(jnp.sum(c.force, 0)), "depth": jnp.max(c.depth),
-                "energy": energy, "fall_ground": jnp.any(grounded)}
+                "energy": energy(m, kin, st), "fall_ground": jnp.any(grounded)}
 
     def inputs(base, values, eps):
         v = _with_defaults(names, values, defaults)
@@ -255,15 +268,20 @@ def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
                                      jnp.max(lg["speed"]), depth, jnp.sum(m.body_mass),
                                      jnp.linalg.norm(m.gravity), passive)
         diverged = code > 0
+        kin0 = kinematics.forward_kinematics(m, st.qpos)
+        com0 = kinematics.center_of_mass(m, kin0)
         out = {"fell": jnp.any(lg["fall_ground"]) | diverged,
                "fall_time": fall_t, "diverged": diverged,
+               "distance": jnp.linalg.norm(lg["com"][-1, :2] - com0[:2]),
                "peak_contact_force": jnp.max(lg["force"]), "max_penetration": depth,
                "settle_time": settle, "rebound_height": rebound,
+               "energy_change": lg["energy"][-1] - energy(m, kin0, st),
                definition.REASON_CODE: code}
         return {k: jnp.asarray(x, dtype) for k, x in out.items()}
 
     base = {"model": model, "scene": scene, "state": state0}
     save_every = run.steps_per_save(dt)
+    record = settings.record_of(run, "sweep", loaded, model, dt)
     n_saved = max(1, n_steps // save_every)
 
     @jax.jit
@@ -287,20 +305,17 @@ def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
         arrays = sim.run_arrays(loaded, lg, health)
         arrays["time"] = settings.exact_time(float(state0.time), len(arrays["time"]), dt,
                                              save_every)
-        record = settings.record(
-            "sweep", loaded, integrator=run.integrator, dt=dt, save_dt=dt * save_every,
-            precision=str(np.dtype(dtype)), gravity=np.asarray(m.gravity),
-            params=rollout_params(run.params, model, robot, v), floor=run.floor,
-            fixed_base=run.fixed_base)
-        record["sweep_values"] = v
-        arrays[settings.RECORD_KEY] = settings.record_json(record)
+        arrays[settings.RECORD_KEY] = settings.record_json(dict(
+            record, params=rollout_params(run.params, model, robot, v), sweep_values=v))
         runfile.validate(dict(arrays, schema=np.asarray(runfile.SCHEMA)))
         return arrays
 
     item = np.dtype(dtype).itemsize
     per = item * n_steps * 20 + item * 40 * (topo.nq + topo.nv + 10 * scene.points.num)
     return Program("drop", names, base, rollout, trajectory, topo.nv, n_steps * dt, per, None,
-                   dtype=np.dtype(dtype), notes=notes)
+                   dtype=np.dtype(dtype), notes=notes, record=record,
+                   trajectory_bytes=trajectory_bytes(loaded, n_saved, topo.nq, topo.nv,
+                                                     scene.points.num))
 
 
 def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Program:
@@ -523,7 +538,17 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
     per_period = 4 * (nq + 3 * 2 + 12 + 2)
     per = n_control * per_period + 4 * (40 * (nq + nv + 10 * P) + 4 * num_samples * 60)
     return Program(scenario, names, base, rollout, trajectory, nv, n_control * period, per,
-                   MAX_VMAP)
+                   MAX_VMAP, record=walk_record(setup, params, "sweep"),
+                   trajectory_bytes=trajectory_bytes(setup.loaded, n_control, nq, nv, P))
+
+
+def trajectory_bytes(loaded, n_saved: int, nq: int, nv: int, n_points: int) -> int:
+    """Host bytes (estimate, float64) of one saved trajectory's run-file arrays: ``n_saved``
+    frames of qpos (nq), qvel (nv), CoM, momentum, energy, time, the ZMP and CoM
+    references (walks) and every contact point's force and position (``n_points``), and
+    the model text of ``loaded``."""
+    per_frame = nq + nv + 3 + 6 + 2 + 2 + 2 + 3 + 6 * n_points
+    return 8 * int(n_saved) * per_frame + len(loaded.xml)
 
 
 def rollout_noise(seed: int, start: int, stop: int, nv: int) -> np.ndarray:
