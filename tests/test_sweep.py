@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jaxsim import cli, sim, sweep, viewer
+from jaxsim import cli, settings, sim, sweep, viewer
 from jaxsim.load import load_mjmodel
 from jaxsim.sweep import outputs
 
@@ -206,7 +206,7 @@ def test_two_processes_of_four_devices_give_the_same_table(drop_run, tmp_path):
         assert float(rows[i]["peak_contact_force"]) == pytest.approx(peak, rel=0.05)
 
 
-def test_interrupted_sweep_resumes_to_the_same_table(drop_run, tmp_path):
+def test_interrupted_sweep_resumes_to_the_same_table(drop_run, tmp_path, capsys):
     out = tmp_path / "resumed"
     defn = definition(DROP + ["--out", str(out)])
     loaded = load_mjmodel("humanoid")
@@ -237,9 +237,17 @@ def test_interrupted_sweep_resumes_to_the_same_table(drop_run, tmp_path):
     assert sweep.TRACES["drop"] == traces  # the fixture's compiled program, reused
     damaged = out / sweep.CHUNK_DIR / "rollouts-0000004-0000008.npz"
     damaged.write_bytes(damaged.read_bytes()[:100])  # a truncated chunk is named and rerun
+    short = out / sweep.CHUNK_DIR / "rollouts-0000012-0000016.npz"
+    with np.load(short) as f:  # and so is one without every metric
+        np.savez(short, **{k: f[k] for k in f.files if k != "energy_change"})
+    capsys.readouterr()
     ran.clear()
-    sweep.run_sweep(loaded, defn, out, progress=False, after_chunk=lambda a, b: ran.append((a, b)))
-    assert ran == [(4, 8)]
+    sweep.run_sweep(loaded, defn, out, progress=False, after_chunk=lambda a, b: ran.append((a, b)),
+                    say=lambda line: None)
+    assert ran == [(4, 8), (12, 16)]
+    err = capsys.readouterr().err
+    assert f"{damaged} is damaged (BadZipFile" in err and "Traceback" not in err
+    assert f"{short} is damaged (ValueError: no 4 values of 'energy_change')" in err
     assert (out / "results.csv").read_bytes() == (drop_run / "results.csv").read_bytes()
 
 
@@ -469,3 +477,185 @@ def test_a_gait_value_reaches_the_walk_plan_without_recompiling(tmp_path):
                                         "step_length=0.13:0.14:2", "--steps", "2",
                                         "--out", str(other)]), other, progress=False)
     assert sweep.TRACES["walk"] == traces
+
+
+# A 0.9 kg four-legged robot on passive hips (no actuators, so its energy can only fall):
+# a torso box and four capsule legs, MuJoCo's 10 ms step.
+QUADRUPED = """
+<mujoco model="small_quadruped">
+  <option timestep="0.01"/>
+  <worldbody>
+    <geom name="floor" type="plane" size="5 5 0.1"/>
+    <body name="torso" pos="0 0 0.2">
+      <freejoint/>
+      <geom type="box" size="0.12 0.06 0.03" mass="0.5"/>
+""" + "".join(f"""
+      <body name="{leg}" pos="{x} {y} 0">
+        <joint name="{leg}_hip" type="hinge" axis="0 1 0" range="-1 1" damping="0.01"/>
+        <geom type="capsule" fromto="0 0 0 0 0 -0.12" size="0.012" mass="0.1"/>
+      </body>""" for leg, x, y in (("fl", 0.1, 0.07), ("fr", 0.1, -0.07),
+                                   ("hl", -0.1, 0.07), ("hr", -0.1, -0.07))) + """
+    </body>
+  </worldbody>
+</mujoco>
+"""
+QUAD_DROP = ["sweep", "--scenario", "drop", "--grid", "drop_height=0.05:0.05:1", "--duration",
+             "1", "--quiet"]
+
+
+@pytest.fixture(scope="module")
+def quadruped(tmp_path_factory):
+    path = tmp_path_factory.mktemp("quadruped") / "quadruped.xml"
+    path.write_text(QUADRUPED)
+    return str(path)
+
+
+def test_explicit_euler_at_10ms_is_flagged_and_implicit_is_not(quadruped, tmp_path, capsys):
+    """The 0.9 kg quadruped dropped 5 cm at its own 10 ms step: explicit Euler is far past
+    its stable step (the warning ``simulate`` prints says so) and bounces it up metres
+    while every number stays finite; the in-program health check flags each row diverged
+    by energy growth. The default integrator (implicit) at the same step is healthy and,
+    the robot being passive, ends with less energy than it started with. A saved
+    trajectory is a ``tune impedance --reference`` file that says how it was made."""
+    from jaxsim import recording
+
+    euler = tmp_path / "euler"
+    assert cli.main(QUAD_DROP + ["--model", quadruped, "--integrator", "euler",
+                                 "--out", str(euler)]) == 0
+    assert "exceeds the stable step" in capsys.readouterr().err
+    rows = table(euler / "results.csv")
+    (row,) = rows
+    assert (row["status"], row["diverged_reason"]) == ("diverged", "energy_growth")
+    # finite numbers, yet it bounces metres high with its energy up from ~1 J
+    assert float(row["rebound_height"]) > 0.5 and float(row["energy_change"]) > 10
+    s = json.loads((euler / "summary.json").read_text())
+    assert s["diverged_reasons"] == {"energy_growth": 1} and s["settings"]["dt"] == 0.01
+    assert s["settings"]["integrator"] == "euler"
+    implicit = tmp_path / "implicit"
+    assert cli.main(QUAD_DROP + ["--model", quadruped, "--save-trajectories", "1",
+                                 "--out", str(implicit)]) == 0
+    assert "stable step" not in capsys.readouterr().err
+    (row,) = table(implicit / "results.csv")
+    assert (row["status"], row["diverged_reason"]) == ("ok", "")
+    assert float(row["energy_change"]) < 0 and float(row["rebound_height"]) < 0.05
+    (path,) = json.loads((implicit / "summary.json").read_text())["trajectories"]
+    ref = recording.read_reference(path)  # what tune impedance --reference reads
+    rec = ref.settings
+    assert (rec.integrator, rec.dt, rec.save_dt, rec.precision, rec.command) == (
+        "implicit", 0.01, 0.01, "float32", "sweep")
+    assert rec.gravity == (0.0, 0.0, -9.81) and rec.model_source == quadruped
+    with np.load(path) as f:  # exact: the step index times the step, in float64
+        np.testing.assert_array_equal(f["time"], np.arange(1, 101) * 0.01)
+    assert ref.time.dtype == np.float64 and len(ref.time) == 100
+    assert rec.raw["sweep_values"] == {"drop_height": 0.05}
+
+
+def test_float64_rows_do_not_depend_on_the_chunk_size(quadruped, tmp_path):
+    """In float64 a sweep's rows are the same whether its four rollouts (the quadruped
+    dropped from noisy starts, its legs splaying and its body sliding centimetres) run in
+    chunks of 3 (the last padded) or in one chunk of 4; the table keeps every float64
+    digit, and chunks.json records the chunk size and precision."""
+    loaded = load_mjmodel(quadruped)
+    argv = ["sweep", "--scenario", "drop", "--model", quadruped, "--grid", "noise=0:0.75:4",
+            "--duration", "0.5", "--dt", "0.002", "--x64"]
+    tables = []
+    for size in (3, 4):
+        out = tmp_path / f"chunks{size}"
+        s = sweep.run_sweep(loaded, definition(argv + ["--out", str(out)]), out,
+                            progress=False, chunk=size)
+        assert s["chunk_size"] == size and s["settings"]["precision"] == "float64"
+        assert json.loads((out / "chunks.json").read_text())["precision"] == "float64"
+        tables.append(table(out / "results.csv"))
+    a, b = tables
+    assert [r["status"] for r in a] == [r["status"] for r in b] == ["ok"] * 4
+    assert len({r["distance"] for r in a}) == 4
+    for col in sweep.METRICS["drop"]:
+        x = np.array([float(r[col] or "nan") for r in a])
+        y = np.array([float(r[col] or "nan") for r in b])
+        np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-15, err_msg=col)
+    # 17 significant digits: the float64 values themselves, not a float32 rounding
+    assert len(a[-1]["max_penetration"].replace(".", "").lstrip("0")) > 9
+
+
+def test_sweep_takes_simulates_settings_flags(quadruped):
+    """``sweep`` reads the settings flags of ``simulate`` into one RunSettings, with its
+    defaults (implicit, the model's step): the definition records them, and the drop's
+    program runs with them (its settings record says the step, the integrator, the added
+    floor and the welded base)."""
+    argv = ["sweep", "--scenario", "drop", "--model", quadruped, "--grid",
+            "noise=0:0.1:2", "--out", "x"]
+    d = definition(argv)
+    assert d["settings"]["integrator"] == "implicit" and d["settings"]["dt"] is None
+    d = definition(argv + ["--dt", "0.002", "--integrator", "rk4", "--floor", "-0.1",
+                           "--fixed-base", "--clamp-initial-pose", "--package-path", "/tmp"])
+    rec = d["settings"]
+    assert (rec["dt"], rec["integrator"], rec["floor"], rec["fixed_base"],
+            rec["clamp_initial_pose"], rec["package_path"]) == (0.002, "rk4", -0.1, True,
+                                                                True, ["/tmp"])
+    floorless = Path(quadruped).with_name("floorless.xml")
+    floorless.write_text(QUADRUPED.replace('<geom name="floor" type="plane" size="5 5 0.1"/>',
+                                           ""))
+    d = definition([str(floorless) if a == quadruped else a for a in argv] + [
+        "--dt", "0.002", "--integrator", "rk4", "--floor", "-0.1", "--fixed-base"])
+    program = sweep.build_program(settings.load(sweep.run_settings(d), str(floorless)), d)
+    assert (program.record["dt"], program.record["integrator"], program.record["floor"],
+            program.record["fixed_base"]) == (0.002, "rk4", -0.1, True)
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--integrator", "implicit"], "--integrator: the walk scenario runs the walking"),
+    (["--dt", "0.002"], "--dt: the walk scenario runs the walking"),
+    (["--floor", "0"], "--floor: the walk scenario"),
+    (["--dt", "nan"], "--dt"),
+])
+def test_walk_refuses_other_physics(extra, message, tmp_path, capsys):
+    """Walk and push run the walking controller's physics: a physics flag is one line,
+    exit 2, nothing written."""
+    out = tmp_path / "out"
+    rc = cli.main(["sweep", "--scenario", "walk", "--grid", "shove_force=0:1:2", *extra,
+                   "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and message in err[-1], err
+    assert not out.exists()
+
+
+def test_size_guards_name_the_estimate_and_the_limit(drop_run, tmp_path):
+    """Before anything is written: saved trajectories larger than half the host memory,
+    and a requested chunk larger than half the device's memory, are refused naming the
+    estimate and the limit."""
+    defn = definition(DROP + ["--out", "x", "--save-trajectories", "2"])
+    program = sweep.build_program(load_mjmodel("humanoid"), defn)
+    out = tmp_path / "out"
+    need = sweep.memory_estimate(program, defn, 4)
+    assert need["trajectory_files"] == 2 * need["trajectory"] > 0
+    assert need["chunk"] == 4 * program.bytes_per_rollout
+    huge = dataclasses.replace(program, trajectory_bytes=sim.available_host_bytes())
+    with pytest.raises(sweep.SweepInputError, match=r"needs ~.* GB of host memory .* the "
+                       r"limit is half of the .* GB available"):
+        sweep.check_sweep_fits(huge, defn, out, None, "cpu", 0)
+    with pytest.raises(sweep.SweepInputError, match=r"--chunk-size 4: ~.* GB of device "
+                       r"memory; the limit is half of the device's"):
+        sweep.check_sweep_fits(program, defn, out, 4, "gpu", program.bytes_per_rollout)
+    sweep.check_sweep_fits(program, defn, out, 4, "gpu", 10**10)
+    assert not out.exists()
+
+
+def test_maps_have_units_log_axes_and_say_when_they_are_constant():
+    """A stiffness (log grid) × damping map: units on both axes and the colour bar, a log
+    x axis with the cells centred on the grid points, and, for a metric that is the same
+    everywhere, a colour bar saying so instead of a gradient."""
+    x = np.array([(k, d) for k in (1e4, 1e5, 1e6) for d in (100.0, 200.0)])
+    varying = outputs.map_figure(("stiffness", "damping"), x, x[:, 0] * 1e-9,
+                                 "max_penetration", log=("stiffness",))
+    ax, bar = varying.axes
+    assert ax.get_xscale() == "log" and ax.get_yscale() == "linear"
+    assert ax.get_xlabel() == "stiffness [N/m]" and ax.get_ylabel() == "damping [N s/m]"
+    assert bar.get_ylabel() == "max_penetration [m]"
+    mesh = ax.collections[0]
+    edges = np.unique(mesh.get_coordinates()[..., 0])
+    assert np.allclose(np.sqrt(edges[1:] * edges[:-1]), [1e4, 1e5, 1e6])  # log centred
+    constant = outputs.map_figure(("stiffness", "damping"), x, np.zeros(6), "fall_rate",
+                                  log=("stiffness",))
+    bar = constant.axes[1]
+    assert [t.get_text() for t in bar.get_yticklabels()] == [
+        "constant: 0 share of rollouts"]

@@ -20,13 +20,21 @@ initial-velocity ``noise`` (rad/s, m/s: σ of a per-rollout standard normal draw
 the sweep's seed and the rollout's index), and for ``drop`` the release ``drop_height`` (m).
 
 Scenarios: ``drop`` (the model at rest released ``drop_height`` above its start, zero
-torque, its own timestep; logged every physics step), ``walk`` (the walking controller of
+torque, with ``jaxsim simulate``'s settings: the same flags, defaults and checks through
+one :class:`jaxsim.settings.RunSettings`, so the implicit integrator at the model's own
+timestep unless ``--integrator``/``--dt`` say otherwise, and the same stable-step
+warning; logged every physics step), ``walk`` (the walking controller of
 :mod:`jaxsim.control.run`, ``jaxsim walk``'s gait and gains, flat or uneven terrain,
-200 Hz logs) and ``push`` (``jaxsim push``'s walk to a free box and push). Metrics per
-rollout (:data:`METRICS`: :data:`METRIC_COLUMNS` in every scenario, then the
-scenario's own) are computed inside the program from the logs, so only scalars leave the
-device; a rollout whose state turns non-finite or huge is ``diverged``
-(:func:`jaxsim.integrate.rollout` freezes it at its last good state) and its chunk goes on.
+200 Hz logs) and ``push`` (``jaxsim push``'s walk to a free box and push); walk and push
+run the controller's own physics and refuse the physics flags. Metrics per rollout
+(:data:`METRICS`: a drop's :data:`DROP_COLUMNS`, no ZMP or tracking; the walking
+scenarios' :data:`METRIC_COLUMNS`, then the scenario's own) are computed inside the
+program from the logs, so only scalars leave the device. So is each rollout's health
+(:func:`jaxsim.sim.divergence_reason`: non-finite state, energy growth and the velocity
+bound of a passive system, a contact point sunk below the floor): a rollout that fails
+it is ``diverged``, its reason in ``results.csv``'s :data:`REASON_COLUMN`, and its chunk
+goes on. Every chunk, ``chunks.json`` and ``summary.json`` carry the settings record of
+the run files (:func:`jaxsim.settings.record`).
 
 Execution: rollouts run in chunks (``vmap``; :func:`run_rows` runs one), the batch axis of
 each chunk sharded over the local devices (a 1-D ``Mesh``, ``NamedSharding``); the chunk
@@ -46,14 +54,15 @@ from jaxsim.sweep.definition import (CHUNK_DIR, DEFINITION_FILE, DROP_COLUMNS, M
                                      SweepInputError, definition_from_args, list_params,
                                      make_definition, parameters, run_settings, sweep_points)
 from jaxsim.sweep.execution import (LOCK_FILE, acquire_sweep_lock, check_out_dir_holds,
-                                    chunk_size, chunks_of,
-                                    initialize_processes, prepare_out_dir, process_share,
-                                    run_rows, run_sweep)
+                                    check_sweep_fits, chunk_size, chunks_of,
+                                    initialize_processes, memory_estimate, prepare_out_dir,
+                                    process_share, run_rows, run_sweep)
 from jaxsim.sweep.scenarios import TRACES, build_program, program_values, rollout_noise
 
 __all__ = ["CHUNK_DIR", "DEFINITION_FILE", "DROP_COLUMNS", "LOCK_FILE", "METRICS",
            "METRIC_COLUMNS", "REASON_COLUMN", "SCENARIOS", "TRACES", "run_settings",
-           "SweepInputError", "acquire_sweep_lock", "build_program", "check_out_dir_holds", "chunk_size",
+           "SweepInputError", "acquire_sweep_lock", "build_program", "check_out_dir_holds",
+           "check_sweep_fits", "chunk_size", "memory_estimate",
            "chunks_of", "definition_from_args", "initialize_processes", "list_params",
            "make_definition", "parameters", "prepare_out_dir", "process_share",
            "program_values", "rollout_noise", "run_rows", "run_sweep", "sweep_points"]
