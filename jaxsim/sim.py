@@ -817,11 +817,12 @@ def freeze_after_divergence(logs: dict, health: Health, reasons, steps_per_save:
     return out
 
 
-def spring_energy(model: Model, qpos: np.ndarray, actuator_params=None) -> np.ndarray:
+def spring_energy(model: Model, qpos, actuator_params=None):
     """Energy (J) per saved state of the hinge and slide joint springs, ½ k (q − q_spring)²,
     of the tendon springs (:func:`jaxsim.tendon.spring_energy`), and with
     ``actuator_params`` of the joint- and tendon-limit springs, ½ k_limit (past the
-    limit)²."""
+    limit)². ``qpos`` (..., nq): numpy, or traced inside a JAX program (``model`` and
+    ``actuator_params`` concrete); the result is a JAX array."""
     topo = model.topo
     k = np.asarray(model.jnt_stiffness, float)
     spring = np.asarray(model.qpos_spring, float)

@@ -129,7 +129,7 @@ def couples_branches(model: Model) -> bool:
     return False
 
 
-def spring_energy(model: Model, qpos) -> np.ndarray:
+def spring_energy(model: Model, qpos) -> jax.Array:
     """Energy (J) stored in the tendon springs at ``qpos`` (..., nq) (numpy or traced, any
     leading batch axes): ``Σ ½ k (L − clip(L, lo, hi))²``."""
     L = tendon_lengths(model, qpos)

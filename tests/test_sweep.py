@@ -440,7 +440,8 @@ def test_larger_shoves_fall_more_often(tmp_path):
     out = tmp_path / "walk"
     s = sweep.run_sweep(loaded, definition(argv + ["--out", str(out)]), out, progress=False)
     rows = table(out / "results.csv")
-    assert list(rows[0])[3:] == list(sweep.METRIC_COLUMNS)
+    assert list(rows[0])[2:] == ["status", "diverged_reason", *sweep.METRIC_COLUMNS]
+    assert {r["diverged_reason"] for r in rows} == {""}
     fell = [int(r["fell"]) for r in rows]
     assert fell == sorted(fell) and fell[0] == 0 and fell[-1] == 1
     assert s["counts"]["diverged"] == 0 and s["fall_rate"] == np.mean(fell)
