@@ -14,7 +14,7 @@ import numpy as np
 
 from jaxsim.load import LoadedModel
 from jaxsim.viewer.ghosts import Ghosts, ghost_indices, metric_ranks
-from jaxsim.viewer.gui import ViewerGui
+from jaxsim.viewer.gui import GuiActions, GuiStart, ViewerGui
 from jaxsim.viewer.overlays import Overlays
 from jaxsim.viewer.playback import Player
 from jaxsim.viewer.rollout import RolloutCache, RolloutData, rollout_metrics, run_batch
@@ -107,7 +107,24 @@ class Viewer:
         self.player = Player(times=lambda: self.rollout_data(self.rollout).time,
                              frame=lambda: self.frame, show=self.show_frame,
                              on_change=lambda playing: self.gui.show_playing(playing))
-        self.gui = ViewerGui(self)
+        ov = self.overlays
+        self.gui = ViewerGui(
+            server.gui,
+            GuiStart(num_frames=self.num_frames, speed=self.player.speed, loop=self.player.loop,
+                     overlays=tuple(ov.groups), force_scale=ov.force_scale,
+                     trail_seconds=ov.trail_seconds, batch=self.batch, rollout=self.rollout,
+                     metrics=self.metrics),
+            GuiActions(
+                select_frame=self.select_frame,
+                toggle_play=lambda: self.pause() if self.playing else self.play(),
+                step=self.step, set_speed=lambda s: setattr(self.player, "speed", s),
+                set_loop=lambda on: setattr(self.player, "loop", on),
+                set_overlay=self.set_overlay,
+                set_time_label=lambda on: setattr(ov.time_label, "visible", on),
+                set_force_scale=self.set_force_scale, set_trail_seconds=self.set_trail_seconds,
+                show_hidden_geoms=self.show_hidden_geoms, set_rollout=self.set_rollout,
+                pick=self.pick, set_ghosts=self.set_ghosts,
+                ghost_count=lambda: len(self.ghosts.nodes)))
 
         d = self.rollout_data(self.rollout)
         pts = d.xpos[0, robot_ids] if robot_ids else d.com[:1]
