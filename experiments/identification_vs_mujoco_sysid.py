@@ -77,7 +77,6 @@ import io
 import json
 import logging
 import os
-import platform
 import shlex
 import shutil
 import sys
@@ -100,6 +99,8 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 from mujoco import minimize
+
+from jaxsim.bench import timing
 
 OUT_NAME = "identification_vs_sysid.json"
 DT = 1e-3
@@ -883,27 +884,6 @@ def source_state() -> dict:
             "uncommitted_library_files": (git("status", "--porcelain", "jaxsim") or "").split("\n")}
 
 
-def environment() -> dict:
-    import jaxlib
-    import optax
-    import scipy
-
-    cpu = platform.processor()
-    try:
-        for ln in Path("/proc/cpuinfo").read_text().splitlines():
-            if ln.startswith("model name"):
-                cpu = ln.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {"python": platform.python_version(), "jax": jax.__version__,
-            "jaxlib": jaxlib.__version__, "mujoco": mujoco.__version__,
-            "optax": optax.__version__, "numpy": np.__version__, "scipy": scipy.__version__,
-            "cpu": cpu, "cpu_count": os.cpu_count(), "jax_devices": [str(d) for d in
-                                                                     jax.devices()],
-            "x64": jnp.asarray(1.0).dtype == jnp.float64}
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", required=True, help="output directory")
@@ -938,10 +918,10 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     result = {"experiment": "identification_vs_mujoco_sysid",
               "question": __doc__.split("\n\n")[0].replace("\n", " "),
-              "command": "python experiments/identification_vs_mujoco_sysid.py "
+              "command": "python -m experiments.identification_vs_mujoco_sysid "
                          + shlex.join(sys.argv[1:] if argv is None else list(argv)),
               "date": datetime.datetime.now().isoformat(timespec="seconds"),
-              "environment": environment(), "source": source_state(), "tol": TOL, "dt": DT,
+              "environment": timing.environment(), "source": source_state(), "tol": TOL, "dt": DT,
               "settings": {"repeats": args.repeats, "iterations": args.iterations,
                            "arm_trajectory_s": args.duration, "arm_window_s": args.window,
                            "drop_s": args.drop_duration, "cases": cases},

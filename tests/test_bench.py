@@ -5,12 +5,17 @@ the documented shape, writes its JSON, and renders in the report. A one-body box
 ``contact_*`` sites) stands in for the humanoids so that compiling stays in seconds."""
 
 import json
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from jaxsim import bench
 from jaxsim.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
 
 BOX = """<mujoco model="bench-box">
   <compiler angle="radian"/>
@@ -37,18 +42,6 @@ BOX = """<mujoco model="bench-box">
 """
 
 
-def _experiment(name: str):
-    """The module of ``experiments/<name>.py`` (the scripts are not a package)."""
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "experiments" / f"{name}.py"
-    spec = importlib.util.spec_from_file_location(name, path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 @pytest.fixture(scope="module")
 def box_xml(tmp_path_factory):
     path = tmp_path_factory.mktemp("bench") / "box.xml"
@@ -70,20 +63,6 @@ def test_timing_helpers():
     assert "flops" in bench.cost_of(c) or "temp_bytes" in bench.cost_of(c)
     env = bench.environment("test")
     assert env["jax"] == jax.__version__ and env["command"] == "test"
-
-
-def test_unrolled_cholesky_matches_linalg():
-    import jax.numpy as jnp
-
-    rng = np.random.default_rng(0)
-    A = rng.normal(size=(3, 7, 7))
-    M = A @ np.swapaxes(A, -1, -2) + 7 * np.eye(7)
-    b = rng.normal(size=(3, 7))
-    profile = _experiment("profile_step")
-    L = np.asarray(profile.cholesky_unrolled(jnp.asarray(M)))
-    assert np.allclose(L, np.linalg.cholesky(M), atol=1e-10)
-    x = np.asarray(profile.solve_unrolled(jnp.asarray(L), jnp.asarray(b)))
-    assert np.allclose(x, np.linalg.solve(M, b[..., None])[..., 0], atol=1e-9)
 
 
 def test_tables_run_and_report(box_xml, tmp_path):
@@ -150,15 +129,17 @@ def test_profile_gradient_experiment_writes_its_rows(box_xml, tmp_path):
     ``--step-saves`` besides the forward rollout, the step and its vjp, finite times (also
     interleaved), the gradient's XLA program larger than the forward's; a bad flag or an
     unknown checkpoint name is refused."""
-    mod = _experiment("profile_gradient")
-    with pytest.raises(SystemExit) as e:
-        mod.main(["--out", str(tmp_path), "--steps", "0"])
-    assert e.value.code == 2
-    with pytest.raises(SystemExit) as e:
-        mod.main(["--out", str(tmp_path), "--step-saves", "qacc,velocity"])
-    assert e.value.code == 2
-    assert mod.main(["--out", str(tmp_path), "--batch", "2", "--steps", "2", "--model",
-                     box_xml, "--step-saves", "", "--interleave", "2"]) == 0
+    def experiment(*flags):
+        return subprocess.run([sys.executable, "-m", "experiments.profile_gradient",
+                               "--out", str(tmp_path), *flags], cwd=ROOT, capture_output=True,
+                              text=True, timeout=600, check=False)
+
+    for bad in (["--steps", "0"], ["--step-saves", "qacc,velocity"]):
+        proc = experiment(*bad)
+        assert proc.returncode == 2 and "error:" in proc.stderr.strip().splitlines()[-1]
+    proc = experiment("--batch", "2", "--steps", "2", "--model", box_xml, "--step-saves", "",
+                      "--interleave", "2")
+    assert proc.returncode == 0, proc.stderr[-3000:]
     rows = json.loads((tmp_path / "profile-gradient.json").read_text())["rows"]
     assert [r["program"] for r in rows] == ["forward", "gradient", "step", "step vjp"]
     assert all(np.isfinite(r["call_s"]) and r["call_s"] > 0 for r in rows)

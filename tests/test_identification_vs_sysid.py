@@ -1,4 +1,4 @@
-"""Smoke test of ``experiments/identification_vs_mujoco_sysid.py``: its ``--quick`` run (the
+"""Smoke test of ``python -m experiments.identification_vs_mujoco_sysid``: its ``--quick`` run (the
 arm, mass and joint damping from 2x / 0.5x the truth, one 0.3 s MuJoCo C trajectory, one
 repeat of each tool) recovers the truth with mujoco.sysid, with ``tune impedance``'s
 Levenberg–Marquardt, with our L-BFGS and with our exact Jacobian in MuJoCo's
@@ -15,11 +15,10 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-SCRIPT = ROOT / "experiments" / "identification_vs_mujoco_sysid.py"
 
 
 def test_quick_run_recovers_the_truth_with_every_tool(tmp_path):
-    proc = subprocess.run([sys.executable, str(SCRIPT), "--out", str(tmp_path), "--quick"],
+    proc = subprocess.run([sys.executable, "-m", "experiments.identification_vs_mujoco_sysid", "--out", str(tmp_path), "--quick"],
                           cwd=ROOT, capture_output=True, text=True, timeout=900,
                           check=False)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-4000:]

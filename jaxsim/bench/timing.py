@@ -66,6 +66,8 @@ def environment(command: str | None = None) -> dict:
         "mujoco": _version("mujoco"),
         "mujoco_mjx": _version("mujoco-mjx"),
         "pinocchio": _version("pin"),
+        "optax": _version("optax"),
+        "scipy": _version("scipy"),
         "numpy": np.__version__,
         "python": platform.python_version(),
         "cpu": _cpu_model(),
