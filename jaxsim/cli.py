@@ -319,23 +319,17 @@ def _check_writable_folder(folder, path: str) -> None:
 
 
 def _scenario_outputs(out_dir, arrays: dict, summary: dict, plot) -> None:
-    """Write trajectory.npz, summary.json and the plots into ``out_dir``; print the summary
-    and where everything is."""
-    from pathlib import Path
+    """Write trajectory.npz, summary.json and the plots into ``out_dir``
+    (:func:`jaxsim.control.plots.save_run`); print the summary and where everything is."""
+    from jaxsim.control.plots import save_run
 
-    from jaxsim import runfile
-
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    traj = runfile.write_run(out / "trajectory.npz", arrays)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    plots = plot(arrays, out)
+    paths = save_run(out_dir, arrays, summary, plot)
     print(json.dumps(summary, indent=2))
-    print(f"trajectory: {traj}")
-    print(f"summary:    {out / 'summary.json'}")
-    for p in plots:
+    print(f"trajectory: {paths['trajectory']}")
+    print(f"summary:    {paths['summary']}")
+    for p in paths["plots"]:
         print(f"plot:       {p}")
-    print(f"view it: jaxsim view {traj}")
+    print(f"view it: jaxsim view {paths['trajectory']}")
 
 
 def _scenario_params(args) -> dict:
