@@ -54,7 +54,7 @@ class Viewer:
       bodies: body name -> scene handle of that body's frame (``/robot/b07_l_shank``), whose
         ``position``/``wxyz`` are the body's world pose (m, wxyz) at the current frame.
       robot: the robot's nodes under ``/robot`` (:class:`jaxsim.viewer.scene.BodyTree`).
-      terrain: the world geoms' nodes (:class:`jaxsim.viewer.scene.Terrain`).
+      terrain: the world geoms' nodes (:class:`jaxsim.viewer.scene.TerrainNodes`).
       hidden_geoms: handles of the geoms of groups 3-5 (terrain and robot; see
         :meth:`show_hidden_geoms`).
       overlays: the overlay nodes (:class:`jaxsim.viewer.overlays.Overlays`).

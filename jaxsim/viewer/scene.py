@@ -19,7 +19,7 @@ __all__ = [
     "DEFAULT_RGBA",
     "Ground",
     "HIDDEN_GROUPS_FROM",
-    "Terrain",
+    "TerrainNodes",
     "add_body_tree",
     "add_geom",
     "add_terrain",
@@ -283,7 +283,7 @@ def add_body_tree(scene, mjm: mujoco.MjModel, root: str, *, bodies=None, color=N
 
 
 @dataclasses.dataclass
-class Terrain:
+class TerrainNodes:
     """The scene nodes of the world body's geoms.
 
     Attributes:
@@ -295,7 +295,7 @@ class Terrain:
     hidden: list
 
 
-def add_terrain(scene, mjm: mujoco.MjModel) -> Terrain:
+def add_terrain(scene, mjm: mujoco.MjModel) -> TerrainNodes:
     """Add the world body's drawable geoms under ``/terrain`` (planes as a grid floor, boxes as
     steps, height fields as meshes), at their world poses. A model without a plane or height
     field gets an infinite reference grid at z = 0 (``/terrain/reference_grid``)."""
@@ -315,7 +315,7 @@ def add_terrain(scene, mjm: mujoco.MjModel) -> Terrain:
                for g in world):
         scene.add_grid("/terrain/reference_grid", width=20, height=20, plane="xy",
                        infinite_grid=True, cell_size=0.5, section_size=2.0)
-    return Terrain(geoms=geoms, hidden=hidden)
+    return TerrainNodes(geoms=geoms, hidden=hidden)
 
 
 class Ground:
