@@ -375,11 +375,20 @@ def test_grids_random_lhs_and_config(tmp_path):
                     "--seed", "9"])
     assert d["grid"] == [["stiffness", 5e4, 6e4, 2], ["damping", 100.0, 200.0, 2]]
     assert d["seed"] == 9 and d["duration"] == 0.5 and d["set"] == {"mu_static": 0.9}
+    cfg.write_text('scenario = "drop"\nintegrator = "euler"\ndt = 0.002\nfloor = 0.1\n'
+                   'package_path = ["/tmp"]\n')
+    rec = definition(["sweep", "--config", str(cfg), "--grid", "stiffness=1:2:2", "--dt",
+                      "0.001", "--out", "x"])["settings"]
+    assert (rec["integrator"], rec["dt"], rec["floor"], rec["package_path"]) == (
+        "euler", 0.001, 0.1, ["/tmp"])  # the command line's --dt wins
     for line, message in (('random = "ten"', "random must be an integer, got str"),
                           ("lhs = 1", "lhs must be true or false, got int"),
                           ("duration = true", "duration must be a number (s), got bool"),
                           ('log = ["stiffness", 3]', "log must be a list of names"),
-                          ("grid = 5", "grid must be a table")):
+                          ("grid = 5", "grid must be a table"),
+                          ('dt = "fast"', "dt must be a number (s), got str"),
+                          ('integrator = "verlet"', "unknown integrator 'verlet'"),
+                          ("dt = -1", "--dt must be a finite number > 0")):
         cfg.write_text(f'scenario = "drop"\n{line}\n')
         with pytest.raises(sweep.SweepInputError, match=re.escape(message)):
             definition(["sweep", "--config", str(cfg), "--grid", "stiffness=1:2:2",

@@ -467,7 +467,10 @@ def _settings_from(args, cfg: dict, scenario: str):
         raise SweepInputError(f"--mesh-points must be >= 1, got {merged['mesh_points']}")
     if merged["integrator"] is not None and not isinstance(merged["integrator"], str):
         raise SweepInputError(f"--integrator must be a name, got {merged['integrator']!r}")
-    return settings.from_args(argparse.Namespace(**merged))
+    try:
+        return settings.from_args(argparse.Namespace(**merged))
+    except InputError as e:  # a bad value of the --config file or of the parameter file
+        raise SweepInputError(str(e)) from None
 
 
 CONFIG_TYPES = {
