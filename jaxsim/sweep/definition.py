@@ -51,13 +51,20 @@ UNITS = {"fall_time": "s", "distance": "m", "zmp_in_support_fraction": "-",
          "fall_rate": "share of rollouts"}
 
 
+PATTERNS = {"mass_scale": "mass_scale:BODY", "kp": "kp:ACTUATOR", "kv": "kv:ACTUATOR"}
+"""The parameter patterns of :func:`parameters` by the part of a name before its ``:``."""
+
+
+def _table_key(name: str) -> str:
+    """The :func:`parameters` key of parameter ``name`` (``kp:arm`` -> ``kp:ACTUATOR``)."""
+    head, sep, _ = name.partition(":")
+    return PATTERNS[head] if head in PATTERNS and sep else name
+
+
 def param_unit(name: str) -> str:
     """The unit of sweep parameter ``name`` (``mass_scale:BODY``, ``kp:ACTUATOR`` and
     ``kv:ACTUATOR`` by their pattern; "" for an unknown name)."""
-    table = parameters()
-    head, sep, _ = name.partition(":")
-    patterns = {"mass_scale": "mass_scale:BODY", "kp": "kp:ACTUATOR", "kv": "kv:ACTUATOR"}
-    p = table.get(patterns[head] if head in patterns and sep else name)
+    p = parameters().get(_table_key(name))
     return p.unit if p is not None else ""
 
 
@@ -210,8 +217,7 @@ def list_params() -> str:
 def _param_spec(name: str, scenario: str, body_names=None) -> Param:
     table = parameters()
     head, sep, body = name.partition(":")
-    patterns = {"mass_scale": "mass_scale:BODY", "kp": "kp:ACTUATOR", "kv": "kv:ACTUATOR"}
-    key = patterns[head] if head in patterns and sep else name
+    key = _table_key(name)
     if key not in table:
         raise SweepInputError(f"unknown parameter {name!r} (jaxsim sweep --list-params "
                               f"lists them)")
