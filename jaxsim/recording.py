@@ -215,12 +215,15 @@ class Reference:
         return out
 
 
-def uniform_step(time: np.ndarray, source: str, nominal: float | None = None) -> float:
+def uniform_step(time: np.ndarray, source: str, nominal: float | None = None,
+                 steps_per_sample: int = 1) -> float:
     """The sample interval (s) of increasing, uniformly spaced sample times ``time`` (T,):
     ``nominal`` (a recorded save_dt) when it agrees with the spacing, else
     ``(t[-1] - t[0]) / (T - 1)``. Every time must lie within :data:`TIME_JITTER` of a step
-    (plus 4 units of rounding of its float type at the largest |t|) of the uniform grid
-    ``t[0] + k step``; otherwise :class:`TuneInputError` naming the largest deviation."""
+    of the uniform grid ``t[0] + k step``, plus the rounding of a clock of the time's own
+    float type that adds its step ``steps_per_sample`` times per sample (the physics steps
+    of a run: at most half a unit in the last place of the largest |t| per addition, plus 4
+    units); otherwise :class:`TuneInputError` naming the largest deviation."""
     t = np.asarray(time)
     eps = np.finfo(t.dtype).eps if t.dtype.kind == "f" else 0.0
     t64 = t.astype(np.float64)
@@ -231,7 +234,8 @@ def uniform_step(time: np.ndarray, source: str, nominal: float | None = None) ->
         raise TuneInputError(f"{source}: 'time' must increase: sample {k} (t={t64[k]:.9g} s) "
                              f"follows t={t64[k - 1]:.9g} s")
     step = (t64[-1] - t64[0]) / (T - 1)
-    rounding = 4.0 * eps * float(np.max(np.abs(t64)))
+    additions = (T - 1) * max(int(steps_per_sample), 1)
+    rounding = (4.0 + 0.5 * additions) * eps * float(np.max(np.abs(t64)))
     tol = TIME_JITTER * step + rounding
     if nominal is not None:
         if abs(nominal - step) * (T - 1) > tol:
@@ -397,7 +401,11 @@ def assemble(loaded: LoadedModel, time, qpos, qvel, ctrl, contact_force, source:
         raise TuneInputError(f"{source}: a reference needs at least 3 samples, got {T}")
     if not np.all(np.isfinite(time)):
         raise TuneInputError(f"{source}: 'time' has non-finite values")
-    step = uniform_step(time, source, None if settings is None else settings.save_dt)
+    per_sample = 1
+    if settings is not None and settings.dt and settings.save_dt:
+        per_sample = max(1, round(settings.save_dt / settings.dt))
+    step = uniform_step(time, source, None if settings is None else settings.save_dt,
+                        per_sample)
     exact = float(time[0]) + np.arange(T) * step
     mjm = loaded.mjmodel
     qpos = np.asarray(qpos, np.float64)
