@@ -1,37 +1,36 @@
-"""How far off is a fit that replays other settings than the recording's?
+"""How much does fitting with another integrator or step than the reference's bias the fit?
 
-    PYTHONPATH=. python experiments/identification_step_bias.py --out experiments/results/cpu
-        [--runs implicit:0.01,implicit:5e-4,rk4:1e-4] [--duration 0.4] [--iterations 10]
+    python -m experiments.identification_step_bias --out experiments/results/cpu
+        [--runs implicit:0.01,implicit:1e-3,rk4:5e-4] [--seeds 3] [--duration 0.4]
+        [--iterations 8]
 
-Records a tilted box (not the built-in humanoid: 0.5 kg, 10 cm, K = 2e4 N/m and
-D = 60 N s/m per corner, dropped 6 cm with a tilt and a sideways push, so it bounces,
-rocks and slides) with :func:`jaxsim.sim.simulate` in float32, as ``jaxsim simulate``
-runs, once per ``integrator:dt`` of ``--runs``, every run saved every 10 ms into a run
-file with its ``settings`` (:mod:`jaxsim.recording`). Each run file is read back as
-``jaxsim tune impedance --reference`` reads it and K, D are fitted (Levenberg-Marquardt,
-the command's default, 50 ms windows) twice: replaying the recorded settings
-(:func:`jaxsim.identify.plan_replay`, the command's default) and with the defaults of a
-reference that records nothing (RK4 at 0.25 ms). Each fit starts *at* the values the run
-used, so the iterations only move to where the fit's rollout matches the recording best:
-the relative error of that optimum from the run's values is the bias the replayed
-settings cause (a start away from the truth would mix in the optimiser's own failures:
-from 0.5x, LM stops at a local minimum of the implicit 10 ms box, K -10 %, D +33 %, with
-100x the loss of the truth's). Writes
-``DIR/identification-step-bias.json`` (every fit's values, relative errors, losses,
-iterations, wall time; ``max_abs_rel_error`` of each kind of fit; command, versions,
-machine).
+A tilted box (not the built-in humanoid: 0.5 kg, 10 cm, K = 2e4 N/m and D = 60 N s/m per
+corner, dropped 6 cm with a tilt and a sideways push, so it bounces, rocks and slides) is
+run by :func:`jaxsim.sim.simulate` in float32, as ``jaxsim simulate`` runs it, once per
+``integrator:dt`` of ``--runs``, saved every 10 ms into a run file that records its
+settings (:func:`jaxsim.settings.record`). Each run file is read back as ``jaxsim tune
+impedance --reference`` reads it; per seed, Gaussian measurement noise is added (base
+position 0.2 mm, quaternion components 1e-4 then renormalised, about 0.2 mrad; velocities
+2 mm/s and 2 mrad/s) and K, D are fitted (Levenberg-Marquardt, the command's default, 50 ms
+windows) twice: replaying the recorded settings (:func:`jaxsim.identify.plan_replay`
+without ``--integrator``/``--dt``: the command's default) and replaying RK4 at 0.25 ms
+(``--integrator rk4 --dt 2.5e-4``, the defaults of a recording that records nothing).
+Each fit starts *at* the values the run used, so the iterations only move to where the
+fit's rollout matches the noisy recording best: the relative error of that optimum is the
+bias of the replayed settings plus the noise's scatter (a start away from the truth would
+mix in the optimiser's own failures). Writes ``DIR/identification-step-bias.json``: every
+fit (values, relative errors, losses, iterations, wall time), the mean ± sd over seeds of
+each (run, fit) pair, the command, versions and machine.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import tempfile
 from pathlib import Path
-
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 BOX_XML = """
 <mujoco model="tilted_box">
@@ -48,15 +47,21 @@ BOX_XML = """
 TRUTH = {"stiffness": 2.0e4, "damping": 60.0}
 FIXED = {"mu_static": 1.0, "mu_dynamic": 0.8}
 SAVE_DT = 0.01
+NOISE = {"position_m": 2e-4, "quaternion": 1e-4, "velocity": 2e-3}
+"""Measurement noise σ: base position (m), quaternion components (then renormalised),
+every velocity (m/s, rad/s)."""
+OTHER = ("rk4", 2.5e-4)
+"""The other settings a fit replays: ``--integrator rk4 --dt 2.5e-4``."""
 
 
-def record(path, integrator: str, dt: float, duration: float):
-    """Run the box in float32 with ``integrator`` at ``dt`` and write a run file with its
-    settings, saved every :data:`SAVE_DT`."""
+def record(path, integrator: str, dt: float, duration: float) -> bool:
+    """Run the box in float32 with ``integrator`` at ``dt`` (s) for ``duration`` (s) and
+    write a run file with its settings, saved every :data:`SAVE_DT`. Returns whether the
+    run diverged."""
     import jax.numpy as jnp
     import numpy as np
 
-    from jaxsim import runfile, sim
+    from jaxsim import runfile, settings, sim
     from jaxsim.load import load_mjmodel_from_xml_string
     from jaxsim.model import from_mjmodel
 
@@ -72,24 +77,40 @@ def record(path, integrator: str, dt: float, duration: float):
     v = np.zeros(6)
     v[0] = 0.4
     state = state.replace(qpos=jnp.asarray(q, jnp.float32), qvel=jnp.asarray(v, jnp.float32))
-    save_every = round(SAVE_DT / dt)
+    every = round(SAVE_DT / dt)
     logs, health, _, _ = sim.simulate(model, scene, state, duration, dt, integrator=integrator,
-                                      save_every=save_every, progress=False)
+                                      save_every=every, progress=False)
     arrays = sim.run_arrays(loaded, logs, health)
-    arrays["settings"] = np.asarray(json.dumps({
-        "integrator": integrator, "dt": dt, "save_dt": SAVE_DT, "precision": "float32",
-        "params": params, "gravity": [0.0, 0.0, -9.81], "floor": None, "fixed_base": False,
-        "model_source": "experiments/identification_step_bias.py", "command": "simulate"}))
+    arrays["time"] = settings.exact_time(0.0, len(arrays["time"]), dt, every)
+    arrays[settings.RECORD_KEY] = settings.record_json(settings.record(
+        "simulate", loaded, integrator=integrator, dt=dt, save_dt=dt * every,
+        precision="float32", gravity=loaded.mjmodel.opt.gravity, params=params))
     runfile.write_run(path, arrays)
     return bool(np.asarray(health.diverged))
+
+
+def with_noise(ref, seed: int):
+    """``ref`` with the measurement noise :data:`NOISE` of ``seed`` on its free-body
+    state (qpos [0:7], qvel [0:6])."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    qpos, qvel = ref.qpos.copy(), ref.qvel.copy()
+    T = len(qpos)
+    qpos[:, :3] += rng.normal(0.0, NOISE["position_m"], (T, 3))
+    quat = qpos[:, 3:7] + rng.normal(0.0, NOISE["quaternion"], (T, 4))
+    qpos[:, 3:7] = quat / np.linalg.norm(quat, axis=1, keepdims=True)
+    qvel += rng.normal(0.0, NOISE["velocity"], qvel.shape)
+    return dataclasses.replace(ref, qpos=qpos, qvel=qvel, source=f"{ref.source}#seed{seed}")
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", required=True)
-    ap.add_argument("--runs", default="implicit:0.01,implicit:5e-4,rk4:1e-4")
+    ap.add_argument("--runs", default="implicit:0.01,implicit:1e-3,rk4:5e-4")
+    ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--duration", type=float, default=0.4)
-    ap.add_argument("--iterations", type=int, default=10)
+    ap.add_argument("--iterations", type=int, default=8)
     args = ap.parse_args(argv)
 
     import jax
@@ -101,49 +122,59 @@ def main(argv=None) -> int:
     from jaxsim.bench import environment
 
     names = tuple(TRUTH)
-    fits = []
+    fits, table = [], []
     with tempfile.TemporaryDirectory() as tmp:
         for item in args.runs.split(","):
             integrator, dt = item.split(":")
             path = Path(tmp) / f"{integrator}-{dt}.npz"
             diverged = record(path, integrator, float(dt), args.duration)
-            ref = identify.reference_from_run(path)
-            for label, choice in (("recorded", (None, None)), ("default", ("rk4", 2.5e-4))):
-                replay = identify.plan_replay([ref], names, identify.FitSettings(), *choice)
-                setup = identify.setup_fit(ref, names, replay.settings, replay.params)
-                x0 = np.log([TRUTH[n] for n in names])
-                prob = identify.make_problem(setup, ref, x0)
-                h = tune.optimise(prob, optimizer="lm", iterations=args.iterations,
-                                  lr=float("inf"), out_dir=Path(tmp) / f"{item}-{label}",
-                                  definition={"run": item, "fit": label}, progress=False)
-                final = prob.to_values(h.x)
-                rel = {n: final[n] / TRUTH[n] - 1.0 for n in names}
-                fits.append({"run": {"integrator": integrator, "dt": float(dt),
-                                     "diverged": diverged},
-                             "fit": label, "replay": replay.source,
-                             "fit_integrator": setup.settings.integrator, "fit_dt": setup.dt,
-                             "final": final, "rel_error": rel,
-                             "losses": np.asarray(h.losses).tolist(),
-                             "iterations": int(h.iterations), "converged": bool(h.converged),
-                             "wall_time_s": h.wall_time_s})
-                print(f"run {item}, fit {label} ({setup.settings.integrator} "
-                      f"{setup.dt:.3g} s): " + ", ".join(f"{n} {100 * e:+.3f} %"
-                                                         for n, e in rel.items()), flush=True)
-    worst = {label: max(abs(e) for f in fits if f["fit"] == label
-                        for e in f["rel_error"].values()) for label in ("recorded", "default")}
-    other = [f for f in fits if f["fit"] == "default" and f["replay"] == "chosen"]
-    result = {"question": "how far off is a fit that replays other settings than the "
-                          "recording's", "model": "tilted box, 0.5 kg, 8 corner points",
-              "truth": TRUTH, "fixed": FIXED, "save_dt": SAVE_DT, "duration_s": args.duration,
-              "start": "the truth", "fits": fits, "max_abs_rel_error": worst,
-              "max_abs_rel_error_other_settings": max(
-                  abs(e) for f in other for e in f["rel_error"].values()),
-              "environment": environment(" ".join(["python"] + sys.argv))}
+            recorded = identify.reference_from_run(path)
+            for label, choice in (("recorded", (None, None)), ("other", OTHER)):
+                rels = []
+                for seed in range(args.seeds):
+                    ref = with_noise(recorded, seed)
+                    replay = identify.plan_replay([ref], names, identify.FitSettings(),
+                                                  *choice)
+                    setup = identify.setup_fit(ref, names, replay.settings, replay.params)
+                    prob = identify.make_problem(setup, ref, np.log([TRUTH[n] for n in names]))
+                    h = tune.optimise(prob, optimizer="lm", iterations=args.iterations,
+                                      lr=float("inf"), out_dir=Path(tmp) / f"{item}-{label}-{seed}",
+                                      definition={"run": item, "fit": label, "seed": seed},
+                                      progress=False)
+                    final = prob.to_values(h.x)
+                    rel = {n: final[n] / TRUTH[n] - 1.0 for n in names}
+                    rels.append(rel)
+                    fits.append({"run": {"integrator": integrator, "dt": float(dt),
+                                         "diverged": diverged},
+                                 "fit": label, "seed": seed, "replay": replay.source,
+                                 "fit_integrator": setup.settings.integrator,
+                                 "fit_dt": setup.dt, "final": final, "rel_error": rel,
+                                 "losses": np.asarray(h.losses).tolist(),
+                                 "iterations": int(h.iterations),
+                                 "converged": bool(h.converged), "wall_time_s": h.wall_time_s})
+                row = {"run": item, "fit": label, "fit_integrator": setup.settings.integrator,
+                       "fit_dt": setup.dt, "replay": replay.source, "seeds": args.seeds}
+                for n in names:
+                    e = np.array([r[n] for r in rels])
+                    row[f"{n}_rel_error_mean"] = float(e.mean())
+                    row[f"{n}_rel_error_sd"] = float(e.std(ddof=1)) if len(e) > 1 else None
+                table.append(row)
+                print(f"run {item}, fit {label} ({setup.settings.integrator} {setup.dt:.3g} s): "
+                      + ", ".join(f"{n} {100 * row[f'{n}_rel_error_mean']:+.2f} ± "
+                                  f"{100 * (row[f'{n}_rel_error_sd'] or 0.0):.2f} %"
+                                  for n in names), flush=True)
+    result = {"question": "how much does fitting with another integrator or step than the "
+                          "reference's bias the fitted contact law",
+              "model": "tilted box, 0.5 kg, 10 cm, 8 corner points", "truth": TRUTH,
+              "fixed": FIXED, "save_dt": SAVE_DT, "duration_s": args.duration,
+              "noise": NOISE, "other_settings": {"integrator": OTHER[0], "dt": OTHER[1]},
+              "start": "the truth", "optimizer": "lm", "iterations": args.iterations,
+              "bias": table, "fits": fits,
+              "environment": environment(" ".join(["python -m experiments."
+                                                   "identification_step_bias"] + sys.argv[1:]))}
     path = Path(args.out) / "identification-step-bias.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"max |rel. error|: {worst}; with other settings than the recording's: "
-          f"{result['max_abs_rel_error_other_settings']:.3g}")
     print(f"wrote {path}")
     return 0
 

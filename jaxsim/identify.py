@@ -252,10 +252,12 @@ def setup_fit(ref: Reference, names, settings: FitSettings, params: dict | None 
 # replaying a recording's settings
 # ------------------------------------------------------------------------------------------
 
-OTHER_SETTINGS_BIAS = ("a fit that replays other settings than the recording's is biased "
-                       "(experiments/results/cpu/identification-step-bias.json: {figure})")
-"""The warning's rule; ``{figure}`` is :data:`OTHER_SETTINGS_BIAS_FIGURE`."""
-OTHER_SETTINGS_BIAS_FIGURE = "TBD"
+OTHER_SETTINGS_BIAS = ("the fitted values absorb the difference of the two discretisations "
+                       "(measured on a box in python -m experiments.identification_step_bias:"
+                       " experiments/results/cpu/identification-step-bias.json)")
+"""What the warning of a replay with other settings than the recorded ones says. The bias
+depends on the model and the motion, so it is stated, not quantified; the experiment
+measures it for a bouncing, sliding box."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -362,9 +364,10 @@ def plan_replay(refs, names, base: FitSettings, integrator: str | None = None,
         note = f"replaying the reference's settings: {made}{precision}"
     else:
         note = f"fitting with {chosen_integrator}, dt {step:.6g} s (the reference: {made})"
-        warning = (f"the fit replays {chosen_integrator} at dt {step:.6g} s, the reference "
-                   f"was made by {made}: "
-                   + OTHER_SETTINGS_BIAS.format(figure=OTHER_SETTINGS_BIAS_FIGURE))
+        warning = (f"fitting with {chosen_integrator} at dt {step:.6g} s a reference made "
+                   f"by {made}: {OTHER_SETTINGS_BIAS}"
+                   + ("; leave out --integrator/--dt to replay the recorded settings"
+                      if integrator is not None or dt is not None else ""))
     return Replay(settings, _without_fitted(rec.params, names),
                   "recorded" if same else "chosen", rec, note, warning)
 

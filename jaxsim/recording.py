@@ -20,8 +20,8 @@ read onto the exact uniform grid; a recording with gaps or a varying rate is ref
 naming its largest deviation. Missing ``qvel`` is finite-differenced from ``qpos``
 (:func:`finite_difference_qvel`).
 
-``settings`` (a 0-d string of JSON, written by ``jaxsim simulate`` and the other commands)
-records how a run was made::
+``settings`` (a 0-d string of JSON, :func:`jaxsim.settings.record`, written by ``jaxsim
+simulate`` and the other commands) records how a run was made::
 
     {"integrator": "implicit", "dt": 0.01, "save_dt": 0.01, "precision": "float32",
      "params": {"contact": {...}, "actuator": {...}, "model": {...}},
@@ -40,7 +40,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import json
 import math
 import re
 from pathlib import Path
@@ -52,13 +51,13 @@ import numpy as np
 from jaxsim import dynamics, integrate, kinematics, runfile, sim
 from jaxsim.errors import InputError
 from jaxsim.load import LoadedModel, load_mjmodel_from_xml_string
+from jaxsim.settings import RECORD_KEY, record_json
 from jaxsim.model import from_mjmodel
 from jaxsim.tune import TuneInputError
 
 TIME_JITTER = 1e-3
 """Largest deviation of a sample time from the uniform grid, as a fraction of the step,
 beyond the rounding of the time's own float type (float32 stamps jitter by ~1e-5)."""
-SETTINGS_KEY = "settings"
 FORMATS = (".npz", ".csv")
 
 
@@ -104,29 +103,20 @@ def _positive_number(value, what: str, source: str) -> float:
     return float(value)
 
 
-def parse_settings(value, source: str) -> RecordedSettings | None:
-    """The :class:`RecordedSettings` of a run file's ``settings`` entry (module
-    docstring), or ``None`` when ``value`` is ``None`` (not recorded). Tolerant: every key
-    is optional and unknown keys are ignored; a value that is not a 0-d string of a JSON
-    object, or a recorded key of the wrong kind (an unknown integrator, a non-positive
-    step, unknown parameter names, a gravity that is not 3 numbers), is a
+def parse_settings(arrays: dict, source: str) -> RecordedSettings | None:
+    """The :class:`RecordedSettings` of the ``settings`` entry of a recording's arrays
+    (module docstring), or ``None`` when it has none (not recorded). The JSON is decoded
+    by :func:`jaxsim.runfile.settings_of`; here the fields are checked. Tolerant: every
+    key is optional and unknown keys are ignored; a value that is not a 0-d string of a
+    JSON object, or a recorded key of the wrong kind (an unknown integrator, a
+    non-positive step, unknown parameter names, a gravity that is not 3 numbers), is a
     :class:`TuneInputError` naming ``source`` and the key."""
-    if value is None:
-        return None
-    arr = np.asarray(value)
-    if arr.shape != () or arr.dtype.kind not in "US":
-        raise TuneInputError(f"{source}: malformed 'settings' (expected a 0-d string of "
-                             f"JSON, got {arr.dtype} {arr.shape})")
-    text = arr.item()
-    text = text.decode("utf-8", "replace") if isinstance(text, bytes) else str(text)
     try:
-        data = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise TuneInputError(f"{source}: malformed 'settings' (not JSON: {e.msg}, "
-                             f"column {e.colno})") from None
-    if not isinstance(data, dict):
-        raise TuneInputError(f"{source}: malformed 'settings' (expected a JSON object, got "
-                             f"{type(data).__name__})")
+        data = runfile.settings_of(arrays, source)
+    except runfile.RunFileError as e:
+        raise TuneInputError(str(e)) from None
+    if data is None:
+        return None
     get = lambda k: data.get(k)
     integrator = get("integrator")
     if integrator is not None and integrator not in integrate.INTEGRATORS:
@@ -211,19 +201,16 @@ class Reference:
         if self.ctrl is not None:
             out["ctrl"] = self.ctrl
         if self.settings is not None:
-            out[SETTINGS_KEY] = np.asarray(json.dumps(self.settings.raw))
+            out[RECORD_KEY] = record_json(self.settings.raw)
         return out
 
 
-def uniform_step(time: np.ndarray, source: str, nominal: float | None = None,
-                 steps_per_sample: int = 1) -> float:
+def uniform_step(time: np.ndarray, source: str, nominal: float | None = None) -> float:
     """The sample interval (s) of increasing, uniformly spaced sample times ``time`` (T,):
     ``nominal`` (a recorded save_dt) when it agrees with the spacing, else
     ``(t[-1] - t[0]) / (T - 1)``. Every time must lie within :data:`TIME_JITTER` of a step
-    of the uniform grid ``t[0] + k step``, plus the rounding of a clock of the time's own
-    float type that adds its step ``steps_per_sample`` times per sample (the physics steps
-    of a run: at most half a unit in the last place of the largest |t| per addition, plus 4
-    units); otherwise :class:`TuneInputError` naming the largest deviation."""
+    (plus 4 units of rounding of its float type at the largest |t|) of the uniform grid
+    ``t[0] + k step``; otherwise :class:`TuneInputError` naming the largest deviation."""
     t = np.asarray(time)
     eps = np.finfo(t.dtype).eps if t.dtype.kind == "f" else 0.0
     t64 = t.astype(np.float64)
@@ -234,8 +221,7 @@ def uniform_step(time: np.ndarray, source: str, nominal: float | None = None,
         raise TuneInputError(f"{source}: 'time' must increase: sample {k} (t={t64[k]:.9g} s) "
                              f"follows t={t64[k - 1]:.9g} s")
     step = (t64[-1] - t64[0]) / (T - 1)
-    additions = (T - 1) * max(int(steps_per_sample), 1)
-    rounding = (4.0 + 0.5 * additions) * eps * float(np.max(np.abs(t64)))
+    rounding = 4.0 * eps * float(np.max(np.abs(t64)))
     tol = TIME_JITTER * step + rounding
     if nominal is not None:
         if abs(nominal - step) * (T - 1) > tol:
@@ -254,21 +240,30 @@ def uniform_step(time: np.ndarray, source: str, nominal: float | None = None,
 
 
 def finite_difference_qvel(mjmodel, qpos: np.ndarray, dt: float) -> np.ndarray:
-    """Velocities (T, nv) from positions ``qpos`` (T, nq) sampled every ``dt`` s, in
-    MuJoCo's ``qvel`` layout: ``mujoco.mj_differentiatePos`` takes the difference of two
-    configurations on the joints' own manifolds (free and ball joints' quaternions give
-    the angular velocity in the joint's local frame, as ``qvel`` holds it). Central
-    differences ``(q[k+1] ⊖ q[k-1]) / 2dt`` inside (error O(dt²)), one-sided differences at
-    the two ends (``(q[1] ⊖ q[0]) / dt`` and ``(q[T-1] ⊖ q[T-2]) / dt``, error O(dt))."""
+    """Velocities (T, nv) from positions ``qpos`` (T, nq), T >= 3, sampled every ``dt`` s,
+    in MuJoCo's ``qvel`` layout: ``mujoco.mj_differentiatePos`` takes the difference
+    ``q_b ⊖ q_a`` of two configurations on the joints' own manifolds (free and ball
+    joints' quaternions give the angular velocity in the joint's local frame, as ``qvel``
+    holds it). Central differences ``(q[k+1] ⊖ q[k-1]) / 2dt`` inside, and the three-point
+    one-sided differences ``(4 (q[1] ⊖ q[0]) - (q[2] ⊖ q[0])) / 2dt`` (and its mirror at
+    the end) at the two ends: error ``dt² q⃛ / 6`` inside and ``dt² q⃛ / 3`` at the ends,
+    for a motion whose acceleration is smooth over the three samples."""
     import mujoco
 
     q = np.ascontiguousarray(qpos, np.float64)
-    T = len(q)
-    out = np.zeros((T, mjmodel.nv))
-    for k in range(T):
-        lo, hi = max(k - 1, 0), min(k + 1, T - 1)
-        mujoco.mj_differentiatePos(mjmodel, out[k], (hi - lo) * dt, q[lo], q[hi])
-    return out
+    T, nv = len(q), mjmodel.nv
+
+    def diff(a, b, h):
+        out = np.zeros(nv)
+        mujoco.mj_differentiatePos(mjmodel, out, h, q[a], q[b])
+        return out
+
+    vel = np.zeros((T, nv))
+    for k in range(1, T - 1):
+        vel[k] = diff(k - 1, k + 1, 2 * dt)
+    vel[0] = 2.0 * diff(0, 1, dt) - 0.5 * diff(0, 2, dt)
+    vel[-1] = 2.0 * diff(T - 2, T - 1, dt) - 0.5 * diff(T - 3, T - 1, dt)
+    return vel
 
 
 def _numeric(arrays: dict, key: str, source: str) -> np.ndarray | None:
@@ -301,7 +296,7 @@ def _read_npz(path: Path, loaded: LoadedModel | None) -> Reference:
     if time.ndim != 1:
         raise TuneInputError(f"{source}: a batched run file (time {time.shape}); "
                              f"fit one rollout at a time")
-    settings = parse_settings(arrays.get(SETTINGS_KEY), source)
+    settings = parse_settings(arrays, source)
     own = None
     if "model_xml" in arrays:
         try:
@@ -401,11 +396,7 @@ def assemble(loaded: LoadedModel, time, qpos, qvel, ctrl, contact_force, source:
         raise TuneInputError(f"{source}: a reference needs at least 3 samples, got {T}")
     if not np.all(np.isfinite(time)):
         raise TuneInputError(f"{source}: 'time' has non-finite values")
-    per_sample = 1
-    if settings is not None and settings.dt and settings.save_dt:
-        per_sample = max(1, round(settings.save_dt / settings.dt))
-    step = uniform_step(time, source, None if settings is None else settings.save_dt,
-                        per_sample)
+    step = uniform_step(time, source, None if settings is None else settings.save_dt)
     exact = float(time[0]) + np.arange(T) * step
     mjm = loaded.mjmodel
     qpos = np.asarray(qpos, np.float64)

@@ -175,8 +175,10 @@ def settings_of(arrays: dict, source: str = "<run>") -> dict | None:
     if raw.shape != () or raw.dtype.kind not in "US":
         raise RunFileError(f"{source}: 'settings' must be a JSON string, got {raw.dtype} "
                            f"{raw.shape}")
+    text = raw.item()
     try:
-        record = json.loads(str(raw))
+        record = json.loads(text.decode("utf-8", "replace") if isinstance(text, bytes)
+                            else text)
     except json.JSONDecodeError as e:
         raise RunFileError(f"{source}: 'settings' is not valid JSON ({e})") from None
     if not isinstance(record, dict):

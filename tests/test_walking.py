@@ -84,11 +84,16 @@ def test_flat_walk_outputs(flat, tmp_path):
 def _replay_windows(path):
     """The run file at ``path`` as a fit reference (:func:`identify.reference_from_run`),
     and the fit's multiple-shooting residual at the run's own parameters, replayed with the
-    settings the file records (float64: the test session's precision)."""
+    settings the file records, as ``jaxsim tune impedance --reference`` plans it without
+    ``--integrator``/``--dt`` (:func:`identify.plan_replay`; float64: the test session's
+    precision)."""
     ref = identify.reference_from_run(path)
     rec = runfile.settings_of(runfile.read_arrays(path))
-    fit = identify.FitSettings(integrator=rec["integrator"], max_dt=rec["dt"], window=0.05)
-    setup = identify.setup_fit(ref, ("stiffness",), fit, rec["params"])
+    replay = identify.plan_replay([ref], ("stiffness",), identify.FitSettings(window=0.05))
+    assert replay.source == "recorded" and replay.warning is None, replay.note
+    assert (replay.settings.integrator, replay.settings.max_dt) == (rec["integrator"],
+                                                                     rec["dt"])
+    setup = identify.setup_fit(ref, ("stiffness",), replay.settings, rec["params"])
     x = np.log([identify.starting_values(setup, {})["stiffness"]])
     r = identify.residual_fn(setup, ref)(jax.numpy.asarray(x))
     return ref, rec, setup, identify.window_mismatch(setup, r)
