@@ -9,18 +9,20 @@ corner, dropped 6 cm with a tilt and a sideways push, so it bounces, rocks and s
 run by :func:`jaxsim.sim.simulate` in float32, as ``jaxsim simulate`` runs it, once per
 ``integrator:dt`` of ``--runs``, saved every 10 ms into a run file that records its
 settings (:func:`jaxsim.settings.record`). Each run file is read back as ``jaxsim tune
-impedance --reference`` reads it; per seed, Gaussian measurement noise is added (base
-position 0.2 mm, quaternion components 1e-4 then renormalised, about 0.2 mrad; velocities
-2 mm/s and 2 mrad/s) and K, D are fitted (Levenberg-Marquardt, the command's default, 50 ms
-windows) twice: replaying the recorded settings (:func:`jaxsim.identify.plan_replay`
-without ``--integrator``/``--dt``: the command's default) and replaying RK4 at 0.25 ms
+impedance --reference`` reads it; as it is, and per seed with Gaussian measurement noise
+(base position 0.05 mm, quaternion components 2.5e-5 then renormalised, about 0.05 mrad;
+velocities 0.5 mm/s and 0.5 mrad/s), K and D are fitted (Levenberg-Marquardt, the
+command's default, 50 ms windows) twice: replaying the recorded settings
+(:func:`jaxsim.identify.plan_replay` without ``--integrator``/``--dt``: the command's
+default) and replaying RK4 at 0.25 ms
 (``--integrator rk4 --dt 2.5e-4``, the defaults of a recording that records nothing).
 Each fit starts *at* the values the run used, so the iterations only move to where the
-fit's rollout matches the noisy recording best: the relative error of that optimum is the
-bias of the replayed settings plus the noise's scatter (a start away from the truth would
-mix in the optimiser's own failures). Writes ``DIR/identification-step-bias.json``: every
-fit (values, relative errors, losses, iterations, wall time), the mean ± sd over seeds of
-each (run, fit) pair, the command, versions and machine.
+fit's rollout matches the recording best: the relative error of that optimum is the bias of
+the replayed settings (the noise-free fit) plus what the noise adds (a start away from the
+truth would mix in the optimiser's own failures). Writes
+``DIR/identification-step-bias.json``: every fit (values, relative errors, losses,
+iterations, wall time), per (run, fit) pair the noise-free error and the mean ± sd over
+the noise seeds, the command, versions and machine.
 """
 
 from __future__ import annotations
@@ -47,7 +49,7 @@ BOX_XML = """
 TRUTH = {"stiffness": 2.0e4, "damping": 60.0}
 FIXED = {"mu_static": 1.0, "mu_dynamic": 0.8}
 SAVE_DT = 0.01
-NOISE = {"position_m": 2e-4, "quaternion": 1e-4, "velocity": 2e-3}
+NOISE = {"position_m": 5e-5, "quaternion": 2.5e-5, "velocity": 5e-4}
 """Measurement noise σ: base position (m), quaternion components (then renormalised),
 every velocity (m/s, rad/s)."""
 OTHER = ("rk4", 2.5e-4)
@@ -131,19 +133,23 @@ def main(argv=None) -> int:
             recorded = identify.reference_from_run(path)
             for label, choice in (("recorded", (None, None)), ("other", OTHER)):
                 rels = []
-                for seed in range(args.seeds):
-                    ref = with_noise(recorded, seed)
+                for seed in [None] + list(range(args.seeds)):
+                    ref = recorded if seed is None else with_noise(recorded, seed)
                     replay = identify.plan_replay([ref], names, identify.FitSettings(),
                                                   *choice)
                     setup = identify.setup_fit(ref, names, replay.settings, replay.params)
                     prob = identify.make_problem(setup, ref, np.log([TRUTH[n] for n in names]))
                     h = tune.optimise(prob, optimizer="lm", iterations=args.iterations,
-                                      lr=float("inf"), out_dir=Path(tmp) / f"{item}-{label}-{seed}",
+                                      lr=float("inf"),
+                                      out_dir=Path(tmp) / f"{item}-{label}-{seed}",
                                       definition={"run": item, "fit": label, "seed": seed},
                                       progress=False)
                     final = prob.to_values(h.x)
                     rel = {n: final[n] / TRUTH[n] - 1.0 for n in names}
-                    rels.append(rel)
+                    if seed is None:
+                        noise_free = rel
+                    else:
+                        rels.append(rel)
                     fits.append({"run": {"integrator": integrator, "dt": float(dt),
                                          "diverged": diverged},
                                  "fit": label, "seed": seed, "replay": replay.source,
@@ -155,12 +161,14 @@ def main(argv=None) -> int:
                 row = {"run": item, "fit": label, "fit_integrator": setup.settings.integrator,
                        "fit_dt": setup.dt, "replay": replay.source, "seeds": args.seeds}
                 for n in names:
+                    row[f"{n}_rel_error_noise_free"] = noise_free[n]
                     e = np.array([r[n] for r in rels])
                     row[f"{n}_rel_error_mean"] = float(e.mean())
                     row[f"{n}_rel_error_sd"] = float(e.std(ddof=1)) if len(e) > 1 else None
                 table.append(row)
                 print(f"run {item}, fit {label} ({setup.settings.integrator} {setup.dt:.3g} s): "
-                      + ", ".join(f"{n} {100 * row[f'{n}_rel_error_mean']:+.2f} ± "
+                      + ", ".join(f"{n} {100 * noise_free[n]:+.3f} % noise-free, "
+                                  f"{100 * row[f'{n}_rel_error_mean']:+.2f} ± "
                                   f"{100 * (row[f'{n}_rel_error_sd'] or 0.0):.2f} %"
                                   for n in names), flush=True)
     result = {"question": "how much does fitting with another integrator or step than the "

@@ -192,7 +192,10 @@ def test_missing_qvel_is_finite_differenced_with_central_difference_error(files,
 def test_simulate_run_file_replays_its_recorded_settings(tmp_path):
     """A box (not the humanoid) run by ``jaxsim simulate`` (implicit, 2 ms, float32) and
     fitted from 0.7x / 1.3x: the fit replays implicit at 2 ms and says so, and finds the
-    run's K and D. What is left is the float32 run against the float64 replay."""
+    run's K and D. What is left is the float32 run against the float64 replay: the run's
+    state is rounded to 6e-8 of itself every step, a residual of ~1e-7 m at the truth,
+    which moves K and D by a few 1e-6 (1e-4 allowed); replaying other settings moves them
+    by percent (experiments/identification_step_bias.py)."""
     xml = tmp_path / "box.xml"
     xml.write_text(identify.synthetic_model("box").xml)
     run = tmp_path / "run.npz"
@@ -209,8 +212,8 @@ def test_simulate_run_file_replays_its_recorded_settings(tmp_path):
     assert not any("warning" in ln for ln in notes), notes
     s = json.loads((out / "summary.json").read_text())
     assert s["replay"]["source"] == "recorded" and s["replay"]["dt"] == 0.002
-    assert s["params_final"]["stiffness"] == pytest.approx(15000, rel=1e-2)
-    assert s["params_final"]["damping"] == pytest.approx(20, rel=1e-2)
+    assert s["params_final"]["stiffness"] == pytest.approx(15000, rel=1e-4)
+    assert s["params_final"]["damping"] == pytest.approx(20, rel=1e-4)
     # other settings: chosen, and a warning naming both and where the bias is measured
     replay = identify.plan_replay([identify.reference_from_run(run)], ("stiffness",),
                                   identify.FitSettings(), "rk4", 2.5e-4)
