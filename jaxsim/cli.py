@@ -395,7 +395,7 @@ def cmd_tune_impedance(args) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    from jaxsim import identify, sim
+    from jaxsim import identify, recording, sim
 
     if args.optimizer == "lm" and args.gradient != "forward":
         raise UsageError("--gradient reverse goes with --optimizer lbfgs "
@@ -434,10 +434,12 @@ def cmd_tune_impedance(args) -> int:
                                    progress=not args.quiet, optimizer=args.optimizer)
     else:
         loaded = _load(args.model, args) if args.model else None
-        refs = [identify.reference_from_run(path, loaded) for path in args.reference]
+        # a batched run file gives one reference per rollout
+        refs = [r for path in args.reference for r in recording.read_references(path, loaded)]
         loaded = loaded or refs[0].loaded
         # held-out motions replay the fit's model (their own model_xml must match its sizes)
-        heldout = [identify.reference_from_run(path, loaded) for path in args.heldout or ()]
+        heldout = [r for path in args.heldout or ()
+                   for r in recording.read_references(path, loaded)]
         replay = identify.plan_replay(refs, names, settings, args.integrator, args.dt)
         # the fitted parameters start from the model's values (or --init), never from a
         # recorded value: the start is taken before the recorded params are applied
@@ -584,9 +586,10 @@ def build_parser() -> argparse.ArgumentParser:
     src.add_argument("--synthetic", action="store_true",
                      help="our own references with known parameters (box, humanoid, slide)")
     src.add_argument("--reference", metavar="FILE", action="append",
-                     help="a recording to fit: a run file, or an .npz (time, qpos[, qvel, "
-                     "ctrl]) or .csv (time,qpos_0,...[,qvel_0,...][,ctrl_0,...]) in MuJoCo's "
-                     "layout with --model (repeatable: one fit of all)")
+                     help="a recording to fit: a run file (a batched one: each rollout), "
+                     "or an .npz (time, qpos[, qvel, ctrl]) or .csv (time,qpos_0,...[,qvel_0,"
+                     "...][,ctrl_0,...]) in MuJoCo's layout with --model (repeatable: one "
+                     "fit of all)")
     src.add_argument("--against", choices=("mjx",), help="fit to MJX's drop of --model")
     t.add_argument("--model", help="MJCF/URDF or 'humanoid': the model of --against mjx, or "
                    "of --reference files (default: the run file's model_xml)")

@@ -7,7 +7,9 @@ A :class:`Reference` is a recorded motion of a model (MuJoCo's state layout, SI 
   ``ctrl`` (T, nu) (the actuator commands applied from each sample to the next, zero-order
   hold), optional ``model_xml`` (the MJCF text of the model; a jaxsim run file has it),
   optional ``contact_force`` (T, P, 3) N and optional ``settings`` (below). A jaxsim run
-  file (:mod:`jaxsim.runfile`) is such a file.
+  file (:mod:`jaxsim.runfile`) is such a file; a batched one (``jaxsim simulate
+  --batch``: ``time`` (B, T), the other arrays with the same leading B) is B recordings
+  (:func:`read_references`).
 * ``.csv``: a header ``time,qpos_0,...,qpos_{nq-1}[,qvel_0,...,qvel_{nv-1}]
   [,ctrl_0,...,ctrl_{nu-1}]`` (columns in any order, each index once) and one row of
   numbers per sample.
@@ -283,7 +285,7 @@ def _same_sizes(loaded: LoadedModel, own: LoadedModel, source: str, model_name: 
                                  f"{model_name} has {n}={getattr(b, n)}")
 
 
-def _read_npz(path: Path, loaded: LoadedModel | None) -> Reference:
+def _read_npz(path: Path, loaded: LoadedModel | None) -> list[Reference]:
     source = str(path)
     try:
         arrays = runfile.read_arrays(path)
@@ -293,9 +295,9 @@ def _read_npz(path: Path, loaded: LoadedModel | None) -> Reference:
     if missing:
         raise TuneInputError(f"{source}: the reference has no {', '.join(missing)}")
     time = _numeric(arrays, "time", source)
-    if time.ndim != 1:
-        raise TuneInputError(f"{source}: a batched run file (time {time.shape}); "
-                             f"fit one rollout at a time")
+    if time.ndim not in (1, 2):
+        raise TuneInputError(f"{source}: 'time' must be (T,) or, in a batched run file, "
+                             f"(B, T), got {time.shape}")
     settings = parse_settings(arrays, source)
     own = None
     if "model_xml" in arrays:
@@ -310,12 +312,33 @@ def _read_npz(path: Path, loaded: LoadedModel | None) -> Reference:
         loaded = own
     elif own is not None:
         _same_sizes(loaded, own, source, f"--model {loaded.source}")
-    force = _numeric(arrays, "contact_force", source)
-    if force is not None and (force.ndim != 3 or force.shape[1] == 0):
-        force = None
-    return assemble(loaded, time, _numeric(arrays, "qpos", source),
-                    _numeric(arrays, "qvel", source), _numeric(arrays, "ctrl", source),
-                    force, source, settings)
+    per_step = {k: _numeric(arrays, k, source) for k in ("qpos", "qvel", "ctrl",
+                                                           "contact_force")}
+    force = per_step["contact_force"]
+    if force is not None and (force.ndim != time.ndim + 2 or force.shape[-2] == 0):
+        per_step["contact_force"] = None
+    diverged = np.atleast_1d(np.asarray(arrays.get("diverged", False)))
+    first_bad = np.atleast_1d(np.asarray(arrays.get("first_bad_step", -1)))
+    if time.ndim == 1:
+        rollouts = [(source, time, per_step)]
+    else:
+        B = time.shape[0]
+        for k, a in per_step.items():
+            if a is not None and a.shape[:1] != (B,):
+                raise TuneInputError(f"{source}: '{k}' has shape {a.shape}, a batch of {B} "
+                                     f"rollouts needs a leading axis of {B}")
+        rollouts = [(f"{source}[rollout {i}]", time[i],
+                     {k: None if a is None else a[i] for k, a in per_step.items()})
+                    for i in range(B)]
+    refs = []
+    for i, (name, t, a) in enumerate(rollouts):
+        if diverged.size == len(rollouts) and bool(diverged[i]):
+            step = int(first_bad[i]) if first_bad.size == len(rollouts) else -1
+            raise TuneInputError(f"{name}: the run diverged (physics step {step}): not a "
+                                 f"motion to fit")
+        refs.append(assemble(loaded, t, a["qpos"], a["qvel"], a["ctrl"], a["contact_force"],
+                             name, settings))
+    return refs
 
 
 _COLUMN = re.compile(r"^(qpos|qvel|ctrl)_(\d+)$")
@@ -437,10 +460,12 @@ def check_reference(ref: Reference) -> None:
                              f"needs {(T, mjm.nu)}")
 
 
-def read_reference(path, loaded: LoadedModel | None = None) -> Reference:
-    """The :class:`Reference` recorded in ``path`` (``.npz`` or ``.csv``, module
-    docstring). ``loaded``: the model that moved (``--model``); ``None`` takes the file's
-    ``model_xml``. :class:`TuneInputError` naming the file and the problem."""
+def read_references(path, loaded: LoadedModel | None = None) -> list[Reference]:
+    """The :class:`Reference` s recorded in ``path`` (``.npz`` or ``.csv``, module
+    docstring): one, or one per rollout of a batched run file (``jaxsim simulate --batch``;
+    sources ``"PATH[rollout i]"``). ``loaded``: the model that moved (``--model``);
+    ``None`` takes the file's ``model_xml``. :class:`TuneInputError` naming the file and
+    the problem (a diverged rollout is refused)."""
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in FORMATS:
@@ -448,4 +473,16 @@ def read_reference(path, loaded: LoadedModel | None = None) -> Reference:
                              f"(use .npz or .csv)")
     if not path.is_file():
         raise TuneInputError(f"reference not found: {path}")
-    return (_read_npz if suffix == ".npz" else _read_csv)(path, loaded)
+    if suffix == ".csv":
+        return [_read_csv(path, loaded)]
+    return _read_npz(path, loaded)
+
+
+def read_reference(path, loaded: LoadedModel | None = None) -> Reference:
+    """The one :class:`Reference` recorded in ``path`` (:func:`read_references`);
+    :class:`TuneInputError` for a batched run file of several rollouts."""
+    refs = read_references(path, loaded)
+    if len(refs) != 1:
+        raise TuneInputError(f"{path}: a batched run file of {len(refs)} rollouts (read "
+                             f"them with read_references)")
+    return refs[0]

@@ -8,10 +8,10 @@
   gives the same fitted values bit for bit;
 * ``qvel`` left out is finite-differenced with the error of central differences;
 * a ``jaxsim simulate`` run file is replayed with the integrator and step it records, and
-  says so on stderr; other settings are a warning naming both and the experiment that
+  says so on stderr (a batched one is one reference per rollout); other settings are a warning naming both and the experiment that
   measures the bias (walk and push run files replay in ``tests/test_walking.py``);
-* a bad recording (wrong column count, non-uniform time, NaN, a bare npz or CSV without
-  ``--model``) is one line, exit status 2, nothing written.
+* a bad recording (wrong column count, non-uniform time, NaN, a diverged run, a bare npz or
+  CSV without ``--model``) is one line, exit status 2, nothing written.
 """
 
 import contextlib
@@ -22,7 +22,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from jaxsim import identify, recording
+from jaxsim import identify, recording, runfile
 from jaxsim.cli import main
 from jaxsim.load import load_mjmodel
 
@@ -211,16 +211,37 @@ def test_simulate_run_file_replays_its_recorded_settings(tmp_path):
     assert "jaxsim: replaying the reference's settings: implicit, dt 0.002 s" in notes[0]
     assert not any("warning" in ln for ln in notes), notes
     s = json.loads((out / "summary.json").read_text())
+    assert s["reference"] == str(run)
     assert s["replay"]["source"] == "recorded" and s["replay"]["dt"] == 0.002
     assert s["params_final"]["stiffness"] == pytest.approx(15000, rel=1e-4)
     assert s["params_final"]["damping"] == pytest.approx(20, rel=1e-4)
     # other settings: chosen, and a warning naming both and where the bias is measured
-    replay = identify.plan_replay([identify.reference_from_run(run)], ("stiffness",),
+    replay = identify.plan_replay(recording.read_references(run), ("stiffness",),
                                   identify.FitSettings(), "rk4", 2.5e-4)
     assert replay.source == "chosen"
     assert replay.warning.startswith("fitting with rk4 at dt 0.00025 s a reference made by "
                                      "implicit, dt 0.002 s")
     assert "experiments.identification_step_bias" in replay.warning
+
+
+def test_batched_run_file_is_one_reference_per_rollout(tmp_path):
+    """``jaxsim simulate --batch 2`` writes (B, T, ...) arrays: read as a reference, each
+    rollout is one recording with the file's settings (a fit of all of them is one fit of
+    several references, as in the MuJoCo test above)."""
+    xml = tmp_path / "box.xml"
+    xml.write_text(identify.synthetic_model("box").xml)
+    run = tmp_path / "batch.npz"
+    code, _, err = cli("simulate", xml, "--duration", "0.02", "--dt", "0.002", "--batch", "2",
+                       "--noise", "0.005", "--quiet", "--out", run)
+    assert code == 0, err
+    data = runfile.read_run(run)
+    refs = recording.read_references(run)
+    assert [r.source for r in refs] == [f"{run}[rollout 0]", f"{run}[rollout 1]"]
+    for i, r in enumerate(refs):
+        np.testing.assert_array_equal(r.qpos, data["qpos"][i])
+        np.testing.assert_array_equal(r.qvel, data["qvel"][i])
+        assert (r.settings.integrator, r.settings.dt) == ("implicit", 0.002)
+    assert not np.array_equal(refs[0].qpos, refs[1].qpos)
 
 
 def _bad_files(tmp, files):
@@ -239,6 +260,8 @@ def _bad_files(tmp, files):
     write_csv(tmp / "nan.csv", t, nan, v, u)
     np.savez(tmp / "bare.npz", time=t, qpos=q, qvel=v, ctrl=u)
     np.savez(tmp / "wrong_ctrl.npz", time=t, qpos=q, ctrl=u[:, :1])
+    np.savez(tmp / "diverged.npz", time=t, qpos=q, ctrl=u, diverged=np.asarray(True),
+             first_bad_step=np.asarray(7))
 
 
 @pytest.mark.parametrize("name, model, want", [
@@ -248,6 +271,7 @@ def _bad_files(tmp, files):
     ("nan.npz", True, "'qpos' has non-finite values"),
     ("nan.csv", True, "line 4, column 'qpos_1': nan is not finite"),
     ("wrong_ctrl.npz", True, "'ctrl' has shape (11, 1)"),
+    ("diverged.npz", True, "the run diverged (physics step 7): not a motion to fit"),
     ("bare.npz", False, "has no model_xml: give --model MODEL"),
     ("nan.csv", False, "a CSV recording has no model: give --model MODEL"),
 ])
