@@ -47,6 +47,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+import scipy.stats
 
 from jaxsim import dynamics, integrate, kinematics, mjx_bridge, runfile, sim, spatial
 from jaxsim import terrain as terrain_lib
@@ -391,15 +392,24 @@ def _windows(setup: Setup, refs):
                  for i in range(5))
 
 
-def residual_fn(setup: Setup, refs):
-    """``x (p,) -> r (m,)``: the multiple-shooting residual (module docstring), in m, at
-    log-parameters ``x``, over the windows of ``refs`` (a :class:`Reference` or a list of
-    them: one ``vmap`` over all their windows); jit- and differentiation-ready."""
-    q0, v0, ctrl, q_ref, f_ref = (None if a is None else jnp.asarray(a)
-                                  for a in _windows(setup, refs))
+def window_data(setup: Setup, refs) -> tuple:
+    """The windows of ``refs`` (a :class:`Reference` or a list of them) as the arrays the
+    residual compares, stacked along the first axis (one row per window): start ``qpos``
+    (n, nq) and ``qvel`` (n, nv), commands (n, W, nu) or ``None``, compared ``qpos``
+    (n, W, nq) and total contact force (n, W, 3) N or ``None``. Indexing every array with
+    the same window indices gives another valid window set (:func:`window_residual`)."""
+    return tuple(None if a is None else jnp.asarray(a) for a in _windows(setup, refs))
+
+
+def window_residual(setup: Setup):
+    """``(x (p,), data) -> r (m,)``: the multiple-shooting residual (module docstring), in
+    m, at log-parameters ``x`` over the windows ``data`` (:func:`window_data`), one
+    ``vmap`` over them. ``data`` is an argument, so one compiled program serves every
+    window set of the same shape (a noisy copy, a bootstrap resample)."""
     W = setup.length
 
-    def residual(x):
+    def residual(x, data):
+        q0, v0, ctrl, q_ref, f_ref = data
         values = dict(zip(setup.names, jnp.exp(x)))
         model, scene = sim.apply_params(setup.model, setup.scene, values)
         run = lambda q, v, u: _window_rollout(setup, model, scene, q, v, u, W)
@@ -413,6 +423,14 @@ def residual_fn(setup: Setup, refs):
         return jnp.concatenate(r)
 
     return residual
+
+
+def residual_fn(setup: Setup, refs):
+    """``x (p,) -> r (m,)``: :func:`window_residual` over the windows of ``refs`` (a
+    :class:`Reference` or a list of them); jit- and differentiation-ready."""
+    data = window_data(setup, refs)
+    residual = window_residual(setup)
+    return lambda x: residual(x, data)
 
 
 def residual_and_jacobian_fn(residual):
@@ -459,10 +477,187 @@ def make_problem(setup: Setup, refs, x0) -> Problem:
                    least_squares)
 
 
-def uncertainty(setup: Setup, refs, x, residual_and_jacobian=None) -> dict:
-    """Gauss–Newton statistics at log-parameters ``x``: ``ci95`` {name: 95 % half-width in
-    the parameter's units}, ``correlation`` (p, p) nested lists, ``residual_rms_m``, and
-    ``determined`` {name: bool} (a half-width below the value). ``residual_and_jacobian``:
+BOOTSTRAP_REPLICATES = 200
+"""Window-bootstrap replicates of :func:`uncertainty`."""
+STEP_BIAS_ITERATIONS = 5
+"""Levenberg–Marquardt iterations of the half-step refit (:func:`half_step_bias`), from the
+fit's optimum."""
+DETERMINED_FRACTION = 0.5
+"""A parameter is determined when its recommended 95 % half-width is below this fraction
+of its value (and the fit converged and it is not collinear with another)."""
+COLLINEAR = 0.99
+"""Largest |correlation| with another parameter of a determined parameter."""
+
+
+def residual_windows(setup: Setup, n_windows: int) -> np.ndarray:
+    """(m,) int: the window (row of :func:`window_data`) of every residual entry of
+    :func:`window_residual` over ``n_windows`` windows (the pose block, then the force
+    block when fitted)."""
+    width = 3 * setup.lin_q.shape[0] + 3 * setup.rot_q.shape[0] + setup.hinge_q.size
+    rows = [np.repeat(np.arange(n_windows), setup.length * width)]
+    if setup.settings.use_force:
+        rows.append(np.repeat(np.arange(n_windows), setup.length * 3))
+    return np.concatenate(rows)
+
+
+def noisy_reference(ref: Reference, sigma: float, seed: int) -> Reference:
+    """``ref`` with independent Gaussian noise on every ``qpos`` sample, of the residual's
+    scale: ``sigma`` (m) on free-body positions, ``sigma / ANGLE_LENGTH`` (rad) on every
+    axis of the rotation of free/ball joints (the quaternion turned by it) and on
+    hinge/slide coordinates; ``qvel`` and the rest unchanged. ``seed``: the noise draw."""
+    rng = np.random.default_rng(seed)
+    lin, rot, hinge = _coordinate_groups(from_mjmodel(ref.loaded.mjmodel))
+    q = np.array(ref.qpos, np.float64)
+    T = len(q)
+    if lin.size:
+        q[:, lin.reshape(-1)] += sigma * rng.standard_normal((T, lin.size))
+    for idx in rot:
+        turn = jax.vmap(spatial.so3_exp_quat)(jnp.asarray(
+            (sigma / ANGLE_LENGTH) * rng.standard_normal((T, 3))))
+        q[:, idx] = np.asarray(jax.vmap(spatial.quat_mul)(jnp.asarray(q[:, idx]), turn))
+    if hinge.size:
+        q[:, hinge] += (sigma / ANGLE_LENGTH) * rng.standard_normal((T, hinge.size))
+    return dataclasses.replace(ref, qpos=q, source=f"{ref.source}+noise({sigma:g} m, "
+                                                   f"seed {seed})")
+
+
+def bootstrap_counts(n_windows: int, replicates: int, seed: int) -> np.ndarray:
+    """(replicates, n_windows) int: how often each window is drawn in each replicate of a
+    block bootstrap (``n_windows`` draws with replacement)."""
+    rng = np.random.default_rng(seed)
+    return rng.multinomial(n_windows, np.full(n_windows, 1.0 / n_windows), size=replicates)
+
+
+def window_sums(r, J, windows, n_windows: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each window's share of the Gauss–Newton system at residual ``r`` (m,) and Jacobian
+    ``J`` (m, p): ``A_k = J_kᵀ J_k`` (n, p, p) and ``g_k = J_kᵀ r_k`` (n, p), ``J_k``, ``r_k``
+    the entries of window ``k`` (``windows`` (m,), :func:`residual_windows`)."""
+    r, J = np.asarray(r, np.float64), np.asarray(J, np.float64)
+    p = J.shape[1]
+    A = np.zeros((n_windows, p, p))
+    g = np.zeros((n_windows, p))
+    np.add.at(A, windows, J[:, :, None] * J[:, None, :])
+    np.add.at(g, windows, J * r[:, None])
+    return A, g
+
+
+def bootstrap_refits(A, g, counts) -> np.ndarray:
+    """(B, p) change of the log-parameters in each replicate of a block bootstrap over the
+    windows: one Gauss–Newton step from the optimum on the replicate's residual. A
+    replicate's residual is the optimum's with every entry of window ``k`` weighted by
+    the times it is drawn, ``counts[b, k]`` (:func:`bootstrap_counts`), so from the
+    windows' shares ``A``, ``g`` (:func:`window_sums`) ``δ_b = −(Σ_k c_bk A_k)⁻¹ Σ_k c_bk
+    g_k``. ``nan`` for a parameter no window sees, and in a replicate whose drawn windows
+    leave the others undetermined (singular after scaling by the whole fit's curvature)."""
+    A_b = np.einsum("bk,kij->bij", counts, A)
+    g_b = np.einsum("bk,ki->bi", counts, g)
+    full = np.einsum("kii->i", A)
+    seen = full > 1e-12 * max(float(np.max(full)), 1e-300)
+    out = np.full((counts.shape[0], A.shape[1]), np.nan)
+    if not seen.any():
+        return out
+    scale = 1.0 / np.sqrt(full[seen])
+    A_s = A_b[:, seen][:, :, seen] * scale[None, :, None] * scale[None, None, :]
+    g_s = g_b[:, seen] * scale[None]
+    eig = np.linalg.eigvalsh(A_s)
+    ok = eig[:, 0] > 1e-10 * np.maximum(eig[:, -1], 1e-300)
+    step = np.linalg.solve(np.where(ok[:, None, None], A_s, np.eye(A_s.shape[1])),
+                           g_s[..., None])[..., 0]
+    out[np.ix_(ok, seen)] = -(step * scale[None])[ok]
+    return out
+
+
+def window_robust_covariance(A, g) -> tuple[np.ndarray, np.ndarray]:
+    """The window-cluster ("sandwich") covariance of the log-parameters from the windows'
+    shares ``A``, ``g`` (:func:`window_sums`): ``(ΣA)⁻¹ (Σ_k g_k g_kᵀ) (ΣA)⁻¹ · G/(G − 1)``,
+    the residual's errors free to correlate within a window and to differ between
+    windows (the large-sample limit of :func:`bootstrap_refits`' spread). Returns it (p,
+    p) and, per parameter, ``G``: the windows that see it (their Jacobian is non-zero)."""
+    full = np.einsum("kii->i", A)
+    sees = np.einsum("kii->ki", A) > 1e-12 * max(float(np.max(full)), 1e-300)
+    G = sees.sum(axis=0)
+    inv = np.linalg.pinv(A.sum(axis=0), rcond=1e-12)
+    cov = inv @ (g.T @ g) @ inv
+    with np.errstate(divide="ignore", invalid="ignore"):
+        small = np.sqrt(np.outer(G, G) / np.maximum(np.outer(G, G) - 1, 0))
+    return cov * small, G
+
+
+def refit(least_squares: LeastSquares, x, iterations: int) -> tuple[np.ndarray, bool]:
+    """Up to ``iterations`` Levenberg–Marquardt steps (:func:`jaxsim.tune.
+    levenberg_marquardt_step`) of ``least_squares`` from ``x``: the final log-parameters
+    and whether it converged."""
+    from jaxsim import tune
+
+    x = np.asarray(x, np.float64)
+    damping, factor = tune.LM_INITIAL_DAMPING, 2.0
+    for _ in range(iterations):
+        r, J = least_squares.residual_and_jacobian(jnp.asarray(x))
+        x, damping, factor, done = tune.levenberg_marquardt_step(
+            least_squares.residual, x, r, J, damping, factor)
+        if done:
+            return x, True
+    return x, False
+
+
+def half_step_setup(setup: Setup) -> Setup:
+    """``setup`` with half its physics step (twice the steps per sample), same integrator."""
+    return dataclasses.replace(
+        setup, settings=dataclasses.replace(setup.settings, max_dt=setup.dt / 2),
+        dt=setup.dt / 2, substeps=2 * setup.substeps)
+
+
+def half_step_least_squares(setup: Setup, refs) -> LeastSquares:
+    """The jitted residual and Jacobian of ``refs`` at half ``setup``'s step
+    (:func:`half_step_setup`), for :func:`half_step_bias`."""
+    residual = residual_fn(half_step_setup(setup), refs)
+    return LeastSquares(jax.jit(residual), jax.jit(residual_and_jacobian_fn(residual)),
+                        1.0 / SIGMA ** 2)
+
+
+def half_step_bias(setup: Setup, refs, x, least_squares: LeastSquares | None = None,
+                   iterations: int = STEP_BIAS_ITERATIONS) -> dict:
+    """The discretisation bias of the fitted values at log-parameters ``x`` (the fit's
+    optimum): refit from ``x`` at half the physics step, same integrator
+    (``least_squares``: :func:`half_step_least_squares` if compiled already), and
+    extrapolate to step zero assuming the fitted values converge at first order in the
+    step (Richardson: ``θ(h) − θ(0) ≈ 2 (θ(h) − θ(h/2))``; a higher order makes this an
+    over-estimate, and contact events keep even RK4 near first order). Returns
+    ``step_bias`` {name: θ(h) − θ(0) in the parameter's units}, ``half_step_values``
+    {name: θ(h/2)} and ``half_step_converged``."""
+    least_squares = least_squares or half_step_least_squares(setup, refs)
+    x_half, done = refit(least_squares, x, iterations)
+    theta, half = np.exp(np.asarray(x, np.float64)), np.exp(x_half)
+    return {"step_bias": {n: float(2.0 * (t - h)) for n, t, h in zip(setup.names, theta, half)},
+            "half_step_values": {n: float(h) for n, h in zip(setup.names, half)},
+            "half_step_converged": bool(done)}
+
+
+def uncertainty(setup: Setup, refs, x, residual_and_jacobian=None, *, converged: bool = True,
+                step_bias: dict | None = None, replicates: int = BOOTSTRAP_REPLICATES,
+                seed: int = 0) -> dict:
+    """Statistics of the fitted log-parameters ``x`` (the fit's optimum), every half-width
+    in the parameter's units:
+
+    * ``ci95_gauss_newton``: ``1.96 θ √Cov_ii`` with ``Cov = s² (JᵀJ)⁻¹``, ``s² =
+      ‖r‖²/(m − p)``: the interval of measurement noise alone, right when the residuals are
+      independent and the model exact; ``correlation`` (p, p) nested lists from ``Cov``.
+    * ``ci95_bootstrap``: a block bootstrap over the multiple-shooting windows
+      (``replicates`` resamples of the windows with replacement, ``seed``; each replicate
+      refitted by one Gauss–Newton step from the optimum, :func:`bootstrap_refits`):
+      ``1.96 θ sd_b``, ``sd_b`` the replicates' standard deviation of the log-parameter.
+      Errors correlated within a window (noise on a window's start state) and a model
+      error that makes different windows want different values widen it; a model error
+      that biases every window alike does not. ``inf`` when more than 2.5 % of the
+      replicates draw no window that sees the parameter.
+    * ``step_bias`` (given: :func:`half_step_bias`'s): the fit's discretisation bias.
+    * ``ci95_recommended``: ``max(ci95_gauss_newton, ci95_bootstrap) + |step_bias|`` (a
+      bias widens a symmetric interval by its size; without ``step_bias``, none added).
+    * ``determined`` {name: bool}: the fit ``converged``, ``ci95_recommended`` below
+      :data:`DETERMINED_FRACTION` of the value, and no |correlation| with another
+      parameter above :data:`COLLINEAR`.
+
+    Also ``residual_rms_m`` and ``windows`` (the number resampled). ``residual_and_jacobian``:
     the jitted ``x -> (r, J)`` of these ``refs`` if compiled already (a problem's
     :class:`jaxsim.tune.LeastSquares`)."""
     if residual_and_jacobian is None:
@@ -475,16 +670,49 @@ def uncertainty(setup: Setup, refs, x, residual_and_jacobian=None) -> dict:
     cov = s2 * np.linalg.pinv(JtJ, rcond=1e-12)
     sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
     theta = np.exp(np.asarray(x, np.float64))
-    half = 1.96 * sd * theta
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(sd, sd)
     corr = np.where(np.isfinite(corr), corr, 0.0)
     unseen = np.diag(JtJ) <= 1e-12 * max(float(np.max(np.diag(JtJ))), 1e-300)
-    half = np.where(unseen, np.inf, half)
-    return {"ci95": {n: float(h) for n, h in zip(setup.names, half)},
-            "correlation": corr.round(6).tolist(),
-            "residual_rms_m": float(np.sqrt(np.mean(r * r))),
-            "determined": {n: bool(h < t) for n, h, t in zip(setup.names, half, theta)}}
+    gauss_newton = np.where(unseen, np.inf, 1.96 * sd * theta)
+
+    n_windows = m // (setup.length * (3 * setup.lin_q.shape[0] + 3 * setup.rot_q.shape[0]
+                                      + setup.hinge_q.size + 3 * setup.settings.use_force))
+    A, g = window_sums(r, J, residual_windows(setup, n_windows), n_windows)
+    cov_w, G = window_robust_covariance(A, g)
+    with np.errstate(invalid="ignore"):
+        t = np.where(G > 1, scipy.stats.t.ppf(0.975, np.maximum(G - 1, 1)), np.inf)
+    windows = np.where(unseen | (G < 2), np.inf,
+                       t * np.sqrt(np.maximum(np.diag(cov_w), 0.0)) * theta)
+
+    # percentile bootstrap: symmetric half-width from the replicates' 2.5 % and 97.5 %
+    # points; a replicate that cannot refit (nan) lies beyond both
+    delta = bootstrap_refits(A, g, bootstrap_counts(n_windows, replicates, seed))
+    low = np.quantile(np.where(np.isnan(delta), -np.inf, delta), 0.025, axis=0,
+                      method="lower")
+    high = np.quantile(np.where(np.isnan(delta), np.inf, delta), 0.975, axis=0,
+                       method="higher")
+    with np.errstate(over="ignore"):
+        bootstrap = theta * np.maximum(np.exp(high) - 1.0, 1.0 - np.exp(low))
+    bootstrap = np.where(unseen, np.inf, bootstrap)
+
+    bias = np.array([abs(step_bias[n]) for n in setup.names]) if step_bias else np.zeros(p)
+    recommended = np.maximum(gauss_newton, windows) + bias
+    off = np.abs(corr - np.diag(np.diag(corr)))
+    collinear = np.max(off, axis=1) > COLLINEAR if p > 1 else np.zeros(1, bool)
+    determined = ((recommended < DETERMINED_FRACTION * theta) & ~collinear
+                  & bool(converged))
+    named = lambda a: {n: float(v) for n, v in zip(setup.names, a)}
+    out = {"ci95_gauss_newton": named(gauss_newton), "ci95_windows": named(windows),
+           "ci95_bootstrap": named(bootstrap)}
+    if step_bias:
+        out["step_bias"] = {n: float(step_bias[n]) for n in setup.names}
+    out.update({"ci95_recommended": named(recommended),
+                "correlation": corr.round(6).tolist(),
+                "residual_rms_m": float(np.sqrt(np.mean(r * r))),
+                "windows": int(n_windows), "bootstrap_replicates": int(replicates),
+                "determined": {n: bool(d) for n, d in zip(setup.names, determined)}})
+    return out
 
 
 # ------------------------------------------------------------------------------------------
