@@ -782,7 +782,7 @@ def noisy_summary(rec, names, truth) -> dict:
     t = np.array([truth[k] for k in names])
     out = {}
     for tool, ci in (("sysid", rec["sysid"][-1]["ci95"]),
-                     ("ours", [rec["ours_uncertainty"]["ci95"][k] for k in names])):
+                     ("ours", [rec["ours_uncertainty"]["ci95_gauss_newton"][k] for k in names])):
         x = np.asarray(rec[tool][-1]["x"])
         out[tool] = {"x": x.tolist(), "rel_error": (x / t - 1).tolist(), "ci95": list(ci),
                      "truth_within_ci95": (np.abs(x - t) <= np.asarray(ci)).tolist()}

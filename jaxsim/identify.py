@@ -31,10 +31,16 @@ The default optimiser is Levenberg–Marquardt on ``r`` with that ``J``
 squares, and the damped Gauss–Newton step is scaled right from the first iteration, where
 L-BFGS's first step is the bare gradient (``optimizer="lbfgs"`` keeps it, with
 ``gradient`` choosing how its gradient is taken).
-At the optimum the Gauss–Newton covariance of the log-parameters ``s² (JᵀJ)⁻¹``, ``s² =
-‖r‖²/(m − p)``, gives each parameter's 95 % confidence half-width ``1.96 θ √Cov_ii`` (delta
-method) and the parameters' correlation matrix: a parameter the motion does not determine
-(μs on a drop) shows a huge interval or a correlation near ±1.
+At the optimum (:func:`uncertainty`) three intervals are taken, each a 95 % half-width in
+the parameter's unit: ``ci95_gauss_newton`` from the Gauss–Newton covariance ``s² (JᵀJ)⁻¹``
+(independent measurement noise on an exact model), ``ci95_bootstrap`` from a block
+bootstrap over the windows (errors correlated within a window, windows that want
+different values), and ``ci95_total``, the larger of the two widened by ``step_bias``, the
+change of the fitted values when the fit's step is halved, extrapolated to step zero
+(:func:`half_step_bias`). ``determined`` marks a parameter the motion pins
+(:data:`DETERMINED_RULE`): a parameter the motion does not see (μs on a drop) has an
+infinite interval or a correlation near ±1. ``experiments/identification_interval_coverage.py``
+measures how often each interval contains the truth.
 """
 
 from __future__ import annotations
@@ -47,14 +53,14 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
-import scipy.stats
 
 from jaxsim import integrate, kinematics, mjx_bridge, recording, runfile, sim, spatial
 from jaxsim import terrain as terrain_lib
 from jaxsim.recording import RecordedSettings, Reference, check_reference
 from jaxsim.load import LoadedModel, load_mjmodel, load_mjmodel_from_xml_string
 from jaxsim.model import from_mjmodel
-from jaxsim.tune import LeastSquares, Problem, TuneInputError
+from jaxsim.tune import (LM_INITIAL_DAMPING, LeastSquares, Problem, TuneInputError,
+                          levenberg_marquardt_step)
 from jaxsim.types import JointType
 
 SIGMA = 1e-3
@@ -499,6 +505,18 @@ def residual_and_jacobian_fn(residual):
     return residual_and_jacobian
 
 
+def window_least_squares(setup: Setup):
+    """``data -> LeastSquares``: the fit's jitted residual and Jacobian over window data
+    ``data`` (:func:`window_data` of any reference of ``setup``'s model, sample interval
+    and window count), compiled once for every window set of the same shape (noisy copies
+    of a reference, bootstrap resamples)."""
+    residual = window_residual(setup)
+    r = jax.jit(residual)
+    rj = jax.jit(lambda x, data: residual_and_jacobian_fn(lambda y: residual(y, data))(x))
+    return lambda data: LeastSquares(lambda x: r(x, data), lambda x: rj(x, data),
+                                     1.0 / SIGMA ** 2)
+
+
 def make_problem(setup: Setup, refs, x0) -> Problem:
     """The :class:`jaxsim.tune.Problem` of fitting ``refs`` (one :class:`Reference` or a
     list) from log-parameters ``x0``, with its residual and exact Jacobian
@@ -534,23 +552,41 @@ def make_problem(setup: Setup, refs, x0) -> Problem:
 
 BOOTSTRAP_REPLICATES = 200
 """Window-bootstrap replicates of :func:`uncertainty`."""
-STEP_BIAS_ITERATIONS = 5
-"""Levenberg–Marquardt iterations of the half-step refit (:func:`half_step_bias`), from the
-fit's optimum."""
-DETERMINED_FRACTION = 0.5
-"""A parameter is determined when its recommended 95 % half-width is below this fraction
-of its value (and the fit converged and it is not collinear with another)."""
+STEP_BIAS_ITERATIONS = 8
+"""Largest number of Levenberg–Marquardt iterations of the half-step refit
+(:func:`half_step_bias`), started from the fit's optimum."""
+DETERMINED_FRACTION = 0.25
+"""A determined parameter's ``ci95_total`` is below this fraction of its value."""
 COLLINEAR = 0.99
-"""Largest |correlation| with another parameter of a determined parameter."""
+"""A determined parameter's largest |correlation| with another fitted parameter."""
+UNCERTAINTY_KEYS = ("units", "ci95_gauss_newton", "ci95_bootstrap", "step_bias", "ci95_total")
+"""The per-parameter interval entries of a fit's ``summary.json`` (:func:`uncertainty`)."""
+DETERMINED_RULE = (f"converged, and the fit replays the reference's recorded integrator and "
+                   f"step (when it records them), and ci95_total < {DETERMINED_FRACTION:g} x "
+                   f"the value, and |correlation| with every other fitted parameter <= "
+                   f"{COLLINEAR:g}")
+"""The rule of :func:`uncertainty`'s ``determined``, as ``summary.json`` states it."""
 
 
-def residual_windows(setup: Setup, n_windows: int) -> np.ndarray:
-    """(m,) int: the window (row of :func:`window_data`) of every residual entry of
-    :func:`window_residual` over ``n_windows`` windows (the pose block, then the force
-    block when fitted)."""
+def parameter_unit(name: str) -> str:
+    """The unit of fitted parameter ``name`` (:func:`jaxsim.sim.apply_params`' names) and
+    so of its intervals and ``step_bias``."""
+    head = name.partition(":")[0]
+    return {"stiffness": "N/m", "damping": "N s/m", "mu_static": "-", "mu_dynamic": "-",
+            "mass": "kg", "armature": "kg m^2 (hinge) or kg (slide)",
+            "joint_damping": "N m s/rad (hinge) or N s/m (slide)",
+            "frictionloss": "N m (hinge) or N (slide)",
+            "kp": "N m/rad (hinge) or N/m (slide)",
+            "kv": "N m s/rad (hinge) or N s/m (slide)"}.get(head, "?")
+
+
+def residual_windows(setup: Setup, n_windows: int, with_force: bool) -> np.ndarray:
+    """(m,) int: the window (row of :func:`window_data`) of every entry of
+    :func:`window_residual`'s residual over ``n_windows`` windows: the pose block, then
+    the contact-force block when ``with_force``."""
     width = 3 * setup.lin_q.shape[0] + 3 * setup.rot_q.shape[0] + setup.hinge_q.size
     rows = [np.repeat(np.arange(n_windows), setup.length * width)]
-    if setup.settings.use_force:
+    if with_force:
         rows.append(np.repeat(np.arange(n_windows), setup.length * 3))
     return np.concatenate(rows)
 
@@ -622,33 +658,15 @@ def bootstrap_refits(A, g, counts) -> np.ndarray:
     return out
 
 
-def window_robust_covariance(A, g) -> tuple[np.ndarray, np.ndarray]:
-    """The window-cluster ("sandwich") covariance of the log-parameters from the windows'
-    shares ``A``, ``g`` (:func:`window_sums`): ``(ΣA)⁻¹ (Σ_k g_k g_kᵀ) (ΣA)⁻¹ · G/(G − 1)``,
-    the residual's errors free to correlate within a window and to differ between
-    windows (the large-sample limit of :func:`bootstrap_refits`' spread). Returns it (p,
-    p) and, per parameter, ``G``: the windows that see it (their Jacobian is non-zero)."""
-    full = np.einsum("kii->i", A)
-    sees = np.einsum("kii->ki", A) > 1e-12 * max(float(np.max(full)), 1e-300)
-    G = sees.sum(axis=0)
-    inv = np.linalg.pinv(A.sum(axis=0), rcond=1e-12)
-    cov = inv @ (g.T @ g) @ inv
-    with np.errstate(divide="ignore", invalid="ignore"):
-        small = np.sqrt(np.outer(G, G) / np.maximum(np.outer(G, G) - 1, 0))
-    return cov * small, G
-
-
 def refit(least_squares: LeastSquares, x, iterations: int) -> tuple[np.ndarray, bool]:
     """Up to ``iterations`` Levenberg–Marquardt steps (:func:`jaxsim.tune.
-    levenberg_marquardt_step`) of ``least_squares`` from ``x``: the final log-parameters
-    and whether it converged."""
-    from jaxsim import tune
-
+    levenberg_marquardt_step`) of ``least_squares`` from log-parameters ``x``: the final
+    log-parameters and whether it converged."""
     x = np.asarray(x, np.float64)
-    damping, factor = tune.LM_INITIAL_DAMPING, 2.0
+    damping, factor = LM_INITIAL_DAMPING, 2.0
     for _ in range(iterations):
         r, J = least_squares.residual_and_jacobian(jnp.asarray(x))
-        x, damping, factor, done = tune.levenberg_marquardt_step(
+        x, damping, factor, done = levenberg_marquardt_step(
             least_squares.residual, x, r, J, damping, factor)
         if done:
             return x, True
@@ -658,7 +676,8 @@ def refit(least_squares: LeastSquares, x, iterations: int) -> tuple[np.ndarray, 
 def half_step_setup(setup: Setup) -> Setup:
     """``setup`` with half its physics step (twice the steps per sample), same integrator."""
     return dataclasses.replace(
-        setup, settings=dataclasses.replace(setup.settings, max_dt=setup.dt / 2),
+        setup, settings=dataclasses.replace(setup.settings, max_dt=setup.dt / 2,
+                                            exact_dt=True),
         dt=setup.dt / 2, substeps=2 * setup.substeps)
 
 
@@ -677,9 +696,11 @@ def half_step_bias(setup: Setup, refs, x, least_squares: LeastSquares | None = N
     (``least_squares``: :func:`half_step_least_squares` if compiled already), and
     extrapolate to step zero assuming the fitted values converge at first order in the
     step (Richardson: ``θ(h) − θ(0) ≈ 2 (θ(h) − θ(h/2))``; a higher order makes this an
-    over-estimate, and contact events keep even RK4 near first order). Returns
-    ``step_bias`` {name: θ(h) − θ(0) in the parameter's units}, ``half_step_values``
-    {name: θ(h/2)} and ``half_step_converged``."""
+    over-estimate, and contact events keep even RK4 near first order). It measures how
+    far the fit's own discretisation moves the values, not how far the reference's does:
+    a reference made at a coarse step by another integrator is a model error it does not
+    see. Returns ``step_bias`` {name: θ(h) − θ(0) in the parameter's unit},
+    ``half_step_values`` {name: θ(h/2)} and ``half_step_converged``."""
     least_squares = least_squares or half_step_least_squares(setup, refs)
     x_half, done = refit(least_squares, x, iterations)
     theta, half = np.exp(np.asarray(x, np.float64)), np.exp(x_half)
@@ -689,32 +710,38 @@ def half_step_bias(setup: Setup, refs, x, least_squares: LeastSquares | None = N
 
 
 def uncertainty(setup: Setup, refs, x, residual_and_jacobian=None, *, converged: bool = True,
-                step_bias: dict | None = None, replicates: int = BOOTSTRAP_REPLICATES,
-                seed: int = 0) -> dict:
-    """Statistics of the fitted log-parameters ``x`` (the fit's optimum), every half-width
-    in the parameter's units:
+                step_bias: dict | None = None, replays_recorded: bool = True,
+                replicates: int = BOOTSTRAP_REPLICATES, seed: int = 0) -> dict:
+    """Intervals of the fitted values at log-parameters ``x`` (the fit's optimum), every
+    half-width and bias in the parameter's unit (``units``, :func:`parameter_unit`):
 
     * ``ci95_gauss_newton``: ``1.96 θ √Cov_ii`` with ``Cov = s² (JᵀJ)⁻¹``, ``s² =
-      ‖r‖²/(m − p)``: the interval of measurement noise alone, right when the residuals are
-      independent and the model exact; ``correlation`` (p, p) nested lists from ``Cov``.
+      ‖r‖²/(m − p)`` (delta method in the log-parameter): the interval of independent
+      measurement noise on an exact model. A model error (other integrator or step than
+      the reference's) moves the optimum by far more than this.
     * ``ci95_bootstrap``: a block bootstrap over the multiple-shooting windows
-      (``replicates`` resamples of the windows with replacement, ``seed``; each replicate
-      refitted by one Gauss–Newton step from the optimum, :func:`bootstrap_refits`):
-      ``1.96 θ sd_b``, ``sd_b`` the replicates' standard deviation of the log-parameter.
-      Errors correlated within a window (noise on a window's start state) and a model
-      error that makes different windows want different values widen it; a model error
-      that biases every window alike does not. ``inf`` when more than 2.5 % of the
-      replicates draw no window that sees the parameter.
-    * ``step_bias`` (given: :func:`half_step_bias`'s): the fit's discretisation bias.
-    * ``ci95_recommended``: ``max(ci95_gauss_newton, ci95_bootstrap) + |step_bias|`` (a
-      bias widens a symmetric interval by its size; without ``step_bias``, none added).
-    * ``determined`` {name: bool}: the fit ``converged``, ``ci95_recommended`` below
-      :data:`DETERMINED_FRACTION` of the value, and no |correlation| with another
-      parameter above :data:`COLLINEAR`.
+      (``replicates`` resamples of the windows with replacement, ``seed``), each replicate
+      refitted by one Gauss–Newton step from the optimum (:func:`bootstrap_refits`); the
+      half-width is the larger distance from θ to the replicates' 2.5 % or 97.5 % point.
+      Errors correlated within a window and a model error that makes different windows
+      want different values widen it; a bias every window shares does not. ``inf`` when
+      more than 2.5 % of the replicates draw no window that sees the parameter.
+    * ``step_bias`` (when given, :func:`half_step_bias`'s): the fitted value's
+      discretisation bias, θ(h) − θ(0).
+    * ``ci95_total``: ``max(ci95_gauss_newton, ci95_bootstrap) + |step_bias|`` (a bias
+      widens a symmetric interval by its size).
+    * ``determined`` {name: bool}: the motion pins the parameter
+      (:data:`DETERMINED_RULE`): the fit ``converged``, ``replays_recorded`` (the fit
+      simulates with the integrator and step the reference records; ``False`` when it
+      records them and the fit uses others, a bias none of these intervals measures),
+      ``ci95_total`` below :data:`DETERMINED_FRACTION` of the value, and no |correlation|
+      with another parameter above :data:`COLLINEAR` (``correlation``: (p, p) nested
+      lists from ``Cov``). A parameter no residual entry sees (μs on a vertical drop) has
+      infinite intervals and is never determined.
 
-    Also ``residual_rms_m`` and ``windows`` (the number resampled). ``residual_and_jacobian``:
-    the jitted ``x -> (r, J)`` of these ``refs`` if compiled already (a problem's
-    :class:`jaxsim.tune.LeastSquares`)."""
+    Also ``residual_rms_m``, ``windows`` (the number resampled), ``bootstrap_replicates``
+    and ``determined_rule``. ``residual_and_jacobian``: the jitted ``x -> (r, J)`` of
+    these ``refs`` if compiled already (a problem's :class:`jaxsim.tune.LeastSquares`)."""
     if residual_and_jacobian is None:
         residual_and_jacobian = jax.jit(residual_and_jacobian_fn(residual_fn(setup, refs)))
     r, J = residual_and_jacobian(jnp.asarray(x))
@@ -731,18 +758,11 @@ def uncertainty(setup: Setup, refs, x, residual_and_jacobian=None, *, converged:
     unseen = np.diag(JtJ) <= 1e-12 * max(float(np.max(np.diag(JtJ))), 1e-300)
     gauss_newton = np.where(unseen, np.inf, 1.96 * sd * theta)
 
-    n_windows = m // (setup.length * (3 * setup.lin_q.shape[0] + 3 * setup.rot_q.shape[0]
-                                      + setup.hinge_q.size + 3 * setup.settings.use_force))
-    A, g = window_sums(r, J, residual_windows(setup, n_windows), n_windows)
-    cov_w, G = window_robust_covariance(A, g)
-    with np.errstate(invalid="ignore"):
-        t = np.where(G > 1, scipy.stats.t.ppf(0.975, np.maximum(G - 1, 1)), np.inf)
-    windows = np.where(unseen | (G < 2), np.inf,
-                       t * np.sqrt(np.maximum(np.diag(cov_w), 0.0)) * theta)
-
-    # percentile bootstrap: symmetric half-width from the replicates' 2.5 % and 97.5 %
-    # points; a replicate that cannot refit (nan) lies beyond both
+    q0, _, _, _, f_ref = _windows(setup, refs)
+    n_windows = q0.shape[0]
+    A, g = window_sums(r, J, residual_windows(setup, n_windows, f_ref is not None), n_windows)
     delta = bootstrap_refits(A, g, bootstrap_counts(n_windows, replicates, seed))
+    # a replicate that cannot refit (nan) lies beyond both percentile points
     low = np.quantile(np.where(np.isnan(delta), -np.inf, delta), 0.025, axis=0,
                       method="lower")
     high = np.quantile(np.where(np.isnan(delta), np.inf, delta), 0.975, axis=0,
@@ -752,21 +772,21 @@ def uncertainty(setup: Setup, refs, x, residual_and_jacobian=None, *, converged:
     bootstrap = np.where(unseen, np.inf, bootstrap)
 
     bias = np.array([abs(step_bias[n]) for n in setup.names]) if step_bias else np.zeros(p)
-    recommended = np.maximum(gauss_newton, windows) + bias
+    total = np.maximum(gauss_newton, bootstrap) + bias
     off = np.abs(corr - np.diag(np.diag(corr)))
-    collinear = np.max(off, axis=1) > COLLINEAR if p > 1 else np.zeros(1, bool)
-    determined = ((recommended < DETERMINED_FRACTION * theta) & ~collinear
-                  & bool(converged))
+    collinear = np.max(off, axis=1) > COLLINEAR
+    determined = ((total < DETERMINED_FRACTION * theta) & ~collinear & bool(converged)
+                  & bool(replays_recorded))
     named = lambda a: {n: float(v) for n, v in zip(setup.names, a)}
-    out = {"ci95_gauss_newton": named(gauss_newton), "ci95_windows": named(windows),
-           "ci95_bootstrap": named(bootstrap)}
+    out = {"units": {n: parameter_unit(n) for n in setup.names},
+           "ci95_gauss_newton": named(gauss_newton), "ci95_bootstrap": named(bootstrap)}
     if step_bias:
         out["step_bias"] = {n: float(step_bias[n]) for n in setup.names}
-    out.update({"ci95_recommended": named(recommended),
-                "correlation": corr.round(6).tolist(),
+    out.update({"ci95_total": named(total), "correlation": corr.round(6).tolist(),
                 "residual_rms_m": float(np.sqrt(np.mean(r * r))),
                 "windows": int(n_windows), "bootstrap_replicates": int(replicates),
-                "determined": {n: bool(d) for n, d in zip(setup.names, determined)}})
+                "determined": {n: bool(d) for n, d in zip(setup.names, determined)},
+                "determined_rule": DETERMINED_RULE})
     return out
 
 
@@ -1020,11 +1040,13 @@ def _hold_commands(model, q_hold, qpos, qvel):
     return tau / np.asarray(model.actuator_gear)
 
 
-def synthetic_reference(case: str, duration: float | None = None, variant: int = 0
+def synthetic_reference(case: str, duration: float | None = None, variant: int = 0, *,
+                        integrator: str = REFERENCE_INTEGRATOR, dt: float = REFERENCE_DT
                         ) -> Reference:
     """The reference of a synthetic ``case`` (:data:`SYNTHETIC_CASES`) with the contact law
-    :data:`SYNTHETIC_TRUTH`, simulated by :data:`REFERENCE_INTEGRATOR` at
-    :data:`REFERENCE_DT` and sampled every :data:`SAMPLE_DT`. ``variant`` 1 is a held-out
+    :data:`SYNTHETIC_TRUTH`, simulated by ``integrator`` at step ``dt`` (s; default
+    :data:`REFERENCE_INTEGRATOR` at :data:`REFERENCE_DT`, ``dt`` dividing
+    :data:`SAMPLE_DT`) and sampled every :data:`SAMPLE_DT`. ``variant`` 1 is a held-out
     start (higher drop, tilt, spin, initial speed) for checking a fit on a motion it did
     not see."""
     if case not in SYNTHETIC_CASES:
@@ -1035,7 +1057,10 @@ def synthetic_reference(case: str, duration: float | None = None, variant: int =
     params = {"contact": {**SYNTHETIC_TRUTH[case], **SYNTHETIC_FIXED[case]}}
     model, scene = base_scene(loaded, params)
     q0, v0 = synthetic_start(case, loaded, variant)
-    sub = round(SAMPLE_DT / REFERENCE_DT)
+    sub = round(SAMPLE_DT / dt)
+    if sub < 1 or abs(sub * dt - SAMPLE_DT) > 1e-9 * SAMPLE_DT:
+        raise TuneInputError(f"a synthetic reference's step {dt:g} s must divide its sample "
+                             f"interval {SAMPLE_DT:g} s")
     n = round(duration / SAMPLE_DT)
     st = integrate.initial_state(model, scene, q0, v0)
     kw = {}
@@ -1052,8 +1077,8 @@ def synthetic_reference(case: str, duration: float | None = None, variant: int =
     def log(m, s, state, info):
         return state.qpos, state.qvel, info.contact.force
 
-    run = jax.jit(lambda s: integrate.rollout(model, scene, s, n, dt=REFERENCE_DT,
-                                              integrator=REFERENCE_INTEGRATOR,
+    run = jax.jit(lambda s: integrate.rollout(model, scene, s, n, dt=dt,
+                                              integrator=integrator,
                                               control_every=sub, log=log, **kw))
     _, _, health, (q, v, f) = run(st)
     if bool(health.diverged):
@@ -1220,7 +1245,7 @@ def run_fit(refs, names, *, settings: FitSettings, out_dir, init: dict | None = 
             truth: dict | None = None, heldout=None,
             progress: bool = True, desc: str = "identifying",
             prepared: tuple[Setup, Problem] | None = None, optimizer: str = "lm",
-            replay: Replay | None = None) -> dict:
+            replay: Replay | None = None, half_step: LeastSquares | None = None) -> dict:
     """Fit ``names`` to ``refs`` (a :class:`Reference` or a list of them: same model and
     sample interval, all their windows in one residual) and write the job's outputs into
     ``out_dir``: ``summary.json``, ``params.json`` (the ``--params`` format: the given
@@ -1234,7 +1259,12 @@ def run_fit(refs, names, *, settings: FitSettings, out_dir, init: dict | None = 
     own; with several ``reference`` is the list of sources and each ``mismatch_*`` a
     {source: mismatch}. ``prepared``: the ``(setup, problem)`` of these ``refs``,
     ``names``, ``settings`` and ``params`` built earlier (fits from several starts then
-    share their compiled programs). ``optimizer``: ``"lm"`` (Levenberg–Marquardt on the
+    share their compiled programs; ``half_step``: their :func:`half_step_least_squares`).
+    The intervals (:data:`UNCERTAINTY_KEYS`, ``determined`` and its rule) are
+    :func:`uncertainty`'s at the fit's end, with the step bias of a refit at half the step
+    (:func:`half_step_bias`; also ``half_step_values``, ``half_step_converged``); a
+    ``replay`` with a warning (other settings than the recorded ones) makes nothing
+    ``determined``. ``optimizer``: ``"lm"`` (Levenberg–Marquardt on the
     residual, ``lr`` its largest change of a log-parameter per step, default ``inf``:
     none) or ``"lbfgs"`` (``lr`` its largest line-search step, default 1),
     :mod:`jaxsim.tune`. Returns the summary."""
@@ -1266,7 +1296,10 @@ def run_fit(refs, names, *, settings: FitSettings, out_dir, init: dict | None = 
     final = problem.to_values(history.x)
     residual = problem.least_squares.residual
     free = contact_free_samples(setup, refs)
-    stats = uncertainty(setup, refs, history.x, problem.least_squares.residual_and_jacobian)
+    bias = half_step_bias(setup, refs, history.x, half_step)
+    stats = uncertainty(setup, refs, history.x, problem.least_squares.residual_and_jacobian,
+                        converged=bool(history.converged), step_bias=bias["step_bias"],
+                        replays_recorded=replay is None or replay.warning is None)
     runs = [{"start": simulate_reference(setup, r, start),
              "fit": simulate_reference(setup, r, final)} for r in refs]
     one = lambda v: v[0] if len(refs) == 1 else _by_source(refs, v)
@@ -1280,7 +1313,10 @@ def run_fit(refs, names, *, settings: FitSettings, out_dir, init: dict | None = 
         "params_initial": start, "params_final": final,
         "iterations": int(history.iterations), "converged": bool(history.converged),
         "wall_time_s": float(history.wall_time_s),
-        "ci95": stats["ci95"], "determined": stats["determined"],
+        **{k: stats[k] for k in UNCERTAINTY_KEYS},
+        "half_step_values": bias["half_step_values"],
+        "half_step_converged": bias["half_step_converged"],
+        "determined": stats["determined"], "determined_rule": stats["determined_rule"],
         "correlation": {"names": list(setup.names), "matrix": stats["correlation"]},
         "residual_rms_m": stats["residual_rms_m"],
         "mismatch_initial": one([mismatch(setup, r, x["start"]) for r, x in zip(refs, runs)]),
@@ -1321,7 +1357,7 @@ def run_synthetic(cases, starts, out_dir, *, settings: FitSettings, fit=None,
     the case's held-out motion (variant 1). One fit writes :func:`run_fit`'s outputs into
     ``out_dir``; several write them into ``out_dir/<case>-<start>x/`` and a summary of all
     into ``out_dir/summary.json`` (``max_abs_rel_error``, per fit ``rel_error``,
-    ``ci95``, losses, iterations, times, held-out mismatch). ``duration``: the references'
+    the intervals and ``determined``, losses, iterations, times, held-out mismatch). ``duration``: the references'
     length (s; ``None``: each case's own, :func:`synthetic_reference`); ``optimizer`` as
     in :func:`run_fit`."""
     from jaxsim import tune
@@ -1344,19 +1380,20 @@ def run_synthetic(cases, starts, out_dir, *, settings: FitSettings, fit=None,
             ref = synthetic_reference(case, duration)
             setup = setup_fit(ref, names, settings, {"contact": fixed})
             prepared[case] = (ref, synthetic_reference(case, duration, variant=1),
-                              (setup, make_problem(setup, ref, np.zeros(len(names)))))
-        ref, held, setup_problem = prepared[case]
+                              (setup, make_problem(setup, ref, np.zeros(len(names)))),
+                              half_step_least_squares(setup, ref))
+        ref, held, setup_problem, half_step = prepared[case]
         s = run_fit(ref, names, settings=settings, out_dir=sub,
                     init={n: factor * truth[n] for n in names}, params={"contact": fixed},
                     iterations=iterations, lr=lr, truth=truth, heldout=held,
                     progress=progress, desc=label, prepared=setup_problem,
-                    optimizer=optimizer)
+                    optimizer=optimizer, half_step=half_step)
         if len(jobs) == 1:
             return s
         fits[label] = {k: s[k] for k in ("rel_error", "params_initial", "params_final",
-                                         "truth", "ci95", "loss_initial", "loss_final",
-                                         "iterations", "converged", "wall_time_s",
-                                         "mismatch_final")}
+                                         "truth", *UNCERTAINTY_KEYS, "determined",
+                                         "loss_initial", "loss_final", "iterations",
+                                         "converged", "wall_time_s", "mismatch_final")}
         for k in ("heldout_mismatch_initial", "heldout_mismatch_final"):
             fits[label][k] = s[k][held.source]
     worst = max(abs(e) for f in fits.values() for e in f["rel_error"].values())

@@ -64,7 +64,7 @@ def test_quick_run_recovers_the_truth_with_every_tool(tmp_path):
     assert rec["sysid_micro"]["fd_jacobian"]["median_s"] > 0
 
     # confidence intervals: one finite, non-negative half-width per parameter
-    ours_ci = rec["ours_uncertainty"]["ci95"]
+    ours_ci = rec["ours_uncertainty"]["ci95_gauss_newton"]
     assert set(ours_ci) == set(names)
     assert all(math.isfinite(v) and v >= 0 for v in ours_ci.values())
     sysid_ci = rec["sysid"][0]["ci95"]

@@ -4,8 +4,11 @@
   within 5 %: the reference is RK4 at 0.1 ms sampled every 1 ms, the fit semi-implicit
   Euler at 0.25 ms (not the settings that generated it; its program compiles in about half
   the time of RK4's);
-* the Gauss-Newton statistics flag a parameter the motion does not determine (μs on a
-  vertical drop: no tangential load) and determine K and D;
+* the intervals (``ci95_gauss_newton``, ``ci95_bootstrap``, ``ci95_total`` with the
+  half-step ``step_bias``): on a noisy drop made by the fit's own settings the bootstrap
+  interval contains the true K and D; a parameter the motion does not load (μs on a flat
+  drop) is not determined; under a settings mismatch (RK4-made reference, Euler fit) the
+  model-error interval contains the truth or the parameter is not determined;
 * the optimisation loop (every optimiser, on a cheap loss: the loop is the part both jobs
   share) resumes after an interrupt and ends with the same parameters as an
   uninterrupted run; a checkpoint of another definition is refused; a non-finite
@@ -58,14 +61,84 @@ def test_short_identification_recovers_stiffness_and_damping(box_fit, tmp_path):
     assert np.all(np.diff(h.losses) <= 0.0)
 
 
-def test_uncertainty_flags_what_a_drop_does_not_determine(box_ref):
-    names = ("stiffness", "damping", "mu_static")
-    setup = identify.setup_fit(box_ref, names, SETTINGS, {"contact": {"mu_dynamic": 0.6}})
-    truth = {**identify.SYNTHETIC_TRUTH["box"], "mu_static": 0.8}
-    stats = identify.uncertainty(setup, box_ref, np.log([truth[n] for n in names]))
-    assert stats["determined"]["stiffness"] and stats["determined"]["damping"]
+NOISE_M = 1e-4
+"""Measurement noise of the interval tests (m on positions, 1 mrad on rotations)."""
+MATCHED = identify.FitSettings(integrator="euler", max_dt=2.5e-4, window=0.01)
+"""The interval tests' fit: the settings that make their noisy reference (an exact model)."""
+WITH_FRICTION = ("stiffness", "damping", "mu_static")
+BOX_TRUTH = {**identify.SYNTHETIC_TRUTH["box"], "mu_static": 0.8}
+
+
+@pytest.fixture(scope="module")
+def drop_intervals():
+    """The box dropped flat (no tangential load: μs unseen) for 0.6 s, made by the fit's
+    own settings, and the fit's least squares over any window data of that shape (one
+    compiled program for every noisy copy and for the RK4-made reference)."""
+    ref = identify.synthetic_reference("box", 0.6, integrator="euler", dt=2.5e-4)
+    setup = identify.setup_fit(ref, WITH_FRICTION, MATCHED, {"contact": {"mu_dynamic": 0.6}})
+    return ref, setup, identify.window_least_squares(setup)
+
+
+def _noisy_fit(setup, ls_of, ref, seed, **kw):
+    noisy = identify.noisy_reference(ref, NOISE_M, seed)
+    ls = ls_of(identify.window_data(setup, noisy))
+    x, done = identify.refit(ls, np.log([BOX_TRUTH[n] for n in setup.names]), 20)
+    stats = identify.uncertainty(setup, noisy, x, ls.residual_and_jacobian, converged=done,
+                                 seed=seed, **kw)
+    err = {n: abs(v - BOX_TRUTH[n]) for n, v in zip(setup.names, np.exp(x))}
+    return noisy, x, done, stats, err
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_bootstrap_interval_covers_the_truth_and_a_drop_leaves_friction_undetermined(
+        drop_intervals, seed):
+    """Noise of 0.1 mm on a drop the fit's model makes exactly: the window bootstrap's
+    95 % interval contains the true K and D (about 26 of the 60 windows touch the floor;
+    ``experiments/identification_interval_coverage.py`` measures the fraction), K is determined, and μs, which nothing in a flat
+    drop loads, has infinite intervals and is not determined. The interval keys are those
+    of ``summary.json``, in the parameters' units."""
+    ref, setup, ls_of = drop_intervals
+    _, _, _, stats, err = _noisy_fit(setup, ls_of, ref, seed)
+    for key in ("ci95_gauss_newton", "ci95_bootstrap", "ci95_total", "determined", "units"):
+        assert set(stats[key]) == set(WITH_FRICTION), key
+    assert stats["units"] == {"stiffness": "N/m", "damping": "N s/m", "mu_static": "-"}
+    assert stats["determined_rule"] == identify.DETERMINED_RULE
+    for n in ("stiffness", "damping"):
+        assert 0 < stats["ci95_gauss_newton"][n] <= stats["ci95_total"][n] < np.inf, n
+        assert err[n] <= stats["ci95_bootstrap"][n], (n, err[n], stats["ci95_bootstrap"][n])
+    assert stats["determined"]["stiffness"]
+    assert stats["ci95_bootstrap"]["mu_static"] == np.inf
+    assert stats["ci95_gauss_newton"]["mu_static"] == np.inf
     assert not stats["determined"]["mu_static"]
-    assert stats["ci95"]["stiffness"] < 0.05 * truth["stiffness"]
+
+
+def test_a_settings_mismatch_is_covered_or_not_determined(drop_intervals):
+    """The reference made by RK4 at 0.1 ms, the fit semi-implicit Euler at 0.25 ms: the
+    fit's discretisation moves the optimum. For K and D the model-error interval
+    (``ci95_total``: bootstrap and the half-step ``step_bias``) contains the truth or the
+    parameter is not determined, and the refit at half the step moves towards the truth
+    (Euler's bias shrinks with the step). A fit that replays other settings than a
+    recording states (``replays_recorded`` false) determines nothing."""
+    _, setup, ls_of = drop_intervals
+    ref = identify.synthetic_reference("box", 0.6)
+    noisy = identify.noisy_reference(ref, NOISE_M, 0)
+    ls = ls_of(identify.window_data(setup, noisy))
+    x, done = identify.refit(ls, np.log([BOX_TRUTH[n] for n in setup.names]), 20)
+    bias = identify.half_step_bias(setup, noisy, x)
+    stats = identify.uncertainty(setup, noisy, x, ls.residual_and_jacobian, converged=done,
+                                 step_bias=bias["step_bias"])
+    theta = dict(zip(setup.names, np.exp(x)))
+    for n in ("stiffness", "damping"):
+        err = abs(theta[n] - BOX_TRUTH[n])
+        assert err <= stats["ci95_total"][n] or not stats["determined"][n], (n, err, stats)
+        assert abs(bias["half_step_values"][n] - BOX_TRUTH[n]) < err, (n, bias)
+        assert stats["ci95_total"][n] >= (stats["ci95_bootstrap"][n]
+                                          + abs(stats["step_bias"][n])) * (1 - 1e-12)
+    assert not stats["determined"]["mu_static"]
+    other = identify.uncertainty(setup, noisy, x, ls.residual_and_jacobian, converged=done,
+                                 step_bias=bias["step_bias"], replays_recorded=False)
+    assert not any(other["determined"].values())
+    assert other["ci95_total"] == stats["ci95_total"]
 
 
 def test_window_mismatch_reads_the_residual_layout():
@@ -306,8 +379,11 @@ def test_cli_synthetic_writes_the_outputs_and_the_params_run(tmp_path):
     assert code == 0, stderr
     s = _read(out)
     for key in ("loss_initial", "loss_final", "params_initial", "params_final", "iterations",
-                "wall_time_s", "ci95", "rel_error", "heldout_mismatch_final"):
+                "wall_time_s", *identify.UNCERTAINTY_KEYS, "determined", "determined_rule",
+                "half_step_values", "rel_error", "heldout_mismatch_final"):
         assert key in s, key
+    for key in identify.UNCERTAINTY_KEYS:
+        assert set(s[key]) == {"stiffness", "damping"}, key
     assert s["loss_final"] < s["loss_initial"]
     params = json.loads((out / "params.json").read_text())
     assert params["contact"]["stiffness"] == pytest.approx(s["params_final"]["stiffness"])

@@ -252,9 +252,15 @@ def markdown_identification_synthetic(d: dict) -> str:
                 + " / ".join(f"{f['params_final'][p]:.5g} ({f['truth'][p]:.5g})"
                              for p in params) + " | "
                 + " / ".join(_pct(f["rel_error"][p], 3) for p in params) + " | "
-                + " / ".join(f"{f['ci95'][p]:.3g}" for p in params) + " | "
+                + " / ".join(f"{_gauss_newton_ci95(f)[p]:.3g}" for p in params) + " | "
                 f"{f['iterations']} | {f['wall_time_s']:.1f} | {h0:.3g} → {h1:.3g} mm |")
     return "\n".join(lines)
+
+
+def _gauss_newton_ci95(fit: dict) -> dict:
+    """A fit summary's Gauss–Newton 95 % half-widths: ``ci95_gauss_newton``, or ``ci95``
+    in a summary of the older layout (stored results under ``experiments/results``)."""
+    return fit["ci95_gauss_newton"] if "ci95_gauss_newton" in fit else fit["ci95"]
 
 
 def _mismatch(m: dict, star: str = "") -> str:
@@ -286,7 +292,7 @@ def markdown_identification_mjx(d: dict) -> str:
         window = s["settings"]["window"]
         single = window is None or window == float("inf")
         label = "single shooting" if single else f"{window * 1e3:g} ms windows"
-        pf, ci = s["params_final"], s["ci95"]
+        pf, ci = s["params_final"], _gauss_newton_ci95(s)
         star = "\\*" if single else ""
         lines.append(
             f"| {label} | {pf['stiffness']:.0f} ± {ci['stiffness']:.0f} | "
