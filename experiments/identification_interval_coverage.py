@@ -2,7 +2,7 @@
 
     python -m experiments.identification_interval_coverage --out experiments/results/cpu
         [--cases box,slide] [--repeats 20] [--sigma 1e-4] [--duration T]
-        [--window 0.01] [--iterations 8]
+        [--window 0.01] [--iterations 15]
         [--conditions NAME=INTEGRATOR:DT/INTEGRATOR:DT,...]
 
 For each synthetic case (:func:`jaxsim.identify.synthetic_reference`, small models: a
@@ -123,7 +123,7 @@ def main(argv=None) -> int:
     ap.add_argument("--sigma", type=float, default=1e-4)
     ap.add_argument("--duration", type=float, default=None)
     ap.add_argument("--window", type=float, default=0.01)
-    ap.add_argument("--iterations", type=int, default=8)
+    ap.add_argument("--iterations", type=int, default=15)
     ap.add_argument("--conditions", default=CONDITIONS)
     args = ap.parse_args(argv)
 
