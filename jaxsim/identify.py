@@ -555,8 +555,13 @@ BOOTSTRAP_REPLICATES = 200
 STEP_BIAS_ITERATIONS = 8
 """Largest number of Levenberg–Marquardt iterations of the half-step refit
 (:func:`half_step_bias`), started from the fit's optimum."""
-DETERMINED_FRACTION = 0.25
-"""A determined parameter's ``ci95_total`` is below this fraction of its value."""
+DETERMINED_FRACTION = 0.1
+"""A determined parameter's ``ci95_total`` is below this fraction of its value. The
+intervals are first order in the noise and the model error; a bias of second order (noise
+on the windows' start states through the one-sided contact law, a curved loss) grows
+with the square of the interval's relative width and reaches its size at a few tens of
+percent (the slide's K with 0.1 mm noise: ±24 %, off by +29 %,
+``experiments/identification_interval_coverage.py``), so only a narrow interval counts."""
 COLLINEAR = 0.99
 """A determined parameter's largest |correlation| with another fitted parameter."""
 UNCERTAINTY_KEYS = ("units", "ci95_gauss_newton", "ci95_bootstrap", "step_bias", "ci95_total")

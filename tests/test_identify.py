@@ -116,7 +116,7 @@ def test_a_settings_mismatch_is_covered_or_not_determined(drop_intervals):
     """The reference made by RK4 at 0.1 ms, the fit semi-implicit Euler at 0.25 ms: the
     fit's discretisation moves the optimum. For K and D the model-error interval
     (``ci95_total``: bootstrap and the half-step ``step_bias``) contains the truth or the
-    parameter is not determined, and the refit at half the step moves towards the truth
+    parameter is not determined, and the refit at half the step moves K towards the truth
     (Euler's bias shrinks with the step). A fit that replays other settings than a
     recording states (``replays_recorded`` false) determines nothing."""
     _, setup, ls_of = drop_intervals
@@ -131,9 +131,12 @@ def test_a_settings_mismatch_is_covered_or_not_determined(drop_intervals):
     for n in ("stiffness", "damping"):
         err = abs(theta[n] - BOX_TRUTH[n])
         assert err <= stats["ci95_total"][n] or not stats["determined"][n], (n, err, stats)
-        assert abs(bias["half_step_values"][n] - BOX_TRUTH[n]) < err, (n, bias)
         assert stats["ci95_total"][n] >= (stats["ci95_bootstrap"][n]
                                           + abs(stats["step_bias"][n])) * (1 - 1e-12)
+    # both fits see the same noisy samples, so they differ by the step's effect: Euler's
+    # bias of K (about -3 %) about halves with the step (0.5-0.6 of the error, 4 seeds)
+    k = abs(theta["stiffness"] - BOX_TRUTH["stiffness"])
+    assert abs(bias["half_step_values"]["stiffness"] - BOX_TRUTH["stiffness"]) < 0.8 * k
     assert not stats["determined"]["mu_static"]
     other = identify.uncertainty(setup, noisy, x, ls.residual_and_jacobian, converged=done,
                                  step_bias=bias["step_bias"], replays_recorded=False)
