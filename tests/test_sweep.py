@@ -87,6 +87,7 @@ def test_summary_and_plots(drop_run):
     slide = [float(r["distance"]) for r in table(drop_run / "results.csv")]
     assert s["best"]["distance"]["value"] == pytest.approx(min(slide))  # a drop: the least
     assert s["metrics"] == list(sweep.METRICS["drop"]) and s["diverged_reasons"] == {}
+    assert s["compile_s"] > 0 and s["run_s"] > 0  # the command's clock (jaxsim.compile_cache)
     # the settings record of the run files: simulate's defaults (implicit, the model's step)
     assert s["settings"]["integrator"] == "implicit" and s["settings"]["dt"] == 1e-3
     assert s["settings"]["command"] == "sweep" and s["settings"]["precision"] == "float32"

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxsim import compile_cache
 from jaxsim.sweep import outputs
 from jaxsim.sweep.definition import (CHUNK_DIR, CHUNKING_FILE, DEFINITION_FILE, METRICS,
                                      REASON_CODE, SweepInputError, available_host_bytes,
@@ -437,7 +438,7 @@ def _run_sweep(program, defn: dict, out: Path, overwrite: bool, progress: bool, 
               "process0_rollouts_per_s_after_first_chunk": steady,
               "chunk_size": size, "chunk_size_reason": why, "sim_seconds": program.sim_seconds,
               "devices": [str(d) for d in jax.devices()], "device_count": jax.device_count(),
-              "processes": pcount}
+              "processes": pcount, **compile_cache.timings()}
     summary = outputs.summarize(defn, names, values, results, status, timing,
                                 record=program.record)
     saved = outputs.save_trajectories(program, defn, program_rows, results, status, out)
