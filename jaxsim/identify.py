@@ -31,10 +31,16 @@ The default optimiser is Levenberg–Marquardt on ``r`` with that ``J``
 squares, and the damped Gauss–Newton step is scaled right from the first iteration, where
 L-BFGS's first step is the bare gradient (``optimizer="lbfgs"`` keeps it, with
 ``gradient`` choosing how its gradient is taken).
-At the optimum the Gauss–Newton covariance of the log-parameters ``s² (JᵀJ)⁻¹``, ``s² =
-‖r‖²/(m − p)``, gives each parameter's 95 % confidence half-width ``1.96 θ √Cov_ii`` (delta
-method) and the parameters' correlation matrix: a parameter the motion does not determine
-(μs on a drop) shows a huge interval or a correlation near ±1.
+At the optimum (:func:`uncertainty`) three intervals are taken, each a 95 % half-width in
+the parameter's unit: ``ci95_gauss_newton`` from the Gauss–Newton covariance ``s² (JᵀJ)⁻¹``
+(independent measurement noise on an exact model), ``ci95_bootstrap`` from a block
+bootstrap over the windows (errors correlated within a window, windows that want
+different values), and ``ci95_total``, the larger of the two widened by ``step_bias``, the
+change of the fitted values when the fit's step is halved, extrapolated to step zero
+(:func:`half_step_bias`). ``determined`` marks a parameter the motion pins
+(:data:`DETERMINED_RULE`): a parameter the motion does not see (μs on a drop) has an
+infinite interval or a correlation near ±1. ``experiments/identification_interval_coverage.py``
+measures how often each interval contains the truth.
 """
 
 from __future__ import annotations
@@ -53,7 +59,8 @@ from jaxsim import terrain as terrain_lib
 from jaxsim.recording import RecordedSettings, Reference, check_reference
 from jaxsim.load import LoadedModel, load_mjmodel, load_mjmodel_from_xml_string
 from jaxsim.model import from_mjmodel
-from jaxsim.tune import LeastSquares, Problem, TuneInputError
+from jaxsim.tune import (LM_INITIAL_DAMPING, LeastSquares, Problem, TuneInputError,
+                          levenberg_marquardt_step)
 from jaxsim.types import JointType
 
 SIGMA = 1e-3
@@ -449,15 +456,24 @@ def _windows(setup: Setup, refs):
                  for i in range(5))
 
 
-def residual_fn(setup: Setup, refs):
-    """``x (p,) -> r (m,)``: the multiple-shooting residual (module docstring), in m, at
-    log-parameters ``x``, over the windows of ``refs`` (a :class:`Reference` or a list of
-    them: one ``vmap`` over all their windows); jit- and differentiation-ready."""
-    q0, v0, ctrl, q_ref, f_ref = (None if a is None else jnp.asarray(a)
-                                  for a in _windows(setup, refs))
+def window_data(setup: Setup, refs) -> tuple:
+    """The windows of ``refs`` (a :class:`Reference` or a list of them) as the arrays the
+    residual compares, stacked along the first axis (one row per window): start ``qpos``
+    (n, nq) and ``qvel`` (n, nv), commands (n, W, nu) or ``None``, compared ``qpos``
+    (n, W, nq) and total contact force (n, W, 3) N or ``None``. Indexing every array with
+    the same window indices gives another valid window set (:func:`window_residual`)."""
+    return tuple(None if a is None else jnp.asarray(a) for a in _windows(setup, refs))
+
+
+def window_residual(setup: Setup):
+    """``(x (p,), data) -> r (m,)``: the multiple-shooting residual (module docstring), in
+    m, at log-parameters ``x`` over the windows ``data`` (:func:`window_data`), one
+    ``vmap`` over them. ``data`` is an argument, so one compiled program serves every
+    window set of the same shape (a noisy copy, a bootstrap resample)."""
     W = setup.length
 
-    def residual(x):
+    def residual(x, data):
+        q0, v0, ctrl, q_ref, f_ref = data
         values = dict(zip(setup.names, jnp.exp(x)))
         model, scene = sim.apply_params(setup.model, setup.scene, values)
         run = lambda q, v, u: _window_rollout(setup, model, scene, q, v, u, W)
@@ -473,6 +489,14 @@ def residual_fn(setup: Setup, refs):
     return residual
 
 
+def residual_fn(setup: Setup, refs):
+    """``x (p,) -> r (m,)``: :func:`window_residual` over the windows of ``refs`` (a
+    :class:`Reference` or a list of them); jit- and differentiation-ready."""
+    data = window_data(setup, refs)
+    residual = window_residual(setup)
+    return lambda x: residual(x, data)
+
+
 def residual_and_jacobian_fn(residual):
     """``x (p,) -> (r (m,), J (m, p))`` of a residual function: one forward-mode program,
     a tangent per parameter (``vmap`` of ``jax.jvp``), the residual computed once."""
@@ -482,6 +506,18 @@ def residual_and_jacobian_fn(residual):
         return jax.vmap(jvp, out_axes=(None, 1))(jnp.eye(x.shape[0], dtype=x.dtype))
 
     return residual_and_jacobian
+
+
+def window_least_squares(setup: Setup):
+    """``data -> LeastSquares``: the fit's jitted residual and Jacobian over window data
+    ``data`` (:func:`window_data` of any reference of ``setup``'s model, sample interval
+    and window count), compiled once for every window set of the same shape (noisy copies
+    of a reference, bootstrap resamples)."""
+    residual = window_residual(setup)
+    r = jax.jit(residual)
+    rj = jax.jit(lambda x, data: residual_and_jacobian_fn(lambda y: residual(y, data))(x))
+    return lambda data: LeastSquares(lambda x: r(x, data), lambda x: rj(x, data),
+                                     1.0 / SIGMA ** 2)
 
 
 def make_problem(setup: Setup, refs, x0) -> Problem:
@@ -517,12 +553,203 @@ def make_problem(setup: Setup, refs, x0) -> Problem:
                    least_squares)
 
 
-def uncertainty(setup: Setup, refs, x, residual_and_jacobian=None) -> dict:
-    """Gauss–Newton statistics at log-parameters ``x``: ``ci95`` {name: 95 % half-width in
-    the parameter's units}, ``correlation`` (p, p) nested lists, ``residual_rms_m``, and
-    ``determined`` {name: bool} (a half-width below the value). ``residual_and_jacobian``:
-    the jitted ``x -> (r, J)`` of these ``refs`` if compiled already (a problem's
-    :class:`jaxsim.tune.LeastSquares`)."""
+BOOTSTRAP_REPLICATES = 200
+"""Window-bootstrap replicates of :func:`uncertainty`."""
+STEP_BIAS_ITERATIONS = 8
+"""Largest number of Levenberg–Marquardt iterations of the half-step refit
+(:func:`half_step_bias`), started from the fit's optimum."""
+DETERMINED_FRACTION = 0.1
+"""A determined parameter's ``ci95_total`` is below this fraction of its value. The
+intervals are first order in the noise and the model error; a bias of second order (noise
+on the windows' start states through the one-sided contact law, a curved loss) grows
+with the square of the interval's relative width and reaches its size at a few tens of
+percent (the slide's K with 0.1 mm noise: ±24 %, off by +29 %,
+``experiments/identification_interval_coverage.py``), so only a narrow interval counts."""
+COLLINEAR = 0.99
+"""A determined parameter's largest |correlation| with another fitted parameter."""
+UNCERTAINTY_KEYS = ("units", "ci95_gauss_newton", "ci95_bootstrap", "step_bias", "ci95_total")
+"""The per-parameter interval entries of a fit's ``summary.json`` (:func:`uncertainty`)."""
+DETERMINED_RULE = (f"converged, and the fit replays the reference's recorded integrator and "
+                   f"step (when it records them), and ci95_total < {DETERMINED_FRACTION:g} x "
+                   f"the value, and |correlation| with every other fitted parameter <= "
+                   f"{COLLINEAR:g}")
+"""The rule of :func:`uncertainty`'s ``determined``, as ``summary.json`` states it."""
+
+
+def parameter_unit(name: str) -> str:
+    """The unit of fitted parameter ``name`` (:func:`jaxsim.sim.apply_params`' names) and
+    so of its intervals and ``step_bias``."""
+    head = name.partition(":")[0]
+    return {"stiffness": "N/m", "damping": "N s/m", "mu_static": "-", "mu_dynamic": "-",
+            "mass": "kg", "armature": "kg m^2 (hinge) or kg (slide)",
+            "joint_damping": "N m s/rad (hinge) or N s/m (slide)",
+            "frictionloss": "N m (hinge) or N (slide)",
+            "kp": "N m/rad (hinge) or N/m (slide)",
+            "kv": "N m s/rad (hinge) or N s/m (slide)"}.get(head, "?")
+
+
+def residual_windows(setup: Setup, n_windows: int, with_force: bool) -> np.ndarray:
+    """(m,) int: the window (row of :func:`window_data`) of every entry of
+    :func:`window_residual`'s residual over ``n_windows`` windows: the pose block, then
+    the contact-force block when ``with_force``."""
+    width = 3 * setup.lin_q.shape[0] + 3 * setup.rot_q.shape[0] + setup.hinge_q.size
+    rows = [np.repeat(np.arange(n_windows), setup.length * width)]
+    if with_force:
+        rows.append(np.repeat(np.arange(n_windows), setup.length * 3))
+    return np.concatenate(rows)
+
+
+def noisy_reference(ref: Reference, sigma: float, seed: int) -> Reference:
+    """``ref`` with independent Gaussian noise on every ``qpos`` sample, of the residual's
+    scale: ``sigma`` (m) on free-body positions, ``sigma / ANGLE_LENGTH`` (rad) on every
+    axis of the rotation of free/ball joints (the quaternion turned by it) and on
+    hinge/slide coordinates; ``qvel`` and the rest unchanged. ``seed``: the noise draw."""
+    rng = np.random.default_rng(seed)
+    lin, rot, hinge = _coordinate_groups(from_mjmodel(ref.loaded.mjmodel))
+    q = np.array(ref.qpos, np.float64)
+    T = len(q)
+    if lin.size:
+        q[:, lin.reshape(-1)] += sigma * rng.standard_normal((T, lin.size))
+    for idx in rot:
+        turn = jax.vmap(spatial.so3_exp_quat)(jnp.asarray(
+            (sigma / ANGLE_LENGTH) * rng.standard_normal((T, 3))))
+        q[:, idx] = np.asarray(jax.vmap(spatial.quat_mul)(jnp.asarray(q[:, idx]), turn))
+    if hinge.size:
+        q[:, hinge] += (sigma / ANGLE_LENGTH) * rng.standard_normal((T, hinge.size))
+    return dataclasses.replace(ref, qpos=q, source=f"{ref.source}+noise({sigma:g} m, "
+                                                   f"seed {seed})")
+
+
+def bootstrap_counts(n_windows: int, replicates: int, seed: int) -> np.ndarray:
+    """(replicates, n_windows) int: how often each window is drawn in each replicate of a
+    block bootstrap (``n_windows`` draws with replacement)."""
+    rng = np.random.default_rng(seed)
+    return rng.multinomial(n_windows, np.full(n_windows, 1.0 / n_windows), size=replicates)
+
+
+def window_sums(r, J, windows, n_windows: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each window's share of the Gauss–Newton system at residual ``r`` (m,) and Jacobian
+    ``J`` (m, p): ``A_k = J_kᵀ J_k`` (n, p, p) and ``g_k = J_kᵀ r_k`` (n, p), ``J_k``, ``r_k``
+    the entries of window ``k`` (``windows`` (m,), :func:`residual_windows`)."""
+    r, J = np.asarray(r, np.float64), np.asarray(J, np.float64)
+    p = J.shape[1]
+    A = np.zeros((n_windows, p, p))
+    g = np.zeros((n_windows, p))
+    np.add.at(A, windows, J[:, :, None] * J[:, None, :])
+    np.add.at(g, windows, J * r[:, None])
+    return A, g
+
+
+def bootstrap_refits(A, g, counts) -> np.ndarray:
+    """(B, p) change of the log-parameters in each replicate of a block bootstrap over the
+    windows: one Gauss–Newton step from the optimum on the replicate's residual. A
+    replicate's residual is the optimum's with every entry of window ``k`` weighted by
+    the times it is drawn, ``counts[b, k]`` (:func:`bootstrap_counts`), so from the
+    windows' shares ``A``, ``g`` (:func:`window_sums`) ``δ_b = −(Σ_k c_bk A_k)⁻¹ Σ_k c_bk
+    g_k``. ``nan`` for a parameter no window sees, and in a replicate whose drawn windows
+    leave the others undetermined (singular after scaling by the whole fit's curvature)."""
+    A_b = np.einsum("bk,kij->bij", counts, A)
+    g_b = np.einsum("bk,ki->bi", counts, g)
+    full = np.einsum("kii->i", A)
+    seen = full > 1e-12 * max(float(np.max(full)), 1e-300)
+    out = np.full((counts.shape[0], A.shape[1]), np.nan)
+    if not seen.any():
+        return out
+    scale = 1.0 / np.sqrt(full[seen])
+    A_s = A_b[:, seen][:, :, seen] * scale[None, :, None] * scale[None, None, :]
+    g_s = g_b[:, seen] * scale[None]
+    eig = np.linalg.eigvalsh(A_s)
+    ok = eig[:, 0] > 1e-10 * np.maximum(eig[:, -1], 1e-300)
+    step = np.linalg.solve(np.where(ok[:, None, None], A_s, np.eye(A_s.shape[1])),
+                           g_s[..., None])[..., 0]
+    out[np.ix_(ok, seen)] = -(step * scale[None])[ok]
+    return out
+
+
+def refit(least_squares: LeastSquares, x, iterations: int) -> tuple[np.ndarray, bool]:
+    """Up to ``iterations`` Levenberg–Marquardt steps (:func:`jaxsim.tune.
+    levenberg_marquardt_step`) of ``least_squares`` from log-parameters ``x``: the final
+    log-parameters and whether it converged."""
+    x = np.asarray(x, np.float64)
+    damping, factor = LM_INITIAL_DAMPING, 2.0
+    for _ in range(iterations):
+        r, J = least_squares.residual_and_jacobian(jnp.asarray(x))
+        x, damping, factor, done = levenberg_marquardt_step(
+            least_squares.residual, x, r, J, damping, factor)
+        if done:
+            return x, True
+    return x, False
+
+
+def half_step_setup(setup: Setup) -> Setup:
+    """``setup`` with half its physics step (twice the steps per sample), same integrator."""
+    return dataclasses.replace(
+        setup, settings=dataclasses.replace(setup.settings, max_dt=setup.dt / 2,
+                                            exact_dt=True),
+        dt=setup.dt / 2, substeps=2 * setup.substeps)
+
+
+def half_step_least_squares(setup: Setup, refs) -> LeastSquares:
+    """The jitted residual and Jacobian of ``refs`` at half ``setup``'s step
+    (:func:`half_step_setup`), for :func:`half_step_bias`."""
+    residual = residual_fn(half_step_setup(setup), refs)
+    return LeastSquares(jax.jit(residual), jax.jit(residual_and_jacobian_fn(residual)),
+                        1.0 / SIGMA ** 2)
+
+
+def half_step_bias(setup: Setup, refs, x, least_squares: LeastSquares | None = None,
+                   iterations: int = STEP_BIAS_ITERATIONS) -> dict:
+    """The discretisation bias of the fitted values at log-parameters ``x`` (the fit's
+    optimum): refit from ``x`` at half the physics step, same integrator
+    (``least_squares``: :func:`half_step_least_squares` if compiled already), and
+    extrapolate to step zero assuming the fitted values converge at first order in the
+    step (Richardson: ``θ(h) − θ(0) ≈ 2 (θ(h) − θ(h/2))``; a higher order makes this an
+    over-estimate, and contact events keep even RK4 near first order). It measures how
+    far the fit's own discretisation moves the values, not how far the reference's does:
+    a reference made at a coarse step by another integrator is a model error it does not
+    see. Returns ``step_bias`` {name: θ(h) − θ(0) in the parameter's unit},
+    ``half_step_values`` {name: θ(h/2)} and ``half_step_converged``."""
+    least_squares = least_squares or half_step_least_squares(setup, refs)
+    x_half, done = refit(least_squares, x, iterations)
+    theta, half = np.exp(np.asarray(x, np.float64)), np.exp(x_half)
+    return {"step_bias": {n: float(2.0 * (t - h)) for n, t, h in zip(setup.names, theta, half)},
+            "half_step_values": {n: float(h) for n, h in zip(setup.names, half)},
+            "half_step_converged": bool(done)}
+
+
+def uncertainty(setup: Setup, refs, x, residual_and_jacobian=None, *, converged: bool = True,
+                step_bias: dict | None = None, replays_recorded: bool = True,
+                replicates: int = BOOTSTRAP_REPLICATES, seed: int = 0) -> dict:
+    """Intervals of the fitted values at log-parameters ``x`` (the fit's optimum), every
+    half-width and bias in the parameter's unit (``units``, :func:`parameter_unit`):
+
+    * ``ci95_gauss_newton``: ``1.96 θ √Cov_ii`` with ``Cov = s² (JᵀJ)⁻¹``, ``s² =
+      ‖r‖²/(m − p)`` (delta method in the log-parameter): the interval of independent
+      measurement noise on an exact model. A model error (other integrator or step than
+      the reference's) moves the optimum by far more than this.
+    * ``ci95_bootstrap``: a block bootstrap over the multiple-shooting windows
+      (``replicates`` resamples of the windows with replacement, ``seed``), each replicate
+      refitted by one Gauss–Newton step from the optimum (:func:`bootstrap_refits`); the
+      half-width is the larger distance from θ to the replicates' 2.5 % or 97.5 % point.
+      Errors correlated within a window and a model error that makes different windows
+      want different values widen it; a bias every window shares does not. ``inf`` when
+      more than 2.5 % of the replicates draw no window that sees the parameter.
+    * ``step_bias`` (when given, :func:`half_step_bias`'s): the fitted value's
+      discretisation bias, θ(h) − θ(0).
+    * ``ci95_total``: ``max(ci95_gauss_newton, ci95_bootstrap) + |step_bias|`` (a bias
+      widens a symmetric interval by its size).
+    * ``determined`` {name: bool}: the motion pins the parameter
+      (:data:`DETERMINED_RULE`): the fit ``converged``, ``replays_recorded`` (the fit
+      simulates with the integrator and step the reference records; ``False`` when it
+      records them and the fit uses others, a bias none of these intervals measures),
+      ``ci95_total`` below :data:`DETERMINED_FRACTION` of the value, and no |correlation|
+      with another parameter above :data:`COLLINEAR` (``correlation``: (p, p) nested
+      lists from ``Cov``). A parameter no residual entry sees (μs on a vertical drop) has
+      infinite intervals and is never determined.
+
+    Also ``residual_rms_m``, ``windows`` (the number resampled), ``bootstrap_replicates``
+    and ``determined_rule``. ``residual_and_jacobian``: the jitted ``x -> (r, J)`` of
+    these ``refs`` if compiled already (a problem's :class:`jaxsim.tune.LeastSquares`)."""
     if residual_and_jacobian is None:
         residual_and_jacobian = jax.jit(residual_and_jacobian_fn(residual_fn(setup, refs)))
     r, J = residual_and_jacobian(jnp.asarray(x))
@@ -533,16 +760,42 @@ def uncertainty(setup: Setup, refs, x, residual_and_jacobian=None) -> dict:
     cov = s2 * np.linalg.pinv(JtJ, rcond=1e-12)
     sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
     theta = np.exp(np.asarray(x, np.float64))
-    half = 1.96 * sd * theta
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(sd, sd)
     corr = np.where(np.isfinite(corr), corr, 0.0)
     unseen = np.diag(JtJ) <= 1e-12 * max(float(np.max(np.diag(JtJ))), 1e-300)
-    half = np.where(unseen, np.inf, half)
-    return {"ci95": {n: float(h) for n, h in zip(setup.names, half)},
-            "correlation": corr.round(6).tolist(),
-            "residual_rms_m": float(np.sqrt(np.mean(r * r))),
-            "determined": {n: bool(h < t) for n, h, t in zip(setup.names, half, theta)}}
+    gauss_newton = np.where(unseen, np.inf, 1.96 * sd * theta)
+
+    q0, _, _, _, f_ref = _windows(setup, refs)
+    n_windows = q0.shape[0]
+    A, g = window_sums(r, J, residual_windows(setup, n_windows, f_ref is not None), n_windows)
+    delta = bootstrap_refits(A, g, bootstrap_counts(n_windows, replicates, seed))
+    # a replicate that cannot refit (nan) lies beyond both percentile points
+    low = np.quantile(np.where(np.isnan(delta), -np.inf, delta), 0.025, axis=0,
+                      method="lower")
+    high = np.quantile(np.where(np.isnan(delta), np.inf, delta), 0.975, axis=0,
+                       method="higher")
+    with np.errstate(over="ignore"):
+        bootstrap = theta * np.maximum(np.exp(high) - 1.0, 1.0 - np.exp(low))
+    bootstrap = np.where(unseen, np.inf, bootstrap)
+
+    bias = np.array([abs(step_bias[n]) for n in setup.names]) if step_bias else np.zeros(p)
+    total = np.maximum(gauss_newton, bootstrap) + bias
+    off = np.abs(corr - np.diag(np.diag(corr)))
+    collinear = np.max(off, axis=1) > COLLINEAR
+    determined = ((total < DETERMINED_FRACTION * theta) & ~collinear & bool(converged)
+                  & bool(replays_recorded))
+    named = lambda a: {n: float(v) for n, v in zip(setup.names, a)}
+    out = {"units": {n: parameter_unit(n) for n in setup.names},
+           "ci95_gauss_newton": named(gauss_newton), "ci95_bootstrap": named(bootstrap)}
+    if step_bias:
+        out["step_bias"] = {n: float(step_bias[n]) for n in setup.names}
+    out.update({"ci95_total": named(total), "correlation": corr.round(6).tolist(),
+                "residual_rms_m": float(np.sqrt(np.mean(r * r))),
+                "windows": int(n_windows), "bootstrap_replicates": int(replicates),
+                "determined": {n: bool(d) for n, d in zip(setup.names, determined)},
+                "determined_rule": DETERMINED_RULE})
+    return out
 
 
 # ------------------------------------------------------------------------------------------
@@ -795,11 +1048,13 @@ def _hold_commands(model, q_hold, qpos, qvel):
     return tau / np.asarray(model.actuator_gear)
 
 
-def synthetic_reference(case: str, duration: float | None = None, variant: int = 0
+def synthetic_reference(case: str, duration: float | None = None, variant: int = 0, *,
+                        integrator: str = REFERENCE_INTEGRATOR, dt: float = REFERENCE_DT
                         ) -> Reference:
     """The reference of a synthetic ``case`` (:data:`SYNTHETIC_CASES`) with the contact law
-    :data:`SYNTHETIC_TRUTH`, simulated by :data:`REFERENCE_INTEGRATOR` at
-    :data:`REFERENCE_DT` and sampled every :data:`SAMPLE_DT`. ``variant`` 1 is a held-out
+    :data:`SYNTHETIC_TRUTH`, simulated by ``integrator`` at step ``dt`` (s; default
+    :data:`REFERENCE_INTEGRATOR` at :data:`REFERENCE_DT`, ``dt`` dividing
+    :data:`SAMPLE_DT`) and sampled every :data:`SAMPLE_DT`. ``variant`` 1 is a held-out
     start (higher drop, tilt, spin, initial speed) for checking a fit on a motion it did
     not see."""
     if case not in SYNTHETIC_CASES:
@@ -810,7 +1065,10 @@ def synthetic_reference(case: str, duration: float | None = None, variant: int =
     params = {"contact": {**SYNTHETIC_TRUTH[case], **SYNTHETIC_FIXED[case]}}
     model, scene = base_scene(loaded, params)
     q0, v0 = synthetic_start(case, loaded, variant)
-    sub = round(SAMPLE_DT / REFERENCE_DT)
+    sub = round(SAMPLE_DT / dt)
+    if sub < 1 or abs(sub * dt - SAMPLE_DT) > 1e-9 * SAMPLE_DT:
+        raise TuneInputError(f"a synthetic reference's step {dt:g} s must divide its sample "
+                             f"interval {SAMPLE_DT:g} s")
     n = round(duration / SAMPLE_DT)
     st = integrate.initial_state(model, scene, q0, v0)
     kw = {}
@@ -827,8 +1085,8 @@ def synthetic_reference(case: str, duration: float | None = None, variant: int =
     def log(m, s, state, info):
         return state.qpos, state.qvel, info.contact.force
 
-    run = jax.jit(lambda s: integrate.rollout(model, scene, s, n, dt=REFERENCE_DT,
-                                              integrator=REFERENCE_INTEGRATOR,
+    run = jax.jit(lambda s: integrate.rollout(model, scene, s, n, dt=dt,
+                                              integrator=integrator,
                                               control_every=sub, log=log, **kw))
     _, _, health, (q, v, f) = run(st)
     if bool(health.diverged):
@@ -995,7 +1253,7 @@ def run_fit(refs, names, *, settings: FitSettings, out_dir, init: dict | None = 
             truth: dict | None = None, heldout=None,
             progress: bool = True, desc: str = "identifying",
             prepared: tuple[Setup, Problem] | None = None, optimizer: str = "lm",
-            replay: Replay | None = None) -> dict:
+            replay: Replay | None = None, half_step: LeastSquares | None = None) -> dict:
     """Fit ``names`` to ``refs`` (a :class:`Reference` or a list of them: same model and
     sample interval, all their windows in one residual) and write the job's outputs into
     ``out_dir``: ``summary.json``, ``params.json`` (the ``--params`` format: the given
@@ -1009,7 +1267,12 @@ def run_fit(refs, names, *, settings: FitSettings, out_dir, init: dict | None = 
     own; with several ``reference`` is the list of sources and each ``mismatch_*`` a
     {source: mismatch}. ``prepared``: the ``(setup, problem)`` of these ``refs``,
     ``names``, ``settings`` and ``params`` built earlier (fits from several starts then
-    share their compiled programs). ``optimizer``: ``"lm"`` (Levenberg–Marquardt on the
+    share their compiled programs; ``half_step``: their :func:`half_step_least_squares`).
+    The intervals (:data:`UNCERTAINTY_KEYS`, ``determined`` and its rule) are
+    :func:`uncertainty`'s at the fit's end, with the step bias of a refit at half the step
+    (:func:`half_step_bias`; also ``half_step_values``, ``half_step_converged``); a
+    ``replay`` with a warning (other settings than the recorded ones) makes nothing
+    ``determined``. ``optimizer``: ``"lm"`` (Levenberg–Marquardt on the
     residual, ``lr`` its largest change of a log-parameter per step, default ``inf``:
     none) or ``"lbfgs"`` (``lr`` its largest line-search step, default 1),
     :mod:`jaxsim.tune`. Returns the summary."""
@@ -1041,7 +1304,10 @@ def run_fit(refs, names, *, settings: FitSettings, out_dir, init: dict | None = 
     final = problem.to_values(history.x)
     residual = problem.least_squares.residual
     free = contact_free_samples(setup, refs)
-    stats = uncertainty(setup, refs, history.x, problem.least_squares.residual_and_jacobian)
+    bias = half_step_bias(setup, refs, history.x, half_step)
+    stats = uncertainty(setup, refs, history.x, problem.least_squares.residual_and_jacobian,
+                        converged=bool(history.converged), step_bias=bias["step_bias"],
+                        replays_recorded=replay is None or replay.warning is None)
     runs = [{"start": simulate_reference(setup, r, start),
              "fit": simulate_reference(setup, r, final)} for r in refs]
     one = lambda v: v[0] if len(refs) == 1 else _by_source(refs, v)
@@ -1055,7 +1321,10 @@ def run_fit(refs, names, *, settings: FitSettings, out_dir, init: dict | None = 
         "params_initial": start, "params_final": final,
         "iterations": int(history.iterations), "converged": bool(history.converged),
         "wall_time_s": float(history.wall_time_s),
-        "ci95": stats["ci95"], "determined": stats["determined"],
+        **{k: stats[k] for k in UNCERTAINTY_KEYS},
+        "half_step_values": bias["half_step_values"],
+        "half_step_converged": bias["half_step_converged"],
+        "determined": stats["determined"], "determined_rule": stats["determined_rule"],
         "correlation": {"names": list(setup.names), "matrix": stats["correlation"]},
         "residual_rms_m": stats["residual_rms_m"],
         "mismatch_initial": one([mismatch(setup, r, x["start"]) for r, x in zip(refs, runs)]),
@@ -1096,7 +1365,7 @@ def run_synthetic(cases, starts, out_dir, *, settings: FitSettings, fit=None,
     the case's held-out motion (variant 1). One fit writes :func:`run_fit`'s outputs into
     ``out_dir``; several write them into ``out_dir/<case>-<start>x/`` and a summary of all
     into ``out_dir/summary.json`` (``max_abs_rel_error``, per fit ``rel_error``,
-    ``ci95``, losses, iterations, times, held-out mismatch). ``duration``: the references'
+    the intervals and ``determined``, losses, iterations, times, held-out mismatch). ``duration``: the references'
     length (s; ``None``: each case's own, :func:`synthetic_reference`); ``optimizer`` as
     in :func:`run_fit`."""
     from jaxsim import tune
@@ -1119,19 +1388,20 @@ def run_synthetic(cases, starts, out_dir, *, settings: FitSettings, fit=None,
             ref = synthetic_reference(case, duration)
             setup = setup_fit(ref, names, settings, {"contact": fixed})
             prepared[case] = (ref, synthetic_reference(case, duration, variant=1),
-                              (setup, make_problem(setup, ref, np.zeros(len(names)))))
-        ref, held, setup_problem = prepared[case]
+                              (setup, make_problem(setup, ref, np.zeros(len(names)))),
+                              half_step_least_squares(setup, ref))
+        ref, held, setup_problem, half_step = prepared[case]
         s = run_fit(ref, names, settings=settings, out_dir=sub,
                     init={n: factor * truth[n] for n in names}, params={"contact": fixed},
                     iterations=iterations, lr=lr, truth=truth, heldout=held,
                     progress=progress, desc=label, prepared=setup_problem,
-                    optimizer=optimizer)
+                    optimizer=optimizer, half_step=half_step)
         if len(jobs) == 1:
             return s
         fits[label] = {k: s[k] for k in ("rel_error", "params_initial", "params_final",
-                                         "truth", "ci95", "loss_initial", "loss_final",
-                                         "iterations", "converged", "wall_time_s",
-                                         "mismatch_final")}
+                                         "truth", *UNCERTAINTY_KEYS, "determined",
+                                         "loss_initial", "loss_final", "iterations",
+                                         "converged", "wall_time_s", "mismatch_final")}
         for k in ("heldout_mismatch_initial", "heldout_mismatch_final"):
             fits[label][k] = s[k][held.source]
     worst = max(abs(e) for f in fits.values() for e in f["rel_error"].values())
