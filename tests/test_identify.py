@@ -79,14 +79,13 @@ def drop_intervals():
     return ref, setup, identify.window_least_squares(setup)
 
 
-def _noisy_fit(setup, ls_of, ref, seed, **kw):
+def _noisy_fit(setup, ls_of, ref, seed):
+    """``ref`` with noise draw ``seed`` and the fit's optimum on it (from the truth)."""
     noisy = identify.noisy_reference(ref, NOISE_M, seed)
     ls = ls_of(identify.window_data(setup, noisy))
     x, done = identify.refit(ls, np.log([BOX_TRUTH[n] for n in setup.names]), 20)
-    stats = identify.uncertainty(setup, noisy, x, ls.residual_and_jacobian, converged=done,
-                                 seed=seed, **kw)
     err = {n: abs(v - BOX_TRUTH[n]) for n, v in zip(setup.names, np.exp(x))}
-    return noisy, x, done, stats, err
+    return noisy, ls, x, done, err
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -94,11 +93,14 @@ def test_bootstrap_interval_covers_the_truth_and_a_drop_leaves_friction_undeterm
         drop_intervals, seed):
     """Noise of 0.1 mm on a drop the fit's model makes exactly: the window bootstrap's
     95 % interval contains the true K and D (about 26 of the 60 windows touch the floor;
-    ``experiments/identification_interval_coverage.py`` measures the fraction), K is determined, and μs, which nothing in a flat
-    drop loads, has infinite intervals and is not determined. The interval keys are those
-    of ``summary.json``, in the parameters' units."""
+    20 of 20 seeds in ``experiments/identification_interval_coverage.py``), K is
+    determined, and μs, which nothing in a flat drop loads, has infinite intervals and is
+    not determined. The interval keys are those of ``summary.json``, in the parameters'
+    units."""
     ref, setup, ls_of = drop_intervals
-    _, _, _, stats, err = _noisy_fit(setup, ls_of, ref, seed)
+    noisy, ls, x, done, err = _noisy_fit(setup, ls_of, ref, seed)
+    stats = identify.uncertainty(setup, noisy, x, ls.residual_and_jacobian, converged=done,
+                                 seed=seed)
     for key in ("ci95_gauss_newton", "ci95_bootstrap", "ci95_total", "determined", "units"):
         assert set(stats[key]) == set(WITH_FRICTION), key
     assert stats["units"] == {"stiffness": "N/m", "damping": "N s/m", "mu_static": "-"}
@@ -112,31 +114,28 @@ def test_bootstrap_interval_covers_the_truth_and_a_drop_leaves_friction_undeterm
     assert not stats["determined"]["mu_static"]
 
 
-def test_a_settings_mismatch_is_covered_or_not_determined(drop_intervals):
+def test_a_settings_mismatch_is_covered_by_the_model_error_interval(drop_intervals):
     """The reference made by RK4 at 0.1 ms, the fit semi-implicit Euler at 0.25 ms: the
-    fit's discretisation moves the optimum. For K and D the model-error interval
-    (``ci95_total``: bootstrap and the half-step ``step_bias``) contains the truth or the
-    parameter is not determined, and the refit at half the step moves K towards the truth
+    fit's discretisation moves the optimum. The model-error interval (``ci95_total``:
+    bootstrap and the half-step ``step_bias``) contains the true K and D (40 of 40 in
+    ``experiments/identification_interval_coverage.py``, where the Gauss–Newton interval
+    holds K in 8 of 20), and the refit at half the step moves K towards the truth
     (Euler's bias shrinks with the step). A fit that replays other settings than a
     recording states (``replays_recorded`` false) determines nothing."""
     _, setup, ls_of = drop_intervals
-    ref = identify.synthetic_reference("box", 0.6)
-    noisy = identify.noisy_reference(ref, NOISE_M, 0)
-    ls = ls_of(identify.window_data(setup, noisy))
-    x, done = identify.refit(ls, np.log([BOX_TRUTH[n] for n in setup.names]), 20)
+    noisy, ls, x, done, err = _noisy_fit(setup, ls_of, identify.synthetic_reference("box", 0.6),
+                                         0)
     bias = identify.half_step_bias(setup, noisy, x)
     stats = identify.uncertainty(setup, noisy, x, ls.residual_and_jacobian, converged=done,
                                  step_bias=bias["step_bias"])
-    theta = dict(zip(setup.names, np.exp(x)))
     for n in ("stiffness", "damping"):
-        err = abs(theta[n] - BOX_TRUTH[n])
-        assert err <= stats["ci95_total"][n] or not stats["determined"][n], (n, err, stats)
+        assert err[n] <= stats["ci95_total"][n], (n, err[n], stats["ci95_total"][n])
         assert stats["ci95_total"][n] >= (stats["ci95_bootstrap"][n]
                                           + abs(stats["step_bias"][n])) * (1 - 1e-12)
     # both fits see the same noisy samples, so they differ by the step's effect: Euler's
     # bias of K (about -3 %) about halves with the step (0.5-0.6 of the error, 4 seeds)
-    k = abs(theta["stiffness"] - BOX_TRUTH["stiffness"])
-    assert abs(bias["half_step_values"]["stiffness"] - BOX_TRUTH["stiffness"]) < 0.8 * k
+    assert (abs(bias["half_step_values"]["stiffness"] - BOX_TRUTH["stiffness"])
+            < 0.8 * err["stiffness"])
     assert not stats["determined"]["mu_static"]
     other = identify.uncertainty(setup, noisy, x, ls.residual_and_jacobian, converged=done,
                                  step_bias=bias["step_bias"], replays_recorded=False)
