@@ -413,3 +413,36 @@ def test_cli_against_mjx_reports_mismatch_before_and_after(tmp_path):
     w0, w1 = s["window_mismatch_initial"], s["window_mismatch_final"]
     assert w1["base_height_rms_m"] < w0["base_height_rms_m"]
     assert s["reference"].startswith("mjx:")
+
+
+def test_a_fit_replaying_other_settings_than_recorded_determines_nothing(tmp_path):
+    """A run file records how it was made (semi-implicit Euler at 0.25 ms, float64, a box
+    drop): the fit that replays those settings determines K, the same fit with RK4
+    instead is warned, says so in ``replay`` and determines nothing (no interval measures
+    the bias of replaying other settings). Both report every interval in the parameters'
+    units."""
+    xml = tmp_path / "box.xml"
+    xml.write_text(identify.synthetic_model("box").xml)
+    run = tmp_path / "run.npz"
+    code, _, stderr = _cli("simulate", str(xml), "--duration", "0.6", "--integrator", "euler",
+                           "--dt", "2.5e-4", "--save-dt", "1e-3", "--x64", "--stiffness",
+                           "1.5e4", "--damping", "20", "--quiet", "--out", str(run))
+    assert code == 0, stderr
+    fits = {}
+    for label, extra in (("recorded", ()), ("other", ("--integrator", "rk4"))):
+        out = tmp_path / label
+        code, _, stderr = _cli("tune", "impedance", "--reference", str(run), *extra,
+                               "--window", "0.01", "--init", "stiffness=1.2e4",
+                               "--init", "damping=25", "--iterations", "20", "--quiet",
+                               "--out", str(out))
+        assert code == 0, stderr
+        assert ("warning" in stderr) == (label == "other"), stderr
+        fits[label] = s = _read(out)
+        assert s["units"] == {"stiffness": "N/m", "damping": "N s/m"}
+        for key in identify.UNCERTAINTY_KEYS:
+            assert set(s[key]) == {"stiffness", "damping"}, key
+        assert s["determined_rule"] == identify.DETERMINED_RULE
+    assert fits["recorded"]["replay"]["source"] == "recorded"
+    assert fits["recorded"]["converged"] and fits["recorded"]["determined"]["stiffness"]
+    assert fits["other"]["replay"]["source"] == "chosen"
+    assert fits["other"]["determined"] == {"stiffness": False, "damping": False}
