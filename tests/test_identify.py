@@ -8,7 +8,8 @@
   half-step ``step_bias``): on a noisy drop made by the fit's own settings the bootstrap
   interval contains the true K and D; a parameter the motion does not load (μs on a flat
   drop) is not determined; under a settings mismatch (RK4-made reference, Euler fit) the
-  model-error interval contains the truth or the parameter is not determined;
+  model-error interval contains the truth; ``tune impedance`` on a run file determines K
+  when it replays the recorded settings and nothing when it replays others;
 * the optimisation loop (every optimiser, on a cheap loss: the loop is the part both jobs
   share) resumes after an interrupt and ends with the same parameters as an
   uninterrupted run; a checkpoint of another definition is refused; a non-finite
