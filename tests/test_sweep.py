@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jaxsim import cli, sweep, viewer
+from jaxsim import cli, settings, sim, sweep, viewer
 from jaxsim.load import load_mjmodel
 from jaxsim.sweep import outputs
 
@@ -58,8 +58,8 @@ def drop_run(tmp_path_factory):
 def test_stiffer_contact_penetrates_less(drop_run):
     rows = table(drop_run / "results.csv")
     assert [r["rollout"] for r in rows] == [str(i) for i in range(21)]
-    assert list(rows[0])[4:] == list(sweep.METRIC_COLUMNS) + ["settle_time", "rebound_height"]
-    assert all(r["status"] == "ok" for r in rows)
+    assert list(rows[0])[3:] == ["status", "diverged_reason", *sweep.METRICS["drop"]]
+    assert all(r["status"] == "ok" and r["diverged_reason"] == "" for r in rows)
     depth = np.array([float(r["max_penetration"]) for r in rows]).reshape(3, 7)
     k = np.array([float(r["stiffness"]) for r in rows]).reshape(3, 7)
     assert np.allclose(k[:, 0], [2e4, 2e4 * 10 ** 0.5, 2e5]) and np.all(k.T == k[:, 0])
@@ -72,8 +72,9 @@ def test_stiffer_contact_penetrates_less(drop_run):
     assert np.all((1e-4 < depth) & (depth < 0.05))
     # noise reaches the start state: same stiffness, other peak force
     assert rows[0]["peak_contact_force"] != rows[1]["peak_contact_force"]
-    # nothing to track in a drop
-    assert {r["com_tracking_rms"] for r in rows} == {r["zmp_tracking_rms"] for r in rows} == {""}
+    # a drop has no gait: no ZMP, tracking or yaw-moment columns
+    assert not {"com_tracking_rms", "zmp_tracking_rms", "zmp_margin_min",
+                "yaw_moment_rms"} & set(rows[0])
 
 
 def test_summary_and_plots(drop_run):
@@ -83,7 +84,15 @@ def test_summary_and_plots(drop_run):
     depth = [float(r["max_penetration"]) for r in table(drop_run / "results.csv")]
     best = s["best"]["max_penetration"]
     assert best["rollout"] == int(np.argmin(depth)) and best["value"] == pytest.approx(min(depth))
-    assert s["best"]["distance"]["value"] > 0  # higher is better: the farthest
+    slide = [float(r["distance"]) for r in table(drop_run / "results.csv")]
+    assert s["best"]["distance"]["value"] == pytest.approx(min(slide))  # a drop: the least
+    assert s["metrics"] == list(sweep.METRICS["drop"]) and s["diverged_reasons"] == {}
+    # the settings record of the run files: simulate's defaults (implicit, the model's step)
+    assert s["settings"]["integrator"] == "implicit" and s["settings"]["dt"] == 1e-3
+    assert s["settings"]["command"] == "sweep" and s["settings"]["precision"] == "float32"
+    chunking = json.loads((drop_run / "chunks.json").read_text())
+    assert chunking["chunk_size"] == 4 and chunking["device_count"] == 1
+    assert chunking["settings"] == s["settings"]
     assert s["rollouts_run"] == 21
     assert s["rollouts_per_s"] > 0 and s["simulated_s_per_wall_s"] > 0
     assert s["processes"] == 1 and s["device_count"] == 1
@@ -128,19 +137,30 @@ def test_every_drop_parameter_reaches_the_physics_without_recompiling(drop_run):
         assert changed, k
 
 
-def test_diverging_rollouts_are_recorded_not_dropped(drop_run):
-    """A contact far too stiff for the 1 ms step diverges; its chunk still returns every
-    rollout, the others unharmed, and the table calls it diverged."""
+def test_diverging_rollouts_are_recorded_not_dropped(drop_run, tmp_path):
+    """Two rollouts of a chunk go wrong in different ways, through the fixture's compiled
+    program: one without contact (no stiffness, no damping) falls through the floor
+    (``sank``), one started at 1e4 rad/s leaves the integrator's range (``nonfinite``); the
+    chunk still returns every rollout, the others unharmed, and the table calls them
+    diverged with their reasons."""
     defn = definition(DROP + ["--out", "x"])
     program = sweep.build_program(load_mjmodel("humanoid"), defn)
     names, rows = sweep.program_values(defn)
+    traces = sweep.TRACES["drop"]
     batch = np.repeat(rows[:1], 4, 0)
-    batch[1, names.index("stiffness")] = 1e12
+    for k in ("stiffness", "damping", "drop_height"):
+        batch[1, names.index(k)] = 0.0
+    batch[2, names.index("noise")] = 1e4
     eps = sweep.rollout_noise(0, 0, 4, program.nv)
     res = sweep.run_rows(program, batch, eps, 4)
-    assert res["diverged"].tolist() == [0, 1, 0, 0]
+    assert sweep.TRACES["drop"] == traces
+    assert res["diverged"].tolist() == [0, 1, 1, 0]
+    assert res["max_penetration"][1] > sim.SINK_DEPTH
     assert np.all(np.isfinite(res["max_penetration"][[0, 2, 3]]))
-    assert outputs.rollout_status(res).tolist() == ["ok", "diverged", "ok", "ok"]
+    assert outputs.rollout_status(res).tolist() == ["ok", "diverged", "diverged", "ok"]
+    text = outputs.results_csv(names, rows[:4], res, outputs.rollout_status(res))
+    reasons = [r["diverged_reason"] for r in csv.DictReader(io.StringIO(text))]
+    assert reasons == ["", "sank", "nonfinite", ""]
 
 
 def test_two_processes_of_four_devices_give_the_same_table(drop_run, tmp_path):
@@ -186,7 +206,7 @@ def test_two_processes_of_four_devices_give_the_same_table(drop_run, tmp_path):
         assert float(rows[i]["peak_contact_force"]) == pytest.approx(peak, rel=0.05)
 
 
-def test_interrupted_sweep_resumes_to_the_same_table(drop_run, tmp_path):
+def test_interrupted_sweep_resumes_to_the_same_table(drop_run, tmp_path, capsys):
     out = tmp_path / "resumed"
     defn = definition(DROP + ["--out", str(out)])
     loaded = load_mjmodel("humanoid")
@@ -217,9 +237,17 @@ def test_interrupted_sweep_resumes_to_the_same_table(drop_run, tmp_path):
     assert sweep.TRACES["drop"] == traces  # the fixture's compiled program, reused
     damaged = out / sweep.CHUNK_DIR / "rollouts-0000004-0000008.npz"
     damaged.write_bytes(damaged.read_bytes()[:100])  # a truncated chunk is named and rerun
+    short = out / sweep.CHUNK_DIR / "rollouts-0000012-0000016.npz"
+    with np.load(short) as f:  # and so is one without every metric
+        np.savez(short, **{k: f[k] for k in f.files if k != "energy_change"})
+    capsys.readouterr()
     ran.clear()
-    sweep.run_sweep(loaded, defn, out, progress=False, after_chunk=lambda a, b: ran.append((a, b)))
-    assert ran == [(4, 8)]
+    sweep.run_sweep(loaded, defn, out, progress=False, after_chunk=lambda a, b: ran.append((a, b)),
+                    say=lambda line: None)
+    assert ran == [(4, 8), (12, 16)]
+    err = capsys.readouterr().err
+    assert f"{damaged} is damaged (BadZipFile" in err and "Traceback" not in err
+    assert f"{short} is damaged (ValueError: no 4 values of 'energy_change')" in err
     assert (out / "results.csv").read_bytes() == (drop_run / "results.csv").read_bytes()
 
 
@@ -347,11 +375,20 @@ def test_grids_random_lhs_and_config(tmp_path):
                     "--seed", "9"])
     assert d["grid"] == [["stiffness", 5e4, 6e4, 2], ["damping", 100.0, 200.0, 2]]
     assert d["seed"] == 9 and d["duration"] == 0.5 and d["set"] == {"mu_static": 0.9}
+    cfg.write_text('scenario = "drop"\nintegrator = "euler"\ndt = 0.002\nfloor = 0.1\n'
+                   'package_path = ["/tmp"]\n')
+    rec = definition(["sweep", "--config", str(cfg), "--grid", "stiffness=1:2:2", "--dt",
+                      "0.001", "--out", "x"])["settings"]
+    assert (rec["integrator"], rec["dt"], rec["floor"], rec["package_path"]) == (
+        "euler", 0.001, 0.1, ["/tmp"])  # the command line's --dt wins
     for line, message in (('random = "ten"', "random must be an integer, got str"),
                           ("lhs = 1", "lhs must be true or false, got int"),
                           ("duration = true", "duration must be a number (s), got bool"),
                           ('log = ["stiffness", 3]', "log must be a list of names"),
-                          ("grid = 5", "grid must be a table")):
+                          ("grid = 5", "grid must be a table"),
+                          ('dt = "fast"', "dt must be a number (s), got str"),
+                          ('integrator = "verlet"', "unknown integrator 'verlet'"),
+                          ("dt = -1", "--dt must be a finite number > 0")):
         cfg.write_text(f'scenario = "drop"\n{line}\n')
         with pytest.raises(sweep.SweepInputError, match=re.escape(message)):
             definition(["sweep", "--config", str(cfg), "--grid", "stiffness=1:2:2",
@@ -412,7 +449,8 @@ def test_larger_shoves_fall_more_often(tmp_path):
     out = tmp_path / "walk"
     s = sweep.run_sweep(loaded, definition(argv + ["--out", str(out)]), out, progress=False)
     rows = table(out / "results.csv")
-    assert list(rows[0])[3:] == list(sweep.METRIC_COLUMNS)
+    assert list(rows[0])[2:] == ["status", "diverged_reason", *sweep.METRIC_COLUMNS]
+    assert {r["diverged_reason"] for r in rows} == {""}
     fell = [int(r["fell"]) for r in rows]
     assert fell == sorted(fell) and fell[0] == 0 and fell[-1] == 1
     assert s["counts"]["diverged"] == 0 and s["fall_rate"] == np.mean(fell)
@@ -449,3 +487,185 @@ def test_a_gait_value_reaches_the_walk_plan_without_recompiling(tmp_path):
                                         "step_length=0.13:0.14:2", "--steps", "2",
                                         "--out", str(other)]), other, progress=False)
     assert sweep.TRACES["walk"] == traces
+
+
+# A 0.9 kg four-legged robot on passive hips (no actuators, so its energy can only fall):
+# a torso box and four capsule legs, MuJoCo's 10 ms step.
+QUADRUPED = """
+<mujoco model="small_quadruped">
+  <option timestep="0.01"/>
+  <worldbody>
+    <geom name="floor" type="plane" size="5 5 0.1"/>
+    <body name="torso" pos="0 0 0.2">
+      <freejoint/>
+      <geom type="box" size="0.12 0.06 0.03" mass="0.5"/>
+""" + "".join(f"""
+      <body name="{leg}" pos="{x} {y} 0">
+        <joint name="{leg}_hip" type="hinge" axis="0 1 0" range="-1 1" damping="0.01"/>
+        <geom type="capsule" fromto="0 0 0 0 0 -0.12" size="0.012" mass="0.1"/>
+      </body>""" for leg, x, y in (("fl", 0.1, 0.07), ("fr", 0.1, -0.07),
+                                   ("hl", -0.1, 0.07), ("hr", -0.1, -0.07))) + """
+    </body>
+  </worldbody>
+</mujoco>
+"""
+QUAD_DROP = ["sweep", "--scenario", "drop", "--grid", "drop_height=0.05:0.05:1", "--duration",
+             "1", "--quiet"]
+
+
+@pytest.fixture(scope="module")
+def quadruped(tmp_path_factory):
+    path = tmp_path_factory.mktemp("quadruped") / "quadruped.xml"
+    path.write_text(QUADRUPED)
+    return str(path)
+
+
+def test_explicit_euler_at_10ms_is_flagged_and_implicit_is_not(quadruped, tmp_path, capsys):
+    """The 0.9 kg quadruped dropped 5 cm at its own 10 ms step: explicit Euler is far past
+    its stable step (the warning ``simulate`` prints says so) and bounces it up metres
+    while every number stays finite; the in-program health check flags each row diverged
+    by energy growth. The default integrator (implicit) at the same step is healthy and,
+    the robot being passive, ends with less energy than it started with. A saved
+    trajectory is a ``tune impedance --reference`` file that says how it was made."""
+    from jaxsim import recording
+
+    euler = tmp_path / "euler"
+    assert cli.main(QUAD_DROP + ["--model", quadruped, "--integrator", "euler",
+                                 "--out", str(euler)]) == 0
+    assert "exceeds the stable step" in capsys.readouterr().err
+    rows = table(euler / "results.csv")
+    (row,) = rows
+    assert (row["status"], row["diverged_reason"]) == ("diverged", "energy_growth")
+    # finite numbers, yet it bounces metres high with its energy up from ~1 J
+    assert float(row["rebound_height"]) > 0.5 and float(row["energy_change"]) > 10
+    s = json.loads((euler / "summary.json").read_text())
+    assert s["diverged_reasons"] == {"energy_growth": 1} and s["settings"]["dt"] == 0.01
+    assert s["settings"]["integrator"] == "euler"
+    implicit = tmp_path / "implicit"
+    assert cli.main(QUAD_DROP + ["--model", quadruped, "--save-trajectories", "1",
+                                 "--out", str(implicit)]) == 0
+    assert "stable step" not in capsys.readouterr().err
+    (row,) = table(implicit / "results.csv")
+    assert (row["status"], row["diverged_reason"]) == ("ok", "")
+    assert float(row["energy_change"]) < 0 and float(row["rebound_height"]) < 0.05
+    (path,) = json.loads((implicit / "summary.json").read_text())["trajectories"]
+    ref = recording.read_reference(path)  # what tune impedance --reference reads
+    rec = ref.settings
+    assert (rec.integrator, rec.dt, rec.save_dt, rec.precision, rec.command) == (
+        "implicit", 0.01, 0.01, "float32", "sweep")
+    assert rec.gravity == (0.0, 0.0, -9.81) and rec.model_source == quadruped
+    with np.load(path) as f:  # exact: the step index times the step, in float64
+        np.testing.assert_array_equal(f["time"], np.arange(1, 101) * 0.01)
+    assert ref.time.dtype == np.float64 and len(ref.time) == 100
+    assert rec.raw["sweep_values"] == {"drop_height": 0.05}
+
+
+def test_float64_rows_do_not_depend_on_the_chunk_size(quadruped, tmp_path):
+    """In float64 a sweep's rows are the same whether its four rollouts (the quadruped
+    dropped from noisy starts, its legs splaying and its body sliding centimetres) run in
+    chunks of 3 (the last padded) or in one chunk of 4; the table keeps every float64
+    digit, and chunks.json records the chunk size and precision."""
+    loaded = load_mjmodel(quadruped)
+    argv = ["sweep", "--scenario", "drop", "--model", quadruped, "--grid", "noise=0:0.75:4",
+            "--duration", "0.5", "--dt", "0.002", "--x64"]
+    tables = []
+    for size in (3, 4):
+        out = tmp_path / f"chunks{size}"
+        s = sweep.run_sweep(loaded, definition(argv + ["--out", str(out)]), out,
+                            progress=False, chunk=size)
+        assert s["chunk_size"] == size and s["settings"]["precision"] == "float64"
+        assert json.loads((out / "chunks.json").read_text())["precision"] == "float64"
+        tables.append(table(out / "results.csv"))
+    a, b = tables
+    assert [r["status"] for r in a] == [r["status"] for r in b] == ["ok"] * 4
+    assert len({r["distance"] for r in a}) == 4
+    for col in sweep.METRICS["drop"]:
+        x = np.array([float(r[col] or "nan") for r in a])
+        y = np.array([float(r[col] or "nan") for r in b])
+        np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-15, err_msg=col)
+    # 17 significant digits: the float64 values themselves, not a float32 rounding
+    assert len(a[-1]["max_penetration"].replace(".", "").lstrip("0")) > 9
+
+
+def test_sweep_takes_simulates_settings_flags(quadruped):
+    """``sweep`` reads the settings flags of ``simulate`` into one RunSettings, with its
+    defaults (implicit, the model's step): the definition records them, and the drop's
+    program runs with them (its settings record says the step, the integrator, the added
+    floor and the welded base)."""
+    argv = ["sweep", "--scenario", "drop", "--model", quadruped, "--grid",
+            "noise=0:0.1:2", "--out", "x"]
+    d = definition(argv)
+    assert d["settings"]["integrator"] == "implicit" and d["settings"]["dt"] is None
+    d = definition(argv + ["--dt", "0.002", "--integrator", "rk4", "--floor", "-0.1",
+                           "--fixed-base", "--clamp-initial-pose", "--package-path", "/tmp"])
+    rec = d["settings"]
+    assert (rec["dt"], rec["integrator"], rec["floor"], rec["fixed_base"],
+            rec["clamp_initial_pose"], rec["package_path"]) == (0.002, "rk4", -0.1, True,
+                                                                True, ["/tmp"])
+    floorless = Path(quadruped).with_name("floorless.xml")
+    floorless.write_text(QUADRUPED.replace('<geom name="floor" type="plane" size="5 5 0.1"/>',
+                                           ""))
+    d = definition([str(floorless) if a == quadruped else a for a in argv] + [
+        "--dt", "0.002", "--integrator", "rk4", "--floor", "-0.1", "--fixed-base"])
+    program = sweep.build_program(settings.load(sweep.run_settings(d), str(floorless)), d)
+    assert (program.record["dt"], program.record["integrator"], program.record["floor"],
+            program.record["fixed_base"]) == (0.002, "rk4", -0.1, True)
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--integrator", "implicit"], "--integrator: the walk scenario runs the walking"),
+    (["--dt", "0.002"], "--dt: the walk scenario runs the walking"),
+    (["--floor", "0"], "--floor: the walk scenario"),
+    (["--dt", "nan"], "--dt"),
+])
+def test_walk_refuses_other_physics(extra, message, tmp_path, capsys):
+    """Walk and push run the walking controller's physics: a physics flag is one line,
+    exit 2, nothing written."""
+    out = tmp_path / "out"
+    rc = cli.main(["sweep", "--scenario", "walk", "--grid", "shove_force=0:1:2", *extra,
+                   "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and message in err[-1], err
+    assert not out.exists()
+
+
+def test_size_guards_name_the_estimate_and_the_limit(drop_run, tmp_path):
+    """Before anything is written: saved trajectories larger than half the host memory,
+    and a requested chunk larger than half the device's memory, are refused naming the
+    estimate and the limit."""
+    defn = definition(DROP + ["--out", "x", "--save-trajectories", "2"])
+    program = sweep.build_program(load_mjmodel("humanoid"), defn)
+    out = tmp_path / "out"
+    need = sweep.memory_estimate(program, defn, 4)
+    assert need["trajectory_files"] == 2 * need["trajectory"] > 0
+    assert need["chunk"] == 4 * program.bytes_per_rollout
+    huge = dataclasses.replace(program, trajectory_bytes=sim.available_host_bytes())
+    with pytest.raises(sweep.SweepInputError, match=r"needs ~.* GB of host memory .* the "
+                       r"limit is half of the .* GB available"):
+        sweep.check_sweep_fits(huge, defn, out, None, "cpu", 0)
+    with pytest.raises(sweep.SweepInputError, match=r"--chunk-size 4: ~.* GB of device "
+                       r"memory; the limit is half of the device's"):
+        sweep.check_sweep_fits(program, defn, out, 4, "gpu", program.bytes_per_rollout)
+    sweep.check_sweep_fits(program, defn, out, 4, "gpu", 10**10)
+    assert not out.exists()
+
+
+def test_maps_have_units_log_axes_and_say_when_they_are_constant():
+    """A stiffness (log grid) × damping map: units on both axes and the colour bar, a log
+    x axis with the cells centred on the grid points, and, for a metric that is the same
+    everywhere, a colour bar saying so instead of a gradient."""
+    x = np.array([(k, d) for k in (1e4, 1e5, 1e6) for d in (100.0, 200.0)])
+    varying = outputs.map_figure(("stiffness", "damping"), x, x[:, 0] * 1e-9,
+                                 "max_penetration", log=("stiffness",))
+    ax, bar = varying.axes
+    assert ax.get_xscale() == "log" and ax.get_yscale() == "linear"
+    assert ax.get_xlabel() == "stiffness [N/m]" and ax.get_ylabel() == "damping [N s/m]"
+    assert bar.get_ylabel() == "max_penetration [m]"
+    mesh = ax.collections[0]
+    edges = np.unique(mesh.get_coordinates()[..., 0])
+    assert np.allclose(np.sqrt(edges[1:] * edges[:-1]), [1e4, 1e5, 1e6])  # log centred
+    constant = outputs.map_figure(("stiffness", "damping"), x, np.zeros(6), "fall_rate",
+                                  log=("stiffness",))
+    bar = constant.axes[1]
+    assert [t.get_text() for t in bar.get_yticklabels()] == [
+        "constant: 0 share of rollouts"]
