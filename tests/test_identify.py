@@ -8,7 +8,8 @@
   half-step ``step_bias``): on a noisy drop made by the fit's own settings the bootstrap
   interval contains the true K and D; a parameter the motion does not load (μs on a flat
   drop) is not determined; under a settings mismatch (RK4-made reference, Euler fit) the
-  model-error interval contains the truth or the parameter is not determined;
+  model-error interval contains the truth; ``tune impedance`` on a run file determines K
+  when it replays the recorded settings and nothing when it replays others;
 * the optimisation loop (every optimiser, on a cheap loss: the loop is the part both jobs
   share) resumes after an interrupt and ends with the same parameters as an
   uninterrupted run; a checkpoint of another definition is refused; a non-finite
@@ -79,14 +80,13 @@ def drop_intervals():
     return ref, setup, identify.window_least_squares(setup)
 
 
-def _noisy_fit(setup, ls_of, ref, seed, **kw):
+def _noisy_fit(setup, ls_of, ref, seed):
+    """``ref`` with noise draw ``seed`` and the fit's optimum on it (from the truth)."""
     noisy = identify.noisy_reference(ref, NOISE_M, seed)
     ls = ls_of(identify.window_data(setup, noisy))
     x, done = identify.refit(ls, np.log([BOX_TRUTH[n] for n in setup.names]), 20)
-    stats = identify.uncertainty(setup, noisy, x, ls.residual_and_jacobian, converged=done,
-                                 seed=seed, **kw)
     err = {n: abs(v - BOX_TRUTH[n]) for n, v in zip(setup.names, np.exp(x))}
-    return noisy, x, done, stats, err
+    return noisy, ls, x, done, err
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -94,11 +94,14 @@ def test_bootstrap_interval_covers_the_truth_and_a_drop_leaves_friction_undeterm
         drop_intervals, seed):
     """Noise of 0.1 mm on a drop the fit's model makes exactly: the window bootstrap's
     95 % interval contains the true K and D (about 26 of the 60 windows touch the floor;
-    ``experiments/identification_interval_coverage.py`` measures the fraction), K is determined, and μs, which nothing in a flat
-    drop loads, has infinite intervals and is not determined. The interval keys are those
-    of ``summary.json``, in the parameters' units."""
+    20 of 20 seeds in ``experiments/identification_interval_coverage.py``), K is
+    determined, and μs, which nothing in a flat drop loads, has infinite intervals and is
+    not determined. The interval keys are those of ``summary.json``, in the parameters'
+    units."""
     ref, setup, ls_of = drop_intervals
-    _, _, _, stats, err = _noisy_fit(setup, ls_of, ref, seed)
+    noisy, ls, x, done, err = _noisy_fit(setup, ls_of, ref, seed)
+    stats = identify.uncertainty(setup, noisy, x, ls.residual_and_jacobian, converged=done,
+                                 seed=seed)
     for key in ("ci95_gauss_newton", "ci95_bootstrap", "ci95_total", "determined", "units"):
         assert set(stats[key]) == set(WITH_FRICTION), key
     assert stats["units"] == {"stiffness": "N/m", "damping": "N s/m", "mu_static": "-"}
@@ -112,31 +115,28 @@ def test_bootstrap_interval_covers_the_truth_and_a_drop_leaves_friction_undeterm
     assert not stats["determined"]["mu_static"]
 
 
-def test_a_settings_mismatch_is_covered_or_not_determined(drop_intervals):
+def test_a_settings_mismatch_is_covered_by_the_model_error_interval(drop_intervals):
     """The reference made by RK4 at 0.1 ms, the fit semi-implicit Euler at 0.25 ms: the
-    fit's discretisation moves the optimum. For K and D the model-error interval
-    (``ci95_total``: bootstrap and the half-step ``step_bias``) contains the truth or the
-    parameter is not determined, and the refit at half the step moves K towards the truth
+    fit's discretisation moves the optimum. The model-error interval (``ci95_total``:
+    bootstrap and the half-step ``step_bias``) contains the true K and D (40 of 40 in
+    ``experiments/identification_interval_coverage.py``, where the Gauss–Newton interval
+    holds K in 8 of 20), and the refit at half the step moves K towards the truth
     (Euler's bias shrinks with the step). A fit that replays other settings than a
     recording states (``replays_recorded`` false) determines nothing."""
     _, setup, ls_of = drop_intervals
-    ref = identify.synthetic_reference("box", 0.6)
-    noisy = identify.noisy_reference(ref, NOISE_M, 0)
-    ls = ls_of(identify.window_data(setup, noisy))
-    x, done = identify.refit(ls, np.log([BOX_TRUTH[n] for n in setup.names]), 20)
+    noisy, ls, x, done, err = _noisy_fit(setup, ls_of, identify.synthetic_reference("box", 0.6),
+                                         0)
     bias = identify.half_step_bias(setup, noisy, x)
     stats = identify.uncertainty(setup, noisy, x, ls.residual_and_jacobian, converged=done,
                                  step_bias=bias["step_bias"])
-    theta = dict(zip(setup.names, np.exp(x)))
     for n in ("stiffness", "damping"):
-        err = abs(theta[n] - BOX_TRUTH[n])
-        assert err <= stats["ci95_total"][n] or not stats["determined"][n], (n, err, stats)
+        assert err[n] <= stats["ci95_total"][n], (n, err[n], stats["ci95_total"][n])
         assert stats["ci95_total"][n] >= (stats["ci95_bootstrap"][n]
                                           + abs(stats["step_bias"][n])) * (1 - 1e-12)
     # both fits see the same noisy samples, so they differ by the step's effect: Euler's
     # bias of K (about -3 %) about halves with the step (0.5-0.6 of the error, 4 seeds)
-    k = abs(theta["stiffness"] - BOX_TRUTH["stiffness"])
-    assert abs(bias["half_step_values"]["stiffness"] - BOX_TRUTH["stiffness"]) < 0.8 * k
+    assert (abs(bias["half_step_values"]["stiffness"] - BOX_TRUTH["stiffness"])
+            < 0.8 * err["stiffness"])
     assert not stats["determined"]["mu_static"]
     other = identify.uncertainty(setup, noisy, x, ls.residual_and_jacobian, converged=done,
                                  step_bias=bias["step_bias"], replays_recorded=False)
@@ -414,3 +414,36 @@ def test_cli_against_mjx_reports_mismatch_before_and_after(tmp_path):
     w0, w1 = s["window_mismatch_initial"], s["window_mismatch_final"]
     assert w1["base_height_rms_m"] < w0["base_height_rms_m"]
     assert s["reference"].startswith("mjx:")
+
+
+def test_a_fit_replaying_other_settings_than_recorded_determines_nothing(tmp_path):
+    """A run file records how it was made (semi-implicit Euler at 0.25 ms, float64, a box
+    drop): the fit that replays those settings determines K, the same fit with RK4
+    instead is warned, says so in ``replay`` and determines nothing (no interval measures
+    the bias of replaying other settings). Both report every interval in the parameters'
+    units."""
+    xml = tmp_path / "box.xml"
+    xml.write_text(identify.synthetic_model("box").xml)
+    run = tmp_path / "run.npz"
+    code, _, stderr = _cli("simulate", str(xml), "--duration", "0.6", "--integrator", "euler",
+                           "--dt", "2.5e-4", "--save-dt", "1e-3", "--x64", "--stiffness",
+                           "1.5e4", "--damping", "20", "--quiet", "--out", str(run))
+    assert code == 0, stderr
+    fits = {}
+    for label, extra in (("recorded", ()), ("other", ("--integrator", "rk4"))):
+        out = tmp_path / label
+        code, _, stderr = _cli("tune", "impedance", "--reference", str(run), *extra,
+                               "--window", "0.01", "--init", "stiffness=1.2e4",
+                               "--init", "damping=25", "--iterations", "20", "--quiet",
+                               "--out", str(out))
+        assert code == 0, stderr
+        assert ("warning" in stderr) == (label == "other"), stderr
+        fits[label] = s = _read(out)
+        assert s["units"] == {"stiffness": "N/m", "damping": "N s/m"}
+        for key in identify.UNCERTAINTY_KEYS:
+            assert set(s[key]) == {"stiffness", "damping"}, key
+        assert s["determined_rule"] == identify.DETERMINED_RULE
+    assert fits["recorded"]["replay"]["source"] == "recorded"
+    assert fits["recorded"]["converged"] and fits["recorded"]["determined"]["stiffness"]
+    assert fits["other"]["replay"]["source"] == "chosen"
+    assert fits["other"]["determined"] == {"stiffness": False, "damping": False}
