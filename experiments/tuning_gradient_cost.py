@@ -150,7 +150,7 @@ def _walk(args):
     from jaxsim import spd
     from jaxsim.control import closed_loop, gain_tuning, wbc
     from jaxsim.control.plan import make_plan
-    from jaxsim.control.run import (MAX_VMAP, initial_controller_state, walk_gains,
+    from jaxsim.control.run import (MAX_VMAP, controller_warm_start, walk_gains,
                                     walk_setup)
     from jaxsim.control.plan import command
     from jaxsim.load import load_mjmodel
@@ -159,7 +159,7 @@ def _walk(args):
     setup, gait, _ = walk_setup(load_mjmodel("humanoid"), "flat", 2)
     gains = walk_gains()
     plan = make_plan(setup, gait)
-    cs0 = initial_controller_state(setup, gains, plan)
+    cs0 = controller_warm_start(setup, gains, plan)
     names = gain_tuning.DEFAULT_GAINS
     to_gains, x0, _ = gain_tuning.gain_parameters(names, gains)
     n_control = round(args.horizon / (closed_loop.DT * closed_loop.CONTROL_EVERY))

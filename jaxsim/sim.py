@@ -468,10 +468,10 @@ def stable_timestep(model: Model, scene: Scene, qpos, integrator: str = "euler")
     if integrator == "implicit":
         return float("inf")
     return min(contact_stable_timestep(model, scene, qpos, integrator),
-               joint_stable_timestep(model, scene, qpos))
+               joint_and_tendon_stable_timestep(model, scene, qpos))
 
 
-def joint_stable_timestep(model: Model, scene: Scene, qpos) -> float:
+def joint_and_tendon_stable_timestep(model: Model, scene: Scene, qpos) -> float:
     """Semi-implicit Euler's stable step (s) of the joint-space spring-dampers of
     ``scene.actuator`` at ``qpos``, and of the tendon springs, dampers and limits
     (:func:`jaxsim.actuator.tendon_stable_timestep`) (+inf without actuator parameters)."""
@@ -533,7 +533,7 @@ def warn_if_unstable(model, scene, qpos, dt, integrator) -> float:
     if integrator == "implicit":
         return float("inf")
     by_contact = contact_stable_timestep(model, scene, qpos, integrator)
-    by_joints = joint_stable_timestep(model, scene, qpos)
+    by_joints = joint_and_tendon_stable_timestep(model, scene, qpos)
     bound = min(by_contact, by_joints)
     if dt > bound:
         what = (f"the contact springs (K = {np.max(scene.contact.stiffness):g} N/m, "

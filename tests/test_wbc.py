@@ -58,7 +58,7 @@ def standing_tick(setup, solve32):
     st = setup.state0
     cmd = _stand_command(setup)
     out, _ = solve32(wbc.default_gains(F32), cmd, st.qpos, st.qvel,
-                     wbc.initial_state(setup.model, setup.rmap))
+                     wbc.cold_start_state(setup.model, setup.rmap))
     return cmd, out
 
 
@@ -89,7 +89,7 @@ def test_swing_foot_carries_no_force(setup, solve32):
     st = setup.state0
     cmd = _stand_command(setup, contact=(1.0, 0.0))  # right foot "swinging"
     out, _ = solve32(wbc.default_gains(F32), cmd, st.qpos, st.qvel,
-                     wbc.initial_state(setup.model, setup.rmap))
+                     wbc.cold_start_state(setup.model, setup.rmap))
     f = np.asarray(out.force)
     assert np.abs(f[1]).max() == 0.0
     assert f[0, :, 2].sum() > 400.0  # the stance foot takes the weight
@@ -108,11 +108,11 @@ def test_fixed_iterations_converge(setup, setup64, solve32):
         0.3 * jnp.sin(jnp.arange(s.model.topo.nv - 6, dtype=dt)))
     st = setup.state0
     a, _ = solve32(wbc.default_gains(F32), _stand_command(setup, contact=(1.0, 0.0)),
-                   st.qpos, moving(setup, F32), wbc.initial_state(setup.model, setup.rmap))
+                   st.qpos, moving(setup, F32), wbc.cold_start_state(setup.model, setup.rmap))
     m, rm, st = setup64.model, setup64.rmap, setup64.state0
     g = wbc.default_gains(jnp.float64, qp_prox=1e-10)
     cmd = _stand_command(setup64, jnp.float64, contact=(1.0, 0.0))
-    b = jax.jit(lambda q, v: wbc.solve(m, rm, g, cmd, q, v, wbc.initial_state(m, rm),
+    b = jax.jit(lambda q, v: wbc.solve(m, rm, g, cmd, q, v, wbc.cold_start_state(m, rm),
                                        iterations=300)[0])(st.qpos, moving(setup64,
                                                                            jnp.float64))
     qa, qb = np.asarray(a.qacc, np.float64), np.asarray(b.qacc)
@@ -135,7 +135,7 @@ def test_gradients_reach_the_gains(setup64):
     st = s64.state0
     cmd = _stand_command(s64, jnp.float64)
     cmd = cmd.replace(com=cmd.com + jnp.array([0.01, -0.01, 0.0]))  # a CoM error to act on
-    ws = wbc.initial_state(m, rm)
+    ws = wbc.cold_start_state(m, rm)
     w = jnp.asarray(np.random.default_rng(0).normal(size=m.topo.nu))
 
     def loss(kp):

@@ -151,7 +151,7 @@ def table_walking(batches=None, steps=None, *, threads: int = 1, budget_s: float
     plan = make_plan(setup, gait)
     controller = closed_loop.wbc_controller(setup.model, setup.rmap, iterations)
     sensors = closed_loop.walking_sensors(setup.rmap)
-    cs0 = wbc.initial_state(setup.model, setup.rmap)
+    cs0 = wbc.cold_start_state(setup.model, setup.rmap)
     every = closed_loop.CONTROL_EVERY
     dt = closed_loop.DT
 

@@ -82,7 +82,7 @@ def initial_controller_state(model, rmap: wbc.RobotMap, gains: wbc.WBCGains, pla
     """The QP's warm start for t = 0: the first tick solved with ``iterations`` active-set
     iterations from a cold start (afterwards each tick starts from the previous one)."""
     cmd = command(rmap, plan, 0.0)
-    _, cs = wbc.solve(model, rmap, gains, cmd, qpos, qvel, wbc.initial_state(model, rmap),
+    _, cs = wbc.solve(model, rmap, gains, cmd, qpos, qvel, wbc.cold_start_state(model, rmap),
                       iterations=iterations)
     return cs
 

@@ -53,7 +53,7 @@ from jaxsim.control.metrics import FALL_BASE_HEIGHT, GROUND_NORMAL_Z, walk_run_a
 from jaxsim.control.plan import command, default_gait, make_plan, split_controller_params
 from jaxsim.control.robot_scene import (WalkSetup, add_blocks, make_setup, measured_feet,
                                         uneven_blocks)
-from jaxsim.control.run import initial_controller_state, walk_gains
+from jaxsim.control.run import controller_warm_start, walk_gains
 from jaxsim.pytree import PyTreeNode
 from jaxsim.tune import TuneInputError
 from jaxsim.types import Health, Shove
@@ -378,7 +378,7 @@ def prepare(task_setup: WalkSetup, gait, spread: Spread, conds: Conditions, t0: 
         h = foothold_heights(scene.terrain, xy)
         assert h.shape[0] == S
         plan = make_plan(setup, gait, foothold_heights=h)
-        cs0 = initial_controller_state(setup, gains, plan)
+        cs0 = controller_warm_start(setup, gains, plan)
         st, cs, hl = _warm_start(model, scene, setup.rmap, gains, plan, setup.state0, cs0,
                                  n_control=n0)
         if bool(hl.diverged):

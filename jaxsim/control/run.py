@@ -59,8 +59,8 @@ _initial_qp_state = jax.jit(closed_loop.initial_controller_state,
                             static_argnames=("iterations",))
 
 
-def initial_controller_state(setup: WalkSetup, gains: wbc.WBCGains, plan: WalkPlan,
-                             iterations: int = 60) -> wbc.WBCState:
+def controller_warm_start(setup: WalkSetup, gains: wbc.WBCGains, plan: WalkPlan,
+                          iterations: int = 60) -> wbc.WBCState:
     """The controller's warm start for t = 0 at the set-up's start state
     (:func:`jaxsim.control.closed_loop.initial_controller_state`)."""
     st = setup.state0
@@ -84,7 +84,7 @@ def simulate_walk(setup: WalkSetup, gains: wbc.WBCGains, plan: WalkPlan, duratio
                                            n_control=n_control, iterations=iterations)
         return (state, cstate, health), lg
 
-    carry = (setup.state0, initial_controller_state(setup, gains, plan), healthy())
+    carry = (setup.state0, controller_warm_start(setup, gains, plan), healthy())
     (_, _, health), logs, timing = sim.run_chunks(
         chunk, carry, n_chunks, CHUNK_STEPS * DT, progress=progress, desc=desc)
     keep = round(duration / (DT * CONTROL_EVERY))

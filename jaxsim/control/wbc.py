@@ -392,7 +392,7 @@ QP_ITERATIONS = 8
 """Fixed number of active-set iterations per tick."""
 
 
-def initial_state(model: Model, rmap: RobotMap, dtype=None) -> WBCState:
+def cold_start_state(model: Model, rmap: RobotMap, dtype=None) -> WBCState:
     """Cold start (no active bound)."""
     dtype = dtype or model.body_pos.dtype
     n = rmap.num_joints + num_edges(rmap)

@@ -337,7 +337,7 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
     from jaxsim.control.push import PushParams, push_plan, push_setup
     from jaxsim.control.robot_scene import (add_blocks, free_box_qadr, make_setup,
                                             measured_feet, uneven_blocks)
-    from jaxsim.control.run import (MAX_VMAP, initial_controller_state, walk_gains,
+    from jaxsim.control.run import (MAX_VMAP, controller_warm_start, walk_gains,
                                     walk_record, walk_setup)
 
     dtype = jnp.float32
@@ -413,7 +413,7 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
     # the plan is built per rollout only where a swept value changes it
     plan_varies = not push and any(k in names for k in (*GAIT_KEYS, "block_height",
                                                         "slope"))
-    cs0 = initial_controller_state(setup, gains0, plan0)
+    cs0 = controller_warm_start(setup, gains0, plan0)
     box_q = free_box_qadr(setup.model, setup.box_body) if push else None
     hands = closed_loop.hand_point_indices(setup.scene.points, rmap)
     sole = np.asarray(closed_loop.sole_indices(setup.scene.points, rmap), int)
