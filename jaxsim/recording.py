@@ -289,6 +289,8 @@ def _read_npz(path: Path, loaded: LoadedModel | None) -> list[Reference]:
     source = str(path)
     try:
         arrays = runfile.read_arrays(path)
+        if "schema" in arrays:  # a jaxsim run file; a user's own recording has none
+            runfile.check_schema(arrays["schema"], source)
     except runfile.RunFileError as e:
         raise TuneInputError(f"reference: {e}") from None
     missing = [k for k in ("time", "qpos") if k not in arrays]

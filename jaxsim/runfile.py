@@ -121,19 +121,25 @@ def read_arrays(path) -> dict:
     return arrays
 
 
+def check_schema(value, source: str = "<run>") -> None:
+    """:class:`RunFileError` unless ``value`` (a file's ``schema``) is the integer
+    :data:`SCHEMA`."""
+    schema = np.asarray(value)
+    if schema.shape != () or schema.dtype.kind not in "iu":
+        raise RunFileError(f"{source}: 'schema' must be an integer version, got "
+                           f"{schema.dtype} {schema.shape}")
+    if int(schema) != SCHEMA:
+        raise RunFileError(f"{source}: schema {int(schema)} is not supported (expected "
+                           f"{SCHEMA})")
+
+
 def validate(arrays: dict, source: str = "<run>") -> None:
     """Check required keys, the schema version and that all per-step arrays agree on the
     batch and time axes and on nq, nv, P."""
     missing = [k for k in REQUIRED if k not in arrays]
     if missing:
         raise RunFileError(f"{source}: missing key(s) {', '.join(missing)}")
-    schema = np.asarray(arrays["schema"])
-    if schema.shape != () or schema.dtype.kind not in "iu":
-        raise RunFileError(f"{source}: 'schema' must be an integer version, got "
-                           f"{schema.dtype} {schema.shape}")
-    schema = int(schema)
-    if schema != SCHEMA:
-        raise RunFileError(f"{source}: schema {schema} is not supported (expected {SCHEMA})")
+    check_schema(arrays["schema"], source)
     time = np.asarray(arrays["time"])
     if time.ndim not in (1, 2):
         raise RunFileError(f"{source}: 'time' must be (T,) or (B, T), got {time.shape}")

@@ -262,6 +262,8 @@ def _bad_files(tmp, files):
     np.savez(tmp / "wrong_ctrl.npz", time=t, qpos=q, ctrl=u[:, :1])
     np.savez(tmp / "diverged.npz", time=t, qpos=q, ctrl=u, diverged=np.asarray(True),
              first_bad_step=np.asarray(7))
+    np.savez(tmp / "schema_text.npz", time=t, qpos=q, ctrl=u, schema=np.asarray("one"))
+    np.savez(tmp / "schema_99.npz", time=t, qpos=q, ctrl=u, schema=np.asarray(99))
 
 
 @pytest.mark.parametrize("name, model, want", [
@@ -272,6 +274,8 @@ def _bad_files(tmp, files):
     ("nan.csv", True, "line 4, column 'qpos_1': nan is not finite"),
     ("wrong_ctrl.npz", True, "'ctrl' has shape (11, 1)"),
     ("diverged.npz", True, "the run diverged (physics step 7): not a motion to fit"),
+    ("schema_text.npz", True, "'schema' must be an integer version"),
+    ("schema_99.npz", True, "schema 99 is not supported (expected 1)"),
     ("bare.npz", False, "has no model_xml: give --model MODEL"),
     ("nan.csv", False, "a CSV recording has no model: give --model MODEL"),
 ])
