@@ -7,7 +7,9 @@ A :class:`Reference` is a recorded motion of a model (MuJoCo's state layout, SI 
   ``ctrl`` (T, nu) (the actuator commands applied from each sample to the next, zero-order
   hold), optional ``model_xml`` (the MJCF text of the model; a jaxsim run file has it),
   optional ``contact_force`` (T, P, 3) N and optional ``settings`` (below). A jaxsim run
-  file (:mod:`jaxsim.runfile`) is such a file.
+  file (:mod:`jaxsim.runfile`) is such a file; a batched one (``jaxsim simulate
+  --batch``: ``time`` (B, T), the other arrays with the same leading B) is B recordings
+  (:func:`read_references`).
 * ``.csv``: a header ``time,qpos_0,...,qpos_{nq-1}[,qvel_0,...,qvel_{nv-1}]
   [,ctrl_0,...,ctrl_{nu-1}]`` (columns in any order, each index once) and one row of
   numbers per sample.
@@ -20,8 +22,8 @@ read onto the exact uniform grid; a recording with gaps or a varying rate is ref
 naming its largest deviation. Missing ``qvel`` is finite-differenced from ``qpos``
 (:func:`finite_difference_qvel`).
 
-``settings`` (a 0-d string of JSON, written by ``jaxsim simulate`` and the other commands)
-records how a run was made::
+``settings`` (a 0-d string of JSON, :func:`jaxsim.settings.record`, written by ``jaxsim
+simulate`` and the other commands) records how a run was made::
 
     {"integrator": "implicit", "dt": 0.01, "save_dt": 0.01, "precision": "float32",
      "params": {"contact": {...}, "actuator": {...}, "model": {...}},
@@ -40,7 +42,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import json
 import math
 import re
 from pathlib import Path
@@ -52,13 +53,13 @@ import numpy as np
 from jaxsim import dynamics, integrate, kinematics, runfile, sim
 from jaxsim.errors import InputError
 from jaxsim.load import LoadedModel, load_mjmodel_from_xml_string
+from jaxsim.settings import RECORD_KEY, record_json
 from jaxsim.model import from_mjmodel
 from jaxsim.tune import TuneInputError
 
 TIME_JITTER = 1e-3
 """Largest deviation of a sample time from the uniform grid, as a fraction of the step,
 beyond the rounding of the time's own float type (float32 stamps jitter by ~1e-5)."""
-SETTINGS_KEY = "settings"
 FORMATS = (".npz", ".csv")
 
 
@@ -104,29 +105,20 @@ def _positive_number(value, what: str, source: str) -> float:
     return float(value)
 
 
-def parse_settings(value, source: str) -> RecordedSettings | None:
-    """The :class:`RecordedSettings` of a run file's ``settings`` entry (module
-    docstring), or ``None`` when ``value`` is ``None`` (not recorded). Tolerant: every key
-    is optional and unknown keys are ignored; a value that is not a 0-d string of a JSON
-    object, or a recorded key of the wrong kind (an unknown integrator, a non-positive
-    step, unknown parameter names, a gravity that is not 3 numbers), is a
+def parse_settings(arrays: dict, source: str) -> RecordedSettings | None:
+    """The :class:`RecordedSettings` of the ``settings`` entry of a recording's arrays
+    (module docstring), or ``None`` when it has none (not recorded). The JSON is decoded
+    by :func:`jaxsim.runfile.settings_of`; here the fields are checked. Tolerant: every
+    key is optional and unknown keys are ignored; a value that is not a 0-d string of a
+    JSON object, or a recorded key of the wrong kind (an unknown integrator, a
+    non-positive step, unknown parameter names, a gravity that is not 3 numbers), is a
     :class:`TuneInputError` naming ``source`` and the key."""
-    if value is None:
-        return None
-    arr = np.asarray(value)
-    if arr.shape != () or arr.dtype.kind not in "US":
-        raise TuneInputError(f"{source}: malformed 'settings' (expected a 0-d string of "
-                             f"JSON, got {arr.dtype} {arr.shape})")
-    text = arr.item()
-    text = text.decode("utf-8", "replace") if isinstance(text, bytes) else str(text)
     try:
-        data = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise TuneInputError(f"{source}: malformed 'settings' (not JSON: {e.msg}, "
-                             f"column {e.colno})") from None
-    if not isinstance(data, dict):
-        raise TuneInputError(f"{source}: malformed 'settings' (expected a JSON object, got "
-                             f"{type(data).__name__})")
+        data = runfile.settings_of(arrays, source)
+    except runfile.RunFileError as e:
+        raise TuneInputError(str(e)) from None
+    if data is None:
+        return None
     get = lambda k: data.get(k)
     integrator = get("integrator")
     if integrator is not None and integrator not in integrate.INTEGRATORS:
@@ -211,7 +203,7 @@ class Reference:
         if self.ctrl is not None:
             out["ctrl"] = self.ctrl
         if self.settings is not None:
-            out[SETTINGS_KEY] = np.asarray(json.dumps(self.settings.raw))
+            out[RECORD_KEY] = record_json(self.settings.raw)
         return out
 
 
@@ -250,21 +242,30 @@ def uniform_step(time: np.ndarray, source: str, nominal: float | None = None) ->
 
 
 def finite_difference_qvel(mjmodel, qpos: np.ndarray, dt: float) -> np.ndarray:
-    """Velocities (T, nv) from positions ``qpos`` (T, nq) sampled every ``dt`` s, in
-    MuJoCo's ``qvel`` layout: ``mujoco.mj_differentiatePos`` takes the difference of two
-    configurations on the joints' own manifolds (free and ball joints' quaternions give
-    the angular velocity in the joint's local frame, as ``qvel`` holds it). Central
-    differences ``(q[k+1] ⊖ q[k-1]) / 2dt`` inside (error O(dt²)), one-sided differences at
-    the two ends (``(q[1] ⊖ q[0]) / dt`` and ``(q[T-1] ⊖ q[T-2]) / dt``, error O(dt))."""
+    """Velocities (T, nv) from positions ``qpos`` (T, nq), T >= 3, sampled every ``dt`` s,
+    in MuJoCo's ``qvel`` layout: ``mujoco.mj_differentiatePos`` takes the difference
+    ``q_b ⊖ q_a`` of two configurations on the joints' own manifolds (free and ball
+    joints' quaternions give the angular velocity in the joint's local frame, as ``qvel``
+    holds it). Central differences ``(q[k+1] ⊖ q[k-1]) / 2dt`` inside, and the three-point
+    one-sided differences ``(4 (q[1] ⊖ q[0]) - (q[2] ⊖ q[0])) / 2dt`` (and its mirror at
+    the end) at the two ends: error ``dt² q⃛ / 6`` inside and ``dt² q⃛ / 3`` at the ends,
+    for a motion whose acceleration is smooth over the three samples."""
     import mujoco
 
     q = np.ascontiguousarray(qpos, np.float64)
-    T = len(q)
-    out = np.zeros((T, mjmodel.nv))
-    for k in range(T):
-        lo, hi = max(k - 1, 0), min(k + 1, T - 1)
-        mujoco.mj_differentiatePos(mjmodel, out[k], (hi - lo) * dt, q[lo], q[hi])
-    return out
+    T, nv = len(q), mjmodel.nv
+
+    def diff(a, b, h):
+        out = np.zeros(nv)
+        mujoco.mj_differentiatePos(mjmodel, out, h, q[a], q[b])
+        return out
+
+    vel = np.zeros((T, nv))
+    for k in range(1, T - 1):
+        vel[k] = diff(k - 1, k + 1, 2 * dt)
+    vel[0] = 2.0 * diff(0, 1, dt) - 0.5 * diff(0, 2, dt)
+    vel[-1] = 2.0 * diff(T - 2, T - 1, dt) - 0.5 * diff(T - 3, T - 1, dt)
+    return vel
 
 
 def _numeric(arrays: dict, key: str, source: str) -> np.ndarray | None:
@@ -284,20 +285,22 @@ def _same_sizes(loaded: LoadedModel, own: LoadedModel, source: str, model_name: 
                                  f"{model_name} has {n}={getattr(b, n)}")
 
 
-def _read_npz(path: Path, loaded: LoadedModel | None) -> Reference:
+def _read_npz(path: Path, loaded: LoadedModel | None) -> list[Reference]:
     source = str(path)
     try:
         arrays = runfile.read_arrays(path)
+        if "schema" in arrays:  # a jaxsim run file; a user's own recording has none
+            runfile.check_schema(arrays["schema"], source)
     except runfile.RunFileError as e:
         raise TuneInputError(f"reference: {e}") from None
     missing = [k for k in ("time", "qpos") if k not in arrays]
     if missing:
         raise TuneInputError(f"{source}: the reference has no {', '.join(missing)}")
     time = _numeric(arrays, "time", source)
-    if time.ndim != 1:
-        raise TuneInputError(f"{source}: a batched run file (time {time.shape}); "
-                             f"fit one rollout at a time")
-    settings = parse_settings(arrays.get(SETTINGS_KEY), source)
+    if time.ndim not in (1, 2):
+        raise TuneInputError(f"{source}: 'time' must be (T,) or, in a batched run file, "
+                             f"(B, T), got {time.shape}")
+    settings = parse_settings(arrays, source)
     own = None
     if "model_xml" in arrays:
         try:
@@ -311,12 +314,33 @@ def _read_npz(path: Path, loaded: LoadedModel | None) -> Reference:
         loaded = own
     elif own is not None:
         _same_sizes(loaded, own, source, f"--model {loaded.source}")
-    force = _numeric(arrays, "contact_force", source)
-    if force is not None and (force.ndim != 3 or force.shape[1] == 0):
-        force = None
-    return assemble(loaded, time, _numeric(arrays, "qpos", source),
-                    _numeric(arrays, "qvel", source), _numeric(arrays, "ctrl", source),
-                    force, source, settings)
+    per_step = {k: _numeric(arrays, k, source) for k in ("qpos", "qvel", "ctrl",
+                                                           "contact_force")}
+    force = per_step["contact_force"]
+    if force is not None and (force.ndim != time.ndim + 2 or force.shape[-2] == 0):
+        per_step["contact_force"] = None
+    diverged = np.atleast_1d(np.asarray(arrays.get("diverged", False)))
+    first_bad = np.atleast_1d(np.asarray(arrays.get("first_bad_step", -1)))
+    if time.ndim == 1:
+        rollouts = [(source, time, per_step)]
+    else:
+        B = time.shape[0]
+        for k, a in per_step.items():
+            if a is not None and a.shape[:1] != (B,):
+                raise TuneInputError(f"{source}: '{k}' has shape {a.shape}, a batch of {B} "
+                                     f"rollouts needs a leading axis of {B}")
+        rollouts = [(f"{source}[rollout {i}]", time[i],
+                     {k: None if a is None else a[i] for k, a in per_step.items()})
+                    for i in range(B)]
+    refs = []
+    for i, (name, t, a) in enumerate(rollouts):
+        if diverged.size == len(rollouts) and bool(diverged[i]):
+            step = int(first_bad[i]) if first_bad.size == len(rollouts) else -1
+            raise TuneInputError(f"{name}: the run diverged (physics step {step}): not a "
+                                 f"motion to fit")
+        refs.append(assemble(loaded, t, a["qpos"], a["qvel"], a["ctrl"], a["contact_force"],
+                             name, settings))
+    return refs
 
 
 _COLUMN = re.compile(r"^(qpos|qvel|ctrl)_(\d+)$")
@@ -438,10 +462,12 @@ def check_reference(ref: Reference) -> None:
                              f"needs {(T, mjm.nu)}")
 
 
-def read_reference(path, loaded: LoadedModel | None = None) -> Reference:
-    """The :class:`Reference` recorded in ``path`` (``.npz`` or ``.csv``, module
-    docstring). ``loaded``: the model that moved (``--model``); ``None`` takes the file's
-    ``model_xml``. :class:`TuneInputError` naming the file and the problem."""
+def read_references(path, loaded: LoadedModel | None = None) -> list[Reference]:
+    """The :class:`Reference` s recorded in ``path`` (``.npz`` or ``.csv``, module
+    docstring): one, or one per rollout of a batched run file (``jaxsim simulate --batch``;
+    sources ``"PATH[rollout i]"``). ``loaded``: the model that moved (``--model``);
+    ``None`` takes the file's ``model_xml``. :class:`TuneInputError` naming the file and
+    the problem (a diverged rollout is refused)."""
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in FORMATS:
@@ -449,4 +475,16 @@ def read_reference(path, loaded: LoadedModel | None = None) -> Reference:
                              f"(use .npz or .csv)")
     if not path.is_file():
         raise TuneInputError(f"reference not found: {path}")
-    return (_read_npz if suffix == ".npz" else _read_csv)(path, loaded)
+    if suffix == ".csv":
+        return [_read_csv(path, loaded)]
+    return _read_npz(path, loaded)
+
+
+def read_reference(path, loaded: LoadedModel | None = None) -> Reference:
+    """The one :class:`Reference` recorded in ``path`` (:func:`read_references`);
+    :class:`TuneInputError` for a batched run file of several rollouts."""
+    refs = read_references(path, loaded)
+    if len(refs) != 1:
+        raise TuneInputError(f"{path}: a batched run file of {len(refs)} rollouts (read "
+                             f"them with read_references)")
+    return refs[0]
