@@ -321,9 +321,8 @@ def _check_writable_folder(folder, path: str) -> None:
 def _scenario_outputs(out_dir, arrays: dict, summary: dict, plot) -> None:
     """Write trajectory.npz, summary.json and the plots into ``out_dir``
     (:func:`jaxsim.control.plots.save_run`); print the summary and where everything is."""
-    from jaxsim.control.plots import save_run
-
     from jaxsim import compile_cache
+    from jaxsim.control.plots import save_run
 
     summary = {**summary, **compile_cache.timings()}
     paths = save_run(out_dir, arrays, summary, plot)
