@@ -69,13 +69,14 @@ def compile_table(stderr: str) -> list[dict]:
     return sorted(table, key=lambda r: -(r["trace_s"] + r["lower_s"] + r["compile_s"]))
 
 
-def one_run(python: str, env: dict, out_dir: Path) -> dict:
-    """Run the command once into ``out_dir``; its wall time, load, summary figures and
-    compile table."""
+def one_run(python: str, env: dict, out_dir: Path, checkout: Path) -> dict:
+    """Run the command once into ``out_dir`` from the folder ``checkout`` (``python -m``
+    imports the working directory's ``jaxsim`` first); its wall time, load, summary figures
+    and compile table."""
     cmd = [python, *COMMAND, "--out", str(out_dir)]
     load_before = os.getloadavg()
     t0 = time.perf_counter()
-    r = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    r = subprocess.run(cmd, env=env, cwd=checkout, capture_output=True, text=True)
     wall = time.perf_counter() - t0
     row = {"command": " ".join(["python", *COMMAND, "--out", "DIR"]), "returncode": r.returncode,
            "wall_s": wall, "loadavg_before": load_before, "loadavg_after": os.getloadavg()}
@@ -126,17 +127,20 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="tune-gains-compile-") as tmp:
         for i in range(args.repeats):
             cache = Path(tmp) / f"cache{i}"
-            run_env = {**env, "JAXSIM_COMPILE_CACHE": str(cache)}
-            rep = {"cold": one_run(sys.executable, run_env, Path(tmp) / f"cold{i}")}
+            # XDG_CACHE_HOME too: a checkout that does not read JAXSIM_COMPILE_CACHE=PATH
+            # keeps its cache in the user cache folder, which must be empty for a cold run
+            run_env = {**env, "JAXSIM_COMPILE_CACHE": str(cache), "XDG_CACHE_HOME": str(cache)}
+            rep = {"cold": one_run(sys.executable, run_env, Path(tmp) / f"cold{i}", checkout)}
             if not args.cold_only:
-                rep["warm"] = one_run(sys.executable, run_env, Path(tmp) / f"warm{i}")
+                rep["warm"] = one_run(sys.executable, run_env, Path(tmp) / f"warm{i}",
+                                      checkout)
             repeats.append(rep)
             print(json.dumps({k: {q: v.get(q) for q in ("wall_s", "compile_s", "run_s",
                                                         "returncode")}
                               for k, v in rep.items()}), flush=True)
     entry = {"command": "python " + " ".join(COMMAND) + " --out DIR",
-             "environment": "JAXSIM_COMPILE_CACHE=<fresh folder per repeat> "
-                            "JAX_LOG_COMPILES=1; XLA_FLAGS unset",
+             "environment": "JAXSIM_COMPILE_CACHE=XDG_CACHE_HOME=<fresh folder per repeat> "
+                            "JAX_LOG_COMPILES=1; XLA_FLAGS unset; run from the checkout",
              "checkout": str(checkout), "commit": commit, "note": args.note,
              "experiment_command": " ".join(["python", "-m", "experiments.tune_gains_compile_time",
                                              *(argv if argv is not None else sys.argv[1:])]),

@@ -395,6 +395,81 @@ def markdown_sweep_throughput(d: dict) -> str:
     return "\n".join(lines)
 
 
+def markdown_tune_gains_compile_time(d: dict) -> str:
+    """``experiments/tune_gains_compile_time.py``: every repeat of each labelled entry, cold
+    (empty compilation cache) then warm (the cache that run filled): wall time,
+    ``compile_s`` / ``run_s`` of its summary and the 1-minute load average before it, then
+    the entry's mean ± sd. Entries without repeats (a compile table only) are left out."""
+    lines = ["| entry | repeat | cold wall (s) | cold compile_s / run_s | load before cold | "
+             "warm wall (s) | warm compile_s / run_s | load before warm |",
+             "|---|---|---|---|---|---|---|---|"]
+
+    def split(r):
+        if r.get("compile_s") is None:
+            return "-"
+        return f"{r['compile_s']:.0f} / {r['run_s']:.0f}"
+
+    def ms(x):
+        if x["mean"] is None:
+            return "-"
+        return f"{x['mean']:.0f}" + (f" ± {x['sd']:.0f}" if x["sd"] is not None else "")
+
+    for label, e in d.items():
+        if not e.get("repeats"):
+            continue
+        for i, rep in enumerate(e["repeats"]):
+            c, w = rep["cold"], rep.get("warm") or {}
+            lines.append(
+                f"| {label} | {i + 1} | {c['wall_s']:.0f} | {split(c)} | "
+                f"{c['loadavg_before'][0]:.1f} | "
+                + (f"{w['wall_s']:.0f} | {split(w)} | {w['loadavg_before'][0]:.1f} |"
+                   if w else "- | - | - |"))
+        cold, warm = e["cold"], e.get("warm") or {}
+        lines.append(f"| **{label}** | mean ± sd | **{ms(cold['wall_s'])}** | "
+                     f"{ms(cold['compile_s'])} / {ms(cold['run_s'])} | | "
+                     + (f"**{ms(warm['wall_s'])}** | {ms(warm['compile_s'])} / "
+                        f"{ms(warm['run_s'])} | |" if warm else "- | - | |"))
+    return "\n".join(lines)
+
+
+def markdown_compile_table(d: dict, label: str | None = None) -> str:
+    """The functions that ``tune gains`` compiles, from the ``before`` entry's compile table
+    and the first cold repeat of every other entry of
+    ``experiments/tune_gains_compile_time.py``: seconds of tracing / lowering / XLA
+    compilation (one compilation each unless a count is given), the six longest functions
+    and the totals."""
+    tables = {}
+    for name, e in d.items():
+        if e.get("compile_table"):
+            tables[name] = e["compile_table"]
+        elif e.get("repeats") and e["repeats"][0]["cold"].get("compile_table"):
+            tables[name] = e["repeats"][0]["cold"]["compile_table"]
+    names = list(tables)
+    top = []
+    for name in names:
+        for r in tables[name][:6]:
+            if r["function"] not in top:
+                top.append(r["function"])
+    lines = ["| function | " + " | ".join(f"{n}: trace / lower / compile s" for n in names) + " |",
+             "|---|" + "---|" * len(names)]
+
+    def cell(r):
+        if r is None:
+            return "-"
+        n = r["compile_count"]
+        return (f"{r['trace_s']:.1f} / {r['lower_s']:.1f} / {r['compile_s']:.1f}"
+                + (f" ({n}×)" if n != 1 else ""))
+
+    for f in top:
+        lines.append(f"| {f} | " + " | ".join(
+            cell(next((r for r in tables[n] if r["function"] == f), None)) for n in names) + " |")
+    lines.append("| all functions | " + " | ".join(
+        f"{sum(r['trace_s'] for r in tables[n]):.0f} / {sum(r['lower_s'] for r in tables[n]):.0f}"
+        f" / {sum(r['compile_s'] for r in tables[n]):.0f} ({len(tables[n])} functions)"
+        for n in names) + " |")
+    return "\n".join(lines)
+
+
 RENDERERS = {
     "standing": markdown_standing,
     "compile-grad": markdown_compile_grads,
@@ -406,6 +481,8 @@ RENDERERS = {
     "identification-vs-sysid": markdown_identification_vs_sysid,
     "gradient-cost": markdown_gradient_cost,
     "sweep-throughput": markdown_sweep_throughput,
+    "tune-gains-compile-time": markdown_tune_gains_compile_time,
+    "tune-gains-compile-table": markdown_compile_table,
 }
 """Renderer name (as a BENCHMARKS.md block names it) -> ``f(*json_documents) -> markdown``."""
 
