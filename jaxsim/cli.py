@@ -122,8 +122,8 @@ def _settings_options(s, *, physics: bool, start_pose: bool, fixed_base: bool) -
     s.add_argument("--mu-dynamic", type=_nonneg_float, help="dynamic friction coefficient")
     if physics:
         s.add_argument("--integrator", choices=INTEGRATOR_CHOICES, default=None,
-                       help=f"{settings.DEFAULT_INTEGRATOR} (default: stable at a model's own "
-                            "step with stiff contact), euler, rk4 or rk4-mjx")
+                       help=f"{settings.DEFAULT_INTEGRATOR} (default: stiff contact stays stable at "
+                            "a model's own step), euler, rk4 or rk4-mjx")
         s.add_argument("--dt", type=_positive_float, default=None,
                        help="physics step (s; default: the model's timestep)")
         s.add_argument("--save-dt", type=_positive_float, default=None,

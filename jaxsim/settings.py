@@ -40,8 +40,10 @@ from jaxsim.errors import InputError
 from jaxsim.integrate import INTEGRATORS
 
 DEFAULT_INTEGRATOR = "implicit"
-"""The integrator of ``simulate`` and of the sweep's drop when none is given: stable at a
-model's own timestep with stiff contact (:mod:`jaxsim.integrate`)."""
+"""The integrator of ``simulate`` and of the sweep's drop when none is given: it keeps
+stiff contact springs and servos stable at a model's own timestep (:mod:`jaxsim.integrate`;
+contacts that open and close within a step are not linear, and light links at a coarse
+step can still diverge, which the health check flags)."""
 CONTACT_FLAGS = ("stiffness", "damping", "mu_static", "mu_dynamic")
 """Contact-law values the command line sets (``--stiffness`` ...), over the parameter
 file's ``contact`` section."""

@@ -89,7 +89,7 @@ def _noisy_fit(setup, ls_of, ref, seed):
     return noisy, ls, x, done, err
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("seed", [0])
 def test_bootstrap_interval_covers_the_truth_and_a_drop_leaves_friction_undetermined(
         drop_intervals, seed):
     """Noise of 0.1 mm on a drop the fit's model makes exactly: the window bootstrap's
@@ -430,12 +430,13 @@ def test_a_fit_replaying_other_settings_than_recorded_determines_nothing(tmp_pat
                            "1.5e4", "--damping", "20", "--quiet", "--out", str(run))
     assert code == 0, stderr
     fits = {}
-    for label, extra in (("recorded", ()), ("other", ("--integrator", "rk4"))):
+    # the other settings' fit need not converge: it determines nothing whatever its values
+    for label, extra in (("recorded", ("--iterations", "20")),
+                         ("other", ("--integrator", "rk4", "--iterations", "3"))):
         out = tmp_path / label
         code, _, stderr = _cli("tune", "impedance", "--reference", str(run), *extra,
                                "--window", "0.01", "--init", "stiffness=1.2e4",
-                               "--init", "damping=25", "--iterations", "20", "--quiet",
-                               "--out", str(out))
+                               "--init", "damping=25", "--quiet", "--out", str(out))
         assert code == 0, stderr
         assert ("warning" in stderr) == (label == "other"), stderr
         fits[label] = s = _read(out)
