@@ -161,8 +161,10 @@ def test_standing_table_runs_both_simulators_on_the_same_model(tmp_path):
                         models=(str(box_xml),), configs=(("implicit", 5e-3),), budget_s=0.01)
     rows = r["rows"]
     assert [(x["sim"], x["integrator"], x["seconds_per_call"]) for x in rows] == [
-        ("jaxsim", "implicit", 0.02), ("mjx", "mjx", 0.02),
-        ("jaxsim", "implicit", 0.04), ("mjx", "mjx", 0.04)]
+        ("jaxsim", "implicit", 0.02), ("mjx", "mjx", 0.02), ("mujoco", "euler", 0.02),
+        ("jaxsim", "implicit", 0.04), ("mjx", "mjx", 0.04), ("mujoco", "euler", 0.04)]
+    assert all(x["threads"] == min(2, standing.host_cores()) for x in rows
+               if x["sim"] == "mujoco")
     for x in rows:
         assert x["steps_per_call"] == round(x["seconds_per_call"] / x["dt"])
         assert len(x["times_s"]) == x["repeats"] >= 3
@@ -204,3 +206,30 @@ def test_standing_pd_is_the_documented_law(box_xml):
         v = np.zeros(7)
         v[6] = qd
         np.testing.assert_allclose(np.asarray(pd(q, v)), [want], atol=1e-12)
+
+
+def test_mujoco_servos_apply_the_standing_pd(loaded_models):
+    """MuJoCo C's standing row runs the PD as position servos (``standing.servo_model``):
+    at random states of MJX's humanoid (gear 40, control range ±1: some motors
+    saturate), its actuator forces equal the PD's motor commands applied to the original
+    motors, and so do the accelerations of one step."""
+    import mujoco
+
+    from jaxsim.bench import standing
+
+    mjm = loaded_models["mjx_humanoid"].mjmodel
+    servo, ctrl = standing.servo_model(mjm, kp=200.0, kd=5.0)
+    pd = standing.pd_controller(mjm, kp=200.0, kd=5.0)
+    qpos, qvel = standing.start_states(mjm, 6, sigma=0.3, seed=3)
+    saturated = 0
+    for q, v in zip(qpos, qvel):
+        d, e = mujoco.MjData(mjm), mujoco.MjData(servo)
+        d.qpos[:], d.qvel[:], e.qpos[:], e.qvel[:] = q, v, q, v
+        d.ctrl[:] = np.asarray(pd(q, v))
+        e.ctrl[:] = ctrl
+        mujoco.mj_forward(mjm, d)
+        mujoco.mj_forward(servo, e)
+        saturated += int(np.sum(np.abs(d.ctrl) == 1.0))
+        np.testing.assert_allclose(e.actuator_force, d.actuator_force, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(e.qacc, d.qacc, rtol=1e-9, atol=1e-9)
+    assert saturated > 0  # the clipping is exercised

@@ -120,7 +120,9 @@ def markdown_standing(t: dict) -> str:
             continue
         step = f"{r['integrator']} {r['dt'] * 1e3:g} ms"
         flag = "" if r["valid"] else NOT_A_BENCHMARK
-        out.append(f"| {r['model']} | {r['sim']} | {step} | {r['batch']} | "
+        sim = (f"MuJoCo C, {r['threads']} thread{'s' if r['threads'] > 1 else ''}"
+               if r["sim"] == "mujoco" else r["sim"])
+        out.append(f"| {r['model']} | {sim} | {step} | {r['batch']} | "
                    f"{r['seconds_per_call']:g} | "
                    f"**{_fmt(r['sim_s_per_wall_s'])}** | {_fmt(r['steps_per_s'])} | "
                    f"{r['standing_fraction']:.2f} | {r['diverged']} | {r['compile_s']:.3g} | "

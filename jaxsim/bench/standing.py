@@ -20,7 +20,9 @@ diverged is marked ``valid: false``: it is not a benchmark.
 
 Rows: ours with the semi-implicit step at 5 ms (``implicit``) and with semi-implicit Euler
 at 1 ms (``euler``), MJX as the model file sets it (MJX's humanoid: Euler at 5 ms, one
-solver iteration), on MJX's humanoid (our points: its foot capsules' end spheres, the
+solver iteration), MuJoCo C's ``mujoco.rollout`` on the same file (its threads = the
+host's cores, one at batch 1; float64; the PD as position servos, :func:`servo_model`),
+on MJX's humanoid (our points: its foot capsules' end spheres, the
 geoms MJX collides); the built-in humanoid (8 sole points) is ours only. Simulated seconds per wall second = batch × seconds / wall time.
 """
 
@@ -104,6 +106,91 @@ def pd_controller(mjm, kp: float = DEFAULT_KP, kd: float = DEFAULT_KD):
         return jnp.clip(tau / gear, lo, hi).astype(qpos.dtype)
 
     return ctrl
+
+
+def servo_model(mjm, kp: float = DEFAULT_KP, kd: float = DEFAULT_KD):
+    """A copy of ``mjm`` whose motors apply :func:`pd_controller`'s PD inside MuJoCo C's
+    step, so that ``mujoco.rollout`` can run the standing workload without a Python
+    controller: each motor (gear g, control range [lo, hi]) becomes a position servo with
+    ``ctrl`` = the keyframe's joint position and force
+
+        clip(kp/g · ctrl − kp/g² · length − kd/g² · velocity, lo, hi)
+
+    where MuJoCo's actuator ``length`` = g q and ``velocity`` = g q̇, i.e. the same
+    ``clip((kp (q_key − q) − kd q̇) / g, lo, hi)`` as :func:`pd_controller`, evaluated at the
+    same state of every step. Returns ``(servo MjModel, ctrl (nu,))``; motors only."""
+    import copy
+
+    import mujoco
+
+    pd_controller(mjm, kp, kd)  # the same checks: every actuator drives a hinge or slide
+    m = copy.deepcopy(mjm)
+    if np.any(m.actuator_gaintype != int(mujoco.mjtGain.mjGAIN_FIXED)) or np.any(
+            m.actuator_biastype != int(mujoco.mjtBias.mjBIAS_NONE)) or np.any(
+            m.actuator_dyntype != int(mujoco.mjtDyn.mjDYN_NONE)):
+        raise InputError("the MuJoCo C standing row needs a model driven by motors only")
+    gear = np.asarray(m.actuator_gear[:, 0], np.float64)
+    key_q = np.array(mjm.key_qpos[0] if mjm.nkey else mjm.qpos0, np.float64)
+    ctrl = key_q[mjm.jnt_qposadr[mjm.actuator_trnid[:, 0]]]
+    m.actuator_gaintype[:] = int(mujoco.mjtGain.mjGAIN_FIXED)
+    m.actuator_biastype[:] = int(mujoco.mjtBias.mjBIAS_AFFINE)
+    m.actuator_gainprm[:] = 0.0
+    m.actuator_biasprm[:] = 0.0
+    m.actuator_gainprm[:, 0] = kp / gear
+    m.actuator_biasprm[:, 1] = -kp / gear ** 2
+    m.actuator_biasprm[:, 2] = -kd / gear ** 2
+    limited = np.asarray(mjm.actuator_ctrllimited, bool)
+    lo = np.where(limited, mjm.actuator_ctrlrange[:, 0], -np.inf)
+    hi = np.where(limited, mjm.actuator_ctrlrange[:, 1], np.inf)
+    forced = np.asarray(mjm.actuator_forcelimited, bool)
+    lo = np.maximum(lo, np.where(forced, mjm.actuator_forcerange[:, 0], -np.inf))
+    hi = np.minimum(hi, np.where(forced, mjm.actuator_forcerange[:, 1], np.inf))
+    bounded = np.isfinite(lo) | np.isfinite(hi)
+    m.actuator_forcelimited[:] = bounded
+    m.actuator_forcerange[:] = np.stack([np.where(bounded, lo, 0.0),
+                                         np.where(bounded, hi, 0.0)], -1)
+    m.actuator_ctrllimited[:] = 0
+    return m, ctrl
+
+
+def mujoco_standing_fn(mjm, qpos0, qvel0, n_steps: int, kp: float = DEFAULT_KP,
+                       kd: float = DEFAULT_KD, threads: int = 1):
+    """``(call, final, close)`` of MuJoCo C's threaded ``mujoco.rollout`` on the standing
+    workload (:func:`servo_model`, float64, the model file's integrator and step):
+    ``call()`` simulates ``n_steps`` from the starts ``qpos0`` (B, nq), ``qvel0`` (B, nv) in
+    a pool of ``threads`` threads (1: the calling thread) into a preallocated state
+    buffer; ``final(out)`` gives ``(final qpos (B, nq), diverged (B,))`` of a call's
+    output; ``close()`` stops the pool."""
+    import mujoco
+    from mujoco import rollout
+
+    m, ctrl = servo_model(mjm, kp, kd)
+    batch = qpos0.shape[0]
+    spec = int(mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    d = mujoco.MjData(m)
+    init = np.empty((batch, mujoco.mj_stateSize(m, spec)))
+    for i in range(batch):
+        mujoco.mj_resetData(m, d)
+        d.qpos[:], d.qvel[:] = qpos0[i], qvel0[i]
+        mujoco.mj_getState(m, d, init[i], spec)
+    control = ctrl[None, None, :].copy()  # one constant control, tiled by the rollout
+    state = np.empty((batch, n_steps, init.shape[1]))
+    datas = [mujoco.MjData(m) for _ in range(threads)]
+    runner = rollout.Rollout(nthread=threads if threads > 1 else 0)
+
+    def call():
+        runner.rollout(m, datas, init, control, nstep=n_steps, state=state)
+        return state
+
+    def final(out):
+        qpos = np.empty((batch, m.nq))
+        for i in range(batch):
+            mujoco.mj_setState(m, d, out[i, -1], spec)
+            qpos[i] = d.qpos
+        finite = np.all(np.isfinite(out[:, -1]), axis=1)
+        return qpos, ~finite
+
+    return call, final, runner.close
 
 
 def ours_standing(model, scene, pd, n_steps: int, dt: float, integrator: str,
@@ -202,14 +289,17 @@ def result_row(sim_name, model_name, integrator, dt, batch, seconds, timing, qpo
 
 def table_standing(batches=None, *, seconds: float = 1.0, long_seconds: float = 10.0,
                    long_batch: int | None = None, models=MODELS,
-                   configs=OURS_CONFIGS, mjx: bool = True, kp: float | None = None,
+                   configs=OURS_CONFIGS, mjx: bool = True, mujoco_c: bool = True,
+                   threads: int | None = None, kp: float | None = None,
                    kd: float | None = None, sigma: float = DEFAULT_SIGMA,
                    stiffness: float = DEFAULT_K, damping: float = DEFAULT_D,
                    budget_s: float = 2.0) -> dict:
     """The standing table (module docstring): for every model and batch, our rows
     (``configs``) and MJX's (``mjx``; on the model file's own step; only where our contact
     points are all the model's collision geoms, as on MJX's humanoid: on the built-in
-    humanoid MJX would collide every geom where we use 8 sole points),
+    humanoid MJX would collide every geom where we use 8 sole points), and MuJoCo C's
+    (``mujoco_c``; the same models, the model file's step, ``mujoco.rollout`` in
+    ``min(batch, threads)`` threads, default :func:`host_cores`),
     each timed on calls of ``seconds`` simulated seconds, then the same rows at
     ``long_batch`` (default: the largest batch, at most 1024) on calls of ``long_seconds``
     (0: none). PD gains ``kp``, ``kd`` (default: :data:`MODEL_GAINS` per model). Float32
@@ -256,6 +346,11 @@ def table_standing(batches=None, *, seconds: float = 1.0, long_seconds: float = 
                 rows.append(result_row("mjx", name, "mjx", dt, batch, secs, timing, qpos0,
                                  compiled(*args)))
                 print(_line(rows[-1]), flush=True)
+            if mujoco_c and name not in OURS_ONLY and (name == "mjx-humanoid"
+                                                       or points == "all"):
+                rows.append(mujoco_row(mjm, name, batch, secs, qpos0, qvel0, gains[name],
+                                       threads or host_cores(), budget_s))
+                print(_line(rows[-1]), flush=True)
     return {"table": "standing", "rows": rows,
             "config": {"seconds_per_call": seconds, "long_seconds_per_call": long_seconds,
                        "pd_gains_kp_kd": gains, "sigma": sigma,
@@ -263,6 +358,39 @@ def table_standing(batches=None, *, seconds: float = 1.0, long_seconds: float = 
                        "standing_fraction_threshold": STANDING_FRACTION, "dtype": "float32",
                        "points": {n: ours_source(n)[1] for n in models},
                        "scene": "jaxsim.sim.build_scene (joint-limit springs, motor friction)"}}
+
+
+def host_cores() -> int:
+    """The CPU cores this process may run on."""
+    import os
+
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+
+
+def mujoco_row(mjm, model_name: str, batch: int, seconds: float, qpos0, qvel0, gains,
+               threads: int, budget_s: float) -> dict:
+    """The MuJoCo C row (:func:`mujoco_standing_fn`, ``min(batch, threads)`` threads) of one
+    batch: timed like ours (a first call, a warm-up, repeats within ``budget_s``), the
+    same starts, the standing check on its final states; the model file's integrator and
+    step, float64 (MuJoCo C has no float32)."""
+    import mujoco
+
+    from jaxsim.bench.timing import time_calls
+
+    dt = float(mjm.opt.timestep)
+    n = min(batch, threads)
+    call, final, close = mujoco_standing_fn(mjm, qpos0, qvel0, round(seconds / dt), *gains,
+                                            threads=n)
+    try:
+        timing = time_calls(call, (), budget_s=budget_s)
+        out = final(call())
+    finally:
+        close()
+    integrator = mujoco.mjtIntegrator(int(mjm.opt.integrator)).name.removeprefix(
+        "mjINT_").lower()
+    row = result_row("mujoco", model_name, integrator, dt, batch, seconds, timing, qpos0, out)
+    row.update(threads=n, dtype="float64", compile_s=0.0)
+    return row
 
 
 def _line(r: dict) -> str:
