@@ -1,14 +1,14 @@
 """Do gains tuned by gradient over perturbed walks walk better on conditions they never saw?
 
-    python experiments/tuned_gains_on_uneven_ground.py --out DIR [--iterations 40]
-                                                       [--train 8] [--heldout 16]
+    python -m experiments.tuned_gains_on_uneven_ground --out DIR [-- TUNE-GAINS-FLAGS ...]
 
-Runs ``jaxsim tune gains`` with its defaults (``DIR/tune``: held-out loss and fall rate
-before and after), then ``jaxsim walk --terrain uneven`` (scenario (b): 10 steps over the
+Runs ``jaxsim tune gains`` with its defaults and the flags after ``--`` (e.g. ``--seeds 3
+--horizon-steps 1``; ``DIR/tune``: every tuning's held-out loss and fall rate, their mean ±
+sd over the tunings, and the chosen tuning's gains), then ``jaxsim walk --terrain uneven`` (scenario (b): 10 steps over the
 paper's fixed blocks, no shove, nominal masses, a walk no tuning condition was) with the
 default gains (``DIR/walk-default``) and with the tuned ones (``DIR/walk-tuned``), and
 writes ``DIR/tuned-gains-on-uneven-ground.json``: the commands, the tuning summary's key
-figures, both walks' metrics, wall times, versions and machine.
+figures, both walks' metrics, wall times, versions and machine (the whole tuning summary, every seed included).
 """
 
 from __future__ import annotations
@@ -22,10 +22,6 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
-KEYS = ("loss_initial", "loss_final", "heldout_loss_initial", "heldout_loss_final",
-        "heldout_terms_initial", "heldout_terms_final", "fall_rate_initial",
-        "fall_rate_final", "params_initial", "params_final", "iterations", "wall_time_s",
-        "task_build_s", "train", "heldout", "horizon_steps", "horizon_s", "losses")
 WALK_KEYS = ("fell", "steps_completed", "distance_m", "zmp_in_support_fraction",
              "zmp_margin_min_m", "zmp_tracking_rms_m", "com_tracking_rms_m",
              "yaw_moment_rms_nm")
@@ -41,15 +37,11 @@ def _run(cmd: list[str]) -> float:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", required=True)
-    ap.add_argument("--iterations", type=int, default=40)
-    ap.add_argument("--train", type=int, default=8)
-    ap.add_argument("--heldout", type=int, default=16)
+    ap.add_argument("tune_flags", nargs="*", help="flags of jaxsim tune gains (after --)")
     args = ap.parse_args(argv)
     out = Path(args.out).resolve()
     py = [sys.executable, "-m", "jaxsim"]
-    tune_cmd = py + ["tune", "gains", "--iterations", str(args.iterations), "--train",
-                     str(args.train), "--heldout", str(args.heldout), "--quiet", "--out",
-                     str(out / "tune")]
+    tune_cmd = py + ["tune", "gains", *args.tune_flags, "--quiet", "--out", str(out / "tune")]
     walk = py + ["walk", "--terrain", "uneven", "--quiet"]
     commands = {"tune": tune_cmd, "walk_default": walk + ["--out", str(out / "walk-default")],
                 "walk_tuned": walk + ["--params", str(out / "tune" / "params.json"), "--out",
@@ -63,15 +55,16 @@ def main(argv=None) -> int:
     result = {
         "question": "do gradient-tuned gains walk better on conditions they never saw?",
         "commands": {k: " ".join(c) for k, c in commands.items()}, "command_wall_s": wall,
-        "tuning": {k: tuning[k] for k in KEYS},
-        "heldout_loss_reduction": 1.0 - tuning["heldout_loss_final"]
-        / tuning["heldout_loss_initial"],
+        "tuning": tuning,
+        "heldout_change": tuning["heldout_change"],
         "walk_uneven": {k: {m: w[m] for m in WALK_KEYS} for k, w in walks.items()},
-        "environment": environment(" ".join(["python"] + sys.argv)),
+        "environment": environment(" ".join(["python", "-m",
+                                             "experiments.tuned_gains_on_uneven_ground",
+                                             *sys.argv[1:]])),
     }
     path = out / "tuned-gains-on-uneven-ground.json"
     path.write_text(json.dumps(result, indent=2) + "\n")
-    print(json.dumps({k: result[k] for k in ("heldout_loss_reduction", "walk_uneven")},
+    print(json.dumps({k: result[k] for k in ("heldout_change", "walk_uneven")},
                      indent=2))
     print(f"wrote {path}")
     return 0

@@ -476,19 +476,27 @@ def _starts(text: str) -> tuple[float, ...]:
 
 
 def cmd_tune_gains(args) -> int:
-    from jaxsim.control import gain_tuning
+    from jaxsim.control import gain_tuning, gain_tuning_job
 
     params = _scenario_params(args)
     names = tuple(n.strip() for n in args.gains.split(",") if n.strip()) if args.gains else (
         gain_tuning.DEFAULT_GAINS)
+    options = gain_tuning_job.JobOptions(
+        calibration=args.calibration, validation=args.validation, heldout=args.heldout,
+        train=args.train, minibatch=args.minibatch, horizon_steps=args.horizon_steps,
+        window=args.window, iterations=args.iterations, lr=args.lr, clip=args.clip,
+        validate_every=args.validate_every, patience=args.patience, seed=args.seed,
+        seeds=args.seeds)
+    options.check()
     loaded = _load(args.model, args)
     out = _check_out_dir(args.out)
-    summary = gain_tuning.run_tuning(loaded, names, out_dir=out, train=args.train,
-                                     heldout=args.heldout, horizon_steps=args.horizon_steps,
-                                     iterations=args.iterations, lr=args.lr, seed=args.seed,
-                                     window=args.window, params=params,
-                                     progress=not args.quiet)
-    print(json.dumps(summary, indent=2))
+    # run_job refuses unknown gains and a model that cannot walk before any work
+    summary = gain_tuning_job.run_job(loaded, names, out_dir=out, options=options,
+                                      params=params, progress=not args.quiet)
+    change = summary["heldout_change"]
+    print(json.dumps({k: v for k, v in summary.items() if k != "tunings"}, indent=2))
+    print(f"held-out loss change over {options.seeds} tuning(s): "
+          f"{100 * change['mean']:+.1f} ± {100 * change['sd']:.1f} %")
     print(f"summary: {out / 'summary.json'}")
     print(f"walk with it: jaxsim walk --terrain uneven --params {out / 'params.json'}")
     return 0
@@ -657,18 +665,37 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--gains", help="gains to tune, comma-separated (default: com_kp,com_kd,"
                    "dcm_k,zmp_k,swing_kp,swing_kd,torso_kp,torso_kd,joint_kp,joint_kd,w_com,"
                    "w_torso)")
-    t.add_argument("--train", type=_positive_int, default=8, help="training conditions (8)")
+    t.add_argument("--train", type=_positive_int, default=32,
+                   help="training conditions per tuning, the pool of its minibatches (32)")
+    t.add_argument("--minibatch", type=_positive_int, default=4,
+                   help="training conditions per iteration, drawn afresh from the pool (4)")
+    t.add_argument("--calibration", type=_positive_int, default=32,
+                   help="conditions whose default-gain terms fix the loss scales (32)")
+    t.add_argument("--validation", type=_positive_int, default=8,
+                   help="conditions that choose the iterate and stop early (8)")
     t.add_argument("--heldout", type=_positive_int, default=16,
-                   help="held-out conditions, another seed, never trained on (16)")
+                   help="held-out conditions, never trained or validated on (16)")
     t.add_argument("--horizon-steps", type=_positive_int, default=2,
                    help="walking steps per rollout (2)")
     t.add_argument("--window", type=_window_length, default=float("inf"),
                    help="truncation window of the gradient (s; inf, the default: the whole "
                    "horizon)")
-    t.add_argument("--iterations", type=_positive_int, default=40, help="Adam iterations (40)")
-    t.add_argument("--lr", type=_positive_float, default=0.1,
-                   help="Adam step (log-gains; 0.1)")
-    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--iterations", type=_positive_int, default=40,
+                   help="most Adam iterations per tuning (40)")
+    t.add_argument("--lr", type=_positive_float, default=0.05,
+                   help="Adam's first step (log-gains), cosine-decayed to a tenth (0.05)")
+    t.add_argument("--clip", type=_positive_float, default=1.0,
+                   help="largest global norm of the gradient Adam is given (1.0)")
+    t.add_argument("--validate-every", type=_positive_int, default=5,
+                   help="iterations between validations (5)")
+    t.add_argument("--patience", type=int, default=3,
+                   help="validations in a row without improvement that stop a tuning "
+                   "(3; 0: never early)")
+    t.add_argument("--seed", type=int, default=0,
+                   help="the job's seed: every condition set derives its own (0)")
+    t.add_argument("--seeds", type=_positive_int, default=1,
+                   help="independent tunings; the summary gives the held-out change as "
+                   "mean ± sd (1)")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.add_argument("--out", required=True, metavar="DIR")
     _settings_options(t, physics=False, start_pose=False, fixed_base=False)

@@ -17,9 +17,19 @@ values and, for a least-squares loss, its residual and exact Jacobian
   its first direction is the bare gradient, and where that is short (the slide case's
   0.3x start) the line search, capped at ``lr``, cannot meet its curvature condition and
   the curvature pairs it stores mislead the later steps;
-* ``"adam"`` (:func:`optax.adam`, constant rate): for losses averaged over sampled
-  conditions (gain tuning), whose gradients are noisy, whose scale changes over the run
-  and whose curvature a few dozen iterations cannot estimate.
+* ``"adam"`` (:func:`optax.adam`): for losses averaged over sampled conditions (gain
+  tuning), whose gradients are noisy, whose scale changes over the run and whose curvature
+  a few dozen iterations cannot estimate. Its rate is constant or, with ``schedule=
+  "cosine"``, decays from ``lr`` to ``lr`` · :data:`COSINE_FLOOR` over the iterations, and
+  ``clip`` caps the gradient's global norm before Adam sees it (a chaotic walk's rare
+  exploding gradient then cannot set Adam's second moment for many iterations).
+
+A **stochastic** problem (``Problem.stochastic``) takes the iteration number with the
+point, ``value_and_grad(x, k)``, so that iteration ``k`` sees its own minibatch (a pure
+function of ``k``: a resumed run sees the same ones). A :class:`Validation` evaluates
+another loss every few iterations; the run stops once ``patience`` validations in a row
+have not improved on the best, and :attr:`History.best` is the iterate of the lowest
+validation loss.
 
 After every iteration the loop writes ``checkpoint.npz`` in the output directory
 atomically (parameters, optimiser state, the loss and gradient-norm history and the job's
@@ -35,6 +45,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import time as _time
 import weakref
 import zipfile
@@ -100,6 +111,19 @@ class Problem:
     value: Callable
     to_values: Callable
     least_squares: LeastSquares | None = None
+    stochastic: bool = False
+    """``value_and_grad`` takes ``(x, k)``: iteration ``k``'s loss (its minibatch)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Validation:
+    """A loss watched during the run (not optimised): ``loss(x (n,)) -> float`` evaluated
+    at the start, every ``every`` iterations and at the final point; the run stops after
+    ``patience`` evaluations in a row above the best one (``0``: never early)."""
+
+    loss: Callable
+    every: int
+    patience: int = 0
 
 
 @dataclasses.dataclass
@@ -115,7 +139,10 @@ class History:
       wall_time_s: seconds spent in iterations (this process and the resumed ones).
       resumed_from: the iteration a checkpoint resumed from (0 for a fresh start).
       converged: ``"lm"`` stopped before ``iterations`` because no step lowered the loss
-        further (:func:`levenberg_marquardt_step`).
+        further (:func:`levenberg_marquardt_step`), or the validation loss stopped
+        improving (:class:`Validation`'s patience).
+      val_iterations, val_losses: (v,) the iterations at which the validation loss was
+        evaluated and its values (empty without a :class:`Validation`).
     """
 
     x: np.ndarray
@@ -126,6 +153,16 @@ class History:
     wall_time_s: float
     resumed_from: int = 0
     converged: bool = False
+    val_iterations: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, int))
+    val_losses: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
+
+    @property
+    def best(self) -> int:
+        """The iteration of the lowest validation loss, or without validation that of
+        the lowest loss."""
+        if len(self.val_losses):
+            return int(self.val_iterations[int(np.argmin(self.val_losses))])
+        return int(np.argmin(self.losses))
 
 
 LM_INITIAL_DAMPING = 1e-3
@@ -179,13 +216,27 @@ def levenberg_marquardt_step(residual: Callable, x, r, J, damping: float, factor
     return x, damping, factor, True
 
 
-def make_optimizer(name: str, lr: float) -> optax.GradientTransformationExtraArgs:
+SCHEDULES = ("constant", "cosine")
+COSINE_FLOOR = 0.1
+"""The cosine schedule's last rate, relative to ``lr``."""
+
+
+def make_optimizer(name: str, lr: float, *, schedule: str = "constant",
+                   iterations: int = 1, clip: float = math.inf
+                   ) -> optax.GradientTransformationExtraArgs:
     """The optax optimiser ``name`` (``"lbfgs"`` or ``"adam"``) with step ``lr``: Adam's
     learning rate, or L-BFGS's largest line-search step (its first trial step is 1 in the
-    scaled quasi-Newton direction). ``"lm"`` is not an optax optimiser
-    (:func:`levenberg_marquardt_step`)."""
+    scaled quasi-Newton direction). Adam only: ``schedule`` (:data:`SCHEDULES`; ``"cosine"``
+    decays the rate to ``lr · COSINE_FLOOR`` over ``iterations``) and ``clip``, the largest
+    global norm of the gradient it is given (``inf``: none). ``"lm"`` is not an optax
+    optimiser (:func:`levenberg_marquardt_step`)."""
+    if schedule not in SCHEDULES:
+        raise TuneInputError(f"unknown schedule {schedule!r}: use one of {', '.join(SCHEDULES)}")
     if name == "adam":
-        return optax.adam(lr)
+        rate = (optax.cosine_decay_schedule(lr, max(int(iterations), 1), COSINE_FLOOR)
+                if schedule == "cosine" else lr)
+        adam = optax.adam(rate)
+        return adam if math.isinf(clip) else optax.chain(optax.clip_by_global_norm(clip), adam)
     if name == "lbfgs":
         return optax.lbfgs(linesearch=optax.scale_by_zoom_linesearch(
             max_linesearch_steps=20, max_learning_rate=lr))
@@ -238,15 +289,16 @@ def _strong(tree):
     return jax.tree_util.tree_map(lambda a: jnp.asarray(np.asarray(a)), tree)
 
 
-def _compiled_update(optimizer: str, lr: float, value: Callable):
+def _compiled_update(optimizer: str, lr: float, value: Callable, **options):
     """``(opt, update)``: the optimiser and its jitted step ``(x, state, loss, grad) ->
-    (x, state)`` for the loss ``value``, built once per (loss, optimiser, rate) so that a
-    resumed or repeated run reuses the compilation (L-BFGS's line search evaluates the loss
-    inside the step, so the step's program contains the rollout)."""
+    (x, state)`` for the loss ``value``, built once per (loss, optimiser, rate, options of
+    :func:`make_optimizer`) so that a resumed or repeated run reuses the compilation
+    (L-BFGS's line search evaluates the loss inside the step, so the step's program
+    contains the rollout)."""
     per_loss = _UPDATES.setdefault(value, {})
-    key = (optimizer, float(lr))
+    key = (optimizer, float(lr), tuple(sorted(options.items())))
     if key not in per_loss:
-        opt = make_optimizer(optimizer, lr)
+        opt = make_optimizer(optimizer, lr, **options)
         value_ref = weakref.ref(value)  # the cache must not keep the loss alive
 
         @jax.jit
@@ -263,13 +315,17 @@ def _compiled_update(optimizer: str, lr: float, value: Callable):
 
 
 def optimise(problem: Problem, *, optimizer: str, iterations: int, lr: float, out_dir,
-             definition: dict, progress: bool = True, desc: str = "tuning") -> History:
+             definition: dict, progress: bool = True, desc: str = "tuning",
+             schedule: str = "constant", clip: float = math.inf,
+             validation: Validation | None = None) -> History:
     """Run up to ``iterations`` steps of ``optimizer`` (:data:`OPTIMIZERS`) on ``problem``,
     checkpointing into ``out_dir`` after each one and resuming from a checkpoint of the
     same ``definition`` (a JSON-able dict of everything that defines the job). ``lr``:
     Adam's rate, L-BFGS's largest line-search step, or Levenberg–Marquardt's largest change
-    of a coordinate per step (``inf``: none; its damping sets the step). See the module
-    docstring.
+    of a coordinate per step (``inf``: none; its damping sets the step). ``schedule``,
+    ``clip``: Adam's rate schedule and gradient clipping (:func:`make_optimizer`).
+    ``validation``: a watched loss, early stopping and the best iterate (:class:`Validation`).
+    See the module docstring.
 
     Raises :class:`TuneInputError` for an unknown optimiser or ``"lm"`` on a problem
     without residuals, and :class:`TuneDiverged` on a non-finite loss or gradient (the
@@ -281,11 +337,14 @@ def optimise(problem: Problem, *, optimizer: str, iterations: int, lr: float, ou
                                  "loss; use lbfgs or adam")
         state = (np.asarray(LM_INITIAL_DAMPING), np.asarray(2.0))
     else:
-        opt, update = _compiled_update(optimizer, lr, problem.value)
+        options = ({"schedule": schedule, "iterations": iterations, "clip": clip}
+                   if optimizer == "adam" else {})
+        opt, update = _compiled_update(optimizer, lr, problem.value, **options)
         state = _strong(opt.init(jnp.asarray(problem.x0)))
     x = jnp.asarray(problem.x0)
     treedef = jax.tree_util.tree_structure(state)
     losses, gnorms, xs, wall, start, converged = [], [], [], 0.0, 0, False
+    val_its, val_losses = [], []
     ck = load_checkpoint(out_dir, definition)
     if ck is not None:
         start = int(ck["iteration"])
@@ -296,6 +355,8 @@ def optimise(problem: Problem, *, optimizer: str, iterations: int, lr: float, ou
         losses, gnorms = list(ck["losses"]), list(ck["grad_norms"])
         xs, wall = list(ck["xs"]), float(ck["wall_time_s"])
         converged = bool(ck["converged"])
+        val_its = list(ck.get("val_iterations", []))
+        val_losses = list(ck.get("val_losses", []))
 
     def evaluate(z, k):
         """Loss, gradient and (for ``"lm"``) the residual and Jacobian at ``z``."""
@@ -306,7 +367,8 @@ def optimise(problem: Problem, *, optimizer: str, iterations: int, lr: float, ou
             grad = 2.0 * ls.scale * (J.T @ r) / r.shape[0]
             aux = (r, J)
         else:
-            value, grad = problem.value_and_grad(z)
+            value, grad = (problem.value_and_grad(z, k) if problem.stochastic
+                           else problem.value_and_grad(z))
             value, grad = float(value), np.asarray(grad, np.float64)
         if not np.isfinite(value):
             raise TuneDiverged(f"non-finite loss at iteration {k}; the last good "
@@ -331,6 +393,8 @@ def optimise(problem: Problem, *, optimizer: str, iterations: int, lr: float, ou
                       losses=np.asarray(losses), grad_norms=np.asarray(gnorms),
                       xs=np.asarray(xs).reshape(len(xs), -1), wall_time_s=np.asarray(wall),
                       converged=np.asarray(converged),
+                      val_iterations=np.asarray(val_its, int),
+                      val_losses=np.asarray(val_losses, np.float64),
                       definition=np.asarray(_canonical(definition)),
                       **{f"opt_{i}": np.asarray(leaf)
                          for i, leaf in enumerate(jax.tree_util.tree_leaves(state))})
@@ -340,6 +404,21 @@ def optimise(problem: Problem, *, optimizer: str, iterations: int, lr: float, ou
         from tqdm import tqdm
 
         bar = tqdm(total=iterations, initial=start, desc=desc, unit="it")
+    def validate(z, k):
+        """The validation loss at iteration ``k`` (once per iteration); whether the run
+        has now had ``patience`` validations in a row above the best."""
+        if validation is None or (val_its and val_its[-1] == k):
+            return False
+        if k % validation.every:
+            return False
+        value = float(validation.loss(z))
+        if not np.isfinite(value):
+            raise TuneDiverged(f"non-finite validation loss at iteration {k}")
+        val_its.append(k)
+        val_losses.append(value)
+        best = int(np.argmin(val_losses))
+        return bool(validation.patience) and len(val_losses) - 1 - best >= validation.patience
+
     t_last = _time.perf_counter()
     done = start
     try:
@@ -347,6 +426,11 @@ def optimise(problem: Problem, *, optimizer: str, iterations: int, lr: float, ou
             if converged:
                 break
             t0 = _time.perf_counter()
+            if validate(x, k):
+                converged = True
+                wall += _time.perf_counter() - t0
+                save(k)
+                break
             value, grad, aux = evaluate(x, k)
             if len(losses) == k:  # not yet recorded by a resumed run
                 losses.append(value)
@@ -373,13 +457,17 @@ def optimise(problem: Problem, *, optimizer: str, iterations: int, lr: float, ou
             losses.append(value)
             gnorms.append(float(np.linalg.norm(grad)))
             xs.append(np.asarray(x, np.float64))
+            if validation is not None and not (val_its and val_its[-1] == done):
+                val_its.append(done)
+                val_losses.append(float(validation.loss(x)))
             wall += _time.perf_counter() - t0
             save(done)
     finally:
         if bar is not None:
             bar.close()
     return History(np.asarray(x, np.float64), np.asarray(losses), np.asarray(gnorms),
-                   np.asarray(xs).reshape(len(xs), -1), done, wall, start, converged)
+                   np.asarray(xs).reshape(len(xs), -1), done, wall, start, converged,
+                   np.asarray(val_its, int), np.asarray(val_losses, np.float64))
 
 
 def plot_losses(path, curves: dict, title: str, ylabel: str = "loss") -> Path:

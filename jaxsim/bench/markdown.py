@@ -202,6 +202,13 @@ def markdown_tuned_gains(d: dict) -> str:
              f"**{change(t['heldout_loss_initial'], t['heldout_loss_final'])}** |",
              f"| held-out fall rate | {100 * t['fall_rate_initial']:.0f} % | "
              f"{100 * t['fall_rate_final']:.0f} % | |"]
+    return "\n".join(lines + _uneven_walk_rows(w))
+
+
+def _uneven_walk_rows(w: dict) -> list:
+    """Table rows of the uneven walk's metrics with the default and the tuned gains."""
+    change = lambda a, b: _pct(b / a - 1.0) if a else ""
+    lines = []
     a, b = w["default"], w["tuned"]
     for key, name, scale, unit in (
             ("zmp_tracking_rms_m", "ZMP tracking RMS", 1e3, "mm"),
@@ -212,7 +219,38 @@ def markdown_tuned_gains(d: dict) -> str:
                      f"{b[key] * scale:.3g} | {change(a[key], b[key])} |")
     fell = lambda r: f"{'yes' if r['fell'] else 'no'} / {r['steps_completed']}"
     lines.append(f"| uneven walk: fell / steps completed | {fell(a)} | {fell(b)} | |")
+    return lines
+
+
+def markdown_tuned_gains_seeds(*docs: dict) -> str:
+    """``experiments/tuned_gains_on_uneven_ground.py`` with the seeded job, one JSON per
+    platform: every tuning's chosen iterate, its training loss (its pool) and held-out loss
+    (common to the tunings) at the default and the chosen gains, the held-out fall rates,
+    and the mean ± sd of the held-out change over the tunings."""
+    lines = ["| platform | tuning | chosen iteration / run | training loss: default → tuned | "
+             "held-out loss: default → tuned | held-out change | held-out fall rate: "
+             "default → tuned |", "|---|---|---|---|---|---|---|"]
+    for d in docs:
+        t = d["tuning"]
+        where = d["environment"]["platform"]
+        h0, f0 = t["heldout_loss_initial"], 100 * t["fall_rate_initial"]
+        for r in t["tunings"]:
+            lines.append(
+                f"| {where} | {r['tuning']} | {r['best_iteration']} / {r['iterations']} | "
+                f"{r['loss_initial']:.3f} → {r['loss_final']:.3f} | {h0:.3f} → "
+                f"{r['heldout_loss_final']:.3f} | {_pct(r['heldout_change'])} | "
+                f"{f0:.0f} % → {100 * r['fall_rate_final']:.0f} % |")
+        c = t["heldout_change"]
+        lines.append(f"| **{where}** | **mean ± sd ({len(t['tunings'])})** | | | | "
+                     f"**{_pct(c['mean'])} ± {100 * c['sd']:.1f} %** | |")
     return "\n".join(lines)
+
+
+def markdown_tuned_gains_walk(d: dict) -> str:
+    """``experiments/tuned_gains_on_uneven_ground.py`` with the seeded job: the uneven
+    walk (scenario (b)) with the default and with the chosen tuning's gains."""
+    return "\n".join(["| | default gains | tuned gains | change |", "|---|---|---|---|"]
+                     + _uneven_walk_rows(d["walk_uneven"]))
 
 
 def markdown_gain_gradient_variance(d: dict) -> str:
@@ -477,6 +515,8 @@ RENDERERS = {
     "compile-grad": markdown_compile_grads,
     "walking": markdown_walking,
     "tuned-gains": markdown_tuned_gains,
+    "tuned-gains-seeds": markdown_tuned_gains_seeds,
+    "tuned-gains-walk": markdown_tuned_gains_walk,
     "gain-gradient-variance": markdown_gain_gradient_variance,
     "identification-synthetic": markdown_identification_synthetic,
     "identification-mjx": markdown_identification_mjx,

@@ -24,8 +24,9 @@ The loss of a condition (:func:`condition_losses`) is, over the horizon's contro
 with ``e_zmp`` the support-weighted mean squared ZMP tracking error (measured eq. 51 ZMP
 against the reference), ``e_com`` the mean squared CoM tracking error (against the
 commanded CoM), ``e_τ`` the mean squared motor command relative to its limit, the ``⁰``
-values those of the default gains on the training conditions (so the default gains score
-``w_zmp + w_com + w_effort`` plus their fall penalty), and ``F`` a differentiable fall
+values those of the default gains on a calibration set of conditions (the job,
+:mod:`jaxsim.control.gain_tuning_job`, fixes them before tuning; the default gains then
+score about ``w_zmp + w_com + w_effort`` plus their fall penalty on any large set), and ``F`` a differentiable fall
 penalty: the mean over periods of ``softplus((h_fall − h)/w) w / w`` with ``h`` the base
 height above the feet, ``h_fall`` = :data:`FALL_MARGIN_HEIGHT`. The task's loss is the
 mean over conditions. Gains are tuned in log space (one scale per named gain, vectors
@@ -37,7 +38,6 @@ stopped (the state carries on); ``inf`` differentiates the whole horizon.
 
 from __future__ import annotations
 
-import concurrent.futures
 import dataclasses
 import functools
 import math
@@ -120,6 +120,8 @@ class Task:
       spread: :class:`Spread`. t0: start of the horizon (s); n_control: its periods.
       window: periods per truncation window (``n_control``: none).
       train, heldout: :class:`Prepared` condition batches.
+      shove_window: (start, end) s, the times a condition's shove may start
+        (:func:`sample_conditions`; more batches of the same walk).
     """
 
     loaded: object
@@ -132,6 +134,7 @@ class Task:
     window: int
     train: Prepared
     heldout: Prepared
+    shove_window: tuple[float, float]
 
 
 class Prepared(PyTreeNode):
@@ -393,11 +396,12 @@ def prepare(task_setup: WalkSetup, gait, spread: Spread, conds: Conditions, t0: 
 
 def make_task(loaded, *, horizon_steps: int = 2, train: int = 8, heldout: int = 16,
               seed: int = 0, spread: Spread | None = None, window: float = math.inf,
-              params: dict | None = None) -> Task:
+              params: dict | None = None, heldout_seed: int | None = None) -> Task:
     """A :class:`Task`: ``loaded`` (a humanoid with the walking parts) walking
     ``horizon_steps`` steps over blocks, ``train`` training conditions from ``seed`` and
-    ``heldout`` others from another seed (``seed + 1``), never trained on. ``params``: a
-    parameter file's dict (contact / actuator / controller values of the set-up)."""
+    ``heldout`` others from another seed (``heldout_seed``, default ``seed + 1``), never
+    trained on. ``params``: a parameter file's dict (contact / actuator / controller values
+    of the set-up)."""
     if horizon_steps < 1 or train < 1 or heldout < 1:
         raise TuneInputError("--horizon-steps, --train and --heldout must be >= 1")
     spread = spread or Spread()
@@ -423,138 +427,28 @@ def make_task(loaded, *, horizon_steps: int = 2, train: int = 8, heldout: int = 
     gains = walk_gains(params)
     shove_window = (t_first, t_end - 0.3)
     tr = sample_conditions(setup, spread, train, seed, shove_window)
-    ho = sample_conditions(setup, spread, heldout, seed + 1, shove_window)
+    heldout_seed = seed + 1 if heldout_seed is None else heldout_seed
+    ho = sample_conditions(setup, spread, heldout, heldout_seed, shove_window)
     return Task(loaded, tuple(blocks), setup, gait, spread, t0, n_control, win,
                 prepare(setup, gait, spread, tr, t0, gains, seed),
-                prepare(setup, gait, spread, ho, t0, gains, seed + 1))
+                prepare(setup, gait, spread, ho, t0, gains, heldout_seed), shove_window)
 
 
 # ------------------------------------------------------------------------------------------
-# the job
+# the held-out report (the job: jaxsim.control.gain_tuning_job)
 # ------------------------------------------------------------------------------------------
 
 
-def _gain_values(gains: wbc.WBCGains, names) -> dict:
-    """{name: float or list} of the named gains (JSON-able, the parameter-file format)."""
-    out = {}
-    for n in names:
-        v = np.asarray(getattr(gains, n), np.float64)
-        out[n] = v.tolist() if v.ndim else float(v)
-    return out
-
-
-def heldout_report(task: Task, gains: wbc.WBCGains, scales: dict,
-                   program=None) -> tuple[dict, dict]:
+def heldout_report(task: Task, gains: wbc.WBCGains, scales: dict) -> tuple[dict, dict]:
     """Loss, loss terms (normalised) and fall rate of ``gains`` on the held-out
-    conditions, and the run-file arrays of the first held-out condition. ``program``:
-    :func:`heldout_program`'s compiled evaluation (default: :data:`evaluate`)."""
-    if program is None:
-        terms, falls, logs, health = evaluate(task, gains, task.heldout, True)
-    else:
-        terms, falls, logs, health = program(gains, task.heldout)
+    conditions, and the run-file arrays of the first held-out condition."""
+    terms, falls, logs, health = evaluate(task, gains, task.heldout, True)
     per = sum(w * np.asarray(terms[k]) / scales.get(k, 1.0) for k, w in LOSS_WEIGHTS.items())
     report = {"loss": float(total_loss(terms, scales)),
               "terms": {k: float(jnp.mean(v) / scales.get(k, 1.0)) for k, v in terms.items()},
               "fall_rate": float(np.mean(np.asarray(falls))),
               "condition_losses": np.asarray(per, np.float64).tolist()}
     return report, _run_arrays(task, logs, health)
-
-
-def heldout_program(task: Task, gains: wbc.WBCGains):
-    """:data:`evaluate` of the held-out conditions with logs, compiled ahead of time for
-    gains shaped like ``gains``: called as ``program(gains, task.heldout)``."""
-    return evaluate.lower(task, gains, task.heldout, True).compile()
-
-
-def run_tuning(loaded, names=DEFAULT_GAINS, *, out_dir, train: int = 8, heldout: int = 16,
-               horizon_steps: int = 2, iterations: int = 40, lr: float = 0.1, seed: int = 0,
-               window: float = math.inf, params: dict | None = None,
-               progress: bool = True) -> dict:
-    """``jaxsim tune gains``: Adam on the task loss (module docstring) over ``train``
-    conditions, the held-out loss and fall rate before and after, and the outputs in
-    ``out_dir``: ``summary.json``, ``params.json`` (the given ``params`` with the tuned
-    gains in ``controller``), ``loss.png``, ``trajectory.npz`` (the tuned walk on the
-    first held-out condition) and ``checkpoint.npz`` (resumed by a rerun)."""
-    import time as _time
-    from pathlib import Path
-
-    from jaxsim import compile_cache, runfile, tune
-
-    out = Path(out_dir)
-    params = {k: dict(v) for k, v in (params or {}).items()}
-    defaults = walk_gains(params)
-    to_gains, x0, log_scaled = gain_parameters(tuple(names), defaults)
-    t_start = _time.perf_counter()
-    task = make_task(loaded, horizon_steps=horizon_steps, train=train, heldout=heldout,
-                     seed=seed, window=window, params=params)
-    build_s = _time.perf_counter() - t_start
-    dtype = jnp.asarray(defaults.w_com).dtype
-
-    def loss_and_terms(x, scales):
-        terms, _ = batch_terms(task, to_gains(x), task.train)
-        return total_loss(terms, scales), terms
-
-    # the held-out evaluation compiles in a thread while the gradient program compiles in
-    # this one (XLA compiles without holding Python's lock): the two longest compilations
-    # of the job overlap
-    with concurrent.futures.ThreadPoolExecutor(1) as pool:
-        heldout_eval = pool.submit(heldout_program, task, defaults)
-        # the default gains' terms come from the program that takes the gradient, so that
-        # the default gains score exactly the weights plus their fall penalty
-        loss_terms_grad = jax.jit(jax.value_and_grad(loss_and_terms, has_aux=True))
-        unit = {k: 1.0 for k in ("zmp", "com", "effort")}
-        (_, base_terms), _ = loss_terms_grad(jnp.asarray(x0, dtype), unit)
-        heldout_eval = heldout_eval.result()
-    scales = {k: float(jnp.mean(base_terms[k])) for k in unit}
-
-    def value_and_grad(x):
-        (value, _), grad = loss_terms_grad(jnp.asarray(x, dtype), scales)
-        return value, grad
-
-    problem = tune.Problem(tuple(names), np.asarray(x0), value_and_grad,
-                           lambda x: loss_and_terms(x, scales)[0],
-                           lambda x: _gain_values(to_gains(jnp.asarray(x, dtype)), names))
-    definition = {"job": "gains", "model": loaded.source, "gains": list(names),
-                  "train": train, "heldout": heldout, "horizon_steps": horizon_steps,
-                  "iterations": iterations, "lr": lr, "seed": seed, "window": window,
-                  "params": params}
-    before, _ = heldout_report(task, defaults, scales, heldout_eval)
-    history = tune.optimise(problem, optimizer="adam", iterations=iterations, lr=lr,
-                            out_dir=out, definition=definition, progress=progress,
-                            desc="tuning gains")
-    best = int(np.argmin(history.losses))
-    tuned = to_gains(jnp.asarray(history.xs[best], dtype))
-    after, arrays = heldout_report(task, tuned, scales, heldout_eval)
-    summary = {
-        "job": "gains", "model": loaded.source, "gains": list(names),
-        "log_scaled": dict(zip(names, log_scaled)), "optimizer": "adam", "lr": lr,
-        "train": train, "heldout": heldout, "horizon_steps": horizon_steps,
-        "horizon_s": task.n_control * closed_loop.DT * closed_loop.CONTROL_EVERY,
-        "horizon_start_s": task.t0, "window_s": None if not np.isfinite(window) else window,
-        "loss_initial": float(history.losses[0]), "loss_final": float(history.losses[best]),
-        "loss_final_iteration": best,
-        "heldout_loss_initial": before["loss"], "heldout_loss_final": after["loss"],
-        "heldout_terms_initial": before["terms"], "heldout_terms_final": after["terms"],
-        "fall_rate_initial": before["fall_rate"], "fall_rate_final": after["fall_rate"],
-        "heldout_condition_losses_initial": before["condition_losses"],
-        "heldout_condition_losses_final": after["condition_losses"],
-        "params_initial": _gain_values(defaults, names),
-        "params_final": _gain_values(tuned, names),
-        "loss_scales": scales, "loss_weights": LOSS_WEIGHTS,
-        "iterations": int(history.iterations), "wall_time_s": float(history.wall_time_s),
-        "task_build_s": build_s, "grad_norms": history.grad_norms.tolist(),
-        "losses": history.losses.tolist(),
-    }
-    controller = dict(params.get("controller", {}))
-    controller.update(_gain_values(tuned, names))
-    tune.write_json(out / "params.json", {**params, "controller": controller})
-    tune.plot_losses(out / "loss.png", {"training loss": (np.arange(len(history.losses)),
-                                                          history.losses)},
-                     "gain tuning", "loss (default gains: 2.1 + fall penalty)")
-    runfile.write_run(out / "trajectory.npz", arrays)
-    summary.update(compile_cache.timings())
-    tune.write_json(out / "summary.json", summary)
-    return summary
 
 
 def _run_arrays(task: Task, logs: dict, health) -> dict:
