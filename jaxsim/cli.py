@@ -483,10 +483,10 @@ def cmd_tune_gains(args) -> int:
         gain_tuning.DEFAULT_GAINS)
     options = gain_tuning_job.JobOptions(
         calibration=args.calibration, validation=args.validation, heldout=args.heldout,
-        train=args.train, minibatch=args.minibatch, horizon_steps=args.horizon_steps,
-        window=args.window, iterations=args.iterations, lr=args.lr, clip=args.clip,
-        validate_every=args.validate_every, patience=args.patience, seed=args.seed,
-        seeds=args.seeds)
+        train=args.train, minibatch=args.minibatch or min(4, args.train),
+        horizon_steps=args.horizon_steps, window=args.window, iterations=args.iterations,
+        lr=args.lr, clip=args.clip, validate_every=args.validate_every,
+        patience=args.patience, seed=args.seed, seeds=args.seeds)
     options.check()
     loaded = _load(args.model, args)
     out = _check_out_dir(args.out)
@@ -667,8 +667,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "w_torso)")
     t.add_argument("--train", type=_positive_int, default=32,
                    help="training conditions per tuning, the pool of its minibatches (32)")
-    t.add_argument("--minibatch", type=_positive_int, default=4,
-                   help="training conditions per iteration, drawn afresh from the pool (4)")
+    t.add_argument("--minibatch", type=_positive_int,
+                   help="training conditions per iteration, drawn afresh from the pool "
+                   "(4, or --train when fewer)")
     t.add_argument("--calibration", type=_positive_int, default=32,
                    help="conditions whose default-gain terms fix the loss scales (32)")
     t.add_argument("--validation", type=_positive_int, default=8,
