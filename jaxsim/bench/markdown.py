@@ -253,6 +253,30 @@ def markdown_tuned_gains_walk(d: dict) -> str:
                      + _uneven_walk_rows(d["walk_uneven"]))
 
 
+def markdown_gain_tuning_scales(d: dict) -> str:
+    """``experiments/gain_tuning_generalisation.py``: the default gains' loss on the
+    conditions that set the loss scales and on the others, and each term's spread across
+    conditions."""
+    s = d["scales"]
+    n, k = s["conditions"], s["subset"]
+    own, other = (s["default_loss_training_subset_own_scales"],
+                  s["default_loss_heldout_rest_training_scales"])
+    lines = ["| default gains, scales from a few conditions | value |", "|---|---|",
+             f"| loss on the {k} conditions that set the scales | {own['mean']:.3f} |",
+             f"| **loss on the other {n - k}: mean ± sd over {s['resamples']} draws** | "
+             f"**{other['mean']:.3f} ± {other['sd']:.3f}** |",
+             f"| loss on the other {n - k}: 5–95 % (min–max) | {other['p5']:.3f}–"
+             f"{other['p95']:.3f} ({other['min']:.3f}–{other['max']:.3f}) |",
+             f"| loss on all {n} with their own scales | "
+             f"{s['default_loss_all_conditions']:.3f} |"]
+    for key, name in (("com", "CoM"), ("zmp", "ZMP"), ("effort", "effort"),
+                      ("fall", "fall penalty")):
+        t = s["term_spread"][key]
+        lines.append(f"| {name} term: largest / median condition (coefficient of variation) | "
+                     f"{t['max_over_median']:.2f} ({t['cv']:.2f}) |")
+    return "\n".join(lines)
+
+
 def markdown_gain_gradient_variance(d: dict) -> str:
     """``experiments/gain_gradient_variance.py``: per gain the mean, spread and
     signal-to-noise ratio of the per-condition gradients, whole horizon and windowed."""
@@ -518,6 +542,7 @@ RENDERERS = {
     "tuned-gains-seeds": markdown_tuned_gains_seeds,
     "tuned-gains-walk": markdown_tuned_gains_walk,
     "gain-gradient-variance": markdown_gain_gradient_variance,
+    "gain-tuning-scales": markdown_gain_tuning_scales,
     "identification-synthetic": markdown_identification_synthetic,
     "identification-mjx": markdown_identification_mjx,
     "identification-vs-sysid": markdown_identification_vs_sysid,
