@@ -3,7 +3,7 @@ conditions: how far do loss scales taken from a few conditions miss those of man
 noisy is a small batch's gradient for Adam?
 
     python -m experiments.gain_tuning_generalisation --out DIR [--conditions 32]
-        [--horizon-steps 2] [--subset 8] [--resamples 2000]
+        [--horizon-steps 2] [--subset 8] [--resamples 2000] [--tuned JSON --heldout 16]
 
 1. **Loss scales.** ``tune gains`` normalises each loss term by the default gains' mean
    term. The experiment rolls out ``--conditions`` conditions (the job's calibration
@@ -16,7 +16,12 @@ noisy is a small batch's gradient for Adam?
    of the held-out figure is how much of a "held-out change" a different draw of 8
    training conditions makes before any tuning; the terms' spread across conditions
    (max / median) shows the heavy tails a mean of a few draws misses.
-2. **Gradient noise.** From ``experiments/results/cpu/gain-gradient-variance.json`` (every
+2. **A tuning's held-out change under other scales.** With ``--tuned`` (a
+   ``tuned_gains_on_uneven_ground`` JSON), its tuned gains and the default gains roll out
+   on ``--heldout`` conditions of the job's held-out stream; the held-out loss change is
+   computed with the scales of all ``--conditions`` conditions and with those of every
+   resampled ``--subset``: how much of a reported change is the draw of the scales.
+3. **Gradient noise.** From ``experiments/results/cpu/gain-gradient-variance.json`` (every
    condition's gradient at the default gains, 8 conditions, 2-step horizons): per gain,
    the signal-to-noise ratio |mean| / (sd / √B) of a B-condition batch mean for B = 1 … 256,
    and the fraction of conditions whose gradient has the mean's sign. Adam divides by the
@@ -48,6 +53,8 @@ def main(argv=None) -> int:
     ap.add_argument("--subset", type=int, default=8)
     ap.add_argument("--resamples", type=int, default=2000)
     ap.add_argument("--chunk", type=int, default=4, help="conditions per rollout batch")
+    ap.add_argument("--tuned", help="a tuned_gains_on_uneven_ground JSON whose gains to judge")
+    ap.add_argument("--heldout", type=int, default=16)
     args = ap.parse_args(argv)
 
     import numpy as np
@@ -61,7 +68,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     defaults = walk_gains()
     task = G.make_task(load_mjmodel("humanoid"), horizon_steps=args.horizon_steps,
-                       train=args.conditions, heldout=1,
+                       train=args.conditions, heldout=args.heldout if args.tuned else 1,
                        seed=J.set_seed(0, "calibration"), heldout_seed=J.set_seed(0, "heldout"))
     build_s = time.perf_counter() - t0
     terms, falls = J.chunked_terms(task, defaults, task.train, args.chunk)
@@ -107,6 +114,36 @@ def main(argv=None) -> int:
     g = np.asarray(whole["per_condition"], np.float64)
     mean, sd = g.mean(0), g.std(0, ddof=1)
     batches = (1, 4, 8, 16, 32, 64, 128, 256)
+    tuned_part = None
+    if args.tuned:
+        from jaxsim.control.run import walk_gains as gains_of
+
+        doc = json.loads((ROOT / args.tuned).read_text())
+        tuned = gains_of({"controller": doc["tuning"]["params_final"]})
+        h0, _ = J.chunked_terms(task, defaults, task.heldout, args.chunk)
+        h1, falls1 = J.chunked_terms(task, tuned, task.heldout, args.chunk)
+        h0, h1 = ({k: np.asarray(v, np.float64) for k, v in h.items()} for h in (h0, h1))
+
+        def change(scales):
+            lo = lambda h: sum(w * np.mean(h[k]) / scales.get(k, 1.0)
+                               for k, w in G.LOSS_WEIGHTS.items())
+            return float(lo(h1) / lo(h0) - 1.0)
+
+        draws = []
+        rng = np.random.default_rng(1)
+        for _ in range(args.resamples):
+            tr = rng.permutation(N)[:args.subset]
+            draws.append(change(J.loss_scales({k: v[tr] for k, v in terms.items()})))
+        tuned_part = {
+            "source": args.tuned, "params_final": doc["tuning"]["params_final"],
+            "reported_change": doc["tuning"]["heldout_loss_final"]
+            / doc["tuning"]["heldout_loss_initial"] - 1.0,
+            "heldout": args.heldout,
+            "heldout_terms_default": {k: v.tolist() for k, v in h0.items()},
+            "heldout_terms_tuned": {k: v.tolist() for k, v in h1.items()},
+            "heldout_fell_tuned": np.asarray(falls1).tolist(),
+            "change_scales_all_conditions": change(everything),
+            "change_scales_from_subsets": stat(draws)}
     noise_part = {
         "source": "experiments/results/cpu/gain-gradient-variance.json",
         "gains": grad["gains"], "conditions": int(g.shape[0]),
@@ -118,7 +155,7 @@ def main(argv=None) -> int:
 
     out = {"question": "how far do loss scales from a few conditions miss those of many, "
                        "and how noisy is a small batch's gain gradient?",
-           "horizon_steps": args.horizon_steps, "scales": scales_part,
+           "horizon_steps": args.horizon_steps, "scales": scales_part, "tuned": tuned_part,
            "gradient_noise": noise_part,
            "environment": environment(" ".join(["python", "-m",
                                                 "experiments.gain_tuning_generalisation",
@@ -132,6 +169,13 @@ def main(argv=None) -> int:
           f"{h['sd']:.3f} (5-95 %: {h['p5']:.3f}-{h['p95']:.3f}); all {N} with their own "
           f"scales: {scales_part['default_loss_all_conditions']:.3f}")
     print("terms max/median:", {k: round(v["max_over_median"], 2) for k, v in spread.items()})
+    if tuned_part:
+        c = tuned_part["change_scales_from_subsets"]
+        print(f"{args.tuned}: reported {100 * tuned_part['reported_change']:+.1f} %; on "
+              f"{args.heldout} other held-out conditions with the scales of all {N}: "
+              f"{100 * tuned_part['change_scales_all_conditions']:+.1f} %, with those of "
+              f"{args.subset}: {100 * c['mean']:+.1f} ± {100 * c['sd']:.1f} % (5-95 %: "
+              f"{100 * c['p5']:+.1f} to {100 * c['p95']:+.1f} %)")
     print(f"wrote {path}")
     return 0
 

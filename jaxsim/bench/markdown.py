@@ -274,6 +274,16 @@ def markdown_gain_tuning_scales(d: dict) -> str:
         t = s["term_spread"][key]
         lines.append(f"| {name} term: largest / median condition (coefficient of variation) | "
                      f"{t['max_over_median']:.2f} ({t['cv']:.2f}) |")
+    t = d.get("tuned")
+    if t:
+        c = t["change_scales_from_subsets"]
+        lines += [f"| `{t['source']}`'s gains: reported held-out change | "
+                  f"{_pct(t['reported_change'])} |",
+                  f"| **same gains, {t['heldout']} other held-out conditions, scales of all "
+                  f"{n}** | **{_pct(t['change_scales_all_conditions'])}** |",
+                  f"| same gains and conditions, scales of {k}: mean ± sd (5–95 %) | "
+                  f"{_pct(c['mean'])} ± {100 * c['sd']:.1f} % ({_pct(c['p5'])} to "
+                  f"{_pct(c['p95'])}) |"]
     return "\n".join(lines)
 
 
