@@ -26,8 +26,8 @@ against the reference), ``e_com`` the mean squared CoM tracking error (against t
 commanded CoM), ``e_τ`` the mean squared motor command relative to its limit, the ``⁰``
 values those of the default gains on a calibration set of conditions (the job,
 :mod:`jaxsim.control.gain_tuning_job`, fixes them before tuning; the default gains then
-score about ``w_zmp + w_com + w_effort`` plus their fall penalty on any large set), and ``F`` a differentiable fall
-penalty: the mean over periods of ``softplus((h_fall − h)/w) w / w`` with ``h`` the base
+score about ``w_zmp + w_com + w_effort`` plus their fall penalty on any large set), and
+``F`` a differentiable fall penalty: the mean over periods of ``softplus((h_fall − h)/w) w / w`` with ``h`` the base
 height above the feet, ``h_fall`` = :data:`FALL_MARGIN_HEIGHT`. The task's loss is the
 mean over conditions. Gains are tuned in log space (one scale per named gain, vectors
 scaled as a whole) except those whose default is 0 (``dcm_k``, ``zmp_k``), tuned as values.
