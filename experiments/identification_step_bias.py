@@ -120,7 +120,7 @@ def main(argv=None) -> int:
     jax.config.update("jax_enable_x64", True)
     import numpy as np
 
-    from jaxsim import identify, tune
+    from jaxsim import identify, recording, tune
     from jaxsim.bench import environment
 
     names = tuple(TRUTH)
@@ -130,7 +130,7 @@ def main(argv=None) -> int:
             integrator, dt = item.split(":")
             path = Path(tmp) / f"{integrator}-{dt}.npz"
             diverged = record(path, integrator, float(dt), args.duration)
-            recorded = identify.reference_from_run(path)
+            recorded = recording.read_reference(path)
             for label, choice in (("recorded", (None, None)), ("other", OTHER)):
                 rels = []
                 for seed in [None] + list(range(args.seeds)):

@@ -706,7 +706,7 @@ def arm_configurations(quick: bool, n_traj_max: int):
 
 
 def arm_case(args, sysid, emit) -> None:
-    from jaxsim import identify
+    from jaxsim import identify, recording
     from jaxsim.load import load_mjmodel_from_xml_string
 
     xml = arm_xml()
@@ -728,7 +728,7 @@ def arm_case(args, sysid, emit) -> None:
         refs = []
         for i, (qpos, qvel, ctrl) in enumerate(clean[:cfg["n_traj"]]):
             q = qpos + cfg["noise"] * rng.normal(size=qpos.shape) if cfg["noise"] else qpos
-            refs.append(identify.Reference(loaded, np.arange(n + 1) * DT, q, qvel, ctrl=ctrl,
+            refs.append(recording.Reference(loaded, np.arange(n + 1) * DT, q, qvel, ctrl=ctrl,
                                            contact_force=None, source=f"mujoco:arm:{i}"))
         truth = {k: ARM_TRUTH[k] for k in names}
         start = {k: ARM_TRUTH[k] * ARM_START[k] for k in names}
@@ -739,7 +739,7 @@ def arm_case(args, sysid, emit) -> None:
         truth_log = np.log([truth[k] for k in names])
         x0 = np.log([start[k] for k in names])
         noisy = bool(cfg["noise"])
-        clean_refs = [identify.Reference(loaded, r.time, c[0], c[1], ctrl=c[2],
+        clean_refs = [recording.Reference(loaded, r.time, c[0], c[1], ctrl=c[2],
                                          contact_force=None, source=r.source)
                       for r, c in zip(refs, clean)]
 
@@ -794,7 +794,7 @@ def noisy_summary(rec, names, truth) -> dict:
 
 
 def drop_case(args, sysid, emit) -> None:
-    from jaxsim import identify
+    from jaxsim import identify, recording
     from jaxsim.load import load_mjmodel_from_xml_string
 
     xml = box_xml()
@@ -803,7 +803,7 @@ def drop_case(args, sysid, emit) -> None:
     W = round(identify.DEFAULT_WINDOW / DT)
     q0, v0 = box_start()
     qpos, qvel = mujoco_reference(xml, q0, v0, None, n)
-    ref = identify.Reference(loaded, np.arange(n + 1) * DT, qpos, qvel, ctrl=None,
+    ref = recording.Reference(loaded, np.arange(n + 1) * DT, qpos, qvel, ctrl=None,
                              contact_force=None, source="mujoco:box_drop")
 
     def solref_mod(spec, p):

@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxsim import identify, runfile, tune
+from jaxsim import identify, recording, runfile, tune
 
 SETTINGS = identify.FitSettings(integrator="euler", max_dt=2.5e-4, window=0.05)
 
@@ -195,7 +195,7 @@ def test_synthetic_starts_are_clear_of_the_ground(case):
     want = {"box": (0.06, 0.1), "humanoid": (0.03, 0.05), "slide": (1e-3, 1e-3)}[case]
     for variant, clearance in enumerate(want):
         q0, v0 = identify.synthetic_start(case, loaded, variant)
-        start = identify.Reference(loaded, np.arange(3) * 1e-3, np.stack([q0] * 3),
+        start = recording.Reference(loaded, np.arange(3) * 1e-3, np.stack([q0] * 3),
                                    np.stack([v0] * 3))
         setup = identify.setup_fit(start, ("stiffness",), SETTINGS)
         depth = identify.reference_depth(setup, start)[0]

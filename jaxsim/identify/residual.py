@@ -1,0 +1,213 @@
+"""The fit's residual: multiple shooting over a recorded motion, its exact Jacobian, and
+the least-squares problem the optimiser runs.
+
+The fit (:func:`make_problem`, run by :func:`jaxsim.tune.optimise`) minimises
+
+    loss(x) = mean_i r_i(x)² / σ²,   σ = 1 mm,   parameters θ = exp(x) (positive)
+
+with the residual ``r`` of **multiple shooting**: the reference is cut into windows of
+``window`` seconds; each window is simulated from the reference's own state at its start
+(fresh contact anchors) with the window's recorded commands, and compared with the
+reference's samples in it: base/free-body positions (m), orientations (rotation vector,
+rad, times :data:`ANGLE_LENGTH`), joint positions (rad or m, times :data:`ANGLE_LENGTH`),
+and optionally the total contact force (N, divided by the model's weight, times
+:data:`FORCE_LENGTH`). Short windows keep an impact trajectory's loss well posed: a
+wrong stiffness shifts the bounce times of a single long rollout, so later bounces
+compare out of phase and the loss has minima at wrong values; restarted windows compare
+each impact from its own start (``experiments/identification_well_posed.py`` measures
+both). All windows run as one ``vmap``.
+
+Gradients are exact: forward mode (``jax.jacfwd`` of the residual, one batched pass for a
+few parameters) gives the residual Jacobian ``J`` and ``∇loss = 2 Jᵀ r / (m σ²)``;
+``gradient="reverse"`` takes ``jax.grad`` through the rollouts instead
+(``experiments/tuning_gradient_cost.py --job drop --mode forward|reverse`` times both).
+The default optimiser is Levenberg–Marquardt on ``r`` with that ``J``
+(:func:`jaxsim.tune.levenberg_marquardt_step`): the problem is a small nonlinear least
+squares, and the damped Gauss–Newton step is scaled right from the first iteration, where
+L-BFGS's first step is the bare gradient (``optimizer="lbfgs"`` keeps it, with
+``gradient`` choosing how its gradient is taken).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxsim import integrate, sim, spatial
+from jaxsim.identify.setup import Setup, reference_list
+from jaxsim.tune import LeastSquares, Problem
+
+SIGMA = 1e-3
+"""Residual scale of the loss (m): the loss is the mean squared residual in units of σ²."""
+ANGLE_LENGTH = 0.1
+"""Lever arm (m per rad) turning orientation and joint-angle errors into lengths."""
+FORCE_LENGTH = 0.01
+"""Length (m) of a contact-force error equal to the model's weight."""
+
+
+def replay_controller(params, ref, sensed, k):
+    """The controller of a replay (:func:`jaxsim.integrate.rollout`'s controller
+    signature): the recorded commands ``params`` (n, nu) played open loop, row ``k`` in
+    control period ``k`` (its state), whatever is sensed."""
+    return params[k], k + 1
+
+
+def _window_rollout(setup: Setup, model, scene, qpos0, qvel0, ctrl, n_samples: int):
+    """Positions (n, nq) and total contact force (n, 3) at the ``n_samples`` samples after
+    a start state, the recorded commands held per sample."""
+    st = integrate.initial_state(model, scene, qpos0, qvel0)
+
+    def log(m, s, state, info):
+        if info.contact is None:
+            return state.qpos, jnp.zeros(3, state.qpos.dtype)
+        return state.qpos, jnp.sum(info.contact.force, axis=0)
+
+    kw = {}
+    if ctrl is not None:
+        kw = dict(controller=replay_controller, controller_params=ctrl,
+                  controller_state=jnp.zeros((), jnp.int32))
+    _, _, _, (q, f) = integrate.rollout(model, scene, st, n_samples, dt=setup.dt,
+                                        integrator=setup.settings.integrator,
+                                        control_every=setup.substeps, log=log, **kw)
+    return q, f
+
+
+def _pose_residual(setup: Setup, q, q_ref):
+    """Residual (…, n_res) m of positions ``q`` against ``q_ref`` (…, nq)."""
+    parts = []
+    if setup.lin_q.size:
+        parts.append((q[..., setup.lin_q] - q_ref[..., setup.lin_q]).reshape(*q.shape[:-1], -1))
+    for idx in setup.rot_q:
+        dq = spatial.quat_mul(spatial.quat_conj(q_ref[..., idx]), q[..., idx])
+        parts.append(ANGLE_LENGTH * spatial.so3_log_quat(dq))
+    if setup.hinge_q.size:
+        parts.append(ANGLE_LENGTH * (q[..., setup.hinge_q] - q_ref[..., setup.hinge_q]))
+    return jnp.concatenate(parts, axis=-1)
+
+
+def _windows(setup: Setup, refs):
+    """Start states, commands and compared samples of the windows of every reference
+    (numpy, windows stacked along the first axis)."""
+    W = setup.length
+    parts = []
+    for ref in reference_list(refs):
+        s = np.arange(0, len(ref.time) - W, W)
+        idx = s[:, None] + np.arange(1, W + 1)[None, :]
+        ctrl = None if ref.ctrl is None else ref.ctrl[s[:, None] + np.arange(W)[None, :]]
+        force = None
+        if ref.contact_force is not None and setup.settings.use_force:
+            force = ref.contact_force.sum(axis=1)[idx]
+        parts.append((ref.qpos[s], ref.qvel[s], ctrl, ref.qpos[idx], force))
+    return tuple(None if parts[0][i] is None else np.concatenate([p[i] for p in parts])
+                 for i in range(5))
+
+
+def window_data(setup: Setup, refs) -> tuple:
+    """The windows of ``refs`` (a :class:`Reference` or a list of them) as the arrays the
+    residual compares, stacked along the first axis (one row per window): start ``qpos``
+    (n, nq) and ``qvel`` (n, nv), commands (n, W, nu) or ``None``, compared ``qpos``
+    (n, W, nq) and total contact force (n, W, 3) N or ``None``. Indexing every array with
+    the same window indices gives another valid window set (:func:`window_residual`)."""
+    return tuple(None if a is None else jnp.asarray(a) for a in _windows(setup, refs))
+
+
+def window_residual(setup: Setup):
+    """``(x (p,), data) -> r (m,)``: the multiple-shooting residual (module docstring), in
+    m, at log-parameters ``x`` over the windows ``data`` (:func:`window_data`), one
+    ``vmap`` over them. ``data`` is an argument, so one compiled program serves every
+    window set of the same shape (a noisy copy, a bootstrap resample)."""
+    W = setup.length
+
+    def residual(x, data):
+        q0, v0, ctrl, q_ref, f_ref = data
+        values = dict(zip(setup.names, jnp.exp(x)))
+        model, scene = sim.apply_params(setup.model, setup.scene, values)
+        run = lambda q, v, u: _window_rollout(setup, model, scene, q, v, u, W)
+        if ctrl is None:
+            q, f = jax.vmap(lambda q, v: run(q, v, None))(q0, v0)
+        else:
+            q, f = jax.vmap(run)(q0, v0, ctrl)
+        r = [_pose_residual(setup, q, q_ref).reshape(-1)]
+        if f_ref is not None:
+            r.append((FORCE_LENGTH / setup.weight) * (f - f_ref).reshape(-1))
+        return jnp.concatenate(r)
+
+    return residual
+
+
+def residual_fn(setup: Setup, refs):
+    """``x (p,) -> r (m,)``: :func:`window_residual` over the windows of ``refs`` (a
+    :class:`Reference` or a list of them); jit- and differentiation-ready."""
+    data = window_data(setup, refs)
+    residual = window_residual(setup)
+    return lambda x: residual(x, data)
+
+
+def residual_and_jacobian_fn(residual):
+    """``x (p,) -> (r (m,), J (m, p))`` of a residual function: one forward-mode program,
+    a tangent per parameter (``vmap`` of ``jax.jvp``), the residual computed once."""
+
+    def residual_and_jacobian(x):
+        jvp = lambda t: jax.jvp(residual, (x,), (t,))
+        return jax.vmap(jvp, out_axes=(None, 1))(jnp.eye(x.shape[0], dtype=x.dtype))
+
+    return residual_and_jacobian
+
+
+def window_least_squares(setup: Setup):
+    """``data -> LeastSquares``: the fit's jitted residual and Jacobian over window data
+    ``data`` (:func:`window_data` of any reference of ``setup``'s model, sample interval
+    and window count), compiled once for every window set of the same shape (noisy copies
+    of a reference, bootstrap resamples)."""
+    residual = window_residual(setup)
+    r = jax.jit(residual)
+    rj = jax.jit(lambda x, data: residual_and_jacobian_fn(lambda y: residual(y, data))(x))
+    return lambda data: LeastSquares(lambda x: r(x, data), lambda x: rj(x, data),
+                                     1.0 / SIGMA ** 2)
+
+
+def make_problem(setup: Setup, refs, x0) -> Problem:
+    """The :class:`jaxsim.tune.Problem` of fitting ``refs`` (one :class:`Reference` or a
+    list) from log-parameters ``x0``, with its residual and exact Jacobian
+    (:class:`jaxsim.tune.LeastSquares`) for Levenberg–Marquardt and the gradient of
+    ``settings.gradient`` for L-BFGS."""
+    residual = residual_fn(setup, refs)
+    residual_and_jacobian = residual_and_jacobian_fn(residual)
+    scale = 1.0 / SIGMA ** 2
+
+    def loss_of(r):
+        return scale * jnp.mean(r * r)
+
+    if setup.settings.gradient == "forward":
+        @jax.custom_vjp
+        def loss(x):
+            return loss_of(residual(x))
+
+        def fwd(x):
+            r, J = residual_and_jacobian(x)
+            return loss_of(r), 2.0 * scale * (J.T @ r) / r.shape[0]
+
+        loss.defvjp(fwd, lambda g, ct: (ct * g,))
+    else:
+        def loss(x):
+            return loss_of(residual(x))
+
+    value_and_grad = jax.jit(jax.value_and_grad(loss))
+    least_squares = LeastSquares(jax.jit(residual), jax.jit(residual_and_jacobian), scale)
+    return Problem(setup.names, np.asarray(x0, np.float64), value_and_grad, loss,
+                   lambda x: dict(zip(setup.names, np.exp(np.asarray(x, np.float64)).tolist())),
+                   least_squares)
+
+
+
+def residual_windows(setup: Setup, n_windows: int, with_force: bool) -> np.ndarray:
+    """(m,) int: the window (row of :func:`window_data`) of every entry of
+    :func:`window_residual`'s residual over ``n_windows`` windows: the pose block, then
+    the contact-force block when ``with_force``."""
+    width = 3 * setup.lin_q.shape[0] + 3 * setup.rot_q.shape[0] + setup.hinge_q.size
+    rows = [np.repeat(np.arange(n_windows), setup.length * width)]
+    if with_force:
+        rows.append(np.repeat(np.arange(n_windows), setup.length * 3))
+    return np.concatenate(rows)
+
