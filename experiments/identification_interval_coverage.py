@@ -5,11 +5,11 @@
         [--window 0.01] [--iterations 15]
         [--conditions NAME=INTEGRATOR:DT/INTEGRATOR:DT,...]
 
-For each synthetic case (:func:`jaxsim.identify.synthetic_reference`, small models: a
+For each synthetic case (:func:`jaxsim.identify.synthetic_recording`, small models: a
 1 kg box dropped 6 cm onto its face, bouncing and settling, 0.8 s; a 1 kg box sliding
 down a 30° slope, 0.5 s; ``--duration`` sets both), each condition and each repeat
 (seed), Gaussian noise of ``--sigma`` m is added to every ``qpos`` sample of the
-reference (:func:`jaxsim.identify.noisy_reference`: on positions, ``sigma / 0.1 m`` rad on
+reference (:func:`jaxsim.identify.noisy_recording`: on positions, ``sigma / 0.1 m`` rad on
 rotations), the contact law is fitted by Levenberg–Marquardt from the truth
 (:func:`jaxsim.identify.refit`, up to ``--iterations`` steps: the fit lands on the noisy
 reference's own optimum), and :func:`jaxsim.identify.uncertainty` is taken there with the
@@ -144,7 +144,7 @@ def main(argv=None) -> int:
         x_true = np.log([truth[n] for n in names])
         fixed = {"contact": identify.SYNTHETIC_FIXED[case]}
         for condition, (ref_int, ref_dt), (fit_int, fit_dt) in parse_conditions(args.conditions):
-            ref = identify.synthetic_reference(case, args.duration, integrator=ref_int,
+            ref = identify.synthetic_recording(case, args.duration, integrator=ref_int,
                                                dt=ref_dt)
             settings = identify.FitSettings(integrator=fit_int, max_dt=fit_dt,
                                             window=args.window)
@@ -155,7 +155,7 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             repeats, check = [], None
             for seed in range(args.repeats):
-                noisy = identify.noisy_reference(ref, args.sigma, seed)
+                noisy = identify.noisy_recording(ref, args.sigma, seed)
                 data = identify.window_data(setup, noisy)
                 ls = ls_of(data)
                 x, done = identify.refit(ls, x_true, args.iterations)

@@ -130,7 +130,7 @@ def main(argv=None) -> int:
             integrator, dt = item.split(":")
             path = Path(tmp) / f"{integrator}-{dt}.npz"
             diverged = record(path, integrator, float(dt), args.duration)
-            recorded = recording.read_reference(path)
+            recorded = recording.read_recording(path)
             for label, choice in (("recorded", (None, None)), ("other", OTHER)):
                 rels = []
                 for seed in [None] + list(range(args.seeds)):

@@ -728,7 +728,7 @@ def arm_case(args, sysid, emit) -> None:
         refs = []
         for i, (qpos, qvel, ctrl) in enumerate(clean[:cfg["n_traj"]]):
             q = qpos + cfg["noise"] * rng.normal(size=qpos.shape) if cfg["noise"] else qpos
-            refs.append(recording.Reference(loaded, np.arange(n + 1) * DT, q, qvel, ctrl=ctrl,
+            refs.append(recording.Recording(loaded, np.arange(n + 1) * DT, q, qvel, ctrl=ctrl,
                                            contact_force=None, source=f"mujoco:arm:{i}"))
         truth = {k: ARM_TRUTH[k] for k in names}
         start = {k: ARM_TRUTH[k] * ARM_START[k] for k in names}
@@ -739,7 +739,7 @@ def arm_case(args, sysid, emit) -> None:
         truth_log = np.log([truth[k] for k in names])
         x0 = np.log([start[k] for k in names])
         noisy = bool(cfg["noise"])
-        clean_refs = [recording.Reference(loaded, r.time, c[0], c[1], ctrl=c[2],
+        clean_refs = [recording.Recording(loaded, r.time, c[0], c[1], ctrl=c[2],
                                          contact_force=None, source=r.source)
                       for r, c in zip(refs, clean)]
 
@@ -803,7 +803,7 @@ def drop_case(args, sysid, emit) -> None:
     W = round(identify.DEFAULT_WINDOW / DT)
     q0, v0 = box_start()
     qpos, qvel = mujoco_reference(xml, q0, v0, None, n)
-    ref = recording.Reference(loaded, np.arange(n + 1) * DT, qpos, qvel, ctrl=None,
+    ref = recording.Recording(loaded, np.arange(n + 1) * DT, qpos, qvel, ctrl=None,
                              contact_force=None, source="mujoco:box_drop")
 
     def solref_mod(spec, p):
@@ -825,7 +825,7 @@ def drop_case(args, sysid, emit) -> None:
                 return pose_errors(mujoco_trajectory(sys_case.model_at(x), ref), qpos)
 
             def ours(values):
-                arr = identify.simulate_reference(setup, ref, values)
+                arr = identify.simulate_recording(setup, ref, values)
                 return {**pose_errors(arr["qpos"], qpos),
                         **identify.mismatch(setup, ref, arr)}
 

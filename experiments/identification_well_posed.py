@@ -5,7 +5,7 @@ long rollout (single shooting) and with restarted windows (multiple shooting)?
         [--windows 0.02,0.05,0.2,inf] [--iterations 30]
 
 For each window length and start (a factor on every true parameter), ``jaxsim tune
-impedance``'s fit of the synthetic case (:func:`jaxsim.identify.synthetic_reference`: RK4 at
+impedance``'s fit of the synthetic case (:func:`jaxsim.identify.synthetic_recording`: RK4 at
 0.1 ms, sampled every 1 ms; the fit: RK4 at 0.25 ms) runs ``--iterations`` L-BFGS
 iterations; ``inf`` is one window over the whole reference (single shooting). Also the
 loss along K with D at its true value (the landscape L-BFGS sees). Writes
@@ -42,7 +42,7 @@ def main(argv=None) -> int:
     from jaxsim import identify, tune
     from jaxsim.bench import environment
 
-    ref = identify.synthetic_reference(args.case)
+    ref = identify.synthetic_recording(args.case)
     truth = identify.SYNTHETIC_TRUTH[args.case]
     names = tuple(truth)
     fixed = {"contact": identify.SYNTHETIC_FIXED[args.case]}

@@ -430,31 +430,31 @@ def cmd_tune_impedance(args) -> int:
         loaded = _load(args.model, args)
         out = _check_out_dir(args.out)
         identify.check_job(loaded, names, settings, init, params)
-        ref = identify.mjx_drop_reference(loaded, args.duration or 1.0, args.drop_height)
-        summary = identify.run_fit(ref, names, settings=settings, out_dir=out, init=init,
+        rec = identify.mjx_drop_recording(loaded, args.duration or 1.0, args.drop_height)
+        summary = identify.run_fit(rec, names, settings=settings, out_dir=out, init=init,
                                    params=params, iterations=args.iterations, lr=args.lr,
                                    progress=not args.quiet, optimizer=args.optimizer)
     else:
         loaded = _load(args.model, args) if args.model else None
-        # a batched run file gives one reference per rollout
-        refs = [r for path in args.reference for r in recording.read_references(path, loaded)]
-        loaded = loaded or refs[0].loaded
+        # a batched run file gives one recording per rollout
+        recs = [r for path in args.reference for r in recording.read_recordings(path, loaded)]
+        loaded = loaded or recs[0].loaded
         # held-out motions replay the fit's model (their own model_xml must match its sizes)
         heldout = [r for path in args.heldout or ()
-                   for r in recording.read_references(path, loaded)]
-        replay = identify.plan_replay(refs, names, settings, args.integrator, args.dt)
+                   for r in recording.read_recordings(path, loaded)]
+        replay = identify.plan_replay(recs, names, settings, args.integrator, args.dt)
         # the fitted parameters start from the model's values (or --init), never from a
         # recorded value: the start is taken before the recorded params are applied
         start = identify.check_job(loaded, names, replay.settings, init, params)
         fit_params = identify.merge_params(replay.params, params)
         identify.check_job(loaded, names, replay.settings, start, fit_params)
-        for r in refs + heldout:
+        for r in recs + heldout:
             identify.setup_fit(r, names, replay.settings, fit_params)
         out = _check_out_dir(args.out)
         print(f"jaxsim: {replay.note}", file=sys.stderr)
         if replay.warning:
             print(f"jaxsim: warning: {replay.warning}", file=sys.stderr)
-        summary = identify.run_fit(refs, names, settings=replay.settings, out_dir=out,
+        summary = identify.run_fit(recs, names, settings=replay.settings, out_dir=out,
                                    init=start, params=fit_params,
                                    iterations=args.iterations, lr=args.lr, heldout=heldout,
                                    progress=not args.quiet, optimizer=args.optimizer,
@@ -597,12 +597,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "to a trajectory")
     src = t.add_mutually_exclusive_group(required=True)
     src.add_argument("--synthetic", action="store_true",
-                     help="our own references with known parameters (box, humanoid, slide)")
+                     help="our own recordings, simulated with known parameters (box, humanoid, "
+                     "slide)")
     src.add_argument("--reference", metavar="FILE", action="append",
-                     help="a recording to fit: a run file (a batched one: each rollout), "
-                     "or an .npz (time, qpos[, qvel, ctrl]) or .csv (time,qpos_0,...[,qvel_0,"
-                     "...][,ctrl_0,...]) in MuJoCo's layout with --model (repeatable: one "
-                     "fit of all)")
+                     help="the reference recording to fit: a run file (a batched one: each "
+                     "rollout), or an .npz (time, qpos[, qvel, ctrl]) or .csv (time,qpos_0,"
+                     "...[,qvel_0,...][,ctrl_0,...]) in MuJoCo's layout with --model "
+                     "(repeatable: one fit of all)")
     src.add_argument("--against", choices=("mjx",), help="fit to MJX's drop of --model")
     t.add_argument("--model", help="MJCF/URDF or 'humanoid': the model of --against mjx, or "
                    "of --reference files (default: the run file's model_xml)")
@@ -610,7 +611,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --reference: a recording of the same model the fit does not "
                    "see, its replay error reported before and after (repeatable)")
     t.add_argument("--duration", type=_positive_float,
-                   help="duration of the MJX drop (s, 1) or of the synthetic references "
+                   help="duration of the MJX drop (s, 1) or of the synthetic recordings "
                    "(s; box 0.8, humanoid 0.6, slide 0.5)")
     t.add_argument("--drop-height", type=_nonneg_float, default=0.05,
                    help="MJX drop: free bodies raised by this (m, 0.05)")
@@ -636,10 +637,10 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--params", metavar="FILE", help="parameter file (JSON) of the model")
     t.add_argument("--integrator", choices=("euler", "implicit", "rk4", "rk4-mjx"),
                    default=None, help="our integrator for the fit (default: the one the "
-                   "reference records, else rk4)")
+                   "--reference file records, else rk4)")
     t.add_argument("--dt", type=_positive_float, default=None,
                    help="largest physics step of the fit (s; default: the step the "
-                   "reference records, else 2.5e-4)")
+                   "--reference file records, else 2.5e-4)")
     t.add_argument("--window", type=_window_length, default=0.05,
                    help="multiple-shooting window (s, 0.05; inf: single shooting)")
     t.add_argument("--gradient", choices=("forward", "reverse"), default="forward",

@@ -1,7 +1,7 @@
 """Recorded motions to fit: run files, a user's own npz or CSV, and how a run was made.
 
-A :class:`Reference` is a recorded motion of a model (MuJoCo's state layout, SI units).
-:func:`read_reference` reads one from a file:
+A :class:`Recording` is a recorded motion of a model (MuJoCo's state layout, SI units).
+:func:`read_recording` reads one from a file:
 
 * ``.npz``: ``time`` (T,) s, ``qpos`` (T, nq), optional ``qvel`` (T, nv), optional
   ``ctrl`` (T, nu) (the actuator commands applied from each sample to the next, zero-order
@@ -9,7 +9,7 @@ A :class:`Reference` is a recorded motion of a model (MuJoCo's state layout, SI 
   optional ``contact_force`` (T, P, 3) N and optional ``settings`` (below). A jaxsim run
   file (:mod:`jaxsim.runfile`) is such a file; a batched one (``jaxsim simulate
   --batch``: ``time`` (B, T), the other arrays with the same leading B) is B recordings
-  (:func:`read_references`).
+  (:func:`read_recordings`).
 * ``.csv``: a header ``time,qpos_0,...,qpos_{nq-1}[,qvel_0,...,qvel_{nv-1}]
   [,ctrl_0,...,ctrl_{nu-1}]`` (columns in any order, each index once) and one row of
   numbers per sample.
@@ -153,7 +153,7 @@ def parse_settings(arrays: dict, source: str) -> RecordedSettings | None:
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
-class Reference:
+class Recording:
     """A recorded motion to fit (numpy arrays, MuJoCo layout, SI units).
 
     Attributes:
@@ -182,7 +182,7 @@ class Reference:
         return float(self.time[1] - self.time[0])
 
     def run_arrays(self) -> dict:
-        """The reference as run-file arrays (:mod:`jaxsim.runfile`), with its recorded
+        """The recording as run-file arrays (:mod:`jaxsim.runfile`), with its recorded
         ``settings`` when it has them."""
         model = from_mjmodel(self.loaded.mjmodel)
         kin = jax.vmap(lambda q: kinematics.forward_kinematics(model, q))(
@@ -285,7 +285,7 @@ def _same_sizes(loaded: LoadedModel, own: LoadedModel, source: str, model_name: 
                                  f"{model_name} has {n}={getattr(b, n)}")
 
 
-def _read_npz(path: Path, loaded: LoadedModel | None) -> list[Reference]:
+def _read_npz(path: Path, loaded: LoadedModel | None) -> list[Recording]:
     source = str(path)
     try:
         arrays = runfile.read_arrays(path)
@@ -332,21 +332,21 @@ def _read_npz(path: Path, loaded: LoadedModel | None) -> list[Reference]:
         rollouts = [(f"{source}[rollout {i}]", time[i],
                      {k: None if a is None else a[i] for k, a in per_step.items()})
                     for i in range(B)]
-    refs = []
+    recs = []
     for i, (name, t, a) in enumerate(rollouts):
         if diverged.size == len(rollouts) and bool(diverged[i]):
             step = int(first_bad[i]) if first_bad.size == len(rollouts) else -1
             raise TuneInputError(f"{name}: the run diverged (physics step {step}): not a "
                                  f"motion to fit")
-        refs.append(assemble(loaded, t, a["qpos"], a["qvel"], a["ctrl"], a["contact_force"],
+        recs.append(assemble(loaded, t, a["qpos"], a["qvel"], a["ctrl"], a["contact_force"],
                              name, settings))
-    return refs
+    return recs
 
 
 _COLUMN = re.compile(r"^(qpos|qvel|ctrl)_(\d+)$")
 
 
-def _read_csv(path: Path, loaded: LoadedModel | None) -> Reference:
+def _read_csv(path: Path, loaded: LoadedModel | None) -> Recording:
     source = str(path)
     if loaded is None:
         raise TuneInputError(f"{source}: a CSV recording has no model: give --model MODEL")
@@ -409,9 +409,9 @@ def _read_csv(path: Path, loaded: LoadedModel | None) -> Reference:
 
 
 def assemble(loaded: LoadedModel, time, qpos, qvel, ctrl, contact_force, source: str,
-             settings: RecordedSettings | None = None) -> Reference:
-    """A checked :class:`Reference` from arrays read from a file (see
-    :func:`read_reference`): time onto its exact uniform grid (:func:`uniform_step`, the
+             settings: RecordedSettings | None = None) -> Recording:
+    """A checked :class:`Recording` from arrays read from a file (see
+    :func:`read_recording`): time onto its exact uniform grid (:func:`uniform_step`, the
     recorded ``save_dt`` when it has one), missing ``qvel`` finite-differenced
     (:func:`finite_difference_qvel`), everything float64. :class:`TuneInputError` naming
     what is malformed."""
@@ -432,38 +432,38 @@ def assemble(loaded: LoadedModel, time, qpos, qvel, ctrl, contact_force, source:
         raise TuneInputError(f"{source}: 'qpos' has non-finite values")
     if qvel is None:
         qvel = finite_difference_qvel(mjm, qpos, step)
-    ref = Reference(loaded, exact, qpos, np.asarray(qvel, np.float64),
+    rec = Recording(loaded, exact, qpos, np.asarray(qvel, np.float64),
                     None if ctrl is None else np.asarray(ctrl, np.float64),
                     None if contact_force is None else np.asarray(contact_force, np.float64),
                     source, settings)
-    check_reference(ref)
-    return ref
+    check_recording(rec)
+    return rec
 
 
-def check_reference(ref: Reference) -> None:
-    """:class:`TuneInputError` naming the problem of a malformed :class:`Reference`:
+def check_recording(rec: Recording) -> None:
+    """:class:`TuneInputError` naming the problem of a malformed :class:`Recording`:
     fewer than 3 samples, a non-uniform or decreasing ``time`` (:func:`uniform_step`),
     non-finite values, or shapes that do not match its model."""
-    T = len(ref.time)
+    T = len(rec.time)
     if T < 3:
-        raise TuneInputError(f"{ref.source}: a reference needs at least 3 samples, got {T}")
-    uniform_step(ref.time, ref.source)
-    for name, arr in (("qpos", ref.qpos), ("qvel", ref.qvel), ("ctrl", ref.ctrl),
-                      ("contact_force", ref.contact_force)):
+        raise TuneInputError(f"{rec.source}: a reference needs at least 3 samples, got {T}")
+    uniform_step(rec.time, rec.source)
+    for name, arr in (("qpos", rec.qpos), ("qvel", rec.qvel), ("ctrl", rec.ctrl),
+                      ("contact_force", rec.contact_force)):
         if arr is not None and not np.all(np.isfinite(arr)):
-            raise TuneInputError(f"{ref.source}: '{name}' has non-finite values")
-    mjm = ref.loaded.mjmodel
-    if ref.qpos.shape != (T, mjm.nq) or ref.qvel.shape != (T, mjm.nv):
-        raise TuneInputError(f"{ref.source}: qpos/qvel shapes {ref.qpos.shape}/"
-                             f"{ref.qvel.shape} do not match the model (nq={mjm.nq}, "
+            raise TuneInputError(f"{rec.source}: '{name}' has non-finite values")
+    mjm = rec.loaded.mjmodel
+    if rec.qpos.shape != (T, mjm.nq) or rec.qvel.shape != (T, mjm.nv):
+        raise TuneInputError(f"{rec.source}: qpos/qvel shapes {rec.qpos.shape}/"
+                             f"{rec.qvel.shape} do not match the model (nq={mjm.nq}, "
                              f"nv={mjm.nv}) over {T} samples")
-    if ref.ctrl is not None and ref.ctrl.shape != (T, mjm.nu):
-        raise TuneInputError(f"{ref.source}: 'ctrl' has shape {ref.ctrl.shape}, the model "
+    if rec.ctrl is not None and rec.ctrl.shape != (T, mjm.nu):
+        raise TuneInputError(f"{rec.source}: 'ctrl' has shape {rec.ctrl.shape}, the model "
                              f"needs {(T, mjm.nu)}")
 
 
-def read_references(path, loaded: LoadedModel | None = None) -> list[Reference]:
-    """The :class:`Reference` s recorded in ``path`` (``.npz`` or ``.csv``, module
+def read_recordings(path, loaded: LoadedModel | None = None) -> list[Recording]:
+    """The recordings (:class:`Recording`) in ``path`` (``.npz`` or ``.csv``, module
     docstring): one, or one per rollout of a batched run file (``jaxsim simulate --batch``;
     sources ``"PATH[rollout i]"``). ``loaded``: the model that moved (``--model``);
     ``None`` takes the file's ``model_xml``. :class:`TuneInputError` naming the file and
@@ -480,11 +480,11 @@ def read_references(path, loaded: LoadedModel | None = None) -> list[Reference]:
     return _read_npz(path, loaded)
 
 
-def read_reference(path, loaded: LoadedModel | None = None) -> Reference:
-    """The one :class:`Reference` recorded in ``path`` (:func:`read_references`);
+def read_recording(path, loaded: LoadedModel | None = None) -> Recording:
+    """The one :class:`Recording` recorded in ``path`` (:func:`read_recordings`);
     :class:`TuneInputError` for a batched run file of several rollouts."""
-    refs = read_references(path, loaded)
-    if len(refs) != 1:
-        raise TuneInputError(f"{path}: a batched run file of {len(refs)} rollouts (read "
-                             f"them with read_references)")
-    return refs[0]
+    recs = read_recordings(path, loaded)
+    if len(recs) != 1:
+        raise TuneInputError(f"{path}: a batched run file of {len(recs)} rollouts (read "
+                             f"them with read_recordings)")
+    return recs[0]

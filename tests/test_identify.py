@@ -37,7 +37,7 @@ SETTINGS = identify.FitSettings(integrator="euler", max_dt=2.5e-4, window=0.05)
 
 @pytest.fixture(scope="module")
 def box_ref():
-    return identify.synthetic_reference("box", duration=0.3)
+    return identify.synthetic_recording("box", duration=0.3)
 
 
 @pytest.fixture(scope="module")
@@ -75,14 +75,14 @@ def drop_intervals():
     """The box dropped flat (no tangential load: μs unseen) for 0.6 s, made by the fit's
     own settings, and the fit's least squares over any window data of that shape (one
     compiled program for every noisy copy and for the RK4-made reference)."""
-    ref = identify.synthetic_reference("box", 0.6, integrator="euler", dt=2.5e-4)
+    ref = identify.synthetic_recording("box", 0.6, integrator="euler", dt=2.5e-4)
     setup = identify.setup_fit(ref, WITH_FRICTION, MATCHED, {"contact": {"mu_dynamic": 0.6}})
     return ref, setup, identify.window_least_squares(setup)
 
 
 def _noisy_fit(setup, ls_of, ref, seed):
     """``ref`` with noise draw ``seed`` and the fit's optimum on it (from the truth)."""
-    noisy = identify.noisy_reference(ref, NOISE_M, seed)
+    noisy = identify.noisy_recording(ref, NOISE_M, seed)
     ls = ls_of(identify.window_data(setup, noisy))
     x, done = identify.refit(ls, np.log([BOX_TRUTH[n] for n in setup.names]), 20)
     err = {n: abs(v - BOX_TRUTH[n]) for n, v in zip(setup.names, np.exp(x))}
@@ -124,7 +124,7 @@ def test_a_settings_mismatch_is_covered_by_the_model_error_interval(drop_interva
     (Euler's bias shrinks with the step). A fit that replays other settings than a
     recording states (``replays_recorded`` false) determines nothing."""
     _, setup, ls_of = drop_intervals
-    noisy, ls, x, done, err = _noisy_fit(setup, ls_of, identify.synthetic_reference("box", 0.6),
+    noisy, ls, x, done, err = _noisy_fit(setup, ls_of, identify.synthetic_recording("box", 0.6),
                                          0)
     bias = identify.half_step_bias(setup, noisy, x)
     stats = identify.uncertainty(setup, noisy, x, ls.residual_and_jacobian, converged=done,
@@ -147,10 +147,10 @@ def test_a_settings_mismatch_is_covered_by_the_model_error_interval(drop_interva
 def test_window_mismatch_reads_the_residual_layout():
     """With one window (single shooting) the fit's windowed mismatch, read from the
     residual vector, equals the whole-trajectory mismatch of an independent rollout
-    (:func:`identify.simulate_reference`) over the same samples (the first, the start,
+    (:func:`identify.simulate_recording`) over the same samples (the first, the start,
     has no error): RMS² x n = RMS² x (n + 1). The tilted, moving box drop (the held-out
     variant) moves every coordinate."""
-    box_ref = identify.synthetic_reference("box", duration=0.2, variant=1)
+    box_ref = identify.synthetic_recording("box", duration=0.2, variant=1)
     single = dataclasses.replace(SETTINGS, window=float("inf"))
     setup = identify.setup_fit(box_ref, ("stiffness", "damping"), single,
                                {"contact": identify.SYNTHETIC_FIXED["box"]})
@@ -158,7 +158,7 @@ def test_window_mismatch_reads_the_residual_layout():
     r = jax.jit(identify.residual_fn(setup, box_ref))(jnp.log(jnp.asarray(
         [values["stiffness"], values["damping"]])))
     win = identify.window_mismatch(setup, r)
-    whole = identify.mismatch(setup, box_ref, identify.simulate_reference(setup, box_ref,
+    whole = identify.mismatch(setup, box_ref, identify.simulate_recording(setup, box_ref,
                                                                          values))
     n = len(box_ref.time) - 1
     for key in ("base_height_rms_m", "base_orientation_rms_rad"):
@@ -195,10 +195,10 @@ def test_synthetic_starts_are_clear_of_the_ground(case):
     want = {"box": (0.06, 0.1), "humanoid": (0.03, 0.05), "slide": (1e-3, 1e-3)}[case]
     for variant, clearance in enumerate(want):
         q0, v0 = identify.synthetic_start(case, loaded, variant)
-        start = recording.Reference(loaded, np.arange(3) * 1e-3, np.stack([q0] * 3),
+        start = recording.Recording(loaded, np.arange(3) * 1e-3, np.stack([q0] * 3),
                                    np.stack([v0] * 3))
         setup = identify.setup_fit(start, ("stiffness",), SETTINGS)
-        depth = identify.reference_depth(setup, start)[0]
+        depth = identify.recording_depth(setup, start)[0]
         assert depth.max() < 0, (variant, depth.max())
         if case == "slide":
             np.testing.assert_allclose(np.sort(depth)[-4:], -clearance, atol=1e-12)

@@ -160,8 +160,8 @@ def test_heldout_file_is_reported_and_not_trained_on(fit_a, files):
 
 def test_csv_and_npz_of_one_recording_read_the_same(files):
     loaded = load_mjmodel(str(files / "leg.xml"))
-    a = recording.read_reference(files / "rec.npz", loaded)
-    b = recording.read_reference(files / "rec_same.csv", loaded)
+    a = recording.read_recording(files / "rec.npz", loaded)
+    b = recording.read_recording(files / "rec_same.csv", loaded)
     for key in ("time", "qpos", "qvel", "ctrl"):
         np.testing.assert_array_equal(getattr(a, key), getattr(b, key), err_msg=key)
 
@@ -172,7 +172,7 @@ def test_missing_qvel_is_finite_differenced_with_central_difference_error(files,
     MuJoCo's own acceleration differenced between samples."""
     t, q, v, _ = mujoco_recording(4, actuated=False)
     loaded = load_mjmodel(str(files / "leg.xml"))
-    ref = recording.read_reference(write_csv(tmp_path / "q.csv", t, q), loaded)
+    ref = recording.read_recording(write_csv(tmp_path / "q.csv", t, q), loaded)
     h = t[1] - t[0]
     m = mujoco.MjModel.from_xml_string(LEG)
     d = mujoco.MjData(m)
@@ -216,7 +216,7 @@ def test_simulate_run_file_replays_its_recorded_settings(tmp_path):
     assert s["params_final"]["stiffness"] == pytest.approx(15000, rel=1e-4)
     assert s["params_final"]["damping"] == pytest.approx(20, rel=1e-4)
     # other settings: chosen, and a warning naming both and where the bias is measured
-    replay = identify.plan_replay(recording.read_references(run), ("stiffness",),
+    replay = identify.plan_replay(recording.read_recordings(run), ("stiffness",),
                                   identify.FitSettings(), "rk4", 2.5e-4)
     assert replay.source == "chosen"
     assert replay.warning.startswith("fitting with rk4 at dt 0.00025 s a reference made by "
@@ -235,7 +235,7 @@ def test_batched_run_file_is_one_reference_per_rollout(tmp_path):
                        "--noise", "0.005", "--quiet", "--out", run)
     assert code == 0, err
     data = runfile.read_run(run)
-    refs = recording.read_references(run)
+    refs = recording.read_recordings(run)
     assert [r.source for r in refs] == [f"{run}[rollout 0]", f"{run}[rollout 1]"]
     for i, r in enumerate(refs):
         np.testing.assert_array_equal(r.qpos, data["qpos"][i])

@@ -550,7 +550,7 @@ def test_explicit_euler_at_10ms_is_flagged_and_implicit_is_not(quadruped, tmp_pa
     assert (row["status"], row["diverged_reason"]) == ("ok", "")
     assert float(row["energy_change"]) < 0 and float(row["rebound_height"]) < 0.05
     (path,) = json.loads((implicit / "summary.json").read_text())["trajectories"]
-    ref = recording.read_reference(path)  # what tune impedance --reference reads
+    ref = recording.read_recording(path)  # what tune impedance --reference reads
     rec = ref.settings
     assert (rec.integrator, rec.dt, rec.save_dt, rec.precision, rec.command) == (
         "implicit", 0.01, 0.01, "float32", "sweep")

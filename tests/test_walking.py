@@ -82,12 +82,12 @@ def test_flat_walk_outputs(flat, tmp_path):
 
 
 def _replay_windows(path):
-    """The run file at ``path`` as a fit reference (:func:`recording.read_reference`),
+    """The run file at ``path`` as a fit reference (:func:`recording.read_recording`),
     and the fit's multiple-shooting residual at the run's own parameters, replayed with the
     settings the file records, as ``jaxsim tune impedance --reference`` plans it without
     ``--integrator``/``--dt`` (:func:`identify.plan_replay`; float64: the test session's
     precision)."""
-    ref = recording.read_reference(path)
+    ref = recording.read_recording(path)
     rec = runfile.settings_of(runfile.read_arrays(path))
     replay = identify.plan_replay([ref], ("stiffness",), identify.FitSettings(window=0.05))
     assert replay.source == "recorded" and replay.warning is None, replay.note

@@ -5,7 +5,7 @@ A fit goes through these stages, one module each:
 
 1. :mod:`~jaxsim.identify.setup`: the fit's settings (:class:`FitSettings`), its float64
    model and scene, the fitted names and their starting values, all checked
-   (:func:`setup_fit`, :func:`check_job`). The motion is a :class:`jaxsim.recording.Reference`
+   (:func:`setup_fit`, :func:`check_job`). The motion is a :class:`jaxsim.recording.Recording`
    read from a file (:mod:`jaxsim.recording`), simulated by
    :mod:`~jaxsim.identify.synthetic` (known parameters, and noisy copies) or by MJX
    (:mod:`~jaxsim.identify.mjx_drop`).
@@ -24,8 +24,8 @@ A fit goes through these stages, one module each:
 The stages' public names are importable from ``jaxsim.identify``.
 """
 
-from jaxsim.identify.compare import (contact_free_samples, mismatch, reference_depth,
-                                     settle_time, simulate_reference, window_mismatch)
+from jaxsim.identify.compare import (contact_free_samples, mismatch, recording_depth,
+                                     settle_time, simulate_recording, window_mismatch)
 from jaxsim.identify.intervals import (BOOTSTRAP_REPLICATES, COLLINEAR, DETERMINED_FRACTION,
                                        DETERMINED_RULE, STEP_BIAS_ITERATIONS,
                                        UNCERTAINTY_KEYS, bootstrap_counts, bootstrap_refits,
@@ -33,7 +33,7 @@ from jaxsim.identify.intervals import (BOOTSTRAP_REPLICATES, COLLINEAR, DETERMIN
                                        half_step_setup, parameter_unit, refit, uncertainty,
                                        window_sums)
 from jaxsim.identify.job import heldout_report, run_fit, run_synthetic
-from jaxsim.identify.mjx_drop import mjx_drop_reference
+from jaxsim.identify.mjx_drop import mjx_drop_recording
 from jaxsim.identify.replay import (OTHER_SETTINGS_BIAS, Replay, merge_params, plan_replay,
                                     recorded_settings)
 from jaxsim.identify.residual import (ANGLE_LENGTH, FORCE_LENGTH, SIGMA, make_problem,
@@ -42,17 +42,17 @@ from jaxsim.identify.residual import (ANGLE_LENGTH, FORCE_LENGTH, SIGMA, make_pr
                                       window_least_squares, window_residual)
 from jaxsim.identify.setup import (DEFAULT_MAX_DT, DEFAULT_WINDOW, FIT_DEFAULT, FitSettings,
                                    Setup, base_scene, check_job, coordinate_groups,
-                                   fit_model, parse_fit, reference_list, setup_fit,
+                                   fit_model, parse_fit, recording_list, setup_fit,
                                    starting_values)
-from jaxsim.identify.synthetic import (BOX_MODELS, HOLD_KD, HOLD_KP, REFERENCE_DT,
-                                       REFERENCE_INTEGRATOR, SAMPLE_DT, SYNTHETIC_CASES,
-                                       SYNTHETIC_FIXED, SYNTHETIC_TRUTH, noisy_reference,
-                                       synthetic_model, synthetic_reference, synthetic_start)
+from jaxsim.identify.synthetic import (BOX_MODELS, HOLD_KD, HOLD_KP, RECORDING_DT,
+                                       RECORDING_INTEGRATOR, SAMPLE_DT, SYNTHETIC_CASES,
+                                       SYNTHETIC_FIXED, SYNTHETIC_TRUTH, noisy_recording,
+                                       synthetic_model, synthetic_recording, synthetic_start)
 
 __all__ = [
     # setup
     "DEFAULT_MAX_DT", "DEFAULT_WINDOW", "FIT_DEFAULT", "FitSettings", "Setup", "base_scene",
-    "check_job", "coordinate_groups", "fit_model", "parse_fit", "reference_list",
+    "check_job", "coordinate_groups", "fit_model", "parse_fit", "recording_list",
     "setup_fit", "starting_values",
     # replay
     "OTHER_SETTINGS_BIAS", "Replay", "merge_params", "plan_replay", "recorded_settings",
@@ -66,12 +66,12 @@ __all__ = [
     "half_step_bias", "half_step_least_squares", "half_step_setup", "parameter_unit",
     "refit", "uncertainty", "window_sums",
     # compare
-    "contact_free_samples", "mismatch", "reference_depth", "settle_time",
-    "simulate_reference", "window_mismatch",
+    "contact_free_samples", "mismatch", "recording_depth", "settle_time",
+    "simulate_recording", "window_mismatch",
     # synthetic, mjx_drop
-    "BOX_MODELS", "HOLD_KD", "HOLD_KP", "REFERENCE_DT", "REFERENCE_INTEGRATOR", "SAMPLE_DT",
-    "SYNTHETIC_CASES", "SYNTHETIC_FIXED", "SYNTHETIC_TRUTH", "noisy_reference",
-    "synthetic_model", "synthetic_reference", "synthetic_start", "mjx_drop_reference",
+    "BOX_MODELS", "HOLD_KD", "HOLD_KP", "RECORDING_DT", "RECORDING_INTEGRATOR", "SAMPLE_DT",
+    "SYNTHETIC_CASES", "SYNTHETIC_FIXED", "SYNTHETIC_TRUTH", "noisy_recording",
+    "synthetic_model", "synthetic_recording", "synthetic_start", "mjx_drop_recording",
     # job
     "heldout_report", "run_fit", "run_synthetic",
 ]

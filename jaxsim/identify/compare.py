@@ -1,6 +1,6 @@
 """Whole-trajectory comparison of a fit with its recorded motion, for reports and run
 files: our single-shooting trajectory at given parameter values
-(:func:`simulate_reference`), the contact points' penetration, the whole-motion
+(:func:`simulate_recording`), the contact points' penetration, the whole-motion
 :func:`mismatch`, and the windowed :func:`window_mismatch` read from the fit's residual."""
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ import numpy as np
 from jaxsim import integrate, kinematics, sim, spatial
 from jaxsim import terrain as terrain_lib
 from jaxsim.identify.residual import ANGLE_LENGTH, replay_controller
-from jaxsim.identify.setup import Setup, reference_list
-from jaxsim.recording import Reference
+from jaxsim.identify.setup import Setup, recording_list
+from jaxsim.recording import Recording
 
 
 def _log_with_depth(model, scene, state, info):
@@ -44,30 +44,30 @@ def _single_shooting(model, scene, state, ctrl, *, n: int, dt: float, integrator
     return first, health, logs
 
 
-def simulate_reference(setup: Setup, ref: Reference, values: dict) -> dict:
-    """Our whole trajectory (single shooting) from the reference's first sample with the
+def simulate_recording(setup: Setup, rec: Recording, values: dict) -> dict:
+    """Our whole trajectory (single shooting) from the recording's first sample with the
     parameters ``values``: run-file arrays (:func:`jaxsim.sim.run_arrays`) at the
-    reference's sample times, plus ``depth`` (T, P) m, the contact points' penetration."""
+    recording's sample times, plus ``depth`` (T, P) m, the contact points' penetration."""
     model, scene = sim.apply_params(setup.model, setup.scene,
                                     {k: jnp.asarray(v) for k, v in values.items()})
-    st = integrate.initial_state(model, scene, ref.qpos[0], ref.qvel[0], ref.time[0])
-    ctrl = None if ref.ctrl is None else jnp.asarray(ref.ctrl[:-1])
-    first, health, logs = _single_shooting(model, scene, st, ctrl, n=len(ref.time) - 1,
+    st = integrate.initial_state(model, scene, rec.qpos[0], rec.qvel[0], rec.time[0])
+    ctrl = None if rec.ctrl is None else jnp.asarray(rec.ctrl[:-1])
+    first, health, logs = _single_shooting(model, scene, st, ctrl, n=len(rec.time) - 1,
                                            dt=setup.dt, integrator=setup.settings.integrator,
                                            control_every=setup.substeps)
     first = {k: np.asarray(v) for k, v in first.items()}
     logs = {k: np.asarray(v) for k, v in logs.items()}
     logs = {k: np.concatenate([first[k][None], logs[k]], 0) for k in logs}
     depth = logs.pop("depth")
-    arrays = sim.run_arrays(ref.loaded, logs, health)
+    arrays = sim.run_arrays(rec.loaded, logs, health)
     arrays["depth"] = depth
-    if ref.ctrl is not None:
-        arrays["ctrl"] = ref.ctrl
+    if rec.ctrl is not None:
+        arrays["ctrl"] = rec.ctrl
     return arrays
 
 
-def reference_depth(setup: Setup, ref: Reference) -> np.ndarray:
-    """Penetration (T, P) m of our contact points at the reference's configurations."""
+def recording_depth(setup: Setup, rec: Recording) -> np.ndarray:
+    """Penetration (T, P) m of our contact points at the recording's configurations."""
     model, scene = setup.model, setup.scene
     pts = scene.points
 
@@ -78,7 +78,7 @@ def reference_depth(setup: Setup, ref: Reference) -> np.ndarray:
         hit = terrain_lib.query(scene.terrain, kin.body_pos, kin.body_rot, centre)
         return hit.depth + jnp.asarray(pts.radius)
 
-    return np.asarray(jax.jit(jax.vmap(depth))(jnp.asarray(ref.qpos)))
+    return np.asarray(jax.jit(jax.vmap(depth))(jnp.asarray(rec.qpos)))
 
 
 def settle_time(time, height, tol: float = 1e-3) -> float:
@@ -87,17 +87,17 @@ def settle_time(time, height, tol: float = 1e-3) -> float:
     return float(time[0] if not len(off) else time[min(off[-1] + 1, len(time) - 1)])
 
 
-def mismatch(setup: Setup, ref: Reference, ours: dict) -> dict:
-    """Whole-trajectory differences of ``ours`` (:func:`simulate_reference`) from the
-    reference: base height RMS (m), base orientation RMS (rad), joint RMS (rad), peak
+def mismatch(setup: Setup, rec: Recording, ours: dict) -> dict:
+    """Whole-trajectory differences of ``ours`` (:func:`simulate_recording`) from the
+    recording: base height RMS (m), base orientation RMS (rad), joint RMS (rad), peak
     penetration of each (m) and settle time of the base height of each (s)."""
-    q, qr = ours["qpos"], ref.qpos
+    q, qr = ours["qpos"], rec.qpos
     out = {}
     if setup.lin_q.size:
         z = setup.lin_q[0, 2]
         out["base_height_rms_m"] = float(np.sqrt(np.mean((q[:, z] - qr[:, z]) ** 2)))
-        out["settle_time_s"] = settle_time(ref.time, q[:, z])
-        out["settle_time_reference_s"] = settle_time(ref.time, qr[:, z])
+        out["settle_time_s"] = settle_time(rec.time, q[:, z])
+        out["settle_time_reference_s"] = settle_time(rec.time, qr[:, z])
     if setup.rot_q.size:
         i = setup.rot_q[0]
         dq = spatial.quat_mul(spatial.quat_conj(jnp.asarray(qr[:, i])), jnp.asarray(q[:, i]))
@@ -108,19 +108,19 @@ def mismatch(setup: Setup, ref: Reference, ours: dict) -> dict:
         out["joint_rms_rad"] = float(np.sqrt(np.mean((q[:, h] - qr[:, h]) ** 2)))
     if setup.scene.points is not None:
         out["peak_penetration_m"] = float(np.max(ours["depth"]))
-        out["peak_penetration_reference_m"] = float(np.max(reference_depth(setup, ref)))
+        out["peak_penetration_reference_m"] = float(np.max(recording_depth(setup, rec)))
     return out
 
 
 def window_mismatch(setup: Setup, r, contact_free=None) -> dict:
     """The fit's own measure of the difference, from its residual ``r`` (m,)
     (:func:`residual_fn`): RMS over every window sample of the base height (m), base
-    orientation (rad) and joints (rad), each window simulated from the reference's state at
+    orientation (rad) and joints (rad), each window simulated from the recording's state at
     its start. Unlike :func:`mismatch`, errors do not compound over the whole motion (a
     falling humanoid amplifies a small early difference into a different fall).
 
     ``contact_free``: (windows, samples per window) bool, the compared samples reached
-    without any contact point of the reference touching since their window's start
+    without any contact point of the recording touching since their window's start
     (:func:`contact_free_samples`); adds the same figures over those samples alone
     (``contact_free``, with their count ``samples``): the part of the mismatch that no
     contact law can explain."""
@@ -150,19 +150,19 @@ def window_mismatch(setup: Setup, r, contact_free=None) -> dict:
     return out
 
 
-def contact_free_samples(setup: Setup, refs) -> np.ndarray:
-    """(windows, W) bool for the fit's windows of ``refs`` (a :class:`Reference` or a
+def contact_free_samples(setup: Setup, recs) -> np.ndarray:
+    """(windows, W) bool for the fit's windows of ``recs`` (a :class:`Recording` or a
     list, windows in :func:`residual_fn`'s order; W samples compared per window): whether
-    no contact point of the reference has penetrated from the window's start up to and
+    no contact point of the recording has penetrated from the window's start up to and
     including that sample (all ``True`` for a model without contact points)."""
     W = setup.length
     parts = []
-    for ref in reference_list(refs):
-        starts = np.arange(0, len(ref.time) - W, W)
+    for rec in recording_list(recs):
+        starts = np.arange(0, len(rec.time) - W, W)
         if setup.scene.points is None:
             parts.append(np.ones((len(starts), W), bool))
             continue
-        touching = np.max(reference_depth(setup, ref), axis=1) > 0.0
+        touching = np.max(recording_depth(setup, rec), axis=1) > 0.0
         parts.append(np.stack([~np.cumsum(touching[s:s + W + 1])[1:].astype(bool)
                                for s in starts]))
     return np.concatenate(parts)

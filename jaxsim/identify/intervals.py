@@ -61,7 +61,6 @@ def parameter_unit(name: str) -> str:
             "kv": "N m s/rad (hinge) or N s/m (slide)"}.get(head, "?")
 
 
-
 def bootstrap_counts(n_windows: int, replicates: int, seed: int) -> np.ndarray:
     """(replicates, n_windows) int: how often each window is drawn in each replicate of a
     block bootstrap (``n_windows`` draws with replacement)."""
@@ -131,15 +130,15 @@ def half_step_setup(setup: Setup) -> Setup:
         dt=setup.dt / 2, substeps=2 * setup.substeps)
 
 
-def half_step_least_squares(setup: Setup, refs) -> LeastSquares:
-    """The jitted residual and Jacobian of ``refs`` at half ``setup``'s step
+def half_step_least_squares(setup: Setup, recs) -> LeastSquares:
+    """The jitted residual and Jacobian of ``recs`` at half ``setup``'s step
     (:func:`half_step_setup`), for :func:`half_step_bias`."""
-    residual = residual_fn(half_step_setup(setup), refs)
+    residual = residual_fn(half_step_setup(setup), recs)
     return LeastSquares(jax.jit(residual), jax.jit(residual_and_jacobian_fn(residual)),
                         1.0 / SIGMA ** 2)
 
 
-def half_step_bias(setup: Setup, refs, x, least_squares: LeastSquares | None = None,
+def half_step_bias(setup: Setup, recs, x, least_squares: LeastSquares | None = None,
                    iterations: int = STEP_BIAS_ITERATIONS) -> dict:
     """The discretisation bias of the fitted values at log-parameters ``x`` (the fit's
     optimum): refit from ``x`` at half the physics step, same integrator
@@ -147,11 +146,11 @@ def half_step_bias(setup: Setup, refs, x, least_squares: LeastSquares | None = N
     extrapolate to step zero assuming the fitted values converge at first order in the
     step (Richardson: ``θ(h) − θ(0) ≈ 2 (θ(h) − θ(h/2))``; a higher order makes this an
     over-estimate, and contact events keep even RK4 near first order). It measures how
-    far the fit's own discretisation moves the values, not how far the reference's does:
-    a reference made at a coarse step by another integrator is a model error it does not
+    far the fit's own discretisation moves the values, not how far the recording's does:
+    a recording made at a coarse step by another integrator is a model error it does not
     see. Returns ``step_bias`` {name: θ(h) − θ(0) in the parameter's unit},
     ``half_step_values`` {name: θ(h/2)} and ``half_step_converged``."""
-    least_squares = least_squares or half_step_least_squares(setup, refs)
+    least_squares = least_squares or half_step_least_squares(setup, recs)
     x_half, done = refit(least_squares, x, iterations)
     theta, half = np.exp(np.asarray(x, np.float64)), np.exp(x_half)
     return {"step_bias": {n: float(2.0 * (t - h)) for n, t, h in zip(setup.names, theta, half)},
@@ -159,7 +158,7 @@ def half_step_bias(setup: Setup, refs, x, least_squares: LeastSquares | None = N
             "half_step_converged": bool(done)}
 
 
-def uncertainty(setup: Setup, refs, x, residual_and_jacobian=None, *, converged: bool = True,
+def uncertainty(setup: Setup, recs, x, residual_and_jacobian=None, *, converged: bool = True,
                 step_bias: dict | None = None, replays_recorded: bool = True,
                 replicates: int = BOOTSTRAP_REPLICATES, seed: int = 0) -> dict:
     """Intervals of the fitted values at log-parameters ``x`` (the fit's optimum), every
@@ -168,7 +167,7 @@ def uncertainty(setup: Setup, refs, x, residual_and_jacobian=None, *, converged:
     * ``ci95_gauss_newton``: ``1.96 θ √Cov_ii`` with ``Cov = s² (JᵀJ)⁻¹``, ``s² =
       ‖r‖²/(m − p)`` (delta method in the log-parameter): the interval of independent
       measurement noise on an exact model. A model error (other integrator or step than
-      the reference's) moves the optimum by far more than this.
+      the recording's) moves the optimum by far more than this.
     * ``ci95_bootstrap``: a block bootstrap over the multiple-shooting windows
       (``replicates`` resamples of the windows with replacement, ``seed``), each replicate
       refitted by one Gauss–Newton step from the optimum (:func:`bootstrap_refits`); the
@@ -182,7 +181,7 @@ def uncertainty(setup: Setup, refs, x, residual_and_jacobian=None, *, converged:
       widens a symmetric interval by its size).
     * ``determined`` {name: bool}: the motion pins the parameter
       (:data:`DETERMINED_RULE`): the fit ``converged``, ``replays_recorded`` (the fit
-      simulates with the integrator and step the reference records; ``False`` when it
+      simulates with the integrator and step the recording records; ``False`` when it
       records them and the fit uses others, a bias none of these intervals measures),
       ``ci95_total`` below :data:`DETERMINED_FRACTION` of the value, and no |correlation|
       with another parameter above :data:`COLLINEAR` (``correlation``: (p, p) nested
@@ -191,9 +190,9 @@ def uncertainty(setup: Setup, refs, x, residual_and_jacobian=None, *, converged:
 
     Also ``residual_rms_m``, ``windows`` (the number resampled), ``bootstrap_replicates``
     and ``determined_rule``. ``residual_and_jacobian``: the jitted ``x -> (r, J)`` of
-    these ``refs`` if compiled already (a problem's :class:`jaxsim.tune.LeastSquares`)."""
+    these ``recs`` if compiled already (a problem's :class:`jaxsim.tune.LeastSquares`)."""
     if residual_and_jacobian is None:
-        residual_and_jacobian = jax.jit(residual_and_jacobian_fn(residual_fn(setup, refs)))
+        residual_and_jacobian = jax.jit(residual_and_jacobian_fn(residual_fn(setup, recs)))
     r, J = residual_and_jacobian(jnp.asarray(x))
     r, J = np.asarray(r, np.float64), np.asarray(J, np.float64)
     m, p = J.shape
@@ -208,9 +207,9 @@ def uncertainty(setup: Setup, refs, x, residual_and_jacobian=None, *, converged:
     unseen = np.diag(JtJ) <= 1e-12 * max(float(np.max(np.diag(JtJ))), 1e-300)
     gauss_newton = np.where(unseen, np.inf, 1.96 * sd * theta)
 
-    q0, _, _, _, f_ref = window_data(setup, refs)
+    q0, _, _, _, f_rec = window_data(setup, recs)
     n_windows = q0.shape[0]
-    A, g = window_sums(r, J, residual_windows(setup, n_windows, f_ref is not None), n_windows)
+    A, g = window_sums(r, J, residual_windows(setup, n_windows, f_rec is not None), n_windows)
     delta = bootstrap_refits(A, g, bootstrap_counts(n_windows, replicates, seed))
     # a replicate that cannot refit (nan) lies beyond both percentile points
     low = np.quantile(np.where(np.isnan(delta), -np.inf, delta), 0.025, axis=0,

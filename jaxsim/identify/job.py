@@ -14,22 +14,22 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxsim import runfile, sim, spatial, tune
-from jaxsim.identify.compare import (contact_free_samples, mismatch, simulate_reference,
+from jaxsim.identify.compare import (contact_free_samples, mismatch, simulate_recording,
                                      window_mismatch)
 from jaxsim.identify.intervals import (UNCERTAINTY_KEYS, half_step_bias,
                                        half_step_least_squares, uncertainty)
 from jaxsim.identify.replay import Replay
 from jaxsim.identify.residual import SIGMA, make_problem, residual_fn
-from jaxsim.identify.setup import FitSettings, Setup, reference_list, setup_fit, starting_values
-from jaxsim.identify.synthetic import SYNTHETIC_FIXED, SYNTHETIC_TRUTH, synthetic_reference
-from jaxsim.recording import Reference
+from jaxsim.identify.setup import FitSettings, Setup, recording_list, setup_fit, starting_values
+from jaxsim.identify.synthetic import SYNTHETIC_FIXED, SYNTHETIC_TRUTH, synthetic_recording
+from jaxsim.recording import Recording
 from jaxsim.tune import LeastSquares, Problem, TuneInputError
 
 
-def _plot_fit(path, ref: Reference, runs: dict, setup: Setup):
+def _plot_fit(path, rec: Recording, runs: dict, setup: Setup):
     """Write the fit plot ``path`` (PNG): the base height, the base orientation error (deg)
     and the joints' RMS error (deg) over time of each run in ``runs`` ({label: run arrays
-    of :func:`simulate_reference`}) against the reference ``ref``."""
+    of :func:`simulate_recording`}) against the recording ``rec``."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -40,11 +40,11 @@ def _plot_fit(path, ref: Reference, runs: dict, setup: Setup):
     fig, axs = plt.subplots(max(rows, 1), 1, figsize=(8, 2.6 * max(rows, 1)), sharex=True,
                             squeeze=False)
     axs = axs[:, 0]
-    t = ref.time
+    t = rec.time
     k = 0
     if setup.lin_q.size:
         z = setup.lin_q[0, 2]
-        axs[k].plot(t, ref.qpos[:, z], "k", lw=1.6, label="reference")
+        axs[k].plot(t, rec.qpos[:, z], "k", lw=1.6, label="reference")
         for (label, arr), style in zip(runs.items(), ("C3--", "C0")):
             axs[k].plot(t, arr["qpos"][:, z], style, lw=1.0, label=label)
         axs[k].set_ylabel("base height [m]")
@@ -52,7 +52,7 @@ def _plot_fit(path, ref: Reference, runs: dict, setup: Setup):
     if setup.rot_q.size:
         i = setup.rot_q[0]
         for (label, arr), style in zip(runs.items(), ("C3--", "C0")):
-            dq = spatial.quat_mul(spatial.quat_conj(jnp.asarray(ref.qpos[:, i])),
+            dq = spatial.quat_mul(spatial.quat_conj(jnp.asarray(rec.qpos[:, i])),
                                   jnp.asarray(arr["qpos"][:, i]))
             axs[k].plot(t, np.degrees(np.linalg.norm(np.asarray(
                 jax.vmap(spatial.so3_log_quat)(dq)), axis=-1)), style, lw=1.0, label=label)
@@ -61,22 +61,22 @@ def _plot_fit(path, ref: Reference, runs: dict, setup: Setup):
     if setup.hinge_q.size:
         h = setup.hinge_q
         for (label, arr), style in zip(runs.items(), ("C3--", "C0")):
-            axs[k].plot(t, np.degrees(np.sqrt(np.mean((arr["qpos"][:, h] - ref.qpos[:, h]) ** 2,
+            axs[k].plot(t, np.degrees(np.sqrt(np.mean((arr["qpos"][:, h] - rec.qpos[:, h]) ** 2,
                                                       axis=1))), style, lw=1.0, label=label)
         axs[k].set_ylabel("joint RMS error [deg]")
     axs[0].legend(fontsize=8)
     axs[-1].set_xlabel("time [s]")
-    axs[0].set_title(f"reference vs fit: {ref.source}")
+    axs[0].set_title(f"reference vs fit: {rec.source}")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return Path(path)
 
 
-def _by_source(refs, values) -> dict:
+def _by_source(recs, values) -> dict:
     """{source: value} (a repeated source gets ``#2``, ``#3``... appended)."""
     out = {}
-    for r, v in zip(refs, values):
+    for r, v in zip(recs, values):
         key, k = r.source, 2
         while key in out:
             key, k = f"{r.source}#{k}", k + 1
@@ -87,7 +87,7 @@ def _by_source(refs, values) -> dict:
 def heldout_report(heldout, names, settings: FitSettings, params: dict | None,
                    start: dict, final: dict) -> dict:
     """How well the start and the fitted values ``final`` replay motions the fit did not
-    see (``heldout``: :class:`Reference` list): per file (by source) the whole-trajectory
+    see (``heldout``: :class:`Recording` list): per file (by source) the whole-trajectory
     :func:`mismatch`, the windowed mismatch (:func:`window_mismatch`) and the windowed loss
     (the fit's own loss, mean r²/σ², on that file's windows), each before and after."""
     out = {k: [] for k in ("heldout_mismatch_initial", "heldout_mismatch_final",
@@ -102,31 +102,31 @@ def heldout_report(heldout, names, settings: FitSettings, params: dict | None,
         for tag, x, values in (("initial", x0, start), ("final", x1, final)):
             r = np.asarray(res(jnp.asarray(x)))
             out[f"heldout_mismatch_{tag}"].append(
-                mismatch(hs, h, simulate_reference(hs, h, values)))
+                mismatch(hs, h, simulate_recording(hs, h, values)))
             out[f"heldout_window_mismatch_{tag}"].append(window_mismatch(hs, r, free))
             out[f"heldout_loss_{tag}"].append(float(np.mean(r * r)) / SIGMA ** 2)
     return {"heldout": [h.source for h in heldout],
             **{k: _by_source(heldout, v) for k, v in out.items()}}
 
 
-def run_fit(refs, names, *, settings: FitSettings, out_dir, init: dict | None = None,
+def run_fit(recs, names, *, settings: FitSettings, out_dir, init: dict | None = None,
             params: dict | None = None, iterations: int = 30, lr: float | None = None,
             truth: dict | None = None, heldout=None,
             progress: bool = True, desc: str = "identifying",
             prepared: tuple[Setup, Problem] | None = None, optimizer: str = "lm",
             replay: Replay | None = None, half_step: LeastSquares | None = None) -> dict:
-    """Fit ``names`` to ``refs`` (a :class:`Reference` or a list of them: same model and
+    """Fit ``names`` to ``recs`` (a :class:`Recording` or a list of them: same model and
     sample interval, all their windows in one residual) and write the job's outputs into
     ``out_dir``: ``summary.json``, ``params.json`` (the ``--params`` format: the given
-    ``params`` with the fitted values), ``loss.png``, ``fit.png`` (reference, start and
-    fit), ``trajectory.npz`` (our fitted trajectory), ``reference.npz`` (these two and
-    the plot of the first reference) and ``checkpoint.npz`` (resumed by a rerun).
-    ``truth`` (synthetic references) adds ``rel_error``; ``heldout`` (a
-    :class:`Reference` or a list: motions the fit does not see) adds
+    ``params`` with the fitted values), ``loss.png``, ``fit.png`` (recording, start and
+    fit), ``trajectory.npz`` (our fitted trajectory), ``reference.npz`` (the recording
+    fitted; these two and the plot are of the first recording) and ``checkpoint.npz``
+    (resumed by a rerun). ``truth`` (synthetic recordings) adds ``rel_error``; ``heldout`` (a
+    :class:`Recording` or a list: motions the fit does not see) adds
     :func:`heldout_report`'s entries; ``replay`` (:func:`plan_replay`) adds ``replay``.
-    With one reference ``reference``, ``mismatch_*`` and ``window_mismatch_*`` are its
+    With one recording ``reference`` (its source), ``mismatch_*`` and ``window_mismatch_*`` are its
     own; with several ``reference`` is the list of sources and each ``mismatch_*`` a
-    {source: mismatch}. ``prepared``: the ``(setup, problem)`` of these ``refs``,
+    {source: mismatch}. ``prepared``: the ``(setup, problem)`` of these ``recs``,
     ``names``, ``settings`` and ``params`` built earlier (fits from several starts then
     share their compiled programs; ``half_step``: their :func:`half_step_least_squares`).
     The intervals (:data:`UNCERTAINTY_KEYS`, ``determined`` and its rule) are
@@ -137,41 +137,41 @@ def run_fit(refs, names, *, settings: FitSettings, out_dir, init: dict | None = 
     residual, ``lr`` its largest change of a log-parameter per step, default ``inf``:
     none) or ``"lbfgs"`` (``lr`` its largest line-search step, default 1),
     :mod:`jaxsim.tune`. Returns the summary."""
-    refs = reference_list(refs)
-    ref = refs[0]
-    heldout = [] if heldout is None else ([heldout] if isinstance(heldout, Reference)
+    recs = recording_list(recs)
+    rec = recs[0]
+    heldout = [] if heldout is None else ([heldout] if isinstance(heldout, Recording)
                                           else list(heldout))
     out = Path(out_dir)
     if lr is None:
         lr = math.inf if optimizer == "lm" else 1.0
     init = dict(init or {})
-    setup = prepared[0] if prepared else setup_fit(ref, names, settings, params)
+    setup = prepared[0] if prepared else setup_fit(rec, names, settings, params)
     start = starting_values(setup, init)
     x0 = np.log([start[n] for n in setup.names])
-    sources = [r.source for r in refs]
-    definition = {"job": "impedance", "reference": ref.source if len(refs) == 1 else sources,
+    sources = [r.source for r in recs]
+    definition = {"job": "impedance", "reference": rec.source if len(recs) == 1 else sources,
                   "fit": list(setup.names),
                   "start": start, "settings": dataclasses.asdict(settings),
                   "params": params or {}, "iterations": iterations, "optimizer": optimizer,
                   "lr": lr,
-                  "samples": sum(len(r.time) for r in refs),
-                  "qpos_sum": float(sum(np.sum(r.qpos) for r in refs))}
+                  "samples": sum(len(r.time) for r in recs),
+                  "qpos_sum": float(sum(np.sum(r.qpos) for r in recs))}
     problem = (dataclasses.replace(prepared[1], x0=np.asarray(x0, np.float64)) if prepared
-               else make_problem(setup, refs, x0))
+               else make_problem(setup, recs, x0))
     history = tune.optimise(problem, optimizer=optimizer, iterations=iterations, lr=lr,
                             out_dir=out, definition=definition, progress=progress, desc=desc)
     final = problem.to_values(history.x)
     residual = problem.least_squares.residual
-    free = contact_free_samples(setup, refs)
-    bias = half_step_bias(setup, refs, history.x, half_step)
-    stats = uncertainty(setup, refs, history.x, problem.least_squares.residual_and_jacobian,
+    free = contact_free_samples(setup, recs)
+    bias = half_step_bias(setup, recs, history.x, half_step)
+    stats = uncertainty(setup, recs, history.x, problem.least_squares.residual_and_jacobian,
                         converged=bool(history.converged), step_bias=bias["step_bias"],
                         replays_recorded=replay is None or replay.warning is None)
-    runs = [{"start": simulate_reference(setup, r, start),
-             "fit": simulate_reference(setup, r, final)} for r in refs]
-    one = lambda v: v[0] if len(refs) == 1 else _by_source(refs, v)
+    runs = [{"start": simulate_recording(setup, r, start),
+             "fit": simulate_recording(setup, r, final)} for r in recs]
+    one = lambda v: v[0] if len(recs) == 1 else _by_source(recs, v)
     summary = {
-        "job": "impedance", "reference": ref.source if len(refs) == 1 else sources,
+        "job": "impedance", "reference": rec.source if len(recs) == 1 else sources,
         "fit": list(setup.names),
         "optimizer": optimizer, "gradient": "forward" if optimizer == "lm" else settings.gradient,
         "settings": {**dataclasses.asdict(settings), "dt": setup.dt,
@@ -186,8 +186,8 @@ def run_fit(refs, names, *, settings: FitSettings, out_dir, init: dict | None = 
         "determined": stats["determined"], "determined_rule": stats["determined_rule"],
         "correlation": {"names": list(setup.names), "matrix": stats["correlation"]},
         "residual_rms_m": stats["residual_rms_m"],
-        "mismatch_initial": one([mismatch(setup, r, x["start"]) for r, x in zip(refs, runs)]),
-        "mismatch_final": one([mismatch(setup, r, x["fit"]) for r, x in zip(refs, runs)]),
+        "mismatch_initial": one([mismatch(setup, r, x["start"]) for r, x in zip(recs, runs)]),
+        "mismatch_final": one([mismatch(setup, r, x["fit"]) for r, x in zip(recs, runs)]),
         "window_mismatch_initial": window_mismatch(setup, residual(x0), free),
         "window_mismatch_final": window_mismatch(setup, residual(history.x), free),
     }
@@ -205,11 +205,11 @@ def run_fit(refs, names, *, settings: FitSettings, out_dir, init: dict | None = 
     tune.plot_losses(out / "loss.png", {"training loss": (np.arange(len(history.losses)),
                                                           history.losses)},
                      f"identification of {', '.join(setup.names)}", "loss (mean r² / 1 mm²)")
-    _plot_fit(out / "fit.png", ref, runs[0], setup)
+    _plot_fit(out / "fit.png", rec, runs[0], setup)
     arrays = dict(runs[0]["fit"])
     arrays.pop("depth")
     runfile.write_run(out / "trajectory.npz", arrays)
-    runfile.write_run(out / "reference.npz", ref.run_arrays())
+    runfile.write_run(out / "reference.npz", rec.run_arrays())
     tune.write_json(out / "summary.json", summary)
     return summary
 
@@ -220,13 +220,13 @@ def run_synthetic(cases, starts, out_dir, *, settings: FitSettings, fit=None,
                   progress: bool = True, optimizer: str = "lm") -> dict:
     """``jaxsim tune impedance --synthetic``: for every case (:data:`SYNTHETIC_CASES`) and
     start (a factor on every true value), fit the case's parameters (default: those of
-    :data:`SYNTHETIC_TRUTH`; ``fit`` names a subset) to its reference and check the fit on
+    :data:`SYNTHETIC_TRUTH`; ``fit`` names a subset) to its recording and check the fit on
     the case's held-out motion (variant 1). One fit writes :func:`run_fit`'s outputs into
     ``out_dir``; several write them into ``out_dir/<case>-<start>x/`` and a summary of all
-    into ``out_dir/summary.json`` (``max_abs_rel_error``, per fit ``rel_error``,
-    the intervals and ``determined``, losses, iterations, times, held-out mismatch). ``duration``: the references'
-    length (s; ``None``: each case's own, :func:`synthetic_reference`); ``optimizer`` as
-    in :func:`run_fit`."""
+    into ``out_dir/summary.json`` (``max_abs_rel_error``, per fit ``rel_error``, the
+    intervals and ``determined``, losses, iterations, times, held-out mismatch).
+    ``duration``: the recordings' length (s; ``None``: each case's own,
+    :func:`synthetic_recording`); ``optimizer`` as in :func:`run_fit`."""
     jobs = [(c, s) for c in cases for s in starts]
     for case in cases:
         truth = SYNTHETIC_TRUTH[case]
@@ -241,14 +241,14 @@ def run_synthetic(cases, starts, out_dir, *, settings: FitSettings, fit=None,
         label = f"{case}-{factor:g}x"
         sub = Path(out_dir) if len(jobs) == 1 else Path(out_dir) / label
         fixed = {n: v for n, v in {**truth, **SYNTHETIC_FIXED[case]}.items() if n not in names}
-        if case not in prepared:  # one reference and one compiled problem per case
-            ref = synthetic_reference(case, duration)
-            setup = setup_fit(ref, names, settings, {"contact": fixed})
-            prepared[case] = (ref, synthetic_reference(case, duration, variant=1),
-                              (setup, make_problem(setup, ref, np.zeros(len(names)))),
-                              half_step_least_squares(setup, ref))
-        ref, held, setup_problem, half_step = prepared[case]
-        s = run_fit(ref, names, settings=settings, out_dir=sub,
+        if case not in prepared:  # one recording and one compiled problem per case
+            rec = synthetic_recording(case, duration)
+            setup = setup_fit(rec, names, settings, {"contact": fixed})
+            prepared[case] = (rec, synthetic_recording(case, duration, variant=1),
+                              (setup, make_problem(setup, rec, np.zeros(len(names)))),
+                              half_step_least_squares(setup, rec))
+        rec, held, setup_problem, half_step = prepared[case]
+        s = run_fit(rec, names, settings=settings, out_dir=sub,
                     init={n: factor * truth[n] for n in names}, params={"contact": fixed},
                     iterations=iterations, lr=lr, truth=truth, heldout=held,
                     progress=progress, desc=label, prepared=setup_problem,

@@ -10,11 +10,11 @@ import numpy as np
 
 from jaxsim import mjx_bridge
 from jaxsim.load import LoadedModel
-from jaxsim.recording import Reference
+from jaxsim.recording import Recording
 
 
-def mjx_drop_reference(loaded: LoadedModel, duration: float = 1.0, drop_height: float = 0.05
-                       ) -> Reference:
+def mjx_drop_recording(loaded: LoadedModel, duration: float = 1.0, drop_height: float = 0.05
+                       ) -> Recording:
     """MJX's passive drop of ``loaded`` (its soft-constraint contact as the model sets it,
     its own integrator and timestep): from the first keyframe (else ``qpos0``) with every
     free body raised by ``drop_height`` (m), at rest, for ``duration`` s, sampled every
@@ -41,6 +41,6 @@ def mjx_drop_reference(loaded: LoadedModel, duration: float = 1.0, drop_height: 
     qvel = np.concatenate([v0[None], np.asarray(v, np.float64)], 0)
     if not (np.all(np.isfinite(qpos)) and np.all(np.isfinite(qvel))):
         raise RuntimeError("MJX's reference drop diverged")
-    return Reference(loaded, np.arange(n + 1) * dt, qpos, qvel, None, None,
+    return Recording(loaded, np.arange(n + 1) * dt, qpos, qvel, None, None,
                      f"mjx:{loaded.source}")
 

@@ -8,7 +8,7 @@ import dataclasses
 
 import numpy as np
 
-from jaxsim.identify.setup import DEFAULT_MAX_DT, FitSettings, Setup, reference_list
+from jaxsim.identify.setup import DEFAULT_MAX_DT, FitSettings, Setup, recording_list
 from jaxsim.recording import RecordedSettings
 from jaxsim.tune import TuneInputError
 
@@ -22,15 +22,15 @@ measures it for a bouncing, sliding box."""
 
 @dataclasses.dataclass(frozen=True)
 class Replay:
-    """How a fit replays its references (:func:`plan_replay`).
+    """How a fit replays its recordings (:func:`plan_replay`).
 
     Attributes:
       settings: the fit's :class:`FitSettings` (integrator, physics step, gravity).
       params: the recorded parameter sections applied to what is not fitted (the
         fitted names removed), {} when none recorded.
-      source: ``"recorded"`` (the references' own integrator and physics step) or
+      source: ``"recorded"`` (the recordings' own integrator and physics step) or
         ``"chosen"`` (the defaults or the user's ``--integrator``/``--dt``).
-      recorded: the references' :class:`RecordedSettings`, or ``None``.
+      recorded: the recordings' :class:`RecordedSettings`, or ``None``.
       note: the line saying how the fit replays; warning: a line when the fit replays
         other settings than the recorded ones, else ``None``.
     """
@@ -51,17 +51,17 @@ class Replay:
                 "recorded": None if self.recorded is None else self.recorded.raw}
 
 
-def recorded_settings(refs) -> RecordedSettings | None:
-    """The recorded settings shared by ``refs`` (``None`` when none records them);
-    :class:`TuneInputError` when two references record different physics (integrator,
+def recorded_settings(recs) -> RecordedSettings | None:
+    """The recorded settings shared by ``recs`` (``None`` when none records them);
+    :class:`TuneInputError` when two recordings record different physics (integrator,
     dt, params, gravity) or only some record it."""
-    refs = reference_list(refs)
-    first = refs[0].settings
-    for r in refs[1:]:
+    recs = recording_list(recs)
+    first = recs[0].settings
+    for r in recs[1:]:
         a = None if first is None else first.physics()
         b = None if r.settings is None else r.settings.physics()
         if a != b:
-            raise TuneInputError(f"{r.source}: records other settings than {refs[0].source} "
+            raise TuneInputError(f"{r.source}: records other settings than {recs[0].source} "
                                  f"({b} vs {a}); fit them separately")
     return first
 
@@ -72,9 +72,9 @@ def _without_fitted(params: dict, names) -> dict:
                                                                   "model")}
 
 
-def plan_replay(refs, names, base: FitSettings, integrator: str | None = None,
+def plan_replay(recs, names, base: FitSettings, integrator: str | None = None,
                 dt: float | None = None) -> Replay:
-    """How the fit of ``names`` replays ``refs``: when they record their settings
+    """How the fit of ``names`` replays ``recs``: when they record their settings
     (:func:`recorded_settings`) the fit uses the recorded integrator, the recorded physics
     step exactly (``exact_dt``), the recorded gravity, and the recorded ``params`` for
     every parameter it does not fit; ``integrator``/``dt`` (the user's ``--integrator``,
@@ -83,42 +83,42 @@ def plan_replay(refs, names, base: FitSettings, integrator: str | None = None,
     :data:`DEFAULT_MAX_DT`. ``base`` gives the rest (window, gradient, ...).
     :class:`TuneInputError` when the recorded save_dt is not an integer multiple of the
     recorded dt."""
-    refs = reference_list(refs)
-    rec = recorded_settings(refs)
-    sample_dt = refs[0].sample_dt
-    if rec is None or (rec.integrator is None and rec.dt is None):
+    recs = recording_list(recs)
+    recorded = recorded_settings(recs)
+    sample_dt = recs[0].sample_dt
+    if recorded is None or (recorded.integrator is None and recorded.dt is None):
         settings = dataclasses.replace(base, integrator=integrator or "rk4",
                                        max_dt=dt or DEFAULT_MAX_DT, exact_dt=False,
-                                       gravity=None if rec is None else rec.gravity)
+                                       gravity=None if recorded is None else recorded.gravity)
         step = sample_dt / settings.steps_per_sample(sample_dt)
         note = (f"the reference does not record its integrator and step: fitting with "
                 f"{settings.integrator}, dt {step:.6g} s")
-        return Replay(settings, {} if rec is None else _without_fitted(rec.params, names),
-                      "chosen", rec, note, None)
-    if rec.dt is not None and rec.save_dt is not None:
-        n = round(rec.save_dt / rec.dt)
-        if n < 1 or abs(n * rec.dt - rec.save_dt) > 1e-6 * rec.save_dt:
-            raise TuneInputError(f"{refs[0].source}: the recorded save_dt {rec.save_dt:g} s is "
-                                 f"not an integer multiple of its dt {rec.dt:g} s: pass --dt "
-                                 f"to choose the fit's step")
-    chosen_integrator = integrator or rec.integrator or "rk4"
+        params = {} if recorded is None else _without_fitted(recorded.params, names)
+        return Replay(settings, params, "chosen", recorded, note, None)
+    if recorded.dt is not None and recorded.save_dt is not None:
+        n = round(recorded.save_dt / recorded.dt)
+        if n < 1 or abs(n * recorded.dt - recorded.save_dt) > 1e-6 * recorded.save_dt:
+            raise TuneInputError(f"{recs[0].source}: the recorded save_dt "
+                                 f"{recorded.save_dt:g} s is not an integer multiple of its "
+                                 f"dt {recorded.dt:g} s: pass --dt to choose the fit's step")
+    chosen_integrator = integrator or recorded.integrator or "rk4"
     if dt is not None:
         settings = dataclasses.replace(base, integrator=chosen_integrator, max_dt=dt,
-                                       exact_dt=False, gravity=rec.gravity)
-    elif rec.dt is not None:
-        settings = dataclasses.replace(base, integrator=chosen_integrator, max_dt=rec.dt,
-                                       exact_dt=True, gravity=rec.gravity)
+                                       exact_dt=False, gravity=recorded.gravity)
+    elif recorded.dt is not None:
+        settings = dataclasses.replace(base, integrator=chosen_integrator, max_dt=recorded.dt,
+                                       exact_dt=True, gravity=recorded.gravity)
     else:
         settings = dataclasses.replace(base, integrator=chosen_integrator,
                                        max_dt=DEFAULT_MAX_DT, exact_dt=False,
-                                       gravity=rec.gravity)
+                                       gravity=recorded.gravity)
     step = (settings.max_dt if settings.exact_dt
             else sample_dt / settings.steps_per_sample(sample_dt))
-    same_step = rec.dt is not None and abs(step - rec.dt) <= 1e-9 * rec.dt
-    same = chosen_integrator == rec.integrator and same_step
-    made = (f"{rec.integrator or 'an unrecorded integrator'}, dt "
-            + (f"{rec.dt:g} s" if rec.dt is not None else "unrecorded"))
-    precision = f", {rec.precision} run (fit in float64)" if rec.precision else ""
+    same_step = recorded.dt is not None and abs(step - recorded.dt) <= 1e-9 * recorded.dt
+    same = chosen_integrator == recorded.integrator and same_step
+    made = (f"{recorded.integrator or 'an unrecorded integrator'}, dt "
+            + (f"{recorded.dt:g} s" if recorded.dt is not None else "unrecorded"))
+    precision = f", {recorded.precision} run (fit in float64)" if recorded.precision else ""
     warning = None
     if same:
         note = f"replaying the reference's settings: {made}{precision}"
@@ -128,8 +128,8 @@ def plan_replay(refs, names, base: FitSettings, integrator: str | None = None,
                    f"by {made}: {OTHER_SETTINGS_BIAS}"
                    + ("; leave out --integrator/--dt to replay the recorded settings"
                       if integrator is not None or dt is not None else ""))
-    return Replay(settings, _without_fitted(rec.params, names),
-                  "recorded" if same else "chosen", rec, note, warning)
+    return Replay(settings, _without_fitted(recorded.params, names),
+                  "recorded" if same else "chosen", recorded, note, warning)
 
 
 def merge_params(recorded: dict, user: dict | None) -> dict:

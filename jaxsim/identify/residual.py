@@ -5,10 +5,10 @@ The fit (:func:`make_problem`, run by :func:`jaxsim.tune.optimise`) minimises
 
     loss(x) = mean_i r_i(x)² / σ²,   σ = 1 mm,   parameters θ = exp(x) (positive)
 
-with the residual ``r`` of **multiple shooting**: the reference is cut into windows of
-``window`` seconds; each window is simulated from the reference's own state at its start
+with the residual ``r`` of **multiple shooting**: the recording is cut into windows of
+``window`` seconds; each window is simulated from the recording's own state at its start
 (fresh contact anchors) with the window's recorded commands, and compared with the
-reference's samples in it: base/free-body positions (m), orientations (rotation vector,
+recording's samples in it: base/free-body positions (m), orientations (rotation vector,
 rad, times :data:`ANGLE_LENGTH`), joint positions (rad or m, times :data:`ANGLE_LENGTH`),
 and optionally the total contact force (N, divided by the model's weight, times
 :data:`FORCE_LENGTH`). Short windows keep an impact trajectory's loss well posed: a
@@ -35,7 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxsim import integrate, sim, spatial
-from jaxsim.identify.setup import Setup, reference_list
+from jaxsim.identify.setup import Setup, recording_list
 from jaxsim.tune import LeastSquares, Problem
 
 SIGMA = 1e-3
@@ -73,43 +73,43 @@ def _window_rollout(setup: Setup, model, scene, qpos0, qvel0, ctrl, n_samples: i
     return q, f
 
 
-def _pose_residual(setup: Setup, q, q_ref):
-    """Residual (…, n_res) m of positions ``q`` against ``q_ref`` (…, nq)."""
+def _pose_residual(setup: Setup, q, q_rec):
+    """Residual (…, n_res) m of positions ``q`` against ``q_rec`` (…, nq)."""
     parts = []
     if setup.lin_q.size:
-        parts.append((q[..., setup.lin_q] - q_ref[..., setup.lin_q]).reshape(*q.shape[:-1], -1))
+        parts.append((q[..., setup.lin_q] - q_rec[..., setup.lin_q]).reshape(*q.shape[:-1], -1))
     for idx in setup.rot_q:
-        dq = spatial.quat_mul(spatial.quat_conj(q_ref[..., idx]), q[..., idx])
+        dq = spatial.quat_mul(spatial.quat_conj(q_rec[..., idx]), q[..., idx])
         parts.append(ANGLE_LENGTH * spatial.so3_log_quat(dq))
     if setup.hinge_q.size:
-        parts.append(ANGLE_LENGTH * (q[..., setup.hinge_q] - q_ref[..., setup.hinge_q]))
+        parts.append(ANGLE_LENGTH * (q[..., setup.hinge_q] - q_rec[..., setup.hinge_q]))
     return jnp.concatenate(parts, axis=-1)
 
 
-def _windows(setup: Setup, refs):
-    """Start states, commands and compared samples of the windows of every reference
+def _windows(setup: Setup, recs):
+    """Start states, commands and compared samples of the windows of every recording
     (numpy, windows stacked along the first axis)."""
     W = setup.length
     parts = []
-    for ref in reference_list(refs):
-        s = np.arange(0, len(ref.time) - W, W)
+    for rec in recording_list(recs):
+        s = np.arange(0, len(rec.time) - W, W)
         idx = s[:, None] + np.arange(1, W + 1)[None, :]
-        ctrl = None if ref.ctrl is None else ref.ctrl[s[:, None] + np.arange(W)[None, :]]
+        ctrl = None if rec.ctrl is None else rec.ctrl[s[:, None] + np.arange(W)[None, :]]
         force = None
-        if ref.contact_force is not None and setup.settings.use_force:
-            force = ref.contact_force.sum(axis=1)[idx]
-        parts.append((ref.qpos[s], ref.qvel[s], ctrl, ref.qpos[idx], force))
+        if rec.contact_force is not None and setup.settings.use_force:
+            force = rec.contact_force.sum(axis=1)[idx]
+        parts.append((rec.qpos[s], rec.qvel[s], ctrl, rec.qpos[idx], force))
     return tuple(None if parts[0][i] is None else np.concatenate([p[i] for p in parts])
                  for i in range(5))
 
 
-def window_data(setup: Setup, refs) -> tuple:
-    """The windows of ``refs`` (a :class:`Reference` or a list of them) as the arrays the
+def window_data(setup: Setup, recs) -> tuple:
+    """The windows of ``recs`` (a :class:`Recording` or a list of them) as the arrays the
     residual compares, stacked along the first axis (one row per window): start ``qpos``
     (n, nq) and ``qvel`` (n, nv), commands (n, W, nu) or ``None``, compared ``qpos``
     (n, W, nq) and total contact force (n, W, 3) N or ``None``. Indexing every array with
     the same window indices gives another valid window set (:func:`window_residual`)."""
-    return tuple(None if a is None else jnp.asarray(a) for a in _windows(setup, refs))
+    return tuple(None if a is None else jnp.asarray(a) for a in _windows(setup, recs))
 
 
 def window_residual(setup: Setup):
@@ -120,7 +120,7 @@ def window_residual(setup: Setup):
     W = setup.length
 
     def residual(x, data):
-        q0, v0, ctrl, q_ref, f_ref = data
+        q0, v0, ctrl, q_rec, f_rec = data
         values = dict(zip(setup.names, jnp.exp(x)))
         model, scene = sim.apply_params(setup.model, setup.scene, values)
         run = lambda q, v, u: _window_rollout(setup, model, scene, q, v, u, W)
@@ -128,18 +128,18 @@ def window_residual(setup: Setup):
             q, f = jax.vmap(lambda q, v: run(q, v, None))(q0, v0)
         else:
             q, f = jax.vmap(run)(q0, v0, ctrl)
-        r = [_pose_residual(setup, q, q_ref).reshape(-1)]
-        if f_ref is not None:
-            r.append((FORCE_LENGTH / setup.weight) * (f - f_ref).reshape(-1))
+        r = [_pose_residual(setup, q, q_rec).reshape(-1)]
+        if f_rec is not None:
+            r.append((FORCE_LENGTH / setup.weight) * (f - f_rec).reshape(-1))
         return jnp.concatenate(r)
 
     return residual
 
 
-def residual_fn(setup: Setup, refs):
-    """``x (p,) -> r (m,)``: :func:`window_residual` over the windows of ``refs`` (a
-    :class:`Reference` or a list of them); jit- and differentiation-ready."""
-    data = window_data(setup, refs)
+def residual_fn(setup: Setup, recs):
+    """``x (p,) -> r (m,)``: :func:`window_residual` over the windows of ``recs`` (a
+    :class:`Recording` or a list of them); jit- and differentiation-ready."""
+    data = window_data(setup, recs)
     residual = window_residual(setup)
     return lambda x: residual(x, data)
 
@@ -157,9 +157,9 @@ def residual_and_jacobian_fn(residual):
 
 def window_least_squares(setup: Setup):
     """``data -> LeastSquares``: the fit's jitted residual and Jacobian over window data
-    ``data`` (:func:`window_data` of any reference of ``setup``'s model, sample interval
+    ``data`` (:func:`window_data` of any recording of ``setup``'s model, sample interval
     and window count), compiled once for every window set of the same shape (noisy copies
-    of a reference, bootstrap resamples)."""
+    of a recording, bootstrap resamples)."""
     residual = window_residual(setup)
     r = jax.jit(residual)
     rj = jax.jit(lambda x, data: residual_and_jacobian_fn(lambda y: residual(y, data))(x))
@@ -167,12 +167,12 @@ def window_least_squares(setup: Setup):
                                      1.0 / SIGMA ** 2)
 
 
-def make_problem(setup: Setup, refs, x0) -> Problem:
-    """The :class:`jaxsim.tune.Problem` of fitting ``refs`` (one :class:`Reference` or a
+def make_problem(setup: Setup, recs, x0) -> Problem:
+    """The :class:`jaxsim.tune.Problem` of fitting ``recs`` (one :class:`Recording` or a
     list) from log-parameters ``x0``, with its residual and exact Jacobian
     (:class:`jaxsim.tune.LeastSquares`) for Levenberg–Marquardt and the gradient of
     ``settings.gradient`` for L-BFGS."""
-    residual = residual_fn(setup, refs)
+    residual = residual_fn(setup, recs)
     residual_and_jacobian = residual_and_jacobian_fn(residual)
     scale = 1.0 / SIGMA ** 2
 
@@ -198,7 +198,6 @@ def make_problem(setup: Setup, refs, x0) -> Problem:
     return Problem(setup.names, np.asarray(x0, np.float64), value_and_grad, loss,
                    lambda x: dict(zip(setup.names, np.exp(np.asarray(x, np.float64)).tolist())),
                    least_squares)
-
 
 
 def residual_windows(setup: Setup, n_windows: int, with_force: bool) -> np.ndarray:

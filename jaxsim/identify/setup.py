@@ -19,7 +19,7 @@ import numpy as np
 from jaxsim import integrate, sim
 from jaxsim.load import LoadedModel
 from jaxsim.model import from_mjmodel
-from jaxsim.recording import Reference, check_reference
+from jaxsim.recording import Recording, check_recording
 from jaxsim.tune import TuneInputError
 from jaxsim.types import JointType
 
@@ -40,7 +40,7 @@ class FitSettings:
         ``ceil(sample_dt / max_dt)`` equal steps.
       window: multiple-shooting window (s); ``inf``: one window (single shooting).
       gradient: ``"forward"`` (Jacobian by ``jax.jacfwd``) or ``"reverse"``.
-      use_force: also fit the reference's total contact force.
+      use_force: also fit the recording's total contact force.
       contact_mode: ``"hard"`` or ``"smooth"`` contact law for the fit.
       exact_dt: ``max_dt`` is the physics step itself (a replay of a recorded step): the
         sample interval must be an integer multiple of it.
@@ -70,13 +70,13 @@ class FitSettings:
             return n
         return max(1, math.ceil(sample_dt / self.max_dt - 1e-9))
 
-    def window_samples(self, ref: Reference) -> int:
-        """Samples per multiple-shooting window of ``ref``: ``window`` in samples (at least
+    def window_samples(self, rec: Recording) -> int:
+        """Samples per multiple-shooting window of ``rec``: ``window`` in samples (at least
         1, at most the whole motion); every sample after the first for ``window = inf``."""
-        n = len(ref.time) - 1
+        n = len(rec.time) - 1
         if not np.isfinite(self.window):
             return n
-        return int(min(n, max(1, round(self.window / ref.sample_dt))))
+        return int(min(n, max(1, round(self.window / rec.sample_dt))))
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -87,7 +87,7 @@ class Setup:
       model, scene: float64 model and scene the parameters are applied to.
       names: fitted parameter names.
       settings: :class:`FitSettings`.
-      dt: physics step (s); ``substeps``: steps per reference sample.
+      dt: physics step (s); ``substeps``: steps per recorded sample.
       length: samples per window (windows start every ``length`` samples).
       lin_q, rot_q, hinge_q: qpos indices of free-body positions (k, 3), free/ball
         quaternions (r, 4) and hinge/slide coordinates (h,).
@@ -123,7 +123,6 @@ def coordinate_groups(model) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             hinge.append(qa)
     return (np.asarray(lin, int).reshape(-1, 3), np.asarray(rot, int).reshape(-1, 4),
             np.asarray(hinge, int))
-
 
 
 def parse_fit(text: str) -> tuple[str, ...]:
@@ -180,44 +179,42 @@ def check_job(loaded: LoadedModel, names, settings: FitSettings, init: dict | No
     return _starting_values(model, scene, tuple(names), init or {})
 
 
-def setup_fit(ref: Reference, names, settings: FitSettings, params: dict | None = None
+def setup_fit(rec: Recording, names, settings: FitSettings, params: dict | None = None
               ) -> Setup:
-    """The :class:`Setup` of fitting ``names`` to ``ref`` (validated:
+    """The :class:`Setup` of fitting ``names`` to ``rec`` (validated:
     :class:`TuneInputError` naming the problem)."""
-    check_reference(ref)
-    model, scene = fit_model(ref.loaded, names, settings, params)
-    if settings.use_force and ref.contact_force is None:
-        raise TuneInputError(f"{ref.source}: --use-force needs the reference's contact_force")
-    if settings.use_force and ref.contact_force.shape[1] != scene.points.num:
-        raise TuneInputError(f"{ref.source}: contact_force has {ref.contact_force.shape[1]} "
+    check_recording(rec)
+    model, scene = fit_model(rec.loaded, names, settings, params)
+    if settings.use_force and rec.contact_force is None:
+        raise TuneInputError(f"{rec.source}: --use-force needs the reference's contact_force")
+    if settings.use_force and rec.contact_force.shape[1] != scene.points.num:
+        raise TuneInputError(f"{rec.source}: contact_force has {rec.contact_force.shape[1]} "
                              f"points, the model {scene.points.num}")
-    sub = settings.steps_per_sample(ref.sample_dt)
-    W = settings.window_samples(ref)
+    sub = settings.steps_per_sample(rec.sample_dt)
+    W = settings.window_samples(rec)
     lin, rot, hinge = coordinate_groups(model)
     weight = float(np.sum(np.asarray(model.body_mass)) * np.linalg.norm(
         np.asarray(model.gravity)))
-    dt = settings.max_dt if settings.exact_dt else ref.sample_dt / sub
+    dt = settings.max_dt if settings.exact_dt else rec.sample_dt / sub
     return Setup(model, scene, tuple(names), settings, dt, sub, W,
                  lin, rot, hinge, max(weight, 1e-9))
 
 
-
-def reference_list(refs) -> list[Reference]:
-    """``refs`` (a :class:`Reference` or a list of them) as a list of motions one fit can
+def recording_list(recs) -> list[Recording]:
+    """``recs`` (a :class:`Recording` or a list of them) as a list of motions one fit can
     compare together: :class:`TuneInputError` when it is empty, when two have a different
     model or sample interval, or when only some have ``ctrl``."""
-    refs = [refs] if isinstance(refs, Reference) else list(refs)
-    if not refs:
+    recs = [recs] if isinstance(recs, Recording) else list(recs)
+    if not recs:
         raise TuneInputError("no reference to fit")
-    first = refs[0]
-    for r in refs[1:]:
+    first = recs[0]
+    for r in recs[1:]:
         if r.loaded.xml != first.loaded.xml or abs(r.sample_dt - first.sample_dt) > 1e-12:
             raise TuneInputError(f"{r.source}: every reference must have the same model and "
                                  f"sample interval as {first.source}")
         if (r.ctrl is None) != (first.ctrl is None):
             raise TuneInputError(f"{r.source}: either every reference has 'ctrl' or none")
-    return refs
-
+    return recs
 
 
 def starting_values(setup: Setup, init: dict) -> dict:

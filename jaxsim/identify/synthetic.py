@@ -18,7 +18,7 @@ from jaxsim.identify.residual import ANGLE_LENGTH
 from jaxsim.identify.setup import base_scene, coordinate_groups
 from jaxsim.load import LoadedModel, load_mjmodel
 from jaxsim.model import from_mjmodel
-from jaxsim.recording import Reference
+from jaxsim.recording import Recording
 from jaxsim.tune import TuneInputError
 
 ASSETS = Path(__file__).resolve().parents[2] / "assets"
@@ -37,14 +37,14 @@ SYNTHETIC_TRUTH = {
     "humanoid": {"stiffness": 6.0e4, "damping": 700.0},
     "slide": {"stiffness": 2.0e4, "damping": 60.0, "mu_dynamic": 0.35},
 }
-"""Parameter values the synthetic references are generated with (per contact point)."""
+"""Parameter values the synthetic recordings are generated with (per contact point)."""
 SYNTHETIC_FIXED = {"slide": {"mu_static": 1.1}, "box": {"mu_static": 0.8, "mu_dynamic": 0.6},
                    "humanoid": {"mu_static": 1.0, "mu_dynamic": 0.8}}
 """Contact values the synthetic cases hold fixed (not fitted)."""
 
-REFERENCE_INTEGRATOR = "rk4"
-REFERENCE_DT = 1e-4
-"""The synthetic references are simulated with RK4 at 0.1 ms and sampled every 1 ms: not
+RECORDING_INTEGRATOR = "rk4"
+RECORDING_DT = 1e-4
+"""The synthetic recordings are simulated with RK4 at 0.1 ms and sampled every 1 ms: not
 the step of the fit (RK4 at 0.25 ms by default). The fit's own discretisation error shows
 as a bias of the fitted values; ``experiments/identification_step_bias.py`` measures it
 per step and integrator."""
@@ -62,7 +62,7 @@ def synthetic_model(case: str) -> LoadedModel:
 
 
 def synthetic_start(case: str, loaded: LoadedModel, variant: int = 0):
-    """Start state ``(qpos (nq,), qvel (nv,))`` of a synthetic case's reference (variant 0)
+    """Start state ``(qpos (nq,), qvel (nv,))`` of a synthetic case's recording (variant 0)
     or held-out motion (variant 1); the box and the slide start 1 mm or more above the
     ground, the box on the slope with its bottom parallel to it."""
     mjm = loaded.mjmodel
@@ -102,12 +102,12 @@ def _hold_commands(model, q_hold, qpos, qvel):
     return tau / np.asarray(model.actuator_gear)
 
 
-def synthetic_reference(case: str, duration: float | None = None, variant: int = 0, *,
-                        integrator: str = REFERENCE_INTEGRATOR, dt: float = REFERENCE_DT
-                        ) -> Reference:
-    """The reference of a synthetic ``case`` (:data:`SYNTHETIC_CASES`) with the contact law
+def synthetic_recording(case: str, duration: float | None = None, variant: int = 0, *,
+                        integrator: str = RECORDING_INTEGRATOR, dt: float = RECORDING_DT
+                        ) -> Recording:
+    """The recording of a synthetic ``case`` (:data:`SYNTHETIC_CASES`) with the contact law
     :data:`SYNTHETIC_TRUTH`, simulated by ``integrator`` at step ``dt`` (s; default
-    :data:`REFERENCE_INTEGRATOR` at :data:`REFERENCE_DT`, ``dt`` dividing
+    :data:`RECORDING_INTEGRATOR` at :data:`RECORDING_DT`, ``dt`` dividing
     :data:`SAMPLE_DT`) and sampled every :data:`SAMPLE_DT`. ``variant`` 1 is a held-out
     start (higher drop, tilt, spin, initial speed) for checking a fit on a motion it did
     not see."""
@@ -153,18 +153,18 @@ def synthetic_reference(case: str, duration: float | None = None, variant: int =
     if case == "humanoid":
         ctrl = np.asarray(_hold_commands(model, np.asarray(loaded.mjmodel.key_qpos[0]),
                                          qpos, qvel))
-    return Reference(loaded, np.arange(n + 1) * SAMPLE_DT, qpos, qvel, ctrl, force,
+    return Recording(loaded, np.arange(n + 1) * SAMPLE_DT, qpos, qvel, ctrl, force,
                      f"synthetic:{case}" + (f":variant{variant}" if variant else ""))
 
 
-def noisy_reference(ref: Reference, sigma: float, seed: int) -> Reference:
-    """``ref`` with independent Gaussian noise on every ``qpos`` sample, of the residual's
+def noisy_recording(rec: Recording, sigma: float, seed: int) -> Recording:
+    """``rec`` with independent Gaussian noise on every ``qpos`` sample, of the residual's
     scale: ``sigma`` (m) on free-body positions, ``sigma / ANGLE_LENGTH`` (rad) on every
     axis of the rotation of free/ball joints (the quaternion turned by it) and on
     hinge/slide coordinates; ``qvel`` and the rest unchanged. ``seed``: the noise draw."""
     rng = np.random.default_rng(seed)
-    lin, rot, hinge = coordinate_groups(from_mjmodel(ref.loaded.mjmodel))
-    q = np.array(ref.qpos, np.float64)
+    lin, rot, hinge = coordinate_groups(from_mjmodel(rec.loaded.mjmodel))
+    q = np.array(rec.qpos, np.float64)
     T = len(q)
     if lin.size:
         q[:, lin.reshape(-1)] += sigma * rng.standard_normal((T, lin.size))
@@ -174,6 +174,6 @@ def noisy_reference(ref: Reference, sigma: float, seed: int) -> Reference:
         q[:, idx] = np.asarray(jax.vmap(spatial.quat_mul)(jnp.asarray(q[:, idx]), turn))
     if hinge.size:
         q[:, hinge] += (sigma / ANGLE_LENGTH) * rng.standard_normal((T, hinge.size))
-    return dataclasses.replace(ref, qpos=q, source=f"{ref.source}+noise({sigma:g} m, "
+    return dataclasses.replace(rec, qpos=q, source=f"{rec.source}+noise({sigma:g} m, "
                                                    f"seed {seed})")
 
