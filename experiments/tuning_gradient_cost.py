@@ -221,7 +221,7 @@ def _drop(args):
     import jax.numpy as jnp
     import numpy as np
 
-    from jaxsim import identify, integrate, sim
+    from jaxsim import identify, integrate, params, sim
     from jaxsim.load import load_mjmodel
 
     loaded = load_mjmodel("humanoid")
@@ -234,8 +234,8 @@ def _drop(args):
     n = round(args.horizon / dt)
 
     def heights(x, sts):
-        m, s = sim.apply_params(model, scene, {"stiffness": jnp.exp(x[0]),
-                                               "damping": jnp.exp(x[1])})
+        m, s = params.apply(model, scene, {"stiffness": jnp.exp(x[0]),
+                                           "damping": jnp.exp(x[1])})
 
         def one(state):
             _, _, _, z = integrate.rollout(m, s, state, n, dt=dt, integrator="rk4",

@@ -21,7 +21,7 @@ activation) and ``general`` actuators with fixed gain and no or affine bias are 
 numbers are array leaves of :class:`~jaxsim.types.Model` (``actuator_gain``,
 ``actuator_bias``, ``actuator_timeconst``, ``actuator_ctrlrange``,
 ``actuator_forcerange``, ``actuator_actrange``, ``jnt_actfrcrange``); the servo gains are
-named parameters of :func:`jaxsim.sim.apply_params` (``kp:ACTUATOR``, ``kv:ACTUATOR``).
+named parameters of :func:`jaxsim.params.apply` (``kp:ACTUATOR``, ``kv:ACTUATOR``).
 
 **The paper's motor model** adds to it, when a scene has :class:`ActuatorParams`: its
 saturation ``torque_limit`` clamps each actuator's force after ``forcerange`` (default

@@ -397,7 +397,8 @@ def cmd_tune_impedance(args) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    from jaxsim import compile_cache, identify, recording, sim
+    from jaxsim import compile_cache, identify, recording
+    from jaxsim import params as params_lib
 
     if args.optimizer == "lm" and args.gradient != "forward":
         raise UsageError("--gradient reverse goes with --optimizer lbfgs "
@@ -409,7 +410,7 @@ def cmd_tune_impedance(args) -> int:
                                     max_dt=args.dt or identify.DEFAULT_MAX_DT,
                                     window=args.window, gradient=args.gradient,
                                     use_force=args.use_force)
-    params = sim.load_params_file(args.params) if args.params else {}
+    params = params_lib.load_file(args.params) if args.params else {}
     init = _name_values(args.init, "--init")
     fit = identify.parse_fit(args.fit) if args.fit else None
     names = fit or identify.FIT_DEFAULT

@@ -55,6 +55,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxsim import integrate, kinematics, mjx_bridge, recording, runfile, sim, spatial
+from jaxsim import params as params_lib
 from jaxsim import terrain as terrain_lib
 from jaxsim.recording import RecordedSettings, Reference, check_reference
 from jaxsim.load import LoadedModel, load_mjmodel, load_mjmodel_from_xml_string
@@ -200,8 +201,8 @@ def base_scene(loaded: LoadedModel, params: dict | None = None, contact_mode: st
     overrides.setdefault("mode", contact_mode)
     scene = sim.build_scene(loaded, model, overrides, params.get("actuator"))
     if params.get("model"):
-        sim.parameter_names_valid(model, scene, params["model"])
-        model, scene = sim.apply_params(model, scene, params["model"])
+        params_lib.check_model_names(model, scene, params["model"])
+        model, scene = params_lib.apply(model, scene, params["model"])
     return model, scene
 
 
@@ -218,7 +219,7 @@ def fit_model(loaded: LoadedModel, names, settings: FitSettings, params: dict | 
         raise TuneInputError("the physics step and the window must be > 0")
     try:
         model, scene = base_scene(loaded, params, settings.contact_mode)
-        sim.parameter_names_valid(model, scene, names)
+        params_lib.check_model_names(model, scene, names)
     except ValueError as e:
         raise TuneInputError(f"{loaded.source}: {e}") from None
     if settings.gravity is not None:
@@ -475,7 +476,7 @@ def window_residual(setup: Setup):
     def residual(x, data):
         q0, v0, ctrl, q_ref, f_ref = data
         values = dict(zip(setup.names, jnp.exp(x)))
-        model, scene = sim.apply_params(setup.model, setup.scene, values)
+        model, scene = params_lib.apply(setup.model, setup.scene, values)
         run = lambda q, v, u: _window_rollout(setup, model, scene, q, v, u, W)
         if ctrl is None:
             q, f = jax.vmap(lambda q, v: run(q, v, None))(q0, v0)
@@ -577,7 +578,7 @@ DETERMINED_RULE = (f"converged, and the fit replays the reference's recorded int
 
 
 def parameter_unit(name: str) -> str:
-    """The unit of fitted parameter ``name`` (:func:`jaxsim.sim.apply_params`' names) and
+    """The unit of fitted parameter ``name`` (:func:`jaxsim.params.apply`' names) and
     so of its intervals and ``step_bias``."""
     head = name.partition(":")[0]
     return {"stiffness": "N/m", "damping": "N s/m", "mu_static": "-", "mu_dynamic": "-",
@@ -833,7 +834,7 @@ def simulate_reference(setup: Setup, ref: Reference, values: dict) -> dict:
     """Our whole trajectory (single shooting) from the reference's first sample with the
     parameters ``values``: run-file arrays (:func:`jaxsim.sim.run_arrays`) at the
     reference's sample times, plus ``depth`` (T, P) m, the contact points' penetration."""
-    model, scene = sim.apply_params(setup.model, setup.scene,
+    model, scene = params_lib.apply(setup.model, setup.scene,
                                     {k: jnp.asarray(v) for k, v in values.items()})
     st = integrate.initial_state(model, scene, ref.qpos[0], ref.qvel[0], ref.time[0])
     ctrl = None if ref.ctrl is None else jnp.asarray(ref.ctrl[:-1])
@@ -1160,7 +1161,7 @@ def _starting_values(model, scene, names, init: dict) -> dict:
                              f"{','.join(names)})")
     out = {}
     for n in names:
-        v = float(init[n]) if n in init else sim.parameter_value(model, scene, n)
+        v = float(init[n]) if n in init else params_lib.value_of(model, scene, n)
         if not (np.isfinite(v) and v > 0):
             raise TuneInputError(f"parameter {n!r} starts at {v:g}: fitted parameters must "
                                  f"start > 0 (give --init {n}=VALUE)")
@@ -1341,7 +1342,7 @@ def run_fit(refs, names, *, settings: FitSettings, out_dir, init: dict | None = 
         summary.update(heldout_report(heldout, setup.names, settings, params, start, final))
     fitted = {k: dict(v) for k, v in (params or {}).items()}
     for n, v in final.items():
-        fitted.setdefault("contact" if n in sim.CONTACT_LAW_PARAMS else "model", {})[n] = v
+        fitted.setdefault("contact" if n in params_lib.CONTACT_LAW_PARAMS else "model", {})[n] = v
     tune.write_json(out / "params.json", fitted)
     tune.plot_losses(out / "loss.png", {"training loss": (np.arange(len(history.losses)),
                                                           history.losses)},

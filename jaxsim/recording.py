@@ -31,7 +31,7 @@ simulate`` and the other commands) records how a run was made::
      "model_source": "path/to/model.xml", "jaxsim_version": "0.1.0", "command": "simulate"}
 
 ``dt`` is the physics step (s), ``save_dt`` the time between saved samples (s), ``params``
-the parameter-file sections (:func:`jaxsim.sim.load_params_file`) with the values the run
+the parameter-file sections (:func:`jaxsim.params.load_file`) with the values the run
 used. Every key is optional (:func:`parse_settings`: an absent key was not recorded).
 
 Every malformed input is a :class:`jaxsim.tune.TuneInputError` naming the file and the
@@ -50,7 +50,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsim import dynamics, integrate, kinematics, runfile, sim
+from jaxsim import dynamics, integrate, kinematics, runfile
+from jaxsim import params as params_lib
 from jaxsim.errors import InputError
 from jaxsim.load import LoadedModel, load_mjmodel_from_xml_string
 from jaxsim.settings import RECORD_KEY, record_json
@@ -129,7 +130,7 @@ def parse_settings(arrays: dict, source: str) -> RecordedSettings | None:
                else _positive_number(get("save_dt"), "save_dt", source))
     params = get("params") or {}
     try:
-        sim.check_params(params, f"{source}: settings 'params'")
+        params_lib.check_sections(params, f"{source}: settings 'params'")
     except InputError as e:
         raise TuneInputError(str(e)) from None
     params = {k: dict(v) for k, v in params.items() if v}

@@ -21,7 +21,7 @@ simulates the way the run did::
      "model_source": "robot.xml", "jaxsim_version": "0.1.0", "command": "simulate"}
 
 ``dt`` is the physics step (s), ``save_dt`` the interval of the saved samples (s), and
-``params`` the parameter-file sections the run applied (:func:`jaxsim.sim.load_params_file`
+``params`` the parameter-file sections the run applied (:func:`jaxsim.params.load_file`
 format).
 """
 
@@ -110,10 +110,10 @@ def from_args(args) -> RunSettings:
     """The :class:`RunSettings` of a parsed command line (flags that a command does not
     take keep their defaults); the parameter file is read and every value checked here,
     before any work (:class:`jaxsim.errors.InputError` naming the problem)."""
-    from jaxsim import sim
+    from jaxsim import params as params_lib
 
     params_file = getattr(args, "params", None)
-    params = sim.load_params_file(params_file) if params_file else {}
+    params = params_lib.load_file(params_file) if params_file else {}
     contact = dict(params.get("contact", {}))
     for name in CONTACT_FLAGS:
         value = getattr(args, name, None)
@@ -158,10 +158,11 @@ def load(settings: RunSettings, source: str):
 def model_and_scene(settings: RunSettings, loaded):
     """The model in the settings' precision (gravity off with ``no_gravity``) and its scene
     with the parameter file's ``contact``, ``actuator`` and ``model`` sections applied
-    (:func:`jaxsim.sim.build_scene`, :func:`jaxsim.sim.apply_params`); ValueError naming a
+    (:func:`jaxsim.sim.build_scene`, :func:`jaxsim.params.apply`); ValueError naming a
     bad value."""
     import jax.numpy as jnp
 
+    from jaxsim import params as params_lib
     from jaxsim import sim
     from jaxsim.model import from_mjmodel
 
@@ -172,8 +173,8 @@ def model_and_scene(settings: RunSettings, loaded):
     params = settings.params
     scene = sim.build_scene(loaded, model, params.get("contact"), params.get("actuator"))
     if params.get("model"):
-        sim.parameter_names_valid(model, scene, params["model"])
-        model, scene = sim.apply_params(model, scene, params["model"])
+        params_lib.check_model_names(model, scene, params["model"])
+        model, scene = params_lib.apply(model, scene, params["model"])
     return model, scene
 
 

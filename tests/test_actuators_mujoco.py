@@ -14,7 +14,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from jaxsim import actuator, check, kinematics, mjx_bridge, sim
+from jaxsim import actuator, check, kinematics, mjx_bridge, params, sim
 from jaxsim.cli import main
 from jaxsim.integrate import Scene, initial_state, rollout
 from jaxsim.load import ModelError, load_mjmodel
@@ -347,20 +347,20 @@ def test_stiff_servo_is_stable_with_the_implicit_step(tmp_path):
 
 def test_kp_gradient_matches_finite_differences(tmp_path):
     """d(knee angle)/d(kp:knee) after a 0.05 s rollout of the leg through
-    :func:`jaxsim.sim.apply_params`, against central finite differences."""
+    :func:`jaxsim.params.apply`, against central finite differences."""
     path = tmp_path / "leg.xml"
     path.write_text(LEG)
     loaded = load_mjmodel(str(path))
     model = from_mjmodel(loaded.mjmodel, loaded.source)
     scene = Scene()
-    sim.parameter_names_valid(model, scene, ["kp:knee", "kv:knee"])
+    params.check_model_names(model, scene, ["kp:knee", "kv:knee"])
     st = sim.start_state(loaded, model, scene)
     ctrl = jnp.asarray(loaded.mjmodel.key_ctrl[0])
     knee = model.topo.joint_qadr[model.topo.joint_id("knee")]
 
     @jax.jit
     def final_knee(kp):
-        m, s = sim.apply_params(model, scene, {"kp:knee": kp})
+        m, s = params.apply(model, scene, {"kp:knee": kp})
         final = rollout(m, s, st, 25, dt=0.002, controller=lambda p, r, x, cs: (p, cs),
                         controller_params=ctrl)[0]
         return final.qpos[knee]
@@ -377,8 +377,8 @@ def test_servo_gains_by_name(chain):
     an unknown actuator is refused by name; sweeps list the names."""
     loaded, model = chain
     scene = Scene()
-    m, _ = sim.apply_params(model, scene, {"kp:position_kv": 80.0, "kv:position_kv": 7.0,
-                                           "kv:velocity": 0.2, "kp:intvelocity": 9.0})
+    m, _ = params.apply(model, scene, {"kp:position_kv": 80.0, "kv:position_kv": 7.0,
+                                       "kv:velocity": 0.2, "kp:intvelocity": 9.0})
     a = {n: i for i, n in enumerate(model.topo.actuator_names)}
     gain, bias = np.asarray(m.actuator_gain), np.asarray(m.actuator_bias)
     np.testing.assert_array_equal(gain[a["position_kv"]], 80.0)
@@ -387,8 +387,8 @@ def test_servo_gains_by_name(chain):
                                   [0.2, 0.0, 0.0, -0.2])
     np.testing.assert_array_equal([gain[a["intvelocity"]], *bias[a["intvelocity"]]],
                                   [9.0, 0.0, -9.0, 0.0])
-    assert sim.parameter_value(m, scene, "kv:position_kv") == 7.0
-    assert sim.parameter_value(m, scene, "kp:position_kv") == 80.0
+    assert params.value_of(m, scene, "kv:position_kv") == 7.0
+    assert params.value_of(m, scene, "kp:position_kv") == 80.0
     shortcut = CHAIN.replace('kp="50" kv="3"', 'kp="80" kv="7"')  # MuJoCo's compiler
     np.testing.assert_array_equal(
         from_mjmodel(mujoco.MjModel.from_xml_string(shortcut)).actuator_bias[a["position_kv"]],
@@ -397,7 +397,7 @@ def test_servo_gains_by_name(chain):
                        ("kv:nothing", "no actuator named 'nothing'"),
                        ("kp:velocity", "'velocity' is a velocity actuator")):
         with pytest.raises(ValueError, match=what):
-            sim.parameter_names_valid(model, scene, [name])
+            params.check_model_names(model, scene, [name])
     from jaxsim.sweep import definition
 
     table = definition.list_params()

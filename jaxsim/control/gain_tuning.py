@@ -47,6 +47,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxsim import kinematics
+from jaxsim import params as params_lib
 from jaxsim import terrain as terrain_lib
 from jaxsim.control import closed_loop, reference, wbc
 from jaxsim.control.metrics import FALL_BASE_HEIGHT, GROUND_NORMAL_Z, walk_run_arrays
@@ -56,7 +57,7 @@ from jaxsim.control.robot_scene import (WalkSetup, add_blocks, make_setup, measu
 from jaxsim.control.run import controller_warm_start, walk_gains
 from jaxsim.pytree import PyTreeNode
 from jaxsim.tune import TuneInputError
-from jaxsim.types import Health, Shove
+from jaxsim.types import Health
 
 DEFAULT_GAINS = ("com_kp", "com_kd", "dcm_k", "zmp_k", "swing_kp", "swing_kd", "torso_kp",
                  "torso_kd", "joint_kp", "joint_kd", "w_com", "w_torso")
@@ -144,33 +145,20 @@ class Prepared(PyTreeNode):
     controller_states: object
 
 
-def block_terrain(terrain, heights):
-    """The terrain with its world boxes (the blocks of
-    :func:`jaxsim.control.robot_scene.add_blocks`, z ∈ [−0.05, h] world) at ``heights`` (NB,) m; traceable in ``heights``."""
-    base = 0.05
-    centre = terrain.box_center.at[:, 2].set(0.5 * (heights - base))
-    half = terrain.box_half.at[:, 2].set(0.5 * (heights + base))
-    return terrain.replace(box_center=centre, box_half=half)
-
-
 def physics_of(setup: WalkSetup, cond: Conditions, spread: Spread):
-    """``(model, scene)`` of the physics under one condition (unbatched leaves)."""
-    model, scene = setup.model, setup.scene
-    m = model.replace(body_mass=model.body_mass * cond.mass_scale,
-                      body_inertia=model.body_inertia * cond.mass_scale[:, None, None])
-    c = scene.contact
-    dt = jnp.asarray(c.stiffness).dtype
-    c = c.replace(stiffness=c.stiffness * cond.stiffness_scale,
-                  mu_static=jnp.broadcast_to(cond.mu_static, jnp.shape(c.mu_static)).astype(dt),
-                  mu_dynamic=jnp.broadcast_to(0.8 * cond.mu_static,
-                                              jnp.shape(c.mu_dynamic)).astype(dt))
-    torso = setup.rmap.torso_body
-    shove = Shove(body=jnp.asarray([torso], jnp.int32),
-                           force=cond.shove_force[None].astype(dt),
-                           point=jnp.zeros((1, 3), dt), start=cond.shove_start[None],
-                           duration=jnp.full((1,), spread.shove_duration, dt))
-    return m, scene.replace(contact=c, terrain=block_terrain(scene.terrain, cond.block_height),
-                            shoves=shove)
+    """``(model, scene)`` of the physics under one condition (unbatched leaves), set by
+    :func:`jaxsim.params.apply`: the link masses and inertias scaled, the contact stiffness
+    scaled, μs and μd = 0.8 μs on every point, the blocks' heights, and one shove on the
+    torso origin for ``spread.shove_duration`` s."""
+    scene = setup.scene
+    dt = jnp.asarray(scene.contact.stiffness).dtype
+    scene = scene.replace(shoves=params_lib.one_shove(setup.rmap.torso_body,
+                                                      spread.shove_duration, dt))
+    return params_lib.apply(setup.model, scene, {
+        "body_mass_scale": cond.mass_scale, "stiffness_scale": cond.stiffness_scale,
+        "mu_static": cond.mu_static, "mu_dynamic": 0.8 * cond.mu_static,
+        "block_heights": cond.block_height, "shove_force_world": cond.shove_force,
+        "shove_time": cond.shove_start})
 
 
 def sample_conditions(setup: WalkSetup, spread: Spread, n: int, seed: int,

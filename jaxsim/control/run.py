@@ -33,6 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxsim import params as params_lib
 from jaxsim import settings, sim
 from jaxsim import terrain as terrain_lib
 from jaxsim.control import closed_loop, reference, wbc
@@ -118,11 +119,11 @@ physics alone solves one at a time, and a drop chunk of 512 returns."""
 
 def load_params(params) -> dict:
     """A parameter file's dict: ``params`` itself (a dict), the file at that path (read by
-    :func:`jaxsim.sim.load_params_file`), or ``{}`` for None."""
+    :func:`jaxsim.params.load_file`), or ``{}`` for None."""
     if params is None:
         return {}
     if isinstance(params, (str, Path)):
-        return sim.load_params_file(params)
+        return params_lib.load_file(params)
     return dict(params)
 
 

@@ -174,7 +174,7 @@ class Param:
 def parameters() -> dict:
     """``{name: Param}`` of every sweepable parameter (``mass_scale:BODY``,
     ``kp:ACTUATOR`` and ``kv:ACTUATOR`` are patterns: a servo's gains,
-    :data:`jaxsim.sim.ACTUATOR_GAINS`, checked against the model when the scenario is
+    :data:`jaxsim.params.ACTUATOR_GAINS`, checked against the model when the scenario is
     built)."""
     from jaxsim.control import wbc
     from jaxsim.control.plan import GAIT_KEYS, default_gait

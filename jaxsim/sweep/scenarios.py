@@ -51,57 +51,22 @@ class Program:
     compiled: dict = dataclasses.field(default_factory=dict)
 
 
-def _robot_mass_scale(model, robot_bodies, names, v):
-    """(nbody,) mass factor: ``mass_scale`` on the robot's bodies, ``mass_scale:BODY``."""
-    import jax.numpy as jnp
-
-    dt = model.body_mass.dtype
-    scale = jnp.ones(model.topo.nbody, dt)
-    if "mass_scale" in names:
-        robot = np.zeros(model.topo.nbody, bool)
-        robot[list(robot_bodies)] = True
-        scale = jnp.where(robot, v["mass_scale"], scale)
-    for n in names:
-        if n.startswith("mass_scale:"):
-            scale = scale.at[model.topo.body_id(n.partition(":")[2])].multiply(v[n])
-    return scale
-
-
 def _servo_gains(names) -> tuple:
     """The servo-gain names (``kp:ACTUATOR``, ``kv:ACTUATOR``) among ``names``."""
-    from jaxsim import sim
+    from jaxsim import params as params_lib
 
-    return tuple(n for n in names if n.partition(":")[0] in sim.ACTUATOR_GAINS)
+    return tuple(n for n in names if n.partition(":")[0] in params_lib.ACTUATOR_GAINS)
 
 
-def _physics(model, scene, names, v, robot_bodies):
-    """``(model, scene)`` with the contact law, link masses, servo gains, floor slope and
-    shove of one rollout's values ``v`` ({name: traced scalar})."""
-    import jax.numpy as jnp
+def _physics(model, scene, v, robot_bodies):
+    """``(model, scene)`` with the physical values among one rollout's values ``v``
+    ({name: traced value}: contact law, servo gains, link-mass factors with
+    ``mass_scale`` on ``robot_bodies``, floor slope, block heights, the shove) set by
+    :func:`jaxsim.params.apply`."""
+    from jaxsim import params as params_lib
 
-    from jaxsim import sim
-
-    gains = _servo_gains(names)
-    if gains:
-        model, scene = sim.apply_params(model, scene, {n: v[n] for n in gains})
-    s = _robot_mass_scale(model, robot_bodies, names, v)
-    model = model.replace(body_mass=model.body_mass * s,
-                          body_inertia=model.body_inertia * s[:, None, None])
-    c = scene.contact
-    changes = {k: jnp.broadcast_to(v[k], jnp.shape(getattr(c, k))).astype(c.stiffness.dtype)
-               for k in ("stiffness", "damping", "mu_static", "mu_dynamic") if k in v}
-    scene = scene.replace(contact=c.replace(**changes))
-    if "slope" in v:
-        t = scene.terrain
-        n0 = jnp.stack([-jnp.sin(v["slope"]), 0.0 * v["slope"], jnp.cos(v["slope"])])
-        scene = scene.replace(terrain=t.replace(normal=t.normal.at[0].set(n0.astype(
-            t.normal.dtype))))
-    sh = scene.shoves
-    mag, ang = v["shove_force"], v["shove_direction"]
-    force = jnp.stack([mag * jnp.cos(ang), mag * jnp.sin(ang), 0.0 * mag])
-    sh = dataclasses.replace(sh, force=force[None].astype(sh.force.dtype),
-                             start=jnp.reshape(v["shove_time"], (1,)).astype(sh.start.dtype))
-    return model, scene.replace(shoves=sh)
+    return params_lib.apply(model, scene, {n: x for n, x in v.items() if params_lib.known(n)},
+                            robot_bodies)
 
 
 def _with_defaults(names, values, defaults: dict):
@@ -112,25 +77,17 @@ def _with_defaults(names, values, defaults: dict):
     return v
 
 
-def _one_shove(model, body: int, dtype):
-    import jax.numpy as jnp
-
-    from jaxsim.types import Shove
-
-    return Shove(body=jnp.asarray([body], jnp.int32), force=jnp.zeros((1, 3), dtype),
-                          point=jnp.zeros((1, 3), dtype), start=jnp.zeros((1,), dtype),
-                          duration=jnp.full((1,), SHOVE_DURATION, dtype))
-
-
 def rollout_params(params: dict, model, robot_bodies, v: dict) -> dict:
-    """The parameter-file sections (:func:`jaxsim.sim.load_params_file` format) of one
+    """The parameter-file sections (:func:`jaxsim.params.load_file` format) of one
     rollout: the sweep's ``params`` with its contact values, servo gains and link masses
     (``mass:BODY`` in kg: ``model``'s nominal mass times ``mass_scale`` on
     ``robot_bodies`` and ``mass_scale:BODY``) from the rollout's values ``v``
     ({name: number}); for a run file's settings record."""
+    from jaxsim import params as params_lib
+
     out = json.loads(json.dumps(params))
     contact = dict(out.get("contact", {}))
-    contact.update({k: float(v[k]) for k in CONTACT_VALUES if k in v})
+    contact.update({k: float(v[k]) for k in params_lib.CONTACT_LAW_PARAMS if k in v})
     if contact:
         out["contact"] = contact
     section = dict(out.get("model", {}))
@@ -148,10 +105,6 @@ def rollout_params(params: dict, model, robot_bodies, v: dict) -> dict:
     if section:
         out["model"] = section
     return out
-
-
-CONTACT_VALUES = ("stiffness", "damping", "mu_static", "mu_dynamic")
-"""The sweep parameters that set the contact law on every point."""
 
 
 def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Program:
@@ -183,6 +136,7 @@ def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
     import jax.numpy as jnp
 
     from jaxsim import dynamics, integrate, kinematics, runfile, settings, sim
+    from jaxsim import params as params_lib
     from jaxsim.control.metrics import GROUND_NORMAL_Z
     from jaxsim.types import JointType
 
@@ -195,7 +149,7 @@ def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
     if scene.points is None:
         raise SweepInputError(f"{loaded.source}: the model has no contact points to drop on")
     try:
-        sim.parameter_names_valid(model, scene, _servo_gains(names))
+        params_lib.check_model_names(model, scene, _servo_gains(names))
     except ValueError as e:
         raise SweepInputError(f"{loaded.source}: {e}") from None
     dt = run.timestep(loaded)
@@ -206,7 +160,7 @@ def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
     notes = tuple(str(w.message) for w in caught)
     passive_at_rest = sim.is_passive(model, scene)  # the drop's own shove is a parameter
     actuator0 = scene.actuator
-    scene = scene.replace(shoves=_one_shove(model, 1, dtype))
+    scene = scene.replace(shoves=params_lib.one_shove(1, SHOVE_DURATION, dtype))
     topo = model.topo
     lift = np.zeros(topo.nq)
     for j, t in enumerate(topo.joint_type):
@@ -237,7 +191,7 @@ def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
 
     def inputs(base, values, eps):
         v = _with_defaults(names, values, defaults)
-        m, s = _physics(base["model"], base["scene"], names, v, robot)
+        m, s = _physics(base["model"], base["scene"], v, robot)
         st = base["state"]
         st = st.replace(qpos=st.qpos + v["drop_height"] * lift_j,
                         qvel=st.qvel + v["noise"] * eps)
@@ -330,6 +284,7 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
     import jax.numpy as jnp
 
     from jaxsim import contact, runfile, settings, sim
+    from jaxsim import params as params_lib
     from jaxsim.control import closed_loop, gain_tuning, reference, wbc
     from jaxsim.control.metrics import FALL_BASE_HEIGHT, MARGIN_INSIDE, walk_run_arrays
     from jaxsim.control.plan import (GAIT_KEYS, REF_DT, command, default_gait, make_plan,
@@ -377,7 +332,8 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
     gains0 = walk_gains(params)
     gait0 = gait.replace(**{k: jnp.asarray(getattr(gait, k), dtype) for k in GAIT_KEYS})
     rmap = setup.rmap
-    scene0 = setup.scene.replace(shoves=_one_shove(setup.model, rmap.torso_body, dtype))
+    scene0 = setup.scene.replace(shoves=params_lib.one_shove(rmap.torso_body, SHOVE_DURATION,
+                                                             dtype))
     gait_max = gait
     for k in ("ss_duration", "ds_duration", "final_hold"):
         col = definition.column_values(names, values, {}, k, float(getattr(gait, k)))
@@ -440,13 +396,12 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
 
     def inputs(base, values, eps):
         v = _with_defaults(names, values, defaults)
-        m, s = _physics(base["model"], base["scene"], names, v, rmap.robot_bodies)
+        if len(blocks):
+            v["block_heights"] = (v["block_height"] * jnp.asarray(pattern)).astype(dtype)
+        m, s = _physics(base["model"], base["scene"], v, rmap.robot_bodies)
         gains = base["gains"].replace(**{
             k: jnp.broadcast_to(v[k], jnp.shape(getattr(base["gains"], k))).astype(dtype)
             for k in wbc.GAIN_NAMES if k in v})
-        if len(blocks):
-            s = s.replace(terrain=gain_tuning.block_terrain(
-                s.terrain, (v["block_height"] * jnp.asarray(pattern)).astype(dtype)))
         plan = base["plan"]
         if plan_varies:
             plan = plan_on(base["gait"].replace(**{k: jnp.asarray(v[k], dtype)
