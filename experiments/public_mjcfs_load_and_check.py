@@ -16,8 +16,8 @@ that the start's stored spring energy ``E_s`` allows) and, for a model without s
 mechanical energy never exceeds what the start holds by more than 2 % of ``M g · 1 m``
 (a position servo at ctrl 0 is a spring towards its target, not a passive part): kinetic +
 gravitational + the springs the simulation stores energy in (joint, tendon and limit
-springs, :func:`jaxsim.sim.spring_energy`), with the contact springs' ``½ K d²`` of a start
-that penetrates the ground added to the start. A run the simulator marked diverged is
+springs, :func:`jaxsim.divergence.spring_energy`), with the contact springs' ``½ K d²`` of a
+start that penetrates the ground added to the start. A run the simulator marked diverged is
 *flagged*; anything else is *implausible*. Writes one JSON row per file.
 
 Other folders of models: the MJCFs of two widely used projects come as wheels from the
@@ -58,7 +58,7 @@ def _drop(path: Path, loaded, model) -> dict | None:
     no floating base or no ground plane."""
     import mujoco
 
-    from jaxsim import cli, dynamics, kinematics, sim
+    from jaxsim import cli, divergence, dynamics, kinematics, sim
 
     mjm = loaded.mjmodel
     planes = [g for g in range(mjm.ngeom)
@@ -78,13 +78,14 @@ def _drop(path: Path, loaded, model) -> dict | None:
         deepest = float(np.max(run["max_penetration"], initial=0.0))
         diverged, reason = bool(np.any(run["diverged"])), str(run["diverged_reason"])
     scene = sim.build_scene(loaded, model)
-    energy = run["energy"] + sim.spring_energy(model, qpos, scene.actuator)
+    energy = run["energy"] + divergence.spring_energy(model, qpos, scene.actuator)
     start = sim.start_state(loaded, model, scene)
     depth = np.array([d for _, d in sim.penetrating_points(model, scene, start)] or [0.0])
     contact0 = float(np.sum(0.5 * np.asarray(scene.contact.stiffness) * depth ** 2))
     kin = kinematics.forward_kinematics(model, start.qpos)
     z0 = float(start.qpos[2])
-    stored = float(sim.spring_energy(model, np.asarray(start.qpos), scene.actuator)) + contact0
+    stored = (float(divergence.spring_energy(model, np.asarray(start.qpos), scene.actuator))
+              + contact0)
     e0 = float(dynamics.kinetic_energy(model, kin, start.qvel)
                + dynamics.potential_energy(model, kin)) + stored
     scale = float(model.body_mass.sum() * np.linalg.norm(model.gravity))

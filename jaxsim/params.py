@@ -65,7 +65,7 @@ PERTURBATIONS = ("body_mass_scale", "mass_scale", "stiffness_scale", "slope",
 * ``mass_scale:BODY``: a factor on one body's mass and inertia;
 * ``stiffness_scale``: a factor on every contact point's stiffness;
 * ``slope`` (rad): the floor (the terrain's first plane) tilted about world y, its normal
-  ``(−sin, 0, cos)``: a positive slope descends along +x;
+  ``(−sin, 0, cos)``: a positive slope rises along +x;
 * ``block_heights`` (NB,) m: the top heights of the terrain's world boxes (the blocks of
   :func:`jaxsim.control.robot_scene.add_blocks`, bottoms at −0.05 m);
 * the scene's one shove (:func:`one_shove`): ``shove_force`` (N, horizontal) towards

@@ -22,7 +22,7 @@ key                   shape               meaning
 ``max_penetration``   (T,)                optional: the deepest contact point, m (>= 0)
 ``diverged``          () or (B,)          bool
 ``first_bad_step``    () or (B,)          physics step of divergence, -1 if none
-``diverged_reason``   () or (B,)          optional: why (``jaxsim.sim.DIVERGED_REASONS``)
+``diverged_reason``   () or (B,)          optional: why (``jaxsim.divergence.DIVERGED_REASONS``)
 walking runs add ``zmp`` (T, 2), ``zmp_ref`` (T, 2), ``com_ref`` (T, 3), ``footsteps`` (S, 4).
 ====================  ==================  ==============================================
 

@@ -7,7 +7,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from jaxsim import contact, sensors, sim, terrain
+from jaxsim import contact, divergence, sensors, sim, terrain
 from jaxsim.integrate import Scene, healthy, initial_state, rollout
 from jaxsim.model import from_mjmodel
 
@@ -130,7 +130,7 @@ def test_a_passive_blow_up_is_flagged_while_still_finite():
     bounces higher and higher (every number finite): its energy rises above the start,
     which a passive system cannot do, and the run is marked diverged with the reason and a
     warning; below the bound the same run is healthy. A controller (not passive) is never
-    judged by energy; a velocity past :data:`jaxsim.sim.VELOCITY_BOUND` is."""
+    judged by energy; a velocity past :data:`jaxsim.divergence.VELOCITY_BOUND` is."""
     mjm = mujoco.MjModel.from_xml_string(BOX)
     model = from_mjmodel(mjm)
     points = contact.contact_points_from_mjmodel(mjm, model)
@@ -148,18 +148,19 @@ def test_a_passive_blow_up_is_flagged_while_still_finite():
     assert np.all(np.isfinite(logs["qpos"])) and np.all(np.isfinite(logs["qvel"]))
     k = int(health.first_bad_step)
     assert 0 < k <= len(logs["time"])
-    assert logs["energy"][k - 1] - logs["energy"][0] > sim.ENERGY_GROWTH[0] * 9.81 * float(
+    assert logs["energy"][k - 1] - logs["energy"][0] > divergence.ENERGY_GROWTH[0] * 9.81 * float(
         np.sum(mjm.body_mass))
     for key in ("time", "qpos", "qvel", "energy", "contact_force"):  # stopped at the flag
         assert np.all(logs[key][k:] == logs[key][k - 1]), key
     assert k < len(logs["time"]) and logs["time"][-1] == logs["time"][k - 1]
     same = {key: logs[key] for key in ("qpos", "qvel", "energy")}
-    active, _ = sim.blowup_check(model, same, healthy(), 1, passive=False)
+    active, _ = divergence.blowup_check(model, same, healthy(), 1, passive=False)
     assert not bool(active.diverged)
     fast = dict(same, qvel=np.where(np.arange(len(logs["time"]))[:, None] == 3,
-                                    2 * sim.VELOCITY_BOUND, 0.0) * np.ones_like(same["qvel"]))
+                                    2 * divergence.VELOCITY_BOUND, 0.0)
+                * np.ones_like(same["qvel"]))
     fast["energy"] = np.zeros_like(same["energy"])
-    h, why = sim.blowup_check(model, fast, healthy(), 1, passive=True)
+    h, why = divergence.blowup_check(model, fast, healthy(), 1, passive=True)
     assert str(why) == "velocity_bound" and int(h.first_bad_step) == 4
 
 
@@ -172,8 +173,8 @@ def test_batched_logs_stop_where_each_rollout_was_flagged():
     base = np.arange(3 * T, dtype=float).reshape(3, T)
     logs = {"time": base.copy(), "qpos": np.stack([base, -base], -1), "model_like": np.ones(3)}
     health = Health(np.array([False, True, True]), np.array([-1, 6, 3], np.int32))
-    out = sim.freeze_after_divergence(logs, health, np.array(["", "energy_growth", "nonfinite"]),
-                                      2, batched=True)
+    out = divergence.freeze_after_divergence(
+        logs, health, np.array(["", "energy_growth", "nonfinite"]), 2, batched=True)
     np.testing.assert_array_equal(out["time"][0], base[0])
     np.testing.assert_array_equal(out["time"][1], [6, 7, 8, 8, 8, 8])
     np.testing.assert_array_equal(out["qpos"][1, :, 1], -np.array([6, 7, 8, 8, 8, 8]))
@@ -318,7 +319,7 @@ SINKING_BALL = """
 def test_sinking_is_a_failure():
     """A 2 kg ball on one contact point: with K = 1e5 N/m it rests m g / K = 0.2 mm deep
     (healthy); with K = 200 N/m its rest is m g / K = 9.8 cm deep, past
-    :data:`jaxsim.sim.SINK_DEPTH`: the run is marked diverged with reason ``sank`` at the
+    :data:`jaxsim.divergence.SINK_DEPTH`: the run is marked diverged with reason ``sank`` at the
     first saved state past the bound (checked against the logged depth), with a warning.
     Both runs share one compiled chunk (K is an array leaf)."""
     from jaxsim.load import load_mjmodel_from_xml_string
@@ -337,8 +338,8 @@ def test_sinking_is_a_failure():
                                           progress=False)
     assert str(logs["diverged_reason"]) == "sank" and bool(health.diverged)
     depth = logs["max_penetration"]
-    k = int(np.argmax(depth > sim.SINK_DEPTH))
-    assert depth[k] > sim.SINK_DEPTH and np.all(depth[:k] <= sim.SINK_DEPTH)
+    k = int(np.argmax(depth > divergence.SINK_DEPTH))
+    assert depth[k] > divergence.SINK_DEPTH and np.all(depth[:k] <= divergence.SINK_DEPTH)
     assert int(health.first_bad_step) == k + 1
     # the depth logged with a step is the ball's at the step's start: its radius minus its
     # centre height at the saved state before

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jaxsim import cli, settings, sim, sweep, viewer
+from jaxsim import cli, divergence, settings, sim, sweep, viewer
 from jaxsim.load import load_mjmodel
 from jaxsim.sweep import outputs
 
@@ -156,7 +156,7 @@ def test_diverging_rollouts_are_recorded_not_dropped(drop_run, tmp_path):
     res = sweep.run_rows(program, batch, eps, 4)
     assert sweep.TRACES["drop"] == traces
     assert res["diverged"].tolist() == [0, 1, 1, 0]
-    assert res["max_penetration"][1] > sim.SINK_DEPTH
+    assert res["max_penetration"][1] > divergence.SINK_DEPTH
     assert np.all(np.isfinite(res["max_penetration"][[0, 2, 3]]))
     assert outputs.rollout_status(res).tolist() == ["ok", "diverged", "diverged", "ok"]
     text = outputs.results_csv(names, rows[:4], res, outputs.rollout_status(res))

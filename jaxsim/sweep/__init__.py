@@ -30,8 +30,8 @@ run the controller's own physics and refuse the physics flags. Metrics per rollo
 (:data:`METRICS`: a drop's :data:`DROP_COLUMNS`, no ZMP or tracking; the walking
 scenarios' :data:`METRIC_COLUMNS`, then the scenario's own) are computed inside the
 program from the logs, so only scalars leave the device. So is each rollout's health
-(:func:`jaxsim.sim.divergence_reason`: non-finite state, energy growth and the velocity
-bound of a passive system, a contact point sunk below the floor): a rollout that fails
+(:func:`jaxsim.divergence.divergence_reason`: non-finite state, energy growth and the
+velocity bound of a passive system, a contact point sunk below the floor): a rollout that fails
 it is ``diverged``, its reason in ``results.csv``'s :data:`REASON_COLUMN`, and its chunk
 goes on. Every chunk, ``chunks.json`` and ``summary.json`` carry the settings record of
 the run files (:func:`jaxsim.settings.record`).

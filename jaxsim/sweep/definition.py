@@ -38,11 +38,11 @@ METRICS = {
 ``diverged_reason``). Units: :data:`UNITS`; ``fell``/``diverged`` 0/1; an undefined value
 (no fall time, never settled) is an empty cell."""
 REASON_COLUMN = "diverged_reason"
-"""The ``results.csv`` column saying why a rollout diverged (:data:`jaxsim.sim.DIVERGED_REASONS`;
-empty when it did not)."""
+"""The ``results.csv`` column saying why a rollout diverged
+(:data:`jaxsim.divergence.DIVERGED_REASONS`; empty when it did not)."""
 REASON_CODE = "diverged_code"
 """The chunk files' key of :data:`REASON_COLUMN`: an index into
-:data:`jaxsim.sim.DIVERGED_REASONS`."""
+:data:`jaxsim.divergence.DIVERGED_REASONS`."""
 UNITS = {"fall_time": "s", "distance": "m", "zmp_in_support_fraction": "-",
          "zmp_margin_min": "m", "zmp_tracking_rms": "m", "com_tracking_rms": "m",
          "yaw_moment_rms": "N m", "peak_contact_force": "N", "max_penetration": "m",

@@ -14,10 +14,10 @@ from jaxsim.sweep.scenarios import Program, rollout_noise
 
 
 def diverged_reasons(results: dict) -> np.ndarray:
-    """(N,) why each rollout diverged (:data:`jaxsim.sim.DIVERGED_REASONS`; "" when it did
-    not) from the results' :data:`~jaxsim.sweep.definition.REASON_CODE`; results without
-    it: ``nonfinite`` where ``diverged``."""
-    from jaxsim.sim import DIVERGED_REASONS
+    """(N,) why each rollout diverged (:data:`jaxsim.divergence.DIVERGED_REASONS`; "" when
+    it did not) from the results' :data:`~jaxsim.sweep.definition.REASON_CODE`; results
+    without it: ``nonfinite`` where ``diverged``."""
+    from jaxsim.divergence import DIVERGED_REASONS
 
     if REASON_CODE in results:
         code = np.nan_to_num(np.asarray(results[REASON_CODE], float), nan=0.0)

@@ -125,17 +125,17 @@ def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
     ``energy_change`` the mechanical energy (kinetic + gravitational + springs, J) at the
     end less at the start (negative: dissipated; a passive drop cannot gain energy). No
     gait, so no ZMP, tracking or yaw-moment metrics. ``diverged``: the health test
-    of :func:`jaxsim.sim.blowup_check` from the rollout's reductions
-    (:func:`jaxsim.sim.divergence_reason`: non-finite; for a passive drop, no shove and no
-    servo (:func:`jaxsim.sim.is_passive`), energy growth (kinetic + gravitational +
-    spring) and the velocity bound; a contact point sunk past the sink depth), its
+    of :func:`jaxsim.divergence.blowup_check` from the rollout's reductions
+    (:func:`jaxsim.divergence.divergence_reason`: non-finite; for a passive drop, no shove
+    and no servo (:func:`jaxsim.divergence.is_passive`), energy growth (kinetic +
+    gravitational + spring) and the velocity bound; a contact point sunk past the sink depth), its
     reason under :data:`~jaxsim.sweep.definition.REASON_CODE`."""
     import warnings
 
     import jax
     import jax.numpy as jnp
 
-    from jaxsim import dynamics, integrate, kinematics, runfile, settings, sim
+    from jaxsim import divergence, dynamics, integrate, kinematics, runfile, settings, sim
     from jaxsim import params as params_lib
     from jaxsim.control.metrics import GROUND_NORMAL_Z
     from jaxsim.types import JointType
@@ -158,7 +158,7 @@ def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
         state0 = settings.start(run, loaded, model, scene)
         sim.warn_if_unstable(model, scene, state0.qpos, dt, run.integrator)
     notes = tuple(str(w.message) for w in caught)
-    passive_at_rest = sim.is_passive(model, scene)  # the drop's own shove is a parameter
+    passive_at_rest = divergence.is_passive(model, scene)  # the drop's own shove is a parameter
     actuator0 = scene.actuator
     scene = scene.replace(shoves=params_lib.one_shove(1, SHOVE_DURATION, dtype))
     topo = model.topo
@@ -178,7 +178,7 @@ def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
     def energy(m, kin, st):
         """Mechanical energy (J): kinetic + gravitational + joint, tendon and limit springs."""
         return (dynamics.kinetic_energy(m, kin, st.qvel) + dynamics.potential_energy(m, kin)
-                + sim.spring_energy(model, st.qpos, actuator0))
+                + divergence.spring_energy(model, st.qpos, actuator0))
 
     def log(m, s, st, info):
         kin = kinematics.forward_kinematics(m, st.qpos)
@@ -218,9 +218,10 @@ def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
         fall_t = jnp.where(jnp.any(lg["fall_ground"]), t[jnp.argmax(lg["fall_ground"])], nan)
         above = lg["energy"] - jnp.min(lg["energy"])
         depth = jnp.maximum(jnp.max(lg["depth"]), 0.0)
-        code = sim.divergence_reason(health.diverged, jnp.max(above), jnp.max(above[:n_early]),
-                                     jnp.max(lg["speed"]), depth, jnp.sum(m.body_mass),
-                                     jnp.linalg.norm(m.gravity), passive)
+        code = divergence.divergence_reason(health.diverged, jnp.max(above),
+                                            jnp.max(above[:n_early]), jnp.max(lg["speed"]),
+                                            depth, jnp.sum(m.body_mass),
+                                            jnp.linalg.norm(m.gravity), passive)
         diverged = code > 0
         kin0 = kinematics.forward_kinematics(m, st.qpos)
         com0 = kinematics.center_of_mass(m, kin0)
@@ -252,9 +253,9 @@ def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
         v = {n: float(x) for n, x in zip(names, np.asarray(values, np.float64))}
         passive = passive_at_rest and _with_defaults(names, values, defaults)[
             "shove_force"] == 0
-        health, reasons = sim.blowup_check(m, lg, health, save_every, bool(passive),
-                                           actuator0)
-        lg = sim.freeze_after_divergence(lg, health, reasons, save_every, False)
+        health, reasons = divergence.blowup_check(m, lg, health, save_every, bool(passive),
+                                                  actuator0)
+        lg = divergence.freeze_after_divergence(lg, health, reasons, save_every, False)
         lg["diverged_reason"] = reasons
         arrays = sim.run_arrays(loaded, lg, health)
         arrays["time"] = settings.exact_time(float(state0.time), len(arrays["time"]), dt,
@@ -283,7 +284,7 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
     import jax
     import jax.numpy as jnp
 
-    from jaxsim import contact, runfile, settings, sim
+    from jaxsim import contact, divergence, runfile, settings
     from jaxsim import params as params_lib
     from jaxsim.control import closed_loop, gain_tuning, reference, wbc
     from jaxsim.control.metrics import FALL_BASE_HEIGHT, MARGIN_INSIDE, walk_run_arrays
@@ -419,8 +420,9 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
                                                     log=log)
         # the walk is driven: only the integrator's flag and sinking are tests of health
         zero = jnp.zeros((), dtype)
-        code = sim.divergence_reason(health.diverged, zero, zero, zero,
-                                     jnp.maximum(jnp.max(lg["depth"]), 0.0), zero, zero, False)
+        code = divergence.divergence_reason(health.diverged, zero, zero, zero,
+                                            jnp.maximum(jnp.max(lg["depth"]), 0.0), zero,
+                                            zero, False)
         diverged = code > 0
         fell = gain_tuning.fell(lg, health) | diverged
         bad = (lg["base_height"] < FALL_BASE_HEIGHT) | lg["fall_ground"]
