@@ -7,7 +7,7 @@ starts. The command line reports it as one line naming the problem, exit status 
 other exception is a bug: the command line lets it through as a traceback (exit 1).
 
 The specific kinds (``load.ModelError``, ``runfile.RunFileError``,
-``sweep.definition.SweepInputError``, ``tune.TuneInputError``, ``cli.UsageError``)
+``sweep.definition.SweepInputError``, ``tune.TuneInputError``, ``cli.options.UsageError``)
 subclass it. It is a ``ValueError`` so that code catching ``ValueError`` keeps working.
 """
 

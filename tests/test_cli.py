@@ -227,12 +227,12 @@ def _small_run() -> dict:
 
 def test_an_internal_error_is_a_traceback_not_a_usage_line(monkeypatch):
     """A ValueError that is not bad input (a bug) propagates: exit 1 with a traceback."""
-    from jaxsim import cli
+    from jaxsim.cli import info
 
     def broken(args):
         raise ValueError("an internal inconsistency")
 
-    monkeypatch.setattr(cli, "cmd_info", broken)
+    monkeypatch.setattr(info, "cmd_info", broken)
     with pytest.raises(ValueError, match="internal inconsistency"):
         main(["info", "humanoid"])
 
