@@ -5,9 +5,9 @@ unlimited; free bodies at a random pose with a random unit quaternion; velocitie
 evaluates mass matrix, bias and gravity forces, CoM Jacobians, CoM and forward kinematics
 (with fixed tendons also tendon lengths, Jacobians and velocities, passive forces and
 actuator moments, :data:`TENDON_QUANTITIES`, against MuJoCo C and MJX)
-with jaxsim and with every available reference, all in float64, and reports per quantity
+with jaxsim and with every available baseline, all in float64, and reports per quantity
 the largest relative error ‖ours − theirs‖_F / max(‖theirs‖_F, 1e-9) over states and
-references. ``--trajectory T`` adds a contact-free rollout compared step by step with
+baselines. ``--trajectory T`` adds a contact-free rollout compared step by step with
 MuJoCo C (semi-implicit Euler; MuJoCo with ``mjDSBL_CONSTRAINT`` and ``eulerdamp`` off) and
 MuJoCo C's RK4 (jaxsim ``rk4``: quaternion rates in the embedding) and MJX's RK4 (jaxsim
 ``rk4-mjx``: exponential-map stages); the two RK4 rules differ from each other by ~1e-7.
@@ -17,7 +17,7 @@ A model with actuators is also compared on actuation (:data:`ACTUATION_QUANTITIE
 controls and activations (:func:`random_controls`) against MuJoCo C and MJX (MJX does not
 implement ``actearly``: a model with it is compared with MuJoCo C only), and
 ``--trajectory`` adds ``actuated_trajectory``: the same contact-free rollouts (and
-references) under a random constant control within the ctrl ranges, with the activations
+baselines) under a random constant control within the ctrl ranges, with the activations
 in the compared state (on a model with free or ball joints MuJoCo C's RK4 is left out,
 see :func:`trajectory_errors`). Both trajectories use :data:`TRAJECTORY_TOLERANCE`.
 
@@ -26,8 +26,8 @@ A model with joint couplings (:mod:`jaxsim.coupling`) or loop-closing equalities
 Jacobians against MuJoCo's ``efc_pos``/``efc_J`` equality rows, ``coupling_*`` and
 ``equality_*``, and the accelerations with all of them held exactly, ``coupled_qacc``,
 against the saddle-point system built from MuJoCo's quantities:
-:func:`jaxsim.mjx_bridge.mujoco_coupling_reference`); its trajectory is compared with
-:func:`jaxsim.mjx_bridge.mujoco_coupled_euler` (MuJoCo's dynamics, equalities exact), and
+:func:`jaxsim.baselines.mujoco_coupling_baseline`); its trajectory is compared with
+:func:`jaxsim.baselines.mujoco_coupled_euler` (MuJoCo's dynamics, equalities exact), and
 not with MJX, whose equality constraints are soft.
 
 Needs ``jax_enable_x64`` (the CLI turns it on before anything else).
@@ -43,17 +43,17 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from jaxsim import actuator, coupling, dynamics, equality, kinematics, mjx_bridge, tendon
+from jaxsim import actuator, baselines, coupling, dynamics, equality, kinematics, tendon
 from jaxsim.integrate import Scene, initial_state, rollout
 from jaxsim.load import LoadedModel
 from jaxsim.model import from_mjmodel
 from jaxsim.types import Model
 
 QUANTITIES = ("mass_matrix", "bias_forces", "gravity_forces", "jacobian", "com", "fk")
-TENDON_QUANTITIES = mjx_bridge.TENDON_KEYS
+TENDON_QUANTITIES = baselines.TENDON_KEYS
 """Compared too on a model with tendons (with MuJoCo C and MJX; ``actuator_moment`` only
 with actuators)."""
-ACTUATION_QUANTITIES = mjx_bridge.ACTUATION_KEYS
+ACTUATION_QUANTITIES = baselines.ACTUATION_KEYS
 """Compared too on a model with actuators (with MuJoCo C and MJX)."""
 TRAJECTORY_QUANTITIES = ("trajectory", "actuated_trajectory")
 DEFAULT_TOLERANCE = 1e-9
@@ -121,8 +121,8 @@ def actuation_fn(model: Model):
 
 
 def quantities_fn(model: Model):
-    """A jitted ``(qpos, qvel) -> dict`` of our quantities with the reference keys of
-    :mod:`jaxsim.mjx_bridge` (``fk_pos``/``fk_quat``, CoM Jacobians of bodies 1..; with
+    """A jitted ``(qpos, qvel) -> dict`` of our quantities with the baseline keys of
+    :mod:`jaxsim.baselines` (``fk_pos``/``fk_quat``, CoM Jacobians of bodies 1..; with
     tendons also :data:`TENDON_QUANTITIES`)."""
     topo = model.topo
 
@@ -161,17 +161,20 @@ def quantities_fn(model: Model):
 
 @dataclasses.dataclass
 class CheckReport:
-    """Largest relative error per quantity (``errors``) and per reference
-    (``by_reference[name][quantity]``), the tolerances used and the verdict."""
+    """Largest relative error per quantity (``errors``) and per baseline
+    (``by_baseline[name][quantity]``), the tolerances used and the verdict. ``to_json`` is
+    ``jaxsim check --json``'s object, where ``by_baseline`` and ``baselines`` keep their
+    keys ``by_reference`` and ``references``."""
 
     errors: dict
-    by_reference: dict
+    by_baseline: dict
     tolerance: float
     trajectory_tolerance: float
     states: int
-    references: list
+    baselines: list
+    """The baselines compared (``mujoco``, ``mjx``, ``pinocchio``), in that order."""
     notes: dict = dataclasses.field(default_factory=dict)
-    """Per reference skipped or limited, why (e.g. a model MJX cannot take)."""
+    """Per baseline skipped or limited, why (e.g. a model MJX cannot take)."""
     inertia_repaired: tuple = ()
     """Bodies whose inertias the loader repaired (both sides compare the repaired model)."""
 
@@ -186,11 +189,11 @@ class CheckReport:
     def to_json(self) -> dict:
         out = dict(self.errors)
         out["pass"] = self.passed
-        out["by_reference"] = self.by_reference
+        out["by_reference"] = self.by_baseline
         out["tolerance"] = self.tolerance
         out["trajectory_tolerance"] = self.trajectory_tolerance
         out["states"] = self.states
-        out["references"] = self.references
+        out["references"] = self.baselines
         out["notes"] = self.notes
         out["inertia_repaired"] = list(self.inertia_repaired)
         return out
@@ -222,16 +225,16 @@ def check_model(loaded: LoadedModel, n_states: int = 20, seed: int = 0,
     model = from_mjmodel(mjm, loaded.source)
     qpos, qvel = random_states(mjm, n_states, seed)
     ours = jax.tree_util.tree_map(np.asarray, quantities_fn(model)(qpos, qvel))
-    refs = {"mujoco": lambda m, q, v: {**mjx_bridge.mujoco_reference(m, q, v),
-                                       **mjx_bridge.mujoco_coupling_reference(m, q, v)}}
+    baseline_fns = {"mujoco": lambda m, q, v: {**baselines.mujoco_baseline(m, q, v),
+                                               **baselines.mujoco_coupling_baseline(m, q, v)}}
     if use_mjx:
-        refs["mjx"] = mjx_bridge.mjx_reference
+        baseline_fns["mjx"] = baselines.mjx_baseline
     if use_pinocchio and pinocchio_available():
         urdf = loaded.source if loaded.kind == "urdf" else None
-        refs["pinocchio"] = lambda m, q, v: mjx_bridge.pinocchio_reference(
+        baseline_fns["pinocchio"] = lambda m, q, v: baselines.pinocchio_baseline(
             m, q, v, urdf=urdf, repaired=loaded.repaired)
-    by_ref, notes = {}, {}
-    for name, fn in refs.items():
+    by_baseline, notes = {}, {}
+    for name, fn in baseline_fns.items():
         if progress:
             progress(f"comparing with {name}")
         worst = {}
@@ -241,19 +244,19 @@ def check_model(loaded: LoadedModel, n_states: int = 20, seed: int = 0,
             except NotImplementedError as e:  # MJX lacks a feature of this model
                 notes[name] = f"skipped: {name} cannot take this model: {e}"
                 break
-            errs = mjx_bridge.compare({k: v[i] for k, v in ours.items()}, theirs)
+            errs = baselines.compare({k: v[i] for k, v in ours.items()}, theirs)
             for k, e in _merge(errs).items():
                 worst[k] = max(worst.get(k, 0.0), e)
         if worst:
-            by_ref[name] = worst
+            by_baseline[name] = worst
     mjx_usable = use_mjx and "mjx" not in notes
     if mjm.nu:
         ctrl, act = random_controls(mjm, n_states, seed)
         mine = jax.tree_util.tree_map(np.asarray, actuation_fn(model)(qpos, qvel, ctrl, act))
-        act_refs = {"mujoco": mjx_bridge.mujoco_actuation_reference}
+        actuation_fns = {"mujoco": baselines.mujoco_actuation_baseline}
         if mjx_usable:
-            act_refs["mjx"] = mjx_bridge.mjx_actuation_reference
-        for name, fn in act_refs.items():
+            actuation_fns["mjx"] = baselines.mjx_actuation_baseline
+        for name, fn in actuation_fns.items():
             if progress:
                 progress(f"comparing actuation with {name}")
             for i in range(n_states):
@@ -262,8 +265,8 @@ def check_model(loaded: LoadedModel, n_states: int = 20, seed: int = 0,
                 except NotImplementedError as e:
                     notes[name] = f"actuation skipped: {e}"
                     break
-                errs = mjx_bridge.compare({k: v[i] for k, v in mine.items()}, theirs)
-                worst = by_ref.setdefault(name, {})
+                errs = baselines.compare({k: v[i] for k, v in mine.items()}, theirs)
+                worst = by_baseline.setdefault(name, {})
                 for k, e in errs.items():
                     worst[k] = max(worst.get(k, 0.0), e)
     if trajectory_seconds:
@@ -279,13 +282,13 @@ def check_model(loaded: LoadedModel, n_states: int = 20, seed: int = 0,
                     note = key.replace("_", " ") + " " + traj.pop(f"{name}_note")
                     notes[name] = f"{notes[name]}; {note}" if name in notes else note
             for name, e in traj.items():
-                by_ref.setdefault(name, {})[key] = e
+                by_baseline.setdefault(name, {})[key] = e
     errors = {}
-    for worst in by_ref.values():
+    for worst in by_baseline.values():
         for k, e in worst.items():
             errors[k] = max(errors.get(k, 0.0), e)
-    return CheckReport(errors, by_ref, tolerance, TRAJECTORY_TOLERANCE, n_states,
-                       [r for r in refs if r in by_ref], notes, loaded.repaired)
+    return CheckReport(errors, by_baseline, tolerance, TRAJECTORY_TOLERANCE, n_states,
+                       [b for b in baseline_fns if b in by_baseline], notes, loaded.repaired)
 
 
 def _contact_free_copy(mjm: mujoco.MjModel, integrator, actuated: bool = False
@@ -327,8 +330,8 @@ def trajectory_controls(mjm: mujoco.MjModel, seed: int = 0):
 
 def trajectory_errors(loaded: LoadedModel, model: Model, seconds: float, seed: int = 0,
                       use_mjx: bool = True, actuated: bool = False) -> dict:
-    """Largest relative state error ‖x_ours − x_ref‖ / ‖x_ref‖ over a contact-free rollout of
-    ``seconds`` at the model's timestep, per reference: ``mujoco`` (semi-implicit Euler, and
+    """Largest relative state error ‖x_ours − x_theirs‖ / ‖x_theirs‖ over a contact-free rollout
+    of ``seconds`` at the model's timestep, per baseline: ``mujoco`` (semi-implicit Euler, and
     ``rk4`` whose stage rule is MuJoCo C's) and ``mjx`` (``rk4-mjx``, MJX's stage rule; MJX's
     Euler equals MuJoCo C's to 1e-15). The same system in all three: joint limits,
     friction and actuation off in ours, constraints and actuation off in theirs
@@ -336,7 +339,7 @@ def trajectory_errors(loaded: LoadedModel, model: Model, seconds: float, seed: i
     constant control of :func:`trajectory_controls`, the state compared being
     ``(qpos, qvel, act)``. A model MJX cannot take gets ``mjx_note`` (why) instead
     of an ``mjx`` error (so does one with ``actearly``, which MJX does not implement); an
-    actuated model with joint couplings gets ``mujoco_note`` (its coupled reference is
+    actuated model with joint couplings gets ``mujoco_note`` (its coupled baseline is
     passive), and so does the RK4 comparison of an actuated model with free or ball
     joints, which is made with MJX only (MuJoCo C's RK4 rotates them by a stage rule that
     under actuation differs from both of jaxsim's by up to ~1e-6, where the passive
@@ -369,29 +372,29 @@ def trajectory_errors(loaded: LoadedModel, model: Model, seconds: float, seed: i
         return float(np.max(np.linalg.norm(a - b, axis=1) /
                             np.maximum(np.linalg.norm(b, axis=1), 1e-9)))
 
-    def reference_c(integrator):
+    def mujoco_c_rollout(integrator):
         m_c = _contact_free_copy(mjm, integrator, actuated)
         d = mujoco.MjData(m_c)
         d.qpos[:], d.qvel[:], d.ctrl[:], d.act[:] = q0, v0, ctrl, act0
         width = mjm.nq + mjm.nv + (mjm.na if actuated else 0)
-        ref = np.zeros((n, width))
+        states = np.zeros((n, width))
         for i in range(n):
             mujoco.mj_step(m_c, d)
-            ref[i] = np.concatenate([d.qpos, d.qvel] + ([d.act] if actuated else []))
-        return ref
+            states[i] = np.concatenate([d.qpos, d.qvel] + ([d.act] if actuated else []))
+        return states
 
     if model.topo.ncoupling or model.topo.nequality:
         # MuJoCo's equalities are soft: its dynamics, with the equalities held exactly
         if actuated:
             return {"mujoco_note": "skipped: the constrained reference rollout is passive"}
-        ref = mjx_bridge.mujoco_coupled_euler(
+        theirs = baselines.mujoco_coupled_euler(
             _contact_free_copy(mjm, mujoco.mjtIntegrator.mjINT_EULER), q0, v0, n)
-        out["mujoco"] = rel(ours("euler"), ref)
+        out["mujoco"] = rel(ours("euler"), theirs)
         if use_mjx:
             out["mjx_note"] = ("skipped: MJX holds equality constraints as soft constraints "
                                "(jaxsim holds them exactly)")
         return out
-    out["mujoco"] = rel(ours("euler"), reference_c(mujoco.mjtIntegrator.mjINT_EULER))
+    out["mujoco"] = rel(ours("euler"), mujoco_c_rollout(mujoco.mjtIntegrator.mjINT_EULER))
     rotations = any(int(t) in (mujoco.mjtJoint.mjJNT_FREE, mujoco.mjtJoint.mjJNT_BALL)
                     for t in mjm.jnt_type)
     if actuated and rotations:
@@ -400,11 +403,11 @@ def trajectory_errors(loaded: LoadedModel, model: Model, seconds: float, seed: i
                               "from jaxsim's rk4 and rk4-mjx by up to ~1e-6")
     else:
         out["mujoco"] = max(out["mujoco"],
-                            rel(ours("rk4"), reference_c(mujoco.mjtIntegrator.mjINT_RK4)))
+                            rel(ours("rk4"), mujoco_c_rollout(mujoco.mjtIntegrator.mjINT_RK4)))
     if use_mjx and actuated and np.any(mjm.actuator_actearly):
         out["mjx_note"] = "skipped: MJX does not implement actuator actearly"
     elif use_mjx:
-        mjx = mjx_bridge.import_mjx()
+        mjx = baselines.import_mjx()
 
         try:
             mx = mjx.put_model(_contact_free_copy(mjm, mujoco.mjtIntegrator.mjINT_RK4,
@@ -425,6 +428,6 @@ def trajectory_errors(loaded: LoadedModel, model: Model, seconds: float, seed: i
             return d, jnp.concatenate([d.qpos, d.qvel] + ([d.act] if actuated else []))
 
         # One compiled scan: a Python loop of jitted steps re-sends the model every call.
-        ref = jax.jit(lambda d: jax.lax.scan(mjx_step, d, None, length=n)[1])(dx)
-        out["mjx"] = rel(mine, np.asarray(ref))
+        theirs = jax.jit(lambda d: jax.lax.scan(mjx_step, d, None, length=n)[1])(dx)
+        out["mjx"] = rel(mine, np.asarray(theirs))
     return out

@@ -13,7 +13,7 @@ MuJoCo's compiler fills it, ``Model.equality_data``):
   (``f₁`` = ``relpose`` (``eq_data[6:10]``) and ``f₂`` = 1, or the two sites' frames),
   taken with ``w ≥ 0``: ``v = sin(θ/2) n``. MuJoCo composes ``q_rel`` from its body
   quaternions, whose sign is arbitrary, so its rows are ours times ``sign(w)`` of its
-  own ``q_rel`` (:func:`jaxsim.mjx_bridge.mujoco_coupling_reference` compares them so).
+  own ``q_rel`` (:func:`jaxsim.baselines.mujoco_coupling_baseline` compares them so).
 * tendon (1 row, m): ``r = x₁ − p(x₂)`` with ``x = L − L(qpos0)`` the fixed tendons'
   lengths (:mod:`jaxsim.tendon`) from the reference configuration and ``p`` the quartic
   ``eq_data[0:5]`` (:func:`jaxsim.coupling.polynomial`); without tendon 2, ``x₂ = 0``.

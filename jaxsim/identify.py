@@ -54,7 +54,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsim import integrate, kinematics, mjx_bridge, recording, runfile, sim, spatial
+from jaxsim import baselines, integrate, kinematics, recording, runfile, sim, spatial
 from jaxsim import terrain as terrain_lib
 from jaxsim.recording import RecordedSettings, Reference, check_reference
 from jaxsim.load import LoadedModel, load_mjmodel, load_mjmodel_from_xml_string
@@ -1115,7 +1115,7 @@ def mjx_drop_reference(loaded: LoadedModel, duration: float = 1.0, drop_height: 
     free body raised by ``drop_height`` (m), at rest, for ``duration`` s, sampled every
     step."""
     import mujoco
-    mjx = mjx_bridge.import_mjx()
+    mjx = baselines.import_mjx()
 
     mjm = loaded.mjmodel
     q0 = np.array(mjm.key_qpos[0] if mjm.nkey else mjm.qpos0, np.float64)

@@ -11,8 +11,8 @@ folder made by the first process of the session, shared by the xdist workers and
 subprocess through ``JAX_COMPILATION_CACHE_DIR``, removed at the end): a program that a
 command run in a subprocess, or another worker, compiled again is read back instead.
 
-Models are loaded once per session: the MuJoCo/MJX/Pinocchio reference functions in
-``jaxsim.mjx_bridge`` are cached per ``MjModel`` object, so sharing these objects shares the
+Models are loaded once per session: the MuJoCo/MJX/Pinocchio baseline functions in
+``jaxsim.baselines`` are cached per ``MjModel`` object, so sharing these objects shares the
 (slow) MJX compilations between test modules."""
 
 import os

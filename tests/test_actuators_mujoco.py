@@ -14,7 +14,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from jaxsim import actuator, check, kinematics, mjx_bridge, sim
+from jaxsim import actuator, baselines, check, kinematics, sim
 from jaxsim.cli import main
 from jaxsim.integrate import Scene, initial_state, rollout
 from jaxsim.load import ModelError, load_mjmodel
@@ -182,8 +182,8 @@ def test_forces_match_mjx(chain_no_early):
     qpos, qvel, ctrl, act = _states(mjm, 4, seed=4)
     ours = jax.tree_util.tree_map(np.asarray, check.actuation_fn(model)(qpos, qvel, ctrl, act))
     for i in range(len(qpos)):
-        theirs = mjx_bridge.mjx_actuation_reference(mjm, qpos[i], qvel[i], ctrl[i], act[i])
-        errs = mjx_bridge.compare({k: v[i] for k, v in ours.items()}, theirs)
+        theirs = baselines.mjx_actuation_baseline(mjm, qpos[i], qvel[i], ctrl[i], act[i])
+        errs = baselines.compare({k: v[i] for k, v in ours.items()}, theirs)
         assert max(errs.values()) < 1e-12, errs
 
 

@@ -66,7 +66,7 @@ def test_the_check_compares_the_closures_with_mujoco(name, request):
     loaded, _ = request.getfixturevalue(name)
     report = check_model(loaded, n_states=4, seed=2, use_mjx=False, use_pinocchio=False,
                          trajectory_seconds=0.1)
-    err = report.by_reference["mujoco"]
+    err = report.by_baseline["mujoco"]
     assert err["equality_residual"] <= ROW_TOLERANCE and err["equality_jacobian"] <= ROW_TOLERANCE
     assert err["coupled_qacc"] <= QACC_TOLERANCE, err
     assert report.passed, report.errors

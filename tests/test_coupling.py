@@ -14,7 +14,7 @@ from jaxsim import coupling, dynamics, kinematics
 from jaxsim.check import check_model, random_states
 from jaxsim.integrate import initial_state, rollout
 from jaxsim.load import load_mjmodel_from_xml_string
-from jaxsim.mjx_bridge import mujoco_coupling_reference
+from jaxsim.baselines import mujoco_coupling_baseline
 from jaxsim.model import from_mjmodel
 from jaxsim.types import Scene
 
@@ -83,7 +83,7 @@ def test_coupling_rows_and_accelerations_match_mujoco(coupled):
                                           coupling.jacobian(model, q),
                                           _coupled_qacc(model, q, v))))(qpos, qvel)
     for i in range(len(qpos)):
-        ref = mujoco_coupling_reference(loaded.mjmodel, qpos[i], qvel[i])
+        ref = mujoco_coupling_baseline(loaded.mjmodel, qpos[i], qvel[i])
         np.testing.assert_allclose(ours[0][i], ref["coupling_residual"], rtol=0, atol=1e-14)
         np.testing.assert_allclose(ours[1][i], ref["coupling_jacobian"], rtol=0, atol=1e-14)
         scale = np.linalg.norm(ref["coupled_qacc"])

@@ -16,16 +16,16 @@ MODELS = ("builtin", "mjx_humanoid", "icub")
 
 @pytest.fixture(scope="module")
 def reports(loaded_models):
-    """check_model on every certification model, 20 random states, all three references."""
+    """check_model on every certification model, 20 random states, all three baselines."""
     return {name: check.check_model(loaded_models[name], n_states=20, seed=1) for name in MODELS}
 
 
 @pytest.mark.parametrize("name", MODELS)
-def test_quantities_match_every_reference(reports, loaded_models, name):
+def test_quantities_match_every_baseline(reports, loaded_models, name):
     report = reports[name]
-    assert set(report.by_reference) == {"mujoco", "mjx", "pinocchio"}
+    assert set(report.by_baseline) == {"mujoco", "mjx", "pinocchio"}
     actuated = set(check.ACTUATION_QUANTITIES) if loaded_models[name].mjmodel.nu else set()
-    for ref, errors in report.by_reference.items():
+    for ref, errors in report.by_baseline.items():
         # MuJoCo C and MJX also compare the actuator forces (Pinocchio has no actuators)
         want = set(check.QUANTITIES) | (actuated if ref != "pinocchio" else set())
         assert set(errors) == want, ref
@@ -254,7 +254,7 @@ def test_inertial_frames_follow_mujocos_sameframe():
     MuJoCo C's to rounding (raw ``body_ipos`` would put them 3e-9 apart)."""
     from pathlib import Path
 
-    from jaxsim.mjx_bridge import mujoco_reference
+    from jaxsim.baselines import mujoco_baseline
     from jaxsim.model import inertial_frames
 
     path = Path(mujoco.mjx.__file__).parent / "test_data" / "convex.xml"
@@ -267,7 +267,7 @@ def test_inertial_frames_follow_mujocos_sameframe():
     qpos, qvel = check.random_states(mjm, 3, 0)
     for q, v in zip(qpos, qvel):
         kin = kinematics.forward_kinematics(model, q)
-        ref = mujoco_reference(mjm, q, v)
+        ref = mujoco_baseline(mjm, q, v)
         M = np.asarray(dynamics.mass_matrix(model, kin))
         np.testing.assert_allclose(M, ref["mass_matrix"], rtol=0, atol=1e-13 * np.abs(M).max())
         c = np.asarray(dynamics.bias_forces(model, kin, v))

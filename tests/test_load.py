@@ -12,7 +12,7 @@ from conftest import MJX_HUMANOID, icub_urdf
 from jaxsim import load
 from jaxsim.check import check_model, random_states
 from jaxsim.load import BUILTIN_MODELS, ModelError, load_mjmodel, load_mjmodel_from_xml_string
-from jaxsim.mjx_bridge import mujoco_reference
+from jaxsim.baselines import mujoco_baseline
 from jaxsim.model import from_mjmodel
 
 
@@ -53,16 +53,16 @@ def test_icub_frame_sites_match_pinocchio_frames(loaded_models):
     """Frame-only links became sites; their world poses equal Pinocchio's link frames."""
     import pinocchio as pin
 
-    from jaxsim import mjx_bridge
+    from jaxsim import baselines
 
     mjm = loaded_models["icub"].mjmodel
     model = pin.buildModelFromUrdf(icub_urdf(), pin.JointModelFreeFlyer())
-    data, layout = model.createData(), mjx_bridge.pinocchio_layout(mjm, model)
+    data, layout = model.createData(), baselines.pinocchio_layout(mjm, model)
     d = mujoco.MjData(mjm)
     for qpos, qvel in zip(*random_states(mjm, 5, seed=3)):
         d.qpos[:] = qpos
         mujoco.mj_kinematics(mjm, d)
-        q, _ = mjx_bridge.mujoco_to_pinocchio_state(layout, qpos, qvel)
+        q, _ = baselines.mujoco_to_pinocchio_state(layout, qpos, qvel)
         pin.framesForwardKinematics(model, data, q)
         for s in range(mjm.nsite):
             frame = data.oMf[model.getFrameId(mjm.site(s).name, pin.FrameType.BODY)]
@@ -81,7 +81,7 @@ def test_xml_round_trip(loaded_models, name, tmp_path, monkeypatch):
         warnings.simplefilter("error")  # asset paths are absolute: nothing may go missing
         copies = [load_mjmodel_from_xml_string(loaded.xml), load_mjmodel(str(path))]
     qpos, qvel = random_states(loaded.mjmodel, 1, seed=5)
-    ref = mujoco_reference(loaded.mjmodel, qpos[0], qvel[0])
+    ref = mujoco_baseline(loaded.mjmodel, qpos[0], qvel[0])
     for copy in copies:
         m = copy.mjmodel
         assert (m.nq, m.nv, m.nbody, m.njnt, m.ngeom, m.nsite, m.nu, m.nmesh) == (
@@ -92,7 +92,7 @@ def test_xml_round_trip(loaded_models, name, tmp_path, monkeypatch):
                       "jnt_range", "dof_armature", "dof_damping", "qpos0"):
             np.testing.assert_allclose(getattr(m, field), getattr(loaded.mjmodel, field),
                                        atol=1e-12, err_msg=field)
-        for key, value in mujoco_reference(m, qpos[0], qvel[0]).items():
+        for key, value in mujoco_baseline(m, qpos[0], qvel[0]).items():
             np.testing.assert_allclose(value, ref[key], atol=1e-10, err_msg=key)
     assert copies[0].kind == "mjcf" and copies[0].source == "<string>"
 

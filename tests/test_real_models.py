@@ -37,7 +37,7 @@ def test_repaired_urdf_passes_the_check(name):
     assert len(repairs) == 1 and loaded.repaired
     assert all(f"'{b}'" in str(repairs[0].message) for b in loaded.repaired)
     report = check_model(loaded, n_states=4, use_mjx=False)
-    assert report.passed and set(report.references) == {"mujoco", "pinocchio"}, report.errors
+    assert report.passed and set(report.baselines) == {"mujoco", "pinocchio"}, report.errors
     assert max(report.errors.values()) <= 1e-12, report.errors
     assert report.to_json()["inertia_repaired"] == list(loaded.repaired)
 
@@ -52,7 +52,7 @@ def test_urdf_with_mimic_joints_passes_the_check():
         loaded = load_mjmodel(str(ROBOTS / "panda_description/urdf/panda.urdf"),
                               package_dirs=[ROBOTS.parent])
     report = check_model(loaded, n_states=4, use_mjx=False, trajectory_seconds=0.05)
-    assert report.passed and set(report.references) == {"mujoco", "pinocchio"}, report.errors
+    assert report.passed and set(report.baselines) == {"mujoco", "pinocchio"}, report.errors
     assert {"coupling_residual", "coupling_jacobian", "coupled_qacc"} <= set(report.errors)
     assert max(report.errors.values()) <= 1e-12, report.errors
 

@@ -302,7 +302,7 @@ def test_check_passes_with_tendon_quantities(loaded):
                                use_pinocchio=False)
     assert report.passed, report.errors
     for ref in ("mujoco", "mjx"):
-        assert set(check.TENDON_QUANTITIES) <= set(report.by_reference[ref]), ref
+        assert set(check.TENDON_QUANTITIES) <= set(report.by_baseline[ref]), ref
     assert report.errors["passive_forces"] < 1e-12
 
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from jaxsim import mjx_bridge
+from jaxsim import baselines
 from jaxsim.bench.standing import (DEFAULT_KD, DEFAULT_KP, mjx_standing, ours_standing,
                                    pd_controller, standing_status, start_states)
 from jaxsim.bench.timing import cost_of, device_memory, platform_kind, time_compiled
@@ -162,7 +162,7 @@ def table_compile_grad_mjx(batch=None, n_steps: int = 100, *, sigma=DEFAULT_SIGM
     """
     import jax
     import jax.numpy as jnp
-    mjx = mjx_bridge.import_mjx()
+    mjx = baselines.import_mjx()
 
     from jaxsim.bench.workloads import ours_source
     from jaxsim.load import load_mjmodel

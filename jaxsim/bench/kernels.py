@@ -108,15 +108,15 @@ def pinocchio_kernels(loaded, n: int = 2000) -> list:
         import pinocchio as pin
     except ImportError:
         return []
-    from jaxsim import mjx_bridge
+    from jaxsim import baselines
 
     mjm = loaded.mjmodel
-    pm = mjx_bridge.pinocchio_model_from_mjmodel(mjm)
+    pm = baselines.pinocchio_model_from_mjmodel(mjm)
     pd = pm.createData()
-    layout = mjx_bridge.pinocchio_layout(mjm, pm)
+    layout = baselines.pinocchio_layout(mjm, pm)
     qpos, qvel, u = _random_inputs(mjm, n, 3)
     Q, V = zip(*(mujoco_state for mujoco_state in
-                 (mjx_bridge.mujoco_to_pinocchio_state(layout, qpos[i], qvel[i])
+                 (baselines.mujoco_to_pinocchio_state(layout, qpos[i], qvel[i])
                   for i in range(n))))
     U = [np.ascontiguousarray(x) for x in u]
     fns = {

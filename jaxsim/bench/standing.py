@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from jaxsim import mjx_bridge
+from jaxsim import baselines
 from jaxsim.bench.timing import platform_kind, time_compiled
 from jaxsim.bench.workloads import DEFAULT_D, DEFAULT_K, DEFAULT_SIGMA
 from jaxsim.errors import InputError
@@ -144,7 +144,7 @@ def mjx_standing(mx, pd, n_steps: int, checkpoint: str = "none"):
     intermediate."""
     import jax
     import jax.numpy as jnp
-    mjx = mjx_bridge.import_mjx()
+    mjx = baselines.import_mjx()
 
     advance = jax.checkpoint(mjx.step) if checkpoint == "step" else mjx.step
 
@@ -215,7 +215,7 @@ def table_standing(batches=None, *, seconds: float = 1.0, long_seconds: float = 
     (0: none). PD gains ``kp``, ``kd`` (default: :data:`MODEL_GAINS` per model). Float32
     in both; each program is compiled on its own."""
     import jax.numpy as jnp
-    mjx_lib = mjx_bridge.import_mjx()
+    mjx_lib = baselines.import_mjx()
 
     from jaxsim.bench.workloads import ours_setup, ours_source
     from jaxsim.load import load_mjmodel

@@ -6,7 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from jaxsim import mjx_bridge
+from jaxsim import baselines
 from jaxsim.errors import InputError
 
 
@@ -17,7 +17,7 @@ DEFAULT_SIGMA = 0.01  # initial-state noise (m, rad, m/s, rad/s)
 
 def mjx_humanoid_path() -> Path:
     """MJX's humanoid (``mujoco/mjx/test_data/humanoid/humanoid.xml``)."""
-    mjx = mjx_bridge.import_mjx()
+    mjx = baselines.import_mjx()
 
     return Path(mjx.__file__).parent / "test_data" / "humanoid" / "humanoid.xml"
 
@@ -148,7 +148,7 @@ def mjx_setup(*, constraints: bool = True, source: Path | None = None, keyframe:
     """``(mjmodel, mjx_model, qpos0, qvel0)`` of MJX's humanoid (file settings; with
     ``constraints=False`` the copy has ``mjDSBL_CONSTRAINT``)."""
     import mujoco
-    mjx = mjx_bridge.import_mjx()
+    mjx = baselines.import_mjx()
 
     mjm = mujoco.MjModel.from_xml_path(str(source or mjx_humanoid_path()))
     if not constraints:
@@ -164,7 +164,7 @@ def mjx_batch(mjm, m, qpos0, qvel0, batch: int, sigma: float = DEFAULT_SIGMA, se
     import jax
     import jax.numpy as jnp
     import mujoco
-    mjx = mjx_bridge.import_mjx()
+    mjx = baselines.import_mjx()
 
     rng = np.random.default_rng(seed)
     qpos = np.empty((batch, mjm.nq))
@@ -184,7 +184,7 @@ def mjx_batch(mjm, m, qpos0, qvel0, batch: int, sigma: float = DEFAULT_SIGMA, se
 def mjx_rollout_fn(n_steps: int):
     """``jit(vmap(data -> data after n_steps mjx.step))`` with the model as an argument."""
     import jax
-    mjx = mjx_bridge.import_mjx()
+    mjx = baselines.import_mjx()
 
     def one(m, d):
         def body(d, _):

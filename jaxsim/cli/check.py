@@ -39,16 +39,16 @@ def cmd_check(args) -> int:
     if args.json:
         print(json.dumps(report.to_json(), indent=2))
     else:
-        refs = list(report.by_reference)
+        names = list(report.by_baseline)
         print(f"jaxsim check {loaded.source}: {report.states} random states, float64, "
-              f"references: {', '.join(report.references)}")
-        print(f"{'quantity':<20}" + "".join(f"{r:>12}" for r in refs) + f"{'tolerance':>12}  ok")
+              f"references: {', '.join(report.baselines)}")
+        print(f"{'quantity':<20}" + "".join(f"{b:>12}" for b in names) + f"{'tolerance':>12}  ok")
         for q, worst in report.errors.items():
-            row = "".join(f"{report.by_reference[r].get(q, float('nan')):>12.2e}" for r in refs)
+            row = "".join(f"{report.by_baseline[b].get(q, float('nan')):>12.2e}" for b in names)
             ok = "yes" if worst <= report.tolerance_for(q) else "NO"
             print(f"{q:<20}{row}{report.tolerance_for(q):>12.0e}  {ok}")
-        for ref, note in report.notes.items():
-            print(f"note ({ref}): {note}")
+        for name, note in report.notes.items():
+            print(f"note ({name}): {note}")
         if report.inertia_repaired:
             print(f"inertias repaired on {len(report.inertia_repaired)} body(ies), compared "
                   f"as repaired: {', '.join(report.inertia_repaired)}")

@@ -1,14 +1,14 @@
-"""What do XLA's compile options cost the MJX reference of ``jaxsim check``?
+"""What do XLA's compile options cost the MJX baseline of ``jaxsim check``?
 
-    python experiments/mjx_reference_compile_options.py [--states 2] [--out DIR]
+    python -m experiments.mjx_baseline_compile_options [--states 2] [--out DIR]
 
-``jaxsim check`` evaluates :func:`jaxsim.mjx_bridge.mjx_reference` once per random state
+``jaxsim check`` evaluates :func:`jaxsim.baselines.mjx_baseline` once per random state
 (20 by default), a program compiled once per model. For example-robot-data's panda (a
 9-body chain with a mimic-jointed gripper) and MJX's humanoid test model, this compiles
 that program with three sets of XLA CPU options: backend optimisation level 0 with LLVM's
-expensive passes off, LLVM's expensive passes off only (what
-``jaxsim.mjx_bridge`` uses), and XLA's defaults, and times the compilation and each
-evaluation. Writes ``DIR/mjx-reference-compile-options.json``.
+expensive passes off, LLVM's expensive passes off only
+(``jaxsim.baselines.MJX_COMPILER_OPTIONS``, what ``jaxsim check`` uses), and XLA's defaults,
+and times the compilation and each evaluation. Writes ``DIR/mjx-baseline-compile-options.json``.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ def main() -> None:
 
     import mujoco
 
-    from jaxsim import mjx_bridge
+    from jaxsim import baselines
     from jaxsim.check import random_states
     from jaxsim.load import load_mjmodel
 
@@ -57,10 +57,9 @@ def main() -> None:
         qpos, qvel = random_states(mjm, args.states)
         out[name] = {}
         for label, options in OPTIONS.items():
-            mjx_bridge._MJX_COMPILER_OPTIONS = options  # the module's setting, swapped per run
             fresh = load_mjmodel(path).mjmodel  # a new object: no cached program
             t = time.perf_counter()
-            f = mjx_bridge._mjx_function(fresh)
+            f = baselines.mjx_baseline_program(fresh, compiler_options=options)
             compile_s = time.perf_counter() - t
             calls = []
             for i in range(args.states):
@@ -69,7 +68,7 @@ def main() -> None:
                 calls.append(time.perf_counter() - t)
             out[name][label] = {"compile_s": compile_s, "per_state_s": calls}
             print(name, label, out[name][label], flush=True)
-    path = Path(args.out) / "mjx-reference-compile-options.json"
+    path = Path(args.out) / "mjx-baseline-compile-options.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(out, indent=2))
     print(f"wrote {path}")
