@@ -1,4 +1,5 @@
-"""Running simulations: scenes from model files, parameter files, long runs in chunks.
+"""Running simulations: scenes from model files, start states and their checks, stable
+steps, long runs in chunks (their divergence checks are :mod:`jaxsim.divergence`).
 
 A long run is a Python loop over one jitted chunk of :func:`jaxsim.integrate.rollout`
 (same shapes every chunk, so it compiles once); the progress bar, divergence checks and the
@@ -8,229 +9,17 @@ hand-over of state between chunks happen between chunks, never inside a step.
 from __future__ import annotations
 
 import functools
-import json
 import time as _time
 import warnings
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsim import actuator, contact, dynamics, equality, kinematics, tendon, terrain
+from jaxsim import actuator, contact, divergence, dynamics, equality, kinematics, tendon, terrain
 from jaxsim.integrate import INTEGRATORS, Health, Scene, State, healthy, initial_state, rollout
-from jaxsim.types import JointType, Model
+from jaxsim.types import Model
 from jaxsim.errors import InputError
-
-PARAM_SECTIONS = {
-    "contact": ("stiffness", "damping", "mu_static", "mu_dynamic", "mode", "smoothing",
-                "slip_smoothing"),
-    "actuator": ("coulomb", "viscous", "friction_width", "torque_limit", "limit_stiffness",
-                 "limit_damping", "tendon_limit_stiffness", "tendon_limit_damping",
-                 "dist_const", "dist_amp", "dist_freq", "dist_phase"),
-    "controller": None,  # free-form: the walking controller's gains by name
-    "model": None,  # model parameters by name (MODEL_PARAMS, ":JOINT" / "mass:BODY" forms)
-}
-
-CONTACT_LAW_PARAMS = ("stiffness", "damping", "mu_static", "mu_dynamic")
-"""Contact-law parameters a tuning job can fit (one value for every point)."""
-ACTUATOR_GAINS = ("kp", "kv")
-"""Servo gains by actuator, ``kp:ACTUATOR`` and ``kv:ACTUATOR`` (:func:`apply_params`):
-``kp`` (N m/rad or N/m per unit of the actuator length) of a ``position`` or
-``intvelocity`` actuator sets its gain to kp and its bias ``b1`` to −kp; ``kv``
-(N m s/rad or N s/m) of a ``velocity`` actuator sets its gain to kv and ``b2`` to −kv,
-of a ``position`` or ``intvelocity`` actuator ``b2`` to −kv (its damping)."""
-KP_KINDS, KV_KINDS = ("position", "intvelocity"), ("velocity", "position", "intvelocity")
-JOINT_PARAMS = ("armature", "joint_damping", "frictionloss")
-"""Joint parameters: ``NAME`` sets every hinge and slide dof, ``NAME:JOINT`` one joint's dofs.
-``armature`` (kg m² or kg, ``Model.dof_armature``), ``joint_damping`` (N m s/rad or N s/m,
-``Model.dof_damping``), ``frictionloss`` (N m or N, the Coulomb friction of
-:mod:`jaxsim.actuator`, ``ActuatorParams.coulomb``)."""
-
-
-def load_params_file(path) -> dict:
-    """Read a parameter file (JSON, as ``jaxsim tune`` writes and users edit): sections
-    ``contact``, ``actuator``, ``controller``, each ``{name: value}``. Unknown sections or
-    names raise ``InputError`` naming them (:func:`check_params`)."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"parameter file not found: {path}")
-    try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as e:
-        raise InputError(f"{path}: malformed JSON parameter file ({e.msg}, line {e.lineno})")
-    check_params(data, str(path))
-    return data
-
-
-def check_params(data, source: str) -> None:
-    """Check a parameter set in the parameter-file format (:func:`load_params_file`):
-    a dict of :data:`PARAM_SECTIONS`, each ``{name: value}`` with known names.
-    ``InputError`` naming ``source`` and the first unknown section or name."""
-    if not isinstance(data, dict):
-        raise InputError(f"{source}: expected a JSON object with sections "  # noqa: TRY004
-                         f"{', '.join(PARAM_SECTIONS)}")
-    for section, values in data.items():
-        if section not in PARAM_SECTIONS:
-            raise InputError(f"{source}: unknown section {section!r} "
-                             f"(known: {', '.join(PARAM_SECTIONS)})")
-        if not isinstance(values, dict):
-            raise InputError(  # noqa: TRY004 (a bad file is a ValueError: exit status 2)
-                f"{source}: section {section!r} must be an object of name: value")
-        known = PARAM_SECTIONS[section]
-        for name in values:
-            if known is not None and name not in known:
-                raise InputError(f"{source}: unknown {section} parameter {name!r} "
-                                 f"(known: {', '.join(known)})")
-            if section == "model" and not _is_model_param_name(name):
-                raise InputError(f"{source}: unknown model parameter {name!r} (known: "
-                                 f"{', '.join(JOINT_PARAMS)}, NAME:JOINT, mass:BODY, "
-                                 "kp:ACTUATOR, kv:ACTUATOR)")
-
-
-def _is_model_param_name(name: str) -> bool:
-    head, _, tail = name.partition(":")
-    return (head in JOINT_PARAMS) or (head in ("mass",) + ACTUATOR_GAINS and bool(tail))
-
-
-def actuator_gain_target(model: Model, name: str) -> int:
-    """The actuator a servo gain ``kp:ACTUATOR`` / ``kv:ACTUATOR`` (:data:`ACTUATOR_GAINS`)
-    sets; ``InputError`` naming an unknown actuator or one of another kind
-    (:attr:`jaxsim.types.Topology.actuator_kind`)."""
-    head, _, tail = name.partition(":")
-    topo = model.topo
-    if tail not in topo.actuator_names:
-        raise InputError(f"parameter {name!r}: no actuator named {tail!r}; actuators: "
-                         f"{', '.join(topo.actuator_names) or 'none'}")
-    a = topo.actuator_names.index(tail)
-    kinds = KP_KINDS if head == "kp" else KV_KINDS
-    if topo.actuator_kind[a] not in kinds:
-        raise InputError(f"parameter {name!r}: actuator {tail!r} is a {topo.actuator_kind[a]} "
-                         f"actuator; {head} applies to {', '.join(kinds)} actuators")
-    return a
-
-
-def model_param_dofs(model: Model, name: str) -> np.ndarray:
-    """The dofs (indices into ``qvel``) a joint parameter ``name`` (:data:`JOINT_PARAMS`,
-    optionally ``:JOINT``) sets: every hinge and slide dof, or the named joint's dofs.
-    ``InputError`` naming an unknown joint or parameter."""
-
-    head, _, joint = name.partition(":")
-    if head not in JOINT_PARAMS:
-        raise InputError(f"unknown joint parameter {name!r} (known: {', '.join(JOINT_PARAMS)})")
-    topo = model.topo
-    if joint:
-        try:
-            j = topo.joint_id(joint)
-        except KeyError as e:
-            raise InputError(f"parameter {name!r}: {e.args[0]}") from None
-        jt = JointType(topo.joint_type[j])
-        return np.arange(topo.joint_dadr[j], topo.joint_dadr[j] + jt.nv)
-    dofs = [topo.joint_dadr[j] for j, t in enumerate(topo.joint_type)
-            if t in (JointType.HINGE, JointType.SLIDE)]
-    if not dofs:
-        raise InputError(f"parameter {name!r}: the model has no hinge or slide joint")
-    return np.asarray(dofs, dtype=int)
-
-
-def parameter_names_valid(model: Model, scene: Scene, names) -> None:
-    """Raise ``InputError`` naming the first of ``names`` that :func:`apply_params` cannot
-    set on ``model``/``scene``: unknown names, joints, bodies or actuators, a contact
-    parameter of a scene without contact points, ``frictionloss`` without actuator
-    parameters, or a servo gain of an actuator it does not apply to."""
-    for name in names:
-        head, _, tail = name.partition(":")
-        if name in CONTACT_LAW_PARAMS:
-            if scene.contact is None:
-                raise InputError(f"parameter {name!r}: the model has no contact points")
-        elif head in JOINT_PARAMS:
-            model_param_dofs(model, name)
-            if head == "frictionloss" and scene.actuator is None:
-                raise InputError(f"parameter {name!r}: the scene has no actuator parameters")
-        elif head == "mass" and tail:
-            try:
-                b = model.topo.body_id(tail)
-            except KeyError as e:
-                raise InputError(f"parameter {name!r}: {e.args[0]}") from None
-            if b == 0:
-                raise InputError(f"parameter {name!r}: the world body has no mass")
-        elif head in ACTUATOR_GAINS and tail:
-            actuator_gain_target(model, name)
-        else:
-            raise InputError(f"unknown parameter {name!r} (known: "
-                             f"{', '.join(CONTACT_LAW_PARAMS + JOINT_PARAMS)}, NAME:JOINT, "
-                             f"mass:BODY, kp:ACTUATOR, kv:ACTUATOR)")
-
-
-def parameter_value(model: Model, scene: Scene, name: str) -> float:
-    """The current value of parameter ``name`` (:func:`apply_params`' names) in
-    ``model``/``scene``: a contact value's mean over the points, a joint parameter's mean
-    over its dofs, a body's mass (kg), a servo gain."""
-    head, _, tail = name.partition(":")
-    if head in ACTUATOR_GAINS and tail:
-        a = actuator_gain_target(model, name)
-        if head == "kp" or model.topo.actuator_kind[a] == "velocity":
-            return float(np.asarray(model.actuator_gain)[a])
-        return float(-np.asarray(model.actuator_bias)[a, 2])
-    if name in CONTACT_LAW_PARAMS:
-        return float(np.mean(np.asarray(getattr(scene.contact, name))))
-    if head in JOINT_PARAMS:
-        dofs = model_param_dofs(model, name)
-        leaf = {"armature": model.dof_armature, "joint_damping": model.dof_damping,
-                "frictionloss": None if scene.actuator is None else scene.actuator.coulomb}[head]
-        return float(np.mean(np.asarray(leaf)[dofs]))
-    return float(np.asarray(model.body_mass)[model.topo.body_id(tail)])
-
-
-def apply_params(model: Model, scene: Scene, values: dict) -> tuple[Model, Scene]:
-    """``(model, scene)`` with parameters set by name (values may be traced: the result is
-    differentiable in them and needs no recompilation):
-
-    * contact law (:data:`CONTACT_LAW_PARAMS`): the value for every contact point;
-    * joints (:data:`JOINT_PARAMS`, ``NAME`` or ``NAME:JOINT``): the value on every hinge
-      and slide dof, or on the named joint's dofs;
-    * ``mass:BODY``: the body's mass (kg), its inertia tensor scaled by the same factor
-      (the body's shape and density distribution stay; its CoM stays);
-    * ``kp:ACTUATOR``, ``kv:ACTUATOR``: servo gains (:data:`ACTUATOR_GAINS`).
-
-    Names are checked by :func:`parameter_names_valid`."""
-    contact_changes, armature, damping, coulomb = {}, model.dof_armature, model.dof_damping, None
-    mass, inertia = model.body_mass, model.body_inertia
-    gain, bias = model.actuator_gain, model.actuator_bias
-    for name, value in values.items():
-        head, _, tail = name.partition(":")
-        if name in CONTACT_LAW_PARAMS:
-            old = getattr(scene.contact, name)
-            contact_changes[name] = jnp.broadcast_to(jnp.asarray(value, jnp.result_type(old)),
-                                                     jnp.shape(old))
-        elif head in JOINT_PARAMS:
-            dofs = model_param_dofs(model, name)
-            if head == "armature":
-                armature = jnp.asarray(armature).at[dofs].set(value)
-            elif head == "joint_damping":
-                damping = jnp.asarray(damping).at[dofs].set(value)
-            else:
-                coulomb = jnp.asarray(scene.actuator.coulomb if coulomb is None else coulomb
-                                      ).at[dofs].set(value)
-        elif head == "mass" and tail:
-            b = model.topo.body_id(tail)
-            ratio = value / jnp.asarray(model.body_mass)[b]
-            mass = jnp.asarray(mass).at[b].set(value)
-            inertia = jnp.asarray(inertia).at[b].multiply(ratio)
-        elif head in ACTUATOR_GAINS and tail:
-            a = actuator_gain_target(model, name)
-            if head == "kp" or model.topo.actuator_kind[a] == "velocity":
-                gain = jnp.asarray(gain).at[a].set(value)
-            bias = jnp.asarray(bias).at[a, 1 if head == "kp" else 2].set(-value)
-        else:
-            raise InputError(f"unknown parameter {name!r}")
-    model = model.replace(dof_armature=armature, dof_damping=damping, body_mass=mass,
-                          body_inertia=inertia, actuator_gain=gain, actuator_bias=bias)
-    if contact_changes:
-        scene = scene.replace(contact=scene.contact.replace(**contact_changes))
-    if coulomb is not None:
-        scene = scene.replace(actuator=scene.actuator.replace(coulomb=coulomb))
-    return model, scene
 
 
 def build_scene(loaded, model: Model, contact_overrides: dict | None = None,
@@ -464,7 +253,7 @@ def stable_timestep(model: Model, scene: Scene, qpos, integrator: str = "euler")
     bound, conservative for RK4). ``"implicit"``: +inf (it takes these springs and dampers
     at the end of the step). These are the bounds of the linear (two-sided) springs: a
     one-sided spring (a joint limit, a contact) run at more than about half of its bound
-    can gain energy at every impact, which :func:`blowup_check` flags."""
+    can gain energy at every impact, which :func:`jaxsim.divergence.blowup_check` flags."""
     if integrator == "implicit":
         return float("inf")
     return min(contact_stable_timestep(model, scene, qpos, integrator),
@@ -576,9 +365,9 @@ def simulate(model: Model, scene: Scene, state: State, duration: float, dt: floa
     A passive run (no controller, no shoves, no disturbance torques, no actuator with a
     bias or activation: a servo pushes at zero ctrl) whose energy grows or whose velocities
     pass a physical bound, and any run whose contact points sink deeper than
-    :data:`SINK_DEPTH`, is marked diverged like a non-finite one (:func:`blowup_check`),
-    with a warning; ``logs["diverged_reason"]`` (shaped like
-    ``health.diverged``) says why (:data:`DIVERGED_REASONS`).
+    :data:`jaxsim.divergence.SINK_DEPTH`, is marked diverged like a non-finite one
+    (:func:`jaxsim.divergence.blowup_check`), with a warning; ``logs["diverged_reason"]``
+    (shaped like ``health.diverged``) says why (:data:`jaxsim.divergence.DIVERGED_REASONS`).
 
     ``batched``: ``state`` (and nothing else) has a leading batch axis and rollouts run
     under ``vmap``. Further keyword arguments go to :func:`jaxsim.integrate.rollout`
@@ -619,134 +408,18 @@ def simulate(model: Model, scene: Scene, state: State, duration: float, dt: floa
         status=lambda carry: _diverged_status(carry[1]))
     keep = n_total // save_every
     logs = {k: (v[:, :keep] if batched else v[:keep]) for k, v in logs.items()}
-    passive = "controller" not in rollout_kwargs and is_passive(model, scene)
-    health, reasons = blowup_check(model, logs, health, save_every, passive, scene.actuator)
-    logs = freeze_after_divergence(logs, health, reasons, save_every, batched)
+    passive = "controller" not in rollout_kwargs and divergence.is_passive(model, scene)
+    health, reasons = divergence.blowup_check(model, logs, health, save_every, passive,
+                                              scene.actuator)
+    logs = divergence.freeze_after_divergence(logs, health, reasons, save_every, batched)
     logs["diverged_reason"] = reasons
     bad = np.atleast_1d(reasons)
     if np.any(bad != ""):
-        kinds = ", ".join(f"{int(np.sum(bad == r))} {r}" for r in DIVERGED_REASONS[1:]
+        kinds = ", ".join(f"{int(np.sum(bad == r))} {r}" for r in divergence.DIVERGED_REASONS[1:]
                           if np.any(bad == r))
         warnings.warn(f"{int(np.sum(bad != ''))} of {bad.size} rollout(s) diverged ({kinds}; "
-                      f"see sim.blowup_check)", stacklevel=2)
+                      f"see jaxsim.divergence.blowup_check)", stacklevel=2)
     return logs, health, state, timing
-
-
-DIVERGED_REASONS = ("", "nonfinite", "energy_growth", "velocity_bound", "sank")
-"""Why a rollout counts as diverged (``diverged_reason`` of a run file; "" healthy):
-``nonfinite``: a state component became non-finite or exceeded
-:data:`jaxsim.integrate.DIVERGENCE_LIMIT` (found in the loop, which freezes the state);
-``energy_growth``: a passive system's energy grew past its early envelope
-(:data:`ENERGY_GROWTH`);
-``velocity_bound``: a passive system's velocity exceeded :data:`VELOCITY_BOUND`;
-``sank``: a contact point went deeper than :data:`SINK_DEPTH` into the terrain (any run)."""
-SINK_DEPTH = 0.05
-"""Penetration (m) of a contact point beyond which a run has sunk into the ground: a
-soft-contact point this deep pushes K · 5 cm (5 kN at the default K = 1e5 N/m, ten times
-the weight of a 50 kg robot on one point), far beyond a resting contact (m g / (n K): the
-built-in humanoid walks within about a millimetre); a landing this deep means the contact
-is too soft for the body's mass and speed (raise the stiffness), and geometry that passes
-through the terrain (soft springs, an explicit step past its bound) goes deeper still.
-5 cm is also less than the size of a typical foot or link, so a body cannot pass wholly
-under the surface unflagged. Contact spheres count by their surface."""
-ENERGY_GROWTH = (0.02, 0.01)
-"""``(fraction, J)``: a passive system (no controller, no shoves, no disturbance torques)
-cannot gain energy; an explicit step beyond its stable bound makes the energy (kinetic +
-gravitational + joint, tendon and limit springs) grow without bound. A run counts as
-growing when its energy above the run's minimum exceeds twice its largest value over the
-first tenth of the run plus ``fraction · M g · 1 m + J`` (M the total mass): a stable
-semi-implicit Euler run, whose energy oscillates within a fixed envelope (wide near the
-bound), is not flagged; a drop, whose energy only falls, is not either."""
-VELOCITY_BOUND = 200.0
-"""A passive system with a generalised velocity above this (m/s or rad/s) diverged."""
-
-
-def is_passive(model: Model, scene: Scene) -> bool:
-    """Whether ``model`` in ``scene`` run at zero ctrl without a controller is a passive
-    system (no shoves, no disturbance torques, no actuator with a bias or activation: a
-    servo pushes at zero ctrl), whose energy cannot grow (:data:`ENERGY_GROWTH`)."""
-    servos = any(model.topo.actuator_biased) or model.topo.na > 0
-    return scene.shoves is None and _undisturbed(scene.actuator) and not servos
-
-
-def energy_growth_limit(early_rise, mass, gravity_norm):
-    """The energy rise (J) above a run's minimum past which a passive system's energy grew
-    (:data:`ENERGY_GROWTH`): twice ``early_rise`` (J, the largest rise over the first
-    tenth of the run) plus ``fraction · mass · gravity_norm · 1 m + J`` (kg, m/s²).
-    Traceable (numpy or JAX values)."""
-    frac, joules = ENERGY_GROWTH
-    return 2 * early_rise + frac * mass * gravity_norm + joules
-
-
-def divergence_reason(nonfinite, energy_rise, early_rise, speed_max, depth_max, mass,
-                      gravity_norm, passive):
-    """Index into :data:`DIVERGED_REASONS` of a run from its reductions (traceable, any
-    shapes that broadcast): ``nonfinite`` the integrator's own flag; ``energy_rise`` (J)
-    the largest energy above the run's minimum and ``early_rise`` (J) the largest over its
-    first tenth (:func:`energy_growth_limit`, with the total ``mass`` kg and
-    ``gravity_norm`` m/s²); ``speed_max`` the largest |qvel| (m/s, rad/s) against
-    :data:`VELOCITY_BOUND`; ``depth_max`` (m) the deepest contact point against
-    :data:`SINK_DEPTH`. Energy and velocity count only for a ``passive`` system
-    (:func:`is_passive`); the first reason in :data:`DIVERGED_REASONS`' order wins."""
-    grew = passive & (energy_rise > energy_growth_limit(early_rise, mass, gravity_norm))
-    fast = passive & (speed_max > VELOCITY_BOUND)
-    sank = depth_max > SINK_DEPTH
-    return jnp.select([nonfinite, grew, fast, sank], [1, 2, 3, 4], 0)
-
-
-def _undisturbed(params) -> bool:
-    """Whether actuator parameters apply no disturbance torque."""
-    if params is None:
-        return True
-    return all(not np.any(np.asarray(getattr(params, k)))
-               for k in ("dist_const", "dist_amp"))
-
-
-def blowup_check(model: Model, logs: dict, health: Health, steps_per_save: int,
-                 passive: bool, actuator_params=None) -> tuple[Health, np.ndarray]:
-    """The divergence record of :func:`simulate`'s logs with the blow-ups that stay finite
-    added (energy growth and velocity for a ``passive`` system, sinking for any;
-    :data:`DIVERGED_REASONS`).
-
-    ``logs`` hold ``qpos``, ``qvel`` and ``energy`` (J), and ``max_penetration`` (m, the
-    deepest contact point; checked against :data:`SINK_DEPTH` where present), saved every
-    ``steps_per_save`` physics steps, time after any batch axis. Returns the updated
-    :class:`Health` (``first_bad_step``: the physics step of the first saved state past
-    the bound) and the reasons, shaped like ``health.diverged``. The energy counts the joint and tendon springs
-    and, with ``actuator_params``, the joint- and tendon-limit springs."""
-    diverged = np.asarray(health.diverged)
-    first = np.asarray(health.first_bad_step).copy()
-    checks = {}  # reason -> per-sample flag (..., T), for the step it first holds
-    passive = bool(passive and all(k in logs for k in ("qpos", "qvel", "energy"))
-                   and np.size(logs["energy"]))
-    energy_rise = early_rise = speed_max = depth_max = np.zeros(diverged.shape)
-    mass = float(np.sum(np.asarray(model.body_mass)))
-    g = float(np.linalg.norm(np.asarray(model.gravity)))
-    if passive:
-        qpos, qvel = np.asarray(logs["qpos"], float), np.asarray(logs["qvel"], float)
-        energy = np.asarray(logs["energy"], float) + np.asarray(
-            spring_energy(model, qpos, actuator_params), float)
-        above = energy - np.min(energy, axis=-1, keepdims=True)
-        n_early = max(1, above.shape[-1] // 10)
-        early = np.max(above[..., :n_early], axis=-1, keepdims=True)
-        energy_rise, early_rise = np.max(above, axis=-1), early[..., 0]
-        speed = np.max(np.abs(qvel), axis=-1)
-        speed_max = np.max(speed, axis=-1)
-        checks["energy_growth"] = above > energy_growth_limit(early, mass, g)
-        checks["velocity_bound"] = speed > VELOCITY_BOUND
-    if "max_penetration" in logs and np.size(logs["max_penetration"]):
-        depth = np.asarray(logs["max_penetration"], float)
-        depth_max = np.max(depth, axis=-1)
-        checks["sank"] = depth > SINK_DEPTH
-    code = np.asarray(divergence_reason(diverged, energy_rise, early_rise, speed_max,
-                                        depth_max, mass, g, passive))
-    reasons = np.asarray(DIVERGED_REASONS, dtype=object)[code]
-    for why, flag in checks.items():
-        hit = reasons == why
-        first = np.where(hit, (np.argmax(flag, axis=-1) + 1) * steps_per_save, first)
-    flagged = reasons != ""
-    return (Health(jnp.asarray(flagged), jnp.asarray(first, jnp.int32)),
-            np.asarray(reasons, dtype=str))
 
 
 def available_host_bytes() -> int:
@@ -776,76 +449,6 @@ def check_run_fits(model: Model, scene: Scene, batch: int, n_saved: int, itemsiz
                          f"{need / 1e9:.3g} GB of host memory for its logs; half of the "
                          f"{have / 1e9:.3g} GB available here is the limit: use a smaller "
                          f"--batch, a shorter --duration or a larger --save-dt")
-
-
-def freeze_after_divergence(logs: dict, health: Health, reasons, steps_per_save: int,
-                            batched: bool) -> dict:
-    """``logs`` with every rollout flagged after the run stopped where it was flagged: each
-    saved sample after the one that holds physics step ``health.first_bad_step`` repeats
-    that sample (every key with a time axis: the state, energy, contact forces, time).
-
-    ``reasons`` (:data:`DIVERGED_REASONS`, shaped like ``health.diverged``) says which
-    rollouts: a blow-up that stays finite (:func:`blowup_check`) is found after the run,
-    and without this its saved trajectory would go on past the flag; a ``nonfinite`` one is
-    left as it is (the loop has frozen it at its last finite state,
-    :func:`jaxsim.integrate.rollout`). ``logs`` hold samples every ``steps_per_save``
-    physics steps, time after the batch axis when ``batched``. Returns a new dict (numpy)."""
-    first = np.atleast_1d(np.asarray(health.first_bad_step))
-    why = np.atleast_1d(np.asarray(reasons, dtype=str))
-    diverged = (why != "") & (why != "nonfinite")
-    if not np.any(diverged):
-        return logs
-    lengths = [np.shape(v)[1 if batched else 0] for v in logs.values()
-               if np.ndim(v) > int(batched)]
-    if not lengths:
-        return logs
-    T = max(lengths)
-    stop = np.where(diverged, np.clip(first // steps_per_save - 1, 0, T - 1), T - 1)
-    out = {}
-    for key, value in logs.items():
-        v = np.asarray(value)
-        axis = 1 if batched else 0
-        if v.ndim <= axis or v.shape[axis] != T:
-            out[key] = value
-            continue
-        t = np.minimum(np.arange(T)[None, :], stop[:, None])  # (B, T) sample to show
-        if batched:
-            out[key] = np.take_along_axis(
-                v, t.reshape(t.shape + (1,) * (v.ndim - 2)), axis=1)
-        else:
-            out[key] = v[t[0]]
-    return out
-
-
-def spring_energy(model: Model, qpos, actuator_params=None):
-    """Energy (J) per saved state of the hinge and slide joint springs, ½ k (q − q_spring)²,
-    of the tendon springs (:func:`jaxsim.tendon.spring_energy`), and with
-    ``actuator_params`` of the joint- and tendon-limit springs, ½ k_limit (past the
-    limit)². ``qpos`` (..., nq): numpy, or traced inside a JAX program (``model`` and
-    ``actuator_params`` concrete); the result is a JAX array."""
-    topo = model.topo
-    k = np.asarray(model.jnt_stiffness, float)
-    spring = np.asarray(model.qpos_spring, float)
-    total = tendon.spring_energy(model, qpos)
-    for j, jt in enumerate(topo.joint_type):
-        if jt in (JointType.HINGE, JointType.SLIDE) and k[j]:
-            a = topo.joint_qadr[j]
-            total = total + 0.5 * k[j] * (qpos[..., a] - spring[a]) ** 2
-    if actuator_params is not None:
-        rng = np.asarray(model.jnt_range, float)
-        k_lim = np.asarray(actuator_params.limit_stiffness, float)
-        for j in actuator.limited_joints(model)[0]:
-            q = qpos[..., topo.joint_qadr[j]]
-            past = jnp.maximum(rng[j, 0] - q, 0.0) + jnp.maximum(q - rng[j, 1], 0.0)
-            total = total + 0.5 * k_lim[j] * past ** 2
-        ts = actuator.limited_tendons(model)
-        if ts.size:
-            L = tendon.tendon_lengths(model, qpos)[..., ts]
-            rng = np.asarray(model.tendon_range, float)[ts]
-            past = jnp.maximum(rng[:, 0] - L, 0.0) + jnp.maximum(L - rng[:, 1], 0.0)
-            k_ten = np.asarray(actuator_params.tendon_limit_stiffness, float)[ts]
-            total = total + jnp.sum(0.5 * k_ten * past ** 2, axis=-1)
-    return total
 
 
 def _diverged_status(health: Health) -> str:

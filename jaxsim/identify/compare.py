@@ -12,6 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxsim import integrate, kinematics, sim, spatial
+from jaxsim import params as params_lib
 from jaxsim import terrain as terrain_lib
 from jaxsim.identify.residual import ANGLE_LENGTH, replay_controller
 from jaxsim.identify.setup import Setup, recording_list
@@ -48,7 +49,7 @@ def simulate_recording(setup: Setup, rec: Recording, values: dict) -> dict:
     """Our whole trajectory (single shooting) from the recording's first sample with the
     parameters ``values``: run-file arrays (:func:`jaxsim.sim.run_arrays`) at the
     recording's sample times, plus ``depth`` (T, P) m, the contact points' penetration."""
-    model, scene = sim.apply_params(setup.model, setup.scene,
+    model, scene = params_lib.apply(setup.model, setup.scene,
                                     {k: jnp.asarray(v) for k, v in values.items()})
     st = integrate.initial_state(model, scene, rec.qpos[0], rec.qvel[0], rec.time[0])
     ctrl = None if rec.ctrl is None else jnp.asarray(rec.ctrl[:-1])

@@ -50,7 +50,7 @@ DETERMINED_RULE = (f"converged, and the fit replays the reference's recorded int
 
 
 def parameter_unit(name: str) -> str:
-    """The unit of fitted parameter ``name`` (:func:`jaxsim.sim.apply_params`' names) and
+    """The unit of fitted parameter ``name`` (:func:`jaxsim.params.apply`' names) and
     so of its intervals and ``step_bias``."""
     head = name.partition(":")[0]
     return {"stiffness": "N/m", "damping": "N s/m", "mu_static": "-", "mu_dynamic": "-",

@@ -13,7 +13,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsim import runfile, sim, spatial, tune
+from jaxsim import runfile, spatial, tune
+from jaxsim import params as params_lib
 from jaxsim.identify.compare import (contact_free_samples, mismatch, simulate_recording,
                                      window_mismatch)
 from jaxsim.identify.intervals import (UNCERTAINTY_KEYS, half_step_bias,
@@ -200,7 +201,8 @@ def run_fit(recs, names, *, settings: FitSettings, out_dir, init: dict | None = 
         summary.update(heldout_report(heldout, setup.names, settings, params, start, final))
     fitted = {k: dict(v) for k, v in (params or {}).items()}
     for n, v in final.items():
-        fitted.setdefault("contact" if n in sim.CONTACT_LAW_PARAMS else "model", {})[n] = v
+        section = "contact" if n in params_lib.CONTACT_LAW_PARAMS else "model"
+        fitted.setdefault(section, {})[n] = v
     tune.write_json(out / "params.json", fitted)
     tune.plot_losses(out / "loss.png", {"training loss": (np.arange(len(history.losses)),
                                                           history.losses)},

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from jaxsim import mjx_bridge
+from jaxsim import baselines
 from jaxsim.load import LoadedModel
 from jaxsim.recording import Recording
 
@@ -19,7 +19,7 @@ def mjx_drop_recording(loaded: LoadedModel, duration: float = 1.0, drop_height: 
     its own integrator and timestep): from the first keyframe (else ``qpos0``) with every
     free body raised by ``drop_height`` (m), at rest, for ``duration`` s, sampled every
     step."""
-    mjx = mjx_bridge.import_mjx()
+    mjx = baselines.import_mjx()
 
     mjm = loaded.mjmodel
     q0 = np.array(mjm.key_qpos[0] if mjm.nkey else mjm.qpos0, np.float64)

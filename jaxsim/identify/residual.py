@@ -34,7 +34,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsim import integrate, sim, spatial
+from jaxsim import integrate, spatial
+from jaxsim import params as params_lib
 from jaxsim.identify.setup import Setup, recording_list
 from jaxsim.tune import LeastSquares, Problem
 
@@ -122,7 +123,7 @@ def window_residual(setup: Setup):
     def residual(x, data):
         q0, v0, ctrl, q_rec, f_rec = data
         values = dict(zip(setup.names, jnp.exp(x)))
-        model, scene = sim.apply_params(setup.model, setup.scene, values)
+        model, scene = params_lib.apply(setup.model, setup.scene, values)
         run = lambda q, v, u: _window_rollout(setup, model, scene, q, v, u, W)
         if ctrl is None:
             q, f = jax.vmap(lambda q, v: run(q, v, None))(q0, v0)

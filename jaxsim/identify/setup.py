@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxsim import integrate, sim
+from jaxsim import params as params_lib
 from jaxsim.load import LoadedModel
 from jaxsim.model import from_mjmodel
 from jaxsim.recording import Recording, check_recording
@@ -145,8 +146,8 @@ def base_scene(loaded: LoadedModel, params: dict | None = None, contact_mode: st
     overrides.setdefault("mode", contact_mode)
     scene = sim.build_scene(loaded, model, overrides, params.get("actuator"))
     if params.get("model"):
-        sim.parameter_names_valid(model, scene, params["model"])
-        model, scene = sim.apply_params(model, scene, params["model"])
+        params_lib.check_model_names(model, scene, params["model"])
+        model, scene = params_lib.apply(model, scene, params["model"])
     return model, scene
 
 
@@ -163,7 +164,7 @@ def fit_model(loaded: LoadedModel, names, settings: FitSettings, params: dict | 
         raise TuneInputError("the physics step and the window must be > 0")
     try:
         model, scene = base_scene(loaded, params, settings.contact_mode)
-        sim.parameter_names_valid(model, scene, names)
+        params_lib.check_model_names(model, scene, names)
     except ValueError as e:
         raise TuneInputError(f"{loaded.source}: {e}") from None
     if settings.gravity is not None:
@@ -231,7 +232,7 @@ def _starting_values(model, scene, names, init: dict) -> dict:
                              f"{','.join(names)})")
     out = {}
     for n in names:
-        v = float(init[n]) if n in init else sim.parameter_value(model, scene, n)
+        v = float(init[n]) if n in init else params_lib.value_of(model, scene, n)
         if not (np.isfinite(v) and v > 0):
             raise TuneInputError(f"parameter {n!r} starts at {v:g}: fitted parameters must "
                                  f"start > 0 (give --init {n}=VALUE)")
