@@ -71,9 +71,10 @@ law's derivative to 1e-3 and with central finite differences to 1e-4.
 
 ZMP, wrenches, support polygon
 ------------------------------
-:func:`zmp` (eq. 51 on any terrain: the |F_z|-weighted mean of the contact positions, world
-z up), :func:`zmp_from_wrench` (exact ZMP on a horizontal plane from the total wrench; equal
-to eq. 51 when all points are at that height), :func:`foot_wrench` (eq. 52 and the exact
+:func:`zmp` (eq. 51 on any terrain: the mean of the contact positions weighted by the
+vertical force clipped at zero, world z up; in flight the plain mean of the points),
+:func:`zmp_from_wrench` (exact ZMP on a horizontal plane from the total wrench; equal to
+eq. 51 when all points are at that height and push), :func:`foot_wrench` (eq. 52 and the exact
 moment), :func:`support_polygon` (convex hull of active points, fixed size + mask) and
 :func:`zmp_margin` (signed distance to the hull edge, > 0 inside).
 """
@@ -601,12 +602,18 @@ def _mask(mask, P, dtype):
 
 
 def zmp(forces: jax.Array, positions: jax.Array, mask=None) -> jax.Array:
-    """Eq. (51) on any terrain: the |F_z|-weighted mean of the contact positions (3,) m, world
-    (z up). ``forces``, ``positions`` (P, 3) world (e.g. :class:`ContactOutput` fields);
-    ``mask`` (P,) bool/weights selects points (default all). With no vertical force (flight)
-    it returns the plain mean of the selected positions."""
+    """Eq. (51) on any terrain: the ZMP / CoP (3,) m, world (z up), as the mean of the contact
+    positions weighted by their vertical force clipped at zero, ``w_i = max(F_z,i, 0)``.
+
+    ``forces``, ``positions`` (P, 3) world (e.g. :class:`ContactOutput` fields); ``mask``
+    (P,) bool/weights selects points (default all). The weights are never negative, so the
+    result lies in the convex hull of the loaded points (a point pulled down, e.g. by
+    friction on a block's side, carries no support and does not move it). With no vertical
+    load (flight, or no point selected) it returns the plain mean of the selected positions
+    (the origin when none is selected); the switch is a ``where`` over a safe denominator,
+    so the gradient stays finite on both sides."""
     m = _mask(mask, forces.shape[0], forces.dtype)
-    w = jnp.abs(forces[:, 2]) * m
+    w = jnp.maximum(forces[:, 2], 0.0) * m
     tot = jnp.sum(w)
     mean = jnp.sum(positions * m[:, None], 0) / jnp.maximum(jnp.sum(m), 1e-30)
     z = jnp.sum(positions * w[:, None], 0) / jnp.where(tot > 0, tot, 1.0)
@@ -618,7 +625,7 @@ def zmp_from_wrench(forces: jax.Array, positions: jax.Array, mask=None,
     """Exact ZMP (3,) m on the horizontal plane ``z = height`` (m) from the total contact wrench:
     the point of that plane about which the contact moment has no horizontal component,
     ``x = (h F_x - τ_y)/F_z``, ``y = (h F_y + τ_x)/F_z`` (τ about the world origin). Equals
-    :func:`zmp` when every loaded point lies on the plane."""
+    :func:`zmp` when every loaded point lies on the plane and pushes (F_z ≥ 0)."""
     m = _mask(mask, forces.shape[0], forces.dtype)
     F = jnp.sum(forces * m[:, None], 0)
     tau = jnp.sum(jnp.cross(positions, forces) * m[:, None], 0)

@@ -488,6 +488,23 @@ def test_zmp_of_symmetric_and_weighted_loads():
     np.testing.assert_allclose(C.zmp(jnp.zeros((4, 3)), jnp.asarray(SQUARE + 1.0)), [1, 1, 1])
 
 
+def test_zmp_weights_are_the_pushing_forces_and_flight_is_gradient_safe():
+    """A point pulled down (F_z < 0) carries no support: the ZMP is the mean of the pushing
+    points weighted by their F_z, inside their hull. In flight the ZMP is the points' plain
+    mean and its gradient with respect to the forces is finite (here zero), as it is at a
+    loaded support."""
+    f = np.zeros((4, 3))
+    f[:, 2] = [30.0, 10.0, -20.0, 0.0]
+    np.testing.assert_allclose(C.zmp(jnp.asarray(f), jnp.asarray(SQUARE)),
+                               (30 * SQUARE[0] + 10 * SQUARE[1]) / 40, atol=1e-15)
+    pos = jnp.asarray(SQUARE + 1.0)
+    for fz in ([0.0] * 4, [-5.0] * 4, [30.0, 10.0, 0.0, 0.0]):
+        g = jax.grad(lambda F: jnp.sum(C.zmp(F, pos)[:2]))(jnp.asarray(
+            np.c_[np.zeros((4, 2)), fz]))
+        assert np.all(np.isfinite(np.asarray(g))), (fz, g)
+    np.testing.assert_allclose(C.zmp(-jnp.ones((4, 3)), pos), [1, 1, 1])
+
+
 def test_zmp_on_uneven_ground_vs_exact_wrench():
     pos = SQUARE.copy()
     pos[:2, 2] = 0.1  # the front two points on a 10 cm step

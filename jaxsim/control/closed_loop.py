@@ -21,7 +21,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsim import integrate
+from jaxsim import contact, integrate
 from jaxsim.control import wbc
 from jaxsim.control.plan import WalkPlan, command
 from jaxsim.types import Health, State
@@ -45,18 +45,17 @@ def sole_indices(points, rmap: wbc.RobotMap) -> tuple[int, ...]:
 def walking_sensors(rmap: wbc.RobotMap):
     """A ``sensors`` callable for :func:`jaxsim.integrate.rollout`: the true ``qpos``,
     ``qvel``, the contact force on each hand (2, 3) N, world (the wrist F/T sensors),
-    summed over the hand's contact points, and the sole forces' ZMP (2,) m (eq. 51, world
-    xy) with their total vertical force () N (the sole F/T sensors), all at the last
-    physics step."""
+    summed over the hand's contact points, and the sole forces' ZMP (2,) m (world xy,
+    :func:`jaxsim.contact.zmp`) with their total vertical force clipped at zero () N (the
+    sole F/T sensors), all at the last physics step."""
     def sensors(model, scene, state, info, *_):
         c = info.contact
         f = c.force
         hands = jnp.stack([jnp.sum(f[np.asarray(ix, int)], 0) if ix else jnp.zeros(3, f.dtype)
                            for ix in hand_point_indices(scene.points, rmap)])
         sole = np.asarray(sole_indices(scene.points, rmap), int)
-        fz = jnp.maximum(f[sole, 2], 0.0)
-        total = jnp.sum(fz)
-        zmp = jnp.sum(fz[:, None] * c.position[sole, :2], 0) / jnp.where(total > 0, total, 1.0)
+        zmp = contact.zmp(f[sole], c.position[sole])[:2]
+        total = jnp.sum(jnp.maximum(f[sole, 2], 0.0))
         return state.qpos, state.qvel, hands, (zmp, total)
     return sensors
 

@@ -46,7 +46,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsim import kinematics
+from jaxsim import contact, kinematics
 from jaxsim import terrain as terrain_lib
 from jaxsim.control import closed_loop, reference, wbc
 from jaxsim.control.metrics import FALL_BASE_HEIGHT, GROUND_NORMAL_Z, walk_run_arrays
@@ -211,18 +211,17 @@ def foothold_heights(terrain, xy):
 
 def tuning_log(rmap: wbc.RobotMap):
     """A per-period ``log`` for :func:`jaxsim.control.closed_loop.walk_rollout` with what
-    the loss and the fall check need: time (s), measured ZMP (2,) m (eq. 51 over the sole
-    points) and total sole force z (N), robot CoM (3,) m, base height above the feet
+    the loss and the fall check need: time (s), measured ZMP (2,) m
+    (:func:`jaxsim.contact.zmp` over the sole points) and total sole force z clipped at
+    zero (N), robot CoM (3,) m, base height above the feet
     (m), mean squared motor command relative to its limit, whether a fall-check point is
     in loaded contact with the ground, and :func:`jaxsim.control.closed_loop.contact_log`'s
     state and contact record (for run files)."""
     def log(model, scene, state, info):
         c = info.contact
         sole = np.asarray(closed_loop.sole_indices(scene.points, rmap), int)
-        fz = jnp.maximum(c.force[sole, 2], 0.0)
-        total = jnp.sum(fz)
-        safe = jnp.where(total > 1e-6, total, 1.0)
-        zmp = jnp.sum(fz[:, None] * c.position[sole, :2], 0) / safe
+        zmp = contact.zmp(c.force[sole], c.position[sole])[:2]
+        total = jnp.sum(jnp.maximum(c.force[sole, 2], 0.0))
         kin = kinematics.forward_kinematics(model, state.qpos)
         com, _ = wbc.robot_com(model, rmap, kin)
         fb = np.asarray(rmap.foot_bodies)

@@ -75,6 +75,9 @@ def _references(rmap, plan, times):
     return jax.vmap(one)(times)
 
 
+_zmp_series = jax.jit(jax.vmap(contact.zmp))
+
+
 @jax.jit
 def _margin_series(zmp, pos, active):
     return jax.vmap(lambda z, p, a: contact.zmp_margin(z, contact.support_polygon(p, a)))(
@@ -106,15 +109,11 @@ def walk_run_arrays(setup: WalkSetup, plan: WalkPlan, logs: dict, health: Health
                                                         jnp.asarray(qvel)))
     F, P = logs["contact_force"], logs["contact_pos"]
     sole = np.asarray(closed_loop.sole_indices(pts, rm), int)
-    fz = np.abs(F[:, sole, 2])
-    loaded = (fz > 0) & logs["contact_active"][:, sole]
-    tot = fz.sum(1)
-    zmp = np.where(tot[:, None] > 0, np.einsum("tp,tpi->ti", fz, P[:, sole, :2])
-                   / np.maximum(tot, 1e-12)[:, None], np.nan)
+    loaded = (F[:, sole, 2] > 0) & logs["contact_active"][:, sole]
     support = loaded.any(1)
-    zmp_fill = np.where(np.isnan(zmp), P[:, sole, :2].mean(1), zmp)
-    margin = _margins(zmp_fill, P[:, sole], loaded)
-    arm = P[:, sole, :2] - zmp_fill[:, None, :]
+    zmp = np.asarray(_zmp_series(jnp.asarray(F[:, sole]), jnp.asarray(P[:, sole])))[:, :2]
+    margin = _margins(zmp, P[:, sole], loaded)
+    arm = P[:, sole, :2] - zmp[:, None, :]
     yaw = np.sum(arm[..., 0] * F[:, sole, 1] - arm[..., 1] * F[:, sole, 0], 1)
     zref, cref = (np.asarray(a) for a in _references(rm, plan, jnp.asarray(logs["time"])))
     fall = np.asarray(pts.fall, int)
@@ -132,7 +131,7 @@ def walk_run_arrays(setup: WalkSetup, plan: WalkPlan, logs: dict, health: Health
         "qvel": qvel, "com": com, "momentum": mom, "energy": energy, "contact_force": F,
         "contact_pos": P, "diverged": np.asarray(health.diverged),
         "first_bad_step": np.asarray(health.first_bad_step),
-        "ctrl": np.concatenate([logs["ctrl"][1:], logs["ctrl"][-1:]]), "zmp": zmp_fill,
+        "ctrl": np.concatenate([logs["ctrl"][1:], logs["ctrl"][-1:]]), "zmp": zmp,
         "zmp_ref": zref, "com_ref": cref, "footsteps": np.asarray(fs.footholds),
         "zmp_margin": margin, "yaw_moment": yaw, "support": support,
         "fall_ground": fall_ground, "hand_force": hands, "start_feet": start,
