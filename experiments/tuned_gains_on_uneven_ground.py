@@ -26,9 +26,9 @@ KEYS = ("loss_initial", "loss_final", "heldout_loss_initial", "heldout_loss_fina
         "heldout_terms_initial", "heldout_terms_final", "fall_rate_initial",
         "fall_rate_final", "params_initial", "params_final", "iterations", "wall_time_s",
         "task_build_s", "train", "heldout", "horizon_steps", "horizon_s", "losses")
-WALK_KEYS = ("fell", "steps_completed", "distance_m", "zmp_in_support_fraction",
-             "zmp_margin_min_m", "zmp_tracking_rms_m", "com_tracking_rms_m",
-             "yaw_moment_rms_nm")
+WALK_KEYS = ("fell", "steps_completed", "distance", "zmp_in_support_fraction",
+             "zmp_margin_min", "zmp_tracking_rms", "com_tracking_rms",
+             "yaw_moment_rms")
 
 
 def _run(cmd: list[str]) -> float:

@@ -21,6 +21,7 @@ from jaxsim.control.plots import save_run
 from jaxsim.control.push import PushParams, run_push
 from jaxsim.control.run import run_walk
 from jaxsim.load import load_mjmodel
+from jaxsim.sweep import METRIC_COLUMNS
 
 STEPS = 4
 
@@ -49,8 +50,8 @@ def _no_fall(arrays, summary):
 
 
 def _distance_ok(summary):
-    expected = summary["steps_requested"] * summary["step_length_m"]
-    assert abs(summary["distance_m"] - expected) <= 0.1 * expected, summary
+    expected = summary["steps_requested"] * summary["step_length"]
+    assert abs(summary["distance"] - expected) <= 0.1 * expected, summary
 
 
 def test_flat_walk_waving(flat):
@@ -58,18 +59,19 @@ def test_flat_walk_waving(flat):
     _no_fall(arrays, s)
     _distance_ok(s)
     assert s["zmp_in_support_fraction"] >= 0.95, s
-    assert s["hand_wave_amplitude_rad"] > 0.2  # the right hand really waves
-    assert s["com_tracking_rms_m"] < 0.02 and s["zmp_tracking_rms_m"] < 0.04
+    assert s["hand_wave_amplitude"] > 0.2  # the right hand really waves
+    assert s["com_tracking_rms"] < 0.02 and s["zmp_tracking_rms"] < 0.04
 
 
 def test_flat_walk_outputs(flat, tmp_path):
     """The run file passes the run-file contract (walking keys included), the summary has
-    issue 4's keys, and the plots are written."""
+    the sweep's metric names (one name per number: ``results.csv``'s columns) and the
+    walk's own, and the plots are written."""
     arrays, s = flat
-    keys = ("fell", "steps_completed", "distance_m", "zmp_in_support_fraction",
-            "zmp_margin_min_m", "zmp_tracking_rms_m", "com_tracking_rms_m",
-            "yaw_moment_rms_nm", "hand_wave_amplitude_rad", "sim_time_s", "wall_time_s")
-    assert all(k in s for k in keys)
+    keys = METRIC_COLUMNS + ("steps_completed", "hand_wave_amplitude", "sim_time_s",
+                             "wall_time_s")
+    assert all(k in s for k in keys), sorted(set(keys) - set(s))
+    assert not s["diverged"] and s["fall_time"] is None and s["max_penetration"] > 0
     out = save_run(tmp_path, arrays, s)
     back = runfile.read_run(out["trajectory"])
     for k in runfile.WALKING:
@@ -124,7 +126,7 @@ def test_uneven_walk_and_arm_compensation(uneven):
         # the footholds follow the blocks: the robot ends up on raised ground
         assert np.ptp(arrays["footsteps"][:, 2]) > 0.01
     on, off = uneven[True][1], uneven[False][1]
-    assert on["yaw_moment_rms_nm"] < 0.8 * off["yaw_moment_rms_nm"], (on, off)
+    assert on["yaw_moment_rms"] < 0.8 * off["yaw_moment_rms"], (on, off)
 
 
 def test_push_box(loaded, tmp_path):
@@ -135,9 +137,9 @@ def test_push_box(loaded, tmp_path):
     assert rec["command"] == "push" and ref.qpos.shape[1] == loaded.mjmodel.nq + 7
     assert err["base_height_rms_m"] < 1e-4 and err["joint_rms_rad"] < 1e-3, err
     _no_fall(arrays, s)
-    assert s["object_displacement_m"] > 0.15, s
+    assert s["box_displacement"] > 0.15, s
     # the box slid: the hand pushed against its friction (μ m g = 24.5 N, less the lift)
-    assert s["peak_hand_force_n"] > 15.0 and s["mean_push_force_n"] > 10.0
+    assert s["peak_hand_force"] > 15.0 and s["mean_push_force"] > 10.0
     assert s["zmp_in_support_fraction"] >= 0.9
 
 

@@ -186,6 +186,19 @@ def markdown_compile_grads(*tables: dict) -> str:
     return "\n".join(lines)
 
 
+WALK_METRIC_SUFFIXED = {"zmp_tracking_rms": "zmp_tracking_rms_m",
+                        "com_tracking_rms": "com_tracking_rms_m",
+                        "yaw_moment_rms": "yaw_moment_rms_nm", "zmp_margin_min": "zmp_margin_min_m"}
+"""The names with a unit suffix under which walk summaries written before the metric keys
+became :data:`jaxsim.sweep.METRIC_COLUMNS` hold these metrics (results JSON recorded then
+keep them as written)."""
+
+
+def _walk_metric(summary: dict, key: str):
+    """Metric ``key`` of a walk summary, by its name or its unit-suffixed older name."""
+    return summary[key] if key in summary else summary[WALK_METRIC_SUFFIXED[key]]
+
+
 def markdown_tuned_gains(d: dict) -> str:
     """``experiments/tuned_gains_on_uneven_ground.py``: losses and fall rates of the default
     and tuned gains on the training and held-out conditions, then the uneven walk's
@@ -202,12 +215,13 @@ def markdown_tuned_gains(d: dict) -> str:
              f"{100 * t['fall_rate_final']:.0f} % | |"]
     a, b = w["default"], w["tuned"]
     for key, name, scale, unit in (
-            ("zmp_tracking_rms_m", "ZMP tracking RMS", 1e3, "mm"),
-            ("com_tracking_rms_m", "CoM tracking RMS", 1e3, "mm"),
-            ("yaw_moment_rms_nm", "yaw moment RMS", 1.0, "N m"),
-            ("zmp_margin_min_m", "smallest ZMP margin", 1e3, "mm")):
-        lines.append(f"| uneven walk: {name} ({unit}) | {a[key] * scale:.3g} | "
-                     f"{b[key] * scale:.3g} | {change(a[key], b[key])} |")
+            ("zmp_tracking_rms", "ZMP tracking RMS", 1e3, "mm"),
+            ("com_tracking_rms", "CoM tracking RMS", 1e3, "mm"),
+            ("yaw_moment_rms", "yaw moment RMS", 1.0, "N m"),
+            ("zmp_margin_min", "smallest ZMP margin", 1e3, "mm")):
+        x, y = _walk_metric(a, key), _walk_metric(b, key)
+        lines.append(f"| uneven walk: {name} ({unit}) | {x * scale:.3g} | "
+                     f"{y * scale:.3g} | {change(x, y)} |")
     fell = lambda r: f"{'yes' if r['fell'] else 'no'} / {r['steps_completed']}"
     lines.append(f"| uneven walk: fell / steps completed | {fell(a)} | {fell(b)} | |")
     return "\n".join(lines)

@@ -46,11 +46,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsim import contact, kinematics
 from jaxsim import terrain as terrain_lib
 from jaxsim.control import closed_loop, reference, wbc
-from jaxsim.control.metrics import FALL_BASE_HEIGHT, GROUND_NORMAL_Z, walk_run_arrays
-from jaxsim.control.plan import command, default_gait, make_plan, split_controller_params
+from jaxsim.control.metrics import (SAMPLE_KEYS, fell, walk_log, walk_references,
+                                    walk_run_arrays)
+from jaxsim.control.plan import default_gait, make_plan, split_controller_params
 from jaxsim.control.robot_scene import (WalkSetup, add_blocks, make_setup, measured_feet,
                                         uneven_blocks)
 from jaxsim.control.run import controller_warm_start, walk_gains
@@ -211,30 +211,15 @@ def foothold_heights(terrain, xy):
 
 def tuning_log(rmap: wbc.RobotMap):
     """A per-period ``log`` for :func:`jaxsim.control.closed_loop.walk_rollout` with what
-    the loss and the fall check need: time (s), measured ZMP (2,) m
-    (:func:`jaxsim.contact.zmp` over the sole points) and total sole force z clipped at
-    zero (N), robot CoM (3,) m, base height above the feet
-    (m), mean squared motor command relative to its limit, whether a fall-check point is
-    in loaded contact with the ground, and :func:`jaxsim.control.closed_loop.contact_log`'s
-    state and contact record (for run files)."""
+    the loss and the fall check need: :func:`jaxsim.control.metrics.walk_log`'s samples
+    and state and contact record (for run files), and ``effort``, the mean squared motor
+    command relative to its limit."""
+    walk = walk_log(rmap)
+
     def log(model, scene, state, info):
-        c = info.contact
-        sole = np.asarray(closed_loop.sole_indices(scene.points, rmap), int)
-        zmp = contact.zmp(c.force[sole], c.position[sole])[:2]
-        total = jnp.sum(jnp.maximum(c.force[sole, 2], 0.0))
-        kin = kinematics.forward_kinematics(model, state.qpos)
-        com, _ = wbc.robot_com(model, rmap, kin)
-        fb = np.asarray(rmap.foot_bodies)
-        soles = kin.body_pos[fb] + jnp.einsum("fij,fj->fi", kin.body_rot[fb], rmap.sole_centre)
-        base_h = state.qpos[2] - jnp.mean(soles[:, 2])
+        out = walk(model, scene, state, info)
         limit = jnp.maximum(jnp.abs(rmap.tau_limit[:, 1]), 1e-9) / rmap.gear
-        effort = jnp.mean((info.ctrl / limit) ** 2)
-        fall = np.asarray(scene.points.fall, int)
-        grounded = jnp.any(c.active[fall] & (c.normal[fall, 2] > GROUND_NORMAL_Z)
-                           & (c.force[fall, 2] > 0))
-        out = closed_loop.contact_log(model, scene, state, info)
-        out.update(zmp=zmp, support=total, com=com, base_height=base_h, effort=effort,
-                   fall_ground=grounded)
+        out["effort"] = jnp.mean((info.ctrl / limit) ** 2)
         return out
     return log
 
@@ -265,17 +250,14 @@ def rollout_terms(task: Task, gains: wbc.WBCGains, cond: Conditions, plan, state
     else:
         (st, cs, hl), logs = jax.lax.scan(window, carry, None, length=n_win)
         logs = jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]), logs)
-    rmap = setup.rmap
-    zref, cref = jax.vmap(lambda t: (reference.sample(plan.ref, t).zmp,
-                                     command(rmap, plan, t).com))(logs["time"])
-    logs["zmp_ref"], logs["com_ref"] = zref, cref
+    logs["zmp_ref"], logs["com_ref"] = walk_references(setup.rmap, plan, logs["time"])
     return logs, hl
 
 
 def condition_losses(logs: dict) -> dict:
     """Unnormalised loss terms of one condition from :func:`rollout_terms`' signals:
     ``zmp`` (m²), ``com`` (m²), ``effort`` (-), ``fall`` (-)."""
-    w = jax.nn.sigmoid((logs["support"] - SUPPORT_FORCE) / 5.0)
+    w = jax.nn.sigmoid((logs["support_force"] - SUPPORT_FORCE) / 5.0)
     ez = jnp.sum((logs["zmp"] - logs["zmp_ref"]) ** 2, -1)
     ec = jnp.sum((logs["com"] - logs["com_ref"]) ** 2, -1)
     fall = jax.nn.softplus((FALL_MARGIN_HEIGHT - logs["base_height"]) / FALL_WIDTH)
@@ -283,20 +265,12 @@ def condition_losses(logs: dict) -> dict:
             "effort": jnp.mean(logs["effort"]), "fall": jnp.mean(fall)}
 
 
-def fell(logs: dict, health) -> jax.Array:
-    """The walking fall check on a horizon: base within
-    :data:`~jaxsim.control.FALL_BASE_HEIGHT` of the feet, a fall-check point on
-    the ground, or divergence (bool)."""
-    return (jnp.any(logs["base_height"] < FALL_BASE_HEIGHT)
-            | jnp.any(logs["fall_ground"]) | health.diverged)
-
-
 def batch_terms(task: Task, gains: wbc.WBCGains, prepared: Prepared, keep_logs: bool = False):
     """Loss terms (dict of (B,)) and fall flags (B,) of every condition of ``prepared``;
     with ``keep_logs`` also the per-period signals (dict of (B, n_control, ...))."""
     def one(cond, plan, st, cs, hl):
         logs, hl = rollout_terms(task, gains, cond, plan, st, cs, hl)
-        out = (condition_losses(logs), fell(logs, hl))
+        out = (condition_losses(logs), fell(logs, hl.diverged))
         return out + ((logs, hl) if keep_logs else ())
 
     B = prepared.conditions.stiffness_scale.shape[0]
@@ -563,8 +537,8 @@ def _run_arrays(task: Task, logs: dict, health) -> dict:
     pick = lambda tree: jax.tree_util.tree_map(lambda x: np.asarray(x[0]), tree)
     cond, plan = pick(task.heldout.conditions), pick(task.heldout.plans)
     model, scene = physics_of(setup, cond, task.spread)
-    keys = ("time", "qpos", "qvel", "ctrl", "contact_force", "contact_pos", "contact_active",
-            "contact_normal_z")
+    keys = ("qpos", "qvel", "ctrl", "contact_force", "contact_pos", "contact_active",
+            "contact_normal_z") + SAMPLE_KEYS
     blocks = [b[:4] + (float(h),) for b, h in zip(task.blocks, cond.block_height)]
     shown = dataclasses.replace(setup, loaded=add_blocks(task.loaded, blocks),
                                 model=model, scene=scene)

@@ -13,13 +13,13 @@ from __future__ import annotations
 
 import dataclasses
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from jaxsim import settings
 from jaxsim.control import closed_loop, reference
-from jaxsim.control.closed_loop import CONTROL_EVERY, DT
-from jaxsim.control.metrics import walk_metrics, walk_run_arrays
+from jaxsim.control.metrics import push_metrics, summary_values, walk_run_arrays, walk_summary
 from jaxsim.control.plan import (WalkPlan, default_gait, make_plan, schedule,
                                  split_controller_params)
 from jaxsim.control.robot_scene import (WalkSetup, add_box, free_box_qadr, make_setup,
@@ -156,16 +156,7 @@ def push_plan(setup: WalkSetup, gait: reference.GaitParams, pp: PushParams, face
                      q_offset=q_offset, dtype=dtype)
 
 
-def push_metrics(setup: WalkSetup, arrays: dict) -> dict:
-    """Box displacement and right-hand contact force statistics of a push run."""
-    qa = free_box_qadr(setup.model, setup.box_body)
-    box = arrays["qpos"][:, qa:qa + 3]
-    disp = float(np.linalg.norm(box[-1, :2] - box[0, :2]))
-    f = np.linalg.norm(arrays["hand_force"][:, 1], axis=-1)
-    touching = f > 1.0
-    return {"object_displacement_m": disp, "peak_hand_force_n": float(f.max()),
-            "mean_push_force_n": float(f[touching].mean()) if touching.any() else 0.0,
-            "hand_contact_time_s": float(touching.sum() * DT * CONTROL_EVERY)}
+_push_summary = jax.jit(push_metrics, static_argnums=(3,))
 
 
 def run_push(loaded, params=None, progress: bool = True, push: PushParams | None = None,
@@ -174,9 +165,11 @@ def run_push(loaded, params=None, progress: bool = True, push: PushParams | None
     touch its rear face with the right hand and push it (force control along the walking
     direction, impedance on the other axes), let go and stand up.
 
-    Returns ``(arrays, summary)``; the summary adds ``object_displacement_m``,
-    ``peak_hand_force_n``, ``mean_push_force_n`` to
-    :func:`~jaxsim.control.metrics.walk_metrics`' keys. In the fall
+    Returns ``(arrays, summary)``; the summary adds
+    :func:`~jaxsim.control.metrics.push_metrics`' ``box_displacement``,
+    ``peak_hand_force``, ``mean_push_force`` and ``hand_contact_time`` to
+    :func:`~jaxsim.control.metrics.walk_summary`'s keys, and the box's ``box_mass``,
+    ``box_size`` and ``box_mu``. In the fall
     check the pushing hand touching the box does not count (only near-horizontal contact
     surfaces are "ground")."""
     pp = push or PushParams()
@@ -189,8 +182,10 @@ def run_push(loaded, params=None, progress: bool = True, push: PushParams | None
     arrays = walk_run_arrays(setup, plan, logs, health)
     arrays[settings.RECORD_KEY] = settings.record_json(walk_record(setup, load_params(params),
                                                                    "push"))
-    summary = walk_metrics(setup, plan, gait, arrays, timing, False)
-    summary.update(push_metrics(setup, arrays))
-    summary.update(scenario="push", box_mass_kg=pp.box_mass, box_size_m=pp.box_size,
+    summary = walk_summary(setup, plan, gait, logs, arrays, timing, False)
+    summary.update(summary_values(_push_summary(
+        {"hand_force": jnp.asarray(logs["hand_force"])}, jnp.asarray(logs["qpos"]),
+        setup.state0.qpos, free_box_qadr(setup.model, setup.box_body))))
+    summary.update(scenario="push", box_mass=pp.box_mass, box_size=pp.box_size,
                    box_mu=pp.box_mu)
     return arrays, summary

@@ -37,7 +37,7 @@ from jaxsim import settings, sim
 from jaxsim import terrain as terrain_lib
 from jaxsim.control import closed_loop, reference, wbc
 from jaxsim.control.closed_loop import CONTROL_EVERY, DT
-from jaxsim.control.metrics import walk_metrics, walk_run_arrays
+from jaxsim.control.metrics import walk_log, walk_run_arrays, walk_summary
 from jaxsim.control.plan import WalkPlan, default_gait, make_plan, split_controller_params
 from jaxsim.control.robot_scene import (WalkSetup, add_blocks, make_setup, measured_feet,
                                         uneven_blocks)
@@ -52,7 +52,8 @@ CHUNK_STEPS = 1000
 def _chunk(model, scene, rmap, gains, plan, state, cstate, health, offset, n_control: int,
            iterations: int):
     return closed_loop.walk_rollout(model, scene, rmap, gains, plan, state, cstate, n_control,
-                                    health=health, step_offset=offset, iterations=iterations)
+                                    log=walk_log(rmap), health=health, step_offset=offset,
+                                    iterations=iterations)
 
 
 _initial_qp_state = jax.jit(closed_loop.initial_controller_state,
@@ -72,8 +73,9 @@ def simulate_walk(setup: WalkSetup, gains: wbc.WBCGains, plan: WalkPlan, duratio
                   progress: bool = True, iterations: int = wbc.QP_ITERATIONS,
                   desc: str = "walking"):
     """Run the closed-loop walk for ``duration`` s in jitted 1 s chunks
-    (:func:`jaxsim.sim.run_chunks`). Returns ``(logs: dict of numpy arrays (T, ...),
-    health, timing)``, timing as :func:`jaxsim.sim.run_chunks`'."""
+    (:func:`jaxsim.sim.run_chunks`). Returns ``(logs: dict of numpy arrays (T, ...) of
+    :func:`jaxsim.control.metrics.walk_log`, health, timing)``, timing as
+    :func:`jaxsim.sim.run_chunks`'."""
     n_chunks = max(1, math.ceil(duration / (CHUNK_STEPS * DT) - 1e-9))
     n_control = CHUNK_STEPS // CONTROL_EVERY
 
@@ -179,7 +181,7 @@ def run_walk(loaded, terrain: str = "flat", steps: int = 10, wave_hand: bool = F
 
     Returns ``(arrays, summary)``: run-file arrays
     (:func:`~jaxsim.control.metrics.walk_run_arrays`) and the metrics
-    (:func:`~jaxsim.control.metrics.walk_metrics`)."""
+    (:func:`~jaxsim.control.metrics.walk_summary`)."""
     setup, gait, terrain_fn = walk_setup(loaded, terrain, steps, params, parts)
     gains = walk_gains(params)
     plan = make_plan(setup, gait, wave_hand=wave_hand, arm_compensation=arm_compensation,
@@ -190,7 +192,7 @@ def run_walk(loaded, terrain: str = "flat", steps: int = 10, wave_hand: bool = F
     arrays = walk_run_arrays(setup, plan, logs, health)
     arrays[settings.RECORD_KEY] = settings.record_json(walk_record(setup, load_params(params),
                                                                    "walk"))
-    summary = walk_metrics(setup, plan, gait, arrays, timing, wave_hand)
+    summary = walk_summary(setup, plan, gait, logs, arrays, timing, wave_hand)
     summary.update(terrain=terrain, wave_hand=bool(wave_hand),
                    arm_compensation=bool(arm_compensation))
     return arrays, summary

@@ -329,11 +329,13 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
     import jax
     import jax.numpy as jnp
 
-    from jaxsim import contact, runfile, settings, sim
+    from jaxsim import runfile, settings, sim
     from jaxsim.control import closed_loop, gain_tuning, reference, wbc
-    from jaxsim.control.metrics import FALL_BASE_HEIGHT, MARGIN_INSIDE, walk_run_arrays
-    from jaxsim.control.plan import (GAIT_KEYS, REF_DT, command, default_gait, make_plan,
+    from jaxsim.control.metrics import (push_metrics, walk_log, walk_metrics,
+                                        walk_references, walk_run_arrays)
+    from jaxsim.control.plan import (GAIT_KEYS, REF_DT, default_gait, make_plan,
                                      split_controller_params)
+    from jaxsim.sweep.definition import METRIC_COLUMNS
     from jaxsim.control.push import PushParams, push_plan, push_setup
     from jaxsim.control.robot_scene import (add_blocks, free_box_qadr, make_setup,
                                             measured_feet, uneven_blocks)
@@ -395,9 +397,6 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
     pattern = np.asarray([b[4] for b in blocks], np.float64)
     pattern = pattern / max(pattern.max(), 1e-9) if len(blocks) else pattern
     feet0 = measured_feet(setup)
-    heading = np.arctan2(np.sin(feet0[:, 3]).sum(), np.cos(feet0[:, 3]).sum())
-    fwd = jnp.asarray([np.cos(heading), np.sin(heading)], dtype)
-    mid0 = jnp.asarray(feet0[:, :2].mean(0), dtype)
     feet_start = (jnp.asarray(np.r_[feet0[0, :3], feet0[0, 3]], dtype),
                   jnp.asarray(np.r_[feet0[1, :3], feet0[1, 3]], dtype))
 
@@ -415,28 +414,13 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
                                                         "slope"))
     cs0 = controller_warm_start(setup, gains0, plan0)
     box_q = free_box_qadr(setup.model, setup.box_body) if push else None
-    hands = closed_loop.hand_point_indices(setup.scene.points, rmap)
-    sole = np.asarray(closed_loop.sole_indices(setup.scene.points, rmap), int)
-    tuning_log = gain_tuning.tuning_log(rmap)
-    walk_end = float(gait.init_hold) + (int(gait.n_steps) + int(gait.close_feet)) * (
-        float(gait.ss_duration) + float(gait.ds_duration)) + float(gait.ds_duration)
+    samples = walk_log(rmap, record=False)
 
     def log(m, s, st, info):
-        out = tuning_log(m, s, st, info)
-        c = info.contact
-        f, p = c.force[sole], c.position[sole]
-        loaded_pts = (f[:, 2] > 0) & c.active[sole]
-        margin = contact.zmp_margin(out["zmp"], contact.support_polygon(p, loaded_pts))
-        arm = p[:, :2] - out["zmp"][None]
-        kin_feet = p[:, :2].mean(0)
-        keep = {k: out[k] for k in ("time", "zmp", "support", "com", "base_height",
-                                    "fall_ground", "qpos")}
-        keep.update(margin=margin, loaded=jnp.any(loaded_pts), feet_mid=kin_feet,
-                    yaw=jnp.sum(arm[:, 0] * f[:, 1] - arm[:, 1] * f[:, 0]),
-                    force=jnp.linalg.norm(jnp.sum(c.force, 0)), depth=jnp.max(c.depth),
-                    hand=jnp.linalg.norm(jnp.sum(c.force[np.asarray(hands[1], int)], 0))
-                    if hands[1] else jnp.zeros((), dtype))
-        return keep
+        out = samples(m, s, st, info)
+        if push:
+            out["qpos"] = st.qpos
+        return out
 
     def inputs(base, values, eps):
         v = _with_defaults(names, values, defaults)
@@ -448,59 +432,34 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
             s = s.replace(terrain=gain_tuning.block_terrain(
                 s.terrain, (v["block_height"] * jnp.asarray(pattern)).astype(dtype)))
         plan = base["plan"]
+        gait_v = base["gait"].replace(**{k: jnp.asarray(v[k], dtype) for k in GAIT_KEYS
+                                         if k in v})
         if plan_varies:
-            plan = plan_on(base["gait"].replace(**{k: jnp.asarray(v[k], dtype)
-                                                   for k in GAIT_KEYS if k in v}),
-                           s.terrain)
+            plan = plan_on(gait_v, s.terrain)
         st = base["state"]
         st = st.replace(qvel=st.qvel + (v["noise"] * eps).astype(dtype))
-        return m, s, gains, plan, st
+        return m, s, gains, plan, st, gait_v
 
     def rollout(base, values, eps):
         TRACES[scenario] += 1
-        m, s, gains, plan, st = inputs(base, values, eps)
+        m, s, gains, plan, st, gait_v = inputs(base, values, eps)
         _, _, health, lg = closed_loop.walk_rollout(m, s, rmap, gains, plan, st, base["cs"],
                                                     n_control, controller_model=setup.model,
                                                     log=log)
         # the walk is driven: only the integrator's flag and sinking are tests of health
         zero = jnp.zeros((), dtype)
         code = sim.divergence_reason(health.diverged, zero, zero, zero,
-                                     jnp.maximum(jnp.max(lg["depth"]), 0.0), zero, zero, False)
+                                     jnp.maximum(jnp.max(lg["penetration"]), 0.0), zero, zero,
+                                     False)
         diverged = code > 0
-        fell = gain_tuning.fell(lg, health) | diverged
-        bad = (lg["base_height"] < FALL_BASE_HEIGHT) | lg["fall_ground"]
-        t = lg["time"]
-        t_fall = jnp.where(jnp.any(bad), t[jnp.argmax(bad)],
-                           jnp.where(health.diverged, 0.0, jnp.inf))
-        up_to = t <= t_fall
-        zref, cref = jax.vmap(lambda tt: (reference.sample(plan.ref, tt).zmp,
-                                          command(rmap, plan, tt).com))(t)
-        sup = lg["loaded"] & up_to
-        nsup = jnp.maximum(jnp.sum(sup), 1)
-        margin = lg["margin"]
-        walk = (t >= float(gait.init_hold)) & (t <= walk_end) & up_to
-        rms = lambda e, w: jnp.sqrt(jnp.sum(jnp.where(w, e, 0.0)) / jnp.maximum(jnp.sum(w), 1))
-        nan = jnp.asarray(jnp.nan, dtype)
-        out = {
-            "fell": fell.astype(dtype),
-            "fall_time": jnp.where(jnp.isfinite(t_fall), t_fall, nan),
-            "diverged": diverged.astype(dtype), definition.REASON_CODE: code,
-            "distance": (lg["feet_mid"][-1] - mid0) @ fwd,
-            "zmp_in_support_fraction": jnp.where(
-                jnp.any(sup), jnp.sum(sup & (margin >= MARGIN_INSIDE)) / nsup, 0.0),
-            "zmp_margin_min": jnp.where(jnp.any(sup), jnp.min(jnp.where(sup, margin, jnp.inf)),
-                                        nan),
-            "zmp_tracking_rms": rms(jnp.sum((lg["zmp"] - zref) ** 2, -1), up_to),
-            "com_tracking_rms": rms(jnp.sum((lg["com"] - cref) ** 2, -1), up_to),
-            "yaw_moment_rms": jnp.where(jnp.any(walk), rms(lg["yaw"] ** 2, walk), nan),
-            "peak_contact_force": jnp.max(lg["force"]),
-            "max_penetration": jnp.maximum(jnp.max(lg["depth"]), 0.0),
-        }
+        zref, cref = walk_references(rmap, plan, lg["time"])
+        metrics = walk_metrics(lg, zref, cref, gait_v, plan.ref.footsteps, diverged,
+                               health.diverged)
+        out = {k: metrics[k] for k in METRIC_COLUMNS}
+        out[definition.REASON_CODE] = code
         if push:
-            box = lg["qpos"][:, box_q:box_q + 2]
-            out["box_displacement"] = jnp.linalg.norm(box[-1] - base["state"].qpos[
-                box_q:box_q + 2])
-            out["peak_hand_force"] = jnp.max(lg["hand"])
+            pm = push_metrics(lg, lg["qpos"], base["state"].qpos, box_q)
+            out.update({k: pm[k] for k in definition.METRICS["push"][len(METRIC_COLUMNS):]})
         return {k: jnp.asarray(x, dtype) for k, x in out.items()}
 
     base = {"model": setup.model, "scene": scene0, "gains": gains0, "gait": gait0,
@@ -508,9 +467,10 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
 
     @jax.jit
     def full_run(base, values, eps):
-        m, s, gains, plan, st = inputs(base, values, eps)
+        m, s, gains, plan, st, _ = inputs(base, values, eps)
         _, _, health, lg = closed_loop.walk_rollout(m, s, rmap, gains, plan, st, base["cs"],
-                                                    n_control, controller_model=setup.model)
+                                                    n_control, controller_model=setup.model,
+                                                    log=walk_log(rmap))
         return lg, health, plan, m, s
 
     def trajectory(values, eps):
@@ -535,7 +495,8 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
 
     P = setup.scene.points.num
     nq, nv = setup.model.topo.nq, setup.model.topo.nv
-    per_period = 4 * (nq + 3 * 2 + 12 + 2)
+    # the logged samples (walk_samples, float32) per control period, and the push's qpos
+    per_period = 4 * (25 + len(setup.scene.points.fall) + (nq if push else 0))
     per = n_control * per_period + 4 * (40 * (nq + nv + 10 * P) + 4 * num_samples * 60)
     return Program(scenario, names, base, rollout, trajectory, nv, n_control * period, per,
                    MAX_VMAP, record=walk_record(setup, params, "sweep"),
