@@ -150,14 +150,13 @@ def _walk(args):
     from jaxsim import spd
     from jaxsim.control import closed_loop, gain_tuning, wbc
     from jaxsim.control.plan import make_plan
-    from jaxsim.control.run import (MAX_VMAP, controller_warm_start, walk_gains,
-                                    walk_setup)
+    from jaxsim.control.run import MAX_VMAP, build_walk, controller_warm_start
     from jaxsim.control.plan import command
     from jaxsim.load import load_mjmodel
     from jaxsim.sim import perturbed_states
 
-    setup, gait, _ = walk_setup(load_mjmodel("humanoid"), "flat", 2)
-    gains = walk_gains()
+    walk = build_walk(load_mjmodel("humanoid"), "flat", 2)
+    setup, gait, gains = walk.setup, walk.gait, walk.gains
     plan = make_plan(setup, gait)
     cs0 = controller_warm_start(setup, gains, plan)
     names = gain_tuning.DEFAULT_GAINS

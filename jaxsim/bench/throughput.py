@@ -137,7 +137,7 @@ def table_walking(batches=None, steps=None, *, threads: int = 1, budget_s: float
 
     from jaxsim.control import closed_loop, wbc
     from jaxsim.control.plan import make_plan
-    from jaxsim.control.run import walk_gains, walk_setup
+    from jaxsim.control.run import build_walk
     from jaxsim.integrate import rollout
     from jaxsim.load import load_mjmodel
 
@@ -146,8 +146,8 @@ def table_walking(batches=None, steps=None, *, threads: int = 1, budget_s: float
     if iterations is None:
         iterations = wbc.QP_ITERATIONS
     loaded = load_mjmodel("humanoid")
-    setup, gait, _ = walk_setup(loaded, "flat", walk_steps)
-    gains = walk_gains()
+    walk = build_walk(loaded, "flat", walk_steps)
+    setup, gait, gains = walk.setup, walk.gait, walk.gains
     plan = make_plan(setup, gait)
     controller = closed_loop.wbc_controller(setup.model, setup.rmap, iterations)
     sensors = closed_loop.walking_sensors(setup.rmap)

@@ -46,14 +46,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsim import terrain as terrain_lib
 from jaxsim.control import closed_loop, reference, wbc
 from jaxsim.control.metrics import (SAMPLE_KEYS, fell, walk_log, walk_references,
                                     walk_run_arrays)
-from jaxsim.control.plan import default_gait, make_plan, split_controller_params
-from jaxsim.control.robot_scene import (WalkSetup, add_blocks, make_setup, measured_feet,
-                                        uneven_blocks)
-from jaxsim.control.run import controller_warm_start, walk_gains
+from jaxsim.control.plan import make_plan
+from jaxsim.control.robot_scene import WalkSetup, add_blocks, block_terrain
+from jaxsim.control.run import build_walk, controller_warm_start, walk_gains
 from jaxsim.pytree import PyTreeNode
 from jaxsim.tune import TuneInputError
 from jaxsim.types import Health, Shove
@@ -144,15 +142,6 @@ class Prepared(PyTreeNode):
     controller_states: object
 
 
-def block_terrain(terrain, heights):
-    """The terrain with its world boxes (the blocks of
-    :func:`jaxsim.control.robot_scene.add_blocks`, z ∈ [−0.05, h] world) at ``heights`` (NB,) m; traceable in ``heights``."""
-    base = 0.05
-    centre = terrain.box_center.at[:, 2].set(0.5 * (heights - base))
-    half = terrain.box_half.at[:, 2].set(0.5 * (heights + base))
-    return terrain.replace(box_center=centre, box_half=half)
-
-
 def physics_of(setup: WalkSetup, cond: Conditions, spread: Spread):
     """``(model, scene)`` of the physics under one condition (unbatched leaves)."""
     model, scene = setup.model, setup.scene
@@ -195,13 +184,6 @@ def sample_conditions(setup: WalkSetup, spread: Spread, n: int, seed: int,
         shove_force=jnp.asarray(force, dt),
         shove_start=jnp.asarray(rng.uniform(*shove_window, size=n), dt),
         qvel_noise=jnp.asarray(spread.noise * rng.normal(size=(n, topo.nv)), dt))
-
-
-@jax.jit
-def foothold_heights(terrain, xy):
-    """Terrain height (S,) m, world z, under the footholds ``xy`` (S, 2) m (vertical rays,
-    :func:`jaxsim.terrain.height`)."""
-    return jax.vmap(lambda p: terrain_lib.height(terrain, p)[0])(xy)
 
 
 # ------------------------------------------------------------------------------------------
@@ -336,9 +318,6 @@ def prepare(task_setup: WalkSetup, gait, spread: Spread, conds: Conditions, t0: 
     ``gains`` walked there under each condition, then velocity noise) and QP warm
     starts."""
     setup = task_setup
-    S = reference.num_swings(gait)
-    plan0 = make_plan(setup, gait)
-    xy = plan0.ref.footsteps.footholds[:, :2]
     plans, states, cstates = [], [], []
     n0 = round(t0 / closed_loop.DT / closed_loop.CONTROL_EVERY)
     B = conds.stiffness_scale.shape[0]
@@ -348,9 +327,7 @@ def prepare(task_setup: WalkSetup, gait, spread: Spread, conds: Conditions, t0: 
     for b in range(B):
         cond = jax.tree_util.tree_map(lambda x: x[b], host)
         model, scene = physics_of(setup, cond, spread)
-        h = foothold_heights(scene.terrain, xy)
-        assert h.shape[0] == S
-        plan = make_plan(setup, gait, foothold_heights=h)
+        plan = make_plan(setup, gait, terrain=scene.terrain)
         cs0 = controller_warm_start(setup, gains, plan)
         st, cs, hl = _warm_start(model, scene, setup.rmap, gains, plan, setup.state0, cs0,
                                  n_control=n0)
@@ -374,15 +351,9 @@ def make_task(loaded, *, horizon_steps: int = 2, train: int = 8, heldout: int = 
     if horizon_steps < 1 or train < 1 or heldout < 1:
         raise TuneInputError("--horizon-steps, --train and --heldout must be >= 1")
     spread = spread or Spread()
-    params = params or {}
-    _, gait_kw = split_controller_params(params.get("controller"))
-    gait = default_gait(horizon_steps, **gait_kw)
-    gait = gait.replace(swing_clearance=max(float(gait.swing_clearance), 0.07))
-    base = make_setup(loaded, params)
-    x0 = float(measured_feet(base)[:, 0].mean())
-    blocks = uneven_blocks(horizon_steps, float(gait.step_length), x0)
-    setup = make_setup(add_blocks(loaded, blocks), params)
-    if setup.scene.terrain.num_boxes != len(blocks):
+    walk = build_walk(loaded, "uneven", horizon_steps, params)
+    setup, gait, gains, blocks = walk.setup, walk.gait, walk.gains, walk.blocks
+    if not walk.blocks_are_the_boxes:
         raise TuneInputError("the model's own world boxes would be moved as blocks: gain "
                              "tuning needs a model whose only world boxes are the blocks")
     t_first = float(gait.init_hold)
@@ -393,11 +364,10 @@ def make_task(loaded, *, horizon_steps: int = 2, train: int = 8, heldout: int = 
     n_control = round((t_end - t0) / period)
     win = n_control if not np.isfinite(window) else max(1, round(window / period))
     n_control = -(-n_control // win) * win
-    gains = walk_gains(params)
     shove_window = (t_first, t_end - 0.3)
     tr = sample_conditions(setup, spread, train, seed, shove_window)
     ho = sample_conditions(setup, spread, heldout, seed + 1, shove_window)
-    return Task(loaded, tuple(blocks), setup, gait, spread, t0, n_control, win,
+    return Task(loaded, blocks, setup, gait, spread, t0, n_control, win,
                 prepare(setup, gait, spread, tr, t0, gains, seed),
                 prepare(setup, gait, spread, ho, t0, gains, seed + 1))
 

@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxsim import terrain as terrain_lib
 from jaxsim.control import reference, wbc
 from jaxsim.control.robot_scene import WalkSetup, hand_arm_mask, measured_feet, start_kinematics
 from jaxsim.pytree import PyTreeNode
@@ -175,16 +176,23 @@ def split_controller_params(values: dict | None):
     return values, gait
 
 
+@jax.jit
+def foothold_heights(terrain, xy):
+    """Terrain height (S,) m, world z, under the footholds ``xy`` (S, 2) m (vertical rays,
+    :func:`jaxsim.terrain.height`)."""
+    return jax.vmap(lambda p: terrain_lib.height(terrain, p)[0])(xy)
+
+
 def make_plan(setup: WalkSetup, gait: reference.GaitParams, *, wave_hand=False,
-              arm_compensation=False, num_samples: int | None = None, terrain_fn=None,
-              foothold_heights=None, torso=None, com_offset=None, hand_pos=None,
-              hand_weight=None, hand_force=None, hand_select=None, q_offset=None,
+              arm_compensation=False, num_samples: int | None = None, terrain=None,
+              torso=None, com_offset=None, hand_pos=None, hand_weight=None,
+              hand_force=None, hand_select=None, q_offset=None,
               dtype=jnp.float32) -> WalkPlan:
     """The :class:`WalkPlan` of a walk from the robot's measured start feet and CoM.
 
-    Footholds follow ``terrain_fn(x, y) -> z`` (a Python callable: each new one compiles
-    the footstep planner once) or, given instead, ``foothold_heights`` (S,) m (an array:
-    plans of many terrains of one layout share one compilation)."""
+    Footholds lie on ``terrain`` (a :class:`~jaxsim.types.Terrain`, traceable: plans of many
+    terrains of one layout share one compilation; :func:`foothold_heights`), or without it
+    at the start feet's mean height."""
     m, rm = setup.model, setup.rmap
     feet = measured_feet(setup)
     ground = feet[:, 2].copy()
@@ -192,10 +200,10 @@ def make_plan(setup: WalkSetup, gait: reference.GaitParams, *, wave_hand=False,
     com = np.asarray(wbc.robot_com(m, rm, kin)[0], np.float64)
     sl = jnp.asarray(np.concatenate([feet[0, :2], [ground[0], feet[0, 3]]]), dtype)
     sr = jnp.asarray(np.concatenate([feet[1, :2], [ground[1], feet[1, 3]]]), dtype)
-    fs = reference.footstep_plan(gait, sl, sr, terrain_fn)
-    if foothold_heights is not None:
+    fs = reference.footstep_plan(gait, sl, sr)
+    if terrain is not None:
         fs = fs.replace(footholds=fs.footholds.at[:, 2].set(
-            jnp.asarray(foothold_heights, fs.footholds.dtype)))
+            foothold_heights(terrain, fs.footholds[:, :2]).astype(fs.footholds.dtype)))
     ref = reference.walking_reference(gait, fs, REF_DT, num_samples=num_samples)
     topo = m.topo
     qa = np.asarray([topo.dof_qpos_index(d) for d in rm.joint_dofs])

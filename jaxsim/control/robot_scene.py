@@ -153,6 +153,15 @@ def add_blocks(loaded: LoadedModel, blocks) -> LoadedModel:
     return load_mjmodel_from_xml_string(spec.to_xml())
 
 
+def block_terrain(terrain, heights):
+    """The terrain with its world boxes (the blocks of :func:`add_blocks`, z ∈ [−0.05, h]
+    world) at ``heights`` (NB,) m; traceable in ``heights``."""
+    base = 0.05
+    centre = terrain.box_center.at[:, 2].set(0.5 * (heights - base))
+    half = terrain.box_half.at[:, 2].set(0.5 * (heights + base))
+    return terrain.replace(box_center=centre, box_half=half)
+
+
 def add_box(loaded: LoadedModel, pos=(0.9, -0.1, 0.2), size=0.4, mass=5.0,
             mu=0.5) -> LoadedModel:
     """The model with a free box body ``box`` (cube of edge ``size`` m, ``mass`` kg, friction

@@ -25,6 +25,7 @@ batch over gains, gait or initial states is one ``vmap`` (the walk sweeps of
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from pathlib import Path
@@ -34,7 +35,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxsim import settings, sim
-from jaxsim import terrain as terrain_lib
 from jaxsim.control import closed_loop, reference, wbc
 from jaxsim.control.closed_loop import CONTROL_EVERY, DT
 from jaxsim.control.metrics import walk_log, walk_run_arrays, walk_summary
@@ -128,40 +128,71 @@ def load_params(params) -> dict:
     return dict(params)
 
 
-def _terrain_height_fn(scene):
-    ter = scene.terrain
-
-    def fn(x, y):
-        z, _ = terrain_lib.height(ter, jnp.stack([x, y]))
-        return z
-
-    return fn
+TERRAINS = ("flat", "uneven")
+"""The walks' terrains: even ground, or blocks of 1–4 cm (:func:`build_walk`)."""
 
 
-def walk_setup(loaded, terrain: str = "flat", steps: int = 10, params=None, parts=None,
-               gait: reference.GaitParams | None = None):
-    """Set-up, gait and terrain function of a walk (``terrain`` ``"flat"`` or
-    ``"uneven"``: blocks of 1–4 cm added to the MJCF, one per foothold)."""
-    params = load_params(params)
-    _, gait_kw = split_controller_params(params.get("controller"))
-    gait = gait or default_gait(steps, **gait_kw)
-    if terrain not in ("flat", "uneven"):
+@dataclasses.dataclass(frozen=True, eq=False)
+class Walk:
+    """A walk ready to plan (:func:`jaxsim.control.plan.make_plan`) and run: what
+    ``jaxsim walk``, the sweep's walk scenario and ``jaxsim tune gains`` start from
+    (:func:`build_walk`).
+
+    Attributes:
+      loaded: the robot's model alone (:class:`jaxsim.load.LoadedModel`, no blocks).
+      setup: :class:`~jaxsim.control.robot_scene.WalkSetup` of the robot on its terrain
+        (the blocks added to the MJCF on uneven ground).
+      gait: :class:`~jaxsim.control.reference.GaitParams`; gains:
+        :class:`~jaxsim.control.wbc.WBCGains` (both with the parameter file's values).
+      blocks: the uneven terrain's layout ``[(x0, x1, y0, y1, h), ...]`` m
+        (:func:`~jaxsim.control.robot_scene.uneven_blocks`), ``()`` on flat ground.
+    """
+
+    loaded: object
+    setup: WalkSetup
+    gait: reference.GaitParams
+    gains: wbc.WBCGains
+    blocks: tuple = ()
+
+    @property
+    def blocks_are_the_boxes(self) -> bool:
+        """The terrain's world boxes are exactly the blocks (so that
+        :func:`~jaxsim.control.robot_scene.block_terrain` may set their heights)."""
+        return self.setup.scene.terrain.num_boxes == len(self.blocks)
+
+
+def walk_gait(steps: int, params=None) -> reference.GaitParams:
+    """The gait of a ``steps``-step walk: :func:`~jaxsim.control.plan.default_gait` with
+    the parameter file's ``controller`` gait values."""
+    _, gait_kw = split_controller_params(load_params(params).get("controller"))
+    return default_gait(steps, **gait_kw)
+
+
+def build_walk(loaded, terrain: str = "flat", steps: int = 10, params=None, parts=None,
+               gait: reference.GaitParams | None = None) -> Walk:
+    """The :class:`Walk` of ``loaded`` walking ``steps`` steps (or ``gait``, default
+    :func:`walk_gait`) on ``terrain``: ``"flat"``, or ``"uneven"``: blocks of 1–4 cm added
+    to the MJCF, one per foothold (:func:`~jaxsim.control.robot_scene.uneven_blocks` from
+    the start feet), and a swing clearance of at least 7 cm. ``params``: a parameter
+    file's dict or path (contact / actuator overrides, controller gains and gait values);
+    ``parts``: the robot's parts (:data:`~jaxsim.control.robot_scene.DEFAULT_PARTS`)."""
+    if terrain not in TERRAINS:
         raise InputError(f"terrain must be 'flat' or 'uneven', got {terrain!r}")
+    params = load_params(params)
+    gait = gait or walk_gait(steps, params)
     setup = make_setup(loaded, params, parts)
-    terrain_fn = None
+    blocks = ()
     if terrain == "uneven":
-        feet = measured_feet(setup)
-        x0 = float(feet[:, 0].mean())
-        blocks = uneven_blocks(int(gait.n_steps), float(gait.step_length), x0)
+        x0 = float(measured_feet(setup)[:, 0].mean())
+        blocks = tuple(uneven_blocks(int(gait.n_steps), float(gait.step_length), x0))
         setup = make_setup(add_blocks(loaded, blocks), params, parts)
-        terrain_fn = _terrain_height_fn(setup.scene)
         gait = gait.replace(swing_clearance=max(float(gait.swing_clearance), 0.07))
-    return setup, gait, terrain_fn
+    return Walk(loaded, setup, gait, walk_gains(params), blocks)
 
 
 def walk_gains(params=None, dtype=jnp.float32) -> wbc.WBCGains:
     """The controller's gains: :class:`~jaxsim.control.wbc.WBCGains` defaults with the
-    parameter file's ``controller`` gain values (gait values are :func:`walk_setup`'s)."""
+    parameter file's ``controller`` gain values (gait values are :func:`walk_gait`'s)."""
     g, _ = split_controller_params(load_params(params).get("controller"))
     return wbc.gains_from_dict(g, dtype)
 
@@ -182,10 +213,12 @@ def run_walk(loaded, terrain: str = "flat", steps: int = 10, wave_hand: bool = F
     Returns ``(arrays, summary)``: run-file arrays
     (:func:`~jaxsim.control.metrics.walk_run_arrays`) and the metrics
     (:func:`~jaxsim.control.metrics.walk_summary`)."""
-    setup, gait, terrain_fn = walk_setup(loaded, terrain, steps, params, parts)
-    gains = walk_gains(params)
+    walk = build_walk(loaded, terrain, steps, params, parts)
+    setup, gait, gains = walk.setup, walk.gait, walk.gains
+    # footholds on the uneven terrain; on flat ground at the start feet's height
     plan = make_plan(setup, gait, wave_hand=wave_hand, arm_compensation=arm_compensation,
-                     terrain_fn=terrain_fn, num_samples=num_samples)
+                     terrain=setup.scene.terrain if terrain == "uneven" else None,
+                     num_samples=num_samples)
     duration = float(reference.walk_duration(gait))
     logs, health, timing = simulate_walk(setup, gains, plan, duration, progress=progress,
                                          desc=f"walk {terrain}")

@@ -320,42 +320,44 @@ def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
 
 def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Program:
     """The ``walk`` and ``push`` scenarios (module docstring): ``jaxsim walk``'s set-up
-    (gains and gait from the parameter file, arm yaw compensation on) or ``jaxsim push``'s,
+    (:func:`jaxsim.control.run.build_walk`: gains and gait from the parameter file; arm yaw
+    compensation on) or ``jaxsim push``'s,
     from t = 0 (the standing phase included) for ``duration`` s or the whole walk of
     ``steps`` steps (walk default 2; push: :class:`~jaxsim.control.push.PushParams`'
     steps); the physics sees the swept values, the controller plans with the nominal
     model; each rollout's plan is built in the program from its gait values and the
-    terrain under its footholds."""
+    terrain under its footholds. Metrics: :func:`jaxsim.control.metrics.walk_metrics` (and
+    :func:`~jaxsim.control.metrics.push_metrics`) of the samples the rollout logs
+    (:func:`~jaxsim.control.metrics.walk_samples`), the columns of
+    :data:`~jaxsim.sweep.definition.METRICS`."""
     import jax
     import jax.numpy as jnp
 
     from jaxsim import runfile, settings, sim
-    from jaxsim.control import closed_loop, gain_tuning, reference, wbc
+    from jaxsim.control import closed_loop, reference, wbc
     from jaxsim.control.metrics import (push_metrics, walk_log, walk_metrics,
                                         walk_references, walk_run_arrays)
-    from jaxsim.control.plan import (GAIT_KEYS, REF_DT, default_gait, make_plan,
-                                     split_controller_params)
-    from jaxsim.sweep.definition import METRIC_COLUMNS
+    from jaxsim.control.plan import GAIT_KEYS, REF_DT, make_plan
     from jaxsim.control.push import PushParams, push_plan, push_setup
-    from jaxsim.control.robot_scene import (add_blocks, free_box_qadr, make_setup,
-                                            measured_feet, uneven_blocks)
-    from jaxsim.control.run import (MAX_VMAP, controller_warm_start, walk_gains,
-                                    walk_record, walk_setup)
+    from jaxsim.control.robot_scene import (add_blocks, block_terrain, free_box_qadr,
+                                            uneven_blocks)
+    from jaxsim.control.run import (MAX_VMAP, build_walk, controller_warm_start, walk_gains,
+                                    walk_gait, walk_record)
 
     dtype = jnp.float32
     scenario = defn["scenario"]
     params = defn["params"]
-    _, gait_kw = split_controller_params(params.get("controller"))
     push = scenario == "push"
     period = closed_loop.DT * closed_loop.CONTROL_EVERY
     if push:
         pp = PushParams(steps=defn["steps"] or PushParams.steps)
         setup, gait, _, face_x = push_setup(loaded, pp, params)
         plan_push = push_plan(setup, gait, pp, face_x)
-        blocks = []
+        blocks = ()
+        gains0 = walk_gains(params)
     else:
         steps = defn["steps"] or 2
-        gait = default_gait(steps, **gait_kw)
+        gait = walk_gait(steps, params)
         if defn["duration"] is not None:
             fit = (defn["duration"] - float(gait.init_hold) - float(gait.ds_duration)) / (
                 float(gait.ss_duration) + float(gait.ds_duration))
@@ -366,17 +368,11 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
             raise SweepInputError(f"block_height: the uneven terrain of a {n}-step walk has "
                                   f"no blocks (the first is under the third step): use "
                                   f"--steps 3 or more")
-        setup, gait, _ = walk_setup(loaded, defn["terrain"], int(gait.n_steps), params,
-                                    gait=gait)
-        blocks = []
-        if defn["terrain"] == "uneven":
-            base_setup = make_setup(loaded, params)
-            x0 = float(measured_feet(base_setup)[:, 0].mean())
-            blocks = uneven_blocks(int(gait.n_steps), float(gait.step_length), x0)
-            if setup.scene.terrain.num_boxes != len(blocks):
-                raise SweepInputError("--terrain uneven needs a model without world boxes of "
-                                      "its own (they would be moved as blocks)")
-    gains0 = walk_gains(params)
+        walk = build_walk(loaded, defn["terrain"], params=params, gait=gait)
+        if defn["terrain"] == "uneven" and not walk.blocks_are_the_boxes:
+            raise SweepInputError("--terrain uneven needs a model without world boxes of "
+                                  "its own (they would be moved as blocks)")
+        setup, gait, gains0, blocks = walk.setup, walk.gait, walk.gains, walk.blocks
     gait0 = gait.replace(**{k: jnp.asarray(getattr(gait, k), dtype) for k in GAIT_KEYS})
     rmap = setup.rmap
     scene0 = setup.scene.replace(shoves=_one_shove(setup.model, rmap.torso_body, dtype))
@@ -396,16 +392,11 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
                 "noise": 0.0, "block_height": 0.04}
     pattern = np.asarray([b[4] for b in blocks], np.float64)
     pattern = pattern / max(pattern.max(), 1e-9) if len(blocks) else pattern
-    feet0 = measured_feet(setup)
-    feet_start = (jnp.asarray(np.r_[feet0[0, :3], feet0[0, 3]], dtype),
-                  jnp.asarray(np.r_[feet0[1, :3], feet0[1, 3]], dtype))
 
     def plan_on(gait_v, terrain):
         """The walk's plan for the gait ``gait_v`` on ``terrain`` (footholds at its height)."""
-        fs = reference.footstep_plan(gait_v, *feet_start, None)
-        h = gain_tuning.foothold_heights(terrain, fs.footholds[:, :2])
         with jax.ensure_compile_time_eval():  # the set-up's own numbers stay concrete
-            return make_plan(setup, gait_v, arm_compensation=True, foothold_heights=h,
+            return make_plan(setup, gait_v, arm_compensation=True, terrain=terrain,
                              num_samples=num_samples)
 
     plan0 = plan_push if push else plan_on(gait0, scene0.terrain)
@@ -429,7 +420,7 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
             k: jnp.broadcast_to(v[k], jnp.shape(getattr(base["gains"], k))).astype(dtype)
             for k in wbc.GAIN_NAMES if k in v})
         if len(blocks):
-            s = s.replace(terrain=gain_tuning.block_terrain(
+            s = s.replace(terrain=block_terrain(
                 s.terrain, (v["block_height"] * jnp.asarray(pattern)).astype(dtype)))
         plan = base["plan"]
         gait_v = base["gait"].replace(**{k: jnp.asarray(v[k], dtype) for k in GAIT_KEYS
@@ -455,11 +446,12 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
         zref, cref = walk_references(rmap, plan, lg["time"])
         metrics = walk_metrics(lg, zref, cref, gait_v, plan.ref.footsteps, diverged,
                                health.diverged)
-        out = {k: metrics[k] for k in METRIC_COLUMNS}
+        out = {k: metrics[k] for k in definition.METRIC_COLUMNS}
         out[definition.REASON_CODE] = code
         if push:
             pm = push_metrics(lg, lg["qpos"], base["state"].qpos, box_q)
-            out.update({k: pm[k] for k in definition.METRICS["push"][len(METRIC_COLUMNS):]})
+            out.update({k: pm[k] for k in definition.METRICS["push"]
+                        if k not in definition.METRIC_COLUMNS})
         return {k: jnp.asarray(x, dtype) for k, x in out.items()}
 
     base = {"model": setup.model, "scene": scene0, "gains": gains0, "gait": gait0,
