@@ -31,6 +31,7 @@ import mujoco
 import numpy as np
 
 from jaxsim import integrate, kinematics, sim
+from jaxsim import params as params_lib
 from jaxsim.control import wbc
 from jaxsim.errors import InputError
 from jaxsim.load import LoadedModel, load_mjmodel_from_xml_string
@@ -141,10 +142,11 @@ def _box_friction(scene, box: int, loaded):
 
 def add_blocks(loaded: LoadedModel, blocks) -> LoadedModel:
     """The model with static box geoms ``blocks`` = [(x0, x1, y0, y1, height), ...] (m; a
-    block spans z ∈ [-0.05, height]) added to the world body, as terrain."""
+    block spans z ∈ [−:data:`jaxsim.params.BLOCK_BASE`, height]) added to the world body,
+    as terrain (:func:`jaxsim.params.block_terrain` moves their tops)."""
     spec = mujoco.MjSpec.from_string(loaded.xml)
+    base = params_lib.BLOCK_BASE
     for i, (x0, x1, y0, y1, hgt) in enumerate(blocks):
-        base = 0.05
         spec.worldbody.add_geom(
             name=f"block{i}", type=mujoco.mjtGeom.mjGEOM_BOX,
             size=[(x1 - x0) / 2, (y1 - y0) / 2, (hgt + base) / 2],
