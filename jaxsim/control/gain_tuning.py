@@ -46,15 +46,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsim import kinematics
 from jaxsim import params as params_lib
-from jaxsim import terrain as terrain_lib
 from jaxsim.control import closed_loop, reference, wbc
-from jaxsim.control.metrics import FALL_BASE_HEIGHT, GROUND_NORMAL_Z, walk_run_arrays
-from jaxsim.control.plan import command, default_gait, make_plan, split_controller_params
-from jaxsim.control.robot_scene import (WalkSetup, add_blocks, make_setup, measured_feet,
-                                        uneven_blocks)
-from jaxsim.control.run import controller_warm_start, walk_gains
+from jaxsim.control.metrics import (SAMPLE_KEYS, fell, walk_log, walk_references,
+                                    walk_run_arrays)
+from jaxsim.control.plan import make_plan
+from jaxsim.control.robot_scene import WalkSetup, add_blocks
+from jaxsim.control.run import build_walk, controller_warm_start, walk_gains
 from jaxsim.pytree import PyTreeNode
 from jaxsim.tune import TuneInputError
 from jaxsim.types import Health
@@ -185,13 +183,6 @@ def sample_conditions(setup: WalkSetup, spread: Spread, n: int, seed: int,
         qvel_noise=jnp.asarray(spread.noise * rng.normal(size=(n, topo.nv)), dt))
 
 
-@jax.jit
-def foothold_heights(terrain, xy):
-    """Terrain height (S,) m, world z, under the footholds ``xy`` (S, 2) m (vertical rays,
-    :func:`jaxsim.terrain.height`)."""
-    return jax.vmap(lambda p: terrain_lib.height(terrain, p)[0])(xy)
-
-
 # ------------------------------------------------------------------------------------------
 # rollouts and losses
 # ------------------------------------------------------------------------------------------
@@ -199,31 +190,15 @@ def foothold_heights(terrain, xy):
 
 def tuning_log(rmap: wbc.RobotMap):
     """A per-period ``log`` for :func:`jaxsim.control.closed_loop.walk_rollout` with what
-    the loss and the fall check need: time (s), measured ZMP (2,) m (eq. 51 over the sole
-    points) and total sole force z (N), robot CoM (3,) m, base height above the feet
-    (m), mean squared motor command relative to its limit, whether a fall-check point is
-    in loaded contact with the ground, and :func:`jaxsim.control.closed_loop.contact_log`'s
-    state and contact record (for run files)."""
+    the loss and the fall check need: :func:`jaxsim.control.metrics.walk_log`'s samples
+    and state and contact record (for run files), and ``effort``, the mean squared motor
+    command relative to its limit."""
+    walk = walk_log(rmap)
+
     def log(model, scene, state, info):
-        c = info.contact
-        sole = np.asarray(closed_loop.sole_indices(scene.points, rmap), int)
-        fz = jnp.maximum(c.force[sole, 2], 0.0)
-        total = jnp.sum(fz)
-        safe = jnp.where(total > 1e-6, total, 1.0)
-        zmp = jnp.sum(fz[:, None] * c.position[sole, :2], 0) / safe
-        kin = kinematics.forward_kinematics(model, state.qpos)
-        com, _ = wbc.robot_com(model, rmap, kin)
-        fb = np.asarray(rmap.foot_bodies)
-        soles = kin.body_pos[fb] + jnp.einsum("fij,fj->fi", kin.body_rot[fb], rmap.sole_centre)
-        base_h = state.qpos[2] - jnp.mean(soles[:, 2])
+        out = walk(model, scene, state, info)
         limit = jnp.maximum(jnp.abs(rmap.tau_limit[:, 1]), 1e-9) / rmap.gear
-        effort = jnp.mean((info.ctrl / limit) ** 2)
-        fall = np.asarray(scene.points.fall, int)
-        grounded = jnp.any(c.active[fall] & (c.normal[fall, 2] > GROUND_NORMAL_Z)
-                           & (c.force[fall, 2] > 0))
-        out = closed_loop.contact_log(model, scene, state, info)
-        out.update(zmp=zmp, support=total, com=com, base_height=base_h, effort=effort,
-                   fall_ground=grounded)
+        out["effort"] = jnp.mean((info.ctrl / limit) ** 2)
         return out
     return log
 
@@ -254,17 +229,14 @@ def rollout_terms(task: Task, gains: wbc.WBCGains, cond: Conditions, plan, state
     else:
         (st, cs, hl), logs = jax.lax.scan(window, carry, None, length=n_win)
         logs = jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]), logs)
-    rmap = setup.rmap
-    zref, cref = jax.vmap(lambda t: (reference.sample(plan.ref, t).zmp,
-                                     command(rmap, plan, t).com))(logs["time"])
-    logs["zmp_ref"], logs["com_ref"] = zref, cref
+    logs["zmp_ref"], logs["com_ref"] = walk_references(setup.rmap, plan, logs["time"])
     return logs, hl
 
 
 def condition_losses(logs: dict) -> dict:
     """Unnormalised loss terms of one condition from :func:`rollout_terms`' signals:
     ``zmp`` (m²), ``com`` (m²), ``effort`` (-), ``fall`` (-)."""
-    w = jax.nn.sigmoid((logs["support"] - SUPPORT_FORCE) / 5.0)
+    w = jax.nn.sigmoid((logs["support_force"] - SUPPORT_FORCE) / 5.0)
     ez = jnp.sum((logs["zmp"] - logs["zmp_ref"]) ** 2, -1)
     ec = jnp.sum((logs["com"] - logs["com_ref"]) ** 2, -1)
     fall = jax.nn.softplus((FALL_MARGIN_HEIGHT - logs["base_height"]) / FALL_WIDTH)
@@ -272,20 +244,12 @@ def condition_losses(logs: dict) -> dict:
             "effort": jnp.mean(logs["effort"]), "fall": jnp.mean(fall)}
 
 
-def fell(logs: dict, health) -> jax.Array:
-    """The walking fall check on a horizon: base within
-    :data:`~jaxsim.control.FALL_BASE_HEIGHT` of the feet, a fall-check point on
-    the ground, or divergence (bool)."""
-    return (jnp.any(logs["base_height"] < FALL_BASE_HEIGHT)
-            | jnp.any(logs["fall_ground"]) | health.diverged)
-
-
 def batch_terms(task: Task, gains: wbc.WBCGains, prepared: Prepared, keep_logs: bool = False):
     """Loss terms (dict of (B,)) and fall flags (B,) of every condition of ``prepared``;
     with ``keep_logs`` also the per-period signals (dict of (B, n_control, ...))."""
     def one(cond, plan, st, cs, hl):
         logs, hl = rollout_terms(task, gains, cond, plan, st, cs, hl)
-        out = (condition_losses(logs), fell(logs, hl))
+        out = (condition_losses(logs), fell(logs, hl.diverged))
         return out + ((logs, hl) if keep_logs else ())
 
     B = prepared.conditions.stiffness_scale.shape[0]
@@ -351,9 +315,6 @@ def prepare(task_setup: WalkSetup, gait, spread: Spread, conds: Conditions, t0: 
     ``gains`` walked there under each condition, then velocity noise) and QP warm
     starts."""
     setup = task_setup
-    S = reference.num_swings(gait)
-    plan0 = make_plan(setup, gait)
-    xy = plan0.ref.footsteps.footholds[:, :2]
     plans, states, cstates = [], [], []
     n0 = round(t0 / closed_loop.DT / closed_loop.CONTROL_EVERY)
     B = conds.stiffness_scale.shape[0]
@@ -363,9 +324,7 @@ def prepare(task_setup: WalkSetup, gait, spread: Spread, conds: Conditions, t0: 
     for b in range(B):
         cond = jax.tree_util.tree_map(lambda x: x[b], host)
         model, scene = physics_of(setup, cond, spread)
-        h = foothold_heights(scene.terrain, xy)
-        assert h.shape[0] == S
-        plan = make_plan(setup, gait, foothold_heights=h)
+        plan = make_plan(setup, gait, terrain=scene.terrain)
         cs0 = controller_warm_start(setup, gains, plan)
         st, cs, hl = _warm_start(model, scene, setup.rmap, gains, plan, setup.state0, cs0,
                                  n_control=n0)
@@ -389,15 +348,9 @@ def make_task(loaded, *, horizon_steps: int = 2, train: int = 8, heldout: int = 
     if horizon_steps < 1 or train < 1 or heldout < 1:
         raise TuneInputError("--horizon-steps, --train and --heldout must be >= 1")
     spread = spread or Spread()
-    params = params or {}
-    _, gait_kw = split_controller_params(params.get("controller"))
-    gait = default_gait(horizon_steps, **gait_kw)
-    gait = gait.replace(swing_clearance=max(float(gait.swing_clearance), 0.07))
-    base = make_setup(loaded, params)
-    x0 = float(measured_feet(base)[:, 0].mean())
-    blocks = uneven_blocks(horizon_steps, float(gait.step_length), x0)
-    setup = make_setup(add_blocks(loaded, blocks), params)
-    if setup.scene.terrain.num_boxes != len(blocks):
+    walk = build_walk(loaded, "uneven", horizon_steps, params)
+    setup, gait, gains, blocks = walk.setup, walk.gait, walk.gains, walk.blocks
+    if not walk.blocks_are_the_boxes:
         raise TuneInputError("the model's own world boxes would be moved as blocks: gain "
                              "tuning needs a model whose only world boxes are the blocks")
     t_first = float(gait.init_hold)
@@ -408,11 +361,10 @@ def make_task(loaded, *, horizon_steps: int = 2, train: int = 8, heldout: int = 
     n_control = round((t_end - t0) / period)
     win = n_control if not np.isfinite(window) else max(1, round(window / period))
     n_control = -(-n_control // win) * win
-    gains = walk_gains(params)
     shove_window = (t_first, t_end - 0.3)
     tr = sample_conditions(setup, spread, train, seed, shove_window)
     ho = sample_conditions(setup, spread, heldout, seed + 1, shove_window)
-    return Task(loaded, tuple(blocks), setup, gait, spread, t0, n_control, win,
+    return Task(loaded, blocks, setup, gait, spread, t0, n_control, win,
                 prepare(setup, gait, spread, tr, t0, gains, seed),
                 prepare(setup, gait, spread, ho, t0, gains, seed + 1))
 
@@ -552,8 +504,8 @@ def _run_arrays(task: Task, logs: dict, health) -> dict:
     pick = lambda tree: jax.tree_util.tree_map(lambda x: np.asarray(x[0]), tree)
     cond, plan = pick(task.heldout.conditions), pick(task.heldout.plans)
     model, scene = physics_of(setup, cond, task.spread)
-    keys = ("time", "qpos", "qvel", "ctrl", "contact_force", "contact_pos", "contact_active",
-            "contact_normal_z")
+    keys = ("qpos", "qvel", "ctrl", "contact_force", "contact_pos", "contact_active",
+            "contact_normal_z") + SAMPLE_KEYS
     blocks = [b[:4] + (float(h),) for b, h in zip(task.blocks, cond.block_height)]
     shown = dataclasses.replace(setup, loaded=add_blocks(task.loaded, blocks),
                                 model=model, scene=scene)
