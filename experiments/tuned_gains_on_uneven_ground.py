@@ -22,9 +22,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
-WALK_KEYS = ("fell", "steps_completed", "distance_m", "zmp_in_support_fraction",
-             "zmp_margin_min_m", "zmp_tracking_rms_m", "com_tracking_rms_m",
-             "yaw_moment_rms_nm")
+WALK_KEYS = ("fell", "steps_completed", "distance", "zmp_in_support_fraction",
+             "zmp_margin_min", "zmp_tracking_rms", "com_tracking_rms",
+             "yaw_moment_rms")
 
 
 def _run(cmd: list[str]) -> float:

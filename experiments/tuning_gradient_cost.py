@@ -150,14 +150,13 @@ def _walk(args):
     from jaxsim import spd
     from jaxsim.control import closed_loop, gain_tuning, wbc
     from jaxsim.control.plan import make_plan
-    from jaxsim.control.run import (MAX_VMAP, controller_warm_start, walk_gains,
-                                    walk_setup)
+    from jaxsim.control.run import MAX_VMAP, build_walk, controller_warm_start
     from jaxsim.control.plan import command
     from jaxsim.load import load_mjmodel
     from jaxsim.sim import perturbed_states
 
-    setup, gait, _ = walk_setup(load_mjmodel("humanoid"), "flat", 2)
-    gains = walk_gains()
+    walk = build_walk(load_mjmodel("humanoid"), "flat", 2)
+    setup, gait, gains = walk.setup, walk.gait, walk.gains
     plan = make_plan(setup, gait)
     cs0 = controller_warm_start(setup, gains, plan)
     names = gain_tuning.DEFAULT_GAINS
@@ -221,7 +220,7 @@ def _drop(args):
     import jax.numpy as jnp
     import numpy as np
 
-    from jaxsim import identify, integrate, sim
+    from jaxsim import identify, integrate, params, sim
     from jaxsim.load import load_mjmodel
 
     loaded = load_mjmodel("humanoid")
@@ -234,8 +233,8 @@ def _drop(args):
     n = round(args.horizon / dt)
 
     def heights(x, sts):
-        m, s = sim.apply_params(model, scene, {"stiffness": jnp.exp(x[0]),
-                                               "damping": jnp.exp(x[1])})
+        m, s = params.apply(model, scene, {"stiffness": jnp.exp(x[0]),
+                                           "damping": jnp.exp(x[1])})
 
         def one(state):
             _, _, _, z = integrate.rollout(m, s, state, n, dt=dt, integrator="rk4",

@@ -51,57 +51,22 @@ class Program:
     compiled: dict = dataclasses.field(default_factory=dict)
 
 
-def _robot_mass_scale(model, robot_bodies, names, v):
-    """(nbody,) mass factor: ``mass_scale`` on the robot's bodies, ``mass_scale:BODY``."""
-    import jax.numpy as jnp
-
-    dt = model.body_mass.dtype
-    scale = jnp.ones(model.topo.nbody, dt)
-    if "mass_scale" in names:
-        robot = np.zeros(model.topo.nbody, bool)
-        robot[list(robot_bodies)] = True
-        scale = jnp.where(robot, v["mass_scale"], scale)
-    for n in names:
-        if n.startswith("mass_scale:"):
-            scale = scale.at[model.topo.body_id(n.partition(":")[2])].multiply(v[n])
-    return scale
-
-
 def _servo_gains(names) -> tuple:
     """The servo-gain names (``kp:ACTUATOR``, ``kv:ACTUATOR``) among ``names``."""
-    from jaxsim import sim
+    from jaxsim import params as params_lib
 
-    return tuple(n for n in names if n.partition(":")[0] in sim.ACTUATOR_GAINS)
+    return tuple(n for n in names if n.partition(":")[0] in params_lib.ACTUATOR_GAINS)
 
 
-def _physics(model, scene, names, v, robot_bodies):
-    """``(model, scene)`` with the contact law, link masses, servo gains, floor slope and
-    shove of one rollout's values ``v`` ({name: traced scalar})."""
-    import jax.numpy as jnp
+def _physics(model, scene, v, robot_bodies):
+    """``(model, scene)`` with the physical values among one rollout's values ``v``
+    ({name: traced value}: contact law, servo gains, link-mass factors with
+    ``mass_scale`` on ``robot_bodies``, floor slope, block heights, the shove) set by
+    :func:`jaxsim.params.apply`."""
+    from jaxsim import params as params_lib
 
-    from jaxsim import sim
-
-    gains = _servo_gains(names)
-    if gains:
-        model, scene = sim.apply_params(model, scene, {n: v[n] for n in gains})
-    s = _robot_mass_scale(model, robot_bodies, names, v)
-    model = model.replace(body_mass=model.body_mass * s,
-                          body_inertia=model.body_inertia * s[:, None, None])
-    c = scene.contact
-    changes = {k: jnp.broadcast_to(v[k], jnp.shape(getattr(c, k))).astype(c.stiffness.dtype)
-               for k in ("stiffness", "damping", "mu_static", "mu_dynamic") if k in v}
-    scene = scene.replace(contact=c.replace(**changes))
-    if "slope" in v:
-        t = scene.terrain
-        n0 = jnp.stack([-jnp.sin(v["slope"]), 0.0 * v["slope"], jnp.cos(v["slope"])])
-        scene = scene.replace(terrain=t.replace(normal=t.normal.at[0].set(n0.astype(
-            t.normal.dtype))))
-    sh = scene.shoves
-    mag, ang = v["shove_force"], v["shove_direction"]
-    force = jnp.stack([mag * jnp.cos(ang), mag * jnp.sin(ang), 0.0 * mag])
-    sh = dataclasses.replace(sh, force=force[None].astype(sh.force.dtype),
-                             start=jnp.reshape(v["shove_time"], (1,)).astype(sh.start.dtype))
-    return model, scene.replace(shoves=sh)
+    return params_lib.apply(model, scene, {n: x for n, x in v.items() if params_lib.known(n)},
+                            robot_bodies)
 
 
 def _with_defaults(names, values, defaults: dict):
@@ -112,25 +77,17 @@ def _with_defaults(names, values, defaults: dict):
     return v
 
 
-def _one_shove(model, body: int, dtype):
-    import jax.numpy as jnp
-
-    from jaxsim.types import Shove
-
-    return Shove(body=jnp.asarray([body], jnp.int32), force=jnp.zeros((1, 3), dtype),
-                          point=jnp.zeros((1, 3), dtype), start=jnp.zeros((1,), dtype),
-                          duration=jnp.full((1,), SHOVE_DURATION, dtype))
-
-
 def rollout_params(params: dict, model, robot_bodies, v: dict) -> dict:
-    """The parameter-file sections (:func:`jaxsim.sim.load_params_file` format) of one
+    """The parameter-file sections (:func:`jaxsim.params.load_file` format) of one
     rollout: the sweep's ``params`` with its contact values, servo gains and link masses
     (``mass:BODY`` in kg: ``model``'s nominal mass times ``mass_scale`` on
     ``robot_bodies`` and ``mass_scale:BODY``) from the rollout's values ``v``
     ({name: number}); for a run file's settings record."""
+    from jaxsim import params as params_lib
+
     out = json.loads(json.dumps(params))
     contact = dict(out.get("contact", {}))
-    contact.update({k: float(v[k]) for k in CONTACT_VALUES if k in v})
+    contact.update({k: float(v[k]) for k in params_lib.CONTACT_LAW_PARAMS if k in v})
     if contact:
         out["contact"] = contact
     section = dict(out.get("model", {}))
@@ -148,10 +105,6 @@ def rollout_params(params: dict, model, robot_bodies, v: dict) -> dict:
     if section:
         out["model"] = section
     return out
-
-
-CONTACT_VALUES = ("stiffness", "damping", "mu_static", "mu_dynamic")
-"""The sweep parameters that set the contact law on every point."""
 
 
 def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Program:
@@ -172,17 +125,18 @@ def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
     ``energy_change`` the mechanical energy (kinetic + gravitational + springs, J) at the
     end less at the start (negative: dissipated; a passive drop cannot gain energy). No
     gait, so no ZMP, tracking or yaw-moment metrics. ``diverged``: the health test
-    of :func:`jaxsim.sim.blowup_check` from the rollout's reductions
-    (:func:`jaxsim.sim.divergence_reason`: non-finite; for a passive drop, no shove and no
-    servo (:func:`jaxsim.sim.is_passive`), energy growth (kinetic + gravitational +
-    spring) and the velocity bound; a contact point sunk past the sink depth), its
+    of :func:`jaxsim.divergence.blowup_check` from the rollout's reductions
+    (:func:`jaxsim.divergence.divergence_reason`: non-finite; for a passive drop, no shove
+    and no servo (:func:`jaxsim.divergence.is_passive`), energy growth (kinetic +
+    gravitational + spring) and the velocity bound; a contact point sunk past the sink depth), its
     reason under :data:`~jaxsim.sweep.definition.REASON_CODE`."""
     import warnings
 
     import jax
     import jax.numpy as jnp
 
-    from jaxsim import dynamics, integrate, kinematics, runfile, settings, sim
+    from jaxsim import divergence, dynamics, integrate, kinematics, runfile, settings, sim
+    from jaxsim import params as params_lib
     from jaxsim.control.metrics import GROUND_NORMAL_Z
     from jaxsim.types import JointType
 
@@ -195,7 +149,7 @@ def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
     if scene.points is None:
         raise SweepInputError(f"{loaded.source}: the model has no contact points to drop on")
     try:
-        sim.parameter_names_valid(model, scene, _servo_gains(names))
+        params_lib.check_model_names(model, scene, _servo_gains(names))
     except ValueError as e:
         raise SweepInputError(f"{loaded.source}: {e}") from None
     dt = run.timestep(loaded)
@@ -204,9 +158,9 @@ def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
         state0 = settings.start(run, loaded, model, scene)
         sim.warn_if_unstable(model, scene, state0.qpos, dt, run.integrator)
     notes = tuple(str(w.message) for w in caught)
-    passive_at_rest = sim.is_passive(model, scene)  # the drop's own shove is a parameter
+    passive_at_rest = divergence.is_passive(model, scene)  # the drop's own shove is a parameter
     actuator0 = scene.actuator
-    scene = scene.replace(shoves=_one_shove(model, 1, dtype))
+    scene = scene.replace(shoves=params_lib.one_shove(1, SHOVE_DURATION, dtype))
     topo = model.topo
     lift = np.zeros(topo.nq)
     for j, t in enumerate(topo.joint_type):
@@ -224,7 +178,7 @@ def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
     def energy(m, kin, st):
         """Mechanical energy (J): kinetic + gravitational + joint, tendon and limit springs."""
         return (dynamics.kinetic_energy(m, kin, st.qvel) + dynamics.potential_energy(m, kin)
-                + sim.spring_energy(model, st.qpos, actuator0))
+                + divergence.spring_energy(model, st.qpos, actuator0))
 
     def log(m, s, st, info):
         kin = kinematics.forward_kinematics(m, st.qpos)
@@ -237,7 +191,7 @@ def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
 
     def inputs(base, values, eps):
         v = _with_defaults(names, values, defaults)
-        m, s = _physics(base["model"], base["scene"], names, v, robot)
+        m, s = _physics(base["model"], base["scene"], v, robot)
         st = base["state"]
         st = st.replace(qpos=st.qpos + v["drop_height"] * lift_j,
                         qvel=st.qvel + v["noise"] * eps)
@@ -264,9 +218,10 @@ def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
         fall_t = jnp.where(jnp.any(lg["fall_ground"]), t[jnp.argmax(lg["fall_ground"])], nan)
         above = lg["energy"] - jnp.min(lg["energy"])
         depth = jnp.maximum(jnp.max(lg["depth"]), 0.0)
-        code = sim.divergence_reason(health.diverged, jnp.max(above), jnp.max(above[:n_early]),
-                                     jnp.max(lg["speed"]), depth, jnp.sum(m.body_mass),
-                                     jnp.linalg.norm(m.gravity), passive)
+        code = divergence.divergence_reason(health.diverged, jnp.max(above),
+                                            jnp.max(above[:n_early]), jnp.max(lg["speed"]),
+                                            depth, jnp.sum(m.body_mass),
+                                            jnp.linalg.norm(m.gravity), passive)
         diverged = code > 0
         kin0 = kinematics.forward_kinematics(m, st.qpos)
         com0 = kinematics.center_of_mass(m, kin0)
@@ -298,9 +253,9 @@ def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
         v = {n: float(x) for n, x in zip(names, np.asarray(values, np.float64))}
         passive = passive_at_rest and _with_defaults(names, values, defaults)[
             "shove_force"] == 0
-        health, reasons = sim.blowup_check(m, lg, health, save_every, bool(passive),
-                                           actuator0)
-        lg = sim.freeze_after_divergence(lg, health, reasons, save_every, False)
+        health, reasons = divergence.blowup_check(m, lg, health, save_every, bool(passive),
+                                                  actuator0)
+        lg = divergence.freeze_after_divergence(lg, health, reasons, save_every, False)
         lg["diverged_reason"] = reasons
         arrays = sim.run_arrays(loaded, lg, health)
         arrays["time"] = settings.exact_time(float(state0.time), len(arrays["time"]), dt,
@@ -320,40 +275,44 @@ def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
 
 def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Program:
     """The ``walk`` and ``push`` scenarios (module docstring): ``jaxsim walk``'s set-up
-    (gains and gait from the parameter file, arm yaw compensation on) or ``jaxsim push``'s,
+    (:func:`jaxsim.control.run.build_walk`: gains and gait from the parameter file; arm yaw
+    compensation on) or ``jaxsim push``'s,
     from t = 0 (the standing phase included) for ``duration`` s or the whole walk of
     ``steps`` steps (walk default 2; push: :class:`~jaxsim.control.push.PushParams`'
     steps); the physics sees the swept values, the controller plans with the nominal
     model; each rollout's plan is built in the program from its gait values and the
-    terrain under its footholds."""
+    terrain under its footholds. Metrics: :func:`jaxsim.control.metrics.walk_metrics` (and
+    :func:`~jaxsim.control.metrics.push_metrics`) of the samples the rollout logs
+    (:func:`~jaxsim.control.metrics.walk_samples`), the columns of
+    :data:`~jaxsim.sweep.definition.METRICS`."""
     import jax
     import jax.numpy as jnp
 
-    from jaxsim import contact, runfile, settings, sim
-    from jaxsim.control import closed_loop, gain_tuning, reference, wbc
-    from jaxsim.control.metrics import FALL_BASE_HEIGHT, MARGIN_INSIDE, walk_run_arrays
-    from jaxsim.control.plan import (GAIT_KEYS, REF_DT, command, default_gait, make_plan,
-                                     split_controller_params)
+    from jaxsim import divergence, runfile, settings
+    from jaxsim import params as params_lib
+    from jaxsim.control import closed_loop, reference, wbc
+    from jaxsim.control.metrics import (push_metrics, walk_log, walk_metrics,
+                                        walk_references, walk_run_arrays)
+    from jaxsim.control.plan import GAIT_KEYS, REF_DT, make_plan
     from jaxsim.control.push import PushParams, push_plan, push_setup
-    from jaxsim.control.robot_scene import (add_blocks, free_box_qadr, make_setup,
-                                            measured_feet, uneven_blocks)
-    from jaxsim.control.run import (MAX_VMAP, controller_warm_start, walk_gains,
-                                    walk_record, walk_setup)
+    from jaxsim.control.robot_scene import add_blocks, free_box_qadr, uneven_blocks
+    from jaxsim.control.run import (MAX_VMAP, build_walk, controller_warm_start, walk_gains,
+                                    walk_gait, walk_record)
 
     dtype = jnp.float32
     scenario = defn["scenario"]
     params = defn["params"]
-    _, gait_kw = split_controller_params(params.get("controller"))
     push = scenario == "push"
     period = closed_loop.DT * closed_loop.CONTROL_EVERY
     if push:
         pp = PushParams(steps=defn["steps"] or PushParams.steps)
         setup, gait, _, face_x = push_setup(loaded, pp, params)
         plan_push = push_plan(setup, gait, pp, face_x)
-        blocks = []
+        blocks = ()
+        gains0 = walk_gains(params)
     else:
         steps = defn["steps"] or 2
-        gait = default_gait(steps, **gait_kw)
+        gait = walk_gait(steps, params)
         if defn["duration"] is not None:
             fit = (defn["duration"] - float(gait.init_hold) - float(gait.ds_duration)) / (
                 float(gait.ss_duration) + float(gait.ds_duration))
@@ -364,20 +323,15 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
             raise SweepInputError(f"block_height: the uneven terrain of a {n}-step walk has "
                                   f"no blocks (the first is under the third step): use "
                                   f"--steps 3 or more")
-        setup, gait, _ = walk_setup(loaded, defn["terrain"], int(gait.n_steps), params,
-                                    gait=gait)
-        blocks = []
-        if defn["terrain"] == "uneven":
-            base_setup = make_setup(loaded, params)
-            x0 = float(measured_feet(base_setup)[:, 0].mean())
-            blocks = uneven_blocks(int(gait.n_steps), float(gait.step_length), x0)
-            if setup.scene.terrain.num_boxes != len(blocks):
-                raise SweepInputError("--terrain uneven needs a model without world boxes of "
-                                      "its own (they would be moved as blocks)")
-    gains0 = walk_gains(params)
+        walk = build_walk(loaded, defn["terrain"], params=params, gait=gait)
+        if defn["terrain"] == "uneven" and not walk.blocks_are_the_boxes:
+            raise SweepInputError("--terrain uneven needs a model without world boxes of "
+                                  "its own (they would be moved as blocks)")
+        setup, gait, gains0, blocks = walk.setup, walk.gait, walk.gains, walk.blocks
     gait0 = gait.replace(**{k: jnp.asarray(getattr(gait, k), dtype) for k in GAIT_KEYS})
     rmap = setup.rmap
-    scene0 = setup.scene.replace(shoves=_one_shove(setup.model, rmap.torso_body, dtype))
+    scene0 = setup.scene.replace(shoves=params_lib.one_shove(rmap.torso_body, SHOVE_DURATION,
+                                                             dtype))
     gait_max = gait
     for k in ("ss_duration", "ds_duration", "final_hold"):
         col = definition.column_values(names, values, {}, k, float(getattr(gait, k)))
@@ -394,19 +348,11 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
                 "noise": 0.0, "block_height": 0.04}
     pattern = np.asarray([b[4] for b in blocks], np.float64)
     pattern = pattern / max(pattern.max(), 1e-9) if len(blocks) else pattern
-    feet0 = measured_feet(setup)
-    heading = np.arctan2(np.sin(feet0[:, 3]).sum(), np.cos(feet0[:, 3]).sum())
-    fwd = jnp.asarray([np.cos(heading), np.sin(heading)], dtype)
-    mid0 = jnp.asarray(feet0[:, :2].mean(0), dtype)
-    feet_start = (jnp.asarray(np.r_[feet0[0, :3], feet0[0, 3]], dtype),
-                  jnp.asarray(np.r_[feet0[1, :3], feet0[1, 3]], dtype))
 
     def plan_on(gait_v, terrain):
         """The walk's plan for the gait ``gait_v`` on ``terrain`` (footholds at its height)."""
-        fs = reference.footstep_plan(gait_v, *feet_start, None)
-        h = gain_tuning.foothold_heights(terrain, fs.footholds[:, :2])
         with jax.ensure_compile_time_eval():  # the set-up's own numbers stay concrete
-            return make_plan(setup, gait_v, arm_compensation=True, foothold_heights=h,
+            return make_plan(setup, gait_v, arm_compensation=True, terrain=terrain,
                              num_samples=num_samples)
 
     plan0 = plan_push if push else plan_on(gait0, scene0.terrain)
@@ -415,92 +361,52 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
                                                         "slope"))
     cs0 = controller_warm_start(setup, gains0, plan0)
     box_q = free_box_qadr(setup.model, setup.box_body) if push else None
-    hands = closed_loop.hand_point_indices(setup.scene.points, rmap)
-    sole = np.asarray(closed_loop.sole_indices(setup.scene.points, rmap), int)
-    tuning_log = gain_tuning.tuning_log(rmap)
-    walk_end = float(gait.init_hold) + (int(gait.n_steps) + int(gait.close_feet)) * (
-        float(gait.ss_duration) + float(gait.ds_duration)) + float(gait.ds_duration)
+    samples = walk_log(rmap, record=False)
 
     def log(m, s, st, info):
-        out = tuning_log(m, s, st, info)
-        c = info.contact
-        f, p = c.force[sole], c.position[sole]
-        loaded_pts = (f[:, 2] > 0) & c.active[sole]
-        margin = contact.zmp_margin(out["zmp"], contact.support_polygon(p, loaded_pts))
-        arm = p[:, :2] - out["zmp"][None]
-        kin_feet = p[:, :2].mean(0)
-        keep = {k: out[k] for k in ("time", "zmp", "support", "com", "base_height",
-                                    "fall_ground", "qpos")}
-        keep.update(margin=margin, loaded=jnp.any(loaded_pts), feet_mid=kin_feet,
-                    yaw=jnp.sum(arm[:, 0] * f[:, 1] - arm[:, 1] * f[:, 0]),
-                    force=jnp.linalg.norm(jnp.sum(c.force, 0)), depth=jnp.max(c.depth),
-                    hand=jnp.linalg.norm(jnp.sum(c.force[np.asarray(hands[1], int)], 0))
-                    if hands[1] else jnp.zeros((), dtype))
-        return keep
+        out = samples(m, s, st, info)
+        if push:
+            out["qpos"] = st.qpos
+        return out
 
     def inputs(base, values, eps):
         v = _with_defaults(names, values, defaults)
-        m, s = _physics(base["model"], base["scene"], names, v, rmap.robot_bodies)
+        if len(blocks):
+            v["block_heights"] = (v["block_height"] * jnp.asarray(pattern)).astype(dtype)
+        m, s = _physics(base["model"], base["scene"], v, rmap.robot_bodies)
         gains = base["gains"].replace(**{
             k: jnp.broadcast_to(v[k], jnp.shape(getattr(base["gains"], k))).astype(dtype)
             for k in wbc.GAIN_NAMES if k in v})
-        if len(blocks):
-            s = s.replace(terrain=gain_tuning.block_terrain(
-                s.terrain, (v["block_height"] * jnp.asarray(pattern)).astype(dtype)))
         plan = base["plan"]
+        gait_v = base["gait"].replace(**{k: jnp.asarray(v[k], dtype) for k in GAIT_KEYS
+                                         if k in v})
         if plan_varies:
-            plan = plan_on(base["gait"].replace(**{k: jnp.asarray(v[k], dtype)
-                                                   for k in GAIT_KEYS if k in v}),
-                           s.terrain)
+            plan = plan_on(gait_v, s.terrain)
         st = base["state"]
         st = st.replace(qvel=st.qvel + (v["noise"] * eps).astype(dtype))
-        return m, s, gains, plan, st
+        return m, s, gains, plan, st, gait_v
 
     def rollout(base, values, eps):
         TRACES[scenario] += 1
-        m, s, gains, plan, st = inputs(base, values, eps)
+        m, s, gains, plan, st, gait_v = inputs(base, values, eps)
         _, _, health, lg = closed_loop.walk_rollout(m, s, rmap, gains, plan, st, base["cs"],
                                                     n_control, controller_model=setup.model,
                                                     log=log)
         # the walk is driven: only the integrator's flag and sinking are tests of health
         zero = jnp.zeros((), dtype)
-        code = sim.divergence_reason(health.diverged, zero, zero, zero,
-                                     jnp.maximum(jnp.max(lg["depth"]), 0.0), zero, zero, False)
+        code = divergence.divergence_reason(health.diverged, zero, zero, zero,
+                                            jnp.maximum(jnp.max(lg["penetration"]), 0.0), zero,
+                                            zero, False)
         diverged = code > 0
-        fell = gain_tuning.fell(lg, health) | diverged
-        bad = (lg["base_height"] < FALL_BASE_HEIGHT) | lg["fall_ground"]
-        t = lg["time"]
-        t_fall = jnp.where(jnp.any(bad), t[jnp.argmax(bad)],
-                           jnp.where(health.diverged, 0.0, jnp.inf))
-        up_to = t <= t_fall
-        zref, cref = jax.vmap(lambda tt: (reference.sample(plan.ref, tt).zmp,
-                                          command(rmap, plan, tt).com))(t)
-        sup = lg["loaded"] & up_to
-        nsup = jnp.maximum(jnp.sum(sup), 1)
-        margin = lg["margin"]
-        walk = (t >= float(gait.init_hold)) & (t <= walk_end) & up_to
-        rms = lambda e, w: jnp.sqrt(jnp.sum(jnp.where(w, e, 0.0)) / jnp.maximum(jnp.sum(w), 1))
-        nan = jnp.asarray(jnp.nan, dtype)
-        out = {
-            "fell": fell.astype(dtype),
-            "fall_time": jnp.where(jnp.isfinite(t_fall), t_fall, nan),
-            "diverged": diverged.astype(dtype), definition.REASON_CODE: code,
-            "distance": (lg["feet_mid"][-1] - mid0) @ fwd,
-            "zmp_in_support_fraction": jnp.where(
-                jnp.any(sup), jnp.sum(sup & (margin >= MARGIN_INSIDE)) / nsup, 0.0),
-            "zmp_margin_min": jnp.where(jnp.any(sup), jnp.min(jnp.where(sup, margin, jnp.inf)),
-                                        nan),
-            "zmp_tracking_rms": rms(jnp.sum((lg["zmp"] - zref) ** 2, -1), up_to),
-            "com_tracking_rms": rms(jnp.sum((lg["com"] - cref) ** 2, -1), up_to),
-            "yaw_moment_rms": jnp.where(jnp.any(walk), rms(lg["yaw"] ** 2, walk), nan),
-            "peak_contact_force": jnp.max(lg["force"]),
-            "max_penetration": jnp.maximum(jnp.max(lg["depth"]), 0.0),
-        }
+        zref, cref = walk_references(rmap, plan, lg["time"])
+        metrics = walk_metrics(lg, zref, cref, gait_v, plan.ref.footsteps, diverged,
+                               health.diverged)
+        out = {k: metrics[k] for k in definition.METRIC_COLUMNS}
+        out[definition.REASON_CODE] = code
         if push:
-            box = lg["qpos"][:, box_q:box_q + 2]
-            out["box_displacement"] = jnp.linalg.norm(box[-1] - base["state"].qpos[
-                box_q:box_q + 2])
-            out["peak_hand_force"] = jnp.max(lg["hand"])
+            pm = push_metrics(lg, lg["qpos"], base["state"].qpos, box_q)
+            out.update({k: pm[k] for k in definition.METRICS["push"]
+                        if k not in definition.METRIC_COLUMNS})
         return {k: jnp.asarray(x, dtype) for k, x in out.items()}
 
     base = {"model": setup.model, "scene": scene0, "gains": gains0, "gait": gait0,
@@ -508,9 +414,10 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
 
     @jax.jit
     def full_run(base, values, eps):
-        m, s, gains, plan, st = inputs(base, values, eps)
+        m, s, gains, plan, st, _ = inputs(base, values, eps)
         _, _, health, lg = closed_loop.walk_rollout(m, s, rmap, gains, plan, st, base["cs"],
-                                                    n_control, controller_model=setup.model)
+                                                    n_control, controller_model=setup.model,
+                                                    log=walk_log(rmap))
         return lg, health, plan, m, s
 
     def trajectory(values, eps):
@@ -535,7 +442,8 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
 
     P = setup.scene.points.num
     nq, nv = setup.model.topo.nq, setup.model.topo.nv
-    per_period = 4 * (nq + 3 * 2 + 12 + 2)
+    # the logged samples (walk_samples, float32) per control period, and the push's qpos
+    per_period = 4 * (25 + len(setup.scene.points.fall) + (nq if push else 0))
     per = n_control * per_period + 4 * (40 * (nq + nv + 10 * P) + 4 * num_samples * 60)
     return Program(scenario, names, base, rollout, trajectory, nv, n_control * period, per,
                    MAX_VMAP, record=walk_record(setup, params, "sweep"),
