@@ -201,23 +201,6 @@ def _walk_metric(summary: dict, key: str):
     return summary[key] if key in summary else summary[WALK_METRIC_SUFFIXED[key]]
 
 
-def markdown_tuned_gains(d: dict) -> str:
-    """``experiments/tuned_gains_on_uneven_ground.py``: losses and fall rates of the default
-    and tuned gains on the training and held-out conditions, then the uneven walk's
-    metrics with each."""
-    t, w = d["tuning"], d["walk_uneven"]
-    change = lambda a, b: _pct(b / a - 1.0) if a else ""
-    lines = ["| | default gains | tuned gains | change |", "|---|---|---|---|",
-             f"| training loss ({t['train']} conditions) | {t['loss_initial']:.3f} | "
-             f"{t['loss_final']:.3f} | {change(t['loss_initial'], t['loss_final'])} |",
-             f"| **held-out loss ({t['heldout']} other conditions)** | "
-             f"{t['heldout_loss_initial']:.3f} | {t['heldout_loss_final']:.3f} | "
-             f"**{change(t['heldout_loss_initial'], t['heldout_loss_final'])}** |",
-             f"| held-out fall rate | {100 * t['fall_rate_initial']:.0f} % | "
-             f"{100 * t['fall_rate_final']:.0f} % | |"]
-    return "\n".join(lines + _uneven_walk_rows(w))
-
-
 def _uneven_walk_rows(w: dict) -> list:
     """Table rows of the uneven walk's metrics with the default and the tuned gains."""
     change = lambda a, b: _pct(b / a - 1.0) if a else ""
@@ -562,7 +545,6 @@ RENDERERS = {
     "standing": markdown_standing,
     "compile-grad": markdown_compile_grads,
     "walking": markdown_walking,
-    "tuned-gains": markdown_tuned_gains,
     "tuned-gains-seeds": markdown_tuned_gains_seeds,
     "tuned-gains-walk": markdown_tuned_gains_walk,
     "gain-gradient-variance": markdown_gain_gradient_variance,
