@@ -94,6 +94,8 @@ def markdown_throughput(ours: dict | None, mjx: dict | None) -> str:
 
 
 def markdown_kernels(k: dict) -> str:
+    """The dynamics-kernel table: per evaluation, ours (one jitted call of a batch, divided
+    by the batch) beside Pinocchio's and MuJoCo C's (a Python loop of single calls)."""
     rows = k.get("rows", [])
     lines = ["| kernel | simulator | dtype | batch | mode | per evaluation (µs) | compile (s) |",
              "|---|---|---|---|---|---|---|"]
@@ -543,6 +545,7 @@ def markdown_compile_table(d: dict, label: str | None = None) -> str:
 
 RENDERERS = {
     "standing": markdown_standing,
+    "kernels": markdown_kernels,
     "compile-grad": markdown_compile_grads,
     "walking": markdown_walking,
     "tuned-gains-seeds": markdown_tuned_gains_seeds,
