@@ -306,7 +306,8 @@ def walk_summary(setup: WalkSetup, plan: WalkPlan, gait: reference.GaitParams, l
     ``hand_wave_amplitude`` (rad: half the 2–98 % range of the waving joint once the wave
     is under way; None without ``wave_hand``) and the run's timing of
     :func:`jaxsim.control.run.simulate_walk`: ``sim_time_s``, ``wall_time_s`` (steady run
-    time, compilation excluded), ``compile_time_s`` (first chunk minus a steady one),
+    time, compilation excluded; the compile time is ``compile_s`` of every summary,
+    :func:`jaxsim.compile_cache.timings`),
     ``realtime_factor`` (simulated time of the chunks that ran — the last is padded to
     1 s — per wall second)."""
     t = np.asarray(arrays["time"])
@@ -331,7 +332,6 @@ def walk_summary(setup: WalkSetup, plan: WalkPlan, gait: reference.GaitParams, l
                                                / 2)
     out["sim_time_s"] = float(t[-1] + DT * CONTROL_EVERY) if len(t) else 0.0
     out["wall_time_s"] = float(timing["steady_s"])
-    out["compile_time_s"] = timing["compile_s"]
     out["realtime_factor"] = timing.get("simulated_s", out["sim_time_s"]) / max(
         out["wall_time_s"], 1e-9)
     return out
