@@ -30,6 +30,12 @@ DT = 0.001
 """Physics step (s): semi-implicit Euler."""
 CONTROL_EVERY = 5
 """Physics steps per control period (5 ms)."""
+SERVO_LOOKAHEAD = 0.5 * (CONTROL_EVERY - 1) * DT
+"""How far ahead (s) the controller predicts a servo's state when it inverts the servo's
+law (:func:`jaxsim.control.wbc.actuator_controls`): the held ctrl acts at the starts of
+the period's physics steps, ``0, DT, …, (CONTROL_EVERY − 1) DT`` after the tick, whose
+mean this is; the servo's torque over the period then averages the commanded one to
+first order in the motion."""
 
 
 def hand_point_indices(points, rmap: wbc.RobotMap) -> list[tuple[int, ...]]:
@@ -65,13 +71,15 @@ def wbc_controller(model, rmap: wbc.RobotMap, iterations: int = wbc.QP_ITERATION
     ``(gains, plan)``, reference the time (s), readings from :func:`walking_sensors`;
     one whole-body QP tick (:func:`jaxsim.control.wbc.solve`, ``iterations`` active-set
     iterations) on ``model``, the controller's model of the robot, with the hand forces
-    and the measured ZMP of :func:`walking_sensors`."""
+    and the measured ZMP of :func:`walking_sensors`; servos are commanded at the state
+    :data:`SERVO_LOOKAHEAD` ahead."""
     def controller(params, t, sensed, cs):
         gains, plan = params
         qpos, qvel, hands, zmp = sensed
         cmd = command(rmap, plan, t)
         out, cs = wbc.solve(model, rmap, gains, cmd, qpos, qvel, cs, hands,
-                            iterations=iterations, zmp_measured=zmp)
+                            iterations=iterations, zmp_measured=zmp,
+                            lookahead=SERVO_LOOKAHEAD)
         return out.ctrl, cs
     return controller
 

@@ -12,6 +12,19 @@ contact forces at the stance-foot corner points::
 then ``τ = M_L q̈ + h_L − J_Lᵀ (G β) − J_hLᵀ f_hand`` for the actuated rows, clipped to the
 motor limits (``h`` = Coriolis + gravity − joint springs/dampers).
 
+Actuators. A torque motor's ctrl is ``τ / gear``. A servo (position, velocity, or any
+stateless actuator whose force is ``gain · ctrl + b0 + b1 L + b2 L̇``) is commanded by
+inverting that law at the joint's state (:func:`actuator_controls`), and its torque bounds
+``gear · (gain · ctrlrange + bias(q, q̇))`` ∩ ``gear · forcerange`` move with the state:
+they enter the QP as linear rows in ``(q̈_L, β)`` (:func:`actuator_torque_rows`, solved by
+an augmented Lagrangian around the box QP's iteration, :func:`pdas_rows_qp`), so the planned
+motion and contact forces are ones the saturated actuators can produce. The ctrl is held
+for the control period while the servo's bias follows the moving joint; the controller
+inverts the law at the state predicted ``lookahead`` s ahead under the planned
+accelerations (the closed loop passes the period's mean,
+:data:`jaxsim.control.closed_loop.SERVO_LOOKAHEAD`), which cancels the bias drift to
+first order over the period.
+
 Tasks (all world frame; PD laws of the form ``a* = a_ref + K_D (v_ref − v) + K_P (x_ref − x)``):
 
 * **CoM** (3 rows): the paper's eq. (54) on each axis, plus optional DCM feedback and
@@ -92,7 +105,7 @@ from jaxsim import dynamics, kinematics, spatial, spd
 from jaxsim.dynamics import body_accelerations
 from jaxsim.kinematics import point_acceleration
 from jaxsim.pytree import PyTreeNode, static_field
-from jaxsim.types import JointType, Model
+from jaxsim.types import ActuatorDynamics, JointType, Model
 from jaxsim.errors import InputError, UnknownNameError
 
 # --------------------------------------------------------------------------------------
@@ -197,29 +210,44 @@ def gains_from_dict(values: dict, dtype=jnp.float32) -> WBCGains:
 
 
 class RobotMap(PyTreeNode):
-    """Which bodies are feet, hands and torso, and where the sole corners are.
+    """Which bodies are feet, hands and torso, where the sole corners are, and how each
+    actuator turns a command into joint torque.
 
     Leaves: ``sole_points`` (2, C, 3) sole corner points (foot frame, m; the force points);
     ``sole_centre`` (2, 3) their mean (foot frame, m); ``hand_point`` (2, 3) the hands'
-    contact points (hand frame, m); ``tau_limit`` (nu, 2) joint-torque bounds (N m);
-    ``gear`` (nu,). Static: body indices ``foot_bodies`` ([left, right]), ``hand_bodies``,
-    ``torso_body`` (the floating base), ``act_dofs`` (dof of each actuator),
-    ``joint_dofs`` (the actuated, non-base dofs in qvel order = the joint task's rows),
-    ``joint_names``, ``robot_bodies`` (the floating base's subtree: the robot's CoM and
-    momentum leave out other free bodies of the scene, e.g. a box to push)."""
+    contact points (hand frame, m); ``tau_limit`` (nu, 2) state-independent joint-torque
+    bounds (N m or N: ``gear · forcerange`` ∩ the joint's ``actuatorfrcrange``, and for a
+    motor ∩ ``gear · gain · ctrlrange``); ``gear`` (nu,). The actuators' law as joint
+    torque, ``τ = ctrl_gain · ctrl + bias_torque · (1, q, q̇)`` (MuJoCo's ``gear ·
+    (gain · ctrl + b0 + b1 L + b2 L̇)`` with ``L = gear · q``): ``ctrl_gain`` (nu,)
+    ``gear · gain`` (N m per unit of ctrl), ``bias_torque`` (nu, 3) ``gear · (b0,
+    gear b1, gear b2)`` (N m, N m/rad, N m s/rad); ``ctrl_range`` (nu, 2) the ctrl
+    bounds (±1e9 where unlimited). Static: body indices ``foot_bodies`` ([left, right]),
+    ``hand_bodies``, ``torso_body`` (the floating base), ``act_dofs`` (dof of each
+    actuator), ``act_qadr`` (qpos address of each actuator's joint), ``joint_dofs`` (the
+    actuated, non-base dofs in qvel order = the joint task's rows), ``joint_names``,
+    ``robot_bodies`` (the floating base's subtree: the robot's CoM and momentum leave out
+    other free bodies of the scene, e.g. a box to push), ``servo`` (some actuator is not
+    a unit-gain torque motor: its ctrl is found by inverting its law at the state, and
+    its torque bounds depend on the state, :func:`actuator_torque_rows`)."""
 
     sole_points: jax.Array
     sole_centre: jax.Array
     hand_point: jax.Array
     tau_limit: jax.Array
     gear: jax.Array
+    ctrl_gain: jax.Array
+    bias_torque: jax.Array
+    ctrl_range: jax.Array
     foot_bodies: tuple[int, int] = static_field(default=(0, 0))
     hand_bodies: tuple[int, int] = static_field(default=(0, 0))
     torso_body: int = static_field(default=1)
     act_dofs: tuple[int, ...] = static_field(default=())
+    act_qadr: tuple[int, ...] = static_field(default=())
     joint_dofs: tuple[int, ...] = static_field(default=())
     joint_names: tuple[str, ...] = static_field(default=())
     robot_bodies: tuple[int, ...] = static_field(default=())
+    servo: bool = static_field(default=False)
 
     @property
     def num_joints(self) -> int:
@@ -244,9 +272,15 @@ def robot_map(model: Model, points, feet: Sequence[str] = ("l_foot", "r_foot"),
     ``("contact_l", "contact_r")``, else all points on the foot body), which must be the
     same number per foot. ``hand_points`` (2, 3): contact point on each hand body (hand
     frame, m); default: the centre of the contact point (sphere) on each hand body, else
-    the body origin. ``InputError`` naming a missing part, a tendon actuator, or an
-    actuator that is not a unit-gain torque motor (a servo, activation dynamics): the
-    controller's commands are joint torques (``ctrl = τ / gear``)."""
+    the body origin.
+
+    Every actuator must drive one hinge or slide joint with a force affine in ctrl and in
+    the joint's state, ``gear · (gain · ctrl + b0 + b1 L + b2 L̇)`` (MuJoCo's motor,
+    position and velocity actuators, and general ones with fixed gain, no or affine bias
+    and no activation dynamics): the controller's joint torques are commanded through it
+    (:func:`actuator_controls`). ``InputError`` naming a missing part, or the first
+    actuator that pulls a tendon, has activation dynamics, drives another joint type,
+    shares its joint with another actuator, or has zero gain."""
     topo = model.topo
     if not topo.floating_base:
         raise InputError("the whole-body controller needs a floating base (free joint on "
@@ -257,13 +291,30 @@ def robot_map(model: Model, points, feet: Sequence[str] = ("l_foot", "r_foot"),
                          "whole-body controller allocates torques to joint actuators only")
     gain = np.asarray(model.actuator_gain, np.float64)
     bias = np.asarray(model.actuator_bias, np.float64)
+    gear = np.asarray(model.actuator_gear, np.float64)
+    driven = {}
     for a in range(topo.nu):
-        if (topo.actuator_dyntype[a] or topo.actuator_biased[a] and np.any(bias[a])
-                or gain[a] != 1.0):
-            raise InputError(f"actuator {topo.actuator_names[a]!r} is not a unit-gain motor "
-                             f"(gain {gain[a]:g}, bias {bias[a].tolist()}, dynamics "
-                             f"{'none' if not topo.actuator_dyntype[a] else 'on'}); the "
-                             "whole-body controller commands joint torques to motors only")
+        name, j = topo.actuator_names[a], topo.actuator_joint[a]
+        dyn = topo.actuator_dyntype[a]
+        if dyn != ActuatorDynamics.NONE:
+            raise InputError(f"actuator {name!r} has activation dynamics "
+                             f"({ActuatorDynamics(dyn).name.lower()}, "
+                             f"{topo.actuator_kind[a] if topo.actuator_kind else 'general'}); "
+                             "the whole-body controller commands stateless actuators only")
+        if topo.joint_type[j] not in (JointType.HINGE, JointType.SLIDE):
+            raise InputError(f"actuator {name!r} drives joint {topo.joint_names[j]!r} of type "
+                             f"{JointType(topo.joint_type[j]).name}; the whole-body controller "
+                             "commands hinge and slide joint actuators only")
+        if j in driven:
+            raise InputError(f"actuators {driven[j]!r} and {name!r} both drive joint "
+                             f"{topo.joint_names[j]!r}; the whole-body controller needs one "
+                             "actuator per joint")
+        driven[j] = name
+        if gain[a] == 0.0 or gear[a] == 0.0:
+            raise InputError(f"actuator {name!r} has zero gain or gear (gain {gain[a]:g}, "
+                             f"gear {gear[a]:g}): no ctrl gives it a torque")
+    bias = np.where(np.asarray(topo.actuator_biased, bool)[:, None], bias, 0.0)
+    servo = bool(np.any(bias) or np.any(gain != 1.0))
     dtype = dtype or model.body_pos.dtype
 
     def bid(name, what):
@@ -300,15 +351,21 @@ def robot_map(model: Model, points, feet: Sequence[str] = ("l_foot", "r_foot"),
     for j, jt in enumerate(topo.joint_type):
         if jt in (JointType.HINGE, JointType.SLIDE):
             dof_name[int(topo.joint_dadr[j])] = topo.joint_names[j]
-    lim = np.asarray(model.actuator_force_range, np.float64) * np.asarray(
-        model.actuator_gear, np.float64)[:, None]
+    lim = np.asarray(model.actuator_force_range, np.float64) * gear[:, None]
     lim = np.sort(lim, axis=1)
+    jrange = np.asarray(model.jnt_actfrcrange, np.float64)[np.asarray(topo.actuator_joint)]
+    lim = np.stack([np.maximum(lim[:, 0], jrange[:, 0]), np.minimum(lim[:, 1], jrange[:, 1])], 1)
     lim = np.where(np.isfinite(lim), lim, np.sign(lim) * 1e6)
+    ctrl_range = np.asarray(model.actuator_ctrlrange, np.float64)
+    ctrl_range = np.where(np.isfinite(ctrl_range), ctrl_range, np.sign(ctrl_range) * 1e9)
+    bias_torque = gear[:, None] * bias * np.stack([np.ones_like(gear), gear, gear], 1)
+    act_qadr = tuple(int(topo.joint_qadr[j]) for j in topo.actuator_joint)
     robot = tuple(b for b in range(1, topo.nbody) if topo.is_in_subtree(b, 1))
     f = lambda a: jnp.asarray(a, dtype)
     return RobotMap(f(sole), f(sole.mean(1)), f(np.asarray(hand_points, np.float64)), f(lim),
-                    f(np.asarray(model.actuator_gear)), fb, hb, 1, act_dofs, joint_dofs,
-                    tuple(dof_name.get(d, f"dof{d}") for d in joint_dofs), robot)
+                    f(gear), f(gear * gain), f(bias_torque), f(ctrl_range), fb, hb, 1,
+                    act_dofs, act_qadr, joint_dofs,
+                    tuple(dof_name.get(d, f"dof{d}") for d in joint_dofs), robot, servo)
 
 
 # --------------------------------------------------------------------------------------
@@ -494,9 +551,17 @@ class TickQP(PyTreeNode):
     prox: jax.Array
 
 
+SATURATION_PASSES = 3
+"""Augmented-Lagrangian passes over the actuator torque bounds of a servo-driven robot
+(:func:`solve_qp_saturated`), each of ``iterations`` active-set iterations."""
+SATURATION_PENALTY = 1000.0
+"""Penalty weight ρ of the torque-bound rows in Jacobi-scaled units (each row normalised,
+:func:`pdas_rows_qp`)."""
+
+
 def solve(model: Model, rmap: RobotMap, gains: WBCGains, cmd: WBCCommand, qpos, qvel,
           state: WBCState, hand_force_measured=None, iterations: int = QP_ITERATIONS,
-          zmp_measured=None):
+          zmp_measured=None, lookahead=0.0):
     """One control tick: the task-space inverse dynamics QP (module docstring).
 
     ``qpos`` (nq,), ``qvel`` (nv,): the measured (true) state, MuJoCo layout.
@@ -504,10 +569,22 @@ def solve(model: Model, rmap: RobotMap, gains: WBCGains, cmd: WBCCommand, qpos, 
     (world; ``None``: zero) — enters eq. (1) as a known external force and closes the hand
     force loop. ``zmp_measured``: ``(p (2,) m, F_z () N)``, the measured ZMP of the sole
     forces and their total vertical force (``None``: no ZMP feedback). ``iterations``
-    (static): fixed number of QP iterations. Returns ``(WBCOutput, WBCState)``."""
+    (static): fixed number of QP iterations. ``lookahead`` (s): for a servo-driven robot
+    (``rmap.servo``), how far ahead of the measured state the servos' state-dependent
+    force is predicted (:func:`actuator_controls`; the mean of the control period over
+    which the command is held); motors ignore it. Returns ``(WBCOutput, WBCState)``.
+
+    Motors (``not rmap.servo``): the QP, then the torques clipped to ``rmap.tau_limit``,
+    ``ctrl = τ / gear``. Servos: the QP with the actuators' torque bounds at the predicted
+    state as constraints (:func:`actuator_torque_rows`, :func:`solve_qp_saturated`), then
+    ``ctrl`` from inverting each actuator's law (:func:`actuator_controls`)."""
     qp = build_qp(model, rmap, gains, cmd, qpos, qvel, hand_force_measured, zmp_measured)
-    x, new_state, res = solve_qp(qp, state, iterations)
-    return finish(model, rmap, qp, x, res), new_state
+    if not rmap.servo:
+        x, new_state, res = solve_qp(qp, state, iterations)
+        return finish(model, rmap, qp, x, res), new_state
+    rows = actuator_torque_rows(rmap, qp, qpos, qvel, lookahead)
+    x, new_state, res = solve_qp_saturated(qp, rows, state, iterations)
+    return finish(model, rmap, qp, x, res, qpos, qvel, lookahead), new_state
 
 
 def solve_qp(qp: TickQP, state: WBCState, iterations: int = QP_ITERATIONS):
@@ -518,9 +595,117 @@ def solve_qp(qp: TickQP, state: WBCState, iterations: int = QP_ITERATIONS):
     return x, WBCState(x, mu), res
 
 
-def finish(model: Model, rmap: RobotMap, qp: TickQP, x, res) -> WBCOutput:
-    """Torques from a QP solution ``x``: ``τ = M q̈ + h − Jᵀ f`` on the actuated rows,
-    clipped to the motor limits."""
+def predicted_actuator_state(rmap: RobotMap, qpos, qvel, qacc, lookahead):
+    """Each actuator's joint position (rad or m) and velocity (nu,) ``lookahead`` s ahead
+    at constant acceleration ``qacc`` (nv,): ``q + s q̇ + ½ s² q̈``, ``q̇ + s q̈``."""
+    q, v = qpos[np.asarray(rmap.act_qadr)], qvel[np.asarray(rmap.act_dofs)]
+    a = qacc[np.asarray(rmap.act_dofs)]
+    s = jnp.asarray(lookahead, qvel.dtype)
+    return q + s * v + 0.5 * s ** 2 * a, v + s * a
+
+
+def actuator_torque_bounds(rmap: RobotMap, q, v):
+    """Joint-torque bounds (nu, 2) N m or N of each actuator at joint positions ``q`` and
+    velocities ``v`` (nu,): ``ctrl_gain · ctrl_range + bias_torque · (1, q, v)`` (ordered
+    by the gain's sign) intersected with ``tau_limit`` (forcerange, actuatorfrcrange)."""
+    bias = rmap.bias_torque[:, 0] + rmap.bias_torque[:, 1] * q + rmap.bias_torque[:, 2] * v
+    span = rmap.ctrl_gain[:, None] * rmap.ctrl_range
+    lo = jnp.maximum(jnp.min(span, 1) + bias, rmap.tau_limit[:, 0])
+    hi = jnp.minimum(jnp.max(span, 1) + bias, rmap.tau_limit[:, 1])
+    return jnp.stack([lo, jnp.maximum(lo, hi)], 1)
+
+
+def actuator_controls(rmap: RobotMap, tau, q, v):
+    """The ctrl (nu,) that makes each actuator give joint torque ``tau`` (nu,) N m at
+    joint positions ``q`` and velocities ``v`` (nu,): ``τ`` clipped to
+    :func:`actuator_torque_bounds`, then MuJoCo's law ``τ = gear (gain ctrl + b0 + b1 L +
+    b2 L̇)``, ``L = gear q``, solved for ctrl (``ctrl_gain``, ``bias_torque``), clipped to
+    ``ctrl_range`` (round-off). A motor's is ``τ / gear``; a position servo's (gain
+    kp, bias ``(0, −kp, −kv)``) the set-point ``L + (τ / gear + kv L̇) / kp``."""
+    b = actuator_torque_bounds(rmap, q, v)
+    tau = jnp.clip(tau, b[:, 0], b[:, 1])
+    bias = rmap.bias_torque[:, 0] + rmap.bias_torque[:, 1] * q + rmap.bias_torque[:, 2] * v
+    ctrl = (tau - bias) / rmap.ctrl_gain
+    return jnp.clip(ctrl, rmap.ctrl_range[:, 0], rmap.ctrl_range[:, 1])
+
+
+def actuator_torque_rows(rmap: RobotMap, qp: TickQP, qpos, qvel, lookahead=0.0):
+    """The actuators' torque bounds as linear rows in the QP's ``x = (q̈_L, β)``:
+    ``lo ≤ A x + c ≤ hi`` (2 nu rows, N m). First the joint torques
+    ``τ(x) = (M q̈ + h − Jᵀ G β − J_hᵀ f_hand)`` on the actuated dofs within ``tau_limit``
+    (forcerange, actuatorfrcrange); then the part the ctrl must supply,
+    ``τ(x) − bias_torque · (1, q̄, v̄)`` within ``ctrl_gain · ctrl_range``, with the servo
+    bias at the state ``lookahead`` s ahead under the planned acceleration
+    (:func:`predicted_actuator_state`: affine in ``q̈``, so the rows stay linear).
+    Returns ``(A (2nu, n), c, lo, hi)``."""
+    nj = rmap.num_joints
+    ad = np.asarray(rmap.act_dofs)
+    MEa = (qp.M @ qp.E)[ad]
+    T = MEa.at[:, nj:].add(-qp.JG[ad])
+    t0 = (qp.M @ qp.e0 + qp.h - qp.JhT_f)[ad]
+    q, v = qpos[np.asarray(rmap.act_qadr)], qvel[ad]
+    s = jnp.asarray(lookahead, qvel.dtype)
+    c0, c1, c2 = rmap.bias_torque[:, 0], rmap.bias_torque[:, 1], rmap.bias_torque[:, 2]
+    per_acc = 0.5 * s ** 2 * c1 + s * c2  # bias torque per unit planned acceleration
+    b_const = c0 + c1 * (q + s * v) + c2 * v
+    U = T - per_acc[:, None] * qp.E[ad]
+    u0 = t0 - b_const - per_acc * qp.e0[ad]
+    span = rmap.ctrl_gain[:, None] * rmap.ctrl_range
+    A = jnp.concatenate([T, U], 0)
+    c = jnp.concatenate([t0, u0])
+    lo = jnp.concatenate([rmap.tau_limit[:, 0], jnp.min(span, 1)])
+    hi = jnp.concatenate([rmap.tau_limit[:, 1], jnp.max(span, 1)])
+    return A, c, lo, hi
+
+
+def solve_qp_saturated(qp: TickQP, rows, state: WBCState, iterations: int = QP_ITERATIONS,
+                       passes: int = SATURATION_PASSES, penalty: float = SATURATION_PENALTY):
+    """The tick's QP with the general linear rows ``lo ≤ A x + c ≤ hi`` (the actuator
+    torque bounds, :func:`actuator_torque_rows`) by :func:`pdas_rows_qp`, warm-started
+    from ``state``. Returns ``(x, new_state, residual)``."""
+    A, c, lo, hi = rows
+    x, mu, res = pdas_rows_qp(qp.H, qp.g, qp.lo, qp.hi, A, c, lo, hi, state.x, state.mu,
+                              iterations, passes, qp.prox, penalty)
+    return x, WBCState(x, mu), res
+
+
+def pdas_rows_qp(H, g, lo, hi, A, c, rlo, rhi, x0, mu0, iterations: int, passes: int,
+                 prox=1e-3, penalty=SATURATION_PENALTY):
+    """``min ½ xᵀHx + gᵀx`` s.t. ``lo ≤ x ≤ hi`` and ``rlo ≤ A x + c ≤ rhi`` (general
+    rows) by an augmented Lagrangian on the rows around :func:`pdas_box_qp`: ``passes``
+    (static) times, the rows whose shifted value ``z = A x + c + ν/ρ`` lies outside
+    their bounds at the current ``x`` add ``(ρ/2)‖A_a x + c_a + ν_a/ρ − bound_a‖²`` to
+    the QP, which :func:`pdas_box_qp` solves with ``iterations`` iterations warm-started
+    from the last pass; then ``ν ← ρ (z − clip(z, rlo, rhi))``. Each row is normalised in
+    the variables Jacobi-scaled by ``H``'s diagonal, so ``penalty`` ρ is relative to the
+    unit scaled diagonal. The row set of a pass is fixed (a row entering during the pass
+    waits for the next one), so the rows hold only to the accuracy of the last pass; with
+    no row reached this is :func:`pdas_box_qp` with ``passes × iterations`` iterations.
+    Returns ``(x, μ, last step size)``."""
+    d = 1.0 / jnp.sqrt(jnp.maximum(jnp.diag(H), 1e-30))
+    norm = jnp.maximum(jnp.linalg.norm(A * d[None, :], axis=1), 1e-30)
+    A, c, rlo, rhi = A / norm[:, None], c / norm, rlo / norm, rhi / norm
+    rho = jnp.asarray(penalty, H.dtype)
+    nu = jnp.zeros_like(c)
+    x, mu, res = x0, mu0, jnp.zeros((), H.dtype)
+    for _ in range(passes):
+        z = A @ x + c + nu / rho
+        bound = jnp.clip(z, rlo, rhi)
+        Aa = A * (z != bound).astype(A.dtype)[:, None]
+        Hk = H + rho * (Aa.T @ Aa)
+        gk = g + rho * (Aa.T @ (c + nu / rho - bound))
+        x, mu, res = pdas_box_qp(Hk, gk, lo, hi, x, mu, iterations, prox)
+        z = A @ x + c + nu / rho
+        nu = rho * (z - jnp.clip(z, rlo, rhi))
+    return x, mu, res
+
+
+def finish(model: Model, rmap: RobotMap, qp: TickQP, x, res, qpos=None, qvel=None,
+           lookahead=0.0) -> WBCOutput:
+    """Torques from a QP solution ``x``: ``τ = M q̈ + h − Jᵀ f`` on the actuated rows;
+    motors: clipped to the motor limits, ``ctrl = τ / gear``; servos (``rmap.servo``,
+    state ``qpos``/``qvel`` given): ``ctrl`` from :func:`actuator_controls` at the
+    state ``lookahead`` s ahead under the planned accelerations."""
     nj = rmap.num_joints
     C = rmap.sole_points.shape[1]
     qacc = qp.E @ x + qp.e0
@@ -530,7 +715,11 @@ def finish(model: Model, rmap: RobotMap, qp: TickQP, x, res) -> WBCOutput:
     base_res = jnp.linalg.norm(tau_full[:6])
     tau_j = tau_full[np.asarray(rmap.joint_dofs)]
     tau_act = tau_full[np.asarray(rmap.act_dofs)]
-    ctrl = jnp.clip(tau_act, rmap.tau_limit[:, 0], rmap.tau_limit[:, 1]) / rmap.gear
+    if rmap.servo:
+        q, v = predicted_actuator_state(rmap, qpos, qvel, qacc, lookahead)
+        ctrl = actuator_controls(rmap, tau_act, q, v)
+    else:
+        ctrl = jnp.clip(tau_act, rmap.tau_limit[:, 0], rmap.tau_limit[:, 1]) / rmap.gear
     return WBCOutput(ctrl, tau_j, qacc, fcorner, base_res, res)
 
 
