@@ -17,7 +17,8 @@ stateless actuator whose force is ``gain · ctrl + b0 + b1 L + b2 L̇``) is comm
 inverting that law at the joint's state (:func:`actuator_controls`), and its torque bounds
 ``gear · (gain · ctrlrange + bias(q, q̇))`` ∩ ``gear · forcerange`` move with the state:
 they enter the QP as linear rows in ``(q̈_L, β)`` (:func:`actuator_torque_rows`, solved by
-an augmented Lagrangian around the box QP's iteration, :func:`pdas_rows_qp`), so the planned
+a penalty on the rows that the plan without them, or a penalised plan, violates,
+:func:`pdas_rows_qp`), so the planned
 motion and contact forces are ones the saturated actuators can produce. The ctrl is held
 for the control period while the servo's bias follows the moving joint; the controller
 inverts the law at the state predicted ``lookahead`` s ahead under the planned
@@ -551,9 +552,9 @@ class TickQP(PyTreeNode):
     prox: jax.Array
 
 
-SATURATION_PASSES = 3
-"""Augmented-Lagrangian passes over the actuator torque bounds of a servo-driven robot
-(:func:`solve_qp_saturated`), each of ``iterations`` active-set iterations."""
+SATURATION_PASSES = 2
+"""Penalised passes over the actuator torque bounds of a servo-driven robot after the QP
+without them (:func:`pdas_rows_qp`), each of ``iterations`` active-set iterations."""
 SATURATION_PENALTY = 1000.0
 """Penalty weight ρ of the torque-bound rows in Jacobi-scaled units (each row normalised,
 :func:`pdas_rows_qp`)."""
@@ -669,34 +670,32 @@ def solve_qp_saturated(qp: TickQP, rows, state: WBCState, iterations: int = QP_I
     return x, WBCState(x, mu), res
 
 
-def pdas_rows_qp(H, g, lo, hi, A, c, rlo, rhi, x0, mu0, iterations: int, passes: int,
-                 prox=1e-3, penalty=SATURATION_PENALTY):
-    """``min ½ xᵀHx + gᵀx`` s.t. ``lo ≤ x ≤ hi`` and ``rlo ≤ A x + c ≤ rhi`` (general
-    rows) by an augmented Lagrangian on the rows around :func:`pdas_box_qp`: ``passes``
-    (static) times, the rows whose shifted value ``z = A x + c + ν/ρ`` lies outside
-    their bounds at the current ``x`` add ``(ρ/2)‖A_a x + c_a + ν_a/ρ − bound_a‖²`` to
-    the QP, which :func:`pdas_box_qp` solves with ``iterations`` iterations warm-started
-    from the last pass; then ``ν ← ρ (z − clip(z, rlo, rhi))``. Each row is normalised in
-    the variables Jacobi-scaled by ``H``'s diagonal, so ``penalty`` ρ is relative to the
-    unit scaled diagonal. The row set of a pass is fixed (a row entering during the pass
-    waits for the next one), so the rows hold only to the accuracy of the last pass; with
-    no row reached this is :func:`pdas_box_qp` with ``passes × iterations`` iterations.
-    Returns ``(x, μ, last step size)``."""
+def pdas_rows_qp(H, g, lo, hi, A, c, rlo, rhi, x0, mu0, iterations: int,
+                 passes: int = SATURATION_PASSES, prox=1e-3, penalty=SATURATION_PENALTY):
+    """``min ½ xᵀHx + gᵀx`` s.t. ``lo ≤ x ≤ hi`` and, by a penalty, ``rlo ≤ A x + c ≤ rhi``
+    (general rows): the QP without the rows by :func:`pdas_box_qp` (``iterations``
+    iterations from ``x0``, ``mu0``), then ``passes`` (static) times: every row that is
+    outside its bounds at the last solution joins the penalised set, each penalised row
+    adds ``(ρ/2)‖a_i x + c_i − clip(a_i x_k + c_i, rlo_i, rhi_i)‖²`` (at its bound if it
+    is out, held near its value if it was out at an earlier pass and is now in), and the
+    QP is solved again, warm-started (``iterations`` more). Each row is normalised in the
+    variables Jacobi-scaled by ``H``'s diagonal, so ``penalty`` ρ is relative to the unit
+    scaled diagonal: a penalised row keeps about ``1/ρ`` of its excess. A row that only
+    the last pass pushes out is not held. Returns ``(x, μ, last step size)``, x within
+    the box."""
     d = 1.0 / jnp.sqrt(jnp.maximum(jnp.diag(H), 1e-30))
     norm = jnp.maximum(jnp.linalg.norm(A * d[None, :], axis=1), 1e-30)
     A, c, rlo, rhi = A / norm[:, None], c / norm, rlo / norm, rhi / norm
     rho = jnp.asarray(penalty, H.dtype)
-    nu = jnp.zeros_like(c)
-    x, mu, res = x0, mu0, jnp.zeros((), H.dtype)
+    x, mu, res = pdas_box_qp(H, g, lo, hi, x0, mu0, iterations, prox)
+    held = jnp.zeros(c.shape, bool)
     for _ in range(passes):
-        z = A @ x + c + nu / rho
-        bound = jnp.clip(z, rlo, rhi)
-        Aa = A * (z != bound).astype(A.dtype)[:, None]
-        Hk = H + rho * (Aa.T @ Aa)
-        gk = g + rho * (Aa.T @ (c + nu / rho - bound))
-        x, mu, res = pdas_box_qp(Hk, gk, lo, hi, x, mu, iterations, prox)
-        z = A @ x + c + nu / rho
-        nu = rho * (z - jnp.clip(z, rlo, rhi))
+        r = A @ x + c
+        bound = jnp.clip(r, rlo, rhi)
+        held = held | (r != bound)
+        Aa = A * held.astype(A.dtype)[:, None]
+        x, mu, res = pdas_box_qp(H + rho * (Aa.T @ Aa), g + rho * (Aa.T @ (c - bound)), lo,
+                                 hi, x, mu, iterations, prox)
     return x, mu, res
 
 
