@@ -1,6 +1,6 @@
-"""Does the whole-body controller walk a robot driven by position servos as well as the
-same robot driven by torque motors, and what torque error does the servos' state-dependent
-force cause while a command is held over the control period?
+"""Does the whole-body controller walk a robot driven by position (or velocity) servos as
+well as the same robot driven by torque motors, and what torque error does the servos'
+state-dependent force cause while a command is held over the control period?
 
     python -m experiments.walk_through_servos [--steps 10] [--drift-steps 2] [--out DIR]
 
@@ -8,9 +8,10 @@ The robot: the built-in humanoid (torque motors) and the same humanoid with ever
 replaced by a MuJoCo position servo (``tests/models/humanoid_position_servos.xml``,
 written by ``python -m tests.models.make_servo_humanoids``: kp 300 / 100 / 20 N m/rad,
 kv 10 / 3 / 0.5 N m s/rad for legs / arms / wrists and neck, ctrl range = the joint range,
-the motors' torque limits as force range). Both walk ``--steps`` steps with ``jaxsim walk
---model MODEL --terrain flat|uneven`` (walk outputs under ``--out``); their summaries'
-figures are compared.
+the motors' torque limits as force range), and with velocity servos
+(``tests/models/humanoid_velocity_servos.xml``: kv 40 / 15 / 2 N m s/rad, ctrl range
+±8 rad/s). Each walks ``--steps`` steps with ``jaxsim walk --model MODEL --terrain
+flat|uneven`` (walk outputs under ``--out``); their summaries' figures are compared.
 
 Torque drift: the controller's ctrl is held for the 5 ms control period (five 1 ms physics
 steps) while the servo's bias ``−kp L − kv L̇`` follows the moving joint. Over a
@@ -40,7 +41,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 SERVO_MODEL = "tests/models/humanoid_position_servos.xml"
-MODELS = {"motors": "humanoid", "position_servos": SERVO_MODEL}
+MODELS = {"motors": "humanoid", "position_servos": SERVO_MODEL,
+          "velocity_servos": "tests/models/humanoid_velocity_servos.xml"}
 WALK_KEYS = ("fell", "steps_completed", "distance", "zmp_in_support_fraction",
              "zmp_margin_min", "zmp_tracking_rms", "com_tracking_rms", "yaw_moment_rms")
 RESULT = ROOT / "experiments" / "results" / "cpu" / "walk-through-servos.json"

@@ -199,29 +199,29 @@
   </worldbody>
 
   <actuator>
-    <general name="l_hip_yaw" joint="l_hip_yaw" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-150 150" input="vel" biastype="affine" gainprm="200" biasprm="0 0 -200"/>
-    <general name="l_hip_roll" joint="l_hip_roll" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-150 150" input="vel" biastype="affine" gainprm="200" biasprm="0 0 -200"/>
-    <general name="l_hip_pitch" joint="l_hip_pitch" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-150 150" input="vel" biastype="affine" gainprm="200" biasprm="0 0 -200"/>
-    <general name="l_knee" joint="l_knee" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-150 150" input="vel" biastype="affine" gainprm="200" biasprm="0 0 -200"/>
-    <general name="l_ankle_pitch" joint="l_ankle_pitch" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-100 100" input="vel" biastype="affine" gainprm="200" biasprm="0 0 -200"/>
-    <general name="l_ankle_roll" joint="l_ankle_roll" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-100 100" input="vel" biastype="affine" gainprm="200" biasprm="0 0 -200"/>
-    <general name="r_hip_yaw" joint="r_hip_yaw" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-150 150" input="vel" biastype="affine" gainprm="200" biasprm="0 0 -200"/>
-    <general name="r_hip_roll" joint="r_hip_roll" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-150 150" input="vel" biastype="affine" gainprm="200" biasprm="0 0 -200"/>
-    <general name="r_hip_pitch" joint="r_hip_pitch" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-150 150" input="vel" biastype="affine" gainprm="200" biasprm="0 0 -200"/>
-    <general name="r_knee" joint="r_knee" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-150 150" input="vel" biastype="affine" gainprm="200" biasprm="0 0 -200"/>
-    <general name="r_ankle_pitch" joint="r_ankle_pitch" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-100 100" input="vel" biastype="affine" gainprm="200" biasprm="0 0 -200"/>
-    <general name="r_ankle_roll" joint="r_ankle_roll" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-100 100" input="vel" biastype="affine" gainprm="200" biasprm="0 0 -200"/>
-    <general name="l_shoulder_pitch" joint="l_shoulder_pitch" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-40 40" input="vel" biastype="affine" gainprm="50" biasprm="0 0 -50"/>
-    <general name="l_shoulder_roll" joint="l_shoulder_roll" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-40 40" input="vel" biastype="affine" gainprm="50" biasprm="0 0 -50"/>
-    <general name="l_shoulder_yaw" joint="l_shoulder_yaw" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-40 40" input="vel" biastype="affine" gainprm="50" biasprm="0 0 -50"/>
-    <general name="l_elbow" joint="l_elbow" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-40 40" input="vel" biastype="affine" gainprm="50" biasprm="0 0 -50"/>
-    <general name="l_wrist_yaw" joint="l_wrist_yaw" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-10 10" input="vel" biastype="affine" gainprm="5" biasprm="0 0 -5"/>
-    <general name="r_shoulder_pitch" joint="r_shoulder_pitch" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-40 40" input="vel" biastype="affine" gainprm="50" biasprm="0 0 -50"/>
-    <general name="r_shoulder_roll" joint="r_shoulder_roll" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-40 40" input="vel" biastype="affine" gainprm="50" biasprm="0 0 -50"/>
-    <general name="r_shoulder_yaw" joint="r_shoulder_yaw" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-40 40" input="vel" biastype="affine" gainprm="50" biasprm="0 0 -50"/>
-    <general name="r_elbow" joint="r_elbow" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-40 40" input="vel" biastype="affine" gainprm="50" biasprm="0 0 -50"/>
-    <general name="r_wrist_yaw" joint="r_wrist_yaw" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-10 10" input="vel" biastype="affine" gainprm="5" biasprm="0 0 -5"/>
-    <general name="neck_yaw" joint="neck_yaw" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-10 10" input="vel" biastype="affine" gainprm="5" biasprm="0 0 -5"/>
+    <general name="l_hip_yaw" joint="l_hip_yaw" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-150 150" input="vel" biastype="affine" gainprm="40" biasprm="0 0 -40"/>
+    <general name="l_hip_roll" joint="l_hip_roll" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-150 150" input="vel" biastype="affine" gainprm="40" biasprm="0 0 -40"/>
+    <general name="l_hip_pitch" joint="l_hip_pitch" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-150 150" input="vel" biastype="affine" gainprm="40" biasprm="0 0 -40"/>
+    <general name="l_knee" joint="l_knee" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-150 150" input="vel" biastype="affine" gainprm="40" biasprm="0 0 -40"/>
+    <general name="l_ankle_pitch" joint="l_ankle_pitch" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-100 100" input="vel" biastype="affine" gainprm="40" biasprm="0 0 -40"/>
+    <general name="l_ankle_roll" joint="l_ankle_roll" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-100 100" input="vel" biastype="affine" gainprm="40" biasprm="0 0 -40"/>
+    <general name="r_hip_yaw" joint="r_hip_yaw" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-150 150" input="vel" biastype="affine" gainprm="40" biasprm="0 0 -40"/>
+    <general name="r_hip_roll" joint="r_hip_roll" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-150 150" input="vel" biastype="affine" gainprm="40" biasprm="0 0 -40"/>
+    <general name="r_hip_pitch" joint="r_hip_pitch" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-150 150" input="vel" biastype="affine" gainprm="40" biasprm="0 0 -40"/>
+    <general name="r_knee" joint="r_knee" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-150 150" input="vel" biastype="affine" gainprm="40" biasprm="0 0 -40"/>
+    <general name="r_ankle_pitch" joint="r_ankle_pitch" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-100 100" input="vel" biastype="affine" gainprm="40" biasprm="0 0 -40"/>
+    <general name="r_ankle_roll" joint="r_ankle_roll" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-100 100" input="vel" biastype="affine" gainprm="40" biasprm="0 0 -40"/>
+    <general name="l_shoulder_pitch" joint="l_shoulder_pitch" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-40 40" input="vel" biastype="affine" gainprm="15" biasprm="0 0 -15"/>
+    <general name="l_shoulder_roll" joint="l_shoulder_roll" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-40 40" input="vel" biastype="affine" gainprm="15" biasprm="0 0 -15"/>
+    <general name="l_shoulder_yaw" joint="l_shoulder_yaw" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-40 40" input="vel" biastype="affine" gainprm="15" biasprm="0 0 -15"/>
+    <general name="l_elbow" joint="l_elbow" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-40 40" input="vel" biastype="affine" gainprm="15" biasprm="0 0 -15"/>
+    <general name="l_wrist_yaw" joint="l_wrist_yaw" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-10 10" input="vel" biastype="affine" gainprm="2" biasprm="0 0 -2"/>
+    <general name="r_shoulder_pitch" joint="r_shoulder_pitch" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-40 40" input="vel" biastype="affine" gainprm="15" biasprm="0 0 -15"/>
+    <general name="r_shoulder_roll" joint="r_shoulder_roll" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-40 40" input="vel" biastype="affine" gainprm="15" biasprm="0 0 -15"/>
+    <general name="r_shoulder_yaw" joint="r_shoulder_yaw" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-40 40" input="vel" biastype="affine" gainprm="15" biasprm="0 0 -15"/>
+    <general name="r_elbow" joint="r_elbow" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-40 40" input="vel" biastype="affine" gainprm="15" biasprm="0 0 -15"/>
+    <general name="r_wrist_yaw" joint="r_wrist_yaw" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-10 10" input="vel" biastype="affine" gainprm="2" biasprm="0 0 -2"/>
+    <general name="neck_yaw" joint="neck_yaw" ctrlrange="-8 8" ctrllimited="true" forcelimited="true" forcerange="-10 10" input="vel" biastype="affine" gainprm="2" biasprm="0 0 -2"/>
   </actuator>
 
   <keyframe>

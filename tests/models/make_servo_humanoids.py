@@ -17,7 +17,7 @@ HERE = Path(__file__).resolve().parent
 SOURCE = HERE.parents[1] / "assets" / "humanoid.xml"
 KP = {"leg": 300.0, "arm": 100.0, "small": 20.0}  # N m/rad
 KV = {"leg": 10.0, "arm": 3.0, "small": 0.5}  # N m s/rad
-VELOCITY_KV = {"leg": 200.0, "arm": 50.0, "small": 5.0}  # N m s/rad
+VELOCITY_KV = {"leg": 40.0, "arm": 15.0, "small": 2.0}  # N m s/rad
 VELOCITY_RANGE = 8.0  # rad/s
 
 
