@@ -15,9 +15,11 @@ points; two hand bodies (a contact geom or site on each: the hand point, needed 
 push); a motor on every non-base joint (torque-controlled: ``motor`` actuators); the
 joint names of the arm, wave and arm-swing joints; ``fall*`` sites for the fall check
 (without them only the base height is checked); a first keyframe standing on flat ground
-(or the reference pose). The gait (:func:`jaxsim.control.plan.default_gait`: step length, width, CoM
-height) and the gains suit the built-in 45 kg, 1.47 m humanoid; another robot needs its
-own ``controller`` values in the parameter file.
+(or the reference pose). A model without the built-in names has them found
+(:func:`jaxsim.control.parts.find_parts`), a start pose that does not stand is replaced by
+a computed standing pose (:func:`jaxsim.control.parts.standing_pose`), and the gait and
+gains are sized to the robot (:func:`jaxsim.control.parts.scaled_gait`,
+:func:`~jaxsim.control.parts.scaled_gains`; the built-in robot's values at scale 1).
 """
 
 from __future__ import annotations
@@ -25,13 +27,14 @@ from __future__ import annotations
 import dataclasses
 import itertools
 
-import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
 
 from jaxsim import integrate, kinematics, sim
 from jaxsim import params as params_lib
+from jaxsim import terrain as terrain_lib
+from jaxsim.control import parts as parts_lib
 from jaxsim.control import wbc
 from jaxsim.errors import InputError
 from jaxsim.load import LoadedModel, load_mjmodel_from_xml_string
@@ -67,7 +70,9 @@ class WalkSetup:
     ``loaded`` (:class:`jaxsim.load.LoadedModel` of the scene that runs: robot plus any
     terrain blocks or box added to its MJCF), ``model``, ``scene``, ``rmap``
     (:class:`~jaxsim.control.wbc.RobotMap`), ``parts`` (:data:`DEFAULT_PARTS` merged),
-    ``state0`` (the start state), ``box_body`` (index of a free box body, or -1)."""
+    ``state0`` (the start state), ``box_body`` (index of a free box body, or -1),
+    ``dims`` (:class:`jaxsim.control.parts.RobotDimensions` of the robot, which size its
+    gait and gains; None where its parts were named and could not be found)."""
 
     loaded: LoadedModel
     model: Model
@@ -76,6 +81,7 @@ class WalkSetup:
     parts: dict
     state0: State
     box_body: int = -1
+    dims: parts_lib.RobotDimensions | None = None
 
 
 def free_box_qadr(model, body: int) -> int:
@@ -94,18 +100,35 @@ def make_setup(loaded: LoadedModel, params: dict | None = None, parts: dict | No
     with a parameter file's ``contact`` / ``actuator`` overrides), robot map and start state
     (the first keyframe, else the reference pose; a free box keeps its MJCF pose)."""
     params = params or {}
-    p = dict(DEFAULT_PARTS)
-    p.update(parts or {})
-    model = from_mjmodel(loaded.mjmodel).astype(dtype)
+    mjm = loaded.mjmodel
+    model = from_mjmodel(mjm).astype(dtype)
     scene = sim.build_scene(loaded, model, params.get("contact"), params.get("actuator"))
+    if scene.points is None:
+        raise InputError("cannot walk: the model has no contact points")
+    p = dict(DEFAULT_PARTS)
+    if parts_lib.has_parts(mjm, p):
+        try:
+            found = parts_lib.find_parts(mjm, scene.points)
+        except InputError:  # named parts walk without the found ones (and their size)
+            found = None
+    else:
+        found = parts_lib.find_parts(mjm, scene.points)
+        p = dict(found.parts)
+    parts = dict(parts or {})
+    if ("feet" in parts or "sole_prefixes" in parts) and "sole_points" not in parts:
+        p.pop("sole_points", None)
+    p.update(parts)
     box = -1
     if box_body_name is not None:
         box = model.topo.body_id(box_body_name)
         scene = scene.replace(contact=_box_friction(scene, box, loaded))
     rmap = wbc.robot_map(model, scene.points, p["feet"], p["hands"],
                          sole_prefixes=p.get("sole_prefixes"), dtype=dtype)
-    mjm = loaded.mjmodel
-    qpos = np.array(mjm.key_qpos[0] if mjm.nkey else mjm.qpos0, np.float64)
+    if p.get("sole_points") is not None:
+        sp = np.asarray(p["sole_points"], np.float64)
+        rmap = rmap.replace(sole_points=jnp.asarray(sp, dtype),
+                            sole_centre=jnp.asarray(sp.mean(1), dtype))
+    qpos = _standing_qpos(mjm, model, scene, rmap, found, params)
     if box >= 0 and mjm.nkey:
         qa = free_box_qadr(model, box)
         qpos[qa:qa + 7] = mjm.qpos0[qa:qa + 7]
@@ -118,7 +141,35 @@ def make_setup(loaded: LoadedModel, params: dict | None = None, parts: dict | No
     if K > 0:
         qpos[2] -= weight / (n_sole * K)
     state0 = integrate.initial_state(model, scene, qpos)
-    return WalkSetup(loaded, model, scene, rmap, p, state0, box)
+    dims = parts_lib.robot_dimensions(mjm, found) if found is not None else None
+    return WalkSetup(loaded, model, scene, rmap, p, state0, box, dims)
+
+
+def _standing_qpos(mjm, model, scene, rmap, found, params) -> np.ndarray:
+    """The start pose: the first keyframe (else the reference pose) when it stands
+    (:func:`jaxsim.control.parts.pose_stands`), else a standing pose computed at the walking
+    CoM height (the parameter file's ``controller.com_height``, else
+    :func:`jaxsim.control.parts.scaled_gait`'s) by
+    :func:`jaxsim.control.parts.standing_pose`; ``InputError`` with both reasons when
+    neither stands."""
+    qpos = np.array(mjm.key_qpos[0] if mjm.nkey else mjm.qpos0, np.float64)
+    ground = lambda xy: terrain_lib.height(scene.terrain, jnp.asarray(xy, model.body_pos.dtype))[0]
+    args = (model, rmap.foot_bodies, rmap.sole_points, rmap.robot_bodies)
+    ok, why = parts_lib.pose_stands(*args, qpos, ground)
+    if ok:
+        return qpos
+    found = found or parts_lib.find_parts(mjm, scene.points)
+    h = (params.get("controller") or {}).get("com_height")
+    if h is None:
+        h = parts_lib.scaled_gait(parts_lib.robot_dimensions(mjm, found), 1).com_height
+    q = parts_lib.standing_pose(*args, parts_lib.leg_qpos_indices(mjm, found),
+                                parts_lib.bent_knees(mjm, found, qpos), float(h), q_feet=qpos)
+    ok2, why2 = parts_lib.pose_stands(*args, q, ground)
+    if not ok2:
+        start = "first keyframe" if mjm.nkey else "reference pose"
+        raise InputError(f"cannot walk: the {start} does not stand ({why}) and no standing "
+                         f"pose was found at CoM height {float(h):.3f} m ({why2})")
+    return q
 
 
 def _box_friction(scene, box: int, loaded):
@@ -195,14 +246,11 @@ def uneven_blocks(steps: int, step_length: float, x_start: float,
     return blocks
 
 
-_start_fk = jax.jit(kinematics.forward_kinematics)
-
-
 def start_kinematics(setup: WalkSetup) -> kinematics.Kinematics:
     """Forward kinematics (world frame) of the set-up's start state, as one compiled
     program (called op by op, each of its hundreds of operations would be compiled on its
     own at first use)."""
-    return _start_fk(setup.model, setup.state0.qpos)
+    return parts_lib.world_kinematics(setup.model, setup.state0.qpos)
 
 
 def measured_feet(setup: WalkSetup):

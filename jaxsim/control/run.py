@@ -37,6 +37,7 @@ import numpy as np
 from jaxsim import params as params_lib
 from jaxsim import settings, sim
 from jaxsim.control import closed_loop, reference, wbc
+from jaxsim.control import parts as parts_lib
 from jaxsim.control.closed_loop import CONTROL_EVERY, DT
 from jaxsim.control.metrics import walk_log, walk_run_arrays, walk_summary
 from jaxsim.control.plan import WalkPlan, default_gait, make_plan, split_controller_params
@@ -162,10 +163,14 @@ class Walk:
         return self.setup.scene.terrain.num_boxes == len(self.blocks)
 
 
-def walk_gait(steps: int, params=None) -> reference.GaitParams:
-    """The gait of a ``steps``-step walk: :func:`~jaxsim.control.plan.default_gait` with
-    the parameter file's ``controller`` gait values."""
+def walk_gait(steps: int, params=None, dims=None) -> reference.GaitParams:
+    """The gait of a ``steps``-step walk: :func:`~jaxsim.control.plan.default_gait`, sized
+    to a robot of ``dims`` (:class:`~jaxsim.control.parts.RobotDimensions`,
+    :func:`~jaxsim.control.parts.scaled_gait`) when given, with the parameter file's
+    ``controller`` gait values."""
     _, gait_kw = split_controller_params(load_params(params).get("controller"))
+    if dims is not None:
+        return parts_lib.scaled_gait(dims, steps, **gait_kw)
     return default_gait(steps, **gait_kw)
 
 
@@ -180,22 +185,27 @@ def build_walk(loaded, terrain: str = "flat", steps: int = 10, params=None, part
     if terrain not in TERRAINS:
         raise InputError(f"terrain must be 'flat' or 'uneven', got {terrain!r}")
     params = load_params(params)
-    gait = gait or walk_gait(steps, params)
     setup = make_setup(loaded, params, parts)
+    gait = gait or walk_gait(steps, params, setup.dims)
     blocks = ()
     if terrain == "uneven":
         x0 = float(measured_feet(setup)[:, 0].mean())
         blocks = tuple(uneven_blocks(int(gait.n_steps), float(gait.step_length), x0))
         setup = make_setup(add_blocks(loaded, blocks), params, parts)
         gait = gait.replace(swing_clearance=max(float(gait.swing_clearance), 0.07))
-    return Walk(loaded, setup, gait, walk_gains(params), blocks)
+    return Walk(loaded, setup, gait, walk_gains(params, dims=setup.dims), blocks)
 
 
-def walk_gains(params=None, dtype=jnp.float32) -> wbc.WBCGains:
-    """The controller's gains: :class:`~jaxsim.control.wbc.WBCGains` defaults with the
+def walk_gains(params=None, dtype=jnp.float32, dims=None) -> wbc.WBCGains:
+    """The controller's gains: :class:`~jaxsim.control.wbc.WBCGains` defaults, sized to a
+    robot of ``dims`` (:func:`~jaxsim.control.parts.scaled_gains`) when given, with the
     parameter file's ``controller`` gain values (gait values are :func:`walk_gait`'s)."""
     g, _ = split_controller_params(load_params(params).get("controller"))
-    return wbc.gains_from_dict(g, dtype)
+    named = wbc.gains_from_dict(g, dtype)
+    if dims is None:
+        return named
+    scaled = parts_lib.scaled_gains(wbc.default_gains(dtype), dims)
+    return scaled.replace(**{k: getattr(named, k) for k in g})
 
 
 def run_walk(loaded, terrain: str = "flat", steps: int = 10, wave_hand: bool = False,
