@@ -506,8 +506,9 @@ def _sole_world_fn(model, foot_bodies, sole_points, robot_bodies):
 def pose_stands(model, foot_bodies, sole_points, robot_bodies, qpos, terrain_height=None):
     """:func:`standing_check` of ``qpos`` for the jaxsim ``model`` (our kinematics,
     :data:`world_kinematics`; the CoM of ``robot_bodies``; ``sole_points`` (2, C, 3) in the
-    frames of ``foot_bodies``), the ground at z = 0 or ``terrain_height(xy (N, 2)) -> z
-    (N,)``."""
+    frames of ``foot_bodies``), the ground at z = 0 or ``terrain_height(xy (N, 2), kin) -> z
+    (N,)`` (``kin``: the pose's :class:`~jaxsim.kinematics.Kinematics`, for terrain on
+    moving bodies)."""
     kin = world_kinematics(model, jnp.asarray(qpos, model.body_pos.dtype))
     fb, rb = np.asarray(foot_bodies), np.asarray(robot_bodies)
     R = np.asarray(kin.body_rot, np.float64)[fb]
@@ -516,7 +517,8 @@ def pose_stands(model, foot_bodies, sole_points, robot_bodies, qpos, terrain_hei
     m = np.asarray(model.body_mass, np.float64)[rb]
     com = m @ np.asarray(kin.body_com, np.float64)[rb] / m.sum()
     gz = (np.zeros(pts.shape[:2]) if terrain_height is None
-          else np.asarray(terrain_height(pts[..., :2].reshape(-1, 2))).reshape(pts.shape[:2]))
+          else np.asarray(terrain_height(pts[..., :2].reshape(-1, 2), kin)).reshape(
+              pts.shape[:2]))
     return standing_check(pts, gz, com)
 
 

@@ -72,7 +72,8 @@ class WalkSetup:
     (:class:`~jaxsim.control.wbc.RobotMap`), ``parts`` (:data:`DEFAULT_PARTS` merged),
     ``state0`` (the start state), ``box_body`` (index of a free box body, or -1),
     ``dims`` (:class:`jaxsim.control.parts.RobotDimensions` of the robot, which size its
-    gait and gains; None where its parts were named and could not be found)."""
+    gait and gains; None where its parts were named and could not be found), ``start_rule``
+    (which start pose was taken, and why)."""
 
     loaded: LoadedModel
     model: Model
@@ -82,6 +83,7 @@ class WalkSetup:
     state0: State
     box_body: int = -1
     dims: parts_lib.RobotDimensions | None = None
+    start_rule: str = ""
 
 
 def free_box_qadr(model, body: int) -> int:
@@ -128,10 +130,11 @@ def make_setup(loaded: LoadedModel, params: dict | None = None, parts: dict | No
         sp = np.asarray(p["sole_points"], np.float64)
         rmap = rmap.replace(sole_points=jnp.asarray(sp, dtype),
                             sole_centre=jnp.asarray(sp.mean(1), dtype))
-    qpos = _standing_qpos(mjm, model, scene, rmap, found, params)
+    qpos = np.array(mjm.key_qpos[0] if mjm.nkey else mjm.qpos0, np.float64)
     if box >= 0 and mjm.nkey:
         qa = free_box_qadr(model, box)
         qpos[qa:qa + 7] = mjm.qpos0[qa:qa + 7]
+    qpos, start_rule = _standing_qpos(mjm, model, scene, rmap, found, params, qpos)
     # start in the soft contact's static sink (m g / (n K) over the sole points) rather than
     # just touching: no free fall and bounce in the first milliseconds
     n_sole = int(np.prod(np.shape(rmap.sole_points)[:2]))
@@ -142,22 +145,28 @@ def make_setup(loaded: LoadedModel, params: dict | None = None, parts: dict | No
         qpos[2] -= weight / (n_sole * K)
     state0 = integrate.initial_state(model, scene, qpos)
     dims = parts_lib.robot_dimensions(mjm, found) if found is not None else None
-    return WalkSetup(loaded, model, scene, rmap, p, state0, box, dims)
+    return WalkSetup(loaded, model, scene, rmap, p, state0, box, dims, start_rule)
 
 
-def _standing_qpos(mjm, model, scene, rmap, found, params) -> np.ndarray:
-    """The start pose: the first keyframe (else the reference pose) when it stands
+def _standing_qpos(mjm, model, scene, rmap, found, params, qpos) -> tuple[np.ndarray, str]:
+    """The start pose: ``qpos`` (the first keyframe, else the reference pose) when it stands
     (:func:`jaxsim.control.parts.pose_stands`), else a standing pose computed at the walking
     CoM height (the parameter file's ``controller.com_height``, else
     :func:`jaxsim.control.parts.scaled_gait`'s) by
     :func:`jaxsim.control.parts.standing_pose`; ``InputError`` with both reasons when
-    neither stands."""
-    qpos = np.array(mjm.key_qpos[0] if mjm.nkey else mjm.qpos0, np.float64)
-    ground = lambda xy: terrain_lib.height(scene.terrain, jnp.asarray(xy, model.body_pos.dtype))[0]
+    neither stands. Returns ``(qpos, the rule that picked it)``."""
+    start = "first keyframe" if mjm.nkey else "reference pose"
+    # the ground under the soles: the terrain less the robot's own boxes (terrain to others)
+    ter = scene.terrain
+    own = np.isin(np.asarray(ter.box_body, int), np.asarray(rmap.robot_bodies))[:, None]
+    ter = ter.replace(box_half=jnp.where(own, 0.0, ter.box_half))
+    ground = lambda xy, kin: terrain_lib.height(
+        ter, jnp.asarray(xy, model.body_pos.dtype), kin.body_pos, kin.body_rot)[0]
     args = (model, rmap.foot_bodies, rmap.sole_points, rmap.robot_bodies)
     ok, why = parts_lib.pose_stands(*args, qpos, ground)
     if ok:
-        return qpos
+        return qpos, (f"the {start}: soles on the ground within "
+                      f"{parts_lib.STAND_HEIGHT_TOL * 1e3:g} mm, CoM over the support polygon")
     found = found or parts_lib.find_parts(mjm, scene.points)
     h = (params.get("controller") or {}).get("com_height")
     if h is None:
@@ -166,10 +175,10 @@ def _standing_qpos(mjm, model, scene, rmap, found, params) -> np.ndarray:
                                 parts_lib.bent_knees(mjm, found, qpos), float(h), q_feet=qpos)
     ok2, why2 = parts_lib.pose_stands(*args, q, ground)
     if not ok2:
-        start = "first keyframe" if mjm.nkey else "reference pose"
         raise InputError(f"cannot walk: the {start} does not stand ({why}) and no standing "
                          f"pose was found at CoM height {float(h):.3f} m ({why2})")
-    return q
+    return q, (f"computed (the {start} does not stand: {why}): soles flat on the ground "
+               f"under the hips, CoM over their midpoint at {float(h):.3f} m")
 
 
 def _box_friction(scene, box: int, loaded):
