@@ -271,3 +271,20 @@ def test_walk_two_steps_on_the_small_test_humanoid():
     assert s["zmp_in_support_fraction"] >= 0.95
     step = float(walk_gait(2, None, make_setup(load_mjmodel(SMALL)).dims).step_length)
     assert s["distance"] == pytest.approx(2 * step, rel=0.1)
+
+
+def test_push_is_sized_like_the_gait(setups):
+    """The built-in robot's push comes back unchanged; another robot's lengths scale with its
+    leg, its times with √(leg), its push force and box mass with its mass."""
+    from jaxsim.control.push import PUSH_LENGTHS, PushParams, sized_push
+
+    pp, ref = PushParams(), P.builtin_dimensions()
+    assert sized_push(pp, ref) == pp
+    d = setups[LARGE].dims
+    big = sized_push(pp, d)
+    s = d.leg_length / ref.leg_length
+    for n in PUSH_LENGTHS:
+        assert getattr(big, n) == pytest.approx(getattr(pp, n) * s)
+    assert big.t_push == pytest.approx(pp.t_push * math.sqrt(s))
+    assert big.push_force / d.mass == pytest.approx(pp.push_force / ref.mass)
+    assert big.box_mass / d.mass == pytest.approx(pp.box_mass / ref.mass)

@@ -35,8 +35,10 @@ def read_parts(args, loaded) -> dict | None:
     return read_parts_file(args.parts, loaded.mjmodel) if args.parts else None
 
 
-def describe_walker(loaded, params: dict, parts: dict | None, steps: int) -> list[str]:
-    """Lines saying what the walk of ``loaded`` uses: each part and the rule that picked it
+def describe_walker(loaded, params: dict, parts: dict | None, steps: int,
+                    name: str | None = None) -> list[str]:
+    """Lines saying what the walk of ``loaded`` (called ``name``, default its source) uses:
+    each part and the rule that picked it
     (:func:`jaxsim.control.parts.find_parts`), the robot's size, the gait and gains' scale
     and the start pose (:func:`jaxsim.control.robot_scene.make_setup`)."""
     from jaxsim.control.parts import builtin_dimensions, find_parts
@@ -45,7 +47,7 @@ def describe_walker(loaded, params: dict, parts: dict | None, steps: int) -> lis
 
     setup = make_setup(loaded, params, parts)
     named = setup.dims is None or parts or setup.parts.get("sole_points") is None
-    lines = [f"parts of {loaded.source} ({'named' if named else 'found'}):"]
+    lines = [f"parts of {name or loaded.source} ({'named' if named else 'found'}):"]
     try:
         rules = find_parts(loaded.mjmodel, setup.scene.points).rules
     except InputError as e:  # the named parts walk without the found ones
@@ -80,7 +82,7 @@ def cmd_walk(args) -> int:
     loaded = load_model(args.model, args)
     parts = read_parts(args, loaded)
     if args.show_parts:
-        print("\n".join(describe_walker(loaded, params, parts, args.steps)))
+        print("\n".join(describe_walker(loaded, params, parts, args.steps, args.model)))
         return 0
     check_out_dir(args.out)
     arrays, summary = run_walk(loaded, terrain=args.terrain, steps=args.steps,

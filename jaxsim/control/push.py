@@ -20,11 +20,11 @@ import numpy as np
 from jaxsim import settings
 from jaxsim.control import closed_loop, reference
 from jaxsim.control.metrics import push_metrics, summary_values, walk_run_arrays, walk_summary
-from jaxsim.control.plan import (WalkPlan, default_gait, make_plan, schedule,
-                                 split_controller_params)
+from jaxsim.control.parts import builtin_dimensions
+from jaxsim.control.plan import WalkPlan, make_plan, schedule
 from jaxsim.control.robot_scene import (WalkSetup, add_box, free_box_qadr, make_setup,
                                         measured_feet, start_kinematics)
-from jaxsim.control.run import load_params, simulate_walk, walk_gains, walk_record
+from jaxsim.control.run import load_params, simulate_walk, walk_gains, walk_gait, walk_record
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,13 +71,41 @@ class PushParams:
     hand_y: float = -0.30
 
 
+PUSH_LENGTHS = ("crouch", "hand_z", "hand_z_end", "standoff", "push_travel", "com_shift",
+                "box_y", "hand_y", "box_size", "box_gap")
+"""The :class:`PushParams` lengths (m) that :func:`sized_push` scales with the robot."""
+
+PUSH_TIMES = ("t_crouch", "t_reach", "t_contact", "t_push", "t_release", "t_rest")
+"""The :class:`PushParams` phase times (s) that :func:`sized_push` scales with the robot."""
+
+
+def sized_push(pp: PushParams, dims) -> PushParams:
+    """``pp`` (the built-in robot's push) sized to a robot of ``dims``
+    (:class:`~jaxsim.control.parts.RobotDimensions`) like its gait
+    (:func:`~jaxsim.control.parts.scaled_gait`): with ``s`` = leg length / the built-in
+    one's, the CoM height from the robot's straight-leg CoM height less the built-in drop ×
+    s, the lengths of :data:`PUSH_LENGTHS` × s (the box's size too: the hand pushes at the
+    same fraction of its height), the phase times × √s, the push force and the box's mass ×
+    the robot's mass ratio (the friction to overcome ∝ the robot's weight). Angles and μ
+    stay; the built-in robot gets ``pp`` unchanged."""
+    ref = builtin_dimensions()
+    s = dims.leg_length / ref.leg_length
+    kw = {n: getattr(pp, n) * s for n in PUSH_LENGTHS}
+    kw.update({n: getattr(pp, n) * s ** 0.5 for n in PUSH_TIMES})
+    kw.update(com_height=pp.com_height * s + (dims.com_straight - ref.com_straight * s),
+              push_force=pp.push_force * dims.mass / ref.mass,
+              box_mass=pp.box_mass * dims.mass / ref.mass)
+    return dataclasses.replace(pp, **kw)
+
+
 def push_setup(loaded, pp: PushParams, params=None, parts=None, gait=None):
-    """Set-up with the free box added ahead of where the walk ends, and the gait."""
+    """Set-up with the free box added ahead of where the walk ends, and the gait (sized to
+    the robot: :func:`~jaxsim.control.run.walk_gait`; ``pp`` already sized)."""
     params = load_params(params)
-    _, gait_kw = split_controller_params(params.get("controller"))
-    gait = gait or default_gait(pp.steps, **{"final_hold": push_hold(pp),
-                                              "com_height": pp.com_height, **gait_kw})
     base = make_setup(loaded, params, parts)
+    gait = gait or walk_gait(pp.steps, {"controller": {
+        "final_hold": push_hold(pp), "com_height": pp.com_height,
+        **(params.get("controller") or {})}}, base.dims)
     feet = measured_feet(base)
     x_end = float(feet[:, 0].mean()) + int(gait.n_steps) * float(gait.step_length)
     toes = x_end + 0.5 * float(np.ptp(np.asarray(base.rmap.sole_points)[0, :, 0]))
@@ -165,7 +193,8 @@ def run_push(loaded, params=None, progress: bool = True, push: PushParams | None
     touch its rear face with the right hand and push it (force control along the walking
     direction, impedance on the other axes), let go and stand up.
 
-    Returns ``(arrays, summary)``; the summary adds
+    ``push`` (default :class:`PushParams`, the built-in robot's) is sized to the robot
+    (:func:`sized_push`). Returns ``(arrays, summary)``; the summary adds
     :func:`~jaxsim.control.metrics.push_metrics`' ``box_displacement``,
     ``peak_hand_force``, ``mean_push_force`` and ``hand_contact_time`` to
     :func:`~jaxsim.control.metrics.walk_summary`'s keys, and the box's ``box_mass``,
@@ -173,8 +202,12 @@ def run_push(loaded, params=None, progress: bool = True, push: PushParams | None
     check the pushing hand touching the box does not count (only near-horizontal contact
     surfaces are "ground")."""
     pp = push or PushParams()
+    # sized to the robot (the built-in one keeps pp): sized_push
+    pp_setup = make_setup(loaded, load_params(params), parts)
+    if pp_setup.dims is not None:
+        pp = sized_push(pp, pp_setup.dims)
     setup, gait, _, face_x = push_setup(loaded, pp, params, parts)
-    gains = walk_gains(params)
+    gains = walk_gains(params, dims=setup.dims)
     plan = push_plan(setup, gait, pp, face_x)
     duration = float(reference.walk_duration(gait))
     logs, health, timing = simulate_walk(setup, gains, plan, duration, progress=progress,
