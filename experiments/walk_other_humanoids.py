@@ -1,4 +1,4 @@
-"""Do humanoids unlike the built-in one walk 10 steps from the command line, with no per-robot code?
+"""Do humanoids unlike the built-in one walk 10 steps and push a box from the command line, with no per-robot code?
 
     python -m experiments.walk_other_humanoids [--steps 10] [--jobs 2]
 
@@ -10,7 +10,9 @@ come from the model (:mod:`jaxsim.control.parts`). Writes
 ``experiments/results/cpu/walk-other-humanoids.json``: per run the exact command, wall
 time, what ``--show-parts`` printed, and the walk summary's figures (fell, distance, speed
 = distance over the stepping time, steps completed, ZMP-in-support fraction and least
-margin, tracking errors), with the machine and versions.
+margin, tracking errors), and of ``jaxsim push --model MODEL --quiet`` (the push sized to
+the robot, :func:`jaxsim.control.push.sized_push`: the box's displacement, the hand's
+force and contact time), with the machine and versions.
 """
 
 from __future__ import annotations
@@ -31,16 +33,22 @@ OUT = ROOT / "experiments" / "results" / "cpu" / "walk-other-humanoids.json"
 MODELS = ("tests/models/biped_small_boxsoles.xml", "tests/models/biped_large_geared.xml",
           "humanoid")
 TERRAINS = ("flat", "uneven")
+PUSH_KEYS = ("box_displacement", "peak_hand_force", "mean_push_force", "hand_contact_time",
+             "box_mass", "box_size")
 KEYS = ("fell", "diverged", "steps_completed", "steps_requested", "distance",
         "zmp_in_support_fraction", "zmp_margin_min", "zmp_tracking_rms", "com_tracking_rms",
         "yaw_moment_rms")
 
 
 def walk(model: str, terrain: str, steps: int, tmp: str) -> dict:
-    """One CLI walk: its command, wall time and summary figures."""
+    """One CLI walk (``terrain`` "push": the push scenario): its command, wall time and
+    summary figures."""
     out = os.path.join(tmp, f"{Path(model).stem}-{terrain}")
-    cmd = [sys.executable, "-m", "jaxsim", "walk", "--model", model, "--steps", str(steps),
-           "--terrain", terrain, "--quiet", "--out", out]
+    if terrain == "push":
+        cmd = [sys.executable, "-m", "jaxsim", "push", "--model", model, "--quiet", "--out", out]
+    else:
+        cmd = [sys.executable, "-m", "jaxsim", "walk", "--model", model, "--steps", str(steps),
+               "--terrain", terrain, "--quiet", "--out", out]
     t0 = time.perf_counter()
     subprocess.run(cmd, check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
     wall = time.perf_counter() - t0
@@ -48,7 +56,7 @@ def walk(model: str, terrain: str, steps: int, tmp: str) -> dict:
     row = {"model": model, "terrain": terrain,
            "command": " ".join(["jaxsim"] + cmd[3:-2] + ["--out", f"runs/{Path(out).name}"]),
            "wall_s": wall}
-    row.update({k: summary.get(k) for k in KEYS})
+    row.update({k: summary.get(k) for k in KEYS + (PUSH_KEYS if terrain == "push" else ())})
     return row
 
 
@@ -74,10 +82,12 @@ def main(argv=None) -> int:
             check=True, capture_output=True, text=True).stdout.splitlines()
     with tempfile.TemporaryDirectory() as tmp, concurrent.futures.ThreadPoolExecutor(
             args.jobs) as ex:
-        futs = [ex.submit(walk, m, t, args.steps, tmp) for m in MODELS for t in TERRAINS]
+        futs = [ex.submit(walk, m, t, args.steps, tmp) for m in MODELS
+                for t in TERRAINS + ("push",)]
         rows = [f.result() for f in futs]
     for r in rows:
-        r["speed_m_per_s"] = r["distance"] / stepping_time(r["model"], args.steps)
+        if r["terrain"] != "push":
+            r["speed_m_per_s"] = r["distance"] / stepping_time(r["model"], args.steps)
     import jax
     import mujoco
 
@@ -93,8 +103,10 @@ def main(argv=None) -> int:
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps(res, indent=2) + "\n")
     for r in rows:
+        extra = (f"box={r['box_displacement']:.3f} m" if r["terrain"] == "push"
+                 else f"speed={r['speed_m_per_s']:.3f}")
         print(f"{r['model']:<42} {r['terrain']:<7} fell={r['fell']} dist={r['distance']:.3f} "
-              f"speed={r['speed_m_per_s']:.3f} zmp_in={r['zmp_in_support_fraction']:.3f} "
+              f"{extra} zmp_in={r['zmp_in_support_fraction']:.3f} "
               f"margin_min={r['zmp_margin_min']:.4f}")
     return 0
 
