@@ -418,10 +418,10 @@ def test_cli_against_mjx_reports_mismatch_before_and_after(tmp_path):
 
 def test_a_fit_replaying_other_settings_than_recorded_determines_nothing(tmp_path):
     """A run file records how it was made (semi-implicit Euler at 0.25 ms, float64, a box
-    drop): the fit that replays those settings determines K, the same fit with RK4
-    instead is warned, says so in ``replay`` and determines nothing (no interval measures
-    the bias of replaying other settings). Both report every interval in the parameters'
-    units."""
+    drop): the fit that replays those settings determines K, the same fit at another step
+    (1 ms instead of the recorded 0.25 ms) is warned, says so in ``replay`` and determines
+    nothing (no interval measures the bias of replaying other settings). Both report every
+    interval in the parameters' units."""
     xml = tmp_path / "box.xml"
     xml.write_text(identify.synthetic_model("box").xml)
     run = tmp_path / "run.npz"
@@ -432,7 +432,7 @@ def test_a_fit_replaying_other_settings_than_recorded_determines_nothing(tmp_pat
     fits = {}
     # the other settings' fit need not converge: it determines nothing whatever its values
     for label, extra in (("recorded", ("--iterations", "20")),
-                         ("other", ("--integrator", "rk4", "--iterations", "3"))):
+                         ("other", ("--dt", "1e-3", "--iterations", "3"))):
         out = tmp_path / label
         code, _, stderr = _cli("tune", "impedance", "--reference", str(run), *extra,
                                "--window", "0.01", "--init", "stiffness=1.2e4",
