@@ -43,6 +43,8 @@ Units: m for positions and tendons, the rotation rows dimensionless times ``torq
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -273,3 +275,16 @@ def project(model: Model, qpos: jax.Array, qvel: jax.Array,
         for _ in range(VELOCITY_PASSES):
             qvel = qvel - _min_norm(G, G @ qvel)
     return coupling.project(model, qpos, qvel)
+
+
+@functools.partial(jax.jit, static_argnames=("iterations",))
+def project_starts(model: Model, qpos: jax.Array, qvel: jax.Array,
+                   iterations: int = START_ITERATIONS) -> tuple[jax.Array, jax.Array]:
+    """:func:`project` of a batch of starts ``qpos`` (n, nq) / ``qvel`` (n, nv) as one
+    compiled program (per model structure and batch shape), for starts projected outside a
+    trace (:func:`jaxsim.integrate.initial_state`, :func:`jaxsim.sim.perturbed_states`):
+    run op by op, the ``iterations`` Gauss–Newton steps of a model with loop closures are
+    hundreds of small dispatched operations, each compiled on its own at first use (tens of
+    seconds on a small CPU), where the compiled program takes about one."""
+    return jax.vmap(lambda q, v: project(model, q, v, iterations))(qpos, qvel)
+

@@ -74,7 +74,11 @@ def initial_state(model: Model, scene: Scene, qpos, qvel=None, time=0.0, act=Non
     dtype = model.body_pos.dtype
     qpos = jnp.asarray(qpos, dtype)
     qvel = jnp.zeros(model.topo.nv, dtype) if qvel is None else jnp.asarray(qvel, dtype)
-    qpos, qvel = equality.project(model, qpos, qvel, equality.START_ITERATIONS)
+    if model.topo.nequality:
+        q, v = equality.project_starts(model, qpos[None], qvel[None])
+        qpos, qvel = q[0], v[0]
+    else:
+        qpos, qvel = equality.project(model, qpos, qvel, equality.START_ITERATIONS)
     cstate = None
     if scene.points is not None:
         cstate = contact.initial_contact_state(scene.points, dtype=dtype)

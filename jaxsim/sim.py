@@ -216,9 +216,7 @@ def perturbed_states(model: Model, state: State, n: int, sigma: float, seed: int
     dtype = state.qvel.dtype
     qpos = jax.vmap(lambda d: integrate_positions(model, state.qpos, d, 1.0))(
         jnp.asarray(dq, dtype))
-    qpos, qvel = jax.vmap(
-        lambda q, v: equality.project(model, q, v, equality.START_ITERATIONS))(
-        qpos, state.qvel + jnp.asarray(dv, dtype))
+    qpos, qvel = equality.project_starts(model, qpos, state.qvel + jnp.asarray(dv, dtype))
     batched = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,) + x.shape), state)
     return batched.replace(qpos=qpos, qvel=qvel)
 

@@ -98,11 +98,18 @@ def test_fourbar_rows_are_dependent_and_held(fourbar):
     assert 6 < res[0] / res[1] < 10, res
 
 
+@jax.jit
+def _closure_rows(model, qs, vs):
+    """Position residuals and velocity rows ``G q̇`` of states (n, nq) / (n, nv), one
+    compiled program (op by op, every batch shape would compile each operation anew)."""
+    res = jax.vmap(lambda q: equality.residual(model, q))(qs)
+    vel = jax.vmap(lambda q, v: equality.jacobian(model, q) @ v)(qs, vs)
+    return res, vel
+
+
 def _assert_on_the_closures(model, qs, vs):
     """Every row of every state (..., nq) / (..., nv) within ``ON_CONSTRAINT``."""
-    res = jax.vmap(lambda q: equality.residual(model, q))(qs.reshape(-1, qs.shape[-1]))
-    vel = jax.vmap(lambda q, v: equality.jacobian(model, q) @ v)(
-        qs.reshape(-1, qs.shape[-1]), vs.reshape(-1, vs.shape[-1]))
+    res, vel = _closure_rows(model, qs.reshape(-1, qs.shape[-1]), vs.reshape(-1, vs.shape[-1]))
     assert np.max(np.abs(res)) <= ON_CONSTRAINT and np.max(np.abs(vel)) <= ON_CONSTRAINT
 
 
