@@ -110,6 +110,27 @@ def test_condition_sets_are_distinct_seed_streams():
     assert len(set(a)) == 4 and not np.array_equal(a, J.minibatch_index(0, 1, 5, 10, 4))
 
 
+def test_tail_mean_is_the_mean_of_the_worst_fraction_and_its_gradient_reaches_only_them():
+    losses = jnp.asarray([1.0, 4.0, 2.0, 3.0, 0.5, 6.0, 2.5, 0.1])
+    assert float(G.tail_mean(losses, 0.25)) == pytest.approx((6.0 + 4.0) / 2)
+    assert float(G.tail_mean(losses, 0.3)) == pytest.approx((6.0 + 4.0 + 3.0) / 3)
+    assert float(G.tail_mean(losses, 1.0)) == pytest.approx(float(jnp.mean(losses)))
+    assert float(G.tail_mean(losses, 1e-3)) == 6.0
+    g = np.asarray(jax.grad(lambda v: G.tail_mean(v, 0.5))(losses))
+    np.testing.assert_allclose(g, [0, 0.25, 0, 0.25, 0, 0.25, 0.25, 0])
+    # the per-condition losses average to the task loss
+    terms = {"zmp": jnp.asarray([1.0, 3.0]), "com": jnp.asarray([2.0, 0.0]),
+             "effort": jnp.asarray([4.0, 4.0]), "fall": jnp.asarray([0.0, 0.5])}
+    scales = {"zmp": 2.0, "com": 1.0, "effort": 4.0}
+    per = np.asarray(G.per_condition_loss(terms, scales))
+    np.testing.assert_allclose(per, [0.5 + 2.0 + 0.1, 1.5 + 0.0 + 0.1 + 5.0])
+    assert float(G.total_loss(terms, scales)) == pytest.approx(per.mean())
+    assert J.training_objective(1.0, 4) == "mean loss of the minibatch"
+    assert J.training_objective(0.5, 8) == "mean loss of the worst 4 of 8 minibatch conditions"
+    with pytest.raises(tune.TuneInputError, match="--tail"):
+        J.JobOptions(tail=0.0).check()
+
+
 def _noisy_quadratic(noise=0.5):
     """A stochastic loss ``|x - 1|²`` whose iteration-``k`` gradient has a fixed noise
     drawn from ``k`` (a minibatch's), and the validation loss, the noise-free one."""

@@ -216,6 +216,9 @@ def add_gains_parser(tsub) -> None:
     t.add_argument("--patience", type=int, default=3,
                    help="validations in a row without improvement that stop a tuning "
                    "(3; 0: never early)")
+    t.add_argument("--tail", type=positive_float, default=1.0,
+                   help="train the mean loss of each minibatch's worst fraction of "
+                   "conditions (1.0: the mean of all)")
     t.add_argument("--seed", type=int, default=0,
                    help="the job's seed: every condition set derives its own (0)")
     t.add_argument("--seeds", type=positive_int, default=1,
@@ -242,7 +245,7 @@ def cmd_tune_gains(args) -> int:
         train=args.train, minibatch=args.minibatch or min(4, args.train),
         horizon_steps=args.horizon_steps, window=args.window, iterations=args.iterations,
         lr=args.lr, clip=args.clip, validate_every=args.validate_every,
-        patience=args.patience, seed=args.seed, seeds=args.seeds)
+        patience=args.patience, tail=args.tail, seed=args.seed, seeds=args.seeds)
     options.check()
     loaded = load_model(args.model, args)
     out = check_out_dir(args.out)

@@ -271,10 +271,25 @@ size share one compilation."""
 def total_loss(terms: dict, scales: dict) -> jax.Array:
     """The task loss (mean over conditions) from :func:`batch_terms`' terms and the
     default gains' ``scales`` of the normalised terms (module docstring)."""
+    return jnp.mean(per_condition_loss(terms, scales))
+
+
+def per_condition_loss(terms: dict, scales: dict) -> jax.Array:
+    """(B,) every condition's loss ``L`` (module docstring) from :func:`batch_terms`'
+    terms and the ``scales`` of the normalised terms."""
     out = 0.0
     for k, w in LOSS_WEIGHTS.items():
-        out = out + w * jnp.mean(terms[k]) / (scales[k] if k in scales else 1.0)
+        out = out + w * terms[k] / (scales[k] if k in scales else 1.0)
     return out
+
+
+def tail_mean(losses: jax.Array, fraction: float) -> jax.Array:
+    """The mean of the largest ``ceil(fraction · B)`` of the (B,) ``losses`` (their
+    conditional value at risk at level ``1 − fraction``; ``fraction = 1``: the mean).
+    Its gradient reaches only the conditions in that tail, each with ``1 / k``: a gain
+    change that helps the easy conditions by hurting a hard one does not lower it."""
+    k = max(1, math.ceil(fraction * losses.shape[0] - 1e-9))
+    return jnp.mean(jax.lax.top_k(losses, k)[0])
 
 
 # ------------------------------------------------------------------------------------------

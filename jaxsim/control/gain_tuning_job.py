@@ -18,6 +18,13 @@ drawn from separate seed streams (:func:`set_seed`):
   ``com_kp`` gradient is about twice its mean), so Adam's rate decays (cosine) and the
   gradient's global norm is clipped (:func:`jaxsim.tune.optimise`).
 
+The training objective of a minibatch is the mean of its worst ``tail`` fraction of
+condition losses (:func:`jaxsim.control.gain_tuning.tail_mean`; ``tail = 1``: the plain
+mean): with the mean, the gains trade a few conditions they walk 2–3× worse on for many
+they walk a little better on, and those few set the held-out mean. Validation (the choice
+of iterate and early stopping) uses the plain mean, the statistic the held-out report
+gives.
+
 ``seeds`` independent tunings differ by their pools and minibatch order (the same start,
 the default gains). The summary reports every tuning's held-out loss change and fall rate
 and their mean ± sd; DESIGN's keys (``loss_initial`` … ``fall_rate_final``) are those of
@@ -64,6 +71,8 @@ class JobOptions:
         norm Adam is given.
       validate_every: iterations between validations; patience: validations in a row
         without improvement that stop a tuning (0: never early).
+      tail: the fraction of each minibatch's worst conditions whose mean loss is
+        trained (1: the mean of all).
       seed: the job's seed (every set derives its own from it); seeds: tunings.
     """
 
@@ -79,6 +88,7 @@ class JobOptions:
     clip: float = 1.0
     validate_every: int = 5
     patience: int = 3
+    tail: float = 1.0
     seed: int = 0
     seeds: int = 1
 
@@ -95,6 +105,8 @@ class JobOptions:
             raise TuneInputError("--patience and --seed must be >= 0")
         if not (self.lr > 0 and self.clip > 0):
             raise TuneInputError("--lr and --clip must be > 0")
+        if not 0.0 < self.tail <= 1.0:
+            raise TuneInputError(f"--tail ({self.tail}) must be in (0, 1]")
 
 
 def set_seed(seed: int, role: str, *index: int) -> int:
@@ -161,6 +173,13 @@ def minibatch_index(seed: int, tuning: int, iteration: int, pool: int, size: int
     return np.sort(rng.choice(pool, size, replace=False))
 
 
+def training_objective(tail: float, minibatch: int) -> str:
+    """The training objective in words (the summary's ``training_objective``)."""
+    k = max(1, math.ceil(tail * minibatch - 1e-9))
+    return ("mean loss of the minibatch" if k == minibatch else
+            f"mean loss of the worst {k} of {minibatch} minibatch conditions")
+
+
 def relative_change(before: float, after: float) -> float:
     """``after / before − 1``."""
     return after / before - 1.0
@@ -211,7 +230,7 @@ def run_job(loaded, names=G.DEFAULT_GAINS, *, out_dir, options: JobOptions = Job
 
     def minibatch_loss(x, prepared):
         terms, _ = G.batch_terms(task, to_gains(x), prepared)
-        return G.total_loss(terms, scales)
+        return G.tail_mean(G.per_condition_loss(terms, scales), opt.tail)
 
     loss_and_grad = jax.jit(jax.value_and_grad(minibatch_loss))
     before, _ = G.heldout_report(task, defaults, scales)
@@ -273,6 +292,7 @@ def run_job(loaded, names=G.DEFAULT_GAINS, *, out_dir, options: JobOptions = Job
         "job": "gains", "model": loaded.source, "gains": list(names),
         "log_scaled": dict(zip(names, log_scaled)), "optimizer": "adam",
         "schedule": "cosine", **dataclasses.asdict(opt),
+        "training_objective": training_objective(opt.tail, m),
         "window": None if not np.isfinite(opt.window) else opt.window,
         "horizon_s": task.n_control * closed_loop.DT * closed_loop.CONTROL_EVERY,
         "horizon_start_s": task.t0,
