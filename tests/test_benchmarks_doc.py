@@ -58,3 +58,15 @@ def test_report_rewrites_a_stale_block_in_place(tmp_path, monkeypatch, capsys):
     assert main(["bench", "--report", "absent.md"]) == 2
     with pytest.raises(InputError, match="unknown table renderer"):
         markdown.render("no-such", [])
+
+
+def test_tuned_gains_variants_has_one_row_per_json_with_its_figures():
+    paths = ["experiments/results/cpu/tuned-gains-seeds.json",
+             "experiments/results/cpu/tuned-gains-seeds-minibatch8-lr0.05.json"]
+    rows = markdown.render("tuned-gains-variants", paths, ROOT).splitlines()[2:]
+    assert len(rows) == len(paths)
+    for p, row in zip(paths, rows):
+        t = json.loads((ROOT / p).read_text())["tuning"]
+        assert f"**{100 * t['heldout_change']['mean']:+.1f} %" in row
+        assert all(f"{100 * c:+.1f} %" in row for c in t["heldout_changes"])
+        assert "--out" not in row and "--quiet" not in row and "--seeds 3" in row

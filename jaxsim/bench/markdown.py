@@ -245,6 +245,50 @@ def markdown_tuned_gains_seeds(*docs: dict) -> str:
     return "\n".join(lines)
 
 
+def _tune_flags(command: str) -> str:
+    """The flags of a ``jaxsim tune gains`` command line, without ``--quiet`` and
+    ``--out DIR`` (``(defaults)`` when there are none)."""
+    words = command.split()
+    words = words[words.index("gains") + 1:]
+    kept, skip = [], False
+    for w in words:
+        if skip:
+            skip = False
+        elif w == "--out":
+            skip = True
+        elif w != "--quiet":
+            kept.append(w)
+    return "`" + " ".join(kept) + "`" if kept else "(defaults)"
+
+
+def markdown_tuned_gains_variants(*docs: dict) -> str:
+    """``experiments/tuned_gains_on_uneven_ground.py`` run with other ``tune gains`` flags,
+    one JSON per variant: the training objective, every tuning's held-out change, their
+    mean ± sd, the median over held-out conditions of each tuning's per-condition change
+    (its range over the tunings), the largest per-condition change, and the held-out fall
+    rates."""
+    lines = ["| flags | training objective | held-out change per tuning | mean ± sd | "
+             "median condition's change | worst condition's change | held-out fall rate: "
+             "default → tuned |", "|---|---|---|---|---|---|---|"]
+    for d in docs:
+        t = d["tuning"]
+        h0 = t["heldout_condition_losses_initial"]
+        per = [[b / a - 1.0 for a, b in zip(h0, r["heldout_condition_losses_final"])]
+               for r in t["tunings"]]
+        med = [statistics.median(p) for p in per]
+        worst = max(max(p) for p in per)
+        c = t["heldout_change"]
+        falls = ", ".join(f"{100 * f:.0f}" for f in t["fall_rates_final"])
+        lines.append(
+            f"| {_tune_flags(d['commands']['tune'])} | "
+            f"{t.get('training_objective', 'mean loss of the minibatch')} | "
+            + ", ".join(_pct(x) for x in t["heldout_changes"])
+            + f" | **{_pct(c['mean'])} ± {100 * c['sd']:.1f} %** | {_pct(min(med))} to "
+            f"{_pct(max(med))} | {_pct(worst, 0)} | {100 * t['fall_rate_initial']:.0f} % → "
+            f"{falls} % |")
+    return "\n".join(lines)
+
+
 def markdown_tuned_gains_walk(d: dict) -> str:
     """``experiments/tuned_gains_on_uneven_ground.py`` with the seeded job: the uneven
     walk (scenario (b)) with the default and with the chosen tuning's gains."""
@@ -550,6 +594,7 @@ RENDERERS = {
     "walking": markdown_walking,
     "tuned-gains-seeds": markdown_tuned_gains_seeds,
     "tuned-gains-walk": markdown_tuned_gains_walk,
+    "tuned-gains-variants": markdown_tuned_gains_variants,
     "gain-gradient-variance": markdown_gain_gradient_variance,
     "gain-tuning-scales": markdown_gain_tuning_scales,
     "identification-synthetic": markdown_identification_synthetic,
