@@ -19,11 +19,10 @@ drawn from separate seed streams (:func:`set_seed`):
   gradient's global norm is clipped (:func:`jaxsim.tune.optimise`).
 
 The training objective of a minibatch is the mean of its worst ``tail`` fraction of
-condition losses (:func:`jaxsim.control.gain_tuning.tail_mean`; ``tail = 1``: the plain
-mean): with the mean, the gains trade a few conditions they walk 2–3× worse on for many
-they walk a little better on, and those few set the held-out mean. Validation (the choice
-of iterate and early stopping) uses the plain mean, the statistic the held-out report
-gives.
+condition losses (:func:`jaxsim.control.gain_tuning.tail_mean`, a CVaR; ``tail = 1``, the
+default: the plain mean), which weights the conditions the current gains walk worst on.
+Validation (the choice of iterate and early stopping) uses the plain mean, the statistic
+the held-out report gives.
 
 ``seeds`` independent tunings differ by their pools and minibatch order (the same start,
 the default gains). The summary reports every tuning's held-out loss change and fall rate
