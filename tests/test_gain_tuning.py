@@ -192,7 +192,7 @@ mass="1"/></body></worldbody></mujoco>"""
     (["--gains", "com_kp,no_such_gain"], "'no_such_gain'"),
     (["--params", "missing.json"], "not found"),
     (["--model", "missing.xml"], "missing.xml"),
-    (["--model", "BOX"], "cannot walk: model has no foot body 'l_foot'"),
+    (["--model", "BOX"], "box.xml' cannot walk: no contact points on the robot's limbs"),
     (["--minibatch", "9", "--train", "4"], "--minibatch (9) must not exceed --train (4)"),
 ])
 def test_bad_input_is_one_line_exit_2_nothing_written(args, want, tmp_path):

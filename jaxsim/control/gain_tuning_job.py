@@ -119,13 +119,14 @@ def set_seed(seed: int, role: str, *index: int) -> int:
 
 def check_walking_model(loaded, params: dict | None = None) -> None:
     """Raise :class:`~jaxsim.errors.InputError` (one line, the reason) when ``loaded``
-    cannot run the walking controller (no floating base, a missing foot or hand body, a
-    foot without sole points, actuators that are not torque motors): checked before any
-    condition is simulated."""
+    cannot run the walking controller (:func:`jaxsim.control.robot_scene.make_setup`'s
+    reason: no floating base, no two feet or arms found, feet without sole points, …):
+    checked before any condition is simulated."""
     try:
         make_setup(loaded, params or {})
     except InputError as e:
-        raise TuneInputError(f"model {loaded.source!r} cannot walk: {e}") from None
+        reason = str(e).removeprefix("cannot walk: ")
+        raise TuneInputError(f"model {loaded.source!r} cannot walk: {reason}") from None
 
 
 def _size(prepared) -> int:
