@@ -152,3 +152,19 @@ def test_position_servo_humanoid_walks():
     assert s["steps_completed"] == 2
     assert s["zmp_in_support_fraction"] >= 0.95, s
     assert s["com_tracking_rms"] < 0.02, s
+
+
+
+def test_actuator_torques_are_what_mujoco_applies(servo_tick):
+    """The servo law forward (what the gain tuning's effort term reads, a servo's ctrl
+    being a set-point): MuJoCo C's ``qfrc_actuator`` under the same ctrl and state, within
+    the force limits; and the inverse of the controller's ctrl where within reach."""
+    kind, (mjm, setup, qpos, qvel, _, out) = servo_tick
+    rm = setup.rmap
+    q, v = qpos[np.asarray(rm.act_qadr)], qvel[np.asarray(rm.act_dofs)]
+    d = mujoco.MjData(mjm)
+    d.qpos[:], d.qvel[:], d.ctrl[:] = qpos, qvel, np.asarray(out.ctrl)
+    mujoco.mj_forward(mjm, d)
+    want = np.clip(d.qfrc_actuator[np.asarray(rm.act_dofs)], *np.asarray(rm.tau_limit).T)
+    got = np.asarray(wbc.actuator_torques(rm, out.ctrl, jnp.asarray(q), jnp.asarray(v)))
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-9, err_msg=kind)

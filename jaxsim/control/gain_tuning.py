@@ -194,14 +194,21 @@ def sample_conditions(setup: WalkSetup, spread: Spread, n: int, seed: int,
 def tuning_log(rmap: wbc.RobotMap):
     """A per-period ``log`` for :func:`jaxsim.control.closed_loop.walk_rollout` with what
     the loss and the fall check need: :func:`jaxsim.control.metrics.walk_log`'s samples
-    and state and contact record (for run files), and ``effort``, the mean squared motor
-    command relative to its limit."""
+    and state and contact record (for run files), and ``effort``, the mean squared actuator
+    torque relative to its upper limit (motors: ``ctrl`` is the torque over the gear;
+    servos, whose ``ctrl`` is a set-point: the torque their law gives for that ``ctrl`` at
+    the sampled state, within the limits)."""
     walk = walk_log(rmap)
+    upper = jnp.maximum(jnp.abs(rmap.tau_limit[:, 1]), 1e-9)
 
     def log(model, scene, state, info):
         out = walk(model, scene, state, info)
-        limit = jnp.maximum(jnp.abs(rmap.tau_limit[:, 1]), 1e-9) / rmap.gear
-        out["effort"] = jnp.mean((info.ctrl / limit) ** 2)
+        if rmap.servo:
+            tau = wbc.actuator_torques(rmap, info.ctrl, state.qpos[np.asarray(rmap.act_qadr)],
+                                       state.qvel[np.asarray(rmap.act_dofs)])
+            out["effort"] = jnp.mean((tau / upper) ** 2)
+        else:
+            out["effort"] = jnp.mean((info.ctrl / (upper / rmap.gear)) ** 2)
         return out
     return log
 

@@ -12,7 +12,8 @@ A floating base (a free joint on the first body) whose subtree is the robot; two
 bodies with the same number (≥ 3, corners of a flat sole) of contact points each —
 ``contact*`` sites, named by ``sole_prefixes``, or box geoms whose bottom corners become
 points; two hand bodies (a contact geom or site on each: the hand point, needed for the
-push); a motor on every non-base joint (torque-controlled: ``motor`` actuators); the
+push); an actuator on every leg joint (motors, or position / velocity / affine servos,
+which the controller commands through their gain and bias: :func:`jaxsim.control.wbc.robot_map`); the
 joint names of the arm, wave and arm-swing joints; ``fall*`` sites for the fall check
 (without them only the base height is checked); a first keyframe standing on flat ground
 (or the reference pose). A model without the built-in names has them found

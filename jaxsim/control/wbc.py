@@ -630,6 +630,16 @@ def actuator_controls(rmap: RobotMap, tau, q, v):
     return jnp.clip(ctrl, rmap.ctrl_range[:, 0], rmap.ctrl_range[:, 1])
 
 
+def actuator_torques(rmap: RobotMap, ctrl, q, v):
+    """The joint torque (nu,) N m or N each actuator gives for ``ctrl`` (nu,) at joint
+    positions ``q`` and velocities ``v`` (nu,): MuJoCo's law ``ctrl_gain · ctrl +
+    bias_torque · (1, q, v)`` within ``tau_limit`` (the inverse of
+    :func:`actuator_controls` inside the bounds)."""
+    b = rmap.bias_torque
+    tau = rmap.ctrl_gain * ctrl + b[:, 0] + b[:, 1] * q + b[:, 2] * v
+    return jnp.clip(tau, rmap.tau_limit[:, 0], rmap.tau_limit[:, 1])
+
+
 def actuator_torque_rows(rmap: RobotMap, qp: TickQP, qpos, qvel, lookahead=0.0):
     """The actuators' torque bounds as linear rows in the QP's ``x = (q̈_L, β)``:
     ``lo ≤ A x + c ≤ hi`` (2 nu rows, N m). First the joint torques
