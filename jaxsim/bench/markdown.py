@@ -587,11 +587,42 @@ def markdown_compile_table(d: dict, label: str | None = None) -> str:
     return "\n".join(lines)
 
 
+def _walk_rows(doc: dict):
+    """``(robot, terrain, summary)`` of every walk in a walking experiment's JSON:
+    ``experiments/walk_other_humanoids.py``'s ``runs`` (the push runs left out) or
+    ``experiments/walk_through_servos.py``'s ``walks`` (keys ``ROBOT_TERRAIN``, the model
+    from its command's ``--model``)."""
+    if "runs" in doc:
+        return [(r["model"], r["terrain"], r) for r in doc["runs"] if r["terrain"] != "push"]
+    def model_of(command: str) -> str:
+        words = command.split()
+        return words[words.index("--model") + 1]
+    return [(model_of(doc["commands"][k]), k.rsplit("_", 1)[1], w)
+            for k, w in doc["walks"].items()]
+
+
+def markdown_walking_robots(*docs: dict) -> str:
+    """10-step walks of several robots (``jaxsim walk --model``): per robot and terrain
+    whether it fell, steps completed, distance (m), the time ZMP was inside the support
+    polygon, the least ZMP margin and the CoM tracking RMS (mm)."""
+    lines = ["| robot | terrain | fell | steps | distance (m) | ZMP in support | least ZMP "
+             "margin (mm) | CoM tracking RMS (mm) |", "|---|---|---|---|---|---|---|---|"]
+    for d in docs:
+        for robot, terrain, w in _walk_rows(d):
+            lines.append(
+                f"| `{robot}` | {terrain} | {'yes' if w['fell'] else 'no'} | "
+                f"{w['steps_completed']} | {w['distance']:.3f} | "
+                f"{100 * w['zmp_in_support_fraction']:.0f} % | "
+                f"{1000 * w['zmp_margin_min']:.1f} | {1000 * w['com_tracking_rms']:.2f} |")
+    return "\n".join(lines)
+
+
 RENDERERS = {
     "standing": markdown_standing,
     "kernels": markdown_kernels,
     "compile-grad": markdown_compile_grads,
     "walking": markdown_walking,
+    "walking-robots": markdown_walking_robots,
     "tuned-gains-seeds": markdown_tuned_gains_seeds,
     "tuned-gains-walk": markdown_tuned_gains_walk,
     "tuned-gains-variants": markdown_tuned_gains_variants,
