@@ -2,10 +2,11 @@
 
     python -m experiments.walk_other_humanoids [--steps 10] [--jobs 2]
 
-Runs ``jaxsim walk --model MODEL --steps N --terrain T --quiet`` for the two test
-humanoids (``tests/models/biped_small_boxsoles.xml``: 30 kg, box soles, no keyframe;
-``tests/models/biped_large_geared.xml``: 70 kg, geared motors, other joint order) and the
-built-in one, on flat ground and over the uneven blocks; parts, start pose, gait and gains
+Runs ``jaxsim walk --model MODEL --steps N --terrain T --quiet`` for the test humanoids
+(``tests/models/biped_small_boxsoles.xml``: 30 kg, box soles, no keyframe;
+``tests/models/biped_large_geared.xml``: 70 kg, geared motors, other joint order;
+``tests/models/biped_small_position_servos.xml``: the 30 kg one driven by position servos,
+written by ``python -m tests.models.make_servo_humanoids``) and the built-in one, on flat ground and over the uneven blocks; parts, start pose, gait and gains
 come from the model (:mod:`jaxsim.control.parts`). Writes
 ``experiments/results/cpu/walk-other-humanoids.json``: per run the exact command, wall
 time, what ``--show-parts`` printed, and the walk summary's figures (fell, distance, speed
@@ -31,7 +32,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "experiments" / "results" / "cpu" / "walk-other-humanoids.json"
 MODELS = ("tests/models/biped_small_boxsoles.xml", "tests/models/biped_large_geared.xml",
-          "humanoid")
+          "tests/models/biped_small_position_servos.xml", "humanoid")
 TERRAINS = ("flat", "uneven")
 PUSH_KEYS = ("box_displacement", "peak_hand_force", "mean_push_force", "hand_contact_time",
              "box_mass", "box_size")

@@ -27,6 +27,7 @@ from conftest import REPO
 
 SMALL = str(REPO / "tests" / "models" / "biped_small_boxsoles.xml")
 LARGE = str(REPO / "tests" / "models" / "biped_large_geared.xml")
+SMALL_SERVOS = str(REPO / "tests" / "models" / "biped_small_position_servos.xml")
 
 
 def _found(mjm):
@@ -57,7 +58,9 @@ def test_found_parts_of_the_builtin_humanoid_are_its_named_parts():
 @pytest.mark.parametrize("path, feet, hands, wave_joint, n_arm", [
     (SMALL, ("left_ankle_b", "right_ankle_b"), ("left_lower_arm", "right_lower_arm"),
      "right_arm_out", 6),
-    (LARGE, ("sole_link_L", "sole_link_R"), ("palm_L", "palm_R"), "shoulderX_R", 11)])
+    (LARGE, ("sole_link_L", "sole_link_R"), ("palm_L", "palm_R"), "shoulderX_R", 11),
+    (SMALL_SERVOS, ("left_ankle_b", "right_ankle_b"), ("left_lower_arm", "right_lower_arm"),
+     "right_arm_out", 6)])
 def test_parts_found_on_humanoids_with_other_names_and_layouts(path, feet, hands, wave_joint,
                                                                 n_arm):
     mjm = load_mjmodel(path).mjmodel
@@ -288,3 +291,14 @@ def test_push_is_sized_like_the_gait(setups):
     assert big.t_push == pytest.approx(pp.t_push * math.sqrt(s))
     assert big.push_force / d.mass == pytest.approx(pp.push_force / ref.mass)
     assert big.box_mass / d.mass == pytest.approx(pp.box_mass / ref.mass)
+
+
+def test_a_servo_driven_biped_gets_the_motor_biped_s_parts_size_and_start():
+    """The 30 kg biped with position servos instead of motors: the same parts, size and
+    start pose as with its motors, and the controller's map commands servos."""
+    motors, servos = (make_setup(load_mjmodel(m), dtype=jnp.float64) for m in (SMALL, SMALL_SERVOS))
+    assert servos.rmap.servo and not motors.rmap.servo
+    assert servos.parts["feet"] == motors.parts["feet"]
+    np.testing.assert_array_equal(servos.rmap.sole_points, motors.rmap.sole_points)
+    assert servos.dims == motors.dims
+    np.testing.assert_allclose(servos.state0.qpos, motors.state0.qpos, rtol=0, atol=1e-12)

@@ -1,6 +1,9 @@
 """Write the built-in humanoid (``assets/humanoid.xml``) with its torque motors replaced by
 servos: ``humanoid_position_servos.xml`` (MuJoCo ``position`` actuators) and
-``humanoid_velocity_servos.xml`` (``velocity`` actuators), next to this file.
+``humanoid_velocity_servos.xml`` (``velocity`` actuators), next to this file; and the 30 kg
+test biped (``biped_small_boxsoles.xml``) with position servos sized by its own torque
+limits, ``biped_small_position_servos.xml`` (kp = :data:`BIPED_KP_PER_LIMIT` × limit per
+rad, kv = :data:`BIPED_KV_PER_LIMIT` × limit per rad/s).
 
 Each actuator keeps its joint and its motor's torque limit, now as ``forcerange``. Position
 servos: ``ctrlrange`` = the joint's range (a set-point outside it is refused, as published
@@ -19,6 +22,9 @@ KP = {"leg": 300.0, "arm": 100.0, "small": 20.0}  # N m/rad
 KV = {"leg": 10.0, "arm": 3.0, "small": 0.5}  # N m s/rad
 VELOCITY_KV = {"leg": 40.0, "arm": 15.0, "small": 2.0}  # N m s/rad
 VELOCITY_RANGE = 8.0  # rad/s
+BIPED = HERE / "biped_small_boxsoles.xml"
+BIPED_KP_PER_LIMIT = 2.0  # kp (N m/rad) per N m of the motor's torque limit
+BIPED_KV_PER_LIMIT = 0.05  # kv (N m s/rad) per N m of the motor's torque limit
 
 
 def group(joint_name: str) -> str:
@@ -51,11 +57,30 @@ def servo_spec(kind: str) -> mujoco.MjSpec:
     return spec
 
 
+def biped_position_servo_spec() -> mujoco.MjSpec:
+    """The 30 kg test biped's spec with every motor replaced by a position servo of gains
+    proportional to that motor's torque limit (gear × ctrl range), ctrl range = the joint
+    range, the torque limit as force range (gear 1)."""
+    spec = mujoco.MjSpec.from_file(str(BIPED))
+    for act in spec.actuators:
+        joint = spec.joint(act.target)
+        limit = float(act.gear[0]) * float(act.ctrlrange[1])
+        act.gear[0] = 1.0
+        act.set_to_position(kp=BIPED_KP_PER_LIMIT * limit, kv=BIPED_KV_PER_LIMIT * limit)
+        act.ctrlrange = list(joint.range)
+        act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        act.forcerange = [-limit, limit]
+    spec.modelname = "biped_small_position_servos"
+    return spec
+
+
 def main():
-    for kind in ("position", "velocity"):
-        spec = servo_spec(kind)
+    specs = {f"humanoid_{kind}_servos.xml": servo_spec(kind) for kind in ("position", "velocity")}
+    specs["biped_small_position_servos.xml"] = biped_position_servo_spec()
+    for name, spec in specs.items():
         spec.compile()
-        out = HERE / f"humanoid_{kind}_servos.xml"
+        out = HERE / name
         out.write_text(spec.to_xml())
         print(f"wrote {out}")
 
