@@ -205,9 +205,6 @@ def run_job(loaded, names=G.DEFAULT_GAINS, *, out_dir, options: JobOptions = Job
     out = Path(out_dir)
     params = {k: dict(v) for k, v in (params or {}).items()}
     check_walking_model(loaded, params)
-    defaults = walk_gains(params)
-    to_gains, x0, log_scaled = G.gain_parameters(tuple(names), defaults)
-    dtype = jnp.asarray(defaults.w_com).dtype
     m = opt.minibatch
 
     t_start = _time.perf_counter()
@@ -216,6 +213,10 @@ def run_job(loaded, names=G.DEFAULT_GAINS, *, out_dir, options: JobOptions = Job
                        heldout=opt.heldout, seed=set_seed(opt.seed, "calibration"),
                        heldout_seed=set_seed(opt.seed, "heldout"), window=opt.window,
                        params=params)
+    # the start: the controller's gains sized to this robot (the built-in robot's own)
+    defaults = walk_gains(params, dims=task.setup.dims)
+    to_gains, x0, log_scaled = G.gain_parameters(tuple(names), defaults)
+    dtype = jnp.asarray(defaults.w_com).dtype
     validation = prepare_set(task, opt.validation, set_seed(opt.seed, "validation"), defaults)
     pools = [jax.tree_util.tree_map(np.asarray, prepare_set(
         task, opt.train, set_seed(opt.seed, "train", i), defaults)) for i in range(opt.seeds)]
