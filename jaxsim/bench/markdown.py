@@ -603,15 +603,18 @@ def _walk_rows(doc: dict):
 
 def markdown_walking_robots(*docs: dict) -> str:
     """10-step walks of several robots (``jaxsim walk --model``): per robot and terrain
-    whether it fell, steps completed, distance (m), the time ZMP was inside the support
-    polygon, the least ZMP margin and the CoM tracking RMS (mm)."""
-    lines = ["| robot | terrain | fell | steps | distance (m) | ZMP in support | least ZMP "
-             "margin (mm) | CoM tracking RMS (mm) |", "|---|---|---|---|---|---|---|---|"]
+    whether it fell, steps completed, distance (m), speed (m/s, distance over the stepping
+    time, where the JSON records it), the time ZMP was inside the support polygon, the
+    least ZMP margin and the CoM tracking RMS (mm)."""
+    lines = ["| robot | terrain | fell | steps | distance (m) | speed (m/s) | ZMP in support | "
+             "least ZMP margin (mm) | CoM tracking RMS (mm) |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for d in docs:
         for robot, terrain, w in _walk_rows(d):
+            speed = f"{w['speed_m_per_s']:.3f}" if "speed_m_per_s" in w else ""
             lines.append(
                 f"| `{robot}` | {terrain} | {'yes' if w['fell'] else 'no'} | "
-                f"{w['steps_completed']} | {w['distance']:.3f} | "
+                f"{w['steps_completed']} | {w['distance']:.3f} | {speed} | "
                 f"{100 * w['zmp_in_support_fraction']:.0f} % | "
                 f"{1000 * w['zmp_margin_min']:.1f} | {1000 * w['com_tracking_rms']:.2f} |")
     return "\n".join(lines)
