@@ -36,10 +36,19 @@ FOOT_LEVEL_TOL = 0.05
 reference pose (a humanoid stands on two feet)."""
 
 SOLE_TOL = 0.003
-"""A foot's sole points: its corner contact points within this height (m) of its lowest."""
+"""A foot's sole points: its corner contact points (else its sphere bottoms) within this
+height (m) of its lowest."""
+
+SOLE_MIN_WIDTH = 0.001
+"""The sole points' RMS spread (m) across their narrowest ground direction must reach
+this: points on a line (one capsule's two ends) span no support area."""
 
 AXIS_TOL = 0.9
 """A joint is a pitch (roll) joint when its world axis has |cos| ≥ this with world y (x)."""
+
+OBLIQUE_AXIS_TOL = 0.5
+"""An arm without a hinge along world y (x) takes the hinge most along it as its shoulder
+pitch (roll) or elbow when |cos| ≥ this (shoulders with oblique axes)."""
 
 MIN_LEG_JOINTS = 6
 """Hinges a leg needs from the base to the foot (3 hip, knee, 2 ankle)."""
@@ -122,20 +131,25 @@ def find_parts(mjm, points, qpos=None) -> FoundParts:
     * feet: the body carrying the lowest contact point of the robot, and the lowest body on
       the other side of the base's x–z plane (left = +y in the base frame); their lowest
       points within :data:`FOOT_LEVEL_TOL` of each other;
-    * sole points: each foot's corner points (radius 0: sites or box corners) within
-      :data:`SOLE_TOL` of its lowest, ≥ 3 and as many on both feet;
-    * legs: the hinges from the base to each foot; ≥ :data:`MIN_LEG_JOINTS`, each driven by
-      an actuator;
+    * sole points: each foot's corner points (radius 0: sites, box corners, mesh hull
+      vertices) within :data:`SOLE_TOL` of its lowest; a foot with none (spheres and
+      capsules only) gets its spheres' and capsule ends' bottoms (centre − r along world
+      down at that pose, in the foot frame) within :data:`SOLE_TOL` of its lowest; ≥ 3, as
+      many on both feet, spread ≥ :data:`SOLE_MIN_WIDTH` across (not on a line);
+    * legs: the hinges from the base to each foot, less those on bodies both legs hang from
+      (a waist: held by the joint task like the arms); ≥ :data:`MIN_LEG_JOINTS`, each
+      driven by an actuator;
     * hands: the leaf bodies off the legs farthest to the left and to the right (base y);
     * arm joints: every actuated hinge off the legs (arms, neck, waist: held by the joint
       task); shoulder pitch / roll: the first hinge of each arm chain whose world axis is
-      along y / x (|cos| ≥ :data:`AXIS_TOL`), elbow: the next y hinge after the shoulder
-      pitch; they swing (yaw compensation) and the right arm waves (the built-in pose
+      along y / x (|cos| ≥ :data:`AXIS_TOL`; without one, the hinge most along it when
+      |cos| ≥ :data:`OBLIQUE_AXIS_TOL`), elbow: the next y hinge after the shoulder pitch
+      (likewise); they swing (yaw compensation) and the right arm waves (the built-in pose
       −2.7 / −0.4 / −0.4 rad about world y / x / y, signed by the joint axes, clipped to
       the ranges).
 
-    ``InputError`` names the first thing missing (no free base, not two feet, a short or
-    unactuated leg, no flat sole, no arms)."""
+    ``InputError`` names the first thing missing (no free base, not two feet, no
+    actuators, a short or unactuated leg, no flat sole, no arms)."""
     if mjm.njnt == 0 or mjm.jnt_type[0] != mujoco.mjtJoint.mjJNT_FREE or mjm.jnt_bodyid[0] != 1:
         raise InputError("cannot walk: the model has no floating base (a free joint on its "
                          "first body)")
@@ -179,9 +193,14 @@ def find_parts(mjm, points, qpos=None) -> FoundParts:
     jname = lambda j: _name(mjm, mujoco.mjtObj.mjOBJ_JOINT, j)
     actuated = {int(mjm.actuator_trnid[a, 0]) for a in range(mjm.nu)
                 if mjm.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT}
+    if mjm.nu == 0:
+        raise InputError("cannot walk: the model has no actuators (a URDF describes none: "
+                         "add <motor> actuators on its joints in an MJCF)")
     legs, leg_bodies = [], set()
-    for f in feet:
-        path = _path_to(mjm, f)
+    paths = [_path_to(mjm, f) for f in feet]
+    waist = set(paths[0]) & set(paths[1])  # bodies both legs hang from (a waist, a pelvis)
+    for f, path in zip(feet, paths):
+        path = [b for b in path if b not in waist]
         hinges = _hinges_on(mjm, path)
         if len(hinges) < MIN_LEG_JOINTS:
             raise InputError(f"cannot walk: the leg to foot {bname(f)!r} has {len(hinges)} "
@@ -192,17 +211,28 @@ def find_parts(mjm, points, qpos=None) -> FoundParts:
                              "no actuator")
         legs.append(hinges)
         leg_bodies |= {b for b in robot if path[0] in _path_to(mjm, b) + [b]}
-    sole_pts = []
+    sole_pts, sole_local, rounded = [], [], False
     for f in feet:
-        ks = [k for k in range(points.num) if body[k] == f and points.radius[k] == 0]
-        if not ks:
-            raise InputError(f"cannot walk: foot {bname(f)!r} has no corner contact points "
-                             "(sites or box geoms) for a flat sole")
+        on_foot = [k for k in range(points.num) if body[k] == f]
+        ks = [k for k in on_foot if points.radius[k] == 0]
+        if not ks:  # spheres and capsule ends only: their bottoms (centre - r down) touch
+            ks, rounded = on_foot, True
         zmin = min(low[k] for k in ks)
-        sole_pts.append([k for k in ks if low[k] <= zmin + SOLE_TOL])
+        ks = [k for k in ks if low[k] <= zmin + SOLE_TOL]
+        down = xmat[f].T @ np.array([0.0, 0.0, -1.0])  # world down in the foot frame
+        sole_local.append(local[ks] + np.asarray(points.radius, np.float64)[ks, None] * down)
+        sole_pts.append(ks)
+    what = "sphere bottoms" if rounded else "corner points"
     if min(map(len, sole_pts)) < 3 or len(sole_pts[0]) != len(sole_pts[1]):
-        raise InputError("cannot walk: the soles need >= 3 corner points each, as many on "
+        raise InputError(f"cannot walk: the soles need >= 3 {what} each, as many on "
                          f"both feet (found {len(sole_pts[0])} and {len(sole_pts[1])})")
+    for f, ks in zip(feet, sole_pts):
+        xy = world[ks, :2] - world[ks, :2].mean(0)
+        width = float(np.linalg.svd(xy, compute_uv=False)[-1]) / math.sqrt(len(ks))
+        if width < SOLE_MIN_WIDTH:
+            raise InputError(f"cannot walk: the sole {what} of foot {bname(f)!r} lie on a "
+                             f"line (spread {width * 1e3:.1f} mm across, needs "
+                             f"{SOLE_MIN_WIDTH * 1e3:g} mm): no support area")
     upper = [b for b in robot if b not in leg_bodies]
     leaves = [b for b in upper if not any(mjm.body_parentid[c] == b for c in upper)]
     y_of = lambda b: float((xpos[b] - p0) @ R0[:, 1])
@@ -221,18 +251,30 @@ def find_parts(mjm, points, qpos=None) -> FoundParts:
     def along(j, axis):
         return float(xaxis[j] @ np.eye(3)[axis])
 
+    def most_along(joints, axis):
+        """The first joint along ``axis`` (|cos| ≥ AXIS_TOL), else the one most along it
+        when |cos| ≥ OBLIQUE_AXIS_TOL (shoulders with oblique axes), else None."""
+        first = next((j for j in joints if abs(along(j, axis)) >= AXIS_TOL), None)
+        if first is not None or not joints:
+            return first
+        best = max(joints, key=lambda j: abs(along(j, axis)))
+        return best if abs(along(best, axis)) >= OBLIQUE_AXIS_TOL else None
+
     arm_roles = []
     for path in arm_paths:
-        pitch = next((j for j in path if abs(along(j, 1)) >= AXIS_TOL), None)
-        roll = next((j for j in path if abs(along(j, 0)) >= AXIS_TOL), None)
+        pitch = most_along(path, 1)
+        roll = most_along([j for j in path if j != pitch], 0)
         elbow = None
         if pitch is not None:
-            rest = path[path.index(pitch) + 1:]
-            elbow = next((j for j in rest if abs(along(j, 1)) >= AXIS_TOL), None)
+            elbow = most_along([j for j in path[path.index(pitch) + 1:] if j != roll], 1)
         arm_roles.append((pitch, roll, elbow))
-    if any(r is None for roles in arm_roles for r in roles[:2]):
-        raise InputError("cannot walk: an arm has no shoulder pitch (world y) or roll "
-                         "(world x) joint")
+    for h, path, roles in zip(hands, arm_paths, arm_roles):
+        if roles[0] is None or roles[1] is None:
+            axes = ", ".join(f"{jname(j)} ({', '.join(f'{c:.2f}' for c in xaxis[j])})"
+                             for j in path) or "none"
+            raise InputError(f"cannot walk: the arm to {bname(h)!r} has no shoulder pitch "
+                             f"(world y) or roll (world x) joint (|cos| >= "
+                             f"{OBLIQUE_AXIS_TOL:g}); its hinges' world axes: {axes}")
     rng = np.asarray(mjm.jnt_range, np.float64)
 
     def wave_value(j, angle, axis):
@@ -245,7 +287,7 @@ def find_parts(mjm, points, qpos=None) -> FoundParts:
         wave[jname(re)] = wave_value(re, WAVE_ELBOW, 1)
     swing = tuple(jname(r[0]) for r in arm_roles) + tuple(
         jname(r[2]) for r in arm_roles if r[2] is not None)
-    soles = np.stack([local[ks] for ks in sole_pts])
+    soles = np.stack(sole_local)
     parts = {
         "feet": tuple(map(bname, feet)), "hands": tuple(map(bname, hands)),
         "sole_prefixes": None, "sole_points": soles, "wave_joints": wave,
@@ -257,8 +299,10 @@ def find_parts(mjm, points, qpos=None) -> FoundParts:
         "torso": f"{bname(1)}: the floating base (free joint {jname(0)!r})",
         "feet": f"{bname(feet[0])} / {bname(feet[1])}: the lowest contact geometry left / "
                 "right of the base",
-        "soles": f"{len(sole_pts[0])} corner points per foot within {SOLE_TOL * 1e3:g} mm of "
-                 f"the foot's lowest: [{names(sole_pts[0])}] / [{names(sole_pts[1])}]",
+        "soles": f"{len(sole_pts[0])} {what} per foot within {SOLE_TOL * 1e3:g} mm of "
+                 f"the foot's lowest: [{names(sole_pts[0])}] / [{names(sole_pts[1])}]"
+                 + (" (no corner points on the feet: each sphere's or capsule end's lowest "
+                    "point, centre - radius along world down)" if rounded else ""),
         "legs": f"[{', '.join(map(jname, legs[0]))}] / [{', '.join(map(jname, legs[1]))}]: "
                 "the actuated hinges from the base to each foot",
         "hands": f"{bname(hands[0])} / {bname(hands[1])}: the leaf bodies off the legs "
@@ -273,13 +317,22 @@ def find_parts(mjm, points, qpos=None) -> FoundParts:
                       (jname(legs[0][0]), jname(legs[1][0])))
 
 
-def has_parts(mjm, parts: dict) -> bool:
-    """Whether every body and joint named by ``parts`` exists in ``mjm``."""
+def has_parts(mjm, parts: dict, points=None) -> bool:
+    """Whether every body and joint named by ``parts`` exists in ``mjm`` and, given the
+    model's contact ``points`` and ``parts["sole_prefixes"]``, each foot carries points
+    named with its prefix (a model that shares the names but not the sole sites, such as
+    iCub's ``l_foot``, has its parts found instead)."""
     bodies = {_name(mjm, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(mjm.nbody)}
     joints = {_name(mjm, mujoco.mjtObj.mjOBJ_JOINT, j) for j in range(mjm.njnt)}
     named_j = set(parts["arm_joints"]) | set(parts["swing_arm_joints"]) | set(
         parts["wave_joints"]) | {parts["wave_joint"]}
-    return set(parts["feet"]) | set(parts["hands"]) <= bodies and named_j <= joints
+    if not (set(parts["feet"]) | set(parts["hands"]) <= bodies and named_j <= joints):
+        return False
+    if points is None or parts.get("sole_prefixes") is None:
+        return True
+    return all(any(points.names[k].startswith(pre) and points.body[k] == mujoco.mj_name2id(
+        mjm, mujoco.mjtObj.mjOBJ_BODY, foot) for k in range(points.num))
+        for foot, pre in zip(parts["feet"], parts["sole_prefixes"]))
 
 
 def read_parts_file(path, mjm) -> dict:

@@ -15,7 +15,8 @@ points; two hand bodies (a contact geom or site on each: the hand point, needed 
 push); a motor on every non-base joint (torque-controlled: ``motor`` actuators); the
 joint names of the arm, wave and arm-swing joints; ``fall*`` sites for the fall check
 (without them only the base height is checked); a first keyframe standing on flat ground
-(or the reference pose). A model without the built-in names has them found
+(or the reference pose); a ground (a static plane, box or height field). A model without
+the built-in names has them found
 (:func:`jaxsim.control.parts.find_parts`), a start pose that does not stand is replaced by
 a computed standing pose (:func:`jaxsim.control.parts.standing_pose`), and the gait and
 gains are sized to the robot (:func:`jaxsim.control.parts.scaled_gait`,
@@ -108,7 +109,7 @@ def make_setup(loaded: LoadedModel, params: dict | None = None, parts: dict | No
     if scene.points is None:
         raise InputError("cannot walk: the model has no contact points")
     p = dict(DEFAULT_PARTS)
-    if parts_lib.has_parts(mjm, p):
+    if parts_lib.has_parts(mjm, p, scene.points):
         try:
             found = parts_lib.find_parts(mjm, scene.points)
         except InputError:  # named parts walk without the found ones (and their size)
@@ -130,6 +131,11 @@ def make_setup(loaded: LoadedModel, params: dict | None = None, parts: dict | No
         sp = np.asarray(p["sole_points"], np.float64)
         rmap = rmap.replace(sole_points=jnp.asarray(sp, dtype),
                             sole_centre=jnp.asarray(sp.mean(1), dtype))
+    if not any(int(mjm.body_weldid[mjm.geom_bodyid[g]]) == 0
+               for g in terrain_lib.terrain_geoms(mjm)):
+        raise InputError("cannot walk: the model has no ground to stand on (no static "
+                         "plane, box or height field that collides with the robot; a URDF "
+                         "has none): add a floor plane")
     qpos = np.array(mjm.key_qpos[0] if mjm.nkey else mjm.qpos0, np.float64)
     if box >= 0 and mjm.nkey:
         qa = free_box_qadr(model, box)
