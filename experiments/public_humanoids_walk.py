@@ -12,7 +12,9 @@ folder as ``--package-path``, for ``package://`` meshes). Each is shown to ``jax
 was accepted, the ``--show-parts`` lines or the one-line refusal (exit 2), the loader's
 warnings (missing meshes, repaired inertias), and for a walk the exact command, wall time
 and the summary's figures (fell, steps completed, distance, ZMP in the support polygon and
-its least margin, CoM tracking), with the machine and versions. No model gets its own code:
+its least margin, CoM tracking) with a diagnosis from the run file (:func:`diagnosis`: the
+ZMP inside the soles at all, the sole footprint, motors at their limits), with the machine
+and versions. No model gets its own code:
 what the CLI does with the file as published is what is reported. A URDF refused for having
 no actuators (a URDF describes none) is also shown, as ``motor_variants``, with a torque
 motor on every hinge and a floor plane (:func:`with_motors`, the URDF's effort limits as
@@ -46,7 +48,7 @@ ERD_HUMANOIDS = (
     "bolt_description/robots/bolt.urdf")
 """example-robot-data's humanoids and bipeds (its quadrupeds, arms and drones left out)."""
 ICUB = ("iCubGazeboV2_5", "iCubGazeboV2_7")
-KEYS = ("fell", "diverged", "steps_completed", "steps_requested", "distance",
+KEYS = ("fell", "fall_time", "diverged", "steps_completed", "steps_requested", "distance",
         "distance_expected", "zmp_in_support_fraction", "zmp_margin_min", "zmp_tracking_rms",
         "com_tracking_rms", "max_penetration")
 
@@ -70,9 +72,9 @@ def models() -> list[dict]:
 
 
 def with_motors(m: dict, folder: str) -> dict:
-    """The model ``m`` as an MJCF with a torque motor (gear 1) on every hinge (its URDF's
-    effort limits are the joints' force ranges, MuJoCo's URDF import: the motors saturate
-    there) and a floor plane at z = 0 (a URDF has no ground). Written into ``folder``; the
+    """The model ``m`` as an MJCF with a torque motor (gear 1) on every hinge, its control
+    range the URDF's effort limit (the joint's force range from MuJoCo's URDF import), and
+    a floor plane at z = 0 (a URDF has no ground). Written into ``folder``; the
     row's ``model`` is that file."""
     import warnings
 
@@ -89,12 +91,18 @@ def with_motors(m: dict, folder: str) -> dict:
         if j.type == mujoco.mjtJoint.mjJNT_HINGE:
             a = spec.add_actuator()
             a.name, a.target, a.trntype = f"motor_{j.name}", j.name, mujoco.mjtTrn.mjTRN_JOINT
+            if (j.actfrclimited != mujoco.mjtLimited.mjLIMITED_FALSE
+                    and j.actfrcrange[1] > j.actfrcrange[0]):
+                # the effort limit as the motor's control range: the controller's torque
+                # bounds (it reads actuator ranges, not the joint's force range)
+                a.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+                a.ctrlrange = list(j.actfrcrange)
     spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 1])
     path = Path(folder, Path(m["model"]).stem + "+motors.xml")
     path.write_text(spec.to_xml())
     return {"source": m["source"], "model": str(path), "package_path": None,
             "variant": f"{Path(m['model']).name} with a motor on every hinge (gear 1, the "
-                       "URDF's effort limits as force ranges) and a floor plane, written as "
+                       "URDF's effort limit as its control range) and a floor plane, written as "
                        "an MJCF by "
                        "experiments.public_humanoids_walk.with_motors"}
 
@@ -140,7 +148,46 @@ def survey(m: dict, steps: int, tmp: str, walk: bool = True) -> dict:
         return row
     summary = json.loads(Path(out, "summary.json").read_text())
     row["walk"] = {k: summary.get(k) for k in KEYS}
+    row["walk_diagnosis"] = diagnosis(Path(out, "trajectory.npz"))
     return row
+
+
+def diagnosis(run_file: Path) -> dict:
+    """What the run file says about a walk's ZMP and motors: the share of stance samples
+    with the ZMP inside the sole polygon at all (margin ≥ 0; the summary's fraction counts
+    only ≥ ``MARGIN_INSIDE``), the sole footprint (length, width, m), and per actuator the
+    share of samples its command is at or beyond its limit, overall and while the ZMP is
+    less than ``MARGIN_INSIDE`` inside (those above 5 %): at its control range, or its
+    force (ctrl × gear, motors) at its actuator's or its joint's force range."""
+    import mujoco
+    import numpy as np
+
+    from jaxsim.control.metrics import MARGIN_INSIDE
+
+    d = np.load(run_file, allow_pickle=True)
+    sup, margin, ctrl = d["support"], d["zmp_margin"], d["ctrl"]
+    mjm = mujoco.MjModel.from_xml_string(str(d["model_xml"]))
+    def at(x, rng, limited):
+        lo, hi = rng[:, 0], rng[:, 1]
+        tol = 1e-3 * (hi - lo)
+        return limited & ((x <= lo + tol) | (x >= hi - tol))
+
+    # the command at its control range, or the motor's force (ctrl x gear) at its actuator's
+    # or its joint's force range (a URDF's effort limit)
+    force = ctrl * mjm.actuator_gear[:, 0]
+    jnt = mjm.actuator_trnid[:, 0]
+    at_limit = (at(ctrl, mjm.actuator_ctrlrange, mjm.actuator_ctrllimited.astype(bool))
+                | at(force, mjm.actuator_forcerange, mjm.actuator_forcelimited.astype(bool))
+                | at(force, mjm.jnt_actfrcrange[jnt], mjm.jnt_actfrclimited[jnt].astype(bool)))
+    thin = sup & (margin < MARGIN_INSIDE)
+    name = lambda a: mujoco.mj_id2name(mjm, mujoco.mjtObj.mjOBJ_ACTUATOR, a) or f"#{a}"
+    share = lambda mask: {name(a): round(float(at_limit[mask, a].mean()), 3)
+                          for a in range(mjm.nu) if mask.any() and at_limit[mask, a].mean() > 0.05}
+    return {"zmp_inside_fraction": float(np.mean(margin[sup] >= 0)) if sup.any() else None,
+            "margin_inside_m": MARGIN_INSIDE,
+            "sole_footprint_m": [float(x) for x in d["footprint"]],
+            "at_or_beyond_limit": share(np.ones(len(ctrl), bool)),
+            "at_or_beyond_limit_while_zmp_within_margin_of_edge": share(thin)}
 
 
 def main(argv=None) -> int:
