@@ -194,14 +194,21 @@ def sample_conditions(setup: WalkSetup, spread: Spread, n: int, seed: int,
 def tuning_log(rmap: wbc.RobotMap):
     """A per-period ``log`` for :func:`jaxsim.control.closed_loop.walk_rollout` with what
     the loss and the fall check need: :func:`jaxsim.control.metrics.walk_log`'s samples
-    and state and contact record (for run files), and ``effort``, the mean squared motor
-    command relative to its limit."""
+    and state and contact record (for run files), and ``effort``, the mean squared actuator
+    torque relative to its upper limit (motors: ``ctrl`` is the torque over the gear;
+    servos, whose ``ctrl`` is a set-point: the torque their law gives for that ``ctrl`` at
+    the sampled state, within the limits)."""
     walk = walk_log(rmap)
+    upper = jnp.maximum(jnp.abs(rmap.tau_limit[:, 1]), 1e-9)
 
     def log(model, scene, state, info):
         out = walk(model, scene, state, info)
-        limit = jnp.maximum(jnp.abs(rmap.tau_limit[:, 1]), 1e-9) / rmap.gear
-        out["effort"] = jnp.mean((info.ctrl / limit) ** 2)
+        if rmap.servo:
+            tau = wbc.actuator_torques(rmap, info.ctrl, state.qpos[np.asarray(rmap.act_qadr)],
+                                       state.qvel[np.asarray(rmap.act_dofs)])
+            out["effort"] = jnp.mean((tau / upper) ** 2)
+        else:
+            out["effort"] = jnp.mean((info.ctrl / (upper / rmap.gear)) ** 2)
         return out
     return log
 
@@ -271,10 +278,25 @@ size share one compilation."""
 def total_loss(terms: dict, scales: dict) -> jax.Array:
     """The task loss (mean over conditions) from :func:`batch_terms`' terms and the
     default gains' ``scales`` of the normalised terms (module docstring)."""
+    return jnp.mean(per_condition_loss(terms, scales))
+
+
+def per_condition_loss(terms: dict, scales: dict) -> jax.Array:
+    """(B,) every condition's loss ``L`` (module docstring) from :func:`batch_terms`'
+    terms and the ``scales`` of the normalised terms."""
     out = 0.0
     for k, w in LOSS_WEIGHTS.items():
-        out = out + w * jnp.mean(terms[k]) / (scales[k] if k in scales else 1.0)
+        out = out + w * terms[k] / (scales[k] if k in scales else 1.0)
     return out
+
+
+def tail_mean(losses: jax.Array, fraction: float) -> jax.Array:
+    """The mean of the largest ``ceil(fraction · B)`` of the (B,) ``losses`` (their
+    conditional value at risk at level ``1 − fraction``; ``fraction = 1``: the mean).
+    Its gradient reaches only the conditions in that tail, each with ``1 / k``: a gain
+    change that helps the easy conditions by hurting a hard one does not lower it."""
+    k = max(1, math.ceil(fraction * losses.shape[0] - 1e-9))
+    return jnp.mean(jax.lax.top_k(losses, k)[0])
 
 
 # ------------------------------------------------------------------------------------------
