@@ -589,11 +589,15 @@ def markdown_compile_table(d: dict, label: str | None = None) -> str:
 
 def _walk_rows(doc: dict):
     """``(robot, terrain, summary)`` of every walk in a walking experiment's JSON:
-    ``experiments/walk_other_humanoids.py``'s ``runs`` (the push runs left out) or
+    ``experiments/walk_other_humanoids.py``'s ``runs`` (the push runs left out),
+    ``experiments/public_humanoids_walk.py``'s accepted ``models`` (flat walks), or
     ``experiments/walk_through_servos.py``'s ``walks`` (keys ``ROBOT_TERRAIN``, the model
     from its command's ``--model``)."""
     if "runs" in doc:
         return [(r["model"], r["terrain"], r) for r in doc["runs"] if r["terrain"] != "push"]
+    if "models" in doc:
+        return [(Path(m["model"]).name + f" ({m['source']})", "flat", m["walk"])
+                for m in doc["models"] if m.get("walk")]
     def model_of(command: str) -> str:
         words = command.split()
         return words[words.index("--model") + 1]
