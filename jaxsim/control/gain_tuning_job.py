@@ -251,7 +251,7 @@ def run_job(loaded, names=G.DEFAULT_GAINS, *, out_dir, options: JobOptions = Job
         first = take(pool, np.arange(m))
         problem = tune.Problem(tuple(names), np.asarray(x0), value_and_grad,
                                lambda x, first=first: minibatch_loss(x, first),
-                               lambda x: _gain_values(to_gains(jnp.asarray(x, dtype)), names),
+                               lambda x: gain_values(to_gains(jnp.asarray(x, dtype)), names),
                                stochastic=True)
         watch = tune.Validation(lambda x: set_loss(x, validation), opt.validate_every,
                                 opt.patience)
@@ -275,7 +275,7 @@ def run_job(loaded, names=G.DEFAULT_GAINS, *, out_dir, options: JobOptions = Job
             "heldout_change": relative_change(before["loss"], after["loss"]),
             "heldout_terms_final": after["terms"],
             "heldout_condition_losses_final": after["condition_losses"],
-            "params_final": _gain_values(tuned, names),
+            "params_final": gain_values(tuned, names),
             "minibatch_losses": history.losses.tolist(),
             "grad_norms": history.grad_norms.tolist(),
             "validation_iterations": history.val_iterations.tolist(),
@@ -304,7 +304,7 @@ def run_job(loaded, names=G.DEFAULT_GAINS, *, out_dir, options: JobOptions = Job
         "loss_scales": scales, "loss_weights": G.LOSS_WEIGHTS,
         "chosen_tuning": chosen["tuning"],
         "loss_initial": chosen["loss_initial"], "loss_final": chosen["loss_final"],
-        "params_initial": _gain_values(defaults, names),
+        "params_initial": gain_values(defaults, names),
         "params_final": chosen["params_final"],
         "iterations": chosen["iterations"], "wall_time_s": sum(r["wall_time_s"] for r in runs),
         "heldout_loss_initial": before["loss"], "heldout_loss_final": chosen["heldout_loss_final"],
@@ -327,7 +327,7 @@ def run_job(loaded, names=G.DEFAULT_GAINS, *, out_dir, options: JobOptions = Job
     return summary
 
 
-def _gain_values(gains, names) -> dict:
+def gain_values(gains, names) -> dict:
     """{name: float or list} of the named gains (JSON-able, the parameter-file format)."""
     out = {}
     for n in names:
