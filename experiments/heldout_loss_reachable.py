@@ -1,17 +1,20 @@
 """How far can the walking gains lower the held-out loss of ``jaxsim tune gains`` at all?
 
-    python -m experiments.heldout_loss_reachable --out DIR [--iterations 60] [--lr 0.05]
-        [--chunk 8] [--seed 0] [--heldout 16] [--calibration 32] [--horizon-steps 2]
+    python -m experiments.heldout_loss_reachable --out DIR [--optimizer adam|lbfgs]
+        [--iterations 60] [--lr 0.05] [--chunk 8] [--seed 0] [--heldout 16]
+        [--calibration 32] [--horizon-steps 2]
 
 An upper bound on what any tuning of the job's gains can report: the held-out conditions
 of ``jaxsim tune gains --seed SEED`` (the same set and the same loss scales from the same
 calibration set as the job; :mod:`jaxsim.control.gain_tuning_job`) are themselves the
 training set, with the full-batch gradient (the mean over all of them, taken ``--chunk``
-conditions at a time), Adam from ``--lr`` cosine-decayed, the gradient norm clipped at 1,
-for ``--iterations`` iterations, and the iterate of the lowest loss kept. No tuning that
+conditions at a time), for ``--iterations`` iterations, and the iterate of the lowest loss
+kept. ``adam``: Adam from ``--lr`` cosine-decayed, the gradient norm clipped at 1, as the job
+tunes. ``lbfgs``: L-BFGS whose zoom line search (``--lr`` its largest step) accepts only a
+lower loss, so that the descent cannot leave a basin over a cliff of the walk. No tuning that
 never sees these conditions should do better, up to the optimiser's local reach: a bound
 below −30 % says that the job's −30 % target is out of reach of these gains on this loss,
-whatever the tuner. Writes ``DIR/heldout-loss-reachable.json``: every iteration's loss and
+whatever the tuner. Writes ``DIR/heldout-loss-reachable-OPTIMIZER.json``: every iteration's loss and
 gradient norm, the default and best gains, both points' loss terms and every condition's
 loss, the loss scales, times, the command, versions and machine.
 """
@@ -28,6 +31,7 @@ from pathlib import Path
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", required=True)
+    ap.add_argument("--optimizer", choices=("adam", "lbfgs"), default="adam")
     ap.add_argument("--iterations", type=int, default=60)
     ap.add_argument("--lr", type=float, default=0.05)
     ap.add_argument("--chunk", type=int, default=8)
@@ -68,7 +72,7 @@ def main(argv=None) -> int:
     build_s = time.perf_counter() - t_start
 
     host = jax.tree_util.tree_map(np.asarray, task.heldout)
-    chunks = [J.take(host, np.arange(i, i + args.chunk))
+    chunks = [jax.tree_util.tree_map(jnp.asarray, J.take(host, np.arange(i, i + args.chunk)))
               for i in range(0, args.heldout, args.chunk)]
 
     def chunk_loss(x, prepared):
@@ -94,7 +98,8 @@ def main(argv=None) -> int:
                            lambda x: sum(chunk_loss(x, c) for c in chunks) / len(chunks),
                            lambda x: {}, stochastic=False)
     definition = {"experiment": "heldout_loss_reachable", **vars(args), "out": None}
-    history = tune.optimise(problem, optimizer="adam", iterations=args.iterations, lr=args.lr,
+    history = tune.optimise(problem, optimizer=args.optimizer, iterations=args.iterations,
+                            lr=args.lr,
                             out_dir=out / "tuning", definition=definition, progress=True,
                             desc="tuning on the held-out set", schedule="cosine", clip=1.0)
     best = history.best
@@ -106,7 +111,8 @@ def main(argv=None) -> int:
         "job_seed": args.seed, "set_seeds": {"calibration": J.set_seed(args.seed, "calibration"),
                                              "heldout": J.set_seed(args.seed, "heldout")},
         "horizon_steps": args.horizon_steps, "heldout": args.heldout,
-        "calibration": args.calibration, "lr": args.lr, "schedule": "cosine", "clip": 1.0,
+        "calibration": args.calibration, "optimizer": args.optimizer, "lr": args.lr,
+        **({"schedule": "cosine", "clip": 1.0} if args.optimizer == "adam" else {}),
         "iterations": int(history.iterations), "best_iteration": best,
         "loss_scales": scales, "loss_weights": G.LOSS_WEIGHTS,
         "log_scaled": dict(zip(names, log_scaled)),
@@ -118,7 +124,7 @@ def main(argv=None) -> int:
         "environment": environment(" ".join(["python", "-m", "experiments.heldout_loss_reachable",
                                              *(sys.argv[1:] if argv is None else argv)])),
     }
-    path = out / "heldout-loss-reachable.json"
+    path = out / f"heldout-loss-reachable-{args.optimizer}.json"
     path.write_text(json.dumps(result, indent=2) + "\n")
     print(json.dumps({k: result[k] for k in ("heldout_change", "best_iteration")}, indent=2))
     print(f"wrote {path}")

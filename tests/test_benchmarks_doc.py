@@ -70,3 +70,16 @@ def test_tuned_gains_variants_has_one_row_per_json_with_its_figures():
         assert f"**{100 * t['heldout_change']['mean']:+.1f} %" in row
         assert all(f"{100 * c:+.1f} %" in row for c in t["heldout_changes"])
         assert "--out" not in row and "--quiet" not in row and "--seeds 3" in row
+
+
+def test_heldout_loss_reachable_rows_are_the_json_figures():
+    paths = ["experiments/results/cpu/heldout-loss-reachable-adam.json"]
+    rows = markdown.render("heldout-loss-reachable", paths, ROOT).splitlines()[2:]
+    assert len(rows) == len(paths)
+    for p, row in zip(paths, rows):
+        d = json.loads((ROOT / p).read_text())
+        a, b = d["heldout_initial"]["loss"], d["heldout_best"]["loss"]
+        assert f"{a:.3f} → {b:.3f}" in row
+        assert f"**{100 * (b / a - 1):+.1f} %**" in row
+        assert d["losses"][d["best_iteration"]] == min(d["losses"])
+        assert f"| {d['best_iteration']} / {d['iterations']} |" in row
