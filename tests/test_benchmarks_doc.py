@@ -73,7 +73,9 @@ def test_tuned_gains_variants_has_one_row_per_json_with_its_figures():
 
 
 def test_heldout_loss_reachable_rows_are_the_json_figures():
-    paths = ["experiments/results/cpu/heldout-loss-reachable-adam.json"]
+    paths = ["experiments/results/cpu/heldout-loss-reachable-adam.json",
+             "experiments/results/cpu/heldout-loss-reachable-lbfgs.json",
+             "experiments/results/gpu-h100/heldout-loss-reachable-adam.json"]
     rows = markdown.render("heldout-loss-reachable", paths, ROOT).splitlines()[2:]
     assert len(rows) == len(paths)
     for p, row in zip(paths, rows):

@@ -290,21 +290,23 @@ def markdown_tuned_gains_variants(*docs: dict) -> str:
 
 
 def markdown_heldout_loss_reachable(*docs: dict) -> str:
-    """``experiments/heldout_loss_reachable.py``, one JSON per optimiser: the held-out loss
-    of ``tune gains`` at the default gains and at the best iterate of a tuning on the
-    held-out conditions themselves, the change, the iteration it was reached at (of those
-    run), the CoM and ZMP terms at both points, the median and worst condition's change,
-    and the largest gradient norm met (a cliff of the walk)."""
-    lines = ["| tuned on the held-out set by | best iteration / run | held-out loss: default → "
-             "best | **change** | CoM term | ZMP term | median condition's change | worst "
-             "condition's change | largest gradient norm |", "|---|---|---|---|---|---|---|---|---|"]
+    """``experiments/heldout_loss_reachable.py``, one JSON per platform and optimiser: the
+    held-out loss of ``tune gains`` at the default gains and at the best iterate of a tuning
+    on the held-out conditions themselves, the change, the iteration it was reached at (of
+    those run), the CoM and ZMP terms at both points, the median and worst condition's
+    change, and the largest gradient norm met (a cliff of the walk)."""
+    lines = ["| platform | tuned on the held-out set by | best iteration / run | held-out loss: "
+             "default → best | **change** | CoM term | ZMP term | median condition's change | "
+             "worst condition's change | largest gradient norm |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for d in docs:
         a, b = d["heldout_initial"], d["heldout_best"]
         per = [y / x - 1.0 for x, y in zip(a["condition_losses"], b["condition_losses"])]
         how = (f"Adam from {d['lr']:g}, {d['schedule']}, clip {d['clip']:g}"
                if d["optimizer"] == "adam" else f"L-BFGS, line-search step ≤ {d['lr']:g}")
         lines.append(
-            f"| {how} | {d['best_iteration']} / {d['iterations']} | {a['loss']:.3f} → "
+            f"| {d['environment']['platform']} | {how} | {d['best_iteration']} / "
+            f"{d['iterations']} | {a['loss']:.3f} → "
             f"{b['loss']:.3f} | **{_pct(d['heldout_change'])}** | {a['terms']['com']:.3f} → "
             f"{b['terms']['com']:.3f} | {a['terms']['zmp']:.3f} → {b['terms']['zmp']:.3f} | "
             f"{_pct(statistics.median(per))} | {_pct(max(per))} | "
