@@ -247,9 +247,10 @@ def cmd_tune_gains(args) -> int:
         lr=args.lr, clip=args.clip, validate_every=args.validate_every,
         patience=args.patience, tail=args.tail, seed=args.seed, seeds=args.seeds)
     options.check()
+    gain_tuning.check_gain_names(names)
     loaded = load_model(args.model, args)
     out = check_out_dir(args.out)
-    # run_job refuses unknown gains and a model that cannot walk before any work
+    # run_job refuses a model that cannot walk before any work
     summary = gain_tuning_job.run_job(loaded, names, out_dir=out, options=options,
                                       params=params, progress=not args.quiet)
     change = summary["heldout_change"]

@@ -304,14 +304,20 @@ def tail_mean(losses: jax.Array, fraction: float) -> jax.Array:
 # ------------------------------------------------------------------------------------------
 
 
-def gain_parameters(names, defaults: wbc.WBCGains):
-    """``(to_gains, x0, log_scaled)``: ``to_gains(x)`` the gains with the named ones set
-    from ``x`` (n,) — ``default · exp(x)`` for gains with a non-zero default, ``x``
-    itself for those whose default is zero — and ``x0`` the defaults' coordinates."""
+def check_gain_names(names) -> None:
+    """Raise :class:`TuneInputError` (one line) naming the first of ``names`` that is not a
+    controller gain (:data:`jaxsim.control.wbc.GAIN_NAMES`)."""
     bad = [n for n in names if n not in wbc.GAIN_NAMES]
     if bad:
         raise TuneInputError(f"unknown controller gain {bad[0]!r} (known: "
                              f"{', '.join(wbc.GAIN_NAMES)})")
+
+
+def gain_parameters(names, defaults: wbc.WBCGains):
+    """``(to_gains, x0, log_scaled)``: ``to_gains(x)`` the gains with the named ones set
+    from ``x`` (n,) — ``default · exp(x)`` for gains with a non-zero default, ``x``
+    itself for those whose default is zero — and ``x0`` the defaults' coordinates."""
+    check_gain_names(names)
     log_scaled = tuple(bool(np.any(np.asarray(getattr(defaults, n)) != 0)) for n in names)
     x0 = np.array([0.0 if ls else float(np.mean(np.asarray(getattr(defaults, n))))
                    for n, ls in zip(names, log_scaled)])

@@ -202,6 +202,7 @@ def run_job(loaded, names=G.DEFAULT_GAINS, *, out_dir, options: JobOptions = Job
 
     opt = options
     opt.check()
+    G.check_gain_names(names)
     out = Path(out_dir)
     params = {k: dict(v) for k, v in (params or {}).items()}
     check_walking_model(loaded, params)
