@@ -98,10 +98,10 @@ def main(argv=None) -> int:
                            lambda x: sum(chunk_loss(x, c) for c in chunks) / len(chunks),
                            lambda x: {}, stochastic=False)
     definition = {"experiment": "heldout_loss_reachable", **vars(args), "out": None}
+    adam = {"schedule": "cosine", "clip": 1.0} if args.optimizer == "adam" else {}
     history = tune.optimise(problem, optimizer=args.optimizer, iterations=args.iterations,
-                            lr=args.lr,
-                            out_dir=out / "tuning", definition=definition, progress=True,
-                            desc="tuning on the held-out set", schedule="cosine", clip=1.0)
+                            lr=args.lr, out_dir=out / "tuning", definition=definition,
+                            progress=True, desc="tuning on the held-out set", **adam)
     best = history.best
     gains = lambda x: J.gain_values(to_gains(jnp.asarray(x, dtype)), names)
     before, after = report(x0), report(history.xs[best])
@@ -111,8 +111,7 @@ def main(argv=None) -> int:
         "job_seed": args.seed, "set_seeds": {"calibration": J.set_seed(args.seed, "calibration"),
                                              "heldout": J.set_seed(args.seed, "heldout")},
         "horizon_steps": args.horizon_steps, "heldout": args.heldout,
-        "calibration": args.calibration, "optimizer": args.optimizer, "lr": args.lr,
-        **({"schedule": "cosine", "clip": 1.0} if args.optimizer == "adam" else {}),
+        "calibration": args.calibration, "optimizer": args.optimizer, "lr": args.lr, **adam,
         "iterations": int(history.iterations), "best_iteration": best,
         "loss_scales": scales, "loss_weights": G.LOSS_WEIGHTS,
         "log_scaled": dict(zip(names, log_scaled)),

@@ -148,7 +148,7 @@ def _walk(args):
     import numpy as np
 
     from jaxsim import spd
-    from jaxsim.control import closed_loop, gain_tuning, wbc
+    from jaxsim.control import box_qp, closed_loop, gain_tuning, wbc
     from jaxsim.control.plan import make_plan
     from jaxsim.control.run import MAX_VMAP, build_walk, controller_warm_start
     from jaxsim.control.plan import command
@@ -174,7 +174,7 @@ def _walk(args):
         qpos, qvel, hands, zmp = sensed
         cmd = command(rmap, p, t)
         qp = wbc.build_qp(model, rmap, g, cmd, qpos, qvel, hands, zmp)
-        x, mu, res = wbc.pdas_box_qp(qp.H, qp.g, qp.lo, qp.hi, cs.x, cs.mu,
+        x, mu, res = box_qp.pdas_box_qp(qp.H, qp.g, qp.lo, qp.hi, cs.x, cs.mu,
                                      wbc.QP_ITERATIONS, qp.prox, solve)
         return wbc.finish(model, rmap, qp, x, res).ctrl, wbc.WBCState(x, mu)
 

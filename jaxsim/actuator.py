@@ -112,7 +112,6 @@ __all__ = [
     "actuator_lengths",
     "actuator_moments",
     "actuator_params_from_model",
-    "actuator_torques",
     "actuator_velocities",
     "clamped_controls",
     "disturbance_torques",
@@ -131,6 +130,7 @@ __all__ = [
     "make_shoves",
     "next_activations",
     "reflected_armature",
+    "saturated_actuator_forces",
     "set_rotor_inertia",
     "shove_forces",
     "shove_generalized_forces",
@@ -467,7 +467,7 @@ def actuator_forces(model: Model, qpos: jax.Array, qvel: jax.Array, ctrl: jax.Ar
     return jnp.clip(force, model.actuator_forcerange[:, 0], model.actuator_forcerange[:, 1])
 
 
-def actuator_torques(params: ActuatorParams, force: jax.Array) -> jax.Array:
+def saturated_actuator_forces(params: ActuatorParams, force: jax.Array) -> jax.Array:
     """The motor saturation (nu,): actuator forces ``clip(force, lo, hi)`` with
     ``torque_limit`` (actuator side, before the gear; N m for torque motors; for a
     unit-gain motor, bounds on ``ctrl``). The gradient is 1 inside the limits and 0
@@ -501,7 +501,7 @@ def actuator_generalized_forces(model: Model, params: ActuatorParams | None, qpo
     clamped by the joints' actuator force ranges (:func:`joint_actuator_forces`)."""
     force = actuator_forces(model, qpos, qvel, ctrl, act, dt)
     if params is not None:
-        force = actuator_torques(params, force)
+        force = saturated_actuator_forces(params, force)
     return joint_actuator_forces(model, force)
 
 

@@ -137,7 +137,7 @@ def test_torque_limits_clip_and_gear(model):
     qfrc = _jf(model, free, qpos, zero, jnp.asarray([0.0, 100.0]), 0.0)
     np.testing.assert_allclose(qfrc[EL], 300.0, rtol=1e-6)  # unlimited, gear 3
     assert np.all(np.asarray(qfrc)[[0, 1, 2, 3, 4, 5, SH, SL]] == 0)
-    np.testing.assert_allclose(actuator.actuator_torques(p, jnp.asarray([9.0, -1e9])),
+    np.testing.assert_allclose(actuator.saturated_actuator_forces(p, jnp.asarray([9.0, -1e9])),
                                [4.0, -1e9])
 
 

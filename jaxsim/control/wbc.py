@@ -18,7 +18,7 @@ inverting that law at the joint's state (:func:`actuator_controls`), and its tor
 ``gear · (gain · ctrlrange + bias(q, q̇))`` ∩ ``gear · forcerange`` move with the state:
 they enter the QP as linear rows in ``(q̈_L, β)`` (:func:`actuator_torque_rows`, solved by
 a penalty on the rows that the plan without them, or a penalised plan, violates,
-:func:`pdas_rows_qp`), so the planned
+:func:`~jaxsim.control.box_qp.pdas_rows_qp`), so the planned
 motion and contact forces are ones the saturated actuators can produce. The ctrl is held
 for the control period while the servo's bias follows the moving joint; the controller
 inverts the law at the state predicted ``lookahead`` s ahead under the planned
@@ -64,7 +64,7 @@ friction cone at once. The swing foot's β have upper bound 0.
 Solver. The bound-constrained QP ``min ½ xᵀHx + gᵀx, l ≤ x ≤ u`` (55 variables for the
 built-in humanoid: 23 joint accelerations, 2 feet x 4 corners x 4 edges) is solved by a
 **fixed number** (:data:`QP_ITERATIONS` = 8) of proximal primal-dual active-set
-iterations (:func:`pdas_box_qp`, a semismooth Newton method: each iteration one
+iterations (:func:`~jaxsim.control.box_qp.pdas_box_qp`, a semismooth Newton method: each iteration one
 Cholesky factorisation of the masked, Jacobi-scaled ``H + εI``), warm-started from the
 previous tick's solution and active set (the controller state). No data-dependent stop
 and no ``while_loop``: it jits, vmaps and is differentiable (an unrolled ``fori_loop``)
@@ -102,7 +102,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsim import dynamics, kinematics, spatial, spd
+from jaxsim import dynamics, kinematics, spatial
+from jaxsim.control.box_qp import pdas_box_qp, pdas_rows_qp
 from jaxsim.dynamics import body_accelerations
 from jaxsim.kinematics import point_acceleration
 from jaxsim.pytree import PyTreeNode, static_field
@@ -489,50 +490,6 @@ def rotation_error(R_des, R):
 # --------------------------------------------------------------------------------------
 
 
-def pdas_box_qp(H, g, lo, hi, x0, mu0, iterations: int, prox=1e-3, solve=spd.implicit_solve):
-    """Fixed-iteration proximal primal-dual active-set method for
-    ``min ½ xᵀHx + gᵀx, lo ≤ x ≤ hi`` (H positive semi-definite), Jacobi-scaled.
-
-    Iteration k solves the proximal problem ``min ½ xᵀHx + gᵀx + (ε/2)‖x − x_k‖²`` with
-    the active set predicted from ``(x_k, μ_k)``: lower bound active where
-    ``μ + (lo − x) > 0``, upper where ``−μ + (x − hi) > 0``, variables with ``lo = hi``
-    always; those variables are fixed at their bound, the others solve one Cholesky system
-    of the masked ``H + εI``; then ``μ = H x + g + ε (x − x_k)`` on the active set. Once the
-    active set is right every direction of curvature λ converges by the factor ε/(λ + ε)
-    per iteration (ε = ``prox`` in scaled units: 1e-3 keeps the float32 factorisation
-    well conditioned; flat directions — internal contact forces that move nothing — keep
-    their warm-started value and are drawn to zero by the force regularisation over the
-    following ticks). The result is projected onto the box. Returns ``(x, μ, last step
-    size)``, unscaled. ``solve(K, rhs)`` solves each iteration's SPD system (default
-    :func:`jaxsim.spd.implicit_solve`, whose derivative reuses its factor;
-    :func:`jaxsim.spd.cholesky_solve` differentiates through the factorisation).
-    """
-    d = 1.0 / jnp.sqrt(jnp.maximum(jnp.diag(H), 1e-30))
-    Hs = H * d[:, None] * d[None, :]
-    gs = g * d
-    los, his = lo / d, hi / d
-    fixed = los >= his
-    n = H.shape[0]
-    Hp = Hs + prox * jnp.eye(n, dtype=H.dtype)
-
-    def body(_, carry):
-        x, mu, _r = carry
-        act_lo = fixed | ((mu + (los - x)) > 0)
-        act_hi = ~act_lo & ((-mu + (x - his)) > 0)
-        a = act_lo | act_hi
-        xf = jnp.where(act_lo, los, jnp.where(act_hi, his, 0.0))
-        K = jnp.where(a[:, None] | a[None, :], 0.0, Hp) + jnp.diag(a.astype(H.dtype))
-        rhs = jnp.where(a, xf, -gs + prox * x - Hp @ xf)
-        xn = solve(K, rhs)
-        mu = jnp.where(a, Hs @ xn + gs + prox * (xn - x), 0.0)
-        return xn, mu, jnp.max(jnp.abs(xn - x))
-
-    x0s, mu0s = jnp.clip(x0 / d, los, his), mu0 * d
-    x, mu, r = jax.lax.fori_loop(0, iterations, body, (x0s, mu0s, jnp.zeros((), H.dtype)))
-    xc = jnp.clip(x, los, his)
-    return xc * d, mu / d, r
-
-
 class TickQP(PyTreeNode):
     """The QP of one tick and what maps its solution back: ``min ½ xᵀHx + gᵀx``,
     ``lo ≤ x ≤ hi``, ``x = (q̈_L, β)``; ``q̈ = E x + e0``; generalised contact force
@@ -554,10 +511,10 @@ class TickQP(PyTreeNode):
 
 SATURATION_PASSES = 2
 """Penalised passes over the actuator torque bounds of a servo-driven robot after the QP
-without them (:func:`pdas_rows_qp`), each of ``iterations`` active-set iterations."""
+without them (:func:`~jaxsim.control.box_qp.pdas_rows_qp`), each of ``iterations`` active-set iterations."""
 SATURATION_PENALTY = 1000.0
 """Penalty weight ρ of the torque-bound rows in Jacobi-scaled units (each row normalised,
-:func:`pdas_rows_qp`)."""
+:func:`~jaxsim.control.box_qp.pdas_rows_qp`)."""
 
 
 def solve(model: Model, rmap: RobotMap, gains: WBCGains, cmd: WBCCommand, qpos, qvel,
@@ -589,7 +546,7 @@ def solve(model: Model, rmap: RobotMap, gains: WBCGains, cmd: WBCCommand, qpos, 
 
 
 def solve_qp(qp: TickQP, state: WBCState, iterations: int = QP_ITERATIONS):
-    """The tick's QP by :func:`pdas_box_qp`, warm-started from ``state``. Returns
+    """The tick's QP by :func:`~jaxsim.control.box_qp.pdas_box_qp`, warm-started from ``state``. Returns
     ``(x, new_state, residual)``."""
     x, mu, res = pdas_box_qp(qp.H, qp.g, qp.lo, qp.hi, state.x, state.mu, iterations,
                               qp.prox)
@@ -672,41 +629,12 @@ def actuator_torque_rows(rmap: RobotMap, qp: TickQP, qpos, qvel, lookahead=0.0):
 def solve_qp_saturated(qp: TickQP, rows, state: WBCState, iterations: int = QP_ITERATIONS,
                        passes: int = SATURATION_PASSES, penalty: float = SATURATION_PENALTY):
     """The tick's QP with the general linear rows ``lo ≤ A x + c ≤ hi`` (the actuator
-    torque bounds, :func:`actuator_torque_rows`) by :func:`pdas_rows_qp`, warm-started
+    torque bounds, :func:`actuator_torque_rows`) by :func:`~jaxsim.control.box_qp.pdas_rows_qp`, warm-started
     from ``state``. Returns ``(x, new_state, residual)``."""
     A, c, lo, hi = rows
     x, mu, res = pdas_rows_qp(qp.H, qp.g, qp.lo, qp.hi, A, c, lo, hi, state.x, state.mu,
                               iterations, passes, qp.prox, penalty)
     return x, WBCState(x, mu), res
-
-
-def pdas_rows_qp(H, g, lo, hi, A, c, rlo, rhi, x0, mu0, iterations: int,
-                 passes: int = SATURATION_PASSES, prox=1e-3, penalty=SATURATION_PENALTY):
-    """``min ½ xᵀHx + gᵀx`` s.t. ``lo ≤ x ≤ hi`` and, by a penalty, ``rlo ≤ A x + c ≤ rhi``
-    (general rows): the QP without the rows by :func:`pdas_box_qp` (``iterations``
-    iterations from ``x0``, ``mu0``), then ``passes`` (static) times: every row that is
-    outside its bounds at the last solution joins the penalised set, each penalised row
-    adds ``(ρ/2)‖a_i x + c_i − clip(a_i x_k + c_i, rlo_i, rhi_i)‖²`` (at its bound if it
-    is out, held near its value if it was out at an earlier pass and is now in), and the
-    QP is solved again, warm-started (``iterations`` more). Each row is normalised in the
-    variables Jacobi-scaled by ``H``'s diagonal, so ``penalty`` ρ is relative to the unit
-    scaled diagonal: a penalised row keeps about ``1/ρ`` of its excess. A row that only
-    the last pass pushes out is not held. Returns ``(x, μ, last step size)``, x within
-    the box."""
-    d = 1.0 / jnp.sqrt(jnp.maximum(jnp.diag(H), 1e-30))
-    norm = jnp.maximum(jnp.linalg.norm(A * d[None, :], axis=1), 1e-30)
-    A, c, rlo, rhi = A / norm[:, None], c / norm, rlo / norm, rhi / norm
-    rho = jnp.asarray(penalty, H.dtype)
-    x, mu, res = pdas_box_qp(H, g, lo, hi, x0, mu0, iterations, prox)
-    held = jnp.zeros(c.shape, bool)
-    for _ in range(passes):
-        r = A @ x + c
-        bound = jnp.clip(r, rlo, rhi)
-        held = held | (r != bound)
-        Aa = A * held.astype(A.dtype)[:, None]
-        x, mu, res = pdas_box_qp(H + rho * (Aa.T @ Aa), g + rho * (Aa.T @ (c - bound)), lo,
-                                 hi, x, mu, iterations, prox)
-    return x, mu, res
 
 
 def finish(model: Model, rmap: RobotMap, qp: TickQP, x, res, qpos=None, qvel=None,
