@@ -197,12 +197,13 @@ def passive_forces(model: Model, qpos: jax.Array, qvel: jax.Array) -> jax.Array:
 
 def forward_dynamics(model: Model, kin: Kinematics, qvel: jax.Array, qfrc: jax.Array,
                      external_forces: jax.Array | None = None,
-                     method: str = "auto", inertia_shift=None,
+                     method: str = "step", inertia_shift=None,
                      coupling: CouplingRows | None = None) -> jax.Array:
     """Accelerations ``q̈`` (nv,) under generalised forces ``qfrc`` (nv,; actuation plus
     passive) and optional body ``external_forces`` (see :func:`inverse_dynamics`):
     ``M q̈ = qfrc + Σ J_bᵀ f_b - c - g``, solved by :func:`solve_mass_matrix` with
-    ``method`` (default: the fastest Cholesky for the platform). ``inertia_shift`` (nv, nv,
+    ``method`` (default ``"step"``: the fastest Cholesky for the platform and the batch,
+    :mod:`jaxsim.spd`). ``inertia_shift`` (nv, nv,
     symmetric PSD), or a factored one with ``dense()`` and ``times(x)`` (such as
     :class:`jaxsim.integrate.InertiaShift`, the implicit step's ``h B + h² K``), is added
     to ``M``.

@@ -16,6 +16,14 @@ Two implementations of the same Cholesky algorithm:
 ``solve(M, b, method="auto")`` takes ``"fused"`` on CUDA GPUs and ``"cholesky"``
 elsewhere (``jax.lax.platform_dependent``, so one traced program serves both). The fused
 kernel runs on CPU only in Pallas' interpreter (``interpret=True``, for tests).
+``method="step"``, the physics step's (:func:`jaxsim.dynamics.forward_dynamics`), is
+``"auto"`` on one matrix and on CUDA GPUs; on a vmapped batch elsewhere it makes LAPACK
+calls of at most :data:`LAPACK_CHUNK` matrices (``jax.custom_batching.custom_vmap`` sees
+the batch). One LAPACK call on a larger batch splits it into tasks on XLA's intra-op
+thread pool and blocks its pool thread until they finish; when programs run on several
+CPU devices at once (a batch sharded over one device per core) every pool thread can end
+up so blocked, and the process deadlocks (on this 2-core machine: a batch of 64 over two
+devices). In calls of 8 it runs, as fast per matrix as one call.
 
 :func:`implicit_solve` is ``M⁻¹ b`` for problems that differentiate through it (the
 whole-body controller's QP iterations): its derivative is ``dx = M⁻¹ (db − dM x)``, one
@@ -39,7 +47,8 @@ import numpy as np
 
 from jaxsim import indexing
 
-METHODS = ("auto", "cholesky", "fused")
+METHODS = ("auto", "cholesky", "fused", "step")
+
 
 
 def cholesky_solve(M: jax.Array, b: jax.Array) -> jax.Array:
@@ -185,6 +194,60 @@ def _fused_bwd(interpret, res, g):
 fused_solve.defvjp(_fused_fwd, _fused_bwd)
 
 
+LAPACK_CHUNK = 8
+"""Matrices per LAPACK call of ``method="step"`` on a vmapped batch off CUDA."""
+
+
+def _batched(in_batched, axis_size, *args):
+    """``args`` with the unbatched ones broadcast to ``axis_size`` (a custom_vmap rule's
+    inputs)."""
+    return [a if bat else jnp.broadcast_to(a, (axis_size, *a.shape))
+            for a, bat in zip(args, in_batched)]
+
+
+def _chunked(fn, axis_size, *args):
+    """``vmap(fn)`` over the batch ``args`` (each (B, ...)) in LAPACK calls of at most
+    :data:`LAPACK_CHUNK` matrices: the batch viewed as (B / c, c) with c calls, the calls
+    a ``lax.map`` over the minor axis, so that a batch sharded over devices (its major
+    axis) stays where it is and every device makes c calls on its share."""
+    calls = -(-axis_size // LAPACK_CHUNK)
+    while axis_size % calls:
+        calls += 1
+    if calls == 1:
+        return jax.vmap(fn)(*args)
+    split = [jnp.moveaxis(a.reshape(axis_size // calls, calls, *a.shape[1:]), 1, 0)
+             for a in args]
+    out = jax.lax.map(lambda xs: jax.vmap(fn)(*xs), split)
+    return jax.tree_util.tree_map(
+        lambda o: jnp.moveaxis(o, 0, 1).reshape(axis_size, *o.shape[2:]), out)
+
+
+@jax.custom_batching.custom_vmap
+def _step_factor_solve(M, b):
+    return factor_solve(M, b, "auto")
+
+
+@_step_factor_solve.def_vmap
+def _step_factor_solve_vmap(axis_size, in_batched, M, b):
+    M, b = _batched(in_batched, axis_size, M, b)
+    one = lambda M, b: factor_solve(M, b, "auto")
+    chunks = lambda M, b: _chunked(one, axis_size, M, b)
+    return jax.lax.platform_dependent(M, b, cuda=jax.vmap(one), default=chunks), (True, True)
+
+
+@jax.custom_batching.custom_vmap
+def _step_factored_solve(L, b):
+    return factored_solve(L, b, "auto")
+
+
+@_step_factored_solve.def_vmap
+def _step_factored_solve_vmap(axis_size, in_batched, L, b):
+    L, b = _batched(in_batched, axis_size, L, b)
+    one = lambda L, b: factored_solve(L, b, "auto")
+    chunks = lambda L, b: _chunked(one, axis_size, L, b)
+    return jax.lax.platform_dependent(L, b, cuda=jax.vmap(one), default=chunks), True
+
+
 def _check(method: str):
     if method not in METHODS:
         raise ValueError(f"unknown SPD solve method {method!r}: use one of {METHODS}")
@@ -197,6 +260,8 @@ def solve(M: jax.Array, b: jax.Array, method: str = "auto") -> jax.Array:
         return cholesky_solve(M, b)
     if method == "fused":
         return fused_solve(M, b)
+    if method == "step":
+        return factor_solve(M, b, method)[0]
     _check(method)
     return jax.lax.platform_dependent(M, b, cuda=fused_solve, default=cholesky_solve)
 
@@ -237,6 +302,8 @@ def factor_solve(M: jax.Array, b: jax.Array, method: str = "auto",
         return _cholesky_factor_solve(M, b)
     if method == "fused":
         return fused(M, b)
+    if method == "step":
+        return _step_factor_solve(M, b)
     return jax.lax.platform_dependent(M, b, cuda=fused, default=_cholesky_factor_solve)
 
 
@@ -251,6 +318,8 @@ def factored_solve(L: jax.Array, b: jax.Array, method: str = "auto",
         return cho(L, b)
     if method == "fused":
         return fused(L, b)
+    if method == "step":
+        return _step_factored_solve(L, b)
     return jax.lax.platform_dependent(L, b, cuda=fused, default=cho)
 
 

@@ -40,3 +40,25 @@ def apply() -> list[str]:
     if added:
         os.environ["XLA_FLAGS"] = " ".join([current, *added]).strip()
     return added
+
+
+HOST_DEVICES_FLAG = "--xla_force_host_platform_device_count"
+
+
+def apply_host_devices(count: int | None = None) -> bool:
+    """Give XLA's CPU platform ``count`` devices (default: the cores this process may run
+    on), so that a batch sharded over them (``jax.sharding``) runs on every core at once,
+    one program per core; ``jaxsim bench`` does this for its CPU rows. Returns whether the
+    flag was added (not when the user set it, opted out with ``JAXSIM_XLA_DEFAULTS=0``,
+    or ``count`` is 1). Takes effect only before JAX initialises its backends; GPU
+    platforms ignore it."""
+    if os.environ.get("JAXSIM_XLA_DEFAULTS", "1") == "0":
+        return False
+    if count is None:
+        count = (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+                 else os.cpu_count() or 1)
+    current = os.environ.get("XLA_FLAGS", "")
+    if count <= 1 or HOST_DEVICES_FLAG in current:
+        return False
+    os.environ["XLA_FLAGS"] = f"{current} {HOST_DEVICES_FLAG}={count}".strip()
+    return True

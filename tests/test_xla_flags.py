@@ -25,3 +25,16 @@ def test_unchecked_jaxlib_versions_are_left_alone(monkeypatch):
     monkeypatch.setenv("XLA_FLAGS", "")
     assert xla_flags.apply() == []
 
+
+
+def test_host_devices_flag_gives_one_device_per_core_unless_set(monkeypatch):
+    import os
+
+    monkeypatch.setenv("XLA_FLAGS", "--xla_dump_to=/tmp/x")
+    assert xla_flags.apply_host_devices(3)
+    assert os.environ["XLA_FLAGS"] == f"--xla_dump_to=/tmp/x {xla_flags.HOST_DEVICES_FLAG}=3"
+    assert not xla_flags.apply_host_devices(4)  # already set: the first setting stays
+    monkeypatch.setenv("XLA_FLAGS", "")
+    assert not xla_flags.apply_host_devices(1)  # one core: nothing to shard over
+    monkeypatch.setenv("JAXSIM_XLA_DEFAULTS", "0")
+    assert not xla_flags.apply_host_devices(2) and os.environ["XLA_FLAGS"] == ""

@@ -123,7 +123,8 @@ def markdown_standing(t: dict) -> str:
         step = f"{r['integrator']} {r['dt'] * 1e3:g} ms"
         flag = "" if r["valid"] else NOT_A_BENCHMARK
         sim = (f"MuJoCo C, {r['threads']} thread{'s' if r['threads'] > 1 else ''}"
-               if r["sim"] == "mujoco" else r["sim"])
+               if r["sim"] == "mujoco" else
+               f"{r['sim']}, {r['devices']} devices" if r.get("devices", 1) > 1 else r["sim"])
         out.append(f"| {r['model']} | {sim} | {step} | {r['batch']} | "
                    f"{r['seconds_per_call']:g} | "
                    f"**{_fmt(r['sim_s_per_wall_s'])}** | {_fmt(r['steps_per_s'])} | "

@@ -19,7 +19,9 @@ also counts the rollout's own divergence flag). A row where any environment fell
 diverged is marked ``valid: false``: it is not a benchmark.
 
 Rows: ours with the semi-implicit step at 5 ms (``implicit``) and with semi-implicit Euler
-at 1 ms (``euler``), MJX as the model file sets it (MJX's humanoid: Euler at 5 ms, one
+at 1 ms (``euler``), on one device and, on a CPU run with one XLA device per core
+(``jaxsim bench`` sets that up, :func:`jaxsim.xla_flags.apply_host_devices`), also with
+the batch sharded over every core (:func:`device_counts`); MJX as the model file sets it (MJX's humanoid: Euler at 5 ms, one
 solver iteration), MuJoCo C's ``mujoco.rollout`` on the same file (its threads = the
 host's cores, one at batch 1; float64; the PD as position servos, :func:`servo_model`),
 on MJX's humanoid (our points: its foot capsules' end spheres, the
@@ -27,6 +29,8 @@ geoms MJX collides); the built-in humanoid (8 sole points) is ours only. Simulat
 """
 
 from __future__ import annotations
+
+import itertools
 
 import numpy as np
 
@@ -215,12 +219,34 @@ def ours_standing(model, scene, pd, n_steps: int, dt: float, integrator: str,
     return one
 
 
-def ours_standing_fn(model, scene, pd, n_steps: int, dt: float, integrator: str):
-    """``jit(vmap((qpos, qvel) -> (final qpos, diverged)))`` of :func:`ours_standing`."""
+def ours_standing_fn(model, scene, pd, n_steps: int, dt: float, integrator: str,
+                     devices: int = 1):
+    """``jit(vmap((qpos, qvel) -> (final qpos, diverged)))`` of :func:`ours_standing`;
+    with ``devices > 1`` the batch is sharded over the first ``devices`` local devices
+    (a 1-D ``Mesh``, ``NamedSharding`` on the batch axis: each device steps its share)."""
     import jax
 
     one = ours_standing(model, scene, pd, n_steps, dt, integrator)
-    return jax.jit(jax.vmap(lambda q, v: one(q, v)))
+    fn = jax.vmap(lambda q, v: one(q, v))
+    if devices == 1:
+        return jax.jit(fn)
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+    batch = NamedSharding(Mesh(np.array(jax.local_devices()[:devices]), ("batch",)),
+                          PartitionSpec("batch"))
+    return jax.jit(fn, in_shardings=(batch, batch), out_shardings=(batch, batch))
+
+
+def device_counts(batch: int) -> tuple[int, ...]:
+    """Device counts our rows run a batch on: one, and on a CPU with several local devices
+    (:func:`jaxsim.xla_flags.apply_host_devices`) also all of them where they divide the
+    batch, as MuJoCo C's row runs on the host's cores."""
+    import jax
+
+    n = jax.local_device_count()
+    if platform_kind() == "cpu" and 1 < n <= batch and batch % n == 0:
+        return (1, n)
+    return (1,)
 
 
 def mjx_standing(mx, pd, n_steps: int, checkpoint: str = "none"):
@@ -327,11 +353,14 @@ def table_standing(batches=None, *, seconds: float = 1.0, long_seconds: float = 
         for batch, secs in runs:
             qpos0, qvel0 = start_states(mjm, batch, sigma, seed=batch)
             args = (jnp.asarray(qpos0, jnp.float32), jnp.asarray(qvel0, jnp.float32))
-            for integrator, dt in configs:
-                fn = ours_standing_fn(model, scene, pd, round(secs / dt), dt, integrator)
+            for (integrator, dt), devices in itertools.product(configs,
+                                                               device_counts(batch)):
+                fn = ours_standing_fn(model, scene, pd, round(secs / dt), dt, integrator,
+                                      devices)
                 compiled, timing = time_compiled(fn, args, budget_s=budget_s)
                 rows.append(result_row("jaxsim", name, integrator, dt, batch, secs, timing,
                                  qpos0, compiled(*args)))
+                rows[-1]["devices"] = devices
                 print(_line(rows[-1]), flush=True)
             if mjx and name not in OURS_ONLY and (name == "mjx-humanoid" or points == "all"):
                 dt = float(mjm.opt.timestep)
@@ -394,7 +423,8 @@ def mujoco_row(mjm, model_name: str, batch: int, seconds: float, qpos0, qvel0, g
 
 
 def _line(r: dict) -> str:
-    return (f"  {r['sim']:6s} {r['model']:12s} {r['integrator']:8s} dt {r['dt'] * 1e3:g} ms "
+    return (f"  {r['sim']:6s} x{r.get('devices', r.get('threads', 1))} {r['model']:12s} "
+            f"{r['integrator']:8s} dt {r['dt'] * 1e3:g} ms "
             f"batch {r['batch']:6d}: {r['sim_s_per_wall_s']:.3g} sim s/s, "
             f"{r['steps_per_s']:.3g} steps/s, standing {r['standing_fraction']:.2f}, "
             f"diverged {r['diverged']}, compile {r['compile_s']:.0f} s")

@@ -40,6 +40,9 @@ def add_parser(sub) -> None:
 def cmd_bench(args) -> int:
     """``jaxsim bench``: run, or report, the benchmark tables
     (:func:`jaxsim.bench.bench_command`)."""
+    from jaxsim import xla_flags
+
+    xla_flags.apply_host_devices()  # before the first JAX computation: one device per core
     from jaxsim.bench import bench_command
 
     return bench_command(args)
