@@ -23,7 +23,9 @@ the batch). One LAPACK call on a larger batch splits it into tasks on XLA's intr
 thread pool and blocks its pool thread until they finish; when programs run on several
 CPU devices at once (a batch sharded over one device per core) every pool thread can end
 up so blocked, and the process deadlocks (on this 2-core machine: a batch of 64 over two
-devices). In calls of 8 it runs, as fast per matrix as one call.
+devices). In calls of 8 it runs, as fast per matrix as one call. ``"step"`` has no
+reverse-mode rule of its own (``custom_vmap``): it serves primal solves, such as those of
+:func:`jaxsim.dynamics.forward_dynamics`, whose derivative rule only calls it.
 
 :func:`implicit_solve` is ``M⁻¹ b`` for problems that differentiate through it (the
 whole-body controller's QP iterations): its derivative is ``dx = M⁻¹ (db − dM x)``, one
