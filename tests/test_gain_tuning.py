@@ -12,10 +12,10 @@ status 2, nothing written. The suite runs in float64; the walking controller's p
 are float32 like ``jaxsim walk``'s.
 """
 
+import contextlib
 import dataclasses
+import io
 import json
-import subprocess
-import sys
 
 import jax
 import jax.numpy as jnp
@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 
 from jaxsim import runfile, tune
+from jaxsim.cli import main
 from jaxsim.control import gain_tuning as G
 from jaxsim.control import gain_tuning_job as J
 from jaxsim.control.run import walk_gains
@@ -179,9 +180,11 @@ def test_stochastic_resume_validation_and_early_stop(tmp_path):
 
 
 def _cli(*args):
-    r = subprocess.run([sys.executable, "-m", "jaxsim", *args], capture_output=True,
-                       text=True, timeout=600)
-    return r.returncode, r.stdout, r.stderr
+    """``jaxsim ARGS`` in this process: ``(exit status, stdout, stderr)``."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main([str(a) for a in args])
+    return code, out.getvalue(), err.getvalue()
 
 
 BOX = """<mujoco><worldbody><body name="box"><freejoint/><geom type="box" size=".1 .1 .1"

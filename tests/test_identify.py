@@ -20,10 +20,10 @@
   and nothing is written; ``--synthetic`` and ``--against mjx`` write their outputs.
 """
 
+import contextlib
 import dataclasses
+import io
 import json
-import subprocess
-import sys
 
 import jax
 import jax.numpy as jnp
@@ -31,6 +31,7 @@ import numpy as np
 import pytest
 
 from jaxsim import identify, recording, runfile, tune
+from jaxsim.cli import main
 
 SETTINGS = identify.FitSettings(integrator="euler", max_dt=2.5e-4, window=0.05)
 
@@ -312,9 +313,11 @@ def test_nonfinite_gradient_stops_naming_iteration_and_parameter(tmp_path):
 
 
 def _cli(*args):
-    r = subprocess.run([sys.executable, "-m", "jaxsim", *args], capture_output=True,
-                       text=True, timeout=900)
-    return r.returncode, r.stdout, r.stderr
+    """``jaxsim ARGS`` in this process: ``(exit status, stdout, stderr)``."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main([str(a) for a in args])
+    return code, out.getvalue(), err.getvalue()
 
 
 def _pendulum_run(path):
@@ -419,9 +422,10 @@ def test_cli_against_mjx_reports_mismatch_before_and_after(tmp_path):
 def test_a_fit_replaying_other_settings_than_recorded_determines_nothing(tmp_path):
     """A run file records how it was made (semi-implicit Euler at 0.25 ms, float64, a box
     drop): the fit that replays those settings determines K, the same fit at another step
-    (1 ms instead of the recorded 0.25 ms) is warned, says so in ``replay`` and determines
+    (0.5 ms instead of the recorded 0.25 ms) is warned, says so in ``replay`` and determines
     nothing (no interval measures the bias of replaying other settings). Both report every
-    interval in the parameters' units."""
+    interval in the parameters' units. (The other fit's half-step refit, at 0.25 ms, is the
+    recorded fit's program: the persistent compilation cache reads it back.)"""
     xml = tmp_path / "box.xml"
     xml.write_text(identify.synthetic_model("box").xml)
     run = tmp_path / "run.npz"
@@ -432,7 +436,7 @@ def test_a_fit_replaying_other_settings_than_recorded_determines_nothing(tmp_pat
     fits = {}
     # the other settings' fit need not converge: it determines nothing whatever its values
     for label, extra in (("recorded", ("--iterations", "20")),
-                         ("other", ("--dt", "1e-3", "--iterations", "3"))):
+                         ("other", ("--dt", "5e-4", "--iterations", "3"))):
         out = tmp_path / label
         code, _, stderr = _cli("tune", "impedance", "--reference", str(run), *extra,
                                "--window", "0.01", "--init", "stiffness=1.2e4",

@@ -97,7 +97,7 @@ def _replay_windows(path):
                                                                      rec["dt"])
     setup = identify.setup_fit(ref, ("stiffness",), replay.settings, rec["params"])
     x = np.log([identify.starting_values(setup, {})["stiffness"]])
-    r = identify.residual_fn(setup, ref)(jax.numpy.asarray(x))
+    r = jax.jit(identify.residual_fn(setup, ref))(jax.numpy.asarray(x))
     return ref, rec, setup, identify.window_mismatch(setup, r)
 
 
