@@ -45,9 +45,14 @@ def apply() -> list[str]:
 HOST_DEVICES_FLAG = "--xla_force_host_platform_device_count"
 
 
+def host_cores() -> int:
+    """The CPU cores this process may run on."""
+    return (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+            else os.cpu_count() or 1)
+
+
 def apply_host_devices(count: int | None = None) -> bool:
-    """Give XLA's CPU platform ``count`` devices (default: the cores this process may run
-    on), so that a batch sharded over them (``jax.sharding``) runs on every core at once,
+    """Give XLA's CPU platform ``count`` devices (default: :func:`host_cores`), so that a batch sharded over them (``jax.sharding``) runs on every core at once,
     one program per core; ``jaxsim bench`` does this for its CPU rows. Returns whether the
     flag was added (not when the user set it, opted out with ``JAXSIM_XLA_DEFAULTS=0``,
     or ``count`` is 1). Takes effect only before JAX initialises its backends; GPU
@@ -55,8 +60,7 @@ def apply_host_devices(count: int | None = None) -> bool:
     if os.environ.get("JAXSIM_XLA_DEFAULTS", "1") == "0":
         return False
     if count is None:
-        count = (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
-                 else os.cpu_count() or 1)
+        count = host_cores()
     current = os.environ.get("XLA_FLAGS", "")
     if count <= 1 or HOST_DEVICES_FLAG in current:
         return False

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jaxsim import bench
+from jaxsim import bench, xla_flags
 from jaxsim.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -160,10 +160,13 @@ def test_standing_table_runs_both_simulators_on_the_same_model(tmp_path):
     r = bench.run_table("standing", tmp_path, batches=(2,), seconds=0.02, long_seconds=0.04,
                         models=(str(box_xml),), configs=(("implicit", 5e-3),), budget_s=0.01)
     rows = r["rows"]
+    ours = len(standing.device_counts(2))  # one device, and all where several (bench CLI)
     assert [(x["sim"], x["integrator"], x["seconds_per_call"]) for x in rows] == [
-        ("jaxsim", "implicit", 0.02), ("mjx", "mjx", 0.02), ("mujoco", "euler", 0.02),
-        ("jaxsim", "implicit", 0.04), ("mjx", "mjx", 0.04), ("mujoco", "euler", 0.04)]
-    assert all(x["threads"] == min(2, standing.host_cores()) for x in rows
+        *[("jaxsim", "implicit", 0.02)] * ours, ("mjx", "mjx", 0.02), ("mujoco", "euler", 0.02),
+        *[("jaxsim", "implicit", 0.04)] * ours, ("mjx", "mjx", 0.04), ("mujoco", "euler", 0.04)]
+    assert [x["devices"] for x in rows if x["sim"] == "jaxsim"] == [
+        *standing.device_counts(2)] * 2
+    assert all(x["threads"] == min(2, xla_flags.host_cores()) for x in rows
                if x["sim"] == "mujoco")
     for x in rows:
         assert x["steps_per_call"] == round(x["seconds_per_call"] / x["dt"])

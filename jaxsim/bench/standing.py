@@ -34,7 +34,7 @@ import itertools
 
 import numpy as np
 
-from jaxsim import baselines
+from jaxsim import baselines, xla_flags
 from jaxsim.bench.timing import platform_kind, time_compiled
 from jaxsim.bench.workloads import DEFAULT_D, DEFAULT_K, DEFAULT_SIGMA
 from jaxsim.errors import InputError
@@ -325,7 +325,7 @@ def table_standing(batches=None, *, seconds: float = 1.0, long_seconds: float = 
     points are all the model's collision geoms, as on MJX's humanoid: on the built-in
     humanoid MJX would collide every geom where we use 8 sole points), and MuJoCo C's
     (``mujoco_c``; the same models, the model file's step, ``mujoco.rollout`` in
-    ``min(batch, threads)`` threads, default :func:`host_cores`),
+    ``min(batch, threads)`` threads, default :func:`jaxsim.xla_flags.host_cores`),
     each timed on calls of ``seconds`` simulated seconds, then the same rows at
     ``long_batch`` (default: the largest batch, at most 1024) on calls of ``long_seconds``
     (0: none). PD gains ``kp``, ``kd`` (default: :data:`MODEL_GAINS` per model). Float32
@@ -378,7 +378,7 @@ def table_standing(batches=None, *, seconds: float = 1.0, long_seconds: float = 
             if mujoco_c and name not in OURS_ONLY and (name == "mjx-humanoid"
                                                        or points == "all"):
                 rows.append(mujoco_row(mjm, name, batch, secs, qpos0, qvel0, gains[name],
-                                       threads or host_cores(), budget_s))
+                                       threads or xla_flags.host_cores(), budget_s))
                 print(_line(rows[-1]), flush=True)
     return {"table": "standing", "rows": rows,
             "config": {"seconds_per_call": seconds, "long_seconds_per_call": long_seconds,
@@ -387,13 +387,6 @@ def table_standing(batches=None, *, seconds: float = 1.0, long_seconds: float = 
                        "standing_fraction_threshold": STANDING_FRACTION, "dtype": "float32",
                        "points": {n: ours_source(n)[1] for n in models},
                        "scene": "jaxsim.sim.build_scene (joint-limit springs, motor friction)"}}
-
-
-def host_cores() -> int:
-    """The CPU cores this process may run on."""
-    import os
-
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
 
 
 def mujoco_row(mjm, model_name: str, batch: int, seconds: float, qpos0, qvel0, gains,
