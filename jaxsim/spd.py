@@ -224,30 +224,24 @@ def _chunked(fn, axis_size, *args):
         lambda o: jnp.moveaxis(o, 0, 1).reshape(axis_size, *o.shape[2:]), out)
 
 
-@jax.custom_batching.custom_vmap
-def _step_factor_solve(M, b):
-    return factor_solve(M, b, "auto")
+def _step_method(one, out_batched):
+    """``one`` (a solve of one matrix and vector by ``"auto"``) as a ``custom_vmap``
+    function whose batched rule is ``"auto"`` on CUDA and :func:`_chunked` elsewhere;
+    ``out_batched`` is the rule's output batching (a pytree of True like ``one``'s
+    output)."""
+    fn = jax.custom_batching.custom_vmap(one)
+
+    @fn.def_vmap
+    def _rule(axis_size, in_batched, A, b):
+        A, b = _batched(in_batched, axis_size, A, b)
+        chunks = lambda A, b: _chunked(one, axis_size, A, b)
+        return jax.lax.platform_dependent(A, b, cuda=jax.vmap(one), default=chunks), out_batched
+
+    return fn
 
 
-@_step_factor_solve.def_vmap
-def _step_factor_solve_vmap(axis_size, in_batched, M, b):
-    M, b = _batched(in_batched, axis_size, M, b)
-    one = lambda M, b: factor_solve(M, b, "auto")
-    chunks = lambda M, b: _chunked(one, axis_size, M, b)
-    return jax.lax.platform_dependent(M, b, cuda=jax.vmap(one), default=chunks), (True, True)
-
-
-@jax.custom_batching.custom_vmap
-def _step_factored_solve(L, b):
-    return factored_solve(L, b, "auto")
-
-
-@_step_factored_solve.def_vmap
-def _step_factored_solve_vmap(axis_size, in_batched, L, b):
-    L, b = _batched(in_batched, axis_size, L, b)
-    one = lambda L, b: factored_solve(L, b, "auto")
-    chunks = lambda L, b: _chunked(one, axis_size, L, b)
-    return jax.lax.platform_dependent(L, b, cuda=jax.vmap(one), default=chunks), True
+_step_factor_solve = _step_method(lambda M, b: factor_solve(M, b, "auto"), (True, True))
+_step_factored_solve = _step_method(lambda L, b: factored_solve(L, b, "auto"), True)
 
 
 def _check(method: str):
