@@ -52,7 +52,6 @@ from jaxsim import indexing
 METHODS = ("auto", "cholesky", "fused", "step")
 
 
-
 def cholesky_solve(M: jax.Array, b: jax.Array) -> jax.Array:
     """``M⁻¹ b`` by ``jnp.linalg.cholesky`` and ``cho_solve`` (M (n, n) SPD, b (n,))."""
     L = jnp.linalg.cholesky(M)

@@ -222,18 +222,23 @@ def ours_standing(model, scene, pd, n_steps: int, dt: float, integrator: str,
 def ours_standing_fn(model, scene, pd, n_steps: int, dt: float, integrator: str,
                      devices: int = 1):
     """``jit(vmap((qpos, qvel) -> (final qpos, diverged)))`` of :func:`ours_standing`;
-    with ``devices > 1`` the batch is sharded over the first ``devices`` local devices
-    (a 1-D ``Mesh``, ``NamedSharding`` on the batch axis: each device steps its share)."""
+    with ``devices > 1`` (the local device count) the batch is sharded over the local
+    devices (the sweep's :func:`jaxsim.sweep.execution.device_mesh`, ``NamedSharding`` on
+    the batch axis: each device steps its share)."""
     import jax
 
     one = ours_standing(model, scene, pd, n_steps, dt, integrator)
     fn = jax.vmap(lambda q, v: one(q, v))
     if devices == 1:
         return jax.jit(fn)
-    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+    from jax.sharding import NamedSharding, PartitionSpec
 
-    batch = NamedSharding(Mesh(np.array(jax.local_devices()[:devices]), ("batch",)),
-                          PartitionSpec("batch"))
+    from jaxsim.sweep.execution import device_mesh
+
+    mesh = device_mesh()
+    if mesh.size != devices:
+        raise ValueError(f"devices={devices}: shard over all {mesh.size} local devices or one")
+    batch = NamedSharding(mesh, PartitionSpec("batch"))
     return jax.jit(fn, in_shardings=(batch, batch), out_shardings=(batch, batch))
 
 
