@@ -7,14 +7,16 @@
 
 * ``walk`` (``jaxsim tune gains``' gradient): the built-in humanoid walks 2 steps on flat
   ground under the whole-body controller (5 ms control period, 1 ms semi-implicit Euler
-  physics), ``B`` rollouts from velocity-perturbed starts (σ 0.01), on the CPU in
-  sub-batches of at most ``jaxsim.control.run.MAX_VMAP`` under one ``vmap`` (``--sub-batch``; with
+  physics), ``B`` rollouts from velocity-perturbed starts (σ 0.01), under one ``vmap`` or
+  in sub-batches run one after the other (``--sub-batch``; by default the whole batch, and
+  with ``--qp-solve factorisation`` on the CPU at most :data:`FACTORISATION_CPU_WIDTH`; with
   ``--remat-sub-batches`` the backward pass recomputes each sub-batch's forward and keeps
   one sub-batch's tape at a time); loss = mean squared
   base displacement over the horizon; gradient w.r.t. a log-scale on each of
   ``gain_tuning.DEFAULT_GAINS`` (reverse mode, per-step checkpointing). ``--qp-solve
   factorisation`` differentiates the QP's solves through their Cholesky factorisation
-  instead of :func:`jaxsim.spd.implicit_solve`.
+  (one LAPACK call per batched solve) instead of :func:`jaxsim.spd.implicit_step_solve`
+  (the controller's: LAPACK calls of at most 8 matrices).
 * ``drop`` (``jaxsim tune impedance``' gradient): the built-in humanoid dropped 3 cm onto
   its feet, passive, ``B`` perturbed starts (σ 0.01), RK4 at 0.5 ms; loss = mean squared
   base height; gradient w.r.t. (log K, log D) by forward mode (``jax.jacfwd``) or reverse
@@ -40,6 +42,10 @@ import sys
 import time
 from pathlib import Path
 
+FACTORISATION_CPU_WIDTH = 128
+"""Widest ``vmap`` of the walk with ``--qp-solve factorisation`` on the CPU: its batched
+solves are one LAPACK call each, which above a batch of 128 can deadlock XLA's CPU thread
+pool (``experiments/cpu_vmap_hang_batched_solve.py``)."""
 
 
 def main(argv=None) -> int:
@@ -53,7 +59,8 @@ def main(argv=None) -> int:
     ap.add_argument("--qp-solve", choices=("implicit", "factorisation"), default="implicit")
     ap.add_argument("--openblas-threads", type=int, default=1)
     ap.add_argument("--sub-batch", type=int, help="walk: rollouts under one vmap (default "
-                    "the batch, at most jaxsim.control.run.MAX_VMAP on the CPU)")
+                    "the batch; with --qp-solve factorisation on the CPU at most "
+                    f"{FACTORISATION_CPU_WIDTH})")
     ap.add_argument("--remat-sub-batches", action="store_true",
                     help="walk: rematerialise each sub-batch in the backward pass (its tape "
                     "is kept one sub-batch at a time, for one more forward pass)")
@@ -150,7 +157,7 @@ def _walk(args):
     from jaxsim import spd
     from jaxsim.control import box_qp, closed_loop, gain_tuning, wbc
     from jaxsim.control.plan import make_plan
-    from jaxsim.control.run import MAX_VMAP, build_walk, controller_warm_start
+    from jaxsim.control.run import build_walk, controller_warm_start
     from jaxsim.control.plan import command
     from jaxsim.load import load_mjmodel
     from jaxsim.sim import perturbed_states
@@ -166,7 +173,7 @@ def _walk(args):
     rng = np.random.default_rng(0)
     states = states.replace(qvel=states.qvel + jnp.asarray(
         0.01 * rng.normal(size=states.qvel.shape), states.qvel.dtype))
-    solve = spd.implicit_solve if args.qp_solve == "implicit" else spd.cholesky_solve
+    solve = spd.implicit_step_solve if args.qp_solve == "implicit" else spd.cholesky_solve
     model, rmap = setup.model, setup.rmap
 
     def controller(params, t, sensed, cs):
@@ -200,10 +207,9 @@ def _walk(args):
             lambda a: a.reshape((args.batch // width, width) + a.shape[1:]), st)
         return jnp.mean(jax.lax.map(body, subs))
 
-    # at most MAX_VMAP rollouts under one vmap on the CPU (wider hangs there: see
-    # its docstring)
-    width = args.sub_batch or (args.batch if jax.default_backend() != "cpu"
-                               else min(args.batch, MAX_VMAP))
+    width = args.sub_batch or (min(args.batch, FACTORISATION_CPU_WIDTH)
+                               if args.qp_solve == "factorisation"
+                               and jax.default_backend() == "cpu" else args.batch)
     if args.batch % width or width > args.batch:
         raise SystemExit(f"--batch {args.batch} is not a multiple of the sub-batch {width}")
 

@@ -318,6 +318,27 @@ def factored_solve(L: jax.Array, b: jax.Array, method: str = "auto",
     return jax.lax.platform_dependent(L, b, cuda=fused, default=cho)
 
 
+def unrolled_cholesky_solve(M: jax.Array, B: jax.Array) -> jax.Array:
+    """``M⁻¹ B`` for a small SPD ``M`` (n, n) and ``B`` (n,) or (n, k): the Cholesky
+    factorisation and both triangular substitutions written out entry by entry over the
+    static ``n``, as element-wise XLA operations (no LAPACK call, so no batched library
+    call at any vmapped batch size; differentiated by JAX like any arithmetic). Its trace
+    grows as n³: for blocks of a few rows, such as the floating base's 6 x 6 inertia."""
+    n = M.shape[-1]
+    L = [[None] * n for _ in range(n)]
+    for j in range(n):
+        L[j][j] = jnp.sqrt(M[j, j] - sum(L[j][k] ** 2 for k in range(j)))
+        for i in range(j + 1, n):
+            L[i][j] = (M[i, j] - sum(L[i][k] * L[j][k] for k in range(j))) / L[j][j]
+    y = []
+    for i in range(n):
+        y.append((B[i] - sum(L[i][k] * y[k] for k in range(i))) / L[i][i])
+    x = [None] * n
+    for i in reversed(range(n)):
+        x[i] = (y[i] - sum(L[k][i] * x[k] for k in range(i + 1, n))) / L[i][i]
+    return jnp.stack(x)
+
+
 @functools.partial(jax.custom_jvp, nondiff_argnums=(2,))
 def implicit_solve(M: jax.Array, b: jax.Array, method: str = "auto") -> jax.Array:
     """``M⁻¹ b`` (M (n, n) symmetric positive definite, b (n,)) by ``method`` (as
@@ -336,3 +357,11 @@ def _implicit_solve_jvp(method, primals, tangents):
         lambda v: M @ v, db - dM @ x, lambda _, r: factored_solve(L, r, method),
         symmetric=True)
     return x, dx
+
+
+def implicit_step_solve(M: jax.Array, b: jax.Array) -> jax.Array:
+    """:func:`implicit_solve` by ``method="step"``: on a vmapped batch off CUDA, LAPACK calls
+    of at most :data:`LAPACK_CHUNK` matrices (so that a batched program with several
+    independent solves in flight, such as the walking controller's QP, runs at any batch
+    size), its derivative the same one more solve with the primal's factor."""
+    return implicit_solve(M, b, "step")

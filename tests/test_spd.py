@@ -91,3 +91,25 @@ def test_fused_kernels_lower_to_triton_for_cuda():
               lambda M, b: spd.factored_solve(M, b, "fused")):
         text = jax.jit(jax.vmap(f)).trace(M, b).lower(lowering_platforms=("cuda",)).as_text()
         assert "__gpu$xla.gpu.triton" in text
+
+
+def test_unrolled_cholesky_solve_matches_numpy_and_the_implicit_derivative():
+    """The written-out 6 x 6 solve (the walking controller's floating-base block) equals
+    numpy's solve for a vector and a matrix right-hand side, batched with no LAPACK call,
+    and its directional derivative along a symmetric ``dM`` and any ``dB`` is the
+    implicit-function law ``dX = M⁻¹ (dB − dM X)``."""
+    rng = np.random.default_rng(6)
+    M, _ = _spd(rng, 300, 6)
+    B = rng.normal(size=(300, 6, 4))
+    X = jax.jit(jax.vmap(spd.unrolled_cholesky_solve))(M, B)
+    np.testing.assert_allclose(np.asarray(X), np.linalg.solve(M, B), rtol=1e-11, atol=1e-13)
+    x = spd.unrolled_cholesky_solve(M[0], B[0, :, 0])
+    np.testing.assert_allclose(np.asarray(x), np.linalg.solve(M[0], B[0, :, 0]), rtol=1e-11)
+    hlo = jax.jit(jax.vmap(spd.unrolled_cholesky_solve)).lower(M, B).as_text()
+    assert "custom_call" not in hlo
+    dA = rng.normal(size=(6, 6))
+    dM, dB = dA + dA.T, rng.normal(size=(6, 4))
+    X0, dX = jax.jvp(spd.unrolled_cholesky_solve, (M[0], B[0]), (dM, dB))
+    np.testing.assert_allclose(np.asarray(dX),
+                               np.linalg.solve(M[0], dB - dM @ np.asarray(X0)),
+                               rtol=1e-10, atol=1e-12)

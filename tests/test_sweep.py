@@ -408,12 +408,10 @@ def test_chunks_and_process_shares_cover_every_rollout_once():
 
 def test_chunk_size_from_the_memory_estimate(drop_run):
     program = sweep.build_program(load_mjmodel("humanoid"), definition(DROP + ["--out", "x"]))
-    p = dataclasses.replace(program, bytes_per_rollout=10**6, max_chunk=128)
-    n, why = sweep.chunk_size(p, 10_000, 4, "gpu", 4 * 10**9)
+    p = dataclasses.replace(program, bytes_per_rollout=10**6)
+    n, why = sweep.chunk_size(p, 10_000, 4, 4 * 10**9)
     assert n == 1000 and why == "~1.00 MB per rollout, a quarter of 4.0 GB"
-    n, why = sweep.chunk_size(p, 10_000, 4, "cpu", 4 * 10**9)
-    assert n == 128 and "CPU cap" in why
-    n, why = sweep.chunk_size(p, 10, 4, "gpu", 4 * 10**9)
+    n, why = sweep.chunk_size(p, 10, 4, 4 * 10**9)
     assert n == 12 and why.endswith("all 10 rollouts fit")  # a multiple of the devices
 
 
@@ -488,6 +486,29 @@ def test_a_gait_value_reaches_the_walk_plan_without_recompiling(tmp_path):
                                         "step_length=0.13:0.14:2", "--steps", "2",
                                         "--out", str(other)]), other, progress=False)
     assert sweep.TRACES["walk"] == traces
+
+
+def test_a_walk_chunk_of_256_makes_lapack_calls_of_at_most_eight_matrices():
+    """The walk sweep's chunk program vmapped over 256 rollouts (wider than the 128 above
+    which one LAPACK call per solve can deadlock XLA's CPU thread pool,
+    ``experiments/cpu_vmap_hang_batched_solve.py``) makes no LAPACK call on more than
+    ``jaxsim.spd.LAPACK_CHUNK`` matrices: the controller's QP solves, the base's 6 x 6
+    solve and the physics step's, in the lowered program."""
+    import jax
+
+    from jaxsim import spd
+
+    defn = definition(["sweep", "--scenario", "walk", "--grid", "step_length=0.10:0.16:2",
+                       "--steps", "2", "--out", "x"])
+    program = sweep.build_program(load_mjmodel("humanoid"), defn)
+    values = np.repeat(sweep.program_values(defn)[1][:1], 256, 0)
+    chunk = jax.jit(jax.vmap(program.rollout, in_axes=(None, 0, 0)))
+    hlo = chunk.lower(program.base, values.astype(program.dtype),
+                      np.zeros((256, program.nv), program.dtype)).as_text()
+    calls = re.findall(r"custom_call @(lapack_\w+)\(.*?\) .*?: \(tensor<([\dx]*)x\d+x\d+x", hlo)
+    assert {name for name, _ in calls} >= {"lapack_spotrf_ffi", "lapack_strsm_ffi"}, calls
+    batches = [int(np.prod([int(d) for d in shape.split("x") if d])) for _, shape in calls]
+    assert max(batches) <= spd.LAPACK_CHUNK, sorted(set(calls))
 
 
 # A 0.9 kg four-legged robot on passive hips (no actuators, so its energy can only fall):

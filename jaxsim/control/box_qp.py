@@ -6,7 +6,7 @@ iterations (a semismooth Newton method), the whole-body controller's solver
 general linear rows ``rlo ≤ A x + c ≤ rhi`` (:func:`pdas_rows_qp`). No data-dependent stop
 and no ``while_loop``: both jit, vmap and differentiate (an unrolled ``fori_loop``; each
 iteration's SPD solve is differentiated implicitly by default,
-:func:`jaxsim.spd.implicit_solve`). Units are the caller's.
+:func:`jaxsim.spd.implicit_step_solve`). Units are the caller's.
 """
 
 from __future__ import annotations
@@ -17,7 +17,8 @@ import jax.numpy as jnp
 from jaxsim import spd
 
 
-def pdas_box_qp(H, g, lo, hi, x0, mu0, iterations: int, prox=1e-3, solve=spd.implicit_solve):
+def pdas_box_qp(H, g, lo, hi, x0, mu0, iterations: int, prox=1e-3,
+                solve=spd.implicit_step_solve):
     """Fixed-iteration proximal primal-dual active-set method for
     ``min ½ xᵀHx + gᵀx, lo ≤ x ≤ hi`` (H positive semi-definite), Jacobi-scaled.
 
@@ -32,7 +33,8 @@ def pdas_box_qp(H, g, lo, hi, x0, mu0, iterations: int, prox=1e-3, solve=spd.imp
     their warm-started value and are drawn to zero by the force regularisation over the
     following ticks). The result is projected onto the box. Returns ``(x, μ, last step
     size)``, unscaled. ``solve(K, rhs)`` solves each iteration's SPD system (default
-    :func:`jaxsim.spd.implicit_solve`, whose derivative reuses its factor;
+    :func:`jaxsim.spd.implicit_step_solve`, whose derivative reuses its factor and which,
+    vmapped on the CPU, makes LAPACK calls of a few matrices;
     :func:`jaxsim.spd.cholesky_solve` differentiates through the factorisation).
     """
     d = 1.0 / jnp.sqrt(jnp.maximum(jnp.diag(H), 1e-30))

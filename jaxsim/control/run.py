@@ -108,18 +108,6 @@ def walk_record(setup: WalkSetup, params: dict, command: str) -> dict:
                            gravity=setup.loaded.mjmodel.opt.gravity, params=params)
 
 
-MAX_VMAP = 128
-"""Widest ``vmap`` of the walking chunk run at once on the CPU (the walk and push
-sweeps); larger batches run as consecutive sub-batches, and other backends take the whole
-batch. Above a batch of 128, jaxlib's (0.10) LAPACK kernel of a batched
-triangular solve (``lapack_strsm_ffi``, of :mod:`jaxsim.spd`'s Cholesky solves on the
-CPU) splits the batch into tasks on XLA's CPU thread pool and blocks the pool thread
-running it until they finish. The controller's QP has several independent solves in
-flight at once, so every pool thread can block so, and the program never returns
-(``experiments/cpu_vmap_hang_batched_solve.py`` reproduces it in a dozen lines); the
-physics alone solves one at a time, and a drop chunk of 512 returns."""
-
-
 def load_params(params) -> dict:
     """A parameter file's dict: ``params`` itself (a dict), the file at that path (read by
     :func:`jaxsim.params.load_file`), or ``{}`` for None."""

@@ -69,9 +69,12 @@ Cholesky factorisation of the masked, Jacobi-scaled ``H + εI``), warm-started f
 previous tick's solution and active set (the controller state). No data-dependent stop
 and no ``while_loop``: it jits, vmaps and is differentiable (an unrolled ``fori_loop``)
 w.r.t. every gain and the state; each iteration's solve is differentiated implicitly
-(:func:`jaxsim.spd.implicit_solve`: one more solve with that iteration's factor), not
-through the factorisation. The returned x is projected onto the bounds, so unilaterality, friction
-and the swing foot's zero force hold exactly, and the base rows hold exactly by
+(:func:`jaxsim.spd.implicit_step_solve`: one more solve with that iteration's factor), not
+through the factorisation. Vmapped on the CPU, every solve of a tick is a library call of
+at most :data:`jaxsim.spd.LAPACK_CHUNK` matrices, or none (the base's 6 x 6 block,
+:func:`jaxsim.spd.unrolled_cholesky_solve`), so that a batch of any size runs. The
+returned x is projected onto the bounds, so unilaterality, friction and the swing foot's
+zero force hold exactly, and the base rows hold exactly by
 elimination. From a cold start 8 iterations give the accelerations to a few per cent
 and the net contact force to a few newtons of the float64 optimum (tests); warm-started
 in a rollout they are closer. What the motion leaves undetermined — in double support
@@ -102,7 +105,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsim import dynamics, kinematics, spatial
+from jaxsim import dynamics, kinematics, spatial, spd
 from jaxsim.control.box_qp import pdas_box_qp, pdas_rows_qp
 from jaxsim.dynamics import body_accelerations
 from jaxsim.kinematics import point_acceleration
@@ -803,13 +806,13 @@ def build_qp(model: Model, rmap: RobotMap, gains: WBCGains, cmd: WBCCommand, qpo
 
     # ---- eliminate the base: q̈ = E x + e0, x = (q̈_L, β)
     MBB, MBL = M[:6, :6], M[:6, jd]
-    LB = jnp.linalg.cholesky(MBB)
-    sB = lambda B: jax.scipy.linalg.cho_solve((LB, True), B)
+    # (one 6 x 6 solve written out: no LAPACK call, whatever the vmapped batch)
+    base = spd.unrolled_cholesky_solve(
+        MBB, jnp.concatenate([-MBL, JG[:6], (JhT_f[:6] - h[:6])[:, None]], 1))
     E = jnp.zeros((nv, nj + ne), dt)
-    E = E.at[:6, :nj].set(-sB(MBL))
-    E = E.at[:6, nj:].set(sB(JG[:6]))
+    E = E.at[:6].set(base[:, :-1])
     E = E.at[jd, np.arange(nj)].set(1.0)
-    e0 = jnp.zeros(nv, dt).at[:6].set(sB(JhT_f[:6] - h[:6]))
+    e0 = jnp.zeros(nv, dt).at[:6].set(base[:, -1])
 
     JE = J @ E
     r = J @ e0 - b

@@ -30,20 +30,16 @@ def device_mesh():
     return Mesh(np.asarray(jax.local_devices()), ("batch",))
 
 
-def chunk_size(program: Program, n_rollouts: int, n_devices: int, backend: str,
+def chunk_size(program: Program, n_rollouts: int, n_devices: int,
                memory_bytes: int) -> tuple[int, str]:
     """Rollouts per chunk and why: as many as a quarter of ``memory_bytes`` holds at the
-    program's estimate per rollout, at most ``n_rollouts`` and, on the CPU only
-    (``backend == "cpu"``), the program's cap ``max_chunk``; a multiple of ``n_devices``
+    program's estimate per rollout, at most ``n_rollouts``; a multiple of ``n_devices``
     (the shards are equal)."""
     fit = max(1, memory_bytes // 4 // max(program.bytes_per_rollout, 1))
     n, why = min(fit, n_rollouts), (f"~{program.bytes_per_rollout / 1e6:.2f} MB per "
                                     f"rollout, a quarter of {memory_bytes / 1e9:.1f} GB")
     if n == n_rollouts and n < fit:
         why += f"; all {n_rollouts} rollouts fit"
-    if backend == "cpu" and program.max_chunk is not None and n > program.max_chunk:
-        n, why = program.max_chunk, (f"the CPU cap of the walking program "
-                                     f"(jaxsim.control.run.MAX_VMAP = {program.max_chunk})")
     return max(n_devices, -(-n // n_devices) * n_devices), why
 
 
@@ -387,8 +383,7 @@ def _run_sweep(program, defn: dict, out: Path, overwrite: bool, progress: bool, 
     facts = {"device_count": ndev, "process_count": pcount,
              "precision": str(np.dtype(program.dtype)), "settings": program.record}
     size, why = _chunking(out, pid, chunk, lambda: chunk_size(
-        program, n, ndev, jax.default_backend(), _memory_bytes(jax.local_devices()[0])), say,
-        facts)
+        program, n, ndev, _memory_bytes(jax.local_devices()[0])), say, facts)
     settings_text = np.asarray(json.dumps(program.record))
     # every process splits all rollouts the same way, then skips what is already written
     done = _done(out, n, metrics)

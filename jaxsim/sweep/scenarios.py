@@ -25,9 +25,7 @@ class Program:
     ``rollout(base, values, eps) -> metrics`` (one rollout, traceable; ``values`` (P,)
     in the order of ``names``, ``eps`` (nv,) the rollout's standard normal draw),
     ``trajectory(values, eps) -> run-file arrays``, the horizon ``sim_seconds``, the
-    estimated ``bytes_per_rollout``, the chunk-size cap ``max_chunk`` on the CPU (None:
-    none; the walk's is :data:`jaxsim.control.run.MAX_VMAP`, other backends ignore it),
-    the float ``dtype`` of its values and metrics, and ``notes``: warnings about the
+    estimated ``bytes_per_rollout``, the float ``dtype`` of its values and metrics, and ``notes``: warnings about the
     set-up (the stable-step warning of :func:`jaxsim.sim.warn_if_unstable`, a start in
     the ground), which every sweep through it prints before it starts; ``record``: the
     settings record of its physics (:func:`jaxsim.settings.record`: integrator, step,
@@ -43,7 +41,6 @@ class Program:
     nv: int
     sim_seconds: float
     bytes_per_rollout: int
-    max_chunk: int | None
     dtype: np.dtype = np.dtype(np.float32)
     notes: tuple = ()
     record: dict = dataclasses.field(default_factory=dict)
@@ -267,7 +264,7 @@ def drop_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
 
     item = np.dtype(dtype).itemsize
     per = item * n_steps * 20 + item * 40 * (topo.nq + topo.nv + 10 * scene.points.num)
-    return Program("drop", names, base, rollout, trajectory, topo.nv, n_steps * dt, per, None,
+    return Program("drop", names, base, rollout, trajectory, topo.nv, n_steps * dt, per,
                    dtype=np.dtype(dtype), notes=notes, record=record,
                    trajectory_bytes=trajectory_bytes(loaded, n_saved, topo.nq, topo.nv,
                                                      scene.points.num))
@@ -296,8 +293,8 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
     from jaxsim.control.plan import GAIT_KEYS, REF_DT, make_plan
     from jaxsim.control.push import PushParams, push_plan, push_setup
     from jaxsim.control.robot_scene import add_blocks, free_box_qadr, uneven_blocks
-    from jaxsim.control.run import (MAX_VMAP, build_walk, controller_warm_start, walk_gains,
-                                    walk_gait, walk_record)
+    from jaxsim.control.run import (build_walk, controller_warm_start, walk_gains, walk_gait,
+                                    walk_record)
 
     dtype = jnp.float32
     scenario = defn["scenario"]
@@ -446,7 +443,7 @@ def walk_program(loaded, defn: dict, names: tuple, values: np.ndarray) -> Progra
     per_period = 4 * (25 + len(setup.scene.points.fall) + (nq if push else 0))
     per = n_control * per_period + 4 * (40 * (nq + nv + 10 * P) + 4 * num_samples * 60)
     return Program(scenario, names, base, rollout, trajectory, nv, n_control * period, per,
-                   MAX_VMAP, record=walk_record(setup, params, "sweep"),
+                   record=walk_record(setup, params, "sweep"),
                    trajectory_bytes=trajectory_bytes(setup.loaded, n_control, nq, nv, P))
 
 
