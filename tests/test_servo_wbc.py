@@ -27,6 +27,18 @@ F64 = jnp.float64
 NARROW = ("l_knee", "r_hip_pitch", "l_shoulder_pitch")
 """Actuators whose ctrl range is narrowed around the test state, so that their torque
 bound binds."""
+_command = jax.jit(plan_lib.command)
+_solve = jax.jit(wbc.solve, static_argnames=("iterations",))
+"""The controller's tick as one program (both servo models' ticks share it)."""
+
+
+@jax.jit
+def _free_plan(model, rm, cmd, qpos, qvel):
+    """The torques the tick's QP plans without the actuators' torque rows (90 iterations
+    from a cold start), as a motor-driven robot's controller would."""
+    qp = wbc.build_qp(model, rm, wbc.default_gains(F64), cmd, qpos, qvel)
+    x, _, res = wbc.solve_qp(qp, wbc.cold_start_state(model, rm, F64), 90)
+    return wbc.finish(model, rm.replace(servo=False), qp, x, res)
 
 
 def _tick(path: str, narrow_half_width: float, qvel_sd: float, iterations: int):
@@ -50,10 +62,10 @@ def _tick(path: str, narrow_half_width: float, qvel_sd: float, iterations: int):
     setup = make_setup(loaded, dtype=F64)
     rm = setup.rmap
     plan = standing_plan(setup, make_plan(setup, default_gait(4)))
-    cmd = jax.tree_util.tree_map(lambda x: jnp.asarray(x, F64), plan_lib.command(rm, plan, 0.0))
-    out, _ = wbc.solve(setup.model, rm, wbc.default_gains(F64), cmd, jnp.asarray(qpos),
-                       jnp.asarray(qvel), wbc.cold_start_state(setup.model, rm, F64),
-                       iterations=iterations)
+    cmd = jax.tree_util.tree_map(lambda x: jnp.asarray(x, F64), _command(rm, plan, 0.0))
+    out, _ = _solve(setup.model, rm, wbc.default_gains(F64), cmd, jnp.asarray(qpos),
+                    jnp.asarray(qvel), wbc.cold_start_state(setup.model, rm, F64),
+                    iterations=iterations)
     return mjm, setup, qpos, qvel, cmd, out
 
 
@@ -112,10 +124,7 @@ def test_qp_plans_within_servo_saturation(servo_tick):
     bounds = np.asarray(wbc.actuator_torque_bounds(rm, jnp.asarray(q), jnp.asarray(v)))
     ids = [mjm.actuator(n).id for n in NARROW]
     excess = lambda tau: np.maximum(bounds[ids, 0] - tau[ids], tau[ids] - bounds[ids, 1])
-    qp = wbc.build_qp(model, rm, wbc.default_gains(F64), cmd, jnp.asarray(qpos),
-                      jnp.asarray(qvel))
-    x, _, res = wbc.solve_qp(qp, wbc.cold_start_state(model, rm, F64), 90)
-    free = wbc.finish(model, rm.replace(servo=False), qp, x, res)
+    free = _free_plan(model, rm, cmd, jnp.asarray(qpos), jnp.asarray(qvel))
     assert float(out.base_residual) < 1e-6
     assert np.all(excess(_act_torques(rm, out)) < 0.1), (kind, excess(_act_torques(rm, out)))
     assert np.max(excess(_act_torques(rm, free))) > 10.0, (kind, excess(_act_torques(rm, free)))
