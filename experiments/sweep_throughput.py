@@ -4,7 +4,7 @@ sweep?
 
     python experiments/sweep_throughput.py --out DIR [--walk-rollouts 1024]
         [--drop-rollouts 4096] [--walk-steps 2] [--drop-duration 1.0] [--repeats 3]
-        [--chunk-size N] [--only walk|drop]
+        [--chunk-size N] [--only walk|drop] [--host-devices N]
 
 Each workload is one sweep definition (:func:`jaxsim.sweep.make_definition`) of random
 points (``--random N``, seed 0) run ``1 + --repeats`` times through
@@ -14,7 +14,9 @@ stays put) and measure the steady throughput. walk: the built-in humanoid's walk
 ``--walk-steps`` steps on flat ground (the whole walk, standing phase included) over a
 sideways shove of 0-150 N and the swing foot gain ``swing_kp`` 300-900; drop: a drop of
 ``--drop-duration`` s over contact stiffness 1e4-1e6 N/m (log) and damping 100-2000
-N s/m. Chunk sizes are the sweep's own estimate unless ``--chunk-size``. Writes
+N s/m. Chunk sizes are the sweep's own estimate unless ``--chunk-size``. On a CPU the
+chunk is sharded over one XLA device per core, as ``jaxsim sweep`` does
+(:func:`jaxsim.xla_flags.apply_host_devices`), or over ``--host-devices N``. Writes
 ``DIR/sweep-throughput.json`` (with ``--only NAME``: ``sweep-throughput-NAME.json``):
 every run's wall time, rollouts/s and simulated s per wall s (its ``summary.json``
 timing), the medians of the warm runs, the definitions, the command, versions and
@@ -63,11 +65,14 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=3, help="warm runs after the first")
     ap.add_argument("--chunk-size", type=int, default=None)
     ap.add_argument("--only", choices=("walk", "drop"))
+    ap.add_argument("--host-devices", type=int, default=None,
+                    help="CPU devices to shard over (default: one per core)")
     args = ap.parse_args(argv)
 
     from jaxsim import sweep, xla_flags
 
     xla_flags.apply()
+    xla_flags.apply_host_devices(args.host_devices)
     from jaxsim.bench import environment
     from jaxsim.load import load_mjmodel
 

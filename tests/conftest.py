@@ -26,7 +26,14 @@ if "JAXSIM_TEST_XLA_CACHE" not in os.environ:  # the session's first process mak
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.environ["JAXSIM_TEST_XLA_CACHE"])
 
 FAST_COMPILE = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
-os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {FAST_COMPILE}".strip()
+# One CPU device for the session and its subprocesses, whatever command runs first in a
+# process: ``jaxsim bench`` and ``jaxsim sweep`` ask for one device per core only where
+# XLA_FLAGS do not say (tests that shard give their subprocesses their own count).
+ONE_DEVICE = "--xla_force_host_platform_device_count=1"
+_flags = f"{os.environ.get('XLA_FLAGS', '')} {FAST_COMPILE}"
+if "--xla_force_host_platform_device_count" not in _flags:
+    _flags += f" {ONE_DEVICE}"
+os.environ["XLA_FLAGS"] = _flags.strip()
 
 import jax  # noqa: E402 (after XLA_FLAGS: XLA reads them when its backend starts)
 

@@ -515,23 +515,27 @@ def _tape(r: dict) -> str:
     return "each step rematerialised; the whole batch"
 
 
-def markdown_sweep_throughput(d: dict) -> str:
-    """``experiments/sweep_throughput.py``: every run of each scenario (the first compiles),
-    then the median of the warm runs."""
-    lines = ["| scenario | rollouts | run | wall (s) | rollouts/s | simulated s per wall s | "
-             "first chunk (s) |", "|---|---|---|---|---|---|---|"]
-    for name, r in d["results"].items():
+def markdown_sweep_throughput(*docs: dict) -> str:
+    """``experiments/sweep_throughput.py`` (one or more of its JSON files, in order): every
+    run of each scenario (the first compiles) with its device count and chunk size, then
+    the median of the warm runs."""
+    lines = ["| scenario | rollouts | devices | chunk | run | wall (s) | rollouts/s | "
+             "simulated s per wall s | first chunk (s) |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for name, r in ((n, r) for d in docs for n, r in d["results"].items()):
         warm = []
-        for i, run in enumerate(r["runs"]):
+        setup = ""
+        for run in r["runs"]:
             label = "compiles" if run.get("compiled_in_this_run") else f"warm {len(warm) + 1}"
             if not run.get("compiled_in_this_run"):
                 warm.append(run)
-            lines.append(f"| {name} | {r['rollouts']} | {label} | {run['wall_time_s']:.1f} | "
-                         f"{run['rollouts_per_s']:.3g} | {run['simulated_s_per_wall_s']:.3g} "
-                         f"| {run['first_chunk_s']:.1f} |")
+            setup = f"{run['device_count']} | {run['chunk_size']}"
+            lines.append(f"| {name} | {r['rollouts']} | {setup} | {label} | "
+                         f"{run['wall_time_s']:.1f} | {run['rollouts_per_s']:.3g} | "
+                         f"{run['simulated_s_per_wall_s']:.3g} | {run['first_chunk_s']:.1f} |")
         if len(warm) > 1:
             lines.append(
-                f"| {name} | {r['rollouts']} | **warm, median of {len(warm)}** | "
+                f"| {name} | {r['rollouts']} | {setup} | **warm, median of {len(warm)}** | "
                 f"{_median_range([x['wall_time_s'] for x in warm], 4)} | "
                 f"**{statistics.median(x['rollouts_per_s'] for x in warm):.3g}** | "
                 f"**{statistics.median(x['simulated_s_per_wall_s'] for x in warm):.3g}** | |")

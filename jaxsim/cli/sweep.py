@@ -54,8 +54,9 @@ def cmd_sweep(args) -> int:
     list the sweepable parameters; print its counts and rates."""
     import mujoco
 
-    from jaxsim import sweep
+    from jaxsim import sweep, xla_flags
 
+    xla_flags.apply_host_devices()  # before the first JAX computation: one device per core
     if args.list_params:
         print(sweep.list_params())
         return 0
