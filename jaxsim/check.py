@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -328,6 +329,22 @@ def trajectory_controls(mjm: mujoco.MjModel, seed: int = 0):
     return ctrl, act
 
 
+def _hold_control(params, ref, sensed, cs):
+    """A controller (:func:`jaxsim.integrate.rollout`'s signature) that commands
+    ``params``, the constant control, at every step."""
+    return params, cs
+
+
+@functools.partial(jax.jit, static_argnames=("n", "dt", "integrator"))
+def _contact_free_rollout(model: Model, scene: Scene, state, ctrl, *, n: int, dt: float,
+                          integrator: str):
+    """The logs of ``n`` steps of ``integrator`` from ``state`` under the constant
+    ``ctrl``: one program per shape and integrator (the passive and the actuated
+    trajectory of a model share it; the model's values are arguments)."""
+    return rollout(model, scene, state, n, dt=dt, integrator=integrator,
+                   controller=_hold_control, controller_params=ctrl)[3]
+
+
 def trajectory_errors(loaded: LoadedModel, model: Model, seconds: float, seed: int = 0,
                       use_mjx: bool = True, actuated: bool = False) -> dict:
     """Largest relative state error ‖x_ours − x_theirs‖ / ‖x_theirs‖ over a contact-free rollout
@@ -361,10 +378,8 @@ def trajectory_errors(loaded: LoadedModel, model: Model, seconds: float, seed: i
 
     def ours(integrator):
         st = initial_state(model, scene, q0, v0, act=act0)
-        run = jax.jit(lambda s, c: rollout(model, scene, s, n, dt=dt, integrator=integrator,
-                                           controller=lambda p, r, x, cs: (p, cs),
-                                           controller_params=c))
-        _, _, _, logs = run(st, jnp.asarray(ctrl, st.qvel.dtype))
+        logs = _contact_free_rollout(model, scene, st, jnp.asarray(ctrl, st.qvel.dtype), n=n,
+                                     dt=dt, integrator=integrator)
         parts = [logs.qpos, logs.qvel] + ([logs.act] if actuated and mjm.na else [])
         return np.concatenate([np.asarray(x) for x in parts], 1)
 
