@@ -28,10 +28,12 @@ reverse-mode rule of its own (``custom_vmap``): it serves primal solves, such as
 :func:`jaxsim.dynamics.forward_dynamics`, whose derivative rule only calls it.
 
 :func:`implicit_solve` is ``M⁻¹ b`` for problems that differentiate through it (the
-whole-body controller's QP iterations): its derivative is ``dx = M⁻¹ (db − dM x)``, one
-more solve with the primal's factor, in forward and reverse mode, instead of
-differentiating the factorisation (whose reverse pass costs triangular solves with
-matrix right-hand sides).
+whole-body controller's QP iterations, by ``"step"``: :func:`implicit_step_solve`): its
+derivative is ``dx = M⁻¹ (db − dM x)``, one more solve with the primal's factor, in
+forward and reverse mode, instead of differentiating the factorisation (whose reverse pass
+costs triangular solves with matrix right-hand sides). :func:`unrolled_cholesky_solve`
+writes a small solve (the floating base's 6 x 6 block) out as element-wise operations:
+no library call at any batch size.
 
 For a second solve with the same matrix (the derivative rule of
 :func:`jaxsim.dynamics.forward_dynamics`), ``factor_solve`` also returns the factor ``L``
