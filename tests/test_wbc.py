@@ -20,6 +20,8 @@ from jaxsim.control import wbc
 from jaxsim.load import load_mjmodel
 
 F32 = jnp.float32
+_command = jax.jit(plan_lib.command)
+"""The walking layer's command at a time, one program per plan's shapes."""
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +39,7 @@ def _stand_command(setup, dtype=F32, contact=(1.0, 1.0)):
     t = 0, i.e. CoM and feet where they are)."""
     gait = default_gait(4)
     plan = standing_plan(setup, make_plan(setup, gait))
-    cmd = plan_lib.command(setup.rmap, plan, 0.0)
+    cmd = _command(setup.rmap, plan, 0.0)
     cmd = cmd.replace(contact=jnp.asarray(contact, cmd.contact.dtype))
     return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), cmd)
 
