@@ -882,15 +882,21 @@ def test_implicit_damping_matrix_is_the_velocity_jacobian(loaded_models):
     # press the robot 1 mm into the floor so that its sole points touch and stick
     st = st.replace(qpos=st.qpos.at[2].add(-1e-3 - float(jnp.min(
         kinematics.point_position(kin, np.array(scene.points.body), scene.points.pos)[:, 2]))))
-    kin = kinematics.forward_kinematics(model, st.qpos)
 
-    def qfrc_of(v):
-        return I.applied_forces(model, scene, st.replace(qvel=v), ctrl, kin)[0]
+    @jax.jit
+    def damping_matrices(st):
+        """The stick gains, the implicit step's B and −∂qfrc/∂q̇ at ``st``."""
+        kin = kinematics.forward_kinematics(model, st.qpos)
 
-    _, _, _, cout = I.applied_forces(model, scene, st, ctrl, kin)
-    assert int(np.sum(np.asarray(cout.stick_gain))) >= 4
-    B = I.force_slopes(model, scene, st, kin, cout).damping()
-    B_ad = -jax.jacfwd(qfrc_of)(st.qvel)
+        def qfrc_of(v):
+            return I.applied_forces(model, scene, st.replace(qvel=v), ctrl, kin)[0]
+
+        _, _, _, cout = I.applied_forces(model, scene, st, ctrl, kin)
+        B = I.force_slopes(model, scene, st, kin, cout).damping()
+        return cout.stick_gain, B, -jax.jacfwd(qfrc_of)(st.qvel)
+
+    stick_gain, B, B_ad = damping_matrices(st)
+    assert int(np.sum(np.asarray(stick_gain))) >= 4
     np.testing.assert_allclose(B, B_ad, rtol=1e-10, atol=1e-9 * float(jnp.max(jnp.abs(B_ad))))
 
 
@@ -1013,26 +1019,41 @@ def test_contact_jacobian_and_damping_with_a_moving_box(crate):
     scene = I.Scene(points=pts, contact=params(K=1e4, D=20.0), terrain=ter)
     qvel = jnp.asarray(np.random.default_rng(4).normal(size=12) * 0.05)
     st = I.initial_state(model, scene, mjm.qpos0, qvel)
-    kin = _fk(model, st.qpos)
-    _, _, _, out = I.applied_forces(model, scene, st, jnp.zeros(0), kin)
-    i = pts.num - 1
-    assert bool(out.active[i]) and int(out.surface_body[i]) == 1
-    J = C.contact_jacobians(model, pts, ter, kin, out)
-    # v_rel of the ball's contact point: its velocity minus the crate's at the same point
-    V = kinematics.body_velocities(model, kin, qvel)
-    p = out.position[i]
-    v_rel = kinematics.point_velocity(V[pts.body[i]], p) - kinematics.point_velocity(V[1], p)
-    np.testing.assert_allclose(J[i] @ qvel, v_rel, atol=1e-14)
-    slopes = I.force_slopes(model, scene, st, kin, out)
-    B = slopes.damping()
-    qfrc_of = lambda v: I.applied_forces(model, scene, st.replace(qvel=v), jnp.zeros(0), kin)[0]
-    np.testing.assert_allclose(B, -jax.jacfwd(qfrc_of)(qvel), atol=1e-10)
+    i, h = pts.num - 1, 5e-3
+
+    @jax.jit
+    def quantities(st):
+        """The ball's contact (active, surface body, J_i q̇ and v_rel) and the implicit
+        step's slopes at ``st``: B, −∂qfrc/∂q̇, K and the factored forms at step ``h``."""
+        qvel = st.qvel
+        kin = _fk(model, st.qpos)
+        _, _, _, out = I.applied_forces(model, scene, st, jnp.zeros(0), kin)
+        J = C.contact_jacobians(model, pts, ter, kin, out)
+        # v_rel of the ball's contact point: its velocity minus the crate's at the same point
+        V = kinematics.body_velocities(model, kin, qvel)
+        p = out.position[i]
+        v_rel = kinematics.point_velocity(V[pts.body[i]], p) - kinematics.point_velocity(V[1], p)
+        slopes = I.force_slopes(model, scene, st, kin, out)
+        qfrc_of = lambda v: I.applied_forces(model, scene, st.replace(qvel=v), jnp.zeros(0),
+                                             kin)[0]
+        shift = slopes.inertia_shift(h)
+        return {"active": out.active[i], "surface_body": out.surface_body[i],
+                "Jv": J[i] @ qvel, "v_rel": v_rel, "B": slopes.damping(),
+                "B_ad": -jax.jacfwd(qfrc_of)(qvel), "K": slopes.stiffness(),
+                "shift_dense": shift.dense(), "shift_times": shift.times(qvel),
+                "K_times": slopes.stiffness_times(qvel)}
+
+    q = quantities(st)
+    assert bool(q["active"]) and int(q["surface_body"]) == 1
+    np.testing.assert_allclose(q["Jv"], q["v_rel"], atol=1e-14)
+    B = q["B"]
+    np.testing.assert_allclose(B, q["B_ad"], atol=1e-10)
     # the factored forms the implicit step uses agree with the dense matrices
-    K, h = slopes.stiffness(), 5e-3
-    np.testing.assert_allclose(slopes.inertia_shift(h).dense(), h * B + h * h * K, rtol=1e-12,
+    K = q["K"]
+    np.testing.assert_allclose(q["shift_dense"], h * B + h * h * K, rtol=1e-12,
                                atol=1e-12 * float(jnp.max(jnp.abs(K))))
-    np.testing.assert_allclose(slopes.inertia_shift(h).times(qvel), (h * B + h * h * K) @ qvel,
+    np.testing.assert_allclose(q["shift_times"], (h * B + h * h * K) @ qvel,
                                rtol=1e-12, atol=1e-12 * float(jnp.max(jnp.abs(K))))
-    np.testing.assert_allclose(slopes.stiffness_times(qvel), K @ qvel, rtol=1e-12,
+    np.testing.assert_allclose(q["K_times"], K @ qvel, rtol=1e-12,
                                atol=1e-12 * float(jnp.max(jnp.abs(K))))
     assert float(jnp.max(jnp.abs(K))) > 1e3  # the ball's contact is in the sum
