@@ -104,14 +104,21 @@ point): a resting soft contact holds a fraction of a millimetre (``m g / (n K)``
 the built-in humanoid on 8 points at K = 1e5 N/m)."""
 
 
+@jax.jit
+def _penetration(model: Model, points, terrain_, qpos):
+    """:func:`jaxsim.contact.penetration_depths` at ``qpos``: one program per model,
+    points and terrain (the start's checks call it several times)."""
+    kin = kinematics.forward_kinematics(model, qpos)
+    return contact.penetration_depths(model, points, terrain_, kin)
+
+
 def contact_depths(model: Model, scene: Scene, qpos, with_normals: bool = False):
     """Penetration depth (P,) m of each contact point into the terrain at ``qpos``
     (:func:`jaxsim.contact.penetration_depths`; empty without contact points), and with
     ``with_normals`` the surface normals (P, 3) too."""
     if scene.points is None or scene.terrain is None:
         return (np.zeros(0), np.zeros((0, 3))) if with_normals else np.zeros(0)
-    kin = kinematics.forward_kinematics(model, jnp.asarray(qpos))
-    depth, normal = contact.penetration_depths(model, scene.points, scene.terrain, kin)
+    depth, normal = _penetration(model, scene.points, scene.terrain, jnp.asarray(qpos))
     depth = np.asarray(depth, float)
     return (depth, np.asarray(normal, float)) if with_normals else depth
 
@@ -264,13 +271,31 @@ def joint_and_tendon_stable_timestep(model: Model, scene: Scene, qpos) -> float:
     (:func:`jaxsim.actuator.tendon_stable_timestep`) (+inf without actuator parameters)."""
     if scene.actuator is None or not model.topo.nv:
         return float("inf")
-    kin = kinematics.forward_kinematics(model, jnp.asarray(qpos, model.body_pos.dtype))
-    inertia = actuator.effective_joint_inertia(model, kin)
+    inertia, along = _effective_inertias(model, jnp.asarray(qpos, model.body_pos.dtype))
     dt = float(actuator.joint_stable_timestep(model, scene.actuator, inertia))
     if model.topo.ntendon:
-        along = actuator.effective_tendon_inertia(model, kin)
         dt = min(dt, float(actuator.tendon_stable_timestep(model, scene.actuator, along)))
     return dt
+
+
+@jax.jit
+def _effective_inertias(model: Model, qpos):
+    """The effective inertia (nv,) of each dof and (with tendons) along each tendon at
+    ``qpos`` (:func:`jaxsim.actuator.effective_joint_inertia`,
+    :func:`jaxsim.actuator.effective_tendon_inertia`; ``None`` without tendons)."""
+    kin = kinematics.forward_kinematics(model, qpos)
+    along = actuator.effective_tendon_inertia(model, kin) if model.topo.ntendon else None
+    return actuator.effective_joint_inertia(model, kin), along
+
+
+@jax.jit
+def _points_jacobian_and_mass(model: Model, points, qpos):
+    """The linear Jacobians (P, 3, nv) of the contact ``points`` and the mass matrix at
+    ``qpos``."""
+    kin = kinematics.forward_kinematics(model, qpos)
+    body = np.array(points.body)
+    p = kinematics.point_position(kin, body, points.pos)
+    return kinematics.point_jacobian(model, kin, body, p)[:, :3], dynamics.mass_matrix(model, kin)
 
 
 def contact_stable_timestep(model: Model, scene: Scene, qpos,
@@ -290,11 +315,10 @@ def contact_stable_timestep(model: Model, scene: Scene, qpos,
             or scene.terrain.num_elements == 0):
         return float("inf")  # no contact possible without terrain
     P = scene.points.num
-    kin = kinematics.forward_kinematics(model, jnp.asarray(qpos, model.body_pos.dtype))
-    p = kinematics.point_position(kin, np.array(scene.points.body), scene.points.pos)
-    J = kinematics.point_jacobian(model, kin, np.array(scene.points.body), p)[:, :3]
+    J, M = _points_jacobian_and_mass(model, scene.points,
+                                     jnp.asarray(qpos, model.body_pos.dtype))
     J = np.asarray(J, float).reshape(3 * P, model.topo.nv)
-    M = np.asarray(dynamics.mass_matrix(model, kin), float)
+    M = np.asarray(M, float)
     lam = float(np.linalg.eigvalsh(J @ np.linalg.solve(M, J.T)).max())
     K = float(np.max(np.asarray(scene.contact.stiffness)))
     D = float(np.max(np.asarray(scene.contact.damping)))
