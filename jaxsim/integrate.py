@@ -395,8 +395,12 @@ def step(model: Model, scene: Scene, state: State, ctrl: jax.Array, dt,
 
 
 def _is_bad(state: State) -> jax.Array:
-    q = jnp.concatenate([state.qpos, state.qvel])
-    return jnp.logical_not(jnp.all(jnp.isfinite(q))) | jnp.any(jnp.abs(q) > DIVERGENCE_LIMIT)
+    """Whether any coordinate of ``state`` is non-finite or above :data:`DIVERGENCE_LIMIT`
+    in magnitude: one reduction per array (``jnp.max`` propagates NaN, and ``NaN <= x`` is
+    false), so the check every step costs two small kernels."""
+    largest = jnp.maximum(jnp.max(jnp.abs(state.qpos), initial=0.0),
+                          jnp.max(jnp.abs(state.qvel), initial=0.0))
+    return ~(largest <= DIVERGENCE_LIMIT)
 
 
 def healthy() -> Health:

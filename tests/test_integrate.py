@@ -119,6 +119,26 @@ def test_divergence_is_flagged_per_rollout_and_frozen(loaded_models):
     np.testing.assert_array_equal(logs.qpos[1, -1], logs.qpos[1, 3])  # frozen
 
 
+def test_a_non_finite_velocity_is_flagged_at_the_first_step(loaded_models):
+    """A NaN, +inf or -inf joint velocity makes the first step's state non-finite: that
+    rollout is flagged at step 0 and frozen at its start, the finite one is not flagged."""
+    mjm = loaded_models["builtin"].mjmodel
+    model = from_mjmodel(mjm)
+    scene = Scene()
+    qvel = np.zeros((4, mjm.nv))
+    qvel[1, 7], qvel[2, 0], qvel[3, mjm.nv - 1] = np.nan, np.inf, -np.inf
+
+    def run(v):
+        st = initial_state(model, scene, mjm.key_qpos[0], v)
+        return rollout(model, scene, st, 4, dt=1e-3)
+
+    state, _, health, logs = jax.jit(jax.vmap(run))(qvel)
+    assert list(np.asarray(health.diverged)) == [False, True, True, True]
+    assert list(np.asarray(health.first_bad_step)) == [-1, 0, 0, 0]
+    assert np.all(np.isfinite(np.asarray(logs.qpos)))
+    np.testing.assert_array_equal(state.qpos[1:], np.broadcast_to(mjm.key_qpos[0], (3, mjm.nq)))
+
+
 def test_step_checkpoint_saves_the_accelerations_and_the_inertia_factor(capsys,
                                                                         humanoid_on_soles):
     """The per-step checkpoint's policy names values that the traced derivative of a step
