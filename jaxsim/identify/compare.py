@@ -67,19 +67,25 @@ def simulate_recording(setup: Setup, rec: Recording, values: dict) -> dict:
     return arrays
 
 
-def recording_depth(setup: Setup, rec: Recording) -> np.ndarray:
-    """Penetration (T, P) m of our contact points at the recording's configurations."""
-    model, scene = setup.model, setup.scene
+@jax.jit
+def _contact_depth(model, scene, qpos):
+    """Penetration (T, P) m of the contact points of ``scene`` at each configuration of
+    ``qpos`` (T, nq); one program per model structure and shape."""
     pts = scene.points
+    b = np.asarray(pts.body, int)
 
     def depth(q):
         kin = kinematics.forward_kinematics(model, q)
-        b = np.asarray(pts.body, int)
-        centre = kin.body_pos[b] + spatial.mv(kin.body_rot[b], jnp.asarray(pts.pos))
+        centre = kin.body_pos[b] + spatial.mv(kin.body_rot[b], pts.pos)
         hit = terrain_lib.query(scene.terrain, kin.body_pos, kin.body_rot, centre)
-        return hit.depth + jnp.asarray(pts.radius)
+        return hit.depth + pts.radius
 
-    return np.asarray(jax.jit(jax.vmap(depth))(jnp.asarray(rec.qpos)))
+    return jax.vmap(depth)(qpos)
+
+
+def recording_depth(setup: Setup, rec: Recording) -> np.ndarray:
+    """Penetration (T, P) m of our contact points at the recording's configurations."""
+    return np.asarray(_contact_depth(setup.model, setup.scene, jnp.asarray(rec.qpos)))
 
 
 def settle_time(time, height, tol: float = 1e-3) -> float:

@@ -17,12 +17,10 @@ from __future__ import annotations
 
 import dataclasses
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsim.identify.residual import (SIGMA, residual_and_jacobian_fn, residual_fn,
-                                      residual_windows, window_data)
+from jaxsim.identify.residual import residual_windows, window_data, window_least_squares
 from jaxsim.identify.setup import Setup
 from jaxsim.tune import LM_INITIAL_DAMPING, LeastSquares, levenberg_marquardt_step
 
@@ -133,9 +131,8 @@ def half_step_setup(setup: Setup) -> Setup:
 def half_step_least_squares(setup: Setup, recs) -> LeastSquares:
     """The jitted residual and Jacobian of ``recs`` at half ``setup``'s step
     (:func:`half_step_setup`), for :func:`half_step_bias`."""
-    residual = residual_fn(half_step_setup(setup), recs)
-    return LeastSquares(jax.jit(residual), jax.jit(residual_and_jacobian_fn(residual)),
-                        1.0 / SIGMA ** 2)
+    half = half_step_setup(setup)
+    return window_least_squares(half)(window_data(half, recs))
 
 
 def half_step_bias(setup: Setup, recs, x, least_squares: LeastSquares | None = None,
@@ -191,8 +188,9 @@ def uncertainty(setup: Setup, recs, x, residual_and_jacobian=None, *, converged:
     Also ``residual_rms_m``, ``windows`` (the number resampled), ``bootstrap_replicates``
     and ``determined_rule``. ``residual_and_jacobian``: the jitted ``x -> (r, J)`` of
     these ``recs`` if compiled already (a problem's :class:`jaxsim.tune.LeastSquares`)."""
+    q0, _, _, _, f_rec = data = window_data(setup, recs)
     if residual_and_jacobian is None:
-        residual_and_jacobian = jax.jit(residual_and_jacobian_fn(residual_fn(setup, recs)))
+        residual_and_jacobian = window_least_squares(setup)(data).residual_and_jacobian
     r, J = residual_and_jacobian(jnp.asarray(x))
     r, J = np.asarray(r, np.float64), np.asarray(J, np.float64)
     m, p = J.shape
@@ -207,7 +205,6 @@ def uncertainty(setup: Setup, recs, x, residual_and_jacobian=None, *, converged:
     unseen = np.diag(JtJ) <= 1e-12 * max(float(np.max(np.diag(JtJ))), 1e-300)
     gauss_newton = np.where(unseen, np.inf, 1.96 * sd * theta)
 
-    q0, _, _, _, f_rec = window_data(setup, recs)
     n_windows = q0.shape[0]
     A, g = window_sums(r, J, residual_windows(setup, n_windows, f_rec is not None), n_windows)
     delta = bootstrap_refits(A, g, bootstrap_counts(n_windows, replicates, seed))

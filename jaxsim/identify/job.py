@@ -98,7 +98,7 @@ def heldout_report(heldout, names, settings: FitSettings, params: dict | None,
     x1 = np.log([final[n] for n in names])
     for h in heldout:
         hs = setup_fit(h, names, settings, params)
-        res = jax.jit(residual_fn(hs, h))
+        res = residual_fn(hs, h)
         free = contact_free_samples(hs, h)
         for tag, x, values in (("initial", x0, start), ("final", x1, final)):
             r = np.asarray(res(jnp.asarray(x)))

@@ -30,6 +30,9 @@ L-BFGS's first step is the bare gradient (``optimizer="lbfgs"`` keeps it, with
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -54,9 +57,36 @@ def replay_controller(params, ref, sensed, k):
     return params[k], k + 1
 
 
-def _window_rollout(setup: Setup, model, scene, qpos0, qvel0, ctrl, n_samples: int):
-    """Positions (n, nq) and total contact force (n, 3) at the ``n_samples`` samples after
-    a start state, the recorded commands held per sample."""
+@dataclasses.dataclass(frozen=True)
+class _Layout:
+    """What a residual program is specialised on (hashable, a static ``jit`` argument):
+    the fitted names, the integrator, physics step ``dt`` (s), steps per sample, samples
+    per window, and the compared qpos indices (:class:`Setup`'s ``lin_q``, ``rot_q``,
+    ``hinge_q`` as tuples). The model, scene, weight and window data are the programs'
+    arguments, so fits of one layout share their compiled programs."""
+
+    names: tuple[str, ...]
+    integrator: str
+    dt: float
+    substeps: int
+    length: int
+    lin_q: tuple
+    rot_q: tuple
+    hinge_q: tuple
+
+
+def _layout(setup: Setup) -> _Layout:
+    """The :class:`_Layout` of ``setup``."""
+    return _Layout(tuple(setup.names), setup.settings.integrator, float(setup.dt),
+                   int(setup.substeps), int(setup.length),
+                   tuple(map(tuple, setup.lin_q.tolist())),
+                   tuple(map(tuple, setup.rot_q.tolist())), tuple(setup.hinge_q.tolist()))
+
+
+def _window_rollout(layout: _Layout, model, scene, qpos0, qvel0, ctrl):
+    """Positions (W, nq) and total contact force (W, 3) N at the ``layout.length``
+    samples after a start state, the recorded commands ``ctrl`` (W, nu) held per sample
+    (``None``: none)."""
     st = integrate.initial_state(model, scene, qpos0, qvel0)
 
     def log(m, s, state, info):
@@ -68,22 +98,25 @@ def _window_rollout(setup: Setup, model, scene, qpos0, qvel0, ctrl, n_samples: i
     if ctrl is not None:
         kw = dict(controller=replay_controller, controller_params=ctrl,
                   controller_state=jnp.zeros((), jnp.int32))
-    _, _, _, (q, f) = integrate.rollout(model, scene, st, n_samples, dt=setup.dt,
-                                        integrator=setup.settings.integrator,
-                                        control_every=setup.substeps, log=log, **kw)
+    _, _, _, (q, f) = integrate.rollout(model, scene, st, layout.length, dt=layout.dt,
+                                        integrator=layout.integrator,
+                                        control_every=layout.substeps, log=log, **kw)
     return q, f
 
 
-def _pose_residual(setup: Setup, q, q_rec):
+def _pose_residual(layout: _Layout, q, q_rec):
     """Residual (…, n_res) m of positions ``q`` against ``q_rec`` (…, nq)."""
+    lin_q = np.asarray(layout.lin_q, int).reshape(-1, 3)
+    hinge_q = np.asarray(layout.hinge_q, int)
     parts = []
-    if setup.lin_q.size:
-        parts.append((q[..., setup.lin_q] - q_rec[..., setup.lin_q]).reshape(*q.shape[:-1], -1))
-    for idx in setup.rot_q:
+    if lin_q.size:
+        parts.append((q[..., lin_q] - q_rec[..., lin_q]).reshape(*q.shape[:-1], -1))
+    for idx in layout.rot_q:
+        idx = np.asarray(idx, int)
         dq = spatial.quat_mul(spatial.quat_conj(q_rec[..., idx]), q[..., idx])
         parts.append(ANGLE_LENGTH * spatial.so3_log_quat(dq))
-    if setup.hinge_q.size:
-        parts.append(ANGLE_LENGTH * (q[..., setup.hinge_q] - q_rec[..., setup.hinge_q]))
+    if hinge_q.size:
+        parts.append(ANGLE_LENGTH * (q[..., hinge_q] - q_rec[..., hinge_q]))
     return jnp.concatenate(parts, axis=-1)
 
 
@@ -113,33 +146,83 @@ def window_data(setup: Setup, recs) -> tuple:
     return tuple(None if a is None else jnp.asarray(a) for a in _windows(setup, recs))
 
 
+def _residual(layout: _Layout, model, scene, weight, x, data):
+    """The multiple-shooting residual (m,) m (module docstring) at log-parameters ``x``
+    (p,) over the windows ``data`` (:func:`window_data`), the parameters applied to
+    ``model`` and ``scene``; ``weight`` (N) scales the contact-force block."""
+    q0, v0, ctrl, q_rec, f_rec = data
+    values = dict(zip(layout.names, jnp.exp(x)))
+    model, scene = params_lib.apply(model, scene, values)
+    run = lambda q, v, u: _window_rollout(layout, model, scene, q, v, u)
+    if ctrl is None:
+        q, f = jax.vmap(lambda q, v: run(q, v, None))(q0, v0)
+    else:
+        q, f = jax.vmap(run)(q0, v0, ctrl)
+    r = [_pose_residual(layout, q, q_rec).reshape(-1)]
+    if f_rec is not None:
+        r.append((FORCE_LENGTH / weight) * (f - f_rec).reshape(-1))
+    return jnp.concatenate(r)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _residual_program(layout: _Layout, model, scene, weight, x, data):
+    """:func:`_residual`, one compiled program per layout and shape."""
+    return _residual(layout, model, scene, weight, x, data)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _residual_and_jacobian_program(layout: _Layout, model, scene, weight, x, data):
+    """``(r (m,), J (m, p))`` of :func:`_residual` (:func:`residual_and_jacobian_fn`), one
+    compiled program per layout and shape."""
+    residual = lambda y: _residual(layout, model, scene, weight, y, data)
+    return residual_and_jacobian_fn(residual)(x)
+
+
+def _loss(layout: _Layout, gradient: str, model, scene, weight, x, data):
+    """The fit's loss ``mean(r²) / σ²`` (module docstring) of :func:`_residual`; its
+    gradient by forward mode (``gradient="forward"``: ``2 Jᵀ r / (m σ²)`` from
+    :func:`residual_and_jacobian_fn`) or by reverse mode through the rollouts."""
+    scale = 1.0 / SIGMA ** 2
+    residual = lambda y: _residual(layout, model, scene, weight, y, data)
+    loss_of = lambda r: scale * jnp.mean(r * r)
+    if gradient != "forward":
+        return loss_of(residual(x))
+
+    @jax.custom_vjp
+    def loss(y):
+        return loss_of(residual(y))
+
+    def fwd(y):
+        r, J = residual_and_jacobian_fn(residual)(y)
+        return loss_of(r), 2.0 * scale * (J.T @ r) / r.shape[0]
+
+    loss.defvjp(fwd, lambda g, ct: (ct * g,))
+    return loss(x)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def _value_and_grad_program(layout: _Layout, gradient: str, model, scene, weight, x, data):
+    """``(loss, ∂loss/∂x)`` of :func:`_loss`, one compiled program per layout, gradient
+    mode and shape."""
+    return jax.value_and_grad(
+        lambda y: _loss(layout, gradient, model, scene, weight, y, data))(x)
+
+
 def window_residual(setup: Setup):
     """``(x (p,), data) -> r (m,)``: the multiple-shooting residual (module docstring), in
     m, at log-parameters ``x`` over the windows ``data`` (:func:`window_data`), one
-    ``vmap`` over them. ``data`` is an argument, so one compiled program serves every
-    window set of the same shape (a noisy copy, a bootstrap resample)."""
-    W = setup.length
-
-    def residual(x, data):
-        q0, v0, ctrl, q_rec, f_rec = data
-        values = dict(zip(setup.names, jnp.exp(x)))
-        model, scene = params_lib.apply(setup.model, setup.scene, values)
-        run = lambda q, v, u: _window_rollout(setup, model, scene, q, v, u, W)
-        if ctrl is None:
-            q, f = jax.vmap(lambda q, v: run(q, v, None))(q0, v0)
-        else:
-            q, f = jax.vmap(run)(q0, v0, ctrl)
-        r = [_pose_residual(setup, q, q_rec).reshape(-1)]
-        if f_rec is not None:
-            r.append((FORCE_LENGTH / setup.weight) * (f - f_rec).reshape(-1))
-        return jnp.concatenate(r)
-
-    return residual
+    ``vmap`` over them; jitted and differentiation-ready. The model, scene and ``data``
+    are the program's arguments, so one compiled program serves every window set of the
+    same shape (a noisy copy, a bootstrap resample) and every setup of the same model
+    structure, fitted names, integrator, step and window."""
+    layout = _layout(setup)
+    return lambda x, data: _residual_program(layout, setup.model, setup.scene, setup.weight,
+                                             x, data)
 
 
 def residual_fn(setup: Setup, recs):
     """``x (p,) -> r (m,)``: :func:`window_residual` over the windows of ``recs`` (a
-    :class:`Recording` or a list of them); jit- and differentiation-ready."""
+    :class:`Recording` or a list of them); jitted and differentiation-ready."""
     data = window_data(setup, recs)
     residual = window_residual(setup)
     return lambda x: residual(x, data)
@@ -160,45 +243,30 @@ def window_least_squares(setup: Setup):
     """``data -> LeastSquares``: the fit's jitted residual and Jacobian over window data
     ``data`` (:func:`window_data` of any recording of ``setup``'s model, sample interval
     and window count), compiled once for every window set of the same shape (noisy copies
-    of a recording, bootstrap resamples)."""
-    residual = window_residual(setup)
-    r = jax.jit(residual)
-    rj = jax.jit(lambda x, data: residual_and_jacobian_fn(lambda y: residual(y, data))(x))
-    return lambda data: LeastSquares(lambda x: r(x, data), lambda x: rj(x, data),
-                                     1.0 / SIGMA ** 2)
+    of a recording, bootstrap resamples) and every setup of the same model structure,
+    fitted names, integrator, step and window."""
+    layout = _layout(setup)
+    args = (setup.model, setup.scene, setup.weight)
+    return lambda data: LeastSquares(
+        lambda x: _residual_program(layout, *args, x, data),
+        lambda x: _residual_and_jacobian_program(layout, *args, x, data), 1.0 / SIGMA ** 2)
 
 
 def make_problem(setup: Setup, recs, x0) -> Problem:
     """The :class:`jaxsim.tune.Problem` of fitting ``recs`` (one :class:`Recording` or a
     list) from log-parameters ``x0``, with its residual and exact Jacobian
     (:class:`jaxsim.tune.LeastSquares`) for Levenberg–Marquardt and the gradient of
-    ``settings.gradient`` for L-BFGS."""
-    residual = residual_fn(setup, recs)
-    residual_and_jacobian = residual_and_jacobian_fn(residual)
-    scale = 1.0 / SIGMA ** 2
-
-    def loss_of(r):
-        return scale * jnp.mean(r * r)
-
-    if setup.settings.gradient == "forward":
-        @jax.custom_vjp
-        def loss(x):
-            return loss_of(residual(x))
-
-        def fwd(x):
-            r, J = residual_and_jacobian(x)
-            return loss_of(r), 2.0 * scale * (J.T @ r) / r.shape[0]
-
-        loss.defvjp(fwd, lambda g, ct: (ct * g,))
-    else:
-        def loss(x):
-            return loss_of(residual(x))
-
-    value_and_grad = jax.jit(jax.value_and_grad(loss))
-    least_squares = LeastSquares(jax.jit(residual), jax.jit(residual_and_jacobian), scale)
-    return Problem(setup.names, np.asarray(x0, np.float64), value_and_grad, loss,
+    ``settings.gradient`` for L-BFGS. Its programs take the model, scene and window data
+    as arguments, so problems of the same model structure, fitted names, integrator, step
+    and window shape share them."""
+    data = window_data(setup, recs)
+    layout, gradient = _layout(setup), setup.settings.gradient
+    args = (setup.model, setup.scene, setup.weight)
+    return Problem(setup.names, np.asarray(x0, np.float64),
+                   lambda x: _value_and_grad_program(layout, gradient, *args, x, data),
+                   lambda x: _loss(layout, gradient, *args, x, data),
                    lambda x: dict(zip(setup.names, np.exp(np.asarray(x, np.float64)).tolist())),
-                   least_squares)
+                   window_least_squares(setup)(data))
 
 
 def residual_windows(setup: Setup, n_windows: int, with_force: bool) -> np.ndarray:

@@ -7,6 +7,7 @@ humanoid case uses the built-in humanoid."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 from pathlib import Path
 
 import jax
@@ -99,7 +100,36 @@ def _hold_commands(model, q_hold, qpos, qvel):
     qa = np.array([topo.joint_qadr[j] for j in topo.actuator_joint])
     da = np.array([topo.joint_dadr[j] for j in topo.actuator_joint])
     tau = HOLD_KP * (q_hold[qa] - qpos[..., qa]) - HOLD_KD * qvel[..., da]
-    return tau / np.asarray(model.actuator_gear)
+    return tau / model.actuator_gear
+
+
+def _record_log(model, scene, state, info):
+    return state.qpos, state.qvel, info.contact.force
+
+
+def _hold_sensors(model, scene, state, info, key):
+    return state.qpos, state.qvel
+
+
+@functools.partial(jax.jit, static_argnames=("n", "dt", "integrator", "control_every"))
+def _record(model, scene, state, q_hold, *, n: int, dt: float, integrator: str,
+            control_every: int):
+    """``(health, (qpos (n, nq), qvel (n, nv), contact force (n, P, 3) N))`` of ``n``
+    samples of ``control_every`` steps of ``dt`` (s) from ``state``; ``q_hold`` (nq,): the
+    pose the joints' PD holds (:func:`_hold_commands`, once per sample), ``None``: no
+    commands. One program per model structure and shape: the model's values are
+    arguments."""
+    kw = {}
+    if q_hold is not None:
+        def hold(params, ref, sensed, cs):
+            qpos, qvel = sensed
+            return _hold_commands(model, params, qpos, qvel), cs
+
+        kw = dict(controller=hold, controller_params=q_hold, sensors=_hold_sensors)
+    _, _, health, logs = integrate.rollout(model, scene, state, n, dt=dt,
+                                           integrator=integrator, control_every=control_every,
+                                           log=_record_log, **kw)
+    return health, logs
 
 
 def synthetic_recording(case: str, duration: float | None = None, variant: int = 0, *,
@@ -125,24 +155,10 @@ def synthetic_recording(case: str, duration: float | None = None, variant: int =
                              f"interval {SAMPLE_DT:g} s")
     n = round(duration / SAMPLE_DT)
     st = integrate.initial_state(model, scene, q0, v0)
-    kw = {}
-    if case == "humanoid":
-        q_hold = np.asarray(loaded.mjmodel.key_qpos[0], np.float64)
-
-        def hold(params, ref, sensed, cs):
-            qpos, qvel = sensed
-            return jnp.asarray(_hold_commands(model, q_hold, qpos, qvel)), cs
-
-        kw = dict(controller=hold, sensors=lambda m, s, state, info, key: (state.qpos,
-                                                                          state.qvel))
-
-    def log(m, s, state, info):
-        return state.qpos, state.qvel, info.contact.force
-
-    run = jax.jit(lambda s: integrate.rollout(model, scene, s, n, dt=dt,
-                                              integrator=integrator,
-                                              control_every=sub, log=log, **kw))
-    _, _, health, (q, v, f) = run(st)
+    q_hold = (jnp.asarray(loaded.mjmodel.key_qpos[0], jnp.float64) if case == "humanoid"
+              else None)
+    health, (q, v, f) = _record(model, scene, st, q_hold, n=n, dt=dt, integrator=integrator,
+                                control_every=sub)
     if bool(health.diverged):
         raise RuntimeError(f"the synthetic {case} reference diverged")
     qpos = np.concatenate([q0[None], np.asarray(q)], 0)
