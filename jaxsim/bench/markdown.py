@@ -654,9 +654,40 @@ def markdown_walking_robots(*docs: dict) -> str:
     return "\n".join(lines)
 
 
+def markdown_cpu_step_dispatch(d: dict) -> str:
+    """``experiments/cpu_step_dispatch_bound.py``: per batch and XLA CPU compiler option, the
+    kernels one step launches, microseconds per step (median of the round-robin rounds), the
+    per-round ratio to the default (median, min–max) and the largest final joint-position
+    difference from the default; then the launch floor (kernels x the measured cost per
+    launch) and the default's top traced kernels."""
+    lines = ["| batch | XLA CPU options | kernels per step | us per step (whole batch) | "
+             "ratio to default "
+             "(median, min–max) | final qpos vs default |",
+             "|---|---|---|---|---|---|"]
+    for batch, b in d["batches"].items():
+        for name, r in b["variants"].items():
+            if "refused" in r:
+                lines.append(f"| {batch} | {name} | refused | | | |")
+                continue
+            q = r["ratio_to_default"]
+            lines.append(f"| {batch} | {name} | {r['kernels']['total']} | "
+                         f"{r['us_per_step']:.1f} | {q['median']:.2f} ({q['min']:.2f}–"
+                         f"{q['max']:.2f}) | {_fmt(r['final_qpos_max_abs_diff_from_default'], 2)} |")
+    lines += ["", "| batch | launch floor (us per step) | kernel | output | us per step (traced) "
+              "| share of traced |", "|---|---|---|---|---|---|"]
+    for batch, b in d["batches"].items():
+        for i, k in enumerate(b["kernel_times"]["top"][:6]):
+            floor = f"{b['launch_floor_us_per_step']:.1f}" if i == 0 else ""
+            shape = "tuple" if k["shape"].startswith("(") else k["shape"].split("{")[0]
+            lines.append(f"| {batch if i == 0 else ''} | {floor} | {k['kernel']} | `{shape}` | "
+                         f"{k['us_per_step']:.1f} | {100 * k['share']:.1f} % |")
+    return "\n".join(lines)
+
+
 RENDERERS = {
     "standing": markdown_standing,
     "kernels": markdown_kernels,
+    "cpu-step-dispatch": markdown_cpu_step_dispatch,
     "compile-grad": markdown_compile_grads,
     "walking": markdown_walking,
     "walking-robots": markdown_walking_robots,
