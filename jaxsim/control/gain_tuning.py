@@ -407,10 +407,29 @@ def make_task(loaded, *, horizon_steps: int = 2, train: int = 8, heldout: int = 
 # ------------------------------------------------------------------------------------------
 
 
-def heldout_report(task: Task, gains: wbc.WBCGains, scales: dict) -> tuple[dict, dict]:
+def chunked_evaluate(task: Task, gains: wbc.WBCGains, prepared: Prepared, size: int):
+    """:func:`evaluate` (logs kept) of every condition of ``prepared``, ``size`` conditions
+    at a time (the last chunk padded with the first conditions, sliced on the host), so
+    that batches of any size share one compiled program: loss terms (dict of (B,)) and
+    fall flags (B,) of every condition, and the per-period signals (dict of (size,
+    n_control, ...)) and health of the first chunk."""
+    B = int(prepared.conditions.stiffness_scale.shape[0])
+    index = np.arange(-(-B // size) * size) % B
+    host = jax.tree_util.tree_map(np.asarray, prepared)
+    parts = [evaluate(task, gains, jax.tree_util.tree_map(lambda x: x[index[i:i + size]], host),
+                      True) for i in range(0, len(index), size)]
+    terms = {k: np.concatenate([np.asarray(p[0][k]) for p in parts])[:B] for k in parts[0][0]}
+    falls = np.concatenate([np.asarray(p[1]) for p in parts])[:B]
+    return terms, falls, parts[0][2], parts[0][3]
+
+
+def heldout_report(task: Task, gains: wbc.WBCGains, scales: dict,
+                   size: int | None = None) -> tuple[dict, dict]:
     """Loss, loss terms (normalised) and fall rate of ``gains`` on the held-out
-    conditions, and the run-file arrays of the first held-out condition."""
-    terms, falls, logs, health = evaluate(task, gains, task.heldout, True)
+    conditions, and the run-file arrays of the first held-out condition; rolled out
+    ``size`` conditions at a time (:func:`chunked_evaluate`; ``None``: all at once)."""
+    size = size or int(task.heldout.conditions.stiffness_scale.shape[0])
+    terms, falls, logs, health = chunked_evaluate(task, gains, task.heldout, size)
     per = sum(w * np.asarray(terms[k]) / scales.get(k, 1.0) for k, w in LOSS_WEIGHTS.items())
     report = {"loss": float(total_loss(terms, scales)),
               "terms": {k: float(jnp.mean(v) / scales.get(k, 1.0)) for k, v in terms.items()},

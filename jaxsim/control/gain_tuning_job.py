@@ -129,10 +129,6 @@ def check_walking_model(loaded, params: dict | None = None) -> None:
         raise TuneInputError(f"model {loaded.source!r} cannot walk: {reason}") from None
 
 
-def _size(prepared) -> int:
-    return int(prepared.conditions.stiffness_scale.shape[0])
-
-
 def take(prepared: G.Prepared, index) -> G.Prepared:
     """The conditions ``index`` (numpy int array) of a prepared batch, sliced on the host
     (device slicing would compile a program per index shape)."""
@@ -148,15 +144,10 @@ def prepare_set(task: G.Task, n: int, seed: int, gains) -> G.Prepared:
 
 def chunked_terms(task: G.Task, gains, prepared: G.Prepared, size: int):
     """Unnormalised loss terms (dict of (B,)) and fall flags (B,) of every condition,
-    rolled out ``size`` at a time (the last chunk padded with the first conditions), so
-    that batches of any size share one compiled program."""
-    B = _size(prepared)
-    index = np.arange(-(-B // size) * size) % B
-    host = jax.tree_util.tree_map(np.asarray, prepared)
-    parts = [G.evaluate(task, gains, take(host, index[i:i + size]), False)
-             for i in range(0, len(index), size)]
-    terms = {k: np.concatenate([np.asarray(p[0][k]) for p in parts])[:B] for k in parts[0][0]}
-    falls = np.concatenate([np.asarray(p[1]) for p in parts])[:B]
+    rolled out ``size`` at a time (:func:`jaxsim.control.gain_tuning.chunked_evaluate`),
+    so that batches of any size, and the held-out report at the same ``size``, share one
+    compiled program."""
+    terms, falls, _, _ = G.chunked_evaluate(task, gains, prepared, size)
     return terms, falls
 
 
@@ -235,7 +226,7 @@ def run_job(loaded, names=G.DEFAULT_GAINS, *, out_dir, options: JobOptions = Job
         return G.tail_mean(G.per_condition_loss(terms, scales), opt.tail)
 
     loss_and_grad = jax.jit(jax.value_and_grad(minibatch_loss))
-    before, _ = G.heldout_report(task, defaults, scales)
+    before, _ = G.heldout_report(task, defaults, scales, m)
     validation_initial = set_loss(x0, validation)
     definition = {"job": "gains", "model": loaded.source, "gains": list(names),
                   "options": {k: v for k, v in dataclasses.asdict(opt).items()
@@ -263,7 +254,7 @@ def run_job(loaded, names=G.DEFAULT_GAINS, *, out_dir, options: JobOptions = Job
                                 schedule="cosine", clip=opt.clip, validation=watch)
         best = history.best
         tuned = to_gains(jnp.asarray(history.xs[best], dtype))
-        after, arrays = G.heldout_report(task, tuned, scales)
+        after, arrays = G.heldout_report(task, tuned, scales, m)
         runs.append({
             "tuning": i, "train_seed": set_seed(opt.seed, "train", i),
             "loss_initial": set_loss(x0, pool), "loss_final": set_loss(history.xs[best], pool),
