@@ -661,8 +661,7 @@ def markdown_cpu_step_dispatch(d: dict) -> str:
     difference from the default; then the launch floor (kernels x the measured cost per
     launch) and the default's top traced kernels."""
     lines = ["| batch | XLA CPU options | kernels per step | us per step (whole batch) | "
-             "ratio to default "
-             "(median, min–max) | final qpos vs default |",
+             "ratio to default (median, min–max) | final qpos vs default |",
              "|---|---|---|---|---|---|"]
     for batch, b in d["batches"].items():
         for name, r in b["variants"].items():
