@@ -12,6 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jaxsim.control import lipm as L
 from jaxsim.control import reference as R
 
 F32 = np.float32
@@ -44,9 +45,9 @@ def ref(gait):
 def test_lipm_analytic_satisfies_pendulum_ode():
     rng = np.random.default_rng(0)
     x0, v0, p = rng.normal(size=(3, 5))
-    omega = float(R.lipm_omega(0.75, 9.81))
+    omega = float(L.lipm_omega(0.75, 9.81))
     t = np.linspace(0.0, 0.8, 801)[:, None]
-    x, v, a = (np.asarray(q) for q in R.lipm_analytic(x0, v0, p, omega, t))
+    x, v, a = (np.asarray(q) for q in L.lipm_analytic(x0, v0, p, omega, t))
     np.testing.assert_allclose(x[0], x0, atol=1e-12)
     np.testing.assert_allclose(v[0], v0, atol=1e-12)
     # returned acceleration is the pendulum's
@@ -62,11 +63,11 @@ def test_lipm_analytic_satisfies_pendulum_ode():
 
 
 def test_lipm_piecewise_is_continuous_and_solves_ode():
-    omega = float(R.lipm_omega(0.75))
+    omega = float(L.lipm_omega(0.75))
     p = np.array([[0.0], [0.1], [0.2]])
     ts = np.array([0.0, 0.5, 1.1])
     t = np.linspace(0.0, 1.5, 1501)
-    x, v, a = (np.asarray(q)[:, 0] for q in R.lipm_piecewise([0.02], [0.1], p, ts, omega, t))
+    x, v, a = (np.asarray(q)[:, 0] for q in L.lipm_piecewise([0.02], [0.1], p, ts, omega, t))
     pz = p[np.searchsorted(ts, t, side="right") - 1, 0]
     np.testing.assert_allclose(a, omega ** 2 * (x - pz), atol=1e-10)
     h = t[1] - t[0]
@@ -80,8 +81,8 @@ def test_lipm_piecewise_is_continuous_and_solves_ode():
 def test_preview_gains_match_scipy_in_float32():
     for dt in (0.005, 0.01):
         n = round(1.6 / dt)
-        ref = R.preview_gains_numpy(dt, 0.75, 9.81, 1.0, 1e-6, n)
-        g = jax.jit(R.preview_gains, static_argnames=("horizon_steps", "dtype"))(
+        ref = L.preview_gains_numpy(dt, 0.75, 9.81, 1.0, 1e-6, n)
+        g = jax.jit(L.preview_gains, static_argnames=("horizon_steps", "dtype"))(
             dt, 0.75, 9.81, 1.0, 1e-6, horizon_steps=n, dtype=jnp.float32)
         assert g.gd.dtype == jnp.float32
         np.testing.assert_allclose(float(g.gi), ref.gi, rtol=1e-3)
@@ -99,7 +100,7 @@ def test_preview_tracks_zmp_step():
     3.9 cm at the step, ≤ 0.62 mm farther than 0.2 s from it, ~3e-7 m after t = 2.5 s."""
     t = np.arange(1201) * DT
     ref = np.where(t >= 2.0, 0.1, 0.0).astype(F32)[:, None]
-    c, v, a, p = jax.jit(R.preview_com_trajectory, static_argnums=1)(ref, DT, 0.75)
+    c, v, a, p = jax.jit(L.preview_com_trajectory, static_argnums=1)(ref, DT, 0.75)
     assert c.dtype == jnp.float32
     e = np.asarray(p)[:, 0] - ref[:, 0]
     rms = np.sqrt(np.mean(e ** 2))
