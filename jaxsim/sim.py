@@ -16,7 +16,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsim import actuator, contact, divergence, dynamics, equality, kinematics, tendon, terrain
+from jaxsim import (actuator, contact, divergence, dynamics, equality, kinematics,
+                    stable_step, tendon, terrain)
 from jaxsim.integrate import INTEGRATORS, Health, Scene, State, healthy, initial_state, rollout
 from jaxsim.types import Model
 from jaxsim.errors import InputError
@@ -252,7 +253,7 @@ def standard_log(model: Model, scene: Scene, state: State, info) -> dict:
 def stable_timestep(model: Model, scene: Scene, qpos, integrator: str = "euler") -> float:
     """Largest stable step (s) of an explicit ``integrator`` at configuration ``qpos``: the
     smaller of :func:`contact_stable_timestep` and, with actuator parameters, the joints'
-    (:func:`jaxsim.actuator.joint_stable_timestep`: joint-limit springs, joint damping,
+    (:func:`jaxsim.stable_step.joint_stable_timestep`: joint-limit springs, joint damping,
     viscous and smooth Coulomb friction, servo gains, each dof with its effective inertia; tendon
     springs, dampers and limits along each tendon; Euler's
     bound, conservative for RK4). ``"implicit"``: +inf (it takes these springs and dampers
@@ -268,24 +269,24 @@ def stable_timestep(model: Model, scene: Scene, qpos, integrator: str = "euler")
 def joint_and_tendon_stable_timestep(model: Model, scene: Scene, qpos) -> float:
     """Semi-implicit Euler's stable step (s) of the joint-space spring-dampers of
     ``scene.actuator`` at ``qpos``, and of the tendon springs, dampers and limits
-    (:func:`jaxsim.actuator.tendon_stable_timestep`) (+inf without actuator parameters)."""
+    (:func:`jaxsim.stable_step.tendon_stable_timestep`) (+inf without actuator parameters)."""
     if scene.actuator is None or not model.topo.nv:
         return float("inf")
     inertia, along = _effective_inertias(model, jnp.asarray(qpos, model.body_pos.dtype))
-    dt = float(actuator.joint_stable_timestep(model, scene.actuator, inertia))
+    dt = float(stable_step.joint_stable_timestep(model, scene.actuator, inertia))
     if model.topo.ntendon:
-        dt = min(dt, float(actuator.tendon_stable_timestep(model, scene.actuator, along)))
+        dt = min(dt, float(stable_step.tendon_stable_timestep(model, scene.actuator, along)))
     return dt
 
 
 @jax.jit
 def _effective_inertias(model: Model, qpos):
     """The effective inertia (nv,) of each dof and (with tendons) along each tendon at
-    ``qpos`` (:func:`jaxsim.actuator.effective_joint_inertia`,
-    :func:`jaxsim.actuator.effective_tendon_inertia`; ``None`` without tendons)."""
+    ``qpos`` (:func:`jaxsim.stable_step.effective_joint_inertia`,
+    :func:`jaxsim.stable_step.effective_tendon_inertia`; ``None`` without tendons)."""
     kin = kinematics.forward_kinematics(model, qpos)
-    along = actuator.effective_tendon_inertia(model, kin) if model.topo.ntendon else None
-    return actuator.effective_joint_inertia(model, kin), along
+    along = stable_step.effective_tendon_inertia(model, kin) if model.topo.ntendon else None
+    return stable_step.effective_joint_inertia(model, kin), along
 
 
 @jax.jit

@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from jaxsim import actuator, dynamics, kinematics
+from jaxsim import actuator, dynamics, kinematics, stable_step
 from jaxsim.model import from_mjmodel
 
 XML = """
@@ -78,7 +78,7 @@ _jl = jax.jit(actuator.joint_limit_forces)
 def _inertias(m):
     """Mass matrix and effective joint inertias at qpos0 (one compilation for the module)."""
     kin = kinematics.forward_kinematics(m, jnp.asarray(m.qpos0))
-    return dynamics.mass_matrix(m, kin), actuator.effective_joint_inertia(m, kin)
+    return dynamics.mass_matrix(m, kin), stable_step.effective_joint_inertia(m, kin)
 
 
 def test_defaults_from_model(model, mjm):
@@ -256,7 +256,7 @@ def test_stable_timestep_bound(model):
     p = actuator.actuator_params_from_model(model, coulomb=0.0, limit_stiffness=k,
                                             limit_damping=b)
     m0 = model.replace(dof_damping=jnp.zeros(model.topo.nv))
-    dt_max = float(jax.jit(actuator.joint_stable_timestep)(m0, p, jnp.full(model.topo.nv, inertia)))
+    dt_max = float(jax.jit(stable_step.joint_stable_timestep)(m0, p, jnp.full(model.topo.nv, inertia)))
     alpha, beta = k / inertia, b / inertia
     assert dt_max == pytest.approx((-beta + np.sqrt(beta ** 2 + 4 * alpha)) / alpha, rel=1e-5)
 
@@ -272,7 +272,7 @@ def test_stable_timestep_bound(model):
     M, ieff = (np.asarray(x) for x in _inertias(model))
     assert np.all(ieff <= np.diag(M) * (1 + 1e-5))
     assert np.all(ieff >= np.asarray(model.dof_armature) * (1 - 1e-5))
-    ks, ds = jax.jit(actuator.limit_gains_from_timeconst)(model, ieff, 0.02, 1.0)
+    ks, ds = jax.jit(stable_step.limit_gains_from_timeconst)(model, ieff, 0.02, 1.0)
     np.testing.assert_allclose(ds[1], 2.0 * ieff[SH] / 0.02, rtol=1e-5)
     np.testing.assert_allclose(ks[1], ieff[SH] / 4e-4, rtol=1e-5)
     assert float(ks[0]) == 0.0  # the free joint

@@ -14,7 +14,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from jaxsim import actuator, baselines, check, kinematics, params, sim
+from jaxsim import actuator, baselines, check, kinematics, params, sim, stable_step
 from jaxsim.cli import main
 from jaxsim.integrate import Scene, initial_state, rollout
 from jaxsim.load import ModelError, load_mjmodel
@@ -327,9 +327,9 @@ def test_stiff_servo_is_stable_with_the_implicit_step(tmp_path):
     torque = 3000 * (target - q) - 0.3 * 9.81 * 0.1 * np.sin(q)  # kp (target − q) − m g l sin q
     assert abs(torque) < 1e-6 and abs(float(final.qvel[0])) < 1e-6
     assert bool(run("euler")[2].diverged)
-    inertia = actuator.effective_joint_inertia(model, kinematics.forward_kinematics(
+    inertia = stable_step.effective_joint_inertia(model, kinematics.forward_kinematics(
         model, jnp.zeros(1)))
-    bound = float(actuator.joint_stable_timestep(
+    bound = float(stable_step.joint_stable_timestep(
         model, actuator.actuator_params_from_model(model), inertia))
     np.testing.assert_allclose(bound, 2.0 / np.sqrt(3000 / float(inertia[0])), rtol=1e-12)
     assert bound < 0.005 / 2  # the explicit step's bound names the servo

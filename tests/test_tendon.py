@@ -12,7 +12,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from jaxsim import actuator, check, dynamics, integrate, kinematics, sim, tendon
+from jaxsim import actuator, check, dynamics, integrate, kinematics, sim, stable_step, tendon
 from jaxsim.integrate import Scene, initial_state, rollout
 from jaxsim.errors import InputError
 from jaxsim.load import ModelError, load_mjmodel_from_xml_string
@@ -205,7 +205,7 @@ def test_stable_timestep_bounds_the_stiff_tendon():
     bound = sim.stable_timestep(model, scene, q0)
     assert bound < 0.005
     kin = kinematics.forward_kinematics(model, jnp.asarray(q0))
-    along = actuator.effective_tendon_inertia(model, kin)[0]
+    along = stable_step.effective_tendon_inertia(model, kin)[0]
     omega = np.sqrt(1e6 / along)
     assert bound <= 2.0 / omega  # the undamped spring's bound
     _, health = _final_state(model, "euler", 0.4 * bound, 200)
