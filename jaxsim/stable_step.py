@@ -79,20 +79,22 @@ def joint_stable_timestep(model: Model, params: ActuatorParams, inertia: jax.Arr
     if js.size:
         k = k.at[da].set(params.limit_stiffness[js])
         b = b.at[da].add(params.limit_damping[js])
-    ja, dofs = joint_actuators(model)
-    servo = np.asarray([model.topo.actuator_biased[a] for a in ja], bool)
-    if servo.any():
-        ks, bs = _servo_gains(model, ja[servo], dtype)
-        k, b = k.at[dofs[servo]].add(ks), b.at[dofs[servo]].add(bs)
+    k, b = _plus_servo_gains(model, *joint_actuators(model), k, b)
     return _euler_stable_timestep(k, b, inertia)
 
 
-def _servo_gains(model: Model, ids: np.ndarray, dtype):
-    """Restoring stiffness and damping ``gear² (max(−b1, 0), max(−b2, 0))`` of actuators
-    ``ids`` along their joint or tendon."""
-    g2 = jnp.asarray(model.actuator_gear, dtype)[ids] ** 2
-    bias = jnp.asarray(model.actuator_bias, dtype)[ids]
-    return g2 * jnp.maximum(-bias[:, 1], 0.0), g2 * jnp.maximum(-bias[:, 2], 0.0)
+def _plus_servo_gains(model: Model, actuators: np.ndarray, targets: np.ndarray, k, b):
+    """``(k, b)`` with the restoring stiffness and damping ``gear² (max(−b1, 0),
+    max(−b2, 0))`` of the affine-bias ones among ``actuators`` added at the dof or tendon
+    each drives (``targets``)."""
+    servo = np.asarray([model.topo.actuator_biased[a] for a in actuators], bool)
+    if not servo.any():
+        return k, b
+    ids, at = actuators[servo], targets[servo]
+    g2 = jnp.asarray(model.actuator_gear, k.dtype)[ids] ** 2
+    bias = jnp.asarray(model.actuator_bias, k.dtype)[ids]
+    return (k.at[at].add(g2 * jnp.maximum(-bias[:, 1], 0.0)),
+            b.at[at].add(g2 * jnp.maximum(-bias[:, 2], 0.0)))
 
 
 def _euler_stable_timestep(k, b, inertia):
@@ -133,9 +135,5 @@ def tendon_stable_timestep(model: Model, params: ActuatorParams, inertia: jax.Ar
     if ts.size:
         k = k.at[ts].add(params.tendon_limit_stiffness[ts])
         b = b.at[ts].add(params.tendon_limit_damping[ts])
-    ta, pulled = tendon_actuators(model)
-    servo = np.asarray([model.topo.actuator_biased[a] for a in ta], bool)
-    if servo.any():
-        ks, bs = _servo_gains(model, ta[servo], inertia.dtype)
-        k, b = k.at[pulled[servo]].add(ks), b.at[pulled[servo]].add(bs)
+    k, b = _plus_servo_gains(model, *tendon_actuators(model), k, b)
     return _euler_stable_timestep(k, b, inertia)

@@ -56,8 +56,8 @@ def apply_host_devices(count: int | None = None) -> bool:
     batch sharded over them (``jax.sharding``) runs on every core at once, one program per
     core; ``jaxsim bench`` (for its CPU rows) and ``jaxsim sweep`` do this. Returns
     whether the flag was added (not when the user set it, opted out with
-    ``JAXSIM_XLA_DEFAULTS=0``, or ``count`` is 1). Takes effect only before JAX initialises its backends; GPU
-    platforms ignore it."""
+    ``JAXSIM_XLA_DEFAULTS=0``, or ``count`` is 1). Takes effect only before JAX initialises
+    its backends; GPU platforms ignore it."""
     if os.environ.get("JAXSIM_XLA_DEFAULTS", "1") == "0":
         return False
     if count is None:
