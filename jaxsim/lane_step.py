@@ -8,9 +8,15 @@ at batch 1 those launches are most of the step. Here the same step is written on
 each body holds) is unrolled in Python at trace time, and every quantity of the step —
 a rotation entry, a motion vector component, one entry of ``M + h B + h² K``, one
 contact force component — is one array over the batch's **lanes** (shape ``(L,)``, the
-batch as the innermost axis: structure of arrays). The program is then a long chain of
-elementwise operations that XLA fuses into few kernels, and that a GPU kernel can run
-with one environment per thread (:mod:`jaxsim.lane_kernel`).
+batch as the innermost axis: structure of arrays). A humanoid's step is then about 27 k
+elementwise operations on lanes, with no per-environment array, gather or matrix call:
+the form a kernel compiler can run with one environment per thread and the whole state
+in registers (:mod:`jaxsim.lane_kernel`).
+
+XLA is not that compiler: its fusion copies each unrolled chain into every consumer
+(the kinematics alone compiled in 14 s to 63 k lines of optimised HLO on the CPU, and the
+whole step ran out of 12 GB while compiling), so the rollouts users run stay on
+:func:`jaxsim.integrate.step`, and the lane step runs eagerly (op by op) in the tests.
 
 What the unrolling exploits, beyond removing the per-environment arrays:
 
@@ -30,9 +36,12 @@ fixed root, hinge and slide joints; motors (gain, no bias, no activation) on hin
 slide joints with ctrl, force and joint actuator-force ranges; joint springs, dampers and
 armature; the scene's motor saturation, joint friction, disturbance and joint-limit
 spring-dampers; the hard contact law (:mod:`jaxsim.contact`) of points and spheres
-against one plane; the ``"euler"`` and ``"implicit"`` integrators. The step agrees with
-:func:`jaxsim.integrate.step` to rounding (``tests/test_lane_step.py``); it is
-differentiable like any JAX function.
+against one plane; the ``"euler"`` and ``"implicit"`` integrators. In float64 the step agrees with
+:func:`jaxsim.integrate.step` to rounding (``tests/test_lane_step.py``: accelerations to
+1e-10 relative on MJX's humanoid, the built-in one and a small biped). In float32 its
+accelerations on MJX's humanoid pressed into the floor differ from float64 by 1.7e-5 of
+the largest (the reference step: 4.0e-6); the tree solve is not the cause (the same
+difference with a float64 solve), the assembly about the world origin is.
 
 Layout (:class:`LaneState`): ``qpos`` (nq, L), ``qvel`` (nv, L), the contact memory
 ``anchor`` and ``material`` (P, 3, L), ``active`` (P, L) and ``time`` (L,): MuJoCo's
@@ -48,7 +57,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxsim.dynamics import dof_tree
-from jaxsim.integrate import DIVERGENCE_LIMIT
 from jaxsim.pytree import PyTreeNode
 from jaxsim.types import ContactState, JointType, Model, Scene, State
 
@@ -691,37 +699,12 @@ def _quat_advance(quat, w, h):
     return [jnp.where(pos, out[0] * inv, 1.0)] + [x * inv for x in out[1:]]
 
 
-def rollout(model: Model, scene: Scene, lanes: LaneState, ctrl, n_steps: int, dt,
-            integrator: str = "implicit"):
-    """``n_steps`` of :func:`step` in a ``lax.scan`` under ``ctrl`` (a :class:`JointPD`,
-    or a fixed ``(nu, L)`` command). A lane whose state turns non-finite or exceeds
-    :data:`jaxsim.integrate.DIVERGENCE_LIMIT` is frozen at its last good state and
-    flagged, as :func:`jaxsim.integrate.rollout` does. Returns ``(final LaneState,
-    diverged (L,) bool, first_bad_step (L,) int32, -1 where none)``."""
-    L = lanes.qvel.shape[-1]
-
-    def body(carry, k):
-        st, bad, first = carry
-        new, _ = step(model, scene, st, ctrl, dt, integrator)
-        largest = jnp.maximum(jnp.max(jnp.abs(new.qpos), axis=0),
-                              jnp.max(jnp.abs(new.qvel), axis=0))
-        now = ~(largest <= DIVERGENCE_LIMIT) & ~bad
-        bad = bad | now
-        first = jnp.where(now, k, first)
-        new = jax.tree_util.tree_map(lambda a, b: jnp.where(bad, a, b), st, new)
-        return (new, bad, first), None
-
-    init = (lanes, jnp.zeros(L, bool), jnp.full(L, -1, jnp.int32))
-    (lanes, bad, first), _ = jax.lax.scan(body, init, jnp.arange(n_steps, dtype=jnp.int32))
-    return lanes, bad, first
-
-
 def standing_pd(model: Model, target_qpos, kp, kd) -> JointPD:
     """:class:`JointPD` of the standing benchmark's controller
     (:func:`jaxsim.bench.standing.pd_controller`): joint gains ``kp`` (N m/rad) and ``kd``
     (N m s/rad) toward the coordinates ``target_qpos`` (nq,), divided by each motor's gear."""
     topo = model.topo
-    qa = np.asarray([topo.joint_qadr[j] for j in topo.actuator_joint])
+    qa = np.asarray([topo.joint_qadr[j] for j in topo.actuator_joint], dtype=int)
     gear = model.actuator_gear
     target = jnp.asarray(target_qpos, gear.dtype)[qa]
     return JointPD(target, kp / gear, kd / gear)

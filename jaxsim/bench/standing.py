@@ -99,7 +99,7 @@ def pd_controller(mjm, kp: float = DEFAULT_KP, kd: float = DEFAULT_KD):
             raise InputError(f"actuator {i} does not drive a hinge or slide joint")
         qa.append(mjm.jnt_qposadr[j])
         da.append(mjm.jnt_dofadr[j])
-    qa, da = np.asarray(qa), np.asarray(da)
+    qa, da = np.asarray(qa, dtype=int), np.asarray(da, dtype=int)
     gear = np.asarray(mjm.actuator_gear[:, 0])
     limited = np.asarray(mjm.actuator_ctrllimited, bool)
     lo = np.where(limited, mjm.actuator_ctrlrange[:, 0], -np.inf)
@@ -242,6 +242,30 @@ def ours_standing_fn(model, scene, pd, n_steps: int, dt: float, integrator: str,
     return jax.jit(fn, in_shardings=(batch, batch), out_shardings=(batch, batch))
 
 
+def ours_fused_standing_fn(model, scene, mjm, kp: float, kd: float, n_steps: int, dt: float,
+                           integrator: str = "implicit", block: int = 64,
+                           num_warps: int = 2):
+    """``jit((qpos (B, nq), qvel (B, nv)) -> (final qpos, diverged))`` of the standing
+    workload in one kernel per call (:func:`jaxsim.lane_kernel.rollout`): the PD of
+    :func:`pd_controller` toward the first keyframe as a
+    :class:`jaxsim.lane_step.JointPD`, fresh contacts at the start. GPU only
+    (``experiments/fused_rollout.py``)."""
+    import jax
+
+    from jaxsim import integrate, lane_kernel, lane_step
+
+    key_q = np.array(mjm.key_qpos[0] if mjm.nkey else mjm.qpos0, np.float64)
+    pd = lane_step.standing_pd(model, key_q, kp, kd)
+
+    def fn(qpos, qvel):
+        st = jax.vmap(lambda q, v: integrate.initial_state(model, scene, q, v))(qpos, qvel)
+        out, bad, _ = lane_kernel.rollout(model, scene, lane_step.to_lanes(st), pd, n_steps,
+                                          dt, integrator, block=block, num_warps=num_warps)
+        return out.qpos.T, bad
+
+    return jax.jit(fn)
+
+
 def device_counts(batch: int) -> tuple[int, ...]:
     """Device counts our rows run a batch on: one, and on a CPU with several local devices
     (:func:`jaxsim.xla_flags.apply_host_devices`) also all of them where they divide the
@@ -366,7 +390,7 @@ def table_standing(batches=None, *, seconds: float = 1.0, long_seconds: float = 
                 rows.append(result_row("jaxsim", name, integrator, dt, batch, secs, timing,
                                  qpos0, compiled(*args)))
                 rows[-1]["devices"] = devices
-                print(_line(rows[-1]), flush=True)
+                print(row_line(rows[-1]), flush=True)
             if mjx and name not in OURS_ONLY and (name == "mjx-humanoid" or points == "all"):
                 dt = float(mjm.opt.timestep)
                 try:
@@ -379,12 +403,12 @@ def table_standing(batches=None, *, seconds: float = 1.0, long_seconds: float = 
                 compiled, timing = time_compiled(fn, args, budget_s=budget_s)
                 rows.append(result_row("mjx", name, "mjx", dt, batch, secs, timing, qpos0,
                                  compiled(*args)))
-                print(_line(rows[-1]), flush=True)
+                print(row_line(rows[-1]), flush=True)
             if mujoco_c and name not in OURS_ONLY and (name == "mjx-humanoid"
                                                        or points == "all"):
                 rows.append(mujoco_row(mjm, name, batch, secs, qpos0, qvel0, gains[name],
                                        threads or xla_flags.host_cores(), budget_s))
-                print(_line(rows[-1]), flush=True)
+                print(row_line(rows[-1]), flush=True)
     return {"table": "standing", "rows": rows,
             "config": {"seconds_per_call": seconds, "long_seconds_per_call": long_seconds,
                        "pd_gains_kp_kd": gains, "sigma": sigma,
@@ -420,7 +444,8 @@ def mujoco_row(mjm, model_name: str, batch: int, seconds: float, qpos0, qvel0, g
     return row
 
 
-def _line(r: dict) -> str:
+def row_line(r: dict) -> str:
+    """One printed line of a table row: simulator, model, step, batch, rates, standing."""
     return (f"  {r['sim']:6s} x{r.get('devices', r.get('threads', 1))} {r['model']:12s} "
             f"{r['integrator']:8s} dt {r['dt'] * 1e3:g} ms "
             f"batch {r['batch']:6d}: {r['sim_s_per_wall_s']:.3g} sim s/s, "
