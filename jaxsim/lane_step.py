@@ -23,10 +23,11 @@ What the unrolling exploits, beyond removing the per-environment arrays:
 * structural zeros: a free joint's translation axes, the zero blocks of a rigid body's
   spatial inertia, absent terms are Python ``0.0`` at trace time and fold away
   (:func:`_mul`, :func:`_add`);
-* the composite inertia of the CRBA also carries the implicit step's contact term:
-  ``Σ_i J_iᵀ W_i J_i`` over the points of a body is ``Sᵀ Q_b S`` with a 6 × 6 ``Q_b``
-  that accumulates up the tree with the body inertias, so ``M + h B + h² K`` comes from
-  one composite per body;
+* the implicit step's contact term ``Σ_i J_iᵀ W_i J_i`` over the points of a body is
+  ``Bᵀ Q_b B`` with one 6 × 6 ``Q_b`` per body, taken about the body's origin, and ``B``
+  the dofs' motion vectors moved to that origin (the points' lever arms stay short, so
+  float32 keeps the reference's precision; about the world origin the same sum loses up
+  to 30x more in the hip entries);
 * the mass matrix is factored as ``Lᵀ D L`` along the dof tree (Featherstone's LTDL,
   *Rigid Body Dynamics Algorithms* §6.5): no fill-in, about ``Σ_k depth_k²`` operations
   instead of a dense Cholesky's ``nv³/6``.
@@ -39,9 +40,8 @@ spring-dampers; the hard contact law (:mod:`jaxsim.contact`) of points and spher
 against one plane; the ``"euler"`` and ``"implicit"`` integrators. In float64 the step agrees with
 :func:`jaxsim.integrate.step` to rounding (``tests/test_lane_step.py``: accelerations to
 1e-10 relative on MJX's humanoid, the built-in one and a small biped). In float32 its
-accelerations on MJX's humanoid pressed into the floor differ from float64 by 1.7e-5 of
-the largest (the reference step: 4.0e-6); the tree solve is not the cause (the same
-difference with a float64 solve), the assembly about the world origin is.
+accelerations on MJX's humanoid pressed into the floor differ from float64 by 7.2e-6 of
+the largest (the test asserts 1e-5; the float32 reference step: 4.0e-6).
 
 Layout (:class:`LaneState`): ``qpos`` (nq, L), ``qvel`` (nv, L), the contact memory
 ``anchor`` and ``material`` (P, 3, L), ``active`` (P, L) and ``time`` (L,): MuJoCo's
@@ -355,7 +355,8 @@ def _apply_inertia_to_velocity(C, V):
 def _contact_point(point, K, D, ms, md, n, offset, R, pb, V, h, implicit):
     """A point's hard-law force (:func:`jaxsim.contact.contact_forces`) on the plane
     ``n · x = offset`` against its body at pose ``(R, pb)`` moving at ``V``; returns the
-    wrench it applies about the world origin, the implicit step's 6 × 6 term ``Q`` (or
+    wrench it applies about the world origin, the implicit step's 6 × 6 term ``Q`` about
+    the body origin ``pb`` (acting on ``[ω; velocity of pb]``; or
     None), and the point's new memory ``(anchor, material, active)``."""
     pos, radius, anchor_old, material_old, active_old = point
     centre = _vadd(pb, _mv(R, pos))
@@ -397,7 +398,7 @@ def _contact_point(point, K, D, ms, md, n, offset, R, pb, V, h, implicit):
         a, bb = wscale * gt, wscale * (gn - gt)
         W = tuple(tuple(_add(a if r == c else 0.0, _mul(bb, _mul(n[r], n[c]))) for c in range(3))
                   for r in range(3))
-        P = _skew(p)
+        P = _skew(_vsub(p, pb))
         PW = _mm(P, W)
         Q = _block6(_mm(PW, tuple(tuple(_neg(x) for x in row) for row in P)), PW, W)
     wrench = (_cross(p, force), force)
@@ -563,8 +564,6 @@ def step_rows(model: Model, scene: Scene, rows: Rows, ctrl, dt, integrator: str 
         F = (_vadd(Ia[:3], vxIv[0]), _vadd(Ia[3:], vxIv[1]))
         if b in ext:
             F = (_vsub(F[0], ext[b][0]), _vsub(F[1], ext[b][1]))
-        if b in Qb:
-            C = _add6(C, Qb[b])
         for c in children.get(b, []):
             F = (_vadd(F[0], body_F[c][0]), _vadd(F[1], body_F[c][1]))
             C = _add6(C, comp[c])
@@ -659,6 +658,22 @@ def step_rows(model: Model, scene: Scene, rows: Rows, ctrl, dt, integrator: str 
         if implicit:
             f = _sub(f, _mul(h, _mul(k_diag[k], qd[k])))
         rhs.append(f)
+    for b, Q in Qb.items():  # Σ J_iᵀ W_i J_i: the chain's motion vectors at the body origin
+        pb = node_p[body_node[b]]
+        chain, c = [], b
+        while c > 0 and c not in body_of_dof:
+            c = topo.body_parent[c]
+        k = max((d for d in range(topo.nv) if body_of_dof[d] == c), default=-1)
+        while k >= 0:
+            chain.append(k)
+            k = parent[k]
+        B = {k: S[k][0] + _vadd(S[k][1], _cross(S[k][0], pb)) for k in chain}
+        for k in chain:
+            QB = _sym6_apply(Q, B[k])
+            a = k
+            while a >= 0:
+                H[k, a] = _add(H[k, a], _dot(B[a], QB))
+                a = parent[a]
     qacc = _ltdl_solve(parent, H, rhs)
 
     # positions on the manifold with the new velocity (jaxsim.configuration.integrate_positions)

@@ -85,6 +85,25 @@ def test_lane_step_equals_the_reference_step(name, integrator):
     assert active_seen > 0  # the comparison covered contact forces
 
 
+def test_lane_step_in_float32_is_within_1e5_of_float64():
+    """Float32 accelerations of the lane step on pressed, moving states of MJX's humanoid
+    are within 1e-5 of the largest of the float64 reference step's (the issue's bound for
+    the fast paths; the float32 reference step itself is within 4e-6 here)."""
+    loaded, model64, scene64, st64 = _setup("mjx-humanoid", jnp.float64)
+    pd_lanes64, pd = _pd(loaded, model64)
+    states64 = _pressed_states(model64, st64, 2, seed=2)
+    to32 = lambda t: jax.tree_util.tree_map(
+        lambda x: x.astype(jnp.float32) if jnp.issubdtype(x.dtype, jnp.floating) else x, t)
+    one = lambda st: integrate.step(model64, scene64, st, pd(st.qpos, st.qvel), 5e-3,
+                                    "implicit")[1].qacc
+    exact = np.asarray(jax.jit(jax.vmap(one))(states64))
+    _, qacc32 = lane_step.step(model64.astype(jnp.float32), to32(scene64),
+                               lane_step.to_lanes(to32(states64)), to32(pd_lanes64), 5e-3,
+                               "implicit")
+    err = np.abs(np.asarray(qacc32.T, np.float64) - exact).max()
+    assert err <= 1e-5 * np.abs(exact).max()
+
+
 def test_parameter_views_give_the_same_step():
     """The kernel reads the model, scene and controller through ParamView offsets into
     one packed vector: the step through those views equals the step on the arrays."""
