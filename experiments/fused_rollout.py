@@ -3,7 +3,8 @@ with our XLA rollout on the standing workload, and how fast is it for each kerne
 
 The standing table's workload (``--model``, default MJX's humanoid; the joint PD toward
 its first keyframe or ``qpos0``, none for a model without motors; the semi-implicit step
-at 5 ms, float32, 200 steps per call, the same perturbed starts) run by our XLA rollout (``jaxsim.bench.standing.ours_standing_fn``) and by the fused kernel
+at 5 ms, float32, 200 steps per call, the same perturbed starts) run by our XLA rollout
+(``jaxsim.bench.standing.ours_standing_fn``) and by the fused kernel
 at every (lanes per program, warps) of ``--configs``, at every batch of ``--batches``.
 Per row: compile time, every timed call, the standing check, and the largest final
 ``qpos`` difference from the XLA rollout of the same starts.
@@ -82,7 +83,8 @@ def main(argv=None) -> int:
             row = standing.result_row("jaxsim-fused", args.model, "implicit", dt, batch,
                                       args.steps * dt, timing, q0, res)
             diff = np.abs(np.asarray(res[0]) - np.asarray(ref[0]))
-            row.update(block=block, num_warps=warps, wall_with_compile_s=time.perf_counter() - t0,
+            row.update(block=block, num_warps=warps,
+                       wall_with_compile_s=time.perf_counter() - t0,
                        max_qpos_diff_vs_xla=float(np.nanmax(diff)),
                        median_qpos_diff_vs_xla=float(np.nanmedian(diff)))
             rows.append(row)

@@ -37,8 +37,8 @@ fixed root, hinge and slide joints; motors (gain, no bias, no activation) on hin
 slide joints with ctrl, force and joint actuator-force ranges; joint springs, dampers and
 armature; the scene's motor saturation, joint friction, disturbance and joint-limit
 spring-dampers; the hard contact law (:mod:`jaxsim.contact`) of points and spheres
-against one plane; the ``"euler"`` and ``"implicit"`` integrators. In float64 the step agrees with
-:func:`jaxsim.integrate.step` to rounding (``tests/test_lane_step.py``: accelerations to
+against one plane; the ``"euler"`` and ``"implicit"`` integrators. In float64 the step
+agrees with :func:`jaxsim.integrate.step` to rounding (``tests/test_lane_step.py``: accelerations to
 1e-10 relative on MJX's humanoid, the built-in one and a small biped). In float32 its
 accelerations on MJX's humanoid pressed into the floor differ from float64 by 7.2e-6 of
 the largest (the test asserts 1e-5; the float32 reference step: 4.0e-6).
@@ -332,7 +332,8 @@ def _cross_motion(V, S):
 
 def _body_inertia(model: Model, b: int, R, p):
     """Body ``b``'s spatial inertia about the world origin (6 × 6 rows) at pose ``(R, p)``:
-    ``[[Ī, [h]×], [[h]×ᵀ, m E]]`` with ``h = m c`` and ``Ī = R I Rᵀ + m (|c|² E − c cᵀ)``."""
+    ``[[Ī, [h]×], [[h]×ᵀ, m E]]`` with ``h = m c`` and
+    ``Ī = R I Rᵀ + m (|c|² E − c cᵀ)``."""
     m = model.body_mass[b]
     c = _vadd(p, _mv(R, _rows(model.body_com[b], (3,))))
     Ic = _mm(_mm(R, _rows(model.body_inertia[b], (3, 3))), tuple(zip(*R)))
@@ -396,8 +397,8 @@ def _contact_point(point, K, D, ms, md, n, offset, R, pb, V, h, implicit):
         force = _vsub(force, _scale(h, kv))
         wscale = h * D + h * h * K
         a, bb = wscale * gt, wscale * (gn - gt)
-        W = tuple(tuple(_add(a if r == c else 0.0, _mul(bb, _mul(n[r], n[c]))) for c in range(3))
-                  for r in range(3))
+        W = tuple(tuple(_add(a if r == c else 0.0, _mul(bb, _mul(n[r], n[c])))
+                        for c in range(3)) for r in range(3))
         P = _skew(_vsub(p, pb))
         PW = _mm(P, W)
         Q = _block6(_mm(PW, tuple(tuple(_neg(x) for x in row) for row in P)), PW, W)

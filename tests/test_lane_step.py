@@ -113,7 +113,8 @@ def test_parameter_views_give_the_same_step():
     theta, treedef, layout = lane_kernel.pack_params((model, scene, pd_lanes), jnp.float64)
     assert theta.shape[0] & (theta.shape[0] - 1) == 0
     views = jax.tree_util.tree_unflatten(
-        treedef, [lane_kernel.ParamView(theta, off, shape, theta.dtype) for off, shape in layout])
+        treedef, [lane_kernel.ParamView(theta, off, shape, theta.dtype)
+                  for off, shape in layout])
     direct, qacc = lane_step.step_rows(model, scene, rows, pd_lanes, 5e-3, "implicit")
     viewed, qacc_v = lane_step.step_rows(*views[:2], rows, views[2], 5e-3, "implicit")
     np.testing.assert_array_equal(np.stack(qacc), np.stack(qacc_v))
