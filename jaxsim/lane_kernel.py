@@ -3,7 +3,7 @@ Pallas (Triton) kernel, one environment per thread, the state held on chip for a
 steps of a call.
 
 Each program of the grid takes ``block`` lanes (environments). It loads their state once
-(one row per coordinate, lanes contiguous: coalesced), runs ``n_steps`` steps of the lane
+(rows of coordinates, lanes contiguous: one coalesced block load), runs ``n_steps`` steps of the lane
 step in a loop whose carry is the state's rows — the step's intermediates never leave
 the chip — and writes the final state back. The model, the scene and the controller
 (:class:`jaxsim.lane_step.JointPD`) travel as one parameter vector read by constant
@@ -149,7 +149,13 @@ def _call(treedef, leaf_layout, layout_items, n_rows, P, n_steps, dt, integrator
     def kernel(x_ref, theta_ref, o_ref):
         views = [ParamView(theta_ref, off, shape, dtype) for off, shape in leaf_layout]
         model, scene, pd = jax.tree_util.tree_unflatten(treedef, views)
-        row = lambda name, i=0: x_ref[layout[name][0] + i]
+        # one load and one store of the whole block: Triton's coalescing pass walks the
+        # kernel's whole dependency slice once per tensor load or store, so a load per row
+        # made its compile time quadratic in the step's size
+        x = x_ref[...]
+        row_id = jax.lax.broadcasted_iota(jnp.int32, x.shape, 0)
+        row = lambda name, i=0: jnp.sum(
+            jnp.where(row_id == layout[name][0] + i, x, 0.0), axis=0)
         nq, nv = model.topo.nq, model.topo.nv
         rows = Rows(tuple(row("qpos", i) for i in range(nq)),
                     tuple(row("qvel", i) for i in range(nv)), row("time"),
@@ -175,11 +181,11 @@ def _call(treedef, leaf_layout, layout_items, n_rows, P, n_steps, dt, integrator
                   "material": [c for m in rows.material for c in m],
                   "active": [a.astype(dtype) for a in rows.active],
                   "diverged": (bad.astype(dtype),), "first_bad": (first,)}
+        out = x  # rows past the state (padding) pass through
         for name, vals in values.items():
             for i, v in enumerate(vals):
-                o_ref[layout[name][0] + i] = v
-        for r in range(sum(n for _, n in layout.values()), n_rows):
-            o_ref[r] = x_ref[r]
+                out = jnp.where(row_id == layout[name][0] + i, v[None, :], out)
+        o_ref[...] = out
 
     spec = pl.BlockSpec((n_rows, block), lambda i: (0, i))
     return pl.pallas_call(
