@@ -17,12 +17,19 @@ Divergence is flagged as in :func:`jaxsim.integrate.rollout`: a lane whose state
 non-finite or exceeds :data:`jaxsim.integrate.DIVERGENCE_LIMIT` keeps its last good state
 and reports the step.
 
-Compile time is the open problem: the kernel for MJX's humanoid (about 27 k operations
-per step) lowers to Triton in 7 s, but Triton's compilation of it did not finish within
-9 minutes on an H200 (JAX 0.11.2; ``experiments/fused_rollout.py``). In Pallas'
-interpreter on a CPU it is checked on a box (4.5 k operations, ``tests/test_lane_step.py``).
-Splitting the step into a few stage kernels, or the per-point contact terms into body
-sums, are the next steps."""
+Compile time is the open problem. The kernel for MJX's humanoid (about 27 k operations
+per step) lowers to Triton IR in 7 s, but Triton's own passes are slow on a kernel this
+large: its coalescing pass computes, for every tensor load and store, the closure of the
+kernel's def-use graph, which is quadratic in the kernel's size. That is why the state is
+read with one load and written with one store. Compiled for sm_90 with the ``triton``
+package (3.9, on a 2-core CPU, from the IR this module lowers to), the humanoid's kernel
+spent 147 s in the passes to Triton's GPU dialect (135 s of it coalescing) and 77 s in
+the lowering to LLVM; a box's (4.5 k operations) compiled in 48 s. On an H200 the
+humanoid's kernel had not compiled after 9 minutes, back when the state was loaded row by
+row. So the kernel has not yet run on a GPU. In Pallas' interpreter on a CPU it is checked
+on the box (``tests/test_lane_step.py``). Next steps: split the step into a few stage
+kernels (the quadratic pass then runs on each part), or emit the unrolled step to a
+compiler without that pass."""
 
 from __future__ import annotations
 
