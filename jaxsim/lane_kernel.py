@@ -23,8 +23,9 @@ large: its coalescing pass computes, for every tensor load and store, the closur
 kernel's def-use graph, which is quadratic in the kernel's size. That is why the state is
 read with one load and written with one store. Compiled for sm_90 with the ``triton``
 package (3.9, on a 2-core CPU, from the IR this module lowers to), the humanoid's kernel
-spent 147 s in the passes to Triton's GPU dialect (135 s of it coalescing) and 77 s in
-the lowering to LLVM; a box's (4.5 k operations) compiled in 48 s. On an H200 the
+compiled in 450 s: 147 s in the passes to Triton's GPU dialect (135 s of it coalescing),
+77 s in the lowering to LLVM, the rest in PTX generation and ptxas. A box's kernel (4.5 k
+operations) compiled in 48 s. On an H200 the
 humanoid's kernel had not compiled after 9 minutes, back when the state was loaded row by
 row. So the kernel has not yet run on a GPU. In Pallas' interpreter on a CPU it is checked
 on the box (``tests/test_lane_step.py``). Next steps: split the step into a few stage
