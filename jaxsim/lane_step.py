@@ -25,9 +25,9 @@ What the unrolling exploits, beyond removing the per-environment arrays:
   (:func:`_mul`, :func:`_add`);
 * the implicit step's contact term ``Σ_i J_iᵀ W_i J_i`` over the points of a body is
   ``Bᵀ Q_b B`` with one 6 × 6 ``Q_b`` per body, taken about the body's origin, and ``B``
-  the dofs' motion vectors moved to that origin (the points' lever arms stay short, so
-  float32 keeps the reference's precision; about the world origin the same sum loses up
-  to 30x more in the hip entries);
+  the dofs' motion vectors moved to that origin (the points' lever arms stay short: about
+  the world origin the same sum lost up to 30x more to cancellation in float32 in the hip
+  entries);
 * the mass matrix is factored as ``Lᵀ D L`` along the dof tree (Featherstone's LTDL,
   *Rigid Body Dynamics Algorithms* §6.5): no fill-in, about ``Σ_k depth_k²`` operations
   instead of a dense Cholesky's ``nv³/6``.
