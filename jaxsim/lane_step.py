@@ -54,7 +54,6 @@ import math
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from jaxsim.dynamics import dof_tree
 from jaxsim.pytree import PyTreeNode
@@ -713,14 +712,3 @@ def _quat_advance(quat, w, h):
     pos = n2 > 0
     inv = jnp.where(pos, 1.0 / jnp.sqrt(jnp.where(pos, n2, 1.0)), 0.0)
     return [jnp.where(pos, out[0] * inv, 1.0)] + [x * inv for x in out[1:]]
-
-
-def standing_pd(model: Model, target_qpos, kp, kd) -> JointPD:
-    """:class:`JointPD` of the standing benchmark's controller
-    (:func:`jaxsim.bench.standing.pd_controller`): joint gains ``kp`` (N m/rad) and ``kd``
-    (N m s/rad) toward the coordinates ``target_qpos`` (nq,), divided by each motor's gear."""
-    topo = model.topo
-    qa = np.asarray([topo.joint_qadr[j] for j in topo.actuator_joint], dtype=int)
-    gear = model.actuator_gear
-    target = jnp.asarray(target_qpos, gear.dtype)[qa]
-    return JointPD(target, kp / gear, kd / gear)

@@ -33,8 +33,7 @@ def _setup(name, dtype):
 
 def _pd(loaded, model):
     mjm = loaded.mjmodel
-    key = np.array(mjm.key_qpos[0] if mjm.nkey else mjm.qpos0)
-    return (lane_step.standing_pd(model, key, 200.0, 5.0),
+    return (standing.joint_pd(mjm, 200.0, 5.0, model.body_mass.dtype),
             standing.pd_controller(mjm, 200.0, 5.0))
 
 
@@ -130,7 +129,7 @@ def test_kernel_rollout_in_the_interpreter_equals_the_reference_rollout():
                                            points="all")
     states = sim.perturbed_states(model, st0, 3, 0.1, 0)
     states = states.replace(qvel=states.qvel.at[2, 0].set(2.0e4))
-    pd_lanes = lane_step.standing_pd(model, loaded.mjmodel.qpos0, 0.0, 0.0)
+    pd_lanes = standing.joint_pd(loaded.mjmodel, 0.0, 0.0, jnp.float64)
     out, bad, first = lane_kernel.rollout(model, scene, lane_step.to_lanes(states), pd_lanes,
                                           80, 5e-3, "implicit", block=4, interpret=True)
 
@@ -166,11 +165,11 @@ def test_what_the_lane_step_does_not_cover_is_refused_by_name(tmp_path):
     model = from_mjmodel(loaded.mjmodel, loaded.source)
     scene = sim.build_scene(loaded, model)
     assert "ball joint" in lane_step.unsupported(model, scene, "implicit")
-    _, model, scene, st0 = _setup("builtin", jnp.float32)
+    loaded, model, scene, st0 = _setup("builtin", jnp.float32)
     assert "rk4" in lane_step.unsupported(model, scene, "rk4")
     smooth = scene.replace(contact=scene.contact.replace(mode="smooth"))
     assert "smooth contact law" in lane_step.unsupported(model, smooth, "implicit")
     lanes = lane_step.to_lanes(sim.perturbed_states(model, st0, 2, 0.1, 0))
-    pd_lanes = lane_step.standing_pd(model, np.zeros(model.topo.nq), 0.0, 0.0)
+    pd_lanes = standing.joint_pd(loaded.mjmodel, 0.0, 0.0)
     with pytest.raises(InputError, match="smooth contact law"):
         lane_kernel.rollout(model, smooth, lanes, pd_lanes, 2, 1e-3, interpret=True)

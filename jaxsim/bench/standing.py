@@ -83,10 +83,10 @@ def start_states(mjm, batch: int, sigma: float = DEFAULT_SIGMA, seed: int = 0):
     return qpos, key_v + sigma * rng.normal(size=(batch, mjm.nv))
 
 
-def pd_controller(mjm, kp: float = DEFAULT_KP, kd: float = DEFAULT_KD):
-    """``(qpos, qvel) -> ctrl (nu,)``: the PD toward the first keyframe through the motors
-    (module docstring); every actuator must drive a hinge or slide joint."""
-    import jax.numpy as jnp
+def _pd_terms(mjm):
+    """``(key pose (nq,), qpos addresses (nu,), dof addresses (nu,), gear (nu,))`` of the
+    standing PD: the first keyframe (else ``qpos0``) and each motor's joint; every actuator
+    must drive a hinge or slide joint."""
     import mujoco
 
     key_q = np.array(mjm.key_qpos[0] if mjm.nkey else mjm.qpos0, np.float64)
@@ -99,8 +99,16 @@ def pd_controller(mjm, kp: float = DEFAULT_KP, kd: float = DEFAULT_KD):
             raise InputError(f"actuator {i} does not drive a hinge or slide joint")
         qa.append(mjm.jnt_qposadr[j])
         da.append(mjm.jnt_dofadr[j])
-    qa, da = np.asarray(qa, dtype=int), np.asarray(da, dtype=int)
-    gear = np.asarray(mjm.actuator_gear[:, 0])
+    return (key_q, np.asarray(qa, dtype=int), np.asarray(da, dtype=int),
+            np.asarray(mjm.actuator_gear[:, 0], np.float64))
+
+
+def pd_controller(mjm, kp: float = DEFAULT_KP, kd: float = DEFAULT_KD):
+    """``(qpos, qvel) -> ctrl (nu,)``: the PD toward the first keyframe through the motors
+    (module docstring); every actuator must drive a hinge or slide joint."""
+    import jax.numpy as jnp
+
+    key_q, qa, da, gear = _pd_terms(mjm)
     limited = np.asarray(mjm.actuator_ctrllimited, bool)
     lo = np.where(limited, mjm.actuator_ctrlrange[:, 0], -np.inf)
     hi = np.where(limited, mjm.actuator_ctrlrange[:, 1], np.inf)
@@ -110,6 +118,20 @@ def pd_controller(mjm, kp: float = DEFAULT_KP, kd: float = DEFAULT_KD):
         return jnp.clip(tau / gear, lo, hi).astype(qpos.dtype)
 
     return ctrl
+
+
+def joint_pd(mjm, kp: float = DEFAULT_KP, kd: float = DEFAULT_KD, dtype=None):
+    """:func:`pd_controller`'s PD as a :class:`jaxsim.lane_step.JointPD` (the lane step's
+    controller): target the keyframe's joint positions, gains ``kp / gear`` and
+    ``kd / gear`` in actuator units (the ctrl range clamps in the actuator law)."""
+    import jax.numpy as jnp
+
+    from jaxsim.lane_step import JointPD
+
+    key_q, qa, _, gear = _pd_terms(mjm)
+    dtype = dtype or jnp.float32
+    return JointPD(jnp.asarray(key_q[qa], dtype), jnp.asarray(kp / gear, dtype),
+                   jnp.asarray(kd / gear, dtype))
 
 
 def servo_model(mjm, kp: float = DEFAULT_KP, kd: float = DEFAULT_KD):
@@ -247,15 +269,13 @@ def ours_fused_standing_fn(model, scene, mjm, kp: float, kd: float, n_steps: int
                            num_warps: int = 2):
     """``jit((qpos (B, nq), qvel (B, nv)) -> (final qpos, diverged))`` of the standing
     workload in one kernel per call (:func:`jaxsim.lane_kernel.rollout`): the PD of
-    :func:`pd_controller` toward the first keyframe as a
-    :class:`jaxsim.lane_step.JointPD`, fresh contacts at the start. GPU only
+    :func:`pd_controller` toward the first keyframe (:func:`joint_pd`), fresh contacts at the start. GPU only
     (``experiments/fused_rollout.py``)."""
     import jax
 
     from jaxsim import integrate, lane_kernel, lane_step
 
-    key_q = np.array(mjm.key_qpos[0] if mjm.nkey else mjm.qpos0, np.float64)
-    pd = lane_step.standing_pd(model, key_q, kp, kd)
+    pd = joint_pd(mjm, kp, kd, model.body_mass.dtype)
 
     def fn(qpos, qvel):
         st = jax.vmap(lambda q, v: integrate.initial_state(model, scene, q, v))(qpos, qvel)
