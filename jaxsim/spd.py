@@ -150,10 +150,12 @@ def _pallas(kernel, args, out_shape, interpret: bool, num_warps: int | None = No
     return pl.pallas_call(kernel, out_shape=out_shape, interpret=interpret, **kw)(*args)
 
 
+@functools.partial(jax.jit, static_argnums=(2, 3, 4))
 def _fused_call(M: jax.Array, b: jax.Array, interpret: bool, factor: bool = False,
                 num_warps: int | None = None):
     """The factor-and-solve kernel on one matrix: ``x`` (n,), or ``(x, L)`` with
-    ``factor``."""
+    ``factor``. Jitted so that its trace is made once per shape and kept: every program
+    with a solve traces it, even off CUDA (``platform_dependent`` traces every branch)."""
     n = M.shape[-1]
     N = _padded_size(n)
     args = (_pad_identity(M, N), jnp.pad(b, (0, N - n)))
@@ -166,7 +168,9 @@ def _fused_call(M: jax.Array, b: jax.Array, interpret: bool, factor: bool = Fals
     return x[:n], L[:n, :n]
 
 
+@functools.partial(jax.jit, static_argnums=(2,))
 def _factored_call(L: jax.Array, b: jax.Array, interpret: bool) -> jax.Array:
+    """The two triangular solves' kernel on one factor (jitted as :func:`_fused_call`)."""
     n = L.shape[-1]
     N = _padded_size(n)
     x = _pallas(functools.partial(_factored_kernel, n=n),
