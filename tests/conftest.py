@@ -5,6 +5,10 @@ The session (and every command a test runs in a subprocess, which inherits the
 environment) compiles with XLA's fast CPU flags, :data:`FAST_COMPILE`: the tests run
 hundreds of short-lived programs, most of whose time is XLA's optimising compilation; at
 these flags the programs compute the same thing and compile in a fraction of the time.
+Among them, XLA's loop emitters instead of its MLIR fusion emitters
+(``--xla_cpu_use_fusion_emitters=false``) halve the compile time of a contact rollout's
+gradient (4.4-6.1 s -> 2.3-3.2 s on this 2-core machine, the same values to 13 digits)
+and take a short gain tuning's test from 125 s to 99 s.
 
 Programs compiled once are kept for the session in a persistent XLA cache (a temporary
 folder made by the first process of the session, shared by the xdist workers and every
@@ -25,7 +29,8 @@ if "JAXSIM_TEST_XLA_CACHE" not in os.environ:  # the session's first process mak
     os.environ["JAXSIM_TEST_XLA_CACHE_OWNER"] = str(os.getpid())
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.environ["JAXSIM_TEST_XLA_CACHE"])
 
-FAST_COMPILE = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
+FAST_COMPILE = ("--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true "
+                "--xla_cpu_use_fusion_emitters=false")
 # One CPU device for the session and its subprocesses, whatever command runs first in a
 # process: ``jaxsim bench`` and ``jaxsim sweep`` ask for one device per core only where
 # XLA_FLAGS do not say (tests that shard give their subprocesses their own count).

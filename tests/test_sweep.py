@@ -164,13 +164,19 @@ def test_diverging_rollouts_are_recorded_not_dropped(drop_run, tmp_path):
     assert reasons == ["", "sank", "nonfinite", ""]
 
 
-def test_two_processes_of_four_devices_give_the_same_table(drop_run, tmp_path):
+def test_two_processes_of_four_devices_give_the_same_table(tmp_path):
     """``jax.distributed`` on this machine: two CPU processes (no cross-process collective
     is needed: each runs its chunks on its own devices, files carry the results), each
-    with four forced host devices; process 0 merges into the same ``results.csv``."""
-    out = tmp_path / "sharded"
-    flags = f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=4"
+    with four forced host devices; process 0 merges into the same ``results.csv`` as one
+    process on one device. Both sides run as commands with XLA's MLIR fusion emitters (its
+    default; the suite's :data:`conftest.FAST_COMPILE` turns them off): with its loop
+    emitters the four-device program and the one-device program round float32
+    differently in the last digits (rollouts with a velocity noise), with the fusion
+    emitters not at all."""
+    out, ref = tmp_path / "sharded", tmp_path / "one"
+    flags = f"{os.environ.get('XLA_FLAGS', '')} --xla_cpu_use_fusion_emitters=true"
     env = dict(os.environ, XLA_FLAGS=flags.strip(), PYTHONPATH=str(REPO))
+    env4 = dict(env, XLA_FLAGS=f"{flags} --xla_force_host_platform_device_count=4".strip())
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
         port = sock.getsockname()[1]
@@ -185,7 +191,10 @@ def test_two_processes_of_four_devices_give_the_same_table(drop_run, tmp_path):
                "--out", str(out), "--coordinator", f"127.0.0.1:{port}",
                "--num-processes", "2", "--process-id", str(pid)]
         procs.append(subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                      text=True, env=env, cwd=tmp_path))
+                                      text=True, env=env4, cwd=tmp_path))
+    procs.append(subprocess.Popen([sys.executable, "-m", "jaxsim", *DROP, "--out", str(ref)],
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                  env=env, cwd=tmp_path))
     logs = [p.communicate(timeout=300) for p in procs]
     for p, (_, err) in zip(procs, logs):
         assert p.returncode == 0, err[-2000:]
@@ -193,7 +202,7 @@ def test_two_processes_of_four_devices_give_the_same_table(drop_run, tmp_path):
     assert "chunks of 16 (--chunk-size) over 4 device(s), process 0 of 2 runs 1" in err0
     assert "process 1 of 2 runs 1 chunk(s)" in err1
     assert "rollout/s" in err0 and "left" in err0  # the progress bar: rate and time left
-    assert (out / "results.csv").read_bytes() == (drop_run / "results.csv").read_bytes()
+    assert (out / "results.csv").read_bytes() == (ref / "results.csv").read_bytes()
     s = json.loads((out / "summary.json").read_text())
     assert s["device_count"] == 8 and s["processes"] == 2 and s["rollouts_run"] == 21
     assert len(s["trajectories"]) == 2
