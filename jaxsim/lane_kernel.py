@@ -19,9 +19,12 @@ and reports the step.
 
 Compile time is the open problem. The kernel for MJX's humanoid (about 27 k operations
 per step) lowers to Triton IR in 7 s, but Triton's own passes are slow on a kernel this
-large: its coalescing pass computes, for every tensor load and store, the closure of the
-kernel's def-use graph, which is quadratic in the kernel's size. That is why the state is
-read with one load and written with one store. Compiled for sm_90 with the ``triton``
+large: its coalescing pass gathers, for every tensor load and store, the operations
+connected to it (``multiRootGetSlice``), computing a whole backward and forward slice of
+each operation it gathers. The constants and parameter reads that the loop body uses
+connect every operation of the step, so each load or store costs time quadratic in the
+kernel's size. That is why the state is read with one load and written with one store;
+the quadratic term of those two remains. Compiled for sm_90 with the ``triton``
 package (3.9, on a 2-core CPU, from the IR this module lowers to), the humanoid's kernel
 compiled in 450 s: 147 s in the passes to Triton's GPU dialect (135 s of it coalescing),
 77 s in the lowering to LLVM, the rest in PTX generation and ptxas. A box's kernel (4.5 k
