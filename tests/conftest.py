@@ -8,7 +8,9 @@ these flags the programs compute the same thing and compile in a fraction of the
 Among them, XLA's loop emitters instead of its MLIR fusion emitters
 (``--xla_cpu_use_fusion_emitters=false``) halve the compile time of a contact rollout's
 gradient (4.4-6.1 s -> 2.3-3.2 s on this 2-core machine, the same values to 13 digits)
-and take a short gain tuning's test from 125 s to 99 s.
+and take a short gain tuning's test from 125 s to 99 s. Under them a program sharded over
+several devices rounds float32 differently from its one-device form, so the test of a
+sweep's device-independent table runs its commands with the fusion emitters.
 
 Programs compiled once are kept for the session in a persistent XLA cache (a temporary
 folder made by the first process of the session, shared by the xdist workers and every
