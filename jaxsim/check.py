@@ -46,7 +46,7 @@ import numpy as np
 
 from jaxsim import actuator, baselines, coupling, dynamics, equality, kinematics, tendon
 from jaxsim.integrate import Scene, initial_state, rollout
-from jaxsim.load import LoadedModel
+from jaxsim.load import LoadedModel, keyframe_qpos
 from jaxsim.model import from_mjmodel
 from jaxsim.types import Model
 
@@ -313,7 +313,7 @@ def _contact_free_copy(mjm: mujoco.MjModel, integrator, actuated: bool = False
 
 def initial_condition(mjm: mujoco.MjModel, seed: int = 0):
     """First keyframe (or the reference pose) plus N(0, 0.5²) velocities drawn from ``seed``."""
-    qpos = mjm.key_qpos[0].copy() if mjm.nkey else mjm.qpos0.copy()
+    qpos = keyframe_qpos(mjm)
     rng = np.random.default_rng(seed)
     return qpos, 0.5 * rng.normal(size=mjm.nv)
 

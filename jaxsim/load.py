@@ -186,6 +186,13 @@ def load_mjmodel(source: str, fixed_base: bool = False, *, package_dirs=(),
                                mesh_points=None if mesh_points is None else int(mesh_points))
 
 
+def keyframe_qpos(mjm: mujoco.MjModel) -> np.ndarray:
+    """The model's start pose (nq,): the first keyframe's ``qpos``, else ``qpos0`` (MuJoCo
+    layout: positions in m, hinge angles in rad, free-joint quaternions wxyz), as a fresh
+    float64 copy."""
+    return np.array(mjm.key_qpos[0] if mjm.nkey else mjm.qpos0, np.float64)
+
+
 def load_mjmodel_from_xml_string(xml: str) -> LoadedModel:
     """Load and compile MJCF text, e.g. the ``model_xml`` stored in a run file.
 

@@ -19,6 +19,7 @@ import numpy as np
 from jaxsim import (actuator, contact, divergence, dynamics, equality, kinematics,
                     stable_step, tendon, terrain)
 from jaxsim.integrate import INTEGRATORS, Health, Scene, State, healthy, initial_state, rollout
+from jaxsim.load import keyframe_qpos
 from jaxsim.types import Model
 from jaxsim.errors import InputError
 
@@ -61,7 +62,7 @@ def start_state(loaded, model: Model, scene: Scene, clamp_to_range: bool = False
     ground is lifted onto it (:func:`lift_out_of_ground`, one warning saying by how much)
     unless ``keep_pose``."""
     mjm = loaded.mjmodel
-    qpos = np.array(mjm.key_qpos[0] if mjm.nkey else mjm.qpos0, np.float64)
+    qpos = keyframe_qpos(mjm)
     qvel = np.array(mjm.key_qvel[0]) if mjm.nkey else None
     act = np.array(mjm.key_act[0]) if mjm.nkey and mjm.na else None
     outside = joints_out_of_range(model, qpos)

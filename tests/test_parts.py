@@ -21,7 +21,7 @@ from jaxsim.control.plan import default_gait
 from jaxsim.control.robot_scene import DEFAULT_PARTS, make_setup
 from jaxsim.control.run import walk_gains, walk_gait
 from jaxsim.errors import InputError
-from jaxsim.load import load_mjmodel, load_mjmodel_from_xml_string
+from jaxsim.load import keyframe_qpos, load_mjmodel, load_mjmodel_from_xml_string
 
 from conftest import REPO
 
@@ -73,7 +73,7 @@ def test_parts_found_on_humanoids_with_other_names_and_layouts(path, feet, hands
     assert np.ptp(p["sole_points"][..., 2]) == 0.0
     # shoulder pitch joints swing; their world axis is along y (checked in MuJoCo's frames)
     d = mujoco.MjData(mjm)
-    d.qpos[:] = P.reference_qpos(mjm)
+    d.qpos[:] = keyframe_qpos(mjm)
     mujoco.mj_kinematics(mjm, d)
     for n in p["swing_arm_joints"]:
         assert abs(d.xaxis[mujoco.mj_name2id(mjm, 3, n)][1]) > 0.99
@@ -242,7 +242,7 @@ def test_start_pose_stands_in_mujoco(setups, path):
     p = s.parts
     qpos = np.asarray(s.state0.qpos, np.float64).copy()
     sink = qpos[2]
-    qpos[2] = P.reference_qpos(mjm)[2] if mjm.nkey else qpos[2]
+    qpos[2] = keyframe_qpos(mjm)[2] if mjm.nkey else qpos[2]
     heights, margin, dz, tilt = _mujoco_stands(mjm, qpos, p["feet"], p["sole_points"])
     if mjm.nkey:  # the keyframe is taken as it is (then sunk into the soft contact)
         assert "first keyframe" in s.start_rule and sink < qpos[2]

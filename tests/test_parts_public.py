@@ -16,7 +16,7 @@ from jaxsim.contact import contact_points_from_mjmodel
 from jaxsim.control import parts as P
 from jaxsim.control.robot_scene import make_setup
 from jaxsim.errors import InputError
-from jaxsim.load import load_mjmodel, load_mjmodel_from_xml_string
+from jaxsim.load import keyframe_qpos, load_mjmodel, load_mjmodel_from_xml_string
 
 from conftest import icub_urdf
 
@@ -39,7 +39,7 @@ def test_capsule_feet_give_soles_of_the_capsule_ends_bottoms(mjx_humanoid):
     assert p["feet"] == ("foot_left", "foot_right")
     assert p["sole_points"].shape == (2, 4, 3)
     d = mujoco.MjData(mjm)
-    d.qpos[:] = P.reference_qpos(mjm)
+    d.qpos[:] = keyframe_qpos(mjm)
     mujoco.mj_kinematics(mjm, d)
     for foot, sole in zip(p["feet"], p["sole_points"]):
         b = mujoco.mj_name2id(mjm, mujoco.mjtObj.mjOBJ_BODY, foot)

@@ -38,6 +38,7 @@ from jaxsim import baselines, xla_flags
 from jaxsim.bench.timing import platform_kind, time_compiled
 from jaxsim.bench.workloads import DEFAULT_D, DEFAULT_K, DEFAULT_SIGMA
 from jaxsim.errors import InputError
+from jaxsim.load import keyframe_qpos
 
 STANDING_FRACTION = 0.8
 """An environment stands when its final base height is above this fraction of its start."""
@@ -67,7 +68,7 @@ def start_states(mjm, batch: int, sigma: float = DEFAULT_SIGMA, seed: int = 0):
     import mujoco
 
     rng = np.random.default_rng(seed)
-    key_q = np.array(mjm.key_qpos[0] if mjm.nkey else mjm.qpos0, np.float64)
+    key_q = keyframe_qpos(mjm)
     key_v = np.array(mjm.key_qvel[0] if mjm.nkey else np.zeros(mjm.nv), np.float64)
     free = np.zeros(mjm.nv, bool)
     for j in range(mjm.njnt):
@@ -89,7 +90,7 @@ def _pd_terms(mjm):
     must drive a hinge or slide joint."""
     import mujoco
 
-    key_q = np.array(mjm.key_qpos[0] if mjm.nkey else mjm.qpos0, np.float64)
+    key_q = keyframe_qpos(mjm)
     qa, da = [], []
     for i in range(mjm.nu):
         j = mjm.actuator_trnid[i, 0]
@@ -156,7 +157,7 @@ def servo_model(mjm, kp: float = DEFAULT_KP, kd: float = DEFAULT_KD):
             m.actuator_dyntype != int(mujoco.mjtDyn.mjDYN_NONE)):
         raise InputError("the MuJoCo C standing row needs a model driven by motors only")
     gear = np.asarray(m.actuator_gear[:, 0], np.float64)
-    key_q = np.array(mjm.key_qpos[0] if mjm.nkey else mjm.qpos0, np.float64)
+    key_q = keyframe_qpos(mjm)
     ctrl = key_q[mjm.jnt_qposadr[mjm.actuator_trnid[:, 0]]]
     m.actuator_gaintype[:] = int(mujoco.mjtGain.mjGAIN_FIXED)
     m.actuator_biastype[:] = int(mujoco.mjtBias.mjBIAS_AFFINE)

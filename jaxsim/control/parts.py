@@ -30,6 +30,7 @@ import numpy as np
 from jaxsim import kinematics
 from jaxsim.control import reference
 from jaxsim.errors import InputError
+from jaxsim.load import keyframe_qpos
 
 FOOT_LEVEL_TOL = 0.05
 """Both feet's lowest contact points lie within this height (m) of each other at the
@@ -86,11 +87,6 @@ def _world_frames(mjm, qpos):
     return d.xpos.copy(), d.xmat.reshape(-1, 3, 3).copy(), d.xanchor.copy(), d.xaxis.copy()
 
 
-def reference_qpos(mjm) -> np.ndarray:
-    """The pose parts are found at: the first keyframe's ``qpos``, else ``qpos0``."""
-    return np.array(mjm.key_qpos[0] if mjm.nkey else mjm.qpos0, np.float64)
-
-
 def _path_to(mjm, body: int) -> list[int]:
     """Bodies from the base's child down to ``body`` (the base, body 1, left out)."""
     path = []
@@ -125,7 +121,8 @@ def find_parts(mjm, points, qpos=None) -> FoundParts:
 
     ``mjm``: compiled ``mujoco.MjModel``; ``points``: its
     :class:`~jaxsim.types.ContactPoints` (body-frame centres and radii); ``qpos``: the pose
-    to read it at (default :func:`reference_qpos`). Rules, in the world frame at that pose:
+    to read it at (default :func:`jaxsim.load.keyframe_qpos`). Rules, in the world frame at
+    that pose:
 
     * torso: the floating base (body 1, a free joint);
     * feet: the body carrying the lowest contact point of the robot, and the lowest body on
@@ -153,7 +150,7 @@ def find_parts(mjm, points, qpos=None) -> FoundParts:
     if mjm.njnt == 0 or mjm.jnt_type[0] != mujoco.mjtJoint.mjJNT_FREE or mjm.jnt_bodyid[0] != 1:
         raise InputError("cannot walk: the model has no floating base (a free joint on its "
                          "first body)")
-    qpos = reference_qpos(mjm) if qpos is None else np.asarray(qpos, np.float64)
+    qpos = keyframe_qpos(mjm) if qpos is None else np.asarray(qpos, np.float64)
     xpos, xmat, xanchor, xaxis = _world_frames(mjm, qpos)
     R0, p0 = xmat[1], xpos[1]
     body = np.asarray(points.body)
@@ -630,11 +627,11 @@ def standing_pose(model, foot_bodies, sole_points, robot_bodies, leg_qadr, q_sta
 def knee_joints(mjm, found: FoundParts) -> tuple[int, int]:
     """The knee of each leg ([left, right] joint ids): the leg's pitch hinge (world y axis at
     the reference pose) whose anchor is farthest from both the hip joint and the foot."""
-    _, _, xanchor, xaxis = _world_frames(mjm, reference_qpos(mjm))
+    _, _, xanchor, xaxis = _world_frames(mjm, keyframe_qpos(mjm))
     jid = lambda n: mujoco.mj_name2id(mjm, mujoco.mjtObj.mjOBJ_JOINT, n)
     bid = lambda n: mujoco.mj_name2id(mjm, mujoco.mjtObj.mjOBJ_BODY, n)
     d = mujoco.MjData(mjm)
-    d.qpos[:] = reference_qpos(mjm)
+    d.qpos[:] = keyframe_qpos(mjm)
     mujoco.mj_kinematics(mjm, d)
     knees = []
     for leg, foot in zip(found.leg_joints, found.parts["feet"]):

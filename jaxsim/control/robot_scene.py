@@ -39,7 +39,7 @@ from jaxsim import terrain as terrain_lib
 from jaxsim.control import parts as parts_lib
 from jaxsim.control import wbc
 from jaxsim.errors import InputError
-from jaxsim.load import LoadedModel, load_mjmodel_from_xml_string
+from jaxsim.load import LoadedModel, keyframe_qpos, load_mjmodel_from_xml_string
 from jaxsim.model import from_mjmodel
 from jaxsim.types import Model, Scene, State
 
@@ -137,7 +137,7 @@ def make_setup(loaded: LoadedModel, params: dict | None = None, parts: dict | No
         raise InputError("cannot walk: the model has no ground to stand on (no static "
                          "plane, box or height field that collides with the robot; a URDF "
                          "has none): add a floor plane")
-    qpos = np.array(mjm.key_qpos[0] if mjm.nkey else mjm.qpos0, np.float64)
+    qpos = keyframe_qpos(mjm)
     if box >= 0 and mjm.nkey:
         qa = free_box_qadr(model, box)
         qpos[qa:qa + 7] = mjm.qpos0[qa:qa + 7]

@@ -9,7 +9,7 @@ import mujoco
 import numpy as np
 
 from jaxsim import baselines
-from jaxsim.load import LoadedModel
+from jaxsim.load import LoadedModel, keyframe_qpos
 from jaxsim.recording import Recording
 
 
@@ -22,7 +22,7 @@ def mjx_drop_recording(loaded: LoadedModel, duration: float = 1.0, drop_height: 
     mjx = baselines.import_mjx()
 
     mjm = loaded.mjmodel
-    q0 = np.array(mjm.key_qpos[0] if mjm.nkey else mjm.qpos0, np.float64)
+    q0 = keyframe_qpos(mjm)
     for j in range(mjm.njnt):
         if mjm.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE:
             q0[mjm.jnt_qposadr[j] + 2] += drop_height
